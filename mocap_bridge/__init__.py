@@ -1,0 +1,1 @@
+"""Motion capture: sources -> zenoh -> Kalman filter -> vehicle (MAVLink) and recorder (zenoh)."""

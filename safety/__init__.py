@@ -1,0 +1,1 @@
+"""Safety layer: lab profile, geofence, setpoint guard, envelope check, runtime monitors."""
