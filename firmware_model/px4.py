@@ -1,0 +1,86 @@
+"""PX4's MAVLink conventions, owned in one place: custom modes and the setpoint type_mask.
+
+Both sides import this: the emulated vehicle (to encode what it is doing) and
+the host (to request modes and read heartbeats). Values from PX4's
+``px4_custom_mode.h`` and MAVLink's ``POSITION_TARGET_TYPEMASK``.
+"""
+
+from __future__ import annotations
+
+import enum
+
+
+class MainMode(enum.IntEnum):
+    """PX4_CUSTOM_MAIN_MODE_* (px4_custom_mode.h)."""
+
+    MANUAL = 1
+    ALTCTL = 2
+    POSCTL = 3
+    AUTO = 4
+    ACRO = 5
+    OFFBOARD = 6
+    STABILIZED = 7
+
+
+class AutoSubMode(enum.IntEnum):
+    """PX4_CUSTOM_SUB_MODE_AUTO_* (px4_custom_mode.h)."""
+
+    READY = 1
+    TAKEOFF = 2
+    LOITER = 3
+    MISSION = 4
+    RTL = 5
+    LAND = 6
+
+
+class FlightMode(enum.Enum):
+    """The PX4 flight modes kickflight uses, with (main, sub) as their value."""
+
+    POSCTL = (MainMode.POSCTL, 0)
+    OFFBOARD = (MainMode.OFFBOARD, 0)
+    TAKEOFF = (MainMode.AUTO, AutoSubMode.TAKEOFF)
+    HOLD = (MainMode.AUTO, AutoSubMode.LOITER)  # PX4 calls it AUTO.LOITER, QGC "Hold"
+    LAND = (MainMode.AUTO, AutoSubMode.LAND)
+
+    @property
+    def custom_mode(self) -> int:
+        """Return HEARTBEAT.custom_mode: main << 16 | sub << 24."""
+        main, sub = self.value
+        return (int(main) << 16) | (int(sub) << 24)
+
+    @classmethod
+    def from_custom_mode(cls, custom_mode: int) -> "FlightMode | None":
+        """Return the mode a HEARTBEAT.custom_mode encodes, or None if it is not one of ours."""
+        main = (custom_mode >> 16) & 0xFF
+        sub = (custom_mode >> 24) & 0xFF
+        for mode in cls:
+            m, s = mode.value
+            if int(m) == main and (int(s) == sub or (int(m) != MainMode.AUTO and sub == 0)):
+                return mode
+        return None
+
+    @classmethod
+    def from_main_sub(cls, main: int, sub: int) -> "FlightMode | None":
+        """Return the mode of MAV_CMD_DO_SET_MODE's param2/param3, or None if unsupported."""
+        return cls.from_custom_mode((int(main) << 16) | (int(sub) << 24))
+
+
+# POSITION_TARGET_TYPEMASK bits: a set bit means "ignore this field".
+TYPEMASK_X_IGNORE = 1
+TYPEMASK_Y_IGNORE = 2
+TYPEMASK_Z_IGNORE = 4
+TYPEMASK_VX_IGNORE = 8
+TYPEMASK_VY_IGNORE = 16
+TYPEMASK_VZ_IGNORE = 32
+TYPEMASK_AX_IGNORE = 64
+TYPEMASK_AY_IGNORE = 128
+TYPEMASK_AZ_IGNORE = 256
+TYPEMASK_FORCE_SET = 512
+TYPEMASK_YAW_IGNORE = 1024
+TYPEMASK_YAW_RATE_IGNORE = 2048
+
+TYPEMASK_POSITION = TYPEMASK_VX_IGNORE | TYPEMASK_VY_IGNORE | TYPEMASK_VZ_IGNORE | TYPEMASK_AX_IGNORE | TYPEMASK_AY_IGNORE | TYPEMASK_AZ_IGNORE | TYPEMASK_YAW_RATE_IGNORE  # 2552, as MAVSDK's set_position_ned
+TYPEMASK_POSITION_VELOCITY = TYPEMASK_AX_IGNORE | TYPEMASK_AY_IGNORE | TYPEMASK_AZ_IGNORE | TYPEMASK_YAW_RATE_IGNORE  # 2496
+TYPEMASK_POSITION_VELOCITY_ACCEL = TYPEMASK_YAW_RATE_IGNORE  # 2048, as MAVSDK's set_position_velocity_acceleration_ned
+
+assert TYPEMASK_POSITION == 2552 and TYPEMASK_POSITION_VELOCITY == 2496 and TYPEMASK_POSITION_VELOCITY_ACCEL == 2048

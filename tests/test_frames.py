@@ -1,0 +1,47 @@
+"""The one z-up <-> NED conversion (firmware_model.frames): pinned values and round trips."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from firmware_model import frames
+
+
+def test_position_zup_to_ned_swaps_x_y_and_flips_z():
+    assert frames.zup_to_ned(1.0, 2.0, 3.0) == (2.0, 1.0, -3.0)
+
+
+def test_position_ned_to_zup_is_the_inverse():
+    for v in [(1.0, 2.0, 3.0), (-0.3, 0.0, 1.7)]:
+        assert frames.ned_to_zup(*frames.zup_to_ned(*v)) == v
+
+
+def test_hovering_one_metre_up_is_minus_one_down():
+    assert frames.zup_to_ned(0.0, 0.0, 1.0)[2] == -1.0
+
+
+@pytest.mark.parametrize("yaw_zup, yaw_ned", [(0.0, math.pi / 2), (math.pi / 2, 0.0), (-math.pi / 2, math.pi)])
+def test_yaw_facing_lab_x_is_facing_east(yaw_zup, yaw_ned):
+    got = frames.yaw_zup_to_ned(yaw_zup)
+    assert math.isclose(math.cos(got), math.cos(yaw_ned), abs_tol=1e-12)
+    assert math.isclose(math.sin(got), math.sin(yaw_ned), abs_tol=1e-12)
+    assert math.isclose(frames.yaw_ned_to_zup(got), math.atan2(math.sin(yaw_zup), math.cos(yaw_zup)), abs_tol=1e-12)
+
+
+@pytest.mark.parametrize("euler", [(0.0, 0.0, 0.0), (0.3, 0.2, 0.1), (-2.5, -0.4, 0.7)])
+def test_attitude_quaternion_maps_body_vectors_consistently(euler):
+    r = Rotation.from_euler("ZYX", euler)  # z-up lab, FLU body
+    x, y, z, w = r.as_quat()
+    qn = frames.quat_zup_to_ned(w, x, y, z)
+    rn = Rotation.from_quat([qn[1], qn[2], qn[3], qn[0]])  # NED, FRD body
+    v_flu = np.array([0.5, -0.2, 0.7])
+    v_frd = v_flu * np.array([1.0, -1.0, -1.0])
+    np.testing.assert_allclose(rn.apply(v_frd), frames.zup_to_ned(*r.apply(v_flu)), atol=1e-12)
+    # yaw in the quaternion agrees with the scalar yaw conversion
+    yaw_ned = rn.as_euler("ZYX")[0]
+    expected = frames.yaw_zup_to_ned(euler[0])
+    assert math.isclose(math.cos(yaw_ned - expected), 1.0, abs_tol=1e-9)
+    back = frames.quat_ned_to_zup(*qn)
+    np.testing.assert_allclose(np.abs(np.dot(back, (w, x, y, z))), 1.0, atol=1e-12)
