@@ -1,0 +1,96 @@
+"""DeepLabCut CSV (``*DLC_*.csv`` from ``analyze_videos(save_as_csv=True)``, or labelled ``CollectedData_*.csv``).
+
+Layout (pandas MultiIndex columns written by DeepLabCut)::
+
+    scorer,DLC_resnet50_kicksJan1shuffle1_100000,DLC_resnet50_...,DLC_resnet50_...
+    bodyparts,ankle,ankle,ankle
+    coords,x,y,likelihood
+    0,312.4,208.1,0.998
+
+Multi-animal projects add an ``individuals`` row after ``scorer``; the point
+is then named ``individual/bodypart``. Labelled data has ``x,y`` only (no
+likelihood: confidence 1) and may have 1-3 index columns (image paths).
+Coordinates are image pixels, y down. Empty cells (unlabelled) are missing.
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+
+import numpy as np
+
+from trajectories.errors import InputError
+from trajectories.importers.track import PointTrack, choose_point, parse_float, read_text
+
+_HEADER_NAMES = ("scorer", "individuals", "bodyparts", "coords")
+
+
+def read(path: str, point: str | None) -> PointTrack:
+    """Return the track of ``point`` (default: the only / the ankle body part) in a DeepLabCut CSV."""
+    text = read_text(path, "a DeepLabCut CSV")
+    rows = list(csv.reader(text.splitlines()))
+    head: dict[str, list[str]] = {}
+    k = 0
+    while k < len(rows) and rows[k] and rows[k][0].strip().lower() in _HEADER_NAMES:
+        head[rows[k][0].strip().lower()] = [c.strip() for c in rows[k]]
+        k += 1
+    for name in ("scorer", "bodyparts", "coords"):
+        if name not in head:
+            before = _HEADER_NAMES[: _HEADER_NAMES.index(name)]
+            line = 1 + sum(1 for h in before if h in head)  # where the row should have been
+            raise InputError(f"{path}:{line}: missing the DeepLabCut header row {name!r} (expected scorer, bodyparts, coords rows)")
+    coords, parts = head["coords"], head["bodyparts"]
+    individuals = head.get("individuals")
+    width = len(coords)
+    for name, row in head.items():
+        if len(row) != width:
+            raise InputError(f"{path}:{list(head).index(name) + 1}: header row {name!r} has {len(row)} columns, coords has {width}")
+    first = next((i for i, c in enumerate(coords) if c in ("x", "y", "likelihood")), None)
+    if first is None:
+        raise InputError(f"{path}:{k}: coords row names no x, y or likelihood column")
+    columns: dict[str, dict[str, int]] = {}
+    for i in range(first, width):
+        c = coords[i]
+        if c not in ("x", "y", "likelihood"):
+            raise InputError(f"{path}:{k}: coords column {i + 1}: {c!r} is not x, y or likelihood")
+        name = parts[i] if not individuals or individuals[i] in ("", "single") else f"{individuals[i]}/{parts[i]}"
+        if not name:
+            raise InputError(f"{path}:{k - 1}: bodyparts column {i + 1} is empty")
+        slot = columns.setdefault(name, {})
+        if c in slot:
+            raise InputError(f"{path}:{k}: body part {name!r} has two {c!r} columns")
+        slot[c] = i
+    chosen = choose_point(list(columns), point, path)
+    slot = columns[chosen]
+    if "x" not in slot or "y" not in slot:
+        raise InputError(f"{path}:{k}: body part {chosen!r} lacks an x or y column")
+
+    data = rows[k:]
+    if not data:
+        raise InputError(f"{path}:{k}: no data rows after the header")
+    frames, us, vs, cs, where = [], [], [], [], []
+    for j, row in enumerate(data):
+        line = k + 1 + j
+        w = f"{path}:{line}"
+        if not row or all(c.strip() == "" for c in row):
+            raise InputError(f"{w}: empty line")
+        if len(row) != width:
+            raise InputError(f"{w}: expected {width} columns like the header, got {len(row)}")
+        index = row[0].strip() if first == 1 else "/".join(c.strip() for c in row[:first])
+        if re.fullmatch(r"\d+", index):
+            frames.append(int(index))
+        elif first == 1 and re.fullmatch(r"-?\d+(\.\d*)?([eE][-+]?\d+)?", index):
+            raise InputError(f"{w}: frame index {index!r} is not a whole non-negative number")
+        else:  # labelled images: the row order is the frame order
+            frames.append(j)
+        us.append(parse_float(row[slot["x"]], w, f"{chosen}.x"))
+        vs.append(parse_float(row[slot["y"]], w, f"{chosen}.y"))
+        if "likelihood" in slot:
+            c = parse_float(row[slot["likelihood"]], w, f"{chosen}.likelihood")
+            if np.isfinite(c) and not 0.0 <= c <= 1.0:
+                raise InputError(f"{w}: {chosen}.likelihood: {c} is outside 0..1")
+            cs.append(0.0 if np.isnan(c) else c)
+        where.append(w)
+    conf = np.asarray(cs) if "likelihood" in slot else None
+    return PointTrack(path=path, tool="dlc", point=chosen, frame=np.asarray(frames), u=np.asarray(us), v=np.asarray(vs), confidence=conf, where=where)
