@@ -1,0 +1,241 @@
+"""The lab profile (TOML): where trajectories are placed, the fence, the limits, the failsafes.
+
+One file describes one lab set-up (``shared/CONTRACT.md``, "Lab profile")::
+
+    [placement]  origin = [x, y, z] (m), scale
+    [fence]      min = [x, y, z], max = [x, y, z] (m), margin (m)
+    [limits]     max_speed (m/s), max_accel (m/s^2), max_deviation (m)
+    [failsafe]   action = "land" | "hold", mocap_timeout_s, link_timeout_s
+    [vehicle]    raw overrides of the emulated vehicle's parameters
+
+Missing keys take the defaults below (the ones of CONTRACT.md); unknown
+tables or keys, wrong types, non-finite numbers and impossible combinations
+are refused with an `InputError` naming ``FILE: [table] key: reason`` (exit 2),
+because a typo in a safety file must never turn into a silently ignored limit.
+The ``[vehicle]`` table is kept as a raw str -> float mapping: only
+`firmware_model.params` knows which keys exist there, and validates them.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, Mapping
+
+from trajectories.errors import InputError
+
+Vec3 = tuple[float, float, float]
+
+ACTIONS = ("land", "hold")
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where and how large a trajectory flies in the lab frame (z up)."""
+
+    origin: Vec3 = (0.0, 0.0, 1.0)  # m, lab point where the trajectory's first sample lands
+    scale: float = 1.0  # metres of flight per metre of ankle motion, > 0
+
+
+@dataclass(frozen=True)
+class Fence:
+    """The lab's fence box; setpoints are kept ``margin`` inside it."""
+
+    min: Vec3 = (-1.0, -1.0, 0.2)  # m, lower corner
+    max: Vec3 = (1.0, 1.0, 2.0)  # m, upper corner
+    margin: float = 0.1  # m, setpoints stay this far inside every face
+
+    @property
+    def inner_min(self) -> Vec3:
+        """Lower corner of the fence minus the margin (m)."""
+        return tuple(v + self.margin for v in self.min)  # type: ignore[return-value]
+
+    @property
+    def inner_max(self) -> Vec3:
+        """Upper corner of the fence minus the margin (m)."""
+        return tuple(v - self.margin for v in self.max)  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Limits of the setpoint stream the guard enforces and `hil check` verifies."""
+
+    max_speed: float = 1.0  # m/s, > 0, norm of the setpoint velocity
+    max_accel: float = 8.0  # m/s^2, > 0, norm of the setpoint acceleration
+    max_deviation: float = 0.02  # m, >= 0: shaping may move a setpoint this far, else `hil check` refuses
+
+
+@dataclass(frozen=True)
+class Failsafe:
+    """What the runtime monitor does when the flight goes wrong."""
+
+    action: str = "land"  # "land" | "hold": on a fence breach or a stale mocap/estimate
+    mocap_timeout_s: float = 0.2  # s, > 0: mocap/estimate older than this -> action
+    link_timeout_s: float = 1.0  # s, > 0: vehicle telemetry older than this -> abort
+
+
+@dataclass(frozen=True)
+class LabProfile:
+    """A validated lab profile; build it with `load_profile`."""
+
+    placement: Placement = Placement()
+    fence: Fence = Fence()
+    limits: Limits = Limits()
+    failsafe: Failsafe = Failsafe()
+    vehicle: Mapping[str, float] = field(default_factory=dict, hash=False)  # raw [vehicle] overrides, validated by firmware_model
+    source: str = "defaults"  # the profile's path, or "defaults"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "vehicle", MappingProxyType(dict(self.vehicle)))
+
+
+DEFAULT_PROFILE = LabProfile()
+
+# table -> key -> kind; kinds: "vec3", "number", "action"
+_SCHEMA: dict[str, dict[str, str]] = {
+    "placement": {"origin": "vec3", "scale": "number"},
+    "fence": {"min": "vec3", "max": "vec3", "margin": "number"},
+    "limits": {"max_speed": "number", "max_accel": "number", "max_deviation": "number"},
+    "failsafe": {"action": "action", "mocap_timeout_s": "number", "link_timeout_s": "number"},
+}
+_AXES = "xyz"
+
+
+def load_profile(path: str | None) -> LabProfile:
+    """Return the validated `LabProfile` read from the TOML file ``path`` (None: the defaults).
+
+    Raises
+    ------
+    InputError
+        ``FILE: [table] key: reason`` for unreadable files, TOML syntax errors
+        (with the line), unknown tables or keys, wrong types, non-finite or
+        impossible values.
+    """
+    if path is None:
+        return DEFAULT_PROFILE
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read lab profile: {exc.strerror or exc}") from None
+    try:
+        doc = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: {_toml_where(str(exc))}invalid TOML: {exc}") from None
+    return profile_from_mapping(doc, source=str(path))
+
+
+def profile_from_mapping(doc: Mapping[str, Any], source: str = "<profile>") -> LabProfile:
+    """Return the validated `LabProfile` of an already-parsed TOML document (tables -> keys -> values)."""
+    for table, body in doc.items():
+        if table != "vehicle" and table not in _SCHEMA:
+            known = ", ".join(f"[{t}]" for t in (*_SCHEMA, "vehicle"))
+            if isinstance(body, Mapping):
+                raise InputError(f"{source}: [{table}]: unknown table (known: {known})")
+            raise InputError(f"{source}: {table}: unknown key outside any table (tables: {known})")
+        if not isinstance(body, Mapping):
+            raise InputError(f"{source}: {table}: must be a table [{table}], not a value")
+    values: dict[str, dict[str, Any]] = {}
+    for table, keys in _SCHEMA.items():
+        body = doc.get(table, {})
+        for key in body:
+            if key not in keys:
+                raise InputError(f"{source}: [{table}] {key}: unknown key (known: {', '.join(keys)})")
+        values[table] = {key: _convert(source, table, key, kind, body[key]) for key, kind in keys.items() if key in body}
+    vehicle = _vehicle(source, doc.get("vehicle", {}))
+
+    placement = Placement(**values["placement"])
+    fence = Fence(**values["fence"])
+    limits = Limits(**values["limits"])
+    failsafe = Failsafe(**values["failsafe"])
+    _check_values(source, placement, fence, limits, failsafe)
+    return LabProfile(placement, fence, limits, failsafe, vehicle, source)
+
+
+def _toml_where(message: str) -> str:
+    """Return ``line N: `` from a tomllib message ``... (at line N, column M)``, or ''."""
+    m = re.search(r"at line (\d+)", message)
+    return f"line {m.group(1)}: " if m else ""
+
+
+def _number(source: str, table: str, key: str, value: Any) -> float:
+    # bool is an int subclass in Python: `scale = true` must not become 1.0
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"{source}: [{table}] {key}: must be a number, not {_tname(value)}")
+    out = float(value)
+    if not math.isfinite(out):
+        raise InputError(f"{source}: [{table}] {key}: must be finite, not {value}")
+    return out
+
+
+def _convert(source: str, table: str, key: str, kind: str, value: Any) -> Any:
+    if kind == "number":
+        return _number(source, table, key, value)
+    if kind == "vec3":
+        if not isinstance(value, list) or len(value) != 3:
+            raise InputError(f"{source}: [{table}] {key}: must be a list of 3 numbers [x, y, z], not {_tname(value)}")
+        return tuple(_number(source, table, f"{key}[{i}]", v) for i, v in enumerate(value))
+    if not isinstance(value, str) or value not in ACTIONS:
+        raise InputError(f"{source}: [{table}] {key}: must be one of {', '.join(repr(a) for a in ACTIONS)}, not {value!r}")
+    return value
+
+
+def _vehicle(source: str, body: Mapping[str, Any]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for key, value in body.items():
+        if isinstance(value, Mapping):
+            raise InputError(f"{source}: [vehicle] {key}: must be a number, not a table")
+        out[key] = _number(source, "vehicle", key, value)
+    return out
+
+
+def _check_values(source: str, placement: Placement, fence: Fence, limits: Limits, failsafe: Failsafe) -> None:
+    def bad(table: str, key: str, reason: str) -> InputError:
+        return InputError(f"{source}: [{table}] {key}: {reason}")
+
+    if placement.scale <= 0.0:
+        raise bad("placement", "scale", f"must be > 0, not {placement.scale:g}")
+    if fence.margin < 0.0:
+        raise bad("fence", "margin", f"must be >= 0, not {fence.margin:g}")
+    for i, axis in enumerate(_AXES):
+        lo, hi = fence.min[i], fence.max[i]
+        if lo >= hi:
+            raise bad("fence", "min", f"{axis} = {lo:g} must be below max {axis} = {hi:g}")
+        if hi - lo <= 2.0 * fence.margin:
+            raise bad(
+                "fence", "margin",
+                f"{fence.margin:g} m leaves no room along {axis}: the fence is {hi - lo:g} m wide, needs more than 2*margin",
+            )
+    lo_in, hi_in = fence.inner_min, fence.inner_max
+    for i, axis in enumerate(_AXES):
+        o = placement.origin[i]
+        if not lo_in[i] <= o <= hi_in[i]:
+            raise bad(
+                "placement", "origin",
+                f"{axis} = {o:g} is outside the fence minus the margin ({lo_in[i]:g}..{hi_in[i]:g} m)",
+            )
+    for key in ("max_speed", "max_accel"):
+        if getattr(limits, key) <= 0.0:
+            raise bad("limits", key, f"must be > 0, not {getattr(limits, key):g}")
+    if limits.max_deviation < 0.0:
+        raise bad("limits", "max_deviation", f"must be >= 0, not {limits.max_deviation:g}")
+    for key in ("mocap_timeout_s", "link_timeout_s"):
+        if getattr(failsafe, key) <= 0.0:
+            raise bad("failsafe", key, f"must be > 0 s, not {getattr(failsafe, key):g}")
+
+
+def _tname(value: Any) -> str:
+    if isinstance(value, bool):
+        return f"boolean {str(value).lower()}"
+    if isinstance(value, str):
+        return f"string {value!r}"
+    if isinstance(value, list):
+        return f"a list of {len(value)}"
+    if isinstance(value, Mapping):
+        return "a table"
+    return type(value).__name__
