@@ -1,0 +1,66 @@
+"""The controller registry: name -> ControllerSpec. A new controller is a new module registered here.
+
+Every controller module provides the same interface (see ``pid.py``):
+
+- ``NAME`` (str), ``USES_FEEDFORWARD`` (bool), ``GAINS`` (tuple of ``Gain``),
+  ``STATE_SIZE`` (int, float64 slots of controller memory);
+- ``control(tick, sp, est, g, s, ctl)``: numba-compiled, called once per 1 kHz
+  physics tick (it runs its own loop rates from ``tick``, as the firmware's
+  RATE_DO_EXECUTE); reads the setpoint ``sp`` (commander.SP_*), the estimate
+  ``est`` (estimate.E_*), the gains ``g`` (in GAINS order), updates its memory
+  ``s`` and writes the firmware's control_t into ``ctl`` (mixer.CTL_*), which
+  holds between the controller's updates;
+- ``reset(g, s, est)``: numba-compiled, fresh memory at estimate ``est``;
+- ``run_ticks(n, dt, arrays)`` and ``run_track(...)``: two three-line cached
+  entry points that hand this module's ``control`` to the generic loop of
+  kernel.py as a first-class function (why per module: kernel.py's docstring).
+  Copy them (and their ``_THIS`` line) verbatim into a new controller.
+
+The loop is thus specialised per controller with no branch on names.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from firmware_model import lee, mellinger, pid
+from firmware_model.gains import Gain
+from trajectories.errors import InputError
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """One registered controller: its compiled functions, gains and memory size."""
+
+    name: str
+    uses_feedforward: bool  # False: velocity/acceleration of a setpoint are ignored (pid)
+    gains: tuple[Gain, ...]
+    state_size: int
+    control: Any  # numba dispatchers, see the module docstring
+    reset: Any
+    run_ticks: Any
+    run_track: Any
+
+    def default_gains(self) -> np.ndarray:
+        """Return the default gain array (float64, in ``gains`` order)."""
+        return np.array([g.default for g in self.gains], dtype=np.float64)
+
+
+def _spec(module: ModuleType) -> ControllerSpec:
+    return ControllerSpec(module.NAME, module.USES_FEEDFORWARD, module.GAINS, module.STATE_SIZE,
+                          module.control, module.reset, module.run_ticks, module.run_track)
+
+
+CONTROLLERS: dict[str, ControllerSpec] = {m.NAME: _spec(m) for m in (pid, mellinger, lee)}
+
+
+def get_controller(name: str, where: str = "--controller") -> ControllerSpec:
+    """Return the registered controller ``name``; InputError naming ``where`` otherwise."""
+    try:
+        return CONTROLLERS[name]
+    except KeyError:
+        raise InputError(f"{where}: unknown controller {name!r} (have: {', '.join(CONTROLLERS)})") from None

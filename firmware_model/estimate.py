@@ -1,0 +1,144 @@
+"""What the controller sees: the state estimate model (rate, latency, noise) and the external-estimate path.
+
+Position and velocity reach a Crazyflie from outside (mocap over radio, then
+the onboard Kalman filter), so they are the quantities that arrive late and
+noisy; attitude and body rates come from the onboard IMU at the loop rate and
+are passed through exact. ``EstimateModel()`` is ideal (every tick, no delay,
+no noise), as in the paper's simulation; the paper's physical experiments had
+10-25 ms of mocap + radio latency (DESIGN.md: 8-26 ms with Crazyswarm), e.g.
+``EstimateModel(rate_hz=100.0, latency_s=0.02, pos_noise_m=0.0005)``.
+The external path (``Simulator.use_external_estimate``) replaces position and
+velocity by the last pose given to ``set_external_estimate`` (mocap via
+MAVLink ODOMETRY), held until the next.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from firmware_model.commander import K_EHEAD, K_EREAD, K_EUNREAD, K_USE_EXT
+from firmware_model.dynamics import X_PX, X_QW, X_VX, X_WX
+from trajectories.errors import InputError
+
+E_PX, E_PY, E_PZ, E_VX, E_VY, E_VZ, E_QW, E_QX, E_QY, E_QZ, E_WX, E_WY, E_WZ = range(13)
+E_SIZE = 13
+EM_DECIM, EM_LATENCY, EM_POS_NOISE, EM_VEL_NOISE, EM_SIZE = 0, 1, 2, 3, 4
+EXT_PX, EXT_VX, EXT_T, EXT_HAVE, EXT_SIZE = 0, 3, 6, 7, 8
+EXTERNAL_TIMEOUT_S = 0.5  # external estimate older than this is invalid (BRIEF: estimate_valid)
+
+
+@dataclass(frozen=True)
+class EstimateModel:
+    """Position/velocity estimate as the controller sees it (default: ideal)."""
+
+    rate_hz: float = 1000.0  # Hz, samples per second (<= the 1 kHz physics rate)
+    latency_s: float = 0.0  # s, from sampling to the controller
+    pos_noise_m: float = 0.0  # m, white Gaussian std per axis
+    vel_noise_mps: float = 0.0  # m/s, white Gaussian std per axis
+
+    def __post_init__(self) -> None:
+        for name in ("rate_hz", "latency_s", "pos_noise_m", "vel_noise_mps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0.0:
+                raise InputError(f"estimate.{name}: must be a finite number >= 0, got {v!r}")
+        if not 0.0 < self.rate_hz <= 1000.0:
+            raise InputError(f"estimate.rate_hz: must be in (0, 1000], got {self.rate_hz!r}")
+        if self.latency_s > 1.0:
+            raise InputError(f"estimate.latency_s: must be <= 1 s, got {self.latency_s!r}")
+
+    @classmethod
+    def mocap_radio(cls) -> EstimateModel:
+        """Return a model of the paper's physical set-up: mocap over radio at 100 Hz, 18 ms late, 0.5 mm noise.
+
+        Latency: the middle of the paper's 10-25 ms (DESIGN.md: 8-26 ms measured with
+        Crazyswarm); 100 Hz: Crazyswarm's broadcast rate of mocap poses to the vehicles.
+        """
+        return cls(rate_hz=100.0, latency_s=0.018, pos_noise_m=0.0005, vel_noise_mps=0.0)
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping[str, object], where: str = "[estimate]") -> EstimateModel:
+        """Return the model given by a TOML-like table; InputError naming ``where.key`` on a bad key or value."""
+        names = {"rate_hz", "latency_s", "pos_noise_m", "vel_noise_mps"}
+        for key, value in mapping.items():
+            if key not in names:
+                raise InputError(f"{where}.{key}: unknown estimate parameter (have: {', '.join(sorted(names))})")
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise InputError(f"{where}.{key}: must be a number, got {value!r}")
+        try:
+            return cls(**{k: float(v) for k, v in mapping.items()})  # type: ignore[arg-type]
+        except InputError as exc:
+            raise InputError(str(exc).replace("estimate", where, 1)) from None
+
+    def to_array(self, dt: float) -> np.ndarray:
+        """Return the flat model array the kernel reads (layout ``EM_*``) for physics step ``dt`` (s)."""
+        a = np.zeros(EM_SIZE)
+        a[EM_DECIM] = max(1, round(1.0 / (self.rate_hz * dt)))
+        a[EM_LATENCY] = self.latency_s
+        a[EM_POS_NOISE] = self.pos_noise_m
+        a[EM_VEL_NOISE] = self.vel_noise_mps
+        return a
+
+    def buffer(self, dt: float) -> np.ndarray:
+        """Return an empty sample ring buffer (rows t, pos, vel) deep enough for the latency."""
+        decim = max(1, round(1.0 / (self.rate_hz * dt)))
+        depth = int(math.ceil(self.latency_s / (decim * dt))) + 4
+        return np.zeros((depth, 7))
+
+
+@njit(cache=True)
+def seed_noise(seed):
+    """Seed the compiled kernel's noise generator (numba keeps its own, per process)."""
+    np.random.seed(seed)
+
+
+@njit(cache=True)
+def estimate_init(x, est):
+    """Fill ``est`` with the true state (a converged estimator)."""
+    for i in range(3):
+        est[E_PX + i] = x[X_PX + i]
+        est[E_VX + i] = x[X_VX + i]
+        est[E_WX + i] = x[X_WX + i]
+    for i in range(4):
+        est[E_QW + i] = x[X_QW + i]
+
+
+@njit(cache=True)
+def estimate_update(tick, t, x, em, ebuf, k, ext, est):
+    """Update ``est`` at physics tick ``tick`` (time ``t``, s) from the true state ``x``."""
+    for i in range(4):
+        est[E_QW + i] = x[X_QW + i]
+    for i in range(3):
+        est[E_WX + i] = x[X_WX + i]
+    if k[K_USE_EXT] != 0.0:
+        for i in range(3):
+            est[E_PX + i] = ext[EXT_PX + i]
+            est[E_VX + i] = ext[EXT_VX + i]
+        # Internal samples queued before the switch are stale: drop them, so switching back
+        # holds the last external estimate until fresh internal samples are due.
+        k[K_EREAD] = k[K_EHEAD]
+        k[K_EUNREAD] = 0.0
+        return
+    nb = ebuf.shape[0]
+    if tick % int(em[EM_DECIM]) == 0:
+        h = int(k[K_EHEAD])
+        ebuf[h, 0] = t
+        sp, sv = em[EM_POS_NOISE], em[EM_VEL_NOISE]
+        for i in range(3):
+            ebuf[h, 1 + i] = x[X_PX + i] + (sp * np.random.standard_normal() if sp > 0.0 else 0.0)
+            ebuf[h, 4 + i] = x[X_VX + i] + (sv * np.random.standard_normal() if sv > 0.0 else 0.0)
+        k[K_EHEAD] = (h + 1) % nb
+        k[K_EUNREAD] += 1.0
+    lat = em[EM_LATENCY]
+    r = int(k[K_EREAD])
+    while k[K_EUNREAD] > 0.0 and ebuf[r, 0] + lat <= t + 1e-9:
+        for i in range(3):
+            est[E_PX + i] = ebuf[r, 1 + i]
+            est[E_VX + i] = ebuf[r, 4 + i]
+        r = (r + 1) % nb
+        k[K_EUNREAD] -= 1.0
+    k[K_EREAD] = r

@@ -1,0 +1,98 @@
+"""The compiled 1 kHz loop: commander -> estimate -> controller -> mixer -> motors -> rigid body.
+
+One physics tick follows the firmware's stabilizer loop order (stabilizer.c:
+estimator, commanderGetSetpoint + supervisorOverrideSetpoint, controller,
+powerDistribution + cap, motors), then integrates the dynamics for 1 ms.
+
+``control`` is a controller's compiled function, passed as a first-class
+argument, so this loop knows no controller by name. These functions are not
+cached themselves: numba cannot key a disk cache on a function-typed argument
+across processes (it recompiles every time and its index grows stale). Each
+controller module instead has two cached entry points, ``run_ticks`` and
+``run_track``, that call these with its own ``control``; numba links this loop
+into them, so a fresh process loads one finished binary per controller.
+
+``arrays`` is the tuple ``(x, p, sp, spe, k, em, ebuf, ext, est, g, s, ctl, pwm,
+fcmd)``: state, parameters, setpoint, effective setpoint, bookkeeping, estimate
+model, estimate ring buffer, external estimate, estimate, gains, controller
+memory, control output, motor PWM, motor thrust commands (see Simulator).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from firmware_model.commander import (
+    K_ARMED, K_HAVE_SP, K_TICK, MODE_STOP, SP_AX, SP_MODE, SP_STAMP, SP_VX, SP_X, SP_YAW, effective_setpoint,
+)
+from firmware_model.dynamics import X_PX, dynamics_step
+from firmware_model.estimate import estimate_update
+from firmware_model.mixer import cap, distribute, pwm_to_thrust
+
+
+@njit
+def tick(control, dt, arrays):
+    """Advance ``arrays`` by one physics tick of ``dt`` s under controller ``control``."""
+    x, p, sp, spe, k, em, ebuf, ext, est, g, s, ctl, pwm, fcmd = arrays
+    i = int(k[K_TICK])
+    t = i * dt
+    effective_setpoint(t, sp, k, spe)
+    estimate_update(i, t, x, em, ebuf, k, ext, est)
+    control(i, spe, est, g, s, ctl)
+    if spe[SP_MODE] == MODE_STOP or k[K_ARMED] == 0.0:
+        for m in range(4):
+            fcmd[m] = 0.0  # supervisorAreMotorsAllowedToRun() is false: motors stopped
+    else:
+        distribute(ctl, p, pwm)
+        cap(pwm)
+        pwm_to_thrust(pwm, p, fcmd)
+    dynamics_step(x, p, fcmd, dt)
+    k[K_TICK] = i + 1
+
+
+@njit
+def run_ticks(control, n, dt, arrays):
+    """Advance ``arrays`` by ``n`` physics ticks."""
+    for _ in range(n):
+        tick(control, dt, arrays)
+
+
+@njit
+def run_track(control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos):
+    """Fly a whole track; return the number of ticks simulated.
+
+    Settles ``settle_ticks`` on ``pos[0]`` (the setpoint re-sent every tick, as a
+    host streaming it), then applies row j at ``ts[j] - ts[0]`` and holds it until
+    the next; ``out_pos[j]`` is the true position at the instant row j is applied.
+    """
+    x, sp, k = arrays[0], arrays[2], arrays[4]
+    n = ts.shape[0]
+    ticks = 0
+    for i in range(3):
+        sp[SP_X + i] = pos[0, i]
+        sp[SP_VX + i] = 0.0
+        sp[SP_AX + i] = 0.0
+    sp[SP_YAW] = 0.0
+    k[K_HAVE_SP] = 1.0
+    for _ in range(settle_ticks):
+        sp[SP_STAMP] = k[K_TICK] * dt
+        tick(control, dt, arrays)
+        ticks += 1
+    start = k[K_TICK]
+    for j in range(n):
+        for i in range(3):
+            sp[SP_X + i] = pos[j, i]
+            sp[SP_VX + i] = vel[j, i] if use_ff else 0.0
+            sp[SP_AX + i] = acc[j, i] if use_ff else 0.0
+        sp[SP_STAMP] = k[K_TICK] * dt
+        if k[K_ARMED] != 0.0:
+            k[K_HAVE_SP] = 1.0
+        for i in range(3):
+            out_pos[j, i] = x[X_PX + i]
+        if j + 1 < n:
+            target = start + np.rint((ts[j + 1] - ts[0]) / dt)
+            while k[K_TICK] < target:
+                tick(control, dt, arrays)
+                ticks += 1
+    return ticks

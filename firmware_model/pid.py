@@ -1,0 +1,273 @@
+"""controller_pid of crazyflie-firmware: the cascaded PID, re-written as compiled scalar code.
+
+Cascade (controller_pid.c, position_controller_pid.c, attitude_pid_controller.c):
+position PID (100 Hz) -> velocity setpoint (limit VelMax * 1.1) -> velocity PID
+(100 Hz) -> roll/pitch setpoint (deg, limit 20) and thrust = vz_pid * 1000 +
+thrustBase, floored at thrustMin, no tilt compensation -> attitude PID (deg,
+500 Hz) -> rate PID (deg/s, 500 Hz, int16 outputs) -> legacy mixer (PWM).
+The position setpoint's velocity and acceleration are never read: with
+mode.x/y/z = modeAbs the firmware overwrites the velocity setpoint with the
+position PID's output, so feedforward is ignored, as on the real vehicle.
+Each PID is pid.c: derivative on the measurement, optional 2-pole low-pass on
+it (filter.c lpf2p; enabled 20 Hz for position/velocity, off for attitude),
+integral clamp iLimit, output clamp outputLimit (0 = none). Angles follow the
+firmware's legacy convention: pitch positive nose up (state pitch = -pitch,
+pitch rate = -gyro.y, kalman_core.c / controller_pid.c).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from numba import njit
+
+from firmware_model import kernel
+from firmware_model.commander import MODE_LEVEL, MODE_STOP, SP_MODE, SP_X, SP_YAW, SP_Y, SP_Z
+from firmware_model.estimate import E_PX, E_PY, E_PZ, E_QW, E_QX, E_QY, E_QZ, E_VX, E_VY, E_VZ, E_WX, E_WY, E_WZ
+from firmware_model.gains import Gain
+from firmware_model.mixer import CTL_MODE, CTL_PITCH, CTL_ROLL, CTL_THRUST, CTL_YAW, MODE_LEGACY
+
+NAME = "pid"
+USES_FEEDFORWARD = False
+_SRC = "platform_defaults_cf2.h"
+
+
+def _axis(prefix: str, kp: float, ki: float, kd: float, ilim: float, sym: str) -> tuple[Gain, ...]:
+    return (
+        Gain(f"{prefix}_KP", kp, "", f"{_SRC} {sym}_KP"),
+        Gain(f"{prefix}_KI", ki, "", f"{_SRC} {sym}_KI"),
+        Gain(f"{prefix}_KD", kd, "", f"{_SRC} {sym}_KD"),
+        Gain(f"{prefix}_ILIM", ilim, "", f"{_SRC} {sym}_INTEGRATION_LIMIT" if ilim != 5000.0
+             else "pid.h DEFAULT_PID_INTEGRATION_LIMIT"),
+    )
+
+
+GAINS: tuple[Gain, ...] = (
+    *_axis("CF_PID_XY", 2.0, 0.0, 0.0, 5000.0, "PID_POS_X"),
+    *_axis("CF_PID_Z", 2.0, 0.5, 0.0, 5000.0, "PID_POS_Z"),
+    *_axis("CF_PID_VXY", 25.0, 1.0, 0.0, 5000.0, "PID_VEL_X"),
+    *_axis("CF_PID_VZ", 25.0, 15.0, 0.0, 5000.0, "PID_VEL_Z"),
+    *_axis("CF_PID_RP", 6.0, 3.0, 0.0, 20.0, "PID_ROLL"),
+    *_axis("CF_PID_YAW", 6.0, 1.0, 0.35, 360.0, "PID_YAW"),
+    *_axis("CF_PID_RPR", 250.0, 500.0, 2.5, 33.3, "PID_ROLL_RATE"),
+    *_axis("CF_PID_YAWR", 120.0, 16.7, 0.0, 166.7, "PID_YAW_RATE"),
+    Gain("CF_PID_RP_LIM", 20.0, "deg", f"{_SRC} PID_VEL_ROLL_MAX / PID_VEL_PITCH_MAX"),
+    Gain("CF_PID_VXY_MAX", 1.0, "m/s", f"{_SRC} PID_POS_VEL_X_MAX"),
+    Gain("CF_PID_VZ_MAX", 1.0, "m/s", f"{_SRC} PID_POS_VEL_Z_MAX"),
+    Gain("CF_PID_THR_BASE", 36000.0, "PWM", f"{_SRC} PID_VEL_THRUST_BASE"),
+    Gain("CF_PID_THR_MIN", 20000.0, "PWM", f"{_SRC} PID_VEL_THRUST_MIN"),
+    Gain("CF_PID_POS_FC", 20.0, "Hz", "platform_defaults.h PID_POS_XY_FILT_CUTOFF (enabled)"),
+    Gain("CF_PID_VEL_FC", 20.0, "Hz", "platform_defaults.h PID_VEL_XY_FILT_CUTOFF (enabled)"),
+)
+
+# Gain array offsets (4 numbers per PID axis: kp, ki, kd, ilim).
+G_XY, G_Z, G_VXY, G_VZ, G_RP, G_YAW, G_RPR, G_YAWR = 0, 4, 8, 12, 16, 20, 24, 28
+G_RP_LIM, G_VXY_MAX, G_VZ_MAX, G_THR_BASE, G_THR_MIN, G_POS_FC, G_VEL_FC = range(32, 39)
+
+# State: 12 PID axes x 10 numbers, then the cascade's memory.
+_AX = 10
+A_X, A_Y, A_Z, A_VX, A_VY, A_VZ, A_R, A_P, A_YW, A_RR, A_PR, A_YR = (i * _AX for i in range(12))
+S_ATT_R, S_ATT_P, S_ATT_Y, S_RATE_R, S_RATE_P, S_RATE_Y, S_THRUST, S_PREV_MODE = range(120, 128)
+STATE_SIZE = 128
+
+POS_DT = 0.01  # s, POSITION_RATE 100 Hz (stabilizer_types.h)
+ATT_DT = 0.002  # s, ATTITUDE_RATE 500 Hz
+VEL_MAX_OVERHEAD = 1.10  # position_controller_pid.c velMaxOverhead
+RP_LIMIT_OVERHEAD = 1.10  # rpLimitOverhead
+THRUST_SCALE = 1000.0  # thrustScale
+VZ_OUTPUT_LIMIT = (65535 // 2) / THRUST_SCALE  # UINT16_MAX / 2 / thrustScale (integer division first, as C)
+
+
+@njit(cache=True)
+def _filter_init(s, o, fs, fc, enable):
+    # filter.c lpf2pSetCutoffFreq: 2-pole Butterworth, bilinear transform.
+    s[o + 2] = 0.0
+    s[o + 3] = 0.0
+    s[o + 9] = 1.0 if (enable and fc > 0.0) else 0.0
+    if s[o + 9] == 0.0:
+        return
+    ohm = math.tan(math.pi / (fs / fc))
+    c = 1.0 + 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm
+    s[o + 4] = ohm * ohm / c
+    s[o + 5] = 2.0 * s[o + 4]
+    s[o + 6] = s[o + 4]
+    s[o + 7] = 2.0 * (ohm * ohm - 1.0) / c
+    s[o + 8] = (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c
+
+
+@njit(cache=True)
+def _pid(g, go, s, o, desired, measured, dt, olimit, is_yaw):
+    # pid.c pidUpdate (kff = 0 in every default, so the feedforward term is omitted).
+    err = desired - measured
+    if is_yaw:
+        if err > 180.0:
+            err -= 360.0
+        elif err < -180.0:
+            err += 360.0
+    out = g[go] * err
+    delta = -(measured - s[o + 1])
+    if is_yaw:
+        if delta > 180.0:
+            delta -= 360.0
+        elif delta < -180.0:
+            delta += 360.0
+    deriv = delta / dt
+    if s[o + 9] != 0.0:
+        d0 = deriv - s[o + 2] * s[o + 7] - s[o + 3] * s[o + 8]
+        if not math.isfinite(d0):
+            d0 = deriv
+        deriv = d0 * s[o + 4] + s[o + 2] * s[o + 5] + s[o + 3] * s[o + 6]
+        s[o + 3] = s[o + 2]
+        s[o + 2] = d0
+    if math.isnan(deriv):
+        deriv = 0.0
+    out += g[go + 2] * deriv
+    s[o] += err * dt
+    ilim = g[go + 3]
+    if ilim != 0.0:
+        s[o] = min(max(s[o], -ilim), ilim)
+    out += g[go + 1] * s[o]
+    if olimit != 0.0:
+        out = min(max(out, -olimit), olimit)
+    s[o + 1] = measured
+    return out
+
+
+@njit(cache=True)
+def _euler_deg(est):
+    # math3d.h quat2rpy, then the legacy pitch sign (kalman_core.c).
+    w, x, y, z = est[E_QW], est[E_QX], est[E_QY], est[E_QZ]
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    sp = 2.0 * (w * y - x * z)
+    pitch = math.asin(min(max(sp, -1.0), 1.0))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return math.degrees(roll), -math.degrees(pitch), math.degrees(yaw)
+
+
+@njit(cache=True)
+def _cap_angle(a):
+    while a > 180.0:
+        a -= 360.0
+    while a < -180.0:
+        a += 360.0
+    return a
+
+
+@njit(cache=True)
+def _reinit(g, s, est):
+    # controllerPidReinitialize: positionControllerResetAllPID/filters, attitudeControllerResetAllPID.
+    roll, pitch, yaw = _euler_deg(est)
+    for o, prev in ((A_X, est[E_PX]), (A_Y, est[E_PY]), (A_Z, est[E_PZ]), (A_VX, 0.0), (A_VY, 0.0), (A_VZ, 0.0),
+                    (A_R, roll), (A_P, pitch), (A_YW, yaw), (A_RR, 0.0), (A_PR, 0.0), (A_YR, 0.0)):
+        s[o] = 0.0
+        s[o + 1] = prev
+    for o in (A_X, A_Y, A_Z):
+        _filter_init(s, o, 100.0, g[G_POS_FC], True)
+    for o in (A_VX, A_VY, A_VZ):
+        _filter_init(s, o, 100.0, g[G_VEL_FC], True)
+    for o in (A_R, A_P, A_YW, A_RR, A_PR, A_YR):
+        _filter_init(s, o, 500.0, 0.0, False)  # ATTITUDE_LPF_ENABLE, ATTITUDE_RATE_LPF_ENABLE = false
+    s[S_ATT_R] = roll
+    s[S_ATT_P] = pitch
+
+
+@njit(cache=True)
+def reset(g, s, est):
+    """Reset the controller state ``s`` to a fresh start at estimate ``est``."""
+    for i in range(STATE_SIZE):
+        s[i] = 0.0
+    _reinit(g, s, est)
+    s[S_ATT_Y] = _euler_deg(est)[2]
+    s[S_PREV_MODE] = -1.0
+
+
+@njit(cache=True)
+def control(tick, sp, est, g, s, ctl):
+    """Run controller_pid at physics tick ``tick``: read setpoint ``sp`` and estimate ``est``, write ``ctl``."""
+    ctl[CTL_MODE] = MODE_LEGACY
+    mode = sp[SP_MODE]
+    if mode != s[S_PREV_MODE]:
+        _reinit(g, s, est)  # setpointModeChanged -> controllerPidReinitialize ("to prevent control bump")
+        s[S_PREV_MODE] = mode
+    roll, pitch, yaw = _euler_deg(est)
+    if mode == MODE_STOP:
+        s[S_THRUST] = 0.0
+    else:
+        att_tick = tick % 2 == 0
+        if att_tick and mode != MODE_LEVEL:
+            s[S_ATT_Y] = _cap_angle(math.degrees(sp[SP_YAW]))  # mode.yaw = modeAbs
+        if tick % 10 == 0:
+            cy = math.cos(math.radians(yaw))
+            sy = math.sin(math.radians(yaw))
+            vsx = 0.0
+            vsy = 0.0
+            if mode != MODE_LEVEL:
+                bx = sp[SP_X] * cy + sp[SP_Y] * sy
+                by = -sp[SP_X] * sy + sp[SP_Y] * cy
+                ex = est[E_PX] * cy + est[E_PY] * sy
+                ey = -est[E_PX] * sy + est[E_PY] * cy
+                vsx = _pid(g, G_XY, s, A_X, bx, ex, POS_DT, g[G_VXY_MAX] * VEL_MAX_OVERHEAD, False)
+                vsy = _pid(g, G_XY, s, A_Y, by, ey, POS_DT, g[G_VXY_MAX] * VEL_MAX_OVERHEAD, False)
+            vsz = _pid(g, G_Z, s, A_Z, sp[SP_Z], est[E_PZ], POS_DT, max(g[G_VZ_MAX], 0.5) * VEL_MAX_OVERHEAD, False)
+            # velocityController
+            lim = g[G_RP_LIM]
+            bvx = est[E_VX] * cy + est[E_VY] * sy
+            bvy = -est[E_VX] * sy + est[E_VY] * cy
+            ptch = -_pid(g, G_VXY, s, A_VX, vsx, bvx, POS_DT, lim * RP_LIMIT_OVERHEAD, False)
+            rll = -_pid(g, G_VXY, s, A_VY, vsy, bvy, POS_DT, lim * RP_LIMIT_OVERHEAD, False)
+            s[S_ATT_R] = min(max(rll, -lim), lim)
+            s[S_ATT_P] = min(max(ptch, -lim), lim)
+            raw = _pid(g, G_VZ, s, A_VZ, vsz, est[E_VZ], POS_DT, VZ_OUTPUT_LIMIT, False)
+            thr = raw * THRUST_SCALE + g[G_THR_BASE]
+            if thr < g[G_THR_MIN]:
+                thr = g[G_THR_MIN]
+            s[S_THRUST] = min(max(thr, 0.0), 65535.0)
+        if att_tick:
+            if mode == MODE_LEVEL:
+                s[S_ATT_R] = 0.0  # supervisorOverrideSetpoint: mode.x/y disabled, attitude 0
+                s[S_ATT_P] = 0.0
+            s[S_RATE_R] = _pid(g, G_RP, s, A_R, s[S_ATT_R], roll, ATT_DT, 0.0, False)
+            s[S_RATE_P] = _pid(g, G_RP, s, A_P, s[S_ATT_P], pitch, ATT_DT, 0.0, False)
+            s[S_RATE_Y] = _pid(g, G_YAW, s, A_YW, s[S_ATT_Y], yaw, ATT_DT, 0.0, True)
+            gx = math.degrees(est[E_WX])
+            gy = -math.degrees(est[E_WY])
+            gz = math.degrees(est[E_WZ])
+            ctl[CTL_ROLL] = _int16(_pid(g, G_RPR, s, A_RR, s[S_RATE_R], gx, ATT_DT, 0.0, False))
+            ctl[CTL_PITCH] = _int16(_pid(g, G_RPR, s, A_PR, s[S_RATE_P], gy, ATT_DT, 0.0, False))
+            ctl[CTL_YAW] = -_int16(_pid(g, G_YAWR, s, A_YR, s[S_RATE_Y], gz, ATT_DT, 0.0, False))
+    ctl[CTL_THRUST] = s[S_THRUST]
+    if s[S_THRUST] == 0.0:
+        ctl[CTL_ROLL] = 0.0
+        ctl[CTL_PITCH] = 0.0
+        ctl[CTL_YAW] = 0.0
+        _reinit(g, s, est)
+        s[S_ATT_Y] = yaw
+
+
+@njit(cache=True)
+def _int16(v):
+    # attitude_pid_controller.c saturateSignedInt16: clamp to +-32767, truncate.
+    if v > 32767.0:
+        return 32767.0
+    if v < -32767.0:
+        return -32767.0
+    return float(int(v))
+
+
+# --- the compiled loop bound to this controller (see kernel.py for why these are per module) ---
+# ``_THIS.control``, not the bare global ``control``: numba lowers a bare global dispatcher passed as a
+# first-class value to a raw pointer, which makes the function uncacheable; a module attribute is static.
+_THIS = sys.modules[__name__]
+
+
+@njit(cache=True)
+def run_ticks(n, dt, arrays):
+    """Advance the simulator ``arrays`` by ``n`` physics ticks under this controller."""
+    kernel.run_ticks(_THIS.control, n, dt, arrays)
+
+
+@njit(cache=True)
+def run_track(settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos):
+    """Fly a whole track under this controller (kernel.run_track); return the ticks simulated."""
+    return kernel.run_track(_THIS.control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos)

@@ -1,0 +1,299 @@
+"""The emulated Crazyflie: ``Simulator`` (step by step, for the MAVLink vehicle) and ``simulate_track`` (batch).
+
+Both drive the same compiled loop (kernel.py) over flat float64 arrays; the
+Python layer only validates input and packs results into frozen objects.
+Frames: z-up lab frame (x forward, y left), SI units, quaternions (w, x, y, z).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_model.commander import (
+    K_ARMED, K_HAVE_SP, K_SIZE, K_TICK, K_USE_EXT, SP_AX, SP_SIZE, SP_STAMP, SP_VX, SP_X, SP_YAW,
+)
+from firmware_model.controllers import get_controller
+from firmware_model.dynamics import X_LANDED, X_PX, X_QW, X_QZ, X_R1, X_SIZE, X_VX, X_WX
+from firmware_model.estimate import (
+    E_PX, E_QW, E_SIZE, E_VX, E_WX, EXT_HAVE, EXT_PX, EXT_SIZE, EXT_T, EXT_VX, EXTERNAL_TIMEOUT_S,
+    EstimateModel, estimate_init, seed_noise,
+)
+from firmware_model.mixer import CTL_SIZE
+from firmware_model.params import CrazyflieParams, crazyflie2
+from trajectories.errors import FlightAborted, InputError
+
+DT = 0.001  # s, physics and main loop at 1 kHz (stabilizer_types.h RATE_MAIN_LOOP)
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """A snapshot of the vehicle (true state, or what the controller sees)."""
+
+    t: float  # s, physics time
+    pos: tuple[float, float, float]  # m, lab frame z up
+    vel: tuple[float, float, float]  # m/s, lab frame
+    quat: tuple[float, float, float, float]  # (w, x, y, z), body -> lab
+    omega: tuple[float, float, float]  # rad/s, body frame
+    motor_thrust: tuple[float, float, float, float]  # N, M1..M4
+    landed: bool  # resting on the floor
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """The result of ``simulate_track``."""
+
+    t: np.ndarray  # (N,) s, the setpoint times as given
+    pos: np.ndarray  # (N, 3) m, true position when setpoint k is applied
+    steps: int  # physics ticks simulated (settling included)
+    wall_s: float  # s, wall time of the compiled run
+
+
+def _vec(v: Sequence[float] | None, n: int, what: str) -> tuple[float, ...]:
+    try:
+        out = tuple([float(c) for c in v])  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise InputError(f"{what}: expected {n} numbers, got {v!r}") from None
+    if len(out) != n or not all(math.isfinite(c) for c in out):
+        raise InputError(f"{what}: expected {n} finite numbers, got {v!r}")
+    return out
+
+
+def _num(v: float, what: str) -> float:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise InputError(f"{what}: expected a number, got {v!r}") from None
+    if not math.isfinite(f):
+        raise InputError(f"{what}: expected a finite number, got {v!r}")
+    return f
+
+
+class Simulator:
+    """One emulated Crazyflie 2.x: dynamics at 1 kHz, a firmware controller, commander watchdog, estimate model.
+
+    Typical use (the MAVLink vehicle)::
+
+        sim = Simulator(crazyflie2(), "mellinger")
+        sim.reset(pos=(0, 0, 0))          # on the floor, disarmed
+        sim.arm()
+        while flying:
+            sim.set_setpoint((0, 0, 1.0))   # stream: the watchdog acts after 0.5 s / 2 s
+            sim.step(10)                    # 10 ms of physics in one compiled call
+            st = sim.state()
+    """
+
+    def __init__(self, params: CrazyflieParams | None = None, controller: str = "pid",
+                 estimate: EstimateModel | None = None, seed: int = 0) -> None:
+        self.params = params if params is not None else crazyflie2()
+        self.controller = controller
+        self._spec = get_controller(controller, where="controller")
+        self.estimate_model = estimate if estimate is not None else EstimateModel()
+        self.dt = DT
+        self._seed = int(seed)
+        self._p = self.params.to_array()
+        self._g = self._spec.default_gains()
+        self._em = self.estimate_model.to_array(DT)
+        self._x = np.zeros(X_SIZE)
+        self._sp = np.zeros(SP_SIZE)
+        self._spe = np.zeros(SP_SIZE)
+        self._k = np.zeros(K_SIZE)
+        self._ebuf = self.estimate_model.buffer(DT)
+        self._ext = np.zeros(EXT_SIZE)
+        self._est = np.zeros(E_SIZE)
+        self._s = np.zeros(self._spec.state_size)
+        self._ctl = np.zeros(CTL_SIZE)
+        self._pwm = np.zeros(4)
+        self._fcmd = np.zeros(4)
+        # The kernel's view (kernel.py): the same arrays, in place, as one tuple.
+        self._arrays = (self._x, self._p, self._sp, self._spe, self._k, self._em, self._ebuf, self._ext,
+                        self._est, self._g, self._s, self._ctl, self._pwm, self._fcmd)
+        self.reset()
+
+    # --- lifecycle ------------------------------------------------------------------------------
+    def reset(self, pos: Sequence[float] = (0.0, 0.0, 0.0), yaw: float = 0.0, flying: bool = False) -> None:
+        """Restart at ``pos`` (m, lab z up) with yaw ``yaw`` (rad); the clock restarts at 0.
+
+        ``flying=False``: motors off, disarmed, no setpoint (on the floor when ``pos`` z is
+        the floor height; above it the vehicle falls). ``flying=True``: armed, rotors at
+        hover speed, the setpoint ``pos`` stamped at t = 0 (stream new ones: the watchdog
+        levels out after 0.5 s without), controller memory fresh (integrators empty).
+        """
+        px, py, pz = _vec(pos, 3, "reset pos")
+        yaw = _num(yaw, "reset yaw")
+        ground = self.params.ground_z
+        x = self._x
+        x[:] = 0.0
+        x[X_PX], x[X_PX + 1], x[X_PX + 2] = px, py, max(pz, ground)
+        x[X_QW], x[X_QZ] = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+        if flying:
+            hover_w = math.sqrt(self.params.mass * self.params.g / 4.0 / self.params.k_f)
+            x[X_R1:X_R1 + 4] = hover_w
+        x[X_LANDED] = 1.0 if x[X_PX + 2] <= ground else 0.0
+        self._k[:] = 0.0
+        self._k[K_ARMED] = 1.0 if flying else 0.0
+        self._k[K_HAVE_SP] = 1.0 if flying else 0.0
+        self._sp[:] = 0.0
+        self._sp[SP_X], self._sp[SP_X + 1], self._sp[SP_X + 2] = px, py, x[X_PX + 2]
+        self._sp[SP_YAW] = yaw
+        self._ebuf[:] = 0.0
+        self._ext[:] = 0.0
+        self._ctl[:] = 0.0
+        seed_noise(self._seed)
+        estimate_init(x, self._est)
+        self._spec.reset(self._g, self._s, self._est)
+
+    @property
+    def t(self) -> float:
+        """Physics time (s)."""
+        return self._k[K_TICK] * DT
+
+    @property
+    def armed(self) -> bool:
+        """True while the motors may run (the watchdog's 2 s shutdown disarms)."""
+        return bool(self._k[K_ARMED])
+
+    def arm(self) -> None:
+        """Arm; the motors start with the next setpoint."""
+        self._k[K_ARMED] = 1.0
+
+    def disarm(self) -> None:
+        """Disarm: motors stop now."""
+        self._k[K_ARMED] = 0.0
+        self._k[K_HAVE_SP] = 0.0
+
+    # --- inputs ---------------------------------------------------------------------------------
+    def set_setpoint(self, pos: Sequence[float], vel: Sequence[float] | None = None,
+                     acc: Sequence[float] | None = None, yaw: float = 0.0) -> None:
+        """Give a position setpoint (lab z up: m, m/s, m/s^2, rad), stamped now; vel/acc None = no feedforward."""
+        sp = self._sp
+        sp[SP_X:SP_X + 3] = _vec(pos, 3, "setpoint pos")
+        sp[SP_VX:SP_VX + 3] = (0.0, 0.0, 0.0) if vel is None else _vec(vel, 3, "setpoint vel")
+        sp[SP_AX:SP_AX + 3] = (0.0, 0.0, 0.0) if acc is None else _vec(acc, 3, "setpoint acc")
+        sp[SP_YAW] = _num(yaw, "setpoint yaw")
+        sp[SP_STAMP] = self.t
+        if self._k[K_ARMED] != 0.0:
+            self._k[K_HAVE_SP] = 1.0
+
+    def set_external_estimate(self, pos: Sequence[float], vel: Sequence[float] | None = None,
+                              t: float | None = None) -> None:
+        """Store an external position/velocity estimate (lab frame, m, m/s) received at ``t`` (s, default now).
+
+        ``vel=None`` (VISION_POSITION_ESTIMATE carries no velocity): the velocity is the
+        finite difference to the previous external position, as a minimal stand-in for
+        the onboard Kalman filter; zero for the first sample.
+        """
+        p3 = _vec(pos, 3, "external estimate pos")
+        stamp = self.t if t is None else _num(t, "external estimate t")
+        if vel is not None:
+            v3 = _vec(vel, 3, "external estimate vel")
+        elif self._ext[EXT_HAVE] and stamp - self._ext[EXT_T] > 1e-4:
+            dt = stamp - self._ext[EXT_T]
+            v3 = tuple((p3[i] - self._ext[EXT_PX + i]) / dt for i in range(3))
+        else:
+            v3 = (0.0, 0.0, 0.0)
+        for i in range(3):
+            self._ext[EXT_PX + i], self._ext[EXT_VX + i] = p3[i], v3[i]
+        self._ext[EXT_T] = stamp
+        self._ext[EXT_HAVE] = 1.0
+
+    def use_external_estimate(self, on: bool) -> None:
+        """Let the controllers see the external estimate (True) or the internal estimate model (False)."""
+        self._k[K_USE_EXT] = 1.0 if on else 0.0
+
+    @property
+    def estimate_valid(self) -> bool:
+        """False when the external estimate is in use and none arrived in the last 0.5 s (or ever)."""
+        if self._k[K_USE_EXT] == 0.0:
+            return True
+        return bool(self._ext[EXT_HAVE]) and self.t - self._ext[EXT_T] <= EXTERNAL_TIMEOUT_S
+
+    # --- stepping -------------------------------------------------------------------------------
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` physics ticks (1 ms each) in one compiled call."""
+        if n <= 0:
+            return
+        self._spec.run_ticks(int(n), DT, self._arrays)
+
+    # --- outputs --------------------------------------------------------------------------------
+    def _motor_thrust(self) -> tuple[float, float, float, float]:
+        w = self._x[X_R1:X_R1 + 4]
+        return tuple(float(self.params.k_f * wi * wi) for wi in w)  # type: ignore[return-value]
+
+    def state(self) -> VehicleState:
+        """Return the true state now."""
+        x = self._x
+        return VehicleState(self.t, tuple(x[X_PX:X_PX + 3].tolist()), tuple(x[X_VX:X_VX + 3].tolist()),
+                            tuple(x[X_QW:X_QW + 4].tolist()), tuple(x[X_WX:X_WX + 3].tolist()),
+                            self._motor_thrust(), bool(x[X_LANDED]))
+
+    def estimate(self) -> VehicleState:
+        """Return the state as the controller last saw it (position/velocity through the estimate model)."""
+        e = self._est
+        return VehicleState(self.t, tuple(e[E_PX:E_PX + 3].tolist()), tuple(e[E_VX:E_VX + 3].tolist()),
+                            tuple(e[E_QW:E_QW + 4].tolist()), tuple(e[E_WX:E_WX + 3].tolist()),
+                            self._motor_thrust(), bool(self._x[X_LANDED]))
+
+    # --- gains (MAVLink parameters) ---------------------------------------------------------------
+    def gains(self) -> dict[str, float]:
+        """Return the active controller's gains by name (<= 16 characters, PX4-param style)."""
+        return {gn.name: float(v) for gn, v in zip(self._spec.gains, self._g)}
+
+    def set_gain(self, name: str, value: float) -> None:
+        """Set one gain of the active controller; InputError on an unknown name or a non-finite value."""
+        for i, gn in enumerate(self._spec.gains):
+            if gn.name == name:
+                v = float(value)
+                if not math.isfinite(v):
+                    raise InputError(f"gain {name}: must be finite, got {value!r}")
+                self._g[i] = v
+                return
+        raise InputError(f"gain {name}: unknown for controller {self.controller!r}")
+
+
+def _rows(a: object, n: int, what: str) -> np.ndarray:
+    arr = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
+    if arr.shape != (n, 3):
+        raise InputError(f"{what}: expected shape ({n}, 3), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{what}: values must be finite")
+    return arr
+
+
+def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarray, pos: np.ndarray,
+                   vel: np.ndarray | None = None, acc: np.ndarray | None = None,
+                   estimate: EstimateModel | None = None, settle_s: float = 2.0, seed: int = 0) -> TrackResult:
+    """Return the true positions of a vehicle flying setpoints ``pos`` (N, 3) at times ``t`` (N,), in one compiled call.
+
+    The vehicle starts hovering at ``pos[0]``, settles ``settle_s`` s there, then
+    setpoint k (with ``vel``/``acc`` rows as feedforward if given) is applied at
+    ``t[k] - t[0]`` and held until the next. A non-finite state (a numerical blow-up
+    from absurd overrides) raises FlightAborted rather than returning NaN positions.
+    """
+    ts = np.ascontiguousarray(np.asarray(t, dtype=np.float64))
+    if ts.ndim != 1 or ts.shape[0] < 1 or not np.all(np.isfinite(ts)):
+        raise InputError("simulate_track t: expected a non-empty 1-D array of finite times")
+    if ts.shape[0] > 1 and not np.all(np.diff(ts) > 0.0):
+        raise InputError("simulate_track t: must be strictly increasing")
+    n = ts.shape[0]
+    p3 = _rows(pos, n, "simulate_track pos")
+    use_ff = vel is not None or acc is not None
+    v3 = _rows(vel, n, "simulate_track vel") if vel is not None else np.zeros((n, 3))
+    a3 = _rows(acc, n, "simulate_track acc") if acc is not None else np.zeros((n, 3))
+    if not (math.isfinite(settle_s) and settle_s >= 0.0):
+        raise InputError(f"simulate_track settle_s: must be >= 0, got {settle_s!r}")
+    sim = Simulator(params, controller, estimate, seed)
+    sim.reset(pos=tuple(p3[0]), flying=True)
+    out = np.zeros((n, 3))
+    start = time.perf_counter()
+    steps = sim._spec.run_track(int(round(settle_s / DT)), ts, p3, v3, a3, use_ff, DT, sim._arrays, out)
+    wall = time.perf_counter() - start
+    if not np.all(np.isfinite(out)):
+        k = int(np.argmax(~np.all(np.isfinite(out), axis=1)))
+        raise FlightAborted(f"simulate_track: the simulated vehicle diverged "
+                            f"at setpoint {k} (t = {ts[k] - ts[0]:.3f} s, non-finite state) with controller {controller!r}")
+    return TrackResult(t=ts, pos=out, steps=int(steps), wall_s=wall)
