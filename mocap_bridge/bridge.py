@@ -1,0 +1,298 @@
+"""The bridge: zenoh ``mocap/<body>/pose`` -> Kalman track -> MAVLink to the vehicle + zenoh state.
+
+One ``Bridge`` serves any number of bodies, each with its own ``Route``
+(vehicle link, system id, state key). Samples are processed on zenoh's
+callback thread by default (``dispatch="callback"``): parse, gate, update,
+send the datagram, then publish the state, with no queue between put and
+datagram; ``dispatch="thread"`` hands payloads to one worker thread through a
+queue instead (bench/bench_bridge.py measures both: the callback path is the
+faster one, so it is the default). Nothing busy-waits: a watchdog thread
+sleeps on an Event, wakes every ``tick_s`` to coast tracks whose samples
+stopped, mark them lost, and send the 1 Hz heartbeats.
+
+Time: the tracks run on the samples' own clock. Between samples the bridge
+converts wall time to sample time with ``speed`` (the emulator's ``--speed``;
+1 for real mocap), so a sped-up emulator coasts and loses tracks after the
+same simulated gap.
+
+``kickflight/<vehicle>/state`` payload (UTF-8 JSON): ``t`` (s, sample
+clock), ``pos`` [x, y, z] (m), ``vel`` [vx, vy, vz] (m/s), lab frame z up;
+``pos_cov``/``vel_cov`` 3x3 lists; ``age`` (s since the latest accepted
+sample), ``status`` (acquiring | tracking | coasting | lost), ``quality``
+(0..100), ``reset_counter``, ``body``, ``wall`` (sender's time.time()).
+Consumers that fly or record on it should use ``status`` tracking or coasting.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+from mocap_bridge.pose import MalformedPose, encode_state, parse_pose
+from mocap_bridge.track import FilterConfig, Track, TrackEstimate, TrackStatus
+from mocap_bridge.vehicle_link import VehicleLink
+from trajectories.errors import InputError
+
+DISPATCH = ("callback", "thread")
+_SENT_STATUSES = (TrackStatus.TRACKING, TrackStatus.COASTING)
+_WARN_EVERY_S = 2.0  # at most one warning of each kind per body this often
+
+
+@dataclass(frozen=True)
+class Route:
+    """Where one body's estimates go.
+
+    body : mocap rigid-body name (subscribes ``mocap/<body>/pose``).
+    vehicle_url : pymavlink URL of the vehicle (e.g. ``udpout:127.0.0.1:14580``).
+    sysid : MAVLink system id to send as (the vehicle's own).
+    vehicle_name : the ``<vehicle>`` of ``kickflight/<vehicle>/state`` (default: the body name).
+    """
+
+    body: str
+    vehicle_url: str
+    sysid: int = 1
+    vehicle_name: str = ""
+
+    @property
+    def state_key(self) -> str:
+        """Return the zenoh key the filtered state is published on."""
+        return f"kickflight/{self.vehicle_name or self.body}/state"
+
+
+@dataclass
+class BodyStats:
+    """Counters of one body since start (read them, do not write)."""
+
+    received: int = 0  # payloads that arrived
+    malformed: int = 0  # payloads dropped as not CONTRACT.md poses
+    stale: int = 0  # samples older than the track (reordered, duplicated)
+    rejected: int = 0  # samples gated out as outliers
+    sent: int = 0  # MAVLink estimates sent to the vehicle
+    coasted: int = 0  # estimates sent from prediction only
+    tracks: int = 0  # tracks started (1 + re-acquisitions)
+    lost: int = 0  # times the track was declared lost
+    errors: int = 0  # unexpected failures while processing (reported, never raised into zenoh)
+    status: str = "lost"
+
+
+@dataclass
+class _Body:
+    route: Route
+    track: Track
+    link: VehicleLink
+    state_pub: object
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    stats: BodyStats = field(default_factory=BodyStats)
+    last_wall: float = -math.inf  # clock() when the latest sample was processed
+    last_t: float = -math.inf  # that sample's t
+    dt_ema: float = 1.0 / 120.0  # mean sample interval (s, sample clock)
+    warned: dict = field(default_factory=dict)  # kind -> (last warning clock, suppressed count)
+
+
+class Bridge:
+    """Filter mocap poses of several bodies and forward them; ``start``, then ``stop``.
+
+    Parameters
+    ----------
+    session : open zenoh session (not closed here).
+    routes : one ``Route`` per body.
+    config : filter tuning shared by every track.
+    message : "odometry" or "vision".
+    speed : sample-clock seconds per wall second (the emulator's --speed).
+    dispatch : "callback" (process on zenoh's thread) or "thread" (hand to a worker).
+    tick_s : watchdog period (s, wall).
+    heartbeat_s : HEARTBEAT period per vehicle link (s, wall).
+    log : where warnings and track events go (one line each).
+    clock : wall clock for gaps and rate limits (s, monotonic).
+    """
+
+    def __init__(self, session, routes: Sequence[Route], *, config: FilterConfig | None = None,
+                 message: str = "odometry", speed: float = 1.0, dispatch: str = "callback", tick_s: float = 0.01,
+                 heartbeat_s: float = 1.0, log: Callable[[str], object] = sys.stderr.write,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        if dispatch not in DISPATCH:
+            raise InputError(f"--dispatch: {dispatch!r}: choose from {', '.join(DISPATCH)}")
+        if not (math.isfinite(speed) and speed > 0):
+            raise InputError(f"--speed: must be a positive number, got {speed}")
+        names = [r.body for r in routes]
+        if not routes or len(set(names)) != len(names):
+            raise InputError(f"--body: need distinct body names, got {names}")
+        self._session = session
+        self._routes = tuple(routes)
+        self._config = config or FilterConfig()
+        self._message = message
+        self._speed = float(speed)
+        self._dispatch = dispatch
+        self._tick_s = tick_s
+        self._heartbeat_s = heartbeat_s
+        self._log = log
+        self._clock = clock
+        self._bodies: dict[str, _Body] = {}
+        self._subs: list = []
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+
+    # -- lifecycle ---------------------------------------------------------
+    def start(self) -> "Bridge":
+        """Open the vehicle links, declare publishers and subscribers, start the watchdog; return self."""
+        try:
+            for r in self._routes:
+                link = VehicleLink(r.vehicle_url, sysid=r.sysid, message=self._message)
+                body = _Body(r, Track(self._config), link, self._session.declare_publisher(r.state_key))
+                self._bodies[r.body] = body
+            for b in self._bodies.values():
+                b.link.heartbeat()
+            self._start_thread(self._watchdog, "bridge-watchdog")
+            if self._dispatch == "thread":
+                self._start_thread(self._worker, "bridge-worker")
+            for b in self._bodies.values():
+                self._subs.append(self._session.declare_subscriber(f"mocap/{b.route.body}/pose", self._handler(b)))
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def _start_thread(self, target, name: str) -> None:
+        th = threading.Thread(target=target, name=name, daemon=True)
+        th.start()
+        self._threads.append(th)
+
+    def stop(self) -> None:
+        """Undeclare subscribers, stop the threads, close links (idempotent)."""
+        self._stop.set()
+        for sub in self._subs:
+            sub.undeclare()
+        self._subs.clear()
+        self._queue.put(None)
+        for th in self._threads:
+            th.join(2.0)
+        self._threads.clear()
+        for b in self._bodies.values():
+            with b.lock:  # a callback still in flight finishes first; later ones see _stop and return
+                b.state_pub.undeclare()
+                b.link.close()
+        self._bodies.clear()
+
+    def stats(self) -> dict[str, BodyStats]:
+        """Return a copy of every body's counters."""
+        return {name: BodyStats(**vars(b.stats)) for name, b in self._bodies.items()}
+
+    # -- sample path -------------------------------------------------------
+    def _handler(self, body: _Body):
+        if self._dispatch == "callback":
+            def on_sample(sample) -> None:
+                self._process(body, sample.payload.to_bytes())
+        else:
+            q = self._queue
+
+            def on_sample(sample) -> None:
+                q.put((body, sample.payload.to_bytes()))
+        return on_sample
+
+    def _worker(self) -> None:
+        q = self._queue
+        while True:
+            item = q.get()
+            if item is None:
+                return
+            self._process(*item)
+
+    def _process(self, body: _Body, payload: bytes) -> None:
+        st = body.stats
+        try:
+            with body.lock:
+                if self._stop.is_set():
+                    return
+                st.received += 1
+                try:
+                    s = parse_pose(payload)
+                except MalformedPose as exc:
+                    st.malformed += 1
+                    self._warn(body, "malformed", f"dropped malformed pose ({exc})", st.malformed)
+                    return
+                est = body.track.update(s)
+                if est is None:
+                    st.stale += 1
+                    return
+                if 0.0 < s.t - body.last_t < 1.0:
+                    body.dt_ema += 0.05 * (s.t - body.last_t - body.dt_ema)
+                body.last_t = s.t
+                body.last_wall = self._clock()
+                if not est.accepted:
+                    st.rejected += 1
+                    self._warn(body, "rejected", "gated out an outlier sample (marker swap or jump?)", st.rejected)
+                if est.reset_counter + 1 != st.tracks:
+                    st.tracks = est.reset_counter + 1
+                    text = f"track {'acquired' if st.tracks == 1 else 're-acquired'} at t={s.t:.3f} s"
+                    # a flickering source restarts unconfirmed tracks every sample: rate-limit all but the first
+                    if st.tracks == 1:
+                        self._log(f"bridge: {body.route.body}: {text}\n")
+                    else:
+                        self._warn(body, "track", text, st.tracks)
+                self._emit(body, est)
+        except Exception as exc:  # noqa: BLE001 - never raise into zenoh's thread; count and report
+            st.errors += 1
+            self._warn(body, "error", f"internal error {type(exc).__name__}: {exc}", st.errors)
+
+    def _emit(self, body: _Body, est: TrackEstimate) -> None:
+        st = body.stats
+        if est.status in _SENT_STATUSES:
+            body.link.send(est)
+            st.sent += 1
+            if not est.accepted:
+                st.coasted += 1
+        st.status = est.status.value
+        body.state_pub.put(encode_state({
+            "t": est.t, "pos": list(est.pos), "vel": list(est.vel),
+            "pos_cov": [list(r) for r in est.pos_cov], "vel_cov": [list(r) for r in est.vel_cov],
+            "age": est.age_s, "status": est.status.value, "quality": est.quality,
+            "reset_counter": est.reset_counter, "body": body.route.body, "wall": time.time(),
+        }))
+
+    def _warn(self, body: _Body, kind: str, text: str, total: int) -> None:
+        now = self._clock()
+        last, suppressed = body.warned.get(kind, (-math.inf, 0))
+        if now - last < _WARN_EVERY_S:
+            body.warned[kind] = (last, suppressed + 1)
+            return
+        body.warned[kind] = (now, 0)
+        more = f"; {suppressed} more since last warning" if suppressed else ""
+        self._log(f"bridge: {body.route.body}: {text} [{total} so far{more}]\n")
+
+    # -- watchdog: coasting, loss, heartbeats ------------------------------
+    def _watchdog(self) -> None:
+        next_hb = self._clock() + self._heartbeat_s
+        while not self._stop.wait(self._tick_s):
+            now = self._clock()
+            for body in list(self._bodies.values()):
+                try:
+                    self._check(body, now)
+                    if now >= next_hb:
+                        body.link.heartbeat()
+                except Exception as exc:  # noqa: BLE001 - the watchdog must outlive any one failure
+                    body.stats.errors += 1
+                    self._warn(body, "error", f"watchdog error {type(exc).__name__}: {exc}", body.stats.errors)
+            if now >= next_hb:
+                next_hb = now + self._heartbeat_s
+
+    def _check(self, body: _Body, now: float) -> None:
+        with body.lock:
+            track = body.track
+            if track.status is TrackStatus.LOST or body.last_wall == -math.inf:
+                return
+            gap = (now - body.last_wall) * self._speed  # sample-clock seconds without a sample
+            if gap <= max(3.0 * body.dt_ema, 0.015):
+                return
+            est = track.predict(body.last_t + gap)
+            if est is None:
+                return
+            if est.status is TrackStatus.LOST:
+                body.stats.lost += 1
+                self._log(f"bridge: {body.route.body}: track lost (no accepted sample for {est.age_s:.3f} s)\n")
+            self._emit(body, est)

@@ -1,0 +1,84 @@
+"""The zenoh payloads of the mocap fabric: raw ``mocap/<body>/pose`` in, ``kickflight/<vehicle>/state`` out.
+
+Layouts are shared/CONTRACT.md's. A raw pose is UTF-8 JSON
+``{"t": s, "pos": [x, y, z], "quat": [w, x, y, z]}`` in the lab frame (z up,
+metres). The encoder is the virtual mocap's (``firmware_model.virtual_mocap``),
+so writer and reader cannot drift apart; the parser here refuses anything
+else with ``MalformedPose`` (a payload on the wire is not a user error, so it
+is counted and dropped, never raised to the CLI).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+from firmware_model.virtual_mocap import encode_pose
+
+__all__ = ["PoseSample", "MalformedPose", "parse_pose", "encode_pose", "encode_state"]
+
+
+class MalformedPose(ValueError):
+    """A payload that is not a CONTRACT.md pose; the message says what is wrong."""
+
+
+@dataclass(frozen=True)
+class PoseSample:
+    """One rigid-body sample from the mocap system.
+
+    t : sample time (s; the mocap's clock: sim time for the virtual mocap, host time for real systems).
+    pos : (x, y, z) lab frame, z up (m).
+    quat : (w, x, y, z) body (FLU) to lab attitude, unit norm.
+    """
+
+    t: float
+    pos: tuple[float, float, float]
+    quat: tuple[float, float, float, float]
+
+
+def _finite_list(doc: dict, key: str, n: int) -> tuple[float, ...]:
+    value = doc.get(key)
+    if not isinstance(value, list) or len(value) != n:
+        raise MalformedPose(f"{key!r}: need a list of {n} numbers")
+    out = []
+    for v in value:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise MalformedPose(f"{key!r}: need a list of {n} numbers")
+        f = float(v)
+        if not math.isfinite(f):
+            raise MalformedPose(f"{key!r}: non-finite value")
+        out.append(f)
+    return tuple(out)
+
+
+def parse_pose(payload: bytes) -> PoseSample:
+    """Return the ``PoseSample`` in a raw pose payload.
+
+    Raises
+    ------
+    MalformedPose : not UTF-8 JSON, missing or extra-typed fields, non-finite
+        numbers (JSON ``NaN`` included), or a quaternion far from unit norm.
+    """
+    try:
+        doc = json.loads(payload.decode("utf-8"))  # json.loads(bytes) would also accept UTF-16/32
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise MalformedPose(f"not JSON: {str(exc)[:60]}") from None
+    if not isinstance(doc, dict):
+        raise MalformedPose("not a JSON object")
+    t = doc.get("t")
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(float(t)):
+        raise MalformedPose("'t': need a finite number")
+    pos = _finite_list(doc, "pos", 3)
+    quat = _finite_list(doc, "quat", 4)
+    norm = math.sqrt(sum(q * q for q in quat))
+    if not 0.9 < norm < 1.1:
+        # mocap systems send unit quaternions; anything else is a broken frame, not a rounding error
+        raise MalformedPose(f"'quat': norm {norm:.3g} is not 1")
+    quat = tuple(q / norm for q in quat)
+    return PoseSample(float(t), pos, quat)  # type: ignore[arg-type]
+
+
+def encode_state(doc: dict) -> bytes:
+    """Return a ``kickflight/<vehicle>/state`` payload (compact UTF-8 JSON) for a state mapping."""
+    return json.dumps(doc, separators=(",", ":"), allow_nan=False).encode()

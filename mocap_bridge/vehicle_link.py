@@ -1,0 +1,163 @@
+"""Send track estimates to a vehicle as MAVLink ODOMETRY or VISION_POSITION_ESTIMATE, in NED.
+
+What PX4's EKF2 fuses from an external vision/mocap system (docs.px4.io,
+"Using Vision or Motion Capture Systems"): ODOMETRY with
+``frame_id = MAV_FRAME_LOCAL_NED``, ``child_frame_id = MAV_FRAME_BODY_FRD``
+(so the velocity is expressed in the body FRD frame),
+``estimator_type = MAV_ESTIMATOR_TYPE_VISION``, or the older
+VISION_POSITION_ESTIMATE (position + Euler angles). Covariances are the
+upper-right triangle of the 6x6 pose (x, y, z, roll, pitch, yaw) matrix, 21
+floats; entries we do not estimate (the attitude: mocap passes it through)
+are NaN, which PX4 reads as "use the EKF2_EVA_NOISE parameter".
+
+Every lab-to-NED conversion goes through ``firmware_model.frames``; the
+body-frame rotation of the velocity is a rotation by the attitude, not a
+change of convention, and is done here.
+
+A HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, component 197
+MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY) goes out once a second so the vehicle
+and ground stations see the mocap peer.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import threading
+
+from firmware_model.frames import quat_zup_to_ned, zup_to_ned
+from mocap_bridge.track import TrackEstimate
+from trajectories.errors import InputError
+
+MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY = 197  # MAVLink common.xml MAV_COMPONENT
+MESSAGES = ("odometry", "vision")
+
+# lab -> NED is a signed permutation; read it off the one converter once (for covariances):
+# NED axis i = _SIGN[i] * lab axis _PERM[i]
+_COLS = tuple(zup_to_ned(*(1.0 if i == k else 0.0 for i in range(3))) for k in range(3))
+_PERM = tuple(next(k for k in range(3) if _COLS[k][i] != 0.0) for i in range(3))
+_SIGN = tuple(_COLS[_PERM[i]][i] for i in range(3))
+if sorted(_PERM) != [0, 1, 2] or any(abs(v) != 1.0 for v in _SIGN):  # frames.py changed convention: refuse to guess
+    raise ImportError("firmware_model.frames.zup_to_ned is no longer a signed axis permutation")
+
+
+def _cov_to_ned(c):
+    # M C M^T for the signed permutation M: an index shuffle, no arithmetic beyond signs
+    p0, p1, p2 = _PERM
+    s0, s1, s2 = _SIGN
+    r0, r1, r2 = c[p0], c[p1], c[p2]
+    return ((r0[p0], s0 * s1 * r0[p1], s0 * s2 * r0[p2]),
+            (s1 * s0 * r1[p0], r1[p1], s1 * s2 * r1[p2]),
+            (s2 * s0 * r2[p0], s2 * s1 * r2[p1], r2[p2]))
+
+
+def _rotation(q: tuple[float, float, float, float]) -> tuple[tuple[float, ...], ...]:
+    # rotation matrix of a unit quaternion (w, x, y, z): body -> world
+    w, x, y, z = q
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+    )
+
+
+def _rt_c_r(r, c):
+    # R^T C R, unrolled: generator-based 3x3 products cost ~100 us per message in CPython
+    a = [[r[0][i] * c[0][j] + r[1][i] * c[1][j] + r[2][i] * c[2][j] for j in range(3)] for i in range(3)]  # R^T C
+    return [[a[i][0] * r[0][j] + a[i][1] * r[1][j] + a[i][2] * r[2][j] for j in range(3)] for i in range(3)]
+
+
+_URT_XYZ = ((0, 0, 0), (1, 0, 1), (2, 0, 2), (6, 1, 1), (7, 1, 2), (11, 2, 2))  # (index in the 21, row, col)
+_NAN21 = [math.nan] * 21
+
+
+def _urt21(block) -> list[float]:
+    # 6x6 upper-right triangle, row-major (MAVLink ODOMETRY/VISION_* layout); rows/cols 3..5 (attitude) unknown: NaN
+    out = _NAN21.copy()
+    for k, i, j in _URT_XYZ:
+        out[k] = float(block[i][j])
+    return out
+
+
+def euler_ned(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    """Return (roll, pitch, yaw) in rad, ZYX convention, of a NED/FRD attitude quaternion."""
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+class VehicleLink:
+    """A MAVLink 2 link to one vehicle that sends mocap estimates and heartbeats (thread-safe).
+
+    Parameters
+    ----------
+    url : pymavlink connection string (``udpout:127.0.0.1:14580``, ``udpin:...``, ``tcp:...``, ``serial:...``).
+    sysid : our system id: the vehicle's own (a companion component of the same system).
+    message : "odometry" (default) or "vision" (VISION_POSITION_ESTIMATE).
+    """
+
+    def __init__(self, url: str, *, sysid: int = 1, message: str = "odometry") -> None:
+        if message not in MESSAGES:
+            raise InputError(f"--message: {message!r}: choose from {', '.join(MESSAGES)}")
+        os.environ.setdefault("MAVLINK20", "1")  # ODOMETRY.quality is a MAVLink 2 extension
+        from pymavlink import mavutil
+
+        device, baud = url, 115200
+        if url.startswith("serial:"):  # CONTRACT.md's serial:DEV:BAUD; pymavlink wants the device and baud apart
+            device, _, rate = url[len("serial:"):].rpartition(":")
+            if not device or not rate.isdigit():
+                raise InputError(f"--vehicle: {url!r}: need serial:DEVICE:BAUD, e.g. serial:/dev/ttyACM0:921600")
+            baud = int(rate)
+        try:
+            self._conn = mavutil.mavlink_connection(
+                device, baud=baud, source_system=sysid, source_component=MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY,
+                autoreconnect=True,
+            )
+        except Exception as exc:  # pymavlink raises bare OSError/ValueError/SerialException by URL kind
+            raise InputError(f"--vehicle: cannot open {url!r}: {exc}") from None
+        self._mav = self._conn.mav
+        self._lib = mavutil.mavlink
+        self.url = url
+        self.message = message
+        self._lock = threading.Lock()
+        self.sent = 0  # estimates sent
+
+    def send(self, est: TrackEstimate) -> None:
+        """Send one estimate (ODOMETRY or VISION_POSITION_ESTIMATE), converted to NED/FRD."""
+        lib = self._lib
+        n, e, d = zup_to_ned(*est.pos)
+        q = quat_zup_to_ned(*est.quat)
+        cov_ned = _cov_to_ned(est.pos_cov)
+        usec = max(0, int(round(est.t * 1e6)))
+        reset = est.reset_counter & 0xFF
+        with self._lock:
+            if self.message == "odometry":
+                vn, ve, vd = zup_to_ned(*est.vel)
+                r = _rotation(q)  # body FRD -> NED; its transpose takes NED into the body
+                vb = [r[0][i] * vn + r[1][i] * ve + r[2][i] * vd for i in range(3)]
+                vcov = _rt_c_r(r, _cov_to_ned(est.vel_cov))
+                self._mav.odometry_send(
+                    usec, lib.MAV_FRAME_LOCAL_NED, lib.MAV_FRAME_BODY_FRD,
+                    n, e, d, list(q), vb[0], vb[1], vb[2],
+                    math.nan, math.nan, math.nan,  # angular rates: mocap has none
+                    _urt21(cov_ned), _urt21(vcov),
+                    reset, lib.MAV_ESTIMATOR_TYPE_VISION, int(est.quality),
+                )
+            else:
+                roll, pitch, yaw = euler_ned(q)
+                self._mav.vision_position_estimate_send(usec, n, e, d, roll, pitch, yaw, _urt21(cov_ned), reset)
+            self.sent += 1
+
+    def heartbeat(self) -> None:
+        """Send one HEARTBEAT as an onboard controller (type 18), autopilot INVALID."""
+        lib = self._lib
+        with self._lock:
+            self._mav.heartbeat_send(lib.MAV_TYPE_ONBOARD_CONTROLLER, lib.MAV_AUTOPILOT_INVALID, 0, 0, lib.MAV_STATE_ACTIVE)
+
+    def close(self) -> None:
+        """Close the link (idempotent)."""
+        with self._lock, contextlib.suppress(OSError):
+            self._conn.close()
