@@ -1,0 +1,326 @@
+"""PX4's commander and navigator, reduced to what a lab quadrotor does: arming, modes, takeoff, land, hold, offboard, failsafes.
+
+It decides, every commander tick, what the flight controller should track
+(a ``Target``: position, optional velocity/acceleration feedforward, yaw, or
+"motors idle on the ground"), and answers the MAVLink commands with the
+MAV_RESULT PX4 gives. It knows nothing of sockets or of the simulator; the
+vehicle (``firmware_model.vehicle``) feeds it the estimate and applies its
+target. All positions are in the z-up lab frame; time is vehicle time (s).
+
+PX4 behaviour reproduced (Commander.cpp, navigator, mavlink_receiver.cpp):
+
+- arming needs a valid local position and the vehicle on the ground; a
+  disarm in the air is refused unless forced (param2 = 21196);
+- every mode we fly needs the local position (LAND excepted); OFFBOARD also
+  needs a setpoint younger than COM_OF_LOSS_T; refusals are
+  TEMPORARILY_REJECTED, as PX4's "mode requirements" answer;
+- AUTO.TAKEOFF climbs to MIS_TAKEOFF_ALT above home (or the command's
+  altitude) and switches to AUTO.LOITER (Hold) when within TAKEOFF_REACHED_M;
+- AUTO.LAND descends at LAND_SPEED_MPS and disarms COM_DISARM_LAND s after
+  touchdown; a vehicle armed but never flown disarms after COM_DISARM_PRFLT;
+- offboard stream loss longer than COM_OF_LOSS_T triggers COM_OBL_RC_ACT
+  (0 Position = hold here, shown as POSCTL; 4 Land; 5 Hold); a position
+  estimate lost for longer than POS_FS_DELAY_S in the air triggers Land;
+- a mode requested again while active is accepted without any new action,
+  so a client's retries are harmless.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+from firmware_model.px4 import FlightMode
+
+Vec3 = tuple[float, float, float]
+
+MAV_RESULT_ACCEPTED = 0  # MAV_RESULT (common.xml)
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+
+TAKEOFF_SPEED_MPS = 0.5  # m/s climb; PX4 MPC_TKO_SPEED is 1.5 for 1-2 kg vehicles, a 27 g one in a room climbs slower
+TAKEOFF_EASE_PER_S = 1.5  # 1/s: the last metre of the climb slows as exp(-1.5 t)
+LAND_SPEED_MPS = 0.4  # m/s descent; PX4 MPC_LAND_SPEED 0.7, slowed for the same reason
+TAKEOFF_REACHED_M = 0.05  # m from the takeoff altitude: "reached", then Hold (PX4 uses the altitude acceptance radius)
+OFFBOARD_TAKEOFF_M = 0.1  # m above the ground a setpoint must ask for before a landed vehicle spins up and leaves
+POS_FS_DELAY_S = 1.0  # s without position estimate in the air before the Land failsafe (PX4 COM_POS_FS_DELAY)
+YAW_RATE_MAX = math.radians(200.0)  # rad/s, PX4 MC_YAWRATE_MAX default
+VEL_CARROT_MAX_M = 0.5  # m, how far a velocity-only setpoint's integrated position may lead the estimate
+OBL_ACTIONS = {0: FlightMode.POSCTL, 4: FlightMode.LAND, 5: FlightMode.HOLD}  # COM_OBL_RC_ACT values we fly
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """What the flight controller believes (lab frame)."""
+
+    pos: Vec3  # m
+    vel: Vec3  # m/s
+    yaw: float  # rad, z-up
+    valid: bool
+
+
+@dataclass(frozen=True)
+class OffboardSetpoint:
+    """A SET_POSITION_TARGET_LOCAL_NED already converted to the lab frame; None = field ignored."""
+
+    t: float  # s, vehicle time it arrived
+    pos: Vec3 | None  # m
+    vel: Vec3 | None  # m/s
+    acc: Vec3 | None  # m/s^2
+    yaw: float | None  # rad, z-up
+    yaw_rate: float | None  # rad/s, z-up (counter-clockwise seen from above)
+
+
+@dataclass(frozen=True)
+class Target:
+    """What the controller tracks this tick; ``idle`` means armed on the ground with motors at idle."""
+
+    pos: Vec3
+    vel: Vec3 | None = None
+    acc: Vec3 | None = None
+    yaw: float = 0.0
+    idle: bool = False
+
+
+class Commander:
+    """The mode and arming state machine; ``param`` reads a PX4 parameter by name."""
+
+    def __init__(self, param: Callable[[str], float], home: Vec3, yaw: float = 0.0) -> None:
+        self._param = param
+        self.home = home
+        self.mode = FlightMode.HOLD  # PX4 SITL without RC boots showing Hold
+        self.armed = False
+        self.landed = True
+        self.failsafe: str | None = None  # last failsafe that fired (cause)
+        self.messages: list[tuple[int, str]] = []  # (MAV_SEVERITY, text) for STATUSTEXT, drained by the vehicle
+        self._sp: OffboardSetpoint | None = None
+        self._hold: tuple[Vec3, float] = (home, yaw)
+        self._takeoff_z = home[2]
+        self._climb_z = home[2]
+        self._land_z = home[2]
+        self._carrot: Vec3 | None = None
+        self._yaw_sp = yaw
+        self._yaw_out = yaw
+        self._armed_at = 0.0
+        self._flew = False
+        self._landed_since: float | None = None
+        self._est_lost_since: float | None = None
+        self._last_t = 0.0
+        self._est = Estimate(home, (0.0, 0.0, 0.0), yaw, True)
+
+    # --- inputs ----------------------------------------------------------------------------
+    def _say(self, severity: int, text: str) -> None:
+        self.messages.append((severity, text))
+
+    def offboard_setpoint(self, sp: OffboardSetpoint) -> None:
+        """Record a setpoint of the offboard stream (used only while in OFFBOARD, as PX4)."""
+        prev = self._sp
+        self._sp = sp
+        if sp.pos is None and (prev is None or prev.pos is not None):
+            self._carrot = None  # a velocity stream (re)starts from where the vehicle is
+
+    def offboard_alive(self, now: float) -> bool:
+        """Return True if the last setpoint is younger than COM_OF_LOSS_T."""
+        return self._sp is not None and now - self._sp.t <= self._param("COM_OF_LOSS_T")
+
+    # --- commands --------------------------------------------------------------------------
+    def arm(self, now: float) -> int:
+        """Arm (MAV_CMD_COMPONENT_ARM_DISARM param1 = 1); return the MAV_RESULT."""
+        if self.armed:
+            return MAV_RESULT_ACCEPTED
+        if not self.landed:
+            self._say(4, "Arming denied: not landed")
+            return MAV_RESULT_DENIED
+        if not self._est.valid:
+            self._say(4, "Arming denied: no local position estimate")
+            return MAV_RESULT_TEMPORARILY_REJECTED
+        if self.mode is FlightMode.OFFBOARD and not self.offboard_alive(now):
+            self._say(4, "Arming denied: offboard mode without setpoint stream")
+            return MAV_RESULT_TEMPORARILY_REJECTED
+        self.armed = True
+        self._armed_at = now
+        self._flew = False
+        self._landed_since = None
+        self.failsafe = None
+        self._hold = (self._est.pos, self._est.yaw)
+        self._yaw_sp = self._est.yaw
+        if self.mode is FlightMode.TAKEOFF:
+            self._start_takeoff(None)
+        self._say(6, "Armed")
+        return MAV_RESULT_ACCEPTED
+
+    def disarm(self, force: bool, reason: str = "by command") -> int:
+        """Disarm; refused in the air unless ``force``; return the MAV_RESULT."""
+        if not self.armed:
+            return MAV_RESULT_ACCEPTED
+        if not self.landed and not force:
+            self._say(4, "Disarming denied: not landed")
+            return MAV_RESULT_DENIED
+        self.armed = False
+        self._say(6, f"Disarmed {reason}")
+        return MAV_RESULT_ACCEPTED
+
+    def set_mode(self, mode: FlightMode, now: float) -> int:
+        """Switch to ``mode`` if PX4 would; return the MAV_RESULT."""
+        if mode is self.mode:
+            return MAV_RESULT_ACCEPTED  # a retry, or a no-op: nothing new happens
+        if mode is not FlightMode.LAND and not self._est.valid:
+            self._say(4, f"Switching to {mode.name} denied: no local position estimate")
+            return MAV_RESULT_TEMPORARILY_REJECTED
+        if mode is FlightMode.OFFBOARD and not self.offboard_alive(now):
+            self._say(4, "Switching to OFFBOARD denied: no offboard setpoint stream")
+            return MAV_RESULT_TEMPORARILY_REJECTED
+        self._enter(mode)
+        return MAV_RESULT_ACCEPTED
+
+    def takeoff(self, altitude: float) -> int:
+        """MAV_CMD_NAV_TAKEOFF: climb to ``altitude`` above home (m; NaN = MIS_TAKEOFF_ALT); return the MAV_RESULT."""
+        if not self.armed:
+            self._say(4, "Takeoff denied: arm first")
+            return MAV_RESULT_DENIED
+        if not self._est.valid:
+            self._say(4, "Takeoff denied: no local position estimate")
+            return MAV_RESULT_TEMPORARILY_REJECTED
+        if math.isfinite(altitude) and altitude <= OFFBOARD_TAKEOFF_M:
+            self._say(4, f"Takeoff denied: altitude {altitude:.2f} m too low")
+            return MAV_RESULT_DENIED
+        if self.mode is FlightMode.TAKEOFF:
+            return MAV_RESULT_ACCEPTED
+        self.mode = FlightMode.TAKEOFF
+        self._start_takeoff(altitude if math.isfinite(altitude) else None)
+        return MAV_RESULT_ACCEPTED
+
+    def land(self) -> int:
+        """MAV_CMD_NAV_LAND: descend where the vehicle is and disarm after touchdown; return the MAV_RESULT."""
+        if self.mode is not FlightMode.LAND:
+            self._enter(FlightMode.LAND)
+        return MAV_RESULT_ACCEPTED
+
+    # --- the state machine -----------------------------------------------------------------
+    def _enter(self, mode: FlightMode) -> None:
+        self.mode = mode
+        est = self._est
+        if mode in (FlightMode.HOLD, FlightMode.POSCTL):
+            self._hold = (est.pos, est.yaw)
+        elif mode is FlightMode.TAKEOFF:
+            self._start_takeoff(None)
+        elif mode is FlightMode.LAND:
+            self._land_z = est.pos[2]
+            self._hold = (est.pos, est.yaw)
+        elif mode is FlightMode.OFFBOARD:
+            self._yaw_sp = est.yaw
+            self._carrot = None
+
+    def _start_takeoff(self, altitude: float | None) -> None:
+        alt = self._param("MIS_TAKEOFF_ALT") if altitude is None else altitude
+        est = self._est
+        self._takeoff_z = self.home[2] + alt
+        self._climb_z = est.pos[2]
+        self._hold = ((est.pos[0], est.pos[1], self._takeoff_z), est.yaw)
+
+    def _failsafe(self, cause: str, mode: FlightMode, now: float) -> None:
+        self.failsafe = cause
+        self._enter(mode)
+        self._say(2, f"Failsafe: {cause}: {mode.name}")
+
+    def update(self, now: float, est: Estimate, landed: bool) -> Target | None:
+        """Advance the state machine to ``now``; return what to track, or None when disarmed (motors off)."""
+        dt = max(0.0, now - self._last_t)
+        self._last_t = now
+        self._est = est
+        self.landed = landed
+        if not est.valid:
+            self._est_lost_since = now if self._est_lost_since is None else self._est_lost_since
+        else:
+            self._est_lost_since = None
+        if not self.armed:
+            return None
+        if landed:
+            if self._landed_since is None:
+                self._landed_since = now
+            after = now - self._landed_since
+            if self._flew or self.mode is FlightMode.LAND:
+                limit = self._param("COM_DISARM_LAND")
+                if limit > 0.0 and after >= limit:
+                    self.disarm(True, "after landing (COM_DISARM_LAND)")
+                    return None
+            limit = self._param("COM_DISARM_PRFLT")
+            if not self._flew and limit > 0.0 and now - self._armed_at >= limit and self.mode is not FlightMode.TAKEOFF:
+                self.disarm(True, "preflight timeout (COM_DISARM_PRFLT)")
+                return None
+        else:
+            self._flew = True
+            self._landed_since = None
+        if self.mode is FlightMode.OFFBOARD and not self.offboard_alive(now):
+            action = OBL_ACTIONS.get(int(self._param("COM_OBL_RC_ACT")), FlightMode.LAND)
+            self._failsafe("offboard lost", action, now)
+        if (self._est_lost_since is not None and not landed and self.mode is not FlightMode.LAND
+                and now - self._est_lost_since > POS_FS_DELAY_S):
+            self._failsafe("no local position", FlightMode.LAND, now)
+        target = self._target(now, dt, est, landed)
+        # PX4 keeps the heading while on the ground and turns at most MC_YAWRATE_MAX in the air; the
+        # Crazyflie's yaw loop would otherwise saturate its mixer and could not lift off
+        if landed or target.idle:
+            self._yaw_out = est.yaw
+        else:
+            err = math.atan2(math.sin(target.yaw - self._yaw_out), math.cos(target.yaw - self._yaw_out))
+            step = YAW_RATE_MAX * dt
+            self._yaw_out = self._yaw_out + max(-step, min(step, err))
+        return Target(target.pos, target.vel, target.acc, self._yaw_out, target.idle)
+
+    def _target(self, now: float, dt: float, est: Estimate, landed: bool) -> Target:
+        ground = Target(pos=(est.pos[0], est.pos[1], self.home[2]), yaw=est.yaw, idle=True)
+        mode = self.mode
+        if mode is FlightMode.TAKEOFF:
+            # climb at TAKEOFF_SPEED_MPS, then ease in (PX4's takeoff is a smooth, jerk-limited trajectory too)
+            remaining = self._takeoff_z - self._climb_z
+            speed = min(TAKEOFF_SPEED_MPS, TAKEOFF_EASE_PER_S * remaining)
+            self._climb_z = self._takeoff_z if remaining < 1e-3 else self._climb_z + speed * dt
+            (hx, hy, _), yaw = self._hold
+            if abs(est.pos[2] - self._takeoff_z) < TAKEOFF_REACHED_M and self._climb_z >= self._takeoff_z:
+                self.mode = FlightMode.HOLD
+                self._say(6, "Takeoff reached, holding")
+            vz = speed if self._climb_z < self._takeoff_z else 0.0
+            return Target(pos=(hx, hy, self._climb_z), vel=(0.0, 0.0, vz), yaw=yaw)
+        if mode in (FlightMode.HOLD, FlightMode.POSCTL):
+            if landed and not self._airborne_target(self._hold[0]):
+                return ground
+            pos, yaw = self._hold
+            return Target(pos=pos, yaw=yaw)
+        if mode is FlightMode.LAND:
+            if landed:
+                return ground
+            (hx, hy, _), yaw = self._hold
+            floor = self.home[2] - 0.5  # below the floor, so the controller pushes down until touchdown
+            self._land_z = max(floor, self._land_z - LAND_SPEED_MPS * dt)
+            return Target(pos=(hx, hy, self._land_z), vel=(0.0, 0.0, -LAND_SPEED_MPS), yaw=yaw)
+        return self._offboard_target(dt, est, landed, ground)
+
+    def _airborne_target(self, pos: Vec3) -> bool:
+        return pos[2] > self.home[2] + OFFBOARD_TAKEOFF_M
+
+    def _offboard_target(self, dt: float, est: Estimate, landed: bool, ground: Target) -> Target:
+        sp = self._sp
+        assert sp is not None  # OFFBOARD is entered only with a live stream
+        if sp.yaw is not None:
+            self._yaw_sp = sp.yaw
+        elif sp.yaw_rate is not None:
+            self._yaw_sp = math.atan2(math.sin(self._yaw_sp + sp.yaw_rate * dt), math.cos(self._yaw_sp + sp.yaw_rate * dt))
+        if sp.pos is not None:
+            pos = sp.pos
+        else:
+            vel = sp.vel or (0.0, 0.0, 0.0)
+            c = self._carrot or est.pos
+            c = tuple(ci + vi * dt for ci, vi in zip(c, vel))
+            lead = math.dist(c, est.pos)
+            if lead > VEL_CARROT_MAX_M:  # keep the integrated position on a leash, or it winds up
+                k = VEL_CARROT_MAX_M / lead
+                c = tuple(e + (ci - e) * k for ci, e in zip(c, est.pos))
+            self._carrot = c  # type: ignore[assignment]
+            pos = self._carrot  # type: ignore[assignment]
+        if landed and not self._airborne_target(pos) and not (sp.vel is not None and sp.vel[2] > 0.05):
+            return ground
+        return Target(pos=pos, vel=sp.vel, acc=sp.acc, yaw=self._yaw_sp)

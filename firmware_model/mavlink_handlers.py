@@ -1,0 +1,408 @@
+"""How the emulated vehicle answers each MAVLink message a client sends, as PX4 answers it.
+
+Commands (COMMAND_LONG and COMMAND_INT) to another system or component are
+ignored; every other one gets exactly one COMMAND_ACK. A client retrying a
+command (same command and parameters from the same sender within
+RETRY_WINDOW_S of wall time) gets the first answer again and nothing is done
+twice; a refused command sent again with confirmation 0 is judged afresh. Parameters: PX4's PARAM protocol with bytewise int encoding
+(``params_px4``). Missions: none, but the protocol is answered (MISSION_COUNT
+0 for every mission type) so ground stations finish connecting.
+
+SET_POSITION_TARGET_LOCAL_NED, as PX4's mavlink_receiver reads it:
+
+- frame MAV_FRAME_LOCAL_NED (1), or MAV_FRAME_BODY_NED (8) which, per the
+  MAVLink definition, is LOCAL_NED for positions and the yaw-rotated body
+  frame (forward, right, down) for velocity and acceleration;
+- type_mask: position, velocity, acceleration each all-given or
+  all-ignored (velocity/acceleration are feedforward; velocity alone flies
+  velocity control), yaw or yaw rate or neither;
+- any other frame, the force bit, a partial vector or a non-finite used
+  field: the setpoint is ignored and a STATUSTEXT warning says why (once
+  every WARN_EVERY_S per reason).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from typing import TYPE_CHECKING
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from firmware_model import frames, px4, telemetry  # noqa: E402
+from firmware_model.commander_px4 import (  # noqa: E402
+    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, OBL_ACTIONS, OffboardSetpoint,
+)
+from firmware_model.controllers import CONTROLLERS  # noqa: E402
+from firmware_model.params_px4 import (  # noqa: E402
+    MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Param, ParamTable, decode, encode, in_range, one_of,
+)
+
+if TYPE_CHECKING:
+    from firmware_model.mavlink_link import MavlinkLink
+    from firmware_model.vehicle import Vehicle
+
+M = mavlink2
+RETRY_WINDOW_S = 1.5  # s wall: MAVSDK and pymavlink clients retry after 0.5-1 s, up to 3 times
+WARN_EVERY_S = 2.0  # s wall between repeats of one STATUSTEXT warning
+MEMO_MAX = 256  # entries of the retry and warning memories before old ones are dropped
+PARAMS_PER_TICK = 4  # PARAM_VALUEs per commander tick while listing (800/s at 200 Hz): a list never floods a link
+FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (PX4, MAVLink spec)
+CONTROLLER_NAMES = tuple(CONTROLLERS)  # CF_CONTROLLER value -> controller name
+_VISION_ESTIMATORS = (M.MAV_ESTIMATOR_TYPE_VISION, M.MAV_ESTIMATOR_TYPE_VIO, M.MAV_ESTIMATOR_TYPE_MOCAP)
+
+
+def build_params(v: "Vehicle") -> ParamTable:
+    """Return the vehicle's parameter table: PX4's commander parameters, the controller choice and all gains."""
+    def controller_check(value: float) -> str | None:
+        # a new controller starts from fresh memory: never in flight, and not while armed on the ground
+        why = one_of(*range(len(CONTROLLER_NAMES)))(value)
+        return why or ("refused while armed" if v.commander.armed else None)
+
+    params = [
+        # PX4 defaults (px4 parameter reference) unless a lab quadrotor needs otherwise
+        Param("MIS_TAKEOFF_ALT", MAV_PARAM_TYPE_REAL32, 1.0, in_range(0.2, 10.0)),  # m; PX4 2.5, a room is lower
+        Param("COM_OF_LOSS_T", MAV_PARAM_TYPE_REAL32, 1.0, in_range(0.0, 60.0)),  # s; PX4 default 1.0
+        Param("COM_OBL_RC_ACT", MAV_PARAM_TYPE_INT32, 0.0, one_of(*OBL_ACTIONS)),  # PX4 default 0: Position mode
+        Param("COM_DISARM_LAND", MAV_PARAM_TYPE_REAL32, 2.0, in_range(-1.0, 20.0)),  # s; PX4 default 2.0
+        Param("COM_DISARM_PRFLT", MAV_PARAM_TYPE_REAL32, 10.0, in_range(-1.0, 60.0)),  # s; PX4 default 10.0
+        Param("MAV_SYS_ID", MAV_PARAM_TYPE_INT32, float(v.config.sysid), one_of(v.config.sysid)),  # fixed by --instance
+        Param("CF_CONTROLLER", MAV_PARAM_TYPE_INT32, float(CONTROLLER_NAMES.index(v.config.controller)),
+              controller_check, lambda value: v.switch_controller(CONTROLLER_NAMES[int(value)])),
+    ]
+    seen = {p.name for p in params}
+    for cname, spec in CONTROLLERS.items():
+        for i, gain in enumerate(spec.gains):
+            if gain.name in seen:
+                continue
+            seen.add(gain.name)
+            params.append(Param(gain.name, MAV_PARAM_TYPE_REAL32, v.gain_value(cname, i), None,
+                                lambda value, c=cname, k=i: v.set_gain_value(c, k, value)))
+    return ParamTable(params)
+
+
+def _name(raw: object) -> str:
+    s = raw.decode("ascii", "replace") if isinstance(raw, (bytes, bytearray)) else str(raw)
+    return s.split("\0", 1)[0]
+
+
+class MessageHandler:
+    """Answers client messages for one ``Vehicle``."""
+
+    def __init__(self, vehicle: "Vehicle") -> None:
+        self.v = vehicle
+        self._last_cmd: dict[tuple[int, int, int], tuple[tuple, float, int]] = {}  # (sys, comp, cmd) -> (params, wall, result)
+        self._param_queue: list[tuple["MavlinkLink", int]] = []
+        self._warned: dict[str, float] = {}
+        self._last_vpe: tuple[float, tuple[float, float, float]] | None = None
+        self.errors = 0  # exceptions raised by handlers (bugs), reported on stderr once per kind
+        self._reported: set[str] = set()
+
+    # --- helpers ----------------------------------------------------------------------------
+    def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
+        sysid = self.v.config.sysid
+        if target_system not in (0, sysid):
+            return False
+        return target_component is None or target_component in (0, 1)
+
+    def warn(self, text: str, severity: int = M.MAV_SEVERITY_WARNING) -> None:
+        """Send a STATUSTEXT on every link (only to the asker while answering one), at most once per WARN_EVERY_S per text."""
+        now = time.monotonic()
+        if now - self._warned.get(text, -math.inf) < WARN_EVERY_S:
+            return
+        if len(self._warned) > MEMO_MAX:  # a flood of distinct texts (unknown names) must not grow memory
+            self._warned = {k: w for k, w in self._warned.items() if now - w < WARN_EVERY_S}
+        self._warned[text] = now
+        for link in self.v.links:
+            link.mav.statustext_send(severity, text[:50].encode())
+
+    def tick(self, t: float) -> None:
+        """Per commander tick: pace the parameter list, forward the commander's messages."""
+        for _ in range(min(PARAMS_PER_TICK, len(self._param_queue))):
+            link, index = self._param_queue.pop(0)
+            self._send_param(link, index)
+        cmd = self.v.commander
+        while cmd.messages:
+            severity, text = cmd.messages.pop(0)
+            for link in self.v.links:
+                link.mav.statustext_send(severity, text[:50].encode())
+
+    # --- dispatch ---------------------------------------------------------------------------
+    def handle(self, link: "MavlinkLink", msg: mavlink2.MAVLink_message) -> None:
+        """Answer one received message."""
+        fn = _DISPATCH.get(msg.get_msgId())
+        if fn is None:
+            return
+        try:
+            fn(self, link, msg)
+        except Exception as exc:  # a bug of ours must not take the vehicle out of the air: report it, fly on
+            self.errors += 1
+            kind = f"{msg.get_type()}: {type(exc).__name__}"
+            if kind not in self._reported:
+                self._reported.add(kind)
+                sys.stderr.write(f"emulate: internal error handling {kind}: {exc}\n")
+            self.warn(f"internal error handling {msg.get_type()}", M.MAV_SEVERITY_ERROR)
+
+    def _command(self, link: "MavlinkLink", msg, is_int: bool) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        if is_int:
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        else:
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        key = (msg.get_srcSystem(), msg.get_srcComponent(), msg.command)
+        now = time.monotonic()
+        sig = tuple(("nan" if math.isnan(p) else p) for p in params)
+        last = self._last_cmd.get(key)
+        retry = last is not None and last[0] == sig and now - last[1] < RETRY_WINDOW_S
+        # a refused command asked again with confirmation 0 is a new attempt (the state may have changed);
+        # MAVSDK marks retransmissions with confirmation > 0; an accepted one is never done twice
+        if retry and (last[2] == MAV_RESULT_ACCEPTED or getattr(msg, "confirmation", 0) > 0):
+            result, after = last[2], None
+        else:
+            result, after = self._execute(msg.command, params)
+            if len(self._last_cmd) > MEMO_MAX:  # spoofed senders must not grow memory
+                self._last_cmd = {k: e for k, e in self._last_cmd.items() if now - e[1] < RETRY_WINDOW_S}
+            self._last_cmd[key] = (sig, now, result)
+        link.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        if after is not None:
+            after(link)
+
+    def _execute(self, command: int, p: tuple):
+        """Return (MAV_RESULT, follow-up sender or None) for one command."""
+        v = self.v
+        cmd = v.commander
+        t = v.t
+        if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] == 1.0:
+                return cmd.arm(t), None
+            if p[0] == 0.0:
+                return cmd.disarm(force=int(p[1]) == FORCE_DISARM_MAGIC), None
+            return MAV_RESULT_DENIED, None
+        if command == M.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                self.warn("Set mode: only PX4 custom modes are supported")
+                return MAV_RESULT_DENIED, None
+            mode = px4.FlightMode.from_main_sub(int(p[1]), int(p[2]))
+            if mode is None:
+                self.warn(f"Set mode: mode {int(p[1])}/{int(p[2])} not available")
+                return MAV_RESULT_DENIED, None
+            return cmd.set_mode(mode, t), None
+        if command == M.MAV_CMD_NAV_TAKEOFF:
+            return cmd.takeoff(p[6]), None
+        if command == M.MAV_CMD_NAV_LAND:
+            return cmd.land(), None
+        if command in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            msgid = int(p[0]) if command == M.MAV_CMD_REQUEST_MESSAGE else M.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+            if msgid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+                return MAV_RESULT_ACCEPTED, lambda link: telemetry.send_autopilot_version(link.mav)
+            if msgid in telemetry.STREAMED:
+                return MAV_RESULT_ACCEPTED, lambda link: self._send_now(link, msgid)
+            return MAV_RESULT_DENIED, None
+        return MAV_RESULT_UNSUPPORTED, None
+
+    def _send_now(self, link: "MavlinkLink", msgid: int) -> None:
+        v = self.v
+        cmd = v.commander
+        snap = telemetry.Snapshot(v.t, v.sim.estimate(), v.est_valid, cmd.armed, cmd.mode, v.landed_state(), v.home, 0.0)
+        telemetry.send(link.mav, msgid, snap)
+
+    # --- parameters -------------------------------------------------------------------------
+    def _send_param(self, link: "MavlinkLink", index: int) -> None:
+        p = self.v.params.by_index(index)
+        if p is not None:
+            link.mav.param_value_send(p.name.encode(), encode(p.value, p.param_type), p.param_type, len(self.v.params), index)
+
+    def _param_request_list(self, link, msg) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        if any(entry[0] is link for entry in self._param_queue):
+            return  # already listing on this link: a repeated request is not a second list
+        self._param_queue.extend((link, i) for i in range(len(self.v.params)))
+
+    def _param_request_read(self, link, msg) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        table = self.v.params
+        if msg.param_index >= 0:
+            if table.by_index(msg.param_index) is not None:
+                self._send_param(link, msg.param_index)
+            return
+        name = _name(msg.param_id)
+        if name in table:
+            self._send_param(link, table.index_of(name))
+        else:
+            self.warn(f"[pm] unknown param: {name}")
+
+    def _param_set(self, link, msg) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        table = self.v.params
+        name = _name(msg.param_id)
+        p = table.by_name(name)
+        if p is None:
+            self.warn(f"[pm] unknown param: {name}")
+            return
+        value = decode(msg.param_value, msg.param_type if msg.param_type == MAV_PARAM_TYPE_INT32 else MAV_PARAM_TYPE_REAL32)
+        why = table.set(name, value)
+        if why is not None:
+            self.warn(f"{name}: {why}")
+        self._send_param(link, table.index_of(name))  # the value now in force, changed or not (PX4)
+
+    # --- missions ---------------------------------------------------------------------------
+    def _mission_request_list(self, link, msg) -> None:
+        if self._for_us(msg.target_system):
+            link.mav.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type)
+
+    def _mission_count(self, link, msg) -> None:
+        if self._for_us(msg.target_system):
+            result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
+            link.mav.mission_ack_send(msg.get_srcSystem(), msg.get_srcComponent(), result, msg.mission_type)
+
+    def _mission_clear_all(self, link, msg) -> None:
+        if self._for_us(msg.target_system):
+            link.mav.mission_ack_send(msg.get_srcSystem(), msg.get_srcComponent(), M.MAV_MISSION_ACCEPTED, msg.mission_type)
+
+    # --- time -------------------------------------------------------------------------------
+    def _timesync(self, link, msg) -> None:
+        if msg.tc1 == 0:  # a request; ours are answers
+            link.mav.timesync_send(int(self.v.t * 1e9), msg.ts1)
+
+    # --- setpoints and mocap ----------------------------------------------------------------
+    def _setpoint(self, link, msg) -> None:
+        if msg.target_system != self.v.config.sysid:
+            return  # PX4 takes setpoints only addressed to itself
+        mask = msg.type_mask
+        frame = msg.coordinate_frame
+        if frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_NED):
+            self.warn(f"Offboard: frame {frame} unsupported, setpoint ignored")
+            return
+        if mask & px4.TYPEMASK_FORCE_SET:
+            self.warn("Offboard: force setpoints unsupported, ignored")
+            return
+        groups = []
+        for bits, values in ((7, (msg.x, msg.y, msg.z)), (56, (msg.vx, msg.vy, msg.vz)), (448, (msg.afx, msg.afy, msg.afz))):
+            ignored = mask & bits
+            if ignored not in (0, bits):
+                self.warn(f"Offboard: partial type_mask {mask} unsupported, ignored")
+                return
+            if ignored:
+                groups.append(None)
+            elif not all(math.isfinite(c) for c in values):
+                self.warn("Offboard: non-finite setpoint field, ignored")
+                return
+            else:
+                groups.append(values)
+        pos, vel, acc = groups
+        if pos is None and vel is None:
+            self.warn("Offboard: setpoint needs position or velocity, ignored")
+            return
+        if frame == M.MAV_FRAME_BODY_NED:
+            est = self.v.sim.estimate()
+            yaw = telemetry.euler_ned(*frames.quat_zup_to_ned(*est.quat))[2]
+            c, s = math.cos(yaw), math.sin(yaw)
+            vel = None if vel is None else (c * vel[0] - s * vel[1], s * vel[0] + c * vel[1], vel[2])
+            acc = None if acc is None else (c * acc[0] - s * acc[1], s * acc[0] + c * acc[1], acc[2])
+        yaw_sp = None
+        if not mask & px4.TYPEMASK_YAW_IGNORE and math.isfinite(msg.yaw):
+            yaw_sp = frames.yaw_ned_to_zup(msg.yaw)
+        yaw_rate = None
+        if yaw_sp is None and not mask & px4.TYPEMASK_YAW_RATE_IGNORE and math.isfinite(msg.yaw_rate):
+            yaw_rate = -msg.yaw_rate  # yaw_zup = pi/2 - yaw_ned (frames.yaw_ned_to_zup), so the rates are opposite
+        self.v.commander.offboard_setpoint(OffboardSetpoint(
+            t=self.v.t,
+            pos=None if pos is None else frames.ned_to_zup(*pos),
+            vel=None if vel is None else frames.ned_to_zup(*vel),
+            acc=None if acc is None else frames.ned_to_zup(*acc),
+            yaw=yaw_sp, yaw_rate=yaw_rate))
+
+    def _odometry(self, link, msg) -> None:
+        if self.v.config.mocap != "zenoh" or msg.estimator_type not in _VISION_ESTIMATORS:
+            return
+        if msg.frame_id not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_FRD):
+            self.warn(f"ODOMETRY: frame_id {msg.frame_id} unsupported")
+            return
+        pos = (msg.x, msg.y, msg.z)
+        vel = (msg.vx, msg.vy, msg.vz)
+        if not all(math.isfinite(c) for c in pos):
+            return
+        if not all(math.isfinite(c) for c in vel):
+            vel = self._differentiate(pos)
+        elif msg.child_frame_id == M.MAV_FRAME_BODY_FRD:
+            q = msg.q  # body FRD -> local NED
+            vel = _rotate(q, vel) if all(math.isfinite(c) for c in q) else self._differentiate(pos)
+        self._last_vpe = (self.v.t, pos)
+        self.v.sim.set_external_estimate(frames.ned_to_zup(*pos), frames.ned_to_zup(*vel))
+
+    def _vision_position(self, link, msg) -> None:
+        if self.v.config.mocap != "zenoh":
+            return
+        pos = (msg.x, msg.y, msg.z)
+        if not all(math.isfinite(c) for c in pos):
+            return
+        vel = self._differentiate(pos)
+        self._last_vpe = (self.v.t, pos)
+        self.v.sim.set_external_estimate(frames.ned_to_zup(*pos), frames.ned_to_zup(*vel))
+
+    def _differentiate(self, pos: tuple[float, float, float]) -> tuple[float, float, float]:
+        last = self._last_vpe
+        t = self.v.t
+        if last is None or not (0.0 < t - last[0] < 0.2):
+            return (0.0, 0.0, 0.0)
+        dt = t - last[0]
+        return tuple((a - b) / dt for a, b in zip(pos, last[1]))  # type: ignore[return-value]
+
+    def _command_long(self, link, msg) -> None:
+        if msg.command in (M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_GET_MESSAGE_INTERVAL):
+            self._interval(link, msg)
+        else:
+            self._command(link, msg, False)
+
+    def _command_int(self, link, msg) -> None:
+        if msg.command in (M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_GET_MESSAGE_INTERVAL):
+            self._interval(link, msg)
+        else:
+            self._command(link, msg, True)
+
+    def _interval(self, link, msg) -> None:
+        # per link, as PX4: the interval applies to the link the command came in on
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        sched = self.v.schedules[self.v.links.index(link)]
+        msgid = int(msg.param1)
+        if msg.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = sched.set_interval(msgid, msg.param2, self.v.t)
+            link.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        else:
+            link.mav.command_ack_send(msg.command, MAV_RESULT_ACCEPTED, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+            link.mav.message_interval_send(msgid, sched.interval_us(msgid))
+
+
+def _rotate(q, v):
+    w, x, y, z = q
+    # v' = q v q*, written out (rotation matrix of a unit quaternion)
+    return (
+        (1 - 2 * (y * y + z * z)) * v[0] + 2 * (x * y - z * w) * v[1] + 2 * (x * z + y * w) * v[2],
+        2 * (x * y + z * w) * v[0] + (1 - 2 * (x * x + z * z)) * v[1] + 2 * (y * z - x * w) * v[2],
+        2 * (x * z - y * w) * v[0] + 2 * (y * z + x * w) * v[1] + (1 - 2 * (x * x + y * y)) * v[2],
+    )
+
+
+_DISPATCH = {
+    M.MAVLINK_MSG_ID_COMMAND_LONG: MessageHandler._command_long,
+    M.MAVLINK_MSG_ID_COMMAND_INT: MessageHandler._command_int,
+    M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: MessageHandler._param_request_list,
+    M.MAVLINK_MSG_ID_PARAM_REQUEST_READ: MessageHandler._param_request_read,
+    M.MAVLINK_MSG_ID_PARAM_SET: MessageHandler._param_set,
+    M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: MessageHandler._mission_request_list,
+    M.MAVLINK_MSG_ID_MISSION_COUNT: MessageHandler._mission_count,
+    M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: MessageHandler._mission_clear_all,
+    M.MAVLINK_MSG_ID_TIMESYNC: MessageHandler._timesync,
+    M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: MessageHandler._setpoint,
+    M.MAVLINK_MSG_ID_ODOMETRY: MessageHandler._odometry,
+    M.MAVLINK_MSG_ID_VISION_POSITION_ESTIMATE: MessageHandler._vision_position,
+}

@@ -1,0 +1,116 @@
+"""The vehicle's parameters as PX4 serves them over MAVLink's PARAM protocol (bytewise int encoding).
+
+PX4 sends every parameter value in PARAM_VALUE's float field; an INT32
+parameter's four bytes are copied into that float unchanged
+(MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), not converted, so 4 travels
+as the float whose bit pattern is 0x00000004. ``encode``/``decode`` own that
+rule; PARAM_SET values are decoded with the type the sender declares.
+
+Parameters are listed sorted by name, as PX4 does, so an index is stable for
+the life of the process.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from typing import Callable
+
+MAV_PARAM_TYPE_INT32 = 6  # MAV_PARAM_TYPE (common.xml)
+MAV_PARAM_TYPE_REAL32 = 9
+
+
+def encode(value: float, param_type: int) -> float:
+    """Return the PARAM_VALUE float that carries ``value`` of ``param_type`` (PX4 bytewise for ints)."""
+    if param_type == MAV_PARAM_TYPE_INT32:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return float(value)
+
+
+def decode(wire: float, param_type: int) -> float:
+    """Return the value a PARAM_SET/PARAM_VALUE float carries for ``param_type``."""
+    if param_type == MAV_PARAM_TYPE_INT32:
+        return float(struct.unpack("<i", struct.pack("<f", wire))[0])
+    return float(wire)
+
+
+@dataclass
+class Param:
+    """One parameter: its name (<= 16 chars), type, current value and how a new value is checked and applied."""
+
+    name: str
+    param_type: int  # MAV_PARAM_TYPE_INT32 or MAV_PARAM_TYPE_REAL32
+    value: float
+    check: Callable[[float], str | None] | None = None  # returns why a value is refused (now), or None
+    apply: Callable[[float], None] | None = None  # called after an accepted change
+
+
+def in_range(lo: float, hi: float) -> Callable[[float], str | None]:
+    """Return a check refusing values outside [lo, hi]."""
+
+    def check(v: float) -> str | None:
+        return None if lo <= v <= hi else f"must be in [{lo:g}, {hi:g}]"
+
+    return check
+
+
+def one_of(*allowed: int) -> Callable[[float], str | None]:
+    """Return a check refusing integers not in ``allowed``."""
+
+    def check(v: float) -> str | None:
+        return None if int(v) in allowed else f"must be one of {', '.join(str(a) for a in allowed)}"
+
+    return check
+
+
+class ParamTable:
+    """The parameter set: lookup by name or index, and validated changes."""
+
+    def __init__(self, params: list[Param]) -> None:
+        self._by_name: dict[str, Param] = {}
+        for p in params:
+            if len(p.name) > 16:
+                raise ValueError(f"parameter name longer than 16 characters: {p.name}")
+            self._by_name[p.name] = p
+        self._order = sorted(self._by_name)
+
+    def __len__(self) -> int:
+        return len(self._order)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._by_name
+
+    def get(self, name: str) -> float:
+        """Return the current value of parameter ``name``."""
+        return self._by_name[name].value
+
+    def by_index(self, index: int) -> Param | None:
+        """Return the parameter at ``index`` in the listing order, or None."""
+        if 0 <= index < len(self._order):
+            return self._by_name[self._order[index]]
+        return None
+
+    def by_name(self, name: str) -> Param | None:
+        """Return the parameter called ``name``, or None."""
+        return self._by_name.get(name)
+
+    def index_of(self, name: str) -> int:
+        """Return the listing index of ``name``."""
+        return self._order.index(name)
+
+    def set(self, name: str, value: float) -> str | None:
+        """Set ``name`` to ``value``; return why it was refused (the value then stays), or None."""
+        p = self._by_name[name]
+        if not math.isfinite(value):
+            return "must be finite"
+        if p.param_type == MAV_PARAM_TYPE_INT32:
+            value = float(int(value))
+        if p.check is not None:
+            why = p.check(value)
+            if why is not None:
+                return why
+        if p.apply is not None:
+            p.apply(value)
+        p.value = value
+        return None

@@ -1,0 +1,91 @@
+"""MAVLink 2 message signing for the emulated vehicle: the key file, and a parser that rejects replays.
+
+Key file (``--signing-key FILE``): either exactly 32 raw bytes, or 64
+hexadecimal characters (surrounding whitespace and a trailing newline are
+allowed), the format ``mavproxy``'s ``signing setup`` and most lab scripts
+write. With a key, every message the vehicle sends is signed and every
+message it receives must carry a valid signature whose 48-bit timestamp is
+newer than the last one seen on that (link id, system, component) stream:
+a replayed or unsigned message is dropped (MAVLink signing spec,
+https://mavlink.io/en/guide/message_signing.html).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from trajectories.errors import InputError  # noqa: E402
+
+KEY_BYTES = 32
+_EPOCH_2015 = 1420070400  # s, 2015-01-01T00:00:00Z: the signing timestamp's epoch (MAVLink spec)
+_NEW_STREAM_WINDOW = 6000 * 1000  # 10 us units = 60 s: how far a new stream may lag (as pymavlink)
+
+
+def load_signing_key(path: str) -> bytes:
+    """Return the 32-byte secret key stored in ``path`` (raw bytes or 64 hex characters)."""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(4096)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read signing key: {exc.strerror or exc}") from None
+    if len(data) == KEY_BYTES:
+        return data
+    text = data.strip()
+    if len(text) == 2 * KEY_BYTES:
+        try:
+            return bytes.fromhex(text.decode("ascii"))
+        except (UnicodeDecodeError, ValueError):
+            pass
+    raise InputError(f"{path}: signing key must be {KEY_BYTES} raw bytes or {2 * KEY_BYTES} hex characters, found {len(data)} bytes")
+
+
+def signing_timestamp_now() -> int:
+    """Return the current MAVLink signing timestamp (units of 10 us since 2015-01-01 UTC)."""
+    return int((time.time() - _EPOCH_2015) * 100_000)
+
+
+class VehicleMAVLink(mavlink2.MAVLink):
+    """pymavlink's MAVLink 2 codec with a replay check that a forged message cannot poison.
+
+    pymavlink records a stream's timestamp before it verifies the signature,
+    so one forged packet with a far-future timestamp would lock the real
+    sender out; here the timestamp is recorded only once the signature holds.
+    """
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803 (pymavlink's names)
+        """Return True if ``msgbuf``'s signature is valid and its timestamp newer than its stream's last."""
+        signing = self.signing
+        if signing.secret_key is None:
+            return False
+        h = hashlib.sha256()
+        h.update(signing.secret_key)
+        h.update(msgbuf[:-6])
+        if h.digest()[:6] != bytes(msgbuf[-6:]):
+            return False
+        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        timestamp = tlow + (thigh << 32)
+        stream_key = (msgbuf[-13], srcSystem, srcComponent)
+        last = signing.stream_timestamps.get(stream_key)
+        if last is not None:
+            if timestamp <= last:
+                return False  # replay, or a reordered older packet
+        elif timestamp + _NEW_STREAM_WINDOW < signing.timestamp:
+            return False  # a "new" stream far in the past: a recorded session replayed
+        signing.stream_timestamps[stream_key] = timestamp
+        signing.timestamp = max(signing.timestamp, timestamp)
+        return True
+
+
+def enable_signing(mav: mavlink2.MAVLink, key: bytes, link_id: int) -> None:
+    """Make ``mav`` sign everything it sends and accept only correctly signed messages."""
+    mav.signing.secret_key = key
+    mav.signing.link_id = link_id
+    mav.signing.sign_outgoing = True
+    mav.signing.timestamp = signing_timestamp_now()
+    mav.signing.allow_unsigned_callback = None  # unsigned messages are rejected, all of them

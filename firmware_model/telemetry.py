@@ -1,0 +1,192 @@
+"""What the emulated vehicle streams, how often, and how each message is filled as PX4 fills it.
+
+Rates are in vehicle time (so at ``--speed S`` a host following time_boot_ms
+sees the same stream, only sooner). Defaults: the API link gets
+LOCAL_POSITION_NED, ATTITUDE and ATTITUDE_QUATERNION at 50 Hz (PX4's onboard
+link streams them at 30-50 Hz), the GCS link at 10 Hz; both get HEARTBEAT,
+SYS_STATUS, EXTENDED_SYS_STATE and SYSTEM_TIME at 1 Hz and HOME_POSITION at
+0.5 Hz. MAV_CMD_SET_MESSAGE_INTERVAL changes a link's rate of any of them
+(fastest 200 Hz: the commander tick).
+
+While the position estimate is invalid (no mocap, an injected dropout)
+LOCAL_POSITION_NED is not sent and SYS_STATUS reports vision position
+unhealthy, so a host cannot mistake a frozen estimate for a live one.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from firmware_model import frames  # noqa: E402
+from firmware_model.commander_px4 import (  # noqa: E402
+    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED,
+)
+from firmware_model.px4 import FlightMode  # noqa: E402
+
+M = mavlink2
+MIN_INTERVAL_S = 0.005  # s, the commander tick: streams are evaluated no more often
+
+STREAMED = (
+    M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+    M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_SYSTEM_TIME,
+)
+_SLOW = {M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+         M.MAVLINK_MSG_ID_HOME_POSITION: 2.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0}
+_FAST = (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION)
+API_INTERVALS = {**_SLOW, **{m: 0.02 for m in _FAST}}  # s
+GCS_INTERVALS = {**_SLOW, **{m: 0.1 for m in _FAST}}  # s
+
+# SYS_STATUS sensor bits (MAV_SYS_STATUS_SENSOR): what a Crazyflie 2.x has (BMI088 IMU, BMP388 baro, no mag)
+_SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_AHRS)
+VISION = M.MAV_SYS_STATUS_SENSOR_VISION_POSITION  # 128
+PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
+
+# PX4 v1.15.0 release (major<<24 | minor<<16 | patch<<8 | FIRMWARE_VERSION_TYPE_OFFICIAL): the PX4 behaviour emulated
+FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255
+CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+
+
+def base_mode(mode: FlightMode, armed: bool) -> int:
+    """Return HEARTBEAT.base_mode as PX4 fills it (mavlink_messages.cpp get_mavlink_navigation_mode)."""
+    flags = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
+    if armed:
+        flags |= M.MAV_MODE_FLAG_SAFETY_ARMED
+    if mode is FlightMode.POSCTL:
+        flags |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    else:
+        flags |= M.MAV_MODE_FLAG_AUTO_ENABLED  # AUTO.* and OFFBOARD
+    return flags
+
+
+def body_rates_flu_to_frd(p: float, q: float, r: float) -> tuple[float, float, float]:
+    """Return FRD body rates (rad/s) of FLU body rates: the half-turn about body x of frames.quat_zup_to_ned."""
+    return (p, -q, -r)
+
+
+def euler_ned(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
+    """Return (roll, pitch, yaw) (rad, ZYX) of a NED/FRD attitude quaternion."""
+    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (qw * qy - qz * qx))))
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return roll, pitch, yaw
+
+
+class StreamSchedule:
+    """Per-link message intervals and due times (vehicle time)."""
+
+    def __init__(self, defaults: dict[int, float]) -> None:
+        self._defaults = dict(defaults)
+        self.interval = dict(defaults)  # msgid -> s; absent = off
+        self._due = {m: 0.0 for m in self.interval}
+
+    def due(self, t: float) -> list[int]:
+        """Return the message ids due at vehicle time ``t`` and schedule their next send."""
+        out = []
+        for msgid, nxt in self._due.items():
+            if t + 1e-9 >= nxt:
+                out.append(msgid)
+                step = self.interval[msgid]
+                nxt += step
+                self._due[msgid] = nxt if nxt > t else t + step  # after a stall, no burst
+        return out
+
+    def set_interval(self, msgid: int, interval_us: float, t: float) -> int:
+        """Apply MAV_CMD_SET_MESSAGE_INTERVAL (us; -1 off, 0 default); return the MAV_RESULT."""
+        if msgid not in STREAMED:
+            return MAV_RESULT_UNSUPPORTED
+        if not math.isfinite(interval_us):
+            return MAV_RESULT_DENIED
+        if interval_us < 0:
+            if msgid == M.MAVLINK_MSG_ID_HEARTBEAT:
+                return MAV_RESULT_DENIED  # clients would drop us
+            self.interval.pop(msgid, None)
+            self._due.pop(msgid, None)
+            return MAV_RESULT_ACCEPTED
+        if interval_us == 0:
+            if msgid not in self._defaults:
+                self.interval.pop(msgid, None)
+                self._due.pop(msgid, None)
+                return MAV_RESULT_ACCEPTED
+            self.interval[msgid] = self._defaults[msgid]
+        else:
+            self.interval[msgid] = max(MIN_INTERVAL_S, interval_us * 1e-6)
+        self._due[msgid] = t
+        return MAV_RESULT_ACCEPTED
+
+    def interval_us(self, msgid: int) -> int:
+        """Return MESSAGE_INTERVAL.interval_us of ``msgid`` (-1 off, 0 unsupported)."""
+        if msgid not in STREAMED:
+            return 0
+        return int(round(self.interval[msgid] * 1e6)) if msgid in self.interval else -1
+
+
+class Snapshot:
+    """The state a batch of messages is filled from, in MAVLink's frames (built once per tick when needed)."""
+
+    __slots__ = ("t", "ms", "pos", "vel", "q", "rpy", "rates", "valid", "armed", "mode", "landed_state", "home", "load")
+
+    def __init__(self, t: float, est: Any, valid: bool, armed: bool, mode: FlightMode, landed_state: int,
+                 home: tuple[float, float, float], load: float) -> None:
+        self.t = t
+        self.ms = int(t * 1000.0) & 0xFFFFFFFF
+        self.pos = frames.zup_to_ned(*est.pos)
+        self.vel = frames.zup_to_ned(*est.vel)
+        self.q = frames.quat_zup_to_ned(*est.quat)
+        self.rpy = euler_ned(*self.q)
+        self.rates = body_rates_flu_to_frd(*est.omega)
+        self.valid = valid
+        self.armed = armed
+        self.mode = mode
+        self.landed_state = landed_state
+        self.home = frames.zup_to_ned(*home)
+        self.load = load
+
+
+def send(mav: mavlink2.MAVLink, msgid: int, s: Snapshot) -> None:
+    """Send message ``msgid`` filled from ``s`` on ``mav`` (nothing if it has no meaning now)."""
+    if msgid == M.MAVLINK_MSG_ID_HEARTBEAT:
+        status = M.MAV_STATE_ACTIVE if s.armed else M.MAV_STATE_STANDBY
+        mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base_mode(s.mode, s.armed), s.mode.custom_mode, status)
+    elif msgid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+        if s.valid:
+            mav.local_position_ned_send(s.ms, *s.pos, *s.vel)
+    elif msgid == M.MAVLINK_MSG_ID_ATTITUDE:
+        mav.attitude_send(s.ms, *s.rpy, *s.rates)
+    elif msgid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+        mav.attitude_quaternion_send(s.ms, *s.q, *s.rates, (0.0, 0.0, 0.0, 0.0))
+    elif msgid == M.MAVLINK_MSG_ID_SYS_STATUS:
+        vision = VISION if s.valid else 0
+        prearm = PREARM if s.valid else 0
+        present = _SENSORS | VISION | PREARM
+        mav.sys_status_send(present, _SENSORS | VISION | PREARM, _SENSORS | vision | prearm,
+                            int(min(1000.0, s.load * 1000.0)), 3900, -1, -1, 0, 0, 0, 0, 0, 0)
+    elif msgid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+        mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
+    elif msgid == M.MAVLINK_MSG_ID_HOME_POSITION:
+        # no GPS in a lab: latitude/longitude 0, altitude 0 m AMSL at home; the local position is what counts
+        mav.home_position_send(0, 0, 0, *s.home, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, int(s.t * 1e6))
+    elif msgid == M.MAVLINK_MSG_ID_SYSTEM_TIME:
+        mav.system_time_send(int(time.time() * 1e6), s.ms)
+    elif msgid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+        send_autopilot_version(mav)
+
+
+def send_autopilot_version(mav: mavlink2.MAVLink) -> None:
+    """Send AUTOPILOT_VERSION with PX4's capability bits and a per-instance uid."""
+    sysid = mav.srcSystem
+    mav.autopilot_version_send(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, b"kickflgt", b"\0" * 8, b"\0" * 8,
+                               0x1209, 0x4B46, 0x4B46_0000 + sysid, bytes([sysid]) + b"\0" * 17)

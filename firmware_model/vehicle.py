@@ -1,0 +1,407 @@
+"""The emulated PX4 vehicle: a ``Simulator`` run against the wall clock behind two MAVLink 2 UDP links.
+
+``Vehicle(config).run(stop)`` is ``hil emulate``. One thread, one loop:
+
+1. wake at the next deadline of an absolute schedule (``w0 + ticks / (1000
+   speed)``, so sleeping never accumulates drift), at most every 1 ms of
+   wall time;
+2. read a bounded number of datagrams from each link (a flood costs a
+   bounded time per cycle; the kernel drops the rest) and handle them
+   (``firmware_model.mavlink_handlers``);
+3. step the physics to where the schedule says it should be, in chunks that
+   end on the next event: the commander tick (200 Hz vehicle time), a virtual
+   mocap frame, a truth-log row;
+4. at each commander tick: the PX4 commander decides the target, the
+   firmware model gets it as a setpoint, due telemetry goes out.
+
+Every lateness (wake time minus deadline) is recorded; ``timing()`` summarises
+them, and the stop line reports them. The ground truth log (``--truth-log``)
+is written incrementally (header first, rows flushed at least once a second),
+so it is valid CSV up to the last second after a kill.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import time
+from array import array
+from dataclasses import dataclass, field
+from typing import Callable
+
+from firmware_model.commander_px4 import Commander, Estimate
+from firmware_model.controllers import CONTROLLERS, get_controller
+from firmware_model.mavlink_handlers import MessageHandler, build_params
+from firmware_model.mavlink_link import (
+    API_LOCAL_BASE, API_TARGET_BASE, GCS_LOCAL_BASE, GCS_TARGET_PORT, LinkFaults, MavlinkLink,
+)
+from firmware_model.params import CrazyflieParams, crazyflie2
+from firmware_model.px4 import FlightMode
+from firmware_model.simulator import Simulator
+from firmware_model import telemetry
+from trajectories.errors import InputError
+
+TICK_HZ = 1000  # physics rate (Simulator.dt = 1 ms)
+COMMANDER_TICKS = 5  # commander + telemetry every 5 ms of vehicle time (200 Hz; PX4's commander runs ~100 Hz)
+MIN_CYCLE_S = 0.001  # s of wall time: the loop wakes at most at 1 kHz
+INPUT_BUDGET_S = 0.0005  # s of wall time per cycle for reading + handling input
+MAX_DATAGRAMS = 16  # per link per cycle
+MAX_CATCH_UP_S = 0.25  # s of wall time: behind more than this, the schedule slips instead of spiralling
+TIMING_SAMPLES = 2_000_000  # lateness samples kept (~33 min at 1 kHz)
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Everything `hil emulate` configures."""
+
+    instance: int = 0  # PX4 SITL instance number: ports and sysid 1 + instance
+    speed: float = 1.0  # vehicle seconds per wall second
+    controller: str = "pid"
+    params: CrazyflieParams = field(default_factory=crazyflie2)
+    mocap: str = "internal"  # "internal": the Simulator's estimate model; "zenoh": ODOMETRY over MAVLink only
+    zenoh_config: str | None = None
+    faults: LinkFaults = LinkFaults()
+    estimate_dropout: tuple[float, float] | None = None  # (start, duration) s of vehicle time
+    truth_log: str | None = None  # CSV path
+    truth_rate_hz: float = 1000.0
+    signing_key: bytes | None = None
+    start_pos: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, lab frame: where the vehicle boots on the floor
+    duration_s: float | None = None  # stop after this much vehicle time (benchmarks); None = until stopped
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (0 <= self.instance <= 200):
+            raise InputError(f"--instance: must be in 0..200, got {self.instance}")
+        if not (math.isfinite(self.speed) and 0.01 <= self.speed <= 1000.0):
+            raise InputError(f"--speed: must be in [0.01, 1000], got {self.speed:g}")
+        get_controller(self.controller)
+        if self.mocap not in ("internal", "zenoh"):
+            raise InputError(f"--mocap: must be internal or zenoh, got {self.mocap!r}")
+        if not (math.isfinite(self.truth_rate_hz) and 0.0 < self.truth_rate_hz <= TICK_HZ):
+            raise InputError(f"--truth-rate: must be in (0, {TICK_HZ}], got {self.truth_rate_hz:g}")
+        if self.estimate_dropout is not None:
+            a, d = self.estimate_dropout
+            if not (math.isfinite(a) and math.isfinite(d) and a >= 0.0 and d > 0.0):
+                raise InputError(f"--estimate-dropout: START >= 0 and DURATION > 0 needed, got {a:g}:{d:g}")
+
+    @property
+    def sysid(self) -> int:
+        """Return the MAVLink system id (1 + instance, as PX4 SITL)."""
+        return 1 + self.instance
+
+
+@dataclass(frozen=True)
+class LoopTiming:
+    """How well the loop held its schedule (wall time)."""
+
+    cycles: int
+    late_p50_ms: float  # wake lateness against the absolute deadline
+    late_p99_ms: float
+    late_max_ms: float
+    behind_max_ms: float  # how far vehicle time trailed the schedule at the end of a cycle (x speed)
+    slips: int  # times the schedule was given up (behind > MAX_CATCH_UP_S)
+    vehicle_s: float
+    wall_s: float
+    busy: float  # fraction of wall time not spent waiting
+
+
+def _pct(sorted_vals: list[float], q: float) -> float:
+    if not sorted_vals:
+        return 0.0
+    return sorted_vals[min(len(sorted_vals) - 1, int(q * (len(sorted_vals) - 1) + 0.5))]
+
+
+class Vehicle:
+    """An emulated PX4 multicopter on MAVLink; binds its ports on construction (InputError if taken)."""
+
+    def __init__(self, config: VehicleConfig) -> None:
+        self.config = config
+        c = config
+        self._sim = self._make_sim(c.controller)
+        self._make_sim(c.controller).step(1)  # compile (or load) the kernel now, not in the first cycle
+        self._t_offset = 0.0
+        self._frozen = False
+        self.home = (c.start_pos[0], c.start_pos[1], c.params.ground_z)
+        self._sim.reset(pos=self.home)
+        if c.mocap == "zenoh":
+            self._sim.use_external_estimate(True)
+        # every controller's gains are parameters, so switching CF_CONTROLLER never changes the list
+        self._gains = {name: spec.default_gains().tolist() for name, spec in CONTROLLERS.items()}
+        self.commander = Commander(self._param, self.home)
+        self.params = build_params(self)
+        self.links: list[MavlinkLink] = []
+        self.counters: dict[str, object] = {}  # link name -> LinkCounters, filled by close()
+        try:
+            self.links.append(MavlinkLink("api", API_LOCAL_BASE + c.instance, ("127.0.0.1", API_TARGET_BASE + c.instance),
+                                          c.sysid, 1, c.faults, c.signing_key, link_id=0, seed=c.seed))
+            self.links.append(MavlinkLink("gcs", GCS_LOCAL_BASE + c.instance, ("127.0.0.1", GCS_TARGET_PORT),
+                                          c.sysid, 1, c.faults, c.signing_key, link_id=1, seed=c.seed + 1))
+        except InputError:
+            self.close()
+            raise
+        self.schedules = [telemetry.StreamSchedule(telemetry.API_INTERVALS), telemetry.StreamSchedule(telemetry.GCS_INTERVALS)]
+        self.handler = MessageHandler(self)
+        self._mocap = None
+        if c.mocap == "zenoh":
+            from firmware_model.virtual_mocap import VirtualMocap  # zenoh loads a native library: only when asked
+
+            dropouts = [(c.estimate_dropout[0], sum(c.estimate_dropout))] if c.estimate_dropout else []
+            self._mocap = VirtualMocap(f"cf{c.sysid}", c.zenoh_config, dropouts=dropouts, seed=c.seed)
+        self._truth = None
+        if c.truth_log:
+            self._open_truth(c.truth_log)
+        self._late = array("d")
+        self._behind_max = 0.0
+        self._slips = 0
+        self._cycles = 0
+        self._busy = 0.0
+        self._wall_s = 0.0
+        self._load = 0.0
+        self.est_valid = True
+
+    # --- the simulator and its parameters ---------------------------------------------------
+    def _make_sim(self, controller: str) -> Simulator:
+        return Simulator(self.config.params, controller, seed=self.config.seed)
+
+    @property
+    def sim(self) -> Simulator:
+        """Return the running simulator."""
+        return self._sim
+
+    @property
+    def t(self) -> float:
+        """Return vehicle time (s since boot)."""
+        return self._t_offset + self._sim.t
+
+    def _param(self, name: str) -> float:
+        return self.params.get(name)
+
+    def gain_value(self, controller: str, index: int) -> float:
+        """Return gain ``index`` of ``controller`` as stored (applied when that controller is active)."""
+        return self._gains[controller][index]
+
+    def set_gain_value(self, controller: str, index: int, value: float) -> None:
+        """Store a gain, and hand it to the simulator if its controller is flying."""
+        self._gains[controller][index] = value
+        if controller == self._sim.controller:
+            self._sim.set_gain(CONTROLLERS[controller].gains[index].name, value)
+
+    def switch_controller(self, controller: str) -> None:
+        """Rebuild the simulator with ``controller`` (only while disarmed: the caller checks)."""
+        st = self._sim.state()
+        sim = self._make_sim(controller)
+        yaw = math.atan2(2.0 * (st.quat[0] * st.quat[3] + st.quat[1] * st.quat[2]), 1.0 - 2.0 * (st.quat[2] ** 2 + st.quat[3] ** 2))
+        sim.reset(pos=st.pos, yaw=yaw)
+        self._t_offset += self._sim.t  # vehicle time stays continuous; the new simulator's clock starts at 0
+        if self.config.mocap == "zenoh":
+            sim.use_external_estimate(True)
+        for i, gain in enumerate(CONTROLLERS[controller].gains):
+            sim.set_gain(gain.name, self._gains[controller][i])
+        self._sim = sim
+
+    # --- truth log --------------------------------------------------------------------------
+    def _open_truth(self, path: str) -> None:
+        try:
+            self._truth = open(path, "w", buffering=1 << 16)
+        except OSError as exc:
+            raise InputError(f"--truth-log: {path}: {exc.strerror or exc}") from None
+        self._truth.write("# kickflight-truth v1\n# frame: lab z-up (m, m/s, quaternion w,x,y,z body->lab)\n")
+        self._truth.write("t,x,y,z,vx,vy,vz,qw,qx,qy,qz,armed,mode\n")
+        self._truth.flush()
+        self._truth_flushed = time.monotonic()
+
+    def _log_truth(self) -> None:
+        st = self._sim.state()
+        p, v, q = st.pos, st.vel, st.quat
+        self._truth.write(f"{self.t:.4f},{p[0]:.5f},{p[1]:.5f},{p[2]:.5f},{v[0]:.4f},{v[1]:.4f},{v[2]:.4f},"
+                          f"{q[0]:.5f},{q[1]:.5f},{q[2]:.5f},{q[3]:.5f},{int(self.commander.armed)},{self.commander.mode.name}\n")
+
+    # --- the commander tick -----------------------------------------------------------------
+    def _in_dropout(self, t: float) -> bool:
+        d = self.config.estimate_dropout
+        return d is not None and self.config.mocap == "internal" and d[0] <= t < d[0] + d[1]
+
+    def _commander_tick(self) -> None:
+        sim = self._sim
+        t = self.t
+        est = sim.estimate()
+        dropout = self._in_dropout(t)
+        if dropout and not self._frozen:
+            # the controller keeps the last estimate, as with lost mocap; it goes invalid at once
+            self._frozen = True
+            sim.set_external_estimate(est.pos, est.vel)
+            sim.use_external_estimate(True)
+        elif self._frozen and not dropout:
+            self._frozen = False
+            sim.use_external_estimate(False)
+        valid = sim.estimate_valid and not dropout
+        self.est_valid = valid
+        q = est.quat
+        yaw = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
+        cmd = self.commander
+        target = cmd.update(t, Estimate(est.pos, est.vel, yaw, valid), est.landed)
+        if target is None or target.idle:
+            if sim.armed:
+                sim.disarm()  # motors stopped: disarmed, or armed and idle on the floor
+        else:
+            if not sim.armed:
+                sim.arm()
+            sim.set_setpoint(target.pos, target.vel, target.acc, target.yaw)
+        self.handler.tick(t)
+        snap = None
+        for link, sched in zip(self.links, self.schedules):
+            due = sched.due(t)
+            if due:
+                if snap is None:
+                    snap = telemetry.Snapshot(t, est, valid, cmd.armed, cmd.mode, self.landed_state(), self.home, self._load)
+                for msgid in due:
+                    telemetry.send(link.mav, msgid, snap)
+
+    def landed_state(self) -> int:
+        """Return EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE)."""
+        cmd = self.commander
+        if cmd.landed:
+            return 1  # ON_GROUND
+        if cmd.mode is FlightMode.TAKEOFF:
+            return 3  # TAKEOFF
+        if cmd.mode is FlightMode.LAND:
+            return 4  # LANDING
+        return 2  # IN_AIR
+
+    # --- the loop ---------------------------------------------------------------------------
+    def announce(self) -> str:
+        """Send the first heartbeats (the vehicle speaks first) and return the ready line."""
+        self._commander_tick()
+        for link in self.links:
+            link.flush()
+        c = self.config
+        return (f"emulate: ready instance {c.instance} sysid {c.sysid} api udp:127.0.0.1:{API_TARGET_BASE + c.instance} "
+                f"gcs udp:127.0.0.1:{GCS_TARGET_PORT}")
+
+    def run(self, stop: Callable[[], bool]) -> LoopTiming:
+        """Run until ``stop()`` is true (checked every cycle) or ``duration_s`` of vehicle time; return the timing."""
+        c = self.config
+        rate = TICK_HZ * c.speed  # ticks per wall second
+        sim = self._sim
+        ticks = int(round(self.t * TICK_HZ))
+        t_start = ticks
+        mocap_period = (TICK_HZ / self._mocap.model.rate_hz) if self._mocap else 0.0
+        truth_period = TICK_HZ / c.truth_rate_hz
+        next_mocap = float(ticks)
+        next_truth = float(ticks)
+        end_ticks = None if c.duration_s is None else ticks + int(round(c.duration_s * TICK_HZ))
+        fds = [link.fileno() for link in self.links]
+        w0 = time.monotonic() - ticks / rate
+        start = time.monotonic()
+        busy = 0.0
+        late = self._late
+        deadline = time.monotonic()
+        while not stop():
+            now = time.monotonic()
+            if self._cycles and len(late) < TIMING_SAMPLES:
+                late.append(now - deadline)
+            self._cycles += 1
+            for link in self.links:
+                link.set_clock(self.t, now)
+            self._read_input(now)
+            sim = self._sim  # a CF_CONTROLLER change replaces it
+            target = int((now - w0) * rate)
+            if end_ticks is not None:
+                target = min(target, end_ticks)
+            if target - ticks > MAX_CATCH_UP_S * rate:
+                self._slips += 1
+                w0 += (target - ticks) / rate - MAX_CATCH_UP_S
+                target = int((now - w0) * rate)
+            while ticks < target:
+                nxt = min(target, (ticks // COMMANDER_TICKS + 1) * COMMANDER_TICKS)
+                if self._mocap is not None:
+                    nxt = min(nxt, int(math.ceil(next_mocap)))
+                if self._truth is not None:
+                    nxt = min(nxt, int(math.ceil(next_truth)))
+                n = nxt - ticks
+                if n > 0:
+                    sim.step(n)
+                    ticks = nxt
+                if self._mocap is not None and ticks >= next_mocap:
+                    st = sim.state()
+                    # + 1 ns: the frame falls due on this tick even when float rounding puts it a hair later
+                    self._mocap.maybe_publish(self.t + 1e-9, st.pos, st.quat)
+                    next_mocap += mocap_period
+                if self._truth is not None and ticks >= next_truth:
+                    self._log_truth()
+                    next_truth += truth_period
+                if ticks % COMMANDER_TICKS == 0:
+                    for link in self.links:
+                        link.set_clock(self.t, now)
+                    self._commander_tick()
+                    for link in self.links:
+                        link.flush()
+                sim = self._sim
+            done = time.monotonic()
+            if end_ticks is None or target < end_ticks:
+                self._behind_max = max(self._behind_max, ((done - w0) * rate - ticks) / rate * 1000.0)
+            if self._truth is not None and done - self._truth_flushed > 1.0:
+                self._truth.flush()
+                self._truth_flushed = done
+            if end_ticks is not None and ticks >= end_ticks:
+                break
+            deadline = max(w0 + (ticks + 1) / rate, now + MIN_CYCLE_S)
+            busy += done - now
+            wait = deadline - time.monotonic()
+            if wait > 0.0:
+                select.select(fds, [], [], wait)
+                # woken early by input: handle it now, but keep the deadline of the next tick
+                if time.monotonic() < deadline - 1e-4:
+                    self._read_early(fds, deadline)
+            self._load = busy / max(1e-9, time.monotonic() - start) if self._cycles % 100 == 0 else self._load
+        self._busy = busy
+        self._wall_s += time.monotonic() - start
+        self._vehicle_s = (ticks - t_start) / TICK_HZ
+        return self.timing()
+
+    def _read_early(self, fds: list[int], deadline: float) -> None:
+        # input arriving mid-wait is read at once (low command latency) without moving the schedule
+        while True:
+            now = time.monotonic()
+            for link in self.links:
+                link.set_clock(self.t, now)
+            self._read_input(now)
+            wait = deadline - time.monotonic()
+            if wait <= 0.0:
+                return
+            ready, _, _ = select.select(fds, [], [], wait)
+            if not ready:
+                return
+
+    def _read_input(self, now: float) -> None:
+        budget_end = now + INPUT_BUDGET_S
+        for link in self.links:
+            for msg, addr in link.receive(MAX_DATAGRAMS):
+                link.reply_to = addr  # answers go to the asker only
+                self.handler.handle(link, msg)
+                link.reply_to = None
+                if time.monotonic() > budget_end:
+                    break
+        for link in self.links:
+            link.flush()
+
+    def timing(self) -> LoopTiming:
+        """Return the loop's timing so far."""
+        vals = sorted(self._late)
+        ms = [v * 1000.0 for v in (_pct(vals, 0.5), _pct(vals, 0.99), vals[-1] if vals else 0.0)]
+        wall = self._wall_s
+        return LoopTiming(self._cycles, ms[0], ms[1], ms[2], self._behind_max, self._slips,
+                          getattr(self, "_vehicle_s", 0.0), wall, self._busy / wall if wall > 0 else 0.0)
+
+    def close(self) -> None:
+        """Close the links, the mocap publisher and the truth log (idempotent); ``counters`` stay readable."""
+        self.counters.update({link.name: link.counters for link in self.links})
+        for link in self.links:
+            link.close()
+        self.links = []
+        if getattr(self, "_mocap", None) is not None:
+            self._mocap.close()
+            self._mocap = None
+        if getattr(self, "_truth", None) is not None:
+            self._truth.close()
+            self._truth = None

@@ -1,0 +1,105 @@
+"""`hil emulate`: run the emulated Crazyflie as a PX4 vehicle on MAVLink 2 UDP until SIGINT/SIGTERM."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+
+ORDER = 50
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the `emulate` subcommand."""
+    p = sub.add_parser(
+        "emulate",
+        help="run the emulated Crazyflie behind MAVLink 2, as PX4 SITL (MAVSDK, MAVProxy, QGroundControl connect)",
+        description=(
+            "Run the emulated Crazyflie 2.x in real time (or --speed S times faster) behind MAVLink 2 on UDP with "
+            "PX4 SITL's endpoints: instance N sends to 127.0.0.1:14540+N from port 14580+N (API, MAVSDK "
+            "udpin://0.0.0.0:14540+N) and to 127.0.0.1:14550 from 18570+N (ground station); system id 1+N, "
+            "component 1, PX4 custom modes. Prints a ready line, runs until SIGINT or SIGTERM (exit 0), then one "
+            "timing line on stderr."
+        ),
+    )
+    p.add_argument("--controller", default="pid", metavar="CONTROLLER", help="pid (default), mellinger or lee")
+    p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile; its [vehicle] table overrides the Crazyflie parameters")
+    p.add_argument("--speed", type=float, default=1.0, metavar="S", help="vehicle seconds per wall second (default 1)")
+    p.add_argument("--instance", type=int, default=0, metavar="N", help="PX4 SITL instance: ports +N, system id 1+N (default 0)")
+    p.add_argument("--mocap", choices=("internal", "zenoh"), default="internal",
+                   help="internal: the simulator's estimate; zenoh: publish the true pose on zenoh (virtual mocap) "
+                        "and fly only on ODOMETRY/VISION_POSITION_ESTIMATE received over MAVLink")
+    p.add_argument("--zenoh-config", metavar="FILE", default=None, help="zenoh JSON5 config for the virtual mocap")
+    p.add_argument("--signing-key", metavar="FILE", default=None,
+                   help="MAVLink 2 signing key (32 raw bytes or 64 hex characters): sign everything, accept only signed")
+    g = p.add_argument_group("fault injection")
+    g.add_argument("--latency-ms", type=float, default=0.0, metavar="MS",
+                   help="added one-way latency on every link, each direction (vehicle-time ms)")
+    g.add_argument("--loss", type=float, default=0.0, metavar="P", help="fraction of datagrams dropped, each direction")
+    g.add_argument("--estimate-dropout", default=None, metavar="START:DURATION",
+                   help="position estimate lost from START for DURATION s of vehicle time (zenoh: no mocap frames)")
+    g.add_argument("--truth-log", metavar="FILE.csv", default=None, help="write the true state (lab frame) as CSV")
+    g.add_argument("--truth-rate", type=float, default=1000.0, metavar="HZ", help="truth-log rows per vehicle second (default 1000)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S s of vehicle time")
+    p.add_argument("--seed", type=int, default=0, help="seed of the injected noise and loss (default 0)")
+    p.set_defaults(func=run)
+
+
+def _dropout(text: str | None) -> tuple[float, float] | None:
+    from trajectories.errors import InputError
+
+    if text is None:
+        return None
+    parts = text.split(":")
+    try:
+        start, duration = (float(parts[0]), float(parts[1])) if len(parts) == 2 else (math.nan, math.nan)
+    except ValueError:
+        start = duration = math.nan
+    if not (math.isfinite(start) and math.isfinite(duration)):
+        raise InputError(f"--estimate-dropout: expected START:DURATION in seconds, got {text!r}")
+    return (start, duration)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run `hil emulate`; return the exit code."""
+    from firmware_model.mavlink_link import LinkFaults
+    from firmware_model.params import crazyflie2
+    from firmware_model.signing import load_signing_key
+    from firmware_model.vehicle import Vehicle, VehicleConfig
+    from safety.profile import load_profile
+    from trajectories.errors import InputError
+
+    profile = load_profile(args.profile)
+    params = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise InputError(f"--duration: must be > 0, got {args.duration:g}")
+    config = VehicleConfig(
+        instance=args.instance, speed=args.speed, controller=args.controller, params=params, mocap=args.mocap,
+        zenoh_config=args.zenoh_config, faults=LinkFaults(args.latency_ms / 1000.0, args.loss),
+        estimate_dropout=_dropout(args.estimate_dropout), truth_log=args.truth_log, truth_rate_hz=args.truth_rate,
+        signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
+        duration_s=args.duration, seed=args.seed,
+    )
+    stopping = []
+
+    def on_signal(signum, frame):  # noqa: ARG001 (signal handler signature)
+        stopping.append(signum)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    vehicle = Vehicle(config)
+    try:
+        print(vehicle.announce(), flush=True)
+        timing = vehicle.run(lambda: bool(stopping))
+    finally:
+        vehicle.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    cnt = [f"{link_name} in {c.messages_in} bad {c.bad_frames} badsig {c.bad_signatures}"
+           for link_name, c in vehicle.counters.items()]
+    sys.stderr.write(
+        f"emulate: stopped after {timing.vehicle_s:.1f} s vehicle time in {timing.wall_s:.1f} s wall "
+        f"(x{timing.vehicle_s / max(timing.wall_s, 1e-9):.2f}); loop late p50 {timing.late_p50_ms:.3f} ms "
+        f"p99 {timing.late_p99_ms:.3f} ms max {timing.late_max_ms:.3f} ms; behind max {timing.behind_max_ms:.3f} ms; "
+        f"slips {timing.slips}; busy {100.0 * timing.busy:.1f}%; {'; '.join(cnt)}\n")
+    return 0

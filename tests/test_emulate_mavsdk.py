@@ -1,0 +1,130 @@
+"""MAVSDK (an independent MAVLink stack, the native mavsdk 4 binding) flies the emulated vehicle as it flies PX4 SITL."""
+
+from __future__ import annotations
+
+import asyncio
+import csv
+import math
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from emulate_harness import ROOT, start_emulator
+
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.plugins.telemetry import FlightMode
+
+SPEED = 4.0
+
+
+async def _until(predicate, timeout_wall: float, what: str, poll: float = 0.02):
+    deadline = time.monotonic() + timeout_wall
+    while time.monotonic() < deadline:
+        value = await predicate()
+        if value:
+            return value
+        await asyncio.sleep(poll)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+async def _fly(port: int) -> dict:
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    await sdk.add_any_connection(f"udpin://0.0.0.0:{port}")
+    drone = await sdk.first_autopilot(timeout_s=20.0)
+    assert drone is not None, "MAVSDK found no autopilot"
+    action, offboard, telem = ActionAsync(drone), OffboardAsync(drone), TelemetryAsync(drone)
+    out: dict = {"connected_mode": await telem.flight_mode()}
+    # what mocap-lab scripts wait for: MAVSDK reads it from SYS_STATUS (vision position, pre-arm bits)
+    health = await _until(lambda: _healthy(telem), 5.0, "local position and armable health")
+    out["global_ok"] = health.is_global_position_ok
+    await action.arm()
+    await _until(telem.armed, 5.0, "armed")
+    await action.takeoff()
+    await _until(lambda: _below(telem, -0.9), 10.0, "climbing to the takeoff altitude")
+    await _until(lambda: _mode_is(telem, FlightMode.HOLD), 10.0, "takeoff reached (Hold)")
+    await asyncio.sleep(1.0 / SPEED)
+    pv = await telem.position_velocity_ned()
+    out["after_takeoff_down"] = pv.position.down_m
+    target = (0.3, 0.5, -1.2)  # NED: 0.3 m north, 0.5 m east, 1.2 m up
+    await offboard.set_position_ned(PositionNedYaw(*target, 0.0))
+    await offboard.start()
+    out["offboard_mode"] = await _until(lambda: _mode_is(telem, FlightMode.OFFBOARD), 3.0, "offboard mode")
+    await asyncio.sleep(6.0 / SPEED)  # 6 s of vehicle time to get there
+    errors = []
+    end = time.monotonic() + 2.0 / SPEED  # then 2 s of vehicle time holding
+    while time.monotonic() < end:
+        p = (await telem.position_velocity_ned()).position
+        errors.append(math.dist((p.north_m, p.east_m, p.down_m), target))
+        await asyncio.sleep(0.01)
+    out["hold_errors"] = errors
+    await action.land()
+    await _until(lambda: _not(telem.armed), 15.0, "disarmed after landing")
+    out["final_down"] = (await telem.position_velocity_ned()).position.down_m
+    sdk.destroy()
+    return out
+
+
+async def _mode_is(telem, mode) -> bool:
+    return await telem.flight_mode() == mode
+
+
+async def _healthy(telem):
+    h = await telem.health()
+    return h if h.is_local_position_ok and h.is_armable and h.is_home_position_ok else None
+
+
+async def _below(telem, down: float) -> bool:
+    return (await telem.position_velocity_ned()).position.down_m < down
+
+
+async def _not(fn) -> bool:
+    return not await fn()
+
+
+def test_mavsdk_arms_takes_off_flies_offboard_holds_lands_and_disarms():
+    emu = start_emulator(13, speed=SPEED)
+    try:
+        out = asyncio.run(asyncio.wait_for(_fly(emu.api_port), 60.0))
+    finally:
+        assert emu.stop() == 0
+    assert out["connected_mode"] == FlightMode.HOLD  # what PX4 SITL shows before a flight
+    assert out["global_ok"] is False  # no GPS in a lab, as PX4 on mocap only
+    assert out["after_takeoff_down"] == pytest.approx(-1.0, abs=0.06)  # MIS_TAKEOFF_ALT = 1 m
+    assert len(out["hold_errors"]) > 10
+    assert max(out["hold_errors"]) < 0.05, f"hold error up to {max(out['hold_errors']):.3f} m"
+    assert out["final_down"] == pytest.approx(0.0, abs=0.02)  # on the floor
+
+
+def test_mavsdk_offboard_example_flies_unchanged(tmp_path):
+    """MAVSDK's offboard_position_ned example, changed only in its connection URL, flies the emulator.
+
+    The script runs as written; its asyncio.sleep waits are divided by the
+    emulator's --speed (a wrapper, not an edit), so its 45 s of flight take 7.5 s.
+    """
+    speed = 6.0
+    truth = tmp_path / "truth.csv"
+    emu = start_emulator(14, "--truth-log", str(truth), "--truth-rate", "20", speed=speed)
+    wrapper = (f"import asyncio, runpy, sys; _sleep = asyncio.sleep; "
+               f"asyncio.sleep = lambda d, *a, **k: _sleep(d / {speed}, *a, **k); "
+               f"sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')")
+    script = os.path.join(ROOT, "examples", "mavsdk_offboard_position_ned.py")
+    try:
+        r = subprocess.run([sys.executable, "-c", wrapper, script, f"udpin://0.0.0.0:{emu.api_port}"],
+                           capture_output=True, text=True, timeout=90)
+    finally:
+        assert emu.stop() == 0
+    assert r.returncode == 0, r.stdout + r.stderr[-2000:]
+    assert "failed" not in r.stdout
+    with open(truth) as fh:
+        rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
+    pts = [(float(r["x"]), float(r["y"]), float(r["z"])) for r in rows]
+    # NED (5 N, 10 E, -5 D) is lab (x 10, y 5, z 5): the third leg's corner was reached
+    assert min(math.dist(p, (10.0, 5.0, 5.0)) for p in pts) < 0.1
+    # and the last leg, (0 N, 10 E, 0 D), brought it down to the floor at x = 10
+    assert pts[-1][2] == pytest.approx(0.0, abs=0.01) and pts[-1][0] == pytest.approx(10.0, abs=0.2)
