@@ -64,3 +64,13 @@ def quat_ned_to_zup(w: float, x: float, y: float, z: float) -> tuple[float, floa
     Both fixed rotations are half-turns, so the inverse map has the same form.
     """
     return quat_zup_to_ned(w, x, y, z)
+
+
+def body_rates_flu_to_frd(p: float, q: float, r: float) -> tuple[float, float, float]:
+    """Return FRD body rates (rad/s) of FLU body rates: the half-turn about body x of ``quat_zup_to_ned``."""
+    return (p, -q, -r)
+
+
+def yaw_rate_ned_to_zup(yaw_rate: float) -> float:
+    """Return the z-up yaw rate (rad/s) of a NED yaw rate: yaw_zup = pi/2 - yaw_ned, so the rates are opposite."""
+    return -yaw_rate

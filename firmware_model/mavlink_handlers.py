@@ -312,7 +312,7 @@ class MessageHandler:
             yaw_sp = frames.yaw_ned_to_zup(msg.yaw)
         yaw_rate = None
         if yaw_sp is None and not mask & px4.TYPEMASK_YAW_RATE_IGNORE and math.isfinite(msg.yaw_rate):
-            yaw_rate = -msg.yaw_rate  # yaw_zup = pi/2 - yaw_ned (frames.yaw_ned_to_zup), so the rates are opposite
+            yaw_rate = frames.yaw_rate_ned_to_zup(msg.yaw_rate)
         self.v.commander.offboard_setpoint(OffboardSetpoint(
             t=self.v.t,
             pos=None if pos is None else frames.ned_to_zup(*pos),

@@ -72,11 +72,6 @@ def base_mode(mode: FlightMode, armed: bool) -> int:
     return flags
 
 
-def body_rates_flu_to_frd(p: float, q: float, r: float) -> tuple[float, float, float]:
-    """Return FRD body rates (rad/s) of FLU body rates: the half-turn about body x of frames.quat_zup_to_ned."""
-    return (p, -q, -r)
-
-
 def euler_ned(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
     """Return (roll, pitch, yaw) (rad, ZYX) of a NED/FRD attitude quaternion."""
     roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
@@ -147,7 +142,7 @@ class Snapshot:
         self.vel = frames.zup_to_ned(*est.vel)
         self.q = frames.quat_zup_to_ned(*est.quat)
         self.rpy = euler_ned(*self.q)
-        self.rates = body_rates_flu_to_frd(*est.omega)
+        self.rates = frames.body_rates_flu_to_frd(*est.omega)
         self.valid = valid
         self.armed = armed
         self.mode = mode

@@ -45,3 +45,15 @@ def test_attitude_quaternion_maps_body_vectors_consistently(euler):
     assert math.isclose(math.cos(yaw_ned - expected), 1.0, abs_tol=1e-9)
     back = frames.quat_ned_to_zup(*qn)
     np.testing.assert_allclose(np.abs(np.dot(back, (w, x, y, z))), 1.0, atol=1e-12)
+
+
+def test_body_rates_flip_pitch_and_yaw_into_frd():
+    assert frames.body_rates_flu_to_frd(0.1, 0.2, 0.3) == (0.1, -0.2, -0.3)
+
+
+def test_yaw_rate_sign_follows_the_yaw_map():
+    dt = 1e-6
+    yaw_ned = 0.4
+    rate_ned = 0.7
+    d_zup = frames.yaw_ned_to_zup(yaw_ned + rate_ned * dt) - frames.yaw_ned_to_zup(yaw_ned)
+    assert math.isclose(d_zup / dt, frames.yaw_rate_ned_to_zup(rate_ned), rel_tol=1e-6)
