@@ -1,0 +1,54 @@
+"""`hil campaign [TRAJ ...]`: trials x controllers in-process, in parallel; the paper's MSE and DTW tables."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+ORDER = 40
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the `campaign` subcommand."""
+    p = sub.add_parser(
+        "campaign",
+        help="fly trials x controllers in-process and write the paper's MSE and DTW tables",
+        description=(
+            "Fly every TRAJ (default: the 13 bundled trials) with every controller on the in-process emulated "
+            "Crazyflie, in parallel. Writes DIR/mse.md and DIR/dtw.md (the paper's Tables II and III layout, "
+            "MSE in 1e-3 m^2), DIR/summary.csv and one run directory per trial and controller."
+        ),
+    )
+    p.add_argument("traj", metavar="TRAJ", nargs="*", help="bundled trial ids or trajectory CSV files (default: all bundled)")
+    p.add_argument("--controllers", default="pid,mellinger", metavar="LIST",
+                   help="comma-separated controllers (default: pid,mellinger)")
+    p.add_argument("--feedforward", action="store_true",
+                   help="send the smoothed ankle velocity and acceleration with each setpoint (ignored by pid)")
+    p.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel runs (default: number of cores)")
+    p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile for every run (default: built-in)")
+    p.add_argument("--out", metavar="DIR", default=None, help="campaign directory (default: runs/campaign-<UTC timestamp>)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run `hil campaign`; return the exit code."""
+    from hil import campaign
+    from trajectories.dataset import bundled_ids
+    from trajectories.errors import InputError
+
+    if args.jobs is not None and args.jobs < 1:
+        raise InputError(f"--jobs: must be at least 1, got {args.jobs}")
+    jobs = args.jobs or campaign.default_jobs()
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    specs = list(args.traj) or list(bundled_ids())
+    out = args.out or f"runs/campaign-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}"
+    result = campaign.run_campaign(specs, controllers, args.feedforward, jobs, out, profile_path=args.profile)
+    print(result.mse_md)
+    print(result.dtw_md)
+    ok = len(result.outcomes) - len(result.failures)
+    print(f"campaign: {ok}/{len(result.outcomes)} runs in {result.wall_s:.1f} s on {jobs} job(s); "
+          f"tables and summary.csv in {result.directory}")
+    sys.stdout.flush()
+    campaign.raise_if_failed(result)
+    return 0

@@ -1,0 +1,67 @@
+"""DTW is the paper's: local cost |a_i - b_j|, minimum-path sum (checked against a brute-force O(nm) loop)."""
+
+import numpy as np
+import pytest
+
+from hil import dtw
+
+
+def brute_force(a, b):
+    """The paper's recursion, literally: D[i,j] = |a_i - b_j| + min(D[i-1,j-1], D[i-1,j], D[i,j-1])."""
+    n, m = len(a), len(b)
+    d = np.full((n + 1, m + 1), np.inf)
+    d[0, 0] = 0.0
+    for i in range(1, n + 1):
+        for j in range(1, m + 1):
+            d[i, j] = abs(a[i - 1] - b[j - 1]) + min(d[i - 1, j - 1], d[i - 1, j], d[i, j - 1])
+    return d[n, m], d[1:, 1:]
+
+
+@pytest.mark.parametrize("n,m,seed", [(40, 40, 0), (57, 23, 1), (1, 9, 2), (120, 95, 3)])
+def test_distance_equals_brute_force_on_random_series(n, m, seed):
+    rng = np.random.default_rng(seed)
+    a, b = rng.normal(size=n), rng.normal(size=m) * 0.5 + 0.1
+    want, _ = brute_force(a, b)
+    assert dtw.dtw_distance(a, b) == pytest.approx(want, rel=1e-12, abs=1e-12)
+
+
+def test_distance_is_not_dtaidistance_default_sqrt_of_squares():
+    a, b = np.array([0.0, 1.0, 2.0]), np.array([0.0, 0.0, 0.0])
+    # |diffs| sum to 3 along the best path; sqrt(1 + 4) would be the library default.
+    assert dtw.dtw_distance(a, b) == pytest.approx(3.0)
+
+
+def test_path_cost_equals_distance_and_path_is_monotone_from_corner_to_corner():
+    rng = np.random.default_rng(7)
+    a, b = np.cumsum(rng.normal(size=80)), np.cumsum(rng.normal(size=70))
+    path = dtw.dtw_path(a, b)
+    assert tuple(path[0]) == (0, 0) and tuple(path[-1]) == (79, 69)
+    steps = np.diff(path, axis=0)
+    assert np.all((steps >= 0) & (steps <= 1)) and np.all(steps.sum(axis=1) >= 1)
+    cost = float(np.sum(np.abs(a[path[:, 0]] - b[path[:, 1]])))
+    assert cost == pytest.approx(dtw.dtw_distance(a, b), rel=1e-12)
+
+
+def test_identical_series_have_zero_distance_and_diagonal_path():
+    a = np.sin(np.linspace(0, 6, 50))
+    assert dtw.dtw_distance(a, a) == 0.0
+    path = dtw.dtw_path(a, a)
+    assert np.array_equal(path[:, 0], path[:, 1])
+
+
+def test_cost_matrix_is_the_accumulated_matrix_and_downsamples_long_series():
+    rng = np.random.default_rng(4)
+    a, b = rng.normal(size=30), rng.normal(size=25)
+    _, want = brute_force(a, b)
+    cm = dtw.cost_matrix(a, b)
+    assert cm.stride == 1 and np.allclose(cm.acc, want)
+    assert cm.distance == pytest.approx(want[-1, -1])
+    long_a = np.sin(np.linspace(0, 60, 4900))
+    cm = dtw.cost_matrix(long_a, long_a * 0.9, max_len=300)
+    assert max(cm.acc.shape) <= 300 and cm.stride == 17
+    assert cm.ia[1] == 17 and cm.path[-1].tolist() == [cm.acc.shape[0] - 1, cm.acc.shape[1] - 1]
+
+
+def test_non_finite_series_is_refused():
+    with pytest.raises(ValueError, match="non-finite"):
+        dtw.dtw_distance(np.array([0.0, np.nan]), np.array([0.0, 1.0]))
