@@ -1,0 +1,168 @@
+"""Setpoint timing of `hil fly`: send jitter at video rate and setpoint-to-vehicle latency, vs a sleep loop.
+
+Two 30 Hz setpoint sessions of ``--seconds`` each (default 60) over real UDP
+on loopback, one after the other:
+
+- **kickflight**: `hil.mavlink_client.MavlinkClient` (receive thread, 1 Hz
+  GCS heartbeat, tlog recording, signing off) paced by
+  `hil.scheduler.Scheduler` on absolute deadlines, exactly as a session
+  streams;
+- **baseline**: the same client paced by a naive ``time.sleep(1/fps)`` loop.
+
+The "vehicle" is a separate process: a raw UDP socket that speaks first
+(a heartbeat a second, as PX4) and timestamps every SET_POSITION_TARGET_LOCAL_NED
+on arrival with CLOCK_MONOTONIC, which the host's send stamps share
+(``time.monotonic_ns`` is system-wide on Linux). Reported:
+
+- send lateness against the absolute schedule t0 + k/fps (p50/p99/max, ms);
+  the sleep loop's drift accumulates, so its lateness grows without bound;
+- period error | t_k - t_{k-1} - 1/fps | (p50/p99/max, ms);
+- latency send -> arrival at the vehicle socket (p50/p99/max, ms);
+- the host's CPU use (user+system time / wall time, % of one core).
+
+Targets (issue 5): lateness p99 < 1 ms, latency p99 < 2 ms on loopback.
+Usage: ``python -m bench fly [--seconds S]``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import resource
+import socket
+import struct
+import tempfile
+import time
+
+PORT = 14540 + 99  # instance 99: never used by tests (fly tests use 30-49)
+FPS = 30.0
+
+
+def _vehicle(port: int, seconds: float, out) -> None:
+    """The raw UDP vehicle: heartbeat at 1 Hz to the host, stamp every setpoint on arrival."""
+    os.environ["MAVLINK20"] = "1"
+    from pymavlink.dialects.v20 import common as m
+
+    mav = m.MAVLink(None, srcSystem=100, srcComponent=1)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.05)
+    hb = mav.heartbeat_encode(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                              6 << 16, m.MAV_STATE_ACTIVE).pack(mav)
+    arrivals: list[tuple[int, int]] = []  # (sequence number carried in time_boot_ms, arrival ns)
+    end = time.monotonic() + seconds
+    next_hb = 0.0
+    while time.monotonic() < end:
+        now = time.monotonic()
+        if now >= next_hb:
+            sock.sendto(hb, ("127.0.0.1", port))
+            next_hb = now + 1.0
+        try:
+            data, _ = sock.recvfrom(2048)
+        except socket.timeout:
+            continue
+        t_ns = time.monotonic_ns()
+        # MAVLink 2: magic 0xFD, len, incompat, compat, seq, sys, comp, msgid (3 bytes LE), payload
+        if len(data) >= 14 and data[0] == 0xFD:
+            msgid = data[7] | (data[8] << 8) | (data[9] << 16)
+            if msgid == m.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+                (boot_ms,) = struct.unpack_from("<I", data, 10)  # time_boot_ms is the first payload field
+                arrivals.append((boot_ms, t_ns))
+    out.send(arrivals)
+    out.close()
+
+
+def _pct(xs: list[float], q: float) -> float:
+    if not xs:
+        return float("nan")
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(round(q * (len(s) - 1))))]
+
+
+def _session(paced: str, seconds: float) -> dict[str, float]:
+    """Run one setpoint session against a fresh vehicle process; return its figures."""
+    from hil.mavlink_client import MavlinkClient
+    from hil.scheduler import Scheduler, SessionClock
+
+    ctx = mp.get_context("spawn")
+    recv_end, send_end = ctx.Pipe(duplex=False)
+    tmp = tempfile.TemporaryDirectory(prefix="bench-fly-")
+    client = MavlinkClient(f"udpin:0.0.0.0:{PORT}", tlog_path=os.path.join(tmp.name, "session.tlog"))
+    proc = ctx.Process(target=_vehicle, args=(PORT, seconds + 3.0, send_end), daemon=True)
+    proc.start()
+    try:
+        client.wait_heartbeat(10.0)
+        clock = SessionClock(1.0)
+        clock.start()
+        sched = Scheduler(clock)
+        n = int(seconds * FPS)
+        sends: list[int] = []
+        late: list[float] = []
+        ru0 = resource.getrusage(resource.RUSAGE_SELF)
+        w0 = time.monotonic()
+        t0 = clock.now() + 0.1
+        base = time.monotonic() + 0.1
+        for k in range(n):
+            if paced == "kickflight":
+                deadline = sched.wait_until(t0 + k / FPS)
+            else:
+                time.sleep(1.0 / FPS)
+                deadline = base + k / FPS
+            sends.append(time.monotonic_ns())
+            client.send_setpoint((0.0, 0.0, 1.0), time_boot_ms=k)
+            late.append(time.monotonic() - deadline)
+        wall = time.monotonic() - w0
+        ru1 = resource.getrusage(resource.RUSAGE_SELF)
+        arrivals = dict(recv_end.recv()) if recv_end.poll(seconds + 10.0) else {}
+    finally:
+        client.close()
+        proc.join(timeout=10.0)
+        if proc.is_alive():
+            proc.kill()
+        tmp.cleanup()
+    lat = [(arrivals[k] - sends[k]) / 1e6 for k in range(len(sends)) if k in arrivals]
+    periods = [abs((sends[k] - sends[k - 1]) / 1e6 - 1000.0 / FPS) for k in range(1, len(sends))]
+    late_ms = [abs(v) * 1000.0 for v in late]
+    cpu = (ru1.ru_utime + ru1.ru_stime - ru0.ru_utime - ru0.ru_stime) / wall * 100.0
+    return {
+        "sent": len(sends), "received": len(lat),
+        "late_p50": _pct(late_ms, 0.5), "late_p99": _pct(late_ms, 0.99), "late_max": max(late_ms),
+        "period_p50": _pct(periods, 0.5), "period_p99": _pct(periods, 0.99), "period_max": max(periods),
+        "lat_p50": _pct(lat, 0.5), "lat_p99": _pct(lat, 0.99), "lat_max": max(lat) if lat else float("nan"),
+        "cpu_pct": cpu, "wall_s": wall,
+    }
+
+
+def main(argv: list[str]) -> None:
+    """Run both sessions and print the table side by side."""
+    seconds = 60.0
+    for i, a in enumerate(argv):
+        if a.startswith("--seconds"):
+            seconds = float(a.split("=", 1)[1]) if "=" in a else float(argv[i + 1])
+    print(f"30 Hz setpoint stream over UDP loopback, {seconds:g} s per session, "
+          f"host pid {os.getpid()}, vehicle in its own process")
+    ours = _session("kickflight", seconds)
+    base = _session("sleep", seconds)
+    rows = [
+        ("setpoints sent / arrived", "sent", "received", "{:.0f}"),
+        ("lateness vs schedule p50 [ms]", "late_p50", None, "{:.3f}"),
+        ("lateness vs schedule p99 [ms]", "late_p99", None, "{:.3f}"),
+        ("lateness vs schedule max [ms]", "late_max", None, "{:.3f}"),
+        ("period error p50 [ms]", "period_p50", None, "{:.3f}"),
+        ("period error p99 [ms]", "period_p99", None, "{:.3f}"),
+        ("period error max [ms]", "period_max", None, "{:.3f}"),
+        ("send->vehicle latency p50 [ms]", "lat_p50", None, "{:.3f}"),
+        ("send->vehicle latency p99 [ms]", "lat_p99", None, "{:.3f}"),
+        ("send->vehicle latency max [ms]", "lat_max", None, "{:.3f}"),
+        ("host CPU [% of a core]", "cpu_pct", None, "{:.2f}"),
+    ]
+    print(f"{'figure':<32} {'kickflight':>12} {'sleep loop':>12} {'sleep/ours':>10}")
+    for label, key, key2, fmt in rows:
+        if key2:
+            a, b = (f"{r[key]:.0f}/{r[key2]:.0f}" for r in (ours, base))
+            ratio = ""
+        else:
+            a, b = (fmt.format(r[key]) for r in (ours, base))
+            ratio = f"{base[key] / ours[key]:.1f}x" if ours[key] > 0 else "inf"
+        print(f"{label:<32} {a:>12} {b:>12} {ratio:>10}")
+    print("targets: lateness p99 < 1 ms, latency p99 < 2 ms")

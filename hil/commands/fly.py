@@ -1,0 +1,69 @@
+"""`hil fly TRAJ --vehicle emulated|URL`: fly a trajectory over MAVLink and write a run directory."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+ORDER = 70
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the `fly` subcommand."""
+    p = sub.add_parser(
+        "fly",
+        help="fly a trajectory over MAVLink on the emulated vehicle or a real one, and score it",
+        description=(
+            "Replay TRAJ (a bundled trial id or a trajectory CSV) as position setpoints at video rate over "
+            "MAVLink: connect, pre-flight checks, arm, take off to the placed start point, OFFBOARD, replay, "
+            "hold, land. Every setpoint passes the safety guard; runtime monitors land (or hold) the vehicle "
+            "on a fence breach or a stale estimate. `--vehicle emulated` starts `hil emulate` as a child and "
+            "stops it. Writes flight.csv, telemetry.csv, session.tlog, metrics.json, report.md and plots/. "
+            "Ctrl-C lands and exits 1; a second Ctrl-C disarms at once. Exit 0 done, 1 aborted, 2 bad input, "
+            "3 refused by the safety check."
+        ),
+    )
+    p.add_argument("traj", metavar="TRAJ", help="bundled trial id (e.g. S2-T4) or a trajectory CSV file")
+    p.add_argument("--vehicle", required=True, metavar="emulated|MAVLINK_URL",
+                   help="'emulated' (start `hil emulate`), or a pymavlink URL: udpin:0.0.0.0:14540 (PX4 SITL), "
+                        "udpout:HOST:PORT, tcp:HOST:PORT, serial:/dev/ttyACM0:921600")
+    p.add_argument("--controller", default="pid", metavar="CONTROLLER",
+                   help="pid, mellinger or lee: the emulated vehicle's controller (a label for a real one); default pid")
+    p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile (default: built-in defaults)")
+    p.add_argument("--feedforward", action="store_true",
+                   help="send the smoothed velocity and acceleration in each setpoint (type_mask 2048)")
+    p.add_argument("--speed", type=float, default=1.0, metavar="S",
+                   help="run the emulated vehicle S times faster than real time; the host follows its clock")
+    p.add_argument("--instance", type=int, default=0, metavar="N",
+                   help="emulated instance N: the host listens on UDP 14540+N (default 0)")
+    p.add_argument("--mocap", choices=("internal", "zenoh"), default="internal",
+                   help="internal: the vehicle's own estimate; zenoh: virtual mocap -> bridge -> vehicle, "
+                        "measured positions from the bridge")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="run directory (default: runs/<trial>-<controller>[-ff]-fly-<UTC timestamp>)")
+    p.add_argument("--signing-key", metavar="FILE", default=None,
+                   help="MAVLink 2 signing key file (32 raw bytes or 64 hex digits), shared with the vehicle")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run `hil fly`; return the exit code."""
+    from hil.flight import FlyOptions, fly
+    from trajectories.errors import FlightAborted
+
+    opts = FlyOptions(traj=args.traj, vehicle=args.vehicle, controller=args.controller, profile=args.profile,
+                      feedforward=args.feedforward, speed=args.speed, instance=args.instance, mocap=args.mocap,
+                      out=args.out, signing_key=args.signing_key)
+    result = fly(opts)
+    print(result.summary)
+    sys.stdout.flush()
+    outcome = result.outcome
+    if not outcome.completed:
+        if outcome.landed:
+            tail = "; the vehicle landed"
+        elif outcome.lost and outcome.lost != outcome.reason:
+            tail = f"; then {outcome.lost}: landing not confirmed"
+        else:
+            tail = ""
+        raise FlightAborted(f"{outcome.reason}{tail} (run directory: {result.directory})")
+    return 0

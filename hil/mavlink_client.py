@@ -1,0 +1,475 @@
+"""The host's MAVLink link to one vehicle: receive thread, GCS heartbeat, commands, setpoints, tlog.
+
+One place owns the protocol concerns of the host side (STYLE.md): the
+connection by pymavlink URL (``udpin:0.0.0.0:14540+N`` for emulated instance
+N, PX4 SITL and companion set-ups; ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
+``serial:DEV:BAUD``), a receive thread that keeps the latest vehicle state, a
+1 Hz GCS heartbeat (MAVSDK and PX4 drop a peer after 3 s of silence), command
+sending with MAVSDK's retry policy (0.5 s timeout, 3 tries, then give up)
+awaiting COMMAND_ACK, PX4 mode requests through ``firmware_model.px4``, and
+MAVLink 2 signing. Every message, both ways, is appended to ``session.tlog``
+in the standard tlog format (8-byte big-endian microseconds since the Unix
+epoch + the raw packet), which ``mavutil.mavlink_connection(path)`` and
+MAVProxy read.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import struct
+import threading
+import time
+from dataclasses import dataclass, replace
+from typing import Any, Callable
+
+from firmware_model import frames, px4
+from trajectories.errors import FlightAborted, InputError
+
+GCS_SYSID = 255  # QGroundControl/MAVProxy convention for the ground station
+GCS_COMPID = 190  # MAV_COMP_ID_MISSIONPLANNER, as MAVProxy
+AUTOPILOT_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
+ACK_TIMEOUT_S = 0.5  # MAVSDK's default command timeout
+ACK_TRIES = 3  # sends of one command before giving up (MAVSDK's MavlinkCommandSender default)
+TLOG_FLUSH_S = 1.0  # a kill -9 loses at most this much of the tlog
+DEFAULT_BAUD = 921600  # bd: the Crazyflie/PX4 USB and telemetry-radio companion default
+FORCE_DISARM_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in the air (PX4)
+
+MAV_RESULT_NAMES = {
+    0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
+    4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED",
+}
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    """The latest vehicle state the receive thread has seen; positions already in the z-up lab frame."""
+
+    sysid: int = 0  # the vehicle's system id (0 until the first heartbeat)
+    heartbeat_wall: float = 0.0  # s, time.monotonic() of the last vehicle HEARTBEAT
+    heartbeats: int = 0
+    mode: px4.FlightMode | None = None
+    custom_mode: int = 0
+    armed: bool = False
+    system_status: int = 0  # MAV_STATE
+    landed_state: int = 0  # MAV_LANDED_STATE (0 undefined, 1 ground, 2 air, 3 takeoff, 4 landing)
+    time_boot_ms: int = -1  # newest vehicle clock reading
+    position_wall: float = 0.0  # s, time.monotonic() of the last LOCAL_POSITION_NED
+    position_boot_ms: int = -1  # its time_boot_ms
+    pos_zup: tuple[float, float, float] | None = None  # m, lab frame
+    vel_zup: tuple[float, float, float] | None = None  # m/s, lab frame
+    quat_zup: tuple[float, float, float, float] | None = None  # (w, x, y, z) from ATTITUDE_QUATERNION
+    sensors_present: int = 0  # SYS_STATUS onboard_control_sensors_*
+    sensors_enabled: int = 0
+    sensors_health: int = 0
+    sys_status_wall: float = 0.0
+
+
+def serial_device(url: str) -> tuple[str, int]:
+    """Return (pymavlink device, baud) for a URL: ``serial:DEV[:BAUD]`` becomes DEV at BAUD (default 921600).
+
+    pymavlink takes a serial port as a bare path with a separate baud rate;
+    the ``serial:`` form (CONTRACT.md) is MAVSDK's. Other URLs pass through.
+    """
+    if not url.startswith("serial:"):
+        return url, DEFAULT_BAUD
+    rest = url[len("serial:"):]
+    if rest.startswith("//"):  # MAVSDK's serial:///dev/ttyACM0:57600
+        rest = rest[2:]
+    dev, sep, baud = rest.rpartition(":")
+    if sep and baud.isdigit():
+        return dev, int(baud)
+    return rest, DEFAULT_BAUD
+
+
+def _refuse_shared_udp_port(url: str, hostport: str) -> None:
+    """InputError if another process listens on this UDP port.
+
+    pymavlink binds udpin sockets with SO_REUSEADDR, so a second host on the
+    same port would silently share the vehicle's datagrams with the first
+    (two sessions commanding one vehicle). A probe bound without it fails
+    with EADDRINUSE while anyone else holds the port.
+    """
+    host, _, port = hostport.rpartition(":")
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind((host or "0.0.0.0", int(port)))
+    except OSError as exc:
+        raise InputError(f"--vehicle {url}: UDP port {port} is already in use ({exc.strerror}): another hil fly, "
+                         "MAVSDK or ground station listens there; use another --instance") from None
+    except ValueError:
+        raise InputError(f"--vehicle {url}: expected udpin:HOST:PORT") from None
+    finally:
+        probe.close()
+
+
+class MavlinkClient:
+    """A MAVLink 2 link to one vehicle, recorded to a tlog; thread-safe for sending."""
+
+    def __init__(self, url: str, *, tlog_path: str | os.PathLike | None = None, signing_key: bytes | None = None) -> None:
+        os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its wire protocol
+        from pymavlink import mavutil
+
+        self.url = url
+        device, baud = serial_device(url)
+        if device.startswith("udpin:"):
+            _refuse_shared_udp_port(url, device[len("udpin:"):])
+        try:
+            self.conn = mavutil.mavlink_connection(device, baud=baud, source_system=GCS_SYSID,
+                                                   source_component=GCS_COMPID, dialect="common", autoreconnect=True)
+        except Exception as exc:  # pymavlink raises bare OSError/SerialException/ValueError by transport
+            raise InputError(f"--vehicle {url}: cannot open the MAVLink link: {exc}") from None
+        self._mavlink = mavutil.mavlink
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None)
+        self._send_lock = threading.Lock()
+        self._tlog_lock = threading.Lock()
+        self._tlog = open(tlog_path, "wb") if tlog_path is not None else None
+        self._tlog_flushed = time.monotonic()
+        self._status = VehicleStatus()
+        self._status_lock = threading.Lock()
+        self._acks: dict[int, tuple[int, float]] = {}  # command id -> (result, monotonic)
+        self._ack_cond = threading.Condition()
+        self._params: dict[str, tuple[float, float]] = {}  # PARAM_VALUE name -> (value, monotonic)
+        self._statustexts: list[tuple[float, int, str]] = []  # (monotonic, severity, text)
+        self._listeners: list[Callable[[Any, float], None]] = []
+        self._stop = threading.Event()
+        self.received = 0
+        self.sent = 0
+        self.sent_heartbeats = 0
+        self.last_send_error: OSError | None = None
+        self.listener_error: str | None = None  # the first failure of a receive-thread listener
+        self.target_system = 0
+        self._rx = threading.Thread(target=self._receive_loop, name="mavlink-rx", daemon=True)
+        self._hb = threading.Thread(target=self._heartbeat_loop, name="mavlink-gcs-heartbeat", daemon=True)
+        self._rx.start()
+        self._hb.start()
+
+    # -- lifecycle -------------------------------------------------------
+    def close(self) -> None:
+        """Stop the threads, flush and close the tlog and the link."""
+        self._stop.set()
+        for th in (self._rx, self._hb):
+            if th.is_alive() and th is not threading.current_thread():
+                th.join(timeout=1.0)
+        with self._tlog_lock:
+            if self._tlog is not None:
+                self._tlog.flush()
+                self._tlog.close()
+                self._tlog = None
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+
+    def add_listener(self, fn: Callable[[Any, float], None]) -> None:
+        """Call ``fn(msg, monotonic_s)`` from the receive thread for every vehicle message."""
+        self._listeners.append(fn)
+
+    # -- recording -------------------------------------------------------
+    def _record(self, buf: bytes) -> None:
+        if self._tlog is None:
+            return
+        usec = time.time_ns() // 1000
+        with self._tlog_lock:
+            if self._tlog is None:
+                return
+            self._tlog.write(struct.pack(">Q", usec) + bytes(buf))
+            now = time.monotonic()
+            if now - self._tlog_flushed >= TLOG_FLUSH_S:
+                self._tlog.flush()
+                self._tlog_flushed = now
+
+    def send(self, msg: Any) -> None:
+        """Send one pymavlink message object and record it to the tlog."""
+        with self._send_lock:
+            try:
+                self.conn.mav.send(msg)
+            except OSError as exc:
+                # The peer's port vanished (ECONNREFUSED on udpout/tcp): the link monitor reports it.
+                self.last_send_error = exc
+                return
+            self.sent += 1
+            self._record(msg.get_msgbuf())
+
+    # -- receiving -------------------------------------------------------
+    def _receive_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = self.conn.recv_match(blocking=True, timeout=0.05)
+            except (OSError, struct.error, ValueError, TypeError, IndexError):
+                # A truncated or garbled datagram, or a transport hiccup: drop it like PX4 does.
+                time.sleep(0.01)
+                continue
+            if msg is None:
+                continue
+            mtype = msg.get_type()
+            if mtype == "BAD_DATA":
+                continue
+            now = time.monotonic()
+            self.received += 1
+            self._record(msg.get_msgbuf())
+            self._handle(msg, mtype, now)
+            for fn in self._listeners:
+                try:
+                    fn(msg, now)
+                except Exception as exc:  # a recorder failing (disk full) must not silence the link
+                    if self.listener_error is None:
+                        self.listener_error = f"{type(exc).__name__}: {exc}"
+
+    def _handle(self, msg: Any, mtype: str, now: float) -> None:
+        src = msg.get_srcSystem()
+        if mtype == "HEARTBEAT":
+            if msg.get_srcComponent() != AUTOPILOT_COMPID or msg.type == self._mavlink.MAV_TYPE_GCS:
+                return
+            if self.target_system == 0:
+                self.target_system = src
+            if src != self.target_system:
+                return
+            with self._status_lock:
+                s = self._status
+                self._status = replace(
+                    s, sysid=src, heartbeat_wall=now, heartbeats=s.heartbeats + 1,
+                    custom_mode=int(msg.custom_mode), mode=px4.FlightMode.from_custom_mode(int(msg.custom_mode)),
+                    armed=bool(msg.base_mode & self._mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
+                    system_status=int(msg.system_status))
+            return
+        if self.target_system and src != self.target_system:
+            return
+        if mtype == "COMMAND_ACK":
+            with self._ack_cond:
+                self._acks[int(msg.command)] = (int(msg.result), now)
+                self._ack_cond.notify_all()
+            return
+        if mtype == "PARAM_VALUE":
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
+            with self._ack_cond:
+                self._params[name.rstrip("\x00")] = (float(msg.param_value), now)
+                self._ack_cond.notify_all()
+            return
+        if mtype == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else msg.text.decode("utf-8", "replace")
+            self._statustexts.append((now, int(msg.severity), text.rstrip("\x00")))
+            return
+        with self._status_lock:
+            s = self._status
+            tb = getattr(msg, "time_boot_ms", None)
+            if tb is not None and mtype != "SET_POSITION_TARGET_LOCAL_NED":
+                s = replace(s, time_boot_ms=max(s.time_boot_ms, int(tb)))
+            if mtype == "LOCAL_POSITION_NED":
+                s = replace(s, position_wall=now, position_boot_ms=int(msg.time_boot_ms),
+                            pos_zup=frames.ned_to_zup(msg.x, msg.y, msg.z),
+                            vel_zup=frames.ned_to_zup(msg.vx, msg.vy, msg.vz))
+            elif mtype == "ATTITUDE_QUATERNION":
+                s = replace(s, quat_zup=frames.quat_ned_to_zup(msg.q1, msg.q2, msg.q3, msg.q4))
+            elif mtype == "EXTENDED_SYS_STATE":
+                s = replace(s, landed_state=int(msg.landed_state))
+            elif mtype == "SYS_STATUS":
+                s = replace(s, sensors_present=int(msg.onboard_control_sensors_present),
+                            sensors_enabled=int(msg.onboard_control_sensors_enabled),
+                            sensors_health=int(msg.onboard_control_sensors_health), sys_status_wall=now)
+            self._status = s
+
+    def status(self) -> VehicleStatus:
+        """Return the latest vehicle state (an immutable snapshot)."""
+        return self._status
+
+    def statustexts_since(self, t_monotonic: float) -> list[str]:
+        """Return the STATUSTEXT messages received after ``t_monotonic``."""
+        return [text for (t, _sev, text) in list(self._statustexts) if t >= t_monotonic]
+
+    def wait_heartbeat(self, timeout_s: float) -> VehicleStatus:
+        """Return the status once a vehicle heartbeat arrived; FlightAborted after ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            s = self._status
+            if s.heartbeats > 0:
+                return s
+            time.sleep(0.02)
+        raise FlightAborted(f"--vehicle {self.url}: no vehicle heartbeat within {timeout_s:g} s "
+                            "(is the vehicle running and sending to this address?)")
+
+    # -- sending -----------------------------------------------------------
+    def _heartbeat_loop(self) -> None:
+        mav = self._mavlink
+        while not self._stop.wait(1.0 if self.sent_heartbeats else 0.0):
+            msg = self.conn.mav.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
+            self.send(msg)
+            self.sent_heartbeats += 1
+
+    def command_start(self, command: int, params: tuple[float, ...] = (), *, name: str | None = None,
+                      timeout_s: float = ACK_TIMEOUT_S, tries: int = ACK_TRIES) -> "PendingCommand":
+        """Send COMMAND_LONG ``command`` now and return a handle to poll for its COMMAND_ACK.
+
+        Polling retries as MAVSDK does, so a caller can keep streaming
+        setpoints while a command is in flight (PX4 leaves OFFBOARD when the
+        stream pauses for COM_OF_LOSS_T).
+        """
+        p = tuple(float(v) for v in params) + (0.0,) * (7 - len(params))
+        pending = PendingCommand(self, command, p, name or self._command_name(command), timeout_s, tries)
+        pending.send()
+        return pending
+
+    def command(self, command: int, params: tuple[float, ...] = (), *, name: str | None = None,
+                timeout_s: float = ACK_TIMEOUT_S, tries: int = ACK_TRIES) -> int:
+        """Return the MAV_RESULT of COMMAND_LONG ``command``, retried as MAVSDK does (blocking).
+
+        Raises FlightAborted when no COMMAND_ACK arrives after ``tries``
+        sends; a repeated command carries an incremented ``confirmation``.
+        """
+        pending = self.command_start(command, params, name=name, timeout_s=timeout_s, tries=tries)
+        while True:
+            result = pending.poll()
+            if result is not None:
+                return result
+            with self._ack_cond:
+                self._ack_cond.wait(0.02)
+
+    def _ack_after(self, command: int, t: float) -> int | None:
+        ack = self._acks.get(command)
+        return ack[0] if ack is not None and ack[1] >= t else None
+
+    def _command_name(self, command: int) -> str:
+        entry = self._mavlink.enums["MAV_CMD"].get(command)
+        return entry.name if entry is not None else f"MAV_CMD {command}"
+
+    def set_mode_start(self, mode: px4.FlightMode) -> "PendingCommand":
+        """Start MAV_CMD_DO_SET_MODE for a PX4 mode (param1 custom-mode flag, param2 main, param3 sub)."""
+        main, sub = mode.value
+        return self.command_start(self._mavlink.MAV_CMD_DO_SET_MODE,
+                                  (self._mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(main), int(sub)),
+                                  name=f"set mode {mode.name}")
+
+    def set_mode(self, mode: px4.FlightMode) -> int:
+        """Return the MAV_RESULT of MAV_CMD_DO_SET_MODE for a PX4 mode (blocking)."""
+        pending = self.set_mode_start(mode)
+        while (result := pending.poll()) is None:
+            time.sleep(0.01)
+        return result
+
+    def arm(self, on: bool = True, force: bool = False) -> int:
+        """Return the MAV_RESULT of arming (or disarming; ``force`` disarms even in the air)."""
+        return self.command(self._mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                            (1.0 if on else 0.0, FORCE_DISARM_MAGIC if force else 0.0),
+                            name="arm" if on else ("force disarm" if force else "disarm"))
+
+    def disarm_start(self, force: bool = False) -> "PendingCommand":
+        """Send a disarm now (``force``: even in the air, PX4's 21196) and return its pending handle."""
+        return self.command_start(self._mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                  (0.0, FORCE_DISARM_MAGIC if force else 0.0),
+                                  name="force disarm" if force else "disarm")
+
+    def land_start(self) -> "PendingCommand":
+        """Send MAV_CMD_NAV_LAND now and return its pending handle."""
+        return self.command_start(self._mavlink.MAV_CMD_NAV_LAND, name="land")
+
+    def land_and_wait(self) -> int:
+        """Return the MAV_RESULT of MAV_CMD_NAV_LAND (blocking, retried)."""
+        return self.command(self._mavlink.MAV_CMD_NAV_LAND, name="land")
+
+    def set_param(self, name: str, value: float, *, timeout_s: float = ACK_TIMEOUT_S, tries: int = ACK_TRIES) -> float:
+        """Set a REAL32 parameter with PARAM_SET; return the value the vehicle echoes in PARAM_VALUE.
+
+        Retried like commands; FlightAborted when no echo arrives or the
+        vehicle keeps another value (it refused the new one).
+        """
+        mav = self._mavlink
+        echoed: float | None = None
+        for _ in range(tries):
+            sent_at = time.monotonic()
+            self.send(self.conn.mav.param_set_encode(self.target_system or 1, AUTOPILOT_COMPID, name.encode("ascii"),
+                                                     float(value), mav.MAV_PARAM_TYPE_REAL32))
+            with self._ack_cond:
+                end = sent_at + timeout_s
+                while (got := self._params.get(name)) is None or got[1] < sent_at:
+                    left = end - time.monotonic()
+                    if left <= 0:
+                        break
+                    self._ack_cond.wait(left)
+            if got is not None and got[1] >= sent_at:
+                echoed = got[0]
+                if abs(echoed - value) <= 1e-6 * max(1.0, abs(value)):
+                    return echoed
+        if echoed is None:
+            raise FlightAborted(f"--vehicle {self.url}: PARAM_SET {name}: no PARAM_VALUE after {tries} tries")
+        raise FlightAborted(f"--vehicle {self.url}: PARAM_SET {name} = {value:g} refused (the vehicle keeps {echoed:g})")
+
+    def set_message_interval(self, msg_id: int, rate_hz: float) -> int:
+        """Return the MAV_RESULT of asking the vehicle to stream ``msg_id`` at ``rate_hz``."""
+        return self.command(self._mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / rate_hz),
+                            name="set message interval")
+
+    def send_setpoint(self, pos: tuple[float, float, float], vel: tuple[float, float, float] | None = None,
+                      acc: tuple[float, float, float] | None = None, yaw: float = 0.0,
+                      time_boot_ms: int = 0) -> None:
+        """Send SET_POSITION_TARGET_LOCAL_NED from a z-up lab setpoint (m, m/s, m/s^2, rad).
+
+        With ``vel`` and ``acc`` the type_mask is PX4's position+velocity+
+        acceleration (2048; the vehicle treats them as feedforward), else
+        position only (2552), as MAVSDK sends them.
+        """
+        n, e, d = frames.zup_to_ned(*pos)
+        if vel is not None and acc is not None:
+            mask = px4.TYPEMASK_POSITION_VELOCITY_ACCEL
+            vn, ve, vd = frames.zup_to_ned(*vel)
+            an, ae, ad = frames.zup_to_ned(*acc)
+        else:
+            mask = px4.TYPEMASK_POSITION
+            vn = ve = vd = an = ae = ad = 0.0
+        msg = self.conn.mav.set_position_target_local_ned_encode(
+            int(time_boot_ms) & 0xFFFFFFFF, self.target_system or 1, AUTOPILOT_COMPID,
+            self._mavlink.MAV_FRAME_LOCAL_NED, mask, n, e, d, vn, ve, vd, an, ae, ad,
+            frames.yaw_zup_to_ned(yaw), 0.0)
+        self.send(msg)
+
+    def result_name(self, result: int) -> str:
+        """Return MAV_RESULT_<NAME> of a COMMAND_ACK result."""
+        return "MAV_RESULT_" + MAV_RESULT_NAMES.get(result, str(result))
+
+
+class PendingCommand:
+    """A COMMAND_LONG awaiting its COMMAND_ACK; ``poll()`` resends on timeout, MAVSDK-style."""
+
+    def __init__(self, client: MavlinkClient, command: int, params: tuple[float, ...], name: str,
+                 timeout_s: float, tries: int) -> None:
+        self.client = client
+        self.command = command
+        self.params = params
+        self.name = name
+        self.timeout_s = timeout_s
+        self.tries = tries
+        self.attempt = 0
+        self.first_sent = 0.0
+        self.sent_at = 0.0
+        self.deadline = 0.0
+
+    def send(self) -> None:
+        """Send (or resend, with the next ``confirmation`` number) the command."""
+        c = self.client
+        msg = c.conn.mav.command_long_encode(c.target_system or 1, AUTOPILOT_COMPID, self.command,
+                                             self.attempt, *self.params)
+        self.sent_at = time.monotonic()
+        if self.attempt == 0:
+            self.first_sent = self.sent_at
+        self.deadline = self.sent_at + self.timeout_s
+        self.attempt += 1
+        c.send(msg)
+
+    def poll(self) -> int | None:
+        """Return the MAV_RESULT once acknowledged, None while waiting; FlightAborted when all tries time out."""
+        c = self.client
+        with c._ack_cond:
+            result = c._ack_after(self.command, self.first_sent)
+            if result == c._mavlink.MAV_RESULT_IN_PROGRESS:
+                c._acks.pop(self.command, None)
+                self.deadline = time.monotonic() + self.timeout_s
+                result = None
+        if result is not None:
+            return result
+        if time.monotonic() < self.deadline:
+            return None
+        if self.attempt >= self.tries:
+            raise FlightAborted(f"--vehicle {c.url}: {self.name}: no COMMAND_ACK after {self.tries} tries "
+                                f"of {self.timeout_s:g} s")
+        self.send()
+        return None

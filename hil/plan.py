@@ -1,0 +1,70 @@
+"""The plan of a fly session: the placed setpoints to replay, and the reference they are scored against.
+
+Built exactly as `hil simulate` builds its setpoints (``hil.simulate.run``),
+so a flight and its in-process simulation fly and score the same path:
+position setpoints are the placed raw ankle positions; ``--feedforward``
+adds the smoothed ankle velocity and acceleration
+(``trajectories.smoothing`` through ``safety.placement.place_smoothed``);
+the reference of flight.csv is the placed ankle path before the guard.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """The placed path to replay (lab frame, z up)."""
+
+    t: np.ndarray  # (N,) s, from 0
+    pos: np.ndarray  # (N, 3) m: requested setpoints, before the guard
+    vel: np.ndarray | None  # (N, 3) m/s feedforward, or None (position only)
+    acc: np.ndarray | None  # (N, 3) m/s^2 feedforward, or None
+    ref: np.ndarray  # (N, 3) m: what flight.csv scores against
+    fps: float  # setpoints per second of the source video
+
+    @property
+    def n(self) -> int:
+        """Number of setpoints."""
+        return int(self.t.shape[0])
+
+    @property
+    def duration(self) -> float:
+        """Seconds from the first to the last setpoint."""
+        return float(self.t[-1] - self.t[0])
+
+    @property
+    def start(self) -> Vec3:
+        """The first setpoint (m): where the vehicle goes before the replay."""
+        return (float(self.pos[0, 0]), float(self.pos[0, 1]), float(self.pos[0, 2]))
+
+    @property
+    def last(self) -> Vec3:
+        """The last setpoint (m): held after the replay."""
+        return (float(self.pos[-1, 0]), float(self.pos[-1, 1]), float(self.pos[-1, 2]))
+
+    @property
+    def feedforward(self) -> bool:
+        """True when setpoints carry velocity and acceleration."""
+        return self.vel is not None and self.acc is not None
+
+
+def build_plan(traj: Any, profile: Any, feedforward: bool) -> Plan:
+    """Return the Plan of ``traj`` placed by ``profile`` (smoothed feedforward if asked)."""
+    from safety.placement import place, place_smoothed
+
+    placed = place(traj, profile)
+    vel = acc = None
+    if feedforward:
+        from trajectories.smoothing import smooth
+
+        sm = place_smoothed(smooth(traj), profile)
+        vel, acc = sm.vel, sm.acc
+    return Plan(t=placed.t - float(placed.t[0]), pos=placed.pos, vel=vel, acc=acc, ref=placed.pos,
+                fps=float(traj.fps))

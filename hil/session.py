@@ -1,0 +1,469 @@
+"""A flight session over MAVLink: the state machine of `hil fly`.
+
+    connect -> preflight -> arm -> takeoff -> stream (> 1 s) -> OFFBOARD -> settle
+            -> replay (setpoint k due at t0 + t_k) -> hold the last point -> land -> disarmed
+
+Every setpoint passes `safety.guard.Guard.apply` (the only road to the
+vehicle). `safety.monitor.RuntimeMonitor` watches the link from the first
+heartbeat, and the fence and the mocap/estimate age once the vehicle is in
+the air; its trigger is executed here: ``land`` / ``hold`` commanded over
+MAVLink, ``abort`` when the vehicle can no longer be commanded. Ctrl-C or
+SIGTERM (``Interrupts``) stops streaming and lands; a second one force-
+disarms. Any way out of the air ends in `hil.landing.Landing`, bounded in time.
+
+Times are session-clock seconds (`hil.scheduler.SessionClock`: the vehicle's
+clock), so a session against a sped-up emulator has the same shape.
+
+(Longer than most modules on purpose: one state machine, every phase and
+every way out of it in one place, so a reader can check that each exit
+passes through `Landing`.)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol
+
+from firmware_model import px4
+from hil.landing import Interrupts, Landing, LandingBounds
+from hil.mavlink_client import MavlinkClient
+from hil.plan import Plan
+from hil.preflight import preflight_problems
+from hil.scheduler import JitterStats, Scheduler, SessionClock
+from safety.guard import Guard, GuardedSetpoint
+from safety.monitor import ABORT, RuntimeMonitor, Trigger
+from safety.profile import LabProfile
+from trajectories.errors import FlightAborted, KickflightError
+
+Vec3 = tuple[float, float, float]
+
+LANDED_ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_RESULT_ACCEPTED = 0
+EXTRAPOLATE_MAX_S = 0.05  # s: a measurement is carried forward with its velocity at most this far
+
+
+@dataclass(frozen=True)
+class Timeouts:
+    """Bounds of each phase, in session (vehicle) seconds unless named wall."""
+
+    heartbeat_wall_s: float = 15.0  # first vehicle heartbeat (host s)
+    preflight_s: float = 10.0  # healthy + estimate valid
+    arm_s: float = 3.0  # armed flag seen in the heartbeat
+    takeoff_s: float = 20.0  # reach the start altitude
+    takeoff_tol_m: float = 0.1  # m: altitude reached within this
+    prestream_s: float = 1.2  # stream setpoints this long before OFFBOARD (PX4 docs: > 1 s)
+    offboard_confirm_s: float = 3.0  # heartbeat shows OFFBOARD
+    settle_min_s: float = 2.0  # hover at the start point at least this long (as simulate_track settle_s)
+    settle_max_s: float = 6.0  # and at most this long
+    settle_tol_m: float = 0.01  # m: start point reached within this
+    hold_s: float = 1.0  # hold the last point this long
+    landing: LandingBounds = LandingBounds()  # land, disarm, failsafe hold
+
+
+class Measurement(Protocol):
+    """A source of the measured vehicle position (mocap or vehicle telemetry)."""
+
+    def latest(self) -> tuple[float, Vec3, Vec3 | None] | None:
+        """Return (session time of the sample s, position m, velocity m/s or None), or None if none yet."""
+
+
+class VehicleMeasurement:
+    """The vehicle's own LOCAL_POSITION_NED (already z-up in the client), stamped with its time_boot_ms."""
+
+    def __init__(self, client: MavlinkClient) -> None:
+        self.client = client
+
+    def latest(self) -> tuple[float, Vec3, Vec3 | None] | None:
+        s = self.client.status()
+        if s.pos_zup is None:
+            return None
+        return s.position_boot_ms / 1000.0, s.pos_zup, s.vel_zup
+
+
+@dataclass
+class Outcome:
+    """How a session ended and what it measured."""
+
+    completed: bool = False  # the whole trajectory was replayed and the vehicle landed
+    reason: str | None = None  # why it stopped early (one line), None when completed
+    failsafe: dict[str, Any] | None = None  # the monitor's latched trigger as metrics.json safety.failsafe
+    triggers: list[dict[str, Any]] = field(default_factory=list)
+    sent: int = 0  # trajectory setpoints sent
+    send_times: list[float] = field(default_factory=list)  # session s of each trajectory setpoint send
+    replay_boot_ms: list[int] = field(default_factory=list)  # time_boot_ms sent with each trajectory setpoint
+    jitter: JitterStats | None = None
+    landed: bool = False
+    disarmed: bool = False
+    start_error_m: float | None = None  # m, distance from the start point when the replay began
+    lost: str | None = None  # why the vehicle stopped answering, if it did (landing then unconfirmed)
+    phase: str = "connect"  # the last phase entered
+
+    @property
+    def setpoint_rate_hz(self) -> float | None:
+        """Return trajectory setpoints per session second, from the send instants."""
+        ts = self.send_times
+        return (len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) >= 2 and ts[-1] > ts[0] else None
+
+
+class _Stop(Exception):
+    """Ends the flying phases early: ``action`` says how to bring the vehicle down."""
+
+    def __init__(self, reason: str, action: str, trigger: Trigger | None = None,
+                 failsafe: dict[str, Any] | None = None) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.action = action  # "land" | "hold" | "abort" | "none" (not airborne)
+        self.trigger = trigger  # the runtime monitor's, when it decided
+        self.failsafe = failsafe  # the vehicle's own failsafe, for metrics.json safety.failsafe
+
+
+class Session:
+    """Flies one plan on one vehicle; `run` returns the Outcome (never raises for in-flight failures)."""
+
+    def __init__(self, client: MavlinkClient, clock: SessionClock, plan: Plan, profile: LabProfile, *,
+                 writer: Any, interrupts: Interrupts, measurement: Measurement | None = None,
+                 require_vision: bool = False, telemetry: Any = None,
+                 progress: Callable[[int, int, float], None] | None = None,
+                 vehicle_alive: Callable[[], str | None] = lambda: None,
+                 log: Callable[[str], None] = lambda line: None, timeouts: Timeouts = Timeouts()) -> None:
+        self.client = client
+        self.clock = clock
+        self.plan = plan
+        self.profile = profile
+        self.guard = Guard(profile)
+        self.writer = writer
+        self.interrupts = interrupts
+        self.measurement = measurement or VehicleMeasurement(client)
+        self.mocap = measurement is not None
+        self.require_vision = require_vision
+        self.telemetry = telemetry
+        self.progress = progress
+        self.vehicle_alive = vehicle_alive
+        self.log = log
+        self.to = timeouts
+        self.scheduler = Scheduler(clock, should_stop=lambda: self.interrupts.count > 0)
+        self.monitor: RuntimeMonitor | None = None
+        self.airborne = False  # fence and estimate are watched only in the air
+        self.offboard = False  # OFFBOARD confirmed: leaving it is a failsafe
+        self.outcome = Outcome()
+        self.landing = Landing(client, clock, interrupts, self.outcome, bounds=timeouts.landing,
+                               vehicle_alive=self._gone, log=log)
+        self._period = 1.0 / plan.fps
+        self._offboard_wall = 0.0
+        self._started = time.monotonic()
+        self._last_guard_t = -math.inf
+        self._yaw = 0.0  # rad, z-up heading held throughout (the vehicle's own at takeoff)
+        client.add_listener(self._on_message)
+
+    # -- receive-thread hook -------------------------------------------------------------------
+    def _on_message(self, msg: Any, wall: float) -> None:
+        tb = getattr(msg, "time_boot_ms", None)
+        if tb is not None and msg.get_type() != "SET_POSITION_TARGET_LOCAL_NED":
+            self.clock.observe(wall, int(tb))
+        mon = self.monitor
+        if not self.clock.synced:
+            return
+        now = self.clock.at(wall)
+        if mon is not None:
+            mon.update_link(now)
+        if msg.get_type() == "LOCAL_POSITION_NED":
+            status = self.client.status()
+            if self.telemetry is not None:
+                self.telemetry.vehicle(wall, status)
+            if not self.mocap and mon is not None and status.pos_zup is not None:
+                mon.update_estimate(now)
+                if self.airborne:
+                    mon.update_position(now, status.pos_zup)
+
+    def on_mocap(self, wall: float, pos: Vec3) -> None:
+        """Feed a mocap sample received at host time ``wall`` to the monitor (the bridge's thread)."""
+        mon = self.monitor
+        if mon is None or not self.clock.synced:
+            return
+        now = self.clock.at(wall)
+        mon.update_estimate(now)
+        if self.airborne:
+            mon.update_position(now, pos)
+
+    # -- the state machine ---------------------------------------------------------------------
+    def run(self) -> Outcome:
+        """Fly the plan; return how it went. FlightAborted only before anything left the ground."""
+        out = self.outcome
+        try:
+            self._connect()
+            self._preflight()
+            self._arm()
+            self._takeoff()
+            self._go_offboard()
+            self._settle()
+            self._replay()
+            self._hold_last()
+            out.phase = "land"
+            self.landing.land()
+            out.completed = out.landed or out.disarmed
+            if not out.completed:
+                out.reason = f"landing not confirmed within {self.to.landing.land_s:g} s"
+        except _Stop as stop:
+            out.reason = stop.reason
+            if out.failsafe is None:
+                out.failsafe = stop.trigger.as_dict() if stop.trigger is not None else stop.failsafe
+            self.offboard = self.airborne = False
+            self.landing.bring_down(stop.action, stop.reason)
+        except KickflightError as exc:  # a phase failed (no ACK, refused, timed out): land if we flew
+            out.reason = str(exc)
+            self.offboard = self.airborne = False
+            self.landing.bring_down("land" if self._maybe_airborne() else "none", str(exc))
+        except Exception as exc:  # a bug of ours must not leave a vehicle flying: land, then report it
+            out.reason = f"internal error: {type(exc).__name__}: {exc}"
+            self.offboard = self.airborne = False
+            self.landing.bring_down("land" if self._maybe_airborne() else "none", out.reason)
+            raise
+        finally:
+            if self.monitor is not None:
+                out.triggers = self.monitor.records()
+                if out.failsafe is None:
+                    out.failsafe = self.monitor.failsafe_record()
+            out.jitter = self.scheduler.stats()
+        return out
+
+    def _gone(self) -> str | None:
+        """Return why the vehicle can no longer be commanded (process gone, link silent), or None."""
+        dead = self.vehicle_alive()
+        if dead:
+            return dead
+        if self.monitor is not None:
+            self.monitor.poll(self.clock.now())  # records a link loss even after another trigger latched
+            for trig in self.monitor.triggers():
+                if trig.kind == "link":
+                    return trig.cause
+        return None
+
+    def _maybe_airborne(self) -> bool:
+        s = self.client.status()
+        return s.armed or s.landed_state not in (0, LANDED_ON_GROUND)
+
+    def _phase(self, name: str) -> None:
+        self.outcome.phase = name
+        vt = f", vehicle time {self.clock.now():.2f} s" if self.clock.synced else ""
+        self.log(f"fly: {name} (host +{time.monotonic() - self._started:.2f} s{vt})")
+
+    def _check(self, *, flying: bool = True) -> None:
+        """Raise _Stop when something requires ending the flight (interrupt, vehicle gone, monitor, mode)."""
+        if self.interrupts.count:
+            raise _Stop(f"interrupted by {self.interrupts.signals[0]}", "land" if flying else "none")
+        dead = self.vehicle_alive()
+        if dead:
+            raise _Stop(dead, ABORT)
+        now = self.clock.now()
+        if self.monitor is not None:
+            trig = self.monitor.poll(now)
+            if trig is not None and (flying or trig.action == ABORT):
+                raise _Stop(f"failsafe ({trig.kind}) at vehicle time {trig.t:.2f} s: {trig.cause} -> {trig.action}",
+                            trig.action, trig)
+        if self.offboard:
+            s = self.client.status()
+            if s.mode is not px4.FlightMode.OFFBOARD:
+                texts = self.client.statustexts_since(self._offboard_wall)
+                said = f" (vehicle says: {texts[-1]!r})" if texts else ""
+                name = s.mode.name if s.mode is not None else f"custom_mode {s.custom_mode:#x}"
+                cause = f"the vehicle left OFFBOARD on its own (now {name}): its failsafe{said}"
+                raise _Stop(cause, "land", failsafe={"t": round(now, 3), "cause": cause, "action": "land",
+                                                     "kind": "vehicle"})
+
+    def _wait(self, what: str, timeout_s: float, cond: Callable[[], bool], *, flying: bool = False) -> None:
+        """Wait (session s) until ``cond()``; FlightAborted naming ``what`` on timeout."""
+        end = self.clock.now() + timeout_s
+        while not cond():
+            self._check(flying=flying)
+            if self.clock.now() > end:
+                raise FlightAborted(f"{what}: not within {timeout_s:g} s")
+            time.sleep(0.01)
+
+    def _connect(self) -> None:
+        self._phase("connect")
+        deadline = time.monotonic() + self.to.heartbeat_wall_s
+        while self.client.status().heartbeats == 0:
+            if self.interrupts.count:
+                raise _Stop(f"interrupted by {self.interrupts.signals[0]} before the vehicle answered", "none")
+            dead = self.vehicle_alive()
+            if dead:
+                raise _Stop(dead, "none")
+            if time.monotonic() > deadline:
+                raise FlightAborted(f"--vehicle {self.client.url}: no vehicle heartbeat within "
+                                    f"{self.to.heartbeat_wall_s:g} s (is it running and sending to this address?)")
+            time.sleep(0.02)
+        wall_end = time.monotonic() + 5.0
+        while not self.clock.synced and time.monotonic() < wall_end:
+            time.sleep(0.01)
+        if not self.clock.synced:
+            raise FlightAborted(f"--vehicle {self.client.url}: no telemetry with time_boot_ms within 5 s of the heartbeat")
+        self.monitor = RuntimeMonitor(self.profile, t0=self.clock.now(), watch_estimate=False)
+        s = self.client.status()
+        self.log(f"fly: vehicle sysid {s.sysid} in {s.mode.name if s.mode else s.custom_mode}")
+
+    def _preflight(self) -> None:
+        self._phase("preflight")
+        problems: list[str] = []
+
+        def ready() -> bool:
+            problems[:] = preflight_problems(self.client.status(), self.clock.now(), require_vision=self.require_vision)
+            if not self.clock.rate_known():
+                problems.append("the vehicle clock rate is not measured yet")
+            return not problems
+
+        try:
+            self._wait("preflight", self.to.preflight_s, ready)
+        except FlightAborted:
+            raise FlightAborted("preflight failed: " + "; ".join(problems)) from None
+        self.clock.start()
+        self.log(f"fly: preflight ok; clock {'follows the vehicle' if self.clock.follow else 'real time'}"
+                 f" (vehicle runs at {self.clock.measured_rate():.2f}x)")
+
+    def _refusal(self, what: str, result: int, since: float) -> FlightAborted:
+        texts = self.client.statustexts_since(since)
+        said = f" (vehicle says: {texts[-1]!r})" if texts else ""
+        return FlightAborted(f"{what} refused by the vehicle: {self.client.result_name(result)}{said}")
+
+    def _arm(self) -> None:
+        self._phase("arm")
+        since = time.monotonic()
+        result = self.client.arm(True)
+        if result != MAV_RESULT_ACCEPTED:
+            raise self._refusal("arming", result, since)
+        self._wait("arming confirmed in the heartbeat", self.to.arm_s, lambda: self.client.status().armed)
+
+    def _takeoff(self) -> None:
+        self._phase("takeoff")
+        target_z = self.plan.start[2]
+        status = self.client.status()
+        ground = status.pos_zup
+        if status.quat_zup is not None:  # keep the heading the vehicle stands with: no spin on OFFBOARD
+            w, x, y, z = status.quat_zup
+            self._yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        # As MAVSDK's action.takeoff: MIS_TAKEOFF_ALT (m above home, where the vehicle stands now), then
+        # NAV_TAKEOFF with a NaN altitude (PX4 reads a finite param7 as AMSL, which a lab has no use for).
+        climb = target_z - (ground[2] if ground is not None else 0.0)
+        self.client.set_param("MIS_TAKEOFF_ALT", climb)
+        since = time.monotonic()
+        nan = float("nan")
+        result = self.client.command(MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, nan, nan, nan, nan), name="takeoff")
+        if result != MAV_RESULT_ACCEPTED:
+            raise self._refusal("takeoff", result, since)
+
+        def reached() -> bool:
+            s = self.client.status()
+            return s.pos_zup is not None and abs(s.pos_zup[2] - target_z) <= self.to.takeoff_tol_m
+
+        self._wait(f"takeoff to z = {target_z:.2f} m", self.to.takeoff_s, reached, flying=True)
+        self.airborne = True
+
+    def _stream_point(self, point: Vec3) -> float:
+        """Send ``point`` through the guard at the next frame deadline; return the session time sent.
+
+        With feedforward the hover points carry zero velocity and acceleration, so the whole
+        stream keeps one setpoint type (type_mask 2048), as MAVSDK's offboard examples do.
+        """
+        t = max(self.clock.now(), self._last_guard_t + self._period)
+        zero = (0.0, 0.0, 0.0) if self.plan.feedforward else None
+        sp = self.guard.apply(t, point, zero, zero, self._yaw)
+        deadline = self.scheduler.wait_until(t)
+        if deadline is None:
+            self._check()  # raises: only an interrupt stops a wait
+        self._send(sp, t)
+        self._last_guard_t = t
+        return t
+
+    def _send(self, sp: GuardedSetpoint, t: float) -> None:
+        self.client.send_setpoint(sp.pos, sp.vel, sp.acc, sp.yaw, time_boot_ms=int(round(t * 1000.0)))
+
+    def _go_offboard(self) -> None:
+        self._phase("offboard")
+        start = self.plan.start
+        t_end = self.clock.now() + self.to.prestream_s
+        while self.clock.now() < t_end:
+            self._stream_point(start)
+            self._check()
+        since = time.monotonic()
+        pending = self.client.set_mode_start(px4.FlightMode.OFFBOARD)
+        while (result := pending.poll()) is None:
+            self._stream_point(start)
+            self._check()
+        if result != MAV_RESULT_ACCEPTED:
+            raise self._refusal("OFFBOARD", result, since)
+        t_end = self.clock.now() + self.to.offboard_confirm_s
+        while self.client.status().mode is not px4.FlightMode.OFFBOARD:
+            if self.clock.now() > t_end:
+                raise FlightAborted(f"OFFBOARD accepted but the heartbeat does not show it within "
+                                    f"{self.to.offboard_confirm_s:g} s")
+            self._stream_point(start)
+            self._check()
+        self.offboard = True
+        self._offboard_wall = time.monotonic()
+        self.monitor.watch_estimate = True
+
+    def _measured(self, now: float) -> Vec3 | None:
+        got = self.measurement.latest()
+        if got is None:
+            return None
+        t_s, p, v = got
+        dt = min(max(now - t_s, 0.0), EXTRAPOLATE_MAX_S)
+        if v is None or dt == 0.0:
+            return p
+        return (p[0] + v[0] * dt, p[1] + v[1] * dt, p[2] + v[2] * dt)
+
+    def _settle(self) -> None:
+        self._phase("settle")
+        start = self.plan.start
+        t_min = self.clock.now() + self.to.settle_min_s
+        t_max = self.clock.now() + self.to.settle_max_s
+        while True:
+            t = self._stream_point(start)
+            self._check()
+            m = self._measured(t)
+            err = math.dist(m, start) if m is not None else math.inf
+            if (t >= t_min and err <= self.to.settle_tol_m) or t >= t_max:
+                self.outcome.start_error_m = err if math.isfinite(err) else None
+                if err > self.to.settle_tol_m:
+                    self.log(f"fly: start point not reached within {self.to.settle_max_s:g} s "
+                             f"({err * 1000:.1f} mm off): replaying anyway")
+                return
+
+    def _replay(self) -> None:
+        self._phase("replay")
+        plan = self.plan
+        out = self.outcome
+        t0 = max(self.clock.now(), self._last_guard_t) + self._period
+        ff = plan.feedforward
+        for k in range(plan.n):
+            tk = t0 + float(plan.t[k] - plan.t[0])
+            sp = self.guard.apply(tk, plan.pos[k], plan.vel[k] if ff else None, plan.acc[k] if ff else None,
+                                  self._yaw)
+            deadline = self.scheduler.wait_until(tk)
+            if deadline is None:
+                self._check()  # raises: only an interrupt stops a wait
+            self._send(sp, tk)
+            self.scheduler.sent(deadline)
+            now = self.clock.now()
+            self._last_guard_t = tk
+            out.sent += 1
+            out.send_times.append(now)
+            out.replay_boot_ms.append(int(round(tk * 1000.0)))
+            m = self._measured(now)
+            if m is not None:
+                ref = plan.ref[k]
+                self.writer.add(float(plan.t[k] - plan.t[0]), (float(ref[0]), float(ref[1]), float(ref[2])), m)
+                if self.progress is not None:
+                    self.progress(k + 1, plan.n, math.dist(m, sp.pos))
+            self._check()
+
+    def _hold_last(self) -> None:
+        self._phase("hold")
+        last = self.plan.last
+        t_end = self.clock.now() + self.to.hold_s
+        while self.clock.now() < t_end:
+            self._stream_point(last)
+            self._check()
+        self.offboard = self.airborne = False

@@ -1,0 +1,133 @@
+"""`hil fly` interrupted mid-flight: Ctrl-C lands and writes the run directory; a dead emulator is reported."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, flight_rows, hil, tlog_messages
+
+pytestmark = pytest.mark.slow
+
+MID_REPLAY = r"fly: replay +([2-9]\d)\.\d%"  # a progress line past 20 %
+
+
+def _last_vehicle_row(run_dir) -> dict[str, str]:
+    lines = (run_dir / "telemetry.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    rows = [dict(zip(head, ln.split(","))) for ln in lines[1:] if ",vehicle," in ln]
+    return rows[-1]
+
+
+def _assert_gone(pid: int) -> None:
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
+
+
+def test_ctrl_c_mid_flight_lands_and_leaves_a_valid_run_directory(tmp_path):
+    out = tmp_path / "run"
+    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", "34", "--speed", "4", "--out", str(out))) as run:
+        pid = int(run.wait_line(r"started the emulated vehicle \(instance 34, pid (\d+)\)", 60).group(1))
+        run.wait_line(MID_REPLAY, 120)
+        run.proc.send_signal(signal.SIGINT)
+        code, stdout, stderr = run.finish(90)
+    assert code == 1, stderr
+    _assert_gone(pid)  # the emulator was stopped, not orphaned
+    last = stderr.strip().splitlines()[-1]
+    assert last.startswith("error: interrupted by SIGINT") and str(out) in last
+    m = assert_valid_run_dir(out)
+    assert 0 < m["samples"] < 280
+    assert m["fly"]["result"] == "aborted" and m["fly"]["landed"] is True
+    row = _last_vehicle_row(out)
+    assert row["armed"] == "0" and row["landed_state"] == "1"  # on the ground, disarmed, before we left
+    assert "ABORTED" in stdout  # the summary table still prints
+
+
+def test_emulator_killed_mid_flight_is_a_clear_abort_with_a_partial_run_directory(tmp_path):
+    out = tmp_path / "run"
+    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", "35", "--speed", "4", "--out", str(out))) as run:
+        pid = int(run.wait_line(r"started the emulated vehicle \(instance 35, pid (\d+)\)", 60).group(1))
+        run.wait_line(MID_REPLAY, 120)
+        os.kill(pid, signal.SIGKILL)
+        code, _, stderr = run.finish(60)
+    assert code == 1, stderr
+    last = stderr.strip().splitlines()[-1]
+    assert last.startswith("error: the emulated vehicle was killed by SIGKILL mid-flight"), last
+    m = assert_valid_run_dir(out)
+    assert 0 < m["samples"] < 280
+    assert m["fly"]["result"] == "aborted" and m["fly"]["phase"] == "replay"
+
+
+def test_second_ctrl_c_force_disarms_at_once(tmp_path):
+    out = tmp_path / "run"
+    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", "33", "--speed", "4", "--out", str(out))) as run:
+        run.wait_line(MID_REPLAY, 120)
+        run.proc.send_signal(signal.SIGINT)
+        run.wait_line(r"fly: interrupted by SIGINT", 30)  # it is landing now
+        run.proc.send_signal(signal.SIGINT)
+        run.wait_line(r"fly: second interrupt: force disarm", 10)
+        code, _, stderr = run.finish(60)
+    assert code == 1, stderr
+    m = assert_valid_run_dir(out)
+    assert m["fly"]["result"] == "aborted"
+    assert _last_vehicle_row(out)["armed"] == "0"
+
+
+def test_vehicle_gone_silent_mid_flight_trips_the_monitors_and_aborts(tmp_path):
+    """A vehicle reached by URL goes silent: its estimate goes stale (0.2 s), then the link (1 s): exit 1."""
+    instance = 42
+    out = tmp_path / "run"
+    vehicle = None
+    try:
+        with Running(hil("fly", TRIAL, "--vehicle", f"udpin:0.0.0.0:{14540 + instance}", "--out", str(out))) as run:
+            run.wait_line(r"fly: connect", 60)
+            vehicle = subprocess.Popen(hil("emulate", "--instance", str(instance), "--speed", "4"), cwd=ROOT, env=env(),
+                                       stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            run.wait_line(MID_REPLAY, 120)
+            vehicle.kill()
+            vehicle.wait()
+            code, _, stderr = run.finish(60)
+    finally:
+        if vehicle is not None and vehicle.poll() is None:
+            vehicle.kill()
+            vehicle.wait()
+    assert code == 1, stderr
+    last = stderr.strip().splitlines()[-1]
+    assert last.startswith("error: failsafe (estimate)") and "-> land" in last
+    assert "then no vehicle telemetry" in last and "landing not confirmed" in last
+    m = assert_valid_run_dir(out)
+    assert m["safety"]["failsafe"]["kind"] == "estimate" and m["fly"]["result"] == "aborted"
+    assert [t["kind"] for t in m["fly"]["triggers"]] == ["estimate", "link"]
+    assert m["fly"]["triggers"][1]["action"] == "abort" and m["fly"]["landed"] is False
+    assert 0 < m["samples"] < 280
+
+
+def test_kill_9_of_the_host_leaves_valid_incremental_records_and_no_orphan(tmp_path):
+    out = tmp_path / "run"
+    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", "44", "--speed", "3", "--out", str(out))) as run:
+        pid = int(run.wait_line(r"started the emulated vehicle \(instance 44, pid (\d+)\)", 60).group(1))
+        pct = int(run.wait_line(r"fly: replay +([3-9]\d)\.\d%", 120).group(1))
+        run.proc.kill()
+        run.proc.wait()
+    rows = flight_rows(out)  # a valid CSV: whole rows, header first
+    # flushed at least once a second: at speed 3 one second of host time is 3 s (90 frames) of trajectory
+    assert len(rows) >= pct / 100 * 280 - 3 * 29.97 and len(rows) > 0
+    counts, setpoints = tlog_messages(out / "session.tlog")
+    assert counts["HEARTBEAT"] > 0 and len(setpoints) > 0
+    tele = (out / "telemetry.csv").read_text().splitlines()
+    assert tele[0].startswith("host_t,") and len(tele) > 100
+    assert not (out / "metrics.json").exists()  # never a half-written metrics file
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:  # the kernel SIGTERMs the emulator when its parent dies
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        os.kill(pid, signal.SIGKILL)
+        raise AssertionError("the emulator outlived a kill -9 of hil fly")

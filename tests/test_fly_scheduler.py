@@ -1,0 +1,83 @@
+"""The host's clock and deadlines: following a sped-up vehicle, absolute deadlines, jitter figures, URLs."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from hil.mavlink_client import serial_device
+from hil.scheduler import Scheduler, SessionClock, jitter_stats
+
+
+def _feed(clock: SessionClock, rate: float, seconds: float, hz: float = 100.0) -> float:
+    """Feed vehicle timestamps running ``rate`` times real time for ``seconds`` of host time; return the last wall."""
+    w0 = time.monotonic() - seconds
+    wall = w0
+    for k in range(int(seconds * hz) + 1):
+        wall = w0 + k / hz
+        clock.observe(wall, int(round((10.0 + (wall - w0) * rate) * 1000.0)))
+    return wall
+
+
+def test_a_sped_up_vehicle_clock_is_followed():
+    clock = SessionClock(nominal_rate=1.0)  # the host was not told: it measures
+    last = _feed(clock, rate=5.0, seconds=1.0)
+    assert clock.rate_known()
+    clock.start()
+    assert clock.follow and clock.measured_rate() == pytest.approx(5.0, rel=0.01)
+    # between telemetry samples the session time runs at the vehicle's rate
+    assert clock.at(last + 0.1) - clock.at(last) == pytest.approx(0.5, rel=0.02)
+
+
+def test_a_real_time_vehicle_is_paced_by_the_host_clock():
+    clock = SessionClock(nominal_rate=1.0)
+    _feed(clock, rate=1.0, seconds=1.0)
+    clock.start()
+    assert not clock.follow
+    a = clock.now()
+    time.sleep(0.05)
+    assert clock.now() - a == pytest.approx(0.05, abs=0.02)
+
+
+def test_deadlines_are_absolute_so_lateness_does_not_accumulate():
+    clock = SessionClock(nominal_rate=1.0)
+    _feed(clock, rate=1.0, seconds=0.5)
+    clock.start()
+    sched = Scheduler(clock)
+    t0 = clock.now() + 0.01
+    n, period = 40, 0.01
+    start = time.monotonic()
+    for k in range(n):
+        deadline = sched.wait_until(t0 + k * period)
+        sched.sent(deadline)
+    elapsed = time.monotonic() - start
+    # a sleep(period) loop would take n * (period + overshoot): every overshoot adds up. Here the run
+    # ends on the last deadline plus only the last send's own lateness, however late earlier ones were.
+    assert elapsed <= (n - 1) * period + 0.01 + sched.lateness_s[-1] + 0.005
+    assert all(late >= 0.0 for late in sched.lateness_s)
+
+
+def test_wait_returns_none_when_stopped():
+    clock = SessionClock(nominal_rate=1.0)
+    _feed(clock, rate=1.0, seconds=0.5)
+    clock.start()
+    assert Scheduler(clock, should_stop=lambda: True).wait_until(clock.now() + 10.0) is None
+
+
+def test_jitter_stats_are_absolute_milliseconds():
+    stats = jitter_stats([0.0001 * k for k in range(101)])
+    assert stats.n == 101
+    assert stats.p50_ms == pytest.approx(5.0) and stats.max_ms == pytest.approx(10.0)
+    assert stats.as_metrics() == {"p50": 5.0, "p99": 9.9, "max": 10.0}
+    assert jitter_stats([]).n == 0
+
+
+@pytest.mark.parametrize("url, device, baud", [
+    ("serial:/dev/ttyACM0:921600", "/dev/ttyACM0", 921600),
+    ("serial:///dev/ttyUSB0:57600", "/dev/ttyUSB0", 57600),
+    ("serial:/dev/ttyACM0", "/dev/ttyACM0", 921600),
+    ("udpin:0.0.0.0:14540", "udpin:0.0.0.0:14540", 921600),
+])
+def test_serial_urls_become_a_device_and_a_baud_rate(url, device, baud):
+    assert serial_device(url) == (device, baud)
