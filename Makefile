@@ -12,10 +12,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[test]'
 	touch $(STAMP)
 
+# Flies bundled trial S2-T4 on the emulated Crazyflie over MAVLink (emulator sped up 5x).
 demo: $(STAMP)
 	$(BIN)/python -m hil trajectories list
-	$(BIN)/python -m hil trajectories show S5-T2 --plot demo-out/S5-T2.png
-	@echo "demo: plot written to demo-out/S5-T2.png"
+	$(BIN)/python -m hil check S2-T4
+	rm -rf demo-out/S2-T4-fly
+	$(BIN)/python -m hil fly S2-T4 --vehicle emulated --speed 5 --out demo-out/S2-T4-fly
+	@echo "demo: report at demo-out/S2-T4-fly/report.md, plots in demo-out/S2-T4-fly/plots/"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
