@@ -24,12 +24,25 @@ def _failsafe(fs: Any) -> str:
     return str(fs)
 
 
+def _empty(v: Any) -> bool:
+    return v is None or (isinstance(v, (list, tuple, Mapping)) and len(v) == 0)
+
+
 def _value(v: Any) -> str:
     if isinstance(v, Mapping):
-        return "; ".join(f"{k} {_value(x)}" for k, x in v.items())
+        return "; ".join(f"{k} {_value(x)}" for k, x in v.items() if not _empty(x))
+    if isinstance(v, (list, tuple)):
+        return ", ".join(_value(x) for x in v)
     if isinstance(v, float):
         return f"{v:.6g}"
     return str(v)
+
+
+def _items(key: str, v: Any) -> list[str]:
+    """Return markdown list lines for one extra metrics entry; a mapping becomes a nested list."""
+    if not isinstance(v, Mapping):
+        return [f"- {key}: {_value(v)}"]
+    return [f"- {key}:"] + [f"  - {k}: {_value(x)}" for k, x in v.items() if not _empty(x)]
 
 
 def render_markdown(metrics: Mapping[str, Any], plots: Sequence[Path], extra_files: Sequence[str] = (),
@@ -63,8 +76,8 @@ def render_markdown(metrics: Mapping[str, Any], plots: Sequence[Path], extra_fil
     ]
     known = {"trajectory", "controller", "mode", "vehicle", "mse", "dtw", "samples", "duration_s", "lag_s",
              "setpoint_rate_hz", "send_jitter_ms", "safety"}
-    for key in sorted(k for k in metrics if k not in known):
-        lines.append(f"- {key}: {_value(metrics[key])}")
+    for key in sorted(k for k in metrics if k not in known and not _empty(metrics[k])):
+        lines += _items(key, metrics[key])
     if plots:
         lines += ["", "## Figures", ""]
         titles = {
