@@ -11,10 +11,10 @@ Every controller module provides the same interface (see ``pid.py``):
   ``s`` and writes the firmware's control_t into ``ctl`` (mixer.CTL_*), which
   holds between the controller's updates;
 - ``reset(g, s, est)``: numba-compiled, fresh memory at estimate ``est``;
-- ``run_ticks(n, dt, arrays)`` and ``run_track(...)``: two three-line cached
-  entry points that hand this module's ``control`` to the generic loop of
-  kernel.py as a first-class function (why per module: kernel.py's docstring).
-  Copy them (and their ``_THIS`` line) verbatim into a new controller.
+- ``run_ticks(n, dt, arrays)`` and ``run_track(...)``: two cached entry points
+  that hand this module's ``control`` to the generic loop of kernel.py as a
+  first-class function (why per module: kernel.py's docstring), made by the
+  line ``run_ticks, run_track = kernel.bind(sys.modules[__name__])``.
 
 The loop is thus specialised per controller with no branch on names.
 """

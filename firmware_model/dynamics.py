@@ -28,6 +28,7 @@ from numba import njit
 from firmware_model.params import (
     P_ARM, P_DRAG_XY, P_DRAG_Z, P_FMAX, P_G, P_GAMMA, P_GROUND, P_IXX, P_IYY, P_IZZ, P_KF, P_MASS, P_TAU,
 )
+from firmware_model.rotation import quat_to_rotation
 
 X_PX, X_PY, X_PZ, X_VX, X_VY, X_VZ = range(6)
 X_QW, X_QX, X_QY, X_QZ = range(6, 10)
@@ -79,15 +80,7 @@ def dynamics_step(x, p, f_cmd, dt):
 
     qw, qx, qy, qz = x[X_QW], x[X_QX], x[X_QY], x[X_QZ]
     # Rotation matrix body->lab (columns are the body axes in the lab frame).
-    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    r01 = 2.0 * (qx * qy - qz * qw)
-    r02 = 2.0 * (qx * qz + qy * qw)
-    r10 = 2.0 * (qx * qy + qz * qw)
-    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
-    r12 = 2.0 * (qy * qz - qx * qw)
-    r20 = 2.0 * (qx * qz - qy * qw)
-    r21 = 2.0 * (qy * qz + qx * qw)
-    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_rotation(qw, qx, qy, qz)
 
     vx, vy, vz = x[X_VX], x[X_VY], x[X_VZ]
     # Optional linear drag in the body frame (0 by default, as the paper's eq. 2).

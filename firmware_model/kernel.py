@@ -8,9 +8,10 @@ powerDistribution + cap, motors), then integrates the dynamics for 1 ms.
 argument, so this loop knows no controller by name. These functions are not
 cached themselves: numba cannot key a disk cache on a function-typed argument
 across processes (it recompiles every time and its index grows stale). Each
-controller module instead has two cached entry points, ``run_ticks`` and
-``run_track``, that call these with its own ``control``; numba links this loop
-into them, so a fresh process loads one finished binary per controller.
+controller module instead gets two cached entry points, ``run_ticks`` and
+``run_track``, from ``bind(module)``, that call these with its own ``control``;
+numba links this loop into them, so a fresh process loads one finished binary
+per controller.
 
 ``arrays`` is the tuple ``(x, p, sp, spe, k, em, ebuf, ext, est, g, s, ctl, pwm,
 fcmd)``: state, parameters, setpoint, effective setpoint, bookkeeping, estimate
@@ -96,3 +97,29 @@ def run_track(control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_
                 tick(control, dt, arrays)
                 ticks += 1
     return ticks
+
+
+def bind(module):
+    """Return ``(run_ticks, run_track)`` for controller ``module``: the loops above bound to its ``control``, cached.
+
+    The wrappers close over the module, not over ``module.control``: numba
+    freezes a closed-over module as a constant and resolves the attribute
+    statically, whereas a closed-over (or bare global) dispatcher passed as a
+    first-class value is lowered to a raw pointer, and numba refuses to cache
+    the result ("uses dynamic globals"). Numba keys the cache on the closure's
+    contents (the module, pickled by name); the per-controller ``__qualname__``
+    also gives each controller its own index file, so first runs of two
+    controllers in parallel processes cannot interleave writes to one index
+    (which could map one controller's key to the other's binary).
+    """
+
+    def bound_run_ticks(n, dt, arrays):
+        run_ticks(module.control, n, dt, arrays)
+
+    def bound_run_track(settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos):
+        return run_track(module.control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos)
+
+    for f, what in ((bound_run_ticks, "run_ticks"), (bound_run_track, "run_track")):
+        f.__qualname__ = f"bind.{module.NAME}.{what}"
+        f.__doc__ = f"kernel.{what} under controller {module.NAME!r}."
+    return njit(cache=True)(bound_run_ticks), njit(cache=True)(bound_run_track)

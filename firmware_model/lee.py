@@ -24,6 +24,7 @@ from firmware_model.commander import MODE_LEVEL, MODE_STOP, SP_AX, SP_MODE, SP_V
 from firmware_model.estimate import E_PX, E_QW, E_QX, E_QY, E_QZ, E_VX, E_WX, E_WY, E_WZ
 from firmware_model.gains import Gain
 from firmware_model.mixer import CTL_MODE, CTL_THRUST_SI, CTL_TX, CTL_TY, CTL_TZ, MODE_FORCE_TORQUE
+from firmware_model.rotation import quat_to_rotation
 
 NAME = "lee"
 USES_FEEDFORWARD = True
@@ -102,15 +103,7 @@ def control(tick, sp, est, g, s, ctl):
     fy = sp[SP_AX + 1] + g[G_KD_XY] * evy + g[G_KP_XY] * epy + g[G_KI_XY] * s[S_IPY]
     fz = sp[SP_AX + 2] + GRAVITY + g[G_KD_Z] * evz + g[G_KP_Z] * epz + g[G_KI_Z] * s[S_IPZ]
 
-    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    r01 = 2.0 * (qx * qy - qz * qw)
-    r02 = 2.0 * (qx * qz + qy * qw)
-    r10 = 2.0 * (qx * qy + qz * qw)
-    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
-    r12 = 2.0 * (qy * qz - qx * qw)
-    r20 = 2.0 * (qx * qz - qy * qw)
-    r21 = 2.0 * (qy * qz + qx * qw)
-    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_rotation(qw, qx, qy, qz)
     thrust = g[G_MASS] * (fx * r02 + fy * r12 + fz * r22)
     if thrust < 0.01:
         reset(g, s, est)  # "reset the accumulated error while on the ground"
@@ -144,19 +137,5 @@ def control(tick, sp, est, g, s, ctl):
     ctl[CTL_TZ] = -g[G_KR_Z] * erz - g[G_KW_Z] * wz - g[G_KI_Z_R] * s[S_IAZ] + (wx * jy * wy - wy * jx * wx)
 
 
-# --- the compiled loop bound to this controller (see kernel.py for why these are per module) ---
-# ``_THIS.control``, not the bare global ``control``: numba lowers a bare global dispatcher passed as a
-# first-class value to a raw pointer, which makes the function uncacheable; a module attribute is static.
-_THIS = sys.modules[__name__]
-
-
-@njit(cache=True)
-def run_ticks(n, dt, arrays):
-    """Advance the simulator ``arrays`` by ``n`` physics ticks under this controller."""
-    kernel.run_ticks(_THIS.control, n, dt, arrays)
-
-
-@njit(cache=True)
-def run_track(settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos):
-    """Fly a whole track under this controller (kernel.run_track); return the ticks simulated."""
-    return kernel.run_track(_THIS.control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos)
+# The compiled loop bound to this controller (kernel.bind; kernel.py says why it is per module).
+run_ticks, run_track = kernel.bind(sys.modules[__name__])

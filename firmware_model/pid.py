@@ -255,19 +255,5 @@ def _int16(v):
     return float(int(v))
 
 
-# --- the compiled loop bound to this controller (see kernel.py for why these are per module) ---
-# ``_THIS.control``, not the bare global ``control``: numba lowers a bare global dispatcher passed as a
-# first-class value to a raw pointer, which makes the function uncacheable; a module attribute is static.
-_THIS = sys.modules[__name__]
-
-
-@njit(cache=True)
-def run_ticks(n, dt, arrays):
-    """Advance the simulator ``arrays`` by ``n`` physics ticks under this controller."""
-    kernel.run_ticks(_THIS.control, n, dt, arrays)
-
-
-@njit(cache=True)
-def run_track(settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos):
-    """Fly a whole track under this controller (kernel.run_track); return the ticks simulated."""
-    return kernel.run_track(_THIS.control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos)
+# The compiled loop bound to this controller (kernel.bind; kernel.py says why it is per module).
+run_ticks, run_track = kernel.bind(sys.modules[__name__])
