@@ -49,6 +49,7 @@ if TYPE_CHECKING:
 M = mavlink2
 RETRY_WINDOW_S = 1.5  # s wall: MAVSDK and pymavlink clients retry after 0.5-1 s, up to 3 times
 WARN_EVERY_S = 2.0  # s wall between repeats of one STATUSTEXT warning
+STATUSTEXT_LEN = 50  # bytes of text in one STATUSTEXT (MAVLink common.xml); longer texts go in chunks
 MEMO_MAX = 256  # entries of the retry and warning memories before old ones are dropped
 PARAMS_PER_TICK = 4  # PARAM_VALUEs per commander tick while listing (800/s at 200 Hz): a list never floods a link
 FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (PX4, MAVLink spec)
@@ -85,6 +86,26 @@ def build_params(v: "Vehicle") -> ParamTable:
     return ParamTable(params)
 
 
+def statustext_chunks(text: str, text_id: int) -> list[tuple[bytes, int, int]]:
+    """Return the ``(text, id, chunk_seq)`` of the STATUSTEXT messages that carry ``text``.
+
+    As PX4's STATUSTEXT stream and the MAVLink spec: a text that fits in one
+    message goes alone with id 0; a longer one goes as chunks sharing the
+    nonzero ``text_id``, chunk_seq 0, 1, ..., the receiver knowing the last
+    by its NUL padding (a text of an exact multiple of STATUSTEXT_LEN bytes
+    gets an empty, all-NUL chunk so it is terminated too).
+    """
+    raw = text.encode("utf-8", "replace")
+    if len(raw) <= STATUSTEXT_LEN:
+        return [(raw, 0, 0)]
+    if not 0 < text_id < 0x10000:
+        raise ValueError(f"STATUSTEXT id must be in 1..65535 for a chunked text, got {text_id}")
+    chunks = [raw[i:i + STATUSTEXT_LEN] for i in range(0, len(raw), STATUSTEXT_LEN)]
+    if len(chunks[-1]) == STATUSTEXT_LEN:
+        chunks.append(b"")
+    return [(chunk, text_id, seq) for seq, chunk in enumerate(chunks)]
+
+
 def _name(raw: object) -> str:
     s = raw.decode("ascii", "replace") if isinstance(raw, (bytes, bytearray)) else str(raw)
     return s.split("\0", 1)[0]
@@ -98,6 +119,7 @@ class MessageHandler:
         self._last_cmd: dict[tuple[int, int, int], tuple[tuple, float, int]] = {}  # (sys, comp, cmd) -> (params, wall, result)
         self._param_queue: list[tuple["MavlinkLink", int]] = []
         self._warned: dict[str, float] = {}
+        self._text_id = 0  # id of the last chunked STATUSTEXT (1..65535, wrapping)
         self._last_vpe: tuple[float, tuple[float, float, float]] | None = None
         self.errors = 0  # exceptions raised by handlers (bugs), reported on stderr once per kind
         self._reported: set[str] = set()
@@ -117,19 +139,29 @@ class MessageHandler:
         if len(self._warned) > MEMO_MAX:  # a flood of distinct texts (unknown names) must not grow memory
             self._warned = {k: w for k, w in self._warned.items() if now - w < WARN_EVERY_S}
         self._warned[text] = now
-        for link in self.v.links:
-            link.mav.statustext_send(severity, text[:50].encode())
+        self.statustext(severity, text)
+
+    def statustext(self, severity: int, text: str) -> None:
+        """Send ``text`` as STATUSTEXT on every link, in chunks (one id for all links) when it is longer than one."""
+        if len(text.encode("utf-8", "replace")) > STATUSTEXT_LEN:
+            self._text_id = self._text_id % 0xFFFF + 1
+        for chunk, text_id, seq in statustext_chunks(text, self._text_id):
+            for link in self.v.links:
+                link.mav.statustext_send(severity, chunk, text_id, seq)
 
     def tick(self, t: float) -> None:
         """Per commander tick: pace the parameter list, forward the commander's messages."""
         for _ in range(min(PARAMS_PER_TICK, len(self._param_queue))):
             link, index = self._param_queue.pop(0)
             self._send_param(link, index)
+        self._say_commander()
+
+    def _say_commander(self) -> None:
+        """Send the commander's pending messages as STATUSTEXT."""
         cmd = self.v.commander
         while cmd.messages:
             severity, text = cmd.messages.pop(0)
-            for link in self.v.links:
-                link.mav.statustext_send(severity, text[:50].encode())
+            self.statustext(severity, text)
 
     # --- dispatch ---------------------------------------------------------------------------
     def handle(self, link: "MavlinkLink", msg: mavlink2.MAVLink_message) -> None:
@@ -168,6 +200,7 @@ class MessageHandler:
             if len(self._last_cmd) > MEMO_MAX:  # spoofed senders must not grow memory
                 self._last_cmd = {k: e for k, e in self._last_cmd.items() if now - e[1] < RETRY_WINDOW_S}
             self._last_cmd[key] = (sig, now, result)
+        self._say_commander()  # the reason first, then the ACK: a client quoting it on a refusal has it already
         link.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
         if after is not None:
             after(link)

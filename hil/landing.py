@@ -89,8 +89,8 @@ class Landing:
         since = time.monotonic()
         result = self.client.set_mode(px4.FlightMode.HOLD)
         if result != MAV_RESULT_ACCEPTED:
-            texts = self.client.statustexts_since(since)
-            said = f" (vehicle says: {texts[-1]!r})" if texts else ""
+            reason = self.client.reason_since(since)
+            said = f" (vehicle says: {reason!r})" if reason else ""
             self.log(f"fly: HOLD refused by the vehicle: {self.client.result_name(result)}{said}: landing instead")
             return
         self.log(f"fly: HOLD; Ctrl-C lands now, else landing in {self.bounds.failsafe_hold_s:g} s")

@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Callable
 
 from firmware_model import frames, px4
+from hil.statustext import StatusTexts
 from trajectories.errors import FlightAborted, InputError
 
 GCS_SYSID = 255  # QGroundControl/MAVProxy convention for the ground station
@@ -32,6 +33,7 @@ AUTOPILOT_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
 ACK_TIMEOUT_S = 0.5  # MAVSDK's default command timeout
 ACK_TRIES = 3  # sends of one command before giving up (MAVSDK's MavlinkCommandSender default)
 TLOG_FLUSH_S = 1.0  # a kill -9 loses at most this much of the tlog
+REASON_WAIT_S = 0.3  # s a refusal waits for its STATUSTEXT reason (PX4 sends it and the ACK independently)
 DEFAULT_BAUD = 921600  # bd: the Crazyflie/PX4 USB and telemetry-radio companion default
 FORCE_DISARM_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in the air (PX4)
 
@@ -131,7 +133,7 @@ class MavlinkClient:
         self._acks: dict[int, tuple[int, float]] = {}  # command id -> (result, monotonic)
         self._ack_cond = threading.Condition()
         self._params: dict[str, tuple[float, float]] = {}  # PARAM_VALUE name -> (value, monotonic)
-        self._statustexts: list[tuple[float, int, str]] = []  # (monotonic, severity, text)
+        self._statustexts = StatusTexts()  # chunked texts reassembled by id
         self._listeners: list[Callable[[Any, float], None]] = []
         self._stop = threading.Event()
         self.received = 0
@@ -248,8 +250,7 @@ class MavlinkClient:
                 self._ack_cond.notify_all()
             return
         if mtype == "STATUSTEXT":
-            text = msg.text if isinstance(msg.text, str) else msg.text.decode("utf-8", "replace")
-            self._statustexts.append((now, int(msg.severity), text.rstrip("\x00")))
+            self._statustexts.add(msg, now)
             return
         with self._status_lock:
             s = self._status
@@ -275,8 +276,21 @@ class MavlinkClient:
         return self._status
 
     def statustexts_since(self, t_monotonic: float) -> list[str]:
-        """Return the STATUSTEXT messages received after ``t_monotonic``."""
-        return [text for (t, _sev, text) in list(self._statustexts) if t >= t_monotonic]
+        """Return the vehicle's texts (chunked STATUSTEXT reassembled) begun after ``t_monotonic``, oldest first."""
+        return self._statustexts.since(t_monotonic)
+
+    def reason_since(self, t_monotonic: float, wait_s: float = REASON_WAIT_S) -> str | None:
+        """Return the vehicle's latest text begun after ``t_monotonic``, waiting up to ``wait_s`` for one; else None.
+
+        For quoting why a command was refused: PX4 publishes the reason and the
+        COMMAND_ACK independently, so the text may arrive just after the ACK.
+        """
+        deadline = time.monotonic() + wait_s
+        while True:
+            texts = self._statustexts.since(t_monotonic)
+            if texts or time.monotonic() >= deadline:
+                return texts[-1] if texts else None
+            time.sleep(0.01)
 
     def wait_heartbeat(self, timeout_s: float) -> VehicleStatus:
         """Return the status once a vehicle heartbeat arrived; FlightAborted after ``timeout_s``."""

@@ -323,8 +323,8 @@ class Session:
                  f" (vehicle runs at {self.clock.measured_rate():.2f}x)")
 
     def _refusal(self, what: str, result: int, since: float) -> FlightAborted:
-        texts = self.client.statustexts_since(since)
-        said = f" (vehicle says: {texts[-1]!r})" if texts else ""
+        reason = self.client.reason_since(since)
+        said = f" (vehicle says: {reason!r})" if reason else ""
         return FlightAborted(f"{what} refused by the vehicle: {self.client.result_name(result)}{said}")
 
     def _arm(self) -> None:

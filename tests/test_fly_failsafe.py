@@ -95,7 +95,8 @@ def test_offboard_refused_when_mocap_stops_before_the_switch(tmp_path):
     assert code == 1, stderr
     last = stderr.strip().splitlines()[-1]
     assert last.startswith("error: OFFBOARD refused by the vehicle: MAV_RESULT_TEMPORARILY_REJECTED"), last
-    assert "denied: no local position" in last  # the vehicle's STATUSTEXT (50 characters) names the reason
+    # the vehicle's reason, longer than one STATUSTEXT: sent in chunks, quoted whole
+    assert "(vehicle says: 'Switching to OFFBOARD denied: no local position estimate')" in last, last
     m = assert_valid_run_dir(out)
     assert m["samples"] == 0 and m["fly"]["phase"] == "land"
 
