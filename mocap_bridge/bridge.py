@@ -15,6 +15,16 @@ converts wall time to sample time with ``speed`` (the emulator's ``--speed``;
 1 for real mocap), so a sped-up emulator coasts and loses tracks after the
 same simulated gap.
 
+Threads and zenoh objects: zenoh's Python objects are Rust objects under
+pyo3's borrow checker, and ``undeclare`` borrows its object mutably for as
+long as it waits (GIL released), so a ``put`` from another thread meanwhile
+fails with "RuntimeError: Already mutably borrowed". Hence every use of a
+body's state publisher and vehicle link (callback, worker, watchdog: put,
+heartbeat; ``stop``: undeclare, close) happens under that body's lock, and
+each of them checks ``_stop`` under the lock first, so nothing touches an
+object that ``stop`` is undeclaring or has undeclared, even when a thread
+outlives its join timeout.
+
 ``kickflight/<vehicle>/state`` payload (UTF-8 JSON): ``t`` (s, sample
 clock), ``pos`` [x, y, z] (m), ``vel`` [vx, vy, vz] (m/s), lab frame z up;
 ``pos_cov``/``vel_cov`` 3x3 lists; ``age`` (s since the latest accepted
@@ -174,7 +184,7 @@ class Bridge:
             th.join(2.0)
         self._threads.clear()
         for b in self._bodies.values():
-            with b.lock:  # a callback still in flight finishes first; later ones see _stop and return
+            with b.lock:  # a callback or tick in flight finishes first; later ones see _stop and return
                 b.state_pub.undeclare()
                 b.link.close()
         self._bodies.clear()
@@ -272,17 +282,19 @@ class Bridge:
             now = self._clock()
             for body in list(self._bodies.values()):
                 try:
-                    self._check(body, now)
-                    if now >= next_hb:
-                        body.link.heartbeat()
+                    self._check(body, now, heartbeat=now >= next_hb)
                 except Exception as exc:  # noqa: BLE001 - the watchdog must outlive any one failure
                     body.stats.errors += 1
                     self._warn(body, "error", f"watchdog error {type(exc).__name__}: {exc}", body.stats.errors)
             if now >= next_hb:
                 next_hb = now + self._heartbeat_s
 
-    def _check(self, body: _Body, now: float) -> None:
+    def _check(self, body: _Body, now: float, heartbeat: bool = False) -> None:
         with body.lock:
+            if self._stop.is_set():  # stop() is undeclaring (or has undeclared) the publisher: hands off
+                return
+            if heartbeat:
+                body.link.heartbeat()
             track = body.track
             if track.status is TrackStatus.LOST or body.last_wall == -math.inf:
                 return

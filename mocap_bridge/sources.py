@@ -63,6 +63,9 @@ class MotionCaptureSource:
         self.body = body
         self._clock = clock
         self._pub = session.declare_publisher(f"mocap/{body}/pose")
+        # the reader thread puts, stop() undeclares: never at once (a put during undeclare raises
+        # "Already mutably borrowed"), even when the thread outlives stop()'s join, blocked in the SDK
+        self._pub_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"mocap-{system}", daemon=True)
         self.frames = 0  # frames received from the system
@@ -84,8 +87,12 @@ class MotionCaptureSource:
                     continue
                 p = rb.position
                 r = rb.rotation
-                self._pub.put(encode_pose(now, (float(p[0]), float(p[1]), float(p[2])),
-                                          (float(r.w), float(r.x), float(r.y), float(r.z))))
+                payload = encode_pose(now, (float(p[0]), float(p[1]), float(p[2])),
+                                      (float(r.w), float(r.x), float(r.y), float(r.z)))
+                with self._pub_lock:
+                    if self._stop.is_set():
+                        return
+                    self._pub.put(payload)
                 self.published += 1
         except Exception as exc:  # SDKs report a dropped connection as RuntimeError; zenoh as ZError
             if not self._stop.is_set():
@@ -97,4 +104,5 @@ class MotionCaptureSource:
         self._stop.set()
         if self._thread.ident is not None:  # started
             self._thread.join(timeout)
-        self._pub.undeclare()
+        with self._pub_lock:
+            self._pub.undeclare()
