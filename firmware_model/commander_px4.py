@@ -14,8 +14,11 @@ PX4 behaviour reproduced (Commander.cpp, navigator, mavlink_receiver.cpp):
 - every mode we fly needs the local position (LAND excepted); OFFBOARD also
   needs a setpoint younger than COM_OF_LOSS_T; refusals are
   TEMPORARILY_REJECTED, as PX4's "mode requirements" answer;
-- AUTO.TAKEOFF climbs to MIS_TAKEOFF_ALT above home (or the command's
-  altitude) and switches to AUTO.LOITER (Hold) when within TAKEOFF_REACHED_M;
+- AUTO.TAKEOFF climbs to MIS_TAKEOFF_ALT above home, or to NAV_TAKEOFF's
+  param7 read as AMSL altitude as PX4's navigator reads it (the lab frame's
+  z = 0 is ORIGIN_AMSL_M, so home is at ORIGIN_AMSL_M + home z, as
+  HOME_POSITION reports), and switches to AUTO.LOITER (Hold) when within
+  TAKEOFF_REACHED_M;
 - AUTO.LAND descends at LAND_SPEED_MPS and disarms COM_DISARM_LAND s after
   touchdown; a vehicle armed but never flown disarms after COM_DISARM_PRFLT;
 - offboard stream loss longer than COM_OF_LOSS_T triggers COM_OBL_RC_ACT
@@ -45,6 +48,7 @@ TAKEOFF_SPEED_MPS = 0.5  # m/s climb; PX4 MPC_TKO_SPEED is 1.5 for 1-2 kg vehicl
 TAKEOFF_EASE_PER_S = 1.5  # 1/s: the last metre of the climb slows as exp(-1.5 t)
 LAND_SPEED_MPS = 0.4  # m/s descent; PX4 MPC_LAND_SPEED 0.7, slowed for the same reason
 TAKEOFF_REACHED_M = 0.05  # m from the takeoff altitude: "reached", then Hold (PX4 uses the altitude acceptance radius)
+ORIGIN_AMSL_M = 0.0  # m AMSL of the lab frame's z = 0 (no GPS in a lab: GPS_GLOBAL_ORIGIN 0 N 0 E 0 m)
 OFFBOARD_TAKEOFF_M = 0.1  # m above the ground a setpoint must ask for before a landed vehicle spins up and leaves
 POS_FS_DELAY_S = 1.0  # s without position estimate in the air before the Land failsafe (PX4 COM_POS_FS_DELAY)
 YAW_RATE_MAX = math.radians(200.0)  # rad/s, PX4 MC_YAWRATE_MAX default
@@ -176,21 +180,27 @@ class Commander:
         self._enter(mode)
         return MAV_RESULT_ACCEPTED
 
+    @property
+    def home_amsl(self) -> float:
+        """Return home's altitude AMSL (m), as HOME_POSITION reports it."""
+        return ORIGIN_AMSL_M + self.home[2]
+
     def takeoff(self, altitude: float) -> int:
-        """MAV_CMD_NAV_TAKEOFF: climb to ``altitude`` above home (m; NaN = MIS_TAKEOFF_ALT); return the MAV_RESULT."""
+        """Return the MAV_RESULT of NAV_TAKEOFF: climb to ``altitude`` AMSL (m); NaN: MIS_TAKEOFF_ALT above home."""
         if not self.armed:
             self._say(4, "Takeoff denied: arm first")
             return MAV_RESULT_DENIED
         if not self._est.valid:
             self._say(4, "Takeoff denied: no local position estimate")
             return MAV_RESULT_TEMPORARILY_REJECTED
-        if math.isfinite(altitude) and altitude <= OFFBOARD_TAKEOFF_M:
-            self._say(4, f"Takeoff denied: altitude {altitude:.2f} m too low")
+        if math.isfinite(altitude) and altitude - self.home_amsl <= OFFBOARD_TAKEOFF_M:
+            self._say(4, f"Takeoff denied: altitude {altitude:.2f} m AMSL is {altitude - self.home_amsl:.2f} m "
+                         f"above home (home {self.home_amsl:.2f} m AMSL)")
             return MAV_RESULT_DENIED
         if self.mode is FlightMode.TAKEOFF:
             return MAV_RESULT_ACCEPTED
         self.mode = FlightMode.TAKEOFF
-        self._start_takeoff(altitude if math.isfinite(altitude) else None)
+        self._start_takeoff(altitude - ORIGIN_AMSL_M if math.isfinite(altitude) else None)
         return MAV_RESULT_ACCEPTED
 
     def land(self) -> int:
@@ -214,10 +224,10 @@ class Commander:
             self._yaw_sp = est.yaw
             self._carrot = None
 
-    def _start_takeoff(self, altitude: float | None) -> None:
-        alt = self._param("MIS_TAKEOFF_ALT") if altitude is None else altitude
+    def _start_takeoff(self, target_z: float | None) -> None:
+        """Climb to lab height ``target_z`` (m, z up), or MIS_TAKEOFF_ALT above home when None."""
         est = self._est
-        self._takeoff_z = self.home[2] + alt
+        self._takeoff_z = self.home[2] + self._param("MIS_TAKEOFF_ALT") if target_z is None else target_z
         self._climb_z = est.pos[2]
         self._hold = ((est.pos[0], est.pos[1], self._takeoff_z), est.yaw)
 

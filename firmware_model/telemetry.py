@@ -26,7 +26,7 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from firmware_model import frames  # noqa: E402
 from firmware_model.commander_px4 import (  # noqa: E402
-    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED,
+    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, ORIGIN_AMSL_M,
 )
 from firmware_model.px4 import FlightMode  # noqa: E402
 
@@ -37,6 +37,7 @@ STREAMED = (
     M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
     M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_SYSTEM_TIME,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,  # not streamed by default; on request or SET_MESSAGE_INTERVAL
 )
 _SLOW = {M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
          M.MAVLINK_MSG_ID_HOME_POSITION: 2.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0}
@@ -172,8 +173,12 @@ def send(mav: mavlink2.MAVLink, msgid: int, s: Snapshot) -> None:
     elif msgid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
         mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
     elif msgid == M.MAVLINK_MSG_ID_HOME_POSITION:
-        # no GPS in a lab: latitude/longitude 0, altitude 0 m AMSL at home; the local position is what counts
-        mav.home_position_send(0, 0, 0, *s.home, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, int(s.t * 1e6))
+        # no GPS in a lab: latitude/longitude 0; altitude AMSL = the lab frame's z (origin at ORIGIN_AMSL_M), so
+        # NAV_TAKEOFF's AMSL param7 means the same to a host reading this as to the commander
+        alt_mm = round((ORIGIN_AMSL_M - s.home[2]) * 1000.0)
+        mav.home_position_send(0, 0, alt_mm, *s.home, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, int(s.t * 1e6))
+    elif msgid == M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
+        mav.gps_global_origin_send(0, 0, round(ORIGIN_AMSL_M * 1000.0), int(s.t * 1e6))
     elif msgid == M.MAVLINK_MSG_ID_SYSTEM_TIME:
         mav.system_time_send(int(time.time() * 1e6), s.ms)
     elif msgid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
