@@ -32,8 +32,12 @@ _SQRT1_2 = 0.7071067811865476
 
 
 @njit(cache=True)
-def _trunc_int16(v):
-    # The firmware stores r and p in int16_t: truncation toward zero, saturated.
+def saturate_int16(v):
+    """Return ``v`` as the firmware stores it in an int16_t: truncated toward zero, clamped to +-32767.
+
+    Used by the mixer (r, p, control_t.yaw) and by pid.py (attitude_pid_controller.c
+    saturateSignedInt16).
+    """
     if v > 32767.0:
         return 32767.0
     if v < -32767.0:
@@ -59,9 +63,9 @@ def distribute(ctl, p, pwm):
             pwm[i] = f / p[P_FMAX] * PWM_MAX
     else:
         t = ctl[CTL_THRUST]
-        r = _trunc_int16(ctl[CTL_ROLL] / 2.0)
-        q = _trunc_int16(ctl[CTL_PITCH] / 2.0)
-        y = _trunc_int16(ctl[CTL_YAW])  # control_t.yaw is an int16_t
+        r = saturate_int16(ctl[CTL_ROLL] / 2.0)
+        q = saturate_int16(ctl[CTL_PITCH] / 2.0)
+        y = saturate_int16(ctl[CTL_YAW])  # control_t.yaw is an int16_t
         pwm[0] = t - r + q + y
         pwm[1] = t - r - q - y
         pwm[2] = t + r - q + y

@@ -26,7 +26,7 @@ from firmware_model import kernel
 from firmware_model.commander import MODE_LEVEL, MODE_STOP, SP_MODE, SP_X, SP_YAW, SP_Y, SP_Z
 from firmware_model.estimate import E_PX, E_PY, E_PZ, E_QW, E_QX, E_QY, E_QZ, E_VX, E_VY, E_VZ, E_WX, E_WY, E_WZ
 from firmware_model.gains import Gain
-from firmware_model.mixer import CTL_MODE, CTL_PITCH, CTL_ROLL, CTL_THRUST, CTL_YAW, MODE_LEGACY
+from firmware_model.mixer import CTL_MODE, CTL_PITCH, CTL_ROLL, CTL_THRUST, CTL_YAW, MODE_LEGACY, saturate_int16
 
 NAME = "pid"
 USES_FEEDFORWARD = False
@@ -233,9 +233,9 @@ def control(tick, sp, est, g, s, ctl):
             gx = math.degrees(est[E_WX])
             gy = -math.degrees(est[E_WY])
             gz = math.degrees(est[E_WZ])
-            ctl[CTL_ROLL] = _int16(_pid(g, G_RPR, s, A_RR, s[S_RATE_R], gx, ATT_DT, 0.0, False))
-            ctl[CTL_PITCH] = _int16(_pid(g, G_RPR, s, A_PR, s[S_RATE_P], gy, ATT_DT, 0.0, False))
-            ctl[CTL_YAW] = -_int16(_pid(g, G_YAWR, s, A_YR, s[S_RATE_Y], gz, ATT_DT, 0.0, False))
+            ctl[CTL_ROLL] = saturate_int16(_pid(g, G_RPR, s, A_RR, s[S_RATE_R], gx, ATT_DT, 0.0, False))
+            ctl[CTL_PITCH] = saturate_int16(_pid(g, G_RPR, s, A_PR, s[S_RATE_P], gy, ATT_DT, 0.0, False))
+            ctl[CTL_YAW] = -saturate_int16(_pid(g, G_YAWR, s, A_YR, s[S_RATE_Y], gz, ATT_DT, 0.0, False))
     ctl[CTL_THRUST] = s[S_THRUST]
     if s[S_THRUST] == 0.0:
         ctl[CTL_ROLL] = 0.0
@@ -243,16 +243,6 @@ def control(tick, sp, est, g, s, ctl):
         ctl[CTL_YAW] = 0.0
         _reinit(g, s, est)
         s[S_ATT_Y] = yaw
-
-
-@njit(cache=True)
-def _int16(v):
-    # attitude_pid_controller.c saturateSignedInt16: clamp to +-32767, truncate.
-    if v > 32767.0:
-        return 32767.0
-    if v < -32767.0:
-        return -32767.0
-    return float(int(v))
 
 
 # The compiled loop bound to this controller (kernel.bind; kernel.py says why it is per module).
