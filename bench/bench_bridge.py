@@ -38,7 +38,7 @@ MULTI_UDP_BASE = 14700  # 10 bodies: 14700..14709, outside every emulator instan
 
 _ECHO_CHILD = r"""
 import socket, sys, time
-from firmware_model.zenoh_session import open_session
+from firmware_model.wire.zenoh_session import open_session
 port, udp = int(sys.argv[1]), int(sys.argv[2])
 s = open_session(listen=[f"tcp/127.0.0.1:{port}"], scouting=False)
 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -51,7 +51,7 @@ s.close()
 
 _MULTI_CHILD = r"""
 import sys
-from firmware_model.zenoh_session import open_session
+from firmware_model.wire.zenoh_session import open_session
 from mocap_bridge.bridge import Bridge, Route
 port, base, n = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 s = open_session(listen=[f"tcp/127.0.0.1:{port}"], scouting=False)
@@ -179,7 +179,7 @@ Run = tuple[list[float], int, int]  # latencies (s), samples expected, samples r
 
 def bench_baseline(seconds: float, rate: float) -> Run:
     """Raw zenoh put -> subscriber in another process -> UDP back: no filter, no MAVLink."""
-    from firmware_model.zenoh_session import open_session
+    from firmware_model.wire.zenoh_session import open_session
 
     rx = _Receiver(14580 + INSTANCE)
     child = _child(_ECHO_CHILD, str(ZPORT), str(14580 + INSTANCE))
@@ -205,7 +205,7 @@ def bench_baseline(seconds: float, rate: float) -> Run:
 
 def bench_bridge_process(seconds: float, rate: float, dispatch: str) -> Run:
     """`hil bridge` as a child: put -> ODOMETRY datagram, one body."""
-    from firmware_model.zenoh_session import loopback_config_text, open_session
+    from firmware_model.wire.zenoh_session import loopback_config_text, open_session
     from mocap_bridge.spawn import spawn_bridge
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -235,7 +235,7 @@ def bench_bridge_process(seconds: float, rate: float, dispatch: str) -> Run:
 
 def bench_multi(seconds: float, bodies: int, rate: float) -> Run:
     """One bridge process with ``bodies`` routes, each body to its own UDP port."""
-    from firmware_model.zenoh_session import open_session
+    from firmware_model.wire.zenoh_session import open_session
 
     base = MULTI_UDP_BASE
     rx = _Receiver(*(base + k for k in range(bodies)))

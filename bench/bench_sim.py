@@ -45,7 +45,7 @@ def _track() -> tuple[np.ndarray, np.ndarray]:
 
 
 def _ours(controller: str, t: np.ndarray, pos: np.ndarray, repeats: int) -> tuple[float, float, int]:
-    from firmware_model.simulator import simulate_track
+    from firmware_model.crazyflie.simulator import simulate_track
 
     simulate_track(None, controller, t[:5], pos[:5], settle_s=0.01)  # compile / load from cache
     best = float("inf")
@@ -58,7 +58,7 @@ def _ours(controller: str, t: np.ndarray, pos: np.ndarray, repeats: int) -> tupl
 
 
 def _stepped(controller: str, seconds: float) -> float:
-    from firmware_model.simulator import Simulator
+    from firmware_model.crazyflie.simulator import Simulator
 
     sim = Simulator(controller=controller)
     sim.reset(pos=(0.0, 0.0, 1.0), flying=True)
@@ -74,7 +74,7 @@ def _stepped(controller: str, seconds: float) -> float:
 _COLD = textwrap.dedent("""
     import time, numpy as np
     t0 = time.perf_counter()
-    from firmware_model.simulator import simulate_track, Simulator
+    from firmware_model.crazyflie.simulator import simulate_track, Simulator
     t1 = time.perf_counter()
     t = np.arange(0.0, 0.2, 0.05); pos = np.tile([0.0, 0.0, 1.0], (t.size, 1))
     for c in ("pid", "mellinger", "lee"):
@@ -99,7 +99,7 @@ def _cold_start() -> list[tuple[float, float]]:
 
 def _step_figures(controller: str, axis: int, size: float = 0.2) -> tuple[float, float, float, float]:
     """Return (overshoot %, 90 % rise s, 5 % settling s, error at 4 s in mm) of a ``size`` m step from hover."""
-    from firmware_model.simulator import simulate_track
+    from firmware_model.crazyflie.simulator import simulate_track
 
     t = np.arange(0.0, 6.0, 0.01)
     pos = np.tile([0.0, 0.0, 1.0], (t.size, 1))

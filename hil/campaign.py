@@ -176,7 +176,7 @@ def _warm_up(controllers: Sequence[str]) -> None:
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot  # noqa: F401
 
-    import firmware_model.simulator  # noqa: F401
+    import firmware_model.crazyflie.simulator  # noqa: F401
     import hil.plots  # noqa: F401
     import hil.simulate  # noqa: F401
     import safety.guard  # noqa: F401

@@ -162,7 +162,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     params = vehicle_params(profile)
     key = None
     if opts.signing_key:
-        from firmware_model.signing import load_signing_key
+        from firmware_model.px4.signing import load_signing_key
 
         key = load_signing_key(opts.signing_key)
     safety_check(traj, profile, params)

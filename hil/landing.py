@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from firmware_model import px4
+from firmware_model.wire import px4
 from trajectories.errors import FlightAborted
 
 LANDED_ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND

@@ -6,7 +6,7 @@ N, PX4 SITL and companion set-ups; ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
 ``serial:DEV:BAUD``), a receive thread that keeps the latest vehicle state, a
 1 Hz GCS heartbeat (MAVSDK and PX4 drop a peer after 3 s of silence), command
 sending with MAVSDK's retry policy (0.5 s timeout, 3 tries, then give up)
-awaiting COMMAND_ACK, PX4 mode requests through ``firmware_model.px4``, and
+awaiting COMMAND_ACK, PX4 mode requests through ``firmware_model.wire.px4``, and
 MAVLink 2 signing. Every message, both ways, is appended to ``session.tlog``
 in the standard tlog format (8-byte big-endian microseconds since the Unix
 epoch + the raw packet), which ``mavutil.mavlink_connection(path)`` and
@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass, replace
 from typing import Any, Callable
 
-from firmware_model import frames, px4
+from firmware_model.wire import frames, px4
 from hil.statustext import StatusTexts
 from trajectories.errors import FlightAborted, InputError
 

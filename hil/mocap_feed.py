@@ -35,7 +35,7 @@ def fabric_port(instance: int) -> int:
 
 def write_configs(directory: Path, instance: int) -> dict[str, str]:
     """Write the zenoh configs of host, emulator and bridge into ``directory``; return their paths by role."""
-    from firmware_model.zenoh_session import loopback_config_text
+    from firmware_model.wire.zenoh_session import loopback_config_text
 
     p = fabric_port(instance)
     host, emu = f"tcp/127.0.0.1:{p}", f"tcp/127.0.0.1:{p + 1}"
@@ -63,7 +63,7 @@ class MocapFeed:
 
     def __init__(self, zenoh_config: str | None, instance: int, telemetry: Any = None,
                  vehicle_name: str | None = None) -> None:
-        from firmware_model.zenoh_session import open_session
+        from firmware_model.wire.zenoh_session import open_session
 
         self.key = f"kickflight/{vehicle_name or f'cf{1 + instance}'}/state"
         self.telemetry = telemetry

@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
-from firmware_model import px4
+from firmware_model.wire import px4
 from hil.landing import Interrupts, Landing, LandingBounds
 from hil.mavlink_client import MavlinkClient
 from hil.plan import Plan

@@ -37,7 +37,7 @@ class RunSpec:
     """What one in-process run flies; every field already validated by `prepare`."""
 
     trajectory: Trajectory
-    controller: str  # a key of firmware_model.controllers.CONTROLLERS
+    controller: str  # a key of firmware_model.crazyflie.controllers.CONTROLLERS
     feedforward: bool
     profile: LabProfile
 
@@ -61,7 +61,7 @@ class RunResult:
 
 def controllers() -> tuple[str, ...]:
     """Return the controller names the emulated flight stack knows."""
-    from firmware_model.controllers import CONTROLLERS
+    from firmware_model.crazyflie.controllers import CONTROLLERS
 
     return tuple(CONTROLLERS)
 
@@ -88,7 +88,7 @@ def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | N
 
 def vehicle_params(profile: LabProfile):
     """Return the Crazyflie parameters with the profile's [vehicle] overrides (InputError naming the key)."""
-    from firmware_model.params import crazyflie2
+    from firmware_model.crazyflie.params import crazyflie2
 
     return crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
 
@@ -99,8 +99,8 @@ def warm_up(controller_names: tuple[str, ...] | list[str]) -> None:
     A campaign calls this before forking its workers, so they inherit the
     compiled code instead of each loading it from numba's cache again.
     """
-    from firmware_model.params import crazyflie2
-    from firmware_model.simulator import simulate_track
+    from firmware_model.crazyflie.params import crazyflie2
+    from firmware_model.crazyflie.simulator import simulate_track
 
     t = np.array([0.0, 0.01])
     pos = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
@@ -114,7 +114,7 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
     Raises SafetyRefusal when the guard refuses a setpoint (non-finite values),
     FlightAborted when the simulated vehicle diverges.
     """
-    from firmware_model.simulator import simulate_track
+    from firmware_model.crazyflie.simulator import simulate_track
     from safety.guard import Guard
     from safety.placement import place, place_smoothed
 

@@ -4,7 +4,7 @@ Rows come from the vehicle (``source=vehicle``: one per LOCAL_POSITION_NED,
 with the newest attitude, mode, armed flag and landed state) and, with
 ``--mocap zenoh``, from the mocap bridge (``source=mocap``: one per filtered
 state sample). Positions in the lab frame (z up, m, m/s), converted from
-NED by ``firmware_model.frames`` in the MAVLink client. The file is written
+NED by ``firmware_model.wire.frames`` in the MAVLink client. The file is written
 incrementally and flushed at least once a second, so after a kill -9 it is a
 valid CSV up to the last second (a torn last line is at most one row).
 """

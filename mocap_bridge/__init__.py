@@ -4,7 +4,7 @@ Modules: ``pose`` (zenoh payloads), ``track`` (per-body Kalman filter with
 gating, coasting, loss), ``vehicle_link`` (ODOMETRY / VISION_POSITION_ESTIMATE
 in NED), ``bridge`` (wiring and watchdog), ``sources`` (real systems through
 ``motioncapture``), ``spawn`` (run ``hil bridge`` as a child). The zenoh
-session itself comes from ``firmware_model.zenoh_session``. See README.md here
+session itself comes from ``firmware_model.wire.zenoh_session``. See README.md here
 for the two-machine lab set-up.
 """
 

@@ -2,7 +2,7 @@
 
 Layouts are shared/CONTRACT.md's. A raw pose is UTF-8 JSON
 ``{"t": s, "pos": [x, y, z], "quat": [w, x, y, z]}`` in the lab frame (z up,
-metres). The encoder is the virtual mocap's (``firmware_model.virtual_mocap``),
+metres). The encoder is the virtual mocap's (``firmware_model.crazyflie.virtual_mocap``),
 so writer and reader cannot drift apart; the parser here refuses anything
 else with ``MalformedPose`` (a payload on the wire is not a user error, so it
 is counted and dropped, never raised to the CLI).
@@ -14,7 +14,7 @@ import json
 import math
 from dataclasses import dataclass
 
-from firmware_model.virtual_mocap import encode_pose
+from firmware_model.crazyflie.virtual_mocap import encode_pose
 
 __all__ = ["PoseSample", "MalformedPose", "parse_pose", "encode_pose", "encode_state"]
 

@@ -10,7 +10,7 @@ upper-right triangle of the 6x6 pose (x, y, z, roll, pitch, yaw) matrix, 21
 floats; entries we do not estimate (the attitude: mocap passes it through)
 are NaN, which PX4 reads as "use the EKF2_EVA_NOISE parameter".
 
-Every lab-to-NED conversion goes through ``firmware_model.frames``; the
+Every lab-to-NED conversion goes through ``firmware_model.wire.frames``; the
 body-frame rotation of the velocity is a rotation by the attitude, not a
 change of convention, and is done here.
 
@@ -26,7 +26,7 @@ import math
 import os
 import threading
 
-from firmware_model.frames import quat_zup_to_ned, zup_to_ned
+from firmware_model.wire.frames import quat_zup_to_ned, zup_to_ned
 from mocap_bridge.track import TrackEstimate
 from trajectories.errors import InputError
 
@@ -39,7 +39,7 @@ _COLS = tuple(zup_to_ned(*(1.0 if i == k else 0.0 for i in range(3))) for k in r
 _PERM = tuple(next(k for k in range(3) if _COLS[k][i] != 0.0) for i in range(3))
 _SIGN = tuple(_COLS[_PERM[i]][i] for i in range(3))
 if sorted(_PERM) != [0, 1, 2] or any(abs(v) != 1.0 for v in _SIGN):  # frames.py changed convention: refuse to guess
-    raise ImportError("firmware_model.frames.zup_to_ned is no longer a signed axis permutation")
+    raise ImportError("firmware_model.wire.frames.zup_to_ned is no longer a signed axis permutation")
 
 
 def _cov_to_ned(c):

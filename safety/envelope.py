@@ -19,7 +19,7 @@ speed/acceleration above the limits (the guard shapes them), tilt and thrust
 beyond the vehicle (`VehicleEnvelope`), accelerations downward beyond g,
 frame rate outside 1..240 fps or not matching the samples, duration < 1 s.
 
-`VehicleEnvelope` is built by the caller from `firmware_model.params` (safety
+`VehicleEnvelope` is built by the caller from `firmware_model.crazyflie.params` (safety
 does not import firmware_model).
 """
 
@@ -44,7 +44,7 @@ FPS_MISMATCH = 0.05  # relative: median sample spacing vs the declared fps
 
 @dataclass(frozen=True)
 class VehicleEnvelope:
-    """What the vehicle can do (from `firmware_model.params`; built by the caller)."""
+    """What the vehicle can do (from `firmware_model.crazyflie.params`; built by the caller)."""
 
     mass: float  # kg
     max_thrust: float  # N, all motors at their cap

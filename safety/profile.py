@@ -13,7 +13,7 @@ tables or keys, wrong types, non-finite numbers and impossible combinations
 are refused with an `InputError` naming ``FILE: [table] key: reason`` (exit 2),
 because a typo in a safety file must never turn into a silently ignored limit.
 The ``[vehicle]`` table is kept as a raw str -> float mapping: only
-`firmware_model.params` knows which keys exist there, and validates them.
+`firmware_model.crazyflie.params` knows which keys exist there, and validates them.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
 
-from firmware_model.zenoh_session import loopback_config_text, open_session  # noqa: E402
+from firmware_model.wire.zenoh_session import loopback_config_text, open_session  # noqa: E402
 from hil.cli import main  # noqa: E402
 from mocap_bridge.spawn import spawn_bridge  # noqa: E402
 
@@ -96,7 +96,7 @@ def test_bad_options_are_refused_with_exit_2_naming_the_option(tmp_path, capsys,
 def test_the_readme_zenoh_configs_are_valid_zenoh_json5(tmp_path):
     import re
 
-    from firmware_model.zenoh_session import make_config
+    from firmware_model.wire.zenoh_session import make_config
 
     readme = (os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + "/mocap_bridge/README.md")
     blocks = re.findall(r"```json5\n(.*?)```", open(readme).read(), re.S)

@@ -14,8 +14,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
 
-from firmware_model.frames import quat_zup_to_ned, yaw_zup_to_ned, zup_to_ned  # noqa: E402
-from firmware_model.zenoh_session import open_session  # noqa: E402
+from firmware_model.wire.frames import quat_zup_to_ned, yaw_zup_to_ned, zup_to_ned  # noqa: E402
+from firmware_model.wire.zenoh_session import open_session  # noqa: E402
 from mocap_bridge.bridge import Bridge, Route  # noqa: E402
 from mocap_bridge.vehicle_link import euler_ned  # noqa: E402
 

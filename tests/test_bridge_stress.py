@@ -19,7 +19,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from firmware_model.zenoh_session import loopback_config_text, open_session
+from firmware_model.wire.zenoh_session import loopback_config_text, open_session
 from mocap_bridge.bridge import Bridge, Route
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from firmware_model.controllers import CONTROLLERS, get_controller
-from firmware_model.estimate import EstimateModel
-from firmware_model.params import crazyflie2
-from firmware_model.simulator import Simulator, simulate_track
+from firmware_model.crazyflie.controllers import CONTROLLERS, get_controller
+from firmware_model.crazyflie.estimate import EstimateModel
+from firmware_model.crazyflie.params import crazyflie2
+from firmware_model.crazyflie.simulator import Simulator, simulate_track
 from trajectories.errors import InputError
 
 RATE = 100.0  # Hz of the test setpoint streams

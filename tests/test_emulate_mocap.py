@@ -12,7 +12,7 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink (see test_vehicle_signing)
 from pymavlink import mavutil  # noqa: E402
 
 from emulate_harness import command, connect, start_emulator, wait_for  # noqa: E402
-from firmware_model.zenoh_session import loopback_config_text, open_session  # noqa: E402
+from firmware_model.wire.zenoh_session import loopback_config_text, open_session  # noqa: E402
 
 M = mavutil.mavlink
 PORT = 17320  # zenoh endpoint for emulate tests (17300-17399)

@@ -70,7 +70,7 @@ def _stop(proc: subprocess.Popen) -> None:
 
 def test_offboard_refused_when_mocap_stops_before_the_switch(tmp_path):
     """The vehicle flies on bridged mocap; the bridge dies while the host streams for OFFBOARD: refused, landed."""
-    from firmware_model.zenoh_session import loopback_config_text
+    from firmware_model.wire.zenoh_session import loopback_config_text
 
     instance, port = 38, 17596  # zenoh port pair 17596/17597 of the fly range, unused by other fly tests
     emu_cfg, bridge_cfg = tmp_path / "emu.json5", tmp_path / "bridge.json5"

@@ -1,4 +1,4 @@
-"""The one z-up <-> NED conversion (firmware_model.frames): pinned values and round trips."""
+"""The one z-up <-> NED conversion (firmware_model.wire.frames): pinned values and round trips."""
 
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from firmware_model import frames
+from firmware_model.wire import frames
 
 
 def test_position_zup_to_ned_swaps_x_y_and_flips_z():

@@ -6,8 +6,8 @@ import time
 
 import pytest
 
-from firmware_model.virtual_mocap import VirtualMocap, encode_pose
-from firmware_model.zenoh_session import loopback_config_text, open_session
+from firmware_model.crazyflie.virtual_mocap import VirtualMocap, encode_pose
+from firmware_model.wire.zenoh_session import loopback_config_text, open_session
 from mocap_bridge.pose import MalformedPose, parse_pose
 from trajectories.errors import InputError
 

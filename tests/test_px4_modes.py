@@ -1,4 +1,4 @@
-"""PX4 custom-mode encoding and type_mask constants (firmware_model.px4) against PX4 and pymavlink."""
+"""PX4 custom-mode encoding and type_mask constants (firmware_model.wire.px4) against PX4 and pymavlink."""
 
 import os
 
@@ -7,7 +7,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import pytest
 from pymavlink import mavutil
 
-from firmware_model import px4
+from firmware_model.wire import px4
 
 
 @pytest.mark.parametrize(

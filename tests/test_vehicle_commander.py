@@ -7,11 +7,11 @@ import struct
 
 import pytest
 
-from firmware_model.commander_px4 import (
+from firmware_model.px4.commander import (
     MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_TEMPORARILY_REJECTED, Commander, Estimate, OffboardSetpoint,
 )
-from firmware_model.params_px4 import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, decode, encode
-from firmware_model.px4 import FlightMode
+from firmware_model.px4.params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, decode, encode
+from firmware_model.wire.px4 import FlightMode
 
 PARAMS = {"MIS_TAKEOFF_ALT": 1.0, "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0.0, "COM_DISARM_LAND": 2.0,
           "COM_DISARM_PRFLT": 10.0}

@@ -12,7 +12,7 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink: a v1 mavutil would rebuild it
 from pymavlink import mavutil  # noqa: E402
 
 from emulate_harness import command, connect, send_setpoint, set_mode, start_emulator, wait_for
-from firmware_model.px4 import FlightMode
+from firmware_model.wire.px4 import FlightMode
 
 M = mavutil.mavlink
 SPEED = 4.0

@@ -9,8 +9,8 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink: a v1 mavutil would rebuild it
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from emulate_harness import start_emulator
-from firmware_model.mavlink_handlers import STATUSTEXT_LEN, statustext_chunks
-from firmware_model.px4 import FlightMode
+from firmware_model.px4.handlers import STATUSTEXT_LEN, statustext_chunks
+from firmware_model.wire.px4 import FlightMode
 from hil.mavlink_client import MavlinkClient
 from hil.statustext import StatusTexts
 

@@ -12,10 +12,10 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink: a v1 mavutil would rebuild it
 from pymavlink import mavutil  # noqa: E402
 
 from emulate_harness import command, connect, start_emulator, wait_for
-from firmware_model.commander_px4 import (
+from firmware_model.px4.commander import (
     MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, ORIGIN_AMSL_M, Commander, Estimate,
 )
-from firmware_model.px4 import FlightMode
+from firmware_model.wire.px4 import FlightMode
 
 M = mavutil.mavlink
 NAN = float("nan")

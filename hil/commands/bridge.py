@@ -71,7 +71,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     """Run the bridge until SIGINT/SIGTERM; return 0."""
-    from firmware_model.zenoh_session import open_session
+    from firmware_model.wire.zenoh_session import open_session
     from mocap_bridge.bridge import Bridge, Route
     from mocap_bridge.sources import MotionCaptureSource, mock_spec
     from mocap_bridge.track import FilterConfig

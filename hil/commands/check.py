@@ -34,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def vehicle_envelope(profile) -> "VehicleEnvelope":  # noqa: F821 (imported lazily)
     """Return the `VehicleEnvelope` of the profile's vehicle: Crazyflie 2.x with the ``[vehicle]`` overrides."""
-    from firmware_model.params import crazyflie2
+    from firmware_model.crazyflie.params import crazyflie2
     from safety.envelope import VehicleEnvelope
 
     params = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")

@@ -63,10 +63,10 @@ def _dropout(text: str | None) -> tuple[float, float] | None:
 
 def run(args: argparse.Namespace) -> int:
     """Run `hil emulate`; return the exit code."""
-    from firmware_model.mavlink_link import LinkFaults
-    from firmware_model.params import crazyflie2
-    from firmware_model.signing import load_signing_key
-    from firmware_model.vehicle import Vehicle, VehicleConfig
+    from firmware_model.px4.link import LinkFaults
+    from firmware_model.crazyflie.params import crazyflie2
+    from firmware_model.px4.signing import load_signing_key
+    from firmware_model.px4.vehicle import Vehicle, VehicleConfig
     from safety.profile import load_profile
     from trajectories.errors import InputError
 

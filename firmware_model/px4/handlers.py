@@ -33,18 +33,19 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from firmware_model import frames, px4, telemetry  # noqa: E402
-from firmware_model.commander_px4 import (  # noqa: E402
+from firmware_model.px4 import telemetry  # noqa: E402
+from firmware_model.wire import frames, px4  # noqa: E402
+from firmware_model.px4.commander import (  # noqa: E402
     MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, OBL_ACTIONS, OffboardSetpoint,
 )
-from firmware_model.controllers import CONTROLLERS  # noqa: E402
-from firmware_model.params_px4 import (  # noqa: E402
+from firmware_model.crazyflie.controllers import CONTROLLERS  # noqa: E402
+from firmware_model.px4.params import (  # noqa: E402
     MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Param, ParamTable, decode, encode, in_range, one_of,
 )
 
 if TYPE_CHECKING:
-    from firmware_model.mavlink_link import MavlinkLink
-    from firmware_model.vehicle import Vehicle
+    from firmware_model.px4.link import MavlinkLink
+    from firmware_model.px4.vehicle import Vehicle
 
 M = mavlink2
 RETRY_WINDOW_S = 1.5  # s wall: MAVSDK and pymavlink clients retry after 0.5-1 s, up to 3 times

@@ -14,17 +14,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_model.commander import (
+from firmware_model.crazyflie.commander import (
     K_ARMED, K_HAVE_SP, K_SIZE, K_TICK, K_USE_EXT, SP_AX, SP_SIZE, SP_STAMP, SP_VX, SP_X, SP_YAW,
 )
-from firmware_model.controllers import get_controller
-from firmware_model.dynamics import X_LANDED, X_PX, X_QW, X_QZ, X_R1, X_SIZE, X_VX, X_WX
-from firmware_model.estimate import (
+from firmware_model.crazyflie.controllers import get_controller
+from firmware_model.crazyflie.dynamics import X_LANDED, X_PX, X_QW, X_QZ, X_R1, X_SIZE, X_VX, X_WX
+from firmware_model.crazyflie.estimate import (
     E_PX, E_QW, E_SIZE, E_VX, E_WX, EXT_HAVE, EXT_PX, EXT_SIZE, EXT_T, EXT_VX, EXTERNAL_TIMEOUT_S,
     EstimateModel, estimate_init, seed_noise,
 )
-from firmware_model.mixer import CTL_SIZE
-from firmware_model.params import CrazyflieParams, crazyflie2
+from firmware_model.crazyflie.mixer import CTL_SIZE
+from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from trajectories.errors import FlightAborted, InputError
 
 DT = 0.001  # s, physics and main loop at 1 kHz (stabilizer_types.h RATE_MAIN_LOOP)

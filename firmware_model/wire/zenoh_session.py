@@ -1,7 +1,7 @@
 """Open a zenoh session: the one place in the tree that turns ``--zenoh-config`` into a session.
 
 Both ends of the mocap fabric use it: the emulated vehicle's virtual mocap
-(``firmware_model.virtual_mocap``) and the bridge (``mocap_bridge``), and so
+(``firmware_model.crazyflie.virtual_mocap``) and the bridge (``mocap_bridge``), and so
 may the host. It lives in ``firmware_model`` because ``mocap_bridge`` and
 ``hil`` may import ``firmware_model`` but ``firmware_model`` imports neither
 (shared/DESIGN.md); it depends on nothing of ours but the error family.

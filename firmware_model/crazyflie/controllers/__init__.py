@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from firmware_model import lee, mellinger, pid
-from firmware_model.gains import Gain
+from firmware_model.crazyflie.controllers import lee, mellinger, pid
+from firmware_model.crazyflie.gains import Gain
 from trajectories.errors import InputError
 
 

@@ -12,7 +12,7 @@ Payload (shared/CONTRACT.md): UTF-8 JSON ``{"t": s, "pos": [x, y, z],
 "quat": [w, x, y, z]}``, lab frame (z up, metres). Only the position is
 noisy; the attitude is passed through (the bridge filters position only).
 
-The session comes from ``firmware_model.zenoh_session`` (the one place that
+The session comes from ``firmware_model.wire.zenoh_session`` (the one place that
 reads ``--zenoh-config``); this module imports nothing from ``hil`` or
 ``mocap_bridge``.
 """
@@ -26,7 +26,7 @@ import random
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
-from firmware_model.zenoh_session import open_session
+from firmware_model.wire.zenoh_session import open_session
 from trajectories.errors import InputError
 
 

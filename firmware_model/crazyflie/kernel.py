@@ -24,12 +24,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from firmware_model.commander import (
+from firmware_model.crazyflie.commander import (
     K_ARMED, K_HAVE_SP, K_TICK, MODE_STOP, SP_AX, SP_MODE, SP_STAMP, SP_VX, SP_X, SP_YAW, effective_setpoint,
 )
-from firmware_model.dynamics import X_PX, dynamics_step
-from firmware_model.estimate import estimate_update
-from firmware_model.mixer import cap, distribute, pwm_to_thrust
+from firmware_model.crazyflie.dynamics import X_PX, dynamics_step
+from firmware_model.crazyflie.estimate import estimate_update
+from firmware_model.crazyflie.mixer import cap, distribute, pwm_to_thrust
 
 
 @njit

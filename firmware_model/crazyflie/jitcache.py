@@ -23,16 +23,16 @@ def _sources_hash() -> str:
     # Only the compiled modules (and what they bake in as constants) matter: the files that use njit,
     # plus params.py whose index constants they read. Edits elsewhere (vehicle.py, ...) keep the cache.
     h = hashlib.sha256()
-    for path in sorted(_PKG.glob("*.py")):
+    for path in sorted(_PKG.rglob("*.py")):
         data = path.read_bytes()
         if b"njit" in data or path.name == "params.py":
-            h.update(path.name.encode())
+            h.update(str(path.relative_to(_PKG)).encode())
             h.update(data)
     return h.hexdigest()
 
 
 def ensure_fresh() -> None:
-    """Delete stale numba cache files of firmware_model if any source changed since they were written."""
+    """Delete stale numba cache files of the Crazyflie stack if any source changed since they were written."""
     cache_dir = _PKG / "__pycache__"
     digest = _sources_hash()
     stamp = cache_dir / _STAMP
@@ -43,7 +43,7 @@ def ensure_fresh() -> None:
         pass
     try:
         cache_dir.mkdir(exist_ok=True)
-        for f in cache_dir.iterdir():
+        for f in _PKG.rglob("__pycache__/*"):
             if f.suffix in (".nbi", ".nbc"):
                 f.unlink(missing_ok=True)
         tmp = cache_dir / f"{_STAMP}.{os.getpid()}.tmp"

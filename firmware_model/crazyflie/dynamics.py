@@ -25,10 +25,10 @@ import math
 
 from numba import njit
 
-from firmware_model.params import (
+from firmware_model.crazyflie.params import (
     P_ARM, P_DRAG_XY, P_DRAG_Z, P_FMAX, P_G, P_GAMMA, P_GROUND, P_IXX, P_IYY, P_IZZ, P_KF, P_MASS, P_TAU,
 )
-from firmware_model.rotation import quat_to_rotation
+from firmware_model.crazyflie.rotation import quat_to_rotation
 
 X_PX, X_PY, X_PZ, X_VX, X_VY, X_VZ = range(6)
 X_QW, X_QX, X_QY, X_QZ = range(6, 10)

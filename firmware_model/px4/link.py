@@ -34,7 +34,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from firmware_model.signing import VehicleMAVLink, enable_signing  # noqa: E402
+from firmware_model.px4.signing import VehicleMAVLink, enable_signing  # noqa: E402
 from trajectories.errors import InputError  # noqa: E402
 
 API_TARGET_BASE = 14540  # PX4 SITL: API/offboard link remote port, + instance

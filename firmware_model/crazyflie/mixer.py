@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from firmware_model.params import P_ARM, P_C0, P_C1, P_C2, P_FMAX, P_FMIN, P_GAMMA, PWM_MAX
+from firmware_model.crazyflie.params import P_ARM, P_C0, P_C1, P_C2, P_FMAX, P_FMIN, P_GAMMA, PWM_MAX
 
 # Control output layout (the firmware's control_t), shared by every controller.
 CTL_MODE, CTL_THRUST, CTL_ROLL, CTL_PITCH, CTL_YAW, CTL_THRUST_SI, CTL_TX, CTL_TY, CTL_TZ = range(9)

@@ -4,7 +4,7 @@ It decides, every commander tick, what the flight controller should track
 (a ``Target``: position, optional velocity/acceleration feedforward, yaw, or
 "motors idle on the ground"), and answers the MAVLink commands with the
 MAV_RESULT PX4 gives. It knows nothing of sockets or of the simulator; the
-vehicle (``firmware_model.vehicle``) feeds it the estimate and applies its
+vehicle (``firmware_model.px4.vehicle``) feeds it the estimate and applies its
 target. All positions are in the z-up lab frame; time is vehicle time (s).
 
 PX4 behaviour reproduced (Commander.cpp, navigator, mavlink_receiver.cpp):
@@ -34,7 +34,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
-from firmware_model.px4 import FlightMode
+from firmware_model.wire.px4 import FlightMode
 
 Vec3 = tuple[float, float, float]
 

@@ -7,7 +7,7 @@
    wall time;
 2. read a bounded number of datagrams from each link (a flood costs a
    bounded time per cycle; the kernel drops the rest) and handle them
-   (``firmware_model.mavlink_handlers``);
+   (``firmware_model.px4.handlers``);
 3. step the physics to where the schedule says it should be, in chunks that
    end on the next event: the commander tick (200 Hz vehicle time), a virtual
    mocap frame, a truth-log row;
@@ -29,16 +29,16 @@ from array import array
 from dataclasses import dataclass, field
 from typing import Callable
 
-from firmware_model.commander_px4 import Commander, Estimate
-from firmware_model.controllers import CONTROLLERS, get_controller
-from firmware_model.mavlink_handlers import MessageHandler, build_params
-from firmware_model.mavlink_link import (
+from firmware_model.px4.commander import Commander, Estimate
+from firmware_model.crazyflie.controllers import CONTROLLERS, get_controller
+from firmware_model.px4.handlers import MessageHandler, build_params
+from firmware_model.px4.link import (
     API_LOCAL_BASE, API_TARGET_BASE, GCS_LOCAL_BASE, GCS_TARGET_PORT, LinkFaults, MavlinkLink,
 )
-from firmware_model.params import CrazyflieParams, crazyflie2
-from firmware_model.px4 import FlightMode
-from firmware_model.simulator import Simulator
-from firmware_model import telemetry
+from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
+from firmware_model.wire.px4 import FlightMode
+from firmware_model.crazyflie.simulator import Simulator
+from firmware_model.px4 import telemetry
 from trajectories.errors import InputError
 
 TICK_HZ = 1000  # physics rate (Simulator.dt = 1 ms)
@@ -143,7 +143,7 @@ class Vehicle:
         self.handler = MessageHandler(self)
         self._mocap = None
         if c.mocap == "zenoh":
-            from firmware_model.virtual_mocap import VirtualMocap  # zenoh loads a native library: only when asked
+            from firmware_model.crazyflie.virtual_mocap import VirtualMocap  # zenoh loads a native library: only when asked
 
             dropouts = [(c.estimate_dropout[0], sum(c.estimate_dropout))] if c.estimate_dropout else []
             self._mocap = VirtualMocap(f"cf{c.sysid}", c.zenoh_config, dropouts=dropouts, seed=c.seed)

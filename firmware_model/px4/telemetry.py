@@ -24,11 +24,11 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from firmware_model import frames  # noqa: E402
-from firmware_model.commander_px4 import (  # noqa: E402
+from firmware_model.wire import frames  # noqa: E402
+from firmware_model.px4.commander import (  # noqa: E402
     MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, ORIGIN_AMSL_M,
 )
-from firmware_model.px4 import FlightMode  # noqa: E402
+from firmware_model.wire.px4 import FlightMode  # noqa: E402
 
 M = mavlink2
 MIN_INTERVAL_S = 0.005  # s, the commander tick: streams are evaluated no more often

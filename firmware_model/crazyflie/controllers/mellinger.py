@@ -22,12 +22,12 @@ import sys
 
 from numba import njit
 
-from firmware_model import kernel
-from firmware_model.commander import MODE_LEVEL, MODE_STOP, SP_AX, SP_MODE, SP_VX, SP_X, SP_YAW
-from firmware_model.estimate import E_PX, E_QW, E_QX, E_QY, E_QZ, E_VX, E_WX, E_WY, E_WZ
-from firmware_model.gains import Gain
-from firmware_model.mixer import CTL_MODE, CTL_PITCH, CTL_ROLL, CTL_THRUST, CTL_YAW, MODE_LEGACY
-from firmware_model.rotation import quat_to_rotation
+from firmware_model.crazyflie import kernel
+from firmware_model.crazyflie.commander import MODE_LEVEL, MODE_STOP, SP_AX, SP_MODE, SP_VX, SP_X, SP_YAW
+from firmware_model.crazyflie.estimate import E_PX, E_QW, E_QX, E_QY, E_QZ, E_VX, E_WX, E_WY, E_WZ
+from firmware_model.crazyflie.gains import Gain
+from firmware_model.crazyflie.mixer import CTL_MODE, CTL_PITCH, CTL_ROLL, CTL_THRUST, CTL_YAW, MODE_LEGACY
+from firmware_model.crazyflie.rotation import quat_to_rotation
 
 NAME = "mellinger"
 USES_FEEDFORWARD = True

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_model import jitcache
+from firmware_model.crazyflie import jitcache
 from trajectories.errors import InputError
 
 # Every compiled module imports this one (directly or via dynamics/mixer), so this runs

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from firmware_model.commander import K_EHEAD, K_EREAD, K_EUNREAD, K_USE_EXT
-from firmware_model.dynamics import X_PX, X_QW, X_VX, X_WX
+from firmware_model.crazyflie.commander import K_EHEAD, K_EREAD, K_EUNREAD, K_USE_EXT
+from firmware_model.crazyflie.dynamics import X_PX, X_QW, X_VX, X_WX
 from trajectories.errors import InputError
 
 E_PX, E_PY, E_PZ, E_VX, E_VY, E_VZ, E_QW, E_QX, E_QY, E_QZ, E_WX, E_WY, E_WZ = range(13)
