@@ -1,5 +1,16 @@
-"""Shared test set-up: a non-interactive plotting backend for every test process."""
+"""Shared test set-up: a non-interactive plotting backend for every test process, and emulator instances."""
 
 import os
 
+import pytest
+
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+from instances import held_instance  # noqa: E402
+
+
+@pytest.fixture
+def instance():
+    """A free emulator instance number (11-39), exclusive to this test while it runs."""
+    with held_instance() as n:
+        yield n
