@@ -168,14 +168,18 @@ class Simulator:
 
     # --- inputs ---------------------------------------------------------------------------------
     def set_setpoint(self, pos: Sequence[float], vel: Sequence[float] | None = None,
-                     acc: Sequence[float] | None = None, yaw: float = 0.0) -> None:
-        """Give a position setpoint (lab z up: m, m/s, m/s^2, rad), stamped now; vel/acc None = no feedforward."""
+                     acc: Sequence[float] | None = None, yaw: float = 0.0, stamp: float | None = None) -> None:
+        """Give a position setpoint (lab z up: m, m/s, m/s^2, rad); vel/acc None = no feedforward.
+
+        ``stamp`` (s, physics time, default now) is when its packet arrived: the watchdog ages it
+        from then (a velocity setpoint re-targeted every tick keeps its packet's age).
+        """
         sp = self._sp
         sp[SP_X:SP_X + 3] = _vec(pos, 3, "setpoint pos")
         sp[SP_VX:SP_VX + 3] = (0.0, 0.0, 0.0) if vel is None else _vec(vel, 3, "setpoint vel")
         sp[SP_AX:SP_AX + 3] = (0.0, 0.0, 0.0) if acc is None else _vec(acc, 3, "setpoint acc")
         sp[SP_YAW] = _num(yaw, "setpoint yaw")
-        sp[SP_STAMP] = self.t
+        sp[SP_STAMP] = self.t if stamp is None else _num(stamp, "setpoint stamp")
         if self._k[K_ARMED] != 0.0:
             self._k[K_HAVE_SP] = 1.0
 
@@ -237,6 +241,17 @@ class Simulator:
         return VehicleState(self.t, tuple(e[E_PX:E_PX + 3].tolist()), tuple(e[E_VX:E_VX + 3].tolist()),
                             tuple(e[E_QW:E_QW + 4].tolist()), tuple(e[E_WX:E_WX + 3].tolist()),
                             self._motor_thrust(), bool(self._x[X_LANDED]))
+
+    def set_controller(self, controller: str, gains: Sequence[float] | None = None) -> None:
+        """Switch the controller now, in flight: physics, estimate and setpoint carry on; the new controller
+        starts with fresh memory (crazyflie-firmware controllerInit on a ``stabilizer.controller`` change)."""
+        spec = get_controller(controller, where="controller")
+        g = spec.default_gains() if gains is None else np.asarray(gains, dtype=np.float64)
+        if g.shape != (len(spec.gains),):
+            raise InputError(f"controller {controller}: expected {len(spec.gains)} gains, got {g.shape}")
+        self.controller, self._spec, self._g, self._s = controller, spec, g.copy(), np.zeros(spec.state_size)
+        self._arrays = self._arrays[:9] + (self._g, self._s) + self._arrays[11:]
+        spec.reset(self._g, self._s, self._est)
 
     # --- gains (MAVLink parameters) ---------------------------------------------------------------
     def gains(self) -> dict[str, float]:

@@ -23,6 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "timing line on stderr."
         ),
     )
+    p.add_argument("--face", choices=("mavlink", "crtp"), default="mavlink",
+                   help="mavlink (default): the PX4-like vehicle; crtp: the Crazyflie as its firmware presents itself, "
+                        "CRTP only on UDP 127.0.0.1:19850+N (cflib's udp:// driver)")
     p.add_argument("--controller", default="pid", metavar="CONTROLLER", help="pid (default), mellinger or lee")
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile; its [vehicle] table overrides the Crazyflie parameters")
     p.add_argument("--speed", type=float, default=1.0, metavar="S", help="vehicle seconds per wall second (default 1)")
@@ -61,6 +64,34 @@ def _dropout(text: str | None) -> tuple[float, float] | None:
     return (start, duration)
 
 
+def _run_crtp(args: argparse.Namespace, params) -> int:
+    from firmware_model.crtp.server import CrtpConfig, CrtpServer
+    from trajectories.errors import InputError
+
+    for flag, value, default in (("--signing-key", args.signing_key, None), ("--latency-ms", args.latency_ms, 0.0),
+                                 ("--loss", args.loss, 0.0), ("--estimate-dropout", args.estimate_dropout, None),
+                                 ("--truth-log", args.truth_log, None)):
+        if value != default:
+            raise InputError(f"{flag}: not available with --face crtp (MAVLink face only)")
+    config = CrtpConfig(instance=args.instance, speed=args.speed, controller=args.controller, params=params,
+                        mocap=args.mocap, zenoh_config=args.zenoh_config, duration_s=args.duration, seed=args.seed)
+    stopping = []
+    old = {s: signal.signal(s, lambda signum, frame: stopping.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
+    server = CrtpServer(config)
+    try:
+        print(server.announce(), flush=True)
+        timing = server.run(lambda: bool(stopping))
+    finally:
+        server.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    sys.stderr.write(
+        f"emulate: stopped after {timing.vehicle_s:.1f} s vehicle time in {timing.wall_s:.1f} s wall; loop late "
+        f"p50 {timing.late_p50_ms:.3f} ms p99 {timing.late_p99_ms:.3f} ms; slips {timing.slips}; "
+        f"crtp in {timing.packets_in} out {timing.packets_out}\n")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Run `hil emulate`; return the exit code."""
     from firmware_model.px4.link import LinkFaults
@@ -74,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
     params = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise InputError(f"--duration: must be > 0, got {args.duration:g}")
+    if args.face == "crtp":
+        return _run_crtp(args, params)
     config = VehicleConfig(
         instance=args.instance, speed=args.speed, controller=args.controller, params=params, mocap=args.mocap,
         zenoh_config=args.zenoh_config, faults=LinkFaults(args.latency_ms / 1000.0, args.loss),

@@ -1,0 +1,195 @@
+"""`hil emulate --face crtp`: a ``CrtpVehicle`` against the wall clock on UDP 127.0.0.1:19850+N.
+
+One CRTP packet per datagram, as cflib's udp:// driver (cflib/crtp/udpdriver.py) and CrazySim
+speak: the driver connects a socket to the port and talks first; every answer goes back to the
+sender of the request, log and console packets to the latest sender. A null packet (0xFF, the
+driver's scan probe) is answered with a null packet. The loop keeps an absolute schedule as the
+MAVLink vehicle's does (firmware_model.px4.vehicle): wake at the next deadline or on input, read a
+bounded number of datagrams, step the physics to where the schedule says in chunks ending on each
+commander tick (5 ms vehicle time) and virtual-mocap frame; behind by more than 0.25 s of wall
+time, the schedule slips rather than spiralling.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import socket
+import time
+from array import array
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from firmware_model.crazyflie.controllers import CONTROLLERS, get_controller
+from firmware_model.crazyflie.simulator import Simulator
+from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
+from firmware_model.crtp.packet import Packet, decode, null_packet
+from firmware_model.crtp.vehicle import TICK_S, CrtpVehicle
+from trajectories.errors import InputError
+
+BASE_PORT = 19850  # cflib udpdriver _BASE_PORT
+TICK_HZ = 1000
+COMMANDER_TICKS = int(round(TICK_S * TICK_HZ))
+MAX_DATAGRAMS = 64  # per cycle
+MAX_CATCH_UP_S = 0.25
+MIN_CYCLE_S = 0.001
+
+
+@dataclass(frozen=True)
+class CrtpConfig:
+    """Everything `hil emulate --face crtp` configures."""
+
+    instance: int = 0
+    speed: float = 1.0
+    controller: str = "pid"
+    params: CrazyflieParams = field(default_factory=crazyflie2)
+    mocap: str = "internal"  # internal: the estimate model; zenoh: publish the true pose, fly on external poses
+    zenoh_config: str | None = None
+    start_pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    duration_s: float | None = None
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (0 <= self.instance <= 200):
+            raise InputError(f"--instance: must be in 0..200, got {self.instance}")
+        if not (math.isfinite(self.speed) and 0.01 <= self.speed <= 1000.0):
+            raise InputError(f"--speed: must be in [0.01, 1000], got {self.speed:g}")
+        if self.mocap not in ("internal", "zenoh"):
+            raise InputError(f"--mocap: must be internal or zenoh, got {self.mocap!r}")
+        get_controller(self.controller)
+
+    @property
+    def port(self) -> int:
+        return BASE_PORT + self.instance
+
+
+@dataclass(frozen=True)
+class ServerTiming:
+    """How well the loop held its schedule (wall time) and what went over the wire."""
+
+    late_p50_ms: float
+    late_p99_ms: float
+    slips: int
+    vehicle_s: float
+    wall_s: float
+    packets_in: int
+    packets_out: int
+
+
+class CrtpServer:
+    """Binds 127.0.0.1:19850+N on construction (InputError if taken) and runs the vehicle until stopped."""
+
+    def __init__(self, config: CrtpConfig) -> None:
+        self.config = c = config
+        self.vehicle = CrtpVehicle(c.params, c.controller, c.mocap, c.start_pos, c.seed)
+        for name in CONTROLLERS:  # compile (or load) every kernel now: stabilizer.controller switches in flight
+            Simulator(c.params, name).step(1)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind(("127.0.0.1", c.port))
+        except OSError as exc:
+            self.sock.close()
+            raise InputError(f"--instance {c.instance}: UDP 127.0.0.1:{c.port} is taken ({exc.strerror})") from None
+        self.sock.setblocking(False)
+        self.client: tuple[str, int] | None = None
+        self.packets_in = self.packets_out = 0
+        self._late = array("d")
+        self._slips = 0
+        self._mocap = None
+        if c.mocap == "zenoh":
+            from firmware_model.crazyflie.virtual_mocap import VirtualMocap  # zenoh loads a native library: only when asked
+
+            self._mocap = VirtualMocap(f"cf{1 + c.instance}", c.zenoh_config, seed=c.seed)
+
+    def announce(self) -> str:
+        return f"emulate: ready instance {self.config.instance} crtp udp://127.0.0.1:{self.config.port}"
+
+    def _send(self, packets: list[Packet], addr) -> None:
+        if addr is None:
+            return
+        for pk in packets:
+            try:
+                self.sock.sendto(pk.encode(), addr)
+                self.packets_out += 1
+            except OSError:
+                return  # the client went away; cflib reconnects with a new socket
+
+    def _read(self) -> None:
+        for _ in range(MAX_DATAGRAMS):
+            try:
+                data, addr = self.sock.recvfrom(64)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                continue  # ICMP port unreachable of an earlier send
+            self.packets_in += 1
+            pk = decode(data)
+            if pk is None:
+                self._send_raw(null_packet(), addr)
+                continue
+            self.client = addr
+            self._send(self.vehicle.handle(pk), addr)
+
+    def _send_raw(self, raw: bytes, addr) -> None:
+        try:
+            self.sock.sendto(raw, addr)
+            self.packets_out += 1
+        except OSError:
+            pass
+
+    def run(self, stop: Callable[[], bool]) -> ServerTiming:
+        """Run until ``stop()`` (checked every cycle) or ``duration_s`` of vehicle time; return the timing."""
+        c, v = self.config, self.vehicle
+        rate = TICK_HZ * c.speed
+        ticks = int(round(v.t * TICK_HZ))
+        t_start = ticks
+        end = None if c.duration_s is None else ticks + int(round(c.duration_s * TICK_HZ))
+        mocap_period = TICK_HZ / self._mocap.model.rate_hz if self._mocap else math.inf
+        next_mocap = float(ticks) if self._mocap else math.inf
+        w0 = time.monotonic() - ticks / rate
+        start = deadline = time.monotonic()
+        while not stop():
+            now = time.monotonic()
+            if len(self._late) < 2_000_000:  # ~33 min at 1 kHz
+                self._late.append(now - deadline)
+            self._read()
+            target = int((now - w0) * rate)
+            if end is not None:
+                target = min(target, end)
+            if target - ticks > MAX_CATCH_UP_S * rate:
+                self._slips += 1
+                w0 += (target - ticks) / rate - MAX_CATCH_UP_S
+                target = int((now - w0) * rate)
+            while ticks < target:
+                nxt = min(target, (ticks // COMMANDER_TICKS + 1) * COMMANDER_TICKS)
+                if self._mocap is not None:
+                    nxt = min(nxt, int(math.ceil(next_mocap)))
+                if nxt > ticks:
+                    v.sim.step(nxt - ticks)
+                    ticks = nxt
+                if self._mocap is not None and ticks >= next_mocap:
+                    st = v.sim.state()
+                    self._mocap.maybe_publish(v.t + 1e-9, st.pos, st.quat)
+                    next_mocap += mocap_period
+                if ticks % COMMANDER_TICKS == 0:
+                    self._send(v.tick(), self.client)
+            if end is not None and ticks >= end:
+                break
+            deadline = max(w0 + (ticks + 1) / rate, now + MIN_CYCLE_S)
+            wait = deadline - time.monotonic()
+            while wait > 0.0:
+                ready, _, _ = select.select([self.sock], [], [], wait)
+                if not ready:
+                    break
+                self._read()  # answer at once, keep the deadline of the next tick
+                wait = deadline - time.monotonic()
+        vals = sorted(self._late)
+        pct = lambda q: vals[min(len(vals) - 1, int(q * (len(vals) - 1) + 0.5))] * 1000.0 if vals else 0.0  # noqa: E731
+        return ServerTiming(pct(0.5), pct(0.99), self._slips, (ticks - t_start) / TICK_HZ,
+                            time.monotonic() - start, self.packets_in, self.packets_out)
+
+    def close(self) -> None:
+        self.sock.close()
+        if self._mocap is not None:
+            self._mocap.close()
+            self._mocap = None

@@ -1,0 +1,247 @@
+"""The emulated Crazyflie behind CRTP, socket-free: packets in, packets out, one commander tick at a time.
+
+``CrtpVehicle.handle(packet)`` answers one packet at the current vehicle time; ``tick()`` runs the
+firmware's commander step (every 5 ms of vehicle time, by the server): which setpoint is in force
+(a low-level one at COMMANDER_PRIORITY_CRTP, else the high-level planner's), the supervisor, what
+the simulator is told (motors off, or a position setpoint with its packet's time stamp so the
+simulator's own watchdog levels out after 500 ms and stops after 2 s), then the due log packets.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from firmware_model.crazyflie.controllers import CONTROLLERS
+from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
+from firmware_model.crazyflie.simulator import Simulator
+from firmware_model.crtp import platform
+from firmware_model.crtp.battery import Battery
+from firmware_model.crtp.commander import PRIORITY_CRTP, LowLevelCommander, Setpoint
+from firmware_model.crtp.high_level import IDLE, LANDING, Goal, HighLevelCommander
+from firmware_model.crtp.localization import Localization
+from firmware_model.crtp.log import LINK_TIMEOUT_S, LogService
+from firmware_model.crtp.names import CONTROLLER_IDS, CONTROLLER_TYPES, log_vars, param_specs
+from firmware_model.crtp.packet import (
+    MAX_DATA, PORT_CONSOLE, PORT_LINK, PORT_LOCALIZATION, PORT_LOG, PORT_MEM, PORT_PARAM, PORT_PLATFORM,
+    PORT_SETPOINT, PORT_SETPOINT_GENERIC, PORT_SETPOINT_HL, PORT_SUPERVISOR, Packet,
+)
+from firmware_model.crtp.param import ParamService
+from firmware_model.crtp.supervisor import WDT_TIMEOUT_S, WDT_WARNING_S, Supervisor
+
+TICK_S = 0.005  # commander tick, vehicle time
+
+
+@dataclass
+class LogState:
+    """What the log variables read, refreshed every tick (firmware units: m, m/s, deg, V)."""
+
+    est: list[float] = field(default_factory=lambda: [0.0] * 6)
+    att: list[float] = field(default_factory=lambda: [0.0] * 3)  # roll, pitch (legacy sign), yaw, deg
+    target: list[float] = field(default_factory=lambda: [0.0] * 3)
+    thrust: float = 0.0
+    vbat: float = 4.2
+    pm_state: int = 0
+    info: int = 0
+    loc: list[float] = field(default_factory=lambda: [0.0] * 6 + [1.0])
+
+
+def _yaw(q) -> float:
+    return math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
+
+
+class CrtpVehicle:
+    """One emulated Crazyflie 2.1 as its firmware presents itself over CRTP."""
+
+    def __init__(self, params: CrazyflieParams | None = None, controller: str = "pid", mocap: str = "internal",
+                 start_pos: tuple[float, float, float] = (0.0, 0.0, 0.0), seed: int = 0,
+                 auto_arming: bool = True) -> None:
+        self.sim = Simulator(params or crazyflie2(), controller, seed=seed)
+        self.sim.reset(pos=(start_pos[0], start_pos[1], self.sim.params.ground_z))
+        self.mocap = mocap
+        if mocap == "zenoh":
+            self.sim.use_external_estimate(True)
+        self._gains = {name: spec.default_gains().tolist() for name, spec in CONTROLLERS.items()}
+        self.supervisor = Supervisor(auto_arming)
+        self.high_level = HighLevelCommander()
+        self.low = LowLevelCommander()
+        self.localization = Localization()
+        self.battery = Battery()
+        self.log_state = LogState()
+        self.en_high_level = 0  # commander.enHighLevel: a plain flag in today's firmware
+        self._controller_type = CONTROLLER_IDS[controller]
+        self.params = ParamService(param_specs(self))
+        self.log = LogService(log_vars(self))
+        self.console: list[str] = []
+        self.last_rx_t: float | None = None
+        self._carrot: tuple[list[float], float] | None = None  # velocity modes: moving position target, yaw
+        self._carrot_of: Setpoint | None = None
+        self._last_tick_t = 0.0
+        self.received = 0
+
+    @property
+    def t(self) -> float:
+        return self.sim.t
+
+    # --- parameters the names module binds ---------------------------------------------------
+    def gain(self, controller: str, name: str) -> float:
+        return self._gains[controller][_index(controller, name)]
+
+    def set_gain(self, controller: str, name: str, value: float) -> None:
+        self._gains[controller][_index(controller, name)] = float(value)
+        if controller == self.sim.controller:
+            self.sim.set_gain(name, float(value))
+
+    def controller_type(self) -> float:
+        return float(self._controller_type)
+
+    def set_controller_type(self, value: float) -> None:
+        """stabilizer.controller: switch in flight (fresh controller memory), as controllerInit does."""
+        name = CONTROLLER_TYPES.get(int(value))
+        if name is None:
+            self.say(f"CONTROLLER: type {int(value)} is not modelled, keeping {self.sim.controller}")
+            return
+        if name != self.sim.controller:
+            self.sim.set_controller(name, self._gains[name])
+        self._controller_type = CONTROLLER_IDS[name]
+
+    def say(self, text: str) -> None:
+        """Queue a console line (port 0), as the firmware's DEBUG_PRINT."""
+        self.console.append(text + "\n")
+
+    # --- packets -----------------------------------------------------------------------------
+    def handle(self, pk: Packet) -> list[Packet]:
+        """Answer one packet received now."""
+        t = self.t
+        self.last_rx_t = t
+        self.received += 1
+        port = pk.port
+        if port == PORT_LINK:
+            return platform.link(pk)
+        if port == PORT_PLATFORM:
+            return platform.platform(pk, self._arm)
+        if port == PORT_MEM:
+            return platform.memory(pk)
+        if port == PORT_PARAM:
+            return self.params.handle(pk)
+        if port == PORT_LOG:
+            return self.log.handle(pk, t)
+        if port in (PORT_SETPOINT, PORT_SETPOINT_GENERIC):
+            what = self.low.handle(pk, t)
+            if what == "setpoint":
+                self.high_level.stop()  # commanderSetSetpoint at a priority above the high level's
+            elif what not in (None, "relax"):
+                self.say(f"CMD: {what} setpoints are not modelled by the emulator; ignored")
+            return []
+        if port == PORT_SETPOINT_HL:
+            return self.high_level.handle(pk, t, self._current_goal())
+        if port == PORT_SUPERVISOR:
+            return self.supervisor.handle(pk, t, self.log_state.info)
+        if port == PORT_LOCALIZATION:
+            pose, event = self.localization.handle(pk, t)
+            if event == "estop":
+                self.supervisor.estop_requested = True
+            elif event == "estop_watchdog":
+                self.supervisor.handle(Packet(PORT_SUPERVISOR, 1, b"\x04"), t, 0)
+            if pose is not None and self.mocap == "zenoh":
+                self.sim.set_external_estimate(pose.pos, None, t)
+            return []
+        return []
+
+    def _arm(self, do_arm: bool | None) -> tuple[bool, bool]:
+        ok = self.supervisor.request_arming(do_arm) if do_arm is not None else False
+        return ok, self.supervisor.armed
+
+    def _current_goal(self) -> Goal:
+        est = self.sim.estimate()
+        return Goal(est.pos, est.vel, (0.0, 0.0, 0.0), _yaw(est.quat))
+
+    # --- the commander tick ------------------------------------------------------------------
+    def _low_target(self, sp: Setpoint, est, t: float):
+        if sp.kind == "stop":
+            return None
+        if sp.kind in ("position", "full_state"):
+            self._carrot = None
+            return sp.pos, sp.vel, sp.acc, sp.yaw
+        if self._carrot is None:
+            self._carrot = (list(est.pos), _yaw(est.quat))
+        carrot, yaw = self._carrot
+        vel = sp.vel
+        if sp.body_velocity:
+            c, s = math.cos(_yaw(est.quat)), math.sin(_yaw(est.quat))
+            vel = (c * sp.vel[0] - s * sp.vel[1], s * sp.vel[0] + c * sp.vel[1], 0.0)
+        dt = t - self._last_tick_t
+        if t - sp.stamp <= WDT_WARNING_S:
+            for i in range(3):
+                carrot[i] += vel[i] * dt
+            yaw += sp.yaw_rate * dt
+        if sp.kind == "hover":
+            carrot[2] = sp.pos[2]
+        self._carrot = (carrot, yaw)
+        return tuple(carrot), vel, (0.0, 0.0, 0.0), yaw
+
+    def tick(self) -> list[Packet]:
+        """One commander step now; return the packets to send (log data, console)."""
+        sim, t = self.sim, self.t
+        est = sim.estimate()
+        low = self.low.setpoint if self.low.priority == PRIORITY_CRTP else None
+        if low is not None:
+            target, stamp = self._low_target(low, est, t), low.stamp
+        else:
+            self._carrot = None
+            goal = self.high_level.goal(t)
+            target = None if goal is None else (goal.pos, goal.vel, goal.acc, goal.yaw)
+            stamp = t
+        age = t - stamp
+        q = sim.state().quat
+        up_z = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
+        sup = self.supervisor
+        sup.update(t, age, sim.armed, up_z)
+        self.high_level.blocked = sup.locked
+        if target is None or not sup.motors_allowed or age > WDT_TIMEOUT_S:
+            if sim.armed:
+                sim.disarm()
+        else:
+            if not sim.armed:
+                sim.arm()
+            sim.set_setpoint(target[0], target[1], target[2], target[3], stamp=stamp)
+        self._refresh_log(t, est, target)
+        self._last_tick_t = t
+        link_up = self.last_rx_t is not None and t - self.last_rx_t < LINK_TIMEOUT_S
+        return self.log.tick(t, link_up) + self._console_packets()
+
+    def _refresh_log(self, t: float, est, target) -> None:
+        ls, q = self.log_state, est.quat
+        ls.est[:] = list(est.pos) + list(est.vel)
+        roll = math.atan2(2.0 * (q[2] * q[3] + q[0] * q[1]), q[0] ** 2 - q[1] ** 2 - q[2] ** 2 + q[3] ** 2)
+        pitch = math.asin(max(-1.0, min(1.0, -2.0 * (q[1] * q[3] - q[0] * q[2]))))
+        ls.att[:] = [math.degrees(roll), -math.degrees(pitch), math.degrees(_yaw(q))]  # kalman_core.c: legacy pitch
+        frac = sum(est.motor_thrust) / (4.0 * self.sim.params.max_thrust_per_motor)
+        self.battery.step(t - self._last_tick_t, frac)
+        ls.thrust, ls.vbat, ls.pm_state = frac * 65535.0, self.battery.voltage(frac), self.battery.state(frac)
+        if target is not None:
+            ls.target[:] = list(target[0])
+        hl = self.high_level
+        ls.info = self.supervisor.bitfield(hl.state != IDLE, hl.finished, False)
+        loc = self.localization.last
+        if loc is not None:
+            ls.loc[:] = list(loc.pos) + (list(loc.quat) if loc.quat else ls.loc[3:])
+
+    def _console_packets(self) -> list[Packet]:
+        out = []
+        for line in self.console:
+            raw = line.encode("ascii", "replace")
+            out += [Packet(PORT_CONSOLE, 0, raw[i:i + MAX_DATA]) for i in range(0, len(raw), MAX_DATA)]
+        self.console.clear()
+        return out
+
+    @property
+    def landing(self) -> bool:
+        return self.high_level.state == LANDING
+
+
+def _index(controller: str, name: str) -> int:
+    for i, g in enumerate(CONTROLLERS[controller].gains):
+        if g.name == name:
+            return i
+    raise KeyError(f"{controller} has no gain {name}")
