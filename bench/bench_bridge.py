@@ -30,6 +30,8 @@ import tempfile
 import threading
 import time
 
+from firmware_model.wire.ports import ports
+
 os.environ.setdefault("MAVLINK20", "1")
 
 INSTANCE = 66  # UDP 14646/14647 and zenoh 17480..17482: the bridge range, above what the tests use
@@ -181,8 +183,8 @@ def bench_baseline(seconds: float, rate: float) -> Run:
     """Raw zenoh put -> subscriber in another process -> UDP back: no filter, no MAVLink."""
     from firmware_model.wire.zenoh_session import open_session
 
-    rx = _Receiver(14580 + INSTANCE)
-    child = _child(_ECHO_CHILD, str(ZPORT), str(14580 + INSTANCE))
+    rx = _Receiver(ports(INSTANCE).api_local)
+    child = _child(_ECHO_CHILD, str(ZPORT), str(ports(INSTANCE).api_local))
     s = open_session(connect=[f"tcp/127.0.0.1:{ZPORT}"], scouting=False)
     try:
         pub = s.declare_publisher("mocap/echo/pose")
@@ -206,13 +208,13 @@ def bench_baseline(seconds: float, rate: float) -> Run:
 def bench_bridge_process(seconds: float, rate: float, dispatch: str) -> Run:
     """`hil bridge` as a child: put -> ODOMETRY datagram, one body."""
     from firmware_model.wire.zenoh_session import loopback_config_text, open_session
-    from mocap_bridge.spawn import spawn_bridge
+    from hil.child_process import spawn_bridge
 
     with tempfile.TemporaryDirectory() as tmp:
         cfg = os.path.join(tmp, "z.json5")
         with open(cfg, "w") as fh:
             fh.write(loopback_config_text(listen=[f"tcp/127.0.0.1:{ZPORT + 1}"]))
-        rx = _Receiver(14580 + INSTANCE + 1)
+        rx = _Receiver(ports(INSTANCE + 1).api_local)
         proc = spawn_bridge(instance=INSTANCE + 1, zenoh_config=cfg, extra=["--dispatch", dispatch])
         s = open_session(connect=[f"tcp/127.0.0.1:{ZPORT + 1}"], scouting=False)
         try:
@@ -262,7 +264,7 @@ def bench_multi(seconds: float, bodies: int, rate: float) -> Run:
 
 def bench_kalman(n: int = 20000) -> list[list[str]]:
     """Per-sample cost (µs) of parsing alone, and of parse + Track.update."""
-    from mocap_bridge.pose import encode_pose, parse_pose
+    from firmware_model.wire.pose import encode_pose, parse_pose
     from mocap_bridge.track import Track
 
     rng = random.Random(1)
@@ -286,7 +288,7 @@ def bench_kalman(n: int = 20000) -> list[list[str]]:
 def bench_accuracy() -> list[list[str]]:
     """3-D RMS error of the filter against the raw samples on a known noisy path (as tests/test_mocap_track.py)."""
 
-    from mocap_bridge.pose import PoseSample
+    from firmware_model.wire.pose import PoseSample
     from mocap_bridge.track import FilterConfig, Track
 
     rows = []

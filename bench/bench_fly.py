@@ -34,7 +34,9 @@ import struct
 import tempfile
 import time
 
-PORT = 14540 + 99  # instance 99: never used by tests (fly tests use 30-49)
+from firmware_model.wire.ports import ports
+
+PORT = ports(99).api_target  # instance 99: never handed out to tests (tests/instances.py)
 FPS = 30.0
 
 

@@ -1,4 +1,8 @@
-"""Child processes of `hil fly`: the emulated vehicle and the mocap bridge, started and always stopped.
+"""The one launcher of child processes (the emulated vehicle, the mocap bridge): started, awaited, always stopped.
+
+`hil fly` starts its children with ``Child``; ``spawn_bridge`` starts a
+`hil bridge` on its own (tests, benchmarks, other tools) and returns once it
+is ready, raising the error it printed if it exits first.
 
 A child is started in its own session (so a Ctrl-C at the terminal reaches
 `hil fly`, which lands the vehicle, and not the emulator flying it), with
@@ -17,13 +21,16 @@ import subprocess
 import sys
 import threading
 import time
+import tempfile
 from pathlib import Path
 from typing import Sequence
 
-from trajectories.errors import FlightAborted
+from trajectories.errors import FlightAborted, InputError
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 STOP_GRACE_S = 3.0  # s between SIGTERM and SIGKILL
+BRIDGE_READY_PREFIX = "bridge: ready"
+EXIT_BAD_INPUT = 2  # a child's exit code for a bad option (docs/CONTRACT.md)
 
 
 def _death_signal_setter():
@@ -130,3 +137,66 @@ class Child:
 def hil_argv(*args: str) -> list[str]:
     """Return the argv that runs ``python -m hil ARGS`` with this interpreter."""
     return [sys.executable, "-m", "hil", *args]
+
+
+def bridge_argv(*, instance: int = 0, body: str | None = None, vehicle: str | None = None,
+                zenoh_config: str | None = None, source: str = "zenoh", system: str | None = None,
+                host: str | None = None, speed: float = 1.0, message: str = "odometry",
+                lost_after_s: float | None = None, extra: Sequence[str] = ()) -> list[str]:
+    """Return the argv that runs ``hil bridge`` with these options (also usable by hand or from another tool)."""
+    args = ["bridge", "--instance", str(instance), "--source", source, "--message", message, "--speed", f"{speed:g}"]
+    for flag, value in (("--body", body), ("--vehicle", vehicle), ("--zenoh-config", zenoh_config),
+                        ("--system", system), ("--host", host),
+                        ("--lost-after", None if lost_after_s is None else f"{lost_after_s:g}")):
+        if value is not None:
+            args += [flag, value]
+    return hil_argv(*args, *extra)
+
+
+class BridgeProcess(Child):
+    """A running ``hil bridge`` started by ``spawn_bridge``; its output is kept for ``stderr_text``."""
+
+    def __init__(self, argv: Sequence[str], log_dir: tempfile.TemporaryDirectory) -> None:
+        self._dir = log_dir
+        self._text: str | None = None
+        super().__init__("hil bridge", argv, Path(log_dir.name) / "bridge.log", BRIDGE_READY_PREFIX)
+
+    @property
+    def stderr_text(self) -> str:
+        """Return what the child printed (stderr, and stdout after the ready line)."""
+        if self._text is not None:
+            return self._text
+        try:
+            return self.log_path.read_text(encoding="utf-8", errors="replace")
+        except OSError:
+            return ""
+
+    def stop(self) -> int | None:
+        """Stop the child (as ``Child.stop``), keep its output in memory, remove the log."""
+        code = super().stop()
+        if self._text is None:
+            self._text = self.stderr_text
+            self._dir.cleanup()
+        return code
+
+
+def spawn_bridge(*, ready_timeout: float = 20.0, **options) -> BridgeProcess:
+    """Start ``hil bridge`` (options as ``bridge_argv``) and return it once it printed its ready line.
+
+    Raises
+    ------
+    InputError (the child exited with code 2) / FlightAborted (any other exit, or not ready within
+    ``ready_timeout`` s): the message is the child's ``error:`` line.
+    """
+    proc = BridgeProcess(bridge_argv(**options), tempfile.TemporaryDirectory(prefix="kickflight-bridge-"))
+    try:
+        proc.wait_ready(ready_timeout)
+    except FlightAborted:
+        code = proc.exited()
+        last = proc.last_error()
+        proc.stop()
+        if code is None:
+            raise FlightAborted(f"hil bridge: not ready after {ready_timeout:.0f} s") from None
+        text = last[len("error: "):] if last.startswith("error: ") else f"hil bridge exited with code {code}"
+        raise (InputError if code == EXIT_BAD_INPUT else FlightAborted)(text) from None
+    return proc

@@ -24,13 +24,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from firmware_model.wire.ports import MAX_INSTANCE, ports
+from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
 from trajectories.errors import FlightAborted, InputError, SafetyRefusal
 
 READY_PREFIX = "emulate: ready"
-BRIDGE_READY_PREFIX = "bridge: ready"
 EMULATOR_READY_TIMEOUT_S = 120.0  # s: a cold numba cache compiles the flight stack first
 BRIDGE_READY_TIMEOUT_S = 30.0
-URL_PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:", "serial:", "/dev/", "COM")
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,7 @@ class FlyOptions:
     """The `hil fly` command line, validated."""
 
     traj: str
-    vehicle: str  # "emulated" or a pymavlink URL
+    vehicle: str  # what --vehicle says: "emulated", a pymavlink URL, crazyflie:... (``wire.vehicle_url``)
     controller: str = "pid"
     profile: str | None = None
     feedforward: bool = False
@@ -49,27 +49,33 @@ class FlyOptions:
     signing_key: str | None = None
 
     @property
+    def target(self) -> VehicleTarget:
+        """The parsed --vehicle (InputError naming it when malformed)."""
+        return parse_vehicle(self.vehicle)
+
+    @property
     def emulated(self) -> bool:
         """True when `hil fly` starts and stops the vehicle itself."""
-        return self.vehicle == "emulated"
+        return self.target.starts_children
 
     @property
     def url(self) -> str:
         """The pymavlink URL the host listens on or connects to."""
-        return f"udpin:0.0.0.0:{14540 + self.instance}" if self.emulated else self.vehicle
+        t = self.target
+        return t.url if t.kind is VehicleKind.MAVLINK else ports(self.instance).host_url
 
 
 def validate(opts: FlyOptions) -> None:
     """Raise InputError naming the option for anything malformed."""
     if not (math.isfinite(opts.speed) and 0.0 < opts.speed <= 50.0):
         raise InputError(f"--speed {opts.speed:g}: must be > 0 and <= 50")
-    if not 0 <= opts.instance <= 200:
-        raise InputError(f"--instance {opts.instance}: must be within 0..200 (UDP ports 14540+N)")
+    if not 0 <= opts.instance <= MAX_INSTANCE:
+        raise InputError(f"--instance {opts.instance}: must be within 0..{MAX_INSTANCE} (UDP ports 14540+N)")
     if opts.mocap not in ("internal", "zenoh"):
         raise InputError(f"--mocap {opts.mocap!r}: must be internal or zenoh")
-    if not opts.emulated and not opts.vehicle.startswith(URL_PREFIXES):
-        raise InputError(f"--vehicle {opts.vehicle!r}: expected 'emulated' or a MAVLink URL "
-                         "(udpin:0.0.0.0:14540, udpout:HOST:PORT, tcp:HOST:PORT, serial:/dev/ttyACM0:921600)")
+    target = opts.target
+    if target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
+        raise InputError(f"--vehicle {opts.vehicle}: the Crazyflie gateway is not part of this build yet")
     if not opts.emulated and opts.speed != 1.0:
         raise InputError("--speed: only for --vehicle emulated (a real vehicle flies in real time)")
 
@@ -142,7 +148,7 @@ class _Signals:
 
 def fly(opts: FlyOptions, log=print) -> FlyResult:
     """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
-    from hil.child_process import Child, hil_argv
+    from hil.child_process import BRIDGE_READY_PREFIX, Child, bridge_argv
     from hil.mavlink_client import MavlinkClient
     from hil.plan import build_plan
     from hil.progress import Progress
@@ -208,10 +214,8 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 say(f"fly: started the emulated vehicle (instance {opts.instance}, pid {emu.pid})")
                 emu.wait_ready(EMULATOR_READY_TIMEOUT_S, lambda: interrupts.count > 0)
                 if opts.mocap == "zenoh":
-                    from hil.mocap_feed import bridge_args
-
-                    argv = hil_argv(*bridge_args(opts.instance, configs["bridge"], opts.speed,
-                                                      profile.failsafe.mocap_timeout_s))
+                    argv = bridge_argv(instance=opts.instance, zenoh_config=configs["bridge"], speed=opts.speed,
+                                       lost_after_s=profile.failsafe.mocap_timeout_s)
                     br = Child("the mocap bridge", argv, out / "bridge.log", BRIDGE_READY_PREFIX)
                     children.append(br)
                     say(f"fly: started the mocap bridge (pid {br.pid})")

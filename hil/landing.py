@@ -3,8 +3,7 @@
 Every way out of the air goes through here. The wait is bounded twice, in
 vehicle time and in host time (a vehicle whose clock stalled still ends the
 session). While landing, a second interrupt (Ctrl-C) force-disarms at once
-(PX4's MAV_CMD_COMPONENT_ARM_DISARM with param2 21196: the vehicle drops,
-the operator's call). A vehicle that touched down but stays armed is
+(a forced disarm: the vehicle drops, the operator's call). A vehicle that touched down but stays armed is
 disarmed after ``disarm_after_landed_s`` (PX4 does it itself with
 COM_DISARM_LAND; a vehicle configured otherwise still ends disarmed).
 """
@@ -15,12 +14,10 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from firmware_model.wire import px4
+from firmware_model.wire.mavlink import LANDED_ON_GROUND, LANDED_UNDEFINED, MAV_RESULT_ACCEPTED
+from hil.dialect import FlightMode
+from hil.vehicle import Vehicle
 from trajectories.errors import FlightAborted
-
-LANDED_ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND
-LANDED_UNDEFINED = 0  # a vehicle without EXTENDED_SYS_STATE
-MAV_RESULT_ACCEPTED = 0
 
 
 @dataclass(frozen=True)
@@ -47,9 +44,9 @@ class Interrupts:
 
 
 class Landing:
-    """Brings one vehicle down over its MAVLink client; records landed/disarmed on ``outcome``."""
+    """Brings one vehicle down through the ``hil.vehicle.Vehicle`` interface; records landed/disarmed on ``outcome``."""
 
-    def __init__(self, client: Any, clock: Any, interrupts: Interrupts, outcome: Any, *,
+    def __init__(self, client: Vehicle, clock: Any, interrupts: Interrupts, outcome: Any, *,
                  bounds: LandingBounds = LandingBounds(), vehicle_alive: Callable[[], str | None] = lambda: None,
                  log: Callable[[str], None] = lambda line: None) -> None:
         self.client = client
@@ -87,7 +84,7 @@ class Landing:
     def hold(self) -> None:
         """HOLD for ``failsafe_hold_s`` (Ctrl-C lands sooner); return at once if the vehicle refuses HOLD."""
         since = time.monotonic()
-        result = self.client.set_mode(px4.FlightMode.HOLD)
+        result = self.client.set_mode(FlightMode.HOLD)
         if result != MAV_RESULT_ACCEPTED:
             reason = self.client.reason_since(since)
             said = f" (vehicle says: {reason!r})" if reason else ""
@@ -104,7 +101,7 @@ class Landing:
         out = self.outcome
         result = self.client.land_and_wait()
         if result != MAV_RESULT_ACCEPTED:
-            result = self.client.set_mode(px4.FlightMode.LAND)
+            result = self.client.set_mode(FlightMode.LAND)
             if result != MAV_RESULT_ACCEPTED:
                 self.log(f"fly: LAND refused by the vehicle: {self.client.result_name(result)}")
         b = self.bounds

@@ -6,8 +6,9 @@ N, PX4 SITL and companion set-ups; ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
 ``serial:DEV:BAUD``), a receive thread that keeps the latest vehicle state, a
 1 Hz GCS heartbeat (MAVSDK and PX4 drop a peer after 3 s of silence), command
 sending with MAVSDK's retry policy (0.5 s timeout, 3 tries, then give up)
-awaiting COMMAND_ACK, PX4 mode requests through ``firmware_model.wire.px4``, and
-MAVLink 2 signing. Every message, both ways, is appended to ``session.tlog``
+awaiting COMMAND_ACK, mode requests and takeoff through the vehicle's dialect
+(``hil.dialect``, chosen from the first HEARTBEAT.autopilot), and MAVLink 2
+signing. It implements ``hil.vehicle.Vehicle``. Every message, both ways, is appended to ``session.tlog``
 in the standard tlog format (8-byte big-endian microseconds since the Unix
 epoch + the raw packet), which ``mavutil.mavlink_connection(path)`` and
 MAVProxy read.
@@ -20,69 +21,20 @@ import socket
 import struct
 import threading
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any, Callable
 
-from firmware_model.wire import frames, px4
-from hil.statustext import StatusTexts
+from firmware_model.wire import frames, mavlink
+from firmware_model.wire.statustext import StatusTexts
+from firmware_model.wire.vehicle_url import serial_device
+from hil.dialect import Dialect, FlightMode, dialect_for
+from hil.vehicle import VehicleStatus
 from trajectories.errors import FlightAborted, InputError
 
-GCS_SYSID = 255  # QGroundControl/MAVProxy convention for the ground station
-GCS_COMPID = 190  # MAV_COMP_ID_MISSIONPLANNER, as MAVProxy
-AUTOPILOT_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
 ACK_TIMEOUT_S = 0.5  # MAVSDK's default command timeout
 ACK_TRIES = 3  # sends of one command before giving up (MAVSDK's MavlinkCommandSender default)
 TLOG_FLUSH_S = 1.0  # a kill -9 loses at most this much of the tlog
 REASON_WAIT_S = 0.3  # s a refusal waits for its STATUSTEXT reason (PX4 sends it and the ACK independently)
-DEFAULT_BAUD = 921600  # bd: the Crazyflie/PX4 USB and telemetry-radio companion default
-FORCE_DISARM_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in the air (PX4)
-
-MAV_RESULT_NAMES = {
-    0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
-    4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED",
-}
-
-
-@dataclass(frozen=True)
-class VehicleStatus:
-    """The latest vehicle state the receive thread has seen; positions already in the z-up lab frame."""
-
-    sysid: int = 0  # the vehicle's system id (0 until the first heartbeat)
-    heartbeat_wall: float = 0.0  # s, time.monotonic() of the last vehicle HEARTBEAT
-    heartbeats: int = 0
-    mode: px4.FlightMode | None = None
-    custom_mode: int = 0
-    armed: bool = False
-    system_status: int = 0  # MAV_STATE
-    landed_state: int = 0  # MAV_LANDED_STATE (0 undefined, 1 ground, 2 air, 3 takeoff, 4 landing)
-    time_boot_ms: int = -1  # newest vehicle clock reading
-    position_wall: float = 0.0  # s, time.monotonic() of the last LOCAL_POSITION_NED
-    position_boot_ms: int = -1  # its time_boot_ms
-    pos_zup: tuple[float, float, float] | None = None  # m, lab frame
-    vel_zup: tuple[float, float, float] | None = None  # m/s, lab frame
-    quat_zup: tuple[float, float, float, float] | None = None  # (w, x, y, z) from ATTITUDE_QUATERNION
-    sensors_present: int = 0  # SYS_STATUS onboard_control_sensors_*
-    sensors_enabled: int = 0
-    sensors_health: int = 0
-    sys_status_wall: float = 0.0
-
-
-def serial_device(url: str) -> tuple[str, int]:
-    """Return (pymavlink device, baud) for a URL: ``serial:DEV[:BAUD]`` becomes DEV at BAUD (default 921600).
-
-    pymavlink takes a serial port as a bare path with a separate baud rate;
-    the ``serial:`` form (CONTRACT.md) is MAVSDK's. Other URLs pass through.
-    """
-    if not url.startswith("serial:"):
-        return url, DEFAULT_BAUD
-    rest = url[len("serial:"):]
-    if rest.startswith("//"):  # MAVSDK's serial:///dev/ttyACM0:57600
-        rest = rest[2:]
-    dev, sep, baud = rest.rpartition(":")
-    if sep and baud.isdigit():
-        return dev, int(baud)
-    return rest, DEFAULT_BAUD
-
 
 def _refuse_shared_udp_port(url: str, hostport: str) -> None:
     """InputError if another process listens on this UDP port.
@@ -117,8 +69,8 @@ class MavlinkClient:
         if device.startswith("udpin:"):
             _refuse_shared_udp_port(url, device[len("udpin:"):])
         try:
-            self.conn = mavutil.mavlink_connection(device, baud=baud, source_system=GCS_SYSID,
-                                                   source_component=GCS_COMPID, dialect="common", autoreconnect=True)
+            self.conn = mavutil.mavlink_connection(device, baud=baud, source_system=mavlink.GCS_SYSID,
+                                                   source_component=mavlink.GCS_COMPID, dialect="common", autoreconnect=True)
         except Exception as exc:  # pymavlink raises bare OSError/SerialException/ValueError by transport
             raise InputError(f"--vehicle {url}: cannot open the MAVLink link: {exc}") from None
         self._mavlink = mavutil.mavlink
@@ -142,6 +94,7 @@ class MavlinkClient:
         self.last_send_error: OSError | None = None
         self.listener_error: str | None = None  # the first failure of a receive-thread listener
         self.target_system = 0
+        self._dialect: Dialect | None = None
         self._rx = threading.Thread(target=self._receive_loop, name="mavlink-rx", daemon=True)
         self._hb = threading.Thread(target=self._heartbeat_loop, name="mavlink-gcs-heartbeat", daemon=True)
         self._rx.start()
@@ -222,17 +175,19 @@ class MavlinkClient:
     def _handle(self, msg: Any, mtype: str, now: float) -> None:
         src = msg.get_srcSystem()
         if mtype == "HEARTBEAT":
-            if msg.get_srcComponent() != AUTOPILOT_COMPID or msg.type == self._mavlink.MAV_TYPE_GCS:
+            if msg.get_srcComponent() != mavlink.AUTOPILOT_COMPID or msg.type == self._mavlink.MAV_TYPE_GCS:
                 return
             if self.target_system == 0:
                 self.target_system = src
+                self._dialect = dialect_for(int(msg.autopilot))
             if src != self.target_system:
                 return
+            d = self._dialect
             with self._status_lock:
                 s = self._status
                 self._status = replace(
-                    s, sysid=src, heartbeat_wall=now, heartbeats=s.heartbeats + 1,
-                    custom_mode=int(msg.custom_mode), mode=px4.FlightMode.from_custom_mode(int(msg.custom_mode)),
+                    s, sysid=src, autopilot=int(msg.autopilot), heartbeat_wall=now, heartbeats=s.heartbeats + 1,
+                    custom_mode=int(msg.custom_mode), mode=d.mode_of(int(msg.custom_mode)) if d else None,
                     armed=bool(msg.base_mode & self._mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
                     system_status=int(msg.system_status))
             return
@@ -274,6 +229,19 @@ class MavlinkClient:
     def status(self) -> VehicleStatus:
         """Return the latest vehicle state (an immutable snapshot)."""
         return self._status
+
+    @property
+    def dialect(self) -> Dialect | None:
+        """Return the dialect of the vehicle's autopilot (from its first heartbeat), or None."""
+        return self._dialect
+
+    def _need_dialect(self) -> Dialect:
+        d = self._dialect
+        if d is None:
+            what = "no heartbeat yet" if not self._status.heartbeats else f"MAV_AUTOPILOT {self._status.autopilot}"
+            raise FlightAborted(f"--vehicle {self.url}: no autopilot dialect for this vehicle ({what}); "
+                                "kickflight speaks PX4")
+        return d
 
     def statustexts_since(self, t_monotonic: float) -> list[str]:
         """Return the vehicle's texts (chunked STATUSTEXT reassembled) begun after ``t_monotonic``, oldest first."""
@@ -347,30 +315,32 @@ class MavlinkClient:
         entry = self._mavlink.enums["MAV_CMD"].get(command)
         return entry.name if entry is not None else f"MAV_CMD {command}"
 
-    def set_mode_start(self, mode: px4.FlightMode) -> "PendingCommand":
-        """Start MAV_CMD_DO_SET_MODE for a PX4 mode (param1 custom-mode flag, param2 main, param3 sub)."""
-        main, sub = mode.value
-        return self.command_start(self._mavlink.MAV_CMD_DO_SET_MODE,
-                                  (self._mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(main), int(sub)),
+    def set_mode_start(self, mode: FlightMode) -> "PendingCommand":
+        """Start MAV_CMD_DO_SET_MODE for a neutral mode, encoded by the vehicle's dialect."""
+        return self.command_start(self._mavlink.MAV_CMD_DO_SET_MODE, self._need_dialect().set_mode_params(mode),
                                   name=f"set mode {mode.name}")
 
-    def set_mode(self, mode: px4.FlightMode) -> int:
-        """Return the MAV_RESULT of MAV_CMD_DO_SET_MODE for a PX4 mode (blocking)."""
+    def set_mode(self, mode: FlightMode) -> int:
+        """Return the MAV_RESULT of MAV_CMD_DO_SET_MODE for a neutral mode (blocking)."""
         pending = self.set_mode_start(mode)
         while (result := pending.poll()) is None:
             time.sleep(0.01)
         return result
 
+    def takeoff(self, climb_m: float) -> int:
+        """Return the MAV_RESULT of a takeoff by the dialect's recipe, climbing ``climb_m`` above where it stands."""
+        return self._need_dialect().takeoff(self, climb_m)
+
     def arm(self, on: bool = True, force: bool = False) -> int:
         """Return the MAV_RESULT of arming (or disarming; ``force`` disarms even in the air)."""
         return self.command(self._mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                            (1.0 if on else 0.0, FORCE_DISARM_MAGIC if force else 0.0),
+                            (1.0 if on else 0.0, float(mavlink.FORCE_DISARM_MAGIC) if force else 0.0),
                             name="arm" if on else ("force disarm" if force else "disarm"))
 
     def disarm_start(self, force: bool = False) -> "PendingCommand":
         """Send a disarm now (``force``: even in the air, PX4's 21196) and return its pending handle."""
         return self.command_start(self._mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                                  (0.0, FORCE_DISARM_MAGIC if force else 0.0),
+                                  (0.0, float(mavlink.FORCE_DISARM_MAGIC) if force else 0.0),
                                   name="force disarm" if force else "disarm")
 
     def land_start(self) -> "PendingCommand":
@@ -391,7 +361,7 @@ class MavlinkClient:
         echoed: float | None = None
         for _ in range(tries):
             sent_at = time.monotonic()
-            self.send(self.conn.mav.param_set_encode(self.target_system or 1, AUTOPILOT_COMPID, name.encode("ascii"),
+            self.send(self.conn.mav.param_set_encode(self.target_system or 1, mavlink.AUTOPILOT_COMPID, name.encode("ascii"),
                                                      float(value), mav.MAV_PARAM_TYPE_REAL32))
             with self._ack_cond:
                 end = sent_at + timeout_s
@@ -408,11 +378,6 @@ class MavlinkClient:
             raise FlightAborted(f"--vehicle {self.url}: PARAM_SET {name}: no PARAM_VALUE after {tries} tries")
         raise FlightAborted(f"--vehicle {self.url}: PARAM_SET {name} = {value:g} refused (the vehicle keeps {echoed:g})")
 
-    def set_message_interval(self, msg_id: int, rate_hz: float) -> int:
-        """Return the MAV_RESULT of asking the vehicle to stream ``msg_id`` at ``rate_hz``."""
-        return self.command(self._mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / rate_hz),
-                            name="set message interval")
-
     def send_setpoint(self, pos: tuple[float, float, float], vel: tuple[float, float, float] | None = None,
                       acc: tuple[float, float, float] | None = None, yaw: float = 0.0,
                       time_boot_ms: int = 0) -> None:
@@ -424,21 +389,21 @@ class MavlinkClient:
         """
         n, e, d = frames.zup_to_ned(*pos)
         if vel is not None and acc is not None:
-            mask = px4.TYPEMASK_POSITION_VELOCITY_ACCEL
+            mask = mavlink.TYPEMASK_POSITION_VELOCITY_ACCEL
             vn, ve, vd = frames.zup_to_ned(*vel)
             an, ae, ad = frames.zup_to_ned(*acc)
         else:
-            mask = px4.TYPEMASK_POSITION
+            mask = mavlink.TYPEMASK_POSITION
             vn = ve = vd = an = ae = ad = 0.0
         msg = self.conn.mav.set_position_target_local_ned_encode(
-            int(time_boot_ms) & 0xFFFFFFFF, self.target_system or 1, AUTOPILOT_COMPID,
+            int(time_boot_ms) & 0xFFFFFFFF, self.target_system or 1, mavlink.AUTOPILOT_COMPID,
             self._mavlink.MAV_FRAME_LOCAL_NED, mask, n, e, d, vn, ve, vd, an, ae, ad,
             frames.yaw_zup_to_ned(yaw), 0.0)
         self.send(msg)
 
     def result_name(self, result: int) -> str:
         """Return MAV_RESULT_<NAME> of a COMMAND_ACK result."""
-        return "MAV_RESULT_" + MAV_RESULT_NAMES.get(result, str(result))
+        return mavlink.result_name(result)
 
 
 class PendingCommand:
@@ -460,7 +425,7 @@ class PendingCommand:
     def send(self) -> None:
         """Send (or resend, with the next ``confirmation`` number) the command."""
         c = self.client
-        msg = c.conn.mav.command_long_encode(c.target_system or 1, AUTOPILOT_COMPID, self.command,
+        msg = c.conn.mav.command_long_encode(c.target_system or 1, mavlink.AUTOPILOT_COMPID, self.command,
                                              self.attempt, *self.params)
         self.sent_at = time.monotonic()
         if self.attempt == 0:

@@ -21,16 +21,16 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+from firmware_model.wire.ports import ports
 from trajectories.errors import InputError
 
 Vec3 = tuple[float, float, float]
-FLY_PORT_BASE = 17500
 USABLE = ("tracking", "coasting")  # bridge statuses a flight may use (mocap_bridge.bridge)
 
 
 def fabric_port(instance: int) -> int:
-    """Return the host's zenoh listen port P for emulated instance N."""
-    return FLY_PORT_BASE + 2 * (instance % 50)
+    """Return the host's zenoh listen port P for emulated instance N (``firmware_model.wire.ports``)."""
+    return ports(instance).fabric_host
 
 
 def write_configs(directory: Path, instance: int) -> dict[str, str]:
@@ -50,12 +50,6 @@ def write_configs(directory: Path, instance: int) -> dict[str, str]:
         path.write_text(text, encoding="utf-8")
         paths[role] = str(path)
     return paths
-
-
-def bridge_args(instance: int, zenoh_config: str, speed: float, lost_after_s: float) -> list[str]:
-    """Return the `hil bridge` arguments for emulated instance N (mocap_bridge README / hil/commands/bridge.py)."""
-    return ["bridge", "--instance", str(instance), "--zenoh-config", zenoh_config, "--speed", f"{speed:g}",
-            "--lost-after", f"{lost_after_s:g}"]
 
 
 class MocapFeed:

@@ -1,7 +1,10 @@
-"""The plan of a fly session: the placed setpoints to replay, and the reference they are scored against.
+"""The one setpoint pipeline of simulate, campaign and fly: trajectory -> (smooth) -> place -> guard.
 
-Built exactly as `hil simulate` builds its setpoints (``hil.simulate.run``),
-so a flight and its in-process simulation fly and score the same path:
+``build_plan`` gives the placed setpoints to replay and the reference they are
+scored against; ``guarded_path`` passes a whole plan through the guard (the
+in-process runs: `hil simulate`, each run of `hil campaign`), while
+`hil fly`'s session passes it point by point through the same guard as it
+streams. So a flight and its in-process simulation fly and score the same path:
 position setpoints are the placed raw ankle positions; ``--feedforward``
 adds the smoothed ankle velocity and acceleration
 (``trajectories.smoothing`` through ``safety.placement.place_smoothed``);
@@ -53,6 +56,13 @@ class Plan:
     def feedforward(self) -> bool:
         """True when setpoints carry velocity and acceleration."""
         return self.vel is not None and self.acc is not None
+
+
+def guarded_path(plan: Plan, profile: Any) -> Any:
+    """Return ``safety.guard.Guard(profile).apply_path`` of the whole plan (a ``GuardedPath``: t, pos, vel, acc, stats)."""
+    from safety.guard import Guard
+
+    return Guard(profile).apply_path(plan.t, plan.pos, plan.vel, plan.acc)
 
 
 def build_plan(traj: Any, profile: Any, feedforward: bool) -> Plan:

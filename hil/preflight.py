@@ -11,11 +11,9 @@ vehicle's clock rate measured before it picks how to follow it.
 
 from __future__ import annotations
 
-from hil.mavlink_client import VehicleStatus
-
-MAV_STATE_STANDBY = 3  # MAV_STATE: ready to arm
-MAV_STATE_ACTIVE = 4
-VISION_POSITION = 128  # MAV_SYS_STATUS_SENSOR_VISION_POSITION
+from firmware_model.wire.mavlink import MAV_STATE_ACTIVE, MAV_STATE_STANDBY
+from firmware_model.wire.mavlink import SENSOR_VISION_POSITION as VISION_POSITION
+from hil.vehicle import VehicleStatus
 ESTIMATE_MAX_AGE_S = 0.5  # s (vehicle time): older than this, the estimate is not "arriving"
 
 

@@ -1,18 +1,22 @@
-"""A flight session over MAVLink: the state machine of `hil fly`.
+"""A flight session on one vehicle: the state machine of `hil fly`.
 
-    connect -> preflight -> arm -> takeoff -> stream (> 1 s) -> OFFBOARD -> settle
+    connect -> preflight -> arm -> takeoff -> stream (the dialect's pre-stream) -> OFFBOARD -> settle
             -> replay (setpoint k due at t0 + t_k) -> hold the last point -> land -> disarmed
 
 Every setpoint passes `safety.guard.Guard.apply` (the only road to the
 vehicle). `safety.monitor.RuntimeMonitor` watches the link from the first
 heartbeat, and the fence and the mocap/estimate age once the vehicle is in
-the air; its trigger is executed here: ``land`` / ``hold`` commanded over
-MAVLink, ``abort`` when the vehicle can no longer be commanded. Ctrl-C or
+the air; its trigger is executed here: ``land`` / ``hold`` commanded to the
+vehicle, ``abort`` when the vehicle can no longer be commanded. Ctrl-C or
 SIGTERM (``Interrupts``) stops streaming and lands; a second one force-
 disarms. Any way out of the air ends in `hil.landing.Landing`, bounded in time.
 
 Times are session-clock seconds (`hil.scheduler.SessionClock`: the vehicle's
 clock), so a session against a sped-up emulator has the same shape.
+
+The vehicle is a ``hil.vehicle.Vehicle`` and everything autopilot-specific
+(mode encoding, takeoff recipe, pre-stream time, reading its failsafe) is its
+``hil.dialect.Dialect``: nothing here knows PX4.
 
 (Longer than most modules on purpose: one state machine, every phase and
 every way out of it in one place, so a reader can check that each exit
@@ -26,12 +30,14 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
-from firmware_model.wire import px4
+from firmware_model.wire.frames import yaw_of_quat
+from firmware_model.wire.mavlink import LANDED_ON_GROUND, MAV_RESULT_ACCEPTED
+from hil.dialect import Dialect, FlightMode
 from hil.landing import Interrupts, Landing, LandingBounds
-from hil.mavlink_client import MavlinkClient
 from hil.plan import Plan
 from hil.preflight import preflight_problems
 from hil.scheduler import JitterStats, Scheduler, SessionClock
+from hil.vehicle import Vehicle
 from safety.guard import Guard, GuardedSetpoint
 from safety.monitor import ABORT, RuntimeMonitor, Trigger
 from safety.profile import LabProfile
@@ -39,9 +45,6 @@ from trajectories.errors import FlightAborted, KickflightError
 
 Vec3 = tuple[float, float, float]
 
-LANDED_ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND
-MAV_CMD_NAV_TAKEOFF = 22
-MAV_RESULT_ACCEPTED = 0
 EXTRAPOLATE_MAX_S = 0.05  # s: a measurement is carried forward with its velocity at most this far
 
 
@@ -54,7 +57,7 @@ class Timeouts:
     arm_s: float = 3.0  # armed flag seen in the heartbeat
     takeoff_s: float = 20.0  # reach the start altitude
     takeoff_tol_m: float = 0.1  # m: altitude reached within this
-    prestream_s: float = 1.2  # stream setpoints this long before OFFBOARD (PX4 docs: > 1 s)
+    prestream_s: float | None = None  # stream setpoints this long before OFFBOARD; None: the dialect's
     offboard_confirm_s: float = 3.0  # heartbeat shows OFFBOARD
     settle_min_s: float = 2.0  # hover at the start point at least this long (as simulate_track settle_s)
     settle_max_s: float = 6.0  # and at most this long
@@ -73,7 +76,7 @@ class Measurement(Protocol):
 class VehicleMeasurement:
     """The vehicle's own LOCAL_POSITION_NED (already z-up in the client), stamped with its time_boot_ms."""
 
-    def __init__(self, client: MavlinkClient) -> None:
+    def __init__(self, client: Vehicle) -> None:
         self.client = client
 
     def latest(self) -> tuple[float, Vec3, Vec3 | None] | None:
@@ -123,7 +126,7 @@ class _Stop(Exception):
 class Session:
     """Flies one plan on one vehicle; `run` returns the Outcome (never raises for in-flight failures)."""
 
-    def __init__(self, client: MavlinkClient, clock: SessionClock, plan: Plan, profile: LabProfile, *,
+    def __init__(self, client: Vehicle, clock: SessionClock, plan: Plan, profile: LabProfile, *,
                  writer: Any, interrupts: Interrupts, measurement: Measurement | None = None,
                  require_vision: bool = False, telemetry: Any = None,
                  progress: Callable[[int, int, float], None] | None = None,
@@ -156,6 +159,7 @@ class Session:
         self._started = time.monotonic()
         self._last_guard_t = -math.inf
         self._yaw = 0.0  # rad, z-up heading held throughout (the vehicle's own at takeoff)
+        self.dialect: Dialect | None = None  # the vehicle's, known once connected
         client.add_listener(self._on_message)
 
     # -- receive-thread hook -------------------------------------------------------------------
@@ -264,12 +268,11 @@ class Session:
                 raise _Stop(f"failsafe ({trig.kind}) at vehicle time {trig.t:.2f} s: {trig.cause} -> {trig.action}",
                             trig.action, trig)
         if self.offboard:
-            s = self.client.status()
-            if s.mode is not px4.FlightMode.OFFBOARD:
+            took_over = self.dialect.failsafe(self.client.status(), FlightMode.OFFBOARD)
+            if took_over is not None:
                 texts = self.client.statustexts_since(self._offboard_wall)
                 said = f" (vehicle says: {texts[-1]!r})" if texts else ""
-                name = s.mode.name if s.mode is not None else f"custom_mode {s.custom_mode:#x}"
-                cause = f"the vehicle left OFFBOARD on its own (now {name}): its failsafe{said}"
+                cause = f"{took_over}{said}"
                 raise _Stop(cause, "land", failsafe={"t": round(now, 3), "cause": cause, "action": "land",
                                                      "kind": "vehicle"})
 
@@ -300,9 +303,14 @@ class Session:
             time.sleep(0.01)
         if not self.clock.synced:
             raise FlightAborted(f"--vehicle {self.client.url}: no telemetry with time_boot_ms within 5 s of the heartbeat")
-        self.monitor = RuntimeMonitor(self.profile, t0=self.clock.now(), watch_estimate=False)
         s = self.client.status()
-        self.log(f"fly: vehicle sysid {s.sysid} in {s.mode.name if s.mode else s.custom_mode}")
+        dialect = self.client.dialect
+        if dialect is None:
+            raise FlightAborted(f"--vehicle {self.client.url}: the vehicle reports MAV_AUTOPILOT {s.autopilot}, "
+                                "for which kickflight has no dialect (it speaks PX4)")
+        self.dialect = dialect
+        self.monitor = RuntimeMonitor(self.profile, t0=self.clock.now(), watch_estimate=False)
+        self.log(f"fly: vehicle sysid {s.sysid} ({dialect.name}) in {dialect.mode_name(s.custom_mode)}")
 
     def _preflight(self) -> None:
         self._phase("preflight")
@@ -341,15 +349,10 @@ class Session:
         status = self.client.status()
         ground = status.pos_zup
         if status.quat_zup is not None:  # keep the heading the vehicle stands with: no spin on OFFBOARD
-            w, x, y, z = status.quat_zup
-            self._yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        # As MAVSDK's action.takeoff: MIS_TAKEOFF_ALT (m above home, where the vehicle stands now), then
-        # NAV_TAKEOFF with a NaN altitude (PX4 reads a finite param7 as AMSL, which a lab has no use for).
-        climb = target_z - (ground[2] if ground is not None else 0.0)
-        self.client.set_param("MIS_TAKEOFF_ALT", climb)
+            self._yaw = yaw_of_quat(*status.quat_zup)
+        climb = target_z - (ground[2] if ground is not None else 0.0)  # m above where it stands (home)
         since = time.monotonic()
-        nan = float("nan")
-        result = self.client.command(MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, nan, nan, nan, nan), name="takeoff")
+        result = self.client.takeoff(climb)
         if result != MAV_RESULT_ACCEPTED:
             raise self._refusal("takeoff", result, since)
 
@@ -382,19 +385,20 @@ class Session:
     def _go_offboard(self) -> None:
         self._phase("offboard")
         start = self.plan.start
-        t_end = self.clock.now() + self.to.prestream_s
+        prestream = self.to.prestream_s if self.to.prestream_s is not None else self.dialect.prestream_s
+        t_end = self.clock.now() + prestream
         while self.clock.now() < t_end:
             self._stream_point(start)
             self._check()
         since = time.monotonic()
-        pending = self.client.set_mode_start(px4.FlightMode.OFFBOARD)
+        pending = self.client.set_mode_start(FlightMode.OFFBOARD)
         while (result := pending.poll()) is None:
             self._stream_point(start)
             self._check()
         if result != MAV_RESULT_ACCEPTED:
             raise self._refusal("OFFBOARD", result, since)
         t_end = self.clock.now() + self.to.offboard_confirm_s
-        while self.client.status().mode is not px4.FlightMode.OFFBOARD:
+        while self.client.status().mode is not FlightMode.OFFBOARD:
             if self.clock.now() > t_end:
                 raise FlightAborted(f"OFFBOARD accepted but the heartbeat does not show it within "
                                     f"{self.to.offboard_confirm_s:g} s")

@@ -1,4 +1,4 @@
-"""One in-process run: trajectory -> (smooth) -> place -> guard -> simulate_track -> run directory.
+"""One in-process run: the setpoint pipeline (``hil.plan``) -> simulate_track -> run directory.
 
 This is the paper's simulation pipeline without MAVLink (`hil simulate`, and
 each run of `hil campaign`). Setpoints change at the trajectory's frame rate
@@ -26,7 +26,7 @@ import numpy as np
 
 from hil.rundir import Metrics, RunWriter
 from safety.profile import LabProfile
-from trajectories.errors import FlightAborted, InputError
+from trajectories.errors import InputError
 from trajectories.trajectory import Trajectory
 
 VEHICLE = "in-process"
@@ -112,34 +112,22 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
     """Fly ``spec`` in-process and write its run directory to ``out_dir``; return the result.
 
     Raises SafetyRefusal when the guard refuses a setpoint (non-finite values),
-    FlightAborted when the simulated vehicle diverges.
+    FlightAborted when the simulated vehicle diverges (``simulate_track`` checks every tick).
     """
     from firmware_model.crazyflie.simulator import simulate_track
-    from safety.guard import Guard
-    from safety.placement import place, place_smoothed
+    from hil.plan import build_plan, guarded_path
 
     traj = spec.trajectory
-    placed = place(traj, spec.profile)
-    vel = acc = None
-    if spec.feedforward:
-        from trajectories.smoothing import smooth
-
-        smoothed = place_smoothed(smooth(traj), spec.profile)
-        vel, acc = smoothed.vel, smoothed.acc
-    guarded = Guard(spec.profile).apply_path(placed.t, placed.pos, vel, acc)
+    plan = build_plan(traj, spec.profile, spec.feedforward)
+    guarded = guarded_path(plan, spec.profile)
     t0 = time.perf_counter()
     track = simulate_track(vehicle_params(spec.profile), spec.controller, guarded.t, guarded.pos,
                            vel=guarded.vel, acc=guarded.acc)
     sim_wall = time.perf_counter() - t0
-    bad = ~np.isfinite(np.asarray(track.pos)).all(axis=1)
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise FlightAborted(f"{traj.id} {spec.controller}: the simulated vehicle diverged (non-finite position) "
-                            f"at setpoint {k}, t={placed.t[k] - placed.t[0]:.3f} s")
     writer = RunWriter(out_dir, trajectory=traj, controller=spec.controller, mode=spec.mode, vehicle=VEHICLE)
     with writer:
         # ref is the placed ankle path (what the infant did), not the guard's shaped copy.
-        writer.add_many(placed.t - float(placed.t[0]), placed.pos, track.pos)
+        writer.add_many(plan.t, plan.ref, track.pos)
         stats = guarded.stats
         metrics = writer.finish(
             {

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from hil.mavlink_client import VehicleStatus
+from hil.vehicle import VehicleStatus
 
 COLUMNS = ("host_t", "vehicle_t", "source", "x", "y", "z", "vx", "vy", "vz",
            "qw", "qx", "qy", "qz", "mode", "armed", "landed_state")

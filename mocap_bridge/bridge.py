@@ -43,7 +43,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
-from mocap_bridge.pose import MalformedPose, encode_state, parse_pose
+from firmware_model.wire.pose import MalformedPose, encode_state, parse_pose
 from mocap_bridge.track import FilterConfig, Track, TrackEstimate, TrackStatus
 from mocap_bridge.vehicle_link import VehicleLink
 from trajectories.errors import InputError

@@ -22,7 +22,7 @@ import threading
 import time
 from typing import Callable
 
-from mocap_bridge.pose import encode_pose
+from firmware_model.wire.pose import encode_pose
 from trajectories.errors import InputError
 
 SYSTEMS = ("optitrack", "vicon", "qualisys", "vrpn", "mock")

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from mocap_bridge.pose import PoseSample
+from firmware_model.wire.pose import PoseSample
 from trajectories.errors import InputError
 
 

@@ -26,11 +26,12 @@ import math
 import os
 import threading
 
-from firmware_model.wire.frames import quat_zup_to_ned, zup_to_ned
+from firmware_model.wire.frames import euler_zyx, quat_matrix, quat_zup_to_ned, zup_to_ned
+from firmware_model.wire.mavlink import MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
+from firmware_model.wire.vehicle_url import split_serial
 from mocap_bridge.track import TrackEstimate
 from trajectories.errors import InputError
 
-MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY = 197  # MAVLink common.xml MAV_COMPONENT
 MESSAGES = ("odometry", "vision")
 
 # lab -> NED is a signed permutation; read it off the one converter once (for covariances):
@@ -52,16 +53,6 @@ def _cov_to_ned(c):
             (s2 * s0 * r2[p0], s2 * s1 * r2[p1], r2[p2]))
 
 
-def _rotation(q: tuple[float, float, float, float]) -> tuple[tuple[float, ...], ...]:
-    # rotation matrix of a unit quaternion (w, x, y, z): body -> world
-    w, x, y, z = q
-    return (
-        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
-    )
-
-
 def _rt_c_r(r, c):
     # R^T C R, unrolled: generator-based 3x3 products cost ~100 us per message in CPython
     a = [[r[0][i] * c[0][j] + r[1][i] * c[1][j] + r[2][i] * c[2][j] for j in range(3)] for i in range(3)]  # R^T C
@@ -80,15 +71,6 @@ def _urt21(block) -> list[float]:
     return out
 
 
-def euler_ned(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
-    """Return (roll, pitch, yaw) in rad, ZYX convention, of a NED/FRD attitude quaternion."""
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
 class VehicleLink:
     """A MAVLink 2 link to one vehicle that sends mocap estimates and heartbeats (thread-safe).
 
@@ -105,12 +87,10 @@ class VehicleLink:
         os.environ.setdefault("MAVLINK20", "1")  # ODOMETRY.quality is a MAVLink 2 extension
         from pymavlink import mavutil
 
-        device, baud = url, 115200
-        if url.startswith("serial:"):  # CONTRACT.md's serial:DEV:BAUD; pymavlink wants the device and baud apart
-            device, _, rate = url[len("serial:"):].rpartition(":")
-            if not device or not rate.isdigit():
-                raise InputError(f"--vehicle: {url!r}: need serial:DEVICE:BAUD, e.g. serial:/dev/ttyACM0:921600")
-            baud = int(rate)
+        device, rate = split_serial(url)  # CONTRACT.md's serial:DEV:BAUD; pymavlink wants the device and baud apart
+        if url.startswith("serial:") and (not device or rate is None):
+            raise InputError(f"--vehicle: {url!r}: need serial:DEVICE:BAUD, e.g. serial:/dev/ttyACM0:921600")
+        baud = 115200 if rate is None else rate
         try:
             self._conn = mavutil.mavlink_connection(
                 device, baud=baud, source_system=sysid, source_component=MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY,
@@ -136,7 +116,7 @@ class VehicleLink:
         with self._lock:
             if self.message == "odometry":
                 vn, ve, vd = zup_to_ned(*est.vel)
-                r = _rotation(q)  # body FRD -> NED; its transpose takes NED into the body
+                r = quat_matrix(*q)  # body FRD -> NED; its transpose takes NED into the body
                 vb = [r[0][i] * vn + r[1][i] * ve + r[2][i] * vd for i in range(3)]
                 vcov = _rt_c_r(r, _cov_to_ned(est.vel_cov))
                 self._mav.odometry_send(
@@ -147,7 +127,7 @@ class VehicleLink:
                     reset, lib.MAV_ESTIMATOR_TYPE_VISION, int(est.quality),
                 )
             else:
-                roll, pitch, yaw = euler_ned(q)
+                roll, pitch, yaw = euler_zyx(*q)
                 self._mav.vision_position_estimate_send(usec, n, e, d, roll, pitch, yaw, _urt21(cov_ned), reset)
             self.sent += 1
 

@@ -119,11 +119,6 @@ class RuntimeMonitor:
                 )
         return self._latched
 
-    @property
-    def triggered(self) -> Trigger | None:
-        """Return the latched (first) trigger, or None."""
-        return self._latched
-
     def triggers(self) -> list[Trigger]:
         """Return every trigger recorded, in the order they fired (each kind once); the first is the latched one."""
         return list(self._triggers)

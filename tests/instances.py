@@ -1,7 +1,7 @@
 """Emulator instance numbers for tests, handed out so that no two live tests share a port.
 
-Instance N owns PX4 SITL's ports 14540+N (API), 14580+N (vehicle side), 18570+N (GCS side), the CRTP
-port 19850+N and the zenoh fabric ports of ``hil.mocap_feed.fabric_port``. Instance 10 is never handed
+Instance N owns the ports of ``firmware_model.wire.ports.ports(N)``: PX4 SITL's 14540+N (API), 14580+N
+(vehicle side), 18570+N (GCS side), the CRTP port 19850+N and two zenoh fabric ports. Instance 10 is never handed
 out (14540+10 is the GCS port 14550 every emulator sends to), nor anything from 40 up (14540+40 is
 instance 0's vehicle port). A number is held by an exclusive ``flock`` on a file in a directory private
 to this network namespace, so pytest-xdist workers, and test runs in other namespaces, never clash.

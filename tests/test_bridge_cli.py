@@ -13,7 +13,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from firmware_model.wire.zenoh_session import loopback_config_text, open_session  # noqa: E402
 from hil.cli import main  # noqa: E402
-from mocap_bridge.spawn import spawn_bridge  # noqa: E402
+from hil.child_process import spawn_bridge  # noqa: E402
 
 
 def write_config(tmp_path, name, **endpoints):
@@ -57,8 +57,8 @@ def test_mock_mocap_system_reaches_the_vehicle_and_sigterm_stops_cleanly(tmp_pat
 def test_sigint_also_stops_the_bridge_with_exit_0(tmp_path):
     cfg = write_config(tmp_path, "b.json5", listen=["tcp/127.0.0.1:17421"])
     proc = spawn_bridge(instance=61, zenoh_config=cfg)
-    proc.popen.send_signal(signal.SIGINT)
-    assert proc.popen.wait(10) == 0
+    proc.proc.send_signal(signal.SIGINT)
+    assert proc.proc.wait(10) == 0
     assert proc.stop() == 0
     assert "error" not in proc.stderr_text and "bridge: stopped: cf62" in proc.stderr_text
 

@@ -20,7 +20,7 @@ from pymavlink import mavutil  # noqa: E402
 from firmware_model.wire.frames import ned_to_zup  # noqa: E402
 from firmware_model.wire.px4 import FlightMode  # noqa: E402
 from firmware_model.wire.zenoh_session import loopback_config_text  # noqa: E402
-from mocap_bridge.spawn import spawn_bridge  # noqa: E402
+from hil.child_process import spawn_bridge  # noqa: E402
 
 N = 50
 ZPORT = 17440

@@ -17,7 +17,7 @@ from pymavlink import mavutil  # noqa: E402
 from firmware_model.wire.frames import quat_zup_to_ned, yaw_zup_to_ned, zup_to_ned  # noqa: E402
 from firmware_model.wire.zenoh_session import open_session  # noqa: E402
 from mocap_bridge.bridge import Bridge, Route  # noqa: E402
-from mocap_bridge.vehicle_link import euler_ned  # noqa: E402
+from firmware_model.wire.frames import euler_zyx  # noqa: E402
 
 
 def yaw_quat(yaw):
@@ -128,7 +128,7 @@ def test_vision_position_estimate_carries_ned_position_and_yaw(rig):
     last = vis[-1]
     assert (last.x, last.y, last.z) == pytest.approx((-0.5, 1.0, -0.8), abs=0.002)
     assert last.yaw == pytest.approx(yaw_zup_to_ned(yaw), abs=1e-5)
-    assert (last.roll, last.pitch, last.yaw) == pytest.approx(euler_ned(quat_zup_to_ned(*yaw_quat(yaw))), abs=1e-6)
+    assert (last.roll, last.pitch, last.yaw) == pytest.approx(euler_zyx(*quat_zup_to_ned(*yaw_quat(yaw))), abs=1e-6)
 
 
 @pytest.mark.parametrize("rig", [(54, 17403, {})], indirect=True)

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from hil.mavlink_client import serial_device
+from firmware_model.wire.vehicle_url import serial_device
 from hil.scheduler import Scheduler, SessionClock, jitter_stats
 
 

@@ -6,7 +6,7 @@ import random
 import numpy as np
 import pytest
 
-from mocap_bridge.pose import PoseSample
+from firmware_model.wire.pose import PoseSample
 from mocap_bridge.track import FilterConfig, Track, TrackStatus
 from trajectories.errors import InputError
 

@@ -1,4 +1,4 @@
-"""PX4 custom-mode encoding and type_mask constants (firmware_model.wire.px4) against PX4 and pymavlink."""
+"""PX4 custom-mode encoding (firmware_model.wire.px4) and type_mask constants (firmware_model.wire.mavlink) against PX4 and pymavlink."""
 
 import os
 
@@ -7,7 +7,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import pytest
 from pymavlink import mavutil
 
-from firmware_model.wire import px4
+from firmware_model.wire import mavlink, px4
 
 
 @pytest.mark.parametrize(
@@ -42,6 +42,6 @@ def test_unknown_custom_mode_is_none():
 
 
 def test_mavsdk_type_masks():
-    assert px4.TYPEMASK_POSITION == 2552
-    assert px4.TYPEMASK_POSITION_VELOCITY == 2496
-    assert px4.TYPEMASK_POSITION_VELOCITY_ACCEL == 2048
+    assert mavlink.TYPEMASK_POSITION == 2552
+    assert mavlink.TYPEMASK_POSITION_VELOCITY == 2496
+    assert mavlink.TYPEMASK_POSITION_VELOCITY_ACCEL == 2048

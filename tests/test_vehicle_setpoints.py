@@ -10,7 +10,7 @@ import pytest
 os.environ["MAVLINK20"] = "1"  # before pymavlink (see test_vehicle_signing)
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from firmware_model.wire.px4 import TYPEMASK_POSITION, TYPEMASK_POSITION_VELOCITY_ACCEL  # noqa: E402
+from firmware_model.wire.mavlink import TYPEMASK_POSITION, TYPEMASK_POSITION_VELOCITY_ACCEL  # noqa: E402
 from firmware_model.px4.vehicle import Vehicle, VehicleConfig  # noqa: E402
 
 M = mavlink2
@@ -27,10 +27,10 @@ def vehicle():
 def _sp(v, mask, frame=M.MAV_FRAME_LOCAL_NED, pos=(1.0, 2.0, -1.5), vel=(0.0, 0.0, 0.0), acc=(0.0, 0.0, 0.0),
         yaw=0.0, sysid=None):
     msg = M.MAVLink_set_position_target_local_ned_message(0, sysid or v.config.sysid, 1, frame, mask, *pos, *vel, *acc, yaw, 0.0)
-    v.commander._sp = None
+    v.core.commander._sp = None
     v.handler._warned.clear()
     v.handler.handle(v.links[0], msg)
-    return v.commander._sp
+    return v.core.commander._sp
 
 
 def test_local_ned_position_and_yaw_arrive_in_the_lab_frame(vehicle):
@@ -66,28 +66,28 @@ def test_setpoints_for_another_system_are_ignored(vehicle):
 
 
 def test_controller_switch_rebuilds_the_simulator_only_while_disarmed(vehicle):
-    params = vehicle.params
+    params = vehicle.core.params
     names = [params.by_index(i).name for i in range(len(params))]
     assert any(n.startswith("CF_MEL") for n in names) and any(n.startswith("CF_LEE") for n in names)
     t0 = vehicle.t
-    assert params.set("CF_CONTROLLER", 1) is None and vehicle.sim.controller == "mellinger"
+    assert params.set("CF_CONTROLLER", 1) is None and vehicle.core.stack.controller == "mellinger"
     assert [params.by_index(i).name for i in range(len(params))] == names  # a stable list for ground stations
     assert vehicle.t == t0  # the vehicle clock runs on across the rebuild
-    vehicle.commander.armed = True
+    vehicle.core.commander.armed = True
     try:
-        assert params.set("CF_CONTROLLER", 2) == "refused while armed" and vehicle.sim.controller == "mellinger"
+        assert params.set("CF_CONTROLLER", 2) == "refused while armed" and vehicle.core.stack.controller == "mellinger"
     finally:
-        vehicle.commander.armed = False
-    assert params.set("CF_CONTROLLER", 0) is None and vehicle.sim.controller == "pid"
+        vehicle.core.commander.armed = False
+    assert params.set("CF_CONTROLLER", 0) is None and vehicle.core.stack.controller == "pid"
 
 
 def test_gain_parameters_reach_the_active_controller_and_survive_a_switch(vehicle):
-    params = vehicle.params
-    default = vehicle.sim.gains()["CF_PID_XY_KP"]
+    params = vehicle.core.params
+    default = vehicle.core.stack.sim.gains()["CF_PID_XY_KP"]
     assert params.set("CF_PID_XY_KP", default + 1.0) is None
-    assert vehicle.sim.gains()["CF_PID_XY_KP"] == default + 1.0
+    assert vehicle.core.stack.sim.gains()["CF_PID_XY_KP"] == default + 1.0
     params.set("CF_CONTROLLER", 2)
     params.set("CF_CONTROLLER", 0)
-    assert vehicle.sim.gains()["CF_PID_XY_KP"] == default + 1.0  # kept across the rebuild
+    assert vehicle.core.stack.sim.gains()["CF_PID_XY_KP"] == default + 1.0  # kept across the rebuild
     assert params.set("CF_PID_XY_KP", math.inf) == "must be finite"
     params.set("CF_PID_XY_KP", default)

@@ -9,10 +9,9 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink: a v1 mavutil would rebuild it
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from emulate_harness import start_emulator
-from firmware_model.px4.handlers import STATUSTEXT_LEN, statustext_chunks
-from firmware_model.wire.px4 import FlightMode
+from firmware_model.wire.statustext import CHUNK_LEN as STATUSTEXT_LEN, StatusTexts, statustext_chunks
+from hil.dialect import FlightMode
 from hil.mavlink_client import MavlinkClient
-from hil.statustext import StatusTexts
 
 OFFBOARD_REFUSAL = "Switching to OFFBOARD denied: no offboard setpoint stream"  # 57 bytes: two chunks
 

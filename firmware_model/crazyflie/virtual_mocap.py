@@ -20,12 +20,12 @@ reads ``--zenoh-config``); this module imports nothing from ``hil`` or
 from __future__ import annotations
 
 import collections
-import json
 import math
 import random
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
+from firmware_model.wire.pose import encode_pose
 from firmware_model.wire.zenoh_session import open_session
 from trajectories.errors import InputError
 
@@ -63,15 +63,6 @@ class MocapModel:
         if not (math.isfinite(latency_s) and latency_s >= 0.0):
             raise InputError(f"virtual mocap: latency_s: must be >= 0, got {latency_s}")
         return MocapModel(float(rate_hz), float(noise_m), float(latency_s), tuple(sorted(windows)))
-
-
-def encode_pose(t: float, pos: Sequence[float], quat: Sequence[float]) -> bytes:
-    """Return the CONTRACT.md ``mocap/<body>/pose`` payload (UTF-8 JSON bytes)."""
-    return json.dumps(
-        {"t": float(t), "pos": [float(pos[0]), float(pos[1]), float(pos[2])],
-         "quat": [float(quat[0]), float(quat[1]), float(quat[2]), float(quat[3])]},
-        separators=(",", ":"),
-    ).encode()
 
 
 class VirtualMocap:

@@ -34,15 +34,13 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
+from firmware_model.wire.mavlink import (  # noqa: F401 (the commander's answers; tests import them from here)
+    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED, MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_UNSUPPORTED,
+)
 from firmware_model.wire.px4 import FlightMode
 
 Vec3 = tuple[float, float, float]
 
-MAV_RESULT_ACCEPTED = 0  # MAV_RESULT (common.xml)
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_DENIED = 2
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_FAILED = 4
 
 TAKEOFF_SPEED_MPS = 0.5  # m/s climb; PX4 MPC_TKO_SPEED is 1.5 for 1-2 kg vehicles, a 27 g one in a room climbs slower
 TAKEOFF_EASE_PER_S = 1.5  # 1/s: the last metre of the climb slows as exp(-1.5 t)

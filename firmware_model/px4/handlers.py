@@ -27,84 +27,40 @@ import math
 import os
 import sys
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from firmware_model.px4 import telemetry  # noqa: E402
+from firmware_model.px4.commander import OffboardSetpoint  # noqa: E402
+from firmware_model.px4.params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, decode, encode  # noqa: E402
 from firmware_model.wire import frames, px4  # noqa: E402
-from firmware_model.px4.commander import (  # noqa: E402
-    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, OBL_ACTIONS, OffboardSetpoint,
+from firmware_model.wire.mavlink import (  # noqa: E402
+    FORCE_DISARM_MAGIC, MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, TYPEMASK_ACC_BITS,
+    TYPEMASK_FORCE_SET, TYPEMASK_POS_BITS, TYPEMASK_VEL_BITS, TYPEMASK_YAW_IGNORE, TYPEMASK_YAW_RATE_IGNORE,
 )
-from firmware_model.crazyflie.controllers import CONTROLLERS  # noqa: E402
-from firmware_model.px4.params import (  # noqa: E402
-    MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Param, ParamTable, decode, encode, in_range, one_of,
-)
+from firmware_model.wire.statustext import CHUNK_LEN, statustext_chunks  # noqa: E402
 
 if TYPE_CHECKING:
+    from firmware_model.px4.core import VehicleCore
     from firmware_model.px4.link import MavlinkLink
-    from firmware_model.px4.vehicle import Vehicle
+    from firmware_model.px4.telemetry import StreamSchedule
+
+
+class Links(Protocol):
+    """The links a handler answers on and their telemetry schedules (same order): the vehicle loop's."""
+
+    links: list["MavlinkLink"]
+    schedules: list["StreamSchedule"]
 
 M = mavlink2
 RETRY_WINDOW_S = 1.5  # s wall: MAVSDK and pymavlink clients retry after 0.5-1 s, up to 3 times
 WARN_EVERY_S = 2.0  # s wall between repeats of one STATUSTEXT warning
-STATUSTEXT_LEN = 50  # bytes of text in one STATUSTEXT (MAVLink common.xml); longer texts go in chunks
 MEMO_MAX = 256  # entries of the retry and warning memories before old ones are dropped
 PARAMS_PER_TICK = 4  # PARAM_VALUEs per commander tick while listing (800/s at 200 Hz): a list never floods a link
-FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (PX4, MAVLink spec)
-CONTROLLER_NAMES = tuple(CONTROLLERS)  # CF_CONTROLLER value -> controller name
 _VISION_ESTIMATORS = (M.MAV_ESTIMATOR_TYPE_VISION, M.MAV_ESTIMATOR_TYPE_VIO, M.MAV_ESTIMATOR_TYPE_MOCAP)
-
-
-def build_params(v: "Vehicle") -> ParamTable:
-    """Return the vehicle's parameter table: PX4's commander parameters, the controller choice and all gains."""
-    def controller_check(value: float) -> str | None:
-        # a new controller starts from fresh memory: never in flight, and not while armed on the ground
-        why = one_of(*range(len(CONTROLLER_NAMES)))(value)
-        return why or ("refused while armed" if v.commander.armed else None)
-
-    params = [
-        # PX4 defaults (px4 parameter reference) unless a lab quadrotor needs otherwise
-        Param("MIS_TAKEOFF_ALT", MAV_PARAM_TYPE_REAL32, 1.0, in_range(0.2, 10.0)),  # m; PX4 2.5, a room is lower
-        Param("COM_OF_LOSS_T", MAV_PARAM_TYPE_REAL32, 1.0, in_range(0.0, 60.0)),  # s; PX4 default 1.0
-        Param("COM_OBL_RC_ACT", MAV_PARAM_TYPE_INT32, 0.0, one_of(*OBL_ACTIONS)),  # PX4 default 0: Position mode
-        Param("COM_DISARM_LAND", MAV_PARAM_TYPE_REAL32, 2.0, in_range(-1.0, 20.0)),  # s; PX4 default 2.0
-        Param("COM_DISARM_PRFLT", MAV_PARAM_TYPE_REAL32, 10.0, in_range(-1.0, 60.0)),  # s; PX4 default 10.0
-        Param("MAV_SYS_ID", MAV_PARAM_TYPE_INT32, float(v.config.sysid), one_of(v.config.sysid)),  # fixed by --instance
-        Param("CF_CONTROLLER", MAV_PARAM_TYPE_INT32, float(CONTROLLER_NAMES.index(v.config.controller)),
-              controller_check, lambda value: v.switch_controller(CONTROLLER_NAMES[int(value)])),
-    ]
-    seen = {p.name for p in params}
-    for cname, spec in CONTROLLERS.items():
-        for i, gain in enumerate(spec.gains):
-            if gain.name in seen:
-                continue
-            seen.add(gain.name)
-            params.append(Param(gain.name, MAV_PARAM_TYPE_REAL32, v.gain_value(cname, i), None,
-                                lambda value, c=cname, k=i: v.set_gain_value(c, k, value)))
-    return ParamTable(params)
-
-
-def statustext_chunks(text: str, text_id: int) -> list[tuple[bytes, int, int]]:
-    """Return the ``(text, id, chunk_seq)`` of the STATUSTEXT messages that carry ``text``.
-
-    As PX4's STATUSTEXT stream and the MAVLink spec: a text that fits in one
-    message goes alone with id 0; a longer one goes as chunks sharing the
-    nonzero ``text_id``, chunk_seq 0, 1, ..., the receiver knowing the last
-    by its NUL padding (a text of an exact multiple of STATUSTEXT_LEN bytes
-    gets an empty, all-NUL chunk so it is terminated too).
-    """
-    raw = text.encode("utf-8", "replace")
-    if len(raw) <= STATUSTEXT_LEN:
-        return [(raw, 0, 0)]
-    if not 0 < text_id < 0x10000:
-        raise ValueError(f"STATUSTEXT id must be in 1..65535 for a chunked text, got {text_id}")
-    chunks = [raw[i:i + STATUSTEXT_LEN] for i in range(0, len(raw), STATUSTEXT_LEN)]
-    if len(chunks[-1]) == STATUSTEXT_LEN:
-        chunks.append(b"")
-    return [(chunk, text_id, seq) for seq, chunk in enumerate(chunks)]
 
 
 def _name(raw: object) -> str:
@@ -113,10 +69,11 @@ def _name(raw: object) -> str:
 
 
 class MessageHandler:
-    """Answers client messages for one ``Vehicle``."""
+    """Answers client messages for one vehicle core, on its links."""
 
-    def __init__(self, vehicle: "Vehicle") -> None:
-        self.v = vehicle
+    def __init__(self, core: "VehicleCore", links: Links) -> None:
+        self.v = core
+        self.out = links
         self._last_cmd: dict[tuple[int, int, int], tuple[tuple, float, int]] = {}  # (sys, comp, cmd) -> (params, wall, result)
         self._param_queue: list[tuple["MavlinkLink", int]] = []
         self._warned: dict[str, float] = {}
@@ -127,7 +84,7 @@ class MessageHandler:
 
     # --- helpers ----------------------------------------------------------------------------
     def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
-        sysid = self.v.config.sysid
+        sysid = self.v.sysid
         if target_system not in (0, sysid):
             return False
         return target_component is None or target_component in (0, 1)
@@ -144,10 +101,10 @@ class MessageHandler:
 
     def statustext(self, severity: int, text: str) -> None:
         """Send ``text`` as STATUSTEXT on every link, in chunks (one id for all links) when it is longer than one."""
-        if len(text.encode("utf-8", "replace")) > STATUSTEXT_LEN:
+        if len(text.encode("utf-8", "replace")) > CHUNK_LEN:
             self._text_id = self._text_id % 0xFFFF + 1
         for chunk, text_id, seq in statustext_chunks(text, self._text_id):
-            for link in self.v.links:
+            for link in self.out.links:
                 link.mav.statustext_send(severity, chunk, text_id, seq)
 
     def tick(self, t: float) -> None:
@@ -240,9 +197,7 @@ class MessageHandler:
         return MAV_RESULT_UNSUPPORTED, None
 
     def _send_now(self, link: "MavlinkLink", msgid: int) -> None:
-        v = self.v
-        cmd = v.commander
-        snap = telemetry.Snapshot(v.t, v.sim.estimate(), v.est_valid, cmd.armed, cmd.mode, v.landed_state(), v.home, 0.0)
+        snap = self.v.snapshot()
         telemetry.send(link.mav, msgid, snap)
 
     # --- parameters -------------------------------------------------------------------------
@@ -308,18 +263,19 @@ class MessageHandler:
 
     # --- setpoints and mocap ----------------------------------------------------------------
     def _setpoint(self, link, msg) -> None:
-        if msg.target_system != self.v.config.sysid:
+        if msg.target_system != self.v.sysid:
             return  # PX4 takes setpoints only addressed to itself
         mask = msg.type_mask
         frame = msg.coordinate_frame
         if frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_NED):
             self.warn(f"Offboard: frame {frame} unsupported, setpoint ignored")
             return
-        if mask & px4.TYPEMASK_FORCE_SET:
+        if mask & TYPEMASK_FORCE_SET:
             self.warn("Offboard: force setpoints unsupported, ignored")
             return
         groups = []
-        for bits, values in ((7, (msg.x, msg.y, msg.z)), (56, (msg.vx, msg.vy, msg.vz)), (448, (msg.afx, msg.afy, msg.afz))):
+        for bits, values in ((TYPEMASK_POS_BITS, (msg.x, msg.y, msg.z)), (TYPEMASK_VEL_BITS, (msg.vx, msg.vy, msg.vz)),
+                             (TYPEMASK_ACC_BITS, (msg.afx, msg.afy, msg.afz))):
             ignored = mask & bits
             if ignored not in (0, bits):
                 self.warn(f"Offboard: partial type_mask {mask} unsupported, ignored")
@@ -336,16 +292,16 @@ class MessageHandler:
             self.warn("Offboard: setpoint needs position or velocity, ignored")
             return
         if frame == M.MAV_FRAME_BODY_NED:
-            est = self.v.sim.estimate()
-            yaw = telemetry.euler_ned(*frames.quat_zup_to_ned(*est.quat))[2]
+            est = self.v.stack.estimate()
+            yaw = frames.euler_zyx(*frames.quat_zup_to_ned(*est.quat))[2]
             c, s = math.cos(yaw), math.sin(yaw)
             vel = None if vel is None else (c * vel[0] - s * vel[1], s * vel[0] + c * vel[1], vel[2])
             acc = None if acc is None else (c * acc[0] - s * acc[1], s * acc[0] + c * acc[1], acc[2])
         yaw_sp = None
-        if not mask & px4.TYPEMASK_YAW_IGNORE and math.isfinite(msg.yaw):
+        if not mask & TYPEMASK_YAW_IGNORE and math.isfinite(msg.yaw):
             yaw_sp = frames.yaw_ned_to_zup(msg.yaw)
         yaw_rate = None
-        if yaw_sp is None and not mask & px4.TYPEMASK_YAW_RATE_IGNORE and math.isfinite(msg.yaw_rate):
+        if yaw_sp is None and not mask & TYPEMASK_YAW_RATE_IGNORE and math.isfinite(msg.yaw_rate):
             yaw_rate = frames.yaw_rate_ned_to_zup(msg.yaw_rate)
         self.v.commander.offboard_setpoint(OffboardSetpoint(
             t=self.v.t,
@@ -355,7 +311,7 @@ class MessageHandler:
             yaw=yaw_sp, yaw_rate=yaw_rate))
 
     def _odometry(self, link, msg) -> None:
-        if self.v.config.mocap != "zenoh" or msg.estimator_type not in _VISION_ESTIMATORS:
+        if not self.v.config.external_estimate or msg.estimator_type not in _VISION_ESTIMATORS:
             return
         if msg.frame_id not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_FRD):
             self.warn(f"ODOMETRY: frame_id {msg.frame_id} unsupported")
@@ -368,19 +324,19 @@ class MessageHandler:
             vel = self._differentiate(pos)
         elif msg.child_frame_id == M.MAV_FRAME_BODY_FRD:
             q = msg.q  # body FRD -> local NED
-            vel = _rotate(q, vel) if all(math.isfinite(c) for c in q) else self._differentiate(pos)
+            vel = frames.quat_rotate(q, vel) if all(math.isfinite(c) for c in q) else self._differentiate(pos)
         self._last_vpe = (self.v.t, pos)
-        self.v.sim.set_external_estimate(frames.ned_to_zup(*pos), frames.ned_to_zup(*vel))
+        self.v.stack.set_external_estimate(frames.ned_to_zup(*pos), frames.ned_to_zup(*vel))
 
     def _vision_position(self, link, msg) -> None:
-        if self.v.config.mocap != "zenoh":
+        if not self.v.config.external_estimate:
             return
         pos = (msg.x, msg.y, msg.z)
         if not all(math.isfinite(c) for c in pos):
             return
         vel = self._differentiate(pos)
         self._last_vpe = (self.v.t, pos)
-        self.v.sim.set_external_estimate(frames.ned_to_zup(*pos), frames.ned_to_zup(*vel))
+        self.v.stack.set_external_estimate(frames.ned_to_zup(*pos), frames.ned_to_zup(*vel))
 
     def _differentiate(self, pos: tuple[float, float, float]) -> tuple[float, float, float]:
         last = self._last_vpe
@@ -406,7 +362,7 @@ class MessageHandler:
         # per link, as PX4: the interval applies to the link the command came in on
         if not self._for_us(msg.target_system, msg.target_component):
             return
-        sched = self.v.schedules[self.v.links.index(link)]
+        sched = self.out.schedules[self.out.links.index(link)]
         msgid = int(msg.param1)
         if msg.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = sched.set_interval(msgid, msg.param2, self.v.t)
@@ -414,16 +370,6 @@ class MessageHandler:
         else:
             link.mav.command_ack_send(msg.command, MAV_RESULT_ACCEPTED, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
             link.mav.message_interval_send(msgid, sched.interval_us(msgid))
-
-
-def _rotate(q, v):
-    w, x, y, z = q
-    # v' = q v q*, written out (rotation matrix of a unit quaternion)
-    return (
-        (1 - 2 * (y * y + z * z)) * v[0] + 2 * (x * y - z * w) * v[1] + 2 * (x * z + y * w) * v[2],
-        2 * (x * y + z * w) * v[0] + (1 - 2 * (x * x + z * z)) * v[1] + 2 * (y * z - x * w) * v[2],
-        2 * (x * z - y * w) * v[0] + 2 * (y * z + x * w) * v[1] + (1 - 2 * (x * x + y * y)) * v[2],
-    )
 
 
 _DISPATCH = {

@@ -1,7 +1,7 @@
 """One UDP MAVLink 2 endpoint of the emulated vehicle, as PX4 SITL opens them, with injected latency and loss.
 
 PX4 SITL instance N opens an API link (local port 14580+N, sending to
-14540+N) and a GCS link (local 18570+N, sending to 14550). The vehicle
+14540+N) and a GCS link (local 18570+N, sending to 14550): ``wire.ports``. The vehicle
 speaks first, to the configured target, so a client listening with
 ``udpin`` finds it; every address that sends a valid (and, with signing,
 correctly signed) message becomes a peer that gets everything the link sends
@@ -36,11 +36,6 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from firmware_model.px4.signing import VehicleMAVLink, enable_signing  # noqa: E402
 from trajectories.errors import InputError  # noqa: E402
-
-API_TARGET_BASE = 14540  # PX4 SITL: API/offboard link remote port, + instance
-API_LOCAL_BASE = 14580  # PX4 SITL: API/offboard link local port, + instance
-GCS_TARGET_PORT = 14550  # PX4 SITL: ground station port (QGroundControl, MAVProxy)
-GCS_LOCAL_BASE = 18570  # PX4 SITL: GCS link local port, + instance
 
 MAX_PEERS = 8  # addresses fanned out to; more would let a spoofing flood multiply our output
 PEER_TIMEOUT_S = 10.0  # wall s of silence after which a learned peer is forgotten

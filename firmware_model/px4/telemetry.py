@@ -73,14 +73,6 @@ def base_mode(mode: FlightMode, armed: bool) -> int:
     return flags
 
 
-def euler_ned(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
-    """Return (roll, pitch, yaw) (rad, ZYX) of a NED/FRD attitude quaternion."""
-    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (qw * qy - qz * qx))))
-    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    return roll, pitch, yaw
-
-
 class StreamSchedule:
     """Per-link message intervals and due times (vehicle time)."""
 
@@ -142,7 +134,7 @@ class Snapshot:
         self.pos = frames.zup_to_ned(*est.pos)
         self.vel = frames.zup_to_ned(*est.vel)
         self.q = frames.quat_zup_to_ned(*est.quat)
-        self.rpy = euler_ned(*self.q)
+        self.rpy = frames.euler_zyx(*self.q)
         self.rates = frames.body_rates_flu_to_frd(*est.omega)
         self.valid = valid
         self.armed = armed

@@ -1,4 +1,4 @@
-"""The emulated PX4 vehicle: a ``Simulator`` run against the wall clock behind two MAVLink 2 UDP links.
+"""The emulated PX4 vehicle: a ``VehicleCore`` run against the wall clock behind two MAVLink 2 UDP links.
 
 ``Vehicle(config).run(stop)`` is ``hil emulate``. One thread, one loop:
 
@@ -11,8 +11,9 @@
 3. step the physics to where the schedule says it should be, in chunks that
    end on the next event: the commander tick (200 Hz vehicle time), a virtual
    mocap frame, a truth-log row;
-4. at each commander tick: the PX4 commander decides the target, the
-   firmware model gets it as a setpoint, due telemetry goes out.
+4. at each commander tick: the core (``firmware_model.px4.core``) lets the
+   PX4 commander decide the target and hands it to the flight stack, due
+   telemetry goes out.
 
 Every lateness (wake time minus deadline) is recorded; ``timing()`` summarises
 them, and the stop line reports them. The ground truth log (``--truth-log``)
@@ -29,19 +30,16 @@ from array import array
 from dataclasses import dataclass, field
 from typing import Callable
 
-from firmware_model.px4.commander import Commander, Estimate
-from firmware_model.crazyflie.controllers import CONTROLLERS, get_controller
-from firmware_model.px4.handlers import MessageHandler, build_params
-from firmware_model.px4.link import (
-    API_LOCAL_BASE, API_TARGET_BASE, GCS_LOCAL_BASE, GCS_TARGET_PORT, LinkFaults, MavlinkLink,
-)
+from firmware_model.crazyflie.controllers import get_controller
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
-from firmware_model.wire.px4 import FlightMode
-from firmware_model.crazyflie.simulator import Simulator
 from firmware_model.px4 import telemetry
+from firmware_model.px4.core import CoreConfig, VehicleCore
+from firmware_model.px4.handlers import MessageHandler
+from firmware_model.px4.link import LinkFaults, MavlinkLink
+from firmware_model.px4.stack import TICK_HZ
+from firmware_model.wire.ports import MAX_INSTANCE, ports
 from trajectories.errors import InputError
 
-TICK_HZ = 1000  # physics rate (Simulator.dt = 1 ms)
 COMMANDER_TICKS = 5  # commander + telemetry every 5 ms of vehicle time (200 Hz; PX4's commander runs ~100 Hz)
 MIN_CYCLE_S = 0.001  # s of wall time: the loop wakes at most at 1 kHz
 INPUT_BUDGET_S = 0.0005  # s of wall time per cycle for reading + handling input
@@ -70,8 +68,8 @@ class VehicleConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if not (0 <= self.instance <= 200):
-            raise InputError(f"--instance: must be in 0..200, got {self.instance}")
+        if not (0 <= self.instance <= MAX_INSTANCE):
+            raise InputError(f"--instance: must be in 0..{MAX_INSTANCE}, got {self.instance}")
         if not (math.isfinite(self.speed) and 0.01 <= self.speed <= 1000.0):
             raise InputError(f"--speed: must be in [0.01, 1000], got {self.speed:g}")
         get_controller(self.controller)
@@ -117,30 +115,22 @@ class Vehicle:
     def __init__(self, config: VehicleConfig) -> None:
         self.config = config
         c = config
-        self._sim = self._make_sim(c.controller)
-        self._make_sim(c.controller).step(1)  # compile (or load) the kernel now, not in the first cycle
-        self._t_offset = 0.0
-        self._frozen = False
-        self.home = (c.start_pos[0], c.start_pos[1], c.params.ground_z)
-        self._sim.reset(pos=self.home)
-        if c.mocap == "zenoh":
-            self._sim.use_external_estimate(True)
-        # every controller's gains are parameters, so switching CF_CONTROLLER never changes the list
-        self._gains = {name: spec.default_gains().tolist() for name, spec in CONTROLLERS.items()}
-        self.commander = Commander(self._param, self.home)
-        self.params = build_params(self)
+        self.core = VehicleCore(CoreConfig(
+            sysid=c.sysid, controller=c.controller, params=c.params, external_estimate=c.mocap == "zenoh",
+            estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed))
         self.links: list[MavlinkLink] = []
         self.counters: dict[str, object] = {}  # link name -> LinkCounters, filled by close()
+        pt = ports(c.instance)
         try:
-            self.links.append(MavlinkLink("api", API_LOCAL_BASE + c.instance, ("127.0.0.1", API_TARGET_BASE + c.instance),
+            self.links.append(MavlinkLink("api", pt.api_local, ("127.0.0.1", pt.api_target),
                                           c.sysid, 1, c.faults, c.signing_key, link_id=0, seed=c.seed))
-            self.links.append(MavlinkLink("gcs", GCS_LOCAL_BASE + c.instance, ("127.0.0.1", GCS_TARGET_PORT),
+            self.links.append(MavlinkLink("gcs", pt.gcs_local, ("127.0.0.1", pt.gcs_target),
                                           c.sysid, 1, c.faults, c.signing_key, link_id=1, seed=c.seed + 1))
         except InputError:
             self.close()
             raise
         self.schedules = [telemetry.StreamSchedule(telemetry.API_INTERVALS), telemetry.StreamSchedule(telemetry.GCS_INTERVALS)]
-        self.handler = MessageHandler(self)
+        self.handler = MessageHandler(self.core, self)
         self._mocap = None
         if c.mocap == "zenoh":
             from firmware_model.crazyflie.virtual_mocap import VirtualMocap  # zenoh loads a native library: only when asked
@@ -157,47 +147,11 @@ class Vehicle:
         self._busy = 0.0
         self._wall_s = 0.0
         self._load = 0.0
-        self.est_valid = True
-
-    # --- the simulator and its parameters ---------------------------------------------------
-    def _make_sim(self, controller: str) -> Simulator:
-        return Simulator(self.config.params, controller, seed=self.config.seed)
-
-    @property
-    def sim(self) -> Simulator:
-        """Return the running simulator."""
-        return self._sim
 
     @property
     def t(self) -> float:
         """Return vehicle time (s since boot)."""
-        return self._t_offset + self._sim.t
-
-    def _param(self, name: str) -> float:
-        return self.params.get(name)
-
-    def gain_value(self, controller: str, index: int) -> float:
-        """Return gain ``index`` of ``controller`` as stored (applied when that controller is active)."""
-        return self._gains[controller][index]
-
-    def set_gain_value(self, controller: str, index: int, value: float) -> None:
-        """Store a gain, and hand it to the simulator if its controller is flying."""
-        self._gains[controller][index] = value
-        if controller == self._sim.controller:
-            self._sim.set_gain(CONTROLLERS[controller].gains[index].name, value)
-
-    def switch_controller(self, controller: str) -> None:
-        """Rebuild the simulator with ``controller`` (only while disarmed: the caller checks)."""
-        st = self._sim.state()
-        sim = self._make_sim(controller)
-        yaw = math.atan2(2.0 * (st.quat[0] * st.quat[3] + st.quat[1] * st.quat[2]), 1.0 - 2.0 * (st.quat[2] ** 2 + st.quat[3] ** 2))
-        sim.reset(pos=st.pos, yaw=yaw)
-        self._t_offset += self._sim.t  # vehicle time stays continuous; the new simulator's clock starts at 0
-        if self.config.mocap == "zenoh":
-            sim.use_external_estimate(True)
-        for i, gain in enumerate(CONTROLLERS[controller].gains):
-            sim.set_gain(gain.name, self._gains[controller][i])
-        self._sim = sim
+        return self.core.t
 
     # --- truth log --------------------------------------------------------------------------
     def _open_truth(self, path: str) -> None:
@@ -211,62 +165,26 @@ class Vehicle:
         self._truth_flushed = time.monotonic()
 
     def _log_truth(self) -> None:
-        st = self._sim.state()
+        st = self.core.stack.truth()
         p, v, q = st.pos, st.vel, st.quat
+        cmd = self.core.commander
         self._truth.write(f"{self.t:.4f},{p[0]:.5f},{p[1]:.5f},{p[2]:.5f},{v[0]:.4f},{v[1]:.4f},{v[2]:.4f},"
-                          f"{q[0]:.5f},{q[1]:.5f},{q[2]:.5f},{q[3]:.5f},{int(self.commander.armed)},{self.commander.mode.name}\n")
+                          f"{q[0]:.5f},{q[1]:.5f},{q[2]:.5f},{q[3]:.5f},{int(cmd.armed)},{cmd.mode.name}\n")
 
     # --- the commander tick -----------------------------------------------------------------
-    def _in_dropout(self, t: float) -> bool:
-        d = self.config.estimate_dropout
-        return d is not None and self.config.mocap == "internal" and d[0] <= t < d[0] + d[1]
-
     def _commander_tick(self) -> None:
-        sim = self._sim
-        t = self.t
-        est = sim.estimate()
-        dropout = self._in_dropout(t)
-        if dropout and not self._frozen:
-            # the controller keeps the last estimate, as with lost mocap; it goes invalid at once
-            self._frozen = True
-            sim.set_external_estimate(est.pos, est.vel)
-            sim.use_external_estimate(True)
-        elif self._frozen and not dropout:
-            self._frozen = False
-            sim.use_external_estimate(False)
-        valid = sim.estimate_valid and not dropout
-        self.est_valid = valid
-        q = est.quat
-        yaw = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
-        cmd = self.commander
-        target = cmd.update(t, Estimate(est.pos, est.vel, yaw, valid), est.landed)
-        if target is None or target.idle:
-            if sim.armed:
-                sim.disarm()  # motors stopped: disarmed, or armed and idle on the floor
-        else:
-            if not sim.armed:
-                sim.arm()
-            sim.set_setpoint(target.pos, target.vel, target.acc, target.yaw)
+        core = self.core
+        core.tick()
+        t = core.t
         self.handler.tick(t)
         snap = None
         for link, sched in zip(self.links, self.schedules):
             due = sched.due(t)
             if due:
                 if snap is None:
-                    snap = telemetry.Snapshot(t, est, valid, cmd.armed, cmd.mode, self.landed_state(), self.home, self._load)
+                    snap = core.snapshot(self._load)
                 for msgid in due:
                     telemetry.send(link.mav, msgid, snap)
-
-    def landed_state(self) -> int:
-        """Return EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE)."""
-        cmd = self.commander
-        if cmd.landed:
-            return 1  # ON_GROUND
-        if cmd.mode is FlightMode.TAKEOFF:
-            return 3  # TAKEOFF
-        if cmd.mode is FlightMode.LAND:
-            return 4  # LANDING
-        return 2  # IN_AIR
 
     # --- the loop ---------------------------------------------------------------------------
     def announce(self) -> str:
@@ -275,14 +193,15 @@ class Vehicle:
         for link in self.links:
             link.flush()
         c = self.config
-        return (f"emulate: ready instance {c.instance} sysid {c.sysid} api udp:127.0.0.1:{API_TARGET_BASE + c.instance} "
-                f"gcs udp:127.0.0.1:{GCS_TARGET_PORT}")
+        pt = ports(c.instance)
+        return (f"emulate: ready instance {c.instance} sysid {c.sysid} api udp:127.0.0.1:{pt.api_target} "
+                f"gcs udp:127.0.0.1:{pt.gcs_target}")
 
     def run(self, stop: Callable[[], bool]) -> LoopTiming:
         """Run until ``stop()`` is true (checked every cycle) or ``duration_s`` of vehicle time; return the timing."""
         c = self.config
         rate = TICK_HZ * c.speed  # ticks per wall second
-        sim = self._sim
+        stack = self.core.stack
         ticks = int(round(self.t * TICK_HZ))
         t_start = ticks
         mocap_period = (TICK_HZ / self._mocap.model.rate_hz) if self._mocap else 0.0
@@ -304,7 +223,6 @@ class Vehicle:
             for link in self.links:
                 link.set_clock(self.t, now)
             self._read_input(now)
-            sim = self._sim  # a CF_CONTROLLER change replaces it
             target = int((now - w0) * rate)
             if end_ticks is not None:
                 target = min(target, end_ticks)
@@ -320,10 +238,10 @@ class Vehicle:
                     nxt = min(nxt, int(math.ceil(next_truth)))
                 n = nxt - ticks
                 if n > 0:
-                    sim.step(n)
+                    stack.advance_to(nxt / TICK_HZ)
                     ticks = nxt
                 if self._mocap is not None and ticks >= next_mocap:
-                    st = sim.state()
+                    st = stack.truth()
                     # + 1 ns: the frame falls due on this tick even when float rounding puts it a hair later
                     self._mocap.maybe_publish(self.t + 1e-9, st.pos, st.quat)
                     next_mocap += mocap_period
@@ -336,7 +254,6 @@ class Vehicle:
                     self._commander_tick()
                     for link in self.links:
                         link.flush()
-                sim = self._sim
             done = time.monotonic()
             if end_ticks is None or target < end_ticks:
                 self._behind_max = max(self._behind_max, ((done - w0) * rate - ticks) / rate * 1000.0)

@@ -4,7 +4,9 @@ Lab frame: x forward, y left, z up (ROS/ENU-like). MAVLink LOCAL_NED as PX4
 and MAVROS use it with ENU: (x, y, z)_ned = (y, x, -z)_zup. The map is its own
 inverse. Yaw: NED yaw is measured from north (x_ned) towards east (y_ned);
 with x_ned = y_zup, yaw_ned = pi/2 - yaw_zup. Nothing else in the tree
-converts frames; every MAVLink boundary calls these.
+converts frames or reads Euler angles off a quaternion; every MAVLink boundary
+calls these. (The numba-compiled controllers keep their own scalar copies of
+the yaw formula: they cannot call Python from the 1 kHz kernel.)
 """
 
 from __future__ import annotations
@@ -74,3 +76,33 @@ def body_rates_flu_to_frd(p: float, q: float, r: float) -> tuple[float, float, f
 def yaw_rate_ned_to_zup(yaw_rate: float) -> float:
     """Return the z-up yaw rate (rad/s) of a NED yaw rate: yaw_zup = pi/2 - yaw_ned, so the rates are opposite."""
     return -yaw_rate
+
+
+def euler_zyx(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """Return (roll, pitch, yaw) in rad, ZYX convention, of a unit attitude quaternion (any frame pair)."""
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def yaw_of_quat(w: float, x: float, y: float, z: float) -> float:
+    """Return the heading (rad, ZYX yaw) of a unit attitude quaternion: z-up yaw of a z-up/FLU attitude."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def quat_matrix(w: float, x: float, y: float, z: float) -> tuple[tuple[float, float, float], ...]:
+    """Return the rotation matrix (rows) of a unit quaternion: body -> world, in whatever frame pair it carries."""
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+    )
+
+
+def quat_rotate(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Return ``q v q*``: vector ``v`` (body) expressed in the world frame of attitude ``q`` (w, x, y, z)."""
+    r = quat_matrix(*q)
+    return (r[0][0] * v[0] + r[0][1] * v[1] + r[0][2] * v[2],
+            r[1][0] * v[0] + r[1][1] * v[1] + r[1][2] * v[2],
+            r[2][0] * v[0] + r[2][1] * v[1] + r[2][2] * v[2])

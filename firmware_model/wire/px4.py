@@ -1,4 +1,4 @@
-"""PX4's MAVLink conventions, owned in one place: custom modes and the setpoint type_mask.
+"""PX4's custom modes, owned in one place (MAVLink's own numbers, the type_mask included, are ``wire.mavlink``).
 
 Both sides import this: the emulated vehicle (to encode what it is doing) and
 the host (to request modes and read heartbeats). Values from PX4's
@@ -63,24 +63,3 @@ class FlightMode(enum.Enum):
     def from_main_sub(cls, main: int, sub: int) -> "FlightMode | None":
         """Return the mode of MAV_CMD_DO_SET_MODE's param2/param3, or None if unsupported."""
         return cls.from_custom_mode((int(main) << 16) | (int(sub) << 24))
-
-
-# POSITION_TARGET_TYPEMASK bits: a set bit means "ignore this field".
-TYPEMASK_X_IGNORE = 1
-TYPEMASK_Y_IGNORE = 2
-TYPEMASK_Z_IGNORE = 4
-TYPEMASK_VX_IGNORE = 8
-TYPEMASK_VY_IGNORE = 16
-TYPEMASK_VZ_IGNORE = 32
-TYPEMASK_AX_IGNORE = 64
-TYPEMASK_AY_IGNORE = 128
-TYPEMASK_AZ_IGNORE = 256
-TYPEMASK_FORCE_SET = 512
-TYPEMASK_YAW_IGNORE = 1024
-TYPEMASK_YAW_RATE_IGNORE = 2048
-
-TYPEMASK_POSITION = TYPEMASK_VX_IGNORE | TYPEMASK_VY_IGNORE | TYPEMASK_VZ_IGNORE | TYPEMASK_AX_IGNORE | TYPEMASK_AY_IGNORE | TYPEMASK_AZ_IGNORE | TYPEMASK_YAW_RATE_IGNORE  # 2552, as MAVSDK's set_position_ned
-TYPEMASK_POSITION_VELOCITY = TYPEMASK_AX_IGNORE | TYPEMASK_AY_IGNORE | TYPEMASK_AZ_IGNORE | TYPEMASK_YAW_RATE_IGNORE  # 2496
-TYPEMASK_POSITION_VELOCITY_ACCEL = TYPEMASK_YAW_RATE_IGNORE  # 2048, as MAVSDK's set_position_velocity_acceleration_ned
-
-assert TYPEMASK_POSITION == 2552 and TYPEMASK_POSITION_VELOCITY == 2496 and TYPEMASK_POSITION_VELOCITY_ACCEL == 2048

@@ -71,6 +71,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     """Run the bridge until SIGINT/SIGTERM; return 0."""
+    from firmware_model.wire.ports import MAX_INSTANCE, ports
     from firmware_model.wire.zenoh_session import open_session
     from mocap_bridge.bridge import Bridge, Route
     from mocap_bridge.sources import MotionCaptureSource, mock_spec
@@ -78,12 +79,12 @@ def run(args) -> int:
     from trajectories.errors import FlightAborted, InputError
 
     n = args.instance
-    if not 0 <= n <= 200:
-        raise InputError(f"--instance: must be in 0..200, got {n}")
+    if not 0 <= n <= MAX_INSTANCE:
+        raise InputError(f"--instance: must be in 0..{MAX_INSTANCE}, got {n}")
     body = args.body or f"cf{1 + n}"
     if "/" in body or any(c in body for c in "*$?# "):
         raise InputError(f"--body: {body!r} is not a valid zenoh key chunk")
-    url = args.vehicle or f"udpout:127.0.0.1:{14580 + n}"
+    url = args.vehicle or ports(n).vehicle_url
     if args.source == "motioncapture" and not args.system:
         raise InputError("--system: required with --source motioncapture")
     if args.source == "zenoh" and args.system:

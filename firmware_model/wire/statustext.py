@@ -1,4 +1,4 @@
-"""The vehicle's STATUSTEXT messages as whole texts: chunked long texts reassembled by id, as the MAVLink spec says.
+"""The STATUSTEXT codec, both ways: long texts cut into chunks (the vehicle) and reassembled by id (the host).
 
 A STATUSTEXT carries at most 50 bytes. PX4 sends a longer text as chunks
 sharing a nonzero ``id`` with ``chunk_seq`` 0, 1, ...; the last chunk is the
@@ -18,6 +18,27 @@ CHUNK_LEN = 50  # bytes of text in one STATUSTEXT (MAVLink common.xml)
 MAX_PENDING = 16  # texts being reassembled at once; a flood of ids cannot grow memory
 MAX_CHUNKS = 32  # chunk_seq accepted per text (1600 bytes, far beyond any PX4 message)
 MAX_KEPT = 1000  # whole texts remembered (a session says a few dozen)
+
+
+def statustext_chunks(text: str, text_id: int) -> list[tuple[bytes, int, int]]:
+    """Return the ``(text, id, chunk_seq)`` of the STATUSTEXT messages that carry ``text``.
+
+    As PX4's STATUSTEXT stream and the MAVLink spec: a text that fits in one
+    message goes alone with id 0; a longer one goes as chunks sharing the
+    nonzero ``text_id``, chunk_seq 0, 1, ..., the receiver knowing the last
+    by its NUL padding (a text of an exact multiple of CHUNK_LEN bytes
+    gets an empty, all-NUL chunk so it is terminated too).
+    """
+    raw = text.encode("utf-8", "replace")
+    if len(raw) <= CHUNK_LEN:
+        return [(raw, 0, 0)]
+    if not 0 < text_id < 0x10000:
+        raise ValueError(f"STATUSTEXT id must be in 1..65535 for a chunked text, got {text_id}")
+    chunks = [raw[i:i + CHUNK_LEN] for i in range(0, len(raw), CHUNK_LEN)]
+    if len(chunks[-1]) == CHUNK_LEN:
+        chunks.append(b"")
+    return [(chunk, text_id, seq) for seq, chunk in enumerate(chunks)]
+
 
 
 @dataclass

@@ -1,9 +1,9 @@
-"""The zenoh payloads of the mocap fabric: raw ``mocap/<body>/pose`` in, ``kickflight/<vehicle>/state`` out.
+"""The pose codec of the mocap fabric: raw ``mocap/<body>/pose`` both ways, ``kickflight/<vehicle>/state`` out.
 
-Layouts are shared/CONTRACT.md's. A raw pose is UTF-8 JSON
+Layouts are docs/CONTRACT.md's. A raw pose is UTF-8 JSON
 ``{"t": s, "pos": [x, y, z], "quat": [w, x, y, z]}`` in the lab frame (z up,
-metres). The encoder is the virtual mocap's (``firmware_model.crazyflie.virtual_mocap``),
-so writer and reader cannot drift apart; the parser here refuses anything
+metres). Writers (the virtual mocap, the bridge's real sources) and the reader
+(the bridge) share this one module, so they cannot drift apart; the parser refuses anything
 else with ``MalformedPose`` (a payload on the wire is not a user error, so it
 is counted and dropped, never raised to the CLI).
 """
@@ -13,8 +13,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
-
-from firmware_model.crazyflie.virtual_mocap import encode_pose
+from typing import Sequence
 
 __all__ = ["PoseSample", "MalformedPose", "parse_pose", "encode_pose", "encode_state"]
 
@@ -77,6 +76,15 @@ def parse_pose(payload: bytes) -> PoseSample:
         raise MalformedPose(f"'quat': norm {norm:.3g} is not 1")
     quat = tuple(q / norm for q in quat)
     return PoseSample(float(t), pos, quat)  # type: ignore[arg-type]
+
+
+def encode_pose(t: float, pos: Sequence[float], quat: Sequence[float]) -> bytes:
+    """Return the CONTRACT.md ``mocap/<body>/pose`` payload (UTF-8 JSON bytes)."""
+    return json.dumps(
+        {"t": float(t), "pos": [float(pos[0]), float(pos[1]), float(pos[2])],
+         "quat": [float(quat[0]), float(quat[1]), float(quat[2]), float(quat[3])]},
+        separators=(",", ":"),
+    ).encode()
 
 
 def encode_state(doc: dict) -> bytes:

@@ -1,0 +1,155 @@
+"""The PX4-like vehicle without sockets or a wall clock: the state the MAVLink handlers read and write.
+
+``VehicleCore`` holds the commander (PX4's behaviour), the parameter table and
+the ``FlightStack`` that flies (``firmware_model.px4.stack``). It advances only
+when told: ``tick()`` is one commander cycle at the stack's vehicle time. The
+wall-clock loop and the UDP links are ``firmware_model.px4.vehicle``; the
+message handlers (``firmware_model.px4.handlers``) depend on this core and on
+the links they answer on, never on the loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
+from firmware_model.px4 import telemetry
+from firmware_model.px4.commander import OBL_ACTIONS, Commander, Estimate
+from firmware_model.px4.params import (
+    MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Param, ParamTable, in_range, one_of,
+)
+from firmware_model.px4.stack import EmulatedCrazyflie, FlightStack
+from firmware_model.wire import mavlink
+from firmware_model.wire.frames import yaw_of_quat
+from firmware_model.wire.px4 import FlightMode
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class CoreConfig:
+    """What the core needs of `hil emulate`'s configuration."""
+
+    sysid: int = 1  # MAVLink system id (1 + instance, as PX4 SITL)
+    controller: str = "pid"
+    params: CrazyflieParams = field(default_factory=crazyflie2)
+    external_estimate: bool = False  # True: the estimate comes from ODOMETRY (--mocap zenoh), not the stack's model
+    estimate_dropout: tuple[float, float] | None = None  # (start, duration) s of vehicle time
+    start_pos: Vec3 = (0.0, 0.0, 0.0)  # m, lab frame: where the vehicle boots on the floor
+    seed: int = 0
+
+
+class VehicleCore:
+    """The commander, parameters and flight stack of one PX4-like vehicle; socket-free, clock-free."""
+
+    def __init__(self, config: CoreConfig, stack: FlightStack | None = None) -> None:
+        c = config
+        self.config = config
+        self.home: Vec3 = (c.start_pos[0], c.start_pos[1], c.params.ground_z)
+        self.stack: FlightStack = stack if stack is not None else EmulatedCrazyflie(
+            c.params, c.controller, self.home, seed=c.seed, external_estimate=c.external_estimate)
+        self.commander = Commander(self._param, self.home)
+        self.params = build_params(self)
+        self.est_valid = True
+        self._frozen = False  # the estimate held still by a --estimate-dropout window
+        self._told = self.commander.mode  # the last mode the stack was told of
+
+    @property
+    def sysid(self) -> int:
+        """Return the MAVLink system id."""
+        return self.config.sysid
+
+    @property
+    def t(self) -> float:
+        """Return vehicle time (s since boot)."""
+        return self.stack.t
+
+    def _param(self, name: str) -> float:
+        return self.params.get(name)
+
+    def _in_dropout(self, t: float) -> bool:
+        d = self.config.estimate_dropout
+        return d is not None and not self.config.external_estimate and d[0] <= t < d[0] + d[1]
+
+    def tick(self) -> None:
+        """One commander cycle now: read the estimate, let the commander decide, apply its target to the stack."""
+        stack = self.stack
+        t = self.t
+        est = stack.estimate()
+        dropout = self._in_dropout(t)
+        if dropout and not self._frozen:
+            # the controller keeps the last estimate, as with lost mocap; it goes invalid at once
+            self._frozen = True
+            stack.set_external_estimate(est.pos, est.vel)
+            stack.use_external_estimate(True)
+        elif self._frozen and not dropout:
+            self._frozen = False
+            stack.use_external_estimate(False)
+        valid = stack.estimate_valid and not dropout
+        self.est_valid = valid
+        cmd = self.commander
+        target = cmd.update(t, Estimate(est.pos, est.vel, yaw_of_quat(*est.quat), valid), est.landed)
+        if target is None or target.idle:
+            if stack.armed:
+                stack.disarm()  # motors stopped: disarmed, or armed and idle on the floor
+        else:
+            if not stack.armed:
+                stack.arm()
+            stack.set_setpoint(target.pos, target.vel, target.acc, target.yaw)
+        if cmd.mode is not self._told:  # a mode entered by a command or by the commander itself
+            self._told = cmd.mode
+            self._tell_stack(cmd.mode, target)
+
+    def _tell_stack(self, mode: FlightMode, target) -> None:
+        if mode is FlightMode.TAKEOFF and target is not None:
+            self.stack.takeoff(target.pos[2])
+        elif mode is FlightMode.LAND:
+            self.stack.land()
+
+    def landed_state(self) -> int:
+        """Return EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE)."""
+        cmd = self.commander
+        if cmd.landed:
+            return mavlink.LANDED_ON_GROUND
+        if cmd.mode is FlightMode.TAKEOFF:
+            return mavlink.LANDED_TAKEOFF
+        if cmd.mode is FlightMode.LAND:
+            return mavlink.LANDED_LANDING
+        return mavlink.LANDED_IN_AIR
+
+    def snapshot(self, load: float = 0.0) -> telemetry.Snapshot:
+        """Return the telemetry snapshot of now (``load``: the loop's busy fraction, SYS_STATUS.load)."""
+        cmd = self.commander
+        return telemetry.Snapshot(self.t, self.stack.estimate(), self.est_valid, cmd.armed, cmd.mode,
+                                  self.landed_state(), self.home, load)
+
+
+def build_params(core: VehicleCore) -> ParamTable:
+    """Return the vehicle's parameter table: PX4's commander parameters, the controller choice and all gains."""
+    stack = core.stack
+    names = stack.controllers
+
+    def controller_check(value: float) -> str | None:
+        # a new controller starts from fresh memory: never in flight, and not while armed on the ground
+        why = one_of(*range(len(names)))(value)
+        return why or ("refused while armed" if core.commander.armed else None)
+
+    sysid = core.config.sysid
+    params = [
+        # PX4 defaults (px4 parameter reference) unless a lab quadrotor needs otherwise
+        Param("MIS_TAKEOFF_ALT", MAV_PARAM_TYPE_REAL32, 1.0, in_range(0.2, 10.0)),  # m; PX4 2.5, a room is lower
+        Param("COM_OF_LOSS_T", MAV_PARAM_TYPE_REAL32, 1.0, in_range(0.0, 60.0)),  # s; PX4 default 1.0
+        Param("COM_OBL_RC_ACT", MAV_PARAM_TYPE_INT32, 0.0, one_of(*OBL_ACTIONS)),  # PX4 default 0: Position mode
+        Param("COM_DISARM_LAND", MAV_PARAM_TYPE_REAL32, 2.0, in_range(-1.0, 20.0)),  # s; PX4 default 2.0
+        Param("COM_DISARM_PRFLT", MAV_PARAM_TYPE_REAL32, 10.0, in_range(-1.0, 60.0)),  # s; PX4 default 10.0
+        Param("MAV_SYS_ID", MAV_PARAM_TYPE_INT32, float(sysid), one_of(sysid)),  # fixed by --instance
+        Param("CF_CONTROLLER", MAV_PARAM_TYPE_INT32, float(names.index(stack.controller)),
+              controller_check, lambda value: stack.switch_controller(names[int(value)])),
+    ]
+    seen = {p.name for p in params}
+    for name, value in stack.parameters().items():
+        if name not in seen:
+            seen.add(name)
+            params.append(Param(name, MAV_PARAM_TYPE_REAL32, value, None,
+                                lambda v, n=name: stack.set_param(n, v)))
+    return ParamTable(params)
