@@ -183,11 +183,13 @@ class MavlinkClient:
             if src != self.target_system:
                 return
             d = self._dialect
+            cm = int(msg.custom_mode)
+            mode = d.mode_of(cm) if d is not None else None
             with self._status_lock:
                 s = self._status
                 self._status = replace(
                     s, sysid=src, autopilot=int(msg.autopilot), heartbeat_wall=now, heartbeats=s.heartbeats + 1,
-                    custom_mode=int(msg.custom_mode), mode=d.mode_of(int(msg.custom_mode)) if d else None,
+                    custom_mode=cm, mode=mode, mode_name=d.mode_name(cm) if mode is not None else str(cm),
                     armed=bool(msg.base_mode & self._mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
                     system_status=int(msg.system_status))
             return

@@ -56,7 +56,7 @@ class TelemetryWriter:
         pos = status.pos_zup or (None, None, None)
         vel = status.vel_zup or (None, None, None)
         q = status.quat_zup or (None, None, None, None)
-        mode = status.mode.name if status.mode is not None else str(status.custom_mode)
+        mode = status.mode_name or str(status.custom_mode)
         self._write([f"{wall - self.t0:.6f}", f"{status.position_boot_ms / 1000.0:.3f}", "vehicle",
                      *map(_f, pos), *map(_f, vel), *map(_f, q), mode, str(int(status.armed)),
                      str(status.landed_state)])

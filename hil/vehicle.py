@@ -28,6 +28,7 @@ class VehicleStatus:
     heartbeats: int = 0
     mode: FlightMode | None = None  # neutral mode, through the dialect (None: not one of ours, or no dialect)
     custom_mode: int = 0  # the autopilot's own encoding (for messages only)
+    mode_name: str = ""  # the autopilot's own name of the mode (telemetry.csv), else the custom_mode number
     armed: bool = False
     system_status: int = 0  # MAV_STATE
     landed_state: int = 0  # MAV_LANDED_STATE (0 undefined, 1 ground, 2 air, 3 takeoff, 4 landing)
