@@ -77,6 +77,8 @@ def param_specs(v: "CrtpVehicle") -> list[ParamSpec]:
                   lambda x: setattr(sup, "preflight_timeout_s", x / 1000.0), persistent=True),
         ParamSpec("supervisor", "landedTimeout", P.UINT16, lambda: sup.landed_timeout_s * 1000.0,
                   lambda x: setattr(sup, "landed_timeout_s", x / 1000.0), persistent=True),
+        # estimator_kalman.c: the estimator clears it once it has reset; the model's estimate has no filter to reset
+        ParamSpec("kalman", "resetEstimation", P.UINT8, lambda: 0, lambda x: None, core=True),
         ParamSpec("firmware", "revision0", P.UINT32, lambda: FIRMWARE_REVISION0, None, core=True),
         ParamSpec("firmware", "modified", P.UINT8, lambda: 1, None, core=True),
     ]

@@ -47,6 +47,7 @@ class Toc:
         if len(self.ids) != len(self.entries):
             raise ValueError("duplicate TOC names")
         self.crc = self._crc()
+        self.items_served = 0  # CMD_GET_ITEM_V2 answers: a client with a cached TOC asks none
 
     def _records(self):
         group = None
@@ -85,5 +86,6 @@ class Toc:
         if data[0] == CMD_GET_INFO_V2:
             return self.info_v2(extra)
         if data[0] == CMD_GET_ITEM_V2 and len(data) >= 3:
+            self.items_served += 1
             return self.item_v2(struct.unpack_from("<H", data, 1)[0])
         return None

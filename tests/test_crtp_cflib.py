@@ -1,0 +1,104 @@
+"""The emulated Crazyflie's CRTP face with unmodified cflib as the client: connect, TOCs, cache, params, log."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+
+from crtp_support import connect, crtp_server
+
+pytestmark = pytest.mark.integration
+
+
+def _uri(instance: int) -> str:
+    return f"udp://127.0.0.1:{19850 + instance}"
+
+
+def test_connect_downloads_tocs_then_reconnects_from_the_cache(instance, tmp_path):
+    with crtp_server(instance) as server:
+        v = server.vehicle
+        scf = connect(_uri(instance), str(tmp_path))
+        try:
+            scf.wait_for_params()
+            cf = scf.cf
+            assert cf.platform.get_protocol_version() == 12
+            params = {f"{g}.{n}": e for g, names in cf.param.toc.toc.items() for n, e in names.items()}
+            logs = {f"{g}.{n}": e for g, names in cf.log.toc.toc.items() for n, e in names.items()}
+            assert len(params) == len(v.params.specs) and len(logs) == len(v.log.vars)
+            for name in ("posCtlPid.xKp", "velCtlPid.vzKi", "pid_attitude.roll_kp", "pid_rate.yaw_kp", "ctrlMel.kp_xy",
+                         "ctrlLee.Kpos_Px", "stabilizer.controller", "commander.enHighLevel"):
+                assert name in params
+            assert params["stabilizer.controller"].ctype == "uint8_t"
+            assert params["posCtlPid.thrustBase"].ctype == "uint16_t"
+            assert params["firmware.revision0"].get_readable_access() == "RO"
+            assert params["posCtlPid.xKp"].get_readable_access() == "RW"
+            for name in ("stateEstimate.x", "stateEstimate.vz", "stabilizer.yaw", "pm.vbat", "supervisor.info", "locSrv.x"):
+                assert name in logs
+            assert float(cf.param.get_value("posCtlPid.xKp")) == pytest.approx(2.0)
+        finally:
+            scf.close_link()
+        served = v.params.toc.items_served + v.log.toc.items_served
+        assert served == len(v.params.specs) + len(v.log.vars)
+        assert any(f.endswith(".json") for f in os.listdir(tmp_path))  # cflib's cache, named by the CRCs
+        scf = connect(_uri(instance), str(tmp_path))
+        try:
+            scf.wait_for_params()
+            assert len(scf.cf.param.toc.toc) > 5
+        finally:
+            scf.close_link()
+        assert v.params.toc.items_served + v.log.toc.items_served == served  # nothing asked again
+
+
+def test_params_write_gains_and_switch_the_controller_in_flight(instance, tmp_path):
+    with crtp_server(instance) as server:
+        v = server.vehicle
+        scf = connect(_uri(instance), str(tmp_path))
+        try:
+            scf.wait_for_params()
+            p = scf.cf.param
+            p.set_value("posCtlPid.zKp", 2.5)
+            p.set_value("ctrlMel.kp_xy", 0.6)
+            p.set_value("stabilizer.controller", 2)  # ControllerTypeMellinger
+            deadline = time.monotonic() + 3.0
+            while v.sim.controller != "mellinger" and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert v.sim.controller == "mellinger"
+            assert v.sim.gains()["CF_MEL_KP_XY"] == pytest.approx(0.6)  # the stored gain went with the switch
+            assert v.gain("pid", "CF_PID_Z_KP") == pytest.approx(2.5)
+            p.set_value("stabilizer.controller", 3)  # INDI: not modelled, the controller stays
+            time.sleep(0.3)
+            assert v.sim.controller == "mellinger" and p.get_value("stabilizer.controller") == "2"
+            p.set_value("stabilizer.controller", 5)
+            time.sleep(0.3)
+            assert v.sim.controller == "lee" and p.get_value("stabilizer.controller") == "5"
+            with pytest.raises(AttributeError):
+                p.set_value("firmware.revision0", 1)
+        finally:
+            scf.close_link()
+
+
+def test_a_100_hz_log_block_arrives_every_10_ms(instance, tmp_path):
+    from cflib.crazyflie.log import LogConfig
+
+    with crtp_server(instance) as server:
+        scf = connect(_uri(instance), str(tmp_path))
+        try:
+            stamps: list[int] = []
+            conf = LogConfig("state", period_in_ms=10)
+            for name in ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "pm.vbat", "supervisor.info"):
+                conf.add_variable(name)
+            conf.data_received_cb.add_callback(lambda ts, data, lc: stamps.append((ts, data)))
+            scf.cf.log.add_config(conf)
+            conf.start()
+            time.sleep(1.0)
+            conf.stop()
+        finally:
+            scf.close_link()
+        assert server.vehicle.log.sent >= 90
+    assert len(stamps) >= 85  # 1 s at 100 Hz, less the start-up of the block
+    steps = {b[0] - a[0] for a, b in zip(stamps, stamps[1:])}
+    assert steps == {10}  # firmware ms timestamps, one period apart
+    data = stamps[-1][1]
+    assert 3.0 < data["pm.vbat"] <= 4.2 and data["supervisor.info"] & 0x2  # armed (auto-arming)
