@@ -74,8 +74,8 @@ def validate(opts: FlyOptions) -> None:
     if opts.mocap not in ("internal", "zenoh"):
         raise InputError(f"--mocap {opts.mocap!r}: must be internal or zenoh")
     target = opts.target
-    if target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
-        raise InputError(f"--vehicle {opts.vehicle}: the Crazyflie gateway is not part of this build yet")
+    if target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED) and opts.speed != 1.0:
+        raise InputError(f"--speed: not with --vehicle {opts.vehicle} (the gateway flies in real time)")
     if not opts.emulated and opts.speed != 1.0:
         raise InputError("--speed: only for --vehicle emulated (a real vehicle flies in real time)")
 
@@ -186,7 +186,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
         if created:
             shutil.rmtree(out, ignore_errors=True)
         raise
-    vehicle_label = "emulated" if opts.emulated else opts.vehicle
+    vehicle_label = "emulated" if opts.target.kind is VehicleKind.EMULATED else opts.vehicle
     writer = RunWriter(out, trajectory=traj, controller=opts.controller,
                        mode="feedforward" if opts.feedforward else "position", vehicle=vehicle_label)
     progress = Progress(plan.duration)
@@ -207,12 +207,21 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 if opts.emulated:
                     configs = write_configs(Path(scratch.name), opts.instance)
                 mocap_feed = MocapFeed(configs.get("host"), opts.instance, telemetry)
-            if opts.emulated:
+            if opts.target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
+                from hil.crazyflie_children import children_argv
+
+                for name, argv, log_name, ready in children_argv(opts, configs.get("emulator")):
+                    ch = Child(name, argv, out / log_name, ready)
+                    children.append(ch)
+                    say(f"fly: started {name} (instance {opts.instance}, pid {ch.pid})")
+                    ch.wait_ready(EMULATOR_READY_TIMEOUT_S, lambda: interrupts.count > 0)
+            elif opts.emulated:
                 emu = Child("the emulated vehicle", emulator_argv(opts, configs.get("emulator")),
                             out / "emulator.log", READY_PREFIX)
                 children.append(emu)
                 say(f"fly: started the emulated vehicle (instance {opts.instance}, pid {emu.pid})")
                 emu.wait_ready(EMULATOR_READY_TIMEOUT_S, lambda: interrupts.count > 0)
+            if opts.emulated:
                 if opts.mocap == "zenoh":
                     argv = bridge_argv(instance=opts.instance, zenoh_config=configs["bridge"], speed=opts.speed,
                                        lost_after_s=profile.failsafe.mocap_timeout_s)

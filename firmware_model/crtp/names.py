@@ -104,3 +104,11 @@ def log_vars(v: "CrtpVehicle") -> list[L.LogVar]:
     out += [L.LogVar("locSrv", n, L.FLOAT, (lambda i=i: e.loc[i]), core=True)
             for i, n in enumerate(("x", "y", "z", "qx", "qy", "qz", "qw"))]
     return out
+
+
+def firmware_names(controller: str, gain: str) -> list[str]:
+    """Return the firmware parameter names (group.name) that hold the model's ``gain`` of ``controller``."""
+    if controller == "pid":
+        return [f"{g}.{n}" for g, n, m in _PID if m == gain]
+    prefix, table, group = {"mellinger": ("CF_MEL_", _MEL, "ctrlMel"), "lee": ("CF_LEE_", _LEE, "ctrlLee")}[controller]
+    return [f"{group}.{n}" for n, m in table.items() if prefix + m == gain]

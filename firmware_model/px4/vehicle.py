@@ -36,7 +36,7 @@ from firmware_model.px4 import telemetry
 from firmware_model.px4.core import CoreConfig, VehicleCore
 from firmware_model.px4.handlers import MessageHandler
 from firmware_model.px4.link import LinkFaults, MavlinkLink
-from firmware_model.px4.stack import TICK_HZ
+from firmware_model.px4.stack import TICK_HZ, FlightStack
 from firmware_model.wire.ports import MAX_INSTANCE, ports
 from trajectories.errors import InputError
 
@@ -112,12 +112,13 @@ def _pct(sorted_vals: list[float], q: float) -> float:
 class Vehicle:
     """An emulated PX4 multicopter on MAVLink; binds its ports on construction (InputError if taken)."""
 
-    def __init__(self, config: VehicleConfig) -> None:
+    def __init__(self, config: VehicleConfig, stack: FlightStack | None = None) -> None:
         self.config = config
         c = config
+        # stack None: the emulated Crazyflie; else a real flight stack (the gateway's), which no virtual mocap sees
         self.core = VehicleCore(CoreConfig(
             sysid=c.sysid, controller=c.controller, params=c.params, external_estimate=c.mocap == "zenoh",
-            estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed))
+            estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed), stack)
         self.links: list[MavlinkLink] = []
         self.counters: dict[str, object] = {}  # link name -> LinkCounters, filled by close()
         pt = ports(c.instance)
@@ -132,7 +133,7 @@ class Vehicle:
         self.schedules = [telemetry.StreamSchedule(telemetry.API_INTERVALS), telemetry.StreamSchedule(telemetry.GCS_INTERVALS)]
         self.handler = MessageHandler(self.core, self)
         self._mocap = None
-        if c.mocap == "zenoh":
+        if c.mocap == "zenoh" and stack is None:
             from firmware_model.crazyflie.virtual_mocap import VirtualMocap  # zenoh loads a native library: only when asked
 
             dropouts = [(c.estimate_dropout[0], sum(c.estimate_dropout))] if c.estimate_dropout else []

@@ -1,0 +1,259 @@
+"""A Crazyflie behind cflib as the PX4-like core's ``FlightStack`` (firmware_model.px4.stack).
+
+Connect: cflib's connection set-up (platform info, log and param TOCs, cached by CRC, all values)
+must finish within 10 s, the firmware must speak CRTP protocol 12 or later (the supervisor port),
+or nothing starts (FlightAborted, exit 1; nothing was armed). Two log blocks then stream the state:
+stateEstimate.x/y/z/vx/vy/vz every 10 ms, stateEstimate.roll/pitch/yaw, pm.vbat, stabilizer.thrust and
+supervisor.info every 20 ms. No log data for 0.5 s is a lost link: ``estimate_valid`` goes False
+and the core's own failsafe acts; the Crazyflie's watchdog levels out after 500 ms and stops its
+motors after 2 s underneath.
+
+What the core asks becomes CRTP: a setpoint with velocity/acceleration is a fullState setpoint,
+else a position setpoint, sent when it changed (at most every 2 ms) and at least every 100 ms (the
+Crazyflie's watchdog); during the core's TAKEOFF and LAND modes the Crazyflie's high-level
+commander flies (takeoff_2 / land_2 at 0.5 m/s, hlCommander.vtoff / vland) and nothing low-level
+is sent; arm is the supervisor's arming request (a refusal is reported in ``notices``); disarm the
+stop setpoint. External estimates go out as external position packets (the core hands position
+only). Parameters are the model's gain names (CF_PID_XY_KP ...) mapped to the firmware's
+(posCtlPid.xKp and .yKp ...), the controller is stabilizer.controller.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Sequence
+
+from firmware_model.crazyflie.controllers import CONTROLLERS
+from firmware_model.crazyflie.simulator import VehicleState
+from firmware_model.crtp.names import CONTROLLER_IDS, CONTROLLER_TYPES, firmware_names
+from firmware_model.crtp.packet import PROTOCOL_VERSION
+from trajectories.errors import FlightAborted
+
+CONNECT_TIMEOUT_S = 10.0
+LINK_LOST_S = 0.5
+KEEPALIVE_S = 0.1
+MIN_SEND_S = 0.002
+HL_SPEED = 0.5  # m/s, hlCommander.vtoff / vland defaults
+THRUST_PER_MOTOR_N = 0.12  # THRUST_MAX, platform_defaults_cf2.h: stabilizer.thrust 65535 -> 0.12 N per motor
+LOW_BATTERY_V, LOW_BATTERY_S = 3.2, 1.0  # DEFAULT_BAT_LOW_VOLTAGE (cf2); held this long before it counts
+_FAST = ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stateEstimate.vx", "stateEstimate.vy", "stateEstimate.vz")
+_SLOW = ("stateEstimate.roll", "stateEstimate.pitch", "stateEstimate.yaw", "pm.vbat", "stabilizer.thrust", "supervisor.info")
+
+
+def _quat_of(roll_deg: float, legacy_pitch_deg: float, yaw_deg: float) -> tuple[float, float, float, float]:
+    r, p, y = math.radians(roll_deg) / 2, -math.radians(legacy_pitch_deg) / 2, math.radians(yaw_deg) / 2
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+def _connect(uri: str, cache_dir: str | None, timeout_s: float):
+    import cflib.crtp
+    from cflib.crazyflie import Crazyflie
+
+    cflib.crtp.init_drivers()
+    cf = Crazyflie(rw_cache=cache_dir)
+    done, failed = threading.Event(), []
+    cf.fully_connected.add_callback(lambda _uri: done.set())
+    cf.connection_failed.add_callback(lambda _uri, msg: (failed.append(str(msg)), done.set()))
+    cf.open_link(uri)
+    if not done.wait(timeout_s) or failed:
+        cf.close_link()
+        msg = failed[0].splitlines()[0] if failed else ""
+        if "Crazyradio" in msg or "radio" in msg.lower() and "find" in msg.lower():
+            raise FlightAborted(f"--crazyflie {uri}: no Crazyradio found ({msg.strip()}); nothing was armed")
+        if failed:
+            raise FlightAborted(f"--crazyflie {uri}: connection failed: {msg.strip()}; nothing was armed")
+        raise FlightAborted(f"--crazyflie {uri}: no answer within {timeout_s:g} s; nothing was armed")
+    version = cf.platform.get_protocol_version()
+    if version < PROTOCOL_VERSION:
+        cf.close_link()
+        raise FlightAborted(f"--crazyflie {uri}: firmware too old: CRTP protocol {version}, the gateway needs "
+                            f"{PROTOCOL_VERSION} (supervisor port); update the Crazyflie; nothing was armed")
+    return cf
+
+
+class CflibCrazyflie:
+    """A connected Crazyflie as a ``FlightStack``; ``notices`` collects what the core must hear (arming refused...)."""
+
+    controllers = tuple(CONTROLLERS)
+
+    def __init__(self, uri: str, home: Sequence[float] = (0.0, 0.0, 0.0), cache_dir: str | None = None,
+                 timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+        self.uri = uri
+        self.home = tuple(home)
+        self.cf = _connect(uri, cache_dir, timeout_s)
+        self._t0 = time.monotonic()
+        self._t = 0.0
+        self._fast = (0.0,) * 6
+        self._slow = (0.0, 0.0, 0.0, 4.2, 0.0, 0)
+        self._fast_t: float | None = None
+        self._armed = False
+        self._external = False
+        self.in_hl_mode = False  # the core's TAKEOFF / LAND: the Crazyflie's high-level commander flies
+        self.takeoff_z: float | None = None  # the commander's takeoff height (the core's takeoff(z) gets its ramp's start)
+        self.notices: list[str] = []
+        self.sent = 0  # CRTP setpoints sent
+        self.last_send_wall: float | None = None
+        self._last_sp: tuple | None = None
+        self._last_send = -math.inf
+        self._low_since: float | None = None
+        self._lost = False
+        self.cf.add_port_callback(9, self._supervisor_reply)  # CRTP_PORT_SUPERVISOR: arming answers
+        self.cf.connection_lost.add_callback(lambda _uri, msg: self.notices.append(f"Crazyflie link lost: {msg}"))
+        self._start_logs()
+        self._controller = CONTROLLER_TYPES.get(int(float(self.cf.param.get_value("stabilizer.controller", 2.0))), "pid")
+
+    def _start_logs(self) -> None:
+        from cflib.crazyflie.log import LogConfig
+
+        for name, period, names, sink in (("kf_state", 10, _FAST, "_fast"), ("kf_att", 20, _SLOW, "_slow")):
+            conf = LogConfig(name, period_in_ms=period)
+            for n in names:
+                conf.add_variable(n)
+            conf.data_received_cb.add_callback(lambda ts, data, lc, names=names, sink=sink: self._on_log(sink, names, data))
+            self.cf.log.add_config(conf)
+            conf.start()
+
+    def _on_log(self, sink: str, names: tuple[str, ...], data: dict) -> None:
+        setattr(self, sink, tuple(data[n] for n in names))
+        if sink == "_fast":
+            self._fast_t = time.monotonic()
+
+    def _supervisor_reply(self, pk) -> None:
+        d = pk.data
+        if pk.channel == 1 and len(d) >= 3 and d[0] == 0x81 and self._armed and not d[2]:  # CMD_ARM_SYSTEM | RESPONSE
+            self._armed = False
+            self.notices.append("Crazyflie refused to arm (supervisor: not ready, locked or tumbled)")
+
+    # --- clock and state ---------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        return self._t
+
+    @property
+    def controller(self) -> str:
+        return self._controller
+
+    @property
+    def armed(self) -> bool:
+        return self._armed
+
+    @property
+    def estimate_valid(self) -> bool:
+        return self._fast_t is not None and time.monotonic() - self._fast_t < LINK_LOST_S
+
+    @property
+    def battery_v(self) -> float:
+        return float(self._slow[3])
+
+    def advance_to(self, t: float) -> None:
+        """Take note of vehicle time (the Crazyflie flies on its own); watch the link and the battery."""
+        self._t = t
+        lost = self._fast_t is not None and not self.estimate_valid
+        if lost and not self._lost:
+            self.notices.append("Crazyflie link lost: no log data for 0.5 s")
+        self._lost = lost
+        if self.battery_v < LOW_BATTERY_V and self._armed:
+            self._low_since = t if self._low_since is None else self._low_since
+            if t - self._low_since >= LOW_BATTERY_S:
+                self.notices.append(f"Crazyflie battery low: {self.battery_v:.2f} V")
+                self._low_since = math.inf  # once
+        elif self._low_since != math.inf:
+            self._low_since = None
+
+    def estimate(self) -> VehicleState:
+        x, y, z, vx, vy, vz = (float(v) for v in self._fast)
+        roll, pitch, yaw, _, thrust, _ = self._slow
+        f = max(0.0, float(thrust)) / 65535.0 * THRUST_PER_MOTOR_N
+        landed = z - self.home[2] < 0.03 and abs(vz) < 0.1
+        return VehicleState(self._t, (x, y, z), (vx, vy, vz), _quat_of(roll, pitch, yaw), (0.0, 0.0, 0.0),
+                            (f, f, f, f), landed)
+
+    def truth(self) -> VehicleState:
+        return self.estimate()
+
+    # --- commands ----------------------------------------------------------------------------
+    def set_setpoint(self, pos, vel, acc, yaw) -> None:
+        if self.in_hl_mode or not self._armed:
+            return
+        sp = (tuple(pos), None if vel is None else tuple(vel), None if acc is None else tuple(acc), float(yaw))
+        now = time.monotonic()
+        if (sp == self._last_sp and now - self._last_send < KEEPALIVE_S) or now - self._last_send < MIN_SEND_S:
+            return
+        c = self.cf.commander
+        if vel is None and acc is None:
+            c.send_position_setpoint(sp[0][0], sp[0][1], sp[0][2], math.degrees(sp[3]))
+        else:
+            q = (0.0, 0.0, math.sin(sp[3] / 2), math.cos(sp[3] / 2))  # x, y, z, w: heading only
+            c.send_full_state_setpoint(sp[0], sp[1] or (0.0, 0.0, 0.0), sp[2] or (0.0, 0.0, 0.0), q, 0.0, 0.0, 0.0)
+        self._last_sp, self._last_send, self.last_send_wall = sp, now, now
+        self.sent += 1
+
+    def arm(self) -> None:
+        self._armed = True
+        self.cf.supervisor.send_arming_request(True)
+
+    def disarm(self) -> None:
+        self._armed = False
+        self.cf.commander.send_stop_setpoint()
+
+    def takeoff(self, z: float) -> None:
+        est = self.estimate()
+        z = z if self.takeoff_z is None else self.takeoff_z
+        self.cf.commander.send_notify_setpoint_stop()  # let the high-level commander's setpoints win again
+        self.cf.high_level_commander.takeoff(z, max(1.0, abs(z - est.pos[2]) / HL_SPEED))
+
+    def land(self) -> None:
+        est = self.estimate()
+        self.cf.commander.send_notify_setpoint_stop()
+        self.cf.high_level_commander.land(self.home[2], max(1.0, abs(est.pos[2] - self.home[2]) / HL_SPEED))
+
+    def use_external_estimate(self, on: bool) -> None:
+        self._external = bool(on)
+
+    def set_external_estimate(self, pos, vel) -> None:
+        if self._external:
+            self.cf.extpos.send_extpos(float(pos[0]), float(pos[1]), float(pos[2]))
+
+    # --- parameters --------------------------------------------------------------------------
+    def _where(self, name: str) -> tuple[str, list[str]]:
+        for cname, spec in CONTROLLERS.items():
+            if any(g.name == name for g in spec.gains):
+                names = [n for n in firmware_names(cname, name) if self.cf.param.toc.get_element_by_complete_name(n)]
+                if names:
+                    return cname, names
+        from trajectories.errors import InputError
+
+        raise InputError(f"parameter {name}: the Crazyflie has no firmware parameter for it")
+
+    def parameters(self) -> dict[str, float]:
+        out = {}
+        for spec in CONTROLLERS.values():
+            for g in spec.gains:
+                try:
+                    out.setdefault(g.name, self.get_param(g.name))
+                except Exception:  # noqa: BLE001 (a gain this firmware does not have is simply not offered)
+                    continue
+        return out
+
+    def get_param(self, name: str) -> float:
+        _, names = self._where(name)
+        return float(self.cf.param.get_value(names[0], 2.0))
+
+    def set_param(self, name: str, value: float) -> None:
+        _, names = self._where(name)
+        for n in names:
+            self.cf.param.set_value(n, value)
+
+    def switch_controller(self, name: str) -> None:
+        self.cf.param.set_value("stabilizer.controller", CONTROLLER_IDS[name])
+        self._controller = name
+
+    def close(self) -> None:
+        try:
+            if self._armed:
+                self.cf.commander.send_stop_setpoint()
+        finally:
+            self.cf.close_link()

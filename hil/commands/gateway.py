@@ -1,0 +1,74 @@
+"""`hil gateway`: a PX4-like MAVLink vehicle on instance N's SITL ports whose flight stack is a Crazyflie (cflib)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+
+ORDER = 55
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the `gateway` subcommand."""
+    p = sub.add_parser(
+        "gateway",
+        help="put a PX4-like MAVLink face on a Crazyflie reached through cflib (radio://, usb://, udp://)",
+        description=(
+            "Connect to a Crazyflie with cflib and serve it as a PX4 vehicle on instance N's PX4 SITL ports "
+            "(the endpoints, modes, OFFBOARD rules, failsafes, parameters and telemetry of `hil emulate`). "
+            "Exit 2 on a malformed URI; exit 1 (nothing armed) when the Crazyflie does not answer in 10 s, its "
+            "firmware is too old, or no Crazyradio is found. Runs until SIGINT/SIGTERM."
+        ),
+    )
+    p.add_argument("--crazyflie", required=True, metavar="CFLIB_URI",
+                   help="radio://0/80/2M/E7E7E7E7E7, usb://0 or udp://HOST:PORT (the emulator: udp://127.0.0.1:19850+N)")
+    p.add_argument("--instance", type=int, default=0, metavar="N", help="PX4 SITL instance: ports +N, system id 1+N")
+    p.add_argument("--signing-key", metavar="FILE", default=None, help="MAVLink 2 signing key (as `hil emulate`)")
+    p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile ([vehicle] sets the floor height)")
+    p.add_argument("--mocap", choices=("internal", "zenoh"), default="internal",
+                   help="zenoh: forward ODOMETRY/VISION_POSITION_ESTIMATE to the Crazyflie as external position")
+    p.add_argument("--cache", metavar="DIR", default=None, help="cflib TOC cache directory (faster reconnects)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run `hil gateway`; return the exit code."""
+    from firmware_model.crazyflie.params import crazyflie2
+    from firmware_model.gateway.stack import CflibCrazyflie
+    from firmware_model.gateway.uri import check_uri
+    from firmware_model.gateway.vehicle import GatewayVehicle
+    from firmware_model.px4.signing import load_signing_key
+    from firmware_model.px4.vehicle import VehicleConfig
+    from safety.profile import load_profile
+
+    uri = check_uri(args.crazyflie)
+    logging.getLogger("cflib").setLevel(logging.CRITICAL)  # its warnings are tracebacks; ours are one line each
+    cache = args.cache or os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "kickflight", "cflib")
+    os.makedirs(cache, exist_ok=True)
+    profile = load_profile(args.profile)
+    params = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
+    config = VehicleConfig(instance=args.instance, params=params, mocap=args.mocap,
+                           signing_key=load_signing_key(args.signing_key) if args.signing_key else None)
+    stack = CflibCrazyflie(uri, home=(0.0, 0.0, params.ground_z), cache_dir=cache)
+    stack.use_external_estimate(args.mocap == "zenoh")
+    stopping: list[int] = []
+    old = {s: signal.signal(s, lambda signum, frame: stopping.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        vehicle = GatewayVehicle(config, stack)
+    except BaseException:
+        stack.close()
+        raise
+    try:
+        print(vehicle.announce().replace("emulate:", "gateway:") + f" crazyflie {uri}", flush=True)
+        timing = vehicle.run(lambda: bool(stopping))
+    finally:
+        vehicle.close()
+        stack.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    sys.stderr.write(f"gateway: stopped after {timing.wall_s:.1f} s; loop late p50 {timing.late_p50_ms:.3f} ms "
+                     f"p99 {timing.late_p99_ms:.3f} ms; crtp setpoints sent {stack.sent}\n")
+    return 0
