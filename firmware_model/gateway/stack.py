@@ -165,9 +165,10 @@ class CflibCrazyflie:
 
     def estimate(self) -> VehicleState:
         x, y, z, vx, vy, vz = (float(v) for v in self._fast)
-        roll, pitch, yaw, _, thrust, _ = self._slow
+        roll, pitch, yaw, _, thrust, info = self._slow
         f = max(0.0, float(thrust)) / 65535.0 * THRUST_PER_MOTOR_N
-        landed = z - self.home[2] < 0.03 and abs(vz) < 0.1
+        # on the floor: the supervisor says not flying (no motor above idle for 2 s), or it is down there and still
+        landed = not (int(info) >> 4) & 1 or (z - self.home[2] < 0.03 and abs(vz) < 0.25)
         return VehicleState(self._t, (x, y, z), (vx, vy, vz), _quat_of(roll, pitch, yaw), (0.0, 0.0, 0.0),
                             (f, f, f, f), landed)
 
