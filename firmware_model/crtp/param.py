@@ -3,7 +3,7 @@
 Channels: 0 TOC (v2), 1 read, 2 write, 3 misc. Read reply: id (u16), status (0, or ENOENT), value.
 Write reply: the request echoed (id, value as now stored); a write to a read-only variable gets no
 answer, to an unknown id id + PARAM_NOT_FOUND. Misc: set-by-name (0) answers group, name, error;
-extended type v2 (7) answers id, status 0, extended type (1 = persistent); a changed value the
+extended type (2, v1: id, type) and v2 (7) answer id, status 0, extended type (1 = persistent); a changed value the
 vehicle itself made (a controller switch refused, say) is pushed as MISC_VALUE_UPDATED (1).
 """
 
@@ -19,7 +19,7 @@ from firmware_model.crtp.packet import PORT_PARAM, Packet
 from firmware_model.crtp.toc import Toc, TocEntry
 
 READ_CH, WRITE_CH, MISC_CH = 1, 2, 3
-MISC_SETBYNAME, MISC_VALUE_UPDATED, MISC_GET_EXTENDED_TYPE_V2 = 0, 1, 7
+MISC_SETBYNAME, MISC_VALUE_UPDATED, MISC_GET_EXTENDED_TYPE, MISC_GET_EXTENDED_TYPE_V2 = 0, 1, 2, 7
 PARAM_NOT_FOUND = 2
 
 # param.h type bytes and flags
@@ -102,6 +102,10 @@ class ParamService:
         return []
 
     def _misc(self, d: bytes) -> list[Packet]:
+        if d[0] == MISC_GET_EXTENDED_TYPE and len(d) >= 3:  # deprecated v1: [cmd, id, extended type] or PARAM_NOT_FOUND
+            ident = struct.unpack_from("<H", d, 1)[0]
+            ok = ident < len(self.specs) and self.specs[ident].persistent
+            return [Packet(PORT_PARAM, MISC_CH, d[:3] + bytes((1 if ok else PARAM_NOT_FOUND,)))]
         if d[0] == MISC_GET_EXTENDED_TYPE_V2 and len(d) >= 3:
             ident = struct.unpack_from("<H", d, 1)[0]
             if ident >= len(self.specs) or not self.specs[ident].persistent:

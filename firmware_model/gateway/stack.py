@@ -58,7 +58,16 @@ def _connect(uri: str, cache_dir: str | None, timeout_s: float):
     cf.fully_connected.add_callback(lambda _uri: done.set())
     cf.connection_failed.add_callback(lambda _uri, msg: (failed.append(str(msg)), done.set()))
     cf.open_link(uri)
-    if not done.wait(timeout_s) or failed:
+    end = time.monotonic() + timeout_s
+    while not done.wait(0.05) and time.monotonic() < end:
+        if 0 <= cf.platform.get_protocol_version() < PROTOCOL_VERSION:
+            break  # known as soon as the platform service answered: no need to wait for the TOCs
+    version = cf.platform.get_protocol_version()
+    if 0 <= version < PROTOCOL_VERSION:
+        cf.close_link()
+        raise FlightAborted(f"--crazyflie {uri}: firmware too old: CRTP protocol {version}, the gateway needs "
+                            f"{PROTOCOL_VERSION} (supervisor port); update the Crazyflie; nothing was armed")
+    if not done.is_set() or failed:
         cf.close_link()
         msg = failed[0].splitlines()[0] if failed else ""
         if "Crazyradio" in msg or "radio" in msg.lower() and "find" in msg.lower():
@@ -66,11 +75,6 @@ def _connect(uri: str, cache_dir: str | None, timeout_s: float):
         if failed:
             raise FlightAborted(f"--crazyflie {uri}: connection failed: {msg.strip()}; nothing was armed")
         raise FlightAborted(f"--crazyflie {uri}: no answer within {timeout_s:g} s; nothing was armed")
-    version = cf.platform.get_protocol_version()
-    if version < PROTOCOL_VERSION:
-        cf.close_link()
-        raise FlightAborted(f"--crazyflie {uri}: firmware too old: CRTP protocol {version}, the gateway needs "
-                            f"{PROTOCOL_VERSION} (supervisor port); update the Crazyflie; nothing was armed")
     return cf
 
 

@@ -30,6 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile ([vehicle] sets the floor height)")
     p.add_argument("--mocap", choices=("internal", "zenoh"), default="internal",
                    help="zenoh: forward ODOMETRY/VISION_POSITION_ESTIMATE to the Crazyflie as external position")
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="give up (exit 1) when the Crazyflie has not finished connecting after S s (default 10)")
     p.add_argument("--cache", metavar="DIR", default=None, help="cflib TOC cache directory (faster reconnects)")
     p.set_defaults(func=run)
 
@@ -43,8 +45,11 @@ def run(args: argparse.Namespace) -> int:
     from firmware_model.px4.signing import load_signing_key
     from firmware_model.px4.vehicle import VehicleConfig
     from safety.profile import load_profile
+    from trajectories.errors import InputError
 
     uri = check_uri(args.crazyflie)
+    if not (0.0 < args.timeout <= 600.0):
+        raise InputError(f"--timeout: must be in (0, 600] s, got {args.timeout:g}")
     logging.getLogger("cflib").setLevel(logging.CRITICAL)  # its warnings are tracebacks; ours are one line each
     cache = args.cache or os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "kickflight", "cflib")
     os.makedirs(cache, exist_ok=True)
@@ -52,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     params = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
     config = VehicleConfig(instance=args.instance, params=params, mocap=args.mocap,
                            signing_key=load_signing_key(args.signing_key) if args.signing_key else None)
-    stack = CflibCrazyflie(uri, home=(0.0, 0.0, params.ground_z), cache_dir=cache)
+    stack = CflibCrazyflie(uri, home=(0.0, 0.0, params.ground_z), cache_dir=cache, timeout_s=args.timeout)
     stack.use_external_estimate(args.mocap == "zenoh")
     stopping: list[int] = []
     old = {s: signal.signal(s, lambda signum, frame: stopping.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -1,0 +1,34 @@
+"""End to end over the whole Crazyflie path: `hil fly --vehicle crazyflie:emulated` (CRTP emulator + gateway)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+TRIAL = "S2-T4"
+
+
+def _fly(out, *args: str) -> dict:
+    r = subprocess.run([sys.executable, "-m", "hil", "fly", TRIAL, "--out", str(out), *args],
+                       capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads((out / "metrics.json").read_text())
+
+
+def test_crazyflie_emulated_tracks_within_10_percent_of_emulated(instance, tmp_path):
+    base = _fly(tmp_path / "emulated", "--vehicle", "emulated", "--instance", str(instance))
+    cf = _fly(tmp_path / "crazyflie", "--vehicle", "crazyflie:emulated", "--instance", str(instance))
+    assert cf["vehicle"] == "crazyflie:emulated"
+    for axis in ("x", "z"):
+        assert cf["mse"][axis] == pytest.approx(base["mse"][axis], rel=0.10), (axis, cf["mse"], base["mse"])
+    assert (tmp_path / "crazyflie" / "gateway.log").read_text().count("crtp setpoints sent") == 1
+
+
+def test_crazyflie_emulated_flies_on_external_pose_from_zenoh_mocap(instance, tmp_path):
+    m = _fly(tmp_path / "z", "--vehicle", "crazyflie:emulated", "--mocap", "zenoh", "--instance", str(instance))
+    assert m["samples"] > 100 and m["mse"]["x"] is not None
