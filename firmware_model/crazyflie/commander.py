@@ -7,7 +7,8 @@ controller that has none (pid) never reads them.
 
 Watchdog, as crazyflie-firmware src/modules/src/supervisor.c:
 COMMANDER_WDT_TIMEOUT_STABILIZE = 500 ms -> "warning, level out"
-(supervisorOverrideSetpoint: x/y disabled, roll = pitch = 0, yaw rate 0, z kept);
+(supervisorOverrideSetpoint: x/y disabled, roll = pitch = 0, yaw rate 0, z kept,
+the last velocity/acceleration feedforward kept with it);
 COMMANDER_WDT_TIMEOUT_SHUTDOWN = 2000 ms -> the null setpoint, motors stop and
 the vehicle disarms (it needs a new arm command, as the supervisor's
 exception state). The firmware compares with ">": a setpoint exactly 500 ms old
@@ -29,7 +30,8 @@ WDT_LEVEL_S = 0.5  # COMMANDER_WDT_TIMEOUT_STABILIZE, supervisor.c
 WDT_SHUTDOWN_S = 2.0  # COMMANDER_WDT_TIMEOUT_SHUTDOWN, supervisor.c
 
 # Kernel bookkeeping array (``K_*``), shared by commander, estimate and kernel.
-K_TICK, K_ARMED, K_HAVE_SP, K_USE_EXT, K_EREAD, K_EHEAD, K_EUNREAD, K_SIZE = 0, 1, 2, 3, 4, 5, 6, 7
+# K_VBAT: batteryCompensation's low-passed supply voltage (V).
+K_TICK, K_ARMED, K_HAVE_SP, K_USE_EXT, K_EREAD, K_EHEAD, K_EUNREAD, K_VBAT, K_SIZE = 0, 1, 2, 3, 4, 5, 6, 7, 8
 
 
 @njit(cache=True)
@@ -46,8 +48,7 @@ def effective_setpoint(t, sp, k, spe):
         k[K_ARMED] = 0.0
         k[K_HAVE_SP] = 0.0
     elif age > WDT_LEVEL_S + 1e-9:
+        # supervisorOverrideSetpoint keeps the last velocity/acceleration: "Keep Z as it is".
         spe[SP_MODE] = MODE_LEVEL
-        for i in range(SP_VX, SP_AZ + 1):
-            spe[i] = 0.0
     else:
         spe[SP_MODE] = MODE_POSITION

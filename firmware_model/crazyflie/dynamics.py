@@ -15,7 +15,7 @@ torque_y = d(-F1 + F2 + F3 - F4), torque_z = gamma(-F1 + F2 - F3 + F4).
 Integration: translation exact for the step's constant acceleration (so free fall
 is z0 - g t^2 / 2 to rounding), Euler's rotation equation explicit, quaternion
 by the exact exponential of the new rate, rotor speeds by the exact first-order
-lag toward the commanded speed. Ground: the floor at ``ground_z`` carries the
+lag toward the commanded speed (spin-up and spin-down time constants). Ground: the floor at ``ground_z`` carries the
 vehicle; touching it stops it (inelastic, no bounce, no tipping).
 """
 
@@ -27,6 +27,7 @@ from numba import njit
 
 from firmware_model.crazyflie.params import (
     P_ARM, P_DRAG_XY, P_DRAG_Z, P_FMAX, P_G, P_GAMMA, P_GROUND, P_IXX, P_IYY, P_IZZ, P_KF, P_MASS, P_TAU,
+    P_TAU_DOWN,
 )
 from firmware_model.crazyflie.rotation import quat_to_rotation
 
@@ -125,8 +126,9 @@ def dynamics_step(x, p, f_cmd, dt):
         if x[X_PZ] < p[P_GROUND]:
             _level_on_floor(x, p)
 
-    # Rotors: first-order lag of the rotor speed toward sqrt(F_cmd / k_f).
-    alpha = 1.0 - math.exp(-dt / p[P_TAU])
+    # Rotors: first-order lag of the rotor speed toward sqrt(F_cmd / k_f), faster up than down.
+    alpha_up = 1.0 - math.exp(-dt / p[P_TAU])
+    alpha_down = 1.0 - math.exp(-dt / p[P_TAU_DOWN])
     wmax = math.sqrt(p[P_FMAX] / kf)
     for i in range(4):
         f = f_cmd[i]
@@ -135,4 +137,5 @@ def dynamics_step(x, p, f_cmd, dt):
         wc = math.sqrt(f / kf)
         if wc > wmax:
             wc = wmax
-        x[X_R1 + i] += alpha * (wc - x[X_R1 + i])
+        err = wc - x[X_R1 + i]
+        x[X_R1 + i] += (alpha_up if err > 0.0 else alpha_down) * err

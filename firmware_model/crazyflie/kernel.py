@@ -2,7 +2,7 @@
 
 One physics tick follows the firmware's stabilizer loop order (stabilizer.c:
 estimator, commanderGetSetpoint + supervisorOverrideSetpoint, controller,
-powerDistribution + cap, motors), then integrates the dynamics for 1 ms.
+powerDistribution, batteryCompensation, cap, 8-bit motor PWM; mixer.py), then integrates the dynamics for 1 ms.
 
 ``control`` is a controller's compiled function, passed as a first-class
 argument, so this loop knows no controller by name. These functions are not
@@ -25,11 +25,12 @@ import numpy as np
 from numba import njit
 
 from firmware_model.crazyflie.commander import (
-    K_ARMED, K_HAVE_SP, K_TICK, MODE_STOP, SP_AX, SP_MODE, SP_STAMP, SP_VX, SP_X, SP_YAW, effective_setpoint,
+    K_ARMED, K_HAVE_SP, K_TICK, K_VBAT, MODE_STOP, SP_AX, SP_MODE, SP_STAMP, SP_VX, SP_X, SP_YAW, effective_setpoint,
 )
 from firmware_model.crazyflie.dynamics import X_PX, dynamics_step
 from firmware_model.crazyflie.estimate import estimate_update
-from firmware_model.crazyflie.mixer import cap, distribute, pwm_to_thrust
+from firmware_model.crazyflie.mixer import cap, compensate, distribute, pwm_to_thrust
+from firmware_model.crazyflie.params import BATTERY_FILTER, P_VBAT
 
 
 @njit
@@ -46,6 +47,8 @@ def tick(control, dt, arrays):
             fcmd[m] = 0.0  # supervisorAreMotorsAllowedToRun() is false: motors stopped
     else:
         distribute(ctl, p, pwm)
+        k[K_VBAT] += BATTERY_FILTER * (p[P_VBAT] - k[K_VBAT])  # batteryCompensation's low pass
+        compensate(pwm, k[K_VBAT], p)
         cap(pwm)
         pwm_to_thrust(pwm, p, fcmd)
     dynamics_step(x, p, fcmd, dt)

@@ -1,26 +1,35 @@
-"""Power distribution: a controller's output -> four motor PWM commands -> four thrust commands (N).
+"""The motor chain: a controller's output -> four PWM ratios -> the 8-bit duty the motors get -> thrust (N).
 
-Facts from crazyflie-firmware src/modules/src/power_distribution_quadrotor.c:
-- legacy mode (controller_pid, controller_mellinger): thrust and the roll/pitch/yaw
-  commands are PWM counts (int16); r = roll/2, p = pitch/2 (truncated to int16),
-  m1 = T - r + p + y, m2 = T - r - p - y, m3 = T + r - p + y, m4 = T + r + p - y.
-  "pitch" is the firmware's legacy pitch (positive nose up, the opposite of a
-  right-handed rotation about body y).
-- force/torque mode (controller_lee): per-rotor force from thrust (N) and
-  torques (N m) with arm = l/sqrt(2) and THRUST2TORQUE, clipped at 0, then
-  PWM = f / THRUST_MAX * 65535.
-- capping (powerDistributionCap): if the highest motor exceeds 65535, *every*
-  motor is lowered by the excess, so the attitude differences survive and the
-  collective thrust gives way; then each is floored at the idle thrust (0).
-Motor map (motors.c, battery compensated): thrust = c0 + c1 pwm + c2 pwm^2,
-0 below THRUST_MIN, capped at THRUST_MAX.
+The firmware's order (stabilizer.c controlMotors): powerDistribution ->
+batteryCompensation -> powerDistributionCap -> motorsSetRatio (motors.c).
+- powerDistribution (power_distribution_quadrotor.c), into int32 counts (C truncation):
+  legacy mode (controller_pid, controller_mellinger): r = roll/2, p = pitch/2 (int16),
+  m1 = T - r + p + y, m2 = T - r - p - y, m3 = T + r - p + y, m4 = T + r + p - y
+  ("pitch" is the legacy pitch, positive nose up); force/torque mode (controller_lee):
+  per-rotor force from thrust (N) and torques (N m), arm = l/sqrt(2), THRUST2TORQUE,
+  clipped at 0, ratio = f / THRUST_MAX * 65535.
+- batteryCompensation: a low-passed supply voltage (0.01 per tick) and
+  motorsCompensateBatteryVoltage: the ratio's thrust f = ratio/65535 THRUST_MAX is turned
+  into the motor voltage that gives it (the inverse of the VMOTOR2THRUST cubic), as a
+  ratio of the supply voltage; 0 below THRUST_MIN. A full battery thus needs a ratio
+  below 65535 for THRUST_MAX, and the ratio may exceed 65535 when the command asks more.
+- powerDistributionCap, *after* compensation: if the highest motor exceeds 65535, every
+  motor is lowered by the excess (attitude differences survive, collective thrust gives
+  way), then floored at the idle thrust (0). A motor thus gives up to the battery's
+  ceiling (0.19 N at 3.7 V with 2.1+ propellers, 0.113 N at 3.0 V), not THRUST_MAX.
+- motorsSetRatio: the timer gets ratio >> 8 (motors.h MOTORS_PWM_BITS 8).
+The vehicle's motor then gives VMOTOR2THRUST(v_battery * ratio_8bit * 256 / 65535).
 """
 
 from __future__ import annotations
 
 from numba import njit
 
-from firmware_model.crazyflie.params import P_ARM, P_C0, P_C1, P_C2, P_FMAX, P_FMIN, P_GAMMA, PWM_MAX
+import math
+
+from firmware_model.crazyflie.params import (
+    P_ARM, P_FMIN, P_GAMMA, P_TMAX, P_V0, P_V1, P_V2, P_V3, P_VBAT, PWM_BITS, PWM_MAX,
+)
 
 # Control output layout (the firmware's control_t), shared by every controller.
 CTL_MODE, CTL_THRUST, CTL_ROLL, CTL_PITCH, CTL_YAW, CTL_THRUST_SI, CTL_TX, CTL_TY, CTL_TZ = range(9)
@@ -46,8 +55,18 @@ def saturate_int16(v):
 
 
 @njit(cache=True)
+def to_int32(v):
+    """Return ``v`` as C stores a float in an int32_t: truncated toward zero (clamped to the int32 range)."""
+    if v >= 2147483647.0:
+        return 2147483647.0
+    if v <= -2147483648.0:
+        return -2147483648.0
+    return float(int(v))
+
+
+@njit(cache=True)
 def distribute(ctl, p, pwm):
-    """Fill ``pwm`` (4, uncapped counts) from the control output ``ctl`` (layout ``CTL_*``)."""
+    """Fill ``pwm`` (4, uncapped int32 counts) from the control output ``ctl`` (layout ``CTL_*``)."""
     if ctl[CTL_MODE] == MODE_FORCE_TORQUE:
         arm = _SQRT1_2 * p[P_ARM]
         roll_part = 0.25 / arm * ctl[CTL_TX]
@@ -60,46 +79,76 @@ def distribute(ctl, p, pwm):
         pwm[3] = thrust_part + roll_part - pitch_part + yaw_part
         for i in range(4):
             f = pwm[i] if pwm[i] > 0.0 else 0.0
-            pwm[i] = f / p[P_FMAX] * PWM_MAX
+            pwm[i] = to_int32(f / p[P_TMAX] * PWM_MAX)
     else:
         t = ctl[CTL_THRUST]
         r = saturate_int16(ctl[CTL_ROLL] / 2.0)
         q = saturate_int16(ctl[CTL_PITCH] / 2.0)
         y = saturate_int16(ctl[CTL_YAW])  # control_t.yaw is an int16_t
-        pwm[0] = t - r + q + y
-        pwm[1] = t - r - q - y
-        pwm[2] = t + r - q + y
-        pwm[3] = t + r + q - y
+        pwm[0] = to_int32(t - r + q + y)
+        pwm[1] = to_int32(t - r - q - y)
+        pwm[2] = to_int32(t + r - q + y)
+        pwm[3] = to_int32(t + r + q - y)
+
+
+@njit(cache=True)
+def _cbrt(v):
+    return math.copysign(abs(v) ** (1.0 / 3.0), v)
+
+
+@njit(cache=True)
+def compensate_one(ratio, supply, p):
+    """Return motorsCompensateBatteryVoltage(ratio, supply) (motors.c): the ratio giving ratio's thrust at ``supply`` V."""
+    if supply < 2.0:
+        return 0.0
+    thrust = ratio / PWM_MAX * p[P_TMAX]
+    if thrust < p[P_FMIN]:
+        return 0.0
+    v0, v1, v2, v3 = p[P_V0], p[P_V1], p[P_V2], p[P_V3]
+    pp = -v2 / (3.0 * v3)
+    q = pp * pp * pp + (v2 * v1 - 3.0 * v3 * (v0 - thrust)) / (6.0 * v3 * v3)
+    r = v1 / (3.0 * v3)
+    rp = r - pp * pp
+    qrp = math.sqrt(q * q + rp * rp * rp)
+    volts = _cbrt(q + qrp) + _cbrt(q - qrp) + pp
+    return PWM_MAX * (volts / supply)
+
+
+@njit(cache=True)
+def compensate(pwm, supply, p):
+    """Battery-compensate the four uncapped counts ``pwm`` in place (stabilizer.c batteryCompensation)."""
+    for i in range(4):
+        pwm[i] = to_int32(compensate_one(pwm[i], supply, p))
 
 
 @njit(cache=True)
 def cap(pwm):
-    """Return True if ``pwm`` was capped; caps it in place as powerDistributionCap.
+    """Return True if ``pwm`` was capped; caps it in place as powerDistributionCap (after compensation).
 
     All motors are lowered by the top motor's excess over 65535, then floored at 0 (idle).
     """
-    top = pwm[0]
-    for i in range(1, 4):
+    top = 0.0
+    for i in range(4):
         if pwm[i] > top:
             top = pwm[i]
     reduction = top - PWM_MAX if top > PWM_MAX else 0.0
     for i in range(4):
-        v = float(int(pwm[i] - reduction))
+        v = pwm[i] - reduction
         pwm[i] = v if v > 0.0 else 0.0
     return reduction > 0.0
 
 
 @njit(cache=True)
+def motor_thrust(volts, p):
+    """Return one motor's thrust (N) at ``volts`` on its terminals: the VMOTOR2THRUST cubic, floored at 0."""
+    f = p[P_V0] + volts * (p[P_V1] + volts * (p[P_V2] + volts * p[P_V3]))
+    return f if f > 0.0 else 0.0
+
+
+@njit(cache=True)
 def pwm_to_thrust(pwm, p, f_cmd):
-    """Fill ``f_cmd`` (4, N) with the thrust each motor is commanded to by ``pwm`` (4, capped counts)."""
+    """Fill ``f_cmd`` (4, N) with the thrust each motor gives at the 8-bit duty of ``pwm`` (4, capped ratios)."""
+    shift = 16 - PWM_BITS
     for i in range(4):
-        u = pwm[i]
-        if u <= 0.0:
-            f_cmd[i] = 0.0
-            continue
-        f = p[P_C0] + p[P_C1] * u + p[P_C2] * u * u
-        if f < p[P_FMIN]:
-            f = 0.0
-        if f > p[P_FMAX]:
-            f = p[P_FMAX]
-        f_cmd[i] = f
+        duty = float((int(pwm[i]) >> shift) << shift)  # motorsConv16ToBits, back on the 16-bit scale
+        f_cmd[i] = motor_thrust(p[P_VBAT] * duty / PWM_MAX, p)

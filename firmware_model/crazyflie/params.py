@@ -32,16 +32,27 @@ jitcache.ensure_fresh()
 
 # PWM range of a motor command (uint16), crazyflie-firmware power_distribution_quadrotor.c (UINT16_MAX).
 PWM_MAX = 65535.0
+# motors.h MOTORS_PWM_BITS: motorsSetRatio hands the motor timer ratio >> (16 - 8); the timer's
+# duty is that 8-bit count (MOTORS_PWM_PERIOD 255). The VMOTOR2THRUST fits define the motor
+# voltage as v_battery * ratio / 65535, so the quantised ratio is (ratio >> 8) << 8.
+PWM_BITS = 8
+PWM_TOP = float(((1 << PWM_BITS) - 1) << (16 - PWM_BITS))  # 65280: the largest ratio the timer outputs
+# stabilizer.c batteryCompensation: supplyVoltage += 0.01 (pmGetBatteryVoltage() - supplyVoltage) each tick.
+BATTERY_FILTER = 0.01
 
 # Indices into the flat parameter array (to_array); the kernel's only view of this object.
 P_MASS, P_G, P_ARM, P_IXX, P_IYY, P_IZZ, P_GAMMA, P_KF = range(8)
-P_FMAX, P_FMIN, P_TAU, P_DRAG_XY, P_DRAG_Z, P_C0, P_C1, P_C2, P_GROUND = range(8, 17)
-P_SIZE = 17
+P_FMAX, P_FMIN, P_TAU, P_DRAG_XY, P_DRAG_Z, P_V0, P_V1, P_V2, P_GROUND = range(8, 17)
+P_V3, P_TMAX, P_VBAT, P_TAU_DOWN = range(17, 21)
+P_SIZE = 21
+
+# Sources of the per-build constants (crazyflie-firmware, commit in tests/data/firmware_golden_meta.json).
+_PD = "platform_defaults_cf2.h"
 
 
 @dataclass(frozen=True)
 class CrazyflieParams:
-    """Crazyflie 2.x rigid body, rotors and motors (SI units; sources per field)."""
+    """Crazyflie 2.x rigid body, rotors and motors (SI units; sources per field). Default: the CF2.1+ build."""
 
     mass: float = 0.029  # kg; CF_MASS, platform_defaults_cf2.h (the paper's bare vehicle: 0.027)
     g: float = 9.81  # m/s^2; firmware GRAVITY_MAGNITUDE (math3d.h / stabilizer_types)
@@ -49,19 +60,25 @@ class CrazyflieParams:
     ixx: float = 16.571710e-6  # kg m^2; Förster 2015 system ID (also controller_lee.c J)
     iyy: float = 16.655602e-6  # kg m^2; Förster 2015
     izz: float = 29.261652e-6  # kg m^2; Förster 2015
-    thrust_to_torque: float = 0.005964552  # m, gamma = k_m / k_f (paper eq. 3); Förster 2015
+    # m, gamma = k_m / k_f (paper eq. 3): THRUST2TORQUE of the CONFIG_CRAZYFLIE_21_PLUS build (platform_defaults_cf2.h);
+    # the same constant in the mixer (powerDistributionForceTorque) and in the rigid body.
+    thrust_to_torque: float = 0.0069928948992470565
     k_f: float = 2.3e-8  # N/(rad/s)^2, F_i = k_f w_i^2 (paper eq. 1); rotorpy crazyflie_params (from Förster 2015)
-    max_thrust_per_motor: float = 0.12  # N; THRUST_MAX, platform_defaults_cf2.h (battery-compensated cap)
-    min_thrust_per_motor: float = 0.012817578393224994  # N; THRUST_MIN: below it motors.c outputs 0 V
-    motor_tau: float = 0.072  # s, first-order rotor-speed lag; rotorpy tau_m (Eschmann et al. 2024 sys-ID)
+    thrust_max: float = 0.12  # N per motor at ratio 65535 of the compensated command; THRUST_MAX, platform_defaults_cf2.h
+    thrust_min: float = 0.012817578393224994  # N; THRUST_MIN: below it motorsCompensateBatteryVoltage outputs 0
+    # Motor voltage (V) -> thrust (N): f = v0 + v1 v + v2 v^2 + v3 v^3; VMOTOR2THRUST0..3 of the 2.1+ build
+    # (platform_defaults_cf2.h; Bitcraze 2025, "keeping thrust consistent as the battery drains", firmware #1526).
+    vmotor2thrust0: float = -0.02476537915958403
+    vmotor2thrust1: float = 0.06523793527519485
+    vmotor2thrust2: float = -0.026792504967750107
+    vmotor2thrust3: float = 0.006776789303971145
+    battery_voltage: float = 3.7  # V under load; a LiPo "3.7 V mid-charge" (motors.c comment), 4.2 full, 3.0 empty
+    # s, first-order rotor lag, spin-up / spin-down: Förster 2015 identification as used by CrazyS
+    # (Silano et al. 2018, crazyflie2.xacro timeConstantUp 0.0125, timeConstantDown 0.025).
+    motor_tau: float = 0.0125
+    motor_tau_down: float = 0.025
     drag_xy: float = 0.0  # N/(m/s), optional linear body drag; 0 = the paper's eqs. (1)-(2), no drag
     drag_z: float = 0.0  # N/(m/s), optional linear body drag along the thrust axis
-    # Motor command (PWM 0..65535) -> thrust: f = c0 + c1 pwm + c2 pwm^2 (N). Default: the firmware's
-    # battery-compensated map, thrust = pwm/65535 * THRUST_MAX (motors.c motorsCompensateBatteryVoltage,
-    # CONFIG_ENABLE_THRUST_BAT_COMPENSATED default y). forster2015() gives Förster's uncompensated fit.
-    thrust_c0: float = 0.0  # N
-    thrust_c1: float = 0.12 / PWM_MAX  # N per PWM count
-    thrust_c2: float = 0.0  # N per PWM count^2
     ground_z: float = 0.0  # m, floor height in the lab frame (z up)
 
     def __post_init__(self) -> None:
@@ -69,29 +86,46 @@ class CrazyflieParams:
             v = getattr(self, f.name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise InputError(f"[vehicle].{f.name}: must be a finite number, got {v!r}")
-        positive = ("mass", "g", "arm_length", "ixx", "iyy", "izz", "k_f", "max_thrust_per_motor", "motor_tau")
+        positive = ("mass", "g", "arm_length", "ixx", "iyy", "izz", "k_f", "thrust_max", "motor_tau",
+                    "motor_tau_down", "battery_voltage")
         for name in positive:
             if getattr(self, name) <= 0.0:
                 raise InputError(f"[vehicle].{name}: must be > 0, got {getattr(self, name)!r}")
-        for name in ("drag_xy", "drag_z", "min_thrust_per_motor", "thrust_to_torque"):
+        for name in ("drag_xy", "drag_z", "thrust_min", "thrust_to_torque"):
             if getattr(self, name) < 0.0:
                 raise InputError(f"[vehicle].{name}: must be >= 0, got {getattr(self, name)!r}")
         for name in ("drag_xy", "drag_z"):
             # Explicit integration at 1 kHz needs drag * dt / mass << 1; a Crazyflie's is ~0.01 N/(m/s).
             if getattr(self, name) >= 1.0:
                 raise InputError(f"[vehicle].{name}: must be below 1 N/(m/s), got {getattr(self, name)!r}")
-        if self.min_thrust_per_motor >= self.max_thrust_per_motor:
-            raise InputError("[vehicle].min_thrust_per_motor: must be below max_thrust_per_motor")
+        if self.thrust_min >= self.thrust_max:
+            raise InputError("[vehicle].thrust_min: must be below thrust_max")
+        if not 2.0 <= self.battery_voltage <= 4.35:
+            # motorsCompensateBatteryVoltage outputs 0 below 2 V (a damaged battery); a LiPo cell ends at 4.2-4.35 V.
+            raise InputError(f"[vehicle].battery_voltage: must be in [2, 4.35] V, got {self.battery_voltage!r}")
+        if self.max_thrust_per_motor <= self.thrust_min:
+            raise InputError("[vehicle].vmotor2thrust*: the motor gives no thrust at full battery voltage")
 
     # --- derived figures (for the safety envelope check) -------------------------------------
+    def motor_thrust_at(self, volts: float) -> float:
+        """Return one motor's thrust (N) at motor voltage ``volts``: the VMOTOR2THRUST cubic, floored at 0."""
+        v = volts
+        f = self.vmotor2thrust0 + v * (self.vmotor2thrust1 + v * (self.vmotor2thrust2 + v * self.vmotor2thrust3))
+        return max(f, 0.0)
+
+    @property
+    def max_thrust_per_motor(self) -> float:
+        """Return one motor's ceiling (N): the top 8-bit PWM at ``battery_voltage`` (0.19 N at 3.7 V, 2.1+)."""
+        return self.motor_thrust_at(self.battery_voltage * PWM_TOP / PWM_MAX)
+
     @property
     def max_thrust(self) -> float:
-        """Return the total thrust of four motors at their cap (N)."""
+        """Return the total thrust of four motors at their ceiling (N)."""
         return 4.0 * self.max_thrust_per_motor
 
     @property
     def thrust_to_weight(self) -> float:
-        """Return max thrust over weight (dimensionless); 1.69 for 29 g at 0.12 N per motor."""
+        """Return max thrust over weight (dimensionless); 2.7 for 29 g at 3.7 V (2.1+)."""
         return self.max_thrust / (self.mass * self.g)
 
     @property
@@ -102,22 +136,30 @@ class CrazyflieParams:
 
     @property
     def max_rotor_speed(self) -> float:
-        """Return the rotor speed at the thrust cap (rad/s)."""
+        """Return the rotor speed at the thrust ceiling (rad/s)."""
         return math.sqrt(self.max_thrust_per_motor / self.k_f)
 
     # --- construction -------------------------------------------------------------------------
     def with_overrides(self, mapping: Mapping[str, object], where: str = "[vehicle]") -> CrazyflieParams:
-        """Return a copy with the fields of ``mapping`` replaced; InputError naming ``where.key`` otherwise."""
+        """Return a copy with the fields of ``mapping`` replaced; InputError naming ``where.key`` otherwise.
+
+        The key ``model`` (one of ``VARIANTS``) first replaces the base by that variant;
+        the other keys then override it.
+        """
         names = {f.name for f in dataclasses.fields(self)}
+        base = self
         changes: dict[str, float] = {}
         for key, value in mapping.items():
+            if key == "model":
+                base = variant(value, where=f"{where}.model")
+                continue
             if key not in names:
-                raise InputError(f"{where}.{key}: unknown vehicle parameter (have: {', '.join(sorted(names))})")
+                raise InputError(f"{where}.{key}: unknown vehicle parameter (have: model, {', '.join(sorted(names))})")
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise InputError(f"{where}.{key}: must be a finite number, got {value!r}")
             changes[key] = float(value)
         try:
-            return dataclasses.replace(self, **changes)
+            return dataclasses.replace(base, **changes)
         except InputError as exc:
             raise InputError(str(exc).replace("[vehicle]", where, 1)) from None
 
@@ -127,24 +169,42 @@ class CrazyflieParams:
         p[P_MASS], p[P_G], p[P_ARM] = self.mass, self.g, self.arm_length
         p[P_IXX], p[P_IYY], p[P_IZZ] = self.ixx, self.iyy, self.izz
         p[P_GAMMA], p[P_KF] = self.thrust_to_torque, self.k_f
-        p[P_FMAX], p[P_FMIN], p[P_TAU] = self.max_thrust_per_motor, self.min_thrust_per_motor, self.motor_tau
+        p[P_FMAX], p[P_FMIN], p[P_TMAX] = self.max_thrust_per_motor, self.thrust_min, self.thrust_max
+        p[P_TAU], p[P_TAU_DOWN] = self.motor_tau, self.motor_tau_down
         p[P_DRAG_XY], p[P_DRAG_Z] = self.drag_xy, self.drag_z
-        p[P_C0], p[P_C1], p[P_C2] = self.thrust_c0, self.thrust_c1, self.thrust_c2
+        p[P_V0], p[P_V1], p[P_V2], p[P_V3] = (self.vmotor2thrust0, self.vmotor2thrust1, self.vmotor2thrust2,
+                                              self.vmotor2thrust3)
+        p[P_VBAT] = self.battery_voltage
         p[P_GROUND] = self.ground_z
         return p
 
 
+# The legacy 45 mm propellers (CONFIG_CRAZYFLIE_LEGACY_PROPELLERS, platform_defaults_cf2.h): the CF2.0 and
+# the CF2.1 shipped with them; the 2.1+ propellers are the firmware's default build.
+_LEGACY = dict(vmotor2thrust0=-0.014830744918356092, vmotor2thrust1=0.04724465241828281,
+               vmotor2thrust2=-0.01847364358025878, vmotor2thrust3=0.005960923942142)
+
+VARIANTS: dict[str, CrazyflieParams] = {
+    # Default: what a Crazyflie bought today runs with the firmware's default build (Kconfig default
+    # CRAZYFLIE_21_PLUS), and the constants every firmware controller is built against (CF_MASS 29 g).
+    "cf2.1+": CrazyflieParams(),
+    # CF2.1 (brushed, legacy propellers): the legacy-propeller build; THRUST2TORQUE 0.007350862856566459 m.
+    "cf2.1": CrazyflieParams(thrust_to_torque=0.007350862856566459, **_LEGACY),
+    # CF2.0, the paper's vehicle: 27 g bare (the paper; Bitcraze CF2.0 datasheet), legacy propellers;
+    # torque/thrust 0.005964552 m identified on a CF2.0 (Förster 2015), the firmware's constant until the
+    # 2025 thrust rework. Its controllers still assume CF_MASS 29 g, as the firmware does.
+    "cf2.0": CrazyflieParams(mass=0.027, thrust_to_torque=0.005964552, **_LEGACY),
+}
+DEFAULT_VARIANT = "cf2.1+"
+
+
+def variant(name: object, where: str = "[vehicle].model") -> CrazyflieParams:
+    """Return the parameters of vehicle variant ``name`` (a key of ``VARIANTS``); InputError naming ``where``."""
+    if not isinstance(name, str) or name not in VARIANTS:
+        raise InputError(f"{where}: unknown vehicle model {name!r} (have: {', '.join(VARIANTS)})")
+    return VARIANTS[name]
+
+
 def crazyflie2() -> CrazyflieParams:
-    """Return the default Crazyflie 2.x parameters (CF_MASS 29 g, the firmware's thrust map)."""
-    return CrazyflieParams()
-
-
-def forster2015() -> CrazyflieParams:
-    """Return Crazyflie 2.0 parameters with Förster's uncompensated PWM->thrust fit.
-
-    f = 2.130295e-11 p^2 + 1.032633e-6 p + 5.484560e-4 (N, p in PWM counts).
-
-    Förster 2015, "System identification of the Crazyflie 2.0 nano quadrocopter", ETH BA thesis;
-    the cap at 0.12 N per motor still applies.
-    """
-    return CrazyflieParams(thrust_c0=5.484560e-4, thrust_c1=1.032633e-6, thrust_c2=2.130295e-11)
+    """Return the default Crazyflie parameters (the CF2.1+ build: CF_MASS 29 g, 2.1+ propellers, 3.7 V)."""
+    return VARIANTS[DEFAULT_VARIANT]

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from firmware_model.crazyflie.commander import (
-    K_ARMED, K_HAVE_SP, K_SIZE, K_TICK, K_USE_EXT, SP_AX, SP_SIZE, SP_STAMP, SP_VX, SP_X, SP_YAW,
+    K_ARMED, K_HAVE_SP, K_SIZE, K_TICK, K_USE_EXT, K_VBAT, SP_AX, SP_SIZE, SP_STAMP, SP_VX, SP_X, SP_YAW,
 )
 from firmware_model.crazyflie.controllers import get_controller
 from firmware_model.crazyflie.dynamics import X_LANDED, X_PX, X_QW, X_QZ, X_R1, X_SIZE, X_VX, X_WX
@@ -137,6 +137,8 @@ class Simulator:
         self._k[:] = 0.0
         self._k[K_ARMED] = 1.0 if flying else 0.0
         self._k[K_HAVE_SP] = 1.0 if flying else 0.0
+        # batteryCompensation's filter starts at 4.2 V at boot and has long converged by take-off.
+        self._k[K_VBAT] = self.params.battery_voltage
         self._sp[:] = 0.0
         self._sp[SP_X], self._sp[SP_X + 1], self._sp[SP_X + 2] = px, py, x[X_PX + 2]
         self._sp[SP_YAW] = yaw

@@ -65,11 +65,16 @@ GRAVITY = 9.81  # m/s^2, GRAVITY_MAGNITUDE
 
 @njit(cache=True)
 def reset(g, s, est):
-    """Zero the integrators (controllerMellingerReset) and the rate memory."""
+    """controllerMellingerInit: zero the integrators and the rate memory (prev_omega starts at 0, as g_self)."""
     for i in range(STATE_SIZE):
         s[i] = 0.0
-    s[S_PREV_WX] = est[E_WX]
-    s[S_PREV_WY] = est[E_WY]
+
+
+@njit(cache=True)
+def _reset_integrators(s):
+    # controllerMellingerReset: the integrators only; prev_omega_* keeps its value.
+    for i in (S_IX, S_IY, S_IZ, S_IMX, S_IMY, S_IMZ):
+        s[i] = 0.0
 
 
 @njit(cache=True)
@@ -89,7 +94,7 @@ def control(tick, sp, est, g, s, ctl):
         ctl[CTL_ROLL] = 0.0
         ctl[CTL_PITCH] = 0.0
         ctl[CTL_YAW] = 0.0
-        reset(g, s, est)
+        _reset_integrators(s)
         return
     ex = sp[SP_X] - est[E_PX]
     ey = sp[SP_X + 1] - est[E_PX + 1]
@@ -160,7 +165,7 @@ def control(tick, sp, est, g, s, ctl):
         ctl[CTL_ROLL] = 0.0
         ctl[CTL_PITCH] = 0.0
         ctl[CTL_YAW] = 0.0
-        reset(g, s, est)
+        _reset_integrators(s)
 
 
 # The compiled loop bound to this controller (kernel.bind; kernel.py says why it is per module).
