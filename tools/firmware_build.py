@@ -73,7 +73,16 @@ float h_supply_voltage(void);
 
 void h_init(int which) {
   memset(&ctl, 0, sizeof(ctl));
-  if (which == 0) controllerPidInit();
+  if (which == 0) {
+    /* controller_pid keeps its memory in file statics and attitudeControllerInit runs once; a call
+       with the null setpoint at a tick where no loop runs makes the next real setpoint a mode
+       change, so controllerPidReinitialize gives the state a freshly booted firmware has. */
+    setpoint_t sp; state_t st; sensorData_t se;
+    memset(&sp, 0, sizeof(sp)); memset(&st, 0, sizeof(st)); memset(&se, 0, sizeof(se));
+    controllerPidInit();
+    controllerPid(&ctl, &sp, &se, &st, 1);
+    memset(&ctl, 0, sizeof(ctl));
+  }
   if (which == 1) controllerMellingerInit(&mel);
   if (which == 2) controllerLeeInit(&lee);
 }
@@ -194,6 +203,7 @@ def chain_source(fw: Path) -> str:
         comp,
         f"void h_chain_reset(void) {{ supplyVoltage = {init.group(1)}; }}",
         "float h_supply_voltage(void) { return supplyVoltage; }",
+        "void h_set_supply(double v) { supplyVoltage = v; }",
         "void h_battery_compensation(const motors_thrust_uncapped_t* a, motors_thrust_uncapped_t* b)"
         " { batteryCompensation(a, b); }",
         "uint16_t h_conv16_to_bits(uint16_t b) { return motorsConv16ToBits(b); }",
@@ -233,6 +243,7 @@ class Firmware:
         self.lib.h_motors.argtypes = (dp, ctypes.c_double, dp)
         self.lib.h_const.restype = ctypes.c_double
         self.lib.h_init.argtypes = (ctypes.c_int,)
+        self.lib.h_set_supply.argtypes = (ctypes.c_double,)
         self._in = (ctypes.c_double * 25)()
         self._out = (ctypes.c_double * 18)()
 

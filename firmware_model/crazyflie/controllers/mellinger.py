@@ -112,7 +112,10 @@ def control(tick, sp, est, g, s, ctl):
     m = g[G_MASS]
     fz = m * (sp[SP_AX + 2] + GRAVITY) + g[G_KP_Z] * ez + g[G_KD_Z] * evz + g[G_KI_Z] * s[S_IZ]
     if mode == MODE_LEVEL:
-        fx = 0.0  # "unknown combination of modes": hover on z, yaw held
+        # "Unknown combination of modes": hover on the z setpoint, the kept velocity feedforward
+        # in e_v, but no acceleration feedforward; yaw held.
+        fz = m * GRAVITY + g[G_KP_Z] * ez + g[G_KD_Z] * evz + g[G_KI_Z] * s[S_IZ]
+        fx = 0.0
         fy = 0.0
         yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
     else:
@@ -158,9 +161,10 @@ def control(tick, sp, est, g, s, ctl):
 
     ctl[CTL_THRUST] = g[G_MTHRUST] * thrust
     if ctl[CTL_THRUST] > 0.0:
-        ctl[CTL_ROLL] = _clamp(mx, -32000.0, 32000.0)
-        ctl[CTL_PITCH] = _clamp(-my, -32000.0, 32000.0)  # legacy pitch: nose up positive
-        ctl[CTL_YAW] = _clamp(-mz, -32000.0, 32000.0)
+        # control_t.roll/pitch/yaw are int16_t: the clamped moments are truncated toward zero.
+        ctl[CTL_ROLL] = float(int(_clamp(mx, -32000.0, 32000.0)))
+        ctl[CTL_PITCH] = float(int(_clamp(-my, -32000.0, 32000.0)))  # legacy pitch: nose up positive
+        ctl[CTL_YAW] = float(int(_clamp(-mz, -32000.0, 32000.0)))
     else:
         ctl[CTL_ROLL] = 0.0
         ctl[CTL_PITCH] = 0.0

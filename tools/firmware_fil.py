@@ -1,0 +1,127 @@
+"""Firmware in the loop: the real firmware's controller and motor chain (tools/firmware_build.py) flying our dynamics.
+
+``fly(fw, controller, setpoints)`` runs the same tick as firmware_model/crazyflie/kernel.py
+(commander watchdog, estimate model, controller, motor chain, rigid body), with the
+controller and the motor chain (powerDistribution -> batteryCompensation -> cap ->
+8-bit PWM) replaced by the compiled firmware; the rest is the project's own code, so a
+difference between ``fly`` and ``fly_model`` is a difference of controller + mixer only.
+
+Usage (the comparison table of issue 13):
+    python tools/firmware_fil.py /path/to/crazyflie-firmware
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from firmware_build import Firmware  # noqa: E402
+
+from firmware_model.crazyflie.commander import K_TICK, SP_MODE, SP_STAMP, SP_VX, SP_X, SP_YAW, effective_setpoint  # noqa: E402
+from firmware_model.crazyflie.dynamics import X_PX, dynamics_step  # noqa: E402
+from firmware_model.crazyflie.estimate import estimate_update  # noqa: E402
+from firmware_model.crazyflie.mixer import pwm_to_thrust  # noqa: E402
+from firmware_model.crazyflie.params import crazyflie2  # noqa: E402
+from firmware_model.crazyflie.simulator import DT, Simulator  # noqa: E402
+
+CONTROLLERS = ("pid", "mellinger", "lee")
+
+
+def _apply(sim: Simulator, row: np.ndarray) -> None:
+    # row: x y z vx vy vz ax ay az yaw; stamped now (a host streaming every tick).
+    sim._sp[SP_X:SP_X + 3] = row[0:3]
+    sim._sp[SP_VX:SP_VX + 6] = row[3:9]
+    sim._sp[SP_YAW] = row[9]
+    sim._sp[SP_STAMP] = sim.t
+
+
+def fly(fw: Firmware | None, controller: str, start, setpoints: np.ndarray, record=None) -> np.ndarray:
+    """Return the true positions (N, 3) flying ``setpoints`` (N, 10), one row per 1 ms tick, from a hover at ``start``.
+
+    ``fw`` None: the project's own compiled loop (firmware_model). ``record(spe, est, ctl, motors)``, if
+    given, is called each tick with the controller's inputs and the firmware's outputs.
+    """
+    sim = Simulator(crazyflie2(), controller)
+    sim.reset(pos=tuple(start), flying=True)
+    n = setpoints.shape[0]
+    out = np.zeros((n, 3))
+    which = CONTROLLERS.index(controller)
+    if fw is not None:
+        fw.init(which)
+        fw.lib.h_set_supply(sim.params.battery_voltage)
+    x, p, sp, spe, k, em, ebuf, ext, est, g, s, ctl, pwm, fcmd = sim._arrays
+    for j in range(n):
+        _apply(sim, setpoints[j])
+        if fw is None:
+            sim.step(1)
+        else:
+            i = int(k[K_TICK])
+            effective_setpoint(i * DT, sp, k, spe)
+            estimate_update(i, i * DT, x, em, ebuf, k, ext, est)
+            c = fw.control(which, spe, est, i)
+            if spe[SP_MODE] == 2.0 or k[1] == 0.0:
+                fcmd[:] = 0.0
+                m = None
+            else:
+                m = fw.motors(c, sim.params.battery_voltage)
+                pwm[:] = m[8:12]
+                pwm_to_thrust(pwm, p, fcmd)
+            if record is not None:
+                record(spe.copy(), est.copy(), c, m)
+            dynamics_step(x, p, fcmd, DT)
+            k[K_TICK] = i + 1
+        out[j] = x[X_PX:X_PX + 3]
+    return out
+
+
+def cases() -> dict[str, tuple[tuple[float, float, float], np.ndarray]]:
+    """Return the comparison cases: name -> (start, setpoints (N, 10) at 1 kHz)."""
+    out = {}
+    n = 4000
+    z = np.zeros((n, 10))
+    z[:, 2] = 1.0
+    z[200:, 2] = 2.0
+    out["z step 1 m"] = ((0.0, 0.0, 1.0), z)
+    xs = np.zeros((n, 10))
+    xs[:, 2] = 1.0
+    xs[200:, 0] = 0.2
+    out["x step 20 cm"] = ((0.0, 0.0, 1.0), xs)
+    from safety.placement import place  # the bundled S2-T4 trial placed as hil simulate places it (position mode)
+    from safety.profile import load_profile
+    from trajectories import load_trajectory
+
+    placed = place(load_trajectory("S2-T4"), load_profile(None))
+    t = placed.t - placed.t[0]
+    tt = np.arange(0.0, t[-1], DT)
+    rows = np.zeros((tt.shape[0], 10))
+    for c in range(3):
+        rows[:, c] = np.interp(tt, t, placed.pos[:, c], )
+    out["S2-T4"] = (tuple(rows[0, 0:3]), rows)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the FIL comparison table: max |firmware-in-the-loop - firmware_model| per case and controller (mm)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("firmware", type=Path, help="crazyflie-firmware checkout")
+    args = ap.parse_args(argv)
+    fw = Firmware(args.firmware)
+    print("| case | controller | max |FIL - model| (mm) | RMS (mm) | FIL overshoot/peak (m) |")
+    print("|---|---|---:|---:|---:|")
+    for name, (start, rows) in cases().items():
+        for c in CONTROLLERS:
+            a = fly(fw, c, start, rows)
+            b = fly(None, c, start, rows)
+            d = np.linalg.norm(a - b, axis=1) * 1e3
+            print(f"| {name} | {c} | {d.max():.4f} | {np.sqrt(np.mean(d * d)):.4f} | {a[:, 2].max():.4f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
