@@ -82,15 +82,15 @@ def test_roll_and_yaw_torques_accelerate_through_the_inertia():
     assert abs(x[X_WX]) < 1e-12 and abs(x[X_WY]) < 1e-12
 
 
-def test_motor_lag_is_first_order_with_tau():
-    x = _hover_state()
-    w0 = x[X_R1]
-    f1 = 0.1
-    w1 = math.sqrt(f1 / P.k_f)
-    n = int(round(P.motor_tau / 0.001))
-    for _ in range(n):
-        dynamics_step(x, PA, np.full(4, f1), 0.001)
-    assert (x[X_R1] - w0) / (w1 - w0) == pytest.approx(1.0 - math.exp(-1.0), abs=1e-3)
+def test_motor_lag_is_first_order_with_tau_up_and_tau_down():
+    for f1, tau in ((0.1, P.motor_tau), (0.03, P.motor_tau_down)):
+        x = _hover_state()
+        w0 = x[X_R1]
+        w1 = math.sqrt(f1 / P.k_f)
+        n = int(round(tau / 0.001))
+        for _ in range(n):
+            dynamics_step(x, PA, np.full(4, f1), 0.001)
+        assert (x[X_R1] - w0) / (w1 - w0) == pytest.approx(1.0 - math.exp(-n * 0.001 / tau), abs=1e-3)
 
 
 def test_mixer_cap_lowers_all_motors_to_keep_the_attitude_difference():
@@ -108,12 +108,19 @@ def test_mixer_cap_lowers_all_motors_to_keep_the_attitude_difference():
     assert list(pwm) == [4000.0, 0.0, 0.0, 4000.0]  # negative motors floored at idle (0)
 
 
-def test_motor_thrust_capped_at_thrust_max_and_zero_below_thrust_min():
+def test_motor_thrust_follows_the_8_bit_duty_and_the_battery():
     f = np.zeros(4)
     pwm_to_thrust(np.array([PWM_MAX, 0.5 * PWM_MAX, 1000.0, 0.0]), PA, f)
-    assert f[0] == pytest.approx(P.max_thrust_per_motor)
-    assert f[1] == pytest.approx(0.5 * P.max_thrust_per_motor)
-    assert f[2] == 0.0 and f[3] == 0.0  # 1000 PWM is 1.8 mN < THRUST_MIN
+    assert f[0] == pytest.approx(P.max_thrust_per_motor)  # the battery's ceiling: 0.19 N at 3.7 V
+    assert f[0] == pytest.approx(0.1910, abs=2e-4)  # duty 255/256 of the VMOTOR2THRUST fit at 3.7 V
+    v_half = P.battery_voltage * (32767 >> 8 << 8) / PWM_MAX  # motors.h: 8-bit duty
+    assert f[1] == pytest.approx(P.motor_thrust_at(v_half))
+    assert f[2] == 0.0 and f[3] == 0.0  # 1000 >> 8 = 3 counts: the motor does not spin up
+    g = np.zeros(4)
+    pwm_to_thrust(np.array([32767.0, 32768.0 + 255.0, 32768.0 + 256.0, 32768.0]), PA, g)
+    assert g[1] == g[3] != g[2]  # one 8-bit step is 256 ratio counts
+    low = P.with_overrides({"battery_voltage": 3.0})
+    assert low.max_thrust_per_motor == pytest.approx(0.112, abs=1e-3)  # the firmware's ceiling at 3.0 V
 
 
 def test_vehicle_rests_on_the_floor_then_takes_off():
