@@ -156,14 +156,15 @@ def test_acceleration_beyond_the_limit_is_shaped_and_refused_when_it_moves_setpo
 
 def test_demands_beyond_the_vehicle_are_warnings_with_the_tracking_consequence(tmp_path, capsys):
     t = np.arange(240) / FPS
-    z = 0.05 * np.sin(2 * np.pi * 3.0 * t)  # 17.8 m/s^2 peak: thrust T/W ~2.8 up, faster than g down
+    z = 0.07 * np.sin(2 * np.pi * 3.0 * t)  # 24.9 m/s^2 peak: thrust T/W ~3.5 up, faster than g down
     lab = write_profile(tmp_path, "[limits]\nmax_speed = 3.0\nmax_accel = 60.0\n")
     rc, out, err = run(capsys, write_traj(tmp_path, "kick", t, 0 * t, z), "--profile", lab, "--json")
     report = json.loads(out)
     assert rc == 0 and err == "" and report["verdict"] == "pass"
     kinds = {w["kind"]: w for w in report["warnings"]}
     assert {"thrust", "freefall"} <= set(kinds)
-    assert kinds["thrust"]["limit"] == pytest.approx(0.48) and kinds["thrust"]["value"] > 0.48
+    # the battery's ceiling (4 x 0.191 N at 3.7 V, motors after compensation), not 4 x THRUST_MAX
+    assert kinds["thrust"]["limit"] == pytest.approx(0.764, abs=1e-3) and kinds["thrust"]["value"] > 0.764
     assert "undershoot" in kinds["thrust"]["message"]
 
 
@@ -173,7 +174,7 @@ def test_vehicle_override_changes_the_envelope(tmp_path, capsys):
     path = write_traj(tmp_path, "kick", t, 0 * t, z)
     rc, out, _ = run(capsys, path, "--json")
     assert rc == 0 and not [w for w in json.loads(out)["warnings"] if w["kind"] == "thrust"]
-    heavy = write_profile(tmp_path, "[vehicle]\nmass = 0.040\n")  # T/W 1.22 only
+    heavy = write_profile(tmp_path, "[vehicle]\nmass = 0.060\n")  # T/W 1.3 only
     rc, out, _ = run(capsys, path, "--json", "--profile", heavy)
     assert rc == 0 and [w for w in json.loads(out)["warnings"] if w["kind"] == "thrust"]
 
