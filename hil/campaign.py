@@ -118,6 +118,7 @@ def plan(specs: Sequence[str], controllers: Sequence[str], feedforward: bool, pr
     from safety.profile import load_profile
 
     simulate.vehicle_params(load_profile(profile_path))  # profile and [vehicle] errors before any run
+    simulate.estimate_model(load_profile(profile_path))  # and [estimate] ones
     trajs = [load_trajectory(s) for s in specs]
     ids = [t.id for t in trajs]
     dup = {i for i in ids if ids.count(i) > 1}

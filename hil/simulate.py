@@ -83,6 +83,7 @@ def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | N
     check_controller(controller)
     profile = load_profile(profile_path)
     vehicle_params(profile)  # [vehicle] errors surface before anything runs
+    estimate_model(profile)  # and [estimate] ones
     return RunSpec(trajectory=traj, controller=controller, feedforward=feedforward, profile=profile)
 
 
@@ -91,6 +92,13 @@ def vehicle_params(profile: LabProfile):
     from firmware_model.crazyflie.params import crazyflie2
 
     return crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
+
+
+def estimate_model(profile: LabProfile):
+    """Return the estimate/delay model of the profile's [estimate] table (InputError naming the key)."""
+    from firmware_model.crazyflie.estimate import EstimateModel
+
+    return EstimateModel.from_mapping(profile.estimate, where=f"{profile.source}: [estimate]")
 
 
 def warm_up(controller_names: tuple[str, ...] | list[str]) -> None:
@@ -129,7 +137,7 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
     guarded = Guard(spec.profile).apply_path(placed.t, placed.pos, vel, acc)
     t0 = time.perf_counter()
     track = simulate_track(vehicle_params(spec.profile), spec.controller, guarded.t, guarded.pos,
-                           vel=guarded.vel, acc=guarded.acc)
+                           vel=guarded.vel, acc=guarded.acc, estimate=estimate_model(spec.profile))
     sim_wall = time.perf_counter() - t0
     bad = ~np.isfinite(np.asarray(track.pos)).all(axis=1)
     if bad.any():

@@ -6,14 +6,17 @@ One file describes one lab set-up (``shared/CONTRACT.md``, "Lab profile")::
     [fence]      min = [x, y, z], max = [x, y, z] (m), margin (m)
     [limits]     max_speed (m/s), max_accel (m/s^2), max_deviation (m)
     [failsafe]   action = "land" | "hold", mocap_timeout_s, link_timeout_s
-    [vehicle]    raw overrides of the emulated vehicle's parameters
+    [vehicle]    model = "cf2.0" | "cf2.1" | "cf2.1+" and raw overrides of the emulated vehicle's parameters
+    [estimate]   the delays a vehicle flies with: mocap rate_hz, latency_s, pos_noise_m, vel_noise_mps,
+                 dropout, link_latency_s (firmware_model.crazyflie.estimate.EstimateModel)
 
 Missing keys take the defaults below (the ones of CONTRACT.md); unknown
 tables or keys, wrong types, non-finite numbers and impossible combinations
 are refused with an `InputError` naming ``FILE: [table] key: reason`` (exit 2),
 because a typo in a safety file must never turn into a silently ignored limit.
-The ``[vehicle]`` table is kept as a raw str -> float mapping: only
-`firmware_model.crazyflie.params` knows which keys exist there, and validates them.
+The ``[vehicle]`` and ``[estimate]`` tables are kept as raw str -> number mappings (``model`` a
+string): only `firmware_model.crazyflie` (params.py, estimate.py) knows which keys exist there,
+and validates them.
 """
 
 from __future__ import annotations
@@ -85,11 +88,13 @@ class LabProfile:
     fence: Fence = Fence()
     limits: Limits = Limits()
     failsafe: Failsafe = Failsafe()
-    vehicle: Mapping[str, float] = field(default_factory=dict, hash=False)  # raw [vehicle] overrides, validated by firmware_model
+    vehicle: Mapping[str, float | str] = field(default_factory=dict, hash=False)  # raw [vehicle], validated by firmware_model
     source: str = "defaults"  # the profile's path, or "defaults"
+    estimate: Mapping[str, float] = field(default_factory=dict, hash=False)  # raw [estimate], validated by firmware_model
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "vehicle", MappingProxyType(dict(self.vehicle)))
+        object.__setattr__(self, "estimate", MappingProxyType(dict(self.estimate)))
 
 
 DEFAULT_PROFILE = LabProfile()
@@ -101,6 +106,7 @@ _SCHEMA: dict[str, dict[str, str]] = {
     "limits": {"max_speed": "number", "max_accel": "number", "max_deviation": "number"},
     "failsafe": {"action": "action", "mocap_timeout_s": "number", "link_timeout_s": "number"},
 }
+_RAW = ("vehicle", "estimate")  # tables whose keys firmware_model validates
 _AXES = "xyz"
 
 
@@ -133,8 +139,8 @@ def load_profile(path: str | None) -> LabProfile:
 def profile_from_mapping(doc: Mapping[str, Any], source: str = "<profile>") -> LabProfile:
     """Return the validated `LabProfile` of an already-parsed TOML document (tables -> keys -> values)."""
     for table, body in doc.items():
-        if table != "vehicle" and table not in _SCHEMA:
-            known = ", ".join(f"[{t}]" for t in (*_SCHEMA, "vehicle"))
+        if table not in _RAW and table not in _SCHEMA:
+            known = ", ".join(f"[{t}]" for t in (*_SCHEMA, *_RAW))
             if isinstance(body, Mapping):
                 raise InputError(f"{source}: [{table}]: unknown table (known: {known})")
             raise InputError(f"{source}: {table}: unknown key outside any table (tables: {known})")
@@ -148,13 +154,14 @@ def profile_from_mapping(doc: Mapping[str, Any], source: str = "<profile>") -> L
                 raise InputError(f"{source}: [{table}] {key}: unknown key (known: {', '.join(keys)})")
         values[table] = {key: _convert(source, table, key, kind, body[key]) for key, kind in keys.items() if key in body}
     vehicle = _vehicle(source, doc.get("vehicle", {}))
+    estimate = _raw_numbers(source, "estimate", doc.get("estimate", {}))
 
     placement = Placement(**values["placement"])
     fence = Fence(**values["fence"])
     limits = Limits(**values["limits"])
     failsafe = Failsafe(**values["failsafe"])
     _check_values(source, placement, fence, limits, failsafe)
-    return LabProfile(placement, fence, limits, failsafe, vehicle, source)
+    return LabProfile(placement, fence, limits, failsafe, vehicle, source, estimate)
 
 
 def _toml_where(message: str) -> str:
@@ -185,12 +192,26 @@ def _convert(source: str, table: str, key: str, kind: str, value: Any) -> Any:
     return value
 
 
-def _vehicle(source: str, body: Mapping[str, Any]) -> dict[str, float]:
-    out: dict[str, float] = {}
+def _vehicle(source: str, body: Mapping[str, Any]) -> dict[str, float | str]:
+    out: dict[str, float | str] = {}
     for key, value in body.items():
+        if key == "model":  # the variant's name; firmware_model.crazyflie.params.VARIANTS validates it
+            if not isinstance(value, str):
+                raise InputError(f"{source}: [vehicle] model: must be a string such as \"cf2.1+\", not {_tname(value)}")
+            out[key] = value
+            continue
         if isinstance(value, Mapping):
             raise InputError(f"{source}: [vehicle] {key}: must be a number, not a table")
         out[key] = _number(source, "vehicle", key, value)
+    return out
+
+
+def _raw_numbers(source: str, table: str, body: Mapping[str, Any]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for key, value in body.items():
+        if isinstance(value, Mapping):
+            raise InputError(f"{source}: [{table}] {key}: must be a number, not a table")
+        out[key] = _number(source, table, key, value)
     return out
 
 

@@ -70,7 +70,7 @@ def fly(fw: Firmware | None, controller: str, start, setpoints: np.ndarray, reco
                 m = None
             else:
                 m = fw.motors(c, sim.params.battery_voltage)
-                pwm[:] = m[8:12]
+                pwm[0:4] = m[8:12]
                 pwm_to_thrust(pwm, p, fcmd)
             if record is not None:
                 record(spe.copy(), est.copy(), c, m)

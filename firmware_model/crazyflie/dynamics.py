@@ -27,7 +27,7 @@ from numba import njit
 
 from firmware_model.crazyflie.params import (
     P_ARM, P_DRAG_XY, P_DRAG_Z, P_FMAX, P_G, P_GAMMA, P_GROUND, P_IXX, P_IYY, P_IZZ, P_KF, P_MASS, P_TAU,
-    P_TAU_DOWN,
+    P_ALPHA_DOWN, P_ALPHA_DT, P_ALPHA_UP, P_TAU_DOWN,
 )
 from firmware_model.crazyflie.rotation import quat_to_rotation
 
@@ -127,8 +127,12 @@ def dynamics_step(x, p, f_cmd, dt):
             _level_on_floor(x, p)
 
     # Rotors: first-order lag of the rotor speed toward sqrt(F_cmd / k_f), faster up than down.
-    alpha_up = 1.0 - math.exp(-dt / p[P_TAU])
-    alpha_down = 1.0 - math.exp(-dt / p[P_TAU_DOWN])
+    if p[P_ALPHA_DT] != dt:  # the lag factors for this step, computed once per dt (the kernel's is fixed)
+        p[P_ALPHA_UP] = 1.0 - math.exp(-dt / p[P_TAU])
+        p[P_ALPHA_DOWN] = 1.0 - math.exp(-dt / p[P_TAU_DOWN])
+        p[P_ALPHA_DT] = dt
+    alpha_up = p[P_ALPHA_UP]
+    alpha_down = p[P_ALPHA_DOWN]
     wmax = math.sqrt(p[P_FMAX] / kf)
     for i in range(4):
         f = f_cmd[i]

@@ -14,6 +14,7 @@ MAVLink ODOMETRY), held until the next.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -27,7 +28,7 @@ from trajectories.errors import InputError
 
 E_PX, E_PY, E_PZ, E_VX, E_VY, E_VZ, E_QW, E_QX, E_QY, E_QZ, E_WX, E_WY, E_WZ = range(13)
 E_SIZE = 13
-EM_DECIM, EM_LATENCY, EM_POS_NOISE, EM_VEL_NOISE, EM_SIZE = 0, 1, 2, 3, 4
+EM_DECIM, EM_LATENCY, EM_POS_NOISE, EM_VEL_NOISE, EM_DROPOUT, EM_SIZE = 0, 1, 2, 3, 4, 5
 EXT_PX, EXT_VX, EXT_T, EXT_HAVE, EXT_SIZE = 0, 3, 6, 7, 8
 EXTERNAL_TIMEOUT_S = 0.5  # external estimate older than this is invalid (BRIEF: estimate_valid)
 
@@ -40,8 +41,15 @@ class EstimateModel:
     latency_s: float = 0.0  # s, from sampling to the controller
     pos_noise_m: float = 0.0  # m, white Gaussian std per axis
     vel_noise_mps: float = 0.0  # m/s, white Gaussian std per axis
+    dropout: float = 0.0  # probability that a sample is lost (a mocap frame or radio packet); the estimate holds
+    # s, host -> vehicle setpoint latency (radio): a setpoint takes effect this long after it is sent
+    link_latency_s: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.dropout, (int, float)) and 0.0 <= self.dropout < 1.0):
+            raise InputError(f"estimate.dropout: must be in [0, 1), got {self.dropout!r}")
+        if not (isinstance(self.link_latency_s, (int, float)) and 0.0 <= self.link_latency_s <= 1.0):
+            raise InputError(f"estimate.link_latency_s: must be in [0, 1] s, got {self.link_latency_s!r}")
         for name in ("rate_hz", "latency_s", "pos_noise_m", "vel_noise_mps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0.0:
@@ -63,7 +71,7 @@ class EstimateModel:
     @classmethod
     def from_mapping(cls, mapping: Mapping[str, object], where: str = "[estimate]") -> EstimateModel:
         """Return the model given by a TOML-like table; InputError naming ``where.key`` on a bad key or value."""
-        names = {"rate_hz", "latency_s", "pos_noise_m", "vel_noise_mps"}
+        names = {f.name for f in dataclasses.fields(cls)}
         for key, value in mapping.items():
             if key not in names:
                 raise InputError(f"{where}.{key}: unknown estimate parameter (have: {', '.join(sorted(names))})")
@@ -81,6 +89,7 @@ class EstimateModel:
         a[EM_LATENCY] = self.latency_s
         a[EM_POS_NOISE] = self.pos_noise_m
         a[EM_VEL_NOISE] = self.vel_noise_mps
+        a[EM_DROPOUT] = self.dropout
         return a
 
     def buffer(self, dt: float) -> np.ndarray:
@@ -124,7 +133,7 @@ def estimate_update(tick, t, x, em, ebuf, k, ext, est):
         k[K_EUNREAD] = 0.0
         return
     nb = ebuf.shape[0]
-    if tick % int(em[EM_DECIM]) == 0:
+    if tick % int(em[EM_DECIM]) == 0 and not (em[EM_DROPOUT] > 0.0 and np.random.random() < em[EM_DROPOUT]):
         h = int(k[K_EHEAD])
         ebuf[h, 0] = t
         sp, sv = em[EM_POS_NOISE], em[EM_VEL_NOISE]

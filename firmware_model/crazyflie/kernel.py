@@ -29,7 +29,7 @@ from firmware_model.crazyflie.commander import (
 )
 from firmware_model.crazyflie.dynamics import X_PX, dynamics_step
 from firmware_model.crazyflie.estimate import estimate_update
-from firmware_model.crazyflie.mixer import cap, compensate, distribute, pwm_to_thrust
+from firmware_model.crazyflie.mixer import PWM_MEMO_VALID, motor_chain
 from firmware_model.crazyflie.params import BATTERY_FILTER, P_VBAT
 
 
@@ -45,12 +45,10 @@ def tick(control, dt, arrays):
     if spe[SP_MODE] == MODE_STOP or k[K_ARMED] == 0.0:
         for m in range(4):
             fcmd[m] = 0.0  # supervisorAreMotorsAllowedToRun() is false: motors stopped
+        pwm[PWM_MEMO_VALID] = 0.0
     else:
-        distribute(ctl, p, pwm)
         k[K_VBAT] += BATTERY_FILTER * (p[P_VBAT] - k[K_VBAT])  # batteryCompensation's low pass
-        compensate(pwm, k[K_VBAT], p)
-        cap(pwm)
-        pwm_to_thrust(pwm, p, fcmd)
+        motor_chain(ctl, k[K_VBAT], p, pwm, fcmd)
     dynamics_step(x, p, fcmd, dt)
     k[K_TICK] = i + 1
 
@@ -63,12 +61,24 @@ def run_ticks(control, n, dt, arrays):
 
 
 @njit
-def run_track(control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos):
+def _apply_row(sp, k, dt, pos, vel, acc, use_ff, j):
+    for i in range(3):
+        sp[SP_X + i] = pos[j, i]
+        sp[SP_VX + i] = vel[j, i] if use_ff else 0.0
+        sp[SP_AX + i] = acc[j, i] if use_ff else 0.0
+    sp[SP_STAMP] = k[K_TICK] * dt
+    if k[K_ARMED] != 0.0:
+        k[K_HAVE_SP] = 1.0
+
+
+@njit
+def run_track(control, settle_ticks, ts, pos, vel, acc, use_ff, lat_ticks, dt, arrays, out_pos):
     """Fly a whole track; return the number of ticks simulated.
 
     Settles ``settle_ticks`` on ``pos[0]`` (the setpoint re-sent every tick, as a
-    host streaming it), then applies row j at ``ts[j] - ts[0]`` and holds it until
-    the next; ``out_pos[j]`` is the true position at the instant row j is applied.
+    host streaming it), then row j is sent at ``ts[j] - ts[0]`` and takes effect
+    ``lat_ticks`` ticks later (the link latency), held until the next;
+    ``out_pos[j]`` is the true position at the instant row j is sent.
     """
     x, sp, k = arrays[0], arrays[2], arrays[4]
     n = ts.shape[0]
@@ -84,21 +94,28 @@ def run_track(control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_
         tick(control, dt, arrays)
         ticks += 1
     start = k[K_TICK]
-    for j in range(n):
-        for i in range(3):
-            sp[SP_X + i] = pos[j, i]
-            sp[SP_VX + i] = vel[j, i] if use_ff else 0.0
-            sp[SP_AX + i] = acc[j, i] if use_ff else 0.0
-        sp[SP_STAMP] = k[K_TICK] * dt
-        if k[K_ARMED] != 0.0:
-            k[K_HAVE_SP] = 1.0
-        for i in range(3):
-            out_pos[j, i] = x[X_PX + i]
-        if j + 1 < n:
-            target = start + np.rint((ts[j + 1] - ts[0]) / dt)
-            while k[K_TICK] < target:
-                tick(control, dt, arrays)
-                ticks += 1
+    j_sent = 0
+    j_applied = 0
+    send_at = 0.0  # tick (from start) at which row j_sent is sent; row j_applied takes effect lat_ticks later
+    apply_at = float(lat_ticks)
+    now = 0.0
+    while True:
+        while j_sent < n and now >= send_at:
+            for i in range(3):
+                out_pos[j_sent, i] = x[X_PX + i]
+            j_sent += 1
+            if j_sent < n:
+                send_at = np.rint((ts[j_sent] - ts[0]) / dt)
+        while j_applied < n and now >= apply_at:
+            _apply_row(sp, k, dt, pos, vel, acc, use_ff, j_applied)
+            j_applied += 1
+            if j_applied < n:
+                apply_at = np.rint((ts[j_applied] - ts[0]) / dt) + lat_ticks
+        if j_sent >= n and j_applied >= n:
+            break
+        tick(control, dt, arrays)
+        ticks += 1
+        now = k[K_TICK] - start
     return ticks
 
 
@@ -119,8 +136,8 @@ def bind(module):
     def bound_run_ticks(n, dt, arrays):
         run_ticks(module.control, n, dt, arrays)
 
-    def bound_run_track(settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos):
-        return run_track(module.control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos)
+    def bound_run_track(settle_ticks, ts, pos, vel, acc, use_ff, lat_ticks, dt, arrays, out_pos):
+        return run_track(module.control, settle_ticks, ts, pos, vel, acc, use_ff, lat_ticks, dt, arrays, out_pos)
 
     for f, what in ((bound_run_ticks, "run_ticks"), (bound_run_track, "run_track")):
         f.__qualname__ = f"bind.{module.NAME}.{what}"

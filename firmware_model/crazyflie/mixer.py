@@ -23,17 +23,22 @@ The vehicle's motor then gives VMOTOR2THRUST(v_battery * ratio_8bit * 256 / 6553
 
 from __future__ import annotations
 
-from numba import njit
-
 import math
 
+import numpy as np
+from numba import njit
+
 from firmware_model.crazyflie.params import (
-    P_ARM, P_FMIN, P_GAMMA, P_TMAX, P_V0, P_V1, P_V2, P_V3, P_VBAT, PWM_BITS, PWM_MAX,
+    P_ARM, P_FMIN, P_GAMMA, P_INV_P, P_INV_Q0, P_INV_Q1, P_INV_RP, P_INV_RP3, P_TMAX, P_V0, P_V1, P_V2, P_V3,
+    P_VBAT, PWM_BITS, PWM_MAX,
 )
 
 # Control output layout (the firmware's control_t), shared by every controller.
 CTL_MODE, CTL_THRUST, CTL_ROLL, CTL_PITCH, CTL_YAW, CTL_THRUST_SI, CTL_TX, CTL_TY, CTL_TZ = range(9)
 CTL_SIZE = 9
+# The motor-chain array (``pwm`` in kernel.py): the four PWM ratios, then a memo of the inputs that
+# produced the current thrust commands (control_t, filtered supply voltage, valid flag).
+PWM_MEMO_CTL, PWM_MEMO_SUPPLY, PWM_MEMO_VALID, PWM_SIZE = 4, 4 + 9, 4 + 10, 4 + 11
 MODE_LEGACY = 0.0  # controlModeLegacy
 MODE_FORCE_TORQUE = 1.0  # controlModeForceTorque
 
@@ -92,33 +97,34 @@ def distribute(ctl, p, pwm):
 
 
 @njit(cache=True)
-def _cbrt(v):
-    return math.copysign(abs(v) ** (1.0 / 3.0), v)
+def compensate_one(ratio, inv_supply, p):
+    """Return motorsCompensateBatteryVoltage (motors.c): the ratio giving ``ratio``'s thrust at 1/``inv_supply`` V.
 
-
-@njit(cache=True)
-def compensate_one(ratio, supply, p):
-    """Return motorsCompensateBatteryVoltage(ratio, supply) (motors.c): the ratio giving ratio's thrust at ``supply`` V."""
-    if supply < 2.0:
-        return 0.0
-    thrust = ratio / PWM_MAX * p[P_TMAX]
+    The firmware's Cardano inversion of the VMOTOR2THRUST cubic, with its constant parts
+    computed once (params.to_array P_INV_*) and cbrtf(q + qrp) + cbrtf(q - qrp) taken as
+    c - (r - p^2) / c, c = cbrt(q + qrp) (the two roots' product is -(r - p^2)): the same
+    number to rounding, at a third of the cost in the 1 kHz loop.
+    """
+    thrust = ratio * (1.0 / PWM_MAX) * p[P_TMAX]
     if thrust < p[P_FMIN]:
         return 0.0
-    v0, v1, v2, v3 = p[P_V0], p[P_V1], p[P_V2], p[P_V3]
-    pp = -v2 / (3.0 * v3)
-    q = pp * pp * pp + (v2 * v1 - 3.0 * v3 * (v0 - thrust)) / (6.0 * v3 * v3)
-    r = v1 / (3.0 * v3)
-    rp = r - pp * pp
-    qrp = math.sqrt(q * q + rp * rp * rp)
-    volts = _cbrt(q + qrp) + _cbrt(q - qrp) + pp
-    return PWM_MAX * (volts / supply)
+    q = p[P_INV_Q0] + p[P_INV_Q1] * thrust
+    qrp = math.sqrt(q * q + p[P_INV_RP3])
+    c = np.cbrt(q + qrp)
+    volts = (c - p[P_INV_RP] / c if c != 0.0 else np.cbrt(q - qrp)) + p[P_INV_P]
+    return PWM_MAX * volts * inv_supply
 
 
 @njit(cache=True)
 def compensate(pwm, supply, p):
     """Battery-compensate the four uncapped counts ``pwm`` in place (stabilizer.c batteryCompensation)."""
+    if supply < 2.0:  # a damaged battery: motorsCompensateBatteryVoltage returns 0
+        for i in range(4):
+            pwm[i] = 0.0
+        return
+    inv = 1.0 / supply
     for i in range(4):
-        pwm[i] = to_int32(compensate_one(pwm[i], supply, p))
+        pwm[i] = to_int32(compensate_one(pwm[i], inv, p))
 
 
 @njit(cache=True)
@@ -136,6 +142,32 @@ def cap(pwm):
         v = pwm[i] - reduction
         pwm[i] = v if v > 0.0 else 0.0
     return reduction > 0.0
+
+
+@njit(cache=True)
+def motor_chain(ctl, supply, p, pwm, f_cmd):
+    """Run the chain (distribute, compensate, cap, 8-bit PWM, motor) from ``ctl`` into ``f_cmd``, memoised.
+
+    The controllers update control_t at 500 Hz and the supply filter settles, so at 1 kHz
+    every other tick repeats the last inputs: then the last thrust commands stand (the
+    same numbers; the chain is a pure function of control_t and the supply voltage).
+    """
+    if pwm[PWM_MEMO_VALID] != 0.0 and pwm[PWM_MEMO_SUPPLY] == supply:
+        same = True
+        for i in range(CTL_SIZE):
+            if pwm[PWM_MEMO_CTL + i] != ctl[i]:
+                same = False
+                break
+        if same:
+            return
+    distribute(ctl, p, pwm)
+    compensate(pwm, supply, p)
+    cap(pwm)
+    pwm_to_thrust(pwm, p, f_cmd)
+    for i in range(CTL_SIZE):
+        pwm[PWM_MEMO_CTL + i] = ctl[i]
+    pwm[PWM_MEMO_SUPPLY] = supply
+    pwm[PWM_MEMO_VALID] = 1.0
 
 
 @njit(cache=True)

@@ -44,7 +44,12 @@ BATTERY_FILTER = 0.01
 P_MASS, P_G, P_ARM, P_IXX, P_IYY, P_IZZ, P_GAMMA, P_KF = range(8)
 P_FMAX, P_FMIN, P_TAU, P_DRAG_XY, P_DRAG_Z, P_V0, P_V1, P_V2, P_GROUND = range(8, 17)
 P_V3, P_TMAX, P_VBAT, P_TAU_DOWN = range(17, 21)
-P_SIZE = 21
+# The inverse of the VMOTOR2THRUST cubic (motorsCompensateBatteryVoltage) in constants computed once:
+# p = -v2 / (3 v3), q = Q0 + Q1 thrust, r - p^2 and its cube.
+P_INV_P, P_INV_Q0, P_INV_Q1, P_INV_RP, P_INV_RP3 = range(21, 26)
+# The rotor lag factors 1 - exp(-dt / tau), filled by dynamics_step for the dt it is called with.
+P_ALPHA_DT, P_ALPHA_UP, P_ALPHA_DOWN = range(26, 29)
+P_SIZE = 29
 
 # Sources of the per-build constants (crazyflie-firmware, commit in tests/data/firmware_golden_meta.json).
 _PD = "platform_defaults_cf2.h"
@@ -176,6 +181,13 @@ class CrazyflieParams:
                                               self.vmotor2thrust3)
         p[P_VBAT] = self.battery_voltage
         p[P_GROUND] = self.ground_z
+        v0, v1, v2, v3 = self.vmotor2thrust0, self.vmotor2thrust1, self.vmotor2thrust2, self.vmotor2thrust3
+        pp = -v2 / (3.0 * v3)
+        p[P_INV_P] = pp
+        p[P_INV_Q0] = pp * pp * pp + (v2 * v1 - 3.0 * v3 * v0) / (6.0 * v3 * v3)
+        p[P_INV_Q1] = 3.0 * v3 / (6.0 * v3 * v3)
+        p[P_INV_RP] = v1 / (3.0 * v3) - pp * pp
+        p[P_INV_RP3] = p[P_INV_RP] ** 3
         return p
 
 

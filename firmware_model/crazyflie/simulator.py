@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -23,7 +24,7 @@ from firmware_model.crazyflie.estimate import (
     E_PX, E_QW, E_SIZE, E_VX, E_WX, EXT_HAVE, EXT_PX, EXT_SIZE, EXT_T, EXT_VX, EXTERNAL_TIMEOUT_S,
     EstimateModel, estimate_init, seed_noise,
 )
-from firmware_model.crazyflie.mixer import CTL_SIZE
+from firmware_model.crazyflie.mixer import CTL_SIZE, PWM_SIZE
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from trajectories.errors import FlightAborted, InputError
 
@@ -98,6 +99,8 @@ class Simulator:
         self._p = self.params.to_array()
         self._g = self._spec.default_gains()
         self._em = self.estimate_model.to_array(DT)
+        self._link_ticks = int(round(self.estimate_model.link_latency_s / DT))
+        self._pending: deque = deque()  # (tick it takes effect, setpoint row), the link latency's queue
         self._x = np.zeros(X_SIZE)
         self._sp = np.zeros(SP_SIZE)
         self._spe = np.zeros(SP_SIZE)
@@ -107,7 +110,7 @@ class Simulator:
         self._est = np.zeros(E_SIZE)
         self._s = np.zeros(self._spec.state_size)
         self._ctl = np.zeros(CTL_SIZE)
-        self._pwm = np.zeros(4)
+        self._pwm = np.zeros(PWM_SIZE)
         self._fcmd = np.zeros(4)
         # The kernel's view (kernel.py): the same arrays, in place, as one tuple.
         self._arrays = (self._x, self._p, self._sp, self._spe, self._k, self._em, self._ebuf, self._ext,
@@ -142,9 +145,11 @@ class Simulator:
         self._sp[:] = 0.0
         self._sp[SP_X], self._sp[SP_X + 1], self._sp[SP_X + 2] = px, py, x[X_PX + 2]
         self._sp[SP_YAW] = yaw
+        self._pending.clear()
         self._ebuf[:] = 0.0
         self._ext[:] = 0.0
         self._ctl[:] = 0.0
+        self._pwm[:] = 0.0
         seed_noise(self._seed)
         estimate_init(x, self._est)
         self._spec.reset(self._g, self._s, self._est)
@@ -172,11 +177,17 @@ class Simulator:
     def set_setpoint(self, pos: Sequence[float], vel: Sequence[float] | None = None,
                      acc: Sequence[float] | None = None, yaw: float = 0.0) -> None:
         """Give a position setpoint (lab z up: m, m/s, m/s^2, rad), stamped now; vel/acc None = no feedforward."""
+        row = (_vec(pos, 3, "setpoint pos"), (0.0, 0.0, 0.0) if vel is None else _vec(vel, 3, "setpoint vel"),
+               (0.0, 0.0, 0.0) if acc is None else _vec(acc, 3, "setpoint acc"), _num(yaw, "setpoint yaw"))
+        if self._link_ticks == 0:
+            self._apply_setpoint(row)
+        else:  # the link latency: it takes effect that many ticks from now (step() applies it)
+            self._pending.append((int(self._k[K_TICK]) + self._link_ticks, row))
+
+    def _apply_setpoint(self, row) -> None:
         sp = self._sp
-        sp[SP_X:SP_X + 3] = _vec(pos, 3, "setpoint pos")
-        sp[SP_VX:SP_VX + 3] = (0.0, 0.0, 0.0) if vel is None else _vec(vel, 3, "setpoint vel")
-        sp[SP_AX:SP_AX + 3] = (0.0, 0.0, 0.0) if acc is None else _vec(acc, 3, "setpoint acc")
-        sp[SP_YAW] = _num(yaw, "setpoint yaw")
+        sp[SP_X:SP_X + 3], sp[SP_VX:SP_VX + 3], sp[SP_AX:SP_AX + 3] = row[0], row[1], row[2]
+        sp[SP_YAW] = row[3]
         sp[SP_STAMP] = self.t
         if self._k[K_ARMED] != 0.0:
             self._k[K_HAVE_SP] = 1.0
@@ -219,7 +230,16 @@ class Simulator:
         """Advance ``n`` physics ticks (1 ms each) in one compiled call."""
         if n <= 0:
             return
-        self._spec.run_ticks(int(n), DT, self._arrays)
+        end = int(self._k[K_TICK]) + int(n)
+        while self._pending and self._pending[0][0] < end:
+            due, row = self._pending.popleft()
+            ahead = due - int(self._k[K_TICK])
+            if ahead > 0:
+                self._spec.run_ticks(ahead, DT, self._arrays)
+            self._apply_setpoint(row)
+        left = end - int(self._k[K_TICK])
+        if left > 0:
+            self._spec.run_ticks(left, DT, self._arrays)
 
     # --- outputs --------------------------------------------------------------------------------
     def _motor_thrust(self) -> tuple[float, float, float, float]:
@@ -292,7 +312,8 @@ def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarra
     sim.reset(pos=tuple(p3[0]), flying=True)
     out = np.zeros((n, 3))
     start = time.perf_counter()
-    steps = sim._spec.run_track(int(round(settle_s / DT)), ts, p3, v3, a3, use_ff, DT, sim._arrays, out)
+    lat_ticks = int(round(sim.estimate_model.link_latency_s / DT))
+    steps = sim._spec.run_track(int(round(settle_s / DT)), ts, p3, v3, a3, use_ff, lat_ticks, DT, sim._arrays, out)
     wall = time.perf_counter() - start
     if not np.all(np.isfinite(out)):
         k = int(np.argmax(~np.all(np.isfinite(out), axis=1)))

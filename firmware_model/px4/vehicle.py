@@ -35,6 +35,7 @@ from firmware_model.px4.handlers import MessageHandler, build_params
 from firmware_model.px4.link import (
     API_LOCAL_BASE, API_TARGET_BASE, GCS_LOCAL_BASE, GCS_TARGET_PORT, LinkFaults, MavlinkLink,
 )
+from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.wire.px4 import FlightMode
 from firmware_model.crazyflie.simulator import Simulator
@@ -58,6 +59,7 @@ class VehicleConfig:
     speed: float = 1.0  # vehicle seconds per wall second
     controller: str = "pid"
     params: CrazyflieParams = field(default_factory=crazyflie2)
+    estimate: EstimateModel = field(default_factory=EstimateModel)  # the profile's [estimate]: mocap and link delays
     mocap: str = "internal"  # "internal": the Simulator's estimate model; "zenoh": ODOMETRY over MAVLink only
     zenoh_config: str | None = None
     faults: LinkFaults = LinkFaults()
@@ -161,7 +163,7 @@ class Vehicle:
 
     # --- the simulator and its parameters ---------------------------------------------------
     def _make_sim(self, controller: str) -> Simulator:
-        return Simulator(self.config.params, controller, seed=self.config.seed)
+        return Simulator(self.config.params, controller, self.config.estimate, seed=self.config.seed)
 
     @property
     def sim(self) -> Simulator:

@@ -64,6 +64,7 @@ def _dropout(text: str | None) -> tuple[float, float] | None:
 def run(args: argparse.Namespace) -> int:
     """Run `hil emulate`; return the exit code."""
     from firmware_model.px4.link import LinkFaults
+    from firmware_model.crazyflie.estimate import EstimateModel
     from firmware_model.crazyflie.params import crazyflie2
     from firmware_model.px4.signing import load_signing_key
     from firmware_model.px4.vehicle import Vehicle, VehicleConfig
@@ -72,10 +73,12 @@ def run(args: argparse.Namespace) -> int:
 
     profile = load_profile(args.profile)
     params = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
+    estimate = EstimateModel.from_mapping(profile.estimate, where=f"{profile.source}: [estimate]")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise InputError(f"--duration: must be > 0, got {args.duration:g}")
     config = VehicleConfig(
-        instance=args.instance, speed=args.speed, controller=args.controller, params=params, mocap=args.mocap,
+        instance=args.instance, speed=args.speed, controller=args.controller, params=params, estimate=estimate,
+        mocap=args.mocap,
         zenoh_config=args.zenoh_config, faults=LinkFaults(args.latency_ms / 1000.0, args.loss),
         estimate_dropout=_dropout(args.estimate_dropout), truth_log=args.truth_log, truth_rate_hz=args.truth_rate,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
