@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from hil.mavlink_client import VehicleStatus
+from hil.vehicle import VehicleStatus
 
 COLUMNS = ("host_t", "vehicle_t", "source", "x", "y", "z", "vx", "vy", "vz",
            "qw", "qx", "qy", "qz", "mode", "armed", "landed_state")
@@ -56,7 +56,7 @@ class TelemetryWriter:
         pos = status.pos_zup or (None, None, None)
         vel = status.vel_zup or (None, None, None)
         q = status.quat_zup or (None, None, None, None)
-        mode = status.mode.name if status.mode is not None else str(status.custom_mode)
+        mode = status.mode_name or str(status.custom_mode)
         self._write([f"{wall - self.t0:.6f}", f"{status.position_boot_ms / 1000.0:.3f}", "vehicle",
                      *map(_f, pos), *map(_f, vel), *map(_f, q), mode, str(int(status.armed)),
                      str(status.landed_state)])
