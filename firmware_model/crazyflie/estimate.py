@@ -7,6 +7,10 @@ are passed through exact. ``EstimateModel()`` is ideal (every tick, no delay,
 no noise), as in the paper's simulation; the paper's physical experiments had
 10-25 ms of mocap + radio latency (DESIGN.md: 8-26 ms with Crazyswarm), e.g.
 ``EstimateModel(rate_hz=100.0, latency_s=0.02, pos_noise_m=0.0005)``.
+Mocap samples may be lost (``dropout``: the estimate holds the last one), and
+setpoints may arrive late (``link_latency_s``, applied by the Simulator and
+``simulate_track``); all of it is the lab profile's ``[estimate]`` table
+(examples/paper_physical.toml).
 The external path (``Simulator.use_external_estimate``) replaces position and
 velocity by the last pose given to ``set_external_estimate`` (mocap via
 MAVLink ODOMETRY), held until the next.

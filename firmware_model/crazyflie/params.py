@@ -9,9 +9,15 @@ CF_MASS (platform_defaults_cf2.h) is 29 g, and a vehicle flown under motion
 capture carries markers (builds weigh 27-34 g, DESIGN.md). The default here is
 the firmware's 29 g: it is what the firmware's controllers assume (gains
 ``CF_MEL_MASS``, ``CF_LEE_MASS``), so the emulated vehicle and its controller
-agree, as on a correctly configured real one (T/W = 0.48 N / (0.029 kg g) = 1.69).
-Set ``[vehicle] mass = 0.027`` for the paper's bare vehicle: then the model
-mismatch shows (Lee has no position integrator and holds ~10 cm high).
+agree, as on a correctly configured real one.
+
+Motors: the firmware compensates the battery before it caps (mixer.py), so a
+motor's ceiling is the VMOTOR2THRUST fit at the battery voltage and the top
+8-bit duty (0.191 N at 3.7 V with 2.1+ propellers, T/W 2.69 at 29 g), not
+THRUST_MAX (0.12 N, the scale of a compensated command).
+
+Variants (``VARIANTS``, ``[vehicle] model``): cf2.1+ (default, the firmware's
+default build), cf2.1 and cf2.0 (legacy propellers); docs/fidelity.md compares them.
 """
 
 from __future__ import annotations
