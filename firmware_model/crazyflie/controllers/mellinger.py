@@ -83,6 +83,32 @@ def _clamp(v, lo, hi):
 
 
 @njit(cache=True)
+def _target_force(sp, est, g, s, mode):
+    # F_des (N) and the desired yaw (rad); updates the position integrators.
+    ex = sp[SP_X] - est[E_PX]
+    ey = sp[SP_X + 1] - est[E_PX + 1]
+    ez = sp[SP_X + 2] - est[E_PX + 2]
+    evx = sp[SP_VX] - est[E_VX]
+    evy = sp[SP_VX + 1] - est[E_VX + 1]
+    evz = sp[SP_VX + 2] - est[E_VX + 2]
+    s[S_IZ] = _clamp(s[S_IZ] + ez * DT, -g[G_IR_Z], g[G_IR_Z])
+    s[S_IX] = _clamp(s[S_IX] + ex * DT, -g[G_IR_XY], g[G_IR_XY])
+    s[S_IY] = _clamp(s[S_IY] + ey * DT, -g[G_IR_XY], g[G_IR_XY])
+    m = g[G_MASS]
+    if mode == MODE_LEVEL:
+        # "Unknown combination of modes": hover on the z setpoint, the kept velocity feedforward
+        # in e_v, but no acceleration feedforward; yaw held.
+        qw, qx, qy, qz = est[E_QW], est[E_QX], est[E_QY], est[E_QZ]
+        fz = m * GRAVITY + g[G_KP_Z] * ez + g[G_KD_Z] * evz + g[G_KI_Z] * s[S_IZ]
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        return 0.0, 0.0, fz, yaw
+    fz = m * (sp[SP_AX + 2] + GRAVITY) + g[G_KP_Z] * ez + g[G_KD_Z] * evz + g[G_KI_Z] * s[S_IZ]
+    fx = m * sp[SP_AX] + g[G_KP_XY] * ex + g[G_KD_XY] * evx + g[G_KI_XY] * s[S_IX]
+    fy = m * sp[SP_AX + 1] + g[G_KP_XY] * ey + g[G_KD_XY] * evy + g[G_KI_XY] * s[S_IY]
+    return fx, fy, fz, sp[SP_YAW]
+
+
+@njit(cache=True)
 def control(tick, sp, est, g, s, ctl):
     """Run controller_mellinger at physics tick ``tick`` (acts every 2nd tick, 500 Hz); write ``ctl``."""
     ctl[CTL_MODE] = MODE_LEGACY
@@ -96,32 +122,8 @@ def control(tick, sp, est, g, s, ctl):
         ctl[CTL_YAW] = 0.0
         _reset_integrators(s)
         return
-    ex = sp[SP_X] - est[E_PX]
-    ey = sp[SP_X + 1] - est[E_PX + 1]
-    ez = sp[SP_X + 2] - est[E_PX + 2]
-    evx = sp[SP_VX] - est[E_VX]
-    evy = sp[SP_VX + 1] - est[E_VX + 1]
-    evz = sp[SP_VX + 2] - est[E_VX + 2]
-    s[S_IZ] = _clamp(s[S_IZ] + ez * DT, -g[G_IR_Z], g[G_IR_Z])
-    s[S_IX] = _clamp(s[S_IX] + ex * DT, -g[G_IR_XY], g[G_IR_XY])
-    s[S_IY] = _clamp(s[S_IY] + ey * DT, -g[G_IR_XY], g[G_IR_XY])
-
-    qw, qx, qy, qz = est[E_QW], est[E_QX], est[E_QY], est[E_QZ]
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_rotation(qw, qx, qy, qz)
-
-    m = g[G_MASS]
-    fz = m * (sp[SP_AX + 2] + GRAVITY) + g[G_KP_Z] * ez + g[G_KD_Z] * evz + g[G_KI_Z] * s[S_IZ]
-    if mode == MODE_LEVEL:
-        # "Unknown combination of modes": hover on the z setpoint, the kept velocity feedforward
-        # in e_v, but no acceleration feedforward; yaw held.
-        fz = m * GRAVITY + g[G_KP_Z] * ez + g[G_KD_Z] * evz + g[G_KI_Z] * s[S_IZ]
-        fx = 0.0
-        fy = 0.0
-        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    else:
-        fx = m * sp[SP_AX] + g[G_KP_XY] * ex + g[G_KD_XY] * evx + g[G_KI_XY] * s[S_IX]
-        fy = m * sp[SP_AX + 1] + g[G_KP_XY] * ey + g[G_KD_XY] * evy + g[G_KI_XY] * s[S_IY]
-        yaw = sp[SP_YAW]
+    fx, fy, fz, yaw = _target_force(sp, est, g, s, mode)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_rotation(est[E_QW], est[E_QX], est[E_QY], est[E_QZ])
     thrust = fx * r02 + fy * r12 + fz * r22  # F . z_body
     fn = math.sqrt(fx * fx + fy * fy + fz * fz)
     if fn > 0.0:
