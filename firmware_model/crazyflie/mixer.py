@@ -1,30 +1,44 @@
-"""Power distribution: a controller's output -> four motor PWM commands -> four thrust commands (N).
+"""The motor chain: a controller's output -> four PWM ratios -> the 8-bit duty the motors get -> thrust (N).
 
-Facts from crazyflie-firmware src/modules/src/power_distribution_quadrotor.c:
-- legacy mode (controller_pid, controller_mellinger): thrust and the roll/pitch/yaw
-  commands are PWM counts (int16); r = roll/2, p = pitch/2 (truncated to int16),
-  m1 = T - r + p + y, m2 = T - r - p - y, m3 = T + r - p + y, m4 = T + r + p - y.
-  "pitch" is the firmware's legacy pitch (positive nose up, the opposite of a
-  right-handed rotation about body y).
-- force/torque mode (controller_lee): per-rotor force from thrust (N) and
-  torques (N m) with arm = l/sqrt(2) and THRUST2TORQUE, clipped at 0, then
-  PWM = f / THRUST_MAX * 65535.
-- capping (powerDistributionCap): if the highest motor exceeds 65535, *every*
-  motor is lowered by the excess, so the attitude differences survive and the
-  collective thrust gives way; then each is floored at the idle thrust (0).
-Motor map (motors.c, battery compensated): thrust = c0 + c1 pwm + c2 pwm^2,
-0 below THRUST_MIN, capped at THRUST_MAX.
+The firmware's order (stabilizer.c controlMotors): powerDistribution ->
+batteryCompensation -> powerDistributionCap -> motorsSetRatio (motors.c).
+- powerDistribution (power_distribution_quadrotor.c), into int32 counts (C truncation):
+  legacy mode (controller_pid, controller_mellinger): r = roll/2, p = pitch/2 (int16),
+  m1 = T - r + p + y, m2 = T - r - p - y, m3 = T + r - p + y, m4 = T + r + p - y
+  ("pitch" is the legacy pitch, positive nose up); force/torque mode (controller_lee):
+  per-rotor force from thrust (N) and torques (N m), arm = l/sqrt(2), THRUST2TORQUE,
+  clipped at 0, ratio = f / THRUST_MAX * 65535.
+- batteryCompensation: a low-passed supply voltage (0.01 per tick) and
+  motorsCompensateBatteryVoltage: the ratio's thrust f = ratio/65535 THRUST_MAX is turned
+  into the motor voltage that gives it (the inverse of the VMOTOR2THRUST cubic), as a
+  ratio of the supply voltage; 0 below THRUST_MIN. A full battery thus needs a ratio
+  below 65535 for THRUST_MAX, and the ratio may exceed 65535 when the command asks more.
+- powerDistributionCap, *after* compensation: if the highest motor exceeds 65535, every
+  motor is lowered by the excess (attitude differences survive, collective thrust gives
+  way), then floored at the idle thrust (0). A motor thus gives up to the battery's
+  ceiling (0.19 N at 3.7 V with 2.1+ propellers, 0.113 N at 3.0 V), not THRUST_MAX.
+- motorsSetRatio: the timer gets ratio >> 8 (motors.h MOTORS_PWM_BITS 8).
+The vehicle's motor then gives VMOTOR2THRUST(v_battery * ratio_8bit * 256 / 65535).
 """
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 from numba import njit
 
-from firmware_model.crazyflie.params import P_ARM, P_C0, P_C1, P_C2, P_FMAX, P_FMIN, P_GAMMA, PWM_MAX
+from firmware_model.crazyflie.params import (
+    P_ARM, P_FMIN, P_GAMMA, P_INV_P, P_INV_Q0, P_INV_Q1, P_INV_RP, P_INV_RP3, P_TMAX, P_V0, P_V1, P_V2, P_V3,
+    P_VBAT, PWM_BITS, PWM_MAX,
+)
 
 # Control output layout (the firmware's control_t), shared by every controller.
 CTL_MODE, CTL_THRUST, CTL_ROLL, CTL_PITCH, CTL_YAW, CTL_THRUST_SI, CTL_TX, CTL_TY, CTL_TZ = range(9)
 CTL_SIZE = 9
+# The motor-chain array (``pwm`` in kernel.py): the four PWM ratios, then a memo of the inputs that
+# produced the current thrust commands (control_t, filtered supply voltage, valid flag).
+PWM_MEMO_CTL, PWM_MEMO_SUPPLY, PWM_MEMO_VALID, PWM_SIZE = 4, 4 + 9, 4 + 10, 4 + 11
 MODE_LEGACY = 0.0  # controlModeLegacy
 MODE_FORCE_TORQUE = 1.0  # controlModeForceTorque
 
@@ -46,8 +60,18 @@ def saturate_int16(v):
 
 
 @njit(cache=True)
+def to_int32(v):
+    """Return ``v`` as C stores a float in an int32_t: truncated toward zero (clamped to the int32 range)."""
+    if v >= 2147483647.0:
+        return 2147483647.0
+    if v <= -2147483648.0:
+        return -2147483648.0
+    return float(int(v))
+
+
+@njit(cache=True)
 def distribute(ctl, p, pwm):
-    """Fill ``pwm`` (4, uncapped counts) from the control output ``ctl`` (layout ``CTL_*``)."""
+    """Fill ``pwm`` (4, uncapped int32 counts) from the control output ``ctl`` (layout ``CTL_*``)."""
     if ctl[CTL_MODE] == MODE_FORCE_TORQUE:
         arm = _SQRT1_2 * p[P_ARM]
         roll_part = 0.25 / arm * ctl[CTL_TX]
@@ -60,46 +84,103 @@ def distribute(ctl, p, pwm):
         pwm[3] = thrust_part + roll_part - pitch_part + yaw_part
         for i in range(4):
             f = pwm[i] if pwm[i] > 0.0 else 0.0
-            pwm[i] = f / p[P_FMAX] * PWM_MAX
+            pwm[i] = to_int32(f / p[P_TMAX] * PWM_MAX)
     else:
         t = ctl[CTL_THRUST]
         r = saturate_int16(ctl[CTL_ROLL] / 2.0)
         q = saturate_int16(ctl[CTL_PITCH] / 2.0)
         y = saturate_int16(ctl[CTL_YAW])  # control_t.yaw is an int16_t
-        pwm[0] = t - r + q + y
-        pwm[1] = t - r - q - y
-        pwm[2] = t + r - q + y
-        pwm[3] = t + r + q - y
+        pwm[0] = to_int32(t - r + q + y)
+        pwm[1] = to_int32(t - r - q - y)
+        pwm[2] = to_int32(t + r - q + y)
+        pwm[3] = to_int32(t + r + q - y)
+
+
+@njit(cache=True)
+def compensate_one(ratio, inv_supply, p):
+    """Return motorsCompensateBatteryVoltage (motors.c): the ratio giving ``ratio``'s thrust at 1/``inv_supply`` V.
+
+    The firmware's Cardano inversion of the VMOTOR2THRUST cubic, with its constant parts
+    computed once (params.to_array P_INV_*) and cbrtf(q + qrp) + cbrtf(q - qrp) taken as
+    c - (r - p^2) / c, c = cbrt(q + qrp) (the two roots' product is -(r - p^2)): the same
+    number to rounding, at a third of the cost in the 1 kHz loop.
+    """
+    thrust = ratio * (1.0 / PWM_MAX) * p[P_TMAX]
+    if thrust < p[P_FMIN]:
+        return 0.0
+    q = p[P_INV_Q0] + p[P_INV_Q1] * thrust
+    qrp = math.sqrt(q * q + p[P_INV_RP3])
+    c = np.cbrt(q + qrp)
+    volts = (c - p[P_INV_RP] / c if c != 0.0 else np.cbrt(q - qrp)) + p[P_INV_P]
+    return PWM_MAX * volts * inv_supply
+
+
+@njit(cache=True)
+def compensate(pwm, supply, p):
+    """Battery-compensate the four uncapped counts ``pwm`` in place (stabilizer.c batteryCompensation)."""
+    if supply < 2.0:  # a damaged battery: motorsCompensateBatteryVoltage returns 0
+        for i in range(4):
+            pwm[i] = 0.0
+        return
+    inv = 1.0 / supply
+    for i in range(4):
+        pwm[i] = to_int32(compensate_one(pwm[i], inv, p))
 
 
 @njit(cache=True)
 def cap(pwm):
-    """Return True if ``pwm`` was capped; caps it in place as powerDistributionCap.
+    """Return True if ``pwm`` was capped; caps it in place as powerDistributionCap (after compensation).
 
     All motors are lowered by the top motor's excess over 65535, then floored at 0 (idle).
     """
-    top = pwm[0]
-    for i in range(1, 4):
+    top = 0.0
+    for i in range(4):
         if pwm[i] > top:
             top = pwm[i]
     reduction = top - PWM_MAX if top > PWM_MAX else 0.0
     for i in range(4):
-        v = float(int(pwm[i] - reduction))
+        v = pwm[i] - reduction
         pwm[i] = v if v > 0.0 else 0.0
     return reduction > 0.0
 
 
 @njit(cache=True)
+def motor_chain(ctl, supply, p, pwm, f_cmd):
+    """Run the chain (distribute, compensate, cap, 8-bit PWM, motor) from ``ctl`` into ``f_cmd``, memoised.
+
+    The controllers update control_t at 500 Hz and the supply filter settles, so at 1 kHz
+    every other tick repeats the last inputs: then the last thrust commands stand (the
+    same numbers; the chain is a pure function of control_t and the supply voltage).
+    """
+    if pwm[PWM_MEMO_VALID] != 0.0 and pwm[PWM_MEMO_SUPPLY] == supply:
+        same = True
+        for i in range(CTL_SIZE):
+            if pwm[PWM_MEMO_CTL + i] != ctl[i]:
+                same = False
+                break
+        if same:
+            return
+    distribute(ctl, p, pwm)
+    compensate(pwm, supply, p)
+    cap(pwm)
+    pwm_to_thrust(pwm, p, f_cmd)
+    for i in range(CTL_SIZE):
+        pwm[PWM_MEMO_CTL + i] = ctl[i]
+    pwm[PWM_MEMO_SUPPLY] = supply
+    pwm[PWM_MEMO_VALID] = 1.0
+
+
+@njit(cache=True)
+def motor_thrust(volts, p):
+    """Return one motor's thrust (N) at ``volts`` on its terminals: the VMOTOR2THRUST cubic, floored at 0."""
+    f = p[P_V0] + volts * (p[P_V1] + volts * (p[P_V2] + volts * p[P_V3]))
+    return f if f > 0.0 else 0.0
+
+
+@njit(cache=True)
 def pwm_to_thrust(pwm, p, f_cmd):
-    """Fill ``f_cmd`` (4, N) with the thrust each motor is commanded to by ``pwm`` (4, capped counts)."""
+    """Fill ``f_cmd`` (4, N) with the thrust each motor gives at the 8-bit duty of ``pwm`` (4, capped ratios)."""
+    shift = 16 - PWM_BITS
     for i in range(4):
-        u = pwm[i]
-        if u <= 0.0:
-            f_cmd[i] = 0.0
-            continue
-        f = p[P_C0] + p[P_C1] * u + p[P_C2] * u * u
-        if f < p[P_FMIN]:
-            f = 0.0
-        if f > p[P_FMAX]:
-            f = p[P_FMAX]
-        f_cmd[i] = f
+        duty = float((int(pwm[i]) >> shift) << shift)  # motorsConv16ToBits, back on the 16-bit scale
+        f_cmd[i] = motor_thrust(p[P_VBAT] * duty / PWM_MAX, p)

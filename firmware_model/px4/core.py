@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.px4 import telemetry
 from firmware_model.px4.commander import OBL_ACTIONS, Commander, Estimate
@@ -33,6 +34,7 @@ class CoreConfig:
     sysid: int = 1  # MAVLink system id (1 + instance, as PX4 SITL)
     controller: str = "pid"
     params: CrazyflieParams = field(default_factory=crazyflie2)
+    estimate: EstimateModel = field(default_factory=EstimateModel)  # mocap and link delays ([estimate])
     external_estimate: bool = False  # True: the estimate comes from ODOMETRY (--mocap zenoh), not the stack's model
     estimate_dropout: tuple[float, float] | None = None  # (start, duration) s of vehicle time
     start_pos: Vec3 = (0.0, 0.0, 0.0)  # m, lab frame: where the vehicle boots on the floor
@@ -47,7 +49,7 @@ class VehicleCore:
         self.config = config
         self.home: Vec3 = (c.start_pos[0], c.start_pos[1], c.params.ground_z)
         self.stack: FlightStack = stack if stack is not None else EmulatedCrazyflie(
-            c.params, c.controller, self.home, seed=c.seed, external_estimate=c.external_estimate)
+            c.params, c.controller, self.home, seed=c.seed, external_estimate=c.external_estimate, estimate=c.estimate)
         self.commander = Commander(self._param, self.home)
         self.params = build_params(self)
         self.est_valid = True
