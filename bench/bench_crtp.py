@@ -3,11 +3,11 @@
 Processes: `hil emulate --face crtp` (instance 27) and `hil gateway` (instance 26) with a UDP relay in
 this process between them, which timestamps every CRTP packet the gateway sends. A pymavlink client
 arms the gateway, takes off, switches to OFFBOARD and streams SET_POSITION_TARGET_LOCAL_NED, each with
-a unique x (a tenth of a millimetre apart), so the relay can match each CRTP position setpoint to the
+a unique east (lab x) coordinate, a tenth of a millimetre apart, so the relay can match each CRTP position setpoint to the
 MAVLink message it came from. Figures, each with its baseline:
 
-- latency p50/p99 (target p99 < 2 ms) against the relay's own loopback hop (a datagram sent to it
-  and back);
+- latency p50/p99 (target p99 < 2 ms) against the floor of this measurement: one loopback datagram
+  sent and received in one thread (the relay hop's own cost);
 - CRTP setpoints/s the gateway sustains with MAVLink setpoints offered at 500 Hz, against that offer;
 - cflib connect time to the emulator with a cached TOC (target < 2 s), against the first, uncached connect.
 """
@@ -59,6 +59,7 @@ class Relay:
         self.client = None
         self.seen: list[tuple[float, float]] = []
         self.crtp_out = 0
+        self.kinds: dict = {}
         self.stop = False
         threading.Thread(target=self._down, daemon=True).start()
         threading.Thread(target=self._up, daemon=True).start()
@@ -73,7 +74,8 @@ class Relay:
             now = time.monotonic()
             self.client = addr
             self.crtp_out += 1
-            if len(data) == 18 and data[0] >> 4 == 7 and data[1] == 7:  # generic setpoint, positionType
+            self.kinds[(data[0] >> 4, data[1] if len(data) > 1 else -1)] = self.kinds.get((data[0] >> 4, data[1] if len(data) > 1 else -1), 0) + 1
+            if len(data) >= 18 and data[0] >> 4 == 7 and data[1] == 7:  # generic setpoint, positionType
                 self.seen.append((now, struct.unpack_from("<f", data, 2)[0]))
             self.up.send(data)
 
@@ -106,7 +108,7 @@ def _loopback_hop(port: int, n: int = 2000) -> list[float]:
 
 def _offboard(m, sysid: int, relay: Relay, rate_hz: float, seconds: float) -> tuple[list[float], int]:
     sent: dict[int, float] = {}
-    mask = 0b0000_1111_1111_1000  # position only
+    mask = 0b0000_1101_1111_1000  # position only (3576): velocity, acceleration, yaw rate ignored
     k = 0
     start = time.monotonic()
     n0 = len(relay.seen)
@@ -115,7 +117,7 @@ def _offboard(m, sysid: int, relay: Relay, rate_hz: float, seconds: float) -> tu
         k += 1
         x = k * 1e-4
         sent[k] = time.monotonic()
-        m.mav.set_position_target_local_ned_send(0, sysid, 1, 1, mask, x, 0.0, -0.5, 0, 0, 0, 0, 0, 0, 0, 0)
+        m.mav.set_position_target_local_ned_send(0, sysid, 1, 1, mask, 0.0, x, -0.5, 0, 0, 0, 0, 0, 0, 0, 0)
         time.sleep(max(0.0, start + k / rate_hz - time.monotonic()))
     time.sleep(0.2)
     lat = [t - sent[round(x / 1e-4)] for t, x in relay.seen[n0:] if round(x / 1e-4) in sent]
@@ -160,10 +162,13 @@ def main(argv: list[str]) -> int:
         time.sleep(4.0)
         _offboard(m, sysid, relay, 50.0, 1.2)  # the stream OFFBOARD needs before the switch
         m.mav.command_long_send(sysid, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)  # DO_SET_MODE OFFBOARD
+        time.sleep(0.3)
+        while (msg := m.recv_match(type="STATUSTEXT", blocking=False)) is not None:
+            print(f"  (gateway: {msg.text})")
         lat, _ = _offboard(m, sysid, relay, 50.0, 5.0)
         ms = [v * 1000 for v in lat]
         print(f"setpoint MAVLink in -> CRTP out: p50 {_pct(ms, .5):.3f} ms  p99 {_pct(ms, .99):.3f} ms  (n={len(ms)})   "
-              f"[baseline: loopback hop p50 {_pct(hop, .5) * 1000:.3f} ms p99 {_pct(hop, .99) * 1000:.3f} ms; target p99 < 2 ms]")
+              f"[baseline: loopback datagram p50 {_pct(hop, .5) * 1000:.3f} ms p99 {_pct(hop, .99) * 1000:.3f} ms; target p99 < 2 ms]")
         seconds = 3.0
         lat, n_out = _offboard(m, sysid, relay, 500.0, seconds)
         print(f"CRTP setpoints sustained: {len(lat) / seconds:7.1f} /s, all CRTP out {n_out / seconds:.1f} /s   "
