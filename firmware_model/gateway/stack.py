@@ -94,6 +94,7 @@ class CflibCrazyflie:
         self._slow = (0.0, 0.0, 0.0, 4.2, 0.0, 0)
         self._fast_t: float | None = None
         self._armed = False
+        self._arm_pending = False
         self._external = False
         self.in_hl_mode = False  # the core's TAKEOFF / LAND: the Crazyflie's high-level commander flies
         self.takeoff_z: float | None = None  # the commander's takeoff height (the core's takeoff(z) gets its ramp's start)
@@ -127,9 +128,11 @@ class CflibCrazyflie:
 
     def _supervisor_reply(self, pk) -> None:
         d = pk.data
-        if pk.channel == 1 and len(d) >= 3 and d[0] == 0x81 and self._armed and not d[2]:  # CMD_ARM_SYSTEM | RESPONSE
-            self._armed = False
-            self.notices.append("Crazyflie refused to arm (supervisor: not ready, locked or tumbled)")
+        if pk.channel == 1 and len(d) >= 3 and d[0] == 0x81:  # CMD_ARM_SYSTEM | RESPONSE: success, is armed
+            if (self._armed or self._arm_pending) and not d[2]:
+                self._armed = False
+                self.notices.append("Crazyflie refused to arm (supervisor: not ready, locked or tumbled)")
+            self._arm_pending = False
 
     # --- clock and state ---------------------------------------------------------------------
     @property
@@ -198,6 +201,11 @@ class CflibCrazyflie:
 
     def arm(self) -> None:
         self._armed = True
+        self.cf.supervisor.send_arming_request(True)
+
+    def request_arming(self) -> None:
+        """Ask the supervisor to arm now (PX4 armed), motors still off: a refusal comes back as a notice."""
+        self._arm_pending = True
         self.cf.supervisor.send_arming_request(True)
 
     def disarm(self) -> None:

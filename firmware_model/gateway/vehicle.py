@@ -24,6 +24,7 @@ class GatewayVehicle(Vehicle):
         self.cflib = stack
         super().__init__(config, stack)
         self._last_sp = None
+        self._was_armed = False
 
     def _notices(self) -> None:
         cmd, stack, now = self.core.commander, self.cflib, self.core.t
@@ -43,6 +44,9 @@ class GatewayVehicle(Vehicle):
         self.cflib.takeoff_z = getattr(cmd, "_takeoff_z", None)
         self._notices()
         super()._commander_tick()
+        if cmd.armed and not self._was_armed:
+            self.cflib.request_arming()  # PX4 armed: the Crazyflie's supervisor must agree
+        self._was_armed = cmd.armed
 
     def _read_input(self, now: float) -> None:
         super()._read_input(now)

@@ -122,8 +122,12 @@ class VehicleCore:
     def snapshot(self, load: float = 0.0) -> telemetry.Snapshot:
         """Return the telemetry snapshot of now (``load``: the loop's busy fraction, SYS_STATUS.load)."""
         cmd = self.commander
-        return telemetry.Snapshot(self.t, self.stack.estimate(), self.est_valid, cmd.armed, cmd.mode,
+        snap = telemetry.Snapshot(self.t, self.stack.estimate(), self.est_valid, cmd.armed, cmd.mode,
                                   self.landed_state(), self.home, load)
+        volts = getattr(self.stack, "battery_v", None)  # not part of FlightStack: only a stack with a battery has it
+        if volts is not None:
+            snap.battery_mv = int(round(volts * 1000.0))
+        return snap
 
 
 def build_params(core: VehicleCore) -> ParamTable:

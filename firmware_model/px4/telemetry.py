@@ -125,7 +125,7 @@ class StreamSchedule:
 class Snapshot:
     """The state a batch of messages is filled from, in MAVLink's frames (built once per tick when needed)."""
 
-    __slots__ = ("t", "ms", "pos", "vel", "q", "rpy", "rates", "valid", "armed", "mode", "landed_state", "home", "load")
+    __slots__ = ("t", "ms", "pos", "vel", "q", "rpy", "rates", "valid", "armed", "mode", "landed_state", "home", "load", "battery_mv")
 
     def __init__(self, t: float, est: Any, valid: bool, armed: bool, mode: FlightMode, landed_state: int,
                  home: tuple[float, float, float], load: float) -> None:
@@ -142,6 +142,7 @@ class Snapshot:
         self.landed_state = landed_state
         self.home = frames.zup_to_ned(*home)
         self.load = load
+        self.battery_mv = 3900  # SYS_STATUS.voltage_battery; a stack that measures its battery sets it (the gateway)
 
 
 def send(mav: mavlink2.MAVLink, msgid: int, s: Snapshot) -> None:
@@ -161,7 +162,7 @@ def send(mav: mavlink2.MAVLink, msgid: int, s: Snapshot) -> None:
         prearm = PREARM if s.valid else 0
         present = _SENSORS | VISION | PREARM
         mav.sys_status_send(present, _SENSORS | VISION | PREARM, _SENSORS | vision | prearm,
-                            int(min(1000.0, s.load * 1000.0)), 3900, -1, -1, 0, 0, 0, 0, 0, 0)
+                            int(min(1000.0, s.load * 1000.0)), s.battery_mv, -1, -1, 0, 0, 0, 0, 0, 0)
     elif msgid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
         mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
     elif msgid == M.MAVLINK_MSG_ID_HOME_POSITION:
