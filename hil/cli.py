@@ -6,7 +6,7 @@ and sets ``func=run``. Modules import their heavy dependencies inside
 ``run`` so that `hil --help` and argument errors stay fast.
 
 Every failure a user can cause ends as one ``error: ...`` line on stderr and
-the exit code of ``shared/CONTRACT.md``: 0 done, 1 aborted, 2 bad input or
+the exit code of ``docs/CONTRACT.md``: 0 done, 1 aborted, 2 bad input or
 usage, 3 refused by the safety check.
 """
 

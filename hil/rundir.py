@@ -1,4 +1,4 @@
-"""The run directory of `simulate`, `fly` and each run of `campaign` (shared/CONTRACT.md).
+"""The run directory of `simulate`, `fly` and each run of `campaign` (docs/CONTRACT.md).
 
     DIR/flight.csv    t,ref_x,ref_y,ref_z,x,y,z   one row per setpoint, lab frame z up, m, s
     DIR/metrics.json  the CONTRACT.md layout, written atomically by ``finish``

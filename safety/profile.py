@@ -1,6 +1,6 @@
 """The lab profile (TOML): where trajectories are placed, the fence, the limits, the failsafes.
 
-One file describes one lab set-up (``shared/CONTRACT.md``, "Lab profile")::
+One file describes one lab set-up (``docs/CONTRACT.md``, "Lab profile")::
 
     [placement]  origin = [x, y, z] (m), scale
     [fence]      min = [x, y, z], max = [x, y, z] (m), margin (m)

@@ -1,4 +1,4 @@
-"""The kickflight trajectory CSV v1 format (``shared/CONTRACT.md``): strict reader, atomic writer.
+"""The kickflight trajectory CSV v1 format (``docs/CONTRACT.md``): strict reader, atomic writer.
 
 Layout::
 

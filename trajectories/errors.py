@@ -3,7 +3,7 @@
 It lives in the foundation package because every other package (safety,
 firmware_model, mocap_bridge, hil) may import ``trajectories`` but not each
 other in every direction; the CLI (``hil.cli``) is the one place that turns
-these into ``error: ...`` lines and exit codes (``shared/CONTRACT.md``).
+these into ``error: ...`` lines and exit codes (``docs/CONTRACT.md``).
 """
 
 from __future__ import annotations

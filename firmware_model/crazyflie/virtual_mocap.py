@@ -8,7 +8,7 @@ The vehicle calls ``maybe_publish`` from its physics loop with simulation
 time; the sample's ``t`` is that time, so a sped-up emulator publishes a
 sped-up but identical stream.
 
-Payload (shared/CONTRACT.md): UTF-8 JSON ``{"t": s, "pos": [x, y, z],
+Payload (docs/CONTRACT.md): UTF-8 JSON ``{"t": s, "pos": [x, y, z],
 "quat": [w, x, y, z]}``, lab frame (z up, metres). Only the position is
 noisy; the attitude is passed through (the bridge filters position only).
 
