@@ -28,6 +28,8 @@ import threading
 import time
 from pathlib import Path
 
+import bench
+
 TARGET_WALL_S = 15.0
 TARGET_MEM_MB = 500.0
 _PAGE = os.sysconf("SC_PAGE_SIZE")
@@ -120,7 +122,10 @@ def main(argv: list[str]) -> None:
     for label, key, target in rows:
         ratio = par[key] / base[key] if base[key] else float("nan")
         print(f"{label:<30} {base[key]:>10.2f} {par[key]:>10.2f} {ratio:>7.2f}x {target:>10}")
-    ok = par["wall_s"] < TARGET_WALL_S and par["pss_peak_mb"] < TARGET_MEM_MB
+    ok_wall = bench.target(f"campaign wall time --jobs {jobs} [s]", par["wall_s"], TARGET_WALL_S, higher_is_better=False)
+    ok_mem = bench.target(f"campaign peak PSS --jobs {jobs} [MB]", par["pss_peak_mb"], TARGET_MEM_MB,
+                          higher_is_better=False)
+    ok = ok_wall and ok_mem
     print(f"speed-up --jobs {jobs} over --jobs 1: {base['wall_s'] / par['wall_s']:.2f}x; "
           f"exit codes {int(base['rc'])}/{int(par['rc'])}; targets {'met' if ok else 'NOT met'} at --jobs {jobs}")
     print(f"(machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; other work on it skews the figures)")

@@ -34,6 +34,7 @@ import struct
 import tempfile
 import time
 
+import bench
 from firmware_model.wire.ports import ports
 
 PORT = ports(99).api_target  # instance 99: never handed out to tests (tests/instances.py)
@@ -168,3 +169,5 @@ def main(argv: list[str]) -> None:
             ratio = f"{base[key] / ours[key]:.1f}x" if ours[key] > 0 else "inf"
         print(f"{label:<32} {a:>12} {b:>12} {ratio:>10}")
     print("targets: lateness p99 < 1 ms, latency p99 < 2 ms")
+    bench.target("fly setpoint lateness p99 [ms]", ours["late_p99"], 1.0, higher_is_better=False)
+    bench.target("fly send->vehicle latency p99 [ms]", ours["lat_p99"], 2.0, higher_is_better=False)

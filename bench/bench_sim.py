@@ -30,6 +30,8 @@ import time
 
 import numpy as np
 
+import bench
+
 TARGET_RTF = 200.0
 TRIAL = "S2-T4"
 ROTORPY_DT = 0.002  # s: 500 Hz, the rate the issue quotes rotorpy at
@@ -159,7 +161,7 @@ def main(argv: list[str]) -> None:
     rp_rtf = rp[1] if rp else None
 
     def row(name: str, sps: float, rtf: float) -> None:
-        verdict = "met" if rtf >= TARGET_RTF else "MISSED"
+        verdict = "met" if bench.target(f"{name} real-time factor", rtf, TARGET_RTF, higher_is_better=True) else "MISSED"
         ratio = f"{rtf / rp_rtf:,.0f}x" if rp_rtf else "n/a"
         print(f"| {name} | {sps:,.0f} | {rtf:,.0f}x | {verdict} | {ratio} |")
 
