@@ -19,9 +19,7 @@ still finish.
 
 from __future__ import annotations
 
-import csv
 import gc
-import io
 import multiprocessing
 import os
 import sys
@@ -31,11 +29,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence, TextIO
 
+from hil.campaign_tables import summary_csv, tables
 from hil.rundir import write_atomic
 from trajectories.errors import FlightAborted, InputError, KickflightError
 
-SUMMARY_COLUMNS = ("trajectory", "controller", "mode", "mse_x", "mse_z", "dtw_x", "dtw_z", "lag_x_s", "lag_z_s",
-                   "samples", "duration_s", "clamped", "breaches", "guard_max_shift_mm", "sim_wall_s", "status", "run_dir")
 
 
 @dataclass(frozen=True)
@@ -296,78 +293,6 @@ def execute(tasks: Sequence[Task], jobs: int, progress: Progress | None = None,
     return [outcomes[i] for i in range(len(tasks))], errors
 
 
-def _table(outcomes: Sequence[Outcome], metric: str, scale: float, title: str) -> str:
-    trials: list[str] = []
-    controllers: list[str] = []
-    cell: dict[tuple[str, str], Outcome] = {}
-    for o in outcomes:
-        t, c = o.task.trajectory_id, o.task.controller
-        if t not in trials:
-            trials.append(t)
-        if c not in controllers:
-            controllers.append(c)
-        cell[(t, c)] = o
-    lines = [title, "", "| | " + " | ".join(trials) + " |", "|---|" + "---:|" * len(trials)]
-    for axis in ("x", "z"):
-        for c in controllers:
-            vals = []
-            for t in trials:
-                o = cell.get((t, c))
-                v = None if o is None or o.error is not None else o.row.get(f"{metric}_{axis}")
-                if o is not None and o.error is not None:
-                    vals.append("failed")
-                else:
-                    vals.append("n/a" if v is None else f"{v * scale:.3f}")
-            lines.append(f"| {axis} {c} | " + " | ".join(vals) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def _shaping_note(outcomes: Sequence[Outcome]) -> str:
-    # The guard's speed/acceleration shaping can move setpoints away from the
-    # ankle path; where it moved them further than the profile's
-    # max_deviation (which `hil check` refuses for a flight), say so, since the
-    # scores are against the unshaped path.
-    worst: dict[str, float] = {}
-    limit = None
-    for o in outcomes:
-        if o.error is None and o.row["guard_max_shift_mm"] > o.row["max_deviation_mm"]:
-            t = o.task.trajectory_id
-            worst[t] = max(worst.get(t, 0.0), o.row["guard_max_shift_mm"])
-            limit = o.row["max_deviation_mm"]
-    if not worst:
-        return ""
-    listed = ", ".join(f"{t} ({mm:.1f} mm)" for t, mm in worst.items())
-    return (f"\nThe safety guard's speed/acceleration shaping moved setpoints more than limits.max_deviation "
-            f"({limit:.1f} mm) in: {listed}; scores are against the unshaped trajectory.\n")
-
-
-def tables(outcomes: Sequence[Outcome], mode: str) -> tuple[str, str]:
-    """Return the text of mse.md and dtw.md (paper Tables II and III layout)."""
-    where = f"in-process simulation, {mode} mode"
-    note = _shaping_note(outcomes)
-    mse_md = _table(outcomes, "mse", 1e3, f"Mean squared error (all values in 1e-3 m^2), {where}") + note
-    dtw_md = _table(outcomes, "dtw", 1.0, f"Dynamic Time Warping minimum path distance (m), {where}") + note
-    return mse_md, dtw_md
-
-
-def _summary_csv(outcomes: Sequence[Outcome]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(SUMMARY_COLUMNS)
-    for o in outcomes:
-        if o.error is None:
-            w.writerow(["" if o.row[k] is None else (f"{o.row[k]:.9g}" if isinstance(o.row[k], float) else o.row[k])
-                        for k in SUMMARY_COLUMNS])
-        else:
-            t = o.task
-            row = {k: "" for k in SUMMARY_COLUMNS}
-            row.update(trajectory=t.trajectory_id, controller=t.controller,
-                       mode="feedforward" if t.feedforward else "position",
-                       status="failed: " + o.error, run_dir=t.out_dir)
-            w.writerow([row[k] for k in SUMMARY_COLUMNS])
-    return buf.getvalue()
-
-
 def run_campaign(specs: Sequence[str], controllers: Sequence[str], feedforward: bool, jobs: int, out_dir: str | Path,
                  profile_path: str | None = None, progress_stream: TextIO | None = None) -> CampaignResult:
     """Run every trial x controller, write mse.md, dtw.md, summary.csv and the run directories; return the result."""
@@ -384,7 +309,7 @@ def run_campaign(specs: Sequence[str], controllers: Sequence[str], feedforward: 
     mse_md, dtw_md = tables(outcomes, "feedforward" if feedforward else "position")
     write_atomic(out / "mse.md", mse_md)
     write_atomic(out / "dtw.md", dtw_md)
-    write_atomic(out / "summary.csv", _summary_csv(outcomes))
+    write_atomic(out / "summary.csv", summary_csv(outcomes))
     return CampaignResult(directory=out, outcomes=tuple(outcomes), wall_s=time.perf_counter() - start,
                           mse_md=mse_md, dtw_md=dtw_md, plot_errors=tuple(plot_errors))
 

@@ -119,7 +119,7 @@ class FlyResult:
 
     directory: Path
     metrics: Any  # hil.rundir.Metrics
-    outcome: Any  # hil.session.Outcome
+    outcome: Any  # hil.outcome.Outcome
     summary: str
 
 
@@ -146,18 +146,10 @@ class _Signals:
             signal.signal(sig, handler)
 
 
-def fly(opts: FlyOptions, log=print) -> FlyResult:
-    """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
-    from hil.child_process import BRIDGE_READY_PREFIX, Child, bridge_argv
-    from hil.mavlink_client import MavlinkClient
+def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any]:
+    """Validate everything a user can get wrong and run the safety check; return (traj, profile, key, plan)."""
     from hil.plan import build_plan
-    from hil.progress import Progress
-    from hil.rundir import RunWriter
-    from hil.scheduler import SessionClock
-    from hil.landing import Interrupts
-    from hil.session import Session
     from hil.simulate import check_controller, vehicle_params
-    from hil.telemetry import TelemetryWriter
     from safety.profile import load_profile
     from trajectories import load_trajectory
 
@@ -172,31 +164,81 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
 
         key = load_signing_key(opts.signing_key)
     safety_check(traj, profile, params)
-    plan = build_plan(traj, profile, opts.feedforward)
+    return traj, profile, key, build_plan(traj, profile, opts.feedforward)
 
+
+def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) -> Any:
+    """Return the host's MAVLink client, recording to out/session.tlog (the run directory removed if it fails)."""
+    from hil.mavlink_client import MavlinkClient
+
+    try:
+        return MavlinkClient(opts.url, tlog_path=out / "session.tlog", signing_key=key)
+    except InputError:
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _start_children(opts: FlyOptions, profile: Any, configs: dict[str, str], out: Path, children: list,
+                    say: Any, interrupted: Any) -> None:
+    """Start the vehicle-side processes ``opts.vehicle`` needs, appending each to ``children`` as it starts."""
+    from hil.child_process import BRIDGE_READY_PREFIX, Child, bridge_argv
+
+    if not opts.emulated:
+        return
+    emu = Child("the emulated vehicle", emulator_argv(opts, configs.get("emulator")), out / "emulator.log", READY_PREFIX)
+    children.append(emu)
+    say(f"fly: started the emulated vehicle (instance {opts.instance}, pid {emu.pid})")
+    emu.wait_ready(EMULATOR_READY_TIMEOUT_S, interrupted)
+    if opts.mocap == "zenoh":
+        argv = bridge_argv(instance=opts.instance, zenoh_config=configs["bridge"], speed=opts.speed,
+                           lost_after_s=profile.failsafe.mocap_timeout_s)
+        br = Child("the mocap bridge", argv, out / "bridge.log", BRIDGE_READY_PREFIX)
+        children.append(br)
+        say(f"fly: started the mocap bridge (pid {br.pid})")
+        br.wait_ready(BRIDGE_READY_TIMEOUT_S, interrupted)
+
+
+def _alive_check(children: list) -> Any:
+    """Return a function giving why a child died mid-flight (one line), or None while all run."""
+    def vehicle_alive() -> str | None:
+        for ch in children:
+            code = ch.exited()
+            if code is not None:
+                how = f"was killed by {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
+                return f"{ch.name} {how} mid-flight (last output: {ch.last_error()})"
+        return None
+
+    return vehicle_alive
+
+
+def fly(opts: FlyOptions, log=print) -> FlyResult:
+    """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
+    from hil.landing import Interrupts
+    from hil.outcome import Outcome
+    from hil.progress import Progress
+    from hil.rundir import RunWriter
+    from hil.scheduler import SessionClock
+    from hil.session import Session
+    from hil.telemetry import TelemetryWriter
+
+    traj, profile, key, plan = _prepare(opts)
     out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
     created = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"--out {out}: cannot create the run directory: {exc.strerror}") from None
-    try:
-        client = MavlinkClient(opts.url, tlog_path=out / "session.tlog", signing_key=key)
-    except InputError:
-        if created:
-            shutil.rmtree(out, ignore_errors=True)
-        raise
-    vehicle_label = "emulated" if opts.emulated else opts.vehicle
+    client = _open_link(opts, out, created, key)
     writer = RunWriter(out, trajectory=traj, controller=opts.controller,
-                       mode="feedforward" if opts.feedforward else "position", vehicle=vehicle_label)
+                       mode="feedforward" if opts.feedforward else "position",
+                       vehicle="emulated" if opts.emulated else opts.vehicle)
     progress = Progress(plan.duration)
     say = progress.line
     interrupts = Interrupts()
     scratch = tempfile.TemporaryDirectory(prefix="kickflight-fly-")  # zenoh configs of the children
-    children: list[Child] = []
-    telemetry = mocap_feed = None
-    outcome = None
-    session = None
+    children: list = []
+    telemetry = mocap_feed = outcome = session = None
     with _Signals(interrupts):
         try:
             telemetry = TelemetryWriter(out / "telemetry.csv", time.monotonic())
@@ -207,40 +249,17 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 if opts.emulated:
                     configs = write_configs(Path(scratch.name), opts.instance)
                 mocap_feed = MocapFeed(configs.get("host"), opts.instance, telemetry)
-            if opts.emulated:
-                emu = Child("the emulated vehicle", emulator_argv(opts, configs.get("emulator")),
-                            out / "emulator.log", READY_PREFIX)
-                children.append(emu)
-                say(f"fly: started the emulated vehicle (instance {opts.instance}, pid {emu.pid})")
-                emu.wait_ready(EMULATOR_READY_TIMEOUT_S, lambda: interrupts.count > 0)
-                if opts.mocap == "zenoh":
-                    argv = bridge_argv(instance=opts.instance, zenoh_config=configs["bridge"], speed=opts.speed,
-                                       lost_after_s=profile.failsafe.mocap_timeout_s)
-                    br = Child("the mocap bridge", argv, out / "bridge.log", BRIDGE_READY_PREFIX)
-                    children.append(br)
-                    say(f"fly: started the mocap bridge (pid {br.pid})")
-                    br.wait_ready(BRIDGE_READY_TIMEOUT_S, lambda: interrupts.count > 0)
-
-            def vehicle_alive() -> str | None:
-                for ch in children:
-                    code = ch.exited()
-                    if code is not None:
-                        how = f"was killed by {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
-                        return f"{ch.name} {how} mid-flight (last output: {ch.last_error()})"
-                return None
-
+            _start_children(opts, profile, configs, out, children, say, lambda: interrupts.count > 0)
             clock = SessionClock(opts.speed)
             session = Session(client, clock, plan, profile, writer=writer, interrupts=interrupts,
                               measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
-                              progress=progress.update, vehicle_alive=vehicle_alive, log=say)
+                              progress=progress.update, vehicle_alive=_alive_check(children), log=say)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
                 mocap_feed.listener = session.on_mocap
             outcome = session.run()
         except FlightAborted as exc:
             # before the session could start (a child that never became ready, an interrupt while waiting)
-            from hil.session import Outcome
-
             outcome = Outcome(reason=str(exc))
         except InputError:
             # a bad option only the children or zenoh could see (a busy port): no run directory is left
@@ -257,10 +276,8 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
             for ch in reversed(children):
                 ch.stop()
             scratch.cleanup()
-    extra = _extra_metrics(opts, session, outcome, client)
-    metrics = writer.finish(extra)
-    summary = summary_table(metrics, outcome, out)
-    return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary)
+    metrics = writer.finish(_extra_metrics(opts, session, outcome, client))
+    return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary_table(metrics, outcome, out))
 
 
 def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) -> dict[str, Any]:

@@ -21,19 +21,20 @@ import socket
 import struct
 import threading
 import time
-from dataclasses import replace
 from typing import Any, Callable
 
 from firmware_model.wire import frames, mavlink
 from firmware_model.wire.statustext import StatusTexts
 from firmware_model.wire.vehicle_url import serial_device
 from hil.dialect import Dialect, FlightMode, dialect_for
+from hil.mavlink_command import PendingCommand
+from hil.mavlink_status import with_heartbeat, with_telemetry
+from hil.tlog import Tlog
 from hil.vehicle import VehicleStatus
 from trajectories.errors import FlightAborted, InputError
 
 ACK_TIMEOUT_S = 0.5  # MAVSDK's default command timeout
 ACK_TRIES = 3  # sends of one command before giving up (MAVSDK's MavlinkCommandSender default)
-TLOG_FLUSH_S = 1.0  # a kill -9 loses at most this much of the tlog
 REASON_WAIT_S = 0.3  # s a refusal waits for its STATUSTEXT reason (PX4 sends it and the ACK independently)
 
 def _refuse_shared_udp_port(url: str, hostport: str) -> None:
@@ -77,9 +78,7 @@ class MavlinkClient:
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None)
         self._send_lock = threading.Lock()
-        self._tlog_lock = threading.Lock()
-        self._tlog = open(tlog_path, "wb") if tlog_path is not None else None
-        self._tlog_flushed = time.monotonic()
+        self._tlog = Tlog(tlog_path) if tlog_path is not None else None
         self._status = VehicleStatus()
         self._status_lock = threading.Lock()
         self._acks: dict[int, tuple[int, float]] = {}  # command id -> (result, monotonic)
@@ -107,11 +106,8 @@ class MavlinkClient:
         for th in (self._rx, self._hb):
             if th.is_alive() and th is not threading.current_thread():
                 th.join(timeout=1.0)
-        with self._tlog_lock:
-            if self._tlog is not None:
-                self._tlog.flush()
-                self._tlog.close()
-                self._tlog = None
+        if self._tlog is not None:
+            self._tlog.close()
         try:
             self.conn.close()
         except OSError:
@@ -123,17 +119,8 @@ class MavlinkClient:
 
     # -- recording -------------------------------------------------------
     def _record(self, buf: bytes) -> None:
-        if self._tlog is None:
-            return
-        usec = time.time_ns() // 1000
-        with self._tlog_lock:
-            if self._tlog is None:
-                return
-            self._tlog.write(struct.pack(">Q", usec) + bytes(buf))
-            now = time.monotonic()
-            if now - self._tlog_flushed >= TLOG_FLUSH_S:
-                self._tlog.flush()
-                self._tlog_flushed = now
+        if self._tlog is not None:
+            self._tlog.write(buf)
 
     def send(self, msg: Any) -> None:
         """Send one pymavlink message object and record it to the tlog."""
@@ -182,16 +169,8 @@ class MavlinkClient:
                 self._dialect = dialect_for(int(msg.autopilot))
             if src != self.target_system:
                 return
-            d = self._dialect
-            cm = int(msg.custom_mode)
-            mode = d.mode_of(cm) if d is not None else None
             with self._status_lock:
-                s = self._status
-                self._status = replace(
-                    s, sysid=src, autopilot=int(msg.autopilot), heartbeat_wall=now, heartbeats=s.heartbeats + 1,
-                    custom_mode=cm, mode=mode, mode_name=d.mode_name(cm) if mode is not None else str(cm),
-                    armed=bool(msg.base_mode & self._mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
-                    system_status=int(msg.system_status))
+                self._status = with_heartbeat(self._status, msg, now, self._dialect)
             return
         if self.target_system and src != self.target_system:
             return
@@ -210,23 +189,7 @@ class MavlinkClient:
             self._statustexts.add(msg, now)
             return
         with self._status_lock:
-            s = self._status
-            tb = getattr(msg, "time_boot_ms", None)
-            if tb is not None and mtype != "SET_POSITION_TARGET_LOCAL_NED":
-                s = replace(s, time_boot_ms=max(s.time_boot_ms, int(tb)))
-            if mtype == "LOCAL_POSITION_NED":
-                s = replace(s, position_wall=now, position_boot_ms=int(msg.time_boot_ms),
-                            pos_zup=frames.ned_to_zup(msg.x, msg.y, msg.z),
-                            vel_zup=frames.ned_to_zup(msg.vx, msg.vy, msg.vz))
-            elif mtype == "ATTITUDE_QUATERNION":
-                s = replace(s, quat_zup=frames.quat_ned_to_zup(msg.q1, msg.q2, msg.q3, msg.q4))
-            elif mtype == "EXTENDED_SYS_STATE":
-                s = replace(s, landed_state=int(msg.landed_state))
-            elif mtype == "SYS_STATUS":
-                s = replace(s, sensors_present=int(msg.onboard_control_sensors_present),
-                            sensors_enabled=int(msg.onboard_control_sensors_enabled),
-                            sensors_health=int(msg.onboard_control_sensors_health), sys_status_wall=now)
-            self._status = s
+            self._status = with_telemetry(self._status, msg, mtype, now)
 
     def status(self) -> VehicleStatus:
         """Return the latest vehicle state (an immutable snapshot)."""
@@ -290,7 +253,7 @@ class MavlinkClient:
         stream pauses for COM_OF_LOSS_T).
         """
         p = tuple(float(v) for v in params) + (0.0,) * (7 - len(params))
-        pending = PendingCommand(self, command, p, name or self._command_name(command), timeout_s, tries)
+        pending = PendingCommand(self, command, p, name or self._command_name(command), timeout_s, tries, self.url)
         pending.send()
         return pending
 
@@ -309,9 +272,22 @@ class MavlinkClient:
             with self._ack_cond:
                 self._ack_cond.wait(0.02)
 
-    def _ack_after(self, command: int, t: float) -> int | None:
-        ack = self._acks.get(command)
-        return ack[0] if ack is not None and ack[1] >= t else None
+    def take_ack(self, command: int, since: float) -> int | None:
+        """Return the MAV_RESULT of ``command`` acknowledged after monotonic ``since``, or None.
+
+        An IN_PROGRESS answer is returned once and forgotten, so the next poll waits for the final one.
+        """
+        with self._ack_cond:
+            ack = self._acks.get(command)
+            result = ack[0] if ack is not None and ack[1] >= since else None
+            if result == mavlink.MAV_RESULT_IN_PROGRESS:
+                self._acks.pop(command, None)
+            return result
+
+    def send_command_long(self, command: int, confirmation: int, params: tuple[float, ...]) -> None:
+        """Send one COMMAND_LONG to the vehicle's autopilot."""
+        self.send(self.conn.mav.command_long_encode(self.target_system or 1, mavlink.AUTOPILOT_COMPID, command,
+                                                    confirmation, *params))
 
     def _command_name(self, command: int) -> str:
         entry = self._mavlink.enums["MAV_CMD"].get(command)
@@ -406,51 +382,3 @@ class MavlinkClient:
     def result_name(self, result: int) -> str:
         """Return MAV_RESULT_<NAME> of a COMMAND_ACK result."""
         return mavlink.result_name(result)
-
-
-class PendingCommand:
-    """A COMMAND_LONG awaiting its COMMAND_ACK; ``poll()`` resends on timeout, MAVSDK-style."""
-
-    def __init__(self, client: MavlinkClient, command: int, params: tuple[float, ...], name: str,
-                 timeout_s: float, tries: int) -> None:
-        self.client = client
-        self.command = command
-        self.params = params
-        self.name = name
-        self.timeout_s = timeout_s
-        self.tries = tries
-        self.attempt = 0
-        self.first_sent = 0.0
-        self.sent_at = 0.0
-        self.deadline = 0.0
-
-    def send(self) -> None:
-        """Send (or resend, with the next ``confirmation`` number) the command."""
-        c = self.client
-        msg = c.conn.mav.command_long_encode(c.target_system or 1, mavlink.AUTOPILOT_COMPID, self.command,
-                                             self.attempt, *self.params)
-        self.sent_at = time.monotonic()
-        if self.attempt == 0:
-            self.first_sent = self.sent_at
-        self.deadline = self.sent_at + self.timeout_s
-        self.attempt += 1
-        c.send(msg)
-
-    def poll(self) -> int | None:
-        """Return the MAV_RESULT once acknowledged, None while waiting; FlightAborted when all tries time out."""
-        c = self.client
-        with c._ack_cond:
-            result = c._ack_after(self.command, self.first_sent)
-            if result == c._mavlink.MAV_RESULT_IN_PROGRESS:
-                c._acks.pop(self.command, None)
-                self.deadline = time.monotonic() + self.timeout_s
-                result = None
-        if result is not None:
-            return result
-        if time.monotonic() < self.deadline:
-            return None
-        if self.attempt >= self.tries:
-            raise FlightAborted(f"--vehicle {c.url}: {self.name}: no COMMAND_ACK after {self.tries} tries "
-                                f"of {self.timeout_s:g} s")
-        self.send()
-        return None

@@ -27,100 +27,24 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol
+from typing import Any, Callable
 
 from firmware_model.wire.frames import yaw_of_quat
 from firmware_model.wire.mavlink import LANDED_ON_GROUND, MAV_RESULT_ACCEPTED
 from hil.dialect import Dialect, FlightMode
-from hil.landing import Interrupts, Landing, LandingBounds
+from hil.landing import Interrupts, Landing
+from hil.measurement import Measurement, VehicleMeasurement, measured_at
+from hil.outcome import Outcome, Stop, Timeouts
 from hil.plan import Plan
 from hil.preflight import preflight_problems
-from hil.scheduler import JitterStats, Scheduler, SessionClock
+from hil.scheduler import Scheduler, SessionClock
 from hil.vehicle import Vehicle
 from safety.guard import Guard, GuardedSetpoint
-from safety.monitor import ABORT, RuntimeMonitor, Trigger
+from safety.monitor import ABORT, RuntimeMonitor
 from safety.profile import LabProfile
 from trajectories.errors import FlightAborted, KickflightError
 
 Vec3 = tuple[float, float, float]
-
-EXTRAPOLATE_MAX_S = 0.05  # s: a measurement is carried forward with its velocity at most this far
-
-
-@dataclass(frozen=True)
-class Timeouts:
-    """Bounds of each phase, in session (vehicle) seconds unless named wall."""
-
-    heartbeat_wall_s: float = 15.0  # first vehicle heartbeat (host s)
-    preflight_s: float = 10.0  # healthy + estimate valid
-    arm_s: float = 3.0  # armed flag seen in the heartbeat
-    takeoff_s: float = 20.0  # reach the start altitude
-    takeoff_tol_m: float = 0.1  # m: altitude reached within this
-    prestream_s: float | None = None  # stream setpoints this long before OFFBOARD; None: the dialect's
-    offboard_confirm_s: float = 3.0  # heartbeat shows OFFBOARD
-    settle_min_s: float = 2.0  # hover at the start point at least this long (as simulate_track settle_s)
-    settle_max_s: float = 6.0  # and at most this long
-    settle_tol_m: float = 0.01  # m: start point reached within this
-    hold_s: float = 1.0  # hold the last point this long
-    landing: LandingBounds = LandingBounds()  # land, disarm, failsafe hold
-
-
-class Measurement(Protocol):
-    """A source of the measured vehicle position (mocap or vehicle telemetry)."""
-
-    def latest(self) -> tuple[float, Vec3, Vec3 | None] | None:
-        """Return (session time of the sample s, position m, velocity m/s or None), or None if none yet."""
-
-
-class VehicleMeasurement:
-    """The vehicle's own LOCAL_POSITION_NED (already z-up in the client), stamped with its time_boot_ms."""
-
-    def __init__(self, client: Vehicle) -> None:
-        self.client = client
-
-    def latest(self) -> tuple[float, Vec3, Vec3 | None] | None:
-        s = self.client.status()
-        if s.pos_zup is None:
-            return None
-        return s.position_boot_ms / 1000.0, s.pos_zup, s.vel_zup
-
-
-@dataclass
-class Outcome:
-    """How a session ended and what it measured."""
-
-    completed: bool = False  # the whole trajectory was replayed and the vehicle landed
-    reason: str | None = None  # why it stopped early (one line), None when completed
-    failsafe: dict[str, Any] | None = None  # the monitor's latched trigger as metrics.json safety.failsafe
-    triggers: list[dict[str, Any]] = field(default_factory=list)
-    sent: int = 0  # trajectory setpoints sent
-    send_times: list[float] = field(default_factory=list)  # session s of each trajectory setpoint send
-    replay_boot_ms: list[int] = field(default_factory=list)  # time_boot_ms sent with each trajectory setpoint
-    jitter: JitterStats | None = None
-    landed: bool = False
-    disarmed: bool = False
-    start_error_m: float | None = None  # m, distance from the start point when the replay began
-    lost: str | None = None  # why the vehicle stopped answering, if it did (landing then unconfirmed)
-    phase: str = "connect"  # the last phase entered
-
-    @property
-    def setpoint_rate_hz(self) -> float | None:
-        """Return trajectory setpoints per session second, from the send instants."""
-        ts = self.send_times
-        return (len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) >= 2 and ts[-1] > ts[0] else None
-
-
-class _Stop(Exception):
-    """Ends the flying phases early: ``action`` says how to bring the vehicle down."""
-
-    def __init__(self, reason: str, action: str, trigger: Trigger | None = None,
-                 failsafe: dict[str, Any] | None = None) -> None:
-        super().__init__(reason)
-        self.reason = reason
-        self.action = action  # "land" | "hold" | "abort" | "none" (not airborne)
-        self.trigger = trigger  # the runtime monitor's, when it decided
-        self.failsafe = failsafe  # the vehicle's own failsafe, for metrics.json safety.failsafe
 
 
 class Session:
@@ -210,7 +134,7 @@ class Session:
             out.completed = out.landed or out.disarmed
             if not out.completed:
                 out.reason = f"landing not confirmed within {self.to.landing.land_s:g} s"
-        except _Stop as stop:
+        except Stop as stop:
             out.reason = stop.reason
             if out.failsafe is None:
                 out.failsafe = stop.trigger.as_dict() if stop.trigger is not None else stop.failsafe
@@ -255,17 +179,17 @@ class Session:
         self.log(f"fly: {name} (host +{time.monotonic() - self._started:.2f} s{vt})")
 
     def _check(self, *, flying: bool = True) -> None:
-        """Raise _Stop when something requires ending the flight (interrupt, vehicle gone, monitor, mode)."""
+        """Raise Stop when something requires ending the flight (interrupt, vehicle gone, monitor, mode)."""
         if self.interrupts.count:
-            raise _Stop(f"interrupted by {self.interrupts.signals[0]}", "land" if flying else "none")
+            raise Stop(f"interrupted by {self.interrupts.signals[0]}", "land" if flying else "none")
         dead = self.vehicle_alive()
         if dead:
-            raise _Stop(dead, ABORT)
+            raise Stop(dead, ABORT)
         now = self.clock.now()
         if self.monitor is not None:
             trig = self.monitor.poll(now)
             if trig is not None and (flying or trig.action == ABORT):
-                raise _Stop(f"failsafe ({trig.kind}) at vehicle time {trig.t:.2f} s: {trig.cause} -> {trig.action}",
+                raise Stop(f"failsafe ({trig.kind}) at vehicle time {trig.t:.2f} s: {trig.cause} -> {trig.action}",
                             trig.action, trig)
         if self.offboard:
             took_over = self.dialect.failsafe(self.client.status(), FlightMode.OFFBOARD)
@@ -273,7 +197,7 @@ class Session:
                 texts = self.client.statustexts_since(self._offboard_wall)
                 said = f" (vehicle says: {texts[-1]!r})" if texts else ""
                 cause = f"{took_over}{said}"
-                raise _Stop(cause, "land", failsafe={"t": round(now, 3), "cause": cause, "action": "land",
+                raise Stop(cause, "land", failsafe={"t": round(now, 3), "cause": cause, "action": "land",
                                                      "kind": "vehicle"})
 
     def _wait(self, what: str, timeout_s: float, cond: Callable[[], bool], *, flying: bool = False) -> None:
@@ -290,10 +214,10 @@ class Session:
         deadline = time.monotonic() + self.to.heartbeat_wall_s
         while self.client.status().heartbeats == 0:
             if self.interrupts.count:
-                raise _Stop(f"interrupted by {self.interrupts.signals[0]} before the vehicle answered", "none")
+                raise Stop(f"interrupted by {self.interrupts.signals[0]} before the vehicle answered", "none")
             dead = self.vehicle_alive()
             if dead:
-                raise _Stop(dead, "none")
+                raise Stop(dead, "none")
             if time.monotonic() > deadline:
                 raise FlightAborted(f"--vehicle {self.client.url}: no vehicle heartbeat within "
                                     f"{self.to.heartbeat_wall_s:g} s (is it running and sending to this address?)")
@@ -409,14 +333,7 @@ class Session:
         self.monitor.watch_estimate = True
 
     def _measured(self, now: float) -> Vec3 | None:
-        got = self.measurement.latest()
-        if got is None:
-            return None
-        t_s, p, v = got
-        dt = min(max(now - t_s, 0.0), EXTRAPOLATE_MAX_S)
-        if v is None or dt == 0.0:
-            return p
-        return (p[0] + v[0] * dt, p[1] + v[1] * dt, p[2] + v[2] * dt)
+        return measured_at(self.measurement, now)
 
     def _settle(self) -> None:
         self._phase("settle")

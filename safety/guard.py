@@ -261,16 +261,8 @@ class Guard:
                         self._accel_exceeded += 1
                 wx, wy, wz = (nx - ox) / dt, (ny - oy) / dt, (nz - oz) / dt
         self._state = (t, nx, ny, nz, wx, wy, wz, tx, ty, tz)
-
-        out_vel = out_acc = None
-        changed = nx != px or ny != py or nz != pz
-        # zero the fence-clamped axes first, so the clip by norm leaves the free axes as large as allowed
-        if vel is not None:
-            out_vel = _clip_norm((0.0 if fx else vel[0], 0.0 if fy else vel[1], 0.0 if fz else vel[2]), self._vmax)
-            changed = changed or out_vel != (vel[0], vel[1], vel[2])
-        if acc is not None:
-            out_acc = _clip_norm((0.0 if fx else acc[0], 0.0 if fy else acc[1], 0.0 if fz else acc[2]), self._amax)
-            changed = changed or out_acc != (acc[0], acc[1], acc[2])
+        out_vel, out_acc, ff_changed = self._feedforward(vel, acc, (fx, fy, fz))
+        changed = nx != px or ny != py or nz != pz or ff_changed
         if changed:
             self._clamped += 1
             shift = math.sqrt((nx - px) ** 2 + (ny - py) ** 2 + (nz - pz) ** 2)
@@ -280,6 +272,14 @@ class Guard:
             self._breaches += 1
         self._index += 1
         return (nx, ny, nz), out_vel, out_acc, changed, breach
+
+    def _feedforward(self, vel, acc, fenced: tuple[bool, bool, bool]) -> tuple[Vec3 | None, Vec3 | None, bool]:
+        """Return (vel, acc, changed): zeroed on fence-clamped axes first (the norm clip then spares the free ones)."""
+        fx, fy, fz = fenced
+        v = None if vel is None else _clip_norm((0.0 if fx else vel[0], 0.0 if fy else vel[1], 0.0 if fz else vel[2]), self._vmax)
+        a = None if acc is None else _clip_norm((0.0 if fx else acc[0], 0.0 if fy else acc[1], 0.0 if fz else acc[2]), self._amax)
+        changed = (v is not None and v != (vel[0], vel[1], vel[2])) or (a is not None and a != (acc[0], acc[1], acc[2]))
+        return v, a, changed
 
     # -- public entry points -----------------------------------------------------------------
 

@@ -103,20 +103,8 @@ def to_trajectory(
     traj_id: str | None = None,
 ) -> Trajectory:
     """Return the calibrated, z-up, gap-handled Trajectory of ``track`` (see the module docstring)."""
-    if not (math.isfinite(fps) and fps > 0):
-        raise InputError(f"--fps: must be a positive number, got {fps}")
-    if not (0.0 <= min_confidence <= 1.0):
-        raise InputError(f"--min-confidence: must be within 0..1, got {min_confidence}")
-    if low_confidence not in LOW_CONFIDENCE_POLICIES:
-        raise InputError(f"--low-confidence: must be bridge or refuse, got {low_confidence!r}")
+    frame = _checked_frames(track, fps, min_confidence, low_confidence)
     path = track.path
-    frame = np.asarray(track.frame, dtype=np.int64)
-    if frame.size == 0:
-        raise InputError(f"{path}: no frames")
-    if np.any(np.diff(frame) <= 0):
-        k = int(np.flatnonzero(np.diff(frame) <= 0)[0]) + 1
-        raise InputError(f"{track.where[k]}: frame {frame[k]} does not follow frame {frame[k - 1]}; frames must increase")
-
     n = int(frame[-1] - frame[0]) + 1
     idx = frame - frame[0]
     u = np.full(n, np.nan)
@@ -164,11 +152,35 @@ def to_trajectory(
     x = (u - u[0]) * m_per_px
     z = sign * (v - v[0]) * m_per_px + 0.0  # + 0.0: no negative zeros
     t = (ks - lo) / float(fps)
+    meta = _metadata(track, int(frame[0]) + lo, bridged, trimmed, m_per_px, min_confidence, low_confidence)
+    return Trajectory(t=t, x=x, z=z, fps=float(fps), id=traj_id or _stem(path), source=track.tool, metadata=meta)
+
+
+def _checked_frames(track: PointTrack, fps: float, min_confidence: float, low_confidence: str) -> np.ndarray:
+    """Return the track's frame numbers; InputError naming the option or the line for anything unusable."""
+    if not (math.isfinite(fps) and fps > 0):
+        raise InputError(f"--fps: must be a positive number, got {fps}")
+    if not (0.0 <= min_confidence <= 1.0):
+        raise InputError(f"--min-confidence: must be within 0..1, got {min_confidence}")
+    if low_confidence not in LOW_CONFIDENCE_POLICIES:
+        raise InputError(f"--low-confidence: must be bridge or refuse, got {low_confidence!r}")
+    frame = np.asarray(track.frame, dtype=np.int64)
+    if frame.size == 0:
+        raise InputError(f"{track.path}: no frames")
+    if np.any(np.diff(frame) <= 0):
+        k = int(np.flatnonzero(np.diff(frame) <= 0)[0]) + 1
+        raise InputError(f"{track.where[k]}: frame {frame[k]} does not follow frame {frame[k - 1]}; frames must increase")
+    return frame
+
+
+def _metadata(track: PointTrack, first_frame: int, bridged: int, trimmed: int, m_per_px: float,
+              min_confidence: float, low_confidence: str) -> dict[str, str]:
+    """Return the trajectory file's metadata of an imported track."""
     meta = {
         "format": track.tool,
-        "source_file": path,
+        "source_file": track.path,
         "point": track.point,
-        "first_frame": str(int(frame[0]) + lo),
+        "first_frame": str(first_frame),
         "bridged_frames": str(bridged),
         "trimmed_frames": str(trimmed),
         "min_confidence": f"{min_confidence:g}",
@@ -179,7 +191,7 @@ def to_trajectory(
     else:
         meta["unit"] = track.unit
         meta["m_per_unit"] = f"{m_per_px:.9g}"
-    return Trajectory(t=t, x=x, z=z, fps=float(fps), id=traj_id or _stem(path), source=track.tool, metadata=meta)
+    return meta
 
 
 def _stem(path: str) -> str:

@@ -78,6 +78,34 @@ def _clamp(v, lo, hi):
 
 
 @njit(cache=True)
+def _attitude_error(fx, fy, fz, yaw, r00, r01, r02, r10, r11, r12, r20, r21, r22):
+    """Return e_R (3 floats) between R and the attitude whose z axis is along F = (fx, fy, fz), heading ``yaw``."""
+    fn = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if fn > 0.0:
+        zdx, zdy, zdz = fx / fn, fy / fn, fz / fn
+    else:
+        zdx, zdy, zdz = 0.0, 0.0, 1.0
+    xcx, xcy = math.cos(yaw), math.sin(yaw)
+    # y_des = z_des x x_c, normalised; x_des = y_des x z_des
+    ydx = -zdz * xcy
+    ydy = zdz * xcx
+    ydz = zdx * xcy - zdy * xcx
+    yn = math.sqrt(ydx * ydx + ydy * ydy + ydz * ydz)
+    if yn > 0.0:
+        ydx, ydy, ydz = ydx / yn, ydy / yn, ydz / yn
+    else:  # z_des along x_c (a 90 degree tilt): the firmware would divide by zero; keep y level
+        ydx, ydy, ydz = -xcy, xcx, 0.0
+    xdx = ydy * zdz - ydz * zdy
+    xdy = ydz * zdx - ydx * zdz
+    xdz = ydx * zdy - ydy * zdx
+    # e_R = vee(R_d^T R - R^T R_d), A_ij = d_i . r_j
+    erx = (zdx * r01 + zdy * r11 + zdz * r21) - (ydx * r02 + ydy * r12 + ydz * r22)
+    ery = (xdx * r02 + xdy * r12 + xdz * r22) - (zdx * r00 + zdy * r10 + zdz * r20)
+    erz = (ydx * r00 + ydy * r10 + ydz * r20) - (xdx * r01 + xdy * r11 + xdz * r21)
+    return erx, ery, erz
+
+
+@njit(cache=True)
 def control(tick, sp, est, g, s, ctl):
     """Run controller_mellinger at physics tick ``tick`` (acts every 2nd tick, 500 Hz); write ``ctl``."""
     ctl[CTL_MODE] = MODE_LEGACY
@@ -115,28 +143,7 @@ def control(tick, sp, est, g, s, ctl):
         fy = m * sp[SP_AX + 1] + g[G_KP_XY] * ey + g[G_KD_XY] * evy + g[G_KI_XY] * s[S_IY]
         yaw = sp[SP_YAW]
     thrust = fx * r02 + fy * r12 + fz * r22  # F . z_body
-    fn = math.sqrt(fx * fx + fy * fy + fz * fz)
-    if fn > 0.0:
-        zdx, zdy, zdz = fx / fn, fy / fn, fz / fn
-    else:
-        zdx, zdy, zdz = 0.0, 0.0, 1.0
-    xcx, xcy = math.cos(yaw), math.sin(yaw)
-    # y_des = z_des x x_c, normalised; x_des = y_des x z_des
-    ydx = -zdz * xcy
-    ydy = zdz * xcx
-    ydz = zdx * xcy - zdy * xcx
-    yn = math.sqrt(ydx * ydx + ydy * ydy + ydz * ydz)
-    if yn > 0.0:
-        ydx, ydy, ydz = ydx / yn, ydy / yn, ydz / yn
-    else:  # z_des along x_c (a 90 degree tilt): the firmware would divide by zero; keep y level
-        ydx, ydy, ydz = -xcy, xcx, 0.0
-    xdx = ydy * zdz - ydz * zdy
-    xdy = ydz * zdx - ydx * zdz
-    xdz = ydx * zdy - ydy * zdx
-    # e_R = vee(R_d^T R - R^T R_d), A_ij = d_i . r_j
-    erx = (zdx * r01 + zdy * r11 + zdz * r21) - (ydx * r02 + ydy * r12 + ydz * r22)
-    ery = (xdx * r02 + xdy * r12 + xdz * r22) - (zdx * r00 + zdy * r10 + zdz * r20)
-    erz = (ydx * r00 + ydy * r10 + ydz * r20) - (xdx * r01 + xdy * r11 + xdz * r21)
+    erx, ery, erz = _attitude_error(fx, fy, fz, yaw, r00, r01, r02, r10, r11, r12, r20, r21, r22)
 
     wx, wy, wz = est[E_WX], est[E_WY], est[E_WZ]
     # Setpoint body rates are zero for position setpoints, so e_w = -w.
