@@ -30,8 +30,10 @@ from pathlib import Path
 from typing import Any, Sequence, TextIO
 
 from hil.campaign_tables import summary_csv, tables
+from hil.plan import RunMode
 from hil.rundir import write_atomic
-from trajectories.errors import FlightAborted, InputError, KickflightError
+from firmware_model.options import Controller
+from trajectories.errors import FlightAborted, InputError, KickflightError, parse_choice
 
 
 
@@ -106,8 +108,7 @@ def plan(specs: Sequence[str], controllers: Sequence[str], feedforward: bool, pr
 
     if not controllers:
         raise InputError("--controllers: empty list")
-    for c in controllers:
-        simulate.check_controller(c, where="--controllers")
+    controllers = [parse_choice(Controller, c, "--controllers", "controller") for c in controllers]
     if len(set(controllers)) != len(controllers):
         raise InputError(f"--controllers: a controller is listed twice in {','.join(controllers)}")
     if not specs:
@@ -306,7 +307,7 @@ def run_campaign(specs: Sequence[str], controllers: Sequence[str], feedforward: 
     outcomes, plot_errors = execute(tasks, jobs, Progress(len(tasks), progress_stream), plots_dir=out / "plots")
     for err in plot_errors:
         (progress_stream or sys.stderr).write(f"campaign: FAILED: {err}\n")
-    mse_md, dtw_md = tables(outcomes, "feedforward" if feedforward else "position")
+    mse_md, dtw_md = tables(outcomes, RunMode.of(feedforward))
     write_atomic(out / "mse.md", mse_md)
     write_atomic(out / "dtw.md", dtw_md)
     write_atomic(out / "summary.csv", summary_csv(outcomes))

@@ -6,6 +6,8 @@ import csv
 import io
 from typing import TYPE_CHECKING, Sequence
 
+from hil.plan import RunMode
+
 if TYPE_CHECKING:
     from hil.campaign import Outcome
 
@@ -80,7 +82,7 @@ def summary_csv(outcomes: Sequence[Outcome]) -> str:
             t = o.task
             row = {k: "" for k in SUMMARY_COLUMNS}
             row.update(trajectory=t.trajectory_id, controller=t.controller,
-                       mode="feedforward" if t.feedforward else "position",
+                       mode=RunMode.of(t.feedforward),
                        status="failed: " + o.error, run_dir=t.out_dir)
             w.writerow([row[k] for k in SUMMARY_COLUMNS])
     return buf.getvalue()

@@ -26,7 +26,8 @@ from typing import Any
 
 from firmware_model.wire.ports import MAX_INSTANCE, ports
 from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
-from trajectories.errors import FlightAborted, InputError, SafetyRefusal
+from firmware_model.options import Controller, MocapMode
+from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
 
 READY_PREFIX = "emulate: ready"
 EMULATOR_READY_TIMEOUT_S = 120.0  # s: a cold numba cache compiles the flight stack first
@@ -39,14 +40,18 @@ class FlyOptions:
 
     traj: str
     vehicle: str  # what --vehicle says: "emulated", a pymavlink URL, crazyflie:... (``wire.vehicle_url``)
-    controller: str = "pid"
+    controller: Controller = Controller.PID
     profile: str | None = None
     feedforward: bool = False
     speed: float = 1.0
     instance: int = 0
-    mocap: str = "internal"  # "internal" | "zenoh"
+    mocap: MocapMode = MocapMode.INTERNAL
     out: str | None = None
     signing_key: str | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "controller", parse_choice(Controller, self.controller, "--controller", "controller"))
+        object.__setattr__(self, "mocap", parse_choice(MocapMode, self.mocap, "--mocap", "mocap mode"))
 
     @property
     def target(self) -> VehicleTarget:
@@ -71,8 +76,6 @@ def validate(opts: FlyOptions) -> None:
         raise InputError(f"--speed {opts.speed:g}: must be > 0 and <= 50")
     if not 0 <= opts.instance <= MAX_INSTANCE:
         raise InputError(f"--instance {opts.instance}: must be within 0..{MAX_INSTANCE} (UDP ports 14540+N)")
-    if opts.mocap not in ("internal", "zenoh"):
-        raise InputError(f"--mocap {opts.mocap!r}: must be internal or zenoh")
     target = opts.target
     if target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
         raise InputError(f"--vehicle {opts.vehicle}: the Crazyflie gateway is not part of this build yet")
@@ -149,13 +152,12 @@ class _Signals:
 def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any]:
     """Validate everything a user can get wrong and run the safety check; return (traj, profile, key, plan)."""
     from hil.plan import build_plan
-    from hil.simulate import check_controller, vehicle_params
+    from hil.simulate import vehicle_params
     from safety.profile import load_profile
     from trajectories import load_trajectory
 
     validate(opts)
     traj = load_trajectory(opts.traj)
-    check_controller(opts.controller)
     profile = load_profile(opts.profile)
     params = vehicle_params(profile)
     key = None
@@ -216,6 +218,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
     from hil.landing import Interrupts
     from hil.outcome import Outcome
+    from hil.plan import RunMode
     from hil.progress import Progress
     from hil.rundir import RunWriter
     from hil.scheduler import SessionClock
@@ -231,7 +234,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
         raise InputError(f"--out {out}: cannot create the run directory: {exc.strerror}") from None
     client = _open_link(opts, out, created, key)
     writer = RunWriter(out, trajectory=traj, controller=opts.controller,
-                       mode="feedforward" if opts.feedforward else "position",
+                       mode=RunMode.of(opts.feedforward),
                        vehicle="emulated" if opts.emulated else opts.vehicle)
     progress = Progress(plan.duration)
     say = progress.line

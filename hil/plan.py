@@ -13,12 +13,25 @@ the reference of flight.csv is the placed ankle path before the guard.
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 Vec3 = tuple[float, float, float]
+
+
+class RunMode(enum.StrEnum):
+    """What each setpoint carries (metrics.json ``mode``)."""
+
+    POSITION = "position"  # the placed ankle position only
+    FEEDFORWARD = "feedforward"  # plus the smoothed ankle velocity and acceleration
+
+    @classmethod
+    def of(cls, feedforward: bool) -> "RunMode":
+        """Return the mode of a run with or without ``--feedforward``."""
+        return cls.FEEDFORWARD if feedforward else cls.POSITION
 
 
 @dataclass(frozen=True, eq=False)

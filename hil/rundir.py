@@ -28,14 +28,15 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from hil.metrics import AXES, Flight, Scores, score
-from trajectories.errors import InputError
+from hil.plan import RunMode
+from trajectories.errors import InputError, values
 
 FLIGHT_CSV = "flight.csv"
 METRICS_JSON = "metrics.json"
 REPORT_MD = "report.md"
 PLOTS_DIR = "plots"
 FLIGHT_COLUMNS = ("t", "ref_x", "ref_y", "ref_z", "x", "y", "z")
-MODES = ("position", "feedforward")
+MODES = values(RunMode)
 # metrics.json keys in CONTRACT.md order; extra keys a caller adds follow them.
 METRICS_KEYS = ("trajectory", "controller", "mode", "vehicle", "mse", "dtw", "samples", "duration_s", "lag_s",
                 "setpoint_rate_hz", "send_jitter_ms", "safety")

@@ -26,7 +26,9 @@ import numpy as np
 
 from hil.rundir import Metrics, RunWriter
 from safety.profile import LabProfile
-from trajectories.errors import InputError
+from firmware_model.options import Controller
+from hil.plan import RunMode
+from trajectories.errors import parse_choice
 from trajectories.trajectory import Trajectory
 
 VEHICLE = "in-process"
@@ -37,14 +39,14 @@ class RunSpec:
     """What one in-process run flies; every field already validated by `prepare`."""
 
     trajectory: Trajectory
-    controller: str  # a key of firmware_model.crazyflie.controllers.CONTROLLERS
+    controller: Controller
     feedforward: bool
     profile: LabProfile
 
     @property
-    def mode(self) -> str:
-        """Return the metrics.json mode: "feedforward" or "position"."""
-        return "feedforward" if self.feedforward else "position"
+    def mode(self) -> RunMode:
+        """Return the metrics.json mode."""
+        return RunMode.of(self.feedforward)
 
 
 @dataclass(frozen=True)
@@ -59,31 +61,16 @@ class RunResult:
     max_deviation_m: float  # m, the profile's limits.max_deviation (what `hil check` allows)
 
 
-def controllers() -> tuple[str, ...]:
-    """Return the controller names the emulated flight stack knows."""
-    from firmware_model.crazyflie.controllers import CONTROLLERS
-
-    return tuple(CONTROLLERS)
-
-
-def check_controller(name: str, where: str = "--controller") -> str:
-    """Return ``name`` if it is a known controller; InputError naming ``where`` otherwise."""
-    known = controllers()
-    if name not in known:
-        raise InputError(f"{where}: unknown controller {name!r} (have: {', '.join(known)})")
-    return name
-
-
 def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | None) -> RunSpec:
     """Return a validated RunSpec: trajectory loaded, controller known, profile and [vehicle] overrides valid."""
     from safety.profile import load_profile
     from trajectories import load_trajectory
 
     traj = load_trajectory(spec)
-    check_controller(controller)
+    chosen = parse_choice(Controller, controller, "--controller", "controller")
     profile = load_profile(profile_path)
     vehicle_params(profile)  # [vehicle] errors surface before anything runs
-    return RunSpec(trajectory=traj, controller=controller, feedforward=feedforward, profile=profile)
+    return RunSpec(trajectory=traj, controller=chosen, feedforward=feedforward, profile=profile)
 
 
 def vehicle_params(profile: LabProfile):

@@ -18,6 +18,7 @@ The ``[vehicle]`` table is kept as a raw str -> float mapping: only
 
 from __future__ import annotations
 
+import enum
 import math
 import re
 import tomllib
@@ -25,11 +26,18 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, Mapping
 
-from trajectories.errors import InputError
+from trajectories.errors import InputError, values
 
 Vec3 = tuple[float, float, float]
 
-ACTIONS = ("land", "hold")
+class FailsafeAction(enum.StrEnum):
+    """What the runtime monitor commands on a fence breach or a stale mocap/estimate ([failsafe] action)."""
+
+    LAND = "land"
+    HOLD = "hold"  # hover, then land after the hold bound (or at Ctrl-C)
+
+
+ACTIONS = values(FailsafeAction)
 
 
 @dataclass(frozen=True)
@@ -72,7 +80,7 @@ class Limits:
 class Failsafe:
     """What the runtime monitor does when the flight goes wrong."""
 
-    action: str = "land"  # "land" | "hold": on a fence breach or a stale mocap/estimate
+    action: FailsafeAction = FailsafeAction.LAND  # on a fence breach or a stale mocap/estimate
     mocap_timeout_s: float = 0.2  # s, > 0: mocap/estimate older than this -> action
     link_timeout_s: float = 1.0  # s, > 0: vehicle telemetry older than this -> abort
 
@@ -182,7 +190,7 @@ def _convert(source: str, table: str, key: str, kind: str, value: Any) -> Any:
         return tuple(_number(source, table, f"{key}[{i}]", v) for i, v in enumerate(value))
     if not isinstance(value, str) or value not in ACTIONS:
         raise InputError(f"{source}: [{table}] {key}: must be one of {', '.join(repr(a) for a in ACTIONS)}, not {value!r}")
-    return value
+    return FailsafeAction(value)
 
 
 def _vehicle(source: str, body: Mapping[str, Any]) -> dict[str, float]:

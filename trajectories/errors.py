@@ -36,3 +36,23 @@ class FlightAborted(KickflightError):
     """A flight ended early: failsafe, vehicle lost, runtime fault, interrupt (exit 1)."""
 
     exit_code = EXIT_ABORTED
+
+
+def parse_choice(kind, value, where: str, what: str | None = None):
+    """Return the member of the ``StrEnum`` ``kind`` named ``value``; InputError naming ``where`` otherwise.
+
+    The one validation of a configuration choice (controller, mocap mode,
+    failsafe action, run mode) where it enters; the message lists the choices.
+    """
+    if isinstance(value, kind):
+        return value
+    try:
+        return kind(value)
+    except ValueError:
+        noun = what or kind.__name__.lower()
+        raise InputError(f"{where}: unknown {noun} {value!r} (have: {', '.join(values(kind))})") from None
+
+
+def values(kind) -> tuple[str, ...]:
+    """Return the values of the ``StrEnum`` ``kind`` in declaration order (argparse ``choices``)."""
+    return tuple(member.value for member in kind)

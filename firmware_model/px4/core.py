@@ -146,10 +146,9 @@ def build_params(core: VehicleCore) -> ParamTable:
         Param("CF_CONTROLLER", MAV_PARAM_TYPE_INT32, float(names.index(stack.controller)),
               controller_check, lambda value: stack.switch_controller(names[int(value)])),
     ]
-    seen = {p.name for p in params}
+    own = {p.name for p in params}
     for name, value in stack.parameters().items():
-        if name not in seen:
-            seen.add(name)
-            params.append(Param(name, MAV_PARAM_TYPE_REAL32, value, None,
-                                lambda v, n=name: stack.set_param(n, v)))
+        if name in own:
+            raise ValueError(f"flight stack parameter {name!r} collides with the vehicle's own")
+        params.append(Param(name, MAV_PARAM_TYPE_REAL32, value, None, lambda v, n=name: stack.set_param(n, v)))
     return ParamTable(params)

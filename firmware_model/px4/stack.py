@@ -99,10 +99,8 @@ class EmulatedCrazyflie:
         self.sim.use_external_estimate(external_estimate)
         # every controller's gains are parameters, so switching CF_CONTROLLER never changes the list
         self._gains = {name: spec.default_gains().tolist() for name, spec in CONTROLLERS.items()}
-        self._where: dict[str, tuple[str, int]] = {}  # gain name -> (controller, index); the first owner wins
-        for cname, spec in CONTROLLERS.items():
-            for i, gain in enumerate(spec.gains):
-                self._where.setdefault(gain.name, (cname, i))
+        # gain name -> (controller, index): names are unique across controllers (the registry checks)
+        self._where = {gain.name: (cname, i) for cname, spec in CONTROLLERS.items() for i, gain in enumerate(spec.gains)}
 
     def _make_sim(self, controller: str) -> Simulator:
         return Simulator(self._params, controller, seed=self._seed)

@@ -30,7 +30,6 @@ from array import array
 from dataclasses import dataclass, field
 from typing import Callable
 
-from firmware_model.crazyflie.controllers import get_controller
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.px4 import telemetry
 from firmware_model.px4.core import CoreConfig, VehicleCore
@@ -38,7 +37,8 @@ from firmware_model.px4.handlers import MessageHandler
 from firmware_model.px4.link import LinkFaults, MavlinkLink
 from firmware_model.px4.stack import TICK_HZ
 from firmware_model.wire.ports import MAX_INSTANCE, ports
-from trajectories.errors import InputError
+from firmware_model.options import Controller, MocapMode
+from trajectories.errors import InputError, parse_choice
 
 COMMANDER_TICKS = 5  # commander + telemetry every 5 ms of vehicle time (200 Hz; PX4's commander runs ~100 Hz)
 MIN_CYCLE_S = 0.001  # s of wall time: the loop wakes at most at 1 kHz
@@ -54,9 +54,9 @@ class VehicleConfig:
 
     instance: int = 0  # PX4 SITL instance number: ports and sysid 1 + instance
     speed: float = 1.0  # vehicle seconds per wall second
-    controller: str = "pid"
+    controller: Controller = Controller.PID
     params: CrazyflieParams = field(default_factory=crazyflie2)
-    mocap: str = "internal"  # "internal": the Simulator's estimate model; "zenoh": ODOMETRY over MAVLink only
+    mocap: MocapMode = MocapMode.INTERNAL  # internal: the Simulator's estimate model; zenoh: ODOMETRY over MAVLink only
     zenoh_config: str | None = None
     faults: LinkFaults = LinkFaults()
     estimate_dropout: tuple[float, float] | None = None  # (start, duration) s of vehicle time
@@ -72,9 +72,8 @@ class VehicleConfig:
             raise InputError(f"--instance: must be in 0..{MAX_INSTANCE}, got {self.instance}")
         if not (math.isfinite(self.speed) and 0.01 <= self.speed <= 1000.0):
             raise InputError(f"--speed: must be in [0.01, 1000], got {self.speed:g}")
-        get_controller(self.controller)
-        if self.mocap not in ("internal", "zenoh"):
-            raise InputError(f"--mocap: must be internal or zenoh, got {self.mocap!r}")
+        object.__setattr__(self, "controller", parse_choice(Controller, self.controller, "--controller", "controller"))
+        object.__setattr__(self, "mocap", parse_choice(MocapMode, self.mocap, "--mocap", "mocap mode"))
         if not (math.isfinite(self.truth_rate_hz) and 0.0 < self.truth_rate_hz <= TICK_HZ):
             raise InputError(f"--truth-rate: must be in (0, {TICK_HZ}], got {self.truth_rate_hz:g}")
         if self.estimate_dropout is not None:
@@ -116,7 +115,7 @@ class Vehicle:
         self.config = config
         c = config
         self.core = VehicleCore(CoreConfig(
-            sysid=c.sysid, controller=c.controller, params=c.params, external_estimate=c.mocap == "zenoh",
+            sysid=c.sysid, controller=c.controller, params=c.params, external_estimate=c.mocap is MocapMode.ZENOH,
             estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed))
         self.links: list[MavlinkLink] = []
         self.counters: dict[str, object] = {}  # link name -> LinkCounters, filled by close()
@@ -132,7 +131,7 @@ class Vehicle:
         self.schedules = [telemetry.StreamSchedule(telemetry.API_INTERVALS), telemetry.StreamSchedule(telemetry.GCS_INTERVALS)]
         self.handler = MessageHandler(self.core, self)
         self._mocap = None
-        if c.mocap == "zenoh":
+        if c.mocap is MocapMode.ZENOH:
             from firmware_model.crazyflie.virtual_mocap import VirtualMocap  # zenoh loads a native library: only when asked
 
             dropouts = [(c.estimate_dropout[0], sum(c.estimate_dropout))] if c.estimate_dropout else []

@@ -6,7 +6,11 @@ import argparse
 import sys
 import time
 
+from firmware_model.options import Controller
+from trajectories.errors import values
+
 ORDER = 40
+DEFAULT_CONTROLLERS = f"{Controller.PID},{Controller.MELLINGER}"  # the paper's two
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,8 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("traj", metavar="TRAJ", nargs="*", help="bundled trial ids or trajectory CSV files (default: all bundled)")
-    p.add_argument("--controllers", default="pid,mellinger", metavar="LIST",
-                   help="comma-separated controllers (default: pid,mellinger)")
+    p.add_argument("--controllers", default=DEFAULT_CONTROLLERS, metavar="LIST",
+                   help=f"comma-separated, of {', '.join(values(Controller))} (default: {DEFAULT_CONTROLLERS})")
     p.add_argument("--feedforward", action="store_true",
                    help="send the smoothed ankle velocity and acceleration with each setpoint (ignored by pid)")
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel runs (default: number of cores)")

@@ -7,6 +7,9 @@ import math
 import signal
 import sys
 
+from firmware_model.options import Controller, MocapMode
+from trajectories.errors import values
+
 ORDER = 50
 
 
@@ -23,11 +26,12 @@ def register(sub: argparse._SubParsersAction) -> None:
             "timing line on stderr."
         ),
     )
-    p.add_argument("--controller", default="pid", metavar="CONTROLLER", help="pid (default), mellinger or lee")
+    p.add_argument("--controller", default=Controller.PID.value, choices=values(Controller), metavar="CONTROLLER",
+                   help=f"{', '.join(values(Controller))} (default {Controller.PID})")
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile; its [vehicle] table overrides the Crazyflie parameters")
     p.add_argument("--speed", type=float, default=1.0, metavar="S", help="vehicle seconds per wall second (default 1)")
     p.add_argument("--instance", type=int, default=0, metavar="N", help="PX4 SITL instance: ports +N, system id 1+N (default 0)")
-    p.add_argument("--mocap", choices=("internal", "zenoh"), default="internal",
+    p.add_argument("--mocap", choices=values(MocapMode), default=MocapMode.INTERNAL.value,
                    help="internal: the simulator's estimate; zenoh: publish the true pose on zenoh (virtual mocap) "
                         "and fly only on ODOMETRY/VISION_POSITION_ESTIMATE received over MAVLink")
     p.add_argument("--zenoh-config", metavar="FILE", default=None, help="zenoh JSON5 config for the virtual mocap")

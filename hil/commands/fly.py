@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 
+from firmware_model.options import Controller, MocapMode
+from trajectories.errors import values
+
 ORDER = 70
 
 
@@ -27,8 +30,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--vehicle", required=True, metavar="emulated|MAVLINK_URL",
                    help="'emulated' (start `hil emulate`), or a pymavlink URL: udpin:0.0.0.0:14540 (PX4 SITL), "
                         "udpout:HOST:PORT, tcp:HOST:PORT, serial:/dev/ttyACM0:921600")
-    p.add_argument("--controller", default="pid", metavar="CONTROLLER",
-                   help="pid, mellinger or lee: the emulated vehicle's controller (a label for a real one); default pid")
+    p.add_argument("--controller", default=Controller.PID.value, choices=values(Controller), metavar="CONTROLLER",
+                   help=f"{', '.join(values(Controller))}: the emulated vehicle's controller (a label for a real one); "
+                        f"default {Controller.PID}")
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile (default: built-in defaults)")
     p.add_argument("--feedforward", action="store_true",
                    help="send the smoothed velocity and acceleration in each setpoint (type_mask 2048)")
@@ -36,7 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run the emulated vehicle S times faster than real time; the host follows its clock")
     p.add_argument("--instance", type=int, default=0, metavar="N",
                    help="emulated instance N: the host listens on UDP 14540+N (default 0)")
-    p.add_argument("--mocap", choices=("internal", "zenoh"), default="internal",
+    p.add_argument("--mocap", choices=values(MocapMode), default=MocapMode.INTERNAL.value,
                    help="internal: the vehicle's own estimate; zenoh: virtual mocap -> bridge -> vehicle, "
                         "measured positions from the bridge")
     p.add_argument("--out", metavar="DIR", default=None,

@@ -6,6 +6,9 @@ import argparse
 import sys
 import time
 
+from firmware_model.options import Controller
+from trajectories.errors import values
+
 ORDER = 30
 
 
@@ -21,7 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("traj", metavar="TRAJ", help="bundled trial id (e.g. S2-T4) or a trajectory CSV file")
-    p.add_argument("--controller", required=True, metavar="CONTROLLER", help="pid, mellinger or lee")
+    p.add_argument("--controller", required=True, choices=values(Controller), metavar="CONTROLLER",
+                   help=", ".join(values(Controller)))
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile (default: built-in defaults)")
     p.add_argument("--feedforward", action="store_true",
                    help="send the smoothed ankle velocity and acceleration with each setpoint (ignored by pid)")

@@ -1,5 +1,9 @@
 """The controller registry: name -> ControllerSpec. A new controller is a new module registered here.
 
+Its name is added to ``firmware_model.options.Controller`` (the CLI's choices);
+the registry refuses to load when the two disagree, or when two controllers
+share a gain name (gains are vehicle parameters: one name, one value).
+
 Every controller module provides the same interface (see ``pid.py``):
 
 - ``NAME`` (str), ``USES_FEEDFORWARD`` (bool), ``GAINS`` (tuple of ``Gain``),
@@ -29,7 +33,8 @@ import numpy as np
 
 from firmware_model.crazyflie.controllers import lee, mellinger, pid
 from firmware_model.crazyflie.gains import Gain
-from trajectories.errors import InputError
+from firmware_model.options import Controller
+from trajectories.errors import parse_choice
 
 
 @dataclass(frozen=True)
@@ -55,12 +60,23 @@ def _spec(module: ModuleType) -> ControllerSpec:
                           module.control, module.reset, module.run_ticks, module.run_track)
 
 
-CONTROLLERS: dict[str, ControllerSpec] = {m.NAME: _spec(m) for m in (pid, mellinger, lee)}
+def _registry(modules: tuple[ModuleType, ...]) -> dict[str, ControllerSpec]:
+    """Return name -> spec; ValueError when the names are not ``Controller``'s or two gains share a name."""
+    specs = {m.NAME: _spec(m) for m in modules}
+    if tuple(specs) != tuple(c.value for c in Controller):
+        raise ValueError(f"controller modules {tuple(specs)} do not match firmware_model.options.Controller")
+    owner: dict[str, str] = {}
+    for name, spec in specs.items():
+        for gain in spec.gains:
+            if gain.name in owner:
+                raise ValueError(f"gain name {gain.name!r} of {name} is already {owner[gain.name]}'s")
+            owner[gain.name] = name
+    return specs
+
+
+CONTROLLERS: dict[str, ControllerSpec] = _registry((pid, mellinger, lee))
 
 
 def get_controller(name: str, where: str = "--controller") -> ControllerSpec:
     """Return the registered controller ``name``; InputError naming ``where`` otherwise."""
-    try:
-        return CONTROLLERS[name]
-    except KeyError:
-        raise InputError(f"{where}: unknown controller {name!r} (have: {', '.join(CONTROLLERS)})") from None
+    return CONTROLLERS[parse_choice(Controller, name, where, "controller").value]
