@@ -1,8 +1,7 @@
 """Test support for the emulated vehicle: start `hil emulate` as a subprocess, talk to it with pymavlink, stop it.
 
-Instances 11-29 only (BRIEF "Ports" gives 10-29, but instance 10's API port, 14540+10, is the GCS port 14550
-that every emulator's GCS link sends to, exactly as with PX4 SITL). Every test that starts an emulator
-stops it (SIGTERM, then kill), in a ``finally`` or a fixture.
+Instance numbers come from the ``instance`` / ``module_instance`` fixtures (tests/instances.py), never
+hand-picked. Every test that starts an emulator stops it (SIGTERM, then kill), in a ``finally`` or a fixture.
 """
 
 from __future__ import annotations
@@ -18,6 +17,8 @@ from dataclasses import dataclass, field
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
+
+from firmware_model.wire.ports import ports  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 READY_TIMEOUT_S = 60.0  # a cold numba cache compiles the kernel first
@@ -41,11 +42,11 @@ class Emulator:
 
     @property
     def api_port(self) -> int:
-        return 14540 + self.instance
+        return ports(self.instance).api_target
 
     @property
     def vehicle_port(self) -> int:
-        return 14580 + self.instance
+        return ports(self.instance).api_local
 
     def stop(self, sig: int = signal.SIGTERM) -> int:
         """Stop the child with ``sig`` (then kill after 10 s); return its exit code and keep its stderr."""
@@ -64,7 +65,6 @@ class Emulator:
 
 def start_emulator(instance: int, *args: str, speed: float = 1.0) -> Emulator:
     """Start `python -m hil emulate --instance N --speed S ARGS` and return once it printed its ready line."""
-    assert 11 <= instance <= 29, "emulate tests use instances 11-29"
     cmd = [sys.executable, "-m", "hil", "emulate", "--instance", str(instance), "--speed", str(speed), *args]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)

@@ -1,7 +1,7 @@
 """End to end: `hil emulate --mocap zenoh` flies only on what `hil bridge` sends it, as PX4 on vision.
 
-Instance 50: API 14590 (the one port of 50-69 that no emulate/fly test instance binds),
-vehicle 14630, zenoh tcp/127.0.0.1:17440 (the emulator's virtual mocap listens, the bridge connects).
+One instance from the ``instance`` fixture: its PX4 SITL ports, and its zenoh fabric port (the
+emulator's virtual mocap listens, the bridge connects).
 """
 
 import os
@@ -18,18 +18,19 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from firmware_model.wire.frames import ned_to_zup  # noqa: E402
+from firmware_model.wire.ports import ports  # noqa: E402
 from firmware_model.wire.px4 import FlightMode  # noqa: E402
 from firmware_model.wire.zenoh_session import loopback_config_text  # noqa: E402
 from hil.child_process import spawn_bridge  # noqa: E402
 
-N = 50
-ZPORT = 17440
+pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+
 VISION = mavutil.mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION
 ACCEPTED = mavutil.mavlink.MAV_RESULT_ACCEPTED
 
 
-def start_emulator(cfg):
-    cmd = [sys.executable, "-m", "hil", "emulate", "--instance", str(N), "--mocap", "zenoh", "--zenoh-config", cfg]
+def start_emulator(cfg, n):
+    cmd = [sys.executable, "-m", "hil", "emulate", "--instance", str(n), "--mocap", "zenoh", "--zenoh-config", cfg]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=dict(os.environ, PYTHONUNBUFFERED="1"))
     sel = selectors.DefaultSelector()
@@ -57,16 +58,17 @@ def stop(proc):
 
 
 class Vehicle:
-    def __init__(self):
-        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + N}", source_system=245, source_component=190)
+    def __init__(self, n):
+        self.n = n
+        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{ports(n).api_target}", source_system=245, source_component=190)
         assert self.conn.wait_heartbeat(timeout=10) is not None
-        self.conn.target_system, self.conn.target_component = 1 + N, 1
+        self.conn.target_system, self.conn.target_component = 1 + n, 1
 
     def wait(self, kind, pred, timeout):
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             m = self.conn.recv_match(type=kind, blocking=True, timeout=0.1)
-            if m is not None and m.get_srcSystem() == 1 + N and pred(m):
+            if m is not None and m.get_srcSystem() == 1 + self.n and pred(m):
                 return m
         return None
 
@@ -80,7 +82,7 @@ class Vehicle:
             time.sleep(0.05)
 
     def send_setpoint(self, ned):
-        self.conn.mav.set_position_target_local_ned_send(0, 1 + N, 1, 1, 2552, *ned, 0, 0, 0, 0, 0, 0, 0, 0)
+        self.conn.mav.set_position_target_local_ned_send(0, 1 + self.n, 1, 1, 2552, *ned, 0, 0, 0, 0, 0, 0, 0, 0)
 
     def fly_until(self, ned, pred, timeout, kind="LOCAL_POSITION_NED"):
         """Keep streaming the setpoint (20 Hz) while reading ``kind`` messages until pred holds."""
@@ -91,13 +93,13 @@ class Vehicle:
                 self.send_setpoint(ned)
                 next_sp = time.monotonic() + 0.05
             m = self.conn.recv_match(type=kind, blocking=True, timeout=0.05)
-            if m is not None and m.get_srcSystem() == 1 + N and pred(m):
+            if m is not None and m.get_srcSystem() == 1 + self.n and pred(m):
                 return m
         return None
 
     def command(self, cmd, *params):
         p = list(params) + [0.0] * (7 - len(params))
-        self.conn.mav.command_long_send(1 + N, 1, cmd, 0, *p)
+        self.conn.mav.command_long_send(1 + self.n, 1, cmd, 0, *p)
         ack = self.wait("COMMAND_ACK", lambda m: m.command == cmd, 3.0)
         return None if ack is None else ack.result
 
@@ -107,27 +109,28 @@ class Vehicle:
 
 
 @pytest.fixture
-def configs(tmp_path):
+def configs(tmp_path, instance):
+    zport = ports(instance).fabric_host
     emu = tmp_path / "emulator.json5"
-    emu.write_text(loopback_config_text(listen=[f"tcp/127.0.0.1:{ZPORT}"]))
+    emu.write_text(loopback_config_text(listen=[f"tcp/127.0.0.1:{zport}"]))
     br = tmp_path / "bridge.json5"
-    br.write_text(loopback_config_text(connect=[f"tcp/127.0.0.1:{ZPORT}"]))
+    br.write_text(loopback_config_text(connect=[f"tcp/127.0.0.1:{zport}"]))
     return str(emu), str(br)
 
 
-def test_offboard_is_refused_without_the_bridge_and_flies_on_bridged_mocap_with_it(configs):
+def test_offboard_is_refused_without_the_bridge_and_flies_on_bridged_mocap_with_it(configs, instance):
     emu_cfg, bridge_cfg = configs
-    emu = start_emulator(emu_cfg)
+    emu = start_emulator(emu_cfg, instance)
     bridge = None
     try:
-        v = Vehicle()
+        v = Vehicle(instance)
         # 1. no bridge: the virtual mocap publishes, but nothing reaches the vehicle over MAVLink
         status = v.wait("SYS_STATUS", lambda m: True, 3.0)
         assert status is not None and not v.vision_healthy(status)
         v.stream_setpoint((0.0, 0.0, -0.5), 1.2)
         assert v.set_mode(FlightMode.OFFBOARD) != ACCEPTED
         # 2. the bridge: vision position becomes healthy, offboard is accepted, the vehicle flies
-        bridge = spawn_bridge(instance=N, zenoh_config=bridge_cfg)
+        bridge = spawn_bridge(instance=instance, zenoh_config=bridge_cfg)
         assert v.wait("SYS_STATUS", v.vision_healthy, 10.0) is not None, "vision never healthy with the bridge"
         here = v.wait("LOCAL_POSITION_NED", lambda m: True, 3.0)
         assert here is not None

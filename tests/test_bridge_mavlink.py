@@ -1,6 +1,7 @@
 """The bridge end to end in-process: real zenoh sessions on loopback -> Bridge -> real UDP MAVLink receiver.
 
-Instances 51-58 (UDP 14631-14638 stand in for the vehicle); instance 50 is the emulator end-to-end test's.
+Each test takes an instance from the ``instance`` fixture: its vehicle port (UDP 14580+N) is where a
+plain receiver stands in for the vehicle, its zenoh fabric port is where the bridge listens.
 """
 
 import json
@@ -15,9 +16,12 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from firmware_model.wire.frames import quat_zup_to_ned, yaw_zup_to_ned, zup_to_ned  # noqa: E402
+from firmware_model.wire.ports import ports  # noqa: E402
 from firmware_model.wire.zenoh_session import open_session  # noqa: E402
 from mocap_bridge.bridge import Bridge, Route  # noqa: E402
 from firmware_model.wire.frames import euler_zyx  # noqa: E402
+
+pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
 
 
 def yaw_quat(yaw):
@@ -29,7 +33,7 @@ class Rig:
 
     def __init__(self, instance, zport, **bridge_kw):
         self.body = f"cf{1 + instance}"
-        self.port = 14580 + instance
+        self.port = ports(instance).api_local
         self.rx = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.port}")
         self.bridge_session = open_session(listen=[f"tcp/127.0.0.1:{zport}"], scouting=False)
         self.zport = zport
@@ -81,14 +85,13 @@ class Rig:
 
 
 @pytest.fixture
-def rig(request):
-    instance, zport, kw = request.param
-    r = Rig(instance, zport, **kw)
+def rig(request, instance):
+    r = Rig(instance, ports(instance).fabric_host, **request.param)
     yield r
     r.close()
 
 
-@pytest.mark.parametrize("rig", [(51, 17400, {"dispatch": "callback"}), (52, 17401, {"dispatch": "thread"})],
+@pytest.mark.parametrize("rig", [{"dispatch": "callback"}, {"dispatch": "thread"}],
                          indirect=True, ids=["callback", "thread"])
 def test_poses_from_a_plain_zenoh_session_reach_the_vehicle_as_odometry_in_ned(rig):
     v = 0.5  # m/s along lab x, the body's forward axis at yaw 0
@@ -119,7 +122,7 @@ def test_poses_from_a_plain_zenoh_session_reach_the_vehicle_as_odometry_in_ned(r
     assert tracked and tracked[-1]["pos"] == pytest.approx([0.3 + v * tracked[-1]["t"], 0.2, 1.1], abs=0.003)
 
 
-@pytest.mark.parametrize("rig", [(53, 17402, {"message": "vision"})], indirect=True)
+@pytest.mark.parametrize("rig", [{"message": "vision"}], indirect=True)
 def test_vision_position_estimate_carries_ned_position_and_yaw(rig):
     yaw = 0.6
     rig.stream(0.0, 30, lambda t: (1.0, -0.5, 0.8), quat=yaw_quat(yaw))
@@ -131,7 +134,7 @@ def test_vision_position_estimate_carries_ned_position_and_yaw(rig):
     assert (last.roll, last.pitch, last.yaw) == pytest.approx(euler_zyx(*quat_zup_to_ned(*yaw_quat(yaw))), abs=1e-6)
 
 
-@pytest.mark.parametrize("rig", [(54, 17403, {})], indirect=True)
+@pytest.mark.parametrize("rig", [{}], indirect=True)
 def test_malformed_payloads_are_counted_and_dropped_without_stopping_the_stream(rig):
     bad = [b"", b"not json", b"[1,2,3]", b'{"t": 1}', b'{"t": 0.1, "pos": [1, 2], "quat": [1, 0, 0, 0]}',
            b'{"t": NaN, "pos": [0, 0, 1], "quat": [1, 0, 0, 0]}', b'{"t": 0.2, "pos": [0, 0, "x"], "quat": [1, 0, 0, 0]}',
@@ -149,7 +152,7 @@ def test_malformed_payloads_are_counted_and_dropped_without_stopping_the_stream(
     assert 1 <= len(warnings) <= 2  # rate-limited: not one line per bad payload
 
 
-@pytest.mark.parametrize("rig", [(55, 17404, {})], indirect=True)
+@pytest.mark.parametrize("rig", [{}], indirect=True)
 def test_publisher_restart_is_reacquired_as_a_new_track(rig):
     rig.stream(10.0, 40, lambda t: (0.0, 0.0, 1.0))
     assert rig.drain(0.1, "ODOMETRY")[-1].reset_counter == 0
@@ -161,7 +164,7 @@ def test_publisher_restart_is_reacquired_as_a_new_track(rig):
     assert rig.bridge.stats()[rig.body].tracks == 2
 
 
-@pytest.mark.parametrize("rig", [(56, 17405, {})], indirect=True)
+@pytest.mark.parametrize("rig", [{}], indirect=True)
 def test_dropout_coasts_then_goes_lost_then_reacquires(rig):
     t = rig.stream(0.0, 40, lambda t: (0.1, 0.2, 1.0))
     rig.drain(0.02)
@@ -183,7 +186,7 @@ def test_dropout_coasts_then_goes_lost_then_reacquires(rig):
     assert st.lost == 1 and st.tracks == 2
 
 
-@pytest.mark.parametrize("rig", [(57, 17406, {})], indirect=True)
+@pytest.mark.parametrize("rig", [{}], indirect=True)
 def test_a_single_30cm_jump_never_reaches_the_vehicle(rig):
     def path(t):
         return (0.8, 0.0, 1.0) if abs(t - 0.25) < 1e-6 else (0.5, 0.0, 1.0)
@@ -193,8 +196,8 @@ def test_a_single_30cm_jump_never_reaches_the_vehicle(rig):
     assert rig.bridge.stats()[rig.body].rejected == 1
 
 
-def test_bridge_publishes_the_filtered_state_for_the_recorder_with_cov_age_status():
-    r = Rig(58, 17407)
+def test_bridge_publishes_the_filtered_state_for_the_recorder_with_cov_age_status(instance):
+    r = Rig(instance, ports(instance).fabric_host)
     try:
         r.stream(0.0, 10, lambda t: (0.0, 0.0, 1.0))
         time.sleep(0.05)
@@ -204,17 +207,18 @@ def test_bridge_publishes_the_filtered_state_for_the_recorder_with_cov_age_statu
     assert docs, "no state published"
     doc = [d for d in docs if d["status"] == "tracking"][-1]
     assert {"t", "pos", "vel", "pos_cov", "vel_cov", "age", "status", "quality", "reset_counter", "body"} <= set(doc)
-    assert len(doc["pos_cov"]) == 3 and doc["age"] == 0.0 and doc["body"] == "cf59"
+    assert len(doc["pos_cov"]) == 3 and doc["age"] == 0.0 and doc["body"] == f"cf{1 + instance}"
     assert doc["status"] == "tracking" and doc["pos"] == pytest.approx([0.0, 0.0, 1.0], abs=1e-3)
 
 
-def test_covariance_and_body_velocity_are_converted_axis_by_axis():
+def test_covariance_and_body_velocity_are_converted_axis_by_axis(instance):
     # an anisotropic covariance and a yawed body pin the permutation and the body rotation
     from mocap_bridge.track import TrackEstimate, TrackStatus
     from mocap_bridge.vehicle_link import VehicleLink
 
-    rx = mavutil.mavlink_connection("udpin:127.0.0.1:14639")
-    link = VehicleLink("udpout:127.0.0.1:14639", sysid=60)
+    port = ports(instance).api_local
+    rx = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")
+    link = VehicleLink(f"udpout:127.0.0.1:{port}", sysid=1 + instance)
     try:
         yaw = math.pi / 2  # lab +y is the body's forward: a body moving along lab +y moves forward
         cov = ((1e-6, 0.0, 0.0), (0.0, 2e-6, 0.0), (0.0, 0.0, 3e-6))
@@ -236,7 +240,7 @@ def test_covariance_and_body_velocity_are_converted_axis_by_axis():
     assert (vc[0], vc[6], vc[11]) == pytest.approx((5e-4, 4e-4, 6e-4), rel=1e-5)  # forward = lab y, right = lab -x
 
 
-@pytest.mark.parametrize("rig", [(59, 17408, {"speed": 5.0})], indirect=True)
+@pytest.mark.parametrize("rig", [{"speed": 5.0}], indirect=True)
 def test_a_sped_up_emulator_loses_the_track_after_the_same_simulated_gap(rig):
     # at --speed 5 the samples' clock runs 5x the wall clock: 0.1 s of wall silence is 0.5 s of sample time
     t = rig.stream(0.0, 40, lambda t: (0.0, 0.0, 1.0), speed=5.0)  # 120 Hz of sample time, 600 Hz of wall time

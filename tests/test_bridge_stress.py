@@ -3,8 +3,8 @@
 zenoh objects may not be used from two threads at once when one of the uses
 is ``undeclare`` (pyo3: "RuntimeError: Already mutably borrowed"); these
 tests stop the bridge while samples are in flight, many times, and require
-that no error of any kind was reported. Instances 64-66 (UDP 14644-14646
-stand in for the vehicle), zenoh tcp/127.0.0.1:17450-17452.
+that no error of any kind was reported. Each test's instance (the ``instance``
+fixture) gives the UDP port standing in for the vehicle and the zenoh port.
 """
 
 from __future__ import annotations
@@ -19,8 +19,13 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
+import pytest
+
+from firmware_model.wire.ports import ports
 from firmware_model.wire.zenoh_session import loopback_config_text, open_session
 from mocap_bridge.bridge import Bridge, Route
+
+pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -29,7 +34,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def vehicle_port(instance: int):
     """Bind the UDP port the bridge sends to, so its datagrams land somewhere (never read: the kernel drops)."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 14580 + instance))
+    sock.bind(("127.0.0.1", ports(instance).api_local))
     try:
         yield
     finally:
@@ -63,8 +68,8 @@ def flood(zport: int, body: str):
         session.close()
 
 
-def test_stopping_an_in_process_bridge_mid_stream_never_errors():
-    instance, zport = 64, 17450
+def test_stopping_an_in_process_bridge_mid_stream_never_errors(instance):
+    zport = ports(instance).fabric_host
     body = f"cf{1 + instance}"
     session = open_session(listen=[f"tcp/127.0.0.1:{zport}"], scouting=False)
     log: list[str] = []
@@ -74,7 +79,7 @@ def test_stopping_an_in_process_bridge_mid_stream_never_errors():
             cycles = received = 0
             while cycles < 40 and time.monotonic() < deadline:
                 # a 1 ms watchdog that heartbeats every tick: it and the callbacks contend for the body
-                route = Route(body, f"udpout:127.0.0.1:{14580 + instance}", sysid=1 + instance)
+                route = Route(body, ports(instance).vehicle_url, sysid=1 + instance)
                 bridge = Bridge(session, [route], log=log.append, tick_s=0.001, heartbeat_s=0.001,
                                 dispatch="thread" if cycles % 2 else "callback")
                 bridge.start()
@@ -113,8 +118,8 @@ def _stop_and_check(proc: subprocess.Popen, sig: int = signal.SIGTERM) -> str:
     return err
 
 
-def test_hil_bridge_stopped_while_poses_flood_in_exits_0_without_errors(tmp_path):
-    instance, zport = 65, 17451
+def test_hil_bridge_stopped_while_poses_flood_in_exits_0_without_errors(tmp_path, instance):
+    zport = ports(instance).fabric_host
     body = f"cf{1 + instance}"
     with vehicle_port(instance):
         for sig in (signal.SIGTERM, signal.SIGINT):
@@ -133,8 +138,8 @@ def test_hil_bridge_stopped_while_poses_flood_in_exits_0_without_errors(tmp_path
             assert f"bridge: stopped: {body} received" in err, err
 
 
-def test_mock_mocap_source_at_2khz_stops_cleanly(tmp_path):
-    instance, zport = 66, 17452
+def test_mock_mocap_source_at_2khz_stops_cleanly(tmp_path, instance):
+    zport = ports(instance).fabric_host
     with vehicle_port(instance):
         proc = _bridge(tmp_path, instance, zport, "--source", "motioncapture", "--system", "mock",
                        "--mock-pose", "0,0,1", "--mock-rate", "2000")
@@ -145,4 +150,4 @@ def test_mock_mocap_source_at_2khz_stops_cleanly(tmp_path):
             if proc.poll() is None:
                 proc.kill()
                 proc.communicate()
-    assert "bridge: stopped: cf67 received" in err, err
+    assert f"bridge: stopped: cf{1 + instance} received" in err, err

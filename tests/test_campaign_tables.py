@@ -9,6 +9,8 @@ import hil.simulate
 from hil.cli import main
 from trajectories.errors import FlightAborted
 
+pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+
 TRIALS = ["S9-T2", "S2-T5"]
 
 

@@ -3,6 +3,8 @@
 import subprocess
 import sys
 
+import pytest
+
 from hil.cli import main
 
 
@@ -17,6 +19,7 @@ def test_usage_error_is_one_error_line_and_exit_2(capsys):
     assert len(err) == 1 and err[0].startswith("error:")
 
 
+@pytest.mark.integration
 def test_python_dash_m_hil_shows_help_with_every_command():
     out = subprocess.run([sys.executable, "-m", "hil", "--help"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0

@@ -16,6 +16,9 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink (see test_vehicle_signing)
 from pymavlink import mavutil  # noqa: E402
 
 from emulate_harness import ROOT, command, connect, start_emulator, wait_for  # noqa: E402
+from firmware_model.wire.ports import ports  # noqa: E402
+
+pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
 
 M = mavutil.mavlink
 
@@ -33,48 +36,50 @@ def _hil(*args: str) -> subprocess.CompletedProcess:
     (["--signing-key", "/nonexistent/key"], "/nonexistent/key"),
     (["--truth-rate", "5000"], "--truth-rate"),
 ])
-def test_bad_options_exit_2_with_one_error_line_naming_the_option(args, field):
-    r = _hil("--instance", "17", *args)
+def test_bad_options_exit_2_with_one_error_line_naming_the_option(args, field, instance):
+    r = _hil("--instance", str(instance), *args)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:") and field in lines[0], r.stderr
 
 
-def test_signing_key_of_the_wrong_size_is_refused(tmp_path):
+def test_signing_key_of_the_wrong_size_is_refused(tmp_path, instance):
     key = tmp_path / "short.key"
     key.write_bytes(b"\x01" * 16)
-    r = _hil("--instance", "17", "--signing-key", str(key))
+    r = _hil("--instance", str(instance), "--signing-key", str(key))
     assert r.returncode == 2 and "32 raw bytes or 64 hex" in r.stderr
 
 
-def test_a_busy_port_is_refused_naming_the_instance():
+def test_a_busy_port_is_refused_naming_the_instance(instance):
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 14580 + 17))
+    s.bind(("127.0.0.1", ports(instance).api_local))
     try:
-        r = _hil("--instance", "17")
+        r = _hil("--instance", str(instance))
     finally:
         s.close()
     assert r.returncode == 2 and "busy" in r.stderr and "--instance" in r.stderr
 
 
-def test_sigint_stops_cleanly_and_the_truth_log_is_valid_csv_at_its_rate(tmp_path):
+def test_sigint_stops_cleanly_and_the_truth_log_is_valid_csv_at_its_rate(tmp_path, instance):
     truth = tmp_path / "truth.csv"
-    emu = start_emulator(17, "--truth-log", str(truth), "--truth-rate", "100", speed=4.0)
-    time.sleep(1.0)
+    emu = start_emulator(instance, "--truth-log", str(truth), "--truth-rate", "100", speed=4.0)
     with open(truth) as fh:  # incremental: readable while the emulator runs
         assert fh.readline().startswith("# kickflight-truth v1")
+    time.sleep(1.0)
     assert emu.stop(signal.SIGINT) == 0
     assert "emulate: stopped after" in emu.stderr and "loop late p50" in emu.stderr
+    vehicle_s = float(emu.stderr.split("emulate: stopped after ")[1].split(" s vehicle time")[0])
     with open(truth) as fh:
         rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
-    assert len(rows) >= 300  # >= 3 s of vehicle time at 100 rows/s
+    # one row per 10 ms of the vehicle time the emulator says it ran (however fast the loaded host let it run)
+    assert vehicle_s > 0.5 and abs(len(rows) - 100 * vehicle_s) <= 11
     t = [float(r["t"]) for r in rows]
     assert all(abs((b - a) - 0.01) < 1e-6 for a, b in zip(t, t[1:]))
     assert float(rows[0]["z"]) == 0.0 and rows[0]["armed"] == "0" and rows[0]["mode"] == "HOLD"
 
 
-def test_estimate_dropout_window_invalidates_the_estimate_and_refuses_arming():
-    emu = start_emulator(18, "--estimate-dropout", "3:2", speed=4.0)
+def test_estimate_dropout_window_invalidates_the_estimate_and_refuses_arming(instance):
+    emu = start_emulator(instance, "--estimate-dropout", "3:2", speed=4.0)
     try:
         conn = connect(emu)
         assert command(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_SYS_STATUS, 50_000) == M.MAV_RESULT_ACCEPTED
@@ -96,8 +101,8 @@ def test_estimate_dropout_window_invalidates_the_estimate_and_refuses_arming():
         assert emu.stop() == 0
 
 
-def test_latency_and_loss_are_injected_on_the_link():
-    emu = start_emulator(19, "--latency-ms", "100", "--loss", "0.3", speed=1.0)
+def test_latency_and_loss_are_injected_on_the_link(instance):
+    emu = start_emulator(instance, "--latency-ms", "100", "--loss", "0.3", speed=1.0)
     try:
         conn = connect(emu)
         sent: dict[int, float] = {}
@@ -124,8 +129,8 @@ def test_latency_and_loss_are_injected_on_the_link():
     assert 30 <= n <= 70  # 50 Hz x 1.5 s x 0.7
 
 
-def test_profile_vehicle_overrides_are_validated_naming_file_and_key(tmp_path):
+def test_profile_vehicle_overrides_are_validated_naming_file_and_key(tmp_path, instance):
     prof = tmp_path / "lab.toml"
     prof.write_text("[vehicle]\nwingspan = 0.3\n")
-    r = _hil("--instance", "17", "--profile", str(prof))
+    r = _hil("--instance", str(instance), "--profile", str(prof))
     assert r.returncode == 2 and f"{prof}: [vehicle].wingspan" in r.stderr

@@ -20,6 +20,8 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import FlightMode
 
+pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+
 SPEED = 4.0
 
 
@@ -87,8 +89,8 @@ async def _not(fn) -> bool:
     return not await fn()
 
 
-def test_mavsdk_arms_takes_off_flies_offboard_holds_lands_and_disarms():
-    emu = start_emulator(13, speed=SPEED)
+def test_mavsdk_arms_takes_off_flies_offboard_holds_lands_and_disarms(instance):
+    emu = start_emulator(instance, speed=SPEED)
     try:
         out = asyncio.run(asyncio.wait_for(_fly(emu.api_port), 60.0))
     finally:
@@ -101,7 +103,7 @@ def test_mavsdk_arms_takes_off_flies_offboard_holds_lands_and_disarms():
     assert out["final_down"] == pytest.approx(0.0, abs=0.02)  # on the floor
 
 
-def test_mavsdk_offboard_example_flies_unchanged(tmp_path):
+def test_mavsdk_offboard_example_flies_unchanged(tmp_path, instance):
     """MAVSDK's offboard_position_ned example, changed only in its connection URL, flies the emulator.
 
     The script runs as written; its asyncio.sleep waits are divided by the
@@ -109,7 +111,7 @@ def test_mavsdk_offboard_example_flies_unchanged(tmp_path):
     """
     speed = 6.0
     truth = tmp_path / "truth.csv"
-    emu = start_emulator(14, "--truth-log", str(truth), "--truth-rate", "20", speed=speed)
+    emu = start_emulator(instance, "--truth-log", str(truth), "--truth-rate", "20", speed=speed)
     wrapper = (f"import asyncio, runpy, sys; _sleep = asyncio.sleep; "
                f"asyncio.sleep = lambda d, *a, **k: _sleep(d / {speed}, *a, **k); "
                f"sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')")

@@ -8,14 +8,18 @@ import os
 import threading
 import time
 
+import pytest
+
 os.environ["MAVLINK20"] = "1"  # before pymavlink (see test_vehicle_signing)
 from pymavlink import mavutil  # noqa: E402
 
 from emulate_harness import command, connect, start_emulator, wait_for  # noqa: E402
+from firmware_model.wire.ports import ports  # noqa: E402
 from firmware_model.wire.zenoh_session import loopback_config_text, open_session  # noqa: E402
 
+pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+
 M = mavutil.mavlink
-PORT = 17320  # zenoh endpoint for emulate tests (17300-17399)
 
 
 def _odometry(conn, n: float, e: float, d: float) -> None:
@@ -25,12 +29,13 @@ def _odometry(conn, n: float, e: float, d: float) -> None:
                            M.MAV_ESTIMATOR_TYPE_VISION, 100)
 
 
-def test_zenoh_mocap_mode_needs_odometry_to_arm_and_publishes_the_true_pose(tmp_path):
+def test_zenoh_mocap_mode_needs_odometry_to_arm_and_publishes_the_true_pose(tmp_path, instance):
+    zport = ports(instance).fabric_host
     cfg = tmp_path / "zenoh.json5"
-    cfg.write_text(loopback_config_text(listen=[f"tcp/127.0.0.1:{PORT}"]))
-    emu = start_emulator(20, "--mocap", "zenoh", "--zenoh-config", str(cfg), speed=2.0)
+    cfg.write_text(loopback_config_text(listen=[f"tcp/127.0.0.1:{zport}"]))
+    emu = start_emulator(instance, "--mocap", "zenoh", "--zenoh-config", str(cfg), speed=2.0)
     poses = []
-    session = open_session(connect=[f"tcp/127.0.0.1:{PORT}"], scouting=False)
+    session = open_session(connect=[f"tcp/127.0.0.1:{zport}"], scouting=False)
     sub = session.declare_subscriber(f"mocap/cf{emu.sysid}/pose", lambda s: poses.append(json.loads(s.payload.to_bytes())))
     stop = threading.Event()
     try:

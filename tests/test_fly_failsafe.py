@@ -9,9 +9,10 @@ from pathlib import Path
 
 import pytest
 
+from firmware_model.wire.ports import ports
 from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, fly, hil
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.integration, pytest.mark.slow]  # starts processes: `make test-fast` skips it
 
 # The lab's fence starts at x = 0.3 m, the trajectory is placed at x = 0.6 m, well inside it; but the
 # vehicle stands at the lab origin (0, 0, 0), outside the fence: it takes off out of the fence.
@@ -27,11 +28,11 @@ action = "land"
 """
 
 
-def test_vehicle_outside_the_fence_triggers_the_land_failsafe(tmp_path):
+def test_vehicle_outside_the_fence_triggers_the_land_failsafe(tmp_path, instance):
     profile = tmp_path / "lab.toml"
     profile.write_text(OUTSIDE_HOME_PROFILE)
     out = tmp_path / "run"
-    code, stdout, stderr = fly(out, "--profile", str(profile), instance=36, speed=3.0)
+    code, stdout, stderr = fly(out, "--profile", str(profile), instance=instance, speed=3.0)
     assert code == 1, stderr
     last = stderr.strip().splitlines()[-1]
     assert last.startswith("error: failsafe (fence)") and "left the fence" in last and "-> land" in last
@@ -68,11 +69,11 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
-def test_offboard_refused_when_mocap_stops_before_the_switch(tmp_path):
+def test_offboard_refused_when_mocap_stops_before_the_switch(tmp_path, instance):
     """The vehicle flies on bridged mocap; the bridge dies while the host streams for OFFBOARD: refused, landed."""
     from firmware_model.wire.zenoh_session import loopback_config_text
 
-    instance, port = 38, 17596  # zenoh port pair 17596/17597 of the fly range, unused by other fly tests
+    port = ports(instance).fabric_host
     emu_cfg, bridge_cfg = tmp_path / "emu.json5", tmp_path / "bridge.json5"
     emu_cfg.write_text(loopback_config_text(listen=[f"tcp/127.0.0.1:{port}"]))
     bridge_cfg.write_text(loopback_config_text(connect=[f"tcp/127.0.0.1:{port}"]))
@@ -84,7 +85,7 @@ def test_offboard_refused_when_mocap_stops_before_the_switch(tmp_path):
         bridge = _start(hil("bridge", "--instance", str(instance), "--zenoh-config", str(bridge_cfg), "--speed", "2"),
                         "bridge: ready", tmp_path / "bridge.log")
         out = tmp_path / "run"
-        with Running(hil("fly", TRIAL, "--vehicle", f"udpin:0.0.0.0:{14540 + instance}", "--out", str(out))) as run:
+        with Running(hil("fly", TRIAL, "--vehicle", ports(instance).host_url, "--out", str(out))) as run:
             run.wait_line(r"fly: offboard", 90)  # streaming for > 1 s before the switch: now the mocap dies
             bridge.kill()
             code, _, stderr = run.finish(90)
@@ -120,7 +121,7 @@ def _fly_through_a_dropout(tmp_path, profile_text: str, instance: int) -> tuple[
     out = tmp_path / "run"
     emulator = None
     try:
-        with Running(hil("fly", TRIAL, "--vehicle", f"udpin:0.0.0.0:{14540 + instance}", "--profile", str(profile),
+        with Running(hil("fly", TRIAL, "--vehicle", ports(instance).host_url, "--profile", str(profile),
                          "--out", str(out))) as run:
             run.wait_line(r"fly: connect", 60)
             emulator = _start(hil("emulate", "--instance", str(instance), "--speed", "4", "--estimate-dropout",
@@ -132,9 +133,9 @@ def _fly_through_a_dropout(tmp_path, profile_text: str, instance: int) -> tuple[
     return code, stderr, out
 
 
-def test_estimate_dropout_mid_replay_triggers_the_failsafe_and_lands(tmp_path):
+def test_estimate_dropout_mid_replay_triggers_the_failsafe_and_lands(tmp_path, instance):
     """The vehicle loses its position estimate mid-replay: stale estimate -> HOLD (refused without one) -> land."""
-    code, stderr, out = _fly_through_a_dropout(tmp_path, STALE_HOLD_PROFILE, instance=39)
+    code, stderr, out = _fly_through_a_dropout(tmp_path, STALE_HOLD_PROFILE, instance=instance)
     assert code == 1, stderr
     last = stderr.strip().splitlines()[-1]
     assert last.startswith("error: failsafe (estimate)") and "mocap_timeout_s 0.2" in last and "-> hold" in last
@@ -149,9 +150,9 @@ mocap_timeout_s = 5.0
 """
 
 
-def test_vehicle_leaving_offboard_on_its_own_stops_the_replay_and_is_reported(tmp_path):
+def test_vehicle_leaving_offboard_on_its_own_stops_the_replay_and_is_reported(tmp_path, instance):
     """With a patient host monitor, the vehicle's own failsafe (estimate lost > 1 s -> LAND) acts first."""
-    code, stderr, out = _fly_through_a_dropout(tmp_path, PATIENT_PROFILE, instance=46)
+    code, stderr, out = _fly_through_a_dropout(tmp_path, PATIENT_PROFILE, instance=instance)
     assert code == 1, stderr
     last = stderr.strip().splitlines()[-1]
     assert last.startswith("error: the vehicle left OFFBOARD on its own (now LAND)"), last

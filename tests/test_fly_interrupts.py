@@ -9,9 +9,10 @@ import time
 
 import pytest
 
+from firmware_model.wire.ports import ports
 from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, flight_rows, hil, tlog_messages
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.integration, pytest.mark.slow]  # starts processes: `make test-fast` skips it
 
 MID_REPLAY = r"fly: replay +([2-9]\d)\.\d%"  # a progress line past 20 %
 
@@ -28,10 +29,10 @@ def _assert_gone(pid: int) -> None:
         os.kill(pid, 0)
 
 
-def test_ctrl_c_mid_flight_lands_and_leaves_a_valid_run_directory(tmp_path):
+def test_ctrl_c_mid_flight_lands_and_leaves_a_valid_run_directory(tmp_path, instance):
     out = tmp_path / "run"
-    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", "34", "--speed", "4", "--out", str(out))) as run:
-        pid = int(run.wait_line(r"started the emulated vehicle \(instance 34, pid (\d+)\)", 60).group(1))
+    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", str(instance), "--speed", "4", "--out", str(out))) as run:
+        pid = int(run.wait_line(rf"started the emulated vehicle \(instance {instance}, pid (\d+)\)", 60).group(1))
         run.wait_line(MID_REPLAY, 120)
         run.proc.send_signal(signal.SIGINT)
         code, stdout, stderr = run.finish(90)
@@ -47,10 +48,10 @@ def test_ctrl_c_mid_flight_lands_and_leaves_a_valid_run_directory(tmp_path):
     assert "ABORTED" in stdout  # the summary table still prints
 
 
-def test_emulator_killed_mid_flight_is_a_clear_abort_with_a_partial_run_directory(tmp_path):
+def test_emulator_killed_mid_flight_is_a_clear_abort_with_a_partial_run_directory(tmp_path, instance):
     out = tmp_path / "run"
-    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", "35", "--speed", "4", "--out", str(out))) as run:
-        pid = int(run.wait_line(r"started the emulated vehicle \(instance 35, pid (\d+)\)", 60).group(1))
+    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", str(instance), "--speed", "4", "--out", str(out))) as run:
+        pid = int(run.wait_line(rf"started the emulated vehicle \(instance {instance}, pid (\d+)\)", 60).group(1))
         run.wait_line(MID_REPLAY, 120)
         os.kill(pid, signal.SIGKILL)
         code, _, stderr = run.finish(60)
@@ -62,9 +63,9 @@ def test_emulator_killed_mid_flight_is_a_clear_abort_with_a_partial_run_director
     assert m["fly"]["result"] == "aborted" and m["fly"]["phase"] == "replay"
 
 
-def test_second_ctrl_c_force_disarms_at_once(tmp_path):
+def test_second_ctrl_c_force_disarms_at_once(tmp_path, instance):
     out = tmp_path / "run"
-    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", "33", "--speed", "4", "--out", str(out))) as run:
+    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", str(instance), "--speed", "4", "--out", str(out))) as run:
         run.wait_line(MID_REPLAY, 120)
         run.proc.send_signal(signal.SIGINT)
         run.wait_line(r"fly: interrupted by SIGINT", 30)  # it is landing now
@@ -77,13 +78,12 @@ def test_second_ctrl_c_force_disarms_at_once(tmp_path):
     assert _last_vehicle_row(out)["armed"] == "0"
 
 
-def test_vehicle_gone_silent_mid_flight_trips_the_monitors_and_aborts(tmp_path):
+def test_vehicle_gone_silent_mid_flight_trips_the_monitors_and_aborts(tmp_path, instance):
     """A vehicle reached by URL goes silent: its estimate goes stale (0.2 s), then the link (1 s): exit 1."""
-    instance = 42
     out = tmp_path / "run"
     vehicle = None
     try:
-        with Running(hil("fly", TRIAL, "--vehicle", f"udpin:0.0.0.0:{14540 + instance}", "--out", str(out))) as run:
+        with Running(hil("fly", TRIAL, "--vehicle", ports(instance).host_url, "--out", str(out))) as run:
             run.wait_line(r"fly: connect", 60)
             vehicle = subprocess.Popen(hil("emulate", "--instance", str(instance), "--speed", "4"), cwd=ROOT, env=env(),
                                        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -106,20 +106,25 @@ def test_vehicle_gone_silent_mid_flight_trips_the_monitors_and_aborts(tmp_path):
     assert 0 < m["samples"] < 280
 
 
-def test_kill_9_of_the_host_leaves_valid_incremental_records_and_no_orphan(tmp_path):
+def test_kill_9_of_the_host_leaves_valid_incremental_records_and_no_orphan(tmp_path, instance):
     out = tmp_path / "run"
-    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", "44", "--speed", "3", "--out", str(out))) as run:
-        pid = int(run.wait_line(r"started the emulated vehicle \(instance 44, pid (\d+)\)", 60).group(1))
+    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", str(instance), "--speed", "3", "--out", str(out))) as run:
+        pid = int(run.wait_line(rf"started the emulated vehicle \(instance {instance}, pid (\d+)\)", 60).group(1))
         pct = int(run.wait_line(r"fly: replay +([3-9]\d)\.\d%", 120).group(1))
         run.proc.kill()
         run.proc.wait()
     rows = flight_rows(out)  # a valid CSV: whole rows, header first
-    # flushed at least once a second: at speed 3 one second of host time is 3 s (90 frames) of trajectory
-    assert len(rows) >= pct / 100 * 280 - 3 * 29.97 and len(rows) > 0
     counts, setpoints = tlog_messages(out / "session.tlog")
     assert counts["HEARTBEAT"] > 0 and len(setpoints) > 0
     tele = (out / "telemetry.csv").read_text().splitlines()
     assert tele[0].startswith("host_t,") and len(tele) > 100
+    # flushed at least once a host second: what may be lost is one host second of replay, which in
+    # trajectory time is the vehicle's clock rate as telemetry.csv recorded it (about 3 at --speed 3)
+    veh = [(float(f[0]), float(f[1])) for f in (ln.split(",") for ln in tele[1:]) if f[2] == "vehicle"]
+    h1, v1 = veh[-1]
+    h0, v0 = next((h, v) for h, v in reversed(veh) if h1 - h >= 1.0)
+    rate = (v1 - v0) / (h1 - h0)
+    assert len(rows) > 0 and rows[-1][0] >= pct / 100 * 280 / 29.97 - rate * 1.0 - 2 / 29.97
     assert not (out / "metrics.json").exists()  # never a half-written metrics file
     deadline = time.monotonic() + 10.0
     while time.monotonic() < deadline:  # the kernel SIGTERMs the emulator when its parent dies

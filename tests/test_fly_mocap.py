@@ -9,12 +9,12 @@ import pytest
 
 from fly_support import TRIAL, assert_valid_run_dir, fly, flight_rows
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.integration, pytest.mark.slow]  # starts processes: `make test-fast` skips it
 
 
-def test_session_on_bridged_mocap_completes_and_records_the_mocap(tmp_path):
+def test_session_on_bridged_mocap_completes_and_records_the_mocap(tmp_path, instance):
     out = tmp_path / "run"
-    code, _, stderr = fly(out, "--mocap", "zenoh", instance=37, speed=4.0)
+    code, _, stderr = fly(out, "--mocap", "zenoh", instance=instance, speed=4.0)
     assert code == 0, stderr
     m = assert_valid_run_dir(out)
     assert m["fly"]["result"] == "completed" and m["samples"] == 280 and m["fly"]["measured"] == "mocap"

@@ -32,12 +32,14 @@ def test_a_sped_up_vehicle_clock_is_followed():
 
 def test_a_real_time_vehicle_is_paced_by_the_host_clock():
     clock = SessionClock(nominal_rate=1.0)
-    _feed(clock, rate=1.0, seconds=1.0)
+    last = _feed(clock, rate=1.0, seconds=1.0)
     clock.start()
     assert not clock.follow
+    # one anchor, then host time: 50 ms of host time is 50 ms of session time, wherever it is read
+    for w in (last, last + 1.0, last + 30.0):
+        assert clock.at(w + 0.05) - clock.at(w) == pytest.approx(0.05, abs=1e-9)
     a = clock.now()
-    time.sleep(0.05)
-    assert clock.now() - a == pytest.approx(0.05, abs=0.02)
+    assert clock.now() >= a  # never decreases
 
 
 def test_deadlines_are_absolute_so_lateness_does_not_accumulate():
@@ -46,16 +48,20 @@ def test_deadlines_are_absolute_so_lateness_does_not_accumulate():
     clock.start()
     sched = Scheduler(clock)
     t0 = clock.now() + 0.01
-    n, period = 40, 0.01
-    start = time.monotonic()
+    n, period, stall = 20, 0.01, 5
+    deadlines = []
     for k in range(n):
         deadline = sched.wait_until(t0 + k * period)
+        deadlines.append(deadline)
         sched.sent(deadline)
-    elapsed = time.monotonic() - start
-    # a sleep(period) loop would take n * (period + overshoot): every overshoot adds up. Here the run
-    # ends on the last deadline plus only the last send's own lateness, however late earlier ones were.
-    assert elapsed <= (n - 1) * period + 0.01 + sched.lateness_s[-1] + 0.005
+        if k == stall:
+            time.sleep(0.05)  # a late wake-up of five periods, as a loaded host gives one
+    # a sleep(period) loop would shift every later send by the stall; here every deadline stays on the
+    # absolute grid, so the sends after the stall catch up instead of inheriting its lateness
+    steps = [b - a for a, b in zip(deadlines, deadlines[1:])]
+    assert steps == pytest.approx([period] * (n - 1), abs=1e-9)
     assert all(late >= 0.0 for late in sched.lateness_s)
+    assert sched.lateness_s[stall + 1] >= 0.03  # the stall shows as lateness of the next send, not as a shift
 
 
 def test_wait_returns_none_when_stopped():

@@ -7,9 +7,11 @@ import subprocess
 
 import pytest
 
+from firmware_model.wire.ports import ports
+
 from fly_support import ROOT, TRIAL, assert_valid_run_dir, env, fly, flight_rows, hil, metrics, tlog_messages
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.integration, pytest.mark.slow]  # starts processes: `make test-fast` skips it
 
 # Stated agreement with the in-process simulation of the same trial: the same flight stack, but over
 # MAVLink with a 50 Hz estimate, real send jitter and a takeoff instead of a perfectly settled hover.
@@ -24,9 +26,9 @@ def _simulate(trial: str, controller: str, feedforward: bool, out) -> dict:
 
 
 @pytest.fixture(scope="module")
-def realtime(tmp_path_factory):
+def realtime(tmp_path_factory, module_instance):
     out = tmp_path_factory.mktemp("fly") / "run"
-    code, stdout, stderr = fly(out, instance=30, speed=1.0)
+    code, stdout, stderr = fly(out, instance=module_instance, speed=1.0)
     return out, code, stdout, stderr
 
 
@@ -79,12 +81,12 @@ def test_tlog_holds_every_setpoint_at_video_rate(realtime):
     assert (setpoints[0].x, setpoints[0].y, setpoints[0].z) == pytest.approx((0.0, 0.0, -1.0), abs=1e-6)
 
 
-def test_signed_session_at_speed_5_keeps_its_shape(tmp_path):
+def test_signed_session_at_speed_5_keeps_its_shape(tmp_path, instance):
     key = tmp_path / "signing.key"
     key.write_text(os.urandom(32).hex() + "\n")
     out = tmp_path / "run"
     code, _, stderr = fly(out, "--controller", "mellinger", "--feedforward", "--signing-key", str(key),
-                          instance=31, speed=5.0)
+                          instance=instance, speed=5.0)
     assert code == 0, stderr
     m = assert_valid_run_dir(out)
     _, setpoints = tlog_messages(out / "session.tlog")
@@ -104,12 +106,12 @@ def test_signed_session_at_speed_5_keeps_its_shape(tmp_path):
         assert 1 / MSE_FACTOR <= ratio <= MSE_FACTOR, (axis, m["mse"], sim["mse"])
 
 
-def test_unsafe_trajectory_is_refused_before_anything_starts(tmp_path):
+def test_unsafe_trajectory_is_refused_before_anything_starts(tmp_path, instance):
     traj = tmp_path / "wide.csv"  # a 3 m sweep: leaves the default 2 m fence
     rows = "\n".join(f"{k / 30:.6f},{3.0 * k / 59:.6f},0.000000" for k in range(60))
     traj.write_text(f"# kickflight-trajectory v1\n# id: wide\n# fps: 30\n# source: test\nt,x,z\n{rows}\n")
     out = tmp_path / "run"
-    proc = subprocess.run(hil("fly", str(traj), "--vehicle", "emulated", "--instance", "32", "--out", str(out)),
+    proc = subprocess.run(hil("fly", str(traj), "--vehicle", "emulated", "--instance", str(instance), "--out", str(out)),
                           cwd=ROOT, env=env(), capture_output=True, text=True, timeout=60)
     assert proc.returncode == 3, proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -118,28 +120,29 @@ def test_unsafe_trajectory_is_refused_before_anything_starts(tmp_path):
     assert not out.exists()  # nothing started, nothing written
 
 
-def test_bad_options_are_usage_errors(tmp_path):
+def test_bad_options_are_usage_errors(tmp_path, instance):
     for args, field in ((("--speed", "0"), "--speed"), (("--vehicle", "bogus"), "--vehicle"),
                         (("--speed", "nan"), "--speed")):
-        argv = ["fly", TRIAL, "--vehicle", "emulated", "--instance", "33", "--out", str(tmp_path / "r"), *args]
+        argv = ["fly", TRIAL, "--vehicle", "emulated", "--instance", str(instance), "--out", str(tmp_path / "r"), *args]
         proc = subprocess.run(hil(*argv), cwd=ROOT, env=env(), capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2, proc.stderr
         assert proc.stderr.startswith("error:") and field in proc.stderr
 
 
-def test_a_second_host_on_the_same_instance_is_refused(tmp_path):
+def test_a_second_host_on_the_same_instance_is_refused(tmp_path, instance):
     """pymavlink's udpin shares ports (SO_REUSEADDR): two sessions would command one vehicle. Refused instead."""
     import socket
 
     other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     other.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as a pymavlink/MAVSDK peer binds it
-    other.bind(("0.0.0.0", 14540 + 45))
+    other.bind(("0.0.0.0", ports(instance).api_target))
     try:
         out = tmp_path / "run"
-        proc = subprocess.run(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", "45", "--out", str(out)),
+        proc = subprocess.run(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", str(instance), "--out", str(out)),
                               cwd=ROOT, env=env(), capture_output=True, text=True, timeout=60)
     finally:
         other.close()
     assert proc.returncode == 2
-    assert proc.stderr.startswith("error: --vehicle udpin:0.0.0.0:14585: UDP port 14585 is already in use")
+    port = ports(instance).api_target
+    assert proc.stderr.startswith(f"error: --vehicle udpin:0.0.0.0:{port}: UDP port {port} is already in use")
     assert "started the emulated vehicle" not in proc.stderr and not out.exists()

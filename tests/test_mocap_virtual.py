@@ -8,6 +8,7 @@ import pytest
 
 from firmware_model.crazyflie.virtual_mocap import VirtualMocap
 from firmware_model.wire.pose import encode_pose
+from firmware_model.wire.ports import ports
 from firmware_model.wire.zenoh_session import loopback_config_text, open_session
 from firmware_model.wire.pose import MalformedPose, parse_pose
 from trajectories.errors import InputError
@@ -42,10 +43,11 @@ def fly(vm, rx, seconds, pos=lambda t: (0.5, -0.25, 1.0), quat=(1.0, 0.0, 0.0, 0
 
 
 @pytest.fixture
-def connected(tmp_path):
+def connected(tmp_path, instance):
     made = []
+    port = ports(instance).fabric_host
 
-    def make(port, **kw):
+    def make(**kw):
         cfg = tmp_path / f"vm{port}.json5"
         cfg.write_text(loopback_config_text(listen=[f"tcp/127.0.0.1:{port}"]))
         vm = VirtualMocap("cf9", str(cfg), **kw)
@@ -66,8 +68,9 @@ def connected(tmp_path):
         vm.close()
 
 
+@pytest.mark.integration
 def test_publishes_the_true_pose_at_its_rate_with_the_configured_noise(connected):
-    vm, rx = connected(17430, rate_hz=120.0, noise_m=0.002)
+    vm, rx = connected(rate_hz=120.0, noise_m=0.002)
     fly(vm, rx, 2.0)
     ts = [s.t for _, s in rx.samples]
     assert 238 <= len(ts) <= 241  # 2 s at 120 Hz
@@ -79,8 +82,9 @@ def test_publishes_the_true_pose_at_its_rate_with_the_configured_noise(connected
     assert rx.samples[0][1].quat == (1.0, 0.0, 0.0, 0.0)
 
 
+@pytest.mark.integration
 def test_latency_delays_publication_in_sim_time(connected):
-    vm, rx = connected(17431, rate_hz=100.0, noise_m=0.0, latency_s=0.03)
+    vm, rx = connected(rate_hz=100.0, noise_m=0.0, latency_s=0.03)
     fly(vm, rx, 1.0)
     assert len(rx.samples) >= 95
     delays = [arrived - s.t for arrived, s in rx.samples]
@@ -102,8 +106,9 @@ def test_next_due_t_names_the_next_frame_or_delayed_release():
         session.close()
 
 
+@pytest.mark.integration
 def test_dropout_windows_publish_nothing(connected):
-    vm, rx = connected(17432, rate_hz=120.0, noise_m=0.0, dropouts=[(0.5, 0.8)])
+    vm, rx = connected(rate_hz=120.0, noise_m=0.0, dropouts=[(0.5, 0.8)])
     fly(vm, rx, 1.2)
     ts = [s.t for _, s in rx.samples]
     assert not [t for t in ts if 0.5 <= t < 0.8]
@@ -111,8 +116,9 @@ def test_dropout_windows_publish_nothing(connected):
     assert vm.dropped == pytest.approx(0.3 * 120, abs=1)
 
 
+@pytest.mark.integration
 def test_maybe_publish_is_cheap_when_nothing_is_due(connected):
-    vm, rx = connected(17433, rate_hz=1.0, noise_m=0.0)
+    vm, rx = connected(rate_hz=1.0, noise_m=0.0)
     vm.maybe_publish(0.0, (0, 0, 1), (1, 0, 0, 0))
     n = 100_000
     start = time.perf_counter()

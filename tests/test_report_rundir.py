@@ -85,6 +85,7 @@ WRITER = textwrap.dedent(
 )
 
 
+@pytest.mark.integration
 def test_flight_csv_is_valid_after_kill_9_and_loses_at_most_the_last_second(tmp_path):
     d = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-c", WRITER, str(d)], stdout=subprocess.PIPE, text=True)

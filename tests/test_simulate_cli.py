@@ -14,6 +14,7 @@ from trajectories.csvio import write_csv
 from trajectories.trajectory import Trajectory
 
 
+@pytest.mark.integration
 def test_simulate_a_bundled_trial_writes_a_complete_run_directory(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.run([sys.executable, "-m", "hil", "simulate", "S9-T2", "--controller", "pid", "--out", str(out)],

@@ -93,6 +93,7 @@ def test_malformed_file_is_one_error_line_naming_file_and_line_exit_2(tmp_path, 
     assert err.count("\n") == 1 and out == ""
 
 
+@pytest.mark.integration
 def test_malformed_file_via_the_installed_command_exits_2_without_traceback(tmp_path):
     path = tmp_path / "bad.csv"
     path.write_text(GOOD_HEAD + "0,0,0\n0.03,1e400,0\n")

@@ -14,14 +14,16 @@ from pymavlink import mavutil  # noqa: E402
 from emulate_harness import command, connect, send_setpoint, set_mode, start_emulator, wait_for
 from firmware_model.wire.px4 import FlightMode
 
+pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+
 M = mavutil.mavlink
 SPEED = 4.0
 NAN = float("nan")
 
 
 @pytest.fixture(scope="module")
-def emu():
-    e = start_emulator(11, speed=SPEED)
+def emu(module_instance):
+    e = start_emulator(module_instance, speed=SPEED)
     yield e
     assert e.stop() == 0
 

@@ -13,12 +13,14 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 from firmware_model.wire.mavlink import TYPEMASK_POSITION, TYPEMASK_POSITION_VELOCITY_ACCEL  # noqa: E402
 from firmware_model.px4.vehicle import Vehicle, VehicleConfig  # noqa: E402
 
+pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+
 M = mavlink2
 
 
 @pytest.fixture(scope="module")
-def vehicle():
-    v = Vehicle(VehicleConfig(instance=24))
+def vehicle(module_instance):
+    v = Vehicle(VehicleConfig(instance=module_instance))
     v.announce()
     yield v
     v.close()

@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import os
 
+import pytest
+
 os.environ["MAVLINK20"] = "1"  # before pymavlink: a v1 mavutil would rebuild its codec (and drop signing) on the first v2 frame
 from pymavlink import mavutil  # noqa: E402
 
 from emulate_harness import command, start_emulator, wait_ack, wait_for
+
+pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
 
 M = mavutil.mavlink
 KEY = bytes(range(32))
@@ -23,10 +27,10 @@ def _conn(emu, key: bytes | None):
     return c
 
 
-def test_signed_vehicle_takes_only_signed_fresh_commands_and_signs_its_own(tmp_path):
+def test_signed_vehicle_takes_only_signed_fresh_commands_and_signs_its_own(tmp_path, instance):
     key_file = tmp_path / "key.hex"
     key_file.write_text(KEY.hex() + "\n")
-    emu = start_emulator(12, "--signing-key", str(key_file), speed=2.0)
+    emu = start_emulator(instance, "--signing-key", str(key_file), speed=2.0)
     try:
         signed = _conn(emu, KEY)
         hb = wait_for(signed, lambda m: True, "HEARTBEAT", 5.0)

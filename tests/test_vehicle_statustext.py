@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 import time
 
+import pytest
+
 os.environ["MAVLINK20"] = "1"  # before pymavlink: a v1 mavutil would rebuild its codec on the first v2 frame
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
@@ -49,8 +51,9 @@ def test_reassembly_by_id_interleaved_and_with_a_lost_last_chunk():
     assert texts.since(t1) == ["C" * 50, "D" * 50 + "d"]
 
 
-def test_refused_offboard_reason_reaches_the_host_whole_over_udp():
-    emu = start_emulator(25, speed=2.0)
+@pytest.mark.integration
+def test_refused_offboard_reason_reaches_the_host_whole_over_udp(instance):
+    emu = start_emulator(instance, speed=2.0)
     client = None
     try:
         client = MavlinkClient(f"udpin:127.0.0.1:{emu.api_port}")

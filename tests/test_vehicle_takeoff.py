@@ -56,10 +56,11 @@ def test_an_amsl_altitude_at_or_below_home_is_refused():
     assert "above home" in c.messages[-1][1]
 
 
-def test_takeoff_to_the_amsl_altitude_home_position_reports_over_udp(tmp_path):
+@pytest.mark.integration
+def test_takeoff_to_the_amsl_altitude_home_position_reports_over_udp(tmp_path, instance):
     profile = tmp_path / "lab.toml"
     profile.write_text(f"[vehicle]\nground_z = {FLOOR_Z}\n")
-    emu = start_emulator(26, "--profile", str(profile), speed=4.0)
+    emu = start_emulator(instance, "--profile", str(profile), speed=4.0)
     conn = None
     try:
         conn = connect(emu)
