@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench clean dataset
+.PHONY: demo test test-fast bench clean dataset
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -20,8 +20,15 @@ demo: $(STAMP)
 	$(BIN)/python -m hil fly S2-T4 --vehicle emulated --speed 5 --out demo-out/S2-T4-fly
 	@echo "demo: report at demo-out/S2-T4-fly/report.md, plots in demo-out/S2-T4-fly/plots/"
 
+# The whole suite on 2 workers (pytest-xdist), a test file per worker so module fixtures are shared;
+# the instance fixture keeps the workers' emulators off each other's ports. Exit 5 (nothing collected) fails.
+PYTEST_JOBS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
+	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadfile; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
+
+# The unit tests only: no processes, no sockets (marker `integration` deselected); under 30 s.
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not integration"; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
 
 bench: $(STAMP)
 	$(BIN)/python -m bench

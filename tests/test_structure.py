@@ -11,6 +11,7 @@ never run.
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -78,6 +79,7 @@ def _imports(module: str, tree: ast.AST) -> set[str]:
     return found
 
 
+@functools.cache
 def _graph() -> dict[str, set[str]]:
     return {m: _imports(m, ast.parse(p.read_text(encoding="utf-8"))) for m, p in SOURCES.items()}
 
