@@ -234,7 +234,7 @@ class Session:
                                 "for which kickflight has no dialect (it speaks PX4)")
         self.dialect = dialect
         self.monitor = RuntimeMonitor(self.profile, t0=self.clock.now(), watch_estimate=False)
-        self.log(f"fly: vehicle sysid {s.sysid} ({dialect.name}) in {dialect.mode_name(s.custom_mode)}")
+        self.log(f"fly: vehicle sysid {s.sysid} ({dialect.name}) in {s.mode_name}")
 
     def _preflight(self) -> None:
         self._phase("preflight")
