@@ -20,11 +20,12 @@ demo: $(STAMP)
 	$(BIN)/python -m hil fly S2-T4 --vehicle emulated --speed 5 --out demo-out/S2-T4-fly
 	@echo "demo: report at demo-out/S2-T4-fly/report.md, plots in demo-out/S2-T4-fly/plots/"
 
-# The whole suite on 2 workers (pytest-xdist), a test file per worker so module fixtures are shared;
-# the instance fixture keeps the workers' emulators off each other's ports. Exit 5 (nothing collected) fails.
+# The whole suite on 2 workers (pytest-xdist); tests/conftest.py groups a module's tests on one worker and
+# all `hil fly` modules on one worker; the instance fixture keeps the workers' emulators off each other's
+# ports. Exit 5 (nothing collected) fails.
 PYTEST_JOBS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadfile; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
+	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
 
 # The unit tests only: no processes, no sockets (marker `integration` deselected); under 30 s.
 test-fast: $(STAMP)
