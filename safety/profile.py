@@ -26,6 +26,7 @@ from types import MappingProxyType
 from typing import Any, Mapping
 
 from trajectories.errors import InputError
+from trajectories.files import read_input_file
 
 Vec3 = tuple[float, float, float]
 
@@ -116,11 +117,7 @@ def load_profile(path: str | None) -> LabProfile:
     """
     if path is None:
         return DEFAULT_PROFILE
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read lab profile: {exc.strerror or exc}") from None
+    raw = read_input_file(path, "lab profile")
     try:
         doc = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError as exc:

@@ -37,11 +37,18 @@ def test_written_header_matches_the_contract_sample(tmp_path):
     assert format_csv(traj) == GOOD_HEAD + "0.000000,0.000000,0.000000\n0.033367,0.000412,-0.000150\n"
 
 
-def test_time_keeps_strictly_increasing_at_high_rates(tmp_path):
-    fps = 3_000_000.0  # 6 decimals would merge samples; the writer adds decimals
+def test_time_keeps_strictly_increasing_at_the_fastest_rate(tmp_path):
+    fps = 10_000.0  # the fastest rate trajectories.bounds allows
     traj = Trajectory(t=np.arange(5) / fps, x=np.zeros(5), z=np.zeros(5), fps=fps, id="fast", source="test")
     write_csv(traj, tmp_path / "fast.csv")
     assert np.all(np.diff(read_csv(tmp_path / "fast.csv").t) > 0)
+
+
+def test_writer_refuses_samples_closer_than_the_bound(tmp_path):
+    fps = 3_000_000.0  # no camera films a kick at 3 MHz: a unit mistake, refused like the reader does
+    traj = Trajectory(t=np.arange(5) / fps, x=np.zeros(5), z=np.zeros(5), fps=fps, id="fast", source="test")
+    with pytest.raises(InputError, match="at least 0.0001 s apart"):
+        write_csv(traj, tmp_path / "fast.csv")
 
 
 def test_hand_written_file_without_metadata_gets_fps_from_time(tmp_path):

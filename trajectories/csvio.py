@@ -13,20 +13,25 @@ Layout::
 The magic line comes first; then ``# key: value`` comment lines (metadata;
 unknown keys are kept, a ``#`` line without ``key:`` is a free comment); then
 the header ``t,x,z``; then at least two rows of finite numbers with ``t``
-strictly increasing. Blank lines may only trail the file. Anything else is an
+strictly increasing, within the physical bounds of `trajectories.bounds`
+(samples >= 0.1 ms apart, |x|, |z| <= 1 km). Blank lines may only trail the file. Anything else is an
 :class:`~trajectories.errors.InputError` whose message is ``FILE:LINE: what``.
 """
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import re
 import tempfile
 from pathlib import Path
+
 import numpy as np
 
+from trajectories.bounds import MIN_DT_S, first_violation, sample_reason
 from trajectories.errors import InputError
+from trajectories.files import MAX_TRAJECTORY_BYTES, read_input_file
 from trajectories.trajectory import Trajectory
 
 MAGIC = "# kickflight-trajectory v1"
@@ -69,51 +74,109 @@ def _number(cell: str, column: str, path: str, line: int) -> float:
     return value
 
 
+def _head_lines(text: str):
+    """Yield (line number, line without its CR, offset just after it) for each line of ``text``."""
+    pos, number = 0, 1
+    while pos <= len(text):
+        end = text.find("\n", pos)
+        stop = len(text) if end < 0 else end
+        line = text[pos:stop]
+        yield number, (line[:-1] if line.endswith("\r") else line), stop + 1
+        if end < 0:
+            return
+        pos, number = end + 1, number + 1
+
+
 def parse_csv_text(text: str, path: str) -> Trajectory:
     """Return the Trajectory in CSV v1 ``text``; ``path`` names it in error messages.
 
     Raises
     ------
     InputError
-        ``path:LINE: what`` for every departure from the format.
+        ``path:LINE: what`` for every departure from the format, and for
+        samples outside the physical bounds of `trajectories.bounds`.
     """
-    lines = text.split("\n")
-    while lines and lines[-1].strip() == "":  # trailing blank lines (and the final newline) are fine
-        lines.pop()
-    if not lines:
+    text = text.rstrip()  # trailing blank lines (and the final newline) are fine
+    if not text:
         raise _fail(path, 1, "empty file; expected the line '# kickflight-trajectory v1'")
-    lines = [ln[:-1] if ln.endswith("\r") else ln for ln in lines]
-    if lines[0].strip() != MAGIC:
-        shown = lines[0].strip()[:40]
-        raise _fail(path, 1, f"expected '{MAGIC}' as the first line, got {shown!r}")
-
     meta: dict[str, str] = {}
-    i = 1
-    while i < len(lines) and lines[i].lstrip().startswith("#"):
-        body = lines[i].lstrip()[1:].strip()
-        key, sep, value = body.partition(":")
-        key = key.strip()
-        if sep and _KEY.match(key):
-            if key in meta:
-                raise _fail(path, i + 1, f"metadata key {key!r} given twice")
-            meta[key] = value.strip()
-        i += 1
-    if i >= len(lines):
-        raise _fail(path, i, "no header line 't,x,z' after the comment lines")
-    header = tuple(c.strip() for c in lines[i].split(","))
-    if header != HEADER:
-        raise _fail(path, i + 1, f"header must be 't,x,z', got {lines[i].strip()[:60]!r}")
-    header_line = i + 1
-    rows = lines[i + 1 :]
-    if not rows:
+    meta_lines: dict[str, int] = {}
+    header_line = data_at = 0
+    for number, line, after in _head_lines(text):
+        if number == 1:
+            if line.strip() != MAGIC:
+                raise _fail(path, 1, f"expected '{MAGIC}' as the first line, got {line.strip()[:40]!r}")
+            continue
+        if line.lstrip().startswith("#"):
+            key, sep, value = line.lstrip()[1:].strip().partition(":")
+            key = key.strip()
+            if sep and _KEY.match(key):
+                if key in meta:
+                    raise _fail(path, number, f"metadata key {key!r} given twice")
+                meta[key] = value.strip()
+                meta_lines[key] = number
+            continue
+        if tuple(c.strip() for c in line.split(",")) != HEADER:
+            raise _fail(path, number, f"header must be 't,x,z', got {line.strip()[:60]!r}")
+        header_line, data_at = number, after
+        break
+    else:
+        raise _fail(path, number, "no header line 't,x,z' after the comment lines")
+    data = text[data_at:] if data_at <= len(text) else ""
+    if not data:
         raise _fail(path, header_line, "no data rows after the header; need at least 2")
+    t, x, z = _rows(data, path, header_line)
 
+    if "fps" in meta:
+        try:
+            fps = float(meta["fps"])
+        except ValueError:
+            fps = float("nan")
+        if not (math.isfinite(fps) and 0 < fps <= 1.0 / MIN_DT_S):
+            raise _fail(path, meta_lines["fps"], f"fps: {meta['fps']!r} is not a positive number up to {1.0 / MIN_DT_S:g}")
+    else:  # a hand-written file: the median frame interval is the honest guess
+        fps = float(1.0 / np.median(np.diff(t)))
+    traj_id = meta.get("id") or Path(path).stem
+    source = meta.get("source") or "file"
+    extra = {k: v for k, v in meta.items() if k not in _RESERVED}
+    return Trajectory(t=t, x=x, z=z, fps=fps, id=traj_id, source=source, metadata=extra)
+
+
+_NUMERIC_BYTES = b"0123456789.,+-eE \t\r\n"
+_BLANK_LINE = re.compile(r"(?:^|\n)[ \t\r]*(?:\n|$)")
+
+
+def _rows(data: str, path: str, header_line: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return the t, x, z columns of the data rows (the text after the header line).
+
+    The fast path hands text made only of digits, signs, points, exponents,
+    commas and blanks, without blank lines, to numpy's C parser (a 64 MiB
+    file in about a second); anything it does not take cleanly, or whose
+    values break a rule, goes to the per-line reader, which names the line.
+    """
+    if data.isascii() and not data.encode("ascii").translate(None, _NUMERIC_BYTES) and not _BLANK_LINE.search(data):
+        try:
+            table = np.loadtxt(io.StringIO(data), delimiter=",", ndmin=2, dtype=np.float64, comments=None)
+        except ValueError:
+            table = None
+        if table is not None and table.shape[1] == 3:
+            t, x, z = (np.ascontiguousarray(table[:, i]) for i in range(3))
+            ok = np.isfinite(table).all(axis=1)
+            ok[1:] &= np.diff(t) > 0
+            if ok.all() and t.shape[0] >= 2 and first_violation(t, x, z) is None:
+                return t, x, z
+    return _rows_per_line(data.split("\n"), path, header_line)
+
+
+def _rows_per_line(rows: list[str], path: str, header_line: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return the t, x, z columns read line by line; InputError naming the first bad line."""
     n = len(rows)
     t = np.empty(n)
     x = np.empty(n)
     z = np.empty(n)
     for k, row in enumerate(rows):
         line = header_line + 1 + k
+        row = row[:-1] if row.endswith("\r") else row
         if row.strip() == "":
             raise _fail(path, line, "empty line inside the data rows")
         if row.lstrip().startswith("#"):
@@ -126,29 +189,12 @@ def parse_csv_text(text: str, path: str) -> Trajectory:
         z[k] = _number(cells[2], "z", path, line)
         if k and t[k] <= t[k - 1]:
             raise _fail(path, line, f"t={cells[0].strip()} is not after the previous t={rows[k - 1].split(',')[0].strip()}; t must strictly increase")
+        reason = sample_reason(float(t[k]), float(x[k]), float(z[k]), float(t[k - 1]) if k else None)
+        if reason:
+            raise _fail(path, line, reason)
     if n < 2:
         raise _fail(path, header_line + 1, "only 1 data row; need at least 2")
-
-    if "fps" in meta:
-        try:
-            fps = float(meta["fps"])
-        except ValueError:
-            fps = float("nan")
-        if not (math.isfinite(fps) and fps > 0):
-            raise _fail(path, _meta_line(lines, "fps"), f"fps: {meta['fps']!r} is not a positive number")
-    else:  # a hand-written file: the median frame interval is the honest guess
-        fps = float(1.0 / np.median(np.diff(t)))
-    traj_id = meta.get("id") or Path(path).stem
-    source = meta.get("source") or "file"
-    extra = {k: v for k, v in meta.items() if k not in _RESERVED}
-    return Trajectory(t=t, x=x, z=z, fps=fps, id=traj_id, source=source, metadata=extra)
-
-
-def _meta_line(lines: list[str], key: str) -> int:
-    for k, ln in enumerate(lines):
-        if re.match(rf"^\s*#\s*{re.escape(key)}\s*:", ln):
-            return k + 1
-    return 1
+    return t, x, z
 
 
 def read_csv(path: str | os.PathLike[str]) -> Trajectory:
@@ -160,14 +206,7 @@ def read_csv(path: str | os.PathLike[str]) -> Trajectory:
         The file is missing, unreadable or malformed (message ``FILE:LINE: what``).
     """
     name = str(path)
-    try:
-        data = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{name}: no such file") from None
-    except IsADirectoryError:
-        raise InputError(f"{name}: is a directory, not a trajectory CSV") from None
-    except OSError as exc:
-        raise InputError(f"{name}: cannot read: {exc.strerror}") from None
+    data = read_input_file(name, "trajectory CSV", MAX_TRAJECTORY_BYTES)
     return parse_csv_text(decode_text(data, name), name)
 
 
@@ -204,6 +243,9 @@ def format_csv(traj: Trajectory) -> str:
         raise InputError(f"{traj.id}: non-finite sample; refusing to write")
     if np.any(np.diff(traj.t) <= 0):
         raise InputError(f"{traj.id}: t must strictly increase")
+    bad = first_violation(traj.t, traj.x, traj.z)
+    if bad is not None:  # the writer refuses what the reader would
+        raise InputError(f"{traj.id}: sample {bad[0]}: {bad[1]}; refusing to write")
     head = [MAGIC, f"# id: {_clean_value('id', traj.id)}", f"# fps: {_format_fps(traj.fps)}", f"# source: {_clean_value('source', traj.source)}"]
     for key, value in traj.metadata.items():
         if not _KEY.match(key) or key in _RESERVED:

@@ -21,6 +21,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from trajectories.errors import InputError  # noqa: E402
+from trajectories.files import read_input_file  # noqa: E402
 
 KEY_BYTES = 32
 _EPOCH_2015 = 1420070400  # s, 2015-01-01T00:00:00Z: the signing timestamp's epoch (MAVLink spec)
@@ -29,11 +30,7 @@ _NEW_STREAM_WINDOW = 6000 * 1000  # 10 us units = 60 s: how far a new stream may
 
 def load_signing_key(path: str) -> bytes:
     """Return the 32-byte secret key stored in ``path`` (raw bytes or 64 hex characters)."""
-    try:
-        with open(path, "rb") as fh:
-            data = fh.read(4096)
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read signing key: {exc.strerror or exc}") from None
+    data = read_input_file(path, "signing key", 4096)
     if len(data) == KEY_BYTES:
         return data
     text = data.strip()

@@ -191,19 +191,10 @@ def _stem(path: str) -> str:
 
 def read_text(path: str, what: str) -> str:
     """Return the UTF-8 text of the file at ``path`` (InputError for missing, binary or unreadable files)."""
-    from pathlib import Path
-
     from trajectories.csvio import decode_text
+    from trajectories.files import MAX_TRAJECTORY_BYTES, read_input_file
 
-    p = Path(path)
-    if not p.exists():
-        raise InputError(f"{path}: no such file")
-    if p.is_dir():
-        raise InputError(f"{path}: is a directory, expected a file")
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read: {exc.strerror}") from None
+    data = read_input_file(path, what, MAX_TRAJECTORY_BYTES)
     if not data.strip():
         raise InputError(f"{path}:1: empty file")
     return decode_text(data, path, what)

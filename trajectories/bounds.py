@@ -1,0 +1,48 @@
+"""Physical bounds on a trajectory's samples: what a recorded infant kick can possibly be.
+
+A sample outside these is not a kick but a unit mistake, a corrupt file or an
+attack, and is refused where it enters (`trajectories.csvio`), so nothing
+non-physical ever reaches placement, smoothing or the safety guard (a 5e-324 s
+step used to become NaN setpoints; a 1e200 m position an OverflowError).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# s: the shortest sample interval, 10 kHz. High-speed cameras film kicks at <= 1000 fps;
+# a setpoint stream faster than the vehicle's own 1 kHz loop cannot be flown anyway.
+MIN_DT_S = 1e-4
+_DT_TOL = 1e-9  # relative: 10 kHz samples computed as k / 1e4 may round a hair below MIN_DT_S
+MAX_ABS_T_S = 1e6  # s, |t|: 11 days; a recording's clock, not a video's length
+# m, |x| and |z|: an infant's ankle moves well within a metre; 1 km leaves room for any
+# calibration offset while refusing pixel counts taken for metres by a factor 1e3.
+MAX_ABS_POS_M = 1e3
+
+
+def first_violation(t: np.ndarray, x: np.ndarray, z: np.ndarray) -> tuple[int, str] | None:
+    """Return (row index, reason) of the first sample outside the bounds, or None.
+
+    ``t``, ``x``, ``z`` are finite float64 arrays of equal length, ``t`` strictly increasing.
+    """
+    bad = (np.abs(t) > MAX_ABS_T_S) | (np.abs(x) > MAX_ABS_POS_M) | (np.abs(z) > MAX_ABS_POS_M)
+    close = np.zeros(t.shape[0], dtype=bool)
+    close[1:] = np.diff(t) < MIN_DT_S * (1.0 - _DT_TOL)
+    hits = np.flatnonzero(bad | close)
+    if hits.size == 0:
+        return None
+    k = int(hits[0])
+    return k, sample_reason(float(t[k]), float(x[k]), float(z[k]), float(t[k - 1]) if k else None)
+
+
+def sample_reason(t: float, x: float, z: float, t_prev: float | None) -> str | None:
+    """Return why one sample is outside the bounds (naming the column), or None when it is inside."""
+    if abs(t) > MAX_ABS_T_S:
+        return f"column t: {t:g} s is beyond the +-{MAX_ABS_T_S:g} s a recording's clock may reach"
+    for name, v in (("x", x), ("z", z)):
+        if abs(v) > MAX_ABS_POS_M:
+            return f"column {name}: {v:g} m is beyond the +-{MAX_ABS_POS_M:g} m an ankle can move (unit mistake?)"
+    if t_prev is not None and t - t_prev < MIN_DT_S * (1.0 - _DT_TOL):
+        return (f"column t: {t - t_prev:.3g} s after the previous sample; samples must be at least "
+                f"{MIN_DT_S:g} s apart ({1 / MIN_DT_S:g} Hz at most)")
+    return None
