@@ -8,6 +8,8 @@ session uses.
 
 Refusals (verdict ``refused``, exit 3), each named with time, value and limit:
 
+- ``hover``: the vehicle's full thrust does not exceed its weight (T/W <= 1);
+
 - ``fence``: a placed setpoint outside the fence minus the margin (one
   violation per excursion, at its worst sample);
 - ``shaping``: keeping the stream within ``max_speed``/``max_accel`` moves a
@@ -57,7 +59,7 @@ class VehicleEnvelope:
 class Finding:
     """One violation or warning: what, when, how much, against which limit."""
 
-    kind: str  # fence | shaping | speed | accel | tilt | thrust | freefall | fps | duration
+    kind: str  # fence | shaping | hover | speed | accel | tilt | thrust | freefall | fps | duration
     message: str  # one line for humans
     t: float | None = None  # s, trajectory time of the worst sample (None: whole trajectory)
     value: float = math.nan  # in `unit`
@@ -160,6 +162,7 @@ def check(traj: Trajectory, profile: LabProfile, vehicle: VehicleEnvelope, smoot
     _fence(profile, placed, violations, rows, fig)
     _shaping(profile, placed, kin, violations, rows, fig)
     _limits(profile, placed, kin, warnings, rows, fig)
+    _hover(vehicle, violations, rows, fig)
     _vehicle(vehicle, kin, warnings, rows, fig)
     _timing(traj, warnings, rows, fig)
 
@@ -250,6 +253,23 @@ def _limits(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, warnings: 
                 f"({100 * frac:.1f}% of samples): the guard shapes those stretches, the flight will cut the fastest strokes short",
                 float(ts[k]), peak, limit, unit,
             ))
+
+
+def _hover(vehicle: VehicleEnvelope, violations: list[Finding], rows: list[Row], fig: dict) -> None:
+    """Refuse a vehicle whose full thrust cannot even hold its own weight (T/W <= 1)."""
+    weight = vehicle.mass * vehicle.g
+    tw = vehicle.max_thrust / weight
+    fig["thrust_to_weight"] = tw
+    ok = tw > 1.0
+    rows.append(Row("hover", f"T/W {tw:.2f} ({vehicle.max_thrust:.3f} N for {weight:.3f} N weight)", "> 1",
+                    "ok" if ok else "REFUSED"))
+    if not ok:
+        violations.append(Finding(
+            "hover",
+            f"hover: {vehicle.name} has {vehicle.max_thrust:.3f} N of thrust for a weight of {weight:.3f} N "
+            f"(T/W {tw:.2f} <= 1): it cannot take off",
+            None, tw, 1.0, "",
+        ))
 
 
 def _vehicle(vehicle: VehicleEnvelope, kin: PlacedPath, warnings: list[Finding], rows: list[Row], fig: dict) -> None:

@@ -48,13 +48,14 @@ identical to per-row `apply` by construction.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import sys
 from typing import Sequence
 
 import numpy as np
 
 from safety.geofence import Geofence
-from safety.profile import LabProfile
+from safety.guarded import GuardedPath, GuardedSetpoint, GuardStats, _frozen, _issue
+from safety.profile import LabProfile, validate_profile
 from trajectories.errors import SafetyRefusal
 
 Vec3 = tuple[float, float, float]
@@ -69,75 +70,10 @@ _REL = 1e-9  # relative tolerance when testing whether a limit was kept (floatin
 # settles a 0.3 m step in 2.8 s instead of 1.7 s.
 CATCHUP_TAU_S = 0.3
 SNAP_M = 0.001  # m: within this of the target, the guard goes straight back to it (when feasible)
-
-
-@dataclass(frozen=True)
-class GuardedSetpoint:
-    """A setpoint that passed the safety guard: the only type vehicles accept.
-
-    Made only by `Guard.apply` (or `GuardedPath.setpoint`): calling the
-    constructor (or `dataclasses.replace`) raises TypeError, so no code path
-    can hand a vehicle an unchecked or edited setpoint by accident. Lab
-    frame, z up.
-    """
-
-    t: float  # s, the time the setpoint was applied at
-    pos: Vec3  # m, inside the fence minus the margin
-    vel: Vec3 | None  # m/s feedforward, norm <= max_speed, 0 on fence-clamped axes; None = none
-    acc: Vec3 | None  # m/s^2 feedforward, norm <= max_accel, 0 on fence-clamped axes; None = none
-    yaw: float  # rad, z-up yaw (from x towards y)
-    clamped: bool  # True when the guard changed anything of this setpoint
-
-    def __post_init__(self) -> None:
-        raise TypeError("GuardedSetpoint is made only by safety.guard.Guard (use Guard(profile).apply)")
-
-
-def _issue(t: float, pos: Vec3, vel: Vec3 | None, acc: Vec3 | None, yaw: float, clamped: bool) -> GuardedSetpoint:
-    """Return a GuardedSetpoint without its refusing constructor (this module's privilege)."""
-    sp = object.__new__(GuardedSetpoint)
-    for name, value in (("t", t), ("pos", pos), ("vel", vel), ("acc", acc), ("yaw", yaw), ("clamped", clamped)):
-        object.__setattr__(sp, name, value)
-    return sp
-
-
-@dataclass(frozen=True)
-class GuardStats:
-    """What a guard changed so far (metrics.json ``safety``)."""
-
-    clamped: int = 0  # setpoints the guard changed (position, velocity or acceleration)
-    breaches: int = 0  # setpoints that arrived outside the fence minus the margin
-    accel_exceeded: int = 0  # steps where a fence face stopped the setpoint harder than max_accel
-    max_shift_m: float = 0.0  # m, largest distance between a requested and a sent position
-
-
-@dataclass(frozen=True, eq=False)
-class GuardedPath:
-    """A whole path through the guard: read-only arrays, row k as `Guard.apply` gives it.
-
-    Made only by `Guard.apply_path` (the constructor raises TypeError, as for `GuardedSetpoint`).
-    """
-
-    t: np.ndarray  # (N,) s
-    pos: np.ndarray  # (N, 3) m
-    vel: np.ndarray | None  # (N, 3) m/s, None when no feedforward was given
-    acc: np.ndarray | None  # (N, 3) m/s^2, idem
-    clamped: np.ndarray  # (N,) bool: row changed by the guard
-    breach: np.ndarray  # (N,) bool: row arrived outside the fence minus the margin
-    stats: GuardStats  # the guard's totals after this path
-
-    def __post_init__(self) -> None:
-        raise TypeError("GuardedPath is made only by safety.guard.Guard (use Guard(profile).apply_path)")
-
-    @property
-    def n(self) -> int:
-        """Number of setpoints."""
-        return int(self.t.shape[0])
-
-    def setpoint(self, k: int, yaw: float = 0.0) -> GuardedSetpoint:
-        """Return row ``k`` as the `GuardedSetpoint` a vehicle accepts."""
-        vel = None if self.vel is None else tuple(float(v) for v in self.vel[k])
-        acc = None if self.acc is None else tuple(float(v) for v in self.acc[k])
-        return _issue(float(self.t[k]), tuple(float(v) for v in self.pos[k]), vel, acc, float(yaw), bool(self.clamped[k]))
+# s: a setpoint sooner than this after the last step taken repeats that step instead of moving
+# (1 MHz: a thousand times the vehicle's loop); without it a 5e-324 s step divided into NaN.
+MIN_STEP_S = 1e-6
+MAX_STEP_S = 3600.0  # s: longer gaps shape as this one (any position is reachable); keeps dt*amax finite
 
 
 def _brake_speed(d: float, amax: float, dt: float) -> float:
@@ -150,9 +86,14 @@ def _brake_speed(d: float, amax: float, dt: float) -> float:
 
 
 def _clip_norm(v: Sequence[float], limit: float) -> Vec3:
-    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    """Return ``v`` scaled down to norm ``limit`` when longer; finite for any finite ``v`` (no overflow)."""
+    n = math.hypot(v[0], v[1], v[2])
     if n <= limit:
         return (v[0], v[1], v[2])
+    if n == math.inf:  # components near 1e308: scale them first so the norm is finite
+        m = max(abs(v[0]), abs(v[1]), abs(v[2]))
+        v = (v[0] / m, v[1] / m, v[2] / m)
+        n = math.hypot(v[0], v[1], v[2])
     f = limit / n
     return (v[0] * f, v[1] * f, v[2] * f)
 
@@ -168,7 +109,7 @@ class Guard:
     """
 
     def __init__(self, profile: LabProfile) -> None:
-        self.profile = profile
+        self.profile = validate_profile(profile)  # bounded numbers keep every step's arithmetic finite
         self.geofence = Geofence.inner(profile)
         self._lo = self.geofence.lo
         self._hi = self.geofence.hi
@@ -180,6 +121,7 @@ class Guard:
         """Forget the previous output and the counts: the next setpoint starts a new run."""
         # (t, out x, y, z, out velocity x, y, z, previous target x, y, z)
         self._state: tuple[float, ...] | None = None
+        self._state_vel: Vec3 = (0.0, 0.0, 0.0)  # m/s, set by `_shape` for the state it returns
         self._index = 0
         self._clamped = 0
         self._breaches = 0
@@ -196,7 +138,7 @@ class Guard:
     def _step(
         self, t: float, px: float, py: float, pz: float, vel: Sequence[float] | None, acc: Sequence[float] | None
     ) -> tuple[Vec3, Vec3 | None, Vec3 | None, bool, bool]:
-        """Advance one setpoint; return (pos, vel, acc, clamped, breach). Inputs are finite."""
+        """Advance one setpoint; return (pos, vel, acc, clamped, breach). Inputs are finite, of any size."""
         lo, hi = self._lo, self._hi
         tx = lo[0] if px < lo[0] else (hi[0] if px > hi[0] else px)
         ty = lo[1] if py < lo[1] else (hi[1] if py > hi[1] else py)
@@ -204,82 +146,98 @@ class Guard:
         fx, fy, fz = tx != px, ty != py, tz != pz
         breach = fx or fy or fz
         s = self._state
+        held = False
         if s is None:
             nx, ny, nz = tx, ty, tz
-            wx = wy = wz = 0.0
+            self._state = (t, nx, ny, nz, 0.0, 0.0, 0.0, tx, ty, tz)
         else:
-            st, ox, oy, oz, ux, uy, uz, qx, qy, qz = s
-            dt = t - st
+            dt = t - s[0]
             if not dt > 0.0:
                 raise SafetyRefusal(
-                    f"setpoint {self._index} (t={t:.6f} s): t: must increase, previous setpoint was at t={st:.6f} s"
+                    f"setpoint {self._index} (t={t:.6f} s): t: must increase, previous setpoint was at t={s[0]:.6f} s"
                 )
-            vmax, amax = self._vmax, self._amax
-            adt = amax * dt
-            # the error left from the previous step: closed with CATCHUP_TAU_S, and never faster
-            # than max_accel could still stop within it
-            rx, ry, rz = qx - ox, qy - oy, qz - oz
-            en = math.sqrt(rx * rx + ry * ry + rz * rz)
-            full = True
-            if en > 0.0:
-                cap = _brake_speed(en, amax, dt)
-                if en > SNAP_M and CATCHUP_TAU_S > 0.0:
-                    cap = min(cap, en / CATCHUP_TAU_S)
-                full = en <= cap * dt
-            if full:
-                # straight to the target: taken bit for bit when within the limits
-                vx, vy, vz = (tx - ox) / dt, (ty - oy) / dt, (tz - oz) / dt
-                dx, dy, dz = vx - ux, vy - uy, vz - uz
-                feasible = vx * vx + vy * vy + vz * vz <= vmax * vmax and dx * dx + dy * dy + dz * dz <= adt * adt
+            if dt < MIN_STEP_S:
+                # too soon after the last step to move at all: repeat it (finite, and no division
+                # by a subnormal interval); the next setpoint is measured from the last step taken
+                nx, ny, nz = s[1], s[2], s[3]
+                held = True
             else:
-                # behind the target: follow its velocity plus the stoppable correction
-                k = cap / en
-                vx, vy, vz = (tx - qx) / dt + rx * k, (ty - qy) / dt + ry * k, (tz - qz) / dt + rz * k
-                feasible = False
-            if feasible:
-                nx, ny, nz = tx, ty, tz
-                wx, wy, wz = vx, vy, vz
-            else:
-                dx, dy, dz = vx - ux, vy - uy, vz - uz
-                dn = math.sqrt(dx * dx + dy * dy + dz * dz)
-                if dn > adt:
-                    f = adt / dn
-                    vx, vy, vz = ux + dx * f, uy + dy * f, uz + dz * f
-                sn = math.sqrt(vx * vx + vy * vy + vz * vz)
-                if sn > vmax:
-                    f = vmax / sn
-                    vx, vy, vz = vx * f, vy * f, vz * f
-                nx, ny, nz = ox + vx * dt, oy + vy * dt, oz + vz * dt
-                cx = lo[0] if nx < lo[0] else (hi[0] if nx > hi[0] else nx)
-                cy = lo[1] if ny < lo[1] else (hi[1] if ny > hi[1] else ny)
-                cz = lo[2] if nz < lo[2] else (hi[2] if nz > hi[2] else nz)
-                if cx != nx or cy != ny or cz != nz:
-                    fx, fy, fz = fx or cx != nx, fy or cy != ny, fz or cz != nz
-                    nx, ny, nz = cx, cy, cz
-                    gx, gy, gz = (nx - ox) / dt - ux, (ny - oy) / dt - uy, (nz - oz) / dt - uz
-                    if gx * gx + gy * gy + gz * gz > adt * adt * (1.0 + _REL):
-                        self._accel_exceeded += 1
-                wx, wy, wz = (nx - ox) / dt, (ny - oy) / dt, (nz - oz) / dt
-        self._state = (t, nx, ny, nz, wx, wy, wz, tx, ty, tz)
+                nx, ny, nz, cx, cy, cz = self._shape(s, min(dt, MAX_STEP_S), tx, ty, tz)
+                fx, fy, fz = fx or cx, fy or cy, fz or cz
+                self._state = (t, nx, ny, nz, *self._state_vel, tx, ty, tz)
 
         out_vel = out_acc = None
-        changed = nx != px or ny != py or nz != pz
-        # zero the fence-clamped axes first, so the clip by norm leaves the free axes as large as allowed
+        changed = held or nx != px or ny != py or nz != pz
+        # zero the fence-clamped (or held) axes first, so the clip by norm leaves the free axes as large as allowed
         if vel is not None:
-            out_vel = _clip_norm((0.0 if fx else vel[0], 0.0 if fy else vel[1], 0.0 if fz else vel[2]), self._vmax)
+            out_vel = _clip_norm((0.0 if fx or held else vel[0], 0.0 if fy or held else vel[1], 0.0 if fz or held else vel[2]), self._vmax)
             changed = changed or out_vel != (vel[0], vel[1], vel[2])
         if acc is not None:
-            out_acc = _clip_norm((0.0 if fx else acc[0], 0.0 if fy else acc[1], 0.0 if fz else acc[2]), self._amax)
+            out_acc = _clip_norm((0.0 if fx or held else acc[0], 0.0 if fy or held else acc[1], 0.0 if fz or held else acc[2]), self._amax)
             changed = changed or out_acc != (acc[0], acc[1], acc[2])
         if changed:
             self._clamped += 1
-            shift = math.sqrt((nx - px) ** 2 + (ny - py) ** 2 + (nz - pz) ** 2)
+            # hypot does not overflow where squaring 1e200 would; a shift beyond float range is "the largest"
+            shift = min(math.hypot(nx - px, ny - py, nz - pz), sys.float_info.max)
             if shift > self._max_shift:
                 self._max_shift = shift
         if breach:
             self._breaches += 1
         self._index += 1
         return (nx, ny, nz), out_vel, out_acc, changed, breach
+
+    def _shape(self, s: tuple[float, ...], dt: float, tx: float, ty: float, tz: float) -> tuple[float, float, float, bool, bool, bool]:
+        """Return the shaped position towards the fenced target and which axes the final clamp moved.
+
+        ``s`` is the previous state, ``dt`` (s) within MIN_STEP_S..MAX_STEP_S; leaves the implied
+        velocity in ``self._state_vel``. Every quantity stays finite: positions are inside the
+        (bounded) fence and dt is bounded below.
+        """
+        lo, hi = self._lo, self._hi
+        _, ox, oy, oz, ux, uy, uz, qx, qy, qz = s
+        vmax, amax = self._vmax, self._amax
+        adt = amax * dt
+        # the error left from the previous step: closed with CATCHUP_TAU_S, and never faster
+        # than max_accel could still stop within it
+        rx, ry, rz = qx - ox, qy - oy, qz - oz
+        en = math.sqrt(rx * rx + ry * ry + rz * rz)
+        full = True
+        if en > 0.0:
+            cap = _brake_speed(en, amax, dt)
+            if en > SNAP_M and CATCHUP_TAU_S > 0.0:
+                cap = min(cap, en / CATCHUP_TAU_S)
+            full = en <= cap * dt
+        if full:
+            # straight to the target: taken bit for bit when within the limits
+            vx, vy, vz = (tx - ox) / dt, (ty - oy) / dt, (tz - oz) / dt
+            dx, dy, dz = vx - ux, vy - uy, vz - uz
+            if vx * vx + vy * vy + vz * vz <= vmax * vmax and dx * dx + dy * dy + dz * dz <= adt * adt:
+                self._state_vel = (vx, vy, vz)
+                return tx, ty, tz, False, False, False
+        else:
+            # behind the target: follow its velocity plus the stoppable correction
+            k = cap / en
+            vx, vy, vz = (tx - qx) / dt + rx * k, (ty - qy) / dt + ry * k, (tz - qz) / dt + rz * k
+        dx, dy, dz = vx - ux, vy - uy, vz - uz
+        dn = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if dn > adt:
+            f = adt / dn
+            vx, vy, vz = ux + dx * f, uy + dy * f, uz + dz * f
+        sn = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if sn > vmax:
+            f = vmax / sn
+            vx, vy, vz = vx * f, vy * f, vz * f
+        nx, ny, nz = ox + vx * dt, oy + vy * dt, oz + vz * dt
+        cx = lo[0] if nx < lo[0] else (hi[0] if nx > hi[0] else nx)
+        cy = lo[1] if ny < lo[1] else (hi[1] if ny > hi[1] else ny)
+        cz = lo[2] if nz < lo[2] else (hi[2] if nz > hi[2] else nz)
+        moved = (cx != nx, cy != ny, cz != nz)
+        if any(moved):
+            gx, gy, gz = (cx - ox) / dt - ux, (cy - oy) / dt - uy, (cz - oz) / dt - uz
+            if gx * gx + gy * gy + gz * gz > adt * adt * (1.0 + _REL):
+                self._accel_exceeded += 1
+        self._state_vel = ((cx - ox) / dt, (cy - oy) / dt, (cz - oz) / dt)
+        return cx, cy, cz, moved[0], moved[1], moved[2]
 
     # -- public entry points -----------------------------------------------------------------
 
@@ -390,9 +348,3 @@ class Guard:
         for name, value in fields.items():
             object.__setattr__(path, name, value)
         return path
-
-
-def _frozen(arr: np.ndarray) -> np.ndarray:
-    arr = np.array(arr, copy=True)
-    arr.setflags(write=False)
-    return arr

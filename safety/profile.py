@@ -9,7 +9,8 @@ One file describes one lab set-up (``shared/CONTRACT.md``, "Lab profile")::
     [vehicle]    raw overrides of the emulated vehicle's parameters
 
 Missing keys take the defaults below (the ones of CONTRACT.md); unknown
-tables or keys, wrong types, non-finite numbers and impossible combinations
+tables or keys, wrong types, non-finite numbers, numbers outside the
+physical `BOUNDS` (and coordinates beyond ``LAB_EXTENT_M``) and impossible combinations
 are refused with an `InputError` naming ``FILE: [table] key: reason`` (exit 2),
 because a typo in a safety file must never turn into a silently ignored limit.
 The ``[vehicle]`` table is kept as a raw str -> float mapping: only
@@ -31,6 +32,18 @@ from trajectories.files import read_input_file
 Vec3 = tuple[float, float, float]
 
 ACTIONS = ("land", "hold")
+
+# Physical bounds on every profile number (table -> key -> (low, high), inclusive, SI units).
+# A lab is at most a few hundred metres across and a multirotor that flies a kick replay has
+# speeds of m/s; beyond these a value is a typo (max_speed 1e308) that would overflow the
+# guard's arithmetic, so it is refused with its bound rather than flown.
+LAB_EXTENT_M = 1000.0  # m, |coordinate| of the origin and of every fence corner
+BOUNDS: dict[str, dict[str, tuple[float, float]]] = {
+    "placement": {"scale": (1e-3, 100.0)},
+    "fence": {"margin": (0.0, 10.0)},
+    "limits": {"max_speed": (1e-3, 50.0), "max_accel": (1e-2, 200.0), "max_deviation": (0.0, 10.0)},
+    "failsafe": {"mocap_timeout_s": (1e-3, 60.0), "link_timeout_s": (1e-2, 600.0)},
+}
 
 
 @dataclass(frozen=True)
@@ -195,10 +208,16 @@ def _check_values(source: str, placement: Placement, fence: Fence, limits: Limit
     def bad(table: str, key: str, reason: str) -> InputError:
         return InputError(f"{source}: [{table}] {key}: {reason}")
 
-    if placement.scale <= 0.0:
-        raise bad("placement", "scale", f"must be > 0, not {placement.scale:g}")
-    if fence.margin < 0.0:
-        raise bad("fence", "margin", f"must be >= 0, not {fence.margin:g}")
+    parts = {"placement": placement, "fence": fence, "limits": limits, "failsafe": failsafe}
+    for table, keys in BOUNDS.items():
+        for key, (low, high) in keys.items():
+            v = getattr(parts[table], key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and low <= v <= high):
+                raise bad(table, key, f"must be within {low:g}..{high:g}, not {v:g}" if isinstance(v, (int, float)) else "must be a number")
+    for table, key, vec in (("placement", "origin", placement.origin), ("fence", "min", fence.min), ("fence", "max", fence.max)):
+        for axis, v in zip(_AXES, vec):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and abs(v) <= LAB_EXTENT_M):
+                raise bad(table, key, f"{axis} = {v:g} is beyond the +-{LAB_EXTENT_M:g} m a lab may span")
     for i, axis in enumerate(_AXES):
         lo, hi = fence.min[i], fence.max[i]
         if lo >= hi:
@@ -216,14 +235,17 @@ def _check_values(source: str, placement: Placement, fence: Fence, limits: Limit
                 "placement", "origin",
                 f"{axis} = {o:g} is outside the fence minus the margin ({lo_in[i]:g}..{hi_in[i]:g} m)",
             )
-    for key in ("max_speed", "max_accel"):
-        if getattr(limits, key) <= 0.0:
-            raise bad("limits", key, f"must be > 0, not {getattr(limits, key):g}")
-    if limits.max_deviation < 0.0:
-        raise bad("limits", "max_deviation", f"must be >= 0, not {limits.max_deviation:g}")
-    for key in ("mocap_timeout_s", "link_timeout_s"):
-        if getattr(failsafe, key) <= 0.0:
-            raise bad("failsafe", key, f"must be > 0 s, not {getattr(failsafe, key):g}")
+    if failsafe.action not in ACTIONS:
+        raise bad("failsafe", "action", f"must be one of {', '.join(repr(a) for a in ACTIONS)}, not {failsafe.action!r}")
+
+
+def validate_profile(profile: LabProfile) -> LabProfile:
+    """Return ``profile`` if every number is within `BOUNDS` and consistent, else raise InputError.
+
+    `load_profile` does this for files; the guard does it for profiles built in code.
+    """
+    _check_values(profile.source, profile.placement, profile.fence, profile.limits, profile.failsafe)
+    return profile
 
 
 def _tname(value: Any) -> str:

@@ -13,6 +13,9 @@ import numpy as np
 # s: the shortest sample interval, 10 kHz. High-speed cameras film kicks at <= 1000 fps;
 # a setpoint stream faster than the vehicle's own 1 kHz loop cannot be flown anyway.
 MIN_DT_S = 1e-4
+# s: the longest sample interval. 0.1 fps is no video of a kick; the smoother's motion model
+# (trajectories.smoothing) turns singular beyond about a minute between samples.
+MAX_DT_S = 10.0
 _DT_TOL = 1e-9  # relative: 10 kHz samples computed as k / 1e4 may round a hair below MIN_DT_S
 MAX_ABS_T_S = 1e6  # s, |t|: 11 days; a recording's clock, not a video's length
 # m, |x| and |z|: an infant's ankle moves well within a metre; 1 km leaves room for any
@@ -27,7 +30,8 @@ def first_violation(t: np.ndarray, x: np.ndarray, z: np.ndarray) -> tuple[int, s
     """
     bad = (np.abs(t) > MAX_ABS_T_S) | (np.abs(x) > MAX_ABS_POS_M) | (np.abs(z) > MAX_ABS_POS_M)
     close = np.zeros(t.shape[0], dtype=bool)
-    close[1:] = np.diff(t) < MIN_DT_S * (1.0 - _DT_TOL)
+    steps = np.diff(t)
+    close[1:] = (steps < MIN_DT_S * (1.0 - _DT_TOL)) | (steps > MAX_DT_S)
     hits = np.flatnonzero(bad | close)
     if hits.size == 0:
         return None
@@ -45,4 +49,6 @@ def sample_reason(t: float, x: float, z: float, t_prev: float | None) -> str | N
     if t_prev is not None and t - t_prev < MIN_DT_S * (1.0 - _DT_TOL):
         return (f"column t: {t - t_prev:.3g} s after the previous sample; samples must be at least "
                 f"{MIN_DT_S:g} s apart ({1 / MIN_DT_S:g} Hz at most)")
+    if t_prev is not None and t - t_prev > MAX_DT_S:
+        return f"column t: {t - t_prev:.3g} s after the previous sample; samples must be at most {MAX_DT_S:g} s apart"
     return None

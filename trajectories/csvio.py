@@ -14,7 +14,7 @@ The magic line comes first; then ``# key: value`` comment lines (metadata;
 unknown keys are kept, a ``#`` line without ``key:`` is a free comment); then
 the header ``t,x,z``; then at least two rows of finite numbers with ``t``
 strictly increasing, within the physical bounds of `trajectories.bounds`
-(samples >= 0.1 ms apart, |x|, |z| <= 1 km). Blank lines may only trail the file. Anything else is an
+(samples 0.1 ms to 10 s apart, |x|, |z| <= 1 km). Blank lines may only trail the file. Anything else is an
 :class:`~trajectories.errors.InputError` whose message is ``FILE:LINE: what``.
 """
 
