@@ -63,7 +63,7 @@ class MocapFeed:
 
     def __init__(self, zenoh_config: str | None, instance: int, telemetry: Any = None,
                  vehicle_name: str | None = None) -> None:
-        from firmware_model.wire.zenoh_session import open_session
+        from firmware_model.wire.zenoh_session import default_endpoints, open_session
 
         self.key = f"kickflight/{vehicle_name or f'cf{1 + instance}'}/state"
         self.telemetry = telemetry
@@ -73,7 +73,7 @@ class MocapFeed:
         self._lock = threading.Lock()
         self.received = 0
         self.unusable = 0
-        self._session = open_session(zenoh_config)
+        self._session = open_session(zenoh_config, **({} if zenoh_config else default_endpoints("host", instance)))
         try:
             self._sub = self._session.declare_subscriber(self.key, self._on_sample)
         except Exception as exc:  # zenoh.ZError: a bad key or a closed session

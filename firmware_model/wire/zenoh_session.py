@@ -8,18 +8,37 @@ may the host. It lives in ``firmware_model`` because ``mocap_bridge`` and
 
 Configuration is zenoh's own JSON5 file format (the one ``zenohd -c`` reads),
 so a lab's router set-up is written once and shared by every process. Without
-a file the session is a peer with zenoh's defaults (multicast scouting on, so
-peers on one LAN find each other). Tests pass explicit ``listen``/``connect``
-loopback endpoints with scouting off, which never touches the network.
+a file the session is a peer that listens on loopback only
+(``tcp/127.0.0.1:0`` unless ``listen`` says otherwise) with multicast
+scouting off: nothing the project opens by default is reachable from, or
+announces itself to, the network. Every config the project writes
+(`loopback_config_text`, `secure_config_text`) keeps to the same rule.
+
+`secure_config_text` adds mutual TLS (every link ``tls/``, both sides show a
+certificate signed by the lab's CA) and zenoh's access control keyed on the
+certificates' common names: only the mocap publisher may put ``mocap/**``,
+only the bridge ``kickflight/**`` (mocap_bridge/README.md, "Securing zenoh").
 """
 
 from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 from typing import Sequence
 
 from trajectories.errors import InputError
+from trajectories.files import read_input_file
+
+LOOPBACK_LISTEN = "tcp/127.0.0.1:0"  # a loopback port of the OS's choosing: zenoh's own default is every interface
+# Without a config file, the processes of instance N meet on loopback ports instead of scouting:
+# the mocap publisher (the emulator's virtual mocap) listens on RENDEZVOUS_BASE + N, the bridge
+# on RENDEZVOUS_BASE + 40 + N (connecting to the publisher), the host connects to both.
+# N < 40 (hil instances), so 17400-17479 never meet `hil fly`'s own fabric (17500-17579).
+RENDEZVOUS_BASE = 17400
+ROLES = ("mocap", "bridge", "host")
+MOCAP_PUBLISHER_CN = "kickflight-mocap"  # certificate common name of the process that may put mocap/**
+BRIDGE_CN = "kickflight-bridge"  # ... that may put kickflight/**
 
 
 def _zenoh():
@@ -60,14 +79,19 @@ def make_config(
     zenoh = _zenoh()
     where = config_path or "--zenoh-config"
     if config_path is not None:
-        if not os.path.isfile(config_path):
+        if not os.path.exists(config_path):
             raise InputError(f"{config_path}: zenoh config file not found")
+        text = read_input_file(config_path, "zenoh config").decode("utf-8", errors="replace")
         try:
-            config = zenoh.Config.from_file(config_path)
+            config = zenoh.Config.from_json5(text)
         except zenoh.ZError as exc:
             raise InputError(f"{config_path}: not a valid zenoh config: {_message(exc)}") from None
     else:
         config = zenoh.Config()
+        if not listen:
+            listen = (LOOPBACK_LISTEN,)
+        if scouting is None:
+            scouting = False
     try:
         if mode is not None:
             config.insert_json5("mode", json.dumps(mode))
@@ -82,6 +106,19 @@ def make_config(
     except zenoh.ZError as exc:
         raise InputError(f"{where}: {_message(exc)}") from None
     return config
+
+
+def default_endpoints(role: str, instance: int) -> dict[str, list[str]]:
+    """Return ``listen``/``connect`` loopback endpoints of ``role`` for instance N (used without a config file)."""
+    mocap = f"tcp/127.0.0.1:{RENDEZVOUS_BASE + instance}"
+    bridge = f"tcp/127.0.0.1:{RENDEZVOUS_BASE + 40 + instance}"
+    if role == "mocap":
+        return {"listen": [mocap], "connect": []}
+    if role == "bridge":
+        return {"listen": [bridge], "connect": [mocap]}
+    if role == "host":
+        return {"listen": [LOOPBACK_LISTEN], "connect": [mocap, bridge]}
+    raise ValueError(f"role {role!r}: one of {ROLES}")
 
 
 def open_session(
@@ -111,12 +148,72 @@ def loopback_config_text(*, listen: Sequence[str] = (), connect: Sequence[str] =
     """Return a zenoh JSON5 config (peer, multicast scouting off, explicit endpoints) as text.
 
     What tests and ``hil fly`` write to a file and hand to child processes as
-    ``--zenoh-config``, so that nothing scouts the network.
+    ``--zenoh-config``, so that nothing scouts the network. Without ``listen``
+    the peer listens on a loopback port (zenoh's default would be every interface).
     """
-    doc = {
+    return json.dumps(_peer_doc(listen, connect), indent=2) + "\n"
+
+
+def _peer_doc(listen: Sequence[str], connect: Sequence[str]) -> dict:
+    return {
         "mode": "peer",
         "scouting": {"multicast": {"enabled": False}},
-        "listen": {"endpoints": list(listen)},
+        "listen": {"endpoints": list(listen) or [LOOPBACK_LISTEN]},
         "connect": {"endpoints": list(connect)},
+    }
+
+
+@dataclass(frozen=True)
+class TlsFiles:
+    """PEM files of one fabric member: the lab CA, and this member's certificate and key."""
+
+    ca: str  # path, the CA certificate every member's certificate is signed by
+    cert: str  # path, this member's certificate (its common name is its ACL identity)
+    key: str  # path, this member's private key
+
+
+def secure_config_text(tls: TlsFiles, *, listen: Sequence[str] = (), connect: Sequence[str] = (),
+                       mocap_publishers: Sequence[str] = (MOCAP_PUBLISHER_CN,),
+                       bridges: Sequence[str] = (BRIDGE_CN,), members: Sequence[str] = ()) -> str:
+    """Return a zenoh JSON5 config with mutual TLS and access control (zenoh 1.x) as text.
+
+    Endpoints are ``tls/HOST:PORT``. Every member trusts only certificates
+    signed by ``tls.ca`` and shows ``tls.cert`` (``enable_mtls``). The access
+    control (default deny) lets a member receive ``put`` on ``mocap/**`` only
+    from a certificate whose common name is in ``mocap_publishers``, and on
+    ``kickflight/**`` only from ``bridges``; ``members`` (with both lists) may
+    declare subscribers and publishers anywhere and send what they publish.
+    """
+    doc = _peer_doc(listen or ["tls/127.0.0.1:0"], connect)
+    doc["transport"] = {"link": {"tls": {
+        "root_ca_certificate": tls.ca,
+        "listen_certificate": tls.cert, "listen_private_key": tls.key,
+        "connect_certificate": tls.cert, "connect_private_key": tls.key,
+        "enable_mtls": True,
+        "verify_name_on_connect": False,  # identities are the CNs below, not host names; the CA still vouches
+    }}}
+    everyone = sorted({*mocap_publishers, *bridges, *members})
+    declares = ["declare_subscriber", "declare_queryable", "liveliness_token", "declare_liveliness_subscriber",
+                "liveliness_query", "query", "reply"]
+    doc["access_control"] = {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": [
+            {"id": "declare", "messages": declares, "flows": ["ingress", "egress"], "permission": "allow", "key_exprs": ["**"]},
+            {"id": "send", "messages": ["put", "delete"], "flows": ["egress"], "permission": "allow",
+             "key_exprs": ["mocap/**", "kickflight/**"]},
+            {"id": "mocap-in", "messages": ["put"], "flows": ["ingress"], "permission": "allow", "key_exprs": ["mocap/**"]},
+            {"id": "state-in", "messages": ["put"], "flows": ["ingress"], "permission": "allow", "key_exprs": ["kickflight/**"]},
+        ],
+        "subjects": [
+            {"id": "members", "cert_common_names": everyone},
+            {"id": "mocap-publishers", "cert_common_names": list(mocap_publishers)},
+            {"id": "bridges", "cert_common_names": list(bridges)},
+        ],
+        "policies": [
+            {"rules": ["declare", "send"], "subjects": ["members"]},
+            {"rules": ["mocap-in"], "subjects": ["mocap-publishers"]},
+            {"rules": ["state-in"], "subjects": ["bridges"]},
+        ],
     }
     return json.dumps(doc, indent=2) + "\n"

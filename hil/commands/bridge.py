@@ -49,7 +49,7 @@ def register(sub) -> None:
     p.add_argument("--body", help="rigid-body name (default cf<1+N>)")
     p.add_argument("--instance", type=int, default=0, help="vehicle instance N (default 0): udpout:127.0.0.1:14580+N, sysid 1+N")
     p.add_argument("--vehicle", metavar="MAVLINK_URL", help="pymavlink URL of the vehicle (default udpout:127.0.0.1:14580+N)")
-    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration (default: peer, multicast scouting)")
+    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration (default: a loopback-only peer on instance N's rendezvous ports, no scouting)")
     p.add_argument("--message", choices=("odometry", "vision"), default="odometry",
                    help="ODOMETRY (default) or VISION_POSITION_ESTIMATE")
     p.add_argument("--sysid", type=int, help="MAVLink system id to send as (default the vehicle's, 1+N)")
@@ -71,7 +71,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     """Run the bridge until SIGINT/SIGTERM; return 0."""
-    from firmware_model.wire.zenoh_session import open_session
+    from firmware_model.wire.zenoh_session import default_endpoints, open_session
     from mocap_bridge.bridge import Bridge, Route
     from mocap_bridge.sources import MotionCaptureSource, mock_spec
     from mocap_bridge.track import FilterConfig
@@ -95,7 +95,8 @@ def run(args) -> int:
     config = FilterConfig(noise_m=args.noise_m, accel_psd=args.accel_psd, lost_after_s=args.lost_after)
     route = Route(body, url, sysid=args.sysid if args.sysid is not None else 1 + n, vehicle_name=args.vehicle_name or "")
 
-    session = open_session(args.zenoh_config)
+    # without a file: loopback rendezvous ports of instance N, no scouting (wire/zenoh_session.py)
+    session = open_session(args.zenoh_config, **({} if args.zenoh_config else default_endpoints("bridge", n)))
     bridge = source = None
     ready = False
     stop = threading.Event()
