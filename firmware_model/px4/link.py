@@ -3,8 +3,8 @@
 PX4 SITL instance N opens an API link (local port 14580+N, sending to
 14540+N) and a GCS link (local 18570+N, sending to 14550). The vehicle
 speaks first, to the configured target, so a client listening with
-``udpin`` finds it; every address that sends a valid (and, with signing,
-correctly signed) message becomes a peer that gets everything the link sends
+``udpin`` finds it; every address that sends a valid message of a known id (and, with signing,
+correctly signed and fresh) becomes a peer that gets everything the link sends
 for as long as it keeps talking, so the host, the mocap bridge and a ground
 station can share one port as they do with PX4.
 
@@ -34,7 +34,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from firmware_model.px4.signing import VehicleMAVLink, enable_signing  # noqa: E402
+from firmware_model.px4.signing import SigningStreams, VehicleMAVLink, enable_signing  # noqa: E402
 from trajectories.errors import InputError  # noqa: E402
 
 API_TARGET_BASE = 14540  # PX4 SITL: API/offboard link remote port, + instance
@@ -88,6 +88,7 @@ class MavlinkLink:
         signing_key: bytes | None = None,
         link_id: int = 0,
         seed: int = 0,
+        signing_streams: SigningStreams | None = None,
     ) -> None:
         self.name = name
         self.target = target
@@ -104,7 +105,7 @@ class MavlinkLink:
         self.mav = VehicleMAVLink(self, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         if signing_key is not None:
-            enable_signing(self.mav, signing_key, link_id)
+            enable_signing(self.mav, signing_key, link_id, signing_streams)
         self._peers: dict[tuple[str, int], float] = {}  # address -> wall time last heard
         self._wall = 0.0
         self._vt = 0.0  # vehicle time of the current cycle (for latency)
@@ -205,11 +206,15 @@ class MavlinkLink:
         mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
         good = []
         for msg in parsed:
-            if msg.get_type() == "BAD_DATA":
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
                 if "signature" in str(getattr(msg, "reason", "")):
                     self.counters.bad_signatures += 1
                 else:
                     self.counters.bad_frames += 1
+                continue
+            if kind.startswith("UNKNOWN_"):  # an id we cannot read: no message, and no peer made from it
+                self.counters.bad_frames += 1
                 continue
             good.append(msg)
         if good:

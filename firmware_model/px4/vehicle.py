@@ -32,6 +32,7 @@ from typing import Callable
 from firmware_model.px4.commander import Commander, Estimate
 from firmware_model.crazyflie.controllers import CONTROLLERS, get_controller
 from firmware_model.px4.handlers import MessageHandler, build_params
+from firmware_model.px4.signing import SigningStreams
 from firmware_model.px4.link import (
     API_LOCAL_BASE, API_TARGET_BASE, GCS_LOCAL_BASE, GCS_TARGET_PORT, LinkFaults, MavlinkLink,
 )
@@ -131,11 +132,13 @@ class Vehicle:
         self.params = build_params(self)
         self.links: list[MavlinkLink] = []
         self.counters: dict[str, object] = {}  # link name -> LinkCounters, filled by close()
+        streams = SigningStreams()  # one replay record for the vehicle: a frame replayed to the other port is stale
         try:
             self.links.append(MavlinkLink("api", API_LOCAL_BASE + c.instance, ("127.0.0.1", API_TARGET_BASE + c.instance),
-                                          c.sysid, 1, c.faults, c.signing_key, link_id=0, seed=c.seed))
+                                          c.sysid, 1, c.faults, c.signing_key, link_id=0, seed=c.seed, signing_streams=streams))
             self.links.append(MavlinkLink("gcs", GCS_LOCAL_BASE + c.instance, ("127.0.0.1", GCS_TARGET_PORT),
-                                          c.sysid, 1, c.faults, c.signing_key, link_id=1, seed=c.seed + 1))
+                                          c.sysid, 1, c.faults, c.signing_key, link_id=1, seed=c.seed + 1,
+                                          signing_streams=streams))
         except InputError:
             self.close()
             raise
