@@ -40,7 +40,7 @@ from firmware_model.px4.commander import (  # noqa: E402
 )
 from firmware_model.crazyflie.controllers import CONTROLLERS  # noqa: E402
 from firmware_model.px4.params import (  # noqa: E402
-    MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Param, ParamTable, decode, encode, in_range, one_of,
+    MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Param, ParamTable, decode, encode, gain_range, one_of,
 )
 
 if TYPE_CHECKING:
@@ -65,16 +65,19 @@ def build_params(v: "Vehicle") -> ParamTable:
         why = one_of(*range(len(CONTROLLER_NAMES)))(value)
         return why or ("refused while armed" if v.commander.armed else None)
 
+    real, i32 = MAV_PARAM_TYPE_REAL32, MAV_PARAM_TYPE_INT32
     params = [
         # PX4 defaults (px4 parameter reference) unless a lab quadrotor needs otherwise
-        Param("MIS_TAKEOFF_ALT", MAV_PARAM_TYPE_REAL32, 1.0, in_range(0.2, 10.0)),  # m; PX4 2.5, a room is lower
-        Param("COM_OF_LOSS_T", MAV_PARAM_TYPE_REAL32, 1.0, in_range(0.0, 60.0)),  # s; PX4 default 1.0
-        Param("COM_OBL_RC_ACT", MAV_PARAM_TYPE_INT32, 0.0, one_of(*OBL_ACTIONS)),  # PX4 default 0: Position mode
-        Param("COM_DISARM_LAND", MAV_PARAM_TYPE_REAL32, 2.0, in_range(-1.0, 20.0)),  # s; PX4 default 2.0
-        Param("COM_DISARM_PRFLT", MAV_PARAM_TYPE_REAL32, 10.0, in_range(-1.0, 60.0)),  # s; PX4 default 10.0
-        Param("MAV_SYS_ID", MAV_PARAM_TYPE_INT32, float(v.config.sysid), one_of(v.config.sysid)),  # fixed by --instance
-        Param("CF_CONTROLLER", MAV_PARAM_TYPE_INT32, float(CONTROLLER_NAMES.index(v.config.controller)),
-              controller_check, lambda value: v.switch_controller(CONTROLLER_NAMES[int(value)])),
+        Param("MIS_TAKEOFF_ALT", real, 1.0, min=0.2, max=10.0, unit="m", description="Take-off altitude (PX4 2.5, a room is lower)"),
+        Param("COM_OF_LOSS_T", real, 1.0, min=0.0, max=60.0, unit="s", description="Time-out for offboard loss (PX4 1.0)"),
+        Param("COM_OBL_RC_ACT", i32, 0.0, one_of(*OBL_ACTIONS), min=0, max=7, description="Offboard loss action (PX4 0)"),
+        Param("COM_DISARM_LAND", real, 2.0, min=-1.0, max=20.0, unit="s", description="Auto-disarm after landing (PX4 2.0)"),
+        Param("COM_DISARM_PRFLT", real, 10.0, min=-1.0, max=60.0, unit="s", description="Auto-disarm if not taking off (PX4 10)"),
+        Param("MAV_SYS_ID", i32, float(v.config.sysid), one_of(v.config.sysid), min=1, max=250,
+              description="MAVLink system id (fixed by --instance)"),
+        Param("CF_CONTROLLER", i32, float(CONTROLLER_NAMES.index(v.config.controller)),
+              controller_check, lambda value: v.switch_controller(CONTROLLER_NAMES[int(value)]),
+              min=0, max=len(CONTROLLER_NAMES) - 1, description=f"Controller: {', '.join(CONTROLLER_NAMES)}"),
     ]
     seen = {p.name for p in params}
     for cname, spec in CONTROLLERS.items():
@@ -82,8 +85,10 @@ def build_params(v: "Vehicle") -> ParamTable:
             if gain.name in seen:
                 continue
             seen.add(gain.name)
-            params.append(Param(gain.name, MAV_PARAM_TYPE_REAL32, v.gain_value(cname, i), None,
-                                lambda value, c=cname, k=i: v.set_gain_value(c, k, value)))
+            lo, hi = gain_range(gain.name, gain.default)
+            params.append(Param(gain.name, real, v.gain_value(cname, i), None,
+                                lambda value, c=cname, k=i: v.set_gain_value(c, k, value),
+                                min=lo, max=hi, unit=gain.unit, description=f"{cname} gain ({gain.source})"))
     return ParamTable(params)
 
 
@@ -281,8 +286,8 @@ class MessageHandler:
         if p is None:
             self.warn(f"[pm] unknown param: {name}")
             return
-        value = decode(msg.param_value, msg.param_type if msg.param_type == MAV_PARAM_TYPE_INT32 else MAV_PARAM_TYPE_REAL32)
-        why = table.set(name, value)
+        value = decode(msg.param_value, p.param_type)
+        why = table.set(name, value, param_type=msg.param_type)
         if why is not None:
             self.warn(f"{name}: {why}")
         self._send_param(link, table.index_of(name))  # the value now in force, changed or not (PX4)
