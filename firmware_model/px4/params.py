@@ -82,15 +82,6 @@ class Param:
     description: str = ""
 
 
-def in_range(lo: float, hi: float) -> Callable[[float], str | None]:
-    """Return a check refusing values outside [lo, hi]."""
-
-    def check(v: float) -> str | None:
-        return None if lo <= v <= hi else f"must be in [{lo:g}, {hi:g}]"
-
-    return check
-
-
 def one_of(*allowed: int) -> Callable[[float], str | None]:
     """Return a check refusing integers not in ``allowed``."""
 
