@@ -56,9 +56,13 @@ def test_offboard_needs_a_live_stream_and_an_estimate():
     assert c.set_mode(FlightMode.OFFBOARD, 1.0) == MAV_RESULT_ACCEPTED
 
 
-@pytest.mark.parametrize("action, mode", [(0, FlightMode.POSCTL), (4, FlightMode.LAND), (5, FlightMode.HOLD)])
-def test_offboard_loss_triggers_com_obl_rc_act(action, mode):
+@pytest.mark.parametrize("action, rc, mode", [
+    (0, False, FlightMode.LAND),  # PX4's default without RC lands (issue 14: the emulator held instead)
+    (0, True, FlightMode.POSCTL), (4, False, FlightMode.LAND), (5, False, FlightMode.HOLD),
+])
+def test_offboard_loss_triggers_com_obl_rc_act(action, rc, mode):
     c = _cmd(COM_OBL_RC_ACT=float(action))
+    c.rc = rc
     c.update(0.0, ON_FLOOR, True)
     c.arm(0.0)
     c.offboard_setpoint(_sp(0.0))

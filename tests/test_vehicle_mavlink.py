@@ -186,18 +186,18 @@ def test_flight_takeoff_offboard_failsafe_and_land_as_px4(conn):
     while time.monotonic() < end:  # stream at 50 Hz of vehicle time
         send_setpoint(conn, *target)
         _modes_until(conn, lambda m: False, 0.02 / SPEED, state)
-    # the stream stops: COM_OBL_RC_ACT 0 (Position) within COM_OF_LOSS_T + 0.5 s of vehicle time
+    # the stream stops: COM_OBL_RC_ACT 0 (Position) without RC lands, as PX4, within COM_OF_LOSS_T + 0.5 s
     t_stop = state["t_ms"]
     assert "OFFBOARD" in state["names"]
     assert math.dist(state["pos"], target) < 0.05
     hb = _modes_until(conn, lambda m: m.custom_mode != FlightMode.OFFBOARD.custom_mode, 5.0, state)
-    assert hb is not None and mavutil.mode_string_v10(hb) == "POSCTL"
+    assert hb is not None and mavutil.mode_string_v10(hb) == "LAND"
     assert 0.95 <= (state["t_ms"] - t_stop) / 1000.0 <= 1.0 + 0.5
-    # land, through COMMAND_INT this time; disarmed COM_DISARM_LAND after touchdown
+    # land again, through COMMAND_INT (a no-op while landing); disarmed COM_DISARM_LAND after touchdown
     conn.mav.command_int_send(conn.target_system, 1, 0, M.MAV_CMD_NAV_LAND, 0, 0, NAN, NAN, NAN, NAN, 0, 0, NAN)
     assert _modes_until(conn, lambda m: m.custom_mode == FlightMode.LAND.custom_mode, 3.0, state)
     disarmed = _modes_until(conn, lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 20.0, state)
     assert disarmed is not None and disarmed.system_status == M.MAV_STATE_STANDBY
     assert state["pos"][2] == pytest.approx(0.0, abs=0.02)
-    assert {"LOITER", "TAKEOFF", "OFFBOARD", "POSCTL", "LAND"} <= state["names"]
+    assert {"LOITER", "TAKEOFF", "OFFBOARD", "LAND"} <= state["names"]
     assert command(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, 0) == M.MAV_RESULT_ACCEPTED

@@ -22,7 +22,9 @@ PX4 behaviour reproduced (Commander.cpp, navigator, mavlink_receiver.cpp):
 - AUTO.LAND descends at LAND_SPEED_MPS and disarms COM_DISARM_LAND s after
   touchdown; a vehicle armed but never flown disarms after COM_DISARM_PRFLT;
 - offboard stream loss longer than COM_OF_LOSS_T triggers COM_OBL_RC_ACT
-  (0 Position = hold here, shown as POSCTL; 4 Land; 5 Hold); a position
+  (0 Position, shown as POSCTL; 4 Land; 5 Hold). Position mode needs RC
+  sticks: without RC (the emulator has none) PX4's failsafe falls back to
+  Land, and so does this commander (``rc=False``, the default); a position
   estimate lost for longer than POS_FS_DELAY_S in the air triggers Land;
 - a mode requested again while active is accepted without any new action,
   so a client's retries are harmless.
@@ -52,6 +54,7 @@ POS_FS_DELAY_S = 1.0  # s without position estimate in the air before the Land f
 YAW_RATE_MAX = math.radians(200.0)  # rad/s, PX4 MC_YAWRATE_MAX default
 VEL_CARROT_MAX_M = 0.5  # m, how far a velocity-only setpoint's integrated position may lead the estimate
 OBL_ACTIONS = {0: FlightMode.POSCTL, 4: FlightMode.LAND, 5: FlightMode.HOLD}  # COM_OBL_RC_ACT values we fly
+OBL_NEEDS_RC = {0}  # COM_OBL_RC_ACT actions that are pilot modes: without RC PX4's failsafe lands instead
 
 
 @dataclass(frozen=True)
@@ -90,8 +93,9 @@ class Target:
 class Commander:
     """The mode and arming state machine; ``param`` reads a PX4 parameter by name."""
 
-    def __init__(self, param: Callable[[str], float], home: Vec3, yaw: float = 0.0) -> None:
+    def __init__(self, param: Callable[[str], float], home: Vec3, yaw: float = 0.0, rc: bool = False) -> None:
         self._param = param
+        self.rc = rc  # True when an RC link could fly a pilot mode (never on the emulator)
         self.home = home
         self.mode = FlightMode.HOLD  # PX4 SITL without RC boots showing Hold
         self.armed = False
@@ -263,7 +267,10 @@ class Commander:
             self._flew = True
             self._landed_since = None
         if self.mode is FlightMode.OFFBOARD and not self.offboard_alive(now):
-            action = OBL_ACTIONS.get(int(self._param("COM_OBL_RC_ACT")), FlightMode.LAND)
+            code = int(self._param("COM_OBL_RC_ACT"))
+            action = OBL_ACTIONS.get(code, FlightMode.LAND)
+            if code in OBL_NEEDS_RC and not self.rc:
+                action = FlightMode.LAND  # PX4: a pilot mode without sticks is not available; the fallback lands
             self._failsafe("offboard lost", action, now)
         if (self._est_lost_since is not None and not landed and self.mode is not FlightMode.LAND
                 and now - self._est_lost_since > POS_FS_DELAY_S):
