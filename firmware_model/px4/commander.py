@@ -233,6 +233,13 @@ class Commander:
         self._climb_z = est.pos[2]
         self._hold = ((est.pos[0], est.pos[1], self._takeoff_z), est.yaw)
 
+    def geofence_breach(self, cause: str, mode: FlightMode | None, now: float) -> None:
+        """React to a geofence breach as GF_ACTION says: ``mode`` (Hold, Land), or a warning only (None)."""
+        if mode is None:
+            self._say(4, f"Geofence: {cause}")
+        elif self.armed and not self.landed and self.mode is not mode and self.mode is not FlightMode.LAND:
+            self._failsafe(f"geofence: {cause}", mode, now)
+
     def _failsafe(self, cause: str, mode: FlightMode, now: float) -> None:
         self.failsafe = cause
         self._enter(mode)

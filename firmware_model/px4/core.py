@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.px4 import telemetry
-from firmware_model.px4.commander import OBL_ACTIONS, Commander, Estimate
+from firmware_model.px4.commander import OBL_ACTIONS, Commander, Estimate, OffboardSetpoint
+from firmware_model.px4.geofence import GF_ACTION_DEFAULT, GF_ACTIONS, FenceBox, VehicleFence
 from firmware_model.px4.params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Param, ParamTable, one_of
 from firmware_model.px4.stack import EmulatedCrazyflie, FlightStack
 from firmware_model.wire import mavlink
@@ -36,6 +37,7 @@ class CoreConfig:
     estimate_dropout: tuple[float, float] | None = None  # (start, duration) s of vehicle time
     start_pos: Vec3 = (0.0, 0.0, 0.0)  # m, lab frame: where the vehicle boots on the floor
     seed: int = 0
+    fence: FenceBox | None = None  # the lab's box (`hil emulate --profile`); None: PX4's GF_MAX_* cylinder only
 
 
 class VehicleCore:
@@ -49,6 +51,8 @@ class VehicleCore:
             c.params, c.controller, self.home, seed=c.seed, external_estimate=c.external_estimate)
         self.commander = Commander(self._param, self.home)
         self.params = build_params(self)
+        self.fence = VehicleFence(c.fence, self._param, self.home)
+        self._outside: str | None = None  # the breach the vehicle's position is in, reacted to once
         self.est_valid = True
         self._frozen = False  # the estimate held still by a --estimate-dropout window
         self._told = self.commander.mode  # the last mode the stack was told of
@@ -87,6 +91,8 @@ class VehicleCore:
         valid = stack.estimate_valid and not dropout
         self.est_valid = valid
         cmd = self.commander
+        if cmd.armed:
+            self._check_fence(est.pos, est.landed)
         target = cmd.update(t, Estimate(est.pos, est.vel, yaw_of_quat(*est.quat), valid), est.landed)
         if target is None or target.idle:
             if stack.armed:
@@ -98,6 +104,24 @@ class VehicleCore:
         if cmd.mode is not self._told:  # a mode entered by a command or by the commander itself
             self._told = cmd.mode
             self._tell_stack(cmd.mode, target)
+
+    def offboard_setpoint(self, sp: OffboardSetpoint) -> None:
+        """Hand an offboard setpoint to the commander, unless its position is outside the geofence.
+
+        A refused setpoint is not used (the last accepted one stays) and GF_ACTION applies.
+        """
+        if sp.pos is not None:
+            why = self.fence.breach(sp.pos)
+            if why is not None:
+                self.commander.geofence_breach(f"setpoint refused: {why}", self.fence.response(), self.t)
+                return
+        self.commander.offboard_setpoint(sp)
+
+    def _check_fence(self, pos: Vec3, landed: bool) -> None:
+        why = None if landed else self.fence.breach(pos)
+        if why is not None and self._outside is None:
+            self.commander.geofence_breach(why, self.fence.response(), self.t)
+        self._outside = why
 
     def _tell_stack(self, mode: FlightMode, target) -> None:
         if mode is FlightMode.TAKEOFF and target is not None:
@@ -146,6 +170,10 @@ def build_params(core: VehicleCore) -> ParamTable:
         Param("CF_CONTROLLER", i32, float(names.index(stack.controller)),
               controller_check, lambda value: stack.switch_controller(names[int(value)]),
               min=0, max=len(names) - 1, description=f"Controller: {', '.join(names)}"),
+        Param("GF_ACTION", i32, float(GF_ACTION_DEFAULT), one_of(*GF_ACTIONS), min=0, max=5,
+              description="Geofence action: 0 none, 1 warning, 2 Hold (PX4 default), 3 Return (lands), 5 Land"),
+        Param("GF_MAX_HOR_DIST", real, 0.0, min=0.0, max=10000.0, unit="m", description="Max distance from home (0: off)"),
+        Param("GF_MAX_VER_DIST", real, 0.0, min=0.0, max=10000.0, unit="m", description="Max height above home (0: off)"),
     ]
     seen = {p.name for p in params}
     meta = getattr(stack, "parameter_meta", None)  # (min, max, unit, description) per gain, when the stack knows them

@@ -303,7 +303,7 @@ class MessageHandler:
         yaw_rate = None
         if yaw_sp is None and not mask & TYPEMASK_YAW_RATE_IGNORE and math.isfinite(msg.yaw_rate):
             yaw_rate = frames.yaw_rate_ned_to_zup(msg.yaw_rate)
-        self.v.commander.offboard_setpoint(OffboardSetpoint(
+        self.v.offboard_setpoint(OffboardSetpoint(  # the core checks it against the geofence first
             t=self.v.t,
             pos=None if pos is None else frames.ned_to_zup(*pos),
             vel=None if vel is None else frames.ned_to_zup(*vel),

@@ -35,6 +35,7 @@ from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.px4 import telemetry
 from firmware_model.px4.core import CoreConfig, VehicleCore
 from firmware_model.px4.handlers import MessageHandler
+from firmware_model.px4.geofence import FenceBox
 from firmware_model.px4.link import LinkFaults, MavlinkLink
 from firmware_model.px4.signing import SigningStreams
 from firmware_model.px4.stack import TICK_HZ
@@ -67,6 +68,7 @@ class VehicleConfig:
     start_pos: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, lab frame: where the vehicle boots on the floor
     duration_s: float | None = None  # stop after this much vehicle time (benchmarks); None = until stopped
     seed: int = 0
+    fence: FenceBox | None = None  # the lab fence of `--profile` (firmware_model.px4.geofence)
 
     def __post_init__(self) -> None:
         if not (0 <= self.instance <= MAX_INSTANCE):
@@ -118,7 +120,7 @@ class Vehicle:
         c = config
         self.core = VehicleCore(CoreConfig(
             sysid=c.sysid, controller=c.controller, params=c.params, external_estimate=c.mocap == "zenoh",
-            estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed))
+            estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed, fence=c.fence))
         self.links: list[MavlinkLink] = []
         self.counters: dict[str, object] = {}  # link name -> LinkCounters, filled by close()
         pt = ports(c.instance)

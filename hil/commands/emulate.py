@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("--controller", default="pid", metavar="CONTROLLER", help="pid (default), mellinger or lee")
-    p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile; its [vehicle] table overrides the Crazyflie parameters")
+    p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile: its [vehicle] table overrides the Crazyflie parameters, its [fence] becomes the vehicle's own geofence (GF_ACTION)")
     p.add_argument("--speed", type=float, default=1.0, metavar="S", help="vehicle seconds per wall second (default 1)")
     p.add_argument("--instance", type=int, default=0, metavar="N", help="PX4 SITL instance: ports +N, system id 1+N (default 0)")
     p.add_argument("--mocap", choices=("internal", "zenoh"), default="internal",
@@ -65,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
     """Run `hil emulate`; return the exit code."""
     from firmware_model.px4.link import LinkFaults
     from firmware_model.crazyflie.params import crazyflie2
+    from firmware_model.px4.geofence import FenceBox
     from firmware_model.px4.signing import load_signing_key
     from firmware_model.px4.vehicle import Vehicle, VehicleConfig
     from safety.profile import load_profile
@@ -80,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
         estimate_dropout=_dropout(args.estimate_dropout), truth_log=args.truth_log, truth_rate_hz=args.truth_rate,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
         duration_s=args.duration, seed=args.seed,
+        fence=FenceBox(profile.fence.min, profile.fence.max) if args.profile else None,
     )
     stopping = []
 

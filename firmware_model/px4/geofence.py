@@ -1,0 +1,95 @@
+"""The vehicle's own geofence: PX4's GF_* parameters plus the lab's box, and what to do on a breach.
+
+The host's guard (`safety.guard`) keeps every setpoint it sends inside the
+fence, but a vehicle must not rely on its clients: anything that reaches the
+MAVLink port (another script, a ground station, an attacker) could send it
+1000 m away. So the PX4-like core checks, as PX4's geofence does:
+
+- every offboard position setpoint before it is used (a setpoint outside is
+  refused: the commander keeps the last one it accepted), and
+- the vehicle's estimated position every commander tick while airborne.
+
+The fence is the lab box (``hil emulate --profile``: the profile's
+``[fence]`` min/max, lab frame, z up) and PX4's cylinder around home:
+GF_MAX_HOR_DIST (m, horizontal, 0 = off) and GF_MAX_VER_DIST (m above home,
+0 = off). The floor is the box's lower face only for the cylinder's sake:
+a vehicle on the floor, and the setpoints a session streams before take-off,
+are below a lab fence's minimum height, so z is bounded from above only.
+
+On a breach, GF_ACTION (PX4 values) applies: 0 none (fence off), 1 warning
+(STATUSTEXT, the setpoint still refused), 2 Hold mode (PX4's default),
+3 Return (no GPS home in a lab: lands, as PX4's RTL falls back to Land),
+4 Terminate (not flown here: refused as a value), 5 Land.
+The same class serves the emulated vehicle and any vehicle built on
+`firmware_model.px4.core.VehicleCore` (the Crazyflie gateway).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+from firmware_model.wire.px4 import FlightMode
+
+Vec3 = tuple[float, float, float]
+
+GF_NONE, GF_WARN, GF_HOLD, GF_RETURN, GF_LAND = 0, 1, 2, 3, 5
+GF_ACTIONS = {GF_NONE: None, GF_WARN: None, GF_HOLD: FlightMode.HOLD, GF_RETURN: FlightMode.LAND, GF_LAND: FlightMode.LAND}
+GF_ACTION_DEFAULT = GF_HOLD  # PX4's default GF_ACTION: Hold mode
+
+
+@dataclass(frozen=True)
+class FenceBox:
+    """The lab's box (m, lab frame, z up); the vehicle must keep x, y within it and z below ``hi[2]``."""
+
+    lo: Vec3
+    hi: Vec3
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(v) for v in (*self.lo, *self.hi)) or not all(a < b for a, b in zip(self.lo, self.hi)):
+            raise ValueError(f"fence box: need finite lo < hi, got {self.lo} .. {self.hi}")
+
+
+class VehicleFence:
+    """Tells whether a point breaks the fence; ``param`` reads GF_ACTION, GF_MAX_HOR_DIST, GF_MAX_VER_DIST."""
+
+    def __init__(self, box: FenceBox | None, param: Callable[[str], float], home: Vec3) -> None:
+        self.box = box
+        self._param = param
+        self.home = home
+
+    @property
+    def action(self) -> int:
+        """Return GF_ACTION now."""
+        return int(self._param("GF_ACTION"))
+
+    @property
+    def enabled(self) -> bool:
+        """Return False when GF_ACTION is 0 (none): PX4 then ignores every fence."""
+        return self.action != GF_NONE
+
+    def breach(self, p: Vec3) -> str | None:
+        """Return why position ``p`` (m, lab frame) is outside the fence, or None (also when the fence is off)."""
+        if not self.enabled:
+            return None
+        if not all(math.isfinite(v) for v in p):
+            return "position is not finite"
+        box = self.box
+        if box is not None:
+            for i, axis in enumerate("xy"):
+                if not box.lo[i] <= p[i] <= box.hi[i]:
+                    return f"{axis} = {p[i]:.2f} m outside the lab fence {box.lo[i]:g}..{box.hi[i]:g} m"
+            if p[2] > box.hi[2]:
+                return f"z = {p[2]:.2f} m above the lab fence's {box.hi[2]:g} m"
+        hor = self._param("GF_MAX_HOR_DIST")
+        if hor > 0.0 and math.hypot(p[0] - self.home[0], p[1] - self.home[1]) > hor:
+            return f"{math.hypot(p[0] - self.home[0], p[1] - self.home[1]):.2f} m from home, beyond GF_MAX_HOR_DIST {hor:g} m"
+        ver = self._param("GF_MAX_VER_DIST")
+        if ver > 0.0 and p[2] - self.home[2] > ver:
+            return f"{p[2] - self.home[2]:.2f} m above home, beyond GF_MAX_VER_DIST {ver:g} m"
+        return None
+
+    def response(self) -> FlightMode | None:
+        """Return the mode GF_ACTION switches to on a breach (None: warning only, or none)."""
+        return GF_ACTIONS.get(self.action)

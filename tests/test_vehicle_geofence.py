@@ -1,0 +1,122 @@
+"""The vehicle's own geofence (issue 14): PX4's GF_* parameters and the lab box of `hil emulate --profile`.
+
+Before: the emulated vehicle had no geofence: a setpoint at x = 1000 m sent straight to it flew
+8.5 m and kept going. The core is driven as the vehicle loop drives it (stack time, commander
+ticks every 5 ms); the end-to-end test flies the real emulator over UDP.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import pytest
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+from emulate_harness import command, connect, send_setpoint, set_mode, start_emulator, wait_for  # noqa: E402
+from firmware_model.px4.commander import OffboardSetpoint  # noqa: E402
+from firmware_model.px4.core import CoreConfig, VehicleCore  # noqa: E402
+from firmware_model.px4.geofence import FenceBox, VehicleFence  # noqa: E402
+from firmware_model.wire.px4 import FlightMode  # noqa: E402
+
+M = mavutil.mavlink
+LAB = FenceBox((-1.0, -1.0, 0.2), (1.0, 1.0, 2.0))
+
+
+def _run(core: VehicleCore, seconds: float, sp=None) -> None:
+    end = core.t + seconds
+    while core.t < end - 1e-9:
+        if sp is not None:
+            core.offboard_setpoint(OffboardSetpoint(t=core.t, pos=sp, vel=None, acc=None, yaw=None, yaw_rate=None))
+        core.stack.advance_to(core.t + 0.005)
+        core.tick()
+
+
+def _offboard_at(core: VehicleCore, pos=(0.0, 0.0, 1.0)) -> None:
+    cmd = core.commander
+    _run(core, 0.1)
+    assert cmd.arm(core.t) == 0
+    assert cmd.takeoff(math.nan) == 0
+    _run(core, 4.0)
+    _run(core, 0.3, pos)
+    assert cmd.set_mode(FlightMode.OFFBOARD, core.t) == 0
+    _run(core, 1.0, pos)
+    assert cmd.mode is FlightMode.OFFBOARD and not cmd.landed
+
+
+def test_box_and_px4_cylinder_decide_what_is_outside():
+    params = {"GF_ACTION": 2.0, "GF_MAX_HOR_DIST": 0.0, "GF_MAX_VER_DIST": 0.0}
+    fence = VehicleFence(LAB, params.__getitem__, (0.0, 0.0, 0.0))
+    assert fence.breach((0.5, -0.5, 1.0)) is None and fence.breach((0.0, 0.0, 0.0)) is None  # the floor is fine
+    assert "x = 1000.00 m outside the lab fence -1..1 m" == fence.breach((1000.0, 0.0, 1.0))
+    assert "above the lab fence" in fence.breach((0.0, 0.0, 2.5))
+    assert fence.breach((math.nan, 0.0, 1.0)) == "position is not finite"
+    params.update(GF_MAX_HOR_DIST=0.5)
+    assert "beyond GF_MAX_HOR_DIST 0.5 m" in fence.breach((0.6, 0.0, 1.0))
+    params.update(GF_ACTION=0.0)
+    assert fence.breach((1000.0, 0.0, 1.0)) is None  # GF_ACTION 0: PX4 ignores the fence
+
+
+@pytest.mark.parametrize("action, mode", [(2, FlightMode.HOLD), (5, FlightMode.LAND), (3, FlightMode.LAND)])
+def test_a_setpoint_outside_is_refused_and_gf_action_holds_or_lands(action, mode):
+    core = VehicleCore(CoreConfig(fence=LAB))
+    core.params.set("GF_ACTION", float(action))
+    _offboard_at(core)
+    _run(core, 2.0, (1000.0, 0.0, 1.0))  # the attack of the issue, streamed
+    est = core.stack.estimate().pos
+    assert core.commander.mode is mode and core.commander.failsafe.startswith("geofence: setpoint refused")
+    assert abs(est[0]) < 0.1  # it never went for x = 1000 m
+    if mode is FlightMode.LAND:
+        _run(core, 5.0)
+        assert core.commander.landed
+
+
+def test_gf_action_warning_refuses_the_setpoint_but_keeps_offboard():
+    core = VehicleCore(CoreConfig(fence=LAB))
+    core.params.set("GF_ACTION", 1.0)
+    _offboard_at(core)
+    core.commander.messages.clear()
+    _run(core, 0.5, (1000.0, 0.0, 1.0))
+    assert core.commander.mode is FlightMode.OFFBOARD and abs(core.stack.estimate().pos[0]) < 0.1
+    assert any("Geofence: setpoint refused" in text for _, text in core.commander.messages)
+
+
+def test_the_position_leaving_the_cylinder_triggers_gf_action():
+    core = VehicleCore(CoreConfig())  # no lab box: PX4's parameters alone
+    core.params.set("GF_MAX_VER_DIST", 1.5)
+    _offboard_at(core)
+    _run(core, 0.3, (0.0, 0.0, 1.4))
+    core.params.set("GF_MAX_VER_DIST", 1.2)  # now the vehicle, not the setpoint, is outside
+    _run(core, 0.5, (0.0, 0.0, 1.2))
+    assert core.commander.mode is FlightMode.HOLD and "beyond GF_MAX_VER_DIST" in core.commander.failsafe
+
+
+@pytest.mark.integration
+def test_hil_emulate_profile_gives_the_lab_fence_over_mavlink(tmp_path, instance):
+    prof = tmp_path / "lab.toml"
+    prof.write_text("[fence]\nmin = [-1.0, -1.0, 0.2]\nmax = [1.0, 1.0, 2.0]\n")
+    emu = start_emulator(instance, "--profile", str(prof), speed=5.0)
+    try:
+        conn = connect(emu)
+        assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        assert command(conn, M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == M.MAV_RESULT_ACCEPTED
+        assert wait_for(conn, lambda m: m.custom_mode == FlightMode.HOLD.custom_mode and m.base_mode & 128,
+                        "HEARTBEAT", 10.0)
+        for _ in range(5):
+            send_setpoint(conn, 0.0, 0.0, -1.0)
+        assert set_mode(conn, FlightMode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+        for _ in range(40):  # x = 1000 m north: refused; GF_ACTION 2 (PX4 default) holds
+            send_setpoint(conn, 1000.0, 0.0, -1.0)
+            text = wait_for(conn, lambda m: "eofence" in m.text, "STATUSTEXT", 0.02)
+            if text is not None:
+                break
+        assert text is not None and "setpoint refused" in text.text
+        hb = wait_for(conn, lambda m: m.custom_mode == FlightMode.HOLD.custom_mode, "HEARTBEAT", 3.0)
+        assert hb is not None
+        pos = wait_for(conn, lambda m: True, "LOCAL_POSITION_NED", 2.0)
+        assert abs(pos.x) < 0.2
+        conn.close()
+    finally:
+        assert emu.stop() == 0
