@@ -27,6 +27,7 @@ import math
 import select
 import time
 from array import array
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -137,6 +138,7 @@ class Vehicle:
             raise
         self.schedules = [telemetry.StreamSchedule(telemetry.API_INTERVALS), telemetry.StreamSchedule(telemetry.GCS_INTERVALS)]
         self.handler = MessageHandler(self.core, self)
+        self._pending = [deque() for _ in self.links]  # per link: messages read, not yet handled
         self._mocap = None
         if c.mocap == "zenoh":
             from firmware_model.crazyflie.virtual_mocap import VirtualMocap  # zenoh loads a native library: only when asked
@@ -297,14 +299,23 @@ class Vehicle:
                 return
 
     def _read_input(self, now: float) -> None:
+        """Handle input within INPUT_BUDGET_S; what does not fit waits for the next cycle, never dropped.
+
+        A link reads more datagrams only while fewer than MAX_DATAGRAMS messages wait, so under a
+        flood the excess stays in the kernel's socket buffer (which drops it), never in ours; every
+        cycle handles at least one waiting message per link, so the backlog always moves.
+        """
         budget_end = now + INPUT_BUDGET_S
-        for link in self.links:
-            for msg, addr in link.receive(MAX_DATAGRAMS):
+        for link, pending in zip(self.links, self._pending):
+            if len(pending) < MAX_DATAGRAMS:
+                pending.extend(link.receive(MAX_DATAGRAMS))
+            handled = 0
+            while pending and (handled == 0 or time.monotonic() <= budget_end):
+                msg, addr = pending.popleft()
                 link.reply_to = addr  # answers go to the asker only
                 self.handler.handle(link, msg)
                 link.reply_to = None
-                if time.monotonic() > budget_end:
-                    break
+                handled += 1
         for link in self.links:
             link.flush()
 

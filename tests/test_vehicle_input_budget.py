@@ -1,0 +1,61 @@
+"""The emulator handles every command it has read (issue 14): a per-cycle input budget defers, never drops.
+
+Before: messages already read from the socket were thrown away when the 0.5 ms budget of a
+cycle ran out: of 320 commands sent in bursts of 16, 147 were never answered.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+
+import pytest
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from emulate_harness import start_emulator  # noqa: E402
+
+M = mavlink2
+
+
+@pytest.mark.integration
+def test_every_command_of_bursts_of_16_is_answered(instance):
+    emu = start_emulator(instance, speed=5.0)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.05)
+    mav = M.MAVLink(None, srcSystem=245, srcComponent=190)
+    acks = [0]
+
+    def drain(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                data = sock.recv(4096)
+            except socket.timeout:
+                continue
+            for m in mav.parse_buffer(data) or []:
+                if m.get_type() == "COMMAND_ACK" and m.command == M.MAV_CMD_REQUEST_MESSAGE:
+                    acks[0] += 1
+
+    try:
+        sent = 0
+        for burst in range(20):
+            for k in range(16):
+                n = burst * 16 + k
+                # REQUEST_MESSAGE HEARTBEAT; param7 (response target) 0 = the asker; params 2..6 unused:
+                # param2 carries n so every command is distinct (no retry de-duplication)
+                frame = mav.command_long_encode(emu.sysid, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
+                                                M.MAVLINK_MSG_ID_HEARTBEAT, float(n), 0, 0, 0, 0, 0).pack(mav)
+                sock.sendto(frame, ("127.0.0.1", emu.vehicle_port))
+                sent += 1
+            drain(0.02)
+        drain(2.0)
+    finally:
+        sock.close()
+        assert emu.stop() == 0
+    assert sent == 320
+    read = int(emu.stderr.split("api in ")[1].split()[0])
+    assert read == 320 and acks[0] == 320  # every command the emulator read was answered
