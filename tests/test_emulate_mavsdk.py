@@ -128,3 +128,28 @@ def test_mavsdk_offboard_example_flies_unchanged(tmp_path):
     assert min(math.dist(p, (10.0, 5.0, 5.0)) for p in pts) < 0.1
     # and the last leg, (0 N, 10 E, 0 D), brought it down to the floor at x = 10
     assert pts[-1][2] == pytest.approx(0.0, abs=0.01) and pts[-1][0] == pytest.approx(10.0, abs=0.2)
+
+
+async def _arm_then_disarm(port: int) -> tuple[bool, bool]:
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    await sdk.add_any_connection(f"udpin://0.0.0.0:{port}")
+    drone = await sdk.first_autopilot(timeout_s=20.0)
+    action, telem = ActionAsync(drone), TelemetryAsync(drone)
+    await _until(lambda: _healthy(telem), 5.0, "armable")
+    await action.arm()
+    armed = await _until(telem.armed, 5.0, "armed")
+    await action.disarm()  # COMMAND_LONG with NaN in its unused params: MAVSDK waits for the ACK
+    await _until(lambda: _not(telem.armed), 5.0, "disarmed")
+    sdk.destroy()
+    return armed, True
+
+
+@pytest.mark.integration
+def test_mavsdk_disarm_with_nan_params_is_acknowledged(instance):
+    # issue 14: a NaN parameter raised in the handler, no ACK came, action.disarm() never returned
+    emu = start_emulator(instance, speed=SPEED)
+    try:
+        armed, disarmed = asyncio.run(asyncio.wait_for(_arm_then_disarm(emu.api_port), 40.0))
+    finally:
+        assert emu.stop() == 0
+    assert armed and disarmed

@@ -63,6 +63,11 @@ PARAMS_PER_TICK = 4  # PARAM_VALUEs per commander tick while listing (800/s at 2
 _VISION_ESTIMATORS = (M.MAV_ESTIMATOR_TYPE_VISION, M.MAV_ESTIMATOR_TYPE_VIO, M.MAV_ESTIMATOR_TYPE_MOCAP)
 
 
+def _as_int(value: float, default: int = 0) -> int:
+    """Return a float command parameter as an int; NaN (MAVLink's "unused") or inf give ``default``."""
+    return int(value) if math.isfinite(value) and abs(value) < 2**31 else default
+
+
 def _name(raw: object) -> str:
     s = raw.decode("ascii", "replace") if isinstance(raw, (bytes, bytearray)) else str(raw)
     return s.split("\0", 1)[0]
@@ -171,16 +176,16 @@ class MessageHandler:
         if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] == 1.0:
                 return cmd.arm(t), None
-            if p[0] == 0.0:
-                return cmd.disarm(force=int(p[1]) == FORCE_DISARM_MAGIC), None
+            if p[0] == 0.0:  # MAVSDK sends NaN for the unused param2: no force then
+                return cmd.disarm(force=_as_int(p[1]) == FORCE_DISARM_MAGIC), None
             return MAV_RESULT_DENIED, None
         if command == M.MAV_CMD_DO_SET_MODE:
-            if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            if not _as_int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 self.warn("Set mode: only PX4 custom modes are supported")
                 return MAV_RESULT_DENIED, None
-            mode = px4.FlightMode.from_main_sub(int(p[1]), int(p[2]))
+            mode = px4.FlightMode.from_main_sub(_as_int(p[1]), _as_int(p[2]))
             if mode is None:
-                self.warn(f"Set mode: mode {int(p[1])}/{int(p[2])} not available")
+                self.warn(f"Set mode: mode {_as_int(p[1])}/{_as_int(p[2])} not available")
                 return MAV_RESULT_DENIED, None
             return cmd.set_mode(mode, t), None
         if command == M.MAV_CMD_NAV_TAKEOFF:
@@ -188,7 +193,7 @@ class MessageHandler:
         if command == M.MAV_CMD_NAV_LAND:
             return cmd.land(), None
         if command in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
-            msgid = int(p[0]) if command == M.MAV_CMD_REQUEST_MESSAGE else M.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+            msgid = _as_int(p[0], -1) if command == M.MAV_CMD_REQUEST_MESSAGE else M.MAVLINK_MSG_ID_AUTOPILOT_VERSION
             if msgid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
                 return MAV_RESULT_ACCEPTED, lambda link: telemetry.send_autopilot_version(link.mav)
             if msgid in telemetry.STREAMED:
@@ -363,7 +368,7 @@ class MessageHandler:
         if not self._for_us(msg.target_system, msg.target_component):
             return
         sched = self.out.schedules[self.out.links.index(link)]
-        msgid = int(msg.param1)
+        msgid = _as_int(msg.param1, -1)
         if msg.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = sched.set_interval(msgid, msg.param2, self.v.t)
             link.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
