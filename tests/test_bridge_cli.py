@@ -22,17 +22,17 @@ def write_config(tmp_path, name, **endpoints):
     return str(path)
 
 
-def test_mock_mocap_system_reaches_the_vehicle_and_sigterm_stops_cleanly(tmp_path):
-    instance, zport = 60, 17420
+def test_mock_mocap_system_reaches_the_vehicle_and_sigterm_stops_cleanly(tmp_path, instance):
+    zport = 17600 + instance
     rx = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14580 + instance}")
     cfg = write_config(tmp_path, "bridge.json5", listen=[f"tcp/127.0.0.1:{zport}"])
     proc = spawn_bridge(instance=instance, zenoh_config=cfg, source="motioncapture", system="mock",
                         extra=["--mock-pose", "0.4,-0.3,1.2", "--mock-rate", "100"])
     watcher = open_session(connect=[f"tcp/127.0.0.1:{zport}"], scouting=False)
     raw = []
-    sub = watcher.declare_subscriber("mocap/cf61/pose", lambda s: raw.append(json.loads(s.payload.to_bytes())))
+    sub = watcher.declare_subscriber(f"mocap/cf{1 + instance}/pose", lambda s: raw.append(json.loads(s.payload.to_bytes())))
     try:
-        assert proc.ready_line == f"bridge: ready body cf61 -> udpout:127.0.0.1:{14580 + instance}"
+        assert proc.ready_line == f"bridge: ready body cf{1 + instance} -> udpout:127.0.0.1:{14580 + instance}"
         odo = None
         for _ in range(200):
             m = rx.recv_match(type="ODOMETRY", blocking=True, timeout=2.0)
@@ -51,16 +51,16 @@ def test_mock_mocap_system_reaches_the_vehicle_and_sigterm_stops_cleanly(tmp_pat
         rx.close()
     assert rc == 0
     assert raw and raw[-1]["pos"] == pytest.approx([0.4, -0.3, 1.2], abs=1e-6)  # raw poses published on zenoh too
-    assert "bridge: stopped: cf61 received" in proc.stderr_text
+    assert f"bridge: stopped: cf{1 + instance} received" in proc.stderr_text
 
 
-def test_sigint_also_stops_the_bridge_with_exit_0(tmp_path):
-    cfg = write_config(tmp_path, "b.json5", listen=["tcp/127.0.0.1:17421"])
-    proc = spawn_bridge(instance=61, zenoh_config=cfg)
+def test_sigint_also_stops_the_bridge_with_exit_0(tmp_path, instance):
+    cfg = write_config(tmp_path, "b.json5", listen=[f"tcp/127.0.0.1:{17600 + instance}"])
+    proc = spawn_bridge(instance=instance, zenoh_config=cfg)
     proc.proc.send_signal(signal.SIGINT)
     assert proc.proc.wait(10) == 0
     assert proc.stop() == 0
-    assert "error" not in proc.stderr_text and "bridge: stopped: cf62" in proc.stderr_text
+    assert "error" not in proc.stderr_text and f"bridge: stopped: cf{1 + instance}" in proc.stderr_text
 
 
 def run_hil(capsys, *args):
@@ -72,7 +72,7 @@ def run_hil(capsys, *args):
 def test_a_broken_zenoh_config_is_one_error_line_naming_the_file(tmp_path, capsys):
     bad = tmp_path / "lab.json5"
     bad.write_text("{ mode: 'bogus' }")
-    rc, err = run_hil(capsys, "--instance", "62", "--zenoh-config", str(bad))
+    rc, err = run_hil(capsys, "--instance", "0", "--zenoh-config", str(bad))
     assert rc == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and str(bad) in lines[0]
@@ -87,7 +87,7 @@ def test_a_broken_zenoh_config_is_one_error_line_naming_the_file(tmp_path, capsy
 ])
 def test_bad_options_are_refused_with_exit_2_naming_the_option(tmp_path, capsys, args, field):
     cfg = write_config(tmp_path, "c.json5", listen=["tcp/127.0.0.1:17422"])
-    rc, err = run_hil(capsys, "--instance", "63", "--zenoh-config", cfg, *args)
+    rc, err = run_hil(capsys, "--instance", "0", "--zenoh-config", cfg, *args)
     assert rc == 2, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and field in lines[0]
@@ -107,15 +107,15 @@ def test_the_readme_zenoh_configs_are_valid_zenoh_json5(tmp_path):
         make_config(str(path))  # raises InputError naming the file if zenoh refuses it
 
 
-def test_publish_only_mocap_pc_puts_raw_poses_on_zenoh_without_a_vehicle_link(tmp_path):
-    cfg = write_config(tmp_path, "pc.json5", listen=["tcp/127.0.0.1:17423"])
-    proc = spawn_bridge(instance=63, zenoh_config=cfg, source="motioncapture", system="mock",
+def test_publish_only_mocap_pc_puts_raw_poses_on_zenoh_without_a_vehicle_link(tmp_path, instance):
+    cfg = write_config(tmp_path, "pc.json5", listen=[f"tcp/127.0.0.1:{17600 + instance}"])
+    proc = spawn_bridge(instance=instance, zenoh_config=cfg, source="motioncapture", system="mock",
                         extra=["--publish-only", "--mock-pose", "1,2,3"])
-    watcher = open_session(connect=["tcp/127.0.0.1:17423"], scouting=False)
+    watcher = open_session(connect=[f"tcp/127.0.0.1:{17600 + instance}"], scouting=False)
     raw = []
-    sub = watcher.declare_subscriber("mocap/cf64/pose", lambda s: raw.append(json.loads(s.payload.to_bytes())))
+    sub = watcher.declare_subscriber(f"mocap/cf{1 + instance}/pose", lambda s: raw.append(json.loads(s.payload.to_bytes())))
     try:
-        assert proc.ready_line == "bridge: ready body cf64 -> zenoh mocap/cf64/pose"
+        assert proc.ready_line == f"bridge: ready body cf{1 + instance} -> zenoh mocap/cf{1 + instance}/pose"
         deadline = time.monotonic() + 5
         while not raw and time.monotonic() < deadline:
             time.sleep(0.05)
@@ -127,13 +127,13 @@ def test_publish_only_mocap_pc_puts_raw_poses_on_zenoh_without_a_vehicle_link(tm
     assert "published" in proc.stderr_text
 
 
-def test_sigterm_ends_a_bridge_stuck_connecting_to_an_absent_mocap_system(tmp_path):
+def test_sigterm_ends_a_bridge_stuck_connecting_to_an_absent_mocap_system(tmp_path, instance):
     # OptiTrack's connect retries for ever inside the SDK: the signal must still end the process
     import subprocess
     import sys
 
-    cfg = write_config(tmp_path, "s.json5", listen=["tcp/127.0.0.1:17424"])
-    proc = subprocess.Popen([sys.executable, "-m", "hil", "bridge", "--instance", "64", "--zenoh-config", cfg,
+    cfg = write_config(tmp_path, "s.json5", listen=[f"tcp/127.0.0.1:{17600 + instance}"])
+    proc = subprocess.Popen([sys.executable, "-m", "hil", "bridge", "--instance", str(instance), "--zenoh-config", cfg,
                              "--source", "motioncapture", "--system", "optitrack", "--host", "127.0.0.1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

@@ -3,8 +3,8 @@
 zenoh objects may not be used from two threads at once when one of the uses
 is ``undeclare`` (pyo3: "RuntimeError: Already mutably borrowed"); these
 tests stop the bridge while samples are in flight, many times, and require
-that no error of any kind was reported. Instances 64-66 (UDP 14644-14646
-stand in for the vehicle), zenoh tcp/127.0.0.1:17450-17452.
+that no error of any kind was reported. Instances from the
+`instance` fixture (UDP 14580+N stands in for the vehicle), zenoh tcp/127.0.0.1:17600+N.
 """
 
 from __future__ import annotations
@@ -63,8 +63,8 @@ def flood(zport: int, body: str):
         session.close()
 
 
-def test_stopping_an_in_process_bridge_mid_stream_never_errors():
-    instance, zport = 64, 17450
+def test_stopping_an_in_process_bridge_mid_stream_never_errors(instance):
+    zport = 17600 + instance
     body = f"cf{1 + instance}"
     session = open_session(listen=[f"tcp/127.0.0.1:{zport}"], scouting=False)
     log: list[str] = []
@@ -113,8 +113,8 @@ def _stop_and_check(proc: subprocess.Popen, sig: int = signal.SIGTERM) -> str:
     return err
 
 
-def test_hil_bridge_stopped_while_poses_flood_in_exits_0_without_errors(tmp_path):
-    instance, zport = 65, 17451
+def test_hil_bridge_stopped_while_poses_flood_in_exits_0_without_errors(tmp_path, instance):
+    zport = 17600 + instance
     body = f"cf{1 + instance}"
     with vehicle_port(instance):
         for sig in (signal.SIGTERM, signal.SIGINT):
@@ -133,8 +133,8 @@ def test_hil_bridge_stopped_while_poses_flood_in_exits_0_without_errors(tmp_path
             assert f"bridge: stopped: {body} received" in err, err
 
 
-def test_mock_mocap_source_at_2khz_stops_cleanly(tmp_path):
-    instance, zport = 66, 17452
+def test_mock_mocap_source_at_2khz_stops_cleanly(tmp_path, instance):
+    zport = 17600 + instance
     with vehicle_port(instance):
         proc = _bridge(tmp_path, instance, zport, "--source", "motioncapture", "--system", "mock",
                        "--mock-pose", "0,0,1", "--mock-rate", "2000")
@@ -145,4 +145,4 @@ def test_mock_mocap_source_at_2khz_stops_cleanly(tmp_path):
             if proc.poll() is None:
                 proc.kill()
                 proc.communicate()
-    assert "bridge: stopped: cf67 received" in err, err
+    assert f"bridge: stopped: cf{1 + instance} received" in err, err

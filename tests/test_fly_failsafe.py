@@ -149,9 +149,9 @@ mocap_timeout_s = 5.0
 """
 
 
-def test_vehicle_leaving_offboard_on_its_own_stops_the_replay_and_is_reported(tmp_path):
+def test_vehicle_leaving_offboard_on_its_own_stops_the_replay_and_is_reported(tmp_path, instance):
     """With a patient host monitor, the vehicle's own failsafe (estimate lost > 1 s -> LAND) acts first."""
-    code, stderr, out = _fly_through_a_dropout(tmp_path, PATIENT_PROFILE, instance=46)
+    code, stderr, out = _fly_through_a_dropout(tmp_path, PATIENT_PROFILE, instance=instance)
     assert code == 1, stderr
     last = stderr.strip().splitlines()[-1]
     assert last.startswith("error: the vehicle left OFFBOARD on its own (now LAND)"), last

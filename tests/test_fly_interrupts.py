@@ -77,9 +77,8 @@ def test_second_ctrl_c_force_disarms_at_once(tmp_path):
     assert _last_vehicle_row(out)["armed"] == "0"
 
 
-def test_vehicle_gone_silent_mid_flight_trips_the_monitors_and_aborts(tmp_path):
+def test_vehicle_gone_silent_mid_flight_trips_the_monitors_and_aborts(tmp_path, instance):
     """A vehicle reached by URL goes silent: its estimate goes stale (0.2 s), then the link (1 s): exit 1."""
-    instance = 42
     out = tmp_path / "run"
     vehicle = None
     try:
@@ -106,10 +105,11 @@ def test_vehicle_gone_silent_mid_flight_trips_the_monitors_and_aborts(tmp_path):
     assert 0 < m["samples"] < 280
 
 
-def test_kill_9_of_the_host_leaves_valid_incremental_records_and_no_orphan(tmp_path):
+def test_kill_9_of_the_host_leaves_valid_incremental_records_and_no_orphan(tmp_path, instance):
     out = tmp_path / "run"
-    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", "44", "--speed", "3", "--out", str(out))) as run:
-        pid = int(run.wait_line(r"started the emulated vehicle \(instance 44, pid (\d+)\)", 60).group(1))
+    argv = hil("fly", TRIAL, "--vehicle", "emulated", "--instance", str(instance), "--speed", "3", "--out", str(out))
+    with Running(argv) as run:
+        pid = int(run.wait_line(rf"started the emulated vehicle \(instance {instance}, pid (\d+)\)", 60).group(1))
         pct = int(run.wait_line(r"fly: replay +([3-9]\d)\.\d%", 120).group(1))
         run.proc.kill()
         run.proc.wait()

@@ -127,19 +127,20 @@ def test_bad_options_are_usage_errors(tmp_path):
         assert proc.stderr.startswith("error:") and field in proc.stderr
 
 
-def test_a_second_host_on_the_same_instance_is_refused(tmp_path):
+def test_a_second_host_on_the_same_instance_is_refused(tmp_path, instance):
     """pymavlink's udpin shares ports (SO_REUSEADDR): two sessions would command one vehicle. Refused instead."""
     import socket
 
     other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     other.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as a pymavlink/MAVSDK peer binds it
-    other.bind(("0.0.0.0", 14540 + 45))
+    other.bind(("0.0.0.0", 14540 + instance))
     try:
         out = tmp_path / "run"
-        proc = subprocess.run(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", "45", "--out", str(out)),
+        proc = subprocess.run(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", str(instance), "--out", str(out)),
                               cwd=ROOT, env=env(), capture_output=True, text=True, timeout=60)
     finally:
         other.close()
     assert proc.returncode == 2
-    assert proc.stderr.startswith("error: --vehicle udpin:0.0.0.0:14585: UDP port 14585 is already in use")
+    port = 14540 + instance
+    assert proc.stderr.startswith(f"error: --vehicle udpin:0.0.0.0:{port}: UDP port {port} is already in use")
     assert "started the emulated vehicle" not in proc.stderr and not out.exists()

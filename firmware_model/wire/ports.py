@@ -5,7 +5,8 @@ UDP 14540+N from local port 14580+N; the GCS link sends to 14550 from
 18570+N. The emulated Crazyflie's CRTP face listens on 19850+N, the port
 CrazySim's software-in-the-loop Crazyflie and cflib's ``udp://`` driver use.
 ``hil fly --mocap zenoh`` lays its zenoh fabric out on
-17500 + 2 (N mod 50) (host) and the next port (emulator).
+17500 + 2 N (host) and the next port (emulator). N is at most 39: from 40 on
+PX4's numbering collides with itself (14540+40 is instance 0's 14580).
 """
 
 from __future__ import annotations
@@ -18,8 +19,10 @@ GCS_TARGET_PORT = 14550  # PX4 SITL: ground station port (QGroundControl, MAVPro
 GCS_LOCAL_BASE = 18570  # PX4 SITL: GCS link local port, + instance
 CRTP_BASE = 19850  # CrazySim / cflib udp:// Crazyflie, + instance
 FABRIC_BASE = 17500  # zenoh fabric of `hil fly --mocap zenoh`: two ports per instance
-FABRIC_SLOTS = 50  # instances share fabric ports modulo this
-MAX_INSTANCE = 200
+FABRIC_SLOTS = 50  # fabric ports would repeat modulo this; instances stop at 39, so they never do
+# PX4 SITL's own scheme collides from instance 40 on: its API target 14540+N is the API local port
+# of instance N-40 (14580+M). Refused rather than renumbered, so ports stay PX4's (issue 14).
+MAX_INSTANCE = 39
 
 
 @dataclass(frozen=True)
@@ -52,7 +55,7 @@ class Ports:
 
 
 def ports(instance: int) -> Ports:
-    """Return the ports of ``instance`` (0..200)."""
+    """Return the ports of ``instance`` (0..MAX_INSTANCE)."""
     if not 0 <= instance <= MAX_INSTANCE:
         raise ValueError(f"instance must be within 0..{MAX_INSTANCE}, got {instance}")
     fabric = FABRIC_BASE + 2 * (instance % FABRIC_SLOTS)
