@@ -142,12 +142,14 @@ def hil_argv(*args: str) -> list[str]:
 def bridge_argv(*, instance: int = 0, body: str | None = None, vehicle: str | None = None,
                 zenoh_config: str | None = None, source: str = "zenoh", system: str | None = None,
                 host: str | None = None, speed: float = 1.0, message: str = "odometry",
-                lost_after_s: float | None = None, extra: Sequence[str] = ()) -> list[str]:
+                lost_after_s: float | None = None, signing_key: str | None = None,
+                extra: Sequence[str] = ()) -> list[str]:
     """Return the argv that runs ``hil bridge`` with these options (also usable by hand or from another tool)."""
     args = ["bridge", "--instance", str(instance), "--source", source, "--message", message, "--speed", f"{speed:g}"]
     for flag, value in (("--body", body), ("--vehicle", vehicle), ("--zenoh-config", zenoh_config),
                         ("--system", system), ("--host", host),
-                        ("--lost-after", None if lost_after_s is None else f"{lost_after_s:g}")):
+                        ("--lost-after", None if lost_after_s is None else f"{lost_after_s:g}"),
+                        ("--signing-key", signing_key)):
         if value is not None:
             args += [flag, value]
     return hil_argv(*args, *extra)

@@ -215,7 +215,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 emu.wait_ready(EMULATOR_READY_TIMEOUT_S, lambda: interrupts.count > 0)
                 if opts.mocap == "zenoh":
                     argv = bridge_argv(instance=opts.instance, zenoh_config=configs["bridge"], speed=opts.speed,
-                                       lost_after_s=profile.failsafe.mocap_timeout_s)
+                                       lost_after_s=profile.failsafe.mocap_timeout_s, signing_key=opts.signing_key)
                     br = Child("the mocap bridge", argv, out / "bridge.log", BRIDGE_READY_PREFIX)
                     children.append(br)
                     say(f"fly: started the mocap bridge (pid {br.pid})")

@@ -322,10 +322,14 @@ class Session:
                 problems.append("the vehicle clock rate is not measured yet")
             return not problems
 
+        since = time.monotonic()
         try:
             self._wait("preflight", self.to.preflight_s, ready)
         except FlightAborted:
-            raise FlightAborted("preflight failed: " + "; ".join(problems)) from None
+            # a vehicle that drops unsigned or wrongly signed messages says so: then that is the cause to name
+            signing = [t for t in self.client.statustexts_since(since) if t.startswith("Signing:")]
+            why = f"; the vehicle says {signing[-1]!r}: every sender needs --signing-key" if signing else ""
+            raise FlightAborted("preflight failed: " + "; ".join(problems) + why) from None
         self.clock.start()
         self.log(f"fly: preflight ok; clock {'follows the vehicle' if self.clock.follow else 'real time'}"
                  f" (vehicle runs at {self.clock.measured_rate():.2f}x)")

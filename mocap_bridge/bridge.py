@@ -119,12 +119,13 @@ class Bridge:
     heartbeat_s : HEARTBEAT period per vehicle link (s, wall).
     log : where warnings and track events go (one line each).
     clock : wall clock for gaps and rate limits (s, monotonic).
+    signing_key : the vehicles' MAVLink 2 signing key (32 bytes), or None: estimates go unsigned.
     """
 
     def __init__(self, session, routes: Sequence[Route], *, config: FilterConfig | None = None,
                  message: str = "odometry", speed: float = 1.0, dispatch: str = "callback", tick_s: float = 0.01,
                  heartbeat_s: float = 1.0, log: Callable[[str], object] = sys.stderr.write,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, signing_key: bytes | None = None) -> None:
         if dispatch not in DISPATCH:
             raise InputError(f"--dispatch: {dispatch!r}: choose from {', '.join(DISPATCH)}")
         if not (math.isfinite(speed) and speed > 0):
@@ -142,6 +143,7 @@ class Bridge:
         self._heartbeat_s = heartbeat_s
         self._log = log
         self._clock = clock
+        self._signing_key = signing_key
         self._bodies: dict[str, _Body] = {}
         self._subs: list = []
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
@@ -153,7 +155,7 @@ class Bridge:
         """Open the vehicle links, declare publishers and subscribers, start the watchdog; return self."""
         try:
             for r in self._routes:
-                link = VehicleLink(r.vehicle_url, sysid=r.sysid, message=self._message)
+                link = VehicleLink(r.vehicle_url, sysid=r.sysid, message=self._message, signing_key=self._signing_key)
                 body = _Body(r, Track(self._config), link, self._session.declare_publisher(r.state_key))
                 self._bodies[r.body] = body
             for b in self._bodies.values():

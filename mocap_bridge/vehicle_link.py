@@ -33,6 +33,7 @@ from mocap_bridge.track import TrackEstimate
 from trajectories.errors import InputError
 
 MESSAGES = ("odometry", "vision")
+SIGNING_LINK_ID = 2  # the bridge's own signing stream (the host uses 0): streams must not share timestamps
 
 # lab -> NED is a signed permutation; read it off the one converter once (for covariances):
 # NED axis i = _SIGN[i] * lab axis _PERM[i]
@@ -79,9 +80,10 @@ class VehicleLink:
     url : pymavlink connection string (``udpout:127.0.0.1:14580``, ``udpin:...``, ``tcp:...``, ``serial:...``).
     sysid : our system id: the vehicle's own (a companion component of the same system).
     message : "odometry" (default) or "vision" (VISION_POSITION_ESTIMATE).
+    signing_key : 32-byte MAVLink 2 signing key of the vehicle, or None (unsigned).
     """
 
-    def __init__(self, url: str, *, sysid: int = 1, message: str = "odometry") -> None:
+    def __init__(self, url: str, *, sysid: int = 1, message: str = "odometry", signing_key: bytes | None = None) -> None:
         if message not in MESSAGES:
             raise InputError(f"--message: {message!r}: choose from {', '.join(MESSAGES)}")
         os.environ.setdefault("MAVLINK20", "1")  # ODOMETRY.quality is a MAVLink 2 extension
@@ -98,6 +100,8 @@ class VehicleLink:
             )
         except Exception as exc:  # pymavlink raises bare OSError/ValueError/SerialException by URL kind
             raise InputError(f"--vehicle: cannot open {url!r}: {exc}") from None
+        if signing_key is not None:  # a vehicle with signing on drops every unsigned estimate
+            self._conn.setup_signing(signing_key, sign_outgoing=True, link_id=SIGNING_LINK_ID)
         self._mav = self._conn.mav
         self._lib = mavutil.mavlink
         self.url = url

@@ -31,3 +31,16 @@ def test_session_on_bridged_mocap_completes_and_records_the_mocap(tmp_path):
         with pytest.raises(ProcessLookupError):
             os.kill(int(pid), 0)
     assert TRIAL in (out / "report.md").read_text()
+
+
+@pytest.mark.integration
+def test_signed_session_on_bridged_mocap_flies(tmp_path, instance):
+    # issue 14: the bridge child got no key, the signed vehicle dropped every estimate, fly never flew
+    key = tmp_path / "key.hex"
+    key.write_text(os.urandom(32).hex() + "\n")
+    out = tmp_path / "run"
+    code, _, stderr = fly(out, "--mocap", "zenoh", "--signing-key", str(key), instance=instance, speed=5.0)
+    assert code == 0, stderr
+    m = assert_valid_run_dir(out)
+    assert m["fly"]["result"] == "completed" and m["fly"]["measured"] == "mocap"
+    assert "badsig 0;" in (out / "emulator.log").read_text()  # nothing of ours was refused

@@ -154,3 +154,23 @@ def test_unsigned_frames_of_unknown_ids_make_no_peer_and_lock_nobody_out(tmp_pat
         assert emu.stop() == 0
     badsig = int(emu.stderr.split("api in ")[1].split("badsig ")[1].split(";")[0].split()[0])
     assert badsig >= 30  # each unsigned frame counted as a signature refusal
+
+
+@pytest.mark.integration
+def test_the_vehicle_names_signing_when_it_drops_a_senders_messages(tmp_path, instance):
+    # issue 14: an unsigned bridge was ignored in silence and fly blamed mocap; now the vehicle says why
+    key_file = tmp_path / "key.bin"
+    key_file.write_bytes(KEY)
+    emu = start_emulator(instance, "--signing-key", str(key_file), speed=2.0)
+    try:
+        signed = _conn(emu, KEY)
+        sock, mav = _raw(None, 0)
+        hb = mav.heartbeat_encode(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(mav)
+        sock.sendto(hb, ("127.0.0.1", emu.vehicle_port))
+        port = sock.getsockname()[1]
+        text = wait_for(signed, lambda m: m.text.startswith("Signing: dropped frames"), "STATUSTEXT", 3.0)
+        assert text is not None and text.text.endswith(f"from 127.0.0.1:{port}")
+        sock.close()
+        signed.close()
+    finally:
+        assert emu.stop() == 0

@@ -107,6 +107,7 @@ class MavlinkLink:
         self._out: deque[tuple[float, bytes, tuple[str, int] | None]] = deque()
         self.reply_to: tuple[str, int] | None = None  # set by the vehicle while it answers one sender
         self._in: deque[tuple[float, bytes, tuple[str, int]]] = deque()
+        self.refused_from: tuple[str, int] | None = None  # sender of the last frame refused for its signature
 
     # --- the socket -------------------------------------------------------------------------
     def fileno(self) -> int:
@@ -205,6 +206,7 @@ class MavlinkLink:
             if kind == "BAD_DATA":
                 if "signature" in str(getattr(msg, "reason", "")):
                     self.counters.bad_signatures += 1
+                    self.refused_from = addr
                 else:
                     self.counters.bad_frames += 1
                 continue

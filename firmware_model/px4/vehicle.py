@@ -308,7 +308,12 @@ class Vehicle:
         budget_end = now + INPUT_BUDGET_S
         for link, pending in zip(self.links, self._pending):
             if len(pending) < MAX_DATAGRAMS:
+                refused = link.counters.bad_signatures
                 pending.extend(link.receive(MAX_DATAGRAMS))
+                if link.counters.bad_signatures > refused and link.refused_from is not None:
+                    # the sender cannot tell why it is ignored: name signing (at most once per WARN_EVERY_S)
+                    host, port = link.refused_from
+                    self.handler.warn(f"Signing: dropped frames from {host}:{port}")  # <= 50 chars: one STATUSTEXT
             handled = 0
             while pending and (handled == 0 or time.monotonic() <= budget_end):
                 msg, addr = pending.popleft()

@@ -66,11 +66,14 @@ def register(sub) -> None:
     p.add_argument("--mock-pose", type=_triple, default=(0.0, 0.0, 0.0), metavar="X,Y,Z",
                    help="where --system mock places the body (m, default 0,0,0)")
     p.add_argument("--mock-rate", type=float, default=100.0, help="--system mock frame rate (Hz, default 100)")
+    p.add_argument("--signing-key", metavar="FILE", default=None,
+                   help="sign what goes to the vehicle with this MAVLink 2 key (32 raw bytes or 64 hex characters)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     """Run the bridge until SIGINT/SIGTERM; return 0."""
+    from firmware_model.px4.signing import load_signing_key
     from firmware_model.wire.ports import MAX_INSTANCE, ports
     from firmware_model.wire.zenoh_session import default_endpoints, open_session
     from mocap_bridge.bridge import Bridge, Route
@@ -93,6 +96,7 @@ def run(args) -> int:
         raise InputError(f"--host: required with --system {args.system}")
     if args.publish_only and args.source != "motioncapture":
         raise InputError("--publish-only: only with --source motioncapture")
+    key = load_signing_key(args.signing_key) if args.signing_key else None
     config = FilterConfig(noise_m=args.noise_m, accel_psd=args.accel_psd, lost_after_s=args.lost_after)
     route = Route(body, url, sysid=args.sysid if args.sysid is not None else 1 + n, vehicle_name=args.vehicle_name or "")
 
@@ -115,7 +119,7 @@ def run(args) -> int:
             signal.signal(sig, lambda *_: stop.set())
         if not args.publish_only:
             bridge = Bridge(session, [route], config=config, message=args.message, speed=args.speed,
-                            dispatch=args.dispatch).start()
+                            dispatch=args.dispatch, signing_key=key).start()
         if source is not None:
             source.start()
         target = f"zenoh mocap/{body}/pose" if args.publish_only else url
