@@ -47,6 +47,7 @@ class FlyOptions:
     mocap: str = "internal"  # "internal" | "zenoh"
     out: str | None = None
     signing_key: str | None = None
+    zenoh_config: str | None = None  # the host's zenoh session (--mocap zenoh, real vehicle)
 
     @property
     def target(self) -> VehicleTarget:
@@ -76,6 +77,11 @@ def validate(opts: FlyOptions) -> None:
     target = opts.target
     if target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
         raise InputError(f"--vehicle {opts.vehicle}: the Crazyflie gateway is not part of this build yet")
+    if opts.zenoh_config is not None and opts.mocap != "zenoh":
+        raise InputError("--zenoh-config: only with --mocap zenoh")
+    if opts.zenoh_config is not None and opts.emulated:
+        raise InputError("--zenoh-config: with --vehicle emulated, fly lays out its own loopback fabric for "
+                         "its children; give a config with a real vehicle (and run the bridge with its own)")
     if not opts.emulated and opts.speed != 1.0:
         raise InputError("--speed: only for --vehicle emulated (a real vehicle flies in real time)")
 
@@ -206,7 +212,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
 
                 if opts.emulated:
                     configs = write_configs(Path(scratch.name), opts.instance)
-                mocap_feed = MocapFeed(configs.get("host"), opts.instance, telemetry)
+                mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance, telemetry)
             if opts.emulated:
                 emu = Child("the emulated vehicle", emulator_argv(opts, configs.get("emulator")),
                             out / "emulator.log", READY_PREFIX)

@@ -44,3 +44,57 @@ def test_signed_session_on_bridged_mocap_flies(tmp_path, instance):
     m = assert_valid_run_dir(out)
     assert m["fly"]["result"] == "completed" and m["fly"]["measured"] == "mocap"
     assert "badsig 0;" in (out / "emulator.log").read_text()  # nothing of ours was refused
+
+
+@pytest.mark.integration
+def test_fly_by_url_takes_the_hosts_zenoh_config(tmp_path, instance):
+    # issue 14: fly with a real vehicle and --mocap zenoh could not be given a config (no TLS, no ACL possible)
+    import subprocess
+
+    from firmware_model.wire.zenoh_session import loopback_config_text
+    from fly_support import ROOT, Running, env, hil
+
+    port = 17600 + 2 * instance
+    cfgs = {"emu": dict(listen=[f"tcp/127.0.0.1:{port}"]),
+            "bridge": dict(listen=[f"tcp/127.0.0.1:{port + 1}"], connect=[f"tcp/127.0.0.1:{port}"]),
+            "host": dict(connect=[f"tcp/127.0.0.1:{port}", f"tcp/127.0.0.1:{port + 1}"])}
+    paths = {}
+    for role, endpoints in cfgs.items():
+        paths[role] = tmp_path / f"{role}.json5"
+        paths[role].write_text(loopback_config_text(**endpoints))
+    children = []
+    try:
+        for argv, ready in ((hil("emulate", "--instance", str(instance), "--mocap", "zenoh", "--zenoh-config",
+                                 str(paths["emu"]), "--speed", "4"), "emulate: ready"),
+                            (hil("bridge", "--instance", str(instance), "--zenoh-config", str(paths["bridge"]),
+                                 "--speed", "4"), "bridge: ready")):
+            log = open(tmp_path / f"{ready.split(':')[0]}.log", "w")
+            proc = subprocess.Popen(argv, cwd=ROOT, env=env(), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                    stderr=log, text=True)
+            log.close()
+            children.append(proc)
+            assert proc.stdout.readline().startswith(ready)
+        out = tmp_path / "run"
+        with Running(hil("fly", TRIAL, "--vehicle", f"udpin:0.0.0.0:{14540 + instance}", "--mocap", "zenoh",
+                         "--instance", str(instance), "--zenoh-config", str(paths["host"]), "--out", str(out))) as run:
+            code, _, stderr = run.finish(120)
+    finally:
+        for proc in children:
+            proc.terminate()
+            proc.wait(10)
+    assert code == 0, stderr
+    m = assert_valid_run_dir(out)
+    assert m["fly"]["measured"] == "mocap" and m["samples"] == 280
+
+
+@pytest.mark.parametrize("extra, why", [
+    (["--vehicle", "udpin:0.0.0.0:14540"], "--zenoh-config: only with --mocap zenoh"),
+    (["--vehicle", "emulated", "--mocap", "zenoh"], "--zenoh-config: with --vehicle emulated"),
+])
+def test_fly_zenoh_config_misuse_is_exit_2(tmp_path, capsys, extra, why):
+    from hil.cli import main
+
+    cfg = tmp_path / "z.json5"
+    cfg.write_text("{}")
+    assert main(["fly", TRIAL, "--zenoh-config", str(cfg), *extra]) == 2
+    assert capsys.readouterr().err.startswith(f"error: {why}")
