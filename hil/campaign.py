@@ -33,6 +33,7 @@ from typing import Any, Sequence, TextIO
 
 from hil.rundir import write_atomic
 from trajectories.errors import FlightAborted, InputError, KickflightError
+from trajectories.files import prepare_output_dir
 
 SUMMARY_COLUMNS = ("trajectory", "controller", "mode", "mse_x", "mse_z", "dtw_x", "dtw_z", "lag_x_s", "lag_z_s",
                    "samples", "duration_s", "clamped", "breaches", "guard_max_shift_mm", "sim_wall_s", "status", "run_dir")
@@ -373,10 +374,7 @@ def run_campaign(specs: Sequence[str], controllers: Sequence[str], feedforward: 
     """Run every trial x controller, write mse.md, dtw.md, summary.csv and the run directories; return the result."""
     out = Path(out_dir)
     tasks = plan(specs, controllers, feedforward, profile_path, out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"--out {out}: cannot create the campaign directory: {exc.strerror}") from None
+    prepare_output_dir(out, "--out", "campaign directory")  # exists, or made, and writable: else exit 2
     start = time.perf_counter()
     outcomes, plot_errors = execute(tasks, jobs, Progress(len(tasks), progress_stream), plots_dir=out / "plots")
     for err in plot_errors:

@@ -27,6 +27,7 @@ from typing import Any
 from firmware_model.wire.ports import MAX_INSTANCE, ports
 from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
 from trajectories.errors import FlightAborted, InputError, SafetyRefusal
+from trajectories.files import prepare_output_dir
 
 READY_PREFIX = "emulate: ready"
 EMULATOR_READY_TIMEOUT_S = 120.0  # s: a cold numba cache compiles the flight stack first
@@ -182,10 +183,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
 
     out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
     created = not out.exists()
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"--out {out}: cannot create the run directory: {exc.strerror}") from None
+    prepare_output_dir(out, "--out")  # exists, or made, and writable: else exit 2 before anything flies
     try:
         client = MavlinkClient(opts.url, tlog_path=out / "session.tlog", signing_key=key)
     except InputError:

@@ -78,3 +78,21 @@ def read_input_file(path: str | os.PathLike[str], what: str, max_bytes: int = MA
     if len(data) > max_bytes:
         raise InputError(f"{name}: {what}: grew beyond the {max_bytes / MIB:g} MiB accepted while being read")
     return data
+
+
+def prepare_output_dir(path: str | os.PathLike[str], option: str, what: str = "run directory") -> None:
+    """Create directory ``path`` (with parents) and prove it writable, before anything starts.
+
+    A directory that exists but cannot be written (read-only mount, permissions) would otherwise
+    fail half-way, after a flight started; here it is one ``InputError`` naming ``option`` (exit 2).
+    """
+    import tempfile
+
+    name = os.fspath(path)
+    try:
+        os.makedirs(name, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".kickflight-probe-", dir=name)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise InputError(f"{option} {name}: cannot write the {what} there: {exc.strerror or exc}") from None
