@@ -54,7 +54,7 @@ class Timeouts:
 
     heartbeat_wall_s: float = 15.0  # first vehicle heartbeat (host s)
     preflight_s: float = 10.0  # healthy + estimate valid
-    arm_s: float = 3.0  # armed flag seen in the heartbeat
+    arm_s: float = 10.0  # armed flag seen in the heartbeat: 1 Hz, so at 20 % loss 3 s missed it 0.8 % of the time
     takeoff_s: float = 20.0  # reach the start altitude
     takeoff_tol_m: float = 0.1  # m: altitude reached within this
     prestream_s: float | None = None  # stream setpoints this long before OFFBOARD; None: the dialect's
