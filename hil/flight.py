@@ -225,18 +225,23 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                     say(f"fly: started the mocap bridge (pid {br.pid})")
                     br.wait_ready(BRIDGE_READY_TIMEOUT_S, lambda: interrupts.count > 0)
 
-            def vehicle_alive() -> str | None:
-                for ch in children:
+            def exited(chosen: list[Child]) -> str | None:
+                for ch in chosen:
                     code = ch.exited()
                     if code is not None:
                         how = f"was killed by {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
                         return f"{ch.name} {how} mid-flight (last output: {ch.last_error()})"
                 return None
 
+            # the emulator gone is the vehicle lost; the bridge gone is lost mocap: land on the vehicle's own
+            vehicle_alive = lambda: exited(children[:1])  # noqa: E731
+            helpers_alive = lambda: exited(children[1:])  # noqa: E731
+
             clock = SessionClock(opts.speed)
             session = Session(client, clock, plan, profile, writer=writer, interrupts=interrupts,
                               measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
-                              progress=progress.update, vehicle_alive=vehicle_alive, log=say)
+                              progress=progress.update, vehicle_alive=vehicle_alive, helpers_alive=helpers_alive,
+                              log=say)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
                 mocap_feed.listener = session.on_mocap

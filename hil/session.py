@@ -131,6 +131,7 @@ class Session:
                  require_vision: bool = False, telemetry: Any = None,
                  progress: Callable[[int, int, float], None] | None = None,
                  vehicle_alive: Callable[[], str | None] = lambda: None,
+                 helpers_alive: Callable[[], str | None] = lambda: None,
                  log: Callable[[str], None] = lambda line: None, timeouts: Timeouts = Timeouts()) -> None:
         self.client = client
         self.clock = clock
@@ -145,6 +146,7 @@ class Session:
         self.telemetry = telemetry
         self.progress = progress
         self.vehicle_alive = vehicle_alive
+        self.helpers_alive = helpers_alive  # a helper (the mocap bridge) gone: land, the vehicle is still there
         self.log = log
         self.to = timeouts
         self.scheduler = Scheduler(clock, should_stop=lambda: self.interrupts.count > 0)
@@ -262,6 +264,10 @@ class Session:
         if dead:
             raise _Stop(dead, ABORT)
         now = self.clock.now()
+        helper = self.helpers_alive()
+        if helper:  # the vehicle still answers: bring it down, never leave it to be stopped in the air
+            raise _Stop(helper, "land" if flying else "none",
+                        failsafe={"t": round(now, 3), "cause": helper, "action": "land", "kind": "helper"})
         if self.monitor is not None:
             trig = self.monitor.poll(now)
             if trig is not None and (flying or trig.action == ABORT):

@@ -98,3 +98,24 @@ def test_fly_zenoh_config_misuse_is_exit_2(tmp_path, capsys, extra, why):
     cfg.write_text("{}")
     assert main(["fly", TRIAL, "--zenoh-config", str(cfg), *extra]) == 2
     assert capsys.readouterr().err.startswith(f"error: {why}")
+
+
+@pytest.mark.integration
+def test_a_bridge_crash_lands_the_vehicle_instead_of_losing_it(tmp_path, instance):
+    # issue 14: the bridge's death was "vehicle lost": no landing, the emulator stopped in the air
+    import signal
+
+    from fly_support import Running, hil
+
+    out = tmp_path / "run"
+    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", str(instance), "--speed", "4",
+                     "--mocap", "zenoh", "--out", str(out))) as run:
+        pid = int(run.wait_line(r"started the mocap bridge \(pid (\d+)\)", 60).group(1))
+        run.wait_line(r"fly: replay +([2-9]\d)\.\d%", 120)
+        os.kill(pid, signal.SIGKILL)
+        code, _, stderr = run.finish(90)
+    assert code == 1, stderr
+    last = stderr.strip().splitlines()[-1]
+    assert "the mocap bridge was killed by SIGKILL mid-flight" in last and "the vehicle landed" in last, last
+    m = assert_valid_run_dir(out)
+    assert m["fly"]["landed"] is True and m["safety"]["failsafe"]["kind"] == "helper"
