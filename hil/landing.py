@@ -108,17 +108,20 @@ class Landing:
         end = self.clock.now() + b.land_s
         wall_end = time.monotonic() + b.land_wall_s
         landed_since: float | None = None
-        disarm_sent = forced = False
+        disarm_sent = forced = dropped = False
         while True:
             s = self.client.status()
             now = self.clock.now()
-            out.landed = s.landed_state == LANDED_ON_GROUND
-            if not s.armed and (out.landed or s.landed_state == LANDED_UNDEFINED):
-                out.landed = out.disarmed = True
+            out.landed = s.landed_state == LANDED_ON_GROUND and not dropped
+            if not s.armed and (s.landed_state in (LANDED_ON_GROUND, LANDED_UNDEFINED) or dropped):
+                # a vehicle force-disarmed in the air fell: disarmed, but it did not land
+                out.disarmed = True
+                out.landed = not dropped
                 return
             if self.interrupts.count >= 2 and not forced:
                 forced = True
-                self.log("fly: second interrupt: force disarm")
+                dropped = s.landed_state != LANDED_ON_GROUND
+                self.log("fly: second interrupt: force disarm" + (" in the air: the vehicle drops" if dropped else ""))
                 self.client.disarm_start(force=True)
             if out.landed:
                 landed_since = now if landed_since is None else landed_since

@@ -74,6 +74,8 @@ def test_second_ctrl_c_force_disarms_at_once(tmp_path):
     assert code == 1, stderr
     m = assert_valid_run_dir(out)
     assert m["fly"]["result"] == "aborted"
+    # issue 14: forced at altitude, the vehicle dropped; before, this was recorded as landed: true
+    assert m["fly"]["landed"] is False and "the vehicle drops" in stderr
     assert _last_vehicle_row(out)["armed"] == "0"
 
 
