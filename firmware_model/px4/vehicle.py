@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from firmware_model.crazyflie.controllers import get_controller
+from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.px4 import telemetry
 from firmware_model.px4.core import CoreConfig, VehicleCore
@@ -59,6 +60,7 @@ class VehicleConfig:
     speed: float = 1.0  # vehicle seconds per wall second
     controller: str = "pid"
     params: CrazyflieParams = field(default_factory=crazyflie2)
+    estimate: EstimateModel = field(default_factory=EstimateModel)  # the profile's [estimate]: mocap and link delays
     mocap: str = "internal"  # "internal": the Simulator's estimate model; "zenoh": ODOMETRY over MAVLink only
     zenoh_config: str | None = None
     faults: LinkFaults = LinkFaults()
@@ -120,7 +122,8 @@ class Vehicle:
         self.config = config
         c = config
         self.core = VehicleCore(CoreConfig(
-            sysid=c.sysid, controller=c.controller, params=c.params, external_estimate=c.mocap == "zenoh",
+            sysid=c.sysid, controller=c.controller, params=c.params, estimate=c.estimate,
+            external_estimate=c.mocap == "zenoh",
             estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed, fence=c.fence))
         self.links: list[MavlinkLink] = []
         self.counters: dict[str, object] = {}  # link name -> LinkCounters, filled by close()
