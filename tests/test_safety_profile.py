@@ -140,3 +140,14 @@ def test_inner_box_is_fence_minus_margin_on_every_face(tmp_path):
     p = load_profile(write(tmp_path, FULL))
     assert all(math.isclose(a, b + 0.2) for a, b in zip(p.fence.inner_min, p.fence.min))
     assert all(math.isclose(a, b - 0.2) for a, b in zip(p.fence.inner_max, p.fence.max))
+
+
+@pytest.mark.parametrize("key, value", [("mass", "1e300"), ("arm_length", "1e200"), ("k_f", "1e30"), ("ground_z", "-1e308")])
+def test_vehicle_overrides_beyond_physical_bounds_are_refused_by_check(tmp_path, capsys, key, value):
+    # issue 14: [vehicle] numbers were finite-checked only; mass = 1e300 overflowed the dynamics
+    from hil.cli import main
+
+    path = write(tmp_path, f"[vehicle]\n{key} = {value}\n")
+    assert main(["check", "S2-T4", "--profile", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"[vehicle].{key}: must be at most" in err and err.count("\n") == 1

@@ -61,6 +61,16 @@ P_SIZE = 29
 _PD = "platform_defaults_cf2.h"
 
 
+# Physical bounds (issue 14) on the fields a [vehicle] table may set: far above any quadrotor this
+# model can stand for (a Crazyflie is 0.03 kg, 0.05 m, 0.15 N per motor), low enough that every
+# product the 1 kHz dynamics form stays finite.
+_PHYSICAL_MAX = {
+    "mass": (10.0, "kg"), "g": (20.0, "m/s^2"), "arm_length": (2.0, "m"), "ixx": (10.0, "kg m^2"),
+    "iyy": (10.0, "kg m^2"), "izz": (10.0, "kg m^2"), "thrust_to_torque": (1.0, "m"), "k_f": (1e-2, "N/(rad/s)^2"),
+    "thrust_max": (200.0, "N"), "motor_tau": (10.0, "s"), "motor_tau_down": (10.0, "s"), "ground_z": (1000.0, "m"),
+}
+
+
 @dataclass(frozen=True)
 class CrazyflieParams:
     """Crazyflie 2.x rigid body, rotors and motors (SI units; sources per field). Default: the CF2.1+ build."""
@@ -109,6 +119,9 @@ class CrazyflieParams:
             # Explicit integration at 1 kHz needs drag * dt / mass << 1; a Crazyflie's is ~0.01 N/(m/s).
             if getattr(self, name) >= 1.0:
                 raise InputError(f"[vehicle].{name}: must be below 1 N/(m/s), got {getattr(self, name)!r}")
+        for name, (high, unit) in _PHYSICAL_MAX.items():
+            if abs(getattr(self, name)) > high:  # beyond these a typo (mass = 1e300) overflows the dynamics
+                raise InputError(f"[vehicle].{name}: must be at most {high:g} {unit} in magnitude, got {getattr(self, name)!r}")
         if self.thrust_min >= self.thrust_max:
             raise InputError("[vehicle].thrust_min: must be below thrust_max")
         if not 2.0 <= self.battery_voltage <= 4.35:
