@@ -120,3 +120,19 @@ def test_hil_emulate_profile_gives_the_lab_fence_over_mavlink(tmp_path, instance
         conn.close()
     finally:
         assert emu.stop() == 0
+
+
+@pytest.mark.integration
+def test_setpoint_fields_beyond_physical_bounds_are_ignored_with_a_warning(instance):
+    emu = start_emulator(instance, speed=4.0)
+    try:
+        conn = connect(emu)
+        conn.mav.set_position_target_local_ned_send(0, emu.sysid, 1, M.MAV_FRAME_LOCAL_NED, 2552,
+                                                    0.0, 0.0, -1.0, 0, 0, 0, 0, 0, 0, 0, 0)  # fine: no warning
+        conn.mav.set_position_target_local_ned_send(0, emu.sysid, 1, M.MAV_FRAME_LOCAL_NED, 2496,
+                                                    0.0, 0.0, -1.0, 1e30, 0, 0, 0, 0, 0, 0, 0)
+        text = wait_for(conn, lambda m: "Offboard:" in m.text, "STATUSTEXT", 2.0)
+        assert text is not None and text.text == "Offboard: velocity beyond physical bounds, ignored"
+        conn.close()
+    finally:
+        assert emu.stop() == 0

@@ -63,6 +63,12 @@ PARAMS_PER_TICK = 4  # PARAM_VALUEs per commander tick while listing (800/s at 2
 _VISION_ESTIMATORS = (M.MAV_ESTIMATOR_TYPE_VISION, M.MAV_ESTIMATOR_TYPE_VIO, M.MAV_ESTIMATOR_TYPE_MOCAP)
 
 
+# Per-axis bounds of a SET_POSITION_TARGET field, far beyond any multirotor (issue 14): a value past them
+# is a corrupt or hostile message, not a setpoint; the geofence then judges the positions that remain.
+_SETPOINT_MAX = ((1e4,) * 3, (100.0,) * 3, (1000.0,) * 3)  # m, m/s, m/s^2
+_SETPOINT_FIELDS = ("position", "velocity", "acceleration")
+
+
 def _as_int(value: float, default: int = 0) -> int:
     """Return a float command parameter as an int; NaN (MAVLink's "unused") or inf give ``default``."""
     return int(value) if math.isfinite(value) and abs(value) < 2**31 else default
@@ -289,6 +295,9 @@ class MessageHandler:
                 groups.append(None)
             elif not all(math.isfinite(c) for c in values):
                 self.warn("Offboard: non-finite setpoint field, ignored")
+                return
+            elif not all(abs(c) <= limit for c, limit in zip(values, _SETPOINT_MAX[len(groups)])):
+                self.warn(f"Offboard: {_SETPOINT_FIELDS[len(groups)]} beyond physical bounds, ignored")
                 return
             else:
                 groups.append(values)
