@@ -115,3 +115,31 @@ def test_the_same_attack_moves_the_estimate_when_the_publisher_is_granted_mocap(
     # the control: the ACL is what stops the attack (granting the host mocap/** lets the walk through)
     lowest_x, _ = _run(tmp_path, pki, instance, HOST_CN, publishers=(MOCAP_PUBLISHER_CN, HOST_CN))
     assert lowest_x < 0.0
+
+
+def test_emulate_and_bridge_without_configs_meet_on_loopback(instance, tmp_path):
+    # without files: no scouting any more, so the processes of instance N meet on its rendezvous ports
+    import subprocess
+    import sys
+
+    from fly_support import ROOT, env
+
+    emu = subprocess.Popen([sys.executable, "-m", "hil", "emulate", "--instance", str(instance), "--mocap", "zenoh",
+                            "--speed", "2"], cwd=ROOT, env=env(), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                           stderr=subprocess.DEVNULL, text=True)
+    bridge = None
+    try:
+        assert emu.stdout.readline().startswith("emulate: ready")
+        bridge = subprocess.Popen([sys.executable, "-m", "hil", "bridge", "--instance", str(instance)], cwd=ROOT,
+                                  env=env(), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True)
+        assert bridge.stdout.readline().startswith("bridge: ready")
+        time.sleep(2.0)
+    finally:
+        if bridge is not None:
+            bridge.terminate()
+            _, err = bridge.communicate(timeout=15)
+        emu.terminate()
+        emu.wait(15)
+    received = int(err.split(" received ")[1].split(",")[0])
+    assert received > 50, err  # the virtual mocap's poses reached the bridge

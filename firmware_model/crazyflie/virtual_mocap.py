@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import Iterable, Sequence
 
 from firmware_model.wire.pose import encode_pose
-from firmware_model.wire.zenoh_session import open_session
+from firmware_model.wire.zenoh_session import default_endpoints, open_session
 from trajectories.errors import InputError
 
 
@@ -75,6 +75,8 @@ class VirtualMocap:
     rate_hz, noise_m, latency_s, dropouts : see ``MocapModel``.
     seed : noise seed (reproducible runs).
     session : an open zenoh session to publish on instead of opening one (not closed here).
+    instance : without ``zenoh_config``, listen on this hil instance's loopback rendezvous port
+               (``wire.zenoh_session.default_endpoints``); None: an unconnected loopback peer.
     """
 
     def __init__(
@@ -88,6 +90,7 @@ class VirtualMocap:
         *,
         seed: int = 0,
         session=None,
+        instance: int | None = None,
     ) -> None:
         if not body or "/" in body or any(c in body for c in "*$?#"):
             raise InputError(f"virtual mocap: body: {body!r} is not a valid zenoh key chunk")
@@ -99,7 +102,9 @@ class VirtualMocap:
         self._rng = random.Random(seed)
         self._pending: collections.deque[tuple[float, bytes]] = collections.deque()
         self._own_session = session is None
-        self._session = open_session(zenoh_config) if session is None else session
+        # without a file: instance N's loopback rendezvous port, no scouting (wire/zenoh_session.py)
+        defaults = default_endpoints("mocap", instance) if zenoh_config is None and instance is not None else {}
+        self._session = open_session(zenoh_config, **defaults) if session is None else session
         self._publisher = self._session.declare_publisher(self.key)
         self.published = 0  # samples put on zenoh
         self.dropped = 0  # samples suppressed by a dropout window
