@@ -143,7 +143,8 @@ def parse_csv_text(text: str, path: str) -> Trajectory:
 
 
 _NUMERIC_BYTES = b"0123456789.,+-eE \t\r\n"
-_BLANK_LINE = re.compile(r"(?:^|\n)[ \t\r]*(?:\n|$)")
+_BLANK_LINE = re.compile(r"\n[ \t\r]*\n")  # inside the rows (the text is stripped at its end)
+_BLANK_FIRST = re.compile(r"[ \t\r]*(?:\n|$)")
 
 
 def _rows(data: str, path: str, header_line: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -154,7 +155,8 @@ def _rows(data: str, path: str, header_line: int) -> tuple[np.ndarray, np.ndarra
     file in about a second); anything it does not take cleanly, or whose
     values break a rule, goes to the per-line reader, which names the line.
     """
-    if data.isascii() and not data.encode("ascii").translate(None, _NUMERIC_BYTES) and not _BLANK_LINE.search(data):
+    plain = data.isascii() and not data.encode("ascii").translate(None, _NUMERIC_BYTES)
+    if plain and not _BLANK_FIRST.match(data) and not _BLANK_LINE.search(data):
         try:
             table = np.loadtxt(io.StringIO(data), delimiter=",", ndmin=2, dtype=np.float64, comments=None)
         except ValueError:

@@ -17,9 +17,11 @@ import stat
 from trajectories.errors import InputError
 
 MIB = 1 << 20
-# A kickflight trajectory row is ~30 bytes: 64 MiB is > 2 million rows, over 19 hours at
-# 30 fps; nothing a lab flies. The CSV parser checks this in about a second (bench trajectories).
-MAX_TRAJECTORY_BYTES = 64 * MIB
+# A kickflight trajectory row is ~30 bytes: 2 MiB is ~70,000 rows, 39 min at 30 fps (5 min at
+# 240 fps), far beyond a kick trial (the bundled ones are 10-160 s). The cap is what `hil check`
+# can afford: the CSV reader takes 64 MiB in ~2 s, but smoothing and the guard cost ~0.2 ms per
+# row, so a 64 MiB file took 278 s; 4 MiB took 26 s, 2 MiB takes ~13 s on a loaded 2-core machine.
+MAX_TRAJECTORY_BYTES = 2 * MIB
 MAX_SMALL_FILE_BYTES = 1 * MIB  # lab profile, zenoh config, signing key: hand-written files
 
 
