@@ -166,15 +166,9 @@ class Guard:
                 fx, fy, fz = fx or cx, fy or cy, fz or cz
                 self._state = (t, nx, ny, nz, *self._state_vel, tx, ty, tz)
 
-        out_vel = out_acc = None
-        changed = held or nx != px or ny != py or nz != pz
         # zero the fence-clamped (or held) axes first, so the clip by norm leaves the free axes as large as allowed
-        if vel is not None:
-            out_vel = _clip_norm((0.0 if fx or held else vel[0], 0.0 if fy or held else vel[1], 0.0 if fz or held else vel[2]), self._vmax)
-            changed = changed or out_vel != (vel[0], vel[1], vel[2])
-        if acc is not None:
-            out_acc = _clip_norm((0.0 if fx or held else acc[0], 0.0 if fy or held else acc[1], 0.0 if fz or held else acc[2]), self._amax)
-            changed = changed or out_acc != (acc[0], acc[1], acc[2])
+        out_vel, out_acc, ff_changed = self._feedforward(vel, acc, (fx or held, fy or held, fz or held))
+        changed = held or nx != px or ny != py or nz != pz or ff_changed
         if changed:
             self._clamped += 1
             # hypot does not overflow where squaring 1e200 would; a shift beyond float range is "the largest"
@@ -238,6 +232,14 @@ class Guard:
                 self._accel_exceeded += 1
         self._state_vel = ((cx - ox) / dt, (cy - oy) / dt, (cz - oz) / dt)
         return cx, cy, cz, moved[0], moved[1], moved[2]
+
+    def _feedforward(self, vel, acc, fenced: tuple[bool, bool, bool]) -> tuple[Vec3 | None, Vec3 | None, bool]:
+        """Return (vel, acc, changed): zeroed on fence-clamped axes first (the norm clip then spares the free ones)."""
+        fx, fy, fz = fenced
+        v = None if vel is None else _clip_norm((0.0 if fx else vel[0], 0.0 if fy else vel[1], 0.0 if fz else vel[2]), self._vmax)
+        a = None if acc is None else _clip_norm((0.0 if fx else acc[0], 0.0 if fy else acc[1], 0.0 if fz else acc[2]), self._amax)
+        changed = (v is not None and v != (vel[0], vel[1], vel[2])) or (a is not None and a != (acc[0], acc[1], acc[2]))
+        return v, a, changed
 
     # -- public entry points -----------------------------------------------------------------
 

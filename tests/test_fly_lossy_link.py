@@ -13,7 +13,7 @@ import pytest
 
 from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, hil
 from hil.mavlink_client import ACK_TIMEOUT_S, ACK_TRIES
-from hil.session import Timeouts
+from hil.outcome import Timeouts
 
 pytestmark = pytest.mark.integration
 

@@ -177,12 +177,12 @@ def build_params(core: VehicleCore) -> ParamTable:
         Param("GF_MAX_HOR_DIST", real, 0.0, min=0.0, max=10000.0, unit="m", description="Max distance from home (0: off)"),
         Param("GF_MAX_VER_DIST", real, 0.0, min=0.0, max=10000.0, unit="m", description="Max height above home (0: off)"),
     ]
-    seen = {p.name for p in params}
+    own = {p.name for p in params}
     meta = getattr(stack, "parameter_meta", None)  # (min, max, unit, description) per gain, when the stack knows them
     for name, value in stack.parameters().items():
-        if name not in seen:
-            seen.add(name)
-            lo, hi, unit, text = meta(name) if meta is not None else (-math.inf, math.inf, "", "")
-            params.append(Param(name, real, value, None, lambda v, n=name: stack.set_param(n, v),
-                                min=lo, max=hi, unit=unit, description=text))
+        if name in own:
+            raise ValueError(f"flight stack parameter {name!r} collides with the vehicle's own")
+        lo, hi, unit, text = meta(name) if meta is not None else (-math.inf, math.inf, "", "")
+        params.append(Param(name, real, value, None, lambda v, n=name: stack.set_param(n, v),
+                            min=lo, max=hi, unit=unit, description=text))
     return ParamTable(params)
