@@ -1,1 +1,3 @@
-"""The PX4-like MAVLink vehicle: PX4's commander reduced to a lab quadrotor, its message handlers, telemetry, parameters, signing and UDP links."""
+"""The PX4-like MAVLink vehicle: ``core`` (socket-free: PX4's commander, parameters, a ``stack.FlightStack``),
+``handlers`` (the MAVLink answers, on the core), ``vehicle`` (the wall-clock loop and UDP ``link``s), telemetry,
+params, signing."""

@@ -1,1 +1,3 @@
-"""Wire rules every package shares (host, vehicle, bridge): frames, PX4 modes and type masks, the zenoh session."""
+"""Wire rules every package shares (host, vehicle, bridge), one owner each: ``frames`` (z-up <-> NED, Euler,
+rotations), ``mavlink`` (MAVLink's numbers and type masks), ``px4`` (PX4 custom modes), ``ports`` (instance N's
+ports), ``pose`` and ``statustext`` (codecs), ``vehicle_url`` (``--vehicle``), ``zenoh_session``."""
