@@ -28,6 +28,7 @@ from firmware_model.wire.ports import MAX_INSTANCE, ports
 from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
 from firmware_model.options import Controller, MocapMode
 from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
+from trajectories.files import prepare_output_dir
 
 READY_PREFIX = "emulate: ready"
 EMULATOR_READY_TIMEOUT_S = 120.0  # s: a cold numba cache compiles the flight stack first
@@ -48,6 +49,7 @@ class FlyOptions:
     mocap: MocapMode = MocapMode.INTERNAL
     out: str | None = None
     signing_key: str | None = None
+    zenoh_config: str | None = None  # the host's zenoh session (--mocap zenoh, real vehicle)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "controller", parse_choice(Controller, self.controller, "--controller", "controller"))
@@ -79,6 +81,11 @@ def validate(opts: FlyOptions) -> None:
     target = opts.target
     if target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
         raise InputError(f"--vehicle {opts.vehicle}: the Crazyflie gateway is not part of this build yet")
+    if opts.zenoh_config is not None and opts.mocap != "zenoh":
+        raise InputError("--zenoh-config: only with --mocap zenoh")
+    if opts.zenoh_config is not None and opts.emulated:
+        raise InputError("--zenoh-config: with --vehicle emulated, fly lays out its own loopback fabric for "
+                         "its children; give a config with a real vehicle (and run the bridge with its own)")
     if not opts.emulated and opts.speed != 1.0:
         raise InputError("--speed: only for --vehicle emulated (a real vehicle flies in real time)")
 
@@ -194,7 +201,7 @@ def _start_children(opts: FlyOptions, profile: Any, configs: dict[str, str], out
     emu.wait_ready(EMULATOR_READY_TIMEOUT_S, interrupted)
     if opts.mocap == "zenoh":
         argv = bridge_argv(instance=opts.instance, zenoh_config=configs["bridge"], speed=opts.speed,
-                           lost_after_s=profile.failsafe.mocap_timeout_s)
+                           lost_after_s=profile.failsafe.mocap_timeout_s, signing_key=opts.signing_key)
         br = Child("the mocap bridge", argv, out / "bridge.log", BRIDGE_READY_PREFIX)
         children.append(br)
         say(f"fly: started the mocap bridge (pid {br.pid})")
@@ -202,7 +209,11 @@ def _start_children(opts: FlyOptions, profile: Any, configs: dict[str, str], out
 
 
 def _alive_check(children: list) -> Any:
-    """Return a function giving why a child died mid-flight (one line), or None while all run."""
+    """Return a function giving why a child died mid-flight (one line), or None while all run.
+
+    The session gets two: the emulator's (gone: the vehicle is lost) and the helpers' (the bridge
+    gone is lost mocap: the vehicle still answers and is landed).
+    """
     def vehicle_alive() -> str | None:
         for ch in children:
             code = ch.exited()
@@ -228,10 +239,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     traj, profile, key, plan = _prepare(opts)
     out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
     created = not out.exists()
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"--out {out}: cannot create the run directory: {exc.strerror}") from None
+    prepare_output_dir(out, "--out")  # exists, or made, and writable: else exit 2 before anything flies
     client = _open_link(opts, out, created, key)
     writer = RunWriter(out, trajectory=traj, controller=opts.controller,
                        mode=RunMode.of(opts.feedforward),
@@ -251,12 +259,13 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
 
                 if opts.emulated:
                     configs = write_configs(Path(scratch.name), opts.instance)
-                mocap_feed = MocapFeed(configs.get("host"), opts.instance, telemetry)
+                mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance, telemetry)
             _start_children(opts, profile, configs, out, children, say, lambda: interrupts.count > 0)
             clock = SessionClock(opts.speed)
             session = Session(client, clock, plan, profile, writer=writer, interrupts=interrupts,
                               measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
-                              progress=progress.update, vehicle_alive=_alive_check(children), log=say)
+                              progress=progress.update, vehicle_alive=_alive_check(children[:1]),
+                              helpers_alive=_alive_check(children[1:]), log=say)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
                 mocap_feed.listener = session.on_mocap

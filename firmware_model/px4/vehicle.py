@@ -27,6 +27,7 @@ import math
 import select
 import time
 from array import array
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -35,7 +36,9 @@ from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.px4 import telemetry
 from firmware_model.px4.core import CoreConfig, VehicleCore
 from firmware_model.px4.handlers import MessageHandler
+from firmware_model.px4.geofence import FenceBox
 from firmware_model.px4.link import LinkFaults, MavlinkLink
+from firmware_model.px4.signing import SigningStreams
 from firmware_model.px4.stack import TICK_HZ
 from firmware_model.wire.ports import MAX_INSTANCE, ports
 from firmware_model.options import Controller, MocapMode
@@ -68,6 +71,7 @@ class VehicleConfig:
     start_pos: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, lab frame: where the vehicle boots on the floor
     duration_s: float | None = None  # stop after this much vehicle time (benchmarks); None = until stopped
     seed: int = 0
+    fence: FenceBox | None = None  # the lab fence of `--profile` (firmware_model.px4.geofence)
 
     def __post_init__(self) -> None:
         if not (0 <= self.instance <= MAX_INSTANCE):
@@ -119,26 +123,31 @@ class Vehicle:
         self.core = VehicleCore(CoreConfig(
             sysid=c.sysid, controller=c.controller, params=c.params, estimate=c.estimate,
             external_estimate=c.mocap is MocapMode.ZENOH,
-            estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed))
+            estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed, fence=c.fence))
         self.links: list[MavlinkLink] = []
         self.counters: dict[str, object] = {}  # link name -> LinkCounters, filled by close()
         pt = ports(c.instance)
+        streams = SigningStreams()  # one replay record for the vehicle: a frame replayed to the other port is stale
         try:
             self.links.append(MavlinkLink("api", pt.api_local, ("127.0.0.1", pt.api_target),
-                                          c.sysid, 1, c.faults, c.signing_key, link_id=0, seed=c.seed))
+                                          c.sysid, 1, c.faults, c.signing_key, link_id=0, seed=c.seed,
+                                          signing_streams=streams))
             self.links.append(MavlinkLink("gcs", pt.gcs_local, ("127.0.0.1", pt.gcs_target),
-                                          c.sysid, 1, c.faults, c.signing_key, link_id=1, seed=c.seed + 1))
+                                          c.sysid, 1, c.faults, c.signing_key, link_id=1, seed=c.seed + 1,
+                                          signing_streams=streams))
         except InputError:
             self.close()
             raise
         self.schedules = [telemetry.StreamSchedule(telemetry.API_INTERVALS), telemetry.StreamSchedule(telemetry.GCS_INTERVALS)]
         self.handler = MessageHandler(self.core, self)
+        self._pending = [deque() for _ in self.links]  # per link: messages read, not yet handled
         self._mocap = None
         if c.mocap is MocapMode.ZENOH:
             from firmware_model.crazyflie.virtual_mocap import VirtualMocap  # zenoh loads a native library: only when asked
 
             dropouts = [(c.estimate_dropout[0], sum(c.estimate_dropout))] if c.estimate_dropout else []
-            self._mocap = VirtualMocap(f"cf{c.sysid}", c.zenoh_config, dropouts=dropouts, seed=c.seed)
+            self._mocap = VirtualMocap(f"cf{c.sysid}", c.zenoh_config, dropouts=dropouts, seed=c.seed,
+                                       instance=c.instance)
         self._truth = None
         if c.truth_log:
             self._open_truth(c.truth_log)
@@ -293,14 +302,28 @@ class Vehicle:
                 return
 
     def _read_input(self, now: float) -> None:
+        """Handle input within INPUT_BUDGET_S; what does not fit waits for the next cycle, never dropped.
+
+        A link reads more datagrams only while fewer than MAX_DATAGRAMS messages wait, so under a
+        flood the excess stays in the kernel's socket buffer (which drops it), never in ours; every
+        cycle handles at least one waiting message per link, so the backlog always moves.
+        """
         budget_end = now + INPUT_BUDGET_S
-        for link in self.links:
-            for msg, addr in link.receive(MAX_DATAGRAMS):
+        for link, pending in zip(self.links, self._pending):
+            if len(pending) < MAX_DATAGRAMS:
+                refused = link.counters.bad_signatures
+                pending.extend(link.receive(MAX_DATAGRAMS))
+                if link.counters.bad_signatures > refused and link.refused_from is not None:
+                    # the sender cannot tell why it is ignored: name signing (at most once per WARN_EVERY_S)
+                    host, port = link.refused_from
+                    self.handler.warn(f"Signing: dropped frames from {host}:{port}")  # <= 50 chars: one STATUSTEXT
+            handled = 0
+            while pending and (handled == 0 or time.monotonic() <= budget_end):
+                msg, addr = pending.popleft()
                 link.reply_to = addr  # answers go to the asker only
                 self.handler.handle(link, msg)
                 link.reply_to = None
-                if time.monotonic() > budget_end:
-                    break
+                handled += 1
         for link in self.links:
             link.flush()
 
