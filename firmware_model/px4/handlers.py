@@ -360,17 +360,11 @@ class MessageHandler:
         dt = t - last[0]
         return tuple((a - b) / dt for a, b in zip(pos, last[1]))  # type: ignore[return-value]
 
-    def _command_long(self, link, msg) -> None:
+    def _command_message(self, link, msg) -> None:
         if msg.command in (M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_GET_MESSAGE_INTERVAL):
             self._interval(link, msg)
         else:
-            self._command(link, msg, False)
-
-    def _command_int(self, link, msg) -> None:
-        if msg.command in (M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_GET_MESSAGE_INTERVAL):
-            self._interval(link, msg)
-        else:
-            self._command(link, msg, True)
+            self._command(link, msg, msg.get_msgId() == M.MAVLINK_MSG_ID_COMMAND_INT)
 
     def _interval(self, link, msg) -> None:
         # per link, as PX4: the interval applies to the link the command came in on
@@ -387,8 +381,8 @@ class MessageHandler:
 
 
 _DISPATCH = {
-    M.MAVLINK_MSG_ID_COMMAND_LONG: MessageHandler._command_long,
-    M.MAVLINK_MSG_ID_COMMAND_INT: MessageHandler._command_int,
+    M.MAVLINK_MSG_ID_COMMAND_LONG: MessageHandler._command_message,
+    M.MAVLINK_MSG_ID_COMMAND_INT: MessageHandler._command_message,
     M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: MessageHandler._param_request_list,
     M.MAVLINK_MSG_ID_PARAM_REQUEST_READ: MessageHandler._param_request_read,
     M.MAVLINK_MSG_ID_PARAM_SET: MessageHandler._param_set,
