@@ -34,7 +34,7 @@ from firmware_model.wire.ports import ports
 
 os.environ.setdefault("MAVLINK20", "1")
 
-INSTANCE = 66  # UDP 14646/14647 and zenoh 17480..17482: the bridge range, above what the tests use
+INSTANCE = 36  # and 37: UDP 14616/14617 (no other benchmark: emulate 29, fly 39); zenoh 17480..17482, below the fabric
 ZPORT = 17480
 MULTI_UDP_BASE = 14700  # 10 bodies: 14700..14709, outside every emulator instance's ports
 

@@ -37,7 +37,7 @@ import time
 import bench
 from firmware_model.wire.ports import ports
 
-PORT = ports(99).api_target  # instance 99: never handed out to tests (tests/instances.py)
+PORT = ports(39).api_target  # instance 39: no other benchmark uses it (emulate 29, bridge 36-37)
 FPS = 30.0
 
 

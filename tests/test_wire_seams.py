@@ -17,9 +17,9 @@ def test_ports_of_an_instance_are_px4_sitl_s():
     assert (p.api_target, p.api_local, p.gcs_target, p.gcs_local, p.crtp) == (14543, 14583, 14550, 18573, 19853)
     assert p.host_url == "udpin:0.0.0.0:14543" and p.vehicle_url == "udpout:127.0.0.1:14583"
     assert p.crtp_uri == "udp://127.0.0.1:19853"
-    assert (p.fabric_host, p.fabric_emulator) == (17506, 17507) and ports(53).fabric_host == 17506
+    assert (p.fabric_host, p.fabric_emulator) == (17506, 17507)
     with pytest.raises(ValueError):
-        ports(201)
+        ports(40)  # PX4 SITL's own scheme collides from 40: 14540+40 is instance 0's 14580
 
 
 @pytest.mark.parametrize("spec, kind, url", [
