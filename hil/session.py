@@ -190,7 +190,7 @@ class Session:
         now = self.clock.now()
         helper = self.helpers_alive()
         if helper:  # the vehicle still answers: bring it down, never leave it to be stopped in the air
-            raise _Stop(helper, "land" if flying else "none",
+            raise Stop(helper, "land" if flying else "none",
                         failsafe={"t": round(now, 3), "cause": helper, "action": "land", "kind": "helper"})
         if self.monitor is not None:
             trig = self.monitor.poll(now)

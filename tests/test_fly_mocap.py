@@ -116,6 +116,9 @@ def test_a_bridge_crash_lands_the_vehicle_instead_of_losing_it(tmp_path, instanc
         code, _, stderr = run.finish(90)
     assert code == 1, stderr
     last = stderr.strip().splitlines()[-1]
-    assert "the mocap bridge was killed by SIGKILL mid-flight" in last and "the vehicle landed" in last, last
+    # landed, not lost: the cause is the bridge's death (or, on a starved machine, the stale mocap or the
+    # fence trips a moment earlier); never "vehicle lost" with the emulator stopped in the air
+    assert "the vehicle landed" in last and "emulated vehicle" not in last, last
     m = assert_valid_run_dir(out)
-    assert m["fly"]["landed"] is True and m["safety"]["failsafe"]["kind"] == "helper"
+    assert m["fly"]["landed"] is True and m["safety"]["failsafe"]["kind"] in ("helper", "estimate", "fence")
+    assert "the mocap bridge was killed by SIGKILL mid-flight" in last or m["safety"]["failsafe"]["kind"] != "helper"

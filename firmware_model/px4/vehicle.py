@@ -306,13 +306,17 @@ class Vehicle:
 
         A link reads more datagrams only while fewer than MAX_DATAGRAMS messages wait, so under a
         flood the excess stays in the kernel's socket buffer (which drops it), never in ours; every
-        cycle handles at least one waiting message per link, so the backlog always moves.
+        cycle handles at least one waiting message per link, so the backlog always moves. Streamed
+        state that a newer message of the same kind from the same sender supersedes (mocap
+        estimates, setpoints, heartbeats) is not kept waiting: a late estimate is worse than none.
         """
         budget_end = now + INPUT_BUDGET_S
         for link, pending in zip(self.links, self._pending):
             if len(pending) < MAX_DATAGRAMS:
                 refused = link.counters.bad_signatures
                 pending.extend(link.receive(MAX_DATAGRAMS))
+                if len(pending) > 1:
+                    _coalesce(pending)
                 if link.counters.bad_signatures > refused and link.refused_from is not None:
                     # the sender cannot tell why it is ignored: name signing (at most once per WARN_EVERY_S)
                     host, port = link.refused_from
@@ -347,3 +351,24 @@ class Vehicle:
         if getattr(self, "_truth", None) is not None:
             self._truth.close()
             self._truth = None
+
+
+# streamed messages a newer one of the same kind from the same sender makes worthless (never commands)
+_SUPERSEDED = frozenset(("ODOMETRY", "VISION_POSITION_ESTIMATE", "SET_POSITION_TARGET_LOCAL_NED", "HEARTBEAT"))
+
+
+def _coalesce(pending: deque) -> None:
+    """Drop waiting streamed messages that a newer one of their kind and sender supersedes (in place)."""
+    seen: set = set()
+    kept = []
+    for msg, addr in reversed(pending):
+        kind = msg.get_type()
+        if kind in _SUPERSEDED:
+            key = (kind, addr, msg.get_srcSystem(), msg.get_srcComponent())
+            if key in seen:
+                continue
+            seen.add(key)
+        kept.append((msg, addr))
+    if len(kept) != len(pending):
+        pending.clear()
+        pending.extend(reversed(kept))
