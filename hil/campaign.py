@@ -7,35 +7,41 @@ Writes into the campaign directory:
     dtw.md        paper Table III layout: DTW minimum-path distance in m, 3 decimals
     summary.csv   one row per run (scores, guard counts, status, run directory)
     <trial>-<controller>[-ff]/   one run directory per trial and controller
-    plots/<trial>.png   reference and every controller's response per axis (paper Fig. 3)
+    plots/<trial>.png   reference and every controller's response per axis (paper Fig. 3);
+                  not with ``plots=False`` (`--no-plots`: tables only, the runs' figures skipped too)
 
-Runs go to a process pool (``--jobs``, default: the number of cores),
-longest trial first so the pool drains evenly. Workers are forked after the
-parent has imported the pipeline and loaded the controllers' compiled
-kernels, so each does not pay that again. A failed run is reported, marked in the
-tables and summary.csv, and makes the campaign exit non-zero; the other runs
-still finish.
+Runs go to an executor (``hil.executor``): local worker processes (``--jobs``,
+default the cores), forked once after the parent loaded the pipeline and the
+controllers' compiled kernels, or the workers of a Dask scheduler; longest
+trial first so the workers drain evenly. A Dask worker cannot write to this
+machine's disk, so there each run is written to a scratch directory and its
+files come back with the result (``Outcome.files``). A failed run is
+reported, marked in the tables and summary.csv, and makes the campaign exit
+non-zero; the other runs still finish.
 """
 
 from __future__ import annotations
 
-import csv
+import dataclasses
 import gc
-import io
-import multiprocessing
 import os
+import shutil
 import sys
+import tempfile
 import time
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence, TextIO
 
+from hil import campaign_output as output
+from hil.executor import Executor, default_jobs, open_executor
+from hil.gains_file import GainsFile
 from hil.rundir import write_atomic
 from trajectories.errors import FlightAborted, InputError, KickflightError
 
-SUMMARY_COLUMNS = ("trajectory", "controller", "mode", "mse_x", "mse_z", "dtw_x", "dtw_z", "lag_x_s", "lag_z_s",
-                   "samples", "duration_s", "clamped", "breaches", "guard_max_shift_mm", "sim_wall_s", "status", "run_dir")
+SUMMARY_COLUMNS = output.SUMMARY_COLUMNS
+__all__ = ["CampaignResult", "Outcome", "Task", "default_jobs", "execute", "plan", "raise_if_failed", "run_campaign",
+           "run_task"]
 
 
 @dataclass(frozen=True)
@@ -49,6 +55,9 @@ class Task:
     feedforward: bool
     profile_path: str | None
     out_dir: str  # this run's directory
+    gains: tuple[tuple[str, float], ...] = ()  # controller gain overrides (from --gains)
+    plots: bool = True  # the run's own figures
+    collect_files: bool = False  # write to a scratch directory and return the files (remote workers)
 
 
 @dataclass(frozen=True)
@@ -58,6 +67,7 @@ class Outcome:
     task: Task
     row: dict[str, Any] = field(default_factory=dict)  # SUMMARY_COLUMNS values; empty when failed
     error: str | None = None  # one-line reason when failed
+    files: tuple[tuple[str, bytes], ...] = ()  # (path relative to the run directory, content) if collected
 
 
 @dataclass(frozen=True)
@@ -70,6 +80,7 @@ class CampaignResult:
     mse_md: str  # text of mse.md
     dtw_md: str  # text of dtw.md
     plot_errors: tuple[str, ...] = ()  # comparison figures that could not be drawn
+    executor: str = "local"  # where the runs went
 
     @property
     def failures(self) -> tuple[Outcome, ...]:
@@ -77,17 +88,26 @@ class CampaignResult:
         return tuple(o for o in self.outcomes if o.error is not None)
 
 
+def _collect(directory: Path) -> tuple[tuple[str, bytes], ...]:
+    return tuple((str(p.relative_to(directory)), p.read_bytes()) for p in sorted(directory.rglob("*")) if p.is_file())
+
+
 def run_task(task: Task) -> Outcome:
     """Fly one task and return its Outcome; never raises (a failure is an Outcome with an error)."""
     from hil import simulate
 
+    scratch = tempfile.mkdtemp(prefix="kickflight-run-") if task.collect_files else None
     try:
-        spec = simulate.prepare(task.spec, task.controller, task.feedforward, task.profile_path)
-        res = simulate.run(spec, task.out_dir)
+        spec = simulate.prepare(task.spec, task.controller, task.feedforward, task.profile_path, gains=task.gains)
+        res = simulate.run(spec, scratch or task.out_dir, plots=task.plots)
+        files = _collect(Path(scratch)) if scratch else ()
     except KickflightError as exc:
         return Outcome(task, error=str(exc))
     except Exception as exc:  # a bug must not take the other runs down; it is reported and fails the campaign
         return Outcome(task, error=f"internal error: {type(exc).__name__}: {exc}")
+    finally:
+        if scratch:
+            shutil.rmtree(scratch, ignore_errors=True)
     m = res.metrics
     row = {
         "trajectory": m.trajectory, "controller": m.controller, "mode": m.mode,
@@ -95,14 +115,14 @@ def run_task(task: Task) -> Outcome:
         "lag_x_s": m.lag_s["x"], "lag_z_s": m.lag_s["z"], "samples": m.samples, "duration_s": m.duration_s,
         "clamped": m.safety.get("clamped", 0), "breaches": m.safety.get("breaches", 0),
         "guard_max_shift_mm": res.guard_max_shift_m * 1e3, "sim_wall_s": res.sim_wall_s,
-        "status": "ok", "run_dir": str(res.directory),
+        "status": "ok", "run_dir": task.out_dir,
         "max_deviation_mm": res.max_deviation_m * 1e3,  # not a summary column: for the tables' note
     }
-    return Outcome(task, row=row)
+    return Outcome(task, row=row, files=files)
 
 
 def plan(specs: Sequence[str], controllers: Sequence[str], feedforward: bool, profile_path: str | None,
-         out_dir: Path) -> list[Task]:
+         out_dir: Path, gains: GainsFile | None = None, plots: bool = True) -> list[Task]:
     """Return the campaign's tasks in table order, after validating every input (InputError before any run)."""
     from hil import simulate
     from trajectories import load_trajectory
@@ -126,59 +146,23 @@ def plan(specs: Sequence[str], controllers: Sequence[str], feedforward: bool, pr
     suffix = "-ff" if feedforward else ""
     return [
         Task(spec=s, trajectory_id=t.id, duration_s=t.duration, controller=c, feedforward=feedforward,
-             profile_path=profile_path, out_dir=str(out_dir / f"{t.id}-{c}{suffix}"))
+             profile_path=profile_path, out_dir=str(out_dir / f"{t.id}-{c}{suffix}"),
+             gains=gains.for_controller(c) if gains else (), plots=plots)
         for s, t in zip(specs, trajs) for c in controllers
     ]
 
 
-class Progress:
-    """A progress bar on a terminal, a plain line per finished run otherwise."""
+def warm_up(controllers: Sequence[str], plots: bool = True) -> None:
+    """Import the pipeline and load each controller's compiled kernel in this process (before forking workers)."""
+    if plots:
+        import matplotlib
 
-    def __init__(self, total: int, stream: TextIO | None = None) -> None:
-        self.total, self.done, self.failed = total, 0, 0
-        self.stream = stream or sys.stderr
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.start = time.perf_counter()
+        matplotlib.use("Agg", force=True)
+        import matplotlib.pyplot  # noqa: F401
 
-    def update(self, outcome: Outcome) -> None:
-        """Account for one finished run and redraw."""
-        self.done += 1
-        task = outcome.task
-        el = time.perf_counter() - self.start
-        if outcome.error is not None:
-            self.failed += 1
-            what = f"FAILED: {outcome.error}"
-        else:
-            r = outcome.row
-            what = f"ok  mse x {r['mse_x'] * 1e3:.3f} z {r['mse_z'] * 1e3:.3f} (1e-3 m^2)"
-        name = f"{task.trajectory_id} {task.controller}"
-        if self.tty:
-            width = 28
-            fill = int(width * self.done / self.total)
-            bar = "#" * fill + "-" * (width - fill)
-            fails = f" {self.failed} failed" if self.failed else ""
-            self.stream.write(f"\r\x1b[2K[{bar}] {self.done}/{self.total} {el:5.1f} s{fails}  {name}")
-            if outcome.error is not None:
-                self.stream.write(f"\n{name}: {what}\n")
-            if self.done == self.total:
-                self.stream.write("\n")
-        else:
-            self.stream.write(f"campaign: {self.done}/{self.total} {name} {what} [{el:.1f} s]\n")
-        self.stream.flush()
-
-
-def _warm_up(controllers: Sequence[str]) -> None:
-    # Import the pipeline (and matplotlib) and load each controller's compiled
-    # kernel in the parent before forking, so every worker starts with them
-    # instead of paying ~1-2 s per controller again.
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot  # noqa: F401
-
+        import hil.plots  # noqa: F401
     import firmware_model.crazyflie.simulator  # noqa: F401
-    import hil.plots  # noqa: F401
-    import hil.simulate  # noqa: F401
+    import hil.simulate
     import safety.guard  # noqa: F401
     import trajectories.smoothing  # noqa: F401
 
@@ -189,212 +173,93 @@ def _warm_up(controllers: Sequence[str]) -> None:
 
 
 @dataclass(frozen=True)
-class CompareJob:
-    """One trial's comparison figure: every controller's response over the reference (paper Fig. 3)."""
+class _Warm:
+    """A picklable warm-up for an executor (Dask runs it on every worker)."""
 
-    trajectory_id: str
-    mode: str
-    runs: tuple[tuple[str, str, dict], ...]  # (controller, run directory, {"x": mse, "z": mse})
-    path: str  # the PNG to write
+    controllers: tuple[str, ...]
+    plots: bool
 
-
-def compare_trial(job: CompareJob) -> str | None:
-    """Write one comparison figure; return None, or the one-line reason it failed."""
-    from hil.plots import plot_comparison
-    from hil.rundir import FLIGHT_CSV, read_flight_csv
-
-    try:
-        flights = {c: read_flight_csv(Path(d) / FLIGHT_CSV) for c, d, _ in job.runs}
-        plot_comparison(job.trajectory_id, job.mode, flights, {c: m for c, _, m in job.runs}, Path(job.path))
-    except Exception as exc:  # reported, and fails the campaign, like a failed run
-        return f"comparison plot {job.path}: {type(exc).__name__}: {exc}"
-    return None
+    def __call__(self) -> None:
+        warm_up(self.controllers, self.plots)
 
 
-class _Comparisons:
-    """Collects finished runs and yields a CompareJob when every controller of a trial has succeeded."""
-
-    def __init__(self, tasks: Sequence[Task], plots_dir: Path | None) -> None:
-        self.plots_dir = plots_dir
-        self.expected: dict[str, int] = {}
-        self.rank = {(t.trajectory_id, t.controller): k for k, t in enumerate(tasks)}  # --controllers order
-        for t in tasks:
-            self.expected[t.trajectory_id] = self.expected.get(t.trajectory_id, 0) + 1
-        self.done: dict[str, list[Outcome]] = {}
-
-    def add(self, o: Outcome) -> CompareJob | None:
-        if self.plots_dir is None:
-            return None
-        runs = self.done.setdefault(o.task.trajectory_id, [])
-        runs.append(o)
-        if len(runs) < self.expected[o.task.trajectory_id] or any(r.error for r in runs):
-            return None
-        runs.sort(key=lambda r: self.rank[(r.task.trajectory_id, r.task.controller)])
-        return CompareJob(
-            trajectory_id=o.task.trajectory_id, mode=o.row["mode"],
-            runs=tuple((r.task.controller, r.task.out_dir, {"x": r.row["mse_x"], "z": r.row["mse_z"]}) for r in runs),
-            path=str(self.plots_dir / f"{o.task.trajectory_id}.png"),
-        )
+def _write_files(outcome: Outcome) -> None:
+    base = Path(outcome.task.out_dir)
+    for rel, data in outcome.files:
+        path = base / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
 
 
-def execute(tasks: Sequence[Task], jobs: int, progress: Progress | None = None,
+def execute(tasks: Sequence[Task], executor: Executor, progress: output.Progress | None = None,
             plots_dir: Path | None = None) -> tuple[list[Outcome], list[str]]:
-    """Run ``tasks`` on ``jobs`` processes (1: in this process); return outcomes in task order and plot errors.
+    """Run ``tasks`` on ``executor``; return outcomes in task order and the comparison figures' errors.
 
     With ``plots_dir``, each trial whose runs all succeeded also gets its
-    comparison figure ``plots_dir/<trial>.png``, drawn on the pool as soon as
-    its last run finishes.
+    comparison figure ``plots_dir/<trial>.png``, drawn on the executor too.
     """
+    if not executor.shares_filesystem:
+        tasks = [dataclasses.replace(t, collect_files=True) for t in tasks]
     order = sorted(range(len(tasks)), key=lambda i: -tasks[i].duration_s)
+
+    def done(k: int, result: Any) -> None:
+        i = order[k]
+        o = result if isinstance(result, Outcome) else Outcome(tasks[i], error=getattr(result, "message", str(result)))
+        if o.files:
+            _write_files(o)
+        if progress:
+            progress.update(o)
+        outcomes[i] = Outcome(o.task, o.row, o.error)  # the files are on disk now: do not keep them in memory
+
     outcomes: dict[int, Outcome] = {}
-    comparisons = _Comparisons(tasks, plots_dir)
+    executor.map(run_task, [tasks[i] for i in order], chunk=1, on_result=done)
+    result = [outcomes[i] for i in range(len(tasks))]
+    errors: list[str] = []
     if plots_dir is not None:
         plots_dir.mkdir(parents=True, exist_ok=True)
-    errors: list[str] = []
-    if jobs <= 1 or len(tasks) <= 1:
-        for i in order:
-            outcomes[i] = run_task(tasks[i])
-            if progress:
-                progress.update(outcomes[i])
-            job = comparisons.add(outcomes[i])
-            err = compare_trial(job) if job else None
+        jobs = output.comparison_jobs(result, plots_dir)
+        for job, drawn in zip(jobs, executor.map(output.compare_trial, jobs)):
+            err, png = drawn if isinstance(drawn, tuple) else (drawn.message, b"")
             if err:
                 errors.append(err)
-        return [outcomes[i] for i in range(len(tasks))], errors
-    _warm_up(sorted({t.controller for t in tasks}))
-    # fork, explicitly (Python 3.14 defaults to forkserver): the workers inherit
-    # the warmed pipeline, and spawn-style starts would re-run `python -m hil`.
-    ctx = multiprocessing.get_context("fork")
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
-        futures: dict[Future, int] = {pool.submit(run_task, tasks[i]): i for i in order}
-        plot_futures: dict[Future, str] = {}
-        pending = set(futures)
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in finished:
-                if fut in plot_futures:
-                    try:
-                        err = fut.result()
-                    except Exception as exc:  # the worker process itself died
-                        err = f"comparison plot {plot_futures[fut]}: worker failed: {exc}"
-                    if err:
-                        errors.append(err)
-                    continue
-                i = futures[fut]
-                try:
-                    outcomes[i] = fut.result()
-                except Exception as exc:  # the worker process itself died (killed, out of memory)
-                    outcomes[i] = Outcome(tasks[i], error=f"worker failed: {type(exc).__name__}: {exc}")
-                if progress:
-                    progress.update(outcomes[i])
-                job = comparisons.add(outcomes[i])
-                if job:
-                    pf = pool.submit(compare_trial, job)
-                    plot_futures[pf] = job.path
-                    pending.add(pf)
-    gc.unfreeze()  # the workers are gone: the parent's objects are collectable again
-    return [outcomes[i] for i in range(len(tasks))], errors
-
-
-def _table(outcomes: Sequence[Outcome], metric: str, scale: float, title: str) -> str:
-    trials: list[str] = []
-    controllers: list[str] = []
-    cell: dict[tuple[str, str], Outcome] = {}
-    for o in outcomes:
-        t, c = o.task.trajectory_id, o.task.controller
-        if t not in trials:
-            trials.append(t)
-        if c not in controllers:
-            controllers.append(c)
-        cell[(t, c)] = o
-    lines = [title, "", "| | " + " | ".join(trials) + " |", "|---|" + "---:|" * len(trials)]
-    for axis in ("x", "z"):
-        for c in controllers:
-            vals = []
-            for t in trials:
-                o = cell.get((t, c))
-                v = None if o is None or o.error is not None else o.row.get(f"{metric}_{axis}")
-                if o is not None and o.error is not None:
-                    vals.append("failed")
-                else:
-                    vals.append("n/a" if v is None else f"{v * scale:.3f}")
-            lines.append(f"| {axis} {c} | " + " | ".join(vals) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def _shaping_note(outcomes: Sequence[Outcome]) -> str:
-    # The guard's speed/acceleration shaping can move setpoints away from the
-    # ankle path; where it moved them further than the profile's
-    # max_deviation (which `hil check` refuses for a flight), say so, since the
-    # scores are against the unshaped path.
-    worst: dict[str, float] = {}
-    limit = None
-    for o in outcomes:
-        if o.error is None and o.row["guard_max_shift_mm"] > o.row["max_deviation_mm"]:
-            t = o.task.trajectory_id
-            worst[t] = max(worst.get(t, 0.0), o.row["guard_max_shift_mm"])
-            limit = o.row["max_deviation_mm"]
-    if not worst:
-        return ""
-    listed = ", ".join(f"{t} ({mm:.1f} mm)" for t, mm in worst.items())
-    return (f"\nThe safety guard's speed/acceleration shaping moved setpoints more than limits.max_deviation "
-            f"({limit:.1f} mm) in: {listed}; scores are against the unshaped trajectory.\n")
-
-
-def tables(outcomes: Sequence[Outcome], mode: str) -> tuple[str, str]:
-    """Return the text of mse.md and dtw.md (paper Tables II and III layout)."""
-    where = f"in-process simulation, {mode} mode"
-    note = _shaping_note(outcomes)
-    mse_md = _table(outcomes, "mse", 1e3, f"Mean squared error (all values in 1e-3 m^2), {where}") + note
-    dtw_md = _table(outcomes, "dtw", 1.0, f"Dynamic Time Warping minimum path distance (m), {where}") + note
-    return mse_md, dtw_md
-
-
-def _summary_csv(outcomes: Sequence[Outcome]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(SUMMARY_COLUMNS)
-    for o in outcomes:
-        if o.error is None:
-            w.writerow(["" if o.row[k] is None else (f"{o.row[k]:.9g}" if isinstance(o.row[k], float) else o.row[k])
-                        for k in SUMMARY_COLUMNS])
-        else:
-            t = o.task
-            row = {k: "" for k in SUMMARY_COLUMNS}
-            row.update(trajectory=t.trajectory_id, controller=t.controller,
-                       mode="feedforward" if t.feedforward else "position",
-                       status="failed: " + o.error, run_dir=t.out_dir)
-            w.writerow([row[k] for k in SUMMARY_COLUMNS])
-    return buf.getvalue()
+            else:
+                Path(job.path).write_bytes(png)
+    return result, errors
 
 
 def run_campaign(specs: Sequence[str], controllers: Sequence[str], feedforward: bool, jobs: int, out_dir: str | Path,
-                 profile_path: str | None = None, progress_stream: TextIO | None = None) -> CampaignResult:
-    """Run every trial x controller, write mse.md, dtw.md, summary.csv and the run directories; return the result."""
+                 profile_path: str | None = None, progress_stream: TextIO | None = None, plots: bool = True,
+                 executor: str | None = None, gains: GainsFile | None = None) -> CampaignResult:
+    """Run every trial x controller, write mse.md, dtw.md, summary.csv and the run directories; return the result.
+
+    ``executor``: None or "local" (``jobs`` processes), or "dask://HOST:PORT".
+    ``plots=False``: tables only (no figures, neither per run nor per trial).
+    """
     out = Path(out_dir)
-    tasks = plan(specs, controllers, feedforward, profile_path, out)
+    tasks = plan(specs, controllers, feedforward, profile_path, out, gains=gains, plots=plots)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"--out {out}: cannot create the campaign directory: {exc.strerror}") from None
     start = time.perf_counter()
-    outcomes, plot_errors = execute(tasks, jobs, Progress(len(tasks), progress_stream), plots_dir=out / "plots")
+    warm = _Warm(tuple(sorted({t.controller for t in tasks})), plots)
+    with open_executor(executor, min(jobs, len(tasks)), warm) as ex:
+        try:
+            outcomes, plot_errors = execute(tasks, ex, output.Progress(len(tasks), progress_stream),
+                                            plots_dir=out / "plots" if plots else None)
+        finally:
+            gc.unfreeze()  # the workers are gone: the parent's objects are collectable again
+        name = ex.name
     for err in plot_errors:
         (progress_stream or sys.stderr).write(f"campaign: FAILED: {err}\n")
-    mse_md, dtw_md = tables(outcomes, "feedforward" if feedforward else "position")
+    mse_md, dtw_md = output.tables(outcomes, "feedforward" if feedforward else "position")
     write_atomic(out / "mse.md", mse_md)
     write_atomic(out / "dtw.md", dtw_md)
-    write_atomic(out / "summary.csv", _summary_csv(outcomes))
+    write_atomic(out / "summary.csv", output.summary_csv(outcomes))
     return CampaignResult(directory=out, outcomes=tuple(outcomes), wall_s=time.perf_counter() - start,
-                          mse_md=mse_md, dtw_md=dtw_md, plot_errors=tuple(plot_errors))
-
-
-def default_jobs() -> int:
-    """Return the default --jobs: the cores this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:
-        return max(1, os.cpu_count() or 1)
+                          mse_md=mse_md, dtw_md=dtw_md, plot_errors=tuple(plot_errors), executor=name)
 
 
 def raise_if_failed(result: CampaignResult) -> None:

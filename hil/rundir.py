@@ -40,6 +40,7 @@ MODES = ("position", "feedforward")
 METRICS_KEYS = ("trajectory", "controller", "mode", "vehicle", "mse", "dtw", "samples", "duration_s", "lag_s",
                 "setpoint_rate_hz", "send_jitter_ms", "safety")
 NO_JITTER = {"p50": None, "p99": None, "max": None}  # in-process: no link, nothing measured
+_ROW_FMT = ",".join(["%.6f"] * len(FLIGHT_COLUMNS)) + "\n"  # flight.csv row, as ``RunWriter.add`` formats it
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -165,9 +166,22 @@ class RunWriter:
 
     def add_many(self, t: np.ndarray, ref: np.ndarray, meas: np.ndarray) -> None:
         """Append many rows at once: ``t`` (n,), ``ref`` and ``meas`` (n, 3)."""
-        ref, meas = np.asarray(ref, dtype=float).reshape(-1, 3), np.asarray(meas, dtype=float).reshape(-1, 3)
-        for k, tk in enumerate(np.asarray(t, dtype=float)):
-            self.add(float(tk), ref[k].tolist(), meas[k].tolist())
+        rows = np.column_stack([np.asarray(t, dtype=float).reshape(-1), np.asarray(ref, dtype=float).reshape(-1, 3),
+                                np.asarray(meas, dtype=float).reshape(-1, 3)])
+        bad = ~np.isfinite(rows).all(axis=1)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise ValueError(f"flight.csv row at t={rows[k, 0]}: non-finite value in {rows[k].tolist()}")
+        # One %-format per row (as ``add`` writes them), then the values parsed back from that text, so the
+        # scores are of what the file holds, exactly as row-by-row ``add`` would store them.
+        lines = [_ROW_FMT % tuple(r) for r in rows.tolist()]
+        text = "".join(lines)
+        vals = np.array(text.replace("\n", ",").split(",")[:-1], dtype=float).reshape(-1, 7)
+        prev = self._rows[-1][0] if self._rows else -math.inf
+        if vals.shape[0] and not (vals[0, 0] > prev and np.all(np.diff(vals[:, 0]) > 0.0)):
+            raise ValueError("flight.csv rows: t must increase")
+        self._pending.append(text)
+        self._rows.extend(vals.tolist())
         self.flush()
 
     def flush(self) -> None:

@@ -40,6 +40,7 @@ class RunSpec:
     controller: str  # a key of firmware_model.crazyflie.controllers.CONTROLLERS
     feedforward: bool
     profile: LabProfile
+    gains: tuple[tuple[str, float], ...] = ()  # controller gain overrides (Simulator.set_gain names), from --gains
 
     @property
     def mode(self) -> str:
@@ -74,7 +75,8 @@ def check_controller(name: str, where: str = "--controller") -> str:
     return name
 
 
-def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | None) -> RunSpec:
+def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | None,
+            gains: tuple[tuple[str, float], ...] = ()) -> RunSpec:
     """Return a validated RunSpec: trajectory loaded, controller known, profile and [vehicle] overrides valid."""
     from safety.profile import load_profile
     from trajectories import load_trajectory
@@ -83,7 +85,7 @@ def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | N
     check_controller(controller)
     profile = load_profile(profile_path)
     vehicle_params(profile)  # [vehicle] errors surface before anything runs
-    return RunSpec(trajectory=traj, controller=controller, feedforward=feedforward, profile=profile)
+    return RunSpec(trajectory=traj, controller=controller, feedforward=feedforward, profile=profile, gains=tuple(gains))
 
 
 def vehicle_params(profile: LabProfile):
@@ -129,7 +131,7 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
     guarded = Guard(spec.profile).apply_path(placed.t, placed.pos, vel, acc)
     t0 = time.perf_counter()
     track = simulate_track(vehicle_params(spec.profile), spec.controller, guarded.t, guarded.pos,
-                           vel=guarded.vel, acc=guarded.acc)
+                           vel=guarded.vel, acc=guarded.acc, gains=dict(spec.gains))
     sim_wall = time.perf_counter() - t0
     bad = ~np.isfinite(np.asarray(track.pos)).all(axis=1)
     if bad.any():

@@ -27,9 +27,15 @@ from numba import njit
 from firmware_model.crazyflie.commander import (
     K_ARMED, K_HAVE_SP, K_TICK, MODE_STOP, SP_AX, SP_MODE, SP_STAMP, SP_VX, SP_X, SP_YAW, effective_setpoint,
 )
-from firmware_model.crazyflie.dynamics import X_PX, dynamics_step
+from firmware_model.crazyflie.dynamics import X_PX, X_QX, X_QY, dynamics_step
 from firmware_model.crazyflie.estimate import estimate_update
 from firmware_model.crazyflie.mixer import cap, distribute, pwm_to_thrust
+from firmware_model.crazyflie.params import PWM_MAX
+
+# Flight statistics of run_track, over the track (settling excluded), for `hil tune`'s constraints:
+# ticks with a motor at the PWM cap while the motors run; the lowest/highest true position (m);
+# the smallest cos(tilt) = R22 of body -> lab (1 = level).
+ST_SAT_TICKS, ST_LO, ST_HI, ST_MIN_COS_TILT, ST_SIZE = 0, 1, 4, 7, 8
 
 
 @njit
@@ -60,14 +66,37 @@ def run_ticks(control, n, dt, arrays):
 
 
 @njit
-def run_track(control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos):
+def _track_stats(x, k, fcmd, pwm, stats):
+    if k[K_ARMED] != 0.0 and fcmd[0] + fcmd[1] + fcmd[2] + fcmd[3] > 0.0:
+        if max(max(pwm[0], pwm[1]), max(pwm[2], pwm[3])) >= PWM_MAX:
+            stats[ST_SAT_TICKS] += 1.0
+    for i in range(3):
+        v = x[X_PX + i]
+        if v < stats[ST_LO + i]:
+            stats[ST_LO + i] = v
+        if v > stats[ST_HI + i]:
+            stats[ST_HI + i] = v
+    qx, qy = x[X_QX], x[X_QY]
+    c = 1.0 - 2.0 * (qx * qx + qy * qy)
+    if c < stats[ST_MIN_COS_TILT]:
+        stats[ST_MIN_COS_TILT] = c
+
+
+@njit
+def run_track(control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos, stats):
     """Fly a whole track; return the number of ticks simulated.
 
     Settles ``settle_ticks`` on ``pos[0]`` (the setpoint re-sent every tick, as a
     host streaming it), then applies row j at ``ts[j] - ts[0]`` and holds it until
     the next; ``out_pos[j]`` is the true position at the instant row j is applied.
+    ``stats`` (ST_SIZE) receives the track's flight statistics (layout ``ST_*``).
     """
-    x, sp, k = arrays[0], arrays[2], arrays[4]
+    x, sp, k, pwm, fcmd = arrays[0], arrays[2], arrays[4], arrays[12], arrays[13]
+    for i in range(3):
+        stats[ST_LO + i] = np.inf
+        stats[ST_HI + i] = -np.inf
+    stats[ST_SAT_TICKS] = 0.0
+    stats[ST_MIN_COS_TILT] = 1.0
     n = ts.shape[0]
     ticks = 0
     for i in range(3):
@@ -95,6 +124,7 @@ def run_track(control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_
             target = start + np.rint((ts[j + 1] - ts[0]) / dt)
             while k[K_TICK] < target:
                 tick(control, dt, arrays)
+                _track_stats(x, k, fcmd, pwm, stats)
                 ticks += 1
     return ticks
 
@@ -116,8 +146,8 @@ def bind(module):
     def bound_run_ticks(n, dt, arrays):
         run_ticks(module.control, n, dt, arrays)
 
-    def bound_run_track(settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos):
-        return run_track(module.control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos)
+    def bound_run_track(settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos, stats):
+        return run_track(module.control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos, stats)
 
     for f, what in ((bound_run_ticks, "run_ticks"), (bound_run_track, "run_track")):
         f.__qualname__ = f"bind.{module.NAME}.{what}"

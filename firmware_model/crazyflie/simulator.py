@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +19,7 @@ from firmware_model.crazyflie.commander import (
 )
 from firmware_model.crazyflie.controllers import get_controller
 from firmware_model.crazyflie.dynamics import X_LANDED, X_PX, X_QW, X_QZ, X_R1, X_SIZE, X_VX, X_WX
+from firmware_model.crazyflie.kernel import ST_HI, ST_LO, ST_MIN_COS_TILT, ST_SAT_TICKS, ST_SIZE
 from firmware_model.crazyflie.estimate import (
     E_PX, E_QW, E_SIZE, E_VX, E_WX, EXT_HAVE, EXT_PX, EXT_SIZE, EXT_T, EXT_VX, EXTERNAL_TIMEOUT_S,
     EstimateModel, estimate_init, seed_noise,
@@ -51,6 +52,10 @@ class TrackResult:
     pos: np.ndarray  # (N, 3) m, true position when setpoint k is applied
     steps: int  # physics ticks simulated (settling included)
     wall_s: float  # s, wall time of the compiled run
+    saturated_ticks: int = 0  # track ticks (settling excluded) with a motor at the PWM cap while running
+    pos_min: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, lowest true position per axis over the track
+    pos_max: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, highest true position per axis over the track
+    max_tilt_deg: float = 0.0  # deg, largest tilt of the body z axis from vertical over the track
 
 
 def _vec(v: Sequence[float] | None, n: int, what: str) -> tuple[float, ...]:
@@ -266,13 +271,15 @@ def _rows(a: object, n: int, what: str) -> np.ndarray:
 
 def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarray, pos: np.ndarray,
                    vel: np.ndarray | None = None, acc: np.ndarray | None = None,
-                   estimate: EstimateModel | None = None, settle_s: float = 2.0, seed: int = 0) -> TrackResult:
+                   estimate: EstimateModel | None = None, settle_s: float = 2.0, seed: int = 0,
+                   gains: Mapping[str, float] | None = None) -> TrackResult:
     """Return the true positions of a vehicle flying setpoints ``pos`` (N, 3) at times ``t`` (N,), in one compiled call.
 
     The vehicle starts hovering at ``pos[0]``, settles ``settle_s`` s there, then
     setpoint k (with ``vel``/``acc`` rows as feedforward if given) is applied at
     ``t[k] - t[0]`` and held until the next. A non-finite state (a numerical blow-up
     from absurd overrides) raises FlightAborted rather than returning NaN positions.
+    ``gains`` (gain name -> value, ``Simulator.set_gain`` names) replaces the controller's defaults.
     """
     ts = np.ascontiguousarray(np.asarray(t, dtype=np.float64))
     if ts.ndim != 1 or ts.shape[0] < 1 or not np.all(np.isfinite(ts)):
@@ -287,13 +294,21 @@ def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarra
     if not (math.isfinite(settle_s) and settle_s >= 0.0):
         raise InputError(f"simulate_track settle_s: must be >= 0, got {settle_s!r}")
     sim = Simulator(params, controller, estimate, seed)
+    for name, value in (gains or {}).items():
+        sim.set_gain(name, value)
     sim.reset(pos=tuple(p3[0]), flying=True)
     out = np.zeros((n, 3))
+    st = np.zeros(ST_SIZE)
     start = time.perf_counter()
-    steps = sim._spec.run_track(int(round(settle_s / DT)), ts, p3, v3, a3, use_ff, DT, sim._arrays, out)
+    steps = sim._spec.run_track(int(round(settle_s / DT)), ts, p3, v3, a3, use_ff, DT, sim._arrays, out, st)
     wall = time.perf_counter() - start
     if not np.all(np.isfinite(out)):
         k = int(np.argmax(~np.all(np.isfinite(out), axis=1)))
         raise FlightAborted(f"simulate_track: the simulated vehicle diverged "
                             f"at setpoint {k} (t = {ts[k] - ts[0]:.3f} s, non-finite state) with controller {controller!r}")
-    return TrackResult(t=ts, pos=out, steps=int(steps), wall_s=wall)
+    if not math.isfinite(st[ST_LO]):  # a one-row track flies no tick after settling
+        st[ST_LO:ST_LO + 3] = st[ST_HI:ST_HI + 3] = out[0]
+    tilt = math.degrees(math.acos(min(1.0, max(-1.0, float(st[ST_MIN_COS_TILT])))))
+    return TrackResult(t=ts, pos=out, steps=int(steps), wall_s=wall, saturated_ticks=int(st[ST_SAT_TICKS]),
+                       pos_min=tuple(st[ST_LO:ST_LO + 3].tolist()), pos_max=tuple(st[ST_HI:ST_HI + 3].tolist()),
+                       max_tilt_deg=tilt)

@@ -27,6 +27,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="send the smoothed ankle velocity and acceleration with each setpoint (ignored by pid)")
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel runs (default: number of cores)")
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile for every run (default: built-in)")
+    p.add_argument("--gains", metavar="GAINS.toml", default=None,
+                   help="controller gains by the firmware's parameter names (as written by `hil tune`)")
+    p.add_argument("--no-plots", dest="plots", action="store_false",
+                   help="tables only: no figures (neither the runs' nor the per-trial comparisons)")
+    p.add_argument("--executor", metavar="E", default="local",
+                   help="where the runs go: 'local' processes (default) or 'dask://HOST:PORT', a running "
+                        "Dask distributed scheduler (its workers must import this project)")
     p.add_argument("--out", metavar="DIR", default=None, help="campaign directory (default: runs/campaign-<UTC timestamp>)")
     p.set_defaults(func=run)
 
@@ -34,20 +41,25 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run `hil campaign`; return the exit code."""
     from hil import campaign
+    from hil.executor import parse_executor
+    from hil.gains_file import load_gains
     from trajectories.dataset import bundled_ids
     from trajectories.errors import InputError
 
     if args.jobs is not None and args.jobs < 1:
         raise InputError(f"--jobs: must be at least 1, got {args.jobs}")
     jobs = args.jobs or campaign.default_jobs()
+    parse_executor(args.executor)  # a malformed --executor is refused before anything runs
+    gains = load_gains(args.gains)
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     specs = list(args.traj) or list(bundled_ids())
     out = args.out or f"runs/campaign-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}"
-    result = campaign.run_campaign(specs, controllers, args.feedforward, jobs, out, profile_path=args.profile)
+    result = campaign.run_campaign(specs, controllers, args.feedforward, jobs, out, profile_path=args.profile,
+                                   plots=args.plots, executor=args.executor, gains=gains)
     print(result.mse_md)
     print(result.dtw_md)
     ok = len(result.outcomes) - len(result.failures)
-    print(f"campaign: {ok}/{len(result.outcomes)} runs in {result.wall_s:.1f} s on {jobs} job(s); "
+    print(f"campaign: {ok}/{len(result.outcomes)} runs in {result.wall_s:.1f} s on {result.executor}; "
           f"tables and summary.csv in {result.directory}")
     sys.stdout.flush()
     campaign.raise_if_failed(result)

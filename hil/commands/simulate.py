@@ -25,6 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile (default: built-in defaults)")
     p.add_argument("--feedforward", action="store_true",
                    help="send the smoothed ankle velocity and acceleration with each setpoint (ignored by pid)")
+    p.add_argument("--gains", metavar="GAINS.toml", default=None,
+                   help="controller gains by the firmware's parameter names (as written by `hil tune`)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="run directory (default: runs/<trial>-<controller>[-ff]-<UTC timestamp>)")
     p.set_defaults(func=run)
@@ -39,8 +41,11 @@ def default_out(trajectory_id: str, controller: str, feedforward: bool) -> str:
 def run(args: argparse.Namespace) -> int:
     """Run `hil simulate`; return the exit code."""
     from hil import simulate
+    from hil.gains_file import load_gains
 
-    spec = simulate.prepare(args.traj, args.controller, args.feedforward, args.profile)
+    gains = load_gains(args.gains)
+    spec = simulate.prepare(args.traj, args.controller, args.feedforward, args.profile,
+                            gains=gains.for_controller(args.controller) if gains else ())
     out = args.out or default_out(spec.trajectory.id, spec.controller, spec.feedforward)
     result = simulate.run(spec, out)
     print(simulate.summary_table(result))
