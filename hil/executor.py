@@ -29,6 +29,7 @@ import functools
 import multiprocessing
 import os
 import re
+import socket
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -177,6 +178,7 @@ class DaskExecutor:
             raise InputError("--executor dask://: the 'distributed' package is not installed") from None
         self.address = address
         self.retries = retries
+        _probe(address)
         try:
             self._client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
         except (OSError, TimeoutError) as exc:
@@ -215,6 +217,16 @@ class DaskExecutor:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _probe(address: str) -> None:
+    # A refused or unroutable address fails here at once, rather than after the client's connect timeout.
+    host, port = address.removeprefix("tcp://").rsplit(":", 1)
+    try:
+        socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as exc:
+        raise InputError(f"--executor dask://{host}:{port}: cannot reach the Dask scheduler: "
+                         f"{exc.strerror or exc}") from None
 
 
 Executor = LocalExecutor | DaskExecutor

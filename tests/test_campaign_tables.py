@@ -86,3 +86,26 @@ def test_bad_campaign_inputs_are_refused_before_any_run(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert rc == 2 and len(err) == 1 and err[0].startswith("error:") and needle in err[0]
     assert not out.exists()
+
+
+def test_campaign_no_plots_writes_tables_only_and_the_same_scores(tmp_path, capsys):
+    plotted, bare = tmp_path / "plotted", tmp_path / "bare"
+    assert main(["campaign", "S9-T2", "--controllers", "pid,lee", "--jobs", "1", "--out", str(plotted)]) == 0
+    assert main(["campaign", "S9-T2", "--controllers", "pid,lee", "--jobs", "2", "--no-plots", "--out", str(bare)]) == 0
+    assert not list(bare.rglob("*.png")) and not (bare / "plots").exists()
+    assert len(list(plotted.rglob("*.png"))) == 2 * 3 + 1  # each run's three figures and the comparison
+    for name in ("mse.md", "dtw.md"):  # one process or two, figures or none: the same numbers
+        assert (bare / name).read_text() == (plotted / name).read_text()
+    assert "`hil report DIR` renders them" in (bare / "S9-T2-pid" / "report.md").read_text()
+
+
+def test_campaign_gains_apply_to_their_controller_only(tmp_path, capsys):
+    gains = tmp_path / "g.toml"
+    gains.write_text('[lee]\n"ctrlLee.Kpos_Px" = 2.0\n"ctrlLee.Kpos_Py" = 2.0\n')
+    base, tuned = tmp_path / "base", tmp_path / "tuned"
+    assert main(["campaign", "S9-T2", "--controllers", "pid,lee", "--no-plots", "--out", str(base)]) == 0
+    assert main(["campaign", "S9-T2", "--controllers", "pid,lee", "--no-plots", "--gains", str(gains),
+                 "--out", str(tuned)]) == 0
+    rows = {d: {r["controller"]: r for r in csv.DictReader(open(d / "summary.csv"))} for d in (base, tuned)}
+    assert rows[base]["pid"]["mse_x"] == rows[tuned]["pid"]["mse_x"]
+    assert float(rows[tuned]["lee"]["lag_x_s"]) > float(rows[base]["lee"]["lag_x_s"]) + 0.05
