@@ -1,20 +1,23 @@
-"""`hil campaign` of all 13 bundled trials x {pid, mellinger}: wall time and peak memory, --jobs 1 vs --jobs N.
+"""`hil campaign` of all 13 bundled trials x {pid, mellinger, lee}: wall time and peak memory, with and without plots.
 
 Each configuration runs as its own `python -m hil campaign` process, as a
-user runs it (imports, numba cache loads, plots, tables included). Before
-timing, one short campaign warms numba's on-disk cache so neither side pays
-compilation. Reported per configuration:
+user runs it (imports, numba cache loads, tables included). Before timing,
+one short campaign warms numba's on-disk cache so no side pays compilation.
+Side by side, in one run:
 
-- wall time of the whole command (s);
-- peak memory of the process tree, sampled every 20 ms from /proc: the sum
-  of the PSS (proportional set size, /proc/PID/smaps_rollup) of the campaign
-  process and all its descendants -- what the machine must hold at once,
-  with the pages forked workers share with their parent counted once -- and
-  the plain RSS sum, which counts those shared pages once per process (an
-  upper bound);
-- the largest single process (``ru_maxrss`` from wait4).
+- baseline: ``--jobs 1`` with plots (each run's three figures and the
+  per-trial comparison: what `hil campaign` did before ``--no-plots``);
+- ``--jobs N`` with plots;
+- ``--jobs N --no-plots`` (tables only).
 
-Targets (issue 3): wall < 15 s on this 2-core machine, peak memory < 500 MB.
+Reported per configuration: wall time of the whole command (s); CPU time of
+the process tree (s, user + system, from wait4: on a shared machine the
+figure that other work skews least); peak memory of the process tree,
+sampled every 20 ms from /proc (summed PSS, forked workers' shared pages
+counted once); the largest single process (``ru_maxrss``).
+
+Targets: ``--no-plots`` wall < 2 s on 2 cores (issue 16); with plots wall
+< 15 s and peak memory < 500 MB (issue 3).
 Usage: ``python -m bench campaign [--jobs N]`` (default N: the cores).
 """
 
@@ -28,8 +31,10 @@ import threading
 import time
 from pathlib import Path
 
+TARGET_NO_PLOTS_S = 2.0
 TARGET_WALL_S = 15.0
 TARGET_MEM_MB = 500.0
+CONTROLLERS = "pid,mellinger,lee"
 _PAGE = os.sysconf("SC_PAGE_SIZE")
 
 
@@ -72,10 +77,10 @@ def _tree_memory(root: int) -> tuple[int, int]:
     return pss_total, rss_total
 
 
-def run_campaign(jobs: int, out: Path) -> dict[str, float]:
-    """Run one full campaign with ``--jobs jobs``; return wall_s, pss_peak_mb, rss_peak_mb, max_rss_mb, rc."""
-    cmd = [sys.executable, "-m", "hil", "campaign", "--controllers", "pid,mellinger", "--jobs", str(jobs),
-           "--out", str(out)]
+def run_campaign(jobs: int, out: Path, plots: bool = True) -> dict[str, float]:
+    """Run one full campaign; return wall_s, cpu_s, pss_peak_mb, rss_peak_mb, max_rss_mb, rc."""
+    cmd = [sys.executable, "-m", "hil", "campaign", "--controllers", CONTROLLERS, "--jobs", str(jobs),
+           "--out", str(out)] + ([] if plots else ["--no-plots"])
     start = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     peak = [0, 0]
@@ -94,33 +99,35 @@ def run_campaign(jobs: int, out: Path) -> dict[str, float]:
     proc.returncode = os.waitstatus_to_exitcode(status)
     done.set()
     sampler.join()
-    return {"wall_s": wall, "pss_peak_mb": peak[0] / 1e6, "rss_peak_mb": peak[1] / 1e6, "max_rss_mb": usage.ru_maxrss / 1e3,
-            "rc": float(proc.returncode)}
+    # wait4's rusage covers the process and the children it waited for (the pool's workers)
+    return {"wall_s": wall, "cpu_s": usage.ru_utime + usage.ru_stime, "pss_peak_mb": peak[0] / 1e6,
+            "rss_peak_mb": peak[1] / 1e6, "max_rss_mb": usage.ru_maxrss / 1e3, "rc": float(proc.returncode)}
 
 
 def main(argv: list[str]) -> None:
-    """Print the campaign benchmark table: --jobs 1 (baseline) and --jobs N side by side."""
+    """Print the campaign benchmark table: --jobs 1 with plots (baseline), --jobs N with and without plots."""
     jobs = len(os.sched_getaffinity(0))
     if "--jobs" in argv:
         jobs = int(argv[argv.index("--jobs") + 1])
     with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
         root = Path(tmp)
-        subprocess.run([sys.executable, "-m", "hil", "campaign", "S9-T2", "--jobs", "1", "--out", str(root / "warm")],
-                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
-        base = run_campaign(1, root / "j1")
-        par = run_campaign(jobs, root / f"j{jobs}")
-    print("hil campaign: 13 bundled trials x {pid, mellinger} = 26 runs (plots and tables included)")
-    print(f"{'':<30} {'--jobs 1':>10} {f'--jobs {jobs}':>10} {'ratio':>8} {'target':>10}")
-    rows = [
-        ("wall time [s]", "wall_s", f"< {TARGET_WALL_S:.0f}"),
-        ("peak memory, tree PSS [MB]", "pss_peak_mb", f"< {TARGET_MEM_MB:.0f}"),
-        ("tree RSS sum [MB] (upper)", "rss_peak_mb", ""),
-        ("largest process RSS [MB]", "max_rss_mb", ""),
-    ]
-    for label, key, target in rows:
-        ratio = par[key] / base[key] if base[key] else float("nan")
-        print(f"{label:<30} {base[key]:>10.2f} {par[key]:>10.2f} {ratio:>7.2f}x {target:>10}")
-    ok = par["wall_s"] < TARGET_WALL_S and par["pss_peak_mb"] < TARGET_MEM_MB
-    print(f"speed-up --jobs {jobs} over --jobs 1: {base['wall_s'] / par['wall_s']:.2f}x; "
-          f"exit codes {int(base['rc'])}/{int(par['rc'])}; targets {'met' if ok else 'NOT met'} at --jobs {jobs}")
-    print(f"(machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; other work on it skews the figures)")
+        subprocess.run([sys.executable, "-m", "hil", "campaign", "S9-T2", "--controllers", CONTROLLERS, "--jobs", "1",
+                        "--out", str(root / "warm")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
+        runs = {"base": run_campaign(1, root / "j1"), "plots": run_campaign(jobs, root / "jn"),
+                "bare": run_campaign(jobs, root / "bare", plots=False)}
+    print(f"hil campaign: 13 bundled trials x {{{CONTROLLERS.replace(',', ', ')}}} = 39 runs")
+    heads = ("--jobs 1 plots", f"--jobs {jobs} plots", f"--jobs {jobs} --no-plots")
+    print(f"{'':<28} {heads[0]:>15} {heads[1]:>15} {heads[2]:>19}")
+    rows = [("wall time [s]", "wall_s"), ("CPU time, tree [s]", "cpu_s"), ("peak memory, tree PSS [MB]", "pss_peak_mb"),
+            ("tree RSS sum [MB] (upper)", "rss_peak_mb"), ("largest process RSS [MB]", "max_rss_mb")]
+    for label, key in rows:
+        b, p, n = (runs[k][key] for k in ("base", "plots", "bare"))
+        print(f"{label:<28} {b:>15.2f} {p:>15.2f} {n:>19.2f}")
+    bare, plots = runs["bare"], runs["plots"]
+    print(f"--no-plots: {bare['wall_s']:.2f} s wall (target < {TARGET_NO_PLOTS_S:.0f} s: "
+          f"{'met' if bare['wall_s'] < TARGET_NO_PLOTS_S else 'NOT met'}), "
+          f"{runs['base']['wall_s'] / bare['wall_s']:.1f}x faster than the baseline; with plots at --jobs {jobs}: "
+          f"{plots['wall_s']:.2f} s (target < {TARGET_WALL_S:.0f} s), {plots['pss_peak_mb']:.0f} MB "
+          f"(target < {TARGET_MEM_MB:.0f}); exit codes {[int(r['rc']) for r in runs.values()]}")
+    print(f"(machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; other work on it skews the "
+          f"wall figures, less the CPU ones)")
