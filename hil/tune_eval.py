@@ -109,9 +109,8 @@ def prepare(ts: TrialSet) -> _Prepared:
     got = _PREPARED.get(ts)
     if got is not None:
         return got
-    from hil.plan import build_plan
+    from hil.plan import build_plan, guarded_path
     from hil.simulate import vehicle_params
-    from safety.guard import Guard
     from safety.profile import load_profile
     from trajectories import load_trajectory
 
@@ -120,7 +119,7 @@ def prepare(ts: TrialSet) -> _Prepared:
     for spec in ts.specs:
         traj = load_trajectory(spec)
         plan = build_plan(traj, profile, ts.feedforward)
-        g = Guard(profile).apply_path(plan.t, plan.pos, plan.vel, plan.acc)
+        g = guarded_path(plan, profile)  # the setpoints `hil simulate` flies
         trials.append(_cut(_Trial(traj.id, np.asarray(g.t), np.asarray(g.pos), g.vel, g.acc, plan.ref), ts.window_s))
     got = _Prepared(tuple(trials), vehicle_params(profile), np.asarray(profile.fence.min, dtype=float),
                     np.asarray(profile.fence.max, dtype=float))
