@@ -12,7 +12,7 @@ Reported: wall time of each and the Dask/local ratio. Target (issue 16):
 Dask within 20 % of local processes. The scheduler and workers are started
 before timing (a lab keeps them running), so their start-up is not counted;
 the workers' first kernel loads are.
-Usage: ``python -m bench dask [--budget B]`` (default 200).
+Usage: ``python -m bench dask [--budget=B]`` (default 200).
 """
 
 from __future__ import annotations
@@ -60,7 +60,9 @@ def _cluster(port: int, logs: Path) -> list[subprocess.Popen]:
 
 def main(argv: list[str]) -> None:
     """Print the Dask benchmark: local processes vs 2 Dask workers, campaign and tune."""
-    budget = int(argv[argv.index("--budget") + 1]) if "--budget" in argv else 200
+    from bench.bench_tune import _arg
+
+    budget = _arg(argv, "--budget", 200)
     hil = [sys.executable, "-m", "hil"]
     with tempfile.TemporaryDirectory(prefix="bench-dask-") as tmp:
         root = Path(tmp)

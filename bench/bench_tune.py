@@ -16,7 +16,7 @@ Reported: wall time, CPU time of the process tree (user + system, wait4;
 less skewed by other work on a shared machine than the wall time), and the
 projection to 1,000 evaluations. Target (issue 16): 1,000 evaluations under
 60 s on 2 cores.
-Usage: ``python -m bench tune [--budget B] [--jobs N]`` (default 1000, the cores).
+Usage: ``python -m bench tune [--budget=B] [--jobs=N]`` (default 1000, the cores).
 """
 
 from __future__ import annotations
@@ -40,7 +40,13 @@ def _timed(cmd: list[str]) -> tuple[float, float, int]:
 
 
 def _arg(argv: list[str], name: str, default: int) -> int:
-    return int(argv[argv.index(name) + 1]) if name in argv else default
+    """Return ``--name=N`` (as `python -m bench` passes options) or ``--name N`` from ``argv``."""
+    for k, a in enumerate(argv):
+        if a.startswith(name + "="):
+            return int(a.split("=", 1)[1])
+        if a == name and k + 1 < len(argv):
+            return int(argv[k + 1])
+    return default
 
 
 def main(argv: list[str]) -> None:

@@ -47,6 +47,7 @@ class FlyOptions:
     mocap: str = "internal"  # "internal" | "zenoh"
     out: str | None = None
     signing_key: str | None = None
+    gains: str | None = None  # GAINS.toml: written to the vehicle over PARAM_SET before preflight
 
     @property
     def target(self) -> VehicleTarget:
@@ -152,6 +153,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     from hil.mavlink_client import MavlinkClient
     from hil.plan import build_plan
     from hil.progress import Progress
+    from hil.gains_file import load_gains
     from hil.rundir import RunWriter
     from hil.scheduler import SessionClock
     from hil.landing import Interrupts
@@ -173,6 +175,8 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
         key = load_signing_key(opts.signing_key)
     safety_check(traj, profile, params)
     plan = build_plan(traj, profile, opts.feedforward)
+    gains_file = load_gains(opts.gains)
+    gains = gains_file.model_gains(opts.controller) if gains_file else {}
 
     out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
     created = not out.exists()
@@ -232,7 +236,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
             clock = SessionClock(opts.speed)
             session = Session(client, clock, plan, profile, writer=writer, interrupts=interrupts,
                               measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
-                              progress=progress.update, vehicle_alive=vehicle_alive, log=say)
+                              progress=progress.update, vehicle_alive=vehicle_alive, log=say, gains=gains)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
                 mocap_feed.listener = session.on_mocap

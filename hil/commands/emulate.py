@@ -43,6 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--truth-rate", type=float, default=1000.0, metavar="HZ", help="truth-log rows per vehicle second (default 1000)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S s of vehicle time")
     p.add_argument("--seed", type=int, default=0, help="seed of the injected noise and loss (default 0)")
+    p.add_argument("--gains", metavar="GAINS.toml", default=None,
+                   help="controller gains by the firmware's parameter names (`hil tune -o`): the vehicle's "
+                        "parameters start with them (every controller's table)")
     p.set_defaults(func=run)
 
 
@@ -87,7 +90,16 @@ def run(args: argparse.Namespace) -> int:
         stopping.append(signum)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    from hil.gains_file import load_gains
+
+    gains = load_gains(args.gains)
     vehicle = Vehicle(config)
+    for controller in (gains.tables if gains else {}):
+        for name, value in gains.model_gains(controller).items():
+            why = vehicle.core.params.set(name, value)  # the parameter table: what PARAM_VALUE reports
+            if why is not None:
+                vehicle.close()
+                raise InputError(f"{gains.source}: [{controller}]: {name} = {value!r} refused: {why}")
     try:
         print(vehicle.announce(), flush=True)
         timing = vehicle.run(lambda: bool(stopping))

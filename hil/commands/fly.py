@@ -43,6 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run directory (default: runs/<trial>-<controller>[-ff]-fly-<UTC timestamp>)")
     p.add_argument("--signing-key", metavar="FILE", default=None,
                    help="MAVLink 2 signing key file (32 raw bytes or 64 hex digits), shared with the vehicle")
+    p.add_argument("--gains", metavar="GAINS.toml", default=None,
+                   help="controller gains by the firmware's parameter names (`hil tune -o`), written to the vehicle "
+                        "over PARAM_SET and read back before preflight")
     p.set_defaults(func=run)
 
 
@@ -53,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
     opts = FlyOptions(traj=args.traj, vehicle=args.vehicle, controller=args.controller, profile=args.profile,
                       feedforward=args.feedforward, speed=args.speed, instance=args.instance, mocap=args.mocap,
-                      out=args.out, signing_key=args.signing_key)
+                      out=args.out, signing_key=args.signing_key, gains=args.gains)
     result = fly(opts)
     print(result.summary)
     sys.stdout.flush()
