@@ -1,13 +1,15 @@
 """Setpoint timing of `hil fly`: send jitter at video rate and setpoint-to-vehicle latency, vs a sleep loop.
 
-Two 30 Hz setpoint sessions of ``--seconds`` each (default 60) over real UDP
+Three 30 Hz setpoint sessions of ``--seconds`` each (default 60) over real UDP
 on loopback, one after the other:
 
 - **kickflight**: `hil.mavlink_client.MavlinkClient` (receive thread, 1 Hz
   GCS heartbeat, tlog recording, signing off) paced by
   `hil.scheduler.Scheduler` on absolute deadlines, exactly as a session
-  streams;
-- **baseline**: the same client paced by a naive ``time.sleep(1/fps)`` loop.
+  streams: sleep, then spin the last ``SPIN_S`` (2 ms) before each deadline;
+- **sleep only**: the same scheduler with ``spin_s=0`` (what it did before
+  the spin: slices of sleep ending on the deadline);
+- **sleep loop**: the same client paced by a naive ``time.sleep(1/fps)`` loop.
 
 The "vehicle" is a separate process: a raw UDP socket that speaks first
 (a heartbeat a second, as PX4) and timestamps every SET_POSITION_TARGET_LOCAL_NED
@@ -20,7 +22,8 @@ on arrival with CLOCK_MONOTONIC, which the host's send stamps share
 - latency send -> arrival at the vehicle socket (p50/p99/max, ms);
 - the host's CPU use (user+system time / wall time, % of one core).
 
-Targets (issue 5): lateness p99 < 1 ms, latency p99 < 2 ms on loopback.
+Targets: lateness p99 < 1 ms, latency p99 < 2 ms on loopback (issue 5); lateness p99 < 0.2 ms with the
+hybrid sleep-then-spin, its CPU cost reported (issue 16).
 Usage: ``python -m bench fly [--seconds S]``.
 """
 
@@ -84,7 +87,7 @@ def _pct(xs: list[float], q: float) -> float:
 def _session(paced: str, seconds: float) -> dict[str, float]:
     """Run one setpoint session against a fresh vehicle process; return its figures."""
     from hil.mavlink_client import MavlinkClient
-    from hil.scheduler import Scheduler, SessionClock
+    from hil.scheduler import SPIN_S, Scheduler, SessionClock
 
     ctx = mp.get_context("spawn")
     recv_end, send_end = ctx.Pipe(duplex=False)
@@ -96,7 +99,7 @@ def _session(paced: str, seconds: float) -> dict[str, float]:
         client.wait_heartbeat(10.0)
         clock = SessionClock(1.0)
         clock.start()
-        sched = Scheduler(clock)
+        sched = Scheduler(clock, spin_s=0.0 if paced == "sleep-only" else SPIN_S)
         n = int(seconds * FPS)
         sends: list[int] = []
         late: list[float] = []
@@ -105,7 +108,7 @@ def _session(paced: str, seconds: float) -> dict[str, float]:
         t0 = clock.now() + 0.1
         base = time.monotonic() + 0.1
         for k in range(n):
-            if paced == "kickflight":
+            if paced in ("kickflight", "sleep-only"):
                 deadline = sched.wait_until(t0 + k / FPS)
             else:
                 time.sleep(1.0 / FPS)
@@ -143,8 +146,7 @@ def main(argv: list[str]) -> None:
             seconds = float(a.split("=", 1)[1]) if "=" in a else float(argv[i + 1])
     print(f"30 Hz setpoint stream over UDP loopback, {seconds:g} s per session, "
           f"host pid {os.getpid()}, vehicle in its own process")
-    ours = _session("kickflight", seconds)
-    base = _session("sleep", seconds)
+    runs = [_session(p, seconds) for p in ("kickflight", "sleep-only", "sleep")]
     rows = [
         ("setpoints sent / arrived", "sent", "received", "{:.0f}"),
         ("lateness vs schedule p50 [ms]", "late_p50", None, "{:.3f}"),
@@ -158,13 +160,12 @@ def main(argv: list[str]) -> None:
         ("send->vehicle latency max [ms]", "lat_max", None, "{:.3f}"),
         ("host CPU [% of a core]", "cpu_pct", None, "{:.2f}"),
     ]
-    print(f"{'figure':<32} {'kickflight':>12} {'sleep loop':>12} {'sleep/ours':>10}")
+    print(f"{'figure':<32} {'kickflight':>12} {'sleep only':>12} {'sleep loop':>12}")
     for label, key, key2, fmt in rows:
-        if key2:
-            a, b = (f"{r[key]:.0f}/{r[key2]:.0f}" for r in (ours, base))
-            ratio = ""
-        else:
-            a, b = (fmt.format(r[key]) for r in (ours, base))
-            ratio = f"{base[key] / ours[key]:.1f}x" if ours[key] > 0 else "inf"
-        print(f"{label:<32} {a:>12} {b:>12} {ratio:>10}")
-    print("targets: lateness p99 < 1 ms, latency p99 < 2 ms")
+        cells = [f"{r[key]:.0f}/{r[key2]:.0f}" if key2 else fmt.format(r[key]) for r in runs]
+        print(f"{label:<32} " + " ".join(f"{c:>12}" for c in cells))
+    ours = runs[0]
+    print(f"targets: lateness p99 < 0.2 ms ({'met' if ours['late_p99'] < 0.2 else 'NOT met'}: "
+          f"{ours['late_p99']:.3f} ms), latency p99 < 2 ms; the spin costs "
+          f"{ours['cpu_pct'] - runs[1]['cpu_pct']:.2f} % of a core over sleeping only")
+    print(f"(machine load average {os.getloadavg()[0]:.2f}: a loaded host delays wake-ups and spins alike)")

@@ -24,6 +24,10 @@ from dataclasses import dataclass
 from typing import Callable
 
 MAX_SLEEP_S = 0.02  # s: longest single sleep, so re-anchoring and stop requests take effect quickly
+# s: the last stretch before a deadline is spun, not slept: a sleep overshoots by the kernel's timer slack and
+# wake-up latency (0.05-0.1 ms idle, ms under load); at 30 Hz a 2 ms spin costs ~6 % of a core
+# (bench/bench_fly.py measures both). The spin yields the GIL every turn (sleep(0)), so the receive thread runs.
+SPIN_S = 0.002
 RATE_WINDOW_S = 2.0  # s of wall time over which the vehicle's clock rate is measured
 RATE_MIN_SPAN_S = 0.3  # s of wall time before a measured rate replaces the nominal one
 FOLLOW_TOLERANCE = 0.05  # a vehicle clock off real time by more than this fraction is followed
@@ -149,18 +153,21 @@ def jitter_stats(late_s: list[float]) -> JitterStats:
 class Scheduler:
     """Waits for absolute session-time deadlines and records how late each send was."""
 
-    def __init__(self, clock: SessionClock, should_stop: Callable[[], bool] = lambda: False) -> None:
+    def __init__(self, clock: SessionClock, should_stop: Callable[[], bool] = lambda: False,
+                 spin_s: float = SPIN_S) -> None:
         self.clock = clock
         self.should_stop = should_stop
+        self.spin_s = spin_s  # s before each deadline spent spinning (0: sleep only)
         self.lateness_s: list[float] = []  # host s, send instant minus its deadline
 
     def wait_until(self, t: float) -> float | None:
-        """Sleep until session time ``t``; return its host deadline (monotonic s), or None if stopped.
+        """Wait until session time ``t``; return its host deadline (monotonic s), or None if stopped.
 
         Sleeps in slices of at most MAX_SLEEP_S, re-reading the clock, so a
-        re-anchored vehicle clock or a stop request takes effect quickly; the
-        last slice ends on the deadline itself. No busy-wait: on a loaded
-        host a spinning sender delays its own receiver (bench/bench_fly.py).
+        re-anchored vehicle clock or a stop request takes effect quickly,
+        until ``spin_s`` before the deadline; then spins on the monotonic
+        clock, yielding the GIL each turn (``time.sleep(0)``) so the receive
+        thread is not starved, and returns at the deadline itself.
         """
         while True:
             if self.should_stop():
@@ -169,7 +176,12 @@ class Scheduler:
             left = deadline - time.monotonic()
             if left <= 0.0:
                 return deadline
-            time.sleep(min(left, MAX_SLEEP_S))
+            if left > self.spin_s:
+                time.sleep(min(left - self.spin_s, MAX_SLEEP_S))
+                continue
+            while time.monotonic() < deadline:
+                time.sleep(0)
+            return deadline
 
     def sent(self, deadline: float) -> float:
         """Record a send that has just completed for ``deadline``; return its lateness (s)."""

@@ -125,9 +125,9 @@ def check_config(cfg: TuneConfig) -> None:
         raise InputError("TRAJ: no trajectories to tune on")
 
 
-def _trial_set(cfg: TuneConfig, window_s: float | None, settle_s: float) -> TrialSet:
+def _trial_set(cfg: TuneConfig, window_s: float | None, settle_s: float, search: bool = True) -> TrialSet:
     return TrialSet(cfg.specs, cfg.controller, cfg.feedforward, cfg.profile_path, window_s, settle_s,
-                    cfg.max_saturation)
+                    cfg.max_saturation, stop_on_violation=search)
 
 
 def _study(cfg: TuneConfig) -> Any:
@@ -208,7 +208,7 @@ def run_tune(cfg: TuneConfig, executor: str | None = None, jobs: int | None = No
         if best is None:
             raise FlightAborted(f"tune: none of the {len(records)} gain sets met the constraints "
                                 f"(defaults: {_why(records[0].evaluation)})")
-        full = _trial_set(cfg, None, 2.0)
+        full = _trial_set(cfg, None, 2.0, search=False)
         items = [(full, cfg.objective, tuple(sorted(to_model(cfg.controller, p).items())), ("mse", "lag"))
                  for p in (best.params, records[0].params)]
         best_full, default_full = ex.map(evaluate_one, items)

@@ -25,7 +25,10 @@ Constraints (feasible when every value is <= 0):
   tick of any trial (0 inside).
 
 A gain set that makes the vehicle diverge gets ``DIVERGED`` as its objective
-and every constraint violated.
+and every constraint violated. While searching, a set stops at the first
+trial over the saturation bound (``stop_on_violation``): it is infeasible
+whatever the other trials do, and its objective is the mean over the trials
+flown (``Evaluation.flown``).
 """
 
 from __future__ import annotations
@@ -54,6 +57,7 @@ class TrialSet:
     window_s: float | None  # s of each trial flown (None: the whole trial)
     settle_s: float  # s of hover before each trial
     max_saturation: float  # fraction of ticks with a motor at the PWM cap allowed
+    stop_on_violation: bool = True  # stop flying the set at the first trial over the saturation bound
 
 
 @dataclass(frozen=True)
@@ -65,6 +69,7 @@ class Evaluation:
     scores: dict[str, tuple[float, ...]]  # metric -> per-trial value (the objective's, and any asked for)
     saturation: tuple[float, ...]  # per trial, fraction of ticks with a motor at the cap
     error: str | None = None  # why the vehicle diverged, if it did
+    flown: int = 0  # trials flown (fewer than the set when stopped at a saturation violation)
 
     @property
     def feasible(self) -> bool:
@@ -176,12 +181,15 @@ def evaluate(ts: TrialSet, objective: str, gains: dict[str, float], metrics: tup
                         float(np.max(np.asarray(track.pos_max) - prep.fence_hi)))
             for m in wanted:
                 scores[m].append(_score(tr, track.pos, m))
+            if ts.stop_on_violation and sats[-1] > ts.max_saturation:
+                break  # infeasible already: the sampler ranks it by its violations, the rest would not change that
     except FlightAborted as exc:  # the vehicle diverged under these gains
         return Evaluation(DIVERGED, (1.0, 1.0, 1.0), {}, (), error=str(exc))
     if not (math.isfinite(hover) and all(math.isfinite(v) for vs in scores.values() for v in vs)):
         return Evaluation(DIVERGED, (1.0, 1.0, 1.0), {}, (), error="non-finite score")
     cons = (max(sats) - ts.max_saturation, hover, out_m)
-    return Evaluation(float(np.mean(scores[objective])), cons, {m: tuple(v) for m, v in scores.items()}, tuple(sats))
+    return Evaluation(float(np.mean(scores[objective])), cons, {m: tuple(v) for m, v in scores.items()}, tuple(sats),
+                      flown=len(sats))
 
 
 def evaluate_one(item: tuple[TrialSet, str, tuple[tuple[str, float], ...], tuple[str, ...]]) -> Evaluation:

@@ -70,11 +70,12 @@ def trials_csv(res: TuneResult) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     names = list(res.defaults)
-    w.writerow(["number", *names, f"objective_{res.config.objective}", *CONSTRAINTS, "feasible", "error"])
+    w.writerow(["number", *names, f"objective_{res.config.objective}", *CONSTRAINTS, "feasible", "trials_flown",
+                "error"])
     for r in res.records:
         ev = r.evaluation
         w.writerow([r.number, *(f"{r.params[n]:.9g}" for n in names), f"{ev.objective:.9g}",
-                    *(f"{c:.6g}" for c in ev.constraints), int(ev.feasible), ev.error or ""])
+                    *(f"{c:.6g}" for c in ev.constraints), int(ev.feasible), ev.flown, ev.error or ""])
     return buf.getvalue()
 
 
