@@ -338,6 +338,7 @@ def main(argv: list[str]) -> None:
         ("hil bridge (callback), 1 body, 360 Hz", lambda: bench_bridge_process(seconds, 360.0, "callback")),
         ("hil bridge (thread), 1 body, 360 Hz", lambda: bench_bridge_process(seconds, 360.0, "thread")),
         ("Bridge, 10 bodies, 120 Hz each", lambda: bench_multi(seconds, 10, 120.0)),
+        ("Bridge, 10 bodies, 360 Hz each", lambda: bench_multi(seconds, 10, 360.0)),
     ]
     # rounds interleave the paths, so load from other processes on a shared machine falls on all of them
     pooled: dict[str, list] = {name: [[], 0, 0] for name, _ in paths}

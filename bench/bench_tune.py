@@ -32,10 +32,11 @@ TARGET_S = 60.0
 TARGET_EVALS = 1000
 
 
-def _timed(cmd: list[str]) -> tuple[float, float, int]:
+def _timed(cmd: list[str], stdout: Path | None = None) -> tuple[float, float, int]:
     start = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _, status, usage = os.wait4(proc.pid, 0)
+    with open(stdout or os.devnull, "w") as out:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.DEVNULL)
+        _, status, usage = os.wait4(proc.pid, 0)
     return time.perf_counter() - start, usage.ru_utime + usage.ru_stime, os.waitstatus_to_exitcode(status)
 
 
@@ -63,7 +64,8 @@ def main(argv: list[str]) -> None:
         b_wall, b_cpu, b_rc = _timed([*hil, "campaign", "--controllers", "pid", "--no-plots", "--jobs", str(jobs),
                                       "--gains", str(gains), "--out", str(root / "base")])
         t_wall, t_cpu, t_rc = _timed([*hil, "tune", "--controller", "pid", "--budget", str(budget), "--jobs", str(jobs),
-                                      "--seed", "1", "-o", str(root / "best.toml")])
+                                      "--seed", "1", "-o", str(root / "best.toml")], stdout=root / "tune.txt")
+        summary = (root / "tune.txt").read_text()
     scale = TARGET_EVALS / budget
     print(f"hil tune: pid over the 13 bundled trials, {budget} evaluations on {jobs} processes")
     print(f"{'':<34} {'campaign per eval':>18} {'hil tune':>12} {'ratio':>8}")
@@ -78,5 +80,7 @@ def main(argv: list[str]) -> None:
           f"{'met' if t_wall * scale < TARGET_S else 'NOT met'}); CPU / {jobs} cores = {ideal:.1f} s "
           f"(the wall time on an otherwise idle machine); baseline projected from one campaign; "
           f"exit codes {b_rc}/{t_rc}{'' if budget == TARGET_EVALS else f'; tune figures scaled x{scale:g} from {budget}'}")
+    print("the study's result (`hil tune` output):")
+    print("\n".join("  " + line for line in summary.splitlines() if "gains:" not in line))
     print(f"(machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; other work on it skews the "
           f"wall figures, less the CPU ones)")
