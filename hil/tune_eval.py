@@ -91,6 +91,7 @@ class _Trial:
 class _Prepared:
     trials: tuple[_Trial, ...]
     params: Any  # CrazyflieParams with the profile's [vehicle] overrides
+    estimate: Any  # EstimateModel of the profile's [estimate] table
     fence_lo: np.ndarray
     fence_hi: np.ndarray
 
@@ -115,7 +116,7 @@ def prepare(ts: TrialSet) -> _Prepared:
     if got is not None:
         return got
     from hil.plan import build_plan, guarded_path
-    from hil.simulate import vehicle_params
+    from hil.simulate import estimate_model, vehicle_params
     from safety.profile import load_profile
     from trajectories import load_trajectory
 
@@ -126,20 +127,20 @@ def prepare(ts: TrialSet) -> _Prepared:
         plan = build_plan(traj, profile, ts.feedforward)
         g = guarded_path(plan, profile)  # the setpoints `hil simulate` flies
         trials.append(_cut(_Trial(traj.id, np.asarray(g.t), np.asarray(g.pos), g.vel, g.acc, plan.ref), ts.window_s))
-    got = _Prepared(tuple(trials), vehicle_params(profile), np.asarray(profile.fence.min, dtype=float),
-                    np.asarray(profile.fence.max, dtype=float))
+    got = _Prepared(tuple(trials), vehicle_params(profile), estimate_model(profile),
+                    np.asarray(profile.fence.min, dtype=float), np.asarray(profile.fence.max, dtype=float))
     _PREPARED[ts] = got
     return got
 
 
-def hover_error(params: Any, controller: str, start: np.ndarray, gains: dict[str, float]) -> float:
+def hover_error(params: Any, estimate: Any, controller: str, start: np.ndarray, gains: dict[str, float]) -> float:
     """Return the distance (m) from target HOVER_S after a HOVER_STEP_M step in x and z from hover at ``start``."""
     from firmware_model.crazyflie.simulator import simulate_track
 
     target = start + np.array([HOVER_STEP_M, 0.0, HOVER_STEP_M])
     t = np.arange(0.0, HOVER_S + 1e-9, 0.02)  # streamed at 50 Hz: the commander's watchdog stays quiet
     pos = np.vstack([start, np.tile(target, (t.shape[0] - 1, 1))])  # hover at start, then the step
-    track = simulate_track(params, controller, t, pos, settle_s=0.0, gains=gains)
+    track = simulate_track(params, controller, t, pos, estimate=estimate, settle_s=0.0, gains=gains)
     return float(np.linalg.norm(track.pos[-1] - target))
 
 
@@ -171,10 +172,10 @@ def evaluate(ts: TrialSet, objective: str, gains: dict[str, float], metrics: tup
     scores: dict[str, list[float]] = {m: [] for m in wanted}
     sats, out_m = [], 0.0
     try:
-        hover = hover_error(prep.params, ts.controller, prep.trials[0].pos[0], gains) - HOVER_TOL_M
+        hover = hover_error(prep.params, prep.estimate, ts.controller, prep.trials[0].pos[0], gains) - HOVER_TOL_M
         for tr in prep.trials:
             track = simulate_track(prep.params, ts.controller, tr.t, tr.pos, vel=tr.vel, acc=tr.acc,
-                                   settle_s=ts.settle_s, gains=gains)
+                                   estimate=prep.estimate, settle_s=ts.settle_s, gains=gains)
             ticks = max(1, int(round((tr.t[-1] - tr.t[0]) * 1000.0)))
             sats.append(track.saturated_ticks / ticks)
             out_m = max(out_m, float(np.max(prep.fence_lo - np.asarray(track.pos_min))),

@@ -2,7 +2,7 @@
 
 One physics tick follows the firmware's stabilizer loop order (stabilizer.c:
 estimator, commanderGetSetpoint + supervisorOverrideSetpoint, controller,
-powerDistribution + cap, motors), then integrates the dynamics for 1 ms.
+powerDistribution, batteryCompensation, cap, 8-bit motor PWM; mixer.py), then integrates the dynamics for 1 ms.
 
 ``control`` is a controller's compiled function, passed as a first-class
 argument, so this loop knows no controller by name. These functions are not
@@ -25,12 +25,12 @@ import numpy as np
 from numba import njit
 
 from firmware_model.crazyflie.commander import (
-    K_ARMED, K_HAVE_SP, K_TICK, MODE_STOP, SP_AX, SP_MODE, SP_STAMP, SP_VX, SP_X, SP_YAW, effective_setpoint,
+    K_ARMED, K_HAVE_SP, K_TICK, K_VBAT, MODE_STOP, SP_AX, SP_MODE, SP_STAMP, SP_VX, SP_X, SP_YAW, effective_setpoint,
 )
 from firmware_model.crazyflie.dynamics import X_PX, X_QX, X_QY, dynamics_step
 from firmware_model.crazyflie.estimate import estimate_update
-from firmware_model.crazyflie.mixer import cap, distribute, pwm_to_thrust
-from firmware_model.crazyflie.params import PWM_MAX
+from firmware_model.crazyflie.mixer import PWM_MEMO_VALID, motor_chain
+from firmware_model.crazyflie.params import BATTERY_FILTER, P_VBAT, PWM_MAX
 
 # Flight statistics of run_track, over the track (settling excluded), for `hil tune`'s constraints:
 # ticks with a motor at the PWM cap while the motors run; the lowest/highest true position (m);
@@ -50,10 +50,10 @@ def tick(control, dt, arrays):
     if spe[SP_MODE] == MODE_STOP or k[K_ARMED] == 0.0:
         for m in range(4):
             fcmd[m] = 0.0  # supervisorAreMotorsAllowedToRun() is false: motors stopped
+        pwm[PWM_MEMO_VALID] = 0.0
     else:
-        distribute(ctl, p, pwm)
-        cap(pwm)
-        pwm_to_thrust(pwm, p, fcmd)
+        k[K_VBAT] += BATTERY_FILTER * (p[P_VBAT] - k[K_VBAT])  # batteryCompensation's low pass
+        motor_chain(ctl, k[K_VBAT], p, pwm, fcmd)
     dynamics_step(x, p, fcmd, dt)
     k[K_TICK] = i + 1
 
@@ -83,12 +83,24 @@ def _track_stats(x, k, fcmd, pwm, stats):
 
 
 @njit
-def run_track(control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos, stats):
+def _apply_row(sp, k, dt, pos, vel, acc, use_ff, j):
+    for i in range(3):
+        sp[SP_X + i] = pos[j, i]
+        sp[SP_VX + i] = vel[j, i] if use_ff else 0.0
+        sp[SP_AX + i] = acc[j, i] if use_ff else 0.0
+    sp[SP_STAMP] = k[K_TICK] * dt
+    if k[K_ARMED] != 0.0:
+        k[K_HAVE_SP] = 1.0
+
+
+@njit
+def run_track(control, settle_ticks, ts, pos, vel, acc, use_ff, lat_ticks, dt, arrays, out_pos, stats):
     """Fly a whole track; return the number of ticks simulated.
 
     Settles ``settle_ticks`` on ``pos[0]`` (the setpoint re-sent every tick, as a
-    host streaming it), then applies row j at ``ts[j] - ts[0]`` and holds it until
-    the next; ``out_pos[j]`` is the true position at the instant row j is applied.
+    host streaming it), then row j is sent at ``ts[j] - ts[0]`` and takes effect
+    ``lat_ticks`` ticks later (the link latency), held until the next;
+    ``out_pos[j]`` is the true position at the instant row j is sent.
     ``stats`` (ST_SIZE) receives the track's flight statistics (layout ``ST_*``).
     """
     x, sp, k, pwm, fcmd = arrays[0], arrays[2], arrays[4], arrays[12], arrays[13]
@@ -110,22 +122,29 @@ def run_track(control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_
         tick(control, dt, arrays)
         ticks += 1
     start = k[K_TICK]
-    for j in range(n):
-        for i in range(3):
-            sp[SP_X + i] = pos[j, i]
-            sp[SP_VX + i] = vel[j, i] if use_ff else 0.0
-            sp[SP_AX + i] = acc[j, i] if use_ff else 0.0
-        sp[SP_STAMP] = k[K_TICK] * dt
-        if k[K_ARMED] != 0.0:
-            k[K_HAVE_SP] = 1.0
-        for i in range(3):
-            out_pos[j, i] = x[X_PX + i]
-        if j + 1 < n:
-            target = start + np.rint((ts[j + 1] - ts[0]) / dt)
-            while k[K_TICK] < target:
-                tick(control, dt, arrays)
-                _track_stats(x, k, fcmd, pwm, stats)
-                ticks += 1
+    j_sent = 0
+    j_applied = 0
+    send_at = 0.0  # tick (from start) at which row j_sent is sent; row j_applied takes effect lat_ticks later
+    apply_at = float(lat_ticks)
+    now = 0.0
+    while True:
+        while j_sent < n and now >= send_at:
+            for i in range(3):
+                out_pos[j_sent, i] = x[X_PX + i]
+            j_sent += 1
+            if j_sent < n:
+                send_at = np.rint((ts[j_sent] - ts[0]) / dt)
+        while j_applied < n and now >= apply_at:
+            _apply_row(sp, k, dt, pos, vel, acc, use_ff, j_applied)
+            j_applied += 1
+            if j_applied < n:
+                apply_at = np.rint((ts[j_applied] - ts[0]) / dt) + lat_ticks
+        if j_sent >= n and j_applied >= n:
+            break
+        tick(control, dt, arrays)
+        _track_stats(x, k, fcmd, pwm, stats)
+        ticks += 1
+        now = k[K_TICK] - start
     return ticks
 
 
@@ -146,8 +165,9 @@ def bind(module):
     def bound_run_ticks(n, dt, arrays):
         run_ticks(module.control, n, dt, arrays)
 
-    def bound_run_track(settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos, stats):
-        return run_track(module.control, settle_ticks, ts, pos, vel, acc, use_ff, dt, arrays, out_pos, stats)
+    def bound_run_track(settle_ticks, ts, pos, vel, acc, use_ff, lat_ticks, dt, arrays, out_pos, stats):
+        return run_track(module.control, settle_ticks, ts, pos, vel, acc, use_ff, lat_ticks, dt, arrays, out_pos,
+                         stats)
 
     for f, what in ((bound_run_ticks, "run_ticks"), (bound_run_track, "run_track")):
         f.__qualname__ = f"bind.{module.NAME}.{what}"
