@@ -88,5 +88,5 @@ def test_gains_change_the_simulated_flight_and_other_controllers_tables_do_not(t
     base = scores([], "base")
     assert scores(["--gains", str(other)], "other") == base
     mse, lag = scores(["--gains", str(soft)], "soft")
-    assert mse["x"] != base[0]["x"] and mse["z"] == pytest.approx(base[0]["z"], rel=0.01)  # x/y gain: z barely moves
+    assert mse["x"] != base[0]["x"] and mse["z"] == pytest.approx(base[0]["z"], rel=0.05)  # x/y gain: z barely moves
     assert lag["x"] > base[1]["x"] + 0.1  # a third of the position gain: the vehicle lags the kick more

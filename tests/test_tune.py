@@ -1,6 +1,7 @@
 """`hil tune`: a seeded study is reproducible, its GAINS.toml flies what the report says, constraints bite."""
 
 import csv
+import dataclasses
 import json
 import subprocess
 import sys
@@ -56,8 +57,9 @@ def test_constraints_flag_saturation_fence_and_hover():
     ts = TrialSet(("S9-T2",), "pid", False, None, 5.0, 0.5, 0.01)
     ok = evaluate(ts, "mse", {})
     assert ok.feasible and ok.constraints[0] < 0 and ok.constraints[2] == 0.0
-    # thrust floored at full PWM: the motors sit at the cap, the vehicle climbs out of the fence
-    climb = evaluate(ts, "mse", {"CF_PID_THR_MIN": 65535.0})
+    # lee told the vehicle weighs 200 g: it asks for 7x hover thrust, the motors sit at the cap and it
+    # climbs out of the fence (no settling: the climb starts on the track)
+    climb = evaluate(dataclasses.replace(ts, controller="lee", settle_s=0.0), "mse", {"CF_LEE_MASS": 0.2})
     assert not climb.feasible and climb.constraints[0] > 0 and climb.constraints[2] > 0
     assert max(climb.saturation) > 0.01
     # a position loop with a 3 s time constant: the 5 cm hover step is not settled within 1 cm after 3 s
