@@ -77,8 +77,8 @@ def main(argv: list[str]) -> None:
                      _wall([*camp, "--executor", url, "--out", str(root / "cd")])),
                     (f"tune {budget} evaluations", _wall([*tune, "--jobs", "2", "-o", str(root / "tl.toml")]),
                      _wall([*tune, "--executor", url, "-o", str(root / "td.toml")]))]
-            same = (root / "tl.toml").read_text() == (root / "td.toml").read_text()
-            same = same and (root / "cl" / "mse.md").read_text() == (root / "cd" / "mse.md").read_text()
+            pairs = [(root / "tl.toml", root / "td.toml"), (root / "cl" / "mse.md", root / "cd" / "mse.md")]
+            same = all(a.is_file() and b.is_file() and a.read_text() == b.read_text() for a, b in pairs)
         finally:
             for p in procs[1:]:
                 p.kill()
@@ -90,5 +90,6 @@ def main(argv: list[str]) -> None:
     for label, (lw, lrc), (dw, drc) in rows:
         ok = ok and dw / lw <= TARGET_RATIO and lrc == drc == 0
         print(f"{label:<30} {lw:>10.2f} {dw:>10.2f} {dw / lw:>7.2f}x {f'<= {TARGET_RATIO}x':>8}")
-    print(f"results identical (mse.md, GAINS.toml): {same}; target {'met' if ok else 'NOT met'}")
+    print(f"results identical (mse.md, GAINS.toml): {same}; exit codes {[r[1] for row in rows for r in row[1:]]}; "
+          f"target {'met' if ok else 'NOT met'}")
     print(f"(machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; other work on it skews the figures)")
