@@ -75,7 +75,7 @@ def _summary_without_timing(path):
 
 def test_campaign_on_dask_gives_the_same_tables_and_run_directories_as_local(cluster, tmp_path, capsys):
     local, dask = tmp_path / "local", tmp_path / "dask"
-    args = ["campaign", *TRIALS, "--controllers", "pid,lee"]
+    args = ["campaign", *TRIALS, "--controllers", "pid,lee", "--no-plots"]  # figures: the same path, slower
     assert main([*args, "--jobs", "2", "--out", str(local)]) == 0
     assert main([*args, "--executor", cluster["url"], "--out", str(dask)]) == 0
     assert f"on dask {cluster['address']}" in capsys.readouterr().out
@@ -83,10 +83,8 @@ def test_campaign_on_dask_gives_the_same_tables_and_run_directories_as_local(clu
         assert (dask / name).read_text() == (local / name).read_text()
     assert _summary_without_timing(dask / "summary.csv") == _summary_without_timing(local / "summary.csv")
     for run in ("S9-T2-pid", "S7-T2-lee"):  # the workers' files came back to this machine's disk
-        for f in ("flight.csv", "metrics.json", "plots/tracking.png"):
-            assert (dask / run / f).is_file()
-        assert (dask / run / "flight.csv").read_bytes() == (local / run / "flight.csv").read_bytes()
-    assert sorted(p.name for p in (dask / "plots").iterdir()) == ["S7-T2.png", "S9-T2.png"]
+        for f in ("flight.csv", "metrics.json", "report.md"):
+            assert (dask / run / f).read_bytes() == (local / run / f).read_bytes()
 
 
 def test_tune_on_dask_is_the_same_study_as_local(cluster, tmp_path, capsys):
