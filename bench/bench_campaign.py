@@ -31,6 +31,8 @@ import threading
 import time
 from pathlib import Path
 
+import bench
+
 TARGET_NO_PLOTS_S = 2.0
 TARGET_WALL_S = 15.0
 TARGET_MEM_MB = 500.0
@@ -124,8 +126,12 @@ def main(argv: list[str]) -> None:
         b, p, n = (runs[k][key] for k in ("base", "plots", "bare"))
         print(f"{label:<28} {b:>15.2f} {p:>15.2f} {n:>19.2f}")
     bare, plots = runs["bare"], runs["plots"]
+    ok_bare = bench.target("campaign 39 runs --no-plots wall [s]", bare["wall_s"], TARGET_NO_PLOTS_S,
+                           higher_is_better=False)
+    bench.target(f"campaign wall time --jobs {jobs} [s]", plots["wall_s"], TARGET_WALL_S, higher_is_better=False)
+    bench.target(f"campaign peak PSS --jobs {jobs} [MB]", plots["pss_peak_mb"], TARGET_MEM_MB, higher_is_better=False)
     print(f"--no-plots: {bare['wall_s']:.2f} s wall (target < {TARGET_NO_PLOTS_S:.0f} s: "
-          f"{'met' if bare['wall_s'] < TARGET_NO_PLOTS_S else 'NOT met'}), "
+          f"{'met' if ok_bare else 'NOT met'}), "
           f"{runs['base']['wall_s'] / bare['wall_s']:.1f}x faster than the baseline; with plots at --jobs {jobs}: "
           f"{plots['wall_s']:.2f} s (target < {TARGET_WALL_S:.0f} s), {plots['pss_peak_mb']:.0f} MB "
           f"(target < {TARGET_MEM_MB:.0f}); exit codes {[int(r['rc']) for r in runs.values()]}")

@@ -25,6 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import bench
+
 TARGET_RATIO = 1.2
 
 
@@ -88,7 +90,8 @@ def main(argv: list[str]) -> None:
     print(f"{'':<30} {'local [s]':>10} {'dask [s]':>10} {'ratio':>8} {'target':>8}")
     ok = True
     for label, (lw, lrc), (dw, drc) in rows:
-        ok = ok and dw / lw <= TARGET_RATIO and lrc == drc == 0
+        ok = bench.target(f"dask/local wall, {label}", dw / lw, TARGET_RATIO, higher_is_better=False) and ok
+        ok = ok and lrc == drc == 0
         print(f"{label:<30} {lw:>10.2f} {dw:>10.2f} {dw / lw:>7.2f}x {f'<= {TARGET_RATIO}x':>8}")
     print(f"results identical (mse.md, GAINS.toml): {same}; exit codes {[r[1] for row in rows for r in row[1:]]}; "
           f"target {'met' if ok else 'NOT met'}")

@@ -37,6 +37,7 @@ import struct
 import tempfile
 import time
 
+import bench
 from firmware_model.wire.ports import ports
 
 PORT = ports(99).api_target  # instance 99: never handed out to tests (tests/instances.py)
@@ -165,6 +166,8 @@ def main(argv: list[str]) -> None:
         cells = [f"{r[key]:.0f}/{r[key2]:.0f}" if key2 else fmt.format(r[key]) for r in runs]
         print(f"{label:<32} " + " ".join(f"{c:>12}" for c in cells))
     ours = runs[0]
+    bench.target("fly setpoint lateness p99, sleep then spin [ms]", ours["late_p99"], 0.2, higher_is_better=False)
+    bench.target("fly send->vehicle latency p99 [ms]", ours["lat_p99"], 2.0, higher_is_better=False)
     print(f"targets: lateness p99 < 0.2 ms ({'met' if ours['late_p99'] < 0.2 else 'NOT met'}: "
           f"{ours['late_p99']:.3f} ms), latency p99 < 2 ms; the spin costs "
           f"{ours['cpu_pct'] - runs[1]['cpu_pct']:.2f} % of a core over sleeping only")

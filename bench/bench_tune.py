@@ -28,6 +28,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import bench
+
 TARGET_S = 60.0
 TARGET_EVALS = 1000
 
@@ -76,6 +78,7 @@ def main(argv: list[str]) -> None:
     for label, b, t in rows:
         print(f"{label:<34} {b:>18.1f} {t:>12.1f} {b / t:>7.1f}x")
     ideal = t_cpu * scale / jobs
+    bench.target(f"tune {TARGET_EVALS} evaluations wall [s]", t_wall * scale, TARGET_S, higher_is_better=False)
     print(f"{TARGET_EVALS} evaluations: {t_wall * scale:.1f} s wall (target < {TARGET_S:.0f} s: "
           f"{'met' if t_wall * scale < TARGET_S else 'NOT met'}); CPU / {jobs} cores = {ideal:.1f} s "
           f"(the wall time on an otherwise idle machine); baseline projected from one campaign; "

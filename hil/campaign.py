@@ -33,13 +33,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence, TextIO
 
+from firmware_model.options import Controller
 from hil import campaign_output as output
+from hil.campaign_tables import SUMMARY_COLUMNS, summary_csv, tables
 from hil.executor import Executor, default_jobs, open_executor
 from hil.gains_file import GainsFile
+from hil.plan import RunMode
 from hil.rundir import write_atomic
-from trajectories.errors import FlightAborted, InputError, KickflightError
-
-SUMMARY_COLUMNS = output.SUMMARY_COLUMNS
+from trajectories.errors import FlightAborted, InputError, KickflightError, parse_choice
+from trajectories.files import prepare_output_dir
 __all__ = ["CampaignResult", "Outcome", "Task", "default_jobs", "execute", "plan", "raise_if_failed", "run_campaign",
            "run_task"]
 
@@ -129,8 +131,7 @@ def plan(specs: Sequence[str], controllers: Sequence[str], feedforward: bool, pr
 
     if not controllers:
         raise InputError("--controllers: empty list")
-    for c in controllers:
-        simulate.check_controller(c, where="--controllers")
+    controllers = [parse_choice(Controller, c, "--controllers", "controller") for c in controllers]
     if len(set(controllers)) != len(controllers):
         raise InputError(f"--controllers: a controller is listed twice in {','.join(controllers)}")
     if not specs:
@@ -240,10 +241,7 @@ def run_campaign(specs: Sequence[str], controllers: Sequence[str], feedforward: 
     """
     out = Path(out_dir)
     tasks = plan(specs, controllers, feedforward, profile_path, out, gains=gains, plots=plots)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"--out {out}: cannot create the campaign directory: {exc.strerror}") from None
+    prepare_output_dir(out, "--out", "campaign directory")  # exists, or made, and writable: else exit 2
     start = time.perf_counter()
     warm = _Warm(tuple(sorted({t.controller for t in tasks})), plots)
     with open_executor(executor, min(jobs, len(tasks)), warm) as ex:
@@ -255,10 +253,10 @@ def run_campaign(specs: Sequence[str], controllers: Sequence[str], feedforward: 
         name = ex.name
     for err in plot_errors:
         (progress_stream or sys.stderr).write(f"campaign: FAILED: {err}\n")
-    mse_md, dtw_md = output.tables(outcomes, "feedforward" if feedforward else "position")
+    mse_md, dtw_md = tables(outcomes, RunMode.of(feedforward))
     write_atomic(out / "mse.md", mse_md)
     write_atomic(out / "dtw.md", dtw_md)
-    write_atomic(out / "summary.csv", output.summary_csv(outcomes))
+    write_atomic(out / "summary.csv", summary_csv(outcomes))
     return CampaignResult(directory=out, outcomes=tuple(outcomes), wall_s=time.perf_counter() - start,
                           mse_md=mse_md, dtw_md=dtw_md, plot_errors=tuple(plot_errors), executor=name)
 

@@ -1,6 +1,6 @@
 """The lab profile (TOML): where trajectories are placed, the fence, the limits, the failsafes.
 
-One file describes one lab set-up (``shared/CONTRACT.md``, "Lab profile")::
+One file describes one lab set-up (``docs/CONTRACT.md``, "Lab profile")::
 
     [placement]  origin = [x, y, z] (m), scale
     [fence]      min = [x, y, z], max = [x, y, z] (m), margin (m)
@@ -11,7 +11,8 @@ One file describes one lab set-up (``shared/CONTRACT.md``, "Lab profile")::
                  dropout, link_latency_s (firmware_model.crazyflie.estimate.EstimateModel)
 
 Missing keys take the defaults below (the ones of CONTRACT.md); unknown
-tables or keys, wrong types, non-finite numbers and impossible combinations
+tables or keys, wrong types, non-finite numbers, numbers outside the
+physical `BOUNDS` (and coordinates beyond ``LAB_EXTENT_M``) and impossible combinations
 are refused with an `InputError` naming ``FILE: [table] key: reason`` (exit 2),
 because a typo in a safety file must never turn into a silently ignored limit.
 The ``[vehicle]`` and ``[estimate]`` tables are kept as raw str -> number mappings (``model`` a
@@ -21,6 +22,7 @@ and validates them.
 
 from __future__ import annotations
 
+import enum
 import math
 import re
 import tomllib
@@ -28,11 +30,31 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, Mapping
 
-from trajectories.errors import InputError
+from trajectories.errors import InputError, values
+from trajectories.files import read_input_file
 
 Vec3 = tuple[float, float, float]
 
-ACTIONS = ("land", "hold")
+class FailsafeAction(enum.StrEnum):
+    """What the runtime monitor commands on a fence breach or a stale mocap/estimate ([failsafe] action)."""
+
+    LAND = "land"
+    HOLD = "hold"  # hover, then land after the hold bound (or at Ctrl-C)
+
+
+ACTIONS = values(FailsafeAction)
+
+# Physical bounds on every profile number (table -> key -> (low, high), inclusive, SI units).
+# A lab is at most a few hundred metres across and a multirotor that flies a kick replay has
+# speeds of m/s; beyond these a value is a typo (max_speed 1e308) that would overflow the
+# guard's arithmetic, so it is refused with its bound rather than flown.
+LAB_EXTENT_M = 1000.0  # m, |coordinate| of the origin and of every fence corner
+BOUNDS: dict[str, dict[str, tuple[float, float]]] = {
+    "placement": {"scale": (1e-3, 100.0)},
+    "fence": {"margin": (0.0, 10.0)},
+    "limits": {"max_speed": (1e-3, 50.0), "max_accel": (1e-2, 200.0), "max_deviation": (0.0, 10.0)},
+    "failsafe": {"mocap_timeout_s": (1e-3, 60.0), "link_timeout_s": (1e-2, 600.0)},
+}
 
 
 @dataclass(frozen=True)
@@ -75,7 +97,7 @@ class Limits:
 class Failsafe:
     """What the runtime monitor does when the flight goes wrong."""
 
-    action: str = "land"  # "land" | "hold": on a fence breach or a stale mocap/estimate
+    action: FailsafeAction = FailsafeAction.LAND  # on a fence breach or a stale mocap/estimate
     mocap_timeout_s: float = 0.2  # s, > 0: mocap/estimate older than this -> action
     link_timeout_s: float = 1.0  # s, > 0: vehicle telemetry older than this -> abort
 
@@ -122,11 +144,7 @@ def load_profile(path: str | None) -> LabProfile:
     """
     if path is None:
         return DEFAULT_PROFILE
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read lab profile: {exc.strerror or exc}") from None
+    raw = read_input_file(path, "lab profile")
     try:
         doc = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError as exc:
@@ -189,7 +207,7 @@ def _convert(source: str, table: str, key: str, kind: str, value: Any) -> Any:
         return tuple(_number(source, table, f"{key}[{i}]", v) for i, v in enumerate(value))
     if not isinstance(value, str) or value not in ACTIONS:
         raise InputError(f"{source}: [{table}] {key}: must be one of {', '.join(repr(a) for a in ACTIONS)}, not {value!r}")
-    return value
+    return FailsafeAction(value)
 
 
 def _vehicle(source: str, body: Mapping[str, Any]) -> dict[str, float | str]:
@@ -219,10 +237,16 @@ def _check_values(source: str, placement: Placement, fence: Fence, limits: Limit
     def bad(table: str, key: str, reason: str) -> InputError:
         return InputError(f"{source}: [{table}] {key}: {reason}")
 
-    if placement.scale <= 0.0:
-        raise bad("placement", "scale", f"must be > 0, not {placement.scale:g}")
-    if fence.margin < 0.0:
-        raise bad("fence", "margin", f"must be >= 0, not {fence.margin:g}")
+    parts = {"placement": placement, "fence": fence, "limits": limits, "failsafe": failsafe}
+    for table, keys in BOUNDS.items():
+        for key, (low, high) in keys.items():
+            v = getattr(parts[table], key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and low <= v <= high):
+                raise bad(table, key, f"must be within {low:g}..{high:g}, not {v:g}" if isinstance(v, (int, float)) else "must be a number")
+    for table, key, vec in (("placement", "origin", placement.origin), ("fence", "min", fence.min), ("fence", "max", fence.max)):
+        for axis, v in zip(_AXES, vec):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and abs(v) <= LAB_EXTENT_M):
+                raise bad(table, key, f"{axis} = {v:g} is beyond the +-{LAB_EXTENT_M:g} m a lab may span")
     for i, axis in enumerate(_AXES):
         lo, hi = fence.min[i], fence.max[i]
         if lo >= hi:
@@ -240,14 +264,17 @@ def _check_values(source: str, placement: Placement, fence: Fence, limits: Limit
                 "placement", "origin",
                 f"{axis} = {o:g} is outside the fence minus the margin ({lo_in[i]:g}..{hi_in[i]:g} m)",
             )
-    for key in ("max_speed", "max_accel"):
-        if getattr(limits, key) <= 0.0:
-            raise bad("limits", key, f"must be > 0, not {getattr(limits, key):g}")
-    if limits.max_deviation < 0.0:
-        raise bad("limits", "max_deviation", f"must be >= 0, not {limits.max_deviation:g}")
-    for key in ("mocap_timeout_s", "link_timeout_s"):
-        if getattr(failsafe, key) <= 0.0:
-            raise bad("failsafe", key, f"must be > 0 s, not {getattr(failsafe, key):g}")
+    if failsafe.action not in ACTIONS:
+        raise bad("failsafe", "action", f"must be one of {', '.join(repr(a) for a in ACTIONS)}, not {failsafe.action!r}")
+
+
+def validate_profile(profile: LabProfile) -> LabProfile:
+    """Return ``profile`` if every number is within `BOUNDS` and consistent, else raise InputError.
+
+    `load_profile` does this for files; the guard does it for profiles built in code.
+    """
+    _check_values(profile.source, profile.placement, profile.fence, profile.limits, profile.failsafe)
+    return profile
 
 
 def _tname(value: Any) -> str:
