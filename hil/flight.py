@@ -178,6 +178,28 @@ def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any]:
     return traj, profile, key, build_plan(traj, profile, opts.feedforward)
 
 
+def _gains_session() -> type:
+    from hil.session import Session
+
+    class GainsSession(Session):
+        """A session that writes ``gains`` (--gains) to the vehicle once connected, before preflight.
+
+        PARAM_SET each; the vehicle's PARAM_VALUE echo is the read-back (``set_param``
+        raises FlightAborted when it is missing or differs), all before anything arms.
+        """
+
+        gains: dict[str, float] = {}
+
+        def _preflight(self) -> None:
+            for name, value in self.gains.items():
+                self.client.set_param(name, value)
+            if self.gains:
+                self.log(f"fly: {len(self.gains)} gains written to the vehicle and read back")
+            super()._preflight()
+
+    return GainsSession
+
+
 def gains_of(opts: FlyOptions) -> dict[str, float]:
     """Return --gains for the flown controller, by vehicle parameter name ({} without --gains)."""
     from hil.gains_file import load_gains
@@ -243,7 +265,6 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     from hil.progress import Progress
     from hil.rundir import RunWriter
     from hil.scheduler import SessionClock
-    from hil.session import Session
     from hil.telemetry import TelemetryWriter
 
     traj, profile, key, plan = _prepare(opts)
@@ -272,10 +293,11 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance, telemetry)
             _start_children(opts, profile, configs, out, children, say, lambda: interrupts.count > 0)
             clock = SessionClock(opts.speed)
-            session = Session(client, clock, plan, profile, writer=writer, interrupts=interrupts,
-                              measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
-                              progress=progress.update, vehicle_alive=_alive_check(children[:1]),
-                              helpers_alive=_alive_check(children[1:]), log=say, gains=gains_of(opts))
+            session = _gains_session()(
+                client, clock, plan, profile, writer=writer, interrupts=interrupts, measurement=mocap_feed,
+                require_vision=opts.mocap == "zenoh", telemetry=telemetry, progress=progress.update,
+                vehicle_alive=_alive_check(children[:1]), helpers_alive=_alive_check(children[1:]), log=say)
+            session.gains = gains_of(opts)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
                 mocap_feed.listener = session.on_mocap

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Callable, Mapping
+from typing import Any, Callable
 
 from firmware_model.wire.frames import yaw_of_quat
 from firmware_model.wire.mavlink import LANDED_ON_GROUND, MAV_RESULT_ACCEPTED
@@ -56,10 +56,8 @@ class Session:
                  progress: Callable[[int, int, float], None] | None = None,
                  vehicle_alive: Callable[[], str | None] = lambda: None,
                  helpers_alive: Callable[[], str | None] = lambda: None,
-                 log: Callable[[str], None] = lambda line: None, timeouts: Timeouts = Timeouts(),
-                 gains: Mapping[str, float] | None = None) -> None:
+                 log: Callable[[str], None] = lambda line: None, timeouts: Timeouts = Timeouts()) -> None:
         self.client = client
-        self.gains = dict(gains or {})  # vehicle parameter name -> value, written (and read back) before preflight
         self.clock = clock
         self.plan = plan
         self.profile = profile
@@ -126,7 +124,6 @@ class Session:
         out = self.outcome
         try:
             self._connect()
-            self._write_gains()
             self._preflight()
             self._arm()
             self._takeoff()
@@ -244,14 +241,6 @@ class Session:
         self.dialect = dialect
         self.monitor = RuntimeMonitor(self.profile, t0=self.clock.now(), watch_estimate=False)
         self.log(f"fly: vehicle sysid {s.sysid} ({dialect.name}) in {s.mode_name}")
-
-    def _write_gains(self) -> None:
-        # --gains: PARAM_SET each, and the vehicle's PARAM_VALUE echo is the read-back (set_param raises
-        # FlightAborted when it is missing or differs), all before anything arms.
-        for name, value in self.gains.items():
-            self.client.set_param(name, value)
-        if self.gains:
-            self.log(f"fly: {len(self.gains)} gains written to the vehicle and read back")
 
     def _preflight(self) -> None:
         self._phase("preflight")
