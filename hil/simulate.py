@@ -42,6 +42,7 @@ class RunSpec:
     controller: Controller
     feedforward: bool
     profile: LabProfile
+    gains: tuple[tuple[str, float], ...] = ()  # controller gain overrides (Simulator.set_gain names), from --gains
 
     @property
     def mode(self) -> RunMode:
@@ -61,7 +62,8 @@ class RunResult:
     max_deviation_m: float  # m, the profile's limits.max_deviation (what `hil check` allows)
 
 
-def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | None) -> RunSpec:
+def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | None,
+            gains: tuple[tuple[str, float], ...] = ()) -> RunSpec:
     """Return a validated RunSpec: trajectory loaded, controller known, profile and [vehicle] overrides valid."""
     from safety.profile import load_profile
     from trajectories import load_trajectory
@@ -71,7 +73,7 @@ def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | N
     profile = load_profile(profile_path)
     vehicle_params(profile)  # [vehicle] errors surface before anything runs
     estimate_model(profile)  # and [estimate] ones
-    return RunSpec(trajectory=traj, controller=chosen, feedforward=feedforward, profile=profile)
+    return RunSpec(trajectory=traj, controller=chosen, feedforward=feedforward, profile=profile, gains=tuple(gains))
 
 
 def vehicle_params(profile: LabProfile):
@@ -117,7 +119,8 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
     guarded = guarded_path(plan, spec.profile)
     t0 = time.perf_counter()
     track = simulate_track(vehicle_params(spec.profile), spec.controller, guarded.t, guarded.pos,
-                           vel=guarded.vel, acc=guarded.acc, estimate=estimate_model(spec.profile))
+                           vel=guarded.vel, acc=guarded.acc, estimate=estimate_model(spec.profile),
+                           gains=dict(spec.gains))
     sim_wall = time.perf_counter() - t0
     writer = RunWriter(out_dir, trajectory=traj, controller=spec.controller, mode=spec.mode, vehicle=VEHICLE)
     with writer:

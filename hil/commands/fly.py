@@ -50,6 +50,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--zenoh-config", metavar="FILE", default=None,
                    help="zenoh JSON5 config of the host's session (--mocap zenoh with a real vehicle; "
                         "mocap_bridge/README.md shows mutual TLS and access control)")
+    p.add_argument("--gains", metavar="GAINS.toml", default=None,
+                   help="controller gains by the firmware's parameter names (`hil tune -o`), written to the vehicle "
+                        "over PARAM_SET and read back before preflight")
     p.set_defaults(func=run)
 
 
@@ -60,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
 
     opts = FlyOptions(traj=args.traj, vehicle=args.vehicle, controller=args.controller, profile=args.profile,
                       feedforward=args.feedforward, speed=args.speed, instance=args.instance, mocap=args.mocap,
-                      out=args.out, signing_key=args.signing_key, zenoh_config=args.zenoh_config)
+                      out=args.out, signing_key=args.signing_key, zenoh_config=args.zenoh_config,
+                      gains=args.gains)
     result = fly(opts)
     print(result.summary)
     sys.stdout.flush()
