@@ -238,3 +238,16 @@ def test_bundled_trial_verdict_under_the_default_profile(capsys, trial):
         assert err.startswith(f"error: {trial}: refused by the safety check: shaping")
     else:
         assert report["figures"]["shaping_max_m"] <= 0.02
+
+
+# -- hover ------------------------------------------------------------------------------------------
+
+
+def test_a_vehicle_too_heavy_to_hover_is_refused_with_exit_3(tmp_path, capsys):
+    t, d = hump(0.05)
+    traj = write_traj(tmp_path, "gentle", t, d, 0 * t)
+    rc, out, _ = run(capsys, traj, "--profile", write_profile(tmp_path, "[vehicle]\nmass = 0.027\n", "light.toml"))
+    assert rc == 0 and "verdict: PASS" in out
+    rc, out, err = run(capsys, traj, "--profile", write_profile(tmp_path, "[vehicle]\nmass = 0.09\n", "heavy.toml"))
+    assert rc == 3, out + err
+    assert "hover:" in out + err and "verdict: REFUSE" in out
