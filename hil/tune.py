@@ -93,12 +93,22 @@ class TuneResult:
 
 
 def space(controller: str) -> list[tuple[str, float, float, float]]:
-    """Return ``controller``'s search space: (firmware name, default, low, high)."""
+    """Return ``controller``'s search space: (firmware name, default, low, high).
+
+    Each range is cut to the band the vehicle accepts over PARAM_SET
+    (``firmware_model.px4.params.gain_range``), so every GAINS.toml flies.
+    """
+    from firmware_model.px4.params import gain_range
+
     spec = CONTROLLERS[controller]
     defaults = {g.name: g.default for g in spec.gains}
     table = FIRMWARE_PARAMS[controller]
-    return [(fw, defaults[table[fw]], defaults[table[fw]] * lo, defaults[table[fw]] * hi)
-            for fw, lo, hi in SPACE[controller]]
+    out = []
+    for fw, lo, hi in SPACE[controller]:
+        d = defaults[table[fw]]
+        vlo, vhi = gain_range(table[fw], d)
+        out.append((fw, d, max(d * lo, vlo), min(d * hi, vhi)))
+    return out
 
 
 def to_model(controller: str, params: dict[str, float]) -> dict[str, float]:

@@ -7,7 +7,7 @@ from fly_support import Running, fly, hil
 
 pytestmark = pytest.mark.integration
 
-GAINS = '[pid]\n"posCtlPid.xKp" = 0.75\n"posCtlPid.yKp" = 0.75\n"velCtlPid.vzKp" = 30.0\n'
+GAINS = '[pid]\n"posCtlPid.xKp" = 1.25\n"posCtlPid.yKp" = 1.25\n"velCtlPid.vzKp" = 30.0\n'  # in the vehicle's bands
 
 
 def _param_traffic(tlog):
@@ -32,8 +32,16 @@ def test_fly_writes_the_gains_over_param_set_and_reads_them_back(tmp_path, insta
     assert code == 0 or (code == 1 and "the vehicle landed" in stderr), stderr
     assert "fly: 2 gains written to the vehicle and read back" in stderr
     sets, echoes = _param_traffic(out / "session.tlog")
-    assert {k: v for k, v in sets.items() if k.startswith("CF_")} == {"CF_PID_XY_KP": 0.75, "CF_PID_VZ_KP": 30.0}
-    assert echoes["CF_PID_XY_KP"] == 0.75 and echoes["CF_PID_VZ_KP"] == 30.0
+    assert {k: v for k, v in sets.items() if k.startswith("CF_")} == {"CF_PID_XY_KP": 1.25, "CF_PID_VZ_KP": 30.0}
+    assert echoes["CF_PID_XY_KP"] == 1.25 and echoes["CF_PID_VZ_KP"] == 30.0
+
+
+def test_fly_aborts_when_the_vehicle_refuses_a_gain(tmp_path, instance):
+    gains = tmp_path / "g.toml"
+    gains.write_text('[pid]\n"posCtlPid.xKp" = 0.5\n"posCtlPid.yKp" = 0.5\n')  # below the vehicle's band (1..4)
+    code, _, stderr = fly(tmp_path / "run", "--gains", str(gains), instance=instance, speed=5.0)
+    assert code == 1 and "PARAM_SET CF_PID_XY_KP = 0.5 refused (the vehicle keeps 2)" in stderr
+    assert "arm" not in stderr.split("refused")[0].split("connect")[-1]
 
 
 def test_fly_refuses_a_bad_gains_file_before_anything_starts(tmp_path, instance):
@@ -64,4 +72,4 @@ def test_emulate_boots_with_the_gains_as_its_parameters(tmp_path, instance):
         finally:
             conn.close()
         emu.proc.terminate()
-    assert got == {"CF_PID_XY_KP": 0.75, "CF_PID_VZ_KP": 30.0, "CF_LEE_KR_Z": 0.01, "CF_PID_Z_KP": 2.0}
+    assert got == {"CF_PID_XY_KP": 1.25, "CF_PID_VZ_KP": 30.0, "CF_LEE_KR_Z": 0.01, "CF_PID_Z_KP": 2.0}
