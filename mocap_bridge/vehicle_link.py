@@ -21,9 +21,11 @@ and ground stations see the mocap peer.
 
 from __future__ import annotations
 
+import binascii
 import contextlib
 import math
 import os
+import struct
 import threading
 
 from firmware_model.wire.frames import euler_zyx, quat_matrix, quat_zup_to_ned, zup_to_ned
@@ -72,6 +74,37 @@ def _urt21(block) -> list[float]:
     return out
 
 
+_REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))  # bit-reversed bytes
+_HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: magic, len, incompat, compat, seq, sysid, compid, msgid (24 bit)
+
+
+def _x25(buf: bytes) -> int:
+    # CRC-16/MCRF4XX (MAVLink's X.25) is CCITT reflected: binascii's C crc_hqx on bit-reversed bytes,
+    # bit-reversed back. pymavlink's own is a per-byte Python loop (~60 us a message) unless fastcrc is installed
+    r = binascii.crc_hqx(buf.translate(_REV8), 0xFFFF)
+    return (_REV8[r & 0xFF] << 8) | _REV8[r >> 8]
+
+
+class _Frame:
+    """One message type packed straight into MAVLink 2 bytes, as pymavlink's ``_pack`` does (unsigned only).
+
+    The layout (struct, CRC extra, id) is read off pymavlink's own message class, so pymavlink stays the
+    owner of the wire format; this only skips the per-message object and the Python CRC loop.
+    """
+
+    def __init__(self, cls, sysid: int, compid: int) -> None:
+        self.body = cls.unpacker
+        self.extra = bytes([cls.crc_extra])
+        self.id_lo, self.id_hi = cls.id & 0xFFFF, cls.id >> 16
+        self.sysid, self.compid = sysid, compid
+
+    def pack(self, seq: int, *fields) -> bytes:
+        payload = self.body.pack(*fields).rstrip(b"\0") or b"\0"  # MAVLink 2 trims trailing zeros, keeps one byte
+        head = _HEADER.pack(253, len(payload), 0, 0, seq, self.sysid, self.compid, self.id_lo, self.id_hi)
+        crc = _x25(head[1:] + payload + self.extra)
+        return b"".join((head, payload, bytes((crc & 0xFF, crc >> 8))))
+
+
 class VehicleLink:
     """A MAVLink 2 link to one vehicle that sends mocap estimates and heartbeats (thread-safe).
 
@@ -104,6 +137,11 @@ class VehicleLink:
             self._conn.setup_signing(signing_key, sign_outgoing=True, link_id=SIGNING_LINK_ID)
         self._mav = self._conn.mav
         self._lib = mavutil.mavlink
+        lib = self._lib
+        # unsigned links pack estimates directly; a signed one goes through pymavlink (it owns the signature)
+        self._fast = signing_key is None
+        self._odom = _Frame(lib.MAVLink_odometry_message, sysid, MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY)
+        self._vision = _Frame(lib.MAVLink_vision_position_estimate_message, sysid, MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY)
         self.url = url
         self.message = message
         self._lock = threading.Lock()
@@ -123,17 +161,34 @@ class VehicleLink:
                 r = quat_matrix(*q)  # body FRD -> NED; its transpose takes NED into the body
                 vb = [r[0][i] * vn + r[1][i] * ve + r[2][i] * vd for i in range(3)]
                 vcov = _rt_c_r(r, _cov_to_ned(est.vel_cov))
-                self._mav.odometry_send(
-                    usec, lib.MAV_FRAME_LOCAL_NED, lib.MAV_FRAME_BODY_FRD,
-                    n, e, d, list(q), vb[0], vb[1], vb[2],
-                    math.nan, math.nan, math.nan,  # angular rates: mocap has none
-                    _urt21(cov_ned), _urt21(vcov),
-                    reset, lib.MAV_ESTIMATOR_TYPE_VISION, int(est.quality),
-                )
+                pcov, vcov21 = _urt21(cov_ned), _urt21(vcov)
+                if self._fast:  # wire order: time, xyz, q, v, rates, covariances, frames, reset, estimator, quality
+                    self._write(self._odom.pack(
+                        self._mav.seq, usec, n, e, d, *q, vb[0], vb[1], vb[2], math.nan, math.nan, math.nan,
+                        *pcov, *vcov21, lib.MAV_FRAME_LOCAL_NED, lib.MAV_FRAME_BODY_FRD, reset,
+                        lib.MAV_ESTIMATOR_TYPE_VISION, int(est.quality)))
+                else:
+                    self._mav.odometry_send(
+                        usec, lib.MAV_FRAME_LOCAL_NED, lib.MAV_FRAME_BODY_FRD,
+                        n, e, d, list(q), vb[0], vb[1], vb[2],
+                        math.nan, math.nan, math.nan,  # angular rates: mocap has none
+                        pcov, vcov21, reset, lib.MAV_ESTIMATOR_TYPE_VISION, int(est.quality),
+                    )
             else:
                 roll, pitch, yaw = euler_zyx(*q)
-                self._mav.vision_position_estimate_send(usec, n, e, d, roll, pitch, yaw, _urt21(cov_ned), reset)
+                if self._fast:
+                    self._write(self._vision.pack(self._mav.seq, usec, n, e, d, roll, pitch, yaw, *_urt21(cov_ned), reset))
+                else:
+                    self._mav.vision_position_estimate_send(usec, n, e, d, roll, pitch, yaw, _urt21(cov_ned), reset)
             self.sent += 1
+
+    def _write(self, buf: bytes) -> None:
+        # what pymavlink's MAVLink.send does after packing: write, then advance the shared sequence number
+        mav = self._mav
+        mav.file.write(buf)
+        mav.seq = (mav.seq + 1) % 256
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(buf)
 
     def heartbeat(self) -> None:
         """Send one HEARTBEAT as an onboard controller (type 18), autopilot INVALID."""
