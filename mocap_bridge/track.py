@@ -1,6 +1,7 @@
 """One rigid body's track: a filterpy Kalman filter with outlier gating, coasting and loss.
 
-State: position and velocity per axis (6 states, constant-velocity model),
+State: position and velocity per axis (constant-velocity model, the three axes
+as the columns of one filterpy filter of 2 states; see ``Track.__init__``),
 lab frame. Process noise: white acceleration of spectral density
 ``accel_psd`` (m^2/s^3), discretised exactly for each step's dt (Bar-Shalom,
 *Estimation with Applications to Tracking*, sec. 6.2.2: Q = q [[dt^3/3,
@@ -109,39 +110,17 @@ class TrackEstimate:
     quality: int
 
 
-_EYE6 = np.eye(6)
-_SHIFT = np.eye(6, k=3)  # position += dt * velocity
-_PP = np.diag([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
-_PV = np.eye(6, k=3) + np.eye(6, k=-3)
-_VV = np.diag([0.0, 0.0, 0.0, 1.0, 1.0, 1.0])
+_EYE2 = np.eye(2)
 
 
-def _mahalanobis2(y: list[float], S: list[list[float]]) -> float:
-    # y^T S^-1 y for a symmetric positive-definite 3x3 S, by its adjugate: np.linalg.solve costs ~20 us here
-    (a, b, c), (_, e, f), (_, _, i) = S
-    A, B, C = e * i - f * f, c * f - b * i, b * f - c * e
-    det = a * A + b * B + c * C
-    if not det > 0.0:
-        return math.inf
-    E, F, I = a * i - c * c, b * c - a * f, a * e - b * b
-    y0, y1, y2 = y
-    return (A * y0 * y0 + E * y1 * y1 + I * y2 * y2 + 2.0 * (B * y0 * y1 + C * y0 * y2 + F * y1 * y2)) / det
+def _inv1(S: np.ndarray) -> np.ndarray:
+    # filterpy's documented ``inv`` hook: per axis the innovation covariance is 1x1, so its inverse is a division
+    # (np.linalg.inv costs ~15 us of call overhead per sample)
+    return 1.0 / S
 
 
-def _inv3(S: np.ndarray) -> np.ndarray:
-    # filterpy's documented ``inv`` hook: the innovation covariance is 3x3 symmetric, so its adjugate
-    # is a dozen multiplications, where np.linalg.inv pays ~15 us of call overhead per sample
-    (a, b, c), (_, e, f), (_, _, i) = S.tolist()
-    A, B, C = e * i - f * f, c * f - b * i, b * f - c * e
-    det = a * A + b * B + c * C
-    if not det > 0.0:
-        return np.linalg.inv(S)  # not positive definite: let numpy raise or cope
-    E, F, I = a * i - c * c, b * c - a * f, a * e - b * b
-    return np.array([[A, B, C], [B, E, F], [C, F, I]]) / det
-
-
-def _mat3(a: np.ndarray) -> Mat3:
-    return tuple(map(tuple, a.tolist()))  # type: ignore[return-value]
+def _diag3(v: float) -> Mat3:
+    return ((v, 0.0, 0.0), (0.0, v, 0.0), (0.0, 0.0, v))
 
 
 class Track:
@@ -150,12 +129,16 @@ class Track:
     def __init__(self, config: FilterConfig | None = None) -> None:
         self.config = config or FilterConfig()
         c = self.config
-        kf = KalmanFilter(dim_x=6, dim_z=3)
-        kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
-        kf.R = np.eye(3) * c.noise_m**2
-        kf.inv = _inv3
+        # The three axes are independent and identical (same F, Q, isotropic R, same initial P), so the 6-state
+        # filter's covariance is always P2 (x) I3: one filterpy filter of (position, velocity) carries the three
+        # axes as the three columns of its 2x3 state, sharing the 2x2 P. Same estimates as the 6x6 filter,
+        # a third of the matrix work, and no 3x3 inverse.
+        kf = KalmanFilter(dim_x=2, dim_z=1)
+        kf.H = np.array([[1.0, 0.0]])
+        kf.R = np.array([[c.noise_m**2]])
+        kf.inv = _inv1
         self._kf = kf
-        self._fq_cache: tuple[float, np.ndarray, np.ndarray] = (math.nan, _EYE6, _EYE6)
+        self._fq_cache: tuple[float, np.ndarray, np.ndarray] = (math.nan, _EYE2, _EYE2)
         self._started = False
         self._t = -math.inf  # time of the latest accepted sample
         self._quat = (1.0, 0.0, 0.0, 0.0)
@@ -166,21 +149,20 @@ class Track:
 
     # -- the model ---------------------------------------------------------
     def _fq(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        # sums of constant 6x6 masks (np.block per sample cost more than the filter itself), and a fixed-rate
-        # source repeats its dt, so the last pair is kept
+        # per-axis 2x2 F and Q; a fixed-rate source repeats its dt, so the last pair is kept
         cached_dt, F, Q = self._fq_cache
         if dt != cached_dt:
             q = self.config.accel_psd
-            F = _EYE6 + dt * _SHIFT
-            Q = (q * dt**3 / 3.0) * _PP + (q * dt**2 / 2.0) * _PV + (q * dt) * _VV
+            F = np.array([[1.0, dt], [0.0, 1.0]])
+            Q = np.array([[q * dt**3 / 3.0, q * dt**2 / 2.0], [q * dt**2 / 2.0, q * dt]])
             self._fq_cache = (dt, F, Q)
         return F, Q
 
     def _start(self, s: PoseSample) -> TrackEstimate:
         c = self.config
         kf = self._kf
-        kf.x = np.array([[s.pos[0]], [s.pos[1]], [s.pos[2]], [0.0], [0.0], [0.0]])
-        kf.P = np.diag([c.noise_m**2] * 3 + [c.init_vel_std**2] * 3)
+        kf.x = np.array([list(s.pos), [0.0, 0.0, 0.0]])  # rows position, velocity; columns the lab axes
+        kf.P = np.diag([c.noise_m**2, c.init_vel_std**2])
         self._started = True
         self._t = s.t
         self._quat = s.quat
@@ -200,14 +182,14 @@ class Track:
             quality = 50
         else:
             quality = max(1, min(100, int(round(100.0 * (1.0 - age / lost_after)))))
-        xf = x.ravel()
+        pos, vel = x.tolist()
         return TrackEstimate(
             t=t,
-            pos=(float(xf[0]), float(xf[1]), float(xf[2])),
-            vel=(float(xf[3]), float(xf[4]), float(xf[5])),
+            pos=tuple(pos),  # type: ignore[arg-type]
+            vel=tuple(vel),  # type: ignore[arg-type]
             quat=self._quat,
-            pos_cov=_mat3(P[:3, :3]),
-            vel_cov=_mat3(P[3:, 3:]),
+            pos_cov=_diag3(float(P[0, 0])),
+            vel_cov=_diag3(float(P[1, 1])),
             status=self.status,
             age_s=age,
             accepted=accepted,
@@ -236,9 +218,10 @@ class Track:
         F, Q = self._fq(dt)
         x_prior = F @ kf.x
         P_prior = F @ kf.P @ F.T + Q
-        z = np.array([[s.pos[0]], [s.pos[1]], [s.pos[2]]])
-        y = (z - x_prior[:3]).ravel().tolist()
-        d2 = _mahalanobis2(y, (P_prior[:3, :3] + kf.R).tolist())
+        z = np.array([s.pos])  # 1x3: one position measurement per axis column
+        (px, py, pz), s_pos = x_prior[0].tolist(), float(P_prior[0, 0]) + c.noise_m**2
+        y0, y1, y2 = s.pos[0] - px, s.pos[1] - py, s.pos[2] - pz
+        d2 = (y0 * y0 + y1 * y1 + y2 * y2) / s_pos  # y^T S^-1 y with S = s_pos I3
         if d2 > c.gate_chi2:
             self.counts["rejected"] += 1
             if self.status is TrackStatus.ACQUIRING:
@@ -248,7 +231,7 @@ class Track:
             return self._estimate(s.t, x_prior, P_prior, accepted=False)
         # the prior is computed above for the gate; hand it to filterpy rather than predicting twice
         kf.x, kf.P = x_prior, P_prior
-        kf.update(z)
+        kf.update(z, H=kf.H)  # H given: filterpy then takes z as is (its reshape_z expects one column)
         self._t = s.t
         self._quat = s.quat
         self.counts["accepted"] += 1

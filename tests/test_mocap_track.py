@@ -145,3 +145,41 @@ def test_an_unconfirmed_track_contradicted_by_the_next_sample_restarts_there():
 def test_bad_filter_settings_are_refused_naming_the_field(field, value):
     with pytest.raises(InputError, match=field):
         FilterConfig(**{field: value})
+
+
+def test_per_axis_filter_matches_the_full_six_state_kalman_filter():
+    # the track runs the three axes as columns of one 2-state filterpy filter; a plain 6-state filterpy
+    # KalmanFilter (block F, Q, isotropic R) on the same accepted samples must give the same estimates
+    import numpy as np
+    from filterpy.kalman import KalmanFilter
+
+    from firmware_model.wire.pose import PoseSample
+    from mocap_bridge.track import FilterConfig, Track
+
+    cfg = FilterConfig()
+    rng = random.Random(11)
+    track = Track(cfg)
+    ref = KalmanFilter(dim_x=6, dim_z=3)
+    ref.H = np.hstack([np.eye(3), np.zeros((3, 3))])
+    ref.R = np.eye(3) * cfg.noise_m**2
+    t_prev = None
+    for k in range(400):
+        t = k / 360.0 + rng.uniform(-2e-4, 2e-4)
+        pos = (0.3 * math.sin(3 * t) + rng.gauss(0, 5e-4), 0.2 * math.cos(2 * t), 1.0 + rng.gauss(0, 5e-4))
+        est = track.update(PoseSample(t, pos, (1.0, 0.0, 0.0, 0.0)))
+        if t_prev is None:
+            ref.x = np.array([[pos[0]], [pos[1]], [pos[2]], [0.0], [0.0], [0.0]])
+            ref.P = np.diag([cfg.noise_m**2] * 3 + [cfg.init_vel_std**2] * 3)
+        else:
+            dt, q = t - t_prev, cfg.accel_psd
+            i3 = np.eye(3)
+            ref.F = np.block([[i3, dt * i3], [0 * i3, i3]])
+            ref.Q = np.block([[q * dt**3 / 3 * i3, q * dt**2 / 2 * i3], [q * dt**2 / 2 * i3, q * dt * i3]])
+            ref.predict()
+            ref.update(np.array([[pos[0]], [pos[1]], [pos[2]]]))
+        t_prev = t
+        assert est.accepted
+        assert np.allclose(est.pos, ref.x[:3, 0], rtol=0, atol=1e-12)
+        assert np.allclose(est.vel, ref.x[3:, 0], rtol=0, atol=1e-9)
+        assert np.allclose(est.pos_cov, ref.P[:3, :3], rtol=1e-9, atol=1e-18)
+        assert np.allclose(est.vel_cov, ref.P[3:, 3:], rtol=1e-9, atol=1e-15)
