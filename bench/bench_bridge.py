@@ -10,9 +10,11 @@ arrives. Baseline, side by side: the same put to a plain zenoh subscriber in
 another process (no filter, no MAVLink), timestamped on arrival and sent back
 over UDP the same way, so both paths pay the same receive side.
 
-Targets (issue 6): p99 < 1 ms on loopback; 360 Hz for one body and
-10 bodies at 120 Hz with no loss. Kalman cost: ``Track.update`` per sample
-against parsing alone; filter accuracy against the raw samples. Usage: ``python -m bench bridge [--seconds=S] [--rounds=R]``.
+Targets (issue 16): 10 bodies at 360 Hz with no loss and p99 < 1 ms on
+loopback; 1 body p99 within 1.5x of raw zenoh. Beside the wall figures, the
+receiving process's CPU per sample (all threads, from /proc), and the cost of
+each stage of the sample path in-process (wall and thread CPU); filter
+accuracy against the raw samples. Usage: ``python -m bench bridge [--seconds=S] [--rounds=R]``.
 """
 
 from __future__ import annotations
@@ -23,13 +25,13 @@ import os
 import random
 import selectors
 import socket
-import statistics
 import subprocess
 import sys
 import tempfile
 import threading
 import time
 
+import bench
 from firmware_model.wire.ports import ports
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -64,6 +66,13 @@ sys.stdin.read()
 b.stop()
 s.close()
 """
+
+
+def _cpu_s(pid: int) -> float:
+    """Return the user + system CPU time (s) process ``pid`` has used so far (Linux /proc)."""
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _pct(xs: list[float], p: float) -> float:
@@ -164,19 +173,20 @@ def _publish(pubs: list, rate_hz: float, seconds: float, noise: float = 0.0005) 
     return puts
 
 
-def _stats_row(name: str, lat_s: list[float], sent: int, got: int) -> list[str]:
+def _stats_row(name: str, lat_s: list[float], sent: int, got: int, cpu_s: float = math.nan) -> list[str]:
+    cpu = f"{cpu_s / max(1, sent) * 1e6:.0f}"  # the far end's CPU per sample, all its threads (zenoh's included)
     if not lat_s:
-        return [name, "-", "-", "-", f"{got}/{sent}", "100%"]
+        return [name, "-", "-", "-", f"{got}/{sent}", "100%", cpu]
     us = [x * 1e6 for x in lat_s]
     loss = 100.0 * (sent - got) / sent
-    return [name, f"{_pct(us, 50):.0f}", f"{_pct(us, 99):.0f}", f"{max(us):.0f}", f"{got}/{sent}", f"{loss:.2f}%"]
+    return [name, f"{_pct(us, 50):.0f}", f"{_pct(us, 99):.0f}", f"{max(us):.0f}", f"{got}/{sent}", f"{loss:.2f}%", cpu]
 
 
 def _warm(pubs: list, seconds: float = 1.0) -> None:
     _publish(pubs, 120.0, seconds)
 
 
-Run = tuple[list[float], int, int]  # latencies (s), samples expected, samples received
+Run = tuple[list[float], int, int, float]  # latencies (s), samples expected, samples received, CPU s of the far end
 
 
 def bench_baseline(seconds: float, rate: float) -> Run:
@@ -191,14 +201,16 @@ def bench_baseline(seconds: float, rate: float) -> Run:
         time.sleep(0.5)
         _warm([pub], 0.5)
         rx.raw.clear()
+        cpu0 = _cpu_s(child.pid)
         puts = _publish([pub], rate, seconds)
         time.sleep(0.3)
+        cpu = _cpu_s(child.pid) - cpu0
         arrivals = {}
         for arrival, _, data in rx.raw:
             usec = int(round(json.loads(data)["t"] * 1e6))
             arrivals.setdefault(usec, arrival)
         lat = [arrivals[u] - puts[(0, u)] for (_, u) in puts if u in arrivals]
-        return lat, len(puts), len(lat)
+        return lat, len(puts), len(lat), cpu
     finally:
         s.close()
         _end(child)
@@ -223,12 +235,14 @@ def bench_bridge_process(seconds: float, rate: float, dispatch: str) -> Run:
             _warm([pub], 0.5)
             time.sleep(0.4)  # let the warm-up track go lost, so the measured stream is one fresh track
             rx.raw.clear()
+            cpu0 = _cpu_s(proc.pid)
             puts = _publish([pub], rate, seconds)
             time.sleep(0.3)
+            cpu = _cpu_s(proc.pid) - cpu0
             arrivals = rx.odometry_times()
             lat = [arrivals[u] - t for (_, u), t in puts.items() if u in arrivals]
             # the first confirm_n - 1 samples of a track are not sent (acquiring): not a loss
-            return lat, len(puts) - 2, len(lat)
+            return lat, len(puts) - 2, len(lat), cpu
         finally:
             s.close()
             proc.stop()
@@ -249,40 +263,59 @@ def bench_multi(seconds: float, bodies: int, rate: float) -> Run:
         _warm(pubs, 0.5)
         time.sleep(0.4)
         rx.raw.clear()
+        cpu0 = _cpu_s(child.pid)
         puts = _publish(pubs, rate, seconds)
         time.sleep(0.3)
+        cpu = _cpu_s(child.pid) - cpu0
         lat = []
         for b in range(bodies):
             arrivals = rx.odometry_times(base + b)
             lat += [arrivals[u] - t for (bb, u), t in puts.items() if bb == b and u in arrivals]
-        return lat, len(puts) - 2 * bodies, len(lat)
+        return lat, len(puts) - 2 * bodies, len(lat), cpu
     finally:
         s.close()
         _end(child)
         rx.close()
 
 
-def bench_kalman(n: int = 20000) -> list[list[str]]:
-    """Per-sample cost (µs) of parsing alone, and of parse + Track.update."""
+def bench_stages(n: int = 5000) -> list[list[str]]:
+    """Mean wall and CPU (thread_time) µs per sample of each stage of the bridge's sample path, in order."""
     from firmware_model.wire.pose import encode_pose, parse_pose
+    from mocap_bridge.bridge import Bridge, Route
     from mocap_bridge.track import Track
+    from mocap_bridge.vehicle_link import VehicleLink
 
     rng = random.Random(1)
-    payloads = [encode_pose(k / 120.0, (rng.gauss(0, 5e-4), 0.0, 1.0), (1.0, 0.0, 0.0, 0.0)) for k in range(n)]
-    start = time.perf_counter()
-    for p in payloads:
-        parse_pose(p)
-    parse_us = (time.perf_counter() - start) / n * 1e6
+    payloads = [encode_pose(1.0 + k / 360.0, (rng.gauss(0, 5e-4), 0.0, 1.0), (1.0, 0.0, 0.0, 0.0)) for k in range(n)]
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))  # the datagrams go somewhere real, and are dropped unread
+    link = VehicleLink(f"udpout:127.0.0.1:{sink.getsockname()[1]}", sysid=1)
+    body = type("B", (), {"route": Route("b0", "")})()
     track = Track()
-    costs = []
-    for p in payloads:
-        s = parse_pose(p)
-        t0 = time.perf_counter()
-        track.update(s)
-        costs.append(time.perf_counter() - t0)
-    us = [c * 1e6 for c in costs]
-    return [["parse_pose (baseline)", f"{parse_us:.1f}", "-"],
-            ["Track.update (filterpy KF + gate)", f"{statistics.fmean(us):.1f}", f"{_pct(us, 99):.1f}"]]
+    names = ["parse_pose (JSON)", "Track.update (filterpy KF + gate)", "VehicleLink.send (ODOMETRY)",
+             "state JSON encode (state thread)"]
+    acc = [[0.0, 0.0] for _ in names]
+    try:
+        for p in payloads:
+            w, c = time.perf_counter(), time.thread_time()
+            stamps = [(w, c)]
+            s = parse_pose(p)
+            stamps.append((time.perf_counter(), time.thread_time()))
+            est = track.update(s)
+            stamps.append((time.perf_counter(), time.thread_time()))
+            link.send(est)
+            stamps.append((time.perf_counter(), time.thread_time()))
+            Bridge._state_doc(body, est, time.time())
+            stamps.append((time.perf_counter(), time.thread_time()))
+            for i in range(len(names)):
+                acc[i][0] += stamps[i + 1][0] - stamps[i][0]
+                acc[i][1] += stamps[i + 1][1] - stamps[i][1]
+    finally:
+        link.close()
+        sink.close()
+    rows = [[name, f"{w / n * 1e6:.1f}", f"{c / n * 1e6:.1f}"] for name, (w, c) in zip(names, acc)]
+    rows.append(["total", f"{sum(a[0] for a in acc) / n * 1e6:.1f}", f"{sum(a[1] for a in acc) / n * 1e6:.1f}"])
+    return rows
 
 
 def bench_accuracy() -> list[list[str]]:
@@ -341,25 +374,36 @@ def main(argv: list[str]) -> None:
         ("Bridge, 10 bodies, 360 Hz each", lambda: bench_multi(seconds, 10, 360.0)),
     ]
     # rounds interleave the paths, so load from other processes on a shared machine falls on all of them
-    pooled: dict[str, list] = {name: [[], 0, 0] for name, _ in paths}
+    pooled: dict[str, list] = {name: [[], 0, 0, 0.0] for name, _ in paths}
     for _ in range(rounds):
         for name, run in paths:
-            lat, expected, got = run()
+            lat, expected, got, cpu = run()
             acc = pooled[name]
             acc[0] += lat
             acc[1] += expected
             acc[2] += got
+            acc[3] += cpu
     rows = [_stats_row(name, *pooled[name]) for name, _ in paths]
     print(f"put -> datagram latency on loopback, {rounds} interleaved rounds of {seconds:.0f} s per path "
           "(target p99 < 1000 us, no loss)")
-    _table(["path", "p50 us", "p99 us", "max us", "received", "loss"], rows)
+    print(f"(load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; cpu us/sample: the receiving "
+          "process, all threads)")
+    _table(["path", "p50 us", "p99 us", "max us", "received", "loss", "cpu us/sample"], rows)
     base50, base99 = (float(rows[0][1]), float(rows[0][2])) if rows[0][2] != "-" else (math.nan, math.nan)
     for r in rows[1:]:
         if r[2] != "-":
             print(f"  {r[0]}: p50 {float(r[1]) / base50:.1f}x, p99 {float(r[2]) / base99:.1f}x the raw zenoh baseline")
     print()
-    print("Kalman update cost per sample")
-    _table(["step", "mean us", "p99 us"], bench_kalman())
+    one, multi = pooled[paths[1][0]], pooled[paths[4][0]]
+    if rows[0][2] != "-" and one[0] and multi[0]:
+        bench.target("bridge 1 body 360 Hz p99 / raw zenoh p99", _pct(one[0], 99) * 1e6 / base99, 1.5,
+                     higher_is_better=False)
+        bench.target("bridge 10 bodies 360 Hz p99 [us]", _pct(multi[0], 99) * 1e6, 1000.0, higher_is_better=False)
+        bench.target("bridge 10 bodies 360 Hz loss [%]", 100.0 * (multi[1] - multi[2]) / multi[1], 0.0,
+                     higher_is_better=False)
+    print()
+    print("sample path per stage, in-process, one body (wall under load includes waiting for a core)")
+    _table(["stage", "wall us", "cpu us"], bench_stages())
     print()
     print("filter accuracy, 3-D RMS on a 0.2 m / 0.5 Hz path (baseline: raw samples, finite differences)")
     _table(["case", "pos mm", "raw mm", "vel m/s", "diff m/s", "vel ratio"], bench_accuracy())
