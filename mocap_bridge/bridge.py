@@ -3,9 +3,8 @@
 One ``Bridge`` serves any number of bodies, each with its own ``Route``
 (vehicle link, system id, state key). Samples are processed on zenoh's
 callback thread by default (``dispatch="callback"``): parse, gate, update,
-send the datagram, with no queue between put and datagram; the state JSON
-goes to a state thread through a queue (every estimate, in order), so a
-burst of ten bodies' samples does not wait behind nine state encodes; ``dispatch="thread"`` hands payloads to one worker thread through a
+send the datagram, then publish the state, with no queue between put and
+datagram; ``dispatch="thread"`` hands payloads to one worker thread through a
 queue instead (bench/bench_bridge.py measures both: the callback path is the
 faster one, so it is the default). Nothing busy-waits: a watchdog thread
 sleeps on an Event, wakes every ``tick_s`` to coast tracks whose samples
@@ -148,7 +147,6 @@ class Bridge:
         self._bodies: dict[str, _Body] = {}
         self._subs: list = []
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
-        self._state_q: queue.SimpleQueue = queue.SimpleQueue()  # (body, estimate, wall time) to publish
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
 
@@ -163,7 +161,6 @@ class Bridge:
             for b in self._bodies.values():
                 b.link.heartbeat()
             self._start_thread(self._watchdog, "bridge-watchdog")
-            self._start_thread(self._state_worker, "bridge-state")
             if self._dispatch == "thread":
                 self._start_thread(self._worker, "bridge-worker")
             for b in self._bodies.values():
@@ -185,7 +182,6 @@ class Bridge:
             sub.undeclare()
         self._subs.clear()
         self._queue.put(None)
-        self._state_q.put(None)
         for th in self._threads:
             th.join(2.0)
         self._threads.clear()
@@ -264,35 +260,12 @@ class Bridge:
             if not est.accepted:
                 st.coasted += 1
         st.status = est.status.value
-        # the state JSON (~20-35 us) is encoded and put by the state thread, so the next body's datagram
-        # does not wait behind it when ten bodies' samples arrive together
-        self._state_q.put((body, est, time.time()))
-
-    def _state_worker(self) -> None:
-        q = self._state_q
-        while True:
-            item = q.get()
-            if item is None:
-                return
-            body, est, wall = item
-            with body.lock:
-                if self._stop.is_set():
-                    return
-                try:
-                    body.state_pub.put(self._state_doc(body, est, wall))
-                except Exception as exc:  # noqa: BLE001 - one failed put must not end the state stream
-                    body.stats.errors += 1
-                    self._warn(body, "error", f"state publish error {type(exc).__name__}: {exc}", body.stats.errors)
-            time.sleep(0)  # give the GIL straight back to zenoh's callback thread if a sample is waiting
-
-    @staticmethod
-    def _state_doc(body: _Body, est: TrackEstimate, wall: float) -> bytes:
-        return encode_state({
+        body.state_pub.put(encode_state({
             "t": est.t, "pos": list(est.pos), "vel": list(est.vel),
             "pos_cov": [list(r) for r in est.pos_cov], "vel_cov": [list(r) for r in est.vel_cov],
             "age": est.age_s, "status": est.status.value, "quality": est.quality,
-            "reset_counter": est.reset_counter, "body": body.route.body, "wall": wall,
-        })
+            "reset_counter": est.reset_counter, "body": body.route.body, "wall": time.time(),
+        }))
 
     def _warn(self, body: _Body, kind: str, text: str, total: int) -> None:
         now = self._clock()
