@@ -2,7 +2,8 @@
 
 One ``Bridge`` serves any number of bodies, each with its own ``Route``
 (vehicle link, system id, state key). Samples are processed on zenoh's
-callback thread by default (``dispatch="callback"``): parse, gate, update,
+receiving thread by default (``dispatch="callback"``, zenoh-python's
+``Callback(indirect=False)``, not a Python thread per subscriber): parse, gate, update,
 send the datagram, then publish the state, with no queue between put and
 datagram; ``dispatch="thread"`` hands payloads to one worker thread through a
 queue instead (bench/bench_bridge.py measures both: the callback path is the
@@ -42,6 +43,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
+
+import zenoh
 
 from firmware_model.wire.pose import MalformedPose, encode_state, parse_pose
 from mocap_bridge.track import FilterConfig, Track, TrackEstimate, TrackStatus
@@ -164,7 +167,11 @@ class Bridge:
             if self._dispatch == "thread":
                 self._start_thread(self._worker, "bridge-worker")
             for b in self._bodies.values():
-                self._subs.append(self._session.declare_subscriber(f"mocap/{b.route.body}/pose", self._handler(b)))
+                # indirect=False: the callback runs on zenoh's receiving thread; zenoh-python's default hands each
+                # sample to a Python thread of its own per subscriber (a wake-up and a context switch per
+                # sample, ten threads contending for the GIL with ten bodies: ~40 % more CPU per sample measured)
+                handler = zenoh.handlers.Callback(self._handler(b), indirect=False)
+                self._subs.append(self._session.declare_subscriber(f"mocap/{b.route.body}/pose", handler))
         except BaseException:
             self.stop()
             raise
