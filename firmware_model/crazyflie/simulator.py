@@ -255,6 +255,30 @@ class Simulator:
         raise InputError(f"gain {name}: unknown for controller {self.controller!r}")
 
 
+SETTLE_TOL_M = 0.002  # m: a replay starts with the vehicle this close to its first setpoint
+SETTLE_SPEED = 0.005  # m/s: ... and this slow
+SETTLE_MAX_S = 120.0  # s of extra settling at most (mellinger's z integrator needs ~35 s to close the last 2 mm)
+_SETTLE_CHUNK = 100  # ticks between checks
+
+
+def _settle(sim: Simulator, start: tuple[float, float, float], min_ticks: int, tol: float) -> int:
+    """Hover ``sim`` on ``start`` for ``min_ticks``, then until settled within ``tol``; return the ticks run."""
+    ticks = 0
+    limit = min_ticks + int(round(SETTLE_MAX_S / DT))
+    while ticks < limit:
+        sim.set_setpoint(start)
+        sim.step(_SETTLE_CHUNK)
+        ticks += _SETTLE_CHUNK
+        if ticks < min_ticks:
+            continue
+        x = sim._x
+        d = math.sqrt(sum((x[X_PX + i] - start[i]) ** 2 for i in range(3)))
+        v = math.sqrt(sum(x[X_VX + i] ** 2 for i in range(3)))
+        if d <= tol and v <= SETTLE_SPEED:
+            break
+    return ticks
+
+
 def _rows(a: object, n: int, what: str) -> np.ndarray:
     arr = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
     if arr.shape != (n, 3):
@@ -266,10 +290,15 @@ def _rows(a: object, n: int, what: str) -> np.ndarray:
 
 def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarray, pos: np.ndarray,
                    vel: np.ndarray | None = None, acc: np.ndarray | None = None,
-                   estimate: EstimateModel | None = None, settle_s: float = 2.0, seed: int = 0) -> TrackResult:
+                   estimate: EstimateModel | None = None, settle_s: float = 2.0, seed: int = 0,
+                   settle_tol_m: float | None = SETTLE_TOL_M) -> TrackResult:
     """Return the true positions of a vehicle flying setpoints ``pos`` (N, 3) at times ``t`` (N,), in one compiled call.
 
-    The vehicle starts hovering at ``pos[0]``, settles ``settle_s`` s there, then
+    The vehicle starts hovering at ``pos[0]``, settles ``settle_s`` s there, and
+    then (``settle_tol_m`` not None) until it is within ``settle_tol_m`` of it and
+    slower than ``SETTLE_SPEED`` (at most ``SETTLE_MAX_S`` more: a replay starts
+    without a bias, issue 12: after 2 s pid is still 12 mm low, mellinger 7 mm;
+    settling costs milliseconds of compiled time), then
     setpoint k (with ``vel``/``acc`` rows as feedforward if given) is applied at
     ``t[k] - t[0]`` and held until the next. A non-finite state (a numerical blow-up
     from absurd overrides) raises FlightAborted rather than returning NaN positions.
@@ -290,7 +319,13 @@ def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarra
     sim.reset(pos=tuple(p3[0]), flying=True)
     out = np.zeros((n, 3))
     start = time.perf_counter()
-    steps = sim._spec.run_track(int(round(settle_s / DT)), ts, p3, v3, a3, use_ff, DT, sim._arrays, out)
+    settle_ticks = int(round(settle_s / DT))
+    if settle_tol_m is not None and settle_ticks > 0:
+        settle_ticks = _settle(sim, tuple(p3[0]), settle_ticks, float(settle_tol_m))
+        settle_ticks, pre = 0, settle_ticks
+    else:
+        pre = 0
+    steps = pre + sim._spec.run_track(settle_ticks, ts, p3, v3, a3, use_ff, DT, sim._arrays, out)
     wall = time.perf_counter() - start
     if not np.all(np.isfinite(out)):
         k = int(np.argmax(~np.all(np.isfinite(out), axis=1)))
