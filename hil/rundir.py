@@ -35,7 +35,7 @@ METRICS_JSON = "metrics.json"
 REPORT_MD = "report.md"
 PLOTS_DIR = "plots"
 FLIGHT_COLUMNS = ("t", "ref_x", "ref_y", "ref_z", "x", "y", "z")
-MODES = ("position", "feedforward")
+MODES = ("position", "feedforward", "learned")  # learned: feedforward plus a `hil learn` correction
 # metrics.json keys in CONTRACT.md order; extra keys a caller adds follow them.
 METRICS_KEYS = ("trajectory", "controller", "mode", "vehicle", "mse", "dtw", "samples", "duration_s", "lag_s",
                 "setpoint_rate_hz", "send_jitter_ms", "safety")

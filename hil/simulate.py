@@ -1,4 +1,4 @@
-"""One in-process run: trajectory -> (smooth) -> place -> guard -> simulate_track -> run directory.
+"""One in-process run: trajectory -> place -> (feasible reference -> inverse response) -> guard -> simulate_track.
 
 This is the paper's simulation pipeline without MAVLink (`hil simulate`, and
 each run of `hil campaign`). Setpoints change at the trajectory's frame rate
@@ -7,13 +7,23 @@ between every setpoint and the simulator, as it does in `hil fly`.
 
 - position mode: setpoint k = the placed ankle position of frame k (raw, as
   the paper sent the digitized positions).
-- feedforward mode: the same positions plus the smoothed ankle velocity and
-  acceleration (``trajectories.smoothing``), used by mellinger and lee and
-  ignored by pid, like the firmware.
+- feedforward mode (``--feedforward``): the feasible reference
+  (`safety.feasible`) through the inverse of the vehicle's identified
+  response (`hil.tracking`, `hil.delay`): anticipating setpoints, with
+  velocity and acceleration for mellinger and lee; pid gets the positions.
+- learned mode (``--correction FILE``): feedforward plus a correction learned
+  by `hil learn`.
+
+The vehicle starts settled within 2 mm of the first setpoint. Its true
+position is watched like `hil fly` watches telemetry: outside the fence or on
+the floor is a breach (metrics.json ``safety``, report), and the run exits 1
+after writing its run directory.
 
 metrics.json of an in-process run: ``vehicle`` "in-process",
 ``setpoint_rate_hz`` the trajectory's fps, ``send_jitter_ms`` null values
-(nothing is sent: each setpoint is applied exactly at its physics tick).
+(nothing is sent: each setpoint is applied exactly at its physics tick);
+``feasible`` (CONTRACT "Additions"), and ``feedforward`` (the identified
+delay and model) outside position mode.
 """
 
 from __future__ import annotations
@@ -21,6 +31,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -40,11 +51,12 @@ class RunSpec:
     controller: str  # a key of firmware_model.crazyflie.controllers.CONTROLLERS
     feedforward: bool
     profile: LabProfile
+    correction: Any = None  # hil.correction.Correction (learned mode), checked against the trajectory
 
     @property
     def mode(self) -> str:
-        """Return the metrics.json mode: "feedforward" or "position"."""
-        return "feedforward" if self.feedforward else "position"
+        """Return the metrics.json mode: "learned", "feedforward" or "position"."""
+        return "learned" if self.correction is not None else ("feedforward" if self.feedforward else "position")
 
 
 @dataclass(frozen=True)
@@ -74,8 +86,9 @@ def check_controller(name: str, where: str = "--controller") -> str:
     return name
 
 
-def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | None) -> RunSpec:
-    """Return a validated RunSpec: trajectory loaded, controller known, profile and [vehicle] overrides valid."""
+def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | None,
+            correction_path: str | None = None) -> RunSpec:
+    """Return a validated RunSpec: trajectory loaded, controller known, profile, [vehicle] and correction valid."""
     from safety.profile import load_profile
     from trajectories import load_trajectory
 
@@ -83,7 +96,14 @@ def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | N
     check_controller(controller)
     profile = load_profile(profile_path)
     vehicle_params(profile)  # [vehicle] errors surface before anything runs
-    return RunSpec(trajectory=traj, controller=controller, feedforward=feedforward, profile=profile)
+    correction = None
+    if correction_path is not None:
+        from hil.correction import check_fits, read_correction
+
+        correction = read_correction(correction_path)
+        check_fits(correction, traj.id, controller, np.asarray(traj.t) - float(traj.t[0]))
+    return RunSpec(trajectory=traj, controller=controller, feedforward=feedforward or correction is not None,
+                   profile=profile, correction=correction)
 
 
 def vehicle_params(profile: LabProfile):
@@ -108,47 +128,106 @@ def warm_up(controller_names: tuple[str, ...] | list[str]) -> None:
         simulate_track(crazyflie2(), name, t, pos, settle_s=0.0)
 
 
+FLOOR_CONTACT_M = 0.01  # m above the floor: a position this low is floor contact
+
+
+@dataclass(frozen=True)
+class Breaches:
+    """Where the simulated vehicle (true position, at the setpoint instants) left the safe space."""
+
+    fence: int  # samples outside the fence (the profile's box, not minus the margin)
+    floor: int  # samples within FLOOR_CONTACT_M of the floor
+    first: str | None  # the first one, in words (None: none)
+
+    @property
+    def any(self) -> bool:
+        """True when the vehicle breached the fence or touched the floor."""
+        return self.fence > 0 or self.floor > 0
+
+
+@dataclass(frozen=True, eq=False)
+class PlanFlight:
+    """The result of `simulate_plan`."""
+
+    pos: np.ndarray  # (N, 3) m, true positions at the setpoint instants
+    guarded: Any  # safety.guard.GuardedPath: what was sent
+    steps: int  # physics ticks (settling included)
+    wall_s: float  # s, wall time of simulate_track
+    breaches: Breaches
+
+
+def watch(t: np.ndarray, pos: np.ndarray, profile: LabProfile, ground_z: float) -> Breaches:
+    """Return the fence and floor breaches of the positions ``pos`` (N, 3) at times ``t`` (s)."""
+    lo, hi = np.asarray(profile.fence.min), np.asarray(profile.fence.max)
+    out = ((pos < lo) | (pos > hi)).any(axis=1)
+    floor = pos[:, 2] <= ground_z + FLOOR_CONTACT_M
+    first = None
+    if out.any() or floor.any():
+        k_out = int(np.argmax(out)) if out.any() else len(t)
+        k_floor = int(np.argmax(floor)) if floor.any() else len(t)
+        k = min(k_out, k_floor)
+        p = pos[k]
+        what = "outside the fence" if k == k_out else "on the floor"
+        first = f"{what} at t={t[k]:.2f} s, position ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m"
+    return Breaches(int(out.sum()), int(floor.sum()), first)
+
+
+def simulate_plan(plan: Any, profile: LabProfile, controller: str) -> PlanFlight:
+    """Fly a `hil.tracking.TrackingPlan` through the guard on the in-process emulator; return what happened."""
+    from firmware_model.crazyflie.simulator import simulate_track
+    from safety.guard import Guard
+
+    c = plan.commands
+    guarded = Guard(profile).apply_path(c.t, c.pos, c.vel, c.acc)
+    params = vehicle_params(profile)
+    t0 = time.perf_counter()
+    track = simulate_track(params, controller, guarded.t, guarded.pos, vel=guarded.vel, acc=guarded.acc)
+    wall = time.perf_counter() - t0
+    pos = np.asarray(track.pos)
+    return PlanFlight(pos, guarded, int(track.steps), wall, watch(plan.t, pos, profile, params.ground_z))
+
+
 def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
     """Fly ``spec`` in-process and write its run directory to ``out_dir``; return the result.
 
     Raises SafetyRefusal when the guard refuses a setpoint (non-finite values),
-    FlightAborted when the simulated vehicle diverges.
+    FlightAborted when the simulated vehicle diverges, or (after writing the
+    run directory) when it breached the fence or touched the floor.
     """
-    from firmware_model.crazyflie.simulator import simulate_track
-    from safety.guard import Guard
-    from safety.placement import place, place_smoothed
+    from hil.tracking import build, feasible_scores
 
     traj = spec.trajectory
-    placed = place(traj, spec.profile)
-    vel = acc = None
-    if spec.feedforward:
-        from trajectories.smoothing import smooth
-
-        smoothed = place_smoothed(smooth(traj), spec.profile)
-        vel, acc = smoothed.vel, smoothed.acc
-    guarded = Guard(spec.profile).apply_path(placed.t, placed.pos, vel, acc)
-    t0 = time.perf_counter()
-    track = simulate_track(vehicle_params(spec.profile), spec.controller, guarded.t, guarded.pos,
-                           vel=guarded.vel, acc=guarded.acc)
-    sim_wall = time.perf_counter() - t0
-    bad = ~np.isfinite(np.asarray(track.pos)).all(axis=1)
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise FlightAborted(f"{traj.id} {spec.controller}: the simulated vehicle diverged (non-finite position) "
-                            f"at setpoint {k}, t={placed.t[k] - placed.t[0]:.3f} s")
+    mode = "position" if not spec.feedforward else spec.mode
+    delta = None if spec.correction is None else spec.correction.delta
+    plan = build(traj, spec.profile, spec.controller, mode, correction=delta)
+    flown = simulate_plan(plan, spec.profile, spec.controller)
+    br = flown.breaches
     writer = RunWriter(out_dir, trajectory=traj, controller=spec.controller, mode=spec.mode, vehicle=VEHICLE)
     with writer:
-        # ref is the placed ankle path (what the infant did), not the guard's shaped copy.
-        writer.add_many(placed.t - float(placed.t[0]), placed.pos, track.pos)
-        stats = guarded.stats
-        metrics = writer.finish(
-            {
-                "setpoint_rate_hz": float(traj.fps),
-                "safety": {"clamped": int(stats.clamped), "breaches": int(stats.breaches), "failsafe": None},
-            },
-            plots=plots,
-        )
-    return RunResult(directory=writer.directory, metrics=metrics, sim_wall_s=sim_wall, steps=int(track.steps),
+        # ref is the placed ankle path (what the infant did), not the shaped copy.
+        writer.add_many(plan.t, plan.ref, flown.pos)
+        stats = flown.guarded.stats
+        asked = np.asarray(flown.guarded.pos) if plan.feasible is None else plan.feasible.pos
+        extra: dict[str, Any] = {
+            "setpoint_rate_hz": float(traj.fps),
+            "safety": {"clamped": int(stats.clamped), "breaches": int(stats.breaches),
+                       "failsafe": None if not br.any else f"breach: {br.first}",
+                       "fence_breaches": br.fence, "floor_contacts": br.floor},
+            "feasible": dict(feasible_scores(plan.t, asked, plan.ref, flown.pos),
+                             kind="guard" if plan.feasible is None else "feasible"),
+        }
+        if plan.model is not None:
+            extra["feedforward"] = plan.model.as_dict()
+        if spec.correction is not None:
+            from hil.correction import write_correction
+            from hil.learn import RUN_CORRECTION
+
+            write_correction(writer.directory / RUN_CORRECTION, spec.correction)
+        metrics = writer.finish(extra, plots=plots)
+    if br.any:
+        raise FlightAborted(f"{traj.id} {spec.controller}: the vehicle left the safe space: {br.first} "
+                            f"({br.fence} samples outside the fence, {br.floor} on the floor; run directory: {writer.directory})")
+    return RunResult(directory=writer.directory, metrics=metrics, sim_wall_s=flown.wall_s, steps=flown.steps,
                      guard_max_shift_m=float(stats.max_shift_m), max_deviation_m=spec.profile.limits.max_deviation)
 
 

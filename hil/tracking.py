@@ -25,12 +25,13 @@ u before the derivatives. Everything still passes the guard.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from hil.delay import AXES, AXIS_INDEX, ResponseModel, derivatives
 
-MU = 10.0  # weight of the smoothness penalty (dimensionless: taps sum to ~1); see the module docstring
+MU = 3.0  # weight of the smoothness penalty (dimensionless: taps sum to ~1); see the module docstring
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,3 +74,75 @@ def command(t: np.ndarray, reference: np.ndarray, model: ResponseModel, correcti
         return Commands(t, pos, None, None)
     vel, acc = derivatives(t, pos)
     return Commands(t, pos, vel, acc)
+
+
+# -- the plan of one run -------------------------------------------------------------------------
+
+MODES = ("position", "feedforward", "learned")
+
+
+@dataclass(frozen=True, eq=False)
+class TrackingPlan:
+    """What one run sends and what it is scored against (lab frame, z up, t from 0)."""
+
+    mode: str  # one of MODES
+    t: np.ndarray  # (N,) s
+    ref: np.ndarray  # (N, 3) m: the placed ankle path (the paper's reference, scores are against it)
+    commands: Commands  # the setpoints, before the guard
+    feasible: Any  # safety.feasible.FeasiblePath, or None in position mode
+    model: ResponseModel | None  # None in position mode
+
+
+def feasible_limits(profile: Any) -> Any:
+    """Return the `safety.feasible.FeasibleLimits` of the profile's limits and its (overridden) Crazyflie."""
+    from firmware_model.crazyflie.params import crazyflie2
+    from safety.feasible import limits_for
+
+    cf = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
+    return limits_for(profile, cf.mass, cf.max_thrust, cf.max_tilt_deg, 4.0 * cf.min_thrust_per_motor, cf.g)
+
+
+_MODELS: dict[tuple, ResponseModel] = {}
+
+
+def emulator_model(profile: Any, controller: str, fps: float) -> ResponseModel:
+    """Return the emulator's response model for ``controller`` at ``fps`` (identified once per process)."""
+    from hil.delay import identify_emulator
+    from hil.simulate import vehicle_params
+
+    params = vehicle_params(profile)
+    key = (params, controller, round(float(fps), 6))
+    if key not in _MODELS:
+        _MODELS[key] = identify_emulator(params, controller, fps)
+    return _MODELS[key]
+
+
+def build(traj: Any, profile: Any, controller: str, mode: str, correction: np.ndarray | None = None,
+          model: ResponseModel | None = None) -> TrackingPlan:
+    """Return the TrackingPlan of ``traj`` for ``controller`` in ``mode`` (position | feedforward | learned).
+
+    ``model`` (e.g. `hil.delay.identify_run` of a real vehicle) replaces the emulator's.
+    """
+    from safety.feasible import feasible_reference
+    from safety.placement import place
+
+    placed = place(traj, profile)
+    t = placed.t - float(placed.t[0])
+    if mode == "position":
+        return TrackingPlan(mode, t, placed.pos, Commands(t, placed.pos, None, None), None, None)
+    fp = feasible_reference(t, placed.pos, profile, feasible_limits(profile))
+    if model is None:
+        model = emulator_model(profile, controller, float(traj.fps))
+    cmd = command(t, fp.pos, model, correction=correction)
+    return TrackingPlan(mode, t, placed.pos, cmd, fp, model)
+
+
+def feasible_scores(t: np.ndarray, asked: np.ndarray, ref: np.ndarray, meas: np.ndarray) -> dict[str, Any]:
+    """Return metrics.json ``feasible``: the asked-for path's max deviation from ``ref``, MSE/DTW of ``meas`` against it."""
+    from hil import dtw
+    from hil.metrics import mse
+
+    out: dict[str, Any] = {"max_deviation_m": float(np.max(np.linalg.norm(asked - ref, axis=1)))}
+    out["mse"] = {a: mse(asked[:, AXIS_INDEX[a]], meas[:, AXIS_INDEX[a]]) for a in AXES}
+    out["dtw"] = {a: float(dtw.dtw_distance(asked[:, AXIS_INDEX[a]], meas[:, AXIS_INDEX[a]])) for a in AXES}
+    return out

@@ -24,7 +24,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--controller", required=True, metavar="CONTROLLER", help="pid, mellinger or lee")
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile (default: built-in defaults)")
     p.add_argument("--feedforward", action="store_true",
-                   help="send the smoothed ankle velocity and acceleration with each setpoint (ignored by pid)")
+                   help="fly the feasible reference through the inverse of the vehicle's identified response, with "
+                        "velocity and acceleration (mellinger, lee; pid gets the anticipating positions)")
+    p.add_argument("--correction", metavar="CORRECTION.csv", default=None,
+                   help="add a `hil learn` correction to the feedforward setpoints (implies --feedforward)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="run directory (default: runs/<trial>-<controller>[-ff]-<UTC timestamp>)")
     p.set_defaults(func=run)
@@ -40,9 +43,15 @@ def run(args: argparse.Namespace) -> int:
     """Run `hil simulate`; return the exit code."""
     from hil import simulate
 
-    spec = simulate.prepare(args.traj, args.controller, args.feedforward, args.profile)
+    from trajectories.errors import FlightAborted
+
+    spec = simulate.prepare(args.traj, args.controller, args.feedforward, args.profile, args.correction)
     out = args.out or default_out(spec.trajectory.id, spec.controller, spec.feedforward)
-    result = simulate.run(spec, out)
+    try:
+        result = simulate.run(spec, out)
+    except FlightAborted:
+        sys.stdout.flush()
+        raise
     print(simulate.summary_table(result))
     print(f"run directory: {result.directory} (report: {result.directory / 'report.md'})")
     sys.stdout.flush()
