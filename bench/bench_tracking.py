@@ -56,7 +56,7 @@ def fly(traj, profile, controller: str, mode: str, iterations: int):
     s = {"mse": [float(np.mean((y[:, k] - ref[:, k]) ** 2)) for k in (0, 2)],
          "dtw": [float(dtw.dtw_distance(ref[:, k], y[:, k])) for k in (0, 2)],
          "lag": [lag(plan.t, ref[:, k], y[:, k]) for k in (0, 2)],
-         "breach": out.breaches}
+         "breach": out.breaches.fence + out.breaches.floor}
     return s, plan
 
 

@@ -10,9 +10,12 @@ Refusals (verdict ``refused``, exit 3), each named with time, value and limit:
 
 - ``fence``: a placed setpoint outside the fence minus the margin (one
   violation per excursion, at its worst sample);
-- ``shaping``: keeping the stream within ``max_speed``/``max_accel`` moves a
-  setpoint more than ``limits.max_deviation`` from the (fence-clamped)
-  trajectory (one violation per stretch, at its worst sample).
+- ``shaping``: the feasible reference (`safety.feasible`: the whole path
+  reshaped, non-causally, to the speed, acceleration and jerk limits and the
+  vehicle's thrust and tilt) is more than ``limits.max_deviation`` from the
+  (fence-clamped) trajectory (one violation per stretch, at its worst
+  sample). The causal guard's own shift is reported beside it (row "guard
+  shaping (causal)"): it is the runtime last line, not what the flight plans.
 
 Warnings (the verdict stays ``pass``), with the tracking consequence: peak
 speed/acceleration above the limits (the guard shapes them), tilt and thrust
@@ -51,6 +54,7 @@ class VehicleEnvelope:
     max_tilt_deg: float  # deg, largest tilt at which full thrust still holds altitude
     g: float = 9.81  # m/s^2
     name: str = "vehicle"
+    min_thrust: float = 0.0  # N, all motors at their floor (how fast the vehicle can fall with control)
 
 
 @dataclass(frozen=True)
@@ -158,7 +162,7 @@ def check(traj: Trajectory, profile: LabProfile, vehicle: VehicleEnvelope, smoot
     fig: dict[str, Any] = {"samples": placed.n, "duration_s": traj.duration, "fps": float(traj.fps)}
 
     _fence(profile, placed, violations, rows, fig)
-    _shaping(profile, placed, kin, violations, rows, fig)
+    _shaping(profile, placed, kin, vehicle, violations, rows, fig)
     _limits(profile, placed, kin, warnings, rows, fig)
     _vehicle(vehicle, kin, warnings, rows, fig)
     _timing(traj, warnings, rows, fig)
@@ -194,16 +198,25 @@ def _fence(profile: LabProfile, placed: PlacedPath, violations: list[Finding], r
     ))
 
 
-def _shaping(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, violations: list[Finding], rows: list[Row], fig: dict) -> None:
+def _shaping(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, vehicle: VehicleEnvelope,
+             violations: list[Finding], rows: list[Row], fig: dict) -> None:
+    from safety.feasible import feasible_reference, limits_for
+
     guard = Guard(profile)
     out = guard.apply_path(placed.t, placed.pos, kin.vel, kin.acc)
     # the fence's own clamping is a fence violation: measure shaping against the clamped path
     target = guard.geofence.clamp_path(placed.pos)
-    dev = np.linalg.norm(out.pos - target, axis=1)
+    gdev = np.linalg.norm(out.pos - target, axis=1)
+    kg = int(np.argmax(gdev))
+    lim_v = limits_for(profile, vehicle.mass, vehicle.max_thrust, vehicle.max_tilt_deg, vehicle.min_thrust, vehicle.g)
+    fp = feasible_reference(placed.t, target, profile, lim_v)
+    dev = np.asarray(fp.deviation)
     k = int(np.argmax(dev))
     limit = profile.limits.max_deviation
     fig["shaping_max_m"] = float(dev[k])
     fig["shaping_max_t"] = float(placed.t[k])
+    fig["guard_shaping_max_m"] = float(gdev[kg])
+    fig["guard_shaping_max_t"] = float(placed.t[kg])
     fig["guard_clamped"] = out.stats.clamped
     fig["guard_breaches"] = out.stats.breaches
     fig["guard_accel_exceeded"] = out.stats.accel_exceeded
@@ -211,14 +224,19 @@ def _shaping(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, violation
         j = start + int(np.argmax(dev[start:stop]))
         violations.append(Finding(
             "shaping",
-            f"shaping: keeping max_speed {profile.limits.max_speed:g} m/s and max_accel {profile.limits.max_accel:g} m/s^2 "
-            f"moves the setpoint {dev[j]:.3f} m at t={placed.t[j]:.2f} s (max_deviation {limit:g} m); "
+            f"shaping: the feasible reference (speed {lim_v.max_speed:g} m/s, accel {lim_v.max_accel:g} m/s^2, "
+            f"jerk {lim_v.max_jerk:g} m/s^3, tilt {lim_v.max_tilt_deg:.0f} deg, down {lim_v.max_down_accel:.1f} m/s^2) "
+            f"is {dev[j]:.3f} m from the trajectory at t={placed.t[j]:.2f} s (max_deviation {limit:g} m); "
             f"from t={placed.t[start]:.2f} to {placed.t[stop - 1]:.2f} s",
             float(placed.t[j]), float(dev[j]), limit, "m",
         ))
     rows.append(Row(
-        "guard shaping", f"{dev[k]:.4f} m max ({out.stats.clamped} of {placed.n} setpoints changed)",
-        f"<= {limit:g} m", "REFUSED" if dev[k] > limit else "ok", f"t={placed.t[k]:.2f} s",
+        "feasible reference", f"{dev[k]:.4f} m max deviation", f"<= {limit:g} m",
+        "REFUSED" if dev[k] > limit else "ok", f"t={placed.t[k]:.2f} s",
+    ))
+    rows.append(Row(
+        "guard shaping (causal)", f"{gdev[kg]:.4f} m max ({out.stats.clamped} of {placed.n} setpoints changed)",
+        f"<= {limit:g} m", "shaped" if gdev[kg] > limit else "ok", f"t={placed.t[kg]:.2f} s",
     ))
 
 

@@ -40,7 +40,8 @@ def vehicle_envelope(profile) -> "VehicleEnvelope":  # noqa: F821 (imported lazi
     params = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
     name = "Crazyflie 2.x" + (" (overridden)" if profile.vehicle else "")
     return VehicleEnvelope(
-        mass=params.mass, max_thrust=params.max_thrust, max_tilt_deg=params.max_tilt_deg, g=params.g, name=name
+        mass=params.mass, max_thrust=params.max_thrust, max_tilt_deg=params.max_tilt_deg, g=params.g, name=name,
+        min_thrust=4.0 * params.min_thrust_per_motor,
     )
 
 
