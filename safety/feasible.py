@@ -29,9 +29,9 @@ hil check's measure is exactly that deviation. The problem is banded (every
 constraint touches <= 4 consecutive samples), so OSQP's sparse LDL
 factorisation is linear in the path length: S8-T1 (4896 frames) solves in a
 few seconds. Polygons are inscribed, so a polygon-feasible path also keeps the
-true norms; every limit is taken with ``LIMIT_MARGIN`` so the guard, which
-sees the same path time-advanced and resampled, passes it essentially
-unchanged.
+true norms. Speed and acceleration are the profile's limits exactly (what
+the guard enforces and `hil check` judges); the vehicle's jerk, tilt and
+thrust are taken with ``LIMIT_MARGIN`` for model error.
 
 `FeasibleLimits` takes the vehicle numbers as plain values (mass, thrust, tilt,
 min thrust): safety does not import firmware_model; the caller builds it.
@@ -46,9 +46,10 @@ import numpy as np
 
 from safety.profile import LabProfile
 
-LIMIT_MARGIN = 0.9  # fraction of every limit the plan may use: headroom for resampling and the guard
+LIMIT_MARGIN = 0.9  # fraction of the vehicle's jerk, tilt and thrust the plan may use (model error headroom)
 DOWN_MARGIN = 0.5  # fraction of the vehicle's free-fall acceleration (g - min thrust / m) a plan may ask for
 DEFAULT_MAX_JERK = 120.0  # m/s^3, per axis: the emulated attitude loop reaches a tilt in ~0.15 s (issue 12)
+HOVER_FLOOR = 1.05  # the plan's thrust limit is at least this times g, so it always has a hover
 FACETS = 16  # sides of the polygons that stand in for the speed, acceleration and thrust discs
 JERK_WEIGHT = 1e-4  # weight of the jerk penalty relative to the deviation (m^2 per (normalised jerk)^2)
 JERK_SCALE = 100.0  # m/s^3: jerk normalisation of the penalty
@@ -78,11 +79,12 @@ def limits_for(profile: LabProfile, mass: float, max_thrust: float, max_tilt_deg
     lim = profile.limits
     free_fall = max(g - min_thrust / mass, 0.0)
     return FeasibleLimits(
-        max_speed=LIMIT_MARGIN * lim.max_speed,
-        max_accel=LIMIT_MARGIN * lim.max_accel,
+        max_speed=lim.max_speed,  # the profile's own limits, exactly: `hil check` judges against them
+        max_accel=lim.max_accel,
         max_jerk=LIMIT_MARGIN * max_jerk,
         max_tilt_deg=LIMIT_MARGIN * max_tilt_deg,
-        max_thrust_accel=LIMIT_MARGIN * max_thrust / mass,
+        # a vehicle that cannot hover with margin still gets a plan (hil check warns about its thrust)
+        max_thrust_accel=max(LIMIT_MARGIN * max_thrust / mass, HOVER_FLOOR * g),
         max_down_accel=DOWN_MARGIN * free_fall,
         g=g,
     )

@@ -105,22 +105,24 @@ def test_speed_just_below_max_speed_is_not_shaped(tmp_path, capsys):
     t, d = speed_bump(0.98)
     rc, out, _ = run(capsys, write_traj(tmp_path, "v098", t, d, 0 * t), "--profile", write_profile(tmp_path, BIG_FENCE))
     assert rc == 0
-    assert "guard shaping             0.0000 m max (0 of" in out
+    assert "guard shaping (causal)" in out and "0.0000 m max (0 of" in out
 
 
 def test_speed_above_max_speed_is_shaped_and_refused_beyond_max_deviation(tmp_path, capsys):
     t, d = speed_bump(1.3)
     path = write_traj(tmp_path, "v130", t, d, 0 * t)
-    # the guard holds 1 m/s while the target runs faster: the lag is the integral of the excess speed
+    # the guard holds 1 m/s while the target runs faster: its lag is the integral of the excess speed;
+    # the feasible reference, planned over the whole path, starts early and ends late: half of it each way
     v = np.diff(d) * FPS
-    lag = float(np.sum(np.clip(v - 1.0, 0.0, None)) / FPS)
+    lag = float(np.sum(np.clip(v - 1.0, 0.0, None)) / FPS) / 2
     rc, out, _ = run(capsys, path, "--json", "--profile", write_profile(tmp_path, BIG_FENCE))
     report = json.loads(out)
     shift = report["figures"]["shaping_max_m"]
     assert shift == pytest.approx(lag, rel=0.1)
     assert rc == 3 and report["verdict"] == "refused" and report["exit_code"] == 3
     v0 = report["violations"][0]
-    assert v0["kind"] == "shaping" and v0["value"] == pytest.approx(shift) and v0["limit"] == 0.02 and v0["unit"] == "m"
+    assert v0["kind"] == "shaping" and v0["limit"] == 0.02 and v0["unit"] == "m"
+    assert max(v["value"] for v in report["violations"]) == pytest.approx(shift)
     assert 0.5 < v0["t"] < 2.0
     assert any(w["kind"] == "speed" for w in report["warnings"])
 
@@ -130,7 +132,7 @@ def test_speed_above_max_speed_is_shaped_and_refused_beyond_max_deviation(tmp_pa
     rc, out, _ = run(capsys, path, "--profile", just_above)
     assert rc == 0 and "shaped" in out and "warning: speed: the trajectory reaches 1.3" in out
     rc, out, err = run(capsys, path, "--profile", just_below)
-    assert rc == 3 and "violation: shaping: keeping max_speed 1 m/s" in out and "refused by the safety check: shaping" in err
+    assert rc == 3 and "violation: shaping: the feasible reference (speed 1 m/s" in out and "refused by the safety check: shaping" in err
 
 
 def test_higher_speed_limit_lets_the_fast_trajectory_pass_unchanged(tmp_path, capsys):
@@ -146,8 +148,8 @@ def test_acceleration_beyond_the_limit_is_shaped_and_refused_when_it_moves_setpo
     path = write_traj(tmp_path, "shake", t, d, 0 * t)
     rc, out, _ = run(capsys, path)
     assert rc == 3 and "violation: shaping" in out and "peak accel (smoothed)" in out
-    lab = write_profile(tmp_path, "[limits]\nmax_accel = 12.0\n")
-    rc, out, _ = run(capsys, path, "--profile", lab)
+    gentle = write_traj(tmp_path, "gentle", t, 0.02 * np.sin(2 * np.pi * 2.0 * t), 0 * t)  # 3.2 m/s^2
+    rc, out, _ = run(capsys, gentle)
     assert rc == 0
 
 
@@ -160,7 +162,8 @@ def test_demands_beyond_the_vehicle_are_warnings_with_the_tracking_consequence(t
     lab = write_profile(tmp_path, "[limits]\nmax_speed = 3.0\nmax_accel = 60.0\n")
     rc, out, err = run(capsys, write_traj(tmp_path, "kick", t, 0 * t, z), "--profile", lab, "--json")
     report = json.loads(out)
-    assert rc == 0 and err == "" and report["verdict"] == "pass"
+    # the feasible reference keeps the vehicle's thrust and never asks for more than it can fall: refused
+    assert rc == 3 and report["verdict"] == "refused" and {v["kind"] for v in report["violations"]} == {"shaping"}
     kinds = {w["kind"]: w for w in report["warnings"]}
     assert {"thrust", "freefall"} <= set(kinds)
     assert kinds["thrust"]["limit"] == pytest.approx(0.48) and kinds["thrust"]["value"] > 0.48
@@ -175,7 +178,8 @@ def test_vehicle_override_changes_the_envelope(tmp_path, capsys):
     assert rc == 0 and not [w for w in json.loads(out)["warnings"] if w["kind"] == "thrust"]
     heavy = write_profile(tmp_path, "[vehicle]\nmass = 0.040\n")  # T/W 1.22 only
     rc, out, _ = run(capsys, path, "--json", "--profile", heavy)
-    assert rc == 0 and [w for w in json.loads(out)["warnings"] if w["kind"] == "thrust"]
+    # the feasible reference of the heavier vehicle cannot climb as fast: refused, with the thrust warning
+    assert rc == 3 and [w for w in json.loads(out)["warnings"] if w["kind"] == "thrust"]
 
 
 # -- frame rate and duration ------------------------------------------------------------------------

@@ -16,7 +16,7 @@ def test_feasible_bundled_trial_passes_with_no_violation():
     assert isinstance(report, CheckReport)
     assert report.verdict == "pass" and report.exit_code == 0 and report.violations == ()
     assert report.figures["guard_clamped"] == 0 and report.figures["samples"] == 308
-    assert [r.quantity for r in report.rows][:2] == ["fence containment", "guard shaping"]
+    assert [r.quantity for r in report.rows][:3] == ["fence containment", "feasible reference", "guard shaping (causal)"]
     assert "verdict: PASS" in report.format()
     json.dumps(report.as_dict())  # JSON-ready
 
@@ -34,9 +34,10 @@ def test_trajectory_leaving_the_fence_is_refused_with_one_violation_per_excursio
     assert report.refusal_summary().endswith("(+1 more)")
 
 
-def test_a_weaker_vehicle_gets_warnings_not_refusals():
+def test_a_weaker_vehicle_gets_warnings_and_a_feasible_plan_within_its_tilt():
     weak = VehicleEnvelope(mass=0.029, max_thrust=0.30, max_tilt_deg=5.0, name="weak")
     report = check(load_trajectory("S2-T4"), DEFAULT_PROFILE, weak)
-    assert report.verdict == "pass"
     assert {w.kind for w in report.warnings} == {"tilt", "thrust"}
     assert all(w.t is not None and w.value > w.limit for w in report.warnings)
+    # the plan stays within 5 deg of tilt, so it falls behind the kicks: further from the path than for a Crazyflie
+    assert report.figures["shaping_max_m"] > 2 * check(load_trajectory("S2-T4"), DEFAULT_PROFILE, CF).figures["shaping_max_m"]
