@@ -42,15 +42,15 @@ def generated(trial_id: str, seed: int):
 
 def fly(traj, profile, controller: str, mode: str, iterations: int):
     """Return (scores dict, plan) of one mode; learned runs `hil.learn` first."""
+    from hil.plan import build_plan
     from hil.simulate import simulate_plan
-    from hil.tracking import build
 
     correction = None
     if mode == "learned":
         from hil.learn import learn_emulator
 
         correction = learn_emulator(traj, profile, controller, iterations).correction.delta
-    plan = build(traj, profile, controller, "position" if mode == "position" else "feedforward", correction=correction)
+    plan = build_plan(traj, profile, mode != "position", controller, correction=correction)
     out = simulate_plan(plan, profile, controller)
     y, ref = out.pos, plan.ref
     s = {"mse": [float(np.mean((y[:, k] - ref[:, k]) ** 2)) for k in (0, 2)],

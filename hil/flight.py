@@ -24,13 +24,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from firmware_model.wire.ports import MAX_INSTANCE, ports
+from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
 from trajectories.errors import FlightAborted, InputError, SafetyRefusal
 
 READY_PREFIX = "emulate: ready"
-BRIDGE_READY_PREFIX = "bridge: ready"
 EMULATOR_READY_TIMEOUT_S = 120.0  # s: a cold numba cache compiles the flight stack first
 BRIDGE_READY_TIMEOUT_S = 30.0
-URL_PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:", "serial:", "/dev/", "COM")
 
 
 @dataclass(frozen=True)
@@ -38,7 +40,7 @@ class FlyOptions:
     """The `hil fly` command line, validated."""
 
     traj: str
-    vehicle: str  # "emulated" or a pymavlink URL
+    vehicle: str  # what --vehicle says: "emulated", a pymavlink URL, crazyflie:... (``wire.vehicle_url``)
     controller: str = "pid"
     profile: str | None = None
     feedforward: bool = False
@@ -47,29 +49,36 @@ class FlyOptions:
     mocap: str = "internal"  # "internal" | "zenoh"
     out: str | None = None
     signing_key: str | None = None
+    correction: str | None = None  # CORRECTION.csv from `hil learn` (learned mode: feedforward + correction)
+
+    @property
+    def target(self) -> VehicleTarget:
+        """The parsed --vehicle (InputError naming it when malformed)."""
+        return parse_vehicle(self.vehicle)
 
     @property
     def emulated(self) -> bool:
         """True when `hil fly` starts and stops the vehicle itself."""
-        return self.vehicle == "emulated"
+        return self.target.starts_children
 
     @property
     def url(self) -> str:
         """The pymavlink URL the host listens on or connects to."""
-        return f"udpin:0.0.0.0:{14540 + self.instance}" if self.emulated else self.vehicle
+        t = self.target
+        return t.url if t.kind is VehicleKind.MAVLINK else ports(self.instance).host_url
 
 
 def validate(opts: FlyOptions) -> None:
     """Raise InputError naming the option for anything malformed."""
     if not (math.isfinite(opts.speed) and 0.0 < opts.speed <= 50.0):
         raise InputError(f"--speed {opts.speed:g}: must be > 0 and <= 50")
-    if not 0 <= opts.instance <= 200:
-        raise InputError(f"--instance {opts.instance}: must be within 0..200 (UDP ports 14540+N)")
+    if not 0 <= opts.instance <= MAX_INSTANCE:
+        raise InputError(f"--instance {opts.instance}: must be within 0..{MAX_INSTANCE} (UDP ports 14540+N)")
     if opts.mocap not in ("internal", "zenoh"):
         raise InputError(f"--mocap {opts.mocap!r}: must be internal or zenoh")
-    if not opts.emulated and not opts.vehicle.startswith(URL_PREFIXES):
-        raise InputError(f"--vehicle {opts.vehicle!r}: expected 'emulated' or a MAVLink URL "
-                         "(udpin:0.0.0.0:14540, udpout:HOST:PORT, tcp:HOST:PORT, serial:/dev/ttyACM0:921600)")
+    target = opts.target
+    if target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
+        raise InputError(f"--vehicle {opts.vehicle}: the Crazyflie gateway is not part of this build yet")
     if not opts.emulated and opts.speed != 1.0:
         raise InputError("--speed: only for --vehicle emulated (a real vehicle flies in real time)")
 
@@ -79,7 +88,7 @@ def safety_check(traj: Any, profile: Any, params: Any) -> Any:
     from safety.envelope import VehicleEnvelope, check
 
     envelope = VehicleEnvelope(mass=params.mass, max_thrust=params.max_thrust, max_tilt_deg=params.max_tilt_deg,
-                               g=params.g, name="Crazyflie 2.x")
+                               g=params.g, name="Crazyflie 2.x", min_thrust=4.0 * params.min_thrust_per_motor)
     report = check(traj, profile, envelope)
     if report.violations:
         raise SafetyRefusal(report.refusal_summary() + " (nothing was started or armed)")
@@ -142,7 +151,7 @@ class _Signals:
 
 def fly(opts: FlyOptions, log=print) -> FlyResult:
     """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
-    from hil.child_process import Child, hil_argv
+    from hil.child_process import BRIDGE_READY_PREFIX, Child, bridge_argv
     from hil.mavlink_client import MavlinkClient
     from hil.plan import build_plan
     from hil.progress import Progress
@@ -166,7 +175,14 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
 
         key = load_signing_key(opts.signing_key)
     safety_check(traj, profile, params)
-    plan = build_plan(traj, profile, opts.feedforward)
+    correction = None
+    if opts.correction is not None:
+        from hil.correction import check_fits, read_correction
+
+        correction = read_correction(opts.correction)
+        check_fits(correction, traj.id, opts.controller, traj.t - float(traj.t[0]))
+    plan = build_plan(traj, profile, opts.feedforward, opts.controller,
+                      correction=None if correction is None else correction.delta)
 
     out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
     created = not out.exists()
@@ -181,8 +197,12 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
             shutil.rmtree(out, ignore_errors=True)
         raise
     vehicle_label = "emulated" if opts.emulated else opts.vehicle
-    writer = RunWriter(out, trajectory=traj, controller=opts.controller,
-                       mode="feedforward" if opts.feedforward else "position", vehicle=vehicle_label)
+    writer = RunWriter(out, trajectory=traj, controller=opts.controller, mode=plan.mode, vehicle=vehicle_label)
+    if correction is not None:
+        from hil.correction import write_correction
+        from hil.learn import RUN_CORRECTION
+
+        write_correction(out / RUN_CORRECTION, correction)
     progress = Progress(plan.duration)
     say = progress.line
     interrupts = Interrupts()
@@ -208,10 +228,8 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 say(f"fly: started the emulated vehicle (instance {opts.instance}, pid {emu.pid})")
                 emu.wait_ready(EMULATOR_READY_TIMEOUT_S, lambda: interrupts.count > 0)
                 if opts.mocap == "zenoh":
-                    from hil.mocap_feed import bridge_args
-
-                    argv = hil_argv(*bridge_args(opts.instance, configs["bridge"], opts.speed,
-                                                      profile.failsafe.mocap_timeout_s))
+                    argv = bridge_argv(instance=opts.instance, zenoh_config=configs["bridge"], speed=opts.speed,
+                                       lost_after_s=profile.failsafe.mocap_timeout_s)
                     br = Child("the mocap bridge", argv, out / "bridge.log", BRIDGE_READY_PREFIX)
                     children.append(br)
                     say(f"fly: started the mocap bridge (pid {br.pid})")
@@ -254,6 +272,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 ch.stop()
             scratch.cleanup()
     extra = _extra_metrics(opts, session, outcome, client)
+    extra.update(_tracking_metrics(plan, writer))
     metrics = writer.finish(extra)
     summary = summary_table(metrics, outcome, out)
     return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary)
@@ -286,6 +305,21 @@ def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) ->
             "recorder_error": client.listener_error,  # a telemetry recorder that failed mid-flight, if any
         },
     }
+
+
+def _tracking_metrics(plan: Any, writer: Any) -> dict[str, Any]:
+    """Return metrics.json ``feasible`` (and ``feedforward``, the identified delay) of a flown plan."""
+    from hil.tracking import feasible_scores
+
+    flight = writer.flight()
+    if flight.n < 2 or plan.feasible is None:
+        return {}
+    k = np.searchsorted(plan.t, flight.t - 1e-9)  # rows of flight.csv -> setpoints (a run may stop early)
+    k = np.clip(k, 0, plan.n - 1)
+    out: dict[str, Any] = {"feasible": dict(feasible_scores(flight.t, plan.feasible.pos[k], flight.ref, flight.meas),
+                                            kind="feasible")}
+    out["feedforward"] = plan.model.as_dict()
+    return out
 
 
 def summary_table(metrics: Any, outcome: Any, out: Path) -> str:

@@ -34,7 +34,8 @@ import numpy as np
 
 from hil.correction import Correction, read_correction
 from hil.delay import AXES, AXIS_INDEX
-from hil.tracking import MU, TrackingPlan, build, command, invert
+from hil.plan import Plan, build_plan
+from hil.tracking import MU, command, invert
 from trajectories.errors import InputError
 
 GAIN = 0.5  # learning gain: half the model-predicted correction per iteration (robust to a 2x model error)
@@ -61,7 +62,7 @@ class LearnResult:
     best: int  # index of the iteration whose correction is kept (-1: from runs)
 
 
-def _update(plan: TrackingPlan, sent: np.ndarray, meas: np.ndarray) -> np.ndarray:
+def _update(plan: Plan, sent: np.ndarray, meas: np.ndarray) -> np.ndarray:
     """Return the next correction from the setpoints ``sent`` and the positions ``meas`` of one run of ``plan``."""
     base = command(plan.t, plan.feasible.pos, plan.model).pos
     corr = np.asarray(sent, dtype=np.float64) - base
@@ -79,14 +80,14 @@ def learn_emulator(traj: Any, profile: Any, controller: str, iterations: int, pr
     from hil.simulate import vehicle_params
     from safety.guard import Guard
 
-    plan = build(traj, profile, controller, "feedforward")
+    plan = build_plan(traj, profile, True, controller)
     params = vehicle_params(profile)
     corr = np.zeros_like(plan.ref)
     history: list[Iteration] = []
     best_k, best_score, best_corr = 0, np.inf, corr
     for j in range(iterations + 1):
         cmd = command(plan.t, plan.feasible.pos, plan.model, correction=corr)
-        g = Guard(profile).apply_path(plan.t, cmd.pos, cmd.vel, cmd.acc)
+        g = Guard(profile).apply_path(plan.t, cmd.pos, cmd.vel, cmd.acc)  # as guarded_path does for a Plan
         y = simulate_track(params, controller, g.t, g.pos, vel=g.vel, acc=g.acc).pos
         it = Iteration(j, float(np.mean((y[:, 0] - plan.ref[:, 0]) ** 2)),
                        float(np.mean((y[:, 2] - plan.ref[:, 2]) ** 2)), float(g.stats.max_shift_m))
@@ -107,7 +108,7 @@ def learn_from_runs(traj: Any, profile: Any, controller: str, runs: Sequence[str
     from hil.correction import check_fits
     from hil.rundir import FLIGHT_CSV, METRICS_JSON, read_flight_csv
 
-    plan = build(traj, profile, controller, "feedforward")
+    plan = build_plan(traj, profile, True, controller)
     updates = []
     for r in runs:
         d = Path(r)

@@ -1,11 +1,19 @@
-"""The plan of a fly session: the placed setpoints to replay, and the reference they are scored against.
+"""The one setpoint pipeline of simulate, campaign and fly: trajectory -> (smooth) -> place -> guard.
 
-Built exactly as `hil simulate` builds its setpoints (``hil.simulate.run``),
-so a flight and its in-process simulation fly and score the same path:
-position setpoints are the placed raw ankle positions; ``--feedforward``
-adds the smoothed ankle velocity and acceleration
-(``trajectories.smoothing`` through ``safety.placement.place_smoothed``);
-the reference of flight.csv is the placed ankle path before the guard.
+``build_plan`` gives the placed setpoints to replay and the reference they are
+scored against; ``guarded_path`` passes a whole plan through the guard (the
+in-process runs: `hil simulate`, each run of `hil campaign`), while
+`hil fly`'s session passes it point by point through the same guard as it
+streams. So a flight and its in-process simulation fly and score the same path:
+
+- position: the placed raw ankle positions (as the paper sent them);
+- feedforward (``--feedforward``): the feasible reference (`safety.feasible`)
+  through the inverse of the vehicle's identified response (`hil.tracking`,
+  `hil.delay`): setpoints that anticipate the vehicle's delay, with velocity
+  and acceleration for controllers that use them (mellinger, lee);
+- learned (``--correction``): feedforward plus a `hil learn` correction.
+
+The reference of flight.csv is always the placed ankle path before any shaping.
 """
 
 from __future__ import annotations
@@ -28,6 +36,9 @@ class Plan:
     acc: np.ndarray | None  # (N, 3) m/s^2 feedforward, or None
     ref: np.ndarray  # (N, 3) m: what flight.csv scores against
     fps: float  # setpoints per second of the source video
+    mode: str = "position"  # position | feedforward | learned (metrics.json "mode")
+    feasible: Any = None  # safety.feasible.FeasiblePath the setpoints are built from (None: position mode)
+    model: Any = None  # hil.delay.ResponseModel inverted for the setpoints (None: position mode)
 
     @property
     def n(self) -> int:
@@ -55,16 +66,34 @@ class Plan:
         return self.vel is not None and self.acc is not None
 
 
-def build_plan(traj: Any, profile: Any, feedforward: bool) -> Plan:
-    """Return the Plan of ``traj`` placed by ``profile`` (smoothed feedforward if asked)."""
-    from safety.placement import place, place_smoothed
+def guarded_path(plan: Plan, profile: Any) -> Any:
+    """Return ``safety.guard.Guard(profile).apply_path`` of the whole plan (a ``GuardedPath``: t, pos, vel, acc, stats)."""
+    from safety.guard import Guard
+
+    return Guard(profile).apply_path(plan.t, plan.pos, plan.vel, plan.acc)
+
+
+def build_plan(traj: Any, profile: Any, feedforward: bool, controller: str = "pid", correction: Any = None,
+               model: Any = None) -> Plan:
+    """Return the Plan of ``traj`` placed by ``profile`` for ``controller``.
+
+    ``feedforward``: anticipate through the identified response (``model``, e.g.
+    `hil.delay.identify_run` of a real vehicle; default: the emulator's, identified
+    once per process); ``correction``: (N, 3) m learned deltas (learned mode).
+    """
+    from safety.placement import place
 
     placed = place(traj, profile)
-    vel = acc = None
-    if feedforward:
-        from trajectories.smoothing import smooth
+    t = placed.t - float(placed.t[0])
+    fps = float(traj.fps)
+    if not feedforward and correction is None:
+        return Plan(t=t, pos=placed.pos, vel=None, acc=None, ref=placed.pos, fps=fps)
+    from hil.tracking import command, emulator_model, feasible_limits
+    from safety.feasible import feasible_reference
 
-        sm = place_smoothed(smooth(traj), profile)
-        vel, acc = sm.vel, sm.acc
-    return Plan(t=placed.t - float(placed.t[0]), pos=placed.pos, vel=vel, acc=acc, ref=placed.pos,
-                fps=float(traj.fps))
+    fp = feasible_reference(t, placed.pos, profile, feasible_limits(profile))
+    if model is None:
+        model = emulator_model(profile, controller, fps)
+    cmd = command(t, fp.pos, model, correction=correction)
+    return Plan(t=t, pos=cmd.pos, vel=cmd.vel, acc=cmd.acc, ref=placed.pos, fps=fps,
+                mode="feedforward" if correction is None else "learned", feasible=fp, model=model)

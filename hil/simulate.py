@@ -173,12 +173,11 @@ def watch(t: np.ndarray, pos: np.ndarray, profile: LabProfile, ground_z: float) 
 
 
 def simulate_plan(plan: Any, profile: LabProfile, controller: str) -> PlanFlight:
-    """Fly a `hil.tracking.TrackingPlan` through the guard on the in-process emulator; return what happened."""
+    """Fly a `hil.plan.Plan` through the guard on the in-process emulator; return what happened."""
     from firmware_model.crazyflie.simulator import simulate_track
-    from safety.guard import Guard
+    from hil.plan import guarded_path
 
-    c = plan.commands
-    guarded = Guard(profile).apply_path(c.t, c.pos, c.vel, c.acc)
+    guarded = guarded_path(plan, profile)
     params = vehicle_params(profile)
     t0 = time.perf_counter()
     track = simulate_track(params, controller, guarded.t, guarded.pos, vel=guarded.vel, acc=guarded.acc)
@@ -194,12 +193,12 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
     FlightAborted when the simulated vehicle diverges, or (after writing the
     run directory) when it breached the fence or touched the floor.
     """
-    from hil.tracking import build, feasible_scores
+    from hil.plan import build_plan
+    from hil.tracking import feasible_scores
 
     traj = spec.trajectory
-    mode = "position" if not spec.feedforward else spec.mode
     delta = None if spec.correction is None else spec.correction.delta
-    plan = build(traj, spec.profile, spec.controller, mode, correction=delta)
+    plan = build_plan(traj, spec.profile, spec.feedforward, spec.controller, correction=delta)
     flown = simulate_plan(plan, spec.profile, spec.controller)
     br = flown.breaches
     writer = RunWriter(out_dir, trajectory=traj, controller=spec.controller, mode=spec.mode, vehicle=VEHICLE)

@@ -76,21 +76,7 @@ def command(t: np.ndarray, reference: np.ndarray, model: ResponseModel, correcti
     return Commands(t, pos, vel, acc)
 
 
-# -- the plan of one run -------------------------------------------------------------------------
-
-MODES = ("position", "feedforward", "learned")
-
-
-@dataclass(frozen=True, eq=False)
-class TrackingPlan:
-    """What one run sends and what it is scored against (lab frame, z up, t from 0)."""
-
-    mode: str  # one of MODES
-    t: np.ndarray  # (N,) s
-    ref: np.ndarray  # (N, 3) m: the placed ankle path (the paper's reference, scores are against it)
-    commands: Commands  # the setpoints, before the guard
-    feasible: Any  # safety.feasible.FeasiblePath, or None in position mode
-    model: ResponseModel | None  # None in position mode
+# -- what the plan needs -------------------------------------------------------------------------
 
 
 def feasible_limits(profile: Any) -> Any:
@@ -115,26 +101,6 @@ def emulator_model(profile: Any, controller: str, fps: float) -> ResponseModel:
     if key not in _MODELS:
         _MODELS[key] = identify_emulator(params, controller, fps)
     return _MODELS[key]
-
-
-def build(traj: Any, profile: Any, controller: str, mode: str, correction: np.ndarray | None = None,
-          model: ResponseModel | None = None) -> TrackingPlan:
-    """Return the TrackingPlan of ``traj`` for ``controller`` in ``mode`` (position | feedforward | learned).
-
-    ``model`` (e.g. `hil.delay.identify_run` of a real vehicle) replaces the emulator's.
-    """
-    from safety.feasible import feasible_reference
-    from safety.placement import place
-
-    placed = place(traj, profile)
-    t = placed.t - float(placed.t[0])
-    if mode == "position":
-        return TrackingPlan(mode, t, placed.pos, Commands(t, placed.pos, None, None), None, None)
-    fp = feasible_reference(t, placed.pos, profile, feasible_limits(profile))
-    if model is None:
-        model = emulator_model(profile, controller, float(traj.fps))
-    cmd = command(t, fp.pos, model, correction=correction)
-    return TrackingPlan(mode, t, placed.pos, cmd, fp, model)
 
 
 def feasible_scores(t: np.ndarray, asked: np.ndarray, ref: np.ndarray, meas: np.ndarray) -> dict[str, Any]:

@@ -31,7 +31,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="pid, mellinger or lee: the emulated vehicle's controller (a label for a real one); default pid")
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile (default: built-in defaults)")
     p.add_argument("--feedforward", action="store_true",
-                   help="send the smoothed velocity and acceleration in each setpoint (type_mask 2048)")
+                   help="fly the feasible reference through the inverse of the vehicle's identified response "
+                        "(velocity and acceleration in each setpoint, type_mask 2048, for mellinger and lee)")
+    p.add_argument("--correction", metavar="CORRECTION.csv", default=None,
+                   help="add a `hil learn` correction to the feedforward setpoints (implies --feedforward)")
     p.add_argument("--speed", type=float, default=1.0, metavar="S",
                    help="run the emulated vehicle S times faster than real time; the host follows its clock")
     p.add_argument("--instance", type=int, default=0, metavar="N",
@@ -52,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
     from trajectories.errors import FlightAborted
 
     opts = FlyOptions(traj=args.traj, vehicle=args.vehicle, controller=args.controller, profile=args.profile,
-                      feedforward=args.feedforward, speed=args.speed, instance=args.instance, mocap=args.mocap,
+                      feedforward=args.feedforward or args.correction is not None,
+                      correction=args.correction, speed=args.speed, instance=args.instance, mocap=args.mocap,
                       out=args.out, signing_key=args.signing_key)
     result = fly(opts)
     print(result.summary)
