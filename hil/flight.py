@@ -50,6 +50,7 @@ class FlyOptions:
     out: str | None = None
     signing_key: str | None = None
     correction: str | None = None  # CORRECTION.csv from `hil learn` (learned mode: feedforward + correction)
+    lag_switch: float | None = None  # s: switch controller when the windowed DTW lag exceeds this (None: never)
 
     @property
     def target(self) -> VehicleTarget:
@@ -81,6 +82,12 @@ def validate(opts: FlyOptions) -> None:
         raise InputError(f"--vehicle {opts.vehicle}: the Crazyflie gateway is not part of this build yet")
     if not opts.emulated and opts.speed != 1.0:
         raise InputError("--speed: only for --vehicle emulated (a real vehicle flies in real time)")
+    if opts.lag_switch is not None:
+        if not (math.isfinite(opts.lag_switch) and 0.0 < opts.lag_switch <= 5.0):
+            raise InputError(f"--lag-switch {opts.lag_switch:g}: must be > 0 and <= 5 s")
+        if not opts.emulated:
+            raise InputError(f"--lag-switch: --vehicle {opts.vehicle} cannot switch controllers in flight "
+                             f"(no CF_CONTROLLER parameter; only --vehicle emulated can)")
 
 
 def safety_check(traj: Any, profile: Any, params: Any) -> Any:
@@ -203,6 +210,11 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
         from hil.learn import RUN_CORRECTION
 
         write_correction(out / RUN_CORRECTION, correction)
+    lag_monitor = None
+    if opts.lag_switch is not None:
+        from hil.lag_switch import LagMonitor, SWITCH_ORDER
+
+        lag_monitor = LagMonitor(opts.lag_switch, opts.controller, SWITCH_ORDER, plan.fps)
     progress = Progress(plan.duration)
     say = progress.line
     interrupts = Interrupts()
@@ -246,7 +258,8 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
             clock = SessionClock(opts.speed)
             session = Session(client, clock, plan, profile, writer=writer, interrupts=interrupts,
                               measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
-                              progress=progress.update, vehicle_alive=vehicle_alive, log=say)
+                              progress=progress.update, vehicle_alive=vehicle_alive, log=say,
+                              lag_monitor=lag_monitor)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
                 mocap_feed.listener = session.on_mocap
@@ -273,6 +286,8 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
             scratch.cleanup()
     extra = _extra_metrics(opts, session, outcome, client)
     extra.update(_tracking_metrics(plan, writer))
+    if lag_monitor is not None:
+        extra["lag_switch"] = lag_monitor.as_metrics()
     metrics = writer.finish(extra)
     summary = summary_table(metrics, outcome, out)
     return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary)

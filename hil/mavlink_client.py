@@ -202,8 +202,11 @@ class MavlinkClient:
             return
         if mtype == "PARAM_VALUE":
             name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
+            value = float(msg.param_value)
+            if msg.param_type == self._mavlink.MAV_PARAM_TYPE_INT32:  # PX4 sends ints bytewise in the float
+                value = float(struct.unpack("<i", struct.pack("<f", value))[0])
             with self._ack_cond:
-                self._params[name.rstrip("\x00")] = (float(msg.param_value), now)
+                self._params[name.rstrip("\x00")] = (value, now)
                 self._ack_cond.notify_all()
             return
         if mtype == "STATUSTEXT":

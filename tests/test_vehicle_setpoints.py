@@ -65,7 +65,7 @@ def test_setpoints_for_another_system_are_ignored(vehicle):
     assert _sp(vehicle, TYPEMASK_POSITION, sysid=99) is None
 
 
-def test_controller_switch_rebuilds_the_simulator_only_while_disarmed(vehicle):
+def test_controller_switch_rebuilds_the_simulator_and_takes_over_in_flight(vehicle):
     params = vehicle.core.params
     names = [params.by_index(i).name for i in range(len(params))]
     assert any(n.startswith("CF_MEL") for n in names) and any(n.startswith("CF_LEE") for n in names)
@@ -73,11 +73,14 @@ def test_controller_switch_rebuilds_the_simulator_only_while_disarmed(vehicle):
     assert params.set("CF_CONTROLLER", 1) is None and vehicle.core.stack.controller == "mellinger"
     assert [params.by_index(i).name for i in range(len(params))] == names  # a stable list for ground stations
     assert vehicle.t == t0  # the vehicle clock runs on across the rebuild
-    vehicle.core.commander.armed = True
-    try:
-        assert params.set("CF_CONTROLLER", 2) == "refused while armed" and vehicle.core.stack.controller == "mellinger"
-    finally:
-        vehicle.core.commander.armed = False
+    stack = vehicle.core.stack
+    stack.sim.reset(pos=(0.0, 0.0, 1.0), flying=True)  # hovering
+    stack.sim.step(200)
+    before, t1 = stack.sim.state(), vehicle.t
+    assert params.set("CF_CONTROLLER", 2) is None and stack.controller == "lee"  # in flight, like stabilizer.controller
+    after = stack.sim.state()
+    assert stack.sim.armed and after.pos == before.pos and after.vel == before.vel and vehicle.t == t1
+    stack.sim.disarm()
     assert params.set("CF_CONTROLLER", 0) is None and vehicle.core.stack.controller == "pid"
 
 

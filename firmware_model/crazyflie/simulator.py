@@ -147,6 +147,18 @@ class Simulator:
         estimate_init(x, self._est)
         self._spec.reset(self._g, self._s, self._est)
 
+    def take_over(self, old: "Simulator") -> None:
+        """Continue ``old``'s flight with this simulator's controller: state, setpoint, clock and estimate carried over.
+
+        The new controller starts with fresh memory (integrators empty), as the
+        firmware's controllerInit when stabilizer.controller changes in flight.
+        """
+        for mine, theirs in ((self._x, old._x), (self._sp, old._sp), (self._spe, old._spe), (self._k, old._k),
+                             (self._ebuf, old._ebuf), (self._ext, old._ext), (self._est, old._est),
+                             (self._ctl, old._ctl), (self._pwm, old._pwm), (self._fcmd, old._fcmd)):
+            mine[:] = theirs
+        self._spec.reset(self._g, self._s, self._est)
+
     @property
     def t(self) -> float:
         """Physics time (s)."""

@@ -130,9 +130,9 @@ def build_params(core: VehicleCore) -> ParamTable:
     names = stack.controllers
 
     def controller_check(value: float) -> str | None:
-        # a new controller starts from fresh memory: never in flight, and not while armed on the ground
-        why = one_of(*range(len(names)))(value)
-        return why or ("refused while armed" if core.commander.armed else None)
+        # in flight too, as the firmware's stabilizer.controller: the new controller takes over with fresh
+        # memory (`hil fly --lag-switch` relies on it)
+        return one_of(*range(len(names)))(value)
 
     sysid = core.config.sysid
     params = [

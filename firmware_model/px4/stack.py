@@ -193,11 +193,16 @@ class EmulatedCrazyflie:
             raise InputError(f"parameter {name}: unknown to the flight stack") from None
 
     def switch_controller(self, name: str) -> None:
-        """Rebuild the simulator with controller ``name`` where the vehicle is now (the caller checks: disarmed)."""
-        st = self.sim.state()
+        """Fly on with controller ``name``: in flight the new one takes over the state (fresh memory, as the
+        firmware's stabilizer.controller switch); disarmed, the simulator is rebuilt where the vehicle is."""
+        old = self.sim
         sim = self._make_sim(name)
-        sim.reset(pos=st.pos, yaw=yaw_of_quat(*st.quat))
-        self._t_offset += self.sim.t  # vehicle time stays continuous; the new simulator's clock starts at 0
+        if old.armed:
+            sim.take_over(old)  # the physics clock is carried over: vehicle time stays continuous
+        else:
+            st = old.state()
+            sim.reset(pos=st.pos, yaw=yaw_of_quat(*st.quat))
+            self._t_offset += old.t  # vehicle time stays continuous; the new simulator's clock starts at 0
         sim.use_external_estimate(self._external)
         for i, gain in enumerate(CONTROLLERS[name].gains):
             sim.set_gain(gain.name, self._gains[name][i])

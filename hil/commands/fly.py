@@ -35,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "(velocity and acceleration in each setpoint, type_mask 2048, for mellinger and lee)")
     p.add_argument("--correction", metavar="CORRECTION.csv", default=None,
                    help="add a `hil learn` correction to the feedforward setpoints (implies --feedforward)")
+    p.add_argument("--lag-switch", type=float, default=None, metavar="SECONDS",
+                   help="watch the windowed DTW lag during the replay and switch the controller (mellinger, lee, pid "
+                        "in turn) when it exceeds SECONDS; each switch is logged and in report.md (emulated vehicle)")
     p.add_argument("--speed", type=float, default=1.0, metavar="S",
                    help="run the emulated vehicle S times faster than real time; the host follows its clock")
     p.add_argument("--instance", type=int, default=0, metavar="N",
@@ -56,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
 
     opts = FlyOptions(traj=args.traj, vehicle=args.vehicle, controller=args.controller, profile=args.profile,
                       feedforward=args.feedforward or args.correction is not None,
-                      correction=args.correction, speed=args.speed, instance=args.instance, mocap=args.mocap,
+                      correction=args.correction, lag_switch=args.lag_switch, speed=args.speed, instance=args.instance, mocap=args.mocap,
                       out=args.out, signing_key=args.signing_key)
     result = fly(opts)
     print(result.summary)
