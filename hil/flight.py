@@ -51,6 +51,7 @@ class FlyOptions:
     signing_key: str | None = None
     correction: str | None = None  # CORRECTION.csv from `hil learn` (learned mode: feedforward + correction)
     lag_switch: float | None = None  # s: switch controller when the windowed DTW lag exceeds this (None: never)
+    response_from: str | None = None  # a run directory of this vehicle: its identified response replaces the emulator's
 
     @property
     def target(self) -> VehicleTarget:
@@ -188,8 +189,13 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
 
         correction = read_correction(opts.correction)
         check_fits(correction, traj.id, opts.controller, traj.t - float(traj.t[0]))
+    model = None
+    if opts.response_from is not None:
+        from hil.delay import identify_run
+
+        model = identify_run(opts.response_from)
     plan = build_plan(traj, profile, opts.feedforward, opts.controller,
-                      correction=None if correction is None else correction.delta)
+                      correction=None if correction is None else correction.delta, model=model)
 
     out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
     created = not out.exists()

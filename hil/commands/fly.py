@@ -35,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "(velocity and acceleration in each setpoint, type_mask 2048, for mellinger and lee)")
     p.add_argument("--correction", metavar="CORRECTION.csv", default=None,
                    help="add a `hil learn` correction to the feedforward setpoints (implies --feedforward)")
+    p.add_argument("--response-from", metavar="RUN_DIR", default=None,
+                   help="with --feedforward: identify the vehicle's response (and delay) from a previous run directory "
+                        "of this vehicle (best a position-mode run) instead of the emulator's")
     p.add_argument("--lag-switch", type=float, default=None, metavar="SECONDS",
                    help="watch the windowed DTW lag during the replay and switch the controller (mellinger, lee, pid "
                         "in turn) when it exceeds SECONDS; each switch is logged and in report.md (emulated vehicle)")
@@ -59,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
 
     opts = FlyOptions(traj=args.traj, vehicle=args.vehicle, controller=args.controller, profile=args.profile,
                       feedforward=args.feedforward or args.correction is not None,
-                      correction=args.correction, lag_switch=args.lag_switch, speed=args.speed, instance=args.instance, mocap=args.mocap,
+                      correction=args.correction, lag_switch=args.lag_switch,
+                      response_from=args.response_from, speed=args.speed, instance=args.instance, mocap=args.mocap,
                       out=args.out, signing_key=args.signing_key)
     result = fly(opts)
     print(result.summary)
