@@ -340,6 +340,10 @@ def _tracking_metrics(plan: Any, writer: Any) -> dict[str, Any]:
     out: dict[str, Any] = {"feasible": dict(feasible_scores(flight.t, plan.feasible.pos[k], flight.ref, flight.meas),
                                             kind="feasible")}
     out["feedforward"] = plan.model.as_dict()
+    from hil.rundir import FEASIBLE_CSV
+    from hil.tracking import write_feasible_csv
+
+    write_feasible_csv(writer.directory / FEASIBLE_CSV, flight.t, plan.feasible.pos[k])
     return out
 
 

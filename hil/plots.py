@@ -14,9 +14,9 @@ full-resolution scores from metrics.json.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -41,6 +41,9 @@ class PlotLabels:
     mode: str  # "position" | "feedforward"
     mse: Mapping[str, float | None]  # m^2 per axis
     dtw: Mapping[str, float | None]  # m per axis
+    lag: Mapping[str, float | None] = field(default_factory=dict)  # s per axis (+ = response late)
+    feasible: Any = None  # (n, 3) m: the feasible reference the vehicle was asked to fly (feasible.csv), or None
+    switches: tuple[tuple[float, str], ...] = ()  # (replay s, "pid -> mellinger") of `fly --lag-switch`
 
     def headline(self) -> str:
         """Return the one-line title prefix: trial, controller, mode."""
@@ -51,7 +54,8 @@ class PlotLabels:
         m, d = self.mse.get(axis), self.dtw.get(axis)
         ms = "n/a" if m is None else f"{m * 1e3:.3f}e-3 m$^2$"
         ds = "n/a" if d is None else f"{d:.3f} m"
-        return f"MSE {ms}, DTW {ds}"
+        lag = self.lag.get(axis)
+        return f"MSE {ms}, DTW {ds}" + ("" if lag is None else f", lag {lag:+.3f} s")
 
 
 def _pyplot():
@@ -78,7 +82,15 @@ def plot_tracking(flight: Flight, labels: PlotLabels, path: Path) -> None:
     for ax, name in zip(axs, AXES):
         ref, meas = flight.axis(name)
         ax.plot(flight.t, ref, color=_REF_COLOR, lw=1.1, label="reference (ankle, placed)")
+        fe = labels.feasible
+        if fe is not None and len(fe) == flight.n:
+            ax.plot(flight.t, fe[:, "xyz".index(name)], color="tab:orange", lw=1.0, ls="--",
+                    label="feasible reference (asked)")
         ax.plot(flight.t, meas, color=_RESP_COLOR, lw=1.1, label=f"response ({labels.controller})")
+        for ts, what in labels.switches:
+            ax.axvline(ts, color="tab:red", lw=0.9, ls=":")
+            ax.annotate(what, (ts, 1.0), xycoords=("data", "axes fraction"), fontsize=7, color="tab:red",
+                        va="top", ha="left")
         ax.set_ylabel(f"{name} [m]")
         ax.set_title(f"{name}: {labels.axis_scores(name)}", fontsize=9, loc="left", y=1.0)
         ax.grid(True, lw=0.3, alpha=0.6)

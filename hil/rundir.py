@@ -33,6 +33,7 @@ from trajectories.errors import InputError
 FLIGHT_CSV = "flight.csv"
 METRICS_JSON = "metrics.json"
 REPORT_MD = "report.md"
+FEASIBLE_CSV = "feasible.csv"  # t,x,y,z: the feasible reference of a feedforward/learned run (hil.tracking)
 PLOTS_DIR = "plots"
 FLIGHT_COLUMNS = ("t", "ref_x", "ref_y", "ref_z", "x", "y", "z")
 MODES = ("position", "feedforward", "learned")  # learned: feedforward plus a `hil learn` correction
@@ -239,8 +240,13 @@ def _write_report(directory: Path, flight: Flight, metrics: Metrics, plots: bool
 
     written: list[Path] = []
     if plots:
+        from hil.tracking import read_feasible_csv
+
+        switches = tuple((float(e["t"]), f"{e['from_controller']} -> {e['to_controller']}")
+                         for e in (metrics.extra.get("lag_switch") or {}).get("switches", []))
         labels = PlotLabels(trajectory=metrics.trajectory, controller=metrics.controller, mode=metrics.mode,
-                            mse=metrics.mse, dtw=metrics.dtw)
+                            mse=metrics.mse, dtw=metrics.dtw, lag=metrics.lag_s,
+                            feasible=read_feasible_csv(directory / FEASIBLE_CSV, flight.n), switches=switches)
         written = write_plots(flight, labels, directory / PLOTS_DIR)
     extra_files = sorted(p.name for p in directory.iterdir()
                          if p.is_file() and p.name not in (FLIGHT_CSV, METRICS_JSON, REPORT_MD)

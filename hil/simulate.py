@@ -216,7 +216,11 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
                              kind="guard" if plan.feasible is None else "feasible"),
         }
         if plan.model is not None:
+            from hil.rundir import FEASIBLE_CSV
+            from hil.tracking import write_feasible_csv
+
             extra["feedforward"] = plan.model.as_dict()
+            write_feasible_csv(writer.directory / FEASIBLE_CSV, plan.t, plan.feasible.pos)
         if spec.correction is not None:
             from hil.correction import write_correction
             from hil.learn import RUN_CORRECTION

@@ -112,3 +112,25 @@ def feasible_scores(t: np.ndarray, asked: np.ndarray, ref: np.ndarray, meas: np.
     out["mse"] = {a: mse(asked[:, AXIS_INDEX[a]], meas[:, AXIS_INDEX[a]]) for a in AXES}
     out["dtw"] = {a: float(dtw.dtw_distance(asked[:, AXIS_INDEX[a]], meas[:, AXIS_INDEX[a]])) for a in AXES}
     return out
+
+
+def write_feasible_csv(path: Any, t: np.ndarray, pos: np.ndarray) -> None:
+    """Write the feasible reference (t s, x, y, z m) of a run next to its flight.csv."""
+    from hil.rundir import write_atomic
+
+    rows = [f"{a:.6f},{b[0]:.6f},{b[1]:.6f},{b[2]:.6f}" for a, b in zip(np.asarray(t).tolist(), np.asarray(pos).tolist())]
+    write_atomic(path, "t,x,y,z\n" + "\n".join(rows) + "\n")
+
+
+def read_feasible_csv(path: Any, n: int) -> np.ndarray | None:
+    """Return the (n, 3) positions of a run's feasible.csv, or None when absent or of another length."""
+    from pathlib import Path
+
+    p = Path(path)
+    if not p.exists():
+        return None
+    try:
+        arr = np.loadtxt(p, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError:
+        return None
+    return arr[:, 1:4] if arr.shape == (n, 4) else None
