@@ -2,7 +2,7 @@
 
 Why a model and not only a delay: the emulated Crazyflie's closed loop is not
 a pure delay. Measured with a 1 Hz, 3 cm sine on x with exact velocity and
-acceleration feedforward (``python -m bench feedforward``): shifting the
+acceleration feedforward, on the in-process emulator: shifting the
 feedforward by any single delay leaves mellinger at 9-13 mm rms and lee at
 12-18 mm, because the position loop with the attitude loop's 0.14 s lag has a
 lightly damped mode near 1 Hz (acceleration feedforward alone moves lee 3.2x

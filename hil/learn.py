@@ -70,7 +70,7 @@ def _update(plan: Plan, sent: np.ndarray, meas: np.ndarray) -> np.ndarray:
     m = plan.model.resample(float(np.median(np.diff(plan.t))))
     for a in AXES:
         k = AXIS_INDEX[a]
-        corr[:, k] += GAIN * invert(m.taps[a], plan.feasible.pos[:, k] - meas[:, k], MU * SMOOTH)
+        corr[:, k] += GAIN * invert(m.taps[a], plan.feasible.pos[:, k] - meas[:, k], MU[a] * SMOOTH)
     return corr
 
 

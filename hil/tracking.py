@@ -12,8 +12,8 @@ solved once per axis as a banded linear system. For a pure delay d this is
 the reference advanced by d; for the emulated loops, whose response also has
 a lightly damped mode near 1 Hz, it corrects amplitude and phase too. MU keeps
 the command smooth (the inverse would otherwise amplify what the vehicle
-cannot follow); chosen with `python -m bench feedforward` on generated
-trajectories outside the bundled set.
+cannot follow); chosen per axis with `python -m bench tracking` (bundled
+and --fresh generated trials; see MU).
 
 Controllers that take feedforward (mellinger, lee) get velocity and
 acceleration derived from u (`hil.delay.derivatives`), consistent with the
@@ -31,7 +31,10 @@ import numpy as np
 
 from hil.delay import AXES, AXIS_INDEX, ResponseModel, derivatives
 
-MU = 3.0  # weight of the smoothness penalty (dimensionless: taps sum to ~1); see the module docstring
+# weight of the smoothness penalty per axis (dimensionless: taps sum to ~1). x kicks are faster than the
+# z ones the vehicle lifts into: less regularisation on x makes the command ask for more than the guard
+# passes on vigorous trials (S7-T2 x MSE 0.49e-3 at 3, 0.32e-3 at 10; S10-T1 z 0.008e-3 at 3, 0.028e-3 at 10)
+MU = {"x": 10.0, "z": 3.0}
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,7 +47,7 @@ class Commands:
     acc: np.ndarray | None  # (N, 3) m/s^2, idem
 
 
-def invert(taps: np.ndarray, r: np.ndarray, mu: float = MU) -> np.ndarray:
+def invert(taps: np.ndarray, r: np.ndarray, mu: float) -> np.ndarray:
     """Return u minimising |H u - r|^2 + mu |D u|^2, H the lower-triangular Toeplitz matrix of ``taps``."""
     import scipy.sparse as sp
     import scipy.sparse.linalg as spl
@@ -58,7 +61,7 @@ def invert(taps: np.ndarray, r: np.ndarray, mu: float = MU) -> np.ndarray:
 
 
 def command(t: np.ndarray, reference: np.ndarray, model: ResponseModel, correction: np.ndarray | None = None,
-            mu: float = MU) -> Commands:
+            mu: float | None = None) -> Commands:
     """Return the setpoints that make the modelled vehicle fly ``reference`` (N, 3) at ``t``, plus ``correction``."""
     t = np.asarray(t, dtype=np.float64)
     ref = np.asarray(reference, dtype=np.float64)
@@ -67,7 +70,7 @@ def command(t: np.ndarray, reference: np.ndarray, model: ResponseModel, correcti
     pos = ref.copy()
     for a in AXES:
         k = AXIS_INDEX[a]
-        pos[:, k] = ref[0, k] + invert(m.taps[a], ref[:, k] - ref[0, k], mu)
+        pos[:, k] = ref[0, k] + invert(m.taps[a], ref[:, k] - ref[0, k], MU[a] if mu is None else mu)
     if correction is not None:
         pos = pos + np.asarray(correction, dtype=np.float64)
     if not model.feedforward:
