@@ -79,7 +79,7 @@ def test_geometric_controllers_track_a_sine_better_with_feedforward(controller, 
 
 def test_track_result_samples_each_setpoint_instant():
     t = np.array([0.0, 0.5, 1.0])
-    r = simulate_track(None, "pid", t, np.tile([0.0, 0.0, 1.0], (3, 1)), settle_s=1.0)
+    r = simulate_track(None, "pid", t, np.tile([0.0, 0.0, 1.0], (3, 1)), settle_s=1.0, settle_tol_m=None)
     assert r.steps == 1000 + 1000  # settle, then up to the last setpoint
     assert r.pos.shape == (3, 3) and r.t is not None and r.wall_s > 0.0
 
@@ -236,7 +236,7 @@ def test_yaw_setpoint_is_reached_with_the_firmware_sign_conventions(controller):
 @pytest.mark.parametrize("controller", ["pid", "mellinger"])
 def test_batch_track_equals_stepping_the_simulator_by_hand(controller):
     t, pos, vel, acc = _sine(n_s=1.5)
-    batch = simulate_track(None, controller, t, pos, vel, acc, settle_s=0.5)
+    batch = simulate_track(None, controller, t, pos, vel, acc, settle_s=0.5, settle_tol_m=None)  # exactly 0.5 s
     sim = Simulator(controller=controller)
     sim.reset(pos=tuple(pos[0]), flying=True)
     for _ in range(500):
