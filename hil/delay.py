@@ -112,7 +112,7 @@ def fit_fir(u: np.ndarray, y: np.ndarray, n_taps: int) -> np.ndarray:
     return np.linalg.lstsq(m, y, rcond=None)[0]
 
 
-def identify_emulator(params: Any, controller: str, fps: float, seed: int = 0) -> ResponseModel:
+def identify_emulator(params: Any, controller: str, fps: float, seed: int = 0, estimate: Any = None) -> ResponseModel:
     """Return the response model of the in-process emulator flying ``controller`` at ``fps`` setpoints/s."""
     from firmware_model.crazyflie.controllers import get_controller
     from firmware_model.crazyflie.simulator import simulate_track
@@ -131,7 +131,8 @@ def identify_emulator(params: Any, controller: str, fps: float, seed: int = 0) -
         if ff:
             vel, acc = np.zeros_like(pos), np.zeros_like(pos)
             vel[:, k], acc[:, k] = derivatives(t, u)
-        y = simulate_track(params, controller, t, pos, vel=vel, acc=acc, seed=seed).pos[:, k] - pos[0, k]
+        y = simulate_track(params, controller, t, pos, vel=vel, acc=acc, estimate=estimate,
+                           seed=seed).pos[:, k] - pos[0, k]
         taps[a] = fit_fir(u, y, n_taps)
         delay[a] = lag(t, u, y)
     return ResponseModel(controller, ff, 1.0 / fps, taps, delay, f"emulator chirp ({CHIRP_F0:g}-{CHIRP_F1:g} Hz)")

@@ -77,18 +77,19 @@ def _update(plan: Plan, sent: np.ndarray, meas: np.ndarray) -> np.ndarray:
 def learn_emulator(traj: Any, profile: Any, controller: str, iterations: int, progress: Any = None) -> LearnResult:
     """Return the correction learned over ``iterations`` in-process runs (plus the uncorrected one)."""
     from firmware_model.crazyflie.simulator import simulate_track
-    from hil.simulate import vehicle_params
+    from hil.simulate import estimate_model, vehicle_params
     from safety.guard import Guard
 
     plan = build_plan(traj, profile, True, controller)
     params = vehicle_params(profile)
+    estimate = estimate_model(profile)
     corr = np.zeros_like(plan.ref)
     history: list[Iteration] = []
     best_k, best_score, best_corr = 0, np.inf, corr
     for j in range(iterations + 1):
         cmd = command(plan.t, plan.feasible.pos, plan.model, correction=corr)
         g = Guard(profile).apply_path(plan.t, cmd.pos, cmd.vel, cmd.acc)  # as guarded_path does for a Plan
-        y = simulate_track(params, controller, g.t, g.pos, vel=g.vel, acc=g.acc).pos
+        y = simulate_track(params, controller, g.t, g.pos, vel=g.vel, acc=g.acc, estimate=estimate).pos
         it = Iteration(j, float(np.mean((y[:, 0] - plan.ref[:, 0]) ** 2)),
                        float(np.mean((y[:, 2] - plan.ref[:, 2]) ** 2)), float(g.stats.max_shift_m))
         history.append(it)

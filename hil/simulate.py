@@ -96,6 +96,7 @@ def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | N
     check_controller(controller)
     profile = load_profile(profile_path)
     vehicle_params(profile)  # [vehicle] errors surface before anything runs
+    estimate_model(profile)  # and [estimate] ones
     correction = None
     if correction_path is not None:
         from hil.correction import check_fits, read_correction
@@ -111,6 +112,13 @@ def vehicle_params(profile: LabProfile):
     from firmware_model.crazyflie.params import crazyflie2
 
     return crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
+
+
+def estimate_model(profile: LabProfile):
+    """Return the estimate/delay model of the profile's [estimate] table (InputError naming the key)."""
+    from firmware_model.crazyflie.estimate import EstimateModel
+
+    return EstimateModel.from_mapping(profile.estimate, where=f"{profile.source}: [estimate]")
 
 
 def warm_up(controller_names: tuple[str, ...] | list[str]) -> None:
@@ -180,7 +188,8 @@ def simulate_plan(plan: Any, profile: LabProfile, controller: str) -> PlanFlight
     guarded = guarded_path(plan, profile)
     params = vehicle_params(profile)
     t0 = time.perf_counter()
-    track = simulate_track(params, controller, guarded.t, guarded.pos, vel=guarded.vel, acc=guarded.acc)
+    track = simulate_track(params, controller, guarded.t, guarded.pos, vel=guarded.vel, acc=guarded.acc,
+                           estimate=estimate_model(profile))
     wall = time.perf_counter() - t0
     pos = np.asarray(track.pos)
     return PlanFlight(pos, guarded, int(track.steps), wall, watch(plan.t, pos, profile, params.ground_z))

@@ -97,12 +97,12 @@ _MODELS: dict[tuple, ResponseModel] = {}
 def emulator_model(profile: Any, controller: str, fps: float) -> ResponseModel:
     """Return the emulator's response model for ``controller`` at ``fps`` (identified once per process)."""
     from hil.delay import identify_emulator
-    from hil.simulate import vehicle_params
+    from hil.simulate import estimate_model, vehicle_params
 
     params = vehicle_params(profile)
-    key = (params, controller, round(float(fps), 6))
+    key = (params, tuple(sorted(profile.estimate.items())), controller, round(float(fps), 6))
     if key not in _MODELS:
-        _MODELS[key] = identify_emulator(params, controller, fps)
+        _MODELS[key] = identify_emulator(params, controller, fps, estimate=estimate_model(profile))
     return _MODELS[key]
 
 

@@ -42,6 +42,7 @@ from __future__ import annotations
 from typing import Protocol, Sequence
 
 from firmware_model.crazyflie.controllers import CONTROLLERS
+from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams
 from firmware_model.crazyflie.simulator import Simulator, VehicleState
 from firmware_model.wire.frames import yaw_of_quat
@@ -88,8 +89,9 @@ class EmulatedCrazyflie:
     controllers = tuple(CONTROLLERS)
 
     def __init__(self, params: CrazyflieParams, controller: str, home: Vec3, *, seed: int = 0,
-                 external_estimate: bool = False) -> None:
+                 external_estimate: bool = False, estimate: EstimateModel | None = None) -> None:
         self._params = params
+        self._estimate = estimate
         self._seed = seed
         self._external = external_estimate
         self.sim = self._make_sim(controller)
@@ -105,7 +107,7 @@ class EmulatedCrazyflie:
                 self._where.setdefault(gain.name, (cname, i))
 
     def _make_sim(self, controller: str) -> Simulator:
-        return Simulator(self._params, controller, seed=self._seed)
+        return Simulator(self._params, controller, self._estimate, seed=self._seed)
 
     # --- clock and state ----------------------------------------------------------------------
     @property
