@@ -96,7 +96,7 @@ def safety_check(traj: Any, profile: Any, params: Any) -> Any:
     from safety.envelope import VehicleEnvelope, check
 
     envelope = VehicleEnvelope(mass=params.mass, max_thrust=params.max_thrust, max_tilt_deg=params.max_tilt_deg,
-                               g=params.g, name="Crazyflie 2.x", min_thrust=4.0 * params.min_thrust_per_motor)
+                               g=params.g, name="Crazyflie 2.x", min_thrust=4.0 * params.thrust_min)
     report = check(traj, profile, envelope)
     if report.violations:
         raise SafetyRefusal(report.refusal_summary() + " (nothing was started or armed)")

@@ -88,7 +88,7 @@ def feasible_limits(profile: Any) -> Any:
     from safety.feasible import limits_for
 
     cf = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
-    return limits_for(profile, cf.mass, cf.max_thrust, cf.max_tilt_deg, 4.0 * cf.min_thrust_per_motor, cf.g)
+    return limits_for(profile, cf.mass, cf.max_thrust, cf.max_tilt_deg, 4.0 * cf.thrust_min, cf.g)
 
 
 _MODELS: dict[tuple, ResponseModel] = {}

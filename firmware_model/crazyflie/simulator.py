@@ -353,18 +353,12 @@ def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarra
     sim.reset(pos=tuple(p3[0]), flying=True)
     out = np.zeros((n, 3))
     start = time.perf_counter()
-<<<<<<< HEAD
     settle_ticks = int(round(settle_s / DT))
+    pre = 0
     if settle_tol_m is not None and settle_ticks > 0:
-        settle_ticks = _settle(sim, tuple(p3[0]), settle_ticks, float(settle_tol_m))
-        settle_ticks, pre = 0, settle_ticks
-    else:
-        pre = 0
-    steps = pre + sim._spec.run_track(settle_ticks, ts, p3, v3, a3, use_ff, DT, sim._arrays, out)
-=======
+        pre, settle_ticks = _settle(sim, tuple(p3[0]), settle_ticks, float(settle_tol_m)), 0
     lat_ticks = int(round(sim.estimate_model.link_latency_s / DT))
-    steps = sim._spec.run_track(int(round(settle_s / DT)), ts, p3, v3, a3, use_ff, lat_ticks, DT, sim._arrays, out)
->>>>>>> main
+    steps = pre + sim._spec.run_track(settle_ticks, ts, p3, v3, a3, use_ff, lat_ticks, DT, sim._arrays, out)
     wall = time.perf_counter() - start
     if not np.all(np.isfinite(out)):
         k = int(np.argmax(~np.all(np.isfinite(out), axis=1)))

@@ -41,7 +41,7 @@ def vehicle_envelope(profile) -> "VehicleEnvelope":  # noqa: F821 (imported lazi
     name = "Crazyflie 2.x" + (" (overridden)" if profile.vehicle else "")
     return VehicleEnvelope(
         mass=params.mass, max_thrust=params.max_thrust, max_tilt_deg=params.max_tilt_deg, g=params.g, name=name,
-        min_thrust=4.0 * params.min_thrust_per_motor,
+        min_thrust=4.0 * params.thrust_min,
     )
 
 
