@@ -289,7 +289,8 @@ class Simulator:
         raise InputError(f"gain {name}: unknown for controller {self.controller!r}")
 
 
-SETTLE_TOL_M = 0.002  # m: a replay starts with the vehicle this close to its first setpoint
+SETTLE_TOL_M = 0.0005  # m: a replay starts this close to its first setpoint (issue 12 asks <= 2 mm; mellinger's slow
+# z integrator leaves a bias that costs feedforward 3.5x in z MSE at 2 mm on held postures, S9-T2)
 SETTLE_SPEED = 0.005  # m/s: ... and this slow
 SETTLE_MAX_S = 120.0  # s of extra settling at most (mellinger's z integrator needs ~35 s to close the last 2 mm)
 _SETTLE_CHUNK = 100  # ticks between checks
