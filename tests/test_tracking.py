@@ -140,3 +140,13 @@ def test_simulate_starts_settled_within_2_mm(tmp_path):
     for c in ("pid", "mellinger", "lee"):
         start = simulate_track(crazyflie2(), c, t, pos).pos[0]
         assert np.abs(start - pos[0]).max() <= 0.002, c
+
+
+def test_learning_from_a_recorded_run_directory_lowers_the_error(tmp_path):
+    first, second, corr = tmp_path / "r1", tmp_path / "r2", tmp_path / "c.csv"
+    assert main(["simulate", "S9-T2", "--controller", "mellinger", "--feedforward", "--out", str(first)]) == 0
+    assert main(["learn", "S9-T2", "--controller", "mellinger", "--runs", str(first), "-o", str(corr)]) == 0
+    assert main(["simulate", "S9-T2", "--controller", "mellinger", "--correction", str(corr), "--out", str(second)]) == 0
+    m1, m2 = _metrics(first), _metrics(second)
+    assert m2["mode"] == "learned"
+    assert m2["mse"]["x"] + m2["mse"]["z"] < 0.8 * (m1["mse"]["x"] + m1["mse"]["z"])
