@@ -28,7 +28,8 @@ import numpy as np
 
 from firmware_model.wire.ports import MAX_INSTANCE, ports
 from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
-from trajectories.errors import FlightAborted, InputError, SafetyRefusal
+from firmware_model.options import Controller, MocapMode
+from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
 
 READY_PREFIX = "emulate: ready"
 EMULATOR_READY_TIMEOUT_S = 120.0  # s: a cold numba cache compiles the flight stack first
@@ -41,17 +42,21 @@ class FlyOptions:
 
     traj: str
     vehicle: str  # what --vehicle says: "emulated", a pymavlink URL, crazyflie:... (``wire.vehicle_url``)
-    controller: str = "pid"
+    controller: Controller = Controller.PID
     profile: str | None = None
     feedforward: bool = False
     speed: float = 1.0
     instance: int = 0
-    mocap: str = "internal"  # "internal" | "zenoh"
+    mocap: MocapMode = MocapMode.INTERNAL
     out: str | None = None
     signing_key: str | None = None
     correction: str | None = None  # CORRECTION.csv from `hil learn` (learned mode: feedforward + correction)
     lag_switch: float | None = None  # s: switch controller when the windowed DTW lag exceeds this (None: never)
     response_from: str | None = None  # a run directory of this vehicle: its identified response replaces the emulator's
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "controller", parse_choice(Controller, self.controller, "--controller", "controller"))
+        object.__setattr__(self, "mocap", parse_choice(MocapMode, self.mocap, "--mocap", "mocap mode"))
 
     @property
     def target(self) -> VehicleTarget:
@@ -76,8 +81,6 @@ def validate(opts: FlyOptions) -> None:
         raise InputError(f"--speed {opts.speed:g}: must be > 0 and <= 50")
     if not 0 <= opts.instance <= MAX_INSTANCE:
         raise InputError(f"--instance {opts.instance}: must be within 0..{MAX_INSTANCE} (UDP ports 14540+N)")
-    if opts.mocap not in ("internal", "zenoh"):
-        raise InputError(f"--mocap {opts.mocap!r}: must be internal or zenoh")
     target = opts.target
     if target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
         raise InputError(f"--vehicle {opts.vehicle}: the Crazyflie gateway is not part of this build yet")
@@ -130,7 +133,7 @@ class FlyResult:
 
     directory: Path
     metrics: Any  # hil.rundir.Metrics
-    outcome: Any  # hil.session.Outcome
+    outcome: Any  # hil.outcome.Outcome
     summary: str
 
 
@@ -157,24 +160,15 @@ class _Signals:
             signal.signal(sig, handler)
 
 
-def fly(opts: FlyOptions, log=print) -> FlyResult:
-    """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
-    from hil.child_process import BRIDGE_READY_PREFIX, Child, bridge_argv
-    from hil.mavlink_client import MavlinkClient
+def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
+    """Validate everything a user can get wrong and run the safety check; return (traj, profile, key, plan, correction)."""
     from hil.plan import build_plan
-    from hil.progress import Progress
-    from hil.rundir import RunWriter
-    from hil.scheduler import SessionClock
-    from hil.landing import Interrupts
-    from hil.session import Session
-    from hil.simulate import check_controller, vehicle_params
-    from hil.telemetry import TelemetryWriter
+    from hil.simulate import vehicle_params
     from safety.profile import load_profile
     from trajectories import load_trajectory
 
     validate(opts)
     traj = load_trajectory(opts.traj)
-    check_controller(opts.controller)
     profile = load_profile(opts.profile)
     params = vehicle_params(profile)
     key = None
@@ -188,7 +182,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
         from hil.correction import check_fits, read_correction
 
         correction = read_correction(opts.correction)
-        check_fits(correction, traj.id, opts.controller, traj.t - float(traj.t[0]))
+        check_fits(correction, traj.id, str(opts.controller), traj.t - float(traj.t[0]))
     model = None
     if opts.response_from is not None:
         from hil.delay import identify_run
@@ -196,39 +190,95 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
         model = identify_run(opts.response_from)
     plan = build_plan(traj, profile, opts.feedforward, opts.controller,
                       correction=None if correction is None else correction.delta, model=model)
+    return traj, profile, key, plan, correction
 
+
+def _tracking_setup(opts: FlyOptions, plan: Any, correction: Any, out: Path) -> Any:
+    """Write the run's correction.csv (learned mode); return the `--lag-switch` monitor, or None."""
+    if correction is not None:
+        from hil.correction import write_correction
+        from hil.learn import RUN_CORRECTION
+
+        write_correction(out / RUN_CORRECTION, correction)
+    if opts.lag_switch is None:
+        return None
+    from hil.lag_switch import SWITCH_ORDER, LagMonitor
+
+    return LagMonitor(opts.lag_switch, str(opts.controller), SWITCH_ORDER, plan.fps)
+
+
+def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) -> Any:
+    """Return the host's MAVLink client, recording to out/session.tlog (the run directory removed if it fails)."""
+    from hil.mavlink_client import MavlinkClient
+
+    try:
+        return MavlinkClient(opts.url, tlog_path=out / "session.tlog", signing_key=key)
+    except InputError:
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _start_children(opts: FlyOptions, profile: Any, configs: dict[str, str], out: Path, children: list,
+                    say: Any, interrupted: Any) -> None:
+    """Start the vehicle-side processes ``opts.vehicle`` needs, appending each to ``children`` as it starts."""
+    from hil.child_process import BRIDGE_READY_PREFIX, Child, bridge_argv
+
+    if not opts.emulated:
+        return
+    emu = Child("the emulated vehicle", emulator_argv(opts, configs.get("emulator")), out / "emulator.log", READY_PREFIX)
+    children.append(emu)
+    say(f"fly: started the emulated vehicle (instance {opts.instance}, pid {emu.pid})")
+    emu.wait_ready(EMULATOR_READY_TIMEOUT_S, interrupted)
+    if opts.mocap == "zenoh":
+        argv = bridge_argv(instance=opts.instance, zenoh_config=configs["bridge"], speed=opts.speed,
+                           lost_after_s=profile.failsafe.mocap_timeout_s)
+        br = Child("the mocap bridge", argv, out / "bridge.log", BRIDGE_READY_PREFIX)
+        children.append(br)
+        say(f"fly: started the mocap bridge (pid {br.pid})")
+        br.wait_ready(BRIDGE_READY_TIMEOUT_S, interrupted)
+
+
+def _alive_check(children: list) -> Any:
+    """Return a function giving why a child died mid-flight (one line), or None while all run."""
+    def vehicle_alive() -> str | None:
+        for ch in children:
+            code = ch.exited()
+            if code is not None:
+                how = f"was killed by {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
+                return f"{ch.name} {how} mid-flight (last output: {ch.last_error()})"
+        return None
+
+    return vehicle_alive
+
+
+def fly(opts: FlyOptions, log=print) -> FlyResult:
+    """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
+    from hil.landing import Interrupts
+    from hil.outcome import Outcome
+    from hil.progress import Progress
+    from hil.rundir import RunWriter
+    from hil.scheduler import SessionClock
+    from hil.session import Session
+    from hil.telemetry import TelemetryWriter
+
+    traj, profile, key, plan, correction = _prepare(opts)
     out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
     created = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"--out {out}: cannot create the run directory: {exc.strerror}") from None
-    try:
-        client = MavlinkClient(opts.url, tlog_path=out / "session.tlog", signing_key=key)
-    except InputError:
-        if created:
-            shutil.rmtree(out, ignore_errors=True)
-        raise
-    vehicle_label = "emulated" if opts.emulated else opts.vehicle
-    writer = RunWriter(out, trajectory=traj, controller=opts.controller, mode=plan.mode, vehicle=vehicle_label)
-    if correction is not None:
-        from hil.correction import write_correction
-        from hil.learn import RUN_CORRECTION
-
-        write_correction(out / RUN_CORRECTION, correction)
-    lag_monitor = None
-    if opts.lag_switch is not None:
-        from hil.lag_switch import LagMonitor, SWITCH_ORDER
-
-        lag_monitor = LagMonitor(opts.lag_switch, opts.controller, SWITCH_ORDER, plan.fps)
+    client = _open_link(opts, out, created, key)
+    writer = RunWriter(out, trajectory=traj, controller=opts.controller, mode=plan.mode,
+                       vehicle="emulated" if opts.emulated else opts.vehicle)
+    lag_monitor = _tracking_setup(opts, plan, correction, out)
     progress = Progress(plan.duration)
     say = progress.line
     interrupts = Interrupts()
     scratch = tempfile.TemporaryDirectory(prefix="kickflight-fly-")  # zenoh configs of the children
-    children: list[Child] = []
-    telemetry = mocap_feed = None
-    outcome = None
-    session = None
+    children: list = []
+    telemetry = mocap_feed = outcome = session = None
     with _Signals(interrupts):
         try:
             telemetry = TelemetryWriter(out / "telemetry.csv", time.monotonic())
@@ -239,32 +289,11 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 if opts.emulated:
                     configs = write_configs(Path(scratch.name), opts.instance)
                 mocap_feed = MocapFeed(configs.get("host"), opts.instance, telemetry)
-            if opts.emulated:
-                emu = Child("the emulated vehicle", emulator_argv(opts, configs.get("emulator")),
-                            out / "emulator.log", READY_PREFIX)
-                children.append(emu)
-                say(f"fly: started the emulated vehicle (instance {opts.instance}, pid {emu.pid})")
-                emu.wait_ready(EMULATOR_READY_TIMEOUT_S, lambda: interrupts.count > 0)
-                if opts.mocap == "zenoh":
-                    argv = bridge_argv(instance=opts.instance, zenoh_config=configs["bridge"], speed=opts.speed,
-                                       lost_after_s=profile.failsafe.mocap_timeout_s)
-                    br = Child("the mocap bridge", argv, out / "bridge.log", BRIDGE_READY_PREFIX)
-                    children.append(br)
-                    say(f"fly: started the mocap bridge (pid {br.pid})")
-                    br.wait_ready(BRIDGE_READY_TIMEOUT_S, lambda: interrupts.count > 0)
-
-            def vehicle_alive() -> str | None:
-                for ch in children:
-                    code = ch.exited()
-                    if code is not None:
-                        how = f"was killed by {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
-                        return f"{ch.name} {how} mid-flight (last output: {ch.last_error()})"
-                return None
-
+            _start_children(opts, profile, configs, out, children, say, lambda: interrupts.count > 0)
             clock = SessionClock(opts.speed)
             session = Session(client, clock, plan, profile, writer=writer, interrupts=interrupts,
                               measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
-                              progress=progress.update, vehicle_alive=vehicle_alive, log=say,
+                              progress=progress.update, vehicle_alive=_alive_check(children), log=say,
                               lag_monitor=lag_monitor)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
@@ -272,8 +301,6 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
             outcome = session.run()
         except FlightAborted as exc:
             # before the session could start (a child that never became ready, an interrupt while waiting)
-            from hil.session import Outcome
-
             outcome = Outcome(reason=str(exc))
         except InputError:
             # a bad option only the children or zenoh could see (a busy port): no run directory is left
@@ -291,12 +318,9 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 ch.stop()
             scratch.cleanup()
     extra = _extra_metrics(opts, session, outcome, client)
-    extra.update(_tracking_metrics(plan, writer))
-    if lag_monitor is not None:
-        extra["lag_switch"] = lag_monitor.as_metrics()
+    extra.update(_tracking_metrics(plan, writer, lag_monitor))
     metrics = writer.finish(extra)
-    summary = summary_table(metrics, outcome, out)
-    return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary)
+    return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary_table(metrics, outcome, out))
 
 
 def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) -> dict[str, Any]:
@@ -328,11 +352,13 @@ def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) ->
     }
 
 
-def _tracking_metrics(plan: Any, writer: Any) -> dict[str, Any]:
-    """Return metrics.json ``feasible`` (and ``feedforward``, the identified delay) of a flown plan."""
+def _tracking_metrics(plan: Any, writer: Any, lag_monitor: Any) -> dict[str, Any]:
+    """Return metrics.json ``feasible``, ``feedforward`` (the identified delay) and ``lag_switch`` of a flown plan."""
     from hil.tracking import feasible_scores
 
     flight = writer.flight()
+    if lag_monitor is not None:
+        return {"lag_switch": lag_monitor.as_metrics(), **_tracking_metrics(plan, writer, None)}
     if flight.n < 2 or plan.feasible is None:
         return {}
     k = np.searchsorted(plan.t, flight.t - 1e-9)  # rows of flight.csv -> setpoints (a run may stop early)

@@ -18,12 +18,26 @@ The reference of flight.csv is always the placed ankle path before any shaping.
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 Vec3 = tuple[float, float, float]
+
+
+class RunMode(enum.StrEnum):
+    """What each setpoint carries (metrics.json ``mode``)."""
+
+    POSITION = "position"  # the placed ankle position only
+    FEEDFORWARD = "feedforward"  # the feasible reference through the inverse response, with velocity/acceleration
+    LEARNED = "learned"  # feedforward plus a `hil learn` correction
+
+    @classmethod
+    def of(cls, feedforward: bool) -> "RunMode":
+        """Return the mode of a run with or without ``--feedforward``."""
+        return cls.FEEDFORWARD if feedforward else cls.POSITION
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,7 +50,7 @@ class Plan:
     acc: np.ndarray | None  # (N, 3) m/s^2 feedforward, or None
     ref: np.ndarray  # (N, 3) m: what flight.csv scores against
     fps: float  # setpoints per second of the source video
-    mode: str = "position"  # position | feedforward | learned (metrics.json "mode")
+    mode: RunMode = RunMode.POSITION  # metrics.json "mode"
     feasible: Any = None  # safety.feasible.FeasiblePath the setpoints are built from (None: position mode)
     model: Any = None  # hil.delay.ResponseModel inverted for the setpoints (None: position mode)
 
@@ -96,4 +110,4 @@ def build_plan(traj: Any, profile: Any, feedforward: bool, controller: str = "pi
         model = emulator_model(profile, controller, fps)
     cmd = command(t, fp.pos, model, correction=correction)
     return Plan(t=t, pos=cmd.pos, vel=cmd.vel, acc=cmd.acc, ref=placed.pos, fps=fps,
-                mode="feedforward" if correction is None else "learned", feasible=fp, model=model)
+                mode=RunMode.FEEDFORWARD if correction is None else RunMode.LEARNED, feasible=fp, model=model)

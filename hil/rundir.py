@@ -1,4 +1,4 @@
-"""The run directory of `simulate`, `fly` and each run of `campaign` (shared/CONTRACT.md).
+"""The run directory of `simulate`, `fly` and each run of `campaign` (docs/CONTRACT.md).
 
     DIR/flight.csv    t,ref_x,ref_y,ref_z,x,y,z   one row per setpoint, lab frame z up, m, s
     DIR/metrics.json  the CONTRACT.md layout, written atomically by ``finish``
@@ -28,7 +28,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from hil.metrics import AXES, Flight, Scores, score
-from trajectories.errors import InputError
+from hil.plan import RunMode
+from trajectories.errors import InputError, values
 
 FLIGHT_CSV = "flight.csv"
 METRICS_JSON = "metrics.json"
@@ -36,7 +37,7 @@ REPORT_MD = "report.md"
 FEASIBLE_CSV = "feasible.csv"  # t,x,y,z: the feasible reference of a feedforward/learned run (hil.tracking)
 PLOTS_DIR = "plots"
 FLIGHT_COLUMNS = ("t", "ref_x", "ref_y", "ref_z", "x", "y", "z")
-MODES = ("position", "feedforward", "learned")  # learned: feedforward plus a `hil learn` correction
+MODES = values(RunMode)
 # metrics.json keys in CONTRACT.md order; extra keys a caller adds follow them.
 METRICS_KEYS = ("trajectory", "controller", "mode", "vehicle", "mse", "dtw", "samples", "duration_s", "lag_s",
                 "setpoint_rate_hz", "send_jitter_ms", "safety")

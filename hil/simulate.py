@@ -37,7 +37,9 @@ import numpy as np
 
 from hil.rundir import Metrics, RunWriter
 from safety.profile import LabProfile
-from trajectories.errors import FlightAborted, InputError
+from firmware_model.options import Controller
+from hil.plan import RunMode
+from trajectories.errors import FlightAborted, parse_choice
 from trajectories.trajectory import Trajectory
 
 VEHICLE = "in-process"
@@ -48,15 +50,15 @@ class RunSpec:
     """What one in-process run flies; every field already validated by `prepare`."""
 
     trajectory: Trajectory
-    controller: str  # a key of firmware_model.crazyflie.controllers.CONTROLLERS
+    controller: Controller
     feedforward: bool
     profile: LabProfile
     correction: Any = None  # hil.correction.Correction (learned mode), checked against the trajectory
 
     @property
-    def mode(self) -> str:
-        """Return the metrics.json mode: "learned", "feedforward" or "position"."""
-        return "learned" if self.correction is not None else ("feedforward" if self.feedforward else "position")
+    def mode(self) -> RunMode:
+        """Return the metrics.json mode."""
+        return RunMode.LEARNED if self.correction is not None else RunMode.of(self.feedforward)
 
 
 @dataclass(frozen=True)
@@ -71,21 +73,6 @@ class RunResult:
     max_deviation_m: float  # m, the profile's limits.max_deviation (what `hil check` allows)
 
 
-def controllers() -> tuple[str, ...]:
-    """Return the controller names the emulated flight stack knows."""
-    from firmware_model.crazyflie.controllers import CONTROLLERS
-
-    return tuple(CONTROLLERS)
-
-
-def check_controller(name: str, where: str = "--controller") -> str:
-    """Return ``name`` if it is a known controller; InputError naming ``where`` otherwise."""
-    known = controllers()
-    if name not in known:
-        raise InputError(f"{where}: unknown controller {name!r} (have: {', '.join(known)})")
-    return name
-
-
 def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | None,
             correction_path: str | None = None) -> RunSpec:
     """Return a validated RunSpec: trajectory loaded, controller known, profile, [vehicle] and correction valid."""
@@ -93,7 +80,7 @@ def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | N
     from trajectories import load_trajectory
 
     traj = load_trajectory(spec)
-    check_controller(controller)
+    chosen = parse_choice(Controller, controller, "--controller", "controller")
     profile = load_profile(profile_path)
     vehicle_params(profile)  # [vehicle] errors surface before anything runs
     estimate_model(profile)  # and [estimate] ones
@@ -102,8 +89,8 @@ def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | N
         from hil.correction import check_fits, read_correction
 
         correction = read_correction(correction_path)
-        check_fits(correction, traj.id, controller, np.asarray(traj.t) - float(traj.t[0]))
-    return RunSpec(trajectory=traj, controller=controller, feedforward=feedforward or correction is not None,
+        check_fits(correction, traj.id, str(chosen), np.asarray(traj.t) - float(traj.t[0]))
+    return RunSpec(trajectory=traj, controller=chosen, feedforward=feedforward or correction is not None,
                    profile=profile, correction=correction)
 
 
