@@ -18,8 +18,9 @@ Two sources:
   each axis of the in-process emulator (firmware_model.crazyflie.simulator),
   with the feedforward the controller would get (velocity and acceleration
   derived from the setpoints, for controllers that use them);
-- `identify_run`: a recorded run directory of any vehicle (flight.csv:
-  reference -> measured position), for a real vehicle whose response differs.
+- `identify_series`: a recorded run of any vehicle (flight.csv: reference ->
+  measured position, read by `hil.learn.identify_run`), for a real vehicle
+  whose response differs.
 
 The model acts on deviations from the start point, on the frame grid of the
 identification (``dt``); `resample` brings it to another frame rate.
@@ -27,15 +28,12 @@ identification (``dt``); `resample` brings it to another frame rate.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
-from trajectories.errors import InputError
 
 AXES = ("x", "z")
 AXIS_INDEX = {"x": 0, "z": 2}
@@ -138,32 +136,19 @@ def identify_emulator(params: Any, controller: str, fps: float, seed: int = 0, e
     return ResponseModel(controller, ff, 1.0 / fps, taps, delay, f"emulator chirp ({CHIRP_F0:g}-{CHIRP_F1:g} Hz)")
 
 
-def identify_run(directory: str | Path) -> ResponseModel:
-    """Return the response model of a recorded run directory (flight.csv reference -> measured position).
+def identify_series(t: np.ndarray, ref: np.ndarray, meas: np.ndarray, controller: str, feedforward: bool,
+                    source: str) -> ResponseModel:
+    """Return the response model of recorded series: ``ref`` and ``meas`` (N, 3) m at ``t`` (N,) s.
 
-    Best from a position-mode run (its setpoints are the reference, shaped only
-    by the guard). InputError naming the file when the run is unusable.
+    Best from a position-mode run (its setpoints are the reference, shaped only by the guard).
     """
     from hil.metrics import lag
-    from hil.rundir import FLIGHT_CSV, METRICS_JSON, read_flight_csv
 
-    d = Path(directory)
-    flight = read_flight_csv(d / FLIGHT_CSV)
-    try:
-        meta = json.loads((d / METRICS_JSON).read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{d / METRICS_JSON}: cannot read the run's metrics: {exc}") from None
-    if flight.n < int(4 * MODEL_S * 30):
-        raise InputError(f"{d / FLIGHT_CSV}: {flight.n} rows, too short to identify a response (need >= {int(4 * MODEL_S * 30)})")
-    dt = float(np.median(np.diff(flight.t)))
+    dt = float(np.median(np.diff(t)))
     n_taps = int(round(MODEL_S / dt))
     taps, delay = {}, {}
     for a in AXES:
-        ref, meas = flight.axis(a)
-        if not (np.all(np.isfinite(ref)) and np.all(np.isfinite(meas))):
-            raise InputError(f"{d / FLIGHT_CSV}: non-finite {a} values")
-        taps[a] = fit_fir(ref - ref[0], meas - ref[0], n_taps)
-        delay[a] = lag(flight.t, ref, meas)
-    controller = str(meta.get("controller", "unknown"))
-    ff = str(meta.get("mode", "position")) != "position"
-    return ResponseModel(controller, ff, dt, taps, delay, f"run {d}")
+        k = AXIS_INDEX[a]
+        taps[a] = fit_fir(ref[:, k] - ref[0, k], meas[:, k] - ref[0, k], n_taps)
+        delay[a] = lag(t, ref[:, k], meas[:, k])
+    return ResponseModel(controller, feedforward, dt, taps, delay, source)

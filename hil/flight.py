@@ -185,7 +185,7 @@ def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
         check_fits(correction, traj.id, str(opts.controller), traj.t - float(traj.t[0]))
     model = None
     if opts.response_from is not None:
-        from hil.delay import identify_run
+        from hil.learn import identify_run
 
         model = identify_run(opts.response_from)
     plan = build_plan(traj, profile, opts.feedforward, opts.controller,
@@ -197,9 +197,9 @@ def _tracking_setup(opts: FlyOptions, plan: Any, correction: Any, out: Path) -> 
     """Write the run's correction.csv (learned mode); return the `--lag-switch` monitor, or None."""
     if correction is not None:
         from hil.correction import write_correction
-        from hil.learn import RUN_CORRECTION
+        from hil.rundir import CORRECTION_CSV
 
-        write_correction(out / RUN_CORRECTION, correction)
+        write_correction(out / CORRECTION_CSV, correction)
     if opts.lag_switch is None:
         return None
     from hil.lag_switch import SWITCH_ORDER, LagMonitor
@@ -366,8 +366,7 @@ def _tracking_metrics(plan: Any, writer: Any, lag_monitor: Any) -> dict[str, Any
     out: dict[str, Any] = {"feasible": dict(feasible_scores(flight.t, plan.feasible.pos[k], flight.ref, flight.meas),
                                             kind="feasible")}
     out["feedforward"] = plan.model.as_dict()
-    from hil.rundir import FEASIBLE_CSV
-    from hil.tracking import write_feasible_csv
+    from hil.rundir import FEASIBLE_CSV, write_feasible_csv
 
     write_feasible_csv(writer.directory / FEASIBLE_CSV, flight.t, plan.feasible.pos[k])
     return out

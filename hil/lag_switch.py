@@ -102,6 +102,20 @@ class LagMonitor:
         self._quiet_until = t + self.window_s  # judge the new controller on its own window
         return ev
 
+    def feed(self, t: float, ref: Sequence[float], meas: Sequence[float], client: Any, log: Any) -> None:
+        """`add` a sample; on a switch, log it and set the vehicle's CF_CONTROLLER over PARAM_SET."""
+        from firmware_model.crazyflie.controllers import CONTROLLERS
+        from trajectories.errors import FlightAborted
+
+        ev = self.add(t, ref, meas)
+        if ev is None:
+            return
+        log(describe(ev))
+        try:
+            client.set_param(PARAM, float(list(CONTROLLERS).index(ev.to_controller)))
+        except FlightAborted as exc:
+            log(f"fly: lag switch to {ev.to_controller} failed: {exc}")
+
     def as_metrics(self) -> dict[str, Any]:
         """Return metrics.json ``lag_switch``."""
         lags = [max(v for v in (lx, lz) if v is not None) for _, lx, lz in self.estimates

@@ -40,7 +40,6 @@ from trajectories.errors import InputError
 
 GAIN = 0.5  # learning gain: half the model-predicted correction per iteration (robust to a 2x model error)
 SMOOTH = 3.0  # the learning filter's smoothness penalty, relative to the feedforward's MU
-RUN_CORRECTION = "correction.csv"  # the correction a run flew with, in its run directory
 
 
 @dataclass(frozen=True)
@@ -107,7 +106,7 @@ def learn_from_runs(traj: Any, profile: Any, controller: str, runs: Sequence[str
     import json
 
     from hil.correction import check_fits
-    from hil.rundir import FLIGHT_CSV, METRICS_JSON, read_flight_csv
+    from hil.rundir import CORRECTION_CSV, FLIGHT_CSV, METRICS_JSON, read_flight_csv
 
     plan = build_plan(traj, profile, True, controller)
     updates = []
@@ -125,9 +124,35 @@ def learn_from_runs(traj: Any, profile: Any, controller: str, runs: Sequence[str
             raise InputError(f"{d / FLIGHT_CSV}: {flight.n} rows, the trajectory has {plan.t.shape[0]} setpoints "
                              f"(an aborted run cannot be learned from)")
         flown = np.zeros_like(plan.ref)
-        if (d / RUN_CORRECTION).exists():
-            flown = check_fits(read_correction(d / RUN_CORRECTION), traj.id, controller, plan.t)
+        if (d / CORRECTION_CSV).exists():
+            flown = check_fits(read_correction(d / CORRECTION_CSV), traj.id, controller, plan.t)
         sent = command(plan.t, plan.feasible.pos, plan.model, correction=flown).pos
         updates.append(_update(plan, sent, np.asarray(flight.meas)))
     corr = np.mean(updates, axis=0)
     return LearnResult(Correction(traj.id, controller, plan.t.copy(), corr), (), -1)
+
+
+def identify_run(directory: str | Path) -> Any:
+    """Return the `hil.delay.ResponseModel` of a recorded run directory (flight.csv reference -> measured).
+
+    InputError naming the file when the run is unusable (unreadable, too short, non-finite).
+    """
+    import json
+
+    from hil.delay import MODEL_S, identify_series
+    from hil.rundir import FLIGHT_CSV, METRICS_JSON, read_flight_csv
+
+    d = Path(directory)
+    flight = read_flight_csv(d / FLIGHT_CSV)
+    try:
+        meta = json.loads((d / METRICS_JSON).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{d / METRICS_JSON}: cannot read the run's metrics: {exc}") from None
+    need = int(4 * MODEL_S * 30)
+    if flight.n < need:
+        raise InputError(f"{d / FLIGHT_CSV}: {flight.n} rows, too short to identify a response (need >= {need})")
+    if not (np.all(np.isfinite(flight.ref)) and np.all(np.isfinite(flight.meas))):
+        raise InputError(f"{d / FLIGHT_CSV}: non-finite values")
+    ff = str(meta.get("mode", "position")) != "position"
+    return identify_series(np.asarray(flight.t), np.asarray(flight.ref), np.asarray(flight.meas),
+                           str(meta.get("controller", "unknown")), ff, f"run {d}")

@@ -92,7 +92,7 @@ def build_plan(traj: Any, profile: Any, feedforward: bool, controller: str = "pi
     """Return the Plan of ``traj`` placed by ``profile`` for ``controller``.
 
     ``feedforward``: anticipate through the identified response (``model``, e.g.
-    `hil.delay.identify_run` of a real vehicle; default: the emulator's, identified
+    `hil.learn.identify_run` of a real vehicle; default: the emulator's, identified
     once per process); ``correction``: (N, 3) m learned deltas (learned mode).
     """
     from safety.placement import place

@@ -35,6 +35,7 @@ FLIGHT_CSV = "flight.csv"
 METRICS_JSON = "metrics.json"
 REPORT_MD = "report.md"
 FEASIBLE_CSV = "feasible.csv"  # t,x,y,z: the feasible reference of a feedforward/learned run (hil.tracking)
+CORRECTION_CSV = "correction.csv"  # the `hil learn` correction a learned run flew with (hil.correction format)
 PLOTS_DIR = "plots"
 FLIGHT_COLUMNS = ("t", "ref_x", "ref_y", "ref_z", "x", "y", "z")
 MODES = values(RunMode)
@@ -241,8 +242,6 @@ def _write_report(directory: Path, flight: Flight, metrics: Metrics, plots: bool
 
     written: list[Path] = []
     if plots:
-        from hil.tracking import read_feasible_csv
-
         switches = tuple((float(e["t"]), f"{e['from_controller']} -> {e['to_controller']}")
                          for e in (metrics.extra.get("lag_switch") or {}).get("switches", []))
         labels = PlotLabels(trajectory=metrics.trajectory, controller=metrics.controller, mode=metrics.mode,
@@ -316,3 +315,21 @@ def render_report(directory: str | os.PathLike) -> Metrics:
     (directory / PLOTS_DIR).mkdir(exist_ok=True)
     _write_report(directory, flight, metrics, plots=True)
     return metrics
+
+
+def write_feasible_csv(path: str | os.PathLike, t: np.ndarray, pos: np.ndarray) -> None:
+    """Write the feasible reference (t s, x, y, z m) of a run next to its flight.csv."""
+    rows = [f"{a:.6f},{b[0]:.6f},{b[1]:.6f},{b[2]:.6f}" for a, b in zip(np.asarray(t).tolist(), np.asarray(pos).tolist())]
+    write_atomic(Path(path), "t,x,y,z\n" + "\n".join(rows) + "\n")
+
+
+def read_feasible_csv(path: str | os.PathLike, n: int) -> np.ndarray | None:
+    """Return the (n, 3) positions of a run's feasible.csv, or None when absent or of another length."""
+    p = Path(path)
+    if not p.exists():
+        return None
+    try:
+        arr = np.loadtxt(p, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError:
+        return None
+    return arr[:, 1:4] if arr.shape == (n, 4) else None

@@ -379,24 +379,10 @@ class Session:
                 ref = plan.ref[k]
                 self.writer.add(float(plan.t[k] - plan.t[0]), (float(ref[0]), float(ref[1]), float(ref[2])), m)
                 if self.lag_monitor is not None:
-                    self._lag_switch(float(plan.t[k] - plan.t[0]), ref, m)
+                    self.lag_monitor.feed(float(plan.t[k] - plan.t[0]), ref, m, self.client, self.log)
                 if self.progress is not None:
                     self.progress(k + 1, plan.n, math.dist(m, sp.pos))
             self._check()
-
-    def _lag_switch(self, t: float, ref: Any, m: Vec3) -> None:
-        """Feed the lag monitor; switch the vehicle's controller (CF_CONTROLLER over PARAM_SET) when it says so."""
-        from firmware_model.crazyflie.controllers import CONTROLLERS
-        from hil.lag_switch import PARAM, describe
-
-        ev = self.lag_monitor.add(t, ref, m)
-        if ev is None:
-            return
-        self.log(describe(ev))
-        try:
-            self.client.set_param(PARAM, float(list(CONTROLLERS).index(ev.to_controller)))
-        except FlightAborted as exc:
-            self.log(f"fly: lag switch to {ev.to_controller} failed: {exc}")
 
     def _hold_last(self) -> None:
         self._phase("hold")

@@ -212,16 +212,15 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
                              kind="guard" if plan.feasible is None else "feasible"),
         }
         if plan.model is not None:
-            from hil.rundir import FEASIBLE_CSV
-            from hil.tracking import write_feasible_csv
+            from hil.rundir import FEASIBLE_CSV, write_feasible_csv
 
             extra["feedforward"] = plan.model.as_dict()
             write_feasible_csv(writer.directory / FEASIBLE_CSV, plan.t, plan.feasible.pos)
         if spec.correction is not None:
             from hil.correction import write_correction
-            from hil.learn import RUN_CORRECTION
+            from hil.rundir import CORRECTION_CSV
 
-            write_correction(writer.directory / RUN_CORRECTION, spec.correction)
+            write_correction(writer.directory / CORRECTION_CSV, spec.correction)
         metrics = writer.finish(extra, plots=plots)
     if br.any:
         raise FlightAborted(f"{traj.id} {spec.controller}: the vehicle left the safe space: {br.first} "

@@ -96,13 +96,16 @@ _MODELS: dict[tuple, ResponseModel] = {}
 
 def emulator_model(profile: Any, controller: str, fps: float) -> ResponseModel:
     """Return the emulator's response model for ``controller`` at ``fps`` (identified once per process)."""
+    from firmware_model.crazyflie.estimate import EstimateModel
+    from firmware_model.crazyflie.params import crazyflie2
     from hil.delay import identify_emulator
-    from hil.simulate import estimate_model, vehicle_params
 
-    params = vehicle_params(profile)
-    key = (params, tuple(sorted(profile.estimate.items())), controller, round(float(fps), 6))
+    # the profile's vehicle and estimate, as hil.simulate.vehicle_params/estimate_model build them
+    params = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
+    key = (params, tuple(sorted(profile.estimate.items())), str(controller), round(float(fps), 6))
     if key not in _MODELS:
-        _MODELS[key] = identify_emulator(params, controller, fps, estimate=estimate_model(profile))
+        estimate = EstimateModel.from_mapping(profile.estimate, where=f"{profile.source}: [estimate]")
+        _MODELS[key] = identify_emulator(params, str(controller), fps, estimate=estimate)
     return _MODELS[key]
 
 
@@ -116,24 +119,3 @@ def feasible_scores(t: np.ndarray, asked: np.ndarray, ref: np.ndarray, meas: np.
     out["dtw"] = {a: float(dtw.dtw_distance(asked[:, AXIS_INDEX[a]], meas[:, AXIS_INDEX[a]])) for a in AXES}
     return out
 
-
-def write_feasible_csv(path: Any, t: np.ndarray, pos: np.ndarray) -> None:
-    """Write the feasible reference (t s, x, y, z m) of a run next to its flight.csv."""
-    from hil.rundir import write_atomic
-
-    rows = [f"{a:.6f},{b[0]:.6f},{b[1]:.6f},{b[2]:.6f}" for a, b in zip(np.asarray(t).tolist(), np.asarray(pos).tolist())]
-    write_atomic(path, "t,x,y,z\n" + "\n".join(rows) + "\n")
-
-
-def read_feasible_csv(path: Any, n: int) -> np.ndarray | None:
-    """Return the (n, 3) positions of a run's feasible.csv, or None when absent or of another length."""
-    from pathlib import Path
-
-    p = Path(path)
-    if not p.exists():
-        return None
-    try:
-        arr = np.loadtxt(p, delimiter=",", skiprows=1, ndmin=2)
-    except ValueError:
-        return None
-    return arr[:, 1:4] if arr.shape == (n, 4) else None
