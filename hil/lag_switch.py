@@ -19,11 +19,18 @@ event (time, lags, DTW distances, from, to) logged, written to metrics.json
 
 from __future__ import annotations
 
+import threading
 from collections import deque
 from dataclasses import asdict, dataclass
 from typing import Any, Sequence
 
 import numpy as np
+
+# imported here, before the flight: a first import inside the 30 Hz loop (dtaidistance, numba kernels) stalls the
+# setpoint stream long enough for the vehicle's offboard-loss failsafe at --speed 3
+from firmware_model.options import Controller
+from hil.dtw import dtw_distance, dtw_path
+from trajectories.errors import FlightAborted
 
 WINDOW_S = 3.0  # s of history aligned: about two kick cycles
 EVERY_S = 0.5  # s between estimates
@@ -49,8 +56,6 @@ class SwitchEvent:
 
 def dtw_lag(ref: np.ndarray, meas: np.ndarray, dt: float) -> float:
     """Return the lag (s) of ``meas`` behind ``ref``: the median of j - i along their DTW path, times ``dt``."""
-    from hil.dtw import dtw_path
-
     path = dtw_path(ref, meas)
     return float(np.median(path[:, 1] - path[:, 0])) * dt
 
@@ -72,6 +77,7 @@ class LagMonitor:
         self._last_check = -1e9
         self._quiet_until = -1e9
         self.events: list[SwitchEvent] = []
+        self.failures: list[str] = []  # PARAM_SETs the vehicle did not confirm
         self.estimates: list[tuple[float, float | None, float | None]] = []  # (t, lag x, lag z)
 
     def add(self, t: float, ref: Sequence[float], meas: Sequence[float]) -> SwitchEvent | None:
@@ -87,8 +93,6 @@ class LagMonitor:
         m = np.asarray(self._meas)
         lags: list[float | None] = []
         dtws: list[float] = []
-        from hil.dtw import dtw_distance
-
         for k in range(2):
             dtws.append(dtw_distance(r[:, k], m[:, k]))
             lags.append(dtw_lag(r[:, k], m[:, k], self.dt) if np.ptp(r[:, k]) >= MIN_MOTION_M else None)
@@ -103,18 +107,25 @@ class LagMonitor:
         return ev
 
     def feed(self, t: float, ref: Sequence[float], meas: Sequence[float], client: Any, log: Any) -> None:
-        """`add` a sample; on a switch, log it and set the vehicle's CF_CONTROLLER over PARAM_SET."""
-        from firmware_model.crazyflie.controllers import CONTROLLERS
-        from trajectories.errors import FlightAborted
+        """`add` a sample; on a switch, log it and set the vehicle's CF_CONTROLLER over PARAM_SET.
 
+        The PARAM_SET handshake (echo, retries) runs in a thread: the 30 Hz setpoint stream must not
+        wait for it (at --speed 5 a 0.2 s wait is a second of vehicle time: offboard lost).
+        """
         ev = self.add(t, ref, meas)
         if ev is None:
             return
         log(describe(ev))
-        try:
-            client.set_param(PARAM, float(list(CONTROLLERS).index(ev.to_controller)))
-        except FlightAborted as exc:
-            log(f"fly: lag switch to {ev.to_controller} failed: {exc}")
+
+        def switch() -> None:
+            try:
+                # CF_CONTROLLER counts the controllers in registry order, the order of the Controller enum
+                client.set_param(PARAM, float(list(Controller).index(Controller(ev.to_controller))))
+            except FlightAborted as exc:
+                self.failures.append(f"t={ev.t:.2f} s {ev.to_controller}: {exc}")
+                log(f"fly: lag switch to {ev.to_controller} failed: {exc}")
+
+        threading.Thread(target=switch, name="lag-switch", daemon=True).start()
 
     def as_metrics(self) -> dict[str, Any]:
         """Return metrics.json ``lag_switch``."""
@@ -122,6 +133,7 @@ class LagMonitor:
                 if lx is not None or lz is not None]
         return {"threshold_s": self.threshold_s, "window_s": self.window_s, "controller_at_end": self.current,
                 "estimates": len(self.estimates), "max_lag_s": max(lags) if lags else None,
+                "failed": list(self.failures),
                 "switches": [{k: (round(v, 4) if isinstance(v, float) else v) for k, v in asdict(e).items()}
                              for e in self.events]}
 

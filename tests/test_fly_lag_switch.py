@@ -1,16 +1,24 @@
 """`hil fly --lag-switch`: the windowed DTW lag switches the emulated vehicle's controller in flight, logged and reported."""
 
+import numpy as np
 import pytest
 
-from fly_support import fly, hil, metrics
+from fly_support import fly, metrics
 from hil.cli import main
+from trajectories.csvio import write_csv
+from trajectories.trajectory import Trajectory
 
 
 @pytest.mark.integration
 def test_lag_above_the_threshold_switches_the_controller_in_flight(tmp_path, instance):
+    # 5 s of 1 Hz kicks: pid lags them by ~0.5 s, so the first full 3 s window switches
+    t = np.arange(0, 5, 1 / 30)
+    traj = Trajectory(t=t, x=0.03 * np.sin(2 * np.pi * t), z=0.03 * (1 - np.cos(2 * np.pi * t)), fps=30.0,
+                      id="kicks", source="test")
+    write_csv(traj, tmp_path / "kicks.csv")
     out = tmp_path / "run"
-    code, stdout, stderr = fly(out, "--controller", "pid", "--lag-switch", "0.3", instance=instance, speed=5.0,
-                               trial="S2-T4")
+    code, stdout, stderr = fly(out, "--controller", "pid", "--lag-switch", "0.3", instance=instance, speed=3.0,
+                               trial=str(tmp_path / "kicks.csv"))
     assert code == 0, stderr
     assert "lag switch at t=" in stderr and "pid -> mellinger" in stderr
     ls = metrics(out)["lag_switch"]
