@@ -34,6 +34,7 @@ from hil.plan import RunMode
 from hil.rundir import write_atomic
 from firmware_model.options import Controller
 from trajectories.errors import FlightAborted, InputError, KickflightError, parse_choice
+from trajectories.files import prepare_output_dir
 
 
 
@@ -300,10 +301,7 @@ def run_campaign(specs: Sequence[str], controllers: Sequence[str], feedforward: 
     """Run every trial x controller, write mse.md, dtw.md, summary.csv and the run directories; return the result."""
     out = Path(out_dir)
     tasks = plan(specs, controllers, feedforward, profile_path, out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"--out {out}: cannot create the campaign directory: {exc.strerror}") from None
+    prepare_output_dir(out, "--out", "campaign directory")  # exists, or made, and writable: else exit 2
     start = time.perf_counter()
     outcomes, plot_errors = execute(tasks, jobs, Progress(len(tasks), progress_stream), plots_dir=out / "plots")
     for err in plot_errors:

@@ -71,23 +71,29 @@ BAD = [
     ("limits = 1\n", "limits: must be a table [limits]"),
     ("[fence]\nmin = [1.0, -1.0, 0.2]\nmax = [1.0, 1.0, 2.0]\n", "[fence] min: x = 1 must be below max x = 1"),
     ("[fence]\nmin = [-1.0, 3.0, 0.2]\n", "[fence] min: y = 3 must be below max"),
-    ("[fence]\nmargin = -0.1\n", "[fence] margin: must be >= 0"),
+    ("[fence]\nmargin = -0.1\n", "[fence] margin: must be within 0..10"),
     ("[fence]\nmargin = 0.9\n", "[fence] margin: 0.9 m leaves no room along z"),
     ("[fence]\nmin = [-1, -1]\n", "[fence] min: must be a list of 3 numbers"),
     ("[fence]\nmax = [1.0, 1.0, \"2\"]\n", "[fence] max[2]: must be a number, not string"),
     ("[fence]\nmargin = nan\n", "[fence] margin: must be finite"),
-    ("[placement]\nscale = 0\n", "[placement] scale: must be > 0"),
-    ("[placement]\nscale = -2.0\n", "[placement] scale: must be > 0"),
+    ("[placement]\nscale = 0\n", "[placement] scale: must be within 0.001..100"),
+    ("[placement]\nscale = -2.0\n", "[placement] scale: must be within"),
     ("[placement]\nscale = true\n", "[placement] scale: must be a number, not boolean"),
     ("[placement]\norigin = [0.0, 0.0, 1.95]\n", "[placement] origin: z = 1.95 is outside the fence minus the margin"),
     ("[placement]\norigin = [-0.95, 0.0, 1.0]\n", "[placement] origin: x = -0.95 is outside"),
-    ("[limits]\nmax_speed = -1\n", "[limits] max_speed: must be > 0"),
-    ("[limits]\nmax_accel = 0\n", "[limits] max_accel: must be > 0"),
-    ("[limits]\nmax_deviation = -0.01\n", "[limits] max_deviation: must be >= 0"),
+    ("[limits]\nmax_speed = -1\n", "[limits] max_speed: must be within 0.001..50"),
+    ("[limits]\nmax_accel = 0\n", "[limits] max_accel: must be within"),
+    ("[limits]\nmax_deviation = -0.01\n", "[limits] max_deviation: must be within 0..10"),
     ("[limits]\nmax_speed = inf\n", "[limits] max_speed: must be finite"),
     ("[failsafe]\naction = \"drift\"\n", "[failsafe] action: must be one of 'land', 'hold'"),
-    ("[failsafe]\nmocap_timeout_s = 0\n", "[failsafe] mocap_timeout_s: must be > 0 s"),
-    ("[failsafe]\nlink_timeout_s = -1\n", "[failsafe] link_timeout_s: must be > 0 s"),
+    ("[failsafe]\nmocap_timeout_s = 0\n", "[failsafe] mocap_timeout_s: must be within"),
+    ("[failsafe]\nlink_timeout_s = -1\n", "[failsafe] link_timeout_s: must be within"),
+    # beyond the physical bounds (issue 14: these were accepted, then overflowed the guard)
+    ("[limits]\nmax_speed = 1e308\n", "[limits] max_speed: must be within 0.001..50, not 1e+308"),
+    ("[placement]\nscale = 1e300\n", "[placement] scale: must be within 0.001..100"),
+    ("[fence]\nmin = [-1e308, -1.0, 0.2]\n", "[fence] min: x = -1e+308 is beyond the +-1000 m a lab may span"),
+    ("[fence]\nmax = [1.0, 1e308, 2.0]\n", "[fence] max: y = 1e+308 is beyond"),
+    ("[failsafe]\nmocap_timeout_s = 1e-300\n", "[failsafe] mocap_timeout_s: must be within 0.001..60"),
     ("[vehicle]\nmass = \"heavy\"\n", "[vehicle] mass: must be a number"),
     ("[fence]\nmargin = 0.1\nmargin = 0.2\n", "line 3: invalid TOML"),
     ("[limits\nmax_speed = 1\n", "line 1: invalid TOML"),
@@ -134,3 +140,14 @@ def test_inner_box_is_fence_minus_margin_on_every_face(tmp_path):
     p = load_profile(write(tmp_path, FULL))
     assert all(math.isclose(a, b + 0.2) for a, b in zip(p.fence.inner_min, p.fence.min))
     assert all(math.isclose(a, b - 0.2) for a, b in zip(p.fence.inner_max, p.fence.max))
+
+
+@pytest.mark.parametrize("key, value", [("mass", "1e300"), ("arm_length", "1e200"), ("k_f", "1e30"), ("ground_z", "-1e308")])
+def test_vehicle_overrides_beyond_physical_bounds_are_refused_by_check(tmp_path, capsys, key, value):
+    # issue 14: [vehicle] numbers were finite-checked only; mass = 1e300 overflowed the dynamics
+    from hil.cli import main
+
+    path = write(tmp_path, f"[vehicle]\n{key} = {value}\n")
+    assert main(["check", "S2-T4", "--profile", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"[vehicle].{key}: must be at most" in err and err.count("\n") == 1

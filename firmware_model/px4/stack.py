@@ -45,6 +45,7 @@ from firmware_model.crazyflie.controllers import CONTROLLERS
 from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams
 from firmware_model.crazyflie.simulator import Simulator, VehicleState
+from firmware_model.px4.params import gain_range
 from firmware_model.wire.frames import yaw_of_quat
 from trajectories.errors import InputError
 
@@ -173,6 +174,13 @@ class EmulatedCrazyflie:
     def parameters(self) -> dict[str, float]:
         """Return every controller's gains by firmware name, as stored."""
         return {name: self._gains[c][i] for name, (c, i) in self._where.items()}
+
+    def parameter_meta(self, name: str) -> tuple[float, float, str, str]:
+        """Return (min, max, unit, description) of gain ``name``: its stable band (`params.gain_range`)."""
+        c, i = self._lookup(name)
+        gain = CONTROLLERS[c].gains[i]
+        lo, hi = gain_range(gain.name, gain.default)
+        return lo, hi, gain.unit, f"{c} gain ({gain.source})"
 
     def get_param(self, name: str) -> float:
         """Return gain ``name`` as stored."""
