@@ -184,34 +184,10 @@ def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
 
         key = load_signing_key(opts.signing_key)
     safety_check(traj, profile, params)
-    correction = None
-    if opts.correction is not None:
-        from hil.correction import check_fits, read_correction
+    from hil.fly_tracking import tracking_plan
 
-        correction = read_correction(opts.correction)
-        check_fits(correction, traj.id, str(opts.controller), traj.t - float(traj.t[0]))
-    model = None
-    if opts.response_from is not None:
-        from hil.learn import identify_run
-
-        model = identify_run(opts.response_from)
-    plan = build_plan(traj, profile, opts.feedforward, opts.controller,
-                      correction=None if correction is None else correction.delta, model=model)
+    plan, correction = tracking_plan(opts, traj, profile)
     return traj, profile, key, plan, correction
-
-
-def _tracking_setup(opts: FlyOptions, plan: Any, correction: Any, out: Path) -> Any:
-    """Write the run's correction.csv (learned mode); return the `--lag-switch` monitor, or None."""
-    if correction is not None:
-        from hil.correction import write_correction
-        from hil.rundir import CORRECTION_CSV
-
-        write_correction(out / CORRECTION_CSV, correction)
-    if opts.lag_switch is None:
-        return None
-    from hil.lag_switch import SWITCH_ORDER, LagMonitor
-
-    return LagMonitor(opts.lag_switch, str(opts.controller), SWITCH_ORDER, plan.fps)
 
 
 def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) -> Any:
@@ -280,7 +256,9 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     client = _open_link(opts, out, created, key)
     writer = RunWriter(out, trajectory=traj, controller=opts.controller, mode=plan.mode,
                        vehicle="emulated" if opts.emulated else opts.vehicle)
-    lag_monitor = _tracking_setup(opts, plan, correction, out)
+    from hil.fly_tracking import tracking_metrics, tracking_setup, watched
+
+    lag_monitor = tracking_setup(opts, plan, correction, out)
     progress = Progress(plan.duration)
     say = progress.line
     interrupts = Interrupts()
@@ -299,10 +277,11 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance, telemetry)
             _start_children(opts, profile, configs, out, children, say, lambda: interrupts.count > 0)
             clock = SessionClock(opts.speed)
-            session = Session(client, clock, plan, profile, writer=writer, interrupts=interrupts,
+            session = Session(client, clock, plan, profile, writer=watched(writer, lag_monitor, client, say),
+                              interrupts=interrupts,
                               measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
                               progress=progress.update, vehicle_alive=_alive_check(children[:1]),
-                              helpers_alive=_alive_check(children[1:]), log=say, lag_monitor=lag_monitor)
+                              helpers_alive=_alive_check(children[1:]), log=say)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
                 mocap_feed.listener = session.on_mocap
@@ -326,7 +305,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 ch.stop()
             scratch.cleanup()
     extra = _extra_metrics(opts, session, outcome, client)
-    extra.update(_tracking_metrics(plan, writer, lag_monitor))
+    extra.update(tracking_metrics(plan, writer, lag_monitor))
     metrics = writer.finish(extra)
     return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary_table(metrics, outcome, out))
 
@@ -358,26 +337,6 @@ def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) ->
             "recorder_error": client.listener_error,  # a telemetry recorder that failed mid-flight, if any
         },
     }
-
-
-def _tracking_metrics(plan: Any, writer: Any, lag_monitor: Any) -> dict[str, Any]:
-    """Return metrics.json ``feasible``, ``feedforward`` (the identified delay) and ``lag_switch`` of a flown plan."""
-    from hil.tracking import feasible_scores
-
-    flight = writer.flight()
-    if lag_monitor is not None:
-        return {"lag_switch": lag_monitor.as_metrics(), **_tracking_metrics(plan, writer, None)}
-    if flight.n < 2 or plan.feasible is None:
-        return {}
-    k = np.searchsorted(plan.t, flight.t - 1e-9)  # rows of flight.csv -> setpoints (a run may stop early)
-    k = np.clip(k, 0, plan.n - 1)
-    out: dict[str, Any] = {"feasible": dict(feasible_scores(flight.t, plan.feasible.pos[k], flight.ref, flight.meas),
-                                            kind="feasible")}
-    out["feedforward"] = plan.model.as_dict()
-    from hil.rundir import FEASIBLE_CSV, write_feasible_csv
-
-    write_feasible_csv(writer.directory / FEASIBLE_CSV, flight.t, plan.feasible.pos[k])
-    return out
 
 
 def summary_table(metrics: Any, outcome: Any, out: Path) -> str:

@@ -56,9 +56,7 @@ class Session:
                  progress: Callable[[int, int, float], None] | None = None,
                  vehicle_alive: Callable[[], str | None] = lambda: None,
                  helpers_alive: Callable[[], str | None] = lambda: None,
-                 log: Callable[[str], None] = lambda line: None, timeouts: Timeouts = Timeouts(),
-                 lag_monitor: Any = None) -> None:
-        self.lag_monitor = lag_monitor  # hil.lag_switch.LagMonitor (`--lag-switch`), or None
+                 log: Callable[[str], None] = lambda line: None, timeouts: Timeouts = Timeouts()) -> None:
         self.client = client
         self.clock = clock
         self.plan = plan
@@ -388,8 +386,6 @@ class Session:
             if m is not None:
                 ref = plan.ref[k]
                 self.writer.add(float(plan.t[k] - plan.t[0]), (float(ref[0]), float(ref[1]), float(ref[2])), m)
-                if self.lag_monitor is not None:
-                    self.lag_monitor.feed(float(plan.t[k] - plan.t[0]), ref, m, self.client, self.log)
                 if self.progress is not None:
                     self.progress(k + 1, plan.n, math.dist(m, sp.pos))
             self._check()
