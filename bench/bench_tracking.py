@@ -3,6 +3,7 @@
     python -m bench tracking                 # the 13 bundled trials, all controllers, 10 learning iterations
     python -m bench tracking --fresh         # 6 generated trials (trajectories.dataset with other seeds)
     python -m bench tracking --quick         # 4 bundled trials, 3 learning iterations
+    python -m bench tracking --check         # exit 1 when a target below is missed (it is: see README)
 
 Per trial: the best controller of each mode (lowest MSE x + z against the
 ankle path), its MSE x/z (1e-3 m^2), DTW x/z (m) and lag x/z (s), the ratio
@@ -86,10 +87,26 @@ def main(argv: list[str]) -> None:
             print(f"{traj.id:<14} {mode:<11} {c:<9} {s['mse'][0] * 1e3:>8.4f} {s['mse'][1] * 1e3:>8.4f} "
                   f"{s['dtw'][0]:>7.3f} {s['dtw'][1]:>7.3f} {s['lag'][0]:>6.3f} {s['lag'][1]:>6.3f} "
                   f"{rx:>8.1f} {rz:>8.1f} {s['breach']}")
-        _verdicts(traj, profile, best["feedforward"][2], time.perf_counter() - t0)
+        admitted = _verdicts(traj, profile, best["feedforward"][2], time.perf_counter() - t0)
+        _targets(traj.id, best, admitted)
 
 
-def _verdicts(traj, profile, plan, wall: float) -> None:
+def _targets(trial: str, best: dict, admitted: bool) -> None:
+    """Record issue 12's targets for one trial (`python -m bench tracking --check`)."""
+    from bench import target
+
+    base, ff, learned = (best[m][1] for m in ("position", "feedforward", "learned"))
+    r_ff = min(base["mse"][k] / ff["mse"][k] for k in (0, 1))
+    r_le = min(base["mse"][k] / learned["mse"][k] for k in (0, 1))
+    target(f"{trial} feedforward never worse (min ratio x, z)", r_ff, 1.0, higher_is_better=True)
+    if admitted:
+        target(f"{trial} feedforward MSE ratio (min of x, z)", r_ff, 10.0, higher_is_better=True)
+        target(f"{trial} learned MSE ratio (min of x, z)", r_le, 30.0, higher_is_better=True)
+    target(f"{trial} feedforward residual lag [s]", max(abs(v) for v in ff["lag"]), 0.05, higher_is_better=False)
+    target(f"{trial} breaches and floor contacts", sum(best[m][1]["breach"] for m in best), 0, higher_is_better=False)
+
+
+def _verdicts(traj, profile, plan, wall: float) -> bool:
     from safety.guard import Guard
     from safety.placement import place
 
@@ -101,3 +118,4 @@ def _verdicts(traj, profile, plan, wall: float) -> None:
     print(f"{traj.id:<14} check: before (guard shaping) {shift * 1e3:.1f} mm {'REFUSED' if shift > lim else 'pass'}, "
           f"after (feasible) {dev * 1e3:.1f} mm {'REFUSED' if dev > lim else 'pass'} (max_deviation {lim * 1e3:.0f} mm); "
           f"{wall:.1f} s", flush=True)
+    return dev <= lim
