@@ -52,6 +52,7 @@ class FlyOptions:
     out: str | None = None
     signing_key: str | None = None
     zenoh_config: str | None = None  # the host's zenoh session (--mocap zenoh, real vehicle)
+    gains: str | None = None  # GAINS.toml: written to the vehicle over PARAM_SET before preflight
     correction: str | None = None  # CORRECTION.csv from `hil learn` (learned mode: feedforward + correction)
     lag_switch: float | None = None  # s: switch controller when the windowed DTW lag exceeds this (None: never)
     response_from: str | None = None  # a run directory of this vehicle: its identified response replaces the emulator's
@@ -184,10 +185,41 @@ def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
 
         key = load_signing_key(opts.signing_key)
     safety_check(traj, profile, params)
+    gains_of(opts)  # a bad GAINS.toml is refused (exit 2) before anything starts
     from hil.fly_tracking import tracking_plan
 
     plan, correction = tracking_plan(opts, traj, profile)
     return traj, profile, key, plan, correction
+
+
+def _gains_session() -> type:
+    from hil.session import Session
+
+    class GainsSession(Session):
+        """A session that writes ``gains`` (--gains) to the vehicle once connected, before preflight.
+
+        PARAM_SET each; the vehicle's PARAM_VALUE echo is the read-back (``set_param``
+        raises FlightAborted when it is missing or differs), all before anything arms.
+        """
+
+        gains: dict[str, float] = {}
+
+        def _preflight(self) -> None:
+            for name, value in self.gains.items():
+                self.client.set_param(name, value)
+            if self.gains:
+                self.log(f"fly: {len(self.gains)} gains written to the vehicle and read back")
+            super()._preflight()
+
+    return GainsSession
+
+
+def gains_of(opts: FlyOptions) -> dict[str, float]:
+    """Return --gains for the flown controller, by vehicle parameter name ({} without --gains)."""
+    from hil.gains_file import load_gains
+
+    gains = load_gains(opts.gains)
+    return gains.model_gains(opts.controller) if gains else {}
 
 
 def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) -> Any:
@@ -246,7 +278,6 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     from hil.progress import Progress
     from hil.rundir import RunWriter
     from hil.scheduler import SessionClock
-    from hil.session import Session
     from hil.telemetry import TelemetryWriter
 
     traj, profile, key, plan, correction = _prepare(opts)
@@ -277,11 +308,12 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance, telemetry)
             _start_children(opts, profile, configs, out, children, say, lambda: interrupts.count > 0)
             clock = SessionClock(opts.speed)
-            session = Session(client, clock, plan, profile, writer=watched(writer, lag_monitor, client, say),
-                              interrupts=interrupts,
-                              measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
-                              progress=progress.update, vehicle_alive=_alive_check(children[:1]),
-                              helpers_alive=_alive_check(children[1:]), log=say)
+            session = _gains_session()(
+                client, clock, plan, profile, writer=watched(writer, lag_monitor, client, say), interrupts=interrupts,
+                measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
+                progress=progress.update, vehicle_alive=_alive_check(children[:1]),
+                helpers_alive=_alive_check(children[1:]), log=say)
+            session.gains = gains_of(opts)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
                 mocap_feed.listener = session.on_mocap

@@ -54,6 +54,7 @@ class RunSpec:
     feedforward: bool
     profile: LabProfile
     correction: Any = None  # hil.correction.Correction (learned mode), checked against the trajectory
+    gains: tuple[tuple[str, float], ...] = ()  # controller gain overrides (Simulator.set_gain names), from --gains
 
     @property
     def mode(self) -> RunMode:
@@ -74,8 +75,8 @@ class RunResult:
 
 
 def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | None,
-            correction_path: str | None = None) -> RunSpec:
-    """Return a validated RunSpec: trajectory loaded, controller known, profile, [vehicle] and correction valid."""
+            gains: tuple[tuple[str, float], ...] = (), correction_path: str | None = None) -> RunSpec:
+    """Return a validated RunSpec: trajectory loaded, controller known, profile, [vehicle], correction valid."""
     from safety.profile import load_profile
     from trajectories import load_trajectory
 
@@ -91,7 +92,7 @@ def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | N
         correction = read_correction(correction_path)
         check_fits(correction, traj.id, str(chosen), np.asarray(traj.t) - float(traj.t[0]))
     return RunSpec(trajectory=traj, controller=chosen, feedforward=feedforward or correction is not None,
-                   profile=profile, correction=correction)
+                   profile=profile, correction=correction, gains=tuple(gains))
 
 
 def vehicle_params(profile: LabProfile):
@@ -167,7 +168,7 @@ def watch(t: np.ndarray, pos: np.ndarray, profile: LabProfile, ground_z: float) 
     return Breaches(int(out.sum()), int(floor.sum()), first)
 
 
-def simulate_plan(plan: Any, profile: LabProfile, controller: str) -> PlanFlight:
+def simulate_plan(plan: Any, profile: LabProfile, controller: str, gains: dict[str, float] | None = None) -> PlanFlight:
     """Fly a `hil.plan.Plan` through the guard on the in-process emulator; return what happened."""
     from firmware_model.crazyflie.simulator import simulate_track
     from hil.plan import guarded_path
@@ -176,7 +177,7 @@ def simulate_plan(plan: Any, profile: LabProfile, controller: str) -> PlanFlight
     params = vehicle_params(profile)
     t0 = time.perf_counter()
     track = simulate_track(params, controller, guarded.t, guarded.pos, vel=guarded.vel, acc=guarded.acc,
-                           estimate=estimate_model(profile))
+                           estimate=estimate_model(profile), gains=gains)
     wall = time.perf_counter() - t0
     pos = np.asarray(track.pos)
     return PlanFlight(pos, guarded, int(track.steps), wall, watch(plan.t, pos, profile, params.ground_z))
@@ -195,7 +196,7 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
     traj = spec.trajectory
     delta = None if spec.correction is None else spec.correction.delta
     plan = build_plan(traj, spec.profile, spec.feedforward, spec.controller, correction=delta)
-    flown = simulate_plan(plan, spec.profile, spec.controller)
+    flown = simulate_plan(plan, spec.profile, spec.controller, gains=dict(spec.gains))
     br = flown.breaches
     writer = RunWriter(out_dir, trajectory=traj, controller=spec.controller, mode=spec.mode, vehicle=VEHICLE)
     with writer:

@@ -32,6 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "velocity and acceleration (mellinger, lee; pid gets the anticipating positions)")
     p.add_argument("--correction", metavar="CORRECTION.csv", default=None,
                    help="add a `hil learn` correction to the feedforward setpoints (implies --feedforward)")
+    p.add_argument("--gains", metavar="GAINS.toml", default=None,
+                   help="controller gains by the firmware's parameter names (as written by `hil tune`)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="run directory (default: runs/<trial>-<controller>[-ff]-<UTC timestamp>)")
     p.set_defaults(func=run)
@@ -46,10 +48,14 @@ def default_out(trajectory_id: str, controller: str, feedforward: bool) -> str:
 def run(args: argparse.Namespace) -> int:
     """Run `hil simulate`; return the exit code."""
     from hil import simulate
+    from hil.gains_file import load_gains
 
     from trajectories.errors import FlightAborted
 
-    spec = simulate.prepare(args.traj, args.controller, args.feedforward, args.profile, args.correction)
+    gains = load_gains(args.gains)
+    spec = simulate.prepare(args.traj, args.controller, args.feedforward, args.profile,
+                            gains=gains.for_controller(args.controller) if gains else (),
+                            correction_path=args.correction)
     out = args.out or default_out(spec.trajectory.id, spec.controller, spec.feedforward)
     try:
         result = simulate.run(spec, out)
