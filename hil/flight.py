@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from firmware_model.wire.ports import MAX_INSTANCE, ports
 from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
 from firmware_model.options import Controller, MocapMode
@@ -51,6 +53,9 @@ class FlyOptions:
     signing_key: str | None = None
     zenoh_config: str | None = None  # the host's zenoh session (--mocap zenoh, real vehicle)
     gains: str | None = None  # GAINS.toml: written to the vehicle over PARAM_SET before preflight
+    correction: str | None = None  # CORRECTION.csv from `hil learn` (learned mode: feedforward + correction)
+    lag_switch: float | None = None  # s: switch controller when the windowed DTW lag exceeds this (None: never)
+    response_from: str | None = None  # a run directory of this vehicle: its identified response replaces the emulator's
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "controller", parse_choice(Controller, self.controller, "--controller", "controller"))
@@ -89,6 +94,12 @@ def validate(opts: FlyOptions) -> None:
                          "its children; give a config with a real vehicle (and run the bridge with its own)")
     if not opts.emulated and opts.speed != 1.0:
         raise InputError("--speed: only for --vehicle emulated (a real vehicle flies in real time)")
+    if opts.lag_switch is not None:
+        if not (math.isfinite(opts.lag_switch) and 0.0 < opts.lag_switch <= 5.0):
+            raise InputError(f"--lag-switch {opts.lag_switch:g}: must be > 0 and <= 5 s")
+        if not opts.emulated:
+            raise InputError(f"--lag-switch: --vehicle {opts.vehicle} cannot switch controllers in flight "
+                             f"(no CF_CONTROLLER parameter; only --vehicle emulated can)")
 
 
 def safety_check(traj: Any, profile: Any, params: Any) -> Any:
@@ -96,7 +107,7 @@ def safety_check(traj: Any, profile: Any, params: Any) -> Any:
     from safety.envelope import VehicleEnvelope, check
 
     envelope = VehicleEnvelope(mass=params.mass, max_thrust=params.max_thrust, max_tilt_deg=params.max_tilt_deg,
-                               g=params.g, name="Crazyflie 2.x")
+                               g=params.g, name="Crazyflie 2.x", min_thrust=4.0 * params.thrust_min)
     report = check(traj, profile, envelope)
     if report.violations:
         raise SafetyRefusal(report.refusal_summary() + " (nothing was started or armed)")
@@ -157,8 +168,8 @@ class _Signals:
             signal.signal(sig, handler)
 
 
-def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any]:
-    """Validate everything a user can get wrong and run the safety check; return (traj, profile, key, plan)."""
+def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
+    """Validate everything a user can get wrong and run the safety check; return (traj, profile, key, plan, correction)."""
     from hil.plan import build_plan
     from hil.simulate import vehicle_params
     from safety.profile import load_profile
@@ -175,7 +186,10 @@ def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any]:
         key = load_signing_key(opts.signing_key)
     safety_check(traj, profile, params)
     gains_of(opts)  # a bad GAINS.toml is refused (exit 2) before anything starts
-    return traj, profile, key, build_plan(traj, profile, opts.feedforward)
+    from hil.fly_tracking import tracking_plan
+
+    plan, correction = tracking_plan(opts, traj, profile)
+    return traj, profile, key, plan, correction
 
 
 def _gains_session() -> type:
@@ -271,20 +285,21 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
     from hil.landing import Interrupts
     from hil.outcome import Outcome
-    from hil.plan import RunMode
     from hil.progress import Progress
     from hil.rundir import RunWriter
     from hil.scheduler import SessionClock
     from hil.telemetry import TelemetryWriter
 
-    traj, profile, key, plan = _prepare(opts)
+    traj, profile, key, plan, correction = _prepare(opts)
     out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
     created = not out.exists()
     prepare_output_dir(out, "--out")  # exists, or made, and writable: else exit 2 before anything flies
     client = _open_link(opts, out, created, key)
-    writer = RunWriter(out, trajectory=traj, controller=opts.controller,
-                       mode=RunMode.of(opts.feedforward),
+    writer = RunWriter(out, trajectory=traj, controller=opts.controller, mode=plan.mode,
                        vehicle="emulated" if opts.target.kind is VehicleKind.EMULATED else opts.vehicle)
+    from hil.fly_tracking import tracking_metrics, tracking_setup, watched
+
+    lag_monitor = tracking_setup(opts, plan, correction, out)
     progress = Progress(plan.duration)
     say = progress.line
     interrupts = Interrupts()
@@ -304,9 +319,10 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
             _start_children(opts, profile, configs, out, children, say, lambda: interrupts.count > 0)
             clock = SessionClock(opts.speed)
             session = _gains_session()(
-                client, clock, plan, profile, writer=writer, interrupts=interrupts, measurement=mocap_feed,
-                require_vision=opts.mocap == "zenoh", telemetry=telemetry, progress=progress.update,
-                vehicle_alive=_alive_check(children[:1]), helpers_alive=_alive_check(children[1:]), log=say)
+                client, clock, plan, profile, writer=watched(writer, lag_monitor, client, say), interrupts=interrupts,
+                measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
+                progress=progress.update, vehicle_alive=_alive_check(children[:1]),
+                helpers_alive=_alive_check(children[1:]), log=say)
             session.gains = gains_of(opts)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
@@ -330,7 +346,9 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
             for ch in reversed(children):
                 ch.stop()
             scratch.cleanup()
-    metrics = writer.finish(_extra_metrics(opts, session, outcome, client))
+    extra = _extra_metrics(opts, session, outcome, client)
+    extra.update(tracking_metrics(plan, writer, lag_monitor))
+    metrics = writer.finish(extra)
     return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary_table(metrics, outcome, out))
 
 

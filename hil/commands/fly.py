@@ -35,7 +35,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                         f"default {Controller.PID}")
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile (default: built-in defaults)")
     p.add_argument("--feedforward", action="store_true",
-                   help="send the smoothed velocity and acceleration in each setpoint (type_mask 2048)")
+                   help="fly the feasible reference through the inverse of the vehicle's identified response "
+                        "(velocity and acceleration in each setpoint, type_mask 2048, for mellinger and lee)")
+    p.add_argument("--correction", metavar="CORRECTION.csv", default=None,
+                   help="add a `hil learn` correction to the feedforward setpoints (implies --feedforward)")
+    p.add_argument("--response-from", metavar="RUN_DIR", default=None,
+                   help="with --feedforward: identify the vehicle's response (and delay) from a previous run directory "
+                        "of this vehicle (best a position-mode run) instead of the emulator's")
+    p.add_argument("--lag-switch", type=float, default=None, metavar="SECONDS",
+                   help="watch the windowed DTW lag during the replay and switch the controller (mellinger, lee, pid "
+                        "in turn) when it exceeds SECONDS; each switch is logged and in report.md (emulated vehicle)")
     p.add_argument("--speed", type=float, default=1.0, metavar="S",
                    help="run the emulated vehicle S times faster than real time; the host follows its clock")
     p.add_argument("--instance", type=int, default=0, metavar="N",
@@ -62,7 +71,9 @@ def run(args: argparse.Namespace) -> int:
     from trajectories.errors import FlightAborted
 
     opts = FlyOptions(traj=args.traj, vehicle=args.vehicle, controller=args.controller, profile=args.profile,
-                      feedforward=args.feedforward, speed=args.speed, instance=args.instance, mocap=args.mocap,
+                      feedforward=args.feedforward or args.correction is not None,
+                      correction=args.correction, lag_switch=args.lag_switch,
+                      response_from=args.response_from, speed=args.speed, instance=args.instance, mocap=args.mocap,
                       out=args.out, signing_key=args.signing_key, zenoh_config=args.zenoh_config,
                       gains=args.gains)
     result = fly(opts)

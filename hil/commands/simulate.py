@@ -28,7 +28,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=", ".join(values(Controller)))
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile (default: built-in defaults)")
     p.add_argument("--feedforward", action="store_true",
-                   help="send the smoothed ankle velocity and acceleration with each setpoint (ignored by pid)")
+                   help="fly the feasible reference through the inverse of the vehicle's identified response, with "
+                        "velocity and acceleration (mellinger, lee; pid gets the anticipating positions)")
+    p.add_argument("--correction", metavar="CORRECTION.csv", default=None,
+                   help="add a `hil learn` correction to the feedforward setpoints (implies --feedforward)")
     p.add_argument("--gains", metavar="GAINS.toml", default=None,
                    help="controller gains by the firmware's parameter names (as written by `hil tune`)")
     p.add_argument("--out", metavar="DIR", default=None,
@@ -47,11 +50,18 @@ def run(args: argparse.Namespace) -> int:
     from hil import simulate
     from hil.gains_file import load_gains
 
+    from trajectories.errors import FlightAborted
+
     gains = load_gains(args.gains)
     spec = simulate.prepare(args.traj, args.controller, args.feedforward, args.profile,
-                            gains=gains.for_controller(args.controller) if gains else ())
+                            gains=gains.for_controller(args.controller) if gains else (),
+                            correction_path=args.correction)
     out = args.out or default_out(spec.trajectory.id, spec.controller, spec.feedforward)
-    result = simulate.run(spec, out)
+    try:
+        result = simulate.run(spec, out)
+    except FlightAborted:
+        sys.stdout.flush()
+        raise
     print(simulate.summary_table(result))
     print(f"run directory: {result.directory} (report: {result.directory / 'report.md'})")
     sys.stdout.flush()
