@@ -185,41 +185,13 @@ def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
 
         key = load_signing_key(opts.signing_key)
     safety_check(traj, profile, params)
-    gains_of(opts)  # a bad GAINS.toml is refused (exit 2) before anything starts
+    from hil.fly_gains import gains_of
+
+    gains_of(opts.gains, opts.controller)  # a bad GAINS.toml is refused (exit 2) before anything starts
     from hil.fly_tracking import tracking_plan
 
     plan, correction = tracking_plan(opts, traj, profile)
     return traj, profile, key, plan, correction
-
-
-def _gains_session() -> type:
-    from hil.session import Session
-
-    class GainsSession(Session):
-        """A session that writes ``gains`` (--gains) to the vehicle once connected, before preflight.
-
-        PARAM_SET each; the vehicle's PARAM_VALUE echo is the read-back (``set_param``
-        raises FlightAborted when it is missing or differs), all before anything arms.
-        """
-
-        gains: dict[str, float] = {}
-
-        def _preflight(self) -> None:
-            for name, value in self.gains.items():
-                self.client.set_param(name, value)
-            if self.gains:
-                self.log(f"fly: {len(self.gains)} gains written to the vehicle and read back")
-            super()._preflight()
-
-    return GainsSession
-
-
-def gains_of(opts: FlyOptions) -> dict[str, float]:
-    """Return --gains for the flown controller, by vehicle parameter name ({} without --gains)."""
-    from hil.gains_file import load_gains
-
-    gains = load_gains(opts.gains)
-    return gains.model_gains(opts.controller) if gains else {}
 
 
 def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) -> Any:
@@ -283,6 +255,7 @@ def _alive_check(children: list) -> Any:
 
 def fly(opts: FlyOptions, log=print) -> FlyResult:
     """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
+    from hil.fly_gains import GainsSession, gains_of
     from hil.landing import Interrupts
     from hil.outcome import Outcome
     from hil.progress import Progress
@@ -318,12 +291,12 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance, telemetry)
             _start_children(opts, profile, configs, out, children, say, lambda: interrupts.count > 0)
             clock = SessionClock(opts.speed)
-            session = _gains_session()(
+            session = GainsSession(
                 client, clock, plan, profile, writer=watched(writer, lag_monitor, client, say), interrupts=interrupts,
                 measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
                 progress=progress.update, vehicle_alive=_alive_check(children[:1]),
                 helpers_alive=_alive_check(children[1:]), log=say)
-            session.gains = gains_of(opts)
+            session.gains = gains_of(opts.gains, opts.controller)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
                 mocap_feed.listener = session.on_mocap
