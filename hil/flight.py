@@ -47,6 +47,7 @@ class FlyOptions:
     mocap: str = "internal"  # "internal" | "zenoh"
     out: str | None = None
     signing_key: str | None = None
+    view_port: int | None = None  # --view: serve the live view on 127.0.0.1:view_port (0: any free port)
 
     @property
     def emulated(self) -> bool:
@@ -70,6 +71,8 @@ def validate(opts: FlyOptions) -> None:
     if not opts.emulated and not opts.vehicle.startswith(URL_PREFIXES):
         raise InputError(f"--vehicle {opts.vehicle!r}: expected 'emulated' or a MAVLink URL "
                          "(udpin:0.0.0.0:14540, udpout:HOST:PORT, tcp:HOST:PORT, serial:/dev/ttyACM0:921600)")
+    if opts.view_port is not None and not 0 <= opts.view_port <= 65535:
+        raise InputError(f"--view-port {opts.view_port}: must be within 0..65535 (0: any free port)")
     if not opts.emulated and opts.speed != 1.0:
         raise InputError("--speed: only for --vehicle emulated (a real vehicle flies in real time)")
 
@@ -143,6 +146,7 @@ class _Signals:
 def fly(opts: FlyOptions, log=print) -> FlyResult:
     """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
     from hil.child_process import Child, hil_argv
+    from hil.fly_outputs import FlyOutputs, ParamsBeforeArm, zenoh_endpoints
     from hil.mavlink_client import MavlinkClient
     from hil.plan import build_plan
     from hil.progress import Progress
@@ -174,17 +178,25 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"--out {out}: cannot create the run directory: {exc.strerror}") from None
+    vehicle_label = "emulated" if opts.emulated else opts.vehicle
+    mode = "feedforward" if opts.feedforward else "position"
+    progress = Progress(plan.duration)
+    client = outputs = None
     try:
         client = MavlinkClient(opts.url, tlog_path=out / "session.tlog", signing_key=key)
+        outputs = FlyOutputs.open(out, client, labels={"trajectory": traj.id, "controller": opts.controller,
+                                                       "mode": mode, "vehicle": vehicle_label},
+                                  profile=profile, plan=plan, view_port=opts.view_port, say=progress.line)
     except InputError:
+        if client is not None:
+            client.close()
         if created:
             shutil.rmtree(out, ignore_errors=True)
         raise
-    vehicle_label = "emulated" if opts.emulated else opts.vehicle
-    writer = RunWriter(out, trajectory=traj, controller=opts.controller,
-                       mode="feedforward" if opts.feedforward else "position", vehicle=vehicle_label)
-    progress = Progress(plan.duration)
-    say = progress.line
+    writer = outputs.tap.wrap_writer(RunWriter(out, trajectory=traj, controller=opts.controller, mode=mode,
+                                               vehicle=vehicle_label))
+    say = outputs.log
+    readback = ParamsBeforeArm(client, opts.controller, opts.instance if opts.emulated else None, out)
     interrupts = Interrupts()
     scratch = tempfile.TemporaryDirectory(prefix="kickflight-fly-")  # zenoh configs of the children
     children: list[Child] = []
@@ -200,7 +212,8 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
 
                 if opts.emulated:
                     configs = write_configs(Path(scratch.name), opts.instance)
-                mocap_feed = MocapFeed(configs.get("host"), opts.instance, telemetry)
+                mocap_feed = MocapFeed(configs.get("host"), opts.instance, outputs.tap.tee(telemetry))
+                outputs.publish_setpoints(mocap_feed.session, f"cf{1 + opts.instance}", zenoh_endpoints(configs))
             if opts.emulated:
                 emu = Child("the emulated vehicle", emulator_argv(opts, configs.get("emulator")),
                             out / "emulator.log", READY_PREFIX)
@@ -228,7 +241,9 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
             clock = SessionClock(opts.speed)
             session = Session(client, clock, plan, profile, writer=writer, interrupts=interrupts,
                               measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
-                              progress=progress.update, vehicle_alive=vehicle_alive, log=say)
+                              progress=progress.update, vehicle_alive=vehicle_alive, log=say,
+                              before_arm=readback.read)
+            outputs.clock = clock
             if mocap_feed is not None:
                 mocap_feed.clock = clock
                 mocap_feed.listener = session.on_mocap
@@ -245,18 +260,28 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 shutil.rmtree(out, ignore_errors=True)
             raise
         finally:
+            client.close()
+            outputs.end(_end_line(outcome))
+            outputs.close()
             if mocap_feed is not None:
                 mocap_feed.close()
-            client.close()
             if telemetry is not None:
                 telemetry.close()
             for ch in reversed(children):
                 ch.stop()
             scratch.cleanup()
+    readback.write()
     extra = _extra_metrics(opts, session, outcome, client)
     metrics = writer.finish(extra)
     summary = summary_table(metrics, outcome, out)
+    outputs.stop_view(out)
     return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary)
+
+
+def _end_line(outcome: Any) -> str:
+    if outcome is None:
+        return "fly: ended before the session started"
+    return "fly: completed" if outcome.completed else f"fly: ABORTED: {outcome.reason}"
 
 
 def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) -> dict[str, Any]:

@@ -135,6 +135,7 @@ class MavlinkClient:
         self._params: dict[str, tuple[float, float]] = {}  # PARAM_VALUE name -> (value, monotonic)
         self._statustexts = StatusTexts()  # chunked texts reassembled by id
         self._listeners: list[Callable[[Any, float], None]] = []
+        self._send_listeners: list[Callable[[Any], None]] = []
         self._stop = threading.Event()
         self.received = 0
         self.sent = 0
@@ -168,6 +169,10 @@ class MavlinkClient:
         """Call ``fn(msg, monotonic_s)`` from the receive thread for every vehicle message."""
         self._listeners.append(fn)
 
+    def add_send_listener(self, fn: Callable[[Any], None]) -> None:
+        """Call ``fn(msg)`` for every message sent (from the sending thread, after it left)."""
+        self._send_listeners.append(fn)
+
     # -- recording -------------------------------------------------------
     def _record(self, buf: bytes) -> None:
         if self._tlog is None:
@@ -193,6 +198,12 @@ class MavlinkClient:
                 return
             self.sent += 1
             self._record(msg.get_msgbuf())
+        for fn in self._send_listeners:
+            try:
+                fn(msg)
+            except Exception as exc:  # a recorder failing must not stop the setpoint stream
+                if self.listener_error is None:
+                    self.listener_error = f"{type(exc).__name__}: {exc}"
 
     # -- receiving -------------------------------------------------------
     def _receive_loop(self) -> None:

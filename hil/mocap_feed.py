@@ -105,6 +105,11 @@ class MocapFeed:
         if self.listener is not None:
             self.listener(wall, pos)  # type: ignore[arg-type]
 
+    @property
+    def session(self) -> Any:
+        """The host's zenoh session (other host-side publishers share it: hil.setpoint_pub)."""
+        return self._session
+
     def latest(self) -> tuple[float, Vec3, Vec3 | None] | None:
         """Return (session time of the newest usable sample s, position m, velocity m/s), or None."""
         with self._lock:

@@ -128,7 +128,8 @@ class Session:
                  require_vision: bool = False, telemetry: Any = None,
                  progress: Callable[[int, int, float], None] | None = None,
                  vehicle_alive: Callable[[], str | None] = lambda: None,
-                 log: Callable[[str], None] = lambda line: None, timeouts: Timeouts = Timeouts()) -> None:
+                 log: Callable[[str], None] = lambda line: None, timeouts: Timeouts = Timeouts(),
+                 before_arm: Callable[[], None] = lambda: None) -> None:
         self.client = client
         self.clock = clock
         self.plan = plan
@@ -144,6 +145,7 @@ class Session:
         self.vehicle_alive = vehicle_alive
         self.log = log
         self.to = timeouts
+        self.before_arm = before_arm  # e.g. read the vehicle's parameters back for params.json
         self.scheduler = Scheduler(clock, should_stop=lambda: self.interrupts.count > 0)
         self.monitor: RuntimeMonitor | None = None
         self.airborne = False  # fence and estimate are watched only in the air
@@ -328,6 +330,7 @@ class Session:
         return FlightAborted(f"{what} refused by the vehicle: {self.client.result_name(result)}{said}")
 
     def _arm(self) -> None:
+        self.before_arm()
         self._phase("arm")
         since = time.monotonic()
         result = self.client.arm(True)

@@ -43,7 +43,19 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run directory (default: runs/<trial>-<controller>[-ff]-fly-<UTC timestamp>)")
     p.add_argument("--signing-key", metavar="FILE", default=None,
                    help="MAVLink 2 signing key file (32 raw bytes or 64 hex digits), shared with the vehicle")
+    p.add_argument("--view", action="store_true",
+                   help="serve a live view of the session in the browser on http://127.0.0.1:P (printed at start)")
+    p.add_argument("--view-port", type=int, default=None, metavar="P",
+                   help="port of the live view (default 5006; 0 picks a free one); implies --view")
     p.set_defaults(func=run)
+
+
+def _view_port(args: argparse.Namespace) -> int | None:
+    from hil.view.server import DEFAULT_PORT
+
+    if args.view_port is not None:
+        return args.view_port
+    return DEFAULT_PORT if args.view else None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -53,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
 
     opts = FlyOptions(traj=args.traj, vehicle=args.vehicle, controller=args.controller, profile=args.profile,
                       feedforward=args.feedforward, speed=args.speed, instance=args.instance, mocap=args.mocap,
-                      out=args.out, signing_key=args.signing_key)
+                      out=args.out, signing_key=args.signing_key, view_port=_view_port(args))
     result = fly(opts)
     print(result.summary)
     sys.stdout.flush()

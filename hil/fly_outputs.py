@@ -1,0 +1,127 @@
+"""What a `hil fly` run shows while it flies: session.mcap, params.json, the live view, the setpoint key.
+
+``FlyOutputs.open`` wires one hil.tap.Tap to its sinks and the session's
+sources (the MAVLink client both ways, the run writer, the mocap feed, the
+session log); ``close`` ends them after the flight, whatever happened. Kept
+out of hil.flight so the flight's order of things stays readable there.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable
+
+from hil.tap import Tap
+
+
+class FlyOutputs:
+    """The observers of one fly run; every method is safe to call on any exit path."""
+
+    def __init__(self, tap: Tap, say: Callable[[str], None]) -> None:
+        self.tap = tap
+        self.say = say
+        self.mcap: Any = None
+        self.view: Any = None
+        self.setpoints: Any = None
+        self.clock: Any = None  # the session clock once the session exists: events carry vehicle time
+
+    @classmethod
+    def open(cls, out: Path, client: Any, *, labels: dict[str, str], profile: Any, plan: Any,
+             view_port: int | None, say: Callable[[str], None]) -> "FlyOutputs":
+        """Start session.mcap (and the view when ``view_port`` is not None) and observe ``client``."""
+        from hil.mcap_log import SESSION_MCAP, McapLog
+
+        self = cls(Tap(), say)
+        self.mcap = McapLog(out / SESSION_MCAP, metadata=labels)
+        self.tap.add(self.mcap)
+        if view_port is not None:
+            from hil.view.model import ViewModel
+            from hil.view.server import ViewServer
+
+            model = ViewModel(live=True)
+            self.tap.add(model)
+            self.view = ViewServer(model, view_port).start()
+            say(f"fly: live view at {self.view.url}")
+        self.tap.session(trajectory=labels["trajectory"], controller=labels["controller"], mode=labels["mode"],
+                         vehicle=labels["vehicle"], profile=profile, plan=plan)
+        self.tap.attach(client)
+        return self
+
+    def log(self, line: str) -> None:
+        """Say ``line`` and record it as an event (phase, failsafe or log)."""
+        self.say(line)
+        body = line.split(": ", 1)[1] if ": " in line else line
+        word = body.split(" ", 1)[0]
+        from hil.tap import PHASES
+
+        kind = "phase" if word in PHASES else ("failsafe" if "failsafe" in body else "log")
+        clock = self.clock
+        self.tap.event(kind, line, clock.now() if clock is not None and clock.synced else None)
+
+    def publish_setpoints(self, zenoh_session: Any, vehicle: str, endpoints: str) -> None:
+        """Put every setpoint on kickflight/<vehicle>/setpoint, and tell the user how to watch the session."""
+        from hil.setpoint_pub import SetpointPublisher
+
+        self.setpoints = SetpointPublisher(zenoh_session, vehicle)
+        self.tap.add(self.setpoints)
+        self.say(f"fly: zenoh: {endpoints}; keys kickflight/{vehicle}/state (filtered mocap), "
+                 f"{self.setpoints.key} (every setpoint), mocap/{vehicle}/pose (raw); "
+                 f"watch with any zenoh client subscribed to 'kickflight/{vehicle}/**' (README: watching a session)")
+
+    def end(self, summary_line: str) -> None:
+        """Record how the run ended (the view shows it)."""
+        self.tap.event("end", summary_line)
+
+    def close(self) -> None:
+        """Close session.mcap and the setpoint key; the view keeps serving until ``stop_view``."""
+        self.tap.close()
+
+    def stop_view(self, directory: Path) -> None:
+        """Stop the view's server (the open pages keep their last picture)."""
+        if self.view is not None:
+            self.view.stop()
+            self.say(f"fly: live view stopped; `hil view {directory}` replays the session")
+
+
+def zenoh_endpoints(configs: dict[str, str]) -> str:
+    """Return how the host's zenoh session is reached, for the start-of-flight line."""
+    if "host" not in configs:
+        return "the host is a zenoh peer with the default config (multicast scouting finds it on the LAN)"
+    import re
+
+    text = Path(configs["host"]).read_text(encoding="utf-8")
+    listen = re.findall(r"tcp/[0-9.]+:[0-9]+", text)
+    return f"host listens on {listen[0]}" if listen else "host zenoh config " + configs["host"]
+
+
+class ParamsBeforeArm:
+    """Reads the vehicle's parameters before arming (the session's hook) and writes params.json after."""
+
+    def __init__(self, client: Any, controller: str, emulated_instance: int | None, out: Path) -> None:
+        from hil.params_record import ParamReadback
+
+        self.reader = ParamReadback(client)
+        self.controller = controller
+        self.instance = emulated_instance
+        self.out = out
+        self.got: dict[str, Any] | None = None
+
+    def read(self) -> None:
+        """List every parameter now (PARAM_REQUEST_LIST); called by the session after preflight, before arming."""
+        self.got = self.reader.read_all()
+
+    def write(self) -> None:
+        """Write params.json: what was read, with the emulator's boot table as defaults where known."""
+        from hil.params_record import emulator_defaults, gain_defaults, write_params
+
+        if self.instance is not None:
+            defaults = emulator_defaults(self.controller, 1 + self.instance)
+        else:
+            defaults = gain_defaults()  # a Crazyflie-PX4 names its gains as the emulator does
+        if self.got is None:
+            record = {"source": "not read: the flight ended before arming", "complete": False, "params": {},
+                      "defaults": defaults}
+        else:
+            record = {"source": "vehicle: PARAM_REQUEST_LIST before arming", "complete": self.got["complete"],
+                      "count": self.got["count"], "params": self.got["params"], "defaults": defaults}
+        write_params(self.out, record)

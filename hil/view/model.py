@@ -1,0 +1,153 @@
+"""What the view shows, kept apart from how: every hil.tap record, and the numbers derived from them.
+
+The model is a hil.tap sink (thread-safe, append-only per topic); each open
+browser page keeps its own read position (``since``), so several tabs, and
+a tab opened late, all see the whole session. ``status`` derives the health
+figures (link and mocap age and rate, armed/mode, failsafes) and the
+tracking figures so far (error and lag per axis from the flight.csv rows).
+Ages are against the host clock while live and against the last record in
+a replay, so a replayed session shows the health it ended with.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+AXES3 = ("x", "y", "z")
+RATE_WINDOW_S = 2.0  # s of host time over which message rates are counted
+EVENTS_SHOWN = 14
+
+
+@dataclass(frozen=True)
+class AxisFigures:
+    """Tracking of one axis so far (flight.csv rows): error and lag."""
+
+    rms_mm: float | None  # mm, root mean square of ref - meas
+    last_mm: float | None  # mm, the newest row's error
+    lag_s: float | None  # s, hil.metrics.lag (+ = late), None before enough rows
+
+
+@dataclass(frozen=True)
+class Status:
+    """The health and progress of the session at one instant."""
+
+    phase: str  # the last phase event, "" before the first
+    mode: str
+    armed: bool
+    landed_state: int | None
+    heartbeat_age_s: float | None  # s since the last vehicle heartbeat (host clock)
+    rx_hz: float  # vehicle telemetry messages per second (local position, attitude)
+    vision_ok: bool | None  # SYS_STATUS vision position healthy
+    mocap_age_s: float | None  # s since the last mocap state, None without mocap
+    mocap_hz: float
+    rows: int  # flight.csv rows so far
+    axes: dict[str, AxisFigures]
+    failsafes: list[str]
+    events: list[str] = field(default_factory=list)
+    ended: str | None = None  # the end event's text once the session is over
+
+
+class ViewModel:
+    """A hil.tap sink for the view; ``live`` False for a replay (ages against the last record)."""
+
+    def __init__(self, live: bool = True) -> None:
+        self.live = live
+        self._lock = threading.Lock()
+        self._records: dict[str, list[tuple[int, dict[str, Any]]]] = {}
+        self._last_ns = 0
+
+    def record(self, topic: str, wall_ns: int, doc: dict[str, Any]) -> None:
+        """Keep one record."""
+        with self._lock:
+            self._records.setdefault(topic, []).append((wall_ns, doc))
+            self._last_ns = max(self._last_ns, wall_ns)
+
+    def close(self) -> None:
+        """Nothing to release: the records stay for pages still open."""
+
+    def since(self, topic: str, start: int) -> list[tuple[int, dict[str, Any]]]:
+        """Return the records of ``topic`` from index ``start`` on."""
+        with self._lock:
+            return list(self._records.get(topic, ())[start:])
+
+    def count(self, topic: str) -> int:
+        """Return how many records ``topic`` has."""
+        with self._lock:
+            return len(self._records.get(topic, ()))
+
+    def last(self, topic: str) -> tuple[int, dict[str, Any]] | None:
+        """Return the newest record of ``topic``, or None."""
+        with self._lock:
+            recs = self._records.get(topic)
+            return recs[-1] if recs else None
+
+    def session(self) -> dict[str, Any] | None:
+        """Return the /session record (labels, fence, reference), or None before it."""
+        got = self.last("/session")
+        return got[1] if got else None
+
+    def now_ns(self) -> int:
+        """Return the instant ages are measured at (host clock live, the last record in a replay)."""
+        return time.time_ns() if self.live else self._last_ns
+
+    def _age(self, topic: str, now: int) -> float | None:
+        got = self.last(topic)
+        return None if got is None else max(0.0, (now - got[0]) / 1e9)
+
+    def _rate(self, topic: str, now: int) -> float:
+        with self._lock:
+            recs = self._records.get(topic, ())
+            lo = now - int(RATE_WINDOW_S * 1e9)
+            n = 0
+            for wall, _ in reversed(recs):
+                if wall < lo:
+                    break
+                n += 1
+        return n / RATE_WINDOW_S
+
+    def status(self) -> Status:
+        """Return the Status now."""
+        now = self.now_ns()
+        hb = self.last("/vehicle/heartbeat")
+        sys = self.last("/vehicle/sys_status")
+        landed = self.last("/vehicle/landed_state")
+        events = self.since("/events", 0)
+        phase = next((d["text"] for _, d in reversed(events) if d["kind"] == "phase"), "")
+        ended = next((d["text"] for _, d in reversed(events) if d["kind"] == "end"), None)
+        failsafes = [d["text"] for _, d in events if d["kind"] == "failsafe"]
+        texts = [f"vehicle: {d['text']}" for _, d in self.since("/vehicle/statustext", 0)]
+        shown = [d["text"] for _, d in events if d["kind"] != "config"]
+        mocap = self.count("/mocap/state") > 0
+        return Status(
+            phase=phase, mode=hb[1]["mode"] if hb else "?", armed=bool(hb and hb[1]["armed"]),
+            landed_state=landed[1]["landed_state"] if landed else None,
+            heartbeat_age_s=self._age("/vehicle/heartbeat", now),
+            rx_hz=self._rate("/vehicle/local_position", now),
+            vision_ok=sys[1].get("vision_ok") if sys else None,
+            mocap_age_s=self._age("/mocap/state", now) if mocap else None,
+            mocap_hz=self._rate("/mocap/state", now) if mocap else 0.0,
+            rows=self.count("/flight"), axes=self.tracking(), failsafes=failsafes,
+            events=(shown + texts)[-EVENTS_SHOWN:], ended=ended)
+
+    def tracking(self) -> dict[str, AxisFigures]:
+        """Return the error and lag so far per axis, from the /flight rows."""
+        from hil.metrics import lag
+
+        rows = self.since("/flight", 0)
+        out = {}
+        if not rows:
+            return {a: AxisFigures(None, None, None) for a in AXES3}
+        t = np.array([d["t"] for _, d in rows])
+        ref = np.array([d["ref"] for _, d in rows])
+        meas = np.array([d["meas"] for _, d in rows])
+        err = ref - meas
+        for i, a in enumerate(AXES3):
+            rms = float(np.sqrt(np.mean(err[:, i] ** 2))) * 1e3
+            lg = lag(t, ref[:, i], meas[:, i]) if len(rows) >= 10 else None
+            out[a] = AxisFigures(rms_mm=rms, last_mm=float(err[-1, i]) * 1e3, lag_s=lg)
+        return out

@@ -1,0 +1,143 @@
+"""The view's Bokeh server: 127.0.0.1:P in a background thread (`fly --view`), or in the foreground (`hil view`).
+
+Only loopback is served (a lab network should not see a flight's controls'
+state by accident); another machine reaches it through an SSH tunnel. Port
+0 picks a free one. The page lives at ``http://127.0.0.1:P/``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import socket
+import threading
+from pathlib import Path
+from typing import Any
+
+from hil.view.model import ViewModel
+from trajectories.errors import InputError
+
+HOST = "127.0.0.1"
+DEFAULT_PORT = 5006  # Bokeh's own default
+
+
+def _free(port: int) -> int:
+    """Return ``port`` if it can be bound on loopback (a free one for 0); InputError naming it if busy."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        s.bind((HOST, port))
+        return s.getsockname()[1]
+    except OSError as exc:
+        raise InputError(f"--view-port {port}: cannot serve the view there ({exc.strerror}); "
+                         "pick another port, or 0 for any free one") from None
+    finally:
+        s.close()
+
+
+def _quiet() -> None:
+    # Bokeh and tornado log every page load and websocket at INFO on the root logger: keep our stdout ours
+    for name in ("bokeh", "tornado"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+
+
+class ViewServer:
+    """Serves ``model`` on http://127.0.0.1:port/ from a daemon thread until ``stop``."""
+
+    def __init__(self, model: ViewModel, port: int = DEFAULT_PORT) -> None:
+        self.model = model
+        self.port = _free(port)
+        self.url = f"http://{HOST}:{self.port}/"
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+        self._loop: Any = None
+        self._server: Any = None
+        self._thread = threading.Thread(target=self._run, name="view-server", daemon=True)
+
+    def start(self) -> "ViewServer":
+        """Start serving; return once the port listens (InputError if it could not)."""
+        _quiet()
+        self._thread.start()
+        self._ready.wait(30.0)
+        if self._error is not None or self._server is None:
+            raise InputError(f"--view-port {self.port}: the view server did not start: {self._error}")
+        return self
+
+    def _app(self) -> Any:
+        from bokeh.application import Application
+        from bokeh.application.handlers.function import FunctionHandler
+
+        from hil.view.page import Page
+
+        return Application(FunctionHandler(lambda doc: Page(doc, self.model)))
+
+    def _run(self) -> None:
+        from bokeh.server.server import Server
+        from tornado.ioloop import IOLoop
+
+        asyncio.set_event_loop(asyncio.new_event_loop())
+        try:
+            self._loop = IOLoop.current()
+            origins = [f"{HOST}:{self.port}", f"localhost:{self.port}"]
+            self._server = Server({"/": self._app()}, io_loop=self._loop, port=self.port, address=HOST,
+                                  allow_websocket_origin=origins)
+            self._server.start()
+        except BaseException as exc:  # the port was taken between the probe and the bind
+            self._error = exc
+            self._ready.set()
+            return
+        self._ready.set()
+        self._loop.start()
+
+    def stop(self) -> None:
+        """Stop the server and its thread (pages keep what they show)."""
+        if self._loop is None or not self._thread.is_alive():
+            return
+
+        def shutdown() -> None:
+            self._server.stop()
+            self._loop.stop()
+
+        self._loop.add_callback(shutdown)
+        self._thread.join(timeout=5.0)
+
+
+def load_run(directory: str | Path) -> ViewModel:
+    """Return a replay ViewModel of a run directory: session.mcap when there is one, else flight.csv."""
+    from hil.rundir import FLIGHT_CSV, read_flight_csv, read_metrics_json
+
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise InputError(f"{directory}: no such run directory")
+    model = ViewModel(live=False)
+    mcap = directory / "session.mcap"
+    if mcap.exists():
+        from hil.mcap_log import read_records
+
+        for topic, wall, doc in read_records(mcap):
+            model.record(topic, wall, doc)
+        if model.count("/session"):
+            return model
+    if not (directory / FLIGHT_CSV).exists():
+        raise InputError(f"{directory}: neither session.mcap nor flight.csv: not a run directory")
+    flight = read_flight_csv(directory / FLIGHT_CSV)
+    m = read_metrics_json(directory / "metrics.json")
+    _replay_flight_csv(model, flight, m)
+    return model
+
+
+def _replay_flight_csv(model: ViewModel, flight: Any, metrics: Any) -> None:
+    """Fill ``model`` from flight.csv (simulate/campaign runs): the reference and the measured path."""
+    from safety.profile import load_profile
+
+    fence = load_profile(None).fence  # a run directory of simulate does not keep its profile's fence
+    ref = [[float(t), *map(float, p)] for t, p in zip(flight.t, flight.ref)]
+    model.record("/session", 0, {"trajectory": metrics.trajectory, "controller": metrics.controller,
+                                 "mode": metrics.mode, "vehicle": metrics.vehicle,
+                                 "fence": {"min": list(fence.min), "max": list(fence.max), "margin": fence.margin},
+                                 "reference": ref})
+    for k in range(flight.n):
+        ns = int(float(flight.t[k]) * 1e9)
+        t = float(flight.t[k])
+        model.record("/flight", ns, {"t": t, "t_session": t, "ref": flight.ref[k].tolist(),
+                                     "meas": flight.meas[k].tolist()})
+        model.record("/vehicle/local_position", ns, {"t": t, "pos": flight.meas[k].tolist(), "vel": [0, 0, 0]})
