@@ -45,8 +45,25 @@ def _items(key: str, v: Any) -> list[str]:
     return [f"- {key}:"] + [f"  - {k}: {_value(x)}" for k, x in v.items() if not _empty(x)]
 
 
+def params_lines(params: Mapping[str, Any] | None) -> list[str]:
+    """Return report.md's parameter section: where params.json came from and what differs from the defaults."""
+    from hil.params_record import differences
+
+    if not params:
+        return []
+    diff = differences(params)
+    n = len(params.get("params") or {})
+    lines = ["", "## Parameters", "",
+             f"{n} parameters in force ({params.get('source')}{'' if params.get('complete', True) else ', INCOMPLETE'}); "
+             + (f"{len(diff)} differ from the defaults:" if diff else "all at their defaults."), ""]
+    if diff:
+        lines += ["| parameter | value | default |", "|---|---:|---:|"]
+        lines += [f"| {name} | {value:.6g} | {default:.6g} |" for name, value, default in diff]
+    return lines
+
+
 def render_markdown(metrics: Mapping[str, Any], plots: Sequence[Path], extra_files: Sequence[str] = (),
-                    no_plots: str = "Too few samples for figures.") -> str:
+                    no_plots: str = "Too few samples for figures.", params: Mapping[str, Any] | None = None) -> str:
     """Return the text of report.md for ``metrics`` (metrics.json layout) and the written ``plots``."""
     mse, dtw, lag = metrics.get("mse") or {}, metrics.get("dtw") or {}, metrics.get("lag_s") or {}
     safety = metrics.get("safety") or {}
@@ -78,6 +95,7 @@ def render_markdown(metrics: Mapping[str, Any], plots: Sequence[Path], extra_fil
              "setpoint_rate_hz", "send_jitter_ms", "safety"}
     for key in sorted(k for k in metrics if k not in known and not _empty(metrics[k])):
         lines += _items(key, metrics[key])
+    lines += params_lines(params)
     if plots:
         lines += ["", "## Figures", ""]
         titles = {

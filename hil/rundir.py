@@ -4,6 +4,7 @@
     DIR/metrics.json  the CONTRACT.md layout, written atomically by ``finish``
     DIR/report.md     written atomically by ``finish`` / ``render_report``
     DIR/plots/*.png   ``hil.plots.PLOT_FILES``
+    DIR/params.json   every parameter in force (``hil.params_record``), written by the caller first
 
 flight.csv is written incrementally: rows are queued and written as whole
 lines with one ``os.write`` at least every ``flush_interval_s`` (0.5 s), so
@@ -246,7 +247,10 @@ def _write_report(directory: Path, flight: Flight, metrics: Metrics, plots: bool
                          if p.is_file() and p.name not in (FLIGHT_CSV, METRICS_JSON, REPORT_MD)
                          and not p.name.startswith("."))
     note = "Too few samples for figures." if plots else "Figures not rendered; `hil report DIR` renders them."
-    write_atomic(directory / REPORT_MD, render_markdown(metrics.as_dict(), written, extra_files, no_plots=note))
+    from hil.params_record import read_params
+
+    write_atomic(directory / REPORT_MD, render_markdown(metrics.as_dict(), written, extra_files, no_plots=note,
+                                                        params=read_params(directory)))
 
 
 def read_flight_csv(path: str | os.PathLike) -> Flight:

@@ -137,6 +137,9 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
         raise FlightAborted(f"{traj.id} {spec.controller}: the simulated vehicle diverged (non-finite position) "
                             f"at setpoint {k}, t={placed.t[k] - placed.t[0]:.3f} s")
     writer = RunWriter(out_dir, trajectory=traj, controller=spec.controller, mode=spec.mode, vehicle=VEHICLE)
+    from hil.params_record import simulate_record, write_params
+
+    write_params(writer.directory, simulate_record(vehicle_params(spec.profile), spec.controller))
     with writer:
         # ref is the placed ankle path (what the infant did), not the guard's shaped copy.
         writer.add_many(placed.t - float(placed.t[0]), placed.pos, track.pos)

@@ -20,7 +20,7 @@ from typing import Any
 
 from hil.view.model import AXES3, Status, ViewModel
 
-UPDATE_MS = 250  # ms between pulls from the model
+UPDATE_MS = 400  # ms between pulls from the model (a browser redraws five plots each time)
 ROLLOVER = 50_000  # points kept per source (about 16 min of 50 Hz telemetry)
 COLORS = {"reference": "#222222", "setpoint": "#ff7f0e", "vehicle": "#1f77b4", "mocap": "#2ca02c"}
 LABELS = {"reference": "reference (ankle, placed)", "setpoint": "setpoint sent (feasible reference)",
@@ -102,14 +102,18 @@ class Page:
         self.read = {name: 0 for name in SERIES}
         self.status = Div(text="waiting for the session...", width=430, name="status")
         self.events = Div(text="", width=430, name="events")
+        box = {"l": [], "r": [], "b": [], "t": []}
+        self.fence = {k: ColumnDataSource(data=dict(box)) for k in (("x", "y"), ("x", "z"))}
+        self.inner = {k: ColumnDataSource(data=dict(box)) for k in (("x", "y"), ("x", "z"))}
+        self.spans: list[tuple[Any, Any]] = []  # per axis figure: the fence's low and high face
         self.axis_figs: list[Any] = []
         for a in AXES3:  # one shared time axis: zooming one zooms all
             self.axis_figs.append(self._axis_figure(a, self.axis_figs[0].x_range if self.axis_figs else None))
         self.top, self.side = self._box_figure("x", "y"), self._box_figure("x", "z")
         self.fence_drawn = False
+        self.update()  # before the models join the document: filling them there is cheap
         doc.add_root(self._layout())
         doc.title = "kickflight live view"
-        self.update()
         doc.add_periodic_callback(self.update, UPDATE_MS)
 
     def _layout(self) -> Any:
@@ -118,7 +122,7 @@ class Page:
         return row(column(*self.axis_figs), column(self.status, self.top, self.side, self.events))
 
     def _axis_figure(self, axis: str, x_range: Any) -> Any:
-        from bokeh.models import Legend
+        from bokeh.models import Legend, Span
         from bokeh.plotting import figure
 
         fig = figure(height=230, width=760, title=f"{axis}", x_axis_label="vehicle time [s]",
@@ -130,17 +134,31 @@ class Page:
             r = fig.line("t", axis, source=self.sources[name], color=COLORS[name], line_width=1.6, line_dash=dash)
             items.append((LABELS[name], [r]))
         fig.add_layout(Legend(items=items, location="top_left", label_text_font_size="8pt"), "right")
+        faces = tuple(Span(location=0.0, dimension="width", line_color="red", line_dash="dashed", line_width=1,
+                           visible=False) for _ in range(2))
+        for face in faces:
+            fig.add_layout(face)
+        self.spans.append(faces)
         return fig
 
     def _box_figure(self, a: str, b: str) -> Any:
+        from bokeh.models import Span
         from bokeh.plotting import figure
 
         fig = figure(height=260, width=430, title=f"lab box, {a}-{b} ({'from above' if b == 'y' else 'side'})",
                      x_axis_label=f"{a} [m]", y_axis_label=f"{b} [m]", match_aspect=True,
                      tools="pan,wheel_zoom,reset,save")
+        fig.quad(left="l", right="r", bottom="b", top="t", source=self.fence[(a, b)], fill_alpha=0.0,
+                 line_color="red", line_width=1.5, legend_label="fence")
+        fig.quad(left="l", right="r", bottom="b", top="t", source=self.inner[(a, b)], fill_alpha=0.0,
+                 line_color="red", line_dash="dotted", legend_label="fence - margin")
+        if b == "z":
+            fig.add_layout(Span(location=0.0, dimension="width", line_color="saddlebrown", line_width=2))
         fig.line(a, b, source=self.plan, color=COLORS["reference"], line_width=1.2, legend_label="reference")
         fig.line(a, b, source=self.sources["vehicle"], color=COLORS["vehicle"], line_width=1.0, alpha=0.7,
                  legend_label="vehicle")
+        fig.line(a, b, source=self.sources["mocap"], color=COLORS["mocap"], line_width=1.0, alpha=0.7,
+                 legend_label="mocap")
         fig.scatter(a, b, source=self.now, size=9, color=COLORS["vehicle"])
         fig.legend.label_text_font_size = "8pt"
         fig.legend.location = "top_left"
@@ -148,22 +166,18 @@ class Page:
         return fig
 
     def _draw_fence(self, session: dict[str, Any]) -> None:
-        from bokeh.models import Span
-
+        # only data and span locations change here: adding models to a live document is what costs (Bokeh
+        # recomputes its model graph per addition), so every model exists from the start
         lo, hi, margin = session["fence"]["min"], session["fence"]["max"], session["fence"]["margin"]
         idx = {"x": 0, "y": 1, "z": 2}
-        for fig, (a, b) in ((self.top, ("x", "y")), (self.side, ("x", "z"))):
+        for (a, b), src in self.fence.items():
             i, j = idx[a], idx[b]
-            fig.quad(left=lo[i], right=hi[i], bottom=lo[j], top=hi[j], fill_alpha=0.0, line_color="red",
-                     line_width=1.5, legend_label="fence")
-            fig.quad(left=lo[i] + margin, right=hi[i] - margin, bottom=lo[j] + margin, top=hi[j] - margin,
-                     fill_alpha=0.0, line_color="red", line_dash="dotted", legend_label="fence - margin")
-            if b == "z":
-                fig.add_layout(Span(location=0.0, dimension="width", line_color="saddlebrown", line_width=2))
-        for k, fig in enumerate(self.axis_figs):
-            for v in (lo[k], hi[k]):
-                fig.add_layout(Span(location=v, dimension="width", line_color="red", line_dash="dashed",
-                                    line_width=1))
+            src.data = {"l": [lo[i]], "r": [hi[i]], "b": [lo[j]], "t": [hi[j]]}
+            self.inner[(a, b)].data = {"l": [lo[i] + margin], "r": [hi[i] - margin], "b": [lo[j] + margin],
+                                       "t": [hi[j] - margin]}
+        for k, (low, high) in enumerate(self.spans):
+            low.location, high.location = lo[k], hi[k]
+            low.visible = high.visible = True
         ref = session.get("reference") or []
         self.plan.data = {"x": [r[1] for r in ref], "y": [r[2] for r in ref], "z": [r[3] for r in ref]}
         self.fence_drawn = True

@@ -56,6 +56,9 @@ class ViewServer:
     def start(self) -> "ViewServer":
         """Start serving; return once the port listens (InputError if it could not)."""
         _quiet()
+        import bokeh.plotting  # noqa: F401  (imported here, before the flight: a first import takes ~1 s of CPU)
+        import bokeh.server.server  # noqa: F401
+
         self._thread.start()
         self._ready.wait(30.0)
         if self._error is not None or self._server is None:

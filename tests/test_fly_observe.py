@@ -1,0 +1,140 @@
+"""What a user sees of a `hil fly` session: session.mcap, params.json, the live view, the setpoint zenoh key.
+
+Two flights serve every test here. ``viewed``: with ``--view-port 0``, while
+headless Chromium loads the live view and reads the page's data through
+BokehJS. ``watched``: with ``--mocap zenoh --feedforward``, while a zenoh
+subscriber (a client of the host's printed endpoint, as a user's would be)
+collects ``kickflight/<vehicle>/setpoint``. (Not both at once: a browser
+rendering next to the mocap bridge starves it on a 2-core CI machine.)
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import pytest
+
+from browser import SOURCE_LENGTH_JS, TEXT_JS, chromium
+from fly_support import Running, hil, metrics
+from instances import held_instance
+
+pytestmark = pytest.mark.integration
+SPEED = 4.0
+# The estimate timeout (0.2 s of vehicle time) is 50 ms of host time at 4x: a browser rendering on the same two
+# loaded cores can starve the host that long, so the viewed flight runs at 2x (100 ms), as a lab's would at 1x.
+VIEWED_SPEED = 2.0
+
+
+def _fly(out, n: int, *extra: str, speed: float = SPEED) -> Running:
+    return Running(hil("fly", "S3-T3", "--vehicle", "emulated", "--instance", str(n), "--speed", f"{speed:g}",
+                       "--out", str(out), *extra))
+
+
+def _watch_page(driver, url: str, seen: dict, stop: threading.Event) -> None:
+    driver.get(url)
+    while not stop.is_set():
+        for name in ("reference", "setpoint", "vehicle"):
+            seen[name] = max(seen.get(name, -1), driver.execute_script(SOURCE_LENGTH_JS, name))
+        status = driver.execute_script(TEXT_JS, "status") or ""
+        if "phase: <b>fly: replay" in status:
+            seen["status_in_replay"] = status
+        time.sleep(0.2)
+
+
+@pytest.fixture(scope="module")
+def viewed(tmp_path_factory):
+    """Fly S3-T3 with the live view open in Chromium; return what the page and the run directory show."""
+    out = tmp_path_factory.mktemp("viewed") / "run"
+    page: dict = {}
+    stop = threading.Event()
+    # the browser starts before the flight (its launch is the heaviest thing here) and loads the page once served
+    with chromium() as driver, held_instance() as n, _fly(out, n, "--view-port", "0", speed=VIEWED_SPEED) as run:
+        url = run.wait_line(r"live view at (http://127\.0\.0\.1:\d+/)", 60).group(1)
+        watcher = threading.Thread(target=_watch_page, args=(driver, url, page, stop), daemon=True)
+        watcher.start()
+        code, stdout, stderr = run.finish(120)
+        stop.set()
+        watcher.join(30)
+    return {"out": out, "code": code, "stderr": stderr, "page": page}
+
+
+@pytest.fixture(scope="module")
+def watched(tmp_path_factory):
+    """Fly S3-T3 on zenoh mocap with feedforward; return the setpoints a zenoh subscriber saw."""
+    from firmware_model.wire.zenoh_session import open_session
+
+    out = tmp_path_factory.mktemp("watched") / "run"
+    got: list = []
+    with held_instance() as n, _fly(out, n, "--mocap", "zenoh", "--feedforward") as run:
+        line = run.wait_line(r"zenoh: host listens on (tcp/127\.0\.0\.1:\d+); .*(kickflight/cf\d+/setpoint)", 60)
+        session = open_session(connect=[line.group(1)], scouting=False)
+        sub = session.declare_subscriber(line.group(2), lambda s: got.append(json.loads(s.payload.to_bytes())))
+        code, stdout, stderr = run.finish(120)
+        sub.undeclare()
+        session.close()
+    return {"out": out, "code": code, "stderr": stderr, "setpoints": got, "key": line.group(2), "n": n}
+
+
+def _mcap_counts(path) -> tuple[dict, set, dict]:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        counts = {ch.topic: summary.statistics.channel_message_counts.get(cid, 0)
+                  for cid, ch in summary.channels.items()}
+        encodings = {summary.schemas[ch.schema_id].encoding for ch in summary.channels.values()}
+        first: dict = {}
+        for _schema, channel, message in reader.iter_messages():
+            first.setdefault(channel.topic, json.loads(message.data))
+    return counts, encodings, first
+
+
+def test_live_view_receives_reference_setpoints_and_vehicle_during_the_flight(viewed):
+    assert viewed["code"] == 0, viewed["stderr"][-2000:]
+    page = viewed["page"]
+    assert page.get("vehicle", -1) > 100, page  # 50 Hz telemetry over the whole session
+    assert page.get("setpoint", -1) > 100, page
+    assert page.get("reference", -1) > 50, page  # flight.csv rows, streamed during the replay
+    status = page.get("status_in_replay", "")
+    assert "heartbeat" in status and "ARMED" in status and "failsafe: none" in status, page
+
+
+def test_session_mcap_has_every_channel_with_counts_matching_the_run(viewed):
+    out = viewed["out"]
+    m = metrics(out)
+    counts, encodings, first = _mcap_counts(out / "session.mcap")
+    assert encodings == {"jsonschema"}
+    assert counts["/flight"] == m["samples"]  # one per flight.csv row
+    assert counts["/setpoint"] >= m["fly"]["setpoints_sent"]  # the replay's, plus the streamed hover points
+    assert counts["/vehicle/local_position"] > counts["/vehicle/heartbeat"] * 20  # 50 Hz against 1 Hz
+    assert counts["/session"] == 1 and counts["/events"] >= 9  # phases connect..hold, the end
+    assert counts["/mocap/state"] == 0  # --mocap internal
+    assert first["/setpoint"]["vel"] is None and len(first["/setpoint"]["pos"]) == 3  # position mode
+
+
+def test_params_json_is_read_back_from_the_vehicle_before_arming(viewed):
+    params = json.loads((viewed["out"] / "params.json").read_text())
+    assert params["complete"] is True and params["count"] == len(params["params"]) > 50
+    assert params["params"]["CF_CONTROLLER"] == 0  # pid
+    assert params["params"]["CF_PID_XY_KP"] == params["defaults"]["CF_PID_XY_KP"]
+    assert "all at their defaults" in (viewed["out"] / "report.md").read_text()
+
+
+def test_setpoint_key_carries_every_setpoint_with_feedforward(watched):
+    assert watched["code"] == 0, watched["stderr"][-2000:]
+    sps = watched["setpoints"]
+    m = metrics(watched["out"])
+    assert watched["key"] == f"kickflight/cf{1 + watched['n']}/setpoint"
+    assert len(sps) >= m["fly"]["setpoints_sent"], len(sps)  # the replay's, and hover points around it
+    assert all(set(sp) == {"t", "pos", "vel", "acc"} and len(sp["pos"]) == 3 for sp in sps)
+    ts = [sp["t"] for sp in sps]
+    assert ts == sorted(ts)
+
+
+def test_session_mcap_records_the_bridged_mocap(watched):
+    counts, _, first = _mcap_counts(watched["out"] / "session.mcap")
+    assert counts["/mocap/state"] > 100 * 9.31  # the bridge's 120 Hz state over the trial at least
+    assert len(first["/setpoint"]["acc"]) == 3
