@@ -6,6 +6,7 @@ Writes into the campaign directory:
                   "z <controller>", MSE in units of 1e-3 m^2, 3 decimals
     dtw.md        paper Table III layout: DTW minimum-path distance in m, 3 decimals
     summary.csv   one row per run (scores, guard counts, status, run directory)
+    summary.png   every trial x controller drawn (hil.summary_plot)
     <trial>-<controller>[-ff]/   one run directory per trial and controller
     plots/<trial>.png   reference and every controller's response per axis (paper Fig. 3)
 
@@ -385,6 +386,10 @@ def run_campaign(specs: Sequence[str], controllers: Sequence[str], feedforward: 
     write_atomic(out / "mse.md", mse_md)
     write_atomic(out / "dtw.md", dtw_md)
     write_atomic(out / "summary.csv", _summary_csv(outcomes))
+    if outcomes:
+        from hil.summary_plot import plot_summary
+
+        plot_summary(out / "summary.csv", out / "summary.png")
     return CampaignResult(directory=out, outcomes=tuple(outcomes), wall_s=time.perf_counter() - start,
                           mse_md=mse_md, dtw_md=dtw_md, plot_errors=tuple(plot_errors))
 

@@ -271,7 +271,9 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 ch.stop()
             scratch.cleanup()
     readback.write()
-    extra = _extra_metrics(opts, session, outcome, client)
+    from hil.rundir import fence_record
+
+    extra = {**_extra_metrics(opts, session, outcome, client), "fence": fence_record(profile)}
     metrics = writer.finish(extra)
     summary = summary_table(metrics, outcome, out)
     outputs.stop_view(out)

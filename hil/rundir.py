@@ -43,6 +43,12 @@ METRICS_KEYS = ("trajectory", "controller", "mode", "vehicle", "mse", "dtw", "sa
 NO_JITTER = {"p50": None, "p99": None, "max": None}  # in-process: no link, nothing measured
 
 
+def fence_record(profile: Any) -> dict[str, Any]:
+    """Return metrics.json's ``fence`` entry (the lab box the run was flown in, m) from a LabProfile."""
+    f = profile.fence
+    return {"min": [float(v) for v in f.min], "max": [float(v) for v in f.max], "margin": float(f.margin)}
+
+
 def write_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` via a temporary file, fsync and rename: readers see old or new, never half."""
     tmp = path.with_name(f".{path.name}.tmp")
@@ -235,13 +241,16 @@ class RunWriter:
 
 
 def _write_report(directory: Path, flight: Flight, metrics: Metrics, plots: bool) -> None:
-    from hil.plots import PlotLabels, write_plots
+    from hil.plots import FenceBox, PlotLabels, write_plots
     from hil.report import render_markdown
 
     written: list[Path] = []
     if plots:
+        fly = metrics.extra.get("fly") or {}
+        aborted = (fly.get("reason") or "aborted") if fly.get("result") == "aborted" else None
         labels = PlotLabels(trajectory=metrics.trajectory, controller=metrics.controller, mode=metrics.mode,
-                            mse=metrics.mse, dtw=metrics.dtw)
+                            mse=metrics.mse, dtw=metrics.dtw, lag_s=metrics.lag_s,
+                            fence=FenceBox.from_dict(metrics.extra.get("fence")), aborted=aborted)
         written = write_plots(flight, labels, directory / PLOTS_DIR)
     extra_files = sorted(p.name for p in directory.iterdir()
                          if p.is_file() and p.name not in (FLIGHT_CSV, METRICS_JSON, REPORT_MD)

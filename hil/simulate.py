@@ -138,6 +138,7 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
                             f"at setpoint {k}, t={placed.t[k] - placed.t[0]:.3f} s")
     writer = RunWriter(out_dir, trajectory=traj, controller=spec.controller, mode=spec.mode, vehicle=VEHICLE)
     from hil.params_record import simulate_record, write_params
+    from hil.rundir import fence_record
 
     write_params(writer.directory, simulate_record(vehicle_params(spec.profile), spec.controller))
     with writer:
@@ -147,6 +148,7 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
         metrics = writer.finish(
             {
                 "setpoint_rate_hz": float(traj.fps),
+                "fence": fence_record(spec.profile),
                 "safety": {"clamped": int(stats.clamped), "breaches": int(stats.breaches), "failsafe": None},
             },
             plots=plots,

@@ -22,7 +22,7 @@ def test_campaign_writes_the_papers_tables_summary_and_run_directories(tmp_path,
     printed = capsys.readouterr()
     assert rc == 0, printed.err
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        ["mse.md", "dtw.md", "summary.csv", "plots", "S9-T2-pid", "S9-T2-mellinger", "S2-T5-pid", "S2-T5-mellinger"])
+        ["mse.md", "dtw.md", "summary.csv", "summary.png", "plots", "S9-T2-pid", "S9-T2-mellinger", "S2-T5-pid", "S2-T5-mellinger"])
     # one comparison figure per trial (paper Fig. 3): the reference and both controllers
     assert sorted(p.name for p in (out / "plots").iterdir()) == ["S2-T5.png", "S9-T2.png"]
     with open(out / "summary.csv") as fh:

@@ -20,7 +20,7 @@ def test_simulate_a_bundled_trial_writes_a_complete_run_directory(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "MSE [1e-3 m^2]" in proc.stdout and str(out) in proc.stdout
-    assert sorted(p.name for p in out.iterdir()) == ["flight.csv", "metrics.json", "plots", "report.md"]
+    assert sorted(p.name for p in out.iterdir()) == ["flight.csv", "metrics.json", "params.json", "plots", "report.md"]
     assert len(list((out / "plots").glob("*.png"))) == 3
     traj = load_trajectory("S9-T2")
     m = json.loads((out / "metrics.json").read_text())

@@ -55,6 +55,10 @@ class ViewServer:
 
     def start(self) -> "ViewServer":
         """Start serving; return once the port listens (InputError if it could not)."""
+        try:
+            import bokeh  # noqa: F401
+        except ImportError:
+            raise InputError("--view: needs Bokeh, the optional 'view' extra: pip install 'kickflight[view]'") from None
         _quiet()
         import bokeh.plotting  # noqa: F401  (imported here, before the flight: a first import takes ~1 s of CPU)
         import bokeh.server.server  # noqa: F401
