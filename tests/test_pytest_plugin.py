@@ -1,0 +1,67 @@
+"""The pytest plugin users get with kickflight: a MAVSDK script tested against the `emulated_vehicle` fixture."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from fly_support import ROOT
+
+pytestmark = pytest.mark.integration
+
+USER_TEST = textwrap.dedent('''
+    import asyncio
+
+    import pytest
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+
+    async def arm_and_take_off(url):
+        """The user's script: connect, arm, take off, report the altitude reached, land."""
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        await sdk.add_any_connection(url)
+        drone = await sdk.first_autopilot(timeout_s=20.0)
+        action, telem = ActionAsync(drone), TelemetryAsync(drone)
+        await action.arm()
+        await action.takeoff()
+        await asyncio.sleep(2.0)  # vehicle runs 5x: 10 s of flight
+        up = -(await telem.position_velocity_ned()).position.down_m
+        await action.land()
+        sdk.destroy()
+        return up
+
+
+    @pytest.mark.kickflight_speed(5)
+    def test_my_script_takes_off(emulated_vehicle):
+        assert asyncio.run(arm_and_take_off(emulated_vehicle.url)) > 0.9
+
+
+    def test_the_vehicle_is_gone_after_the_test(emulated_vehicle):
+        assert emulated_vehicle.url.startswith("udpin://0.0.0.0:") and emulated_vehicle.sysid == 1 + emulated_vehicle.instance
+''')
+
+
+def test_a_users_mavsdk_test_passes_against_the_fixture(tmp_path):
+    (tmp_path / "test_user.py").write_text(USER_TEST)
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTEST_DISABLE_PLUGIN_AUTOLOAD="1")
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "hil.pytest_plugin", "-p", "no:cacheprovider",
+                        str(tmp_path / "test_user.py")], cwd=tmp_path, env=env, capture_output=True, text=True,
+                       timeout=180)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    assert "2 passed" in r.stdout
+
+
+def test_context_manager_stops_the_vehicle_on_exit():
+    from hil.testing import _ports_free, emulated_vehicle
+
+    with emulated_vehicle(speed=5) as vehicle:
+        n = vehicle.instance
+        assert not _ports_free(n)  # the emulator holds its ports
+        assert "emulate: ready" in vehicle.log.read_text()
+    assert _ports_free(n)
