@@ -22,7 +22,6 @@ import dataclasses
 import json
 import time
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any, Mapping
 
 PARAMS_JSON = "params.json"
@@ -49,14 +48,10 @@ def gain_defaults(controller: str | None = None) -> dict[str, float]:
 
 
 def emulator_defaults(controller: str, sysid: int) -> dict[str, float]:
-    """Return the parameter table of a freshly booted `hil emulate` (its own table, with default gains)."""
-    from firmware_model.crazyflie.controllers import CONTROLLERS
-    from firmware_model.px4.handlers import build_params
+    """Return the parameter table of a freshly booted `hil emulate` (its own table: a socket-free core)."""
+    from firmware_model.px4.core import CoreConfig, VehicleCore
 
-    boot = SimpleNamespace(config=SimpleNamespace(sysid=sysid, controller=controller),
-                           commander=SimpleNamespace(armed=False),
-                           gain_value=lambda c, i: float(CONTROLLERS[c].gains[i].default))
-    table = build_params(boot)  # type: ignore[arg-type]  (reads only these attributes while building)
+    table = VehicleCore(CoreConfig(sysid=sysid, controller=controller)).params
     return {table.by_index(i).name: float(table.by_index(i).value) for i in range(len(table))}
 
 
