@@ -278,6 +278,8 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     from hil.rundir import fence_record
 
     extra = {**_extra_metrics(opts, session, outcome, client), "fence": fence_record(profile)}
+    if outputs.tap.errors:  # session.mcap, the view or the setpoint key failed mid-flight (the flight went on)
+        extra["observer_errors"] = dict(outputs.tap.errors)
     metrics = writer.finish(extra)
     summary = summary_table(metrics, outcome, out)
     outputs.stop_view(out)

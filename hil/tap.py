@@ -27,7 +27,7 @@ import threading
 import time
 from typing import Any, Callable, Mapping, Protocol, Sequence
 
-from firmware_model.wire import frames, px4
+from firmware_model.wire import frames, mavlink
 
 _VEC3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
 _VEC3_OR_NULL = {"anyOf": [_VEC3, {"type": "null"}]}
@@ -76,7 +76,6 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "kind": {"type": "string", "description": "phase | log | failsafe | end | config"},
         "text": {"type": "string"}}, ("kind", "text")),
 }
-VISION_BIT = 128  # MAV_SYS_STATUS_SENSOR_VISION_POSITION
 
 
 class Sink(Protocol):
@@ -154,7 +153,7 @@ class Tap:
         t = msg.time_boot_ms / 1000.0
         doc: dict[str, Any] = {"t": t, "pos": _v(frames.ned_to_zup(msg.x, msg.y, msg.z)), "vel": None, "acc": None,
                                "yaw": round(frames.yaw_ned_to_zup(msg.yaw), 6)}
-        if msg.type_mask == px4.TYPEMASK_POSITION_VELOCITY_ACCEL:
+        if msg.type_mask == mavlink.TYPEMASK_POSITION_VELOCITY_ACCEL:
             doc["vel"] = _v(frames.ned_to_zup(msg.vx, msg.vy, msg.vz))
             doc["acc"] = _v(frames.ned_to_zup(msg.afx, msg.afy, msg.afz))
         self._last_setpoint_t = t
@@ -181,11 +180,15 @@ PHASES = ("connect", "preflight", "arm", "takeoff", "offboard", "settle", "repla
 
 
 def _heartbeat(msg: Any) -> tuple[str, dict[str, Any] | None]:
-    if msg.get_srcComponent() != 1 or msg.type == 6:  # not the autopilot (MAV_TYPE_GCS = 6)
-        return "/vehicle/heartbeat", None
-    mode = px4.FlightMode.from_custom_mode(int(msg.custom_mode))
-    return "/vehicle/heartbeat", {"mode": mode.name if mode is not None else str(int(msg.custom_mode)),
-                                  "armed": bool(msg.base_mode & 128), "system_status": int(msg.system_status)}
+    from hil.dialect import dialect_for
+
+    if msg.get_srcComponent() != mavlink.AUTOPILOT_COMPID or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+        return "/vehicle/heartbeat", None  # a GCS or a companion, not the vehicle
+    d = dialect_for(msg.autopilot)
+    cm = int(msg.custom_mode)
+    return "/vehicle/heartbeat", {"mode": d.mode_name(cm) if d is not None else str(cm),
+                                  "armed": bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
+                                  "system_status": int(msg.system_status)}
 
 
 def _statustext(msg: Any) -> tuple[str, dict[str, Any]]:
@@ -203,7 +206,7 @@ _RECEIVED: dict[str, Callable[[Any], tuple[str, dict[str, Any] | None]]] = {
     "SYS_STATUS": lambda m: ("/vehicle/sys_status", {
         "present": int(m.onboard_control_sensors_present), "enabled": int(m.onboard_control_sensors_enabled),
         "health": int(m.onboard_control_sensors_health),
-        "vision_ok": bool(m.onboard_control_sensors_health & VISION_BIT)}),
+        "vision_ok": bool(m.onboard_control_sensors_health & mavlink.SENSOR_VISION_POSITION)}),
     "EXTENDED_SYS_STATE": lambda m: ("/vehicle/landed_state", {"landed_state": int(m.landed_state)}),
     "STATUSTEXT": _statustext,
 }

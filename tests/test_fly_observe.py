@@ -20,11 +20,11 @@ from browser import SOURCE_LENGTH_JS, TEXT_JS, chromium
 from fly_support import Running, hil, metrics
 from instances import held_instance
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 SPEED = 4.0
-# The estimate timeout (0.2 s of vehicle time) is 50 ms of host time at 4x: a browser rendering on the same two
-# loaded cores can starve the host that long, so the viewed flight runs at 2x (100 ms), as a lab's would at 1x.
-VIEWED_SPEED = 2.0
+# The failsafe timeouts are vehicle time (estimate 0.2 s, link 1 s): at 4x a browser rendering on the same two
+# loaded cores can starve the host past them, so the viewed flight runs in real time, as a lab's does.
+VIEWED_SPEED = 1.0
 
 
 def _fly(out, n: int, *extra: str, speed: float = SPEED) -> Running:
