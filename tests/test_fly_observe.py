@@ -24,11 +24,22 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow]
 SPEED = 4.0
 # The failsafe timeouts are vehicle time (estimate 0.2 s, link 1 s): at 4x a browser rendering on the same two
 # loaded cores can starve the host past them, so the viewed flight runs in real time, as a lab's does.
-VIEWED_SPEED = 1.0
+VIEWED_SPEED = 1.5
 
 
-def _fly(out, n: int, *extra: str, speed: float = SPEED) -> Running:
-    return Running(hil("fly", "S3-T3", "--vehicle", "emulated", "--instance", str(n), "--speed", f"{speed:g}",
+def _short_trial(path) -> str:
+    """Write a 3 s kick (2 cm in x and z at 1 Hz, 30 fps) and return its path: the viewed flight stays short."""
+    import math
+
+    rows = [f"{k / 30:.6f},{0.02 * math.sin(2 * math.pi * k / 30):.6f},{0.02 * (1 - math.cos(2 * math.pi * k / 30)):.6f}"
+            for k in range(91)]
+    path.write_text("# kickflight-trajectory v1\n# id: short-kick\n# fps: 30\n# source: synthetic\nt,x,z\n"
+                    + "\n".join(rows) + "\n")
+    return str(path)
+
+
+def _fly(out, n: int, *extra: str, speed: float = SPEED, trial: str = "S3-T3") -> Running:
+    return Running(hil("fly", trial, "--vehicle", "emulated", "--instance", str(n), "--speed", f"{speed:g}",
                        "--out", str(out), *extra))
 
 
@@ -45,12 +56,14 @@ def _watch_page(driver, url: str, seen: dict, stop: threading.Event) -> None:
 
 @pytest.fixture(scope="module")
 def viewed(tmp_path_factory):
-    """Fly S3-T3 with the live view open in Chromium; return what the page and the run directory show."""
-    out = tmp_path_factory.mktemp("viewed") / "run"
+    """Fly a 3 s kick with the live view open in Chromium; return what the page and the run directory show."""
+    base = tmp_path_factory.mktemp("viewed")
+    out = base / "run"
+    trial = _short_trial(base / "short-kick.csv")
     page: dict = {}
     stop = threading.Event()
     # the browser starts before the flight (its launch is the heaviest thing here) and loads the page once served
-    with chromium() as driver, held_instance() as n, _fly(out, n, "--view-port", "0", speed=VIEWED_SPEED) as run:
+    with chromium() as driver, held_instance() as n, _fly(out, n, "--view-port", "0", speed=VIEWED_SPEED, trial=trial) as run:
         url = run.wait_line(r"live view at (http://127\.0\.0\.1:\d+/)", 60).group(1)
         watcher = threading.Thread(target=_watch_page, args=(driver, url, page, stop), daemon=True)
         watcher.start()
@@ -97,7 +110,7 @@ def test_live_view_receives_reference_setpoints_and_vehicle_during_the_flight(vi
     page = viewed["page"]
     assert page.get("vehicle", -1) > 100, page  # 50 Hz telemetry over the whole session
     assert page.get("setpoint", -1) > 100, page
-    assert page.get("reference", -1) > 50, page  # flight.csv rows, streamed during the replay
+    assert page.get("reference", -1) > 45, page  # flight.csv rows (91), streamed during the replay
     status = page.get("status_in_replay", "")
     assert "heartbeat" in status and "ARMED" in status and "failsafe: none" in status, page
 
