@@ -4,6 +4,7 @@ One file describes one lab set-up (``shared/CONTRACT.md``, "Lab profile")::
 
     [placement]  origin = [x, y, z] (m), scale
     [fence]      min = [x, y, z], max = [x, y, z] (m), margin (m)
+    [geo]        origin = [lat deg, lon deg, alt m AMSL] of the lab floor (default: PX4 SITL's home)
     [limits]     max_speed (m/s), max_accel (m/s^2), max_deviation (m)
     [failsafe]   action = "land" | "hold", mocap_timeout_s, link_timeout_s
     [vehicle]    raw overrides of the emulated vehicle's parameters
@@ -78,6 +79,14 @@ class Failsafe:
 
 
 @dataclass(frozen=True)
+class Geo:
+    """Where the lab is on Earth: the emulated vehicle's global position and home derive from it."""
+
+    origin: tuple[float, float, float] | None = None  # (lat deg, lon deg, alt m AMSL) of the lab floor's origin;
+    # None: PX4 SITL's default home (firmware_model.px4.geo.PX4_SITL_HOME), as a simulated GPS would report
+
+
+@dataclass(frozen=True)
 class LabProfile:
     """A validated lab profile; build it with `load_profile`."""
 
@@ -87,6 +96,7 @@ class LabProfile:
     failsafe: Failsafe = Failsafe()
     vehicle: Mapping[str, float] = field(default_factory=dict, hash=False)  # raw [vehicle] overrides, validated by firmware_model
     source: str = "defaults"  # the profile's path, or "defaults"
+    geo: Geo = Geo()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "vehicle", MappingProxyType(dict(self.vehicle)))
@@ -100,6 +110,7 @@ _SCHEMA: dict[str, dict[str, str]] = {
     "fence": {"min": "vec3", "max": "vec3", "margin": "number"},
     "limits": {"max_speed": "number", "max_accel": "number", "max_deviation": "number"},
     "failsafe": {"action": "action", "mocap_timeout_s": "number", "link_timeout_s": "number"},
+    "geo": {"origin": "vec3"},
 }
 _AXES = "xyz"
 
@@ -154,7 +165,11 @@ def profile_from_mapping(doc: Mapping[str, Any], source: str = "<profile>") -> L
     limits = Limits(**values["limits"])
     failsafe = Failsafe(**values["failsafe"])
     _check_values(source, placement, fence, limits, failsafe)
-    return LabProfile(placement, fence, limits, failsafe, vehicle, source)
+    geo = Geo(**values["geo"])
+    if geo.origin is not None and not (-90.0 <= geo.origin[0] <= 90.0 and -180.0 <= geo.origin[1] <= 180.0):
+        raise InputError(f"{source}: [geo] origin: [latitude, longitude, altitude] must have latitude within "
+                         f"-90..90 and longitude within -180..180 degrees, not {list(geo.origin)}")
+    return LabProfile(placement, fence, limits, failsafe, vehicle, source, geo)
 
 
 def _toml_where(message: str) -> str:

@@ -34,6 +34,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
+from firmware_model.px4.geo import PX4_SITL_HOME
 from firmware_model.wire.mavlink import (  # noqa: F401 (the commander's answers; tests import them from here)
     MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED, MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_UNSUPPORTED,
 )
@@ -46,7 +47,7 @@ TAKEOFF_SPEED_MPS = 0.5  # m/s climb; PX4 MPC_TKO_SPEED is 1.5 for 1-2 kg vehicl
 TAKEOFF_EASE_PER_S = 1.5  # 1/s: the last metre of the climb slows as exp(-1.5 t)
 LAND_SPEED_MPS = 0.4  # m/s descent; PX4 MPC_LAND_SPEED 0.7, slowed for the same reason
 TAKEOFF_REACHED_M = 0.05  # m from the takeoff altitude: "reached", then Hold (PX4 uses the altitude acceptance radius)
-ORIGIN_AMSL_M = 0.0  # m AMSL of the lab frame's z = 0 (no GPS in a lab: GPS_GLOBAL_ORIGIN 0 N 0 E 0 m)
+ORIGIN_AMSL_M = PX4_SITL_HOME.alt_m  # m AMSL of the lab frame's z = 0 unless the profile's [geo] origin says
 OFFBOARD_TAKEOFF_M = 0.1  # m above the ground a setpoint must ask for before a landed vehicle spins up and leaves
 POS_FS_DELAY_S = 1.0  # s without position estimate in the air before the Land failsafe (PX4 COM_POS_FS_DELAY)
 YAW_RATE_MAX = math.radians(200.0)  # rad/s, PX4 MC_YAWRATE_MAX default
@@ -90,9 +91,11 @@ class Target:
 class Commander:
     """The mode and arming state machine; ``param`` reads a PX4 parameter by name."""
 
-    def __init__(self, param: Callable[[str], float], home: Vec3, yaw: float = 0.0) -> None:
+    def __init__(self, param: Callable[[str], float], home: Vec3, yaw: float = 0.0,
+                 origin_amsl_m: float = ORIGIN_AMSL_M) -> None:
         self._param = param
         self.home = home
+        self.origin_amsl_m = origin_amsl_m  # m AMSL of the lab floor (the geo-origin's altitude)
         self.mode = FlightMode.HOLD  # PX4 SITL without RC boots showing Hold
         self.armed = False
         self.landed = True
@@ -181,7 +184,7 @@ class Commander:
     @property
     def home_amsl(self) -> float:
         """Return home's altitude AMSL (m), as HOME_POSITION reports it."""
-        return ORIGIN_AMSL_M + self.home[2]
+        return self.origin_amsl_m + self.home[2]
 
     def takeoff(self, altitude: float) -> int:
         """Return the MAV_RESULT of NAV_TAKEOFF: climb to ``altitude`` AMSL (m); NaN: MIS_TAKEOFF_ALT above home."""
@@ -198,7 +201,7 @@ class Commander:
         if self.mode is FlightMode.TAKEOFF:
             return MAV_RESULT_ACCEPTED
         self.mode = FlightMode.TAKEOFF
-        self._start_takeoff(altitude - ORIGIN_AMSL_M if math.isfinite(altitude) else None)
+        self._start_takeoff(altitude - self.origin_amsl_m if math.isfinite(altitude) else None)
         return MAV_RESULT_ACCEPTED
 
     def land(self) -> int:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.px4 import telemetry
 from firmware_model.px4.commander import OBL_ACTIONS, Commander, Estimate
+from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin
 from firmware_model.px4.params import (
     MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Param, ParamTable, in_range, one_of,
 )
@@ -37,6 +38,7 @@ class CoreConfig:
     estimate_dropout: tuple[float, float] | None = None  # (start, duration) s of vehicle time
     start_pos: Vec3 = (0.0, 0.0, 0.0)  # m, lab frame: where the vehicle boots on the floor
     seed: int = 0
+    geo: GeoOrigin = PX4_SITL_HOME  # where the lab's origin is on Earth (GLOBAL_POSITION_INT, HOME_POSITION)
 
 
 class VehicleCore:
@@ -48,7 +50,7 @@ class VehicleCore:
         self.home: Vec3 = (c.start_pos[0], c.start_pos[1], c.params.ground_z)
         self.stack: FlightStack = stack if stack is not None else EmulatedCrazyflie(
             c.params, c.controller, self.home, seed=c.seed, external_estimate=c.external_estimate)
-        self.commander = Commander(self._param, self.home)
+        self.commander = Commander(self._param, self.home, origin_amsl_m=c.geo.alt_m)
         self.params = build_params(self)
         self.est_valid = True
         self._frozen = False  # the estimate held still by a --estimate-dropout window
@@ -121,7 +123,7 @@ class VehicleCore:
         """Return the telemetry snapshot of now (``load``: the loop's busy fraction, SYS_STATUS.load)."""
         cmd = self.commander
         return telemetry.Snapshot(self.t, self.stack.estimate(), self.est_valid, cmd.armed, cmd.mode,
-                                  self.landed_state(), self.home, load)
+                                  self.landed_state(), self.home, load, self.config.geo)
 
 
 def build_params(core: VehicleCore) -> ParamTable:

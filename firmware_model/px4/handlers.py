@@ -151,7 +151,10 @@ class MessageHandler:
         retry = last is not None and last[0] == sig and now - last[1] < RETRY_WINDOW_S
         # a refused command asked again with confirmation 0 is a new attempt (the state may have changed);
         # MAVSDK marks retransmissions with confirmation > 0; an accepted one is never done twice
-        if retry and (last[2] == MAV_RESULT_ACCEPTED or getattr(msg, "confirmation", 0) > 0):
+        # a request for a message is answered every time, as PX4 does: MAVSDK's info plugin asks again when it
+        # starts (lazily, within a second of connecting) and waits only 0.5 s for AUTOPILOT_VERSION
+        if retry and msg.command not in _ANSWERED_EVERY_TIME and (
+                last[2] == MAV_RESULT_ACCEPTED or getattr(msg, "confirmation", 0) > 0):
             result, after = last[2], None
         else:
             result, after = self._execute(msg.command, params)
@@ -371,6 +374,8 @@ class MessageHandler:
             link.mav.command_ack_send(msg.command, MAV_RESULT_ACCEPTED, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
             link.mav.message_interval_send(msgid, sched.interval_us(msgid))
 
+
+_ANSWERED_EVERY_TIME = (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES)
 
 _DISPATCH = {
     M.MAVLINK_MSG_ID_COMMAND_LONG: MessageHandler._command_long,

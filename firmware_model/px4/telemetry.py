@@ -26,8 +26,9 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from firmware_model.wire import frames  # noqa: E402
 from firmware_model.px4.commander import (  # noqa: E402
-    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, ORIGIN_AMSL_M,
+    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED,
 )
+from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin, global_position  # noqa: E402
 from firmware_model.wire.px4 import FlightMode  # noqa: E402
 
 M = mavlink2
@@ -37,11 +38,13 @@ STREAMED = (
     M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
     M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_SYSTEM_TIME,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_GPS_RAW_INT,
     M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,  # not streamed by default; on request or SET_MESSAGE_INTERVAL
 )
 _SLOW = {M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
-         M.MAVLINK_MSG_ID_HOME_POSITION: 2.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0}
-_FAST = (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION)
+         M.MAVLINK_MSG_ID_HOME_POSITION: 2.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0}
+_FAST = (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+         M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
 API_INTERVALS = {**_SLOW, **{m: 0.02 for m in _FAST}}  # s
 GCS_INTERVALS = {**_SLOW, **{m: 0.1 for m in _FAST}}  # s
 
@@ -51,6 +54,10 @@ _SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL |
             | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
             | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_AHRS)
 VISION = M.MAV_SYS_STATUS_SENSOR_VISION_POSITION  # 128
+# The global position is the lab estimate placed at the geo-origin; SYS_STATUS reports it as GPS, the bit MAVSDK's
+# health.is_global_position_ok reads (telemetry_impl.cpp: present and healthy), as PX4 SITL's simulated GPS.
+GPS = M.MAV_SYS_STATUS_SENSOR_GPS  # 32
+GPS_SATELLITES = 10  # what PX4 SITL's simulated GPS reports
 PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
 
 # PX4 v1.15.0 release (major<<24 | minor<<16 | patch<<8 | FIRMWARE_VERSION_TYPE_OFFICIAL): the PX4 behaviour emulated
@@ -125,10 +132,11 @@ class StreamSchedule:
 class Snapshot:
     """The state a batch of messages is filled from, in MAVLink's frames (built once per tick when needed)."""
 
-    __slots__ = ("t", "ms", "pos", "vel", "q", "rpy", "rates", "valid", "armed", "mode", "landed_state", "home", "load")
+    __slots__ = ("t", "ms", "pos", "vel", "q", "rpy", "rates", "valid", "armed", "mode", "landed_state", "home", "load",
+                 "geo")
 
     def __init__(self, t: float, est: Any, valid: bool, armed: bool, mode: FlightMode, landed_state: int,
-                 home: tuple[float, float, float], load: float) -> None:
+                 home: tuple[float, float, float], load: float, geo: GeoOrigin = PX4_SITL_HOME) -> None:
         self.t = t
         self.ms = int(t * 1000.0) & 0xFFFFFFFF
         self.pos = frames.zup_to_ned(*est.pos)
@@ -142,6 +150,7 @@ class Snapshot:
         self.landed_state = landed_state
         self.home = frames.zup_to_ned(*home)
         self.load = load
+        self.geo = geo  # where the lab's origin is on Earth
 
 
 def send(mav: mavlink2.MAVLink, msgid: int, s: Snapshot) -> None:
@@ -157,28 +166,58 @@ def send(mav: mavlink2.MAVLink, msgid: int, s: Snapshot) -> None:
     elif msgid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
         mav.attitude_quaternion_send(s.ms, *s.q, *s.rates, (0.0, 0.0, 0.0, 0.0))
     elif msgid == M.MAVLINK_MSG_ID_SYS_STATUS:
-        vision = VISION if s.valid else 0
-        prearm = PREARM if s.valid else 0
-        present = _SENSORS | VISION | PREARM
-        mav.sys_status_send(present, _SENSORS | VISION | PREARM, _SENSORS | vision | prearm,
-                            int(min(1000.0, s.load * 1000.0)), 3900, -1, -1, 0, 0, 0, 0, 0, 0)
+        ok = VISION | PREARM | GPS if s.valid else 0
+        present = _SENSORS | VISION | PREARM | GPS
+        mav.sys_status_send(present, present, _SENSORS | ok, int(min(1000.0, s.load * 1000.0)), 3900, -1, -1,
+                            0, 0, 0, 0, 0, 0)
     elif msgid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
         mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
-    elif msgid == M.MAVLINK_MSG_ID_HOME_POSITION:
-        # no GPS in a lab: latitude/longitude 0; altitude AMSL = the lab frame's z (origin at ORIGIN_AMSL_M), so
-        # NAV_TAKEOFF's AMSL param7 means the same to a host reading this as to the commander
-        alt_mm = round((ORIGIN_AMSL_M - s.home[2]) * 1000.0)
-        mav.home_position_send(0, 0, alt_mm, *s.home, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, int(s.t * 1e6))
-    elif msgid == M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
-        mav.gps_global_origin_send(0, 0, round(ORIGIN_AMSL_M * 1000.0), int(s.t * 1e6))
+    elif msgid in _GLOBAL:
+        _GLOBAL[msgid](mav, s)
     elif msgid == M.MAVLINK_MSG_ID_SYSTEM_TIME:
         mav.system_time_send(int(time.time() * 1e6), s.ms)
     elif msgid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
         send_autopilot_version(mav)
 
 
+def _global_position_int(mav: mavlink2.MAVLink, s: Snapshot) -> None:
+    if not s.valid:
+        return  # no estimate, no global position (as LOCAL_POSITION_NED)
+    lat, lon, alt = global_position(s.geo, *s.pos)
+    rel_mm = round((s.home[2] - s.pos[2]) * 1000.0)  # above home
+    hdg = round((math.degrees(s.rpy[2]) % 360.0) * 100.0) % 36000
+    vx, vy, vz = (round(v * 100.0) for v in s.vel)
+    mav.global_position_int_send(s.ms, lat, lon, alt, rel_mm, vx, vy, vz, hdg)
+
+
+def _gps_raw_int(mav: mavlink2.MAVLink, s: Snapshot) -> None:
+    lat, lon, alt = global_position(s.geo, *s.pos)
+    fix = M.GPS_FIX_TYPE_3D_FIX if s.valid else M.GPS_FIX_TYPE_NO_FIX
+    speed = round(math.hypot(s.vel[0], s.vel[1]) * 100.0)
+    cog = round((math.degrees(math.atan2(s.vel[1], s.vel[0])) % 360.0) * 100.0) % 36000
+    mav.gps_raw_int_send(int(s.t * 1e6), fix, lat, lon, alt, 100, 100, speed, cog,
+                         GPS_SATELLITES if s.valid else 0)
+
+
+def _home_position(mav: mavlink2.MAVLink, s: Snapshot) -> None:
+    # home is where the vehicle booted, on the lab floor; its AMSL altitude is the geo-origin's plus its height
+    # (the commander reads NAV_TAKEOFF's AMSL param7 against the same origin)
+    lat, lon, alt = global_position(s.geo, *s.home)
+    mav.home_position_send(lat, lon, alt, *s.home, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, int(s.t * 1e6))
+
+
+def _gps_global_origin(mav: mavlink2.MAVLink, s: Snapshot) -> None:
+    lat, lon, alt = global_position(s.geo, 0.0, 0.0, 0.0)
+    mav.gps_global_origin_send(lat, lon, alt, int(s.t * 1e6))
+
+
+_GLOBAL = {M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _global_position_int, M.MAVLINK_MSG_ID_GPS_RAW_INT: _gps_raw_int,
+           M.MAVLINK_MSG_ID_HOME_POSITION: _home_position, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: _gps_global_origin}
+
+
 def send_autopilot_version(mav: mavlink2.MAVLink) -> None:
     """Send AUTOPILOT_VERSION with PX4's capability bits and a per-instance uid."""
     sysid = mav.srcSystem
-    mav.autopilot_version_send(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, b"kickflgt", b"\0" * 8, b"\0" * 8,
+    # flight_custom_version is PX4's git hash (8 bytes, MAVSDK shows its first 3 as the vendor version): none here
+    mav.autopilot_version_send(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, b"\0" * 8, b"\0" * 8, b"\0" * 8,
                                0x1209, 0x4B46, 0x4B46_0000 + sysid, bytes([sysid]) + b"\0" * 17)

@@ -34,6 +34,7 @@ from firmware_model.crazyflie.controllers import get_controller
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.px4 import telemetry
 from firmware_model.px4.core import CoreConfig, VehicleCore
+from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin
 from firmware_model.px4.handlers import MessageHandler
 from firmware_model.px4.link import LinkFaults, MavlinkLink
 from firmware_model.px4.stack import TICK_HZ
@@ -66,6 +67,7 @@ class VehicleConfig:
     start_pos: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, lab frame: where the vehicle boots on the floor
     duration_s: float | None = None  # stop after this much vehicle time (benchmarks); None = until stopped
     seed: int = 0
+    geo: GeoOrigin = PX4_SITL_HOME  # the lab's geo-origin (profile [geo] origin)
 
     def __post_init__(self) -> None:
         if not (0 <= self.instance <= MAX_INSTANCE):
@@ -117,7 +119,7 @@ class Vehicle:
         c = config
         self.core = VehicleCore(CoreConfig(
             sysid=c.sysid, controller=c.controller, params=c.params, external_estimate=c.mocap == "zenoh",
-            estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed))
+            estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed, geo=c.geo))
         self.links: list[MavlinkLink] = []
         self.counters: dict[str, object] = {}  # link name -> LinkCounters, filled by close()
         pt = ports(c.instance)

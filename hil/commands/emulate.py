@@ -61,6 +61,12 @@ def _dropout(text: str | None) -> tuple[float, float] | None:
     return (start, duration)
 
 
+def _geo(profile):
+    from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin
+
+    return PX4_SITL_HOME if profile.geo.origin is None else GeoOrigin(*profile.geo.origin)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run `hil emulate`; return the exit code."""
     from firmware_model.px4.link import LinkFaults
@@ -79,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         zenoh_config=args.zenoh_config, faults=LinkFaults(args.latency_ms / 1000.0, args.loss),
         estimate_dropout=_dropout(args.estimate_dropout), truth_log=args.truth_log, truth_rate_hz=args.truth_rate,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
-        duration_s=args.duration, seed=args.seed,
+        duration_s=args.duration, seed=args.seed, geo=_geo(profile),
     )
     stopping = []
 
