@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """MAVSDK's offboard position example (MAVSDK-Python examples/offboard_position_ned.py), on the native MAVSDK 4 API.
 
-The flight is the original's, step for step: arm, send one setpoint, start
-offboard, fly four NED setpoints, stop offboard. The only change is the
+The flight is the original's, step for step: wait for a global position
+estimate and home (the emulator's come from the lab geo-origin), arm, send
+one setpoint, start offboard, fly four NED setpoints, stop offboard. The only change is the
 connection: ``udpin://0.0.0.0:14540`` by default (PX4 SITL instance 0, or
 `hil emulate`), or the URL given as the first argument (instance N listens on
 14540+N). With mavsdk >= 4 the gRPC ``System().connect()`` became
@@ -18,6 +19,7 @@ import sys
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, PositionNedYaw
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 
 async def run():
@@ -35,6 +37,15 @@ async def run():
     print("-- Connected to drone!")
     action = ActionAsync(drone)
     offboard = OffboardAsync(drone)
+    telemetry = TelemetryAsync(drone)
+
+    print("Waiting for drone to have a global position estimate...")
+    while True:
+        health = await telemetry.health()
+        if health.is_global_position_ok and health.is_home_position_ok:
+            print("-- Global position estimate OK")
+            break
+        await asyncio.sleep(0.1)
 
     print("-- Arming")
     await action.arm()

@@ -94,7 +94,7 @@ def test_mavsdk_arms_takes_off_flies_offboard_holds_lands_and_disarms():
     finally:
         assert emu.stop() == 0
     assert out["connected_mode"] == FlightMode.HOLD  # what PX4 SITL shows before a flight
-    assert out["global_ok"] is False  # no GPS in a lab, as PX4 on mocap only
+    assert out["global_ok"] is True  # the global position of the lab geo-origin, as PX4 SITL's simulated GPS
     assert out["after_takeoff_down"] == pytest.approx(-1.0, abs=0.06)  # MIS_TAKEOFF_ALT = 1 m
     assert len(out["hold_errors"]) > 10
     assert max(out["hold_errors"]) < 0.05, f"hold error up to {max(out['hold_errors']):.3f} m"
