@@ -131,7 +131,7 @@ def test_set_message_interval_changes_the_stream_rate_in_vehicle_time(conn):
     gaps = [b - a for a, b in zip(stamps, stamps[1:])]
     assert all(95 <= g <= 105 for g in gaps), gaps  # 10 Hz of vehicle time
     assert command(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 0) == M.MAV_RESULT_ACCEPTED
-    assert command(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GPS_RAW_INT, 100_000) == M.MAV_RESULT_UNSUPPORTED
+    assert command(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_BATTERY_STATUS, 100_000) == M.MAV_RESULT_UNSUPPORTED
 
 
 def test_offboard_refused_without_setpoint_stream(conn):

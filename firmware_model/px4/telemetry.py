@@ -4,8 +4,9 @@ Rates are in vehicle time (so at ``--speed S`` a host following time_boot_ms
 sees the same stream, only sooner). Defaults: the API link gets
 LOCAL_POSITION_NED, ATTITUDE and ATTITUDE_QUATERNION at 50 Hz (PX4's onboard
 link streams them at 30-50 Hz), the GCS link at 10 Hz; both get HEARTBEAT,
-SYS_STATUS, EXTENDED_SYS_STATE and SYSTEM_TIME at 1 Hz and HOME_POSITION at
-0.5 Hz. MAV_CMD_SET_MESSAGE_INTERVAL changes a link's rate of any of them
+SYS_STATUS, EXTENDED_SYS_STATE, SYSTEM_TIME and GPS_RAW_INT at 1 Hz,
+GLOBAL_POSITION_INT at 10 Hz and HOME_POSITION at 0.5 Hz (the global ones
+from the lab geo-origin, ``firmware_model.px4.geo``). MAV_CMD_SET_MESSAGE_INTERVAL changes a link's rate of any of them
 (fastest 200 Hz: the commander tick).
 
 While the position estimate is invalid (no mocap, an injected dropout)
@@ -43,10 +44,12 @@ STREAMED = (
 )
 _SLOW = {M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
          M.MAVLINK_MSG_ID_HOME_POSITION: 2.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0}
-_FAST = (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
-         M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
-API_INTERVALS = {**_SLOW, **{m: 0.02 for m in _FAST}}  # s
-GCS_INTERVALS = {**_SLOW, **{m: 0.1 for m in _FAST}}  # s
+_FAST = (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION)
+# GLOBAL_POSITION_INT at 10 Hz on both links (PX4's onboard mode streams 50 Hz): a lab host flies on the local
+# position; the global one is for MAVSDK's and QGroundControl's maps, and a sped-up emulator multiplies every rate
+_GLOBAL_S = {M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1}
+API_INTERVALS = {**_SLOW, **{m: 0.02 for m in _FAST}, **_GLOBAL_S}  # s
+GCS_INTERVALS = {**_SLOW, **{m: 0.1 for m in _FAST}, **_GLOBAL_S}  # s
 
 # SYS_STATUS sensor bits (MAV_SYS_STATUS_SENSOR): what a Crazyflie 2.x has (BMI088 IMU, BMP388 baro, no mag)
 _SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
