@@ -29,6 +29,7 @@ from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_ve
 from trajectories.errors import FlightAborted, InputError, SafetyRefusal
 
 READY_PREFIX = "emulate: ready"
+NOT_STARTED = "not started"  # metrics.json fly.result of a run that never armed: nothing to score
 EMULATOR_READY_TIMEOUT_S = 120.0  # s: a cold numba cache compiles the flight stack first
 BRIDGE_READY_TIMEOUT_S = 30.0
 
@@ -193,7 +194,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
         outputs = FlyOutputs.open(out, client, labels={"trajectory": traj.id, "controller": opts.controller,
                                                        "mode": mode, "vehicle": vehicle_label},
                                   profile=profile, plan=plan, view_port=opts.view_port, say=progress.line)
-    except InputError:
+    except (InputError, FlightAborted):  # a bad option, or a tcp: vehicle that is not there: nothing flew
         if client is not None:
             client.close()
         if created:
@@ -301,7 +302,7 @@ def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) ->
         "safety": {"clamped": int(stats.clamped) if stats else 0, "breaches": int(stats.breaches) if stats else 0,
                    "failsafe": outcome.failsafe},
         "fly": {
-            "result": "completed" if outcome.completed else "aborted",
+            "result": "completed" if outcome.completed else ("aborted" if outcome.armed else NOT_STARTED),
             "reason": outcome.reason,
             "phase": outcome.phase,
             "speed": opts.speed,
@@ -331,6 +332,9 @@ def summary_table(metrics: Any, outcome: Any, out: Path) -> str:
     j = m.send_jitter_ms or {}
     s = m.safety
     fs = s.get("failsafe")
+    if (m.extra.get("fly") or {}).get("result") == NOT_STARTED:
+        return (f"{m.trajectory} {m.controller} ({m.mode}, {m.vehicle}): NOT STARTED: {outcome.reason}\n"
+                f"run directory: {out} (logs only, nothing was flown)")
     lines = [
         f"{m.trajectory} {m.controller} ({m.mode}, {m.vehicle}): "
         f"{'completed' if outcome.completed else 'ABORTED: ' + str(outcome.reason)}",

@@ -72,6 +72,13 @@ def render_markdown(metrics: Mapping[str, Any], plots: Sequence[Path], extra_fil
         cells = [_num(None if values.get(a) is None else values[a] * scale, fmt) for a in ("x", "z")]
         return f"| {label} | {cells[0]} | {cells[1]} |"
 
+    fly = metrics.get("fly") or {}
+    if fly.get("result") == "not started":
+        return "\n".join([
+            f"# {metrics.get('trajectory')} - {metrics.get('controller')} ({metrics.get('mode')}): not started", "",
+            f"The flight did not start (nothing was armed, nothing to score): {fly.get('reason')}", "",
+            f"- vehicle: {metrics.get('vehicle')}; last phase: {fly.get('phase')}", "",
+            "Files: " + ", ".join(f"[{f}]({f})" for f in ["metrics.json", *extra_files]), ""])
     lines = [
         f"# {metrics.get('trajectory')} - {metrics.get('controller')} ({metrics.get('mode')})",
         "",

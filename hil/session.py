@@ -103,6 +103,7 @@ class Outcome:
     start_error_m: float | None = None  # m, distance from the start point when the replay began
     lost: str | None = None  # why the vehicle stopped answering, if it did (landing then unconfirmed)
     phase: str = "connect"  # the last phase entered
+    armed: bool = False  # the vehicle was seen armed: the flight started (else the run directory says "not started")
 
     @property
     def setpoint_rate_hz(self) -> float | None:
@@ -149,6 +150,7 @@ class Session:
         self.log = log
         self.to = timeouts
         self.before_arm = before_arm  # e.g. read the vehicle's parameters back for params.json
+        self._armed_wall: float | None = None  # host time of the arm command once confirmed; a disarm after is news
         self.scheduler = Scheduler(clock, should_stop=lambda: self.interrupts.count > 0)
         self.monitor: RuntimeMonitor | None = None
         self.airborne = False  # fence and estimate are watched only in the air
@@ -269,6 +271,12 @@ class Session:
             if trig is not None and (flying or trig.action == ABORT):
                 raise _Stop(f"failsafe ({trig.kind}) at vehicle time {trig.t:.2f} s: {trig.cause} -> {trig.action}",
                             trig.action, trig)
+        if self._armed_wall is not None and not self.client.status().armed:
+            # PX4's auto-disarm (COM_DISARM_PRFLT armed but not flying, COM_DISARM_LAND after a landing) or a
+            # disarm by someone else: say what the vehicle said, not just that a later phase timed out
+            texts = self.client.statustexts_since(self._armed_wall)
+            said = f" (vehicle says: {texts[-1]!r})" if texts else ""
+            raise _Stop(f"the vehicle disarmed on its own{said}", "none")
         if self.offboard:
             took_over = self.dialect.failsafe(self.client.status(), FlightMode.OFFBOARD)
             if took_over is not None:
@@ -345,6 +353,8 @@ class Session:
         if result != MAV_RESULT_ACCEPTED:
             raise self._refusal("arming", result, since)
         self._wait("arming confirmed in the heartbeat", self.to.arm_s, lambda: self.client.status().armed)
+        self._armed_wall = since
+        self.outcome.armed = True
 
     def _takeoff(self) -> None:
         self._phase("takeoff")

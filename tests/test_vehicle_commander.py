@@ -112,3 +112,17 @@ def test_yaw_is_kept_on_the_floor_and_slewed_in_the_air():
     c.offboard_setpoint(OffboardSetpoint(0.01, (0.0, 0.0, 1.0), None, None, math.pi / 2, None))
     target = c.update(0.105, air, False)
     assert 0.0 < target.yaw < math.pi / 2  # on its way, at MC_YAWRATE_MAX
+
+
+def test_armed_in_land_without_flying_waits_the_preflight_timeout_and_says_so():
+    # PX4's checkForAutoDisarm: COM_DISARM_LAND only after a takeoff; armed and never flown it is COM_DISARM_PRFLT
+    c = _cmd()
+    c.update(0.0, ON_FLOOR, True)
+    assert c.set_mode(FlightMode.LAND, 0.0) == MAV_RESULT_ACCEPTED
+    assert c.arm(0.0) == MAV_RESULT_ACCEPTED
+    for k in range(1, 96):  # 9.5 s on the floor: past COM_DISARM_LAND (2 s), not COM_DISARM_PRFLT (10 s)
+        c.update(0.1 * k, ON_FLOOR, True)
+    assert c.armed
+    c.update(10.05, ON_FLOOR, True)
+    assert not c.armed
+    assert any("COM_DISARM_PRFLT" in text for _, text in c.messages)

@@ -253,7 +253,9 @@ class Commander:
             if self._landed_since is None:
                 self._landed_since = now
             after = now - self._landed_since
-            if self._flew or self.mode is FlightMode.LAND:
+            # PX4 Commander::checkForAutoDisarm: COM_DISARM_LAND only once it has taken off since arming; armed in
+            # LAND (or any mode) and never flown, it is COM_DISARM_PRFLT, the preflight timeout
+            if self._flew:
                 limit = self._param("COM_DISARM_LAND")
                 if limit > 0.0 and after >= limit:
                     self.disarm(True, "after landing (COM_DISARM_LAND)")
