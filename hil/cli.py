@@ -6,7 +6,7 @@ and sets ``func=run``. Modules import their heavy dependencies inside
 ``run`` so that `hil --help` and argument errors stay fast.
 
 Every failure a user can cause ends as one ``error: ...`` line on stderr and
-the exit code of ``shared/CONTRACT.md``: 0 done, 1 aborted, 2 bad input or
+the exit code of ``docs/CONTRACT.md``: 0 done, 1 aborted, 2 bad input or
 usage, 3 refused by the safety check.
 """
 
@@ -54,7 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run `hil` with ``argv`` (default: sys.argv[1:]) and return the exit code."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # a usage error (its one line already on stderr), or --help / --version
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     try:
         return int(args.func(args) or 0)
     except KickflightError as exc:

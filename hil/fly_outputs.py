@@ -23,15 +23,17 @@ class FlyOutputs:
         self.mcap: Any = None
         self.view: Any = None
         self.setpoints: Any = None
+        self.params: Any = None  # ParamsBeforeArm
         self.clock: Any = None  # the session clock once the session exists: events carry vehicle time
 
     @classmethod
     def open(cls, out: Path, client: Any, *, labels: dict[str, str], profile: Any, plan: Any,
-             view_port: int | None, say: Callable[[str], None]) -> "FlyOutputs":
+             view_port: int | None, say: Callable[[str], None], emulated_instance: int | None) -> "FlyOutputs":
         """Start session.mcap (and the view when ``view_port`` is not None) and observe ``client``."""
         from hil.mcap_log import SESSION_MCAP, McapLog
 
         self = cls(Tap(), say)
+        self.params = ParamsBeforeArm(client, labels["controller"], emulated_instance, out)
         self.mcap = McapLog(out / SESSION_MCAP, metadata=labels)
         self.tap.add(self.mcap)
         if view_port is not None:
@@ -58,23 +60,39 @@ class FlyOutputs:
         clock = self.clock
         self.tap.event(kind, line, clock.now() if clock is not None and clock.synced else None)
 
-    def publish_setpoints(self, zenoh_session: Any, vehicle: str, endpoints: str) -> None:
+    def read_params(self) -> None:
+        """Read the vehicle's parameters back (the session calls this after preflight, before arming)."""
+        self.params.read()
+
+    def publish_setpoints(self, zenoh_session: Any, vehicle: str, configs: dict[str, str]) -> None:
         """Put every setpoint on kickflight/<vehicle>/setpoint, and tell the user how to watch the session."""
         from hil.setpoint_pub import SetpointPublisher
 
+        endpoints = zenoh_endpoints(configs)
         self.setpoints = SetpointPublisher(zenoh_session, vehicle)
         self.tap.add(self.setpoints)
         self.say(f"fly: zenoh: {endpoints}; keys kickflight/{vehicle}/state (filtered mocap), "
                  f"{self.setpoints.key} (every setpoint), mocap/{vehicle}/pose (raw); "
                  f"watch with any zenoh client subscribed to 'kickflight/{vehicle}/**' (README: watching a session)")
 
-    def end(self, summary_line: str) -> None:
-        """Record how the run ended (the view shows it)."""
-        self.tap.event("end", summary_line)
-
-    def close(self) -> None:
-        """Close session.mcap and the setpoint key; the view keeps serving until ``stop_view``."""
+    def close(self, outcome: Any) -> None:
+        """Record how the run ended, close session.mcap and the setpoint key; the view serves until ``stop_view``."""
+        if outcome is None:
+            line = "fly: ended before the session started"
+        else:
+            line = "fly: completed" if outcome.completed else f"fly: ABORTED: {outcome.reason}"
+        self.tap.event("end", line)
         self.tap.close()
+
+    def extra(self, metrics_extra: dict[str, Any], profile: Any) -> dict[str, Any]:
+        """Write params.json; return ``metrics_extra`` with the fence and any observer failure added."""
+        from hil.rundir import fence_record
+
+        self.params.write()
+        out = {**metrics_extra, "fence": fence_record(profile)}
+        if self.tap.errors:  # session.mcap, the view or the setpoint key failed mid-flight (the flight went on)
+            out["observer_errors"] = dict(self.tap.errors)
+        return out
 
     def stop_view(self, directory: Path) -> None:
         """Stop the view's server (the open pages keep their last picture)."""

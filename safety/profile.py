@@ -1,6 +1,6 @@
 """The lab profile (TOML): where trajectories are placed, the fence, the limits, the failsafes.
 
-One file describes one lab set-up (``shared/CONTRACT.md``, "Lab profile")::
+One file describes one lab set-up (``docs/CONTRACT.md``, "Lab profile")::
 
     [placement]  origin = [x, y, z] (m), scale
     [fence]      min = [x, y, z], max = [x, y, z] (m), margin (m)
@@ -22,6 +22,7 @@ and validates them.
 
 from __future__ import annotations
 
+import enum
 import math
 import re
 import tomllib
@@ -29,11 +30,18 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, Mapping
 
-from trajectories.errors import InputError
+from trajectories.errors import InputError, values
 
 Vec3 = tuple[float, float, float]
 
-ACTIONS = ("land", "hold")
+class FailsafeAction(enum.StrEnum):
+    """What the runtime monitor commands on a fence breach or a stale mocap/estimate ([failsafe] action)."""
+
+    LAND = "land"
+    HOLD = "hold"  # hover, then land after the hold bound (or at Ctrl-C)
+
+
+ACTIONS = values(FailsafeAction)
 
 
 @dataclass(frozen=True)
@@ -76,7 +84,7 @@ class Limits:
 class Failsafe:
     """What the runtime monitor does when the flight goes wrong."""
 
-    action: str = "land"  # "land" | "hold": on a fence breach or a stale mocap/estimate
+    action: FailsafeAction = FailsafeAction.LAND  # on a fence breach or a stale mocap/estimate
     mocap_timeout_s: float = 0.2  # s, > 0: mocap/estimate older than this -> action
     link_timeout_s: float = 1.0  # s, > 0: vehicle telemetry older than this -> abort
 
@@ -204,7 +212,7 @@ def _convert(source: str, table: str, key: str, kind: str, value: Any) -> Any:
         return tuple(_number(source, table, f"{key}[{i}]", v) for i, v in enumerate(value))
     if not isinstance(value, str) or value not in ACTIONS:
         raise InputError(f"{source}: [{table}] {key}: must be one of {', '.join(repr(a) for a in ACTIONS)}, not {value!r}")
-    return value
+    return FailsafeAction(value)
 
 
 def _vehicle(source: str, body: Mapping[str, Any]) -> dict[str, float | str]:
