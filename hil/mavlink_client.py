@@ -16,8 +16,6 @@ MAVProxy read.
 
 from __future__ import annotations
 
-import contextlib
-import io
 import os
 import socket
 import struct
@@ -29,6 +27,7 @@ from firmware_model.wire import frames, mavlink
 from firmware_model.wire.statustext import StatusTexts
 from firmware_model.wire.vehicle_url import serial_device
 from hil.dialect import Dialect, FlightMode, dialect_for
+from hil.mavlink_open import open_quietly
 from hil.mavlink_command import PendingCommand
 from hil.mavlink_status import with_heartbeat, with_telemetry
 from hil.tlog import Tlog
@@ -38,7 +37,6 @@ from trajectories.errors import FlightAborted, InputError
 ACK_TIMEOUT_S = 0.5  # MAVSDK's default command timeout
 ACK_TRIES = 3  # sends of one command before giving up (MAVSDK's MavlinkCommandSender default)
 REASON_WAIT_S = 0.3  # s a refusal waits for its STATUSTEXT reason (PX4 sends it and the ACK independently)
-TCP_CONNECT_S = 3.0  # s a tcp: vehicle has to accept the connection (well within the 15 s heartbeat wait of udp)
 
 def _refuse_shared_udp_port(url: str, hostport: str) -> None:
     """InputError if another process listens on this UDP port.
@@ -61,30 +59,6 @@ def _refuse_shared_udp_port(url: str, hostport: str) -> None:
         probe.close()
 
 
-def _await_tcp_listener(url: str, hostport: str, timeout_s: float = TCP_CONNECT_S) -> None:
-    """Return once something accepts TCP connections at HOST:PORT; FlightAborted (one line) after ``timeout_s``.
-
-    A vehicle that is not there is a flight that cannot start (exit 1, as a udp
-    vehicle that never sends a heartbeat), not a malformed option; pymavlink
-    itself would retry silently-but-for-stdout and then raise a bare OSError.
-    """
-    host, _, port = hostport.rpartition(":")
-    if not port.isdigit():
-        raise InputError(f"--vehicle {url}: expected tcp:HOST:PORT")
-    deadline = time.monotonic() + timeout_s
-    why = "no answer"
-    while True:
-        try:
-            socket.create_connection((host or "127.0.0.1", int(port)), timeout=0.5).close()
-            return
-        except OSError as exc:
-            why = exc.strerror or str(exc)
-        if time.monotonic() >= deadline:
-            raise FlightAborted(f"--vehicle {url}: no vehicle accepts TCP connections there ({why.lower()}) "
-                                f"within {timeout_s:g} s (is it running and listening on that port?)")
-        time.sleep(0.25)
-
-
 class MavlinkClient:
     """A MAVLink 2 link to one vehicle, recorded to a tlog; thread-safe for sending."""
 
@@ -96,14 +70,8 @@ class MavlinkClient:
         device, baud = serial_device(url)
         if device.startswith("udpin:"):
             _refuse_shared_udp_port(url, device[len("udpin:"):])
-        if device.startswith("tcp:"):
-            _await_tcp_listener(url, device[len("tcp:"):])
         try:
-            # pymavlink prints its TCP retries ("... sleeping") on stdout: the CLI's stdout is ours
-            with contextlib.redirect_stdout(io.StringIO()):
-                self.conn = mavutil.mavlink_connection(device, baud=baud, source_system=mavlink.GCS_SYSID,
-                                                       source_component=mavlink.GCS_COMPID, dialect="common",
-                                                       autoreconnect=True)
+            self.conn = open_quietly(url, device, baud)
         except Exception as exc:  # pymavlink raises bare OSError/SerialException/ValueError by transport
             raise InputError(f"--vehicle {url}: cannot open the MAVLink link: {exc}") from None
         self._mavlink = mavutil.mavlink

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any, Mapping
@@ -77,11 +78,11 @@ def differences(record: Mapping[str, Any]) -> list[tuple[str, float, float]]:
 
 
 def write_params(directory: str | Path, record: Mapping[str, Any]) -> Path:
-    """Write params.json atomically into ``directory``; return its path."""
-    from hil.rundir import write_atomic
-
+    """Write params.json into ``directory`` (via a temporary file and a rename: readers see all or nothing)."""
     path = Path(directory) / PARAMS_JSON
-    write_atomic(path, json.dumps(dict(record), indent=2, sort_keys=False) + "\n")
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(dict(record), indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
     return path
 
 
