@@ -72,6 +72,8 @@ class MavlinkClient:
             _refuse_shared_udp_port(url, device[len("udpin:"):])
         try:
             self.conn = open_quietly(url, device, baud)
+        except FlightAborted:  # a tcp: vehicle that is not there: the flight cannot start (exit 1)
+            raise
         except Exception as exc:  # pymavlink raises bare OSError/SerialException/ValueError by transport
             raise InputError(f"--vehicle {url}: cannot open the MAVLink link: {exc}") from None
         self._mavlink = mavutil.mavlink
