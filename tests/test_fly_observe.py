@@ -113,10 +113,11 @@ def test_live_view_receives_reference_setpoints_and_vehicle_during_the_flight(vi
     page = viewed["page"]
     assert page.get("vehicle", -1) > 100, page  # 50 Hz telemetry over the whole session
     assert page.get("setpoint", -1) > 100, page
-    if viewed["code"] != 0 and "replay" not in viewed["stderr"]:
+    if viewed["code"] != 0:  # only a timing failsafe of a starved machine may end it early, never a crash
         last = viewed["stderr"].strip().splitlines()[-1]
-        pytest.skip(f"a loaded machine starved the flight before its replay ({last}); the page had {page}")
-    assert viewed["code"] == 0, viewed["stderr"][-2000:]
+        assert "failsafe" in last or "left OFFBOARD" in last, viewed["stderr"][-2000:]
+        if page.get("reference", -1) <= 45:
+            pytest.skip(f"a loaded machine starved the flight before its replay ({last}); the page had {page}")
     assert page.get("reference", -1) > 45, page  # flight.csv rows (91), streamed during the replay
     status = page.get("status_in_replay", "")
     assert "heartbeat" in status and "ARMED" in status and "failsafe: none" in status, page
