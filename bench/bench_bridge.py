@@ -34,7 +34,7 @@ from firmware_model.wire.ports import ports
 
 os.environ.setdefault("MAVLINK20", "1")
 
-INSTANCE = 66  # UDP 14646/14647 and zenoh 17480..17482: the bridge range, above what the tests use
+INSTANCE = 36  # and 37: UDP 14616/14617 (no other benchmark: emulate 29, fly 39); zenoh 17480..17482, below the fabric
 ZPORT = 17480
 MULTI_UDP_BASE = 14700  # 10 bodies: 14700..14709, outside every emulator instance's ports
 
@@ -338,6 +338,7 @@ def main(argv: list[str]) -> None:
         ("hil bridge (callback), 1 body, 360 Hz", lambda: bench_bridge_process(seconds, 360.0, "callback")),
         ("hil bridge (thread), 1 body, 360 Hz", lambda: bench_bridge_process(seconds, 360.0, "thread")),
         ("Bridge, 10 bodies, 120 Hz each", lambda: bench_multi(seconds, 10, 120.0)),
+        ("Bridge, 10 bodies, 360 Hz each", lambda: bench_multi(seconds, 10, 360.0)),
     ]
     # rounds interleave the paths, so load from other processes on a shared machine falls on all of them
     pooled: dict[str, list] = {name: [[], 0, 0] for name, _ in paths}

@@ -28,6 +28,7 @@ from firmware_model.wire.ports import MAX_INSTANCE, ports
 from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
 from firmware_model.options import Controller, MocapMode
 from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
+from trajectories.files import prepare_output_dir
 
 READY_PREFIX = "emulate: ready"
 NOT_STARTED = "not started"  # metrics.json fly.result of a run that never armed: nothing to score
@@ -49,6 +50,8 @@ class FlyOptions:
     mocap: MocapMode = MocapMode.INTERNAL
     out: str | None = None
     signing_key: str | None = None
+    zenoh_config: str | None = None  # the host's zenoh session (--mocap zenoh, real vehicle)
+    gains: str | None = None  # GAINS.toml: written to the vehicle over PARAM_SET before preflight
     view_port: int | None = None  # --view: serve the live view on 127.0.0.1:view_port (0: any free port)
 
     def __post_init__(self) -> None:
@@ -81,6 +84,11 @@ def validate(opts: FlyOptions) -> None:
     target = opts.target
     if target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
         raise InputError(f"--vehicle {opts.vehicle}: the Crazyflie gateway is not part of this build yet")
+    if opts.zenoh_config is not None and opts.mocap != "zenoh":
+        raise InputError("--zenoh-config: only with --mocap zenoh")
+    if opts.zenoh_config is not None and opts.emulated:
+        raise InputError("--zenoh-config: with --vehicle emulated, fly lays out its own loopback fabric for "
+                         "its children; give a config with a real vehicle (and run the bridge with its own)")
     if not opts.emulated and opts.speed != 1.0:
         raise InputError("--speed: only for --vehicle emulated (a real vehicle flies in real time)")
     if opts.view_port is not None and not 0 <= opts.view_port <= 65535:
@@ -170,7 +178,38 @@ def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any]:
 
         key = load_signing_key(opts.signing_key)
     safety_check(traj, profile, params)
+    gains_of(opts)  # a bad GAINS.toml is refused (exit 2) before anything starts
     return traj, profile, key, build_plan(traj, profile, opts.feedforward)
+
+
+def _gains_session() -> type:
+    from hil.session import Session
+
+    class GainsSession(Session):
+        """A session that writes ``gains`` (--gains) to the vehicle once connected, before preflight.
+
+        PARAM_SET each; the vehicle's PARAM_VALUE echo is the read-back (``set_param``
+        raises FlightAborted when it is missing or differs), all before anything arms.
+        """
+
+        gains: dict[str, float] = {}
+
+        def _preflight(self) -> None:
+            for name, value in self.gains.items():
+                self.client.set_param(name, value)
+            if self.gains:
+                self.log(f"fly: {len(self.gains)} gains written to the vehicle and read back")
+            super()._preflight()
+
+    return GainsSession
+
+
+def gains_of(opts: FlyOptions) -> dict[str, float]:
+    """Return --gains for the flown controller, by vehicle parameter name ({} without --gains)."""
+    from hil.gains_file import load_gains
+
+    gains = load_gains(opts.gains)
+    return gains.model_gains(opts.controller) if gains else {}
 
 
 def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) -> Any:
@@ -217,7 +256,7 @@ def _start_children(opts: FlyOptions, profile: Any, configs: dict[str, str], out
     emu.wait_ready(EMULATOR_READY_TIMEOUT_S, interrupted)
     if opts.mocap == "zenoh":
         argv = bridge_argv(instance=opts.instance, zenoh_config=configs["bridge"], speed=opts.speed,
-                           lost_after_s=profile.failsafe.mocap_timeout_s)
+                           lost_after_s=profile.failsafe.mocap_timeout_s, signing_key=opts.signing_key)
         br = Child("the mocap bridge", argv, out / "bridge.log", BRIDGE_READY_PREFIX)
         children.append(br)
         say(f"fly: started the mocap bridge (pid {br.pid})")
@@ -225,7 +264,11 @@ def _start_children(opts: FlyOptions, profile: Any, configs: dict[str, str], out
 
 
 def _alive_check(children: list) -> Any:
-    """Return a function giving why a child died mid-flight (one line), or None while all run."""
+    """Return a function giving why a child died mid-flight (one line), or None while all run.
+
+    The session gets two: the emulator's (gone: the vehicle is lost) and the helpers' (the bridge
+    gone is lost mocap: the vehicle still answers and is landed).
+    """
     def vehicle_alive() -> str | None:
         for ch in children:
             code = ch.exited()
@@ -245,16 +288,12 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     from hil.progress import Progress
     from hil.rundir import RunWriter
     from hil.scheduler import SessionClock
-    from hil.session import Session
     from hil.telemetry import TelemetryWriter
 
     traj, profile, key, plan = _prepare(opts)
     out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
     created = not out.exists()
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"--out {out}: cannot create the run directory: {exc.strerror}") from None
+    prepare_output_dir(out, "--out")  # exists, or made, and writable: else exit 2 before anything flies
     client = _open_link(opts, out, created, key)
     progress = Progress(plan.duration)
     outputs = _observe(opts, out, created, client, traj, profile, plan, progress.line)
@@ -275,14 +314,16 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
 
                 if opts.emulated:
                     configs = write_configs(Path(scratch.name), opts.instance)
-                mocap_feed = MocapFeed(configs.get("host"), opts.instance, outputs.tap.tee(telemetry))
+                mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance, outputs.tap.tee(telemetry))
                 outputs.publish_setpoints(mocap_feed.session, f"cf{1 + opts.instance}", configs)
             _start_children(opts, profile, configs, out, children, say, lambda: interrupts.count > 0)
             clock = SessionClock(opts.speed)
-            session = Session(client, clock, plan, profile, writer=writer, interrupts=interrupts,
-                              measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
-                              progress=progress.update, vehicle_alive=_alive_check(children), log=say,
-                              before_arm=outputs.read_params)
+            session = _gains_session()(
+                client, clock, plan, profile, writer=writer, interrupts=interrupts, measurement=mocap_feed,
+                require_vision=opts.mocap == "zenoh", telemetry=telemetry, progress=progress.update,
+                vehicle_alive=_alive_check(children[:1]), helpers_alive=_alive_check(children[1:]), log=say,
+                before_arm=outputs.read_params)
+            session.gains = gains_of(opts)
             outputs.clock = clock
             if mocap_feed is not None:
                 mocap_feed.clock = clock

@@ -55,6 +55,7 @@ class Session:
                  require_vision: bool = False, telemetry: Any = None,
                  progress: Callable[[int, int, float], None] | None = None,
                  vehicle_alive: Callable[[], str | None] = lambda: None,
+                 helpers_alive: Callable[[], str | None] = lambda: None,
                  log: Callable[[str], None] = lambda line: None, timeouts: Timeouts = Timeouts(),
                  before_arm: Callable[[], None] = lambda: None) -> None:  # e.g. read the parameters back
         self.client = client
@@ -70,6 +71,7 @@ class Session:
         self.telemetry = telemetry
         self.progress = progress
         self.vehicle_alive = vehicle_alive
+        self.helpers_alive = helpers_alive  # a helper (the mocap bridge) gone: land, the vehicle is still there
         self.log = log
         self.to = timeouts
         self.before_arm = before_arm
@@ -188,6 +190,10 @@ class Session:
         if dead:
             raise Stop(dead, ABORT)
         now = self.clock.now()
+        helper = self.helpers_alive()
+        if helper:  # the vehicle still answers: bring it down, never leave it to be stopped in the air
+            raise Stop(helper, "land" if flying else "none",
+                        failsafe={"t": round(now, 3), "cause": helper, "action": "land", "kind": "helper"})
         if self.monitor is not None:
             trig = self.monitor.poll(now)
             if trig is not None and (flying or trig.action == ABORT):
@@ -251,10 +257,14 @@ class Session:
                 problems.append("the vehicle clock rate is not measured yet")
             return not problems
 
+        since = time.monotonic()
         try:
             self._wait("preflight", self.to.preflight_s, ready)
         except FlightAborted:
-            raise FlightAborted("preflight failed: " + "; ".join(problems)) from None
+            # a vehicle that drops unsigned or wrongly signed messages says so: then that is the cause to name
+            signing = [t for t in self.client.statustexts_since(since) if t.startswith("Signing:")]
+            why = f"; the vehicle says {signing[-1]!r}: every sender needs --signing-key" if signing else ""
+            raise FlightAborted("preflight failed: " + "; ".join(problems) + why) from None
         self.clock.start()
         self.log(f"fly: preflight ok; clock {'follows the vehicle' if self.clock.follow else 'real time'}"
                  f" (vehicle runs at {self.clock.measured_rate():.2f}x)")

@@ -10,16 +10,16 @@ the links they answer on, never on the loop.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.px4 import telemetry
-from firmware_model.px4.commander import OBL_ACTIONS, Commander, Estimate
+from firmware_model.px4.commander import OBL_ACTIONS, Commander, Estimate, OffboardSetpoint
+from firmware_model.px4.geofence import GF_ACTION_DEFAULT, GF_ACTIONS, FenceBox, VehicleFence
+from firmware_model.px4.params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Param, ParamTable, one_of
 from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin
-from firmware_model.px4.params import (
-    MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Param, ParamTable, in_range, one_of,
-)
 from firmware_model.px4.stack import EmulatedCrazyflie, FlightStack
 from firmware_model.wire import mavlink
 from firmware_model.wire.frames import yaw_of_quat
@@ -41,6 +41,7 @@ class CoreConfig:
     start_pos: Vec3 = (0.0, 0.0, 0.0)  # m, lab frame: where the vehicle boots on the floor
     seed: int = 0
     geo: GeoOrigin = PX4_SITL_HOME  # where the lab's origin is on Earth (GLOBAL_POSITION_INT, HOME_POSITION)
+    fence: FenceBox | None = None  # the lab's box (`hil emulate --profile`); None: PX4's GF_MAX_* cylinder only
 
 
 class VehicleCore:
@@ -54,6 +55,8 @@ class VehicleCore:
             c.params, c.controller, self.home, seed=c.seed, external_estimate=c.external_estimate, estimate=c.estimate)
         self.commander = Commander(self._param, self.home, origin_amsl_m=c.geo.alt_m)
         self.params = build_params(self)
+        self.fence = VehicleFence(c.fence, self._param, self.home)
+        self._outside: str | None = None  # the breach the vehicle's position is in, reacted to once
         self.est_valid = True
         self._frozen = False  # the estimate held still by a --estimate-dropout window
         self._told = self.commander.mode  # the last mode the stack was told of
@@ -92,6 +95,8 @@ class VehicleCore:
         valid = stack.estimate_valid and not dropout
         self.est_valid = valid
         cmd = self.commander
+        if cmd.armed:
+            self._check_fence(est.pos, est.landed)
         target = cmd.update(t, Estimate(est.pos, est.vel, yaw_of_quat(*est.quat), valid), est.landed)
         if target is None or target.idle:
             if stack.armed:
@@ -103,6 +108,24 @@ class VehicleCore:
         if cmd.mode is not self._told:  # a mode entered by a command or by the commander itself
             self._told = cmd.mode
             self._tell_stack(cmd.mode, target)
+
+    def offboard_setpoint(self, sp: OffboardSetpoint) -> None:
+        """Hand an offboard setpoint to the commander, unless its position is outside the geofence.
+
+        A refused setpoint is not used (the last accepted one stays) and GF_ACTION applies.
+        """
+        if sp.pos is not None:
+            why = self.fence.breach(sp.pos)
+            if why is not None:
+                self.commander.geofence_breach(f"setpoint refused: {why}", self.fence.response(), self.t)
+                return
+        self.commander.offboard_setpoint(sp)
+
+    def _check_fence(self, pos: Vec3, landed: bool) -> None:
+        why = None if landed else self.fence.breach(pos)
+        if why is not None and self._outside is None:
+            self.commander.geofence_breach(why, self.fence.response(), self.t)
+        self._outside = why
 
     def _tell_stack(self, mode: FlightMode, target) -> None:
         if mode is FlightMode.TAKEOFF and target is not None:
@@ -139,20 +162,29 @@ def build_params(core: VehicleCore) -> ParamTable:
         return why or ("refused while armed" if core.commander.armed else None)
 
     sysid = core.config.sysid
+    real, i32 = MAV_PARAM_TYPE_REAL32, MAV_PARAM_TYPE_INT32
     params = [
-        # PX4 defaults (px4 parameter reference) unless a lab quadrotor needs otherwise
-        Param("MIS_TAKEOFF_ALT", MAV_PARAM_TYPE_REAL32, 1.0, in_range(0.2, 10.0)),  # m; PX4 2.5, a room is lower
-        Param("COM_OF_LOSS_T", MAV_PARAM_TYPE_REAL32, 1.0, in_range(0.0, 60.0)),  # s; PX4 default 1.0
-        Param("COM_OBL_RC_ACT", MAV_PARAM_TYPE_INT32, 0.0, one_of(*OBL_ACTIONS)),  # PX4 default 0: Position mode
-        Param("COM_DISARM_LAND", MAV_PARAM_TYPE_REAL32, 2.0, in_range(-1.0, 20.0)),  # s; PX4 default 2.0
-        Param("COM_DISARM_PRFLT", MAV_PARAM_TYPE_REAL32, 10.0, in_range(-1.0, 60.0)),  # s; PX4 default 10.0
-        Param("MAV_SYS_ID", MAV_PARAM_TYPE_INT32, float(sysid), one_of(sysid)),  # fixed by --instance
-        Param("CF_CONTROLLER", MAV_PARAM_TYPE_INT32, float(names.index(stack.controller)),
-              controller_check, lambda value: stack.switch_controller(names[int(value)])),
+        # PX4 defaults and ranges (PX4 parameter reference) unless a lab quadrotor needs otherwise
+        Param("MIS_TAKEOFF_ALT", real, 1.0, min=0.2, max=10.0, unit="m", description="Take-off altitude (PX4 2.5; a room is lower)"),
+        Param("COM_OF_LOSS_T", real, 1.0, min=0.0, max=60.0, unit="s", description="Offboard loss time-out (PX4 1.0)"),
+        Param("COM_OBL_RC_ACT", i32, 0.0, one_of(*OBL_ACTIONS), min=0, max=7, description="Offboard loss action (PX4 0)"),
+        Param("COM_DISARM_LAND", real, 2.0, min=-1.0, max=20.0, unit="s", description="Disarm after landing (PX4 2.0)"),
+        Param("COM_DISARM_PRFLT", real, 10.0, min=-1.0, max=60.0, unit="s", description="Disarm if no take-off (PX4 10)"),
+        Param("MAV_SYS_ID", i32, float(sysid), one_of(sysid), min=1, max=250, description="System id (set by --instance)"),
+        Param("CF_CONTROLLER", i32, float(names.index(stack.controller)),
+              controller_check, lambda value: stack.switch_controller(names[int(value)]),
+              min=0, max=len(names) - 1, description=f"Controller: {', '.join(names)}"),
+        Param("GF_ACTION", i32, float(GF_ACTION_DEFAULT), one_of(*GF_ACTIONS), min=0, max=5,
+              description="Geofence action: 0 none, 1 warning, 2 Hold (PX4 default), 3 Return (lands), 5 Land"),
+        Param("GF_MAX_HOR_DIST", real, 0.0, min=0.0, max=10000.0, unit="m", description="Max distance from home (0: off)"),
+        Param("GF_MAX_VER_DIST", real, 0.0, min=0.0, max=10000.0, unit="m", description="Max height above home (0: off)"),
     ]
     own = {p.name for p in params}
+    meta = getattr(stack, "parameter_meta", None)  # (min, max, unit, description) per gain, when the stack knows them
     for name, value in stack.parameters().items():
         if name in own:
             raise ValueError(f"flight stack parameter {name!r} collides with the vehicle's own")
-        params.append(Param(name, MAV_PARAM_TYPE_REAL32, value, None, lambda v, n=name: stack.set_param(n, v)))
+        lo, hi, unit, text = meta(name) if meta is not None else (-math.inf, math.inf, "", "")
+        params.append(Param(name, real, value, None, lambda v, n=name: stack.set_param(n, v),
+                            min=lo, max=hi, unit=unit, description=text))
     return ParamTable(params)

@@ -49,7 +49,7 @@ def register(sub) -> None:
     p.add_argument("--body", help="rigid-body name (default cf<1+N>)")
     p.add_argument("--instance", type=int, default=0, help="vehicle instance N (default 0): udpout:127.0.0.1:14580+N, sysid 1+N")
     p.add_argument("--vehicle", metavar="MAVLINK_URL", help="pymavlink URL of the vehicle (default udpout:127.0.0.1:14580+N)")
-    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration (default: peer, multicast scouting)")
+    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration (default: a loopback-only peer on instance N's rendezvous ports, no scouting)")
     p.add_argument("--message", choices=("odometry", "vision"), default="odometry",
                    help="ODOMETRY (default) or VISION_POSITION_ESTIMATE")
     p.add_argument("--sysid", type=int, help="MAVLink system id to send as (default the vehicle's, 1+N)")
@@ -66,13 +66,16 @@ def register(sub) -> None:
     p.add_argument("--mock-pose", type=_triple, default=(0.0, 0.0, 0.0), metavar="X,Y,Z",
                    help="where --system mock places the body (m, default 0,0,0)")
     p.add_argument("--mock-rate", type=float, default=100.0, help="--system mock frame rate (Hz, default 100)")
+    p.add_argument("--signing-key", metavar="FILE", default=None,
+                   help="sign what goes to the vehicle with this MAVLink 2 key (32 raw bytes or 64 hex characters)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     """Run the bridge until SIGINT/SIGTERM; return 0."""
+    from firmware_model.px4.signing import load_signing_key
     from firmware_model.wire.ports import MAX_INSTANCE, ports
-    from firmware_model.wire.zenoh_session import open_session
+    from firmware_model.wire.zenoh_session import default_endpoints, open_session
     from mocap_bridge.bridge import Bridge, Route
     from mocap_bridge.sources import MotionCaptureSource, mock_spec
     from mocap_bridge.track import FilterConfig
@@ -93,10 +96,12 @@ def run(args) -> int:
         raise InputError(f"--host: required with --system {args.system}")
     if args.publish_only and args.source != "motioncapture":
         raise InputError("--publish-only: only with --source motioncapture")
+    key = load_signing_key(args.signing_key) if args.signing_key else None
     config = FilterConfig(noise_m=args.noise_m, accel_psd=args.accel_psd, lost_after_s=args.lost_after)
     route = Route(body, url, sysid=args.sysid if args.sysid is not None else 1 + n, vehicle_name=args.vehicle_name or "")
 
-    session = open_session(args.zenoh_config)
+    # without a file: loopback rendezvous ports of instance N, no scouting (wire/zenoh_session.py)
+    session = open_session(args.zenoh_config, **({} if args.zenoh_config else default_endpoints("bridge", n)))
     bridge = source = None
     ready = False
     stop = threading.Event()
@@ -114,7 +119,7 @@ def run(args) -> int:
             signal.signal(sig, lambda *_: stop.set())
         if not args.publish_only:
             bridge = Bridge(session, [route], config=config, message=args.message, speed=args.speed,
-                            dispatch=args.dispatch).start()
+                            dispatch=args.dispatch, signing_key=key).start()
         if source is not None:
             source.start()
         target = f"zenoh mocap/{body}/pose" if args.publish_only else url

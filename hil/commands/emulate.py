@@ -28,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--controller", default=Controller.PID.value, choices=values(Controller), metavar="CONTROLLER",
                    help=f"{', '.join(values(Controller))} (default {Controller.PID})")
-    p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile; its [vehicle] table overrides the Crazyflie parameters")
+    p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile: its [vehicle] table overrides the Crazyflie parameters, its [fence] becomes the vehicle's own geofence (GF_ACTION)")
     p.add_argument("--speed", type=float, default=1.0, metavar="S", help="vehicle seconds per wall second (default 1)")
     p.add_argument("--instance", type=int, default=0, metavar="N", help="PX4 SITL instance: ports +N, system id 1+N (default 0)")
     p.add_argument("--mocap", choices=values(MocapMode), default=MocapMode.INTERNAL.value,
@@ -47,6 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--truth-rate", type=float, default=1000.0, metavar="HZ", help="truth-log rows per vehicle second (default 1000)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S s of vehicle time")
     p.add_argument("--seed", type=int, default=0, help="seed of the injected noise and loss (default 0)")
+    p.add_argument("--gains", metavar="GAINS.toml", default=None,
+                   help="controller gains by the firmware's parameter names (`hil tune -o`): the vehicle's "
+                        "parameters start with them (every controller's table)")
     p.set_defaults(func=run)
 
 
@@ -76,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
     from firmware_model.px4.link import LinkFaults
     from firmware_model.crazyflie.estimate import EstimateModel
     from firmware_model.crazyflie.params import crazyflie2
+    from firmware_model.px4.geofence import FenceBox
     from firmware_model.px4.signing import load_signing_key
     from firmware_model.px4.vehicle import Vehicle, VehicleConfig
     from safety.profile import load_profile
@@ -93,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
         estimate_dropout=_dropout(args.estimate_dropout), truth_log=args.truth_log, truth_rate_hz=args.truth_rate,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
         duration_s=args.duration, seed=args.seed, geo=_geo(profile),
+        fence=FenceBox(profile.fence.min, profile.fence.max) if args.profile else None,
     )
     stopping = []
 
@@ -100,7 +105,16 @@ def run(args: argparse.Namespace) -> int:
         stopping.append(signum)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    from hil.gains_file import load_gains
+
+    gains = load_gains(args.gains)
     vehicle = Vehicle(config)
+    for controller in (gains.tables if gains else {}):
+        for name, value in gains.model_gains(controller).items():
+            why = vehicle.core.params.set(name, value)  # the parameter table: what PARAM_VALUE reports
+            if why is not None:
+                vehicle.close()
+                raise InputError(f"{gains.source}: [{controller}]: {name} = {value!r} refused: {why}")
     try:
         print(vehicle.announce(), flush=True)
         timing = vehicle.run(lambda: bool(stopping))
