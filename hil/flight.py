@@ -183,7 +183,7 @@ def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any]:
 
 
 def _gains_session() -> type:
-    from hil.session import Session
+    from hil.observed_session import ObservedSession as Session
 
     class GainsSession(Session):
         """A session that writes ``gains`` (--gains) to the vehicle once connected, before preflight.
@@ -219,25 +219,6 @@ def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) ->
     try:
         return MavlinkClient(opts.url, tlog_path=out / "session.tlog", signing_key=key)
     except (InputError, FlightAborted):  # a bad option, or a tcp: vehicle that is not there: nothing flew
-        if created:
-            shutil.rmtree(out, ignore_errors=True)
-        raise
-
-
-def _observe(opts: FlyOptions, out: Path, created: bool, client: Any, traj: Any, profile: Any, plan: Any,
-             say: Any) -> Any:
-    """Return the run's hil.fly_outputs.FlyOutputs (session.mcap, params.json, the view); cleans up if it fails."""
-    from hil.fly_outputs import FlyOutputs
-
-    from hil.plan import RunMode
-
-    labels = {"trajectory": traj.id, "controller": str(opts.controller), "mode": str(RunMode.of(opts.feedforward)),
-              "vehicle": "emulated" if opts.emulated else opts.vehicle}
-    try:
-        return FlyOutputs.open(out, client, labels=labels, profile=profile, plan=plan, view_port=opts.view_port,
-                               say=say, emulated_instance=opts.instance if opts.emulated else None)
-    except InputError:  # the view's port is taken
-        client.close()
         if created:
             shutil.rmtree(out, ignore_errors=True)
         raise
@@ -282,6 +263,7 @@ def _alive_check(children: list) -> Any:
 
 def fly(opts: FlyOptions, log=print) -> FlyResult:
     """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
+    from hil.fly_outputs import FlyOutputs
     from hil.landing import Interrupts
     from hil.outcome import Outcome
     from hil.plan import RunMode
@@ -296,7 +278,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     prepare_output_dir(out, "--out")  # exists, or made, and writable: else exit 2 before anything flies
     client = _open_link(opts, out, created, key)
     progress = Progress(plan.duration)
-    outputs = _observe(opts, out, created, client, traj, profile, plan, progress.line)
+    outputs = FlyOutputs.for_fly(opts, out, created, client, traj, profile, plan, progress.line)
     writer = outputs.tap.wrap_writer(RunWriter(out, trajectory=traj, controller=opts.controller,
                                                mode=RunMode.of(opts.feedforward),
                                                vehicle="emulated" if opts.emulated else opts.vehicle))

@@ -49,6 +49,26 @@ class FlyOutputs:
         self.tap.attach(client)
         return self
 
+    @classmethod
+    def for_fly(cls, opts: Any, out: Path, created: bool, client: Any, traj: Any, profile: Any, plan: Any,
+                say: Callable[[str], None]) -> "FlyOutputs":
+        """Return the outputs of a `hil fly` run (hil.flight.FlyOptions ``opts``); on a busy view port, clean up."""
+        import shutil
+
+        from hil.plan import RunMode
+        from trajectories.errors import InputError
+
+        labels = {"trajectory": traj.id, "controller": str(opts.controller),
+                  "mode": str(RunMode.of(opts.feedforward)), "vehicle": "emulated" if opts.emulated else opts.vehicle}
+        try:
+            return cls.open(out, client, labels=labels, profile=profile, plan=plan, view_port=opts.view_port,
+                            say=say, emulated_instance=opts.instance if opts.emulated else None)
+        except InputError:  # the view's port is taken: nothing was started, no run directory is left
+            client.close()
+            if created:
+                shutil.rmtree(out, ignore_errors=True)
+            raise
+
     def log(self, line: str) -> None:
         """Say ``line`` and record it as an event (phase, failsafe or log)."""
         self.say(line)

@@ -144,12 +144,7 @@ class MavlinkClient:
                 return
             self.sent += 1
             self._record(msg.get_msgbuf())
-        for fn in self._send_listeners:
-            try:
-                fn(msg)
-            except Exception as exc:  # a recorder failing must not stop the setpoint stream
-                if self.listener_error is None:
-                    self.listener_error = f"{type(exc).__name__}: {exc}"
+        self._notify(self._send_listeners, msg)
 
     # -- receiving -------------------------------------------------------
     def _receive_loop(self) -> None:
@@ -169,12 +164,15 @@ class MavlinkClient:
             self.received += 1
             self._record(msg.get_msgbuf())
             self._handle(msg, mtype, now)
-            for fn in self._listeners:
-                try:
-                    fn(msg, now)
-                except Exception as exc:  # a recorder failing (disk full) must not silence the link
-                    if self.listener_error is None:
-                        self.listener_error = f"{type(exc).__name__}: {exc}"
+            self._notify(self._listeners, msg, now)
+
+    def _notify(self, listeners: list, *args: Any) -> None:
+        for fn in listeners:
+            try:
+                fn(*args)
+            except Exception as exc:  # a recorder failing (disk full) must not silence the link or the stream
+                if self.listener_error is None:
+                    self.listener_error = f"{type(exc).__name__}: {exc}"
 
     def _handle(self, msg: Any, mtype: str, now: float) -> None:
         src = msg.get_srcSystem()

@@ -56,8 +56,7 @@ class Session:
                  progress: Callable[[int, int, float], None] | None = None,
                  vehicle_alive: Callable[[], str | None] = lambda: None,
                  helpers_alive: Callable[[], str | None] = lambda: None,
-                 log: Callable[[str], None] = lambda line: None, timeouts: Timeouts = Timeouts(),
-                 before_arm: Callable[[], None] = lambda: None) -> None:  # e.g. read the parameters back
+                 log: Callable[[str], None] = lambda line: None, timeouts: Timeouts = Timeouts()) -> None:
         self.client = client
         self.clock = clock
         self.plan = plan
@@ -74,7 +73,6 @@ class Session:
         self.helpers_alive = helpers_alive  # a helper (the mocap bridge) gone: land, the vehicle is still there
         self.log = log
         self.to = timeouts
-        self.before_arm = before_arm
         self.scheduler = Scheduler(clock, should_stop=lambda: self.interrupts.count > 0)
         self.monitor: RuntimeMonitor | None = None
         self.airborne = False  # fence and estimate are watched only in the air
@@ -199,9 +197,6 @@ class Session:
             if trig is not None and (flying or trig.action == ABORT):
                 raise Stop(f"failsafe ({trig.kind}) at vehicle time {trig.t:.2f} s: {trig.cause} -> {trig.action}",
                             trig.action, trig)
-        if self.outcome.armed and not self.client.status().armed:  # PX4's auto-disarm, or someone else's disarm
-            said = self.client.statustexts_since(self.outcome.armed_wall)
-            raise Stop("the vehicle disarmed on its own" + (f" (vehicle says: {said[-1]!r})" if said else ""), "none")
         if self.offboard:
             took_over = self.dialect.failsafe(self.client.status(), FlightMode.OFFBOARD)
             if took_over is not None:
@@ -275,14 +270,12 @@ class Session:
         return FlightAborted(f"{what} refused by the vehicle: {self.client.result_name(result)}{said}")
 
     def _arm(self) -> None:
-        self.before_arm()
         self._phase("arm")
         since = time.monotonic()
         result = self.client.arm(True)
         if result != MAV_RESULT_ACCEPTED:
             raise self._refusal("arming", result, since)
         self._wait("arming confirmed in the heartbeat", self.to.arm_s, lambda: self.client.status().armed)
-        self.outcome.armed_wall = since
 
     def _takeoff(self) -> None:
         self._phase("takeoff")

@@ -162,8 +162,7 @@ class MessageHandler:
         retry = last is not None and last[0] == sig and now - last[1] < RETRY_WINDOW_S
         # a refused command asked again with confirmation 0 is a new attempt (the state may have changed);
         # MAVSDK marks retransmissions with confirmation > 0; an accepted one is never done twice
-        # a request for a message is answered every time, as PX4 does: MAVSDK's info plugin asks again when it
-        # starts (lazily, within a second of connecting) and waits only 0.5 s for AUTOPILOT_VERSION
+        # a message request is answered every time, as PX4 (MAVSDK's info plugin asks again, waits 0.5 s)
         if retry and msg.command not in _ANSWERED_EVERY_TIME and (
                 last[2] == MAV_RESULT_ACCEPTED or getattr(msg, "confirmation", 0) > 0):
             result, after = last[2], None
