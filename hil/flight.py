@@ -82,8 +82,8 @@ def validate(opts: FlyOptions) -> None:
     if not 0 <= opts.instance <= MAX_INSTANCE:
         raise InputError(f"--instance {opts.instance}: must be within 0..{MAX_INSTANCE} (UDP ports 14540+N)")
     target = opts.target
-    if target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
-        raise InputError(f"--vehicle {opts.vehicle}: the Crazyflie gateway is not part of this build yet")
+    if target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED) and opts.speed != 1.0:
+        raise InputError(f"--speed: not with --vehicle {opts.vehicle} (the gateway flies in real time)")
     if opts.zenoh_config is not None and opts.mocap != "zenoh":
         raise InputError("--zenoh-config: only with --mocap zenoh")
     if opts.zenoh_config is not None and opts.emulated:
@@ -231,10 +231,20 @@ def _start_children(opts: FlyOptions, profile: Any, configs: dict[str, str], out
 
     if not opts.emulated:
         return
-    emu = Child("the emulated vehicle", emulator_argv(opts, configs.get("emulator")), out / "emulator.log", READY_PREFIX)
-    children.append(emu)
-    say(f"fly: started the emulated vehicle (instance {opts.instance}, pid {emu.pid})")
-    emu.wait_ready(EMULATOR_READY_TIMEOUT_S, interrupted)
+    if opts.target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
+        from hil.crazyflie_children import children_argv
+
+        for name, argv, log_name, ready in children_argv(opts, configs.get("emulator")):
+            ch = Child(name, argv, out / log_name, ready)
+            children.append(ch)
+            say(f"fly: started {name} (instance {opts.instance}, pid {ch.pid})")
+            ch.wait_ready(EMULATOR_READY_TIMEOUT_S, interrupted)
+    else:
+        emu = Child("the emulated vehicle", emulator_argv(opts, configs.get("emulator")), out / "emulator.log",
+                    READY_PREFIX)
+        children.append(emu)
+        say(f"fly: started the emulated vehicle (instance {opts.instance}, pid {emu.pid})")
+        emu.wait_ready(EMULATOR_READY_TIMEOUT_S, interrupted)
     if opts.mocap == "zenoh":
         argv = bridge_argv(instance=opts.instance, zenoh_config=configs["bridge"], speed=opts.speed,
                            lost_after_s=profile.failsafe.mocap_timeout_s, signing_key=opts.signing_key)
@@ -281,7 +291,8 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     outputs = FlyOutputs.for_fly(opts, out, created, client, traj, profile, plan, progress.line)
     writer = outputs.tap.wrap_writer(RunWriter(out, trajectory=traj, controller=opts.controller,
                                                mode=RunMode.of(opts.feedforward),
-                                               vehicle="emulated" if opts.emulated else opts.vehicle))
+                                               vehicle="emulated" if opts.target.kind is VehicleKind.EMULATED
+                                               else opts.vehicle))
     say = outputs.log
     interrupts = Interrupts()
     scratch = tempfile.TemporaryDirectory(prefix="kickflight-fly-")  # zenoh configs of the children

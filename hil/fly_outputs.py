@@ -59,7 +59,8 @@ class FlyOutputs:
         from trajectories.errors import InputError
 
         labels = {"trajectory": traj.id, "controller": str(opts.controller),
-                  "mode": str(RunMode.of(opts.feedforward)), "vehicle": "emulated" if opts.emulated else opts.vehicle}
+                  "mode": str(RunMode.of(opts.feedforward)),
+                  "vehicle": "emulated" if opts.target.kind.value == "emulated" else opts.vehicle}
         try:
             return cls.open(out, client, labels=labels, profile=profile, plan=plan, view_port=opts.view_port,
                             say=say, emulated_instance=opts.instance if opts.emulated else None)

@@ -136,7 +136,7 @@ class Snapshot:
     """The state a batch of messages is filled from, in MAVLink's frames (built once per tick when needed)."""
 
     __slots__ = ("t", "ms", "pos", "vel", "q", "rpy", "rates", "valid", "armed", "mode", "landed_state", "home", "load",
-                 "geo")
+                 "battery_mv", "geo")
 
     def __init__(self, t: float, est: Any, valid: bool, armed: bool, mode: FlightMode, landed_state: int,
                  home: tuple[float, float, float], load: float, geo: GeoOrigin = PX4_SITL_HOME) -> None:
@@ -154,6 +154,7 @@ class Snapshot:
         self.home = frames.zup_to_ned(*home)
         self.load = load
         self.geo = geo  # where the lab's origin is on Earth
+        self.battery_mv = 3900  # SYS_STATUS.voltage_battery; a stack that measures its battery sets it (the gateway)
 
 
 def send(mav: mavlink2.MAVLink, msgid: int, s: Snapshot) -> None:
@@ -171,7 +172,7 @@ def send(mav: mavlink2.MAVLink, msgid: int, s: Snapshot) -> None:
     elif msgid == M.MAVLINK_MSG_ID_SYS_STATUS:
         ok = VISION | PREARM | GPS if s.valid else 0
         present = _SENSORS | VISION | PREARM | GPS
-        mav.sys_status_send(present, present, _SENSORS | ok, int(min(1000.0, s.load * 1000.0)), 3900, -1, -1,
+        mav.sys_status_send(present, present, _SENSORS | ok, int(min(1000.0, s.load * 1000.0)), s.battery_mv, -1, -1,
                             0, 0, 0, 0, 0, 0)
     elif msgid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
         mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, s.landed_state)

@@ -40,7 +40,7 @@ from firmware_model.px4.handlers import MessageHandler
 from firmware_model.px4.geofence import FenceBox
 from firmware_model.px4.link import LinkFaults, MavlinkLink
 from firmware_model.px4.signing import SigningStreams
-from firmware_model.px4.stack import TICK_HZ
+from firmware_model.px4.stack import TICK_HZ, FlightStack
 from firmware_model.wire.ports import MAX_INSTANCE, ports
 from firmware_model.options import Controller, MocapMode
 from trajectories.errors import InputError, parse_choice
@@ -119,13 +119,14 @@ def _pct(sorted_vals: list[float], q: float) -> float:
 class Vehicle:
     """An emulated PX4 multicopter on MAVLink; binds its ports on construction (InputError if taken)."""
 
-    def __init__(self, config: VehicleConfig) -> None:
+    def __init__(self, config: VehicleConfig, stack: FlightStack | None = None) -> None:
         self.config = config
         c = config
+        # stack None: the emulated Crazyflie; else a real flight stack (the gateway's), which no virtual mocap sees
         self.core = VehicleCore(CoreConfig(
             sysid=c.sysid, controller=c.controller, params=c.params, estimate=c.estimate,
             external_estimate=c.mocap is MocapMode.ZENOH,
-            estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed, fence=c.fence, geo=c.geo))
+            estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed, fence=c.fence, geo=c.geo), stack)
         self.links: list[MavlinkLink] = []
         self.counters: dict[str, object] = {}  # link name -> LinkCounters, filled by close()
         pt = ports(c.instance)
@@ -144,7 +145,7 @@ class Vehicle:
         self.handler = MessageHandler(self.core, self)
         self._pending = [deque() for _ in self.links]  # per link: messages read, not yet handled
         self._mocap = None
-        if c.mocap is MocapMode.ZENOH:
+        if c.mocap is MocapMode.ZENOH and stack is None:
             from firmware_model.crazyflie.virtual_mocap import VirtualMocap  # zenoh loads a native library: only when asked
 
             dropouts = [(c.estimate_dropout[0], sum(c.estimate_dropout))] if c.estimate_dropout else []

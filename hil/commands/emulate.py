@@ -26,6 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "timing line on stderr."
         ),
     )
+    p.add_argument("--face", choices=("mavlink", "crtp"), default="mavlink",
+                   help="mavlink (default): the PX4-like vehicle; crtp: the Crazyflie as its firmware presents itself, "
+                        "CRTP only on UDP 127.0.0.1:19850+N (cflib's udp:// driver)")
     p.add_argument("--controller", default=Controller.PID.value, choices=values(Controller), metavar="CONTROLLER",
                    help=f"{', '.join(values(Controller))} (default {Controller.PID})")
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile: its [vehicle] table overrides the Crazyflie parameters, its [fence] becomes the vehicle's own geofence (GF_ACTION)")
@@ -74,6 +77,34 @@ def _geo(profile):
     return PX4_SITL_HOME if profile.geo.origin is None else GeoOrigin(*profile.geo.origin)
 
 
+def _run_crtp(args: argparse.Namespace, params) -> int:
+    from firmware_model.crtp.server import CrtpConfig, CrtpServer
+    from trajectories.errors import InputError
+
+    for flag, value, default in (("--signing-key", args.signing_key, None), ("--latency-ms", args.latency_ms, 0.0),
+                                 ("--loss", args.loss, 0.0), ("--estimate-dropout", args.estimate_dropout, None),
+                                 ("--truth-log", args.truth_log, None)):
+        if value != default:
+            raise InputError(f"{flag}: not available with --face crtp (MAVLink face only)")
+    config = CrtpConfig(instance=args.instance, speed=args.speed, controller=args.controller, params=params,
+                        mocap=args.mocap, zenoh_config=args.zenoh_config, duration_s=args.duration, seed=args.seed)
+    stopping = []
+    old = {s: signal.signal(s, lambda signum, frame: stopping.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
+    server = CrtpServer(config)
+    try:
+        print(server.announce(), flush=True)
+        timing = server.run(lambda: bool(stopping))
+    finally:
+        server.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    sys.stderr.write(
+        f"emulate: stopped after {timing.vehicle_s:.1f} s vehicle time in {timing.wall_s:.1f} s wall; loop late "
+        f"p50 {timing.late_p50_ms:.3f} ms p99 {timing.late_p99_ms:.3f} ms; slips {timing.slips}; "
+        f"crtp in {timing.packets_in} out {timing.packets_out}\n")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Run `hil emulate`; return the exit code."""
     from firmware_model.px4.link import LinkFaults
@@ -90,6 +121,8 @@ def run(args: argparse.Namespace) -> int:
     estimate = EstimateModel.from_mapping(profile.estimate, where=f"{profile.source}: [estimate]")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise InputError(f"--duration: must be > 0, got {args.duration:g}")
+    if args.face == "crtp":
+        return _run_crtp(args, params)
     config = VehicleConfig(
         instance=args.instance, speed=args.speed, controller=args.controller, params=params, estimate=estimate,
         mocap=args.mocap,
