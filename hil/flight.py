@@ -91,8 +91,6 @@ def validate(opts: FlyOptions) -> None:
                          "its children; give a config with a real vehicle (and run the bridge with its own)")
     if not opts.emulated and opts.speed != 1.0:
         raise InputError("--speed: only for --vehicle emulated (a real vehicle flies in real time)")
-    if opts.view_port is not None and not 0 <= opts.view_port <= 65535:
-        raise InputError(f"--view-port {opts.view_port}: must be within 0..65535 (0: any free port)")
 
 
 def safety_check(traj: Any, profile: Any, params: Any) -> Any:
@@ -289,10 +287,8 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     client = _open_link(opts, out, created, key)
     progress = Progress(plan.duration)
     outputs = FlyOutputs.for_fly(opts, out, created, client, traj, profile, plan, progress.line)
-    writer = outputs.tap.wrap_writer(RunWriter(out, trajectory=traj, controller=opts.controller,
-                                               mode=RunMode.of(opts.feedforward),
-                                               vehicle="emulated" if opts.target.kind is VehicleKind.EMULATED
-                                               else opts.vehicle))
+    writer = outputs.tap.wrap_writer(RunWriter(out, trajectory=traj, controller=opts.controller, mode=RunMode.of(
+        opts.feedforward), vehicle="emulated" if opts.target.kind is VehicleKind.EMULATED else opts.vehicle))
     say = outputs.log
     interrupts = Interrupts()
     scratch = tempfile.TemporaryDirectory(prefix="kickflight-fly-")  # zenoh configs of the children
@@ -307,17 +303,17 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
 
                 if opts.emulated:
                     configs = write_configs(Path(scratch.name), opts.instance)
-                mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance, outputs.tap.tee(telemetry))
+                mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance,
+                                       outputs.tap.tee(telemetry))
                 outputs.publish_setpoints(mocap_feed.session, f"cf{1 + opts.instance}", configs)
             _start_children(opts, profile, configs, out, children, say, lambda: interrupts.count > 0)
-            clock = SessionClock(opts.speed)
+            clock = outputs.clock = SessionClock(opts.speed)  # events in session.mcap carry vehicle time
             session = _gains_session()(
                 client, clock, plan, profile, writer=writer, interrupts=interrupts, measurement=mocap_feed,
                 require_vision=opts.mocap == "zenoh", telemetry=telemetry, progress=progress.update,
                 vehicle_alive=_alive_check(children[:1]), helpers_alive=_alive_check(children[1:]), log=say,
                 before_arm=outputs.read_params)
             session.gains = gains_of(opts)
-            outputs.clock = clock
             if mocap_feed is not None:
                 mocap_feed.clock = clock
                 mocap_feed.listener = session.on_mocap
@@ -342,9 +338,8 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 ch.stop()
             scratch.cleanup()
     metrics = writer.finish(outputs.extra(_extra_metrics(opts, session, outcome, client), profile))
-    result = FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary_table(metrics, outcome, out))
-    outputs.stop_view(out)
-    return result
+    outputs.stop_view(out)  # after the flight's last record; the summary is printed next
+    return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary_table(metrics, outcome, out))
 
 
 def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) -> dict[str, Any]:
@@ -387,8 +382,7 @@ def summary_table(metrics: Any, outcome: Any, out: Path) -> str:
     s = m.safety
     fs = s.get("failsafe")
     if (m.extra.get("fly") or {}).get("result") == NOT_STARTED:
-        return (f"{m.trajectory} {m.controller} ({m.mode}, {m.vehicle}): NOT STARTED: {outcome.reason}\n"
-                f"run directory: {out} (logs only, nothing was flown)")
+        return f"{m.trajectory} {m.controller}: NOT STARTED: {outcome.reason}\nrun directory: {out} (logs only)"
     lines = [
         f"{m.trajectory} {m.controller} ({m.mode}, {m.vehicle}): "
         f"{'completed' if outcome.completed else 'ABORTED: ' + str(outcome.reason)}",

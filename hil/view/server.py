@@ -23,6 +23,8 @@ DEFAULT_PORT = 5006  # Bokeh's own default
 
 def _free(port: int) -> int:
     """Return ``port`` if it can be bound on loopback (a free one for 0); InputError naming it if busy."""
+    if not 0 <= port <= 65535:
+        raise InputError(f"--view-port {port}: must be within 0..65535 (0: any free port)")
     s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     try:
         s.bind((HOST, port))
