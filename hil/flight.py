@@ -33,6 +33,7 @@ from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_
 from trajectories.files import prepare_output_dir
 
 READY_PREFIX = "emulate: ready"
+NOT_STARTED = "not started"  # metrics.json fly.result of a run that never armed: nothing to score
 EMULATOR_READY_TIMEOUT_S = 120.0  # s: a cold numba cache compiles the flight stack first
 BRIDGE_READY_TIMEOUT_S = 30.0
 
@@ -56,6 +57,7 @@ class FlyOptions:
     correction: str | None = None  # CORRECTION.csv from `hil learn` (learned mode: feedforward + correction)
     lag_switch: float | None = None  # s: switch controller when the windowed DTW lag exceeds this (None: never)
     response_from: str | None = None  # a run directory of this vehicle: its identified response replaces the emulator's
+    view_port: int | None = None  # --view: serve the live view on 127.0.0.1:view_port (0: any free port)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "controller", parse_choice(Controller, self.controller, "--controller", "controller"))
@@ -200,7 +202,7 @@ def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) ->
 
     try:
         return MavlinkClient(opts.url, tlog_path=out / "session.tlog", signing_key=key)
-    except InputError:
+    except (InputError, FlightAborted):  # a bad option, or a tcp: vehicle that is not there: nothing flew
         if created:
             shutil.rmtree(out, ignore_errors=True)
         raise
@@ -256,6 +258,7 @@ def _alive_check(children: list) -> Any:
 def fly(opts: FlyOptions, log=print) -> FlyResult:
     """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
     from hil.fly_gains import GainsSession, gains_of
+    from hil.fly_outputs import FlyOutputs
     from hil.landing import Interrupts
     from hil.outcome import Outcome
     from hil.progress import Progress
@@ -268,13 +271,14 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     created = not out.exists()
     prepare_output_dir(out, "--out")  # exists, or made, and writable: else exit 2 before anything flies
     client = _open_link(opts, out, created, key)
-    writer = RunWriter(out, trajectory=traj, controller=opts.controller, mode=plan.mode,
-                       vehicle="emulated" if opts.target.kind is VehicleKind.EMULATED else opts.vehicle)
     from hil.fly_tracking import tracking_metrics, tracking_setup, watched
 
     lag_monitor = tracking_setup(opts, plan, correction, out)
     progress = Progress(plan.duration)
-    say = progress.line
+    outputs = FlyOutputs.for_fly(opts, out, created, client, traj, profile, plan, progress.line)
+    writer = outputs.tap.wrap_writer(RunWriter(out, trajectory=traj, controller=opts.controller, mode=plan.mode,
+                                                   vehicle="emulated" if opts.target.kind is VehicleKind.EMULATED else opts.vehicle))
+    say = outputs.log
     interrupts = Interrupts()
     scratch = tempfile.TemporaryDirectory(prefix="kickflight-fly-")  # zenoh configs of the children
     children: list = []
@@ -288,14 +292,16 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
 
                 if opts.emulated:
                     configs = write_configs(Path(scratch.name), opts.instance)
-                mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance, telemetry)
+                mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance,
+                                       outputs.tap.tee(telemetry))
+                outputs.publish_setpoints(mocap_feed.session, f"cf{1 + opts.instance}", configs)
             _start_children(opts, profile, configs, out, children, say, lambda: interrupts.count > 0)
-            clock = SessionClock(opts.speed)
+            clock = outputs.clock = SessionClock(opts.speed)  # events in session.mcap carry vehicle time
             session = GainsSession(
                 client, clock, plan, profile, writer=watched(writer, lag_monitor, client, say), interrupts=interrupts,
                 measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
                 progress=progress.update, vehicle_alive=_alive_check(children[:1]),
-                helpers_alive=_alive_check(children[1:]), log=say)
+                helpers_alive=_alive_check(children[1:]), log=say, before_arm=outputs.read_params)
             session.gains = gains_of(opts.gains, opts.controller)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
@@ -311,17 +317,19 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 shutil.rmtree(out, ignore_errors=True)
             raise
         finally:
+            client.close()
+            outputs.close(outcome)  # the end event, session.mcap's summary, the setpoint key (before zenoh)
             if mocap_feed is not None:
                 mocap_feed.close()
-            client.close()
             if telemetry is not None:
                 telemetry.close()
             for ch in reversed(children):
                 ch.stop()
             scratch.cleanup()
-    extra = _extra_metrics(opts, session, outcome, client)
+    extra = outputs.extra(_extra_metrics(opts, session, outcome, client), profile)
     extra.update(tracking_metrics(plan, writer, lag_monitor))
     metrics = writer.finish(extra)
+    outputs.stop_view(out)  # after the flight's last record; the summary is printed next
     return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary_table(metrics, outcome, out))
 
 
@@ -334,7 +342,7 @@ def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) ->
         "safety": {"clamped": int(stats.clamped) if stats else 0, "breaches": int(stats.breaches) if stats else 0,
                    "failsafe": outcome.failsafe},
         "fly": {
-            "result": "completed" if outcome.completed else "aborted",
+            "result": "completed" if outcome.completed else ("aborted" if outcome.armed else NOT_STARTED),
             "reason": outcome.reason,
             "phase": outcome.phase,
             "speed": opts.speed,
@@ -364,6 +372,8 @@ def summary_table(metrics: Any, outcome: Any, out: Path) -> str:
     j = m.send_jitter_ms or {}
     s = m.safety
     fs = s.get("failsafe")
+    if (m.extra.get("fly") or {}).get("result") == NOT_STARTED:
+        return f"{m.trajectory} {m.controller}: NOT STARTED: {outcome.reason}\nrun directory: {out} (logs only)"
     lines = [
         f"{m.trajectory} {m.controller} ({m.mode}, {m.vehicle}): "
         f"{'completed' if outcome.completed else 'ABORTED: ' + str(outcome.reason)}",

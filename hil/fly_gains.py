@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from hil.session import Session
+from hil.observed_session import ObservedSession
 
 
-class GainsSession(Session):
+class GainsSession(ObservedSession):
     """A session that writes ``gains`` (--gains) to the vehicle once connected, before preflight.
 
     PARAM_SET each; the vehicle's PARAM_VALUE echo is the read-back (``set_param``

@@ -27,6 +27,7 @@ from firmware_model.wire import frames, mavlink
 from firmware_model.wire.statustext import StatusTexts
 from firmware_model.wire.vehicle_url import serial_device
 from hil.dialect import Dialect, FlightMode, dialect_for
+from hil.mavlink_open import open_quietly
 from hil.mavlink_command import PendingCommand
 from hil.mavlink_status import with_heartbeat, with_telemetry
 from hil.tlog import Tlog
@@ -74,8 +75,9 @@ class MavlinkClient:
         if device.startswith("udpin:"):
             _refuse_shared_udp_port(url, device[len("udpin:"):])
         try:
-            self.conn = mavutil.mavlink_connection(device, baud=baud, source_system=mavlink.GCS_SYSID,
-                                                   source_component=mavlink.GCS_COMPID, dialect="common", autoreconnect=True)
+            self.conn = open_quietly(url, device, baud)
+        except FlightAborted:  # a tcp: vehicle that is not there: the flight cannot start (exit 1)
+            raise
         except Exception as exc:  # pymavlink raises bare OSError/SerialException/ValueError by transport
             raise InputError(f"--vehicle {url}: cannot open the MAVLink link: {exc}") from None
         self._mavlink = mavutil.mavlink
@@ -90,6 +92,7 @@ class MavlinkClient:
         self._params: dict[str, tuple[float, float]] = {}  # PARAM_VALUE name -> (value, monotonic)
         self._statustexts = StatusTexts()  # chunked texts reassembled by id
         self._listeners: list[Callable[[Any, float], None]] = []
+        self._send_listeners: list[Callable[[Any], None]] = []
         self._stop = threading.Event()
         self.received = 0
         self.sent = 0
@@ -121,6 +124,10 @@ class MavlinkClient:
         """Call ``fn(msg, monotonic_s)`` from the receive thread for every vehicle message."""
         self._listeners.append(fn)
 
+    def add_send_listener(self, fn: Callable[[Any], None]) -> None:
+        """Call ``fn(msg)`` for every message sent (from the sending thread, after it left)."""
+        self._send_listeners.append(fn)
+
     # -- recording -------------------------------------------------------
     def _record(self, buf: bytes) -> None:
         if self._tlog is not None:
@@ -137,6 +144,7 @@ class MavlinkClient:
                 return
             self.sent += 1
             self._record(msg.get_msgbuf())
+        self._notify(self._send_listeners, msg)
 
     # -- receiving -------------------------------------------------------
     def _receive_loop(self) -> None:
@@ -156,12 +164,15 @@ class MavlinkClient:
             self.received += 1
             self._record(msg.get_msgbuf())
             self._handle(msg, mtype, now)
-            for fn in self._listeners:
-                try:
-                    fn(msg, now)
-                except Exception as exc:  # a recorder failing (disk full) must not silence the link
-                    if self.listener_error is None:
-                        self.listener_error = f"{type(exc).__name__}: {exc}"
+            self._notify(self._listeners, msg, now)
+
+    def _notify(self, listeners: list, *args: Any) -> None:
+        for fn in listeners:
+            try:
+                fn(*args)
+            except Exception as exc:  # a recorder failing (disk full) must not silence the link or the stream
+                if self.listener_error is None:
+                    self.listener_error = f"{type(exc).__name__}: {exc}"
 
     def _handle(self, msg: Any, mtype: str, now: float) -> None:
         src = msg.get_srcSystem()

@@ -49,6 +49,12 @@ class Outcome:
     start_error_m: float | None = None  # m, distance from the start point when the replay began
     lost: str | None = None  # why the vehicle stopped answering, if it did (landing then unconfirmed)
     phase: str = "connect"  # the last phase entered
+    armed_wall: float | None = None  # host s of the arm the vehicle confirmed (None: never armed, "not started")
+
+    @property
+    def armed(self) -> bool:
+        """True once the vehicle was seen armed: the flight started."""
+        return self.armed_wall is not None
 
     @property
     def setpoint_rate_hz(self) -> float | None:

@@ -199,6 +199,10 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
     flown = simulate_plan(plan, spec.profile, spec.controller, gains=dict(spec.gains))
     br = flown.breaches
     writer = RunWriter(out_dir, trajectory=traj, controller=spec.controller, mode=spec.mode, vehicle=VEHICLE)
+    from hil.params_record import simulate_record, write_params
+    from hil.rundir import fence_record
+
+    write_params(writer.directory, simulate_record(vehicle_params(spec.profile), spec.controller))
     with writer:
         # ref is the placed ankle path (what the infant did), not the shaped copy.
         writer.add_many(plan.t, plan.ref, flown.pos)
@@ -206,6 +210,7 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
         asked = np.asarray(flown.guarded.pos) if plan.feasible is None else plan.feasible.pos
         extra: dict[str, Any] = {
             "setpoint_rate_hz": float(traj.fps),
+            "fence": fence_record(spec.profile),
             "safety": {"clamped": int(stats.clamped), "breaches": int(stats.breaches),
                        "failsafe": None if not br.any else f"breach: {br.first}",
                        "fence_breaches": br.fence, "floor_contacts": br.floor},

@@ -35,6 +35,7 @@ from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.px4 import telemetry
 from firmware_model.px4.core import CoreConfig, VehicleCore
+from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin
 from firmware_model.px4.handlers import MessageHandler
 from firmware_model.px4.geofence import FenceBox
 from firmware_model.px4.link import LinkFaults, MavlinkLink
@@ -71,6 +72,7 @@ class VehicleConfig:
     start_pos: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, lab frame: where the vehicle boots on the floor
     duration_s: float | None = None  # stop after this much vehicle time (benchmarks); None = until stopped
     seed: int = 0
+    geo: GeoOrigin = PX4_SITL_HOME  # the lab's geo-origin (profile [geo] origin)
     fence: FenceBox | None = None  # the lab fence of `--profile` (firmware_model.px4.geofence)
 
     def __post_init__(self) -> None:
@@ -124,7 +126,7 @@ class Vehicle:
         self.core = VehicleCore(CoreConfig(
             sysid=c.sysid, controller=c.controller, params=c.params, estimate=c.estimate,
             external_estimate=c.mocap is MocapMode.ZENOH,
-            estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed, fence=c.fence), stack)
+            estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed, fence=c.fence, geo=c.geo), stack)
         self.links: list[MavlinkLink] = []
         self.counters: dict[str, object] = {}  # link name -> LinkCounters, filled by close()
         pt = ports(c.instance)

@@ -56,6 +56,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run directory (default: runs/<trial>-<controller>[-ff]-fly-<UTC timestamp>)")
     p.add_argument("--signing-key", metavar="FILE", default=None,
                    help="MAVLink 2 signing key file (32 raw bytes or 64 hex digits), shared with the vehicle")
+    p.add_argument("--view", action="store_true",
+                   help="serve a live view of the session in the browser on http://127.0.0.1:P (printed at start)")
+    p.add_argument("--view-port", type=int, default=None, metavar="P",
+                   help="port of the live view (default 5006; 0 picks a free one); implies --view")
     p.add_argument("--zenoh-config", metavar="FILE", default=None,
                    help="zenoh JSON5 config of the host's session (--mocap zenoh with a real vehicle; "
                         "mocap_bridge/README.md shows mutual TLS and access control)")
@@ -63,6 +67,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="controller gains by the firmware's parameter names (`hil tune -o`), written to the vehicle "
                         "over PARAM_SET and read back before preflight")
     p.set_defaults(func=run)
+
+
+def _view_port(args: argparse.Namespace) -> int | None:
+    from hil.view.server import DEFAULT_PORT
+
+    if args.view_port is not None:
+        return args.view_port
+    return DEFAULT_PORT if args.view else None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -75,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
                       correction=args.correction, lag_switch=args.lag_switch,
                       response_from=args.response_from, speed=args.speed, instance=args.instance, mocap=args.mocap,
                       out=args.out, signing_key=args.signing_key, zenoh_config=args.zenoh_config,
-                      gains=args.gains)
+                      gains=args.gains, view_port=_view_port(args))
     result = fly(opts)
     print(result.summary)
     sys.stdout.flush()
