@@ -67,8 +67,11 @@ def test_link_latency_delays_the_response_by_exactly_that_time(controller):
     t, pos = _steps()
     # Row 0 repeats the settle setpoint, so a 50 ms late link is a settle 50 ms longer, then the same flight:
     # position k (sampled when row k is sent) is the punctual run's k - 5 (100 Hz rows), to the last bit.
-    base = simulate_track(None, controller, t, pos, settle_s=0.55).pos
-    late = simulate_track(None, controller, t, pos, settle_s=0.5, estimate=EstimateModel(link_latency_s=0.05)).pos
+    # The fixed settle only (settle_tol_m=None): the settle-until-within-tolerance phase would end the two
+    # runs at different ticks, and this pins the latency alone.
+    base = simulate_track(None, controller, t, pos, settle_s=0.55, settle_tol_m=None).pos
+    late = simulate_track(None, controller, t, pos, settle_s=0.5, estimate=EstimateModel(link_latency_s=0.05),
+                          settle_tol_m=None).pos
     np.testing.assert_array_equal(late[5:], base[:-5])
     assert np.abs(late[60:100, 0] - base[60:100, 0]).max() > 0.01  # and it matters
 
@@ -76,7 +79,7 @@ def test_link_latency_delays_the_response_by_exactly_that_time(controller):
 def test_link_latency_is_the_same_when_stepping_the_simulator_as_the_mavlink_vehicle_does():
     t, pos = _steps(200)
     model = EstimateModel(link_latency_s=0.033)
-    batch = simulate_track(None, "mellinger", t, pos, settle_s=0.5, estimate=model).pos
+    batch = simulate_track(None, "mellinger", t, pos, settle_s=0.5, estimate=model, settle_tol_m=None).pos
     sim = Simulator(controller="mellinger", estimate=model)
     sim.reset(pos=tuple(pos[0]), flying=True)
     for _ in range(500):  # the settle phase, setpoint re-sent every tick
