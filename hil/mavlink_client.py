@@ -17,7 +17,6 @@ MAVProxy read.
 from __future__ import annotations
 
 import os
-import socket
 import struct
 import threading
 import time
@@ -27,7 +26,7 @@ from firmware_model.wire import frames, mavlink
 from firmware_model.wire.statustext import StatusTexts
 from firmware_model.wire.vehicle_url import serial_device
 from hil.dialect import Dialect, FlightMode, dialect_for
-from hil.mavlink_open import open_quietly
+from hil.mavlink_open import open_quietly, refuse_shared_udp_port
 from hil.mavlink_command import PendingCommand
 from hil.mavlink_status import with_heartbeat, with_telemetry
 from hil.tlog import Tlog
@@ -42,27 +41,6 @@ ACK_TRIES = 6
 TLOG_FLUSH_S = 1.0  # a kill -9 loses at most this much of the tlog
 REASON_WAIT_S = 0.3  # s a refusal waits for its STATUSTEXT reason (PX4 sends it and the ACK independently)
 
-def _refuse_shared_udp_port(url: str, hostport: str) -> None:
-    """InputError if another process listens on this UDP port.
-
-    pymavlink binds udpin sockets with SO_REUSEADDR, so a second host on the
-    same port would silently share the vehicle's datagrams with the first
-    (two sessions commanding one vehicle). A probe bound without it fails
-    with EADDRINUSE while anyone else holds the port.
-    """
-    host, _, port = hostport.rpartition(":")
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        probe.bind((host or "0.0.0.0", int(port)))
-    except OSError as exc:
-        raise InputError(f"--vehicle {url}: UDP port {port} is already in use ({exc.strerror}): another hil fly, "
-                         "MAVSDK or ground station listens there; use another --instance") from None
-    except ValueError:
-        raise InputError(f"--vehicle {url}: expected udpin:HOST:PORT") from None
-    finally:
-        probe.close()
-
-
 class MavlinkClient:
     """A MAVLink 2 link to one vehicle, recorded to a tlog; thread-safe for sending."""
 
@@ -73,7 +51,7 @@ class MavlinkClient:
         self.url = url
         device, baud = serial_device(url)
         if device.startswith("udpin:"):
-            _refuse_shared_udp_port(url, device[len("udpin:"):])
+            refuse_shared_udp_port(url, device[len("udpin:"):])
         try:
             self.conn = open_quietly(url, device, baud)
         except FlightAborted:  # a tcp: vehicle that is not there: the flight cannot start (exit 1)

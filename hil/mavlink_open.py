@@ -55,3 +55,24 @@ def open_quietly(url: str, device: str, baud: int) -> Any:
     with contextlib.redirect_stdout(io.StringIO()):
         return mavutil.mavlink_connection(device, baud=baud, source_system=mavlink.GCS_SYSID,
                                           source_component=mavlink.GCS_COMPID, dialect="common", autoreconnect=True)
+
+
+def refuse_shared_udp_port(url: str, hostport: str) -> None:
+    """InputError if another process listens on this UDP port.
+
+    pymavlink binds udpin sockets with SO_REUSEADDR, so a second host on the
+    same port would silently share the vehicle's datagrams with the first
+    (two sessions commanding one vehicle). A probe bound without it fails
+    with EADDRINUSE while anyone else holds the port.
+    """
+    host, _, port = hostport.rpartition(":")
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind((host or "0.0.0.0", int(port)))
+    except OSError as exc:
+        raise InputError(f"--vehicle {url}: UDP port {port} is already in use ({exc.strerror}): another hil fly, "
+                         "MAVSDK or ground station listens there; use another --instance") from None
+    except ValueError:
+        raise InputError(f"--vehicle {url}: expected udpin:HOST:PORT") from None
+    finally:
+        probe.close()
