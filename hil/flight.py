@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from firmware_model.wire.ports import MAX_INSTANCE, ports
 from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
 from firmware_model.options import Controller, MocapMode
@@ -31,6 +33,7 @@ from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_
 from trajectories.files import prepare_output_dir
 
 READY_PREFIX = "emulate: ready"
+NOT_STARTED = "not started"  # metrics.json fly.result of a run that never armed: nothing to score
 EMULATOR_READY_TIMEOUT_S = 120.0  # s: a cold numba cache compiles the flight stack first
 BRIDGE_READY_TIMEOUT_S = 30.0
 
@@ -51,6 +54,10 @@ class FlyOptions:
     signing_key: str | None = None
     zenoh_config: str | None = None  # the host's zenoh session (--mocap zenoh, real vehicle)
     gains: str | None = None  # GAINS.toml: written to the vehicle over PARAM_SET before preflight
+    correction: str | None = None  # CORRECTION.csv from `hil learn` (learned mode: feedforward + correction)
+    lag_switch: float | None = None  # s: switch controller when the windowed DTW lag exceeds this (None: never)
+    response_from: str | None = None  # a run directory of this vehicle: its identified response replaces the emulator's
+    view_port: int | None = None  # --view: serve the live view on 127.0.0.1:view_port (0: any free port)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "controller", parse_choice(Controller, self.controller, "--controller", "controller"))
@@ -89,6 +96,12 @@ def validate(opts: FlyOptions) -> None:
                          "its children; give a config with a real vehicle (and run the bridge with its own)")
     if not opts.emulated and opts.speed != 1.0:
         raise InputError("--speed: only for --vehicle emulated (a real vehicle flies in real time)")
+    if opts.lag_switch is not None:
+        if not (math.isfinite(opts.lag_switch) and 0.0 < opts.lag_switch <= 5.0):
+            raise InputError(f"--lag-switch {opts.lag_switch:g}: must be > 0 and <= 5 s")
+        if not opts.emulated:
+            raise InputError(f"--lag-switch: --vehicle {opts.vehicle} cannot switch controllers in flight "
+                             f"(no CF_CONTROLLER parameter; only --vehicle emulated can)")
 
 
 def safety_check(traj: Any, profile: Any, params: Any) -> Any:
@@ -96,7 +109,7 @@ def safety_check(traj: Any, profile: Any, params: Any) -> Any:
     from safety.envelope import VehicleEnvelope, check
 
     envelope = VehicleEnvelope(mass=params.mass, max_thrust=params.max_thrust, max_tilt_deg=params.max_tilt_deg,
-                               g=params.g, name="Crazyflie 2.x")
+                               g=params.g, name="Crazyflie 2.x", min_thrust=4.0 * params.thrust_min)
     report = check(traj, profile, envelope)
     if report.violations:
         raise SafetyRefusal(report.refusal_summary() + " (nothing was started or armed)")
@@ -157,8 +170,8 @@ class _Signals:
             signal.signal(sig, handler)
 
 
-def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any]:
-    """Validate everything a user can get wrong and run the safety check; return (traj, profile, key, plan)."""
+def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
+    """Validate everything a user can get wrong and run the safety check; return (traj, profile, key, plan, correction)."""
     from hil.plan import build_plan
     from hil.simulate import vehicle_params
     from safety.profile import load_profile
@@ -174,38 +187,13 @@ def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any]:
 
         key = load_signing_key(opts.signing_key)
     safety_check(traj, profile, params)
-    gains_of(opts)  # a bad GAINS.toml is refused (exit 2) before anything starts
-    return traj, profile, key, build_plan(traj, profile, opts.feedforward)
+    from hil.fly_gains import gains_of
 
+    gains_of(opts.gains, opts.controller)  # a bad GAINS.toml is refused (exit 2) before anything starts
+    from hil.fly_tracking import tracking_plan
 
-def _gains_session() -> type:
-    from hil.session import Session
-
-    class GainsSession(Session):
-        """A session that writes ``gains`` (--gains) to the vehicle once connected, before preflight.
-
-        PARAM_SET each; the vehicle's PARAM_VALUE echo is the read-back (``set_param``
-        raises FlightAborted when it is missing or differs), all before anything arms.
-        """
-
-        gains: dict[str, float] = {}
-
-        def _preflight(self) -> None:
-            for name, value in self.gains.items():
-                self.client.set_param(name, value)
-            if self.gains:
-                self.log(f"fly: {len(self.gains)} gains written to the vehicle and read back")
-            super()._preflight()
-
-    return GainsSession
-
-
-def gains_of(opts: FlyOptions) -> dict[str, float]:
-    """Return --gains for the flown controller, by vehicle parameter name ({} without --gains)."""
-    from hil.gains_file import load_gains
-
-    gains = load_gains(opts.gains)
-    return gains.model_gains(opts.controller) if gains else {}
+    plan, correction = tracking_plan(opts, traj, profile)
+    return traj, profile, key, plan, correction
 
 
 def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) -> Any:
@@ -214,7 +202,7 @@ def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) ->
 
     try:
         return MavlinkClient(opts.url, tlog_path=out / "session.tlog", signing_key=key)
-    except InputError:
+    except (InputError, FlightAborted):  # a bad option, or a tcp: vehicle that is not there: nothing flew
         if created:
             shutil.rmtree(out, ignore_errors=True)
         raise
@@ -269,24 +257,28 @@ def _alive_check(children: list) -> Any:
 
 def fly(opts: FlyOptions, log=print) -> FlyResult:
     """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
+    from hil.fly_gains import GainsSession, gains_of
+    from hil.fly_outputs import FlyOutputs
     from hil.landing import Interrupts
     from hil.outcome import Outcome
-    from hil.plan import RunMode
     from hil.progress import Progress
     from hil.rundir import RunWriter
     from hil.scheduler import SessionClock
     from hil.telemetry import TelemetryWriter
 
-    traj, profile, key, plan = _prepare(opts)
+    traj, profile, key, plan, correction = _prepare(opts)
     out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
     created = not out.exists()
     prepare_output_dir(out, "--out")  # exists, or made, and writable: else exit 2 before anything flies
     client = _open_link(opts, out, created, key)
-    writer = RunWriter(out, trajectory=traj, controller=opts.controller,
-                       mode=RunMode.of(opts.feedforward),
-                       vehicle="emulated" if opts.target.kind is VehicleKind.EMULATED else opts.vehicle)
+    from hil.fly_tracking import tracking_metrics, tracking_setup, watched
+
+    lag_monitor = tracking_setup(opts, plan, correction, out)
     progress = Progress(plan.duration)
-    say = progress.line
+    outputs = FlyOutputs.for_fly(opts, out, created, client, traj, profile, plan, progress.line)
+    writer = outputs.tap.wrap_writer(RunWriter(out, trajectory=traj, controller=opts.controller, mode=plan.mode,
+                                                   vehicle="emulated" if opts.target.kind is VehicleKind.EMULATED else opts.vehicle))
+    say = outputs.log
     interrupts = Interrupts()
     scratch = tempfile.TemporaryDirectory(prefix="kickflight-fly-")  # zenoh configs of the children
     children: list = []
@@ -300,14 +292,17 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
 
                 if opts.emulated:
                     configs = write_configs(Path(scratch.name), opts.instance)
-                mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance, telemetry)
+                mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance,
+                                       outputs.tap.tee(telemetry))
+                outputs.publish_setpoints(mocap_feed.session, f"cf{1 + opts.instance}", configs)
             _start_children(opts, profile, configs, out, children, say, lambda: interrupts.count > 0)
-            clock = SessionClock(opts.speed)
-            session = _gains_session()(
-                client, clock, plan, profile, writer=writer, interrupts=interrupts, measurement=mocap_feed,
-                require_vision=opts.mocap == "zenoh", telemetry=telemetry, progress=progress.update,
-                vehicle_alive=_alive_check(children[:1]), helpers_alive=_alive_check(children[1:]), log=say)
-            session.gains = gains_of(opts)
+            clock = outputs.clock = SessionClock(opts.speed)  # events in session.mcap carry vehicle time
+            session = GainsSession(
+                client, clock, plan, profile, writer=watched(writer, lag_monitor, client, say), interrupts=interrupts,
+                measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
+                progress=progress.update, vehicle_alive=_alive_check(children[:1]),
+                helpers_alive=_alive_check(children[1:]), log=say, before_arm=outputs.read_params)
+            session.gains = gains_of(opts.gains, opts.controller)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
                 mocap_feed.listener = session.on_mocap
@@ -322,15 +317,19 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 shutil.rmtree(out, ignore_errors=True)
             raise
         finally:
+            client.close()
+            outputs.close(outcome)  # the end event, session.mcap's summary, the setpoint key (before zenoh)
             if mocap_feed is not None:
                 mocap_feed.close()
-            client.close()
             if telemetry is not None:
                 telemetry.close()
             for ch in reversed(children):
                 ch.stop()
             scratch.cleanup()
-    metrics = writer.finish(_extra_metrics(opts, session, outcome, client))
+    extra = outputs.extra(_extra_metrics(opts, session, outcome, client), profile)
+    extra.update(tracking_metrics(plan, writer, lag_monitor))
+    metrics = writer.finish(extra)
+    outputs.stop_view(out)  # after the flight's last record; the summary is printed next
     return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary_table(metrics, outcome, out))
 
 
@@ -343,7 +342,7 @@ def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) ->
         "safety": {"clamped": int(stats.clamped) if stats else 0, "breaches": int(stats.breaches) if stats else 0,
                    "failsafe": outcome.failsafe},
         "fly": {
-            "result": "completed" if outcome.completed else "aborted",
+            "result": "completed" if outcome.completed else ("aborted" if outcome.armed else NOT_STARTED),
             "reason": outcome.reason,
             "phase": outcome.phase,
             "speed": opts.speed,
@@ -373,6 +372,8 @@ def summary_table(metrics: Any, outcome: Any, out: Path) -> str:
     j = m.send_jitter_ms or {}
     s = m.safety
     fs = s.get("failsafe")
+    if (m.extra.get("fly") or {}).get("result") == NOT_STARTED:
+        return f"{m.trajectory} {m.controller}: NOT STARTED: {outcome.reason}\nrun directory: {out} (logs only)"
     lines = [
         f"{m.trajectory} {m.controller} ({m.mode}, {m.vehicle}): "
         f"{'completed' if outcome.completed else 'ABORTED: ' + str(outcome.reason)}",

@@ -17,7 +17,6 @@ MAVProxy read.
 from __future__ import annotations
 
 import os
-import socket
 import struct
 import threading
 import time
@@ -27,6 +26,7 @@ from firmware_model.wire import frames, mavlink
 from firmware_model.wire.statustext import StatusTexts
 from firmware_model.wire.vehicle_url import serial_device
 from hil.dialect import Dialect, FlightMode, dialect_for
+from hil.mavlink_open import open_quietly, refuse_shared_udp_port
 from hil.mavlink_command import PendingCommand
 from hil.mavlink_status import with_heartbeat, with_telemetry
 from hil.tlog import Tlog
@@ -41,27 +41,6 @@ ACK_TRIES = 6
 TLOG_FLUSH_S = 1.0  # a kill -9 loses at most this much of the tlog
 REASON_WAIT_S = 0.3  # s a refusal waits for its STATUSTEXT reason (PX4 sends it and the ACK independently)
 
-def _refuse_shared_udp_port(url: str, hostport: str) -> None:
-    """InputError if another process listens on this UDP port.
-
-    pymavlink binds udpin sockets with SO_REUSEADDR, so a second host on the
-    same port would silently share the vehicle's datagrams with the first
-    (two sessions commanding one vehicle). A probe bound without it fails
-    with EADDRINUSE while anyone else holds the port.
-    """
-    host, _, port = hostport.rpartition(":")
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        probe.bind((host or "0.0.0.0", int(port)))
-    except OSError as exc:
-        raise InputError(f"--vehicle {url}: UDP port {port} is already in use ({exc.strerror}): another hil fly, "
-                         "MAVSDK or ground station listens there; use another --instance") from None
-    except ValueError:
-        raise InputError(f"--vehicle {url}: expected udpin:HOST:PORT") from None
-    finally:
-        probe.close()
-
-
 class MavlinkClient:
     """A MAVLink 2 link to one vehicle, recorded to a tlog; thread-safe for sending."""
 
@@ -72,10 +51,11 @@ class MavlinkClient:
         self.url = url
         device, baud = serial_device(url)
         if device.startswith("udpin:"):
-            _refuse_shared_udp_port(url, device[len("udpin:"):])
+            refuse_shared_udp_port(url, device[len("udpin:"):])
         try:
-            self.conn = mavutil.mavlink_connection(device, baud=baud, source_system=mavlink.GCS_SYSID,
-                                                   source_component=mavlink.GCS_COMPID, dialect="common", autoreconnect=True)
+            self.conn = open_quietly(url, device, baud)
+        except FlightAborted:  # a tcp: vehicle that is not there: the flight cannot start (exit 1)
+            raise
         except Exception as exc:  # pymavlink raises bare OSError/SerialException/ValueError by transport
             raise InputError(f"--vehicle {url}: cannot open the MAVLink link: {exc}") from None
         self._mavlink = mavutil.mavlink
@@ -90,6 +70,7 @@ class MavlinkClient:
         self._params: dict[str, tuple[float, float]] = {}  # PARAM_VALUE name -> (value, monotonic)
         self._statustexts = StatusTexts()  # chunked texts reassembled by id
         self._listeners: list[Callable[[Any, float], None]] = []
+        self._send_listeners: list[Callable[[Any], None]] = []
         self._stop = threading.Event()
         self.received = 0
         self.sent = 0
@@ -121,6 +102,10 @@ class MavlinkClient:
         """Call ``fn(msg, monotonic_s)`` from the receive thread for every vehicle message."""
         self._listeners.append(fn)
 
+    def add_send_listener(self, fn: Callable[[Any], None]) -> None:
+        """Call ``fn(msg)`` for every message sent (from the sending thread, after it left)."""
+        self._send_listeners.append(fn)
+
     # -- recording -------------------------------------------------------
     def _record(self, buf: bytes) -> None:
         if self._tlog is not None:
@@ -137,6 +122,7 @@ class MavlinkClient:
                 return
             self.sent += 1
             self._record(msg.get_msgbuf())
+        self._notify(self._send_listeners, msg)
 
     # -- receiving -------------------------------------------------------
     def _receive_loop(self) -> None:
@@ -156,12 +142,15 @@ class MavlinkClient:
             self.received += 1
             self._record(msg.get_msgbuf())
             self._handle(msg, mtype, now)
-            for fn in self._listeners:
-                try:
-                    fn(msg, now)
-                except Exception as exc:  # a recorder failing (disk full) must not silence the link
-                    if self.listener_error is None:
-                        self.listener_error = f"{type(exc).__name__}: {exc}"
+            self._notify(self._listeners, msg, now)
+
+    def _notify(self, listeners: list, *args: Any) -> None:
+        for fn in listeners:
+            try:
+                fn(*args)
+            except Exception as exc:  # a recorder failing (disk full) must not silence the link or the stream
+                if self.listener_error is None:
+                    self.listener_error = f"{type(exc).__name__}: {exc}"
 
     def _handle(self, msg: Any, mtype: str, now: float) -> None:
         src = msg.get_srcSystem()
@@ -185,8 +174,11 @@ class MavlinkClient:
             return
         if mtype == "PARAM_VALUE":
             name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
+            value = float(msg.param_value)
+            if msg.param_type == self._mavlink.MAV_PARAM_TYPE_INT32:  # PX4 sends ints bytewise in the float
+                value = float(struct.unpack("<i", struct.pack("<f", value))[0])
             with self._ack_cond:
-                self._params[name.rstrip("\x00")] = (float(msg.param_value), now)
+                self._params[name.rstrip("\x00")] = (value, now)
                 self._ack_cond.notify_all()
             return
         if mtype == "STATUSTEXT":

@@ -26,8 +26,8 @@ class Timeouts:
     prestream_s: float | None = None  # stream setpoints this long before OFFBOARD; None: the dialect's
     offboard_confirm_s: float = 3.0  # heartbeat shows OFFBOARD
     settle_min_s: float = 2.0  # hover at the start point at least this long (as simulate_track settle_s)
-    settle_max_s: float = 6.0  # and at most this long
-    settle_tol_m: float = 0.01  # m: start point reached within this
+    settle_max_s: float = 40.0  # and at most this long (mellinger's z integrator closes the last 2 mm in ~35 s)
+    settle_tol_m: float = 0.002  # m: start point reached within this (a replay without bias, issue 12)
     hold_s: float = 1.0  # hold the last point this long
     landing: LandingBounds = LandingBounds()  # land, disarm, failsafe hold
 
@@ -49,6 +49,12 @@ class Outcome:
     start_error_m: float | None = None  # m, distance from the start point when the replay began
     lost: str | None = None  # why the vehicle stopped answering, if it did (landing then unconfirmed)
     phase: str = "connect"  # the last phase entered
+    armed_wall: float | None = None  # host s of the arm the vehicle confirmed (None: never armed, "not started")
+
+    @property
+    def armed(self) -> bool:
+        """True once the vehicle was seen armed: the flight started."""
+        return self.armed_wall is not None
 
     @property
     def setpoint_rate_hz(self) -> float | None:

@@ -4,6 +4,7 @@
     DIR/metrics.json  the CONTRACT.md layout, written atomically by ``finish``
     DIR/report.md     written atomically by ``finish`` / ``render_report``
     DIR/plots/*.png   ``hil.plots.PLOT_FILES``
+    DIR/params.json   every parameter in force (``hil.params_record``), written by the caller first
 
 flight.csv is written incrementally: rows are queued and written as whole
 lines with one ``os.write`` at least every ``flush_interval_s`` (0.5 s), so
@@ -34,6 +35,8 @@ from trajectories.errors import InputError, values
 FLIGHT_CSV = "flight.csv"
 METRICS_JSON = "metrics.json"
 REPORT_MD = "report.md"
+FEASIBLE_CSV = "feasible.csv"  # t,x,y,z: the feasible reference of a feedforward/learned run (hil.tracking)
+CORRECTION_CSV = "correction.csv"  # the `hil learn` correction a learned run flew with (hil.correction format)
 PLOTS_DIR = "plots"
 FLIGHT_COLUMNS = ("t", "ref_x", "ref_y", "ref_z", "x", "y", "z")
 MODES = values(RunMode)
@@ -42,6 +45,12 @@ METRICS_KEYS = ("trajectory", "controller", "mode", "vehicle", "mse", "dtw", "sa
                 "setpoint_rate_hz", "send_jitter_ms", "safety")
 NO_JITTER = {"p50": None, "p99": None, "max": None}  # in-process: no link, nothing measured
 _ROW_FMT = ",".join(["%.6f"] * len(FLIGHT_COLUMNS)) + "\n"  # flight.csv row, as ``RunWriter.add`` formats it
+
+
+def fence_record(profile: Any) -> dict[str, Any]:
+    """Return metrics.json's ``fence`` entry (the lab box the run was flown in, m) from a LabProfile."""
+    f = profile.fence
+    return {"min": [float(v) for v in f.min], "max": [float(v) for v in f.max], "margin": float(f.margin)}
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -249,19 +258,28 @@ class RunWriter:
 
 
 def _write_report(directory: Path, flight: Flight, metrics: Metrics, plots: bool) -> None:
-    from hil.plots import PlotLabels, write_plots
+    from hil.plots import FenceBox, PlotLabels, write_plots
     from hil.report import render_markdown
 
     written: list[Path] = []
     if plots:
+        switches = tuple((float(e["t"]), f"{e['from_controller']} -> {e['to_controller']}")
+                         for e in (metrics.extra.get("lag_switch") or {}).get("switches", []))
+        fly = metrics.extra.get("fly") or {}
+        aborted = (fly.get("reason") or "aborted") if fly.get("result") == "aborted" else None
         labels = PlotLabels(trajectory=metrics.trajectory, controller=metrics.controller, mode=metrics.mode,
-                            mse=metrics.mse, dtw=metrics.dtw)
+                            mse=metrics.mse, dtw=metrics.dtw, lag_s=metrics.lag_s,
+                            fence=FenceBox.from_dict(metrics.extra.get("fence")), aborted=aborted,
+                            feasible=read_feasible_csv(directory / FEASIBLE_CSV, flight.n), switches=switches)
         written = write_plots(flight, labels, directory / PLOTS_DIR)
     extra_files = sorted(p.name for p in directory.iterdir()
                          if p.is_file() and p.name not in (FLIGHT_CSV, METRICS_JSON, REPORT_MD)
                          and not p.name.startswith("."))
     note = "Too few samples for figures." if plots else "Figures not rendered; `hil report DIR` renders them."
-    write_atomic(directory / REPORT_MD, render_markdown(metrics.as_dict(), written, extra_files, no_plots=note))
+    from hil.params_record import read_params
+
+    write_atomic(directory / REPORT_MD, render_markdown(metrics.as_dict(), written, extra_files, no_plots=note,
+                                                        params=read_params(directory)))
 
 
 def read_flight_csv(path: str | os.PathLike) -> Flight:
@@ -324,3 +342,21 @@ def render_report(directory: str | os.PathLike) -> Metrics:
     (directory / PLOTS_DIR).mkdir(exist_ok=True)
     _write_report(directory, flight, metrics, plots=True)
     return metrics
+
+
+def write_feasible_csv(path: str | os.PathLike, t: np.ndarray, pos: np.ndarray) -> None:
+    """Write the feasible reference (t s, x, y, z m) of a run next to its flight.csv."""
+    rows = [f"{a:.6f},{b[0]:.6f},{b[1]:.6f},{b[2]:.6f}" for a, b in zip(np.asarray(t).tolist(), np.asarray(pos).tolist())]
+    write_atomic(Path(path), "t,x,y,z\n" + "\n".join(rows) + "\n")
+
+
+def read_feasible_csv(path: str | os.PathLike, n: int) -> np.ndarray | None:
+    """Return the (n, 3) positions of a run's feasible.csv, or None when absent or of another length."""
+    p = Path(path)
+    if not p.exists():
+        return None
+    try:
+        arr = np.loadtxt(p, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError:
+        return None
+    return arr[:, 1:4] if arr.shape == (n, 4) else None

@@ -4,6 +4,7 @@ One file describes one lab set-up (``docs/CONTRACT.md``, "Lab profile")::
 
     [placement]  origin = [x, y, z] (m), scale
     [fence]      min = [x, y, z], max = [x, y, z] (m), margin (m)
+    [geo]        origin = [lat deg, lon deg, alt m AMSL] of the lab floor (default: PX4 SITL's home)
     [limits]     max_speed (m/s), max_accel (m/s^2), max_deviation (m)
     [failsafe]   action = "land" | "hold", mocap_timeout_s, link_timeout_s
     [vehicle]    model = "cf2.0" | "cf2.1" | "cf2.1+" and raw overrides of the emulated vehicle's parameters
@@ -103,6 +104,14 @@ class Failsafe:
 
 
 @dataclass(frozen=True)
+class Geo:
+    """Where the lab is on Earth: the emulated vehicle's global position and home derive from it."""
+
+    origin: tuple[float, float, float] | None = None  # (lat deg, lon deg, alt m AMSL) of the lab floor's origin;
+    # None: PX4 SITL's default home (firmware_model.px4.geo.PX4_SITL_HOME), as a simulated GPS would report
+
+
+@dataclass(frozen=True)
 class LabProfile:
     """A validated lab profile; build it with `load_profile`."""
 
@@ -113,6 +122,7 @@ class LabProfile:
     vehicle: Mapping[str, float | str] = field(default_factory=dict, hash=False)  # raw [vehicle], validated by firmware_model
     source: str = "defaults"  # the profile's path, or "defaults"
     estimate: Mapping[str, float] = field(default_factory=dict, hash=False)  # raw [estimate], validated by firmware_model
+    geo: Geo = Geo()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "vehicle", MappingProxyType(dict(self.vehicle)))
@@ -127,6 +137,7 @@ _SCHEMA: dict[str, dict[str, str]] = {
     "fence": {"min": "vec3", "max": "vec3", "margin": "number"},
     "limits": {"max_speed": "number", "max_accel": "number", "max_deviation": "number"},
     "failsafe": {"action": "action", "mocap_timeout_s": "number", "link_timeout_s": "number"},
+    "geo": {"origin": "vec3"},
 }
 _RAW = ("vehicle", "estimate")  # tables whose keys firmware_model validates
 _AXES = "xyz"
@@ -179,7 +190,11 @@ def profile_from_mapping(doc: Mapping[str, Any], source: str = "<profile>") -> L
     limits = Limits(**values["limits"])
     failsafe = Failsafe(**values["failsafe"])
     _check_values(source, placement, fence, limits, failsafe)
-    return LabProfile(placement, fence, limits, failsafe, vehicle, source, estimate)
+    geo = Geo(**values["geo"])
+    if geo.origin is not None and not (-90.0 <= geo.origin[0] <= 90.0 and -180.0 <= geo.origin[1] <= 180.0):
+        raise InputError(f"{source}: [geo] origin: [latitude, longitude, altitude] must have latitude within "
+                         f"-90..90 and longitude within -180..180 degrees, not {list(geo.origin)}")
+    return LabProfile(placement, fence, limits, failsafe, vehicle, source, estimate, geo)
 
 
 def _toml_where(message: str) -> str:

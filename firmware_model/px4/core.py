@@ -19,6 +19,7 @@ from firmware_model.px4 import telemetry
 from firmware_model.px4.commander import OBL_ACTIONS, Commander, Estimate, OffboardSetpoint
 from firmware_model.px4.geofence import GF_ACTION_DEFAULT, GF_ACTIONS, FenceBox, VehicleFence
 from firmware_model.px4.params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Param, ParamTable, one_of
+from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin
 from firmware_model.px4.stack import EmulatedCrazyflie, FlightStack
 from firmware_model.wire import mavlink
 from firmware_model.wire.frames import yaw_of_quat
@@ -39,6 +40,7 @@ class CoreConfig:
     estimate_dropout: tuple[float, float] | None = None  # (start, duration) s of vehicle time
     start_pos: Vec3 = (0.0, 0.0, 0.0)  # m, lab frame: where the vehicle boots on the floor
     seed: int = 0
+    geo: GeoOrigin = PX4_SITL_HOME  # where the lab's origin is on Earth (GLOBAL_POSITION_INT, HOME_POSITION)
     fence: FenceBox | None = None  # the lab's box (`hil emulate --profile`); None: PX4's GF_MAX_* cylinder only
 
 
@@ -51,7 +53,7 @@ class VehicleCore:
         self.home: Vec3 = (c.start_pos[0], c.start_pos[1], c.params.ground_z)
         self.stack: FlightStack = stack if stack is not None else EmulatedCrazyflie(
             c.params, c.controller, self.home, seed=c.seed, external_estimate=c.external_estimate, estimate=c.estimate)
-        self.commander = Commander(self._param, self.home)
+        self.commander = Commander(self._param, self.home, origin_amsl_m=c.geo.alt_m)
         self.params = build_params(self)
         self.fence = VehicleFence(c.fence, self._param, self.home)
         self._outside: str | None = None  # the breach the vehicle's position is in, reacted to once
@@ -146,7 +148,7 @@ class VehicleCore:
         """Return the telemetry snapshot of now (``load``: the loop's busy fraction, SYS_STATUS.load)."""
         cmd = self.commander
         snap = telemetry.Snapshot(self.t, self.stack.estimate(), self.est_valid, cmd.armed, cmd.mode,
-                                  self.landed_state(), self.home, load)
+                                  self.landed_state(), self.home, load, self.config.geo)
         volts = getattr(self.stack, "battery_v", None)  # not part of FlightStack: only a stack with a battery has it
         if volts is not None:
             snap.battery_mv = int(round(volts * 1000.0))
@@ -159,9 +161,9 @@ def build_params(core: VehicleCore) -> ParamTable:
     names = stack.controllers
 
     def controller_check(value: float) -> str | None:
-        # a new controller starts from fresh memory: never in flight, and not while armed on the ground
-        why = one_of(*range(len(names)))(value)
-        return why or ("refused while armed" if core.commander.armed else None)
+        # in flight too, as the firmware's stabilizer.controller: the new controller takes over with fresh
+        # memory (`hil fly --lag-switch` relies on it)
+        return one_of(*range(len(names)))(value)
 
     sysid = core.config.sysid
     real, i32 = MAV_PARAM_TYPE_REAL32, MAV_PARAM_TYPE_INT32
