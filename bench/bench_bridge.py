@@ -293,7 +293,7 @@ def bench_stages(n: int = 5000) -> list[list[str]]:
     body = type("B", (), {"route": Route("b0", "")})()
     track = Track()
     names = ["parse_pose (JSON)", "Track.update (filterpy KF + gate)", "VehicleLink.send (ODOMETRY)",
-             "state JSON encode (state thread)"]
+             "state JSON encode"]
     acc = [[0.0, 0.0] for _ in names]
     try:
         for p in payloads:

@@ -267,12 +267,16 @@ class Bridge:
             if not est.accepted:
                 st.coasted += 1
         st.status = est.status.value
-        body.state_pub.put(encode_state({
+        body.state_pub.put(self._state_doc(body, est, time.time()))  # after the datagram: off its path
+
+    @staticmethod
+    def _state_doc(body: _Body, est: TrackEstimate, wall: float) -> bytes:
+        return encode_state({
             "t": est.t, "pos": list(est.pos), "vel": list(est.vel),
             "pos_cov": [list(r) for r in est.pos_cov], "vel_cov": [list(r) for r in est.vel_cov],
             "age": est.age_s, "status": est.status.value, "quality": est.quality,
-            "reset_counter": est.reset_counter, "body": body.route.body, "wall": time.time(),
-        }))
+            "reset_counter": est.reset_counter, "body": body.route.body, "wall": wall,
+        })
 
     def _warn(self, body: _Body, kind: str, text: str, total: int) -> None:
         now = self._clock()

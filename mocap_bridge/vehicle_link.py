@@ -80,7 +80,7 @@ _HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: magic, len, incompat, compat
 
 def _x25(buf: bytes) -> int:
     # CRC-16/MCRF4XX (MAVLink's X.25) is CCITT reflected: binascii's C crc_hqx on bit-reversed bytes,
-    # bit-reversed back. pymavlink's own is a per-byte Python loop (~60 us a message) unless fastcrc is installed
+    # bit-reversed back. pymavlink's own is a per-byte Python loop (~34 us for ODOMETRY) unless fastcrc is installed
     r = binascii.crc_hqx(buf.translate(_REV8), 0xFFFF)
     return (_REV8[r & 0xFF] << 8) | _REV8[r >> 8]
 
