@@ -70,7 +70,7 @@ s.close()
 
 def _cpu_s(pid: int) -> float:
     """Return the user + system CPU time (s) process ``pid`` has used so far (Linux /proc)."""
-    with open(f"/proc/{pid}/stat") as fh:
+    with open(f"/proc/{pid}/stat") as fh:  # utime, stime: fields 14 and 15, counted after the ")" of the name
         fields = fh.read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
@@ -182,10 +182,6 @@ def _stats_row(name: str, lat_s: list[float], sent: int, got: int, cpu_s: float 
     return [name, f"{_pct(us, 50):.0f}", f"{_pct(us, 99):.0f}", f"{max(us):.0f}", f"{got}/{sent}", f"{loss:.2f}%", cpu]
 
 
-def _warm(pubs: list, seconds: float = 1.0) -> None:
-    _publish(pubs, 120.0, seconds)
-
-
 Run = tuple[list[float], int, int, float]  # latencies (s), samples expected, samples received, CPU s of the far end
 
 
@@ -199,7 +195,7 @@ def bench_baseline(seconds: float, rate: float) -> Run:
     try:
         pub = s.declare_publisher("mocap/echo/pose")
         time.sleep(0.5)
-        _warm([pub], 0.5)
+        _publish([pub], 120.0, 0.5)  # warm-up
         rx.raw.clear()
         cpu0 = _cpu_s(child.pid)
         puts = _publish([pub], rate, seconds)
@@ -232,7 +228,7 @@ def bench_bridge_process(seconds: float, rate: float, dispatch: str) -> Run:
         try:
             pub = s.declare_publisher(f"mocap/cf{INSTANCE + 2}/pose")
             time.sleep(0.5)
-            _warm([pub], 0.5)
+            _publish([pub], 120.0, 0.5)  # warm-up
             time.sleep(0.4)  # let the warm-up track go lost, so the measured stream is one fresh track
             rx.raw.clear()
             cpu0 = _cpu_s(proc.pid)
@@ -260,7 +256,7 @@ def bench_multi(seconds: float, bodies: int, rate: float) -> Run:
     try:
         pubs = [s.declare_publisher(f"mocap/b{k}/pose") for k in range(bodies)]
         time.sleep(0.5)
-        _warm(pubs, 0.5)
+        _publish(pubs, 120.0, 0.5)  # warm-up
         time.sleep(0.4)
         rx.raw.clear()
         cpu0 = _cpu_s(child.pid)
@@ -295,18 +291,13 @@ def bench_stages(n: int = 5000) -> list[list[str]]:
     names = ["parse_pose (JSON)", "Track.update (filterpy KF + gate)", "VehicleLink.send (ODOMETRY)",
              "state JSON encode"]
     acc = [[0.0, 0.0] for _ in names]
+    steps = (parse_pose, track.update, lambda e: link.send(e) or e, lambda e: Bridge._state_doc(body, e, time.time()))
     try:
         for p in payloads:
-            w, c = time.perf_counter(), time.thread_time()
-            stamps = [(w, c)]
-            s = parse_pose(p)
-            stamps.append((time.perf_counter(), time.thread_time()))
-            est = track.update(s)
-            stamps.append((time.perf_counter(), time.thread_time()))
-            link.send(est)
-            stamps.append((time.perf_counter(), time.thread_time()))
-            Bridge._state_doc(body, est, time.time())
-            stamps.append((time.perf_counter(), time.thread_time()))
+            stamps = [(time.perf_counter(), time.thread_time())]
+            for step in steps:
+                p = step(p)  # each stage's output is the next one's input
+                stamps.append((time.perf_counter(), time.thread_time()))
             for i in range(len(names)):
                 acc[i][0] += stamps[i + 1][0] - stamps[i][0]
                 acc[i][1] += stamps[i + 1][1] - stamps[i][1]
