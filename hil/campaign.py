@@ -6,7 +6,7 @@ Writes into the campaign directory:
                   "z <controller>", MSE in units of 1e-3 m^2, 3 decimals
     dtw.md        paper Table III layout: DTW minimum-path distance in m, 3 decimals
     summary.csv   one row per run (scores, guard counts, status, run directory)
-    summary.png   every trial x controller drawn (hil.summary_plot)
+    summary.png   every trial x controller drawn (hil.summary_plot); not with ``plots=False``
     <trial>-<controller>[-ff]/   one run directory per trial and controller
     plots/<trial>.png   reference and every controller's response per axis (paper Fig. 3);
                   not with ``plots=False`` (`--no-plots`: tables only, the runs' figures skipped too)
@@ -258,7 +258,7 @@ def run_campaign(specs: Sequence[str], controllers: Sequence[str], feedforward: 
     write_atomic(out / "mse.md", mse_md)
     write_atomic(out / "dtw.md", dtw_md)
     write_atomic(out / "summary.csv", summary_csv(outcomes))
-    if outcomes:
+    if outcomes and plots:
         from hil.summary_plot import plot_summary
 
         plot_summary(out / "summary.csv", out / "summary.png")

@@ -39,7 +39,7 @@ def test_signed_session_on_bridged_mocap_flies(tmp_path, instance):
     key = tmp_path / "key.hex"
     key.write_text(os.urandom(32).hex() + "\n")
     out = tmp_path / "run"
-    code, _, stderr = fly(out, "--mocap", "zenoh", "--signing-key", str(key), instance=instance, speed=5.0)
+    code, _, stderr = fly(out, "--mocap", "zenoh", "--signing-key", str(key), instance=instance, speed=4.0)
     assert code == 0, stderr
     m = assert_valid_run_dir(out)
     assert m["fly"]["result"] == "completed" and m["fly"]["measured"] == "mocap"

@@ -79,12 +79,12 @@ def viewed(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def watched(tmp_path_factory):
-    """Fly S3-T3 on zenoh mocap with feedforward; return the setpoints a zenoh subscriber saw."""
+    """Fly S3-T3 on zenoh mocap with mellinger feedforward (pid anticipates by position only); return the setpoints a zenoh subscriber saw."""
     from firmware_model.wire.zenoh_session import open_session
 
     out = tmp_path_factory.mktemp("watched") / "run"
     got: list = []
-    with held_instance() as n, _fly(out, n, "--mocap", "zenoh", "--feedforward") as run:
+    with held_instance() as n, _fly(out, n, "--mocap", "zenoh", "--feedforward", "--controller", "mellinger") as run:
         line = run.wait_line(r"zenoh: host listens on (tcp/127\.0\.0\.1:\d+); .*(kickflight/cf\d+/setpoint)", 60)
         session = open_session(connect=[line.group(1)], scouting=False)
         sub = session.declare_subscriber(line.group(2), lambda s: got.append(json.loads(s.payload.to_bytes())))
