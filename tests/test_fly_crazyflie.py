@@ -21,7 +21,9 @@ def _fly(out, *args: str) -> dict:
 
 
 def test_crazyflie_emulated_tracks_within_10_percent_of_emulated(instance, tmp_path):
-    base = _fly(tmp_path / "emulated", "--vehicle", "emulated", "--instance", str(instance))
+    # the MAVLink emulator sped up 4x is the same session sooner (the host follows the vehicle's clock);
+    # the Crazyflie path runs in real time (cflib's link has no notion of a sped-up vehicle)
+    base = _fly(tmp_path / "emulated", "--vehicle", "emulated", "--instance", str(instance), "--speed", "4")
     cf = _fly(tmp_path / "crazyflie", "--vehicle", "crazyflie:emulated", "--instance", str(instance))
     assert cf["vehicle"] == "crazyflie:emulated"
     for axis in ("x", "z"):
