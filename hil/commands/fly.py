@@ -27,9 +27,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("traj", metavar="TRAJ", help="bundled trial id (e.g. S2-T4) or a trajectory CSV file")
-    p.add_argument("--vehicle", required=True, metavar="emulated|MAVLINK_URL",
-                   help="'emulated' (start `hil emulate`), or a pymavlink URL: udpin:0.0.0.0:14540 (PX4 SITL), "
-                        "udpout:HOST:PORT, tcp:HOST:PORT, serial:/dev/ttyACM0:921600")
+    p.add_argument("--vehicle", required=True, metavar="emulated|MAVLINK_URL|crazyflie:URI|crazyflie:emulated",
+                   help="'emulated' (start `hil emulate`), crazyflie:CFLIB_URI (start `hil gateway`), "
+                        "crazyflie:emulated (the CRTP emulator + the gateway), or a pymavlink URL: "
+                        "udpin:0.0.0.0:14540 (PX4 SITL), udpout:HOST:PORT, tcp:HOST:PORT, serial:/dev/ttyACM0:921600")
     p.add_argument("--controller", default=Controller.PID.value, choices=values(Controller), metavar="CONTROLLER",
                    help=f"{', '.join(values(Controller))}: the emulated vehicle's controller (a label for a real one); "
                         f"default {Controller.PID}")
