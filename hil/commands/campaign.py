@@ -28,7 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--controllers", default=DEFAULT_CONTROLLERS, metavar="LIST",
                    help=f"comma-separated, of {', '.join(values(Controller))} (default: {DEFAULT_CONTROLLERS})")
     p.add_argument("--feedforward", action="store_true",
-                   help="send the smoothed ankle velocity and acceleration with each setpoint (ignored by pid)")
+                   help="fly the feasible reference through the inverse of the vehicle's identified response, with "
+                        "velocity and acceleration (mellinger, lee; pid gets the anticipating positions)")
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel runs (default: number of cores)")
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile for every run (default: built-in)")
     p.add_argument("--gains", metavar="GAINS.toml", default=None,
