@@ -20,12 +20,15 @@ demo: $(STAMP)
 	$(BIN)/python -m hil fly S2-T4 --vehicle emulated --speed 5 --out demo-out/S2-T4-fly
 	@echo "demo: report at demo-out/S2-T4-fly/report.md, plots in demo-out/S2-T4-fly/plots/"
 
-# The whole suite on 2 workers (pytest-xdist); tests/conftest.py groups a module's tests on one worker and
-# all `hil fly` modules on one worker; the instance fixture keeps the workers' emulators off each other's
-# ports. Exit 5 (nothing collected) fails.
+# The whole suite: everything but the `hil fly` sessions on 2 workers (pytest-xdist; tests/conftest.py keeps a
+# module's tests on one worker, the instance fixture keeps emulators off each other's ports), then the flight
+# sessions one at a time with nothing else running: a sped-up session's 0.2 s estimate timeout is 40-50 ms of
+# wall time, which a second worker's CPU load can steal. Exit 5 (nothing collected) fails.
 PYTEST_JOBS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
+	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup -m "not flight"; rc=$$?; \
+	if [ $$rc -ne 0 ]; then [ $$rc -eq 5 ] && echo "no tests collected"; exit 1; fi; \
+	$(BIN)/python -m pytest -q -m flight; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
 
 # The unit tests only: no processes, no sockets (marker `integration` deselected); under 30 s.
 test-fast: $(STAMP)

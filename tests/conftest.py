@@ -24,9 +24,12 @@ def module_instance():
 
 
 def pytest_collection_modifyitems(config, items):
-    """Group tests for `make test`'s two workers (``--dist loadgroup``): a module's tests stay together (its
+    """Mark every `hil fly` test ``flight`` (`make test` runs them alone, after the rest) and group tests for
+    the two workers (``--dist loadgroup``): a module's tests stay together (its
     module fixtures are built once), and every `hil fly` module shares one group, so two full flight sessions
     (host, emulator, bridge) never compete for the two cores: they are the tests a starved host fails."""
     for item in items:
         module = item.module.__name__
         item.add_marker(pytest.mark.xdist_group("fly" if module.startswith("test_fly_") else module))
+        if module.startswith("test_fly_"):
+            item.add_marker(pytest.mark.flight)

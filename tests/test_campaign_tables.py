@@ -95,7 +95,7 @@ def test_campaign_no_plots_writes_tables_only_and_the_same_scores(tmp_path, caps
     assert main(["campaign", "S9-T2", "--controllers", "pid,lee", "--jobs", "1", "--out", str(plotted)]) == 0
     assert main(["campaign", "S9-T2", "--controllers", "pid,lee", "--jobs", "2", "--no-plots", "--out", str(bare)]) == 0
     assert not list(bare.rglob("*.png")) and not (bare / "plots").exists()
-    assert len(list(plotted.rglob("*.png"))) == 2 * 3 + 1  # each run's three figures and the comparison
+    assert len(list(plotted.rglob("*.png"))) == 2 * 3 + 1 + 1  # each run's three figures, the comparison, summary.png
     for name in ("mse.md", "dtw.md"):  # one process or two, figures or none: the same numbers
         assert (bare / name).read_text() == (plotted / name).read_text()
     assert "`hil report DIR` renders them" in (bare / "S9-T2-pid" / "report.md").read_text()

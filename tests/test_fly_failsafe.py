@@ -114,7 +114,7 @@ def _fly_through_a_dropout(tmp_path, profile_text: str, instance: int) -> tuple[
 
     The host connects first and waits for the vehicle, so vehicle time 0 is the start of the session:
     the replay then starts about 16 s into it (takeoff, > 1 s stream, the settle to within 2 mm of the
-    start point) and lasts 9.31 s, so a dropout at 20-23 s falls inside it. The host follows the sped-up clock by itself.
+    start point) and lasts 9.31 s, so a dropout at 21-24 s falls inside it. The host follows the sped-up clock by itself.
     """
     profile = tmp_path / "lab.toml"
     profile.write_text(profile_text)
@@ -125,7 +125,7 @@ def _fly_through_a_dropout(tmp_path, profile_text: str, instance: int) -> tuple[
                          "--out", str(out))) as run:
             run.wait_line(r"fly: connect", 60)
             emulator = _start(hil("emulate", "--instance", str(instance), "--speed", "4", "--estimate-dropout",
-                                  "20:3"), "emulate: ready", tmp_path / "emulator.log")
+                                  "21:3"), "emulate: ready", tmp_path / "emulator.log")
             code, _, stderr = run.finish(90)
     finally:
         if emulator is not None:

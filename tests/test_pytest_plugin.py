@@ -7,6 +7,8 @@ import subprocess
 import sys
 import textwrap
 
+import time
+
 import pytest
 
 from fly_support import ROOT
@@ -63,5 +65,8 @@ def test_context_manager_stops_the_vehicle_on_exit():
     with emulated_vehicle(speed=5) as vehicle:
         n = vehicle.instance
         assert not _ports_free(n)  # the emulator holds its ports
+        deadline = time.monotonic() + 5.0  # the log is written by the child's reader thread: give it a moment
+        while "emulate: ready" not in vehicle.log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.05)
         assert "emulate: ready" in vehicle.log.read_text()
     assert _ports_free(n)
