@@ -23,6 +23,11 @@ def module_instance():
         yield n
 
 
+# Modules whose tests start MAVSDK's mavsdk_server: every System() listens on gRPC port 50051 unless told
+# otherwise (the unmodified examples are not), so two at once would talk to each other's vehicle.
+_MAVSDK_MODULES = {"test_emulate_mavsdk", "test_emulate_global", "test_pytest_plugin"}
+
+
 def pytest_collection_modifyitems(config, items):
     """Mark every `hil fly` test ``flight`` (`make test` runs them alone, after the rest) and group tests for
     the two workers (``--dist loadgroup``): a module's tests stay together (its
@@ -30,6 +35,7 @@ def pytest_collection_modifyitems(config, items):
     (host, emulator, bridge) never compete for the two cores: they are the tests a starved host fails."""
     for item in items:
         module = item.module.__name__
-        item.add_marker(pytest.mark.xdist_group("fly" if module.startswith("test_fly_") else module))
+        group = "fly" if module.startswith("test_fly_") else "mavsdk" if module in _MAVSDK_MODULES else module
+        item.add_marker(pytest.mark.xdist_group(group))
         if module.startswith("test_fly_"):
             item.add_marker(pytest.mark.flight)
