@@ -23,10 +23,13 @@ demo: $(STAMP)
 # The whole suite: everything but the `hil fly` sessions on 2 workers (pytest-xdist; tests/conftest.py keeps a
 # module's tests on one worker, the instance fixture keeps emulators off each other's ports), then the flight
 # sessions one at a time with nothing else running: a sped-up session's 0.2 s estimate timeout is 40-50 ms of
-# wall time, which a second worker's CPU load can steal. Exit 5 (nothing collected) fails.
+# wall time, which a second worker's CPU load can steal. The MAVSDK tests run in a process of their own first
+# (tests/conftest.py says why). Exit 5 (nothing collected) fails.
 PYTEST_JOBS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup -m "not flight"; rc=$$?; \
+	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup -m "not flight and not mavsdk"; rc=$$?; \
+	if [ $$rc -ne 0 ]; then [ $$rc -eq 5 ] && echo "no tests collected"; exit 1; fi; \
+	$(BIN)/python -m pytest -q -m mavsdk; rc=$$?; \
 	if [ $$rc -ne 0 ]; then [ $$rc -eq 5 ] && echo "no tests collected"; exit 1; fi; \
 	$(BIN)/python -m pytest -q -m flight; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
 

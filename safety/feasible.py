@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from safety.profile import LabProfile
+from trajectories.errors import SafetyRefusal
 
 LIMIT_MARGIN = 0.9  # fraction of the vehicle's jerk, tilt and thrust the plan may use (model error headroom)
 DOWN_MARGIN = 0.5  # fraction of the vehicle's free-fall acceleration (g - min thrust / m) a plan may ask for
@@ -285,5 +286,7 @@ def _interior_point(p, q: np.ndarray, a, low: np.ndarray, up: np.ndarray) -> np.
     x = np.asarray(sol.x, dtype=np.float64)
     status = str(sol.status)
     if x.shape != q.shape or not np.all(np.isfinite(x)) or "Solved" not in status:
-        raise ValueError(f"feasible_reference: the solver did not converge ({status})")
+        # a path the vehicle cannot be shown to fly is refused, never flown unshaped (exit 3)
+        raise SafetyRefusal(f"feasible reference: no path within the vehicle's limits could be found for this "
+                            f"trajectory (QP solver: {status}); check its time steps and amplitude")
     return x

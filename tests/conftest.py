@@ -24,7 +24,9 @@ def module_instance():
 
 
 # Modules whose tests start MAVSDK's mavsdk_server: every System() listens on gRPC port 50051 unless told
-# otherwise (the unmodified examples are not), so two at once would talk to each other's vehicle.
+# otherwise (the unmodified examples are not), so two at once would talk to each other's vehicle; and gRPC's
+# threads left in a long-lived worker aborted it later ("Fatal Python error: Aborted"). `make test` runs
+# them (marker ``mavsdk``) in a process of their own, one at a time.
 _MAVSDK_MODULES = {"test_emulate_mavsdk", "test_emulate_global", "test_pytest_plugin"}
 
 
@@ -39,3 +41,5 @@ def pytest_collection_modifyitems(config, items):
         item.add_marker(pytest.mark.xdist_group(group))
         if module.startswith("test_fly_"):
             item.add_marker(pytest.mark.flight)
+        if module in _MAVSDK_MODULES:
+            item.add_marker(pytest.mark.mavsdk)
