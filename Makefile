@@ -26,10 +26,14 @@ demo: $(STAMP)
 # wall time, which a second worker's CPU load can steal. The MAVSDK tests run in a process of their own first
 # (tests/conftest.py says why). Exit 5 (nothing collected) fails.
 PYTEST_JOBS ?= 2
+# the modules marked `mavsdk` (tests/conftest.py _MAVSDK_MODULES), by path: collected alone, without the rest
+# of the suite's imports, they pass; collected with everything and deselected by -m they did not (not yet
+# understood: an import side effect on MAVSDK's asyncio/gRPC client, suspected)
+MAVSDK_TESTS := tests/test_emulate_global.py tests/test_emulate_mavsdk.py tests/test_pytest_plugin.py
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup -m "not flight and not mavsdk"; rc=$$?; \
 	if [ $$rc -ne 0 ]; then [ $$rc -eq 5 ] && echo "no tests collected"; exit 1; fi; \
-	$(BIN)/python -m pytest -q -m mavsdk; rc=$$?; \
+	$(BIN)/python -m pytest -q $(MAVSDK_TESTS); rc=$$?; \
 	if [ $$rc -ne 0 ]; then [ $$rc -eq 5 ] && echo "no tests collected"; exit 1; fi; \
 	$(BIN)/python -m pytest -q -m flight; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
 
