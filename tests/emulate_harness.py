@@ -145,3 +145,14 @@ def send_setpoint(conn, n: float, e: float, d: float, type_mask: int = 2552, fra
     """Send one SET_POSITION_TARGET_LOCAL_NED (position only by default)."""
     conn.mav.set_position_target_local_ned_send(boot_ms, conn.target_system if target_system is None else target_system,
                                                 1, frame, type_mask, n, e, d, 0, 0, 0, 0, 0, 0, yaw, 0)
+
+
+def run_example_sped_up(emu: "Emulator", example: str, timeout_s: float = 90.0) -> subprocess.CompletedProcess:
+    """Run examples/``example`` unmodified against ``emu``: only its address is given, and its
+    asyncio.sleep waits are divided by the emulator's --speed (a wrapper, not an edit)."""
+    wrapper = (f"import asyncio, runpy, sys; _sleep = asyncio.sleep; "
+               f"asyncio.sleep = lambda d, *a, **k: _sleep(d / {emu.speed}, *a, **k); "
+               f"sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')")
+    script = os.path.join(ROOT, "examples", example)
+    return subprocess.run([sys.executable, "-c", wrapper, script, f"udpin://0.0.0.0:{emu.api_port}"],
+                          capture_output=True, text=True, timeout=timeout_s)

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from emulate_harness import ROOT, start_emulator
+from emulate_harness import ROOT, run_example_sped_up, start_emulator
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
@@ -112,13 +112,8 @@ def test_mavsdk_offboard_example_flies_unchanged(tmp_path, instance):
     speed = 6.0
     truth = tmp_path / "truth.csv"
     emu = start_emulator(instance, "--truth-log", str(truth), "--truth-rate", "20", speed=speed)
-    wrapper = (f"import asyncio, runpy, sys; _sleep = asyncio.sleep; "
-               f"asyncio.sleep = lambda d, *a, **k: _sleep(d / {speed}, *a, **k); "
-               f"sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')")
-    script = os.path.join(ROOT, "examples", "mavsdk_offboard_position_ned.py")
     try:
-        r = subprocess.run([sys.executable, "-c", wrapper, script, f"udpin://0.0.0.0:{emu.api_port}"],
-                           capture_output=True, text=True, timeout=90)
+        r = run_example_sped_up(emu, "mavsdk_offboard_position_ned.py")
     finally:
         assert emu.stop() == 0
     assert r.returncode == 0, r.stdout + r.stderr[-2000:]
