@@ -6,7 +6,8 @@ on loopback, one after the other:
 - **kickflight**: `hil.mavlink_client.MavlinkClient` (receive thread, 1 Hz
   GCS heartbeat, tlog recording, signing off) paced by
   `hil.scheduler.Scheduler` on absolute deadlines, exactly as a session
-  streams: sleep, then spin the last ``SPIN_S`` (2 ms) before each deadline;
+  streams: sleep, then spin the last ``SPIN_S`` (2 ms) before each deadline, yielding the GIL each
+  turn but for the last ``HOLD_S`` (0.25 ms), which is spun without a system call;
 - **sleep only**: the same scheduler with ``spin_s=0`` (what it did before
   the spin: slices of sleep ending on the deadline);
 - **sleep loop**: the same client paced by a naive ``time.sleep(1/fps)`` loop.

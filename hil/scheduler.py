@@ -26,8 +26,12 @@ from typing import Callable
 MAX_SLEEP_S = 0.02  # s: longest single sleep, so re-anchoring and stop requests take effect quickly
 # s: the last stretch before a deadline is spun, not slept: a sleep overshoots by the kernel's timer slack and
 # wake-up latency (0.05-0.1 ms idle, ms under load); at 30 Hz a 2 ms spin costs ~6 % of a core
-# (bench/bench_fly.py measures both). The spin yields the GIL every turn (sleep(0)), so the receive thread runs.
+# (bench/bench_fly.py measures both). The spin yields the GIL every turn (sleep(0)), so the receive thread runs,
+# except for the last HOLD_S: sleep(0) is a system call at which a loaded machine's scheduler may switch the
+# process out for a whole time slice (measured at load 1.8: p50 lateness 0.057 ms with sleep(0) to the end,
+# 0.001 ms with a pure spin), and holding the GIL that long delays the receive thread by at most HOLD_S.
 SPIN_S = 0.002
+HOLD_S = 0.00025
 RATE_WINDOW_S = 2.0  # s of wall time over which the vehicle's clock rate is measured
 RATE_MIN_SPAN_S = 0.3  # s of wall time before a measured rate replaces the nominal one
 FOLLOW_TOLERANCE = 0.05  # a vehicle clock off real time by more than this fraction is followed
@@ -167,7 +171,8 @@ class Scheduler:
         re-anchored vehicle clock or a stop request takes effect quickly,
         until ``spin_s`` before the deadline; then spins on the monotonic
         clock, yielding the GIL each turn (``time.sleep(0)``) so the receive
-        thread is not starved, and returns at the deadline itself.
+        thread is not starved, the last ``HOLD_S`` without yielding, and
+        returns at the deadline itself.
         """
         while True:
             if self.should_stop():
@@ -179,8 +184,11 @@ class Scheduler:
             if left > self.spin_s:
                 time.sleep(min(left - self.spin_s, MAX_SLEEP_S))
                 continue
-            while time.monotonic() < deadline:
+            hold = deadline - HOLD_S
+            while time.monotonic() < hold:
                 time.sleep(0)
+            while time.monotonic() < deadline:
+                pass
             return deadline
 
     def sent(self, deadline: float) -> float:
