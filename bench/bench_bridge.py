@@ -1,20 +1,29 @@
 """The mocap bridge: put -> datagram latency, sustained rate without loss, Kalman update cost.
 
-Set-up, all on loopback: this process publishes ``mocap/<body>/pose`` on a
-zenoh peer session and receives the vehicle's UDP port itself; the bridge runs
-as its own process (``python -m hil bridge``, or a small child with one Bridge
-of 10 routes for the multi-body case), as in a flight. Latency is
-``time.perf_counter()`` (CLOCK_MONOTONIC, shared by processes) at the put to
-the same clock when the ODOMETRY datagram carrying that sample's time_usec
-arrives. Baseline, side by side: the same put to a plain zenoh subscriber in
-another process (no filter, no MAVLink), timestamped on arrival and sent back
-over UDP the same way, so both paths pay the same receive side.
+Set-up, all on loopback, three processes per path, each doing one thing:
 
-Targets (issue 16): 10 bodies at 360 Hz with no loss and p99 < 1 ms on
-loopback; 1 body p99 within 1.5x of raw zenoh. Beside the wall figures, the
-receiving process's CPU per sample (all threads, from /proc), and the cost of
-each stage of the sample path in-process (wall and thread CPU); filter
-accuracy against the raw samples. Usage: ``python -m bench bridge [--seconds=S] [--rounds=R]``.
+- the *publisher*, a child of its own (``_publisher``), puts ``mocap/<body>/pose`` on a zenoh session at
+  absolute deadlines, payloads encoded before the run, and notes ``time.perf_counter()`` just before each
+  put. It runs no other Python thread, so nothing contends with it for its GIL.
+- the *far end* under test: ``python -m hil bridge`` (one body), a child with one Bridge of N routes (N
+  bodies), or, for the baseline, a plain zenoh subscriber per body whose callback runs on zenoh's thread
+  exactly as the bridge's do (``Callback(indirect=False)``) and sends the payload back over UDP unchanged:
+  no filter, no MAVLink.
+- this process only receives: one thread (the main one), blocked in ``select`` on the UDP ports, stamps
+  every datagram with ``perf_counter()`` on arrival (CLOCK_MONOTONIC, shared by processes) and parses
+  nothing until the run is over. The kernel's own receive stamp (SO_TIMESTAMPNS, against the publisher's
+  ``time.time()`` at the put) is kept beside it: the difference is this process waiting for a core.
+
+The baseline and the bridge go through the same publisher, the same receiver and the same zenoh
+topology, so the ratio between them is the bridge's own cost. (Until issue 16 the publisher and the
+receiver shared this process, the receiver a second thread waiting for the publisher's GIL, and the
+baseline's subscriber ran its callback on a Python thread of its own: both skewed the comparison.)
+
+Targets (issue 16): 10 bodies at 360 Hz with no loss and p99 < 1 ms on loopback; 1 body p99 within 1.5x
+of raw zenoh. Beside the wall figures, the far end's CPU per sample (all threads, from /proc), and the
+cost of each stage of the sample path in-process (wall and thread CPU); filter accuracy against the raw
+samples. Usage: ``python -m bench bridge [--seconds=S] [--rounds=R] [--all]`` (``--all`` adds the
+thread dispatch and 10 bodies at 120 Hz).
 """
 
 from __future__ import annotations
@@ -25,31 +34,39 @@ import os
 import random
 import selectors
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 
 import bench
-from firmware_model.wire.ports import ports
 
 os.environ.setdefault("MAVLINK20", "1")
 
-INSTANCE = 36  # and 37: UDP 14616/14617 (no other benchmark: emulate 29, fly 39); zenoh 17480..17482, below the fabric
-ZPORT = 17480
-MULTI_UDP_BASE = 14700  # 10 bodies: 14700..14709, outside every emulator instance's ports
+INSTANCE = 36  # hil bridge --instance (its default ports are not used: --vehicle and --zenoh-config are given)
+ZPORT = 17480  # zenoh: 17480..17484 (one per far end), below the fabric of hil fly
+UDP_BASE = 14700  # body k -> UDP 14700 + k, outside every emulator instance's ports
+WARM_T0, RUN_T0 = 1.0, 100.0  # sample clocks of the warm-up and the measured run: time_usec tells them apart
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # linux/asm-generic/socket.h; SCM_TIMESTAMPNS is the same
+_TIMESPEC = struct.Struct("@qq")
 
 _ECHO_CHILD = r"""
-import socket, sys, time
+import socket, sys
+import zenoh
 from firmware_model.wire.zenoh_session import open_session
-port, udp = int(sys.argv[1]), int(sys.argv[2])
+port, base, n = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 s = open_session(listen=[f"tcp/127.0.0.1:{port}"], scouting=False)
 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-sub = s.declare_subscriber("mocap/echo/pose", lambda smp: sock.sendto(smp.payload.to_bytes(), ("127.0.0.1", udp)))
+def echo(addr):
+    return lambda smp: sock.sendto(smp.payload.to_bytes(), addr)
+# on zenoh's receiving thread, as the bridge's callbacks (mocap_bridge/bridge.py): the same dispatch
+subs = [s.declare_subscriber(f"mocap/b{k}/pose", zenoh.handlers.Callback(echo(("127.0.0.1", base + k)), indirect=False))
+        for k in range(n)]
 print("ready", flush=True)
 sys.stdin.read()
-sub.undeclare()
+for sub in subs:
+    sub.undeclare()
 s.close()
 """
 
@@ -57,15 +74,17 @@ _MULTI_CHILD = r"""
 import sys
 from firmware_model.wire.zenoh_session import open_session
 from mocap_bridge.bridge import Bridge, Route
-port, base, n = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+port, base, n, dispatch = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
 s = open_session(listen=[f"tcp/127.0.0.1:{port}"], scouting=False)
 routes = [Route(f"b{k}", f"udpout:127.0.0.1:{base + k}", sysid=1 + k) for k in range(n)]
-b = Bridge(s, routes, log=lambda line: None).start()
+b = Bridge(s, routes, dispatch=dispatch, log=lambda line: None).start()
 print("ready", flush=True)
 sys.stdin.read()
 b.stop()
 s.close()
 """
+
+_PUB_CHILD = "import sys; from bench.bench_bridge import _publisher; _publisher(sys.argv[1:])"
 
 
 def _cpu_s(pid: int) -> float:
@@ -80,59 +99,134 @@ def _pct(xs: list[float], p: float) -> float:
     return xs[min(len(xs) - 1, int(round(p / 100.0 * (len(xs) - 1))))]
 
 
-class _Receiver:
-    """One blocking receiver thread over UDP ports: arrival time of every datagram, parsed after timestamping.
+def _payloads(t0: float, rate_hz: float, count: int, bodies: int, noise: float = 0.0005) -> list[list[bytes]]:
+    rng = random.Random(0)
+    return [[json.dumps({"t": t0 + k / rate_hz, "pos": [0.1 * b + rng.gauss(0, noise), rng.gauss(0, noise), 1.0],
+                         "quat": [1.0, 0.0, 0.0, 0.0]}).encode() for b in range(bodies)] for k in range(count)]
 
-    One thread for all ports (selectors), so ten bodies do not mean ten threads fighting for the GIL
-    in the measuring process.
-    """
 
-    def __init__(self, *ports: int) -> None:
-        self.socks = []
-        self.sel = selectors.DefaultSelector()
-        for port in ports:
-            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-            sock.bind(("127.0.0.1", port))
-            sock.setblocking(False)
-            self.sel.register(sock, selectors.EVENT_READ, port)
-            self.socks.append(sock)
-        self.raw: list[tuple[float, int, bytes]] = []  # (arrival, port, datagram)
-        self._stop = threading.Event()
-        self._th = threading.Thread(target=self._run, daemon=True)
-        self._th.start()
+def _put_at_deadlines(pubs: list, frames: list[list[bytes]], rate_hz: float) -> list[tuple[float, float]]:
+    """Put frame k at start + k / rate_hz (absolute deadlines, no drift); return (perf_counter, time.time) per put."""
+    stamps = []
+    perf, wall, sleep = time.perf_counter, time.time, time.sleep
+    start = perf() + 0.05
+    for k, frame in enumerate(frames):
+        delay = start + k / rate_hz - perf()
+        if delay > 0:
+            sleep(delay)
+        for pub, payload in zip(pubs, frame):
+            stamps.append((perf(), wall()))
+            pub.put(payload)
+    return stamps
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            for key, _ in self.sel.select(timeout=0.2):
-                now = time.perf_counter()
+
+def _publisher(argv: list[str]) -> None:
+    """The publisher child: warm up, put the measured run, print put times and the far end's CPU as JSON."""
+    from firmware_model.wire.zenoh_session import open_session
+
+    port, bodies, rate, seconds, far_pid = int(argv[0]), int(argv[1]), float(argv[2]), float(argv[3]), int(argv[4])
+    session = open_session(connect=[f"tcp/127.0.0.1:{port}"], scouting=False)
+    try:
+        pubs = [session.declare_publisher(f"mocap/b{b}/pose") for b in range(bodies)]
+        warm = _payloads(WARM_T0, 120.0, 60, bodies)
+        run = _payloads(RUN_T0, rate, int(rate * seconds), bodies)
+        time.sleep(0.5)  # the far end's subscription reaches this session
+        _put_at_deadlines(pubs, warm, 120.0)
+        time.sleep(0.4)  # the warm-up track goes lost: the measured stream is one fresh track
+        cpu0 = _cpu_s(far_pid)
+        stamps = _put_at_deadlines(pubs, run, rate)
+        time.sleep(0.3)  # the last datagrams arrive
+        cpu = _cpu_s(far_pid) - cpu0
+        usecs = [int(round((RUN_T0 + k / rate) * 1e6)) for k in range(len(run))]
+        puts = [[b, usecs[i // bodies], *stamps[i]] for i, b in enumerate(b for _ in run for b in range(bodies))]
+        sys.stdout.write(json.dumps({"puts": puts, "cpu": cpu}))
+        sys.stdout.flush()
+    finally:
+        session.close()
+
+
+def _udp_socket(port: int) -> socket.socket:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+    sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    sock.bind(("127.0.0.1", port))
+    sock.setblocking(False)
+    return sock
+
+
+def _receive(socks: dict[int, socket.socket], publisher: subprocess.Popen) -> tuple[list, dict]:
+    """Receive on every port until the publisher reports; return [(port, datagram, perf arrival, kernel stamp)], its report."""
+    sel = selectors.DefaultSelector()
+    for port, sock in socks.items():
+        sel.register(sock, selectors.EVENT_READ, port)
+    sel.register(publisher.stdout, selectors.EVENT_READ, None)
+    got: list[tuple[int, bytes, float, float]] = []
+    perf = time.perf_counter
+    try:
+        while True:
+            for key, _ in sel.select():
+                if key.data is None:  # the publisher is done: its report, then EOF
+                    report = json.loads(publisher.stdout.read() or b"{}")
+                    publisher.wait(10)
+                    return got, report
+                now = perf()
                 try:
-                    data = key.fileobj.recv(65536)
+                    data, anc, _, _ = key.fileobj.recvmsg(65536, 64)
                 except BlockingIOError:
                     continue
-                self.raw.append((now, key.data, data))
+                kernel = math.nan
+                for level, kind, raw in anc:
+                    if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+                        sec, nsec = _TIMESPEC.unpack(raw[:_TIMESPEC.size])
+                        kernel = sec + nsec * 1e-9
+                got.append((key.data, data, now, kernel))
+    finally:
+        sel.close()
 
-    def close(self) -> None:
-        self._stop.set()
-        self._th.join()
-        self.sel.close()
-        for sock in self.socks:
+
+def _sample_usec_echo(data: bytes) -> list[int]:
+    return [int(round(json.loads(data)["t"] * 1e6))]
+
+
+def _sample_usec_odometry():
+    from pymavlink.dialects.v20 import common
+
+    parser = common.MAVLink(None)
+    parser.robust_parsing = True
+
+    def usecs(data: bytes) -> list[int]:
+        # quality 100: the estimate of an accepted sample (coasted ones carry a predicted time)
+        return [m.time_usec for m in parser.parse_buffer(data) or () if m.get_type() == "ODOMETRY" and m.quality == 100]
+    return usecs
+
+
+Run = tuple[list[float], list[float], int, int, float]  # latencies (s), kernel-stamped ones, expected, received, CPU s
+
+
+def _measure(far_pid: int, zport: int, bodies: int, rate: float, seconds: float,
+             decode, unsent_per_body: int) -> Run:
+    socks = {UDP_BASE + b: _udp_socket(UDP_BASE + b) for b in range(bodies)}
+    try:
+        pub = subprocess.Popen([sys.executable, "-c", _PUB_CHILD, str(zport), str(bodies), str(rate), str(seconds),
+                                str(far_pid)], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE)
+        got, report = _receive(socks, pub)
+    finally:
+        for sock in socks.values():
             sock.close()
-
-    def odometry_times(self, port: int | None = None) -> dict[int, float]:
-        """Return time_usec -> arrival of every ODOMETRY with quality 100 (an accepted sample) [on ``port``]."""
-        from pymavlink.dialects.v20 import common
-
-        parser = common.MAVLink(None)
-        parser.robust_parsing = True
-        out: dict[int, float] = {}
-        for arrival, where, data in self.raw:
-            if port is not None and where != port:
-                continue
-            for m in parser.parse_buffer(data) or ():
-                if m.get_type() == "ODOMETRY" and m.quality == 100:
-                    out.setdefault(m.time_usec, arrival)
-        return out
+    if "puts" not in report:
+        raise RuntimeError(f"bench publisher failed (exit {pub.returncode})")
+    first: dict[tuple[int, int], tuple[float, float]] = {}
+    for port, data, now, kernel in got:
+        for usec in decode(data):
+            first.setdefault((port - UDP_BASE, usec), (now, kernel))
+    lat, lat_k = [], []
+    for b, usec, put_perf, put_wall in report["puts"]:
+        hit = first.get((b, usec))
+        if hit is not None:
+            lat.append(hit[0] - put_perf)
+            lat_k.append(hit[1] - put_wall)
+    # the first confirm_n - 1 samples of a bridge track are not sent (acquiring): not a loss
+    return lat, lat_k, len(report["puts"]) - unsent_per_body * bodies, len(lat), report["cpu"]
 
 
 def _end(child: subprocess.Popen) -> None:
@@ -152,126 +246,54 @@ def _child(code: str, *args: str) -> subprocess.Popen:
     return p
 
 
-def _publish(pubs: list, rate_hz: float, seconds: float, noise: float = 0.0005) -> dict[tuple[int, int], float]:
-    """Put one pose per publisher per period at absolute deadlines; return (body, time_usec) -> put time."""
-    rng = random.Random(0)
-    puts: dict[tuple[int, int], float] = {}
-    n = int(rate_hz * seconds)
-    start = time.perf_counter() + 0.05
-    for k in range(n):
-        deadline = start + k / rate_hz
-        delay = deadline - time.perf_counter()
-        if delay > 0:
-            time.sleep(delay)
-        t = 1.0 + k / rate_hz  # sample clock; time_usec identifies the sample in the datagram
-        usec = int(round(t * 1e6))
-        for b, pub in enumerate(pubs):
-            payload = json.dumps({"t": t, "pos": [0.1 * b + rng.gauss(0, noise), rng.gauss(0, noise), 1.0],
-                                  "quat": [1.0, 0.0, 0.0, 0.0]}).encode()
-            puts[(b, usec)] = time.perf_counter()
-            pub.put(payload)
-    return puts
-
-
-def _stats_row(name: str, lat_s: list[float], sent: int, got: int, cpu_s: float = math.nan) -> list[str]:
-    cpu = f"{cpu_s / max(1, sent) * 1e6:.0f}"  # the far end's CPU per sample, all its threads (zenoh's included)
-    if not lat_s:
-        return [name, "-", "-", "-", f"{got}/{sent}", "100%", cpu]
-    us = [x * 1e6 for x in lat_s]
-    loss = 100.0 * (sent - got) / sent
-    return [name, f"{_pct(us, 50):.0f}", f"{_pct(us, 99):.0f}", f"{max(us):.0f}", f"{got}/{sent}", f"{loss:.2f}%", cpu]
-
-
-Run = tuple[list[float], int, int, float]  # latencies (s), samples expected, samples received, CPU s of the far end
-
-
-def bench_baseline(seconds: float, rate: float) -> Run:
-    """Raw zenoh put -> subscriber in another process -> UDP back: no filter, no MAVLink."""
-    from firmware_model.wire.zenoh_session import open_session
-
-    rx = _Receiver(ports(INSTANCE).api_local)
-    child = _child(_ECHO_CHILD, str(ZPORT), str(ports(INSTANCE).api_local))
-    s = open_session(connect=[f"tcp/127.0.0.1:{ZPORT}"], scouting=False)
+def bench_baseline(seconds: float, bodies: int, rate: float, port: int = ZPORT) -> Run:
+    """Raw zenoh: put -> subscriber (callback on zenoh's thread) in another process -> UDP back, per body."""
+    child = _child(_ECHO_CHILD, str(port), str(UDP_BASE), str(bodies))
     try:
-        pub = s.declare_publisher("mocap/echo/pose")
-        time.sleep(0.5)
-        _publish([pub], 120.0, 0.5)  # warm-up
-        rx.raw.clear()
-        cpu0 = _cpu_s(child.pid)
-        puts = _publish([pub], rate, seconds)
-        time.sleep(0.3)
-        cpu = _cpu_s(child.pid) - cpu0
-        arrivals = {}
-        for arrival, _, data in rx.raw:
-            usec = int(round(json.loads(data)["t"] * 1e6))
-            arrivals.setdefault(usec, arrival)
-        lat = [arrivals[u] - puts[(0, u)] for (_, u) in puts if u in arrivals]
-        return lat, len(puts), len(lat), cpu
+        return _measure(child.pid, port, bodies, rate, seconds, _sample_usec_echo, 0)
     finally:
-        s.close()
         _end(child)
-        rx.close()
 
 
 def bench_bridge_process(seconds: float, rate: float, dispatch: str) -> Run:
     """`hil bridge` as a child: put -> ODOMETRY datagram, one body."""
-    from firmware_model.wire.zenoh_session import loopback_config_text, open_session
+    from firmware_model.wire.zenoh_session import loopback_config_text
     from hil.child_process import spawn_bridge
 
+    port = ZPORT + (1 if dispatch == "callback" else 2)
     with tempfile.TemporaryDirectory() as tmp:
         cfg = os.path.join(tmp, "z.json5")
         with open(cfg, "w") as fh:
-            fh.write(loopback_config_text(listen=[f"tcp/127.0.0.1:{ZPORT + 1}"]))
-        rx = _Receiver(ports(INSTANCE + 1).api_local)
-        proc = spawn_bridge(instance=INSTANCE + 1, zenoh_config=cfg, extra=["--dispatch", dispatch])
-        s = open_session(connect=[f"tcp/127.0.0.1:{ZPORT + 1}"], scouting=False)
+            fh.write(loopback_config_text(listen=[f"tcp/127.0.0.1:{port}"]))
+        proc = spawn_bridge(instance=INSTANCE, body="b0", vehicle=f"udpout:127.0.0.1:{UDP_BASE}", zenoh_config=cfg,
+                            extra=["--dispatch", dispatch])
         try:
-            pub = s.declare_publisher(f"mocap/cf{INSTANCE + 2}/pose")
-            time.sleep(0.5)
-            _publish([pub], 120.0, 0.5)  # warm-up
-            time.sleep(0.4)  # let the warm-up track go lost, so the measured stream is one fresh track
-            rx.raw.clear()
-            cpu0 = _cpu_s(proc.pid)
-            puts = _publish([pub], rate, seconds)
-            time.sleep(0.3)
-            cpu = _cpu_s(proc.pid) - cpu0
-            arrivals = rx.odometry_times()
-            lat = [arrivals[u] - t for (_, u), t in puts.items() if u in arrivals]
-            # the first confirm_n - 1 samples of a track are not sent (acquiring): not a loss
-            return lat, len(puts) - 2, len(lat), cpu
+            return _measure(proc.pid, port, 1, rate, seconds, _sample_usec_odometry(), 2)
         finally:
-            s.close()
             proc.stop()
-            rx.close()
 
 
-def bench_multi(seconds: float, bodies: int, rate: float) -> Run:
+def bench_multi(seconds: float, bodies: int, rate: float, dispatch: str = "callback") -> Run:
     """One bridge process with ``bodies`` routes, each body to its own UDP port."""
-    from firmware_model.wire.zenoh_session import open_session
-
-    base = MULTI_UDP_BASE
-    rx = _Receiver(*(base + k for k in range(bodies)))
-    child = _child(_MULTI_CHILD, str(ZPORT + 2), str(base), str(bodies))
-    s = open_session(connect=[f"tcp/127.0.0.1:{ZPORT + 2}"], scouting=False)
+    port = ZPORT + 3
+    child = _child(_MULTI_CHILD, str(port), str(UDP_BASE), str(bodies), dispatch)
     try:
-        pubs = [s.declare_publisher(f"mocap/b{k}/pose") for k in range(bodies)]
-        time.sleep(0.5)
-        _publish(pubs, 120.0, 0.5)  # warm-up
-        time.sleep(0.4)
-        rx.raw.clear()
-        cpu0 = _cpu_s(child.pid)
-        puts = _publish(pubs, rate, seconds)
-        time.sleep(0.3)
-        cpu = _cpu_s(child.pid) - cpu0
-        lat = []
-        for b in range(bodies):
-            arrivals = rx.odometry_times(base + b)
-            lat += [arrivals[u] - t for (bb, u), t in puts.items() if bb == b and u in arrivals]
-        return lat, len(puts) - 2 * bodies, len(lat), cpu
+        return _measure(child.pid, port, bodies, rate, seconds, _sample_usec_odometry(), 2)
     finally:
-        s.close()
         _end(child)
-        rx.close()
+
+
+def _stats_row(name: str, lat_s: list[float], lat_k: list[float], sent: int, got: int,
+               cpu_s: float = math.nan) -> list[str]:
+    cpu = f"{cpu_s / max(1, sent) * 1e6:.0f}"  # the far end's CPU per sample, all its threads (zenoh's included)
+    if not lat_s:
+        return [name, "-", "-", "-", "-", f"{got}/{sent}", "100%", cpu]
+    us = [x * 1e6 for x in lat_s]
+    kus = [x * 1e6 for x in lat_k if math.isfinite(x)]
+    k99 = f"{_pct(kus, 99):.0f}" if kus else "-"
+    loss = 100.0 * (sent - got) / sent
+    return [name, f"{_pct(us, 50):.0f}", f"{_pct(us, 99):.0f}", f"{max(us):.0f}", k99, f"{got}/{sent}",
+            f"{loss:.2f}%", cpu]
 
 
 def bench_stages(n: int = 5000) -> list[list[str]]:
@@ -351,47 +373,57 @@ def _table(header: list[str], rows: list[list[str]]) -> None:
 
 def main(argv: list[str]) -> None:
     """Print the latency/rate table, the Kalman cost table and the filter accuracy table."""
-    seconds, rounds = 3.0, 3
+    seconds, rounds, every = 3.0, 3, "--all" in argv
     for a in argv:
         if a.startswith("--seconds="):
             seconds = float(a.split("=", 1)[1])
         if a.startswith("--rounds="):
             rounds = int(a.split("=", 1)[1])
+    base1, one = "baseline: raw zenoh, 1 body, 360 Hz", "hil bridge, 1 body, 360 Hz"
+    base10, multi = "baseline: raw zenoh, 10 bodies, 360 Hz each", "Bridge, 10 bodies, 360 Hz each"
     paths = [
-        ("baseline: zenoh put -> subscriber, 360 Hz", lambda: bench_baseline(seconds, 360.0)),
-        ("hil bridge (callback), 1 body, 360 Hz", lambda: bench_bridge_process(seconds, 360.0, "callback")),
-        ("hil bridge (thread), 1 body, 360 Hz", lambda: bench_bridge_process(seconds, 360.0, "thread")),
-        ("Bridge, 10 bodies, 120 Hz each", lambda: bench_multi(seconds, 10, 120.0)),
-        ("Bridge, 10 bodies, 360 Hz each", lambda: bench_multi(seconds, 10, 360.0)),
+        (base1, lambda: bench_baseline(seconds, 1, 360.0)),
+        (one, lambda: bench_bridge_process(seconds, 360.0, "callback")),
+        (base10, lambda: bench_baseline(seconds, 10, 360.0, port=ZPORT + 4)),
+        (multi, lambda: bench_multi(seconds, 10, 360.0)),
     ]
+    if every:
+        paths += [
+            ("hil bridge --dispatch thread, 1 body, 360 Hz", lambda: bench_bridge_process(seconds, 360.0, "thread")),
+            ("Bridge, 10 bodies, 120 Hz each", lambda: bench_multi(seconds, 10, 120.0)),
+        ]
     # rounds interleave the paths, so load from other processes on a shared machine falls on all of them
-    pooled: dict[str, list] = {name: [[], 0, 0, 0.0] for name, _ in paths}
+    pooled: dict[str, list] = {name: [[], [], 0, 0, 0.0] for name, _ in paths}
+    load = os.getloadavg()[0]
     for _ in range(rounds):
         for name, run in paths:
-            lat, expected, got, cpu = run()
             acc = pooled[name]
+            lat, lat_k, expected, got, cpu = run()
             acc[0] += lat
-            acc[1] += expected
-            acc[2] += got
-            acc[3] += cpu
-    rows = [_stats_row(name, *pooled[name]) for name, _ in paths]
+            acc[1] += lat_k
+            acc[2] += expected
+            acc[3] += got
+            acc[4] += cpu
+    rows = {name: _stats_row(name, *pooled[name]) for name, _ in paths}
     print(f"put -> datagram latency on loopback, {rounds} interleaved rounds of {seconds:.0f} s per path "
           "(target p99 < 1000 us, no loss)")
-    print(f"(load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; cpu us/sample: the receiving "
-          "process, all threads)")
-    _table(["path", "p50 us", "p99 us", "max us", "received", "loss", "cpu us/sample"], rows)
-    base50, base99 = (float(rows[0][1]), float(rows[0][2])) if rows[0][2] != "-" else (math.nan, math.nan)
-    for r in rows[1:]:
-        if r[2] != "-":
-            print(f"  {r[0]}: p50 {float(r[1]) / base50:.1f}x, p99 {float(r[2]) / base99:.1f}x the raw zenoh baseline")
+    print(f"(load average at start: {load:.2f} on {os.cpu_count()} CPUs; publisher, far end and receiver are three "
+          "processes; kernel p99: the receive socket's own stamp; cpu: the far end, all threads)")
+    _table(["path", "p50 us", "p99 us", "max us", "kernel p99 us", "received", "loss", "cpu us/sample"],
+           list(rows.values()))
+    for name, base in ((one, base1), (multi, base10)) + tuple((n, base1) for n, _ in paths[4:]):
+        r, b = rows[name], rows[base]
+        if r[2] != "-" and b[2] != "-":
+            print(f"  {name}: p50 {float(r[1]) / float(b[1]):.1f}x, p99 {float(r[2]) / float(b[2]):.1f}x "
+                  f"{b[0].split(': ', 1)[1]}")
     print()
-    one, multi = pooled[paths[1][0]], pooled[paths[4][0]]
-    if rows[0][2] != "-" and one[0] and multi[0]:
-        bench.target("bridge 1 body 360 Hz p99 / raw zenoh p99", _pct(one[0], 99) * 1e6 / base99, 1.5,
+    if pooled[base1][0] and pooled[one][0] and pooled[multi][0]:
+        bench.target("bridge 1 body 360 Hz p99 / raw zenoh p99", _pct(pooled[one][0], 99) / _pct(pooled[base1][0], 99),
+                     1.5, higher_is_better=False)
+        bench.target("bridge 10 bodies 360 Hz p99 [us]", _pct(pooled[multi][0], 99) * 1e6, 1000.0,
                      higher_is_better=False)
-        bench.target("bridge 10 bodies 360 Hz p99 [us]", _pct(multi[0], 99) * 1e6, 1000.0, higher_is_better=False)
-        bench.target("bridge 10 bodies 360 Hz loss [%]", 100.0 * (multi[1] - multi[2]) / multi[1], 0.0,
-                     higher_is_better=False)
+        m = pooled[multi]
+        bench.target("bridge 10 bodies 360 Hz loss [%]", 100.0 * (m[2] - m[3]) / m[2], 0.0, higher_is_better=False)
     print()
     print("sample path per stage, in-process, one body (wall under load includes waiting for a core)")
     _table(["stage", "wall us", "cpu us"], bench_stages())
