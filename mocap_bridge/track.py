@@ -110,21 +110,24 @@ class TrackEstimate:
     quality: int
 
 
-_EYE2 = np.eye(2)
-
-
 def _inv1(S: np.ndarray) -> np.ndarray:
     # filterpy's documented ``inv`` hook: per axis the innovation covariance is 1x1, so its inverse is a division
     # (np.linalg.inv costs ~15 us of call overhead per sample)
     return 1.0 / S
 
 
-def _diag3(v: float) -> Mat3:
-    return ((v, 0.0, 0.0), (0.0, v, 0.0), (0.0, 0.0, v))
+_Rows = list  # [[px, py, pz], [vx, vy, vz]] (m, m/s): the filter state as Python floats, rows as filterpy's x
+_Cov2 = list  # [[p_pp, p_pv], [p_vp, p_vv]] (m^2, m^2/s, m^2/s^2): the per-axis 2x2 covariance
 
 
 class Track:
-    """Filter one body's pose samples; feed ``update``, ask ``predict`` between samples."""
+    """Filter one body's pose samples; feed ``update``, ask ``predict`` between samples.
+
+    Per sample only filterpy's ``update`` touches numpy: the prediction, the gate and the estimate are
+    scalar Python on a mirror of the filter's state (``_x``, ``_P``, read back after each update). Numpy
+    on 2x2 and 2x3 arrays costs ~1 us of call overhead per operation, several times that when the
+    caches are cold between two samples of a 360 Hz stream (bench/bench_bridge.py, "stages").
+    """
 
     def __init__(self, config: FilterConfig | None = None) -> None:
         self.config = config or FilterConfig()
@@ -138,7 +141,10 @@ class Track:
         kf.R = np.array([[c.noise_m**2]])
         kf.inv = _inv1
         self._kf = kf
-        self._fq_cache: tuple[float, np.ndarray, np.ndarray] = (math.nan, _EYE2, _EYE2)
+        self._r = c.noise_m**2  # R per axis (m^2)
+        self._x: _Rows = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+        self._P: _Cov2 = [[c.noise_m**2, 0.0], [0.0, c.init_vel_std**2]]
+        self._q_cache: tuple[float, float, float, float] = (math.nan, 0.0, 0.0, 0.0)  # dt, Q_pp, Q_pv, Q_vv
         self._started = False
         self._t = -math.inf  # time of the latest accepted sample
         self._quat = (1.0, 0.0, 0.0, 0.0)
@@ -148,21 +154,26 @@ class Track:
         self.counts = {"accepted": 0, "rejected": 0, "stale": 0, "tracks": 0}
 
     # -- the model ---------------------------------------------------------
-    def _fq(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        # per-axis 2x2 F and Q; a fixed-rate source repeats its dt, so the last pair is kept
-        cached_dt, F, Q = self._fq_cache
-        if dt != cached_dt:
+    def _prior(self, dt: float) -> tuple[_Rows, _Cov2]:
+        """Return x = F x, P = F P F^T + Q for a step of ``dt`` s (F = [[1, dt], [0, 1]] per axis)."""
+        cached_dt, q_pp, q_pv, q_vv = self._q_cache
+        if dt != cached_dt:  # a fixed-rate source repeats its dt, so the last Q is kept
             q = self.config.accel_psd
-            F = np.array([[1.0, dt], [0.0, 1.0]])
-            Q = np.array([[q * dt**3 / 3.0, q * dt**2 / 2.0], [q * dt**2 / 2.0, q * dt]])
-            self._fq_cache = (dt, F, Q)
-        return F, Q
+            q_pp, q_pv, q_vv = q * dt**3 / 3.0, q * dt**2 / 2.0, q * dt
+            self._q_cache = (dt, q_pp, q_pv, q_vv)
+        (px, py, pz), (vx, vy, vz) = self._x
+        (a, b), (c, d) = self._P
+        a1, b1 = a + dt * c, b + dt * d  # first row of F P
+        x = [[px + dt * vx, py + dt * vy, pz + dt * vz], [vx, vy, vz]]
+        return x, [[a1 + b1 * dt + q_pp, b1 + q_pv], [c + d * dt + q_pv, d + q_vv]]
 
     def _start(self, s: PoseSample) -> TrackEstimate:
         c = self.config
         kf = self._kf
-        kf.x = np.array([list(s.pos), [0.0, 0.0, 0.0]])  # rows position, velocity; columns the lab axes
-        kf.P = np.diag([c.noise_m**2, c.init_vel_std**2])
+        self._x = [list(s.pos), [0.0, 0.0, 0.0]]  # rows position, velocity; columns the lab axes
+        self._P = [[c.noise_m**2, 0.0], [0.0, c.init_vel_std**2]]
+        kf.x = np.array(self._x)
+        kf.P = np.array(self._P)
         self._started = True
         self._t = s.t
         self._quat = s.quat
@@ -171,26 +182,28 @@ class Track:
         self.counts["tracks"] += 1
         self.counts["accepted"] += 1
         self.status = TrackStatus.TRACKING if c.confirm_n <= 1 else TrackStatus.ACQUIRING
-        return self._estimate(s.t, kf.x, kf.P, accepted=True)
+        return self._estimate(s.t, self._x, self._P, accepted=True)
 
-    def _estimate(self, t: float, x: np.ndarray, P: np.ndarray, *, accepted: bool) -> TrackEstimate:
-        age = max(0.0, t - self._t)
-        lost_after = self.config.lost_after_s
-        if self.status is TrackStatus.LOST:
+    def _estimate(self, t: float, x: _Rows, P: _Cov2, *, accepted: bool) -> TrackEstimate:
+        age = t - self._t
+        if age < 0.0:
+            age = 0.0
+        status = self.status
+        if status is TrackStatus.LOST:
             quality = 0
-        elif self.status is TrackStatus.ACQUIRING:
+        elif status is TrackStatus.ACQUIRING:
             quality = 50
         else:
-            quality = max(1, min(100, int(round(100.0 * (1.0 - age / lost_after)))))
-        pos, vel = x.tolist()
+            quality = max(1, min(100, int(round(100.0 * (1.0 - age / self.config.lost_after_s)))))
+        p, v = P[0][0], P[1][1]
         return TrackEstimate(
             t=t,
-            pos=tuple(pos),  # type: ignore[arg-type]
-            vel=tuple(vel),  # type: ignore[arg-type]
+            pos=tuple(x[0]),  # type: ignore[arg-type]
+            vel=tuple(x[1]),  # type: ignore[arg-type]
             quat=self._quat,
-            pos_cov=_diag3(float(P[0, 0])),
-            vel_cov=_diag3(float(P[1, 1])),
-            status=self.status,
+            pos_cov=((p, 0.0, 0.0), (0.0, p, 0.0), (0.0, 0.0, p)),
+            vel_cov=((v, 0.0, 0.0), (0.0, v, 0.0), (0.0, 0.0, v)),
+            status=status,
             age_s=age,
             accepted=accepted,
             reset_counter=self.reset_counter,
@@ -206,22 +219,19 @@ class Track:
         ``lost_after_s``: the publisher restarted, and a new track begins.
         """
         c = self.config
-        if not self._started or self.status is TrackStatus.LOST or s.t - self._t > c.lost_after_s:
-            return self._start(s)
         dt = s.t - self._t
+        if not self._started or self.status is TrackStatus.LOST or dt > c.lost_after_s:
+            return self._start(s)
         if dt <= 0.0:
             if dt < -c.lost_after_s:
                 return self._start(s)
             self.counts["stale"] += 1
             return None
-        kf = self._kf
-        F, Q = self._fq(dt)
-        x_prior = F @ kf.x
-        P_prior = F @ kf.P @ F.T + Q
-        z = np.array([s.pos])  # 1x3: one position measurement per axis column
-        (px, py, pz), s_pos = x_prior[0].tolist(), float(P_prior[0, 0]) + c.noise_m**2
-        y0, y1, y2 = s.pos[0] - px, s.pos[1] - py, s.pos[2] - pz
-        d2 = (y0 * y0 + y1 * y1 + y2 * y2) / s_pos  # y^T S^-1 y with S = s_pos I3
+        x_prior, P_prior = self._prior(dt)
+        (px, py, pz) = x_prior[0]
+        mx, my, mz = s.pos
+        y0, y1, y2 = mx - px, my - py, mz - pz
+        d2 = (y0 * y0 + y1 * y1 + y2 * y2) / (P_prior[0][0] + self._r)  # y^T S^-1 y with S = (P_pp + R) I3
         if d2 > c.gate_chi2:
             self.counts["rejected"] += 1
             if self.status is TrackStatus.ACQUIRING:
@@ -230,15 +240,19 @@ class Track:
             self.status = TrackStatus.COASTING
             return self._estimate(s.t, x_prior, P_prior, accepted=False)
         # the prior is computed above for the gate; hand it to filterpy rather than predicting twice
-        kf.x, kf.P = x_prior, P_prior
-        kf.update(z, H=kf.H)  # H given: filterpy then takes z as is (its reshape_z expects one column)
+        kf = self._kf
+        kf.x = np.array(x_prior)
+        kf.P = np.array(P_prior)
+        kf.update(np.array((s.pos,)), H=kf.H)  # H given: filterpy takes the 1x3 z (one column per axis) as is
+        self._x = x = kf.x.tolist()
+        self._P = P = kf.P.tolist()
         self._t = s.t
         self._quat = s.quat
         self.counts["accepted"] += 1
         self._confirmed += 1
         if not (self.status is TrackStatus.ACQUIRING and self._confirmed < c.confirm_n):
             self.status = TrackStatus.TRACKING
-        return self._estimate(s.t, kf.x, kf.P, accepted=True)
+        return self._estimate(s.t, x, P, accepted=True)
 
     def predict(self, t: float) -> TrackEstimate | None:
         """Return the coasted estimate at time ``t`` (no sample), or None before the first sample.
@@ -254,9 +268,9 @@ class Track:
         elif self.status is TrackStatus.TRACKING:
             self.status = TrackStatus.COASTING
         if dt <= 0.0:
-            return self._estimate(self._t, self._kf.x, self._kf.P, accepted=False)
-        F, Q = self._fq(dt)
-        return self._estimate(t, F @ self._kf.x, F @ self._kf.P @ F.T + Q, accepted=False)
+            return self._estimate(self._t, self._x, self._P, accepted=False)
+        x, P = self._prior(dt)
+        return self._estimate(t, x, P, accepted=False)
 
     @property
     def last_sample_t(self) -> float:
