@@ -56,22 +56,39 @@ def _cov_to_ned(c):
             (s2 * s0 * r2[p0], s2 * s1 * r2[p1], r2[p2]))
 
 
-def _rt_c_r(r, c):
-    # R^T C R, unrolled: generator-based 3x3 products cost ~100 us per message in CPython
-    a = [[r[0][i] * c[0][j] + r[1][i] * c[1][j] + r[2][i] * c[2][j] for j in range(3)] for i in range(3)]  # R^T C
-    return [[a[i][0] * r[0][j] + a[i][1] * r[1][j] + a[i][2] * r[2][j] for j in range(3)] for i in range(3)]
+def _rt_c_r_upper(r, c) -> tuple[float, float, float, float, float, float]:
+    """Return the upper triangle (00, 01, 02, 11, 12, 22) of R^T C R, unrolled (loops cost ~5 us per message)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = r
+    (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = c
+    # A = R^T C, a_ij = sum_k r_ki c_kj (in this order of terms, as the matrix product reads)
+    a00 = r00 * c00 + r10 * c10 + r20 * c20
+    a01 = r00 * c01 + r10 * c11 + r20 * c21
+    a02 = r00 * c02 + r10 * c12 + r20 * c22
+    a10 = r01 * c00 + r11 * c10 + r21 * c20
+    a11 = r01 * c01 + r11 * c11 + r21 * c21
+    a12 = r01 * c02 + r11 * c12 + r21 * c22
+    a20 = r02 * c00 + r12 * c10 + r22 * c20
+    a21 = r02 * c01 + r12 * c11 + r22 * c21
+    a22 = r02 * c02 + r12 * c12 + r22 * c22
+    # (A R)_ij = sum_k a_ik r_kj
+    return (a00 * r00 + a01 * r10 + a02 * r20,
+            a00 * r01 + a01 * r11 + a02 * r21,
+            a00 * r02 + a01 * r12 + a02 * r22,
+            a10 * r01 + a11 * r11 + a12 * r21,
+            a10 * r02 + a11 * r12 + a12 * r22,
+            a20 * r02 + a21 * r12 + a22 * r22)
 
 
-_URT_XYZ = ((0, 0, 0), (1, 0, 1), (2, 0, 2), (6, 1, 1), (7, 1, 2), (11, 2, 2))  # (index in the 21, row, col)
-_NAN21 = [math.nan] * 21
+_NAN = math.nan
 
 
-def _urt21(block) -> list[float]:
-    # 6x6 upper-right triangle, row-major (MAVLink ODOMETRY/VISION_* layout); rows/cols 3..5 (attitude) unknown: NaN
-    out = _NAN21.copy()
-    for k, i, j in _URT_XYZ:
-        out[k] = float(block[i][j])
-    return out
+def _urt21(c00: float, c01: float, c02: float, c11: float, c12: float, c22: float) -> list[float]:
+    """Return the 6x6 upper-right triangle, row-major (ODOMETRY/VISION_* layout), of a position-only block.
+
+    Rows/cols 3..5 (the attitude) are unknown: NaN, which PX4 reads as "use EKF2_EVA_NOISE".
+    """
+    n = _NAN
+    return [c00, c01, c02, n, n, n, c11, c12, n, n, n, c22, n, n, n, n, n, n, n, n, n]
 
 
 _REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))  # bit-reversed bytes
@@ -144,42 +161,49 @@ class VehicleLink:
         self._vision = _Frame(lib.MAVLink_vision_position_estimate_message, sysid, MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY)
         self.url = url
         self.message = message
+        self._odometry = message == "odometry"
         self._lock = threading.Lock()
         self.sent = 0  # estimates sent
 
     def send(self, est: TrackEstimate) -> None:
         """Send one estimate (ODOMETRY or VISION_POSITION_ESTIMATE), converted to NED/FRD."""
-        lib = self._lib
+        # Straight-line scalar code: this runs once per mocap sample (3,600/s for ten bodies at 360 Hz), and
+        # loops, comprehensions and small helpers cost several times their hot-loop price when the caches
+        # are cold between samples (bench/bench_bridge.py, "stages")
         n, e, d = zup_to_ned(*est.pos)
         q = quat_zup_to_ned(*est.quat)
-        cov_ned = _cov_to_ned(est.pos_cov)
+        (c00, c01, c02), (_, c11, c12), (_, _, c22) = _cov_to_ned(est.pos_cov)
+        pcov = _urt21(c00, c01, c02, c11, c12, c22)
         usec = max(0, int(round(est.t * 1e6)))
         reset = est.reset_counter & 0xFF
+        lib = self._lib
         with self._lock:
-            if self.message == "odometry":
+            if self._odometry:
                 vn, ve, vd = zup_to_ned(*est.vel)
                 r = quat_matrix(*q)  # body FRD -> NED; its transpose takes NED into the body
-                vb = [r[0][i] * vn + r[1][i] * ve + r[2][i] * vd for i in range(3)]
-                vcov = _rt_c_r(r, _cov_to_ned(est.vel_cov))
-                pcov, vcov21 = _urt21(cov_ned), _urt21(vcov)
+                (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = r
+                vb0 = r00 * vn + r10 * ve + r20 * vd
+                vb1 = r01 * vn + r11 * ve + r21 * vd
+                vb2 = r02 * vn + r12 * ve + r22 * vd
+                vcov = _urt21(*_rt_c_r_upper(r, _cov_to_ned(est.vel_cov)))
                 if self._fast:  # wire order: time, xyz, q, v, rates, covariances, frames, reset, estimator, quality
                     self._write(self._odom.pack(
-                        self._mav.seq, usec, n, e, d, *q, vb[0], vb[1], vb[2], math.nan, math.nan, math.nan,
-                        *pcov, *vcov21, lib.MAV_FRAME_LOCAL_NED, lib.MAV_FRAME_BODY_FRD, reset,
+                        self._mav.seq, usec, n, e, d, *q, vb0, vb1, vb2, _NAN, _NAN, _NAN,
+                        *pcov, *vcov, lib.MAV_FRAME_LOCAL_NED, lib.MAV_FRAME_BODY_FRD, reset,
                         lib.MAV_ESTIMATOR_TYPE_VISION, int(est.quality)))
                 else:
                     self._mav.odometry_send(
                         usec, lib.MAV_FRAME_LOCAL_NED, lib.MAV_FRAME_BODY_FRD,
-                        n, e, d, list(q), vb[0], vb[1], vb[2],
-                        math.nan, math.nan, math.nan,  # angular rates: mocap has none
-                        pcov, vcov21, reset, lib.MAV_ESTIMATOR_TYPE_VISION, int(est.quality),
+                        n, e, d, list(q), vb0, vb1, vb2,
+                        _NAN, _NAN, _NAN,  # angular rates: mocap has none
+                        pcov, vcov, reset, lib.MAV_ESTIMATOR_TYPE_VISION, int(est.quality),
                     )
             else:
                 roll, pitch, yaw = euler_zyx(*q)
                 if self._fast:
-                    self._write(self._vision.pack(self._mav.seq, usec, n, e, d, roll, pitch, yaw, *_urt21(cov_ned), reset))
+                    self._write(self._vision.pack(self._mav.seq, usec, n, e, d, roll, pitch, yaw, *pcov, reset))
                 else:
-                    self._mav.vision_position_estimate_send(usec, n, e, d, roll, pitch, yaw, _urt21(cov_ned), reset)
+                    self._mav.vision_position_estimate_send(usec, n, e, d, roll, pitch, yaw, pcov, reset)
             self.sent += 1
 
     def _write(self, buf: bytes) -> None:
