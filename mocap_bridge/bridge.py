@@ -36,6 +36,7 @@ Consumers that fly or record on it should use ``status`` tracking or coasting.
 
 from __future__ import annotations
 
+import json
 import math
 import queue
 import sys
@@ -54,6 +55,33 @@ from trajectories.errors import InputError
 DISPATCH = ("callback", "thread")
 _SENT_STATUSES = (TrackStatus.TRACKING, TrackStatus.COASTING)
 _WARN_EVERY_S = 2.0  # at most one warning of each kind per body this often
+_STATUS_JSON = {s: json.dumps(s.value) for s in TrackStatus}
+_STATE_FMT = ('{"t":%s,"pos":[%s,%s,%s],"vel":[%s,%s,%s],"pos_cov":[[%s,%s,%s],[%s,%s,%s],[%s,%s,%s]],'
+              '"vel_cov":[[%s,%s,%s],[%s,%s,%s],[%s,%s,%s]],"age":%s,"status":%s,"quality":%s,"reset_counter":%s,'
+              '"body":%s,"wall":%s}')
+_f = float.__repr__  # what json writes for a float (a TypeError for anything else: then the generic codec)
+
+
+def _fast_state_doc(body: "_Body", est: TrackEstimate, wall: float) -> bytes:
+    """Return the same bytes as ``Bridge._state_doc``, formatted directly (~4 us instead of ~15 per sample).
+
+    Every float goes through ``float.__repr__``, as json's encoder does; any other type, a non-finite value
+    (json refuses them: the generic codec raises its ValueError) or an unknown status falls back to the codec.
+    """
+    try:
+        (p0, p1, p2), (v0, v1, v2) = est.pos, est.vel
+        (a0, a1, a2), (a3, a4, a5), (a6, a7, a8) = est.pos_cov
+        (b0, b1, b2), (b3, b4, b5), (b6, b7, b8) = est.vel_cov
+        nums = (_f(est.t), _f(p0), _f(p1), _f(p2), _f(v0), _f(v1), _f(v2),
+                _f(a0), _f(a1), _f(a2), _f(a3), _f(a4), _f(a5), _f(a6), _f(a7), _f(a8),
+                _f(b0), _f(b1), _f(b2), _f(b3), _f(b4), _f(b5), _f(b6), _f(b7), _f(b8), _f(est.age_s))
+        quality, reset, wall_text = est.quality, est.reset_counter, _f(wall)
+        if "n" in "".join(nums) + wall_text or type(quality) is not int or type(reset) is not int:
+            raise TypeError  # nan, inf (json refuses them); a bool or an int subclass (json may write it otherwise)
+        doc = _STATE_FMT % (*nums, _STATUS_JSON[est.status], quality, reset, body.body_json, wall_text)
+    except (TypeError, ValueError, KeyError):
+        return Bridge._state_doc(body, est, wall)
+    return doc.encode()
 
 
 @dataclass(frozen=True)
@@ -105,6 +133,10 @@ class _Body:
     last_t: float = -math.inf  # that sample's t
     dt_ema: float = 1.0 / 120.0  # mean sample interval (s, sample clock)
     warned: dict = field(default_factory=dict)  # kind -> (last warning clock, suppressed count)
+    body_json: str = ""  # the body name as a JSON string literal, as the state codec writes it
+
+    def __post_init__(self) -> None:
+        self.body_json = json.dumps(self.route.body)
 
 
 class Bridge:
@@ -267,10 +299,11 @@ class Bridge:
             if not est.accepted:
                 st.coasted += 1
         st.status = est.status.value
-        body.state_pub.put(self._state_doc(body, est, time.time()))  # after the datagram: off its path
+        body.state_pub.put(_fast_state_doc(body, est, time.time()))  # after the datagram: off its path
 
     @staticmethod
     def _state_doc(body: _Body, est: TrackEstimate, wall: float) -> bytes:
+        """Return the state payload through the generic JSON codec (the reference ``_fast_state_doc`` matches)."""
         return encode_state({
             "t": est.t, "pos": list(est.pos), "vel": list(est.vel),
             "pos_cov": [list(r) for r in est.pos_cov], "vel_cov": [list(r) for r in est.vel_cov],
