@@ -296,38 +296,62 @@ def _stats_row(name: str, lat_s: list[float], lat_k: list[float], sent: int, got
             f"{loss:.2f}%", cpu]
 
 
-def bench_stages(n: int = 5000) -> list[list[str]]:
-    """Mean wall and CPU (thread_time) µs per sample of each stage of the bridge's sample path, in order."""
+def bench_stages(n: int = 5000, spaced: int = 400) -> list[list[str]]:
+    """Mean wall and CPU (thread_time) µs per sample of each stage of the sample path, in order.
+
+    Twice: ``n`` samples back to back (hot caches), then ``spaced`` samples 1/360 s apart, as a 360 Hz
+    stream arrives (other processes run in between and the caches go cold: what the bridge really pays).
+    """
     from firmware_model.wire.pose import encode_pose, parse_pose
-    from mocap_bridge.bridge import Bridge, Route
+    from mocap_bridge.bridge import Route, _Body, _fast_state_doc
     from mocap_bridge.track import Track
     from mocap_bridge.vehicle_link import VehicleLink
 
     rng = random.Random(1)
-    payloads = [encode_pose(1.0 + k / 360.0, (rng.gauss(0, 5e-4), 0.0, 1.0), (1.0, 0.0, 0.0, 0.0)) for k in range(n)]
+    payloads = [encode_pose(1.0 + k / 360.0, (rng.gauss(0, 5e-4), 0.0, 1.0), (1.0, 0.0, 0.0, 0.0))
+                for k in range(n + spaced)]
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))  # the datagrams go somewhere real, and are dropped unread
     link = VehicleLink(f"udpout:127.0.0.1:{sink.getsockname()[1]}", sysid=1)
-    body = type("B", (), {"route": Route("b0", "")})()
     track = Track()
-    names = ["parse_pose (JSON)", "Track.update (filterpy KF + gate)", "VehicleLink.send (ODOMETRY)",
-             "state JSON encode"]
-    acc = [[0.0, 0.0] for _ in names]
-    steps = (parse_pose, track.update, lambda e: link.send(e) or e, lambda e: Bridge._state_doc(body, e, time.time()))
+    body = _Body(Route("b0", link.url), track, link, state_pub=None)
+    kf_update = track._kf.update
+    kf_cpu = [0.0, 0.0]  # filterpy's own share of Track.update, hot and spaced
+
+    def timed_kf_update(*args, **kw):
+        c0 = time.thread_time()
+        kf_update(*args, **kw)
+        kf_cpu[phase] += time.thread_time() - c0
+
+    track._kf.update = timed_kf_update
+    names = ["parse_pose (JSON)", "Track.update (filterpy KF + gate)", "VehicleLink.send (ODOMETRY + sendto)",
+             "state payload"]
+    acc = [[0.0, 0.0, 0.0] for _ in names]  # hot wall, hot cpu, spaced cpu
+    steps = (parse_pose, track.update, lambda e: link.send(e) or e, lambda e: _fast_state_doc(body, e, time.time()))
     try:
-        for p in payloads:
+        for k, p in enumerate(payloads):
+            phase = 0 if k < n else 1
+            if phase:
+                time.sleep(1.0 / 360.0)
             stamps = [(time.perf_counter(), time.thread_time())]
             for step in steps:
                 p = step(p)  # each stage's output is the next one's input
                 stamps.append((time.perf_counter(), time.thread_time()))
             for i in range(len(names)):
-                acc[i][0] += stamps[i + 1][0] - stamps[i][0]
-                acc[i][1] += stamps[i + 1][1] - stamps[i][1]
+                if phase:
+                    acc[i][2] += stamps[i + 1][1] - stamps[i][1]
+                else:
+                    acc[i][0] += stamps[i + 1][0] - stamps[i][0]
+                    acc[i][1] += stamps[i + 1][1] - stamps[i][1]
     finally:
         link.close()
         sink.close()
-    rows = [[name, f"{w / n * 1e6:.1f}", f"{c / n * 1e6:.1f}"] for name, (w, c) in zip(names, acc)]
-    rows.append(["total", f"{sum(a[0] for a in acc) / n * 1e6:.1f}", f"{sum(a[1] for a in acc) / n * 1e6:.1f}"])
+    rows = [[name, f"{w / n * 1e6:.1f}", f"{c / n * 1e6:.1f}", f"{cs / spaced * 1e6:.1f}"]
+            for name, (w, c, cs) in zip(names, acc)]
+    rows.insert(2, ["  of which filterpy KalmanFilter.update", "", f"{kf_cpu[0] / n * 1e6:.1f}",
+                    f"{kf_cpu[1] / spaced * 1e6:.1f}"])
+    rows.append(["total", f"{sum(a[0] for a in acc) / n * 1e6:.1f}", f"{sum(a[1] for a in acc) / n * 1e6:.1f}",
+                 f"{sum(a[2] for a in acc) / spaced * 1e6:.1f}"])
     return rows
 
 
@@ -425,8 +449,9 @@ def main(argv: list[str]) -> None:
         m = pooled[multi]
         bench.target("bridge 10 bodies 360 Hz loss [%]", 100.0 * (m[2] - m[3]) / m[2], 0.0, higher_is_better=False)
     print()
-    print("sample path per stage, in-process, one body (wall under load includes waiting for a core)")
-    _table(["stage", "wall us", "cpu us"], bench_stages())
+    print("sample path per stage, in-process, one body (wall under load includes waiting for a core; "
+          "spaced: 1/360 s between samples, cold caches)")
+    _table(["stage", "wall us", "cpu us", "spaced cpu us"], bench_stages())
     print()
     print("filter accuracy, 3-D RMS on a 0.2 m / 0.5 Hz path (baseline: raw samples, finite differences)")
     _table(["case", "pos mm", "raw mm", "vel m/s", "diff m/s", "vel ratio"], bench_accuracy())
