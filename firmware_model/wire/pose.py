@@ -63,6 +63,19 @@ def parse_pose(payload: bytes) -> PoseSample:
         doc = json.loads(payload.decode("utf-8"))  # json.loads(bytes) would also accept UTF-16/32
     except (ValueError, UnicodeDecodeError) as exc:
         raise MalformedPose(f"not JSON: {str(exc)[:60]}") from None
+    if type(doc) is dict:
+        # fast path for what every publisher sends (floats only): the bridge parses 3,600 poses/s for ten
+        # bodies at 360 Hz, and the general checks below cost twice as much; anything else takes them
+        t, pos, quat = doc.get("t"), doc.get("pos"), doc.get("quat")
+        if type(t) is float and type(pos) is list and type(quat) is list and len(pos) == 3 and len(quat) == 4:
+            x, y, z = pos
+            w, a, b, c = quat
+            if (type(x) is float and type(y) is float and type(z) is float and type(w) is float
+                    and type(a) is float and type(b) is float and type(c) is float
+                    and math.isfinite(t + x + y + z + w + a + b + c)):  # a NaN or inf makes the sum non-finite
+                norm = _norm4(w, a, b, c)
+                if 0.9 < norm < 1.1:
+                    return PoseSample(t, (x, y, z), (w / norm, a / norm, b / norm, c / norm))
     if not isinstance(doc, dict):
         raise MalformedPose("not a JSON object")
     t = doc.get("t")
@@ -70,12 +83,17 @@ def parse_pose(payload: bytes) -> PoseSample:
         raise MalformedPose("'t': need a finite number")
     pos = _finite_list(doc, "pos", 3)
     quat = _finite_list(doc, "quat", 4)
-    norm = math.sqrt(sum(q * q for q in quat))
+    norm = _norm4(*quat)
     if not 0.9 < norm < 1.1:
         # mocap systems send unit quaternions; anything else is a broken frame, not a rounding error
         raise MalformedPose(f"'quat': norm {norm:.3g} is not 1")
     quat = tuple(q / norm for q in quat)
     return PoseSample(float(t), pos, quat)  # type: ignore[arg-type]
+
+
+def _norm4(w: float, x: float, y: float, z: float) -> float:
+    # one expression for both paths, so they normalise alike (sum() of floats is compensated from Python 3.12)
+    return math.sqrt(w * w + x * x + y * y + z * z)
 
 
 def encode_pose(t: float, pos: Sequence[float], quat: Sequence[float]) -> bytes:
