@@ -336,6 +336,10 @@ class Bridge:
                 next_hb = now + self._heartbeat_s
 
     def _check(self, body: _Body, now: float, heartbeat: bool = False) -> None:
+        if not heartbeat and (now - body.last_wall) * self._speed <= max(3.0 * body.dt_ema, 0.015):
+            # samples are flowing: nothing to do, and no lock taken, so the tick never makes a pose callback
+            # wait for it (read without the lock: a stale value only defers the locked check to the next tick)
+            return
         with body.lock:
             if self._stop.is_set():  # stop() is undeclaring (or has undeclared) the publisher: hands off
                 return
