@@ -9,10 +9,13 @@ Set-up, all on loopback, three processes per path, each doing one thing:
   bodies), or, for the baseline, a plain zenoh subscriber per body whose callback runs on zenoh's thread
   exactly as the bridge's do (``Callback(indirect=False)``) and sends the payload back over UDP unchanged:
   no filter, no MAVLink.
-- this process only receives: one thread (the main one), blocked in ``select`` on the UDP ports, stamps
-  every datagram with ``perf_counter()`` on arrival (CLOCK_MONOTONIC, shared by processes) and parses
-  nothing until the run is over. The kernel's own receive stamp (SO_TIMESTAMPNS, against the publisher's
-  ``time.time()`` at the put) is kept beside it: the difference is this process waiting for a core.
+- this process only receives: one thread (the main one) that sleeps and every 10 ms reads what the UDP
+  ports queued, each datagram with the kernel's receive stamp (SO_TIMESTAMPNS, against the publisher's
+  ``time.time()`` just before the put); it parses nothing until the run is over. It never wakes for a
+  datagram, so it never preempts the far end that just sent one (on 2 cores, a receiver woken per
+  datagram ran on the sender's core between its sends: py-spy showed 40 % of the bridge's samples inside
+  ``sendto``). ``--wake-receiver`` blocks on the sockets instead and prints, beside the kernel stamp, when
+  the receiver got to each datagram (``perf_counter()``, CLOCK_MONOTONIC, as the publisher's).
 
 The baseline and the bridge go through the same publisher, the same receiver and the same zenoh
 topology, so the ratio between them is the bridge's own cost. (Until issue 16 the publisher and the
@@ -22,8 +25,8 @@ baseline's subscriber ran its callback on a Python thread of its own: both skewe
 Targets (issue 16): 10 bodies at 360 Hz with no loss and p99 < 1 ms on loopback; 1 body p99 within 1.5x
 of raw zenoh. Beside the wall figures, the far end's CPU per sample (all threads, from /proc), and the
 cost of each stage of the sample path in-process (wall and thread CPU); filter accuracy against the raw
-samples. Usage: ``python -m bench bridge [--seconds=S] [--rounds=R] [--all]`` (``--all`` adds the
-thread dispatch and 10 bodies at 120 Hz).
+samples. Usage: ``python -m bench bridge [--seconds=S] [--rounds=R] [--all] [--wake-receiver]``
+(``--all`` adds the thread dispatch and 10 bodies at 120 Hz).
 """
 
 from __future__ import annotations
@@ -154,32 +157,49 @@ def _udp_socket(port: int) -> socket.socket:
     return sock
 
 
-def _receive(socks: dict[int, socket.socket], publisher: subprocess.Popen) -> tuple[list, dict]:
-    """Receive on every port until the publisher reports; return [(port, datagram, perf arrival, kernel stamp)], its report."""
+def _receive(socks: dict[int, socket.socket], publisher: subprocess.Popen, poll_s: float) -> tuple[list, dict]:
+    """Receive on every port until the publisher reports; return [(port, datagram, perf arrival, kernel stamp)], its report.
+
+    ``poll_s`` > 0: sleep, and read whatever the sockets queued every ``poll_s`` seconds (the arrival is the
+    kernel's stamp; this process never wakes for a datagram, so it never preempts the far end that sent it).
+    ``poll_s`` = 0: block in ``select`` on the sockets and stamp each datagram when this process gets to it.
+    """
     sel = selectors.DefaultSelector()
-    for port, sock in socks.items():
-        sel.register(sock, selectors.EVENT_READ, port)
+    if not poll_s:
+        for port, sock in socks.items():
+            sel.register(sock, selectors.EVENT_READ, port)
     sel.register(publisher.stdout, selectors.EVENT_READ, None)
     got: list[tuple[int, bytes, float, float]] = []
     perf = time.perf_counter
+
+    def drain(port: int, sock: socket.socket) -> None:
+        while True:
+            now = perf()
+            try:
+                data, anc, _, _ = sock.recvmsg(65536, 64)
+            except BlockingIOError:
+                return
+            kernel = math.nan
+            for level, kind, raw in anc:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+                    sec, nsec = _TIMESPEC.unpack(raw[:_TIMESPEC.size])
+                    kernel = sec + nsec * 1e-9
+            got.append((port, data, now, kernel))
+
     try:
         while True:
-            for key, _ in sel.select():
+            ready = sel.select(timeout=poll_s or None)
+            if poll_s:
+                for port, sock in socks.items():
+                    drain(port, sock)
+            for key, _ in ready:
                 if key.data is None:  # the publisher is done: its report, then EOF
                     report = json.loads(publisher.stdout.read() or b"{}")
                     publisher.wait(10)
+                    for port, sock in socks.items():
+                        drain(port, sock)
                     return got, report
-                now = perf()
-                try:
-                    data, anc, _, _ = key.fileobj.recvmsg(65536, 64)
-                except BlockingIOError:
-                    continue
-                kernel = math.nan
-                for level, kind, raw in anc:
-                    if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
-                        sec, nsec = _TIMESPEC.unpack(raw[:_TIMESPEC.size])
-                        kernel = sec + nsec * 1e-9
-                got.append((key.data, data, now, kernel))
+                drain(key.data, key.fileobj)
     finally:
         sel.close()
 
@@ -200,7 +220,10 @@ def _sample_usec_odometry():
     return usecs
 
 
-Run = tuple[list[float], list[float], int, int, float]  # latencies (s), kernel-stamped ones, expected, received, CPU s
+Run = tuple[list[float], list[float], int, int, float]  # latencies (s): kernel stamp, receiver's stamp; expected, received, CPU s
+
+
+POLL_S = 0.01  # the receiver's period (s) unless --wake-receiver
 
 
 def _measure(far_pid: int, zport: int, bodies: int, rate: float, seconds: float,
@@ -209,7 +232,7 @@ def _measure(far_pid: int, zport: int, bodies: int, rate: float, seconds: float,
     try:
         pub = subprocess.Popen([sys.executable, "-c", _PUB_CHILD, str(zport), str(bodies), str(rate), str(seconds),
                                 str(far_pid)], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE)
-        got, report = _receive(socks, pub)
+        got, report = _receive(socks, pub, POLL_S)
     finally:
         for sock in socks.values():
             sock.close()
@@ -219,14 +242,16 @@ def _measure(far_pid: int, zport: int, bodies: int, rate: float, seconds: float,
     for port, data, now, kernel in got:
         for usec in decode(data):
             first.setdefault((port - UDP_BASE, usec), (now, kernel))
-    lat, lat_k = [], []
+    lat_k, lat_u = [], []
     for b, usec, put_perf, put_wall in report["puts"]:
         hit = first.get((b, usec))
         if hit is not None:
-            lat.append(hit[0] - put_perf)
+            lat_u.append(hit[0] - put_perf)
+            if not math.isfinite(hit[1]):
+                raise RuntimeError("no SO_TIMESTAMPNS receive stamp on this system")
             lat_k.append(hit[1] - put_wall)
     # the first confirm_n - 1 samples of a bridge track are not sent (acquiring): not a loss
-    return lat, lat_k, len(report["puts"]) - unsent_per_body * bodies, len(lat), report["cpu"]
+    return lat_k, lat_u, len(report["puts"]) - unsent_per_body * bodies, len(lat_k), report["cpu"]
 
 
 def _end(child: subprocess.Popen) -> None:
@@ -283,17 +308,17 @@ def bench_multi(seconds: float, bodies: int, rate: float, dispatch: str = "callb
         _end(child)
 
 
-def _stats_row(name: str, lat_s: list[float], lat_k: list[float], sent: int, got: int,
-               cpu_s: float = math.nan) -> list[str]:
+def _stats_row(name: str, rounds: list[Run], woken: bool) -> list[str]:
+    lat = [x * 1e6 for r in rounds for x in r[0]]
+    sent, got, cpu_s = sum(r[2] for r in rounds), sum(r[3] for r in rounds), sum(r[4] for r in rounds)
     cpu = f"{cpu_s / max(1, sent) * 1e6:.0f}"  # the far end's CPU per sample, all its threads (zenoh's included)
-    if not lat_s:
-        return [name, "-", "-", "-", "-", f"{got}/{sent}", "100%", cpu]
-    us = [x * 1e6 for x in lat_s]
-    kus = [x * 1e6 for x in lat_k if math.isfinite(x)]
-    k99 = f"{_pct(kus, 99):.0f}" if kus else "-"
+    if not lat:
+        return [name, "-", "-", "-", "-", "-", f"{got}/{sent}", "100%", cpu]
+    per_round = "/".join(f"{_pct(r[0], 99) * 1e6:.0f}" if r[0] else "-" for r in rounds)
+    user = f"{_pct([x * 1e6 for r in rounds for x in r[1]], 99):.0f}" if woken else "-"
     loss = 100.0 * (sent - got) / sent
-    return [name, f"{_pct(us, 50):.0f}", f"{_pct(us, 99):.0f}", f"{max(us):.0f}", k99, f"{got}/{sent}",
-            f"{loss:.2f}%", cpu]
+    return [name, f"{_pct(lat, 50):.0f}", f"{_pct(lat, 99):.0f}", f"{max(lat):.0f}", per_round, user,
+            f"{got}/{sent}", f"{loss:.2f}%", cpu]
 
 
 def bench_stages(n: int = 5000, spaced: int = 400) -> list[list[str]]:
@@ -416,38 +441,43 @@ def main(argv: list[str]) -> None:
             ("hil bridge --dispatch thread, 1 body, 360 Hz", lambda: bench_bridge_process(seconds, 360.0, "thread")),
             ("Bridge, 10 bodies, 120 Hz each", lambda: bench_multi(seconds, 10, 120.0)),
         ]
+    global POLL_S
+    woken = "--wake-receiver" in argv
+    if woken:
+        POLL_S = 0.0
     # rounds interleave the paths, so load from other processes on a shared machine falls on all of them
-    pooled: dict[str, list] = {name: [[], [], 0, 0, 0.0] for name, _ in paths}
+    runs: dict[str, list[Run]] = {name: [] for name, _ in paths}
     load = os.getloadavg()[0]
     for _ in range(rounds):
         for name, run in paths:
-            acc = pooled[name]
-            lat, lat_k, expected, got, cpu = run()
-            acc[0] += lat
-            acc[1] += lat_k
-            acc[2] += expected
-            acc[3] += got
-            acc[4] += cpu
-    rows = {name: _stats_row(name, *pooled[name]) for name, _ in paths}
+            runs[name].append(run())
+    rows = {name: _stats_row(name, runs[name], woken) for name, _ in paths}
     print(f"put -> datagram latency on loopback, {rounds} interleaved rounds of {seconds:.0f} s per path "
           "(target p99 < 1000 us, no loss)")
-    print(f"(load average at start: {load:.2f} on {os.cpu_count()} CPUs; publisher, far end and receiver are three "
-          "processes; kernel p99: the receive socket's own stamp; cpu: the far end, all threads)")
-    _table(["path", "p50 us", "p99 us", "max us", "kernel p99 us", "received", "loss", "cpu us/sample"],
-           list(rows.values()))
+    print(f"(load average at start: {load:.2f} on {os.cpu_count()} CPUs. Publisher, far end and receiver are three "
+          "processes; latency: put to the receive socket's kernel stamp; the receiver "
+          + ("blocks on the sockets, 'woken p99': when it got to each datagram" if woken else
+             f"reads every {POLL_S * 1e3:.0f} ms and never wakes for a datagram")
+          + "; cpu: the far end's, all threads, per sample)")
+    _table(["path", "p50 us", "p99 us", "max us", "p99 per round", "woken p99", "received", "loss",
+            "cpu us/sample"], list(rows.values()))
     for name, base in ((one, base1), (multi, base10)) + tuple((n, base1) for n, _ in paths[4:]):
         r, b = rows[name], rows[base]
         if r[2] != "-" and b[2] != "-":
             print(f"  {name}: p50 {float(r[1]) / float(b[1]):.1f}x, p99 {float(r[2]) / float(b[2]):.1f}x "
                   f"{b[0].split(': ', 1)[1]}")
     print()
-    if pooled[base1][0] and pooled[one][0] and pooled[multi][0]:
-        bench.target("bridge 1 body 360 Hz p99 / raw zenoh p99", _pct(pooled[one][0], 99) / _pct(pooled[base1][0], 99),
+
+    def pooled(name: str) -> list[float]:
+        return [x for r in runs[name] for x in r[0]]
+
+    if pooled(base1) and pooled(one) and pooled(multi):
+        bench.target("bridge 1 body 360 Hz p99 / raw zenoh p99", _pct(pooled(one), 99) / _pct(pooled(base1), 99),
                      1.5, higher_is_better=False)
-        bench.target("bridge 10 bodies 360 Hz p99 [us]", _pct(pooled[multi][0], 99) * 1e6, 1000.0,
+        bench.target("bridge 10 bodies 360 Hz p99 [us]", _pct(pooled(multi), 99) * 1e6, 1000.0,
                      higher_is_better=False)
-        m = pooled[multi]
-        bench.target("bridge 10 bodies 360 Hz loss [%]", 100.0 * (m[2] - m[3]) / m[2], 0.0, higher_is_better=False)
+        sent, got = sum(r[2] for r in runs[multi]), sum(r[3] for r in runs[multi])
+        bench.target("bridge 10 bodies 360 Hz loss [%]", 100.0 * (sent - got) / sent, 0.0, higher_is_better=False)
     print()
     print("sample path per stage, in-process, one body (wall under load includes waiting for a core; "
           "spaced: 1/360 s between samples, cold caches)")
