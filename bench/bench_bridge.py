@@ -461,7 +461,7 @@ def main(argv: list[str]) -> None:
           + "; cpu: the far end's, all threads, per sample)")
     _table(["path", "p50 us", "p99 us", "max us", "p99 per round", "woken p99", "received", "loss",
             "cpu us/sample"], list(rows.values()))
-    for name, base in ((one, base1), (multi, base10)) + tuple((n, base1) for n, _ in paths[4:]):
+    for name, base in ((one, base1), (multi, base10)) + tuple((n, base1) for n, _ in paths[4:5]):
         r, b = rows[name], rows[base]
         if r[2] != "-" and b[2] != "-":
             print(f"  {name}: p50 {float(r[1]) / float(b[1]):.1f}x, p99 {float(r[2]) / float(b[2]):.1f}x "
