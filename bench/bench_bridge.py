@@ -158,7 +158,7 @@ def _udp_socket(port: int) -> socket.socket:
 
 
 def _receive(socks: dict[int, socket.socket], publisher: subprocess.Popen, poll_s: float) -> tuple[list, dict]:
-    """Receive on every port until the publisher reports; return [(port, datagram, perf arrival, kernel stamp)], its report.
+    """Receive until the publisher reports; return [(port, datagram, perf arrival, kernel stamp)] and its report.
 
     ``poll_s`` > 0: sleep, and read whatever the sockets queued every ``poll_s`` seconds (the arrival is the
     kernel's stamp; this process never wakes for a datagram, so it never preempts the far end that sent it).
@@ -220,7 +220,8 @@ def _sample_usec_odometry():
     return usecs
 
 
-Run = tuple[list[float], list[float], int, int, float]  # latencies (s): kernel stamp, receiver's stamp; expected, received, CPU s
+# latencies (s) to the kernel's stamp and to the receiver's; samples expected, received; CPU s of the far end
+Run = tuple[list[float], list[float], int, int, float]
 
 
 POLL_S = 0.01  # the receiver's period (s) unless --wake-receiver
