@@ -1,0 +1,102 @@
+"""The mocap bridge's in-process figures for bench/bench_bridge.py: the cost of each stage of the sample path
+(wall and thread CPU, hot and at the stream's spacing) and the filter's accuracy against the raw samples."""
+
+from __future__ import annotations
+
+import math
+import random
+import socket
+import time
+
+
+def bench_stages(n: int = 5000, spaced: int = 400) -> list[list[str]]:
+    """Mean wall and CPU (thread_time) µs per sample of each stage of the sample path, in order.
+
+    Twice: ``n`` samples back to back (hot caches), then ``spaced`` samples 1/360 s apart, as a 360 Hz
+    stream arrives (other processes run in between and the caches go cold: what the bridge really pays).
+    """
+    from firmware_model.wire.pose import encode_pose, parse_pose
+    from mocap_bridge.bridge import Route, _Body, _fast_state_doc
+    from mocap_bridge.track import Track
+    from mocap_bridge.vehicle_link import VehicleLink
+
+    rng = random.Random(1)
+    payloads = [encode_pose(1.0 + k / 360.0, (rng.gauss(0, 5e-4), 0.0, 1.0), (1.0, 0.0, 0.0, 0.0))
+                for k in range(n + spaced)]
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))  # the datagrams go somewhere real, and are dropped unread
+    link = VehicleLink(f"udpout:127.0.0.1:{sink.getsockname()[1]}", sysid=1)
+    track = Track()
+    body = _Body(Route("b0", link.url), track, link, state_pub=None)
+    kf_update = track._kf.update
+    kf_cpu = [0.0, 0.0]  # filterpy's own share of Track.update, hot and spaced
+
+    def timed_kf_update(*args, **kw):
+        c0 = time.thread_time()
+        kf_update(*args, **kw)
+        kf_cpu[phase] += time.thread_time() - c0
+
+    track._kf.update = timed_kf_update
+    names = ["parse_pose (JSON)", "Track.update (filterpy KF + gate)", "VehicleLink.send (ODOMETRY + sendto)",
+             "state payload"]
+    acc = [[0.0, 0.0, 0.0] for _ in names]  # hot wall, hot cpu, spaced cpu
+    steps = (parse_pose, track.update, lambda e: link.send(e) or e, lambda e: _fast_state_doc(body, e, time.time()))
+    try:
+        for k, p in enumerate(payloads):
+            phase = 0 if k < n else 1
+            if phase:
+                time.sleep(1.0 / 360.0)
+            stamps = [(time.perf_counter(), time.thread_time())]
+            for step in steps:
+                p = step(p)  # each stage's output is the next one's input
+                stamps.append((time.perf_counter(), time.thread_time()))
+            for i in range(len(names)):
+                if phase:
+                    acc[i][2] += stamps[i + 1][1] - stamps[i][1]
+                else:
+                    acc[i][0] += stamps[i + 1][0] - stamps[i][0]
+                    acc[i][1] += stamps[i + 1][1] - stamps[i][1]
+    finally:
+        link.close()
+        sink.close()
+    rows = [[name, f"{w / n * 1e6:.1f}", f"{c / n * 1e6:.1f}", f"{cs / spaced * 1e6:.1f}"]
+            for name, (w, c, cs) in zip(names, acc)]
+    rows.insert(2, ["  of which filterpy KalmanFilter.update", "", f"{kf_cpu[0] / n * 1e6:.1f}",
+                    f"{kf_cpu[1] / spaced * 1e6:.1f}"])
+    rows.append(["total", f"{sum(a[0] for a in acc) / n * 1e6:.1f}", f"{sum(a[1] for a in acc) / n * 1e6:.1f}",
+                 f"{sum(a[2] for a in acc) / spaced * 1e6:.1f}"])
+    return rows
+
+
+def bench_accuracy() -> list[list[str]]:
+    """3-D RMS error of the filter against the raw samples on a known noisy path (as tests/test_mocap_track.py)."""
+
+    from firmware_model.wire.pose import PoseSample
+    from mocap_bridge.track import FilterConfig, Track
+
+    rows = []
+    for noise in (0.0005, 0.002):
+        rng = random.Random(3)
+        track = Track(FilterConfig(noise_m=noise))
+        w = 2 * math.pi * 0.5
+        sums = [0.0, 0.0, 0.0, 0.0]
+        prev = None
+        n = 0
+        for k in range(1200):
+            t = k / 120.0 + rng.uniform(-0.0005, 0.0005)
+            p = (0.2 * math.sin(w * t), 0.1 * math.cos(w * t), 1.0 + 0.06 * math.sin(2 * w * t))
+            v = (0.2 * w * math.cos(w * t), -0.1 * w * math.sin(w * t), 0.12 * w * math.cos(2 * w * t))
+            m = tuple(a + rng.gauss(0.0, noise) for a in p)
+            est = track.update(PoseSample(t, m, (1.0, 0.0, 0.0, 0.0)))
+            if k > 120:
+                d = [(m[i] - prev[1][i]) / (t - prev[0]) for i in range(3)]
+                sums[0] += sum((est.pos[i] - p[i]) ** 2 for i in range(3))
+                sums[1] += sum((m[i] - p[i]) ** 2 for i in range(3))
+                sums[2] += sum((est.vel[i] - v[i]) ** 2 for i in range(3))
+                sums[3] += sum((d[i] - v[i]) ** 2 for i in range(3))
+                n += 1
+            prev = (t, m)
+        r = [math.sqrt(x / n) for x in sums]
+        rows.append([f"{noise * 1e3:.1f} mm noise, 120 Hz", f"{r[0] * 1e3:.2f}", f"{r[1] * 1e3:.2f}",
+                     f"{r[2]:.3f}", f"{r[3]:.3f}", f"{r[2] / r[3]:.2f}"])
+    return rows
