@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -22,8 +22,8 @@ from firmware_model.crazyflie.controllers import get_controller
 from firmware_model.crazyflie.dynamics import X_LANDED, X_PX, X_QW, X_QZ, X_R1, X_SIZE, X_VX, X_WX
 from firmware_model.crazyflie.kernel import ST_HI, ST_LO, ST_MIN_COS_TILT, ST_SAT_TICKS, ST_SIZE
 from firmware_model.crazyflie.estimate import (
-    E_PX, E_QW, E_SIZE, E_VX, E_WX, EXT_HAVE, EXT_PX, EXT_SIZE, EXT_T, EXT_VX, EXTERNAL_TIMEOUT_S,
-    EstimateModel, estimate_init, seed_noise,
+    E_PX, E_QW, E_SIZE, E_VX, E_WX, EM_DROPOUT, EM_POS_NOISE, EM_VEL_NOISE, EXT_HAVE, EXT_PX, EXT_SIZE, EXT_T, EXT_VX,
+    EXTERNAL_TIMEOUT_S, EstimateModel, estimate_init, seed_noise,
 )
 from firmware_model.crazyflie.mixer import CTL_SIZE, PWM_SIZE
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
@@ -317,8 +317,52 @@ SETTLE_MAX_S = 120.0  # s of extra settling at most (mellinger's z integrator ne
 _SETTLE_CHUNK = 100  # ticks between checks
 
 
+_SETTLED: OrderedDict[tuple, tuple[tuple[np.ndarray, ...], int]] = OrderedDict()
+_SETTLED_MAX = 32  # settled states kept per process (a tuning batch needs one per gain set)
+
+
+def _settle_key(sim: Simulator, start: tuple[float, float, float], min_ticks: int, tol: float) -> tuple | None:
+    """Return what a settle from ``sim``'s present state depends on, or None when it draws random numbers.
+
+    The settle is a pure function of the simulator's arrays (state, parameters,
+    gains, estimate model), its controller, link latency and the settle's
+    arguments; only the estimate noise and dropout draw from numba's generator,
+    whose state a copy of the arrays would not carry, so those settles are not
+    reused.
+    """
+    em = sim._em
+    if em[EM_POS_NOISE] != 0.0 or em[EM_VEL_NOISE] != 0.0 or em[EM_DROPOUT] != 0.0:
+        return None
+    return (sim.controller, sim._link_ticks, np.asarray(start, dtype=np.float64).tobytes(), int(min_ticks),
+            float(tol).hex(), tuple((a.shape, a.tobytes()) for a in sim._arrays))
+
+
 def _settle(sim: Simulator, start: tuple[float, float, float], min_ticks: int, tol: float) -> int:
-    """Hover ``sim`` on ``start`` for ``min_ticks``, then until settled within ``tol``; return the ticks run."""
+    """Hover ``sim`` on ``start`` for ``min_ticks``, then until settled within ``tol``; return the ticks run.
+
+    A settle from the same arrays gives the same arrays, bit for bit, so the
+    last ones are remembered: the 13 trials of a campaign or of one `hil tune`
+    evaluation all start hovering at the placement origin with the same gains,
+    and settling (pid: as many ticks as the 15 s window; mellinger: several
+    times more) is then paid once instead of once per trial.
+    """
+    key = _settle_key(sim, start, min_ticks, tol)
+    got = _SETTLED.get(key) if key is not None else None
+    if got is not None:
+        _SETTLED.move_to_end(key)
+        arrays, ticks = got
+        for mine, settled in zip(sim._arrays, arrays):
+            mine[...] = settled
+        return ticks
+    ticks = _settle_run(sim, start, min_ticks, tol)
+    if key is not None:
+        _SETTLED[key] = (tuple(a.copy() for a in sim._arrays), ticks)
+        while len(_SETTLED) > _SETTLED_MAX:
+            _SETTLED.popitem(last=False)
+    return ticks
+
+
+def _settle_run(sim: Simulator, start: tuple[float, float, float], min_ticks: int, tol: float) -> int:
     ticks = 0
     limit = min_ticks + int(round(SETTLE_MAX_S / DT))
     while ticks < limit:
