@@ -168,8 +168,10 @@ def warm_up(controllers: Sequence[str], plots: bool = True) -> None:
     import hil.simulate
     import safety.guard  # noqa: F401
     import trajectories.smoothing  # noqa: F401
+    from hil.dtw import warm_up as dtw_warm_up
 
     hil.simulate.warm_up(list(controllers))
+    dtw_warm_up()  # every run scores four DTW distances
     # Keep the warmed objects out of the collector's reach so the workers'
     # garbage collections do not touch (and so copy) the pages they share.
     gc.freeze()

@@ -17,6 +17,13 @@ cost, not the paper's. We call the C kernel ``dtw_cc.warping_path`` with the
 settings dtaidistance itself derives (``DTWSettings.c_kwargs``), which carry
 ``inner_dist``; the test checks the path's cost equals the distance.
 
+A process that calls ``warm_up()`` (the campaign's and the tuning study's
+workers) scores with ``hil.dtw_compiled`` instead: the same numbers, bit for
+bit, 3-4x sooner. Others (`hil fly`, its lag switch, plots) keep the C
+kernel: the compiled one costs numba's import and first load (~1 s), which
+a flight process does not otherwise pay, and which must not land inside its
+setpoint loop.
+
 Memory: the distance keeps two rows (O(m)); the path needs the full n x m
 matrix, so the campaign never asks for it and plots only ask on downsampled
 series (a 4900 x 4900 float64 matrix of trial S8-T1 would take 190 MB).
@@ -31,6 +38,16 @@ from dtaidistance import dtw as _dtw
 from dtaidistance import dtw_cc as _dtw_cc
 
 _PAPER_COST = {"inner_dist": "euclidean", "use_pruning": False}  # |a_i - b_j|, plain sum
+_compiled = None  # hil.dtw_compiled.distance once warm_up() loaded it in this process
+
+
+def warm_up() -> None:
+    """Load (or compile) the compiled distance and score with it from now on in this process (and its forks)."""
+    global _compiled
+    from hil.dtw_compiled import distance
+
+    distance(np.zeros(2), np.zeros(2))
+    _compiled = distance
 
 
 def _series(a: np.ndarray, name: str) -> np.ndarray:
@@ -44,6 +61,14 @@ def _series(a: np.ndarray, name: str) -> np.ndarray:
 
 def dtw_distance(a: np.ndarray, b: np.ndarray) -> float:
     """Return the paper's DTW minimum-path distance between ``a`` and ``b`` (units of the series)."""
+    sa, sb = _series(a, "a"), _series(b, "b")
+    if _compiled is not None:
+        return float(_compiled(sa, sb))
+    return float(_dtw.distance_fast(sa, sb, **_PAPER_COST))
+
+
+def dtw_distance_c(a: np.ndarray, b: np.ndarray) -> float:
+    """Return ``dtw_distance`` by dtaidistance's C kernel whatever ``warm_up`` did (the compiled one's reference)."""
     return float(_dtw.distance_fast(_series(a, "a"), _series(b, "b"), **_PAPER_COST))
 
 

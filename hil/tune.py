@@ -212,7 +212,7 @@ def run_tune(cfg: TuneConfig, executor: str | None = None, jobs: int | None = No
     if len(set(trial_ids)) != len(trial_ids):
         raise InputError("TRAJ: a trajectory is given twice")
     start = time.perf_counter()
-    with open_executor(executor, jobs, _Warm(cfg.controller)) as ex:
+    with open_executor(executor, jobs, _Warm(cfg.controller, cfg.objective == "dtw")) as ex:
         records = _search(cfg, ex, _Reporter(cfg, progress_stream))
         best = _best(records)
         if best is None:
@@ -242,6 +242,7 @@ class _Warm:
     """Load the controller's kernel (and the pipeline) in every worker before the first batch."""
 
     controller: str
+    dtw: bool = False  # the objective is DTW: load its compiled distance too
 
     def __call__(self) -> None:
         import gc
@@ -249,4 +250,8 @@ class _Warm:
         import hil.simulate
 
         hil.simulate.warm_up([self.controller])
+        if self.dtw:
+            from hil.dtw import warm_up
+
+            warm_up()
         gc.freeze()

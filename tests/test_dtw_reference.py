@@ -65,3 +65,25 @@ def test_cost_matrix_is_the_accumulated_matrix_and_downsamples_long_series():
 def test_non_finite_series_is_refused():
     with pytest.raises(ValueError, match="non-finite"):
         dtw.dtw_distance(np.array([0.0, np.nan]), np.array([0.0, 1.0]))
+
+
+@pytest.mark.parametrize("n,m,seed", [(1, 1, 0), (1, 9, 1), (9, 1, 2), (57, 23, 3), (300, 310, 4), (900, 880, 5)])
+def test_compiled_distance_equals_dtaidistance_bit_for_bit(n, m, seed):
+    # campaign tables and tune results were made with dtaidistance's C kernel: the compiled one must not move a bit
+    from hil.dtw_compiled import distance
+
+    rng = np.random.default_rng(seed)
+    a, b = np.cumsum(rng.normal(size=n)) * 0.01, np.cumsum(rng.normal(size=m)) * 0.01
+    assert distance(a, b) == dtw.dtw_distance_c(a, b)
+    assert distance(b, a) == dtw.dtw_distance_c(b, a)
+    want, _ = brute_force(a[:40], b[:40])
+    assert distance(a[:40], b[:40]) == want
+
+
+def test_after_warm_up_the_distance_is_the_compiled_one(monkeypatch):
+    monkeypatch.setattr(dtw, "_compiled", None)
+    a, b = np.sin(np.linspace(0, 9, 200)), np.cos(np.linspace(0, 9, 190))
+    before = dtw.dtw_distance(a, b)
+    dtw.warm_up()
+    assert dtw._compiled is not None
+    assert dtw.dtw_distance(a, b) == before
