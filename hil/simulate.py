@@ -116,12 +116,13 @@ def warm_up(controller_names: tuple[str, ...] | list[str]) -> None:
     compiled code instead of each loading it from numba's cache again.
     """
     from firmware_model.crazyflie.params import crazyflie2
-    from firmware_model.crazyflie.simulator import simulate_track
+    from firmware_model.crazyflie.simulator import Simulator, simulate_track
 
     t = np.array([0.0, 0.01])
     pos = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
     for name in controller_names:
         simulate_track(crazyflie2(), name, t, pos, settle_s=0.0)
+        Simulator(crazyflie2(), name).step(1)  # run_ticks too: the settling before every track steps with it
 
 
 FLOOR_CONTACT_M = 0.01  # m above the floor: a position this low is floor contact

@@ -380,7 +380,7 @@ def _settle_run(sim: Simulator, start: tuple[float, float, float], min_ticks: in
 
 
 def _rows(a: object, n: int, what: str) -> np.ndarray:
-    arr = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
+    arr = np.array(a, dtype=np.float64, order="C")  # a writable copy: see simulate_track
     if arr.shape != (n, 3):
         raise InputError(f"{what}: expected shape ({n}, 3), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -405,7 +405,9 @@ def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarra
     from absurd overrides) raises FlightAborted rather than returning NaN positions.
     ``gains`` (gain name -> value, ``Simulator.set_gain`` names) replaces the controller's defaults.
     """
-    ts = np.ascontiguousarray(np.asarray(t, dtype=np.float64))
+    # Writable C-order copies, whatever the caller holds: numba compiles (or loads) the loop once per argument
+    # type, and a read-only array (the guard's paths are) is another type, one more load in every worker.
+    ts = np.array(t, dtype=np.float64, order="C")
     if ts.ndim != 1 or ts.shape[0] < 1 or not np.all(np.isfinite(ts)):
         raise InputError("simulate_track t: expected a non-empty 1-D array of finite times")
     if ts.shape[0] > 1 and not np.all(np.diff(ts) > 0.0):
