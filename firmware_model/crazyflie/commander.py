@@ -34,7 +34,7 @@ WDT_SHUTDOWN_S = 2.0  # COMMANDER_WDT_TIMEOUT_SHUTDOWN, supervisor.c
 K_TICK, K_ARMED, K_HAVE_SP, K_USE_EXT, K_EREAD, K_EHEAD, K_EUNREAD, K_VBAT, K_SIZE = 0, 1, 2, 3, 4, 5, 6, 7, 8
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def effective_setpoint(t, sp, k, spe):
     """Fill ``spe`` with the setpoint the controller sees at time ``t`` (s); may disarm via ``k``."""
     for i in range(SP_SIZE):

@@ -103,13 +103,13 @@ class EstimateModel:
         return np.zeros((depth, 7))
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def seed_noise(seed):
     """Seed the compiled kernel's noise generator (numba keeps its own, per process)."""
     np.random.seed(seed)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def estimate_init(x, est):
     """Fill ``est`` with the true state (a converged estimator)."""
     for i in range(3):
@@ -120,7 +120,7 @@ def estimate_init(x, est):
         est[E_QW + i] = x[X_QW + i]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def estimate_update(tick, t, x, em, ebuf, k, ext, est):
     """Update ``est`` at physics tick ``tick`` (time ``t``, s) from the true state ``x``."""
     for i in range(4):

@@ -17,6 +17,15 @@ per controller.
 fcmd)``: state, parameters, setpoint, effective setpoint, bookkeeping, estimate
 model, estimate ring buffer, external estimate, estimate, gains, controller
 memory, control output, motor PWM, motor thrust commands (see Simulator).
+
+Every compiled function of the loop (here, and in commander, estimate,
+controllers, mixer, dynamics, rotation) is built with ``_nrt=False``: no
+reference counting. The loop allocates nothing (numba refuses to compile an
+allocation without it) and the arrays belong to the Python caller for the
+whole call. With counting on, numba wrapped each of the ~100 calls per tick
+that pass arrays in atomic increments and decrements of the arrays' owners:
+two thirds of a tick (pid 600 -> 200 ns; bench/bench_sim.py). The arithmetic
+is the same instructions either way: the results are bit for bit the same.
 """
 
 from __future__ import annotations
@@ -38,7 +47,7 @@ from firmware_model.crazyflie.params import BATTERY_FILTER, P_VBAT, PWM_MAX
 ST_SAT_TICKS, ST_LO, ST_HI, ST_MIN_COS_TILT, ST_SIZE = 0, 1, 4, 7, 8
 
 
-@njit
+@njit(_nrt=False)
 def tick(control, dt, arrays):
     """Advance ``arrays`` by one physics tick of ``dt`` s under controller ``control``."""
     x, p, sp, spe, k, em, ebuf, ext, est, g, s, ctl, pwm, fcmd = arrays
@@ -58,14 +67,14 @@ def tick(control, dt, arrays):
     k[K_TICK] = i + 1
 
 
-@njit
+@njit(_nrt=False)
 def run_ticks(control, n, dt, arrays):
     """Advance ``arrays`` by ``n`` physics ticks."""
     for _ in range(n):
         tick(control, dt, arrays)
 
 
-@njit
+@njit(_nrt=False)
 def _track_stats(x, k, fcmd, pwm, stats):
     if k[K_ARMED] != 0.0 and fcmd[0] + fcmd[1] + fcmd[2] + fcmd[3] > 0.0:
         if max(max(pwm[0], pwm[1]), max(pwm[2], pwm[3])) >= PWM_MAX:
@@ -82,7 +91,7 @@ def _track_stats(x, k, fcmd, pwm, stats):
         stats[ST_MIN_COS_TILT] = c
 
 
-@njit
+@njit(_nrt=False)
 def _apply_row(sp, k, dt, pos, vel, acc, use_ff, j):
     for i in range(3):
         sp[SP_X + i] = pos[j, i]
@@ -93,7 +102,7 @@ def _apply_row(sp, k, dt, pos, vel, acc, use_ff, j):
         k[K_HAVE_SP] = 1.0
 
 
-@njit
+@njit(_nrt=False)
 def run_track(control, settle_ticks, ts, pos, vel, acc, use_ff, lat_ticks, dt, arrays, out_pos, stats):
     """Fly a whole track; return the number of ticks simulated.
 
@@ -172,4 +181,4 @@ def bind(module):
     for f, what in ((bound_run_ticks, "run_ticks"), (bound_run_track, "run_track")):
         f.__qualname__ = f"bind.{module.NAME}.{what}"
         f.__doc__ = f"kernel.{what} under controller {module.NAME!r}."
-    return njit(cache=True)(bound_run_ticks), njit(cache=True)(bound_run_track)
+    return njit(cache=True, _nrt=False)(bound_run_ticks), njit(cache=True, _nrt=False)(bound_run_track)

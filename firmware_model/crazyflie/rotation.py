@@ -11,7 +11,7 @@ from __future__ import annotations
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def quat_to_rotation(qw, qx, qy, qz):
     """Return the body->lab rotation matrix of the unit quaternion (qw, qx, qy, qz) as (r00, r01, ..., r22), row-major."""
     r00 = 1.0 - 2.0 * (qy * qy + qz * qz)

@@ -59,19 +59,19 @@ DT = 0.002  # s, ATTITUDE_RATE 500 Hz
 GRAVITY = 9.81  # m/s^2, GRAVITY_MAGNITUDE
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def reset(g, s, est):
     """Zero the position and attitude integrators (controllerLeeReset)."""
     for i in range(STATE_SIZE):
         s[i] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _clamp(v, lim):
     return min(max(v, -lim), lim)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def control(tick, sp, est, g, s, ctl):
     """Run controller_lee at physics tick ``tick`` (acts every 2nd tick, 500 Hz); write ``ctl``."""
     ctl[CTL_MODE] = MODE_FORCE_TORQUE

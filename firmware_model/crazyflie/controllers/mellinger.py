@@ -63,26 +63,26 @@ DT = 0.002  # s, ATTITUDE_RATE 500 Hz
 GRAVITY = 9.81  # m/s^2, GRAVITY_MAGNITUDE
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def reset(g, s, est):
     """controllerMellingerInit: zero the integrators and the rate memory (prev_omega starts at 0, as g_self)."""
     for i in range(STATE_SIZE):
         s[i] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _reset_integrators(s):
     # controllerMellingerReset: the integrators only; prev_omega_* keeps its value.
     for i in (S_IX, S_IY, S_IZ, S_IMX, S_IMY, S_IMZ):
         s[i] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _clamp(v, lo, hi):
     return min(max(v, lo), hi)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _target_force(sp, est, g, s, mode):
     # F_des (N) and the desired yaw (rad); updates the position integrators.
     ex = sp[SP_X] - est[E_PX]
@@ -108,7 +108,7 @@ def _target_force(sp, est, g, s, mode):
     return fx, fy, fz, sp[SP_YAW]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def control(tick, sp, est, g, s, ctl):
     """Run controller_mellinger at physics tick ``tick`` (acts every 2nd tick, 500 Hz); write ``ctl``."""
     ctl[CTL_MODE] = MODE_LEGACY

@@ -79,7 +79,7 @@ THRUST_SCALE = 1000.0  # thrustScale
 VZ_OUTPUT_LIMIT = (65535 // 2) / THRUST_SCALE  # UINT16_MAX / 2 / thrustScale (integer division first, as C)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _filter_init(s, o, fs, fc, enable):
     # filter.c lpf2pSetCutoffFreq: 2-pole Butterworth, bilinear transform.
     s[o + 2] = 0.0
@@ -96,7 +96,7 @@ def _filter_init(s, o, fs, fc, enable):
     s[o + 8] = (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _pid(g, go, s, o, desired, measured, dt, olimit, is_yaw):
     # pid.c pidUpdate (kff = 0 in every default, so the feedforward term is omitted).
     err = desired - measured
@@ -134,7 +134,7 @@ def _pid(g, go, s, o, desired, measured, dt, olimit, is_yaw):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _euler_deg(est):
     # math3d.h quat2rpy, then the legacy pitch sign (kalman_core.c).
     w, x, y, z = est[E_QW], est[E_QX], est[E_QY], est[E_QZ]
@@ -145,7 +145,7 @@ def _euler_deg(est):
     return math.degrees(roll), -math.degrees(pitch), math.degrees(yaw)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _cap_angle(a):
     while a > 180.0:
         a -= 360.0
@@ -154,7 +154,7 @@ def _cap_angle(a):
     return a
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _reinit(g, s, est):
     # controllerPidReinitialize: positionControllerResetAllPID/filters, attitudeControllerResetAllPID.
     roll, pitch, yaw = _euler_deg(est)
@@ -172,7 +172,7 @@ def _reinit(g, s, est):
     s[S_ATT_P] = pitch
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def reset(g, s, est):
     """Reset the controller state ``s`` to a fresh start at estimate ``est``."""
     for i in range(STATE_SIZE):
@@ -182,7 +182,7 @@ def reset(g, s, est):
     s[S_PREV_MODE] = -1.0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def control(tick, sp, est, g, s, ctl):
     """Run controller_pid at physics tick ``tick``: read setpoint ``sp`` and estimate ``est``, write ``ctl``."""
     ctl[CTL_MODE] = MODE_LEGACY
