@@ -19,7 +19,7 @@ settings dtaidistance itself derives (``DTWSettings.c_kwargs``), which carry
 
 A process that calls ``warm_up()`` (the campaign's and the tuning study's
 workers) scores with ``hil.dtw_compiled`` instead: the same numbers, bit for
-bit, 3-4x sooner. Others (`hil fly`, its lag switch, plots) keep the C
+bit, ~20x sooner. Others (`hil fly`, its lag switch, plots) keep the C
 kernel: the compiled one costs numba's import and first load (~1 s), which
 a flight process does not otherwise pay, and which must not land inside its
 setpoint loop.

@@ -80,6 +80,16 @@ def test_compiled_distance_equals_dtaidistance_bit_for_bit(n, m, seed):
     assert distance(a[:40], b[:40]) == want
 
 
+def test_compiled_distance_fills_every_shape_of_matrix_right():
+    # it fills the matrix by anti-diagonals: the ends of each diagonal are where a slip would hide
+    from hil.dtw_compiled import distance
+
+    rng = np.random.default_rng(11)
+    for n, m in [(2, 2), (2, 3), (3, 2), *(tuple(int(v) for v in rng.integers(1, 30, 2)) for _ in range(150))]:
+        a, b = rng.normal(size=n), rng.normal(size=m)
+        assert distance(a, b) == brute_force(a, b)[0], (n, m)
+
+
 def test_after_warm_up_the_distance_is_the_compiled_one(monkeypatch):
     monkeypatch.setattr(dtw, "_compiled", None)
     a, b = np.sin(np.linspace(0, 9, 200)), np.cos(np.linspace(0, 9, 190))
