@@ -165,16 +165,23 @@ def warm_up(controllers: Sequence[str], plots: bool = True) -> None:
 
         import hil.plots  # noqa: F401
     import firmware_model.crazyflie.simulator  # noqa: F401
+    import hil.params_record  # noqa: F401  (and the rest of a run's imports: not once per worker after the fork)
+    import hil.report  # noqa: F401
     import hil.simulate
+    import hil.tracking  # noqa: F401
     import safety.guard  # noqa: F401
+    import safety.placement  # noqa: F401
     import trajectories.smoothing  # noqa: F401
     from hil.dtw import warm_up as dtw_warm_up
 
     hil.simulate.warm_up(list(controllers))
     dtw_warm_up()  # every run scores four DTW distances
-    # Keep the warmed objects out of the collector's reach so the workers'
-    # garbage collections do not touch (and so copy) the pages they share.
+    # Keep the warmed objects (the pipeline, numba's ~1e6 objects) out of the collector's reach: the workers'
+    # collections then do not touch (and so copy) the pages they share, and no later collection scans them
+    # again, the interpreter's final ones included (0.3 s at exit when they were unfrozen). They live as long
+    # as the process anyway. The collector, off while they were made (`hil campaign`), runs again.
     gc.freeze()
+    gc.enable()
 
 
 @dataclass(frozen=True)
@@ -248,11 +255,8 @@ def run_campaign(specs: Sequence[str], controllers: Sequence[str], feedforward: 
     start = time.perf_counter()
     warm = _Warm(tuple(sorted({t.controller for t in tasks})), plots)
     with open_executor(executor, min(jobs, len(tasks)), warm) as ex:
-        try:
-            outcomes, plot_errors = execute(tasks, ex, output.Progress(len(tasks), progress_stream),
-                                            plots_dir=out / "plots" if plots else None)
-        finally:
-            gc.unfreeze()  # the workers are gone: the parent's objects are collectable again
+        outcomes, plot_errors = execute(tasks, ex, output.Progress(len(tasks), progress_stream),
+                                        plots_dir=out / "plots" if plots else None)
         name = ex.name
     for err in plot_errors:
         (progress_stream or sys.stderr).write(f"campaign: FAILED: {err}\n")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 import time
 
@@ -45,6 +46,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run `hil campaign`; return the exit code."""
+    # The imports and kernel loads ahead make ~1e6 objects that live as long as the process, and no garbage:
+    # the collector's full passes over them cost the (serial) start-up 0.1-0.15 s. warm_up freezes them and
+    # turns it back on, before any worker is forked; the finally covers the paths that never warm up here.
+    gc.disable()
+    try:
+        return _run(args)
+    finally:
+        gc.enable()
+
+
+def _run(args: argparse.Namespace) -> int:
     from hil import campaign
     from hil.executor import parse_executor
     from hil.gains_file import load_gains
