@@ -1,7 +1,9 @@
 """One evaluation of `hil tune`: a gain set flown over the whole trial set, scored, its constraints measured.
 
 This is the worker side of a tuning study. What an evaluation costs is the
-simulation of every trial (~0.5 us per 1 kHz physics tick, compiled) plus
+simulation of every trial (~0.2 us per 1 kHz physics tick, compiled; the
+trials all settle on the same origin with the same gains, so the settled
+hover is flown once per evaluation, firmware_model/crazyflie/settle.py) plus
 scoring; everything else is paid once per worker process and reused: the
 trajectories are loaded, placed and passed through the safety guard once per
 ``TrialSet`` (cached in ``_PREPARED``), and the kernels are loaded once per
