@@ -37,7 +37,7 @@ from typing import Any, Sequence, TextIO
 from firmware_model.options import Controller
 from hil import campaign_output as output
 from hil.campaign_tables import SUMMARY_COLUMNS, summary_csv, tables
-from hil.executor import Executor, default_jobs, open_executor
+from hil.executor import DaskExecutor, Executor, default_jobs, open_executor
 from hil.gains_file import GainsFile
 from hil.plan import RunMode
 from hil.rundir import write_atomic
@@ -255,6 +255,11 @@ def run_campaign(specs: Sequence[str], controllers: Sequence[str], feedforward: 
     start = time.perf_counter()
     warm = _Warm(tuple(sorted({t.controller for t in tasks})), plots)
     with open_executor(executor, min(jobs, len(tasks)), warm) as ex:
+        if isinstance(ex, DaskExecutor):
+            # the runs warm up on the workers, not here (warm_up freezes before forking local ones): what this
+            # process loaded (the pipeline, distributed's client) lives as long, and the collector runs again
+            gc.freeze()
+            gc.enable()
         outcomes, plot_errors = execute(tasks, ex, output.Progress(len(tasks), progress_stream),
                                         plots_dir=out / "plots" if plots else None)
         name = ex.name
