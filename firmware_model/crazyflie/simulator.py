@@ -27,6 +27,7 @@ from firmware_model.crazyflie.estimate import (
 )
 from firmware_model.crazyflie.mixer import CTL_SIZE, PWM_SIZE
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
+from firmware_model.crazyflie.settle import SETTLE_TOL_M, settle
 from trajectories.errors import FlightAborted, InputError
 
 DT = 0.001  # s, physics and main loop at 1 kHz (stabilizer_types.h RATE_MAIN_LOOP)
@@ -310,33 +311,8 @@ class Simulator:
         raise InputError(f"gain {name}: unknown for controller {self.controller!r}")
 
 
-SETTLE_TOL_M = 0.0005  # m: a replay starts this close to its first setpoint (issue 12 asks <= 2 mm; mellinger's slow
-# z integrator leaves a bias that costs feedforward 3.5x in z MSE at 2 mm on held postures, S9-T2)
-SETTLE_SPEED = 0.005  # m/s: ... and this slow
-SETTLE_MAX_S = 120.0  # s of extra settling at most (mellinger's z integrator needs ~35 s to close the last 2 mm)
-_SETTLE_CHUNK = 100  # ticks between checks
-
-
-def _settle(sim: Simulator, start: tuple[float, float, float], min_ticks: int, tol: float) -> int:
-    """Hover ``sim`` on ``start`` for ``min_ticks``, then until settled within ``tol``; return the ticks run."""
-    ticks = 0
-    limit = min_ticks + int(round(SETTLE_MAX_S / DT))
-    while ticks < limit:
-        sim.set_setpoint(start)
-        sim.step(_SETTLE_CHUNK)
-        ticks += _SETTLE_CHUNK
-        if ticks < min_ticks:
-            continue
-        x = sim._x
-        d = math.sqrt(sum((x[X_PX + i] - start[i]) ** 2 for i in range(3)))
-        v = math.sqrt(sum(x[X_VX + i] ** 2 for i in range(3)))
-        if d <= tol and v <= SETTLE_SPEED:
-            break
-    return ticks
-
-
 def _rows(a: object, n: int, what: str) -> np.ndarray:
-    arr = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
+    arr = np.array(a, dtype=np.float64, order="C")  # a writable copy: see simulate_track
     if arr.shape != (n, 3):
         raise InputError(f"{what}: expected shape ({n}, 3), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -361,7 +337,9 @@ def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarra
     from absurd overrides) raises FlightAborted rather than returning NaN positions.
     ``gains`` (gain name -> value, ``Simulator.set_gain`` names) replaces the controller's defaults.
     """
-    ts = np.ascontiguousarray(np.asarray(t, dtype=np.float64))
+    # Writable C-order copies, whatever the caller holds: numba compiles (or loads) the loop once per argument
+    # type, and a read-only array (the guard's paths are) is another type, one more load in every worker.
+    ts = np.array(t, dtype=np.float64, order="C")
     if ts.ndim != 1 or ts.shape[0] < 1 or not np.all(np.isfinite(ts)):
         raise InputError("simulate_track t: expected a non-empty 1-D array of finite times")
     if ts.shape[0] > 1 and not np.all(np.diff(ts) > 0.0):
@@ -383,7 +361,7 @@ def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarra
     settle_ticks = int(round(settle_s / DT))
     pre = 0
     if settle_tol_m is not None and settle_ticks > 0:
-        pre, settle_ticks = _settle(sim, tuple(p3[0]), settle_ticks, float(settle_tol_m)), 0
+        pre, settle_ticks = settle(sim, tuple(p3[0]), settle_ticks, float(settle_tol_m)), 0
     lat_ticks = int(round(sim.estimate_model.link_latency_s / DT))
     steps = pre + sim._spec.run_track(settle_ticks, ts, p3, v3, a3, use_ff, lat_ticks, DT, sim._arrays, out, st)
     wall = time.perf_counter() - start
