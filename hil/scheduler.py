@@ -11,7 +11,8 @@ from one anchor (best jitter). When the vehicle runs faster than real time
 (``--speed S`` or an emulator started sped up), the clock follows the
 vehicle: each telemetry timestamp re-anchors it and the rate is measured
 over the last seconds of telemetry, so a sped-up session keeps its shape,
-only sooner.
+only sooner. Setpoints are scheduled on that extrapolation (`at`, `now`);
+ages are measured on what was observed of the vehicle (`observed_at`).
 """
 
 from __future__ import annotations
@@ -106,6 +107,27 @@ class SessionClock:
             return v + (wall - w) * rate
         w, v = self._anchor
         return v + (wall - w)
+
+    def observed_at(self, wall: float) -> float:
+        """Return the vehicle time (s) last observed, carried on to host time ``wall`` at most at real time.
+
+        Ages are measured on this clock, not on `at` (the failsafe timeouts, the phase bounds, the
+        preflight's "estimate arriving"). While telemetry arrives it is the vehicle's own clock, so an
+        emulator that is sped up but starved of CPU, whose clock stands still while it is not heard,
+        does not age its estimate at 5x the host's time. While nothing arrives it still runs, at real
+        time (or at the vehicle's slower rate), so a dead link still times out, in the host seconds a
+        real vehicle's does. Between samples it may step back by a link latency jitter; ages allow that.
+        """
+        rate = min(self.rate(), 1.0)
+        with self._lock:
+            if not self._samples:
+                return 0.0 if self._anchor is None else self._anchor[1] + (wall - self._anchor[0]) * rate
+            w, v = self._samples[-1]
+        return v + (wall - w) * rate
+
+    def observed(self) -> float:
+        """Return `observed_at` now (vehicle s)."""
+        return self.observed_at(time.monotonic())
 
     def now(self) -> float:
         """Return the session time now (vehicle s); never decreases between calls."""

@@ -12,7 +12,11 @@ SIGTERM (``Interrupts``) stops streaming and lands; a second one force-
 disarms. Any way out of the air ends in `hil.landing.Landing`, bounded in time.
 
 Times are session-clock seconds (`hil.scheduler.SessionClock`: the vehicle's
-clock), so a session against a sped-up emulator has the same shape.
+clock), so a session against a sped-up emulator has the same shape. Setpoints
+are due on the clock's extrapolation (``clock.now()``); every age and bound
+(monitor timeouts, phase timeouts, the preflight's estimate age) is measured
+on the vehicle's clock as observed (``clock.observed()``): a sped-up emulator
+starved of CPU stands still, and must not look 5x staler than it is.
 
 The vehicle is a ``hil.vehicle.Vehicle`` and everything autopilot-specific
 (mode encoding, takeoff recipe, pre-stream time, reading its failsafe) is its
@@ -96,7 +100,7 @@ class Session:
         mon = self.monitor
         if not self.clock.synced:
             return
-        now = self.clock.at(wall)
+        now = self.clock.observed_at(wall)
         if mon is not None:
             mon.update_link(now)
         if msg.get_type() == "LOCAL_POSITION_NED":
@@ -113,7 +117,7 @@ class Session:
         mon = self.monitor
         if mon is None or not self.clock.synced:
             return
-        now = self.clock.at(wall)
+        now = self.clock.observed_at(wall)
         mon.update_estimate(now)
         if self.airborne:
             mon.update_position(now, pos)
@@ -165,7 +169,7 @@ class Session:
         if dead:
             return dead
         if self.monitor is not None:
-            self.monitor.poll(self.clock.now())  # records a link loss even after another trigger latched
+            self.monitor.poll(self.clock.observed())  # records a link loss even after another trigger latched
             for trig in self.monitor.triggers():
                 if trig.kind == "link":
                     return trig.cause
@@ -187,7 +191,7 @@ class Session:
         dead = self.vehicle_alive()
         if dead:
             raise Stop(dead, ABORT)
-        now = self.clock.now()
+        now = self.clock.observed()
         helper = self.helpers_alive()
         if helper:  # the vehicle still answers: bring it down, never leave it to be stopped in the air
             raise Stop(helper, "land" if flying else "none",
@@ -207,11 +211,11 @@ class Session:
                                                      "kind": "vehicle"})
 
     def _wait(self, what: str, timeout_s: float, cond: Callable[[], bool], *, flying: bool = False) -> None:
-        """Wait (session s) until ``cond()``; FlightAborted naming ``what`` on timeout."""
-        end = self.clock.now() + timeout_s
+        """Wait (vehicle s, as observed) until ``cond()``; FlightAborted naming ``what`` on timeout."""
+        end = self.clock.observed() + timeout_s
         while not cond():
             self._check(flying=flying)
-            if self.clock.now() > end:
+            if self.clock.observed() > end:
                 raise FlightAborted(f"{what}: not within {timeout_s:g} s")
             time.sleep(0.01)
 
@@ -239,7 +243,7 @@ class Session:
             raise FlightAborted(f"--vehicle {self.client.url}: the vehicle reports MAV_AUTOPILOT {s.autopilot}, "
                                 "for which kickflight has no dialect (it speaks PX4)")
         self.dialect = dialect
-        self.monitor = RuntimeMonitor(self.profile, t0=self.clock.now(), watch_estimate=False)
+        self.monitor = RuntimeMonitor(self.profile, t0=self.clock.observed(), watch_estimate=False)
         self.log(f"fly: vehicle sysid {s.sysid} ({dialect.name}) in {s.mode_name}")
 
     def _preflight(self) -> None:
@@ -247,7 +251,7 @@ class Session:
         problems: list[str] = []
 
         def ready() -> bool:
-            problems[:] = preflight_problems(self.client.status(), self.clock.now(), require_vision=self.require_vision)
+            problems[:] = preflight_problems(self.client.status(), self.clock.observed(), require_vision=self.require_vision)
             if not self.clock.rate_known():
                 problems.append("the vehicle clock rate is not measured yet")
             return not problems
@@ -331,9 +335,9 @@ class Session:
             self._check()
         if result != MAV_RESULT_ACCEPTED:
             raise self._refusal("OFFBOARD", result, since)
-        t_end = self.clock.now() + self.to.offboard_confirm_s
+        t_end = self.clock.observed() + self.to.offboard_confirm_s
         while self.client.status().mode is not FlightMode.OFFBOARD:
-            if self.clock.now() > t_end:
+            if self.clock.observed() > t_end:
                 raise FlightAborted(f"OFFBOARD accepted but the heartbeat does not show it within "
                                     f"{self.to.offboard_confirm_s:g} s")
             self._stream_point(start)
