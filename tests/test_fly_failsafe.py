@@ -142,7 +142,7 @@ def test_estimate_dropout_mid_replay_triggers_the_failsafe_and_lands(tmp_path, i
     assert "HOLD refused by the vehicle" in stderr and "landing instead" in stderr
     m = assert_valid_run_dir(out)
     assert m["safety"]["failsafe"]["kind"] == "estimate"
-    assert 0 < m["samples"] < 280 and m["fly"]["landed"] is True
+    assert 0 < m["samples"] < 280 and m["fly"]["landed"] is True, stderr
 
 
 PATIENT_PROFILE = """[failsafe]
@@ -159,4 +159,4 @@ def test_vehicle_leaving_offboard_on_its_own_stops_the_replay_and_is_reported(tm
     assert "Failsafe" in last  # the vehicle's STATUSTEXT, quoted
     m = assert_valid_run_dir(out)
     assert m["safety"]["failsafe"]["kind"] == "vehicle" and m["safety"]["failsafe"]["action"] == "land"
-    assert 0 < m["samples"] < 280 and m["fly"]["landed"] is True
+    assert 0 < m["samples"] < 280 and m["fly"]["landed"] is True, stderr
