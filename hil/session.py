@@ -11,20 +11,16 @@ vehicle, ``abort`` when the vehicle can no longer be commanded. Ctrl-C or
 SIGTERM (``Interrupts``) stops streaming and lands; a second one force-
 disarms. Any way out of the air ends in `hil.landing.Landing`, bounded in time.
 
-Times are session-clock seconds (`hil.scheduler.SessionClock`: the vehicle's
-clock), so a session against a sped-up emulator has the same shape. Setpoints
-are due on the clock's extrapolation (``clock.now()``); every age and bound
-(monitor timeouts, phase timeouts, the preflight's estimate age) is measured
-on the vehicle's clock as observed (``clock.observed()``): a sped-up emulator
-starved of CPU stands still, and must not look 5x staler than it is.
+Times are vehicle seconds (`hil.scheduler.SessionClock`): setpoints are due on
+its extrapolation (``now``), ages and bounds (monitor, phases, preflight) on the
+vehicle's clock as observed (``observed``: a starved sped-up emulator stands still).
 
 The vehicle is a ``hil.vehicle.Vehicle`` and everything autopilot-specific
 (mode encoding, takeoff recipe, pre-stream time, reading its failsafe) is its
 ``hil.dialect.Dialect``: nothing here knows PX4.
 
-(Longer than most modules on purpose: one state machine, every phase and
-every way out of it in one place, so a reader can check that each exit
-passes through `Landing`.)
+(Longer than most modules on purpose: one state machine, every phase and every
+way out of it in one place, so a reader can check each exit passes `Landing`.)
 """
 
 from __future__ import annotations
