@@ -5,6 +5,11 @@ Instance N owns the ports of ``firmware_model.wire.ports.ports(N)``: PX4 SITL's 
 out (14540+10 is the GCS port 14550 every emulator sends to), nor anything from 40 up (14540+40 is
 instance 0's vehicle port). A number is held by an exclusive ``flock`` on a file in a directory private
 to this network namespace, so pytest-xdist workers, and test runs in other namespaces, never clash.
+
+A free lock is not enough: a socket a test left open (a pymavlink connection never closed lives on in its
+xdist worker until garbage collection) holds its instance's port after the lock is gone, and the next
+`hil fly` there refuses the port ("already in use"; seen once the flights ran beside the rest). So an
+instance is handed out only when its ports can also be bound; one that cannot is passed over.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
+import socket
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -29,6 +35,26 @@ def _lock_dir() -> Path:
     return d
 
 
+def _ports_free(n: int) -> bool:
+    """True when nobody holds instance ``n``'s UDP ports, nor listens on its zenoh fabric ports."""
+    from firmware_model.wire.ports import ports
+
+    p = ports(n)
+    probes = [(socket.SOCK_DGRAM, port, False) for port in (p.api_target, p.api_local, p.gcs_local, p.crtp)]
+    probes += [(socket.SOCK_STREAM, port, True) for port in (p.fabric_host, p.fabric_emulator)]
+    for kind, port, reuse in probes:
+        probe = socket.socket(socket.AF_INET, kind)
+        try:
+            if reuse:  # a TCP port in TIME_WAIT is free to listen on again; only a listener makes it busy
+                probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            probe.bind(("0.0.0.0", port))
+        except OSError:
+            return False
+        finally:
+            probe.close()
+    return True
+
+
 @contextlib.contextmanager
 def held_instance() -> Iterator[int]:
     """Yield a free instance number, held until the block exits."""
@@ -38,6 +64,10 @@ def held_instance() -> Iterator[int]:
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
+            f.close()
+            continue
+        if not _ports_free(n):
+            fcntl.flock(f, fcntl.LOCK_UN)
             f.close()
             continue
         try:
