@@ -69,6 +69,7 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
+@pytest.mark.bridge
 def test_offboard_refused_when_mocap_stops_before_the_switch(tmp_path, instance):
     """The vehicle flies on bridged mocap; the bridge dies while the host streams for OFFBOARD: refused, landed."""
     from firmware_model.wire.zenoh_session import loopback_config_text
@@ -109,23 +110,29 @@ mocap_timeout_s = 0.2
 """
 
 
+# The dropout flights replay S9-T1 (46.98 s, smooth; 1409 frames) and lose the estimate at 27-30 s of vehicle
+# time. The host connects first and waits for the vehicle, so vehicle time 0 is the start of the session: the
+# replay starts 14-20 s into it (takeoff, > 1 s stream, the settle to within 2 mm of the start point, longer when
+# the host is starved: each host second is 4 vehicle seconds), so the dropout falls inside it with room on both
+# sides (with S3-T3, 9.31 s, and a dropout at 21 s, a late replay once met the dropout in the settle).
+DROPOUT_TRIAL, DROPOUT_FRAMES, DROPOUT = "S9-T1", 1409, "27:3"
+
+
 def _fly_through_a_dropout(tmp_path, profile_text: str, instance: int) -> tuple[int, str, Path]:
     """Fly by URL on an emulator that loses its position estimate mid-replay; return (code, stderr, run dir).
 
-    The host connects first and waits for the vehicle, so vehicle time 0 is the start of the session:
-    the replay then starts about 16 s into it (takeoff, > 1 s stream, the settle to within 2 mm of the
-    start point) and lasts 9.31 s, so a dropout at 21-24 s falls inside it. The host follows the sped-up clock by itself.
+    The host follows the sped-up clock by itself. The flight ends at the failsafe: the rest of the trial is not flown.
     """
     profile = tmp_path / "lab.toml"
     profile.write_text(profile_text)
     out = tmp_path / "run"
     emulator = None
     try:
-        with Running(hil("fly", TRIAL, "--vehicle", ports(instance).host_url, "--profile", str(profile),
+        with Running(hil("fly", DROPOUT_TRIAL, "--vehicle", ports(instance).host_url, "--profile", str(profile),
                          "--out", str(out))) as run:
             run.wait_line(r"fly: connect", 60)
             emulator = _start(hil("emulate", "--instance", str(instance), "--speed", "4", "--estimate-dropout",
-                                  "21:3"), "emulate: ready", tmp_path / "emulator.log")
+                                  DROPOUT), "emulate: ready", tmp_path / "emulator.log")
             code, _, stderr = run.finish(90)
     finally:
         if emulator is not None:
@@ -142,7 +149,7 @@ def test_estimate_dropout_mid_replay_triggers_the_failsafe_and_lands(tmp_path, i
     assert "HOLD refused by the vehicle" in stderr and "landing instead" in stderr
     m = assert_valid_run_dir(out)
     assert m["safety"]["failsafe"]["kind"] == "estimate"
-    assert 0 < m["samples"] < 280 and m["fly"]["landed"] is True, stderr
+    assert 0 < m["samples"] < DROPOUT_FRAMES and m["fly"]["landed"] is True, stderr
 
 
 PATIENT_PROFILE = """[failsafe]
@@ -159,4 +166,4 @@ def test_vehicle_leaving_offboard_on_its_own_stops_the_replay_and_is_reported(tm
     assert "Failsafe" in last  # the vehicle's STATUSTEXT, quoted
     m = assert_valid_run_dir(out)
     assert m["safety"]["failsafe"]["kind"] == "vehicle" and m["safety"]["failsafe"]["action"] == "land"
-    assert 0 < m["samples"] < 280 and m["fly"]["landed"] is True, stderr
+    assert 0 < m["samples"] < DROPOUT_FRAMES and m["fly"]["landed"] is True, stderr
