@@ -30,16 +30,33 @@ def module_instance():
 _MAVSDK_MODULES = {"test_emulate_mavsdk", "test_emulate_global", "test_pytest_plugin"}
 
 
+def _module_scoped(item) -> bool:
+    """True when the test uses a module-scoped fixture (built once per worker that runs one of its tests)."""
+    defs = getattr(item, "_fixtureinfo", None)
+    return defs is not None and any(d.scope == "module" for fd in defs.name2fixturedefs.values() for d in fd)
+
+
 def pytest_collection_modifyitems(config, items):
-    """Mark every `hil fly` test ``flight`` (`make test` runs them alone, after the rest) and group tests for
-    the two workers (``--dist loadgroup``): a module's tests stay together (its
-    module fixtures are built once), and every `hil fly` module shares one group, so two full flight sessions
-    (host, emulator, bridge) never compete for the two cores: they are the tests a starved host fails."""
+    """Mark every `hil fly` test ``flight`` and the MAVSDK ones ``mavsdk``, and group tests for the workers
+    (``--dist loadgroup``). A module's tests stay together (its module fixtures are built once), except the
+    `hil fly` tests that use none: each of those goes to whichever worker is free, so the long ones (a
+    real-time Crazyflie session, 40-60 s) do not queue behind each other on one worker. Two flights may run
+    at once: ages are measured on the vehicle's clock as observed (hil.scheduler.SessionClock.observed_at),
+    so a sped-up emulator starved by the other worker is not stale. The flights on the mocap bridge (marker
+    ``bridge``) are another matter: the bridge is a process in the vehicle's control loop that a sped-up
+    vehicle does not wait for, so a starved bridge is a late estimate (seen at 4x beside another flight: 60 ms
+    of host time, the estimate timeout; the vehicle sank out of the fence). They share one group (never two at
+    once), fly at 2x, and take roomy failsafe timeouts unless the failsafe is what they test."""
     for item in items:
         module = item.module.__name__
-        group = "fly" if module.startswith("test_fly_") else "mavsdk" if module in _MAVSDK_MODULES else module
-        item.add_marker(pytest.mark.xdist_group(group))
-        if module.startswith("test_fly_"):
-            item.add_marker(pytest.mark.flight)
         if module in _MAVSDK_MODULES:
+            item.add_marker(pytest.mark.xdist_group("mavsdk"))
             item.add_marker(pytest.mark.mavsdk)
+        elif module.startswith("test_fly_"):
+            item.add_marker(pytest.mark.flight)
+            if item.get_closest_marker("bridge") is not None:
+                item.add_marker(pytest.mark.xdist_group("bridge"))
+            elif _module_scoped(item):
+                item.add_marker(pytest.mark.xdist_group(module))
+        else:
+            item.add_marker(pytest.mark.xdist_group(module))

@@ -16,6 +16,17 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIAL = "S3-T3"  # 9.31 s, the shortest bundled trial the default profile accepts
+# For flights on the mocap bridge whose subject is not the estimate failsafe: the bridge is a process of its
+# own that a sped-up vehicle does not wait for, so the other worker's load can hold its state back past the
+# default 0.2 s estimate timeout (50 ms of host time at 4x: seen). The vehicle's own 1 s failsafe still holds.
+ROOMY_PROFILE = "[failsafe]\nmocap_timeout_s = 1.0\nlink_timeout_s = 3.0\n"
+
+
+def roomy_profile(directory: Path) -> str:
+    """Write ROOMY_PROFILE as a lab profile in ``directory``; return its path (for ``--profile``)."""
+    path = directory / "roomy.toml"
+    path.write_text(ROOMY_PROFILE)
+    return str(path)
 
 
 def hil(*args: str) -> list[str]:

@@ -7,14 +7,16 @@ import re
 
 import pytest
 
-from fly_support import TRIAL, assert_valid_run_dir, fly, flight_rows
+from fly_support import TRIAL, assert_valid_run_dir, fly, flight_rows, roomy_profile
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]  # starts processes: `make test-fast` skips it
+# starts processes: `make test-fast` skips it; on the mocap bridge: one such flight at a time, at 2x (conftest.py)
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.bridge]
+SPEED = 2.0
 
 
 def test_session_on_bridged_mocap_completes_and_records_the_mocap(tmp_path, instance):
     out = tmp_path / "run"
-    code, _, stderr = fly(out, "--mocap", "zenoh", instance=instance, speed=4.0)
+    code, _, stderr = fly(out, "--mocap", "zenoh", "--profile", roomy_profile(tmp_path), instance=instance, speed=SPEED)
     assert code == 0, stderr
     m = assert_valid_run_dir(out)
     assert m["fly"]["result"] == "completed" and m["samples"] == 280 and m["fly"]["measured"] == "mocap"
@@ -39,7 +41,8 @@ def test_signed_session_on_bridged_mocap_flies(tmp_path, instance):
     key = tmp_path / "key.hex"
     key.write_text(os.urandom(32).hex() + "\n")
     out = tmp_path / "run"
-    code, _, stderr = fly(out, "--mocap", "zenoh", "--signing-key", str(key), instance=instance, speed=4.0)
+    code, _, stderr = fly(out, "--mocap", "zenoh", "--signing-key", str(key), "--profile", roomy_profile(tmp_path),
+                          instance=instance, speed=SPEED)
     assert code == 0, stderr
     m = assert_valid_run_dir(out)
     assert m["fly"]["result"] == "completed" and m["fly"]["measured"] == "mocap"
@@ -65,9 +68,9 @@ def test_fly_by_url_takes_the_hosts_zenoh_config(tmp_path, instance):
     children = []
     try:
         for argv, ready in ((hil("emulate", "--instance", str(instance), "--mocap", "zenoh", "--zenoh-config",
-                                 str(paths["emu"]), "--speed", "4"), "emulate: ready"),
+                                 str(paths["emu"]), "--speed", f"{SPEED:g}"), "emulate: ready"),
                             (hil("bridge", "--instance", str(instance), "--zenoh-config", str(paths["bridge"]),
-                                 "--speed", "4"), "bridge: ready")):
+                                 "--speed", f"{SPEED:g}"), "bridge: ready")):
             log = open(tmp_path / f"{ready.split(':')[0]}.log", "w")
             proc = subprocess.Popen(argv, cwd=ROOT, env=env(), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                     stderr=log, text=True)
@@ -76,7 +79,8 @@ def test_fly_by_url_takes_the_hosts_zenoh_config(tmp_path, instance):
             assert proc.stdout.readline().startswith(ready)
         out = tmp_path / "run"
         with Running(hil("fly", TRIAL, "--vehicle", f"udpin:0.0.0.0:{14540 + instance}", "--mocap", "zenoh",
-                         "--instance", str(instance), "--zenoh-config", str(paths["host"]), "--out", str(out))) as run:
+                         "--instance", str(instance), "--zenoh-config", str(paths["host"]), "--out", str(out),
+                         "--profile", roomy_profile(tmp_path))) as run:
             code, _, stderr = run.finish(120)
     finally:
         for proc in children:
@@ -108,8 +112,8 @@ def test_a_bridge_crash_lands_the_vehicle_instead_of_losing_it(tmp_path, instanc
     from fly_support import Running, hil
 
     out = tmp_path / "run"
-    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", str(instance), "--speed", "4",
-                     "--mocap", "zenoh", "--out", str(out))) as run:
+    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", str(instance), "--speed", f"{SPEED:g}",
+                     "--mocap", "zenoh", "--out", str(out), "--profile", roomy_profile(tmp_path))) as run:
         pid = int(run.wait_line(r"started the mocap bridge \(pid (\d+)\)", 60).group(1))
         run.wait_line(r"fly: replay +([2-9]\d)\.\d%", 120)
         os.kill(pid, signal.SIGKILL)

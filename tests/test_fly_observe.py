@@ -17,11 +17,11 @@ import time
 import pytest
 
 from browser import SOURCE_LENGTH_JS, TEXT_JS, chromium
-from fly_support import Running, hil, metrics
+from fly_support import Running, hil, metrics, roomy_profile
 from instances import held_instance
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]
-SPEED = 4.0
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.bridge]  # one group (conftest.py)
+SPEED = 2.0  # the watched flight, on the mocap bridge
 # A headless Chromium rendering next to a flight on two loaded CI cores can starve the emulator for a few hundred
 # ms (measured: an 800 ms loop stall at load 10), past the 0.2 s estimate timeout: the viewed flight gets roomy
 # failsafe timeouts (it is about what the page shows; failsafes are tested elsewhere) and runs at 1.5x.
@@ -84,7 +84,9 @@ def watched(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("watched") / "run"
     got: list = []
-    with held_instance() as n, _fly(out, n, "--mocap", "zenoh", "--feedforward", "--controller", "mellinger") as run:
+    profile = roomy_profile(out.parent)  # the subject is the setpoint key, not the failsafe
+    with held_instance() as n, _fly(out, n, "--mocap", "zenoh", "--feedforward", "--controller", "mellinger",
+                                    "--profile", profile) as run:
         line = run.wait_line(r"zenoh: host listens on (tcp/127\.0\.0\.1:\d+); .*(kickflight/cf\d+/setpoint)", 60)
         session = open_session(connect=[line.group(1)], scouting=False)
         sub = session.declare_subscriber(line.group(2), lambda s: got.append(json.loads(s.payload.to_bytes())))
