@@ -20,11 +20,13 @@ demo: $(STAMP)
 	$(BIN)/python -m hil fly S2-T4 --vehicle emulated --speed 5 --out demo-out/S2-T4-fly
 	@echo "demo: report at demo-out/S2-T4-fly/report.md, plots in demo-out/S2-T4-fly/plots/"
 
-# The whole suite: everything but the `hil fly` sessions on 2 workers (pytest-xdist; tests/conftest.py keeps a
-# module's tests on one worker, the instance fixture keeps emulators off each other's ports), then the flight
-# sessions one at a time with nothing else running: a sped-up session's 0.2 s estimate timeout is 40-50 ms of
-# wall time, which a second worker's CPU load can steal. The MAVSDK tests run in a process of their own first
-# (tests/conftest.py says why). Exit 5 (nothing collected) fails.
+# The whole suite, `hil fly` sessions included, on 2 workers (pytest-xdist). tests/conftest.py keeps a
+# module's tests on one worker when they share module fixtures, lets the other flights go to any free worker
+# (two at once: ages are on the vehicle's clock as observed, so a sped-up emulator starved by the other
+# worker is not stale), keeps flights on the mocap bridge one at a time, and gives the few `solo` flights
+# (tracking compared with a reference, real time on the default timeouts) no other flight beside them.
+# The instance fixture keeps emulators off each other's ports. The MAVSDK tests run in a process of their
+# own after it. Exit 5 (nothing collected) fails.
 PYTEST_JOBS ?= 2
 # the modules marked `mavsdk` (tests/conftest.py _MAVSDK_MODULES), by path: collected alone, without the rest
 # of the suite's imports, they pass; collected with everything and deselected by -m they did not (not yet
@@ -33,13 +35,12 @@ PYTEST_JOBS ?= 2
 # failed): a death by signal, and only that, runs the phase once more; a failing test fails at once.
 MAVSDK_TESTS := tests/test_emulate_global.py tests/test_emulate_mavsdk.py tests/test_pytest_plugin.py
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup -m "not flight and not mavsdk"; rc=$$?; \
+	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup -m "not mavsdk"; rc=$$?; \
 	if [ $$rc -ne 0 ]; then [ $$rc -eq 5 ] && echo "no tests collected"; exit 1; fi; \
 	$(BIN)/python -m pytest -q $(MAVSDK_TESTS); rc=$$?; \
 	if [ $$rc -ge 128 ]; then echo "MAVSDK tests: the process died by signal $$((rc - 128)) (gRPC abort), once more"; \
 	  $(BIN)/python -m pytest -q $(MAVSDK_TESTS); rc=$$?; fi; \
-	if [ $$rc -ne 0 ]; then [ $$rc -eq 5 ] && echo "no tests collected"; exit 1; fi; \
-	$(BIN)/python -m pytest -q -m flight; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
+	if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
 
 # The unit tests only: no processes, no sockets (marker `integration` deselected); under 30 s.
 test-fast: $(STAMP)

@@ -6,7 +6,7 @@ import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from instances import held_instance  # noqa: E402
+from instances import flight_slot, held_instance  # noqa: E402
 
 
 @pytest.fixture
@@ -21,6 +21,16 @@ def module_instance():
     """A free emulator instance number held for a whole module (for module-scoped emulator fixtures)."""
     with held_instance() as n:
         yield n
+
+
+@pytest.fixture(autouse=True)
+def _flight_slot(request):
+    """A `hil fly` test holds the flights' lock while it runs: exclusively when marked ``solo``, else shared."""
+    if request.node.get_closest_marker("flight") is None:
+        yield
+        return
+    with flight_slot(alone=request.node.get_closest_marker("solo") is not None):
+        yield
 
 
 # Modules whose tests start MAVSDK's mavsdk_server: every System() listens on gRPC port 50051 unless told
@@ -40,13 +50,16 @@ def pytest_collection_modifyitems(config, items):
     """Mark every `hil fly` test ``flight`` and the MAVSDK ones ``mavsdk``, and group tests for the workers
     (``--dist loadgroup``). A module's tests stay together (its module fixtures are built once), except the
     `hil fly` tests that use none: each of those goes to whichever worker is free, so the long ones (a
-    real-time Crazyflie session, 40-60 s) do not queue behind each other on one worker. Two flights may run
-    at once: ages are measured on the vehicle's clock as observed (hil.scheduler.SessionClock.observed_at),
-    so a sped-up emulator starved by the other worker is not stale. The flights on the mocap bridge (marker
-    ``bridge``) are another matter: the bridge is a process in the vehicle's control loop that a sped-up
-    vehicle does not wait for, so a starved bridge is a late estimate (seen at 4x beside another flight: 60 ms
-    of host time, the estimate timeout; the vehicle sank out of the fence). They share one group (never two at
-    once), fly at 2x, and take roomy failsafe timeouts unless the failsafe is what they test."""
+    real-time Crazyflie session, 40-70 s) do not queue behind each other on one worker.
+
+    Two flights may then run at once: ages are measured on the vehicle's clock as observed
+    (hil.scheduler.SessionClock.observed_at), so a sped-up emulator starved by the other worker is not
+    stale. Not beside a test marked ``solo`` (fixture ``_flight_slot``), whose assertions measure the flight
+    against a reference. The flights on the mocap bridge (marker ``bridge``) are another matter: the bridge
+    is a process in the vehicle's control loop that a sped-up vehicle does not wait for, so a starved bridge
+    is a late estimate (seen at 4x beside another flight: 60 ms of host time, the estimate timeout; the
+    vehicle sank out of the fence). They share one group (never two at once), fly at 3x, and take roomy
+    failsafe timeouts unless the failsafe is what they test."""
     for item in items:
         module = item.module.__name__
         if module in _MAVSDK_MODULES:

@@ -77,3 +77,20 @@ def held_instance() -> Iterator[int]:
             f.close()
         return
     raise RuntimeError(f"all emulator instances {POOL[0]}-{POOL[-1]} are in use")
+
+
+@contextlib.contextmanager
+def flight_slot(alone: bool) -> Iterator[None]:
+    """Hold the flights' lock: shared (flights may overlap each other), or exclusive (``alone``: no other flight).
+
+    Any number of `hil fly` sessions may run at once across the xdist workers; the few whose assertions
+    measure the flight itself against a reference (tracking within a factor of the simulation, a real-time
+    session with the default 0.2 s estimate timeout) take it exclusively, so the other worker's flights do
+    not starve them. The lock lives beside the instance locks (one per network namespace).
+    """
+    with open(_lock_dir() / "flights.lock", "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)

@@ -20,6 +20,7 @@ def _fly(out, *args: str) -> dict:
     return json.loads((out / "metrics.json").read_text())
 
 
+@pytest.mark.solo  # two flights' tracking compared within 10 %: no other flight beside them
 def test_crazyflie_emulated_tracks_within_10_percent_of_emulated(instance, tmp_path):
     # the MAVLink emulator sped up 4x is the same session sooner (the host follows the vehicle's clock);
     # the Crazyflie path runs in real time (cflib's link has no notion of a sped-up vehicle)

@@ -9,9 +9,9 @@ import pytest
 
 from fly_support import TRIAL, assert_valid_run_dir, fly, flight_rows, roomy_profile
 
-# starts processes: `make test-fast` skips it; on the mocap bridge: one such flight at a time, at 2x (conftest.py)
+# starts processes: `make test-fast` skips it; on the mocap bridge: one such flight at a time, at 3x (conftest.py)
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.bridge]
-SPEED = 2.0
+SPEED = 3.0
 
 
 def test_session_on_bridged_mocap_completes_and_records_the_mocap(tmp_path, instance):

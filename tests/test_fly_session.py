@@ -10,6 +10,7 @@ import pytest
 from firmware_model.wire.ports import ports
 
 from fly_support import ROOT, TRIAL, assert_valid_run_dir, env, fly, flight_rows, hil, metrics, tlog_messages
+from instances import flight_slot
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]  # starts processes: `make test-fast` skips it
 
@@ -28,7 +29,8 @@ def _simulate(trial: str, controller: str, feedforward: bool, out) -> dict:
 @pytest.fixture(scope="module")
 def realtime(tmp_path_factory, module_instance):
     out = tmp_path_factory.mktemp("fly") / "run"
-    code, stdout, stderr = fly(out, instance=module_instance, speed=1.0)
+    with flight_slot(alone=True):  # real time on the default 0.2 s estimate timeout: no other flight beside it
+        code, stdout, stderr = fly(out, instance=module_instance, speed=1.0)
     return out, code, stdout, stderr
 
 
@@ -81,6 +83,7 @@ def test_tlog_holds_every_setpoint_at_video_rate(realtime):
     assert (setpoints[0].x, setpoints[0].y, setpoints[0].z) == pytest.approx((0.0, 0.0, -1.0), abs=1e-6)
 
 
+@pytest.mark.solo  # its tracking is compared with the simulation's: a starved host at 5x tracks worse
 def test_signed_session_at_speed_5_keeps_its_shape(tmp_path, instance):
     key = tmp_path / "signing.key"
     key.write_text(os.urandom(32).hex() + "\n")
