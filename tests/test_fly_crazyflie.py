@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+from fly_support import roomy_profile
+
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 TRIAL = "S2-T4"
@@ -33,5 +35,8 @@ def test_crazyflie_emulated_tracks_within_10_percent_of_emulated(instance, tmp_p
 
 
 def test_crazyflie_emulated_flies_on_external_pose_from_zenoh_mocap(instance, tmp_path):
-    m = _fly(tmp_path / "z", "--vehicle", "crazyflie:emulated", "--mocap", "zenoh", "--instance", str(instance))
+    # the bridge is a process in the loop: beside another flight it once held the state back 0.23 s (real
+    # time, load 4.5), past the default estimate timeout; the subject here is the path, not the failsafe
+    m = _fly(tmp_path / "z", "--vehicle", "crazyflie:emulated", "--mocap", "zenoh", "--instance", str(instance),
+             "--profile", roomy_profile(tmp_path))
     assert m["samples"] > 100 and m["mse"]["x"] is not None
