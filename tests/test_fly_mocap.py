@@ -8,15 +8,29 @@ import re
 import pytest
 
 from fly_support import TRIAL, assert_valid_run_dir, fly, flight_rows, roomy_profile
+from instances import flight_slot
 
 # starts processes: `make test-fast` skips it; on the mocap bridge: one such flight at a time, at 3x (conftest.py)
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.bridge]
 SPEED = 3.0
 
 
-def test_session_on_bridged_mocap_completes_and_records_the_mocap(tmp_path, instance):
-    out = tmp_path / "run"
-    code, _, stderr = fly(out, "--mocap", "zenoh", "--profile", roomy_profile(tmp_path), instance=instance, speed=SPEED)
+@pytest.fixture(scope="module")
+def bridged(tmp_path_factory, module_instance):
+    """One signed session on bridged mocap, read by the two tests below (unsigned ones: test_fly_by_url...
+    here and the ``watched`` flight of test_fly_observe)."""
+    base = tmp_path_factory.mktemp("bridged")
+    key = base / "key.hex"
+    key.write_text(os.urandom(32).hex() + "\n")
+    out = base / "run"
+    with flight_slot(alone=False):  # a module fixture: the tests' own _flight_slot comes after it
+        code, _, stderr = fly(out, "--mocap", "zenoh", "--signing-key", str(key), "--profile", roomy_profile(base),
+                              instance=module_instance, speed=SPEED)
+    return out, code, stderr
+
+
+def test_session_on_bridged_mocap_completes_and_records_the_mocap(bridged):
+    out, code, stderr = bridged
     assert code == 0, stderr
     m = assert_valid_run_dir(out)
     assert m["fly"]["result"] == "completed" and m["samples"] == 280 and m["fly"]["measured"] == "mocap"
@@ -35,14 +49,9 @@ def test_session_on_bridged_mocap_completes_and_records_the_mocap(tmp_path, inst
     assert TRIAL in (out / "report.md").read_text()
 
 
-@pytest.mark.integration
-def test_signed_session_on_bridged_mocap_flies(tmp_path, instance):
+def test_signed_session_on_bridged_mocap_flies(bridged):
     # issue 14: the bridge child got no key, the signed vehicle dropped every estimate, fly never flew
-    key = tmp_path / "key.hex"
-    key.write_text(os.urandom(32).hex() + "\n")
-    out = tmp_path / "run"
-    code, _, stderr = fly(out, "--mocap", "zenoh", "--signing-key", str(key), "--profile", roomy_profile(tmp_path),
-                          instance=instance, speed=SPEED)
+    out, code, stderr = bridged
     assert code == 0, stderr
     m = assert_valid_run_dir(out)
     assert m["fly"]["result"] == "completed" and m["fly"]["measured"] == "mocap"

@@ -18,7 +18,7 @@ import pytest
 
 from browser import SOURCE_LENGTH_JS, TEXT_JS, chromium
 from fly_support import Running, hil, metrics, roomy_profile
-from instances import held_instance
+from instances import flight_slot, held_instance
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.bridge]  # one group (conftest.py)
 SPEED = 3.0  # the watched flight, on the mocap bridge
@@ -66,8 +66,8 @@ def viewed(tmp_path_factory):
     page: dict = {}
     stop = threading.Event()
     # the browser starts before the flight (its launch is the heaviest thing here) and loads the page once served
-    with chromium() as driver, held_instance() as n, _fly(out, n, "--view-port", "0", "--profile", str(base / "roomy.toml"),
-                                                         speed=VIEWED_SPEED, trial=trial) as run:
+    with flight_slot(alone=False), chromium() as driver, held_instance() as n, \
+            _fly(out, n, "--view-port", "0", "--profile", str(base / "roomy.toml"), speed=VIEWED_SPEED, trial=trial) as run:
         url = run.wait_line(r"live view at (http://127\.0\.0\.1:\d+/)", 60).group(1)
         watcher = threading.Thread(target=_watch_page, args=(driver, url, page, stop), daemon=True)
         watcher.start()
@@ -85,8 +85,8 @@ def watched(tmp_path_factory):
     out = tmp_path_factory.mktemp("watched") / "run"
     got: list = []
     profile = roomy_profile(out.parent)  # the subject is the setpoint key, not the failsafe
-    with held_instance() as n, _fly(out, n, "--mocap", "zenoh", "--feedforward", "--controller", "mellinger",
-                                    "--profile", profile) as run:
+    with flight_slot(alone=False), held_instance() as n, \
+            _fly(out, n, "--mocap", "zenoh", "--feedforward", "--controller", "mellinger", "--profile", profile) as run:
         line = run.wait_line(r"zenoh: host listens on (tcp/127\.0\.0\.1:\d+); .*(kickflight/cf\d+/setpoint)", 60)
         session = open_session(connect=[line.group(1)], scouting=False)
         sub = session.declare_subscriber(line.group(2), lambda s: got.append(json.loads(s.payload.to_bytes())))
