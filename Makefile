@@ -21,10 +21,10 @@ demo: $(STAMP)
 	@echo "demo: report at demo-out/S2-T4-fly/report.md, plots in demo-out/S2-T4-fly/plots/"
 
 # The whole suite, `hil fly` sessions included, on 2 workers (pytest-xdist). tests/conftest.py keeps a
-# module's tests on one worker when they share module fixtures, lets the other flights go to any free worker
-# (two at once: ages are on the vehicle's clock as observed, so a sped-up emulator starved by the other
-# worker is not stale), keeps flights on the mocap bridge one at a time, and gives the few `solo` flights
-# (tracking compared with a reference, real time on the default timeouts) no other flight beside them.
+# module's tests on one worker when they share module fixtures and lets the other flights go to any free
+# worker: two flights may overlap (ages are on the vehicle's clock as observed, so a sped-up emulator starved
+# by the other worker is not stale), but no other flight overlaps a `solo` one (tracking compared with a
+# reference, real time on the default timeouts) nor one on the mocap bridge (a process in the vehicle's loop).
 # The instance fixture keeps emulators off each other's ports. The MAVSDK tests run in a process of their
 # own after it. Exit 5 (nothing collected) fails.
 PYTEST_JOBS ?= 2

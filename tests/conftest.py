@@ -25,11 +25,13 @@ def module_instance():
 
 @pytest.fixture(autouse=True)
 def _flight_slot(request):
-    """A `hil fly` test holds the flights' lock while it runs: exclusively when marked ``solo``, else shared."""
+    """A `hil fly` test holds the flights' lock while it runs: exclusively when marked ``solo`` or ``bridge``,
+    else shared. (Module fixtures that fly take it themselves: they are set up before this one.)"""
     if request.node.get_closest_marker("flight") is None:
         yield
         return
-    with flight_slot(alone=request.node.get_closest_marker("solo") is not None):
+    alone = any(request.node.get_closest_marker(m) is not None for m in ("solo", "bridge"))
+    with flight_slot(alone=alone):
         yield
 
 
@@ -57,9 +59,9 @@ def pytest_collection_modifyitems(config, items):
     stale. Not beside a test marked ``solo`` (fixture ``_flight_slot``), whose assertions measure the flight
     against a reference. The flights on the mocap bridge (marker ``bridge``) are another matter: the bridge
     is a process in the vehicle's control loop that a sped-up vehicle does not wait for, so a starved bridge
-    is a late estimate (seen at 4x beside another flight: 60 ms of host time, the estimate timeout; the
-    vehicle sank out of the fence). They share one group (never two at once), fly at 3x, and take roomy
-    failsafe timeouts unless the failsafe is what they test."""
+    is a late estimate (beside another flight at 4x: the estimate timeout, 60 ms of host time; the vehicle
+    sank out of the fence; at 3x a feedforward flight diverged by 0.8 m). They are solo too, share one group,
+    fly at 3x, and take roomy failsafe timeouts unless the failsafe is what they test."""
     for item in items:
         module = item.module.__name__
         if module in _MAVSDK_MODULES:

@@ -23,7 +23,7 @@ def bridged(tmp_path_factory, module_instance):
     key = base / "key.hex"
     key.write_text(os.urandom(32).hex() + "\n")
     out = base / "run"
-    with flight_slot(alone=False):  # a module fixture: the tests' own _flight_slot comes after it
+    with flight_slot(alone=True):  # a module fixture: set up before the tests' own _flight_slot
         code, _, stderr = fly(out, "--mocap", "zenoh", "--signing-key", str(key), "--profile", roomy_profile(base),
                               instance=module_instance, speed=SPEED)
     return out, code, stderr

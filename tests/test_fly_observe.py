@@ -66,7 +66,7 @@ def viewed(tmp_path_factory):
     page: dict = {}
     stop = threading.Event()
     # the browser starts before the flight (its launch is the heaviest thing here) and loads the page once served
-    with flight_slot(alone=False), chromium() as driver, held_instance() as n, \
+    with flight_slot(alone=True), chromium() as driver, held_instance() as n, \
             _fly(out, n, "--view-port", "0", "--profile", str(base / "roomy.toml"), speed=VIEWED_SPEED, trial=trial) as run:
         url = run.wait_line(r"live view at (http://127\.0\.0\.1:\d+/)", 60).group(1)
         watcher = threading.Thread(target=_watch_page, args=(driver, url, page, stop), daemon=True)
@@ -85,7 +85,7 @@ def watched(tmp_path_factory):
     out = tmp_path_factory.mktemp("watched") / "run"
     got: list = []
     profile = roomy_profile(out.parent)  # the subject is the setpoint key, not the failsafe
-    with flight_slot(alone=False), held_instance() as n, \
+    with flight_slot(alone=True), held_instance() as n, \
             _fly(out, n, "--mocap", "zenoh", "--feedforward", "--controller", "mellinger", "--profile", profile) as run:
         line = run.wait_line(r"zenoh: host listens on (tcp/127\.0\.0\.1:\d+); .*(kickflight/cf\d+/setpoint)", 60)
         session = open_session(connect=[line.group(1)], scouting=False)
