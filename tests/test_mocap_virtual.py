@@ -32,13 +32,20 @@ class Received:
 
 
 def fly(vm, rx, seconds, pos=lambda t: (0.5, -0.25, 1.0), quat=(1.0, 0.0, 0.0, 0.0)):
-    """Drive maybe_publish like the emulator: every 1 ms physics tick of sim time."""
+    """Drive maybe_publish like the emulator: every 1 ms physics tick of sim time.
+
+    A tick that published waits (up to 1 s of wall time) for zenoh to deliver what it published before the
+    next tick, so a sample's arrival time is the tick that released it, not how far this loop ran on while
+    the receiving thread waited for a core (that read 0.15 s for a 0.03 s latency on a loaded machine).
+    """
+    expected = len(rx.samples)
     for k in range(int(seconds * 1000)):
         t = k / 1000.0
         rx.now = t
-        vm.maybe_publish(t, pos(t), quat)
-        if k % 50 == 0:
-            time.sleep(0.002)  # let zenoh deliver so arrival order is observable
+        expected += vm.maybe_publish(t, pos(t), quat)
+        deadline = time.monotonic() + 1.0
+        while len(rx.samples) < expected and time.monotonic() < deadline:
+            time.sleep(0.0002)
     time.sleep(0.2)
 
 
