@@ -20,13 +20,13 @@ demo: $(STAMP)
 	$(BIN)/python -m hil fly S2-T4 --vehicle emulated --speed 5 --out demo-out/S2-T4-fly
 	@echo "demo: report at demo-out/S2-T4-fly/report.md, plots in demo-out/S2-T4-fly/plots/"
 
-# The whole suite, `hil fly` sessions included, on 2 workers (pytest-xdist). tests/conftest.py keeps a
-# module's tests on one worker when they share module fixtures and lets the other flights go to any free
-# worker: two flights may overlap (ages are on the vehicle's clock as observed, so a sped-up emulator starved
-# by the other worker is not stale), but no other flight overlaps a `solo` one (tracking compared with a
-# reference, real time on the default timeouts) nor one on the mocap bridge (a process in the vehicle's loop).
-# The instance fixture keeps emulators off each other's ports. The MAVSDK tests run in a process of their
-# own after it. Exit 5 (nothing collected) fails.
+# The whole suite in three phases: everything but the `hil fly` sessions on 2 workers (pytest-xdist;
+# tests/conftest.py keeps a module's tests on one worker, the instance fixture keeps emulators off each other's
+# ports), the MAVSDK tests in a process of their own, then the flight sessions one at a time. Flights on 2
+# workers beside each other and the rest took 7-8 min instead of ~9.5 but failed 3 runs in 6 on a machine
+# shared with other work (a 352 ms emulator stall met a 0.2 s estimate timeout; a signed 5x session's z
+# tracking 2.3x the simulation's beside a busy worker); tests/conftest.py still keeps `solo` and `bridge`
+# flights off any other flight should -m flight ever run on workers. Exit 5 (nothing collected) fails.
 PYTEST_JOBS ?= 2
 # the modules marked `mavsdk` (tests/conftest.py _MAVSDK_MODULES), by path: collected alone, without the rest
 # of the suite's imports, they pass; collected with everything and deselected by -m they did not (not yet
@@ -35,12 +35,13 @@ PYTEST_JOBS ?= 2
 # failed): a death by signal, and only that, runs the phase once more; a failing test fails at once.
 MAVSDK_TESTS := tests/test_emulate_global.py tests/test_emulate_mavsdk.py tests/test_pytest_plugin.py
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup -m "not mavsdk"; rc=$$?; \
+	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup -m "not flight and not mavsdk"; rc=$$?; \
 	if [ $$rc -ne 0 ]; then [ $$rc -eq 5 ] && echo "no tests collected"; exit 1; fi; \
 	$(BIN)/python -m pytest -q $(MAVSDK_TESTS); rc=$$?; \
 	if [ $$rc -ge 128 ]; then echo "MAVSDK tests: the process died by signal $$((rc - 128)) (gRPC abort), once more"; \
 	  $(BIN)/python -m pytest -q $(MAVSDK_TESTS); rc=$$?; fi; \
-	if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
+	if [ $$rc -ne 0 ]; then [ $$rc -eq 5 ] && echo "no tests collected"; exit 1; fi; \
+	$(BIN)/python -m pytest -q -m flight; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
 
 # The unit tests only: no processes, no sockets (marker `integration` deselected); under 30 s.
 test-fast: $(STAMP)
