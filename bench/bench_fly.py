@@ -17,8 +17,13 @@ The "vehicle" is a separate process: a raw UDP socket that speaks first
 on arrival with CLOCK_MONOTONIC, which the host's send stamps share
 (``time.monotonic_ns`` is system-wide on Linux). Reported:
 
-- send lateness against the absolute schedule t0 + k/fps (p50/p99/max, ms);
-  the sleep loop's drift accumulates, so its lateness grows without bound;
+- send call lateness: deadline to the moment ``send_setpoint`` is called
+  (what the pacing controls), and the call's own duration (pymavlink's
+  encode, CRC and pack, sendto, tlog record: ~0.27 ms at 30 Hz, where
+  caches are cold at every frame, against ~0.01 ms in a hot loop);
+- send lateness against the absolute schedule t0 + k/fps (p50/p99/max, ms),
+  when the call returns and the datagram is out; the sleep loop's drift
+  accumulates, so its lateness grows without bound;
 - period error | t_k - t_{k-1} - 1/fps | (p50/p99/max, ms);
 - latency send -> arrival at the vehicle socket (p50/p99/max, ms);
 - the host's CPU use (user+system time / wall time, % of one core).
@@ -104,7 +109,8 @@ def _session(paced: str, seconds: float) -> dict[str, float]:
         sched = Scheduler(clock, spin_s=0.0 if paced == "sleep-only" else SPIN_S)
         n = int(seconds * FPS)
         sends: list[int] = []
-        late: list[float] = []
+        late: list[float] = []  # deadline -> send_setpoint returned (the datagram is out)
+        woke: list[float] = []  # deadline -> send_setpoint called (what the pacing controls)
         ru0 = resource.getrusage(resource.RUSAGE_SELF)
         w0 = time.monotonic()
         t0 = clock.now() + 0.1
@@ -115,6 +121,7 @@ def _session(paced: str, seconds: float) -> dict[str, float]:
             else:
                 time.sleep(1.0 / FPS)
                 deadline = base + k / FPS
+            woke.append(time.monotonic() - deadline)
             sends.append(time.monotonic_ns())
             client.send_setpoint((0.0, 0.0, 1.0), time_boot_ms=k)
             late.append(time.monotonic() - deadline)
@@ -130,9 +137,13 @@ def _session(paced: str, seconds: float) -> dict[str, float]:
     lat = [(arrivals[k] - sends[k]) / 1e6 for k in range(len(sends)) if k in arrivals]
     periods = [abs((sends[k] - sends[k - 1]) / 1e6 - 1000.0 / FPS) for k in range(1, len(sends))]
     late_ms = [abs(v) * 1000.0 for v in late]
+    woke_ms = [abs(v) * 1000.0 for v in woke]
+    call_ms = [(b - a) * 1000.0 for a, b in zip(woke, late)]
     cpu = (ru1.ru_utime + ru1.ru_stime - ru0.ru_utime - ru0.ru_stime) / wall * 100.0
     return {
         "sent": len(sends), "received": len(lat),
+        "woke_p50": _pct(woke_ms, 0.5), "woke_p99": _pct(woke_ms, 0.99), "woke_max": max(woke_ms),
+        "call_p50": _pct(call_ms, 0.5), "call_p99": _pct(call_ms, 0.99),
         "late_p50": _pct(late_ms, 0.5), "late_p99": _pct(late_ms, 0.99), "late_max": max(late_ms),
         "period_p50": _pct(periods, 0.5), "period_p99": _pct(periods, 0.99), "period_max": max(periods),
         "lat_p50": _pct(lat, 0.5), "lat_p99": _pct(lat, 0.99), "lat_max": max(lat) if lat else float("nan"),
@@ -151,6 +162,11 @@ def main(argv: list[str]) -> None:
     runs = [_session(p, seconds) for p in ("kickflight", "sleep-only", "sleep")]
     rows = [
         ("setpoints sent / arrived", "sent", "received", "{:.0f}"),
+        ("send call lateness p50 [ms]", "woke_p50", None, "{:.3f}"),
+        ("send call lateness p99 [ms]", "woke_p99", None, "{:.3f}"),
+        ("send call lateness max [ms]", "woke_max", None, "{:.3f}"),
+        ("send_setpoint duration p50 [ms]", "call_p50", None, "{:.3f}"),
+        ("send_setpoint duration p99 [ms]", "call_p99", None, "{:.3f}"),
         ("lateness vs schedule p50 [ms]", "late_p50", None, "{:.3f}"),
         ("lateness vs schedule p99 [ms]", "late_p99", None, "{:.3f}"),
         ("lateness vs schedule max [ms]", "late_max", None, "{:.3f}"),
@@ -170,6 +186,7 @@ def main(argv: list[str]) -> None:
     bench.target("fly setpoint lateness p99, sleep then spin [ms]", ours["late_p99"], 0.2, higher_is_better=False)
     bench.target("fly send->vehicle latency p99 [ms]", ours["lat_p99"], 2.0, higher_is_better=False)
     print(f"targets: lateness p99 < 0.2 ms ({'met' if ours['late_p99'] < 0.2 else 'NOT met'}: "
-          f"{ours['late_p99']:.3f} ms), latency p99 < 2 ms; the spin costs "
+          f"{ours['late_p99']:.3f} ms, of which send_setpoint itself {ours['call_p50']:.3f} ms p50; the call "
+          f"starts {ours['woke_p99']:.3f} ms p99 after its deadline), latency p99 < 2 ms; the spin costs "
           f"{ours['cpu_pct'] - runs[1]['cpu_pct']:.2f} % of a core over sleeping only")
     print(f"(machine load average {os.getloadavg()[0]:.2f}: a loaded host delays wake-ups and spins alike)")
