@@ -47,12 +47,14 @@ def _track() -> tuple[np.ndarray, np.ndarray]:
 
 
 def _ours(controller: str, t: np.ndarray, pos: np.ndarray, repeats: int) -> tuple[float, float, int]:
+    from firmware_model.crazyflie.settle import _SETTLED
     from firmware_model.crazyflie.simulator import simulate_track
 
     simulate_track(None, controller, t[:5], pos[:5], settle_s=0.01)  # compile / load from cache
     best = float("inf")
     steps = 0
     for _ in range(repeats):
+        _SETTLED.clear()  # steps count the settle's ticks: fly them, not a remembered settle
         r = simulate_track(None, controller, t, pos)
         best = min(best, r.wall_s)
         steps = r.steps
