@@ -21,7 +21,7 @@ import fcntl
 import os
 import socket
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,16 +55,31 @@ class EmulatedVehicle:
         return 1 + self.instance
 
 
-def _ports_free(n: int) -> bool:
-    for port in (14540 + n, 14580 + n, 18570 + n):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+def bindable(udp: Iterable[int], tcp: Iterable[int] = ()) -> bool:
+    """True when every UDP port in ``udp`` and every TCP port in ``tcp`` can be bound on all interfaces now.
+
+    A TCP port in TIME_WAIT counts as free (SO_REUSEADDR): only a listener makes it busy.
+    """
+    probes = [(socket.SOCK_DGRAM, port) for port in udp] + [(socket.SOCK_STREAM, port) for port in tcp]
+    for kind, port in probes:
+        probe = socket.socket(socket.AF_INET, kind)
         try:
-            s.bind(("0.0.0.0", port))
+            if kind == socket.SOCK_STREAM:
+                probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            probe.bind(("0.0.0.0", port))
         except OSError:
             return False
         finally:
-            s.close()
+            probe.close()
     return True
+
+
+def _ports_free(n: int) -> bool:
+    """True when nobody holds emulator instance ``n``'s UDP ports (API target and local, GCS)."""
+    from firmware_model.wire.ports import ports
+
+    p = ports(n)
+    return bindable((p.api_target, p.api_local, p.gcs_local))
 
 
 @contextlib.contextmanager

@@ -17,10 +17,11 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
-import socket
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+from hil.testing import bindable
 
 POOL = tuple(n for n in range(11, 40))
 
@@ -40,19 +41,7 @@ def _ports_free(n: int) -> bool:
     from firmware_model.wire.ports import ports
 
     p = ports(n)
-    probes = [(socket.SOCK_DGRAM, port, False) for port in (p.api_target, p.api_local, p.gcs_local, p.crtp)]
-    probes += [(socket.SOCK_STREAM, port, True) for port in (p.fabric_host, p.fabric_emulator)]
-    for kind, port, reuse in probes:
-        probe = socket.socket(socket.AF_INET, kind)
-        try:
-            if reuse:  # a TCP port in TIME_WAIT is free to listen on again; only a listener makes it busy
-                probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            probe.bind(("0.0.0.0", port))
-        except OSError:
-            return False
-        finally:
-            probe.close()
-    return True
+    return bindable((p.api_target, p.api_local, p.gcs_local, p.crtp), (p.fabric_host, p.fabric_emulator))
 
 
 @contextlib.contextmanager
