@@ -154,6 +154,52 @@ def test_controller_flies_on_the_external_estimate_when_it_is_on():
     assert sim.estimate().pos[0] == pytest.approx(0.0, abs=0.02)
 
 
+def _track_with_mocap_stall(controller: str, stall: tuple[float, float], held: bool = False) -> float:
+    """Track a 0.5 Hz sweep on the external estimate fed the true pose at 100 Hz, none in ``stall`` (s) (or,
+    ``held``, the last pose given again and again: a frozen estimate); return the worst error from 1 s on (m)."""
+    sim = Simulator(controller=controller)
+    sim.reset(pos=(0.0, 0.0, 1.0), flying=True)
+    sim.use_external_estimate(True)
+    worst, last = 0.0, None
+    for k in range(300):
+        t = k * 0.01
+        ref = (0.3 * math.sin(math.pi * t), 0.0, 1.0 + 0.1 * math.sin(math.pi * t))
+        s = sim.state()
+        if not stall[0] <= t < stall[1]:
+            last = (s.pos, s.vel)
+            sim.set_external_estimate(*last)
+        elif held:
+            sim.set_external_estimate(*last)
+        sim.set_setpoint(ref)
+        sim.step(10)
+        if t >= 1.0:
+            worst = max(worst, math.dist(sim.state().pos, ref))
+    return worst
+
+
+@pytest.mark.parametrize("controller", ["pid", "mellinger", "lee"])
+def test_a_mocap_stall_under_the_timeout_is_dead_reckoned_not_frozen(controller):
+    # CI, 2026-12-23: a starved bridge held the pose still for the controller and the vehicle flew 1 m out of the
+    # fence; the onboard filters carry the estimate on with the IMU between fixes
+    steady = _track_with_mocap_stall(controller, (9.0, 9.0))
+    stalled = _track_with_mocap_stall(controller, (1.0, 1.45))  # 450 ms without a pose: still valid (0.5 s)
+    frozen = _track_with_mocap_stall(controller, (1.0, 1.45), held=True)
+    assert stalled == pytest.approx(steady, abs=1e-3)
+    assert frozen > steady + 0.1  # what the stall did before
+
+
+def test_between_poses_a_velocity_error_grows_into_the_position_estimate():
+    sim = Simulator()
+    sim.reset(pos=(0.0, 0.0, 1.0), flying=True)
+    sim.use_external_estimate(True)
+    s = sim.state()
+    sim.set_external_estimate((s.pos[0] + 0.01, s.pos[1], s.pos[2]), (s.vel[0] + 0.1, s.vel[1], s.vel[2]))
+    sim.step(201)  # the pose is taken at the first tick, then 200 ms of prediction
+    err = np.subtract(sim.estimate().pos, sim.state().pos)
+    assert err[0] == pytest.approx(0.01 + 0.1 * 0.2, abs=2e-4) and abs(err[1]) < 1e-9
+    assert sim.estimate().vel[0] - sim.state().vel[0] == pytest.approx(0.1, abs=1e-3)  # s.vel was a tick early
+
+
 def test_estimate_latency_delays_what_the_controller_sees():
     sim = Simulator(estimate=EstimateModel(rate_hz=100.0, latency_s=0.02))
     sim.reset(pos=(0.0, 0.0, 2.0), flying=False)  # free fall: z known analytically

@@ -11,9 +11,16 @@ Mocap samples may be lost (``dropout``: the estimate holds the last one), and
 setpoints may arrive late (``link_latency_s``, applied by the Simulator and
 ``simulate_track``); all of it is the lab profile's ``[estimate]`` table
 (examples/paper_physical.toml).
-The external path (``Simulator.use_external_estimate``) replaces position and
-velocity by the last pose given to ``set_external_estimate`` (mocap via
-MAVLink ODOMETRY), held until the next.
+The external path (``Simulator.use_external_estimate``) takes position and
+velocity from the poses given to ``set_external_estimate`` (mocap via MAVLink
+ODOMETRY or CRTP external pose) and, between two of them, dead-reckons from the
+last one with the IMU, as the onboard filters do (the Crazyflie's Kalman
+estimator predicts with accelerometer and gyro and corrects with extpos; PX4's
+EKF2 the same with external vision). The IMU is modelled ideal (the true
+acceleration): the estimate keeps the error the last pose had, its velocity error
+growing into position, and does not freeze while the vehicle moves. A pose
+held still instead, as before, turned a mocap stall of a few hundred ms (a
+starved bridge) into a fly-away.
 """
 
 from __future__ import annotations
@@ -33,7 +40,9 @@ from trajectories.errors import InputError
 E_PX, E_PY, E_PZ, E_VX, E_VY, E_VZ, E_QW, E_QX, E_QY, E_QZ, E_WX, E_WY, E_WZ = range(13)
 E_SIZE = 13
 EM_DECIM, EM_LATENCY, EM_POS_NOISE, EM_VEL_NOISE, EM_DROPOUT, EM_SIZE = 0, 1, 2, 3, 4, 5
-EXT_PX, EXT_VX, EXT_T, EXT_HAVE, EXT_SIZE = 0, 3, 6, 7, 8
+# the external pose (EXT_PX/VX, received at EXT_T); EXT_NEW: not yet taken by the kernel, which then keeps its
+# error against the true state (EXT_DP, EXT_DV) from tick time EXT_T0 on and dead-reckons with it
+EXT_PX, EXT_VX, EXT_T, EXT_HAVE, EXT_NEW, EXT_DP, EXT_DV, EXT_T0, EXT_SIZE = 0, 3, 6, 7, 8, 9, 12, 15, 16
 EXTERNAL_TIMEOUT_S = 0.5  # external estimate older than this is invalid (BRIEF: estimate_valid)
 
 
@@ -128,9 +137,21 @@ def estimate_update(tick, t, x, em, ebuf, k, ext, est):
     for i in range(3):
         est[E_WX + i] = x[X_WX + i]
     if k[K_USE_EXT] != 0.0:
-        for i in range(3):
-            est[E_PX + i] = ext[EXT_PX + i]
-            est[E_VX + i] = ext[EXT_VX + i]
+        if ext[EXT_HAVE] == 0.0:  # none ever arrived: the estimate is invalid (Simulator.estimate_valid)
+            for i in range(3):
+                est[E_PX + i] = ext[EXT_PX + i]
+                est[E_VX + i] = ext[EXT_VX + i]
+        else:
+            if ext[EXT_NEW] != 0.0:  # a pose arrived: the correction; its error is what the estimate now has
+                for i in range(3):
+                    ext[EXT_DP + i] = ext[EXT_PX + i] - x[X_PX + i]
+                    ext[EXT_DV + i] = ext[EXT_VX + i] - x[X_VX + i]
+                ext[EXT_T0] = t
+                ext[EXT_NEW] = 0.0
+            age = t - ext[EXT_T0]  # the prediction: an ideal IMU carries the estimate on from the last pose
+            for i in range(3):
+                est[E_VX + i] = x[X_VX + i] + ext[EXT_DV + i]
+                est[E_PX + i] = x[X_PX + i] + ext[EXT_DP + i] + ext[EXT_DV + i] * age
         # Internal samples queued before the switch are stale: drop them, so switching back
         # holds the last external estimate until fresh internal samples are due.
         k[K_EREAD] = k[K_EHEAD]

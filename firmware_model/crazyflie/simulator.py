@@ -22,7 +22,7 @@ from firmware_model.crazyflie.controllers import get_controller
 from firmware_model.crazyflie.dynamics import X_LANDED, X_PX, X_QW, X_QZ, X_R1, X_SIZE, X_VX, X_WX
 from firmware_model.crazyflie.kernel import ST_HI, ST_LO, ST_MIN_COS_TILT, ST_SAT_TICKS, ST_SIZE
 from firmware_model.crazyflie.estimate import (
-    E_PX, E_QW, E_SIZE, E_VX, E_WX, EXT_HAVE, EXT_PX, EXT_SIZE, EXT_T, EXT_VX, EXTERNAL_TIMEOUT_S,
+    E_PX, E_QW, E_SIZE, E_VX, E_WX, EXT_HAVE, EXT_NEW, EXT_PX, EXT_SIZE, EXT_T, EXT_VX, EXTERNAL_TIMEOUT_S,
     EstimateModel, estimate_init, seed_noise,
 )
 from firmware_model.crazyflie.mixer import CTL_SIZE, PWM_SIZE
@@ -221,7 +221,8 @@ class Simulator:
 
         ``vel=None`` (VISION_POSITION_ESTIMATE carries no velocity): the velocity is the
         finite difference to the previous external position, as a minimal stand-in for
-        the onboard Kalman filter; zero for the first sample.
+        the onboard Kalman filter; zero for the first sample. Until the next pose, the
+        kernel dead-reckons from this one (``firmware_model.crazyflie.estimate``).
         """
         p3 = _vec(pos, 3, "external estimate pos")
         stamp = self.t if t is None else _num(t, "external estimate t")
@@ -236,6 +237,7 @@ class Simulator:
             self._ext[EXT_PX + i], self._ext[EXT_VX + i] = p3[i], v3[i]
         self._ext[EXT_T] = stamp
         self._ext[EXT_HAVE] = 1.0
+        self._ext[EXT_NEW] = 1.0
 
     def use_external_estimate(self, on: bool) -> None:
         """Let the controllers see the external estimate (True) or the internal estimate model (False)."""

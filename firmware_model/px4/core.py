@@ -58,7 +58,7 @@ class VehicleCore:
         self.fence = VehicleFence(c.fence, self._param, self.home)
         self._outside: str | None = None  # the breach the vehicle's position is in, reacted to once
         self.est_valid = True
-        self._frozen = False  # the estimate held still by a --estimate-dropout window
+        self._frozen = False  # the estimate dead-reckoning through a --estimate-dropout window
         self._told = self.commander.mode  # the last mode the stack was told of
 
     @property
@@ -85,7 +85,7 @@ class VehicleCore:
         est = stack.estimate()
         dropout = self._in_dropout(t)
         if dropout and not self._frozen:
-            # the controller keeps the last estimate, as with lost mocap; it goes invalid at once
+            # no more position fixes, as with lost mocap: the estimate dead-reckons from the last; invalid at once
             self._frozen = True
             stack.set_external_estimate(est.pos, est.vel)
             stack.use_external_estimate(True)
