@@ -31,15 +31,19 @@ PYTEST_JOBS ?= 2
 # the modules marked `mavsdk` (tests/conftest.py _MAVSDK_MODULES), by path: collected alone, without the rest
 # of the suite's imports, they pass; collected with everything and deselected by -m they did not (not yet
 # understood: an import side effect on MAVSDK's asyncio/gRPC client, suspected). About 1 run in 4 the
-# process is killed by an abort inside MAVSDK's gRPC threads ("Fatal Python error: Aborted", no test
-# failed): a death by signal, and only that, runs the phase once more; a failing test fails at once.
+# process was killed by an abort inside MAVSDK ("Fatal Python error: Aborted"); one seen on 2026-12-20 followed
+# a failed test that left a System alive past its Mavsdk (the tests now destroy it in a context). A death by
+# signal with no test failed (KICKFLIGHT_FAILURES, tests/conftest.py) runs the phase once more; a failing
+# test fails at once, abort or not.
 MAVSDK_TESTS := tests/test_emulate_global.py tests/test_emulate_mavsdk.py tests/test_pytest_plugin.py
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup -m "not flight and not mavsdk"; rc=$$?; \
 	if [ $$rc -ne 0 ]; then [ $$rc -eq 5 ] && echo "no tests collected"; exit 1; fi; \
-	$(BIN)/python -m pytest -q $(MAVSDK_TESTS); rc=$$?; \
+	failed=$$(mktemp); KICKFLIGHT_FAILURES=$$failed $(BIN)/python -m pytest -q $(MAVSDK_TESTS); rc=$$?; \
+	if [ $$rc -ge 128 ] && [ -s $$failed ]; then echo "MAVSDK tests: failed, then died by signal $$((rc - 128)):"; \
+	  cat $$failed; rm -f $$failed; exit 1; fi; \
 	if [ $$rc -ge 128 ]; then echo "MAVSDK tests: the process died by signal $$((rc - 128)) (gRPC abort), once more"; \
-	  $(BIN)/python -m pytest -q $(MAVSDK_TESTS); rc=$$?; fi; \
+	  $(BIN)/python -m pytest -q $(MAVSDK_TESTS); rc=$$?; fi; rm -f $$failed; \
 	if [ $$rc -ne 0 ]; then [ $$rc -eq 5 ] && echo "no tests collected"; exit 1; fi; \
 	$(BIN)/python -m pytest -q -m flight; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
 

@@ -9,6 +9,15 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 from instances import flight_slot, held_instance  # noqa: E402
 
 
+def pytest_runtest_logreport(report):
+    """With $KICKFLIGHT_FAILURES set, append each failing test's id to that file as it fails: `make test` reads it
+    when MAVSDK's gRPC threads abort the process, and runs the phase again only when nothing had failed."""
+    path = os.environ.get("KICKFLIGHT_FAILURES")
+    if path and report.failed:
+        with open(path, "a") as fh:
+            fh.write(f"{report.nodeid} ({report.when})\n")
+
+
 @pytest.fixture
 def instance():
     """A free emulator instance number (11-39), exclusive to this test while it runs."""

@@ -23,18 +23,18 @@ LAB = GeoOrigin(52.0116, 4.3571, 1.5)  # a lab in Delft, 1.5 m above sea level
 
 
 async def _ask(port: int) -> dict:
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    await sdk.add_any_connection(f"udpin://0.0.0.0:{port}")
-    drone = await sdk.first_autopilot(timeout_s=20.0)
-    telem, info = TelemetryAsync(drone), InfoAsync(drone)
-    for _ in range(100):
-        health = await telem.health()
-        if health.is_global_position_ok and health.is_home_position_ok:
-            break
-        await asyncio.sleep(0.05)
-    out = {"health": health, "position": await telem.position(), "home": await telem.home(),
-           "version": await info.get_version()}
-    sdk.destroy()
+    # the context destroys the instance (its Systems first) on a failure too: no abort at collection
+    async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as sdk:
+        await sdk.add_any_connection(f"udpin://0.0.0.0:{port}")
+        drone = await sdk.first_autopilot(timeout_s=20.0)
+        telem, info = TelemetryAsync(drone), InfoAsync(drone)
+        for _ in range(100):
+            health = await telem.health()
+            if health.is_global_position_ok and health.is_home_position_ok:
+                break
+            await asyncio.sleep(0.05)
+        out = {"health": health, "position": await telem.position(), "home": await telem.home(),
+               "version": await info.get_version()}
     return out
 
 

@@ -36,39 +36,42 @@ async def _until(predicate, timeout_wall: float, what: str, poll: float = 0.02):
 
 
 async def _fly(port: int) -> dict:
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    await sdk.add_any_connection(f"udpin://0.0.0.0:{port}")
-    drone = await sdk.first_autopilot(timeout_s=20.0)
-    assert drone is not None, "MAVSDK found no autopilot"
-    action, offboard, telem = ActionAsync(drone), OffboardAsync(drone), TelemetryAsync(drone)
-    out: dict = {"connected_mode": await telem.flight_mode()}
-    # what mocap-lab scripts wait for: MAVSDK reads it from SYS_STATUS (vision position, pre-arm bits)
-    health = await _until(lambda: _healthy(telem), 5.0, "local position and armable health")
-    out["global_ok"] = health.is_global_position_ok
-    await action.arm()
-    await _until(telem.armed, 5.0, "armed")
-    await action.takeoff()
-    await _until(lambda: _below(telem, -0.9), 10.0, "climbing to the takeoff altitude")
-    await _until(lambda: _mode_is(telem, FlightMode.HOLD), 10.0, "takeoff reached (Hold)")
-    await asyncio.sleep(1.0 / SPEED)
-    pv = await telem.position_velocity_ned()
-    out["after_takeoff_down"] = pv.position.down_m
-    target = (0.3, 0.5, -1.2)  # NED: 0.3 m north, 0.5 m east, 1.2 m up
-    await offboard.set_position_ned(PositionNedYaw(*target, 0.0))
-    await offboard.start()
-    out["offboard_mode"] = await _until(lambda: _mode_is(telem, FlightMode.OFFBOARD), 3.0, "offboard mode")
-    await asyncio.sleep(6.0 / SPEED)  # 6 s of vehicle time to get there
-    errors = []
-    end = time.monotonic() + 2.0 / SPEED  # then 2 s of vehicle time holding
-    while time.monotonic() < end:
-        p = (await telem.position_velocity_ned()).position
-        errors.append(math.dist((p.north_m, p.east_m, p.down_m), target))
-        await asyncio.sleep(0.01)
-    out["hold_errors"] = errors
-    await action.land()
-    await _until(lambda: _not(telem.armed), 15.0, "disarmed after landing")
-    out["final_down"] = (await telem.position_velocity_ned()).position.down_m
-    sdk.destroy()
+    # the context destroys the instance (its Systems first) on a failure too: no abort at collection
+    async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as sdk:
+        await sdk.add_any_connection(f"udpin://0.0.0.0:{port}")
+        drone = await sdk.first_autopilot(timeout_s=20.0)
+        assert drone is not None, "MAVSDK found no autopilot"
+        action, offboard, telem = ActionAsync(drone), OffboardAsync(drone), TelemetryAsync(drone)
+        out: dict = {"connected_mode": await telem.flight_mode()}
+        # what mocap-lab scripts wait for: MAVSDK reads it from SYS_STATUS (vision position, pre-arm bits)
+        health = await _until(lambda: _healthy(telem), 5.0, "local position and armable health")
+        out["global_ok"] = health.is_global_position_ok
+        await action.arm()
+        await _until(telem.armed, 5.0, "armed")
+        await action.takeoff()
+        await _until(lambda: _below(telem, -0.9), 10.0, "climbing to the takeoff altitude")
+        await _until(lambda: _mode_is(telem, FlightMode.HOLD), 10.0, "takeoff reached (Hold)")
+        await asyncio.sleep(1.0 / SPEED)
+        pv = await telem.position_velocity_ned()
+        out["after_takeoff_down"] = pv.position.down_m
+        target = (0.3, 0.5, -1.2)  # NED: 0.3 m north, 0.5 m east, 1.2 m up
+        await offboard.set_position_ned(PositionNedYaw(*target, 0.0))  # MAVSDK streams it from now on, at 20 Hz
+        # PX4 enters OFFBOARD only on a setpoint younger than COM_OF_LOSS_T (1 s of vehicle time: 0.25 s here):
+        # let the stream run two of its periods first, as PX4's offboard guide asks of any client
+        await asyncio.sleep(0.1)
+        await offboard.start()
+        out["offboard_mode"] = await _until(lambda: _mode_is(telem, FlightMode.OFFBOARD), 3.0, "offboard mode")
+        await asyncio.sleep(6.0 / SPEED)  # 6 s of vehicle time to get there
+        errors = []
+        end = time.monotonic() + 2.0 / SPEED  # then 2 s of vehicle time holding
+        while time.monotonic() < end:
+            p = (await telem.position_velocity_ned()).position
+            errors.append(math.dist((p.north_m, p.east_m, p.down_m), target))
+            await asyncio.sleep(0.01)
+        out["hold_errors"] = errors
+        await action.land()
+        await _until(lambda: _not(telem.armed), 15.0, "disarmed after landing")
+        out["final_down"] = (await telem.position_velocity_ned()).position.down_m
     return out
 
 
@@ -128,16 +131,16 @@ def test_mavsdk_offboard_example_flies_unchanged(tmp_path, instance):
 
 
 async def _arm_then_disarm(port: int) -> tuple[bool, bool]:
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    await sdk.add_any_connection(f"udpin://0.0.0.0:{port}")
-    drone = await sdk.first_autopilot(timeout_s=20.0)
-    action, telem = ActionAsync(drone), TelemetryAsync(drone)
-    await _until(lambda: _healthy(telem), 5.0, "armable")
-    await action.arm()
-    armed = await _until(telem.armed, 5.0, "armed")
-    await action.disarm()  # COMMAND_LONG with NaN in its unused params: MAVSDK waits for the ACK
-    await _until(lambda: _not(telem.armed), 5.0, "disarmed")
-    sdk.destroy()
+    # the context destroys the instance (its Systems first) on a failure too: no abort at collection
+    async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as sdk:
+        await sdk.add_any_connection(f"udpin://0.0.0.0:{port}")
+        drone = await sdk.first_autopilot(timeout_s=20.0)
+        action, telem = ActionAsync(drone), TelemetryAsync(drone)
+        await _until(lambda: _healthy(telem), 5.0, "armable")
+        await action.arm()
+        armed = await _until(telem.armed, 5.0, "armed")
+        await action.disarm()  # COMMAND_LONG with NaN in its unused params: MAVSDK waits for the ACK
+        await _until(lambda: _not(telem.armed), 5.0, "disarmed")
     return armed, True
 
 

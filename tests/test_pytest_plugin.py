@@ -26,16 +26,16 @@ USER_TEST = textwrap.dedent('''
 
     async def arm_and_take_off(url):
         """The user's script: connect, arm, take off, report the altitude reached, land."""
-        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        await sdk.add_any_connection(url)
-        drone = await sdk.first_autopilot(timeout_s=20.0)
-        action, telem = ActionAsync(drone), TelemetryAsync(drone)
-        await action.arm()
-        await action.takeoff()
-        await asyncio.sleep(2.0)  # vehicle runs 5x: 10 s of flight
-        up = -(await telem.position_velocity_ned()).position.down_m
-        await action.land()
-        sdk.destroy()
+        # the context destroys the instance (its Systems first) on a failure too: no abort at collection
+        async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as sdk:
+            await sdk.add_any_connection(url)
+            drone = await sdk.first_autopilot(timeout_s=20.0)
+            action, telem = ActionAsync(drone), TelemetryAsync(drone)
+            await action.arm()
+            await action.takeoff()
+            await asyncio.sleep(2.0)  # vehicle runs 5x: 10 s of flight
+            up = -(await telem.position_velocity_ned()).position.down_m
+            await action.land()
         return up
 
 
