@@ -37,8 +37,15 @@ def chromium() -> Iterator[object]:
         shutil.rmtree(profile, ignore_errors=True)
 
 
-# BokehJS: the page's document and its named data sources
-SOURCE_LENGTH_JS = """
-try { return Bokeh.documents[0].get_model_by_name(arguments[0]).data.t.length; } catch (e) { return -1; }
+# BokehJS: the page's named data sources' lengths and a Div's text, in one round trip to the browser (a watcher
+# that asked for each apart made four, and on loaded cores missed the 2 s replay phase between its polls)
+PAGE_JS = """
+const out = {};
+try {
+  const doc = Bokeh.documents[0];
+  for (const name of arguments[0]) { const m = doc.get_model_by_name(name); out[name] = m ? m.data.t.length : -1; }
+  const div = doc.get_model_by_name(arguments[1]);
+  out[arguments[1]] = div ? div.text : null;
+} catch (e) { return null; }
+return out;
 """
-TEXT_JS = "try { return Bokeh.documents[0].get_model_by_name(arguments[0]).text; } catch (e) { return null; }"

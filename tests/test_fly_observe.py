@@ -16,7 +16,7 @@ import time
 
 import pytest
 
-from browser import SOURCE_LENGTH_JS, TEXT_JS, chromium
+from browser import PAGE_JS, chromium
 from fly_support import Running, hil, metrics, roomy_profile
 from instances import flight_slot, held_instance
 
@@ -47,13 +47,15 @@ def _fly(out, n: int, *extra: str, speed: float = SPEED, trial: str = "S3-T3") -
 
 def _watch_page(driver, url: str, seen: dict, stop: threading.Event) -> None:
     driver.get(url)
+    names = ("reference", "setpoint", "vehicle")
     while not stop.is_set():
-        for name in ("reference", "setpoint", "vehicle"):
-            seen[name] = max(seen.get(name, -1), driver.execute_script(SOURCE_LENGTH_JS, name))
-        status = driver.execute_script(TEXT_JS, "status") or ""
+        got = driver.execute_script(PAGE_JS, names, "status") or {}
+        for name in names:
+            seen[name] = max(seen.get(name, -1), got.get(name, -1))
+        status = got.get("status") or ""
         if "phase: <b>fly: replay" in status:
             seen["status_in_replay"] = status
-        time.sleep(0.2)
+        time.sleep(0.05)  # the page itself updates every 400 ms (hil.view.page.UPDATE_MS)
 
 
 @pytest.fixture(scope="module")
