@@ -354,12 +354,18 @@ class MavlinkClient:
 
     def send_setpoint(self, pos: tuple[float, float, float], vel: tuple[float, float, float] | None = None,
                       acc: tuple[float, float, float] | None = None, yaw: float = 0.0,
-                      time_boot_ms: int = 0) -> None:
+                      time_boot_ms: int = 0, at: Callable[[], float | None] | None = None) -> float | None:
         """Send SET_POSITION_TARGET_LOCAL_NED from a z-up lab setpoint (m, m/s, m/s^2, rad).
 
         With ``vel`` and ``acc`` the type_mask is PX4's position+velocity+
         acceleration (2048; the vehicle treats them as feedforward), else
         position only (2552), as MAVSDK sends them.
+
+        ``at``: the frame's deadline, a wait that returns it (a monotonic time) or None. The
+        message is encoded and packed (sequence number, CRC, signature) and the link held
+        first, so the deadline is followed only by ``sendto``: packing costs ~0.26 ms at
+        30 Hz, where caches are cold at every frame (bench fly). Returns what ``at``
+        returned; None sends nothing. Without ``at`` it is sent at once and None returned.
         """
         n, e, d = frames.zup_to_ned(*pos)
         if vel is not None and acc is not None:
@@ -373,7 +379,31 @@ class MavlinkClient:
             int(time_boot_ms) & 0xFFFFFFFF, self.target_system or 1, mavlink.AUTOPILOT_COMPID,
             self._mavlink.MAV_FRAME_LOCAL_NED, mask, n, e, d, vn, ve, vd, an, ae, ad,
             frames.yaw_zup_to_ned(yaw), 0.0)
-        self.send(msg)
+        if at is None:
+            self.send(msg)
+            return None
+        mav = self.conn.mav
+        with self._send_lock:  # nothing else may take this sequence number or a later signing timestamp
+            buf = msg.pack(mav)
+            deadline = at()
+            if deadline is None:
+                return None
+            try:
+                mav.file.write(buf)
+            except OSError as exc:
+                self.last_send_error = exc
+                return deadline
+            # what pymavlink's MAVLink.send does after its write (this is that call, split at the write)
+            mav.seq = (mav.seq + 1) % 256
+            mav.total_packets_sent += 1
+            mav.total_bytes_sent += len(buf)
+            if mav.send_callback is not None and mav.send_callback_args is not None \
+                    and mav.send_callback_kwargs is not None:
+                mav.send_callback(msg, *mav.send_callback_args, **mav.send_callback_kwargs)
+            self.sent += 1
+            self._record(buf)
+        self._notify(self._send_listeners, msg)
+        return deadline
 
     def result_name(self, result: int) -> str:
         """Return MAV_RESULT_<NAME> of a COMMAND_ACK result."""

@@ -37,7 +37,7 @@ from hil.measurement import Measurement, VehicleMeasurement, measured_at
 from hil.outcome import Outcome, Stop, Timeouts
 from hil.plan import Plan
 from hil.preflight import preflight_problems
-from hil.scheduler import Scheduler, SessionClock
+from hil.scheduler import PACK_AHEAD_S, Scheduler, SessionClock
 from hil.vehicle import Vehicle
 from safety.guard import Guard, GuardedSetpoint
 from safety.monitor import ABORT, RuntimeMonitor
@@ -306,15 +306,18 @@ class Session:
         t = max(self.clock.now(), self._last_guard_t + self._period)
         zero = (0.0, 0.0, 0.0) if self.plan.feedforward else None
         sp = self.guard.apply(t, point, zero, zero, self._yaw)
-        deadline = self.scheduler.wait_until(t)
-        if deadline is None:
+        if self._send_at(sp, t) is None:
             self._check()  # raises: only an interrupt stops a wait
-        self._send(sp, t)
         self._last_guard_t = t
         return t
 
-    def _send(self, sp: GuardedSetpoint, t: float) -> None:
-        self.client.send_setpoint(sp.pos, sp.vel, sp.acc, sp.yaw, time_boot_ms=int(round(t * 1000.0)))
+    def _send_at(self, sp: GuardedSetpoint, t: float) -> float | None:
+        """Send ``sp`` at session time ``t``: made ready PACK_AHEAD_S before, out at the deadline; return the
+        deadline (monotonic s), or None if the wait was stopped (nothing sent)."""
+        if self.scheduler.wait_until(t - PACK_AHEAD_S, spin=False) is None:
+            return None
+        return self.client.send_setpoint(sp.pos, sp.vel, sp.acc, sp.yaw, time_boot_ms=int(round(t * 1000.0)),
+                                         at=lambda: self.scheduler.wait_until(t))
 
     def _go_offboard(self) -> None:
         self._phase("offboard")
@@ -372,10 +375,9 @@ class Session:
             tk = t0 + float(plan.t[k] - plan.t[0])
             sp = self.guard.apply(tk, plan.pos[k], plan.vel[k] if ff else None, plan.acc[k] if ff else None,
                                   self._yaw)
-            deadline = self.scheduler.wait_until(tk)
+            deadline = self._send_at(sp, tk)
             if deadline is None:
                 self._check()  # raises: only an interrupt stops a wait
-            self._send(sp, tk)
             self.scheduler.sent(deadline)
             now = self.clock.now()
             self._last_guard_t = tk

@@ -98,8 +98,11 @@ class Vehicle(Protocol):
         """Command a landing; return the MAV_RESULT."""
 
     def send_setpoint(self, pos: Vec3, vel: Vec3 | None = None, acc: Vec3 | None = None, yaw: float = 0.0,
-                      time_boot_ms: int = 0) -> None:
-        """Stream one setpoint (m, m/s, m/s^2, rad; z-up lab frame), stamped with the vehicle clock."""
+                      time_boot_ms: int = 0, at: Callable[[], float | None] | None = None) -> float | None:
+        """Stream one setpoint (m, m/s, m/s^2, rad; z-up lab frame), stamped with the vehicle clock.
+
+        ``at``: a wait returning the frame's deadline (None: stopped); the frame is made ready
+        before it and leaves when it returns, and the call returns what it returned."""
 
     # parameters (and raw commands, for a dialect's recipes)
     def set_param(self, name: str, value: float) -> float:
