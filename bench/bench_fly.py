@@ -96,6 +96,22 @@ def _pct(xs: list[float], q: float) -> float:
     return s[min(len(s) - 1, int(round(q * (len(s) - 1))))]
 
 
+def _stamp_writes(client) -> list[float]:
+    """Return the list the client's socket writes from this thread (setpoints, not heartbeats) append their
+    monotonic end to: the datagram is out when the write returns."""
+    out_at: list[float] = []
+    main, write = threading.get_ident(), client.conn.write
+
+    def stamped_write(buf):
+        n = write(buf)
+        if threading.get_ident() == main:
+            out_at.append(time.monotonic())
+        return n
+
+    client.conn.write = stamped_write
+    return out_at
+
+
 def _session(paced: str, seconds: float) -> dict[str, float]:
     """Run one setpoint session against a fresh vehicle process; return its figures."""
     from hil.mavlink_client import MavlinkClient
@@ -109,17 +125,7 @@ def _session(paced: str, seconds: float) -> dict[str, float]:
     proc.start()
     try:
         client.wait_heartbeat(10.0)
-        # the datagram is out when the socket write returns: stamp it there (main thread only: not heartbeats)
-        out_at: list[float] = []
-        main, write = threading.get_ident(), client.conn.write
-
-        def stamped_write(buf):
-            n = write(buf)
-            if threading.get_ident() == main:
-                out_at.append(time.monotonic())
-            return n
-
-        client.conn.write = stamped_write
+        out_at = _stamp_writes(client)
         clock = SessionClock(1.0)
         clock.start()
         sched = Scheduler(clock, spin_s=0.0 if paced == "sleep-only" else SPIN_S)

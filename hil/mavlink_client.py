@@ -22,13 +22,14 @@ import threading
 import time
 from typing import Any, Callable
 
-from firmware_model.wire import frames, mavlink
+from firmware_model.wire import mavlink
 from firmware_model.wire.statustext import StatusTexts
 from firmware_model.wire.vehicle_url import serial_device
 from hil.dialect import Dialect, FlightMode, dialect_for
 from hil.mavlink_open import open_quietly, refuse_shared_udp_port
 from hil.mavlink_command import PendingCommand
 from hil.mavlink_status import with_heartbeat, with_telemetry
+from hil.setpoint_frame import setpoint_message
 from hil.tlog import Tlog
 from hil.vehicle import VehicleStatus
 from trajectories.errors import FlightAborted, InputError
@@ -355,30 +356,15 @@ class MavlinkClient:
     def send_setpoint(self, pos: tuple[float, float, float], vel: tuple[float, float, float] | None = None,
                       acc: tuple[float, float, float] | None = None, yaw: float = 0.0,
                       time_boot_ms: int = 0, at: Callable[[], float | None] | None = None) -> float | None:
-        """Send SET_POSITION_TARGET_LOCAL_NED from a z-up lab setpoint (m, m/s, m/s^2, rad).
-
-        With ``vel`` and ``acc`` the type_mask is PX4's position+velocity+
-        acceleration (2048; the vehicle treats them as feedforward), else
-        position only (2552), as MAVSDK sends them.
+        """Send SET_POSITION_TARGET_LOCAL_NED from a z-up lab setpoint (m, m/s, m/s^2, rad; hil.setpoint_frame).
 
         ``at``: the frame's deadline, a wait that returns it (a monotonic time) or None. The
         message is encoded and packed (sequence number, CRC, signature) and the link held
-        first, so the deadline is followed only by ``sendto``: packing costs ~0.26 ms at
+        first, so the deadline is followed only by ``sendto``: packing costs ~0.25 ms at
         30 Hz, where caches are cold at every frame (bench fly). Returns what ``at``
         returned; None sends nothing. Without ``at`` it is sent at once and None returned.
         """
-        n, e, d = frames.zup_to_ned(*pos)
-        if vel is not None and acc is not None:
-            mask = mavlink.TYPEMASK_POSITION_VELOCITY_ACCEL
-            vn, ve, vd = frames.zup_to_ned(*vel)
-            an, ae, ad = frames.zup_to_ned(*acc)
-        else:
-            mask = mavlink.TYPEMASK_POSITION
-            vn = ve = vd = an = ae = ad = 0.0
-        msg = self.conn.mav.set_position_target_local_ned_encode(
-            int(time_boot_ms) & 0xFFFFFFFF, self.target_system or 1, mavlink.AUTOPILOT_COMPID,
-            self._mavlink.MAV_FRAME_LOCAL_NED, mask, n, e, d, vn, ve, vd, an, ae, ad,
-            frames.yaw_zup_to_ned(yaw), 0.0)
+        msg = setpoint_message(self.conn.mav, self.target_system or 1, pos, vel, acc, yaw, time_boot_ms)
         if at is None:
             self.send(msg)
             return None

@@ -300,8 +300,7 @@ class Session:
     def _stream_point(self, point: Vec3) -> float:
         """Send ``point`` through the guard at the next frame deadline; return the session time sent.
 
-        With feedforward the hover points carry zero velocity and acceleration, so the whole
-        stream keeps one setpoint type (type_mask 2048), as MAVSDK's offboard examples do.
+        With feedforward, hover points carry zero velocity and acceleration: one type_mask (2048), as MAVSDK's.
         """
         t = max(self.clock.now(), self._last_guard_t + self._period)
         zero = (0.0, 0.0, 0.0) if self.plan.feedforward else None
@@ -312,8 +311,7 @@ class Session:
         return t
 
     def _send_at(self, sp: GuardedSetpoint, t: float) -> float | None:
-        """Send ``sp`` at session time ``t``: made ready PACK_AHEAD_S before, out at the deadline; return the
-        deadline (monotonic s), or None if the wait was stopped (nothing sent)."""
+        """Send ``sp`` at session time ``t``, packed PACK_AHEAD_S before; return its deadline (None: stopped)."""
         if self.scheduler.wait_until(t - PACK_AHEAD_S, spin=False) is None:
             return None
         return self.client.send_setpoint(sp.pos, sp.vel, sp.acc, sp.yaw, time_boot_ms=int(round(t * 1000.0)),

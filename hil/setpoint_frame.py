@@ -1,0 +1,30 @@
+"""The host's setpoint on the wire: SET_POSITION_TARGET_LOCAL_NED from a z-up lab setpoint.
+
+Position only, the type_mask is 2552 (as MAVSDK's set_position_ned); with
+velocity and acceleration, 2048 (position + velocity + acceleration, which PX4
+and the emulator treat as feedforward). Frames: ``firmware_model.wire.frames``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from firmware_model.wire import frames, mavlink
+
+Vec3 = tuple[float, float, float]
+
+
+def setpoint_message(mav: Any, target_system: int, pos: Vec3, vel: Vec3 | None, acc: Vec3 | None, yaw: float,
+                     time_boot_ms: int) -> Any:
+    """Return the pymavlink message for a setpoint (m, m/s, m/s^2, rad; z-up lab frame) encoded by ``mav``."""
+    n, e, d = frames.zup_to_ned(*pos)
+    if vel is not None and acc is not None:
+        mask = mavlink.TYPEMASK_POSITION_VELOCITY_ACCEL
+        vn, ve, vd = frames.zup_to_ned(*vel)
+        an, ae, ad = frames.zup_to_ned(*acc)
+    else:
+        mask = mavlink.TYPEMASK_POSITION
+        vn = ve = vd = an = ae = ad = 0.0
+    return mav.set_position_target_local_ned_encode(
+        int(time_boot_ms) & 0xFFFFFFFF, target_system, mavlink.AUTOPILOT_COMPID, mavlink.MAV_FRAME_LOCAL_NED, mask,
+        n, e, d, vn, ve, vd, an, ae, ad, frames.yaw_zup_to_ned(yaw), 0.0)
