@@ -110,9 +110,12 @@ def test_mavsdk_offboard_example_flies_unchanged(tmp_path, instance):
     """MAVSDK's offboard_position_ned example, changed only in its connection URL, flies the emulator.
 
     The script runs as written; its asyncio.sleep waits are divided by the
-    emulator's --speed (a wrapper, not an edit), so its 45 s of flight take 7.5 s.
+    emulator's --speed (a wrapper, not an edit), so its 45 s of flight take 11 s.
+    It starts offboard right after its first setpoint: PX4 wants that setpoint
+    younger than COM_OF_LOSS_T (1 s of vehicle time), 0.17 s of host time at 6x,
+    which a loaded machine once exceeded (denied); 0.25 s at 4x.
     """
-    speed = 6.0
+    speed = 4.0
     truth = tmp_path / "truth.csv"
     emu = start_emulator(instance, "--truth-log", str(truth), "--truth-rate", "20", speed=speed)
     try:
