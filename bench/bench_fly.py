@@ -6,9 +6,9 @@ on loopback, one after the other:
 - **kickflight**: `hil.mavlink_client.MavlinkClient` (receive thread, 1 Hz
   GCS heartbeat, tlog recording, signing off) paced by
   `hil.scheduler.Scheduler` on absolute deadlines, exactly as a session
-  streams (``Session._send_at``): sleep until ``PACK_AHEAD_S`` (2 ms, where
-  the spin starts) before the deadline, encode and pack the frame holding the
-  link, spin to the deadline (yielding the GIL but for the last ``HOLD_S``, 0.25 ms), sendto;
+  streams (``Session._send_at``): sleep until the spin would start (``SPIN_S``,
+  2 ms before the deadline), encode and pack the frame holding the link, spin
+  to the deadline (yielding the GIL but for the last ``HOLD_S``, 0.25 ms), sendto;
 - **pack after**: the same, but the frame is encoded and packed after the spin
   (what a session did until 2026-12-23);
 - **sleep only**: pack after, with ``spin_s=0`` (slices of sleep ending on the deadline);
@@ -115,7 +115,7 @@ def _stamp_writes(client) -> list[float]:
 def _session(paced: str, seconds: float) -> dict[str, float]:
     """Run one setpoint session against a fresh vehicle process; return its figures."""
     from hil.mavlink_client import MavlinkClient
-    from hil.scheduler import PACK_AHEAD_S, SPIN_S, Scheduler, SessionClock
+    from hil.scheduler import SPIN_S, Scheduler, SessionClock
 
     ctx = mp.get_context("spawn")
     recv_end, send_end = ctx.Pipe(duplex=False)
@@ -146,7 +146,7 @@ def _session(paced: str, seconds: float) -> dict[str, float]:
                     woke.append(time.monotonic() - d)
                     sends.append(time.monotonic_ns())
                     return d
-                sched.wait_until(t - PACK_AHEAD_S, spin=False)
+                sched.wait_until(t, spin=False)
                 deadline = client.send_setpoint((0.0, 0.0, 1.0), time_boot_ms=k, at=at)
             else:
                 if paced in ("pack-after", "sleep-only"):

@@ -29,7 +29,7 @@ from hil.dialect import Dialect, FlightMode, dialect_for
 from hil.mavlink_open import open_quietly, refuse_shared_udp_port
 from hil.mavlink_command import PendingCommand
 from hil.mavlink_status import with_heartbeat, with_telemetry
-from hil.setpoint_frame import setpoint_message
+from hil.setpoint_frame import DeadlineGate, WaitStopped, setpoint_message
 from hil.tlog import Tlog
 from hil.vehicle import VehicleStatus
 from trajectories.errors import FlightAborted, InputError
@@ -112,18 +112,31 @@ class MavlinkClient:
         if self._tlog is not None:
             self._tlog.write(buf)
 
-    def send(self, msg: Any) -> None:
-        """Send one pymavlink message object and record it to the tlog."""
+    def send(self, msg: Any, at: Callable[[], float | None] | None = None) -> float | None:
+        """Send one pymavlink message object and record it to the tlog; return ``at``'s deadline (else None).
+
+        ``at``: pymavlink packs the message (sequence number, CRC, signature) holding the link, then
+        its write waits for ``at()``; None aborts the write and the sequence number is not taken."""
+        mav = self.conn.mav
         with self._send_lock:
+            gate = None if at is None else DeadlineGate(mav.file, at)
+            if gate is not None:
+                mav.file = gate
             try:
-                self.conn.mav.send(msg)
+                mav.send(msg)
+            except WaitStopped:
+                return None
             except OSError as exc:
                 # The peer's port vanished (ECONNREFUSED on udpout/tcp): the link monitor reports it.
                 self.last_send_error = exc
-                return
+                return None if gate is None else gate.deadline
+            finally:
+                if gate is not None:
+                    mav.file = gate.file
             self.sent += 1
             self._record(msg.get_msgbuf())
         self._notify(self._send_listeners, msg)
+        return None if gate is None else gate.deadline
 
     # -- receiving -------------------------------------------------------
     def _receive_loop(self) -> None:
@@ -364,32 +377,8 @@ class MavlinkClient:
         30 Hz, where caches are cold at every frame (bench fly). Returns what ``at``
         returned; None sends nothing. Without ``at`` it is sent at once and None returned.
         """
-        msg = setpoint_message(self.conn.mav, self.target_system or 1, pos, vel, acc, yaw, time_boot_ms)
-        if at is None:
-            self.send(msg)
-            return None
-        mav = self.conn.mav
-        with self._send_lock:  # nothing else may take this sequence number or a later signing timestamp
-            buf = msg.pack(mav)
-            deadline = at()
-            if deadline is None:
-                return None
-            try:
-                mav.file.write(buf)
-            except OSError as exc:
-                self.last_send_error = exc
-                return deadline
-            # what pymavlink's MAVLink.send does after its write (this is that call, split at the write)
-            mav.seq = (mav.seq + 1) % 256
-            mav.total_packets_sent += 1
-            mav.total_bytes_sent += len(buf)
-            if mav.send_callback is not None and mav.send_callback_args is not None \
-                    and mav.send_callback_kwargs is not None:
-                mav.send_callback(msg, *mav.send_callback_args, **mav.send_callback_kwargs)
-            self.sent += 1
-            self._record(buf)
-        self._notify(self._send_listeners, msg)
-        return deadline
+        return self.send(setpoint_message(self.conn.mav, self.target_system or 1, pos, vel, acc, yaw, time_boot_ms),
+                         at=at)
 
     def result_name(self, result: int) -> str:
         """Return MAV_RESULT_<NAME> of a COMMAND_ACK result."""

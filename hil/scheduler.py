@@ -33,11 +33,6 @@ MAX_SLEEP_S = 0.02  # s: longest single sleep, so re-anchoring and stop requests
 # 0.001 ms with a pure spin), and holding the GIL that long delays the receive thread by at most HOLD_S.
 SPIN_S = 0.002
 HOLD_S = 0.00025
-# s: a setpoint is encoded and packed (and the link held) this long before its deadline, after a sleep-only wait,
-# so only sendto follows the spin: packing takes ~0.25 ms at 30 Hz, where caches are cold (bench fly). Where the
-# spin would start: 1.5 ms let a late wake-up (1.3 ms, seen idle) eat the spin, and spinning before packing too
-# would cost another 1.5 ms of CPU a frame
-PACK_AHEAD_S = SPIN_S
 RATE_WINDOW_S = 2.0  # s of wall time over which the vehicle's clock rate is measured
 RATE_MIN_SPAN_S = 0.3  # s of wall time before a measured rate replaces the nominal one
 FOLLOW_TOLERANCE = 0.05  # a vehicle clock off real time by more than this fraction is followed
@@ -199,9 +194,12 @@ class Scheduler:
         until ``spin_s`` before the deadline; then spins on the monotonic
         clock, yielding the GIL each turn (``time.sleep(0)``) so the receive
         thread is not starved, the last ``HOLD_S`` without yielding, and
-        returns at the deadline itself. ``spin=False`` sleeps only (the wait before a frame is made ready).
+        returns at the deadline itself. ``spin=False`` returns where the spin
+        would start instead (the session packs its frame there: only sendto then
+        follows the spin; packing takes ~0.25 ms at 30 Hz, caches cold). A target of
+        its own ``spin_s`` earlier would not do: the last short sleeps before it
+        overshoot by up to 1.5 ms (seen idle), and the spin would be gone.
         """
-        spin_s = self.spin_s if spin else 0.0
         while True:
             if self.should_stop():
                 return None
@@ -209,9 +207,11 @@ class Scheduler:
             left = deadline - time.monotonic()
             if left <= 0.0:
                 return deadline
-            if left > spin_s:
-                time.sleep(min(left - spin_s, MAX_SLEEP_S))
+            if left > self.spin_s:
+                time.sleep(min(left - self.spin_s, MAX_SLEEP_S))
                 continue
+            if not spin:
+                return deadline
             hold = deadline - HOLD_S
             while time.monotonic() < hold:
                 time.sleep(0)

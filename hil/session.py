@@ -37,7 +37,7 @@ from hil.measurement import Measurement, VehicleMeasurement, measured_at
 from hil.outcome import Outcome, Stop, Timeouts
 from hil.plan import Plan
 from hil.preflight import preflight_problems
-from hil.scheduler import PACK_AHEAD_S, Scheduler, SessionClock
+from hil.scheduler import Scheduler, SessionClock
 from hil.vehicle import Vehicle
 from safety.guard import Guard, GuardedSetpoint
 from safety.monitor import ABORT, RuntimeMonitor
@@ -311,8 +311,8 @@ class Session:
         return t
 
     def _send_at(self, sp: GuardedSetpoint, t: float) -> float | None:
-        """Send ``sp`` at session time ``t``, packed PACK_AHEAD_S before; return its deadline (None: stopped)."""
-        if self.scheduler.wait_until(t - PACK_AHEAD_S, spin=False) is None:
+        """Send ``sp`` at session time ``t``, packed where the spin starts; return its deadline (None: stopped)."""
+        if self.scheduler.wait_until(t, spin=False) is None:
             return None
         return self.client.send_setpoint(sp.pos, sp.vel, sp.acc, sp.yaw, time_boot_ms=int(round(t * 1000.0)),
                                          at=lambda: self.scheduler.wait_until(t))

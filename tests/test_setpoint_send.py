@@ -1,8 +1,9 @@
 """A setpoint packed ahead of its deadline (``MavlinkClient.send_setpoint(at=...)``), over real UDP to a raw socket.
 
-The session packs each frame 2 ms before its deadline (hil.scheduler.PACK_AHEAD_S) with the link held and
-only ``sendto`` follows the spin; nothing else may take its sequence number or
-a later signing timestamp meanwhile, and a stopped wait sends nothing.
+The session packs each frame where the spin starts, 2 ms before its deadline
+(hil.scheduler.SPIN_S), with the link held, and only ``sendto`` follows the
+spin; nothing else may take its sequence number or a later signing timestamp
+meanwhile, and a stopped wait sends nothing.
 """
 
 from __future__ import annotations
