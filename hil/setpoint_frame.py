@@ -13,8 +13,7 @@ from __future__ import annotations
 from typing import Any, Callable
 
 from firmware_model.wire import frames, mavlink
-
-Vec3 = tuple[float, float, float]
+from hil.vehicle import Vec3
 
 
 def setpoint_message(mav: Any, target_system: int, pos: Vec3, vel: Vec3 | None, acc: Vec3 | None, yaw: float,
