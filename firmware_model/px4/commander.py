@@ -21,6 +21,10 @@ PX4 behaviour reproduced (Commander.cpp, navigator, mavlink_receiver.cpp):
   TAKEOFF_REACHED_M;
 - AUTO.LAND descends at LAND_SPEED_MPS and disarms COM_DISARM_LAND s after
   touchdown; a vehicle armed but never flown disarms after COM_DISARM_PRFLT;
+  Land without a valid local position is PX4's Descend (its failsafe fallback,
+  FlightTaskDescend): no position to go to, so it brakes on the velocity
+  estimate and descends at LAND_SPEED_MPS on vertical speed, never on a
+  dead-reckoned height that drifts with the estimate's velocity error;
 - offboard stream loss longer than COM_OF_LOSS_T triggers COM_OBL_RC_ACT
   (0 Position, shown as POSCTL; 4 Land; 5 Hold). Position mode needs RC
   sticks: without RC (the emulator has none) PX4's failsafe falls back to
@@ -51,6 +55,7 @@ LAND_SPEED_MPS = 0.4  # m/s descent; PX4 MPC_LAND_SPEED 0.7, slowed for the same
 TAKEOFF_REACHED_M = 0.05  # m from the takeoff altitude: "reached", then Hold (PX4 uses the altitude acceptance radius)
 ORIGIN_AMSL_M = PX4_SITL_HOME.alt_m  # m AMSL of the lab frame's z = 0 unless the profile's [geo] origin says
 OFFBOARD_TAKEOFF_M = 0.1  # m above the ground a setpoint must ask for before a landed vehicle spins up and leaves
+DESCEND_LEAD_M = 0.1  # m: in Descend the height target is this far below the estimate (a speed, not a place)
 POS_FS_DELAY_S = 1.0  # s without position estimate in the air before the Land failsafe (PX4 COM_POS_FS_DELAY)
 YAW_RATE_MAX = math.radians(200.0)  # rad/s, PX4 MC_YAWRATE_MAX default
 VEL_CARROT_MAX_M = 0.5  # m, how far a velocity-only setpoint's integrated position may lead the estimate
@@ -110,6 +115,7 @@ class Commander:
         self._takeoff_z = home[2]
         self._climb_z = home[2]
         self._land_z = home[2]
+        self._descending = False  # Land without a local position: Descend (told once)
         self._carrot: Vec3 | None = None
         self._yaw_sp = yaw
         self._yaw_out = yaw
@@ -225,6 +231,7 @@ class Commander:
         elif mode is FlightMode.LAND:
             self._land_z = est.pos[2]
             self._hold = (est.pos, est.yaw)
+            self._descending = False
         elif mode is FlightMode.OFFBOARD:
             self._yaw_sp = est.yaw
             self._carrot = None
@@ -321,10 +328,26 @@ class Commander:
             if landed:
                 return ground
             (hx, hy, _), yaw = self._hold
-            floor = self.home[2] - 0.5  # below the floor, so the controller pushes down until touchdown
-            self._land_z = max(floor, self._land_z - LAND_SPEED_MPS * dt)
+            if est.valid:
+                floor = self.home[2] - 0.5  # below the floor, so the controller pushes down until touchdown
+                self._land_z = max(floor, self._land_z - LAND_SPEED_MPS * dt)
+            else:
+                hx, hy = self._descend(est)
             return Target(pos=(hx, hy, self._land_z), vel=(0.0, 0.0, -LAND_SPEED_MPS), yaw=yaw)
         return self._offboard_target(dt, est, landed, ground)
+
+    def _descend(self, est: Estimate) -> tuple[float, float]:
+        """Turn Land into Descend while the estimate is invalid; return the horizontal target (the estimate's own).
+
+        The targets follow the estimate, so the controllers see no position error to fly to and
+        act on the velocity estimate alone: the estimate's velocity error (a stale fix, dead-reckoned)
+        makes the vehicle drift by that error, not climb away from the floor.
+        """
+        if not self._descending:
+            self._descending = True
+            self._say(4, "Failsafe: no local position: Descend")
+        self._land_z = est.pos[2] - DESCEND_LEAD_M  # no floor: a drifting estimate may read below it
+        return est.pos[0], est.pos[1]
 
     def _airborne_target(self, pos: Vec3) -> bool:
         return pos[2] > self.home[2] + OFFBOARD_TAKEOFF_M
