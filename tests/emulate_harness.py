@@ -134,10 +134,14 @@ def wait_for(conn, predicate, msg_type: str, timeout: float):
 
 
 def set_mode(conn, mode) -> int | None:
-    """Request a px4.FlightMode with MAV_CMD_DO_SET_MODE; return the ACK result."""
+    """Request a px4.FlightMode with MAV_CMD_DO_SET_MODE, retried as MAVSDK does; return the ACK result.
+
+    A lost ACK (a starved test process whose socket buffer overflowed) is a retry, not a failure;
+    the vehicle answers a repeated request for the active mode with ACCEPTED and does nothing new.
+    """
     main, sub = mode.value
-    return command(conn, mavutil.mavlink.MAV_CMD_DO_SET_MODE, mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                   int(main), int(sub))
+    return command_with_retries(conn, mavutil.mavlink.MAV_CMD_DO_SET_MODE,
+                                mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(main), int(sub), timeout=1.0)
 
 
 def send_setpoint(conn, n: float, e: float, d: float, type_mask: int = 2552, frame: int = 1, yaw: float = 0.0,
