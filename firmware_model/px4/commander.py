@@ -23,8 +23,10 @@ PX4 behaviour reproduced (Commander.cpp, navigator, mavlink_receiver.cpp):
   touchdown; a vehicle armed but never flown disarms after COM_DISARM_PRFLT;
   Land without a valid local position is PX4's Descend (its failsafe fallback,
   FlightTaskDescend): no position to go to, so it brakes on the velocity
-  estimate and descends at LAND_SPEED_MPS on vertical speed, never on a
-  dead-reckoned height that drifts with the estimate's velocity error;
+  estimate and descends on vertical speed (a target DESCEND_LEAD_M below the
+  estimate with LAND_SPEED_MPS feedforward: about 0.16 m/s with pid, 0.57 m/s
+  with lee), never to a dead-reckoned height that drifts with the estimate's
+  velocity error;
 - offboard stream loss longer than COM_OF_LOSS_T triggers COM_OBL_RC_ACT
   (0 Position, shown as POSCTL; 4 Land; 5 Hold). Position mode needs RC
   sticks: without RC (the emulator has none) PX4's failsafe falls back to
