@@ -285,7 +285,7 @@ def bench_baseline(seconds: float, bodies: int, rate: float, port: int = ZPORT) 
 def bench_bridge_process(seconds: float, rate: float, dispatch: str) -> Run:
     """`hil bridge` as a child: put -> ODOMETRY datagram, one body."""
     from firmware_model.wire.zenoh_session import loopback_config_text
-    from hil.child_process import spawn_bridge
+    from hil.fly.children import spawn_bridge
 
     port = ZPORT + (1 if dispatch == "callback" else 2)
     with tempfile.TemporaryDirectory() as tmp:

@@ -60,6 +60,7 @@ def run_speed(speed: float, seconds: float) -> dict[str, float]:
 
     sys.path.insert(0, os.path.join(ROOT, "tests"))
     from emulate_harness import command, connect, send_setpoint, set_mode, start_emulator
+
     from firmware_model.wire.px4 import FlightMode
 
     M = mavutil.mavlink

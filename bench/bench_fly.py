@@ -3,9 +3,9 @@
 Four 30 Hz setpoint sessions of ``--seconds`` each (default 60) over real UDP
 on loopback, one after the other:
 
-- **kickflight**: `hil.mavlink_client.MavlinkClient` (receive thread, 1 Hz
+- **kickflight**: `hil.vehicle.client.MavlinkClient` (receive thread, 1 Hz
   GCS heartbeat, tlog recording, signing off) paced by
-  `hil.scheduler.Scheduler` on absolute deadlines, exactly as a session
+  `hil.session.scheduler.Scheduler` on absolute deadlines, exactly as a session
   streams (``Session._send_at``): sleep until the spin would start (``SPIN_S``,
   2 ms before the deadline), encode and pack the frame holding the link, spin
   to the deadline (yielding the GIL but for the last ``HOLD_S``, 0.25 ms), sendto;
@@ -114,8 +114,8 @@ def _stamp_writes(client) -> list[float]:
 
 def _session(paced: str, seconds: float) -> dict[str, float]:
     """Run one setpoint session against a fresh vehicle process; return its figures."""
-    from hil.mavlink_client import MavlinkClient
-    from hil.scheduler import SPIN_S, Scheduler, SessionClock
+    from hil.session.scheduler import SPIN_S, Scheduler, SessionClock
+    from hil.vehicle.client import MavlinkClient
 
     ctx = mp.get_context("spawn")
     recv_end, send_end = ctx.Pipe(duplex=False)
@@ -140,7 +140,7 @@ def _session(paced: str, seconds: float) -> dict[str, float]:
         base = time.monotonic() + 0.1
         for k in range(n):
             t = t0 + k / FPS
-            if paced == "kickflight":  # as hil.session.Session._send_at: packed ahead, out at the deadline
+            if paced == "kickflight":  # as hil.session.session.Session._send_at: packed ahead, out at the deadline
                 def at(t=t):
                     d = sched.wait_until(t)
                     woke.append(time.monotonic() - d)

@@ -21,8 +21,8 @@ import time
 
 import numpy as np
 
-from hil import dtw
-from hil.metrics import lag
+from hil.scoring import dtw
+from hil.scoring.metrics import lag
 from trajectories import dataset
 
 CONTROLLERS = ("pid", "mellinger", "lee")
@@ -42,13 +42,13 @@ def generated(trial_id: str, seed: int):
 
 
 def fly(traj, profile, controller: str, mode: str, iterations: int):
-    """Return (scores dict, plan) of one mode; learned runs `hil.learn` first."""
-    from hil.plan import build_plan
-    from hil.simulate import simulate_plan
+    """Return (scores dict, plan) of one mode; learned runs `hil.batch.learn` first."""
+    from hil.batch.simulate import simulate_plan
+    from hil.replay.plan import build_plan
 
     correction = None
     if mode == "learned":
-        from hil.learn import learn_emulator
+        from hil.batch.learn import learn_emulator
 
         correction = learn_emulator(traj, profile, controller, iterations).correction.delta
     plan = build_plan(traj, profile, mode != "position", controller, correction=correction)

@@ -64,7 +64,7 @@ def pytest_collection_modifyitems(config, items):
     real-time Crazyflie session, 40-70 s) do not queue behind each other on one worker.
 
     Two flights may then run at once: ages are measured on the vehicle's clock as observed
-    (hil.scheduler.SessionClock.observed_at), so a sped-up emulator starved by the other worker is not
+    (hil.session.scheduler.SessionClock.observed_at), so a sped-up emulator starved by the other worker is not
     stale. Not beside a test marked ``solo`` (fixture ``_flight_slot``), whose assertions measure the flight
     against a reference. The flights on the mocap bridge (marker ``bridge``) are another matter: the bridge
     is a process in the vehicle's control loop that a sped-up vehicle does not wait for, so a starved bridge

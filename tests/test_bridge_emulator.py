@@ -21,7 +21,7 @@ from firmware_model.wire.frames import ned_to_zup  # noqa: E402
 from firmware_model.wire.ports import ports  # noqa: E402
 from firmware_model.wire.px4 import FlightMode  # noqa: E402
 from firmware_model.wire.zenoh_session import loopback_config_text  # noqa: E402
-from hil.child_process import spawn_bridge  # noqa: E402
+from hil.fly.children import spawn_bridge  # noqa: E402
 
 pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
 

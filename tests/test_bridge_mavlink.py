@@ -15,11 +15,15 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
 
-from firmware_model.wire.frames import quat_zup_to_ned, yaw_zup_to_ned, zup_to_ned  # noqa: E402
+from firmware_model.wire.frames import (  # noqa: E402
+    euler_zyx,  # noqa: E402
+    quat_zup_to_ned,
+    yaw_zup_to_ned,
+    zup_to_ned,
+)
 from firmware_model.wire.ports import ports  # noqa: E402
 from firmware_model.wire.zenoh_session import open_session  # noqa: E402
 from mocap_bridge.bridge import Bridge, Route  # noqa: E402
-from firmware_model.wire.frames import euler_zyx  # noqa: E402
 
 pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
 

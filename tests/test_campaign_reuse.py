@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from firmware_model.crazyflie import settle, simulator
+from firmware_model.crazyflie import simulator
 from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import crazyflie2
 
@@ -20,14 +20,14 @@ def _fly(controller, gains=None, estimate=None):
 def settles(monkeypatch):
     """Count the settles actually flown (not taken from the remembered ones)."""
     flown = []
-    real = settle._fly
+    real = simulator._fly
 
     def counting(*args):
         flown.append(args[0].controller)
         return real(*args)
 
-    monkeypatch.setattr(settle, "_fly", counting)
-    monkeypatch.setattr(settle, "_SETTLED", type(settle._SETTLED)())
+    monkeypatch.setattr(simulator, "_fly", counting)
+    monkeypatch.setattr(simulator, "_SETTLED", type(simulator._SETTLED)())
     return flown
 
 
@@ -45,7 +45,7 @@ def test_other_gains_or_controllers_settle_afresh_and_fly_differently(settles):
     _fly("mellinger")
     assert settles == ["pid", "pid", "mellinger"]
     assert soft[0] != base[0]
-    settle._SETTLED.clear()
+    simulator._SETTLED.clear()
     assert _fly("pid", gains={"CF_PID_Z_KP": 1.0}) == soft  # the fresh settle of those gains: the same track
 
 

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-import hil.simulate
+import hil.batch.simulate
 from hil.cli import main
 from trajectories.errors import FlightAborted
 
@@ -48,21 +48,21 @@ def test_campaign_writes_the_papers_tables_summary_and_run_directories(tmp_path,
 def test_campaign_run_in_a_worker_equals_the_same_run_in_process(tmp_path):
     out = tmp_path / "camp"
     assert main(["campaign", "S9-T2", "S2-T5", "--controllers", "mellinger", "--jobs", "2", "--out", str(out)]) == 0
-    spec = hil.simulate.prepare("S9-T2", "mellinger", False, None)
-    direct = hil.simulate.run(spec, tmp_path / "direct", plots=False).metrics
+    spec = hil.batch.simulate.prepare("S9-T2", "mellinger", False, None)
+    direct = hil.batch.simulate.run(spec, tmp_path / "direct", plots=False).metrics
     worker = json.loads((out / "S9-T2-mellinger" / "metrics.json").read_text())
     assert worker["mse"] == direct.mse and worker["dtw"] == direct.dtw
 
 
 def test_a_failing_run_is_reported_and_the_campaign_exits_non_zero(tmp_path, capsys, monkeypatch):
-    real_run = hil.simulate.run
+    real_run = hil.batch.simulate.run
 
     def flaky(spec, out_dir, plots=True):
         if spec.trajectory.id == "S2-T5" and spec.controller == "pid":
             raise FlightAborted("vehicle lost (injected by the test)")
         return real_run(spec, out_dir, plots=False)
 
-    monkeypatch.setattr(hil.simulate, "run", flaky)
+    monkeypatch.setattr(hil.batch.simulate, "run", flaky)
     out = tmp_path / "camp"
     rc = main(["campaign", *TRIALS, "--controllers", "pid", "--jobs", "1", "--out", str(out)])
     cap = capsys.readouterr()

@@ -8,7 +8,7 @@ from firmware_model.crazyflie.controllers import CONTROLLERS, _registry, lee, me
 from firmware_model.crazyflie.gains import Gain
 from firmware_model.options import Controller, MocapMode
 from hil.cli import build_parser
-from hil.plan import RunMode
+from hil.replay.plan import RunMode
 from safety.profile import ACTIONS, FailsafeAction
 from trajectories.errors import InputError, parse_choice, values
 

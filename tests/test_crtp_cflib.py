@@ -6,7 +6,6 @@ import os
 import time
 
 import pytest
-
 from crtp_support import connect, crtp_server
 
 pytestmark = pytest.mark.integration

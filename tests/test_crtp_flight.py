@@ -5,7 +5,6 @@ from __future__ import annotations
 import time
 
 import pytest
-
 from crtp_support import connect, crtp_server
 
 pytestmark = pytest.mark.integration

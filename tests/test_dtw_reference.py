@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from hil import dtw
+from hil.scoring import dtw
 
 
 def brute_force(a, b):
@@ -70,7 +70,7 @@ def test_non_finite_series_is_refused():
 @pytest.mark.parametrize("n,m,seed", [(1, 1, 0), (1, 9, 1), (9, 1, 2), (57, 23, 3), (300, 310, 4), (900, 880, 5)])
 def test_compiled_distance_equals_dtaidistance_bit_for_bit(n, m, seed):
     # campaign tables and tune results were made with dtaidistance's C kernel: the compiled one must not move a bit
-    from hil.dtw_compiled import distance
+    from hil.scoring.dtw_compiled import distance
 
     rng = np.random.default_rng(seed)
     a, b = np.cumsum(rng.normal(size=n)) * 0.01, np.cumsum(rng.normal(size=m)) * 0.01
@@ -82,7 +82,7 @@ def test_compiled_distance_equals_dtaidistance_bit_for_bit(n, m, seed):
 
 def test_compiled_distance_fills_every_shape_of_matrix_right():
     # it fills the matrix by anti-diagonals: the ends of each diagonal are where a slip would hide
-    from hil.dtw_compiled import distance
+    from hil.scoring.dtw_compiled import distance
 
     rng = np.random.default_rng(11)
     for n, m in [(2, 2), (2, 3), (3, 2), *(tuple(int(v) for v in rng.integers(1, 30, 2)) for _ in range(150))]:

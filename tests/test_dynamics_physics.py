@@ -9,7 +9,15 @@ import pytest
 
 from firmware_model.crazyflie.dynamics import X_LANDED, X_PZ, X_QW, X_R1, X_SIZE, X_VZ, X_WX, X_WY, X_WZ, dynamics_step
 from firmware_model.crazyflie.mixer import (
-    CTL_MODE, CTL_PITCH, CTL_ROLL, CTL_SIZE, CTL_THRUST, CTL_YAW, cap, distribute, pwm_to_thrust,
+    CTL_MODE,
+    CTL_PITCH,
+    CTL_ROLL,
+    CTL_SIZE,
+    CTL_THRUST,
+    CTL_YAW,
+    cap,
+    distribute,
+    pwm_to_thrust,
 )
 from firmware_model.crazyflie.params import PWM_MAX, crazyflie2
 from firmware_model.crazyflie.simulator import Simulator

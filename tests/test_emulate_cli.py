@@ -13,9 +13,9 @@ import time
 import pytest
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink (see test_vehicle_signing)
+from emulate_harness import ROOT, command, connect, start_emulator, wait_for  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-from emulate_harness import ROOT, command, connect, start_emulator, wait_for  # noqa: E402
 from firmware_model.wire.ports import ports  # noqa: E402
 
 pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it

@@ -5,18 +5,14 @@ from __future__ import annotations
 import asyncio
 import csv
 import math
-import os
-import subprocess
-import sys
 
 import pytest
-
-from emulate_harness import ROOT, run_example_sped_up, start_emulator
-from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin, project
-
+from emulate_harness import run_example_sped_up, start_emulator
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.info import InfoAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin, project
 
 pytestmark = pytest.mark.integration
 LAB = GeoOrigin(52.0116, 4.3571, 1.5)  # a lab in Delft, 1.5 m above sea level

@@ -5,15 +5,10 @@ from __future__ import annotations
 import asyncio
 import csv
 import math
-import os
-import subprocess
-import sys
 import time
 
 import pytest
-
-from emulate_harness import ROOT, run_example_sped_up, start_emulator
-
+from emulate_harness import run_example_sped_up, start_emulator
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw

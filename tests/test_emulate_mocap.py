@@ -11,9 +11,9 @@ import time
 import pytest
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink (see test_vehicle_signing)
+from emulate_harness import command, connect, start_emulator, wait_for  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-from emulate_harness import command, connect, start_emulator, wait_for  # noqa: E402
 from firmware_model.wire.ports import ports  # noqa: E402
 from firmware_model.wire.zenoh_session import loopback_config_text, open_session  # noqa: E402
 

@@ -6,14 +6,13 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
+from hil.batch.executor import DaskExecutor, LocalExecutor, WorkerError, open_executor, parse_executor
+from hil.batch.tune_eval import TrialSet, evaluate_one
 from hil.cli import main
-from hil.executor import DaskExecutor, LocalExecutor, WorkerError, open_executor, parse_executor
-from hil.tune_eval import TrialSet, evaluate_one
 from trajectories.errors import InputError
 
 pytestmark = pytest.mark.integration

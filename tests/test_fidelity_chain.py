@@ -6,7 +6,16 @@ import numpy as np
 import pytest
 
 from firmware_model.crazyflie.commander import (
-    K_ARMED, K_HAVE_SP, K_SIZE, MODE_LEVEL, SP_AX, SP_MODE, SP_SIZE, SP_STAMP, SP_VX, effective_setpoint,
+    K_ARMED,
+    K_HAVE_SP,
+    K_SIZE,
+    MODE_LEVEL,
+    SP_AX,
+    SP_MODE,
+    SP_SIZE,
+    SP_STAMP,
+    SP_VX,
+    effective_setpoint,
 )
 from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import VARIANTS, crazyflie2, variant

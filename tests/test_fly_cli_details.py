@@ -7,7 +7,6 @@ import signal
 import subprocess
 
 import pytest
-
 from fly_support import ROOT, Running, env, hil
 
 pytestmark = pytest.mark.integration

@@ -7,7 +7,6 @@ import subprocess
 import sys
 
 import pytest
-
 from fly_support import roomy_profile
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]

@@ -8,9 +8,9 @@ import time
 from pathlib import Path
 
 import pytest
+from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, fly, hil
 
 from firmware_model.wire.ports import ports
-from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, fly, hil
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]  # starts processes: `make test-fast` skips it
 

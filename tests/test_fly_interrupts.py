@@ -8,9 +8,9 @@ import subprocess
 import time
 
 import pytest
+from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, flight_rows, hil, tlog_messages
 
 from firmware_model.wire.ports import ports
-from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, flight_rows, hil, tlog_messages
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]  # starts processes: `make test-fast` skips it
 

@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-
 from fly_support import fly, metrics
+
 from hil.cli import main
 from trajectories.csvio import write_csv
 from trajectories.trajectory import Trajectory

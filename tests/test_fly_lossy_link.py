@@ -10,10 +10,10 @@ from __future__ import annotations
 import subprocess
 
 import pytest
-
 from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, hil
-from hil.mavlink_client import ACK_TIMEOUT_S, ACK_TRIES
-from hil.outcome import Timeouts
+
+from hil.session.outcome import Timeouts
+from hil.vehicle.client import ACK_TIMEOUT_S, ACK_TRIES
 
 pytestmark = pytest.mark.integration
 
@@ -49,7 +49,7 @@ def test_arming_survives_three_lost_exchanges_in_a_row():
     os.environ["MAVLINK20"] = "1"
     from pymavlink.dialects.v20 import common as mavlink2
 
-    from hil.mavlink_client import MavlinkClient
+    from hil.vehicle.client import MavlinkClient
 
     vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     vehicle.bind(("127.0.0.1", 0))

@@ -6,8 +6,7 @@ import os
 import re
 
 import pytest
-
-from fly_support import TRIAL, assert_valid_run_dir, fly, flight_rows, roomy_profile
+from fly_support import TRIAL, assert_valid_run_dir, flight_rows, fly, roomy_profile
 from instances import flight_slot
 
 # starts processes: `make test-fast` skips it; on the mocap bridge: one such flight at a time, at 3x (conftest.py)
@@ -63,8 +62,9 @@ def test_fly_by_url_takes_the_hosts_zenoh_config(tmp_path, instance):
     # issue 14: fly with a real vehicle and --mocap zenoh could not be given a config (no TLS, no ACL possible)
     import subprocess
 
-    from firmware_model.wire.zenoh_session import loopback_config_text
     from fly_support import ROOT, Running, env, hil
+
+    from firmware_model.wire.zenoh_session import loopback_config_text
 
     port = 17600 + 2 * instance
     cfgs = {"emu": dict(listen=[f"tcp/127.0.0.1:{port}"]),

@@ -15,7 +15,6 @@ import threading
 import time
 
 import pytest
-
 from browser import PAGE_JS, chromium
 from fly_support import Running, hil, metrics, roomy_profile
 from instances import flight_slot, held_instance

@@ -7,7 +7,7 @@ import time
 import pytest
 
 from firmware_model.wire.vehicle_url import serial_device
-from hil.scheduler import Scheduler, SessionClock, jitter_stats
+from hil.session.scheduler import Scheduler, SessionClock, jitter_stats
 
 
 def _feed(clock: SessionClock, rate: float, seconds: float, hz: float = 100.0) -> float:

@@ -6,11 +6,10 @@ import os
 import subprocess
 
 import pytest
+from fly_support import ROOT, TRIAL, assert_valid_run_dir, env, flight_rows, fly, hil, metrics, tlog_messages
+from instances import flight_slot
 
 from firmware_model.wire.ports import ports
-
-from fly_support import ROOT, TRIAL, assert_valid_run_dir, env, fly, flight_rows, hil, metrics, tlog_messages
-from instances import flight_slot
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]  # starts processes: `make test-fast` skips it
 
@@ -20,7 +19,7 @@ MSE_FACTOR = 2.0
 
 
 def _simulate(trial: str, controller: str, feedforward: bool, out) -> dict:
-    from hil import simulate
+    from hil.batch import simulate
 
     spec = simulate.prepare(trial, controller, feedforward, None)
     return simulate.run(spec, out, plots=False).metrics.as_dict()

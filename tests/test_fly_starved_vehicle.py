@@ -15,14 +15,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from hil.dialect import dialect_for
-from hil.landing import Interrupts
-from hil.outcome import Stop
-from hil import scheduler
-from hil.plan import Plan
-from hil.scheduler import SessionClock
-from hil.session import Session
-from hil.vehicle import VehicleStatus
+from hil.replay.plan import Plan
+from hil.session import scheduler
+from hil.session.landing import Interrupts
+from hil.session.outcome import Stop
+from hil.session.scheduler import SessionClock
+from hil.session.session import Session
+from hil.vehicle.dialect import dialect_for
+from hil.vehicle.interface import VehicleStatus
 from safety.monitor import ABORT
 from safety.profile import load_profile
 
@@ -40,7 +40,7 @@ class _Msg:
 
 
 class _Vehicle:
-    """The part of hil.vehicle.Vehicle a session's receive hook and checks read."""
+    """The part of hil.vehicle.interface.Vehicle a session's receive hook and checks read."""
 
     url = "udpin:test"
 
@@ -81,12 +81,12 @@ def _speak(vehicle: _Vehicle, w0: float, w1: float, v0: float, estimate: bool = 
 def _flying(monkeypatch, stall_s: float) -> tuple[Session, _Vehicle, float]:
     """A session in the air whose vehicle has been heard for 1 host s, up to ``stall_s`` ago; return it and the last vehicle time.
 
-    The session clock's host time stands still at "now" from here on (``hil.scheduler``'s ``time.monotonic``
+    The session clock's host time stands still at "now" from here on (``hil.session.scheduler``'s ``time.monotonic``
     only): the ages the checks see are the ones the test sets, however long this process waits for a core.
     """
     session, vehicle = _session()
     now = time.monotonic()
-    monkeypatch.setattr("hil.scheduler.time", SimpleNamespace(monotonic=lambda: now, sleep=time.sleep))
+    monkeypatch.setattr("hil.session.scheduler.time", SimpleNamespace(monotonic=lambda: now, sleep=time.sleep))
     v = _speak(vehicle, now - stall_s - 1.0, now - stall_s - 0.5, 10.0)
     session._connect()  # the monitor starts: it hears the vehicle from here on
     session.clock.start()

@@ -10,7 +10,7 @@ import pytest
 from firmware_model.crazyflie.controllers import CONTROLLERS
 from firmware_model.crazyflie.firmware_params import FIRMWARE_PARAMS
 from hil.cli import main
-from hil.gains_file import load_gains, render_gains
+from hil.inputs.gains import load_gains, render_gains
 from trajectories.errors import InputError
 
 FIRMWARE_NAMES = {line.strip() for line in (Path(__file__).parent / "data" / "crazyflie_firmware_params.txt")

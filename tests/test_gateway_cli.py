@@ -7,7 +7,6 @@ import subprocess
 import sys
 
 import pytest
-
 from crtp_support import crtp_server
 
 pytestmark = pytest.mark.integration

@@ -8,7 +8,6 @@ import sys
 import time
 
 import pytest
-
 from crtp_support import crtp_server
 
 pytestmark = pytest.mark.integration

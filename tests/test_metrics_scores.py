@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from hil import dtw
-from hil.metrics import Flight, lag, mse, score
+from hil.scoring import dtw
+from hil.scoring.metrics import Flight, lag, mse, score
 
 FPS = 29.97
 

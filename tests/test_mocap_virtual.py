@@ -7,10 +7,9 @@ import time
 import pytest
 
 from firmware_model.crazyflie.virtual_mocap import VirtualMocap
-from firmware_model.wire.pose import encode_pose
 from firmware_model.wire.ports import ports
+from firmware_model.wire.pose import MalformedPose, encode_pose, parse_pose
 from firmware_model.wire.zenoh_session import loopback_config_text, open_session
-from firmware_model.wire.pose import MalformedPose, parse_pose
 from trajectories.errors import InputError
 
 

@@ -12,7 +12,6 @@ import subprocess
 import sys
 
 import pytest
-
 from fly_support import ROOT, env
 
 pytestmark = pytest.mark.skipif(shutil.which("unshare") is None, reason="needs unshare(1) for a read-only mount")

@@ -7,10 +7,10 @@ import csv
 import numpy as np
 import pytest
 
-from hil import dtw
-from hil.metrics import Flight
-from hil.plots import PlotLabels, write_plots
-from hil.summary_plot import plot_summary
+from hil.rundir.plots import PlotLabels, write_plots
+from hil.rundir.summary_plot import plot_summary
+from hil.scoring import dtw
+from hil.scoring.metrics import Flight
 
 
 def _flight(n: int = 240) -> Flight:

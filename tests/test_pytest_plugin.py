@@ -6,11 +6,9 @@ import os
 import subprocess
 import sys
 import textwrap
-
 import time
 
 import pytest
-
 from fly_support import ROOT
 
 pytestmark = pytest.mark.integration
@@ -52,7 +50,7 @@ USER_TEST = textwrap.dedent('''
 def test_a_users_mavsdk_test_passes_against_the_fixture(tmp_path):
     (tmp_path / "test_user.py").write_text(USER_TEST)
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTEST_DISABLE_PLUGIN_AUTOLOAD="1")
-    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "hil.pytest_plugin", "-p", "no:cacheprovider",
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "hil.testing.plugin", "-p", "no:cacheprovider",
                         str(tmp_path / "test_user.py")], cwd=tmp_path, env=env, capture_output=True, text=True,
                        timeout=180)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from hil.cli import main
-from hil.rundir import FLIGHT_COLUMNS, RunWriter, read_flight_csv, render_report
+from hil.rundir.directory import FLIGHT_COLUMNS, RunWriter, read_flight_csv, render_report
 
 CONTRACT_KEYS = ["trajectory", "controller", "mode", "vehicle", "mse", "dtw", "samples", "duration_s", "lag_s",
                  "setpoint_rate_hz", "send_jitter_ms", "safety"]
@@ -73,7 +73,7 @@ def test_a_run_without_samples_still_writes_valid_metrics(tmp_path):
 WRITER = textwrap.dedent(
     """
     import sys, time
-    from hil.rundir import RunWriter
+    from hil.rundir.directory import RunWriter
     w = RunWriter(sys.argv[1], trajectory="S2-T4", controller="pid", mode="position", vehicle="emulated")
     start = time.monotonic()
     print(start, flush=True)

@@ -1,7 +1,7 @@
 """A setpoint packed ahead of its deadline (``MavlinkClient.send_setpoint(at=...)``), over real UDP to a raw socket.
 
 The session packs each frame where the spin starts, 2 ms before its deadline
-(hil.scheduler.SPIN_S), with the link held, and only ``sendto`` follows the
+(hil.session.scheduler.SPIN_S), with the link held, and only ``sendto`` follows the
 spin; nothing else may take its sequence number or a later signing timestamp
 meanwhile, and a stopped wait sends nothing.
 """
@@ -16,7 +16,7 @@ import time
 import pytest
 
 from firmware_model.wire.ports import ports
-from hil.mavlink_client import MavlinkClient
+from hil.vehicle.client import MavlinkClient
 
 pytestmark = pytest.mark.integration  # opens sockets: `make test-fast` skips it
 

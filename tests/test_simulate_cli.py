@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hil.cli import main
-from hil.rundir import read_flight_csv
+from hil.rundir.directory import read_flight_csv
 from trajectories import load_trajectory
 from trajectories.csvio import write_csv
 from trajectories.trajectory import Trajectory

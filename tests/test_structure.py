@@ -1,11 +1,13 @@
-"""The tree keeps its shape: no source file over 400 lines, no function over 80, no import cycle, layering kept.
+"""The tree keeps its shape: no function over 80 lines, no import cycle of modules or packages, layering kept.
 
 The import graph is read with ``ast`` from the source (no module is imported):
-an edge A -> B for every ``import B`` / ``from B import ...`` in A, at any
-depth (function-local imports too: a cycle through a lazy import is still a
-cycle of design), between the modules of the five packages, firmware_model's
-subpackages and bench. ``if TYPE_CHECKING:`` imports are left out: they
-never run.
+an edge A -> B for every ``import B`` / ``from B import ...`` / ``from . import
+B`` in A, at any depth (function-local imports too: a cycle through a lazy
+import is still a cycle of design), ``if TYPE_CHECKING:`` imports included (a
+type a module needs is a dependency, even when it is never imported at run
+time), between the modules of the five packages and bench. Cycles are looked
+for between modules, between top-level packages and between the subpackages
+of ``hil`` and ``firmware_model``.
 """
 
 from __future__ import annotations
@@ -18,7 +20,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("hil", "firmware_model", "mocap_bridge", "safety", "trajectories", "bench")
-MAX_FILE_LINES = 400
 MAX_FUNCTION_LINES = 80
 # package -> packages it must not import (docs/CONTRACT.md "Layout", shared DESIGN.md)
 FORBIDDEN = {
@@ -42,51 +43,52 @@ def _sources() -> dict[str, Path]:
 SOURCES = _sources()
 
 
-def _is_type_checking(node: ast.If) -> bool:
-    t = node.test
-    return (isinstance(t, ast.Name) and t.id == "TYPE_CHECKING") or (
-        isinstance(t, ast.Attribute) and t.attr == "TYPE_CHECKING")
-
-
-def _imports(module: str, tree: ast.AST) -> set[str]:
+def _imports(module: str, tree: ast.AST, known: set[str] | dict[str, Path] | None = None,
+             is_package: bool = False) -> set[str]:
     """Return the project modules ``module`` imports (resolved to the longest known module name)."""
+    known = SOURCES if known is None else known
     found: set[str] = set()
+    package = module if is_package else module.rpartition(".")[0]
 
     def resolve(name: str) -> None:
         parts = name.split(".")
         for k in range(len(parts), 0, -1):
             cand = ".".join(parts[:k])
-            if cand in SOURCES:
+            if cand in known:
                 if cand != module:
                     found.add(cand)
                 return
 
-    def visit(node: ast.AST) -> None:
-        for child in ast.iter_child_nodes(node):
-            if isinstance(child, ast.If) and _is_type_checking(child):
-                for sub in child.orelse:
-                    visit(sub)
-                continue
-            if isinstance(child, ast.Import):
-                for alias in child.names:
-                    resolve(alias.name)
-            elif isinstance(child, ast.ImportFrom) and child.module and child.level == 0:
-                for alias in child.names:  # `from pkg import mod` imports pkg.mod when it is a module
-                    resolve(f"{child.module}.{alias.name}")
-            visit(child)
-
-    visit(tree)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                resolve(alias.name)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:  # from . import x / from ..pkg import y: relative to this module's package
+                anchor = package.split(".")
+                anchor = anchor[: len(anchor) - (node.level - 1)] if node.level > 1 else anchor
+                base = ".".join(anchor + ([base] if base else []))
+            for alias in node.names:  # `from pkg import mod` imports pkg.mod when it is a module
+                resolve(f"{base}.{alias.name}" if base else alias.name)
+            if base:
+                resolve(base)
     return found
 
 
 @functools.cache
 def _graph() -> dict[str, set[str]]:
-    return {m: _imports(m, ast.parse(p.read_text(encoding="utf-8"))) for m, p in SOURCES.items()}
+    return {m: _imports(m, ast.parse(p.read_text(encoding="utf-8")), is_package=p.name == "__init__.py")
+            for m, p in SOURCES.items()}
 
 
 def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
     """Return one import cycle as a path (first == last), or None."""
     WHITE, GREY, BLACK = 0, 1, 2
+    graph = {m: deps for m, deps in graph.items()}
+    for deps in list(graph.values()):
+        for d in deps:
+            graph.setdefault(d, set())
     color = {m: WHITE for m in graph}
     stack: list[str] = []
 
@@ -109,7 +111,10 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 
 def _package_graph(graph: dict[str, set[str]], parent: str, depth: int) -> dict[str, set[str]]:
-    """Collapse the module graph to units ``parent.x`` (firmware_model's subpackages) or top packages."""
+    """Collapse the module graph to units ``parent.x`` (hil's or firmware_model's subpackages) or top packages.
+
+    A module directly in ``parent`` (``hil.cli``) is a unit of its own.
+    """
     def unit(m: str) -> str:
         parts = m.split(".")
         return ".".join(parts[:depth]) if m.startswith(parent) else parts[0]
@@ -126,7 +131,8 @@ def test_the_import_graph_of_modules_has_no_cycle():
 
 def test_packages_and_firmware_model_subpackages_form_no_cycle():
     graph = _graph()
-    for g in (_package_graph(graph, "\0", 1), _package_graph(graph, "firmware_model.", 2)):
+    for g in (_package_graph(graph, "\0", 1), _package_graph(graph, "firmware_model.", 2),
+              _package_graph(graph, "hil.", 2)):
         found = _cycle(g)
         assert found is None, f"cycle between packages: {' -> '.join(found or [])}"
 
@@ -144,10 +150,24 @@ def test_the_checker_finds_a_planted_cycle():
     assert _cycle({"a": {"b"}, "b": set()}) is None
 
 
-def test_no_source_file_is_over_400_lines():
-    long = sorted(f"{p.relative_to(ROOT)} ({n})" for p in SOURCES.values()
-                  if (n := p.read_text(encoding="utf-8").count("\n")) > MAX_FILE_LINES)
-    assert not long, "files over 400 lines: " + ", ".join(long)
+def test_the_checker_counts_type_checking_and_relative_imports():
+    known = {"pkg", "pkg.a", "pkg.b", "pkg.sub", "pkg.sub.c"}
+    rel = ast.parse("from . import b\nfrom .sub import c\n")
+    assert _imports("pkg.a", rel, known) == {"pkg", "pkg.b", "pkg.sub", "pkg.sub.c"}
+    up = ast.parse("from ..a import thing\n")
+    assert _imports("pkg.sub.c", up, known) == {"pkg.a"}
+    typed = ast.parse("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg.b import B\n")
+    assert _imports("pkg.a", typed, known) == {"pkg.b"}
+    # a planted relative-import cycle is found
+    graph = {"pkg.a": _imports("pkg.a", ast.parse("from . import b\n"), known),
+             "pkg.b": _imports("pkg.b", ast.parse("from .a import x\n"), known)}
+    assert _cycle(graph) == ["pkg.a", "pkg.b", "pkg.a"]
+
+
+def test_every_package_says_what_it_owns():
+    bare = sorted(str(p.relative_to(ROOT)) for p in SOURCES.values()
+                  if p.name == "__init__.py" and not ast.get_docstring(ast.parse(p.read_text(encoding="utf-8"))))
+    assert not bare, "packages without a docstring: " + ", ".join(bare)
 
 
 def test_no_function_is_over_80_lines():

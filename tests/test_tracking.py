@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hil.cli import main
-from hil.correction import Correction, read_correction, write_correction
+from hil.inputs.correction import Correction, read_correction, write_correction
 from safety.profile import DEFAULT_PROFILE, profile_from_mapping
 from trajectories import load_trajectory
 from trajectories.csvio import write_csv
@@ -33,7 +33,7 @@ def test_feedforward_beats_position_only_in_one_comparison(tmp_path):
 
 
 def test_feasible_reference_keeps_the_limits_and_stays_close():
-    from hil.tracking import feasible_limits
+    from hil.replay.tracking import feasible_limits
     from safety.feasible import feasible_reference
     from safety.placement import place
 
@@ -49,7 +49,7 @@ def test_feasible_reference_keeps_the_limits_and_stays_close():
 
 
 def test_learning_reduces_the_error_over_iterations():
-    from hil.learn import learn_emulator
+    from hil.batch.learn import learn_emulator
 
     r = learn_emulator(load_trajectory("S9-T2"), DEFAULT_PROFILE, "lee", 3)
     first, best = r.history[0], r.history[r.best]
@@ -122,7 +122,7 @@ def test_a_vehicle_leaving_the_fence_is_a_reported_breach_exit_1(tmp_path, capsy
 
 
 def test_floor_contact_is_counted():
-    from hil.simulate import watch
+    from hil.batch.simulate import watch
 
     prof = profile_from_mapping({})
     t = np.array([0.0, 0.1, 0.2])

@@ -9,9 +9,9 @@ import sys
 import numpy as np
 import pytest
 
+from hil.batch.tune_eval import TrialSet, evaluate
 from hil.cli import main
-from hil.gains_file import load_gains
-from hil.tune_eval import TrialSet, evaluate
+from hil.inputs.gains import load_gains
 
 TRIALS = ["S9-T2", "S7-T2"]
 

@@ -8,7 +8,12 @@ import struct
 import pytest
 
 from firmware_model.px4.commander import (
-    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_TEMPORARILY_REJECTED, Commander, Estimate, OffboardSetpoint,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    Commander,
+    Estimate,
+    OffboardSetpoint,
 )
 from firmware_model.px4.params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, decode, encode
 from firmware_model.wire.px4 import FlightMode

@@ -13,9 +13,9 @@ import os
 import pytest
 
 os.environ["MAVLINK20"] = "1"
+from emulate_harness import command, connect, send_setpoint, set_mode, start_emulator, wait_for  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-from emulate_harness import command, connect, send_setpoint, set_mode, start_emulator, wait_for  # noqa: E402
 from firmware_model.px4.commander import OffboardSetpoint  # noqa: E402
 from firmware_model.px4.core import CoreConfig, VehicleCore  # noqa: E402
 from firmware_model.px4.geofence import FenceBox, VehicleFence  # noqa: E402

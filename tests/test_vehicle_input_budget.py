@@ -13,9 +13,8 @@ import time
 import pytest
 
 os.environ["MAVLINK20"] = "1"
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
-
 from emulate_harness import start_emulator  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 M = mavlink2
 

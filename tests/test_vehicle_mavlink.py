@@ -8,10 +8,11 @@ import struct
 import time
 
 import pytest
+
 os.environ["MAVLINK20"] = "1"  # before pymavlink: a v1 mavutil would rebuild its codec (and drop signing) on the first v2 frame
+from emulate_harness import command, connect, send_setpoint, set_mode, start_emulator, wait_for
 from pymavlink import mavutil  # noqa: E402
 
-from emulate_harness import command, connect, send_setpoint, set_mode, start_emulator, wait_for
 from firmware_model.wire.px4 import FlightMode
 
 pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it

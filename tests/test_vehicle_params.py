@@ -14,13 +14,17 @@ import time
 import pytest
 
 os.environ["MAVLINK20"] = "1"
+from emulate_harness import connect, start_emulator  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-from emulate_harness import connect, start_emulator  # noqa: E402
 from firmware_model.crazyflie.controllers import CONTROLLERS  # noqa: E402
 from firmware_model.crazyflie.simulator import Simulator  # noqa: E402
 from firmware_model.px4.params import (  # noqa: E402
-    MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Param, ParamTable, gain_range,
+    MAV_PARAM_TYPE_INT32,
+    MAV_PARAM_TYPE_REAL32,
+    Param,
+    ParamTable,
+    gain_range,
 )
 
 M = mavutil.mavlink

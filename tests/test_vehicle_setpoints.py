@@ -10,8 +10,8 @@ import pytest
 os.environ["MAVLINK20"] = "1"  # before pymavlink (see test_vehicle_signing)
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from firmware_model.wire.mavlink import TYPEMASK_POSITION, TYPEMASK_POSITION_VELOCITY_ACCEL  # noqa: E402
 from firmware_model.px4.vehicle import Vehicle, VehicleConfig  # noqa: E402
+from firmware_model.wire.mavlink import TYPEMASK_POSITION, TYPEMASK_POSITION_VELOCITY_ACCEL  # noqa: E402
 
 pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
 

@@ -7,9 +7,8 @@ import os
 import pytest
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink: a v1 mavutil would rebuild its codec (and drop signing) on the first v2 frame
-from pymavlink import mavutil  # noqa: E402
-
 from emulate_harness import command, start_emulator, wait_ack, wait_for
+from pymavlink import mavutil  # noqa: E402
 
 pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
 
@@ -64,9 +63,8 @@ import socket  # noqa: E402
 import struct  # noqa: E402
 import time  # noqa: E402
 
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
-
 import pytest  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 
 def _raw(key: bytes | None, link_id: int, source_system: int = 245):

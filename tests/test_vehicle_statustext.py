@@ -8,12 +8,13 @@ import time
 import pytest
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink: a v1 mavutil would rebuild its codec on the first v2 frame
+from emulate_harness import start_emulator
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
-from emulate_harness import start_emulator
-from firmware_model.wire.statustext import CHUNK_LEN as STATUSTEXT_LEN, StatusTexts, statustext_chunks
-from hil.dialect import FlightMode
-from hil.mavlink_client import MavlinkClient
+from firmware_model.wire.statustext import CHUNK_LEN as STATUSTEXT_LEN
+from firmware_model.wire.statustext import StatusTexts, statustext_chunks
+from hil.vehicle.client import MavlinkClient
+from hil.vehicle.interface import FlightMode
 
 OFFBOARD_REFUSAL = "Switching to OFFBOARD denied: no offboard setpoint stream"  # 57 bytes: two chunks
 

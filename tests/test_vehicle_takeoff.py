@@ -9,11 +9,15 @@ import time
 import pytest
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink: a v1 mavutil would rebuild its codec on the first v2 frame
+from emulate_harness import command, connect, start_emulator, wait_for
 from pymavlink import mavutil  # noqa: E402
 
-from emulate_harness import command, connect, start_emulator, wait_for
 from firmware_model.px4.commander import (
-    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, ORIGIN_AMSL_M, Commander, Estimate,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    ORIGIN_AMSL_M,
+    Commander,
+    Estimate,
 )
 from firmware_model.wire.px4 import FlightMode
 

@@ -7,8 +7,8 @@ import pytest
 from firmware_model.wire import frames, mavlink, px4
 from firmware_model.wire.ports import ports
 from firmware_model.wire.vehicle_url import VehicleKind, parse_vehicle, serial_device
-from hil.dialect import FlightMode, Px4Dialect, dialect_for
-from hil.vehicle import VehicleStatus
+from hil.vehicle.dialect import Px4Dialect, dialect_for
+from hil.vehicle.interface import FlightMode, VehicleStatus
 from trajectories.errors import InputError
 
 

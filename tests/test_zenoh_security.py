@@ -15,12 +15,18 @@ import time
 from contextlib import contextmanager
 
 import pytest
+from zenoh_pki import make_pki
 
 from firmware_model.wire.zenoh_session import (
-    BRIDGE_CN, LOOPBACK_LISTEN, MOCAP_PUBLISHER_CN, loopback_config_text, make_config, open_session, secure_config_text,
+    BRIDGE_CN,
+    LOOPBACK_LISTEN,
+    MOCAP_PUBLISHER_CN,
+    loopback_config_text,
+    make_config,
+    open_session,
+    secure_config_text,
 )
 from mocap_bridge.bridge import Bridge, Route
-from zenoh_pki import make_pki
 
 HOST_CN = "kickflight-host"
 pytestmark = pytest.mark.integration

@@ -26,8 +26,23 @@ import math
 from numba import njit
 
 from firmware_model.crazyflie.params import (
-    P_ARM, P_DRAG_XY, P_DRAG_Z, P_FMAX, P_G, P_GAMMA, P_GROUND, P_IXX, P_IYY, P_IZZ, P_KF, P_MASS, P_TAU,
-    P_ALPHA_DOWN, P_ALPHA_DT, P_ALPHA_UP, P_TAU_DOWN,
+    P_ALPHA_DOWN,
+    P_ALPHA_DT,
+    P_ALPHA_UP,
+    P_ARM,
+    P_DRAG_XY,
+    P_DRAG_Z,
+    P_FMAX,
+    P_G,
+    P_GAMMA,
+    P_GROUND,
+    P_IXX,
+    P_IYY,
+    P_IZZ,
+    P_KF,
+    P_MASS,
+    P_TAU,
+    P_TAU_DOWN,
 )
 from firmware_model.crazyflie.rotation import quat_to_rotation
 

@@ -34,7 +34,18 @@ import numpy as np
 from numba import njit
 
 from firmware_model.crazyflie.commander import (
-    K_ARMED, K_HAVE_SP, K_TICK, K_VBAT, MODE_STOP, SP_AX, SP_MODE, SP_STAMP, SP_VX, SP_X, SP_YAW, effective_setpoint,
+    K_ARMED,
+    K_HAVE_SP,
+    K_TICK,
+    K_VBAT,
+    MODE_STOP,
+    SP_AX,
+    SP_MODE,
+    SP_STAMP,
+    SP_VX,
+    SP_X,
+    SP_YAW,
+    effective_setpoint,
 )
 from firmware_model.crazyflie.dynamics import X_PX, X_QX, X_QY, dynamics_step
 from firmware_model.crazyflie.estimate import estimate_update

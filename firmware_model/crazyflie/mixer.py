@@ -29,8 +29,22 @@ import numpy as np
 from numba import njit
 
 from firmware_model.crazyflie.params import (
-    P_ARM, P_FMIN, P_GAMMA, P_INV_P, P_INV_Q0, P_INV_Q1, P_INV_RP, P_INV_RP3, P_TMAX, P_V0, P_V1, P_V2, P_V3,
-    P_VBAT, PWM_BITS, PWM_MAX,
+    P_ARM,
+    P_FMIN,
+    P_GAMMA,
+    P_INV_P,
+    P_INV_Q0,
+    P_INV_Q1,
+    P_INV_RP,
+    P_INV_RP3,
+    P_TMAX,
+    P_V0,
+    P_V1,
+    P_V2,
+    P_V3,
+    P_VBAT,
+    PWM_BITS,
+    PWM_MAX,
 )
 
 # Control output layout (the firmware's control_t), shared by every controller.

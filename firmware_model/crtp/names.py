@@ -13,14 +13,30 @@ ControllerType (controller.h): 0 AutoSelect (the pid, as the firmware's default)
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any, Callable, Protocol
 
 from firmware_model.crtp import log as L
 from firmware_model.crtp import param as P
+from firmware_model.crtp.high_level import HighLevelCommander
 from firmware_model.crtp.param import ParamSpec
+from firmware_model.crtp.supervisor import Supervisor
 
-if TYPE_CHECKING:
-    from firmware_model.crtp.vehicle import CrtpVehicle
+
+class CrtpVehicle(Protocol):
+    """What the names bind to: the part of ``firmware_model.crtp.vehicle.CrtpVehicle`` a parameter or log reads."""
+
+    supervisor: Supervisor
+    high_level: HighLevelCommander
+    en_high_level: int
+    log_state: Any  # the latest state the log variables read
+    controller_type: Callable[[], int]
+    set_controller_type: Callable[[float], None]
+
+    def gain(self, controller: str, gain: str) -> float:
+        """Return the emulated ``gain`` of ``controller``."""
+
+    def set_gain(self, controller: str, gain: str, value: float) -> None:
+        """Set the emulated ``gain`` of ``controller``."""
 
 CONTROLLER_TYPES = {0: "pid", 1: "pid", 2: "mellinger", 5: "lee"}  # ControllerType -> model controller
 CONTROLLER_IDS = {"pid": 1, "mellinger": 2, "lee": 5}
@@ -52,13 +68,13 @@ _LEE = {"KR_x": "KR_XY", "KR_y": "KR_XY", "KR_z": "KR_Z", "KI_x": "KI_R_XY", "KI
         "Kpos_Ix": "KI_XY", "Kpos_Iy": "KI_XY", "Kpos_Iz": "KI_Z", "mass": "MASS"}
 
 
-def _gain(v: "CrtpVehicle", group: str, name: str, controller: str, gain: str, ctype: int = P.FLOAT,
+def _gain(v: CrtpVehicle, group: str, name: str, controller: str, gain: str, ctype: int = P.FLOAT,
           core: bool = False, persistent: bool = True) -> ParamSpec:
     return ParamSpec(group, name, ctype, lambda: v.gain(controller, gain),
                      lambda x: v.set_gain(controller, gain, x), core=core, persistent=persistent)
 
 
-def param_specs(v: "CrtpVehicle") -> list[ParamSpec]:
+def param_specs(v: CrtpVehicle) -> list[ParamSpec]:
     """Return every parameter of the emulated firmware, in TOC order."""
     specs = [_gain(v, g, n, "pid", m, P.UINT16 if n.startswith("thrust") else P.FLOAT) for g, n, m in _PID]
     specs += [_gain(v, "ctrlMel", n, "mellinger", f"CF_MEL_{m}", core=n in _MEL_CORE) for n, m in _MEL.items()]
@@ -85,7 +101,7 @@ def param_specs(v: "CrtpVehicle") -> list[ParamSpec]:
     return specs
 
 
-def log_vars(v: "CrtpVehicle") -> list[L.LogVar]:
+def log_vars(v: CrtpVehicle) -> list[L.LogVar]:
     """Return every log variable of the emulated firmware, in TOC order."""
     e = v.log_state
     out = [L.LogVar("stateEstimate", n, L.FLOAT, (lambda i=i: e.est[i]), core=True)

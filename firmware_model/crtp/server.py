@@ -21,8 +21,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from firmware_model.crazyflie.controllers import CONTROLLERS, get_controller
-from firmware_model.crazyflie.simulator import Simulator
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
+from firmware_model.crazyflie.simulator import Simulator
 from firmware_model.crtp.packet import Packet, decode, null_packet
 from firmware_model.crtp.vehicle import TICK_S, CrtpVehicle
 from trajectories.errors import InputError
@@ -97,7 +97,9 @@ class CrtpServer:
         self._slips = 0
         self._mocap = None
         if c.mocap == "zenoh":
-            from firmware_model.crazyflie.virtual_mocap import VirtualMocap  # zenoh loads a native library: only when asked
+            from firmware_model.crazyflie.virtual_mocap import (
+                VirtualMocap,  # zenoh loads a native library: only when asked
+            )
 
             self._mocap = VirtualMocap(f"cf{1 + c.instance}", c.zenoh_config, seed=c.seed)
 

@@ -23,8 +23,19 @@ from firmware_model.crtp.localization import Localization
 from firmware_model.crtp.log import LINK_TIMEOUT_S, LogService
 from firmware_model.crtp.names import CONTROLLER_IDS, CONTROLLER_TYPES, log_vars, param_specs
 from firmware_model.crtp.packet import (
-    MAX_DATA, PORT_CONSOLE, PORT_LINK, PORT_LOCALIZATION, PORT_LOG, PORT_MEM, PORT_PARAM, PORT_PLATFORM,
-    PORT_SETPOINT, PORT_SETPOINT_GENERIC, PORT_SETPOINT_HL, PORT_SUPERVISOR, Packet,
+    MAX_DATA,
+    PORT_CONSOLE,
+    PORT_LINK,
+    PORT_LOCALIZATION,
+    PORT_LOG,
+    PORT_MEM,
+    PORT_PARAM,
+    PORT_PLATFORM,
+    PORT_SETPOINT,
+    PORT_SETPOINT_GENERIC,
+    PORT_SETPOINT_HL,
+    PORT_SUPERVISOR,
+    Packet,
 )
 from firmware_model.crtp.param import ParamService
 from firmware_model.crtp.supervisor import WDT_TIMEOUT_S, WDT_WARNING_S, Supervisor

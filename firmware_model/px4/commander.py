@@ -44,7 +44,11 @@ from typing import Callable
 
 from firmware_model.px4.geo import PX4_SITL_HOME
 from firmware_model.wire.mavlink import (  # noqa: F401 (the commander's answers; tests import them from here)
-    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED, MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_UNSUPPORTED,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_RESULT_UNSUPPORTED,
 )
 from firmware_model.wire.px4 import FlightMode
 

@@ -17,9 +17,9 @@ from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.px4 import telemetry
 from firmware_model.px4.commander import OBL_ACTIONS, Commander, Estimate, OffboardSetpoint
+from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin
 from firmware_model.px4.geofence import GF_ACTION_DEFAULT, GF_ACTIONS, FenceBox, VehicleFence
 from firmware_model.px4.params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Param, ParamTable, one_of
-from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin
 from firmware_model.px4.stack import EmulatedCrazyflie, FlightStack
 from firmware_model.wire import mavlink
 from firmware_model.wire.frames import yaw_of_quat

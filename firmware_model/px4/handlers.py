@@ -35,11 +35,19 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from firmware_model.px4 import telemetry  # noqa: E402
 from firmware_model.px4.commander import OffboardSetpoint  # noqa: E402
-from firmware_model.px4.params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, decode, encode  # noqa: E402
+from firmware_model.px4.params import decode, encode  # noqa: E402
 from firmware_model.wire import frames, px4  # noqa: E402
 from firmware_model.wire.mavlink import (  # noqa: E402
-    FORCE_DISARM_MAGIC, MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, TYPEMASK_ACC_BITS,
-    TYPEMASK_FORCE_SET, TYPEMASK_POS_BITS, TYPEMASK_VEL_BITS, TYPEMASK_YAW_IGNORE, TYPEMASK_YAW_RATE_IGNORE,
+    FORCE_DISARM_MAGIC,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_UNSUPPORTED,
+    TYPEMASK_ACC_BITS,
+    TYPEMASK_FORCE_SET,
+    TYPEMASK_POS_BITS,
+    TYPEMASK_VEL_BITS,
+    TYPEMASK_YAW_IGNORE,
+    TYPEMASK_YAW_RATE_IGNORE,
 )
 from firmware_model.wire.statustext import CHUNK_LEN, statustext_chunks  # noqa: E402
 

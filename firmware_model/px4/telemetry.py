@@ -25,11 +25,13 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from firmware_model.wire import frames  # noqa: E402
 from firmware_model.px4.commander import (  # noqa: E402
-    MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_UNSUPPORTED,
 )
 from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin, global_position  # noqa: E402
+from firmware_model.wire import frames  # noqa: E402
 from firmware_model.wire.px4 import FlightMode  # noqa: E402
 
 M = mavlink2

@@ -33,16 +33,16 @@ from typing import Callable
 
 from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
+from firmware_model.options import Controller, MocapMode
 from firmware_model.px4 import telemetry
 from firmware_model.px4.core import CoreConfig, VehicleCore
 from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin
-from firmware_model.px4.handlers import MessageHandler
 from firmware_model.px4.geofence import FenceBox
+from firmware_model.px4.handlers import MessageHandler
 from firmware_model.px4.link import LinkFaults, MavlinkLink
 from firmware_model.px4.signing import SigningStreams
 from firmware_model.px4.stack import TICK_HZ, FlightStack
 from firmware_model.wire.ports import MAX_INSTANCE, ports
-from firmware_model.options import Controller, MocapMode
 from trajectories.errors import InputError, parse_choice
 
 COMMANDER_TICKS = 5  # commander + telemetry every 5 ms of vehicle time (200 Hz; PX4's commander runs ~100 Hz)
@@ -146,7 +146,9 @@ class Vehicle:
         self._pending = [deque() for _ in self.links]  # per link: messages read, not yet handled
         self._mocap = None
         if c.mocap is MocapMode.ZENOH and stack is None:
-            from firmware_model.crazyflie.virtual_mocap import VirtualMocap  # zenoh loads a native library: only when asked
+            from firmware_model.crazyflie.virtual_mocap import (
+                VirtualMocap,  # zenoh loads a native library: only when asked
+            )
 
             dropouts = [(c.estimate_dropout[0], sum(c.estimate_dropout))] if c.estimate_dropout else []
             self._mocap = VirtualMocap(f"cf{c.sysid}", c.zenoh_config, dropouts=dropouts, seed=c.seed,

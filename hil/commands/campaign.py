@@ -57,9 +57,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from hil import campaign
-    from hil.executor import parse_executor
-    from hil.gains_file import load_gains
+    from hil.batch import campaign
+    from hil.batch.executor import parse_executor
+    from hil.inputs.gains import load_gains
     from trajectories.dataset import bundled_ids
     from trajectories.errors import InputError
 

@@ -107,10 +107,10 @@ def _run_crtp(args: argparse.Namespace, params) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """Run `hil emulate`; return the exit code."""
-    from firmware_model.px4.link import LinkFaults
     from firmware_model.crazyflie.estimate import EstimateModel
     from firmware_model.crazyflie.params import crazyflie2
     from firmware_model.px4.geofence import FenceBox
+    from firmware_model.px4.link import LinkFaults
     from firmware_model.px4.signing import load_signing_key
     from firmware_model.px4.vehicle import Vehicle, VehicleConfig
     from safety.profile import load_profile
@@ -138,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
         stopping.append(signum)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    from hil.gains_file import load_gains
+    from hil.inputs.gains import load_gains
 
     gains = load_gains(args.gains)
     vehicle = Vehicle(config)

@@ -80,7 +80,7 @@ def _view_port(args: argparse.Namespace) -> int | None:
 
 def run(args: argparse.Namespace) -> int:
     """Run `hil fly`; return the exit code."""
-    from hil.flight import FlyOptions, fly
+    from hil.fly.flight import FlyOptions, fly
     from trajectories.errors import FlightAborted
 
     opts = FlyOptions(traj=args.traj, vehicle=args.vehicle, controller=args.controller, profile=args.profile,

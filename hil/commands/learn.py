@@ -31,9 +31,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run `hil learn`; return the exit code."""
-    from hil import simulate
-    from hil.correction import write_correction
-    from hil.learn import learn_emulator, learn_from_runs
+    from hil.batch import simulate
+    from hil.batch.learn import learn_emulator, learn_from_runs
+    from hil.inputs.correction import write_correction
     from trajectories.errors import InputError
 
     if args.iterations < 1 or args.iterations > 1000:

@@ -23,13 +23,13 @@ def run(args: argparse.Namespace) -> int:
     """Run `hil report`; return the exit code."""
     from pathlib import Path
 
-    from hil.rundir import PLOTS_DIR, REPORT_MD, render_report
+    from hil.rundir.directory import PLOTS_DIR, REPORT_MD, render_report
 
     metrics = render_report(args.dir)
     d = Path(args.dir)
     plots = sorted(p.name for p in (d / PLOTS_DIR).glob("*.png"))
     print(f"report: {d / REPORT_MD} ({metrics.trajectory} {metrics.controller}, {len(plots)} plots in {d / PLOTS_DIR})")
-    from hil.params_record import differences, read_params
+    from hil.rundir.params import differences, read_params
 
     params = read_params(d)
     if params is not None:

@@ -47,9 +47,8 @@ def default_out(trajectory_id: str, controller: str, feedforward: bool) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run `hil simulate`; return the exit code."""
-    from hil import simulate
-    from hil.gains_file import load_gains
-
+    from hil.batch import simulate
+    from hil.inputs.gains import load_gains
     from trajectories.errors import FlightAborted
 
     gains = load_gains(args.gains)

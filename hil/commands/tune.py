@@ -44,9 +44,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run `hil tune`; return the exit code."""
-    from hil.executor import parse_executor
-    from hil.tune import TuneConfig, run_tune
-    from hil.tune_report import write_outputs
+    from hil.batch.executor import parse_executor
+    from hil.batch.tune import TuneConfig, run_tune
+    from hil.batch.tune_report import write_outputs
     from trajectories.dataset import bundled_ids
     from trajectories.errors import InputError
 

@@ -1,6 +1,6 @@
 """The live view of a fly session in the browser (`hil fly --view`) and its replay (`hil view DIR`).
 
-    model.py   ViewModel: a hil.tap sink keeping every record, and the figures derived from them
+    model.py   ViewModel: a hil.fly.tap sink keeping every record, and the figures derived from them
     page.py    the Bokeh document: per-axis reference/setpoint/vehicle, lab box with the fence, status
     server.py  a Bokeh server on 127.0.0.1:P in a background thread; replay of a run directory
 

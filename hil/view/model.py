@@ -1,6 +1,6 @@
-"""What the view shows, kept apart from how: every hil.tap record, and the numbers derived from them.
+"""What the view shows, kept apart from how: every hil.fly.tap record, and the numbers derived from them.
 
-The model is a hil.tap sink (thread-safe, append-only per topic); each open
+The model is a hil.fly.tap sink (thread-safe, append-only per topic); each open
 browser page keeps its own read position (``since``), so several tabs, and
 a tab opened late, all see the whole session. ``status`` derives the health
 figures (link and mocap age and rate, armed/mode, failsafes) and the
@@ -29,7 +29,7 @@ class AxisFigures:
 
     rms_mm: float | None  # mm, root mean square of ref - meas
     last_mm: float | None  # mm, the newest row's error
-    lag_s: float | None  # s, hil.metrics.lag (+ = late), None before enough rows
+    lag_s: float | None  # s, hil.scoring.metrics.lag (+ = late), None before enough rows
 
 
 @dataclass(frozen=True)
@@ -53,7 +53,7 @@ class Status:
 
 
 class ViewModel:
-    """A hil.tap sink for the view; ``live`` False for a replay (ages against the last record)."""
+    """A hil.fly.tap sink for the view; ``live`` False for a replay (ages against the last record)."""
 
     def __init__(self, live: bool = True) -> None:
         self.live = live
@@ -136,7 +136,7 @@ class ViewModel:
 
     def tracking(self) -> dict[str, AxisFigures]:
         """Return the error and lag so far per axis, from the /flight rows."""
-        from hil.metrics import lag
+        from hil.scoring.metrics import lag
 
         rows = self.since("/flight", 0)
         out = {}

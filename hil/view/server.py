@@ -112,7 +112,7 @@ class ViewServer:
 
 def load_run(directory: str | Path) -> ViewModel:
     """Return a replay ViewModel of a run directory: session.mcap when there is one, else flight.csv."""
-    from hil.rundir import FLIGHT_CSV, read_flight_csv, read_metrics_json
+    from hil.rundir.directory import FLIGHT_CSV, read_flight_csv, read_metrics_json
 
     directory = Path(directory)
     if not directory.is_dir():
@@ -120,7 +120,7 @@ def load_run(directory: str | Path) -> ViewModel:
     model = ViewModel(live=False)
     mcap = directory / "session.mcap"
     if mcap.exists():
-        from hil.mcap_log import read_records
+        from hil.rundir.mcap_log import read_records
 
         for topic, wall, doc in read_records(mcap):
             model.record(topic, wall, doc)

@@ -12,7 +12,13 @@ from __future__ import annotations
 
 import math
 
-from trajectories.importers.track import DEFAULT_MIN_CONFIDENCE, LOW_CONFIDENCE_POLICIES, MAX_BRIDGE_S, resolve_scale, to_trajectory
+from trajectories.importers.track import (
+    DEFAULT_MIN_CONFIDENCE,
+    LOW_CONFIDENCE_POLICIES,
+    MAX_BRIDGE_S,
+    resolve_scale,
+    to_trajectory,
+)
 from trajectories.trajectory import Trajectory
 
 FORMATS = {

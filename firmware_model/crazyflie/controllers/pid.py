@@ -23,10 +23,32 @@ import sys
 from numba import njit
 
 from firmware_model.crazyflie import kernel
-from firmware_model.crazyflie.commander import MODE_LEVEL, MODE_STOP, SP_MODE, SP_X, SP_YAW, SP_Y, SP_Z
-from firmware_model.crazyflie.estimate import E_PX, E_PY, E_PZ, E_QW, E_QX, E_QY, E_QZ, E_VX, E_VY, E_VZ, E_WX, E_WY, E_WZ
+from firmware_model.crazyflie.commander import MODE_LEVEL, MODE_STOP, SP_MODE, SP_X, SP_Y, SP_YAW, SP_Z
+from firmware_model.crazyflie.estimate import (
+    E_PX,
+    E_PY,
+    E_PZ,
+    E_QW,
+    E_QX,
+    E_QY,
+    E_QZ,
+    E_VX,
+    E_VY,
+    E_VZ,
+    E_WX,
+    E_WY,
+    E_WZ,
+)
 from firmware_model.crazyflie.gains import Gain
-from firmware_model.crazyflie.mixer import CTL_MODE, CTL_PITCH, CTL_ROLL, CTL_THRUST, CTL_YAW, MODE_LEGACY, saturate_int16
+from firmware_model.crazyflie.mixer import (
+    CTL_MODE,
+    CTL_PITCH,
+    CTL_ROLL,
+    CTL_THRUST,
+    CTL_YAW,
+    MODE_LEGACY,
+    saturate_int16,
+)
 
 NAME = "pid"
 USES_FEEDFORWARD = False

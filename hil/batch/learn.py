@@ -1,0 +1,158 @@
+"""Iterative learning control on the setpoint corrections (`hil learn`).
+
+A replay is repeated: the same trajectory, the same vehicle. What went wrong
+in run j is known in full afterwards, so run j+1 can send corrected setpoints
+(Bristow, Tharayil & Alleyne 2006, "A survey of iterative learning control"):
+
+    c_{j+1} = (u_j - u_ff) + GAIN * H^+ (r - y_j)
+
+with r the feasible reference (`safety.feasible`), y_j the measured path of
+run j, u_ff the feedforward command (`hil.replay.tracking.command`), u_j the
+setpoints the guard actually passed in run j (so a correction the guard cut
+is not wound up further), and H^+ the regularised inverse of the identified
+response model (`hil.replay.delay`), smoothed ``SMOOTH`` times more than the
+feedforward's (the learning filter: model-inversion ILC converges in a few
+iterations where the model is right and is damped where it is not). Learning
+is toward the feasible reference, not the raw ankle path: a correction that
+asks the vehicle for more than it can fly is exactly what ILC must not learn.
+
+On the emulator, ``learn_emulator`` runs the iterations in-process and keeps
+the correction of the best iteration (MSE against the ankle path, x + z):
+ILC on a nonlinear loop is not monotone on every trial, and a lab should not
+fly a worse correction than one it already saw. With recorded run
+directories (``learn_from_runs``), each run's error updates the correction it
+flew with (its ``correction.csv``, or none); several runs are averaged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from hil.inputs.correction import Correction, read_correction
+from hil.replay.delay import AXES, AXIS_INDEX
+from hil.replay.plan import Plan, build_plan
+from hil.replay.tracking import MU, command, invert
+from trajectories.errors import InputError
+
+GAIN = 0.5  # learning gain: half the model-predicted correction per iteration (robust to a 2x model error)
+SMOOTH = 3.0  # the learning filter's smoothness penalty, relative to the feedforward's MU
+
+
+@dataclass(frozen=True)
+class Iteration:
+    """One learning iteration: scores against the ankle path."""
+
+    index: int  # 0 = feedforward without correction
+    mse_x: float  # m^2
+    mse_z: float  # m^2
+    guard_shift_m: float  # m, farthest the guard moved a setpoint
+
+
+@dataclass(frozen=True, eq=False)
+class LearnResult:
+    """The learned correction and how learning went."""
+
+    correction: Correction
+    history: tuple[Iteration, ...]  # empty when learned from runs
+    best: int  # index of the iteration whose correction is kept (-1: from runs)
+
+
+def _update(plan: Plan, sent: np.ndarray, meas: np.ndarray) -> np.ndarray:
+    """Return the next correction from the setpoints ``sent`` and the positions ``meas`` of one run of ``plan``."""
+    base = command(plan.t, plan.feasible.pos, plan.model).pos
+    corr = np.asarray(sent, dtype=np.float64) - base
+    corr[:, 1] = 0.0
+    m = plan.model.resample(float(np.median(np.diff(plan.t))))
+    for a in AXES:
+        k = AXIS_INDEX[a]
+        corr[:, k] += GAIN * invert(m.taps[a], plan.feasible.pos[:, k] - meas[:, k], MU[a] * SMOOTH)
+    return corr
+
+
+def learn_emulator(traj: Any, profile: Any, controller: str, iterations: int, progress: Any = None) -> LearnResult:
+    """Return the correction learned over ``iterations`` in-process runs (plus the uncorrected one)."""
+    from firmware_model.crazyflie.simulator import simulate_track
+    from hil.batch.simulate import estimate_model, vehicle_params
+    from safety.guard import Guard
+
+    plan = build_plan(traj, profile, True, controller)
+    params = vehicle_params(profile)
+    estimate = estimate_model(profile)
+    corr = np.zeros_like(plan.ref)
+    history: list[Iteration] = []
+    best_k, best_score, best_corr = 0, np.inf, corr
+    for j in range(iterations + 1):
+        cmd = command(plan.t, plan.feasible.pos, plan.model, correction=corr)
+        g = Guard(profile).apply_path(plan.t, cmd.pos, cmd.vel, cmd.acc)  # as guarded_path does for a Plan
+        y = simulate_track(params, controller, g.t, g.pos, vel=g.vel, acc=g.acc, estimate=estimate).pos
+        it = Iteration(j, float(np.mean((y[:, 0] - plan.ref[:, 0]) ** 2)),
+                       float(np.mean((y[:, 2] - plan.ref[:, 2]) ** 2)), float(g.stats.max_shift_m))
+        history.append(it)
+        if progress is not None:
+            progress(it)
+        if it.mse_x + it.mse_z < best_score:
+            best_k, best_score, best_corr = j, it.mse_x + it.mse_z, corr
+        corr = _update(plan, g.pos, y)
+    c = Correction(traj.id, controller, plan.t.copy(), best_corr.copy())
+    return LearnResult(c, tuple(history), best_k)
+
+
+def learn_from_runs(traj: Any, profile: Any, controller: str, runs: Sequence[str | Path]) -> LearnResult:
+    """Return the correction learned from recorded run directories of ``traj`` flown by ``controller``."""
+    import json
+
+    from hil.inputs.correction import check_fits
+    from hil.rundir.directory import CORRECTION_CSV, FLIGHT_CSV, METRICS_JSON, read_flight_csv
+
+    plan = build_plan(traj, profile, True, controller)
+    updates = []
+    for r in runs:
+        d = Path(r)
+        try:
+            meta = json.loads((d / METRICS_JSON).read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{d / METRICS_JSON}: cannot read the run's metrics: {exc}") from None
+        for key, want in (("trajectory", traj.id), ("controller", controller)):
+            if meta.get(key) != want:
+                raise InputError(f"{d / METRICS_JSON}: {key} is {meta.get(key)!r}, learning for {want!r}")
+        flight = read_flight_csv(d / FLIGHT_CSV)
+        if flight.n != plan.t.shape[0]:
+            raise InputError(f"{d / FLIGHT_CSV}: {flight.n} rows, the trajectory has {plan.t.shape[0]} setpoints "
+                             f"(an aborted run cannot be learned from)")
+        flown = np.zeros_like(plan.ref)
+        if (d / CORRECTION_CSV).exists():
+            flown = check_fits(read_correction(d / CORRECTION_CSV), traj.id, controller, plan.t)
+        sent = command(plan.t, plan.feasible.pos, plan.model, correction=flown).pos
+        updates.append(_update(plan, sent, np.asarray(flight.meas)))
+    corr = np.mean(updates, axis=0)
+    return LearnResult(Correction(traj.id, controller, plan.t.copy(), corr), (), -1)
+
+
+def identify_run(directory: str | Path) -> Any:
+    """Return the `hil.replay.delay.ResponseModel` of a recorded run directory (flight.csv reference -> measured).
+
+    InputError naming the file when the run is unusable (unreadable, too short, non-finite).
+    """
+    import json
+
+    from hil.replay.delay import MODEL_S, identify_series
+    from hil.rundir.directory import FLIGHT_CSV, METRICS_JSON, read_flight_csv
+
+    d = Path(directory)
+    flight = read_flight_csv(d / FLIGHT_CSV)
+    try:
+        meta = json.loads((d / METRICS_JSON).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{d / METRICS_JSON}: cannot read the run's metrics: {exc}") from None
+    need = int(4 * MODEL_S * 30)
+    if flight.n < need:
+        raise InputError(f"{d / FLIGHT_CSV}: {flight.n} rows, too short to identify a response (need >= {need})")
+    if not (np.all(np.isfinite(flight.ref)) and np.all(np.isfinite(flight.meas))):
+        raise InputError(f"{d / FLIGHT_CSV}: non-finite values")
+    ff = str(meta.get("mode", "position")) != "position"
+    return identify_series(np.asarray(flight.t), np.asarray(flight.ref), np.asarray(flight.meas),
+                           str(meta.get("controller", "unknown")), ff, f"run {d}")

@@ -1,0 +1,389 @@
+"""One `hil fly` run: safety check, children, MAVLink link, recorders, the session, the run directory.
+
+Order matters and is the point of this module:
+
+1. everything a user can get wrong is validated first (trajectory, profile,
+   controller, URL, key) and the safety check runs before anything starts:
+   a refusal is exit 3 with no vehicle started, let alone armed;
+2. the host link is opened (the udpin port bound) before the emulator
+   starts, so its first heartbeat is not lost, and ``session.tlog`` records
+   from the very first byte;
+3. children (emulator, then bridge) are started and always stopped, on
+   every exit path, and every recorder is closed and the run directory
+   written even when the flight failed (a partial run directory is valid).
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import signal
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from firmware_model.options import Controller, MocapMode
+from firmware_model.wire.ports import MAX_INSTANCE, ports
+from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
+from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
+from trajectories.files import prepare_output_dir
+
+READY_PREFIX = "emulate: ready"
+NOT_STARTED = "not started"  # metrics.json fly.result of a run that never armed: nothing to score
+EMULATOR_READY_TIMEOUT_S = 120.0  # s: a cold numba cache compiles the flight stack first
+BRIDGE_READY_TIMEOUT_S = 30.0
+
+
+@dataclass(frozen=True)
+class FlyOptions:
+    """The `hil fly` command line, validated."""
+
+    traj: str
+    vehicle: str  # what --vehicle says: "emulated", a pymavlink URL, crazyflie:... (``wire.vehicle_url``)
+    controller: Controller = Controller.PID
+    profile: str | None = None
+    feedforward: bool = False
+    speed: float = 1.0
+    instance: int = 0
+    mocap: MocapMode = MocapMode.INTERNAL
+    out: str | None = None
+    signing_key: str | None = None
+    zenoh_config: str | None = None  # the host's zenoh session (--mocap zenoh, real vehicle)
+    gains: str | None = None  # GAINS.toml: written to the vehicle over PARAM_SET before preflight
+    correction: str | None = None  # CORRECTION.csv from `hil learn` (learned mode: feedforward + correction)
+    lag_switch: float | None = None  # s: switch controller when the windowed DTW lag exceeds this (None: never)
+    response_from: str | None = None  # a run directory of this vehicle: its identified response replaces the emulator's
+    view_port: int | None = None  # --view: serve the live view on 127.0.0.1:view_port (0: any free port)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "controller", parse_choice(Controller, self.controller, "--controller", "controller"))
+        object.__setattr__(self, "mocap", parse_choice(MocapMode, self.mocap, "--mocap", "mocap mode"))
+
+    @property
+    def target(self) -> VehicleTarget:
+        """The parsed --vehicle (InputError naming it when malformed)."""
+        return parse_vehicle(self.vehicle)
+
+    @property
+    def emulated(self) -> bool:
+        """True when `hil fly` starts and stops the vehicle itself."""
+        return self.target.starts_children
+
+    @property
+    def url(self) -> str:
+        """The pymavlink URL the host listens on or connects to."""
+        t = self.target
+        return t.url if t.kind is VehicleKind.MAVLINK else ports(self.instance).host_url
+
+
+def validate(opts: FlyOptions) -> None:
+    """Raise InputError naming the option for anything malformed."""
+    if not (math.isfinite(opts.speed) and 0.0 < opts.speed <= 50.0):
+        raise InputError(f"--speed {opts.speed:g}: must be > 0 and <= 50")
+    if not 0 <= opts.instance <= MAX_INSTANCE:
+        raise InputError(f"--instance {opts.instance}: must be within 0..{MAX_INSTANCE} (UDP ports 14540+N)")
+    target = opts.target
+    if target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED) and opts.speed != 1.0:
+        raise InputError(f"--speed: not with --vehicle {opts.vehicle} (the gateway flies in real time)")
+    if opts.zenoh_config is not None and opts.mocap != "zenoh":
+        raise InputError("--zenoh-config: only with --mocap zenoh")
+    if opts.zenoh_config is not None and opts.emulated:
+        raise InputError("--zenoh-config: with --vehicle emulated, fly lays out its own loopback fabric for "
+                         "its children; give a config with a real vehicle (and run the bridge with its own)")
+    if not opts.emulated and opts.speed != 1.0:
+        raise InputError("--speed: only for --vehicle emulated (a real vehicle flies in real time)")
+    if opts.lag_switch is not None:
+        if not (math.isfinite(opts.lag_switch) and 0.0 < opts.lag_switch <= 5.0):
+            raise InputError(f"--lag-switch {opts.lag_switch:g}: must be > 0 and <= 5 s")
+        if not opts.emulated:
+            raise InputError(f"--lag-switch: --vehicle {opts.vehicle} cannot switch controllers in flight "
+                             f"(no CF_CONTROLLER parameter; only --vehicle emulated can)")
+
+
+def safety_check(traj: Any, profile: Any, params: Any) -> Any:
+    """Return the envelope CheckReport of ``traj``; SafetyRefusal (exit 3) naming the violation."""
+    from safety.envelope import VehicleEnvelope, check
+
+    envelope = VehicleEnvelope(mass=params.mass, max_thrust=params.max_thrust, max_tilt_deg=params.max_tilt_deg,
+                               g=params.g, name="Crazyflie 2.x", min_thrust=4.0 * params.thrust_min)
+    report = check(traj, profile, envelope)
+    if report.violations:
+        raise SafetyRefusal(report.refusal_summary() + " (nothing was started or armed)")
+    return report
+
+
+def default_out(trajectory_id: str, controller: str, feedforward: bool) -> str:
+    """Return the default run directory under runs/."""
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+    return f"runs/{trajectory_id}-{controller}{'-ff' if feedforward else ''}-fly-{stamp}"
+
+
+def emulator_argv(opts: FlyOptions, zenoh_config: str | None) -> list[str]:
+    """Return the command line of the emulator child."""
+    from hil.fly.children import hil_argv
+
+    argv = hil_argv("emulate", "--instance", str(opts.instance), "--controller", opts.controller,
+                    "--speed", f"{opts.speed:g}", "--mocap", opts.mocap)
+    if opts.profile:
+        argv += ["--profile", opts.profile]
+    if opts.signing_key:
+        argv += ["--signing-key", opts.signing_key]
+    if zenoh_config:
+        argv += ["--zenoh-config", zenoh_config]
+    return argv
+
+
+@dataclass
+class FlyResult:
+    """What a finished (or aborted) fly run produced."""
+
+    directory: Path
+    metrics: Any  # hil.rundir.directory.Metrics
+    outcome: Any  # hil.session.outcome.Outcome
+    summary: str
+
+
+class _Signals:
+    """SIGINT/SIGTERM -> Interrupts.request for the duration of a flight, then the old handlers back."""
+
+    def __init__(self, interrupts: Any) -> None:
+        self.interrupts = interrupts
+        self.old: dict[int, Any] = {}
+
+    def __enter__(self) -> "_Signals":
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self.old[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread (tests calling fly() from a thread)
+                pass
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.interrupts.request(signal.Signals(signum).name)
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self.old.items():
+            signal.signal(sig, handler)
+
+
+def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
+    """Validate everything a user can get wrong and run the safety check; return (traj, profile, key, plan, correction)."""
+    from hil.batch.simulate import vehicle_params
+    from safety.profile import load_profile
+    from trajectories import load_trajectory
+
+    validate(opts)
+    traj = load_trajectory(opts.traj)
+    profile = load_profile(opts.profile)
+    params = vehicle_params(profile)
+    key = None
+    if opts.signing_key:
+        from firmware_model.px4.signing import load_signing_key
+
+        key = load_signing_key(opts.signing_key)
+    safety_check(traj, profile, params)
+    from hil.inputs.gains import gains_of
+
+    gains_of(opts.gains, opts.controller)  # a bad GAINS.toml is refused (exit 2) before anything starts
+    from hil.fly.tracking import tracking_plan
+
+    plan, correction = tracking_plan(opts, traj, profile)
+    return traj, profile, key, plan, correction
+
+
+def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) -> Any:
+    """Return the host's MAVLink client, recording to out/session.tlog (the run directory removed if it fails)."""
+    from hil.vehicle.client import MavlinkClient
+
+    try:
+        return MavlinkClient(opts.url, tlog_path=out / "session.tlog", signing_key=key)
+    except (InputError, FlightAborted):  # a bad option, or a tcp: vehicle that is not there: nothing flew
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _start_children(opts: FlyOptions, profile: Any, configs: dict[str, str], out: Path, children: list,
+                    say: Any, interrupted: Any) -> None:
+    """Start the vehicle-side processes ``opts.vehicle`` needs, appending each to ``children`` as it starts."""
+    from hil.fly.children import BRIDGE_READY_PREFIX, Child, bridge_argv
+
+    if not opts.emulated:
+        return
+    if opts.target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
+        from hil.fly.children import children_argv
+
+        for name, argv, log_name, ready in children_argv(opts, configs.get("emulator")):
+            ch = Child(name, argv, out / log_name, ready)
+            children.append(ch)
+            say(f"fly: started {name} (instance {opts.instance}, pid {ch.pid})")
+            ch.wait_ready(EMULATOR_READY_TIMEOUT_S, interrupted)
+    else:
+        emu = Child("the emulated vehicle", emulator_argv(opts, configs.get("emulator")), out / "emulator.log",
+                    READY_PREFIX)
+        children.append(emu)
+        say(f"fly: started the emulated vehicle (instance {opts.instance}, pid {emu.pid})")
+        emu.wait_ready(EMULATOR_READY_TIMEOUT_S, interrupted)
+    if opts.mocap == "zenoh":
+        argv = bridge_argv(instance=opts.instance, zenoh_config=configs["bridge"], speed=opts.speed,
+                           lost_after_s=profile.failsafe.mocap_timeout_s, signing_key=opts.signing_key)
+        br = Child("the mocap bridge", argv, out / "bridge.log", BRIDGE_READY_PREFIX)
+        children.append(br)
+        say(f"fly: started the mocap bridge (pid {br.pid})")
+        br.wait_ready(BRIDGE_READY_TIMEOUT_S, interrupted)
+
+
+def _alive_check(children: list) -> Any:
+    """Return a function giving why a child died mid-flight (one line), or None while all run.
+
+    The session gets two: the emulator's (gone: the vehicle is lost) and the helpers' (the bridge
+    gone is lost mocap: the vehicle still answers and is landed).
+    """
+    def vehicle_alive() -> str | None:
+        for ch in children:
+            code = ch.exited()
+            if code is not None:
+                how = f"was killed by {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
+                return f"{ch.name} {how} mid-flight (last output: {ch.last_error()})"
+        return None
+
+    return vehicle_alive
+
+
+def fly(opts: FlyOptions, log=print) -> FlyResult:
+    """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
+    from hil.fly.outputs import FlyOutputs
+    from hil.fly.progress import Progress
+    from hil.fly.telemetry import TelemetryWriter
+    from hil.inputs.gains import gains_of
+    from hil.rundir.directory import RunWriter
+    from hil.session.landing import Interrupts
+    from hil.session.outcome import Outcome
+    from hil.session.scheduler import SessionClock
+    from hil.session.session import Session
+
+    traj, profile, key, plan, correction = _prepare(opts)
+    out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
+    created = not out.exists()
+    prepare_output_dir(out, "--out")  # exists, or made, and writable: else exit 2 before anything flies
+    client = _open_link(opts, out, created, key)
+    from hil.fly.tracking import tracking_metrics, tracking_setup, watched
+
+    lag_monitor = tracking_setup(opts, plan, correction, out)
+    progress = Progress(plan.duration)
+    outputs = FlyOutputs.for_fly(opts, out, created, client, traj, profile, plan, progress.line)
+    writer = outputs.tap.wrap_writer(RunWriter(out, trajectory=traj, controller=opts.controller, mode=plan.mode,
+                                                   vehicle="emulated" if opts.target.kind is VehicleKind.EMULATED else opts.vehicle))
+    say = outputs.log
+    interrupts = Interrupts()
+    scratch = tempfile.TemporaryDirectory(prefix="kickflight-fly-")  # zenoh configs of the children
+    children: list = []
+    telemetry = mocap_feed = outcome = session = None
+    with _Signals(interrupts):
+        try:
+            telemetry = TelemetryWriter(out / "telemetry.csv", time.monotonic())
+            configs: dict[str, str] = {}
+            if opts.mocap == "zenoh":
+                from hil.fly.mocap_feed import MocapFeed, write_configs
+
+                if opts.emulated:
+                    configs = write_configs(Path(scratch.name), opts.instance)
+                mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance,
+                                       outputs.tap.tee(telemetry))
+                outputs.publish_setpoints(mocap_feed.session, f"cf{1 + opts.instance}", configs)
+            _start_children(opts, profile, configs, out, children, say, lambda: interrupts.count > 0)
+            clock = outputs.clock = SessionClock(opts.speed)  # events in session.mcap carry vehicle time
+            session = Session(
+                client, clock, plan, profile, writer=watched(writer, lag_monitor, client, say), interrupts=interrupts,
+                measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
+                progress=progress.update, vehicle_alive=_alive_check(children[:1]),
+                helpers_alive=_alive_check(children[1:]), log=say, before_arm=outputs.read_params,
+                gains=gains_of(opts.gains, opts.controller))
+            if mocap_feed is not None:
+                mocap_feed.clock = clock
+                mocap_feed.listener = session.on_mocap
+            outcome = session.run()
+        except FlightAborted as exc:
+            # before the session could start (a child that never became ready, an interrupt while waiting)
+            outcome = Outcome(reason=str(exc))
+        except InputError:
+            # a bad option only the children or zenoh could see (a busy port): no run directory is left
+            writer.close()
+            if created:
+                shutil.rmtree(out, ignore_errors=True)
+            raise
+        finally:
+            client.close()
+            outputs.close(outcome)  # the end event, session.mcap's summary, the setpoint key (before zenoh)
+            if mocap_feed is not None:
+                mocap_feed.close()
+            if telemetry is not None:
+                telemetry.close()
+            for ch in reversed(children):
+                ch.stop()
+            scratch.cleanup()
+    extra = outputs.extra(_extra_metrics(opts, session, outcome, client), profile)
+    extra.update(tracking_metrics(plan, writer, lag_monitor))
+    metrics = writer.finish(extra)
+    outputs.stop_view(out)  # after the flight's last record; the summary is printed next
+    return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary_table(metrics, outcome, out))
+
+
+def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) -> dict[str, Any]:
+    stats = session.guard.stats if session is not None else None
+    jitter = outcome.jitter
+    return {
+        "setpoint_rate_hz": outcome.setpoint_rate_hz,
+        "send_jitter_ms": jitter.as_metrics() if jitter is not None and jitter.n else None,
+        "safety": {"clamped": int(stats.clamped) if stats else 0, "breaches": int(stats.breaches) if stats else 0,
+                   "failsafe": outcome.failsafe},
+        "fly": {
+            "result": "completed" if outcome.completed else ("aborted" if outcome.armed else NOT_STARTED),
+            "reason": outcome.reason,
+            "phase": outcome.phase,
+            "speed": opts.speed,
+            "measured": "mocap" if opts.mocap == "zenoh" else "vehicle",  # flight.csv x,y,z source
+            "clock": ("vehicle" if session.clock.follow else "real time") if session is not None else None,
+            "setpoints_sent": outcome.sent,
+            "start_error_m": None if outcome.start_error_m is None else round(outcome.start_error_m, 4),
+            # the replay's SET_POSITION_TARGET_LOCAL_NED.time_boot_ms range: finds it in session.tlog
+            "replay_time_boot_ms": [outcome.replay_boot_ms[0], outcome.replay_boot_ms[-1]]
+            if outcome.replay_boot_ms else None,
+            "landed": outcome.landed,
+            "lost": outcome.lost,
+            "triggers": outcome.triggers,
+            "messages": {"sent": client.sent, "received": client.received},
+            "recorder_error": client.listener_error,  # a telemetry recorder that failed mid-flight, if any
+        },
+    }
+
+
+def summary_table(metrics: Any, outcome: Any, out: Path) -> str:
+    """Return the end-of-flight table (scores, timing, safety, where the report is)."""
+    m = metrics
+
+    def f(v: Any, scale: float = 1.0, fmt: str = ".3f") -> str:
+        return "n/a" if v is None else format(v * scale, fmt)
+
+    j = m.send_jitter_ms or {}
+    s = m.safety
+    fs = s.get("failsafe")
+    if (m.extra.get("fly") or {}).get("result") == NOT_STARTED:
+        return f"{m.trajectory} {m.controller}: NOT STARTED: {outcome.reason}\nrun directory: {out} (logs only)"
+    lines = [
+        f"{m.trajectory} {m.controller} ({m.mode}, {m.vehicle}): "
+        f"{'completed' if outcome.completed else 'ABORTED: ' + str(outcome.reason)}",
+        f"{'axis':<5} {'MSE [1e-3 m^2]':>15} {'DTW [m]':>9} {'lag [s]':>8}",
+    ]
+    for a in ("x", "z"):
+        lines.append(f"{a:<5} {f(m.mse[a], 1e3):>15} {f(m.dtw[a]):>9} {f(m.lag_s[a]):>8}")
+    lines += [
+        f"setpoints {m.samples} over {m.duration_s:.2f} s at {f(m.setpoint_rate_hz, fmt='.2f')} Hz; "
+        f"send jitter p50 {f(j.get('p50'))} ms, p99 {f(j.get('p99'))} ms, max {f(j.get('max'))} ms",
+        f"guard: {s.get('clamped', 0)} clamped, {s.get('breaches', 0)} breaches; failsafe: "
+        f"{'none' if not fs else str(fs.get('cause')) + ' -> ' + str(fs.get('action'))}",
+        f"run directory: {out} (report: {out / 'report.md'})",
+    ]
+    return "\n".join(lines)

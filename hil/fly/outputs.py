@@ -1,0 +1,166 @@
+"""What a `hil fly` run shows while it flies: session.mcap, params.json, the live view, the setpoint key.
+
+``FlyOutputs.open`` wires one hil.fly.tap.Tap to its sinks and the session's
+sources (the MAVLink client both ways, the run writer, the mocap feed, the
+session log); ``close`` ends them after the flight, whatever happened. Kept
+out of hil.fly.flight so the flight's order of things stays readable there.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable
+
+from hil.fly.tap import Tap
+
+
+class FlyOutputs:
+    """The observers of one fly run; every method is safe to call on any exit path."""
+
+    def __init__(self, tap: Tap, say: Callable[[str], None]) -> None:
+        self.tap = tap
+        self.say = say
+        self.mcap: Any = None
+        self.view: Any = None
+        self.setpoints: Any = None
+        self.params: Any = None  # ParamsBeforeArm
+        self.clock: Any = None  # the session clock once the session exists: events carry vehicle time
+
+    @classmethod
+    def open(cls, out: Path, client: Any, *, labels: dict[str, str], profile: Any, plan: Any,
+             view_port: int | None, say: Callable[[str], None], emulated_instance: int | None) -> "FlyOutputs":
+        """Start session.mcap (and the view when ``view_port`` is not None) and observe ``client``."""
+        from hil.rundir.mcap_log import SESSION_MCAP, McapLog
+
+        self = cls(Tap(), say)
+        self.params = ParamsBeforeArm(client, labels["controller"], emulated_instance, out)
+        self.mcap = McapLog(out / SESSION_MCAP, metadata=labels)
+        self.tap.add(self.mcap)
+        if view_port is not None:
+            from hil.view.model import ViewModel
+            from hil.view.server import ViewServer
+
+            model = ViewModel(live=True)
+            self.tap.add(model)
+            self.view = ViewServer(model, view_port).start()
+            say(f"fly: live view at {self.view.url}")
+        self.tap.session(trajectory=labels["trajectory"], controller=labels["controller"], mode=labels["mode"],
+                         vehicle=labels["vehicle"], profile=profile, plan=plan)
+        self.tap.attach(client)
+        return self
+
+    @classmethod
+    def for_fly(cls, opts: Any, out: Path, created: bool, client: Any, traj: Any, profile: Any, plan: Any,
+                say: Callable[[str], None]) -> "FlyOutputs":
+        """Return the outputs of a `hil fly` run (hil.fly.flight.FlyOptions ``opts``); on a busy view port, clean up."""
+        import shutil
+
+        from hil.replay.plan import RunMode
+        from trajectories.errors import InputError
+
+        labels = {"trajectory": traj.id, "controller": str(opts.controller),
+                  "mode": str(RunMode.of(opts.feedforward)),
+                  "vehicle": "emulated" if opts.target.kind.value == "emulated" else opts.vehicle}
+        try:
+            return cls.open(out, client, labels=labels, profile=profile, plan=plan, view_port=opts.view_port,
+                            say=say, emulated_instance=opts.instance if opts.emulated else None)
+        except InputError:  # the view's port is taken: nothing was started, no run directory is left
+            client.close()
+            if created:
+                shutil.rmtree(out, ignore_errors=True)
+            raise
+
+    def log(self, line: str) -> None:
+        """Say ``line`` and record it as an event (phase, failsafe or log)."""
+        self.say(line)
+        body = line.split(": ", 1)[1] if ": " in line else line
+        word = body.split(" ", 1)[0]
+        from hil.fly.tap import PHASES
+
+        kind = "phase" if word in PHASES else ("failsafe" if "failsafe" in body else "log")
+        clock = self.clock
+        self.tap.event(kind, line, clock.now() if clock is not None and clock.synced else None)
+
+    def read_params(self) -> None:
+        """Read the vehicle's parameters back (the session calls this after preflight, before arming)."""
+        self.params.read()
+
+    def publish_setpoints(self, zenoh_session: Any, vehicle: str, configs: dict[str, str]) -> None:
+        """Put every setpoint on kickflight/<vehicle>/setpoint, and tell the user how to watch the session."""
+        from hil.fly.setpoint_pub import SetpointPublisher
+
+        endpoints = zenoh_endpoints(configs)
+        self.setpoints = SetpointPublisher(zenoh_session, vehicle)
+        self.tap.add(self.setpoints)
+        self.say(f"fly: zenoh: {endpoints}; keys kickflight/{vehicle}/state (filtered mocap), "
+                 f"{self.setpoints.key} (every setpoint), mocap/{vehicle}/pose (raw); "
+                 f"watch with any zenoh client subscribed to 'kickflight/{vehicle}/**' (README: watching a session)")
+
+    def close(self, outcome: Any) -> None:
+        """Record how the run ended, close session.mcap and the setpoint key; the view serves until ``stop_view``."""
+        if outcome is None:
+            line = "fly: ended before the session started"
+        else:
+            line = "fly: completed" if outcome.completed else f"fly: ABORTED: {outcome.reason}"
+        self.tap.event("end", line)
+        self.tap.close()
+
+    def extra(self, metrics_extra: dict[str, Any], profile: Any) -> dict[str, Any]:
+        """Write params.json; return ``metrics_extra`` with the fence and any observer failure added."""
+        from hil.rundir.directory import fence_record
+
+        self.params.write()
+        out = {**metrics_extra, "fence": fence_record(profile)}
+        if self.tap.errors:  # session.mcap, the view or the setpoint key failed mid-flight (the flight went on)
+            out["observer_errors"] = dict(self.tap.errors)
+        return out
+
+    def stop_view(self, directory: Path) -> None:
+        """Stop the view's server (the open pages keep their last picture)."""
+        if self.view is not None:
+            self.view.stop()
+            self.say(f"fly: live view stopped; `hil view {directory}` replays the session")
+
+
+def zenoh_endpoints(configs: dict[str, str]) -> str:
+    """Return how the host's zenoh session is reached, for the start-of-flight line."""
+    if "host" not in configs:
+        return "the host is a zenoh peer with the default config (multicast scouting finds it on the LAN)"
+    import re
+
+    text = Path(configs["host"]).read_text(encoding="utf-8")
+    listen = re.findall(r"tcp/[0-9.]+:[0-9]+", text)
+    return f"host listens on {listen[0]}" if listen else "host zenoh config " + configs["host"]
+
+
+class ParamsBeforeArm:
+    """Reads the vehicle's parameters before arming (the session's hook) and writes params.json after."""
+
+    def __init__(self, client: Any, controller: str, emulated_instance: int | None, out: Path) -> None:
+        from hil.rundir.params import ParamReadback
+
+        self.reader = ParamReadback(client)
+        self.controller = controller
+        self.instance = emulated_instance
+        self.out = out
+        self.got: dict[str, Any] | None = None
+
+    def read(self) -> None:
+        """List every parameter now (PARAM_REQUEST_LIST); called by the session after preflight, before arming."""
+        self.got = self.reader.read_all()
+
+    def write(self) -> None:
+        """Write params.json: what was read, with the emulator's boot table as defaults where known."""
+        from hil.rundir.params import emulator_defaults, gain_defaults, write_params
+
+        if self.instance is not None:
+            defaults = emulator_defaults(self.controller, 1 + self.instance)
+        else:
+            defaults = gain_defaults()  # a Crazyflie-PX4 names its gains as the emulator does
+        if self.got is None:
+            record = {"source": "not read: the flight ended before arming", "complete": False, "params": {},
+                      "defaults": defaults}
+        else:
+            record = {"source": "vehicle: PARAM_REQUEST_LIST before arming", "complete": self.got["complete"],
+                      "count": self.got["count"], "params": self.got["params"], "defaults": defaults}
+        write_params(self.out, record)

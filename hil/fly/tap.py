@@ -1,0 +1,192 @@
+"""What a fly session shows the outside world: one stream of typed records, fanned out to sinks.
+
+A record is a topic name and a JSON-able dict (lab frame, z up, metres,
+seconds). Every consumer -- ``session.mcap`` (``hil.rundir.mcap_log``), the live
+view (``hil.view``), the zenoh setpoint key (``hil.fly.setpoint_pub``) -- sees
+the same records in the same order, so what the view shows live is exactly
+what ``hil view DIR`` replays from session.mcap.
+
+Sources, each observed without the session knowing:
+
+- the MAVLink client, both ways (``attach``): every setpoint sent
+  (SET_POSITION_TARGET_LOCAL_NED, back in the lab frame), and the vehicle's
+  position, attitude, mode/armed, sensor health, landed state and texts;
+- the mocap feed (``tee``: the bridge's filtered state);
+- the run writer (``wrap_writer``): each flight.csv row, stamped with the
+  session time of the setpoint it follows;
+- the session log (``event``): phases, failsafes, how it ended.
+
+Times: ``t`` is the vehicle's clock (time_boot_ms / 1000, the session clock)
+where the message carries one; the record's host time (ns since the Unix
+epoch) is the MCAP log time.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any, Callable, Protocol, Sequence
+
+from firmware_model.wire import frames, mavlink
+
+
+class Sink(Protocol):
+    """A consumer of records."""
+
+    def record(self, topic: str, wall_ns: int, doc: dict[str, Any]) -> None:
+        """Take one record (called from the MAVLink receive thread, the mocap thread or the main thread)."""
+
+    def close(self) -> None:
+        """Flush and release."""
+
+
+def _v(xyz: Sequence[float]) -> list[float]:
+    return [round(float(c), 6) for c in xyz]
+
+
+class Tap:
+    """Fans records out to ``sinks``; one failing sink is remembered and skipped, never breaks the flight."""
+
+    def __init__(self, sinks: Sequence[Sink] = ()) -> None:
+        self.sinks = list(sinks)
+        self.errors: dict[str, str] = {}  # sink class -> first failure
+        self.counts: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self._last_setpoint_t: float | None = None
+
+    def add(self, sink: Sink) -> None:
+        """Add one more sink (records from now on)."""
+        self.sinks.append(sink)
+
+    def emit(self, topic: str, doc: dict[str, Any], wall_ns: int | None = None) -> None:
+        """Send one record to every sink, in order, under one lock (so all sinks see one order)."""
+        wall_ns = time.time_ns() if wall_ns is None else wall_ns
+        with self._lock:
+            self.counts[topic] = self.counts.get(topic, 0) + 1
+            for sink in self.sinks:
+                name = type(sink).__name__
+                if name in self.errors:
+                    continue
+                try:
+                    sink.record(topic, wall_ns, doc)
+                except Exception as exc:  # disk full, a closed zenoh session: keep flying, report it
+                    self.errors[name] = f"{type(exc).__name__}: {exc}"
+
+    def event(self, kind: str, text: str, t: float | None = None) -> None:
+        """Record a session event (phase entered, failsafe, the end)."""
+        self.emit("/events", {"t": None if t is None else round(t, 4), "kind": kind, "text": text})
+
+    def session(self, *, trajectory: str, controller: str, mode: str, vehicle: str, profile: Any,
+                plan: Any) -> None:
+        """Record what the session flies: its labels, the lab fence and the placed reference path."""
+        f = profile.fence
+        ref = [[round(float(t), 4), *_v(p)] for t, p in zip(plan.t, plan.ref)]
+        self.emit("/session", {"trajectory": trajectory, "controller": controller, "mode": mode, "vehicle": vehicle,
+                               "fence": {"min": _v(f.min), "max": _v(f.max), "margin": float(f.margin)},
+                               "reference": ref})
+
+    def close(self) -> None:
+        """Close every sink (each once, even if one fails)."""
+        for sink in self.sinks:
+            try:
+                sink.close()
+            except Exception as exc:
+                self.errors.setdefault(type(sink).__name__, f"{type(exc).__name__}: {exc}")
+
+    # -- MAVLink, both ways --------------------------------------------------------------------
+    def attach(self, client: Any) -> None:
+        """Observe ``client`` (hil.vehicle.client.MavlinkClient): received messages and sent setpoints."""
+        client.add_listener(self._on_received)
+        client.add_send_listener(self._on_sent)
+
+    def _on_sent(self, msg: Any) -> None:
+        if msg.get_type() != "SET_POSITION_TARGET_LOCAL_NED":
+            return
+        t = msg.time_boot_ms / 1000.0
+        doc: dict[str, Any] = {"t": t, "pos": _v(frames.ned_to_zup(msg.x, msg.y, msg.z)), "vel": None, "acc": None,
+                               "yaw": round(frames.yaw_ned_to_zup(msg.yaw), 6)}
+        if msg.type_mask == mavlink.TYPEMASK_POSITION_VELOCITY_ACCEL:
+            doc["vel"] = _v(frames.ned_to_zup(msg.vx, msg.vy, msg.vz))
+            doc["acc"] = _v(frames.ned_to_zup(msg.afx, msg.afy, msg.afz))
+        self._last_setpoint_t = t
+        self.emit("/setpoint", doc)
+
+    def _on_received(self, msg: Any, wall: float) -> None:
+        handler = _RECEIVED.get(msg.get_type())
+        if handler is not None:
+            topic, doc = handler(msg)
+            if doc is not None:
+                self.emit(topic, doc)
+
+    # -- other sources ---------------------------------------------------------------------------
+    def tee(self, telemetry: Any) -> "_TelemetryTee":
+        """Return a telemetry.csv writer stand-in that also records the mocap samples it is given."""
+        return _TelemetryTee(telemetry, self)
+
+    def wrap_writer(self, writer: Any) -> "_WriterTap":
+        """Return ``writer`` (hil.rundir.directory.RunWriter) whose ``add`` also records a /flight row."""
+        return _WriterTap(writer, self)
+
+
+PHASES = ("connect", "preflight", "arm", "takeoff", "offboard", "settle", "replay", "hold", "land")
+
+
+def _heartbeat(msg: Any) -> tuple[str, dict[str, Any] | None]:
+    from hil.vehicle.dialect import dialect_for
+
+    if msg.get_srcComponent() != mavlink.AUTOPILOT_COMPID or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+        return "/vehicle/heartbeat", None  # a GCS or a companion, not the vehicle
+    d = dialect_for(msg.autopilot)
+    cm = int(msg.custom_mode)
+    return "/vehicle/heartbeat", {"mode": d.mode_name(cm) if d is not None else str(cm),
+                                  "armed": bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
+                                  "system_status": int(msg.system_status)}
+
+
+def _statustext(msg: Any) -> tuple[str, dict[str, Any]]:
+    text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
+    return "/vehicle/statustext", {"severity": int(msg.severity), "text": text.rstrip("\x00")}
+
+
+_RECEIVED: dict[str, Callable[[Any], tuple[str, dict[str, Any] | None]]] = {
+    "LOCAL_POSITION_NED": lambda m: ("/vehicle/local_position", {
+        "t": m.time_boot_ms / 1000.0, "pos": _v(frames.ned_to_zup(m.x, m.y, m.z)),
+        "vel": _v(frames.ned_to_zup(m.vx, m.vy, m.vz))}),
+    "ATTITUDE_QUATERNION": lambda m: ("/vehicle/attitude", {
+        "t": m.time_boot_ms / 1000.0, "q": _v(frames.quat_ned_to_zup(m.q1, m.q2, m.q3, m.q4))}),
+    "HEARTBEAT": _heartbeat,
+    "SYS_STATUS": lambda m: ("/vehicle/sys_status", {
+        "present": int(m.onboard_control_sensors_present), "enabled": int(m.onboard_control_sensors_enabled),
+        "health": int(m.onboard_control_sensors_health),
+        "vision_ok": bool(m.onboard_control_sensors_health & mavlink.SENSOR_VISION_POSITION)}),
+    "EXTENDED_SYS_STATE": lambda m: ("/vehicle/landed_state", {"landed_state": int(m.landed_state)}),
+    "STATUSTEXT": _statustext,
+}
+
+
+class _TelemetryTee:
+    def __init__(self, telemetry: Any, tap: Tap) -> None:
+        self._telemetry, self._tap = telemetry, tap
+
+    def vehicle(self, wall: float, status: Any) -> None:
+        if self._telemetry is not None:
+            self._telemetry.vehicle(wall, status)
+
+    def mocap(self, wall: float, t_source: float, pos: Sequence[float], vel: Sequence[float] | None) -> None:
+        if self._telemetry is not None:
+            self._telemetry.mocap(wall, t_source, pos, vel)
+        self._tap.emit("/mocap/state", {"t": round(float(t_source), 6), "pos": _v(pos),
+                                        "vel": None if vel is None else _v(vel)})
+
+
+class _WriterTap:
+    def __init__(self, writer: Any, tap: Tap) -> None:
+        self._writer, self._tap = writer, tap
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._writer, name)
+
+    def add(self, t: float, ref_xyz: Sequence[float], meas_xyz: Sequence[float]) -> None:
+        self._writer.add(t, ref_xyz, meas_xyz)
+        self._tap.emit("/flight", {"t": round(float(t), 6), "t_session": self._tap._last_setpoint_t,
+                                   "ref": _v(ref_xyz), "meas": _v(meas_xyz)})

@@ -1,0 +1,84 @@
+"""What `hil fly` adds for replay without lag (issue 12), kept out of the session runner.
+
+- `tracking_plan`: the plan with `--correction` (checked against the trajectory and controller) and
+  `--response-from` (the vehicle's own identified response, `hil.batch.learn.identify_run`);
+- `tracking_setup`: the run's correction.csv and the `--lag-switch` monitor;
+- `watched`: the run writer as the session sees it, feeding each measured sample to the monitor;
+- `tracking_metrics`: metrics.json ``feasible``, ``feedforward`` and ``lag_switch``, and feasible.csv.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+
+def tracking_plan(opts: Any, traj: Any, profile: Any) -> tuple[Any, Any]:
+    """Return (plan, correction or None) of a fly session (InputError naming a bad file)."""
+    from hil.replay.plan import build_plan
+
+    correction = None
+    if opts.correction is not None:
+        from hil.inputs.correction import check_fits, read_correction
+
+        correction = read_correction(opts.correction)
+        check_fits(correction, traj.id, str(opts.controller), traj.t - float(traj.t[0]))
+    model = None
+    if opts.response_from is not None:
+        from hil.batch.learn import identify_run
+
+        model = identify_run(opts.response_from)
+    plan = build_plan(traj, profile, opts.feedforward, opts.controller,
+                      correction=None if correction is None else correction.delta, model=model)
+    return plan, correction
+
+
+def tracking_setup(opts: Any, plan: Any, correction: Any, out: Path) -> Any:
+    """Write the run's correction.csv (learned mode); return the `--lag-switch` monitor, or None."""
+    if correction is not None:
+        from hil.inputs.correction import write_correction
+        from hil.rundir.directory import CORRECTION_CSV
+
+        write_correction(out / CORRECTION_CSV, correction)
+    if opts.lag_switch is None:
+        return None
+    from hil.fly.lag_switch import SWITCH_ORDER, LagMonitor
+
+    return LagMonitor(opts.lag_switch, str(opts.controller), SWITCH_ORDER, plan.fps)
+
+
+class _Watched:
+    """A run writer whose every added sample also goes to the lag monitor (which may switch the controller)."""
+
+    def __init__(self, writer: Any, monitor: Any, client: Any, log: Any) -> None:
+        self._writer, self._monitor, self._client, self._log = writer, monitor, client, log
+
+    def add(self, t: float, ref: Sequence[float], meas: Sequence[float]) -> None:
+        self._writer.add(t, ref, meas)
+        self._monitor.feed(t, ref, meas, self._client, self._log)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._writer, name)
+
+
+def watched(writer: Any, monitor: Any, client: Any, log: Any) -> Any:
+    """Return ``writer``, or (with a lag monitor) a writer that feeds the monitor each measured sample."""
+    return writer if monitor is None else _Watched(writer, monitor, client, log)
+
+
+def tracking_metrics(plan: Any, writer: Any, lag_monitor: Any) -> dict[str, Any]:
+    """Return metrics.json ``feasible``, ``feedforward`` (the identified delay) and ``lag_switch`` of a flown plan."""
+    from hil.replay.tracking import feasible_scores
+    from hil.rundir.directory import FEASIBLE_CSV, write_feasible_csv
+
+    out: dict[str, Any] = {} if lag_monitor is None else {"lag_switch": lag_monitor.as_metrics()}
+    flight = writer.flight()
+    if flight.n < 2 or plan.feasible is None:
+        return out
+    k = np.clip(np.searchsorted(plan.t, flight.t - 1e-9), 0, plan.n - 1)  # flight.csv rows -> setpoints
+    out["feasible"] = dict(feasible_scores(flight.t, plan.feasible.pos[k], flight.ref, flight.meas), kind="feasible")
+    out["feedforward"] = plan.model.as_dict()
+    write_feasible_csv(writer.directory / FEASIBLE_CSV, flight.t, plan.feasible.pos[k])
+    return out

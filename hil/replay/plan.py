@@ -1,0 +1,113 @@
+"""The one setpoint pipeline of simulate, campaign and fly: trajectory -> (smooth) -> place -> guard.
+
+``build_plan`` gives the placed setpoints to replay and the reference they are
+scored against; ``guarded_path`` passes a whole plan through the guard (the
+in-process runs: `hil simulate`, each run of `hil campaign`), while
+`hil fly`'s session passes it point by point through the same guard as it
+streams. So a flight and its in-process simulation fly and score the same path:
+
+- position: the placed raw ankle positions (as the paper sent them);
+- feedforward (``--feedforward``): the feasible reference (`safety.feasible`)
+  through the inverse of the vehicle's identified response (`hil.replay.tracking`,
+  `hil.replay.delay`): setpoints that anticipate the vehicle's delay, with velocity
+  and acceleration for controllers that use them (mellinger, lee);
+- learned (``--correction``): feedforward plus a `hil learn` correction.
+
+The reference of flight.csv is always the placed ankle path before any shaping.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+Vec3 = tuple[float, float, float]
+
+
+class RunMode(enum.StrEnum):
+    """What each setpoint carries (metrics.json ``mode``)."""
+
+    POSITION = "position"  # the placed ankle position only
+    FEEDFORWARD = "feedforward"  # the feasible reference through the inverse response, with velocity/acceleration
+    LEARNED = "learned"  # feedforward plus a `hil learn` correction
+
+    @classmethod
+    def of(cls, feedforward: bool) -> "RunMode":
+        """Return the mode of a run with or without ``--feedforward``."""
+        return cls.FEEDFORWARD if feedforward else cls.POSITION
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """The placed path to replay (lab frame, z up)."""
+
+    t: np.ndarray  # (N,) s, from 0
+    pos: np.ndarray  # (N, 3) m: requested setpoints, before the guard
+    vel: np.ndarray | None  # (N, 3) m/s feedforward, or None (position only)
+    acc: np.ndarray | None  # (N, 3) m/s^2 feedforward, or None
+    ref: np.ndarray  # (N, 3) m: what flight.csv scores against
+    fps: float  # setpoints per second of the source video
+    mode: RunMode = RunMode.POSITION  # metrics.json "mode"
+    feasible: Any = None  # safety.feasible.FeasiblePath the setpoints are built from (None: position mode)
+    model: Any = None  # hil.replay.delay.ResponseModel inverted for the setpoints (None: position mode)
+
+    @property
+    def n(self) -> int:
+        """Number of setpoints."""
+        return int(self.t.shape[0])
+
+    @property
+    def duration(self) -> float:
+        """Seconds from the first to the last setpoint."""
+        return float(self.t[-1] - self.t[0])
+
+    @property
+    def start(self) -> Vec3:
+        """The first setpoint (m): where the vehicle goes before the replay."""
+        return (float(self.pos[0, 0]), float(self.pos[0, 1]), float(self.pos[0, 2]))
+
+    @property
+    def last(self) -> Vec3:
+        """The last setpoint (m): held after the replay."""
+        return (float(self.pos[-1, 0]), float(self.pos[-1, 1]), float(self.pos[-1, 2]))
+
+    @property
+    def feedforward(self) -> bool:
+        """True when setpoints carry velocity and acceleration."""
+        return self.vel is not None and self.acc is not None
+
+
+def guarded_path(plan: Plan, profile: Any) -> Any:
+    """Return ``safety.guard.Guard(profile).apply_path`` of the whole plan (a ``GuardedPath``: t, pos, vel, acc, stats)."""
+    from safety.guard import Guard
+
+    return Guard(profile).apply_path(plan.t, plan.pos, plan.vel, plan.acc)
+
+
+def build_plan(traj: Any, profile: Any, feedforward: bool, controller: str = "pid", correction: Any = None,
+               model: Any = None) -> Plan:
+    """Return the Plan of ``traj`` placed by ``profile`` for ``controller``.
+
+    ``feedforward``: anticipate through the identified response (``model``, e.g.
+    `hil.batch.learn.identify_run` of a real vehicle; default: the emulator's, identified
+    once per process); ``correction``: (N, 3) m learned deltas (learned mode).
+    """
+    from safety.placement import place
+
+    placed = place(traj, profile)
+    t = placed.t - float(placed.t[0])
+    fps = float(traj.fps)
+    if not feedforward and correction is None:
+        return Plan(t=t, pos=placed.pos, vel=None, acc=None, ref=placed.pos, fps=fps)
+    from hil.replay.tracking import command, emulator_model, feasible_limits
+    from safety.feasible import feasible_reference
+
+    fp = feasible_reference(t, placed.pos, profile, feasible_limits(profile))
+    if model is None:
+        model = emulator_model(profile, controller, fps)
+    cmd = command(t, fp.pos, model, correction=correction)
+    return Plan(t=t, pos=cmd.pos, vel=cmd.vel, acc=cmd.acc, ref=placed.pos, fps=fps,
+                mode=RunMode.FEEDFORWARD if correction is None else RunMode.LEARNED, feasible=fp, model=model)

@@ -1,0 +1,121 @@
+"""Setpoints that anticipate: the feasible reference through the inverse of the vehicle's response.
+
+A replay knows its whole future, so the setpoint of frame k may depend on
+frames after k. Given the identified response model H (`hil.replay.delay`, per axis
+an FIR from setpoint to position, which holds the vehicle's delay), the
+commanded path u is the regularised least-squares inverse over the whole
+path::
+
+    u = argmin |H u - r|^2 + MU |D u|^2        (r: the feasible reference, D: first difference)
+
+solved once per axis as a banded linear system. For a pure delay d this is
+the reference advanced by d; for the emulated loops, whose response also has
+a lightly damped mode near 1 Hz, it corrects amplitude and phase too. MU keeps
+the command smooth (the inverse would otherwise amplify what the vehicle
+cannot follow); chosen per axis with `python -m bench tracking` (bundled
+and --fresh generated trials; see MU).
+
+Controllers that take feedforward (mellinger, lee) get velocity and
+acceleration derived from u (`hil.replay.delay.derivatives`), consistent with the
+positions as during identification; pid (which ignores them, like the
+firmware) gets positions only. A learned correction (`hil.batch.learn`) is added to
+u before the derivatives. Everything still passes the guard.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from hil.replay.delay import AXES, AXIS_INDEX, ResponseModel, derivatives
+
+# weight of the smoothness penalty per axis (dimensionless: taps sum to ~1). x kicks are faster than the
+# z ones the vehicle lifts into: less regularisation on x makes the command ask for more than the guard
+# passes on vigorous trials (S7-T2 x MSE 0.49e-3 at 3, 0.32e-3 at 10; S10-T1 z 0.008e-3 at 3, 0.028e-3 at 10)
+MU = {"x": 10.0, "z": 3.0}
+
+
+@dataclass(frozen=True, eq=False)
+class Commands:
+    """The setpoints to send (lab frame, z up), before the guard."""
+
+    t: np.ndarray  # (N,) s
+    pos: np.ndarray  # (N, 3) m
+    vel: np.ndarray | None  # (N, 3) m/s, None for controllers that ignore feedforward
+    acc: np.ndarray | None  # (N, 3) m/s^2, idem
+
+
+def invert(taps: np.ndarray, r: np.ndarray, mu: float) -> np.ndarray:
+    """Return u minimising |H u - r|^2 + mu |D u|^2, H the lower-triangular Toeplitz matrix of ``taps``."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spl
+
+    n = r.shape[0]
+    n_taps = min(taps.shape[0], n)
+    h = sp.diags([np.full(n - i, taps[i]) for i in range(n_taps)], [-i for i in range(n_taps)], shape=(n, n), format="csc")
+    d = sp.diags([np.ones(n - 1), -np.ones(n - 1)], [0, 1], shape=(n - 1, n), format="csc")
+    a = (h.T @ h + mu * (d.T @ d)).tocsc()
+    return np.asarray(spl.spsolve(a, h.T @ r), dtype=np.float64)
+
+
+def command(t: np.ndarray, reference: np.ndarray, model: ResponseModel, correction: np.ndarray | None = None,
+            mu: float | None = None) -> Commands:
+    """Return the setpoints that make the modelled vehicle fly ``reference`` (N, 3) at ``t``, plus ``correction``."""
+    t = np.asarray(t, dtype=np.float64)
+    ref = np.asarray(reference, dtype=np.float64)
+    dt = float(np.median(np.diff(t)))
+    m = model.resample(dt)
+    pos = ref.copy()
+    for a in AXES:
+        k = AXIS_INDEX[a]
+        pos[:, k] = ref[0, k] + invert(m.taps[a], ref[:, k] - ref[0, k], MU[a] if mu is None else mu)
+    if correction is not None:
+        pos = pos + np.asarray(correction, dtype=np.float64)
+    if not model.feedforward:
+        return Commands(t, pos, None, None)
+    vel, acc = derivatives(t, pos)
+    return Commands(t, pos, vel, acc)
+
+
+# -- what the plan needs -------------------------------------------------------------------------
+
+
+def feasible_limits(profile: Any) -> Any:
+    """Return the `safety.feasible.FeasibleLimits` of the profile's limits and its (overridden) Crazyflie."""
+    from firmware_model.crazyflie.params import crazyflie2
+    from safety.feasible import limits_for
+
+    cf = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
+    return limits_for(profile, cf.mass, cf.max_thrust, cf.max_tilt_deg, 4.0 * cf.thrust_min, cf.g)
+
+
+_MODELS: dict[tuple, ResponseModel] = {}
+
+
+def emulator_model(profile: Any, controller: str, fps: float) -> ResponseModel:
+    """Return the emulator's response model for ``controller`` at ``fps`` (identified once per process)."""
+    from firmware_model.crazyflie.estimate import EstimateModel
+    from firmware_model.crazyflie.params import crazyflie2
+    from hil.replay.delay import identify_emulator
+
+    # the profile's vehicle and estimate, as hil.batch.simulate.vehicle_params/estimate_model build them
+    params = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
+    key = (params, tuple(sorted(profile.estimate.items())), str(controller), round(float(fps), 6))
+    if key not in _MODELS:
+        estimate = EstimateModel.from_mapping(profile.estimate, where=f"{profile.source}: [estimate]")
+        _MODELS[key] = identify_emulator(params, str(controller), fps, estimate=estimate)
+    return _MODELS[key]
+
+
+def feasible_scores(t: np.ndarray, asked: np.ndarray, ref: np.ndarray, meas: np.ndarray) -> dict[str, Any]:
+    """Return metrics.json ``feasible``: the asked-for path's max deviation from ``ref``, MSE/DTW of ``meas`` against it."""
+    from hil.scoring import dtw
+    from hil.scoring.metrics import mse
+
+    out: dict[str, Any] = {"max_deviation_m": float(np.max(np.linalg.norm(asked - ref, axis=1)))}
+    out["mse"] = {a: mse(asked[:, AXIS_INDEX[a]], meas[:, AXIS_INDEX[a]]) for a in AXES}
+    out["dtw"] = {a: float(dtw.dtw_distance(asked[:, AXIS_INDEX[a]], meas[:, AXIS_INDEX[a]])) for a in AXES}
+    return out
+

@@ -1,0 +1,126 @@
+"""An emulated vehicle for your own tests and scripts: `hil emulate` on a free instance, stopped afterwards.
+
+    from hil.testing import emulated_vehicle
+
+    with emulated_vehicle(speed=5) as vehicle:
+        ...  # connect MAVSDK to vehicle.url ("udpin://0.0.0.0:14540+N"), pymavlink to vehicle.mavlink_url
+
+With pytest the same comes as the ``emulated_vehicle`` fixture (``hil.testing.plugin``,
+registered through the ``pytest11`` entry point when kickflight is installed).
+
+A free instance is one nobody listens on or sends from (PX4 SITL's ports
+14540+N, 14580+N, 18570+N), held by an exclusive lock file while in use, so
+parallel test workers (pytest-xdist) and concurrent CI jobs of one user
+never share a vehicle. Instance 10 is skipped (14540+10 is the GCS port 14550).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import socket
+import tempfile
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from trajectories.errors import InputError
+
+INSTANCES = tuple(n for n in range(0, 40) if n != 10)  # 14540+40 is instance 0's vehicle port 14580
+READY_TIMEOUT_S = 120.0  # s: a cold numba cache compiles the flight stack first
+
+
+@dataclass(frozen=True)
+class EmulatedVehicle:
+    """A running `hil emulate`: where to reach it."""
+
+    instance: int
+    speed: float  # vehicle seconds per wall second
+    log: Path  # the emulator's stdout and stderr
+
+    @property
+    def url(self) -> str:
+        """MAVSDK's connection URL (the vehicle sends to this port, as PX4 SITL's instance N)."""
+        return f"udpin://0.0.0.0:{14540 + self.instance}"
+
+    @property
+    def mavlink_url(self) -> str:
+        """pymavlink's (and `hil fly --vehicle`'s) form of the same URL."""
+        return f"udpin:0.0.0.0:{14540 + self.instance}"
+
+    @property
+    def sysid(self) -> int:
+        """The vehicle's MAVLink system id."""
+        return 1 + self.instance
+
+
+def bindable(udp: Iterable[int], tcp: Iterable[int] = ()) -> bool:
+    """True when every UDP port in ``udp`` and every TCP port in ``tcp`` can be bound on all interfaces now.
+
+    A TCP port in TIME_WAIT counts as free (SO_REUSEADDR): only a listener makes it busy.
+    """
+    probes = [(socket.SOCK_DGRAM, port) for port in udp] + [(socket.SOCK_STREAM, port) for port in tcp]
+    for kind, port in probes:
+        probe = socket.socket(socket.AF_INET, kind)
+        try:
+            if kind == socket.SOCK_STREAM:
+                probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            probe.bind(("0.0.0.0", port))
+        except OSError:
+            return False
+        finally:
+            probe.close()
+    return True
+
+
+def _ports_free(n: int) -> bool:
+    """True when nobody holds emulator instance ``n``'s UDP ports (API target and local, GCS)."""
+    from firmware_model.wire.ports import ports
+
+    p = ports(n)
+    return bindable((p.api_target, p.api_local, p.gcs_local))
+
+
+@contextlib.contextmanager
+def _held_instance() -> Iterator[int]:
+    lock_dir = Path(tempfile.gettempdir()) / f"kickflight-emulated-{os.getuid()}"
+    lock_dir.mkdir(exist_ok=True)
+    for n in INSTANCES:
+        fh = open(lock_dir / f"{n}.lock", "w")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.close()
+            continue
+        if not _ports_free(n):
+            fh.close()
+            continue
+        try:
+            yield n
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+            fh.close()
+        return
+    raise InputError(f"no free emulator instance among {INSTANCES[0]}-{INSTANCES[-1]} (UDP 14540+N all in use)")
+
+
+@contextlib.contextmanager
+def emulated_vehicle(*, speed: float = 1.0, controller: str = "pid", args: tuple[str, ...] = (),
+                     instance: int | None = None) -> Iterator[EmulatedVehicle]:
+    """Start `hil emulate` (on ``instance``, or a free one), yield it once ready, stop it on exit.
+
+    ``args`` are more `hil emulate` options (a profile, fault flags...). FlightAborted if it does not start.
+    """
+    from hil.fly.children import Child, hil_argv
+
+    held = _held_instance() if instance is None else contextlib.nullcontext(instance)
+    with held as n, tempfile.TemporaryDirectory(prefix="kickflight-emulated-") as tmp:
+        log = Path(tmp) / "emulator.log"
+        child = Child("the emulated vehicle", hil_argv("emulate", "--instance", str(n), "--speed", f"{speed:g}",
+                                                       "--controller", controller, *args), log, "emulate: ready")
+        try:
+            child.wait_ready(READY_TIMEOUT_S)
+            yield EmulatedVehicle(instance=n, speed=speed, log=log)
+        finally:
+            child.stop()
