@@ -38,6 +38,13 @@ from firmware_model.wire.pose import PoseSample
 from trajectories.errors import InputError
 
 
+class KalmanStep(str, enum.Enum):
+    """How a track's measurement update is computed (both give filterpy's numbers, tests/test_mocap_track.py)."""
+
+    CLOSED_FORM = "closed-form"  # filterpy's update written out for H = [1, 0] and a 2x2 P: scalar Python, ~2 us
+    FILTERPY = "filterpy"  # filterpy's KalmanFilter.update itself, the reference (~12 us hot, ~65 us cold)
+
+
 class TrackStatus(str, enum.Enum):
     """What a track's estimate is worth to the vehicle."""
 
@@ -60,6 +67,7 @@ class FilterConfig:
     lost_after_s : no accepted sample for this long (sample time) -> lost (profile mocap_timeout_s).
     confirm_n : consecutive gated samples that confirm a new track.
     init_vel_std : velocity std of a new track (m/s): the body may be moving when found.
+    step : ``KalmanStep`` of the measurement update (the closed form by default; filterpy's own for comparison).
     """
 
     noise_m: float = 0.0005
@@ -68,8 +76,12 @@ class FilterConfig:
     lost_after_s: float = 0.2
     confirm_n: int = 3
     init_vel_std: float = 2.0
+    step: KalmanStep = KalmanStep.CLOSED_FORM
 
     def __post_init__(self) -> None:
+        if not isinstance(self.step, KalmanStep):
+            choices = ", ".join(k.value for k in KalmanStep)
+            raise InputError(f"mocap filter: step: {self.step!r}: choose from {choices}")
         for name in ("noise_m", "accel_psd", "gate_chi2", "lost_after_s", "init_vel_std"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -120,13 +132,34 @@ _Rows = list  # [[px, py, pz], [vx, vy, vz]] (m, m/s): the filter state as Pytho
 _Cov2 = list  # [[p_pp, p_pv], [p_vp, p_vv]] (m^2, m^2/s, m^2/s^2): the per-axis 2x2 covariance
 
 
+def _closed_form_update(x: _Rows, P: _Cov2, y: Vec3, r: float) -> tuple[_Rows, _Cov2]:
+    """Return filterpy's posterior (x, P) for prior ``x``, ``P``, innovation ``y`` and R = ``r``, in scalar Python.
+
+    filterpy's ``KalmanFilter.update`` with H = [1, 0] per axis: S = P_pp + r, K = P H^T / S,
+    x += K y, and the Joseph form P = (I - K H) P (I - K H)^T + K r K^T, here expanded term by term.
+    """
+    (a, b), (c, d) = P
+    k0 = a / (a + r)
+    k1 = c / (a + r)
+    (px, py, pz), (vx, vy, vz) = x
+    y0, y1, y2 = y
+    x_post = [[px + k0 * y0, py + k0 * y1, pz + k0 * y2], [vx + k1 * y0, vy + k1 * y1, vz + k1 * y2]]
+    g = 1.0 - k0
+    a0, a1 = g * a, g * b  # (I - K H) P, first row
+    c0, c1 = c - k1 * a, d - k1 * b  # ... second row
+    rk0, rk1 = r * k0, r * k1
+    return x_post, [[a0 * g + rk0 * k0, a1 - a0 * k1 + rk0 * k1], [c0 * g + rk1 * k0, c1 - c0 * k1 + rk1 * k1]]
+
+
 class Track:
     """Filter one body's pose samples; feed ``update``, ask ``predict`` between samples.
 
-    Per sample only filterpy's ``update`` touches numpy: the prediction, the gate and the estimate are
-    scalar Python on a mirror of the filter's state (``_x``, ``_P``, read back after each update). Numpy
-    on 2x2 and 2x3 arrays costs ~1 us of call overhead per operation, several times that when the
-    caches are cold between two samples of a 360 Hz stream (bench/bench_bridge.py, "stages").
+    The prediction, the gate and the estimate are scalar Python on the filter's state (``_x``, ``_P``);
+    so is the measurement update by default (``_closed_form_update``: filterpy's equations written out,
+    equal to its step to rounding, tests/test_mocap_track.py). With ``step=filterpy`` the update is
+    filterpy's ``KalmanFilter.update`` on numpy arrays, read back after each update: numpy on 2x2 and 2x3
+    arrays costs ~1 us of call overhead per operation, several times that when the caches are cold
+    between two samples of a 360 Hz stream (bench/bench_bridge.py, "stages").
     """
 
     def __init__(self, config: FilterConfig | None = None) -> None:
@@ -239,13 +272,17 @@ class Track:
                 return self._start(s)
             self.status = TrackStatus.COASTING
             return self._estimate(s.t, x_prior, P_prior, accepted=False)
-        # the prior is computed above for the gate; hand it to filterpy rather than predicting twice
-        kf = self._kf
-        kf.x = np.array(x_prior)
-        kf.P = np.array(P_prior)
-        kf.update(np.array((s.pos,)), H=kf.H)  # H given: filterpy takes the 1x3 z (one column per axis) as is
-        self._x = x = kf.x.tolist()
-        self._P = P = kf.P.tolist()
+        if c.step is KalmanStep.CLOSED_FORM:
+            x, P = _closed_form_update(x_prior, P_prior, (y0, y1, y2), self._r)
+        else:
+            # the prior is computed above for the gate; hand it to filterpy rather than predicting twice
+            kf = self._kf
+            kf.x = np.array(x_prior)
+            kf.P = np.array(P_prior)
+            kf.update(np.array((s.pos,)), H=kf.H)  # H given: filterpy takes the 1x3 z (one column per axis) as is
+            x = kf.x.tolist()
+            P = kf.P.tolist()
+        self._x, self._P = x, P
         self._t = s.t
         self._quat = s.quat
         self.counts["accepted"] += 1

@@ -183,3 +183,49 @@ def test_per_axis_filter_matches_the_full_six_state_kalman_filter():
         assert np.allclose(est.vel, ref.x[3:, 0], rtol=0, atol=1e-9)
         assert np.allclose(est.pos_cov, ref.P[:3, :3], rtol=1e-9, atol=1e-18)
         assert np.allclose(est.vel_cov, ref.P[3:, 3:], rtol=1e-9, atol=1e-15)
+
+
+def test_closed_form_update_equals_filterpys_step_on_random_priors():
+    from filterpy.kalman import KalmanFilter
+
+    from mocap_bridge.track import _closed_form_update
+
+    rng = random.Random(5)
+    for _ in range(500):
+        r = rng.uniform(1e-8, 1e-4)
+        a, d = rng.uniform(1e-8, 1e-2), rng.uniform(1e-6, 10.0)
+        b = rng.uniform(-0.9, 0.9) * math.sqrt(a * d)  # a valid covariance
+        x = [[rng.gauss(0, 1) for _ in range(3)], [rng.gauss(0, 2) for _ in range(3)]]
+        z = [x[0][i] + rng.gauss(0, 0.01) for i in range(3)]
+        kf = KalmanFilter(dim_x=2, dim_z=1)
+        kf.x, kf.P, kf.R, kf.H = np.array(x), np.array([[a, b], [b, d]]), np.array([[r]]), np.array([[1.0, 0.0]])
+        kf.update(np.array([z]), H=kf.H)
+        got_x, got_p = _closed_form_update(x, [[a, b], [b, d]], tuple(z[i] - x[0][i] for i in range(3)), r)
+        np.testing.assert_allclose(got_x, kf.x, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(got_p, kf.P, rtol=1e-9, atol=1e-18)
+
+
+def test_closed_form_track_gives_the_filterpy_tracks_estimates_through_jumps_and_dropouts():
+    from mocap_bridge.track import KalmanStep
+
+    fast, ref = Track(FilterConfig()), Track(FilterConfig(step=KalmanStep.FILTERPY))
+    rng = random.Random(8)
+    statuses = set()
+    for k in range(1500):
+        t = k / 360.0
+        if 400 <= k < 520:  # a dropout longer than lost_after_s: lost, then a new track
+            continue
+        p, _ = kick_path(t)
+        m = tuple(pi + rng.gauss(0.0, 5e-4) + (0.3 if k % 97 == 50 else 0.0) for pi in p)  # with jumps
+        a, b = fast.update(PoseSample(t, m, Q1)), ref.update(PoseSample(t, m, Q1))
+        assert (a.status, a.accepted, a.reset_counter, a.quality) == (b.status, b.accepted, b.reset_counter, b.quality)
+        np.testing.assert_allclose(a.pos + a.vel, b.pos + b.vel, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(a.pos_cov + a.vel_cov, b.pos_cov + b.vel_cov, rtol=1e-7, atol=1e-18)
+        statuses.add(a.status)
+    assert statuses >= {TrackStatus.ACQUIRING, TrackStatus.TRACKING, TrackStatus.COASTING}
+    assert fast.reset_counter == ref.reset_counter == 1
+
+
+def test_an_unknown_kalman_step_is_refused_naming_the_field():
+    with pytest.raises(InputError, match="step"):
+        FilterConfig(step="numba")
