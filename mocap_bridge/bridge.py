@@ -1,5 +1,9 @@
 """The bridge: zenoh ``mocap/<body>/pose`` -> Kalman track -> MAVLink to the vehicle + zenoh state.
 
+Each body is subscribed twice: ``mocap/<body>/pose`` (JSON) and ``mocap/<body>/pose/bin`` (the 72-byte
+binary pose, ``firmware_model.wire.pose``); each subscriber's callback knows its parser, so nothing is
+sniffed per sample and a publisher may use either.
+
 One ``Bridge`` serves any number of bodies, each with its own ``Route``
 (vehicle link, system id, state key). Samples are processed on zenoh's
 receiving thread by default (``dispatch="callback"``, zenoh-python's
@@ -47,7 +51,15 @@ from typing import Callable, Sequence
 
 import zenoh
 
-from firmware_model.wire.pose import MalformedPose, encode_state, parse_pose
+from firmware_model.wire.pose import (
+    MalformedPose,
+    PoseFormat,
+    PoseSample,
+    encode_state,
+    parse_pose,
+    parse_pose_binary,
+    pose_key,
+)
 from mocap_bridge.track import FilterConfig, Track, TrackEstimate, TrackStatus
 from mocap_bridge.vehicle_link import VehicleLink
 from trajectories.errors import InputError
@@ -199,11 +211,12 @@ class Bridge:
             if self._dispatch == "thread":
                 self._start_thread(self._worker, "bridge-worker")
             for b in self._bodies.values():
-                # indirect=False: the callback runs on zenoh's receiving thread; zenoh-python's default hands each
-                # sample to a Python thread of its own per subscriber (a wake-up and a context switch per
-                # sample, ten threads contending for the GIL with ten bodies: ~40 % more CPU per sample measured)
-                handler = zenoh.handlers.Callback(self._handler(b), indirect=False)
-                self._subs.append(self._session.declare_subscriber(f"mocap/{b.route.body}/pose", handler))
+                for fmt, parse in ((PoseFormat.JSON, parse_pose), (PoseFormat.BINARY, parse_pose_binary)):
+                    # indirect=False: the callback runs on zenoh's receiving thread; zenoh-python's default hands
+                    # each sample to a Python thread of its own per subscriber (a wake-up and a context switch per
+                    # sample, ten threads contending for the GIL with ten bodies: ~40 % more CPU per sample)
+                    handler = zenoh.handlers.Callback(self._handler(b, parse), indirect=False)
+                    self._subs.append(self._session.declare_subscriber(pose_key(b.route.body, fmt), handler))
         except BaseException:
             self.stop()
             raise
@@ -235,15 +248,15 @@ class Bridge:
         return {name: BodyStats(**vars(b.stats)) for name, b in self._bodies.items()}
 
     # -- sample path -------------------------------------------------------
-    def _handler(self, body: _Body):
+    def _handler(self, body: _Body, parse: Callable[[bytes], PoseSample]):
         if self._dispatch == "callback":
             def on_sample(sample) -> None:
-                self._process(body, sample.payload.to_bytes())
+                self._process(body, sample.payload.to_bytes(), parse)
         else:
             q = self._queue
 
             def on_sample(sample) -> None:
-                q.put((body, sample.payload.to_bytes()))
+                q.put((body, sample.payload.to_bytes(), parse))
         return on_sample
 
     def _worker(self) -> None:
@@ -254,7 +267,7 @@ class Bridge:
                 return
             self._process(*item)
 
-    def _process(self, body: _Body, payload: bytes) -> None:
+    def _process(self, body: _Body, payload: bytes, parse: Callable[[bytes], PoseSample]) -> None:
         st = body.stats
         try:
             with body.lock:
@@ -262,7 +275,7 @@ class Bridge:
                     return
                 st.received += 1
                 try:
-                    s = parse_pose(payload)
+                    s = parse(payload)
                 except MalformedPose as exc:
                     st.malformed += 1
                     self._warn(body, "malformed", f"dropped malformed pose ({exc})", st.malformed)

@@ -22,7 +22,7 @@ import threading
 import time
 from typing import Callable
 
-from firmware_model.wire.pose import encode_pose
+from firmware_model.wire.pose import PoseFormat, encode_pose, encode_pose_binary, pose_key
 from trajectories.errors import InputError
 
 SYSTEMS = ("optitrack", "vicon", "qualisys", "vrpn", "mock")
@@ -44,10 +44,11 @@ class MotionCaptureSource:
     body : rigid-body name as the mocap system calls it; publishes ``mocap/<body>/pose``.
     session : open zenoh session to publish on.
     options : extra ``motioncapture.connect`` options (``mock`` uses ``mock_spec``).
+    fmt : ``PoseFormat`` of the payloads (binary goes on ``mocap/<body>/pose/bin``).
     """
 
     def __init__(self, system: str, host: str | None, body: str, session, options: dict[str, str] | None = None,
-                 clock: Callable[[], float] = time.time) -> None:
+                 clock: Callable[[], float] = time.time, fmt: PoseFormat = PoseFormat.JSON) -> None:
         if system not in SYSTEMS:
             raise InputError(f"--system: {system!r}: choose from {', '.join(SYSTEMS)}")
         if system != "mock" and not host:
@@ -62,7 +63,8 @@ class MotionCaptureSource:
         self.system = system
         self.body = body
         self._clock = clock
-        self._pub = session.declare_publisher(f"mocap/{body}/pose")
+        self._encode = encode_pose_binary if fmt is PoseFormat.BINARY else encode_pose
+        self._pub = session.declare_publisher(pose_key(body, fmt))
         # the reader thread puts, stop() undeclares: never at once (a put during undeclare raises
         # "Already mutably borrowed"), even when the thread outlives stop()'s join, blocked in the SDK
         self._pub_lock = threading.Lock()
@@ -87,7 +89,7 @@ class MotionCaptureSource:
                     continue
                 p = rb.position
                 r = rb.rotation
-                payload = encode_pose(now, (float(p[0]), float(p[1]), float(p[2])),
+                payload = self._encode(now, (float(p[0]), float(p[1]), float(p[2])),
                                       (float(r.w), float(r.x), float(r.y), float(r.z)))
                 with self._pub_lock:
                     if self._stop.is_set():

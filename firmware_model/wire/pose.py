@@ -2,7 +2,12 @@
 
 Layouts are docs/CONTRACT.md's. A raw pose is UTF-8 JSON
 ``{"t": s, "pos": [x, y, z], "quat": [w, x, y, z]}`` in the lab frame (z up,
-metres). Writers (the virtual mocap, the bridge's real sources) and the reader
+metres) on ``mocap/<body>/pose``, or the same eight numbers in 72 bytes of
+binary (``PoseFormat.BINARY``: version byte 1, 7 zero bytes, then t, x, y, z,
+qw, qx, qy, qz as little-endian float64) on ``mocap/<body>/pose/bin``: the
+key suffix says which, so a subscriber never guesses. Binary is for rates
+where JSON's parse shows (ten bodies at 360 Hz: ~5 us hot, ~50 us cold per
+sample against ~1 us). Writers (the virtual mocap, the bridge's real sources) and the reader
 (the bridge) share this one module, so they cannot drift apart; the parser refuses anything
 else with ``MalformedPose`` (a payload on the wire is not a user error, so it
 is counted and dropped, never raised to the CLI).
@@ -10,12 +15,30 @@ is counted and dropped, never raised to the CLI).
 
 from __future__ import annotations
 
+import enum
 import json
 import math
+import struct
 from dataclasses import dataclass
 from typing import Sequence
 
-__all__ = ["PoseSample", "MalformedPose", "parse_pose", "encode_pose", "encode_state"]
+__all__ = ["PoseSample", "PoseFormat", "MalformedPose", "pose_key", "parse_pose", "parse_pose_binary", "encode_pose",
+           "encode_pose_binary", "encode_state"]
+
+BINARY_VERSION = 1  # first byte of a binary pose; any other value is refused (a later layout gets a new number)
+_BINARY = struct.Struct("<B7x8d")  # version, padding (the floats 8-byte aligned), t, x, y, z, qw, qx, qy, qz
+
+
+class PoseFormat(str, enum.Enum):
+    """How a raw pose is written on the wire; the key suffix names it (``pose_key``)."""
+
+    JSON = "json"  # mocap/<body>/pose: UTF-8 JSON, the default and what every tool can read
+    BINARY = "binary"  # mocap/<body>/pose/bin: 72 bytes, see the module docstring
+
+
+def pose_key(body: str, fmt: PoseFormat = PoseFormat.JSON) -> str:
+    """Return the zenoh key the raw poses of ``body`` in format ``fmt`` are put on."""
+    return f"mocap/{body}/pose/bin" if fmt is PoseFormat.BINARY else f"mocap/{body}/pose"
 
 
 class MalformedPose(ValueError):
@@ -103,6 +126,37 @@ def encode_pose(t: float, pos: Sequence[float], quat: Sequence[float]) -> bytes:
          "quat": [float(quat[0]), float(quat[1]), float(quat[2]), float(quat[3])]},
         separators=(",", ":"),
     ).encode()
+
+
+def encode_pose_binary(t: float, pos: Sequence[float], quat: Sequence[float]) -> bytes:
+    """Return the binary ``mocap/<body>/pose/bin`` payload (72 bytes)."""
+    return _BINARY.pack(BINARY_VERSION, t, pos[0], pos[1], pos[2], quat[0], quat[1], quat[2], quat[3])
+
+
+def parse_pose_binary(payload: bytes) -> PoseSample:
+    """Return the ``PoseSample`` in a binary pose payload.
+
+    Raises
+    ------
+    MalformedPose : not 72 bytes, an unknown version byte, a non-finite number, or a quaternion
+        far from unit norm (the JSON parser's checks, same messages where they apply).
+    """
+    if len(payload) != _BINARY.size:
+        raise MalformedPose(f"binary pose: {len(payload)} bytes, need {_BINARY.size}")
+    version, t, x, y, z, w, a, b, c = _BINARY.unpack(payload)
+    if version != BINARY_VERSION:
+        raise MalformedPose(f"binary pose: version {version}, need {BINARY_VERSION}")
+    if not math.isfinite(t + x + y + z + w + a + b + c):  # a NaN or inf makes the sum non-finite
+        if not math.isfinite(t):
+            raise MalformedPose("'t': need a finite number")
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            raise MalformedPose("'pos': non-finite value")
+        if not (math.isfinite(w) and math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+            raise MalformedPose("'quat': non-finite value")
+    norm = _norm4(w, a, b, c)
+    if not 0.9 < norm < 1.1:
+        raise MalformedPose(f"'quat': norm {norm:.3g} is not 1")
+    return PoseSample(t, (x, y, z), (w / norm, a / norm, b / norm, c / norm))
 
 
 def encode_state(doc: dict) -> bytes:

@@ -19,6 +19,8 @@ import signal
 import sys
 import threading
 
+from firmware_model.wire.pose import PoseFormat, pose_key
+
 ORDER = 60
 
 
@@ -63,6 +65,9 @@ def register(sub) -> None:
                    help="process samples on zenoh's callback thread (default) or hand them to a worker")
     p.add_argument("--publish-only", action="store_true",
                    help="with --source motioncapture: only publish raw poses on zenoh (a mocap PC), no filter or MAVLink")
+    p.add_argument("--pose-format", choices=[f.value for f in PoseFormat], default=PoseFormat.JSON.value,
+                   help="with --source motioncapture: publish JSON on mocap/<body>/pose (default) or the 72-byte "
+                   "binary pose on mocap/<body>/pose/bin (the bridge always takes both)")
     p.add_argument("--mock-pose", type=_triple, default=(0.0, 0.0, 0.0), metavar="X,Y,Z",
                    help="where --system mock places the body (m, default 0,0,0)")
     p.add_argument("--mock-rate", type=float, default=100.0, help="--system mock frame rate (Hz, default 100)")
@@ -114,7 +119,8 @@ def run(args) -> int:
             sys.stderr.write(f"bridge: connecting to {args.system} at {args.host or 'mock'}\n")
             for sig in previous:
                 signal.signal(sig, signal.SIG_DFL)
-            source = MotionCaptureSource(args.system, args.host, body, session, options)
+            source = MotionCaptureSource(args.system, args.host, body, session, options,
+                                         fmt=PoseFormat(args.pose_format))
         for sig in previous:
             signal.signal(sig, lambda *_: stop.set())
         if not args.publish_only:
@@ -122,7 +128,7 @@ def run(args) -> int:
                             dispatch=args.dispatch, signing_key=key).start()
         if source is not None:
             source.start()
-        target = f"zenoh mocap/{body}/pose" if args.publish_only else url
+        target = f"zenoh {pose_key(body, PoseFormat(args.pose_format))}" if args.publish_only else url
         sys.stdout.write(f"bridge: ready body {body} -> {target}\n")
         sys.stdout.flush()
         ready = True
