@@ -88,6 +88,9 @@ def test_a_broken_zenoh_config_is_one_error_line_naming_the_file(tmp_path, capsy
     (["--source", "motioncapture", "--system", "vicon"], "--host"),
     (["--body", "a/b"], "--body"),
     (["--vehicle", "nonsense:xyz"], "--vehicle"),
+    (["--via-router", "192.168.1.10"], "--via-router"),
+    (["--as-router", "--via-router", "tcp/127.0.0.1:7447"], "--as-router"),
+    (["--as-router", "--source", "motioncapture", "--system", "mock"], "--as-router"),
 ])
 def test_bad_options_are_refused_with_exit_2_naming_the_option(tmp_path, capsys, args, field, instance):
     cfg = write_config(tmp_path, "c.json5", listen=[f"tcp/127.0.0.1:{ports(instance).fabric_host}"])

@@ -39,6 +39,7 @@ RENDEZVOUS_BASE = 17400
 ROLES = ("mocap", "bridge", "host")
 MOCAP_PUBLISHER_CN = "kickflight-mocap"  # certificate common name of the process that may put mocap/**
 BRIDGE_CN = "kickflight-bridge"  # ... that may put kickflight/**
+ROUTER_CN = "kickflight-router"  # ... of a lab's zenoh router, which its clients trust to have checked the above
 
 
 def _zenoh():
@@ -174,7 +175,7 @@ class TlsFiles:
 
 def secure_config_text(tls: TlsFiles, *, listen: Sequence[str] = (), connect: Sequence[str] = (),
                        mocap_publishers: Sequence[str] = (MOCAP_PUBLISHER_CN,),
-                       bridges: Sequence[str] = (BRIDGE_CN,), members: Sequence[str] = ()) -> str:
+                       bridges: Sequence[str] = (BRIDGE_CN,), members: Sequence[str] = (), mode: str = "peer") -> str:
     """Return a zenoh JSON5 config with mutual TLS and access control (zenoh 1.x) as text.
 
     Endpoints are ``tls/HOST:PORT``. Every member trusts only certificates
@@ -183,8 +184,11 @@ def secure_config_text(tls: TlsFiles, *, listen: Sequence[str] = (), connect: Se
     from a certificate whose common name is in ``mocap_publishers``, and on
     ``kickflight/**`` only from ``bridges``; ``members`` (with both lists) may
     declare subscribers and publishers anywhere and send what they publish.
+    ``mode`` "router" makes this the lab's router (it enforces these rules on
+    every client's link); its clients use `secure_router_client_text`.
     """
     doc = _peer_doc(listen or ["tls/127.0.0.1:0"], connect)
+    doc["mode"] = mode
     doc["transport"] = {"link": {"tls": {
         "root_ca_certificate": tls.ca,
         "listen_certificate": tls.cert, "listen_private_key": tls.key,
@@ -217,3 +221,16 @@ def secure_config_text(tls: TlsFiles, *, listen: Sequence[str] = (), connect: Se
         ],
     }
     return json.dumps(doc, indent=2) + "\n"
+
+
+def secure_router_client_text(tls: TlsFiles, router: str, *, router_cn: str = ROUTER_CN) -> str:
+    """Return the zenoh JSON5 config of a client of the lab's router at ``router`` (``tls/HOST:PORT``), as text.
+
+    Mutual TLS as `secure_config_text`; every message now reaches this client
+    through the router, so its own access control lets in what the router
+    (certificate ``router_cn``) forwards, and nothing from anyone else: the
+    router is where the common names are checked (its config is
+    `secure_config_text` with ``mode="router"``).
+    """
+    return secure_config_text(tls, listen=["tls/127.0.0.1:0"], connect=[router], mocap_publishers=[router_cn],
+                              bridges=[router_cn], members=[router_cn], mode="client")

@@ -15,6 +15,7 @@ on Ctrl-C or SIGTERM (exit 0) with a one-line summary on stderr.
 from __future__ import annotations
 
 import argparse
+import re
 import signal
 import sys
 import threading
@@ -22,6 +23,7 @@ import threading
 from firmware_model.wire.pose import PoseFormat, pose_key
 
 ORDER = 60
+_ENDPOINT = re.compile(r"[a-z]+/\S+:\d+")  # a zenoh locator: protocol/host:port
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -65,6 +67,12 @@ def register(sub) -> None:
                    help="process samples on zenoh's callback thread (default) or hand them to a worker")
     p.add_argument("--publish-only", action="store_true",
                    help="with --source motioncapture: only publish raw poses on zenoh (a mocap PC), no filter or MAVLink")
+    p.add_argument("--via-router", metavar="ENDPOINT",
+                   help="join the lab's zenoh fabric as a client of the router at ENDPOINT (e.g. "
+                   "tls/192.168.1.10:7447); TLS and access control still come from --zenoh-config")
+    p.add_argument("--as-router", action="store_true",
+                   help="run the lab's zenoh router (zenoh's router mode) on --zenoh-config's listen endpoints, "
+                   "with its TLS and access control, and nothing else")
     p.add_argument("--pose-format", choices=[f.value for f in PoseFormat], default=PoseFormat.JSON.value,
                    help="with --source motioncapture: publish JSON on mocap/<body>/pose (default) or the 72-byte "
                    "binary pose on mocap/<body>/pose/bin (the bridge always takes both)")
@@ -76,15 +84,10 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
-    """Run the bridge until SIGINT/SIGTERM; return 0."""
-    from firmware_model.px4.signing import load_signing_key
-    from firmware_model.wire.ports import MAX_INSTANCE, ports
-    from firmware_model.wire.zenoh_session import default_endpoints, open_session
-    from mocap_bridge.bridge import Bridge, Route
-    from mocap_bridge.sources import MotionCaptureSource, mock_spec
-    from mocap_bridge.track import FilterConfig
-    from trajectories.errors import FlightAborted, InputError
+def _check_options(args) -> None:
+    """Raise InputError naming the first option that is out of range or does not fit the others."""
+    from firmware_model.wire.ports import MAX_INSTANCE
+    from trajectories.errors import InputError
 
     n = args.instance
     if not 0 <= n <= MAX_INSTANCE:
@@ -92,7 +95,6 @@ def run(args) -> int:
     body = args.body or f"cf{1 + n}"
     if "/" in body or any(c in body for c in "*$?# "):
         raise InputError(f"--body: {body!r} is not a valid zenoh key chunk")
-    url = args.vehicle or ports(n).vehicle_url
     if args.source == "motioncapture" and not args.system:
         raise InputError("--system: required with --source motioncapture")
     if args.source == "zenoh" and args.system:
@@ -101,12 +103,34 @@ def run(args) -> int:
         raise InputError(f"--host: required with --system {args.system}")
     if args.publish_only and args.source != "motioncapture":
         raise InputError("--publish-only: only with --source motioncapture")
+    if args.via_router is not None and not _ENDPOINT.fullmatch(args.via_router):
+        raise InputError(f"--via-router: {args.via_router!r}: need a zenoh endpoint such as tls/192.168.1.10:7447")
+
+
+def run(args) -> int:
+    """Run the bridge until SIGINT/SIGTERM; return 0."""
+    from firmware_model.px4.signing import load_signing_key
+    from firmware_model.wire.ports import ports
+    from firmware_model.wire.zenoh_session import default_endpoints, open_session
+    from mocap_bridge.bridge import Bridge, Route
+    from mocap_bridge.sources import MotionCaptureSource, mock_spec
+    from mocap_bridge.track import FilterConfig
+    from trajectories.errors import FlightAborted
+
+    _check_options(args)
+    if args.as_router:
+        return _run_router(args)
+    n = args.instance
+    body = args.body or f"cf{1 + n}"
+    url = args.vehicle or ports(n).vehicle_url
     key = load_signing_key(args.signing_key) if args.signing_key else None
     config = FilterConfig(noise_m=args.noise_m, accel_psd=args.accel_psd, lost_after_s=args.lost_after)
     route = Route(body, url, sysid=args.sysid if args.sysid is not None else 1 + n, vehicle_name=args.vehicle_name or "")
 
-    # without a file: loopback rendezvous ports of instance N, no scouting (wire/zenoh_session.py)
-    session = open_session(args.zenoh_config, **({} if args.zenoh_config else default_endpoints("bridge", n)))
+    if args.via_router:
+        session = open_session(args.zenoh_config, connect=[args.via_router], mode="client")
+    else:  # without a file: loopback rendezvous ports of instance N, no scouting (wire/zenoh_session.py)
+        session = open_session(args.zenoh_config, **({} if args.zenoh_config else default_endpoints("bridge", n)))
     bridge = source = None
     ready = False
     stop = threading.Event()
@@ -152,4 +176,31 @@ def run(args) -> int:
                 f"rejected {stats.rejected}, malformed {stats.malformed}, stale {stats.stale}, "
                 f"tracks {stats.tracks}, lost {stats.lost}\n"
             )
+    return 0
+
+
+def _run_router(args) -> int:
+    """Run a zenoh router with ``--zenoh-config`` until SIGINT/SIGTERM; return 0."""
+    from firmware_model.wire.zenoh_session import open_session
+    from trajectories.errors import InputError
+
+    conflicting = [name for name, on in (("--source motioncapture", args.source == "motioncapture"),
+                                         ("--via-router", args.via_router), ("--publish-only", args.publish_only))
+                   if on]
+    if conflicting:
+        raise InputError(f"--as-router: not with {conflicting[0]} (a router only routes)")
+    if not args.zenoh_config:
+        raise InputError("--as-router: needs --zenoh-config (the router's listen endpoints, TLS and access control)")
+    session = open_session(args.zenoh_config, mode="router")
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        sys.stdout.write(f"bridge: ready zenoh router {session.info.zid()}\n")
+        sys.stdout.flush()
+        stop.wait()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        session.close()
+    sys.stderr.write("bridge: stopped: zenoh router\n")
     return 0
