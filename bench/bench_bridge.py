@@ -49,7 +49,7 @@ from bench import bridge_inprocess
 os.environ.setdefault("MAVLINK20", "1")
 
 INSTANCE = 36  # hil bridge --instance (its default ports are not used: --vehicle and --zenoh-config are given)
-ZPORT = 17480  # zenoh: 17480..17484 (one per far end), below the fabric of hil fly
+ZPORT = 17480  # zenoh: 17480..17489 (one per far-end process), below the fabric of hil fly
 UDP_BASE = 14700  # body k -> UDP 14700 + k, outside every emulator instance's ports
 WARM_T0, RUN_T0 = 1.0, 100.0  # sample clocks of the warm-up and the measured run: time_usec tells them apart
 SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # linux/asm-generic/socket.h; SCM_TIMESTAMPNS is the same
@@ -58,15 +58,16 @@ _TIMESPEC = struct.Struct("@qq")
 _ECHO_CHILD = r"""
 import socket, sys
 import zenoh
+from firmware_model.wire.pose import PoseFormat, pose_key
 from firmware_model.wire.zenoh_session import open_session
-port, base, n = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+port, base, n, fmt = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), PoseFormat(sys.argv[4])
 s = open_session(listen=[f"tcp/127.0.0.1:{port}"], scouting=False)
 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 def echo(addr):
     return lambda smp: sock.sendto(smp.payload.to_bytes(), addr)
 # on zenoh's receiving thread, as the bridge's callbacks (mocap_bridge/bridge.py): the same dispatch
-subs = [s.declare_subscriber(f"mocap/b{k}/pose", zenoh.handlers.Callback(echo(("127.0.0.1", base + k)), indirect=False))
-        for k in range(n)]
+subs = [s.declare_subscriber(pose_key(f"b{k}", fmt), zenoh.handlers.Callback(echo(("127.0.0.1", base + k)),
+                                                                             indirect=False)) for k in range(n)]
 print("ready", flush=True)
 sys.stdin.read()
 for sub in subs:
@@ -78,10 +79,11 @@ _MULTI_CHILD = r"""
 import sys
 from firmware_model.wire.zenoh_session import open_session
 from mocap_bridge.bridge import Bridge, Route
-port, base, n, dispatch = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+from mocap_bridge.track import FilterConfig, KalmanStep
+port, base, bodies, dispatch, step = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5]
 s = open_session(listen=[f"tcp/127.0.0.1:{port}"], scouting=False)
-routes = [Route(f"b{k}", f"udpout:127.0.0.1:{base + k}", sysid=1 + k) for k in range(n)]
-b = Bridge(s, routes, dispatch=dispatch, log=lambda line: None).start()
+routes = [Route(f"b{k}", f"udpout:127.0.0.1:{base + k}", sysid=1 + k) for k in map(int, bodies.split(","))]
+b = Bridge(s, routes, dispatch=dispatch, config=FilterConfig(step=KalmanStep(step)), log=lambda line: None).start()
 print("ready", flush=True)
 sys.stdin.read()
 b.stop()
@@ -103,8 +105,14 @@ def _pct(xs: list[float], p: float) -> float:
     return xs[min(len(xs) - 1, int(round(p / 100.0 * (len(xs) - 1))))]
 
 
-def _payloads(t0: float, rate_hz: float, count: int, bodies: int, noise: float = 0.0005) -> list[list[bytes]]:
+def _payloads(t0: float, rate_hz: float, count: int, bodies: int, fmt: str = "json",
+              noise: float = 0.0005) -> list[list[bytes]]:
+    from firmware_model.wire.pose import encode_pose_binary
+
     rng = random.Random(0)
+    if fmt == "binary":
+        return [[encode_pose_binary(t0 + k / rate_hz, (0.1 * b + rng.gauss(0, noise), rng.gauss(0, noise), 1.0),
+                                    (1.0, 0.0, 0.0, 0.0)) for b in range(bodies)] for k in range(count)]
     return [[json.dumps({"t": t0 + k / rate_hz, "pos": [0.1 * b + rng.gauss(0, noise), rng.gauss(0, noise), 1.0],
                          "quat": [1.0, 0.0, 0.0, 0.0]}).encode() for b in range(bodies)] for k in range(count)]
 
@@ -125,22 +133,28 @@ def _put_at_deadlines(pubs: list, frames: list[list[bytes]], rate_hz: float) -> 
 
 
 def _publisher(argv: list[str]) -> None:
-    """The publisher child: warm up, put the measured run, print put times and the far end's CPU as JSON."""
+    """The publisher child: warm up, put the measured run, print put times and the far ends' CPU as JSON.
+
+    argv: zenoh ports (comma-separated, one per far-end process), bodies, rate (Hz), seconds, the far ends'
+    pids (comma-separated), pose format (json | binary).
+    """
+    from firmware_model.wire.pose import PoseFormat, pose_key
     from firmware_model.wire.zenoh_session import open_session
 
-    port, bodies, rate, seconds, far_pid = int(argv[0]), int(argv[1]), float(argv[2]), float(argv[3]), int(argv[4])
-    session = open_session(connect=[f"tcp/127.0.0.1:{port}"], scouting=False)
+    ports, bodies, rate, seconds = argv[0].split(","), int(argv[1]), float(argv[2]), float(argv[3])
+    far_pids, fmt = [int(p) for p in argv[4].split(",")], argv[5]
+    session = open_session(connect=[f"tcp/127.0.0.1:{p}" for p in ports], scouting=False)
     try:
-        pubs = [session.declare_publisher(f"mocap/b{b}/pose") for b in range(bodies)]
-        warm = _payloads(WARM_T0, 120.0, 60, bodies)
-        run = _payloads(RUN_T0, rate, int(rate * seconds), bodies)
+        pubs = [session.declare_publisher(pose_key(f"b{b}", PoseFormat(fmt))) for b in range(bodies)]
+        warm = _payloads(WARM_T0, 120.0, 60, bodies, fmt)
+        run = _payloads(RUN_T0, rate, int(rate * seconds), bodies, fmt)
         time.sleep(0.5)  # the far end's subscription reaches this session
         _put_at_deadlines(pubs, warm, 120.0)
         time.sleep(0.4)  # the warm-up track goes lost: the measured stream is one fresh track
-        cpu0 = _cpu_s(far_pid)
+        cpu0 = sum(map(_cpu_s, far_pids))
         stamps = _put_at_deadlines(pubs, run, rate)
         time.sleep(0.3)  # the last datagrams arrive
-        cpu = _cpu_s(far_pid) - cpu0
+        cpu = sum(map(_cpu_s, far_pids)) - cpu0
         usecs = [int(round((RUN_T0 + k / rate) * 1e6)) for k in range(len(run))]
         puts = [[b, usecs[i // bodies], *stamps[i]] for i, b in enumerate(b for _ in run for b in range(bodies))]
         sys.stdout.write(json.dumps({"puts": puts, "cpu": cpu}))
@@ -206,7 +220,9 @@ def _receive(socks: dict[int, socket.socket], publisher: subprocess.Popen, poll_
 
 
 def _sample_usec_echo(data: bytes) -> list[int]:
-    return [int(round(json.loads(data)["t"] * 1e6))]
+    from firmware_model.wire.pose import parse_pose, parse_pose_binary
+
+    return [int(round((parse_pose(data) if data[:1] == b"{" else parse_pose_binary(data)).t * 1e6))]
 
 
 def _sample_usec_odometry():
@@ -228,12 +244,13 @@ Run = tuple[list[float], list[float], int, int, float]
 POLL_S = 0.01  # the receiver's period (s) unless --wake-receiver
 
 
-def _measure(far_pid: int, zport: int, bodies: int, rate: float, seconds: float,
-             decode, unsent_per_body: int) -> Run:
+def _measure(far_pids: list[int], zports: list[int], bodies: int, rate: float, seconds: float,
+             decode, unsent_per_body: int, fmt: str = "json") -> Run:
     socks = {UDP_BASE + b: _udp_socket(UDP_BASE + b) for b in range(bodies)}
     try:
-        pub = subprocess.Popen([sys.executable, "-c", _PUB_CHILD, str(zport), str(bodies), str(rate), str(seconds),
-                                str(far_pid)], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE)
+        pub = subprocess.Popen([sys.executable, "-c", _PUB_CHILD, ",".join(map(str, zports)), str(bodies), str(rate),
+                                str(seconds), ",".join(map(str, far_pids)), fmt],
+                               stdin=subprocess.DEVNULL, stdout=subprocess.PIPE)
         got, report = _receive(socks, pub, POLL_S)
     finally:
         for sock in socks.values():
@@ -273,11 +290,11 @@ def _child(code: str, *args: str) -> subprocess.Popen:
     return p
 
 
-def bench_baseline(seconds: float, bodies: int, rate: float, port: int = ZPORT) -> Run:
+def bench_baseline(seconds: float, bodies: int, rate: float, port: int = ZPORT, fmt: str = "json") -> Run:
     """Raw zenoh: put -> subscriber (callback on zenoh's thread) in another process -> UDP back, per body."""
-    child = _child(_ECHO_CHILD, str(port), str(UDP_BASE), str(bodies))
+    child = _child(_ECHO_CHILD, str(port), str(UDP_BASE), str(bodies), fmt)
     try:
-        return _measure(child.pid, port, bodies, rate, seconds, _sample_usec_echo, 0)
+        return _measure([child.pid], [port], bodies, rate, seconds, _sample_usec_echo, 0, fmt)
     finally:
         _end(child)
 
@@ -295,19 +312,27 @@ def bench_bridge_process(seconds: float, rate: float, dispatch: str) -> Run:
         proc = spawn_bridge(instance=INSTANCE, body="b0", vehicle=f"udpout:127.0.0.1:{UDP_BASE}", zenoh_config=cfg,
                             extra=["--dispatch", dispatch])
         try:
-            return _measure(proc.pid, port, 1, rate, seconds, _sample_usec_odometry(), 2)
+            return _measure([proc.pid], [port], 1, rate, seconds, _sample_usec_odometry(), 2)
         finally:
             proc.stop()
 
 
-def bench_multi(seconds: float, bodies: int, rate: float, dispatch: str = "callback") -> Run:
-    """One bridge process with ``bodies`` routes, each body to its own UDP port."""
-    port = ZPORT + 3
-    child = _child(_MULTI_CHILD, str(port), str(UDP_BASE), str(bodies), dispatch)
+def bench_multi(seconds: float, bodies: int, rate: float, dispatch: str = "callback", step: str = "closed-form",
+                fmt: str = "json", processes: int = 1) -> Run:
+    """``processes`` bridge processes sharing ``bodies`` routes (body k in process k % processes), one UDP port each.
+
+    ``step`` is the track's KalmanStep, ``fmt`` the publisher's pose format (the bridges take both).
+    """
+    ports = [ZPORT + 5 + i for i in range(processes)]
+    children = []
     try:
-        return _measure(child.pid, port, bodies, rate, seconds, _sample_usec_odometry(), 2)
+        for i, port in enumerate(ports):
+            mine = ",".join(str(k) for k in range(bodies) if k % processes == i)
+            children.append(_child(_MULTI_CHILD, str(port), str(UDP_BASE), mine, dispatch, step))
+        return _measure([c.pid for c in children], ports, bodies, rate, seconds, _sample_usec_odometry(), 2, fmt)
     finally:
-        _end(child)
+        for c in children:
+            _end(c)
 
 
 def _stats_row(name: str, rounds: list[Run], woken: bool) -> list[str]:
@@ -329,6 +354,54 @@ def _table(header: list[str], rows: list[list[str]]) -> None:
         print("  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
 
 
+BASE1, ONE = "baseline: raw zenoh, 1 body, 360 Hz", "hil bridge, 1 body, 360 Hz"
+BASE10, BASE10_BIN = "baseline: raw zenoh, 10 bodies, 360 Hz each", "baseline: raw zenoh, 10 bodies, binary poses"
+MULTI_FILTERPY = "Bridge, 10 bodies, JSON, filterpy step (before)"
+MULTI_JSON = "Bridge, 10 bodies, JSON, closed-form step"
+MULTI = "Bridge, 10 bodies, binary, closed-form step"
+MULTI_2 = "2 Bridge processes x 5 bodies, binary, closed-form"
+
+
+def _paths(seconds: float, every: bool) -> list:
+    """Return (name, run) per path: the baselines, then the bridge with one lever more per row."""
+    paths = [
+        (BASE1, lambda: bench_baseline(seconds, 1, 360.0)),
+        (ONE, lambda: bench_bridge_process(seconds, 360.0, "callback")),
+        (BASE10, lambda: bench_baseline(seconds, 10, 360.0, port=ZPORT + 4)),
+        (BASE10_BIN, lambda: bench_baseline(seconds, 10, 360.0, port=ZPORT + 3, fmt="binary")),
+        (MULTI_FILTERPY, lambda: bench_multi(seconds, 10, 360.0, step="filterpy")),
+        (MULTI_JSON, lambda: bench_multi(seconds, 10, 360.0)),
+        (MULTI, lambda: bench_multi(seconds, 10, 360.0, fmt="binary")),
+        (MULTI_2, lambda: bench_multi(seconds, 10, 360.0, fmt="binary", processes=2)),
+    ]
+    if every:
+        paths += [
+            ("hil bridge --dispatch thread, 1 body, 360 Hz", lambda: bench_bridge_process(seconds, 360.0, "thread")),
+            ("Bridge, 10 bodies, 120 Hz each", lambda: bench_multi(seconds, 10, 120.0)),
+        ]
+    return paths
+
+
+def _targets(runs: dict) -> None:
+    """Record issue 16's 1-body target and issue 25's 10-body targets (the binary, closed-form path)."""
+    def pooled(name: str) -> list[float]:
+        return [x for r in runs[name] for x in r[0]]
+
+    def cpu(name: str) -> float:
+        return sum(r[4] for r in runs[name]) / max(1, sum(r[2] for r in runs[name]))
+
+    if pooled(BASE1) and pooled(ONE):
+        bench.target("bridge 1 body 360 Hz p99 / raw zenoh p99", _pct(pooled(ONE), 99) / _pct(pooled(BASE1), 99),
+                     1.5, higher_is_better=False)
+    if pooled(BASE10) and pooled(MULTI):
+        bench.target("bridge 10 bodies 360 Hz p99 / raw zenoh p99", _pct(pooled(MULTI), 99) / _pct(pooled(BASE10), 99),
+                     2.0, higher_is_better=False)
+        bench.target("bridge 10 bodies 360 Hz CPU per sample / raw zenoh's", cpu(MULTI) / cpu(BASE10), 2.0,
+                     higher_is_better=False)
+        sent, got = sum(r[2] for r in runs[MULTI]), sum(r[3] for r in runs[MULTI])
+        bench.target("bridge 10 bodies 360 Hz loss [%]", 100.0 * (sent - got) / sent, 0.0, higher_is_better=False)
+
+
 def main(argv: list[str]) -> None:
     """Print the latency/rate table, the Kalman cost table and the filter accuracy table."""
     seconds, rounds, every = 3.0, 3, "--all" in argv
@@ -337,19 +410,7 @@ def main(argv: list[str]) -> None:
             seconds = float(a.split("=", 1)[1])
         if a.startswith("--rounds="):
             rounds = int(a.split("=", 1)[1])
-    base1, one = "baseline: raw zenoh, 1 body, 360 Hz", "hil bridge, 1 body, 360 Hz"
-    base10, multi = "baseline: raw zenoh, 10 bodies, 360 Hz each", "Bridge, 10 bodies, 360 Hz each"
-    paths = [
-        (base1, lambda: bench_baseline(seconds, 1, 360.0)),
-        (one, lambda: bench_bridge_process(seconds, 360.0, "callback")),
-        (base10, lambda: bench_baseline(seconds, 10, 360.0, port=ZPORT + 4)),
-        (multi, lambda: bench_multi(seconds, 10, 360.0)),
-    ]
-    if every:
-        paths += [
-            ("hil bridge --dispatch thread, 1 body, 360 Hz", lambda: bench_bridge_process(seconds, 360.0, "thread")),
-            ("Bridge, 10 bodies, 120 Hz each", lambda: bench_multi(seconds, 10, 120.0)),
-        ]
+    paths = _paths(seconds, every)
     global POLL_S
     woken = "--wake-receiver" in argv
     if woken:
@@ -362,7 +423,7 @@ def main(argv: list[str]) -> None:
             runs[name].append(run())
     rows = {name: _stats_row(name, runs[name], woken) for name, _ in paths}
     print(f"put -> datagram latency on loopback, {rounds} interleaved rounds of {seconds:.0f} s per path "
-          "(target p99 < 1000 us, no loss)")
+          "(targets, issue 25: 10 bodies p99 and cpu/sample <= 2x raw zenoh's, no loss)")
     print(f"(load average at start: {load:.2f} on {os.cpu_count()} CPUs. Publisher, far end and receiver are three "
           "processes; latency: put to the receive socket's kernel stamp; the receiver "
           + ("blocks on the sockets, 'woken p99': when it got to each datagram" if woken else
@@ -370,27 +431,21 @@ def main(argv: list[str]) -> None:
           + "; cpu: the far end's, all threads, per sample)")
     _table(["path", "p50 us", "p99 us", "max us", "p99 per round", "woken p99", "received", "loss",
             "cpu us/sample"], list(rows.values()))
-    for name, base in ((one, base1), (multi, base10)) + tuple((n, base1) for n, _ in paths[4:5]):
+    versus = [(ONE, BASE1)] + [(n, BASE10) for n in (MULTI_FILTERPY, MULTI_JSON, MULTI, MULTI_2)]
+    for name, base in versus + [(n, BASE1) for n, _ in paths[8:9]]:
         r, b = rows[name], rows[base]
         if r[2] != "-" and b[2] != "-":
-            print(f"  {name}: p50 {float(r[1]) / float(b[1]):.1f}x, p99 {float(r[2]) / float(b[2]):.1f}x "
-                  f"{b[0].split(': ', 1)[1]}")
+            print(f"  {name}: p50 {float(r[1]) / float(b[1]):.1f}x, p99 {float(r[2]) / float(b[2]):.1f}x, "
+                  f"cpu/sample {float(r[8]) / float(b[8]):.1f}x {b[0].split(': ', 1)[1]}")
     print()
-
-    def pooled(name: str) -> list[float]:
-        return [x for r in runs[name] for x in r[0]]
-
-    if pooled(base1) and pooled(one) and pooled(multi):
-        bench.target("bridge 1 body 360 Hz p99 / raw zenoh p99", _pct(pooled(one), 99) / _pct(pooled(base1), 99),
-                     1.5, higher_is_better=False)
-        bench.target("bridge 10 bodies 360 Hz p99 [us]", _pct(pooled(multi), 99) * 1e6, 1000.0,
-                     higher_is_better=False)
-        sent, got = sum(r[2] for r in runs[multi]), sum(r[3] for r in runs[multi])
-        bench.target("bridge 10 bodies 360 Hz loss [%]", 100.0 * (sent - got) / sent, 0.0, higher_is_better=False)
+    _targets(runs)
     print()
     print("sample path per stage, in-process, one body (wall under load includes waiting for a core; "
           "spaced: 1/360 s between samples, cold caches)")
     _table(["stage", "wall us", "cpu us", "spaced cpu us"], bridge_inprocess.bench_stages())
+    print()
+    print("the levers' stages side by side, in-process, one body (same samples)")
+    _table(["stage", "wall us", "cpu us", "spaced cpu us"], bridge_inprocess.bench_alternatives())
     print()
     print("filter accuracy, 3-D RMS on a 0.2 m / 0.5 Hz path (baseline: raw samples, finite differences)")
     _table(["case", "pos mm", "raw mm", "vel m/s", "diff m/s", "vel ratio"], bridge_inprocess.bench_accuracy())

@@ -28,16 +28,7 @@ def bench_stages(n: int = 5000, spaced: int = 400) -> list[list[str]]:
     link = VehicleLink(f"udpout:127.0.0.1:{sink.getsockname()[1]}", sysid=1)
     track = Track()
     body = _Body(Route("b0", link.url), track, link, state_pub=None)
-    kf_update = track._kf.update
-    kf_cpu = [0.0, 0.0]  # filterpy's own share of Track.update, hot and spaced
-
-    def timed_kf_update(*args, **kw):
-        c0 = time.thread_time()
-        kf_update(*args, **kw)
-        kf_cpu[phase] += time.thread_time() - c0
-
-    track._kf.update = timed_kf_update
-    names = ["parse_pose (JSON)", "Track.update (filterpy KF + gate)", "VehicleLink.send (ODOMETRY + sendto)",
+    names = ["parse_pose (JSON)", "Track.update (closed-form step + gate)", "VehicleLink.send (ODOMETRY + sendto)",
              "state payload"]
     acc = [[0.0, 0.0, 0.0] for _ in names]  # hot wall, hot cpu, spaced cpu
     steps = (parse_pose, track.update, lambda e: link.send(e) or e, lambda e: _fast_state_doc(body, e, time.time()))
@@ -61,10 +52,36 @@ def bench_stages(n: int = 5000, spaced: int = 400) -> list[list[str]]:
         sink.close()
     rows = [[name, f"{w / n * 1e6:.1f}", f"{c / n * 1e6:.1f}", f"{cs / spaced * 1e6:.1f}"]
             for name, (w, c, cs) in zip(names, acc)]
-    rows.insert(2, ["  of which filterpy KalmanFilter.update", "", f"{kf_cpu[0] / n * 1e6:.1f}",
-                    f"{kf_cpu[1] / spaced * 1e6:.1f}"])
     rows.append(["total", f"{sum(a[0] for a in acc) / n * 1e6:.1f}", f"{sum(a[1] for a in acc) / n * 1e6:.1f}",
                  f"{sum(a[2] for a in acc) / spaced * 1e6:.1f}"])
+    return rows
+
+
+def bench_alternatives(n: int = 5000, spaced: int = 400) -> list[list[str]]:
+    """Mean wall and CPU µs per sample of each lever's two sides, on the same samples (hot, then spaced 1/360 s)."""
+    from firmware_model.wire.pose import encode_pose, encode_pose_binary, parse_pose, parse_pose_binary
+    from mocap_bridge.track import FilterConfig, KalmanStep, Track
+
+    rng = random.Random(1)
+    samples = [(1.0 + k / 360.0, (rng.gauss(0, 5e-4), 0.0, 1.0), (1.0, 0.0, 0.0, 0.0)) for k in range(n + spaced)]
+    poses = [parse_pose(encode_pose(*s)) for s in samples]
+    cases = [("parse_pose (JSON)", parse_pose, [encode_pose(*s) for s in samples]),
+             ("parse_pose_binary", parse_pose_binary, [encode_pose_binary(*s) for s in samples]),
+             ("Track.update, filterpy step", Track(FilterConfig(step=KalmanStep.FILTERPY)).update, poses),
+             ("Track.update, closed-form step", Track().update, poses)]
+    rows = []
+    for name, fn, inputs in cases:
+        w0, c0 = time.perf_counter(), time.thread_time()
+        for x in inputs[:n]:
+            fn(x)
+        w1, c1 = time.perf_counter(), time.thread_time()
+        cs = 0.0
+        for x in inputs[n:]:
+            time.sleep(1.0 / 360.0)
+            c2 = time.thread_time()
+            fn(x)
+            cs += time.thread_time() - c2
+        rows.append([name, f"{(w1 - w0) / n * 1e6:.1f}", f"{(c1 - c0) / n * 1e6:.1f}", f"{cs / spaced * 1e6:.1f}"])
     return rows
 
 
