@@ -58,7 +58,7 @@ _TIMESPEC = struct.Struct("@qq")
 _ECHO_CHILD = r"""
 import socket, sys
 import zenoh
-from firmware_model.wire.pose import PoseFormat, pose_key
+from firmware_model.wire.pose import PoseFormat, frame_name, pose_key, split_frame
 from firmware_model.wire.zenoh_session import open_session
 port, base, n, fmt = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), PoseFormat(sys.argv[4])
 s = open_session(listen=[f"tcp/127.0.0.1:{port}"], scouting=False)
@@ -66,8 +66,15 @@ sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 def echo(addr):
     return lambda smp: sock.sendto(smp.payload.to_bytes(), addr)
 # on zenoh's receiving thread, as the bridge's callbacks (mocap_bridge/bridge.py): the same dispatch
-subs = [s.declare_subscriber(pose_key(f"b{k}", fmt), zenoh.handlers.Callback(echo(("127.0.0.1", base + k)),
-                                                                             indirect=False)) for k in range(n)]
+if fmt is PoseFormat.FRAME:  # one sample per frame: each body's pose to its own port, as the bridge splits it
+    to = {frame_name(f"b{k}"): ("127.0.0.1", base + k) for k in range(n)}
+    def on_frame(smp):
+        for name, pose in split_frame(smp.payload.to_bytes()):
+            sock.sendto(pose, to[name])
+    subs = [s.declare_subscriber(pose_key("", fmt), zenoh.handlers.Callback(on_frame, indirect=False))]
+else:
+    subs = [s.declare_subscriber(pose_key(f"b{k}", fmt), zenoh.handlers.Callback(echo(("127.0.0.1", base + k)),
+                                                                                 indirect=False)) for k in range(n)]
 print("ready", flush=True)
 sys.stdin.read()
 for sub in subs:
@@ -107,9 +114,13 @@ def _pct(xs: list[float], p: float) -> float:
 
 def _payloads(t0: float, rate_hz: float, count: int, bodies: int, fmt: str = "json",
               noise: float = 0.0005) -> list[list[bytes]]:
-    from firmware_model.wire.pose import encode_pose_binary
+    from firmware_model.wire.pose import encode_frame_binary, encode_pose_binary
 
     rng = random.Random(0)
+    if fmt == "frame":  # one payload per instant: all the bodies' poses
+        return [[encode_frame_binary([(f"b{b}", t0 + k / rate_hz, (0.1 * b + rng.gauss(0, noise), rng.gauss(0, noise),
+                                                                   1.0), (1.0, 0.0, 0.0, 0.0)) for b in range(bodies)])]
+                for k in range(count)]
     if fmt == "binary":
         return [[encode_pose_binary(t0 + k / rate_hz, (0.1 * b + rng.gauss(0, noise), rng.gauss(0, noise), 1.0),
                                     (1.0, 0.0, 0.0, 0.0)) for b in range(bodies)] for k in range(count)]
@@ -145,7 +156,8 @@ def _publisher(argv: list[str]) -> None:
     far_pids, fmt = [int(p) for p in argv[4].split(",")], argv[5]
     session = open_session(connect=[f"tcp/127.0.0.1:{p}" for p in ports], scouting=False)
     try:
-        pubs = [session.declare_publisher(pose_key(f"b{b}", PoseFormat(fmt))) for b in range(bodies)]
+        keys = [pose_key(f"b{b}", PoseFormat(fmt)) for b in range(bodies)]
+        pubs = [session.declare_publisher(k) for k in dict.fromkeys(keys)]  # a frame: one publisher for all
         warm = _payloads(WARM_T0, 120.0, 60, bodies, fmt)
         run = _payloads(RUN_T0, rate, int(rate * seconds), bodies, fmt)
         time.sleep(0.5)  # the far end's subscription reaches this session
@@ -153,6 +165,8 @@ def _publisher(argv: list[str]) -> None:
         time.sleep(0.4)  # the warm-up track goes lost: the measured stream is one fresh track
         cpu0 = sum(map(_cpu_s, far_pids))
         stamps = _put_at_deadlines(pubs, run, rate)
+        if len(pubs) == 1 and bodies > 1:  # frames: each body's sample went with its frame's put
+            stamps = [st for st in stamps for _ in range(bodies)]
         time.sleep(0.3)  # the last datagrams arrive
         cpu = sum(map(_cpu_s, far_pids)) - cpu0
         usecs = [int(round((RUN_T0 + k / rate) * 1e6)) for k in range(len(run))]
@@ -360,6 +374,8 @@ MULTI_FILTERPY = "Bridge, 10 bodies, JSON, filterpy step (before)"
 MULTI_JSON = "Bridge, 10 bodies, JSON, closed-form step"
 MULTI = "Bridge, 10 bodies, binary, closed-form step"
 MULTI_2 = "2 Bridge processes x 5 bodies, binary, closed-form"
+BASE10_FRAME = "baseline: raw zenoh, 10 bodies in frames (1 sample per frame)"
+MULTI_FRAME = "Bridge, 10 bodies in frames, closed-form step"
 
 
 def _paths(seconds: float, every: bool) -> list:
@@ -373,6 +389,8 @@ def _paths(seconds: float, every: bool) -> list:
         (MULTI_JSON, lambda: bench_multi(seconds, 10, 360.0)),
         (MULTI, lambda: bench_multi(seconds, 10, 360.0, fmt="binary")),
         (MULTI_2, lambda: bench_multi(seconds, 10, 360.0, fmt="binary", processes=2)),
+        (BASE10_FRAME, lambda: bench_baseline(seconds, 10, 360.0, port=ZPORT + 8, fmt="frame")),
+        (MULTI_FRAME, lambda: bench_multi(seconds, 10, 360.0, fmt="frame")),
     ]
     if every:
         paths += [
@@ -431,8 +449,8 @@ def main(argv: list[str]) -> None:
           + "; cpu: the far end's, all threads, per sample)")
     _table(["path", "p50 us", "p99 us", "max us", "p99 per round", "woken p99", "received", "loss",
             "cpu us/sample"], list(rows.values()))
-    versus = [(ONE, BASE1)] + [(n, BASE10) for n in (MULTI_FILTERPY, MULTI_JSON, MULTI, MULTI_2)]
-    for name, base in versus + [(n, BASE1) for n, _ in paths[8:9]]:
+    versus = [(ONE, BASE1)] + [(n, BASE10) for n in (MULTI_FILTERPY, MULTI_JSON, MULTI, MULTI_2, MULTI_FRAME)]
+    for name, base in versus + [(MULTI_FRAME, BASE10_FRAME)] + [(n, BASE1) for n, _ in paths[10:11]]:
         r, b = rows[name], rows[base]
         if r[2] != "-" and b[2] != "-":
             print(f"  {name}: p50 {float(r[1]) / float(b[1]):.1f}x, p99 {float(r[2]) / float(b[2]):.1f}x, "
@@ -446,6 +464,9 @@ def main(argv: list[str]) -> None:
     print()
     print("the levers' stages side by side, in-process, one body (same samples)")
     _table(["stage", "wall us", "cpu us", "spaced cpu us"], bridge_inprocess.bench_alternatives())
+    print()
+    print("vectorised filtering: the measurement update of a frame of 10 bodies, in-process, hot")
+    _table(["update", "cpu us per body"], bridge_inprocess.bench_vectorised())
     print()
     print("filter accuracy, 3-D RMS on a 0.2 m / 0.5 Hz path (baseline: raw samples, finite differences)")
     _table(["case", "pos mm", "raw mm", "vel m/s", "diff m/s", "vel ratio"], bridge_inprocess.bench_accuracy())

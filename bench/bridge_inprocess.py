@@ -8,6 +8,8 @@ import random
 import socket
 import time
 
+import numpy as np
+
 
 def bench_stages(n: int = 5000, spaced: int = 400) -> list[list[str]]:
     """Mean wall and CPU (thread_time) µs per sample of each stage of the sample path, in order.
@@ -82,6 +84,58 @@ def bench_alternatives(n: int = 5000, spaced: int = 400) -> list[list[str]]:
             fn(x)
             cs += time.thread_time() - c2
         rows.append([name, f"{(w1 - w0) / n * 1e6:.1f}", f"{(c1 - c0) / n * 1e6:.1f}", f"{cs / spaced * 1e6:.1f}"])
+    return rows
+
+
+def closed_form_update_many(x: np.ndarray, P: np.ndarray, y: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return the posterior (x, P) of N bodies at once: ``mocap_bridge.track._closed_form_update`` in numpy.
+
+    x : (N, 2, 3) position and velocity rows (m, m/s); P : (N, 2, 2) per-axis covariance; y : (N, 3)
+    innovations (m); r : R per axis (m^2). The vectorised lever of issue 25, measured against N scalar
+    updates by ``bench_vectorised`` (tests/test_mocap_track.py holds it to filterpy's step).
+    """
+    a, b, c, d = P[:, 0, 0], P[:, 0, 1], P[:, 1, 0], P[:, 1, 1]
+    k0, k1 = a / (a + r), c / (a + r)
+    x_post = x.copy()
+    x_post[:, 0, :] += k0[:, None] * y
+    x_post[:, 1, :] += k1[:, None] * y
+    g = 1.0 - k0
+    a0, a1, c0, c1 = g * a, g * b, c - k1 * a, d - k1 * b
+    P_post = np.empty_like(P)
+    P_post[:, 0, 0] = a0 * g + r * k0 * k0
+    P_post[:, 0, 1] = a1 - a0 * k1 + r * k0 * k1
+    P_post[:, 1, 0] = c0 * g + r * k1 * k0
+    P_post[:, 1, 1] = c1 - c0 * k1 + r * k1 * k1
+    return x_post, P_post
+
+
+def bench_vectorised(bodies: int = 10, frames: int = 2000) -> list[list[str]]:
+    """CPU µs per body of one frame's measurement updates: N scalar closed-form calls vs numpy over the N bodies.
+
+    Both start from and end in the tracks' representation (Python lists), so numpy pays its gather and scatter.
+    """
+    from mocap_bridge.track import _closed_form_update
+
+    rng = random.Random(4)
+    xs = [[[rng.gauss(0, 1) for _ in range(3)], [rng.gauss(0, 1) for _ in range(3)]] for _ in range(bodies)]
+    ps = [[[1e-6, 1e-5], [1e-5, 1e-3]] for _ in range(bodies)]
+    ys = [tuple(rng.gauss(0, 1e-3) for _ in range(3)) for _ in range(bodies)]
+    r = 2.5e-7
+
+    def scalar() -> None:
+        for x, p, y in zip(xs, ps, ys, strict=True):
+            _closed_form_update(x, p, y, r)
+
+    def vectorised() -> None:
+        x_post, p_post = closed_form_update_many(np.array(xs), np.array(ps), np.array(ys), r)
+        x_post.tolist(), p_post.tolist()
+
+    rows = []
+    for name, fn in ((f"{bodies} scalar closed-form updates", scalar), (f"numpy over {bodies} bodies", vectorised)):
+        c0 = time.thread_time()
+        for _ in range(frames):
+            fn()
+        rows.append([name, f"{(time.thread_time() - c0) / frames / bodies * 1e6:.2f}"])
     return rows
 
 

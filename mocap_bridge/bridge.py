@@ -2,7 +2,10 @@
 
 Each body is subscribed twice: ``mocap/<body>/pose`` (JSON) and ``mocap/<body>/pose/bin`` (the 72-byte
 binary pose, ``firmware_model.wire.pose``); each subscriber's callback knows its parser, so nothing is
-sniffed per sample and a publisher may use either.
+sniffed per sample and a publisher may use either. One more subscriber takes ``mocap/frame/bin``, the
+binary poses of several bodies in one payload: its callback hands each of our bodies' poses to the same
+per-body path and skips the bodies of other bridges (one zenoh sample per mocap frame instead of one per
+body: zenoh's receive path, ~30 us a sample, is then paid once for all of them).
 
 One ``Bridge`` serves any number of bodies, each with its own ``Route``
 (vehicle link, system id, state key). Samples are processed on zenoh's
@@ -40,6 +43,7 @@ Consumers that fly or record on it should use ``status`` tracking or coasting.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import queue
@@ -52,13 +56,16 @@ from typing import Callable, Sequence
 import zenoh
 
 from firmware_model.wire.pose import (
+    FRAME_KEY,
     MalformedPose,
     PoseFormat,
     PoseSample,
     encode_state,
+    frame_name,
     parse_pose,
     parse_pose_binary,
     pose_key,
+    split_frame,
 )
 from mocap_bridge.track import FilterConfig, Track, TrackEstimate, TrackStatus
 from mocap_bridge.vehicle_link import VehicleLink
@@ -94,6 +101,12 @@ def _fast_state_doc(body: "_Body", est: TrackEstimate, wall: float) -> bytes:
     except (TypeError, ValueError, KeyError):
         return Bridge._state_doc(body, est, wall)
     return doc.encode()
+
+
+def _refuse(exc: MalformedPose) -> Callable[[bytes], PoseSample]:
+    def parse(payload: bytes) -> PoseSample:
+        raise exc
+    return parse
 
 
 @dataclass(frozen=True)
@@ -192,6 +205,7 @@ class Bridge:
         self._clock = clock
         self._signing_key = signing_key
         self._bodies: dict[str, _Body] = {}
+        self._by_frame_name: dict[bytes, _Body] = {}  # a frame record's 16-byte name -> body (names that fit)
         self._subs: list = []
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._stop = threading.Event()
@@ -206,6 +220,8 @@ class Bridge:
                 body = _Body(r, Track(self._config), link, self._session.declare_publisher(r.state_key))
                 self._bodies[r.body] = body
             for b in self._bodies.values():
+                with contextlib.suppress(ValueError):  # a longer name cannot be in a frame: per-body keys only
+                    self._by_frame_name[frame_name(b.route.body)] = b
                 b.link.heartbeat()
             self._start_thread(self._watchdog, "bridge-watchdog")
             if self._dispatch == "thread":
@@ -217,6 +233,8 @@ class Bridge:
                     # sample, ten threads contending for the GIL with ten bodies: ~40 % more CPU per sample)
                     handler = zenoh.handlers.Callback(self._handler(b, parse), indirect=False)
                     self._subs.append(self._session.declare_subscriber(pose_key(b.route.body, fmt), handler))
+            handler = zenoh.handlers.Callback(self._frame_handler(), indirect=False)
+            self._subs.append(self._session.declare_subscriber(FRAME_KEY, handler))
         except BaseException:
             self.stop()
             raise
@@ -242,6 +260,7 @@ class Bridge:
                 b.state_pub.undeclare()
                 b.link.close()
         self._bodies.clear()
+        self._by_frame_name.clear()
 
     def stats(self) -> dict[str, BodyStats]:
         """Return a copy of every body's counters."""
@@ -256,8 +275,19 @@ class Bridge:
             q = self._queue
 
             def on_sample(sample) -> None:
-                q.put((body, sample.payload.to_bytes(), parse))
+                q.put((self._process, body, sample.payload.to_bytes(), parse))
         return on_sample
+
+    def _frame_handler(self):
+        if self._dispatch == "callback":
+            def on_frame(sample) -> None:
+                self._process_frame(sample.payload.to_bytes())
+        else:
+            q = self._queue
+
+            def on_frame(sample) -> None:
+                q.put((self._process_frame, sample.payload.to_bytes()))
+        return on_frame
 
     def _worker(self) -> None:
         q = self._queue
@@ -265,7 +295,20 @@ class Bridge:
             item = q.get()
             if item is None:
                 return
-            self._process(*item)
+            item[0](*item[1:])
+
+    def _process_frame(self, payload: bytes) -> None:
+        try:
+            records = split_frame(payload)
+        except MalformedPose as exc:  # no body can be told apart: every body lost this frame's sample
+            for body in list(self._bodies.values()):  # a copy: stop() may be clearing the dict meanwhile
+                self._process(body, payload, _refuse(exc))
+            return
+        by_name = self._by_frame_name
+        for name, pose in records:
+            body = by_name.get(name)
+            if body is not None:  # other bodies of the lab's frame belong to other bridges
+                self._process(body, pose, parse_pose_binary)
 
     def _process(self, body: _Body, payload: bytes, parse: Callable[[bytes], PoseSample]) -> None:
         st = body.stats

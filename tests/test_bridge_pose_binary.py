@@ -1,4 +1,4 @@
-"""The binary pose (``mocap/<body>/pose/bin``): round trip, one-line refusals, and a bridge that takes both formats.
+"""Binary poses (``mocap/<body>/pose/bin``, frames on ``mocap/frame/bin``): round trip, one-line refusals, a bridge.
 
 The codec is ``firmware_model.wire.pose`` (72 bytes: version 1, padding, eight little-endian float64). The
 bridge test runs real zenoh sessions on loopback and a real UDP socket standing in for the vehicle.
@@ -21,11 +21,14 @@ from firmware_model.wire.ports import ports  # noqa: E402
 from firmware_model.wire.pose import (  # noqa: E402
     MalformedPose,
     PoseFormat,
+    encode_frame_binary,
     encode_pose,
     encode_pose_binary,
+    frame_name,
     parse_pose,
     parse_pose_binary,
     pose_key,
+    split_frame,
 )
 from firmware_model.wire.zenoh_session import open_session  # noqa: E402
 from mocap_bridge.bridge import Bridge, Route  # noqa: E402
@@ -125,3 +128,72 @@ def test_bridge_takes_binary_and_json_poses_and_counts_malformed_binary_without_
     assert (last.x, last.y, last.z) == pytest.approx((0.0, 1.19, -1.0), abs=0.01)  # lab x east, z up -> NED
     assert st.errors == 0 and st.malformed >= 120 and st.tracks == 1
     assert 1 <= sum("malformed" in line for line in log) <= 3  # rate-limited one-liners
+
+
+def test_a_frame_of_binary_poses_splits_into_each_bodys_binary_pose():
+    poses = [("cf1", 1.0, (0.1, 0.2, 1.0), (1.0, 0.0, 0.0, 0.0)), ("leg-left-ankle16", 1.0, (1.0, 2.0, 3.0),
+                                                                   (0.0, 1.0, 0.0, 0.0))]
+    payload = encode_frame_binary(poses)
+    assert len(payload) == 8 + 2 * 88
+    records = split_frame(payload)
+    assert [n for n, _ in records] == [frame_name("cf1"), b"leg-left-ankle16"]
+    for (_, pose), (_, t, pos, quat) in zip(records, poses, strict=True):
+        assert pose == encode_pose_binary(t, pos, quat)
+    assert split_frame(encode_frame_binary([])) == []
+    with pytest.raises(ValueError, match="1..16"):
+        frame_name("a-name-of-17-byte")
+
+
+@pytest.mark.parametrize("payload, words", [
+    (b"", "shorter than"), (b"\2\0\1\0", "shorter than"),
+    (b"\1" + encode_frame_binary([("a", 0.0, (0, 0, 0), (1, 0, 0, 0))])[1:], "version 1"),
+    (encode_frame_binary([("a", 0.0, (0, 0, 0), (1, 0, 0, 0))])[:-1], "for 1 bodies"),
+    (encode_frame_binary([("a", 0.0, (0, 0, 0), (1, 0, 0, 0))]) + b"\0" * 88, "for 1 bodies"),
+])
+def test_malformed_frames_are_refused_with_one_line(payload, words):
+    with pytest.raises(MalformedPose, match=words) as err:
+        split_frame(payload)
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.integration
+def test_bridge_takes_its_bodies_from_frames_and_drops_only_what_is_malformed(instance):
+    zport = ports(instance).fabric_host
+    vehicles = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    for v in vehicles:
+        v.bind(("127.0.0.1", 0))
+        v.settimeout(0.05)
+    names = [f"f{instance}a", f"f{instance}b"]
+    hub = open_session(listen=[f"tcp/127.0.0.1:{zport}"], scouting=False)
+    routes = [Route(n, f"udpout:127.0.0.1:{v.getsockname()[1]}", sysid=1 + k) for k, (n, v) in
+              enumerate(zip(names, vehicles, strict=True))]
+    bridge = Bridge(hub, routes, log=lambda line: None).start()
+    pub_session = open_session(connect=[f"tcp/127.0.0.1:{zport}"], scouting=False)
+    try:
+        frames = pub_session.declare_publisher(pose_key("", PoseFormat.FRAME))
+        deadline = time.monotonic() + 5
+        while bridge.stats()[names[0]].received == 0 and time.monotonic() < deadline:
+            frames.put(b"probe")  # a malformed frame: every body counts it
+            time.sleep(0.02)
+        before = bridge.stats()
+        for k in range(100):
+            t = 3.0 + k / 120.0
+            z_b = math.nan if k == 50 else 2.0  # one bad record: only that body's sample is lost
+            frames.put(encode_frame_binary([(names[0], t, (0.5, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0)),
+                                            ("someone-else", t, (9.0, 9.0, 9.0), (1.0, 0.0, 0.0, 0.0)),
+                                            (names[1], t, (0.0, 0.5, z_b), (1.0, 0.0, 0.0, 0.0))]))
+            time.sleep(1 / 120)
+        odo = [_odometry_usecs(v, 0.3) for v in vehicles]
+        st = bridge.stats()
+    finally:
+        bridge.stop()
+        pub_session.close()
+        hub.close()
+        for v in vehicles:
+            v.close()
+    for n, msgs, z in zip(names, odo, (-1.0, -2.0), strict=True):
+        assert st[n].errors == 0 and st[n].received - before[n].received == 100
+        fresh = [m for m in msgs if m.quality == 100]
+        assert len(fresh) >= 95 and fresh[-1].z == pytest.approx(z, abs=1e-3)
+    assert st[names[0]].malformed == before[names[0]].malformed
+    assert st[names[1]].malformed == before[names[1]].malformed + 1

@@ -229,3 +229,23 @@ def test_closed_form_track_gives_the_filterpy_tracks_estimates_through_jumps_and
 def test_an_unknown_kalman_step_is_refused_naming_the_field():
     with pytest.raises(InputError, match="step"):
         FilterConfig(step="numba")
+
+
+def test_vectorised_update_over_bodies_equals_filterpys_step_for_each_body():
+    from filterpy.kalman import KalmanFilter
+
+    from bench.bridge_inprocess import closed_form_update_many
+
+    rng = np.random.default_rng(6)
+    n, r = 12, 2.5e-7
+    a, d = rng.uniform(1e-8, 1e-2, n), rng.uniform(1e-6, 10.0, n)
+    b = rng.uniform(-0.9, 0.9, n) * np.sqrt(a * d)
+    P = np.stack([np.stack([a, b], 1), np.stack([b, d], 1)], 1)
+    x, z = rng.normal(0, 1, (n, 2, 3)), rng.normal(0, 1e-2, (n, 3))
+    got_x, got_p = closed_form_update_many(x, P, z - x[:, 0, :], r)
+    for i in range(n):
+        kf = KalmanFilter(dim_x=2, dim_z=1)
+        kf.x, kf.P, kf.R, kf.H = x[i].copy(), P[i].copy(), np.array([[r]]), np.array([[1.0, 0.0]])
+        kf.update(z[i][None, :], H=kf.H)
+        np.testing.assert_allclose(got_x[i], kf.x, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(got_p[i], kf.P, rtol=1e-9, atol=1e-18)

@@ -5,7 +5,11 @@ Layouts are docs/CONTRACT.md's. A raw pose is UTF-8 JSON
 metres) on ``mocap/<body>/pose``, or the same eight numbers in 72 bytes of
 binary (``PoseFormat.BINARY``: version byte 1, 7 zero bytes, then t, x, y, z,
 qw, qx, qy, qz as little-endian float64) on ``mocap/<body>/pose/bin``: the
-key suffix says which, so a subscriber never guesses. Binary is for rates
+key suffix says which, so a subscriber never guesses. A mocap frame of several
+bodies may go as one payload on ``mocap/frame/bin`` (``PoseFormat.FRAME``: an
+8-byte header, version byte 2 and the body count as little-endian uint16 at
+byte 2, then per body its name, UTF-8 NUL-padded to 16 bytes, and its 72-byte
+binary pose): one zenoh sample per frame instead of one per body. Binary is for rates
 where JSON's parse shows (ten bodies at 360 Hz: ~5 us hot, ~50 us cold per
 sample against ~1 us). Writers (the virtual mocap, the bridge's real sources) and the reader
 (the bridge) share this one module, so they cannot drift apart; the parser refuses anything
@@ -23,10 +27,15 @@ from dataclasses import dataclass
 from typing import Sequence
 
 __all__ = ["PoseSample", "PoseFormat", "MalformedPose", "pose_key", "parse_pose", "parse_pose_binary", "encode_pose",
-           "encode_pose_binary", "encode_state"]
+           "encode_pose_binary", "encode_frame_binary", "split_frame", "frame_name", "encode_state"]
 
 BINARY_VERSION = 1  # first byte of a binary pose; any other value is refused (a later layout gets a new number)
 _BINARY = struct.Struct("<B7x8d")  # version, padding (the floats 8-byte aligned), t, x, y, z, qw, qx, qy, qz
+FRAME_VERSION = 2  # first byte of a frame of binary poses
+FRAME_KEY = "mocap/frame/bin"
+FRAME_NAME_BYTES = 16  # a body name in a frame: UTF-8, NUL-padded to this length (longer names: per-body keys)
+_FRAME_HEAD = struct.Struct("<BxH4x")  # version, reserved, body count, padding (the records 8-byte aligned)
+_RECORD = FRAME_NAME_BYTES + _BINARY.size
 
 
 class PoseFormat(str, enum.Enum):
@@ -34,10 +43,13 @@ class PoseFormat(str, enum.Enum):
 
     JSON = "json"  # mocap/<body>/pose: UTF-8 JSON, the default and what every tool can read
     BINARY = "binary"  # mocap/<body>/pose/bin: 72 bytes, see the module docstring
+    FRAME = "frame"  # mocap/frame/bin: the binary poses of several bodies in one payload
 
 
 def pose_key(body: str, fmt: PoseFormat = PoseFormat.JSON) -> str:
-    """Return the zenoh key the raw poses of ``body`` in format ``fmt`` are put on."""
+    """Return the zenoh key the raw poses of ``body`` in format ``fmt`` are put on (frames: one key for all)."""
+    if fmt is PoseFormat.FRAME:
+        return FRAME_KEY
     return f"mocap/{body}/pose/bin" if fmt is PoseFormat.BINARY else f"mocap/{body}/pose"
 
 
@@ -157,6 +169,44 @@ def parse_pose_binary(payload: bytes) -> PoseSample:
     if not 0.9 < norm < 1.1:
         raise MalformedPose(f"'quat': norm {norm:.3g} is not 1")
     return PoseSample(t, (x, y, z), (w / norm, a / norm, b / norm, c / norm))
+
+
+def frame_name(body: str) -> bytes:
+    """Return ``body`` as a frame record names it (16 bytes, NUL-padded); ValueError if it does not fit."""
+    raw = body.encode("utf-8")
+    if not 0 < len(raw) <= FRAME_NAME_BYTES or b"\0" in raw:
+        raise ValueError(f"body {body!r}: a frame names bodies in 1..{FRAME_NAME_BYTES} UTF-8 bytes without NUL")
+    return raw.ljust(FRAME_NAME_BYTES, b"\0")
+
+
+def encode_frame_binary(poses: Sequence[tuple[str, float, Sequence[float], Sequence[float]]]) -> bytes:
+    """Return the ``mocap/frame/bin`` payload of (body, t, pos, quat) per body."""
+    parts = [_FRAME_HEAD.pack(FRAME_VERSION, len(poses))]
+    for body, t, pos, quat in poses:
+        parts += [frame_name(body), encode_pose_binary(t, pos, quat)]
+    return b"".join(parts)
+
+
+def split_frame(payload: bytes) -> list[tuple[bytes, bytes]]:
+    """Return (16-byte name, 72-byte binary pose) per body of a ``mocap/frame/bin`` payload, not yet parsed.
+
+    Each pose goes through ``parse_pose_binary`` on its own, so one bad body costs only its sample.
+
+    Raises
+    ------
+    MalformedPose : shorter than its header, an unknown version, or a length that is not the header's count
+        of records.
+    """
+    if len(payload) < _FRAME_HEAD.size:
+        raise MalformedPose(f"pose frame: {len(payload)} bytes, shorter than its {_FRAME_HEAD.size}-byte header")
+    version, count = _FRAME_HEAD.unpack_from(payload)
+    if version != FRAME_VERSION:
+        raise MalformedPose(f"pose frame: version {version}, need {FRAME_VERSION}")
+    if len(payload) != _FRAME_HEAD.size + count * _RECORD:
+        raise MalformedPose(f"pose frame: {len(payload)} bytes for {count} bodies, need "
+                            f"{_FRAME_HEAD.size + count * _RECORD}")
+    n, r, off = FRAME_NAME_BYTES, _RECORD, _FRAME_HEAD.size
+    return [(payload[i:i + n], payload[i + n:i + r]) for i in range(off, off + count * r, r)]
 
 
 def encode_state(doc: dict) -> bytes:
