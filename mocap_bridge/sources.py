@@ -22,7 +22,14 @@ import threading
 import time
 from typing import Callable
 
-from firmware_model.wire.pose import PoseFormat, encode_pose, encode_pose_binary, pose_key
+from firmware_model.wire.pose import (
+    PoseFormat,
+    encode_frame_binary,
+    encode_pose,
+    encode_pose_binary,
+    frame_name,
+    pose_key,
+)
 from trajectories.errors import InputError
 
 SYSTEMS = ("optitrack", "vicon", "qualisys", "vrpn", "mock")
@@ -32,6 +39,12 @@ def mock_spec(body: str, pos: tuple[float, float, float], rate_hz: float) -> dic
     """Return the ``motioncapture.connect('mock', ...)`` options for one fixed body."""
     x, y, z = pos
     return {"rigid_bodies": f"{body}({x},{y},{z},1,0,0,0)", "frequency": str(int(round(rate_hz)))}
+
+
+def _pose(rb) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+    """Return (position, quaternion w, x, y, z) of a ``motioncapture`` rigid body as Python floats."""
+    p, r = rb.position, rb.rotation
+    return (float(p[0]), float(p[1]), float(p[2])), (float(r.w), float(r.x), float(r.y), float(r.z))
 
 
 class MotionCaptureSource:
@@ -44,7 +57,8 @@ class MotionCaptureSource:
     body : rigid-body name as the mocap system calls it; publishes ``mocap/<body>/pose``.
     session : open zenoh session to publish on.
     options : extra ``motioncapture.connect`` options (``mock`` uses ``mock_spec``).
-    fmt : ``PoseFormat`` of the payloads (binary goes on ``mocap/<body>/pose/bin``).
+    fmt : ``PoseFormat`` of the payloads (binary goes on ``mocap/<body>/pose/bin``; frame puts every rigid
+        body of each frame on ``mocap/frame/bin``).
     """
 
     def __init__(self, system: str, host: str | None, body: str, session, options: dict[str, str] | None = None,
@@ -64,6 +78,8 @@ class MotionCaptureSource:
         self.body = body
         self._clock = clock
         self._encode = encode_pose_binary if fmt is PoseFormat.BINARY else encode_pose
+        self._frame = fmt is PoseFormat.FRAME  # every body of the system in one payload, not only ``body``
+        self._skipped: set[str] = set()  # bodies whose names do not fit a frame record (reported once)
         self._pub = session.declare_publisher(pose_key(body, fmt))
         # the reader thread puts, stop() undeclares: never at once (a put during undeclare raises
         # "Already mutably borrowed"), even when the thread outlives stop()'s join, blocked in the SDK
@@ -84,13 +100,13 @@ class MotionCaptureSource:
                 self._mc.waitForNextFrame()
                 now = self._clock()
                 self.frames += 1
-                rb = self._mc.rigidBodies.get(self.body)
-                if rb is None:
-                    continue
-                p = rb.position
-                r = rb.rotation
-                payload = self._encode(now, (float(p[0]), float(p[1]), float(p[2])),
-                                      (float(r.w), float(r.x), float(r.y), float(r.z)))
+                if self._frame:
+                    payload = self._frame_payload(now)
+                else:
+                    rb = self._mc.rigidBodies.get(self.body)
+                    if rb is None:
+                        continue
+                    payload = self._encode(now, *_pose(rb))
                 with self._pub_lock:
                     if self._stop.is_set():
                         return
@@ -100,6 +116,20 @@ class MotionCaptureSource:
             if not self._stop.is_set():
                 self.error = f"{type(exc).__name__}: {exc}"
                 sys.stderr.write(f"bridge: {self.system} source stopped: {self.error}\n")
+
+    def _frame_payload(self, now: float) -> bytes:
+        """Return one ``mocap/frame/bin`` payload of every rigid body in the frame whose name fits a frame record."""
+        poses = []
+        for name, rb in self._mc.rigidBodies.items():
+            try:
+                frame_name(name)
+            except ValueError as exc:
+                if name not in self._skipped:  # said once per body, not per frame
+                    self._skipped.add(name)
+                    sys.stderr.write(f"bridge: {self.system}: not in frames: {exc}\n")
+                continue
+            poses.append((name, now, *_pose(rb)))
+        return encode_frame_binary(poses)
 
     def stop(self, timeout: float = 1.0) -> None:
         """Stop the reader; a system that sends no frames may leave its blocked daemon thread behind."""

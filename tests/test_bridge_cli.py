@@ -12,7 +12,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from firmware_model.wire.ports import ports  # noqa: E402
-from firmware_model.wire.pose import PoseFormat, parse_pose, parse_pose_binary, pose_key  # noqa: E402
+from firmware_model.wire.pose import PoseFormat, parse_pose, parse_pose_binary, pose_key, split_frame  # noqa: E402
 from firmware_model.wire.zenoh_session import loopback_config_text, open_session  # noqa: E402
 from hil.cli import main  # noqa: E402
 from hil.fly.children import spawn_bridge  # noqa: E402
@@ -114,7 +114,11 @@ def test_the_readme_zenoh_configs_are_valid_zenoh_json5(tmp_path):
         make_config(str(path))  # raises InputError naming the file if zenoh refuses it
 
 
-@pytest.mark.parametrize("fmt", ["json", "binary"])
+def _frame_first(payload: bytes):
+    return parse_pose_binary(split_frame(payload)[0][1])
+
+
+@pytest.mark.parametrize("fmt", ["json", "binary", "frame"])
 def test_publish_only_mocap_pc_puts_raw_poses_on_zenoh_without_a_vehicle_link(tmp_path, instance, fmt):
     zport, body = ports(instance).fabric_host, f"cf{1 + instance}"
     cfg = write_config(tmp_path, "pc.json5", listen=[f"tcp/127.0.0.1:{zport}"])
@@ -123,7 +127,7 @@ def test_publish_only_mocap_pc_puts_raw_poses_on_zenoh_without_a_vehicle_link(tm
     watcher = open_session(connect=[f"tcp/127.0.0.1:{zport}"], scouting=False)
     raw = []
     key = pose_key(body, PoseFormat(fmt))
-    parse = parse_pose_binary if fmt == "binary" else parse_pose
+    parse = {"json": parse_pose, "binary": parse_pose_binary, "frame": _frame_first}[fmt]
     sub = watcher.declare_subscriber(key, lambda s: raw.append({"pos": list(parse(s.payload.to_bytes()).pos)}))
     try:
         assert proc.ready_line == f"bridge: ready body {body} -> zenoh {key}"

@@ -74,8 +74,9 @@ def register(sub) -> None:
                    help="run the lab's zenoh router (zenoh's router mode) on --zenoh-config's listen endpoints, "
                    "with its TLS and access control, and nothing else")
     p.add_argument("--pose-format", choices=[f.value for f in PoseFormat], default=PoseFormat.JSON.value,
-                   help="with --source motioncapture: publish JSON on mocap/<body>/pose (default) or the 72-byte "
-                   "binary pose on mocap/<body>/pose/bin (the bridge always takes both)")
+                   help="with --source motioncapture: publish JSON on mocap/<body>/pose (default), the 72-byte "
+                   "binary pose on mocap/<body>/pose/bin, or every body of each frame on mocap/frame/bin "
+                   "(the bridge always takes all three)")
     p.add_argument("--mock-pose", type=_triple, default=(0.0, 0.0, 0.0), metavar="X,Y,Z",
                    help="where --system mock places the body (m, default 0,0,0)")
     p.add_argument("--mock-rate", type=float, default=100.0, help="--system mock frame rate (Hz, default 100)")
