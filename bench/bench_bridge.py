@@ -22,11 +22,16 @@ topology, so the ratio between them is the bridge's own cost. (Until issue 16 th
 receiver shared this process, the receiver a second thread waiting for the publisher's GIL, and the
 baseline's subscriber ran its callback on a Python thread of its own: both skewed the comparison.)
 
-Targets (issue 16): 10 bodies at 360 Hz with no loss and p99 < 1 ms on loopback; 1 body p99 within 1.5x
-of raw zenoh. Beside the wall figures, the far end's CPU per sample (all threads, from /proc), and the
-cost of each stage of the sample path in-process (wall and thread CPU); filter accuracy against the raw
-samples. Usage: ``python -m bench bridge [--seconds=S] [--rounds=R] [--all] [--wake-receiver]``
-(``--all`` adds the thread dispatch and 10 bodies at 120 Hz).
+Targets: 1 body p99 within 1.5x of raw zenoh (issue 16); 10 bodies at 360 Hz with no loss, p99 and CPU
+per sample within 2x of raw zenoh's (issue 25), on the binary, closed-form path. The 10-body rows add one
+lever each (the filterpy step as before, the closed-form step, binary poses, two processes, frames of all
+bodies), and frames have a raw-zenoh baseline of their own (one sample per frame, a datagram per body).
+Beside the wall figures, the far end's CPU per delivered sample (all threads, from /proc, counted until it
+has caught up), and the cost of each stage of the sample path in-process (wall and thread CPU); filter
+accuracy against the raw samples. Usage: ``python -m bench bridge [--seconds=S] [--rounds=R] [--all] [--wake-receiver] [--nice=N]``
+(``--all`` adds the thread dispatch and 10 bodies at 120 Hz; ``--nice=-10`` runs the far ends and publishers of
+every path, baselines included, at that priority, so that on a machine shared with other jobs each gets the CPU
+it needs and the latencies show the paths rather than the queue for a core).
 """
 
 from __future__ import annotations
@@ -143,6 +148,20 @@ def _put_at_deadlines(pubs: list, frames: list[list[bytes]], rate_hz: float) -> 
     return stamps
 
 
+def _wait_idle(pids: list[int], window_s: float = 0.2, idle_cpu_s: float = 0.005, limit_s: float = 20.0) -> None:
+    """Return once the processes used under ``idle_cpu_s`` of CPU in a ``window_s`` (or after ``limit_s``).
+
+    Without it a far end that cannot keep up is charged only the CPU it got before the report (its share of
+    the machine, not its demand), and its CPU per sample looks smaller the further behind it is.
+    """
+    end = time.monotonic() + limit_s
+    while time.monotonic() < end:
+        before = sum(map(_cpu_s, pids))
+        time.sleep(window_s)
+        if sum(map(_cpu_s, pids)) - before < idle_cpu_s:
+            return
+
+
 def _publisher(argv: list[str]) -> None:
     """The publisher child: warm up, put the measured run, print put times and the far ends' CPU as JSON.
 
@@ -168,6 +187,7 @@ def _publisher(argv: list[str]) -> None:
         if len(pubs) == 1 and bodies > 1:  # frames: each body's sample went with its frame's put
             stamps = [st for st in stamps for _ in range(bodies)]
         time.sleep(0.3)  # the last datagrams arrive
+        _wait_idle(far_pids)  # a far end that fell behind is still at work: its CPU counts until it caught up
         cpu = sum(map(_cpu_s, far_pids)) - cpu0
         usecs = [int(round((RUN_T0 + k / rate) * 1e6)) for k in range(len(run))]
         puts = [[b, usecs[i // bodies], *stamps[i]] for i, b in enumerate(b for _ in run for b in range(bodies))]
@@ -256,6 +276,14 @@ Run = tuple[list[float], list[float], int, int, float]
 
 
 POLL_S = 0.01  # the receiver's period (s) unless --wake-receiver
+NICE = 0  # --nice=N: the far ends and the publisher of every path run at this nice value (negative: root only)
+
+
+def _renice(pid: int) -> None:
+    """Give every thread of ``pid`` the nice value NICE (Linux: a nice value is per thread, inherited by new ones)."""
+    if NICE:
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            os.setpriority(os.PRIO_PROCESS, int(tid), NICE)
 
 
 def _measure(far_pids: list[int], zports: list[int], bodies: int, rate: float, seconds: float,
@@ -265,6 +293,8 @@ def _measure(far_pids: list[int], zports: list[int], bodies: int, rate: float, s
         pub = subprocess.Popen([sys.executable, "-c", _PUB_CHILD, ",".join(map(str, zports)), str(bodies), str(rate),
                                 str(seconds), ",".join(map(str, far_pids)), fmt],
                                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE)
+        for pid in (*far_pids, pub.pid):
+            _renice(pid)
         got, report = _receive(socks, pub, POLL_S)
     finally:
         for sock in socks.values():
@@ -352,7 +382,7 @@ def bench_multi(seconds: float, bodies: int, rate: float, dispatch: str = "callb
 def _stats_row(name: str, rounds: list[Run], woken: bool) -> list[str]:
     lat = [x * 1e6 for r in rounds for x in r[0]]
     sent, got, cpu_s = sum(r[2] for r in rounds), sum(r[3] for r in rounds), sum(r[4] for r in rounds)
-    cpu = f"{cpu_s / max(1, sent) * 1e6:.0f}"  # the far end's CPU per sample, all its threads (zenoh's included)
+    cpu = f"{cpu_s / max(1, got) * 1e6:.0f}"  # the far end's CPU per sample it delivered, all its threads
     if not lat:
         return [name, "-", "-", "-", "-", "-", f"{got}/{sent}", "100%", cpu]
     per_round = "/".join(f"{_pct(r[0], 99) * 1e6:.0f}" if r[0] else "-" for r in rounds)
@@ -406,7 +436,7 @@ def _targets(runs: dict) -> None:
         return [x for r in runs[name] for x in r[0]]
 
     def cpu(name: str) -> float:
-        return sum(r[4] for r in runs[name]) / max(1, sum(r[2] for r in runs[name]))
+        return sum(r[4] for r in runs[name]) / max(1, sum(r[3] for r in runs[name]))
 
     if pooled(BASE1) and pooled(ONE):
         bench.target("bridge 1 body 360 Hz p99 / raw zenoh p99", _pct(pooled(ONE), 99) / _pct(pooled(BASE1), 99),
@@ -429,7 +459,8 @@ def main(argv: list[str]) -> None:
         if a.startswith("--rounds="):
             rounds = int(a.split("=", 1)[1])
     paths = _paths(seconds, every)
-    global POLL_S
+    global POLL_S, NICE
+    NICE = next((int(a.split("=", 1)[1]) for a in argv if a.startswith("--nice=")), 0)
     woken = "--wake-receiver" in argv
     if woken:
         POLL_S = 0.0
@@ -446,7 +477,8 @@ def main(argv: list[str]) -> None:
           "processes; latency: put to the receive socket's kernel stamp; the receiver "
           + ("blocks on the sockets, 'woken p99': when it got to each datagram" if woken else
              f"reads every {POLL_S * 1e3:.0f} ms and never wakes for a datagram")
-          + "; cpu: the far end's, all threads, per sample)")
+          + "; cpu: the far end's, all threads, per sample"
+          + (f"; far ends and publisher at nice {NICE})" if NICE else ")"))
     _table(["path", "p50 us", "p99 us", "max us", "p99 per round", "woken p99", "received", "loss",
             "cpu us/sample"], list(rows.values()))
     versus = [(ONE, BASE1)] + [(n, BASE10) for n in (MULTI_FILTERPY, MULTI_JSON, MULTI, MULTI_2, MULTI_FRAME)]
