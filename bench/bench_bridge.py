@@ -28,7 +28,8 @@ lever each (the filterpy step as before, the closed-form step, binary poses, two
 bodies), and frames have a raw-zenoh baseline of their own (one sample per frame, a datagram per body).
 Beside the wall figures, the far end's CPU per delivered sample (all threads, from /proc, counted until it
 has caught up), and the cost of each stage of the sample path in-process (wall and thread CPU); filter
-accuracy against the raw samples. Usage: ``python -m bench bridge [--seconds=S] [--rounds=R] [--all] [--wake-receiver] [--nice=N]``
+accuracy against the raw samples.
+Usage: ``python -m bench bridge [--seconds=S] [--rounds=R] [--all] [--wake-receiver] [--nice=N]``
 (``--all`` adds the thread dispatch and 10 bodies at 120 Hz; ``--nice=-10`` runs the far ends and publishers of
 every path, baselines included, at that priority, so that on a machine shared with other jobs each gets the CPU
 it needs and the latencies show the paths rather than the queue for a core).
