@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import selectors
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -22,6 +23,10 @@ from firmware_model.wire.ports import ports  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 READY_TIMEOUT_S = 60.0  # a cold numba cache compiles the kernel first
+# A test that waits without reading (sleep, a takeoff watched by time) must not lose what comes next: the
+# default 212 KB receive buffer holds 256 datagrams, 1.6 s of the API link's 163 datagrams/s (one message
+# per datagram, as PX4's send_finish), and the kernel drops the COMMAND_ACK that lands in a full buffer.
+RCVBUF_BYTES = 8 << 20  # capped by net.core.rmem_max: 4 MB there, ~30 s of the stream
 
 
 @dataclass
@@ -88,6 +93,7 @@ def connect(emu: Emulator, port: int | None = None, source_system: int = 245):
     """Return a pymavlink connection listening where the vehicle's API link sends, after its first heartbeat."""
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port or emu.api_port}", source_system=source_system,
                                       source_component=190, dialect="common")
+    conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
     hb = conn.wait_heartbeat(timeout=10)
     assert hb is not None, "no heartbeat from the emulator"
     conn.target_system = emu.sysid
@@ -134,14 +140,10 @@ def wait_for(conn, predicate, msg_type: str, timeout: float):
 
 
 def set_mode(conn, mode) -> int | None:
-    """Request a px4.FlightMode with MAV_CMD_DO_SET_MODE, retried as MAVSDK does; return the ACK result.
-
-    A lost ACK (a starved test process whose socket buffer overflowed) is a retry, not a failure;
-    the vehicle answers a repeated request for the active mode with ACCEPTED and does nothing new.
-    """
+    """Request a px4.FlightMode with MAV_CMD_DO_SET_MODE once; return the ACK result (None: no ACK in 3 s)."""
     main, sub = mode.value
-    return command_with_retries(conn, mavutil.mavlink.MAV_CMD_DO_SET_MODE,
-                                mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(main), int(sub), timeout=1.0)
+    return command(conn, mavutil.mavlink.MAV_CMD_DO_SET_MODE, mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                   int(main), int(sub))
 
 
 def send_setpoint(conn, n: float, e: float, d: float, type_mask: int = 2552, frame: int = 1, yaw: float = 0.0,

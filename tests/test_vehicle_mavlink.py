@@ -204,3 +204,24 @@ def test_flight_takeoff_offboard_failsafe_and_land_as_px4(conn):
     assert state["pos"][2] == pytest.approx(0.0, abs=0.02)
     assert {"LOITER", "TAKEOFF", "OFFBOARD", "LAND"} <= state["names"]
     assert command(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, 0) == M.MAV_RESULT_ACCEPTED
+
+
+def test_every_do_set_mode_after_a_silent_takeoff_is_answered(instance):
+    # issue 21 item 8: ARM, NAV_TAKEOFF, 4 s without a word from the client, then DO_SET_MODE: no ACK in 2 of 6 runs
+    # (the client's socket had overflowed while it slept); now 100 of 100, some after further silences
+    emu = start_emulator(instance)
+    try:
+        conn = connect(emu)
+        assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        assert command(conn, M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7) == M.MAV_RESULT_ACCEPTED
+        results = []
+        for i in range(100):
+            time.sleep(4.0 if i == 0 else 2.0 if i % 10 == 0 else 0.02)
+            main, sub = (FlightMode.OFFBOARD if i % 2 == 0 else FlightMode.HOLD).value
+            results.append(command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub))  # once
+        conn.close()
+    finally:
+        emu.stop()
+    assert results.count(None) == 0, [i for i, r in enumerate(results) if r is None]
+    assert set(results[0::2]) == {M.MAV_RESULT_TEMPORARILY_REJECTED}  # OFFBOARD without a setpoint stream
+    assert set(results[1::2]) == {M.MAV_RESULT_ACCEPTED}
