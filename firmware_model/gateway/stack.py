@@ -11,10 +11,15 @@ motors after 2 s underneath.
 What the core asks becomes CRTP: a setpoint with velocity/acceleration is a fullState setpoint,
 else a position setpoint, sent when it changed (at most every 2 ms) and at least every 100 ms (the
 Crazyflie's watchdog); during the core's TAKEOFF and LAND modes the Crazyflie's high-level
-commander flies (takeoff_2 / land_2 at 0.5 m/s, hlCommander.vtoff / vland) and nothing low-level
-is sent; arm is the supervisor's arming request (a refusal is reported in ``notices``); disarm the
-stop setpoint. External estimates go out as external position packets (the core hands position
-only). Parameters are the model's gain names (CF_PID_XY_KP ...) mapped to the firmware's
+commander flies (takeoff_2 at 0.5 m/s, hlCommander.vtoff; land_2 at 0.25 m/s) and nothing low-level
+is sent; arm is the supervisor's arming request (a refusal is reported in ``notices``; a locked,
+crashed or tumbled supervisor is named by ``arm_problem`` before the core arms); disarm is the stop
+setpoint followed by notify-setpoint-stop, which releases the low-level stream: a stop setpoint left
+in force keeps its priority and ages, its watchdog trips and the supervisor locks 2 s later (until
+a power cycle); released, the idle high-level planner's null setpoint is fresh and the supervisor
+goes Landed -> Reset -> ready to arm for the next session; closing skips cflib's parting zero-thrust
+setpoint for the same reason. External estimates go out as external position packets (the core
+hands position only). Parameters are the model's gain names (CF_PID_XY_KP ...) mapped to the firmware's
 (posCtlPid.xKp and .yKp ...), the controller is stabilizer.controller.
 """
 
@@ -34,8 +39,12 @@ from trajectories.errors import FlightAborted
 CONNECT_TIMEOUT_S = 10.0
 LINK_LOST_S = 0.5
 KEEPALIVE_S = 0.1
+CLOSE_DRAIN_S = 0.5  # s: what is queued for the radio leaves before the link closes
 MIN_SEND_S = 0.002
-HL_SPEED = 0.5  # m/s, hlCommander.vtoff / vland defaults
+HL_SPEED = 0.5  # m/s, hlCommander.vtoff default: takeoff
+# m/s, land: at vland's 0.5 the controller trails the plan by 8 cm at its end, where the finished landing
+# idles the planner and stops the motors: a 1.4-1.6 m/s drop (measured on the emulator); at 0.25 it is down first
+HL_LAND_SPEED = 0.25
 THRUST_PER_MOTOR_N = 0.12  # THRUST_MAX, platform_defaults_cf2.h: stabilizer.thrust 65535 -> 0.12 N per motor
 LOW_BATTERY_V, LOW_BATTERY_S = 3.2, 1.0  # DEFAULT_BAT_LOW_VOLTAGE (cf2); held this long before it counts
 _FAST = ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stateEstimate.vx", "stateEstimate.vy", "stateEstimate.vz")
@@ -208,9 +217,25 @@ class CflibCrazyflie:
         self._arm_pending = True
         self.cf.supervisor.send_arming_request(True)
 
+    def arm_problem(self) -> str | None:
+        """Return why the supervisor would refuse to arm (supervisor.info: locked, crashed, tumbled), or None."""
+        info = int(self._slow[5])
+        if info >> 6 & 1:
+            return "supervisor locked (a watchdog timeout or emergency stop): power-cycle the Crazyflie"
+        if info >> 7 & 1:
+            return "supervisor crashed: level it and recover, or power-cycle it"
+        if info >> 5 & 1:
+            return "supervisor tumbled: put it upright"
+        return None
+
     def disarm(self) -> None:
         self._armed = False
+        self._stop_motors()
+
+    def _stop_motors(self) -> None:
+        """Stop setpoint (motors off now), then release the low-level stream: no stale setpoint locks the supervisor."""
         self.cf.commander.send_stop_setpoint()
+        self.cf.commander.send_notify_setpoint_stop()
 
     def takeoff(self, z: float) -> None:
         est = self.estimate()
@@ -221,7 +246,7 @@ class CflibCrazyflie:
     def land(self) -> None:
         est = self.estimate()
         self.cf.commander.send_notify_setpoint_stop()
-        self.cf.high_level_commander.land(self.home[2], max(1.0, abs(est.pos[2] - self.home[2]) / HL_SPEED))
+        self.cf.high_level_commander.land(self.home[2], max(1.0, abs(est.pos[2] - self.home[2]) / HL_LAND_SPEED))
 
     def use_external_estimate(self, on: bool) -> None:
         self._external = bool(on)
@@ -266,7 +291,16 @@ class CflibCrazyflie:
 
     def close(self) -> None:
         try:
-            if self._armed:
-                self.cf.commander.send_stop_setpoint()
+            if self._armed:  # on the ground, or a second signal: the gateway lands first (GatewayVehicle.stop_now)
+                self._stop_motors()
+            queue = getattr(self.cf.link, "out_queue", None)  # the radio driver's: closing it drops what waits
+            end = time.monotonic() + CLOSE_DRAIN_S
+            while queue is not None and not queue.empty() and time.monotonic() < end:
+                time.sleep(0.005)
         finally:
+            # cflib's close_link sends a zero-thrust legacy setpoint first: a stop setpoint at CRTP priority that
+            # ages and locks the supervisor 2 s later if it still counts as flying; close the driver ourselves
+            link, self.cf.link = self.cf.link, None
+            if link is not None:
+                link.close()
             self.cf.close_link()

@@ -4,11 +4,19 @@ telemetry, links, unchanged) flying a ``CflibCrazyflie`` instead of the emulated
 What the gateway adds on top, per commander tick: the core's TAKEOFF and LAND hand over to the
 Crazyflie's high-level commander; the stack's notices become PX4 behaviour with a STATUSTEXT reason
 (a refused arm disarms, a lost link or a low battery is a Land failsafe; the Crazyflie's own
-watchdog acts underneath); and a new offboard setpoint is ticked through at once, so it leaves as
-CRTP within the input cycle instead of waiting for the next 5 ms tick.
+watchdog acts underneath); a locked, crashed or tumbled supervisor refuses ARM with its reason;
+and a new offboard setpoint is ticked through at once, so it leaves as CRTP within the input cycle
+instead of waiting for the next 5 ms tick.
+
+Stopping (``stop_now``, asked every loop cycle with the signals received so far): a gateway
+stopped in flight lands first (a Land failsafe flown by the high-level commander, held against any
+other mode) and stops once disarmed on the ground; a second signal stops at once, and closing the
+stack then stops the motors wherever the vehicle is.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 from firmware_model.gateway.stack import CflibCrazyflie
 from firmware_model.px4.vehicle import Vehicle, VehicleConfig
@@ -25,6 +33,27 @@ class GatewayVehicle(Vehicle):
         super().__init__(config, stack)
         self._last_sp = None
         self._was_armed = False
+        self._stopping: str | None = None  # why the gateway is landing to stop (the first signal)
+        self.core.commander.arm_check = lambda: (f"Crazyflie refused to arm: {why}"
+                                                 if (why := stack.arm_problem()) else None)
+
+    def stop_now(self, signals: Sequence[str]) -> bool:
+        """Return True when the loop may end: at once if nothing flies or on a second signal, else once landed."""
+        if not signals:
+            return False
+        cmd = self.core.commander
+        if len(signals) > 1 or not cmd.armed or cmd.landed:
+            return True
+        if self._stopping is None:
+            self._stopping = f"gateway stopping ({signals[0]})"
+        if cmd.mode is not FlightMode.LAND:  # entered now, or again if a client switched away
+            cmd._failsafe(self._stopping, FlightMode.LAND, self.core.t)
+        return False
+
+    @property
+    def landing_to_stop(self) -> bool:
+        """True once a signal made the gateway land before stopping."""
+        return self._stopping is not None
 
     def _notices(self) -> None:
         cmd, stack, now = self.core.commander, self.cflib, self.core.t

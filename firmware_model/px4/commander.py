@@ -116,6 +116,7 @@ class Commander:
         self.landed = True
         self.failsafe: str | None = None  # last failsafe that fired (cause)
         self.messages: list[tuple[int, str]] = []  # (MAV_SEVERITY, text) for STATUSTEXT, drained by the vehicle
+        self.arm_check: Callable[[], str | None] | None = None  # the stack's own refusal (a Crazyflie's supervisor)
         self._sp: OffboardSetpoint | None = None
         self._hold: tuple[Vec3, float] = (home, yaw)
         self._takeoff_z = home[2]
@@ -161,6 +162,10 @@ class Commander:
         if self.mode is FlightMode.OFFBOARD and not self.offboard_alive(now):
             self._say(4, "Arming denied: offboard mode without setpoint stream")
             return MAV_RESULT_TEMPORARILY_REJECTED
+        why = self.arm_check() if self.arm_check is not None else None
+        if why:
+            self._say(4, f"Arming denied: {why}")
+            return MAV_RESULT_DENIED
         self.armed = True
         self._armed_at = now
         self._flew = False

@@ -20,7 +20,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "Connect to a Crazyflie with cflib and serve it as a PX4 vehicle on instance N's PX4 SITL ports "
             "(the endpoints, modes, OFFBOARD rules, failsafes, parameters and telemetry of `hil emulate`). "
             "Exit 2 on a malformed URI; exit 1 (nothing armed) when the Crazyflie does not answer in 10 s, its "
-            "firmware is too old, or no Crazyradio is found. Runs until SIGINT/SIGTERM."
+            "firmware is too old, or no Crazyradio is found. Runs until SIGINT/SIGTERM; stopped in flight it lands "
+            "first (the Crazyflie's high-level commander) and exits once disarmed; a second signal stops the "
+            "motors at once."
         ),
     )
     p.add_argument("--crazyflie", required=True, metavar="CFLIB_URI",
@@ -59,8 +61,9 @@ def run(args: argparse.Namespace) -> int:
                            signing_key=load_signing_key(args.signing_key) if args.signing_key else None)
     stack = CflibCrazyflie(uri, home=(0.0, 0.0, params.ground_z), cache_dir=cache, timeout_s=args.timeout)
     stack.use_external_estimate(args.mocap == "zenoh")
-    stopping: list[int] = []
-    old = {s: signal.signal(s, lambda signum, frame: stopping.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
+    stopping: list[str] = []
+    old = {s: signal.signal(s, lambda signum, frame: stopping.append(signal.Signals(signum).name))
+           for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         vehicle = GatewayVehicle(config, stack)
     except BaseException:
@@ -68,7 +71,17 @@ def run(args: argparse.Namespace) -> int:
         raise
     try:
         print(vehicle.announce().replace("emulate:", "gateway:") + f" crazyflie {uri}", flush=True)
-        timing = vehicle.run(lambda: bool(stopping))
+        told: list[bool] = []
+
+        def stop() -> bool:
+            done = vehicle.stop_now(stopping)
+            if vehicle.landing_to_stop and not told:
+                told.append(True)
+                sys.stderr.write(f"gateway: {stopping[0]} in flight: landing before stopping "
+                                 "(a second signal stops the motors now)\n")
+            return done
+
+        timing = vehicle.run(stop)
     finally:
         vehicle.close()
         stack.close()

@@ -1,0 +1,135 @@
+"""`hil gateway` landing and stopping on the emulated Crazyflie: no locked supervisor, no fall on a signal."""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+from crtp_support import crtp_server
+from emulate_harness import RCVBUF_BYTES, command, wait_for
+from pymavlink import mavutil
+
+from firmware_model.wire.ports import ports
+
+pytestmark = pytest.mark.integration
+
+M = mavutil.mavlink
+NAN = float("nan")
+FALL_MPS = 0.5  # touchdown faster than this is a fall (issue 21: 3.9 m/s when SIGTERM cut the motors at 1 m)
+
+
+@contextlib.contextmanager
+def _gateway(instance: int, cache: str):
+    """Yield (CRTP server, gateway process, pymavlink connection) for a `hil gateway` in front of the emulator."""
+    with crtp_server(instance) as server:
+        gw = subprocess.Popen([sys.executable, "-m", "hil", "gateway", "--crazyflie", ports(instance).crtp_uri,
+                               "--instance", str(instance), "--cache", cache],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        conn = None
+        try:
+            assert gw.stdout.readline().startswith("gateway: ready")
+            conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{ports(instance).api_target}", source_system=245,
+                                              source_component=190, dialect="common")
+            conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)  # the test reads it in bursts
+            assert conn.wait_heartbeat(timeout=10) is not None
+            conn.target_system, conn.target_component = 1 + instance, 1
+            yield server, gw, conn
+        finally:
+            if conn is not None:
+                conn.close()
+            if gw.poll() is None:
+                gw.send_signal(signal.SIGINT)
+                gw.send_signal(signal.SIGINT)
+            gw.wait(10)
+
+
+def _until(cond, timeout_s: float, what: str) -> None:
+    end = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < end, what
+        time.sleep(0.005)
+
+
+def _take_off(conn, v) -> None:
+    assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert command(conn, M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7) == M.MAV_RESULT_ACCEPTED
+    _until(lambda: v.sim.state().pos[2] > 0.9, 15.0, "no takeoff to 1 m")
+
+
+def _touchdown_speed(v, timeout_s: float) -> float:
+    """Return |vz| (m/s, truth) when the vehicle first comes within 2 cm of the floor."""
+    ground = v.sim.params.ground_z
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        st = v.sim.state()
+        if st.pos[2] - ground < 0.02:
+            return abs(st.vel[2])
+        time.sleep(0.002)
+    raise AssertionError(f"not down within {timeout_s:g} s: z = {v.sim.state().pos[2]:.2f} m")
+
+
+def _disarmed(conn, timeout_s: float) -> bool:
+    hb = wait_for(conn, lambda m: m.get_srcComponent() == 1 and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED,
+                  "HEARTBEAT", timeout_s)
+    return hb is not None
+
+
+def test_a_second_session_arms_after_a_landing_without_a_power_cycle(instance, tmp_path):
+    with _gateway(instance, str(tmp_path)) as (server, gw, conn):
+        v = server.vehicle
+        _take_off(conn, v)
+        assert command(conn, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
+        assert _touchdown_speed(v, 10.0) < FALL_MPS
+        assert _disarmed(conn, 10.0)
+        time.sleep(3.0)  # the stop setpoint of the disarm used to age past the 2 s watchdog here
+        assert v.supervisor.state != "Locked", v.supervisor.transitions[-4:]
+        _take_off(conn, v)  # the next session: arms and flies
+        assert v.supervisor.state == "Flying"
+
+
+def test_a_locked_crazyflie_is_refused_at_arming_with_its_reason(instance, tmp_path):
+    with _gateway(instance, str(tmp_path)) as (server, gw, conn):
+        server.vehicle.supervisor.estop_requested = True  # ExceptFreeFall -> Locked, until a power cycle
+        time.sleep(0.3)
+        conn.mav.command_long_send(conn.target_system, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        texts, ack, end = [], None, time.monotonic() + 3.0
+        while ack is None and time.monotonic() < end:
+            m = conn.recv_match(type=["STATUSTEXT", "COMMAND_ACK"], blocking=True, timeout=0.1)
+            if m is not None and m.get_type() == "STATUSTEXT":
+                texts.append(m.text)
+            elif m is not None and m.command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+                ack = m.result
+        assert ack == M.MAV_RESULT_DENIED  # before: ACCEPTED, then disarmed when the supervisor's answer came
+        said = "".join(texts)  # one STATUSTEXT in 50-character chunks
+        assert "Arming denied: Crazyflie refused to arm: supervisor locked" in said, texts
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_to_the_gateway_in_flight_lands_before_it_stops(instance, tmp_path, sig):
+    with _gateway(instance, str(tmp_path)) as (server, gw, conn):
+        v = server.vehicle
+        _take_off(conn, v)
+        gw.send_signal(sig)
+        speed = _touchdown_speed(v, 10.0)
+        assert gw.wait(15) == 0
+        assert speed < FALL_MPS, speed
+        assert "landing" in gw.stderr.read()
+        time.sleep(2.5)
+        assert v.supervisor.state != "Locked", v.supervisor.transitions[-4:]
+
+
+def test_a_second_signal_stops_the_motors_at_once(instance, tmp_path):
+    with _gateway(instance, str(tmp_path)) as (server, gw, conn):
+        v = server.vehicle
+        _take_off(conn, v)
+        gw.send_signal(signal.SIGTERM)
+        time.sleep(0.3)
+        gw.send_signal(signal.SIGTERM)
+        _until(lambda: not v.sim.armed, 3.0, "the motors still run after a second signal")
+        assert v.sim.state().pos[2] > 0.5  # stopped in the air: asked for twice
+        assert gw.wait(5) == 0
