@@ -24,8 +24,8 @@ FALL_MPS = 0.5  # touchdown faster than this is a fall (issue 21: 3.9 m/s when S
 
 
 @contextlib.contextmanager
-def _gateway(instance: int, cache: str):
-    """Yield (CRTP server, gateway process, pymavlink connection) for a `hil gateway` in front of the emulator."""
+def _gateway(instance: int, cache: str, listen: bool = True):
+    """Yield (CRTP server, gateway process, pymavlink connection or None) for a `hil gateway` in front of the emulator."""
     with crtp_server(instance) as server:
         gw = subprocess.Popen([sys.executable, "-m", "hil", "gateway", "--crazyflie", ports(instance).crtp_uri,
                                "--instance", str(instance), "--cache", cache],
@@ -33,6 +33,9 @@ def _gateway(instance: int, cache: str):
         conn = None
         try:
             assert gw.stdout.readline().startswith("gateway: ready")
+            if not listen:
+                yield server, gw, None
+                return
             conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{ports(instance).api_target}", source_system=245,
                                               source_component=190, dialect="common")
             conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)  # the test reads it in bursts
@@ -107,6 +110,18 @@ def test_a_locked_crazyflie_is_refused_at_arming_with_its_reason(instance, tmp_p
         assert ack == M.MAV_RESULT_DENIED  # before: ACCEPTED, then disarmed when the supervisor's answer came
         said = "".join(texts)  # one STATUSTEXT in 50-character chunks
         assert "Arming denied: Crazyflie refused to arm: supervisor locked" in said, texts
+
+
+def test_fly_names_the_locked_supervisor_when_it_cannot_arm(instance, tmp_path):
+    # before: "arming confirmed in the heartbeat: not within 10 s", the reason only in the tlog
+    with _gateway(instance, str(tmp_path), listen=False) as (server, gw, _):
+        server.vehicle.supervisor.estop_requested = True
+        r = subprocess.run([sys.executable, "-m", "hil", "fly", "S2-T4", "--vehicle",
+                            f"udpin:127.0.0.1:{ports(instance).api_target}", "--out", str(tmp_path / "run")],
+                           capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1, r.stderr[-1500:]
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith("error:")]
+    assert errors and "supervisor locked" in errors[-1], r.stderr[-1500:]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])

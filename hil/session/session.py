@@ -285,7 +285,12 @@ class Session:
         result = self.client.arm(True)
         if result != MAV_RESULT_ACCEPTED:
             raise self._refusal("arming", result, since)
-        self._wait("arming confirmed in the heartbeat", self.to.arm_s, lambda: self.client.status().armed)
+        try:
+            self._wait("arming confirmed in the heartbeat", self.to.arm_s, lambda: self.client.status().armed)
+        except FlightAborted as exc:  # accepted, then undone (a Crazyflie's supervisor answers after the ACK)
+            texts = self.client.statustexts_since(since)
+            why = [t for t in texts if "denied" in t.lower() or "refused" in t.lower()] or texts
+            raise FlightAborted(f"{exc}" + (f" (vehicle says: {why[-1]!r})" if why else "")) from None
         self.outcome.armed_wall = since  # a run that never armed is "not started"
 
     def _takeoff(self) -> None:
