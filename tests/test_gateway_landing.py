@@ -25,7 +25,7 @@ FALL_MPS = 0.5  # touchdown faster than this is a fall (issue 21: 3.9 m/s when S
 
 @contextlib.contextmanager
 def _gateway(instance: int, cache: str, listen: bool = True):
-    """Yield (CRTP server, gateway process, pymavlink connection or None) for a `hil gateway` in front of the emulator."""
+    """Yield (CRTP server, gateway process, pymavlink connection or None) for a gateway in front of the emulator."""
     with crtp_server(instance) as server:
         gw = subprocess.Popen([sys.executable, "-m", "hil", "gateway", "--crazyflie", ports(instance).crtp_uri,
                                "--instance", str(instance), "--cache", cache],
