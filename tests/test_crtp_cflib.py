@@ -101,3 +101,43 @@ def test_a_100_hz_log_block_arrives_every_10_ms(instance, tmp_path):
     assert steps == {10}  # firmware ms timestamps, one period apart
     data = stamps[-1][1]
     assert 3.0 < data["pm.vbat"] <= 4.2 and data["supervisor.info"] & 0x2  # armed (auto-arming)
+
+
+def test_a_second_sender_neither_takes_the_link_nor_flies_the_vehicle(instance, tmp_path):
+    # issue 21: log packets went to the latest sender, so one datagram every 5 ms from another local process
+    # starved the gateway of its state and it landed; a radio address is one link
+    import socket
+    import struct
+
+    from cflib.crazyflie.log import LogConfig
+
+    with crtp_server(instance) as server:
+        scf = connect(_uri(instance), str(tmp_path))
+        intruder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            got: list[float] = []
+            conf = LogConfig("z", period_in_ms=10)
+            conf.add_variable("stateEstimate.z")
+            conf.data_received_cb.add_callback(lambda ts, data, lc: got.append(time.monotonic()))
+            scf.cf.log.add_config(conf)
+            conf.start()
+            time.sleep(0.5)
+            intruder.connect(("127.0.0.1", 19850 + instance))
+            intruder.setblocking(False)
+            setpoint = bytes((0x70,)) + struct.pack("<Bffff", 7, 0.0, 0.0, 1.0, 0.0)  # port 7: position z = 1 m
+            start, heard = time.monotonic(), 0
+            while time.monotonic() - start < 2.0:
+                intruder.send(setpoint)
+                try:
+                    while intruder.recv(64):
+                        heard += 1
+                except (BlockingIOError, ConnectionRefusedError):
+                    pass
+                time.sleep(0.005)
+            during = [t for t in got if start <= t < start + 2.0]
+        finally:
+            intruder.close()
+            scf.close_link()
+        assert len(during) >= 150, len(during)  # 10 ms log period: ~200 in 2 s, to the link only
+        assert heard == 0 and server.refused > 300
+        assert not server.vehicle.sim.armed and server.vehicle.sim.state().pos[2] < 0.01

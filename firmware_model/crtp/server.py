@@ -1,9 +1,12 @@
 """`hil emulate --face crtp`: a ``CrtpVehicle`` against the wall clock on UDP 127.0.0.1:19850+N.
 
 One CRTP packet per datagram, as cflib's udp:// driver (cflib/crtp/udpdriver.py) and CrazySim
-speak: the driver connects a socket to the port and talks first; every answer goes back to the
-sender of the request, log and console packets to the latest sender. A null packet (0xFF, the
-driver's scan probe) is answered with a null packet. The loop keeps an absolute schedule as the
+speak: the driver connects a socket to the port and talks first. One link at a time, as a radio
+address: the first sender is the link, answered and sent the log and console packets; every other
+sender is ignored (counted in ``refused``) until the link goes quiet for LINK_QUIET_S or its port
+is gone (a null packet sent to it comes back as ICMP port unreachable: cflib closed it and a new
+client, or a restarted gateway, takes over at once). A null packet (0xFF, the driver's scan
+probe) from the link is answered with a null packet. The loop keeps an absolute schedule as the
 MAVLink vehicle's does (firmware_model.px4.vehicle): wake at the next deadline or on input, read a
 bounded number of datagrams, step the physics to where the schedule says in chunks ending on each
 commander tick (5 ms vehicle time) and virtual-mocap frame; behind by more than 0.25 s of wall
@@ -12,6 +15,7 @@ time, the schedule slips rather than spiralling.
 
 from __future__ import annotations
 
+import errno
 import math
 import select
 import socket
@@ -33,6 +37,7 @@ COMMANDER_TICKS = int(round(TICK_S * TICK_HZ))
 MAX_DATAGRAMS = 64  # per cycle
 MAX_CATCH_UP_S = 0.25
 MIN_CYCLE_S = 0.001
+LINK_QUIET_S = 1.0  # s wall: RADIO_ACTIVITY_TIMEOUT_MS; a link silent this long is free for the next client
 
 
 @dataclass(frozen=True)
@@ -91,7 +96,9 @@ class CrtpServer:
             self.sock.close()
             raise InputError(f"--instance {c.instance}: UDP 127.0.0.1:{c.port} is taken ({exc.strerror})") from None
         self.sock.setblocking(False)
-        self.client: tuple[str, int] | None = None
+        self.client: tuple[str, int] | None = None  # the link: the one address answered and sent the log
+        self._client_heard = 0.0  # monotonic s of its last datagram
+        self.refused = 0  # datagrams from other senders while the link was held
         self.packets_in = self.packets_out = 0
         self._late = array("d")
         self._slips = 0
@@ -113,7 +120,8 @@ class CrtpServer:
             try:
                 self.sock.sendto(pk.encode(), addr)
                 self.packets_out += 1
-            except OSError:
+            except OSError as exc:
+                self._lost(exc)
                 return  # the client went away; cflib reconnects with a new socket
 
     def _read(self) -> None:
@@ -122,15 +130,40 @@ class CrtpServer:
                 data, addr = self.sock.recvfrom(64)
             except (BlockingIOError, InterruptedError):
                 return
-            except OSError:
-                continue  # ICMP port unreachable of an earlier send
+            except OSError as exc:
+                self._lost(exc)  # ICMP port unreachable of an earlier send
+                continue
             self.packets_in += 1
+            if not self._link_of(addr):
+                self.refused += 1
+                continue
             pk = decode(data)
             if pk is None:
                 self._send_raw(null_packet(), addr)
                 continue
-            self.client = addr
             self._send(self.vehicle.handle(pk), addr)
+
+    def _lost(self, exc: OSError) -> None:
+        if exc.errno == errno.ECONNREFUSED:
+            self.client = None  # we only send to the link: its port is closed, the link is free
+
+    def _link_of(self, addr) -> bool:
+        """Return True if ``addr`` is the link (taking it when free); False for any other sender while it is held."""
+        now = time.monotonic()
+        if addr != self.client and self.client is not None and now - self._client_heard < LINK_QUIET_S:
+            if not self._client_gone():
+                return False
+        self.client, self._client_heard = addr, now
+        return True
+
+    def _client_gone(self) -> bool:
+        """Return True if the link's port is closed: on loopback a null packet to it is refused at once (ICMP)."""
+        self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)  # clear an older error first
+        try:
+            self.sock.sendto(null_packet(), self.client)
+        except OSError as exc:
+            return exc.errno == errno.ECONNREFUSED
+        return self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR) == errno.ECONNREFUSED
 
     def _send_raw(self, raw: bytes, addr) -> None:
         try:
