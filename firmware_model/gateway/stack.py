@@ -11,8 +11,8 @@ motors after 2 s underneath.
 What the core asks becomes CRTP: a setpoint with velocity/acceleration is a fullState setpoint,
 else a position setpoint, sent when it changed (at most every 2 ms) and at least every 100 ms (the
 Crazyflie's watchdog); during the core's TAKEOFF and LAND modes the Crazyflie's high-level
-commander flies (takeoff_2 at 0.5 m/s, hlCommander.vtoff; land_2 at 0.25 m/s) and nothing low-level
-is sent; arm is the supervisor's arming request (a refusal is reported in ``notices``; a locked,
+commander flies (takeoff_2 at 0.5 m/s, hlCommander.vtoff; land_2 at 0.25 m/s to 5 cm below the
+floor) and nothing low-level is sent; arm is the supervisor's arming request (a refusal is reported in ``notices``; a locked,
 crashed or tumbled supervisor is named by ``arm_problem`` before the core arms); disarm is the stop
 setpoint followed by notify-setpoint-stop, which releases the low-level stream: a stop setpoint left
 in force keeps its priority and ages, its watchdog trips and the supervisor locks 2 s later (until
@@ -42,9 +42,12 @@ KEEPALIVE_S = 0.1
 CLOSE_DRAIN_S = 0.5  # s: what is queued for the radio leaves before the link closes
 MIN_SEND_S = 0.002
 HL_SPEED = 0.5  # m/s, hlCommander.vtoff default: takeoff
-# m/s, land: at vland's 0.5 the controller trails the plan by 8 cm at its end, where the finished landing
-# idles the planner and stops the motors: a 1.4-1.6 m/s drop (measured on the emulator); at 0.25 it is down first
-HL_LAND_SPEED = 0.25
+# Land: the finished landing idles the planner, which stops the motors wherever the vehicle is, and the
+# controller trails the plan (8 cm at vland's 0.5 m/s: a 1.4-1.7 m/s drop, measured on the emulator; 1-2 cm
+# at 0.25 m/s after a moving trajectory: 0.55-0.65 m/s). So the plan runs at 0.25 m/s to a point below the
+# floor: the vehicle touches down while the plan still descends, and the core's landed detection disarms it.
+HL_LAND_SPEED = 0.25  # m/s
+LAND_BELOW_FLOOR_M = 0.05  # m
 THRUST_PER_MOTOR_N = 0.12  # THRUST_MAX, platform_defaults_cf2.h: stabilizer.thrust 65535 -> 0.12 N per motor
 LOW_BATTERY_V, LOW_BATTERY_S = 3.2, 1.0  # DEFAULT_BAT_LOW_VOLTAGE (cf2); held this long before it counts
 _FAST = ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stateEstimate.vx", "stateEstimate.vy", "stateEstimate.vz")
@@ -246,7 +249,8 @@ class CflibCrazyflie:
     def land(self) -> None:
         est = self.estimate()
         self.cf.commander.send_notify_setpoint_stop()
-        self.cf.high_level_commander.land(self.home[2], max(1.0, abs(est.pos[2] - self.home[2]) / HL_LAND_SPEED))
+        to = self.home[2] - LAND_BELOW_FLOOR_M
+        self.cf.high_level_commander.land(to, max(1.0, abs(est.pos[2] - to) / HL_LAND_SPEED))
 
     def use_external_estimate(self, on: bool) -> None:
         self._external = bool(on)
