@@ -12,8 +12,9 @@ What the core asks becomes CRTP: a setpoint with velocity/acceleration is a full
 else a position setpoint, sent when it changed (at most every 2 ms) and at least every 100 ms (the
 Crazyflie's watchdog); during the core's TAKEOFF and LAND modes the Crazyflie's high-level
 commander flies (takeoff_2 at 0.5 m/s, hlCommander.vtoff; land_2 at 0.25 m/s to 5 cm below the
-floor) and nothing low-level is sent; arm is the supervisor's arming request (a refusal is reported in ``notices``; a locked,
-crashed or tumbled supervisor is named by ``arm_problem`` before the core arms); disarm is the stop
+floor) and nothing low-level is sent; arm is the supervisor's arming request (a refusal is
+reported in ``notices``; a locked, crashed or tumbled supervisor is named by ``arm_problem``
+before the core arms); disarm is the stop
 setpoint followed by notify-setpoint-stop, which releases the low-level stream: a stop setpoint left
 in force keeps its priority and ages, its watchdog trips and the supervisor locks 2 s later (until
 a power cycle); released, the idle high-level planner's null setpoint is fresh and the supervisor
