@@ -3,18 +3,21 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
 from crtp_support import crtp_server
-from emulate_harness import RCVBUF_BYTES, command, wait_for
+from emulate_harness import RCVBUF_BYTES, command, send_setpoint, set_mode, wait_for
 from pymavlink import mavutil
 
 from firmware_model.wire.ports import ports
+from firmware_model.wire.px4 import FlightMode
 
 pytestmark = pytest.mark.integration
 
@@ -65,13 +68,15 @@ def _take_off(conn, v) -> None:
 
 
 def _touchdown_speed(v, timeout_s: float) -> float:
-    """Return |vz| (m/s, truth) when the vehicle first comes within 2 cm of the floor."""
+    """Return the largest downward speed (m/s, truth) within the last 5 cm above the floor before it touches down."""
     ground = v.sim.params.ground_z
-    end = time.monotonic() + timeout_s
+    end, fastest = time.monotonic() + timeout_s, 0.0
     while time.monotonic() < end:
         st = v.sim.state()
-        if st.pos[2] - ground < 0.02:
-            return abs(st.vel[2])
+        if st.pos[2] - ground < 0.05:
+            fastest = max(fastest, -st.vel[2])
+        if st.pos[2] - ground < 0.002:
+            return fastest
         time.sleep(0.002)
     raise AssertionError(f"not down within {timeout_s:g} s: z = {v.sim.state().pos[2]:.2f} m")
 
@@ -136,6 +141,36 @@ def test_a_signal_to_the_gateway_in_flight_lands_before_it_stops(instance, tmp_p
         assert "landing" in gw.stderr.read()
         time.sleep(2.5)
         assert v.supervisor.state != "Locked", v.supervisor.transitions[-4:]
+
+
+def test_a_signal_in_the_middle_of_a_trajectory_lands_without_a_drop(instance, tmp_path):
+    # the soak's mid-flight stops touched down at 0.55-0.65 m/s: after a moving trajectory the controller trailed
+    # the landing plan by 1-2 cm where the finished plan stopped the motors
+    with _gateway(instance, str(tmp_path)) as (server, gw, conn):
+        v = server.vehicle
+        _take_off(conn, v)
+        done = threading.Event()
+
+        def host() -> None:  # a host streaming a moving target at 50 Hz, on through the landing
+            t0 = time.monotonic()
+            while not done.is_set():
+                t = time.monotonic() - t0
+                send_setpoint(conn, 0.4 * math.sin(1.5 * t), 0.3 * math.sin(t), -(1.0 + 0.3 * math.sin(2.0 * t)))
+                time.sleep(0.02)
+
+        th = threading.Thread(target=host, daemon=True)
+        th.start()
+        try:
+            time.sleep(0.5)
+            assert set_mode(conn, FlightMode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+            time.sleep(4.0)
+            gw.send_signal(signal.SIGTERM)
+            speed = _touchdown_speed(v, 15.0)
+        finally:
+            done.set()
+            th.join(2)
+        assert speed < FALL_MPS, speed
+        assert gw.wait(15) == 0
 
 
 def test_a_second_signal_stops_the_motors_at_once(instance, tmp_path):
