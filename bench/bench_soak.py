@@ -59,6 +59,7 @@ class Session:
     locked: bool = False
     touchdowns: list[float] = field(default_factory=list)
     fly_rc: int | None = None
+    stopped: bool = True  # False: a mid-flight stop never came (fly ended before the vehicle flew)
 
     @property
     def fall(self) -> bool:
@@ -131,10 +132,11 @@ def _wait(cond, timeout_s: float) -> bool:
     return True
 
 
-def _stop_mid_flight(stop: str, fly: subprocess.Popen, gw: Child, watch: Watch) -> None:
+def _stop_mid_flight(stop: str, fly: subprocess.Popen, gw: Child, watch: Watch) -> bool:
+    """Apply ``stop`` once the vehicle has flown STOP_AFTER_S above HIGH_M; return False if fly ended first."""
     if not _wait(lambda: watch.high_since is not None and time.monotonic() - watch.high_since > STOP_AFTER_S
                  or fly.poll() is not None, 120.0) or fly.poll() is not None:
-        return  # never flew, or ended first: the row says so
+        return False  # never flew, or ended first: the row says so
     if stop == "ctrl-c of fly":
         fly.send_signal(signal.SIGINT)
     elif stop == "sigterm of fly":
@@ -147,6 +149,7 @@ def _stop_mid_flight(stop: str, fly: subprocess.Popen, gw: Child, watch: Watch) 
             _wait(lambda: watch.down, 30.0)
         finally:
             fly.send_signal(signal.SIGCONT)
+    return True
 
 
 def _session(k: int, stop: str, n: int, tmp: Path, gw: Child, watch: Watch) -> tuple[Session, Child]:
@@ -154,9 +157,10 @@ def _session(k: int, stop: str, n: int, tmp: Path, gw: Child, watch: Watch) -> t
     log = open(tmp / f"fly-{k}.log", "w")
     fly = subprocess.Popen(hil_argv("fly", TRIAL, "--vehicle", f"udpin:127.0.0.1:{ports(n).api_target}",
                                     "--out", str(tmp / f"run-{k}")), stdout=log, stderr=subprocess.STDOUT)
+    applied = False
     try:
         if stop != "normal":
-            _stop_mid_flight(stop, fly, gw, watch)
+            applied = s.stopped = _stop_mid_flight(stop, fly, gw, watch)
         s.fly_rc = fly.wait(SESSION_TIMEOUT_S)
     finally:
         if fly.poll() is None:
@@ -164,7 +168,8 @@ def _session(k: int, stop: str, n: int, tmp: Path, gw: Child, watch: Watch) -> t
             fly.wait()
         log.close()
     if stop == "sigterm of gateway":
-        gw.proc.wait(60.0)
+        if applied:
+            gw.proc.wait(60.0)  # it lands first; a second SIGTERM (gw.stop) would cut the motors
         gw.stop()
         gw = _gateway(n, tmp, k + 1)
     _wait(lambda: watch.down, 30.0)
@@ -187,9 +192,11 @@ def _free(n: int) -> bool:
 
 
 def _table(rows: list[Session]) -> None:
+    print("(stop): fly ended before the stop could be made")
     print(f"{'#':>3} {'stop':<20} {'armed':>5} {'locked':>6} {'fall':>4} {'fly rc':>6}  touchdown m/s")
     for k, s in enumerate(rows, 1):
-        print(f"{k:>3} {s.stop:<20} {'yes' if s.armed else 'NO':>5} {'YES' if s.locked else 'no':>6} "
+        stop = s.stop if s.stopped else f"({s.stop})"
+        print(f"{k:>3} {stop:<20} {'yes' if s.armed else 'NO':>5} {'YES' if s.locked else 'no':>6} "
               f"{'YES' if s.fall else 'no':>4} {s.fly_rc!s:>6}  {', '.join(f'{v:.2f}' for v in s.touchdowns) or '-'}")
 
 
