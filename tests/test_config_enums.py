@@ -46,8 +46,8 @@ def test_profile_actions_are_the_failsafe_enum():
 
 
 def test_a_gain_name_shared_by_two_controllers_is_refused():
-    clash = types.SimpleNamespace(**{k: getattr(lee, k) for k in ("NAME", "USES_FEEDFORWARD", "STATE_SIZE", "control",
-                                                                  "reset", "run_ticks", "run_track")})
+    clash = types.SimpleNamespace(**{k: getattr(lee, k) for k in ("NAME", "USES_FEEDFORWARD", "FIRMWARE", "STATE_SIZE",
+                                                                  "control", "reset", "run_ticks", "run_track")})
     clash.GAINS = lee.GAINS[:-1] + (Gain(pid.GAINS[0].name, 1.0, "1", "test"),)
     with pytest.raises(ValueError, match=f"gain name '{pid.GAINS[0].name}' of lee is already pid's"):
         _registry((pid, mellinger, clash))

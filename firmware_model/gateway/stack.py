@@ -26,8 +26,9 @@ import time
 from collections.abc import Sequence
 
 from firmware_model.crazyflie.controllers import CONTROLLERS
+from firmware_model.crazyflie.firmware_params import firmware_names
 from firmware_model.crazyflie.simulator import VehicleState
-from firmware_model.crtp.names import CONTROLLER_IDS, CONTROLLER_TYPES, firmware_names
+from firmware_model.crtp.names import CONTROLLER_IDS, CONTROLLER_TYPES
 from firmware_model.crtp.packet import PROTOCOL_VERSION
 from trajectories.errors import FlightAborted
 

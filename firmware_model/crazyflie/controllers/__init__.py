@@ -2,12 +2,15 @@
 
 Its name is added to ``firmware_model.options.Controller`` (the CLI's choices);
 the registry refuses to load when the two disagree, or when two controllers
-share a gain name (gains are vehicle parameters: one name, one value).
+share a gain name (gains are vehicle parameters: one name, one value), or when a
+firmware parameter names no gain of its controller or is listed twice.
 
 Every controller module provides the same interface (see ``pid.py``):
 
 - ``NAME`` (str), ``USES_FEEDFORWARD`` (bool), ``GAINS`` (tuple of ``Gain``),
-  ``STATE_SIZE`` (int, float64 slots of controller memory);
+  ``FIRMWARE`` (tuple of ``FirmwareParam``: the firmware parameters holding those
+  gains, in the firmware's TOC order), ``STATE_SIZE`` (int, float64 slots of
+  controller memory);
 - ``control(tick, sp, est, g, s, ctl)``: numba-compiled, called once per 1 kHz
   physics tick (it runs its own loop rates from ``tick``, as the firmware's
   RATE_DO_EXECUTE); reads the setpoint ``sp`` (commander.SP_*), the estimate
@@ -32,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from firmware_model.crazyflie.controllers import lee, mellinger, pid
-from firmware_model.crazyflie.gains import Gain
+from firmware_model.crazyflie.gains import FirmwareParam, Gain
 from firmware_model.options import Controller
 from trajectories.errors import parse_choice
 
@@ -44,6 +47,7 @@ class ControllerSpec:
     name: str
     uses_feedforward: bool  # False: velocity/acceleration of a setpoint are ignored (pid)
     gains: tuple[Gain, ...]
+    firmware: tuple[FirmwareParam, ...]  # the firmware parameters holding ``gains``, in TOC order
     state_size: int
     control: Any  # numba dispatchers, see the module docstring
     reset: Any
@@ -56,12 +60,13 @@ class ControllerSpec:
 
 
 def _spec(module: ModuleType) -> ControllerSpec:
-    return ControllerSpec(module.NAME, module.USES_FEEDFORWARD, module.GAINS, module.STATE_SIZE,
+    return ControllerSpec(module.NAME, module.USES_FEEDFORWARD, module.GAINS, module.FIRMWARE, module.STATE_SIZE,
                           module.control, module.reset, module.run_ticks, module.run_track)
 
 
 def _registry(modules: tuple[ModuleType, ...]) -> dict[str, ControllerSpec]:
-    """Return name -> spec; ValueError when the names are not ``Controller``'s or two gains share a name."""
+    """Return name -> spec; ValueError when the names are not ``Controller``'s, two gains share a name or a
+    firmware parameter is listed twice or holds no gain of its controller."""
     specs = {m.NAME: _spec(m) for m in modules}
     if tuple(specs) != tuple(c.value for c in Controller):
         raise ValueError(f"controller modules {tuple(specs)} do not match firmware_model.options.Controller")
@@ -71,7 +76,19 @@ def _registry(modules: tuple[ModuleType, ...]) -> dict[str, ControllerSpec]:
             if gain.name in owner:
                 raise ValueError(f"gain name {gain.name!r} of {name} is already {owner[gain.name]}'s")
             owner[gain.name] = name
+        _check_firmware(spec)
     return specs
+
+
+def _check_firmware(spec: ControllerSpec) -> None:
+    gains = {g.name for g in spec.gains}
+    seen: set[str] = set()
+    for fw in spec.firmware:
+        if fw.gain not in gains:
+            raise ValueError(f"{spec.name}: firmware parameter {fw.name} holds unknown gain {fw.gain!r}")
+        if fw.name in seen:
+            raise ValueError(f"{spec.name}: firmware parameter {fw.name} is listed twice")
+        seen.add(fw.name)
 
 
 CONTROLLERS: dict[str, ControllerSpec] = _registry((pid, mellinger, lee))

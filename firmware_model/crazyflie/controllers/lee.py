@@ -22,7 +22,7 @@ from numba import njit
 from firmware_model.crazyflie import kernel
 from firmware_model.crazyflie.commander import MODE_LEVEL, MODE_STOP, SP_AX, SP_MODE, SP_VX, SP_X, SP_YAW
 from firmware_model.crazyflie.estimate import E_PX, E_QW, E_QX, E_QY, E_QZ, E_VX, E_WX, E_WY, E_WZ
-from firmware_model.crazyflie.gains import Gain
+from firmware_model.crazyflie.gains import FirmwareParam, Gain
 from firmware_model.crazyflie.mixer import CTL_MODE, CTL_THRUST_SI, CTL_TX, CTL_TY, CTL_TZ, MODE_FORCE_TORQUE
 from firmware_model.crazyflie.rotation import quat_to_rotation
 
@@ -50,6 +50,17 @@ GAINS: tuple[Gain, ...] = (
     Gain("CF_LEE_JYY", 16.655602e-6, "kg m^2", f"{_SRC} .J (Förster 2015)"),
     Gain("CF_LEE_JZZ", 29.261652e-6, "kg m^2", f"{_SRC} .J (Förster 2015)"),
 )
+# The firmware's parameters for these gains, in its TOC order (controller_lee.c group ctrlLee at
+# crazyflie-firmware 2a18fc299d7b, plain PARAM_ADD: not persistent); x and y share the model's xy gain.
+FIRMWARE: tuple[FirmwareParam, ...] = tuple(
+    FirmwareParam(f"ctrlLee.{name}", f"CF_LEE_{gain}", persistent=False)
+    for name, gain in (("KR_x", "KR_XY"), ("KR_y", "KR_XY"), ("KR_z", "KR_Z"),
+                       ("KI_x", "KI_R_XY"), ("KI_y", "KI_R_XY"), ("KI_z", "KI_R_Z"),
+                       ("Kw_x", "KW_XY"), ("Kw_y", "KW_XY"), ("Kw_z", "KW_Z"),
+                       ("J_x", "JXX"), ("J_y", "JYY"), ("J_z", "JZZ"),
+                       ("Kpos_Px", "KP_XY"), ("Kpos_Py", "KP_XY"), ("Kpos_Pz", "KP_Z"), ("Kpos_P_limit", "EP_LIM"),
+                       ("Kpos_Dx", "KD_XY"), ("Kpos_Dy", "KD_XY"), ("Kpos_Dz", "KD_Z"), ("Kpos_D_limit", "EV_LIM"),
+                       ("Kpos_Ix", "KI_XY"), ("Kpos_Iy", "KI_XY"), ("Kpos_Iz", "KI_Z"), ("mass", "MASS")))
 (G_MASS, G_KP_XY, G_KP_Z, G_KD_XY, G_KD_Z, G_KI_XY, G_KI_Z, G_EP_LIM, G_EV_LIM, G_KR_XY, G_KR_Z, G_KW_XY,
  G_KW_Z, G_KI_XY_R, G_KI_Z_R, G_JXX, G_JYY, G_JZZ) = range(18)
 

@@ -25,7 +25,7 @@ from numba import njit
 from firmware_model.crazyflie import kernel
 from firmware_model.crazyflie.commander import MODE_LEVEL, MODE_STOP, SP_AX, SP_MODE, SP_VX, SP_X, SP_YAW
 from firmware_model.crazyflie.estimate import E_PX, E_QW, E_QX, E_QY, E_QZ, E_VX, E_WX, E_WY, E_WZ
-from firmware_model.crazyflie.gains import Gain
+from firmware_model.crazyflie.gains import FirmwareParam, Gain
 from firmware_model.crazyflie.mixer import CTL_MODE, CTL_PITCH, CTL_ROLL, CTL_THRUST, CTL_YAW, MODE_LEGACY
 from firmware_model.crazyflie.rotation import quat_to_rotation
 
@@ -54,6 +54,15 @@ GAINS: tuple[Gain, ...] = (
     Gain("CF_MEL_IR_M_Z", 1500.0, "s", f"{_SRC} .i_range_m_z"),
     Gain("CF_MEL_KD_OM_RP", 200.0, "PWM s^2", f"{_SRC} .kd_omega_rp"),
 )
+# The firmware's parameters for these gains, in its TOC order (controller_mellinger.c group ctrlMel at
+# crazyflie-firmware 2a18fc299d7b); all but the integration ranges are PARAM_CORE.
+FIRMWARE: tuple[FirmwareParam, ...] = tuple(
+    FirmwareParam(f"ctrlMel.{name}", f"CF_MEL_{gain}", core=not name.startswith("i_range"))
+    for name, gain in (("kp_xy", "KP_XY"), ("kd_xy", "KD_XY"), ("ki_xy", "KI_XY"), ("i_range_xy", "IR_XY"),
+                       ("kp_z", "KP_Z"), ("kd_z", "KD_Z"), ("ki_z", "KI_Z"), ("i_range_z", "IR_Z"),
+                       ("mass", "MASS"), ("massThrust", "MTHRUST"), ("kR_xy", "KR_XY"), ("kR_z", "KR_Z"),
+                       ("kw_xy", "KW_XY"), ("kw_z", "KW_Z"), ("ki_m_xy", "KI_M_XY"), ("ki_m_z", "KI_M_Z"),
+                       ("kd_omega_rp", "KD_OM_RP"), ("i_range_m_xy", "IR_M_XY"), ("i_range_m_z", "IR_M_Z")))
 (G_MASS, G_MTHRUST, G_KP_XY, G_KD_XY, G_KI_XY, G_IR_XY, G_KP_Z, G_KD_Z, G_KI_Z, G_IR_Z, G_KR_XY, G_KW_XY,
  G_KI_M_XY, G_IR_M_XY, G_KR_Z, G_KW_Z, G_KI_M_Z, G_IR_M_Z, G_KD_OM) = range(19)
 

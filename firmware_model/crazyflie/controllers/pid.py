@@ -39,7 +39,7 @@ from firmware_model.crazyflie.estimate import (
     E_WY,
     E_WZ,
 )
-from firmware_model.crazyflie.gains import Gain
+from firmware_model.crazyflie.gains import FirmwareParam, Gain, ParamType
 from firmware_model.crazyflie.mixer import (
     CTL_MODE,
     CTL_PITCH,
@@ -82,6 +82,35 @@ GAINS: tuple[Gain, ...] = (
     Gain("CF_PID_POS_FC", 20.0, "Hz", "platform_defaults.h PID_POS_XY_FILT_CUTOFF (enabled)"),
     Gain("CF_PID_VEL_FC", 20.0, "Hz", "platform_defaults.h PID_VEL_XY_FILT_CUTOFF (enabled)"),
 )
+
+
+def _fw_axis(group: str, axis: str, gain: str, suffixes: tuple[str, ...] = ("Kp", "Ki", "Kd")
+             ) -> tuple[FirmwareParam, ...]:
+    """Return the kp, ki, kd parameters of one firmware axis (``posCtlPid.xKp``), holding ``gain``_KP, _KI, _KD."""
+    return tuple(FirmwareParam(f"{group}.{axis}{s}", f"{gain}_{s.strip('_').upper()}") for s in suffixes)
+
+
+_ATT = ("_kp", "_ki", "_kd")
+# The firmware's parameters for these gains, in its TOC order (crazyflie-firmware 2a18fc299d7b:
+# position_controller_pid.c groups posCtlPid and velCtlPid, attitude_pid_controller.c pid_attitude and
+# pid_rate). The *Kff feed-forward gains and the filter switches have no emulated counterpart; the
+# ILIM gains and the 20 Hz cutoffs are compile-time constants in the firmware (no parameter).
+FIRMWARE: tuple[FirmwareParam, ...] = (
+    *_fw_axis("posCtlPid", "x", "CF_PID_XY"), *_fw_axis("posCtlPid", "y", "CF_PID_XY"),
+    *_fw_axis("posCtlPid", "z", "CF_PID_Z"),
+    FirmwareParam("posCtlPid.thrustBase", "CF_PID_THR_BASE", ParamType.UINT16),
+    FirmwareParam("posCtlPid.thrustMin", "CF_PID_THR_MIN", ParamType.UINT16),
+    FirmwareParam("posCtlPid.rLimit", "CF_PID_RP_LIM"), FirmwareParam("posCtlPid.pLimit", "CF_PID_RP_LIM"),
+    FirmwareParam("posCtlPid.xVelMax", "CF_PID_VXY_MAX"), FirmwareParam("posCtlPid.yVelMax", "CF_PID_VXY_MAX"),
+    FirmwareParam("posCtlPid.zVelMax", "CF_PID_VZ_MAX"),
+    *_fw_axis("velCtlPid", "vx", "CF_PID_VXY"), *_fw_axis("velCtlPid", "vy", "CF_PID_VXY"),
+    *_fw_axis("velCtlPid", "vz", "CF_PID_VZ"),
+    *_fw_axis("pid_attitude", "roll", "CF_PID_RP", _ATT), *_fw_axis("pid_attitude", "pitch", "CF_PID_RP", _ATT),
+    *_fw_axis("pid_attitude", "yaw", "CF_PID_YAW", _ATT),
+    *_fw_axis("pid_rate", "roll", "CF_PID_RPR", _ATT), *_fw_axis("pid_rate", "pitch", "CF_PID_RPR", _ATT),
+    *_fw_axis("pid_rate", "yaw", "CF_PID_YAWR", _ATT),
+)
+
 
 # Gain array offsets (4 numbers per PID axis: kp, ki, kd, ilim).
 G_XY, G_Z, G_VXY, G_VZ, G_RP, G_YAW, G_RPR, G_YAWR = 0, 4, 8, 12, 16, 20, 24, 28
