@@ -12,7 +12,6 @@ import os
 import socket
 import struct
 import subprocess
-import sys
 import tempfile
 import time
 
@@ -20,6 +19,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from firmware_model.wire.ports import ports  # noqa: E402
+from firmware_model.wire.ready import EMULATE_READY  # noqa: E402
+from hil.fly.children import emulator_argv  # noqa: E402
 
 M = mavlink2
 INSTANCE = 9
@@ -66,10 +67,10 @@ def main(argv: list[str]) -> None:
     sysid = 1 + INSTANCE
     with tempfile.NamedTemporaryFile("wb", suffix=".key", delete=False) as fh:
         fh.write(KEY)
-    emu = subprocess.Popen([sys.executable, "-m", "hil", "emulate", "--instance", str(INSTANCE), "--signing-key", fh.name],
+    emu = subprocess.Popen(emulator_argv(instance=INSTANCE, signing_key=fh.name),
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, text=True)
     try:
-        assert emu.stdout.readline().startswith("emulate: ready")
+        assert emu.stdout.readline().startswith(EMULATE_READY)
         client, cmav = _sock(), _codec(KEY, 0, 245)
         captured = []
         for _ in range(20):

@@ -24,6 +24,10 @@ import tempfile
 import threading
 import time
 
+from firmware_model.wire.ports import ports
+from firmware_model.wire.ready import EMULATE_READY, GATEWAY_READY
+from hil.fly.children import emulator_argv, gateway_argv
+
 os.environ.setdefault("MAVLINK20", "1")
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EMU, GW = 27, 26  # instances: emulator CRTP on 19850+27, the relay on 19850+26, gateway MAVLink on 14540+26
@@ -34,8 +38,8 @@ def _pct(vals: list[float], q: float) -> float:
     return v[min(len(v) - 1, int(q * (len(v) - 1) + 0.5))] if v else float("nan")
 
 
-def _start(args: list[str], ready: str) -> subprocess.Popen:
-    p = subprocess.Popen([sys.executable, "-m", "hil", *args], cwd=ROOT, stdout=subprocess.PIPE,
+def _start(argv: list[str], ready: str) -> subprocess.Popen:
+    p = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE,
                          stderr=subprocess.STDOUT, text=True, env=dict(os.environ, PYTHONPATH=ROOT))
     end = time.monotonic() + 120
     while time.monotonic() < end:
@@ -45,7 +49,7 @@ def _start(args: list[str], ready: str) -> subprocess.Popen:
             return p
         if not line and p.poll() is not None:
             break
-    raise RuntimeError(f"{args[0]} did not start")
+    raise RuntimeError(f"hil {argv[3]} did not start")
 
 
 class Relay:
@@ -144,14 +148,14 @@ def _connect_times(uri: str) -> tuple[float, float]:
 def main(argv: list[str]) -> int:
     from pymavlink import mavutil
 
-    emu = _start(["emulate", "--face", "crtp", "--instance", str(EMU)], "emulate: ready")
+    emu = _start(emulator_argv(face="crtp", instance=EMU), EMULATE_READY)
     procs = [emu]
     try:
         uncached, cached = _connect_times(f"udp://127.0.0.1:{19850 + EMU}")
         print(f"cflib connect (TOC cached): {cached * 1000:8.1f} ms   [baseline: uncached {uncached * 1000:.1f} ms; target < 2000 ms]")
         hop = _loopback_hop(19850 + 30)
         relay = Relay(19850 + GW, 19850 + EMU)
-        gw = _start(["gateway", "--crazyflie", f"udp://127.0.0.1:{19850 + GW}", "--instance", str(GW)], "gateway: ready")
+        gw = _start(gateway_argv(crazyflie=ports(GW).crtp_uri, instance=GW), GATEWAY_READY)
         procs.append(gw)
         m = mavutil.mavlink_connection(f"udpin:0.0.0.0:{14540 + GW}")
         m.recv_match(type="HEARTBEAT", blocking=True, timeout=10)

@@ -8,11 +8,12 @@ import queue
 import re
 import signal
 import subprocess
-import sys
 import threading
 import time
 from collections import Counter
 from pathlib import Path
+
+from hil.fly.children import hil_argv
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIAL = "S3-T3"  # 9.31 s, the shortest bundled trial the default profile accepts
@@ -29,9 +30,7 @@ def roomy_profile(directory: Path) -> str:
     return str(path)
 
 
-def hil(*args: str) -> list[str]:
-    """Return the argv of ``python -m hil ARGS``."""
-    return [sys.executable, "-m", "hil", *args]
+hil = hil_argv  # the argv of ``python -m hil ARGS``, spelled once in hil.fly.children
 
 
 def env() -> dict[str, str]:

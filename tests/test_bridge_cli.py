@@ -12,9 +12,10 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from firmware_model.wire.ports import ports  # noqa: E402
+from firmware_model.wire.ready import BRIDGE_READY  # noqa: E402
 from firmware_model.wire.zenoh_session import loopback_config_text, open_session  # noqa: E402
 from hil.cli import main  # noqa: E402
-from hil.fly.children import spawn_bridge  # noqa: E402
+from hil.fly.children import bridge_argv, spawn_bridge  # noqa: E402
 
 pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
 
@@ -35,7 +36,7 @@ def test_mock_mocap_system_reaches_the_vehicle_and_sigterm_stops_cleanly(tmp_pat
     raw = []
     sub = watcher.declare_subscriber(f"mocap/{body}/pose", lambda s: raw.append(json.loads(s.payload.to_bytes())))
     try:
-        assert proc.ready_line == f"bridge: ready body {body} -> udpout:127.0.0.1:{ports(instance).api_local}"
+        assert proc.ready_line == f"{BRIDGE_READY} body {body} -> udpout:127.0.0.1:{ports(instance).api_local}"
         odo = None
         for _ in range(200):
             m = rx.recv_match(type="ODOMETRY", blocking=True, timeout=2.0)
@@ -119,7 +120,7 @@ def test_publish_only_mocap_pc_puts_raw_poses_on_zenoh_without_a_vehicle_link(tm
     raw = []
     sub = watcher.declare_subscriber(f"mocap/{body}/pose", lambda s: raw.append(json.loads(s.payload.to_bytes())))
     try:
-        assert proc.ready_line == f"bridge: ready body {body} -> zenoh mocap/{body}/pose"
+        assert proc.ready_line == f"{BRIDGE_READY} body {body} -> zenoh mocap/{body}/pose"
         deadline = time.monotonic() + 5
         while not raw and time.monotonic() < deadline:
             time.sleep(0.05)
@@ -134,18 +135,17 @@ def test_publish_only_mocap_pc_puts_raw_poses_on_zenoh_without_a_vehicle_link(tm
 def test_sigterm_ends_a_bridge_stuck_connecting_to_an_absent_mocap_system(tmp_path, instance):
     # OptiTrack's connect retries for ever inside the SDK: the signal must still end the process
     import subprocess
-    import sys
 
     cfg = write_config(tmp_path, "s.json5", listen=[f"tcp/127.0.0.1:{ports(instance).fabric_host}"])
-    proc = subprocess.Popen([sys.executable, "-m", "hil", "bridge", "--instance", str(instance), "--zenoh-config", cfg,
-                             "--source", "motioncapture", "--system", "optitrack", "--host", "127.0.0.1"],
+    proc = subprocess.Popen(bridge_argv(instance=instance, zenoh_config=cfg, source="motioncapture", system="optitrack",
+                                        host="127.0.0.1"),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert proc.stderr.readline().startswith("bridge: connecting to optitrack at 127.0.0.1")
         time.sleep(0.3)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(5) == -signal.SIGTERM
-        assert "bridge: ready" not in proc.stdout.read()
+        assert BRIDGE_READY not in proc.stdout.read()
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -13,7 +13,6 @@ import json
 import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 from contextlib import contextmanager
@@ -22,7 +21,9 @@ from pathlib import Path
 import pytest
 
 from firmware_model.wire.ports import ports
+from firmware_model.wire.ready import BRIDGE_READY
 from firmware_model.wire.zenoh_session import loopback_config_text, open_session
+from hil.fly.children import bridge_argv
 from mocap_bridge.bridge import Bridge, Route
 
 pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
@@ -97,10 +98,10 @@ def test_stopping_an_in_process_bridge_mid_stream_never_errors(instance):
 def _bridge(tmp_path: Path, instance: int, zport: int, *extra: str) -> subprocess.Popen:
     cfg = tmp_path / f"bridge{instance}.json5"
     cfg.write_text(loopback_config_text(listen=[f"tcp/127.0.0.1:{zport}"]))
-    cmd = [sys.executable, "-m", "hil", "bridge", "--instance", str(instance), "--zenoh-config", str(cfg), *extra]
+    cmd = bridge_argv(instance=instance, zenoh_config=str(cfg), extra=extra)
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = proc.stdout.readline()
-    assert line.startswith("bridge: ready"), (line, proc.stderr.read() if proc.poll() is not None else "")
+    assert line.startswith(BRIDGE_READY), (line, proc.stderr.read() if proc.poll() is not None else "")
     return proc
 
 

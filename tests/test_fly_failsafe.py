@@ -11,6 +11,8 @@ import pytest
 from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, fly, hil
 
 from firmware_model.wire.ports import ports
+from firmware_model.wire.ready import BRIDGE_READY, EMULATE_READY
+from hil.fly.children import bridge_argv, emulator_argv
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]  # starts processes: `make test-fast` skips it
 
@@ -79,12 +81,12 @@ def test_offboard_refused_when_mocap_stops_before_the_switch(tmp_path, instance)
     emu_cfg.write_text(loopback_config_text(listen=[f"tcp/127.0.0.1:{port}"]))
     bridge_cfg.write_text(loopback_config_text(connect=[f"tcp/127.0.0.1:{port}"]))
     # at 2x the bridge dies 0.6 s (host) before the switch; the estimate lapses 0.25 s after it
-    emulator = _start(hil("emulate", "--instance", str(instance), "--mocap", "zenoh", "--zenoh-config", str(emu_cfg),
-                          "--speed", "2"), "emulate: ready", tmp_path / "emulator.log")
+    emulator = _start(emulator_argv(instance=instance, mocap="zenoh", zenoh_config=str(emu_cfg), speed=2.0),
+                      EMULATE_READY, tmp_path / "emulator.log")
     bridge = None
     try:
-        bridge = _start(hil("bridge", "--instance", str(instance), "--zenoh-config", str(bridge_cfg), "--speed", "2"),
-                        "bridge: ready", tmp_path / "bridge.log")
+        bridge = _start(bridge_argv(instance=instance, zenoh_config=str(bridge_cfg), speed=2.0),
+                        BRIDGE_READY, tmp_path / "bridge.log")
         out = tmp_path / "run"
         with Running(hil("fly", TRIAL, "--vehicle", ports(instance).host_url, "--out", str(out))) as run:
             run.wait_line(r"fly: offboard", 90)  # streaming for > 1 s before the switch: now the mocap dies
@@ -131,8 +133,8 @@ def _fly_through_a_dropout(tmp_path, profile_text: str, instance: int) -> tuple[
         with Running(hil("fly", DROPOUT_TRIAL, "--vehicle", ports(instance).host_url, "--profile", str(profile),
                          "--out", str(out))) as run:
             run.wait_line(r"fly: connect", 60)
-            emulator = _start(hil("emulate", "--instance", str(instance), "--speed", "4", "--estimate-dropout",
-                                  DROPOUT), "emulate: ready", tmp_path / "emulator.log")
+            emulator = _start(emulator_argv(instance=instance, speed=4.0, extra=("--estimate-dropout", DROPOUT)),
+                              EMULATE_READY, tmp_path / "emulator.log")
             code, _, stderr = run.finish(90)
     finally:
         if emulator is not None:

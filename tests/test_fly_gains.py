@@ -3,7 +3,9 @@
 import os
 
 import pytest
-from fly_support import Running, fly, hil
+from fly_support import Running, fly
+
+from hil.fly.children import emulator_argv
 
 pytestmark = pytest.mark.integration
 
@@ -60,7 +62,7 @@ def test_emulate_boots_with_the_gains_as_its_parameters(tmp_path, instance):
 
     gains = tmp_path / "g.toml"
     gains.write_text(GAINS + '\n[lee]\n"ctrlLee.KR_z" = 0.01\n')
-    with Running(hil("emulate", "--instance", str(instance), "--gains", str(gains), "--duration", "30")) as emu:
+    with Running(emulator_argv(instance=instance, gains=str(gains), extra=("--duration", "30"))) as emu:
         conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{ports(instance).api_target}", source_system=255)
         try:
             assert conn.wait_heartbeat(timeout=60) is not None

@@ -11,6 +11,7 @@ import pytest
 from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, flight_rows, hil, tlog_messages
 
 from firmware_model.wire.ports import ports
+from hil.fly.children import emulator_argv
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]  # starts processes: `make test-fast` skips it
 
@@ -87,7 +88,7 @@ def test_vehicle_gone_silent_mid_flight_trips_the_monitors_and_aborts(tmp_path, 
     try:
         with Running(hil("fly", TRIAL, "--vehicle", ports(instance).host_url, "--out", str(out))) as run:
             run.wait_line(r"fly: connect", 60)
-            vehicle = subprocess.Popen(hil("emulate", "--instance", str(instance), "--speed", "4"), cwd=ROOT, env=env(),
+            vehicle = subprocess.Popen(emulator_argv(instance=instance, speed=4.0), cwd=ROOT, env=env(),
                                        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             run.wait_line(MID_REPLAY, 120)
             vehicle.kill()

@@ -12,6 +12,8 @@ import subprocess
 import pytest
 from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, hil
 
+from firmware_model.wire.ready import EMULATE_READY
+from hil.fly.children import emulator_argv
 from hil.session.outcome import Timeouts
 from hil.vehicle.client import ACK_TIMEOUT_S, ACK_TRIES
 
@@ -25,11 +27,11 @@ def test_commands_and_arming_wait_long_enough_for_a_lossy_link():
 
 
 def test_a_session_over_20_percent_loss_and_50_ms_latency_completes(tmp_path, instance):
-    emu = subprocess.Popen(hil("emulate", "--instance", str(instance), "--speed", "4", "--loss", "0.2",
-                               "--latency-ms", "50"), cwd=ROOT, env=env(), stdin=subprocess.DEVNULL,
+    emu = subprocess.Popen(emulator_argv(instance=instance, speed=4.0, extra=("--loss", "0.2", "--latency-ms", "50")),
+                           cwd=ROOT, env=env(), stdin=subprocess.DEVNULL,
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
-        assert emu.stdout.readline().startswith("emulate: ready")
+        assert emu.stdout.readline().startswith(EMULATE_READY)
         out = tmp_path / "run"
         with Running(hil("fly", TRIAL, "--vehicle", f"udpin:0.0.0.0:{14540 + instance}", "--out", str(out))) as run:
             code, _, stderr = run.finish(150)

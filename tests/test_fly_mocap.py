@@ -9,6 +9,9 @@ import pytest
 from fly_support import TRIAL, assert_valid_run_dir, flight_rows, fly, roomy_profile
 from instances import flight_slot
 
+from firmware_model.wire.ready import BRIDGE_READY, EMULATE_READY
+from hil.fly.children import bridge_argv, emulator_argv
+
 # starts processes: `make test-fast` skips it; on the mocap bridge: one such flight at a time, at 3x (conftest.py)
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.bridge]
 SPEED = 3.0
@@ -40,8 +43,8 @@ def test_session_on_bridged_mocap_completes_and_records_the_mocap(bridged):
     rows = flight_rows(out)
     assert max(abs(r[4] - r[1]) + abs(r[6] - r[3]) for r in rows) < 0.1
     # both children were started, logged and stopped
-    for name, pattern in (("emulator.log", r"emulate: ready"), ("bridge.log", r"bridge: ready")):
-        assert re.search(pattern, (out / name).read_text())
+    for name, ready in (("emulator.log", EMULATE_READY), ("bridge.log", BRIDGE_READY)):
+        assert ready in (out / name).read_text()
     for pid in re.findall(r"\(.*pid (\d+)\)", stderr):
         with pytest.raises(ProcessLookupError):
             os.kill(int(pid), 0)
@@ -76,10 +79,10 @@ def test_fly_by_url_takes_the_hosts_zenoh_config(tmp_path, instance):
         paths[role].write_text(loopback_config_text(**endpoints))
     children = []
     try:
-        for argv, ready in ((hil("emulate", "--instance", str(instance), "--mocap", "zenoh", "--zenoh-config",
-                                 str(paths["emu"]), "--speed", f"{SPEED:g}"), "emulate: ready"),
-                            (hil("bridge", "--instance", str(instance), "--zenoh-config", str(paths["bridge"]),
-                                 "--speed", f"{SPEED:g}"), "bridge: ready")):
+        for argv, ready in ((emulator_argv(instance=instance, mocap="zenoh", zenoh_config=str(paths["emu"]),
+                                           speed=SPEED), EMULATE_READY),
+                            (bridge_argv(instance=instance, zenoh_config=str(paths["bridge"]), speed=SPEED),
+                             BRIDGE_READY)):
             log = open(tmp_path / f"{ready.split(':')[0]}.log", "w")
             proc = subprocess.Popen(argv, cwd=ROOT, env=env(), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                     stderr=log, text=True)

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import os
 import subprocess
-import sys
 import time
 
 import pytest
 from crtp_support import crtp_server
+
+from firmware_model.wire.ports import ports
+from firmware_model.wire.ready import GATEWAY_READY
+from hil.fly.children import gateway_argv
 
 pytestmark = pytest.mark.integration
 os.environ.setdefault("MAVLINK20", "1")
@@ -28,11 +31,11 @@ def test_gateway_serves_the_crazyflie_as_a_px4_vehicle(instance, tmp_path):
 
     with crtp_server(instance) as server:
         v = server.vehicle
-        gw = subprocess.Popen([sys.executable, "-m", "hil", "gateway", "--crazyflie", f"udp://127.0.0.1:{19850 + instance}",
-                               "--instance", str(instance), "--cache", str(tmp_path)],
+        gw = subprocess.Popen(gateway_argv(crazyflie=ports(instance).crtp_uri, instance=instance,
+                                           extra=("--cache", str(tmp_path))),
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
-            assert gw.stdout.readline().startswith("gateway: ready")
+            assert gw.stdout.readline().startswith(GATEWAY_READY)
             m = mavutil.mavlink_connection(f"udpin:0.0.0.0:{14540 + instance}")
             hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
             assert hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4 and m.target_system == 1 + instance

@@ -11,6 +11,8 @@ import time
 import pytest
 from fly_support import ROOT
 
+from firmware_model.wire.ready import EMULATE_READY
+
 pytestmark = pytest.mark.integration
 
 USER_TEST = textwrap.dedent('''
@@ -64,7 +66,7 @@ def test_context_manager_stops_the_vehicle_on_exit():
         n = vehicle.instance
         assert not _ports_free(n)  # the emulator holds its ports
         deadline = time.monotonic() + 5.0  # the log is written by the child's reader thread: give it a moment
-        while "emulate: ready" not in vehicle.log.read_text() and time.monotonic() < deadline:
+        while EMULATE_READY not in vehicle.log.read_text() and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert "emulate: ready" in vehicle.log.read_text()
+        assert EMULATE_READY in vehicle.log.read_text()
     assert _ports_free(n)

@@ -17,6 +17,7 @@ from contextlib import contextmanager
 import pytest
 from zenoh_pki import make_pki
 
+from firmware_model.wire.ready import BRIDGE_READY, EMULATE_READY
 from firmware_model.wire.zenoh_session import (
     BRIDGE_CN,
     LOOPBACK_LISTEN,
@@ -26,6 +27,7 @@ from firmware_model.wire.zenoh_session import (
     open_session,
     secure_config_text,
 )
+from hil.fly.children import bridge_argv, emulator_argv
 from mocap_bridge.bridge import Bridge, Route
 
 HOST_CN = "kickflight-host"
@@ -126,20 +128,18 @@ def test_the_same_attack_moves_the_estimate_when_the_publisher_is_granted_mocap(
 def test_emulate_and_bridge_without_configs_meet_on_loopback(instance, tmp_path):
     # without files: no scouting any more, so the processes of instance N meet on its rendezvous ports
     import subprocess
-    import sys
 
     from fly_support import ROOT, env
 
-    emu = subprocess.Popen([sys.executable, "-m", "hil", "emulate", "--instance", str(instance), "--mocap", "zenoh",
-                            "--speed", "2"], cwd=ROOT, env=env(), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                           stderr=subprocess.DEVNULL, text=True)
+    emu = subprocess.Popen(emulator_argv(instance=instance, mocap="zenoh", speed=2.0), cwd=ROOT, env=env(),
+                           stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     bridge = None
     try:
-        assert emu.stdout.readline().startswith("emulate: ready")
-        bridge = subprocess.Popen([sys.executable, "-m", "hil", "bridge", "--instance", str(instance)], cwd=ROOT,
+        assert emu.stdout.readline().startswith(EMULATE_READY)
+        bridge = subprocess.Popen(bridge_argv(instance=instance), cwd=ROOT,
                                   env=env(), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                   stderr=subprocess.PIPE, text=True)
-        assert bridge.stdout.readline().startswith("bridge: ready")
+        assert bridge.stdout.readline().startswith(BRIDGE_READY)
         time.sleep(2.0)
     finally:
         if bridge is not None:

@@ -25,6 +25,7 @@ from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.crazyflie.simulator import Simulator
 from firmware_model.crtp.packet import Packet, decode, null_packet
 from firmware_model.crtp.vehicle import TICK_S, CrtpVehicle
+from firmware_model.wire.ready import EMULATE_READY
 from trajectories.errors import InputError
 
 BASE_PORT = 19850  # cflib udpdriver _BASE_PORT
@@ -104,7 +105,7 @@ class CrtpServer:
             self._mocap = VirtualMocap(f"cf{1 + c.instance}", c.zenoh_config, seed=c.seed)
 
     def announce(self) -> str:
-        return f"emulate: ready instance {self.config.instance} crtp udp://127.0.0.1:{self.config.port}"
+        return f"{EMULATE_READY} instance {self.config.instance} crtp udp://127.0.0.1:{self.config.port}"
 
     def _send(self, packets: list[Packet], addr) -> None:
         if addr is None:

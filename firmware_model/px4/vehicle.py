@@ -43,6 +43,7 @@ from firmware_model.px4.link import LinkFaults, MavlinkLink
 from firmware_model.px4.signing import SigningStreams
 from firmware_model.px4.stack import TICK_HZ, FlightStack
 from firmware_model.wire.ports import MAX_INSTANCE, ports
+from firmware_model.wire.ready import EMULATE_READY
 from trajectories.errors import InputError, parse_choice
 
 COMMANDER_TICKS = 5  # commander + telemetry every 5 ms of vehicle time (200 Hz; PX4's commander runs ~100 Hz)
@@ -203,14 +204,14 @@ class Vehicle:
                     telemetry.send(link.mav, msgid, snap)
 
     # --- the loop ---------------------------------------------------------------------------
-    def announce(self) -> str:
-        """Send the first heartbeats (the vehicle speaks first) and return the ready line."""
+    def announce(self, ready: str = EMULATE_READY) -> str:
+        """Send the first heartbeats (the vehicle speaks first) and return the ready line, starting ``ready``."""
         self._commander_tick()
         for link in self.links:
             link.flush()
         c = self.config
         pt = ports(c.instance)
-        return (f"emulate: ready instance {c.instance} sysid {c.sysid} api udp:127.0.0.1:{pt.api_target} "
+        return (f"{ready} instance {c.instance} sysid {c.sysid} api udp:127.0.0.1:{pt.api_target} "
                 f"gcs udp:127.0.0.1:{pt.gcs_target}")
 
     def run(self, stop: Callable[[], bool]) -> LoopTiming:

@@ -19,6 +19,8 @@ import signal
 import sys
 import threading
 
+from firmware_model.wire.ready import BRIDGE_READY
+
 ORDER = 60
 
 
@@ -123,7 +125,7 @@ def run(args) -> int:
         if source is not None:
             source.start()
         target = f"zenoh mocap/{body}/pose" if args.publish_only else url
-        sys.stdout.write(f"bridge: ready body {body} -> {target}\n")
+        sys.stdout.write(f"{BRIDGE_READY} body {body} -> {target}\n")
         sys.stdout.flush()
         ready = True
         while not stop.wait(0.5):

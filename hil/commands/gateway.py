@@ -8,6 +8,8 @@ import os
 import signal
 import sys
 
+from firmware_model.wire.ready import GATEWAY_READY
+
 ORDER = 55
 
 
@@ -67,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         stack.close()
         raise
     try:
-        print(vehicle.announce().replace("emulate:", "gateway:") + f" crazyflie {uri}", flush=True)
+        print(vehicle.announce(GATEWAY_READY) + f" crazyflie {uri}", flush=True)
         timing = vehicle.run(lambda: bool(stopping))
     finally:
         vehicle.close()

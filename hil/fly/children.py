@@ -1,8 +1,10 @@
-"""The one launcher of child processes (the emulated vehicle, the mocap bridge): started, awaited, always stopped.
+"""The one launcher of child processes (emulator, mocap bridge, gateway) and owner of their command lines.
 
-`hil fly` starts its children with ``Child``; ``spawn_bridge`` starts a
-`hil bridge` on its own (tests, benchmarks, other tools) and returns once it
-is ready, raising the error it printed if it exits first.
+``emulator_argv``, ``bridge_argv`` and ``gateway_argv`` are the only places that
+spell a child's command line (`hil fly`, ``hil.testing``, tests and benchmarks
+use them); ``fly_children`` lists what `hil fly` starts for its target. `hil fly`
+runs each with ``Child``; ``spawn_bridge`` starts a `hil bridge` on its own and
+returns once it is ready, raising the error it printed if it exits first.
 
 A child is started in its own session (so a Ctrl-C at the terminal reaches
 `hil fly`, which lands the vehicle, and not the emulator flying it), with
@@ -26,12 +28,12 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from firmware_model.wire.ports import ports
+from firmware_model.wire.ready import BRIDGE_READY, EMULATE_READY, GATEWAY_READY
 from firmware_model.wire.vehicle_url import VehicleKind
 from trajectories.errors import FlightAborted, InputError
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 STOP_GRACE_S = 3.0  # s between SIGTERM and SIGKILL
-BRIDGE_READY_PREFIX = "bridge: ready"
 EXIT_BAD_INPUT = 2  # a child's exit code for a bad option (docs/CONTRACT.md)
 
 
@@ -141,20 +143,43 @@ def hil_argv(*args: str) -> list[str]:
     return [sys.executable, "-m", "hil", *args]
 
 
+def _flags(pairs: Sequence[tuple[str, object]]) -> list[str]:
+    """Return ``--flag value`` for each pair whose value is not None (None: the child's own default applies)."""
+    out: list[str] = []
+    for flag, value in pairs:
+        if value is not None:
+            out += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
+    return out
+
+
+def emulator_argv(*, instance: int = 0, face: str | None = None, controller: str | None = None,
+                  speed: float | None = None, mocap: str | None = None, profile: str | None = None,
+                  signing_key: str | None = None, zenoh_config: str | None = None, gains: str | None = None,
+                  extra: Sequence[str] = ()) -> list[str]:
+    """Return the argv that runs ``hil emulate`` with these options (``extra``: more of its flags)."""
+    return hil_argv("emulate", *_flags((("--face", face), ("--instance", instance), ("--controller", controller),
+                                        ("--speed", speed), ("--mocap", mocap), ("--profile", profile),
+                                        ("--signing-key", signing_key), ("--zenoh-config", zenoh_config),
+                                        ("--gains", gains))), *extra)
+
+
+def gateway_argv(*, crazyflie: str, instance: int = 0, mocap: str | None = None, profile: str | None = None,
+                 signing_key: str | None = None, extra: Sequence[str] = ()) -> list[str]:
+    """Return the argv that runs ``hil gateway`` to the Crazyflie at cflib URI ``crazyflie``."""
+    return hil_argv("gateway", *_flags((("--crazyflie", crazyflie), ("--instance", instance), ("--mocap", mocap),
+                                        ("--profile", profile), ("--signing-key", signing_key))), *extra)
+
+
 def bridge_argv(*, instance: int = 0, body: str | None = None, vehicle: str | None = None,
                 zenoh_config: str | None = None, source: str = "zenoh", system: str | None = None,
                 host: str | None = None, speed: float = 1.0, message: str = "odometry",
                 lost_after_s: float | None = None, signing_key: str | None = None,
                 extra: Sequence[str] = ()) -> list[str]:
     """Return the argv that runs ``hil bridge`` with these options (also usable by hand or from another tool)."""
-    args = ["bridge", "--instance", str(instance), "--source", source, "--message", message, "--speed", f"{speed:g}"]
-    for flag, value in (("--body", body), ("--vehicle", vehicle), ("--zenoh-config", zenoh_config),
-                        ("--system", system), ("--host", host),
-                        ("--lost-after", None if lost_after_s is None else f"{lost_after_s:g}"),
-                        ("--signing-key", signing_key)):
-        if value is not None:
-            args += [flag, value]
-    return hil_argv(*args, *extra)
+    return hil_argv("bridge", *_flags((("--instance", instance), ("--source", source), ("--message", message),
+                                       ("--speed", float(speed)), ("--body", body), ("--vehicle", vehicle),
+                                       ("--zenoh-config", zenoh_config), ("--system", system), ("--host", host),
+                                       ("--lost-after", lost_after_s), ("--signing-key", signing_key))), *extra)
 
 
 class BridgeProcess(Child):
@@ -163,7 +188,7 @@ class BridgeProcess(Child):
     def __init__(self, argv: Sequence[str], log_dir: tempfile.TemporaryDirectory) -> None:
         self._dir = log_dir
         self._text: str | None = None
-        super().__init__("hil bridge", argv, Path(log_dir.name) / "bridge.log", BRIDGE_READY_PREFIX)
+        super().__init__("hil bridge", argv, Path(log_dir.name) / "bridge.log", BRIDGE_READY)
 
     @property
     def stderr_text(self) -> str:
@@ -206,30 +231,26 @@ def spawn_bridge(*, ready_timeout: float = 20.0, **options) -> BridgeProcess:
     return proc
 
 
-# -- The children `hil fly --vehicle crazyflie:...` starts: the gateway, and for crazyflie:emulated the CRTP emulator first.
-GATEWAY_READY_PREFIX = "gateway: ready"
-EMULATOR_READY_PREFIX = "emulate: ready"
+def fly_children(opts: Any, emulator_zenoh_config: str | None) -> list[tuple[str, list[str], str, str]]:
+    """Return (name, argv, log file name, ready prefix) of each vehicle-side child of `hil fly`, in start order.
 
-
-def children_argv(opts: Any, emulator_zenoh_config: str | None) -> list[tuple[str, list[str], str, str]]:
-    """Return (name, argv, log file name, ready prefix) of each child, in start order, for a crazyflie target."""
-
+    ``opts`` is a ``hil.fly.flight.FlyOptions`` of an emulated or crazyflie target: the PX4-like
+    emulator; or for crazyflie:emulated the CRTP emulator, then the gateway; for a real crazyflie: the
+    gateway. The mocap bridge (``bridge_argv``) is started after them, with the session's zenoh config.
+    """
     target = opts.target
+    common = dict(instance=opts.instance, controller=opts.controller, mocap=opts.mocap, profile=opts.profile,
+                  zenoh_config=emulator_zenoh_config)
+    if target.kind not in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
+        return [("the emulated vehicle", emulator_argv(speed=float(opts.speed), signing_key=opts.signing_key,
+                                                       **common), "emulator.log", EMULATE_READY)]
     out = []
     uri = target.url
     if target.kind is VehicleKind.CRAZYFLIE_EMULATED:
-        argv = hil_argv("emulate", "--face", "crtp", "--instance", str(opts.instance), "--controller", opts.controller,
-                        "--mocap", opts.mocap)
-        if opts.profile:
-            argv += ["--profile", opts.profile]
-        if emulator_zenoh_config:
-            argv += ["--zenoh-config", emulator_zenoh_config]
-        out.append(("the emulated Crazyflie (CRTP)", argv, "emulator.log", EMULATOR_READY_PREFIX))
+        out.append(("the emulated Crazyflie (CRTP)", emulator_argv(face="crtp", **common), "emulator.log",
+                    EMULATE_READY))
         uri = ports(opts.instance).crtp_uri
-    argv = hil_argv("gateway", "--crazyflie", uri, "--instance", str(opts.instance), "--mocap", opts.mocap)
-    if opts.profile:
-        argv += ["--profile", opts.profile]
-    if opts.signing_key:
-        argv += ["--signing-key", opts.signing_key]
-    out.append(("the Crazyflie gateway", argv, "gateway.log", GATEWAY_READY_PREFIX))
+    argv = gateway_argv(crazyflie=uri, instance=opts.instance, mocap=opts.mocap, profile=opts.profile,
+                        signing_key=opts.signing_key)
+    out.append(("the Crazyflie gateway", argv, "gateway.log", GATEWAY_READY))
     return out

@@ -26,11 +26,11 @@ from typing import Any
 
 from firmware_model.options import Controller, MocapMode
 from firmware_model.wire.ports import MAX_INSTANCE, ports
+from firmware_model.wire.ready import BRIDGE_READY
 from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
 from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
 from trajectories.files import prepare_output_dir
 
-READY_PREFIX = "emulate: ready"
 NOT_STARTED = "not started"  # metrics.json fly.result of a run that never armed: nothing to score
 EMULATOR_READY_TIMEOUT_S = 120.0  # s: a cold numba cache compiles the flight stack first
 BRIDGE_READY_TIMEOUT_S = 30.0
@@ -120,21 +120,6 @@ def default_out(trajectory_id: str, controller: str, feedforward: bool) -> str:
     return f"runs/{trajectory_id}-{controller}{'-ff' if feedforward else ''}-fly-{stamp}"
 
 
-def emulator_argv(opts: FlyOptions, zenoh_config: str | None) -> list[str]:
-    """Return the command line of the emulator child."""
-    from hil.fly.children import hil_argv
-
-    argv = hil_argv("emulate", "--instance", str(opts.instance), "--controller", opts.controller,
-                    "--speed", f"{opts.speed:g}", "--mocap", opts.mocap)
-    if opts.profile:
-        argv += ["--profile", opts.profile]
-    if opts.signing_key:
-        argv += ["--signing-key", opts.signing_key]
-    if zenoh_config:
-        argv += ["--zenoh-config", zenoh_config]
-    return argv
-
-
 @dataclass
 class FlyResult:
     """What a finished (or aborted) fly run produced."""
@@ -208,28 +193,19 @@ def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) ->
 def _start_children(opts: FlyOptions, profile: Any, configs: dict[str, str], out: Path, children: list,
                     say: Any, interrupted: Any) -> None:
     """Start the vehicle-side processes ``opts.vehicle`` needs, appending each to ``children`` as it starts."""
-    from hil.fly.children import BRIDGE_READY_PREFIX, Child, bridge_argv
+    from hil.fly.children import Child, bridge_argv, fly_children
 
     if not opts.emulated:
         return
-    if opts.target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
-        from hil.fly.children import children_argv
-
-        for name, argv, log_name, ready in children_argv(opts, configs.get("emulator")):
-            ch = Child(name, argv, out / log_name, ready)
-            children.append(ch)
-            say(f"fly: started {name} (instance {opts.instance}, pid {ch.pid})")
-            ch.wait_ready(EMULATOR_READY_TIMEOUT_S, interrupted)
-    else:
-        emu = Child("the emulated vehicle", emulator_argv(opts, configs.get("emulator")), out / "emulator.log",
-                    READY_PREFIX)
-        children.append(emu)
-        say(f"fly: started the emulated vehicle (instance {opts.instance}, pid {emu.pid})")
-        emu.wait_ready(EMULATOR_READY_TIMEOUT_S, interrupted)
+    for name, argv, log_name, ready in fly_children(opts, configs.get("emulator")):
+        ch = Child(name, argv, out / log_name, ready)
+        children.append(ch)
+        say(f"fly: started {name} (instance {opts.instance}, pid {ch.pid})")
+        ch.wait_ready(EMULATOR_READY_TIMEOUT_S, interrupted)
     if opts.mocap == "zenoh":
         argv = bridge_argv(instance=opts.instance, zenoh_config=configs["bridge"], speed=opts.speed,
                            lost_after_s=profile.failsafe.mocap_timeout_s, signing_key=opts.signing_key)
-        br = Child("the mocap bridge", argv, out / "bridge.log", BRIDGE_READY_PREFIX)
+        br = Child("the mocap bridge", argv, out / "bridge.log", BRIDGE_READY)
         children.append(br)
         say(f"fly: started the mocap bridge (pid {br.pid})")
         br.wait_ready(BRIDGE_READY_TIMEOUT_S, interrupted)

@@ -25,6 +25,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from firmware_model.wire.ready import EMULATE_READY
 from trajectories.errors import InputError
 
 INSTANCES = tuple(n for n in range(0, 40) if n != 10)  # 14540+40 is instance 0's vehicle port 14580
@@ -112,13 +113,13 @@ def emulated_vehicle(*, speed: float = 1.0, controller: str = "pid", args: tuple
 
     ``args`` are more `hil emulate` options (a profile, fault flags...). FlightAborted if it does not start.
     """
-    from hil.fly.children import Child, hil_argv
+    from hil.fly.children import Child, emulator_argv
 
     held = _held_instance() if instance is None else contextlib.nullcontext(instance)
     with held as n, tempfile.TemporaryDirectory(prefix="kickflight-emulated-") as tmp:
         log = Path(tmp) / "emulator.log"
-        child = Child("the emulated vehicle", hil_argv("emulate", "--instance", str(n), "--speed", f"{speed:g}",
-                                                       "--controller", controller, *args), log, "emulate: ready")
+        argv = emulator_argv(instance=n, speed=float(speed), controller=controller, extra=args)
+        child = Child("the emulated vehicle", argv, log, EMULATE_READY)
         try:
             child.wait_ready(READY_TIMEOUT_S)
             yield EmulatedVehicle(instance=n, speed=speed, log=log)
