@@ -61,7 +61,7 @@ def run_speed(speed: float, seconds: float) -> dict[str, float]:
     sys.path.insert(0, os.path.join(ROOT, "tests"))
     from emulate_harness import command, connect, send_setpoint, set_mode, start_emulator
 
-    from firmware_model.wire.px4 import FlightMode
+    from firmware_model.wire.px4 import Px4Mode
 
     M = mavutil.mavlink
     emu = start_emulator(INSTANCE, speed=speed)
@@ -71,7 +71,7 @@ def run_speed(speed: float, seconds: float) -> dict[str, float]:
         command(conn, M.MAV_CMD_NAV_TAKEOFF, *[float("nan")] * 7)
         time.sleep(4.0 / speed + 0.2)
         send_setpoint(conn, 0.0, 0.0, -1.0)
-        set_mode(conn, FlightMode.OFFBOARD)
+        set_mode(conn, Px4Mode.OFFBOARD)
         cpu0, _, _ = _proc_stats(emu.proc.pid)
         w0 = time.monotonic()
         first = last = None

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from firmware_model.wire.frames import Vec3
 from firmware_model.wire.pose import PoseSample
 from trajectories.errors import InputError
 
@@ -78,7 +79,6 @@ class FilterConfig:
             raise InputError(f"mocap filter: confirm_n: must be an integer >= 1, got {self.confirm_n!r}")
 
 
-Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
 
 

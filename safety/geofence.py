@@ -17,9 +17,7 @@ from typing import Sequence
 
 import numpy as np
 
-from safety.profile import LabProfile
-
-Vec3 = tuple[float, float, float]
+from safety.profile import LabProfile, Vec3
 
 
 @dataclass(frozen=True)

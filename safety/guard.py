@@ -55,10 +55,8 @@ import numpy as np
 
 from safety.geofence import Geofence
 from safety.guarded import GuardedPath, GuardedSetpoint, GuardStats, _frozen, _issue
-from safety.profile import LabProfile, validate_profile
+from safety.profile import LabProfile, Vec3, validate_profile
 from trajectories.errors import SafetyRefusal
-
-Vec3 = tuple[float, float, float]
 
 _REL = 1e-9  # relative tolerance when testing whether a limit was kept (floating-point rounding)
 # Behind the target, the guard closes the gap with this time constant (s), never faster than

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-Vec3 = tuple[float, float, float]
+from safety.profile import Vec3
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,7 @@ from typing import Any, Mapping
 from trajectories.errors import InputError, values
 from trajectories.files import read_input_file
 
-Vec3 = tuple[float, float, float]
+Vec3 = tuple[float, float, float]  # m, lab frame z-up; safety's own (it may not import firmware_model.wire.frames)
 
 class FailsafeAction(enum.StrEnum):
     """What the runtime monitor commands on a fence breach or a stale mocap/estimate ([failsafe] action)."""

@@ -134,7 +134,7 @@ def wait_for(conn, predicate, msg_type: str, timeout: float):
 
 
 def set_mode(conn, mode) -> int | None:
-    """Request a px4.FlightMode with MAV_CMD_DO_SET_MODE, retried as MAVSDK does; return the ACK result.
+    """Request a px4.Px4Mode with MAV_CMD_DO_SET_MODE, retried as MAVSDK does; return the ACK result.
 
     A lost ACK (a starved test process whose socket buffer overflowed) is a retry, not a failure;
     the vehicle answers a repeated request for the active mode with ACCEPTED and does nothing new.

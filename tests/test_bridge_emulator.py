@@ -19,7 +19,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from firmware_model.wire.frames import ned_to_zup  # noqa: E402
 from firmware_model.wire.ports import ports  # noqa: E402
-from firmware_model.wire.px4 import FlightMode  # noqa: E402
+from firmware_model.wire.px4 import Px4Mode  # noqa: E402
 from firmware_model.wire.zenoh_session import loopback_config_text  # noqa: E402
 from hil.fly.children import spawn_bridge  # noqa: E402
 
@@ -128,7 +128,7 @@ def test_offboard_is_refused_without_the_bridge_and_flies_on_bridged_mocap_with_
         status = v.wait("SYS_STATUS", lambda m: True, 3.0)
         assert status is not None and not v.vision_healthy(status)
         v.stream_setpoint((0.0, 0.0, -0.5), 1.2)
-        assert v.set_mode(FlightMode.OFFBOARD) != ACCEPTED
+        assert v.set_mode(Px4Mode.OFFBOARD) != ACCEPTED
         # 2. the bridge: vision position becomes healthy, offboard is accepted, the vehicle flies
         bridge = spawn_bridge(instance=instance, zenoh_config=bridge_cfg)
         assert v.wait("SYS_STATUS", v.vision_healthy, 10.0) is not None, "vision never healthy with the bridge"
@@ -136,7 +136,7 @@ def test_offboard_is_refused_without_the_bridge_and_flies_on_bridged_mocap_with_
         assert here is not None
         target = (here.x, here.y, here.z - 0.5)  # 0.5 m up
         v.stream_setpoint(target, 1.2)
-        assert v.set_mode(FlightMode.OFFBOARD) == ACCEPTED
+        assert v.set_mode(Px4Mode.OFFBOARD) == ACCEPTED
         assert v.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
         pos = v.fly_until(target, lambda m: abs(m.z - target[2]) < 0.05, 8.0)
         assert pos is not None, "did not climb to the setpoint on bridged mocap"
@@ -146,7 +146,7 @@ def test_offboard_is_refused_without_the_bridge_and_flies_on_bridged_mocap_with_
         hbs = []
         v.fly_until(target, lambda m: m.get_srcComponent() == 1 and hbs.append(m), 1.5, kind="HEARTBEAT")
         assert hbs and time.monotonic() - t_climbed >= 1.4
-        assert FlightMode.from_custom_mode(hbs[-1].custom_mode) is FlightMode.OFFBOARD
+        assert Px4Mode.from_custom_mode(hbs[-1].custom_mode) is Px4Mode.OFFBOARD
         # 3. the bridge stops: the vehicle's vision position goes unhealthy again
         assert bridge.stop() == 0
         bridge = None

@@ -13,17 +13,17 @@ from firmware_model.wire import mavlink, px4
 @pytest.mark.parametrize(
     "mode, main, sub, name",
     [
-        (px4.FlightMode.POSCTL, 3, 0, "POSCTL"),
-        (px4.FlightMode.OFFBOARD, 6, 0, "OFFBOARD"),
-        (px4.FlightMode.TAKEOFF, 4, 2, "TAKEOFF"),
-        (px4.FlightMode.HOLD, 4, 3, "LOITER"),
-        (px4.FlightMode.LAND, 4, 6, "LAND"),
+        (px4.Px4Mode.POSCTL, 3, 0, "POSCTL"),
+        (px4.Px4Mode.OFFBOARD, 6, 0, "OFFBOARD"),
+        (px4.Px4Mode.TAKEOFF, 4, 2, "TAKEOFF"),
+        (px4.Px4Mode.HOLD, 4, 3, "LOITER"),
+        (px4.Px4Mode.LAND, 4, 6, "LAND"),
     ],
 )
 def test_custom_mode_matches_px4_and_pymavlink_names(mode, main, sub, name):
     assert mode.custom_mode == (main << 16) | (sub << 24)
-    assert px4.FlightMode.from_custom_mode(mode.custom_mode) is mode
-    assert px4.FlightMode.from_main_sub(main, sub) is mode
+    assert px4.Px4Mode.from_custom_mode(mode.custom_mode) is mode
+    assert px4.Px4Mode.from_main_sub(main, sub) is mode
     # pymavlink's PX4 table is what MAVProxy prints
     hb = mavutil.mavlink.MAVLink_heartbeat_message(
         mavutil.mavlink.MAV_TYPE_QUADROTOR,
@@ -37,8 +37,8 @@ def test_custom_mode_matches_px4_and_pymavlink_names(mode, main, sub, name):
 
 
 def test_unknown_custom_mode_is_none():
-    assert px4.FlightMode.from_custom_mode((9 << 16)) is None
-    assert px4.FlightMode.from_main_sub(4, 9) is None
+    assert px4.Px4Mode.from_custom_mode((9 << 16)) is None
+    assert px4.Px4Mode.from_main_sub(4, 9) is None
 
 
 def test_mavsdk_type_masks():

@@ -16,7 +16,7 @@ from firmware_model.px4.commander import (
     OffboardSetpoint,
 )
 from firmware_model.px4.params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, decode, encode
-from firmware_model.wire.px4 import FlightMode
+from firmware_model.wire.px4 import Px4Mode
 
 PARAMS = {"MIS_TAKEOFF_ALT": 1.0, "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0.0, "COM_DISARM_LAND": 2.0,
           "COM_DISARM_PRFLT": 10.0}
@@ -51,19 +51,19 @@ def test_arming_needs_an_estimate_and_the_floor():
 def test_offboard_needs_a_live_stream_and_an_estimate():
     c = _cmd()
     c.update(0.0, ON_FLOOR, True)
-    assert c.set_mode(FlightMode.OFFBOARD, 0.0) == MAV_RESULT_TEMPORARILY_REJECTED
+    assert c.set_mode(Px4Mode.OFFBOARD, 0.0) == MAV_RESULT_TEMPORARILY_REJECTED
     c.offboard_setpoint(_sp(0.0))
-    assert c.set_mode(FlightMode.OFFBOARD, 1.01) == MAV_RESULT_TEMPORARILY_REJECTED  # older than COM_OF_LOSS_T
+    assert c.set_mode(Px4Mode.OFFBOARD, 1.01) == MAV_RESULT_TEMPORARILY_REJECTED  # older than COM_OF_LOSS_T
     c.offboard_setpoint(_sp(1.0))
     c.update(1.0, Estimate((0, 0, 0), (0, 0, 0), 0.0, False), True)
-    assert c.set_mode(FlightMode.OFFBOARD, 1.0) == MAV_RESULT_TEMPORARILY_REJECTED  # no position estimate
+    assert c.set_mode(Px4Mode.OFFBOARD, 1.0) == MAV_RESULT_TEMPORARILY_REJECTED  # no position estimate
     c.update(1.0, ON_FLOOR, True)
-    assert c.set_mode(FlightMode.OFFBOARD, 1.0) == MAV_RESULT_ACCEPTED
+    assert c.set_mode(Px4Mode.OFFBOARD, 1.0) == MAV_RESULT_ACCEPTED
 
 
 @pytest.mark.parametrize("action, rc, mode", [
-    (0, False, FlightMode.LAND),  # PX4's default without RC lands (issue 14: the emulator held instead)
-    (0, True, FlightMode.POSCTL), (4, False, FlightMode.LAND), (5, False, FlightMode.HOLD),
+    (0, False, Px4Mode.LAND),  # PX4's default without RC lands (issue 14: the emulator held instead)
+    (0, True, Px4Mode.POSCTL), (4, False, Px4Mode.LAND), (5, False, Px4Mode.HOLD),
 ])
 def test_offboard_loss_triggers_com_obl_rc_act(action, rc, mode):
     c = _cmd(COM_OBL_RC_ACT=float(action))
@@ -71,10 +71,10 @@ def test_offboard_loss_triggers_com_obl_rc_act(action, rc, mode):
     c.update(0.0, ON_FLOOR, True)
     c.arm(0.0)
     c.offboard_setpoint(_sp(0.0))
-    assert c.set_mode(FlightMode.OFFBOARD, 0.0) == MAV_RESULT_ACCEPTED
+    assert c.set_mode(Px4Mode.OFFBOARD, 0.0) == MAV_RESULT_ACCEPTED
     air = Estimate((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), 0.0, True)
     t = 0.0
-    while c.mode is FlightMode.OFFBOARD and t < 3.0:
+    while c.mode is Px4Mode.OFFBOARD and t < 3.0:
         t += 0.005
         c.update(t, air, False)
     assert c.mode is mode and c.failsafe == "offboard lost"
@@ -86,15 +86,15 @@ def test_takeoff_climbs_to_mis_takeoff_alt_then_holds_and_land_disarms_after_com
     c.update(0.0, ON_FLOOR, True)
     assert c.takeoff(math.nan) == MAV_RESULT_DENIED  # not armed
     c.arm(0.0)
-    assert c.takeoff(math.nan) == MAV_RESULT_ACCEPTED and c.mode is FlightMode.TAKEOFF
+    assert c.takeoff(math.nan) == MAV_RESULT_ACCEPTED and c.mode is Px4Mode.TAKEOFF
     z, t = 0.0, 0.0
-    while c.mode is FlightMode.TAKEOFF and t < 20.0:  # the vehicle follows the climb setpoint exactly
+    while c.mode is Px4Mode.TAKEOFF and t < 20.0:  # the vehicle follows the climb setpoint exactly
         t += 0.005
         target = c.update(t, Estimate((0.0, 0.0, z), (0.0, 0.0, 0.0), 0.0, True), z <= 0.0)
         z = target.pos[2]
-    assert c.mode is FlightMode.HOLD and z == pytest.approx(1.5, abs=0.05)
+    assert c.mode is Px4Mode.HOLD and z == pytest.approx(1.5, abs=0.05)
     assert c.disarm(force=False) == MAV_RESULT_DENIED  # in the air
-    assert c.land() == MAV_RESULT_ACCEPTED and c.mode is FlightMode.LAND
+    assert c.land() == MAV_RESULT_ACCEPTED and c.mode is Px4Mode.LAND
     c.update(t + 0.1, Estimate((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, True), True)  # touchdown
     c.update(t + 2.0, ON_FLOOR, True)
     assert c.armed
@@ -115,7 +115,7 @@ def test_yaw_is_kept_on_the_floor_and_slewed_in_the_air():
     c.update(0.0, ON_FLOOR, True)
     c.arm(0.0)
     c.offboard_setpoint(OffboardSetpoint(0.0, (0.0, 0.0, 1.0), None, None, math.pi / 2, None))
-    c.set_mode(FlightMode.OFFBOARD, 0.0)
+    c.set_mode(Px4Mode.OFFBOARD, 0.0)
     assert c.update(0.005, ON_FLOOR, True).yaw == 0.0
     air = Estimate((0.0, 0.0, 0.5), (0.0, 0.0, 0.0), 0.0, True)
     c.offboard_setpoint(OffboardSetpoint(0.01, (0.0, 0.0, 1.0), None, None, math.pi / 2, None))
@@ -127,7 +127,7 @@ def test_armed_in_land_without_flying_waits_the_preflight_timeout_and_says_so():
     # PX4's checkForAutoDisarm: COM_DISARM_LAND only after a takeoff; armed and never flown it is COM_DISARM_PRFLT
     c = _cmd()
     c.update(0.0, ON_FLOOR, True)
-    assert c.set_mode(FlightMode.LAND, 0.0) == MAV_RESULT_ACCEPTED
+    assert c.set_mode(Px4Mode.LAND, 0.0) == MAV_RESULT_ACCEPTED
     assert c.arm(0.0) == MAV_RESULT_ACCEPTED
     for k in range(1, 96):  # 9.5 s on the floor: past COM_DISARM_LAND (2 s), not COM_DISARM_PRFLT (10 s)
         c.update(0.1 * k, ON_FLOOR, True)

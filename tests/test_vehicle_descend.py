@@ -15,7 +15,7 @@ import pytest
 
 from firmware_model.px4.commander import OffboardSetpoint
 from firmware_model.px4.core import CoreConfig, VehicleCore
-from firmware_model.wire.px4 import FlightMode
+from firmware_model.wire.px4 import Px4Mode
 
 HOVER = (0.0, 0.0, 1.0)
 
@@ -46,7 +46,7 @@ def test_landing_after_the_mocap_is_lost_descends_to_the_floor(controller, vz_er
     assert cmd.arm(core.t) == 0 and cmd.takeoff(math.nan) == 0
     _run(core, 4.0, vel_error=error)
     _run(core, 0.3, HOVER, vel_error=error)
-    assert cmd.set_mode(FlightMode.OFFBOARD, core.t) == 0
+    assert cmd.set_mode(Px4Mode.OFFBOARD, core.t) == 0
     _run(core, 1.0, HOVER, vel_error=error)
     start_z = core.stack.sim.state().pos[2]
     cmd.land()  # and no fix ever again

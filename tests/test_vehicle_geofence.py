@@ -19,7 +19,7 @@ from pymavlink import mavutil  # noqa: E402
 from firmware_model.px4.commander import OffboardSetpoint  # noqa: E402
 from firmware_model.px4.core import CoreConfig, VehicleCore  # noqa: E402
 from firmware_model.px4.geofence import FenceBox, VehicleFence  # noqa: E402
-from firmware_model.wire.px4 import FlightMode  # noqa: E402
+from firmware_model.wire.px4 import Px4Mode  # noqa: E402
 
 M = mavutil.mavlink
 LAB = FenceBox((-1.0, -1.0, 0.2), (1.0, 1.0, 2.0))
@@ -41,9 +41,9 @@ def _offboard_at(core: VehicleCore, pos=(0.0, 0.0, 1.0)) -> None:
     assert cmd.takeoff(math.nan) == 0
     _run(core, 4.0)
     _run(core, 0.3, pos)
-    assert cmd.set_mode(FlightMode.OFFBOARD, core.t) == 0
+    assert cmd.set_mode(Px4Mode.OFFBOARD, core.t) == 0
     _run(core, 1.0, pos)
-    assert cmd.mode is FlightMode.OFFBOARD and not cmd.landed
+    assert cmd.mode is Px4Mode.OFFBOARD and not cmd.landed
 
 
 def test_box_and_px4_cylinder_decide_what_is_outside():
@@ -59,7 +59,7 @@ def test_box_and_px4_cylinder_decide_what_is_outside():
     assert fence.breach((1000.0, 0.0, 1.0)) is None  # GF_ACTION 0: PX4 ignores the fence
 
 
-@pytest.mark.parametrize("action, mode", [(2, FlightMode.HOLD), (5, FlightMode.LAND), (3, FlightMode.LAND)])
+@pytest.mark.parametrize("action, mode", [(2, Px4Mode.HOLD), (5, Px4Mode.LAND), (3, Px4Mode.LAND)])
 def test_a_setpoint_outside_is_refused_and_gf_action_holds_or_lands(action, mode):
     core = VehicleCore(CoreConfig(fence=LAB))
     core.params.set("GF_ACTION", float(action))
@@ -68,7 +68,7 @@ def test_a_setpoint_outside_is_refused_and_gf_action_holds_or_lands(action, mode
     est = core.stack.estimate().pos
     assert core.commander.mode is mode and core.commander.failsafe.startswith("geofence: setpoint refused")
     assert abs(est[0]) < 0.1  # it never went for x = 1000 m
-    if mode is FlightMode.LAND:
+    if mode is Px4Mode.LAND:
         _run(core, 5.0)
         assert core.commander.landed
 
@@ -79,7 +79,7 @@ def test_gf_action_warning_refuses_the_setpoint_but_keeps_offboard():
     _offboard_at(core)
     core.commander.messages.clear()
     _run(core, 0.5, (1000.0, 0.0, 1.0))
-    assert core.commander.mode is FlightMode.OFFBOARD and abs(core.stack.estimate().pos[0]) < 0.1
+    assert core.commander.mode is Px4Mode.OFFBOARD and abs(core.stack.estimate().pos[0]) < 0.1
     assert any("Geofence: setpoint refused" in text for _, text in core.commander.messages)
 
 
@@ -90,7 +90,7 @@ def test_the_position_leaving_the_cylinder_triggers_gf_action():
     _run(core, 0.3, (0.0, 0.0, 1.4))
     core.params.set("GF_MAX_VER_DIST", 1.2)  # now the vehicle, not the setpoint, is outside
     _run(core, 0.5, (0.0, 0.0, 1.2))
-    assert core.commander.mode is FlightMode.HOLD and "beyond GF_MAX_VER_DIST" in core.commander.failsafe
+    assert core.commander.mode is Px4Mode.HOLD and "beyond GF_MAX_VER_DIST" in core.commander.failsafe
 
 
 @pytest.mark.integration
@@ -102,18 +102,18 @@ def test_hil_emulate_profile_gives_the_lab_fence_over_mavlink(tmp_path, instance
         conn = connect(emu)
         assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
         assert command(conn, M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == M.MAV_RESULT_ACCEPTED
-        assert wait_for(conn, lambda m: m.custom_mode == FlightMode.HOLD.custom_mode and m.base_mode & 128,
+        assert wait_for(conn, lambda m: m.custom_mode == Px4Mode.HOLD.custom_mode and m.base_mode & 128,
                         "HEARTBEAT", 10.0)
         for _ in range(5):
             send_setpoint(conn, 0.0, 0.0, -1.0)
-        assert set_mode(conn, FlightMode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+        assert set_mode(conn, Px4Mode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
         for _ in range(40):  # x = 1000 m north: refused; GF_ACTION 2 (PX4 default) holds
             send_setpoint(conn, 1000.0, 0.0, -1.0)
             text = wait_for(conn, lambda m: "eofence" in m.text, "STATUSTEXT", 0.02)
             if text is not None:
                 break
         assert text is not None and "setpoint refused" in text.text
-        hb = wait_for(conn, lambda m: m.custom_mode == FlightMode.HOLD.custom_mode, "HEARTBEAT", 3.0)
+        hb = wait_for(conn, lambda m: m.custom_mode == Px4Mode.HOLD.custom_mode, "HEARTBEAT", 3.0)
         assert hb is not None
         pos = wait_for(conn, lambda m: True, "LOCAL_POSITION_NED", 2.0)
         assert abs(pos.x) < 0.2

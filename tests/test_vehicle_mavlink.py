@@ -13,7 +13,7 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink: a v1 mavutil would rebuild it
 from emulate_harness import command, connect, send_setpoint, set_mode, start_emulator, wait_for
 from pymavlink import mavutil  # noqa: E402
 
-from firmware_model.wire.px4 import FlightMode
+from firmware_model.wire.px4 import Px4Mode
 
 pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
 
@@ -52,7 +52,7 @@ def test_heartbeat_is_a_px4_quadrotor_and_pymavlink_reads_hold(emu, conn):
     assert hb.get_srcComponent() == 1
     assert (hb.type, hb.autopilot) == (M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4)
     assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
-    assert hb.custom_mode == FlightMode.HOLD.custom_mode and hb.system_status == M.MAV_STATE_STANDBY
+    assert hb.custom_mode == Px4Mode.HOLD.custom_mode and hb.system_status == M.MAV_STATE_STANDBY
     assert mavutil.mode_string_v10(hb) == "LOITER"  # PX4's AUTO.LOITER, QGC's "Hold"
     assert conn.mavlink20()
 
@@ -138,10 +138,10 @@ def test_set_message_interval_changes_the_stream_rate_in_vehicle_time(conn):
 
 
 def test_offboard_refused_without_setpoint_stream(conn):
-    assert set_mode(conn, FlightMode.OFFBOARD) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert set_mode(conn, Px4Mode.OFFBOARD) == M.MAV_RESULT_TEMPORARILY_REJECTED
     send_setpoint(conn, 0.0, 0.0, -1.0)
     time.sleep(1.5 / SPEED)  # older than COM_OF_LOSS_T (1 s of vehicle time)
-    assert set_mode(conn, FlightMode.OFFBOARD) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert set_mode(conn, Px4Mode.OFFBOARD) == M.MAV_RESULT_TEMPORARILY_REJECTED
     hb = wait_for(conn, lambda m: True, "HEARTBEAT", 3.0)
     assert mavutil.mode_string_v10(hb) == "LOITER"
 
@@ -172,8 +172,8 @@ def test_flight_takeoff_offboard_failsafe_and_land_as_px4(conn):
     # a client retrying NAV_TAKEOFF gets the same answer and one takeoff
     assert command(conn, M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7) == M.MAV_RESULT_ACCEPTED
     assert command(conn, M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7) == M.MAV_RESULT_ACCEPTED
-    assert _modes_until(conn, lambda m: m.custom_mode == FlightMode.TAKEOFF.custom_mode, 3.0, state)
-    assert _modes_until(conn, lambda m: m.custom_mode == FlightMode.HOLD.custom_mode, 10.0, state)
+    assert _modes_until(conn, lambda m: m.custom_mode == Px4Mode.TAKEOFF.custom_mode, 3.0, state)
+    assert _modes_until(conn, lambda m: m.custom_mode == Px4Mode.HOLD.custom_mode, 10.0, state)
     _modes_until(conn, lambda m: False, 1.0 / SPEED, state)
     assert state["pos"][2] == pytest.approx(-1.0, abs=0.05)  # 1 m up (z-up) is -1 m down (NED)
     assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_DENIED  # in the air
@@ -181,10 +181,10 @@ def test_flight_takeoff_offboard_failsafe_and_land_as_px4(conn):
     send_setpoint(conn, 0.0, 0.0, -1.0, frame=M.MAV_FRAME_LOCAL_OFFSET_NED)  # unsupported frame: ignored, warned
     warn = wait_for(conn, lambda m: "frame" in m.text, "STATUSTEXT", 2.0)
     assert warn is not None and warn.severity == M.MAV_SEVERITY_WARNING
-    assert set_mode(conn, FlightMode.OFFBOARD) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert set_mode(conn, Px4Mode.OFFBOARD) == M.MAV_RESULT_TEMPORARILY_REJECTED
     target = (0.2, -0.3, -1.2)
     send_setpoint(conn, *target)
-    assert set_mode(conn, FlightMode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+    assert set_mode(conn, Px4Mode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
     end = time.monotonic() + 5.0 / SPEED
     while time.monotonic() < end:  # stream at 50 Hz of vehicle time
         send_setpoint(conn, *target)
@@ -193,12 +193,12 @@ def test_flight_takeoff_offboard_failsafe_and_land_as_px4(conn):
     t_stop = state["t_ms"]
     assert "OFFBOARD" in state["names"]
     assert math.dist(state["pos"], target) < 0.05
-    hb = _modes_until(conn, lambda m: m.custom_mode != FlightMode.OFFBOARD.custom_mode, 5.0, state)
+    hb = _modes_until(conn, lambda m: m.custom_mode != Px4Mode.OFFBOARD.custom_mode, 5.0, state)
     assert hb is not None and mavutil.mode_string_v10(hb) == "LAND"
     assert 0.95 <= (state["t_ms"] - t_stop) / 1000.0 <= 1.0 + 0.5
     # land again, through COMMAND_INT (a no-op while landing); disarmed COM_DISARM_LAND after touchdown
     conn.mav.command_int_send(conn.target_system, 1, 0, M.MAV_CMD_NAV_LAND, 0, 0, NAN, NAN, NAN, NAN, 0, 0, NAN)
-    assert _modes_until(conn, lambda m: m.custom_mode == FlightMode.LAND.custom_mode, 3.0, state)
+    assert _modes_until(conn, lambda m: m.custom_mode == Px4Mode.LAND.custom_mode, 3.0, state)
     disarmed = _modes_until(conn, lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 20.0, state)
     assert disarmed is not None and disarmed.system_status == M.MAV_STATE_STANDBY
     assert state["pos"][2] == pytest.approx(0.0, abs=0.02)

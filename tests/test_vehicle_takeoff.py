@@ -19,7 +19,7 @@ from firmware_model.px4.commander import (
     Commander,
     Estimate,
 )
-from firmware_model.wire.px4 import FlightMode
+from firmware_model.wire.px4 import Px4Mode
 
 M = mavutil.mavlink
 NAN = float("nan")
@@ -31,10 +31,10 @@ PARAMS = {"MIS_TAKEOFF_ALT": 1.0, "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0.0, "
 def _climb(c: Commander, z: float) -> float:
     """Follow the commander's takeoff setpoint exactly until it holds; return the height reached."""
     t = 0.0
-    while c.mode is FlightMode.TAKEOFF and t < 20.0:
+    while c.mode is Px4Mode.TAKEOFF and t < 20.0:
         t += 0.005
         z = c.update(t, Estimate((0.0, 0.0, z), (0.0, 0.0, 0.0), 0.0, True), z <= FLOOR_Z).pos[2]
-    assert c.mode is FlightMode.HOLD
+    assert c.mode is Px4Mode.HOLD
     return z
 
 
@@ -56,7 +56,7 @@ def test_an_amsl_altitude_at_or_below_home_is_refused():
     c.update(0.0, Estimate((0.0, 0.0, FLOOR_Z), (0.0, 0.0, 0.0), 0.0, True), True)
     c.arm(0.0)
     assert c.takeoff(ORIGIN_AMSL_M + 0.35) == MAV_RESULT_DENIED  # 1 m "above home" before; 0.05 m above it now
-    assert c.mode is not FlightMode.TAKEOFF
+    assert c.mode is not Px4Mode.TAKEOFF
     assert "above home" in c.messages[-1][1]
 
 
@@ -83,7 +83,7 @@ def test_takeoff_to_the_amsl_altitude_home_position_reports_over_udp(tmp_path, i
         while time.monotonic() < deadline:
             hb = wait_for(conn, lambda m: True, "HEARTBEAT", 2.0)
             pos = wait_for(conn, lambda m: True, "LOCAL_POSITION_NED", 1.0)
-            if hb is not None and hb.custom_mode == FlightMode.HOLD.custom_mode and pos is not None and -pos.z > 0.8:
+            if hb is not None and hb.custom_mode == Px4Mode.HOLD.custom_mode and pos is not None and -pos.z > 0.8:
                 break
         assert pos is not None
         # at the AMSL target, 0.7 m above home (lab z 1.0), not param7 above home (lab z 1.3)

@@ -63,7 +63,7 @@ def test_the_dialect_is_chosen_from_heartbeat_autopilot():
 
 def test_px4_failsafe_reading_names_the_mode_the_vehicle_chose():
     d = Px4Dialect()
-    land = px4.FlightMode.LAND.custom_mode
+    land = px4.Px4Mode.LAND.custom_mode
     assert d.failsafe(VehicleStatus(mode=FlightMode.OFFBOARD), FlightMode.OFFBOARD) is None
     said = d.failsafe(VehicleStatus(mode=FlightMode.LAND, custom_mode=land), FlightMode.OFFBOARD)
     assert said == "the vehicle left OFFBOARD on its own (now LAND): its failsafe"

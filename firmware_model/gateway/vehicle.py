@@ -12,9 +12,9 @@ from __future__ import annotations
 
 from firmware_model.gateway.stack import CflibCrazyflie
 from firmware_model.px4.vehicle import Vehicle, VehicleConfig
-from firmware_model.wire.px4 import FlightMode
+from firmware_model.wire.px4 import Px4Mode
 
-_HL_MODES = (FlightMode.TAKEOFF, FlightMode.LAND)
+_HL_MODES = (Px4Mode.TAKEOFF, Px4Mode.LAND)
 
 
 class GatewayVehicle(Vehicle):
@@ -33,8 +33,8 @@ class GatewayVehicle(Vehicle):
             if "refused to arm" in text:
                 cmd._say(4, f"Arming denied: {text}")
                 cmd.disarm(True, "(Crazyflie refused)")
-            elif cmd.armed and not cmd.landed and cmd.mode is not FlightMode.LAND:
-                cmd._failsafe(text, FlightMode.LAND, now)
+            elif cmd.armed and not cmd.landed and cmd.mode is not Px4Mode.LAND:
+                cmd._failsafe(text, Px4Mode.LAND, now)
             else:
                 cmd._say(4, text)
 
@@ -53,5 +53,5 @@ class GatewayVehicle(Vehicle):
         sp = self.core.commander._sp
         if sp is not self._last_sp:
             self._last_sp = sp
-            if self.core.commander.mode is FlightMode.OFFBOARD and self.core.commander.armed:
+            if self.core.commander.mode is Px4Mode.OFFBOARD and self.core.commander.armed:
                 self.core.tick()  # the new target leaves as CRTP now

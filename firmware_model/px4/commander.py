@@ -43,6 +43,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from firmware_model.px4.geo import PX4_SITL_HOME
+from firmware_model.wire.frames import Vec3
 from firmware_model.wire.mavlink import (  # noqa: F401 (the commander's answers; tests import them from here)
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
@@ -50,10 +51,7 @@ from firmware_model.wire.mavlink import (  # noqa: F401 (the commander's answers
     MAV_RESULT_TEMPORARILY_REJECTED,
     MAV_RESULT_UNSUPPORTED,
 )
-from firmware_model.wire.px4 import FlightMode
-
-Vec3 = tuple[float, float, float]
-
+from firmware_model.wire.px4 import Px4Mode
 
 TAKEOFF_SPEED_MPS = 0.5  # m/s climb; PX4 MPC_TKO_SPEED is 1.5 for 1-2 kg vehicles, a 27 g one in a room climbs slower
 TAKEOFF_EASE_PER_S = 1.5  # 1/s: the last metre of the climb slows as exp(-1.5 t)
@@ -65,7 +63,7 @@ DESCEND_LEAD_M = 0.1  # m: in Descend the height target is this far below the es
 POS_FS_DELAY_S = 1.0  # s without position estimate in the air before the Land failsafe (PX4 COM_POS_FS_DELAY)
 YAW_RATE_MAX = math.radians(200.0)  # rad/s, PX4 MC_YAWRATE_MAX default
 VEL_CARROT_MAX_M = 0.5  # m, how far a velocity-only setpoint's integrated position may lead the estimate
-OBL_ACTIONS = {0: FlightMode.POSCTL, 4: FlightMode.LAND, 5: FlightMode.HOLD}  # COM_OBL_RC_ACT values we fly
+OBL_ACTIONS = {0: Px4Mode.POSCTL, 4: Px4Mode.LAND, 5: Px4Mode.HOLD}  # COM_OBL_RC_ACT values we fly
 OBL_NEEDS_RC = {0}  # COM_OBL_RC_ACT actions that are pilot modes: without RC PX4's failsafe lands instead
 
 
@@ -111,7 +109,7 @@ class Commander:
         self.rc = rc  # True when an RC link could fly a pilot mode (never on the emulator)
         self.home = home
         self.origin_amsl_m = origin_amsl_m  # m AMSL of the lab floor (the geo-origin's altitude)
-        self.mode = FlightMode.HOLD  # PX4 SITL without RC boots showing Hold
+        self.mode = Px4Mode.HOLD  # PX4 SITL without RC boots showing Hold
         self.armed = False
         self.landed = True
         self.failsafe: str | None = None  # last failsafe that fired (cause)
@@ -158,7 +156,7 @@ class Commander:
         if not self._est.valid:
             self._say(4, "Arming denied: no local position estimate")
             return MAV_RESULT_TEMPORARILY_REJECTED
-        if self.mode is FlightMode.OFFBOARD and not self.offboard_alive(now):
+        if self.mode is Px4Mode.OFFBOARD and not self.offboard_alive(now):
             self._say(4, "Arming denied: offboard mode without setpoint stream")
             return MAV_RESULT_TEMPORARILY_REJECTED
         self.armed = True
@@ -168,7 +166,7 @@ class Commander:
         self.failsafe = None
         self._hold = (self._est.pos, self._est.yaw)
         self._yaw_sp = self._est.yaw
-        if self.mode is FlightMode.TAKEOFF:
+        if self.mode is Px4Mode.TAKEOFF:
             self._start_takeoff(None)
         self._say(6, "Armed")
         return MAV_RESULT_ACCEPTED
@@ -184,14 +182,14 @@ class Commander:
         self._say(6, f"Disarmed {reason}")
         return MAV_RESULT_ACCEPTED
 
-    def set_mode(self, mode: FlightMode, now: float) -> int:
+    def set_mode(self, mode: Px4Mode, now: float) -> int:
         """Switch to ``mode`` if PX4 would; return the MAV_RESULT."""
         if mode is self.mode:
             return MAV_RESULT_ACCEPTED  # a retry, or a no-op: nothing new happens
-        if mode is not FlightMode.LAND and not self._est.valid:
+        if mode is not Px4Mode.LAND and not self._est.valid:
             self._say(4, f"Switching to {mode.name} denied: no local position estimate")
             return MAV_RESULT_TEMPORARILY_REJECTED
-        if mode is FlightMode.OFFBOARD and not self.offboard_alive(now):
+        if mode is Px4Mode.OFFBOARD and not self.offboard_alive(now):
             self._say(4, "Switching to OFFBOARD denied: no offboard setpoint stream")
             return MAV_RESULT_TEMPORARILY_REJECTED
         self._enter(mode)
@@ -214,31 +212,31 @@ class Commander:
             self._say(4, f"Takeoff denied: altitude {altitude:.2f} m AMSL is {altitude - self.home_amsl:.2f} m "
                          f"above home (home {self.home_amsl:.2f} m AMSL)")
             return MAV_RESULT_DENIED
-        if self.mode is FlightMode.TAKEOFF:
+        if self.mode is Px4Mode.TAKEOFF:
             return MAV_RESULT_ACCEPTED
-        self.mode = FlightMode.TAKEOFF
+        self.mode = Px4Mode.TAKEOFF
         self._start_takeoff(altitude - self.origin_amsl_m if math.isfinite(altitude) else None)
         return MAV_RESULT_ACCEPTED
 
     def land(self) -> int:
         """MAV_CMD_NAV_LAND: descend where the vehicle is and disarm after touchdown; return the MAV_RESULT."""
-        if self.mode is not FlightMode.LAND:
-            self._enter(FlightMode.LAND)
+        if self.mode is not Px4Mode.LAND:
+            self._enter(Px4Mode.LAND)
         return MAV_RESULT_ACCEPTED
 
     # --- the state machine -----------------------------------------------------------------
-    def _enter(self, mode: FlightMode) -> None:
+    def _enter(self, mode: Px4Mode) -> None:
         self.mode = mode
         est = self._est
-        if mode in (FlightMode.HOLD, FlightMode.POSCTL):
+        if mode in (Px4Mode.HOLD, Px4Mode.POSCTL):
             self._hold = (est.pos, est.yaw)
-        elif mode is FlightMode.TAKEOFF:
+        elif mode is Px4Mode.TAKEOFF:
             self._start_takeoff(None)
-        elif mode is FlightMode.LAND:
+        elif mode is Px4Mode.LAND:
             self._land_z = est.pos[2]
             self._hold = (est.pos, est.yaw)
             self._descending = False
-        elif mode is FlightMode.OFFBOARD:
+        elif mode is Px4Mode.OFFBOARD:
             self._yaw_sp = est.yaw
             self._carrot = None
 
@@ -249,14 +247,14 @@ class Commander:
         self._climb_z = est.pos[2]
         self._hold = ((est.pos[0], est.pos[1], self._takeoff_z), est.yaw)
 
-    def geofence_breach(self, cause: str, mode: FlightMode | None, now: float) -> None:
+    def geofence_breach(self, cause: str, mode: Px4Mode | None, now: float) -> None:
         """React to a geofence breach as GF_ACTION says: ``mode`` (Hold, Land), or a warning only (None)."""
         if mode is None:
             self._say(4, f"Geofence: {cause}")
-        elif self.armed and not self.landed and self.mode is not mode and self.mode is not FlightMode.LAND:
+        elif self.armed and not self.landed and self.mode is not mode and self.mode is not Px4Mode.LAND:
             self._failsafe(f"geofence: {cause}", mode, now)
 
-    def _failsafe(self, cause: str, mode: FlightMode, now: float) -> None:
+    def _failsafe(self, cause: str, mode: Px4Mode, now: float) -> None:
         self.failsafe = cause
         self._enter(mode)
         self._say(2, f"Failsafe: {cause}: {mode.name}")
@@ -285,21 +283,21 @@ class Commander:
                     self.disarm(True, "after landing (COM_DISARM_LAND)")
                     return None
             limit = self._param("COM_DISARM_PRFLT")
-            if not self._flew and limit > 0.0 and now - self._armed_at >= limit and self.mode is not FlightMode.TAKEOFF:
+            if not self._flew and limit > 0.0 and now - self._armed_at >= limit and self.mode is not Px4Mode.TAKEOFF:
                 self.disarm(True, "preflight timeout (COM_DISARM_PRFLT)")
                 return None
         else:
             self._flew = True
             self._landed_since = None
-        if self.mode is FlightMode.OFFBOARD and not self.offboard_alive(now):
+        if self.mode is Px4Mode.OFFBOARD and not self.offboard_alive(now):
             code = int(self._param("COM_OBL_RC_ACT"))
-            action = OBL_ACTIONS.get(code, FlightMode.LAND)
+            action = OBL_ACTIONS.get(code, Px4Mode.LAND)
             if code in OBL_NEEDS_RC and not self.rc:
-                action = FlightMode.LAND  # PX4: a pilot mode without sticks is not available; the fallback lands
+                action = Px4Mode.LAND  # PX4: a pilot mode without sticks is not available; the fallback lands
             self._failsafe("offboard lost", action, now)
-        if (self._est_lost_since is not None and not landed and self.mode is not FlightMode.LAND
+        if (self._est_lost_since is not None and not landed and self.mode is not Px4Mode.LAND
                 and now - self._est_lost_since > POS_FS_DELAY_S):
-            self._failsafe("no local position", FlightMode.LAND, now)
+            self._failsafe("no local position", Px4Mode.LAND, now)
         target = self._target(now, dt, est, landed)
         # PX4 keeps the heading while on the ground and turns at most MC_YAWRATE_MAX in the air; the
         # Crazyflie's yaw loop would otherwise saturate its mixer and could not lift off
@@ -314,23 +312,23 @@ class Commander:
     def _target(self, now: float, dt: float, est: Estimate, landed: bool) -> Target:
         ground = Target(pos=(est.pos[0], est.pos[1], self.home[2]), yaw=est.yaw, idle=True)
         mode = self.mode
-        if mode is FlightMode.TAKEOFF:
+        if mode is Px4Mode.TAKEOFF:
             # climb at TAKEOFF_SPEED_MPS, then ease in (PX4's takeoff is a smooth, jerk-limited trajectory too)
             remaining = self._takeoff_z - self._climb_z
             speed = min(TAKEOFF_SPEED_MPS, TAKEOFF_EASE_PER_S * remaining)
             self._climb_z = self._takeoff_z if remaining < 1e-3 else self._climb_z + speed * dt
             (hx, hy, _), yaw = self._hold
             if abs(est.pos[2] - self._takeoff_z) < TAKEOFF_REACHED_M and self._climb_z >= self._takeoff_z:
-                self.mode = FlightMode.HOLD
+                self.mode = Px4Mode.HOLD
                 self._say(6, "Takeoff reached, holding")
             vz = speed if self._climb_z < self._takeoff_z else 0.0
             return Target(pos=(hx, hy, self._climb_z), vel=(0.0, 0.0, vz), yaw=yaw)
-        if mode in (FlightMode.HOLD, FlightMode.POSCTL):
+        if mode in (Px4Mode.HOLD, Px4Mode.POSCTL):
             if landed and not self._airborne_target(self._hold[0]):
                 return ground
             pos, yaw = self._hold
             return Target(pos=pos, yaw=yaw)
-        if mode is FlightMode.LAND:
+        if mode is Px4Mode.LAND:
             if landed:
                 return ground
             (hx, hy, _), yaw = self._hold

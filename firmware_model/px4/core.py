@@ -22,10 +22,8 @@ from firmware_model.px4.geofence import GF_ACTION_DEFAULT, GF_ACTIONS, FenceBox,
 from firmware_model.px4.params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Param, ParamTable, one_of
 from firmware_model.px4.stack import EmulatedCrazyflie, FlightStack
 from firmware_model.wire import mavlink
-from firmware_model.wire.frames import yaw_of_quat
-from firmware_model.wire.px4 import FlightMode
-
-Vec3 = tuple[float, float, float]
+from firmware_model.wire.frames import Vec3, yaw_of_quat
+from firmware_model.wire.px4 import Px4Mode
 
 
 @dataclass(frozen=True)
@@ -127,10 +125,10 @@ class VehicleCore:
             self.commander.geofence_breach(why, self.fence.response(), self.t)
         self._outside = why
 
-    def _tell_stack(self, mode: FlightMode, target) -> None:
-        if mode is FlightMode.TAKEOFF and target is not None:
+    def _tell_stack(self, mode: Px4Mode, target) -> None:
+        if mode is Px4Mode.TAKEOFF and target is not None:
             self.stack.takeoff(target.pos[2])
-        elif mode is FlightMode.LAND:
+        elif mode is Px4Mode.LAND:
             self.stack.land()
 
     def landed_state(self) -> int:
@@ -138,9 +136,9 @@ class VehicleCore:
         cmd = self.commander
         if cmd.landed:
             return mavlink.LANDED_ON_GROUND
-        if cmd.mode is FlightMode.TAKEOFF:
+        if cmd.mode is Px4Mode.TAKEOFF:
             return mavlink.LANDED_TAKEOFF
-        if cmd.mode is FlightMode.LAND:
+        if cmd.mode is Px4Mode.LAND:
             return mavlink.LANDED_LANDING
         return mavlink.LANDED_IN_AIR
 

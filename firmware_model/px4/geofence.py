@@ -30,12 +30,11 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
-from firmware_model.wire.px4 import FlightMode
-
-Vec3 = tuple[float, float, float]
+from firmware_model.wire.frames import Vec3
+from firmware_model.wire.px4 import Px4Mode
 
 GF_NONE, GF_WARN, GF_HOLD, GF_RETURN, GF_LAND = 0, 1, 2, 3, 5
-GF_ACTIONS = {GF_NONE: None, GF_WARN: None, GF_HOLD: FlightMode.HOLD, GF_RETURN: FlightMode.LAND, GF_LAND: FlightMode.LAND}
+GF_ACTIONS = {GF_NONE: None, GF_WARN: None, GF_HOLD: Px4Mode.HOLD, GF_RETURN: Px4Mode.LAND, GF_LAND: Px4Mode.LAND}
 GF_ACTION_DEFAULT = GF_HOLD  # PX4's default GF_ACTION: Hold mode
 
 
@@ -90,6 +89,6 @@ class VehicleFence:
             return f"{p[2] - self.home[2]:.2f} m above home, beyond GF_MAX_VER_DIST {ver:g} m"
         return None
 
-    def response(self) -> FlightMode | None:
+    def response(self) -> Px4Mode | None:
         """Return the mode GF_ACTION switches to on a breach (None: warning only, or none)."""
         return GF_ACTIONS.get(self.action)

@@ -199,7 +199,7 @@ class MessageHandler:
             if not _as_int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 self.warn("Set mode: only PX4 custom modes are supported")
                 return MAV_RESULT_DENIED, None
-            mode = px4.FlightMode.from_main_sub(_as_int(p[1]), _as_int(p[2]))
+            mode = px4.Px4Mode.from_main_sub(_as_int(p[1]), _as_int(p[2]))
             if mode is None:
                 self.warn(f"Set mode: mode {_as_int(p[1])}/{_as_int(p[2])} not available")
                 return MAV_RESULT_DENIED, None

@@ -46,12 +46,10 @@ from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams
 from firmware_model.crazyflie.simulator import Simulator, VehicleState
 from firmware_model.px4.params import gain_range
-from firmware_model.wire.frames import yaw_of_quat
+from firmware_model.wire.frames import Vec3, yaw_of_quat
 from trajectories.errors import InputError
 
 TICK_HZ = 1000  # the emulated stack's physics rate (Simulator.dt = 1 ms)
-
-Vec3 = tuple[float, float, float]
 
 
 class FlightStack(Protocol):

@@ -32,7 +32,7 @@ from firmware_model.px4.commander import (  # noqa: E402
 )
 from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin, global_position  # noqa: E402
 from firmware_model.wire import frames  # noqa: E402
-from firmware_model.wire.px4 import FlightMode  # noqa: E402
+from firmware_model.wire.px4 import Px4Mode  # noqa: E402
 
 M = mavlink2
 MIN_INTERVAL_S = 0.005  # s, the commander tick: streams are evaluated no more often
@@ -73,12 +73,12 @@ CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABIL
                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
 
 
-def base_mode(mode: FlightMode, armed: bool) -> int:
+def base_mode(mode: Px4Mode, armed: bool) -> int:
     """Return HEARTBEAT.base_mode as PX4 fills it (mavlink_messages.cpp get_mavlink_navigation_mode)."""
     flags = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
     if armed:
         flags |= M.MAV_MODE_FLAG_SAFETY_ARMED
-    if mode is FlightMode.POSCTL:
+    if mode is Px4Mode.POSCTL:
         flags |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
     else:
         flags |= M.MAV_MODE_FLAG_AUTO_ENABLED  # AUTO.* and OFFBOARD
@@ -140,7 +140,7 @@ class Snapshot:
     __slots__ = ("t", "ms", "pos", "vel", "q", "rpy", "rates", "valid", "armed", "mode", "landed_state", "home", "load",
                  "battery_mv", "geo")
 
-    def __init__(self, t: float, est: Any, valid: bool, armed: bool, mode: FlightMode, landed_state: int,
+    def __init__(self, t: float, est: Any, valid: bool, armed: bool, mode: Px4Mode, landed_state: int,
                  home: tuple[float, float, float], load: float, geo: GeoOrigin = PX4_SITL_HOME) -> None:
         self.t = t
         self.ms = int(t * 1000.0) & 0xFFFFFFFF

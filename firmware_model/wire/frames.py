@@ -13,13 +13,18 @@ from __future__ import annotations
 
 import math
 
+# A 3-vector (m, m/s, m/s^2 or rad, as the name says) as a plain tuple: the 1 kHz loop stays free of
+# numpy on 3-vectors. The one definition for firmware_model, mocap_bridge and hil; safety, which
+# may not import firmware_model, has its own in safety.profile.
+Vec3 = tuple[float, float, float]
 
-def zup_to_ned(x: float, y: float, z: float) -> tuple[float, float, float]:
+
+def zup_to_ned(x: float, y: float, z: float) -> Vec3:
     """Return the NED (north, east, down) components of a z-up lab vector (m or m/s)."""
     return (y, x, -z)
 
 
-def ned_to_zup(n: float, e: float, d: float) -> tuple[float, float, float]:
+def ned_to_zup(n: float, e: float, d: float) -> Vec3:
     """Return the z-up lab components of a NED vector (m or m/s)."""
     return (e, n, -d)
 

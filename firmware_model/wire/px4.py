@@ -33,7 +33,7 @@ class AutoSubMode(enum.IntEnum):
     LAND = 6
 
 
-class FlightMode(enum.Enum):
+class Px4Mode(enum.Enum):
     """The PX4 flight modes kickflight uses, with (main, sub) as their value."""
 
     POSCTL = (MainMode.POSCTL, 0)
@@ -49,7 +49,7 @@ class FlightMode(enum.Enum):
         return (int(main) << 16) | (int(sub) << 24)
 
     @classmethod
-    def from_custom_mode(cls, custom_mode: int) -> "FlightMode | None":
+    def from_custom_mode(cls, custom_mode: int) -> "Px4Mode | None":
         """Return the mode a HEARTBEAT.custom_mode encodes, or None if it is not one of ours."""
         main = (custom_mode >> 16) & 0xFF
         sub = (custom_mode >> 24) & 0xFF
@@ -60,6 +60,6 @@ class FlightMode(enum.Enum):
         return None
 
     @classmethod
-    def from_main_sub(cls, main: int, sub: int) -> "FlightMode | None":
+    def from_main_sub(cls, main: int, sub: int) -> "Px4Mode | None":
         """Return the mode of MAV_CMD_DO_SET_MODE's param2/param3, or None if unsupported."""
         return cls.from_custom_mode((int(main) << 16) | (int(sub) << 24))

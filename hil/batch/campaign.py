@@ -98,7 +98,7 @@ def _collect(directory: Path) -> tuple[tuple[str, bytes], ...]:
 
 
 def run_task(task: Task) -> RunResult:
-    """Fly one task and return its RunResult; never raises (a failure is an RunResult with an error)."""
+    """Fly one task and return its RunResult; never raises (a failure is a RunResult with an error)."""
     from hil.batch import simulate
 
     scratch = tempfile.mkdtemp(prefix="kickflight-run-") if task.collect_files else None

@@ -63,7 +63,7 @@ class RunSpec:
 
 
 @dataclass(frozen=True)
-class RunResult:
+class SimulateResult:
     """A finished in-process run."""
 
     directory: Path
@@ -184,7 +184,7 @@ def simulate_plan(plan: Any, profile: LabProfile, controller: str, gains: dict[s
     return PlanFlight(pos, guarded, int(track.steps), wall, watch(plan.t, pos, profile, params.ground_z))
 
 
-def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
+def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> SimulateResult:
     """Fly ``spec`` in-process and write its run directory to ``out_dir``; return the result.
 
     Raises SafetyRefusal when the guard refuses a setpoint (non-finite values),
@@ -232,11 +232,11 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
     if br.any:
         raise FlightAborted(f"{traj.id} {spec.controller}: the vehicle left the safe space: {br.first} "
                             f"({br.fence} samples outside the fence, {br.floor} on the floor; run directory: {writer.directory})")
-    return RunResult(directory=writer.directory, metrics=metrics, sim_wall_s=flown.wall_s, steps=flown.steps,
+    return SimulateResult(directory=writer.directory, metrics=metrics, sim_wall_s=flown.wall_s, steps=flown.steps,
                      guard_max_shift_m=float(stats.max_shift_m), max_deviation_m=spec.profile.limits.max_deviation)
 
 
-def summary_table(result: RunResult) -> str:
+def summary_table(result: SimulateResult) -> str:
     """Return a short plain-text table of a run's scores (for the terminal)."""
     m = result.metrics
     lines = [

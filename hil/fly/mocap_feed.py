@@ -21,10 +21,10 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+from firmware_model.wire.frames import Vec3
 from firmware_model.wire.ports import ports
 from trajectories.errors import InputError
 
-Vec3 = tuple[float, float, float]
 USABLE = ("tracking", "coasting")  # bridge statuses a flight may use (mocap_bridge.bridge)
 
 

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-Vec3 = tuple[float, float, float]
+from firmware_model.wire.frames import Vec3
 
 
 class RunMode(enum.StrEnum):

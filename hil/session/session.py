@@ -29,7 +29,7 @@ import math
 import time
 from typing import Any, Callable, Mapping
 
-from firmware_model.wire.frames import yaw_of_quat
+from firmware_model.wire.frames import Vec3, yaw_of_quat
 from firmware_model.wire.mavlink import LANDED_ON_GROUND, MAV_RESULT_ACCEPTED
 from hil.replay.plan import Plan
 from hil.session.landing import Interrupts, Landing
@@ -41,8 +41,6 @@ from safety.guard import Guard, GuardedSetpoint
 from safety.monitor import ABORT, RuntimeMonitor
 from safety.profile import LabProfile
 from trajectories.errors import FlightAborted, KickflightError
-
-Vec3 = tuple[float, float, float]
 
 
 class Session:

@@ -27,11 +27,12 @@ from dataclasses import replace
 from typing import Any, Callable
 
 from firmware_model.wire import frames, mavlink
+from firmware_model.wire.frames import Vec3
 from firmware_model.wire.statustext import StatusTexts
 from firmware_model.wire.vehicle_url import serial_device
 from hil.vehicle.command import PendingCommand
 from hil.vehicle.dialect import dialect_for
-from hil.vehicle.interface import Dialect, FlightMode, Vec3, VehicleStatus
+from hil.vehicle.interface import Dialect, FlightMode, VehicleStatus
 from hil.vehicle.tlog import Tlog
 from trajectories.errors import FlightAborted, InputError
 

@@ -25,20 +25,20 @@ class Px4Dialect:
     name = "PX4"
     prestream_s = 1.2  # s: PX4 refuses OFFBOARD without a stream (docs: "> 2 Hz for > 1 s"), with margin
     _MODES = {
-        px4.FlightMode.POSCTL: FlightMode.POSITION,
-        px4.FlightMode.TAKEOFF: FlightMode.TAKEOFF,
-        px4.FlightMode.HOLD: FlightMode.HOLD,
-        px4.FlightMode.OFFBOARD: FlightMode.OFFBOARD,
-        px4.FlightMode.LAND: FlightMode.LAND,
+        px4.Px4Mode.POSCTL: FlightMode.POSITION,
+        px4.Px4Mode.TAKEOFF: FlightMode.TAKEOFF,
+        px4.Px4Mode.HOLD: FlightMode.HOLD,
+        px4.Px4Mode.OFFBOARD: FlightMode.OFFBOARD,
+        px4.Px4Mode.LAND: FlightMode.LAND,
     }
     _PX4 = {neutral: native for native, neutral in _MODES.items()}
 
     def mode_of(self, custom_mode: int) -> FlightMode | None:
-        native = px4.FlightMode.from_custom_mode(custom_mode)
+        native = px4.Px4Mode.from_custom_mode(custom_mode)
         return None if native is None else self._MODES[native]
 
     def mode_name(self, custom_mode: int) -> str:
-        native = px4.FlightMode.from_custom_mode(custom_mode)
+        native = px4.Px4Mode.from_custom_mode(custom_mode)
         return native.name if native is not None else f"custom_mode {custom_mode:#x}"
 
     def set_mode_params(self, mode: FlightMode) -> tuple[float, float, float]:

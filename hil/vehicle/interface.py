@@ -14,7 +14,7 @@ import enum
 from dataclasses import dataclass
 from typing import Any, Callable, Protocol
 
-Vec3 = tuple[float, float, float]
+from firmware_model.wire.frames import Vec3
 
 
 class FlightMode(enum.Enum):
