@@ -19,6 +19,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from firmware_model.wire.ports import ports  # noqa: E402
+from firmware_model.wire.ready import EMULATE_READY  # noqa: E402
+from hil.fly.children import emulator_argv  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 READY_TIMEOUT_S = 60.0  # a cold numba cache compiles the kernel first
@@ -65,7 +67,7 @@ class Emulator:
 
 def start_emulator(instance: int, *args: str, speed: float = 1.0) -> Emulator:
     """Start `python -m hil emulate --instance N --speed S ARGS` and return once it printed its ready line."""
-    cmd = [sys.executable, "-m", "hil", "emulate", "--instance", str(instance), "--speed", str(speed), *args]
+    cmd = emulator_argv(instance=instance, speed=float(speed), extra=args)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     sel = selectors.DefaultSelector()
@@ -75,7 +77,7 @@ def start_emulator(instance: int, *args: str, speed: float = 1.0) -> Emulator:
     while time.monotonic() < deadline:
         if sel.select(timeout=0.2):
             line = proc.stdout.readline()
-            if line.startswith("emulate: ready"):
+            if line.startswith(EMULATE_READY):
                 return Emulator(instance, speed, proc, line.strip(), extra=list(args))
             if not line:
                 break

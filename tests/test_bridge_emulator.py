@@ -8,7 +8,6 @@ import os
 import selectors
 import signal
 import subprocess
-import sys
 import time
 
 import pytest
@@ -20,8 +19,9 @@ from pymavlink import mavutil  # noqa: E402
 from firmware_model.wire.frames import ned_to_zup  # noqa: E402
 from firmware_model.wire.ports import ports  # noqa: E402
 from firmware_model.wire.px4 import Px4Mode  # noqa: E402
+from firmware_model.wire.ready import EMULATE_READY  # noqa: E402
 from firmware_model.wire.zenoh_session import loopback_config_text  # noqa: E402
-from hil.fly.children import spawn_bridge  # noqa: E402
+from hil.fly.children import emulator_argv, spawn_bridge  # noqa: E402
 
 pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
 
@@ -30,7 +30,7 @@ ACCEPTED = mavutil.mavlink.MAV_RESULT_ACCEPTED
 
 
 def start_emulator(cfg, n):
-    cmd = [sys.executable, "-m", "hil", "emulate", "--instance", str(n), "--mocap", "zenoh", "--zenoh-config", cfg]
+    cmd = emulator_argv(instance=n, mocap="zenoh", zenoh_config=cfg)
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=dict(os.environ, PYTHONUNBUFFERED="1"))
     sel = selectors.DefaultSelector()
@@ -39,7 +39,7 @@ def start_emulator(cfg, n):
     while time.monotonic() < deadline:
         if sel.select(timeout=0.2):
             line = proc.stdout.readline()
-            if line.startswith("emulate: ready"):
+            if line.startswith(EMULATE_READY):
                 return proc
             if not line:
                 break
