@@ -4,7 +4,7 @@ Both ends of the mocap fabric use it: the emulated vehicle's virtual mocap
 (``firmware_model.crazyflie.virtual_mocap``) and the bridge (``mocap_bridge``), and so
 may the host. It lives in ``firmware_model`` because ``mocap_bridge`` and
 ``hil`` may import ``firmware_model`` but ``firmware_model`` imports neither
-(shared/DESIGN.md); it depends on nothing of ours but the error family.
+(tests/test_structure.py keeps that layering); it depends on nothing of ours but the error family.
 
 Configuration is zenoh's own JSON5 file format (the one ``zenohd -c`` reads),
 so a lab's router set-up is written once and shared by every process. Without

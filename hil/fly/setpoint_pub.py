@@ -1,4 +1,4 @@
-"""The ``kickflight/<vehicle>/setpoint`` zenoh key (shared/CONTRACT.md): every setpoint `hil fly` sends.
+"""The ``kickflight/<vehicle>/setpoint`` zenoh key (docs/CONTRACT.md, "zenoh keys"): every setpoint `hil fly` sends.
 
 A hil.fly.tap sink: each /setpoint record is put as UTF-8 JSON ``{"t": s, "pos":
 [x, y, z]}`` (lab frame, z up, m; ``t`` the vehicle clock of the setpoint),

@@ -1,4 +1,4 @@
-"""CORRECTION.csv: learned setpoint corrections (shared/CONTRACT.md, "Additions", Tracking).
+"""CORRECTION.csv: learned setpoint corrections (docs/CONTRACT.md, "Tracking").
 
     # kickflight-correction v1
     # trajectory: S2-T4
