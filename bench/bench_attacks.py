@@ -1,4 +1,4 @@
-"""Signing attacks against the emulated vehicle (issue 14): what gets through, after the fix.
+"""Signing attacks against the emulated vehicle: what gets through.
 
 `python -m bench attacks` starts `hil emulate --signing-key` (instance 9) and counts answers to:
 signed frames captured on the API port and replayed to the same port and to the GCS port, and

@@ -18,11 +18,11 @@ Set-up, all on loopback, three processes per path, each doing one thing:
   the receiver got to each datagram (``perf_counter()``, CLOCK_MONOTONIC, as the publisher's).
 
 The baseline and the bridge go through the same publisher, the same receiver and the same zenoh
-topology, so the ratio between them is the bridge's own cost. (Until issue 16 the publisher and the
-receiver shared this process, the receiver a second thread waiting for the publisher's GIL, and the
-baseline's subscriber ran its callback on a Python thread of its own: both skewed the comparison.)
+topology, so the ratio between them is the bridge's own cost. The publisher is a process of its own (a receiver thread beside it would wait
+for the publisher's GIL) and the baseline's subscriber runs no Python thread of its own: either would
+skew the comparison.
 
-Targets (issue 16): 10 bodies at 360 Hz with no loss and p99 < 1 ms on loopback; 1 body p99 within 1.5x
+Targets: 10 bodies at 360 Hz with no loss and p99 < 1 ms on loopback; 1 body p99 within 1.5x
 of raw zenoh. Beside the wall figures, the far end's CPU per sample (all threads, from /proc), and the
 cost of each stage of the sample path in-process (wall and thread CPU); filter accuracy against the raw
 samples. Usage: ``python -m bench bridge [--seconds=S] [--rounds=R] [--all] [--wake-receiver]``

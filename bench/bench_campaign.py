@@ -6,7 +6,7 @@ one short campaign warms numba's on-disk cache so no side pays compilation.
 Side by side, in one run:
 
 - baseline: ``--jobs 1`` with plots (each run's three figures and the
-  per-trial comparison: what `hil campaign` did before ``--no-plots``);
+  per-trial comparison);
 - ``--jobs N`` with plots;
 - ``--jobs N --no-plots`` (tables only).
 
@@ -16,8 +16,8 @@ figure that other work skews least); peak memory of the process tree,
 sampled every 20 ms from /proc (summed PSS, forked workers' shared pages
 counted once); the largest single process (``ru_maxrss``).
 
-Targets: ``--no-plots`` wall < 2 s on 2 cores (issue 16); with plots wall
-< 15 s and peak memory < 500 MB (issue 3).
+Targets: ``--no-plots`` wall < 2 s on 2 cores; with plots wall
+< 15 s and peak memory < 500 MB.
 Usage: ``python -m bench campaign [--jobs N]`` (default N: the cores).
 """
 

@@ -8,7 +8,7 @@ hil` process, side by side:
   ``--jobs 2`` (baseline) and ``--executor dask://...``;
 - `hil tune --controller pid --budget B`: ``--jobs 2`` and on Dask.
 
-Reported: wall time of each and the Dask/local ratio. Target (issue 16):
+Reported: wall time of each and the Dask/local ratio. Target:
 Dask within 20 % of local processes. The scheduler and workers are started
 before timing (a lab keeps them running), so their start-up is not counted;
 the workers' first kernel loads are.

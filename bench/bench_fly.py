@@ -10,7 +10,7 @@ on loopback, one after the other:
   2 ms before the deadline), encode and pack the frame holding the link, spin
   to the deadline (yielding the GIL but for the last ``HOLD_S``, 0.25 ms), sendto;
 - **pack after**: the same, but the frame is encoded and packed after the spin
-  (what a session did until 2026-12-23);
+  (the baseline that packing before the spin is compared with);
 - **sleep only**: pack after, with ``spin_s=0`` (slices of sleep ending on the deadline);
 - **sleep loop**: the same client paced by a naive ``time.sleep(1/fps)`` loop.
 
@@ -32,8 +32,8 @@ on arrival with CLOCK_MONOTONIC, which the host's send stamps share
 - latency send -> arrival at the vehicle socket (p50/p99/max, ms);
 - the host's CPU use (user+system time / wall time, % of one core).
 
-Targets: lateness p99 < 1 ms, latency p99 < 2 ms on loopback (issue 5); lateness p99 < 0.2 ms with the
-hybrid sleep-then-spin, its CPU cost reported (issue 16).
+Targets: lateness p99 < 1 ms, latency p99 < 2 ms on loopback; lateness p99 < 0.2 ms with the
+hybrid sleep-then-spin, its CPU cost reported.
 Usage: ``python -m bench fly [--seconds S]``.
 """
 

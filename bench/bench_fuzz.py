@@ -1,4 +1,4 @@
-"""Guard fuzzing at scale (issue 14): setpoints generated, refused, non-finite outputs, crashes.
+"""Guard fuzzing at scale: setpoints generated, refused, non-finite outputs, crashes.
 
 `python -m bench fuzz [--n N]` (default 10^6 setpoints) offers the guard the same adversarial
 streams as tests/test_safety_fuzz.py (NaN, inf, subnormal, huge values, subnormal/zero/

@@ -15,7 +15,7 @@ attitude, 100 Hz position):
   controller flying the same setpoints at 500 Hz (its solve_ivp per step),
   reported as steps/s and real-time factor, and our ratio to it.
 
-Target (issue 3): >= 200x real time for one vehicle at firmware rates.
+Target: >= 200x real time for one vehicle at firmware rates.
 Usage: ``python -m bench sim [--quick]``.
 """
 

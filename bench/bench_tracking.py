@@ -9,7 +9,7 @@ Per trial: the best controller of each mode (lowest MSE x + z against the
 ankle path), its MSE x/z (1e-3 m^2), DTW x/z (m) and lag x/z (s), the ratio
 position/feedforward and position/learned, and `hil check`'s shaping verdict
 before (the causal guard's shift) and after (the feasible reference's
-deviation) against max_deviation. Targets (issue 12): feedforward >= 10x on
+deviation) against max_deviation. Targets: feedforward >= 10x on
 every trial whose feasible reference is within max_deviation, both axes, and
 never worse; learned >= 30x; residual lag < 0.05 s; no breach, no floor contact.
 """
@@ -92,7 +92,7 @@ def main(argv: list[str]) -> None:
 
 
 def _targets(trial: str, best: dict, admitted: bool) -> None:
-    """Record issue 12's targets for one trial (`python -m bench tracking --check`)."""
+    """Record the tracking targets for one trial (`python -m bench tracking --check`)."""
     from bench import target
 
     base, ff, learned = (best[m][1] for m in ("position", "feedforward", "learned"))

@@ -14,7 +14,7 @@ in one run:
 
 Reported: wall time, CPU time of the process tree (user + system, wait4;
 less skewed by other work on a shared machine than the wall time), and the
-projection to 1,000 evaluations. Target (issue 16): 1,000 evaluations under
+projection to 1,000 evaluations. Target: 1,000 evaluations under
 60 s on 2 cores.
 Usage: ``python -m bench tune [--budget=B] [--jobs=N]`` (default 1000, the cores).
 """

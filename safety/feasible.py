@@ -49,7 +49,7 @@ from trajectories.errors import SafetyRefusal
 
 LIMIT_MARGIN = 0.9  # fraction of the vehicle's jerk, tilt and thrust the plan may use (model error headroom)
 DOWN_MARGIN = 0.5  # fraction of the vehicle's free-fall acceleration (g - min thrust / m) a plan may ask for
-DEFAULT_MAX_JERK = 120.0  # m/s^3, per axis: the emulated attitude loop reaches a tilt in ~0.15 s (issue 12)
+DEFAULT_MAX_JERK = 120.0  # m/s^3, per axis: the emulated attitude loop reaches a tilt in ~0.15 s
 HOVER_FLOOR = 1.05  # the plan's thrust limit is at least this times g, so it always has a hover
 FACETS = 16  # sides of the polygons that stand in for the speed, acceleration and thrust discs
 JERK_WEIGHT = 1e-4  # weight of the jerk penalty relative to the deviation (m^2 per (normalised jerk)^2)

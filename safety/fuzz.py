@@ -2,7 +2,7 @@
 
 Shared by the hypothesis suite (tests/test_safety_fuzz.py, ~10^6 setpoints in a few seconds)
 and the long run (`python -m bench fuzz`). A stream mixes ordinary values with the ones
-that broke the guard before issue 14: NaN, +-inf, subnormal (down to 5e-324), huge
+a guard must survive: NaN, +-inf, subnormal (down to 5e-324), huge
 (up to the largest double) positions, velocities and accelerations, and time steps that
 are subnormal, zero, negative or astronomically long.
 """

@@ -3,7 +3,7 @@ the package READMEs and the docstrings of the packages.
 
 A pointer is a path whose first part is a top-level entry of the tree (``hil/fly/children.py``,
 ``docs/CONTRACT.md``), a relative markdown link, a partial path to a Python file or doc
-(``controllers/pid.py``: found at the end of some file's path) or a dotted module name
+(``controllers/pid.py``, ``CONTRACT.md``: found at the end of some file's path) or a dotted module name
 (``firmware_model.crazyflie.firmware_params``, the name after the last module defined in it).
 Not pointers into this tree, not checked: paths of a run directory (``plots/S2-T4.png``;
 ``DIR/report.md``, an upper-case first part is a placeholder) and other projects' files
@@ -27,6 +27,7 @@ OTHERS = r"(?<!'s )"  # "cflib's examples/..." is another project's file
 PATH = re.compile(OTHERS + r"(?<![\w./:-])((?:[A-Za-z_][\w-]*/)+[\w.-]*\w)(?![\w*<>{}])")
 PY_FILE = re.compile(OTHERS + r"(?<![\w./:-])((?:[A-Za-z_]\w*/)*[A-Za-z_][\w-]*\.(?:py|md))\b")
 MODULE = re.compile(rf"(?<![\w./])((?:{'|'.join(PACKAGES[:-1])})(?:\.\w+)+)")
+RUN_OUTPUTS = ("report.md", "mse.md", "dtw.md")  # what a run or campaign directory holds (docs/CONTRACT.md)
 METRICS_SECTIONS = ("safety",)  # metrics.json sections named like a package: ``safety.failsafe`` is a key
 LINK = re.compile(r"\]\(([^)\s#]+)(?:#[^)]*)?\)")
 
@@ -82,8 +83,8 @@ def _module_dead(dotted: str) -> str | None:
 
 def _external(path: str) -> bool:
     """Return True for a path inside an installed third-party package (``cflib/crtp/udpdriver.py``)."""
-    first = path.split("/")[0]
-    return first not in TOP and importlib.util.find_spec(first) is not None
+    first, sep, _ = path.partition("/")
+    return bool(sep) and first not in TOP and first.isidentifier() and importlib.util.find_spec(first) is not None
 
 
 def _dead(text: str, base: Path) -> list[str]:
@@ -93,7 +94,9 @@ def _dead(text: str, base: Path) -> list[str]:
         if path.split("/")[0] in TOP and not (ROOT / path).exists() and not any(c in path for c in "<>*{"):
             dead.append(path)
     for path in PY_FILE.findall(text):
-        if "/" in path and not _external(path) and not path.split("/")[0].isupper():
+        # a bare x.py may well be another project's; a bare report.md is a run's output
+        checked = "/" in path or (path.endswith(".md") and path not in RUN_OUTPUTS)
+        if checked and not _external(path) and not path.split("/")[0].isupper():
             if not any(f == path or f.endswith("/" + path) for f in TREE):
                 dead.append(path)
     for dotted in MODULE.findall(text):
@@ -128,7 +131,8 @@ def test_every_path_and_module_a_docstring_names_exists():
 
 
 def test_a_dead_pointer_is_found():
-    text = "see hil/fly_gains.py, ``controllers/nonesuch.py``, [x](docs/GONE.md) and ``hil.fly.children.nope``"
-    assert set(_dead(text, ROOT)) == {"hil/fly_gains.py", "docs/GONE.md", "controllers/nonesuch.py",
+    text = ("see hil/fly_gains.py, ``controllers/nonesuch.py``, [x](docs/GONE.md), DESIGN.md and "
+            "``hil.fly.children.nope``")
+    assert set(_dead(text, ROOT)) == {"hil/fly_gains.py", "docs/GONE.md", "controllers/nonesuch.py", "DESIGN.md",
                                       "hil.fly.children.nope (hil/fly/children.py defines no nope)"}
     assert _dead("DIR/report.md, cflib's examples/step-by-step/x.py, ``cflib/crtp/nonesuch.py``", ROOT) == []

@@ -6,7 +6,7 @@ controller and the motor chain (powerDistribution -> batteryCompensation -> cap 
 8-bit PWM) replaced by the compiled firmware; the rest is the project's own code, so a
 difference between ``fly`` and ``fly_model`` is a difference of controller + mixer only.
 
-Usage (the comparison table of issue 13):
+Usage (the comparison table of docs/fidelity.md):
     python tools/firmware_fil.py /path/to/crazyflie-firmware
 """
 

@@ -2,8 +2,8 @@
 
 A sample outside these is not a kick but a unit mistake, a corrupt file or an
 attack, and is refused where it enters (`trajectories.csvio`), so nothing
-non-physical ever reaches placement, smoothing or the safety guard (a 5e-324 s
-step used to become NaN setpoints; a 1e200 m position an OverflowError).
+non-physical ever reaches placement, smoothing or the safety guard (unchecked, a 5e-324 s
+step becomes NaN setpoints, a 1e200 m position an OverflowError).
 """
 
 from __future__ import annotations

@@ -19,8 +19,8 @@ regenerate byte for byte on any machine):
 3. Strokes are minimum-jerk (Flash & Hogan 1985: bell-shaped speed, peak
    speed 1.875 A/T, peak acceleration 5.77 A/T^2). Excursions A are 3-19 cm
    and stroke times 0.2-0.6 s; T is lengthened when needed so the peak speed
-   stays <= 0.9 m/s and the peak acceleration <= 30 m/s^2 (the ranges of issue
-   2, which summarizes published infant kicking kinematics: Thelen 1985,
+   stays <= 0.9 m/s and the peak acceleration <= 30 m/s^2 (the ranges of
+   published infant kicking kinematics: Thelen 1985,
    Jensen et al. 1994, Jeng et al. 2002; Trujillo-Priego & Smith 2017 report
    leg-movement durations of 0.23-0.33 s from ankle-worn sensors).
 4. Chattering: bursts of small (1.5-3 mm) 6-10 Hz jitter under a Hann window.

@@ -5,7 +5,7 @@ the onboard Kalman filter), so they are the quantities that arrive late and
 noisy; attitude and body rates come from the onboard IMU at the loop rate and
 are passed through exact. ``EstimateModel()`` is ideal (every tick, no delay,
 no noise), as in the paper's simulation; the paper's physical experiments had
-10-25 ms of mocap + radio latency (DESIGN.md: 8-26 ms with Crazyswarm), e.g.
+10-25 ms of mocap + radio latency (8-26 ms measured with Crazyswarm), e.g.
 ``EstimateModel(rate_hz=100.0, latency_s=0.02, pos_noise_m=0.0005)``.
 Mocap samples may be lost (``dropout``: the estimate holds the last one), and
 setpoints may arrive late (``link_latency_s``, applied by the Simulator and
@@ -18,9 +18,9 @@ last one with the IMU, as the onboard filters do (the Crazyflie's Kalman
 estimator predicts with accelerometer and gyro and corrects with extpos; PX4's
 EKF2 the same with external vision). The IMU is modelled ideal (the true
 acceleration): the estimate keeps the error the last pose had, its velocity error
-growing into position, and does not freeze while the vehicle moves. A pose
-held still instead, as before, turned a mocap stall of a few hundred ms (a
-starved bridge) into a fly-away.
+growing into position, and does not freeze while the vehicle moves: a pose
+held still would turn a mocap stall of a few hundred ms (a starved bridge)
+into a fly-away.
 """
 
 from __future__ import annotations
@@ -76,7 +76,7 @@ class EstimateModel:
     def mocap_radio(cls) -> EstimateModel:
         """Return a model of the paper's physical set-up: mocap over radio at 100 Hz, 18 ms late, 0.5 mm noise.
 
-        Latency: the middle of the paper's 10-25 ms (DESIGN.md: 8-26 ms measured with
+        Latency: the middle of the paper's 10-25 ms (8-26 ms measured with
         Crazyswarm); 100 Hz: Crazyswarm's broadcast rate of mocap poses to the vehicles.
         """
         return cls(rate_hz=100.0, latency_s=0.018, pos_noise_m=0.0005, vel_noise_mps=0.0)

@@ -6,7 +6,7 @@ that array.
 
 Mass: the paper quotes the bare Crazyflie's 27 g; the firmware constant
 CF_MASS (platform_defaults_cf2.h) is 29 g, and a vehicle flown under motion
-capture carries markers (builds weigh 27-34 g, DESIGN.md). The default here is
+capture carries markers (builds weigh 27-34 g). The default here is
 the firmware's 29 g: it is what the firmware's controllers assume (gains
 ``CF_MEL_MASS``, ``CF_LEE_MASS``), so the emulated vehicle and its controller
 agree, as on a correctly configured real one.
@@ -61,7 +61,7 @@ P_SIZE = 29
 _PD = "platform_defaults_cf2.h"
 
 
-# Physical bounds (issue 14) on the fields a [vehicle] table may set: far above any quadrotor this
+# Physical bounds on the fields a [vehicle] table may set: far above any quadrotor this
 # model can stand for (a Crazyflie is 0.03 kg, 0.05 m, 0.15 N per motor), low enough that every
 # product the 1 kHz dynamics form stays finite.
 _PHYSICAL_MAX = {

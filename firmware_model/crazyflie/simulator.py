@@ -56,7 +56,7 @@ from firmware_model.crazyflie.mixer import CTL_SIZE, PWM_SIZE
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from trajectories.errors import FlightAborted, InputError
 
-SETTLE_TOL_M = 0.0005  # m: a replay starts this close to its first setpoint (issue 12 asks <= 2 mm; mellinger's slow
+SETTLE_TOL_M = 0.0005  # m: a replay starts this close to its first setpoint (2 mm would do for the scores, but mellinger's slow
 # z integrator leaves a bias that costs feedforward 3.5x in z MSE at 2 mm on held postures, S9-T2)
 SETTLE_SPEED = 0.005  # m/s: ... and this slow
 SETTLE_MAX_S = 120.0  # s of extra settling at most (mellinger's z integrator needs ~35 s to close the last 2 mm)
@@ -362,8 +362,8 @@ def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarra
 
     The vehicle starts hovering at ``pos[0]``, settles ``settle_s`` s there, and
     then (``settle_tol_m`` not None) until it is within ``settle_tol_m`` of it and
-    slower than ``SETTLE_SPEED`` (at most ``SETTLE_MAX_S`` more: a replay starts
-    without a bias, issue 12: after 2 s pid is still 12 mm low, mellinger 7 mm;
+    slower than ``SETTLE_SPEED`` (at most ``SETTLE_MAX_S`` more, so a replay starts
+    without a bias: after 2 s pid is still about 12 mm low, mellinger 7 mm;
     settling costs milliseconds of compiled time), then
     setpoint k (with ``vel``/``acc`` rows as feedforward if given) is applied at
     ``t[k] - t[0]`` and held until the next. A non-finite state (a numerical blow-up
@@ -411,10 +411,10 @@ def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarra
 
 
 # -- Settling before a replay: hover on the first setpoint until the vehicle is there and still (``settle``).
-# 
-# `simulate_track` starts every track from a settled hover (issue 12: after a
-# fixed 2 s, pid was still 12 mm low and mellinger 7 mm, a bias the scores
-# would carry). Settling is a pure function of the simulator's arrays and the
+#
+# `simulate_track` starts every track from a settled hover (after a fixed 2 s,
+# pid is still about 12 mm low and mellinger 7 mm, a bias the scores would
+# carry). Settling is a pure function of the simulator's arrays and the
 # settle's arguments, and the trials of a campaign or of one `hil tune`
 # evaluation all settle on the same placement origin with the same gains; so
 # the settled arrays are remembered per process and copied back, bit for bit,

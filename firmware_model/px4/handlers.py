@@ -71,7 +71,7 @@ PARAMS_PER_TICK = 4  # PARAM_VALUEs per commander tick while listing (800/s at 2
 _VISION_ESTIMATORS = (M.MAV_ESTIMATOR_TYPE_VISION, M.MAV_ESTIMATOR_TYPE_VIO, M.MAV_ESTIMATOR_TYPE_MOCAP)
 
 
-# Per-axis bounds of a SET_POSITION_TARGET field, far beyond any multirotor (issue 14): a value past them
+# Per-axis bounds of a SET_POSITION_TARGET field, far beyond any multirotor: a value past them
 # is a corrupt or hostile message, not a setpoint; the geofence then judges the positions that remain.
 _SETPOINT_MAX = ((1e4,) * 3, (100.0,) * 3, (1000.0,) * 3)  # m, m/s, m/s^2
 _SETPOINT_FIELDS = ("position", "velocity", "acceleration")

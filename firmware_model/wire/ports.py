@@ -21,7 +21,7 @@ CRTP_BASE = 19850  # CrazySim / cflib udp:// Crazyflie, + instance
 FABRIC_BASE = 17500  # zenoh fabric of `hil fly --mocap zenoh`: two ports per instance
 FABRIC_SLOTS = 50  # fabric ports would repeat modulo this; instances stop at 39, so they never do
 # PX4 SITL's own scheme collides from instance 40 on: its API target 14540+N is the API local port
-# of instance N-40 (14580+M). Refused rather than renumbered, so ports stay PX4's (issue 14).
+# of instance N-40 (14580+M). Refused rather than renumbered, so ports stay PX4's.
 MAX_INSTANCE = 39
 
 

@@ -6,7 +6,7 @@ Kalman-filtered state, CONTRACT.md), keeps the newest sample for flight.csv
 telemetry.csv and hands it to the runtime monitor (mocap age, fence).
 
 With ``--vehicle emulated`` the host also lays out the fabric its children
-join, without any scouting (DESIGN.md: tests and CI never touch the
+join, without any scouting (tests and CI never touch the
 network): the host listens on tcp/127.0.0.1:P, the emulator listens on P+1
 and connects to P, the bridge connects to both, a full mesh of three peers.
 P = 17500 + 2 * (N mod 50) for instance N (BRIEF: fly ports 17500-17599).

@@ -1,4 +1,4 @@
-"""What `hil fly` adds for replay without lag (issue 12), kept out of the session runner.
+"""What `hil fly` adds for replay without lag, kept out of the session runner.
 
 - `tracking_plan`: the plan with `--correction` (checked against the trajectory and controller) and
   `--response-from` (the vehicle's own identified response, `hil.batch.learn.identify_run`);

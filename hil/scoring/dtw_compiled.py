@@ -14,7 +14,7 @@ lanes. A row-by-row loop is bound by the chain D[i, j-1] -> D[i, j]
 (~1.3 ns a cell); this one takes ~0.25 ns, dtaidistance ~5 ns (it checks
 window, step and pruning bounds in every cell). Every run of a campaign
 scores four distances (x and z, against the ankle path and the feasible
-one) over up to ~4900 samples: DTW was a third of a campaign's CPU time.
+one) over up to ~4900 samples: at dtaidistance's speed DTW is a third of a campaign's CPU time.
 """
 
 from __future__ import annotations

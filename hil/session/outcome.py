@@ -27,7 +27,7 @@ class Timeouts:
     offboard_confirm_s: float = 3.0  # heartbeat shows OFFBOARD
     settle_min_s: float = 2.0  # hover at the start point at least this long (as simulate_track settle_s)
     settle_max_s: float = 40.0  # and at most this long (mellinger's z integrator closes the last 2 mm in ~35 s)
-    settle_tol_m: float = 0.002  # m: start point reached within this (a replay without bias, issue 12)
+    settle_tol_m: float = 0.002  # m: start point reached within this (a replay without bias)
     hold_s: float = 1.0  # hold the last point this long
     landing: LandingBounds = LandingBounds()  # land, disarm, failsafe hold
 

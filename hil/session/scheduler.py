@@ -1,6 +1,6 @@
 """Absolute-deadline scheduling on the session clock, and the send-jitter it achieves.
 
-Setpoint k is due at t0 + t_k (DESIGN.md "Time"): each wait targets an
+Setpoint k is due at t0 + t_k: each wait targets an
 absolute deadline, so sleeping late once does not push every later setpoint
 (a ``sleep(1/fps)`` loop accumulates its overshoot; ``bench/bench_fly.py``
 shows the difference).

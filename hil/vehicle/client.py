@@ -1,6 +1,6 @@
 """The host's MAVLink link to one vehicle: receive thread, GCS heartbeat, commands, setpoints, tlog.
 
-One place owns the protocol concerns of the host side (STYLE.md): the
+One place owns the protocol concerns of the host side: the
 connection by pymavlink URL (``udpin:0.0.0.0:14540+N`` for emulated instance
 N, PX4 SITL and companion set-ups; ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
 ``serial:DEV:BAUD``), a receive thread that keeps the latest vehicle state, a
@@ -38,8 +38,8 @@ from trajectories.errors import FlightAborted, InputError
 
 ACK_TIMEOUT_S = 0.5  # MAVSDK's default command timeout
 # sends of one command before giving up. MAVSDK's MavlinkCommandSender gives 3; at 20 % loss each way
-# one exchange fails 36 % of the time and 3 tries give up 4.7 % of commands (issue 14: fly aborted at
-# arming). 6 tries (3 s) give up 0.2 %; a retry is harmless: the vehicle answers it without acting twice.
+# one exchange fails 36 % of the time and 3 tries give up 4.7 % of commands (fly
+# aborts at arming). 6 tries (3 s) give up 0.2 %; a retry is harmless: the vehicle answers it without acting twice.
 ACK_TRIES = 6
 TLOG_FLUSH_S = 1.0  # a kill -9 loses at most this much of the tlog
 REASON_WAIT_S = 0.3  # s a refusal waits for its STATUSTEXT reason (PX4 sends it and the ACK independently)
