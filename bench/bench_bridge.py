@@ -18,9 +18,9 @@ Set-up, all on loopback, three processes per path, each doing one thing:
   the receiver got to each datagram (``perf_counter()``, CLOCK_MONOTONIC, as the publisher's).
 
 The baseline and the bridge go through the same publisher, the same receiver and the same zenoh
-topology, so the ratio between them is the bridge's own cost. The publisher is a process of its own (a receiver thread beside it would wait
-for the publisher's GIL) and the baseline's subscriber runs no Python thread of its own: either would
-skew the comparison.
+topology, so the ratio between them is the bridge's own cost. The publisher is a process of its own
+(a receiver thread beside it would wait for the publisher's GIL) and the baseline's subscriber runs no
+Python thread of its own: either would skew the comparison.
 
 Targets: 10 bodies at 360 Hz with no loss and p99 < 1 ms on loopback; 1 body p99 within 1.5x
 of raw zenoh. Beside the wall figures, the far end's CPU per sample (all threads, from /proc), and the

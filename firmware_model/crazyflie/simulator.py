@@ -56,8 +56,9 @@ from firmware_model.crazyflie.mixer import CTL_SIZE, PWM_SIZE
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from trajectories.errors import FlightAborted, InputError
 
-SETTLE_TOL_M = 0.0005  # m: a replay starts this close to its first setpoint (2 mm would do for the scores, but mellinger's slow
-# z integrator leaves a bias that costs feedforward 3.5x in z MSE at 2 mm on held postures, S9-T2)
+# m: a replay starts this close to its first setpoint (not 2 mm: mellinger's slow z integrator leaves
+# a bias there that costs feedforward 3.5x in z MSE on held postures, S9-T2)
+SETTLE_TOL_M = 0.0005
 SETTLE_SPEED = 0.005  # m/s: ... and this slow
 SETTLE_MAX_S = 120.0  # s of extra settling at most (mellinger's z integrator needs ~35 s to close the last 2 mm)
 
