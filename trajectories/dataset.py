@@ -58,8 +58,8 @@ from trajectories.errors import InputError
 from trajectories.trajectory import Trajectory
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
-MAX_SPEED = 0.9  # m/s, peak ankle speed of infant kicks (issue 2)
-MAX_ACCEL = 30.0  # m/s^2, upper end of infant kick accelerations (issue 2)
+MAX_SPEED = 0.9  # m/s, peak ankle speed of infant kicks (Thelen 1985, Jensen et al. 1994, Jeng et al. 2002)
+MAX_ACCEL = 30.0  # m/s^2, upper end of infant kick accelerations (the same studies)
 DIGITIZATION_SD_PX = 0.4  # px, manual point-clicking error
 GENERATOR_VERSION = "1"
 
