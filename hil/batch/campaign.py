@@ -80,7 +80,7 @@ class CampaignResult:
     """A finished campaign."""
 
     directory: Path
-    outcomes: tuple[RunResult, ...]  # in table order (trial, controller)
+    runs: tuple[RunResult, ...]  # in table order (trial, controller)
     wall_s: float  # s, whole campaign
     mse_md: str  # text of mse.md
     dtw_md: str  # text of dtw.md
@@ -90,7 +90,7 @@ class CampaignResult:
     @property
     def failures(self) -> tuple[RunResult, ...]:
         """Return the runs that failed."""
-        return tuple(o for o in self.outcomes if o.error is not None)
+        return tuple(o for o in self.runs if o.error is not None)
 
 
 def _collect(directory: Path) -> tuple[tuple[str, bytes], ...]:
@@ -197,9 +197,9 @@ class _Warm:
         warm_up(self.controllers, self.plots)
 
 
-def _write_files(outcome: RunResult) -> None:
-    base = Path(outcome.task.out_dir)
-    for rel, data in outcome.files:
+def _write_files(run: RunResult) -> None:
+    base = Path(run.task.out_dir)
+    for rel, data in run.files:
         path = base / rel
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.tmp")
@@ -209,7 +209,7 @@ def _write_files(outcome: RunResult) -> None:
 
 def execute(tasks: Sequence[Task], executor: Executor, progress: CampaignProgress | None = None,
             plots_dir: Path | None = None) -> tuple[list[RunResult], list[str]]:
-    """Run ``tasks`` on ``executor``; return outcomes in task order and the comparison figures' errors.
+    """Run ``tasks`` on ``executor``; return runs in task order and the comparison figures' errors.
 
     With ``plots_dir``, each trial whose runs all succeeded also gets its
     comparison figure ``plots_dir/<trial>.png``, drawn on the executor too.
@@ -225,11 +225,11 @@ def execute(tasks: Sequence[Task], executor: Executor, progress: CampaignProgres
             _write_files(o)
         if progress:
             progress.update(o)
-        outcomes[i] = RunResult(o.task, o.row, o.error)  # the files are on disk now: do not keep them in memory
+        runs[i] = RunResult(o.task, o.row, o.error)  # the files are on disk now: do not keep them in memory
 
-    outcomes: dict[int, RunResult] = {}
+    runs: dict[int, RunResult] = {}
     executor.map(run_task, [tasks[i] for i in order], chunk=1, on_result=done)
-    result = [outcomes[i] for i in range(len(tasks))]
+    result = [runs[i] for i in range(len(tasks))]
     errors: list[str] = []
     if plots_dir is not None:
         plots_dir.mkdir(parents=True, exist_ok=True)
@@ -262,20 +262,20 @@ def run_campaign(specs: Sequence[str], controllers: Sequence[str], feedforward: 
             # process loaded (the pipeline, distributed's client) lives as long, and the collector runs again
             gc.freeze()
             gc.enable()
-        outcomes, plot_errors = execute(tasks, ex, CampaignProgress(len(tasks), progress_stream),
+        runs, plot_errors = execute(tasks, ex, CampaignProgress(len(tasks), progress_stream),
                                         plots_dir=out / "plots" if plots else None)
         name = ex.name
     for err in plot_errors:
         (progress_stream or sys.stderr).write(f"campaign: FAILED: {err}\n")
-    mse_md, dtw_md = tables(outcomes, RunMode.of(feedforward))
+    mse_md, dtw_md = tables(runs, RunMode.of(feedforward))
     write_atomic(out / "mse.md", mse_md)
     write_atomic(out / "dtw.md", dtw_md)
-    write_atomic(out / "summary.csv", summary_csv(outcomes))
-    if outcomes and plots:
+    write_atomic(out / "summary.csv", summary_csv(runs))
+    if runs and plots:
         from hil.rundir.summary_plot import plot_summary
 
         plot_summary(out / "summary.csv", out / "summary.png")
-    return CampaignResult(directory=out, outcomes=tuple(outcomes), wall_s=time.perf_counter() - start,
+    return CampaignResult(directory=out, runs=tuple(runs), wall_s=time.perf_counter() - start,
                           mse_md=mse_md, dtw_md=dtw_md, plot_errors=tuple(plot_errors), executor=name)
 
 
@@ -287,7 +287,7 @@ def raise_if_failed(result: CampaignResult) -> None:
     if f:
         first = f[0]
         raise FlightAborted(
-            f"campaign: {len(f)} of {len(result.outcomes)} runs failed (first: {first.task.trajectory_id} "
+            f"campaign: {len(f)} of {len(result.runs)} runs failed (first: {first.task.trajectory_id} "
             f"{first.task.controller}: {first.error}); see {result.directory / 'summary.csv'}"
         )
 
@@ -302,16 +302,16 @@ class CampaignProgress:
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.start = time.perf_counter()
 
-    def update(self, outcome: RunResult) -> None:
+    def update(self, run: RunResult) -> None:
         """Account for one finished run and redraw."""
         self.done += 1
-        task = outcome.task
+        task = run.task
         el = time.perf_counter() - self.start
-        if outcome.error is not None:
+        if run.error is not None:
             self.failed += 1
-            what = f"FAILED: {outcome.error}"
+            what = f"FAILED: {run.error}"
         else:
-            r = outcome.row
+            r = run.row
             what = f"ok  mse x {r['mse_x'] * 1e3:.3f} z {r['mse_z'] * 1e3:.3f} (1e-3 m^2)"
         name = f"{task.trajectory_id} {task.controller}"
         if self.tty:
@@ -320,7 +320,7 @@ class CampaignProgress:
             bar = "#" * fill + "-" * (width - fill)
             fails = f" {self.failed} failed" if self.failed else ""
             self.stream.write(f"\r\x1b[2K[{bar}] {self.done}/{self.total} {el:5.1f} s{fails}  {name}")
-            if outcome.error is not None:
+            if run.error is not None:
                 self.stream.write(f"\n{name}: {what}\n")
             if self.done == self.total:
                 self.stream.write("\n")
@@ -357,21 +357,21 @@ def compare_trial(job: CompareJob) -> tuple[str | None, bytes]:
         return f"comparison plot {job.path}: {type(exc).__name__}: {exc}", b""
 
 
-def comparison_jobs(outcomes: Sequence[RunResult], plots_dir: Path) -> list[CompareJob]:
+def comparison_jobs(runs: Sequence[RunResult], plots_dir: Path) -> list[CompareJob]:
     """Return one CompareJob per trial whose runs all succeeded (controllers in table order)."""
     from hil.rundir.directory import FLIGHT_CSV, read_flight_csv
 
     by_trial: dict[str, list[RunResult]] = {}
-    for o in outcomes:
+    for o in runs:
         by_trial.setdefault(o.task.trajectory_id, []).append(o)
     jobs = []
-    for trial, runs in by_trial.items():
-        if any(r.error is not None for r in runs):
+    for trial, trial_runs in by_trial.items():
+        if any(r.error is not None for r in trial_runs):
             continue
         jobs.append(CompareJob(
-            trajectory_id=trial, mode=runs[0].row["mode"],
+            trajectory_id=trial, mode=trial_runs[0].row["mode"],
             runs=tuple((r.task.controller, read_flight_csv(Path(r.task.out_dir) / FLIGHT_CSV),
-                        {"x": r.row["mse_x"], "z": r.row["mse_z"]}) for r in runs),
+                        {"x": r.row["mse_x"], "z": r.row["mse_z"]}) for r in trial_runs),
             path=str(plots_dir / f"{trial}.png")))
     return jobs
 
@@ -382,11 +382,11 @@ SUMMARY_COLUMNS = ("trajectory", "controller", "mode", "mse_x", "mse_z", "dtw_x"
                    "samples", "duration_s", "clamped", "breaches", "guard_max_shift_mm", "sim_wall_s", "status", "run_dir")
 
 
-def _table(outcomes: Sequence[RunResult], metric: str, scale: float, title: str) -> str:
+def _table(runs: Sequence[RunResult], metric: str, scale: float, title: str) -> str:
     trials: list[str] = []
     controllers: list[str] = []
     cell: dict[tuple[str, str], RunResult] = {}
-    for o in outcomes:
+    for o in runs:
         t, c = o.task.trajectory_id, o.task.controller
         if t not in trials:
             trials.append(t)
@@ -408,14 +408,14 @@ def _table(outcomes: Sequence[RunResult], metric: str, scale: float, title: str)
     return "\n".join(lines) + "\n"
 
 
-def _shaping_note(outcomes: Sequence[RunResult]) -> str:
+def _shaping_note(runs: Sequence[RunResult]) -> str:
     # The guard's speed/acceleration shaping can move setpoints away from the
     # ankle path; where it moved them further than the profile's
     # max_deviation (which `hil check` refuses for a flight), say so, since the
     # scores are against the unshaped path.
     worst: dict[str, float] = {}
     limit = None
-    for o in outcomes:
+    for o in runs:
         if o.error is None and o.row["guard_max_shift_mm"] > o.row["max_deviation_mm"]:
             t = o.task.trajectory_id
             worst[t] = max(worst.get(t, 0.0), o.row["guard_max_shift_mm"])
@@ -427,21 +427,21 @@ def _shaping_note(outcomes: Sequence[RunResult]) -> str:
             f"({limit:.1f} mm) in: {listed}; scores are against the unshaped trajectory.\n")
 
 
-def tables(outcomes: Sequence[RunResult], mode: str) -> tuple[str, str]:
+def tables(runs: Sequence[RunResult], mode: str) -> tuple[str, str]:
     """Return the text of mse.md and dtw.md (paper Tables II and III layout)."""
     where = f"in-process simulation, {mode} mode"
-    note = _shaping_note(outcomes)
-    mse_md = _table(outcomes, "mse", 1e3, f"Mean squared error (all values in 1e-3 m^2), {where}") + note
-    dtw_md = _table(outcomes, "dtw", 1.0, f"Dynamic Time Warping minimum path distance (m), {where}") + note
+    note = _shaping_note(runs)
+    mse_md = _table(runs, "mse", 1e3, f"Mean squared error (all values in 1e-3 m^2), {where}") + note
+    dtw_md = _table(runs, "dtw", 1.0, f"Dynamic Time Warping minimum path distance (m), {where}") + note
     return mse_md, dtw_md
 
 
-def summary_csv(outcomes: Sequence[RunResult]) -> str:
+def summary_csv(runs: Sequence[RunResult]) -> str:
     """Return summary.csv: one row per run (scores, guard counts, status, run directory)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(SUMMARY_COLUMNS)
-    for o in outcomes:
+    for o in runs:
         if o.error is None:
             w.writerow(["" if o.row[k] is None else (f"{o.row[k]:.9g}" if isinstance(o.row[k], float) else o.row[k])
                         for k in SUMMARY_COLUMNS])

@@ -75,8 +75,8 @@ def _run(args: argparse.Namespace) -> int:
                                    plots=args.plots, executor=args.executor, gains=gains)
     print(result.mse_md)
     print(result.dtw_md)
-    ok = len(result.outcomes) - len(result.failures)
-    print(f"campaign: {ok}/{len(result.outcomes)} runs in {result.wall_s:.1f} s on {result.executor}; "
+    ok = len(result.runs) - len(result.failures)
+    print(f"campaign: {ok}/{len(result.runs)} runs in {result.wall_s:.1f} s on {result.executor}; "
           f"tables and summary.csv in {result.directory}")
     sys.stdout.flush()
     campaign.raise_if_failed(result)
