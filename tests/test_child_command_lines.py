@@ -5,36 +5,37 @@ import sys
 from pathlib import Path
 
 from firmware_model.wire.ready import EMULATE_READY, GATEWAY_READY
-from hil.fly.children import bridge_argv, fly_children
+from hil.fly.children import ChildCommand, bridge_argv, fly_children
 from hil.fly.flight import FlyOptions
 
 ROOT = Path(__file__).resolve().parent.parent
 HIL = [sys.executable, "-m", "hil"]
 
 
-def _argv(vehicle: str, **options) -> list[tuple[str, list[str], str, str]]:
+def _argv(vehicle: str, **options) -> list[ChildCommand]:
     return fly_children(FlyOptions("S3-T3", vehicle, **options), "emu.json5" if options.get("mocap") else None)
 
 
 def test_fly_starts_the_px4_like_emulator_with_its_options():
-    (name, argv, log, ready), = _argv("emulated", controller="lee", speed=4.0, instance=3, profile="lab.toml",
-                                      signing_key="k.key", mocap="zenoh")
-    assert (name, log, ready) == ("the emulated vehicle", "emulator.log", EMULATE_READY)
-    assert argv == HIL + ["emulate", "--instance", "3", "--controller", "lee", "--speed", "4", "--mocap", "zenoh",
+    (child,) = _argv("emulated", controller="lee", speed=4.0, instance=3, profile="lab.toml",
+                     signing_key="k.key", mocap="zenoh")
+    assert (child.name, child.log_name, child.ready) == ("the emulated vehicle", "emulator.log", EMULATE_READY)
+    assert child.argv == HIL + ["emulate", "--instance", "3", "--controller", "lee", "--speed", "4", "--mocap", "zenoh",
                           "--profile", "lab.toml", "--signing-key", "k.key", "--zenoh-config", "emu.json5"]
 
 
 def test_fly_starts_the_crtp_emulator_then_the_gateway_for_crazyflie_emulated():
-    (_, emu, _, emu_ready), (_, gw, gw_log, gw_ready) = _argv("crazyflie:emulated", instance=2, signing_key="k.key")
-    assert emu == HIL + ["emulate", "--face", "crtp", "--instance", "2", "--controller", "pid", "--mocap", "internal"]
-    assert gw == HIL + ["gateway", "--crazyflie", "udp://127.0.0.1:19852", "--instance", "2", "--mocap", "internal",
-                        "--signing-key", "k.key"]
-    assert (emu_ready, gw_ready, gw_log) == (EMULATE_READY, GATEWAY_READY, "gateway.log")
+    emu, gw = _argv("crazyflie:emulated", instance=2, signing_key="k.key")
+    assert emu.argv == HIL + ["emulate", "--face", "crtp", "--instance", "2", "--controller", "pid", "--mocap",
+                              "internal"]
+    assert gw.argv == HIL + ["gateway", "--crazyflie", "udp://127.0.0.1:19852", "--instance", "2", "--mocap",
+                             "internal", "--signing-key", "k.key"]
+    assert (emu.ready, gw.ready, gw.log_name) == (EMULATE_READY, GATEWAY_READY, "gateway.log")
 
 
 def test_fly_starts_only_the_gateway_for_a_real_crazyflie():
-    (_, gw, _, _), = _argv("crazyflie:radio://0/80/2M/E7E7E7E7E7")
-    assert gw[len(HIL):len(HIL) + 3] == ["gateway", "--crazyflie", "radio://0/80/2M/E7E7E7E7E7"]
+    (gw,) = _argv("crazyflie:radio://0/80/2M/E7E7E7E7E7")
+    assert gw.argv[len(HIL):len(HIL) + 3] == ["gateway", "--crazyflie", "radio://0/80/2M/E7E7E7E7E7"]
 
 
 def test_the_bridge_command_line_formats_seconds_and_omits_unset_options():

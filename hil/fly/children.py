@@ -24,6 +24,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -231,26 +232,37 @@ def spawn_bridge(*, ready_timeout: float = 20.0, **options) -> BridgeProcess:
     return proc
 
 
-def fly_children(opts: Any, emulator_zenoh_config: str | None) -> list[tuple[str, list[str], str, str]]:
-    """Return (name, argv, log file name, ready prefix) of each vehicle-side child of `hil fly`, in start order.
+@dataclass(frozen=True)
+class ChildCommand:
+    """How `hil fly` starts one child: what to call it, its command line, its log file and ready line."""
+
+    name: str  # for messages: "the emulated vehicle"
+    argv: list[str]
+    log_name: str  # file name in the run directory
+    ready: str  # the prefix of the line the child prints once it serves (firmware_model.wire.ready)
+
+
+def fly_children(opts: Any, emulator_zenoh_config: str | None) -> list[ChildCommand]:
+    """Return each vehicle-side child of `hil fly`, in start order.
 
     ``opts`` is a ``hil.fly.flight.FlyOptions`` of an emulated or crazyflie target: the PX4-like
     emulator; or for crazyflie:emulated the CRTP emulator, then the gateway; for a real crazyflie: the
     gateway. The mocap bridge (``bridge_argv``) is started after them, with the session's zenoh config.
     """
     target = opts.target
-    common = dict(instance=opts.instance, controller=opts.controller, mocap=opts.mocap, profile=opts.profile,
-                  zenoh_config=emulator_zenoh_config)
     if target.kind not in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
-        return [("the emulated vehicle", emulator_argv(speed=float(opts.speed), signing_key=opts.signing_key,
-                                                       **common), "emulator.log", EMULATE_READY)]
+        argv = emulator_argv(instance=opts.instance, controller=opts.controller, speed=float(opts.speed),
+                             mocap=opts.mocap, profile=opts.profile, signing_key=opts.signing_key,
+                             zenoh_config=emulator_zenoh_config)
+        return [ChildCommand("the emulated vehicle", argv, "emulator.log", EMULATE_READY)]
     out = []
     uri = target.url
     if target.kind is VehicleKind.CRAZYFLIE_EMULATED:
-        out.append(("the emulated Crazyflie (CRTP)", emulator_argv(face="crtp", **common), "emulator.log",
-                    EMULATE_READY))
+        argv = emulator_argv(face="crtp", instance=opts.instance, controller=opts.controller, mocap=opts.mocap,
+                             profile=opts.profile, zenoh_config=emulator_zenoh_config)
+        out.append(ChildCommand("the emulated Crazyflie (CRTP)", argv, "emulator.log", EMULATE_READY))
         uri = ports(opts.instance).crtp_uri
     argv = gateway_argv(crazyflie=uri, instance=opts.instance, mocap=opts.mocap, profile=opts.profile,
                         signing_key=opts.signing_key)
-    out.append(("the Crazyflie gateway", argv, "gateway.log", GATEWAY_READY))
+    out.append(ChildCommand("the Crazyflie gateway", argv, "gateway.log", GATEWAY_READY))
     return out

@@ -197,10 +197,10 @@ def _start_children(opts: FlyOptions, profile: Any, configs: dict[str, str], out
 
     if not opts.emulated:
         return
-    for name, argv, log_name, ready in fly_children(opts, configs.get("emulator")):
-        ch = Child(name, argv, out / log_name, ready)
+    for child in fly_children(opts, configs.get("emulator")):
+        ch = Child(child.name, child.argv, out / child.log_name, child.ready)
         children.append(ch)
-        say(f"fly: started {name} (instance {opts.instance}, pid {ch.pid})")
+        say(f"fly: started {child.name} (instance {opts.instance}, pid {ch.pid})")
         ch.wait_ready(EMULATOR_READY_TIMEOUT_S, interrupted)
     if opts.mocap == "zenoh":
         argv = bridge_argv(instance=opts.instance, zenoh_config=configs["bridge"], speed=opts.speed,
