@@ -18,12 +18,12 @@ Set-up, all on loopback, three processes per path, each doing one thing:
   the receiver got to each datagram (``perf_counter()``, CLOCK_MONOTONIC, as the publisher's).
 
 The baseline and the bridge go through the same publisher, the same receiver and the same zenoh
-topology, so the ratio between them is the bridge's own cost. (Until issue 16 the publisher and the
-receiver shared this process, the receiver a second thread waiting for the publisher's GIL, and the
-baseline's subscriber ran its callback on a Python thread of its own: both skewed the comparison.)
+topology, so the ratio between them is the bridge's own cost. The publisher is a process of its own
+(a receiver thread beside it would wait for the publisher's GIL) and the baseline's subscriber runs no
+Python thread of its own: either would skew the comparison.
 
-Targets: 1 body p99 within 1.5x of raw zenoh (issue 16); 10 bodies at 360 Hz with no loss, p99 and CPU
-per sample within 2x of raw zenoh's (issue 25), on the binary, closed-form path. The 10-body rows add one
+Targets: 1 body p99 within 1.5x of raw zenoh; 10 bodies at 360 Hz with no loss, p99 and CPU
+per sample within 2x of raw zenoh's, on the binary, closed-form path. The 10-body rows add one
 lever each (the filterpy step as before, the closed-form step, binary poses, two processes, frames of all
 bodies), and frames have a raw-zenoh baseline of their own (one sample per frame, a datagram per body).
 Beside the wall figures, the far end's CPU per delivered sample (all threads, from /proc, counted until it

@@ -20,6 +20,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from firmware_model.wire.ports import ports  # noqa: E402
+from firmware_model.wire.ready import EMULATE_READY  # noqa: E402
+from hil.fly.children import emulator_argv  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 READY_TIMEOUT_S = 60.0  # a cold numba cache compiles the kernel first
@@ -70,7 +72,7 @@ class Emulator:
 
 def start_emulator(instance: int, *args: str, speed: float = 1.0) -> Emulator:
     """Start `python -m hil emulate --instance N --speed S ARGS` and return once it printed its ready line."""
-    cmd = [sys.executable, "-m", "hil", "emulate", "--instance", str(instance), "--speed", str(speed), *args]
+    cmd = emulator_argv(instance=instance, speed=float(speed), extra=args)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     sel = selectors.DefaultSelector()
@@ -80,7 +82,7 @@ def start_emulator(instance: int, *args: str, speed: float = 1.0) -> Emulator:
     while time.monotonic() < deadline:
         if sel.select(timeout=0.2):
             line = proc.stdout.readline()
-            if line.startswith("emulate: ready"):
+            if line.startswith(EMULATE_READY):
                 return Emulator(instance, speed, proc, line.strip(), extra=list(args))
             if not line:
                 break
@@ -140,7 +142,7 @@ def wait_for(conn, predicate, msg_type: str, timeout: float):
 
 
 def set_mode(conn, mode) -> int | None:
-    """Request a px4.FlightMode with MAV_CMD_DO_SET_MODE once; return the ACK result (None: no ACK in 3 s)."""
+    """Request a px4.Px4Mode with MAV_CMD_DO_SET_MODE once; return the ACK result (None: no ACK in 3 s)."""
     main, sub = mode.value
     return command(conn, mavutil.mavlink.MAV_CMD_DO_SET_MODE, mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                    int(main), int(sub))

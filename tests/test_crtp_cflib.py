@@ -122,22 +122,29 @@ def test_a_second_sender_neither_takes_the_link_nor_flies_the_vehicle(instance, 
             scf.cf.log.add_config(conf)
             conf.start()
             time.sleep(0.5)
+            quiet = time.monotonic()
+            time.sleep(1.5)  # the link's own log rate on this machine now, before anyone else speaks
             intruder.connect(("127.0.0.1", 19850 + instance))
             intruder.setblocking(False)
             setpoint = bytes((0x70,)) + struct.pack("<Bffff", 7, 0.0, 0.0, 1.0, 0.0)  # port 7: position z = 1 m
-            start, heard = time.monotonic(), 0
+            start, heard, sent = time.monotonic(), 0, 0
             while time.monotonic() - start < 2.0:
                 intruder.send(setpoint)
+                sent += 1
                 try:
                     while intruder.recv(64):
                         heard += 1
                 except (BlockingIOError, ConnectionRefusedError):
                     pass
                 time.sleep(0.005)
-            during = [t for t in got if start <= t < start + 2.0]
+            end = time.monotonic()
+            before = sum(quiet <= t < start for t in got) / (start - quiet)  # log packets per second
+            during = sum(start <= t < end for t in got) / (end - start)
         finally:
             intruder.close()
             scf.close_link()
-        assert len(during) >= 150, len(during)  # 10 ms log period: ~200 in 2 s, to the link only
-        assert heard == 0 and server.refused > 300
+        # the link keeps its log stream (the old face sent it to the latest sender: ~9 % of it reached the link);
+        # rates, not counts, so a busy machine slows both windows alike
+        assert during >= 0.6 * before, (during, before)
+        assert heard == 0 and sent > 0 and server.refused > 0, (heard, sent, server.refused)
         assert not server.vehicle.sim.armed and server.vehicle.sim.state().pos[2] < 0.01

@@ -17,7 +17,9 @@ from emulate_harness import RCVBUF_BYTES, command, send_setpoint, set_mode, wait
 from pymavlink import mavutil
 
 from firmware_model.wire.ports import ports
-from firmware_model.wire.px4 import FlightMode
+from firmware_model.wire.px4 import Px4Mode
+from firmware_model.wire.ready import GATEWAY_READY
+from hil.fly.children import gateway_argv
 
 pytestmark = pytest.mark.integration
 
@@ -30,12 +32,12 @@ FALL_MPS = 0.5  # touchdown faster than this is a fall (issue 21: 3.9 m/s when S
 def _gateway(instance: int, cache: str, listen: bool = True):
     """Yield (CRTP server, gateway process, pymavlink connection or None) for a gateway in front of the emulator."""
     with crtp_server(instance) as server:
-        gw = subprocess.Popen([sys.executable, "-m", "hil", "gateway", "--crazyflie", ports(instance).crtp_uri,
-                               "--instance", str(instance), "--cache", cache],
+        gw = subprocess.Popen(gateway_argv(crazyflie=ports(instance).crtp_uri, instance=instance,
+                                           extra=["--cache", cache]),
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         conn = None
         try:
-            assert gw.stdout.readline().startswith("gateway: ready")
+            assert gw.stdout.readline().startswith(GATEWAY_READY)
             if not listen:
                 yield server, gw, None
                 return
@@ -162,7 +164,7 @@ def test_a_signal_in_the_middle_of_a_trajectory_lands_without_a_drop(instance, t
         th.start()
         try:
             time.sleep(0.5)
-            assert set_mode(conn, FlightMode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+            assert set_mode(conn, Px4Mode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
             time.sleep(4.0)
             gw.send_signal(signal.SIGTERM)
             speed = _touchdown_speed(v, 15.0)

@@ -19,8 +19,8 @@ regenerate byte for byte on any machine):
 3. Strokes are minimum-jerk (Flash & Hogan 1985: bell-shaped speed, peak
    speed 1.875 A/T, peak acceleration 5.77 A/T^2). Excursions A are 3-19 cm
    and stroke times 0.2-0.6 s; T is lengthened when needed so the peak speed
-   stays <= 0.9 m/s and the peak acceleration <= 30 m/s^2 (the ranges of issue
-   2, which summarizes published infant kicking kinematics: Thelen 1985,
+   stays <= 0.9 m/s and the peak acceleration <= 30 m/s^2 (the ranges of
+   published infant kicking kinematics: Thelen 1985,
    Jensen et al. 1994, Jeng et al. 2002; Trujillo-Priego & Smith 2017 report
    leg-movement durations of 0.23-0.33 s from ankle-worn sensors).
 4. Chattering: bursts of small (1.5-3 mm) 6-10 Hz jitter under a Hann window.
@@ -58,8 +58,8 @@ from trajectories.errors import InputError
 from trajectories.trajectory import Trajectory
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
-MAX_SPEED = 0.9  # m/s, peak ankle speed of infant kicks (issue 2)
-MAX_ACCEL = 30.0  # m/s^2, upper end of infant kick accelerations (issue 2)
+MAX_SPEED = 0.9  # m/s, peak ankle speed of infant kicks (Thelen 1985, Jensen et al. 1994, Jeng et al. 2002)
+MAX_ACCEL = 30.0  # m/s^2, upper end of infant kick accelerations (the same studies)
 DIGITIZATION_SD_PX = 0.4  # px, manual point-clicking error
 GENERATOR_VERSION = "1"
 

@@ -71,7 +71,7 @@ PARAMS_PER_TICK = 4  # PARAM_VALUEs per commander tick while listing (800/s at 2
 _VISION_ESTIMATORS = (M.MAV_ESTIMATOR_TYPE_VISION, M.MAV_ESTIMATOR_TYPE_VIO, M.MAV_ESTIMATOR_TYPE_MOCAP)
 
 
-# Per-axis bounds of a SET_POSITION_TARGET field, far beyond any multirotor (issue 14): a value past them
+# Per-axis bounds of a SET_POSITION_TARGET field, far beyond any multirotor: a value past them
 # is a corrupt or hostile message, not a setpoint; the geofence then judges the positions that remain.
 _SETPOINT_MAX = ((1e4,) * 3, (100.0,) * 3, (1000.0,) * 3)  # m, m/s, m/s^2
 _SETPOINT_FIELDS = ("position", "velocity", "acceleration")
@@ -199,7 +199,7 @@ class MessageHandler:
             if not _as_int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 self.warn("Set mode: only PX4 custom modes are supported")
                 return MAV_RESULT_DENIED, None
-            mode = px4.FlightMode.from_main_sub(_as_int(p[1]), _as_int(p[2]))
+            mode = px4.Px4Mode.from_main_sub(_as_int(p[1]), _as_int(p[2]))
             if mode is None:
                 self.warn(f"Set mode: mode {_as_int(p[1])}/{_as_int(p[2])} not available")
                 return MAV_RESULT_DENIED, None

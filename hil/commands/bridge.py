@@ -21,6 +21,7 @@ import sys
 import threading
 
 from firmware_model.wire.pose import PoseFormat, pose_key
+from firmware_model.wire.ready import BRIDGE_READY
 
 ORDER = 60
 _ENDPOINT = re.compile(r"[a-z]+/\S+:\d+")  # a zenoh locator: protocol/host:port
@@ -154,7 +155,7 @@ def run(args) -> int:
         if source is not None:
             source.start()
         target = f"zenoh {pose_key(body, PoseFormat(args.pose_format))}" if args.publish_only else url
-        sys.stdout.write(f"bridge: ready body {body} -> {target}\n")
+        sys.stdout.write(f"{BRIDGE_READY} body {body} -> {target}\n")
         sys.stdout.flush()
         ready = True
         while not stop.wait(0.5):
@@ -196,7 +197,7 @@ def _run_router(args) -> int:
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        sys.stdout.write(f"bridge: ready zenoh router {session.info.zid()}\n")
+        sys.stdout.write(f"{BRIDGE_READY} zenoh router {session.info.zid()}\n")
         sys.stdout.flush()
         stop.wait()
     finally:
