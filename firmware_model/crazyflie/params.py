@@ -7,9 +7,11 @@ that array.
 Mass: the paper quotes the bare Crazyflie's 27 g; the firmware constant
 CF_MASS (platform_defaults_cf2.h) is 29 g, and a vehicle flown under motion
 capture carries markers (builds weigh 27-34 g, DESIGN.md). The default here is
-the firmware's 29 g: it is what the firmware's controllers assume (gains
-``CF_MEL_MASS``, ``CF_LEE_MASS``), so the emulated vehicle and its controller
-agree, as on a correctly configured real one.
+the firmware's 29 g, what the firmware's controllers assume by default. The
+controllers' model mass is a separate setting, as on the real vehicle: the
+gains ``CF_MEL_MASS`` / ``CF_LEE_MASS`` (firmware ``ctrlMel.mass`` /
+``ctrlLee.mass``, set by GAINS.toml), which a ``[vehicle] mass`` override does
+not change; `hil check` warns when they differ by more than 1 g (hil.batch.mass).
 
 Motors: the firmware compensates the battery before it caps (mixer.py), so a
 motor's ceiling is the VMOTOR2THRUST fit at the battery voltage and the top

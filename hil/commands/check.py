@@ -1,13 +1,22 @@
-"""`hil check TRAJ [--profile LAB.toml] [--json]`: the safety-envelope check before anything flies.
+"""`hil check TRAJ [--profile LAB.toml] [--controller C] [--gains GAINS.toml] [--json]`: the pre-flight check.
 
 Exit 0 when the trajectory may fly (warnings allowed), 3 when the safety
 check refuses it (each violation named with time, value and limit), 2 for a
 malformed trajectory or profile.
+
+Besides the envelope (safety.envelope), the vehicle's mass is compared with
+each controller's model mass (`hil.batch.mass`): a difference over 1 g is a
+warning line on stderr, priced by flying the trial both ways in-process (not
+when the check refuses it), and the JSON field ``mass``; never an exit code.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
+
+from firmware_model.options import Controller
+from trajectories.errors import values
 
 ORDER = 20
 
@@ -23,11 +32,18 @@ def register(sub: argparse._SubParsersAction) -> None:
             "limits, how far the guard's shaping moves the setpoints, the tilt and thrust the vehicle "
             "would need, frame rate and duration. Exit 0: may fly (warnings are tracking consequences); "
             "exit 3: refused (leaves the fence minus the margin, or shaping moves a setpoint more than "
-            "limits.max_deviation); exit 2: malformed trajectory or profile."
+            "limits.max_deviation); exit 2: malformed trajectory or profile. A vehicle mass ([vehicle] mass) more than "
+            "1 g from a controller's model mass (ctrlMel.mass, ctrlLee.mass) is a warning on stderr, costed by "
+            "simulating the trial with both."
         ),
     )
     p.add_argument("traj", metavar="TRAJ", help="bundled trial id (e.g. S2-T4) or a trajectory CSV file")
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile (default: built-in defaults)")
+    p.add_argument("--controller", choices=values(Controller), metavar="CONTROLLER", default=None,
+                   help="compare the vehicle's mass with this controller's model mass only (default: every "
+                        "controller; pid has none)")
+    p.add_argument("--gains", metavar="GAINS.toml", default=None,
+                   help="controller gains by the firmware's parameter names (ctrlMel.mass, ctrlLee.mass)")
     p.add_argument("--json", action="store_true", help="print a machine-readable report instead of the table")
     p.set_defaults(func=run)
 
@@ -49,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
     """Run the check; print the table (or JSON); return 0, or raise SafetyRefusal (exit 3)."""
     import json
 
+    from hil.batch.mass import mass_check
+    from hil.inputs.gains import load_gains
     from safety.envelope import check
     from safety.profile import load_profile
     from trajectories import load_trajectory
@@ -56,12 +74,20 @@ def run(args: argparse.Namespace) -> int:
 
     profile = load_profile(args.profile)
     vehicle = vehicle_envelope(profile)
+    gains = load_gains(args.gains)
     traj = load_trajectory(args.traj)
     report = check(traj, profile, vehicle)
+    masses = [mass_check(traj, profile, c, gains.model_gains(c) if gains else {},
+                         gains_source=gains.source if gains else None, simulate=not report.violations)
+              for c in ([args.controller] if args.controller else values(Controller))]
     if args.json:
-        print(json.dumps(report.as_dict(), indent=2))
+        print(json.dumps(report.as_dict() | {"mass": [m.as_dict() for m in masses]}, indent=2))
     else:
         print(report.format())
+    sys.stdout.flush()
+    for m in masses:
+        if m.differs:
+            print(m.warning(traj.id), file=sys.stderr)
     if report.violations:
         raise SafetyRefusal(report.refusal_summary())
     return 0

@@ -31,7 +31,7 @@ USES_FEEDFORWARD = True
 _SRC = "controller_lee.c g_self"
 
 GAINS: tuple[Gain, ...] = (
-    Gain("CF_LEE_MASS", 0.029, "kg", "platform_defaults_cf2.h CF_MASS (controller's model mass)"),
+    Gain("CF_LEE_MASS", 0.029, "kg", f"{_SRC} .mass = CF_MASS (platform_defaults_cf2.h; not [vehicle] mass)"),
     Gain("CF_LEE_KP_XY", 7.0, "1/s^2", f"{_SRC} .Kpos_P"),
     Gain("CF_LEE_KP_Z", 7.0, "1/s^2", f"{_SRC} .Kpos_P"),
     Gain("CF_LEE_KD_XY", 4.0, "1/s", f"{_SRC} .Kpos_D"),

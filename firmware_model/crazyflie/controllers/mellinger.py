@@ -34,7 +34,7 @@ USES_FEEDFORWARD = True
 _SRC = "controller_mellinger.c g_self"
 
 GAINS: tuple[Gain, ...] = (
-    Gain("CF_MEL_MASS", 0.029, "kg", "platform_defaults_cf2.h CF_MASS (controller's model mass)"),
+    Gain("CF_MEL_MASS", 0.029, "kg", f"{_SRC} .mass = CF_MASS (platform_defaults_cf2.h; not [vehicle] mass)"),
     Gain("CF_MEL_MTHRUST", 132000.0, "PWM/N", f"{_SRC} .massThrust"),
     Gain("CF_MEL_KP_XY", 0.4, "N/m", f"{_SRC} .kp_xy"),
     Gain("CF_MEL_KD_XY", 0.2, "N s/m", f"{_SRC} .kd_xy"),
