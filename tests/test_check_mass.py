@@ -42,14 +42,14 @@ def test_heavier_vehicle_than_mellingers_mass_warns_with_both_mses(tmp_path, cap
     rc, out, err = run(capsys, traj, "--profile", heavy, "--controller", "mellinger", "--json")
     assert rc == 0
     (m,) = json.loads(out)["mass"]
-    assert m["warning"] is True and m["parameter"] == "ctrlMel.mass" and m["configured"] == "default (CF_MASS)"
+    assert m["warning"] is True and m["parameter"] == "ctrlMel.mass" and m["configured"] == "default CF_MASS"
     assert m["vehicle_kg"] == pytest.approx(0.032) and m["controller_kg"] == pytest.approx(0.029)
     for axis in ("x", "z"):
         assert m["mse_configured"][axis] > 0.0 and m["mse_matched"][axis] > 0.0
         assert m["ratio"][axis] == pytest.approx(m["mse_configured"][axis] / m["mse_matched"][axis])
     assert m["ratio"]["z"] > 1.5  # the 3 g the controller does not know about sag the vehicle in z
     (line,) = err.strip().splitlines()
-    assert line.startswith("warning: [vehicle] mass 32.0 g but mellinger's ctrlMel.mass is 29.0 g (default (CF_MASS))")
+    assert line.startswith("warning: [vehicle] mass 32.0 g but mellinger's ctrlMel.mass is 29.0 g (default CF_MASS)")
     assert f"z MSE {m['ratio']['z']:.2f}x ({m['mse_configured']['z'] * 1e3:.4f} vs " in line
     assert f"x MSE {m['ratio']['x']:.2f}x" in line and "set ctrlMel.mass = 0.032" in line
 

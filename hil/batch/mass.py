@@ -46,7 +46,7 @@ class MassCheck:
     vehicle_kg: float  # kg, [vehicle] mass
     parameter: str | None  # the firmware parameter (ctrlMel.mass); None: the controller has none (pid)
     controller_kg: float | None  # kg, the parameter's value as configured
-    configured: str  # where controller_kg came from: the gains file, or "default (CF_MASS)"
+    configured: str  # where controller_kg came from: the gains file, or "default CF_MASS"
     mse_configured: Mapping[str, float] | None = None  # m^2 per axis, controller mass as configured
     mse_matched: Mapping[str, float] | None = None  # m^2 per axis, controller mass = vehicle mass
 
@@ -109,7 +109,7 @@ def mass_check(traj: Any, profile: LabProfile, controller: str, gains: Mapping[s
     if gain is None:
         return MassCheck(controller, vehicle_kg, None, None, "")
     default = next(g.default for g in CONTROLLERS[controller].gains if g.name == gain)
-    configured = f"from {gains_source}" if gain in gains else "default (CF_MASS)"
+    configured = f"from {gains_source}" if gain in gains else "default CF_MASS"
     check = MassCheck(controller, vehicle_kg, parameter_name(controller, gain), float(gains.get(gain, default)),
                       configured)
     if not check.differs or not simulate:
