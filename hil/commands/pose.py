@@ -1,0 +1,93 @@
+"""`hil pose replay TRAJ`: publish a trial on the pose stream (docs/CONTRACT.md, "Pose stream") as a camera would."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+ORDER = 74
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the `pose` subcommand and its sources."""
+    p = sub.add_parser("pose", help="pose stream sources for `hil live` (a replayed trial)",
+                       description="Publish a pose stream on zenoh: pose/<subject>/<keypoint> and pose/<subject>/info.")
+    sources = p.add_subparsers(dest="source", metavar="SOURCE", parser_class=type(p))
+    sources.required = True
+    r = sources.add_parser(
+        "replay", help="publish a trial as a camera would",
+        description=("Publish TRAJ frame by frame in real time, as a camera and pose estimator would: at FPS, each "
+                     "frame LATENCY after its capture (with JITTER), some dropped, some of low confidence, some "
+                     "jumping (outliers); all seeded. Ends with an info record of state \"end\". Exit 0 done, "
+                     "1 interrupted or no subscriber in time, 2 bad input."))
+    r.add_argument("traj", metavar="TRAJ", help="bundled trial id (e.g. S2-T4) or a trajectory CSV file")
+    r.add_argument("--key", default="pose/infant1/ankle_left", metavar="pose/SUBJECT/KEYPOINT",
+                   help="the sample key (default pose/infant1/ankle_left)")
+    r.add_argument("--fps", type=float, default=None, help="camera frame rate (default: the trial's)")
+    r.add_argument("--latency-ms", type=float, default=30.0, help="mean capture-to-publish latency (default 30)")
+    r.add_argument("--jitter-ms", type=float, default=3.0, help="standard deviation of the latency (default 3)")
+    r.add_argument("--drop", type=float, default=0.0, help="probability a frame is dropped")
+    r.add_argument("--low-confidence", type=float, default=0.0, help="probability a frame has a low confidence")
+    r.add_argument("--outliers", type=float, default=0.0, help="probability a frame's position jumps")
+    r.add_argument("--outlier-m", type=float, default=0.15, help="size of an outlier jump, m (default 0.15)")
+    r.add_argument("--dropout", default=None, metavar="START:DURATION", help="publish nothing in this span (s)")
+    r.add_argument("--repeat", type=int, default=1, help="play the trial N times back to back (default 1)")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--wait-subscriber", type=float, default=0.0, metavar="S",
+                   help="wait up to S seconds for a subscriber before the first frame (default: start at once)")
+    r.add_argument("--truth", default=None, metavar="FILE.csv",
+                   help="write every frame (published or not) with its true position and kind")
+    r.add_argument("--instance", type=int, default=0, metavar="N",
+                   help="listen on tcp/127.0.0.1:17300+N (without --zenoh-config; default 0)")
+    r.add_argument("--zenoh-config", default=None, metavar="FILE", help="zenoh JSON5 config of the source's session")
+    r.set_defaults(func=run_replay)
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    """Run `hil pose replay`; return the exit code."""
+    import time
+
+    from hil.live.replay_source import (
+        ReplayOptions,
+        parse_span,
+        plan_frames,
+        publish_plan,
+        wait_for_subscriber,
+        write_truth,
+    )
+    from hil.live.stream import open_pose_session, parse_key
+    from trajectories import load_trajectory
+    from trajectories.errors import FlightAborted
+
+    subject, keypoint = parse_key(args.key, "--key")
+    opts = ReplayOptions(fps=args.fps, latency_s=args.latency_ms / 1000.0, jitter_s=args.jitter_ms / 1000.0,
+                         drop=args.drop, low_confidence=args.low_confidence, outliers=args.outliers,
+                         outlier_m=args.outlier_m, repeat=args.repeat, seed=args.seed,
+                         dropout=None if args.dropout is None else parse_span(args.dropout, "--dropout"))
+    traj = load_trajectory(args.traj)
+    plan = plan_frames(traj, opts)
+    stopped: list[str] = []
+    old = {s: signal.signal(s, lambda n, f: stopped.append(signal.Signals(n).name))
+           for s in (signal.SIGINT, signal.SIGTERM)}
+    session = open_pose_session("source", args.instance, args.zenoh_config)
+    try:
+        print(f"pose: ready, {args.key} from {traj.id} at {plan.fps:g} fps ({plan.n} frames)", file=sys.stderr,
+              flush=True)
+        if args.wait_subscriber > 0 and not wait_for_subscriber(session, subject, keypoint, args.wait_subscriber,
+                                                                lambda: bool(stopped)):
+            raise FlightAborted(f"--wait-subscriber: nobody subscribed to {args.key} within {args.wait_subscriber:g} s")
+        t0 = time.monotonic()
+        if args.truth:
+            write_truth(args.truth, plan, t0)
+        counts = publish_plan(session, subject, keypoint, plan, f"hil pose replay {traj.id}", t0=t0,
+                              stop=lambda: bool(stopped))
+    finally:
+        session.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    print(f"pose: published {counts.published} frames, dropped {counts.dropped}, "
+          f"latest {counts.late_ms_max:.1f} ms behind plan", file=sys.stderr, flush=True)
+    if stopped:
+        raise FlightAborted(f"interrupted by {stopped[0]}")
+    return 0

@@ -1,0 +1,59 @@
+"""What the robot does with the ankle: the rules of a live session (``--rule``).
+
+A rule turns the pipeline's output into the lab point the guard gets:
+
+- ``mirror``: the robot follows the ankle (the paper's mapping, causal): the
+  predicted ankle placed in the lab.
+- ``reward``: the robot hovers at the origin and answers each detected kick
+  with a bob (`hil.live.reward`), as the mobile answers the infant's kicks in
+  the mobile paradigm; ``none``: it hovers (a baseline or extinction phase).
+
+``target(now, predicted, filtered, estimate)`` returns the lab point (m) for a
+sample (``estimate`` None when the session holds between samples);
+``tick(now)`` is called every turn of the loop; ``moves_alone`` says the rule
+moves the robot between samples too (a bob in progress).
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import Any
+
+Vec3 = tuple[float, float, float]
+
+
+class RuleName(enum.StrEnum):
+    """``--rule`` and a protocol phase's ``rule``."""
+
+    MIRROR = "mirror"
+    REWARD = "reward"
+    NONE = "none"
+
+
+class Mirror:
+    """Follow the ankle: the predicted ankle, placed."""
+
+    moves_alone = False
+
+    def target(self, now: float, predicted: Vec3, filtered: Vec3, estimate: Any) -> Vec3:
+        """Return the placed prediction."""
+        return predicted
+
+    def tick(self, now: float) -> None:
+        """Nothing happens between samples."""
+
+
+class Hover:
+    """Hold the origin whatever the ankle does."""
+
+    moves_alone = False
+
+    def __init__(self, origin: Vec3) -> None:
+        self.origin = origin
+
+    def target(self, now: float, predicted: Vec3, filtered: Vec3, estimate: Any) -> Vec3:
+        """Return the origin."""
+        return self.origin
+
+    def tick(self, now: float) -> None:
+        """Nothing happens between samples."""

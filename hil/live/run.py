@@ -1,0 +1,195 @@
+"""One `hil live` run: validate, open the pose stream and the link, start the vehicle, fly live, write the run dir.
+
+The order is `hil fly`'s (hil.fly.flight): everything a user can get wrong
+first, the link open before the emulator starts, children always stopped,
+the run directory always written. The live-only parts: the pose feed (zenoh,
+`hil.live.feed`), the vehicle's identified delay for the prediction
+(`hil.replay.tracking.emulator_model`, or ``--vehicle-delay``), and the
+live outputs (latency.csv; metrics.json ``live``).
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from firmware_model.options import Controller
+from hil.fly.flight import FlyOptions, FlyResult, _alive_check, _open_link, _Signals, _start_children, summary_table
+from hil.live.feed import PoseFeed
+from hil.live.pipeline import AnkleFilter, FilterParams
+from hil.live.record import FlightRows, LatencyLog
+from hil.live.rules import Hover, Mirror, RuleName
+from hil.live.session import LiveSession, LiveTiming
+from hil.live.stream import open_pose_session, parse_key
+from hil.replay.plan import Plan
+from safety.geofence import Geofence
+from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
+from trajectories.files import prepare_output_dir
+
+LIVE_FPS = 30.0  # Hz, the hold rate before the source's info says its fps
+
+
+@dataclass(frozen=True)
+class LiveOptions:
+    """The `hil live` command line, validated."""
+
+    vehicle: str
+    pose: str  # pose/<subject>/<keypoint>
+    rule: RuleName = RuleName.MIRROR
+    controller: Controller = Controller.PID
+    profile: str | None = None
+    predict: bool = True
+    vehicle_delay_s: float | None = None  # s, None: identified from the emulator for the controller
+    duration_s: float | None = None
+    pose_timeout_s: float = 1.0
+    hover_s: float = 2.0
+    instance: int = 0
+    zenoh_config: str | None = None
+    out: str | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "rule", parse_choice(RuleName, self.rule, "--rule", "rule"))
+        object.__setattr__(self, "controller", parse_choice(Controller, self.controller, "--controller", "controller"))
+        parse_key(self.pose)
+        for option, v, lo, hi in (("--vehicle-delay", self.vehicle_delay_s, 0.0, 5.0),
+                                  ("--duration", self.duration_s, 0.1, 86400.0),
+                                  ("--pose-timeout", self.pose_timeout_s, 0.05, 60.0),
+                                  ("--hover", self.hover_s, 0.0, 60.0)):
+            if v is not None and not (math.isfinite(v) and lo <= v <= hi):
+                raise InputError(f"{option} {v:g}: must be within {lo:g}..{hi:g}")
+
+    def fly_options(self) -> FlyOptions:
+        """Return the FlyOptions that start and reach the same vehicle (`hil fly`'s children and link)."""
+        return FlyOptions(traj="-", vehicle=self.vehicle, controller=self.controller, profile=self.profile,
+                          instance=self.instance, out=self.out)
+
+
+def _delay(opts: LiveOptions, profile: Any) -> tuple[float, float]:
+    """Return the vehicle's delay per axis (x, z) the prediction covers."""
+    if not opts.predict:
+        return (0.0, 0.0)
+    if opts.vehicle_delay_s is not None:
+        return (opts.vehicle_delay_s, opts.vehicle_delay_s)
+    from hil.replay.tracking import emulator_model
+
+    model = emulator_model(profile, str(opts.controller), LIVE_FPS)
+    return (max(float(model.delay_s["x"]), 0.0), max(float(model.delay_s["z"]), 0.0))
+
+
+def _rule(opts: LiveOptions, origin: tuple[float, float, float]) -> Any:
+    if opts.rule is RuleName.MIRROR:
+        return Mirror()
+    if opts.rule is RuleName.NONE:
+        return Hover(origin)
+    raise InputError(f"--rule {opts.rule}: not available in this build (have: mirror, none)")
+
+
+def _origin(profile: Any) -> tuple[float, float, float]:
+    """Return the placement origin; SafetyRefusal (exit 3) when it is outside the fence's inner box."""
+    o = tuple(float(v) for v in profile.placement.origin)
+    if not Geofence.inner(profile).contains(o):
+        raise SafetyRefusal(f"[placement] origin {list(o)} is outside the fence minus its margin "
+                            "(nothing was started or armed)")
+    return o
+
+
+def _plan(origin: tuple[float, float, float]) -> Plan:
+    """Return the stand-in Plan the fly session takes off to and settles on: the origin."""
+    pos = np.array([origin, origin], dtype=float)
+    return Plan(t=np.array([0.0, 1.0 / LIVE_FPS]), pos=pos, vel=None, acc=None, ref=pos, fps=LIVE_FPS)
+
+
+def live(opts: LiveOptions, log=print) -> FlyResult:
+    """Run one live session end to end; return its result."""
+    from hil.fly.telemetry import TelemetryWriter
+    from hil.rundir.directory import RunWriter
+    from hil.session.landing import Interrupts
+    from hil.session.outcome import Outcome, Timeouts
+    from hil.session.scheduler import SessionClock
+    from safety.profile import load_profile
+
+    fopts = opts.fly_options()
+    from hil.fly.flight import validate
+
+    validate(fopts)
+    profile = load_profile(opts.profile)
+    origin = _origin(profile)
+    rule = _rule(opts, origin)
+    delay = _delay(opts, profile)
+    subject, keypoint = parse_key(opts.pose)
+    out = Path(opts.out or f"runs/live-{subject}-{opts.rule}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}")
+    created = not out.exists()
+    prepare_output_dir(out, "--out")
+    zsession = open_pose_session("live", opts.instance, opts.zenoh_config)
+    feed = PoseFeed(zsession, subject, keypoint)
+    client = _open_link(fopts, out, created, None)
+    writer = RunWriter(out, trajectory=f"{subject}/{keypoint}", controller=str(opts.controller), mode="position",
+                       vehicle="emulated" if fopts.emulated else opts.vehicle)
+    latency = LatencyLog(out)
+    interrupts = Interrupts()
+    children: list = []
+    session = telemetry = None
+    outcome = Outcome()
+    with _Signals(interrupts):
+        try:
+            telemetry = TelemetryWriter(out / "telemetry.csv", time.monotonic())
+            _start_children(fopts, profile, {}, out, children, log, lambda: interrupts.count > 0)
+            session = LiveSession(
+                client, SessionClock(1.0), _plan(origin), profile, writer=writer, interrupts=interrupts,
+                telemetry=telemetry, vehicle_alive=_alive_check(children[:1]), log=log,
+                timeouts=Timeouts(settle_max_s=10.0, settle_tol_m=0.01),
+                feed=feed, ankle=AnkleFilter(FilterParams()), rule=rule,
+                timing=LiveTiming(delay_s=delay, predict=opts.predict, duration_s=opts.duration_s,
+                                  pose_timeout_s=opts.pose_timeout_s, hover_s=opts.hover_s),
+                rows=FlightRows(writer), latency=latency)
+            outcome = session.run()
+        except FlightAborted as exc:
+            outcome = Outcome(reason=str(exc))
+        except InputError:
+            writer.close()
+            if created:
+                shutil.rmtree(out, ignore_errors=True)
+            raise
+        finally:
+            client.close()
+            feed.close()
+            zsession.close()
+            latency.close()
+            if telemetry is not None:
+                telemetry.close()
+            for ch in reversed(children):
+                ch.stop()
+    metrics = writer.finish(_extra(opts, session, outcome, feed, latency, delay, profile))
+    return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary_table(metrics, outcome, out))
+
+
+def _extra(opts: LiveOptions, session: Any, outcome: Any, feed: PoseFeed, latency: LatencyLog,
+           delay: tuple[float, float], profile: Any) -> dict[str, Any]:
+    from hil.rundir.directory import fence_record
+
+    stats = session.guard.stats if session is not None else None
+    info = feed.info
+    return {
+        "setpoint_rate_hz": outcome.setpoint_rate_hz,
+        "safety": {"clamped": int(stats.clamped) if stats else 0, "breaches": int(stats.breaches) if stats else 0,
+                   "failsafe": outcome.failsafe},
+        "fence": fence_record(profile),
+        "fly": {"result": "completed" if outcome.completed else ("aborted" if outcome.armed else "not started"),
+                "reason": outcome.reason, "phase": outcome.phase, "landed": outcome.landed,
+                "setpoints_sent": outcome.sent, "triggers": outcome.triggers},
+        "live": {
+            "pose": opts.pose, "rule": str(opts.rule), "predict": opts.predict,
+            "vehicle_delay_s": {"x": round(delay[0], 4), "z": round(delay[1], 4)},
+            "source": None if info is None else {"fps": info.fps, "source": info.source, "clock": str(info.clock)},
+            "samples": dict(session.counts) if session is not None else {},
+            "bad_payloads": feed.bad, "first_bad_payload": feed.first_error,
+            "ended_by": session.ended_by if session is not None else None,
+            "latency": latency.summary(),
+        },
+    }
