@@ -165,11 +165,11 @@ def publish_plan(session, subject: str, keypoint: str, plan: FramePlan, source: 
     for k in range(plan.n):
         if stop():
             break
+        due = t0 + float(plan.publish[k])
+        _sleep_until(due, clock)  # a dropped frame takes its time too: the camera keeps its rate
         if plan.kind[k] is FrameKind.DROPPED:
             counts.dropped += 1
             continue
-        due = t0 + float(plan.publish[k])
-        _sleep_until(due, clock)
         counts.late_ms_max = max(counts.late_ms_max, (clock() - due) * 1000.0)
         pub.put(PoseSample(t=t0 + float(plan.t[k]), frame=int(plan.frame[k]), x=float(plan.x[k]),
                            y=float(plan.z[k]), confidence=float(plan.confidence[k])).encode())

@@ -1,0 +1,94 @@
+"""The live pipeline without a vehicle: the pose stream contract, the replayed camera, the gates, the prediction."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hil.live.pipeline import AnkleFilter, FilterParams, Placement
+from hil.live.replay_source import FrameKind, ReplayOptions, plan_frames
+from hil.live.stream import PoseInfo, PoseSample, decode_info, decode_sample, parse_key
+from trajectories import load_trajectory
+from trajectories.dataset import bundled_ids
+from trajectories.errors import InputError
+
+pytestmark = [pytest.mark.unit]
+
+
+def test_sample_round_trips_and_pixels_convert_with_the_calibration():
+    s = PoseSample(t=1.5, frame=45, x=320.0, y=100.0, confidence=0.9)
+    assert decode_sample(s.encode(), "pose/a/b") == s
+    info = decode_info(PoseInfo(fps=30.0, source="dlc", units="px", m_per_px=0.002).encode(), "pose/a/info")
+    assert info.metres(s) == pytest.approx((0.64, -0.2))  # image y points down, the camera plane's up
+
+
+@pytest.mark.parametrize("payload, field", [(b'{"t":1,"frame":0,"x":0,"y":0}', "confidence"),
+                                            (b'{"t":1,"frame":-1,"x":0,"y":0,"confidence":1}', "frame"),
+                                            (b'{"t":1,"frame":0,"x":0,"y":0,"confidence":2}', "confidence"),
+                                            (b'{"t":1,"frame":0,"x":0,"y":0,"confidence":1,"z":0}', "'z'"),
+                                            (b"not json", "not JSON")])
+def test_malformed_samples_are_refused_naming_the_field(payload, field):
+    with pytest.raises(InputError, match=field):
+        decode_sample(payload, "pose/a/b")
+
+
+def test_pose_key_must_be_pose_subject_keypoint():
+    assert parse_key("pose/infant1/ankle_left") == ("infant1", "ankle_left")
+    for bad in ("mocap/infant1/ankle", "pose/infant1", "pose/in*/ankle", "pose/infant1/info"):
+        with pytest.raises(InputError):
+            parse_key(bad)
+
+
+def test_replay_plan_is_seeded_and_injects_each_fault():
+    traj = load_trajectory("S3-T3")
+    opts = ReplayOptions(drop=0.1, low_confidence=0.1, outliers=0.1, seed=4, dropout=(2.0, 1.0))
+    a, b = plan_frames(traj, opts), plan_frames(traj, opts)
+    assert a.kind == b.kind and np.array_equal(a.x, b.x)
+    kinds = {k: a.kind.count(k) for k in FrameKind}
+    assert all(kinds[k] > 5 for k in FrameKind)
+    in_dropout = (a.t >= 2.0) & (a.t < 3.0)
+    assert all(a.kind[i] is FrameKind.DROPPED for i in np.flatnonzero(in_dropout))
+    assert np.all(np.diff(a.publish) >= 0.0) and np.all(a.publish >= a.t)  # never early, never reordered
+    out = [i for i, k in enumerate(a.kind) if k is FrameKind.OUTLIER]
+    assert np.allclose(np.hypot(a.x[out] - a.true_x[out], a.z[out] - a.true_z[out]), opts.outlier_m)
+
+
+def test_gates_reject_low_confidence_and_outliers_and_reacquire_a_real_move():
+    f = AnkleFilter(FilterParams(min_confidence=0.5, jump_m=0.05, reacquire_after=3))
+    for k in range(10):
+        assert f.step(k / 30, (0.0, 0.0), 0.9, (0.0, 0.0)).accepted
+    assert f.step(10 / 30, (0.0, 0.0), 0.2, (0.0, 0.0)).reason == "confidence"
+    assert f.step(11 / 30, (0.3, 0.0), 0.9, (0.0, 0.0)).reason == "jump"
+    assert f.step(12 / 30, (0.0, 0.001), 0.9, (0.0, 0.0)).accepted  # the outlier did not move the track
+    assert f.step(13 / 30, (0.3, 0.0), 0.9, (0.0, 0.0)).reason == "jump"
+    assert f.step(14 / 30, (0.3, 0.0), 0.9, (0.0, 0.0)).reason == "jump"
+    e = f.step(15 / 30, (0.3, 0.0), 0.9, (0.0, 0.0))
+    assert e.accepted and e.reacquired and e.filtered == pytest.approx((0.3, 0.0))
+
+
+def _prediction_error(tid: str, horizon: float, predict: bool) -> float:
+    tr = load_trajectory(tid)
+    f = AnkleFilter()
+    err = []
+    for k in range(tr.n):
+        e = f.step(float(tr.t[k]), (float(tr.x[k]), float(tr.z[k])), 1.0, (horizon, horizon))
+        t_ahead = float(tr.t[k]) + horizon
+        if t_ahead > tr.t[-1]:
+            break
+        p = e.predicted if predict else e.measured
+        err.append((p[0] - np.interp(t_ahead, tr.t, tr.x)) ** 2 + (p[1] - np.interp(t_ahead, tr.t, tr.z)) ** 2)
+    return float(np.mean(err))
+
+
+def test_prediction_lowers_the_error_of_following_the_ankle_late():
+    # what a vehicle 0.13 s late behind a 0.03 s camera makes of the ankle, with and without prediction
+    ratios = [_prediction_error(t, 0.16, False) / _prediction_error(t, 0.16, True) for t in bundled_ids()]
+    assert math.exp(np.mean(np.log(ratios))) > 1.25
+
+
+def test_placement_lands_the_first_sample_on_the_origin():
+    p = Placement(origin=(0.0, 0.5, 1.0), scale=2.0, first=(0.1, 0.2))
+    assert p.lab((0.1, 0.2)) == (0.0, 0.5, 1.0)
+    assert p.lab((0.15, 0.1)) == pytest.approx((0.1, 0.5, 0.8))

@@ -1,0 +1,67 @@
+"""`hil live` on the emulated vehicle, fed by `hil pose replay` over real zenoh on loopback (real time, few).
+
+The source waits for the session's subscriber (the vehicle is then in the air), so each test is one trial's
+length of live flight after a takeoff. Assertions are about what a user sees (exit code, the run directory,
+the outliers rejected, the landing), never about timing tighter than a loaded shared machine keeps.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+from fly_support import Running, flight_rows, hil, metrics
+
+from hil.live.record import LATENCY_COLUMNS
+
+pytestmark = [pytest.mark.integration, pytest.mark.e2e, pytest.mark.flight]
+KEY = "pose/infant1/ankle_left"
+
+
+def _source(instance: int, *extra: str) -> Running:
+    return Running(hil("pose", "replay", "S3-T3", "--key", KEY, "--instance", str(instance),
+                       "--wait-subscriber", "180", *extra))
+
+
+def _live(out: Path, instance: int, *extra: str) -> Running:
+    return Running(hil("live", "--vehicle", "emulated", "--pose", KEY, "--instance", str(instance),
+                       "--controller", "mellinger", "--vehicle-delay", "0.13", "--out", str(out), *extra))
+
+
+def test_live_mirror_follows_a_replayed_camera_and_rejects_its_faults(tmp_path, instance):
+    out = tmp_path / "run"
+    with _source(instance, "--drop", "0.05", "--low-confidence", "0.05", "--outliers", "0.05",
+                 "--outlier-m", "0.2", "--seed", "3") as src, _live(out, instance) as run:
+        code, stdout, stderr = run.finish(240)
+        src_code, _, src_err = src.finish(30)
+    assert code == 0, stderr
+    assert src_code == 0, src_err
+    m = metrics(out)
+    live = m["live"]
+    assert live["ended_by"] == "the source ended the stream"
+    counts = live["samples"]
+    assert counts["confidence"] > 0 and counts["jump"] > 0  # the injected faults never reached the guard
+    assert counts["accepted"] + counts["confidence"] + counts["jump"] == counts["received"]
+    assert m["fly"]["landed"] and m["safety"]["breaches"] == 0
+    rows = flight_rows(out)
+    assert len(rows) > 0.8 * counts["accepted"]
+    # the vehicle followed the ankle: placed in the lab it moves, and the vehicle stays near it
+    assert m["mse"]["x"] is not None and m["mse"]["x"] < 2e-3 and m["mse"]["z"] < 2e-3
+    with open(out / "latency.csv") as fh:
+        lat = list(csv.DictReader(fh))
+    assert tuple(lat[0]) == LATENCY_COLUMNS and len(lat) == counts["received"]
+    assert live["latency"]["pose_to_setpoint_us"]["p50"] < 20000  # a sample is flown as it arrives
+
+
+def test_live_hovers_then_lands_when_the_pose_is_lost(tmp_path, instance):
+    out = tmp_path / "run"
+    with _source(instance, "--dropout", "3:30") as src, _live(out, instance, "--pose-timeout", "0.5",
+                                                               "--hover", "1") as run:
+        code, _, stderr = run.finish(240)
+        src.finish(60)
+    assert code == 1, stderr
+    assert "pose lost" in stderr.splitlines()[-1]
+    m = metrics(out)
+    assert m["safety"]["failsafe"]["kind"] == "pose"
+    assert m["fly"]["landed"]
