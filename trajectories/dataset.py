@@ -166,8 +166,13 @@ def _stroke_time(rng: _Rng, amp: float, lo: float, hi: float) -> float:
     return max(t, 1.875 * amp / MAX_SPEED, math.sqrt(5.7735 * amp / MAX_ACCEL))
 
 
-def _knots(tr: Trial, rng: _Rng) -> tuple[list[float], list[tuple[float, float]], list[tuple[float, float, float, float]]]:
-    """Return knot times (s), knot positions (m) and chattering bursts (t0, dur, amp, hz) covering the trial."""
+def _knots(tr: Trial, rng: _Rng) -> tuple[list[float], list[tuple[float, float]], list[tuple[float, float, float, float]],
+                                         list[tuple[float, float, float]]]:
+    """Return knot times (s), knot positions (m), chattering bursts (t0, dur, amp, hz) and kicks covering the trial.
+
+    A kick is each stroke away from the held posture (the flexion of a flexion/extension cycle, or the
+    extension of a held flexion): (onset s, peak s, excursion m), the stroke's start and end knots.
+    """
     st = tr.style
     rest_depth = {"extension": 0.0, "mid": 0.05, "flexion": 0.10}[st.rest]
     sign = -1.0 if st.rest == "flexion" else 1.0  # a held flexion kicks by extending
@@ -182,16 +187,19 @@ def _knots(tr: Trial, rng: _Rng) -> tuple[list[float], list[tuple[float, float]]
     times = [0.0]
     pts = [along(rest_depth, angle0)]
     bursts: list[tuple[float, float, float, float]] = []
+    kicks: list[tuple[float, float, float]] = []
     end = tr.duration_s + 1.0
 
     def go(dt: float, p: tuple[float, float]) -> None:
         times.append(times[-1] + dt)
         pts.append(p)
 
-    def stroke(p: tuple[float, float]) -> None:
+    def stroke(p: tuple[float, float], kick: bool = False) -> None:
         # the time follows the distance really travelled (the held posture wanders)
         dist = math.hypot(p[0] - pts[-1][0], p[1] - pts[-1][1])
         go(_stroke_time(rng, dist, *st.stroke), p)
+        if kick:
+            kicks.append((times[-2], times[-1], dist))
 
     while times[-1] < end:
         kind = rng.choice(st.share)
@@ -201,11 +209,11 @@ def _knots(tr: Trial, rng: _Rng) -> tuple[list[float], list[tuple[float, float]]
             amp0 = rng.uniform(*st.amp)
             for _ in range(rng.integer(*st.cycles)):
                 amp = min(max(amp0 * (1.0 + 0.15 * rng.gauss()), st.amp[0]), st.amp[1])
-                stroke(along(rest_depth + sign * amp, angle + 4.0 * rng.gauss()))
+                stroke(along(rest_depth + sign * amp, angle + 4.0 * rng.gauss()), kick=True)
                 stroke(home)
         elif kind == 1:  # aperiodic kick: flex, a short hold, extend
             amp = rng.uniform(*st.amp)
-            stroke(along(rest_depth + sign * amp, angle))
+            stroke(along(rest_depth + sign * amp, angle), kick=True)
             go(rng.uniform(0.04, 0.15), pts[-1])
             stroke(home)
         else:  # pause: a slow drift of the held posture, maybe chattering
@@ -215,7 +223,7 @@ def _knots(tr: Trial, rng: _Rng) -> tuple[list[float], list[tuple[float, float]]
                 bdur = min(dur, rng.uniform(0.5, 1.5))
                 bursts.append((times[-1] + rng.uniform(0.0, dur - bdur), bdur, st.chatter_m * rng.uniform(0.75, 1.0), rng.uniform(6.0, 10.0)))
             go(dur, drift)
-    return times, pts, bursts
+    return times, pts, bursts, kicks
 
 
 def _min_jerk(times: list[float], pts: list[tuple[float, float]], t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -235,7 +243,7 @@ def generate(trial_id: str) -> Trajectory:
     tr = trial(trial_id)
     st = tr.style
     rng = _Rng(st.seed)
-    times, pts, bursts = _knots(tr, rng)
+    times, pts, bursts, _ = _knots(tr, rng)
     k = np.arange(tr.samples, dtype=np.float64)
     t = k / tr.fps
     x, z = _min_jerk(times, pts, t)
@@ -262,6 +270,25 @@ def generate(trial_id: str) -> Trajectory:
         source="synthetic",
         metadata={"generator": f"trajectories.dataset v{GENERATOR_VERSION} seed {st.seed}", "m_per_px": f"{px:g}", "character": tr.character},
     )
+
+
+@dataclass(frozen=True)
+class KickMark:
+    """A kick the generator made: ground truth for kick detection (`hil.live.kicks`)."""
+
+    onset_s: float  # s, the stroke leaves the held posture
+    peak_s: float  # s, the stroke's far end (its velocity is zero again)
+    amplitude_m: float  # m, the stroke's excursion
+
+
+def kick_annotations(trial_id: str) -> tuple[KickMark, ...]:
+    """Return the kicks of bundled trial ``trial_id`` that start within its duration, in time order.
+
+    Drawn from the same seeded generator as `generate`, so they annotate the shipped file exactly.
+    """
+    tr = trial(trial_id)
+    _, _, _, kicks = _knots(tr, _Rng(tr.style.seed))
+    return tuple(KickMark(a, b, amp) for a, b, amp in kicks if a < tr.duration_s)
 
 
 def data_path(trial_id: str) -> Path:
