@@ -22,14 +22,20 @@ def register(sub: argparse._SubParsersAction) -> None:
             "sample by sample: confidence and jump gates, a Kalman filter of the ankle, prediction ahead by the "
             "source's latency plus the vehicle's delay, placement, the safety guard, the setpoint. Between samples "
             "the last target is held; no accepted sample for --pose-timeout: hover --hover s, then land (exit 1). "
-            "Ends when the source sends its end record or after --duration; Ctrl-C lands (exit 1). Writes "
-            "flight.csv, latency.csv, telemetry.csv, session.tlog, metrics.json, report.md. Exit 0 done, "
+            "Ends when the source sends its end record, after --duration or the last --protocol phase; Ctrl-C "
+            "lands (exit 1). Writes "
+            "flight.csv, latency.csv, kicks.csv, rewards.csv, phases.csv, telemetry.csv, session.tlog, metrics.json, "
+            "report.md (the kick rate per phase). Exit 0 done, "
             "1 aborted, 2 bad input, 3 refused by the safety check."))
     p.add_argument("--vehicle", required=True, metavar="emulated|MAVLINK_URL",
                    help="'emulated' (start `hil emulate`) or a pymavlink URL, as for `hil fly`")
     p.add_argument("--pose", required=True, metavar="pose/SUBJECT/KEYPOINT", help="the pose stream key to follow")
-    p.add_argument("--rule", default=RuleName.MIRROR.value, choices=values(RuleName),
-                   help="mirror: follow the ankle; none: hover (default mirror)")
+    p.add_argument("--rule", default=None, choices=values(RuleName),
+                   help="mirror: follow the ankle; reward: hover and answer each detected kick with a bob whose "
+                        "height follows the kick's vigour; none: hover (default mirror)")
+    p.add_argument("--protocol", default=None, metavar="FILE",
+                   help="phases (TOML [[phase]] name, duration_s, rule, calibrate): e.g. baseline / acquisition / "
+                        "extinction; the kick amplitude is calibrated on the baseline")
     p.add_argument("--controller", default=Controller.PID.value, choices=values(Controller), metavar="CONTROLLER",
                    help=f"{', '.join(values(Controller))}: the emulated vehicle's controller (default pid)")
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile (default: built-in defaults)")
@@ -53,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
     from hil.live.run import LiveOptions, live
     from trajectories.errors import FlightAborted
 
-    opts = LiveOptions(vehicle=args.vehicle, pose=args.pose, rule=args.rule, controller=args.controller,
+    opts = LiveOptions(vehicle=args.vehicle, pose=args.pose, rule=args.rule, protocol=args.protocol,
+                       controller=args.controller,
                        profile=args.profile, predict=not args.no_predict, vehicle_delay_s=args.vehicle_delay,
                        duration_s=args.duration, pose_timeout_s=args.pose_timeout, hover_s=args.hover,
                        instance=args.instance, zenoh_config=args.zenoh_config, out=args.out)

@@ -10,14 +10,17 @@ A rule turns the pipeline's output into the lab point the guard gets:
 
 ``target(now, predicted, filtered, estimate)`` returns the lab point (m) for a
 sample (``estimate`` None when the session holds between samples);
-``tick(now)`` is called every turn of the loop; ``moves_alone`` says the rule
-moves the robot between samples too (a bob in progress).
+``tick(now)`` is called every turn of the loop; ``on_kick(now, kick)`` for
+each detected kick (returns a `hil.live.reward.RewardRecord` or None);
+``moves_alone`` says the rule moves the robot between samples too (a bob).
 """
 
 from __future__ import annotations
 
 import enum
 from typing import Any
+
+from hil.live.reward import Reward, RewardParams
 
 Vec3 = tuple[float, float, float]
 
@@ -42,6 +45,9 @@ class Mirror:
     def tick(self, now: float) -> None:
         """Nothing happens between samples."""
 
+    def on_kick(self, now: float, kick: Any) -> None:
+        """A kick changes nothing."""
+
 
 class Hover:
     """Hold the origin whatever the ankle does."""
@@ -57,3 +63,15 @@ class Hover:
 
     def tick(self, now: float) -> None:
         """Nothing happens between samples."""
+
+    def on_kick(self, now: float, kick: Any) -> None:
+        """A kick changes nothing."""
+
+
+def make_rule(name: RuleName, origin: Vec3, fence_top: float, reward: Any = None) -> Any:
+    """Return a fresh rule ``name`` hovering at / placed on ``origin`` (``reward``: RewardParams or None)."""
+    if name is RuleName.MIRROR:
+        return Mirror()
+    if name is RuleName.REWARD:
+        return Reward(origin, fence_top, reward or RewardParams())
+    return Hover(origin)

@@ -22,9 +22,12 @@ import numpy as np
 from firmware_model.options import Controller
 from hil.fly.flight import FlyOptions, FlyResult, _alive_check, _open_link, _Signals, _start_children, summary_table
 from hil.live.feed import PoseFeed
+from hil.live.kicks import KickDetector
+from hil.live.outputs import append_report, write_live_files
 from hil.live.pipeline import AnkleFilter, FilterParams
+from hil.live.protocol import Phase, load_protocol
 from hil.live.record import FlightRows, LatencyLog
-from hil.live.rules import Hover, Mirror, RuleName
+from hil.live.rules import RuleName, make_rule
 from hil.live.session import LiveSession, LiveTiming
 from hil.live.stream import open_pose_session, parse_key
 from hil.replay.plan import Plan
@@ -41,7 +44,8 @@ class LiveOptions:
 
     vehicle: str
     pose: str  # pose/<subject>/<keypoint>
-    rule: RuleName = RuleName.MIRROR
+    rule: RuleName | None = None  # None: mirror, or the protocol's
+    protocol: str | None = None  # FILE: phases (hil.live.protocol)
     controller: Controller = Controller.PID
     profile: str | None = None
     predict: bool = True
@@ -54,7 +58,12 @@ class LiveOptions:
     out: str | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "rule", parse_choice(RuleName, self.rule, "--rule", "rule"))
+        if self.rule is not None and self.protocol is not None:
+            raise InputError("--rule: not with --protocol (each phase names its rule)")
+        if self.duration_s is not None and self.protocol is not None:
+            raise InputError("--duration: not with --protocol (its phases say how long)")
+        rule = RuleName.MIRROR if self.rule is None else parse_choice(RuleName, self.rule, "--rule", "rule")
+        object.__setattr__(self, "rule", rule)
         object.__setattr__(self, "controller", parse_choice(Controller, self.controller, "--controller", "controller"))
         parse_key(self.pose)
         for option, v, lo, hi in (("--vehicle-delay", self.vehicle_delay_s, 0.0, 5.0),
@@ -82,12 +91,11 @@ def _delay(opts: LiveOptions, profile: Any) -> tuple[float, float]:
     return (max(float(model.delay_s["x"]), 0.0), max(float(model.delay_s["z"]), 0.0))
 
 
-def _rule(opts: LiveOptions, origin: tuple[float, float, float]) -> Any:
-    if opts.rule is RuleName.MIRROR:
-        return Mirror()
-    if opts.rule is RuleName.NONE:
-        return Hover(origin)
-    raise InputError(f"--rule {opts.rule}: not available in this build (have: mirror, none)")
+def _phases(opts: LiveOptions) -> tuple[Phase, ...]:
+    """Return the protocol's phases, or the one phase of ``--rule`` for ``--duration``."""
+    if opts.protocol is not None:
+        return load_protocol(opts.protocol)
+    return (Phase(str(opts.rule), opts.duration_s, opts.rule),)
 
 
 def _origin(profile: Any) -> tuple[float, float, float]:
@@ -120,10 +128,12 @@ def live(opts: LiveOptions, log=print) -> FlyResult:
     validate(fopts)
     profile = load_profile(opts.profile)
     origin = _origin(profile)
-    rule = _rule(opts, origin)
+    phases = _phases(opts)
+    fence_top = Geofence.inner(profile).hi[2]
     delay = _delay(opts, profile)
     subject, keypoint = parse_key(opts.pose)
-    out = Path(opts.out or f"runs/live-{subject}-{opts.rule}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}")
+    label = "protocol" if opts.protocol else str(opts.rule)
+    out = Path(opts.out or f"runs/live-{subject}-{label}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}")
     created = not out.exists()
     prepare_output_dir(out, "--out")
     zsession = open_pose_session("live", opts.instance, opts.zenoh_config)
@@ -144,9 +154,10 @@ def live(opts: LiveOptions, log=print) -> FlyResult:
                 client, SessionClock(1.0), _plan(origin), profile, writer=writer, interrupts=interrupts,
                 telemetry=telemetry, vehicle_alive=_alive_check(children[:1]), log=log,
                 timeouts=Timeouts(settle_max_s=10.0, settle_tol_m=0.01),
-                feed=feed, ankle=AnkleFilter(FilterParams()), rule=rule,
-                timing=LiveTiming(delay_s=delay, predict=opts.predict, duration_s=opts.duration_s,
-                                  pose_timeout_s=opts.pose_timeout_s, hover_s=opts.hover_s),
+                feed=feed, ankle=AnkleFilter(FilterParams()), detector=KickDetector(), phases=phases,
+                make_rule=lambda ph: make_rule(ph.rule, origin, fence_top),
+                timing=LiveTiming(delay_s=delay, predict=opts.predict, pose_timeout_s=opts.pose_timeout_s,
+                                  hover_s=opts.hover_s),
                 rows=FlightRows(writer), latency=latency)
             outcome = session.run()
         except FlightAborted as exc:
@@ -165,7 +176,15 @@ def live(opts: LiveOptions, log=print) -> FlyResult:
                 telemetry.close()
             for ch in reversed(children):
                 ch.stop()
-    metrics = writer.finish(_extra(opts, session, outcome, feed, latency, delay, profile))
+    rows = []
+    if session is not None:
+        session.close_phase(session.clock.now() if session.clock.synced else 0.0)
+        rows = write_live_files(out, session)
+    extra = _extra(opts, session, outcome, feed, latency, delay, profile)
+    extra["live"]["phases"] = rows
+    metrics = writer.finish(extra)
+    if session is not None:
+        append_report(out, session, rows, extra["live"]["latency"])
     return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary_table(metrics, outcome, out))
 
 
@@ -184,12 +203,16 @@ def _extra(opts: LiveOptions, session: Any, outcome: Any, feed: PoseFeed, latenc
                 "reason": outcome.reason, "phase": outcome.phase, "landed": outcome.landed,
                 "setpoints_sent": outcome.sent, "triggers": outcome.triggers},
         "live": {
-            "pose": opts.pose, "rule": str(opts.rule), "predict": opts.predict,
+            "pose": opts.pose, "rule": None if opts.protocol else str(opts.rule), "protocol": opts.protocol,
+            "predict": opts.predict,
             "vehicle_delay_s": {"x": round(delay[0], 4), "z": round(delay[1], 4)},
             "source": None if info is None else {"fps": info.fps, "source": info.source, "clock": str(info.clock)},
             "samples": dict(session.counts) if session is not None else {},
             "bad_payloads": feed.bad, "first_bad_payload": feed.first_error,
             "ended_by": session.ended_by if session is not None else None,
             "latency": latency.summary(),
+            "kicks": len(session.detector.kicks) if session is not None else 0,
+            "rewards": {o: sum(1 for r, _, _ in session.rewards if r.outcome == o)
+                        for o in ("flown", "lowered", "no room", "during reward")} if session is not None else {},
         },
     }

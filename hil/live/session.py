@@ -1,26 +1,29 @@
 """A live session: `hil.session.session.Session` with the replay phase replaced by the pose stream.
 
     connect -> preflight -> arm -> takeoff -> OFFBOARD -> settle at the origin
-            -> live: each sample -> pipeline -> rule -> guard -> setpoint, sent as it arrives
+            -> live: each sample -> pipeline -> kick detector -> the phase's rule -> guard -> setpoint,
+               sent as it arrives; phases (`hil.live.protocol`) switch the rule on the session clock
             -> hold -> land
 
 Everything before and after the live phase, every failsafe and every way
 down (Ctrl-C, the monitor, a lost vehicle) is the fly session's own. The
-live phase adds its own ways out: the source's ``end`` record or the
-session's duration (done), and a pose lost longer than ``pose_timeout_s``
-(hover ``hover_s`` at the last target, then land: exit 1). Between samples
-the last target is held at the stream's frame rate, so the vehicle's
-offboard watchdog never starves on a dropout.
+live phase adds its own ways out: the source's ``end`` record or the last
+phase's end (done), and a pose lost longer than ``pose_timeout_s`` (hover
+``hover_s`` at the last target, then land: exit 1). Between samples the
+last target is held (or the rule's motion continued: a bob) at the stream's
+frame rate, so the vehicle's offboard watchdog never starves on a dropout.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable, Sequence
 
 from hil.live.feed import PoseFeed, Received
+from hil.live.kicks import KickDetector, calibrated_amplitude
 from hil.live.pipeline import AnkleFilter, Placement
+from hil.live.protocol import Phase
 from hil.live.record import FlightRows, LatencyLog
 from hil.live.stream import PoseInfo, SourceClock
 from hil.session.outcome import Stop
@@ -32,27 +35,47 @@ MIN_STEP_S = 1e-3  # s between two guarded setpoints when a sample arrives just 
 
 @dataclass(frozen=True)
 class LiveTiming:
-    """The live phase's bounds and horizon."""
+    """The live phase's horizon and bounds."""
 
-    delay_s: tuple[float, float]  # s, the vehicle's identified delay per axis (x, z); (0, 0) without prediction
+    delay_s: tuple[float, float]  # s, the vehicle's identified delay per axis (x, z)
     predict: bool = True  # False: the filtered ankle as it was captured (the baseline)
-    duration_s: float | None = None  # s of live phase, None: until the source ends
     pose_timeout_s: float = 1.0  # s without an accepted sample: the pose is lost
     hover_s: float = 2.0  # s of hover after a lost pose, then land
 
 
-class LiveSession(Session):
-    """Flies the pose stream through ``rule``; `run` returns the Outcome as the fly session does."""
+@dataclass(frozen=True)
+class PhaseRecord:
+    """When a phase ran (session s) and what it counted."""
 
-    def __init__(self, *args: Any, feed: PoseFeed, ankle: AnkleFilter, rule: Any, timing: LiveTiming,
+    name: str
+    rule: str
+    start: float
+    end: float
+    amplitude_m: float  # the kick amplitude threshold in force during it
+
+
+class LiveSession(Session):
+    """Flies the pose stream through the phases' rules; `run` returns the Outcome as the fly session does."""
+
+    def __init__(self, *args: Any, feed: PoseFeed, ankle: AnkleFilter, detector: KickDetector,
+                 phases: Sequence[Phase], make_rule: Callable[[Phase], Any], timing: LiveTiming,
                  rows: FlightRows, latency: LatencyLog, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self.feed, self.ankle, self.rule, self.timing = feed, ankle, rule, timing
+        self.feed, self.ankle, self.detector, self.timing = feed, ankle, detector, timing
+        self.phases, self.make_rule = tuple(phases), make_rule
         self.rows, self.latency = rows, latency
         self.placement: Placement | None = None
         self.counts = {"received": 0, "accepted": 0, "confidence": 0, "jump": 0, "reacquired": 0, "held": 0}
         self.ended_by: str | None = None
         self.last_target: Vec3 = self.plan.start  # m, lab: what the hold phase holds
+        self.phase_log: list[PhaseRecord] = []
+        self.kick_phase: list[str] = []  # the phase of each detected kick, in order
+        self.rewards: list[tuple[Any, str, float]] = []  # (RewardRecord, phase, host monotonic s it was sent)
+        self._phase_i = -1
+        self._phase_start = 0.0
+        self._phase_open = False
+        self._t_guard = 0.0
+        self.rule: Any = None
         self.client.add_listener(self._on_vehicle)
 
     def _on_vehicle(self, msg: Any, wall: float) -> None:
@@ -72,6 +95,36 @@ class LiveSession(Session):
             return max(time.time() - (time.monotonic() - got.wall) - got.sample.t, 0.0)
         return info.latency_s or 0.0
 
+    # -- phases ------------------------------------------------------------------------------
+    def close_phase(self, now: float) -> None:
+        """End the phase in progress at session time ``now`` (calibrating on it if it says so); idempotent."""
+        if 0 <= self._phase_i < len(self.phases) and self._phase_open:
+            self._phase_open = False
+            ph = self.phases[self._phase_i]
+            self.phase_log.append(PhaseRecord(ph.name, str(ph.rule), self._phase_start, now, self.detector.amplitude_m))
+            if ph.calibrate:
+                self.detector.amplitude_m = calibrated_amplitude(self.detector.excursions, self.detector.params)
+                self.log(f"live: kick amplitude calibrated on {ph.name}: {self.detector.amplitude_m * 1000:.1f} mm "
+                         f"({len(self.detector.excursions)} movements)")
+
+    def _next_phase(self, now: float) -> bool:
+        """Close the current phase, start the next; return False when none is left."""
+        self.close_phase(now)
+        self._phase_i += 1
+        if self._phase_i >= len(self.phases):
+            return False
+        ph = self.phases[self._phase_i]
+        self._phase_start = now
+        self._phase_open = True
+        self.rule = self.make_rule(ph)
+        self._phase(f"live: {ph.name} ({ph.rule})")
+        return True
+
+    def _phase_over(self, now: float) -> bool:
+        d = self.phases[self._phase_i].duration_s
+        return d is not None and now - self._phase_start >= d
+
+    # -- one sample --------------------------------------------------------------------------
     def _on_sample(self, got: Received) -> Vec3 | None:
         """Run one sample through the pipeline and send its setpoint at once; return the target (None: rejected)."""
         t_deq = time.monotonic()
@@ -82,36 +135,47 @@ class LiveSession(Session):
         d = self.timing.delay_s
         horizon = (lat + d[0], lat + d[1]) if self.timing.predict else (0.0, 0.0)
         est = self.ankle.step(s.t, m, s.confidence, horizon)
-        t_filter = time.monotonic()
         self.counts["received"] += 1
         if not est.accepted:
             self.counts[est.reason] += 1
-            self.latency.add(s.frame, False, est.reason, lat * 1000.0, (got.wall, t_deq, t_filter))
+            self.latency.add(s.frame, False, est.reason, lat * 1000.0, (got.wall, t_deq, time.monotonic()))
             return None
         self.counts["accepted"] += 1
         self.counts["reacquired"] += int(est.reacquired)
         if self.placement is None:
             self.placement = Placement(self.plan.start, self.profile.placement.scale, m)
         now = self.clock.now()
+        kick = self.detector.step(s.t, est.filtered, est.velocity)
+        t_filter = time.monotonic()
+        reward = None
+        if kick is not None:
+            self.kick_phase.append(self.phases[self._phase_i].name)
+            reward = self.rule.on_kick(now, kick)
         target = self.rule.target(now, self.placement.lab(est.predicted), self.placement.lab(est.filtered), est)
         t_rule = time.monotonic()
+        t_sent = self._send_now(target, now)
+        if reward is not None:
+            self.rewards.append((reward, self.phases[self._phase_i].name, t_sent))
+        self.rows.ankle(now - (t_sent - got.wall) - lat, self.placement.lab(m))
+        self.latency.add(s.frame, True, None, lat * 1000.0, (got.wall, t_deq, t_filter, t_rule, self._t_guard, t_sent))
+        return target
+
+    def _send_now(self, target: Vec3, now: float) -> float:
+        """Guard ``target`` and send it at once; return the host monotonic time it was sent."""
         t = max(now, self._last_guard_t + MIN_STEP_S)
         sp = self.guard.apply(t, target, None, None, self._yaw)
-        t_guard = time.monotonic()
+        self._t_guard = time.monotonic()
         self.client.send_setpoint(sp.pos, sp.vel, sp.acc, sp.yaw, time_boot_ms=int(round(t * 1000.0)))
-        t_sent = time.monotonic()
+        sent = time.monotonic()
         self._last_guard_t = t
         self.outcome.sent += 1
         self.outcome.send_times.append(t)
-        self.rows.ankle(now - (t_sent - got.wall) - lat, self.placement.lab(m))
-        self.latency.add(s.frame, True, None, lat * 1000.0, (got.wall, t_deq, t_filter, t_rule, t_guard, t_sent))
-        return target
+        return sent
 
+    # -- the live phase ----------------------------------------------------------------------
     def _replay(self) -> None:
-        self._phase("live")
-        timing = self.timing
+        self._next_phase(self.clock.now())
         self.feed.start()
-        start = self.clock.now()
         last_pose = time.monotonic()
         hold = self.plan.start
         while True:
@@ -121,23 +185,27 @@ class LiveSession(Session):
                 if target is not None:
                     hold, last_pose = target, time.monotonic()
                     self.last_target = target
-            self.rule.tick(self.clock.now())
-            if got is None and self.clock.now() - self._last_guard_t >= 1.5 * self._period:
-                hold = self.rule.target(self.clock.now(), hold, hold, None) if self.rule.moves_alone else hold
+            now = self.clock.now()
+            self.rule.tick(now)
+            if got is None and now - self._last_guard_t >= 1.5 * self._period:
+                if self.rule.moves_alone:
+                    hold = self.rule.target(now, hold, hold, None)
                 self._stream_point(hold)
                 self.counts["held"] += 1
             self._check()
             if self.feed.ended.is_set() and got is None:
                 self.ended_by = "the source ended the stream"
+                self.close_phase(self.clock.now())
                 return
-            if timing.duration_s is not None and self.clock.now() - start >= timing.duration_s:
-                self.ended_by = f"the session's {timing.duration_s:g} s"
+            if self._phase_over(self.clock.now()) and not self._next_phase(self.clock.now()):
+                self.ended_by = "the last phase ended"
                 return
-            if time.monotonic() - last_pose > timing.pose_timeout_s:
+            if time.monotonic() - last_pose > self.timing.pose_timeout_s:
                 self._pose_lost(hold, time.monotonic() - last_pose)
 
     def _pose_lost(self, hold: Vec3, silent_s: float) -> None:
         """Hover at ``hold`` for the hover time, then raise Stop: land."""
+        self.close_phase(self.clock.now())  # the phase in progress ends here
         self._phase("pose lost: hover")
         cause = f"pose lost: no accepted sample on {self.feed.key} for {silent_s:.2f} s"
         self.log(f"live: {cause}; hovering {self.timing.hover_s:g} s, then landing")

@@ -1,0 +1,105 @@
+"""The reward rule: the robot hovers at the origin and answers each detected kick with a bob.
+
+A bob is one smooth rise and fall of height h over ``duration_s``
+(z = origin + h sin^2(pi u), u from 0 to 1: zero velocity at both ends, so
+the guard passes it unchanged at its limits). Its height follows the kick's
+vigour (the ankle's speed at detection), as conjugate reinforcement makes
+the mobile's motion follow the infant's kicking (Rovee & Rovee 1969,
+"Conjugate reinforcement of infant exploratory behavior", J. Exp. Child
+Psychol. 8, 33-39). Before a bob starts its top is checked against the
+fence minus its margin: a bob that would not fit is lowered to fit, and one
+with no room at all is not flown (rewards.csv says which). A kick during a
+bob is recorded and not flown: the bob in progress is its answer.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from hil.live.kicks import Kick
+from trajectories.errors import InputError
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class RewardParams:
+    """The bob's shape and how its height follows the kick."""
+
+    duration_s: float = 0.8  # s, one rise and fall
+    min_height_m: float = 0.05  # m, the bob of the gentlest kick
+    max_height_m: float = 0.2  # m, the bob of the most vigorous (0.8 s: 0.79 m/s, 6.2 m/s^2 at its steepest)
+    m_per_mps: float = 0.3  # m of height per m/s of ankle speed at detection, above the minimum (0.1-0.4 m/s: 8-17 cm)
+
+    def __post_init__(self) -> None:
+        for name, lo, hi in (("duration_s", 0.1, 10.0), ("min_height_m", 0.0, 2.0), ("max_height_m", 0.0, 2.0),
+                             ("m_per_mps", 0.0, 10.0)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+                raise InputError(f"[reward] {name} = {v!r}: must be within {lo:g}..{hi:g}")
+        if self.min_height_m > self.max_height_m:
+            raise InputError("[reward] min_height_m: must not exceed max_height_m")
+
+    def height(self, kick: Kick) -> float:
+        """Return the bob height (m) a kick earns."""
+        return min(self.min_height_m + self.m_per_mps * kick.speed, self.max_height_m)
+
+
+@dataclass(frozen=True)
+class RewardRecord:
+    """One kick the reward rule saw: rewards.csv."""
+
+    kick_detected_s: float  # s, the kick's detection (source capture clock)
+    t_start: float  # s, session time the bob started (or would have)
+    height_m: float  # m, flown (0 when not flown)
+    asked_m: float  # m, what the kick earned before the fence check
+    outcome: str  # "flown" | "lowered" (fence) | "no room" (fence) | "during reward"
+
+
+class Reward:
+    """Hover at ``origin``; a kick starts a bob (``on_kick``); ``target`` is the bob's point at session time."""
+
+    moves_alone = True
+
+    def __init__(self, origin: Vec3, fence_top: float, params: RewardParams = RewardParams()) -> None:
+        self.origin = origin
+        self.fence_top = fence_top  # m, highest z the fence minus its margin allows
+        self.params = params
+        self.records: list[RewardRecord] = []
+        self._bob: tuple[float, float] | None = None  # (session s start, height m)
+
+    def on_kick(self, now: float, kick: Kick) -> RewardRecord:
+        """Start the bob ``kick`` earns (fence-checked first); return its record."""
+        asked = self.params.height(kick)
+        if self.bobbing(now):
+            rec = RewardRecord(kick.detected_s, now, 0.0, asked, "during reward")
+        else:
+            room = self.fence_top - self.origin[2]
+            h = min(asked, room)
+            if h <= 0.0:
+                rec = RewardRecord(kick.detected_s, now, 0.0, asked, "no room")
+            else:
+                self._bob = (now, h)
+                rec = RewardRecord(kick.detected_s, now, h, asked, "flown" if h == asked else "lowered")
+        self.records.append(rec)
+        return rec
+
+    def bobbing(self, now: float) -> bool:
+        """True while a bob is in progress."""
+        return self._bob is not None and now - self._bob[0] < self.params.duration_s
+
+    def target(self, now: float, predicted: Vec3, filtered: Vec3, estimate: Any) -> Vec3:
+        """Return the bob's point at ``now`` (the origin when none runs)."""
+        if not self.bobbing(now):
+            return self.origin
+        t0, h = self._bob
+        u = (now - t0) / self.params.duration_s
+        o = self.origin
+        return (o[0], o[1], o[2] + h * math.sin(math.pi * u) ** 2)
+
+    def tick(self, now: float) -> None:
+        """Forget a finished bob."""
+        if self._bob is not None and not self.bobbing(now):
+            self._bob = None
