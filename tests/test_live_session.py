@@ -65,3 +65,34 @@ def test_live_hovers_then_lands_when_the_pose_is_lost(tmp_path, instance):
     m = metrics(out)
     assert m["safety"]["failsafe"]["kind"] == "pose"
     assert m["fly"]["landed"]
+
+
+def test_live_protocol_rewards_kicks_only_in_acquisition_and_reports_the_rates(tmp_path, instance):
+    protocol = tmp_path / "protocol.toml"
+    protocol.write_text('[[phase]]\nname = "baseline"\nduration_s = 6\nrule = "none"\n'
+                        '[[phase]]\nname = "acquisition"\nduration_s = 12\nrule = "reward"\n'
+                        '[[phase]]\nname = "extinction"\nduration_s = 6\nrule = "none"\n')
+    out = tmp_path / "run"
+    with Running(hil("pose", "replay", "S6-T1", "--key", KEY, "--instance", str(instance), "--wait-subscriber",
+                     "180", "--drop", "0.03", "--outliers", "0.02")) as src, \
+            _live(out, instance, "--protocol", str(protocol)) as run:
+        code, _, stderr = run.finish(240)
+        src.finish(60)
+    assert code == 0, stderr
+    m = metrics(out)
+    assert m["live"]["ended_by"] == "the last phase ended" and m["safety"]["breaches"] == 0 and m["fly"]["landed"]
+    with open(out / "phases.csv") as fh:
+        phases = list(csv.DictReader(fh))
+    assert [p["name"] for p in phases] == ["baseline", "acquisition", "extinction"]
+    assert all(int(p["kicks"]) > 0 for p in phases)  # S6-T1 kicks throughout: each phase counts them
+    with open(out / "rewards.csv") as fh:
+        rewards = list(csv.DictReader(fh))
+    assert rewards and {r["phase"] for r in rewards} == {"acquisition"}
+    assert any(r["outcome"] == "flown" for r in rewards)
+    # the vehicle bobbed: above its hover height while rewarding, as the telemetry shows
+    with open(out / "telemetry.csv") as fh:
+        z = [float(r["z"]) for r in csv.DictReader(fh) if r["source"] == "vehicle" and r["z"]]
+    assert max(z) > 1.0 + 0.03
+    report = (out / "report.md").read_text()
+    assert "## Live session" in report and "| acquisition | reward |" in report
+    assert (out / "plots" / "kick_rate.png").stat().st_size > 1000
