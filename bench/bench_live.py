@@ -1,0 +1,232 @@
+"""Live sessions (issue 22): kick detection, mirror tracking with and without prediction, latency per stage.
+
+1. Detection on the 13 annotated trials and on a 10-minute session (S8-T1 four
+   times), each with drops, low-confidence frames and outliers injected, beside
+   the baseline of counting every movement faster than the onset speed.
+2. Mirror: the causal pipeline's setpoints (camera latency, prediction ahead by
+   the source latency plus the vehicle's identified delay) flown in-process on
+   the emulated flight stack, MSE against the ankle at the same instant, with
+   and without prediction, beside the offline feedforward replay (the whole
+   future known).
+3. Latency (real processes, real zenoh on loopback, the emulated vehicle):
+   pose received -> setpoint sent, beside the pipeline's own compute time;
+   kick onset (truth) -> reward setpoint sent. ``--quick`` skips the flights.
+
+    python -m bench live [--quick]
+"""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bench import target
+from hil.live.kicks import KickDetector, score_detection
+from hil.live.pipeline import AnkleFilter, Placement
+from hil.live.replay_source import FrameKind, ReplayOptions, plan_frames
+from hil.scoring.metrics import mse
+from safety.profile import DEFAULT_PROFILE
+from trajectories import load_trajectory
+from trajectories.dataset import bundled_ids, kick_annotations
+
+FAULTS = ReplayOptions(drop=0.05, low_confidence=0.05, outliers=0.02, seed=1)
+CONTROLLER = "mellinger"  # the paper's best
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _accepted(plan):
+    """Yield (k, Estimate) of the accepted frames of a plan through the filter (no horizon)."""
+    f = AnkleFilter()
+    for k in range(plan.n):
+        if plan.kind[k] is FrameKind.DROPPED:
+            continue
+        e = f.step(float(plan.t[k]), (float(plan.x[k]), float(plan.z[k])), float(plan.confidence[k]), (0.0, 0.0))
+        if e.accepted:
+            yield k, e
+
+
+def _naive(plan) -> list[tuple[float, float]]:
+    """The baseline: every crossing of the onset speed is a kick."""
+    out, moving = [], False
+    for k, e in _accepted(plan):
+        fast = float(np.hypot(*e.velocity)) >= 0.04
+        if fast and not moving:
+            out.append((float(plan.t[k]), float(plan.t[k])))
+        moving = fast
+    return out
+
+
+def _truth(tid: str, repeat: int) -> list[tuple[float, float]]:
+    tr = load_trajectory(tid)
+    period = float(tr.t[-1] - tr.t[0]) + 1.0 / tr.fps
+    return [(m.onset_s + i * period, m.peak_s + i * period) for i in range(repeat) for m in kick_annotations(tid)]
+
+
+def _score(tids, repeat: int):
+    det, naive = [], []
+    for tid in tids:
+        plan = plan_frames(load_trajectory(tid), ReplayOptions(**{**FAULTS.__dict__, "repeat": repeat}))
+        d = KickDetector()
+        for k, e in _accepted(plan):
+            d.step(float(plan.t[k]), e.filtered, e.velocity)
+        truth = _truth(tid, repeat)
+        det.append(score_detection([(k.onset_s, k.detected_s) for k in d.kicks], truth))
+        naive.append(score_detection(_naive(plan), truth))
+    return det, naive
+
+
+def _pooled(scores) -> tuple[float, float, float]:
+    found = sum(s.detected for s in scores)
+    true = sum(s.true_kicks for s in scores)
+    matched = sum(s.matched for s in scores)
+    errs = [e for s in scores for e in s.onset_error_s]
+    return matched / max(found, 1), matched / max(true, 1), float(np.percentile(errs, 90)) if errs else float("nan")
+
+
+def detection() -> None:
+    """Print and record the detection scores."""
+    print("kick detection (drops 5 %, low confidence 5 %, outliers 2 %; seed 1)")
+    print(f"{'session':<28} {'kicks':>6} {'precision':>10} {'recall':>7} {'onset p90 [ms]':>15}   baseline P / R")
+    for name, tids, repeat in (("13 trials", bundled_ids(), 1), ("10-min session (S8-T1 x4)", ("S8-T1",), 4)):
+        det, naive = _score(tids, repeat)
+        p, r, on = _pooled(det)
+        bp, br, _ = _pooled(naive)
+        print(f"{name:<28} {sum(s.true_kicks for s in det):>6} {p:>10.3f} {r:>7.3f} {on * 1000:>15.0f}   "
+              f"{bp:.3f} / {br:.3f}")
+        target(f"live detection precision, {name}", p, 0.9, higher_is_better=True)
+        target(f"live detection recall, {name}", r, 0.9, higher_is_better=True)
+        target(f"live detection onset error p90 [s], {name}", on, 0.1, higher_is_better=False)
+
+
+def _live_setpoints(tid: str, profile, delay: tuple[float, float], predict: bool):
+    """Return (arrival s, setpoints (N, 3), ankle truth placed (N, 3)) of the causal pipeline on a replayed camera."""
+    plan = plan_frames(load_trajectory(tid), ReplayOptions(latency_s=0.03, jitter_s=0.003, seed=2))
+    f = AnkleFilter()
+    arrive, sp, ref = [], [], []
+    placement = None
+    last = -1.0
+    for k in range(plan.n):
+        lat = float(plan.publish[k] - plan.t[k])
+        h = (lat + delay[0], lat + delay[1]) if predict else (0.0, 0.0)
+        e = f.step(float(plan.t[k]), (float(plan.x[k]), float(plan.z[k])), float(plan.confidence[k]), h)
+        if placement is None:
+            placement = Placement(tuple(profile.placement.origin), profile.placement.scale, e.measured)
+        ta = max(float(plan.publish[k]), last + 1e-4)
+        last = ta
+        arrive.append(ta)
+        sp.append(placement.lab(e.predicted))
+        tx, tz = np.interp(ta, plan.t, plan.true_x), np.interp(ta, plan.t, plan.true_z)
+        ref.append(placement.lab((float(tx), float(tz))))
+    return np.asarray(arrive), np.asarray(sp), np.asarray(ref)
+
+
+def mirror() -> None:
+    """Print and record live mirror MSE with and without prediction, beside offline feedforward."""
+    from hil.batch.simulate import simulate_plan
+    from hil.replay.plan import Plan, build_plan
+    from hil.replay.tracking import emulator_model
+
+    profile = DEFAULT_PROFILE
+    model = emulator_model(profile, CONTROLLER, 29.97)
+    delay = (max(float(model.delay_s["x"]), 0.0), max(float(model.delay_s["z"]), 0.0))
+    print(f"\nmirror on the in-process {CONTROLLER} (delay x {delay[0]:.3f} s, z {delay[1]:.3f} s; camera 30 ms)")
+    print(f"{'trial':<8} {'no prediction':>14} {'prediction':>11} {'ratio':>6} {'offline ff':>11}"
+          "   MSE [1e-3 m^2], x+z")
+    ratios = []
+    for tid in bundled_ids():
+        row = []
+        for predict in (False, True):
+            t, sp, ref = _live_setpoints(tid, profile, delay, predict)
+            flown = simulate_plan(Plan(t=t - t[0], pos=sp, vel=None, acc=None, ref=ref, fps=29.97), profile,
+                                  CONTROLLER)
+            row.append(mse(ref[:, 0], flown.pos[:, 0]) + mse(ref[:, 2], flown.pos[:, 2]))
+        traj = load_trajectory(tid)
+        ff = build_plan(traj, profile, True, CONTROLLER)
+        ffl = simulate_plan(ff, profile, CONTROLLER)
+        off = mse(ff.ref[:, 0], ffl.pos[:, 0]) + mse(ff.ref[:, 2], ffl.pos[:, 2])
+        ratios.append(row[0] / row[1])
+        print(f"{tid:<8} {row[0] * 1e3:>14.3f} {row[1] * 1e3:>11.3f} {ratios[-1]:>6.2f} {off * 1e3:>11.3f}")
+    gm = float(np.exp(np.mean(np.log(ratios))))
+    print(f"geometric mean ratio (no prediction / prediction): {gm:.2f}")
+    target("live mirror MSE ratio without/with prediction (geometric mean, 13 trials)", gm, 2.0,
+           higher_is_better=True)
+
+
+def _pipeline_compute_us() -> float:
+    """Return the p99 (us) of the pipeline alone per sample: filter, placement, guard (no zenoh, no threads)."""
+    from safety.guard import Guard
+
+    tr = load_trajectory("S6-T1")
+    f, g = AnkleFilter(), Guard(DEFAULT_PROFILE)
+    p = Placement((0.0, 0.0, 1.0), 1.0, (float(tr.x[0]), float(tr.z[0])))
+    us = []
+    for k in range(tr.n):
+        t0 = time.perf_counter()
+        e = f.step(float(tr.t[k]), (float(tr.x[k]), float(tr.z[k])), 1.0, (0.16, 0.16))
+        g.apply(float(tr.t[k]), p.lab(e.predicted))
+        us.append((time.perf_counter() - t0) * 1e6)
+    return float(np.percentile(us, 99))
+
+
+def _session(out: Path, trial: str, instance: int, extra: list[str], source_extra: list[str]) -> None:
+    hil = [sys.executable, "-m", "hil"]
+    key = "pose/bench/ankle"
+    src = subprocess.Popen(hil + ["pose", "replay", trial, "--key", key, "--instance", str(instance),
+                                  "--wait-subscriber", "180", "--truth", str(out) + ".truth.csv", *source_extra],
+                           cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        subprocess.run(hil + ["live", "--vehicle", "emulated", "--pose", key, "--instance", str(instance),
+                              "--controller", CONTROLLER, "--out", str(out), *extra],
+                       cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=600, check=True)
+    finally:
+        src.wait(timeout=60)
+
+
+def _column(path: Path, name: str, keep=lambda row: True) -> np.ndarray:
+    with open(path) as fh:
+        return np.asarray([float(r[name]) for r in csv.DictReader(fh) if keep(r)])
+
+
+def latency(instance: int = 39) -> None:
+    """Fly a mirror session and a reward session; print and record the latencies per stage."""
+    with tempfile.TemporaryDirectory(prefix="bench-live-") as tmp:
+        mirror_dir, reward_dir = Path(tmp) / "mirror", Path(tmp) / "reward"
+        _session(mirror_dir, "S6-T1", instance, ["--vehicle-delay", "0.13"], [])
+        total = _column(mirror_dir / "latency.csv", "total_us", lambda r: r["accepted"] == "1")
+        compute = _pipeline_compute_us()
+        p99 = float(np.percentile(total, 99)) / 1000.0
+        print("\nlatency on loopback (mirror, S6-T1, emulated vehicle; ms)")
+        print(f"pose received -> setpoint sent: p50 {np.percentile(total, 50) / 1000:.3f}, p99 {p99:.3f}, "
+              f"max {total.max() / 1000:.3f} over {total.size} samples; baseline (pipeline compute alone, "
+              f"no zenoh, no threads) p99 {compute / 1000:.3f}")
+        target("live pose received -> setpoint sent p99 [ms]", p99, 2.0, higher_is_better=False)
+        _session(reward_dir, "S6-T1", instance, ["--rule", "reward", "--vehicle-delay", "0.13"], [])
+        t0 = _column(Path(str(reward_dir) + ".truth.csv"), "t")[0]
+        sent = _column(reward_dir / "rewards.csv", "sent_monotonic_s", lambda r: r["outcome"] != "during reward")
+        det = _column(reward_dir / "rewards.csv", "kick_detected_s", lambda r: r["outcome"] != "during reward")
+        truth = [(t0 + a, t0 + b) for a, b in _truth("S6-T1", 1)]
+        lags = []
+        for d, s in zip(det, sent, strict=True):
+            hit = [a for a, b in truth if a - 0.15 <= d <= b + 0.15]
+            if hit:
+                lags.append(s - hit[0])
+        src_ms = _column(reward_dir / "latency.csv", "source_ms", lambda r: r["accepted"] == "1")
+        lp99 = float(np.percentile(lags, 99)) * 1000.0
+        print(f"kick onset (truth) -> reward setpoint sent: p50 {np.percentile(lags, 50) * 1000:.0f}, p99 {lp99:.0f} "
+              f"over {len(lags)} rewarded kicks; the source's own latency p50 {np.percentile(src_ms, 50):.1f}")
+        target("live kick onset -> reward setpoint p99 minus source latency [ms]",
+               lp99 - float(np.percentile(src_ms, 50)), 150.0, higher_is_better=False)
+
+
+def main(argv: list[str]) -> None:
+    """Run the live benchmarks (``--quick``: without the flights)."""
+    detection()
+    mirror()
+    if "--quick" not in argv:
+        latency()
