@@ -8,7 +8,10 @@
    the emulated flight stack, MSE against the ankle at the same instant, with
    and without prediction, beside the offline feedforward replay (the whole
    future known).
-3. Latency (real processes, real zenoh on loopback, the emulated vehicle):
+3. Marker tracker: a video rendered like the tests' (an ArUco marker moved
+   along S7-T2, 640x480 MJPG), tracked error against the truth in mm and
+   frames per second on one core (detection alone, and decoding included).
+4. Latency (real processes, real zenoh on loopback, the emulated vehicle):
    pose received -> setpoint sent, beside the pipeline's own compute time;
    kick onset (truth) -> reward setpoint sent. ``--quick`` skips the flights.
 
@@ -224,9 +227,33 @@ def latency(instance: int = 39) -> None:
                lp99 - float(np.percentile(src_ms, 50)), 150.0, higher_is_better=False)
 
 
+def tracker() -> None:
+    """Print and record the marker tracker's error and rate on a rendered video."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from video_support import MARKER_ID, MARKER_SIZE_M, render
+
+    from hil.live.video_source import MarkerSpec, track
+
+    with tempfile.TemporaryDirectory(prefix="bench-live-") as tmp:
+        video = Path(tmp) / "marker.avi"
+        truth = render(video)
+        start = time.perf_counter()
+        frames = list(track(str(video), MarkerSpec(MARKER_ID, MARKER_SIZE_M), pace=False))
+        wall = time.perf_counter() - start
+    seen = [f for f in frames if not isinstance(f, int)]
+    err = np.array([np.hypot(f.x - truth[f.frame, 0], f.y - truth[f.frame, 1]) for f in seen]) * 1000.0
+    detect_fps = 1.0 / float(np.median([f.detect_s for f in seen]))
+    print(f"\nmarker tracker, 640x480, {len(frames)} frames, marker in {len(seen)}: "
+          f"error p50 {np.percentile(err, 50):.2f} mm, p95 {np.percentile(err, 95):.2f} mm; "
+          f"{detect_fps:.0f} fps detection alone, {len(frames) / wall:.0f} fps with decoding (one core)")
+    target("live marker tracker error p95 [mm]", float(np.percentile(err, 95)), 2.0, higher_is_better=False)
+    target("live marker tracker rate with decoding [fps]", len(frames) / wall, 60.0, higher_is_better=True)
+
+
 def main(argv: list[str]) -> None:
     """Run the live benchmarks (``--quick``: without the flights)."""
     detection()
+    tracker()
     mirror()
     if "--quick" not in argv:
         latency()
