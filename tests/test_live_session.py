@@ -8,6 +8,8 @@ the outliers rejected, the landing), never about timing tighter than a loaded sh
 from __future__ import annotations
 
 import csv
+import signal
+import time
 from pathlib import Path
 
 import pytest
@@ -96,3 +98,19 @@ def test_live_protocol_rewards_kicks_only_in_acquisition_and_reports_the_rates(t
     report = (out / "report.md").read_text()
     assert "## Live session" in report and "| acquisition | reward |" in report
     assert (out / "plots" / "kick_rate.png").stat().st_size > 1000
+
+
+def test_ctrl_c_during_a_live_session_lands_and_writes_the_run_directory(tmp_path, instance):
+    out = tmp_path / "run"
+    with _source(instance) as src, _live(out, instance) as run:
+        run.wait_line(r"live: mirror", 180)
+        time.sleep(3.0)
+        run.proc.send_signal(signal.SIGINT)
+        code, _, stderr = run.finish(120)
+        src.proc.send_signal(signal.SIGTERM)
+        src.finish(30)
+    assert code == 1, stderr
+    assert "interrupted by SIGINT" in stderr.splitlines()[-1]
+    m = metrics(out)
+    assert m["fly"]["landed"] and m["live"]["samples"]["accepted"] > 0
+    assert len(flight_rows(out)) > 0 and (out / "latency.csv").exists()

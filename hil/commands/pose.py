@@ -113,9 +113,9 @@ def run_replay(args: argparse.Namespace) -> int:
 
     def body(session: Any, stopped: Callable[[], bool]) -> str:
         t0 = time.monotonic()
-        if args.truth:
-            write_truth(args.truth, plan, t0)
         c = publish_plan(session, subject, keypoint, plan, f"hil pose replay {traj.id}", t0=t0, stop=stopped)
+        if args.truth:  # after the stream: writing 20,000 rows first would hold the first frame back
+            write_truth(args.truth, plan, t0)
         return f"published {c.published} frames, dropped {c.dropped}, latest {c.late_ms_max:.1f} ms behind plan"
 
     return _publishing(args, f"from {traj.id} at {plan.fps:g} fps ({plan.n} frames)", body)

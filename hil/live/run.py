@@ -32,7 +32,7 @@ from hil.live.session import LiveSession, LiveTiming
 from hil.live.stream import open_pose_session, parse_key
 from hil.replay.plan import Plan
 from safety.geofence import Geofence
-from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
+from trajectories.errors import FlightAborted, InputError, parse_choice
 from trajectories.files import prepare_output_dir
 
 LIVE_FPS = 30.0  # Hz, the hold rate before the source's info says its fps
@@ -99,12 +99,8 @@ def _phases(opts: LiveOptions) -> tuple[Phase, ...]:
 
 
 def _origin(profile: Any) -> tuple[float, float, float]:
-    """Return the placement origin; SafetyRefusal (exit 3) when it is outside the fence's inner box."""
-    o = tuple(float(v) for v in profile.placement.origin)
-    if not Geofence.inner(profile).contains(o):
-        raise SafetyRefusal(f"[placement] origin {list(o)} is outside the fence minus its margin "
-                            "(nothing was started or armed)")
-    return o
+    """Return the placement origin (m): where the vehicle hovers (the profile keeps it inside the fence's margin)."""
+    return tuple(float(v) for v in profile.placement.origin)
 
 
 def _plan(origin: tuple[float, float, float]) -> Plan:

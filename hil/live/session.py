@@ -8,8 +8,9 @@
 Everything before and after the live phase, every failsafe and every way
 down (Ctrl-C, the monitor, a lost vehicle) is the fly session's own. The
 live phase adds its own ways out: the source's ``end`` record or the last
-phase's end (done), and a pose lost longer than ``pose_timeout_s`` (hover
-``hover_s`` at the last target, then land: exit 1). Between samples the
+phase's end (done), and a pose lost longer than ``pose_timeout_s`` (before
+the first sample: ``FIRST_SAMPLE_S``; hover ``hover_s`` at the last target,
+then land: exit 1). Between samples the
 last target is held (or the rule's motion continued: a bob) at the stream's
 frame rate, so the vehicle's offboard watchdog never starves on a dropout.
 """
@@ -31,6 +32,9 @@ from hil.session.session import Session
 
 Vec3 = tuple[float, float, float]
 MIN_STEP_S = 1e-3  # s between two guarded setpoints when a sample arrives just after a held one
+# s the first sample may take once the session subscribes: a source that starts on the subscription
+# (`hil pose replay --wait-subscriber`) needs a moment to see it; after that, --pose-timeout
+FIRST_SAMPLE_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -200,8 +204,9 @@ class LiveSession(Session):
             if self._phase_over(self.clock.now()) and not self._next_phase(self.clock.now()):
                 self.ended_by = "the last phase ended"
                 return
-            if time.monotonic() - last_pose > self.timing.pose_timeout_s:
-                self._pose_lost(hold, time.monotonic() - last_pose)
+            silent = time.monotonic() - last_pose
+            if silent > (self.timing.pose_timeout_s if self.placement is not None else FIRST_SAMPLE_S):
+                self._pose_lost(hold, silent)
 
     def _pose_lost(self, hold: Vec3, silent_s: float) -> None:
         """Hover at ``hold`` for the hover time, then raise Stop: land."""
