@@ -13,7 +13,8 @@
    frames per second on one core (detection alone, and decoding included).
 4. Latency (real processes, real zenoh on loopback, the emulated vehicle):
    pose received -> setpoint sent, beside the pipeline's own compute time;
-   kick onset (truth) -> reward setpoint sent. ``--quick`` skips the flights.
+   kick onset (truth) -> reward setpoint sent -> vehicle motion onset (telemetry).
+   ``--quick`` skips the flights.
 
     python -m bench live [--quick]
 """
@@ -196,6 +197,27 @@ def _column(path: Path, name: str, keep=lambda row: True) -> np.ndarray:
         return np.asarray([float(r[name]) for r in csv.DictReader(fh) if keep(r)])
 
 
+def _motion_onsets(run: Path) -> dict[float, float]:
+    """Return, per flown bob (keyed by its send instant), s from its setpoint to the vehicle 5 mm higher."""
+    with open(run / "telemetry.csv") as fh:
+        tel = [(float(r["vehicle_t"]), float(r["z"])) for r in csv.DictReader(fh) if r["source"] == "vehicle"]
+    vt = np.asarray([t for t, _ in tel])
+    z = np.asarray([v for _, v in tel])
+    out = {}
+    with open(run / "rewards.csv") as fh:
+        for r in csv.DictReader(fh):
+            if r["outcome"] not in ("flown", "lowered"):
+                continue
+            t0 = float(r["t_start"])
+            k = int(np.searchsorted(vt, t0))
+            if k >= vt.size:
+                continue
+            up = np.flatnonzero(z[k:] > z[k] + 0.005)
+            if up.size and vt[k + up[0]] - t0 < 1.0:
+                out[float(r["sent_monotonic_s"])] = float(vt[k + up[0]] - t0)
+    return out
+
+
 def latency(instance: int = 39) -> None:
     """Fly a mirror session and a reward session; print and record the latencies per stage."""
     with tempfile.TemporaryDirectory(prefix="bench-live-") as tmp:
@@ -219,12 +241,23 @@ def latency(instance: int = 39) -> None:
             hit = [a for a, b in truth if a - 0.15 <= d <= b + 0.15]
             if hit:
                 lags.append(s - hit[0])
+        motion = _motion_onsets(reward_dir)
+        to_motion = []
+        for d, s in zip(det, sent, strict=True):
+            hit = [a for a, b in truth if a - 0.15 <= d <= b + 0.15]
+            if hit and s in motion:
+                to_motion.append(s - hit[0] + motion[s])
         src_ms = _column(reward_dir / "latency.csv", "source_ms", lambda r: r["accepted"] == "1")
         lp99 = float(np.percentile(lags, 99)) * 1000.0
         print(f"kick onset (truth) -> reward setpoint sent: p50 {np.percentile(lags, 50) * 1000:.0f}, p99 {lp99:.0f} "
               f"over {len(lags)} rewarded kicks; the source's own latency p50 {np.percentile(src_ms, 50):.1f}")
         target("live kick onset -> reward setpoint p99 minus source latency [ms]",
                lp99 - float(np.percentile(src_ms, 50)), 150.0, higher_is_better=False)
+        mp99 = float(np.percentile(to_motion, 99)) * 1000.0
+        print(f"kick onset (truth) -> vehicle motion onset (telemetry, 5 mm up): p50 "
+              f"{np.percentile(to_motion, 50) * 1000:.0f}, p99 {mp99:.0f} over {len(to_motion)} bobs")
+        target("live kick onset -> vehicle motion onset p99 minus source latency [ms]",
+               mp99 - float(np.percentile(src_ms, 50)), 300.0, higher_is_better=False)
 
 
 def tracker() -> None:
