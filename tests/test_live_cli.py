@@ -34,3 +34,18 @@ def test_an_origin_outside_the_fence_is_refused_before_anything_starts(tmp_path,
                  "--out", str(tmp_path / "run")]) == 2
     assert "origin" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.integration
+def test_a_busy_pose_port_is_one_line_naming_the_instance(instance, capsys):
+    import socket
+
+    from hil.live.stream import POSE_BASE
+
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind(("127.0.0.1", POSE_BASE + instance))
+        s.listen()
+        assert main(["pose", "replay", "S3-T3", "--instance", str(instance)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--instance {instance}" in err[0] and str(POSE_BASE + instance) in err[0]

@@ -191,4 +191,9 @@ def open_pose_session(role: str, instance: int, zenoh_config: str | None):
 
     if zenoh_config is not None:
         return open_session(zenoh_config)
-    return open_session(None, **default_endpoints(role, instance))
+    try:
+        return open_session(None, **default_endpoints(role, instance))
+    except InputError as exc:  # zenoh_session names --zenoh-config, which this user did not give
+        why = str(exc).removeprefix("--zenoh-config: ")
+        raise InputError(f"--instance {instance}: the pose stream's loopback port {POSE_BASE + instance}: {why} "
+                         "(another `hil pose` on this instance?)") from None
