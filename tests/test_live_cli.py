@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import socket
+
 import pytest
 
 from hil.cli import main
+from hil.live.stream import POSE_BASE
 
 pytestmark = [pytest.mark.unit]
 
@@ -38,10 +41,6 @@ def test_an_origin_outside_the_fence_is_refused_before_anything_starts(tmp_path,
 
 @pytest.mark.integration
 def test_a_busy_pose_port_is_one_line_naming_the_instance(instance, capsys):
-    import socket
-
-    from hil.live.stream import POSE_BASE
-
     with socket.socket() as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         s.bind(("127.0.0.1", POSE_BASE + instance))
