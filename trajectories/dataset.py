@@ -166,8 +166,8 @@ def _stroke_time(rng: _Rng, amp: float, lo: float, hi: float) -> float:
     return max(t, 1.875 * amp / MAX_SPEED, math.sqrt(5.7735 * amp / MAX_ACCEL))
 
 
-def _knots(tr: Trial, rng: _Rng) -> tuple[list[float], list[tuple[float, float]], list[tuple[float, float, float, float]],
-                                         list[tuple[float, float, float]]]:
+def _knots(tr: Trial, rng: _Rng) -> tuple[list[float], list[tuple[float, float]],
+                                         list[tuple[float, float, float, float]], list[tuple[float, float, float]]]:
     """Return knot times (s), knot positions (m), chattering bursts (t0, dur, amp, hz) and kicks covering the trial.
 
     A kick is each stroke away from the held posture (the flexion of a flexion/extension cycle, or the
