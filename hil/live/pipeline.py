@@ -23,10 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from firmware_model.wire.frames import Vec3
 from trajectories.errors import InputError
 
 Vec2 = tuple[float, float]
-Vec3 = tuple[float, float, float]
+
 
 
 @dataclass(frozen=True)

@@ -20,12 +20,14 @@ from typing import Any
 
 import numpy as np
 
+from firmware_model.wire.frames import Vec3
+
 LATENCY_CSV = "latency.csv"
 HISTORY_S = 2.0  # s of vehicle telemetry kept to pair with ankle rows (source latency is far less)
 LATENCY_COLUMNS = ("frame", "accepted", "reason", "source_ms", "queue_us", "filter_us", "rule_us", "guard_us",
                    "send_us", "total_us")
 
-Vec3 = tuple[float, float, float]
+
 
 
 class FlightRows:

@@ -18,10 +18,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from firmware_model.wire.frames import Vec3
 from hil.live.kicks import Kick
 from trajectories.errors import InputError
-
-Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)

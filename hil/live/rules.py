@@ -20,9 +20,8 @@ from __future__ import annotations
 import enum
 from typing import Any
 
+from firmware_model.wire.frames import Vec3
 from hil.live.reward import Reward, RewardParams
-
-Vec3 = tuple[float, float, float]
 
 
 class RuleName(enum.StrEnum):

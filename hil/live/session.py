@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
+from firmware_model.wire.frames import Vec3
 from hil.live.feed import PoseFeed, Received
 from hil.live.kicks import KickDetector, calibrated_amplitude
 from hil.live.pipeline import AnkleFilter, Placement
@@ -30,7 +31,6 @@ from hil.live.stream import PoseInfo, SourceClock
 from hil.session.outcome import Stop
 from hil.session.session import Session
 
-Vec3 = tuple[float, float, float]
 MIN_STEP_S = 1e-3  # s between two guarded setpoints when a sample arrives just after a held one
 # s the first sample may take once the session subscribes: a source that starts on the subscription
 # (`hil pose replay --wait-subscriber`) needs a moment to see it; after that, --pose-timeout
