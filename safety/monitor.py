@@ -5,7 +5,10 @@ its own loop rate; the monitor decides, the session acts:
 
 - vehicle position outside the fence (the fence itself, not minus the
   margin: the margin is the room for tracking error) -> the profile's
-  failsafe action (``land`` or ``hold``);
+  failsafe action (``land`` or ``hold``); from the takeoff on: while
+  ``climbing`` (the vehicle rising from the floor through the fence's lower
+  face) every face but the floor is watched, so a climb through the ceiling
+  or out of the sides fires as soon as it happens;
 - mocap sample / position estimate older than ``failsafe.mocap_timeout_s``
   -> the failsafe action;
 - vehicle telemetry older than ``failsafe.link_timeout_s`` -> ``abort``
@@ -66,6 +69,7 @@ class RuntimeMonitor:
         self.mocap_timeout_s = profile.failsafe.mocap_timeout_s
         self.link_timeout_s = profile.failsafe.link_timeout_s
         self.watch_estimate = watch_estimate
+        self.climbing = False  # True during the takeoff: the floor face is not watched, the others are
         self._t0 = t0
         self._last_estimate: float | None = None
         self._last_link: float | None = None
@@ -80,6 +84,10 @@ class RuntimeMonitor:
         p = (float(pos[0]), float(pos[1]), float(pos[2]))
         if all(math.isfinite(v) for v in p) and self.fence.contains(p):
             return None
+        if self.climbing and all(math.isfinite(v) for v in p) and p[2] < self.fence.lo[2]:
+            p = (p[0], p[1], self.fence.lo[2])  # below the fence's floor face while rising: only x, y count
+            if self.fence.contains(p):
+                return None
         if not all(math.isfinite(v) for v in p):
             cause = f"vehicle position is not finite {p}"
         else:

@@ -19,6 +19,14 @@ def pytest_runtest_logreport(report):
 
 
 @pytest.fixture
+def fifo(tmp_path):
+    """Return the path of a named pipe no one writes to (a reader that opens it blocking hangs)."""
+    path = tmp_path / "pipe"
+    os.mkfifo(path)
+    return str(path)
+
+
+@pytest.fixture
 def instance():
     """A free emulator instance number (11-39), exclusive to this test while it runs."""
     with held_instance() as n:

@@ -82,11 +82,11 @@ def test_gains_change_the_simulated_flight_and_other_controllers_tables_do_not(t
         return m["mse"], m["lag_s"]
 
     other = tmp_path / "other.toml"
-    other.write_text("[lee]\n\"ctrlLee.Kpos_Px\" = 20.0\n")
+    other.write_text("[lee]\n\"ctrlLee.Kpos_Px\" = 12.0\n")
     soft = tmp_path / "soft.toml"
-    soft.write_text("[pid]\n\"posCtlPid.xKp\" = 0.6\n\"posCtlPid.yKp\" = 0.6\n")
+    soft.write_text("[pid]\n\"posCtlPid.xKp\" = 1.0\n\"posCtlPid.yKp\" = 1.0\n")
     base = scores([], "base")
     assert scores(["--gains", str(other)], "other") == base
     mse, lag = scores(["--gains", str(soft)], "soft")
     assert mse["x"] != base[0]["x"] and mse["z"] == pytest.approx(base[0]["z"], rel=0.05)  # x/y gain: z barely moves
-    assert lag["x"] > base[1]["x"] + 0.1  # a third of the position gain: the vehicle lags the kick more
+    assert lag["x"] > base[1]["x"] + 0.03  # half the position gain (the least the vehicle accepts): it lags more

@@ -6,7 +6,6 @@ memory; a 200 MB CSV took 286 s and 7.4 GB to pass `check`.
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
@@ -17,13 +16,6 @@ from trajectories.csvio import MAGIC, parse_csv_text, read_csv
 from trajectories.files import MAX_TRAJECTORY_BYTES
 
 pytestmark = pytest.mark.timeout(60)
-
-
-@pytest.fixture
-def fifo(tmp_path):
-    path = tmp_path / "pipe"
-    os.mkfifo(path)
-    return str(path)
 
 
 @pytest.mark.parametrize("argv", [

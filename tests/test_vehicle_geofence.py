@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 
 import pytest
 
@@ -133,6 +134,58 @@ def test_setpoint_fields_beyond_physical_bounds_are_ignored_with_a_warning(insta
                                                     0.0, 0.0, -1.0, 1e30, 0, 0, 0, 0, 0, 0, 0)
         text = wait_for(conn, lambda m: "Offboard:" in m.text, "STATUSTEXT", 2.0)
         assert text is not None and text.text == "Offboard: velocity beyond physical bounds, ignored"
+        conn.close()
+    finally:
+        assert emu.stop() == 0
+
+
+# Issue 21 item 1: the vehicle's fence acts on the takeoff too. Before, NAV_TAKEOFF to 3.5 m climbed
+# through a 2 m ceiling, and `hil emulate` without --profile (as `hil fly --vehicle emulated` starts
+# it) had no lab box at all, so `fly --correction` with dz = 3 climbed to 4.03 m.
+@pytest.mark.parametrize("how", ["mis_takeoff_alt", "amsl", "mode"])
+def test_a_takeoff_above_the_ceiling_is_denied_and_the_vehicle_stays_down(how):
+    core = VehicleCore(CoreConfig(fence=LAB))
+    cmd = core.commander
+    _run(core, 0.1)
+    assert cmd.arm(core.t) == 0
+    if how == "mis_takeoff_alt":
+        core.params.set("MIS_TAKEOFF_ALT", 3.5)
+        result = cmd.takeoff(math.nan)
+    elif how == "amsl":
+        result = cmd.takeoff(cmd.origin_amsl_m + 3.5)
+    else:
+        core.params.set("MIS_TAKEOFF_ALT", 3.5)
+        result = cmd.set_mode(FlightMode.TAKEOFF, core.t)
+    assert result == M.MAV_RESULT_DENIED and cmd.mode is not FlightMode.TAKEOFF
+    assert any("Takeoff denied: target z = 3.50 m: geofence: z = 3.50 m above the lab fence's 2 m" in text
+               for _, text in cmd.messages)
+    _run(core, 2.0)
+    assert core.stack.estimate().pos[2] < 0.1
+
+
+def test_a_takeoff_inside_the_fence_still_climbs():
+    core = VehicleCore(CoreConfig(fence=LAB))
+    _run(core, 0.1)
+    assert core.commander.arm(core.t) == 0
+    core.params.set("MIS_TAKEOFF_ALT", 1.5)
+    assert core.commander.takeoff(math.nan) == 0
+    _run(core, 6.0)
+    assert abs(core.stack.estimate().pos[2] - 1.5) < 0.1
+
+
+@pytest.mark.integration
+def test_hil_emulate_without_a_profile_has_the_default_fence_and_denies_a_takeoff_through_it(instance):
+    emu = start_emulator(instance, speed=5.0)
+    try:
+        conn = connect(emu)
+        conn.mav.param_set_send(conn.target_system, 1, b"MIS_TAKEOFF_ALT", 3.5, M.MAV_PARAM_TYPE_REAL32)
+        assert wait_for(conn, lambda m: m.param_id == "MIS_TAKEOFF_ALT" and abs(m.param_value - 3.5) < 1e-6,
+                        "PARAM_VALUE", 3.0) is not None
+        assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        assert command(conn, M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == M.MAV_RESULT_DENIED
+        time.sleep(0.5)  # 2.5 vehicle s: a climb would show
+        pos = wait_for(conn, lambda m: True, "LOCAL_POSITION_NED", 2.0)
+        assert pos is not None and -pos.z < 0.1  # still on the floor
         conn.close()
     finally:
         assert emu.stop() == 0

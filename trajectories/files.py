@@ -1,7 +1,9 @@
 """Reading a user's input file safely: regular files only, with a size cap, never a hang.
 
 Every file a user names (trajectory CSV, import source, lab profile, signing
-key, zenoh config) is read through `read_input_file`. A FIFO would block the
+key, zenoh config, GAINS.toml, CORRECTION.csv, and the run directory files
+`hil report` and `hil learn --runs` read) is read through `read_input_file`
+(`read_input_text` for UTF-8 text). A FIFO would block the
 reader forever and a device (``/dev/zero``) would exhaust memory, so only
 regular files are read: the file is opened with ``O_NONBLOCK`` (opening a
 FIFO without a writer must not block either), checked with ``fstat`` on the
@@ -11,8 +13,10 @@ the cap plus one byte, so a file that grows while read is refused too.
 
 from __future__ import annotations
 
+import json
 import os
 import stat
+from typing import Any
 
 from trajectories.errors import InputError
 
@@ -22,7 +26,10 @@ MIB = 1 << 20
 # can afford: the CSV reader takes 64 MiB in ~2 s, but smoothing and the guard cost ~0.2 ms per
 # row, so a 64 MiB file took 278 s; 4 MiB took 26 s, 2 MiB takes ~13 s on a loaded 2-core machine.
 MAX_TRAJECTORY_BYTES = 2 * MIB
-MAX_SMALL_FILE_BYTES = 1 * MIB  # lab profile, zenoh config, signing key: hand-written files
+MAX_SMALL_FILE_BYTES = 1 * MIB  # lab profile, zenoh config, signing key, GAINS.toml: hand-written files
+# flight.csv, metrics.json, params.json of a run directory: one flight.csv row (~80 bytes) per setpoint of the
+# largest trajectory accepted (~70,000 rows), with room to spare
+MAX_RUN_FILE_BYTES = 16 * MIB
 
 
 def _kind(mode: int) -> str:
@@ -80,6 +87,26 @@ def read_input_file(path: str | os.PathLike[str], what: str, max_bytes: int = MA
     if len(data) > max_bytes:
         raise InputError(f"{name}: {what}: grew beyond the {max_bytes / MIB:g} MiB accepted while being read")
     return data
+
+
+def read_input_text(path: str | os.PathLike[str], what: str, max_bytes: int = MAX_SMALL_FILE_BYTES) -> str:
+    """Return the UTF-8 text of the regular file ``path`` (`read_input_file`); InputError naming it if not text."""
+    data = read_input_file(path, what, max_bytes)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{os.fspath(path)}: {what}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+
+
+def read_input_json(path: str | os.PathLike[str], what: str, max_bytes: int = MAX_SMALL_FILE_BYTES) -> Any:
+    """Return the JSON document in the regular file ``path``; InputError naming it (and the line) otherwise."""
+    text = read_input_text(path, what, max_bytes)
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{os.fspath(path)} line {exc.lineno}: not valid JSON: {exc.msg}") from None
+    except RecursionError:
+        raise InputError(f"{os.fspath(path)}: not valid JSON: nested too deeply") from None
 
 
 def prepare_output_dir(path: str | os.PathLike[str], option: str, what: str = "run directory") -> None:

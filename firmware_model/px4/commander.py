@@ -131,6 +131,9 @@ class Commander:
         self._est_lost_since: float | None = None
         self._last_t = 0.0
         self._est = Estimate(home, (0.0, 0.0, 0.0), yaw, True)
+        # why a point breaks the vehicle's geofence (None: inside, or no fence); the core sets it. A takeoff
+        # whose target is outside is denied, as PX4's navigator refuses a takeoff above the geofence's ceiling
+        self.fence_breach: Callable[[Vec3], str | None] = lambda p: None
 
     # --- inputs ----------------------------------------------------------------------------
     def _say(self, severity: int, text: str) -> None:
@@ -194,6 +197,8 @@ class Commander:
         if mode is FlightMode.OFFBOARD and not self.offboard_alive(now):
             self._say(4, "Switching to OFFBOARD denied: no offboard setpoint stream")
             return MAV_RESULT_TEMPORARILY_REJECTED
+        if mode is FlightMode.TAKEOFF and self._takeoff_denied(None):
+            return MAV_RESULT_DENIED
         self._enter(mode)
         return MAV_RESULT_ACCEPTED
 
@@ -216,9 +221,20 @@ class Commander:
             return MAV_RESULT_DENIED
         if self.mode is FlightMode.TAKEOFF:
             return MAV_RESULT_ACCEPTED
+        target_z = altitude - self.origin_amsl_m if math.isfinite(altitude) else None
+        if self._takeoff_denied(target_z):
+            return MAV_RESULT_DENIED
         self.mode = FlightMode.TAKEOFF
-        self._start_takeoff(altitude - self.origin_amsl_m if math.isfinite(altitude) else None)
+        self._start_takeoff(target_z)
         return MAV_RESULT_ACCEPTED
+
+    def _takeoff_denied(self, target_z: float | None) -> bool:
+        """Say and return True when a climb to ``target_z`` (None: MIS_TAKEOFF_ALT above home) leaves the fence."""
+        z = self.home[2] + self._param("MIS_TAKEOFF_ALT") if target_z is None else target_z
+        why = self.fence_breach((self._est.pos[0], self._est.pos[1], z))
+        if why is not None:
+            self._say(4, f"Takeoff denied: target z = {z:.2f} m: geofence: {why}")
+        return why is not None
 
     def land(self) -> int:
         """MAV_CMD_NAV_LAND: descend where the vehicle is and disarm after touchdown; return the MAV_RESULT."""

@@ -56,6 +56,7 @@ class VehicleCore:
         self.commander = Commander(self._param, self.home, origin_amsl_m=c.geo.alt_m)
         self.params = build_params(self)
         self.fence = VehicleFence(c.fence, self._param, self.home)
+        self.commander.fence_breach = self.fence.breach  # a takeoff above the ceiling is denied, not flown
         self._outside: str | None = None  # the breach the vehicle's position is in, reacted to once
         self.est_valid = True
         self._frozen = False  # the estimate dead-reckoning through a --estimate-dropout window

@@ -6,11 +6,15 @@ MAVLink port (another script, a ground station, an attacker) could send it
 1000 m away. So the PX4-like core checks, as PX4's geofence does:
 
 - every offboard position setpoint before it is used (a setpoint outside is
-  refused: the commander keeps the last one it accepted), and
-- the vehicle's estimated position every commander tick while airborne.
+  refused: the commander keeps the last one it accepted),
+- a takeoff's target before the climb (denied when outside: the commander's
+  ``fence_breach``), and
+- the vehicle's estimated position every commander tick while airborne, the
+  takeoff climb included.
 
-The fence is the lab box (``hil emulate --profile``: the profile's
-``[fence]`` min/max, lab frame, z up) and PX4's cylinder around home:
+The fence is the lab box (``hil emulate``: the profile's ``[fence]``
+min/max, the default profile's without ``--profile``; lab frame, z up) and
+PX4's cylinder around home:
 GF_MAX_HOR_DIST (m, horizontal, 0 = off) and GF_MAX_VER_DIST (m above home,
 0 = off). The floor is the box's lower face only for the cylinder's sake:
 a vehicle on the floor, and the setpoints a session streams before take-off,

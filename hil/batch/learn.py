@@ -21,7 +21,12 @@ the correction of the best iteration (MSE against the ankle path, x + z):
 ILC on a nonlinear loop is not monotone on every trial, and a lab should not
 fly a worse correction than one it already saw. With recorded run
 directories (``learn_from_runs``), each run's error updates the correction it
-flew with (its ``correction.csv``, or none); several runs are averaged.
+flew with (its ``correction.csv``, or none); several runs are averaged. A
+recorded run is data from outside: a measured sample no flight inside the fence
+can have made (outside the fence, or a jump faster than ``JUMP_SPEED_MPS``) is
+refused naming the file and line, as is a learned correction beyond the bound
+of CORRECTION.csv (`hil.inputs.correction.MAX_CORRECTION_M`): learning never
+writes an outlier into a correction.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from hil.inputs.correction import Correction, read_correction
+from hil.inputs.correction import Correction, bound_problem, read_correction
 from hil.replay.delay import AXES, AXIS_INDEX
 from hil.replay.plan import Plan, build_plan
 from hil.replay.tracking import MU, command, invert
@@ -40,6 +45,9 @@ from trajectories.errors import InputError
 
 GAIN = 0.5  # learning gain: half the model-predicted correction per iteration (robust to a 2x model error)
 SMOOTH = 3.0  # the learning filter's smoothness penalty, relative to the feedforward's MU
+# m/s between two measured samples: a Crazyflie tops out near 5 m/s in free flight, a replay asks <= 1 m/s
+# (profile limits.max_speed); a faster jump is a glitch of the recording (mocap swap, edited file), not flight
+JUMP_SPEED_MPS = 10.0
 
 
 @dataclass(frozen=True)
@@ -103,8 +111,6 @@ def learn_emulator(traj: Any, profile: Any, controller: str, iterations: int, pr
 
 def learn_from_runs(traj: Any, profile: Any, controller: str, runs: Sequence[str | Path]) -> LearnResult:
     """Return the correction learned from recorded run directories of ``traj`` flown by ``controller``."""
-    import json
-
     from hil.inputs.correction import check_fits
     from hil.rundir.directory import CORRECTION_CSV, FLIGHT_CSV, METRICS_JSON, read_flight_csv
 
@@ -112,10 +118,7 @@ def learn_from_runs(traj: Any, profile: Any, controller: str, runs: Sequence[str
     updates = []
     for r in runs:
         d = Path(r)
-        try:
-            meta = json.loads((d / METRICS_JSON).read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            raise InputError(f"{d / METRICS_JSON}: cannot read the run's metrics: {exc}") from None
+        meta = _metadata(d / METRICS_JSON)
         for key, want in (("trajectory", traj.id), ("controller", controller)):
             if meta.get(key) != want:
                 raise InputError(f"{d / METRICS_JSON}: {key} is {meta.get(key)!r}, learning for {want!r}")
@@ -123,13 +126,47 @@ def learn_from_runs(traj: Any, profile: Any, controller: str, runs: Sequence[str
         if flight.n != plan.t.shape[0]:
             raise InputError(f"{d / FLIGHT_CSV}: {flight.n} rows, the trajectory has {plan.t.shape[0]} setpoints "
                              f"(an aborted run cannot be learned from)")
+        check_samples(d / FLIGHT_CSV, np.asarray(flight.t), np.asarray(flight.meas), profile)
         flown = np.zeros_like(plan.ref)
         if (d / CORRECTION_CSV).exists():
             flown = check_fits(read_correction(d / CORRECTION_CSV), traj.id, controller, plan.t)
         sent = command(plan.t, plan.feasible.pos, plan.model, correction=flown).pos
-        updates.append(_update(plan, sent, np.asarray(flight.meas)))
+        update = _update(plan, sent, np.asarray(flight.meas))
+        why = bound_problem(update)
+        if why is not None:
+            raise InputError(f"{d}: the correction learned from this run is out of bounds ({why}): its "
+                             f"flight.csv is not a flight the correction can explain")
+        updates.append(update)
     corr = np.mean(updates, axis=0)
     return LearnResult(Correction(traj.id, controller, plan.t.copy(), corr), (), -1)
+
+
+def _metadata(path: Path) -> dict[str, Any]:
+    """Return a run's metrics.json as a mapping (trajectory, controller, mode); InputError naming it otherwise."""
+    from hil.rundir.directory import read_json_file
+
+    meta = read_json_file(path, "metrics.json of a run directory")
+    if not isinstance(meta, dict):
+        raise InputError(f"{path}: expected a JSON object, got {type(meta).__name__}")
+    return meta
+
+
+def check_samples(path: Path, t: np.ndarray, meas: np.ndarray, profile: Any) -> None:
+    """Raise InputError naming ``path`` and the line of the first measured sample no flight can have made."""
+    lo, hi = np.asarray(profile.fence.min), np.asarray(profile.fence.max)
+    outside = ((meas < lo) | (meas > hi)).any(axis=1)
+    if outside.any():
+        k = int(np.argmax(outside))
+        p = meas[k]
+        raise InputError(f"{path}: line {k + 2}: measured ({p[0]:g}, {p[1]:g}, {p[2]:g}) m is outside the fence "
+                         f"{profile.fence.min}..{profile.fence.max} m: not learned from (an outlier, or a run that "
+                         f"left the fence)")
+    if t.shape[0] > 1:
+        speed = np.linalg.norm(np.diff(meas, axis=0), axis=1) / np.maximum(np.diff(t), 1e-9)
+        if (speed > JUMP_SPEED_MPS).any():
+            k = int(np.argmax(speed > JUMP_SPEED_MPS)) + 1
+            raise InputError(f"{path}: line {k + 2}: the measured position jumps at {speed[k - 1]:.3g} m/s from "
+                             f"the previous row (over {JUMP_SPEED_MPS:g} m/s): an outlier, not learned from")
 
 
 def identify_run(directory: str | Path) -> Any:
@@ -137,17 +174,12 @@ def identify_run(directory: str | Path) -> Any:
 
     InputError naming the file when the run is unusable (unreadable, too short, non-finite).
     """
-    import json
-
     from hil.replay.delay import MODEL_S, identify_series
     from hil.rundir.directory import FLIGHT_CSV, METRICS_JSON, read_flight_csv
 
     d = Path(directory)
     flight = read_flight_csv(d / FLIGHT_CSV)
-    try:
-        meta = json.loads((d / METRICS_JSON).read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{d / METRICS_JSON}: cannot read the run's metrics: {exc}") from None
+    meta = _metadata(d / METRICS_JSON)
     need = int(4 * MODEL_S * 30)
     if flight.n < need:
         raise InputError(f"{d / FLIGHT_CSV}: {flight.n} rows, too short to identify a response (need >= {need})")

@@ -36,10 +36,10 @@ from typing import Any
 import numpy as np
 
 from firmware_model.options import Controller
-from hil.replay.plan import RunMode
+from hil.replay.plan import RunMode, build_plan, fence_problem
 from hil.rundir.directory import Metrics, RunWriter
 from safety.profile import LabProfile
-from trajectories.errors import FlightAborted, parse_choice
+from trajectories.errors import FlightAborted, SafetyRefusal, parse_choice
 from trajectories.trajectory import Trajectory
 
 VEHICLE = "in-process"
@@ -187,16 +187,19 @@ def simulate_plan(plan: Any, profile: LabProfile, controller: str, gains: dict[s
 def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
     """Fly ``spec`` in-process and write its run directory to ``out_dir``; return the result.
 
-    Raises SafetyRefusal when the guard refuses a setpoint (non-finite values),
+    Raises SafetyRefusal when the plan asks for a setpoint outside the fence minus its margin
+    (`hil.replay.plan.fence_problem`: a correction that moves it there, say) or the guard refuses one,
     FlightAborted when the simulated vehicle diverges, or (after writing the
     run directory) when it breached the fence or touched the floor.
     """
-    from hil.replay.plan import build_plan
     from hil.replay.tracking import feasible_scores
 
     traj = spec.trajectory
     delta = None if spec.correction is None else spec.correction.delta
     plan = build_plan(traj, spec.profile, spec.feedforward, spec.controller, correction=delta)
+    why = fence_problem(plan, spec.profile, "" if spec.correction is None else f"the correction {spec.correction.source}")
+    if why is not None:  # the guard would clamp these to a face for the whole run: nothing to score
+        raise SafetyRefusal(f"{traj.id} {spec.controller}: {why}: refused, not simulated")
     flown = simulate_plan(plan, spec.profile, spec.controller, gains=dict(spec.gains))
     br = flown.breaches
     writer = RunWriter(out_dir, trajectory=traj, controller=spec.controller, mode=spec.mode, vehicle=VEHICLE)

@@ -31,7 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "CRTP only on UDP 127.0.0.1:19850+N (cflib's udp:// driver)")
     p.add_argument("--controller", default=Controller.PID.value, choices=values(Controller), metavar="CONTROLLER",
                    help=f"{', '.join(values(Controller))} (default {Controller.PID})")
-    p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile: its [vehicle] table overrides the Crazyflie parameters, its [fence] becomes the vehicle's own geofence (GF_ACTION)")
+    p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile: its [vehicle] table overrides the Crazyflie parameters, its [fence] (the default "
+                        "profile's without one) is the vehicle's own geofence (GF_ACTION)")
     p.add_argument("--speed", type=float, default=1.0, metavar="S", help="vehicle seconds per wall second (default 1)")
     p.add_argument("--instance", type=int, default=0, metavar="N", help="PX4 SITL instance: ports +N, system id 1+N (default 0)")
     p.add_argument("--mocap", choices=values(MocapMode), default=MocapMode.INTERNAL.value,
@@ -130,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         estimate_dropout=_dropout(args.estimate_dropout), truth_log=args.truth_log, truth_rate_hz=args.truth_rate,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
         duration_s=args.duration, seed=args.seed, geo=_geo(profile),
-        fence=FenceBox(profile.fence.min, profile.fence.max) if args.profile else None,
+        fence=FenceBox(profile.fence.min, profile.fence.max),  # the default profile's too: never without a fence
     )
     stopping = []
 

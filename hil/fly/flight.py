@@ -190,6 +190,11 @@ def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
     from hil.fly.tracking import tracking_plan
 
     plan, correction = tracking_plan(opts, traj, profile)
+    from hil.replay.plan import fence_problem
+
+    why = fence_problem(plan, profile, "" if correction is None else f"the correction {correction.source}")
+    if why is not None:  # the takeoff target and every setpoint inside the fence, before anything starts
+        raise SafetyRefusal(f"{why}: refused before arming")
     return traj, profile, key, plan, correction
 
 

@@ -8,9 +8,11 @@
 
 One row per setpoint of the trajectory (m, lab frame, z up), added to the
 feedforward setpoints (`hil.replay.tracking.command`) before the guard. Reading
-refuses anything else with an `InputError` naming the file and line (exit 2);
-`check_fits` refuses a correction made for another trajectory, controller or
-time grid.
+refuses anything else with an `InputError` naming the file and line (exit 2):
+a value beyond ``MAX_CORRECTION_M`` on any axis, a non-regular file or one over
+``MAX_CORRECTION_BYTES`` (`trajectories.files.read_input_file`). `check_fits`
+refuses a correction made for another trajectory, controller or time grid.
+`bound_problem` is the same bound for a correction about to be written (`hil learn`).
 """
 
 from __future__ import annotations
@@ -22,10 +24,18 @@ from pathlib import Path
 import numpy as np
 
 from trajectories.errors import InputError
+from trajectories.files import MAX_TRAJECTORY_BYTES, read_input_text
 
 MAGIC = "# kickflight-correction v1"
 COLUMNS = "t,dx,dy,dz"
 T_TOL_S = 1e-5  # s: a row's t must match the setpoint's within this
+# m, per axis: what a correction may move a setpoint. ILC corrects tracking error: on the emulator the learned
+# corrections of the bundled trials stay within ~2 cm (S2-T4, mellinger: 1.2 cm in x, 0.4 cm in z), a real
+# Crazyflie's lag is ~0.1-0.2 s at <= 1 m/s; 0.5 m is a quarter of the default fence's 2 m, far beyond tracking
+# error and short of the fence: a larger value is a wrong file, not a correction.
+MAX_CORRECTION_M = 0.5
+# bytes: one row per setpoint (~45 bytes, 9 decimals per axis) of the largest trajectory accepted
+MAX_CORRECTION_BYTES = 2 * MAX_TRAJECTORY_BYTES
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,10 +71,7 @@ def write_correction(path: str | Path, c: Correction) -> Path:
 def read_correction(path: str | Path) -> Correction:
     """Return the Correction in ``path``; InputError ``FILE: line N: reason`` on anything malformed."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{p}: cannot read correction file: {getattr(exc, 'strerror', None) or exc}") from None
+    text = read_input_text(p, "correction file", MAX_CORRECTION_BYTES)
     lines = text.splitlines()
     if not lines or lines[0].strip() != MAGIC:
         raise InputError(f"{p}: line 1: expected {MAGIC!r} (a CORRECTION.csv from `hil learn`)")
@@ -101,6 +108,9 @@ def _rows(p: Path, lines: list[str], first: int) -> list[list[float]]:
         for name, v in zip(("t", "dx", "dy", "dz"), vals):
             if not math.isfinite(v):
                 raise InputError(f"{p}: line {n}: {name} is {v}: must be finite")
+            if name != "t" and abs(v) > MAX_CORRECTION_M:
+                raise InputError(f"{p}: line {n}: {name} = {v:g} m is beyond the {MAX_CORRECTION_M:g} m a correction "
+                                 f"may move a setpoint (docs/CONTRACT.md)")
         if not vals[0] > prev:
             raise InputError(f"{p}: line {n}: t = {vals[0]:g} s does not increase (previous {prev:g} s)")
         prev = vals[0]
@@ -108,6 +118,17 @@ def _rows(p: Path, lines: list[str], first: int) -> list[list[float]]:
     if not rows:
         raise InputError(f"{p}: no correction rows after the header")
     return rows
+
+
+def bound_problem(delta: np.ndarray) -> str | None:
+    """Return why the (N, 3) m corrections ``delta`` break the bound of a CORRECTION.csv (row, axis), or None."""
+    d = np.asarray(delta, dtype=np.float64)
+    bad = ~np.isfinite(d) | (np.abs(d) > MAX_CORRECTION_M)
+    if not bad.any():
+        return None
+    k, axis = (int(i) for i in np.argwhere(bad)[0])
+    return (f"row {k + 1}: d{'xyz'[axis]} = {d[k, axis]:g} m is beyond the {MAX_CORRECTION_M:g} m "
+            f"a correction may move a setpoint")
 
 
 def check_fits(c: Correction, trajectory: str, controller: str, t: np.ndarray) -> np.ndarray:

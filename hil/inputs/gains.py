@@ -13,8 +13,11 @@ One table per controller (pid, mellinger, lee), keys the firmware's
 values finite numbers. A dotted key written bare (``posCtlPid.xKp = 2.5``,
 which TOML reads as a nested table) means the same. Refused, exit 2 with the
 file and key named: an unknown controller table, an unknown or unmodelled
-parameter name, a non-number, and the two firmware names of one emulated
-gain (``posCtlPid.xKp``/``yKp``) given different values.
+parameter name, a non-number, a value outside the band the vehicle accepts
+over PARAM_SET (`firmware_model.px4.params.gain_range`: the same bound for
+simulate, campaign, emulate and fly), and the two firmware names of one
+emulated gain (``posCtlPid.xKp``/``yKp``) given different values. The file
+is read through `trajectories.files.read_input_text` (regular files, 1 MiB).
 """
 
 from __future__ import annotations
@@ -27,7 +30,9 @@ from typing import Any, Mapping
 
 from firmware_model.crazyflie.controllers import CONTROLLERS
 from firmware_model.crazyflie.firmware_params import FIRMWARE_PARAMS, firmware_names
+from firmware_model.px4.params import gain_range
 from trajectories.errors import InputError
+from trajectories.files import read_input_text
 
 
 @dataclass(frozen=True)
@@ -58,6 +63,30 @@ def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def _number(where: str, value: Any) -> float:
+    """Return ``value`` as a finite float; InputError naming ``where`` (a 400-digit integer too, not OverflowError)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"{where}: must be a finite number, got {_short(value)}")
+    if isinstance(value, int) and abs(value) > 2 ** 53:  # float() of a huge int overflows; no gain is that large
+        digits = len(str(abs(value)))
+        raise InputError(f"{where}: must be a finite number of a gain's size, got an integer of {digits} digits")
+    v = float(value)
+    if not math.isfinite(v):
+        raise InputError(f"{where}: must be a finite number, got {value!r}")
+    return v
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else f"{text[:57]}..."
+
+
+def _band(controller: str, gain: str) -> tuple[float, float]:
+    """Return the [min, max] the vehicle accepts for emulated gain ``gain`` of ``controller`` over PARAM_SET."""
+    spec = next(g for g in CONTROLLERS[controller].gains if g.name == gain)
+    return gain_range(spec.name, spec.default)
+
+
 def parse_gains(data: Mapping[str, Any], source: str) -> GainsFile:
     """Return the GainsFile of a parsed TOML document; InputError naming ``source`` and the key."""
     tables: dict[str, dict[str, float]] = {}
@@ -74,9 +103,11 @@ def parse_gains(data: Mapping[str, Any], source: str) -> GainsFile:
             if name not in known:
                 raise InputError(f"{where}: unknown parameter of the firmware's {controller} controller "
                                  f"(have: {', '.join(sorted(known))})")
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise InputError(f"{where}: must be a finite number, got {value!r}")
-            gain, v = known[name], float(value)
+            gain, v = known[name], _number(where, value)
+            lo, hi = _band(controller, gain)
+            if not lo <= v <= hi:
+                raise InputError(f"{where}: {v:g} is outside {lo:g}..{hi:g}, the band the vehicle accepts for "
+                                 f"{gain} (0.5-2x its default, docs/CONTRACT.md)")
             if gain in by_gain and by_gain[gain][1] != v:
                 raise InputError(f"{where}: {v!r} differs from {by_gain[gain][0]} = {by_gain[gain][1]!r}; the "
                                  f"emulated controller has one gain for both ({gain})")
@@ -91,16 +122,11 @@ def load_gains(path: str | Path | None) -> GainsFile | None:
     if path is None:
         return None
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"--gains {p}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"--gains {p}: cannot read: {exc}") from None
+    text = read_input_text(p, "gains file (GAINS.toml)")
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{p}: {exc}") from None
+    except (tomllib.TOMLDecodeError, RecursionError) as exc:  # RecursionError: thousands of nested arrays
+        raise InputError(f"{p}: {exc if isinstance(exc, tomllib.TOMLDecodeError) else 'nested too deeply'}") from None
     return parse_gains(data, str(p))
 
 

@@ -14,6 +14,11 @@ streams. So a flight and its in-process simulation fly and score the same path:
 - learned (``--correction``): feedforward plus a `hil learn` correction.
 
 The reference of flight.csv is always the placed ankle path before any shaping.
+
+`fence_problem` says whether a plan asks for a setpoint outside the fence minus
+its margin: simulate and fly refuse such a plan before anything runs (exit 3),
+fly's takeoff target (the first setpoint) included; the guard would otherwise
+clamp those setpoints to a face for the whole run.
 """
 
 from __future__ import annotations
@@ -78,6 +83,26 @@ class Plan:
     def feedforward(self) -> bool:
         """True when setpoints carry velocity and acceleration."""
         return self.vel is not None and self.acc is not None
+
+
+def fence_problem(plan: Plan, profile: Any, source: str = "") -> str | None:
+    """Return why ``plan`` asks for a setpoint outside ``profile``'s fence minus its margin (the first), or None.
+
+    ``source`` names what moved the setpoints there (a correction file), for the message.
+    """
+    lo = np.asarray(profile.fence.inner_min)
+    hi = np.asarray(profile.fence.inner_max)
+    pos = np.asarray(plan.pos, dtype=np.float64)
+    bad = ~np.isfinite(pos).all(axis=1) | ((pos < lo) | (pos > hi)).any(axis=1)
+    if not bad.any():
+        return None
+    k = int(np.argmax(bad))
+    p = pos[k]
+    what = "the takeoff target (setpoint 1)" if k == 0 else f"setpoint {k + 1} (t = {float(plan.t[k]):.2f} s)"
+    by = f" with {source}" if source else ""
+    return (f"{what}{by} is at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m, outside the fence minus its margin "
+            f"({lo[0]:g}..{hi[0]:g}, {lo[1]:g}..{hi[1]:g}, {lo[2]:g}..{hi[2]:g} m); {int(bad.sum())} of "
+            f"{plan.n} setpoints are")
 
 
 def guarded_path(plan: Plan, profile: Any) -> Any:

@@ -31,6 +31,7 @@ import numpy as np
 from hil.replay.plan import RunMode
 from hil.scoring.metrics import AXES, Flight, Scores, score
 from trajectories.errors import InputError, values
+from trajectories.files import MAX_RUN_FILE_BYTES, read_input_json, read_input_text
 
 FLIGHT_CSV = "flight.csv"
 METRICS_JSON = "metrics.json"
@@ -285,12 +286,7 @@ def _write_report(directory: Path, flight: Flight, metrics: Metrics, plots: bool
 def read_flight_csv(path: str | os.PathLike) -> Flight:
     """Return the Flight in a flight.csv; InputError naming the file and line on any malformed row."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{path}: missing") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read: {exc}") from None
+    text = read_input_text(path, "flight.csv of a run directory", MAX_RUN_FILE_BYTES)
     lines = text.splitlines()
     if not lines or lines[0].strip() != ",".join(FLIGHT_COLUMNS):
         raise InputError(f"{path} line 1: expected the header {','.join(FLIGHT_COLUMNS)}")
@@ -316,16 +312,15 @@ def read_flight_csv(path: str | os.PathLike) -> Flight:
 
 def read_metrics_json(path: str | os.PathLike) -> Metrics:
     """Return the Metrics in a metrics.json; InputError naming the file (and line) when missing or malformed."""
+    return Metrics.from_dict(read_json_file(path, "metrics.json of a run directory"), str(path))
+
+
+def read_json_file(path: str | os.PathLike, what: str) -> Any:
+    """Return the JSON document in run directory file ``path``; InputError naming the file (and line) otherwise."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{path}: missing (the run did not finish)") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path} line {exc.lineno}: not valid JSON: {exc.msg}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read: {exc}") from None
-    return Metrics.from_dict(data, str(path))
+    if not path.exists() and not path.is_symlink():
+        raise InputError(f"{path}: missing (the run did not finish)")
+    return read_input_json(path, what, MAX_RUN_FILE_BYTES)
 
 
 def render_report(directory: str | os.PathLike) -> Metrics:

@@ -25,6 +25,8 @@ import time
 from pathlib import Path
 from typing import Any, Mapping
 
+from trajectories.files import MAX_RUN_FILE_BYTES, read_input_json
+
 PARAMS_JSON = "params.json"
 LIST_TIMEOUT_S = 10.0  # s wall for a whole PARAM_REQUEST_LIST (PX4 lists ~1000 params in 2-5 s over UDP)
 QUIET_S = 0.5  # s without a new PARAM_VALUE before missing indices are asked for one by one
@@ -87,11 +89,14 @@ def write_params(directory: str | Path, record: Mapping[str, Any]) -> Path:
 
 
 def read_params(directory: str | Path) -> dict[str, Any] | None:
-    """Return params.json of a run directory, or None when it has none (or it is unreadable)."""
-    try:
-        data = json.loads((Path(directory) / PARAMS_JSON).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    """Return params.json of a run directory, or None when it has none (or it is not a JSON object).
+
+    A params.json that is not a regular file, or too large, is an InputError naming it (exit 2).
+    """
+    path = Path(directory) / PARAMS_JSON
+    if not path.exists():
         return None
+    data = read_input_json(path, "params.json of a run directory", MAX_RUN_FILE_BYTES)
     return data if isinstance(data, dict) else None
 
 

@@ -5,8 +5,9 @@
 
 Every setpoint passes `safety.guard.Guard.apply` (the only road to the
 vehicle). `safety.monitor.RuntimeMonitor` watches the link from the first
-heartbeat, and the fence and the mocap/estimate age once the vehicle is in
-the air; its trigger is executed here: ``land`` / ``hold`` commanded to the
+heartbeat, the fence from the takeoff command on (the climb included), and
+the mocap/estimate age from OFFBOARD; a takeoff target outside the fence minus
+its margin is refused before arming; its trigger is executed here: ``land`` / ``hold`` commanded to the
 vehicle, ``abort`` when the vehicle can no longer be commanded. Ctrl-C or
 SIGTERM (``Interrupts``) stops streaming and lands; a second one force-
 disarms. Any way out of the air ends in `hil.session.landing.Landing`, bounded in time.
@@ -37,10 +38,11 @@ from hil.session.outcome import Outcome, Stop, Timeouts
 from hil.session.preflight import preflight_problems
 from hil.session.scheduler import Scheduler, SessionClock
 from hil.vehicle.interface import Dialect, FlightMode, Measurement, Vehicle, VehicleMeasurement, measured_at
+from safety.geofence import Geofence
 from safety.guard import Guard, GuardedSetpoint
 from safety.monitor import ABORT, RuntimeMonitor
 from safety.profile import LabProfile
-from trajectories.errors import FlightAborted, KickflightError
+from trajectories.errors import FlightAborted, KickflightError, SafetyRefusal
 
 Vec3 = tuple[float, float, float]
 
@@ -76,7 +78,7 @@ class Session:
         self.before_arm = before_arm  # after preflight (params.json reads the parameters it arms with)
         self.scheduler = Scheduler(clock, should_stop=lambda: self.interrupts.count > 0)
         self.monitor: RuntimeMonitor | None = None
-        self.airborne = False  # fence and estimate are watched only in the air
+        self.airborne = False  # the fence is watched from the takeoff command on (the estimate from OFFBOARD)
         self.offboard = False  # OFFBOARD confirmed: leaving it is a failsafe
         self.outcome = Outcome()
         self.landing = Landing(client, clock, interrupts, self.outcome, bounds=timeouts.landing,
@@ -279,6 +281,10 @@ class Session:
         return FlightAborted(f"{what} refused by the vehicle: {self.client.result_name(result)}{said}")
 
     def _arm(self) -> None:
+        start = self.plan.start
+        if not Geofence.inner(self.profile).contains(start):  # the takeoff climbs straight to it: refuse first
+            raise SafetyRefusal(f"takeoff target ({start[0]:.3f}, {start[1]:.3f}, {start[2]:.3f}) m is outside the "
+                                f"fence minus its margin: refused before arming")
         self.before_arm()
         self._phase("arm")
         since = time.monotonic()
@@ -297,6 +303,9 @@ class Session:
             self._yaw = yaw_of_quat(*status.quat_zup)
         climb = target_z - (ground[2] if ground is not None else 0.0)  # m above where it stands (home)
         since = time.monotonic()
+        # the fence is watched from here (all faces but the floor the vehicle rises through), not from OFFBOARD
+        self.monitor.climbing = True
+        self.airborne = True
         result = self.client.takeoff(climb)
         if result != MAV_RESULT_ACCEPTED:
             raise self._refusal("takeoff", result, since)
@@ -306,7 +315,7 @@ class Session:
             return s.pos_zup is not None and abs(s.pos_zup[2] - target_z) <= self.to.takeoff_tol_m
 
         self._wait(f"takeoff to z = {target_z:.2f} m", self.to.takeoff_s, reached, flying=True)
-        self.airborne = True
+        self.monitor.climbing = False
 
     def _stream_point(self, point: Vec3) -> float:
         """Send ``point`` through the guard at the next frame deadline; return the session time sent.

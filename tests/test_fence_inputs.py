@@ -1,0 +1,216 @@
+"""Issue 21, items 1 and 9: no file lifts the vehicle out of the fence; every input file through one guarded reader.
+
+Before: a CORRECTION.csv with dz = 3 on every row parsed cleanly and `hil fly --correction` took off
+to 4.03 m through a 2.0 m ceiling; dz = 1e308 ended in an OverflowError; `hil simulate` exited 0 with
+every setpoint clamped; `hil learn --runs` wrote a single 1e300 sample into a new correction; gain
+bounds differed per command (simulate took 1e308, a 400-digit integer was an internal error); a FIFO
+as --gains, --correction or a run directory's file hung, /dev/zero read until memory ran out.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.cli import main
+from hil.inputs.correction import MAX_CORRECTION_M, Correction, read_correction, write_correction
+from safety.monitor import RuntimeMonitor
+from safety.profile import load_profile
+from trajectories import load_trajectory
+from trajectories.errors import InputError
+
+pytestmark = pytest.mark.timeout(120)
+TRIAL = "S2-T4"
+
+
+def _correction(path: Path, d: tuple[float, float, float], controller: str = "pid") -> Path:
+    """Write a CORRECTION.csv for TRIAL with delta ``d`` (m) on every row, as a hand-edited file would be."""
+    traj = load_trajectory(TRIAL)
+    t = np.asarray(traj.t) - float(traj.t[0])
+    path.write_text("\n".join(["# kickflight-correction v1", f"# trajectory: {TRIAL}", f"# controller: {controller}",
+                               "t,dx,dy,dz", *(f"{v:.6f},{d[0]!r},{d[1]!r},{d[2]!r}" for v in t)]) + "\n")
+    return path
+
+
+def _low_ceiling(tmp_path: Path) -> str:
+    """A lab with a 1.5 m ceiling (1.4 m minus the margin): S2-T4 flies at 0.99-1.06 m, a 0.45 m lift leaves it."""
+    p = tmp_path / "low.toml"
+    p.write_text("[fence]\nmin = [-1.0, -1.0, 0.2]\nmax = [1.0, 1.0, 1.5]\nmargin = 0.1\n")
+    return str(p)
+
+
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: "), err
+    return err
+
+
+@pytest.mark.parametrize("dz", [3.0, -0.6, 1e308])
+def test_a_correction_beyond_the_documented_bound_is_refused_at_load_naming_file_and_line(tmp_path, dz):
+    path = _correction(tmp_path / "CORRECTION.csv", (0.0, 0.0, dz))
+    with pytest.raises(InputError) as exc:
+        read_correction(path)
+    assert f"{path}: line 5: dz = {dz:g} m is beyond the {MAX_CORRECTION_M:g} m" in str(exc.value)
+
+
+def test_a_correction_within_the_bound_still_loads(tmp_path):
+    c = read_correction(_correction(tmp_path / "c.csv", (0.01, 0.0, -MAX_CORRECTION_M)))
+    assert c.delta.shape[1] == 3 and float(c.delta[:, 2].min()) == -MAX_CORRECTION_M
+
+
+@pytest.mark.parametrize("command", ["fly", "simulate"])
+@pytest.mark.parametrize("dz", [3.0, 1e308])
+def test_fly_and_simulate_refuse_a_lifting_correction_with_exit_2_before_anything_starts(tmp_path, capsys, command, dz):
+    path = _correction(tmp_path / "CORRECTION.csv", (0.0, 0.0, dz))
+    argv = [command, TRIAL, "--correction", str(path), "--out", str(tmp_path / "run")]
+    argv += ["--vehicle", "emulated", "--speed", "5"] if command == "fly" else ["--controller", "pid"]
+    start = time.monotonic()
+    assert main(argv) == 2
+    assert f"{path}: line 5: dz" in _one_error_line(capsys)
+    assert time.monotonic() - start < 30.0 and not (tmp_path / "run" / "metrics.json").exists()
+
+
+def test_simulate_refuses_a_correction_that_puts_setpoints_outside_the_fence_with_exit_3(tmp_path, capsys):
+    # within the per-axis bound, but under a low ceiling it moves every setpoint outside the fence minus the
+    # margin: before, the guard clamped all 308 of them and simulate exited 0 with a run that flew a face
+    path = _correction(tmp_path / "c.csv", (0.0, 0.0, 0.45))
+    code = main(["simulate", TRIAL, "--controller", "pid", "--correction", str(path), "--profile",
+                 _low_ceiling(tmp_path), "--out", str(tmp_path / "run")])
+    assert code == 3
+    err = _one_error_line(capsys)
+    assert f"the takeoff target (setpoint 1) with the correction {path}" in err and "outside the fence" in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_fly_refuses_a_takeoff_target_outside_the_fence_before_arming(tmp_path, capsys):
+    path = _correction(tmp_path / "c.csv", (0.0, 0.0, 0.45))
+    start = time.monotonic()
+    code = main(["fly", TRIAL, "--vehicle", "emulated", "--correction", str(path), "--profile", _low_ceiling(tmp_path),
+                 "--speed", "5", "--out", str(tmp_path / "run")])
+    assert code == 3
+    err = _one_error_line(capsys)
+    assert "the takeoff target (setpoint 1)" in err and "refused before arming" in err
+    assert time.monotonic() - start < 30.0  # refused before a vehicle was started
+
+
+def test_the_host_monitor_watches_the_climb_through_every_face_but_the_floor():
+    mon = RuntimeMonitor(load_profile(None), t0=0.0, watch_estimate=False)
+    mon.climbing = True
+    assert mon.update_position(0.1, (0.0, 0.0, 0.0)) is None  # on the floor, rising through the fence's lower face
+    assert mon.update_position(0.2, (0.0, 0.0, 1.9)) is None
+    trig = mon.update_position(5.2, (0.0, 0.0, 2.05))  # through the 2.0 m ceiling during the takeoff
+    assert trig is not None and trig.kind == "fence" and trig.action == "land" and "z = 2.050 m" in trig.cause
+    side = RuntimeMonitor(load_profile(None), t0=0.0, watch_estimate=False)
+    side.climbing = True
+    trig = side.update_position(0.3, (1.2, 0.0, 0.1))  # drifting out of the side still below the floor face
+    assert trig is not None and "x = 1.200 m" in trig.cause
+    level = RuntimeMonitor(load_profile(None), t0=0.0, watch_estimate=False)
+    assert level.update_position(0.1, (0.0, 0.0, 0.0)) is not None  # once up, the floor face counts again
+
+
+def _run_dir(tmp_path: Path) -> Path:
+    run = tmp_path / "run"
+    assert main(["simulate", TRIAL, "--controller", "mellinger", "--feedforward", "--out", str(run)]) == 0
+    return run
+
+
+def test_learn_from_runs_refuses_an_outlier_sample_instead_of_writing_it_into_a_correction(tmp_path, capsys):
+    run = _run_dir(tmp_path)
+    lines = (run / "flight.csv").read_text().splitlines()
+    cells = lines[100].split(",")
+    cells[6] = "1e300"  # one measured z
+    lines[100] = ",".join(cells)
+    (run / "flight.csv").write_text("\n".join(lines) + "\n")
+    capsys.readouterr()
+    out = tmp_path / "CORRECTION.csv"
+    assert main(["learn", TRIAL, "--controller", "mellinger", "--runs", str(run), "-o", str(out)]) == 2
+    err = _one_error_line(capsys)
+    assert f"{run / 'flight.csv'}: line 101: measured" in err and "outside the fence" in err
+    assert not out.exists()
+
+
+def test_learn_from_runs_refuses_a_jump_no_vehicle_flies(tmp_path, capsys):
+    run = _run_dir(tmp_path)
+    lines = (run / "flight.csv").read_text().splitlines()
+    cells = lines[100].split(",")
+    cells[4] = f"{float(cells[4]) + 0.9:.6f}"  # x 0.9 m off for one frame (33 ms): inside the fence, 27 m/s
+    lines[100] = ",".join(cells)
+    (run / "flight.csv").write_text("\n".join(lines) + "\n")
+    capsys.readouterr()
+    assert main(["learn", TRIAL, "--controller", "mellinger", "--runs", str(run), "-o", str(tmp_path / "c.csv")]) == 2
+    assert f"{run / 'flight.csv'}: line 101: the measured position jumps" in _one_error_line(capsys)
+
+
+def test_learn_from_a_clean_run_still_writes_a_bounded_correction(tmp_path):
+    run = _run_dir(tmp_path)
+    out = tmp_path / "CORRECTION.csv"
+    assert main(["learn", TRIAL, "--controller", "mellinger", "--runs", str(run), "-o", str(out)]) == 0
+    assert float(np.abs(read_correction(out).delta).max()) < MAX_CORRECTION_M
+
+
+BAD_GAINS = [
+    ('"posCtlPid.xKp" = 1e308\n"posCtlPid.yKp" = 1e308\n', "posCtlPid.xKp: 1e+308 is outside 1..4"),
+    ('"posCtlPid.xKp" = 1' + "0" * 400 + "\n",
+     "posCtlPid.xKp: must be a finite number of a gain's size, got an integer of 401 digits"),
+    ('"posCtlPid.xKp" = 0.1\n', "posCtlPid.xKp: 0.1 is outside 1..4"),
+]
+
+
+@pytest.mark.parametrize("argv", [
+    lambda g, d: ["simulate", TRIAL, "--controller", "pid", "--gains", g, "--out", str(d)],
+    lambda g, d: ["campaign", TRIAL, "--controllers", "pid", "--gains", g, "--out", str(d), "--no-plots"],
+    lambda g, d: ["emulate", "--gains", g, "--duration", "0.1"],
+    lambda g, d: ["fly", TRIAL, "--vehicle", "emulated", "--gains", g, "--out", str(d)],
+], ids=["simulate", "campaign", "emulate", "fly"])
+@pytest.mark.parametrize("body,message", BAD_GAINS, ids=["1e308", "400-digits", "below-band"])
+def test_every_command_bounds_gains_alike_with_exit_2_naming_the_key(tmp_path, capsys, argv, body, message):
+    g = tmp_path / "GAINS.toml"
+    g.write_text("[pid]\n" + body)
+    assert main(argv(str(g), tmp_path / "out")) == 2
+    err = _one_error_line(capsys)
+    assert f"{g}: [pid] {message}" in err, err
+    assert not (tmp_path / "out" / "metrics.json").exists()
+
+
+@pytest.mark.parametrize("argv", [
+    lambda f, d: ["simulate", TRIAL, "--controller", "pid", "--gains", f, "--out", str(d)],
+    lambda f, d: ["fly", TRIAL, "--vehicle", "emulated", "--gains", f, "--out", str(d)],
+    lambda f, d: ["simulate", TRIAL, "--controller", "pid", "--correction", f, "--out", str(d)],
+    lambda f, d: ["fly", TRIAL, "--vehicle", "emulated", "--correction", f, "--out", str(d)],
+], ids=["simulate-gains", "fly-gains", "simulate-correction", "fly-correction"])
+@pytest.mark.parametrize("special", ["fifo", "/dev/zero"])
+def test_a_fifo_or_device_as_gains_or_correction_is_refused_at_once(request, tmp_path, capsys, argv, special):
+    path = request.getfixturevalue("fifo") if special == "fifo" else special
+    start = time.monotonic()
+    assert main(argv(path, tmp_path / "out")) == 2
+    assert "only regular files are read" in _one_error_line(capsys)
+    assert time.monotonic() - start < 20.0
+
+
+@pytest.mark.parametrize("command,name", [("report", "flight.csv"), ("report", "metrics.json"),
+                                          ("report", "params.json"), ("learn", "flight.csv"),
+                                          ("learn", "metrics.json")])
+def test_a_fifo_in_a_run_directory_is_refused_by_report_and_learn(tmp_path, capsys, name, command):
+    run = _run_dir(tmp_path)
+    (run / name).unlink()
+    os.mkfifo(run / name)
+    capsys.readouterr()
+    argv = ["report", str(run)] if command == "report" else [
+        "learn", TRIAL, "--controller", "mellinger", "--runs", str(run), "-o", str(tmp_path / "c.csv")]
+    start = time.monotonic()
+    assert main(argv) == 2
+    assert f"{run / name}" in (err := _one_error_line(capsys)) and "only regular files are read" in err
+    assert time.monotonic() - start < 20.0
+
+
+def test_a_written_correction_reads_back_bounded(tmp_path):
+    traj = load_trajectory(TRIAL)
+    t = np.asarray(traj.t) - float(traj.t[0])
+    c = Correction(TRIAL, "pid", t, np.full((t.shape[0], 3), 0.01))
+    back = read_correction(write_correction(tmp_path / "c.csv", c))
+    assert np.allclose(back.delta, 0.01) and math.isclose(float(back.t[-1]), float(t[-1]), abs_tol=1e-6)
