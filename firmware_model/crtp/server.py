@@ -25,6 +25,7 @@ from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.crazyflie.simulator import Simulator
 from firmware_model.crtp.packet import Packet, decode, null_packet
 from firmware_model.crtp.vehicle import TICK_S, CrtpVehicle
+from firmware_model.px4.geofence import FenceBox
 from trajectories.errors import InputError
 
 BASE_PORT = 19850  # cflib udpdriver _BASE_PORT
@@ -48,6 +49,7 @@ class CrtpConfig:
     start_pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
     duration_s: float | None = None
     seed: int = 0
+    fence: FenceBox | None = None  # the lab's fence (the profile's [fence]), the vehicle's own geofence
 
     def __post_init__(self) -> None:
         if not (0 <= self.instance <= 200):
@@ -81,7 +83,7 @@ class CrtpServer:
 
     def __init__(self, config: CrtpConfig) -> None:
         self.config = c = config
-        self.vehicle = CrtpVehicle(c.params, c.controller, c.mocap, c.start_pos, c.seed)
+        self.vehicle = CrtpVehicle(c.params, c.controller, c.mocap, c.start_pos, c.seed, fence=c.fence)
         for name in CONTROLLERS:  # compile (or load) every kernel now: stabilizer.controller switches in flight
             Simulator(c.params, name).step(1)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -5,6 +5,12 @@ firmware's commander step (every 5 ms of vehicle time, by the server): which set
 (a low-level one at COMMANDER_PRIORITY_CRTP, else the high-level planner's), the supervisor, what
 the simulator is told (motors off, or a position setpoint with its packet's time stamp so the
 simulator's own watchdog levels out after 500 ms and stops after 2 s), then the due log packets.
+
+With a lab fence (``hil emulate --face crtp``: the profile's ``[fence]``), the target in force is
+checked every tick by the same geofence as the PX4-like vehicle's (`firmware_model.px4.geofence`,
+GF_ACTION Hold): a target outside (a low-level setpoint, a high-level takeoff or go-to) is not
+flown, the vehicle holds the last target it accepted (where it stands, if none), and the console
+says so once per breach. The stock firmware has no geofence: this is the lab's, on the vehicle.
 """
 
 from __future__ import annotations
@@ -39,6 +45,7 @@ from firmware_model.crtp.packet import (
 )
 from firmware_model.crtp.param import ParamService
 from firmware_model.crtp.supervisor import WDT_TIMEOUT_S, WDT_WARNING_S, Supervisor
+from firmware_model.px4.geofence import GF_ACTION_DEFAULT, FenceBox, VehicleFence
 
 TICK_S = 0.005  # commander tick, vehicle time
 
@@ -66,9 +73,14 @@ class CrtpVehicle:
 
     def __init__(self, params: CrazyflieParams | None = None, controller: str = "pid", mocap: str = "internal",
                  start_pos: tuple[float, float, float] = (0.0, 0.0, 0.0), seed: int = 0,
-                 auto_arming: bool = True) -> None:
+                 auto_arming: bool = True, fence: FenceBox | None = None) -> None:
         self.sim = Simulator(params or crazyflie2(), controller, seed=seed)
         self.sim.reset(pos=(start_pos[0], start_pos[1], self.sim.params.ground_z))
+        home = (start_pos[0], start_pos[1], self.sim.params.ground_z)
+        fence_params = {"GF_ACTION": float(GF_ACTION_DEFAULT), "GF_MAX_HOR_DIST": 0.0, "GF_MAX_VER_DIST": 0.0}
+        self.fence = None if fence is None else VehicleFence(fence, fence_params.__getitem__, home)
+        self._accepted: tuple | None = None  # the last target inside the fence
+        self._breach: str | None = None  # the breach being held, said once
         self.mocap = mocap
         if mocap == "zenoh":
             self.sim.use_external_estimate(True)
@@ -203,6 +215,7 @@ class CrtpVehicle:
             goal = self.high_level.goal(t)
             target = None if goal is None else (goal.pos, goal.vel, goal.acc, goal.yaw)
             stamp = t
+        target = self._fenced(target, est)
         age = t - stamp
         q = sim.state().quat
         up_z = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
@@ -220,6 +233,21 @@ class CrtpVehicle:
         self._last_tick_t = t
         link_up = self.last_rx_t is not None and t - self.last_rx_t < LINK_TIMEOUT_S
         return self.log.tick(t, link_up) + self._console_packets()
+
+    def _fenced(self, target, est):
+        """Return ``target`` if inside the fence, else the last accepted one (where it stands, if none)."""
+        if self.fence is None or target is None:
+            return target
+        why = self.fence.breach(tuple(target[0]))
+        if why is None:
+            self._accepted, self._breach = target, None
+            return target
+        if self._breach is None:
+            self.say(f"GEOFENCE: target refused: {why}; holding")
+        self._breach = why
+        if self._accepted is None:
+            self._accepted = (tuple(est.pos), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), _yaw(est.quat))
+        return self._accepted
 
     def _refresh_log(self, t: float, est, target) -> None:
         ls, q = self.log_state, est.quat

@@ -78,7 +78,7 @@ def _geo(profile):
     return PX4_SITL_HOME if profile.geo.origin is None else GeoOrigin(*profile.geo.origin)
 
 
-def _run_crtp(args: argparse.Namespace, params) -> int:
+def _run_crtp(args: argparse.Namespace, params, fence) -> int:
     from firmware_model.crtp.server import CrtpConfig, CrtpServer
     from trajectories.errors import InputError
 
@@ -88,7 +88,8 @@ def _run_crtp(args: argparse.Namespace, params) -> int:
         if value != default:
             raise InputError(f"{flag}: not available with --face crtp (MAVLink face only)")
     config = CrtpConfig(instance=args.instance, speed=args.speed, controller=args.controller, params=params,
-                        mocap=args.mocap, zenoh_config=args.zenoh_config, duration_s=args.duration, seed=args.seed)
+                        mocap=args.mocap, zenoh_config=args.zenoh_config, duration_s=args.duration, seed=args.seed,
+                        fence=fence)
     stopping = []
     old = {s: signal.signal(s, lambda signum, frame: stopping.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
     server = CrtpServer(config)
@@ -122,8 +123,9 @@ def run(args: argparse.Namespace) -> int:
     estimate = EstimateModel.from_mapping(profile.estimate, where=f"{profile.source}: [estimate]")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise InputError(f"--duration: must be > 0, got {args.duration:g}")
+    fence = FenceBox(profile.fence.min, profile.fence.max)  # the default profile's too: never without a fence
     if args.face == "crtp":
-        return _run_crtp(args, params)
+        return _run_crtp(args, params, fence)
     config = VehicleConfig(
         instance=args.instance, speed=args.speed, controller=args.controller, params=params, estimate=estimate,
         mocap=args.mocap,
@@ -131,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
         estimate_dropout=_dropout(args.estimate_dropout), truth_log=args.truth_log, truth_rate_hz=args.truth_rate,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
         duration_s=args.duration, seed=args.seed, geo=_geo(profile),
-        fence=FenceBox(profile.fence.min, profile.fence.max),  # the default profile's too: never without a fence
+        fence=fence,
     )
     stopping = []
 

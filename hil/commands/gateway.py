@@ -27,7 +27,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="radio://0/80/2M/E7E7E7E7E7, usb://0 or udp://HOST:PORT (the emulator: udp://127.0.0.1:19850+N)")
     p.add_argument("--instance", type=int, default=0, metavar="N", help="PX4 SITL instance: ports +N, system id 1+N")
     p.add_argument("--signing-key", metavar="FILE", default=None, help="MAVLink 2 signing key (as `hil emulate`)")
-    p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile ([vehicle] sets the floor height)")
+    p.add_argument("--profile", metavar="LAB.toml", default=None,
+                   help="lab profile ([vehicle] sets the floor height; its [fence], the default profile's "
+                        "without one, is the vehicle's geofence, as `hil emulate`'s)")
     p.add_argument("--mocap", choices=("internal", "zenoh"), default="internal",
                    help="zenoh: forward ODOMETRY/VISION_POSITION_ESTIMATE to the Crazyflie as external position")
     p.add_argument("--timeout", type=float, default=10.0, metavar="S",
@@ -42,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
     from firmware_model.gateway.stack import CflibCrazyflie
     from firmware_model.gateway.uri import check_uri
     from firmware_model.gateway.vehicle import GatewayVehicle
+    from firmware_model.px4.geofence import FenceBox
     from firmware_model.px4.signing import load_signing_key
     from firmware_model.px4.vehicle import VehicleConfig
     from safety.profile import load_profile
@@ -56,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
     profile = load_profile(args.profile)
     params = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
     config = VehicleConfig(instance=args.instance, params=params, mocap=args.mocap,
-                           signing_key=load_signing_key(args.signing_key) if args.signing_key else None)
+                           signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
+                           fence=FenceBox(profile.fence.min, profile.fence.max))  # as `hil emulate`
     stack = CflibCrazyflie(uri, home=(0.0, 0.0, params.ground_z), cache_dir=cache, timeout_s=args.timeout)
     stack.use_external_estimate(args.mocap == "zenoh")
     stopping: list[int] = []

@@ -1,0 +1,124 @@
+"""Issue 21 item 2: the Crazyflie paths honour the lab's fence, as the emulated PX4-like vehicle does.
+
+Before: `hil gateway --profile lab.toml` built its vehicle without the fence, so MAVLink setpoints
+flew the Crazyflie to x = 5 m inside a +-1 m fence; `hil emulate --face crtp --profile` ignored
+the fence too (a cflib position setpoint at x = 5 m was flown).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+from crtp_support import connect, crtp_server
+
+os.environ.setdefault("MAVLINK20", "1")
+from emulate_harness import command, send_setpoint, set_mode  # noqa: E402
+
+from firmware_model.px4.geofence import FenceBox  # noqa: E402
+from firmware_model.wire.px4 import FlightMode  # noqa: E402
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
+LAB = "[fence]\nmin = [-1.0, -1.0, 0.2]\nmax = [1.0, 1.0, 2.0]\n"
+
+
+def test_gateway_profile_fence_refuses_a_setpoint_outside_over_mavlink(instance, tmp_path):
+    from pymavlink import mavutil
+
+    M = mavutil.mavlink
+    prof = tmp_path / "lab.toml"
+    prof.write_text(LAB)
+    with crtp_server(instance) as server:  # the Crazyflie itself unfenced: only the gateway's fence can hold
+        v = server.vehicle
+        gw = subprocess.Popen([sys.executable, "-m", "hil", "gateway", "--crazyflie",
+                               f"udp://127.0.0.1:{19850 + instance}", "--instance", str(instance),
+                               "--cache", str(tmp_path), "--profile", str(prof)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert gw.stdout.readline().startswith("gateway: ready")
+            conn = mavutil.mavlink_connection(f"udpin:0.0.0.0:{14540 + instance}")
+            conn.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
+            assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+            assert command(conn, M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == M.MAV_RESULT_ACCEPTED
+            texts: list[str] = []
+
+            def drain() -> None:
+                while (m := conn.recv_match(blocking=False)) is not None:
+                    if m.get_type() == "STATUSTEXT":
+                        texts.append(m.text)
+
+            end = time.monotonic() + 10.0
+            while time.monotonic() < end and v.sim.state().pos[2] < 0.9:
+                time.sleep(0.05)
+                drain()
+            for _ in range(10):
+                send_setpoint(conn, 0.0, 0.0, -1.0)
+                time.sleep(0.02)
+            assert set_mode(conn, FlightMode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+            for _ in range(100):  # 2 s of setpoints at x = 5 m north
+                send_setpoint(conn, 5.0, 0.0, -1.0)
+                time.sleep(0.02)
+                drain()
+            assert any("geofence: setpoint refused: y = 5.00 m" in t for t in texts), texts  # north is lab y
+            pos = v.sim.state().pos
+            assert abs(pos[0]) < 0.3 and abs(pos[1]) < 0.3, pos  # the Crazyflie never went for 5 m
+            conn.close()
+        finally:
+            gw.terminate()
+            gw.wait(20)
+
+
+def _console(scf) -> list[str]:
+    """Return the list the Crazyflie's console text (CRTP port 0, cflib's receivedChar) is appended to."""
+    text: list[str] = []
+    scf.cf.console.receivedChar.add_callback(text.append)
+    return text
+
+
+def test_crtp_face_fence_holds_instead_of_flying_a_cflib_setpoint_outside(instance, tmp_path):
+    with crtp_server(instance, speed=5.0, fence=FenceBox((-1.0, -1.0, 0.2), (1.0, 1.0, 2.0))) as server:
+        v = server.vehicle
+        scf = connect(f"udp://127.0.0.1:{19850 + instance}", str(tmp_path))
+        console = _console(scf)
+        try:
+            scf.cf.supervisor.send_arming_request(True)
+            scf.cf.high_level_commander.takeoff(1.0, 2.0)
+            time.sleep(1.0)  # 5 vehicle s
+            cmd = scf.cf.commander
+            for _ in range(100):  # 10 vehicle s of low-level setpoints at x = 5 m
+                cmd.send_position_setpoint(5.0, 0.0, 1.0, 0.0)
+                time.sleep(0.02)
+            pos = v.sim.state().pos
+            assert abs(pos[0]) < 0.3 and abs(pos[2] - 1.0) < 0.2, pos  # held where it was, in the air
+            assert "GEOFENCE: target refused: x = 5.00 m outside the lab fence" in "".join(console)
+        finally:
+            scf.close_link()
+
+
+def test_hil_emulate_face_crtp_profile_fence_refuses_a_takeoff_through_the_ceiling(instance, tmp_path):
+    prof = tmp_path / "lab.toml"
+    prof.write_text(LAB.replace("[1.0, 1.0, 2.0]", "[1.0, 1.0, 1.5]"))
+    emu = subprocess.Popen([sys.executable, "-m", "hil", "emulate", "--face", "crtp", "--instance", str(instance),
+                            "--speed", "5", "--profile", str(prof)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True)
+    try:
+        assert emu.stdout.readline().startswith("emulate: ready")
+        scf = connect(f"udp://127.0.0.1:{19850 + instance}", str(tmp_path))
+        console = _console(scf)
+        try:
+            scf.cf.supervisor.send_arming_request(True)
+            scf.cf.high_level_commander.takeoff(3.0, 4.0)  # through the profile's 1.5 m ceiling
+            end = time.monotonic() + 3.0
+            while time.monotonic() < end and "holding" not in "".join(console):
+                time.sleep(0.05)
+            assert "GEOFENCE: target refused: z = 1.5" in "".join(console)
+            assert "above the lab fence's 1.5 m; holding" in "".join(console)
+        finally:
+            scf.close_link()
+    finally:
+        emu.terminate()
+        emu.wait(20)
