@@ -206,7 +206,8 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
     from hil.rundir.directory import fence_record
     from hil.rundir.params import simulate_record, write_params
 
-    write_params(writer.directory, simulate_record(vehicle_params(spec.profile), spec.controller))
+    # the gains in force (--gains), not the defaults: `hil report` lists what differs from them
+    write_params(writer.directory, simulate_record(vehicle_params(spec.profile), spec.controller, dict(spec.gains)))
     with writer:
         # ref is the placed ankle path (what the infant did), not the shaped copy.
         writer.add_many(plan.t, plan.ref, flown.pos)
