@@ -223,24 +223,34 @@ def _shaping(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, vehicle: 
     fig["guard_clamped"] = out.stats.clamped
     fig["guard_breaches"] = out.stats.breaches
     fig["guard_accel_exceeded"] = out.stats.accel_exceeded
-    for start, stop in _runs(dev > limit):
-        j = start + int(np.argmax(dev[start:stop]))
-        violations.append(Finding(
-            "shaping",
-            f"shaping: the feasible reference (speed {lim_v.max_speed:g} m/s, accel {lim_v.max_accel:g} m/s^2, "
-            f"jerk {lim_v.max_jerk:g} m/s^3, tilt {lim_v.max_tilt_deg:.0f} deg, down {lim_v.max_down_accel:.1f} m/s^2) "
-            f"is {dev[j]:.3f} m from the trajectory at t={placed.t[j]:.2f} s (max_deviation {limit:g} m); "
-            f"from t={placed.t[start]:.2f} to {placed.t[stop - 1]:.2f} s",
-            float(placed.t[j]), float(dev[j]), limit, "m",
-        ))
+    feasible = (f"the feasible reference (speed {lim_v.max_speed:g} m/s, accel {lim_v.max_accel:g} m/s^2, "
+                f"jerk {lim_v.max_jerk:g} m/s^3, tilt {lim_v.max_tilt_deg:.0f} deg, down {lim_v.max_down_accel:.1f} m/s^2) is")
+    violations += _shaping_findings(feasible, dev, placed.t, limit)
     rows.append(Row(
         "feasible reference", f"{dev[k]:.4f} m max deviation", f"<= {limit:g} m",
         "REFUSED" if dev[k] > limit else "ok", f"t={placed.t[k]:.2f} s",
     ))
+    # position mode (fly's default) flies the guard's causal shaping, not the feasible reference: it is judged too
+    violations += _shaping_findings("the guard's causal shaping (position mode, fly's default) moves a setpoint",
+                                    gdev, placed.t, limit)
     rows.append(Row(
         "guard shaping (causal)", f"{gdev[kg]:.4f} m max ({out.stats.clamped} of {placed.n} setpoints changed)",
-        f"<= {limit:g} m", "shaped" if gdev[kg] > limit else "ok", f"t={placed.t[kg]:.2f} s",
+        f"<= {limit:g} m", "REFUSED" if gdev[kg] > limit else "ok", f"t={placed.t[kg]:.2f} s",
     ))
+
+
+def _shaping_findings(what: str, dev: np.ndarray, t: np.ndarray, limit: float) -> list[Finding]:
+    """Return one shaping violation per run of samples where ``dev`` (m) exceeds ``limit``, at its worst."""
+    out = []
+    for start, stop in _runs(dev > limit):
+        j = start + int(np.argmax(dev[start:stop]))
+        out.append(Finding(
+            "shaping",
+            f"shaping: {what} {dev[j]:.3f} m from the trajectory at t={t[j]:.2f} s (max_deviation {limit:g} m); "
+            f"from t={t[start]:.2f} to {t[stop - 1]:.2f} s",
+            float(t[j]), float(dev[j]), limit, "m",
+        ))
+    return out
 
 
 def _limits(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, warnings: list[Finding], rows: list[Row], fig: dict) -> None:

@@ -122,15 +122,22 @@ def test_speed_above_max_speed_is_shaped_and_refused_beyond_max_deviation(tmp_pa
     assert rc == 3 and report["verdict"] == "refused" and report["exit_code"] == 3
     v0 = report["violations"][0]
     assert v0["kind"] == "shaping" and v0["limit"] == 0.02 and v0["unit"] == "m"
-    assert max(v["value"] for v in report["violations"]) == pytest.approx(shift)
+    guard = report["figures"]["guard_shaping_max_m"]  # position mode flies the guard's lag: twice the feasible's
+    assert guard == pytest.approx(2 * lag, rel=0.1)
+    assert max(v["value"] for v in report["violations"]) == pytest.approx(guard)
     assert 0.5 < v0["t"] < 2.0
     assert any(w["kind"] == "speed" for w in report["warnings"])
 
-    # the verdict flips exactly at max_deviation
-    just_above = write_profile(tmp_path, BIG_FENCE + f"[limits]\nmax_deviation = {shift * 1.01:.6f}\n", "above.toml")
+    # the verdict flips exactly at max_deviation, for the shaping of either mode (issue 21: before, the guard's
+    # position-mode shaping, what `fly` flies by default, was only "shaped" and passed)
+    just_above = write_profile(tmp_path, BIG_FENCE + f"[limits]\nmax_deviation = {guard * 1.01:.6f}\n", "above.toml")
+    between = write_profile(tmp_path, BIG_FENCE + f"[limits]\nmax_deviation = {shift * 1.01:.6f}\n", "between.toml")
     just_below = write_profile(tmp_path, BIG_FENCE + f"[limits]\nmax_deviation = {shift * 0.99:.6f}\n", "below.toml")
     rc, out, _ = run(capsys, path, "--profile", just_above)
-    assert rc == 0 and "shaped" in out and "warning: speed: the trajectory reaches 1.3" in out
+    assert rc == 0 and "warning: speed: the trajectory reaches 1.3" in out
+    rc, out, err = run(capsys, path, "--profile", between)
+    assert rc == 3 and "violation: shaping: the guard's causal shaping (position mode" in out
+    assert "violation: shaping: the feasible reference" not in out
     rc, out, err = run(capsys, path, "--profile", just_below)
     assert rc == 3 and "violation: shaping: the feasible reference (speed 1 m/s" in out and "refused by the safety check: shaping" in err
 

@@ -214,3 +214,40 @@ def test_a_written_correction_reads_back_bounded(tmp_path):
     c = Correction(TRIAL, "pid", t, np.full((t.shape[0], 3), 0.01))
     back = read_correction(write_correction(tmp_path / "c.csv", c))
     assert np.allclose(back.delta, 0.01) and math.isclose(float(back.t[-1]), float(t[-1]), abs_tol=1e-6)
+
+
+def _tight(tmp_path: Path) -> str:
+    """max_deviation 10 mm: S7-T2's feasible reference stays within (7.7 mm), the guard's shaping does not (15 mm)."""
+    p = tmp_path / "tight.toml"
+    p.write_text("[limits]\nmax_deviation = 0.01\n")
+    return str(p)
+
+
+def test_check_refuses_a_trial_whose_position_mode_shaping_exceeds_max_deviation(tmp_path, capsys):
+    assert main(["check", "S7-T2", "--profile", _tight(tmp_path)]) == 3  # before: pass ("shaped")
+    out = capsys.readouterr()
+    assert "guard's causal shaping (position mode, fly's default)" in out.err and "max_deviation 0.01 m" in out.err
+    assert main(["check", "S7-T2"]) == 0  # the default 20 mm: flies
+
+
+def test_simulates_check_note_follows_what_check_judges_not_the_runtime_guard(tmp_path, capsys):
+    # feedforward: the runtime guard shapes the feedforward command a little (under 10 mm), so before no note
+    # was printed, yet `hil check` refuses S7-T2 with this profile; the note now says so
+    assert main(["simulate", "S7-T2", "--controller", "mellinger", "--feedforward", "--profile", _tight(tmp_path),
+                 "--out", str(tmp_path / "ff")]) == 0
+    said = capsys.readouterr().out
+    assert "note: `hil check` refuses this trial for a flight with this profile: S7-T2: refused by the safety check: " \
+           "shaping:" in said
+    # and with the default profile check passes S7-T2: no such note, whatever the guard did
+    assert main(["simulate", "S7-T2", "--controller", "pid", "--out", str(tmp_path / "pos")]) == 0
+    assert "`hil check` refuses" not in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["campaign", TRIAL, "--executor", "dask://" + "a" * 5000 + ":8786"], "at most 253 characters"),
+    (["tune", TRIAL, "--controller", "pid", "--budget", str(10**11)], "--budget: must be 1..10000"),
+], ids=["dask-host-5000-chars", "tune-budget"])
+def test_an_absurd_executor_host_or_budget_is_exit_2(tmp_path, capsys, argv, message):
+    out = ["-o", str(tmp_path / "g.toml")] if argv[0] == "tune" else ["--out", str(tmp_path / "c")]
+    assert main([*argv, *out]) == 2
+    assert message in _one_error_line(capsys)

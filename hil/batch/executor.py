@@ -38,6 +38,7 @@ from typing import Any, Callable, Sequence
 from trajectories.errors import InputError
 
 _DASK = re.compile(r"^dask://(?P<host>[^:/\s]+):(?P<port>\d{1,5})$")
+MAX_HOST_CHARS = 253  # RFC 1035: a host name is at most 253 characters, each dot-separated label at most 63
 CONNECT_TIMEOUT_S = 10.0  # s to reach a Dask scheduler before giving up (exit 2)
 
 
@@ -224,9 +225,9 @@ def _probe(address: str) -> None:
     host, port = address.removeprefix("tcp://").rsplit(":", 1)
     try:
         socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S).close()
-    except OSError as exc:
+    except (OSError, UnicodeError) as exc:  # UnicodeError: a name the resolver's IDNA codec refuses
         raise InputError(f"--executor dask://{host}:{port}: cannot reach the Dask scheduler: "
-                         f"{exc.strerror or exc}") from None
+                         f"{getattr(exc, 'strerror', None) or exc}") from None
 
 
 Executor = LocalExecutor | DaskExecutor
@@ -238,8 +239,13 @@ def parse_executor(spec: str | None) -> str | None:
         return None
     m = _DASK.match(spec)
     if not m or not 0 < int(m.group("port")) < 65536:
-        raise InputError(f"--executor: expected 'local' or 'dask://HOST:PORT', got {spec!r}")
-    return f"tcp://{m.group('host')}:{int(m.group('port'))}"
+        shown = spec if len(spec) <= 80 else f"{spec[:77]}..."
+        raise InputError(f"--executor: expected 'local' or 'dask://HOST:PORT', got {shown!r}")
+    host = m.group("host")
+    if len(host) > MAX_HOST_CHARS or any(not 0 < len(label) <= 63 for label in host.split(".")):
+        raise InputError(f"--executor: the host of dask://HOST:PORT must be a name of at most {MAX_HOST_CHARS} "
+                         f"characters, dot-separated labels of 1-63 (got {len(host)} characters)")
+    return f"tcp://{host}:{int(m.group('port'))}"
 
 
 def open_executor(spec: str | None, jobs: int | None = None, warm: Callable[[], None] | None = None) -> Executor:

@@ -240,8 +240,11 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
                      guard_max_shift_m=float(stats.max_shift_m), max_deviation_m=spec.profile.limits.max_deviation)
 
 
-def summary_table(result: RunResult) -> str:
-    """Return a short plain-text table of a run's scores (for the terminal)."""
+def summary_table(result: RunResult, refusal: str | None = None) -> str:
+    """Return a short plain-text table of a run's scores (for the terminal).
+
+    ``refusal``: why `hil check` refuses the trial with this profile (`envelope_check`), said as a note.
+    """
     m = result.metrics
     lines = [
         f"{m.trajectory} {m.controller} ({m.mode}, {m.vehicle})",
@@ -259,10 +262,22 @@ def summary_table(result: RunResult) -> str:
     if result.guard_max_shift_m > result.max_deviation_m:
         lines.append(
             f"note: the guard's speed/acceleration shaping moved setpoints up to {result.guard_max_shift_m * 1e3:.1f} mm "
-            f"from the trajectory (limits.max_deviation {result.max_deviation_m * 1e3:.1f} mm): "
-            f"`hil check` refuses this trial for a flight with this profile; scores are against the unshaped trajectory"
+            f"from the trajectory (limits.max_deviation {result.max_deviation_m * 1e3:.1f} mm); scores are against "
+            f"the unshaped trajectory"
         )
+    if refusal is not None:  # what `hil check` (and so `hil fly`) judges, not this run's guard
+        lines.append(f"note: `hil check` refuses this trial for a flight with this profile: {refusal}")
     return "\n".join(lines)
+
+
+def envelope_check(traj: Trajectory, profile: LabProfile) -> Any:
+    """Return `safety.envelope.check` of ``traj`` for the profile's vehicle (the check `hil check` and `fly` run)."""
+    from safety.envelope import VehicleEnvelope, check
+
+    params = vehicle_params(profile)
+    envelope = VehicleEnvelope(mass=params.mass, max_thrust=params.max_thrust, max_tilt_deg=params.max_tilt_deg,
+                               g=params.g, name="Crazyflie 2.x", min_thrust=4.0 * params.thrust_min)
+    return check(traj, profile, envelope)
 
 
 def _f(v: float | None, scale: float = 1.0) -> str:

@@ -45,6 +45,9 @@ SPACE: dict[str, tuple[tuple[str, float, float], ...]] = {
 }
 UNITS = {"mse": "m^2", "dtw": "m", "lag": "s"}
 CONSTRAINTS = ("saturation", "hover", "fence")  # Evaluation.constraints, in order
+# evaluations: one evaluates every trial (13 bundled, ~1 s each in-process on one core), so 10,000 is
+# days of a 2-core machine; the search converges within a few hundred (default 200). More is a typo.
+MAX_BUDGET = 10_000
 
 
 @dataclass(frozen=True)
@@ -123,8 +126,8 @@ def check_config(cfg: TuneConfig) -> None:
         raise InputError(f"--controller: unknown controller {cfg.controller!r} (have: {', '.join(SPACE)})")
     if cfg.objective not in OBJECTIVES:
         raise InputError(f"--objective: expected one of {', '.join(OBJECTIVES)}, got {cfg.objective!r}")
-    if cfg.budget < 1:
-        raise InputError(f"--budget: must be at least 1, got {cfg.budget}")
+    if not 1 <= cfg.budget <= MAX_BUDGET:
+        raise InputError(f"--budget: must be 1..{MAX_BUDGET}, got {cfg.budget}")
     if cfg.batch < 1:
         raise InputError(f"--batch: must be at least 1, got {cfg.batch}")
     if cfg.window_s is not None and not (math.isfinite(cfg.window_s) and cfg.window_s >= 1.0):

@@ -23,7 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
             "limits, how far the guard's shaping moves the setpoints, the tilt and thrust the vehicle "
             "would need, frame rate and duration. Exit 0: may fly (warnings are tracking consequences); "
             "exit 3: refused (leaves the fence minus the margin, or shaping moves a setpoint more than "
-            "limits.max_deviation); exit 2: malformed trajectory or profile."
+            "limits.max_deviation: the feasible reference's or the guard's position-mode shaping); "
+            "exit 2: malformed trajectory or profile."
         ),
     )
     p.add_argument("traj", metavar="TRAJ", help="bundled trial id (e.g. S2-T4) or a trajectory CSV file")

@@ -61,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
     except FlightAborted:
         sys.stdout.flush()
         raise
-    print(simulate.summary_table(result))
+    report = simulate.envelope_check(spec.trajectory, spec.profile)
+    print(simulate.summary_table(result, report.refusal_summary() if report.violations else None))
     print(f"run directory: {result.directory} (report: {result.directory / 'report.md'})")
     sys.stdout.flush()
     return 0

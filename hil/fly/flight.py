@@ -102,13 +102,11 @@ def validate(opts: FlyOptions) -> None:
                              f"(no CF_CONTROLLER parameter; only --vehicle emulated can)")
 
 
-def safety_check(traj: Any, profile: Any, params: Any) -> Any:
+def safety_check(traj: Any, profile: Any) -> Any:
     """Return the envelope CheckReport of ``traj``; SafetyRefusal (exit 3) naming the violation."""
-    from safety.envelope import VehicleEnvelope, check
+    from hil.batch.simulate import envelope_check
 
-    envelope = VehicleEnvelope(mass=params.mass, max_thrust=params.max_thrust, max_tilt_deg=params.max_tilt_deg,
-                               g=params.g, name="Crazyflie 2.x", min_thrust=4.0 * params.thrust_min)
-    report = check(traj, profile, envelope)
+    report = envelope_check(traj, profile)
     if report.violations:
         raise SafetyRefusal(report.refusal_summary() + " (nothing was started or armed)")
     return report
@@ -177,13 +175,13 @@ def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
     validate(opts)
     traj = load_trajectory(opts.traj)
     profile = load_profile(opts.profile)
-    params = vehicle_params(profile)
+    vehicle_params(profile)  # [vehicle] errors (exit 2) before the safety check
     key = None
     if opts.signing_key:
         from firmware_model.px4.signing import load_signing_key
 
         key = load_signing_key(opts.signing_key)
-    safety_check(traj, profile, params)
+    safety_check(traj, profile)
     from hil.inputs.gains import gains_of
 
     gains_of(opts.gains, opts.controller)  # a bad GAINS.toml is refused (exit 2) before anything starts
