@@ -251,3 +251,13 @@ def test_an_absurd_executor_host_or_budget_is_exit_2(tmp_path, capsys, argv, mes
     out = ["-o", str(tmp_path / "g.toml")] if argv[0] == "tune" else ["--out", str(tmp_path / "c")]
     assert main([*argv, *out]) == 2
     assert message in _one_error_line(capsys)
+
+
+def test_a_short_run_of_the_file_fuzz_finds_no_internal_error_and_no_flight_outside():
+    # the bench (`python -m bench fuzz --files=100000`) at a test's size: 600 files, every 10th flown
+    from bench.input_fuzz import fuzz_files
+
+    c = fuzz_files(600, 100.0, 10)
+    assert c.files == 600 and c.refused > 0 and c.accepted > 0 and c.guarded > 0 and c.flights > 0
+    assert c.internal == 0, c.first_internal
+    assert c.guarded_outside == 0 and c.flights_outside == 0
