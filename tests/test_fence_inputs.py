@@ -261,3 +261,45 @@ def test_a_short_run_of_the_file_fuzz_finds_no_internal_error_and_no_flight_outs
     assert c.files == 600 and c.refused > 0 and c.accepted > 0 and c.guarded > 0 and c.flights > 0
     assert c.internal == 0, c.first_internal
     assert c.guarded_outside == 0 and c.flights_outside == 0
+
+
+class _ArmRecorder:
+    """The part of hil.vehicle.interface.Vehicle a session touches before arming; records arm commands."""
+
+    url = "udpin:test"
+    dialect = None
+
+    def __init__(self) -> None:
+        self.armed_calls = 0
+
+    def add_listener(self, fn) -> None:
+        pass
+
+    def arm(self, on: bool = True, force: bool = False) -> int:
+        self.armed_calls += 1
+        return 0
+
+
+@pytest.mark.parametrize("start,refused", [((0.0, 0.0, 4.03), True), ((1.5, 0.0, 1.0), True), ((0.0, 0.0, 1.0), False)])
+def test_the_session_refuses_a_takeoff_target_outside_the_fence_before_arming(start, refused):
+    # the session's own check, for any caller that builds a Session without `hil fly`'s preparation
+    from hil.replay.plan import Plan
+    from hil.session.landing import Interrupts
+    from hil.session.scheduler import SessionClock
+    from hil.session.session import Session
+    from trajectories.errors import SafetyRefusal
+
+    pos = np.array([start])
+    plan = Plan(t=np.zeros(1), pos=pos, vel=None, acc=None, ref=pos, fps=30.0)
+    vehicle = _ArmRecorder()
+    session = Session(vehicle, SessionClock(1.0), plan, load_profile(None), writer=None, interrupts=Interrupts())
+    if refused:
+        with pytest.raises(SafetyRefusal, match="takeoff target .* outside the fence minus its margin: refused before"):
+            session._arm()
+        assert vehicle.armed_calls == 0
+    else:
+        try:
+            session._arm()
+        except Exception:  # noqa: BLE001 (past the check the recorder cannot confirm arming: not this test's point)
+            pass
+        assert vehicle.armed_calls == 1
