@@ -10,7 +10,9 @@ connection: ``udpin://0.0.0.0:14540`` by default (PX4 SITL instance 0, or
 ``Mavsdk(...).add_any_connection()`` + ``first_autopilot()``, as in MAVSDK's
 own v4 examples (py/mavsdk/examples/asyncio/takeoff_and_land.py).
 
-Run it against the emulator:  hil emulate &  python examples/mavsdk_offboard_position_ned.py
+Run it against the emulator (it flies 10 m: the field profile's fence, not the default 2 m room):
+
+    hil emulate --profile examples/mavsdk_field.toml &  python examples/mavsdk_offboard_position_ned.py
 """
 
 import asyncio

@@ -5,10 +5,11 @@ from __future__ import annotations
 import asyncio
 import csv
 import math
+import os
 import time
 
 import pytest
-from emulate_harness import run_example_sped_up, start_emulator
+from emulate_harness import ROOT, run_example_sped_up, start_emulator
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
@@ -112,7 +113,9 @@ def test_mavsdk_offboard_example_flies_unchanged(tmp_path, instance):
     """
     speed = 4.0
     truth = tmp_path / "truth.csv"
-    emu = start_emulator(instance, "--truth-log", str(truth), "--truth-rate", "20", speed=speed)
+    # the example flies 10 m: the emulator's fence (the default profile's 2 m room otherwise) must be a field's
+    emu = start_emulator(instance, "--truth-log", str(truth), "--truth-rate", "20", "--profile",
+                         os.path.join(ROOT, "examples", "mavsdk_field.toml"), speed=speed)
     try:
         r = run_example_sped_up(emu, "mavsdk_offboard_position_ned.py")
     finally:

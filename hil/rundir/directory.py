@@ -286,6 +286,8 @@ def _write_report(directory: Path, flight: Flight, metrics: Metrics, plots: bool
 def read_flight_csv(path: str | os.PathLike) -> Flight:
     """Return the Flight in a flight.csv; InputError naming the file and line on any malformed row."""
     path = Path(path)
+    if not path.exists() and not path.is_symlink():
+        raise InputError(f"{path}: missing")
     text = read_input_text(path, "flight.csv of a run directory", MAX_RUN_FILE_BYTES)
     lines = text.splitlines()
     if not lines or lines[0].strip() != ",".join(FLIGHT_COLUMNS):
