@@ -103,7 +103,7 @@ def test_campaign_no_plots_writes_tables_only_and_the_same_scores(tmp_path, caps
 
 def test_campaign_gains_apply_to_their_controller_only(tmp_path, capsys):
     gains = tmp_path / "g.toml"
-    gains.write_text('[lee]\n"ctrlLee.Kpos_Px" = 3.5\n"ctrlLee.Kpos_Py" = 3.5\n')  # half the default: the least accepted
+    gains.write_text('[lee]\n"ctrlLee.Kpos_Px" = 3.5\n"ctrlLee.Kpos_Py" = 3.5\n')  # half the default: the least
     base, tuned = tmp_path / "base", tmp_path / "tuned"
     assert main(["campaign", "S9-T2", "--controllers", "pid,lee", "--no-plots", "--out", str(base)]) == 0
     assert main(["campaign", "S9-T2", "--controllers", "pid,lee", "--no-plots", "--gains", str(gains),
