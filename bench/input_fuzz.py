@@ -87,7 +87,10 @@ def _mutate_correction(rng: random.Random, lines: list[str]) -> list[str]:
     elif what == 9:  # a time grid shifted by about its tolerance
         row = rng.randrange(4, len(lines))
         cells = lines[row].split(",")
-        cells[0] = repr(float(cells[0]) + rng.choice((1e-6, 2e-5, -1e-5, 1e9)))
+        try:
+            cells[0] = repr(float(cells[0]) + rng.choice((1e-6, 2e-5, -1e-5, 1e9)))
+        except ValueError:  # an earlier mutation left no number there (a moved header line, a hostile value)
+            cells[0] = rng.choice(VALUES)
         lines[row] = ",".join(cells)
     elif what == 10:
         rng.shuffle(lines)
