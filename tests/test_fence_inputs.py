@@ -269,8 +269,14 @@ class _ArmRecorder:
     url = "udpin:test"
     dialect = None
 
-    def __init__(self) -> None:
+    def __init__(self, here=(0.0, 0.0, 0.0)) -> None:
         self.armed_calls = 0
+        self.here = here
+
+    def status(self):
+        from hil.vehicle.interface import VehicleStatus
+
+        return VehicleStatus(heartbeats=1, autopilot=12, pos_zup=self.here, armed=self.armed_calls > 0)
 
     def add_listener(self, fn) -> None:
         pass
@@ -280,8 +286,13 @@ class _ArmRecorder:
         return 0
 
 
-@pytest.mark.parametrize("start,refused", [((0.0, 0.0, 4.03), True), ((1.5, 0.0, 1.0), True), ((0.0, 0.0, 1.0), False)])
-def test_the_session_refuses_a_takeoff_target_outside_the_fence_before_arming(start, refused):
+@pytest.mark.parametrize("start,here,why", [
+    ((0.0, 0.0, 4.03), (0.0, 0.0, 0.0), "takeoff target .* outside the fence minus its margin: refused before"),
+    ((1.5, 0.0, 1.0), (0.0, 0.0, 0.0), "takeoff target .* outside the fence minus its margin: refused before"),
+    ((0.0, 0.0, 1.0), (1.3, 0.0, 0.0), "the vehicle stands at x = 1.300, y = 0.000 m, outside the fence"),
+    ((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), None),
+], ids=["above-ceiling", "outside-side", "vehicle-outside", "inside"])
+def test_the_session_refuses_a_takeoff_target_outside_the_fence_before_arming(start, here, why):
     # the session's own check, for any caller that builds a Session without `hil fly`'s preparation
     from hil.replay.plan import Plan
     from hil.session.landing import Interrupts
@@ -291,15 +302,12 @@ def test_the_session_refuses_a_takeoff_target_outside_the_fence_before_arming(st
 
     pos = np.array([start])
     plan = Plan(t=np.zeros(1), pos=pos, vel=None, acc=None, ref=pos, fps=30.0)
-    vehicle = _ArmRecorder()
+    vehicle = _ArmRecorder(here)
     session = Session(vehicle, SessionClock(1.0), plan, load_profile(None), writer=None, interrupts=Interrupts())
-    if refused:
-        with pytest.raises(SafetyRefusal, match="takeoff target .* outside the fence minus its margin: refused before"):
+    if why is not None:
+        with pytest.raises(SafetyRefusal, match=why):
             session._arm()
         assert vehicle.armed_calls == 0
     else:
-        try:
-            session._arm()
-        except Exception:  # noqa: BLE001 (past the check the recorder cannot confirm arming: not this test's point)
-            pass
+        session._arm()  # the recorder's heartbeat shows it armed at once
         assert vehicle.armed_calls == 1

@@ -28,21 +28,20 @@ action = "land"
 """
 
 
-def test_vehicle_outside_the_fence_triggers_the_land_failsafe(tmp_path, instance):
+def test_a_vehicle_standing_outside_the_fence_is_refused_before_arming(tmp_path, instance):
+    # issue 21: the fence holds from arming on. Before, the host armed and took off from x = 0 (outside the
+    # 0.3..1.6 m fence), its monitor watched only from OFFBOARD, and the land failsafe fired in the air
     profile = tmp_path / "lab.toml"
     profile.write_text(OUTSIDE_HOME_PROFILE)
     out = tmp_path / "run"
     code, stdout, stderr = fly(out, "--profile", str(profile), instance=instance, speed=3.0)
     assert code == 1, stderr
     last = stderr.strip().splitlines()[-1]
-    assert last.startswith("error: failsafe (fence)") and "left the fence" in last and "-> land" in last
+    assert "the vehicle stands at x = 0.000, y = 0.000 m, outside the fence (0.3..1.6" in last
+    assert "refused before arming" in last
+    assert "fly: arm" not in stderr  # never armed
     m = assert_valid_run_dir(out)
-    fs = m["safety"]["failsafe"]
-    assert fs["kind"] == "fence" and fs["action"] == "land" and "x = " in fs["cause"]
-    assert m["fly"]["landed"] is True and m["fly"]["result"] == "aborted"
-    assert m["samples"] == 0  # it never got to replay the trajectory
-    assert "failsafe" in (out / "report.md").read_text()
-    assert "left the fence" in stdout  # the summary names it too
+    assert m["fly"]["result"] == "not started" and m["samples"] == 0
 
 
 def _start(argv: list[str], ready: str, log, timeout_s: float = 90.0) -> subprocess.Popen:

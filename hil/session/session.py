@@ -285,6 +285,12 @@ class Session:
         if not Geofence.inner(self.profile).contains(start):  # the takeoff climbs straight to it: refuse first
             raise SafetyRefusal(f"takeoff target ({start[0]:.3f}, {start[1]:.3f}, {start[2]:.3f}) m is outside the "
                                 f"fence minus its margin: refused before arming")
+        here = self.client.status().pos_zup
+        fence = Geofence.outer(self.profile)
+        if here is not None and not fence.contains((here[0], here[1], fence.lo[2])):  # it would climb outside
+            raise SafetyRefusal(f"the vehicle stands at x = {here[0]:.3f}, y = {here[1]:.3f} m, outside the fence "
+                                f"({fence.lo[0]:g}..{fence.hi[0]:g}, {fence.lo[1]:g}..{fence.hi[1]:g} m): refused "
+                                f"before arming")
         self.before_arm()
         self._phase("arm")
         since = time.monotonic()
