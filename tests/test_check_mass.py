@@ -57,12 +57,12 @@ def test_heavier_vehicle_than_mellingers_mass_warns_with_both_mses(tmp_path, cap
 def test_matched_masses_do_not_warn(tmp_path, capsys):
     traj = write_traj(tmp_path)
     heavy = write(tmp_path, "heavy.toml", "[vehicle]\nmass = 0.032\n")
-    gains = write(tmp_path, "gains.toml", '[mellinger]\n"ctrlMel.mass" = 0.032\n[lee]\n"ctrlLee.mass" = 0.0329\n')
+    gains = write(tmp_path, "gains.toml", '[mellinger]\n"ctrlMel.mass" = 0.032\n[lee]\n"ctrlLee.mass" = 0.0315\n')
     rc, out, err = run(capsys, traj, "--profile", heavy, "--gains", gains, "--json")
     assert rc == 0 and err == ""
     by = {m["controller"]: m for m in json.loads(out)["mass"]}
     assert set(by) == {"pid", "mellinger", "lee"}
-    assert by["mellinger"]["configured"] == f"from {gains}" and by["lee"]["controller_kg"] == pytest.approx(0.0329)
+    assert by["mellinger"]["configured"] == f"from {gains}" and by["lee"]["controller_kg"] == pytest.approx(0.0315)
     for c in ("mellinger", "lee"):  # within 1 g: no warning, nothing simulated
         assert by[c]["warning"] is False and by[c]["mse_configured"] is None and by[c]["ratio"] is None
     assert by["pid"]["parameter"] is None and "thrustBase" in by["pid"]["note"] and by["pid"]["warning"] is False

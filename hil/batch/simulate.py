@@ -36,10 +36,10 @@ from typing import Any
 import numpy as np
 
 from firmware_model.options import Controller
-from hil.replay.plan import RunMode
+from hil.replay.plan import RunMode, build_plan, fence_problem
 from hil.rundir.directory import Metrics, RunWriter
 from safety.profile import LabProfile
-from trajectories.errors import FlightAborted, parse_choice
+from trajectories.errors import FlightAborted, SafetyRefusal, parse_choice
 from trajectories.trajectory import Trajectory
 
 VEHICLE = "in-process"
@@ -187,23 +187,27 @@ def simulate_plan(plan: Any, profile: LabProfile, controller: str, gains: dict[s
 def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> SimulateResult:
     """Fly ``spec`` in-process and write its run directory to ``out_dir``; return the result.
 
-    Raises SafetyRefusal when the guard refuses a setpoint (non-finite values),
+    Raises SafetyRefusal when the plan asks for a setpoint outside the fence minus its margin
+    (`hil.replay.plan.fence_problem`: a correction that moves it there, say) or the guard refuses one,
     FlightAborted when the simulated vehicle diverges, or (after writing the
     run directory) when it breached the fence or touched the floor.
     """
-    from hil.replay.plan import build_plan
     from hil.replay.tracking import feasible_scores
 
     traj = spec.trajectory
     delta = None if spec.correction is None else spec.correction.delta
     plan = build_plan(traj, spec.profile, spec.feedforward, spec.controller, correction=delta)
+    why = fence_problem(plan, spec.profile, "" if spec.correction is None else f"the correction {spec.correction.source}")
+    if why is not None:  # the guard would clamp these to a face for the whole run: nothing to score
+        raise SafetyRefusal(f"{traj.id} {spec.controller}: {why}: refused, not simulated")
     flown = simulate_plan(plan, spec.profile, spec.controller, gains=dict(spec.gains))
     br = flown.breaches
     writer = RunWriter(out_dir, trajectory=traj, controller=spec.controller, mode=spec.mode, vehicle=VEHICLE)
     from hil.rundir.directory import fence_record
     from hil.rundir.params import simulate_record, write_params
 
-    write_params(writer.directory, simulate_record(vehicle_params(spec.profile), spec.controller))
+    # the gains in force (--gains), not the defaults: `hil report` lists what differs from them
+    write_params(writer.directory, simulate_record(vehicle_params(spec.profile), spec.controller, dict(spec.gains)))
     with writer:
         # ref is the placed ankle path (what the infant did), not the shaped copy.
         writer.add_many(plan.t, plan.ref, flown.pos)
@@ -236,8 +240,11 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> SimulateResul
                      guard_max_shift_m=float(stats.max_shift_m), max_deviation_m=spec.profile.limits.max_deviation)
 
 
-def summary_table(result: SimulateResult) -> str:
-    """Return a short plain-text table of a run's scores (for the terminal)."""
+def summary_table(result: SimulateResult, refusal: str | None = None) -> str:
+    """Return a short plain-text table of a run's scores (for the terminal).
+
+    ``refusal``: why `hil check` refuses the trial with this profile (`envelope_check`), said as a note.
+    """
     m = result.metrics
     lines = [
         f"{m.trajectory} {m.controller} ({m.mode}, {m.vehicle})",
@@ -255,10 +262,22 @@ def summary_table(result: SimulateResult) -> str:
     if result.guard_max_shift_m > result.max_deviation_m:
         lines.append(
             f"note: the guard's speed/acceleration shaping moved setpoints up to {result.guard_max_shift_m * 1e3:.1f} mm "
-            f"from the trajectory (limits.max_deviation {result.max_deviation_m * 1e3:.1f} mm): "
-            f"`hil check` refuses this trial for a flight with this profile; scores are against the unshaped trajectory"
+            f"from the trajectory (limits.max_deviation {result.max_deviation_m * 1e3:.1f} mm); scores are against "
+            f"the unshaped trajectory"
         )
+    if refusal is not None:  # what `hil check` (and so `hil fly`) judges, not this run's guard
+        lines.append(f"note: `hil check` refuses this trial for a flight with this profile: {refusal}")
     return "\n".join(lines)
+
+
+def envelope_check(traj: Trajectory, profile: LabProfile) -> Any:
+    """Return `safety.envelope.check` of ``traj`` for the profile's vehicle (the check `hil check` and `fly` run)."""
+    from safety.envelope import VehicleEnvelope, check
+
+    params = vehicle_params(profile)
+    envelope = VehicleEnvelope(mass=params.mass, max_thrust=params.max_thrust, max_tilt_deg=params.max_tilt_deg,
+                               g=params.g, name="Crazyflie 2.x", min_thrust=4.0 * params.thrust_min)
+    return check(traj, profile, envelope)
 
 
 def _f(v: float | None, scale: float = 1.0) -> str:

@@ -32,7 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
             "limits, how far the guard's shaping moves the setpoints, the tilt and thrust the vehicle "
             "would need, frame rate and duration. Exit 0: may fly (warnings are tracking consequences); "
             "exit 3: refused (leaves the fence minus the margin, or shaping moves a setpoint more than "
-            "limits.max_deviation); exit 2: malformed trajectory or profile. A vehicle mass ([vehicle] mass) more than "
+            "limits.max_deviation: the feasible reference's or the guard's position-mode shaping); "
+            "exit 2: malformed trajectory or profile. A vehicle mass ([vehicle] mass) more than "
             "1 g from a controller's model mass (ctrlMel.mass, ctrlLee.mass) is a warning on stderr, costed by "
             "simulating the trial with both."
         ),

@@ -31,7 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "CRTP only on UDP 127.0.0.1:19850+N (cflib's udp:// driver)")
     p.add_argument("--controller", default=Controller.PID.value, choices=values(Controller), metavar="CONTROLLER",
                    help=f"{', '.join(values(Controller))} (default {Controller.PID})")
-    p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile: its [vehicle] table overrides the Crazyflie parameters, its [fence] becomes the vehicle's own geofence (GF_ACTION)")
+    p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile: its [vehicle] table overrides the Crazyflie parameters, its [fence] (the default "
+                        "profile's without one) is the vehicle's own geofence (GF_ACTION)")
     p.add_argument("--speed", type=float, default=1.0, metavar="S", help="vehicle seconds per wall second (default 1)")
     p.add_argument("--instance", type=int, default=0, metavar="N", help="PX4 SITL instance: ports +N, system id 1+N (default 0)")
     p.add_argument("--mocap", choices=values(MocapMode), default=MocapMode.INTERNAL.value,
@@ -77,7 +78,7 @@ def _geo(profile):
     return PX4_SITL_HOME if profile.geo.origin is None else GeoOrigin(*profile.geo.origin)
 
 
-def _run_crtp(args: argparse.Namespace, params) -> int:
+def _run_crtp(args: argparse.Namespace, params, fence) -> int:
     from firmware_model.crtp.server import CrtpConfig, CrtpServer
     from trajectories.errors import InputError
 
@@ -87,7 +88,8 @@ def _run_crtp(args: argparse.Namespace, params) -> int:
         if value != default:
             raise InputError(f"{flag}: not available with --face crtp (MAVLink face only)")
     config = CrtpConfig(instance=args.instance, speed=args.speed, controller=args.controller, params=params,
-                        mocap=args.mocap, zenoh_config=args.zenoh_config, duration_s=args.duration, seed=args.seed)
+                        mocap=args.mocap, zenoh_config=args.zenoh_config, duration_s=args.duration, seed=args.seed,
+                        fence=fence)
     stopping = []
     old = {s: signal.signal(s, lambda signum, frame: stopping.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
     server = CrtpServer(config)
@@ -121,8 +123,9 @@ def run(args: argparse.Namespace) -> int:
     estimate = EstimateModel.from_mapping(profile.estimate, where=f"{profile.source}: [estimate]")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise InputError(f"--duration: must be > 0, got {args.duration:g}")
+    fence = FenceBox(profile.fence.min, profile.fence.max)  # the default profile's too: never without a fence
     if args.face == "crtp":
-        return _run_crtp(args, params)
+        return _run_crtp(args, params, fence)
     config = VehicleConfig(
         instance=args.instance, speed=args.speed, controller=args.controller, params=params, estimate=estimate,
         mocap=args.mocap,
@@ -130,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
         estimate_dropout=_dropout(args.estimate_dropout), truth_log=args.truth_log, truth_rate_hz=args.truth_rate,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
         duration_s=args.duration, seed=args.seed, geo=_geo(profile),
-        fence=FenceBox(profile.fence.min, profile.fence.max) if args.profile else None,
+        fence=fence,
     )
     stopping = []
 
