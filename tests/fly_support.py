@@ -95,7 +95,7 @@ class Running:
         except subprocess.TimeoutExpired:
             self.proc.send_signal(signal.SIGKILL)
             self.proc.wait()
-            raise AssertionError(f"hil fly did not exit within {timeout_s} s; stderr:\n{''.join(self.lines)}")
+            raise AssertionError(f"hil fly did not exit within {timeout_s} s; stderr:\n{''.join(self.lines)}") from None
         self._t.join(2.0)
         self._t2.join(2.0)
         return code, "".join(self._out), "".join(self.lines)
@@ -107,6 +107,24 @@ def fly(out: Path, *extra: str, instance: int, speed: float = 5.0, trial: str = 
     with Running(hil("fly", trial, "--vehicle", "emulated", "--instance", str(instance), "--speed", f"{speed:g}",
                      "--out", str(out), *extra)) as run:
         return run.finish(timeout_s)
+
+
+def kill_9_after(code: str, arg: str, seconds: float) -> float:
+    """Return when (its monotonic clock) ``python -c code arg`` was SIGKILLed, ``seconds`` after printing its start."""
+    proc = subprocess.Popen([sys.executable, "-c", code, arg], stdout=subprocess.PIPE, text=True, cwd=ROOT, env=env())
+    try:
+        start = float(proc.stdout.readline())
+        time.sleep(seconds)
+        killed_at = time.monotonic() - start
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+    assert proc.returncode == -signal.SIGKILL
+    return killed_at
 
 
 def metrics(run_dir: Path) -> dict:

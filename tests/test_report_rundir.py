@@ -1,15 +1,11 @@
 """The run directory: exact layout and metrics.json keys, crash-safe flight.csv, `hil report DIR` re-renders."""
 
 import json
-import os
-import signal
-import subprocess
-import sys
 import textwrap
-import time
 
 import numpy as np
 import pytest
+from fly_support import kill_9_after
 
 from hil.cli import main
 from hil.rundir.directory import FLIGHT_COLUMNS, RunWriter, read_flight_csv, render_report
@@ -88,19 +84,7 @@ WRITER = textwrap.dedent(
 @pytest.mark.integration
 def test_flight_csv_is_valid_after_kill_9_and_loses_at_most_the_last_second(tmp_path):
     d = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(d)], stdout=subprocess.PIPE, text=True)
-    try:
-        start = float(proc.stdout.readline())
-        time.sleep(2.3)
-        killed_at = time.monotonic() - start
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        proc.stdout.close()
-    assert proc.returncode == -signal.SIGKILL
+    killed_at = kill_9_after(WRITER, str(d), 2.3)
     flight = read_flight_csv(d / "flight.csv")  # raises on any partial or malformed line
     assert flight.n > 50
     assert flight.t[-1] >= killed_at - 1.0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 ORDER = 80
 
@@ -12,8 +13,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "report",
         help="re-render report.md and plots of a run directory",
-        description=("Re-render DIR/report.md and DIR/plots/*.png from DIR/flight.csv and DIR/metrics.json, and list the "
-                     "parameters of DIR/params.json that differ from their defaults."),
+        description=("Re-render DIR/report.md and DIR/plots/*.png from DIR/flight.csv and DIR/metrics.json, and list "
+                     "the parameters of DIR/params.json that differ from their defaults. A DIR/session.mcap without "
+                     "its summary (the session was killed) is first rewritten complete, every message kept."),
     )
     p.add_argument("dir", metavar="DIR", help="a run directory written by simulate, campaign or fly")
     p.set_defaults(func=run)
@@ -24,9 +26,16 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from hil.rundir.directory import PLOTS_DIR, REPORT_MD, render_report
+    from hil.rundir.mcap_log import SESSION_MCAP, complete_file
 
-    metrics = render_report(args.dir)
     d = Path(args.dir)
+    if (d / SESSION_MCAP).is_file():  # before the report, which needs a finished run: a crashed one has only this
+        n = complete_file(d / SESSION_MCAP)
+        if n is not None:
+            print(f"report: {d / SESSION_MCAP}: completed (summary and index written; {n} messages, the session "
+                  "ended without closing it)")
+            sys.stdout.flush()
+    metrics = render_report(args.dir)
     plots = sorted(p.name for p in (d / PLOTS_DIR).glob("*.png"))
     print(f"report: {d / REPORT_MD} ({metrics.trajectory} {metrics.controller}, {len(plots)} plots in {d / PLOTS_DIR})")
     from hil.rundir.params import differences, read_params

@@ -9,18 +9,26 @@ clock (ns since the Unix epoch); the vehicle's own clock is each record's
 Written incrementally, like session.tlog: a chunk is closed and flushed at
 least every ``FLUSH_S`` seconds (or when it reaches ``CHUNK_BYTES``), so a
 kill -9 loses at most the chunk in progress; the summary section (index,
-statistics) is written by ``close``. A file cut short by a crash has no
-summary but every closed chunk is intact: ``mcap recover`` or the Python
-reader's non-seeking mode reads it.
+statistics) is written by ``close``. The file is unbuffered: each closed
+chunk reaches the disk in one write, so a file cut short by a crash is a
+whole MCAP prefix with no summary. ``read_mcap`` reads it linearly to its
+last whole record (as the README's recipe does with the mcap library's
+``NonSeekingReader``), and ``complete_file`` rewrites it with its summary
+and index (``hil report DIR``).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import struct
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
+
+from trajectories.errors import InputError
 
 _VEC3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
 _VEC3_OR_NULL = {"anyOf": [_VEC3, {"type": "null"}]}
@@ -95,7 +103,7 @@ class McapLog:
         from mcap.writer import Writer
 
         self.path = Path(path)
-        self._fh = open(self.path, "wb")
+        self._fh = open(self.path, "wb", buffering=0)  # a closed chunk is one write(): a crash cuts between records
         self._writer = Writer(self._fh, chunk_size=CHUNK_BYTES, compression=_compression())
         self._writer.start(profile=PROFILE, library="kickflight")
         if metadata:
@@ -138,21 +146,108 @@ class McapLog:
             self._fh = None
 
 
+@dataclass(frozen=True)
+class McapContents:
+    """The records of an MCAP file, read front to back."""
+
+    schemas: tuple[Any, ...]  # mcap.records.Schema, in file order
+    channels: tuple[Any, ...]  # mcap.records.Channel
+    metadata: tuple[Any, ...]  # mcap.records.Metadata
+    messages: tuple[Any, ...]  # mcap.records.Message, in file order
+    complete: bool  # the footer was read; False: the writer never closed it (a crashed session)
+
+
+def _decode_errors() -> tuple[type[BaseException], ...]:
+    # what a damaged file makes the mcap library raise (its own errors, short or garbled fields, a bad chunk)
+    from mcap.exceptions import McapError
+
+    errors: tuple[type[BaseException], ...] = (McapError, ValueError, struct.error, LookupError)
+    try:
+        import zstandard
+    except ImportError:
+        return errors
+    return (*errors, zstandard.ZstdError)
+
+
+def read_mcap(path: str | Path) -> McapContents:
+    """Return every record of the MCAP at ``path``; a file cut short (no summary) up to its last whole record.
+
+    InputError naming the file when it is empty, not MCAP, or damaged before its end.
+    """
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Channel, Footer, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+
+    path = Path(path)
+    got: dict[type, list[Any]] = {Schema: [], Channel: [], Metadata: [], Message: []}
+    complete = False
+    try:
+        if path.stat().st_size == 0:
+            raise InputError(f"{path}: empty file (the session wrote nothing; not an MCAP file)")
+        with open(path, "rb") as fh:
+            reader = StreamReader(fh, validate_crcs=True)
+            try:
+                for record in reader.records:
+                    if type(record) in got:
+                        got[type(record)].append(record)
+                    complete = isinstance(record, Footer)
+            except EndOfFile:  # cut short: what was whole is kept
+                if not got[Channel] and not got[Schema]:
+                    raise InputError(f"{path}: not an MCAP file or cut before its first channel") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except _decode_errors() as exc:
+        raise InputError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})") from None
+    return McapContents(tuple(got[Schema]), tuple(got[Channel]), tuple(got[Metadata]), tuple(got[Message]),
+                        complete)
+
+
 def read_records(path: str | Path) -> list[tuple[str, int, dict[str, Any]]]:
     """Return (topic, log time ns, record) of every message in a session.mcap, in log-time order.
 
-    A file without its summary (the session was killed) is read up to its last whole chunk.
+    A file without its summary (the session was killed) is read up to its last whole chunk; InputError
+    naming the file when it is empty or damaged.
     """
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-
+    contents = read_mcap(path)
+    topics = {ch.id: ch.topic for ch in contents.channels}
     out: list[tuple[str, int, dict[str, Any]]] = []
-    with open(path, "rb") as fh:
-        reader = make_reader(fh)
+    for m in contents.messages:
         try:
-            for _schema, channel, message in reader.iter_messages(log_time_order=False):
-                out.append((channel.topic, message.log_time, json.loads(message.data)))
-        except (McapError, EOFError, ValueError, KeyError):  # a torn tail: keep what was whole
-            pass
+            out.append((topics[m.channel_id], m.log_time, json.loads(m.data)))
+        except (KeyError, ValueError) as exc:
+            raise InputError(f"{path}: message {m.sequence} on channel {m.channel_id} is not readable "
+                             f"({type(exc).__name__}: {exc})") from None
     out.sort(key=lambda r: r[1])
     return out
+
+
+def complete_file(path: str | Path) -> int | None:
+    """Rewrite an MCAP without its summary into a complete one (every message kept); return its message count.
+
+    None when the file already had its summary (left untouched). The new file replaces the old one
+    atomically, so a failure leaves the original.
+    """
+    from mcap.writer import Writer
+
+    path = Path(path)
+    contents = read_mcap(path)
+    if contents.complete:
+        return None
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        writer = Writer(fh, chunk_size=CHUNK_BYTES, compression=_compression())
+        writer.start(profile=PROFILE, library="kickflight (completed by hil report)")
+        for meta in contents.metadata:
+            writer.add_metadata(meta.name, dict(meta.metadata))
+        schema_ids = {0: 0}
+        for sc in contents.schemas:
+            schema_ids[sc.id] = writer.register_schema(name=sc.name, encoding=sc.encoding, data=sc.data)
+        channel_ids = {ch.id: writer.register_channel(topic=ch.topic, message_encoding=ch.message_encoding,
+                                                      schema_id=schema_ids[ch.schema_id], metadata=dict(ch.metadata))
+                       for ch in contents.channels}
+        for m in contents.messages:
+            writer.add_message(channel_id=channel_ids[m.channel_id], log_time=m.log_time, data=m.data,
+                               publish_time=m.publish_time, sequence=m.sequence)
+        writer.finish()
+    os.replace(tmp, path)
+    return len(contents.messages)
