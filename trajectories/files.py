@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import stat
+import tempfile
 
 from trajectories.errors import InputError
 
@@ -63,7 +64,8 @@ def read_input_file(path: str | os.PathLike[str], what: str, max_bytes: int = MA
         if not stat.S_ISREG(st.st_mode):
             raise InputError(f"{name}: {what}: is {_kind(st.st_mode)}; only regular files are read")
         if st.st_size > max_bytes:
-            raise InputError(f"{name}: {what}: {st.st_size / MIB:.1f} MiB is larger than the {max_bytes / MIB:g} MiB accepted")
+            raise InputError(f"{name}: {what}: {st.st_size / MIB:.1f} MiB is larger than the "
+                             f"{max_bytes / MIB:g} MiB accepted")
         chunks = []
         left = max_bytes + 1
         while left > 0:
@@ -88,13 +90,38 @@ def prepare_output_dir(path: str | os.PathLike[str], option: str, what: str = "r
     A directory that exists but cannot be written (read-only mount, permissions) would otherwise
     fail half-way, after a flight started; here it is one ``InputError`` naming ``option`` (exit 2).
     """
-    import tempfile
-
     name = os.fspath(path)
     try:
-        os.makedirs(name, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".kickflight-probe-", dir=name)
-        os.close(fd)
-        os.unlink(probe)
+        _make_writable_dir(name)
+    except OSError as exc:
+        raise InputError(f"{option} {name}: cannot write the {what} there: {exc.strerror or exc}") from None
+
+
+def _make_writable_dir(name: str) -> None:
+    """Create directory ``name`` (with parents) and write and remove a probe file in it; OSError if it cannot."""
+    os.makedirs(name, exist_ok=True)
+    fd, probe = tempfile.mkstemp(prefix=".kickflight-probe-", dir=name)
+    os.close(fd)
+    os.unlink(probe)
+
+
+def prepare_output_file(path: str | os.PathLike[str], option: str, what: str) -> None:
+    """Prove the file ``path`` can be written (its directory made, with parents), before the work that fills it.
+
+    A directory, a device or a read-only place named as an output would otherwise fail only when
+    the result is written, after minutes of learning or tuning; here it is one ``InputError``
+    naming ``option`` (exit 2). An existing regular file is replaced later, atomically.
+    """
+    name = os.fspath(path)
+    try:
+        st = os.stat(name)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise InputError(f"{option} {name}: cannot write the {what} there: {exc.strerror or exc}") from None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise InputError(f"{option} {name}: is {_kind(st.st_mode)}; the {what} is written to a file")
+    try:
+        _make_writable_dir(os.path.dirname(os.path.abspath(name)))
     except OSError as exc:
         raise InputError(f"{option} {name}: cannot write the {what} there: {exc.strerror or exc}") from None

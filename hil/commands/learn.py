@@ -35,9 +35,11 @@ def run(args: argparse.Namespace) -> int:
     from hil.batch.learn import learn_emulator, learn_from_runs
     from hil.inputs.correction import write_correction
     from trajectories.errors import InputError
+    from trajectories.files import prepare_output_file
 
     if args.iterations < 1 or args.iterations > 1000:
         raise InputError(f"--iterations: must be 1..1000, got {args.iterations}")
+    prepare_output_file(args.output, "-o", "correction file")  # before the learning runs, not after them
     spec = simulate.prepare(args.traj, args.controller, False, args.profile)
     if args.runs:
         result = learn_from_runs(spec.trajectory, spec.profile, spec.controller, args.runs)

@@ -21,7 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:
             "--seed. Writes GAINS.toml (the best gains; load it with --gains) and a report directory."
         ),
     )
-    p.add_argument("traj", metavar="TRAJ", nargs="*", help="bundled trial ids or trajectory CSV files (default: all bundled)")
+    p.add_argument("traj", metavar="TRAJ", nargs="*",
+                   help="bundled trial ids or trajectory CSV files (default: all bundled)")
     p.add_argument("--controller", required=True, metavar="C", help="pid, mellinger or lee")
     p.add_argument("--budget", type=int, default=200, metavar="N", help="evaluations of the trial set (default 200)")
     p.add_argument("--objective", default="mse", metavar="mse|dtw|lag", help="what to minimise (default mse)")
@@ -45,10 +46,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run `hil tune`; return the exit code."""
     from hil.batch.executor import parse_executor
-    from hil.batch.tune import TuneConfig, run_tune
+    from hil.batch.tune import TuneConfig, check_config, run_tune
     from hil.batch.tune_report import write_outputs
     from trajectories.dataset import bundled_ids
     from trajectories.errors import InputError
+    from trajectories.files import prepare_output_dir, prepare_output_file
 
     if args.jobs is not None and args.jobs < 1:
         raise InputError(f"--jobs: must be at least 1, got {args.jobs}")
@@ -63,6 +65,9 @@ def run(args: argparse.Namespace) -> int:
                      objective=args.objective, seed=args.seed, profile_path=args.profile, feedforward=args.feedforward,
                      window_s=None if args.window == 0 else args.window, max_saturation=args.max_saturation,
                      batch=args.batch)
+    check_config(cfg)
+    prepare_output_file(out, "-o", "gains file")  # before the search, not after it
+    prepare_output_dir(report, "--report", "tune report")
     res = run_tune(cfg, executor=args.executor, jobs=args.jobs)
     write_outputs(res, out, report)
     b, d = res.best_full, res.default_full
