@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import re
+import struct
 import subprocess
 import sys
 import textwrap
@@ -40,7 +41,7 @@ WRITER = textwrap.dedent(
 
 def _readme_recipe() -> str:
     text = (ROOT / "README.md").read_text()
-    m = re.search(r"```python\n( *from mcap\.exceptions import EndOfFile.*?)```", text, re.S)
+    m = re.search(r"```python\n( *import struct\n\n *from mcap\.exceptions import EndOfFile.*?)```", text, re.S)
     assert m, "README: the session.mcap Python recipe is gone"
     return textwrap.dedent(m.group(1).rstrip(" "))
 
@@ -91,6 +92,30 @@ def test_a_killed_sessions_mcap_is_read_to_its_last_closed_chunk_and_report_comp
     assert read_records(path) == records
     assert main(["report", str(d)]) == 2  # a complete file is left alone
     assert "completed" not in capsys.readouterr().out
+
+
+def test_a_file_cut_anywhere_in_its_last_chunk_is_read_to_the_chunk_before(tmp_path):
+    from hil.rundir.mcap_log import McapLog
+
+    whole = tmp_path / "whole.mcap"
+    log = McapLog(whole)
+    ends = []
+    for k in range(600):
+        log.record("/setpoint", 1_000_000 + k, {"t": k / 100, "pos": [0.0, 0.0, k / 100], "vel": None, "acc": None,
+                                                "yaw": 0.0})
+        if k % 200 == 199:
+            log._writer.flush()  # closes a chunk, as FLUSH_S does in a flight
+            ends.append(whole.stat().st_size)
+    log.close()
+    data = whole.read_bytes()
+    opcode, length = struct.unpack_from("<BQ", data, ends[1])
+    assert opcode == 0x06  # the third chunk starts where the second one's message indexes end
+    chunk_end = ends[1] + 9 + length
+    for cut in (ends[1] + 1, ends[1] + 9, ends[1] + 100, (ends[1] + chunk_end) // 2, chunk_end - 1):
+        path = tmp_path / f"cut{cut}.mcap"
+        path.write_bytes(data[:cut])
+        assert len(read_records(path)) == 400, cut
+        assert len(_run_recipe(path)) == 400, cut
 
 
 @pytest.mark.parametrize("content", [b"", b"not an mcap file at all\n" * 10, b"\x89MCAP0\r\n" + b"\xff" * 64])

@@ -125,3 +125,16 @@ def prepare_output_file(path: str | os.PathLike[str], option: str, what: str) ->
         _make_writable_dir(os.path.dirname(os.path.abspath(name)))
     except OSError as exc:
         raise InputError(f"{option} {name}: cannot write the {what} there: {exc.strerror or exc}") from None
+
+
+def abandon_after_write_error(fh: object, name: str, exc: OSError) -> str:
+    """Close ``fh`` whose write failed (a full disk), keeping what reached the disk; return ``NAME: reason``.
+
+    Its buffer cannot be flushed: closing fails again but releases the descriptor, so the failure is
+    said once, by the caller, and no thread dies of it.
+    """
+    try:
+        fh.close()  # type: ignore[attr-defined]
+    except OSError:
+        pass
+    return f"{name}: {exc.strerror or exc}"

@@ -86,7 +86,7 @@ class Child:
             try:
                 self._log.write(line)
                 self._log.flush()
-            except ValueError:  # log closed by stop(): drain silently
+            except (ValueError, OSError):  # log closed by stop(), or the disk is full: drain, never block the child
                 pass
 
     def wait_ready(self, timeout_s: float, interrupted=lambda: False) -> str:

@@ -281,6 +281,8 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     scratch = tempfile.TemporaryDirectory(prefix="kickflight-fly-")  # zenoh configs of the children
     children: list = []
     telemetry = mocap_feed = outcome = session = None
+    write_failed = outputs.write_check(out, lambda: client.tlog_error, lambda: writer.error,
+                                       lambda: telemetry.error if telemetry is not None else None)
     with _Signals(interrupts):
         try:
             telemetry = TelemetryWriter(out / "telemetry.csv", time.monotonic())
@@ -299,7 +301,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 client, clock, plan, profile, writer=watched(writer, lag_monitor, client, say), interrupts=interrupts,
                 measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
                 progress=progress.update, vehicle_alive=_alive_check(children[:1]),
-                helpers_alive=_alive_check(children[1:]), log=say, before_arm=outputs.read_params,
+                helpers_alive=_helpers_check(children[1:], write_failed), log=say, before_arm=outputs.read_params,
                 gains=gains_of(opts.gains, opts.controller))
             if mocap_feed is not None:
                 mocap_feed.clock = clock
@@ -324,11 +326,41 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
             for ch in reversed(children):
                 ch.stop()
             scratch.cleanup()
-    extra = outputs.extra(_extra_metrics(opts, session, outcome, client), profile)
-    extra.update(tracking_metrics(plan, writer, lag_monitor))
-    metrics = writer.finish(extra)
-    outputs.stop_view(out)  # after the flight's last record; the summary is printed next
+    metrics = _finish_run(out, outputs, writer, outcome, write_failed,
+                          lambda: {**outputs.extra(_extra_metrics(opts, session, outcome, client), profile),
+                                   **tracking_metrics(plan, writer, lag_monitor)})
     return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary_table(metrics, outcome, out))
+
+
+def _finish_run(out: Path, outputs: Any, writer: Any, outcome: Any, write_failed: Any, extra: Any) -> Any:
+    """Write params.json, metrics.json, the report and plots; return the Metrics (FlightAborted if the disk fails)."""
+    try:
+        return writer.finish(extra())
+    except OSError as exc:  # the disk filled (or failed) after the flight: what was written stays
+        raise _unwritten(out, outcome, write_failed() or f"cannot write the run directory {out} "
+                         f"({Path(exc.filename or '').name or 'its files'}: {exc.strerror or exc})") from None
+    finally:
+        outputs.stop_view(out)  # after the flight's last record; the summary is printed next
+
+
+def _helpers_check(helpers: list, write_failed: Any) -> Any:
+    """Return the session's helpers check: a helper process gone, or the run directory no longer writable."""
+    helper_gone = _alive_check(helpers)
+    return lambda: helper_gone() or write_failed()
+
+
+def _unwritten(out: Path, outcome: Any, why: str) -> FlightAborted:
+    """Return the error of a run whose directory could not be finished: how the flight ended, and ``why``."""
+    if outcome is None or not outcome.armed:
+        ended = "nothing flew"
+    elif outcome.completed:
+        ended = "the flight completed"
+    else:
+        ended = f"the flight was aborted ({outcome.reason})" if why not in (outcome.reason or "") else \
+            "the flight was aborted"
+    landed = "; the vehicle landed" if outcome is not None and (outcome.landed or outcome.disarmed) else ""
+    return FlightAborted(f"{why}: {ended}{landed}; metrics.json and the report are missing, the files written "
+                         f"before it stay in {out}")
 
 
 def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) -> dict[str, Any]:

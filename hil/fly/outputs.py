@@ -115,6 +115,17 @@ class FlyOutputs:
             out["observer_errors"] = dict(self.tap.errors)
         return out
 
+    def write_check(self, out: Path, *errors: Callable[[], str | None]) -> Callable[[], str | None]:
+        """Return a check giving why the run directory can no longer be written (session.mcap or ``errors``)."""
+        def failed() -> str | None:
+            for error in (lambda: self.mcap.error if self.mcap is not None else None, *errors):
+                got = error()
+                if got:
+                    return f"cannot write the run directory {out} ({got})"
+            return None
+
+        return failed
+
     def stop_view(self, directory: Path) -> None:
         """Stop the view's server (the open pages keep their last picture)."""
         if self.view is not None:

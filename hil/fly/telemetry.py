@@ -6,21 +6,21 @@ with the newest attitude, mode, armed flag and landed state) and, with
 state sample). Positions in the lab frame (z up, m, m/s), converted from
 NED by ``firmware_model.wire.frames`` in the MAVLink client. The file is written
 incrementally and flushed at least once a second, so after a kill -9 it is a
-valid CSV up to the last second (a torn last line is at most one row).
+valid CSV up to the last second (a torn last line is at most one row). A
+write error (a full disk) stops the file there, never the thread writing it:
+``error`` says why.
 """
 
 from __future__ import annotations
 
-import threading
-import time
 from pathlib import Path
 from typing import Sequence
 
 from hil.vehicle.interface import VehicleStatus
+from hil.vehicle.tlog import AppendFile
 
 COLUMNS = ("host_t", "vehicle_t", "source", "x", "y", "z", "vx", "vy", "vz",
            "qw", "qx", "qy", "qz", "mode", "armed", "landed_state")
-FLUSH_S = 1.0  # s between flushes: what a kill -9 may lose
 
 
 def _f(v: float | None) -> str:
@@ -33,23 +33,21 @@ class TelemetryWriter:
     def __init__(self, path: str | Path, t0_monotonic: float) -> None:
         self.path = Path(path)
         self.t0 = t0_monotonic
-        self._fh = open(self.path, "w", encoding="utf-8", newline="")
-        self._fh.write(",".join(COLUMNS) + "\n")
-        self._fh.flush()
-        self._lock = threading.Lock()
-        self._flushed = time.monotonic()
-        self.rows = 0
+        self._file = AppendFile(self.path, "w")
+        self._file.append(",".join(COLUMNS) + "\n", flush=True)
+
+    @property
+    def rows(self) -> int:
+        """Rows written so far (the header not counted)."""
+        return max(0, self._file.appended - 1)
+
+    @property
+    def error(self) -> str | None:
+        """The write error that stopped the file (e.g. "telemetry.csv: No space left on device"), or None."""
+        return self._file.error
 
     def _write(self, fields: Sequence[str]) -> None:
-        with self._lock:
-            if self._fh is None:
-                return
-            self._fh.write(",".join(fields) + "\n")
-            self.rows += 1
-            now = time.monotonic()
-            if now - self._flushed >= FLUSH_S:
-                self._fh.flush()
-                self._flushed = now
+        self._file.append(",".join(fields) + "\n")
 
     def vehicle(self, wall: float, status: VehicleStatus) -> None:
         """Append a vehicle row from the status just updated by a LOCAL_POSITION_NED at host time ``wall``."""
@@ -69,8 +67,4 @@ class TelemetryWriter:
 
     def close(self) -> None:
         """Flush and close the file."""
-        with self._lock:
-            if self._fh is not None:
-                self._fh.flush()
-                self._fh.close()
-                self._fh = None
+        self._file.close()

@@ -56,11 +56,15 @@ def fence_record(profile: Any) -> dict[str, Any]:
 def write_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` via a temporary file, fsync and rename: readers see old or new, never half."""
     tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:  # a full disk (or an interrupt): no temporary file is left beside the old one
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 @dataclass(frozen=True)
@@ -150,6 +154,8 @@ class RunWriter:
         self._fd_lock = threading.Lock()  # the fsync thread never syncs a closed descriptor
         self._sync_wanted = threading.Event()
         self._syncer: threading.Thread | None = None
+        self._size = os.lseek(self._fd, 0, os.SEEK_CUR)  # bytes of whole lines in flight.csv
+        self.error: str | None = None  # the write error that stopped flight.csv (a full disk): rows kept in memory
 
     @property
     def samples(self) -> int:
@@ -199,13 +205,31 @@ class RunWriter:
         if self._fd is None:
             return
         if self._pending:
-            os.write(self._fd, "".join(self._pending).encode())
+            data = "".join(self._pending).encode()
             self._pending.clear()
-            if self._syncer is None:
-                self._syncer = threading.Thread(target=self._sync_loop, name="flight.csv fsync", daemon=True)
-                self._syncer.start()
-            self._sync_wanted.set()
+            if self.error is None and self._write_lines(data):
+                if self._syncer is None:
+                    self._syncer = threading.Thread(target=self._sync_loop, name="flight.csv fsync", daemon=True)
+                    self._syncer.start()
+                self._sync_wanted.set()
         self._last_flush = time.monotonic()
+
+    def _write_lines(self, data: bytes) -> bool:
+        """Append whole lines; on a write error keep the file at its last whole line and return False."""
+        written = 0
+        try:
+            while written < len(data):  # a short write (the disk filled part way): the next one says why
+                written += os.write(self._fd, data[written:])
+        except OSError as exc:
+            self.error = f"{FLIGHT_CSV}: {exc.strerror or exc}"
+            self._size += data.rfind(b"\n", 0, written) + 1
+            try:
+                os.ftruncate(self._fd, self._size)  # no torn row: `hil report` reads what was whole
+            except OSError:
+                pass
+            return False
+        self._size += len(data)
+        return True
 
     def _sync_loop(self) -> None:
         while True:
@@ -214,7 +238,10 @@ class RunWriter:
             with self._fd_lock:
                 if self._fd is None:
                     return
-                os.fsync(self._fd)
+                try:
+                    os.fsync(self._fd)
+                except OSError as exc:
+                    self.error = self.error or f"{FLIGHT_CSV}: {exc.strerror or exc}"
 
     def close(self) -> None:
         """Flush, fsync and close flight.csv (idempotent); the directory stays without metrics if ``finish`` never ran."""
@@ -222,7 +249,10 @@ class RunWriter:
             return
         self.flush()
         with self._fd_lock:
-            os.fsync(self._fd)
+            try:
+                os.fsync(self._fd)
+            except OSError as exc:
+                self.error = self.error or f"{FLIGHT_CSV}: {exc.strerror or exc}"
             os.close(self._fd)
             self._fd = None
         if self._syncer is not None:

@@ -9,16 +9,16 @@ clock (ns since the Unix epoch); the vehicle's own clock is each record's
 Written incrementally, like session.tlog: a chunk is closed and flushed at
 least every ``FLUSH_S`` seconds (or when it reaches ``CHUNK_BYTES``), so a
 kill -9 loses at most the chunk in progress; the summary section (index,
-statistics) is written by ``close``. The file is unbuffered: each closed
-chunk reaches the disk in one write, so a file cut short by a crash is a
-whole MCAP prefix with no summary. ``read_mcap`` reads it linearly to its
-last whole record (as the README's recipe does with the mcap library's
-``NonSeekingReader``), and ``complete_file`` rewrites it with its summary
-and index (``hil report DIR``).
+statistics) is written by ``close``. A file cut short (a crash, a full
+disk) is a prefix of an MCAP file without its summary: ``read_mcap`` reads
+it front to back up to its last whole record (as the README's recipe does
+with the mcap library's ``NonSeekingReader``), and ``complete_file``
+rewrites it with its summary and index (``hil report DIR``).
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import struct
@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from trajectories.errors import InputError
+from trajectories.files import abandon_after_write_error
 
 _VEC3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
 _VEC3_OR_NULL = {"anyOf": [_VEC3, {"type": "null"}]}
@@ -103,7 +104,7 @@ class McapLog:
         from mcap.writer import Writer
 
         self.path = Path(path)
-        self._fh = open(self.path, "wb", buffering=0)  # a closed chunk is one write(): a crash cuts between records
+        self._fh = open(self.path, "wb")
         self._writer = Writer(self._fh, chunk_size=CHUNK_BYTES, compression=_compression())
         self._writer.start(profile=PROFILE, library="kickflight")
         if metadata:
@@ -119,6 +120,7 @@ class McapLog:
         self._flushed = time.monotonic()
         self._seq = 0
         self.counts: dict[str, int] = {}
+        self.error: str | None = None  # the write error that stopped the file (a full disk); what was closed stays
 
     def record(self, topic: str, wall_ns: int, doc: dict[str, Any]) -> None:
         """Append one message on ``topic``'s channel."""
@@ -128,20 +130,31 @@ class McapLog:
             if self._fh is None:
                 return
             self._seq += 1
-            self._writer.add_message(channel_id=channel, log_time=wall_ns, data=data, publish_time=wall_ns,
-                                     sequence=self._seq)
-            self.counts[topic] = self.counts.get(topic, 0) + 1
-            now = time.monotonic()
-            if now - self._flushed >= FLUSH_S:
-                self._writer.flush()  # closes the chunk and writes it out
-                self._flushed = now
+            try:
+                self._writer.add_message(channel_id=channel, log_time=wall_ns, data=data, publish_time=wall_ns,
+                                         sequence=self._seq)
+                self.counts[topic] = self.counts.get(topic, 0) + 1
+                now = time.monotonic()
+                if now - self._flushed >= FLUSH_S:
+                    self._writer.flush()  # closes the chunk and writes it out
+                    self._flushed = now
+            except OSError as exc:
+                self._stop(exc)
+
+    def _stop(self, exc: OSError) -> None:
+        self.error = abandon_after_write_error(self._fh, self.path.name, exc)
+        self._fh = None
 
     def close(self) -> None:
         """Write the summary section and close the file (idempotent)."""
         with self._lock:
             if self._fh is None:
                 return
-            self._writer.finish()
+            try:
+                self._writer.finish()
+            except OSError as exc:
+                self._stop(exc)
+                return
             self._fh.close()
             self._fh = None
 
@@ -169,6 +182,32 @@ def _decode_errors() -> tuple[type[BaseException], ...]:
     return (*errors, zstandard.ZstdError)
 
 
+_MAGIC_BYTES = 8
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length: every MCAP record starts so
+_FOOTER_OPCODE = 0x02
+
+
+def _whole_records_end(fh: Any) -> int:
+    """Return the length of the file's prefix made of whole records (all of it when it has its footer).
+
+    A write cut short (kill -9, a full disk) leaves a partial last record; reading stops before it,
+    so only a damaged middle is an error.
+    """
+    size = os.fstat(fh.fileno()).st_size
+    offset = _MAGIC_BYTES
+    while offset + _RECORD_HEAD.size <= size:
+        fh.seek(offset)
+        opcode, length = _RECORD_HEAD.unpack(fh.read(_RECORD_HEAD.size))
+        if offset + _RECORD_HEAD.size + length > size:
+            break
+        offset += _RECORD_HEAD.size + length
+        if opcode == _FOOTER_OPCODE:
+            offset = size  # and the closing magic
+            break
+    fh.seek(0)
+    return min(offset, size)
+
+
 def read_mcap(path: str | Path) -> McapContents:
     """Return every record of the MCAP at ``path``; a file cut short (no summary) up to its last whole record.
 
@@ -185,7 +224,7 @@ def read_mcap(path: str | Path) -> McapContents:
         if path.stat().st_size == 0:
             raise InputError(f"{path}: empty file (the session wrote nothing; not an MCAP file)")
         with open(path, "rb") as fh:
-            reader = StreamReader(fh, validate_crcs=True)
+            reader = StreamReader(io.BytesIO(fh.read(_whole_records_end(fh))), validate_crcs=True)
             try:
                 for record in reader.records:
                     if type(record) in got:

@@ -81,8 +81,12 @@ def write_params(directory: str | Path, record: Mapping[str, Any]) -> Path:
     """Write params.json into ``directory`` (via a temporary file and a rename: readers see all or nothing)."""
     path = Path(directory) / PARAMS_JSON
     tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(dict(record), indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(dict(record), indent=2) + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError:  # a full disk: no temporary file is left behind
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 

@@ -109,6 +109,11 @@ class MavlinkClient:
         self._send_listeners.append(fn)
 
     # -- recording -------------------------------------------------------
+    @property
+    def tlog_error(self) -> str | None:
+        """The write error that stopped session.tlog (a full disk), or None."""
+        return self._tlog.error if self._tlog is not None else None
+
     def _record(self, buf: bytes) -> None:
         if self._tlog is not None:
             self._tlog.write(buf)
