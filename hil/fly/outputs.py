@@ -37,12 +37,10 @@ class FlyOutputs:
         self.mcap = McapLog(out / SESSION_MCAP, metadata=labels)
         self.tap.add(self.mcap)
         if view_port is not None:
-            from hil.view.model import ViewModel
-            from hil.view.server import ViewServer
+            from hil.view.live import VIEW_LOG, LiveView
 
-            model = ViewModel(live=True)
-            self.tap.add(model)
-            self.view = ViewServer(model, view_port).start()
+            self.view = LiveView(view_port, out / VIEW_LOG).start()  # a process of its own: pages cannot slow us
+            self.tap.add(self.view)
             say(f"fly: live view at {self.view.url}")
         self.tap.session(trajectory=labels["trajectory"], controller=labels["controller"], mode=labels["mode"],
                          vehicle=labels["vehicle"], profile=profile, plan=plan)
@@ -130,7 +128,10 @@ class FlyOutputs:
         """Stop the view's server (the open pages keep their last picture)."""
         if self.view is not None:
             self.view.stop()
-            self.say(f"fly: live view stopped; `hil view {directory}` replays the session")
+            lost = f" ({self.view.dropped} records did not reach it)" if self.view.dropped else ""
+            if self.view.error:
+                lost += f"; {self.view.error}"
+            self.say(f"fly: live view stopped{lost}; `hil view {directory}` replays the session")
 
 
 def zenoh_endpoints(configs: dict[str, str]) -> str:

@@ -3,6 +3,12 @@
 Only loopback is served (a lab network should not see a flight's controls'
 state by accident); another machine reaches it through an SSH tunnel. Port
 0 picks a free one. The page lives at ``http://127.0.0.1:P/``.
+
+At most ``MAX_PAGES`` pages are live at once: each one costs the server a
+document to build and update, so beyond that a request gets a short page
+saying so (a closed tab frees its place within about
+``UNUSED_SESSION_MS``). During a flight the server runs in a process of its
+own (``hil.view.live``), so no number of pages can slow the flight loop.
 """
 
 from __future__ import annotations
@@ -19,6 +25,10 @@ from trajectories.errors import InputError
 
 HOST = "127.0.0.1"
 DEFAULT_PORT = 5006  # Bokeh's own default
+MAX_PAGES = 8  # live pages at once (tabs, reloads); more get REFUSED_TEXT
+UNUSED_SESSION_MS = 2000  # ms a page's session outlives its websocket (Bokeh's default: 15 s)
+REFUSED_TITLE = "kickflight live view: {n} pages already open (at most {max})"  # the title: what plain HTTP sees
+REFUSED_TEXT = REFUSED_TITLE + ". Close one and reload; `hil view DIR` replays the whole session afterwards."
 
 
 def _free(port: int) -> int:
@@ -45,8 +55,11 @@ def _quiet() -> None:
 class ViewServer:
     """Serves ``model`` on http://127.0.0.1:port/ from a daemon thread until ``stop``."""
 
-    def __init__(self, model: ViewModel, port: int = DEFAULT_PORT) -> None:
+    def __init__(self, model: ViewModel, port: int = DEFAULT_PORT, max_pages: int = MAX_PAGES) -> None:
         self.model = model
+        self.max_pages = max_pages
+        self.pages = 0  # live page sessions (the server's IO loop thread alone changes it)
+        self.refused = 0  # requests turned away since the start
         self.port = _free(port)
         self.url = f"http://{HOST}:{self.port}/"
         self._ready = threading.Event()
@@ -75,9 +88,26 @@ class ViewServer:
         from bokeh.application import Application
         from bokeh.application.handlers.function import FunctionHandler
 
+        return Application(FunctionHandler(self._page))
+
+    def _page(self, doc: Any) -> None:
+        """Build one page's document, or the refusal when MAX_PAGES are live (called on the server's loop)."""
+        from bokeh.models import Div
+
         from hil.view.page import Page
 
-        return Application(FunctionHandler(lambda doc: Page(doc, self.model)))
+        if self.pages >= self.max_pages:
+            self.refused += 1
+            doc.add_root(Div(text=REFUSED_TEXT.format(n=self.pages, max=self.max_pages), name="refused"))
+            doc.title = REFUSED_TITLE.format(n=self.pages, max=self.max_pages)
+            return
+        self.pages += 1
+
+        def gone(_context: Any) -> None:
+            self.pages -= 1
+
+        doc.on_session_destroyed(gone)
+        Page(doc, self.model)
 
     def _run(self) -> None:
         from bokeh.server.server import Server
@@ -88,7 +118,9 @@ class ViewServer:
             self._loop = IOLoop.current()
             origins = [f"{HOST}:{self.port}", f"localhost:{self.port}"]
             self._server = Server({"/": self._app()}, io_loop=self._loop, port=self.port, address=HOST,
-                                  allow_websocket_origin=origins)
+                                  allow_websocket_origin=origins,
+                                  unused_session_lifetime_milliseconds=UNUSED_SESSION_MS,
+                                  check_unused_sessions_milliseconds=UNUSED_SESSION_MS // 2)
             self._server.start()
         except BaseException as exc:  # the port was taken between the probe and the bind
             self._error = exc
@@ -139,7 +171,7 @@ def _replay_flight_csv(model: ViewModel, flight: Any, metrics: Any) -> None:
     from safety.profile import load_profile
 
     fence = load_profile(None).fence  # a run directory of simulate does not keep its profile's fence
-    ref = [[float(t), *map(float, p)] for t, p in zip(flight.t, flight.ref)]
+    ref = [[float(t), *map(float, p)] for t, p in zip(flight.t, flight.ref, strict=True)]
     model.record("/session", 0, {"trajectory": metrics.trajectory, "controller": metrics.controller,
                                  "mode": metrics.mode, "vehicle": metrics.vehicle,
                                  "fence": {"min": list(fence.min), "max": list(fence.max), "margin": fence.margin},
