@@ -128,3 +128,32 @@ def test_hil_view_on_an_empty_or_damaged_session_mcap_is_one_error_naming_it(tmp
     assert out.returncode == 2, out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and str(d / SESSION_MCAP) in lines[0], out.stderr
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_hil_fly_killed_mid_flight_leaves_a_session_mcap_that_reads_and_completes(tmp_path, capsys):
+    import signal
+    import time
+
+    from fly_support import Running, hil
+    from instances import flight_slot, held_instance
+    from mcap.reader import make_reader
+
+    out = tmp_path / "run"
+    with flight_slot(alone=False), held_instance() as n:
+        with Running(hil("fly", "S3-T3", "--vehicle", "emulated", "--instance", str(n), "--speed", "2",
+                         "--out", str(out))) as run:
+            run.wait_line(r"fly: replay  +[1-9]\d?\.\d%", 120)  # in the air, replaying
+            time.sleep(1.5)
+            os.kill(run.proc.pid, signal.SIGKILL)
+            assert run.proc.wait(30) == -signal.SIGKILL
+    path = out / SESSION_MCAP
+    records = read_records(path)
+    topics = {topic for topic, _, _ in records}
+    assert {"/session", "/setpoint", "/flight", "/vehicle/local_position"} <= topics, topics
+    assert len(_run_recipe(path)) == len(records)
+    assert main(["report", str(out)]) == 2  # no metrics.json: the run never finished
+    assert f"{len(records)} messages" in capsys.readouterr().out
+    with open(path, "rb") as fh:
+        assert make_reader(fh).get_summary().statistics.message_count == len(records)

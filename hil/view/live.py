@@ -36,7 +36,7 @@ READY_TIMEOUT_S = 60.0  # s: the view process imports Bokeh (about 1 s of CPU, m
 STOP_GRACE_S = 5.0
 QUEUE_RECORDS = 200_000  # records the view may fall behind (about 15 min of a session) before some are dropped
 BATCH_RECORDS = 500  # records per pipe write
-VIEW_NICE = 5  # added niceness of the view process
+VIEW_NICE = 0  # added niceness of the view process
 
 
 class LiveView:

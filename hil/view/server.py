@@ -26,7 +26,7 @@ from trajectories.errors import InputError
 HOST = "127.0.0.1"
 DEFAULT_PORT = 5006  # Bokeh's own default
 MAX_PAGES = 8  # live pages at once (tabs, reloads); more get REFUSED_TEXT
-UNUSED_SESSION_MS = 2000  # ms a page's session outlives its websocket (Bokeh's default: 15 s)
+UNUSED_SESSION_MS = 10_000  # ms a page session outlives its websocket (Bokeh: 15 s); covers a slow first load
 REFUSED_TITLE = "kickflight live view: {n} pages already open (at most {max})"  # the title: what plain HTTP sees
 REFUSED_TEXT = REFUSED_TITLE + ". Close one and reload; `hil view DIR` replays the whole session afterwards."
 
