@@ -6,10 +6,11 @@ process only puts each record on a bounded queue (``LiveView.record``, a
 hil.fly.tap sink: no encoding in the caller's thread); a feeder thread writes
 them as JSON lines to the view process's stdin; the view process (``main``,
 run as ``python -m hil.view.live``) keeps them in its ViewModel and serves at
-most ``server.MAX_PAGES`` pages. It runs at a lower CPU priority
-(``VIEW_NICE``), so on a busy machine the flight's processes come first. Its
-stderr (Bokeh's and tornado's logs, any traceback) goes to ``view.log`` in
-the run directory, never to fly's terminal. A view that falls
+most ``server.MAX_PAGES`` pages. (Not niced: on a loaded machine a niced
+view served its page too slowly to show the flight; the process boundary is
+what keeps the pages off the flight loop.) Its stderr (Bokeh's and
+tornado's logs, any traceback) goes to ``view.log`` in the run directory,
+never to fly's terminal. A view that falls
 ``QUEUE_RECORDS`` behind (or died) loses records, counted in ``dropped``,
 instead of holding the flight's memory: session.mcap has them all.
 """
@@ -36,7 +37,6 @@ READY_TIMEOUT_S = 60.0  # s: the view process imports Bokeh (about 1 s of CPU, m
 STOP_GRACE_S = 5.0
 QUEUE_RECORDS = 200_000  # records the view may fall behind (about 15 min of a session) before some are dropped
 BATCH_RECORDS = 500  # records per pipe write
-VIEW_NICE = 0  # added niceness of the view process
 
 
 class LiveView:
@@ -146,7 +146,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--port", type=int, required=True)
     args = parser.parse_args(argv)
     parent = os.getppid()
-    os.nice(VIEW_NICE)
     model = ViewModel(live=True)
     try:
         server = ViewServer(model, args.port).start()
