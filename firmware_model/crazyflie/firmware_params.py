@@ -35,7 +35,8 @@ def _pid() -> tuple[tuple[str, str], ...]:
                  (f"velCtlPid.vx{k}", f"CF_PID_VXY_{k.upper()}"), (f"velCtlPid.vy{k}", f"CF_PID_VXY_{k.upper()}"),
                  (f"velCtlPid.vz{k}", f"CF_PID_VZ_{k.upper()}")]
     for k in ("kp", "ki", "kd"):
-        rows += [(f"pid_attitude.roll_{k}", f"CF_PID_RP_{k.upper()}"), (f"pid_attitude.pitch_{k}", f"CF_PID_RP_{k.upper()}"),
+        rows += [(f"pid_attitude.roll_{k}", f"CF_PID_RP_{k.upper()}"),
+                 (f"pid_attitude.pitch_{k}", f"CF_PID_RP_{k.upper()}"),
                  (f"pid_attitude.yaw_{k}", f"CF_PID_YAW_{k.upper()}"),
                  (f"pid_rate.roll_{k}", f"CF_PID_RPR_{k.upper()}"), (f"pid_rate.pitch_{k}", f"CF_PID_RPR_{k.upper()}"),
                  (f"pid_rate.yaw_{k}", f"CF_PID_YAWR_{k.upper()}")]
@@ -51,7 +52,7 @@ def _mellinger() -> tuple[tuple[str, str], ...]:
              "kR_xy", "kw_xy", "ki_m_xy", "i_range_m_xy", "kR_z", "kw_z", "ki_m_z", "i_range_m_z", "kd_omega_rp")
     gains = ("MASS", "MTHRUST", "KP_XY", "KD_XY", "KI_XY", "IR_XY", "KP_Z", "KD_Z", "KI_Z", "IR_Z",
              "KR_XY", "KW_XY", "KI_M_XY", "IR_M_XY", "KR_Z", "KW_Z", "KI_M_Z", "IR_M_Z", "KD_OM_RP")
-    return tuple((f"ctrlMel.{n}", f"CF_MEL_{g}") for n, g in zip(names, gains))
+    return tuple((f"ctrlMel.{n}", f"CF_MEL_{g}") for n, g in zip(names, gains, strict=True))
 
 
 def _lee() -> tuple[tuple[str, str], ...]:

@@ -85,7 +85,8 @@ class CrazyflieParams:
     # the same constant in the mixer (powerDistributionForceTorque) and in the rigid body.
     thrust_to_torque: float = 0.0069928948992470565
     k_f: float = 2.3e-8  # N/(rad/s)^2, F_i = k_f w_i^2 (paper eq. 1); rotorpy crazyflie_params (from Förster 2015)
-    thrust_max: float = 0.12  # N per motor at ratio 65535 of the compensated command; THRUST_MAX, platform_defaults_cf2.h
+    # N per motor at ratio 65535 of the compensated command; THRUST_MAX, platform_defaults_cf2.h
+    thrust_max: float = 0.12
     thrust_min: float = 0.012817578393224994  # N; THRUST_MIN: below it motorsCompensateBatteryVoltage outputs 0
     # Motor voltage (V) -> thrust (N): f = v0 + v1 v + v2 v^2 + v3 v^3; VMOTOR2THRUST0..3 of the 2.1+ build
     # (platform_defaults_cf2.h; Bitcraze 2025, "keeping thrust consistent as the battery drains", firmware #1526).
@@ -121,7 +122,8 @@ class CrazyflieParams:
                 raise InputError(f"[vehicle].{name}: must be below 1 N/(m/s), got {getattr(self, name)!r}")
         for name, (high, unit) in _PHYSICAL_MAX.items():
             if abs(getattr(self, name)) > high:  # beyond these a typo (mass = 1e300) overflows the dynamics
-                raise InputError(f"[vehicle].{name}: must be at most {high:g} {unit} in magnitude, got {getattr(self, name)!r}")
+                raise InputError(f"[vehicle].{name}: must be at most {high:g} {unit} in magnitude, got "
+                                 f"{getattr(self, name)!r}")
         if self.thrust_min >= self.thrust_max:
             raise InputError("[vehicle].thrust_min: must be below thrust_max")
         if not 2.0 <= self.battery_voltage <= 4.35:

@@ -1,4 +1,5 @@
-"""Attitude quaternion -> rotation matrix, compiled: the one conversion the dynamics and the geometric controllers share.
+"""Attitude quaternion -> rotation matrix, compiled: the one conversion the dynamics and the geometric controllers
+share.
 
 Quaternions are (w, x, y, z), unit, body -> lab (z-up), as the state
 (dynamics.X_Q*) and the estimate (estimate.E_Q*) hold them. The matrix is the
@@ -13,7 +14,8 @@ from numba import njit
 
 @njit(cache=True, _nrt=False)
 def quat_to_rotation(qw, qx, qy, qz):
-    """Return the body->lab rotation matrix of the unit quaternion (qw, qx, qy, qz) as (r00, r01, ..., r22), row-major."""
+    """Return the body->lab rotation matrix of the unit quaternion (qw, qx, qy, qz) as (r00, r01, ..., r22),
+    row-major."""
     r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
     r01 = 2.0 * (qx * qy - qz * qw)
     r02 = 2.0 * (qx * qz + qy * qw)

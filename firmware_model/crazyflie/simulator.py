@@ -330,7 +330,7 @@ class Simulator:
     # --- gains (MAVLink parameters) ---------------------------------------------------------------
     def gains(self) -> dict[str, float]:
         """Return the active controller's gains by name (<= 16 characters, PX4-param style)."""
-        return {gn.name: float(v) for gn, v in zip(self._spec.gains, self._g)}
+        return {gn.name: float(v) for gn, v in zip(self._spec.gains, self._g, strict=True)}
 
     def set_gain(self, name: str, value: float) -> None:
         """Set one gain of the active controller; InputError on an unknown name or a non-finite value."""
@@ -400,8 +400,8 @@ def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarra
     wall = time.perf_counter() - start
     if not np.all(np.isfinite(out)):
         k = int(np.argmax(~np.all(np.isfinite(out), axis=1)))
-        raise FlightAborted(f"simulate_track: the simulated vehicle diverged "
-                            f"at setpoint {k} (t = {ts[k] - ts[0]:.3f} s, non-finite state) with controller {controller!r}")
+        raise FlightAborted(f"simulate_track: the simulated vehicle diverged at setpoint {k} "
+                            f"(t = {ts[k] - ts[0]:.3f} s, non-finite state) with controller {controller!r}")
     if not math.isfinite(st[ST_LO]):  # a one-row track flies no tick after settling
         st[ST_LO:ST_LO + 3] = st[ST_HI:ST_HI + 3] = out[0]
     tilt = math.degrees(math.acos(min(1.0, max(-1.0, float(st[ST_MIN_COS_TILT])))))
@@ -411,7 +411,7 @@ def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarra
 
 
 # -- Settling before a replay: hover on the first setpoint until the vehicle is there and still (``settle``).
-# 
+#
 # `simulate_track` starts every track from a settled hover (issue 12: after a
 # fixed 2 s, pid was still 12 mm low and mellinger 7 mm, a bias the scores
 # would carry). Settling is a pure function of the simulator's arrays and the
@@ -455,7 +455,7 @@ def settle(sim: Simulator, start: tuple[float, float, float], min_ticks: int, to
     if got is not None:
         _SETTLED.move_to_end(key)
         arrays, ticks = got
-        for mine, settled in zip(sim._arrays, arrays):
+        for mine, settled in zip(sim._arrays, arrays, strict=True):
             mine[...] = settled
         return ticks
     ticks = _fly(sim, start, min_ticks, tol)

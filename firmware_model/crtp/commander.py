@@ -1,4 +1,5 @@
-"""Low-level setpoints: generic port 7 and legacy port 3 (crtp_commander_generic.c, crtp_commander_rpyt.c, crtp_commander.c).
+"""Low-level setpoints: generic port 7 and legacy port 3 (crtp_commander_generic.c, crtp_commander_rpyt.c,
+crtp_commander.c).
 
 Generic channel 0, first byte the type: stop 0 (the null setpoint: motors off), fullState 6
 (int16 mm, mm/s, mm/s^2, a compressed quaternion, int16 mrad/s rates), position 7 (float m, yaw
@@ -44,7 +45,8 @@ class Setpoint:
 
 
 def quat_decompress(comp: int) -> tuple[float, float, float, float]:
-    """Return (x, y, z, w) of a quatcompress.h 32-bit quaternion (largest index in the top 2 bits, 3 x 9 bits + sign)."""
+    """Return (x, y, z, w) of a quatcompress.h 32-bit quaternion (largest index in the top 2 bits, 3 x 9 bits +
+    sign)."""
     mask = (1 << 9) - 1
     i_largest = comp >> 30
     q = [0.0, 0.0, 0.0, 0.0]
@@ -112,7 +114,9 @@ class LowLevelCommander:
                 return Setpoint("position", t, (x, y, z), yaw=math.radians(yaw)) if _finite(x, y, z, yaw) else None
             if kind == VELOCITY_WORLD:
                 vx, vy, vz, yr = struct.unpack_from("<ffff", body)
-                return Setpoint("velocity", t, vel=(vx, vy, vz), yaw_rate=math.radians(yr)) if _finite(vx, vy, vz, yr) else None
+                if not _finite(vx, vy, vz, yr):
+                    return None
+                return Setpoint("velocity", t, vel=(vx, vy, vz), yaw_rate=math.radians(yr))
             if kind == HOVER:
                 vx, vy, yr, z = struct.unpack_from("<ffff", body)
                 if not _finite(vx, vy, yr, z):

@@ -29,7 +29,8 @@ IDLE, FLYING, LANDING = "idle", "flying", "landing"  # TRAJECTORY_STATE_* (DISAB
 
 
 def _poly7(duration: float, b0: tuple[float, float, float], b1: tuple[float, float, float]) -> np.ndarray:
-    """Return the 8 coefficients (ascending powers of t) of p with p, p', p'' = b0 at 0 and b1 at T, p''' = 0 at both."""
+    """Return the 8 coefficients (ascending powers of t) of p with p, p', p'' = b0 at 0 and b1 at T, p''' = 0 at
+    both."""
     T = duration
     rows = []
     for t in (0.0, T):
@@ -100,7 +101,8 @@ class HighLevelCommander:
         ev = [_eval(c, tau) for c in self._coef]
         if tau >= self._T:
             ev = [(e[0], 0.0, 0.0) for e in ev]
-        g = Goal((ev[0][0], ev[1][0], ev[2][0]), (ev[0][1], ev[1][1], ev[2][1]), (ev[0][2], ev[1][2], ev[2][2]), ev[3][0])
+        g = Goal((ev[0][0], ev[1][0], ev[2][0]), (ev[0][1], ev[1][1], ev[2][1]), (ev[0][2], ev[1][2], ev[2][2]),
+                 ev[3][0])
         self.last_goal = g
         return g
 

@@ -71,7 +71,8 @@ class LogService:
 
     def __init__(self, variables: list[LogVar]) -> None:
         self.vars = variables
-        self.toc = Toc([TocEntry(v.group, v.name, v.ctype | (CORE if v.core else 0)) for v in variables], wire_mask=0x0F)
+        self.toc = Toc([TocEntry(v.group, v.name, v.ctype | (CORE if v.core else 0)) for v in variables],
+                       wire_mask=0x0F)
         self.blocks: dict[int, _Block] = {}
         self.sent = 0  # log-data packets sent
 

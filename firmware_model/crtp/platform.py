@@ -20,7 +20,8 @@ PLATFORM_CH, VERSION_CH = 0, 1
 GET_PROTOCOL, GET_FIRMWARE, GET_DEVICE_TYPE = 0, 1, 2
 ARM_SYSTEM = 1
 MEM_INFO_CH, MEM_CMD_INFO_NBR = 0, 1
-FIRMWARE_VERSION = "2026.08+kickflight"  # the crazyflie-firmware release whose behaviour is modelled, tagged as emulated
+# the crazyflie-firmware release whose behaviour is modelled, tagged as emulated
+FIRMWARE_VERSION = "2026.08+kickflight"
 DEVICE_TYPE_NAME = "Crazyflie 2.1"  # platform_cf2.c, deviceType CF21
 
 

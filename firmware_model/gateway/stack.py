@@ -38,14 +38,17 @@ MIN_SEND_S = 0.002
 HL_SPEED = 0.5  # m/s, hlCommander.vtoff / vland defaults
 THRUST_PER_MOTOR_N = 0.12  # THRUST_MAX, platform_defaults_cf2.h: stabilizer.thrust 65535 -> 0.12 N per motor
 LOW_BATTERY_V, LOW_BATTERY_S = 3.2, 1.0  # DEFAULT_BAT_LOW_VOLTAGE (cf2); held this long before it counts
-_FAST = ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stateEstimate.vx", "stateEstimate.vy", "stateEstimate.vz")
-_SLOW = ("stateEstimate.roll", "stateEstimate.pitch", "stateEstimate.yaw", "pm.vbat", "stabilizer.thrust", "supervisor.info")
+_FAST = ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stateEstimate.vx", "stateEstimate.vy",
+         "stateEstimate.vz")
+_SLOW = ("stateEstimate.roll", "stateEstimate.pitch", "stateEstimate.yaw", "pm.vbat", "stabilizer.thrust",
+         "supervisor.info")
 
 
 def _quat_of(roll_deg: float, legacy_pitch_deg: float, yaw_deg: float) -> tuple[float, float, float, float]:
     r, p, y = math.radians(roll_deg) / 2, -math.radians(legacy_pitch_deg) / 2, math.radians(yaw_deg) / 2
     cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)
 
 
 def _connect(uri: str, cache_dir: str | None, timeout_s: float):
@@ -97,7 +100,8 @@ class CflibCrazyflie:
         self._arm_pending = False
         self._external = False
         self.in_hl_mode = False  # the core's TAKEOFF / LAND: the Crazyflie's high-level commander flies
-        self.takeoff_z: float | None = None  # the commander's takeoff height (the core's takeoff(z) gets its ramp's start)
+        # the commander's takeoff height (the core's takeoff(z) gets its ramp's start)
+        self.takeoff_z: float | None = None
         self.notices: list[str] = []
         self.sent = 0  # CRTP setpoints sent
         self.last_send_wall: float | None = None
@@ -108,7 +112,8 @@ class CflibCrazyflie:
         self.cf.add_port_callback(9, self._supervisor_reply)  # CRTP_PORT_SUPERVISOR: arming answers
         self.cf.connection_lost.add_callback(lambda _uri, msg: self.notices.append(f"Crazyflie link lost: {msg}"))
         self._start_logs()
-        self._controller = CONTROLLER_TYPES.get(int(float(self.cf.param.get_value("stabilizer.controller", 2.0))), "pid")
+        self._controller = CONTROLLER_TYPES.get(int(float(self.cf.param.get_value("stabilizer.controller", 2.0))),
+                                                "pid")
 
     def _start_logs(self) -> None:
         from cflib.crazyflie.log import LogConfig
@@ -117,7 +122,8 @@ class CflibCrazyflie:
             conf = LogConfig(name, period_in_ms=period)
             for n in names:
                 conf.add_variable(n)
-            conf.data_received_cb.add_callback(lambda ts, data, lc, names=names, sink=sink: self._on_log(sink, names, data))
+            conf.data_received_cb.add_callback(lambda ts, data, lc, names=names,
+                                               sink=sink: self._on_log(sink, names, data))
             self.cf.log.add_config(conf)
             conf.start()
 

@@ -14,7 +14,8 @@ _FORMS = (
 
 
 def check_uri(uri: str, where: str = "--crazyflie") -> str:
-    """Return ``uri`` if it is a cflib radio://, usb:// or udp:// URI; InputError (exit 2) naming ``where`` otherwise."""
+    """Return ``uri`` if it is a cflib radio://, usb:// or udp:// URI; InputError (exit 2) naming ``where``
+    otherwise."""
     if any(f.match(uri) for f in _FORMS):
         if uri.startswith("radio://") and not 0 <= int(uri.split("/")[3]) <= 125:
             raise InputError(f"{where} {uri!r}: radio channel must be 0..125")

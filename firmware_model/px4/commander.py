@@ -1,4 +1,5 @@
-"""PX4's commander and navigator, reduced to what a lab quadrotor does: arming, modes, takeoff, land, hold, offboard, failsafes.
+"""PX4's commander and navigator, reduced to what a lab quadrotor does: arming, modes, takeoff, land, hold, offboard,
+failsafes.
 
 It decides, every commander tick, what the flight controller should track
 (a ``Target``: position, optional velocity/acceleration feedforward, yaw, or
@@ -364,17 +365,18 @@ class Commander:
         if sp.yaw is not None:
             self._yaw_sp = sp.yaw
         elif sp.yaw_rate is not None:
-            self._yaw_sp = math.atan2(math.sin(self._yaw_sp + sp.yaw_rate * dt), math.cos(self._yaw_sp + sp.yaw_rate * dt))
+            self._yaw_sp = math.atan2(math.sin(self._yaw_sp + sp.yaw_rate * dt),
+                                      math.cos(self._yaw_sp + sp.yaw_rate * dt))
         if sp.pos is not None:
             pos = sp.pos
         else:
             vel = sp.vel or (0.0, 0.0, 0.0)
             c = self._carrot or est.pos
-            c = tuple(ci + vi * dt for ci, vi in zip(c, vel))
+            c = tuple(ci + vi * dt for ci, vi in zip(c, vel, strict=True))
             lead = math.dist(c, est.pos)
             if lead > VEL_CARROT_MAX_M:  # keep the integrated position on a leash, or it winds up
                 k = VEL_CARROT_MAX_M / lead
-                c = tuple(e + (ci - e) * k for ci, e in zip(c, est.pos))
+                c = tuple(e + (ci - e) * k for ci, e in zip(c, est.pos, strict=True))
             self._carrot = c  # type: ignore[assignment]
             pos = self._carrot  # type: ignore[assignment]
         if landed and not self._airborne_target(pos) and not (sp.vel is not None and sp.vel[2] > 0.05):

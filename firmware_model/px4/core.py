@@ -169,19 +169,25 @@ def build_params(core: VehicleCore) -> ParamTable:
     real, i32 = MAV_PARAM_TYPE_REAL32, MAV_PARAM_TYPE_INT32
     params = [
         # PX4 defaults and ranges (PX4 parameter reference) unless a lab quadrotor needs otherwise
-        Param("MIS_TAKEOFF_ALT", real, 1.0, min=0.2, max=10.0, unit="m", description="Take-off altitude (PX4 2.5; a room is lower)"),
+        Param("MIS_TAKEOFF_ALT", real, 1.0, min=0.2, max=10.0, unit="m",
+              description="Take-off altitude (PX4 2.5; a room is lower)"),
         Param("COM_OF_LOSS_T", real, 1.0, min=0.0, max=60.0, unit="s", description="Offboard loss time-out (PX4 1.0)"),
-        Param("COM_OBL_RC_ACT", i32, 0.0, one_of(*OBL_ACTIONS), min=0, max=7, description="Offboard loss action (PX4 0)"),
+        Param("COM_OBL_RC_ACT", i32, 0.0, one_of(*OBL_ACTIONS), min=0, max=7,
+              description="Offboard loss action (PX4 0)"),
         Param("COM_DISARM_LAND", real, 2.0, min=-1.0, max=20.0, unit="s", description="Disarm after landing (PX4 2.0)"),
-        Param("COM_DISARM_PRFLT", real, 10.0, min=-1.0, max=60.0, unit="s", description="Disarm if no take-off (PX4 10)"),
-        Param("MAV_SYS_ID", i32, float(sysid), one_of(sysid), min=1, max=250, description="System id (set by --instance)"),
+        Param("COM_DISARM_PRFLT", real, 10.0, min=-1.0, max=60.0, unit="s",
+              description="Disarm if no take-off (PX4 10)"),
+        Param("MAV_SYS_ID", i32, float(sysid), one_of(sysid), min=1, max=250,
+              description="System id (set by --instance)"),
         Param("CF_CONTROLLER", i32, float(names.index(stack.controller)),
               controller_check, lambda value: stack.switch_controller(names[int(value)]),
               min=0, max=len(names) - 1, description=f"Controller: {', '.join(names)}"),
         Param("GF_ACTION", i32, float(GF_ACTION_DEFAULT), one_of(*GF_ACTIONS), min=0, max=5,
               description="Geofence action: 0 none, 1 warning, 2 Hold (PX4 default), 3 Return (lands), 5 Land"),
-        Param("GF_MAX_HOR_DIST", real, 0.0, min=0.0, max=10000.0, unit="m", description="Max distance from home (0: off)"),
-        Param("GF_MAX_VER_DIST", real, 0.0, min=0.0, max=10000.0, unit="m", description="Max height above home (0: off)"),
+        Param("GF_MAX_HOR_DIST", real, 0.0, min=0.0, max=10000.0, unit="m",
+              description="Max distance from home (0: off)"),
+        Param("GF_MAX_VER_DIST", real, 0.0, min=0.0, max=10000.0, unit="m",
+              description="Max height above home (0: off)"),
     ]
     own = {p.name for p in params}
     meta = getattr(stack, "parameter_meta", None)  # (min, max, unit, description) per gain, when the stack knows them

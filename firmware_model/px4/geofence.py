@@ -35,7 +35,8 @@ from firmware_model.wire.px4 import FlightMode
 Vec3 = tuple[float, float, float]
 
 GF_NONE, GF_WARN, GF_HOLD, GF_RETURN, GF_LAND = 0, 1, 2, 3, 5
-GF_ACTIONS = {GF_NONE: None, GF_WARN: None, GF_HOLD: FlightMode.HOLD, GF_RETURN: FlightMode.LAND, GF_LAND: FlightMode.LAND}
+GF_ACTIONS = {GF_NONE: None, GF_WARN: None, GF_HOLD: FlightMode.HOLD, GF_RETURN: FlightMode.LAND,
+              GF_LAND: FlightMode.LAND}
 GF_ACTION_DEFAULT = GF_HOLD  # PX4's default GF_ACTION: Hold mode
 
 
@@ -47,7 +48,8 @@ class FenceBox:
     hi: Vec3
 
     def __post_init__(self) -> None:
-        if not all(math.isfinite(v) for v in (*self.lo, *self.hi)) or not all(a < b for a, b in zip(self.lo, self.hi)):
+        if (not all(math.isfinite(v) for v in (*self.lo, *self.hi))
+                or not all(a < b for a, b in zip(self.lo, self.hi, strict=True))):
             raise ValueError(f"fence box: need finite lo < hi, got {self.lo} .. {self.hi}")
 
 
@@ -83,8 +85,9 @@ class VehicleFence:
             if p[2] > box.hi[2]:
                 return f"z = {p[2]:.2f} m above the lab fence's {box.hi[2]:g} m"
         hor = self._param("GF_MAX_HOR_DIST")
-        if hor > 0.0 and math.hypot(p[0] - self.home[0], p[1] - self.home[1]) > hor:
-            return f"{math.hypot(p[0] - self.home[0], p[1] - self.home[1]):.2f} m from home, beyond GF_MAX_HOR_DIST {hor:g} m"
+        dist = math.hypot(p[0] - self.home[0], p[1] - self.home[1])
+        if hor > 0.0 and dist > hor:
+            return f"{dist:.2f} m from home, beyond GF_MAX_HOR_DIST {hor:g} m"
         ver = self._param("GF_MAX_VER_DIST")
         if ver > 0.0 and p[2] - self.home[2] > ver:
             return f"{p[2] - self.home[2]:.2f} m above home, beyond GF_MAX_VER_DIST {ver:g} m"

@@ -4,7 +4,8 @@ Commands (COMMAND_LONG and COMMAND_INT) to another system or component are
 ignored; every other one gets exactly one COMMAND_ACK. A client retrying a
 command (same command and parameters from the same sender within
 RETRY_WINDOW_S of wall time) gets the first answer again and nothing is done
-twice; a refused command sent again with confirmation 0 is judged afresh. Parameters: PX4's PARAM protocol with bytewise int encoding
+twice; a refused command sent again with confirmation 0 is judged afresh. Parameters: PX4's PARAM protocol with bytewise
+int encoding
 (``params_px4``). Missions: none, but the protocol is answered (MISSION_COUNT
 0 for every mission type) so ground stations finish connecting.
 
@@ -93,7 +94,8 @@ class MessageHandler:
     def __init__(self, core: "VehicleCore", links: Links) -> None:
         self.v = core
         self.out = links
-        self._last_cmd: dict[tuple[int, int, int], tuple[tuple, float, int]] = {}  # (sys, comp, cmd) -> (params, wall, result)
+        # (sys, comp, cmd) -> (params, wall, result)
+        self._last_cmd: dict[tuple[int, int, int], tuple[tuple, float, int]] = {}
         self._param_queue: list[tuple["MavlinkLink", int]] = []
         self._warned: dict[str, float] = {}
         self._text_id = 0  # id of the last chunked STATUSTEXT (1..65535, wrapping)
@@ -109,7 +111,8 @@ class MessageHandler:
         return target_component is None or target_component in (0, 1)
 
     def warn(self, text: str, severity: int = M.MAV_SEVERITY_WARNING) -> None:
-        """Send a STATUSTEXT on every link (only to the asker while answering one), at most once per WARN_EVERY_S per text."""
+        """Send a STATUSTEXT on every link (only to the asker while answering one), at most once per WARN_EVERY_S per
+        text."""
         now = time.monotonic()
         if now - self._warned.get(text, -math.inf) < WARN_EVERY_S:
             return
@@ -225,7 +228,8 @@ class MessageHandler:
     def _send_param(self, link: "MavlinkLink", index: int) -> None:
         p = self.v.params.by_index(index)
         if p is not None:
-            link.mav.param_value_send(p.name.encode(), encode(p.value, p.param_type), p.param_type, len(self.v.params), index)
+            link.mav.param_value_send(p.name.encode(), encode(p.value, p.param_type), p.param_type, len(self.v.params),
+                                      index)
 
     def _param_request_list(self, link, msg) -> None:
         if not self._for_us(msg.target_system):
@@ -275,7 +279,8 @@ class MessageHandler:
 
     def _mission_clear_all(self, link, msg) -> None:
         if self._for_us(msg.target_system):
-            link.mav.mission_ack_send(msg.get_srcSystem(), msg.get_srcComponent(), M.MAV_MISSION_ACCEPTED, msg.mission_type)
+            link.mav.mission_ack_send(msg.get_srcSystem(), msg.get_srcComponent(), M.MAV_MISSION_ACCEPTED,
+                                      msg.mission_type)
 
     # --- time -------------------------------------------------------------------------------
     def _timesync(self, link, msg) -> None:
@@ -306,7 +311,7 @@ class MessageHandler:
             elif not all(math.isfinite(c) for c in values):
                 self.warn("Offboard: non-finite setpoint field, ignored")
                 return
-            elif not all(abs(c) <= limit for c, limit in zip(values, _SETPOINT_MAX[len(groups)])):
+            elif not all(abs(c) <= limit for c, limit in zip(values, _SETPOINT_MAX[len(groups)], strict=True)):
                 self.warn(f"Offboard: {_SETPOINT_FIELDS[len(groups)]} beyond physical bounds, ignored")
                 return
             else:
@@ -368,7 +373,7 @@ class MessageHandler:
         if last is None or not (0.0 < t - last[0] < 0.2):
             return (0.0, 0.0, 0.0)
         dt = t - last[0]
-        return tuple((a - b) / dt for a, b in zip(pos, last[1]))  # type: ignore[return-value]
+        return tuple((a - b) / dt for a, b in zip(pos, last[1], strict=True))  # type: ignore[return-value]
 
     def _command_message(self, link, msg) -> None:
         if msg.command in (M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_GET_MESSAGE_INTERVAL):
@@ -386,7 +391,8 @@ class MessageHandler:
             result = sched.set_interval(msgid, msg.param2, self.v.t)
             link.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
         else:
-            link.mav.command_ack_send(msg.command, MAV_RESULT_ACCEPTED, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+            link.mav.command_ack_send(msg.command, MAV_RESULT_ACCEPTED, 0, 0, msg.get_srcSystem(),
+                                      msg.get_srcComponent())
             link.mav.message_interval_send(msgid, sched.interval_us(msgid))
 
 

@@ -95,7 +95,8 @@ class MavlinkLink:
             self._sock.bind(("127.0.0.1", local_port))
         except OSError as exc:
             self._sock.close()
-            raise InputError(f"--instance: {name} port udp:127.0.0.1:{local_port} is busy ({exc.strerror}); is another emulator running with this instance?") from None
+            raise InputError(f"--instance: {name} port udp:127.0.0.1:{local_port} is busy ({exc.strerror}); is another "
+                             "emulator running with this instance?") from None
         self._sock.setblocking(False)
         self.mav = VehicleMAVLink(self, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
@@ -166,7 +167,8 @@ class MavlinkLink:
 
     # --- receiving --------------------------------------------------------------------------
     def receive(self, max_datagrams: int) -> list[tuple[mavlink2.MAVLink_message, tuple[str, int]]]:
-        """Return (message, sender address) for the valid messages that arrived and whose latency passed; never blocks."""
+        """Return (message, sender address) for the valid messages that arrived and whose latency passed; never
+        blocks."""
         for _ in range(max_datagrams):
             try:
                 data, addr = self._sock.recvfrom(_MAX_DATAGRAM)

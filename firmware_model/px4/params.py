@@ -69,7 +69,8 @@ def gain_range(name: str, default: float) -> tuple[float, float]:
 
 @dataclass
 class Param:
-    """One parameter: name (<= 16 chars), type, value, PX4-style metadata, and how a new value is checked and applied."""
+    """One parameter: name (<= 16 chars), type, value, PX4-style metadata, and how a new value is checked and
+    applied."""
 
     name: str
     param_type: int  # MAV_PARAM_TYPE_INT32 or MAV_PARAM_TYPE_REAL32

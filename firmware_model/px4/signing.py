@@ -47,7 +47,8 @@ def load_signing_key(path: str) -> bytes:
             return bytes.fromhex(text.decode("ascii"))
         except (UnicodeDecodeError, ValueError):
             pass
-    raise InputError(f"{path}: signing key must be {KEY_BYTES} raw bytes or {2 * KEY_BYTES} hex characters, found {len(data)} bytes")
+    raise InputError(f"{path}: signing key must be {KEY_BYTES} raw bytes or {2 * KEY_BYTES} hex characters, found "
+                     f"{len(data)} bytes")
 
 
 def signing_timestamp_now() -> int:
@@ -78,7 +79,8 @@ class VehicleMAVLink(mavlink2.MAVLink):
         """Return the message in one frame; with signing on, refuse it unless it is validly signed (any id)."""
         if self.signing.secret_key is None:
             return super().decode(msgbuf)
-        signed = len(msgbuf) > 2 and msgbuf[0] == mavlink2.PROTOCOL_MARKER_V2 and msgbuf[2] & mavlink2.MAVLINK_IFLAG_SIGNED
+        signed = (len(msgbuf) > 2 and msgbuf[0] == mavlink2.PROTOCOL_MARKER_V2
+                  and msgbuf[2] & mavlink2.MAVLINK_IFLAG_SIGNED)
         if not signed:
             raise mavlink2.MAVError("unsigned message refused: signature required (signing is on)")
         msg_id = msgbuf[7] | (msgbuf[8] << 8) | (msgbuf[9] << 16) if len(msgbuf) > 9 else -1

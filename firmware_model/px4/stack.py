@@ -103,7 +103,8 @@ class EmulatedCrazyflie:
         # every controller's gains are parameters, so switching CF_CONTROLLER never changes the list
         self._gains = {name: spec.default_gains().tolist() for name, spec in CONTROLLERS.items()}
         # gain name -> (controller, index): names are unique across controllers (the registry checks)
-        self._where = {gain.name: (cname, i) for cname, spec in CONTROLLERS.items() for i, gain in enumerate(spec.gains)}
+        self._where = {gain.name: (cname, i)
+                       for cname, spec in CONTROLLERS.items() for i, gain in enumerate(spec.gains)}
 
     def _make_sim(self, controller: str) -> Simulator:
         return Simulator(self._params, controller, self._estimate, seed=self._seed)

@@ -54,10 +54,12 @@ API_INTERVALS = {**_SLOW, **{m: 0.02 for m in _FAST}, **_GLOBAL_S}  # s
 GCS_INTERVALS = {**_SLOW, **{m: 0.1 for m in _FAST}, **_GLOBAL_S}  # s
 
 # SYS_STATUS sensor bits (MAV_SYS_STATUS_SENSOR): what a Crazyflie 2.x has (BMI088 IMU, BMP388 baro, no mag)
-_SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+_SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
             | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
             | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-            | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_AHRS)
+            | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | M.MAV_SYS_STATUS_AHRS)
 VISION = M.MAV_SYS_STATUS_SENSOR_VISION_POSITION  # 128
 # The global position is the lab estimate placed at the geo-origin; SYS_STATUS reports it as GPS, the bit MAVSDK's
 # health.is_global_position_ok reads (telemetry_impl.cpp: present and healthy), as PX4 SITL's simulated GPS.
@@ -163,7 +165,8 @@ def send(mav: mavlink2.MAVLink, msgid: int, s: Snapshot) -> None:
     """Send message ``msgid`` filled from ``s`` on ``mav`` (nothing if it has no meaning now)."""
     if msgid == M.MAVLINK_MSG_ID_HEARTBEAT:
         status = M.MAV_STATE_ACTIVE if s.armed else M.MAV_STATE_STANDBY
-        mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base_mode(s.mode, s.armed), s.mode.custom_mode, status)
+        mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base_mode(s.mode, s.armed), s.mode.custom_mode,
+                           status)
     elif msgid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
         if s.valid:
             mav.local_position_ned_send(s.ms, *s.pos, *s.vel)

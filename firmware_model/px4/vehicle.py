@@ -141,7 +141,8 @@ class Vehicle:
         except InputError:
             self.close()
             raise
-        self.schedules = [telemetry.StreamSchedule(telemetry.API_INTERVALS), telemetry.StreamSchedule(telemetry.GCS_INTERVALS)]
+        self.schedules = [telemetry.StreamSchedule(telemetry.API_INTERVALS),
+                          telemetry.StreamSchedule(telemetry.GCS_INTERVALS)]
         self.handler = MessageHandler(self.core, self)
         self._pending = [deque() for _ in self.links]  # per link: messages read, not yet handled
         self._mocap = None
@@ -194,7 +195,7 @@ class Vehicle:
         t = core.t
         self.handler.tick(t)
         snap = None
-        for link, sched in zip(self.links, self.schedules):
+        for link, sched in zip(self.links, self.schedules, strict=True):
             due = sched.due(t)
             if due:
                 if snap is None:
@@ -316,7 +317,7 @@ class Vehicle:
         estimates, setpoints, heartbeats) is not kept waiting: a late estimate is worse than none.
         """
         budget_end = now + INPUT_BUDGET_S
-        for link, pending in zip(self.links, self._pending):
+        for link, pending in zip(self.links, self._pending, strict=True):
             if len(pending) < MAX_DATAGRAMS:
                 refused = link.counters.bad_signatures
                 pending.extend(link.receive(MAX_DATAGRAMS))

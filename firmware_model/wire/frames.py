@@ -38,7 +38,10 @@ def yaw_ned_to_zup(yaw: float) -> float:
     return _wrap_pi(math.pi / 2.0 - yaw)
 
 
-def _qmul(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+Quat = tuple[float, float, float, float]
+
+
+def _qmul(a: Quat, b: Quat) -> Quat:
     aw, ax, ay, az = a
     bw, bx, by, bz = b
     return (

@@ -63,7 +63,8 @@ def parse_vehicle(spec: str, where: str = "--vehicle") -> VehicleTarget:
 
 
 def split_serial(url: str) -> tuple[str, int | None]:
-    """Return (device, baud or None) of ``serial:DEV[:BAUD]`` (MAVSDK's ``serial:///dev/...`` too); other URLs as they are.
+    """Return (device, baud or None) of ``serial:DEV[:BAUD]`` (MAVSDK's ``serial:///dev/...`` too); other URLs as they
+    are.
 
     pymavlink takes a serial port as a bare path with a separate baud rate;
     the ``serial:`` form is MAVSDK's. The baud is None when the URL has none.

@@ -199,11 +199,14 @@ def secure_config_text(tls: TlsFiles, *, listen: Sequence[str] = (), connect: Se
         "enabled": True,
         "default_permission": "deny",
         "rules": [
-            {"id": "declare", "messages": declares, "flows": ["ingress", "egress"], "permission": "allow", "key_exprs": ["**"]},
+            {"id": "declare", "messages": declares, "flows": ["ingress", "egress"], "permission": "allow",
+             "key_exprs": ["**"]},
             {"id": "send", "messages": ["put", "delete"], "flows": ["egress"], "permission": "allow",
              "key_exprs": ["mocap/**", "kickflight/**"]},
-            {"id": "mocap-in", "messages": ["put"], "flows": ["ingress"], "permission": "allow", "key_exprs": ["mocap/**"]},
-            {"id": "state-in", "messages": ["put"], "flows": ["ingress"], "permission": "allow", "key_exprs": ["kickflight/**"]},
+            {"id": "mocap-in", "messages": ["put"], "flows": ["ingress"], "permission": "allow",
+             "key_exprs": ["mocap/**"]},
+            {"id": "state-in", "messages": ["put"], "flows": ["ingress"], "permission": "allow",
+             "key_exprs": ["kickflight/**"]},
         ],
         "subjects": [
             {"id": "members", "cert_common_names": everyone},
