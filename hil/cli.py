@@ -71,5 +71,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:  # a bug of ours: still one line, the traceback on request
         if os.environ.get("KICKFLIGHT_DEBUG"):
             raise
-        sys.stderr.write(f"error: internal error: {type(exc).__name__}: {exc} (set KICKFLIGHT_DEBUG=1 for the traceback)\n")
+        sys.stderr.write(f"error: internal error: {type(exc).__name__}: {exc} (set KICKFLIGHT_DEBUG=1 for the "
+                         "traceback)\n")
         return EXIT_ABORTED

@@ -153,7 +153,7 @@ def plan(specs: Sequence[str], controllers: Sequence[str], feedforward: bool, pr
         Task(spec=s, trajectory_id=t.id, duration_s=t.duration, controller=c, feedforward=feedforward,
              profile_path=profile_path, out_dir=str(out_dir / f"{t.id}-{c}{suffix}"),
              gains=gains.for_controller(c) if gains else (), plots=plots)
-        for s, t in zip(specs, trajs) for c in controllers
+        for s, t in zip(specs, trajs, strict=True) for c in controllers
     ]
 
 
@@ -220,7 +220,8 @@ def execute(tasks: Sequence[Task], executor: Executor, progress: CampaignProgres
 
     def done(k: int, result: Any) -> None:
         i = order[k]
-        o = result if isinstance(result, RunResult) else RunResult(tasks[i], error=getattr(result, "message", str(result)))
+        o = result if isinstance(result, RunResult) else RunResult(tasks[i],
+                                                                   error=getattr(result, "message", str(result)))
         if o.files:
             _write_files(o)
         if progress:
@@ -234,7 +235,7 @@ def execute(tasks: Sequence[Task], executor: Executor, progress: CampaignProgres
     if plots_dir is not None:
         plots_dir.mkdir(parents=True, exist_ok=True)
         jobs = comparison_jobs(result, plots_dir)
-        for job, drawn in zip(jobs, executor.map(compare_trial, jobs)):
+        for job, drawn in zip(jobs, executor.map(compare_trial, jobs), strict=True):
             err, png = drawn if isinstance(drawn, tuple) else (drawn.message, b"")
             if err:
                 errors.append(err)
@@ -379,7 +380,8 @@ def comparison_jobs(outcomes: Sequence[RunResult], plots_dir: Path) -> list[Comp
 
 # -- The campaign's outputs as text: mse.md and dtw.md (the paper's Tables II and III layout) and summary.csv.
 SUMMARY_COLUMNS = ("trajectory", "controller", "mode", "mse_x", "mse_z", "dtw_x", "dtw_z", "lag_x_s", "lag_z_s",
-                   "samples", "duration_s", "clamped", "breaches", "guard_max_shift_mm", "sim_wall_s", "status", "run_dir")
+                   "samples", "duration_s", "clamped", "breaches", "guard_max_shift_mm", "sim_wall_s", "status",
+                    "run_dir")
 
 
 def _table(outcomes: Sequence[RunResult], metric: str, scale: float, title: str) -> str:

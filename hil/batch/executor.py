@@ -102,7 +102,7 @@ class Pending:
                 values = fut.result()
             except Exception as exc:  # the worker died (killed, out of memory) or fn raised
                 values = [WorkerError(f"worker failed: {type(exc).__name__}: {exc}")] * len(r)
-            for k, v in zip(r, values):
+            for k, v in zip(r, values, strict=True):
                 out[k] = v
                 if on_result:
                     on_result(k, v)

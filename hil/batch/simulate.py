@@ -231,7 +231,8 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
         metrics = writer.finish(extra, plots=plots)
     if br.any:
         raise FlightAborted(f"{traj.id} {spec.controller}: the vehicle left the safe space: {br.first} "
-                            f"({br.fence} samples outside the fence, {br.floor} on the floor; run directory: {writer.directory})")
+                            f"({br.fence} samples outside the fence, {br.floor} on the floor; "
+                            f"run directory: {writer.directory})")
     return RunResult(directory=writer.directory, metrics=metrics, sim_wall_s=flown.wall_s, steps=flown.steps,
                      guard_max_shift_m=float(stats.max_shift_m), max_deviation_m=spec.profile.limits.max_deviation)
 
@@ -254,7 +255,8 @@ def summary_table(result: RunResult) -> str:
     )
     if result.guard_max_shift_m > result.max_deviation_m:
         lines.append(
-            f"note: the guard's speed/acceleration shaping moved setpoints up to {result.guard_max_shift_m * 1e3:.1f} mm "
+            f"note: the guard's speed/acceleration shaping moved setpoints up to {result.guard_max_shift_m * 1e3:.1f} "
+            "mm "
             f"from the trajectory (limits.max_deviation {result.max_deviation_m * 1e3:.1f} mm): "
             f"`hil check` refuses this trial for a flight with this profile; scores are against the unshaped trajectory"
         )

@@ -188,10 +188,10 @@ def _search(cfg: TuneConfig, ex: Any, report: _Reporter) -> list[TrialRecord]:
             nxt = (trials, ex.start(evaluate_one, items, chunk=math.ceil(len(items) / ex.workers)))
         if pending is not None:
             trials, work = pending
-            for trial, ev in zip(trials, work.results()):
+            for trial, ev in zip(trials, work.results(), strict=True):
                 if not isinstance(ev, Evaluation):  # the task itself failed (WorkerError)
                     raise FlightAborted(f"tune: evaluation {trial.number} failed: {ev.message}")
-                for key, value in zip(CONSTRAINTS, ev.constraints):
+                for key, value in zip(CONSTRAINTS, ev.constraints, strict=True):
                     trial.set_constraint(key, value)
                 study.tell(trial, ev.objective if math.isfinite(ev.objective) else DIVERGED)
                 records.append(TrialRecord(trial.number, dict(trial.params), ev))
@@ -234,7 +234,8 @@ def _why(ev: Evaluation) -> str:
     if ev.error:
         return ev.error
     names = ("motor saturation", "hover", "fence")  # CONSTRAINTS, in words
-    return ", ".join(f"{n} over by {c:.4g}" for n, c in zip(names, ev.constraints) if c > 0.0) or "feasible"
+    over = [f"{n} over by {c:.4g}" for n, c in zip(names, ev.constraints, strict=True) if c > 0.0]
+    return ", ".join(over) or "feasible"
 
 
 @dataclass(frozen=True)

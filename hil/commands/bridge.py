@@ -47,14 +47,19 @@ def register(sub) -> None:
                    help="motion-capture system for --source motioncapture")
     p.add_argument("--host", help="mocap server hostname or IP (--source motioncapture)")
     p.add_argument("--body", help="rigid-body name (default cf<1+N>)")
-    p.add_argument("--instance", type=int, default=0, help="vehicle instance N (default 0): udpout:127.0.0.1:14580+N, sysid 1+N")
-    p.add_argument("--vehicle", metavar="MAVLINK_URL", help="pymavlink URL of the vehicle (default udpout:127.0.0.1:14580+N)")
-    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration (default: a loopback-only peer on instance N's rendezvous ports, no scouting)")
+    p.add_argument("--instance", type=int, default=0,
+                   help="vehicle instance N (default 0): udpout:127.0.0.1:14580+N, sysid 1+N")
+    p.add_argument("--vehicle", metavar="MAVLINK_URL",
+                   help="pymavlink URL of the vehicle (default udpout:127.0.0.1:14580+N)")
+    p.add_argument("--zenoh-config", metavar="FILE",
+                   help="zenoh JSON5 configuration (default: a loopback-only peer on instance N's rendezvous ports, no "
+                        "scouting)")
     p.add_argument("--message", choices=("odometry", "vision"), default="odometry",
                    help="ODOMETRY (default) or VISION_POSITION_ESTIMATE")
     p.add_argument("--sysid", type=int, help="MAVLink system id to send as (default the vehicle's, 1+N)")
     p.add_argument("--vehicle-name", help="<vehicle> in kickflight/<vehicle>/state (default: the body name)")
-    p.add_argument("--speed", type=float, default=1.0, help="sample-clock seconds per wall second (the emulator's --speed)")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="sample-clock seconds per wall second (the emulator's --speed)")
     p.add_argument("--noise-m", type=float, default=0.0005, help="mocap position noise, std per axis (m)")
     p.add_argument("--accel-psd", type=float, default=5.0, help="filter white-acceleration density (m^2/s^3)")
     p.add_argument("--lost-after", type=float, default=0.2, metavar="S",
@@ -62,7 +67,8 @@ def register(sub) -> None:
     p.add_argument("--dispatch", choices=("callback", "thread"), default="callback",
                    help="process samples on zenoh's callback thread (default) or hand them to a worker")
     p.add_argument("--publish-only", action="store_true",
-                   help="with --source motioncapture: only publish raw poses on zenoh (a mocap PC), no filter or MAVLink")
+                   help="with --source motioncapture: only publish raw poses on zenoh (a mocap PC), no filter or "
+                        "MAVLink")
     p.add_argument("--mock-pose", type=_triple, default=(0.0, 0.0, 0.0), metavar="X,Y,Z",
                    help="where --system mock places the body (m, default 0,0,0)")
     p.add_argument("--mock-rate", type=float, default=100.0, help="--system mock frame rate (Hz, default 100)")
@@ -98,7 +104,8 @@ def run(args) -> int:
         raise InputError("--publish-only: only with --source motioncapture")
     key = load_signing_key(args.signing_key) if args.signing_key else None
     config = FilterConfig(noise_m=args.noise_m, accel_psd=args.accel_psd, lost_after_s=args.lost_after)
-    route = Route(body, url, sysid=args.sysid if args.sysid is not None else 1 + n, vehicle_name=args.vehicle_name or "")
+    route = Route(body, url, sysid=args.sysid if args.sysid is not None else 1 + n,
+                  vehicle_name=args.vehicle_name or "")
 
     # without a file: loopback rendezvous ports of instance N, no scouting (wire/zenoh_session.py)
     session = open_session(args.zenoh_config, **({} if args.zenoh_config else default_endpoints("bridge", n)))

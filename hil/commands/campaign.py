@@ -25,7 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
             "MSE in 1e-3 m^2), DIR/summary.csv and one run directory per trial and controller."
         ),
     )
-    p.add_argument("traj", metavar="TRAJ", nargs="*", help="bundled trial ids or trajectory CSV files (default: all bundled)")
+    p.add_argument("traj", metavar="TRAJ", nargs="*",
+                   help="bundled trial ids or trajectory CSV files (default: all bundled)")
     p.add_argument("--controllers", default=DEFAULT_CONTROLLERS, metavar="LIST",
                    help=f"comma-separated, of {', '.join(values(Controller))} (default: {DEFAULT_CONTROLLERS})")
     p.add_argument("--feedforward", action="store_true",
@@ -40,7 +41,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--executor", metavar="E", default="local",
                    help="where the runs go: 'local' processes (default) or 'dask://HOST:PORT', a running "
                         "Dask distributed scheduler (its workers must import this project)")
-    p.add_argument("--out", metavar="DIR", default=None, help="campaign directory (default: runs/campaign-<UTC timestamp>)")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="campaign directory (default: runs/campaign-<UTC timestamp>)")
     p.set_defaults(func=run)
 
 

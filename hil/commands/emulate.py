@@ -31,15 +31,19 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "CRTP only on UDP 127.0.0.1:19850+N (cflib's udp:// driver)")
     p.add_argument("--controller", default=Controller.PID.value, choices=values(Controller), metavar="CONTROLLER",
                    help=f"{', '.join(values(Controller))} (default {Controller.PID})")
-    p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile: its [vehicle] table overrides the Crazyflie parameters, its [fence] becomes the vehicle's own geofence (GF_ACTION)")
+    p.add_argument("--profile", metavar="LAB.toml", default=None,
+                   help="lab profile: its [vehicle] table overrides the Crazyflie parameters, its [fence] becomes the "
+                        "vehicle's own geofence (GF_ACTION)")
     p.add_argument("--speed", type=float, default=1.0, metavar="S", help="vehicle seconds per wall second (default 1)")
-    p.add_argument("--instance", type=int, default=0, metavar="N", help="PX4 SITL instance: ports +N, system id 1+N (default 0)")
+    p.add_argument("--instance", type=int, default=0, metavar="N",
+                   help="PX4 SITL instance: ports +N, system id 1+N (default 0)")
     p.add_argument("--mocap", choices=values(MocapMode), default=MocapMode.INTERNAL.value,
                    help="internal: the simulator's estimate; zenoh: publish the true pose on zenoh (virtual mocap) "
                         "and fly only on ODOMETRY/VISION_POSITION_ESTIMATE received over MAVLink")
     p.add_argument("--zenoh-config", metavar="FILE", default=None, help="zenoh JSON5 config for the virtual mocap")
     p.add_argument("--signing-key", metavar="FILE", default=None,
-                   help="MAVLink 2 signing key (32 raw bytes or 64 hex characters): sign everything, accept only signed")
+                   help="MAVLink 2 signing key (32 raw bytes or 64 hex characters): sign everything, "
+                        "accept only signed")
     g = p.add_argument_group("fault injection")
     g.add_argument("--latency-ms", type=float, default=0.0, metavar="MS",
                    help="added one-way latency on every link, each direction (vehicle-time ms)")
@@ -47,7 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--estimate-dropout", default=None, metavar="START:DURATION",
                    help="position estimate lost from START for DURATION s of vehicle time (zenoh: no mocap frames)")
     g.add_argument("--truth-log", metavar="FILE.csv", default=None, help="write the true state (lab frame) as CSV")
-    g.add_argument("--truth-rate", type=float, default=1000.0, metavar="HZ", help="truth-log rows per vehicle second (default 1000)")
+    g.add_argument("--truth-rate", type=float, default=1000.0, metavar="HZ",
+                   help="truth-log rows per vehicle second (default 1000)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S s of vehicle time")
     p.add_argument("--seed", type=int, default=0, help="seed of the injected noise and loss (default 0)")
     p.add_argument("--gains", metavar="GAINS.toml", default=None,

@@ -51,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
     if not (0.0 < args.timeout <= 600.0):
         raise InputError(f"--timeout: must be in (0, 600] s, got {args.timeout:g}")
     logging.getLogger("cflib").setLevel(logging.CRITICAL)  # its warnings are tracebacks; ours are one line each
-    cache = args.cache or os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "kickflight", "cflib")
+    cache = args.cache or os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "kickflight",
+                                       "cflib")
     os.makedirs(cache, exist_ok=True)
     profile = load_profile(args.profile)
     params = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")

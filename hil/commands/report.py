@@ -12,8 +12,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "report",
         help="re-render report.md and plots of a run directory",
-        description=("Re-render DIR/report.md and DIR/plots/*.png from DIR/flight.csv and DIR/metrics.json, and list the "
-                     "parameters of DIR/params.json that differ from their defaults."),
+        description=("Re-render DIR/report.md and DIR/plots/*.png from DIR/flight.csv and DIR/metrics.json, and list "
+                     "the parameters of DIR/params.json that differ from their defaults."),
     )
     p.add_argument("dir", metavar="DIR", help="a run directory written by simulate, campaign or fly")
     p.set_defaults(func=run)

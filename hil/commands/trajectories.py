@@ -1,4 +1,5 @@
-"""`hil trajectories list | show | import`: the bundled synthetic trials, one trajectory's figures, importing a tool's file."""
+"""`hil trajectories list | show | import`: the bundled synthetic trials, one trajectory's figures, importing a tool's
+file."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import sys
 
 ORDER = 10
 
-_FORMATS = ("dlc", "kinovea", "tracker", "openpose", "pixels")  # trajectories.importers.FORMATS, without importing numpy here
+# trajectories.importers.FORMATS, without importing numpy here
+_FORMATS = ("dlc", "kinovea", "tracker", "openpose", "pixels")
 
 
 def register(sub) -> None:
@@ -16,31 +18,41 @@ def register(sub) -> None:
     p = sub.add_parser(
         "trajectories",
         help="list, show and import infant ankle trajectories",
-        description="The bundled SYNTHETIC trials (the paper's ids and durations), trajectory figures and plots, and importers for video digitizing tools.",
+        description="The bundled SYNTHETIC trials (the paper's ids and durations), trajectory figures and plots, and "
+                    "importers for video digitizing tools.",
     )
     tsub = p.add_subparsers(dest="action", metavar="ACTION", parser_class=type(p))
     tsub.required = True
 
-    lp = tsub.add_parser("list", help="list the bundled synthetic trials", description="List the 13 bundled synthetic trials: id, duration, fps, samples, character.")
+    lp = tsub.add_parser("list", help="list the bundled synthetic trials",
+                         description="List the 13 bundled synthetic trials: id, duration, fps, samples, character.")
     lp.add_argument("--json", action="store_true", help="machine-readable output")
     lp.set_defaults(func=run)
 
-    sp = tsub.add_parser("show", help="figures of one trajectory (after smoothing), optional plot", description="Duration, fps, samples, x/z ranges, peak speed and acceleration after Kalman/RTS smoothing.")
+    sp = tsub.add_parser("show", help="figures of one trajectory (after smoothing), optional plot",
+                         description="Duration, fps, samples, x/z ranges, peak speed and acceleration after Kalman/RTS "
+                                     "smoothing.")
     sp.add_argument("traj", metavar="TRAJ", help="bundled trial id (e.g. S2-T4) or a trajectory CSV")
     sp.add_argument("--json", action="store_true", help="machine-readable output")
     sp.add_argument("--plot", metavar="PNG", help="write a plot of x(t), z(t) raw vs smoothed and the speed")
     sp.set_defaults(func=run)
 
-    ip = tsub.add_parser("import", help="import a digitizing tool's file into a trajectory CSV", description="Convert DeepLabCut, Kinovea, OSP Tracker, OpenPose or pixel-CSV tracking into a kickflight trajectory CSV (metres, z up, seconds).")
+    ip = tsub.add_parser("import", help="import a digitizing tool's file into a trajectory CSV",
+                         description="Convert DeepLabCut, Kinovea, OSP Tracker, OpenPose or pixel-CSV tracking into a "
+                                     "kickflight trajectory CSV (metres, z up, seconds).")
     ip.add_argument("src", metavar="SRC", help="the tool's file (an OpenPose JSON folder for --format openpose)")
     ip.add_argument("--format", required=True, choices=_FORMATS, metavar="FMT", help="one of: " + ", ".join(_FORMATS))
-    ip.add_argument("--point", metavar="NAME", help='tracked point (default: the only one, else the one named like "ankle")')
+    ip.add_argument("--point", metavar="NAME",
+                    help='tracked point (default: the only one, else the one named like "ankle")')
     ip.add_argument("--fps", required=True, type=float, metavar="F", help="video frame rate (frames/s)")
-    ip.add_argument("--m-per-px", type=float, metavar="K", help="scale: metres per pixel (for tracker: per Tracker unit)")
+    ip.add_argument("--m-per-px", type=float, metavar="K",
+                    help="scale: metres per pixel (for tracker: per Tracker unit)")
     ip.add_argument("--calib-px", type=float, metavar="N", help="a known length in the image: N pixels ...")
     ip.add_argument("--calib-m", type=float, metavar="M", help="... are M metres")
-    ip.add_argument("--min-confidence", type=float, default=0.6, metavar="C", help="frames with confidence below C are low-confidence (default 0.6)")
-    ip.add_argument("--low-confidence", choices=("bridge", "refuse"), default="bridge", help="bridge short gaps (<= 0.5 s) by linear interpolation, or refuse the file (default bridge)")
+    ip.add_argument("--min-confidence", type=float, default=0.6, metavar="C",
+                    help="frames with confidence below C are low-confidence (default 0.6)")
+    ip.add_argument("--low-confidence", choices=("bridge", "refuse"), default="bridge",
+                    help="bridge short gaps (<= 0.5 s) by linear interpolation, or refuse the file (default bridge)")
     ip.add_argument("-o", "--out", required=True, metavar="OUT.csv", help="trajectory CSV to write (atomically)")
     ip.set_defaults(func=run)
 
@@ -54,7 +66,7 @@ def _table(rows: list[list[str]], right: set[int]) -> str:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     out = []
     for r in rows:
-        cells = [c.rjust(w) if i in right else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths))]
+        cells = [c.rjust(w) if i in right else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True))]
         out.append("  ".join(cells).rstrip())
     return "\n".join(out)
 
@@ -63,7 +75,8 @@ def _list(args: argparse.Namespace) -> int:
     from trajectories import dataset
 
     items = [
-        {"id": tr.id, "duration_s": tr.duration_s, "fps": tr.fps, "samples": tr.samples, "source": "synthetic", "character": tr.character}
+        {"id": tr.id, "duration_s": tr.duration_s, "fps": tr.fps, "samples": tr.samples, "source": "synthetic",
+         "character": tr.character}
         for tr in dataset.TRIALS
     ]
     if args.json:
@@ -71,9 +84,11 @@ def _list(args: argparse.Namespace) -> int:
         sys.stdout.write("\n")
         return 0
     rows = [["id", "duration_s", "fps", "samples", "source", "character"]]
-    rows += [[it["id"], f"{it['duration_s']:.2f}", f"{it['fps']:g}", str(it["samples"]), it["source"], it["character"]] for it in items]
+    rows += [[it["id"], f"{it['duration_s']:.2f}", f"{it['fps']:g}", str(it["samples"]), it["source"], it["character"]]
+             for it in items]
     print(_table(rows, right={1, 2, 3}))
-    print(f"{len(items)} synthetic trials: the paper's ids and durations, generated (see trajectories/data/README.md); not the paper's data")
+    print(f"{len(items)} synthetic trials: the paper's ids and durations, generated (see trajectories/data/README.md); "
+          "not the paper's data")
     return 0
 
 
@@ -90,7 +105,8 @@ def _figures(traj, sm) -> dict:
         "z_range_m": [round(float(traj.z.min()), 6), round(float(traj.z.max()), 6)],
         "peak_speed_mps": round(float(np.max(sm.speed)), 4),
         "peak_accel_mps2": round(float(np.max(sm.accel)), 3),
-        "smoothing": {"method": "filterpy Kalman (constant acceleration) + RTS smoother", "meas_sd_m": round(sm.meas_sd, 7)},
+        "smoothing": {"method": "filterpy Kalman (constant acceleration) + RTS smoother",
+                      "meas_sd_m": round(sm.meas_sd, 7)},
     }
 
 
@@ -170,7 +186,8 @@ def _import(args: argparse.Namespace) -> int:
     write_csv(traj, args.out)
     md = traj.metadata
     print(
-        f"imported {args.src} ({args.format}, point {md.get('point')}): {traj.n} samples, {traj.duration:.2f} s at {traj.fps:g} fps,"
+        f"imported {args.src} ({args.format}, point {md.get('point')}): {traj.n} samples, {traj.duration:.2f} s at "
+        f"{traj.fps:g} fps,"
         f" bridged {md.get('bridged_frames')} / trimmed {md.get('trimmed_frames')} low-confidence frames -> {args.out}"
     )
     return 0

@@ -21,7 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:
             "--seed. Writes GAINS.toml (the best gains; load it with --gains) and a report directory."
         ),
     )
-    p.add_argument("traj", metavar="TRAJ", nargs="*", help="bundled trial ids or trajectory CSV files (default: all bundled)")
+    p.add_argument("traj", metavar="TRAJ", nargs="*",
+                   help="bundled trial ids or trajectory CSV files (default: all bundled)")
     p.add_argument("--controller", required=True, metavar="C", help="pid, mellinger or lee")
     p.add_argument("--budget", type=int, default=200, metavar="N", help="evaluations of the trial set (default 200)")
     p.add_argument("--objective", default="mse", metavar="mse|dtw|lag", help="what to minimise (default mse)")

@@ -53,7 +53,8 @@ def _death_signal_setter():
 
 
 class Child:
-    """One child process whose stdout/stderr go to ``log_path``; ``ready`` is set on a line starting with ``ready_prefix``."""
+    """One child process whose stdout/stderr go to ``log_path``; ``ready`` is set on a line starting with
+    ``ready_prefix``."""
 
     def __init__(self, name: str, argv: Sequence[str], log_path: Path, ready_prefix: str | None) -> None:
         self.name = name
@@ -206,7 +207,8 @@ def spawn_bridge(*, ready_timeout: float = 20.0, **options) -> BridgeProcess:
     return proc
 
 
-# -- The children `hil fly --vehicle crazyflie:...` starts: the gateway, and for crazyflie:emulated the CRTP emulator first.
+# -- The children `hil fly --vehicle crazyflie:...` starts: the gateway, and for crazyflie:emulated the CRTP emulator
+# first.
 GATEWAY_READY_PREFIX = "gateway: ready"
 EMULATOR_READY_PREFIX = "emulate: ready"
 

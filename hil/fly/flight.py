@@ -169,7 +169,8 @@ class _Signals:
 
 
 def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
-    """Validate everything a user can get wrong and run the safety check; return (traj, profile, key, plan, correction)."""
+    """Validate everything a user can get wrong and run the safety check; return (traj, profile, key, plan,
+    correction)."""
     from hil.batch.simulate import vehicle_params
     from safety.profile import load_profile
     from trajectories import load_trajectory
@@ -275,7 +276,8 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     progress = Progress(plan.duration)
     outputs = FlyOutputs.for_fly(opts, out, created, client, traj, profile, plan, progress.line)
     writer = outputs.tap.wrap_writer(RunWriter(out, trajectory=traj, controller=opts.controller, mode=plan.mode,
-                                                   vehicle="emulated" if opts.target.kind is VehicleKind.EMULATED else opts.vehicle))
+                                                   vehicle="emulated" if opts.target.kind is VehicleKind.EMULATED
+                                                    else opts.vehicle))
     say = outputs.log
     interrupts = Interrupts()
     scratch = tempfile.TemporaryDirectory(prefix="kickflight-fly-")  # zenoh configs of the children

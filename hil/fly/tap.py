@@ -80,7 +80,7 @@ class Tap:
                 plan: Any) -> None:
         """Record what the session flies: its labels, the lab fence and the placed reference path."""
         f = profile.fence
-        ref = [[round(float(t), 4), *_v(p)] for t, p in zip(plan.t, plan.ref)]
+        ref = [[round(float(t), 4), *_v(p)] for t, p in zip(plan.t, plan.ref, strict=True)]
         self.emit("/session", {"trajectory": trajectory, "controller": controller, "mode": mode, "vehicle": vehicle,
                                "fence": {"min": _v(f.min), "max": _v(f.max), "margin": float(f.margin)},
                                "reference": ref})

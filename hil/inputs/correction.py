@@ -42,7 +42,7 @@ class Correction:
 def format_correction(c: Correction) -> str:
     """Return the CSV text of ``c``."""
     lines = [MAGIC, f"# trajectory: {c.trajectory}", f"# controller: {c.controller}", COLUMNS]
-    for t, (dx, dy, dz) in zip(c.t.tolist(), c.delta.tolist()):
+    for t, (dx, dy, dz) in zip(c.t.tolist(), c.delta.tolist(), strict=True):
         lines.append(f"{t:.6f},{dx:.9f},{dy:.9f},{dz:.9f}")
     return "\n".join(lines) + "\n"
 
@@ -98,7 +98,7 @@ def _rows(p: Path, lines: list[str], first: int) -> list[list[float]]:
             vals = [float(c) for c in cells]
         except ValueError:
             raise InputError(f"{p}: line {n}: not a number in {line.strip()!r}") from None
-        for name, v in zip(("t", "dx", "dy", "dz"), vals):
+        for name, v in zip(("t", "dx", "dy", "dz"), vals, strict=True):
             if not math.isfinite(v):
                 raise InputError(f"{p}: line {n}: {name} is {v}: must be finite")
         if not vals[0] > prev:

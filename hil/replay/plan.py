@@ -81,7 +81,8 @@ class Plan:
 
 
 def guarded_path(plan: Plan, profile: Any) -> Any:
-    """Return ``safety.guard.Guard(profile).apply_path`` of the whole plan (a ``GuardedPath``: t, pos, vel, acc, stats)."""
+    """Return ``safety.guard.Guard(profile).apply_path`` of the whole plan (a ``GuardedPath``: t, pos, vel, acc,
+    stats)."""
     from safety.guard import Guard
 
     return Guard(profile).apply_path(plan.t, plan.pos, plan.vel, plan.acc)

@@ -54,7 +54,8 @@ def invert(taps: np.ndarray, r: np.ndarray, mu: float) -> np.ndarray:
 
     n = r.shape[0]
     n_taps = min(taps.shape[0], n)
-    h = sp.diags([np.full(n - i, taps[i]) for i in range(n_taps)], [-i for i in range(n_taps)], shape=(n, n), format="csc")
+    h = sp.diags([np.full(n - i, taps[i]) for i in range(n_taps)], [-i for i in range(n_taps)], shape=(n, n),
+                 format="csc")
     d = sp.diags([np.ones(n - 1), -np.ones(n - 1)], [0, 1], shape=(n - 1, n), format="csc")
     a = (h.T @ h + mu * (d.T @ d)).tocsc()
     return np.asarray(spl.spsolve(a, h.T @ r), dtype=np.float64)
@@ -110,7 +111,8 @@ def emulator_model(profile: Any, controller: str, fps: float) -> ResponseModel:
 
 
 def feasible_scores(t: np.ndarray, asked: np.ndarray, ref: np.ndarray, meas: np.ndarray) -> dict[str, Any]:
-    """Return metrics.json ``feasible``: the asked-for path's max deviation from ``ref``, MSE/DTW of ``meas`` against it."""
+    """Return metrics.json ``feasible``: the asked-for path's max deviation from ``ref``, MSE/DTW of ``meas`` against
+    it."""
     from hil.scoring import dtw
     from hil.scoring.metrics import mse
 

@@ -217,7 +217,8 @@ class RunWriter:
                 os.fsync(self._fd)
 
     def close(self) -> None:
-        """Flush, fsync and close flight.csv (idempotent); the directory stays without metrics if ``finish`` never ran."""
+        """Flush, fsync and close flight.csv (idempotent); the directory stays without metrics if ``finish`` never
+        ran."""
         if self._fd is None:
             return
         self.flush()
@@ -346,7 +347,8 @@ def render_report(directory: str | os.PathLike) -> Metrics:
 
 def write_feasible_csv(path: str | os.PathLike, t: np.ndarray, pos: np.ndarray) -> None:
     """Write the feasible reference (t s, x, y, z m) of a run next to its flight.csv."""
-    rows = [f"{a:.6f},{b[0]:.6f},{b[1]:.6f},{b[2]:.6f}" for a, b in zip(np.asarray(t).tolist(), np.asarray(pos).tolist())]
+    rows = [f"{a:.6f},{b[0]:.6f},{b[1]:.6f},{b[2]:.6f}"
+            for a, b in zip(np.asarray(t).tolist(), np.asarray(pos).tolist(), strict=True)]
     write_atomic(Path(path), "t,x,y,z\n" + "\n".join(rows) + "\n")
 
 

@@ -174,7 +174,7 @@ def plot_tracking(flight: Flight, labels: PlotLabels, path: Path) -> None:
     gs = fig.add_gridspec(len(AXES), 2, width_ratios=(3.0, 1.25), left=0.07, right=0.98, top=0.82, bottom=0.1,
                           hspace=0.38, wspace=0.18)
     axs = [fig.add_subplot(gs[i, 0]) for i in range(len(AXES))]
-    for ax, name in zip(axs, AXES):
+    for ax, name in zip(axs, AXES, strict=True):
         ref, meas = flight.axis(name)
         ax.plot(flight.t, ref, color=_REF_COLOR, lw=1.1)
         fe = labels.feasible
@@ -220,7 +220,7 @@ def plot_alignment(flight: Flight, labels: PlotLabels, path: Path) -> None:
     stride = max(1, int(np.ceil(flight.n / _ALIGN_MAX)))
     idx = np.arange(0, flight.n, stride)
     t = flight.t[idx]
-    for ax, name in zip(axs, AXES):
+    for ax, name in zip(axs, AXES, strict=True):
         ref_full, meas_full = flight.axis(name)
         ref, meas = ref_full[idx], meas_full[idx]
         # Centre both series and drop the response below the reference so
@@ -232,7 +232,8 @@ def plot_alignment(flight: Flight, labels: PlotLabels, path: Path) -> None:
         step = max(1, int(np.ceil(path_ij.shape[0] / _ALIGN_LINES)))
         pairs = path_ij[::step]
         segs = np.stack(
-            [np.column_stack([t[pairs[:, 0]], top[pairs[:, 0]]]), np.column_stack([t[pairs[:, 1]], bottom[pairs[:, 1]]])],
+            [np.column_stack([t[pairs[:, 0]], top[pairs[:, 0]]]),
+             np.column_stack([t[pairs[:, 1]], bottom[pairs[:, 1]]])],
             axis=1,
         )
         ax.add_collection(LineCollection(segs, colors="tab:orange", linewidths=0.5, alpha=0.55))
@@ -261,7 +262,7 @@ def plot_cost(flight: Flight, labels: PlotLabels, path: Path) -> None:
 
     fig, axs = plt.subplots(1, len(AXES), figsize=(11, 5.2))
     fig.subplots_adjust(left=0.06, right=0.93, top=0.8, bottom=0.1, wspace=0.42)
-    for ax, name in zip(axs, AXES):
+    for ax, name in zip(axs, AXES, strict=True):
         ref, meas = flight.axis(name)
         cm = dtw.cost_matrix(ref, meas, max_len=_COST_MAX)
         full = labels.dtw.get(name)
@@ -309,12 +310,12 @@ def plot_comparison(trajectory: str, mode: str, flights: Mapping[str, Flight], m
     fig, axs = plt.subplots(len(AXES), 1, figsize=(9, 5.6), sharex=True)
     fig.subplots_adjust(left=0.09, right=0.98, top=0.84, bottom=0.1, hspace=0.3)
     first = next(iter(flights.values()))
-    colors = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
-    for ax, name in zip(axs, AXES):
+    colors = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")  # zips below: at most five controllers
+    for ax, name in zip(axs, AXES, strict=True):
         ref, _ = first.axis(name)
         ax.plot(first.t, ref, color=_REF_COLOR, lw=1.3)
         tags = []
-        for color, (ctrl, fl) in zip(colors, flights.items()):
+        for color, (ctrl, fl) in zip(colors, flights.items(), strict=False):
             m = mse.get(ctrl, {}).get(name)
             tags.append(f"{ctrl} {'n/a' if m is None else f'{m * 1e3:.3f}'}")
             ax.plot(fl.t, fl.axis(name)[1], color=color, lw=1.0)
@@ -323,7 +324,7 @@ def plot_comparison(trajectory: str, mode: str, flights: Mapping[str, Flight], m
         ax.grid(True, lw=0.3, alpha=0.6)
     axs[-1].set_xlabel("time [s]")
     handles = [Line2D([], [], color=_REF_COLOR, lw=1.3, label="reference (ankle, placed)")]
-    handles += [Line2D([], [], color=c, label=ctrl) for c, ctrl in zip(colors, flights)]
+    handles += [Line2D([], [], color=c, label=ctrl) for c, ctrl in zip(colors, flights, strict=False)]
     _legend_above(fig, handles, 0.92)
     fig.suptitle(f"{trajectory} ({mode}): reference and responses", fontsize=11)
     _save(fig, path)
@@ -336,7 +337,7 @@ def write_plots(flight: Flight, labels: PlotLabels, plots_dir: Path) -> list[Pat
     if flight.n < 2:
         return []
     out = []
-    for name, fn in zip(PLOT_FILES, (plot_tracking, plot_alignment, plot_cost)):
+    for name, fn in zip(PLOT_FILES, (plot_tracking, plot_alignment, plot_cost), strict=True):
         fn(flight, labels, plots_dir / name)
         out.append(plots_dir / name)
     return out

@@ -54,7 +54,8 @@ def params_lines(params: Mapping[str, Any] | None) -> list[str]:
     diff = differences(params)
     n = len(params.get("params") or {})
     lines = ["", "## Parameters", "",
-             f"{n} parameters in force ({params.get('source')}{'' if params.get('complete', True) else ', INCOMPLETE'}); "
+             f"{n} parameters in force "
+             f"({params.get('source')}{'' if params.get('complete', True) else ', INCOMPLETE'}); "
              + (f"{len(diff)} differ from the defaults:" if diff else "all at their defaults."), ""]
     if diff:
         lines += ["| parameter | value | default |", "|---|---:|---:|"]

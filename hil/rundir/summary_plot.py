@@ -49,11 +49,11 @@ def plot_summary(summary_csv: str | Path, path: str | Path) -> Path:
     fig.subplots_adjust(left=0.08, right=0.99, top=0.9, bottom=0.07, hspace=0.35)
     x = np.arange(len(trials))
     width = 0.8 / max(1, len(ctrls))
-    for ax, (key, label, scale) in zip(axs, METRICS):
+    for ax, (key, label, scale) in zip(axs, METRICS, strict=True):
         top = 0.0
         for c, ctrl in enumerate(ctrls):
             xs = x - 0.4 + width * (c + 0.5)
-            for xi, trial in zip(xs, trials):
+            for xi, trial in zip(xs, trials, strict=True):
                 v = _value(by.get((trial, ctrl)), key, scale)
                 if v is None:
                     ax.bar(xi, 0.0, width * 0.9, color="0.85", hatch="//", edgecolor="0.5")

@@ -43,7 +43,8 @@ class Interrupts:
 
 
 class Landing:
-    """Brings one vehicle down through the ``hil.vehicle.interface.Vehicle`` interface; records landed/disarmed on ``outcome``."""
+    """Brings one vehicle down through the ``hil.vehicle.interface.Vehicle`` interface; records landed/disarmed on
+    ``outcome``."""
 
     def __init__(self, client: Vehicle, clock: Any, interrupts: Interrupts, outcome: Any, *,
                  bounds: LandingBounds = LandingBounds(), vehicle_alive: Callable[[], str | None] = lambda: None,

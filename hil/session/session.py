@@ -237,7 +237,8 @@ class Session:
         while not self.clock.synced and time.monotonic() < wall_end:
             time.sleep(0.01)
         if not self.clock.synced:
-            raise FlightAborted(f"--vehicle {self.client.url}: no telemetry with time_boot_ms within 5 s of the heartbeat")
+            raise FlightAborted(f"--vehicle {self.client.url}: no telemetry with time_boot_ms within 5 s of the "
+                                "heartbeat")
         s = self.client.status()
         dialect = self.client.dialect
         if dialect is None:
@@ -256,7 +257,8 @@ class Session:
         problems: list[str] = []
 
         def ready() -> bool:
-            problems[:] = preflight_problems(self.client.status(), self.clock.observed(), require_vision=self.require_vision)
+            problems[:] = preflight_problems(self.client.status(), self.clock.observed(),
+                                             require_vision=self.require_vision)
             if not self.clock.rate_known():
                 problems.append("the vehicle clock rate is not measured yet")
             return not problems

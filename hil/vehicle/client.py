@@ -46,7 +46,8 @@ REASON_WAIT_S = 0.3  # s a refusal waits for its STATUSTEXT reason (PX4 sends it
 class MavlinkClient:
     """A MAVLink 2 link to one vehicle, recorded to a tlog; thread-safe for sending."""
 
-    def __init__(self, url: str, *, tlog_path: str | os.PathLike | None = None, signing_key: bytes | None = None) -> None:
+    def __init__(self, url: str, *, tlog_path: str | os.PathLike | None = None,
+                 signing_key: bytes | None = None) -> None:
         os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its wire protocol
         from pymavlink import mavutil
 
@@ -251,7 +252,8 @@ class MavlinkClient:
     def _heartbeat_loop(self) -> None:
         mav = self._mavlink
         while not self._stop.wait(1.0 if self.sent_heartbeats else 0.0):
-            msg = self.conn.mav.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
+            msg = self.conn.mav.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                 mav.MAV_STATE_ACTIVE)
             self.send(msg)
             self.sent_heartbeats += 1
 
@@ -350,7 +352,8 @@ class MavlinkClient:
         echoed: float | None = None
         for _ in range(tries):
             sent_at = time.monotonic()
-            self.send(self.conn.mav.param_set_encode(self.target_system or 1, mavlink.AUTOPILOT_COMPID, name.encode("ascii"),
+            self.send(self.conn.mav.param_set_encode(self.target_system or 1, mavlink.AUTOPILOT_COMPID,
+                                                     name.encode("ascii"),
                                                      float(value), mav.MAV_PARAM_TYPE_REAL32))
             with self._ack_cond:
                 end = sent_at + timeout_s
@@ -365,7 +368,8 @@ class MavlinkClient:
                     return echoed
         if echoed is None:
             raise FlightAborted(f"--vehicle {self.url}: PARAM_SET {name}: no PARAM_VALUE after {tries} tries")
-        raise FlightAborted(f"--vehicle {self.url}: PARAM_SET {name} = {value:g} refused (the vehicle keeps {echoed:g})")
+        raise FlightAborted(f"--vehicle {self.url}: PARAM_SET {name} = {value:g} refused "
+                            f"(the vehicle keeps {echoed:g})")
 
     def send_setpoint(self, pos: tuple[float, float, float], vel: tuple[float, float, float] | None = None,
                       acc: tuple[float, float, float] | None = None, yaw: float = 0.0,
@@ -421,7 +425,8 @@ class DeadlineGate:
         return self.file.write(buf)
 
 
-# -- The vehicle's MAVLink telemetry folded into ``hil.vehicle.interface.VehicleStatus`` (pure functions, NED -> z-up here).
+# -- The vehicle's MAVLink telemetry folded into ``hil.vehicle.interface.VehicleStatus`` (pure functions, NED -> z-up
+# here).
 def with_heartbeat(s: VehicleStatus, msg: Any, now: float, dialect: Dialect | None) -> VehicleStatus:
     """Return ``s`` updated by a HEARTBEAT received at monotonic ``now`` (mode decoded by ``dialect``)."""
     cm = int(msg.custom_mode)
@@ -439,7 +444,8 @@ def with_telemetry(s: VehicleStatus, msg: Any, mtype: str, now: float) -> Vehicl
         s = replace(s, time_boot_ms=max(s.time_boot_ms, int(tb)))
     if mtype == "LOCAL_POSITION_NED":
         return replace(s, position_wall=now, position_boot_ms=int(msg.time_boot_ms),
-                       pos_zup=frames.ned_to_zup(msg.x, msg.y, msg.z), vel_zup=frames.ned_to_zup(msg.vx, msg.vy, msg.vz))
+                       pos_zup=frames.ned_to_zup(msg.x, msg.y, msg.z), vel_zup=frames.ned_to_zup(msg.vx, msg.vy,
+                                                                                                 msg.vz))
     if mtype == "ATTITUDE_QUATERNION":
         return replace(s, quat_zup=frames.quat_ned_to_zup(msg.q1, msg.q2, msg.q3, msg.q4))
     if mtype == "EXTENDED_SYS_STATE":

@@ -83,7 +83,8 @@ class Pending(Protocol):
 
 
 class Vehicle(Protocol):
-    """What a flight session needs of a vehicle: connect, health, arm, take off, stream, mode, land, telemetry, params."""
+    """What a flight session needs of a vehicle: connect, health, arm, take off, stream, mode, land, telemetry,
+    params."""
 
     url: str  # what --vehicle named (for messages)
 

@@ -55,7 +55,8 @@ def status_html(s: Status, session: dict[str, Any] | None) -> str:
     head = (f"<b>{e(session['trajectory'])}</b> - {e(session['controller'])} ({e(session['mode'])}), "
             f"{e(session['vehicle'])}<br>") if session else ""
     hb_ok = s.heartbeat_age_s is not None and s.heartbeat_age_s < 1.5
-    link = f"<span style='color:{'green' if hb_ok else 'red'}'>heartbeat {_num(s.heartbeat_age_s, '.1f', ' s')} ago</span>"
+    colour = "green" if hb_ok else "red"
+    link = f"<span style='color:{colour}'>heartbeat {_num(s.heartbeat_age_s, '.1f', ' s')} ago</span>"
     if s.mocap_age_s is None:
         mocap = "mocap: none (vehicle estimate)"
     else:
@@ -200,5 +201,5 @@ class Page:
         s = self.model.status()
         self.status.text = status_html(s, session)
         self.events.text = events_html(s)
-        for axis, fig in zip(AXES3, self.axis_figs):
+        for axis, fig in zip(AXES3, self.axis_figs, strict=True):
             fig.title.text = axis_title(axis, s)

@@ -139,7 +139,7 @@ def _replay_flight_csv(model: ViewModel, flight: Any, metrics: Any) -> None:
     from safety.profile import load_profile
 
     fence = load_profile(None).fence  # a run directory of simulate does not keep its profile's fence
-    ref = [[float(t), *map(float, p)] for t, p in zip(flight.t, flight.ref)]
+    ref = [[float(t), *map(float, p)] for t, p in zip(flight.t, flight.ref, strict=True)]
     model.record("/session", 0, {"trajectory": metrics.trajectory, "controller": metrics.controller,
                                  "mode": metrics.mode, "vehicle": metrics.vehicle,
                                  "fence": {"min": list(fence.min), "max": list(fence.max), "margin": fence.margin},
