@@ -115,7 +115,8 @@ class CheckReport:
             "exit_code": self.exit_code,
             "violations": [f.as_dict() for f in self.violations],
             "warnings": [f.as_dict() for f in self.warnings],
-            "rows": [dict(quantity=r.quantity, value=r.value, limit=r.limit, status=r.status, where=r.where) for r in self.rows],
+            "rows": [dict(quantity=r.quantity, value=r.value, limit=r.limit, status=r.status, where=r.where)
+                     for r in self.rows],
             "figures": {k: _num(v) if isinstance(v, float) else v for k, v in self.figures.items()},
         }
 
@@ -126,7 +127,7 @@ class CheckReport:
         widths = [max(len(c[i]) for c in cells) for i in range(5)]
         lines = [f"check {self.trajectory} (profile: {self.profile})"]
         for c in cells:
-            lines.append("  " + "  ".join(s.ljust(w) for s, w in zip(c, widths)).rstrip())
+            lines.append("  " + "  ".join(s.ljust(w) for s, w in zip(c, widths, strict=True)).rstrip())
         for label, items in (("violation", self.violations), ("warning", self.warnings)):
             for f in items[:max_listed]:
                 lines.append(f"{label}: {f.message}")
@@ -157,7 +158,6 @@ def check(traj: Trajectory, profile: LabProfile, vehicle: VehicleEnvelope, smoot
         smoothed = smooth(traj)
     placed = place(traj, profile)
     kin = place_smoothed(smoothed, profile)
-    t = placed.t
     violations: list[Finding] = []
     warnings: list[Finding] = []
     rows: list[Row] = []
@@ -243,7 +243,8 @@ def _shaping(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, vehicle: 
     ))
 
 
-def _limits(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, warnings: list[Finding], rows: list[Row], fig: dict) -> None:
+def _limits(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, warnings: list[Finding], rows: list[Row],
+            fig: dict) -> None:
     lim = profile.limits
     dt = np.diff(placed.t)
     step_v = np.diff(placed.pos, axis=0) / dt[:, None]
@@ -255,20 +256,24 @@ def _limits(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, warnings: 
         ("peak speed (smoothed)", speed, kin.t, lim.max_speed, "m/s", "speed"),
         ("peak accel (smoothed)", acc, kin.t, lim.max_accel, "m/s^2", "accel"),
         ("peak setpoint step speed", step_speed, placed.t[1:], lim.max_speed, "m/s", "step_speed"),
-        ("peak setpoint step accel", step_acc, placed.t[1:-1] if placed.n > 2 else placed.t[:1], lim.max_accel, "m/s^2", "step_accel"),
+        ("peak setpoint step accel", step_acc, placed.t[1:-1] if placed.n > 2 else placed.t[:1], lim.max_accel, "m/s^2",
+         "step_accel"),
     ):
         k = int(np.argmax(series))
         peak = float(series[k])
         fig[f"peak_{key}"] = peak
         fig[f"peak_{key}_t"] = float(ts[k])
         over = peak > limit
-        rows.append(Row(name, f"{peak:.3f} {unit}", f"<= {limit:g} {unit}", "shaped" if over else "ok", f"t={ts[k]:.2f} s"))
+        rows.append(Row(name, f"{peak:.3f} {unit}", f"<= {limit:g} {unit}", "shaped" if over else "ok",
+                        f"t={ts[k]:.2f} s"))
         if over and key in ("speed", "accel"):
             frac = float(np.mean(series > limit))
             warnings.append(Finding(
                 key,
-                f"{key}: the trajectory reaches {peak:.2f} {unit} at t={ts[k]:.2f} s, above limits.max_{key} {limit:g} {unit} "
-                f"({100 * frac:.1f}% of samples): the guard shapes those stretches, the flight will cut the fastest strokes short",
+                f"{key}: the trajectory reaches {peak:.2f} {unit} at t={ts[k]:.2f} s, above limits.max_{key} {limit:g} "
+                f"{unit} "
+                f"({100 * frac:.1f}% of samples): the guard shapes those stretches, the flight will cut the fastest "
+                "strokes short",
                 float(ts[k]), peak, limit, unit,
             ))
 
@@ -305,12 +310,14 @@ def _vehicle(vehicle: VehicleEnvelope, kin: PlacedPath, warnings: list[Finding],
     rows.append(Row("tilt needed", f"{tilt[kt]:.1f} deg", f"<= {vehicle.max_tilt_deg:.1f} deg ({vehicle.name})",
                     "warning" if tilt_over else "ok", f"t={kin.t[kt]:.2f} s"))
     rows.append(Row("thrust needed", f"{thrust[kf]:.3f} N (T/W {thrust[kf] / (vehicle.mass * vehicle.g):.2f})",
-                    f"<= {vehicle.max_thrust:.3f} N ({vehicle.name})", "warning" if thrust_over else "ok", f"t={kin.t[kf]:.2f} s"))
+                    f"<= {vehicle.max_thrust:.3f} N ({vehicle.name})", "warning" if thrust_over else "ok",
+                     f"t={kin.t[kf]:.2f} s"))
     if tilt_over:
         frac = float(np.mean(tilt > vehicle.max_tilt_deg))
         warnings.append(Finding(
             "tilt",
-            f"tilt: needs {tilt[kt]:.1f} deg at t={kin.t[kt]:.2f} s, the vehicle holds altitude up to {vehicle.max_tilt_deg:.1f} deg "
+            f"tilt: needs {tilt[kt]:.1f} deg at t={kin.t[kt]:.2f} s, the vehicle holds altitude up to "
+            f"{vehicle.max_tilt_deg:.1f} deg "
             f"({100 * frac:.1f}% of samples): expect x to lag and undershoot the fastest strokes",
             float(kin.t[kt]), float(tilt[kt]), vehicle.max_tilt_deg, "deg",
         ))
@@ -326,7 +333,8 @@ def _vehicle(vehicle: VehicleEnvelope, kin: PlacedPath, warnings: list[Finding],
     if up[kd] < 0.0:
         warnings.append(Finding(
             "freefall",
-            f"freefall: accelerates downward at {-a[kd, 2]:.2f} m/s^2 at t={kin.t[kd]:.2f} s, beyond g {vehicle.g:g} m/s^2: "
+            f"freefall: accelerates downward at {-a[kd, 2]:.2f} m/s^2 at t={kin.t[kd]:.2f} s, beyond g {vehicle.g:g} "
+            "m/s^2: "
             f"a quadrotor cannot push down; expect z to lag on downward strokes",
             float(kin.t[kd]), float(-a[kd, 2]), vehicle.g, "m/s^2",
         ))
@@ -342,13 +350,15 @@ def _timing(traj: Trajectory, warnings: list[Finding], rows: list[Row], fig: dic
     rows.append(Row("frame rate", f"{fps:g} fps (samples at {rate:.2f} Hz)", f"{MIN_FPS:g}..{MAX_FPS:g} fps",
                     "ok" if match else "warning"))
     if not fps_ok:
-        warnings.append(Finding("fps", f"fps: {fps:g} fps is outside {MIN_FPS:g}..{MAX_FPS:g}: check the file's fps header",
+        warnings.append(Finding("fps",
+                                f"fps: {fps:g} fps is outside {MIN_FPS:g}..{MAX_FPS:g}: check the file's fps header",
                                 None, fps, MAX_FPS if fps > MAX_FPS else MIN_FPS, "fps"))
     elif not match:
         warnings.append(Finding("fps", f"fps: the header says {fps:g} fps but samples come at {rate:.2f} Hz: "
                                 f"setpoints follow the samples' times", None, rate, fps, "Hz"))
     ok = traj.duration >= MIN_DURATION_S
-    rows.append(Row("duration", f"{traj.duration:.2f} s ({traj.n} samples)", f">= {MIN_DURATION_S:g} s", "ok" if ok else "warning"))
+    rows.append(Row("duration", f"{traj.duration:.2f} s ({traj.n} samples)", f">= {MIN_DURATION_S:g} s",
+                    "ok" if ok else "warning"))
     if not ok:
         warnings.append(Finding("duration", f"duration: {traj.duration:.2f} s is shorter than {MIN_DURATION_S:g} s: "
                                 f"hardly a kick; the flight will be mostly take-off and landing", None,
@@ -362,7 +372,7 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """Return [start, stop) index pairs of the True stretches of ``mask``."""
     m = np.concatenate(([False], np.asarray(mask, dtype=bool), [False]))
     edges = np.flatnonzero(m[1:] != m[:-1])
-    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
 def _face(box: Geofence, p: np.ndarray) -> tuple[str, float, float, str]:

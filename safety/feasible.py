@@ -235,7 +235,8 @@ def _constraints(grid: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray, l
     return sp.vstack(a_rows, format="csc"), np.concatenate(lows), np.concatenate(ups)
 
 
-def _solve(grid: np.ndarray, target: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray, lim: FeasibleLimits) -> np.ndarray:
+def _solve(grid: np.ndarray, target: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray,
+           lim: FeasibleLimits) -> np.ndarray:
     """Return the (m, 2) positions (x, z) of the programme on ``grid`` (padded) tracking ``target`` (N, 2)."""
     import scipy.sparse as sp
 

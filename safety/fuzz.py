@@ -39,7 +39,7 @@ class FuzzCounts:
     outside_fence: int  # accepted positions outside the fence minus the margin (must be 0)
 
     def __add__(self, other: "FuzzCounts") -> "FuzzCounts":
-        return FuzzCounts(*(a + b for a, b in zip(self.__dict__.values(), other.__dict__.values())))
+        return FuzzCounts(*(a + b for a, b in zip(self.__dict__.values(), other.__dict__.values(), strict=True)))
 
 
 def stream(rng: np.random.Generator, n: int, p_special: float, p_dt_special: float, scale: float):
@@ -88,7 +88,8 @@ def run(profile: LabProfile, t: np.ndarray, pos: np.ndarray, vel: np.ndarray, ac
                 crashes += j - k
             else:
                 accepted += j - k
-                nonfinite += int((~np.isfinite(out.pos).all(1) | ~np.isfinite(out.vel).all(1) | ~np.isfinite(out.acc).all(1)).sum())
+                nonfinite += int((~np.isfinite(out.pos).all(1) | ~np.isfinite(out.vel).all(1)
+                                  | ~np.isfinite(out.acc).all(1)).sum())
                 outside += int((~((out.pos >= lo) & (out.pos <= hi)).all(1)).sum())
                 last_t = float(t[j - 1])
             k = j

@@ -180,7 +180,8 @@ class Guard:
         self._index += 1
         return (nx, ny, nz), out_vel, out_acc, changed, breach
 
-    def _shape(self, s: tuple[float, ...], dt: float, tx: float, ty: float, tz: float) -> tuple[float, float, float, bool, bool, bool]:
+    def _shape(self, s: tuple[float, ...], dt: float, tx: float, ty: float, tz: float
+               ) -> tuple[float, float, float, bool, bool, bool]:
         """Return the shaped position towards the fenced target and which axes the final clamp moved.
 
         ``s`` is the previous state, ``dt`` (s) within MIN_STEP_S..MAX_STEP_S; leaves the implied
@@ -236,8 +237,10 @@ class Guard:
     def _feedforward(self, vel, acc, fenced: tuple[bool, bool, bool]) -> tuple[Vec3 | None, Vec3 | None, bool]:
         """Return (vel, acc, changed): zeroed on fence-clamped axes first (the norm clip then spares the free ones)."""
         fx, fy, fz = fenced
-        v = None if vel is None else _clip_norm((0.0 if fx else vel[0], 0.0 if fy else vel[1], 0.0 if fz else vel[2]), self._vmax)
-        a = None if acc is None else _clip_norm((0.0 if fx else acc[0], 0.0 if fy else acc[1], 0.0 if fz else acc[2]), self._amax)
+        v = None if vel is None else _clip_norm((0.0 if fx else vel[0], 0.0 if fy else vel[1], 0.0 if fz else vel[2]),
+                                                self._vmax)
+        a = None if acc is None else _clip_norm((0.0 if fx else acc[0], 0.0 if fy else acc[1], 0.0 if fz else acc[2]),
+                                                self._amax)
         changed = (v is not None and v != (vel[0], vel[1], vel[2])) or (a is not None and a != (acc[0], acc[1], acc[2]))
         return v, a, changed
 
@@ -249,7 +252,7 @@ class Guard:
         for name, values in fields:
             if values is None:
                 continue
-            for axis, v in zip("xyz", values):
+            for axis, v in zip("xyz", values, strict=True):
                 if not math.isfinite(v):
                     label = name if name == "yaw" else f"{name}.{axis}"
                     raise SafetyRefusal(f"setpoint {index} (t={t:.6f} s): {label} is {v}: refused (non-finite)")
@@ -318,7 +321,8 @@ class Guard:
                 k = int(np.argmin(steps > 0.0))
                 before = float(t[k - 1]) if k > 0 else prev_t
                 raise SafetyRefusal(
-                    f"setpoint {self._index + k} (t={t[k]:.6f} s): t: must increase, previous setpoint was at t={before:.6f} s"
+                    f"setpoint {self._index + k} (t={t[k]:.6f} s): t: must increase, previous setpoint was at "
+                    f"t={before:.6f} s"
                 )
 
         tl = t.tolist()
@@ -331,7 +335,8 @@ class Guard:
         step = self._step
         for k in range(n):
             p = pl[k]
-            o, ov, oa, changed, br = step(tl[k], p[0], p[1], p[2], None if vl is None else vl[k], None if al is None else al[k])
+            o, ov, oa, changed, br = step(tl[k], p[0], p[1], p[2], None if vl is None else vl[k],
+                                          None if al is None else al[k])
             out_p.append(o)
             out_v.append(ov)
             out_a.append(oa)

@@ -79,7 +79,8 @@ class GuardedPath:
         """Return row ``k`` as the `GuardedSetpoint` a vehicle accepts."""
         vel = None if self.vel is None else tuple(float(v) for v in self.vel[k])
         acc = None if self.acc is None else tuple(float(v) for v in self.acc[k])
-        return _issue(float(self.t[k]), tuple(float(v) for v in self.pos[k]), vel, acc, float(yaw), bool(self.clamped[k]))
+        return _issue(float(self.t[k]), tuple(float(v) for v in self.pos[k]), vel, acc, float(yaw),
+                      bool(self.clamped[k]))
 
 
 def _frozen(arr: np.ndarray) -> np.ndarray:

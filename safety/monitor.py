@@ -108,7 +108,9 @@ class RuntimeMonitor:
         if "link" not in self._kinds:
             age, since = self._age(self._last_link, now)
             if age > self.link_timeout_s:
-                self._fire(now, "link", f"no vehicle telemetry for {age:.3f} s{since} (link_timeout_s {self.link_timeout_s:g} s)", ABORT)
+                self._fire(now, "link",
+                           f"no vehicle telemetry for {age:.3f} s{since} (link_timeout_s {self.link_timeout_s:g} s)",
+                            ABORT)
         if self.watch_estimate and "estimate" not in self._kinds:
             age, since = self._age(self._last_estimate, now)
             if age > self.mocap_timeout_s:
@@ -154,7 +156,8 @@ class RuntimeMonitor:
         best = ("x", p[0], self.fence.lo[0])
         worst = -math.inf
         for i, axis in enumerate("xyz"):
-            for limit, excess in ((self.fence.lo[i], self.fence.lo[i] - p[i]), (self.fence.hi[i], p[i] - self.fence.hi[i])):
+            for limit, excess in ((self.fence.lo[i], self.fence.lo[i] - p[i]),
+                                  (self.fence.hi[i], p[i] - self.fence.hi[i])):
                 if excess > worst:
                     worst, best = excess, (axis, p[i], limit)
         return best

@@ -83,6 +83,8 @@ def place_smoothed(smoothed: SmoothedLike, profile: LabProfile) -> PlacedPath:
     return PlacedPath(
         smoothed.t,
         _lab(profile, x - x[0], z - z[0], offset=True),
-        _lab(profile, np.asarray(smoothed.vx, dtype=np.float64), np.asarray(smoothed.vz, dtype=np.float64), offset=False),
-        _lab(profile, np.asarray(smoothed.ax, dtype=np.float64), np.asarray(smoothed.az, dtype=np.float64), offset=False),
+        _lab(profile, np.asarray(smoothed.vx, dtype=np.float64), np.asarray(smoothed.vz, dtype=np.float64),
+             offset=False),
+        _lab(profile, np.asarray(smoothed.ax, dtype=np.float64), np.asarray(smoothed.az, dtype=np.float64),
+             offset=False),
     )

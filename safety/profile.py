@@ -119,9 +119,11 @@ class LabProfile:
     fence: Fence = Fence()
     limits: Limits = Limits()
     failsafe: Failsafe = Failsafe()
-    vehicle: Mapping[str, float | str] = field(default_factory=dict, hash=False)  # raw [vehicle], validated by firmware_model
+    # raw [vehicle], validated by firmware_model
+    vehicle: Mapping[str, float | str] = field(default_factory=dict, hash=False)
     source: str = "defaults"  # the profile's path, or "defaults"
-    estimate: Mapping[str, float] = field(default_factory=dict, hash=False)  # raw [estimate], validated by firmware_model
+    # raw [estimate], validated by firmware_model
+    estimate: Mapping[str, float] = field(default_factory=dict, hash=False)
     geo: Geo = Geo()
 
     def __post_init__(self) -> None:
@@ -181,7 +183,8 @@ def profile_from_mapping(doc: Mapping[str, Any], source: str = "<profile>") -> L
         for key in body:
             if key not in keys:
                 raise InputError(f"{source}: [{table}] {key}: unknown key (known: {', '.join(keys)})")
-        values[table] = {key: _convert(source, table, key, kind, body[key]) for key, kind in keys.items() if key in body}
+        values[table] = {key: _convert(source, table, key, kind, body[key])
+                         for key, kind in keys.items() if key in body}
     vehicle = _vehicle(source, doc.get("vehicle", {}))
     estimate = _raw_numbers(source, "estimate", doc.get("estimate", {}))
 
@@ -221,7 +224,8 @@ def _convert(source: str, table: str, key: str, kind: str, value: Any) -> Any:
             raise InputError(f"{source}: [{table}] {key}: must be a list of 3 numbers [x, y, z], not {_tname(value)}")
         return tuple(_number(source, table, f"{key}[{i}]", v) for i, v in enumerate(value))
     if not isinstance(value, str) or value not in ACTIONS:
-        raise InputError(f"{source}: [{table}] {key}: must be one of {', '.join(repr(a) for a in ACTIONS)}, not {value!r}")
+        raise InputError(f"{source}: [{table}] {key}: must be one of {', '.join(repr(a) for a in ACTIONS)}, not "
+                         f"{value!r}")
     return FailsafeAction(value)
 
 
@@ -257,9 +261,11 @@ def _check_values(source: str, placement: Placement, fence: Fence, limits: Limit
         for key, (low, high) in keys.items():
             v = getattr(parts[table], key)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and low <= v <= high):
-                raise bad(table, key, f"must be within {low:g}..{high:g}, not {v:g}" if isinstance(v, (int, float)) else "must be a number")
-    for table, key, vec in (("placement", "origin", placement.origin), ("fence", "min", fence.min), ("fence", "max", fence.max)):
-        for axis, v in zip(_AXES, vec):
+                why = f"must be within {low:g}..{high:g}, not {v:g}" if isinstance(v, (int, float)) else None
+                raise bad(table, key, why or "must be a number")
+    for table, key, vec in (("placement", "origin", placement.origin), ("fence", "min", fence.min),
+                            ("fence", "max", fence.max)):
+        for axis, v in zip(_AXES, vec, strict=True):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and abs(v) <= LAB_EXTENT_M):
                 raise bad(table, key, f"{axis} = {v:g} is beyond the +-{LAB_EXTENT_M:g} m a lab may span")
     for i, axis in enumerate(_AXES):
@@ -269,7 +275,8 @@ def _check_values(source: str, placement: Placement, fence: Fence, limits: Limit
         if hi - lo <= 2.0 * fence.margin:
             raise bad(
                 "fence", "margin",
-                f"{fence.margin:g} m leaves no room along {axis}: the fence is {hi - lo:g} m wide, needs more than 2*margin",
+                f"{fence.margin:g} m leaves no room along {axis}: the fence is {hi - lo:g} m wide, needs more than "
+                "2*margin",
             )
     lo_in, hi_in = fence.inner_min, fence.inner_max
     for i, axis in enumerate(_AXES):
@@ -280,7 +287,8 @@ def _check_values(source: str, placement: Placement, fence: Fence, limits: Limit
                 f"{axis} = {o:g} is outside the fence minus the margin ({lo_in[i]:g}..{hi_in[i]:g} m)",
             )
     if failsafe.action not in ACTIONS:
-        raise bad("failsafe", "action", f"must be one of {', '.join(repr(a) for a in ACTIONS)}, not {failsafe.action!r}")
+        raise bad("failsafe", "action",
+                  f"must be one of {', '.join(repr(a) for a in ACTIONS)}, not {failsafe.action!r}")
 
 
 def validate_profile(profile: LabProfile) -> LabProfile:
