@@ -28,4 +28,5 @@ def load_trajectory(spec: str) -> Trajectory:
     looks_like_path = os.sep in spec or spec.lower().endswith(".csv")
     what = "no such file" if looks_like_path else "not a bundled trial id and no such file"
     ids = dataset.bundled_ids()
-    raise InputError(f"{spec}: {what} (bundled synthetic trials: {ids[0]} ... {ids[-1]}; `hil trajectories list` shows all {len(ids)})")
+    raise InputError(f"{spec}: {what} (bundled synthetic trials: {ids[0]} ... {ids[-1]}; `hil trajectories list` shows "
+                     f"all {len(ids)})")

@@ -133,7 +133,8 @@ def parse_csv_text(text: str, path: str) -> Trajectory:
         except ValueError:
             fps = float("nan")
         if not (math.isfinite(fps) and 0 < fps <= 1.0 / MIN_DT_S):
-            raise _fail(path, meta_lines["fps"], f"fps: {meta['fps']!r} is not a positive number up to {1.0 / MIN_DT_S:g}")
+            raise _fail(path, meta_lines["fps"],
+                        f"fps: {meta['fps']!r} is not a positive number up to {1.0 / MIN_DT_S:g}")
     else:  # a hand-written file: the median frame interval is the honest guess
         fps = float(1.0 / np.median(np.diff(t)))
     traj_id = meta.get("id") or Path(path).stem
@@ -190,7 +191,9 @@ def _rows_per_line(rows: list[str], path: str, header_line: int) -> tuple[np.nda
         x[k] = _number(cells[1], "x", path, line)
         z[k] = _number(cells[2], "z", path, line)
         if k and t[k] <= t[k - 1]:
-            raise _fail(path, line, f"t={cells[0].strip()} is not after the previous t={rows[k - 1].split(',')[0].strip()}; t must strictly increase")
+            raise _fail(path, line,
+                        f"t={cells[0].strip()} is not after the previous t={rows[k - 1].split(',')[0].strip()}; t must "
+                        "strictly increase")
         reason = sample_reason(float(t[k]), float(x[k]), float(z[k]), float(t[k - 1]) if k else None)
         if reason:
             raise _fail(path, line, reason)
@@ -248,7 +251,8 @@ def format_csv(traj: Trajectory) -> str:
     bad = first_violation(traj.t, traj.x, traj.z)
     if bad is not None:  # the writer refuses what the reader would
         raise InputError(f"{traj.id}: sample {bad[0]}: {bad[1]}; refusing to write")
-    head = [MAGIC, f"# id: {_clean_value('id', traj.id)}", f"# fps: {_format_fps(traj.fps)}", f"# source: {_clean_value('source', traj.source)}"]
+    head = [MAGIC, f"# id: {_clean_value('id', traj.id)}", f"# fps: {_format_fps(traj.fps)}",
+            f"# source: {_clean_value('source', traj.source)}"]
     for key, value in traj.metadata.items():
         if not _KEY.match(key) or key in _RESERVED:
             raise InputError(f"metadata key {key!r}: must be letters, digits, '_', '.', '-' and not id/fps/source")
@@ -256,7 +260,8 @@ def format_csv(traj: Trajectory) -> str:
     head.append(",".join(HEADER))
     td = _time_decimals(traj.t)
     tf = f"{{:.{td}f}}".format
-    body = [f"{tf(a)},{_pos(b)},{_pos(c)}" for a, b, c in zip(traj.t.tolist(), traj.x.tolist(), traj.z.tolist())]
+    body = [f"{tf(a)},{_pos(b)},{_pos(c)}"
+            for a, b, c in zip(traj.t.tolist(), traj.x.tolist(), traj.z.tolist(), strict=True)]
     return "\n".join(head + body) + "\n"
 
 

@@ -103,19 +103,45 @@ def _s(rest, share, amp, stroke, pause, cycles, angle, chatter, chatter_share, p
 
 MIXED = "mixed rhythmic bouts, aperiodic kicks and pauses"
 TRIALS: tuple[Trial, ...] = (
-    Trial("S1-T1", 25.33, 29.97, MIXED, _s("extension", (0.35, 0.35, 0.30), (0.04, 0.12), (0.22, 0.50), (0.4, 2.0), (2, 5), (45, 15), 0.002, 0.4, 0.0012, 101)),
-    Trial("S2-T1", 9.98, 29.97, "mostly held extension, few small kicks", _s("extension", (0.10, 0.30, 0.60), (0.03, 0.07), (0.35, 0.60), (1.0, 3.0), (2, 3), (40, 10), 0.0015, 0.3, 0.0011, 201)),
-    Trial("S2-T4", 10.24, 29.97, "mostly held extension, few small kicks", _s("extension", (0.10, 0.30, 0.60), (0.03, 0.08), (0.35, 0.60), (1.0, 3.0), (2, 3), (40, 10), 0.0015, 0.3, 0.0011, 204)),
-    Trial("S2-T5", 9.74, 29.97, "mostly held extension, few small kicks", _s("extension", (0.10, 0.30, 0.60), (0.03, 0.07), (0.35, 0.60), (1.0, 3.0), (2, 3), (40, 10), 0.0015, 0.3, 0.0011, 205)),
-    Trial("S3-T3", 9.31, 29.97, "held extension, smooth", _s("extension", (0.0, 0.20, 0.80), (0.03, 0.05), (0.45, 0.60), (1.5, 4.0), (2, 2), (35, 10), 0.0, 0.0, 0.0009, 303)),
-    Trial("S4-T1", 11.87, 30.0, "knee held near 90 deg: vertical kicks, almost no x motion", _s("mid", (0.40, 0.40, 0.20), (0.05, 0.12), (0.30, 0.50), (0.4, 1.5), (2, 4), (88, 2), 0.0015, 0.3, 0.0012, 401)),
-    Trial("S5-T2", 8.60, 30.0, "quick sustained cyclic kicking", _s("extension", (0.90, 0.10, 0.0), (0.08, 0.12), (0.20, 0.26), (0.05, 0.2), (6, 12), (50, 8), 0.002, 0.0, 0.0013, 502)),
-    Trial("S6-T1", 30.73, 29.97, "aperiodic kicks between pauses, large x motion", _s("extension", (0.20, 0.50, 0.30), (0.05, 0.14), (0.20, 0.45), (0.5, 2.5), (2, 4), (30, 15), 0.002, 0.4, 0.0012, 601)),
-    Trial("S7-T2", 8.17, 29.97, "vigorous large kicks, rhythmic", _s("extension", (0.60, 0.30, 0.10), (0.08, 0.17), (0.20, 0.40), (0.2, 0.8), (3, 6), (50, 12), 0.003, 0.5, 0.0014, 702)),
-    Trial("S8-T1", 163.33, 29.97, "long session, all patterns", _s("extension", (0.30, 0.30, 0.40), (0.03, 0.10), (0.25, 0.55), (1.0, 6.0), (2, 6), (45, 15), 0.002, 0.4, 0.0010, 801)),
-    Trial("S9-T1", 46.98, 29.97, "held flexion, smooth", _s("flexion", (0.05, 0.25, 0.70), (0.02, 0.05), (0.40, 0.60), (1.5, 5.0), (2, 2), (45, 10), 0.0, 0.0, 0.0010, 901)),
-    Trial("S9-T2", 9.54, 29.97, "held flexion, smooth", _s("flexion", (0.05, 0.25, 0.70), (0.02, 0.05), (0.40, 0.60), (1.5, 4.0), (2, 2), (45, 10), 0.0, 0.0, 0.0010, 902)),
-    Trial("S10-T1", 20.92, 29.97, MIXED, _s("extension", (0.30, 0.40, 0.30), (0.04, 0.10), (0.25, 0.50), (0.5, 2.5), (2, 5), (45, 15), 0.002, 0.4, 0.0012, 1001)),
+    Trial("S1-T1", 25.33, 29.97, MIXED,
+          _s("extension", (0.35, 0.35, 0.30), (0.04, 0.12), (0.22, 0.50), (0.4, 2.0), (2, 5), (45, 15), 0.002, 0.4,
+             0.0012, 101)),
+    Trial("S2-T1", 9.98, 29.97, "mostly held extension, few small kicks",
+          _s("extension", (0.10, 0.30, 0.60), (0.03, 0.07), (0.35, 0.60), (1.0, 3.0), (2, 3), (40, 10), 0.0015, 0.3,
+             0.0011, 201)),
+    Trial("S2-T4", 10.24, 29.97, "mostly held extension, few small kicks",
+          _s("extension", (0.10, 0.30, 0.60), (0.03, 0.08), (0.35, 0.60), (1.0, 3.0), (2, 3), (40, 10), 0.0015, 0.3,
+             0.0011, 204)),
+    Trial("S2-T5", 9.74, 29.97, "mostly held extension, few small kicks",
+          _s("extension", (0.10, 0.30, 0.60), (0.03, 0.07), (0.35, 0.60), (1.0, 3.0), (2, 3), (40, 10), 0.0015, 0.3,
+             0.0011, 205)),
+    Trial("S3-T3", 9.31, 29.97, "held extension, smooth",
+          _s("extension", (0.0, 0.20, 0.80), (0.03, 0.05), (0.45, 0.60), (1.5, 4.0), (2, 2), (35, 10), 0.0, 0.0, 0.0009,
+             303)),
+    Trial("S4-T1", 11.87, 30.0, "knee held near 90 deg: vertical kicks, almost no x motion",
+          _s("mid", (0.40, 0.40, 0.20), (0.05, 0.12), (0.30, 0.50), (0.4, 1.5), (2, 4), (88, 2), 0.0015, 0.3, 0.0012,
+             401)),
+    Trial("S5-T2", 8.60, 30.0, "quick sustained cyclic kicking",
+          _s("extension", (0.90, 0.10, 0.0), (0.08, 0.12), (0.20, 0.26), (0.05, 0.2), (6, 12), (50, 8), 0.002, 0.0,
+             0.0013, 502)),
+    Trial("S6-T1", 30.73, 29.97, "aperiodic kicks between pauses, large x motion",
+          _s("extension", (0.20, 0.50, 0.30), (0.05, 0.14), (0.20, 0.45), (0.5, 2.5), (2, 4), (30, 15), 0.002, 0.4,
+             0.0012, 601)),
+    Trial("S7-T2", 8.17, 29.97, "vigorous large kicks, rhythmic",
+          _s("extension", (0.60, 0.30, 0.10), (0.08, 0.17), (0.20, 0.40), (0.2, 0.8), (3, 6), (50, 12), 0.003, 0.5,
+             0.0014, 702)),
+    Trial("S8-T1", 163.33, 29.97, "long session, all patterns",
+          _s("extension", (0.30, 0.30, 0.40), (0.03, 0.10), (0.25, 0.55), (1.0, 6.0), (2, 6), (45, 15), 0.002, 0.4,
+             0.0010, 801)),
+    Trial("S9-T1", 46.98, 29.97, "held flexion, smooth",
+          _s("flexion", (0.05, 0.25, 0.70), (0.02, 0.05), (0.40, 0.60), (1.5, 5.0), (2, 2), (45, 10), 0.0, 0.0, 0.0010,
+             901)),
+    Trial("S9-T2", 9.54, 29.97, "held flexion, smooth",
+          _s("flexion", (0.05, 0.25, 0.70), (0.02, 0.05), (0.40, 0.60), (1.5, 4.0), (2, 2), (45, 10), 0.0, 0.0, 0.0010,
+             902)),
+    Trial("S10-T1", 20.92, 29.97, MIXED,
+          _s("extension", (0.30, 0.40, 0.30), (0.04, 0.10), (0.25, 0.50), (0.5, 2.5), (2, 5), (45, 15), 0.002, 0.4,
+             0.0012, 1001)),
 )
 _BY_ID = {tr.id: tr for tr in TRIALS}
 
@@ -166,7 +192,8 @@ def _stroke_time(rng: _Rng, amp: float, lo: float, hi: float) -> float:
     return max(t, 1.875 * amp / MAX_SPEED, math.sqrt(5.7735 * amp / MAX_ACCEL))
 
 
-def _knots(tr: Trial, rng: _Rng) -> tuple[list[float], list[tuple[float, float]], list[tuple[float, float, float, float]]]:
+def _knots(tr: Trial, rng: _Rng) -> tuple[list[float], list[tuple[float, float]],
+                                          list[tuple[float, float, float, float]]]:
     """Return knot times (s), knot positions (m) and chattering bursts (t0, dur, amp, hz) covering the trial."""
     st = tr.style
     rest_depth = {"extension": 0.0, "mid": 0.05, "flexion": 0.10}[st.rest]
@@ -213,7 +240,8 @@ def _knots(tr: Trial, rng: _Rng) -> tuple[list[float], list[tuple[float, float]]
             drift = (pts[-1][0] + 0.004 * rng.gauss(), pts[-1][1] + 0.004 * rng.gauss())
             if st.chatter_m > 0 and rng.uniform(0.0, 1.0) < st.chatter_share:
                 bdur = min(dur, rng.uniform(0.5, 1.5))
-                bursts.append((times[-1] + rng.uniform(0.0, dur - bdur), bdur, st.chatter_m * rng.uniform(0.75, 1.0), rng.uniform(6.0, 10.0)))
+                bursts.append((times[-1] + rng.uniform(0.0, dur - bdur), bdur, st.chatter_m * rng.uniform(0.75, 1.0),
+                               rng.uniform(6.0, 10.0)))
             go(dur, drift)
     return times, pts, bursts
 
@@ -244,7 +272,8 @@ def generate(trial_id: str) -> Trajectory:
         for i in range(int(math.ceil(t0 * tr.fps)), min(tr.samples, int(math.floor((t0 + dur) * tr.fps)) + 1)):
             u = (i / tr.fps - t0) / dur
             if 0.0 <= u <= 1.0:
-                chatter[i] += amp * 0.5 * (1.0 - math.cos(2.0 * math.pi * u)) * math.sin(2.0 * math.pi * hz * (i / tr.fps - t0))
+                chatter[i] += (amp * 0.5 * (1.0 - math.cos(2.0 * math.pi * u))
+                               * math.sin(2.0 * math.pi * hz * (i / tr.fps - t0)))
     # chattering is mostly along the limb axis: split it 1:2 between x and z
     ch = np.asarray(chatter)
     x = x + 0.45 * ch
@@ -260,7 +289,8 @@ def generate(trial_id: str) -> Trajectory:
         fps=tr.fps,
         id=tr.id,
         source="synthetic",
-        metadata={"generator": f"trajectories.dataset v{GENERATOR_VERSION} seed {st.seed}", "m_per_px": f"{px:g}", "character": tr.character},
+        metadata={"generator": f"trajectories.dataset v{GENERATOR_VERSION} seed {st.seed}", "m_per_px": f"{px:g}",
+                  "character": tr.character},
     )
 
 
@@ -280,10 +310,12 @@ def load_bundled(trial_id: str) -> Trajectory:
 
 def main(argv: list[str] | None = None) -> int:
     """Regenerate (``--write``) or verify (``--check``) the shipped CSV files; return the exit code."""
-    p = argparse.ArgumentParser(prog="python -m trajectories.dataset", description="Regenerate or verify the bundled synthetic trials.")
+    p = argparse.ArgumentParser(prog="python -m trajectories.dataset",
+                                description="Regenerate or verify the bundled synthetic trials.")
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--write", action="store_true", help="write trajectories/data/*.csv")
-    g.add_argument("--check", action="store_true", help="exit 1 unless the shipped files match the generator byte for byte")
+    g.add_argument("--check", action="store_true",
+                   help="exit 1 unless the shipped files match the generator byte for byte")
     args = p.parse_args(argv)
     bad = []
     for tid in bundled_ids():

@@ -63,7 +63,8 @@ def read_input_file(path: str | os.PathLike[str], what: str, max_bytes: int = MA
         if not stat.S_ISREG(st.st_mode):
             raise InputError(f"{name}: {what}: is {_kind(st.st_mode)}; only regular files are read")
         if st.st_size > max_bytes:
-            raise InputError(f"{name}: {what}: {st.st_size / MIB:.1f} MiB is larger than the {max_bytes / MIB:g} MiB accepted")
+            raise InputError(f"{name}: {what}: {st.st_size / MIB:.1f} MiB is larger than the {max_bytes / MIB:g} MiB "
+                             "accepted")
         chunks = []
         left = max_bytes + 1
         while left > 0:

@@ -64,4 +64,5 @@ def import_file(
         track = tracker.read(src, point, float(fps))
     else:
         track = {"dlc": dlc, "kinovea": kinovea, "openpose": openpose, "pixels": pixels}[fmt].read(src, point)
-    return to_trajectory(track, fps=float(fps), m_per_px=scale, min_confidence=min_confidence, low_confidence=low_confidence)
+    return to_trajectory(track, fps=float(fps), m_per_px=scale, min_confidence=min_confidence,
+                         low_confidence=low_confidence)

@@ -39,13 +39,15 @@ def read(path: str, point: str | None) -> PointTrack:
         if name not in head:
             before = _HEADER_NAMES[: _HEADER_NAMES.index(name)]
             line = 1 + sum(1 for h in before if h in head)  # where the row should have been
-            raise InputError(f"{path}:{line}: missing the DeepLabCut header row {name!r} (expected scorer, bodyparts, coords rows)")
+            raise InputError(f"{path}:{line}: missing the DeepLabCut header row {name!r} (expected scorer, bodyparts, "
+                             "coords rows)")
     coords, parts = head["coords"], head["bodyparts"]
     individuals = head.get("individuals")
     width = len(coords)
     for name, row in head.items():
         if len(row) != width:
-            raise InputError(f"{path}:{list(head).index(name) + 1}: header row {name!r} has {len(row)} columns, coords has {width}")
+            raise InputError(f"{path}:{list(head).index(name) + 1}: header row {name!r} has {len(row)} columns, coords "
+                             f"has {width}")
     first = next((i for i, c in enumerate(coords) if c in ("x", "y", "likelihood")), None)
     if first is None:
         raise InputError(f"{path}:{k}: coords row names no x, y or likelihood column")
@@ -93,4 +95,5 @@ def read(path: str, point: str | None) -> PointTrack:
             cs.append(0.0 if np.isnan(c) else c)
         where.append(w)
     conf = np.asarray(cs) if "likelihood" in slot else None
-    return PointTrack(path=path, tool="dlc", point=chosen, frame=np.asarray(frames), u=np.asarray(us), v=np.asarray(vs), confidence=conf, where=where)
+    return PointTrack(path=path, tool="dlc", point=chosen, frame=np.asarray(frames), u=np.asarray(us), v=np.asarray(vs),
+                      confidence=conf, where=where)

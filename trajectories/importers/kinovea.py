@@ -101,4 +101,5 @@ def read(path: str, point: str | None) -> PointTrack:
     if off.any():
         k = int(np.flatnonzero(off)[0])
         raise InputError(f"{where[k]}: Time {times[k]:g} is not on the frame grid (step {step:g}); uneven frame times")
-    return PointTrack(path=path, tool="kinovea", point=chosen, frame=frames, u=np.asarray(us), v=np.asarray(vs), confidence=None, where=where)
+    return PointTrack(path=path, tool="kinovea", point=chosen, frame=frames, u=np.asarray(us), v=np.asarray(vs),
+                      confidence=None, where=where)

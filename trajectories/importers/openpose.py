@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import re
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +41,7 @@ def _frame_files(folder: Path) -> list[tuple[int, Path]]:
             raise InputError(f"{f}: no frame number before _keypoints.json in the file name")
         out.append((int(m.group(1)), f))
     out.sort()
-    for (a, fa), (b, fb) in zip(out, out[1:]):
+    for (a, fa), (b, fb) in pairwise(out):
         if a == b:
             raise InputError(f"{fb}: frame {b} also in {fa.name}")
     return out
@@ -76,16 +77,19 @@ def read(path: str, point: str | None) -> PointTrack:
         if not isinstance(kp, list):
             raise InputError(f"{f}: people[0].pose_keypoints_2d: missing or not a list")
         if len(kp) != 3 * len(BODY_25):
-            raise InputError(f"{f}: people[0].pose_keypoints_2d: {len(kp)} values, BODY_25 has {3 * len(BODY_25)} (x, y, c per keypoint)")
+            raise InputError(f"{f}: people[0].pose_keypoints_2d: {len(kp)} values, BODY_25 has {3 * len(BODY_25)} (x, "
+                             "y, c per keypoint)")
         x, y, c = kp[3 * j : 3 * j + 3]
         for name, val in (("x", x), ("y", y), ("c", c)):
             if isinstance(val, bool) or not isinstance(val, (int, float)) or not np.isfinite(val):
-                raise InputError(f"{f}: people[0].pose_keypoints_2d[{3 * j + 'xyc'.index(name)}] ({chosen}.{name}): {val!r} is not a finite number")
+                raise InputError(f"{f}: people[0].pose_keypoints_2d[{3 * j + 'xyc'.index(name)}] ({chosen}.{name}): "
+                                 f"{val!r} is not a finite number")
         if not 0.0 <= c <= 1.0:
             raise InputError(f"{f}: people[0].pose_keypoints_2d[{3 * j + 2}] ({chosen}.c): {c} is outside 0..1")
         undetected = c == 0 and x == 0 and y == 0
         us.append(np.nan if undetected else float(x))
         vs.append(np.nan if undetected else float(y))
         cs.append(float(c))
-    return PointTrack(path=path, tool="openpose", point=chosen, frame=np.asarray(frames), u=np.asarray(us), v=np.asarray(vs),
+    return PointTrack(path=path, tool="openpose", point=chosen, frame=np.asarray(frames), u=np.asarray(us),
+                      v=np.asarray(vs),
                       confidence=np.asarray(cs), where=where)

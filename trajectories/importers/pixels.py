@@ -34,7 +34,8 @@ def read(path: str, point: str | None) -> PointTrack:
         rows.pop()
     header = [c.strip().lower() for c in rows[0]]
     if header[:3] != ["frame", "x", "y"] or len(header) > 4 or (len(header) == 4 and header[3] not in _CONFIDENCE):
-        raise InputError(f"{path}:1: header must be 'frame,x,y' or 'frame,x,y,confidence', got {','.join(rows[0])[:60]!r}")
+        raise InputError(f"{path}:1: header must be 'frame,x,y' or 'frame,x,y,confidence', got "
+                         f"{','.join(rows[0])[:60]!r}")
     width = len(header)
     if len(rows) < 2:
         raise InputError(f"{path}:1: no data rows after the header")
@@ -57,5 +58,6 @@ def read(path: str, point: str | None) -> PointTrack:
                 raise InputError(f"{w}: {header[3]}: {c} is outside 0..1")
             cs.append(0.0 if np.isnan(c) else c)
         where.append(w)
-    return PointTrack(path=path, tool="pixels", point="point", frame=np.asarray(frames), u=np.asarray(us), v=np.asarray(vs),
+    return PointTrack(path=path, tool="pixels", point="point", frame=np.asarray(frames), u=np.asarray(us),
+                      v=np.asarray(vs),
                       confidence=np.asarray(cs) if width == 4 else None, where=where)

@@ -66,7 +66,8 @@ def choose_point(names: Sequence[str], point: str | None, path: str) -> str:
         return ankles[0]
     if ankles:
         raise InputError(f"{path}: several ankle points, choose one with --point: {', '.join(ankles)}")
-    raise InputError(f"{path}: several points and none named like 'ankle', choose one with --point: {', '.join(unique)}")
+    raise InputError(f"{path}: several points and none named like 'ankle', choose one with --point: "
+                     f"{', '.join(unique)}")
 
 
 def resolve_scale(m_per_px: float | None, calib_px: float | None, calib_m: float | None) -> float:
@@ -91,7 +92,7 @@ def resolve_scale(m_per_px: float | None, calib_px: float | None, calib_m: float
 def _runs(bad: np.ndarray) -> list[tuple[int, int]]:
     """Return [start, stop) index runs where ``bad`` is True."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(np.int8), [0]])))
-    return list(zip(edges[0::2].tolist(), edges[1::2].tolist()))
+    return list(zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True))
 
 
 def to_trajectory(
@@ -114,7 +115,7 @@ def to_trajectory(
     where = [""] * n
     u[idx], v[idx], present[idx] = track.u, track.v, True
     conf[idx] = 1.0 if track.confidence is None else track.confidence
-    for k, w in zip(idx.tolist(), track.where):
+    for k, w in zip(idx.tolist(), track.where, strict=True):
         where[k] = w
     bad = ~present | ~np.isfinite(u) | ~np.isfinite(v) | (conf < min_confidence)
 
@@ -124,7 +125,8 @@ def to_trajectory(
             return f"{path}: frame {f}: missing"
         if not (np.isfinite(u[k]) and np.isfinite(v[k])):
             return f"{where[k]}: frame {f}: point {track.point!r} has no position"
-        return f"{where[k]}: frame {f}: point {track.point!r} confidence {conf[k]:.3f} < --min-confidence {min_confidence:g}"
+        return (f"{where[k]}: frame {f}: point {track.point!r} confidence {conf[k]:.3f} "
+                f"< --min-confidence {min_confidence:g}")
 
     if low_confidence == "refuse" and bad.any():
         k = int(np.flatnonzero(bad)[0])
@@ -169,7 +171,8 @@ def _checked_frames(track: PointTrack, fps: float, min_confidence: float, low_co
         raise InputError(f"{track.path}: no frames")
     if np.any(np.diff(frame) <= 0):
         k = int(np.flatnonzero(np.diff(frame) <= 0)[0]) + 1
-        raise InputError(f"{track.where[k]}: frame {frame[k]} does not follow frame {frame[k - 1]}; frames must increase")
+        raise InputError(f"{track.where[k]}: frame {frame[k]} does not follow frame {frame[k - 1]}; frames must "
+                         "increase")
     return frame
 
 

@@ -52,7 +52,8 @@ def read(path: str, point: str | None, fps: float) -> PointTrack:
     while lines and not lines[-1].strip():
         lines.pop()
     # the header is the first line naming a 't' column; a track-name line may precede it
-    hk = next((i for i, ln in enumerate(lines[:3]) if "t" in [c.strip().split("(")[0].strip() for c in re.split(r"[\t;,]", ln)]), None)
+    hk = next((i for i, ln in enumerate(lines[:3])
+               if "t" in [c.strip().split("(")[0].strip() for c in re.split(r"[\t;,]", ln)]), None)
     if hk is None:
         raise InputError(f"{path}:1: no Tracker column header with a 't' column (expected e.g. 't<TAB>x<TAB>y')")
     sep, decimal_comma = _split(lines[hk])
@@ -65,7 +66,8 @@ def read(path: str, point: str | None, fps: float) -> PointTrack:
     unit = "tracker unit"
     for n_, s in enumerate(starts):
         end = starts[n_ + 1] if n_ + 1 < len(starts) else len(header)
-        name = next((names_row[i] for i in range(s, min(end, len(names_row))) if names_row[i]), "") or (f"track {n_ + 1}" if len(starts) > 1 else "track")
+        name = next((names_row[i] for i in range(s, min(end, len(names_row))) if names_row[i]),
+                    "") or (f"track {n_ + 1}" if len(starts) > 1 else "track")
         cols: dict[str, int] = {}
         for i in range(s, end):
             m = _NAME.match(header[i])
@@ -96,12 +98,14 @@ def read(path: str, point: str | None, fps: float) -> PointTrack:
             continue  # a row of another track's steps: this track has no step here
         f = t * fps
         if abs(f - round(f)) > 0.25:
-            raise InputError(f"{w}: {chosen}.t: {t:g} s is not on a frame of --fps {fps:g} (frame {f:.2f}); check --fps")
+            raise InputError(f"{w}: {chosen}.t: {t:g} s is not on a frame of --fps {fps:g} (frame {f:.2f}); "
+                             "check --fps")
         frames.append(int(round(f)))
         us.append(parse_float(row[cols["x"]], w, f"{chosen}.x", decimal_comma))
         vs.append(parse_float(row[cols["y"]], w, f"{chosen}.y", decimal_comma))
         where.append(w)
     if not frames:
         raise InputError(f"{path}: track {chosen!r} has no steps")
-    return PointTrack(path=path, tool="tracker", point=chosen, frame=np.asarray(frames), u=np.asarray(us), v=np.asarray(vs),
+    return PointTrack(path=path, tool="tracker", point=chosen, frame=np.asarray(frames), u=np.asarray(us),
+                      v=np.asarray(vs),
                       confidence=None, where=where, v_up=True, unit=unit)
