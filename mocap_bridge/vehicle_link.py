@@ -133,7 +133,8 @@ class VehicleLink:
     signing_key : 32-byte MAVLink 2 signing key of the vehicle, or None (unsigned).
     """
 
-    def __init__(self, url: str, *, sysid: int = 1, message: str = "odometry", signing_key: bytes | None = None) -> None:
+    def __init__(self, url: str, *, sysid: int = 1, message: str = "odometry",
+                 signing_key: bytes | None = None) -> None:
         if message not in MESSAGES:
             raise InputError(f"--message: {message!r}: choose from {', '.join(MESSAGES)}")
         os.environ.setdefault("MAVLINK20", "1")  # ODOMETRY.quality is a MAVLink 2 extension
@@ -218,7 +219,8 @@ class VehicleLink:
         """Send one HEARTBEAT as an onboard controller (type 18), autopilot INVALID."""
         lib = self._lib
         with self._lock:
-            self._mav.heartbeat_send(lib.MAV_TYPE_ONBOARD_CONTROLLER, lib.MAV_AUTOPILOT_INVALID, 0, 0, lib.MAV_STATE_ACTIVE)
+            self._mav.heartbeat_send(lib.MAV_TYPE_ONBOARD_CONTROLLER, lib.MAV_AUTOPILOT_INVALID, 0, 0,
+                                     lib.MAV_STATE_ACTIVE)
 
     def close(self) -> None:
         """Close the link (idempotent)."""
