@@ -86,7 +86,7 @@ def main(argv: list[str]) -> None:
             attacker.sendto(frame, ("127.0.0.1", p.gcs_local))
         other_port = _count(attacker, amav, 1.0)
         intruders = [_sock() for _ in range(10)]
-        for k, s in enumerate(intruders):
+        for s in intruders:
             for j in range(10):
                 payload = b"\x01\x02\x03\x04"
                 hdr = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, j, 250, 1, 60123 & 0xFFFF, 60123 >> 16)

@@ -42,9 +42,10 @@ def main(argv: list[str]) -> None:
     wild = rng.uniform(-2.0, 2.0, (n, 3))
     print(f"{'path (5000 setpoints)':<28}{'apply_path ms':>14}{'per-row apply ms':>18}{'ratio':>8}")
     for name, pos in (("infant-like, 1 mm noise", smooth), ("random jumps in and out", wild)):
-        path_s = _timed(lambda: Guard(DEFAULT_PROFILE).apply_path(t, pos, pos, pos))
+        # pos bound per iteration: each closure is timed within its own iteration (B023)
+        path_s = _timed(lambda pos=pos: Guard(DEFAULT_PROFILE).apply_path(t, pos, pos, pos))
 
-        def per_row() -> None:
+        def per_row(pos: np.ndarray = pos) -> None:
             g = Guard(DEFAULT_PROFILE)
             for k in range(n):
                 g.apply(t[k], pos[k], pos[k], pos[k])

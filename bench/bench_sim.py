@@ -47,8 +47,7 @@ def _track() -> tuple[np.ndarray, np.ndarray]:
 
 
 def _ours(controller: str, t: np.ndarray, pos: np.ndarray, repeats: int) -> tuple[float, float, int]:
-    from firmware_model.crazyflie.simulator import _SETTLED
-    from firmware_model.crazyflie.simulator import simulate_track
+    from firmware_model.crazyflie.simulator import _SETTLED, simulate_track
 
     simulate_track(None, controller, t[:5], pos[:5], settle_s=0.01)  # compile / load from cache
     best = float("inf")

@@ -62,7 +62,7 @@ def main(argv: list[str]) -> None:
     print("\nspeed error on 1.5 Hz, 6 cm sine kicks digitized at 1.2 mm/px + 0.4 px clicking error (m/s):")
     print(f"  {'method':24s} {'max':>7s} {'rms':>7s} {'held max':>9s}")
     errs = {}
-    for seed in range(5):
+    for _seed in range(5):
         qx = np.rint(x_true / px + 0.4 * rng.standard_normal(t.size)) * px
         held = np.rint(0.03 / px + 0.4 * rng.standard_normal(t.size)) * px
         for name, v, vh in (

@@ -95,7 +95,7 @@ class Running:
         except subprocess.TimeoutExpired:
             self.proc.send_signal(signal.SIGKILL)
             self.proc.wait()
-            raise AssertionError(f"hil fly did not exit within {timeout_s} s; stderr:\n{''.join(self.lines)}")
+            raise AssertionError(f"hil fly did not exit within {timeout_s} s; stderr:\n{''.join(self.lines)}") from None
         self._t.join(2.0)
         self._t2.join(2.0)
         return code, "".join(self._out), "".join(self.lines)

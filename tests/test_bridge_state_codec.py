@@ -27,7 +27,7 @@ def _body(name):
 def _estimates(n, rng):
     statuses = list(TrackStatus)
     for k in range(n):
-        def num():
+        def num(k=k):  # k bound: each call belongs to this iteration's estimate
             return rng.choice(_ODD_FLOATS) if k % 3 == 0 else rng.uniform(-10, 10) * 10 ** rng.randint(-12, 6)
 
         cov = tuple(tuple(num() for _ in range(3)) for _ in range(3))

@@ -27,7 +27,7 @@ def _tune(tmp_path, name, *extra):
 def test_a_seeded_study_is_reproducible_and_its_gains_fly_what_the_report_says(tmp_path, capsys):
     a = _tune(tmp_path, "a", "--seed", "3")
     b = _tune(tmp_path, "b", "--seed", "3")
-    c = _tune(tmp_path, "c", "--seed", "4")
+    _tune(tmp_path, "c", "--seed", "4")
     printed = capsys.readouterr().out
     assert "whole trials: mean MSE" in printed
     assert a.read_text() == b.read_text()
