@@ -252,7 +252,7 @@ class Guard:
         for name, values in fields:
             if values is None:
                 continue
-            for axis, v in zip("xyz", values, strict=True):
+            for axis, v in zip("xyz", values, strict=False):  # yaw has one value
                 if not math.isfinite(v):
                     label = name if name == "yaw" else f"{name}.{axis}"
                     raise SafetyRefusal(f"setpoint {index} (t={t:.6f} s): {label} is {v}: refused (non-finite)")
@@ -326,7 +326,7 @@ class Guard:
                 )
 
         tl = t.tolist()
-        pl = arrays["pos"].tolist()
+        pl = pos.tolist()
         vl = arrays["vel"].tolist() if arrays["vel"] is not None else None
         al = arrays["acc"].tolist() if arrays["acc"] is not None else None
         out_p, out_v, out_a = [], [], []
