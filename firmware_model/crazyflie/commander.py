@@ -17,7 +17,7 @@ still flies.
 
 from __future__ import annotations
 
-from numba import njit
+from firmware_model.crazyflie.compiled import cached_kernel
 
 SP_X, SP_Y, SP_Z, SP_VX, SP_VY, SP_VZ, SP_AX, SP_AY, SP_AZ, SP_YAW, SP_STAMP, SP_MODE = range(12)
 SP_SIZE = 12
@@ -34,7 +34,7 @@ WDT_SHUTDOWN_S = 2.0  # COMMANDER_WDT_TIMEOUT_SHUTDOWN, supervisor.c
 K_TICK, K_ARMED, K_HAVE_SP, K_USE_EXT, K_EREAD, K_EHEAD, K_EUNREAD, K_VBAT, K_SIZE = 0, 1, 2, 3, 4, 5, 6, 7, 8
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def effective_setpoint(t, sp, k, spe):
     """Fill ``spe`` with the setpoint the controller sees at time ``t`` (s); may disarm via ``k``."""
     for i in range(SP_SIZE):

@@ -23,8 +23,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
+from firmware_model.crazyflie.compiled import cached_kernel
 from firmware_model.crazyflie.params import (
     P_ALPHA_DOWN,
     P_ALPHA_DT,
@@ -56,14 +55,14 @@ X_SIZE = 18
 _SQRT1_2 = 0.7071067811865476
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def rotor_thrust(x, p, i):
     """Return the thrust of rotor i (0..3) in N: k_f w_i^2 (paper eq. 1)."""
     w = x[X_R1 + i]
     return p[P_KF] * w * w
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def _level_on_floor(x, p):
     # On the floor the legs hold the vehicle level: keep its yaw, drop roll/pitch and all motion.
     qw, qz = x[X_QW], x[X_QZ]
@@ -80,7 +79,7 @@ def _level_on_floor(x, p):
     x[X_LANDED] = 1.0
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def dynamics_step(x, p, f_cmd, dt):
     """Advance the state ``x`` in place by ``dt`` s under per-motor thrust commands ``f_cmd`` (4, N)."""
     kf = p[P_KF]

@@ -31,9 +31,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from firmware_model.crazyflie.commander import K_EHEAD, K_EREAD, K_EUNREAD, K_USE_EXT
+from firmware_model.crazyflie.compiled import cached_kernel
 from firmware_model.crazyflie.dynamics import X_PX, X_QW, X_VX, X_WX
 from trajectories.errors import InputError
 
@@ -112,13 +112,13 @@ class EstimateModel:
         return np.zeros((depth, 7))
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def seed_noise(seed):
     """Seed the compiled kernel's noise generator (numba keeps its own, per process)."""
     np.random.seed(seed)
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def estimate_init(x, est):
     """Fill ``est`` with the true state (a converged estimator)."""
     for i in range(3):
@@ -129,7 +129,7 @@ def estimate_init(x, est):
         est[E_QW + i] = x[X_QW + i]
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def estimate_update(tick, t, x, em, ebuf, k, ext, est):
     """Update ``est`` at physics tick ``tick`` (time ``t``, s) from the true state ``x``."""
     for i in range(4):

@@ -20,12 +20,13 @@ _STAMP = "kickflight-jit-sources.sha256"
 
 
 def _sources_hash() -> str:
-    # Only the compiled modules (and what they bake in as constants) matter: the files that use njit,
-    # plus params.py whose index constants they read. Edits elsewhere (vehicle.py, ...) keep the cache.
+    # Only the compiled modules (and what they bake in as constants) matter: the files that use njit or the
+    # compiled.py decorators, plus params.py whose index constants they read. Edits elsewhere (vehicle.py, ...)
+    # keep the cache.
     h = hashlib.sha256()
     for path in sorted(_PKG.rglob("*.py")):
         data = path.read_bytes()
-        if b"njit" in data or path.name == "params.py":
+        if b"njit" in data or b"kernel" in data or path.name == "params.py":
             h.update(str(path.relative_to(_PKG)).encode())
             h.update(data)
     return h.hexdigest()

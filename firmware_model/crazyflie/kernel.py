@@ -31,7 +31,6 @@ is the same instructions either way: the results are bit for bit the same.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from firmware_model.crazyflie.commander import (
     K_ARMED,
@@ -47,6 +46,7 @@ from firmware_model.crazyflie.commander import (
     SP_YAW,
     effective_setpoint,
 )
+from firmware_model.crazyflie.compiled import cached_kernel, kernel
 from firmware_model.crazyflie.dynamics import X_PX, X_QX, X_QY, dynamics_step
 from firmware_model.crazyflie.estimate import estimate_update
 from firmware_model.crazyflie.mixer import PWM_MEMO_VALID, motor_chain
@@ -58,7 +58,7 @@ from firmware_model.crazyflie.params import BATTERY_FILTER, P_VBAT, PWM_MAX
 ST_SAT_TICKS, ST_LO, ST_HI, ST_MIN_COS_TILT, ST_SIZE = 0, 1, 4, 7, 8
 
 
-@njit(_nrt=False)
+@kernel
 def tick(control, dt, arrays):
     """Advance ``arrays`` by one physics tick of ``dt`` s under controller ``control``."""
     x, p, sp, spe, k, em, ebuf, ext, est, g, s, ctl, pwm, fcmd = arrays
@@ -78,14 +78,14 @@ def tick(control, dt, arrays):
     k[K_TICK] = i + 1
 
 
-@njit(_nrt=False)
+@kernel
 def run_ticks(control, n, dt, arrays):
     """Advance ``arrays`` by ``n`` physics ticks."""
     for _ in range(n):
         tick(control, dt, arrays)
 
 
-@njit(_nrt=False)
+@kernel
 def _track_stats(x, k, fcmd, pwm, stats):
     if k[K_ARMED] != 0.0 and fcmd[0] + fcmd[1] + fcmd[2] + fcmd[3] > 0.0:
         if max(max(pwm[0], pwm[1]), max(pwm[2], pwm[3])) >= PWM_MAX:
@@ -102,7 +102,7 @@ def _track_stats(x, k, fcmd, pwm, stats):
         stats[ST_MIN_COS_TILT] = c
 
 
-@njit(_nrt=False)
+@kernel
 def _apply_row(sp, k, dt, pos, vel, acc, use_ff, j):
     for i in range(3):
         sp[SP_X + i] = pos[j, i]
@@ -113,7 +113,7 @@ def _apply_row(sp, k, dt, pos, vel, acc, use_ff, j):
         k[K_HAVE_SP] = 1.0
 
 
-@njit(_nrt=False)
+@kernel
 def run_track(control, settle_ticks, ts, pos, vel, acc, use_ff, lat_ticks, dt, arrays, out_pos, stats):
     """Fly a whole track; return the number of ticks simulated.
 
@@ -192,4 +192,4 @@ def bind(module):
     for f, what in ((bound_run_ticks, "run_ticks"), (bound_run_track, "run_track")):
         f.__qualname__ = f"bind.{module.NAME}.{what}"
         f.__doc__ = f"kernel.{what} under controller {module.NAME!r}."
-    return njit(cache=True, _nrt=False)(bound_run_ticks), njit(cache=True, _nrt=False)(bound_run_track)
+    return cached_kernel(bound_run_ticks), cached_kernel(bound_run_track)

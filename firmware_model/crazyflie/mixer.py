@@ -26,8 +26,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from firmware_model.crazyflie.compiled import cached_kernel
 from firmware_model.crazyflie.params import (
     P_ARM,
     P_FMIN,
@@ -59,7 +59,7 @@ MODE_FORCE_TORQUE = 1.0  # controlModeForceTorque
 _SQRT1_2 = 0.7071067811865476
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def saturate_int16(v):
     """Return ``v`` as the firmware stores it in an int16_t: truncated toward zero, clamped to +-32767.
 
@@ -73,7 +73,7 @@ def saturate_int16(v):
     return float(int(v))
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def to_int32(v):
     """Return ``v`` as C stores a float in an int32_t: truncated toward zero (clamped to the int32 range)."""
     if v >= 2147483647.0:
@@ -83,7 +83,7 @@ def to_int32(v):
     return float(int(v))
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def distribute(ctl, p, pwm):
     """Fill ``pwm`` (4, uncapped int32 counts) from the control output ``ctl`` (layout ``CTL_*``)."""
     if ctl[CTL_MODE] == MODE_FORCE_TORQUE:
@@ -110,7 +110,7 @@ def distribute(ctl, p, pwm):
         pwm[3] = to_int32(t + r + q - y)
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def compensate_one(ratio, inv_supply, p):
     """Return motorsCompensateBatteryVoltage (motors.c): the ratio giving ``ratio``'s thrust at 1/``inv_supply`` V.
 
@@ -129,7 +129,7 @@ def compensate_one(ratio, inv_supply, p):
     return PWM_MAX * volts * inv_supply
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def compensate(pwm, supply, p):
     """Battery-compensate the four uncapped counts ``pwm`` in place (stabilizer.c batteryCompensation)."""
     if supply < 2.0:  # a damaged battery: motorsCompensateBatteryVoltage returns 0
@@ -141,7 +141,7 @@ def compensate(pwm, supply, p):
         pwm[i] = to_int32(compensate_one(pwm[i], inv, p))
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def cap(pwm):
     """Return True if ``pwm`` was capped; caps it in place as powerDistributionCap (after compensation).
 
@@ -158,7 +158,7 @@ def cap(pwm):
     return reduction > 0.0
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def motor_chain(ctl, supply, p, pwm, f_cmd):
     """Run the chain (distribute, compensate, cap, 8-bit PWM, motor) from ``ctl`` into ``f_cmd``, memoised.
 
@@ -184,14 +184,14 @@ def motor_chain(ctl, supply, p, pwm, f_cmd):
     pwm[PWM_MEMO_VALID] = 1.0
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def motor_thrust(volts, p):
     """Return one motor's thrust (N) at ``volts`` on its terminals: the VMOTOR2THRUST cubic, floored at 0."""
     f = p[P_V0] + volts * (p[P_V1] + volts * (p[P_V2] + volts * p[P_V3]))
     return f if f > 0.0 else 0.0
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def pwm_to_thrust(pwm, p, f_cmd):
     """Fill ``f_cmd`` (4, N) with the thrust each motor gives at the 8-bit duty of ``pwm`` (4, capped ratios)."""
     shift = 16 - PWM_BITS

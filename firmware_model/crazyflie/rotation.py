@@ -9,10 +9,10 @@ are the body axes in the lab frame, so column 2 (r02, r12, r22) is z_body.
 
 from __future__ import annotations
 
-from numba import njit
+from firmware_model.crazyflie.compiled import cached_kernel
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def quat_to_rotation(qw, qx, qy, qz):
     """Return the body->lab rotation matrix of the unit quaternion (qw, qx, qy, qz) as (r00, r01, ..., r22),
     row-major."""

@@ -452,7 +452,7 @@ def settle(sim: Simulator, start: tuple[float, float, float], min_ticks: int, to
     """
     key = _key(sim, start, min_ticks, tol)
     got = _SETTLED.get(key) if key is not None else None
-    if got is not None:
+    if key is not None and got is not None:
         _SETTLED.move_to_end(key)
         arrays, ticks = got
         for mine, settled in zip(sim._arrays, arrays, strict=True):

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import Iterable, Sequence
 
 from firmware_model.wire.pose import encode_pose
-from firmware_model.wire.zenoh_session import default_endpoints, open_session
+from firmware_model.wire.zenoh_session import Endpoints, default_endpoints, open_session
 from trajectories.errors import InputError
 
 
@@ -103,7 +103,9 @@ class VirtualMocap:
         self._pending: collections.deque[tuple[float, bytes]] = collections.deque()
         self._own_session = session is None
         # without a file: instance N's loopback rendezvous port, no scouting (wire/zenoh_session.py)
-        defaults = default_endpoints("mocap", instance) if zenoh_config is None and instance is not None else {}
+        defaults: Endpoints = {}
+        if zenoh_config is None and instance is not None:
+            defaults = default_endpoints("mocap", instance)
         self._session = open_session(zenoh_config, **defaults) if session is None else session
         self._publisher = self._session.declare_publisher(self.key)
         self.published = 0  # samples put on zenoh

@@ -13,7 +13,7 @@ ControllerType (controller.h): 0 AutoSelect (the pid, as the firmware's default)
 
 from __future__ import annotations
 
-from typing import Any, Callable, Protocol
+from typing import Any, Callable, Protocol, Sequence
 
 from firmware_model.crtp import log as L
 from firmware_model.crtp import param as P
@@ -29,8 +29,12 @@ class CrtpVehicle(Protocol):
     high_level: HighLevelCommander
     en_high_level: int
     log_state: Any  # the latest state the log variables read
-    controller_type: Callable[[], int]
-    set_controller_type: Callable[[float], None]
+
+    def controller_type(self) -> float:
+        """Return the firmware's ControllerType in force."""
+
+    def set_controller_type(self, value: float) -> None:
+        """Switch the controller as a write of ``stabilizer.controller`` does."""
 
     def gain(self, controller: str, gain: str) -> float:
         """Return the emulated ``gain`` of ``controller``."""
@@ -101,23 +105,28 @@ def param_specs(v: CrtpVehicle) -> list[ParamSpec]:
     return specs
 
 
+def _item(values: Callable[[], Sequence[float]], i: int) -> Callable[[], float]:
+    """Return a getter of ``values()[i]``, read at every log tick."""
+    return lambda: values()[i]
+
+
 def log_vars(v: CrtpVehicle) -> list[L.LogVar]:
     """Return every log variable of the emulated firmware, in TOC order."""
     e = v.log_state
-    out = [L.LogVar("stateEstimate", n, L.FLOAT, (lambda i=i: e.est[i]), core=True)
+    out = [L.LogVar("stateEstimate", n, L.FLOAT, _item(lambda: e.est, i), core=True)
            for i, n in enumerate(("x", "y", "z", "vx", "vy", "vz"))]
-    out += [L.LogVar("stateEstimate", n, L.FLOAT, (lambda i=i: e.att[i]), core=True)
+    out += [L.LogVar("stateEstimate", n, L.FLOAT, _item(lambda: e.att, i), core=True)
             for i, n in enumerate(("roll", "pitch", "yaw"))]
-    out += [L.LogVar("stabilizer", n, L.FLOAT, (lambda i=i: e.att[i])) for i, n in enumerate(("roll", "pitch", "yaw"))]
+    out += [L.LogVar("stabilizer", n, L.FLOAT, _item(lambda: e.att, i)) for i, n in enumerate(("roll", "pitch", "yaw"))]
     out += [L.LogVar("stabilizer", "thrust", L.FLOAT, lambda: e.thrust)]
-    out += [L.LogVar("ctrltarget", n, L.FLOAT, (lambda i=i: e.target[i]), core=True) for i, n in enumerate("xyz")]
+    out += [L.LogVar("ctrltarget", n, L.FLOAT, _item(lambda: e.target, i), core=True) for i, n in enumerate("xyz")]
     out += [L.LogVar("pm", "vbat", L.FLOAT, lambda: e.vbat, core=True),
             L.LogVar("pm", "state", L.INT8, lambda: e.pm_state, core=True),
             L.LogVar("supervisor", "info", L.UINT16, lambda: e.info),
             L.LogVar("sys", "canfly", L.UINT8, lambda: (e.info >> 3) & 1, core=True),
             L.LogVar("sys", "isFlying", L.UINT8, lambda: (e.info >> 4) & 1, core=True),
             L.LogVar("sys", "isTumbled", L.UINT8, lambda: (e.info >> 5) & 1, core=True)]
-    out += [L.LogVar("locSrv", n, L.FLOAT, (lambda i=i: e.loc[i]), core=True)
+    out += [L.LogVar("locSrv", n, L.FLOAT, _item(lambda: e.loc, i), core=True)
             for i, n in enumerate(("x", "y", "z", "qx", "qy", "qz", "qw"))]
     return out
 

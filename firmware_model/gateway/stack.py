@@ -57,9 +57,13 @@ def _connect(uri: str, cache_dir: str | None, timeout_s: float):
 
     cflib.crtp.init_drivers()
     cf = Crazyflie(rw_cache=cache_dir)
-    done, failed = threading.Event(), []
+    done, failed = threading.Event(), list[str]()
     cf.fully_connected.add_callback(lambda _uri: done.set())
-    cf.connection_failed.add_callback(lambda _uri, msg: (failed.append(str(msg)), done.set()))
+    def on_failed(_uri: str, msg: object) -> None:
+        failed.append(str(msg))
+        done.set()
+
+    cf.connection_failed.add_callback(on_failed)
     cf.open_link(uri)
     end = time.monotonic() + timeout_s
     while not done.wait(0.05) and time.monotonic() < end:
@@ -248,7 +252,7 @@ class CflibCrazyflie:
         raise InputError(f"parameter {name}: the Crazyflie has no firmware parameter for it")
 
     def parameters(self) -> dict[str, float]:
-        out = {}
+        out: dict[str, float] = {}
         for spec in CONTROLLERS.values():
             for g in spec.gains:
                 try:

@@ -11,6 +11,7 @@ CRTP within the input cycle instead of waiting for the next 5 ms tick.
 from __future__ import annotations
 
 from firmware_model.gateway.stack import CflibCrazyflie
+from firmware_model.px4.commander import OffboardSetpoint
 from firmware_model.px4.vehicle import Vehicle, VehicleConfig
 from firmware_model.wire.px4 import FlightMode
 
@@ -23,7 +24,7 @@ class GatewayVehicle(Vehicle):
     def __init__(self, config: VehicleConfig, stack: CflibCrazyflie) -> None:
         self.cflib = stack
         super().__init__(config, stack)
-        self._last_sp = None
+        self._last_sp: OffboardSetpoint | None = None
         self._was_armed = False
 
     def _notices(self) -> None:

@@ -371,14 +371,15 @@ class Commander:
             pos = sp.pos
         else:
             vel = sp.vel or (0.0, 0.0, 0.0)
-            c = self._carrot or est.pos
-            c = tuple(ci + vi * dt for ci, vi in zip(c, vel, strict=True))
+            cx, cy, cz = self._carrot or est.pos
+            c: Vec3 = (cx + vel[0] * dt, cy + vel[1] * dt, cz + vel[2] * dt)
             lead = math.dist(c, est.pos)
             if lead > VEL_CARROT_MAX_M:  # keep the integrated position on a leash, or it winds up
                 k = VEL_CARROT_MAX_M / lead
-                c = tuple(e + (ci - e) * k for ci, e in zip(c, est.pos, strict=True))
-            self._carrot = c  # type: ignore[assignment]
-            pos = self._carrot  # type: ignore[assignment]
+                ex, ey, ez = est.pos
+                c = (ex + (c[0] - ex) * k, ey + (c[1] - ey) * k, ez + (c[2] - ez) * k)
+            self._carrot = c
+            pos = c
         if landed and not self._airborne_target(pos) and not (sp.vel is not None and sp.vel[2] > 0.05):
             return ground
         return Target(pos=pos, vel=sp.vel, acc=sp.acc, yaw=self._yaw_sp)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import partial
 
 from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
@@ -195,6 +196,6 @@ def build_params(core: VehicleCore) -> ParamTable:
         if name in own:
             raise ValueError(f"flight stack parameter {name!r} collides with the vehicle's own")
         lo, hi, unit, text = meta(name) if meta is not None else (-math.inf, math.inf, "", "")
-        params.append(Param(name, real, value, None, lambda v, n=name: stack.set_param(n, v),
+        params.append(Param(name, real, value, None, partial(stack.set_param, name),
                             min=lo, max=hi, unit=unit, description=text))
     return ParamTable(params)

@@ -174,7 +174,7 @@ class MessageHandler:
         # a refused command asked again with confirmation 0 is a new attempt (the state may have changed);
         # MAVSDK marks retransmissions with confirmation > 0; an accepted one is never done twice
         # a message request is answered every time, as PX4 (MAVSDK's info plugin asks again, waits 0.5 s)
-        if retry and msg.command not in _ANSWERED_EVERY_TIME and (
+        if retry and last is not None and msg.command not in _ANSWERED_EVERY_TIME and (
                 last[2] == MAV_RESULT_ACCEPTED or getattr(msg, "confirmation", 0) > 0):
             result, after = last[2], None
         else:
@@ -299,7 +299,7 @@ class MessageHandler:
         if mask & TYPEMASK_FORCE_SET:
             self.warn("Offboard: force setpoints unsupported, ignored")
             return
-        groups = []
+        groups: list[tuple[float, float, float] | None] = []
         for bits, values in ((TYPEMASK_POS_BITS, (msg.x, msg.y, msg.z)), (TYPEMASK_VEL_BITS, (msg.vx, msg.vy, msg.vz)),
                              (TYPEMASK_ACC_BITS, (msg.afx, msg.afy, msg.afz))):
             ignored = mask & bits

@@ -41,6 +41,9 @@ MAX_PEERS = 8  # addresses fanned out to; more would let a spoofing flood multip
 PEER_TIMEOUT_S = 10.0  # wall s of silence after which a learned peer is forgotten
 _MAX_DATAGRAM = 2048  # bytes; a MAVLink 2 frame is at most 280
 
+# one valid message and its sender (host, port); pymavlink's message classes are untyped (Any)
+Received = tuple[mavlink2.MAVLink_message, tuple[str, int]]
+
 
 @dataclass(frozen=True)
 class LinkFaults:
@@ -166,7 +169,7 @@ class MavlinkLink:
                 yield addr
 
     # --- receiving --------------------------------------------------------------------------
-    def receive(self, max_datagrams: int) -> list[tuple[mavlink2.MAVLink_message, tuple[str, int]]]:
+    def receive(self, max_datagrams: int) -> list[Received]:
         """Return (message, sender address) for the valid messages that arrived and whose latency passed; never
         blocks."""
         for _ in range(max_datagrams):
@@ -184,7 +187,7 @@ class MavlinkLink:
                 self._in.append((self._vt + self.faults.latency_s, data, addr))
             else:
                 self._in.append((self._vt, data, addr))
-        messages: list[tuple[mavlink2.MAVLink_message, tuple[str, int]]] = []
+        messages: list[Received] = []
         pending = self._in
         while pending and pending[0][0] <= self._vt:
             _, data, addr = pending.popleft()

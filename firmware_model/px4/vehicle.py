@@ -29,7 +29,7 @@ import time
 from array import array
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable, TextIO
 
 from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
@@ -39,10 +39,13 @@ from firmware_model.px4.core import CoreConfig, VehicleCore
 from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin
 from firmware_model.px4.geofence import FenceBox
 from firmware_model.px4.handlers import MessageHandler
-from firmware_model.px4.link import LinkFaults, MavlinkLink
+from firmware_model.px4.link import LinkCounters, LinkFaults, MavlinkLink, Received
 from firmware_model.px4.signing import SigningStreams
 from firmware_model.px4.stack import TICK_HZ, FlightStack
 from firmware_model.wire.ports import MAX_INSTANCE, ports
+
+if TYPE_CHECKING:
+    from firmware_model.crazyflie.virtual_mocap import VirtualMocap
 from trajectories.errors import InputError, parse_choice
 
 COMMANDER_TICKS = 5  # commander + telemetry every 5 ms of vehicle time (200 Hz; PX4's commander runs ~100 Hz)
@@ -128,7 +131,7 @@ class Vehicle:
             external_estimate=c.mocap is MocapMode.ZENOH,
             estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed, fence=c.fence, geo=c.geo), stack)
         self.links: list[MavlinkLink] = []
-        self.counters: dict[str, object] = {}  # link name -> LinkCounters, filled by close()
+        self.counters: dict[str, LinkCounters] = {}  # link name -> its counters, filled by close()
         pt = ports(c.instance)
         streams = SigningStreams()  # one replay record for the vehicle: a frame replayed to the other port is stale
         try:
@@ -144,8 +147,8 @@ class Vehicle:
         self.schedules = [telemetry.StreamSchedule(telemetry.API_INTERVALS),
                           telemetry.StreamSchedule(telemetry.GCS_INTERVALS)]
         self.handler = MessageHandler(self.core, self)
-        self._pending = [deque() for _ in self.links]  # per link: messages read, not yet handled
-        self._mocap = None
+        self._pending: list[deque[Received]] = [deque() for _ in self.links]  # per link: read, not yet handled
+        self._mocap: VirtualMocap | None = None
         if c.mocap is MocapMode.ZENOH and stack is None:
             from firmware_model.crazyflie.virtual_mocap import (
                 VirtualMocap,  # zenoh loads a native library: only when asked
@@ -154,7 +157,7 @@ class Vehicle:
             dropouts = [(c.estimate_dropout[0], sum(c.estimate_dropout))] if c.estimate_dropout else []
             self._mocap = VirtualMocap(f"cf{c.sysid}", c.zenoh_config, dropouts=dropouts, seed=c.seed,
                                        instance=c.instance)
-        self._truth = None
+        self._truth: TextIO | None = None
         if c.truth_log:
             self._open_truth(c.truth_log)
         self._late = array("d")
@@ -173,18 +176,19 @@ class Vehicle:
     # --- truth log --------------------------------------------------------------------------
     def _open_truth(self, path: str) -> None:
         try:
-            self._truth = open(path, "w", buffering=1 << 16)
+            self._truth = truth = open(path, "w", buffering=1 << 16)
         except OSError as exc:
             raise InputError(f"--truth-log: {path}: {exc.strerror or exc}") from None
-        self._truth.write("# kickflight-truth v1\n# frame: lab z-up (m, m/s, quaternion w,x,y,z body->lab)\n")
-        self._truth.write("t,x,y,z,vx,vy,vz,qw,qx,qy,qz,armed,mode\n")
-        self._truth.flush()
+        truth.write("# kickflight-truth v1\n# frame: lab z-up (m, m/s, quaternion w,x,y,z body->lab)\n")
+        truth.write("t,x,y,z,vx,vy,vz,qw,qx,qy,qz,armed,mode\n")
+        truth.flush()
         self._truth_flushed = time.monotonic()
 
     def _log_truth(self) -> None:
         st = self.core.stack.truth()
         p, v, q = st.pos, st.vel, st.quat
         cmd = self.core.commander
+        assert self._truth is not None  # called only with --truth-log
         self._truth.write(f"{self.t:.4f},{p[0]:.5f},{p[1]:.5f},{p[2]:.5f},{v[0]:.4f},{v[1]:.4f},{v[2]:.4f},"
                           f"{q[0]:.5f},{q[1]:.5f},{q[2]:.5f},{q[3]:.5f},{int(cmd.armed)},{cmd.mode.name}\n")
 
@@ -195,7 +199,7 @@ class Vehicle:
         t = core.t
         self.handler.tick(t)
         snap = None
-        for link, sched in zip(self.links, self.schedules, strict=True):
+        for link, sched in zip(self.links, self.schedules, strict=False):  # close() empties links
             due = sched.due(t)
             if due:
                 if snap is None:
@@ -317,7 +321,7 @@ class Vehicle:
         estimates, setpoints, heartbeats) is not kept waiting: a late estimate is worse than none.
         """
         budget_end = now + INPUT_BUDGET_S
-        for link, pending in zip(self.links, self._pending, strict=True):
+        for link, pending in zip(self.links, self._pending, strict=False):  # close() empties links
             if len(pending) < MAX_DATAGRAMS:
                 refused = link.counters.bad_signatures
                 pending.extend(link.receive(MAX_DATAGRAMS))
@@ -351,11 +355,12 @@ class Vehicle:
         for link in self.links:
             link.close()
         self.links = []
-        if getattr(self, "_mocap", None) is not None:
-            self._mocap.close()
+        mocap, truth = getattr(self, "_mocap", None), getattr(self, "_truth", None)
+        if mocap is not None:
+            mocap.close()
             self._mocap = None
-        if getattr(self, "_truth", None) is not None:
-            self._truth.close()
+        if truth is not None:
+            truth.close()
             self._truth = None
 
 

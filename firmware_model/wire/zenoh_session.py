@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Sequence, TypedDict
 
 from trajectories.errors import InputError
 from trajectories.files import read_input_file
@@ -108,7 +108,14 @@ def make_config(
     return config
 
 
-def default_endpoints(role: str, instance: int) -> dict[str, list[str]]:
+class Endpoints(TypedDict, total=False):
+    """``open_session`` keywords: the zenoh endpoints to listen on and to connect to."""
+
+    listen: list[str]
+    connect: list[str]
+
+
+def default_endpoints(role: str, instance: int) -> Endpoints:
     """Return ``listen``/``connect`` loopback endpoints of ``role`` for instance N (used without a config file)."""
     mocap = f"tcp/127.0.0.1:{RENDEZVOUS_BASE + instance}"
     bridge = f"tcp/127.0.0.1:{RENDEZVOUS_BASE + 40 + instance}"

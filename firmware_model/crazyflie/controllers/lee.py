@@ -17,10 +17,9 @@ from __future__ import annotations
 import math
 import sys
 
-from numba import njit
-
 from firmware_model.crazyflie import kernel
 from firmware_model.crazyflie.commander import MODE_LEVEL, MODE_STOP, SP_AX, SP_MODE, SP_VX, SP_X, SP_YAW
+from firmware_model.crazyflie.compiled import cached_kernel
 from firmware_model.crazyflie.estimate import E_PX, E_QW, E_QX, E_QY, E_QZ, E_VX, E_WX, E_WY, E_WZ
 from firmware_model.crazyflie.gains import Gain
 from firmware_model.crazyflie.mixer import CTL_MODE, CTL_THRUST_SI, CTL_TX, CTL_TY, CTL_TZ, MODE_FORCE_TORQUE
@@ -59,19 +58,19 @@ DT = 0.002  # s, ATTITUDE_RATE 500 Hz
 GRAVITY = 9.81  # m/s^2, GRAVITY_MAGNITUDE
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def reset(g, s, est):
     """Zero the position and attitude integrators (controllerLeeReset)."""
     for i in range(STATE_SIZE):
         s[i] = 0.0
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def _clamp(v, lim):
     return min(max(v, -lim), lim)
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def control(tick, sp, est, g, s, ctl):
     """Run controller_lee at physics tick ``tick`` (acts every 2nd tick, 500 Hz); write ``ctl``."""
     ctl[CTL_MODE] = MODE_FORCE_TORQUE

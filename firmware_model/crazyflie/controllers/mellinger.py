@@ -20,10 +20,9 @@ from __future__ import annotations
 import math
 import sys
 
-from numba import njit
-
 from firmware_model.crazyflie import kernel
 from firmware_model.crazyflie.commander import MODE_LEVEL, MODE_STOP, SP_AX, SP_MODE, SP_VX, SP_X, SP_YAW
+from firmware_model.crazyflie.compiled import cached_kernel
 from firmware_model.crazyflie.estimate import E_PX, E_QW, E_QX, E_QY, E_QZ, E_VX, E_WX, E_WY, E_WZ
 from firmware_model.crazyflie.gains import Gain
 from firmware_model.crazyflie.mixer import CTL_MODE, CTL_PITCH, CTL_ROLL, CTL_THRUST, CTL_YAW, MODE_LEGACY
@@ -63,26 +62,26 @@ DT = 0.002  # s, ATTITUDE_RATE 500 Hz
 GRAVITY = 9.81  # m/s^2, GRAVITY_MAGNITUDE
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def reset(g, s, est):
     """controllerMellingerInit: zero the integrators and the rate memory (prev_omega starts at 0, as g_self)."""
     for i in range(STATE_SIZE):
         s[i] = 0.0
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def _reset_integrators(s):
     # controllerMellingerReset: the integrators only; prev_omega_* keeps its value.
     for i in (S_IX, S_IY, S_IZ, S_IMX, S_IMY, S_IMZ):
         s[i] = 0.0
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def _clamp(v, lo, hi):
     return min(max(v, lo), hi)
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def _target_force(sp, est, g, s, mode):
     # F_des (N) and the desired yaw (rad); updates the position integrators.
     ex = sp[SP_X] - est[E_PX]
@@ -108,7 +107,7 @@ def _target_force(sp, est, g, s, mode):
     return fx, fy, fz, sp[SP_YAW]
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def control(tick, sp, est, g, s, ctl):
     """Run controller_mellinger at physics tick ``tick`` (acts every 2nd tick, 500 Hz); write ``ctl``."""
     ctl[CTL_MODE] = MODE_LEGACY

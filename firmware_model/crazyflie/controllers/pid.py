@@ -20,10 +20,9 @@ from __future__ import annotations
 import math
 import sys
 
-from numba import njit
-
 from firmware_model.crazyflie import kernel
 from firmware_model.crazyflie.commander import MODE_LEVEL, MODE_STOP, SP_MODE, SP_X, SP_Y, SP_YAW, SP_Z
+from firmware_model.crazyflie.compiled import cached_kernel
 from firmware_model.crazyflie.estimate import (
     E_PX,
     E_PY,
@@ -101,7 +100,7 @@ THRUST_SCALE = 1000.0  # thrustScale
 VZ_OUTPUT_LIMIT = (65535 // 2) / THRUST_SCALE  # UINT16_MAX / 2 / thrustScale (integer division first, as C)
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def _filter_init(s, o, fs, fc, enable):
     # filter.c lpf2pSetCutoffFreq: 2-pole Butterworth, bilinear transform.
     s[o + 2] = 0.0
@@ -118,7 +117,7 @@ def _filter_init(s, o, fs, fc, enable):
     s[o + 8] = (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def _pid(g, go, s, o, desired, measured, dt, olimit, is_yaw):
     # pid.c pidUpdate (kff = 0 in every default, so the feedforward term is omitted).
     err = desired - measured
@@ -156,7 +155,7 @@ def _pid(g, go, s, o, desired, measured, dt, olimit, is_yaw):
     return out
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def _euler_deg(est):
     # math3d.h quat2rpy, then the legacy pitch sign (kalman_core.c).
     w, x, y, z = est[E_QW], est[E_QX], est[E_QY], est[E_QZ]
@@ -167,7 +166,7 @@ def _euler_deg(est):
     return math.degrees(roll), -math.degrees(pitch), math.degrees(yaw)
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def _cap_angle(a):
     while a > 180.0:
         a -= 360.0
@@ -176,7 +175,7 @@ def _cap_angle(a):
     return a
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def _reinit(g, s, est):
     # controllerPidReinitialize: positionControllerResetAllPID/filters, attitudeControllerResetAllPID.
     roll, pitch, yaw = _euler_deg(est)
@@ -194,7 +193,7 @@ def _reinit(g, s, est):
     s[S_ATT_P] = pitch
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def reset(g, s, est):
     """Reset the controller state ``s`` to a fresh start at estimate ``est``."""
     for i in range(STATE_SIZE):
@@ -204,7 +203,7 @@ def reset(g, s, est):
     s[S_PREV_MODE] = -1.0
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def control(tick, sp, est, g, s, ctl):
     """Run controller_pid at physics tick ``tick``: read setpoint ``sp`` and estimate ``est``, write ``ctl``."""
     ctl[CTL_MODE] = MODE_LEGACY
