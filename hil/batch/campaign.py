@@ -400,9 +400,9 @@ def _table(outcomes: Sequence[RunResult], metric: str, scale: float, title: str)
         for c in controllers:
             vals = []
             for t in trials:
-                o = cell.get((t, c))
-                v = None if o is None or o.error is not None else o.row.get(f"{metric}_{axis}")
-                if o is not None and o.error is not None:
+                got = cell.get((t, c))
+                v = None if got is None or got.error is not None else got.row.get(f"{metric}_{axis}")
+                if got is not None and got.error is not None:
                     vals.append("failed")
                 else:
                     vals.append("n/a" if v is None else f"{v * scale:.3f}")

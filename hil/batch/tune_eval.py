@@ -106,10 +106,13 @@ def _cut(trial: _Trial, window_s: float | None) -> _Trial:
         return trial
     n = max(2, int(np.searchsorted(trial.t, trial.t[0] + window_s, side="right")))
 
-    def part(a: np.ndarray | None) -> np.ndarray | None:
-        return None if a is None else np.ascontiguousarray(a[:n])
+    def part(a: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(a[:n])
 
-    return _Trial(trial.id, part(trial.t), part(trial.pos), part(trial.vel), part(trial.acc), part(trial.ref))
+    def maybe(a: np.ndarray | None) -> np.ndarray | None:
+        return None if a is None else part(a)
+
+    return _Trial(trial.id, part(trial.t), part(trial.pos), maybe(trial.vel), maybe(trial.acc), part(trial.ref))
 
 
 def prepare(ts: TrialSet) -> _Prepared:

@@ -29,7 +29,7 @@ def _triple(text: str) -> tuple[float, float, float]:
         raise argparse.ArgumentTypeError(f"need X,Y,Z in metres, got {text!r}") from None
     if len(parts) != 3:
         raise argparse.ArgumentTypeError(f"need X,Y,Z in metres, got {text!r}")
-    return parts  # type: ignore[return-value]
+    return parts
 
 
 def register(sub) -> None:
@@ -81,7 +81,7 @@ def run(args) -> int:
     """Run the bridge until SIGINT/SIGTERM; return 0."""
     from firmware_model.px4.signing import load_signing_key
     from firmware_model.wire.ports import MAX_INSTANCE, ports
-    from firmware_model.wire.zenoh_session import default_endpoints, open_session
+    from firmware_model.wire.zenoh_session import Endpoints, default_endpoints, open_session
     from mocap_bridge.bridge import Bridge, Route
     from mocap_bridge.sources import MotionCaptureSource, mock_spec
     from mocap_bridge.track import FilterConfig
@@ -108,7 +108,8 @@ def run(args) -> int:
                   vehicle_name=args.vehicle_name or "")
 
     # without a file: loopback rendezvous ports of instance N, no scouting (wire/zenoh_session.py)
-    session = open_session(args.zenoh_config, **({} if args.zenoh_config else default_endpoints("bridge", n)))
+    defaults: Endpoints = {} if args.zenoh_config else default_endpoints("bridge", n)
+    session = open_session(args.zenoh_config, **defaults)
     bridge = source = None
     ready = False
     stop = threading.Event()

@@ -8,6 +8,11 @@ malformed trajectory or profile.
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from safety.envelope import VehicleEnvelope
+    from safety.profile import LabProfile
 
 ORDER = 20
 
@@ -32,7 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def vehicle_envelope(profile) -> "VehicleEnvelope":  # noqa: F821 (imported lazily)
+def vehicle_envelope(profile: LabProfile) -> VehicleEnvelope:
     """Return the `VehicleEnvelope` of the profile's vehicle: Crazyflie 2.x with the ``[vehicle]`` overrides."""
     from firmware_model.crazyflie.params import crazyflie2
     from safety.envelope import VehicleEnvelope

@@ -6,9 +6,14 @@ import argparse
 import math
 import signal
 import sys
+from typing import TYPE_CHECKING
 
 from firmware_model.options import Controller, MocapMode
-from trajectories.errors import values
+from trajectories.errors import InputError, values
+
+if TYPE_CHECKING:
+    from firmware_model.px4.vehicle import Vehicle
+    from hil.inputs.gains import GainsFile
 
 ORDER = 50
 
@@ -110,6 +115,17 @@ def _run_crtp(args: argparse.Namespace, params) -> int:
     return 0
 
 
+def _set_gains(vehicle: Vehicle, gains: GainsFile) -> None:
+    """Set the gains file's tables in ``vehicle``'s parameter table (what PARAM_VALUE reports); InputError if
+    one is refused."""
+    for controller in gains.tables:
+        for name, value in gains.model_gains(controller).items():
+            why = vehicle.core.params.set(name, value)
+            if why is not None:
+                vehicle.close()
+                raise InputError(f"{gains.source}: [{controller}]: {name} = {value!r} refused: {why}")
+
+
 def run(args: argparse.Namespace) -> int:
     """Run `hil emulate`; return the exit code."""
     from firmware_model.crazyflie.estimate import EstimateModel
@@ -147,12 +163,8 @@ def run(args: argparse.Namespace) -> int:
 
     gains = load_gains(args.gains)
     vehicle = Vehicle(config)
-    for controller in (gains.tables if gains else {}):
-        for name, value in gains.model_gains(controller).items():
-            why = vehicle.core.params.set(name, value)  # the parameter table: what PARAM_VALUE reports
-            if why is not None:
-                vehicle.close()
-                raise InputError(f"{gains.source}: [{controller}]: {name} = {value!r} refused: {why}")
+    if gains is not None:
+        _set_gains(vehicle, gains)
     try:
         print(vehicle.announce(), flush=True)
         timing = vehicle.run(lambda: bool(stopping))

@@ -84,7 +84,8 @@ def _list(args: argparse.Namespace) -> int:
         sys.stdout.write("\n")
         return 0
     rows = [["id", "duration_s", "fps", "samples", "source", "character"]]
-    rows += [[it["id"], f"{it['duration_s']:.2f}", f"{it['fps']:g}", str(it["samples"]), it["source"], it["character"]]
+    rows += [[str(it["id"]), f"{it['duration_s']:.2f}", f"{it['fps']:g}", str(it["samples"]), str(it["source"]),
+              str(it["character"])]
              for it in items]
     print(_table(rows, right={1, 2, 3}))
     print(f"{len(items)} synthetic trials: the paper's ids and durations, generated (see trajectories/data/README.md); "

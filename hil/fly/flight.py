@@ -75,7 +75,7 @@ class FlyOptions:
     def url(self) -> str:
         """The pymavlink URL the host listens on or connects to."""
         t = self.target
-        return t.url if t.kind is VehicleKind.MAVLINK else ports(self.instance).host_url
+        return t.url if t.kind is VehicleKind.MAVLINK and t.url else ports(self.instance).host_url
 
 
 def validate(opts: FlyOptions) -> None:

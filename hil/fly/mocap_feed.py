@@ -57,7 +57,7 @@ class MocapFeed:
 
     def __init__(self, zenoh_config: str | None, instance: int, telemetry: Any = None,
                  vehicle_name: str | None = None) -> None:
-        from firmware_model.wire.zenoh_session import default_endpoints, open_session
+        from firmware_model.wire.zenoh_session import Endpoints, default_endpoints, open_session
 
         self.key = f"kickflight/{vehicle_name or f'cf{1 + instance}'}/state"
         self.telemetry = telemetry
@@ -67,7 +67,8 @@ class MocapFeed:
         self._lock = threading.Lock()
         self.received = 0
         self.unusable = 0
-        self._session = open_session(zenoh_config, **({} if zenoh_config else default_endpoints("host", instance)))
+        defaults: Endpoints = {} if zenoh_config else default_endpoints("host", instance)
+        self._session = open_session(zenoh_config, **defaults)
         try:
             self._sub = self._session.declare_subscriber(self.key, self._on_sample)
         except Exception as exc:  # zenoh.ZError: a bad key or a closed session
@@ -95,9 +96,9 @@ class MocapFeed:
             self.unusable += 1
             return  # a lost track is no measurement: the monitor's mocap timeout sees the gap
         with self._lock:
-            self._latest = (wall, pos, vel)  # type: ignore[assignment]
+            self._latest = (wall, pos, vel)
         if self.listener is not None:
-            self.listener(wall, pos)  # type: ignore[arg-type]
+            self.listener(wall, pos)
 
     @property
     def session(self) -> Any:

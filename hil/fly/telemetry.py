@@ -14,7 +14,7 @@ from __future__ import annotations
 import threading
 import time
 from pathlib import Path
-from typing import Sequence
+from typing import Sequence, TextIO
 
 from hil.vehicle.interface import VehicleStatus
 
@@ -33,9 +33,10 @@ class TelemetryWriter:
     def __init__(self, path: str | Path, t0_monotonic: float) -> None:
         self.path = Path(path)
         self.t0 = t0_monotonic
-        self._fh = open(self.path, "w", encoding="utf-8", newline="")
-        self._fh.write(",".join(COLUMNS) + "\n")
-        self._fh.flush()
+        fh = open(self.path, "w", encoding="utf-8", newline="")
+        fh.write(",".join(COLUMNS) + "\n")
+        fh.flush()
+        self._fh: TextIO | None = fh
         self._lock = threading.Lock()
         self._flushed = time.monotonic()
         self.rows = 0

@@ -295,7 +295,7 @@ def read_flight_csv(path: str | os.PathLike) -> Flight:
     lines = text.splitlines()
     if not lines or lines[0].strip() != ",".join(FLIGHT_COLUMNS):
         raise InputError(f"{path} line 1: expected the header {','.join(FLIGHT_COLUMNS)}")
-    rows = []
+    rows: list[list[float]] = []
     for no, line in enumerate(lines[1:], start=2):
         if not line.strip():
             continue

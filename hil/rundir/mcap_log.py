@@ -20,7 +20,7 @@ import json
 import threading
 import time
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, BinaryIO, Mapping, Sequence
 
 _VEC3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
 _VEC3_OR_NULL = {"anyOf": [_VEC3, {"type": "null"}]}
@@ -95,8 +95,9 @@ class McapLog:
         from mcap.writer import Writer
 
         self.path = Path(path)
-        self._fh = open(self.path, "wb")
-        self._writer = Writer(self._fh, chunk_size=CHUNK_BYTES, compression=_compression())
+        fh = open(self.path, "wb")
+        self._fh: BinaryIO | None = fh
+        self._writer = Writer(fh, chunk_size=CHUNK_BYTES, compression=_compression())
         self._writer.start(profile=PROFILE, library="kickflight")
         if metadata:
             self._writer.add_metadata("kickflight", {k: str(v) for k, v in metadata.items()})

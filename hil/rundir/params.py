@@ -53,7 +53,8 @@ def emulator_defaults(controller: str, sysid: int) -> dict[str, float]:
     from firmware_model.px4.core import CoreConfig, VehicleCore
 
     table = VehicleCore(CoreConfig(sysid=sysid, controller=controller)).params
-    return {table.by_index(i).name: float(table.by_index(i).value) for i in range(len(table))}
+    params = [table.by_index(i) for i in range(len(table))]
+    return {p.name: float(p.value) for p in params if p is not None}
 
 
 def simulate_record(vehicle_params: Any, controller: str, gains: Mapping[str, float] | None = None) -> dict[str, Any]:

@@ -236,7 +236,7 @@ def plot_alignment(flight: Flight, labels: PlotLabels, path: Path) -> None:
              np.column_stack([t[pairs[:, 1]], bottom[pairs[:, 1]]])],
             axis=1,
         )
-        ax.add_collection(LineCollection(segs, colors="tab:orange", linewidths=0.5, alpha=0.55))
+        ax.add_collection(LineCollection(list(segs), colors="tab:orange", linewidths=0.5, alpha=0.55))
         ax.plot(t, top, color=_REF_COLOR, lw=1.1)
         ax.plot(t, bottom, color=_RESP_COLOR, lw=1.1)
         _mark_end(ax, flight, labels)

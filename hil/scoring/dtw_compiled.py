@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit, uint64
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # numba's stubs omit its private _nrt
 def _diagonal(d0, d1, d2, a, br, lo, count, j0):
     # Cells (i, k - i) for i = lo .. lo + count - 1 into d0[i + 1]; d1, d2: diagonals k - 1, k - 2 (same layout);
     # br is b reversed, so b[k - i] = br[j0 + i - lo]. Unsigned indices: numba then adds no negative-index

@@ -183,10 +183,12 @@ class Session:
 
     def _check(self, *, flying: bool = True) -> None:
         """Raise Stop when something requires ending the flight (interrupt, vehicle gone, monitor, mode)."""
-        if self.outcome.armed and not self.client.status().armed:
+        armed_wall = self.outcome.armed_wall  # None: never armed
+        if armed_wall is not None and not self.client.status().armed:
             # PX4's auto-disarm (COM_DISARM_PRFLT, COM_DISARM_LAND) or another ground station: say what it said
-            said = self.client.statustexts_since(self.outcome.armed_wall)
-            raise Stop("the vehicle disarmed on its own" + (f" (vehicle says: {said[-1]!r})" if said else ""), "none")
+            texts = self.client.statustexts_since(armed_wall)
+            raise Stop("the vehicle disarmed on its own" + (f" (vehicle says: {texts[-1]!r})" if texts else ""),
+                       "none")
         if self.interrupts.count:
             raise Stop(f"interrupted by {self.interrupts.signals[0]}", "land" if flying else "none")
         dead = self.vehicle_alive()
@@ -203,6 +205,7 @@ class Session:
                 raise Stop(f"failsafe ({trig.kind}) at vehicle time {trig.t:.2f} s: {trig.cause} -> {trig.action}",
                             trig.action, trig)
         if self.offboard:
+            assert self.dialect is not None  # set on connect, before offboard
             took_over = self.dialect.failsafe(self.client.status(), FlightMode.OFFBOARD)
             if took_over is not None:
                 texts = self.client.statustexts_since(self._offboard_wall)
@@ -333,6 +336,7 @@ class Session:
     def _go_offboard(self) -> None:
         self._phase("offboard")
         start = self.plan.start
+        assert self.dialect is not None  # set on connect
         prestream = self.to.prestream_s if self.to.prestream_s is not None else self.dialect.prestream_s
         t_end = self.clock.now() + prestream
         while self.clock.now() < t_end:
@@ -354,6 +358,7 @@ class Session:
             self._check()
         self.offboard = True
         self._offboard_wall = time.monotonic()
+        assert self.monitor is not None  # set before take-off
         self.monitor.watch_estimate = True
 
     def _measured(self, now: float) -> Vec3 | None:
@@ -381,14 +386,15 @@ class Session:
         plan = self.plan
         out = self.outcome
         t0 = max(self.clock.now(), self._last_guard_t) + self._period
-        ff = plan.feedforward
+        vel, acc = (plan.vel, plan.acc) if plan.feedforward else (None, None)
         for k in range(plan.n):
             tk = t0 + float(plan.t[k] - plan.t[0])
-            sp = self.guard.apply(tk, plan.pos[k], plan.vel[k] if ff else None, plan.acc[k] if ff else None,
+            sp = self.guard.apply(tk, plan.pos[k], None if vel is None else vel[k], None if acc is None else acc[k],
                                   self._yaw)
             deadline = self._send_at(sp, tk)
             if deadline is None:
                 self._check()  # raises: only an interrupt stops a wait
+            assert deadline is not None
             self.scheduler.sent(deadline)
             now = self.clock.now()
             self._last_guard_t = tk

@@ -433,7 +433,8 @@ def with_heartbeat(s: VehicleStatus, msg: Any, now: float, dialect: Dialect | No
     mode = dialect.mode_of(cm) if dialect is not None else None
     return replace(
         s, sysid=msg.get_srcSystem(), autopilot=int(msg.autopilot), heartbeat_wall=now, heartbeats=s.heartbeats + 1,
-        custom_mode=cm, mode=mode, mode_name=dialect.mode_name(cm) if mode is not None else str(cm),
+        custom_mode=cm, mode=mode,
+        mode_name=dialect.mode_name(cm) if dialect is not None and mode is not None else str(cm),
         armed=bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED), system_status=int(msg.system_status))
 
 

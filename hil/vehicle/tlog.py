@@ -10,6 +10,7 @@ import os
 import struct
 import threading
 import time
+from typing import BinaryIO
 
 FLUSH_S = 1.0  # s: a kill -9 loses at most this much of the tlog
 
@@ -19,7 +20,7 @@ class Tlog:
 
     def __init__(self, path: str | os.PathLike) -> None:
         self._lock = threading.Lock()
-        self._fh = open(path, "wb")
+        self._fh: BinaryIO | None = open(path, "wb")
         self._flushed = time.monotonic()
 
     def write(self, packet: bytes) -> None:

@@ -93,7 +93,8 @@ class Page:
     """One browser page: its Bokeh models and the read position in the model."""
 
     def __init__(self, doc: Any, model: ViewModel) -> None:
-        from bokeh.models import ColumnDataSource, Div
+        from bokeh.models import ColumnDataSource
+        from bokeh.models.widgets import Div
 
         self.model = model
         self.sources = {name: ColumnDataSource(data={"t": [], "x": [], "y": [], "z": []}, name=name)
@@ -103,7 +104,7 @@ class Page:
         self.read = {name: 0 for name in SERIES}
         self.status = Div(text="waiting for the session...", width=430, name="status")
         self.events = Div(text="", width=430, name="events")
-        box = {"l": [], "r": [], "b": [], "t": []}
+        box: dict[str, list[float]] = {"l": [], "r": [], "b": [], "t": []}
         self.fence = {k: ColumnDataSource(data=dict(box)) for k in (("x", "y"), ("x", "z"))}
         self.inner = {k: ColumnDataSource(data=dict(box)) for k in (("x", "y"), ("x", "z"))}
         self.spans: list[tuple[Any, Any]] = []  # per axis figure: the fence's low and high face
@@ -123,27 +124,30 @@ class Page:
         return row(column(*self.axis_figs), column(self.status, self.top, self.side, self.events))
 
     def _axis_figure(self, axis: str, x_range: Any) -> Any:
-        from bokeh.models import Legend, Span
+        from bokeh.models.annotations import Legend, Span
         from bokeh.plotting import figure
 
         fig = figure(height=230, width=760, title=f"{axis}", x_axis_label="vehicle time [s]",
                      y_axis_label=f"{axis} [m]", tools="pan,wheel_zoom,box_zoom,reset,save",
                      **({"x_range": x_range} if x_range is not None else {}))
-        items = []
+        items: list[tuple[str, list[Any]]] = []  # Any: bokeh types GlyphRenderer invariant in its glyph (Line)
         for name in ("reference", "setpoint", "vehicle"):
             dash = "dashed" if name == "setpoint" else "solid"
             r = fig.line("t", axis, source=self.sources[name], color=COLORS[name], line_width=1.6, line_dash=dash)
             items.append((LABELS[name], [r]))
         fig.add_layout(Legend(items=items, location="top_left", label_text_font_size="8pt"), "right")
-        faces = tuple(Span(location=0.0, dimension="width", line_color="red", line_dash="dashed", line_width=1,
-                           visible=False) for _ in range(2))
+        def new_span() -> Span:
+            return Span(location=0.0, dimension="width", line_color="red", line_dash="dashed", line_width=1,
+                        visible=False)
+
+        faces = (new_span(), new_span())
         for face in faces:
             fig.add_layout(face)
         self.spans.append(faces)
         return fig
 
     def _box_figure(self, a: str, b: str) -> Any:
-        from bokeh.models import Span
+        from bokeh.models.annotations import Span
         from bokeh.plotting import figure
 
         fig = figure(height=260, width=430, title=f"lab box, {a}-{b} ({'from above' if b == 'y' else 'side'})",
@@ -195,7 +199,7 @@ class Page:
             self.read[name] += len(new)
             cols = _columns(new, tkey, pkey)
             if cols["t"]:
-                self.sources[name].stream(cols, rollover=ROLLOVER)
+                self.sources[name].stream(dict(cols), rollover=ROLLOVER)
             if name == "vehicle" and cols["t"]:
                 self.now.data = {a: [cols[a][-1]] for a in AXES3}
         s = self.model.status()

@@ -74,10 +74,14 @@ class ViewServer:
     def _app(self) -> Any:
         from bokeh.application import Application
         from bokeh.application.handlers.function import FunctionHandler
+        from bokeh.document import Document
 
         from hil.view.page import Page
 
-        return Application(FunctionHandler(lambda doc: Page(doc, self.model)))
+        def page(doc: Document) -> None:
+            Page(doc, self.model)  # the page keeps itself alive through the document's callbacks
+
+        return Application(FunctionHandler(page))
 
     def _run(self) -> None:
         from bokeh.server.server import Server
