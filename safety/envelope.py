@@ -246,6 +246,7 @@ def _shaping(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, vehicle: 
 def _limits(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, warnings: list[Finding], rows: list[Row],
             fig: dict) -> None:
     lim = profile.limits
+    assert kin.vel is not None and kin.acc is not None  # place_smoothed sets both
     dt = np.diff(placed.t)
     step_v = np.diff(placed.pos, axis=0) / dt[:, None]
     step_speed = np.linalg.norm(step_v, axis=1)
@@ -297,6 +298,7 @@ def _hover(vehicle: VehicleEnvelope, violations: list[Finding], rows: list[Row],
 
 def _vehicle(vehicle: VehicleEnvelope, kin: PlacedPath, warnings: list[Finding], rows: list[Row], fig: dict) -> None:
     a = kin.acc
+    assert a is not None  # place_smoothed sets it
     axy = np.hypot(a[:, 0], a[:, 1])
     up = vehicle.g + a[:, 2]
     tilt = np.degrees(np.arctan2(axy, up))  # > 90 deg when the demand points below the horizon

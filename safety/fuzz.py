@@ -88,6 +88,7 @@ def run(profile: LabProfile, t: np.ndarray, pos: np.ndarray, vel: np.ndarray, ac
                 crashes += j - k
             else:
                 accepted += j - k
+                assert out.vel is not None and out.acc is not None  # given vel and acc, the guard returns both
                 nonfinite += int((~np.isfinite(out.pos).all(1) | ~np.isfinite(out.vel).all(1)
                                   | ~np.isfinite(out.acc).all(1)).sum())
                 outside += int((~((out.pos >= lo) & (out.pos <= hi)).all(1)).sum())

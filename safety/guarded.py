@@ -77,13 +77,16 @@ class GuardedPath:
 
     def setpoint(self, k: int, yaw: float = 0.0) -> GuardedSetpoint:
         """Return row ``k`` as the `GuardedSetpoint` a vehicle accepts."""
-        vel = None if self.vel is None else tuple(float(v) for v in self.vel[k])
-        acc = None if self.acc is None else tuple(float(v) for v in self.acc[k])
-        return _issue(float(self.t[k]), tuple(float(v) for v in self.pos[k]), vel, acc, float(yaw),
-                      bool(self.clamped[k]))
+        vel = None if self.vel is None else _vec3(self.vel[k])
+        acc = None if self.acc is None else _vec3(self.acc[k])
+        return _issue(float(self.t[k]), _vec3(self.pos[k]), vel, acc, float(yaw), bool(self.clamped[k]))
 
 
 def _frozen(arr: np.ndarray) -> np.ndarray:
     arr = np.array(arr, copy=True)
     arr.setflags(write=False)
     return arr
+
+
+def _vec3(row: np.ndarray) -> tuple[float, float, float]:
+    return (float(row[0]), float(row[1]), float(row[2]))
