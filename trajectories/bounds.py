@@ -36,7 +36,9 @@ def first_violation(t: np.ndarray, x: np.ndarray, z: np.ndarray) -> tuple[int, s
     if hits.size == 0:
         return None
     k = int(hits[0])
-    return k, sample_reason(float(t[k]), float(x[k]), float(z[k]), float(t[k - 1]) if k else None)
+    reason = sample_reason(float(t[k]), float(x[k]), float(z[k]), float(t[k - 1]) if k else None)
+    assert reason is not None  # the same bounds as ``bad`` and ``close``: a hit has a reason
+    return k, reason
 
 
 def sample_reason(t: float, x: float, z: float, t_prev: float | None) -> str | None:

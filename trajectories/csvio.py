@@ -164,7 +164,7 @@ def _rows(data: str, path: str, header_line: int) -> tuple[np.ndarray, np.ndarra
             table = None
         if table is not None and table.shape[1] == 3:
             t, x, z = (np.ascontiguousarray(table[:, i]) for i in range(3))
-            ok = np.isfinite(table).all(axis=1)
+            ok = np.asarray(np.isfinite(table).all(axis=1))
             ok[1:] &= np.diff(t) > 0
             if ok.all() and t.shape[0] >= 2 and first_violation(t, x, z) is None:
                 return t, x, z

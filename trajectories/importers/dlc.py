@@ -89,10 +89,10 @@ def read(path: str, point: str | None) -> PointTrack:
         us.append(parse_float(row[slot["x"]], w, f"{chosen}.x"))
         vs.append(parse_float(row[slot["y"]], w, f"{chosen}.y"))
         if "likelihood" in slot:
-            c = parse_float(row[slot["likelihood"]], w, f"{chosen}.likelihood")
-            if np.isfinite(c) and not 0.0 <= c <= 1.0:
-                raise InputError(f"{w}: {chosen}.likelihood: {c} is outside 0..1")
-            cs.append(0.0 if np.isnan(c) else c)
+            lik = parse_float(row[slot["likelihood"]], w, f"{chosen}.likelihood")
+            if np.isfinite(lik) and not 0.0 <= lik <= 1.0:
+                raise InputError(f"{w}: {chosen}.likelihood: {lik} is outside 0..1")
+            cs.append(0.0 if np.isnan(lik) else lik)
         where.append(w)
     conf = np.asarray(cs) if "likelihood" in slot else None
     return PointTrack(path=path, tool="dlc", point=chosen, frame=np.asarray(frames), u=np.asarray(us), v=np.asarray(vs),

@@ -61,7 +61,7 @@ def read(path: str, point: str | None, fps: float) -> PointTrack:
     header = [c.strip() for c in rows[hk]]
     names_row = [c.strip() for c in rows[hk - 1]] if hk >= 1 else []
     # a track occupies the columns from its 't' to the next 't'
-    starts = [i for i, c in enumerate(header) if _NAME.match(c) and _NAME.match(c).group(1) == "t"]
+    starts = [i for i, c in enumerate(header) if (m := _NAME.match(c)) and m.group(1) == "t"]
     tracks: dict[str, dict[str, int]] = {}
     unit = "tracker unit"
     for n_, s in enumerate(starts):
