@@ -126,7 +126,7 @@ class _Body:
     route: Route
     track: Track
     link: VehicleLink
-    state_pub: object
+    state_pub: zenoh.Publisher
     lock: threading.Lock = field(default_factory=threading.Lock)
     stats: BodyStats = field(default_factory=BodyStats)
     last_wall: float = -math.inf  # clock() when the latest sample was processed

@@ -198,8 +198,8 @@ class Track:
         p, v = P[0][0], P[1][1]
         return TrackEstimate(
             t=t,
-            pos=tuple(x[0]),  # type: ignore[arg-type]
-            vel=tuple(x[1]),  # type: ignore[arg-type]
+            pos=tuple(x[0]),
+            vel=tuple(x[1]),
             quat=self._quat,
             pos_cov=((p, 0.0, 0.0), (0.0, p, 0.0), (0.0, 0.0, p)),
             vel_cov=((v, 0.0, 0.0), (0.0, v, 0.0), (0.0, 0.0, v)),
