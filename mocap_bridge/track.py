@@ -271,8 +271,3 @@ class Track:
             return self._estimate(self._t, self._x, self._P, accepted=False)
         x, P = self._prior(dt)
         return self._estimate(t, x, P, accepted=False)
-
-    @property
-    def last_sample_t(self) -> float:
-        """Return the time (s) of the latest accepted sample (-inf before the first)."""
-        return self._t

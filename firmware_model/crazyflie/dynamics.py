@@ -56,13 +56,6 @@ _SQRT1_2 = 0.7071067811865476
 
 
 @cached_kernel
-def rotor_thrust(x, p, i):
-    """Return the thrust of rotor i (0..3) in N: k_f w_i^2 (paper eq. 1)."""
-    w = x[X_R1 + i]
-    return p[P_KF] * w * w
-
-
-@cached_kernel
 def _level_on_floor(x, p):
     # On the floor the legs hold the vehicle level: keep its yaw, drop roll/pitch and all motion.
     qw, qz = x[X_QW], x[X_QZ]

@@ -160,11 +160,6 @@ class CrazyflieParams:
         tw = self.thrust_to_weight
         return math.degrees(math.acos(1.0 / tw)) if tw > 1.0 else 0.0
 
-    @property
-    def max_rotor_speed(self) -> float:
-        """Return the rotor speed at the thrust ceiling (rad/s)."""
-        return math.sqrt(self.max_thrust_per_motor / self.k_f)
-
     # --- construction -------------------------------------------------------------------------
     def with_overrides(self, mapping: Mapping[str, object], where: str = "[vehicle]") -> CrazyflieParams:
         """Return a copy with the fields of ``mapping`` replaced; InputError naming ``where.key`` otherwise.

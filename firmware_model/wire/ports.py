@@ -19,7 +19,6 @@ GCS_TARGET_PORT = 14550  # PX4 SITL: ground station port (QGroundControl, MAVPro
 GCS_LOCAL_BASE = 18570  # PX4 SITL: GCS link local port, + instance
 CRTP_BASE = 19850  # CrazySim / cflib udp:// Crazyflie, + instance
 FABRIC_BASE = 17500  # zenoh fabric of `hil fly --mocap zenoh`: two ports per instance
-FABRIC_SLOTS = 50  # fabric ports would repeat modulo this; instances stop at 39, so they never do
 # PX4 SITL's own scheme collides from instance 40 on: its API target 14540+N is the API local port
 # of instance N-40 (14580+M). Refused rather than renumbered, so ports stay PX4's (issue 14).
 MAX_INSTANCE = 39
@@ -58,7 +57,7 @@ def ports(instance: int) -> Ports:
     """Return the ports of ``instance`` (0..MAX_INSTANCE)."""
     if not 0 <= instance <= MAX_INSTANCE:
         raise ValueError(f"instance must be within 0..{MAX_INSTANCE}, got {instance}")
-    fabric = FABRIC_BASE + 2 * (instance % FABRIC_SLOTS)
+    fabric = FABRIC_BASE + 2 * instance
     return Ports(instance=instance, api_target=API_TARGET_BASE + instance, api_local=API_LOCAL_BASE + instance,
                  gcs_target=GCS_TARGET_PORT, gcs_local=GCS_LOCAL_BASE + instance, crtp=CRTP_BASE + instance,
                  fabric_host=fabric, fabric_emulator=fabric + 1)

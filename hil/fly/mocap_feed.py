@@ -65,8 +65,6 @@ class MocapFeed:
         self.listener: Callable[[float, Vec3], None] | None = None
         self._latest: tuple[float, Vec3, Vec3] | None = None  # (monotonic s, pos, vel)
         self._lock = threading.Lock()
-        self.received = 0
-        self.unusable = 0
         defaults: Endpoints = {} if zenoh_config else default_endpoints("host", instance)
         self._session = open_session(zenoh_config, **defaults)
         try:
@@ -84,16 +82,12 @@ class MocapFeed:
             t = float(doc["t"])
             status = str(doc.get("status", "tracking"))
         except (ValueError, KeyError, TypeError):
-            self.unusable += 1
             return
         if len(pos) != 3 or len(vel) != 3 or not all(math.isfinite(v) for v in pos + vel):
-            self.unusable += 1
             return
-        self.received += 1
         if self.telemetry is not None:
             self.telemetry.mocap(wall, t, pos, vel)
         if status not in USABLE:
-            self.unusable += 1
             return  # a lost track is no measurement: the monitor's mocap timeout sees the gap
         with self._lock:
             self._latest = (wall, pos, vel)

@@ -40,7 +40,6 @@ ACK_TIMEOUT_S = 0.5  # MAVSDK's default command timeout
 # one exchange fails 36 % of the time and 3 tries give up 4.7 % of commands (issue 14: fly aborted at
 # arming). 6 tries (3 s) give up 0.2 %; a retry is harmless: the vehicle answers it without acting twice.
 ACK_TRIES = 6
-TLOG_FLUSH_S = 1.0  # a kill -9 loses at most this much of the tlog
 REASON_WAIT_S = 0.3  # s a refusal waits for its STATUSTEXT reason (PX4 sends it and the ACK independently)
 
 class MavlinkClient:
@@ -78,7 +77,6 @@ class MavlinkClient:
         self.received = 0
         self.sent = 0
         self.sent_heartbeats = 0
-        self.last_send_error: OSError | None = None
         self.listener_error: str | None = None  # the first failure of a receive-thread listener
         self.target_system = 0
         self._dialect: Dialect | None = None
@@ -128,9 +126,8 @@ class MavlinkClient:
                 mav.send(msg)
             except WaitStopped:
                 return None
-            except OSError as exc:
+            except OSError:
                 # The peer's port vanished (ECONNREFUSED on udpout/tcp): the link monitor reports it.
-                self.last_send_error = exc
                 return None if gate is None else gate.deadline
             finally:
                 if gate is not None:
