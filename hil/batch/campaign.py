@@ -37,11 +37,17 @@ from pathlib import Path
 from typing import Any, Sequence, TextIO
 
 from firmware_model.options import Controller
+from hil.batch import simulate
 from hil.batch.executor import DaskExecutor, Executor, default_jobs, open_executor
 from hil.inputs.gains import GainsFile
 from hil.replay.plan import RunMode
-from hil.rundir.directory import write_atomic
+from hil.rundir.directory import FLIGHT_CSV, read_flight_csv, write_atomic
+from hil.rundir.plots import plot_comparison
+from hil.rundir.summary_plot import plot_summary
+from hil.scoring.dtw import warm_up as dtw_warm_up
 from hil.scoring.metrics import Flight
+from safety.profile import load_profile
+from trajectories import load_trajectory
 from trajectories.errors import FlightAborted, InputError, KickflightError, parse_choice
 from trajectories.files import prepare_output_dir
 
@@ -99,8 +105,6 @@ def _collect(directory: Path) -> tuple[tuple[str, bytes], ...]:
 
 def run_task(task: Task) -> RunResult:
     """Fly one task and return its RunResult; never raises (a failure is an RunResult with an error)."""
-    from hil.batch import simulate
-
     scratch = tempfile.mkdtemp(prefix="kickflight-run-") if task.collect_files else None
     try:
         spec = simulate.prepare(task.spec, task.controller, task.feedforward, task.profile_path, gains=task.gains)
@@ -129,9 +133,6 @@ def run_task(task: Task) -> RunResult:
 def plan(specs: Sequence[str], controllers: Sequence[str], feedforward: bool, profile_path: str | None,
          out_dir: Path, gains: GainsFile | None = None, plots: bool = True) -> list[Task]:
     """Return the campaign's tasks in table order, after validating every input (InputError before any run)."""
-    from hil.batch import simulate
-    from trajectories import load_trajectory
-
     if not controllers:
         raise InputError("--controllers: empty list")
     controllers = [parse_choice(Controller, c, "--controllers", "controller") for c in controllers]
@@ -139,7 +140,6 @@ def plan(specs: Sequence[str], controllers: Sequence[str], feedforward: bool, pr
         raise InputError(f"--controllers: a controller is listed twice in {','.join(controllers)}")
     if not specs:
         raise InputError("TRAJ: no trajectories to fly")
-    from safety.profile import load_profile
 
     simulate.vehicle_params(load_profile(profile_path))  # profile and [vehicle] errors before any run
     simulate.estimate_model(load_profile(profile_path))  # and [estimate] ones
@@ -167,16 +167,14 @@ def warm_up(controllers: Sequence[str], plots: bool = True) -> None:
 
         import hil.rundir.plots  # noqa: F401
     import firmware_model.crazyflie.simulator  # noqa: F401
-    import hil.batch.simulate
     import hil.replay.tracking  # noqa: F401
     import hil.rundir.params  # noqa: F401  (and the rest of a run's imports: not once per worker after the fork)
     import hil.rundir.report  # noqa: F401
     import safety.guard  # noqa: F401
     import safety.placement  # noqa: F401
     import trajectories.smoothing  # noqa: F401
-    from hil.scoring.dtw import warm_up as dtw_warm_up
 
-    hil.batch.simulate.warm_up(list(controllers))
+    simulate.warm_up(list(controllers))
     dtw_warm_up()  # every run scores four DTW distances
     # Keep the warmed objects (the pipeline, numba's ~1e6 objects) out of the collector's reach: the workers'
     # collections then do not touch (and so copy) the pages they share, and no later collection scans them
@@ -273,8 +271,6 @@ def run_campaign(specs: Sequence[str], controllers: Sequence[str], feedforward: 
     write_atomic(out / "dtw.md", dtw_md)
     write_atomic(out / "summary.csv", summary_csv(outcomes))
     if outcomes and plots:
-        from hil.rundir.summary_plot import plot_summary
-
         plot_summary(out / "summary.csv", out / "summary.png")
     return CampaignResult(directory=out, outcomes=tuple(outcomes), wall_s=time.perf_counter() - start,
                           mse_md=mse_md, dtw_md=dtw_md, plot_errors=tuple(plot_errors), executor=name)
@@ -346,8 +342,6 @@ class CompareJob:
 
 def compare_trial(job: CompareJob) -> tuple[str | None, bytes]:
     """Draw one comparison figure; return (None, PNG bytes), or (the one-line reason it failed, b"")."""
-    from hil.rundir.plots import plot_comparison
-
     try:
         with tempfile.TemporaryDirectory(prefix="kickflight-compare-") as tmp:
             png = Path(tmp) / "compare.png"
@@ -360,8 +354,6 @@ def compare_trial(job: CompareJob) -> tuple[str | None, bytes]:
 
 def comparison_jobs(outcomes: Sequence[RunResult], plots_dir: Path) -> list[CompareJob]:
     """Return one CompareJob per trial whose runs all succeeded (controllers in table order)."""
-    from hil.rundir.directory import FLIGHT_CSV, read_flight_csv
-
     by_trial: dict[str, list[RunResult]] = {}
     for o in outcomes:
         by_trial.setdefault(o.task.trajectory_id, []).append(o)

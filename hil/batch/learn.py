@@ -32,10 +32,13 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from hil.inputs.correction import Correction, read_correction
-from hil.replay.delay import AXES, AXIS_INDEX
+from hil.batch.simulate import estimate_model, vehicle_params
+from hil.inputs.correction import Correction, check_fits, read_correction
+from hil.replay.delay import AXES, AXIS_INDEX, MODEL_S, identify_series
 from hil.replay.plan import Plan, build_plan
 from hil.replay.tracking import MU, command, invert
+from hil.rundir.directory import CORRECTION_CSV, FLIGHT_CSV, METRICS_JSON, read_flight_csv
+from safety.guard import Guard
 from trajectories.errors import InputError
 
 GAIN = 0.5  # learning gain: half the model-predicted correction per iteration (robust to a 2x model error)
@@ -75,9 +78,8 @@ def _update(plan: Plan, sent: np.ndarray, meas: np.ndarray) -> np.ndarray:
 
 def learn_emulator(traj: Any, profile: Any, controller: str, iterations: int, progress: Any = None) -> LearnResult:
     """Return the correction learned over ``iterations`` in-process runs (plus the uncorrected one)."""
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.simulator import simulate_track
-    from hil.batch.simulate import estimate_model, vehicle_params
-    from safety.guard import Guard
 
     plan = build_plan(traj, profile, True, controller)
     params = vehicle_params(profile)
@@ -104,9 +106,6 @@ def learn_emulator(traj: Any, profile: Any, controller: str, iterations: int, pr
 def learn_from_runs(traj: Any, profile: Any, controller: str, runs: Sequence[str | Path]) -> LearnResult:
     """Return the correction learned from recorded run directories of ``traj`` flown by ``controller``."""
     import json
-
-    from hil.inputs.correction import check_fits
-    from hil.rundir.directory import CORRECTION_CSV, FLIGHT_CSV, METRICS_JSON, read_flight_csv
 
     plan = build_plan(traj, profile, True, controller)
     updates = []
@@ -138,9 +137,6 @@ def identify_run(directory: str | Path) -> Any:
     InputError naming the file when the run is unusable (unreadable, too short, non-finite).
     """
     import json
-
-    from hil.replay.delay import MODEL_S, identify_series
-    from hil.rundir.directory import FLIGHT_CSV, METRICS_JSON, read_flight_csv
 
     d = Path(directory)
     flight = read_flight_csv(d / FLIGHT_CSV)

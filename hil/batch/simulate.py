@@ -35,10 +35,15 @@ from typing import Any
 
 import numpy as np
 
+from firmware_model.crazyflie.params import crazyflie2
 from firmware_model.options import Controller
-from hil.replay.plan import RunMode
-from hil.rundir.directory import Metrics, RunWriter
-from safety.profile import LabProfile
+from hil.inputs.correction import check_fits, read_correction, write_correction
+from hil.replay.plan import RunMode, build_plan, guarded_path
+from hil.replay.tracking import feasible_scores
+from hil.rundir.directory import CORRECTION_CSV, FEASIBLE_CSV, Metrics, RunWriter, fence_record, write_feasible_csv
+from hil.rundir.params import simulate_record, write_params
+from safety.profile import LabProfile, load_profile
+from trajectories import load_trajectory
 from trajectories.errors import FlightAborted, parse_choice
 from trajectories.trajectory import Trajectory
 
@@ -77,9 +82,6 @@ class RunResult:
 def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | None,
             gains: tuple[tuple[str, float], ...] = (), correction_path: str | None = None) -> RunSpec:
     """Return a validated RunSpec: trajectory loaded, controller known, profile, [vehicle], correction valid."""
-    from safety.profile import load_profile
-    from trajectories import load_trajectory
-
     traj = load_trajectory(spec)
     chosen = parse_choice(Controller, controller, "--controller", "controller")
     profile = load_profile(profile_path)
@@ -87,8 +89,6 @@ def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | N
     estimate_model(profile)  # and [estimate] ones
     correction = None
     if correction_path is not None:
-        from hil.inputs.correction import check_fits, read_correction
-
         correction = read_correction(correction_path)
         check_fits(correction, traj.id, str(chosen), np.asarray(traj.t) - float(traj.t[0]))
     return RunSpec(trajectory=traj, controller=chosen, feedforward=feedforward or correction is not None,
@@ -97,13 +97,12 @@ def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | N
 
 def vehicle_params(profile: LabProfile):
     """Return the Crazyflie parameters with the profile's [vehicle] overrides (InputError naming the key)."""
-    from firmware_model.crazyflie.params import crazyflie2
-
     return crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
 
 
 def estimate_model(profile: LabProfile):
     """Return the estimate/delay model of the profile's [estimate] table (InputError naming the key)."""
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.estimate import EstimateModel
 
     return EstimateModel.from_mapping(profile.estimate, where=f"{profile.source}: [estimate]")
@@ -115,7 +114,7 @@ def warm_up(controller_names: tuple[str, ...] | list[str]) -> None:
     A campaign calls this before forking its workers, so they inherit the
     compiled code instead of each loading it from numba's cache again.
     """
-    from firmware_model.crazyflie.params import crazyflie2
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.simulator import Simulator, simulate_track
 
     t = np.array([0.0, 0.01])
@@ -171,8 +170,8 @@ def watch(t: np.ndarray, pos: np.ndarray, profile: LabProfile, ground_z: float) 
 
 def simulate_plan(plan: Any, profile: LabProfile, controller: str, gains: dict[str, float] | None = None) -> PlanFlight:
     """Fly a `hil.replay.plan.Plan` through the guard on the in-process emulator; return what happened."""
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.simulator import simulate_track
-    from hil.replay.plan import guarded_path
 
     guarded = guarded_path(plan, profile)
     params = vehicle_params(profile)
@@ -191,17 +190,12 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
     FlightAborted when the simulated vehicle diverges, or (after writing the
     run directory) when it breached the fence or touched the floor.
     """
-    from hil.replay.plan import build_plan
-    from hil.replay.tracking import feasible_scores
-
     traj = spec.trajectory
     delta = None if spec.correction is None else spec.correction.delta
     plan = build_plan(traj, spec.profile, spec.feedforward, spec.controller, correction=delta)
     flown = simulate_plan(plan, spec.profile, spec.controller, gains=dict(spec.gains))
     br = flown.breaches
     writer = RunWriter(out_dir, trajectory=traj, controller=spec.controller, mode=spec.mode, vehicle=VEHICLE)
-    from hil.rundir.directory import fence_record
-    from hil.rundir.params import simulate_record, write_params
 
     write_params(writer.directory, simulate_record(vehicle_params(spec.profile), spec.controller))
     with writer:
@@ -219,14 +213,9 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
                              kind="guard" if plan.feasible is None else "feasible"),
         }
         if plan.model is not None:
-            from hil.rundir.directory import FEASIBLE_CSV, write_feasible_csv
-
             extra["feedforward"] = plan.model.as_dict()
             write_feasible_csv(writer.directory / FEASIBLE_CSV, plan.t, plan.feasible.pos)
         if spec.correction is not None:
-            from hil.inputs.correction import write_correction
-            from hil.rundir.directory import CORRECTION_CSV
-
             write_correction(writer.directory / CORRECTION_CSV, spec.correction)
         metrics = writer.finish(extra, plots=plots)
     if br.any:

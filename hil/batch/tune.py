@@ -27,10 +27,13 @@ import warnings
 from dataclasses import dataclass
 from typing import Any, Sequence, TextIO
 
+import hil.batch.simulate
 from firmware_model.crazyflie.controllers import CONTROLLERS
 from firmware_model.crazyflie.firmware_params import FIRMWARE_PARAMS
+from firmware_model.px4.params import gain_range
 from hil.batch.executor import open_executor
 from hil.batch.tune_eval import DIVERGED, OBJECTIVES, Evaluation, TrialSet, evaluate_one, prepare
+from hil.scoring.dtw import warm_up
 from trajectories.errors import FlightAborted, InputError
 
 # The gains searched per controller (the firmware's names; an x name stands for x and y) and their range as
@@ -98,8 +101,6 @@ def space(controller: str) -> list[tuple[str, float, float, float]]:
     Each range is cut to the band the vehicle accepts over PARAM_SET
     (``firmware_model.px4.params.gain_range``), so every GAINS.toml flies.
     """
-    from firmware_model.px4.params import gain_range
-
     spec = CONTROLLERS[controller]
     defaults = {g.name: g.default for g in spec.gains}
     table = FIRMWARE_PARAMS[controller]
@@ -248,11 +249,7 @@ class _Warm:
     def __call__(self) -> None:
         import gc
 
-        import hil.batch.simulate
-
         hil.batch.simulate.warm_up([self.controller])
         if self.dtw:
-            from hil.scoring.dtw import warm_up
-
             warm_up()
         gc.freeze()

@@ -41,6 +41,14 @@ from typing import Any
 
 import numpy as np
 
+from hil.batch.simulate import estimate_model, vehicle_params
+from hil.replay.plan import build_plan, guarded_path
+from hil.scoring.dtw import dtw_distance
+from hil.scoring.metrics import lag, mse
+from safety.profile import load_profile
+from trajectories import load_trajectory
+from trajectories.errors import FlightAborted
+
 OBJECTIVES = ("mse", "dtw", "lag")
 HOVER_STEP_M = 0.05  # m, step in x and z of the hover check
 HOVER_S = 3.0  # s, the hover check's length
@@ -120,10 +128,6 @@ def prepare(ts: TrialSet) -> _Prepared:
     got = _PREPARED.get(ts)
     if got is not None:
         return got
-    from hil.batch.simulate import estimate_model, vehicle_params
-    from hil.replay.plan import build_plan, guarded_path
-    from safety.profile import load_profile
-    from trajectories import load_trajectory
 
     profile = load_profile(ts.profile_path)
     trials = []
@@ -140,6 +144,7 @@ def prepare(ts: TrialSet) -> _Prepared:
 
 def hover_error(params: Any, estimate: Any, controller: str, start: np.ndarray, gains: dict[str, float]) -> float:
     """Return the distance (m) from target HOVER_S after a HOVER_STEP_M step in x and z from hover at ``start``."""
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.simulator import simulate_track
 
     target = start + np.array([HOVER_STEP_M, 0.0, HOVER_STEP_M])
@@ -151,15 +156,12 @@ def hover_error(params: Any, estimate: Any, controller: str, start: np.ndarray, 
 
 def _score(trial: _Trial, meas: np.ndarray, metric: str) -> float:
     """Return ``metric`` of one trial: the mean over x and z of MSE (m^2), DTW (m) or |lag| (s)."""
-    from hil.scoring.metrics import lag, mse
-
     ref = trial.ref
     if metric == "mse":
         return 0.5 * (mse(ref[:, 0], meas[:, 0]) + mse(ref[:, 2], meas[:, 2]))
     if metric == "lag":
         t = trial.t - trial.t[0]
         return 0.5 * (abs(lag(t, ref[:, 0], meas[:, 0])) + abs(lag(t, ref[:, 2], meas[:, 2])))
-    from hil.scoring.dtw import dtw_distance
 
     return 0.5 * (dtw_distance(ref[:, 0], meas[:, 0]) + dtw_distance(ref[:, 2], meas[:, 2]))
 
@@ -169,8 +171,8 @@ def evaluate(ts: TrialSet, objective: str, gains: dict[str, float], metrics: tup
 
     Only the objective's metric is computed per trial, and those of ``metrics`` (for reports).
     """
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.simulator import simulate_track
-    from trajectories.errors import FlightAborted
 
     prep = prepare(ts)
     wanted = tuple(dict.fromkeys((objective, *metrics)))
