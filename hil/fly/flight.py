@@ -25,8 +25,25 @@ from pathlib import Path
 from typing import Any
 
 from firmware_model.options import Controller, MocapMode
+from firmware_model.px4.signing import load_signing_key
 from firmware_model.wire.ports import MAX_INSTANCE, ports
 from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
+from hil.batch.simulate import vehicle_params
+from hil.fly.children import BRIDGE_READY_PREFIX, Child, bridge_argv, children_argv, hil_argv
+from hil.fly.mocap_feed import MocapFeed, write_configs
+from hil.fly.outputs import FlyOutputs
+from hil.fly.progress import Progress
+from hil.fly.telemetry import TelemetryWriter
+from hil.fly.tracking import tracking_metrics, tracking_plan, tracking_setup, watched
+from hil.rundir.directory import RunWriter
+from hil.session.landing import Interrupts
+from hil.session.outcome import Outcome
+from hil.session.scheduler import SessionClock
+from hil.session.session import Session
+from hil.vehicle.client import MavlinkClient
+from safety.envelope import VehicleEnvelope, check
+from safety.profile import load_profile
+from trajectories import load_trajectory
 from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
 from trajectories.files import prepare_output_dir
 
@@ -104,8 +121,6 @@ def validate(opts: FlyOptions) -> None:
 
 def safety_check(traj: Any, profile: Any, params: Any) -> Any:
     """Return the envelope CheckReport of ``traj``; SafetyRefusal (exit 3) naming the violation."""
-    from safety.envelope import VehicleEnvelope, check
-
     envelope = VehicleEnvelope(mass=params.mass, max_thrust=params.max_thrust, max_tilt_deg=params.max_tilt_deg,
                                g=params.g, name="Crazyflie 2.x", min_thrust=4.0 * params.thrust_min)
     report = check(traj, profile, envelope)
@@ -122,8 +137,6 @@ def default_out(trajectory_id: str, controller: str, feedforward: bool) -> str:
 
 def emulator_argv(opts: FlyOptions, zenoh_config: str | None) -> list[str]:
     """Return the command line of the emulator child."""
-    from hil.fly.children import hil_argv
-
     argv = hil_argv("emulate", "--instance", str(opts.instance), "--controller", opts.controller,
                     "--speed", f"{opts.speed:g}", "--mocap", opts.mocap)
     if opts.profile:
@@ -171,24 +184,17 @@ class _Signals:
 def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
     """Validate everything a user can get wrong and run the safety check; return (traj, profile, key, plan,
     correction)."""
-    from hil.batch.simulate import vehicle_params
-    from safety.profile import load_profile
-    from trajectories import load_trajectory
-
     validate(opts)
     traj = load_trajectory(opts.traj)
     profile = load_profile(opts.profile)
     params = vehicle_params(profile)
     key = None
     if opts.signing_key:
-        from firmware_model.px4.signing import load_signing_key
-
         key = load_signing_key(opts.signing_key)
     safety_check(traj, profile, params)
-    from hil.inputs.gains import gains_of
+    from hil.inputs.gains import gains_of  # lazy: loads numba, which this module does not need at import
 
     gains_of(opts.gains, opts.controller)  # a bad GAINS.toml is refused (exit 2) before anything starts
-    from hil.fly.tracking import tracking_plan
 
     plan, correction = tracking_plan(opts, traj, profile)
     return traj, profile, key, plan, correction
@@ -196,8 +202,6 @@ def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
 
 def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) -> Any:
     """Return the host's MAVLink client, recording to out/session.tlog (the run directory removed if it fails)."""
-    from hil.vehicle.client import MavlinkClient
-
     try:
         return MavlinkClient(opts.url, tlog_path=out / "session.tlog", signing_key=key)
     except (InputError, FlightAborted):  # a bad option, or a tcp: vehicle that is not there: nothing flew
@@ -209,13 +213,9 @@ def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) ->
 def _start_children(opts: FlyOptions, profile: Any, configs: dict[str, str], out: Path, children: list,
                     say: Any, interrupted: Any) -> None:
     """Start the vehicle-side processes ``opts.vehicle`` needs, appending each to ``children`` as it starts."""
-    from hil.fly.children import BRIDGE_READY_PREFIX, Child, bridge_argv
-
     if not opts.emulated:
         return
     if opts.target.kind in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
-        from hil.fly.children import children_argv
-
         for name, argv, log_name, ready in children_argv(opts, configs.get("emulator")):
             ch = Child(name, argv, out / log_name, ready)
             children.append(ch)
@@ -255,22 +255,13 @@ def _alive_check(children: list) -> Any:
 
 def fly(opts: FlyOptions, log=print) -> FlyResult:
     """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
-    from hil.fly.outputs import FlyOutputs
-    from hil.fly.progress import Progress
-    from hil.fly.telemetry import TelemetryWriter
-    from hil.inputs.gains import gains_of
-    from hil.rundir.directory import RunWriter
-    from hil.session.landing import Interrupts
-    from hil.session.outcome import Outcome
-    from hil.session.scheduler import SessionClock
-    from hil.session.session import Session
+    from hil.inputs.gains import gains_of  # lazy: loads numba, which this module does not need at import
 
     traj, profile, key, plan, correction = _prepare(opts)
     out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
     created = not out.exists()
     prepare_output_dir(out, "--out")  # exists, or made, and writable: else exit 2 before anything flies
     client = _open_link(opts, out, created, key)
-    from hil.fly.tracking import tracking_metrics, tracking_setup, watched
 
     lag_monitor = tracking_setup(opts, plan, correction, out)
     progress = Progress(plan.duration)
@@ -288,8 +279,6 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
             telemetry = TelemetryWriter(out / "telemetry.csv", time.monotonic())
             configs: dict[str, str] = {}
             if opts.mocap == "zenoh":
-                from hil.fly.mocap_feed import MocapFeed, write_configs
-
                 if opts.emulated:
                     configs = write_configs(Path(scratch.name), opts.instance)
                 mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance,

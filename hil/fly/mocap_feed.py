@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from firmware_model.wire.ports import ports
+from firmware_model.wire.zenoh_session import Endpoints, default_endpoints, loopback_config_text, open_session
 from trajectories.errors import InputError
 
 Vec3 = tuple[float, float, float]
@@ -35,8 +36,6 @@ def fabric_port(instance: int) -> int:
 
 def write_configs(directory: Path, instance: int) -> dict[str, str]:
     """Write the zenoh configs of host, emulator and bridge into ``directory``; return their paths by role."""
-    from firmware_model.wire.zenoh_session import loopback_config_text
-
     p = fabric_port(instance)
     host, emu = f"tcp/127.0.0.1:{p}", f"tcp/127.0.0.1:{p + 1}"
     texts = {
@@ -57,8 +56,6 @@ class MocapFeed:
 
     def __init__(self, zenoh_config: str | None, instance: int, telemetry: Any = None,
                  vehicle_name: str | None = None) -> None:
-        from firmware_model.wire.zenoh_session import Endpoints, default_endpoints, open_session
-
         self.key = f"kickflight/{vehicle_name or f'cf{1 + instance}'}/state"
         self.telemetry = telemetry
         self.clock: Any = None  # hil.session.scheduler.SessionClock, set before the session starts

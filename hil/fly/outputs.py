@@ -11,7 +11,15 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Callable
 
-from hil.fly.tap import Tap
+from hil.fly.setpoint_pub import SetpointPublisher
+from hil.fly.tap import PHASES, Tap
+from hil.replay.plan import RunMode
+from hil.rundir.directory import fence_record
+from hil.rundir.mcap_log import SESSION_MCAP, McapLog
+from hil.rundir.params import ParamReadback, emulator_defaults, gain_defaults, write_params
+from hil.view.model import ViewModel
+from hil.view.server import ViewServer
+from trajectories.errors import InputError
 
 
 class FlyOutputs:
@@ -30,16 +38,11 @@ class FlyOutputs:
     def open(cls, out: Path, client: Any, *, labels: dict[str, str], profile: Any, plan: Any,
              view_port: int | None, say: Callable[[str], None], emulated_instance: int | None) -> "FlyOutputs":
         """Start session.mcap (and the view when ``view_port`` is not None) and observe ``client``."""
-        from hil.rundir.mcap_log import SESSION_MCAP, McapLog
-
         self = cls(Tap(), say)
         self.params = ParamsBeforeArm(client, labels["controller"], emulated_instance, out)
         self.mcap = McapLog(out / SESSION_MCAP, metadata=labels)
         self.tap.add(self.mcap)
         if view_port is not None:
-            from hil.view.model import ViewModel
-            from hil.view.server import ViewServer
-
             model = ViewModel(live=True)
             self.tap.add(model)
             self.view = ViewServer(model, view_port).start()
@@ -54,9 +57,6 @@ class FlyOutputs:
                 say: Callable[[str], None]) -> "FlyOutputs":
         """Return the outputs of a `hil fly` run (hil.fly.flight.FlyOptions ``opts``); on a busy view port, clean up."""
         import shutil
-
-        from hil.replay.plan import RunMode
-        from trajectories.errors import InputError
 
         labels = {"trajectory": traj.id, "controller": str(opts.controller),
                   "mode": str(RunMode.of(opts.feedforward)),
@@ -75,7 +75,6 @@ class FlyOutputs:
         self.say(line)
         body = line.split(": ", 1)[1] if ": " in line else line
         word = body.split(" ", 1)[0]
-        from hil.fly.tap import PHASES
 
         kind = "phase" if word in PHASES else ("failsafe" if "failsafe" in body else "log")
         clock = self.clock
@@ -87,8 +86,6 @@ class FlyOutputs:
 
     def publish_setpoints(self, zenoh_session: Any, vehicle: str, configs: dict[str, str]) -> None:
         """Put every setpoint on kickflight/<vehicle>/setpoint, and tell the user how to watch the session."""
-        from hil.fly.setpoint_pub import SetpointPublisher
-
         endpoints = zenoh_endpoints(configs)
         self.setpoints = SetpointPublisher(zenoh_session, vehicle)
         self.tap.add(self.setpoints)
@@ -107,8 +104,6 @@ class FlyOutputs:
 
     def extra(self, metrics_extra: dict[str, Any], profile: Any) -> dict[str, Any]:
         """Write params.json; return ``metrics_extra`` with the fence and any observer failure added."""
-        from hil.rundir.directory import fence_record
-
         self.params.write()
         out = {**metrics_extra, "fence": fence_record(profile)}
         if self.tap.errors:  # session.mcap, the view or the setpoint key failed mid-flight (the flight went on)
@@ -137,8 +132,6 @@ class ParamsBeforeArm:
     """Reads the vehicle's parameters before arming (the session's hook) and writes params.json after."""
 
     def __init__(self, client: Any, controller: str, emulated_instance: int | None, out: Path) -> None:
-        from hil.rundir.params import ParamReadback
-
         self.reader = ParamReadback(client)
         self.controller = controller
         self.instance = emulated_instance
@@ -151,8 +144,6 @@ class ParamsBeforeArm:
 
     def write(self) -> None:
         """Write params.json: what was read, with the emulator's boot table as defaults where known."""
-        from hil.rundir.params import emulator_defaults, gain_defaults, write_params
-
         if self.instance is not None:
             defaults = emulator_defaults(self.controller, 1 + self.instance)
         else:

@@ -28,6 +28,7 @@ import time
 from typing import Any, Callable, Protocol, Sequence
 
 from firmware_model.wire import frames, mavlink
+from hil.vehicle.dialect import dialect_for
 
 
 class Sink(Protocol):
@@ -132,8 +133,6 @@ PHASES = ("connect", "preflight", "arm", "takeoff", "offboard", "settle", "repla
 
 
 def _heartbeat(msg: Any) -> tuple[str, dict[str, Any] | None]:
-    from hil.vehicle.dialect import dialect_for
-
     if msg.get_srcComponent() != mavlink.AUTOPILOT_COMPID or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
         return "/vehicle/heartbeat", None  # a GCS or a companion, not the vehicle
     d = dialect_for(msg.autopilot)

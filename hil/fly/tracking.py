@@ -14,21 +14,22 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from hil.batch.learn import identify_run
+from hil.fly.lag_switch import SWITCH_ORDER, LagMonitor
+from hil.inputs.correction import check_fits, read_correction, write_correction
+from hil.replay.plan import build_plan
+from hil.replay.tracking import feasible_scores
+from hil.rundir.directory import CORRECTION_CSV, FEASIBLE_CSV, write_feasible_csv
+
 
 def tracking_plan(opts: Any, traj: Any, profile: Any) -> tuple[Any, Any]:
     """Return (plan, correction or None) of a fly session (InputError naming a bad file)."""
-    from hil.replay.plan import build_plan
-
     correction = None
     if opts.correction is not None:
-        from hil.inputs.correction import check_fits, read_correction
-
         correction = read_correction(opts.correction)
         check_fits(correction, traj.id, str(opts.controller), traj.t - float(traj.t[0]))
     model = None
     if opts.response_from is not None:
-        from hil.batch.learn import identify_run
-
         model = identify_run(opts.response_from)
     plan = build_plan(traj, profile, opts.feedforward, opts.controller,
                       correction=None if correction is None else correction.delta, model=model)
@@ -38,13 +39,9 @@ def tracking_plan(opts: Any, traj: Any, profile: Any) -> tuple[Any, Any]:
 def tracking_setup(opts: Any, plan: Any, correction: Any, out: Path) -> Any:
     """Write the run's correction.csv (learned mode); return the `--lag-switch` monitor, or None."""
     if correction is not None:
-        from hil.inputs.correction import write_correction
-        from hil.rundir.directory import CORRECTION_CSV
-
         write_correction(out / CORRECTION_CSV, correction)
     if opts.lag_switch is None:
         return None
-    from hil.fly.lag_switch import SWITCH_ORDER, LagMonitor
 
     return LagMonitor(opts.lag_switch, str(opts.controller), SWITCH_ORDER, plan.fps)
 
@@ -70,9 +67,6 @@ def watched(writer: Any, monitor: Any, client: Any, log: Any) -> Any:
 
 def tracking_metrics(plan: Any, writer: Any, lag_monitor: Any) -> dict[str, Any]:
     """Return metrics.json ``feasible``, ``feedforward`` (the identified delay) and ``lag_switch`` of a flown plan."""
-    from hil.replay.tracking import feasible_scores
-    from hil.rundir.directory import FEASIBLE_CSV, write_feasible_csv
-
     out: dict[str, Any] = {} if lag_monitor is None else {"lag_switch": lag_monitor.as_metrics()}
     flight = writer.flight()
     if flight.n < 2 or plan.feasible is None:
