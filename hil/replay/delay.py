@@ -34,6 +34,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from hil.scoring.metrics import lag
+
 AXES = ("x", "z")
 AXIS_INDEX = {"x": 0, "z": 2}
 MODEL_S = 1.5  # s of impulse response kept: the slowest loop (pid) settles within ~1.2 s
@@ -111,9 +113,11 @@ def fit_fir(u: np.ndarray, y: np.ndarray, n_taps: int) -> np.ndarray:
 
 def identify_emulator(params: Any, controller: str, fps: float, seed: int = 0, estimate: Any = None) -> ResponseModel:
     """Return the response model of the in-process emulator flying ``controller`` at ``fps`` setpoints/s."""
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.controllers import get_controller
+
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.simulator import simulate_track
-    from hil.scoring.metrics import lag
 
     ff = get_controller(controller).uses_feedforward
     t, u = chirp(fps)
@@ -141,8 +145,6 @@ def identify_series(t: np.ndarray, ref: np.ndarray, meas: np.ndarray, controller
 
     Best from a position-mode run (its setpoints are the reference, shaped only by the guard).
     """
-    from hil.scoring.metrics import lag
-
     dt = float(np.median(np.diff(t)))
     n_taps = int(round(MODEL_S / dt))
     taps, delay = {}, {}

@@ -24,6 +24,11 @@ from typing import Any
 
 import numpy as np
 
+from hil.replay.tracking import command, emulator_model, feasible_limits
+from safety.feasible import feasible_reference
+from safety.guard import Guard
+from safety.placement import place
+
 Vec3 = tuple[float, float, float]
 
 
@@ -83,8 +88,6 @@ class Plan:
 def guarded_path(plan: Plan, profile: Any) -> Any:
     """Return ``safety.guard.Guard(profile).apply_path`` of the whole plan (a ``GuardedPath``: t, pos, vel, acc,
     stats)."""
-    from safety.guard import Guard
-
     return Guard(profile).apply_path(plan.t, plan.pos, plan.vel, plan.acc)
 
 
@@ -96,15 +99,11 @@ def build_plan(traj: Any, profile: Any, feedforward: bool, controller: str = "pi
     `hil.batch.learn.identify_run` of a real vehicle; default: the emulator's, identified
     once per process); ``correction``: (N, 3) m learned deltas (learned mode).
     """
-    from safety.placement import place
-
     placed = place(traj, profile)
     t = placed.t - float(placed.t[0])
     fps = float(traj.fps)
     if not feedforward and correction is None:
         return Plan(t=t, pos=placed.pos, vel=None, acc=None, ref=placed.pos, fps=fps)
-    from hil.replay.tracking import command, emulator_model, feasible_limits
-    from safety.feasible import feasible_reference
 
     fp = feasible_reference(t, placed.pos, profile, feasible_limits(profile))
     if model is None:

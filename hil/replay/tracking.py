@@ -29,7 +29,11 @@ from typing import Any
 
 import numpy as np
 
-from hil.replay.delay import AXES, AXIS_INDEX, ResponseModel, derivatives
+from firmware_model.crazyflie.params import crazyflie2
+from hil.replay.delay import AXES, AXIS_INDEX, ResponseModel, derivatives, identify_emulator
+from hil.scoring import dtw
+from hil.scoring.metrics import mse
+from safety.feasible import limits_for
 
 # weight of the smoothness penalty per axis (dimensionless: taps sum to ~1). x kicks are faster than the
 # z ones the vehicle lifts into: less regularisation on x makes the command ask for more than the guard
@@ -85,9 +89,6 @@ def command(t: np.ndarray, reference: np.ndarray, model: ResponseModel, correcti
 
 def feasible_limits(profile: Any) -> Any:
     """Return the `safety.feasible.FeasibleLimits` of the profile's limits and its (overridden) Crazyflie."""
-    from firmware_model.crazyflie.params import crazyflie2
-    from safety.feasible import limits_for
-
     cf = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
     return limits_for(profile, cf.mass, cf.max_thrust, cf.max_tilt_deg, 4.0 * cf.thrust_min, cf.g)
 
@@ -97,9 +98,8 @@ _MODELS: dict[tuple, ResponseModel] = {}
 
 def emulator_model(profile: Any, controller: str, fps: float) -> ResponseModel:
     """Return the emulator's response model for ``controller`` at ``fps`` (identified once per process)."""
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.estimate import EstimateModel
-    from firmware_model.crazyflie.params import crazyflie2
-    from hil.replay.delay import identify_emulator
 
     # the profile's vehicle and estimate, as hil.batch.simulate.vehicle_params/estimate_model build them
     params = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
@@ -113,9 +113,6 @@ def emulator_model(profile: Any, controller: str, fps: float) -> ResponseModel:
 def feasible_scores(t: np.ndarray, asked: np.ndarray, ref: np.ndarray, meas: np.ndarray) -> dict[str, Any]:
     """Return metrics.json ``feasible``: the asked-for path's max deviation from ``ref``, MSE/DTW of ``meas`` against
     it."""
-    from hil.scoring import dtw
-    from hil.scoring.metrics import mse
-
     out: dict[str, Any] = {"max_deviation_m": float(np.max(np.linalg.norm(asked - ref, axis=1)))}
     out["mse"] = {a: mse(asked[:, AXIS_INDEX[a]], meas[:, AXIS_INDEX[a]]) for a in AXES}
     out["dtw"] = {a: float(dtw.dtw_distance(asked[:, AXIS_INDEX[a]], meas[:, AXIS_INDEX[a]])) for a in AXES}
