@@ -29,6 +29,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from hil.replay.plan import RunMode
+from hil.rundir.params import read_params
+from hil.rundir.plots import FenceBox, PlotLabels, write_plots
+from hil.rundir.report import render_markdown
 from hil.scoring.metrics import AXES, Flight, Scores, score
 from trajectories.errors import InputError, values
 
@@ -259,9 +262,6 @@ class RunWriter:
 
 
 def _write_report(directory: Path, flight: Flight, metrics: Metrics, plots: bool) -> None:
-    from hil.rundir.plots import FenceBox, PlotLabels, write_plots
-    from hil.rundir.report import render_markdown
-
     written: list[Path] = []
     if plots:
         switches = tuple((float(e["t"]), f"{e['from_controller']} -> {e['to_controller']}")
@@ -277,7 +277,6 @@ def _write_report(directory: Path, flight: Flight, metrics: Metrics, plots: bool
                          if p.is_file() and p.name not in (FLIGHT_CSV, METRICS_JSON, REPORT_MD)
                          and not p.name.startswith("."))
     note = "Too few samples for figures." if plots else "Figures not rendered; `hil report DIR` renders them."
-    from hil.rundir.params import read_params
 
     write_atomic(directory / REPORT_MD, render_markdown(metrics.as_dict(), written, extra_files, no_plots=note,
                                                         params=read_params(directory)))

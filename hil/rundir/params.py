@@ -25,6 +25,9 @@ import time
 from pathlib import Path
 from typing import Any, Mapping
 
+from firmware_model.crazyflie.params import crazyflie2
+from firmware_model.px4.params import decode
+
 PARAMS_JSON = "params.json"
 LIST_TIMEOUT_S = 10.0  # s wall for a whole PARAM_REQUEST_LIST (PX4 lists ~1000 params in 2-5 s over UDP)
 QUIET_S = 0.5  # s without a new PARAM_VALUE before missing indices are asked for one by one
@@ -38,6 +41,7 @@ def model_params(vehicle_params: Any) -> dict[str, float]:
 
 def gain_defaults(controller: str | None = None) -> dict[str, float]:
     """Return the firmware default of every gain (of ``controller``, or of all controllers)."""
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.controllers import CONTROLLERS
 
     out: dict[str, float] = {}
@@ -50,6 +54,7 @@ def gain_defaults(controller: str | None = None) -> dict[str, float]:
 
 def emulator_defaults(controller: str, sysid: int) -> dict[str, float]:
     """Return the parameter table of a freshly booted `hil emulate` (its own table: a socket-free core)."""
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.px4.core import CoreConfig, VehicleCore
 
     table = VehicleCore(CoreConfig(sysid=sysid, controller=controller)).params
@@ -59,8 +64,6 @@ def emulator_defaults(controller: str, sysid: int) -> dict[str, float]:
 
 def simulate_record(vehicle_params: Any, controller: str, gains: Mapping[str, float] | None = None) -> dict[str, Any]:
     """Return params.json of an in-process run: its controller's gains and the vehicle model."""
-    from firmware_model.crazyflie.params import crazyflie2
-
     defaults = {**gain_defaults(controller), **model_params(crazyflie2())}
     params = {**gain_defaults(controller), **dict(gains or {}), **model_params(vehicle_params)}
     return {"source": f"in-process flight stack ({controller})", "complete": True, "params": params,
@@ -109,7 +112,6 @@ class ParamReadback:
     def _on_message(self, msg: Any, wall: float) -> None:
         if msg.get_type() != "PARAM_VALUE":
             return
-        from firmware_model.px4.params import decode
 
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
         self.count = int(msg.param_count)

@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+from hil.rundir.params import differences
+
 
 def _num(value: Any, fmt: str) -> str:
     return "n/a" if value is None else format(value, fmt)
@@ -47,8 +49,6 @@ def _items(key: str, v: Any) -> list[str]:
 
 def params_lines(params: Mapping[str, Any] | None) -> list[str]:
     """Return report.md's parameter section: where params.json came from and what differs from the defaults."""
-    from hil.rundir.params import differences
-
     if not params:
         return []
     diff = differences(params)

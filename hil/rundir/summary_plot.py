@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.rundir.plots import _pyplot, _save
+
 METRICS = (("mse_x", "MSE x [1e-3 m$^2$]", 1e3), ("mse_z", "MSE z [1e-3 m$^2$]", 1e3),
            ("dtw_x", "DTW x [m]", 1.0), ("dtw_z", "DTW z [m]", 1.0))
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
@@ -34,8 +36,6 @@ def _value(row: dict[str, str] | None, key: str, scale: float) -> float | None:
 
 def plot_summary(summary_csv: str | Path, path: str | Path) -> Path:
     """Write the summary figure of ``summary_csv`` to ``path``; return ``path``."""
-    from hil.rundir.plots import _pyplot, _save
-
     rows = _read(Path(summary_csv))
     trials = list(dict.fromkeys(r["trajectory"] for r in rows))
     ctrls = list(dict.fromkeys(r["controller"] for r in rows))
