@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from hil.scoring.metrics import lag
+
 AXES3 = ("x", "y", "z")
 RATE_WINDOW_S = 2.0  # s of host time over which message rates are counted
 EVENTS_SHOWN = 14
@@ -136,8 +138,6 @@ class ViewModel:
 
     def tracking(self) -> dict[str, AxisFigures]:
         """Return the error and lag so far per axis, from the /flight rows."""
-        from hil.scoring.metrics import lag
-
         rows = self.since("/flight", 0)
         out = {}
         if not rows:

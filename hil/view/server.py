@@ -14,7 +14,11 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from hil.rundir.directory import FLIGHT_CSV, read_flight_csv, read_metrics_json
+from hil.rundir.mcap_log import read_records
 from hil.view.model import ViewModel
+from hil.view.page import Page
+from safety.profile import load_profile
 from trajectories.errors import InputError
 
 HOST = "127.0.0.1"
@@ -76,8 +80,6 @@ class ViewServer:
         from bokeh.application.handlers.function import FunctionHandler
         from bokeh.document import Document
 
-        from hil.view.page import Page
-
         def page(doc: Document) -> None:
             Page(doc, self.model)  # the page keeps itself alive through the document's callbacks
 
@@ -116,16 +118,12 @@ class ViewServer:
 
 def load_run(directory: str | Path) -> ViewModel:
     """Return a replay ViewModel of a run directory: session.mcap when there is one, else flight.csv."""
-    from hil.rundir.directory import FLIGHT_CSV, read_flight_csv, read_metrics_json
-
     directory = Path(directory)
     if not directory.is_dir():
         raise InputError(f"{directory}: no such run directory")
     model = ViewModel(live=False)
     mcap = directory / "session.mcap"
     if mcap.exists():
-        from hil.rundir.mcap_log import read_records
-
         for topic, wall, doc in read_records(mcap):
             model.record(topic, wall, doc)
         if model.count("/session"):
@@ -140,8 +138,6 @@ def load_run(directory: str | Path) -> ViewModel:
 
 def _replay_flight_csv(model: ViewModel, flight: Any, metrics: Any) -> None:
     """Fill ``model`` from flight.csv (simulate/campaign runs): the reference and the measured path."""
-    from safety.profile import load_profile
-
     fence = load_profile(None).fence  # a run directory of simulate does not keep its profile's fence
     ref = [[float(t), *map(float, p)] for t, p in zip(flight.t, flight.ref, strict=True)]
     model.record("/session", 0, {"trajectory": metrics.trajectory, "controller": metrics.controller,
