@@ -25,6 +25,8 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from firmware_model.wire.ports import ports
+from hil.fly.children import Child, hil_argv
 from trajectories.errors import InputError
 
 INSTANCES = tuple(n for n in range(0, 40) if n != 10)  # 14540+40 is instance 0's vehicle port 14580
@@ -76,8 +78,6 @@ def bindable(udp: Iterable[int], tcp: Iterable[int] = ()) -> bool:
 
 def _ports_free(n: int) -> bool:
     """True when nobody holds emulator instance ``n``'s UDP ports (API target and local, GCS)."""
-    from firmware_model.wire.ports import ports
-
     p = ports(n)
     return bindable((p.api_target, p.api_local, p.gcs_local))
 
@@ -112,8 +112,6 @@ def emulated_vehicle(*, speed: float = 1.0, controller: str = "pid", args: tuple
 
     ``args`` are more `hil emulate` options (a profile, fault flags...). FlightAborted if it does not start.
     """
-    from hil.fly.children import Child, hil_argv
-
     held = _held_instance() if instance is None else contextlib.nullcontext(instance)
     with held as n, tempfile.TemporaryDirectory(prefix="kickflight-emulated-") as tmp:
         log = Path(tmp) / "emulator.log"

@@ -23,6 +23,7 @@ def pytest_configure(config: pytest.Config) -> None:
 @pytest.fixture
 def emulated_vehicle(request: pytest.FixtureRequest):
     """An emulated PX4-like vehicle (MAVLink, PX4 SITL's ports) for this test; stopped afterwards."""
+    # lazy: pytest loads this plugin in every session of every suite; the emulator machinery only when used
     from hil.testing import emulated_vehicle as start
 
     marker = request.node.get_closest_marker("kickflight_speed")
