@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.rundir.directory import write_atomic
 from trajectories.errors import InputError
 
 MAGIC = "# kickflight-correction v1"
@@ -49,8 +50,6 @@ def format_correction(c: Correction) -> str:
 
 def write_correction(path: str | Path, c: Correction) -> Path:
     """Write ``c`` to ``path`` atomically; return the path."""
-    from hil.rundir.directory import write_atomic
-
     p = Path(path)
     if p.parent and not p.parent.exists():
         p.parent.mkdir(parents=True, exist_ok=True)

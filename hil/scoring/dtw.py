@@ -44,7 +44,7 @@ _compiled = None  # hil.scoring.dtw_compiled.distance once warm_up() loaded it i
 def warm_up() -> None:
     """Load (or compile) the compiled distance and score with it from now on in this process (and its forks)."""
     global _compiled
-    from hil.scoring.dtw_compiled import distance
+    from hil.scoring.dtw_compiled import distance  # lazy: loads numba, which this module does not need at import
 
     distance(np.zeros(2), np.zeros(2))
     _compiled = distance
