@@ -36,10 +36,12 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from safety.feasible import feasible_reference, limits_for
 from safety.geofence import Geofence
 from safety.guard import Guard
 from safety.placement import PlacedPath, place, place_smoothed
 from safety.profile import LabProfile
+from trajectories.smoothing import smooth
 from trajectories.trajectory import Trajectory
 
 MIN_FPS, MAX_FPS = 1.0, 240.0  # frames/s: outside, a file's fps is almost surely a unit mistake
@@ -153,8 +155,6 @@ def check(traj: Trajectory, profile: LabProfile, vehicle: VehicleEnvelope, smoot
     ``smoothed`` (a `trajectories.smoothing.Smoothed`) is computed when not given.
     """
     if smoothed is None:
-        from trajectories.smoothing import smooth
-
         smoothed = smooth(traj)
     placed = place(traj, profile)
     kin = place_smoothed(smoothed, profile)
@@ -203,8 +203,6 @@ def _fence(profile: LabProfile, placed: PlacedPath, violations: list[Finding], r
 
 def _shaping(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, vehicle: VehicleEnvelope,
              violations: list[Finding], rows: list[Row], fig: dict) -> None:
-    from safety.feasible import feasible_reference, limits_for
-
     guard = Guard(profile)
     out = guard.apply_path(placed.t, placed.pos, kin.vel, kin.acc)
     # the fence's own clamping is a fence violation: measure shaping against the clamped path

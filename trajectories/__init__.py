@@ -18,6 +18,7 @@ def load_trajectory(spec: str) -> Trajectory:
     InputError
         ``spec`` is neither a bundled id nor an existing file, or the file is malformed.
     """
+    # lazy: every CLI command imports trajectories.errors, which runs this __init__; numpy only when loading
     from trajectories import csvio, dataset
 
     spec = str(spec)

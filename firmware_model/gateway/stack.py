@@ -29,7 +29,7 @@ from firmware_model.crazyflie.controllers import CONTROLLERS
 from firmware_model.crazyflie.simulator import VehicleState
 from firmware_model.crtp.names import CONTROLLER_IDS, CONTROLLER_TYPES, firmware_names
 from firmware_model.crtp.packet import PROTOCOL_VERSION
-from trajectories.errors import FlightAborted
+from trajectories.errors import FlightAborted, InputError
 
 CONNECT_TIMEOUT_S = 10.0
 LINK_LOST_S = 0.5
@@ -247,7 +247,6 @@ class CflibCrazyflie:
                 names = [n for n in firmware_names(cname, name) if self.cf.param.toc.get_element_by_complete_name(n)]
                 if names:
                     return cname, names
-        from trajectories.errors import InputError
 
         raise InputError(f"parameter {name}: the Crazyflie has no firmware parameter for it")
 

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 
+from trajectories.errors import InputError
+from trajectories.importers import dlc, kinovea, openpose, pixels, tracker
 from trajectories.importers.track import (
     DEFAULT_MIN_CONFIDENCE,
     LOW_CONFIDENCE_POLICIES,
@@ -51,9 +53,6 @@ def import_file(
         Unknown format, bad scale/fps/confidence options, or a malformed file
         (the message names the file and line or field).
     """
-    from trajectories.errors import InputError
-    from trajectories.importers import dlc, kinovea, openpose, pixels, tracker
-
     if fmt not in FORMATS:
         raise InputError(f"--format: {fmt!r} is not one of {', '.join(FORMATS)}")
     if not (math.isfinite(fps) and fps > 0):

@@ -26,7 +26,9 @@ from typing import Sequence
 
 import numpy as np
 
+from trajectories.csvio import decode_text
 from trajectories.errors import InputError
+from trajectories.files import MAX_TRAJECTORY_BYTES, read_input_file
 from trajectories.trajectory import Trajectory
 
 MAX_BRIDGE_S = 0.5  # s: a gap longer than a whole kick stroke (0.2-0.6 s) is not invented
@@ -206,9 +208,6 @@ def _stem(path: str) -> str:
 
 def read_text(path: str, what: str) -> str:
     """Return the UTF-8 text of the file at ``path`` (InputError for missing, binary or unreadable files)."""
-    from trajectories.csvio import decode_text
-    from trajectories.files import MAX_TRAJECTORY_BYTES, read_input_file
-
     data = read_input_file(path, what, MAX_TRAJECTORY_BYTES)
     if not data.strip():
         raise InputError(f"{path}:1: empty file")
