@@ -179,3 +179,47 @@ def test_no_function_is_over_80_lines():
                 if n > MAX_FUNCTION_LINES:
                     long.append(f"{p.relative_to(ROOT)}:{node.lineno} {node.name} ({n})")
     assert not long, "functions over 80 lines: " + ", ".join(sorted(long))
+
+
+LAZY_ALLOWED = "hil/commands/"  # a command imports its machinery in run(): `hil --help` stays fast
+
+
+def _bare_local_imports(module: str, source: str, is_package: bool = False) -> list[int]:
+    """Return the lines of function-local imports of project modules with no comment on them or the line before."""
+    lines = source.splitlines()
+    bare = []
+
+    def visit(node: ast.AST, in_function: bool) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                visit(child, True)
+            elif in_function and isinstance(child, (ast.Import, ast.ImportFrom)):
+                if _imports(module, child, is_package=is_package) or getattr(child, "level", 0):
+                    said = lines[child.lineno - 2: child.end_lineno] if child.lineno > 1 else lines[:child.end_lineno]
+                    if not any("#" in line for line in said):
+                        bare.append(child.lineno)
+            else:
+                visit(child, in_function)
+
+    visit(ast.parse(source), False)
+    return bare
+
+
+def test_project_imports_sit_at_module_top_unless_a_comment_says_why():
+    found = []
+    for module, path in SOURCES.items():
+        rel = path.relative_to(ROOT).as_posix()
+        if rel.startswith(("bench/", LAZY_ALLOWED)):
+            continue
+        lines = _bare_local_imports(module, path.read_text(encoding="utf-8"), path.name == "__init__.py")
+        found += [f"{rel}:{n}" for n in lines]
+    assert not found, "function-local imports of project modules without a comment saying why: " + ", ".join(found)
+
+
+def test_the_import_checker_finds_a_planted_bare_local_import():
+    planted = "def f():\n    from hil.vehicle import client\n    return client\n"
+    assert _bare_local_imports("hil.x", planted) == [2]
+    assert _bare_local_imports("hil.x", "def f():\n    from . import client\n") == [2]
+    said = "def f():\n    # lazy: loads numba\n    from hil.vehicle import client\n    return client\n"
+    assert _bare_local_imports("hil.x", said) == []
+    assert _bare_local_imports("hil.x", "def f():\n    import json\n") == []  # third-party and stdlib: not ours
