@@ -12,6 +12,11 @@ instead of writing digits.
 from __future__ import annotations
 
 import enum
+from typing import Any
+
+# A pymavlink message object (MAVLink_message and its generated subclasses): pymavlink ships no types, so its
+# messages are Any; this alias says which Any it is.
+MavMessage = Any
 
 
 class MavResult(enum.IntEnum):
