@@ -66,6 +66,7 @@ class LearnResult:
 
 def _update(plan: Plan, sent: np.ndarray, meas: np.ndarray) -> np.ndarray:
     """Return the next correction from the setpoints ``sent`` and the positions ``meas`` of one run of ``plan``."""
+    assert plan.feasible is not None and plan.model is not None  # a feedforward plan (build_plan, True)
     base = command(plan.t, plan.feasible.pos, plan.model).pos
     corr = np.asarray(sent, dtype=np.float64) - base
     corr[:, 1] = 0.0
@@ -82,6 +83,7 @@ def learn_emulator(traj: Any, profile: Any, controller: str, iterations: int, pr
     from firmware_model.crazyflie.simulator import simulate_track
 
     plan = build_plan(traj, profile, True, controller)
+    assert plan.feasible is not None and plan.model is not None  # a feedforward plan
     params = vehicle_params(profile)
     estimate = estimate_model(profile)
     corr = np.zeros_like(plan.ref)
@@ -108,6 +110,7 @@ def learn_from_runs(traj: Any, profile: Any, controller: str, runs: Sequence[str
     import json
 
     plan = build_plan(traj, profile, True, controller)
+    assert plan.feasible is not None and plan.model is not None  # a feedforward plan
     updates = []
     for r in runs:
         d = Path(r)

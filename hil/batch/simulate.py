@@ -212,7 +212,7 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> RunResult:
             "feasible": dict(feasible_scores(plan.t, asked, plan.ref, flown.pos),
                              kind="guard" if plan.feasible is None else "feasible"),
         }
-        if plan.model is not None:
+        if plan.model is not None and plan.feasible is not None:  # a feedforward plan has both
             extra["feedforward"] = plan.model.as_dict()
             write_feasible_csv(writer.directory / FEASIBLE_CSV, plan.t, plan.feasible.pos)
         if spec.correction is not None:

@@ -22,7 +22,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Callable
 
 from firmware_model.options import Controller, MocapMode
 from firmware_model.px4.signing import load_signing_key
@@ -46,6 +46,17 @@ from safety.profile import load_profile
 from trajectories import load_trajectory
 from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
 from trajectories.files import prepare_output_dir
+
+if TYPE_CHECKING:
+    from types import FrameType
+
+    from firmware_model.crazyflie.params import CrazyflieParams
+    from hil.inputs.correction import Correction
+    from hil.replay.plan import Plan
+    from hil.rundir.directory import Metrics
+    from safety.envelope import CheckReport
+    from safety.profile import LabProfile
+    from trajectories.trajectory import Trajectory
 
 READY_PREFIX = "emulate: ready"
 NOT_STARTED = "not started"  # metrics.json fly.result of a run that never armed: nothing to score
@@ -119,7 +130,7 @@ def validate(opts: FlyOptions) -> None:
                              f"(no CF_CONTROLLER parameter; only --vehicle emulated can)")
 
 
-def safety_check(traj: Any, profile: Any, params: Any) -> Any:
+def safety_check(traj: Trajectory, profile: LabProfile, params: CrazyflieParams) -> CheckReport:
     """Return the envelope CheckReport of ``traj``; SafetyRefusal (exit 3) naming the violation."""
     envelope = VehicleEnvelope(mass=params.mass, max_thrust=params.max_thrust, max_tilt_deg=params.max_tilt_deg,
                                g=params.g, name="Crazyflie 2.x", min_thrust=4.0 * params.thrust_min)
@@ -153,15 +164,15 @@ class FlyResult:
     """What a finished (or aborted) fly run produced."""
 
     directory: Path
-    metrics: Any  # hil.rundir.directory.Metrics
-    outcome: Any  # hil.session.outcome.Outcome
+    metrics: Metrics  # hil.rundir.directory.Metrics
+    outcome: Outcome  # hil.session.outcome.Outcome
     summary: str
 
 
 class _Signals:
     """SIGINT/SIGTERM -> Interrupts.request for the duration of a flight, then the old handlers back."""
 
-    def __init__(self, interrupts: Any) -> None:
+    def __init__(self, interrupts: Interrupts) -> None:
         self.interrupts = interrupts
         self.old: dict[int, Any] = {}
 
@@ -173,7 +184,7 @@ class _Signals:
                 pass
         return self
 
-    def _handle(self, signum: int, frame: Any) -> None:
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
         self.interrupts.request(signal.Signals(signum).name)
 
     def __exit__(self, *exc: object) -> None:
@@ -181,7 +192,7 @@ class _Signals:
             signal.signal(sig, handler)
 
 
-def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
+def _prepare(opts: FlyOptions) -> tuple[Trajectory, LabProfile, bytes | None, Plan, Correction | None]:
     """Validate everything a user can get wrong and run the safety check; return (traj, profile, key, plan,
     correction)."""
     validate(opts)
@@ -200,7 +211,7 @@ def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
     return traj, profile, key, plan, correction
 
 
-def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) -> Any:
+def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) -> MavlinkClient:
     """Return the host's MAVLink client, recording to out/session.tlog (the run directory removed if it fails)."""
     try:
         return MavlinkClient(opts.url, tlog_path=out / "session.tlog", signing_key=key)
@@ -210,8 +221,8 @@ def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) ->
         raise
 
 
-def _start_children(opts: FlyOptions, profile: Any, configs: dict[str, str], out: Path, children: list,
-                    say: Any, interrupted: Any) -> None:
+def _start_children(opts: FlyOptions, profile: LabProfile, configs: dict[str, str], out: Path, children: list,
+                    say: Callable[[str], None], interrupted: Callable[[], bool]) -> None:
     """Start the vehicle-side processes ``opts.vehicle`` needs, appending each to ``children`` as it starts."""
     if not opts.emulated:
         return
@@ -236,7 +247,7 @@ def _start_children(opts: FlyOptions, profile: Any, configs: dict[str, str], out
         br.wait_ready(BRIDGE_READY_TIMEOUT_S, interrupted)
 
 
-def _alive_check(children: list) -> Any:
+def _alive_check(children: list[Child]) -> Callable[[], str | None]:
     """Return a function giving why a child died mid-flight (one line), or None while all run.
 
     The session gets two: the emulator's (gone: the vehicle is lost) and the helpers' (the bridge
@@ -322,7 +333,8 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary_table(metrics, outcome, out))
 
 
-def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) -> dict[str, Any]:
+def _extra_metrics(opts: FlyOptions, session: Session | None, outcome: Outcome, client: MavlinkClient
+                   ) -> dict[str, Any]:
     stats = session.guard.stats if session is not None else None
     jitter = outcome.jitter
     return {
@@ -351,7 +363,7 @@ def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) ->
     }
 
 
-def summary_table(metrics: Any, outcome: Any, out: Path) -> str:
+def summary_table(metrics: Metrics, outcome: Outcome, out: Path) -> str:
     """Return the end-of-flight table (scores, timing, safety, where the report is)."""
     m = metrics
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 import threading
 from collections import deque
 from dataclasses import asdict, dataclass
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
@@ -31,6 +31,9 @@ import numpy as np
 from firmware_model.options import Controller
 from hil.scoring.dtw import dtw_distance, dtw_path
 from trajectories.errors import FlightAborted
+
+if TYPE_CHECKING:
+    from hil.vehicle.client import MavlinkClient
 
 WINDOW_S = 3.0  # s of history aligned: about two kick cycles
 EVERY_S = 0.5  # s between estimates
@@ -106,7 +109,8 @@ class LagMonitor:
         self._quiet_until = t + self.window_s  # judge the new controller on its own window
         return ev
 
-    def feed(self, t: float, ref: Sequence[float], meas: Sequence[float], client: Any, log: Any) -> None:
+    def feed(self, t: float, ref: Sequence[float], meas: Sequence[float], client: MavlinkClient,
+             log: Callable[[str], None]) -> None:
         """`add` a sample; on a switch, log it and set the vehicle's CF_CONTROLLER over PARAM_SET.
 
         The PARAM_SET handshake (echo, retries) runs in a thread: the 30 Hz setpoint stream must not

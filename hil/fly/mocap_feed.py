@@ -19,11 +19,17 @@ import math
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Callable
 
 from firmware_model.wire.ports import ports
 from firmware_model.wire.zenoh_session import Endpoints, default_endpoints, loopback_config_text, open_session
 from trajectories.errors import InputError
+
+if TYPE_CHECKING:
+    import zenoh
+
+    from hil.fly.telemetry import TelemetryWriter
+    from hil.session.scheduler import SessionClock
 
 Vec3 = tuple[float, float, float]
 USABLE = ("tracking", "coasting")  # bridge statuses a flight may use (mocap_bridge.bridge)
@@ -54,11 +60,11 @@ def write_configs(directory: Path, instance: int) -> dict[str, str]:
 class MocapFeed:
     """Subscribes to the bridge's filtered state; newest sample for `latest`, every sample to telemetry."""
 
-    def __init__(self, zenoh_config: str | None, instance: int, telemetry: Any = None,
+    def __init__(self, zenoh_config: str | None, instance: int, telemetry: TelemetryWriter | None = None,
                  vehicle_name: str | None = None) -> None:
         self.key = f"kickflight/{vehicle_name or f'cf{1 + instance}'}/state"
         self.telemetry = telemetry
-        self.clock: Any = None  # hil.session.scheduler.SessionClock, set before the session starts
+        self.clock: SessionClock | None = None  # hil.session.scheduler.SessionClock, set before the session starts
         self.listener: Callable[[float, Vec3], None] | None = None
         self._latest: tuple[float, Vec3, Vec3] | None = None  # (monotonic s, pos, vel)
         self._lock = threading.Lock()
@@ -70,7 +76,7 @@ class MocapFeed:
             self._session.close()
             raise InputError(f"--mocap zenoh: cannot subscribe to {self.key}: {exc}") from None
 
-    def _on_sample(self, sample: Any) -> None:
+    def _on_sample(self, sample: zenoh.Sample) -> None:
         wall = time.monotonic()
         try:
             doc = json.loads(sample.payload.to_bytes())
@@ -92,7 +98,7 @@ class MocapFeed:
             self.listener(wall, pos)
 
     @property
-    def session(self) -> Any:
+    def session(self) -> zenoh.Session:
         """The host's zenoh session (other host-side publishers share it: hil.fly.setpoint_pub)."""
         return self._session
 

@@ -9,7 +9,7 @@ out of hil.fly.flight so the flight's order of things stays readable there.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from hil.fly.setpoint_pub import SetpointPublisher
 from hil.fly.tap import PHASES, Tap
@@ -20,6 +20,13 @@ from hil.rundir.params import ParamReadback, emulator_defaults, gain_defaults, w
 from hil.view.model import ViewModel
 from hil.view.server import ViewServer
 from trajectories.errors import InputError
+
+if TYPE_CHECKING:
+    from hil.replay.plan import Plan
+    from hil.session.outcome import Outcome
+    from hil.vehicle.client import MavlinkClient
+    from safety.profile import LabProfile
+    from trajectories.trajectory import Trajectory
 
 
 class FlyOutputs:
@@ -35,7 +42,7 @@ class FlyOutputs:
         self.clock: Any = None  # the session clock once the session exists: events carry vehicle time
 
     @classmethod
-    def open(cls, out: Path, client: Any, *, labels: dict[str, str], profile: Any, plan: Any,
+    def open(cls, out: Path, client: MavlinkClient, *, labels: dict[str, str], profile: LabProfile, plan: Plan,
              view_port: int | None, say: Callable[[str], None], emulated_instance: int | None) -> "FlyOutputs":
         """Start session.mcap (and the view when ``view_port`` is not None) and observe ``client``."""
         self = cls(Tap(), say)
@@ -53,7 +60,8 @@ class FlyOutputs:
         return self
 
     @classmethod
-    def for_fly(cls, opts: Any, out: Path, created: bool, client: Any, traj: Any, profile: Any, plan: Any,
+    def for_fly(cls, opts: Any, out: Path, created: bool, client: MavlinkClient, traj: Trajectory, profile: LabProfile,
+                plan: Plan,
                 say: Callable[[str], None]) -> "FlyOutputs":
         """Return the outputs of a `hil fly` run (hil.fly.flight.FlyOptions ``opts``); on a busy view port, clean up."""
         import shutil
@@ -93,7 +101,7 @@ class FlyOutputs:
                  f"{self.setpoints.key} (every setpoint), mocap/{vehicle}/pose (raw); "
                  f"watch with any zenoh client subscribed to 'kickflight/{vehicle}/**' (README: watching a session)")
 
-    def close(self, outcome: Any) -> None:
+    def close(self, outcome: Outcome | None) -> None:
         """Record how the run ended, close session.mcap and the setpoint key; the view serves until ``stop_view``."""
         if outcome is None:
             line = "fly: ended before the session started"
@@ -102,7 +110,7 @@ class FlyOutputs:
         self.tap.event("end", line)
         self.tap.close()
 
-    def extra(self, metrics_extra: dict[str, Any], profile: Any) -> dict[str, Any]:
+    def extra(self, metrics_extra: dict[str, Any], profile: LabProfile) -> dict[str, Any]:
         """Write params.json; return ``metrics_extra`` with the fence and any observer failure added."""
         self.params.write()
         out = {**metrics_extra, "fence": fence_record(profile)}
@@ -131,7 +139,7 @@ def zenoh_endpoints(configs: dict[str, str]) -> str:
 class ParamsBeforeArm:
     """Reads the vehicle's parameters before arming (the session's hook) and writes params.json after."""
 
-    def __init__(self, client: Any, controller: str, emulated_instance: int | None, out: Path) -> None:
+    def __init__(self, client: MavlinkClient, controller: str, emulated_instance: int | None, out: Path) -> None:
         self.reader = ParamReadback(client)
         self.controller = controller
         self.instance = emulated_instance

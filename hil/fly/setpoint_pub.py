@@ -11,7 +11,10 @@ a zenoh client that reaches the host sees the setpoints next to the bridge's
 from __future__ import annotations
 
 import json
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import zenoh
 
 KEY = "kickflight/{vehicle}/setpoint"
 
@@ -32,9 +35,9 @@ def setpoint_payload(doc: dict[str, Any]) -> bytes:
 class SetpointPublisher:
     """Puts every /setpoint record on ``kickflight/<vehicle>/setpoint`` through ``session`` (zenoh.Session)."""
 
-    def __init__(self, session: Any, vehicle: str) -> None:
+    def __init__(self, session: zenoh.Session, vehicle: str) -> None:
         self.key = setpoint_key(vehicle)
-        self._pub = session.declare_publisher(self.key)
+        self._pub: zenoh.Publisher | None = session.declare_publisher(self.key)
         self.published = 0
 
     def record(self, topic: str, wall_ns: int, doc: dict[str, Any]) -> None:

@@ -25,10 +25,19 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any, Callable, Protocol, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Protocol, Sequence, cast
 
 from firmware_model.wire import frames, mavlink
 from hil.vehicle.dialect import dialect_for
+
+if TYPE_CHECKING:
+    from firmware_model.wire.mavlink import MavMessage
+    from hil.fly.telemetry import TelemetryWriter
+    from hil.replay.plan import Plan
+    from hil.rundir.directory import RunWriter
+    from hil.vehicle.client import MavlinkClient
+    from hil.vehicle.interface import VehicleStatus
+    from safety.profile import LabProfile
 
 
 class Sink(Protocol):
@@ -77,8 +86,8 @@ class Tap:
         """Record a session event (phase entered, failsafe, the end)."""
         self.emit("/events", {"t": None if t is None else round(t, 4), "kind": kind, "text": text})
 
-    def session(self, *, trajectory: str, controller: str, mode: str, vehicle: str, profile: Any,
-                plan: Any) -> None:
+    def session(self, *, trajectory: str, controller: str, mode: str, vehicle: str, profile: LabProfile,
+                plan: Plan) -> None:
         """Record what the session flies: its labels, the lab fence and the placed reference path."""
         f = profile.fence
         ref = [[round(float(t), 4), *_v(p)] for t, p in zip(plan.t, plan.ref, strict=True)]
@@ -95,12 +104,12 @@ class Tap:
                 self.errors.setdefault(type(sink).__name__, f"{type(exc).__name__}: {exc}")
 
     # -- MAVLink, both ways --------------------------------------------------------------------
-    def attach(self, client: Any) -> None:
+    def attach(self, client: MavlinkClient) -> None:
         """Observe ``client`` (hil.vehicle.client.MavlinkClient): received messages and sent setpoints."""
         client.add_listener(self._on_received)
         client.add_send_listener(self._on_sent)
 
-    def _on_sent(self, msg: Any) -> None:
+    def _on_sent(self, msg: MavMessage) -> None:
         if msg.get_type() != "SET_POSITION_TARGET_LOCAL_NED":
             return
         t = msg.time_boot_ms / 1000.0
@@ -112,7 +121,7 @@ class Tap:
         self._last_setpoint_t = t
         self.emit("/setpoint", doc)
 
-    def _on_received(self, msg: Any, wall: float) -> None:
+    def _on_received(self, msg: MavMessage, wall: float) -> None:
         handler = _RECEIVED.get(msg.get_type())
         if handler is not None:
             topic, doc = handler(msg)
@@ -120,19 +129,19 @@ class Tap:
                 self.emit(topic, doc)
 
     # -- other sources ---------------------------------------------------------------------------
-    def tee(self, telemetry: Any) -> "_TelemetryTee":
+    def tee(self, telemetry: TelemetryWriter | None) -> TelemetryWriter:
         """Return a telemetry.csv writer stand-in that also records the mocap samples it is given."""
-        return _TelemetryTee(telemetry, self)
+        return cast("TelemetryWriter", _TelemetryTee(telemetry, self))  # it has the writer's vehicle() and mocap()
 
-    def wrap_writer(self, writer: Any) -> "_WriterTap":
-        """Return ``writer`` (hil.rundir.directory.RunWriter) whose ``add`` also records a /flight row."""
-        return _WriterTap(writer, self)
+    def wrap_writer(self, writer: RunWriter) -> RunWriter:
+        """Return ``writer`` whose ``add`` also records a /flight row (every other attribute is the writer's)."""
+        return cast("RunWriter", _WriterTap(writer, self))
 
 
 PHASES = ("connect", "preflight", "arm", "takeoff", "offboard", "settle", "replay", "hold", "land")
 
 
-def _heartbeat(msg: Any) -> tuple[str, dict[str, Any] | None]:
+def _heartbeat(msg: MavMessage) -> tuple[str, dict[str, Any] | None]:
     if msg.get_srcComponent() != mavlink.AUTOPILOT_COMPID or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
         return "/vehicle/heartbeat", None  # a GCS or a companion, not the vehicle
     d = dialect_for(msg.autopilot)
@@ -142,7 +151,7 @@ def _heartbeat(msg: Any) -> tuple[str, dict[str, Any] | None]:
                                   "system_status": int(msg.system_status)}
 
 
-def _statustext(msg: Any) -> tuple[str, dict[str, Any]]:
+def _statustext(msg: MavMessage) -> tuple[str, dict[str, Any]]:
     text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
     return "/vehicle/statustext", {"severity": int(msg.severity), "text": text.rstrip("\x00")}
 
@@ -164,10 +173,10 @@ _RECEIVED: dict[str, Callable[[Any], tuple[str, dict[str, Any] | None]]] = {
 
 
 class _TelemetryTee:
-    def __init__(self, telemetry: Any, tap: Tap) -> None:
+    def __init__(self, telemetry: TelemetryWriter | None, tap: Tap) -> None:
         self._telemetry, self._tap = telemetry, tap
 
-    def vehicle(self, wall: float, status: Any) -> None:
+    def vehicle(self, wall: float, status: VehicleStatus) -> None:
         if self._telemetry is not None:
             self._telemetry.vehicle(wall, status)
 
@@ -179,7 +188,7 @@ class _TelemetryTee:
 
 
 class _WriterTap:
-    def __init__(self, writer: Any, tap: Tap) -> None:
+    def __init__(self, writer: RunWriter, tap: Tap) -> None:
         self._writer, self._tap = writer, tap
 
     def __getattr__(self, name: str) -> Any:

@@ -10,7 +10,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence, cast
 
 import numpy as np
 
@@ -21,8 +21,16 @@ from hil.replay.plan import build_plan
 from hil.replay.tracking import feasible_scores
 from hil.rundir.directory import CORRECTION_CSV, FEASIBLE_CSV, write_feasible_csv
 
+if TYPE_CHECKING:
+    from hil.inputs.correction import Correction
+    from hil.replay.plan import Plan
+    from hil.rundir.directory import RunWriter
+    from hil.vehicle.client import MavlinkClient
+    from safety.profile import LabProfile
+    from trajectories.trajectory import Trajectory
 
-def tracking_plan(opts: Any, traj: Any, profile: Any) -> tuple[Any, Any]:
+
+def tracking_plan(opts: Any, traj: Trajectory, profile: LabProfile) -> tuple[Plan, Correction | None]:
     """Return (plan, correction or None) of a fly session (InputError naming a bad file)."""
     correction = None
     if opts.correction is not None:
@@ -36,7 +44,7 @@ def tracking_plan(opts: Any, traj: Any, profile: Any) -> tuple[Any, Any]:
     return plan, correction
 
 
-def tracking_setup(opts: Any, plan: Any, correction: Any, out: Path) -> Any:
+def tracking_setup(opts: Any, plan: Plan, correction: Correction | None, out: Path) -> LagMonitor | None:
     """Write the run's correction.csv (learned mode); return the `--lag-switch` monitor, or None."""
     if correction is not None:
         write_correction(out / CORRECTION_CSV, correction)
@@ -49,7 +57,8 @@ def tracking_setup(opts: Any, plan: Any, correction: Any, out: Path) -> Any:
 class _Watched:
     """A run writer whose every added sample also goes to the lag monitor (which may switch the controller)."""
 
-    def __init__(self, writer: Any, monitor: Any, client: Any, log: Any) -> None:
+    def __init__(self, writer: RunWriter, monitor: LagMonitor, client: MavlinkClient,
+                 log: Callable[[str], None]) -> None:
         self._writer, self._monitor, self._client, self._log = writer, monitor, client, log
 
     def add(self, t: float, ref: Sequence[float], meas: Sequence[float]) -> None:
@@ -60,16 +69,18 @@ class _Watched:
         return getattr(self._writer, name)
 
 
-def watched(writer: Any, monitor: Any, client: Any, log: Any) -> Any:
+def watched(writer: RunWriter, monitor: LagMonitor | None, client: MavlinkClient, log: Callable[[str], None]
+            ) -> RunWriter:
     """Return ``writer``, or (with a lag monitor) a writer that feeds the monitor each measured sample."""
-    return writer if monitor is None else _Watched(writer, monitor, client, log)
+    # _Watched proxies every other attribute to the writer: to its callers it is one
+    return writer if monitor is None else cast(RunWriter, _Watched(writer, monitor, client, log))
 
 
-def tracking_metrics(plan: Any, writer: Any, lag_monitor: Any) -> dict[str, Any]:
+def tracking_metrics(plan: Plan, writer: RunWriter, lag_monitor: LagMonitor | None) -> dict[str, Any]:
     """Return metrics.json ``feasible``, ``feedforward`` (the identified delay) and ``lag_switch`` of a flown plan."""
     out: dict[str, Any] = {} if lag_monitor is None else {"lag_switch": lag_monitor.as_metrics()}
     flight = writer.flight()
-    if flight.n < 2 or plan.feasible is None:
+    if flight.n < 2 or plan.feasible is None or plan.model is None:  # position mode has neither
         return out
     k = np.clip(np.searchsorted(plan.t, flight.t - 1e-9), 0, plan.n - 1)  # flight.csv rows -> setpoints
     out["feasible"] = dict(feasible_scores(flight.t, plan.feasible.pos[k], flight.ref, flight.meas), kind="feasible")

@@ -30,11 +30,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
 
 from hil.scoring.metrics import lag
+
+if TYPE_CHECKING:
+    from firmware_model.crazyflie.estimate import EstimateModel
+    from firmware_model.crazyflie.params import CrazyflieParams
 
 AXES = ("x", "z")
 AXIS_INDEX = {"x": 0, "z": 2}
@@ -111,7 +115,8 @@ def fit_fir(u: np.ndarray, y: np.ndarray, n_taps: int) -> np.ndarray:
     return np.linalg.lstsq(m, y, rcond=None)[0]
 
 
-def identify_emulator(params: Any, controller: str, fps: float, seed: int = 0, estimate: Any = None) -> ResponseModel:
+def identify_emulator(params: CrazyflieParams, controller: str, fps: float, seed: int = 0,
+                      estimate: EstimateModel | None = None) -> ResponseModel:
     """Return the response model of the in-process emulator flying ``controller`` at ``fps`` setpoints/s."""
     # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.controllers import get_controller

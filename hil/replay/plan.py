@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,6 +28,13 @@ from hil.replay.tracking import command, emulator_model, feasible_limits
 from safety.feasible import feasible_reference
 from safety.guard import Guard
 from safety.placement import place
+
+if TYPE_CHECKING:
+    from hil.replay.delay import ResponseModel
+    from safety.feasible import FeasiblePath
+    from safety.guarded import GuardedPath
+    from safety.profile import LabProfile
+    from trajectories.trajectory import Trajectory
 
 Vec3 = tuple[float, float, float]
 
@@ -56,8 +63,8 @@ class Plan:
     ref: np.ndarray  # (N, 3) m: what flight.csv scores against
     fps: float  # setpoints per second of the source video
     mode: RunMode = RunMode.POSITION  # metrics.json "mode"
-    feasible: Any = None  # safety.feasible.FeasiblePath the setpoints are built from (None: position mode)
-    model: Any = None  # hil.replay.delay.ResponseModel inverted for the setpoints (None: position mode)
+    feasible: FeasiblePath | None = None  # the feasible path the setpoints are built from (None: position mode)
+    model: ResponseModel | None = None  # the response model inverted for the setpoints (None: position mode)
 
     @property
     def n(self) -> int:
@@ -85,14 +92,15 @@ class Plan:
         return self.vel is not None and self.acc is not None
 
 
-def guarded_path(plan: Plan, profile: Any) -> Any:
+def guarded_path(plan: Plan, profile: LabProfile) -> GuardedPath:
     """Return ``safety.guard.Guard(profile).apply_path`` of the whole plan (a ``GuardedPath``: t, pos, vel, acc,
     stats)."""
     return Guard(profile).apply_path(plan.t, plan.pos, plan.vel, plan.acc)
 
 
-def build_plan(traj: Any, profile: Any, feedforward: bool, controller: str = "pid", correction: Any = None,
-               model: Any = None) -> Plan:
+def build_plan(traj: Trajectory, profile: LabProfile, feedforward: bool, controller: str = "pid",
+               correction: np.ndarray | None = None,
+               model: ResponseModel | None = None) -> Plan:
     """Return the Plan of ``traj`` placed by ``profile`` for ``controller``.
 
     ``feedforward``: anticipate through the identified response (``model``, e.g.

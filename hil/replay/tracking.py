@@ -25,7 +25,7 @@ u before the derivatives. Everything still passes the guard.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -34,6 +34,10 @@ from hil.replay.delay import AXES, AXIS_INDEX, ResponseModel, derivatives, ident
 from hil.scoring import dtw
 from hil.scoring.metrics import mse
 from safety.feasible import limits_for
+
+if TYPE_CHECKING:
+    from safety.feasible import FeasibleLimits
+    from safety.profile import LabProfile
 
 # weight of the smoothness penalty per axis (dimensionless: taps sum to ~1). x kicks are faster than the
 # z ones the vehicle lifts into: less regularisation on x makes the command ask for more than the guard
@@ -87,7 +91,7 @@ def command(t: np.ndarray, reference: np.ndarray, model: ResponseModel, correcti
 # -- what the plan needs -------------------------------------------------------------------------
 
 
-def feasible_limits(profile: Any) -> Any:
+def feasible_limits(profile: LabProfile) -> FeasibleLimits:
     """Return the `safety.feasible.FeasibleLimits` of the profile's limits and its (overridden) Crazyflie."""
     cf = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
     return limits_for(profile, cf.mass, cf.max_thrust, cf.max_tilt_deg, 4.0 * cf.thrust_min, cf.g)
@@ -96,7 +100,7 @@ def feasible_limits(profile: Any) -> Any:
 _MODELS: dict[tuple, ResponseModel] = {}
 
 
-def emulator_model(profile: Any, controller: str, fps: float) -> ResponseModel:
+def emulator_model(profile: LabProfile, controller: str, fps: float) -> ResponseModel:
     """Return the emulator's response model for ``controller`` at ``fps`` (identified once per process)."""
     # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.estimate import EstimateModel

@@ -24,7 +24,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
@@ -34,6 +34,10 @@ from hil.rundir.plots import FenceBox, PlotLabels, write_plots
 from hil.rundir.report import render_markdown
 from hil.scoring.metrics import AXES, Flight, Scores, score
 from trajectories.errors import InputError, values
+
+if TYPE_CHECKING:
+    from safety.profile import LabProfile
+    from trajectories.trajectory import Trajectory
 
 FLIGHT_CSV = "flight.csv"
 METRICS_JSON = "metrics.json"
@@ -50,7 +54,7 @@ NO_JITTER = {"p50": None, "p99": None, "max": None}  # in-process: no link, noth
 _ROW_FMT = ",".join(["%.6f"] * len(FLIGHT_COLUMNS)) + "\n"  # flight.csv row, as ``RunWriter.add`` formats it
 
 
-def fence_record(profile: Any) -> dict[str, Any]:
+def fence_record(profile: LabProfile) -> dict[str, Any]:
     """Return metrics.json's ``fence`` entry (the lab box the run was flown in, m) from a LabProfile."""
     f = profile.fence
     return {"min": [float(v) for v in f.min], "max": [float(v) for v in f.max], "margin": float(f.margin)}
@@ -132,7 +136,8 @@ def build_metrics(*, trajectory: str, controller: str, mode: str, vehicle: str, 
 class RunWriter:
     """Create a run directory, append flight.csv rows as they come, and finish it with metrics, report, plots."""
 
-    def __init__(self, directory: str | os.PathLike, *, trajectory: Any, controller: str, mode: str, vehicle: str,
+    def __init__(self, directory: str | os.PathLike, *, trajectory: Trajectory, controller: str, mode: str,
+                 vehicle: str,
                  flush_interval_s: float = 0.5) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")

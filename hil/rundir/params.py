@@ -23,10 +23,15 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
 from firmware_model.crazyflie.params import crazyflie2
 from firmware_model.px4.params import decode
+
+if TYPE_CHECKING:
+    from firmware_model.crazyflie.params import CrazyflieParams
+    from firmware_model.wire.mavlink import MavMessage
+    from hil.vehicle.client import MavlinkClient
 
 PARAMS_JSON = "params.json"
 LIST_TIMEOUT_S = 10.0  # s wall for a whole PARAM_REQUEST_LIST (PX4 lists ~1000 params in 2-5 s over UDP)
@@ -34,7 +39,7 @@ QUIET_S = 0.5  # s without a new PARAM_VALUE before missing indices are asked fo
 REL_TOL = 1e-6
 
 
-def model_params(vehicle_params: Any) -> dict[str, float]:
+def model_params(vehicle_params: CrazyflieParams) -> dict[str, float]:
     """Return the Crazyflie model (firmware_model.crazyflie.params.CrazyflieParams) as ``model.<field>``."""
     return {f"model.{k}": float(v) for k, v in dataclasses.asdict(vehicle_params).items()}
 
@@ -62,7 +67,8 @@ def emulator_defaults(controller: str, sysid: int) -> dict[str, float]:
     return {p.name: float(p.value) for p in params if p is not None}
 
 
-def simulate_record(vehicle_params: Any, controller: str, gains: Mapping[str, float] | None = None) -> dict[str, Any]:
+def simulate_record(vehicle_params: CrazyflieParams, controller: str,
+                    gains: Mapping[str, float] | None = None) -> dict[str, Any]:
     """Return params.json of an in-process run: its controller's gains and the vehicle model."""
     defaults = {**gain_defaults(controller), **model_params(crazyflie2())}
     params = {**gain_defaults(controller), **dict(gains or {}), **model_params(vehicle_params)}
@@ -102,14 +108,14 @@ def read_params(directory: str | Path) -> dict[str, Any] | None:
 class ParamReadback:
     """Collects the vehicle's PARAM_VALUEs from a MavlinkClient's receive thread; ``read_all`` lists them."""
 
-    def __init__(self, client: Any) -> None:
+    def __init__(self, client: MavlinkClient) -> None:
         self.client = client
         self.values: dict[int, tuple[str, float]] = {}  # index -> (name, value)
         self.count: int | None = None
         self._last_wall = 0.0
         client.add_listener(self._on_message)
 
-    def _on_message(self, msg: Any, wall: float) -> None:
+    def _on_message(self, msg: MavMessage, wall: float) -> None:
         if msg.get_type() != "PARAM_VALUE":
             return
 

@@ -12,11 +12,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Callable, Protocol
 
 from firmware_model.wire.mavlink import LANDED_ON_GROUND, LANDED_UNDEFINED, MAV_RESULT_ACCEPTED
 from hil.vehicle.interface import FlightMode, Vehicle
 from trajectories.errors import FlightAborted
+
+if TYPE_CHECKING:
+    from hil.session.scheduler import SessionClock
 
 
 @dataclass(frozen=True)
@@ -42,11 +45,20 @@ class Interrupts:
         self.signals.append(name)
 
 
+class LandingRecord(Protocol):
+    """What a landing records on the session's ``hil.session.outcome.Outcome`` (which imports this module)."""
+
+    phase: str
+    lost: str | None
+    landed: bool
+    disarmed: bool
+
+
 class Landing:
     """Brings one vehicle down through the ``hil.vehicle.interface.Vehicle`` interface; records landed/disarmed on
     ``outcome``."""
 
-    def __init__(self, client: Vehicle, clock: Any, interrupts: Interrupts, outcome: Any, *,
+    def __init__(self, client: Vehicle, clock: SessionClock, interrupts: Interrupts, outcome: LandingRecord, *,
                  bounds: LandingBounds = LandingBounds(), vehicle_alive: Callable[[], str | None] = lambda: None,
                  log: Callable[[str], None] = lambda line: None) -> None:
         self.client = client

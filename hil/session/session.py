@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Callable, Mapping
+from typing import TYPE_CHECKING, Callable, Mapping, Protocol
 
 from firmware_model.wire.frames import yaw_of_quat
 from firmware_model.wire.mavlink import LANDED_ON_GROUND, MAV_RESULT_ACCEPTED
@@ -36,21 +36,40 @@ from hil.session.landing import Interrupts, Landing
 from hil.session.outcome import Outcome, Stop, Timeouts
 from hil.session.preflight import preflight_problems
 from hil.session.scheduler import Scheduler, SessionClock
-from hil.vehicle.interface import Dialect, FlightMode, Measurement, Vehicle, VehicleMeasurement, measured_at
+from hil.vehicle.interface import (
+    Dialect,
+    FlightMode,
+    Measurement,
+    Vehicle,
+    VehicleMeasurement,
+    VehicleStatus,
+    measured_at,
+)
 from safety.guard import Guard, GuardedSetpoint
 from safety.monitor import ABORT, RuntimeMonitor
 from safety.profile import LabProfile
 from trajectories.errors import FlightAborted, KickflightError
 
+if TYPE_CHECKING:
+    from firmware_model.wire.mavlink import MavMessage
+    from hil.rundir.directory import RunWriter
+
 Vec3 = tuple[float, float, float]
+
+
+class VehicleLog(Protocol):
+    """Where the session writes each vehicle status it receives (``hil.fly.telemetry.TelemetryWriter``)."""
+
+    def vehicle(self, wall: float, status: VehicleStatus) -> None:
+        """Record ``status`` received at monotonic ``wall`` s."""
 
 
 class Session:
     """Flies one plan on one vehicle; `run` returns the Outcome (never raises for in-flight failures)."""
 
     def __init__(self, client: Vehicle, clock: SessionClock, plan: Plan, profile: LabProfile, *,
-                 writer: Any, interrupts: Interrupts, measurement: Measurement | None = None,
-                 require_vision: bool = False, telemetry: Any = None,
+                 writer: RunWriter, interrupts: Interrupts, measurement: Measurement | None = None,
+                 require_vision: bool = False, telemetry: VehicleLog | None = None,
                  progress: Callable[[int, int, float], None] | None = None,
                  vehicle_alive: Callable[[], str | None] = lambda: None,
                  helpers_alive: Callable[[], str | None] = lambda: None,
@@ -90,7 +109,7 @@ class Session:
         client.add_listener(self._on_message)
 
     # -- receive-thread hook -------------------------------------------------------------------
-    def _on_message(self, msg: Any, wall: float) -> None:
+    def _on_message(self, msg: MavMessage, wall: float) -> None:
         tb = getattr(msg, "time_boot_ms", None)
         if tb is not None and msg.get_type() != "SET_POSITION_TARGET_LOCAL_NED":
             self.clock.observe(wall, int(tb))

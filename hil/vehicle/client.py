@@ -24,7 +24,7 @@ import struct
 import threading
 import time
 from dataclasses import replace
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from firmware_model.wire import frames, mavlink
 from firmware_model.wire.statustext import StatusTexts
@@ -34,6 +34,9 @@ from hil.vehicle.dialect import dialect_for
 from hil.vehicle.interface import Dialect, FlightMode, Vec3, VehicleStatus
 from hil.vehicle.tlog import Tlog
 from trajectories.errors import FlightAborted, InputError
+
+if TYPE_CHECKING:
+    from firmware_model.wire.mavlink import MavMessage
 
 ACK_TIMEOUT_S = 0.5  # MAVSDK's default command timeout
 # sends of one command before giving up. MAVSDK's MavlinkCommandSender gives 3; at 20 % loss each way
@@ -112,7 +115,7 @@ class MavlinkClient:
         if self._tlog is not None:
             self._tlog.write(buf)
 
-    def send(self, msg: Any, at: Callable[[], float | None] | None = None) -> float | None:
+    def send(self, msg: MavMessage, at: Callable[[], float | None] | None = None) -> float | None:
         """Send one pymavlink message object and record it to the tlog; return ``at``'s deadline (else None).
 
         ``at``: pymavlink packs the message (sequence number, CRC, signature) holding the link, then
@@ -165,7 +168,7 @@ class MavlinkClient:
                 if self.listener_error is None:
                     self.listener_error = f"{type(exc).__name__}: {exc}"
 
-    def _handle(self, msg: Any, mtype: str, now: float) -> None:
+    def _handle(self, msg: MavMessage, mtype: str, now: float) -> None:
         src = msg.get_srcSystem()
         if mtype == "HEARTBEAT":
             if msg.get_srcComponent() != mavlink.AUTOPILOT_COMPID or msg.type == self._mavlink.MAV_TYPE_GCS:
@@ -424,7 +427,7 @@ class DeadlineGate:
 
 # -- The vehicle's MAVLink telemetry folded into ``hil.vehicle.interface.VehicleStatus`` (pure functions, NED -> z-up
 # here).
-def with_heartbeat(s: VehicleStatus, msg: Any, now: float, dialect: Dialect | None) -> VehicleStatus:
+def with_heartbeat(s: VehicleStatus, msg: MavMessage, now: float, dialect: Dialect | None) -> VehicleStatus:
     """Return ``s`` updated by a HEARTBEAT received at monotonic ``now`` (mode decoded by ``dialect``)."""
     cm = int(msg.custom_mode)
     mode = dialect.mode_of(cm) if dialect is not None else None
@@ -435,7 +438,7 @@ def with_heartbeat(s: VehicleStatus, msg: Any, now: float, dialect: Dialect | No
         armed=bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED), system_status=int(msg.system_status))
 
 
-def with_telemetry(s: VehicleStatus, msg: Any, mtype: str, now: float) -> VehicleStatus:
+def with_telemetry(s: VehicleStatus, msg: MavMessage, mtype: str, now: float) -> VehicleStatus:
     """Return ``s`` updated by one telemetry message of type ``mtype`` received at monotonic ``now``."""
     tb = getattr(msg, "time_boot_ms", None)
     if tb is not None and mtype != "SET_POSITION_TARGET_LOCAL_NED":

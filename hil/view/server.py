@@ -12,7 +12,7 @@ import logging
 import socket
 import threading
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hil.rundir.directory import FLIGHT_CSV, read_flight_csv, read_metrics_json
 from hil.rundir.mcap_log import read_records
@@ -20,6 +20,10 @@ from hil.view.model import ViewModel
 from hil.view.page import Page
 from safety.profile import load_profile
 from trajectories.errors import InputError
+
+if TYPE_CHECKING:
+    from hil.rundir.directory import Metrics
+    from hil.scoring.metrics import Flight
 
 HOST = "127.0.0.1"
 DEFAULT_PORT = 5006  # Bokeh's own default
@@ -136,7 +140,7 @@ def load_run(directory: str | Path) -> ViewModel:
     return model
 
 
-def _replay_flight_csv(model: ViewModel, flight: Any, metrics: Any) -> None:
+def _replay_flight_csv(model: ViewModel, flight: Flight, metrics: Metrics) -> None:
     """Fill ``model`` from flight.csv (simulate/campaign runs): the reference and the measured path."""
     fence = load_profile(None).fence  # a run directory of simulate does not keep its profile's fence
     ref = [[float(t), *map(float, p)] for t, p in zip(flight.t, flight.ref, strict=True)]
