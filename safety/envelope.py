@@ -41,7 +41,7 @@ from safety.geofence import Geofence
 from safety.guard import Guard
 from safety.placement import PlacedPath, place, place_smoothed
 from safety.profile import LabProfile
-from trajectories.smoothing import smooth
+from trajectories.smoothing import Smoothed, smooth
 from trajectories.trajectory import Trajectory
 
 MIN_FPS, MAX_FPS = 1.0, 240.0  # frames/s: outside, a file's fps is almost surely a unit mistake
@@ -149,7 +149,8 @@ class CheckReport:
         return f"{self.trajectory}: refused by the safety check: {first}{more}"
 
 
-def check(traj: Trajectory, profile: LabProfile, vehicle: VehicleEnvelope, smoothed: Any = None) -> CheckReport:
+def check(traj: Trajectory, profile: LabProfile, vehicle: VehicleEnvelope,
+          smoothed: Smoothed | None = None) -> CheckReport:
     """Return the envelope check of ``traj`` placed by ``profile``, against ``vehicle``.
 
     ``smoothed`` (a `trajectories.smoothing.Smoothed`) is computed when not given.

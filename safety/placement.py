@@ -20,13 +20,21 @@ from trajectories.trajectory import Trajectory
 class SmoothedLike(Protocol):
     """What `place_smoothed` reads: `trajectories.smoothing.Smoothed` has these fields."""
 
-    t: np.ndarray  # (N,) s
-    x: np.ndarray  # (N,) m
-    z: np.ndarray  # (N,) m
-    vx: np.ndarray  # (N,) m/s
-    vz: np.ndarray  # (N,) m/s
-    ax: np.ndarray  # (N,) m/s^2
-    az: np.ndarray  # (N,) m/s^2
+    # read-only (properties), so a frozen dataclass such as Smoothed is one
+    @property
+    def t(self) -> np.ndarray: ...  # (N,) s
+    @property
+    def x(self) -> np.ndarray: ...  # (N,) m
+    @property
+    def z(self) -> np.ndarray: ...  # (N,) m
+    @property
+    def vx(self) -> np.ndarray: ...  # (N,) m/s
+    @property
+    def vz(self) -> np.ndarray: ...  # (N,) m/s
+    @property
+    def ax(self) -> np.ndarray: ...  # (N,) m/s^2
+    @property
+    def az(self) -> np.ndarray: ...  # (N,) m/s^2
 
 
 @dataclass(frozen=True, eq=False)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from typing import Any
+from typing import TYPE_CHECKING
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -33,6 +33,9 @@ from firmware_model.px4.commander import (  # noqa: E402
 from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin, global_position  # noqa: E402
 from firmware_model.wire import frames  # noqa: E402
 from firmware_model.wire.px4 import FlightMode  # noqa: E402
+
+if TYPE_CHECKING:
+    from firmware_model.crazyflie.simulator import VehicleState
 
 M = mavlink2
 MIN_INTERVAL_S = 0.005  # s, the commander tick: streams are evaluated no more often
@@ -142,7 +145,7 @@ class Snapshot:
     __slots__ = ("t", "ms", "pos", "vel", "q", "rpy", "rates", "valid", "armed", "mode", "landed_state", "home", "load",
                  "battery_mv", "geo")
 
-    def __init__(self, t: float, est: Any, valid: bool, armed: bool, mode: FlightMode, landed_state: int,
+    def __init__(self, t: float, est: VehicleState, valid: bool, armed: bool, mode: FlightMode, landed_state: int,
                  home: tuple[float, float, float], load: float, geo: GeoOrigin = PX4_SITL_HOME) -> None:
         self.t = t
         self.ms = int(t * 1000.0) & 0xFFFFFFFF

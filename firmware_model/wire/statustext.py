@@ -12,7 +12,10 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from firmware_model.wire.mavlink import MavMessage
 
 CHUNK_LEN = 50  # bytes of text in one STATUSTEXT (MAVLink common.xml)
 MAX_PENDING = 16  # texts being reassembled at once; a flood of ids cannot grow memory
@@ -55,7 +58,7 @@ class _Pending:
         return b"".join(parts).decode("utf-8", "replace")
 
 
-def _raw_text(msg: Any) -> bytes:
+def _raw_text(msg: MavMessage) -> bytes:
     raw = getattr(msg, "_text_raw", None)  # pymavlink keeps the undecoded bytes (trailing NULs stripped)
     if isinstance(raw, (bytes, bytearray)):
         return bytes(raw).split(b"\x00", 1)[0]
@@ -71,7 +74,7 @@ class StatusTexts:
         self._done: list[tuple[float, int, str]] = []  # (monotonic of the first chunk, severity, text)
         self._pending: dict[int, _Pending] = {}  # id -> chunks so far
 
-    def add(self, msg: Any, now: float) -> None:
+    def add(self, msg: MavMessage, now: float) -> None:
         """Take one STATUSTEXT message received at monotonic ``now``."""
         raw = _raw_text(msg)
         text_id = int(getattr(msg, "id", 0) or 0)  # a MAVLink 1 frame has no id: a single text

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
@@ -40,6 +40,11 @@ from hil.replay.tracking import MU, command, invert
 from hil.rundir.directory import CORRECTION_CSV, FLIGHT_CSV, METRICS_JSON, read_flight_csv
 from safety.guard import Guard
 from trajectories.errors import InputError
+
+if TYPE_CHECKING:
+    from hil.replay.delay import ResponseModel
+    from safety.profile import LabProfile
+    from trajectories.trajectory import Trajectory
 
 GAIN = 0.5  # learning gain: half the model-predicted correction per iteration (robust to a 2x model error)
 SMOOTH = 3.0  # the learning filter's smoothness penalty, relative to the feedforward's MU
@@ -77,7 +82,8 @@ def _update(plan: Plan, sent: np.ndarray, meas: np.ndarray) -> np.ndarray:
     return corr
 
 
-def learn_emulator(traj: Any, profile: Any, controller: str, iterations: int, progress: Any = None) -> LearnResult:
+def learn_emulator(traj: Trajectory, profile: LabProfile, controller: str, iterations: int,
+                   progress: Callable[[Iteration], None] | None = None) -> LearnResult:
     """Return the correction learned over ``iterations`` in-process runs (plus the uncorrected one)."""
     # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.simulator import simulate_track
@@ -105,7 +111,7 @@ def learn_emulator(traj: Any, profile: Any, controller: str, iterations: int, pr
     return LearnResult(c, tuple(history), best_k)
 
 
-def learn_from_runs(traj: Any, profile: Any, controller: str, runs: Sequence[str | Path]) -> LearnResult:
+def learn_from_runs(traj: Trajectory, profile: LabProfile, controller: str, runs: Sequence[str | Path]) -> LearnResult:
     """Return the correction learned from recorded run directories of ``traj`` flown by ``controller``."""
     import json
 
@@ -134,7 +140,7 @@ def learn_from_runs(traj: Any, profile: Any, controller: str, runs: Sequence[str
     return LearnResult(Correction(traj.id, controller, plan.t.copy(), corr), (), -1)
 
 
-def identify_run(directory: str | Path) -> Any:
+def identify_run(directory: str | Path) -> ResponseModel:
     """Return the `hil.replay.delay.ResponseModel` of a recorded run directory (flight.csv reference -> measured).
 
     InputError naming the file when the run is unusable (unreadable, too short, non-finite).

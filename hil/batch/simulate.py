@@ -31,7 +31,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -47,6 +47,11 @@ from trajectories import load_trajectory
 from trajectories.errors import FlightAborted, parse_choice
 from trajectories.trajectory import Trajectory
 
+if TYPE_CHECKING:
+    from hil.inputs.correction import Correction
+    from hil.replay.plan import Plan
+    from safety.guarded import GuardedPath
+
 VEHICLE = "in-process"
 
 
@@ -58,7 +63,7 @@ class RunSpec:
     controller: Controller
     feedforward: bool
     profile: LabProfile
-    correction: Any = None  # hil.inputs.correction.Correction (learned mode), checked against the trajectory
+    correction: Correction | None = None  # learned mode: checked against the trajectory
     gains: tuple[tuple[str, float], ...] = ()  # controller gain overrides (Simulator.set_gain names), from --gains
 
     @property
@@ -146,7 +151,7 @@ class PlanFlight:
     """The result of `simulate_plan`."""
 
     pos: np.ndarray  # (N, 3) m, true positions at the setpoint instants
-    guarded: Any  # safety.guard.GuardedPath: what was sent
+    guarded: GuardedPath  # what was sent
     steps: int  # physics ticks (settling included)
     wall_s: float  # s, wall time of simulate_track
     breaches: Breaches
@@ -168,7 +173,8 @@ def watch(t: np.ndarray, pos: np.ndarray, profile: LabProfile, ground_z: float) 
     return Breaches(int(out.sum()), int(floor.sum()), first)
 
 
-def simulate_plan(plan: Any, profile: LabProfile, controller: str, gains: dict[str, float] | None = None) -> PlanFlight:
+def simulate_plan(plan: Plan, profile: LabProfile, controller: str,
+                  gains: dict[str, float] | None = None) -> PlanFlight:
     """Fly a `hil.replay.plan.Plan` through the guard on the in-process emulator; return what happened."""
     # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.simulator import simulate_track

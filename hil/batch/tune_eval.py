@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -48,6 +48,10 @@ from hil.scoring.metrics import lag, mse
 from safety.profile import load_profile
 from trajectories import load_trajectory
 from trajectories.errors import FlightAborted
+
+if TYPE_CHECKING:
+    from firmware_model.crazyflie.estimate import EstimateModel
+    from firmware_model.crazyflie.params import CrazyflieParams
 
 OBJECTIVES = ("mse", "dtw", "lag")
 HOVER_STEP_M = 0.05  # m, step in x and z of the hover check
@@ -100,8 +104,8 @@ class _Trial:
 @dataclass(frozen=True, eq=False)
 class _Prepared:
     trials: tuple[_Trial, ...]
-    params: Any  # CrazyflieParams with the profile's [vehicle] overrides
-    estimate: Any  # EstimateModel of the profile's [estimate] table
+    params: CrazyflieParams  # with the profile's [vehicle] overrides
+    estimate: EstimateModel  # of the profile's [estimate] table
     fence_lo: np.ndarray
     fence_hi: np.ndarray
 
@@ -142,7 +146,8 @@ def prepare(ts: TrialSet) -> _Prepared:
     return got
 
 
-def hover_error(params: Any, estimate: Any, controller: str, start: np.ndarray, gains: dict[str, float]) -> float:
+def hover_error(params: CrazyflieParams, estimate: EstimateModel, controller: str, start: np.ndarray,
+                gains: dict[str, float]) -> float:
     """Return the distance (m) from target HOVER_S after a HOVER_STEP_M step in x and z from hover at ``start``."""
     # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.simulator import simulate_track

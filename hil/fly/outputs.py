@@ -22,8 +22,11 @@ from hil.view.server import ViewServer
 from trajectories.errors import InputError
 
 if TYPE_CHECKING:
+    import zenoh
+
     from hil.replay.plan import Plan
     from hil.session.outcome import Outcome
+    from hil.session.scheduler import SessionClock
     from hil.vehicle.client import MavlinkClient
     from safety.profile import LabProfile
     from trajectories.trajectory import Trajectory
@@ -35,11 +38,11 @@ class FlyOutputs:
     def __init__(self, tap: Tap, say: Callable[[str], None]) -> None:
         self.tap = tap
         self.say = say
-        self.mcap: Any = None
-        self.view: Any = None
-        self.setpoints: Any = None
-        self.params: Any = None  # ParamsBeforeArm
-        self.clock: Any = None  # the session clock once the session exists: events carry vehicle time
+        self.mcap: McapLog | None = None
+        self.view: ViewServer | None = None
+        self.setpoints: SetpointPublisher | None = None
+        self.params: ParamsBeforeArm | None = None
+        self.clock: SessionClock | None = None  # the session clock once the session exists: events carry vehicle time
 
     @classmethod
     def open(cls, out: Path, client: MavlinkClient, *, labels: dict[str, str], profile: LabProfile, plan: Plan,
@@ -90,9 +93,10 @@ class FlyOutputs:
 
     def read_params(self) -> None:
         """Read the vehicle's parameters back (the session calls this after preflight, before arming)."""
+        assert self.params is not None  # set by open()
         self.params.read()
 
-    def publish_setpoints(self, zenoh_session: Any, vehicle: str, configs: dict[str, str]) -> None:
+    def publish_setpoints(self, zenoh_session: zenoh.Session, vehicle: str, configs: dict[str, str]) -> None:
         """Put every setpoint on kickflight/<vehicle>/setpoint, and tell the user how to watch the session."""
         endpoints = zenoh_endpoints(configs)
         self.setpoints = SetpointPublisher(zenoh_session, vehicle)
@@ -112,6 +116,7 @@ class FlyOutputs:
 
     def extra(self, metrics_extra: dict[str, Any], profile: LabProfile) -> dict[str, Any]:
         """Write params.json; return ``metrics_extra`` with the fence and any observer failure added."""
+        assert self.params is not None  # set by open()
         self.params.write()
         out = {**metrics_extra, "fence": fence_record(profile)}
         if self.tap.errors:  # session.mcap, the view or the setpoint key failed mid-flight (the flight went on)

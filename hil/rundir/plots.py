@@ -68,7 +68,8 @@ class PlotLabels:
     lag_s: Mapping[str, float | None] | None = None  # s per axis, + = response late
     fence: FenceBox | None = None
     aborted: str | None = None  # why the run stopped early, None when it completed
-    feasible: Any = None  # (n, 3) m: the feasible reference the vehicle was asked to fly (feasible.csv), or None
+    # (n, 3) m: the feasible reference the vehicle was asked to fly (feasible.csv), or None
+    feasible: np.ndarray | None = None
     switches: tuple[tuple[float, str], ...] = ()  # (replay s, "pid -> mellinger") of `fly --lag-switch`
 
     def headline(self) -> str:

@@ -74,8 +74,8 @@ class MavlinkClient:
         self._ack_cond = threading.Condition()
         self._params: dict[str, tuple[float, float]] = {}  # PARAM_VALUE name -> (value, monotonic)
         self._statustexts = StatusTexts()  # chunked texts reassembled by id
-        self._listeners: list[Callable[[Any, float], None]] = []
-        self._send_listeners: list[Callable[[Any], None]] = []
+        self._listeners: list[Callable[[MavMessage, float], None]] = []
+        self._send_listeners: list[Callable[[MavMessage], None]] = []
         self._stop = threading.Event()
         self.received = 0
         self.sent = 0
@@ -102,11 +102,11 @@ class MavlinkClient:
         except OSError:
             pass
 
-    def add_listener(self, fn: Callable[[Any, float], None]) -> None:
+    def add_listener(self, fn: Callable[[MavMessage, float], None]) -> None:
         """Call ``fn(msg, monotonic_s)`` from the receive thread for every vehicle message."""
         self._listeners.append(fn)
 
-    def add_send_listener(self, fn: Callable[[Any], None]) -> None:
+    def add_send_listener(self, fn: Callable[[MavMessage], None]) -> None:
         """Call ``fn(msg)`` for every message sent (from the sending thread, after it left)."""
         self._send_listeners.append(fn)
 
@@ -392,7 +392,7 @@ class MavlinkClient:
 
 # -- The host's setpoint on the wire: SET_POSITION_TARGET_LOCAL_NED from a z-up lab setpoint, written at its deadline.
 def setpoint_message(mav: Any, target_system: int, pos: Vec3, vel: Vec3 | None, acc: Vec3 | None, yaw: float,
-                     time_boot_ms: int) -> Any:
+                     time_boot_ms: int) -> MavMessage:
     """Return the pymavlink message for a setpoint (m, m/s, m/s^2, rad; z-up lab frame) encoded by ``mav``."""
     n, e, d = frames.zup_to_ned(*pos)
     if vel is not None and acc is not None:

@@ -12,7 +12,10 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
-from typing import Any, Callable, Protocol
+from typing import TYPE_CHECKING, Callable, Protocol
+
+if TYPE_CHECKING:
+    from firmware_model.wire.mavlink import MavMessage
 
 Vec3 = tuple[float, float, float]
 
@@ -96,7 +99,7 @@ class Vehicle(Protocol):
     def status(self) -> VehicleStatus:
         """Return the latest state (connect: ``heartbeats > 0``; health: ``hil.session.preflight``)."""
 
-    def add_listener(self, fn: Callable[[Any, float], None]) -> None:
+    def add_listener(self, fn: Callable[[MavMessage, float], None]) -> None:
         """Call ``fn(message, monotonic_s)`` for everything the vehicle sends (clock sync, recorders)."""
 
     def statustexts_since(self, t_monotonic: float) -> list[str]:
