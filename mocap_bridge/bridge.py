@@ -157,7 +157,7 @@ class Bridge:
     signing_key : the vehicles' MAVLink 2 signing key (32 bytes), or None: estimates go unsigned.
     """
 
-    def __init__(self, session, routes: Sequence[Route], *, config: FilterConfig | None = None,
+    def __init__(self, session: zenoh.Session, routes: Sequence[Route], *, config: FilterConfig | None = None,
                  message: str = "odometry", speed: float = 1.0, dispatch: str = "callback", tick_s: float = 0.01,
                  heartbeat_s: float = 1.0, log: Callable[[str], object] = sys.stderr.write,
                  clock: Callable[[], float] = time.monotonic, signing_key: bytes | None = None) -> None:
@@ -209,7 +209,7 @@ class Bridge:
             raise
         return self
 
-    def _start_thread(self, target, name: str) -> None:
+    def _start_thread(self, target: Callable[[], None], name: str) -> None:
         th = threading.Thread(target=target, name=name, daemon=True)
         th.start()
         self._threads.append(th)
@@ -235,14 +235,14 @@ class Bridge:
         return {name: BodyStats(**vars(b.stats)) for name, b in self._bodies.items()}
 
     # -- sample path -------------------------------------------------------
-    def _handler(self, body: _Body):
+    def _handler(self, body: _Body) -> Callable[[zenoh.Sample], None]:
         if self._dispatch == "callback":
-            def on_sample(sample) -> None:
+            def on_sample(sample: zenoh.Sample) -> None:
                 self._process(body, sample.payload.to_bytes())
         else:
             q = self._queue
 
-            def on_sample(sample) -> None:
+            def on_sample(sample: zenoh.Sample) -> None:
                 q.put((body, sample.payload.to_bytes()))
         return on_sample
 

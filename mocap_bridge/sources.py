@@ -20,10 +20,13 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from firmware_model.wire.pose import encode_pose
 from trajectories.errors import InputError
+
+if TYPE_CHECKING:
+    import zenoh
 
 SYSTEMS = ("optitrack", "vicon", "qualisys", "vrpn", "mock")
 
@@ -46,7 +49,8 @@ class MotionCaptureSource:
     options : extra ``motioncapture.connect`` options (``mock`` uses ``mock_spec``).
     """
 
-    def __init__(self, system: str, host: str | None, body: str, session, options: dict[str, str] | None = None,
+    def __init__(self, system: str, host: str | None, body: str, session: zenoh.Session,
+                 options: dict[str, str] | None = None,
                  clock: Callable[[], float] = time.time) -> None:
         if system not in SYSTEMS:
             raise InputError(f"--system: {system!r}: choose from {', '.join(SYSTEMS)}")

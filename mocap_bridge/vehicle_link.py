@@ -27,11 +27,12 @@ import math
 import os
 import struct
 import threading
+from typing import Any
 
 from firmware_model.wire.frames import euler_zyx, quat_matrix, quat_zup_to_ned, zup_to_ned
 from firmware_model.wire.mavlink import MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
 from firmware_model.wire.vehicle_url import split_serial
-from mocap_bridge.track import TrackEstimate
+from mocap_bridge.track import Mat3, TrackEstimate, Vec3
 from trajectories.errors import InputError
 
 MESSAGES = ("odometry", "vision")
@@ -46,7 +47,7 @@ if sorted(_PERM) != [0, 1, 2] or any(abs(v) != 1.0 for v in _SIGN):  # frames.py
     raise ImportError("firmware_model.wire.frames.zup_to_ned is no longer a signed axis permutation")
 
 
-def _cov_to_ned(c):
+def _cov_to_ned(c: Mat3) -> Mat3:
     # M C M^T for the signed permutation M: an index shuffle, no arithmetic beyond signs
     p0, p1, p2 = _PERM
     s0, s1, s2 = _SIGN
@@ -56,7 +57,7 @@ def _cov_to_ned(c):
             (s2 * s0 * r2[p0], s2 * s1 * r2[p1], r2[p2]))
 
 
-def _rt_c_r_upper(r, c) -> tuple[float, float, float, float, float, float]:
+def _rt_c_r_upper(r: tuple[Vec3, ...], c: Mat3) -> tuple[float, float, float, float, float, float]:
     """Return the upper triangle (00, 01, 02, 11, 12, 22) of R^T C R, unrolled (loops cost ~5 us per message)."""
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = r
     (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = c
@@ -109,13 +110,13 @@ class _Frame:
     owner of the wire format; this only skips the per-message object and the Python CRC loop.
     """
 
-    def __init__(self, cls, sysid: int, compid: int) -> None:
+    def __init__(self, cls: Any, sysid: int, compid: int) -> None:  # a pymavlink message class (untyped)
         self.body = cls.unpacker
         self.extra = bytes([cls.crc_extra])
         self.id_lo, self.id_hi = cls.id & 0xFFFF, cls.id >> 16
         self.sysid, self.compid = sysid, compid
 
-    def pack(self, seq: int, *fields) -> bytes:
+    def pack(self, seq: int, *fields: float) -> bytes:
         payload = self.body.pack(*fields).rstrip(b"\0") or b"\0"  # MAVLink 2 trims trailing zeros, keeps one byte
         head = _HEADER.pack(253, len(payload), 0, 0, seq, self.sysid, self.compid, self.id_lo, self.id_hi)
         crc = _x25(head[1:] + payload + self.extra)

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -156,7 +157,7 @@ def feasible_reference(t: np.ndarray, pos: np.ndarray, profile: LabProfile, limi
 # -- the programme ------------------------------------------------------------------------------
 
 
-def _diff_ops(grid: np.ndarray):
+def _diff_ops(grid: np.ndarray) -> tuple[Any, Any, Any]:  # scipy.sparse matrices (scipy is untyped)
     """Return sparse (velocity, acceleration, jerk) difference operators on ``grid`` (one axis)."""
     import scipy.sparse as sp
 
@@ -178,7 +179,8 @@ def _polygon(count: int) -> tuple[np.ndarray, float]:
     return np.stack([np.cos(ang), np.sin(ang)], axis=1), math.cos(math.pi / count)
 
 
-def _norm_rows(op, radius: float, normals: np.ndarray, apothem: float, offset: tuple[float, float] = (0.0, 0.0)):
+def _norm_rows(op: Any, radius: float, normals: np.ndarray, apothem: float,
+               offset: tuple[float, float] = (0.0, 0.0)) -> tuple[Any, np.ndarray]:
     """Return (A, upper) rows saying |op @ (x, z) + offset| <= radius via the polygon facets."""
     import scipy.sparse as sp
 
@@ -190,7 +192,8 @@ def _norm_rows(op, radius: float, normals: np.ndarray, apothem: float, offset: t
     return sp.vstack(blocks), np.concatenate(upper)
 
 
-def _constraints(grid: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray, lim: FeasibleLimits, start: np.ndarray):
+def _constraints(grid: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray, lim: FeasibleLimits,
+                 start: np.ndarray) -> tuple[Any, np.ndarray, np.ndarray]:
     """Return (A, l, u) of the whole programme on ``grid`` (two stacked axes: x then z)."""
     import scipy.sparse as sp
 
@@ -200,7 +203,7 @@ def _constraints(grid: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray, l
     normals, apothem = _polygon(FACETS)
     a_rows, lows, ups = [], [], []
 
-    def add(a, low, up):
+    def add(a: Any, low: float | np.ndarray, up: float | np.ndarray) -> None:
         a_rows.append(sp.csr_matrix(a))
         lows.append(np.broadcast_to(low, (a.shape[0],)).astype(float))
         ups.append(np.broadcast_to(up, (a.shape[0],)).astype(float))
@@ -267,7 +270,7 @@ def _derivatives(grid: np.ndarray, xz: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return vel, acc
 
 
-def _interior_point(p, q: np.ndarray, a, low: np.ndarray, up: np.ndarray) -> np.ndarray:
+def _interior_point(p: Any, q: np.ndarray, a: Any, low: np.ndarray, up: np.ndarray) -> np.ndarray:
     """Return the minimiser of 1/2 x'Px + q'x subject to low <= Ax <= up (Clarabel, interior point)."""
     import clarabel
     import scipy.sparse as sp

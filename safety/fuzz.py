@@ -42,7 +42,8 @@ class FuzzCounts:
         return FuzzCounts(*(a + b for a, b in zip(self.__dict__.values(), other.__dict__.values(), strict=True)))
 
 
-def stream(rng: np.random.Generator, n: int, p_special: float, p_dt_special: float, scale: float):
+def stream(rng: np.random.Generator, n: int, p_special: float, p_dt_special: float, scale: float
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Return (t (n,), pos (n, 3), vel (n, 3), acc (n, 3)) with special values mixed in."""
     vals = rng.normal(0.0, scale, size=(n, 9))
     mask = rng.random((n, 9)) < p_special

@@ -234,14 +234,16 @@ class Guard:
         self._state_vel = ((cx - ox) / dt, (cy - oy) / dt, (cz - oz) / dt)
         return cx, cy, cz, moved[0], moved[1], moved[2]
 
-    def _feedforward(self, vel, acc, fenced: tuple[bool, bool, bool]) -> tuple[Vec3 | None, Vec3 | None, bool]:
+    def _feedforward(self, vel: Sequence[float] | None, acc: Sequence[float] | None, fenced: tuple[bool, bool, bool]
+                     ) -> tuple[Vec3 | None, Vec3 | None, bool]:
         """Return (vel, acc, changed): zeroed on fence-clamped axes first (the norm clip then spares the free ones)."""
         fx, fy, fz = fenced
         v = None if vel is None else _clip_norm((0.0 if fx else vel[0], 0.0 if fy else vel[1], 0.0 if fz else vel[2]),
                                                 self._vmax)
         a = None if acc is None else _clip_norm((0.0 if fx else acc[0], 0.0 if fy else acc[1], 0.0 if fz else acc[2]),
                                                 self._amax)
-        changed = (v is not None and v != (vel[0], vel[1], vel[2])) or (a is not None and a != (acc[0], acc[1], acc[2]))
+        changed = ((v is not None and vel is not None and v != (vel[0], vel[1], vel[2]))
+                   or (a is not None and acc is not None and a != (acc[0], acc[1], acc[2])))
         return v, a, changed
 
     # -- public entry points -----------------------------------------------------------------

@@ -25,6 +25,7 @@ import math
 import os
 import re
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -74,7 +75,7 @@ def _number(cell: str, column: str, path: str, line: int) -> float:
     return value
 
 
-def _head_lines(text: str):
+def _head_lines(text: str) -> Iterator[tuple[int, str, int]]:
     """Yield (line number, line without its CR, offset just after it) for each line of ``text``."""
     pos, number = 0, 1
     while pos <= len(text):

@@ -97,8 +97,7 @@ class Trial:
         return int(round(self.duration_s * self.fps)) + 1
 
 
-def _s(rest, share, amp, stroke, pause, cycles, angle, chatter, chatter_share, px, seed) -> Style:
-    return Style(rest, share, amp, stroke, pause, cycles, angle, chatter, chatter_share, px, seed)
+_s = Style  # a short name for the table below
 
 
 MIXED = "mixed rhythmic bouts, aperiodic kicks and pauses"

@@ -8,6 +8,11 @@ these into ``error: ...`` lines and exit codes (``docs/CONTRACT.md``).
 
 from __future__ import annotations
 
+import enum
+from typing import TypeVar
+
+E = TypeVar("E", bound=enum.Enum)
+
 EXIT_OK = 0
 EXIT_ABORTED = 1  # flight aborted: failsafe, vehicle lost, runtime fault, Ctrl-C
 EXIT_USAGE = 2  # bad input or usage
@@ -38,7 +43,7 @@ class FlightAborted(KickflightError):
     exit_code = EXIT_ABORTED
 
 
-def parse_choice(kind, value, where: str, what: str | None = None):
+def parse_choice(kind: type[E], value: object, where: str, what: str | None = None) -> E:
     """Return the member of the ``StrEnum`` ``kind`` named ``value``; InputError naming ``where`` otherwise.
 
     The one validation of a configuration choice (controller, mocap mode,
@@ -53,6 +58,6 @@ def parse_choice(kind, value, where: str, what: str | None = None):
         raise InputError(f"{where}: unknown {noun} {value!r} (have: {', '.join(values(kind))})") from None
 
 
-def values(kind) -> tuple[str, ...]:
+def values(kind: type[enum.Enum]) -> tuple[str, ...]:
     """Return the values of the ``StrEnum`` ``kind`` in declaration order (argparse ``choices``)."""
     return tuple(member.value for member in kind)

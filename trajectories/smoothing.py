@@ -83,7 +83,7 @@ def pixel_size(traj: Trajectory) -> float:
     return float(np.clip(np.percentile(steps, 5), 1e-4, 5e-3))
 
 
-def _model(dt: float, meas_sd: float, jerk_psd: float):
+def _model(dt: float, meas_sd: float, jerk_psd: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     from filterpy.common import Q_discrete_white_noise
 
     F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
