@@ -56,7 +56,7 @@ class MotionCaptureSource:
             raise InputError(f"--system: {system!r}: choose from {', '.join(SYSTEMS)}")
         if system != "mock" and not host:
             raise InputError(f"--host: required with --system {system}")
-        import motioncapture
+        import motioncapture  # lazy: motioncapture (native SDKs), only when this runs
 
         cfg = {"hostname": host or "localhost", **(options or {})}
         try:

@@ -139,7 +139,7 @@ class VehicleLink:
         if message not in MESSAGES:
             raise InputError(f"--message: {message!r}: choose from {', '.join(MESSAGES)}")
         os.environ.setdefault("MAVLINK20", "1")  # ODOMETRY.quality is a MAVLink 2 extension
-        from pymavlink import mavutil
+        from pymavlink import mavutil  # lazy: pymavlink (~0.3 s: its generated dialect), only when this runs
 
         device, rate = split_serial(url)  # CONTRACT.md's serial:DEV:BAUD; pymavlink wants the device and baud apart
         if url.startswith("serial:") and (not device or rate is None):

@@ -159,7 +159,7 @@ def feasible_reference(t: np.ndarray, pos: np.ndarray, profile: LabProfile, limi
 
 def _diff_ops(grid: np.ndarray) -> tuple[Any, Any, Any]:  # scipy.sparse matrices (scipy is untyped)
     """Return sparse (velocity, acceleration, jerk) difference operators on ``grid`` (one axis)."""
-    import scipy.sparse as sp
+    import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
 
     m = grid.shape[0]
     hs = np.diff(grid)
@@ -182,7 +182,7 @@ def _polygon(count: int) -> tuple[np.ndarray, float]:
 def _norm_rows(op: Any, radius: float, normals: np.ndarray, apothem: float,
                offset: tuple[float, float] = (0.0, 0.0)) -> tuple[Any, np.ndarray]:
     """Return (A, upper) rows saying |op @ (x, z) + offset| <= radius via the polygon facets."""
-    import scipy.sparse as sp
+    import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
 
     blocks, upper = [], []
     rows = op.shape[0]
@@ -195,7 +195,7 @@ def _norm_rows(op: Any, radius: float, normals: np.ndarray, apothem: float,
 def _constraints(grid: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray, lim: FeasibleLimits,
                  start: np.ndarray) -> tuple[Any, np.ndarray, np.ndarray]:
     """Return (A, l, u) of the whole programme on ``grid`` (two stacked axes: x then z)."""
-    import scipy.sparse as sp
+    import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
 
     m = grid.shape[0]
     d1, d2, d3 = _diff_ops(grid)
@@ -241,7 +241,7 @@ def _constraints(grid: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray, l
 def _solve(grid: np.ndarray, target: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray,
            lim: FeasibleLimits) -> np.ndarray:
     """Return the (m, 2) positions (x, z) of the programme on ``grid`` (padded) tracking ``target`` (N, 2)."""
-    import scipy.sparse as sp
+    import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
 
     m = grid.shape[0]
     n = target.shape[0]
@@ -272,8 +272,8 @@ def _derivatives(grid: np.ndarray, xz: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 def _interior_point(p: Any, q: np.ndarray, a: Any, low: np.ndarray, up: np.ndarray) -> np.ndarray:
     """Return the minimiser of 1/2 x'Px + q'x subject to low <= Ax <= up (Clarabel, interior point)."""
-    import clarabel
-    import scipy.sparse as sp
+    import clarabel  # lazy: clarabel (native solver), only when this runs
+    import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
 
     a = sp.csr_matrix(a)
     eq = np.isfinite(low) & np.isfinite(up) & (low == up)

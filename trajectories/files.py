@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import stat
+import tempfile
 
 from trajectories.errors import InputError
 
@@ -89,8 +90,6 @@ def prepare_output_dir(path: str | os.PathLike[str], option: str, what: str = "r
     A directory that exists but cannot be written (read-only mount, permissions) would otherwise
     fail half-way, after a flight started; here it is one ``InputError`` naming ``option`` (exit 2).
     """
-    import tempfile
-
     name = os.fspath(path)
     try:
         os.makedirs(name, exist_ok=True)

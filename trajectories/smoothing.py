@@ -84,7 +84,7 @@ def pixel_size(traj: Trajectory) -> float:
 
 
 def _model(dt: float, meas_sd: float, jerk_psd: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    from filterpy.common import Q_discrete_white_noise
+    from filterpy.common import Q_discrete_white_noise  # lazy: filterpy (imports scipy: seconds), only when this runs
 
     F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
     Q = Q_discrete_white_noise(dim=3, dt=dt, var=jerk_psd * dt)  # var: jerk variance per step
@@ -106,6 +106,7 @@ def smooth(traj: Trajectory, meas_sd: float | None = None, jerk_psd: float = JER
     jerk_psd : float
         White-jerk intensity ((m/s^3)^2/Hz) of the motion model.
     """
+    # lazy: filterpy (imports scipy: seconds), only when this runs
     from filterpy.kalman import KalmanFilter, rts_smoother
 
     if traj.n < 2:

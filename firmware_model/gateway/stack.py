@@ -52,8 +52,8 @@ def _quat_of(roll_deg: float, legacy_pitch_deg: float, yaw_deg: float) -> tuple[
 
 
 def _connect(uri: str, cache_dir: str | None, timeout_s: float):
-    import cflib.crtp
-    from cflib.crazyflie import Crazyflie
+    import cflib.crtp  # lazy: cflib (~0.3 s, USB/radio drivers), only when this runs
+    from cflib.crazyflie import Crazyflie  # lazy: cflib (~0.3 s, USB/radio drivers), only when this runs
 
     cflib.crtp.init_drivers()
     cf = Crazyflie(rw_cache=cache_dir)
@@ -120,7 +120,7 @@ class CflibCrazyflie:
                                                 "pid")
 
     def _start_logs(self) -> None:
-        from cflib.crazyflie.log import LogConfig
+        from cflib.crazyflie.log import LogConfig  # lazy: cflib (~0.3 s, USB/radio drivers), only when this runs
 
         for name, period, names, sink in (("kf_state", 10, _FAST, "_fast"), ("kf_att", 20, _SLOW, "_slow")):
             conf = LogConfig(name, period_in_ms=period)

@@ -160,7 +160,7 @@ def plan(specs: Sequence[str], controllers: Sequence[str], feedforward: bool, pr
 def warm_up(controllers: Sequence[str], plots: bool = True) -> None:
     """Import the pipeline and load each controller's compiled kernel in this process (before forking workers)."""
     if plots:
-        import matplotlib
+        import matplotlib  # lazy: matplotlib (~2.6 s to import), only when this runs
 
         matplotlib.use("Agg", force=True)
         import matplotlib.pyplot  # noqa: F401

@@ -173,7 +173,7 @@ class DaskExecutor:
 
     def __init__(self, address: str, warm: Callable[[], None] | None = None, retries: int = 2) -> None:
         try:
-            from distributed import Client
+            from distributed import Client  # lazy: dask.distributed (optional extra), only when this runs
         except ImportError:  # pragma: no cover - a dependency of the package
             raise InputError("--executor dask://: the 'distributed' package is not installed") from None
         self.address = address
@@ -195,7 +195,7 @@ class DaskExecutor:
 
     def start(self, fn: Callable[[Any], Any], items: Sequence[Any], chunk: int = 1) -> Pending:
         """Submit ``fn`` over ``items`` to the scheduler now; the returned Pending gives the results."""
-        from distributed import as_completed
+        from distributed import as_completed  # lazy: dask.distributed (optional extra), only when this runs
 
         items = list(items)
         return Pending(len(items), [(r, self._client.submit(_run_chunk, fn, [items[k] for k in r], pure=False,

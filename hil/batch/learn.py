@@ -26,6 +26,7 @@ flew with (its ``correction.csv``, or none); several runs are averaged.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Sequence
@@ -113,8 +114,6 @@ def learn_emulator(traj: Trajectory, profile: LabProfile, controller: str, itera
 
 def learn_from_runs(traj: Trajectory, profile: LabProfile, controller: str, runs: Sequence[str | Path]) -> LearnResult:
     """Return the correction learned from recorded run directories of ``traj`` flown by ``controller``."""
-    import json
-
     plan = build_plan(traj, profile, True, controller)
     assert plan.feasible is not None and plan.model is not None  # a feedforward plan
     updates = []
@@ -145,8 +144,6 @@ def identify_run(directory: str | Path) -> ResponseModel:
 
     InputError naming the file when the run is unusable (unreadable, too short, non-finite).
     """
-    import json
-
     d = Path(directory)
     flight = read_flight_csv(d / FLIGHT_CSV)
     try:

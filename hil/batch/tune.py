@@ -20,6 +20,7 @@ trials (as `hil simulate` does: 2 s settle) for the report.
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
 import time
@@ -142,7 +143,7 @@ def _trial_set(cfg: TuneConfig, window_s: float | None, settle_s: float, search:
 
 
 def _study(cfg: TuneConfig) -> Any:
-    import optuna
+    import optuna  # lazy: optuna (~0.5 s to import), only when this runs
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
@@ -170,7 +171,7 @@ def _best(records: Sequence[TrialRecord]) -> TrialRecord | None:
 
 
 def _search(cfg: TuneConfig, ex: Any, report: _Reporter) -> list[TrialRecord]:
-    import optuna
+    import optuna  # lazy: optuna (~0.5 s to import), only when this runs
 
     dists = {fw: optuna.distributions.FloatDistribution(lo, hi, log=True) for fw, _, lo, hi in space(cfg.controller)}
     study = _study(cfg)
@@ -247,8 +248,6 @@ class _Warm:
     dtw: bool = False  # the objective is DTW: load its compiled distance too
 
     def __call__(self) -> None:
-        import gc
-
         hil.batch.simulate.warm_up([self.controller])
         if self.dtw:
             warm_up()

@@ -94,10 +94,10 @@ def per_trial_csv(res: TuneResult) -> str:
 
 def history_png(res: TuneResult, path: Path) -> None:
     """Write the optimisation history: each feasible evaluation's objective, infeasible ones marked, best so far."""
-    import matplotlib
+    import matplotlib  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     fig, ax = plt.subplots(figsize=(8, 4))
     ok = [r for r in res.records if r.evaluation.feasible]

@@ -8,6 +8,8 @@ out of hil.fly.flight so the flight's order of things stays readable there.
 
 from __future__ import annotations
 
+import re
+import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -67,8 +69,6 @@ class FlyOutputs:
                 plan: Plan,
                 say: Callable[[str], None]) -> "FlyOutputs":
         """Return the outputs of a `hil fly` run (hil.fly.flight.FlyOptions ``opts``); on a busy view port, clean up."""
-        import shutil
-
         labels = {"trajectory": traj.id, "controller": str(opts.controller),
                   "mode": str(RunMode.of(opts.feedforward)),
                   "vehicle": "emulated" if opts.target.kind.value == "emulated" else opts.vehicle}
@@ -134,7 +134,6 @@ def zenoh_endpoints(configs: dict[str, str]) -> str:
     """Return how the host's zenoh session is reached, for the start-of-flight line."""
     if "host" not in configs:
         return "the host is a zenoh peer with the default config (multicast scouting finds it on the LAN)"
-    import re
 
     text = Path(configs["host"]).read_text(encoding="utf-8")
     listen = re.findall(r"tcp/[0-9.]+:[0-9]+", text)

@@ -57,8 +57,8 @@ class Commands:
 
 def invert(taps: np.ndarray, r: np.ndarray, mu: float) -> np.ndarray:
     """Return u minimising |H u - r|^2 + mu |D u|^2, H the lower-triangular Toeplitz matrix of ``taps``."""
-    import scipy.sparse as sp
-    import scipy.sparse.linalg as spl
+    import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
+    import scipy.sparse.linalg as spl  # lazy: scipy (~1.4 s to import), only when this runs
 
     n = r.shape[0]
     n_taps = min(taps.shape[0], n)

@@ -79,7 +79,7 @@ PROFILE = ""  # no ROS profile: plain JSON channels
 
 
 def _compression() -> Any:
-    from mcap.writer import CompressionType
+    from mcap.writer import CompressionType  # lazy: mcap (~0.2 s to import), only when this runs
 
     try:
         import zstandard  # noqa: F401  (mcap compresses chunks with it when present)
@@ -92,7 +92,7 @@ class McapLog:
     """A hil.fly.tap sink writing ``path``; thread-safe (the tap calls it under its own lock too)."""
 
     def __init__(self, path: str | Path, metadata: dict[str, str] | None = None) -> None:
-        from mcap.writer import Writer
+        from mcap.writer import Writer  # lazy: mcap (~0.2 s to import), only when this runs
 
         self.path = Path(path)
         fh = open(self.path, "wb")
@@ -144,8 +144,8 @@ def read_records(path: str | Path) -> list[tuple[str, int, dict[str, Any]]]:
 
     A file without its summary (the session was killed) is read up to its last whole chunk.
     """
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
+    from mcap.exceptions import McapError  # lazy: mcap (~0.2 s to import), only when this runs
+    from mcap.reader import make_reader  # lazy: mcap (~0.2 s to import), only when this runs
 
     out: list[tuple[str, int, dict[str, Any]]] = []
     with open(path, "rb") as fh:

@@ -88,10 +88,10 @@ class PlotLabels:
 
 
 def _pyplot():
-    import matplotlib
+    import matplotlib  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     return plt
 
@@ -145,7 +145,7 @@ def _fence_lines(ax, labels: PlotLabels, axis: str, values: np.ndarray) -> None:
 
 def _lab_side(ax, flight: Flight, labels: PlotLabels) -> None:
     """The lab from the side (x-z, to scale): fence, margin, floor, the reference and the response."""
-    from matplotlib.patches import Rectangle
+    from matplotlib.patches import Rectangle  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     f = labels.fence
     if f is not None:
@@ -169,7 +169,7 @@ def _lab_side(ax, flight: Flight, labels: PlotLabels) -> None:
 def plot_tracking(flight: Flight, labels: PlotLabels, path: Path) -> None:
     """Write reference vs response per axis over time (paper Fig. 3) beside the lab's side view to ``path``."""
     plt = _pyplot()
-    from matplotlib.lines import Line2D
+    from matplotlib.lines import Line2D  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     fig = plt.figure(figsize=(12, 5.6))
     gs = fig.add_gridspec(len(AXES), 2, width_ratios=(3.0, 1.25), left=0.07, right=0.98, top=0.82, bottom=0.1,
@@ -213,8 +213,8 @@ def plot_tracking(flight: Flight, labels: PlotLabels, path: Path) -> None:
 def plot_alignment(flight: Flight, labels: PlotLabels, path: Path) -> None:
     """Write DTW correspondences between reference and response per axis (paper Figs. 5-6) to ``path``."""
     plt = _pyplot()
-    from matplotlib.collections import LineCollection
-    from matplotlib.lines import Line2D
+    from matplotlib.collections import LineCollection  # lazy: matplotlib (~2.6 s to import), only when this runs
+    from matplotlib.lines import Line2D  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     fig, axs = plt.subplots(len(AXES), 1, figsize=(9, 6.0), sharex=True)
     fig.subplots_adjust(left=0.07, right=0.98, top=0.84, bottom=0.09, hspace=0.28)
@@ -259,7 +259,7 @@ def plot_alignment(flight: Flight, labels: PlotLabels, path: Path) -> None:
 def plot_cost(flight: Flight, labels: PlotLabels, path: Path) -> None:
     """Write the accumulated DTW cost matrix with its minimum path per axis (paper Figs. 7-8) to ``path``."""
     plt = _pyplot()
-    from matplotlib.lines import Line2D
+    from matplotlib.lines import Line2D  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     fig, axs = plt.subplots(1, len(AXES), figsize=(11, 5.2))
     fig.subplots_adjust(left=0.06, right=0.93, top=0.8, bottom=0.1, wspace=0.42)
@@ -306,7 +306,7 @@ def plot_comparison(trajectory: str, mode: str, flights: Mapping[str, Flight], m
     is taken from the first); ``mse`` maps controller -> {"x": m^2, "z": m^2}.
     """
     plt = _pyplot()
-    from matplotlib.lines import Line2D
+    from matplotlib.lines import Line2D  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     fig, axs = plt.subplots(len(AXES), 1, figsize=(9, 5.6), sharex=True)
     fig.subplots_adjust(left=0.09, right=0.98, top=0.84, bottom=0.1, hspace=0.3)

@@ -42,7 +42,7 @@ def plot_summary(summary_csv: str | Path, path: str | Path) -> Path:
     mode = rows[0]["mode"] if rows else "?"
     by = {(r["trajectory"], r["controller"]): r for r in rows}
     plt = _pyplot()
-    from matplotlib.patches import Patch
+    from matplotlib.patches import Patch  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     fig, axs = plt.subplots(len(METRICS), 1, figsize=(max(8.0, 1.1 * len(trials) * max(1, len(ctrls)) + 2), 9.5),
                             sharex=True)

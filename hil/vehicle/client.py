@@ -51,7 +51,7 @@ class MavlinkClient:
     def __init__(self, url: str, *, tlog_path: str | os.PathLike | None = None,
                  signing_key: bytes | None = None) -> None:
         os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its wire protocol
-        from pymavlink import mavutil
+        from pymavlink import mavutil  # lazy: pymavlink (~0.3 s: its generated dialect), only when this runs
 
         self.url = url
         device, baud = serial_device(url)
@@ -488,7 +488,7 @@ def await_tcp_listener(url: str, hostport: str, timeout_s: float = TCP_CONNECT_S
 
 def open_quietly(url: str, device: str, baud: int) -> Any:
     """Return pymavlink's connection to ``device`` (a tcp: one probed first), printing nothing on stdout."""
-    from pymavlink import mavutil
+    from pymavlink import mavutil  # lazy: pymavlink (~0.3 s: its generated dialect), only when this runs
 
     if device.startswith("tcp:"):
         await_tcp_listener(url, device[len("tcp:"):])

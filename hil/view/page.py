@@ -93,8 +93,8 @@ class Page:
     """One browser page: its Bokeh models and the read position in the model."""
 
     def __init__(self, doc: Any, model: ViewModel) -> None:
-        from bokeh.models import ColumnDataSource
-        from bokeh.models.widgets import Div
+        from bokeh.models import ColumnDataSource  # lazy: bokeh (~3 s to import), only when this runs
+        from bokeh.models.widgets import Div  # lazy: bokeh (~3 s to import), only when this runs
 
         self.model = model
         self.sources = {name: ColumnDataSource(data={"t": [], "x": [], "y": [], "z": []}, name=name)
@@ -119,13 +119,13 @@ class Page:
         doc.add_periodic_callback(self.update, UPDATE_MS)
 
     def _layout(self) -> Any:
-        from bokeh.layouts import column, row
+        from bokeh.layouts import column, row  # lazy: bokeh (~3 s to import), only when this runs
 
         return row(column(*self.axis_figs), column(self.status, self.top, self.side, self.events))
 
     def _axis_figure(self, axis: str, x_range: Any) -> Any:
-        from bokeh.models.annotations import Legend, Span
-        from bokeh.plotting import figure
+        from bokeh.models.annotations import Legend, Span  # lazy: bokeh (~3 s to import), only when this runs
+        from bokeh.plotting import figure  # lazy: bokeh (~3 s to import), only when this runs
 
         fig = figure(height=230, width=760, title=f"{axis}", x_axis_label="vehicle time [s]",
                      y_axis_label=f"{axis} [m]", tools="pan,wheel_zoom,box_zoom,reset,save",
@@ -147,8 +147,8 @@ class Page:
         return fig
 
     def _box_figure(self, a: str, b: str) -> Any:
-        from bokeh.models.annotations import Span
-        from bokeh.plotting import figure
+        from bokeh.models.annotations import Span  # lazy: bokeh (~3 s to import), only when this runs
+        from bokeh.plotting import figure  # lazy: bokeh (~3 s to import), only when this runs
 
         fig = figure(height=260, width=430, title=f"lab box, {a}-{b} ({'from above' if b == 'y' else 'side'})",
                      x_axis_label=f"{a} [m]", y_axis_label=f"{b} [m]", match_aspect=True,

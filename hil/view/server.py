@@ -80,9 +80,11 @@ class ViewServer:
         return self
 
     def _app(self) -> Any:
-        from bokeh.application import Application
+        from bokeh.application import Application  # lazy: bokeh (~3 s to import), only when this runs
+
+        # lazy: bokeh (~3 s to import), only when this runs
         from bokeh.application.handlers.function import FunctionHandler
-        from bokeh.document import Document
+        from bokeh.document import Document  # lazy: bokeh (~3 s to import), only when this runs
 
         def page(doc: Document) -> None:
             Page(doc, self.model)  # the page keeps itself alive through the document's callbacks
@@ -90,8 +92,8 @@ class ViewServer:
         return Application(FunctionHandler(page))
 
     def _run(self) -> None:
-        from bokeh.server.server import Server
-        from tornado.ioloop import IOLoop
+        from bokeh.server.server import Server  # lazy: bokeh (~3 s to import), only when this runs
+        from tornado.ioloop import IOLoop  # lazy: tornado (bokeh's server), only when this runs
 
         asyncio.set_event_loop(asyncio.new_event_loop())
         try:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -200,8 +201,6 @@ def _metadata(track: PointTrack, first_frame: int, bridged: int, trimmed: int, m
 
 
 def _stem(path: str) -> str:
-    from pathlib import Path
-
     p = Path(path)
     return p.stem if p.suffix else p.name
 
