@@ -151,7 +151,7 @@ class _Body:
     route: Route
     track: Track
     link: VehicleLink
-    state_pub: object
+    state_pub: zenoh.Publisher
     lock: threading.Lock = field(default_factory=threading.Lock)
     stats: BodyStats = field(default_factory=BodyStats)
     last_wall: float = -math.inf  # clock() when the latest sample was processed
@@ -182,7 +182,7 @@ class Bridge:
     signing_key : the vehicles' MAVLink 2 signing key (32 bytes), or None: estimates go unsigned.
     """
 
-    def __init__(self, session, routes: Sequence[Route], *, config: FilterConfig | None = None,
+    def __init__(self, session: zenoh.Session, routes: Sequence[Route], *, config: FilterConfig | None = None,
                  message: str = "odometry", speed: float = 1.0, dispatch: str = "callback", tick_s: float = 0.01,
                  heartbeat_s: float = 1.0, log: Callable[[str], object] = sys.stderr.write,
                  clock: Callable[[], float] = time.monotonic, signing_key: bytes | None = None) -> None:
@@ -240,7 +240,7 @@ class Bridge:
             raise
         return self
 
-    def _start_thread(self, target, name: str) -> None:
+    def _start_thread(self, target: Callable[[], None], name: str) -> None:
         th = threading.Thread(target=target, name=name, daemon=True)
         th.start()
         self._threads.append(th)

@@ -20,7 +20,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from firmware_model.wire.pose import (
     PoseFormat,
@@ -31,6 +31,9 @@ from firmware_model.wire.pose import (
     pose_key,
 )
 from trajectories.errors import InputError
+
+if TYPE_CHECKING:
+    pass
 
 SYSTEMS = ("optitrack", "vicon", "qualisys", "vrpn", "mock")
 
@@ -67,7 +70,7 @@ class MotionCaptureSource:
             raise InputError(f"--system: {system!r}: choose from {', '.join(SYSTEMS)}")
         if system != "mock" and not host:
             raise InputError(f"--host: required with --system {system}")
-        import motioncapture
+        import motioncapture  # lazy: motioncapture (native SDKs), only when this runs
 
         cfg = {"hostname": host or "localhost", **(options or {})}
         try:

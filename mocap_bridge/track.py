@@ -231,8 +231,8 @@ class Track:
         p, v = P[0][0], P[1][1]
         return TrackEstimate(
             t=t,
-            pos=tuple(x[0]),  # type: ignore[arg-type]
-            vel=tuple(x[1]),  # type: ignore[arg-type]
+            pos=tuple(x[0]),
+            vel=tuple(x[1]),
             quat=self._quat,
             pos_cov=((p, 0.0, 0.0), (0.0, p, 0.0), (0.0, 0.0, p)),
             vel_cov=((v, 0.0, 0.0), (0.0, v, 0.0), (0.0, 0.0, v)),
@@ -308,8 +308,3 @@ class Track:
             return self._estimate(self._t, self._x, self._P, accepted=False)
         x, P = self._prior(dt)
         return self._estimate(t, x, P, accepted=False)
-
-    @property
-    def last_sample_t(self) -> float:
-        """Return the time (s) of the latest accepted sample (-inf before the first)."""
-        return self._t

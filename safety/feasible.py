@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -156,9 +157,9 @@ def feasible_reference(t: np.ndarray, pos: np.ndarray, profile: LabProfile, limi
 # -- the programme ------------------------------------------------------------------------------
 
 
-def _diff_ops(grid: np.ndarray):
+def _diff_ops(grid: np.ndarray) -> tuple[Any, Any, Any]:  # scipy.sparse matrices (scipy is untyped)
     """Return sparse (velocity, acceleration, jerk) difference operators on ``grid`` (one axis)."""
-    import scipy.sparse as sp
+    import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
 
     m = grid.shape[0]
     hs = np.diff(grid)
@@ -178,9 +179,10 @@ def _polygon(count: int) -> tuple[np.ndarray, float]:
     return np.stack([np.cos(ang), np.sin(ang)], axis=1), math.cos(math.pi / count)
 
 
-def _norm_rows(op, radius: float, normals: np.ndarray, apothem: float, offset: tuple[float, float] = (0.0, 0.0)):
+def _norm_rows(op: Any, radius: float, normals: np.ndarray, apothem: float,
+               offset: tuple[float, float] = (0.0, 0.0)) -> tuple[Any, np.ndarray]:
     """Return (A, upper) rows saying |op @ (x, z) + offset| <= radius via the polygon facets."""
-    import scipy.sparse as sp
+    import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
 
     blocks, upper = [], []
     rows = op.shape[0]
@@ -190,9 +192,10 @@ def _norm_rows(op, radius: float, normals: np.ndarray, apothem: float, offset: t
     return sp.vstack(blocks), np.concatenate(upper)
 
 
-def _constraints(grid: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray, lim: FeasibleLimits, start: np.ndarray):
+def _constraints(grid: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray, lim: FeasibleLimits,
+                 start: np.ndarray) -> tuple[Any, np.ndarray, np.ndarray]:
     """Return (A, l, u) of the whole programme on ``grid`` (two stacked axes: x then z)."""
-    import scipy.sparse as sp
+    import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
 
     m = grid.shape[0]
     d1, d2, d3 = _diff_ops(grid)
@@ -200,7 +203,7 @@ def _constraints(grid: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray, l
     normals, apothem = _polygon(FACETS)
     a_rows, lows, ups = [], [], []
 
-    def add(a, low, up):
+    def add(a: Any, low: float | np.ndarray, up: float | np.ndarray) -> None:
         a_rows.append(sp.csr_matrix(a))
         lows.append(np.broadcast_to(low, (a.shape[0],)).astype(float))
         ups.append(np.broadcast_to(up, (a.shape[0],)).astype(float))
@@ -235,9 +238,10 @@ def _constraints(grid: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray, l
     return sp.vstack(a_rows, format="csc"), np.concatenate(lows), np.concatenate(ups)
 
 
-def _solve(grid: np.ndarray, target: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray, lim: FeasibleLimits) -> np.ndarray:
+def _solve(grid: np.ndarray, target: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray,
+           lim: FeasibleLimits) -> np.ndarray:
     """Return the (m, 2) positions (x, z) of the programme on ``grid`` (padded) tracking ``target`` (N, 2)."""
-    import scipy.sparse as sp
+    import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
 
     m = grid.shape[0]
     n = target.shape[0]
@@ -266,10 +270,10 @@ def _derivatives(grid: np.ndarray, xz: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return vel, acc
 
 
-def _interior_point(p, q: np.ndarray, a, low: np.ndarray, up: np.ndarray) -> np.ndarray:
+def _interior_point(p: Any, q: np.ndarray, a: Any, low: np.ndarray, up: np.ndarray) -> np.ndarray:
     """Return the minimiser of 1/2 x'Px + q'x subject to low <= Ax <= up (Clarabel, interior point)."""
-    import clarabel
-    import scipy.sparse as sp
+    import clarabel  # lazy: clarabel (native solver), only when this runs
+    import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
 
     a = sp.csr_matrix(a)
     eq = np.isfinite(low) & np.isfinite(up) & (low == up)

@@ -39,10 +39,11 @@ class FuzzCounts:
     outside_fence: int  # accepted positions outside the fence minus the margin (must be 0)
 
     def __add__(self, other: "FuzzCounts") -> "FuzzCounts":
-        return FuzzCounts(*(a + b for a, b in zip(self.__dict__.values(), other.__dict__.values())))
+        return FuzzCounts(*(a + b for a, b in zip(self.__dict__.values(), other.__dict__.values(), strict=True)))
 
 
-def stream(rng: np.random.Generator, n: int, p_special: float, p_dt_special: float, scale: float):
+def stream(rng: np.random.Generator, n: int, p_special: float, p_dt_special: float, scale: float
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Return (t (n,), pos (n, 3), vel (n, 3), acc (n, 3)) with special values mixed in."""
     vals = rng.normal(0.0, scale, size=(n, 9))
     mask = rng.random((n, 9)) < p_special
@@ -88,7 +89,9 @@ def run(profile: LabProfile, t: np.ndarray, pos: np.ndarray, vel: np.ndarray, ac
                 crashes += j - k
             else:
                 accepted += j - k
-                nonfinite += int((~np.isfinite(out.pos).all(1) | ~np.isfinite(out.vel).all(1) | ~np.isfinite(out.acc).all(1)).sum())
+                assert out.vel is not None and out.acc is not None  # given vel and acc, the guard returns both
+                nonfinite += int((~np.isfinite(out.pos).all(1) | ~np.isfinite(out.vel).all(1)
+                                  | ~np.isfinite(out.acc).all(1)).sum())
                 outside += int((~((out.pos >= lo) & (out.pos <= hi)).all(1)).sum())
                 last_t = float(t[j - 1])
             k = j

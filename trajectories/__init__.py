@@ -18,6 +18,7 @@ def load_trajectory(spec: str) -> Trajectory:
     InputError
         ``spec`` is neither a bundled id nor an existing file, or the file is malformed.
     """
+    # lazy: every CLI command imports trajectories.errors, which runs this __init__; numpy only when loading
     from trajectories import csvio, dataset
 
     spec = str(spec)
@@ -28,4 +29,5 @@ def load_trajectory(spec: str) -> Trajectory:
     looks_like_path = os.sep in spec or spec.lower().endswith(".csv")
     what = "no such file" if looks_like_path else "not a bundled trial id and no such file"
     ids = dataset.bundled_ids()
-    raise InputError(f"{spec}: {what} (bundled synthetic trials: {ids[0]} ... {ids[-1]}; `hil trajectories list` shows all {len(ids)})")
+    raise InputError(f"{spec}: {what} (bundled synthetic trials: {ids[0]} ... {ids[-1]}; `hil trajectories list` shows "
+                     f"all {len(ids)})")

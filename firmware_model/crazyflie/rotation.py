@@ -1,4 +1,5 @@
-"""Attitude quaternion -> rotation matrix, compiled: the one conversion the dynamics and the geometric controllers share.
+"""Attitude quaternion -> rotation matrix, compiled: the one conversion the dynamics and the geometric controllers
+share.
 
 Quaternions are (w, x, y, z), unit, body -> lab (z-up), as the state
 (dynamics.X_Q*) and the estimate (estimate.E_Q*) hold them. The matrix is the
@@ -8,12 +9,13 @@ are the body axes in the lab frame, so column 2 (r02, r12, r22) is z_body.
 
 from __future__ import annotations
 
-from numba import njit
+from firmware_model.crazyflie.compiled import cached_kernel
 
 
-@njit(cache=True, _nrt=False)
+@cached_kernel
 def quat_to_rotation(qw, qx, qy, qz):
-    """Return the body->lab rotation matrix of the unit quaternion (qw, qx, qy, qz) as (r00, r01, ..., r22), row-major."""
+    """Return the body->lab rotation matrix of the unit quaternion (qw, qx, qy, qz) as (r00, r01, ..., r22),
+    row-major."""
     r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
     r01 = 2.0 * (qx * qy - qz * qw)
     r02 = 2.0 * (qx * qz + qy * qw)

@@ -331,7 +331,7 @@ class Simulator:
     # --- gains (MAVLink parameters) ---------------------------------------------------------------
     def gains(self) -> dict[str, float]:
         """Return the active controller's gains by name (<= 16 characters, PX4-param style)."""
-        return {gn.name: float(v) for gn, v in zip(self._spec.gains, self._g)}
+        return {gn.name: float(v) for gn, v in zip(self._spec.gains, self._g, strict=True)}
 
     def set_gain(self, name: str, value: float) -> None:
         """Set one gain of the active controller; InputError on an unknown name or a non-finite value."""
@@ -401,8 +401,8 @@ def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarra
     wall = time.perf_counter() - start
     if not np.all(np.isfinite(out)):
         k = int(np.argmax(~np.all(np.isfinite(out), axis=1)))
-        raise FlightAborted(f"simulate_track: the simulated vehicle diverged "
-                            f"at setpoint {k} (t = {ts[k] - ts[0]:.3f} s, non-finite state) with controller {controller!r}")
+        raise FlightAborted(f"simulate_track: the simulated vehicle diverged at setpoint {k} "
+                            f"(t = {ts[k] - ts[0]:.3f} s, non-finite state) with controller {controller!r}")
     if not math.isfinite(st[ST_LO]):  # a one-row track flies no tick after settling
         st[ST_LO:ST_LO + 3] = st[ST_HI:ST_HI + 3] = out[0]
     tilt = math.degrees(math.acos(min(1.0, max(-1.0, float(st[ST_MIN_COS_TILT])))))
@@ -416,6 +416,9 @@ def simulate_track(params: CrazyflieParams | None, controller: str, t: np.ndarra
 # `simulate_track` starts every track from a settled hover (after a fixed 2 s,
 # pid is still about 12 mm low and mellinger 7 mm, a bias the scores would
 # carry). Settling is a pure function of the simulator's arrays and the
+# `simulate_track` starts every track from a settled hover (issue 12: after a
+# fixed 2 s, pid was still 12 mm low and mellinger 7 mm, a bias the scores
+# would carry). Settling is a pure function of the simulator's arrays and the
 # settle's arguments, and the trials of a campaign or of one `hil tune`
 # evaluation all settle on the same placement origin with the same gains; so
 # the settled arrays are remembered per process and copied back, bit for bit,
@@ -453,10 +456,10 @@ def settle(sim: Simulator, start: tuple[float, float, float], min_ticks: int, to
     """
     key = _key(sim, start, min_ticks, tol)
     got = _SETTLED.get(key) if key is not None else None
-    if got is not None:
+    if key is not None and got is not None:
         _SETTLED.move_to_end(key)
         arrays, ticks = got
-        for mine, settled in zip(sim._arrays, arrays):
+        for mine, settled in zip(sim._arrays, arrays, strict=True):
             mine[...] = settled
         return ticks
     ticks = _fly(sim, start, min_ticks, tol)

@@ -29,8 +29,8 @@ from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.crazyflie.simulator import Simulator
 from firmware_model.crtp.packet import Packet, decode, null_packet
 from firmware_model.crtp.vehicle import TICK_S, CrtpVehicle
-from firmware_model.wire.ready import EMULATE_READY
 from firmware_model.px4.geofence import FenceBox
+from firmware_model.wire.ready import EMULATE_READY
 from trajectories.errors import InputError
 
 BASE_PORT = 19850  # cflib udpdriver _BASE_PORT

@@ -36,7 +36,7 @@ from firmware_model.crazyflie.firmware_params import firmware_names
 from firmware_model.crazyflie.simulator import VehicleState
 from firmware_model.crtp.names import CONTROLLER_IDS, CONTROLLER_TYPES
 from firmware_model.crtp.packet import PROTOCOL_VERSION
-from trajectories.errors import FlightAborted
+from trajectories.errors import FlightAborted, InputError
 
 CONNECT_TIMEOUT_S = 10.0
 LINK_LOST_S = 0.5
@@ -52,25 +52,32 @@ HL_LAND_SPEED = 0.25  # m/s
 LAND_BELOW_FLOOR_M = 0.05  # m
 THRUST_PER_MOTOR_N = 0.12  # THRUST_MAX, platform_defaults_cf2.h: stabilizer.thrust 65535 -> 0.12 N per motor
 LOW_BATTERY_V, LOW_BATTERY_S = 3.2, 1.0  # DEFAULT_BAT_LOW_VOLTAGE (cf2); held this long before it counts
-_FAST = ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stateEstimate.vx", "stateEstimate.vy", "stateEstimate.vz")
-_SLOW = ("stateEstimate.roll", "stateEstimate.pitch", "stateEstimate.yaw", "pm.vbat", "stabilizer.thrust", "supervisor.info")
+_FAST = ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stateEstimate.vx", "stateEstimate.vy",
+         "stateEstimate.vz")
+_SLOW = ("stateEstimate.roll", "stateEstimate.pitch", "stateEstimate.yaw", "pm.vbat", "stabilizer.thrust",
+         "supervisor.info")
 
 
 def _quat_of(roll_deg: float, legacy_pitch_deg: float, yaw_deg: float) -> tuple[float, float, float, float]:
     r, p, y = math.radians(roll_deg) / 2, -math.radians(legacy_pitch_deg) / 2, math.radians(yaw_deg) / 2
     cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)
 
 
 def _connect(uri: str, cache_dir: str | None, timeout_s: float):
-    import cflib.crtp
-    from cflib.crazyflie import Crazyflie
+    import cflib.crtp  # lazy: cflib (~0.3 s, USB/radio drivers), only when this runs
+    from cflib.crazyflie import Crazyflie  # lazy: cflib (~0.3 s, USB/radio drivers), only when this runs
 
     cflib.crtp.init_drivers()
     cf = Crazyflie(rw_cache=cache_dir)
-    done, failed = threading.Event(), []
+    done, failed = threading.Event(), list[str]()
     cf.fully_connected.add_callback(lambda _uri: done.set())
-    cf.connection_failed.add_callback(lambda _uri, msg: (failed.append(str(msg)), done.set()))
+    def on_failed(_uri: str, msg: object) -> None:
+        failed.append(str(msg))
+        done.set()
+
+    cf.connection_failed.add_callback(on_failed)
     cf.open_link(uri)
     end = time.monotonic() + timeout_s
     while not done.wait(0.05) and time.monotonic() < end:
@@ -111,7 +118,8 @@ class CflibCrazyflie:
         self._arm_pending = False
         self._external = False
         self.in_hl_mode = False  # the core's TAKEOFF / LAND: the Crazyflie's high-level commander flies
-        self.takeoff_z: float | None = None  # the commander's takeoff height (the core's takeoff(z) gets its ramp's start)
+        # the commander's takeoff height (the core's takeoff(z) gets its ramp's start)
+        self.takeoff_z: float | None = None
         self.notices: list[str] = []
         self.sent = 0  # CRTP setpoints sent
         self.last_send_wall: float | None = None
@@ -122,16 +130,18 @@ class CflibCrazyflie:
         self.cf.add_port_callback(9, self._supervisor_reply)  # CRTP_PORT_SUPERVISOR: arming answers
         self.cf.connection_lost.add_callback(lambda _uri, msg: self.notices.append(f"Crazyflie link lost: {msg}"))
         self._start_logs()
-        self._controller = CONTROLLER_TYPES.get(int(float(self.cf.param.get_value("stabilizer.controller", 2.0))), "pid")
+        self._controller = CONTROLLER_TYPES.get(int(float(self.cf.param.get_value("stabilizer.controller", 2.0))),
+                                                "pid")
 
     def _start_logs(self) -> None:
-        from cflib.crazyflie.log import LogConfig
+        from cflib.crazyflie.log import LogConfig  # lazy: cflib (~0.3 s, USB/radio drivers), only when this runs
 
         for name, period, names, sink in (("kf_state", 10, _FAST, "_fast"), ("kf_att", 20, _SLOW, "_slow")):
             conf = LogConfig(name, period_in_ms=period)
             for n in names:
                 conf.add_variable(n)
-            conf.data_received_cb.add_callback(lambda ts, data, lc, names=names, sink=sink: self._on_log(sink, names, data))
+            conf.data_received_cb.add_callback(lambda ts, data, lc, names=names,
+                                               sink=sink: self._on_log(sink, names, data))
             self.cf.log.add_config(conf)
             conf.start()
 
@@ -268,12 +278,11 @@ class CflibCrazyflie:
                 names = [n for n in firmware_names(cname, name) if self.cf.param.toc.get_element_by_complete_name(n)]
                 if names:
                     return cname, names
-        from trajectories.errors import InputError
 
         raise InputError(f"parameter {name}: the Crazyflie has no firmware parameter for it")
 
     def parameters(self) -> dict[str, float]:
-        out = {}
+        out: dict[str, float] = {}
         for spec in CONTROLLERS.values():
             for g in spec.gains:
                 try:

@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from firmware_model.gateway.stack import CflibCrazyflie
+from firmware_model.px4.commander import OffboardSetpoint
 from firmware_model.px4.vehicle import Vehicle, VehicleConfig
 from firmware_model.wire.px4 import Px4Mode
 
@@ -31,7 +32,7 @@ class GatewayVehicle(Vehicle):
     def __init__(self, config: VehicleConfig, stack: CflibCrazyflie) -> None:
         self.cflib = stack
         super().__init__(config, stack)
-        self._last_sp = None
+        self._last_sp: OffboardSetpoint | None = None
         self._was_armed = False
         self._stopping: str | None = None  # why the gateway is landing to stop (the first signal)
         self.core.commander.arm_check = lambda: (f"Crazyflie refused to arm: {why}"

@@ -41,6 +41,9 @@ MAX_PEERS = 8  # addresses fanned out to; more would let a spoofing flood multip
 PEER_TIMEOUT_S = 10.0  # wall s of silence after which a learned peer is forgotten
 _MAX_DATAGRAM = 2048  # bytes; a MAVLink 2 frame is at most 280
 
+# one valid message and its sender (host, port); pymavlink's message classes are untyped (Any)
+Received = tuple[mavlink2.MAVLink_message, tuple[str, int]]
+
 
 @dataclass(frozen=True)
 class LinkFaults:
@@ -95,7 +98,8 @@ class MavlinkLink:
             self._sock.bind(("127.0.0.1", local_port))
         except OSError as exc:
             self._sock.close()
-            raise InputError(f"--instance: {name} port udp:127.0.0.1:{local_port} is busy ({exc.strerror}); is another emulator running with this instance?") from None
+            raise InputError(f"--instance: {name} port udp:127.0.0.1:{local_port} is busy ({exc.strerror}); is another "
+                             "emulator running with this instance?") from None
         self._sock.setblocking(False)
         self.mav = VehicleMAVLink(self, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
@@ -165,8 +169,9 @@ class MavlinkLink:
                 yield addr
 
     # --- receiving --------------------------------------------------------------------------
-    def receive(self, max_datagrams: int) -> list[tuple[mavlink2.MAVLink_message, tuple[str, int]]]:
-        """Return (message, sender address) for the valid messages that arrived and whose latency passed; never blocks."""
+    def receive(self, max_datagrams: int) -> list[Received]:
+        """Return (message, sender address) for the valid messages that arrived and whose latency passed; never
+        blocks."""
         for _ in range(max_datagrams):
             try:
                 data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
@@ -182,7 +187,7 @@ class MavlinkLink:
                 self._in.append((self._vt + self.faults.latency_s, data, addr))
             else:
                 self._in.append((self._vt, data, addr))
-        messages: list[tuple[mavlink2.MAVLink_message, tuple[str, int]]] = []
+        messages: list[Received] = []
         pending = self._in
         while pending and pending[0][0] <= self._vt:
             _, data, addr = pending.popleft()

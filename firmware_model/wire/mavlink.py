@@ -12,6 +12,11 @@ instead of writing digits.
 from __future__ import annotations
 
 import enum
+from typing import Any
+
+# A pymavlink message object (MAVLink_message and its generated subclasses): pymavlink ships no types, so its
+# messages are Any; this alias says which Any it is.
+MavMessage = Any
 
 
 class MavResult(enum.IntEnum):
@@ -96,7 +101,8 @@ TYPEMASK_POS_BITS = TYPEMASK_X_IGNORE | TYPEMASK_Y_IGNORE | TYPEMASK_Z_IGNORE  #
 TYPEMASK_VEL_BITS = TYPEMASK_VX_IGNORE | TYPEMASK_VY_IGNORE | TYPEMASK_VZ_IGNORE  # 56
 TYPEMASK_ACC_BITS = TYPEMASK_AX_IGNORE | TYPEMASK_AY_IGNORE | TYPEMASK_AZ_IGNORE  # 448
 
-TYPEMASK_POSITION = TYPEMASK_VEL_BITS | TYPEMASK_ACC_BITS | TYPEMASK_YAW_RATE_IGNORE  # 2552, as MAVSDK's set_position_ned
+# 2552, as MAVSDK's set_position_ned
+TYPEMASK_POSITION = TYPEMASK_VEL_BITS | TYPEMASK_ACC_BITS | TYPEMASK_YAW_RATE_IGNORE
 TYPEMASK_POSITION_VELOCITY = TYPEMASK_ACC_BITS | TYPEMASK_YAW_RATE_IGNORE  # 2496
 TYPEMASK_POSITION_VELOCITY_ACCEL = TYPEMASK_YAW_RATE_IGNORE  # 2048, as MAVSDK's set_position_velocity_acceleration_ned
 

@@ -37,11 +37,17 @@ from pathlib import Path
 from typing import Any, Sequence, TextIO
 
 from firmware_model.options import Controller
+from hil.batch import simulate
 from hil.batch.executor import DaskExecutor, Executor, default_jobs, open_executor
 from hil.inputs.gains import GainsFile
 from hil.replay.plan import RunMode
-from hil.rundir.directory import write_atomic
+from hil.rundir.directory import FLIGHT_CSV, read_flight_csv, write_atomic
+from hil.rundir.plots import plot_comparison
+from hil.rundir.summary_plot import plot_summary
+from hil.scoring.dtw import warm_up as dtw_warm_up
 from hil.scoring.metrics import Flight
+from safety.profile import load_profile
+from trajectories import load_trajectory
 from trajectories.errors import FlightAborted, InputError, KickflightError, parse_choice
 from trajectories.files import prepare_output_dir
 
@@ -99,7 +105,6 @@ def _collect(directory: Path) -> tuple[tuple[str, bytes], ...]:
 
 def run_task(task: Task) -> RunResult:
     """Fly one task and return its RunResult; never raises (a failure is a RunResult with an error)."""
-    from hil.batch import simulate
 
     scratch = tempfile.mkdtemp(prefix="kickflight-run-") if task.collect_files else None
     try:
@@ -129,9 +134,6 @@ def run_task(task: Task) -> RunResult:
 def plan(specs: Sequence[str], controllers: Sequence[str], feedforward: bool, profile_path: str | None,
          out_dir: Path, gains: GainsFile | None = None, plots: bool = True) -> list[Task]:
     """Return the campaign's tasks in table order, after validating every input (InputError before any run)."""
-    from hil.batch import simulate
-    from trajectories import load_trajectory
-
     if not controllers:
         raise InputError("--controllers: empty list")
     controllers = [parse_choice(Controller, c, "--controllers", "controller") for c in controllers]
@@ -139,7 +141,6 @@ def plan(specs: Sequence[str], controllers: Sequence[str], feedforward: bool, pr
         raise InputError(f"--controllers: a controller is listed twice in {','.join(controllers)}")
     if not specs:
         raise InputError("TRAJ: no trajectories to fly")
-    from safety.profile import load_profile
 
     simulate.vehicle_params(load_profile(profile_path))  # profile and [vehicle] errors before any run
     simulate.estimate_model(load_profile(profile_path))  # and [estimate] ones
@@ -153,30 +154,28 @@ def plan(specs: Sequence[str], controllers: Sequence[str], feedforward: bool, pr
         Task(spec=s, trajectory_id=t.id, duration_s=t.duration, controller=c, feedforward=feedforward,
              profile_path=profile_path, out_dir=str(out_dir / f"{t.id}-{c}{suffix}"),
              gains=gains.for_controller(c) if gains else (), plots=plots)
-        for s, t in zip(specs, trajs) for c in controllers
+        for s, t in zip(specs, trajs, strict=True) for c in controllers
     ]
 
 
 def warm_up(controllers: Sequence[str], plots: bool = True) -> None:
     """Import the pipeline and load each controller's compiled kernel in this process (before forking workers)."""
     if plots:
-        import matplotlib
+        import matplotlib  # lazy: matplotlib (~2.6 s to import), only when this runs
 
         matplotlib.use("Agg", force=True)
         import matplotlib.pyplot  # noqa: F401
 
         import hil.rundir.plots  # noqa: F401
     import firmware_model.crazyflie.simulator  # noqa: F401
-    import hil.batch.simulate
     import hil.replay.tracking  # noqa: F401
     import hil.rundir.params  # noqa: F401  (and the rest of a run's imports: not once per worker after the fork)
     import hil.rundir.report  # noqa: F401
     import safety.guard  # noqa: F401
     import safety.placement  # noqa: F401
     import trajectories.smoothing  # noqa: F401
-    from hil.scoring.dtw import warm_up as dtw_warm_up
 
-    hil.batch.simulate.warm_up(list(controllers))
+    simulate.warm_up(list(controllers))
     dtw_warm_up()  # every run scores four DTW distances
     # Keep the warmed objects (the pipeline, numba's ~1e6 objects) out of the collector's reach: the workers'
     # collections then do not touch (and so copy) the pages they share, and no later collection scans them
@@ -220,7 +219,8 @@ def execute(tasks: Sequence[Task], executor: Executor, progress: CampaignProgres
 
     def done(k: int, result: Any) -> None:
         i = order[k]
-        o = result if isinstance(result, RunResult) else RunResult(tasks[i], error=getattr(result, "message", str(result)))
+        o = result if isinstance(result, RunResult) else RunResult(tasks[i],
+                                                                   error=getattr(result, "message", str(result)))
         if o.files:
             _write_files(o)
         if progress:
@@ -234,7 +234,7 @@ def execute(tasks: Sequence[Task], executor: Executor, progress: CampaignProgres
     if plots_dir is not None:
         plots_dir.mkdir(parents=True, exist_ok=True)
         jobs = comparison_jobs(result, plots_dir)
-        for job, drawn in zip(jobs, executor.map(compare_trial, jobs)):
+        for job, drawn in zip(jobs, executor.map(compare_trial, jobs), strict=True):
             err, png = drawn if isinstance(drawn, tuple) else (drawn.message, b"")
             if err:
                 errors.append(err)
@@ -272,7 +272,6 @@ def run_campaign(specs: Sequence[str], controllers: Sequence[str], feedforward: 
     write_atomic(out / "dtw.md", dtw_md)
     write_atomic(out / "summary.csv", summary_csv(runs))
     if runs and plots:
-        from hil.rundir.summary_plot import plot_summary
 
         plot_summary(out / "summary.csv", out / "summary.png")
     return CampaignResult(directory=out, runs=tuple(runs), wall_s=time.perf_counter() - start,
@@ -345,8 +344,6 @@ class CompareJob:
 
 def compare_trial(job: CompareJob) -> tuple[str | None, bytes]:
     """Draw one comparison figure; return (None, PNG bytes), or (the one-line reason it failed, b"")."""
-    from hil.rundir.plots import plot_comparison
-
     try:
         with tempfile.TemporaryDirectory(prefix="kickflight-compare-") as tmp:
             png = Path(tmp) / "compare.png"
@@ -359,8 +356,6 @@ def compare_trial(job: CompareJob) -> tuple[str | None, bytes]:
 
 def comparison_jobs(runs: Sequence[RunResult], plots_dir: Path) -> list[CompareJob]:
     """Return one CompareJob per trial whose runs all succeeded (controllers in table order)."""
-    from hil.rundir.directory import FLIGHT_CSV, read_flight_csv
-
     by_trial: dict[str, list[RunResult]] = {}
     for o in runs:
         by_trial.setdefault(o.task.trajectory_id, []).append(o)
@@ -379,7 +374,8 @@ def comparison_jobs(runs: Sequence[RunResult], plots_dir: Path) -> list[CompareJ
 
 # -- The campaign's outputs as text: mse.md and dtw.md (the paper's Tables II and III layout) and summary.csv.
 SUMMARY_COLUMNS = ("trajectory", "controller", "mode", "mse_x", "mse_z", "dtw_x", "dtw_z", "lag_x_s", "lag_z_s",
-                   "samples", "duration_s", "clamped", "breaches", "guard_max_shift_mm", "sim_wall_s", "status", "run_dir")
+                   "samples", "duration_s", "clamped", "breaches", "guard_max_shift_mm", "sim_wall_s", "status",
+                    "run_dir")
 
 
 def _table(runs: Sequence[RunResult], metric: str, scale: float, title: str) -> str:
@@ -398,9 +394,9 @@ def _table(runs: Sequence[RunResult], metric: str, scale: float, title: str) -> 
         for c in controllers:
             vals = []
             for t in trials:
-                o = cell.get((t, c))
-                v = None if o is None or o.error is not None else o.row.get(f"{metric}_{axis}")
-                if o is not None and o.error is not None:
+                got = cell.get((t, c))
+                v = None if got is None or got.error is not None else got.row.get(f"{metric}_{axis}")
+                if got is not None and got.error is not None:
                     vals.append("failed")
                 else:
                     vals.append("n/a" if v is None else f"{v * scale:.3f}")

@@ -33,15 +33,22 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
-from hil.inputs.correction import Correction, bound_problem, read_correction
-from hil.replay.delay import AXES, AXIS_INDEX
+from hil.batch.simulate import estimate_model, vehicle_params
+from hil.inputs.correction import Correction, bound_problem, check_fits, read_correction
+from hil.replay.delay import AXES, AXIS_INDEX, MODEL_S, identify_series
 from hil.replay.plan import Plan, build_plan
 from hil.replay.tracking import MU, command, invert
+from hil.rundir.directory import CORRECTION_CSV, FLIGHT_CSV, METRICS_JSON, read_flight_csv, read_json_file
+from safety.guard import Guard
 from trajectories.errors import InputError
+
+if TYPE_CHECKING:
+    from safety.profile import LabProfile
+    from trajectories.trajectory import Trajectory
 
 GAIN = 0.5  # learning gain: half the model-predicted correction per iteration (robust to a 2x model error)
 SMOOTH = 3.0  # the learning filter's smoothness penalty, relative to the feedforward's MU
@@ -71,6 +78,7 @@ class LearnResult:
 
 def _update(plan: Plan, sent: np.ndarray, meas: np.ndarray) -> np.ndarray:
     """Return the next correction from the setpoints ``sent`` and the positions ``meas`` of one run of ``plan``."""
+    assert plan.feasible is not None and plan.model is not None  # a feedforward plan (build_plan, True)
     base = command(plan.t, plan.feasible.pos, plan.model).pos
     corr = np.asarray(sent, dtype=np.float64) - base
     corr[:, 1] = 0.0
@@ -81,13 +89,14 @@ def _update(plan: Plan, sent: np.ndarray, meas: np.ndarray) -> np.ndarray:
     return corr
 
 
-def learn_emulator(traj: Any, profile: Any, controller: str, iterations: int, progress: Any = None) -> LearnResult:
+def learn_emulator(traj: Trajectory, profile: LabProfile, controller: str, iterations: int,
+                   progress: Callable[[Iteration], None] | None = None) -> LearnResult:
     """Return the correction learned over ``iterations`` in-process runs (plus the uncorrected one)."""
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.simulator import simulate_track
-    from hil.batch.simulate import estimate_model, vehicle_params
-    from safety.guard import Guard
 
     plan = build_plan(traj, profile, True, controller)
+    assert plan.feasible is not None and plan.model is not None  # a feedforward plan
     params = vehicle_params(profile)
     estimate = estimate_model(profile)
     corr = np.zeros_like(plan.ref)
@@ -109,12 +118,11 @@ def learn_emulator(traj: Any, profile: Any, controller: str, iterations: int, pr
     return LearnResult(c, tuple(history), best_k)
 
 
-def learn_from_runs(traj: Any, profile: Any, controller: str, runs: Sequence[str | Path]) -> LearnResult:
+def learn_from_runs(traj: Trajectory, profile: LabProfile, controller: str, runs: Sequence[str | Path]) -> LearnResult:
     """Return the correction learned from recorded run directories of ``traj`` flown by ``controller``."""
-    from hil.inputs.correction import check_fits
-    from hil.rundir.directory import CORRECTION_CSV, FLIGHT_CSV, METRICS_JSON, read_flight_csv
 
     plan = build_plan(traj, profile, True, controller)
+    assert plan.feasible is not None and plan.model is not None  # a feedforward plan
     updates = []
     for r in runs:
         d = Path(r)
@@ -143,7 +151,6 @@ def learn_from_runs(traj: Any, profile: Any, controller: str, runs: Sequence[str
 
 def _metadata(path: Path) -> dict[str, Any]:
     """Return a run's metrics.json as a mapping (trajectory, controller, mode); InputError naming it otherwise."""
-    from hil.rundir.directory import read_json_file
 
     meta = read_json_file(path, "metrics.json of a run directory")
     if not isinstance(meta, dict):
@@ -174,8 +181,6 @@ def identify_run(directory: str | Path) -> Any:
 
     InputError naming the file when the run is unusable (unreadable, too short, non-finite).
     """
-    from hil.replay.delay import MODEL_S, identify_series
-    from hil.rundir.directory import FLIGHT_CSV, METRICS_JSON, read_flight_csv
 
     d = Path(directory)
     flight = read_flight_csv(d / FLIGHT_CSV)

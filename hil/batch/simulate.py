@@ -31,16 +31,27 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from firmware_model.crazyflie.params import crazyflie2
 from firmware_model.options import Controller
-from hil.replay.plan import RunMode, build_plan, fence_problem
-from hil.rundir.directory import Metrics, RunWriter
-from safety.profile import LabProfile
+from hil.inputs.correction import check_fits, read_correction, write_correction
+from hil.replay.plan import RunMode, build_plan, fence_problem, guarded_path
+from hil.replay.tracking import feasible_scores
+from hil.rundir.directory import CORRECTION_CSV, FEASIBLE_CSV, Metrics, RunWriter, fence_record, write_feasible_csv
+from hil.rundir.params import simulate_record, write_params
+from safety.envelope import VehicleEnvelope, check
+from safety.profile import LabProfile, load_profile
+from trajectories import load_trajectory
 from trajectories.errors import FlightAborted, SafetyRefusal, parse_choice
 from trajectories.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from hil.inputs.correction import Correction
+    from hil.replay.plan import Plan
+    from safety.guarded import GuardedPath
 
 VEHICLE = "in-process"
 
@@ -53,7 +64,7 @@ class RunSpec:
     controller: Controller
     feedforward: bool
     profile: LabProfile
-    correction: Any = None  # hil.inputs.correction.Correction (learned mode), checked against the trajectory
+    correction: Correction | None = None  # learned mode: checked against the trajectory
     gains: tuple[tuple[str, float], ...] = ()  # controller gain overrides (Simulator.set_gain names), from --gains
 
     @property
@@ -77,9 +88,6 @@ class SimulateResult:
 def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | None,
             gains: tuple[tuple[str, float], ...] = (), correction_path: str | None = None) -> RunSpec:
     """Return a validated RunSpec: trajectory loaded, controller known, profile, [vehicle], correction valid."""
-    from safety.profile import load_profile
-    from trajectories import load_trajectory
-
     traj = load_trajectory(spec)
     chosen = parse_choice(Controller, controller, "--controller", "controller")
     profile = load_profile(profile_path)
@@ -87,8 +95,6 @@ def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | N
     estimate_model(profile)  # and [estimate] ones
     correction = None
     if correction_path is not None:
-        from hil.inputs.correction import check_fits, read_correction
-
         correction = read_correction(correction_path)
         check_fits(correction, traj.id, str(chosen), np.asarray(traj.t) - float(traj.t[0]))
     return RunSpec(trajectory=traj, controller=chosen, feedforward=feedforward or correction is not None,
@@ -97,13 +103,12 @@ def prepare(spec: str, controller: str, feedforward: bool, profile_path: str | N
 
 def vehicle_params(profile: LabProfile):
     """Return the Crazyflie parameters with the profile's [vehicle] overrides (InputError naming the key)."""
-    from firmware_model.crazyflie.params import crazyflie2
-
     return crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
 
 
 def estimate_model(profile: LabProfile):
     """Return the estimate/delay model of the profile's [estimate] table (InputError naming the key)."""
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.estimate import EstimateModel
 
     return EstimateModel.from_mapping(profile.estimate, where=f"{profile.source}: [estimate]")
@@ -115,7 +120,7 @@ def warm_up(controller_names: tuple[str, ...] | list[str]) -> None:
     A campaign calls this before forking its workers, so they inherit the
     compiled code instead of each loading it from numba's cache again.
     """
-    from firmware_model.crazyflie.params import crazyflie2
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.simulator import Simulator, simulate_track
 
     t = np.array([0.0, 0.01])
@@ -147,7 +152,7 @@ class PlanFlight:
     """The result of `simulate_plan`."""
 
     pos: np.ndarray  # (N, 3) m, true positions at the setpoint instants
-    guarded: Any  # safety.guard.GuardedPath: what was sent
+    guarded: GuardedPath  # what was sent
     steps: int  # physics ticks (settling included)
     wall_s: float  # s, wall time of simulate_track
     breaches: Breaches
@@ -169,10 +174,11 @@ def watch(t: np.ndarray, pos: np.ndarray, profile: LabProfile, ground_z: float) 
     return Breaches(int(out.sum()), int(floor.sum()), first)
 
 
-def simulate_plan(plan: Any, profile: LabProfile, controller: str, gains: dict[str, float] | None = None) -> PlanFlight:
+def simulate_plan(plan: Plan, profile: LabProfile, controller: str,
+                  gains: dict[str, float] | None = None) -> PlanFlight:
     """Fly a `hil.replay.plan.Plan` through the guard on the in-process emulator; return what happened."""
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.simulator import simulate_track
-    from hil.replay.plan import guarded_path
 
     guarded = guarded_path(plan, profile)
     params = vehicle_params(profile)
@@ -192,7 +198,6 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> SimulateResul
     FlightAborted when the simulated vehicle diverges, or (after writing the
     run directory) when it breached the fence or touched the floor.
     """
-    from hil.replay.tracking import feasible_scores
 
     traj = spec.trajectory
     delta = None if spec.correction is None else spec.correction.delta
@@ -203,8 +208,6 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> SimulateResul
     flown = simulate_plan(plan, spec.profile, spec.controller, gains=dict(spec.gains))
     br = flown.breaches
     writer = RunWriter(out_dir, trajectory=traj, controller=spec.controller, mode=spec.mode, vehicle=VEHICLE)
-    from hil.rundir.directory import fence_record
-    from hil.rundir.params import simulate_record, write_params
 
     # the gains in force (--gains), not the defaults: `hil report` lists what differs from them
     write_params(writer.directory, simulate_record(vehicle_params(spec.profile), spec.controller, dict(spec.gains)))
@@ -222,15 +225,10 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> SimulateResul
             "feasible": dict(feasible_scores(plan.t, asked, plan.ref, flown.pos),
                              kind="guard" if plan.feasible is None else "feasible"),
         }
-        if plan.model is not None:
-            from hil.rundir.directory import FEASIBLE_CSV, write_feasible_csv
-
+        if plan.model is not None and plan.feasible is not None:  # a feedforward plan has both
             extra["feedforward"] = plan.model.as_dict()
             write_feasible_csv(writer.directory / FEASIBLE_CSV, plan.t, plan.feasible.pos)
         if spec.correction is not None:
-            from hil.inputs.correction import write_correction
-            from hil.rundir.directory import CORRECTION_CSV
-
             write_correction(writer.directory / CORRECTION_CSV, spec.correction)
         metrics = writer.finish(extra, plots=plots)
     if br.any:
@@ -272,7 +270,6 @@ def summary_table(result: SimulateResult, refusal: str | None = None) -> str:
 
 def envelope_check(traj: Trajectory, profile: LabProfile) -> Any:
     """Return `safety.envelope.check` of ``traj`` for the profile's vehicle (the check `hil check` and `fly` run)."""
-    from safety.envelope import VehicleEnvelope, check
 
     params = vehicle_params(profile)
     envelope = VehicleEnvelope(mass=params.mass, max_thrust=params.max_thrust, max_tilt_deg=params.max_tilt_deg,

@@ -20,6 +20,7 @@ trials (as `hil simulate` does: 2 s settle) for the report.
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
 import time
@@ -27,10 +28,13 @@ import warnings
 from dataclasses import dataclass
 from typing import Any, Sequence, TextIO
 
+import hil.batch.simulate
 from firmware_model.crazyflie.controllers import CONTROLLERS
 from firmware_model.crazyflie.firmware_params import FIRMWARE_PARAMS
+from firmware_model.px4.params import gain_range
 from hil.batch.executor import open_executor
 from hil.batch.tune_eval import DIVERGED, OBJECTIVES, Evaluation, TrialSet, evaluate_one, prepare
+from hil.scoring.dtw import warm_up
 from trajectories.errors import FlightAborted, InputError
 
 # The gains searched per controller (the firmware's names; an x name stands for x and y) and their range as
@@ -101,8 +105,6 @@ def space(controller: str) -> list[tuple[str, float, float, float]]:
     Each range is cut to the band the vehicle accepts over PARAM_SET
     (``firmware_model.px4.params.gain_range``), so every GAINS.toml flies.
     """
-    from firmware_model.px4.params import gain_range
-
     spec = CONTROLLERS[controller]
     defaults = {g.name: g.default for g in spec.gains}
     table = FIRMWARE_PARAMS[controller]
@@ -144,7 +146,7 @@ def _trial_set(cfg: TuneConfig, window_s: float | None, settle_s: float, search:
 
 
 def _study(cfg: TuneConfig) -> Any:
-    import optuna
+    import optuna  # lazy: optuna (~0.5 s to import), only when this runs
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
@@ -172,7 +174,7 @@ def _best(records: Sequence[TrialRecord]) -> TrialRecord | None:
 
 
 def _search(cfg: TuneConfig, ex: Any, report: _Reporter) -> list[TrialRecord]:
-    import optuna
+    import optuna  # lazy: optuna (~0.5 s to import), only when this runs
 
     dists = {fw: optuna.distributions.FloatDistribution(lo, hi, log=True) for fw, _, lo, hi in space(cfg.controller)}
     study = _study(cfg)
@@ -191,10 +193,10 @@ def _search(cfg: TuneConfig, ex: Any, report: _Reporter) -> list[TrialRecord]:
             nxt = (trials, ex.start(evaluate_one, items, chunk=math.ceil(len(items) / ex.workers)))
         if pending is not None:
             trials, work = pending
-            for trial, ev in zip(trials, work.results()):
+            for trial, ev in zip(trials, work.results(), strict=True):
                 if not isinstance(ev, Evaluation):  # the task itself failed (WorkerError)
                     raise FlightAborted(f"tune: evaluation {trial.number} failed: {ev.message}")
-                for key, value in zip(CONSTRAINTS, ev.constraints):
+                for key, value in zip(CONSTRAINTS, ev.constraints, strict=True):
                     trial.set_constraint(key, value)
                 study.tell(trial, ev.objective if math.isfinite(ev.objective) else DIVERGED)
                 records.append(TrialRecord(trial.number, dict(trial.params), ev))
@@ -237,7 +239,8 @@ def _why(ev: Evaluation) -> str:
     if ev.error:
         return ev.error
     names = ("motor saturation", "hover", "fence")  # CONSTRAINTS, in words
-    return ", ".join(f"{n} over by {c:.4g}" for n, c in zip(names, ev.constraints) if c > 0.0) or "feasible"
+    over = [f"{n} over by {c:.4g}" for n, c in zip(names, ev.constraints, strict=True) if c > 0.0]
+    return ", ".join(over) or "feasible"
 
 
 @dataclass(frozen=True)
@@ -248,13 +251,7 @@ class _Warm:
     dtw: bool = False  # the objective is DTW: load its compiled distance too
 
     def __call__(self) -> None:
-        import gc
-
-        import hil.batch.simulate
-
         hil.batch.simulate.warm_up([self.controller])
         if self.dtw:
-            from hil.scoring.dtw import warm_up
-
             warm_up()
         gc.freeze()

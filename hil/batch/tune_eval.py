@@ -37,9 +37,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+from hil.batch.simulate import estimate_model, vehicle_params
+from hil.replay.plan import build_plan, guarded_path
+from hil.scoring.dtw import dtw_distance
+from hil.scoring.metrics import lag, mse
+from safety.profile import load_profile
+from trajectories import load_trajectory
+from trajectories.errors import FlightAborted
+
+if TYPE_CHECKING:
+    from firmware_model.crazyflie.estimate import EstimateModel
+    from firmware_model.crazyflie.params import CrazyflieParams
 
 OBJECTIVES = ("mse", "dtw", "lag")
 HOVER_STEP_M = 0.05  # m, step in x and z of the hover check
@@ -92,8 +104,8 @@ class _Trial:
 @dataclass(frozen=True, eq=False)
 class _Prepared:
     trials: tuple[_Trial, ...]
-    params: Any  # CrazyflieParams with the profile's [vehicle] overrides
-    estimate: Any  # EstimateModel of the profile's [estimate] table
+    params: CrazyflieParams  # with the profile's [vehicle] overrides
+    estimate: EstimateModel  # of the profile's [estimate] table
     fence_lo: np.ndarray
     fence_hi: np.ndarray
 
@@ -106,10 +118,13 @@ def _cut(trial: _Trial, window_s: float | None) -> _Trial:
         return trial
     n = max(2, int(np.searchsorted(trial.t, trial.t[0] + window_s, side="right")))
 
-    def part(a: np.ndarray | None) -> np.ndarray | None:
-        return None if a is None else np.ascontiguousarray(a[:n])
+    def part(a: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(a[:n])
 
-    return _Trial(trial.id, part(trial.t), part(trial.pos), part(trial.vel), part(trial.acc), part(trial.ref))
+    def maybe(a: np.ndarray | None) -> np.ndarray | None:
+        return None if a is None else part(a)
+
+    return _Trial(trial.id, part(trial.t), part(trial.pos), maybe(trial.vel), maybe(trial.acc), part(trial.ref))
 
 
 def prepare(ts: TrialSet) -> _Prepared:
@@ -117,10 +132,6 @@ def prepare(ts: TrialSet) -> _Prepared:
     got = _PREPARED.get(ts)
     if got is not None:
         return got
-    from hil.batch.simulate import estimate_model, vehicle_params
-    from hil.replay.plan import build_plan, guarded_path
-    from safety.profile import load_profile
-    from trajectories import load_trajectory
 
     profile = load_profile(ts.profile_path)
     trials = []
@@ -135,8 +146,10 @@ def prepare(ts: TrialSet) -> _Prepared:
     return got
 
 
-def hover_error(params: Any, estimate: Any, controller: str, start: np.ndarray, gains: dict[str, float]) -> float:
+def hover_error(params: CrazyflieParams, estimate: EstimateModel, controller: str, start: np.ndarray,
+                gains: dict[str, float]) -> float:
     """Return the distance (m) from target HOVER_S after a HOVER_STEP_M step in x and z from hover at ``start``."""
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.simulator import simulate_track
 
     target = start + np.array([HOVER_STEP_M, 0.0, HOVER_STEP_M])
@@ -148,15 +161,12 @@ def hover_error(params: Any, estimate: Any, controller: str, start: np.ndarray, 
 
 def _score(trial: _Trial, meas: np.ndarray, metric: str) -> float:
     """Return ``metric`` of one trial: the mean over x and z of MSE (m^2), DTW (m) or |lag| (s)."""
-    from hil.scoring.metrics import lag, mse
-
     ref = trial.ref
     if metric == "mse":
         return 0.5 * (mse(ref[:, 0], meas[:, 0]) + mse(ref[:, 2], meas[:, 2]))
     if metric == "lag":
         t = trial.t - trial.t[0]
         return 0.5 * (abs(lag(t, ref[:, 0], meas[:, 0])) + abs(lag(t, ref[:, 2], meas[:, 2])))
-    from hil.scoring.dtw import dtw_distance
 
     return 0.5 * (dtw_distance(ref[:, 0], meas[:, 0]) + dtw_distance(ref[:, 2], meas[:, 2]))
 
@@ -166,8 +176,8 @@ def evaluate(ts: TrialSet, objective: str, gains: dict[str, float], metrics: tup
 
     Only the objective's metric is computed per trial, and those of ``metrics`` (for reports).
     """
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.simulator import simulate_track
-    from trajectories.errors import FlightAborted
 
     prep = prepare(ts)
     wanted = tuple(dict.fromkeys((objective, *metrics)))

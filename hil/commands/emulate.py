@@ -6,9 +6,14 @@ import argparse
 import math
 import signal
 import sys
+from typing import TYPE_CHECKING
 
 from firmware_model.options import Controller, MocapMode
-from trajectories.errors import values
+from trajectories.errors import InputError, values
+
+if TYPE_CHECKING:
+    from firmware_model.px4.vehicle import Vehicle
+    from hil.inputs.gains import GainsFile
 
 ORDER = 50
 
@@ -34,13 +39,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile: its [vehicle] table overrides the Crazyflie parameters, its [fence] (the default "
                         "profile's without one) is the vehicle's own geofence (GF_ACTION)")
     p.add_argument("--speed", type=float, default=1.0, metavar="S", help="vehicle seconds per wall second (default 1)")
-    p.add_argument("--instance", type=int, default=0, metavar="N", help="PX4 SITL instance: ports +N, system id 1+N (default 0)")
+    p.add_argument("--instance", type=int, default=0, metavar="N",
+                   help="PX4 SITL instance: ports +N, system id 1+N (default 0)")
     p.add_argument("--mocap", choices=values(MocapMode), default=MocapMode.INTERNAL.value,
                    help="internal: the simulator's estimate; zenoh: publish the true pose on zenoh (virtual mocap) "
                         "and fly only on ODOMETRY/VISION_POSITION_ESTIMATE received over MAVLink")
     p.add_argument("--zenoh-config", metavar="FILE", default=None, help="zenoh JSON5 config for the virtual mocap")
     p.add_argument("--signing-key", metavar="FILE", default=None,
-                   help="MAVLink 2 signing key (32 raw bytes or 64 hex characters): sign everything, accept only signed")
+                   help="MAVLink 2 signing key (32 raw bytes or 64 hex characters): sign everything, "
+                        "accept only signed")
     g = p.add_argument_group("fault injection")
     g.add_argument("--latency-ms", type=float, default=0.0, metavar="MS",
                    help="added one-way latency on every link, each direction (vehicle-time ms)")
@@ -48,7 +55,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--estimate-dropout", default=None, metavar="START:DURATION",
                    help="position estimate lost from START for DURATION s of vehicle time (zenoh: no mocap frames)")
     g.add_argument("--truth-log", metavar="FILE.csv", default=None, help="write the true state (lab frame) as CSV")
-    g.add_argument("--truth-rate", type=float, default=1000.0, metavar="HZ", help="truth-log rows per vehicle second (default 1000)")
+    g.add_argument("--truth-rate", type=float, default=1000.0, metavar="HZ",
+                   help="truth-log rows per vehicle second (default 1000)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S s of vehicle time")
     p.add_argument("--seed", type=int, default=0, help="seed of the injected noise and loss (default 0)")
     p.add_argument("--gains", metavar="GAINS.toml", default=None,
@@ -107,6 +115,17 @@ def _run_crtp(args: argparse.Namespace, params, fence) -> int:
     return 0
 
 
+def _set_gains(vehicle: Vehicle, gains: GainsFile) -> None:
+    """Set the gains file's tables in ``vehicle``'s parameter table (what PARAM_VALUE reports); InputError if
+    one is refused."""
+    for controller in gains.tables:
+        for name, value in gains.model_gains(controller).items():
+            why = vehicle.core.params.set(name, value)
+            if why is not None:
+                vehicle.close()
+                raise InputError(f"{gains.source}: [{controller}]: {name} = {value!r} refused: {why}")
+
+
 def run(args: argparse.Namespace) -> int:
     """Run `hil emulate`; return the exit code."""
     from firmware_model.crazyflie.estimate import EstimateModel
@@ -145,12 +164,8 @@ def run(args: argparse.Namespace) -> int:
 
     gains = load_gains(args.gains)
     vehicle = Vehicle(config)
-    for controller in (gains.tables if gains else {}):
-        for name, value in gains.model_gains(controller).items():
-            why = vehicle.core.params.set(name, value)  # the parameter table: what PARAM_VALUE reports
-            if why is not None:
-                vehicle.close()
-                raise InputError(f"{gains.source}: [{controller}]: {name} = {value!r} refused: {why}")
+    if gains is not None:
+        _set_gains(vehicle, gains)
     try:
         print(vehicle.announce(), flush=True)
         timing = vehicle.run(lambda: bool(stopping))

@@ -56,7 +56,8 @@ def _death_signal_setter():
 
 
 class Child:
-    """One child process whose stdout/stderr go to ``log_path``; ``ready`` is set on a line starting with ``ready_prefix``."""
+    """One child process whose stdout/stderr go to ``log_path``; ``ready`` is set on a line starting with
+    ``ready_prefix``."""
 
     def __init__(self, name: str, argv: Sequence[str], log_path: Path, ready_prefix: str | None) -> None:
         self.name = name

@@ -15,6 +15,22 @@ Order matters and is the point of this module:
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+from hil.batch.simulate import envelope_check
+from hil.fly.children import Child, fly_children
+from hil.inputs.gains import gains_of
+from hil.replay.plan import fence_problem
+
+if TYPE_CHECKING:
+    from types import FrameType
+
+    from hil.inputs.correction import Correction
+    from hil.replay.plan import Plan
+    from hil.rundir.directory import Metrics
+    from safety.profile import LabProfile
+    from trajectories.trajectory import Trajectory
+
 import math
 import shutil
 import signal
@@ -22,12 +38,28 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from firmware_model.options import Controller, MocapMode
+from firmware_model.px4.signing import load_signing_key
 from firmware_model.wire.ports import MAX_INSTANCE, ports
 from firmware_model.wire.ready import BRIDGE_READY
 from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
+from hil.batch.simulate import vehicle_params
+from hil.fly.children import bridge_argv
+from hil.fly.mocap_feed import MocapFeed, write_configs
+from hil.fly.outputs import FlyOutputs
+from hil.fly.progress import Progress
+from hil.fly.telemetry import TelemetryWriter
+from hil.fly.tracking import tracking_metrics, tracking_plan, tracking_setup, watched
+from hil.rundir.directory import RunWriter
+from hil.session.landing import Interrupts
+from hil.session.outcome import Outcome
+from hil.session.scheduler import SessionClock
+from hil.session.session import Session
+from hil.vehicle.client import MavlinkClient
+from safety.profile import load_profile
+from trajectories import load_trajectory
 from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
 from trajectories.files import prepare_output_dir
 
@@ -75,7 +107,7 @@ class FlyOptions:
     def url(self) -> str:
         """The pymavlink URL the host listens on or connects to."""
         t = self.target
-        return t.url if t.kind is VehicleKind.MAVLINK else ports(self.instance).host_url
+        return t.url if t.kind is VehicleKind.MAVLINK and t.url else ports(self.instance).host_url
 
 
 def validate(opts: FlyOptions) -> None:
@@ -104,7 +136,6 @@ def validate(opts: FlyOptions) -> None:
 
 def safety_check(traj: Any, profile: Any) -> Any:
     """Return the envelope CheckReport of ``traj``; SafetyRefusal (exit 3) naming the violation."""
-    from hil.batch.simulate import envelope_check
 
     report = envelope_check(traj, profile)
     if report.violations:
@@ -123,15 +154,15 @@ class FlyResult:
     """What a finished (or aborted) fly run produced."""
 
     directory: Path
-    metrics: Any  # hil.rundir.directory.Metrics
-    outcome: Any  # hil.session.outcome.Outcome
+    metrics: Metrics  # hil.rundir.directory.Metrics
+    outcome: Outcome  # hil.session.outcome.Outcome
     summary: str
 
 
 class _Signals:
     """SIGINT/SIGTERM -> Interrupts.request for the duration of a flight, then the old handlers back."""
 
-    def __init__(self, interrupts: Any) -> None:
+    def __init__(self, interrupts: Interrupts) -> None:
         self.interrupts = interrupts
         self.old: dict[int, Any] = {}
 
@@ -143,7 +174,7 @@ class _Signals:
                 pass
         return self
 
-    def _handle(self, signum: int, frame: Any) -> None:
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
         self.interrupts.request(signal.Signals(signum).name)
 
     def __exit__(self, *exc: object) -> None:
@@ -151,29 +182,21 @@ class _Signals:
             signal.signal(sig, handler)
 
 
-def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
-    """Validate everything a user can get wrong and run the safety check; return (traj, profile, key, plan, correction)."""
-    from hil.batch.simulate import vehicle_params
-    from safety.profile import load_profile
-    from trajectories import load_trajectory
-
+def _prepare(opts: FlyOptions) -> tuple[Trajectory, LabProfile, bytes | None, Plan, Correction | None]:
+    """Validate everything a user can get wrong and run the safety check; return (traj, profile, key, plan,
+    correction)."""
     validate(opts)
     traj = load_trajectory(opts.traj)
     profile = load_profile(opts.profile)
     vehicle_params(profile)  # [vehicle] errors (exit 2) before the safety check
     key = None
     if opts.signing_key:
-        from firmware_model.px4.signing import load_signing_key
-
         key = load_signing_key(opts.signing_key)
     safety_check(traj, profile)
-    from hil.inputs.gains import gains_of
 
     gains_of(opts.gains, opts.controller)  # a bad GAINS.toml is refused (exit 2) before anything starts
-    from hil.fly.tracking import tracking_plan
 
     plan, correction = tracking_plan(opts, traj, profile)
-    from hil.replay.plan import fence_problem
 
     why = fence_problem(plan, profile, "" if correction is None else f"the correction {correction.source}")
     if why is not None:  # the takeoff target and every setpoint inside the fence, before anything starts
@@ -181,10 +204,8 @@ def _prepare(opts: FlyOptions) -> tuple[Any, Any, bytes | None, Any, Any]:
     return traj, profile, key, plan, correction
 
 
-def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) -> Any:
+def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) -> MavlinkClient:
     """Return the host's MAVLink client, recording to out/session.tlog (the run directory removed if it fails)."""
-    from hil.vehicle.client import MavlinkClient
-
     try:
         return MavlinkClient(opts.url, tlog_path=out / "session.tlog", signing_key=key)
     except (InputError, FlightAborted):  # a bad option, or a tcp: vehicle that is not there: nothing flew
@@ -193,10 +214,9 @@ def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) ->
         raise
 
 
-def _start_children(opts: FlyOptions, profile: Any, configs: dict[str, str], out: Path, children: list,
-                    say: Any, interrupted: Any) -> None:
+def _start_children(opts: FlyOptions, profile: LabProfile, configs: dict[str, str], out: Path, children: list,
+                    say: Callable[[str], None], interrupted: Callable[[], bool]) -> None:
     """Start the vehicle-side processes ``opts.vehicle`` needs, appending each to ``children`` as it starts."""
-    from hil.fly.children import Child, bridge_argv, fly_children
 
     if not opts.emulated:
         return
@@ -214,7 +234,7 @@ def _start_children(opts: FlyOptions, profile: Any, configs: dict[str, str], out
         br.wait_ready(BRIDGE_READY_TIMEOUT_S, interrupted)
 
 
-def _alive_check(children: list) -> Any:
+def _alive_check(children: list[Child]) -> Callable[[], str | None]:
     """Return a function giving why a child died mid-flight (one line), or None while all run.
 
     The session gets two: the emulator's (gone: the vehicle is lost) and the helpers' (the bridge
@@ -233,28 +253,20 @@ def _alive_check(children: list) -> Any:
 
 def fly(opts: FlyOptions, log=print) -> FlyResult:
     """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
-    from hil.fly.outputs import FlyOutputs
-    from hil.fly.progress import Progress
-    from hil.fly.telemetry import TelemetryWriter
-    from hil.inputs.gains import gains_of
-    from hil.rundir.directory import RunWriter
-    from hil.session.landing import Interrupts
-    from hil.session.outcome import Outcome
-    from hil.session.scheduler import SessionClock
-    from hil.session.session import Session
+    from hil.inputs.gains import gains_of  # lazy: loads numba, which this module does not need at import
 
     traj, profile, key, plan, correction = _prepare(opts)
     out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
     created = not out.exists()
     prepare_output_dir(out, "--out")  # exists, or made, and writable: else exit 2 before anything flies
     client = _open_link(opts, out, created, key)
-    from hil.fly.tracking import tracking_metrics, tracking_setup, watched
 
     lag_monitor = tracking_setup(opts, plan, correction, out)
     progress = Progress(plan.duration)
     outputs = FlyOutputs.for_fly(opts, out, created, client, traj, profile, plan, progress.line)
     writer = outputs.tap.wrap_writer(RunWriter(out, trajectory=traj, controller=opts.controller, mode=plan.mode,
-                                                   vehicle="emulated" if opts.target.kind is VehicleKind.EMULATED else opts.vehicle))
+                                                   vehicle="emulated" if opts.target.kind is VehicleKind.EMULATED
+                                                    else opts.vehicle))
     say = outputs.log
     interrupts = Interrupts()
     scratch = tempfile.TemporaryDirectory(prefix="kickflight-fly-")  # zenoh configs of the children
@@ -267,8 +279,6 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
             telemetry = TelemetryWriter(out / "telemetry.csv", time.monotonic())
             configs: dict[str, str] = {}
             if opts.mocap == "zenoh":
-                from hil.fly.mocap_feed import MocapFeed, write_configs
-
                 if opts.emulated:
                     configs = write_configs(Path(scratch.name), opts.instance)
                 mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance,
@@ -371,7 +381,7 @@ def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) ->
     }
 
 
-def summary_table(metrics: Any, outcome: Any, out: Path) -> str:
+def summary_table(metrics: Metrics, outcome: Outcome, out: Path) -> str:
     """Return the end-of-flight table (scores, timing, safety, where the report is)."""
     m = metrics
 

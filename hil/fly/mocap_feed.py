@@ -14,15 +14,24 @@ P = 17500 + 2 * (N mod 50) for instance N (BRIEF: fly ports 17500-17599).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import zenoh
+
+    from hil.fly.telemetry import TelemetryWriter
+    from hil.session.scheduler import SessionClock
+
 import json
 import math
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 from firmware_model.wire.frames import Vec3
 from firmware_model.wire.ports import ports
+from firmware_model.wire.zenoh_session import Endpoints, default_endpoints, loopback_config_text, open_session
 from trajectories.errors import InputError
 
 USABLE = ("tracking", "coasting")  # bridge statuses a flight may use (mocap_bridge.bridge)
@@ -35,8 +44,6 @@ def fabric_port(instance: int) -> int:
 
 def write_configs(directory: Path, instance: int) -> dict[str, str]:
     """Write the zenoh configs of host, emulator and bridge into ``directory``; return their paths by role."""
-    from firmware_model.wire.zenoh_session import loopback_config_text
-
     p = fabric_port(instance)
     host, emu = f"tcp/127.0.0.1:{p}", f"tcp/127.0.0.1:{p + 1}"
     texts = {
@@ -55,26 +62,23 @@ def write_configs(directory: Path, instance: int) -> dict[str, str]:
 class MocapFeed:
     """Subscribes to the bridge's filtered state; newest sample for `latest`, every sample to telemetry."""
 
-    def __init__(self, zenoh_config: str | None, instance: int, telemetry: Any = None,
+    def __init__(self, zenoh_config: str | None, instance: int, telemetry: TelemetryWriter | None = None,
                  vehicle_name: str | None = None) -> None:
-        from firmware_model.wire.zenoh_session import default_endpoints, open_session
-
         self.key = f"kickflight/{vehicle_name or f'cf{1 + instance}'}/state"
         self.telemetry = telemetry
-        self.clock: Any = None  # hil.session.scheduler.SessionClock, set before the session starts
+        self.clock: SessionClock | None = None  # hil.session.scheduler.SessionClock, set before the session starts
         self.listener: Callable[[float, Vec3], None] | None = None
         self._latest: tuple[float, Vec3, Vec3] | None = None  # (monotonic s, pos, vel)
         self._lock = threading.Lock()
-        self.received = 0
-        self.unusable = 0
-        self._session = open_session(zenoh_config, **({} if zenoh_config else default_endpoints("host", instance)))
+        defaults: Endpoints = {} if zenoh_config else default_endpoints("host", instance)
+        self._session = open_session(zenoh_config, **defaults)
         try:
             self._sub = self._session.declare_subscriber(self.key, self._on_sample)
         except Exception as exc:  # zenoh.ZError: a bad key or a closed session
             self._session.close()
             raise InputError(f"--mocap zenoh: cannot subscribe to {self.key}: {exc}") from None
 
-    def _on_sample(self, sample: Any) -> None:
+    def _on_sample(self, sample: zenoh.Sample) -> None:
         wall = time.monotonic()
         try:
             doc = json.loads(sample.payload.to_bytes())
@@ -83,24 +87,20 @@ class MocapFeed:
             t = float(doc["t"])
             status = str(doc.get("status", "tracking"))
         except (ValueError, KeyError, TypeError):
-            self.unusable += 1
             return
         if len(pos) != 3 or len(vel) != 3 or not all(math.isfinite(v) for v in pos + vel):
-            self.unusable += 1
             return
-        self.received += 1
         if self.telemetry is not None:
             self.telemetry.mocap(wall, t, pos, vel)
         if status not in USABLE:
-            self.unusable += 1
             return  # a lost track is no measurement: the monitor's mocap timeout sees the gap
         with self._lock:
-            self._latest = (wall, pos, vel)  # type: ignore[assignment]
+            self._latest = (wall, pos, vel)
         if self.listener is not None:
-            self.listener(wall, pos)  # type: ignore[arg-type]
+            self.listener(wall, pos)
 
     @property
-    def session(self) -> Any:
+    def session(self) -> zenoh.Session:
         """The host's zenoh session (other host-side publishers share it: hil.fly.setpoint_pub)."""
         return self._session
 

@@ -8,10 +8,30 @@ out of hil.fly.flight so the flight's order of things stays readable there.
 
 from __future__ import annotations
 
+import re
+import shutil
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
-from hil.fly.tap import Tap
+from hil.fly.setpoint_pub import SetpointPublisher
+from hil.fly.tap import PHASES, Tap
+from hil.replay.plan import RunMode
+from hil.rundir.directory import fence_record
+from hil.rundir.mcap_log import SESSION_MCAP, McapLog
+from hil.rundir.params import ParamReadback, emulator_defaults, gain_defaults, write_params
+from hil.view.live import VIEW_LOG, LiveView
+from hil.view.server import ViewServer
+from trajectories.errors import InputError
+
+if TYPE_CHECKING:
+    import zenoh
+
+    from hil.replay.plan import Plan
+    from hil.session.outcome import Outcome
+    from hil.session.scheduler import SessionClock
+    from hil.vehicle.client import MavlinkClient
+    from safety.profile import LabProfile
+    from trajectories.trajectory import Trajectory
 
 
 class FlyOutputs:
@@ -20,24 +40,21 @@ class FlyOutputs:
     def __init__(self, tap: Tap, say: Callable[[str], None]) -> None:
         self.tap = tap
         self.say = say
-        self.mcap: Any = None
-        self.view: Any = None
-        self.setpoints: Any = None
-        self.params: Any = None  # ParamsBeforeArm
-        self.clock: Any = None  # the session clock once the session exists: events carry vehicle time
+        self.mcap: McapLog | None = None
+        self.view: ViewServer | None = None
+        self.setpoints: SetpointPublisher | None = None
+        self.params: ParamsBeforeArm | None = None
+        self.clock: SessionClock | None = None  # the session clock once the session exists: events carry vehicle time
 
     @classmethod
-    def open(cls, out: Path, client: Any, *, labels: dict[str, str], profile: Any, plan: Any,
+    def open(cls, out: Path, client: MavlinkClient, *, labels: dict[str, str], profile: LabProfile, plan: Plan,
              view_port: int | None, say: Callable[[str], None], emulated_instance: int | None) -> "FlyOutputs":
         """Start session.mcap (and the view when ``view_port`` is not None) and observe ``client``."""
-        from hil.rundir.mcap_log import SESSION_MCAP, McapLog
-
         self = cls(Tap(), say)
         self.params = ParamsBeforeArm(client, labels["controller"], emulated_instance, out)
         self.mcap = McapLog(out / SESSION_MCAP, metadata=labels)
         self.tap.add(self.mcap)
         if view_port is not None:
-            from hil.view.live import VIEW_LOG, LiveView
 
             self.view = LiveView(view_port, out / VIEW_LOG).start()  # a process of its own: pages cannot slow us
             self.tap.add(self.view)
@@ -48,14 +65,10 @@ class FlyOutputs:
         return self
 
     @classmethod
-    def for_fly(cls, opts: Any, out: Path, created: bool, client: Any, traj: Any, profile: Any, plan: Any,
+    def for_fly(cls, opts: Any, out: Path, created: bool, client: MavlinkClient, traj: Trajectory, profile: LabProfile,
+                plan: Plan,
                 say: Callable[[str], None]) -> "FlyOutputs":
         """Return the outputs of a `hil fly` run (hil.fly.flight.FlyOptions ``opts``); on a busy view port, clean up."""
-        import shutil
-
-        from hil.replay.plan import RunMode
-        from trajectories.errors import InputError
-
         labels = {"trajectory": traj.id, "controller": str(opts.controller),
                   "mode": str(RunMode.of(opts.feedforward)),
                   "vehicle": "emulated" if opts.target.kind.value == "emulated" else opts.vehicle}
@@ -73,7 +86,6 @@ class FlyOutputs:
         self.say(line)
         body = line.split(": ", 1)[1] if ": " in line else line
         word = body.split(" ", 1)[0]
-        from hil.fly.tap import PHASES
 
         kind = "phase" if word in PHASES else ("failsafe" if "failsafe" in body else "log")
         clock = self.clock
@@ -81,12 +93,11 @@ class FlyOutputs:
 
     def read_params(self) -> None:
         """Read the vehicle's parameters back (the session calls this after preflight, before arming)."""
+        assert self.params is not None  # set by open()
         self.params.read()
 
-    def publish_setpoints(self, zenoh_session: Any, vehicle: str, configs: dict[str, str]) -> None:
+    def publish_setpoints(self, zenoh_session: zenoh.Session, vehicle: str, configs: dict[str, str]) -> None:
         """Put every setpoint on kickflight/<vehicle>/setpoint, and tell the user how to watch the session."""
-        from hil.fly.setpoint_pub import SetpointPublisher
-
         endpoints = zenoh_endpoints(configs)
         self.setpoints = SetpointPublisher(zenoh_session, vehicle)
         self.tap.add(self.setpoints)
@@ -94,7 +105,7 @@ class FlyOutputs:
                  f"{self.setpoints.key} (every setpoint), mocap/{vehicle}/pose (raw); "
                  f"watch with any zenoh client subscribed to 'kickflight/{vehicle}/**' (README: watching a session)")
 
-    def close(self, outcome: Any) -> None:
+    def close(self, outcome: Outcome | None) -> None:
         """Record how the run ended, close session.mcap and the setpoint key; the view serves until ``stop_view``."""
         if outcome is None:
             line = "fly: ended before the session started"
@@ -103,10 +114,9 @@ class FlyOutputs:
         self.tap.event("end", line)
         self.tap.close()
 
-    def extra(self, metrics_extra: dict[str, Any], profile: Any) -> dict[str, Any]:
+    def extra(self, metrics_extra: dict[str, Any], profile: LabProfile) -> dict[str, Any]:
         """Write params.json; return ``metrics_extra`` with the fence and any observer failure added."""
-        from hil.rundir.directory import fence_record
-
+        assert self.params is not None  # set by open()
         self.params.write()
         out = {**metrics_extra, "fence": fence_record(profile)}
         if self.tap.errors:  # session.mcap, the view or the setpoint key failed mid-flight (the flight went on)
@@ -138,7 +148,6 @@ def zenoh_endpoints(configs: dict[str, str]) -> str:
     """Return how the host's zenoh session is reached, for the start-of-flight line."""
     if "host" not in configs:
         return "the host is a zenoh peer with the default config (multicast scouting finds it on the LAN)"
-    import re
 
     text = Path(configs["host"]).read_text(encoding="utf-8")
     listen = re.findall(r"tcp/[0-9.]+:[0-9]+", text)
@@ -148,9 +157,7 @@ def zenoh_endpoints(configs: dict[str, str]) -> str:
 class ParamsBeforeArm:
     """Reads the vehicle's parameters before arming (the session's hook) and writes params.json after."""
 
-    def __init__(self, client: Any, controller: str, emulated_instance: int | None, out: Path) -> None:
-        from hil.rundir.params import ParamReadback
-
+    def __init__(self, client: MavlinkClient, controller: str, emulated_instance: int | None, out: Path) -> None:
         self.reader = ParamReadback(client)
         self.controller = controller
         self.instance = emulated_instance
@@ -163,8 +170,6 @@ class ParamsBeforeArm:
 
     def write(self) -> None:
         """Write params.json: what was read, with the emulator's boot table as defaults where known."""
-        from hil.rundir.params import emulator_defaults, gain_defaults, write_params
-
         if self.instance is not None:
             defaults = emulator_defaults(self.controller, 1 + self.instance)
         else:

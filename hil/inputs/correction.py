@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.rundir.directory import write_atomic
 from trajectories.errors import InputError
 from trajectories.files import MAX_TRAJECTORY_BYTES, read_input_text
 
@@ -52,15 +53,13 @@ class Correction:
 def format_correction(c: Correction) -> str:
     """Return the CSV text of ``c``."""
     lines = [MAGIC, f"# trajectory: {c.trajectory}", f"# controller: {c.controller}", COLUMNS]
-    for t, (dx, dy, dz) in zip(c.t.tolist(), c.delta.tolist()):
+    for t, (dx, dy, dz) in zip(c.t.tolist(), c.delta.tolist(), strict=True):
         lines.append(f"{t:.6f},{dx:.9f},{dy:.9f},{dz:.9f}")
     return "\n".join(lines) + "\n"
 
 
 def write_correction(path: str | Path, c: Correction) -> Path:
     """Write ``c`` to ``path`` atomically; return the path."""
-    from hil.rundir.directory import write_atomic
-
     p = Path(path)
     if p.parent and not p.parent.exists():
         p.parent.mkdir(parents=True, exist_ok=True)
@@ -105,7 +104,7 @@ def _rows(p: Path, lines: list[str], first: int) -> list[list[float]]:
             vals = [float(c) for c in cells]
         except ValueError:
             raise InputError(f"{p}: line {n}: not a number in {line.strip()!r}") from None
-        for name, v in zip(("t", "dx", "dy", "dz"), vals):
+        for name, v in zip(("t", "dx", "dy", "dz"), vals, strict=True):
             if not math.isfinite(v):
                 raise InputError(f"{p}: line {n}: {name} is {v}: must be finite")
             if name != "t" and abs(v) > MAX_CORRECTION_M:

@@ -20,7 +20,17 @@ from typing import Any
 import numpy as np
 
 from firmware_model.options import Controller
-from hil.fly.flight import FlyOptions, FlyResult, _alive_check, _open_link, _Signals, _start_children, summary_table
+from hil.fly.flight import (
+    FlyOptions,
+    FlyResult,
+    _alive_check,
+    _open_link,
+    _Signals,
+    _start_children,
+    summary_table,
+    validate,
+)
+from hil.fly.telemetry import TelemetryWriter
 from hil.live.feed import PoseFeed
 from hil.live.kicks import KickDetector
 from hil.live.outputs import append_report, write_live_files
@@ -31,7 +41,13 @@ from hil.live.rules import RuleName, make_rule
 from hil.live.session import LiveSession, LiveTiming
 from hil.live.stream import open_pose_session, parse_key
 from hil.replay.plan import Plan
+from hil.replay.tracking import emulator_model
+from hil.rundir.directory import RunWriter, fence_record
+from hil.session.landing import Interrupts
+from hil.session.outcome import Outcome, Timeouts
+from hil.session.scheduler import SessionClock
 from safety.geofence import Geofence
+from safety.profile import load_profile
 from trajectories.errors import FlightAborted, InputError, parse_choice
 from trajectories.files import prepare_output_dir
 
@@ -85,7 +101,6 @@ def _delay(opts: LiveOptions, profile: Any) -> tuple[float, float]:
         return (0.0, 0.0)
     if opts.vehicle_delay_s is not None:
         return (opts.vehicle_delay_s, opts.vehicle_delay_s)
-    from hil.replay.tracking import emulator_model
 
     model = emulator_model(profile, str(opts.controller), LIVE_FPS)
     return (max(float(model.delay_s["x"]), 0.0), max(float(model.delay_s["z"]), 0.0))
@@ -111,15 +126,8 @@ def _plan(origin: tuple[float, float, float]) -> Plan:
 
 def live(opts: LiveOptions, log=print) -> FlyResult:
     """Run one live session end to end; return its result."""
-    from hil.fly.telemetry import TelemetryWriter
-    from hil.rundir.directory import RunWriter
-    from hil.session.landing import Interrupts
-    from hil.session.outcome import Outcome, Timeouts
-    from hil.session.scheduler import SessionClock
-    from safety.profile import load_profile
 
     fopts = opts.fly_options()
-    from hil.fly.flight import validate
 
     validate(fopts)
     profile = load_profile(opts.profile)
@@ -186,7 +194,6 @@ def live(opts: LiveOptions, log=print) -> FlyResult:
 
 def _extra(opts: LiveOptions, session: Any, outcome: Any, feed: PoseFeed, latency: LatencyLog,
            delay: tuple[float, float], profile: Any) -> dict[str, Any]:
-    from hil.rundir.directory import fence_record
 
     stats = session.guard.stats if session is not None else None
     info = feed.info

@@ -23,6 +23,7 @@ import re
 from dataclasses import asdict, dataclass
 from typing import Any, Mapping
 
+from firmware_model.wire.zenoh_session import open_session
 from trajectories.errors import InputError, parse_choice
 
 KEY_PREFIX = "pose"
@@ -187,7 +188,6 @@ def default_endpoints(role: str, instance: int) -> dict[str, list[str]]:
 
 def open_pose_session(role: str, instance: int, zenoh_config: str | None):
     """Return a zenoh session of ``role`` on ``zenoh_config`` or, without one, on instance N's loopback port."""
-    from firmware_model.wire.zenoh_session import open_session
 
     if zenoh_config is not None:
         return open_session(zenoh_config)

@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Iterator
 
+from hil.live.stream import PoseInfo, PoseSample, StreamState, info_key, sample_key
 from trajectories.errors import InputError
 
 DICTIONARY = "DICT_4X4_50"  # the default: small, robust at a sock's size and a camera's distance
@@ -160,7 +161,6 @@ class TrackCounts:
 def publish_track(session, subject: str, keypoint: str, frames: Iterator[Detection | int], source: str,
                   fps: float, log_path: str | None = None) -> TrackCounts:
     """Publish each Detection on the pose stream (info first, end record last); return the counts."""
-    from hil.live.stream import PoseInfo, PoseSample, StreamState, info_key, sample_key
 
     pub = session.declare_publisher(sample_key(subject, keypoint))
     info_pub = session.declare_publisher(info_key(subject))

@@ -23,9 +23,21 @@ clamp those setpoints to a face for the whole run.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
+from hil.replay.tracking import command, emulator_model, feasible_limits
+from safety.feasible import feasible_reference
+from safety.guard import Guard
+from safety.placement import place
+
+if TYPE_CHECKING:
+    from hil.replay.delay import ResponseModel
+    from safety.feasible import FeasiblePath
+    from safety.profile import LabProfile
+    from trajectories.trajectory import Trajectory
+
 import enum
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -56,8 +68,8 @@ class Plan:
     ref: np.ndarray  # (N, 3) m: what flight.csv scores against
     fps: float  # setpoints per second of the source video
     mode: RunMode = RunMode.POSITION  # metrics.json "mode"
-    feasible: Any = None  # safety.feasible.FeasiblePath the setpoints are built from (None: position mode)
-    model: Any = None  # hil.replay.delay.ResponseModel inverted for the setpoints (None: position mode)
+    feasible: FeasiblePath | None = None  # the feasible path the setpoints are built from (None: position mode)
+    model: ResponseModel | None = None  # the response model inverted for the setpoints (None: position mode)
 
     @property
     def n(self) -> int:
@@ -107,28 +119,24 @@ def fence_problem(plan: Plan, profile: Any, source: str = "") -> str | None:
 
 def guarded_path(plan: Plan, profile: Any) -> Any:
     """Return ``safety.guard.Guard(profile).apply_path`` of the whole plan (a ``GuardedPath``: t, pos, vel, acc, stats)."""
-    from safety.guard import Guard
 
     return Guard(profile).apply_path(plan.t, plan.pos, plan.vel, plan.acc)
 
 
-def build_plan(traj: Any, profile: Any, feedforward: bool, controller: str = "pid", correction: Any = None,
-               model: Any = None) -> Plan:
+def build_plan(traj: Trajectory, profile: LabProfile, feedforward: bool, controller: str = "pid",
+               correction: np.ndarray | None = None,
+               model: ResponseModel | None = None) -> Plan:
     """Return the Plan of ``traj`` placed by ``profile`` for ``controller``.
 
     ``feedforward``: anticipate through the identified response (``model``, e.g.
     `hil.batch.learn.identify_run` of a real vehicle; default: the emulator's, identified
     once per process); ``correction``: (N, 3) m learned deltas (learned mode).
     """
-    from safety.placement import place
-
     placed = place(traj, profile)
     t = placed.t - float(placed.t[0])
     fps = float(traj.fps)
     if not feedforward and correction is None:
         return Plan(t=t, pos=placed.pos, vel=None, acc=None, ref=placed.pos, fps=fps)
-    from hil.replay.tracking import command, emulator_model, feasible_limits
-    from safety.feasible import feasible_reference
 
     fp = feasible_reference(t, placed.pos, profile, feasible_limits(profile))
     if model is None:

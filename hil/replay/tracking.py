@@ -25,11 +25,19 @@ u before the derivatives. Everything still passes the guard.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hil.replay.delay import AXES, AXIS_INDEX, ResponseModel, derivatives
+from firmware_model.crazyflie.params import crazyflie2
+from hil.replay.delay import AXES, AXIS_INDEX, ResponseModel, derivatives, identify_emulator
+from hil.scoring import dtw
+from hil.scoring.metrics import mse
+from safety.feasible import limits_for
+
+if TYPE_CHECKING:
+    from safety.feasible import FeasibleLimits
+    from safety.profile import LabProfile
 
 # weight of the smoothness penalty per axis (dimensionless: taps sum to ~1). x kicks are faster than the
 # z ones the vehicle lifts into: less regularisation on x makes the command ask for more than the guard
@@ -49,12 +57,13 @@ class Commands:
 
 def invert(taps: np.ndarray, r: np.ndarray, mu: float) -> np.ndarray:
     """Return u minimising |H u - r|^2 + mu |D u|^2, H the lower-triangular Toeplitz matrix of ``taps``."""
-    import scipy.sparse as sp
-    import scipy.sparse.linalg as spl
+    import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
+    import scipy.sparse.linalg as spl  # lazy: scipy (~1.4 s to import), only when this runs
 
     n = r.shape[0]
     n_taps = min(taps.shape[0], n)
-    h = sp.diags([np.full(n - i, taps[i]) for i in range(n_taps)], [-i for i in range(n_taps)], shape=(n, n), format="csc")
+    h = sp.diags([np.full(n - i, taps[i]) for i in range(n_taps)], [-i for i in range(n_taps)], shape=(n, n),
+                 format="csc")
     d = sp.diags([np.ones(n - 1), -np.ones(n - 1)], [0, 1], shape=(n - 1, n), format="csc")
     a = (h.T @ h + mu * (d.T @ d)).tocsc()
     return np.asarray(spl.spsolve(a, h.T @ r), dtype=np.float64)
@@ -82,11 +91,8 @@ def command(t: np.ndarray, reference: np.ndarray, model: ResponseModel, correcti
 # -- what the plan needs -------------------------------------------------------------------------
 
 
-def feasible_limits(profile: Any) -> Any:
+def feasible_limits(profile: LabProfile) -> FeasibleLimits:
     """Return the `safety.feasible.FeasibleLimits` of the profile's limits and its (overridden) Crazyflie."""
-    from firmware_model.crazyflie.params import crazyflie2
-    from safety.feasible import limits_for
-
     cf = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
     return limits_for(profile, cf.mass, cf.max_thrust, cf.max_tilt_deg, 4.0 * cf.thrust_min, cf.g)
 
@@ -94,11 +100,10 @@ def feasible_limits(profile: Any) -> Any:
 _MODELS: dict[tuple, ResponseModel] = {}
 
 
-def emulator_model(profile: Any, controller: str, fps: float) -> ResponseModel:
+def emulator_model(profile: LabProfile, controller: str, fps: float) -> ResponseModel:
     """Return the emulator's response model for ``controller`` at ``fps`` (identified once per process)."""
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.estimate import EstimateModel
-    from firmware_model.crazyflie.params import crazyflie2
-    from hil.replay.delay import identify_emulator
 
     # the profile's vehicle and estimate, as hil.batch.simulate.vehicle_params/estimate_model build them
     params = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
@@ -110,10 +115,8 @@ def emulator_model(profile: Any, controller: str, fps: float) -> ResponseModel:
 
 
 def feasible_scores(t: np.ndarray, asked: np.ndarray, ref: np.ndarray, meas: np.ndarray) -> dict[str, Any]:
-    """Return metrics.json ``feasible``: the asked-for path's max deviation from ``ref``, MSE/DTW of ``meas`` against it."""
-    from hil.scoring import dtw
-    from hil.scoring.metrics import mse
-
+    """Return metrics.json ``feasible``: the asked-for path's max deviation from ``ref``, MSE/DTW of ``meas`` against
+    it."""
     out: dict[str, Any] = {"max_deviation_m": float(np.max(np.linalg.norm(asked - ref, axis=1)))}
     out["mse"] = {a: mse(asked[:, AXIS_INDEX[a]], meas[:, AXIS_INDEX[a]]) for a in AXES}
     out["dtw"] = {a: float(dtw.dtw_distance(asked[:, AXIS_INDEX[a]], meas[:, AXIS_INDEX[a]])) for a in AXES}

@@ -24,14 +24,21 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
 from hil.replay.plan import RunMode
+from hil.rundir.params import read_params
+from hil.rundir.plots import FenceBox, PlotLabels, write_plots
+from hil.rundir.report import render_markdown
 from hil.scoring.metrics import AXES, Flight, Scores, score
 from trajectories.errors import InputError, values
 from trajectories.files import MAX_RUN_FILE_BYTES, read_input_json, read_input_text
+
+if TYPE_CHECKING:
+    from safety.profile import LabProfile
+    from trajectories.trajectory import Trajectory
 
 FLIGHT_CSV = "flight.csv"
 METRICS_JSON = "metrics.json"
@@ -48,7 +55,7 @@ NO_JITTER = {"p50": None, "p99": None, "max": None}  # in-process: no link, noth
 _ROW_FMT = ",".join(["%.6f"] * len(FLIGHT_COLUMNS)) + "\n"  # flight.csv row, as ``RunWriter.add`` formats it
 
 
-def fence_record(profile: Any) -> dict[str, Any]:
+def fence_record(profile: LabProfile) -> dict[str, Any]:
     """Return metrics.json's ``fence`` entry (the lab box the run was flown in, m) from a LabProfile."""
     f = profile.fence
     return {"min": [float(v) for v in f.min], "max": [float(v) for v in f.max], "margin": float(f.margin)}
@@ -134,7 +141,8 @@ def build_metrics(*, trajectory: str, controller: str, mode: str, vehicle: str, 
 class RunWriter:
     """Create a run directory, append flight.csv rows as they come, and finish it with metrics, report, plots."""
 
-    def __init__(self, directory: str | os.PathLike, *, trajectory: Any, controller: str, mode: str, vehicle: str,
+    def __init__(self, directory: str | os.PathLike, *, trajectory: Trajectory, controller: str, mode: str,
+                 vehicle: str,
                  flush_interval_s: float = 0.5) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -245,7 +253,8 @@ class RunWriter:
                     self.error = self.error or f"{FLIGHT_CSV}: {exc.strerror or exc}"
 
     def close(self) -> None:
-        """Flush, fsync and close flight.csv (idempotent); the directory stays without metrics if ``finish`` never ran."""
+        """Flush, fsync and close flight.csv (idempotent); the directory stays without metrics if ``finish`` never
+        ran."""
         if self._fd is None:
             return
         self.flush()
@@ -289,9 +298,6 @@ class RunWriter:
 
 
 def _write_report(directory: Path, flight: Flight, metrics: Metrics, plots: bool) -> None:
-    from hil.rundir.plots import FenceBox, PlotLabels, write_plots
-    from hil.rundir.report import render_markdown
-
     written: list[Path] = []
     if plots:
         switches = tuple((float(e["t"]), f"{e['from_controller']} -> {e['to_controller']}")
@@ -307,7 +313,6 @@ def _write_report(directory: Path, flight: Flight, metrics: Metrics, plots: bool
                          if p.is_file() and p.name not in (FLIGHT_CSV, METRICS_JSON, REPORT_MD)
                          and not p.name.startswith("."))
     note = "Too few samples for figures." if plots else "Figures not rendered; `hil report DIR` renders them."
-    from hil.rundir.params import read_params
 
     write_atomic(directory / REPORT_MD, render_markdown(metrics.as_dict(), written, extra_files, no_plots=note,
                                                         params=read_params(directory)))
@@ -322,7 +327,7 @@ def read_flight_csv(path: str | os.PathLike) -> Flight:
     lines = text.splitlines()
     if not lines or lines[0].strip() != ",".join(FLIGHT_COLUMNS):
         raise InputError(f"{path} line 1: expected the header {','.join(FLIGHT_COLUMNS)}")
-    rows = []
+    rows: list[list[float]] = []
     for no, line in enumerate(lines[1:], start=2):
         if not line.strip():
             continue
@@ -373,7 +378,8 @@ def render_report(directory: str | os.PathLike) -> Metrics:
 
 def write_feasible_csv(path: str | os.PathLike, t: np.ndarray, pos: np.ndarray) -> None:
     """Write the feasible reference (t s, x, y, z m) of a run next to its flight.csv."""
-    rows = [f"{a:.6f},{b[0]:.6f},{b[1]:.6f},{b[2]:.6f}" for a, b in zip(np.asarray(t).tolist(), np.asarray(pos).tolist())]
+    rows = [f"{a:.6f},{b[0]:.6f},{b[1]:.6f},{b[2]:.6f}"
+            for a, b in zip(np.asarray(t).tolist(), np.asarray(pos).tolist(), strict=True)]
     write_atomic(Path(path), "t,x,y,z\n" + "\n".join(rows) + "\n")
 
 

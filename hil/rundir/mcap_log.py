@@ -26,7 +26,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, BinaryIO, Mapping, Sequence
 
 from trajectories.errors import InputError
 from trajectories.files import abandon_after_write_error
@@ -88,7 +88,7 @@ PROFILE = ""  # no ROS profile: plain JSON channels
 
 
 def _compression() -> Any:
-    from mcap.writer import CompressionType
+    from mcap.writer import CompressionType  # lazy: mcap (~0.2 s to import), only when this runs
 
     try:
         import zstandard  # noqa: F401  (mcap compresses chunks with it when present)
@@ -101,11 +101,12 @@ class McapLog:
     """A hil.fly.tap sink writing ``path``; thread-safe (the tap calls it under its own lock too)."""
 
     def __init__(self, path: str | Path, metadata: dict[str, str] | None = None) -> None:
-        from mcap.writer import Writer
+        from mcap.writer import Writer  # lazy: mcap (~0.2 s to import), only when this runs
 
         self.path = Path(path)
-        self._fh = open(self.path, "wb")
-        self._writer = Writer(self._fh, chunk_size=CHUNK_BYTES, compression=_compression())
+        fh = open(self.path, "wb")
+        self._fh: BinaryIO | None = fh
+        self._writer = Writer(fh, chunk_size=CHUNK_BYTES, compression=_compression())
         self._writer.start(profile=PROFILE, library="kickflight")
         if metadata:
             self._writer.add_metadata("kickflight", {k: str(v) for k, v in metadata.items()})
@@ -249,6 +250,7 @@ def read_records(path: str | Path) -> list[tuple[str, int, dict[str, Any]]]:
     """
     contents = read_mcap(path)
     topics = {ch.id: ch.topic for ch in contents.channels}
+
     out: list[tuple[str, int, dict[str, Any]]] = []
     for m in contents.messages:
         try:

@@ -23,7 +23,15 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
+
+from firmware_model.crazyflie.params import crazyflie2
+from firmware_model.px4.params import decode
+
+if TYPE_CHECKING:
+    from firmware_model.crazyflie.params import CrazyflieParams
+    from firmware_model.wire.mavlink import MavMessage
+    from hil.vehicle.client import MavlinkClient
 
 from trajectories.files import MAX_RUN_FILE_BYTES, read_input_json
 
@@ -33,13 +41,14 @@ QUIET_S = 0.5  # s without a new PARAM_VALUE before missing indices are asked fo
 REL_TOL = 1e-6
 
 
-def model_params(vehicle_params: Any) -> dict[str, float]:
+def model_params(vehicle_params: CrazyflieParams) -> dict[str, float]:
     """Return the Crazyflie model (firmware_model.crazyflie.params.CrazyflieParams) as ``model.<field>``."""
     return {f"model.{k}": float(v) for k, v in dataclasses.asdict(vehicle_params).items()}
 
 
 def gain_defaults(controller: str | None = None) -> dict[str, float]:
     """Return the firmware default of every gain (of ``controller``, or of all controllers)."""
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.crazyflie.controllers import CONTROLLERS
 
     out: dict[str, float] = {}
@@ -52,16 +61,17 @@ def gain_defaults(controller: str | None = None) -> dict[str, float]:
 
 def emulator_defaults(controller: str, sysid: int) -> dict[str, float]:
     """Return the parameter table of a freshly booted `hil emulate` (its own table: a socket-free core)."""
+    # lazy: loads numba, which this module does not need at import
     from firmware_model.px4.core import CoreConfig, VehicleCore
 
     table = VehicleCore(CoreConfig(sysid=sysid, controller=controller)).params
-    return {table.by_index(i).name: float(table.by_index(i).value) for i in range(len(table))}
+    params = [table.by_index(i) for i in range(len(table))]
+    return {p.name: float(p.value) for p in params if p is not None}
 
 
-def simulate_record(vehicle_params: Any, controller: str, gains: Mapping[str, float] | None = None) -> dict[str, Any]:
+def simulate_record(vehicle_params: CrazyflieParams, controller: str,
+                    gains: Mapping[str, float] | None = None) -> dict[str, Any]:
     """Return params.json of an in-process run: its controller's gains and the vehicle model."""
-    from firmware_model.crazyflie.params import crazyflie2
-
     defaults = {**gain_defaults(controller), **model_params(crazyflie2())}
     params = {**gain_defaults(controller), **dict(gains or {}), **model_params(vehicle_params)}
     return {"source": f"in-process flight stack ({controller})", "complete": True, "params": params,
@@ -107,17 +117,16 @@ def read_params(directory: str | Path) -> dict[str, Any] | None:
 class ParamReadback:
     """Collects the vehicle's PARAM_VALUEs from a MavlinkClient's receive thread; ``read_all`` lists them."""
 
-    def __init__(self, client: Any) -> None:
+    def __init__(self, client: MavlinkClient) -> None:
         self.client = client
         self.values: dict[int, tuple[str, float]] = {}  # index -> (name, value)
         self.count: int | None = None
         self._last_wall = 0.0
         client.add_listener(self._on_message)
 
-    def _on_message(self, msg: Any, wall: float) -> None:
+    def _on_message(self, msg: MavMessage, wall: float) -> None:
         if msg.get_type() != "PARAM_VALUE":
             return
-        from firmware_model.px4.params import decode
 
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
         self.count = int(msg.param_count)

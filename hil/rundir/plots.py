@@ -68,7 +68,8 @@ class PlotLabels:
     lag_s: Mapping[str, float | None] | None = None  # s per axis, + = response late
     fence: FenceBox | None = None
     aborted: str | None = None  # why the run stopped early, None when it completed
-    feasible: Any = None  # (n, 3) m: the feasible reference the vehicle was asked to fly (feasible.csv), or None
+    # (n, 3) m: the feasible reference the vehicle was asked to fly (feasible.csv), or None
+    feasible: np.ndarray | None = None
     switches: tuple[tuple[float, str], ...] = ()  # (replay s, "pid -> mellinger") of `fly --lag-switch`
 
     def headline(self) -> str:
@@ -87,10 +88,10 @@ class PlotLabels:
 
 
 def _pyplot():
-    import matplotlib
+    import matplotlib  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     return plt
 
@@ -144,7 +145,7 @@ def _fence_lines(ax, labels: PlotLabels, axis: str, values: np.ndarray) -> None:
 
 def _lab_side(ax, flight: Flight, labels: PlotLabels) -> None:
     """The lab from the side (x-z, to scale): fence, margin, floor, the reference and the response."""
-    from matplotlib.patches import Rectangle
+    from matplotlib.patches import Rectangle  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     f = labels.fence
     if f is not None:
@@ -168,13 +169,13 @@ def _lab_side(ax, flight: Flight, labels: PlotLabels) -> None:
 def plot_tracking(flight: Flight, labels: PlotLabels, path: Path) -> None:
     """Write reference vs response per axis over time (paper Fig. 3) beside the lab's side view to ``path``."""
     plt = _pyplot()
-    from matplotlib.lines import Line2D
+    from matplotlib.lines import Line2D  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     fig = plt.figure(figsize=(12, 5.6))
     gs = fig.add_gridspec(len(AXES), 2, width_ratios=(3.0, 1.25), left=0.07, right=0.98, top=0.82, bottom=0.1,
                           hspace=0.38, wspace=0.18)
     axs = [fig.add_subplot(gs[i, 0]) for i in range(len(AXES))]
-    for ax, name in zip(axs, AXES):
+    for ax, name in zip(axs, AXES, strict=True):
         ref, meas = flight.axis(name)
         ax.plot(flight.t, ref, color=_REF_COLOR, lw=1.1)
         fe = labels.feasible
@@ -212,15 +213,15 @@ def plot_tracking(flight: Flight, labels: PlotLabels, path: Path) -> None:
 def plot_alignment(flight: Flight, labels: PlotLabels, path: Path) -> None:
     """Write DTW correspondences between reference and response per axis (paper Figs. 5-6) to ``path``."""
     plt = _pyplot()
-    from matplotlib.collections import LineCollection
-    from matplotlib.lines import Line2D
+    from matplotlib.collections import LineCollection  # lazy: matplotlib (~2.6 s to import), only when this runs
+    from matplotlib.lines import Line2D  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     fig, axs = plt.subplots(len(AXES), 1, figsize=(9, 6.0), sharex=True)
     fig.subplots_adjust(left=0.07, right=0.98, top=0.84, bottom=0.09, hspace=0.28)
     stride = max(1, int(np.ceil(flight.n / _ALIGN_MAX)))
     idx = np.arange(0, flight.n, stride)
     t = flight.t[idx]
-    for ax, name in zip(axs, AXES):
+    for ax, name in zip(axs, AXES, strict=True):
         ref_full, meas_full = flight.axis(name)
         ref, meas = ref_full[idx], meas_full[idx]
         # Centre both series and drop the response below the reference so
@@ -232,10 +233,11 @@ def plot_alignment(flight: Flight, labels: PlotLabels, path: Path) -> None:
         step = max(1, int(np.ceil(path_ij.shape[0] / _ALIGN_LINES)))
         pairs = path_ij[::step]
         segs = np.stack(
-            [np.column_stack([t[pairs[:, 0]], top[pairs[:, 0]]]), np.column_stack([t[pairs[:, 1]], bottom[pairs[:, 1]]])],
+            [np.column_stack([t[pairs[:, 0]], top[pairs[:, 0]]]),
+             np.column_stack([t[pairs[:, 1]], bottom[pairs[:, 1]]])],
             axis=1,
         )
-        ax.add_collection(LineCollection(segs, colors="tab:orange", linewidths=0.5, alpha=0.55))
+        ax.add_collection(LineCollection(list(segs), colors="tab:orange", linewidths=0.5, alpha=0.55))
         ax.plot(t, top, color=_REF_COLOR, lw=1.1)
         ax.plot(t, bottom, color=_RESP_COLOR, lw=1.1)
         _mark_end(ax, flight, labels)
@@ -257,11 +259,11 @@ def plot_alignment(flight: Flight, labels: PlotLabels, path: Path) -> None:
 def plot_cost(flight: Flight, labels: PlotLabels, path: Path) -> None:
     """Write the accumulated DTW cost matrix with its minimum path per axis (paper Figs. 7-8) to ``path``."""
     plt = _pyplot()
-    from matplotlib.lines import Line2D
+    from matplotlib.lines import Line2D  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     fig, axs = plt.subplots(1, len(AXES), figsize=(11, 5.2))
     fig.subplots_adjust(left=0.06, right=0.93, top=0.8, bottom=0.1, wspace=0.42)
-    for ax, name in zip(axs, AXES):
+    for ax, name in zip(axs, AXES, strict=True):
         ref, meas = flight.axis(name)
         cm = dtw.cost_matrix(ref, meas, max_len=_COST_MAX)
         full = labels.dtw.get(name)
@@ -304,17 +306,17 @@ def plot_comparison(trajectory: str, mode: str, flights: Mapping[str, Flight], m
     is taken from the first); ``mse`` maps controller -> {"x": m^2, "z": m^2}.
     """
     plt = _pyplot()
-    from matplotlib.lines import Line2D
+    from matplotlib.lines import Line2D  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     fig, axs = plt.subplots(len(AXES), 1, figsize=(9, 5.6), sharex=True)
     fig.subplots_adjust(left=0.09, right=0.98, top=0.84, bottom=0.1, hspace=0.3)
     first = next(iter(flights.values()))
-    colors = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
-    for ax, name in zip(axs, AXES):
+    colors = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")  # zips below: at most five controllers
+    for ax, name in zip(axs, AXES, strict=True):
         ref, _ = first.axis(name)
         ax.plot(first.t, ref, color=_REF_COLOR, lw=1.3)
         tags = []
-        for color, (ctrl, fl) in zip(colors, flights.items()):
+        for color, (ctrl, fl) in zip(colors, flights.items(), strict=False):
             m = mse.get(ctrl, {}).get(name)
             tags.append(f"{ctrl} {'n/a' if m is None else f'{m * 1e3:.3f}'}")
             ax.plot(fl.t, fl.axis(name)[1], color=color, lw=1.0)
@@ -323,7 +325,7 @@ def plot_comparison(trajectory: str, mode: str, flights: Mapping[str, Flight], m
         ax.grid(True, lw=0.3, alpha=0.6)
     axs[-1].set_xlabel("time [s]")
     handles = [Line2D([], [], color=_REF_COLOR, lw=1.3, label="reference (ankle, placed)")]
-    handles += [Line2D([], [], color=c, label=ctrl) for c, ctrl in zip(colors, flights)]
+    handles += [Line2D([], [], color=c, label=ctrl) for c, ctrl in zip(colors, flights, strict=False)]
     _legend_above(fig, handles, 0.92)
     fig.suptitle(f"{trajectory} ({mode}): reference and responses", fontsize=11)
     _save(fig, path)
@@ -336,7 +338,7 @@ def write_plots(flight: Flight, labels: PlotLabels, plots_dir: Path) -> list[Pat
     if flight.n < 2:
         return []
     out = []
-    for name, fn in zip(PLOT_FILES, (plot_tracking, plot_alignment, plot_cost)):
+    for name, fn in zip(PLOT_FILES, (plot_tracking, plot_alignment, plot_cost), strict=True):
         fn(flight, labels, plots_dir / name)
         out.append(plots_dir / name)
     return out

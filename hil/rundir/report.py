@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+from hil.rundir.params import differences
+
 
 def _num(value: Any, fmt: str) -> str:
     return "n/a" if value is None else format(value, fmt)
@@ -47,14 +49,13 @@ def _items(key: str, v: Any) -> list[str]:
 
 def params_lines(params: Mapping[str, Any] | None) -> list[str]:
     """Return report.md's parameter section: where params.json came from and what differs from the defaults."""
-    from hil.rundir.params import differences
-
     if not params:
         return []
     diff = differences(params)
     n = len(params.get("params") or {})
     lines = ["", "## Parameters", "",
-             f"{n} parameters in force ({params.get('source')}{'' if params.get('complete', True) else ', INCOMPLETE'}); "
+             f"{n} parameters in force "
+             f"({params.get('source')}{'' if params.get('complete', True) else ', INCOMPLETE'}); "
              + (f"{len(diff)} differ from the defaults:" if diff else "all at their defaults."), ""]
     if diff:
         lines += ["| parameter | value | default |", "|---|---:|---:|"]

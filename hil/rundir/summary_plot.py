@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.rundir.plots import _pyplot, _save
+
 METRICS = (("mse_x", "MSE x [1e-3 m$^2$]", 1e3), ("mse_z", "MSE z [1e-3 m$^2$]", 1e3),
            ("dtw_x", "DTW x [m]", 1.0), ("dtw_z", "DTW z [m]", 1.0))
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
@@ -34,26 +36,24 @@ def _value(row: dict[str, str] | None, key: str, scale: float) -> float | None:
 
 def plot_summary(summary_csv: str | Path, path: str | Path) -> Path:
     """Write the summary figure of ``summary_csv`` to ``path``; return ``path``."""
-    from hil.rundir.plots import _pyplot, _save
-
     rows = _read(Path(summary_csv))
     trials = list(dict.fromkeys(r["trajectory"] for r in rows))
     ctrls = list(dict.fromkeys(r["controller"] for r in rows))
     mode = rows[0]["mode"] if rows else "?"
     by = {(r["trajectory"], r["controller"]): r for r in rows}
     plt = _pyplot()
-    from matplotlib.patches import Patch
+    from matplotlib.patches import Patch  # lazy: matplotlib (~2.6 s to import), only when this runs
 
     fig, axs = plt.subplots(len(METRICS), 1, figsize=(max(8.0, 1.1 * len(trials) * max(1, len(ctrls)) + 2), 9.5),
                             sharex=True)
     fig.subplots_adjust(left=0.08, right=0.99, top=0.9, bottom=0.07, hspace=0.35)
     x = np.arange(len(trials))
     width = 0.8 / max(1, len(ctrls))
-    for ax, (key, label, scale) in zip(axs, METRICS):
+    for ax, (key, label, scale) in zip(axs, METRICS, strict=True):
         top = 0.0
         for c, ctrl in enumerate(ctrls):
             xs = x - 0.4 + width * (c + 0.5)
-            for xi, trial in zip(xs, trials):
+            for xi, trial in zip(xs, trials, strict=True):
                 v = _value(by.get((trial, ctrl)), key, scale)
                 if v is None:
                     ax.bar(xi, 0.0, width * 0.9, color="0.85", hatch="//", edgecolor="0.5")

@@ -26,9 +26,17 @@ way out of it in one place, so a reader can check each exit passes `Landing`.)
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+from hil.vehicle.interface import VehicleStatus
+
+if TYPE_CHECKING:
+    from firmware_model.wire.mavlink import MavMessage
+    from hil.rundir.directory import RunWriter
+
 import math
 import time
-from typing import Any, Callable, Mapping
+from typing import Callable, Mapping, Protocol
 
 from firmware_model.wire.frames import Vec3, yaw_of_quat
 from firmware_model.wire.mavlink import LANDED_ON_GROUND, MAV_RESULT_ACCEPTED
@@ -45,12 +53,19 @@ from safety.profile import LabProfile
 from trajectories.errors import FlightAborted, KickflightError, SafetyRefusal
 
 
+class VehicleLog(Protocol):
+    """Where the session writes each vehicle status it receives (``hil.fly.telemetry.TelemetryWriter``)."""
+
+    def vehicle(self, wall: float, status: VehicleStatus) -> None:
+        """Record ``status`` received at monotonic ``wall`` s."""
+
+
 class Session:
     """Flies one plan on one vehicle; `run` returns the Outcome (never raises for in-flight failures)."""
 
     def __init__(self, client: Vehicle, clock: SessionClock, plan: Plan, profile: LabProfile, *,
-                 writer: Any, interrupts: Interrupts, measurement: Measurement | None = None,
-                 require_vision: bool = False, telemetry: Any = None,
+                 writer: RunWriter, interrupts: Interrupts, measurement: Measurement | None = None,
+                 require_vision: bool = False, telemetry: VehicleLog | None = None,
                  progress: Callable[[int, int, float], None] | None = None,
                  vehicle_alive: Callable[[], str | None] = lambda: None,
                  helpers_alive: Callable[[], str | None] = lambda: None,
@@ -90,7 +105,7 @@ class Session:
         client.add_listener(self._on_message)
 
     # -- receive-thread hook -------------------------------------------------------------------
-    def _on_message(self, msg: Any, wall: float) -> None:
+    def _on_message(self, msg: MavMessage, wall: float) -> None:
         tb = getattr(msg, "time_boot_ms", None)
         if tb is not None and msg.get_type() != "SET_POSITION_TARGET_LOCAL_NED":
             self.clock.observe(wall, int(tb))
@@ -183,10 +198,12 @@ class Session:
 
     def _check(self, *, flying: bool = True) -> None:
         """Raise Stop when something requires ending the flight (interrupt, vehicle gone, monitor, mode)."""
-        if self.outcome.armed and not self.client.status().armed:
+        armed_wall = self.outcome.armed_wall  # None: never armed
+        if armed_wall is not None and not self.client.status().armed:
             # PX4's auto-disarm (COM_DISARM_PRFLT, COM_DISARM_LAND) or another ground station: say what it said
-            said = self.client.statustexts_since(self.outcome.armed_wall)
-            raise Stop("the vehicle disarmed on its own" + (f" (vehicle says: {said[-1]!r})" if said else ""), "none")
+            texts = self.client.statustexts_since(armed_wall)
+            raise Stop("the vehicle disarmed on its own" + (f" (vehicle says: {texts[-1]!r})" if texts else ""),
+                       "none")
         if self.interrupts.count:
             raise Stop(f"interrupted by {self.interrupts.signals[0]}", "land" if flying else "none")
         dead = self.vehicle_alive()
@@ -203,6 +220,7 @@ class Session:
                 raise Stop(f"failsafe ({trig.kind}) at vehicle time {trig.t:.2f} s: {trig.cause} -> {trig.action}",
                             trig.action, trig)
         if self.offboard:
+            assert self.dialect is not None  # set on connect, before offboard
             took_over = self.dialect.failsafe(self.client.status(), FlightMode.OFFBOARD)
             if took_over is not None:
                 texts = self.client.statustexts_since(self._offboard_wall)
@@ -237,7 +255,8 @@ class Session:
         while not self.clock.synced and time.monotonic() < wall_end:
             time.sleep(0.01)
         if not self.clock.synced:
-            raise FlightAborted(f"--vehicle {self.client.url}: no telemetry with time_boot_ms within 5 s of the heartbeat")
+            raise FlightAborted(f"--vehicle {self.client.url}: no telemetry with time_boot_ms within 5 s of the "
+                                "heartbeat")
         s = self.client.status()
         dialect = self.client.dialect
         if dialect is None:
@@ -256,7 +275,8 @@ class Session:
         problems: list[str] = []
 
         def ready() -> bool:
-            problems[:] = preflight_problems(self.client.status(), self.clock.observed(), require_vision=self.require_vision)
+            problems[:] = preflight_problems(self.client.status(), self.clock.observed(),
+                                             require_vision=self.require_vision)
             if not self.clock.rate_known():
                 problems.append("the vehicle clock rate is not measured yet")
             return not problems
@@ -349,6 +369,7 @@ class Session:
     def _go_offboard(self) -> None:
         self._phase("offboard")
         start = self.plan.start
+        assert self.dialect is not None  # set on connect
         prestream = self.to.prestream_s if self.to.prestream_s is not None else self.dialect.prestream_s
         t_end = self.clock.now() + prestream
         while self.clock.now() < t_end:
@@ -370,6 +391,7 @@ class Session:
             self._check()
         self.offboard = True
         self._offboard_wall = time.monotonic()
+        assert self.monitor is not None  # set before take-off
         self.monitor.watch_estimate = True
 
     def _measured(self, now: float) -> Vec3 | None:
@@ -397,14 +419,15 @@ class Session:
         plan = self.plan
         out = self.outcome
         t0 = max(self.clock.now(), self._last_guard_t) + self._period
-        ff = plan.feedforward
+        vel, acc = (plan.vel, plan.acc) if plan.feedforward else (None, None)
         for k in range(plan.n):
             tk = t0 + float(plan.t[k] - plan.t[0])
-            sp = self.guard.apply(tk, plan.pos[k], plan.vel[k] if ff else None, plan.acc[k] if ff else None,
+            sp = self.guard.apply(tk, plan.pos[k], None if vel is None else vel[k], None if acc is None else acc[k],
                                   self._yaw)
             deadline = self._send_at(sp, tk)
             if deadline is None:
                 self._check()  # raises: only an interrupt stops a wait
+            assert deadline is not None
             self.scheduler.sent(deadline)
             now = self.clock.now()
             self._last_guard_t = tk

@@ -24,7 +24,7 @@ import struct
 import threading
 import time
 from dataclasses import replace
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from firmware_model.wire import frames, mavlink
 from firmware_model.wire.frames import Vec3
@@ -36,20 +36,23 @@ from hil.vehicle.interface import Dialect, FlightMode, VehicleStatus
 from hil.vehicle.tlog import Tlog
 from trajectories.errors import FlightAborted, InputError
 
+if TYPE_CHECKING:
+    from firmware_model.wire.mavlink import MavMessage
+
 ACK_TIMEOUT_S = 0.5  # MAVSDK's default command timeout
 # sends of one command before giving up. MAVSDK's MavlinkCommandSender gives 3; at 20 % loss each way
 # one exchange fails 36 % of the time and 3 tries give up 4.7 % of commands (fly
 # aborts at arming). 6 tries (3 s) give up 0.2 %; a retry is harmless: the vehicle answers it without acting twice.
 ACK_TRIES = 6
-TLOG_FLUSH_S = 1.0  # a kill -9 loses at most this much of the tlog
 REASON_WAIT_S = 0.3  # s a refusal waits for its STATUSTEXT reason (PX4 sends it and the ACK independently)
 
 class MavlinkClient:
     """A MAVLink 2 link to one vehicle, recorded to a tlog; thread-safe for sending."""
 
-    def __init__(self, url: str, *, tlog_path: str | os.PathLike | None = None, signing_key: bytes | None = None) -> None:
+    def __init__(self, url: str, *, tlog_path: str | os.PathLike | None = None,
+                 signing_key: bytes | None = None) -> None:
         os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its wire protocol
-        from pymavlink import mavutil
+        from pymavlink import mavutil  # lazy: pymavlink (~0.3 s: its generated dialect), only when this runs
 
         self.url = url
         device, baud = serial_device(url)
@@ -72,13 +75,12 @@ class MavlinkClient:
         self._ack_cond = threading.Condition()
         self._params: dict[str, tuple[float, float]] = {}  # PARAM_VALUE name -> (value, monotonic)
         self._statustexts = StatusTexts()  # chunked texts reassembled by id
-        self._listeners: list[Callable[[Any, float], None]] = []
-        self._send_listeners: list[Callable[[Any], None]] = []
+        self._listeners: list[Callable[[MavMessage, float], None]] = []
+        self._send_listeners: list[Callable[[MavMessage], None]] = []
         self._stop = threading.Event()
         self.received = 0
         self.sent = 0
         self.sent_heartbeats = 0
-        self.last_send_error: OSError | None = None
         self.listener_error: str | None = None  # the first failure of a receive-thread listener
         self.target_system = 0
         self._dialect: Dialect | None = None
@@ -101,11 +103,11 @@ class MavlinkClient:
         except OSError:
             pass
 
-    def add_listener(self, fn: Callable[[Any, float], None]) -> None:
+    def add_listener(self, fn: Callable[[MavMessage, float], None]) -> None:
         """Call ``fn(msg, monotonic_s)`` from the receive thread for every vehicle message."""
         self._listeners.append(fn)
 
-    def add_send_listener(self, fn: Callable[[Any], None]) -> None:
+    def add_send_listener(self, fn: Callable[[MavMessage], None]) -> None:
         """Call ``fn(msg)`` for every message sent (from the sending thread, after it left)."""
         self._send_listeners.append(fn)
 
@@ -119,7 +121,7 @@ class MavlinkClient:
         if self._tlog is not None:
             self._tlog.write(buf)
 
-    def send(self, msg: Any, at: Callable[[], float | None] | None = None) -> float | None:
+    def send(self, msg: MavMessage, at: Callable[[], float | None] | None = None) -> float | None:
         """Send one pymavlink message object and record it to the tlog; return ``at``'s deadline (else None).
 
         ``at``: pymavlink packs the message (sequence number, CRC, signature) holding the link, then
@@ -133,9 +135,8 @@ class MavlinkClient:
                 mav.send(msg)
             except WaitStopped:
                 return None
-            except OSError as exc:
+            except OSError:
                 # The peer's port vanished (ECONNREFUSED on udpout/tcp): the link monitor reports it.
-                self.last_send_error = exc
                 return None if gate is None else gate.deadline
             finally:
                 if gate is not None:
@@ -173,7 +174,7 @@ class MavlinkClient:
                 if self.listener_error is None:
                     self.listener_error = f"{type(exc).__name__}: {exc}"
 
-    def _handle(self, msg: Any, mtype: str, now: float) -> None:
+    def _handle(self, msg: MavMessage, mtype: str, now: float) -> None:
         src = msg.get_srcSystem()
         if mtype == "HEARTBEAT":
             if msg.get_srcComponent() != mavlink.AUTOPILOT_COMPID or msg.type == self._mavlink.MAV_TYPE_GCS:
@@ -257,7 +258,8 @@ class MavlinkClient:
     def _heartbeat_loop(self) -> None:
         mav = self._mavlink
         while not self._stop.wait(1.0 if self.sent_heartbeats else 0.0):
-            msg = self.conn.mav.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
+            msg = self.conn.mav.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                 mav.MAV_STATE_ACTIVE)
             self.send(msg)
             self.sent_heartbeats += 1
 
@@ -356,7 +358,8 @@ class MavlinkClient:
         echoed: float | None = None
         for _ in range(tries):
             sent_at = time.monotonic()
-            self.send(self.conn.mav.param_set_encode(self.target_system or 1, mavlink.AUTOPILOT_COMPID, name.encode("ascii"),
+            self.send(self.conn.mav.param_set_encode(self.target_system or 1, mavlink.AUTOPILOT_COMPID,
+                                                     name.encode("ascii"),
                                                      float(value), mav.MAV_PARAM_TYPE_REAL32))
             with self._ack_cond:
                 end = sent_at + timeout_s
@@ -371,7 +374,8 @@ class MavlinkClient:
                     return echoed
         if echoed is None:
             raise FlightAborted(f"--vehicle {self.url}: PARAM_SET {name}: no PARAM_VALUE after {tries} tries")
-        raise FlightAborted(f"--vehicle {self.url}: PARAM_SET {name} = {value:g} refused (the vehicle keeps {echoed:g})")
+        raise FlightAborted(f"--vehicle {self.url}: PARAM_SET {name} = {value:g} refused "
+                            f"(the vehicle keeps {echoed:g})")
 
     def send_setpoint(self, pos: tuple[float, float, float], vel: tuple[float, float, float] | None = None,
                       acc: tuple[float, float, float] | None = None, yaw: float = 0.0,
@@ -394,7 +398,7 @@ class MavlinkClient:
 
 # -- The host's setpoint on the wire: SET_POSITION_TARGET_LOCAL_NED from a z-up lab setpoint, written at its deadline.
 def setpoint_message(mav: Any, target_system: int, pos: Vec3, vel: Vec3 | None, acc: Vec3 | None, yaw: float,
-                     time_boot_ms: int) -> Any:
+                     time_boot_ms: int) -> MavMessage:
     """Return the pymavlink message for a setpoint (m, m/s, m/s^2, rad; z-up lab frame) encoded by ``mav``."""
     n, e, d = frames.zup_to_ned(*pos)
     if vel is not None and acc is not None:
@@ -427,25 +431,28 @@ class DeadlineGate:
         return self.file.write(buf)
 
 
-# -- The vehicle's MAVLink telemetry folded into ``hil.vehicle.interface.VehicleStatus`` (pure functions, NED -> z-up here).
-def with_heartbeat(s: VehicleStatus, msg: Any, now: float, dialect: Dialect | None) -> VehicleStatus:
+# -- The vehicle's MAVLink telemetry folded into ``hil.vehicle.interface.VehicleStatus`` (pure functions, NED -> z-up
+# here).
+def with_heartbeat(s: VehicleStatus, msg: MavMessage, now: float, dialect: Dialect | None) -> VehicleStatus:
     """Return ``s`` updated by a HEARTBEAT received at monotonic ``now`` (mode decoded by ``dialect``)."""
     cm = int(msg.custom_mode)
     mode = dialect.mode_of(cm) if dialect is not None else None
     return replace(
         s, sysid=msg.get_srcSystem(), autopilot=int(msg.autopilot), heartbeat_wall=now, heartbeats=s.heartbeats + 1,
-        custom_mode=cm, mode=mode, mode_name=dialect.mode_name(cm) if mode is not None else str(cm),
+        custom_mode=cm, mode=mode,
+        mode_name=dialect.mode_name(cm) if dialect is not None and mode is not None else str(cm),
         armed=bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED), system_status=int(msg.system_status))
 
 
-def with_telemetry(s: VehicleStatus, msg: Any, mtype: str, now: float) -> VehicleStatus:
+def with_telemetry(s: VehicleStatus, msg: MavMessage, mtype: str, now: float) -> VehicleStatus:
     """Return ``s`` updated by one telemetry message of type ``mtype`` received at monotonic ``now``."""
     tb = getattr(msg, "time_boot_ms", None)
     if tb is not None and mtype != "SET_POSITION_TARGET_LOCAL_NED":
         s = replace(s, time_boot_ms=max(s.time_boot_ms, int(tb)))
     if mtype == "LOCAL_POSITION_NED":
         return replace(s, position_wall=now, position_boot_ms=int(msg.time_boot_ms),
-                       pos_zup=frames.ned_to_zup(msg.x, msg.y, msg.z), vel_zup=frames.ned_to_zup(msg.vx, msg.vy, msg.vz))
+                       pos_zup=frames.ned_to_zup(msg.x, msg.y, msg.z), vel_zup=frames.ned_to_zup(msg.vx, msg.vy,
+                                                                                                 msg.vz))
     if mtype == "ATTITUDE_QUATERNION":
         return replace(s, quat_zup=frames.quat_ned_to_zup(msg.q1, msg.q2, msg.q3, msg.q4))
     if mtype == "EXTENDED_SYS_STATE":
@@ -487,7 +494,7 @@ def await_tcp_listener(url: str, hostport: str, timeout_s: float = TCP_CONNECT_S
 
 def open_quietly(url: str, device: str, baud: int) -> Any:
     """Return pymavlink's connection to ``device`` (a tcp: one probed first), printing nothing on stdout."""
-    from pymavlink import mavutil
+    from pymavlink import mavutil  # lazy: pymavlink (~0.3 s: its generated dialect), only when this runs
 
     if device.startswith("tcp:"):
         await_tcp_listener(url, device[len("tcp:"):])

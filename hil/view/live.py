@@ -29,6 +29,8 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from hil.view.model import ViewModel
+from hil.view.server import ViewServer
 from trajectories.errors import InputError
 
 VIEW_LOG = "view.log"
@@ -139,8 +141,6 @@ def _read_records(model: Any, stream: Any) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Serve the live view of the records read from stdin until SIGTERM or the fly process is gone."""
-    from hil.view.model import ViewModel
-    from hil.view.server import ViewServer
 
     parser = argparse.ArgumentParser(prog="python -m hil.view.live")
     parser.add_argument("--port", type=int, required=True)

@@ -18,10 +18,18 @@ import logging
 import socket
 import threading
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from hil.rundir.directory import FLIGHT_CSV, read_flight_csv, read_metrics_json
+from hil.rundir.mcap_log import read_records
 from hil.view.model import ViewModel
+from hil.view.page import Page
+from safety.profile import load_profile
 from trajectories.errors import InputError
+
+if TYPE_CHECKING:
+    from hil.rundir.directory import Metrics
+    from hil.scoring.metrics import Flight
 
 HOST = "127.0.0.1"
 DEFAULT_PORT = 5006  # Bokeh's own default
@@ -85,7 +93,9 @@ class ViewServer:
         return self
 
     def _app(self) -> Any:
-        from bokeh.application import Application
+        from bokeh.application import Application  # lazy: bokeh (~3 s to import), only when this runs
+
+        # lazy: bokeh (~3 s to import), only when this runs
         from bokeh.application.handlers.function import FunctionHandler
 
         return Application(FunctionHandler(self._page))
@@ -94,7 +104,6 @@ class ViewServer:
         """Build one page's document, or the refusal when MAX_PAGES are live (called on the server's loop)."""
         from bokeh.models import Div
 
-        from hil.view.page import Page
 
         if self.pages >= self.max_pages:
             self.refused += 1
@@ -110,8 +119,8 @@ class ViewServer:
         Page(doc, self.model)
 
     def _run(self) -> None:
-        from bokeh.server.server import Server
-        from tornado.ioloop import IOLoop
+        from bokeh.server.server import Server  # lazy: bokeh (~3 s to import), only when this runs
+        from tornado.ioloop import IOLoop  # lazy: tornado (bokeh's server), only when this runs
 
         asyncio.set_event_loop(asyncio.new_event_loop())
         try:
@@ -144,16 +153,12 @@ class ViewServer:
 
 def load_run(directory: str | Path) -> ViewModel:
     """Return a replay ViewModel of a run directory: session.mcap when there is one, else flight.csv."""
-    from hil.rundir.directory import FLIGHT_CSV, read_flight_csv, read_metrics_json
-
     directory = Path(directory)
     if not directory.is_dir():
         raise InputError(f"{directory}: no such run directory")
     model = ViewModel(live=False)
     mcap = directory / "session.mcap"
     if mcap.exists():
-        from hil.rundir.mcap_log import read_records
-
         for topic, wall, doc in read_records(mcap):
             model.record(topic, wall, doc)
         if model.count("/session"):
@@ -166,10 +171,8 @@ def load_run(directory: str | Path) -> ViewModel:
     return model
 
 
-def _replay_flight_csv(model: ViewModel, flight: Any, metrics: Any) -> None:
+def _replay_flight_csv(model: ViewModel, flight: Flight, metrics: Metrics) -> None:
     """Fill ``model`` from flight.csv (simulate/campaign runs): the reference and the measured path."""
-    from safety.profile import load_profile
-
     fence = load_profile(None).fence  # a run directory of simulate does not keep its profile's fence
     ref = [[float(t), *map(float, p)] for t, p in zip(flight.t, flight.ref, strict=True)]
     model.record("/session", 0, {"trajectory": metrics.trajectory, "controller": metrics.controller,

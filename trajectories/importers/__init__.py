@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 
+from trajectories.errors import InputError
+from trajectories.importers import dlc, kinovea, openpose, pixels, tracker
 from trajectories.importers.track import (
     DEFAULT_MIN_CONFIDENCE,
     LOW_CONFIDENCE_POLICIES,
@@ -51,9 +53,6 @@ def import_file(
         Unknown format, bad scale/fps/confidence options, or a malformed file
         (the message names the file and line or field).
     """
-    from trajectories.errors import InputError
-    from trajectories.importers import dlc, kinovea, openpose, pixels, tracker
-
     if fmt not in FORMATS:
         raise InputError(f"--format: {fmt!r} is not one of {', '.join(FORMATS)}")
     if not (math.isfinite(fps) and fps > 0):
@@ -64,4 +63,5 @@ def import_file(
         track = tracker.read(src, point, float(fps))
     else:
         track = {"dlc": dlc, "kinovea": kinovea, "openpose": openpose, "pixels": pixels}[fmt].read(src, point)
-    return to_trajectory(track, fps=float(fps), m_per_px=scale, min_confidence=min_confidence, low_confidence=low_confidence)
+    return to_trajectory(track, fps=float(fps), m_per_px=scale, min_confidence=min_confidence,
+                         low_confidence=low_confidence)
