@@ -40,6 +40,7 @@ if TYPE_CHECKING:
     from firmware_model.wire.mavlink import MavMessage
 
 ACK_TIMEOUT_S = 0.5  # MAVSDK's default command timeout
+UDP_RCVBUF_BYTES = 8 << 20  # B asked for a udp: link's receive buffer (capped by net.core.rmem_max)
 # sends of one command before giving up. MAVSDK's MavlinkCommandSender gives 3; at 20 % loss each way
 # one exchange fails 36 % of the time and 3 tries give up 4.7 % of commands (fly
 # aborts at arming). 6 tries (3 s) give up 0.2 %; a retry is harmless: the vehicle answers it without acting twice.
@@ -499,8 +500,15 @@ def open_quietly(url: str, device: str, baud: int) -> Any:
     if device.startswith("tcp:"):
         await_tcp_listener(url, device[len("tcp:"):])
     with contextlib.redirect_stdout(io.StringIO()):
-        return mavutil.mavlink_connection(device, baud=baud, source_system=mavlink.GCS_SYSID,
+        conn = mavutil.mavlink_connection(device, baud=baud, source_system=mavlink.GCS_SYSID,
                                           source_component=mavlink.GCS_COMPID, dialect="common", autoreconnect=True)
+    if isinstance(getattr(conn, "port", None), socket.socket) and conn.port.type == socket.SOCK_DGRAM:
+        # A vehicle sends one message per datagram (PX4's send_finish); the default 212 KB buffer holds 256 of
+        # them, 1.6 s of an emulator's stream, so a receive thread descheduled that long on a busy host lost the
+        # COMMAND_ACK that landed in the full buffer ("arm: no COMMAND_ACK after 6 tries"). The kernel caps it
+        # at net.core.rmem_max.
+        conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
+    return conn
 
 
 def refuse_shared_udp_port(url: str, hostport: str) -> None:
