@@ -267,25 +267,25 @@ class Bridge:
         return {name: BodyStats(**vars(b.stats)) for name, b in self._bodies.items()}
 
     # -- sample path -------------------------------------------------------
-    def _handler(self, body: _Body, parse: Callable[[bytes], PoseSample]):
+    def _handler(self, body: _Body, parse: Callable[[bytes], PoseSample]) -> Callable[[zenoh.Sample], None]:
         if self._dispatch == "callback":
-            def on_sample(sample) -> None:
+            def on_sample(sample: zenoh.Sample) -> None:
                 self._process(body, sample.payload.to_bytes(), parse)
         else:
             q = self._queue
 
-            def on_sample(sample) -> None:
+            def on_sample(sample: zenoh.Sample) -> None:
                 q.put((self._process, body, sample.payload.to_bytes(), parse))
         return on_sample
 
-    def _frame_handler(self):
+    def _frame_handler(self) -> Callable[[zenoh.Sample], None]:
         if self._dispatch == "callback":
-            def on_frame(sample) -> None:
+            def on_frame(sample: zenoh.Sample) -> None:
                 self._process_frame(sample.payload.to_bytes())
         else:
             q = self._queue
 
-            def on_frame(sample) -> None:
+            def on_frame(sample: zenoh.Sample) -> None:
                 q.put((self._process_frame, sample.payload.to_bytes()))
         return on_frame
 
@@ -306,9 +306,9 @@ class Bridge:
             return
         by_name = self._by_frame_name
         for name, pose in records:
-            body = by_name.get(name)
-            if body is not None:  # other bodies of the lab's frame belong to other bridges
-                self._process(body, pose, parse_pose_binary)
+            named = by_name.get(name)
+            if named is not None:  # other bodies of the lab's frame belong to other bridges
+                self._process(named, pose, parse_pose_binary)
 
     def _process(self, body: _Body, payload: bytes, parse: Callable[[bytes], PoseSample]) -> None:
         st = body.stats

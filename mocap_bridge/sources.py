@@ -33,7 +33,8 @@ from firmware_model.wire.pose import (
 from trajectories.errors import InputError
 
 if TYPE_CHECKING:
-    pass
+    import motioncapture
+    import zenoh
 
 SYSTEMS = ("optitrack", "vicon", "qualisys", "vrpn", "mock")
 
@@ -44,7 +45,7 @@ def mock_spec(body: str, pos: tuple[float, float, float], rate_hz: float) -> dic
     return {"rigid_bodies": f"{body}({x},{y},{z},1,0,0,0)", "frequency": str(int(round(rate_hz)))}
 
 
-def _pose(rb) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+def _pose(rb: motioncapture.RigidBody) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
     """Return (position, quaternion w, x, y, z) of a ``motioncapture`` rigid body as Python floats."""
     p, r = rb.position, rb.rotation
     return (float(p[0]), float(p[1]), float(p[2])), (float(r.w), float(r.x), float(r.y), float(r.z))
@@ -64,8 +65,9 @@ class MotionCaptureSource:
         body of each frame on ``mocap/frame/bin``).
     """
 
-    def __init__(self, system: str, host: str | None, body: str, session, options: dict[str, str] | None = None,
-                 clock: Callable[[], float] = time.time, fmt: PoseFormat = PoseFormat.JSON) -> None:
+    def __init__(self, system: str, host: str | None, body: str, session: zenoh.Session,
+                 options: dict[str, str] | None = None, clock: Callable[[], float] = time.time,
+                 fmt: PoseFormat = PoseFormat.JSON) -> None:
         if system not in SYSTEMS:
             raise InputError(f"--system: {system!r}: choose from {', '.join(SYSTEMS)}")
         if system != "mock" and not host:

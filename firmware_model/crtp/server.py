@@ -154,16 +154,17 @@ class CrtpServer:
         """Return True if ``addr`` is the link (taking it when free); False for any other sender while it is held."""
         now = time.monotonic()
         if addr != self.client and self.client is not None and now - self._client_heard < LINK_QUIET_S:
-            if not self._client_gone():
+            if not self._client_gone(self.client):
                 return False
         self.client, self._client_heard = addr, now
         return True
 
-    def _client_gone(self) -> bool:
-        """Return True if the link's port is closed: on loopback a null packet to it is refused at once (ICMP)."""
+    def _client_gone(self, client: tuple[str, int]) -> bool:
+        """Return True if the link ``client``'s port is closed: on loopback a null packet to it is refused at once
+        (ICMP)."""
         self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)  # clear an older error first
         try:
-            self.sock.sendto(null_packet(), self.client)
+            self.sock.sendto(null_packet(), client)
         except OSError as exc:
             return exc.errno == errno.ECONNREFUSED
         return self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR) == errno.ECONNREFUSED

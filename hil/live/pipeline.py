@@ -89,6 +89,7 @@ class AnkleFilter:
         self.kf, self._t, self._rejections = kf, t, 0
 
     def _predict_to(self, t: float) -> None:
+        assert self.kf is not None and self._t is not None  # step calls this only after _start set both
         dt = t - self._t
         if dt <= 0.0:  # a repeated or reordered capture time: update in place
             return
@@ -109,6 +110,7 @@ class AnkleFilter:
         if self.kf is None:
             self._start(t, m)
             return self._estimate(True, None, m, horizon)
+        assert self._t is not None  # _start sets it with kf
         dt = max(t - self._t, 0.0)
         self._predict_to(t)
         x = self.kf.x

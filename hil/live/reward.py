@@ -93,6 +93,7 @@ class Reward:
         """Return the bob's point at ``now`` (the origin when none runs)."""
         if not self.bobbing(now):
             return self.origin
+        assert self._bob is not None  # bobbing() holds only with a bob
         t0, h = self._bob
         u = (now - t0) / self.params.duration_s
         o = self.origin

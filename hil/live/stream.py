@@ -23,7 +23,7 @@ import re
 from dataclasses import asdict, dataclass
 from typing import Any, Mapping
 
-from firmware_model.wire.zenoh_session import open_session
+from firmware_model.wire.zenoh_session import Endpoints, open_session
 from trajectories.errors import InputError, parse_choice
 
 KEY_PREFIX = "pose"
@@ -100,6 +100,7 @@ class PoseInfo:
     def metres(self, sample: PoseSample) -> tuple[float, float]:
         """Return the sample's camera-plane position (m): x right, z up."""
         if self.units is Units.PIXELS:
+            assert self.m_per_px is not None  # __post_init__ refuses units "px" without m_per_px
             k = float(self.m_per_px)
             return sample.x * k, -sample.y * k
         return sample.x, sample.y
@@ -176,7 +177,7 @@ def decode_info(payload: bytes, key: str) -> PoseInfo:
         raise InputError(f"{key}: {exc}") from None
 
 
-def default_endpoints(role: str, instance: int) -> dict[str, list[str]]:
+def default_endpoints(role: str, instance: int) -> Endpoints:
     """Return the loopback endpoints of a pose ``source`` or ``live`` consumer of instance N (no --zenoh-config)."""
     port = f"tcp/127.0.0.1:{POSE_BASE + instance}"
     if role == "source":

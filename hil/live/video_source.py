@@ -166,7 +166,8 @@ def publish_track(session, subject: str, keypoint: str, frames: Iterator[Detecti
     info_pub = session.declare_publisher(info_key(subject))
     info = PoseInfo(fps=fps, source=source)
     info_pub.put(info.encode())
-    counts = TrackCounts(detect_ms=[])
+    detect_ms: list[float] = []
+    counts = TrackCounts(detect_ms=detect_ms)
     log = open(log_path, "w", encoding="utf-8") if log_path else None
     try:
         if log:
@@ -178,7 +179,7 @@ def publish_track(session, subject: str, keypoint: str, frames: Iterator[Detecti
                     log.write(f"{item},,,,,,,\n")
                 continue
             counts.detected += 1
-            counts.detect_ms.append(item.detect_s * 1000.0)
+            detect_ms.append(item.detect_s * 1000.0)
             pub.put(PoseSample(t=item.t, frame=item.frame, x=item.x, y=item.y, confidence=1.0).encode())
             if log:
                 log.write(f"{item.frame},{item.t:.6f},{item.x:.6f},{item.y:.6f},{item.centre_px[0]:.3f},"

@@ -211,29 +211,30 @@ class RunWriter:
 
     def flush(self) -> None:
         """Write queued rows as whole lines (one write) and ask the background thread to fsync them."""
-        if self._fd is None:
+        fd = self._fd
+        if fd is None:
             return
         if self._pending:
             data = "".join(self._pending).encode()
             self._pending.clear()
-            if self.error is None and self._write_lines(data):
+            if self.error is None and self._write_lines(fd, data):
                 if self._syncer is None:
                     self._syncer = threading.Thread(target=self._sync_loop, name="flight.csv fsync", daemon=True)
                     self._syncer.start()
                 self._sync_wanted.set()
         self._last_flush = time.monotonic()
 
-    def _write_lines(self, data: bytes) -> bool:
-        """Append whole lines; on a write error keep the file at its last whole line and return False."""
+    def _write_lines(self, fd: int, data: bytes) -> bool:
+        """Append whole lines to ``fd``; on a write error keep the file at its last whole line and return False."""
         written = 0
         try:
             while written < len(data):  # a short write (the disk filled part way): the next one says why
-                written += os.write(self._fd, data[written:])
+                written += os.write(fd, data[written:])
         except OSError as exc:
             self.error = f"{FLIGHT_CSV}: {exc.strerror or exc}"
             self._size += data.rfind(b"\n", 0, written) + 1
             try:
-                os.ftruncate(self._fd, self._size)  # no torn row: `hil report` reads what was whole
+                os.ftruncate(fd, self._size)  # no torn row: `hil report` reads what was whole
             except OSError:
                 pass
             return False

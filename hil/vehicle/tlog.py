@@ -26,7 +26,7 @@ class AppendFile:
     def __init__(self, path: str | os.PathLike, mode: str = "wb") -> None:
         self._lock = threading.Lock()
         self.path = os.fspath(path)
-        self._fh: Any = open(path, mode, **({} if "b" in mode else {"encoding": "utf-8", "newline": ""}))
+        self._fh: Any = open(path, mode) if "b" in mode else open(path, mode, encoding="utf-8", newline="")
         self._flushed = time.monotonic()
         self.error: str | None = None  # the write error that stopped the file ("session.tlog: No space left...")
         self.appended = 0  # append calls whose data was taken
