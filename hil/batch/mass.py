@@ -77,6 +77,7 @@ class MassCheck:
         """Return the one-line warning (stderr) of a mismatch; '' when the masses agree."""
         if not self.differs:
             return ""
+        assert self.controller_kg is not None  # differs holds only with a controller mass
         line = (f"warning: [vehicle] mass {self.vehicle_kg * 1e3:.1f} g but {self.controller}'s {self.parameter} is "
                 f"{self.controller_kg * 1e3:.1f} g ({self.configured})")
         if self.mse_configured is None or self.mse_matched is None:

@@ -20,7 +20,6 @@ from hil.rundir.directory import fence_record
 from hil.rundir.mcap_log import SESSION_MCAP, McapLog
 from hil.rundir.params import ParamReadback, emulator_defaults, gain_defaults, write_params
 from hil.view.live import VIEW_LOG, LiveView
-from hil.view.server import ViewServer
 from trajectories.errors import InputError
 
 if TYPE_CHECKING:
@@ -41,7 +40,7 @@ class FlyOutputs:
         self.tap = tap
         self.say = say
         self.mcap: McapLog | None = None
-        self.view: ViewServer | None = None
+        self.view: LiveView | None = None
         self.setpoints: SetpointPublisher | None = None
         self.params: ParamsBeforeArm | None = None
         self.clock: SessionClock | None = None  # the session clock once the session exists: events carry vehicle time
@@ -55,7 +54,6 @@ class FlyOutputs:
         self.mcap = McapLog(out / SESSION_MCAP, metadata=labels)
         self.tap.add(self.mcap)
         if view_port is not None:
-
             self.view = LiveView(view_port, out / VIEW_LOG).start()  # a process of its own: pages cannot slow us
             self.tap.add(self.view)
             say(f"fly: live view at {self.view.url}")

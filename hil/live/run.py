@@ -110,12 +110,14 @@ def _phases(opts: LiveOptions) -> tuple[Phase, ...]:
     """Return the protocol's phases, or the one phase of ``--rule`` for ``--duration``."""
     if opts.protocol is not None:
         return load_protocol(opts.protocol)
+    assert opts.rule is not None  # __post_init__ makes it mirror when not given
     return (Phase(str(opts.rule), opts.duration_s, opts.rule),)
 
 
 def _origin(profile: Any) -> tuple[float, float, float]:
     """Return the placement origin (m): where the vehicle hovers (the profile keeps it inside the fence's margin)."""
-    return tuple(float(v) for v in profile.placement.origin)
+    o = profile.placement.origin  # a Vec3 (safety.profile.Placement)
+    return (float(o[0]), float(o[1]), float(o[2]))
 
 
 def _plan(origin: tuple[float, float, float]) -> Plan:

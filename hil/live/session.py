@@ -141,10 +141,13 @@ class LiveSession(Session):
         est = self.ankle.step(s.t, m, s.confidence, horizon)
         self.counts["received"] += 1
         if not est.accepted:
+            assert est.reason is not None  # AnkleFilter names why it rejects
             self.counts[est.reason] += 1
             self.latency.add(s.frame, False, est.reason, lat * 1000.0, (got.wall, t_deq, time.monotonic()))
             return None
         self.counts["accepted"] += 1
+        # AnkleFilter accepts only with its filter started
+        assert est.filtered is not None and est.velocity is not None and est.predicted is not None
         self.counts["reacquired"] += int(est.reacquired)
         if self.placement is None:
             self.placement = Placement(self.plan.start, self.profile.placement.scale, m)

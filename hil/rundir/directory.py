@@ -141,7 +141,7 @@ def build_metrics(*, trajectory: str, controller: str, mode: str, vehicle: str, 
 class RunWriter:
     """Create a run directory, append flight.csv rows as they come, and finish it with metrics, report, plots."""
 
-    def __init__(self, directory: str | os.PathLike, *, trajectory: Trajectory, controller: str, mode: str,
+    def __init__(self, directory: str | os.PathLike, *, trajectory: Trajectory | str, controller: str, mode: str,
                  vehicle: str,
                  flush_interval_s: float = 0.5) -> None:
         if mode not in MODES:

@@ -333,6 +333,7 @@ class Session:
         climb = target_z - (ground[2] if ground is not None else 0.0)  # m above where it stands (home)
         since = time.monotonic()
         # the fence is watched from here (all faces but the floor the vehicle rises through), not from OFFBOARD
+        assert self.monitor is not None  # set before take-off
         self.monitor.climbing = True
         self.airborne = True
         result = self.client.takeoff(climb)

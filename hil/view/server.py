@@ -102,8 +102,8 @@ class ViewServer:
 
     def _page(self, doc: Any) -> None:
         """Build one page's document, or the refusal when MAX_PAGES are live (called on the server's loop)."""
-        from bokeh.models import Div
-
+        # lazy: bokeh (~3 s to import), only when this runs; Div from the module bokeh's stubs define it in
+        from bokeh.models.widgets import Div
 
         if self.pages >= self.max_pages:
             self.refused += 1
