@@ -223,7 +223,8 @@ def _shaping(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, vehicle: 
     fig["guard_breaches"] = out.stats.breaches
     fig["guard_accel_exceeded"] = out.stats.accel_exceeded
     feasible = (f"the feasible reference (speed {lim_v.max_speed:g} m/s, accel {lim_v.max_accel:g} m/s^2, "
-                f"jerk {lim_v.max_jerk:g} m/s^3, tilt {lim_v.max_tilt_deg:.0f} deg, down {lim_v.max_down_accel:.1f} m/s^2) is")
+                f"jerk {lim_v.max_jerk:g} m/s^3, tilt {lim_v.max_tilt_deg:.0f} deg, "
+                f"down {lim_v.max_down_accel:.1f} m/s^2) is")
     violations += _shaping_findings(feasible, dev, placed.t, limit)
     rows.append(Row(
         "feasible reference", f"{dev[k]:.4f} m max deviation", f"<= {limit:g} m",
@@ -252,7 +253,8 @@ def _shaping_findings(what: str, dev: np.ndarray, t: np.ndarray, limit: float) -
     return out
 
 
-def _limits(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, warnings: list[Finding], rows: list[Row], fig: dict) -> None:
+def _limits(profile: LabProfile, placed: PlacedPath, kin: PlacedPath, warnings: list[Finding], rows: list[Row],
+            fig: dict) -> None:
     lim = profile.limits
     assert kin.vel is not None and kin.acc is not None  # place_smoothed sets both
     dt = np.diff(placed.t)

@@ -202,7 +202,8 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> SimulateResul
     traj = spec.trajectory
     delta = None if spec.correction is None else spec.correction.delta
     plan = build_plan(traj, spec.profile, spec.feedforward, spec.controller, correction=delta)
-    why = fence_problem(plan, spec.profile, "" if spec.correction is None else f"the correction {spec.correction.source}")
+    why = fence_problem(plan, spec.profile,
+                        "" if spec.correction is None else f"the correction {spec.correction.source}")
     if why is not None:  # the guard would clamp these to a face for the whole run: nothing to score
         raise SafetyRefusal(f"{traj.id} {spec.controller}: {why}: refused, not simulated")
     flown = simulate_plan(plan, spec.profile, spec.controller, gains=dict(spec.gains))
@@ -233,7 +234,8 @@ def run(spec: RunSpec, out_dir: str | Path, plots: bool = True) -> SimulateResul
         metrics = writer.finish(extra, plots=plots)
     if br.any:
         raise FlightAborted(f"{traj.id} {spec.controller}: the vehicle left the safe space: {br.first} "
-                            f"({br.fence} samples outside the fence, {br.floor} on the floor; run directory: {writer.directory})")
+                            f"({br.fence} samples outside the fence, {br.floor} on the floor; "
+                            f"run directory: {writer.directory})")
     return SimulateResult(directory=writer.directory, metrics=metrics, sim_wall_s=flown.wall_s, steps=flown.steps,
                      guard_max_shift_m=float(stats.max_shift_m), max_deviation_m=spec.profile.limits.max_deviation)
 
@@ -259,7 +261,8 @@ def summary_table(result: SimulateResult, refusal: str | None = None) -> str:
     )
     if result.guard_max_shift_m > result.max_deviation_m:
         lines.append(
-            f"note: the guard's speed/acceleration shaping moved setpoints up to {result.guard_max_shift_m * 1e3:.1f} mm "
+            f"note: the guard's speed/acceleration shaping moved setpoints up to "
+            f"{result.guard_max_shift_m * 1e3:.1f} mm "
             f"from the trajectory (limits.max_deviation {result.max_deviation_m * 1e3:.1f} mm); scores are against "
             f"the unshaped trajectory"
         )

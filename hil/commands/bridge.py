@@ -72,7 +72,8 @@ def register(sub) -> None:
     p.add_argument("--dispatch", choices=("callback", "thread"), default="callback",
                    help="process samples on zenoh's callback thread (default) or hand them to a worker")
     p.add_argument("--publish-only", action="store_true",
-                   help="with --source motioncapture: only publish raw poses on zenoh (a mocap PC), no filter or MAVLink")
+                   help="with --source motioncapture: only publish raw poses on zenoh (a mocap PC), "
+                        "no filter or MAVLink")
     p.add_argument("--via-router", metavar="ENDPOINT",
                    help="join the lab's zenoh fabric as a client of the router at ENDPOINT (e.g. "
                    "tls/192.168.1.10:7447); TLS and access control still come from --zenoh-config")

@@ -36,7 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "CRTP only on UDP 127.0.0.1:19850+N (cflib's udp:// driver)")
     p.add_argument("--controller", default=Controller.PID.value, choices=values(Controller), metavar="CONTROLLER",
                    help=f"{', '.join(values(Controller))} (default {Controller.PID})")
-    p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile: its [vehicle] table overrides the Crazyflie parameters, its [fence] (the default "
+    p.add_argument("--profile", metavar="LAB.toml", default=None,
+                   help="lab profile: its [vehicle] table overrides the Crazyflie parameters, its [fence] (the default "
                         "profile's without one) is the vehicle's own geofence (GF_ACTION)")
     p.add_argument("--speed", type=float, default=1.0, metavar="S", help="vehicle seconds per wall second (default 1)")
     p.add_argument("--instance", type=int, default=0, metavar="N",

@@ -118,7 +118,7 @@ def fence_problem(plan: Plan, profile: Any, source: str = "") -> str | None:
 
 
 def guarded_path(plan: Plan, profile: Any) -> Any:
-    """Return ``safety.guard.Guard(profile).apply_path`` of the whole plan (a ``GuardedPath``: t, pos, vel, acc, stats)."""
+    """Return ``safety.guard.Guard(profile).apply_path`` of the plan (a ``GuardedPath``: t, pos, vel, acc, stats)."""
 
     return Guard(profile).apply_path(plan.t, plan.pos, plan.vel, plan.acc)
 
