@@ -10,6 +10,10 @@ import time
 
 import pytest
 from fly_support import ROOT
+from instances import POOL, held_instance
+
+from hil.testing import emulated_vehicle, ports_free
+from hil.testing import held_instance as fixtures_instance
 
 pytestmark = pytest.mark.integration
 
@@ -43,7 +47,8 @@ USER_TEST = textwrap.dedent('''
 
 
     def test_the_vehicle_is_gone_after_the_test(emulated_vehicle):
-        assert emulated_vehicle.url.startswith("udpin://0.0.0.0:") and emulated_vehicle.sysid == 1 + emulated_vehicle.instance
+        vehicle = emulated_vehicle
+        assert vehicle.url.startswith("udpin://0.0.0.0:") and vehicle.sysid == 1 + vehicle.instance
 ''')
 
 
@@ -57,14 +62,19 @@ def test_a_users_mavsdk_test_passes_against_the_fixture(tmp_path):
     assert "2 passed" in r.stdout
 
 
-def test_context_manager_stops_the_vehicle_on_exit():
-    from hil.testing import _ports_free, emulated_vehicle
+def test_the_suite_and_the_fixture_allocate_from_one_lock_directory():
+    # two allocators with two lock directories once handed the same free instance to a suite test and a
+    # users'-fixture test running beside it
+    with fixtures_instance(POOL) as n, held_instance() as m:
+        assert m != n
 
+
+def test_context_manager_stops_the_vehicle_on_exit():
     with emulated_vehicle(speed=5) as vehicle:
         n = vehicle.instance
-        assert not _ports_free(n)  # the emulator holds its ports
+        assert not ports_free(n)  # the emulator holds its ports
         deadline = time.monotonic() + 5.0  # the log is written by the child's reader thread: give it a moment
         while "emulate: ready" not in vehicle.log.read_text() and time.monotonic() < deadline:
             time.sleep(0.05)
         assert "emulate: ready" in vehicle.log.read_text()
-    assert _ports_free(n)
+    assert ports_free(n)

@@ -8,10 +8,15 @@
 With pytest the same comes as the ``emulated_vehicle`` fixture (``hil.testing.plugin``,
 registered through the ``pytest11`` entry point when kickflight is installed).
 
-A free instance is one nobody listens on or sends from (PX4 SITL's ports
-14540+N, 14580+N, 18570+N), held by an exclusive lock file while in use, so
-parallel test workers (pytest-xdist) and concurrent CI jobs of one user
-never share a vehicle. Instance 10 is skipped (14540+10 is the GCS port 14550).
+A free instance is one nobody listens on or sends from (``firmware_model.wire.ports``: PX4 SITL's
+14540+N, 14580+N, 18570+N, the CRTP port 19850+N, the zenoh fabric's two TCP ports), held by an exclusive
+``flock`` on a file in a directory private to the user and network namespace while in use, so parallel
+test workers (pytest-xdist), concurrent CI jobs of one user and this project's own suite (tests/instances.py
+allocates from here) never share a vehicle. Instance 10 is skipped (14540+10 is the GCS port 14550).
+
+A free lock is not enough: a socket a test left open (a pymavlink connection never closed lives on until
+garbage collection) holds its instance's port after the lock is gone, so an instance is handed out only when
+its ports can also be bound; one that cannot is passed over.
 """
 
 from __future__ import annotations
@@ -21,13 +26,14 @@ import fcntl
 import os
 import socket
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from firmware_model.wire.ports import MAX_INSTANCE, ports
 from trajectories.errors import InputError
 
-INSTANCES = tuple(n for n in range(0, 40) if n != 10)  # 14540+40 is instance 0's vehicle port 14580
+INSTANCES = tuple(n for n in range(0, MAX_INSTANCE + 1) if n != 10)  # 14540+40 is instance 0's vehicle port 14580
 READY_TIMEOUT_S = 120.0  # s: a cold numba cache compiles the flight stack first
 
 
@@ -74,26 +80,36 @@ def bindable(udp: Iterable[int], tcp: Iterable[int] = ()) -> bool:
     return True
 
 
-def _ports_free(n: int) -> bool:
-    """True when nobody holds emulator instance ``n``'s UDP ports (API target and local, GCS)."""
-    from firmware_model.wire.ports import ports
-
+def ports_free(n: int) -> bool:
+    """True when nobody holds instance ``n``'s UDP ports, nor listens on its zenoh fabric ports."""
     p = ports(n)
-    return bindable((p.api_target, p.api_local, p.gcs_local))
+    return bindable((p.api_target, p.api_local, p.gcs_local, p.crtp), (p.fabric_host, p.fabric_emulator))
+
+
+def lock_dir() -> Path:
+    """The directory of the instance lock files: one per user and network namespace (`unshare -n` runs apart)."""
+    try:
+        ns = os.stat("/proc/self/ns/net").st_ino
+    except OSError:
+        ns = 0
+    d = Path(tempfile.gettempdir()) / f"kickflight-instances-{os.getuid()}-{ns}"
+    d.mkdir(exist_ok=True)
+    return d
 
 
 @contextlib.contextmanager
-def _held_instance() -> Iterator[int]:
-    lock_dir = Path(tempfile.gettempdir()) / f"kickflight-emulated-{os.getuid()}"
-    lock_dir.mkdir(exist_ok=True)
-    for n in INSTANCES:
-        fh = open(lock_dir / f"{n}.lock", "w")
+def held_instance(pool: Sequence[int] = INSTANCES) -> Iterator[int]:
+    """Yield a free instance number of ``pool``, held (lock file) until the block exits; InputError if none is."""
+    d = lock_dir()
+    for n in pool:
+        fh = open(d / f"{n}.lock", "w")
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             fh.close()
             continue
-        if not _ports_free(n):
+        if not ports_free(n):
+            fcntl.flock(fh, fcntl.LOCK_UN)
             fh.close()
             continue
         try:
@@ -102,7 +118,7 @@ def _held_instance() -> Iterator[int]:
             fcntl.flock(fh, fcntl.LOCK_UN)
             fh.close()
         return
-    raise InputError(f"no free emulator instance among {INSTANCES[0]}-{INSTANCES[-1]} (UDP 14540+N all in use)")
+    raise InputError(f"no free emulator instance among {pool[0]}-{pool[-1]} (their ports are all in use)")
 
 
 @contextlib.contextmanager
@@ -114,7 +130,7 @@ def emulated_vehicle(*, speed: float = 1.0, controller: str = "pid", args: tuple
     """
     from hil.fly.children import Child, hil_argv
 
-    held = _held_instance() if instance is None else contextlib.nullcontext(instance)
+    held = held_instance() if instance is None else contextlib.nullcontext(instance)
     with held as n, tempfile.TemporaryDirectory(prefix="kickflight-emulated-") as tmp:
         log = Path(tmp) / "emulator.log"
         child = Child("the emulated vehicle", hil_argv("emulate", "--instance", str(n), "--speed", f"{speed:g}",
