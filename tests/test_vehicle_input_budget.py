@@ -28,9 +28,9 @@ def test_every_command_of_bursts_of_16_is_answered(instance):
     mav = M.MAVLink(None, srcSystem=245, srcComponent=190)
     acks = [0]
 
-    def drain(seconds: float) -> None:
+    def drain(seconds: float, until: int | None = None) -> None:
         end = time.monotonic() + seconds
-        while time.monotonic() < end:
+        while time.monotonic() < end and acks[0] != until:
             try:
                 data = sock.recv(4096)
             except socket.timeout:
@@ -51,7 +51,7 @@ def test_every_command_of_bursts_of_16_is_answered(instance):
                 sock.sendto(frame, ("127.0.0.1", emu.vehicle_port))
                 sent += 1
             drain(0.02)
-        drain(2.0)
+        drain(60.0, until=320)  # a starved emulator answers late, not never: wait for the answers, not 2 s
     finally:
         sock.close()
         assert emu.stop() == 0

@@ -3,20 +3,17 @@
 One CRTP packet per datagram, as cflib's udp:// driver (cflib/crtp/udpdriver.py) and CrazySim
 speak: the driver connects a socket to the port and talks first; every answer goes back to the
 sender of the request, log and console packets to the latest sender. A null packet (0xFF, the
-driver's scan probe) is answered with a null packet. The loop keeps an absolute schedule as the
-MAVLink vehicle's does (firmware_model.px4.vehicle): wake at the next deadline or on input, read a
+driver's scan probe) is answered with a null packet. The loop's schedule is the MAVLink vehicle's
+(``firmware_model.loop``: wake at the next deadline or on input, slip when 0.25 s behind): read a
 bounded number of datagrams, step the physics to where the schedule says in chunks ending on each
-commander tick (5 ms vehicle time) and virtual-mocap frame; behind by more than 0.25 s of wall
-time, the schedule slips rather than spiralling.
+commander tick (5 ms vehicle time) and virtual-mocap frame.
 """
 
 from __future__ import annotations
 
 import math
-import select
 import socket
 import time
-from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -25,14 +22,13 @@ from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.crazyflie.simulator import Simulator
 from firmware_model.crtp.packet import Packet, decode, null_packet
 from firmware_model.crtp.vehicle import TICK_S, CrtpVehicle
+from firmware_model.loop import Events, WallSchedule
 from trajectories.errors import InputError
 
 BASE_PORT = 19850  # cflib udpdriver _BASE_PORT
 TICK_HZ = 1000
 COMMANDER_TICKS = int(round(TICK_S * TICK_HZ))
 MAX_DATAGRAMS = 64  # per cycle
-MAX_CATCH_UP_S = 0.25
-MIN_CYCLE_S = 0.001
 
 
 @dataclass(frozen=True)
@@ -93,8 +89,6 @@ class CrtpServer:
         self.sock.setblocking(False)
         self.client: tuple[str, int] | None = None
         self.packets_in = self.packets_out = 0
-        self._late = array("d")
-        self._slips = 0
         self._mocap = None
         if c.mocap == "zenoh":
             from firmware_model.crazyflie.virtual_mocap import (
@@ -142,53 +136,32 @@ class CrtpServer:
     def run(self, stop: Callable[[], bool]) -> ServerTiming:
         """Run until ``stop()`` (checked every cycle) or ``duration_s`` of vehicle time; return the timing."""
         c, v = self.config, self.vehicle
-        rate = TICK_HZ * c.speed
         ticks = int(round(v.t * TICK_HZ))
         t_start = ticks
         end = None if c.duration_s is None else ticks + int(round(c.duration_s * TICK_HZ))
-        mocap_period = TICK_HZ / self._mocap.model.rate_hz if self._mocap else math.inf
-        next_mocap = float(ticks) if self._mocap else math.inf
-        w0 = time.monotonic() - ticks / rate
-        start = deadline = time.monotonic()
+        sched = WallSchedule(c.speed, ticks, TICK_HZ)
+        events = Events(ticks, COMMANDER_TICKS, self._mocap.model.rate_hz if self._mocap else None, tick_hz=TICK_HZ)
         while not stop():
             now = time.monotonic()
-            if len(self._late) < 2_000_000:  # ~33 min at 1 kHz
-                self._late.append(now - deadline)
+            sched.woke(now)
             self._read()
-            target = int((now - w0) * rate)
-            if end is not None:
-                target = min(target, end)
-            if target - ticks > MAX_CATCH_UP_S * rate:
-                self._slips += 1
-                w0 += (target - ticks) / rate - MAX_CATCH_UP_S
-                target = int((now - w0) * rate)
+            target = sched.target(now, ticks, end)
             while ticks < target:
-                nxt = min(target, (ticks // COMMANDER_TICKS + 1) * COMMANDER_TICKS)
-                if self._mocap is not None:
-                    nxt = min(nxt, int(math.ceil(next_mocap)))
+                nxt = events.next_stop(ticks, target)
                 if nxt > ticks:
                     v.sim.step(nxt - ticks)
                     ticks = nxt
-                if self._mocap is not None and ticks >= next_mocap:
+                if events.mocap_due(ticks):
                     st = v.sim.state()
                     self._mocap.maybe_publish(v.t + 1e-9, st.pos, st.quat)
-                    next_mocap += mocap_period
                 if ticks % COMMANDER_TICKS == 0:
                     self._send(v.tick(), self.client)
             if end is not None and ticks >= end:
                 break
-            deadline = max(w0 + (ticks + 1) / rate, now + MIN_CYCLE_S)
-            wait = deadline - time.monotonic()
-            while wait > 0.0:
-                ready, _, _ = select.select([self.sock], [], [], wait)
-                if not ready:
-                    break
-                self._read()  # answer at once, keep the deadline of the next tick
-                wait = deadline - time.monotonic()
-        vals = sorted(self._late)
-        pct = lambda q: vals[min(len(vals) - 1, int(q * (len(vals) - 1) + 0.5))] * 1000.0 if vals else 0.0  # noqa: E731
-        return ServerTiming(pct(0.5), pct(0.99), self._slips, (ticks - t_start) / TICK_HZ,
-                            time.monotonic() - start, self.packets_in, self.packets_out)
+            sched.wait(now, ticks, [self.sock.fileno()], self._read)
+        p50, p99, _ = sched.lateness_ms()
+        return ServerTiming(p50, p99, sched.slips, (ticks - t_start) / TICK_HZ,
+                            time.monotonic() - sched.started, self.packets_in, self.packets_out)
 
     def close(self) -> None:
         self.sock.close()

@@ -24,15 +24,14 @@ so it is valid CSV up to the last second after a kill.
 from __future__ import annotations
 
 import math
-import select
 import time
-from array import array
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
 from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
+from firmware_model.loop import Events, WallSchedule
 from firmware_model.options import Controller, MocapMode
 from firmware_model.px4 import telemetry
 from firmware_model.px4.core import CoreConfig, VehicleCore
@@ -46,11 +45,8 @@ from firmware_model.wire.ports import MAX_INSTANCE, ports
 from trajectories.errors import InputError, parse_choice
 
 COMMANDER_TICKS = 5  # commander + telemetry every 5 ms of vehicle time (200 Hz; PX4's commander runs ~100 Hz)
-MIN_CYCLE_S = 0.001  # s of wall time: the loop wakes at most at 1 kHz
 INPUT_BUDGET_S = 0.0005  # s of wall time per cycle for reading + handling input
 MAX_DATAGRAMS = 16  # per link per cycle
-MAX_CATCH_UP_S = 0.25  # s of wall time: behind more than this, the schedule slips instead of spiralling
-TIMING_SAMPLES = 2_000_000  # lateness samples kept (~33 min at 1 kHz)
 
 
 @dataclass(frozen=True)
@@ -104,16 +100,10 @@ class LoopTiming:
     late_p99_ms: float
     late_max_ms: float
     behind_max_ms: float  # how far vehicle time trailed the schedule at the end of a cycle (x speed)
-    slips: int  # times the schedule was given up (behind > MAX_CATCH_UP_S)
+    slips: int  # times the schedule was given up (behind > firmware_model.loop.MAX_CATCH_UP_S)
     vehicle_s: float
     wall_s: float
     busy: float  # fraction of wall time not spent waiting
-
-
-def _pct(sorted_vals: list[float], q: float) -> float:
-    if not sorted_vals:
-        return 0.0
-    return sorted_vals[min(len(sorted_vals) - 1, int(q * (len(sorted_vals) - 1) + 0.5))]
 
 
 class Vehicle:
@@ -141,7 +131,8 @@ class Vehicle:
         except InputError:
             self.close()
             raise
-        self.schedules = [telemetry.StreamSchedule(telemetry.API_INTERVALS), telemetry.StreamSchedule(telemetry.GCS_INTERVALS)]
+        self.schedules = [telemetry.StreamSchedule(telemetry.API_INTERVALS),
+                          telemetry.StreamSchedule(telemetry.GCS_INTERVALS)]
         self.handler = MessageHandler(self.core, self)
         self._pending = [deque() for _ in self.links]  # per link: messages read, not yet handled
         self._mocap = None
@@ -156,9 +147,7 @@ class Vehicle:
         self._truth = None
         if c.truth_log:
             self._open_truth(c.truth_log)
-        self._late = array("d")
         self._behind_max = 0.0
-        self._slips = 0
         self._cycles = 0
         self._busy = 0.0
         self._wall_s = 0.0
@@ -194,7 +183,7 @@ class Vehicle:
         t = core.t
         self.handler.tick(t)
         snap = None
-        for link, sched in zip(self.links, self.schedules):
+        for link, sched in zip(self.links, self.schedules, strict=True):
             due = sched.due(t)
             if due:
                 if snap is None:
@@ -216,95 +205,68 @@ class Vehicle:
     def run(self, stop: Callable[[], bool]) -> LoopTiming:
         """Run until ``stop()`` is true (checked every cycle) or ``duration_s`` of vehicle time; return the timing."""
         c = self.config
-        rate = TICK_HZ * c.speed  # ticks per wall second
-        stack = self.core.stack
         ticks = int(round(self.t * TICK_HZ))
         t_start = ticks
-        mocap_period = (TICK_HZ / self._mocap.model.rate_hz) if self._mocap else 0.0
-        truth_period = TICK_HZ / c.truth_rate_hz
-        next_mocap = float(ticks)
-        next_truth = float(ticks)
         end_ticks = None if c.duration_s is None else ticks + int(round(c.duration_s * TICK_HZ))
         fds = [link.fileno() for link in self.links]
-        w0 = time.monotonic() - ticks / rate
-        start = time.monotonic()
+        sched = self._schedule = WallSchedule(c.speed, ticks, TICK_HZ)
+        self._events = Events(ticks, COMMANDER_TICKS, self._mocap.model.rate_hz if self._mocap else None,
+                               c.truth_rate_hz if self._truth is not None else None)
         busy = 0.0
-        late = self._late
-        deadline = time.monotonic()
         while not stop():
             now = time.monotonic()
-            if self._cycles and len(late) < TIMING_SAMPLES:
-                late.append(now - deadline)
+            if self._cycles:
+                sched.woke(now)
             self._cycles += 1
             for link in self.links:
                 link.set_clock(self.t, now)
             self._read_input(now)
-            target = int((now - w0) * rate)
-            if end_ticks is not None:
-                target = min(target, end_ticks)
-            if target - ticks > MAX_CATCH_UP_S * rate:
-                self._slips += 1
-                w0 += (target - ticks) / rate - MAX_CATCH_UP_S
-                target = int((now - w0) * rate)
-            while ticks < target:
-                nxt = min(target, (ticks // COMMANDER_TICKS + 1) * COMMANDER_TICKS)
-                if self._mocap is not None:
-                    nxt = min(nxt, int(math.ceil(next_mocap)))
-                if self._truth is not None:
-                    nxt = min(nxt, int(math.ceil(next_truth)))
-                n = nxt - ticks
-                if n > 0:
-                    stack.advance_to(nxt / TICK_HZ)
-                    ticks = nxt
-                if self._mocap is not None and ticks >= next_mocap:
-                    st = stack.truth()
-                    # + 1 ns: the frame falls due on this tick even when float rounding puts it a hair later
-                    self._mocap.maybe_publish(self.t + 1e-9, st.pos, st.quat)
-                    next_mocap += mocap_period
-                if self._truth is not None and ticks >= next_truth:
-                    self._log_truth()
-                    next_truth += truth_period
-                if ticks % COMMANDER_TICKS == 0:
-                    for link in self.links:
-                        link.set_clock(self.t, now)
-                    self._commander_tick()
-                    for link in self.links:
-                        link.flush()
+            target = sched.target(now, ticks, end_ticks)
+            ticks = self._step_to(ticks, target, now)
             done = time.monotonic()
             if end_ticks is None or target < end_ticks:
-                self._behind_max = max(self._behind_max, ((done - w0) * rate - ticks) / rate * 1000.0)
+                self._behind_max = max(self._behind_max, sched.behind_s(done, ticks) * 1000.0)
             if self._truth is not None and done - self._truth_flushed > 1.0:
                 self._truth.flush()
                 self._truth_flushed = done
             if end_ticks is not None and ticks >= end_ticks:
                 break
-            deadline = max(w0 + (ticks + 1) / rate, now + MIN_CYCLE_S)
             busy += done - now
-            wait = deadline - time.monotonic()
-            if wait > 0.0:
-                select.select(fds, [], [], wait)
-                # woken early by input: handle it now, but keep the deadline of the next tick
-                if time.monotonic() < deadline - 1e-4:
-                    self._read_early(fds, deadline)
-            self._load = busy / max(1e-9, time.monotonic() - start) if self._cycles % 100 == 0 else self._load
+            sched.wait(now, ticks, fds, self._read_now)
+            self._load = busy / max(1e-9, time.monotonic() - sched.started) if self._cycles % 100 == 0 else self._load
         self._busy = busy
-        self._wall_s += time.monotonic() - start
+        self._wall_s += time.monotonic() - sched.started
         self._vehicle_s = (ticks - t_start) / TICK_HZ
         return self.timing()
 
-    def _read_early(self, fds: list[int], deadline: float) -> None:
+    def _step_to(self, ticks: int, target: int, now: float) -> int:
+        """Step the physics from ``ticks`` to ``target`` in chunks ending on each event; return the tick reached."""
+        stack, ev = self.core.stack, self._events
+        while ticks < target:
+            nxt = ev.next_stop(ticks, target)
+            if nxt > ticks:
+                stack.advance_to(nxt / TICK_HZ)
+                ticks = nxt
+            if ev.mocap_due(ticks):
+                st = stack.truth()
+                # + 1 ns: the frame falls due on this tick even when float rounding puts it a hair later
+                self._mocap.maybe_publish(self.t + 1e-9, st.pos, st.quat)
+            if ev.truth_due(ticks):
+                self._log_truth()
+            if ticks % COMMANDER_TICKS == 0:
+                for link in self.links:
+                    link.set_clock(self.t, now)
+                self._commander_tick()
+                for link in self.links:
+                    link.flush()
+        return ticks
+
+    def _read_now(self) -> None:
         # input arriving mid-wait is read at once (low command latency) without moving the schedule
-        while True:
-            now = time.monotonic()
-            for link in self.links:
-                link.set_clock(self.t, now)
-            self._read_input(now)
-            wait = deadline - time.monotonic()
-            if wait <= 0.0:
-                return
-            ready, _, _ = select.select(fds, [], [], wait)
-            if not ready:
-                return
+        now = time.monotonic()
+        for link in self.links:
+            link.set_clock(self.t, now)
+        self._read_input(now)
 
     def _read_input(self, now: float) -> None:
         """Handle input within INPUT_BUDGET_S; what does not fit waits for the next cycle, never dropped.
@@ -316,7 +278,7 @@ class Vehicle:
         estimates, setpoints, heartbeats) is not kept waiting: a late estimate is worse than none.
         """
         budget_end = now + INPUT_BUDGET_S
-        for link, pending in zip(self.links, self._pending):
+        for link, pending in zip(self.links, self._pending, strict=True):
             if len(pending) < MAX_DATAGRAMS:
                 refused = link.counters.bad_signatures
                 pending.extend(link.receive(MAX_DATAGRAMS))
@@ -338,10 +300,10 @@ class Vehicle:
 
     def timing(self) -> LoopTiming:
         """Return the loop's timing so far."""
-        vals = sorted(self._late)
-        ms = [v * 1000.0 for v in (_pct(vals, 0.5), _pct(vals, 0.99), vals[-1] if vals else 0.0)]
+        sched = getattr(self, "_schedule", None)
+        ms = sched.lateness_ms() if sched is not None else (0.0, 0.0, 0.0)
         wall = self._wall_s
-        return LoopTiming(self._cycles, ms[0], ms[1], ms[2], self._behind_max, self._slips,
+        return LoopTiming(self._cycles, ms[0], ms[1], ms[2], self._behind_max, sched.slips if sched else 0,
                           getattr(self, "_vehicle_s", 0.0), wall, self._busy / wall if wall > 0 else 0.0)
 
     def close(self) -> None:
