@@ -1,21 +1,37 @@
-"""Shared test set-up: a non-interactive plotting backend for every test process, and emulator instances."""
+"""Shared test set-up: a non-interactive plotting backend, emulator instances, and the suite's cost tiers.
+
+Every test declares exactly one tier (pytest.ini markers in pyproject.toml), in its module's ``pytestmark`` or
+on the test itself; collection fails otherwise, so a new test cannot drift into no tier or two:
+
+- ``unit``: no process, no socket, no simulation over about a second (`make test-fast`);
+- ``sim``: an in-process simulation (the flight stack, a session against the vehicle core);
+- ``integration``: one process of ours (emulator, bridge, gateway, a CLI run) or real sockets;
+- ``e2e``: whole `hil fly` sessions (host, emulator, and the bridge when on mocap).
+
+``unit`` and ``sim`` tests are held to it while they run: starting a process (subprocess, fork) or opening an
+IPv4/IPv6 socket there fails the test naming the tier to move it to.
+"""
 
 import os
+import socket
+import subprocess
+import sys
 
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+# matplotlib builds its font cache with fc-list (a process) on first use: now, before any tier guard
+import matplotlib.font_manager  # noqa: E402, F401
 from instances import flight_slot, held_instance  # noqa: E402
 
+TIERS = ("unit", "sim", "integration", "e2e")
+IN_PROCESS = ("unit", "sim")
 
-def pytest_runtest_logreport(report):
-    """With $KICKFLIGHT_FAILURES set, append each failing test's id to that file as it fails: `make test` reads it
-    when MAVSDK's gRPC threads abort the process, and runs the phase again only when nothing had failed."""
-    path = os.environ.get("KICKFLIGHT_FAILURES")
-    if path and report.failed:
-        with open(path, "a") as fh:
-            fh.write(f"{report.nodeid} ({report.when})\n")
+
+def tier_of(item) -> list[str]:
+    """Return the tiers ``item`` is marked with (exactly one in a valid suite)."""
+    return sorted({m.name for m in item.iter_markers() if m.name in TIERS})
 
 
 @pytest.fixture
@@ -32,23 +48,64 @@ def module_instance():
         yield n
 
 
+class TierViolation(AssertionError):
+    """An in-process test (``unit``/``sim``) started a process or opened a network socket."""
+
+
+@pytest.fixture(autouse=True)
+def _tier_guard(request, monkeypatch):
+    """Hold a ``unit`` or ``sim`` test to its tier: no subprocess, no fork, no IPv4/IPv6 socket."""
+    tiers = tier_of(request.node)
+    if not tiers or tiers[0] not in IN_PROCESS:
+        yield
+        return
+    tier = tiers[0]
+
+    def refuse(what: str):
+        raise TierViolation(f"a `{tier}` test {what}: mark it `integration` (tests/conftest.py)")
+
+    real_init = socket.socket.__init__
+
+    def guarded_socket(self, family=-1, *args, **kwargs):
+        if family in (socket.AF_INET, socket.AF_INET6) or (family == -1 and not args and "fileno" not in kwargs):
+            refuse("opened a network socket")
+        real_init(self, family, *args, **kwargs)
+
+    monkeypatch.setattr(socket.socket, "__init__", guarded_socket)
+    monkeypatch.setattr(subprocess.Popen, "__init__", lambda self, *a, **k: refuse(f"started a process {a[:1]}"))
+    monkeypatch.setattr(os, "fork", lambda: refuse("forked"))
+    monkeypatch.setattr(os, "posix_spawn", lambda *a, **k: refuse("spawned a process"))
+    yield
+
+
+@pytest.fixture(autouse=True)
+def _no_mavsdk_outlives_its_test():
+    """Fail the test that leaves a MAVSDK instance undestroyed, instead of an abort at some later test.
+
+    A Mavsdk left to the garbage collector with its System and plugins (a failed test's traceback holds them
+    in one reference cycle) is finalised after the collector has cleared its weak set of children, so
+    ``mavsdk_destroy`` finds a System still referenced and MAVSDK 4 aborts the process on purpose
+    (``MavsdkImpl::abort_if_references_outlive_us``: "Fatal Python error: Aborted", "Garbage-collecting").
+    Held in ``async with Mavsdk(...)`` it is destroyed, Systems first, on a failure too.
+    """
+    yield
+    native = sys.modules.get("mavsdk.mavsdk")  # only where a test imported MAVSDK
+    live = list(getattr(native, "_live_instances", ())) if native is not None else []
+    for sdk in live:
+        sdk.destroy()  # now, while its Systems are alive to be released first
+    assert not live, f"{len(live)} Mavsdk instance(s) outlived the test: hold each in `async with Mavsdk(...)`"
+
+
 @pytest.fixture(autouse=True)
 def _flight_slot(request):
-    """A `hil fly` test holds the flights' lock while it runs: exclusively when marked ``solo`` or ``bridge``,
+    """An ``e2e`` test holds the flights' lock while it runs: exclusively when marked ``solo`` or ``bridge``,
     else shared. (Module fixtures that fly take it themselves: they are set up before this one.)"""
-    if request.node.get_closest_marker("flight") is None:
+    if request.node.get_closest_marker("e2e") is None:
         yield
         return
     alone = any(request.node.get_closest_marker(m) is not None for m in ("solo", "bridge"))
     with flight_slot(alone=alone):
         yield
-
-
-# Modules whose tests start MAVSDK's mavsdk_server: every System() listens on gRPC port 50051 unless told
-# otherwise (the unmodified examples are not), so two at once would talk to each other's vehicle; and gRPC's
-# threads left in a long-lived worker aborted it later ("Fatal Python error: Aborted"). `make test` runs
-# them (marker ``mavsdk``) in a process of their own, one at a time.
-_MAVSDK_MODULES = {"test_emulate_mavsdk", "test_emulate_global", "test_pytest_plugin"}
 
 
 def _module_scoped(item) -> bool:
@@ -58,29 +115,21 @@ def _module_scoped(item) -> bool:
 
 
 def pytest_collection_modifyitems(config, items):
-    """Mark every `hil fly` test ``flight`` and the MAVSDK ones ``mavsdk``, and group tests for the workers
-    (``--dist loadgroup``). A module's tests stay together (its module fixtures are built once), except the
-    `hil fly` tests that use none: each of those goes to whichever worker is free, so the long ones (a
-    real-time Crazyflie session, 40-70 s) do not queue behind each other on one worker.
+    """Refuse a test with no tier or two; group tests for the workers (``--dist loadgroup``).
 
-    Two flights may then run at once: ages are measured on the vehicle's clock as observed
-    (hil.session.scheduler.SessionClock.observed_at), so a sped-up emulator starved by the other worker is not
-    stale. Not beside a test marked ``solo`` (fixture ``_flight_slot``), whose assertions measure the flight
-    against a reference. The flights on the mocap bridge (marker ``bridge``) are another matter: the bridge
-    is a process in the vehicle's control loop that a sped-up vehicle does not wait for, so a starved bridge
-    is a late estimate (beside another flight at 4x: the estimate timeout, 60 ms of host time; the vehicle
-    sank out of the fence; at 3x a feedforward flight diverged by 0.8 m). They are solo too, share one group,
-    fly at 3x, and take roomy failsafe timeouts unless the failsafe is what they test."""
+    A module's tests stay together (its module fixtures are built once), except the ``e2e`` tests that use
+    none: each of those goes to whichever worker is free, so the long ones do not queue behind each other.
+    The flights on the mocap bridge share one group (and the ``bridge`` flight lock, fixture ``_flight_slot``).
+    """
+    wrong = [f"{item.nodeid}: {', '.join(tier_of(item)) or 'no tier'}" for item in items if len(tier_of(item)) != 1]
+    if wrong:
+        raise pytest.UsageError("every test needs exactly one of the tiers " + ", ".join(TIERS)
+                                + " (tests/conftest.py):\n  " + "\n  ".join(wrong))
     for item in items:
         module = item.module.__name__
-        if module in _MAVSDK_MODULES:
-            item.add_marker(pytest.mark.xdist_group("mavsdk"))
-            item.add_marker(pytest.mark.mavsdk)
-        elif module.startswith("test_fly_"):
-            item.add_marker(pytest.mark.flight)
-            if item.get_closest_marker("bridge") is not None:
-                item.add_marker(pytest.mark.xdist_group("bridge"))
-            elif _module_scoped(item):
-                item.add_marker(pytest.mark.xdist_group(module))
-        else:
+        if item.get_closest_marker("e2e") is None:
+            item.add_marker(pytest.mark.xdist_group(module))
+        elif item.get_closest_marker("bridge") is not None:
+            item.add_marker(pytest.mark.xdist_group("bridge"))
+        elif _module_scoped(item):
             item.add_marker(pytest.mark.xdist_group(module))

@@ -2,8 +2,12 @@
 
 import types
 
+import pytest
+
 from bench import Target, target
 from bench.__main__ import main, run
+
+pytestmark = pytest.mark.unit
 
 
 def _module(value: float):

@@ -16,7 +16,7 @@ from firmware_model.wire.zenoh_session import loopback_config_text, open_session
 from hil.cli import main  # noqa: E402
 from hil.fly.children import spawn_bridge  # noqa: E402
 
-pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+pytestmark = pytest.mark.integration
 
 
 def write_config(tmp_path, name, **endpoints):

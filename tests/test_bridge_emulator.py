@@ -23,7 +23,7 @@ from firmware_model.wire.px4 import FlightMode  # noqa: E402
 from firmware_model.wire.zenoh_session import loopback_config_text  # noqa: E402
 from hil.fly.children import spawn_bridge  # noqa: E402
 
-pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+pytestmark = pytest.mark.integration
 
 VISION = mavutil.mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION
 ACCEPTED = mavutil.mavlink.MAV_RESULT_ACCEPTED

@@ -25,7 +25,7 @@ from firmware_model.wire.ports import ports  # noqa: E402
 from firmware_model.wire.zenoh_session import open_session  # noqa: E402
 from mocap_bridge.bridge import Bridge, Route  # noqa: E402
 
-pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+pytestmark = pytest.mark.integration
 
 
 def yaw_quat(yaw):

@@ -13,6 +13,8 @@ import pytest
 
 from firmware_model.wire.pose import MalformedPose, PoseSample, encode_pose, parse_pose
 
+pytestmark = pytest.mark.unit
+
 
 def _reference_parse(payload: bytes) -> PoseSample:
     try:

@@ -15,6 +15,8 @@ import pytest
 from mocap_bridge.bridge import Bridge, Route, _Body, _fast_state_doc
 from mocap_bridge.track import TrackEstimate, TrackStatus
 
+pytestmark = pytest.mark.unit
+
 _ODD_FLOATS = (0.0, -0.0, 1.0, -1.0, 1e16, 1e22, 1e-7, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308,
                0.1, 1 / 3, -123456.789, 123456789012345.67)
 

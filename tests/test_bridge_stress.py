@@ -25,7 +25,7 @@ from firmware_model.wire.ports import ports
 from firmware_model.wire.zenoh_session import loopback_config_text, open_session
 from mocap_bridge.bridge import Bridge, Route
 
-pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+pytestmark = pytest.mark.integration
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -19,7 +19,7 @@ from firmware_model.wire.ports import ports  # noqa: E402
 from mocap_bridge.track import TrackEstimate, TrackStatus  # noqa: E402
 from mocap_bridge.vehicle_link import VehicleLink, _x25  # noqa: E402
 
-pytestmark = pytest.mark.integration  # opens sockets
+pytestmark = pytest.mark.integration
 
 
 def _estimates(n):

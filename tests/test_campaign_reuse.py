@@ -31,6 +31,7 @@ def settles(monkeypatch):
     return flown
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("controller", ["pid", "mellinger", "lee"])
 def test_a_remembered_settle_flies_the_same_track_as_a_fresh_one(settles, controller):
     fresh = _fly(controller)
@@ -39,6 +40,7 @@ def test_a_remembered_settle_flies_the_same_track_as_a_fresh_one(settles, contro
     assert again == fresh
 
 
+@pytest.mark.unit
 def test_other_gains_or_controllers_settle_afresh_and_fly_differently(settles):
     base = _fly("pid")
     soft = _fly("pid", gains={"CF_PID_Z_KP": 1.0})
@@ -49,6 +51,7 @@ def test_other_gains_or_controllers_settle_afresh_and_fly_differently(settles):
     assert _fly("pid", gains={"CF_PID_Z_KP": 1.0}) == soft  # the fresh settle of those gains: the same track
 
 
+@pytest.mark.unit
 def test_a_noisy_estimate_is_never_settled_from_memory(settles):
     noisy = EstimateModel(rate_hz=100.0, latency_s=0.018, pos_noise_m=0.0005)
     first = _fly("pid", estimate=noisy)

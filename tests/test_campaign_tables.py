@@ -9,7 +9,7 @@ import hil.batch.simulate
 from hil.cli import main
 from trajectories.errors import FlightAborted
 
-pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+pytestmark = pytest.mark.integration
 
 TRIALS = ["S9-T2", "S2-T5"]
 

@@ -53,6 +53,7 @@ def run(capsys, *argv):
 # -- fence ------------------------------------------------------------------------------------------
 
 
+@pytest.mark.unit
 def test_trajectory_just_inside_the_fence_minus_margin_passes(tmp_path, capsys):
     t, d = hump(0.895)  # origin z 1.0 -> 1.895 m, inner ceiling 1.9 m
     rc, out, err = run(capsys, write_traj(tmp_path, "up_in", t, 0 * t, d))
@@ -60,6 +61,7 @@ def test_trajectory_just_inside_the_fence_minus_margin_passes(tmp_path, capsys):
     assert "fence containment         +0.005 m" in out and "verdict: PASS" in out
 
 
+@pytest.mark.unit
 def test_trajectory_just_outside_the_fence_minus_margin_is_refused_with_time_value_limit(tmp_path, capsys):
     t, d = hump(0.905)
     rc, out, err = run(capsys, write_traj(tmp_path, "up_out", t, 0 * t, d))
@@ -71,6 +73,7 @@ def test_trajectory_just_outside_the_fence_minus_margin_is_refused_with_time_val
     assert len(lines) == 1 and lines[0].startswith("error: up_out: refused by the safety check: fence: z = 1.905 m")
 
 
+@pytest.mark.unit
 def test_smaller_margin_lets_the_same_trajectory_pass(tmp_path, capsys):
     t, d = hump(0.905)
     lab = write_profile(tmp_path, "[fence]\nmargin = 0.09\n")
@@ -78,6 +81,7 @@ def test_smaller_margin_lets_the_same_trajectory_pass(tmp_path, capsys):
     assert rc == 0 and "+0.005 m" in out
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("peak,rc", [(-0.895, 0), (-0.905, 3)])
 def test_fence_on_the_x_axis(tmp_path, capsys, peak, rc):
     t, d = hump(peak)
@@ -87,6 +91,7 @@ def test_fence_on_the_x_axis(tmp_path, capsys, peak, rc):
         assert "fence: x = -0.905 m at t=4.00 s is beyond -0.900 m (fence min -1 m, margin 0.1 m)" in out
 
 
+@pytest.mark.unit
 def test_scale_can_push_a_small_trajectory_out_of_the_fence(tmp_path, capsys):
     t, d = hump(0.1)
     path = write_traj(tmp_path, "small", t, 0 * t, d)
@@ -101,6 +106,7 @@ def test_scale_can_push_a_small_trajectory_out_of_the_fence(tmp_path, capsys):
 BIG_FENCE = "[fence]\nmin = [-3.0, -1.0, 0.2]\nmax = [3.0, 1.0, 2.0]\n"
 
 
+@pytest.mark.unit
 def test_speed_just_below_max_speed_is_not_shaped(tmp_path, capsys):
     t, d = speed_bump(0.98)
     rc, out, _ = run(capsys, write_traj(tmp_path, "v098", t, d, 0 * t), "--profile", write_profile(tmp_path, BIG_FENCE))
@@ -108,6 +114,7 @@ def test_speed_just_below_max_speed_is_not_shaped(tmp_path, capsys):
     assert "guard shaping (causal)" in out and "0.0000 m max (0 of" in out
 
 
+@pytest.mark.unit
 def test_speed_above_max_speed_is_shaped_and_refused_beyond_max_deviation(tmp_path, capsys):
     t, d = speed_bump(1.3)
     path = write_traj(tmp_path, "v130", t, d, 0 * t)
@@ -135,6 +142,7 @@ def test_speed_above_max_speed_is_shaped_and_refused_beyond_max_deviation(tmp_pa
     assert rc == 3 and "violation: shaping: the feasible reference (speed 1 m/s" in out and "refused by the safety check: shaping" in err
 
 
+@pytest.mark.unit
 def test_higher_speed_limit_lets_the_fast_trajectory_pass_unchanged(tmp_path, capsys):
     t, d = speed_bump(1.3)
     lab = write_profile(tmp_path, BIG_FENCE + "[limits]\nmax_speed = 1.35\n")
@@ -142,6 +150,7 @@ def test_higher_speed_limit_lets_the_fast_trajectory_pass_unchanged(tmp_path, ca
     assert rc == 0 and "0.0000 m max (0 of" in out
 
 
+@pytest.mark.unit
 def test_acceleration_beyond_the_limit_is_shaped_and_refused_when_it_moves_setpoints_too_far(tmp_path, capsys):
     t = np.arange(240) / FPS
     d = 0.05 * np.sin(2 * np.pi * 3.0 * t)  # 3 Hz, 5 cm: 17.8 m/s^2 against 8 (0.94 m/s: within max_speed)
@@ -156,6 +165,7 @@ def test_acceleration_beyond_the_limit_is_shaped_and_refused_when_it_moves_setpo
 # -- the vehicle: warnings, not refusals ------------------------------------------------------------
 
 
+@pytest.mark.unit
 def test_demands_beyond_the_vehicle_are_warnings_with_the_tracking_consequence(tmp_path, capsys):
     t = np.arange(240) / FPS
     z = 0.07 * np.sin(2 * np.pi * 3.0 * t)  # 24.9 m/s^2 peak: thrust T/W ~3.5 up, faster than g down
@@ -171,6 +181,7 @@ def test_demands_beyond_the_vehicle_are_warnings_with_the_tracking_consequence(t
     assert "undershoot" in kinds["thrust"]["message"]
 
 
+@pytest.mark.unit
 def test_vehicle_override_changes_the_envelope(tmp_path, capsys):
     t = np.arange(240) / FPS
     z = 0.05 * np.sin(2 * np.pi * 1.5 * t)  # 4.4 m/s^2: T/W 1.45 needed
@@ -186,6 +197,7 @@ def test_vehicle_override_changes_the_envelope(tmp_path, capsys):
 # -- frame rate and duration ------------------------------------------------------------------------
 
 
+@pytest.mark.unit
 def test_short_trajectory_and_odd_frame_rate_are_warnings(tmp_path, capsys):
     t = np.arange(15) / FPS
     rc, out, _ = run(capsys, write_traj(tmp_path, "short", t, 0 * t, 0 * t, fps=500))
@@ -194,6 +206,7 @@ def test_short_trajectory_and_odd_frame_rate_are_warnings(tmp_path, capsys):
     assert "warning: fps: 500 fps is outside 1..240" in out
 
 
+@pytest.mark.unit
 def test_samples_not_matching_the_fps_header_are_a_warning(tmp_path, capsys):
     t = np.arange(60) / 60.0
     rc, out, _ = run(capsys, write_traj(tmp_path, "rate", t, 0 * t, 0 * t, fps=30))
@@ -203,6 +216,7 @@ def test_samples_not_matching_the_fps_header_are_a_warning(tmp_path, capsys):
 # -- malformed input --------------------------------------------------------------------------------
 
 
+@pytest.mark.unit
 def test_malformed_trajectory_file_is_exit_2_with_one_error_line(tmp_path, capsys):
     path = tmp_path / "bad.csv"
     path.write_text("# kickflight-trajectory v1\n# fps: 30\nt,x,z\n0.0,0.0,0.0\n0.0,0.1,nan\n")
@@ -212,6 +226,7 @@ def test_malformed_trajectory_file_is_exit_2_with_one_error_line(tmp_path, capsy
     assert len(lines) == 1 and lines[0].startswith("error: ") and "bad.csv" in lines[0]
 
 
+@pytest.mark.unit
 def test_unknown_trajectory_is_exit_2(tmp_path, capsys):
     rc, _, err = run(capsys, str(tmp_path / "missing.csv"))
     assert rc == 2 and err.startswith("error: ") and "missing.csv" in err
@@ -225,12 +240,14 @@ BUNDLED = {
 }
 
 
+@pytest.mark.unit
 def test_every_bundled_trial_is_covered():
     from trajectories.dataset import bundled_ids
 
     assert sorted(BUNDLED) == sorted(bundled_ids())
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("trial", sorted(BUNDLED))
 def test_bundled_trial_verdict_under_the_default_profile(capsys, trial):
     rc, out, err = run(capsys, trial, "--json")
@@ -247,6 +264,7 @@ def test_bundled_trial_verdict_under_the_default_profile(capsys, trial):
 # -- hover ------------------------------------------------------------------------------------------
 
 
+@pytest.mark.sim
 def test_a_vehicle_too_heavy_to_hover_is_refused_with_exit_3(tmp_path, capsys):
     t, d = hump(0.05)
     traj = write_traj(tmp_path, "gentle", t, d, 0 * t)

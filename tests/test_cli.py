@@ -8,6 +8,7 @@ import pytest
 from hil.cli import main
 
 
+@pytest.mark.unit
 def test_usage_error_is_one_error_line_and_exit_2(capsys):
     rc = None
     try:

@@ -12,6 +12,8 @@ from hil.replay.plan import RunMode
 from safety.profile import ACTIONS, FailsafeAction
 from trajectories.errors import InputError, parse_choice, values
 
+pytestmark = pytest.mark.unit
+
 
 def _choices(command: str, option: str) -> tuple[str, ...]:
     sub = next(a for a in build_parser()._actions if a.dest == "command").choices[command]

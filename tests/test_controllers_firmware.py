@@ -13,6 +13,8 @@ from firmware_model.crazyflie.params import crazyflie2
 from firmware_model.crazyflie.simulator import Simulator, simulate_track
 from trajectories.errors import InputError
 
+pytestmark = pytest.mark.unit
+
 RATE = 100.0  # Hz of the test setpoint streams
 
 

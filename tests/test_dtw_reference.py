@@ -17,6 +17,7 @@ def brute_force(a, b):
     return d[n, m], d[1:, 1:]
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("n,m,seed", [(40, 40, 0), (57, 23, 1), (1, 9, 2), (120, 95, 3)])
 def test_distance_equals_brute_force_on_random_series(n, m, seed):
     rng = np.random.default_rng(seed)
@@ -25,12 +26,14 @@ def test_distance_equals_brute_force_on_random_series(n, m, seed):
     assert dtw.dtw_distance(a, b) == pytest.approx(want, rel=1e-12, abs=1e-12)
 
 
+@pytest.mark.unit
 def test_distance_is_not_dtaidistance_default_sqrt_of_squares():
     a, b = np.array([0.0, 1.0, 2.0]), np.array([0.0, 0.0, 0.0])
     # |diffs| sum to 3 along the best path; sqrt(1 + 4) would be the library default.
     assert dtw.dtw_distance(a, b) == pytest.approx(3.0)
 
 
+@pytest.mark.unit
 def test_path_cost_equals_distance_and_path_is_monotone_from_corner_to_corner():
     rng = np.random.default_rng(7)
     a, b = np.cumsum(rng.normal(size=80)), np.cumsum(rng.normal(size=70))
@@ -42,6 +45,7 @@ def test_path_cost_equals_distance_and_path_is_monotone_from_corner_to_corner():
     assert cost == pytest.approx(dtw.dtw_distance(a, b), rel=1e-12)
 
 
+@pytest.mark.unit
 def test_identical_series_have_zero_distance_and_diagonal_path():
     a = np.sin(np.linspace(0, 6, 50))
     assert dtw.dtw_distance(a, a) == 0.0
@@ -49,6 +53,7 @@ def test_identical_series_have_zero_distance_and_diagonal_path():
     assert np.array_equal(path[:, 0], path[:, 1])
 
 
+@pytest.mark.unit
 def test_cost_matrix_is_the_accumulated_matrix_and_downsamples_long_series():
     rng = np.random.default_rng(4)
     a, b = rng.normal(size=30), rng.normal(size=25)
@@ -62,11 +67,13 @@ def test_cost_matrix_is_the_accumulated_matrix_and_downsamples_long_series():
     assert cm.ia[1] == 17 and cm.path[-1].tolist() == [cm.acc.shape[0] - 1, cm.acc.shape[1] - 1]
 
 
+@pytest.mark.unit
 def test_non_finite_series_is_refused():
     with pytest.raises(ValueError, match="non-finite"):
         dtw.dtw_distance(np.array([0.0, np.nan]), np.array([0.0, 1.0]))
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("n,m,seed", [(1, 1, 0), (1, 9, 1), (9, 1, 2), (57, 23, 3), (300, 310, 4), (900, 880, 5)])
 def test_compiled_distance_equals_dtaidistance_bit_for_bit(n, m, seed):
     # campaign tables and tune results were made with dtaidistance's C kernel: the compiled one must not move a bit
@@ -80,6 +87,7 @@ def test_compiled_distance_equals_dtaidistance_bit_for_bit(n, m, seed):
     assert distance(a[:40], b[:40]) == want
 
 
+@pytest.mark.unit
 def test_compiled_distance_fills_every_shape_of_matrix_right():
     # it fills the matrix by anti-diagonals: the ends of each diagonal are where a slip would hide
     from hil.scoring.dtw_compiled import distance
@@ -90,6 +98,7 @@ def test_compiled_distance_fills_every_shape_of_matrix_right():
         assert distance(a, b) == brute_force(a, b)[0], (n, m)
 
 
+@pytest.mark.unit
 def test_after_warm_up_the_distance_is_the_compiled_one(monkeypatch):
     monkeypatch.setattr(dtw, "_compiled", None)
     a, b = np.sin(np.linspace(0, 9, 200)), np.cos(np.linspace(0, 9, 190))

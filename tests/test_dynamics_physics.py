@@ -22,6 +22,8 @@ from firmware_model.crazyflie.mixer import (
 from firmware_model.crazyflie.params import PWM_MAX, crazyflie2
 from firmware_model.crazyflie.simulator import Simulator
 
+pytestmark = pytest.mark.unit
+
 P = crazyflie2()
 PA = P.to_array()
 

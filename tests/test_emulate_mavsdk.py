@@ -15,7 +15,7 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import FlightMode
 
-pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+pytestmark = pytest.mark.integration
 
 SPEED = 4.0
 
@@ -142,7 +142,6 @@ async def _arm_then_disarm(port: int) -> tuple[bool, bool]:
     return armed, True
 
 
-@pytest.mark.integration
 def test_mavsdk_disarm_with_nan_params_is_acknowledged(instance):
     # issue 14: a NaN parameter raised in the handler, no ACK came, action.disarm() never returned
     emu = start_emulator(instance, speed=SPEED)

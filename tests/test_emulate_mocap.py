@@ -17,7 +17,7 @@ from pymavlink import mavutil  # noqa: E402
 from firmware_model.wire.ports import ports  # noqa: E402
 from firmware_model.wire.zenoh_session import loopback_config_text, open_session  # noqa: E402
 
-pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+pytestmark = pytest.mark.integration
 
 M = mavutil.mavlink
 

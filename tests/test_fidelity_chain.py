@@ -24,6 +24,8 @@ from hil.cli import main as hil_main
 from safety.profile import profile_from_mapping
 from trajectories.errors import InputError
 
+pytestmark = pytest.mark.unit
+
 
 def test_variants_carry_their_builds_constants_and_the_default_is_the_firmware_default():
     assert crazyflie2() == VARIANTS["cf2.1+"]

@@ -20,6 +20,8 @@ from firmware_model.crazyflie.controllers import get_controller
 from firmware_model.crazyflie.mixer import CTL_SIZE, cap, compensate, distribute
 from firmware_model.crazyflie.params import BATTERY_FILTER, PWM_BITS, VARIANTS
 
+pytestmark = pytest.mark.unit
+
 DATA = Path(__file__).parent / "data"
 GOLD = np.load(DATA / "firmware_golden.npz")
 META = json.loads((DATA / "firmware_golden_meta.json").read_text())

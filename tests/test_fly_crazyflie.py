@@ -9,7 +9,7 @@ import sys
 import pytest
 from fly_support import roomy_profile
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]
+pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 TRIAL = "S2-T4"
 

@@ -12,7 +12,7 @@ from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, fly, hi
 
 from firmware_model.wire.ports import ports
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]  # starts processes: `make test-fast` skips it
+pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 # The lab's fence starts at x = 0.3 m, the trajectory is placed at x = 0.6 m, well inside it; but the
 # vehicle stands at the lab origin (0, 0, 0), outside the fence: it takes off out of the fence.

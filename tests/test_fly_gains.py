@@ -5,8 +5,6 @@ import os
 import pytest
 from fly_support import Running, fly, hil
 
-pytestmark = pytest.mark.integration
-
 GAINS = '[pid]\n"posCtlPid.xKp" = 1.25\n"posCtlPid.yKp" = 1.25\n"velCtlPid.vzKp" = 30.0\n'  # in the vehicle's bands
 
 
@@ -22,6 +20,7 @@ def _param_traffic(tlog):
     return sets, echoes
 
 
+@pytest.mark.e2e
 def test_fly_writes_the_gains_over_param_set_and_reads_them_back(tmp_path, instance):
     gains = tmp_path / "g.toml"
     gains.write_text(GAINS)
@@ -36,6 +35,7 @@ def test_fly_writes_the_gains_over_param_set_and_reads_them_back(tmp_path, insta
     assert echoes["CF_PID_XY_KP"] == 1.25 and echoes["CF_PID_VZ_KP"] == 30.0
 
 
+@pytest.mark.e2e
 def test_fly_aborts_when_the_vehicle_refuses_a_gain(tmp_path, instance):
     gains = tmp_path / "g.toml"
     gains.write_text('[pid]\n"posCtlPid.xKp" = 0.5\n"posCtlPid.yKp" = 0.5\n')  # below the vehicle's band (1..4)
@@ -44,6 +44,7 @@ def test_fly_aborts_when_the_vehicle_refuses_a_gain(tmp_path, instance):
     assert "arm" not in stderr.split("refused")[0].split("connect")[-1]
 
 
+@pytest.mark.integration
 def test_fly_refuses_a_bad_gains_file_before_anything_starts(tmp_path, instance):
     gains = tmp_path / "g.toml"
     gains.write_text('[pid]\n"posCtlPid.xKp" = 1.0\n"posCtlPid.yKp" = 2.0\n')
@@ -52,6 +53,7 @@ def test_fly_refuses_a_bad_gains_file_before_anything_starts(tmp_path, instance)
     assert "started the emulated vehicle" not in stderr
 
 
+@pytest.mark.integration
 def test_emulate_boots_with_the_gains_as_its_parameters(tmp_path, instance):
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil

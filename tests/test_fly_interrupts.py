@@ -12,7 +12,7 @@ from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, flight_
 
 from firmware_model.wire.ports import ports
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]  # starts processes: `make test-fast` skips it
+pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 MID_REPLAY = r"fly: replay +([2-9]\d)\.\d%"  # a progress line past 20 %
 

@@ -9,7 +9,7 @@ from trajectories.csvio import write_csv
 from trajectories.trajectory import Trajectory
 
 
-@pytest.mark.integration
+@pytest.mark.e2e
 def test_lag_above_the_threshold_switches_the_controller_in_flight(tmp_path, instance):
     # 5 s of 1 Hz kicks: pid lags them by ~0.5 s, so the first full 3 s window switches
     t = np.arange(0, 5, 1 / 30)
@@ -29,6 +29,7 @@ def test_lag_above_the_threshold_switches_the_controller_in_flight(tmp_path, ins
     assert metrics(out)["fly"]["start_error_m"] <= 0.002 + 1e-9  # settled start
 
 
+@pytest.mark.unit
 def test_a_vehicle_that_cannot_switch_is_refused_exit_2(tmp_path, capsys):
     rc = main(["fly", "S2-T4", "--vehicle", "udpin:127.0.0.1:14999", "--lag-switch", "0.3", "--out", str(tmp_path / "r")])
     err = capsys.readouterr().err.strip().splitlines()

@@ -15,15 +15,15 @@ from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, hil
 from hil.session.outcome import Timeouts
 from hil.vehicle.client import ACK_TIMEOUT_S, ACK_TRIES
 
-pytestmark = pytest.mark.integration
 
-
+@pytest.mark.unit
 def test_commands_and_arming_wait_long_enough_for_a_lossy_link():
     exchange_fails = 1 - 0.8 * 0.8  # 20 % loss each way
     assert exchange_fails ** ACK_TRIES < 0.003 and ACK_TRIES * ACK_TIMEOUT_S >= 3.0
     assert Timeouts().arm_s > 3.0 and 0.2 ** Timeouts().arm_s < 1e-6  # 1 Hz heartbeats at 20 % loss
 
 
+@pytest.mark.e2e
 def test_a_session_over_20_percent_loss_and_50_ms_latency_completes(tmp_path, instance):
     emu = subprocess.Popen(hil("emulate", "--instance", str(instance), "--speed", "4", "--loss", "0.2",
                                "--latency-ms", "50"), cwd=ROOT, env=env(), stdin=subprocess.DEVNULL,
@@ -40,6 +40,7 @@ def test_a_session_over_20_percent_loss_and_50_ms_latency_completes(tmp_path, in
     assert assert_valid_run_dir(out)["fly"]["result"] == "completed"
 
 
+@pytest.mark.integration
 def test_arming_survives_three_lost_exchanges_in_a_row():
     """Deterministic worst case of the lossy link: a vehicle that hears the first 3 ARMs only on the 4th answers."""
     import os

@@ -10,7 +10,7 @@ from fly_support import TRIAL, assert_valid_run_dir, flight_rows, fly, roomy_pro
 from instances import flight_slot
 
 # starts processes: `make test-fast` skips it; on the mocap bridge: one such flight at a time, at 3x (conftest.py)
-pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.bridge]
+pytestmark = [pytest.mark.slow, pytest.mark.bridge]
 SPEED = 3.0
 
 
@@ -28,6 +28,7 @@ def bridged(tmp_path_factory, module_instance):
     return out, code, stderr
 
 
+@pytest.mark.e2e
 def test_session_on_bridged_mocap_completes_and_records_the_mocap(bridged):
     out, code, stderr = bridged
     assert code == 0, stderr
@@ -48,6 +49,7 @@ def test_session_on_bridged_mocap_completes_and_records_the_mocap(bridged):
     assert TRIAL in (out / "report.md").read_text()
 
 
+@pytest.mark.e2e
 def test_signed_session_on_bridged_mocap_flies(bridged):
     # issue 14: the bridge child got no key, the signed vehicle dropped every estimate, fly never flew
     out, code, stderr = bridged
@@ -57,7 +59,7 @@ def test_signed_session_on_bridged_mocap_flies(bridged):
     assert "badsig 0;" in (out / "emulator.log").read_text()  # nothing of ours was refused
 
 
-@pytest.mark.integration
+@pytest.mark.e2e
 def test_fly_by_url_takes_the_hosts_zenoh_config(tmp_path, instance):
     # issue 14: fly with a real vehicle and --mocap zenoh could not be given a config (no TLS, no ACL possible)
     import subprocess
@@ -100,6 +102,7 @@ def test_fly_by_url_takes_the_hosts_zenoh_config(tmp_path, instance):
     assert m["fly"]["measured"] == "mocap" and m["samples"] == 280
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("extra, why", [
     (["--vehicle", "udpin:0.0.0.0:14540"], "--zenoh-config: only with --mocap zenoh"),
     (["--vehicle", "emulated", "--mocap", "zenoh"], "--zenoh-config: with --vehicle emulated"),
@@ -113,7 +116,7 @@ def test_fly_zenoh_config_misuse_is_exit_2(tmp_path, capsys, extra, why):
     assert capsys.readouterr().err.startswith(f"error: {why}")
 
 
-@pytest.mark.integration
+@pytest.mark.e2e
 def test_a_bridge_crash_lands_the_vehicle_instead_of_losing_it(tmp_path, instance):
     # issue 14: the bridge's death was "vehicle lost": no landing, the emulator stopped in the air
     import signal

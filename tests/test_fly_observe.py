@@ -19,7 +19,7 @@ from browser import PAGE_JS, chromium
 from fly_support import Running, hil, metrics, roomy_profile
 from instances import flight_slot, held_instance
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.bridge]  # one group (conftest.py)
+pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.bridge]  # one group (conftest.py)
 SPEED = 3.0  # the watched flight, on the mocap bridge
 # A headless Chromium rendering next to a flight on two loaded CI cores can starve the emulator for a few hundred
 # ms (measured: an 800 ms loop stall at load 10), past the 0.2 s estimate timeout: the viewed flight gets roomy

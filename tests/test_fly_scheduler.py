@@ -9,6 +9,8 @@ import pytest
 from firmware_model.wire.vehicle_url import serial_device
 from hil.session.scheduler import Scheduler, SessionClock, jitter_stats
 
+pytestmark = pytest.mark.unit
+
 
 def _feed(clock: SessionClock, rate: float, seconds: float, hz: float = 100.0) -> float:
     """Feed vehicle timestamps running ``rate`` times real time for ``seconds`` of host time; return the last wall."""

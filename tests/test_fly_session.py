@@ -11,7 +11,7 @@ from instances import flight_slot
 
 from firmware_model.wire.ports import ports
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]  # starts processes: `make test-fast` skips it
+pytestmark = [pytest.mark.slow]
 
 # Stated agreement with the in-process simulation of the same trial: the same flight stack, but over
 # MAVLink with a 50 Hz estimate, real send jitter and a takeoff instead of a perfectly settled hover.
@@ -33,6 +33,7 @@ def realtime(tmp_path_factory, module_instance):
     return out, code, stdout, stderr
 
 
+@pytest.mark.e2e
 def test_full_session_completes_and_writes_the_run_directory(realtime):
     out, code, stdout, stderr = realtime
     assert code == 0, stderr
@@ -49,6 +50,7 @@ def test_full_session_completes_and_writes_the_run_directory(realtime):
     assert (out / "plots").is_dir() and any((out / "plots").iterdir())
 
 
+@pytest.mark.e2e
 def test_tracking_matches_the_in_process_simulation(realtime, tmp_path):
     out, code, _, stderr = realtime
     assert code == 0, stderr
@@ -63,6 +65,7 @@ def test_tracking_matches_the_in_process_simulation(realtime, tmp_path):
     assert ref_fly == ref_sim
 
 
+@pytest.mark.e2e
 def test_tlog_holds_every_setpoint_at_video_rate(realtime):
     out, code, _, stderr = realtime
     assert code == 0, stderr
@@ -82,6 +85,7 @@ def test_tlog_holds_every_setpoint_at_video_rate(realtime):
     assert (setpoints[0].x, setpoints[0].y, setpoints[0].z) == pytest.approx((0.0, 0.0, -1.0), abs=1e-6)
 
 
+@pytest.mark.e2e
 @pytest.mark.solo  # its tracking is compared with the simulation's: a starved host at 5x tracks worse
 def test_signed_session_at_speed_5_keeps_its_shape(tmp_path, instance):
     key = tmp_path / "signing.key"
@@ -108,6 +112,7 @@ def test_signed_session_at_speed_5_keeps_its_shape(tmp_path, instance):
         assert 1 / MSE_FACTOR <= ratio <= MSE_FACTOR, (axis, m["mse"], sim["mse"])
 
 
+@pytest.mark.integration
 def test_unsafe_trajectory_is_refused_before_anything_starts(tmp_path, instance):
     traj = tmp_path / "wide.csv"  # a 3 m sweep: leaves the default 2 m fence
     rows = "\n".join(f"{k / 30:.6f},{3.0 * k / 59:.6f},0.000000" for k in range(60))
@@ -122,6 +127,7 @@ def test_unsafe_trajectory_is_refused_before_anything_starts(tmp_path, instance)
     assert not out.exists()  # nothing started, nothing written
 
 
+@pytest.mark.integration
 def test_bad_options_are_usage_errors(tmp_path, instance):
     for args, field in ((("--speed", "0"), "--speed"), (("--vehicle", "bogus"), "--vehicle"),
                         (("--speed", "nan"), "--speed")):
@@ -131,6 +137,7 @@ def test_bad_options_are_usage_errors(tmp_path, instance):
         assert proc.stderr.startswith("error:") and field in proc.stderr
 
 
+@pytest.mark.integration
 def test_a_second_host_on_the_same_instance_is_refused(tmp_path, instance):
     """pymavlink's udpin shares ports (SO_REUSEADDR): two sessions would command one vehicle. Refused instead."""
     import socket

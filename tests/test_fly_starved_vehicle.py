@@ -26,6 +26,8 @@ from hil.vehicle.interface import VehicleStatus
 from safety.monitor import ABORT
 from safety.profile import load_profile
 
+pytestmark = pytest.mark.unit
+
 SPEED = 5.0
 HZ = 250.0  # messages per host second
 

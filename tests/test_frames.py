@@ -8,6 +8,8 @@ from scipy.spatial.transform import Rotation
 
 from firmware_model.wire import frames
 
+pytestmark = pytest.mark.unit
+
 
 def test_position_zup_to_ned_swaps_x_y_and_flips_z():
     assert frames.zup_to_ned(1.0, 2.0, 3.0) == (2.0, 1.0, -3.0)

@@ -17,6 +17,7 @@ FIRMWARE_NAMES = {line.strip() for line in (Path(__file__).parent / "data" / "cr
                   .read_text().splitlines() if line.strip() and not line.startswith("#")}
 
 
+@pytest.mark.unit
 def test_every_name_is_a_real_firmware_parameter_of_an_existing_emulated_gain():
     for controller, table in FIRMWARE_PARAMS.items():
         gains = {g.name for g in CONTROLLERS[controller].gains}
@@ -29,6 +30,7 @@ def test_every_name_is_a_real_firmware_parameter_of_an_existing_emulated_gain():
     assert FIRMWARE_PARAMS["lee"]["ctrlLee.Kpos_Px"] == "CF_LEE_KP_XY"
 
 
+@pytest.mark.unit
 def test_render_then_load_round_trips_in_firmware_names(tmp_path):
     text = render_gains({"pid": {"CF_PID_XY_KP": 2.5, "CF_PID_VZ_KI": 12.0}, "lee": {"CF_LEE_KR_Z": 0.009}},
                         header="a test")
@@ -41,6 +43,7 @@ def test_render_then_load_round_trips_in_firmware_names(tmp_path):
     assert g.model_gains("mellinger") == {}
 
 
+@pytest.mark.unit
 def test_bare_dotted_keys_mean_the_same(tmp_path):
     path = tmp_path / "g.toml"
     path.write_text("[mellinger]\nctrlMel.kp_xy = 0.5\nctrlMel.kd_z = 0.3\n")
@@ -57,6 +60,7 @@ def test_bare_dotted_keys_mean_the_same(tmp_path):
     ("[pid]\n\"posCtlPid.xKp\" = 2.0\n\"posCtlPid.yKp\" = 3.0\n", "one gain for both (CF_PID_XY_KP)"),
     ("[pid\n", "Expected ']'"),
 ])
+@pytest.mark.unit
 def test_faults_are_refused_naming_file_and_key(tmp_path, text, needle):
     path = tmp_path / "bad.toml"
     path.write_text(text)
@@ -65,6 +69,7 @@ def test_faults_are_refused_naming_file_and_key(tmp_path, text, needle):
     assert needle in str(err.value) and str(path) in str(err.value)
 
 
+@pytest.mark.integration
 def test_simulate_refuses_a_bad_gains_file_with_one_line_and_exit_2(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text("[lee]\n\"ctrlLee.Kpos_Q\" = 1.0\n")
@@ -75,6 +80,7 @@ def test_simulate_refuses_a_bad_gains_file_with_one_line_and_exit_2(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.sim
 def test_gains_change_the_simulated_flight_and_other_controllers_tables_do_not(tmp_path, capsys):
     def scores(args, name):
         assert main(["simulate", "S9-T2", "--controller", "pid", "--out", str(tmp_path / name), *args]) == 0

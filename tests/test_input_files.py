@@ -16,7 +16,7 @@ from hil.cli import main
 from trajectories.csvio import MAGIC, parse_csv_text, read_csv
 from trajectories.files import MAX_TRAJECTORY_BYTES
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.unit, pytest.mark.timeout(60)]
 
 
 @pytest.fixture

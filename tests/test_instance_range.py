@@ -7,6 +7,8 @@ import pytest
 from firmware_model.wire.ports import MAX_INSTANCE, ports
 from hil.cli import main
 
+pytestmark = pytest.mark.unit
+
 
 def test_every_allowed_instance_has_ports_no_other_instance_uses():
     seen: dict[int, tuple[int, str]] = {}

@@ -6,6 +6,8 @@ import pytest
 from hil.scoring import dtw
 from hil.scoring.metrics import Flight, lag, mse, score
 
+pytestmark = pytest.mark.unit
+
 FPS = 29.97
 
 

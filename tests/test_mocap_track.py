@@ -10,6 +10,8 @@ from firmware_model.wire.pose import PoseSample
 from mocap_bridge.track import FilterConfig, Track, TrackStatus
 from trajectories.errors import InputError
 
+pytestmark = pytest.mark.unit
+
 Q1 = (1.0, 0.0, 0.0, 0.0)
 
 

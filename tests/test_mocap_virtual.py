@@ -98,6 +98,7 @@ def test_latency_delays_publication_in_sim_time(connected):
     assert max(delays) < 0.03 + 0.06  # one physics tick plus the delivery sleeps of the test driver
 
 
+@pytest.mark.unit
 def test_next_due_t_names_the_next_frame_or_delayed_release():
     session = open_session(scouting=False)  # a real, unconnected peer: only the schedule is under test
     vm = VirtualMocap("cf1", None, rate_hz=100.0, noise_m=0.0, latency_s=0.003, session=session)
@@ -135,6 +136,7 @@ def test_maybe_publish_is_cheap_when_nothing_is_due(connected):
     assert per_call < 20e-6  # generous on a shared 2-core machine; measured ~0.3 us
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("kw, field", [({"rate_hz": 0.0}, "rate_hz"), ({"noise_m": -1.0}, "noise_m"),
                                        ({"latency_s": math.nan}, "latency_s"), ({"dropouts": [(1.0, 0.5)]}, "dropouts")])
 def test_bad_settings_are_refused_naming_the_field(kw, field):
@@ -142,11 +144,13 @@ def test_bad_settings_are_refused_naming_the_field(kw, field):
         VirtualMocap("cf1", None, **kw)
 
 
+@pytest.mark.unit
 def test_a_missing_zenoh_config_is_an_input_error_naming_the_file(tmp_path):
     with pytest.raises(InputError, match="nope.json5"):
         VirtualMocap("cf1", str(tmp_path / "nope.json5"))
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("payload", [
     b"", b"{", b"null", b"[]", b'{"t": "0", "pos": [0, 0, 0], "quat": [1, 0, 0, 0]}',
     b'{"t": 0, "pos": [0, 0], "quat": [1, 0, 0, 0]}', b'{"t": 0, "pos": [0, 0, Infinity], "quat": [1, 0, 0, 0]}',
@@ -158,6 +162,7 @@ def test_malformed_payloads_are_refused(payload):
         parse_pose(payload)
 
 
+@pytest.mark.unit
 def test_the_encoder_and_parser_agree():
     s = parse_pose(encode_pose(1.25, (0.1, -0.2, 1.5), (0.9238795, 0.0, 0.0, 0.3826834)))
     assert s.t == 1.25 and s.pos == (0.1, -0.2, 1.5)

@@ -14,7 +14,8 @@ import sys
 import pytest
 from fly_support import ROOT, env
 
-pytestmark = pytest.mark.skipif(shutil.which("unshare") is None, reason="needs unshare(1) for a read-only mount")
+pytestmark = [pytest.mark.integration,  # unshare(1) and hil in a mount namespace: processes
+              pytest.mark.skipif(shutil.which("unshare") is None, reason="needs unshare(1) for a read-only mount")]
 
 
 def _in_readonly_mount(tmp_path, *hil_args: str) -> subprocess.CompletedProcess:

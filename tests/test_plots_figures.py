@@ -20,6 +20,7 @@ def _flight(n: int = 240) -> Flight:
     return Flight(t=t, ref=ref, meas=meas)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("n", [240, 900])
 def test_cost_matrix_ends_on_the_full_resolution_dtw_up_to_1000_samples(n):
     fl = _flight(n)
@@ -29,6 +30,7 @@ def test_cost_matrix_ends_on_the_full_resolution_dtw_up_to_1000_samples(n):
     assert cm.acc[-1, -1] == pytest.approx(dtw.dtw_distance(ref, meas), rel=1e-9)
 
 
+@pytest.mark.sim
 def test_aborted_run_figures_are_written_and_titled(tmp_path):
     labels = PlotLabels("S2-T4", "pid", "position", {"x": 1e-3, "z": 2e-3}, {"x": 0.5, "z": 0.4},
                         lag_s={"x": 0.2, "z": 0.1}, aborted="failsafe (fence)")
@@ -38,6 +40,7 @@ def test_aborted_run_figures_are_written_and_titled(tmp_path):
     assert all(p.stat().st_size > 10_000 for p in paths)
 
 
+@pytest.mark.unit
 def test_campaign_summary_draws_every_trial_and_controller_and_marks_failures(tmp_path):
     rows = [("S1-T1", "pid", "ok", 0.0004), ("S1-T1", "mellinger", "ok", 0.0005),
             ("S2-T4", "pid", "ok", 0.0007), ("S2-T4", "mellinger", "failed: diverged", None)]

@@ -9,6 +9,8 @@ from pymavlink import mavutil
 
 from firmware_model.wire import mavlink, px4
 
+pytestmark = pytest.mark.unit
+
 
 @pytest.mark.parametrize(
     "mode, main, sub, name",

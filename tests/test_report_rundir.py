@@ -32,6 +32,7 @@ def _write_run(d, **extra):
     return w.finish(extra or None), (t, ref, meas)
 
 
+@pytest.mark.sim
 def test_run_directory_has_the_contract_layout_and_exact_metrics_keys(tmp_path):
     d = tmp_path / "run"
     m, (t, ref, meas) = _write_run(d)
@@ -53,6 +54,7 @@ def test_run_directory_has_the_contract_layout_and_exact_metrics_keys(tmp_path):
     assert "![tracking](plots/tracking.png)" in (d / "report.md").read_text()
 
 
+@pytest.mark.sim
 def test_extra_metrics_from_a_flight_pass_through(tmp_path):
     _write_run(tmp_path / "run", setpoint_rate_hz=29.5, send_jitter_ms={"p50": 0.1, "p99": 0.4, "max": 0.9},
                safety={"clamped": 2, "breaches": 1, "failsafe": "land: mocap lost"})
@@ -63,6 +65,7 @@ def test_extra_metrics_from_a_flight_pass_through(tmp_path):
     assert "land: mocap lost" in (tmp_path / "run" / "report.md").read_text()
 
 
+@pytest.mark.unit
 def test_a_run_without_samples_still_writes_valid_metrics(tmp_path):
     w = RunWriter(tmp_path / "empty", trajectory="S2-T4", controller="pid", mode="position", vehicle="emulated")
     m = w.finish()
@@ -106,6 +109,7 @@ def test_flight_csv_is_valid_after_kill_9_and_loses_at_most_the_last_second(tmp_
     assert flight.t[-1] >= killed_at - 1.0
 
 
+@pytest.mark.sim
 def test_hil_report_re_renders_report_and_plots(tmp_path, capsys):
     d = tmp_path / "run"
     _write_run(d)
@@ -127,6 +131,7 @@ def _error_line(argv, capsys):
     return rc, err[0]
 
 
+@pytest.mark.sim
 def test_hil_report_errors_name_the_directory_file_and_line(tmp_path, capsys):
     rc, msg = _error_line(["report", str(tmp_path / "nope")], capsys)
     assert rc == 2 and "no such run directory" in msg
@@ -146,6 +151,7 @@ def test_hil_report_errors_name_the_directory_file_and_line(tmp_path, capsys):
     assert rc == 2 and "metrics.json line 2" in msg
 
 
+@pytest.mark.unit
 def test_writer_refuses_rows_the_reader_would_refuse(tmp_path):
     w = RunWriter(tmp_path / "r", trajectory="S2-T4", controller="pid", mode="position", vehicle="emulated")
     w.add(0.0, (0.0, 0.0, 1.0), (0.0, 0.0, 1.0))
@@ -157,6 +163,7 @@ def test_writer_refuses_rows_the_reader_would_refuse(tmp_path):
     assert read_flight_csv(tmp_path / "r" / "flight.csv").n == 1
 
 
+@pytest.mark.sim
 def test_hil_report_on_a_campaign_directory_points_to_its_runs(tmp_path, capsys):
     camp = tmp_path / "camp"
     _write_run(camp / "S2-T4-pid")

@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from safety.envelope import CheckReport, VehicleEnvelope, check
 from safety.profile import DEFAULT_PROFILE
@@ -11,6 +12,7 @@ from trajectories import Trajectory, load_trajectory
 CF = VehicleEnvelope(mass=0.029, max_thrust=0.48, max_tilt_deg=53.7, g=9.81, name="Crazyflie 2.x")
 
 
+@pytest.mark.unit
 def test_feasible_bundled_trial_passes_with_no_violation():
     report = check(load_trajectory("S2-T4"), DEFAULT_PROFILE, CF)
     assert isinstance(report, CheckReport)
@@ -21,6 +23,7 @@ def test_feasible_bundled_trial_passes_with_no_violation():
     json.dumps(report.as_dict())  # JSON-ready
 
 
+@pytest.mark.unit
 def test_trajectory_leaving_the_fence_is_refused_with_one_violation_per_excursion():
     t = np.arange(300) / 30.0
     z = 0.95 * np.sin(np.pi * t / 5.0) ** 2  # two slow humps to 1.95 m (inner ceiling 1.9), 0.6 m/s at most
@@ -34,6 +37,7 @@ def test_trajectory_leaving_the_fence_is_refused_with_one_violation_per_excursio
     assert report.refusal_summary().endswith("(+1 more)")
 
 
+@pytest.mark.sim
 def test_a_weaker_vehicle_gets_warnings_and_a_feasible_plan_within_its_tilt():
     weak = VehicleEnvelope(mass=0.029, max_thrust=0.30, max_tilt_deg=5.0, name="weak")
     report = check(load_trajectory("S2-T4"), DEFAULT_PROFILE, weak)

@@ -40,6 +40,7 @@ def bounded_profiles(draw):
     }, source="hypothesis")
 
 
+@pytest.mark.sim
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     seed=st.integers(0, 2**32 - 1),
@@ -55,6 +56,7 @@ def test_guard_never_returns_nonfinite_nor_crashes_on_adversarial_streams(seed, 
     assert counts.accepted + counts.refused == counts.setpoints
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("dt", [5e-324, 1e-320, 1e-170, 1e-15, 2e-15])
 def test_guard_holds_on_a_subnormal_or_femtosecond_step(dt):
     guard = Guard(DEFAULT_PROFILE)
@@ -65,6 +67,7 @@ def test_guard_holds_on_a_subnormal_or_femtosecond_step(dt):
     assert all(math.isfinite(v) for v in after.pos) and after.pos[0] <= 0.05 * DEFAULT_PROFILE.limits.max_speed + 1e-12
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("value", [1e154, 1e200, -1e300, 1.7976931348623157e308])
 def test_guard_clamps_huge_finite_values_without_overflow(value):
     guard = Guard(DEFAULT_PROFILE)
@@ -112,6 +115,7 @@ def profile_texts(draw):
     return "\n".join(lines) + "\n"
 
 
+@pytest.mark.sim
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(traj=trajectory_texts(), profile=st.one_of(st.none(), profile_texts()))
 def test_check_exits_only_0_2_or_3_with_one_error_line(tmp_path, capsys, traj, profile):
@@ -130,6 +134,7 @@ def test_check_exits_only_0_2_or_3_with_one_error_line(tmp_path, capsys, traj, p
         assert err.count("\n") == 1 and err.startswith("error: ") and "internal error" not in err, err
 
 
+@pytest.mark.unit
 def test_check_refuses_a_subnormal_time_step_naming_the_line(tmp_path, capsys):
     p = tmp_path / "sub.csv"
     p.write_text(f"{MAGIC}\nt,x,z\n0,0,0\n5e-324,0.001,0\n0.1,0.002,0\n")
@@ -138,6 +143,7 @@ def test_check_refuses_a_subnormal_time_step_naming_the_line(tmp_path, capsys):
     assert err.startswith(f"error: {p}:4: column t:") and "at least 0.0001 s apart" in err
 
 
+@pytest.mark.unit
 def test_check_refuses_femtosecond_steps_before_fly_could_take_off(tmp_path, capsys):
     p = tmp_path / "fs.csv"
     rows = "\n".join(f"{k * 1e-15:.17g},{0.001 * k},0" for k in range(50))
@@ -146,6 +152,7 @@ def test_check_refuses_femtosecond_steps_before_fly_could_take_off(tmp_path, cap
     assert ":4: column t:" in capsys.readouterr().err
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("where", ["x", "z"])
 def test_check_refuses_a_position_beyond_a_kilometre(tmp_path, capsys, where):
     p = tmp_path / "far.csv"
@@ -155,6 +162,7 @@ def test_check_refuses_a_position_beyond_a_kilometre(tmp_path, capsys, where):
     assert f"column {where}: 1e+200 m is beyond" in capsys.readouterr().err
 
 
+@pytest.mark.unit
 def test_fuzz_counts_add_up():
     a = FuzzCounts(1, 1, 0, 0, 0, 0)
     assert (a + a).setpoints == 2

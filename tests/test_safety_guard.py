@@ -53,6 +53,7 @@ def inner(profile):
 FAST = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
+@pytest.mark.sim
 @FAST
 @given(profiles(), paths())
 def test_no_guarded_setpoint_leaves_the_fence_minus_margin(profile, path):
@@ -62,6 +63,7 @@ def test_no_guarded_setpoint_leaves_the_fence_minus_margin(profile, path):
     assert np.all(out.pos >= lo) and np.all(out.pos <= hi)
 
 
+@pytest.mark.sim
 @FAST
 @given(profiles(), paths())
 def test_no_guarded_step_is_faster_than_max_speed(profile, path):
@@ -71,6 +73,7 @@ def test_no_guarded_step_is_faster_than_max_speed(profile, path):
     assert np.all(speed <= profile.limits.max_speed * (1 + TOL) + 1e-12)
 
 
+@pytest.mark.sim
 @FAST
 @given(profiles(), paths())
 def test_acceleration_limit_holds_except_for_counted_fence_stops(profile, path):
@@ -83,6 +86,7 @@ def test_acceleration_limit_holds_except_for_counted_fence_stops(profile, path):
     assert int(over.sum()) <= out.stats.accel_exceeded
 
 
+@pytest.mark.sim
 @settings(max_examples=60, deadline=None)
 @given(profiles(), paths(), st.booleans())
 def test_apply_path_is_identical_to_apply_per_row(profile, path, feedforward):
@@ -103,6 +107,7 @@ def test_apply_path_is_identical_to_apply_per_row(profile, path, feedforward):
     assert whole.setpoint(len(t) - 1) == rows[-1]
 
 
+@pytest.mark.sim
 @settings(max_examples=60, deadline=None)
 @given(paths(), st.integers(0, 59), st.sampled_from(["t", "pos", "vel", "acc"]), st.integers(0, 2),
        st.sampled_from([math.nan, math.inf, -math.inf]))
@@ -127,11 +132,13 @@ def test_non_finite_value_is_refused_naming_index_and_field(path, k, field, axis
             g.apply(t[j], pos[j], vel[j], acc[j])
 
 
+@pytest.mark.unit
 def test_non_finite_yaw_is_refused():
     with pytest.raises(SafetyRefusal, match=r"setpoint 0 .*yaw is nan"):
         Guard(DEFAULT_PROFILE).apply(0.0, (0.0, 0.0, 1.0), yaw=math.nan)
 
 
+@pytest.mark.unit
 def test_time_going_backwards_is_refused():
     g = Guard(DEFAULT_PROFILE)
     g.apply(1.0, (0, 0, 1))
@@ -141,6 +148,7 @@ def test_time_going_backwards_is_refused():
         Guard(DEFAULT_PROFILE).apply_path([0.0, 0.1, 0.1], np.zeros((3, 3)) + [0, 0, 1])
 
 
+@pytest.mark.unit
 def test_feasible_trajectory_passes_bit_for_bit():
     t = np.arange(300) / 30.0
     # 4 cm at 1 Hz: 0.25 m/s, 1.6 m/s^2, well within the default limits, starting at rest
@@ -150,6 +158,7 @@ def test_feasible_trajectory_passes_bit_for_bit():
     assert out.stats.clamped == 0 and out.stats.breaches == 0 and not out.clamped.any()
 
 
+@pytest.mark.unit
 def test_step_is_approached_within_the_limits_without_overshoot_and_then_tracked_exactly():
     t = np.arange(120) / 30.0
     pos = np.c_[np.zeros_like(t), np.zeros_like(t), 1.0 + 0.3 * (t >= 1.0)]
@@ -164,6 +173,7 @@ def test_step_is_approached_within_the_limits_without_overshoot_and_then_tracked
     assert np.array_equal(z[settled[0]:], pos[settled[0]:, 2])  # then exactly on the target
 
 
+@pytest.mark.unit
 def test_setpoints_outside_the_fence_are_clamped_and_counted_as_breaches():
     g = Guard(DEFAULT_PROFILE)
     a = g.apply(0.0, (0.0, 0.0, 1.0), vel=(0.1, 0.0, 0.1), acc=(0.0, 0.0, 0.0))
@@ -176,6 +186,7 @@ def test_setpoints_outside_the_fence_are_clamped_and_counted_as_breaches():
     assert g.stats.breaches == 119 and g.stats.clamped == 119
 
 
+@pytest.mark.unit
 def test_feedforward_is_clipped_to_the_limits_by_norm():
     g = Guard(DEFAULT_PROFILE)
     s = g.apply(0.0, (0.0, 0.0, 1.0), vel=(3.0, 0.0, 4.0), acc=(0.0, 0.0, 16.0))
@@ -183,6 +194,7 @@ def test_feedforward_is_clipped_to_the_limits_by_norm():
     assert s.clamped and s.pos == (0.0, 0.0, 1.0)
 
 
+@pytest.mark.unit
 def test_guarded_setpoint_is_made_only_by_the_guard():
     with pytest.raises(TypeError, match="only by safety.guard.Guard"):
         GuardedSetpoint(0.0, (0.0, 0.0, 1.0), None, None, 0.0, False)
@@ -195,6 +207,7 @@ def test_guarded_setpoint_is_made_only_by_the_guard():
         GuardedPath(np.zeros(1), np.zeros((1, 3)), None, None, np.zeros(1, bool), np.zeros(1, bool), GuardStats())
 
 
+@pytest.mark.unit
 def test_reset_starts_a_new_run():
     g = Guard(DEFAULT_PROFILE)
     g.apply(0.0, (0.0, 0.0, 5.0))
@@ -203,12 +216,14 @@ def test_reset_starts_a_new_run():
     assert g.apply(0.0, (0.5, 0.0, 1.0)).pos == (0.5, 0.0, 1.0)  # no predecessor: only clamped
 
 
+@pytest.mark.unit
 def test_guarded_path_arrays_are_read_only():
     out = Guard(DEFAULT_PROFILE).apply_path([0.0, 0.1], [[0, 0, 1], [0, 0, 1]])
     with pytest.raises(ValueError):
         out.pos[0, 0] = 3.0
 
 
+@pytest.mark.sim
 @settings(max_examples=80, deadline=None)
 @given(profiles(), st.floats(0.5, 30.0), st.floats(0.002, 0.1), st.integers(2, 200),
        st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)))

@@ -7,6 +7,8 @@ import pytest
 from safety.monitor import RuntimeMonitor
 from safety.profile import DEFAULT_PROFILE, profile_from_mapping
 
+pytestmark = pytest.mark.unit
+
 HOLD = profile_from_mapping({"failsafe": {"action": "hold", "mocap_timeout_s": 0.5, "link_timeout_s": 2.0}})
 
 

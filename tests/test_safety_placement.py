@@ -9,6 +9,8 @@ from safety.profile import DEFAULT_PROFILE, profile_from_mapping
 from trajectories import Trajectory
 from trajectories.smoothing import smooth
 
+pytestmark = pytest.mark.unit
+
 LAB = profile_from_mapping({"placement": {"origin": [0.2, -0.3, 1.1], "scale": 2.0}})
 
 

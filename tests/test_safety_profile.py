@@ -8,6 +8,8 @@ from hil.cli import main
 from safety.profile import DEFAULT_PROFILE, load_profile
 from trajectories.errors import InputError
 
+pytestmark = pytest.mark.unit
+
 FULL = """
 [placement]
 origin = [0.1, -0.2, 1.2]

@@ -18,7 +18,7 @@ import pytest
 from firmware_model.wire.ports import ports
 from hil.vehicle.client import MavlinkClient
 
-pytestmark = pytest.mark.integration  # opens sockets: `make test-fast` skips it
+pytestmark = pytest.mark.integration
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as M  # noqa: E402

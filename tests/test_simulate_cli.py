@@ -38,6 +38,7 @@ def test_simulate_a_bundled_trial_writes_a_complete_run_directory(tmp_path):
     assert m["mse"]["z"] < 0.1 * np.var(flight.ref[:, 2]) + 1e-3
 
 
+@pytest.mark.sim
 def test_simulate_a_csv_trajectory_with_feedforward(tmp_path, capsys):
     t = np.arange(0, 3, 1 / 30)
     traj = Trajectory(t=t, x=0.02 * np.sin(2 * t), z=0.03 * (1 - np.cos(2 * t)), fps=30.0, id="wave", source="test")
@@ -57,18 +58,21 @@ def _one_error(argv, capsys):
     return rc, err[0]
 
 
+@pytest.mark.unit
 def test_unknown_trial_is_exit_2(tmp_path, capsys):
     rc, msg = _one_error(["simulate", "S99-T9", "--controller", "pid", "--out", str(tmp_path / "r")], capsys)
     assert rc == 2 and "S99-T9" in msg
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.unit
 def test_unknown_controller_is_exit_2(tmp_path, capsys):
     rc, msg = _one_error(["simulate", "S9-T2", "--controller", "bangbang", "--out", str(tmp_path / "r")], capsys)
     assert rc == 2 and "bangbang" in msg and "mellinger" in msg
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.unit
 def test_bad_profile_is_exit_2_naming_the_file_and_key(tmp_path, capsys):
     prof = tmp_path / "lab.toml"
     prof.write_text("[fence]\nmin = [-1.0, -1.0, 0.2]\nmax = [1.0, 1.0, 2.0]\nmragin = 0.1\n")
@@ -79,6 +83,7 @@ def test_bad_profile_is_exit_2_naming_the_file_and_key(tmp_path, capsys):
     assert rc == 2 and "lab.toml" in msg and "mas" in msg
 
 
+@pytest.mark.sim
 def test_vehicle_override_from_the_profile_changes_the_flight(tmp_path):
     prof = tmp_path / "heavy.toml"
     prof.write_text("[vehicle]\nmass = 0.034\n")

@@ -125,10 +125,12 @@ def _package_graph(graph: dict[str, set[str]], parent: str, depth: int) -> dict[
     return out
 
 
+@pytest.mark.sim
 def test_the_import_graph_of_modules_has_no_cycle():
     assert _cycle(_graph()) is None, f"import cycle: {' -> '.join(_cycle(_graph()) or [])}"
 
 
+@pytest.mark.unit
 def test_packages_and_firmware_model_subpackages_form_no_cycle():
     graph = _graph()
     for g in (_package_graph(graph, "\0", 1), _package_graph(graph, "firmware_model.", 2),
@@ -137,6 +139,7 @@ def test_packages_and_firmware_model_subpackages_form_no_cycle():
         assert found is None, f"cycle between packages: {' -> '.join(found or [])}"
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("package", sorted(FORBIDDEN))
 def test_lower_packages_never_import_higher_ones(package):
     graph = _graph()
@@ -145,11 +148,13 @@ def test_lower_packages_never_import_higher_ones(package):
     assert not bad, "layering broken: " + ", ".join(bad)
 
 
+@pytest.mark.unit
 def test_the_checker_finds_a_planted_cycle():
     assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert _cycle({"a": {"b"}, "b": set()}) is None
 
 
+@pytest.mark.unit
 def test_the_checker_counts_type_checking_and_relative_imports():
     known = {"pkg", "pkg.a", "pkg.b", "pkg.sub", "pkg.sub.c"}
     rel = ast.parse("from . import b\nfrom .sub import c\n")
@@ -164,12 +169,14 @@ def test_the_checker_counts_type_checking_and_relative_imports():
     assert _cycle(graph) == ["pkg.a", "pkg.b", "pkg.a"]
 
 
+@pytest.mark.unit
 def test_every_package_says_what_it_owns():
     bare = sorted(str(p.relative_to(ROOT)) for p in SOURCES.values()
                   if p.name == "__init__.py" and not ast.get_docstring(ast.parse(p.read_text(encoding="utf-8"))))
     assert not bare, "packages without a docstring: " + ", ".join(bare)
 
 
+@pytest.mark.sim
 def test_no_function_is_over_80_lines():
     long = []
     for p in SOURCES.values():

@@ -17,6 +17,7 @@ def _metrics(d):
     return json.loads((d / "metrics.json").read_text())
 
 
+@pytest.mark.sim
 def test_feedforward_beats_position_only_in_one_comparison(tmp_path):
     pos, ff = tmp_path / "pos", tmp_path / "ff"
     assert main(["simulate", "S9-T2", "--controller", "mellinger", "--out", str(pos)]) == 0
@@ -32,6 +33,7 @@ def test_feedforward_beats_position_only_in_one_comparison(tmp_path):
     assert set(mf["feasible"]["mse"]) == {"x", "z"} and set(mf["feasible"]["dtw"]) == {"x", "z"}
 
 
+@pytest.mark.unit
 def test_feasible_reference_keeps_the_limits_and_stays_close():
     from hil.replay.tracking import feasible_limits
     from safety.feasible import feasible_reference
@@ -48,6 +50,7 @@ def test_feasible_reference_keeps_the_limits_and_stays_close():
     assert fp.max_deviation_m < 0.02
 
 
+@pytest.mark.sim
 def test_learning_reduces_the_error_over_iterations():
     from hil.batch.learn import learn_emulator
 
@@ -58,6 +61,7 @@ def test_learning_reduces_the_error_over_iterations():
     assert r.correction.delta.shape == (load_trajectory("S9-T2").n, 3)
 
 
+@pytest.mark.sim
 def test_correction_file_round_trips_and_applies(tmp_path):
     traj = load_trajectory("S9-T2")
     t = np.asarray(traj.t) - traj.t[0]
@@ -85,6 +89,7 @@ BAD = {
 }
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("case", sorted(BAD))
 def test_malformed_correction_is_one_error_line_exit_2(tmp_path, capsys, case):
     path = tmp_path / "bad.csv"
@@ -95,6 +100,7 @@ def test_malformed_correction_is_one_error_line_exit_2(tmp_path, capsys, case):
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.sim
 def test_check_judges_the_feasible_reference(capsys):
     assert main(["check", "S2-T4", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
@@ -104,6 +110,7 @@ def test_check_judges_the_feasible_reference(capsys):
     assert "feasible reference" in capsys.readouterr().err
 
 
+@pytest.mark.sim
 def test_a_vehicle_leaving_the_fence_is_a_reported_breach_exit_1(tmp_path, capsys):
     # a 10 cm step onto the fence face, no margin: mellinger overshoots it by ~5 mm
     t = np.arange(0, 4, 1 / 30)
@@ -121,6 +128,7 @@ def test_a_vehicle_leaving_the_fence_is_a_reported_breach_exit_1(tmp_path, capsy
     assert "breach" in (out / "report.md").read_text()
 
 
+@pytest.mark.unit
 def test_floor_contact_is_counted():
     from hil.batch.simulate import watch
 
@@ -131,6 +139,7 @@ def test_floor_contact_is_counted():
     assert (b.floor, b.fence) == (1, 1) and "outside the fence" in b.first  # 0.005 m is also below fence min z
 
 
+@pytest.mark.unit
 def test_simulate_starts_settled_within_2_mm(tmp_path):
     from firmware_model.crazyflie.params import crazyflie2
     from firmware_model.crazyflie.simulator import simulate_track
@@ -142,6 +151,7 @@ def test_simulate_starts_settled_within_2_mm(tmp_path):
         assert np.abs(start - pos[0]).max() <= 0.002, c
 
 
+@pytest.mark.sim
 def test_learning_from_a_recorded_run_directory_lowers_the_error(tmp_path):
     first, second, corr = tmp_path / "r1", tmp_path / "r2", tmp_path / "c.csv"
     assert main(["simulate", "S9-T2", "--controller", "mellinger", "--feedforward", "--out", str(first)]) == 0

@@ -16,6 +16,7 @@ from trajectories.errors import InputError
 GOOD_HEAD = f"{MAGIC}\n# id: S2-T4\n# fps: 29.97\n# source: synthetic\nt,x,z\n"
 
 
+@pytest.mark.unit
 def test_round_trip_keeps_values_fps_and_unknown_metadata(tmp_path):
     fps = 29.97
     t = np.arange(500) / fps
@@ -32,11 +33,13 @@ def test_round_trip_keeps_values_fps_and_unknown_metadata(tmp_path):
     assert format_csv(back) == path.read_text()  # a second round trip is byte-identical
 
 
+@pytest.mark.unit
 def test_written_header_matches_the_contract_sample(tmp_path):
     traj = Trajectory(t=[0.0, 1 / 29.97], x=[0.0, 0.000412], z=[0.0, -0.00015], fps=29.97, id="S2-T4", source="synthetic")
     assert format_csv(traj) == GOOD_HEAD + "0.000000,0.000000,0.000000\n0.033367,0.000412,-0.000150\n"
 
 
+@pytest.mark.unit
 def test_time_keeps_strictly_increasing_at_the_fastest_rate(tmp_path):
     fps = 10_000.0  # the fastest rate trajectories.bounds allows
     traj = Trajectory(t=np.arange(5) / fps, x=np.zeros(5), z=np.zeros(5), fps=fps, id="fast", source="test")
@@ -44,6 +47,7 @@ def test_time_keeps_strictly_increasing_at_the_fastest_rate(tmp_path):
     assert np.all(np.diff(read_csv(tmp_path / "fast.csv").t) > 0)
 
 
+@pytest.mark.unit
 def test_writer_refuses_samples_closer_than_the_bound(tmp_path):
     fps = 3_000_000.0  # no camera films a kick at 3 MHz: a unit mistake, refused like the reader does
     traj = Trajectory(t=np.arange(5) / fps, x=np.zeros(5), z=np.zeros(5), fps=fps, id="fast", source="test")
@@ -51,6 +55,7 @@ def test_writer_refuses_samples_closer_than_the_bound(tmp_path):
         write_csv(traj, tmp_path / "fast.csv")
 
 
+@pytest.mark.unit
 def test_hand_written_file_without_metadata_gets_fps_from_time(tmp_path):
     p = tmp_path / "hand.csv"
     p.write_text(f"{MAGIC}\nt,x,z\n0,0,0\n0.04,0.001,0\n0.08,0.002,0\n")
@@ -58,6 +63,7 @@ def test_hand_written_file_without_metadata_gets_fps_from_time(tmp_path):
     assert traj.fps == pytest.approx(25.0) and traj.id == "hand" and traj.source == "file"
 
 
+@pytest.mark.unit
 def test_writer_is_atomic_and_leaves_no_temp_file(tmp_path):
     traj = Trajectory(t=[0.0, 0.1], x=[0.0, 0.0], z=[0.0, 0.0], fps=10, id="a", source="test")
     write_csv(traj, tmp_path / "a.csv")
@@ -89,6 +95,7 @@ MALFORMED = [
 ]
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("name,content,line,what", MALFORMED, ids=[m[0] for m in MALFORMED])
 def test_malformed_file_is_one_error_line_naming_file_and_line_exit_2(tmp_path, capsys, name, content, line, what):
     path = tmp_path / f"{name}.csv"
@@ -109,12 +116,14 @@ def test_malformed_file_via_the_installed_command_exits_2_without_traceback(tmp_
     assert proc.stderr == f"error: {path}:7: column x: non-finite value '1e400'\n"
 
 
+@pytest.mark.unit
 def test_unknown_trial_id_names_it_and_lists_ids(capsys):
     rc = main(["trajectories", "show", "S11-T1"])
     err = capsys.readouterr().err
     assert rc == 2 and err.startswith("error: S11-T1: not a bundled trial id") and "S1-T1" in err
 
 
+@pytest.mark.unit
 def test_windows_line_endings_and_a_utf8_bom_are_accepted(tmp_path):
     p = tmp_path / "excel.csv"
     p.write_bytes(b"\xef\xbb\xbf" + (GOOD_HEAD + "0,0,0\n0.033367,0.001,0.002\n").replace("\n", "\r\n").encode())

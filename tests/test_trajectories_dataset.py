@@ -17,6 +17,7 @@ PAPER = {"S1-T1": 25.33, "S2-T1": 9.98, "S2-T4": 10.24, "S2-T5": 9.74, "S3-T3": 
          "S6-T1": 30.73, "S7-T2": 8.17, "S8-T1": 163.33, "S9-T1": 46.98, "S9-T2": 9.54, "S10-T1": 20.92}
 
 
+@pytest.mark.unit
 def test_thirteen_trials_with_the_papers_ids_durations_and_video_rates():
     assert dataset.bundled_ids() == tuple(PAPER)
     for tid, duration in PAPER.items():
@@ -28,11 +29,13 @@ def test_thirteen_trials_with_the_papers_ids_durations_and_video_rates():
         assert traj.x[0] == 0.0 and traj.z[0] == 0.0
 
 
+@pytest.mark.unit
 def test_shipped_files_regenerate_byte_for_byte(capsys):
     assert dataset.main(["--check"]) == 0
     assert "match the generator byte for byte" in capsys.readouterr().out
 
 
+@pytest.mark.unit
 def test_check_fails_when_a_shipped_file_was_edited(tmp_path, monkeypatch, capsys):
     copy = tmp_path / "data"
     shutil.copytree(dataset.DATA_DIR, copy)
@@ -43,6 +46,7 @@ def test_check_fails_when_a_shipped_file_was_edited(tmp_path, monkeypatch, capsy
     assert "S3-T3.csv" in capsys.readouterr().err
 
 
+@pytest.mark.unit
 def test_samples_are_whole_pixels_of_the_simulated_video():
     traj = load_trajectory("S2-T4")
     px = float(traj.metadata["m_per_px"])
@@ -61,6 +65,7 @@ def figures():
     return out
 
 
+@pytest.mark.sim
 def test_kinematics_stay_within_published_infant_ranges(figures):
     for tid, (traj, sm) in figures.items():
         assert sm.speed.max() <= 0.95, tid  # peak ankle speed ~0.9 m/s
@@ -70,6 +75,7 @@ def test_kinematics_stay_within_published_infant_ranges(figures):
     assert max(sm.accel.max() for _, sm in figures.values()) >= 10.0  # vigorous kicks reach 10+ m/s^2
 
 
+@pytest.mark.unit
 def test_each_trial_has_the_character_the_paper_reports(figures):
     s4, s4s = figures["S4-T1"]
     assert np.ptp(s4.x) < 0.25 * np.ptp(s4.z)  # knee at ~90 deg: almost no x motion
@@ -83,6 +89,7 @@ def test_each_trial_has_the_character_the_paper_reports(figures):
     assert figures["S8-T1"][0].duration > 160
 
 
+@pytest.mark.unit
 def test_list_shows_thirteen_synthetic_trials_with_durations(capsys):
     assert main(["trajectories", "list"]) == 0
     out = capsys.readouterr().out
@@ -92,6 +99,7 @@ def test_list_shows_thirteen_synthetic_trials_with_durations(capsys):
     assert "synthetic" in out.splitlines()[-1]
 
 
+@pytest.mark.unit
 def test_list_json_is_machine_readable(capsys):
     assert main(["trajectories", "list", "--json"]) == 0
     items = json.loads(capsys.readouterr().out)

@@ -12,6 +12,8 @@ from trajectories.csvio import read_csv
 from trajectories.errors import InputError
 from trajectories.importers import import_file
 
+pytestmark = pytest.mark.unit
+
 # the same ankle path in pixels for every tool: 6 frames, x right, y DOWN in the image
 U = [300.0, 302.0, 306.0, 312.0, 318.0, 320.0]
 V = [200.0, 196.0, 188.0, 180.0, 176.0, 175.0]

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from trajectories import Trajectory
 from trajectories.smoothing import smooth
+
+pytestmark = pytest.mark.unit
 
 FPS = 30.0
 PX = 0.0012  # m per pixel, a 480p infant video

@@ -24,6 +24,7 @@ def _tune(tmp_path, name, *extra):
     return out
 
 
+@pytest.mark.integration
 def test_a_seeded_study_is_reproducible_and_its_gains_fly_what_the_report_says(tmp_path, capsys):
     a = _tune(tmp_path, "a", "--seed", "3")
     b = _tune(tmp_path, "b", "--seed", "3")
@@ -53,6 +54,7 @@ def test_a_seeded_study_is_reproducible_and_its_gains_fly_what_the_report_says(t
     assert 0.5 * (m["mse"]["x"] + m["mse"]["z"]) == pytest.approx(float(per_trial["S9-T2"]["mse_best"]), rel=1e-3)
 
 
+@pytest.mark.unit
 def test_constraints_flag_saturation_fence_and_hover():
     ts = TrialSet(("S9-T2",), "pid", False, None, 5.0, 0.5, 0.01)
     ok = evaluate(ts, "mse", {})
@@ -67,6 +69,7 @@ def test_constraints_flag_saturation_fence_and_hover():
     assert not slow.feasible and slow.constraints[1] > 0
 
 
+@pytest.mark.unit
 def test_each_objective_is_its_trial_mean_and_softer_gains_lag_more():
     ts = TrialSet(("S9-T2", "S7-T2"), "lee", False, None, 8.0, 0.5, 0.01)
     soft = {"CF_LEE_KP_XY": 2.0, "CF_LEE_KP_Z": 2.0}
@@ -77,6 +80,7 @@ def test_each_objective_is_its_trial_mean_and_softer_gains_lag_more():
     assert evaluate(ts, "lag", soft).objective > evaluate(ts, "lag", {}).objective + 0.05
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("args, needle", [
     (["--objective", "speed"], "--objective"),
     (["--budget", "0"], "--budget"),

@@ -18,6 +18,8 @@ from firmware_model.px4.commander import (
 from firmware_model.px4.params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, decode, encode
 from firmware_model.wire.px4 import FlightMode
 
+pytestmark = pytest.mark.unit
+
 PARAMS = {"MIS_TAKEOFF_ALT": 1.0, "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0.0, "COM_DISARM_LAND": 2.0,
           "COM_DISARM_PRFLT": 10.0}
 ON_FLOOR = Estimate((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, True)

@@ -17,6 +17,8 @@ from firmware_model.px4.commander import OffboardSetpoint
 from firmware_model.px4.core import CoreConfig, VehicleCore
 from firmware_model.wire.px4 import FlightMode
 
+pytestmark = pytest.mark.unit
+
 HOVER = (0.0, 0.0, 1.0)
 
 

@@ -46,6 +46,7 @@ def _offboard_at(core: VehicleCore, pos=(0.0, 0.0, 1.0)) -> None:
     assert cmd.mode is FlightMode.OFFBOARD and not cmd.landed
 
 
+@pytest.mark.unit
 def test_box_and_px4_cylinder_decide_what_is_outside():
     params = {"GF_ACTION": 2.0, "GF_MAX_HOR_DIST": 0.0, "GF_MAX_VER_DIST": 0.0}
     fence = VehicleFence(LAB, params.__getitem__, (0.0, 0.0, 0.0))
@@ -59,6 +60,7 @@ def test_box_and_px4_cylinder_decide_what_is_outside():
     assert fence.breach((1000.0, 0.0, 1.0)) is None  # GF_ACTION 0: PX4 ignores the fence
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("action, mode", [(2, FlightMode.HOLD), (5, FlightMode.LAND), (3, FlightMode.LAND)])
 def test_a_setpoint_outside_is_refused_and_gf_action_holds_or_lands(action, mode):
     core = VehicleCore(CoreConfig(fence=LAB))
@@ -73,6 +75,7 @@ def test_a_setpoint_outside_is_refused_and_gf_action_holds_or_lands(action, mode
         assert core.commander.landed
 
 
+@pytest.mark.unit
 def test_gf_action_warning_refuses_the_setpoint_but_keeps_offboard():
     core = VehicleCore(CoreConfig(fence=LAB))
     core.params.set("GF_ACTION", 1.0)
@@ -83,6 +86,7 @@ def test_gf_action_warning_refuses_the_setpoint_but_keeps_offboard():
     assert any("Geofence: setpoint refused" in text for _, text in core.commander.messages)
 
 
+@pytest.mark.unit
 def test_the_position_leaving_the_cylinder_triggers_gf_action():
     core = VehicleCore(CoreConfig())  # no lab box: PX4's parameters alone
     core.params.set("GF_MAX_VER_DIST", 1.5)

@@ -16,10 +16,11 @@ os.environ["MAVLINK20"] = "1"
 from emulate_harness import start_emulator  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
+pytestmark = pytest.mark.integration
+
 M = mavlink2
 
 
-@pytest.mark.integration
 def test_every_command_of_bursts_of_16_is_answered(instance):
     emu = start_emulator(instance, speed=5.0)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

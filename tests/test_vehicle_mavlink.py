@@ -15,7 +15,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from firmware_model.wire.px4 import FlightMode
 
-pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+pytestmark = pytest.mark.integration
 
 M = mavutil.mavlink
 SPEED = 4.0

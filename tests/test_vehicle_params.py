@@ -30,6 +30,7 @@ from firmware_model.px4.params import (  # noqa: E402
 M = mavutil.mavlink
 
 
+@pytest.mark.unit
 def test_a_write_of_the_wrong_type_or_outside_min_max_is_refused_and_the_value_stays():
     table = ParamTable([Param("A_REAL", MAV_PARAM_TYPE_REAL32, 1.0, min=0.0, max=2.0, unit="m"),
                         Param("B_INT", MAV_PARAM_TYPE_INT32, 3.0, min=0, max=7)])
@@ -58,6 +59,7 @@ def _hovers(controller: str, name: str, value: float) -> str | None:
     return None
 
 
+@pytest.mark.unit
 def test_every_gain_at_either_bound_still_hovers_and_settles():
     failures = []
     for cname, spec in CONTROLLERS.items():
@@ -69,6 +71,7 @@ def test_every_gain_at_either_bound_still_hovers_and_settles():
     assert failures == []
 
 
+@pytest.mark.unit
 def test_the_write_that_dropped_a_vehicle_is_outside_the_bounds():
     lo, hi = gain_range("CF_PID_THR_BASE", 36000.0)
     assert not lo <= 0.0 <= hi and _hovers("pid", "CF_PID_THR_BASE", 0.0) is not None  # what the bound keeps out

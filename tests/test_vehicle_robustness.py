@@ -15,7 +15,7 @@ from emulate_harness import command_with_retries, connect, start_emulator, wait_
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+pytestmark = pytest.mark.integration
 
 M = mavutil.mavlink
 SPEED = 2.0

@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 from firmware_model.px4.vehicle import Vehicle, VehicleConfig  # noqa: E402
 from firmware_model.wire.mavlink import TYPEMASK_POSITION, TYPEMASK_POSITION_VELOCITY_ACCEL  # noqa: E402
 
-pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+pytestmark = pytest.mark.integration
 
 M = mavlink2
 

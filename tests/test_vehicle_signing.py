@@ -10,7 +10,7 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink: a v1 mavutil would rebuild it
 from emulate_harness import command, start_emulator, wait_ack, wait_for
 from pymavlink import mavutil  # noqa: E402
 
-pytestmark = pytest.mark.integration  # starts processes or opens sockets: `make test-fast` skips it
+pytestmark = pytest.mark.integration
 
 M = mavutil.mavlink
 KEY = bytes(range(32))
@@ -97,7 +97,6 @@ def _received(sock, mav, seconds: float, kind: str | None = None) -> list:
     return got
 
 
-@pytest.mark.integration
 def test_a_signed_frame_replayed_to_the_other_port_is_refused(tmp_path, instance):
     key_file = tmp_path / "key.bin"
     key_file.write_bytes(KEY)
@@ -128,7 +127,6 @@ def _unsigned_unknown_id(seq: int, msg_id: int = 60123) -> bytes:
     return header + payload + b"\x00\x00"  # pymavlink never checks the CRC of an unknown id
 
 
-@pytest.mark.integration
 def test_unsigned_frames_of_unknown_ids_make_no_peer_and_lock_nobody_out(tmp_path, instance):
     key_file = tmp_path / "key.bin"
     key_file.write_bytes(KEY)
@@ -158,7 +156,6 @@ def test_unsigned_frames_of_unknown_ids_make_no_peer_and_lock_nobody_out(tmp_pat
     assert badsig >= 30  # each unsigned frame counted as a signature refusal
 
 
-@pytest.mark.integration
 def test_the_vehicle_names_signing_when_it_drops_a_senders_messages(tmp_path, instance):
     # issue 14: an unsigned bridge was ignored in silence and fly blamed mocap; now the vehicle says why
     key_file = tmp_path / "key.bin"

@@ -25,6 +25,7 @@ def _wire(text: bytes, text_id: int, seq: int, severity: int = 4):
     return M.MAVLink(None).decode(bytearray(buf))
 
 
+@pytest.mark.unit
 def test_chunks_follow_the_mavlink_spec():
     assert statustext_chunks("Armed", 9) == [(b"Armed", 0, 0)]  # fits: alone, id 0
     assert statustext_chunks("x" * STATUSTEXT_LEN, 9) == [(b"x" * 50, 0, 0)]
@@ -36,6 +37,7 @@ def test_chunks_follow_the_mavlink_spec():
     assert [c for (c, _i, _s) in exact] == [b"y" * 50, b"y" * 50, b""]
 
 
+@pytest.mark.unit
 def test_reassembly_by_id_interleaved_and_with_a_lost_last_chunk():
     texts = StatusTexts()
     t0 = time.monotonic()

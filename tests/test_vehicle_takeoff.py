@@ -38,6 +38,7 @@ def _climb(c: Commander, z: float) -> float:
     return z
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("param7, reached", [
     (ORIGIN_AMSL_M + 1.2, 1.2),  # AMSL: lab z 1.2, i.e. 0.9 m above home (not 1.2 above it)
     (NAN, FLOOR_Z + 1.0),  # MIS_TAKEOFF_ALT above home
@@ -51,6 +52,7 @@ def test_param7_is_amsl_and_nan_is_mis_takeoff_alt_above_home(param7, reached):
     assert _climb(c, FLOOR_Z) == pytest.approx(reached, abs=0.05)
 
 
+@pytest.mark.unit
 def test_an_amsl_altitude_at_or_below_home_is_refused():
     c = Commander(PARAMS.__getitem__, (0.0, 0.0, FLOOR_Z))
     c.update(0.0, Estimate((0.0, 0.0, FLOOR_Z), (0.0, 0.0, 0.0), 0.0, True), True)

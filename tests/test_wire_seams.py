@@ -11,6 +11,8 @@ from hil.vehicle.dialect import Px4Dialect, dialect_for
 from hil.vehicle.interface import FlightMode, VehicleStatus
 from trajectories.errors import InputError
 
+pytestmark = pytest.mark.unit
+
 
 def test_ports_of_an_instance_are_px4_sitl_s():
     p = ports(3)
