@@ -32,8 +32,12 @@ def percentile(sorted_vals: Sequence[float], q: float) -> float:
 class WallSchedule:
     """Where vehicle time should be on the wall clock, for a loop that starts at tick ``ticks``."""
 
-    def __init__(self, speed: float, ticks: int, tick_hz: float) -> None:
+    def __init__(self, speed: float, ticks: int, tick_hz: float, hold: Callable[[], bool] | None = None) -> None:
+        """``hold``: lockstep with a consumer: while it is true, vehicle time stands still (the schedule moves on
+        without it), so a starved consumer slows the vehicle down instead of missing its time."""
         self.rate = tick_hz * speed  # ticks per wall second
+        self.hold = hold
+        self.held = False  # the last target() was held
         now = time.monotonic()
         self.w0 = now - ticks / self.rate
         self.started = now
@@ -48,6 +52,10 @@ class WallSchedule:
 
     def target(self, now: float, ticks: int, end: int | None = None) -> int:
         """Return the tick the schedule is at by ``now`` (capped at ``end``), slipping when too far behind."""
+        self.held = self.hold is not None and self.hold()
+        if self.held:
+            self.w0 = now - ticks / self.rate  # held: the schedule restarts from here when released
+            return ticks
         target = int((now - self.w0) * self.rate)
         if end is not None:
             target = min(target, end)

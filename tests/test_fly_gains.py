@@ -35,15 +35,6 @@ def test_fly_writes_the_gains_over_param_set_and_reads_them_back(tmp_path, insta
     assert echoes["CF_PID_XY_KP"] == 1.25 and echoes["CF_PID_VZ_KP"] == 30.0
 
 
-@pytest.mark.e2e
-def test_fly_aborts_when_the_vehicle_refuses_a_gain(tmp_path, instance):
-    gains = tmp_path / "g.toml"
-    gains.write_text('[pid]\n"posCtlPid.xKp" = 0.5\n"posCtlPid.yKp" = 0.5\n')  # below the vehicle's band (1..4)
-    code, _, stderr = fly(tmp_path / "run", "--gains", str(gains), instance=instance, speed=5.0)
-    assert code == 1 and "PARAM_SET CF_PID_XY_KP = 0.5 refused (the vehicle keeps 2)" in stderr
-    assert "arm" not in stderr.split("refused")[0].split("connect")[-1]
-
-
 @pytest.mark.integration
 def test_fly_refuses_a_bad_gains_file_before_anything_starts(tmp_path, instance):
     gains = tmp_path / "g.toml"

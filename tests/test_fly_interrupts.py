@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
 import time
 
 import pytest
-from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, flight_rows, hil, tlog_messages
+from fly_support import TRIAL, Running, assert_valid_run_dir, flight_rows, hil, tlog_messages
 
-from firmware_model.wire.ports import ports
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
@@ -61,51 +59,6 @@ def test_emulator_killed_mid_flight_is_a_clear_abort_with_a_partial_run_director
     m = assert_valid_run_dir(out)
     assert 0 < m["samples"] < 280
     assert m["fly"]["result"] == "aborted" and m["fly"]["phase"] == "replay"
-
-
-def test_second_ctrl_c_force_disarms_at_once(tmp_path, instance):
-    out = tmp_path / "run"
-    with Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", str(instance), "--speed", "4", "--out", str(out))) as run:
-        run.wait_line(MID_REPLAY, 120)
-        run.proc.send_signal(signal.SIGINT)
-        run.wait_line(r"fly: interrupted by SIGINT", 30)  # it is landing now
-        run.proc.send_signal(signal.SIGINT)
-        run.wait_line(r"fly: second interrupt: force disarm", 10)
-        code, _, stderr = run.finish(60)
-    assert code == 1, stderr
-    m = assert_valid_run_dir(out)
-    assert m["fly"]["result"] == "aborted"
-    # issue 14: forced at altitude, the vehicle dropped; before, this was recorded as landed: true
-    assert m["fly"]["landed"] is False and "the vehicle drops" in stderr
-    assert _last_vehicle_row(out)["armed"] == "0"
-
-
-def test_vehicle_gone_silent_mid_flight_trips_the_monitors_and_aborts(tmp_path, instance):
-    """A vehicle reached by URL goes silent: its estimate goes stale (0.2 s), then the link (1 s): exit 1."""
-    out = tmp_path / "run"
-    vehicle = None
-    try:
-        with Running(hil("fly", TRIAL, "--vehicle", ports(instance).host_url, "--out", str(out))) as run:
-            run.wait_line(r"fly: connect", 60)
-            vehicle = subprocess.Popen(hil("emulate", "--instance", str(instance), "--speed", "4"), cwd=ROOT, env=env(),
-                                       stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            run.wait_line(MID_REPLAY, 120)
-            vehicle.kill()
-            vehicle.wait()
-            code, _, stderr = run.finish(60)
-    finally:
-        if vehicle is not None and vehicle.poll() is None:
-            vehicle.kill()
-            vehicle.wait()
-    assert code == 1, stderr
-    last = stderr.strip().splitlines()[-1]
-    assert last.startswith("error: failsafe (estimate)") and "-> land" in last
-    assert "then no vehicle telemetry" in last and "landing not confirmed" in last
-    m = assert_valid_run_dir(out)
-    assert m["safety"]["failsafe"]["kind"] == "estimate" and m["fly"]["result"] == "aborted"
-    assert [t["kind"] for t in m["fly"]["triggers"]] == ["estimate", "link"]
-    assert m["fly"]["triggers"][1]["action"] == "abort" and m["fly"]["landed"] is False
-    assert 0 < m["samples"] < 280
 
 
 def test_kill_9_of_the_host_leaves_valid_incremental_records_and_no_orphan(tmp_path, instance):

@@ -87,7 +87,8 @@ def watched(tmp_path_factory):
     got: list = []
     profile = roomy_profile(out.parent)  # the subject is the setpoint key, not the failsafe
     with flight_slot(alone=True), held_instance() as n, \
-            _fly(out, n, "--mocap", "zenoh", "--feedforward", "--controller", "mellinger", "--profile", profile) as run:
+            _fly(out, n, "--mocap", "zenoh", "--feedforward", "--controller", "mellinger", "--profile", profile,
+                 "--lag-switch", "5") as run:  # a monitor that never switches: its wiring, on this flight
         line = run.wait_line(r"zenoh: host listens on (tcp/127\.0\.0\.1:\d+); .*(kickflight/cf\d+/setpoint)", 60)
         session = open_session(connect=[line.group(1)], scouting=False)
         sub = session.declare_subscriber(line.group(2), lambda s: got.append(json.loads(s.payload.to_bytes())))
@@ -162,3 +163,13 @@ def test_session_mcap_records_the_bridged_mocap(watched):
     counts, _, first = _mcap_counts(watched["out"] / "session.mcap")
     assert counts["/mocap/state"] > 100 * 9.31  # the bridge's 120 Hz state over the trial at least
     assert len(first["/setpoint"]["acc"]) == 3
+
+
+def test_lag_switch_monitor_runs_in_the_session_and_is_reported(watched):
+    # the switch itself is tested against the vehicle core (test_fly_lag_switch.py); here: `hil fly` feeds the
+    # monitor every sample, writes metrics.json lag_switch and shows it in report.md
+    assert watched["code"] == 0, watched["stderr"][-2000:]
+    ls = metrics(watched["out"])["lag_switch"]
+    assert ls["threshold_s"] == 5.0 and ls["controller_at_end"] == "mellinger" and ls["switches"] == []
+    assert ls["estimates"] >= 10 and ls["failed"] == []  # 9.31 s: a full 3 s window, then one every 0.5 s
+    assert "lag_switch" in (watched["out"] / "report.md").read_text()

@@ -143,6 +143,11 @@ class Commander:
         if sp.pos is None and (prev is None or prev.pos is not None):
             self._carrot = None  # a velocity stream (re)starts from where the vehicle is
 
+    @property
+    def setpoint_t(self) -> float | None:
+        """Return the vehicle time the last offboard setpoint arrived (s), None before the first."""
+        return None if self._sp is None else self._sp.t
+
     def offboard_alive(self, now: float) -> bool:
         """Return True if the last setpoint is younger than COM_OF_LOSS_T."""
         return self._sp is not None and now - self._sp.t <= self._param("COM_OF_LOSS_T")

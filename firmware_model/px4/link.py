@@ -28,7 +28,7 @@ import random
 import socket
 from collections import deque
 from dataclasses import dataclass
-from typing import Iterator
+from typing import Any, Iterator
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -69,6 +69,19 @@ class LinkCounters:
     datagrams_out: int = 0
 
 
+def _bound(name: str, local_port: int) -> socket.socket:
+    """Return a non-blocking UDP socket bound to 127.0.0.1:``local_port``; InputError when it is taken."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind(("127.0.0.1", local_port))
+    except OSError as exc:
+        sock.close()
+        raise InputError(f"--instance: {name} port udp:127.0.0.1:{local_port} is busy ({exc.strerror}); "
+                         "is another emulator running with this instance?") from None
+    sock.setblocking(False)
+    return sock
+
+
 class MavlinkLink:
     """A non-blocking UDP MAVLink 2 endpoint bound to ``local_port`` that speaks first to ``target``."""
 
@@ -84,19 +97,16 @@ class MavlinkLink:
         link_id: int = 0,
         seed: int = 0,
         signing_streams: SigningStreams | None = None,
+        sock: Any = None,
     ) -> None:
+        """``sock``: a datagram endpoint to use instead of a UDP socket bound to ``local_port`` (its ``sendto``,
+        ``recvfrom``, ``fileno``, ``close``): the in-memory link of the in-process tests."""
         self.name = name
         self.target = target
         self.faults = faults
         self.counters = LinkCounters()
         self._rng = random.Random(seed)
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self._sock.bind(("127.0.0.1", local_port))
-        except OSError as exc:
-            self._sock.close()
-            raise InputError(f"--instance: {name} port udp:127.0.0.1:{local_port} is busy ({exc.strerror}); is another emulator running with this instance?") from None
-        self._sock.setblocking(False)
+        self._sock = sock if sock is not None else _bound(name, local_port)
         self.mav = VehicleMAVLink(self, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         if signing_key is not None:

@@ -27,7 +27,9 @@ import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
+
+from pymavlink.dialects.v20 import common as mavlink2
 
 from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
@@ -45,6 +47,8 @@ from firmware_model.wire.ports import MAX_INSTANCE, ports
 from trajectories.errors import InputError, parse_choice
 
 COMMANDER_TICKS = 5  # commander + telemetry every 5 ms of vehicle time (200 Hz; PX4's commander runs ~100 Hz)
+KEEPALIVE_S = 0.02  # s of wall time between the telemetry a vehicle held in lockstep repeats
+KEEPALIVE = (mavlink2.MAVLINK_MSG_ID_HEARTBEAT, mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
 INPUT_BUDGET_S = 0.0005  # s of wall time per cycle for reading + handling input
 MAX_DATAGRAMS = 16  # per link per cycle
 
@@ -109,8 +113,12 @@ class LoopTiming:
 class Vehicle:
     """An emulated PX4 multicopter on MAVLink; binds its ports on construction (InputError if taken)."""
 
-    def __init__(self, config: VehicleConfig, stack: FlightStack | None = None) -> None:
+    def __init__(self, config: VehicleConfig, stack: FlightStack | None = None,
+                 sockets: tuple[Any, Any] | None = None, hold: Callable[[], bool] | None = None) -> None:
+        """``sockets``: the API and GCS links' datagram endpoints instead of UDP ports (in-process tests);
+        ``hold``: vehicle time stands still while it is true (lockstep, ``firmware_model.loop.WallSchedule``)."""
         self.config = config
+        self.hold = hold
         c = config
         # stack None: the emulated Crazyflie; else a real flight stack (the gateway's), which no virtual mocap sees
         self.core = VehicleCore(CoreConfig(
@@ -124,10 +132,10 @@ class Vehicle:
         try:
             self.links.append(MavlinkLink("api", pt.api_local, ("127.0.0.1", pt.api_target),
                                           c.sysid, 1, c.faults, c.signing_key, link_id=0, seed=c.seed,
-                                          signing_streams=streams))
+                                          signing_streams=streams, sock=sockets[0] if sockets else None))
             self.links.append(MavlinkLink("gcs", pt.gcs_local, ("127.0.0.1", pt.gcs_target),
                                           c.sysid, 1, c.faults, c.signing_key, link_id=1, seed=c.seed + 1,
-                                          signing_streams=streams))
+                                          signing_streams=streams, sock=sockets[1] if sockets else None))
         except InputError:
             self.close()
             raise
@@ -148,6 +156,7 @@ class Vehicle:
         if c.truth_log:
             self._open_truth(c.truth_log)
         self._behind_max = 0.0
+        self._kept = 0.0  # wall time of the last lockstep keepalive
         self._cycles = 0
         self._busy = 0.0
         self._wall_s = 0.0
@@ -209,7 +218,7 @@ class Vehicle:
         t_start = ticks
         end_ticks = None if c.duration_s is None else ticks + int(round(c.duration_s * TICK_HZ))
         fds = [link.fileno() for link in self.links]
-        sched = self._schedule = WallSchedule(c.speed, ticks, TICK_HZ)
+        sched = self._schedule = WallSchedule(c.speed, ticks, TICK_HZ, self.hold)
         self._events = Events(ticks, COMMANDER_TICKS, self._mocap.model.rate_hz if self._mocap else None,
                                c.truth_rate_hz if self._truth is not None else None)
         busy = 0.0
@@ -222,6 +231,8 @@ class Vehicle:
                 link.set_clock(self.t, now)
             self._read_input(now)
             target = sched.target(now, ticks, end_ticks)
+            if sched.held and now - self._kept >= KEEPALIVE_S:
+                self._keepalive(now)
             ticks = self._step_to(ticks, target, now)
             done = time.monotonic()
             if end_ticks is None or target < end_ticks:
@@ -260,6 +271,17 @@ class Vehicle:
                 for link in self.links:
                     link.flush()
         return ticks
+
+    def _keepalive(self, now: float) -> None:
+        """Held in lockstep: say where the vehicle stands, at its standing time, so the host hears a vehicle that
+        waits (its observed clock stands still) rather than a silent one."""
+        self._kept = now
+        snap = self.core.snapshot(self._load)
+        for link in self.links:
+            link.set_clock(self.t, now)
+            for msgid in KEEPALIVE:
+                telemetry.send(link.mav, msgid, snap)
+            link.flush()
 
     def _read_now(self) -> None:
         # input arriving mid-wait is read at once (low command latency) without moving the schedule
