@@ -40,6 +40,7 @@ def _quat(rng):
     return [v / n for v in q]
 
 
+@pytest.mark.integration
 def test_binary_poses_round_trip_to_the_same_sample_as_their_json():
     rng = random.Random(2)
     for _ in range(2000):
@@ -66,6 +67,7 @@ def _bad_payloads():
     return out
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name, payload", list(_bad_payloads().items()))
 def test_malformed_binary_poses_are_refused_with_one_line_naming_what_is_wrong(name, payload):
     with pytest.raises(MalformedPose) as err:
@@ -130,6 +132,7 @@ def test_bridge_takes_binary_and_json_poses_and_counts_malformed_binary_without_
     assert 1 <= sum("malformed" in line for line in log) <= 3  # rate-limited one-liners
 
 
+@pytest.mark.integration
 def test_a_frame_of_binary_poses_splits_into_each_bodys_binary_pose():
     poses = [("cf1", 1.0, (0.1, 0.2, 1.0), (1.0, 0.0, 0.0, 0.0)), ("leg-left-ankle16", 1.0, (1.0, 2.0, 3.0),
                                                                    (0.0, 1.0, 0.0, 0.0))]
@@ -150,6 +153,7 @@ def test_a_frame_of_binary_poses_splits_into_each_bodys_binary_pose():
     (encode_frame_binary([("a", 0.0, (0, 0, 0), (1, 0, 0, 0))])[:-1], "for 1 bodies"),
     (encode_frame_binary([("a", 0.0, (0, 0, 0), (1, 0, 0, 0))]) + b"\0" * 88, "for 1 bodies"),
 ])
+@pytest.mark.integration
 def test_malformed_frames_are_refused_with_one_line(payload, words):
     with pytest.raises(MalformedPose, match=words) as err:
         split_frame(payload)

@@ -36,6 +36,7 @@ def run(capsys, *argv):
     return rc, out.out, out.err
 
 
+@pytest.mark.sim
 def test_heavier_vehicle_than_mellingers_mass_warns_with_both_mses(tmp_path, capsys):
     traj = write_traj(tmp_path)
     heavy = write(tmp_path, "heavy.toml", "[vehicle]\nmass = 0.032\n")
@@ -54,6 +55,7 @@ def test_heavier_vehicle_than_mellingers_mass_warns_with_both_mses(tmp_path, cap
     assert f"x MSE {m['ratio']['x']:.2f}x" in line and "set ctrlMel.mass = 0.032" in line
 
 
+@pytest.mark.sim
 def test_matched_masses_do_not_warn(tmp_path, capsys):
     traj = write_traj(tmp_path)
     heavy = write(tmp_path, "heavy.toml", "[vehicle]\nmass = 0.032\n")
@@ -70,6 +72,7 @@ def test_matched_masses_do_not_warn(tmp_path, capsys):
     assert rc == 0 and err == "" and "verdict: PASS" in out
 
 
+@pytest.mark.sim
 def test_the_mass_warning_leaves_the_exit_code_alone(tmp_path, capsys):
     heavy = write(tmp_path, "heavy.toml", "[vehicle]\nmass = 0.032\n")
     rc, out, err = run(capsys, write_traj(tmp_path), "--profile", heavy, "--controller", "lee")

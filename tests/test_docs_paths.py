@@ -17,6 +17,8 @@ import importlib.util
 import re
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("hil", "firmware_model", "mocap_bridge", "safety", "trajectories", "bench", "tools", "tests")
 TOP = {p.name for p in ROOT.iterdir() if not p.name.startswith(".")}
@@ -112,6 +114,7 @@ def _links(doc: Path) -> list[str]:
             and not (doc.parent / link).exists()]
 
 
+@pytest.mark.unit
 def test_every_path_and_link_in_the_docs_exists():
     dead = {}
     for doc in _docs():
@@ -121,6 +124,7 @@ def test_every_path_and_link_in_the_docs_exists():
     assert dead == {}
 
 
+@pytest.mark.unit
 def test_every_path_and_module_a_docstring_names_exists():
     dead = {}
     for rel in FILES:
@@ -130,6 +134,7 @@ def test_every_path_and_module_a_docstring_names_exists():
     assert dead == {}
 
 
+@pytest.mark.unit
 def test_a_dead_pointer_is_found():
     text = ("see hil/fly_gains.py, ``controllers/nonesuch.py``, [x](docs/GONE.md), DESIGN.md and "
             "``hil.fly.children.nope``")

@@ -50,6 +50,7 @@ def _one_error_line(capsys) -> str:
     return err
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("dz", [3.0, -0.6, 1e308])
 def test_a_correction_beyond_the_documented_bound_is_refused_at_load_naming_file_and_line(tmp_path, dz):
     path = _correction(tmp_path / "CORRECTION.csv", (0.0, 0.0, dz))
@@ -58,11 +59,13 @@ def test_a_correction_beyond_the_documented_bound_is_refused_at_load_naming_file
     assert f"{path}: line 5: dz = {dz:g} m is beyond the {MAX_CORRECTION_M:g} m" in str(exc.value)
 
 
+@pytest.mark.integration
 def test_a_correction_within_the_bound_still_loads(tmp_path):
     c = read_correction(_correction(tmp_path / "c.csv", (0.01, 0.0, -MAX_CORRECTION_M)))
     assert c.delta.shape[1] == 3 and float(c.delta[:, 2].min()) == -MAX_CORRECTION_M
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("command", ["fly", "simulate"])
 @pytest.mark.parametrize("dz", [3.0, 1e308])
 def test_fly_and_simulate_refuse_a_lifting_correction_with_exit_2_before_anything_starts(tmp_path, capsys, command, dz):
@@ -75,6 +78,7 @@ def test_fly_and_simulate_refuse_a_lifting_correction_with_exit_2_before_anythin
     assert time.monotonic() - start < 30.0 and not (tmp_path / "run" / "metrics.json").exists()
 
 
+@pytest.mark.integration
 def test_simulate_refuses_a_correction_that_puts_setpoints_outside_the_fence_with_exit_3(tmp_path, capsys):
     # within the per-axis bound, but under a low ceiling it moves every setpoint outside the fence minus the
     # margin: before, the guard clamped all 308 of them and simulate exited 0 with a run that flew a face
@@ -87,6 +91,7 @@ def test_simulate_refuses_a_correction_that_puts_setpoints_outside_the_fence_wit
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.integration
 def test_fly_refuses_a_takeoff_target_outside_the_fence_before_arming(tmp_path, capsys):
     path = _correction(tmp_path / "c.csv", (0.0, 0.0, 0.45))
     start = time.monotonic()
@@ -98,6 +103,7 @@ def test_fly_refuses_a_takeoff_target_outside_the_fence_before_arming(tmp_path, 
     assert time.monotonic() - start < 30.0  # refused before a vehicle was started
 
 
+@pytest.mark.integration
 def test_the_host_monitor_watches_the_climb_through_every_face_but_the_floor():
     mon = RuntimeMonitor(load_profile(None), t0=0.0, watch_estimate=False)
     mon.climbing = True
@@ -119,6 +125,7 @@ def _run_dir(tmp_path: Path) -> Path:
     return run
 
 
+@pytest.mark.integration
 def test_learn_from_runs_refuses_an_outlier_sample_instead_of_writing_it_into_a_correction(tmp_path, capsys):
     run = _run_dir(tmp_path)
     lines = (run / "flight.csv").read_text().splitlines()
@@ -134,6 +141,7 @@ def test_learn_from_runs_refuses_an_outlier_sample_instead_of_writing_it_into_a_
     assert not out.exists()
 
 
+@pytest.mark.integration
 def test_learn_from_runs_refuses_a_jump_no_vehicle_flies(tmp_path, capsys):
     run = _run_dir(tmp_path)
     lines = (run / "flight.csv").read_text().splitlines()
@@ -146,6 +154,7 @@ def test_learn_from_runs_refuses_a_jump_no_vehicle_flies(tmp_path, capsys):
     assert f"{run / 'flight.csv'}: line 101: the measured position jumps" in _one_error_line(capsys)
 
 
+@pytest.mark.integration
 def test_learn_from_a_clean_run_still_writes_a_bounded_correction(tmp_path):
     run = _run_dir(tmp_path)
     out = tmp_path / "CORRECTION.csv"
@@ -167,6 +176,7 @@ BAD_GAINS = [
     lambda g, d: ["emulate", "--gains", g, "--duration", "0.1"],
     lambda g, d: ["fly", TRIAL, "--vehicle", "emulated", "--gains", g, "--out", str(d)],
 ], ids=["simulate", "campaign", "emulate", "fly"])
+@pytest.mark.integration
 @pytest.mark.parametrize("body,message", BAD_GAINS, ids=["1e308", "400-digits", "below-band"])
 def test_every_command_bounds_gains_alike_with_exit_2_naming_the_key(tmp_path, capsys, argv, body, message):
     g = tmp_path / "GAINS.toml"
@@ -183,6 +193,7 @@ def test_every_command_bounds_gains_alike_with_exit_2_naming_the_key(tmp_path, c
     lambda f, d: ["simulate", TRIAL, "--controller", "pid", "--correction", f, "--out", str(d)],
     lambda f, d: ["fly", TRIAL, "--vehicle", "emulated", "--correction", f, "--out", str(d)],
 ], ids=["simulate-gains", "fly-gains", "simulate-correction", "fly-correction"])
+@pytest.mark.integration
 @pytest.mark.parametrize("special", ["fifo", "/dev/zero"])
 def test_a_fifo_or_device_as_gains_or_correction_is_refused_at_once(request, tmp_path, capsys, argv, special):
     path = request.getfixturevalue("fifo") if special == "fifo" else special
@@ -195,6 +206,7 @@ def test_a_fifo_or_device_as_gains_or_correction_is_refused_at_once(request, tmp
 @pytest.mark.parametrize("command,name", [("report", "flight.csv"), ("report", "metrics.json"),
                                           ("report", "params.json"), ("learn", "flight.csv"),
                                           ("learn", "metrics.json")])
+@pytest.mark.integration
 def test_a_fifo_in_a_run_directory_is_refused_by_report_and_learn(tmp_path, capsys, name, command):
     run = _run_dir(tmp_path)
     (run / name).unlink()
@@ -208,6 +220,7 @@ def test_a_fifo_in_a_run_directory_is_refused_by_report_and_learn(tmp_path, caps
     assert time.monotonic() - start < 20.0
 
 
+@pytest.mark.integration
 def test_a_written_correction_reads_back_bounded(tmp_path):
     traj = load_trajectory(TRIAL)
     t = np.asarray(traj.t) - float(traj.t[0])
@@ -223,6 +236,7 @@ def _tight(tmp_path: Path) -> str:
     return str(p)
 
 
+@pytest.mark.integration
 def test_check_refuses_a_trial_whose_position_mode_shaping_exceeds_max_deviation(tmp_path, capsys):
     assert main(["check", "S7-T2", "--profile", _tight(tmp_path)]) == 3  # before: pass ("shaped")
     out = capsys.readouterr()
@@ -230,6 +244,7 @@ def test_check_refuses_a_trial_whose_position_mode_shaping_exceeds_max_deviation
     assert main(["check", "S7-T2"]) == 0  # the default 20 mm: flies
 
 
+@pytest.mark.integration
 def test_simulates_check_note_follows_what_check_judges_not_the_runtime_guard(tmp_path, capsys):
     # feedforward: the runtime guard shapes the feedforward command a little (under 10 mm), so before no note
     # was printed, yet `hil check` refuses S7-T2 with this profile; the note now says so
@@ -247,12 +262,14 @@ def test_simulates_check_note_follows_what_check_judges_not_the_runtime_guard(tm
     (["campaign", TRIAL, "--executor", "dask://" + "a" * 5000 + ":8786"], "at most 253 characters"),
     (["tune", TRIAL, "--controller", "pid", "--budget", str(10**11)], "--budget: must be 1..10000"),
 ], ids=["dask-host-5000-chars", "tune-budget"])
+@pytest.mark.integration
 def test_an_absurd_executor_host_or_budget_is_exit_2(tmp_path, capsys, argv, message):
     out = ["-o", str(tmp_path / "g.toml")] if argv[0] == "tune" else ["--out", str(tmp_path / "c")]
     assert main([*argv, *out]) == 2
     assert message in _one_error_line(capsys)
 
 
+@pytest.mark.integration
 def test_a_short_run_of_the_file_fuzz_finds_no_internal_error_and_no_flight_outside():
     # the bench (`python -m bench fuzz --files=100000`) at a test's size: 600 files, every 10th flown
     from bench.input_fuzz import fuzz_files
@@ -292,6 +309,7 @@ class _ArmRecorder:
     ((0.0, 0.0, 1.0), (1.3, 0.0, 0.0), "the vehicle stands at x = 1.300, y = 0.000 m, outside the fence"),
     ((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), None),
 ], ids=["above-ceiling", "outside-side", "vehicle-outside", "inside"])
+@pytest.mark.integration
 def test_the_session_refuses_a_takeoff_target_outside_the_fence_before_arming(start, here, why):
     # the session's own check, for any caller that builds a Session without `hil fly`'s preparation
     from hil.replay.plan import Plan

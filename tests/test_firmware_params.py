@@ -40,10 +40,12 @@ def _served() -> list[tuple[str, int, tuple[str, str] | None]]:
     return rows
 
 
+@pytest.mark.unit
 def test_the_served_param_toc_keeps_its_order_types_and_gains():
     assert _served() == _golden()
 
 
+@pytest.mark.unit
 def test_firmware_params_is_the_toc_gain_table():
     held = {}
     for name, _, gain in _golden():
@@ -52,6 +54,7 @@ def test_firmware_params_is_the_toc_gain_table():
     assert {c: dict(t) for c, t in FIRMWARE_PARAMS.items()} == held
 
 
+@pytest.mark.unit
 def test_firmware_names_lists_a_gains_parameters_in_toc_order():
     for name, _, gain in _golden():
         if gain is not None:
@@ -61,6 +64,7 @@ def test_firmware_names_lists_a_gains_parameters_in_toc_order():
     assert list(firmware_names("pid", "CF_PID_POS_FC")) == []  # fixed at compile time in the firmware
 
 
+@pytest.mark.unit
 def test_a_firmware_parameter_naming_no_gain_of_its_controller_is_refused():
     typo = types.SimpleNamespace(**vars(lee))
     typo.FIRMWARE = lee.FIRMWARE + (FirmwareParam("ctrlLee.Kpos_Pw", "CF_LEE_KP_W"),)

@@ -14,7 +14,7 @@ from firmware_model.wire.ports import ports
 from firmware_model.wire.ready import BRIDGE_READY, EMULATE_READY
 from hil.fly.children import bridge_argv, emulator_argv
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]  # starts processes: `make test-fast` skips it
+pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 # The lab's fence starts at x = 0.3 m, the trajectory is placed at x = 0.6 m, well inside it; but the
 # vehicle stands at the lab origin (0, 0, 0), outside the fence: it takes off out of the fence.

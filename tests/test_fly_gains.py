@@ -7,8 +7,6 @@ from fly_support import Running, fly
 
 from hil.fly.children import emulator_argv
 
-pytestmark = pytest.mark.integration
-
 GAINS = '[pid]\n"posCtlPid.xKp" = 1.25\n"posCtlPid.yKp" = 1.25\n"velCtlPid.vzKp" = 30.0\n'  # in the vehicle's bands
 
 
@@ -24,6 +22,7 @@ def _param_traffic(tlog):
     return sets, echoes
 
 
+@pytest.mark.e2e
 def test_fly_writes_the_gains_over_param_set_and_reads_them_back(tmp_path, instance):
     gains = tmp_path / "g.toml"
     gains.write_text(GAINS)
@@ -38,6 +37,7 @@ def test_fly_writes_the_gains_over_param_set_and_reads_them_back(tmp_path, insta
     assert echoes["CF_PID_XY_KP"] == 1.25 and echoes["CF_PID_VZ_KP"] == 30.0
 
 
+@pytest.mark.integration
 def test_fly_refuses_a_gain_outside_the_vehicles_band_before_anything_starts(tmp_path, instance):
     # issue 21: one bound for every command, the band the vehicle accepts over PARAM_SET; before, fly
     # started the emulator, connected and failed only at PARAM_SET (exit 1)
@@ -48,6 +48,7 @@ def test_fly_refuses_a_gain_outside_the_vehicles_band_before_anything_starts(tmp
     assert "started the emulated vehicle" not in stderr
 
 
+@pytest.mark.integration
 def test_fly_refuses_a_bad_gains_file_before_anything_starts(tmp_path, instance):
     gains = tmp_path / "g.toml"
     gains.write_text('[pid]\n"posCtlPid.xKp" = 1.0\n"posCtlPid.yKp" = 2.0\n')
@@ -56,6 +57,7 @@ def test_fly_refuses_a_bad_gains_file_before_anything_starts(tmp_path, instance)
     assert "started the emulated vehicle" not in stderr
 
 
+@pytest.mark.integration
 def test_emulate_boots_with_the_gains_as_its_parameters(tmp_path, instance):
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil

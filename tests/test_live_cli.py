@@ -9,8 +9,6 @@ import pytest
 from hil.cli import main
 from hil.live.stream import POSE_BASE
 
-pytestmark = [pytest.mark.unit]
-
 
 @pytest.mark.parametrize("argv, words", [
     (["live", "--vehicle", "emulated", "--pose", "mocap/cf1/pose"], "--pose"),
@@ -24,12 +22,14 @@ pytestmark = [pytest.mark.unit]
     (["pose", "replay", "NOPE"], "NOPE"),
     (["pose", "video", "/nonexistent.avi", "--marker", "aruco:7", "--marker-size", "0.04"], "/nonexistent.avi"),
 ])
+@pytest.mark.unit
 def test_bad_input_is_one_error_line_and_exit_2(argv, words, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and words in err[0]
 
 
+@pytest.mark.unit
 def test_an_origin_outside_the_fence_is_refused_before_anything_starts(tmp_path, capsys):
     lab = tmp_path / "lab.toml"
     lab.write_text("[placement]\norigin = [0.0, 0.0, 1.95]\n")

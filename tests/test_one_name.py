@@ -1,3 +1,5 @@
+import pytest
+
 """One name per concept: each of these type names is defined once per layer that may not share it."""
 
 import ast
@@ -34,6 +36,7 @@ def _definitions() -> dict[str, set[str]]:
     return found
 
 
+@pytest.mark.unit
 def test_each_concept_is_defined_by_its_one_owner():
     defined = _definitions()
     assert {name: defined[name] for name in OWNERS} == OWNERS

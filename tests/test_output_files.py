@@ -26,6 +26,7 @@ def _refused(proc: subprocess.CompletedProcess, path: str) -> None:
     assert "iteration" not in proc.stdout and "evaluations" not in proc.stdout + proc.stderr  # nothing was run
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("cmd, name", [(LEARN, "c.csv"), (TUNE, "g.toml")])
 def test_an_output_that_is_a_directory_is_refused_before_the_work(tmp_path, cmd, name):
     (tmp_path / name).mkdir()
@@ -34,6 +35,7 @@ def test_an_output_that_is_a_directory_is_refused_before_the_work(tmp_path, cmd,
     assert "is a directory" in proc.stderr
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("cmd, name", [(LEARN, "c.csv"), (TUNE, "g.toml")])
 def test_an_output_on_a_read_only_filesystem_is_refused_before_the_work(tmp_path, cmd, name):
     with tmpfs(tmp_path / "ro", read_only=True) as ro:

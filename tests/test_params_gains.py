@@ -16,6 +16,7 @@ pytestmark = pytest.mark.timeout(120)
 GAINS = '[pid]\n"posCtlPid.xKp" = 3.0\n"posCtlPid.yKp" = 3.0\n"posCtlPid.zKp" = 1.5\n'
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("command", ["simulate", "campaign"])
 def test_params_json_and_report_show_the_gains_flown_with(tmp_path, capsys, command):
     g = tmp_path / "GAINS.toml"

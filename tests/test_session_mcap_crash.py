@@ -94,6 +94,7 @@ def test_a_killed_sessions_mcap_is_read_to_its_last_closed_chunk_and_report_comp
     assert "completed" not in capsys.readouterr().out
 
 
+@pytest.mark.integration
 def test_a_file_cut_anywhere_in_its_last_chunk_is_read_to_the_chunk_before(tmp_path):
     from hil.rundir.mcap_log import McapLog
 
@@ -118,6 +119,7 @@ def test_a_file_cut_anywhere_in_its_last_chunk_is_read_to_the_chunk_before(tmp_p
         assert len(_run_recipe(path)) == 400, cut
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("content", [b"", b"not an mcap file at all\n" * 10, b"\x89MCAP0\r\n" + b"\xff" * 64])
 def test_hil_view_on_an_empty_or_damaged_session_mcap_is_one_error_naming_it(tmp_path, content):
     d = tmp_path / "run"

@@ -47,6 +47,7 @@ def _offboard_at(core: VehicleCore, pos=(0.0, 0.0, 1.0)) -> None:
     assert cmd.mode is Px4Mode.OFFBOARD and not cmd.landed
 
 
+@pytest.mark.unit
 def test_box_and_px4_cylinder_decide_what_is_outside():
     params = {"GF_ACTION": 2.0, "GF_MAX_HOR_DIST": 0.0, "GF_MAX_VER_DIST": 0.0}
     fence = VehicleFence(LAB, params.__getitem__, (0.0, 0.0, 0.0))
@@ -60,6 +61,7 @@ def test_box_and_px4_cylinder_decide_what_is_outside():
     assert fence.breach((1000.0, 0.0, 1.0)) is None  # GF_ACTION 0: PX4 ignores the fence
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("action, mode", [(2, Px4Mode.HOLD), (5, Px4Mode.LAND), (3, Px4Mode.LAND)])
 def test_a_setpoint_outside_is_refused_and_gf_action_holds_or_lands(action, mode):
     core = VehicleCore(CoreConfig(fence=LAB))
@@ -74,6 +76,7 @@ def test_a_setpoint_outside_is_refused_and_gf_action_holds_or_lands(action, mode
         assert core.commander.landed
 
 
+@pytest.mark.unit
 def test_gf_action_warning_refuses_the_setpoint_but_keeps_offboard():
     core = VehicleCore(CoreConfig(fence=LAB))
     core.params.set("GF_ACTION", 1.0)
@@ -84,6 +87,7 @@ def test_gf_action_warning_refuses_the_setpoint_but_keeps_offboard():
     assert any("Geofence: setpoint refused" in text for _, text in core.commander.messages)
 
 
+@pytest.mark.unit
 def test_the_position_leaving_the_cylinder_triggers_gf_action():
     core = VehicleCore(CoreConfig())  # no lab box: PX4's parameters alone
     core.params.set("GF_MAX_VER_DIST", 1.5)
@@ -142,6 +146,7 @@ def test_setpoint_fields_beyond_physical_bounds_are_ignored_with_a_warning(insta
 # Issue 21 item 1: the vehicle's fence acts on the takeoff too. Before, NAV_TAKEOFF to 3.5 m climbed
 # through a 2 m ceiling, and `hil emulate` without --profile (as `hil fly --vehicle emulated` starts
 # it) had no lab box at all, so `fly --correction` with dz = 3 climbed to 4.03 m.
+@pytest.mark.sim
 @pytest.mark.parametrize("how", ["mis_takeoff_alt", "amsl", "mode"])
 def test_a_takeoff_above_the_ceiling_is_denied_and_the_vehicle_stays_down(how):
     core = VehicleCore(CoreConfig(fence=LAB))
@@ -163,6 +168,7 @@ def test_a_takeoff_above_the_ceiling_is_denied_and_the_vehicle_stays_down(how):
     assert core.stack.estimate().pos[2] < 0.1
 
 
+@pytest.mark.sim
 def test_a_takeoff_inside_the_fence_still_climbs():
     core = VehicleCore(CoreConfig(fence=LAB))
     _run(core, 0.1)

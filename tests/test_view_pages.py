@@ -23,6 +23,7 @@ def _get(url: str) -> str:
         return resp.read().decode()
 
 
+@pytest.mark.integration
 def test_pages_beyond_the_limit_are_refused_and_a_closed_one_frees_its_place():
     pytest.importorskip("bokeh")
     from bokeh.client import pull_session
