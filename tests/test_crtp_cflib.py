@@ -148,3 +148,21 @@ def test_a_second_sender_neither_takes_the_link_nor_flies_the_vehicle(instance, 
         assert during >= 0.6 * before, (during, before)
         assert heard == 0 and sent > 0 and server.refused > 0, (heard, sent, server.refused)
         assert not server.vehicle.sim.armed and server.vehicle.sim.state().pos[2] < 0.01
+
+
+def test_a_client_that_reconnects_at_once_is_answered_at_once(instance):
+    # the link's port closed (cflib closed it): the next client is the link at once, not LINK_QUIET_S later
+    # (cflib sends its TOC requests once, so a connect whose first packets were ignored hung for good)
+    import socket
+
+    with crtp_server(instance):
+        port = 19850 + instance
+        for _ in range(2):  # the first client, then the one that replaces it
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.settimeout(0.3)
+            try:
+                s.sendto(b"\xff", ("127.0.0.1", port))  # the driver's null packet: answered by the link
+                data, _ = s.recvfrom(64)
+                assert data[:1] == b"\xff"
+            finally:
+                s.close()

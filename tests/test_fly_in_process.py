@@ -80,6 +80,12 @@ def test_second_ctrl_c_force_disarms_at_once(monkeypatch, tmp_path):
 
 
 def test_fly_aborts_when_the_vehicle_refuses_a_gain(monkeypatch, tmp_path):
+    # The host bounds GAINS.toml to the band it knows (hil.inputs.gains); a vehicle with a narrower one (another
+    # firmware, other limits) still refuses at PARAM_SET, and fly must say so before arming. Here the host's
+    # bound is widened so the emulated vehicle's own band (1..4) is the one that refuses.
+    import hil.inputs.gains
+
+    monkeypatch.setattr(hil.inputs.gains, "_band", lambda controller, gain: (0.0, 100.0))
     gains = tmp_path / "g.toml"
     gains.write_text('[pid]\n"posCtlPid.xKp" = 0.5\n"posCtlPid.yKp" = 0.5\n')  # below the vehicle's band (1..4)
     code, stderr = _fly(monkeypatch, tmp_path, TRIAL, "--gains", str(gains))

@@ -35,6 +35,7 @@ BASE_PORT = 19850  # cflib udpdriver _BASE_PORT
 TICK_HZ = 1000
 COMMANDER_TICKS = int(round(TICK_S * TICK_HZ))
 MAX_DATAGRAMS = 64  # per cycle
+IP_RECVERR = getattr(socket, "IP_RECVERR", 11)  # <linux/in.h>; Python's socket module lacks it
 LINK_QUIET_S = 1.0  # s wall: RADIO_ACTIVITY_TIMEOUT_MS; a link silent this long is free for the next client
 
 
@@ -95,6 +96,10 @@ class CrtpServer:
             self.sock.close()
             raise InputError(f"--instance {c.instance}: UDP 127.0.0.1:{c.port} is taken ({exc.strerror})") from None
         self.sock.setblocking(False)
+        # Linux reports a peer's ICMP port unreachable on an unconnected UDP socket only with IP_RECVERR: without
+        # it the link's closed port (cflib closed it) was never seen, and a client reconnecting within
+        # LINK_QUIET_S lost the packets it sent then (cflib sends its TOC requests once: the connect hung).
+        self.sock.setsockopt(socket.IPPROTO_IP, IP_RECVERR, 1)
         self.client: tuple[str, int] | None = None  # the link: the one address answered and sent the log
         self._client_heard = 0.0  # monotonic s of its last datagram
         self.refused = 0  # datagrams from other senders while the link was held
@@ -141,8 +146,17 @@ class CrtpServer:
             self._send(self.vehicle.handle(pk), addr)
 
     def _lost(self, exc: OSError) -> None:
+        self._drain_errors()
         if exc.errno == errno.ECONNREFUSED:
             self.client = None  # we only send to the link: its port is closed, the link is free
+
+    def _drain_errors(self) -> None:
+        """Empty the socket's error queue (IP_RECVERR): its ICMP reports count against the receive buffer."""
+        for _ in range(MAX_DATAGRAMS):
+            try:
+                self.sock.recvmsg(64, 256, socket.MSG_ERRQUEUE)
+            except OSError:
+                return
 
     def _link_of(self, addr) -> bool:
         """Return True if ``addr`` is the link (taking it when free); False for any other sender while it is held."""
@@ -161,7 +175,9 @@ class CrtpServer:
             self.sock.sendto(null_packet(), client)
         except OSError as exc:
             return exc.errno == errno.ECONNREFUSED
-        return self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR) == errno.ECONNREFUSED
+        gone = self.sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR) == errno.ECONNREFUSED
+        self._drain_errors()
+        return gone
 
     def _send_raw(self, raw: bytes, addr) -> None:
         try:

@@ -73,7 +73,7 @@ def watched(writer: RunWriter, monitor: LagMonitor | None, client: MavlinkClient
             ) -> RunWriter:
     """Return ``writer``, or (with a lag monitor) a writer that feeds the monitor each measured sample."""
     # _Watched proxies every other attribute to the writer: to its callers it is one
-    return writer if monitor is None else cast(RunWriter, _Watched(writer, monitor, client, log))
+    return writer if monitor is None else cast("RunWriter", _Watched(writer, monitor, client, log))
 
 
 def tracking_metrics(plan: Plan, writer: RunWriter, lag_monitor: LagMonitor | None) -> dict[str, Any]:
