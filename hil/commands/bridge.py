@@ -16,12 +16,11 @@ from __future__ import annotations
 
 import argparse
 import re
-import signal
 import sys
-import threading
 
 from firmware_model.wire.pose import PoseFormat, pose_key
 from firmware_model.wire.ready import BRIDGE_READY
+from hil.stop_signal import StopSignal
 
 ORDER = 60
 _ENDPOINT = re.compile(r"[a-z]+/\S+:\d+")  # a zenoh locator: protocol/host:port
@@ -142,20 +141,17 @@ def run(args) -> int:
         session = open_session(args.zenoh_config, **({} if args.zenoh_config else default_endpoints("bridge", n)))
     bridge = source = None
     ready = False
-    stop = threading.Event()
-    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop = StopSignal()
     try:
         if args.source == "motioncapture":
             options = mock_spec(body, args.mock_pose, args.mock_rate) if args.system == "mock" else None
             # the SDKs' connect blocks in C holding the GIL (OptiTrack and Vicon retry for ever on a wrong
             # host), so no Python signal handler could run: Ctrl-C / SIGTERM keep their default, killing action
             sys.stderr.write(f"bridge: connecting to {args.system} at {args.host or 'mock'}\n")
-            for sig in previous:
-                signal.signal(sig, signal.SIG_DFL)
+            stop.default()
             source = MotionCaptureSource(args.system, args.host, body, session, options,
                                          fmt=PoseFormat(args.pose_format))
-        for sig in previous:
-            signal.signal(sig, lambda *_: stop.set())
+        stop.install()
         if not args.publish_only:
             bridge = Bridge(session, [route], config=config, message=args.message, speed=args.speed,
                             dispatch=args.dispatch, signing_key=key).start()
@@ -169,8 +165,7 @@ def run(args) -> int:
             if source is not None and source.error:
                 raise FlightAborted(f"--system {args.system}: mocap source stopped: {source.error}")
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        stop.restore()
         if source is not None:
             source.stop()
         stats = bridge.stats().get(body) if bridge is not None and ready else None
@@ -201,15 +196,12 @@ def _run_router(args) -> int:
     if not args.zenoh_config:
         raise InputError("--as-router: needs --zenoh-config (the router's listen endpoints, TLS and access control)")
     session = open_session(args.zenoh_config, mode="router")
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        sys.stdout.write(f"{BRIDGE_READY} zenoh router {session.info.zid()}\n")
-        sys.stdout.flush()
-        stop.wait()
+        with StopSignal() as stop:
+            sys.stdout.write(f"{BRIDGE_READY} zenoh router {session.info.zid()}\n")
+            sys.stdout.flush()
+            stop.wait()
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
         session.close()
     sys.stderr.write("bridge: stopped: zenoh router\n")
     return 0

@@ -25,22 +25,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run `hil view`; return the exit code."""
-    import signal
     import sys
-    import threading
 
+    from hil.stop_signal import StopSignal
     from hil.view.server import DEFAULT_PORT, ViewServer, load_run
 
     model = load_run(args.dir)
     server = ViewServer(model, DEFAULT_PORT if args.view_port is None else args.view_port).start()
     print(f"view: {args.dir} at {server.url} (Ctrl-C to stop)")
     sys.stdout.flush()
-    done = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: done.set())
-    try:
-        while not done.wait(0.5):
-            pass
-    except KeyboardInterrupt:
-        pass
+    with StopSignal() as stop:  # Ctrl-C or SIGTERM
+        stop.wait()
     server.stop()
     return 0

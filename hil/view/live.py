@@ -29,6 +29,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from hil.stop_signal import StopSignal
 from hil.view.model import ViewModel
 from hil.view.server import ViewServer
 from trajectories.errors import InputError
@@ -152,8 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         print(f"error: {exc}", flush=True)
         return 2
-    done = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    done = StopSignal((signal.SIGTERM,)).install()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for fly, which lands first and then stops the view
     threading.Thread(target=_read_records, args=(model, sys.stdin.buffer), name="view-records", daemon=True).start()
     print(f"{READY_PREFIX}{server.url}", flush=True)
