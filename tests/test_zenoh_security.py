@@ -142,10 +142,17 @@ def test_emulate_and_bridge_without_configs_meet_on_loopback(instance, tmp_path)
         assert bridge.stdout.readline().startswith(BRIDGE_READY)
         time.sleep(2.0)
     finally:
-        if bridge is not None:
-            bridge.terminate()
-            _, err = bridge.communicate(timeout=15)
-        emu.terminate()
-        emu.wait(15)
+        try:
+            if bridge is not None:
+                bridge.terminate()
+                try:
+                    _, err = bridge.communicate(timeout=15)
+                except subprocess.TimeoutExpired:  # a bridge that ignores SIGTERM fails the test, and dies
+                    bridge.kill()
+                    bridge.wait()
+                    raise
+        finally:
+            emu.terminate()
+            emu.wait(15)
     received = int(err.split(" received ")[1].split(",")[0])
     assert received > 50, err  # the virtual mocap's poses reached the bridge
