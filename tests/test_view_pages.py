@@ -1,7 +1,7 @@
 """Open pages of the live view cannot disturb a flight, and beyond MAX_PAGES they are refused with a page saying so.
 
-The flight test compares, in one run, a flight without the view against the same flight with its view
-hammered by 20 HTTP clients (each request builds a page session on the server, as a tab or a reload does).
+The flight test compares, in one run, a flight without the view against the same flight, flown beside it, with
+its view hammered by 20 HTTP clients (each request builds a page session on the server, as a tab or a reload does).
 """
 
 from __future__ import annotations
@@ -74,10 +74,11 @@ def test_twenty_open_pages_leave_the_flight_as_it_is_without_them(tmp_path):
     pytest.importorskip("bokeh")
     served: list[bool] = []
     stop = threading.Event()
-    with flight_slot(alone=True), held_instance() as n:
-        with _flight(tmp_path / "alone", n) as run:
-            alone = run.finish(180)
-        with _flight(tmp_path / "viewed", n, "--view-port", "0") as run:
+    # the flight without the view flies beside the viewed one, on an instance of its own: both see the same
+    # machine (the pages' load, the other worker's tests), so neither needs the machine to itself
+    with flight_slot(alone=False), held_instance() as n_alone, held_instance() as n_viewed:
+        with _flight(tmp_path / "alone", n_alone) as bare, \
+                _flight(tmp_path / "viewed", n_viewed, "--view-port", "0") as run:
             url = run.wait_line(r"live view at (http://127\.0\.0\.1:\d+/)", 90).group(1)
             clients = [threading.Thread(target=_hammer, args=(url, stop, served), daemon=True) for _ in range(CLIENTS)]
             for c in clients:
@@ -85,6 +86,7 @@ def test_twenty_open_pages_leave_the_flight_as_it_is_without_them(tmp_path):
             run.wait_line(r"fly: hold", 180)
             stop.set()
             viewed = run.finish(180)
+            alone = bare.finish(180)
     for c in clients:
         c.join(30)
     assert alone[0] == 0, alone[2][-2000:]
