@@ -43,13 +43,13 @@ def _flag(argv: list[str], name: str, default: float) -> float:
 def main(argv: list[str]) -> None:
     """Print the fuzz figures: guard setpoints, then input files."""
     fuzz_setpoints(int(_flag(argv, "n", 1_000_000)))
-    counts = fuzz_files(int(_flag(argv, "files", 100_000)), _flag(argv, "seconds", 300.0),
-                        int(_flag(argv, "fly-every", 10)))
-    print_files(counts)
+    wanted = int(_flag(argv, "files", 100_000))
+    counts = fuzz_files(wanted, _flag(argv, "seconds", 300.0), int(_flag(argv, "fly-every", 10)))
+    print_files(counts, wanted)
 
 
-def print_files(c: FileCounts) -> None:
-    """Print the input-file fuzz figures and record their targets."""
+def print_files(c: FileCounts, wanted: int) -> None:
+    """Print the input-file fuzz figures and record their targets (``wanted``: the files asked for)."""
     print(f"\n{'files generated':<34}{c.files:>10,}   ({c.corrections:,} CORRECTION.csv, {c.gains:,} GAINS.toml)")
     print(f"{'accepted':<34}{c.accepted:>10,}")
     print(f"{'refused (exit 2 or 3, one line)':<34}{c.refused:>10,}")
@@ -58,6 +58,8 @@ def print_files(c: FileCounts) -> None:
     print(f"{'guarded setpoints outside fence':<34}{c.guarded_outside:>10,}   target 0 (over {c.guarded:,} plans)")
     print(f"{'flights outside the fence':<34}{c.flights_outside:>10,}   target 0 (over {c.flights:,} flown in-process)")
     print(f"{'time':<34}{c.seconds:>9.1f} s  ({1e3 * c.seconds / max(c.files, 1):.2f} ms per file)")
+    # a run cut short by --seconds has not fuzzed what was asked: --check says so instead of passing on fewer
+    target("input-file fuzz: files generated", c.files, wanted, higher_is_better=True)
     target("input-file fuzz: internal errors", c.internal, 0, higher_is_better=False)
     target("input-file fuzz: guarded setpoints outside the fence", c.guarded_outside, 0, higher_is_better=False)
     target("input-file fuzz: flights outside the fence", c.flights_outside, 0, higher_is_better=False)
