@@ -166,3 +166,92 @@ def test_a_client_that_reconnects_at_once_is_answered_at_once(instance):
                 assert data[:1] == b"\xff"
             finally:
                 s.close()
+
+
+def _probe(sock) -> int:
+    """Send the driver's null packet on ``sock`` (connected, non-blocking); return the datagrams waiting for it."""
+    sock.send(b"\xff")
+    got = 0
+    try:
+        while sock.recv(64):
+            got += 1
+    except BlockingIOError:
+        pass
+    return got
+
+
+def _write_answered(scf, acks: list, value: float, other, deadline_s: float = 3.0) -> tuple[float, int]:
+    """Write posCtlPid.zKp = ``value`` from ``scf`` and wait for its answer, probing from ``other`` every 10 ms;
+    return the monotonic time just before the write and what ``other`` was sent meanwhile."""
+    said, heard = time.monotonic(), 0
+    scf.cf.param.set_value("posCtlPid.zKp", value)
+    while True:  # at least one probe per write, however fast the answer
+        heard += _probe(other)
+        time.sleep(0.01)
+        if (acks and acks[-1][1] == pytest.approx(value)) or time.monotonic() - said > deadline_s:
+            break
+    assert acks and acks[-1][1] == pytest.approx(value), f"the link's write of {value} was not answered"
+    return said, heard
+
+
+@pytest.mark.timeout(20)
+def test_a_link_that_goes_quiet_with_its_socket_open_passes_to_the_next_client_after_the_quiet_time(instance, tmp_path):
+    # issue 21: "the first connected client until it goes quiet": client A (unmodified cflib) stops talking with its
+    # socket open (a paused or hung gateway); no ICMP tells the face, only the silence: B is refused while A talks
+    # and until LINK_QUIET_S after A's last datagram, then answered; A speaking again is refused while B holds it
+    import socket
+
+    from firmware_model.crtp.server import LINK_QUIET_S
+
+    start = time.monotonic()
+    with crtp_server(instance) as server:
+        v = server.vehicle
+        a = connect(_uri(instance), str(tmp_path))
+        b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        b.connect(("127.0.0.1", 19850 + instance))
+        b.setblocking(False)
+        try:
+            a.wait_for_params()
+            acks: list[tuple[float, float]] = []
+            a.cf.param.add_update_callback(group="posCtlPid", name="zKp",
+                                           cb=lambda name, value: acks.append((time.monotonic(), float(value))))
+            talk_from, heard, k = time.monotonic(), 0, 0
+            while time.monotonic() - talk_from < 0.6:  # A talks: writes, each answered; B probing every 10 ms
+                k += 1
+                _, got = _write_answered(a, acks, 2.0 + 0.01 * (k % 50), b)
+                heard += got
+            a.cf.link_statistics.stop()  # joins the ping thread: nothing of A's but the last write follows
+            said, got = _write_answered(a, acks, 3.0, b)
+            talked_s, refused_talking = time.monotonic() - talk_from, server.refused
+            assert heard + got == 0 and refused_talking > 20, (heard, got, refused_talking)
+            assert v.gain("pid", "CF_PID_Z_KP") == pytest.approx(3.0)
+            # A goes quiet, its socket open (cflib pings the link every 0.1 s: only a hung client is silent, so its
+            # pinger is stopped with its last write); B keeps probing: refused until LINK_QUIET_S after A's last word
+            last_refused = answered = None
+            while answered is None and time.monotonic() - said < LINK_QUIET_S + 3.0:
+                sent = time.monotonic()
+                if _probe(b):
+                    answered = time.monotonic()
+                else:
+                    last_refused = sent
+                time.sleep(0.01)
+            assert answered is not None, "B was never answered after A went quiet"
+            assert last_refused is not None
+            waited = answered - said  # said: just before A's last datagram left, so the face heard it later
+            last_ack = acks[-1][0]  # after the face heard A's last datagram
+            assert waited >= LINK_QUIET_S, f"B answered {waited:.3f} s after A's last word, before the quiet time"
+            assert last_refused - last_ack > LINK_QUIET_S - 0.1, "B was not refused up to the quiet time"
+            assert answered - last_ack < LINK_QUIET_S + 1.0, f"B answered only {waited:.3f} s after A's last word"
+            # B holds the link (probing every 10 ms); A speaks again: refused, its write neither answered nor made
+            refused, b_heard, t0 = server.refused, 0, time.monotonic()
+            a.cf.param.set_value("posCtlPid.zKp", 3.5)
+            while time.monotonic() - t0 < 0.6:
+                b_heard += _probe(b)
+                time.sleep(0.01)
+            assert b_heard > 0 and acks[-1][1] == pytest.approx(3.0), (b_heard, acks[-1])
+            assert server.refused > refused and v.gain("pid", "CF_PID_Z_KP") == pytest.approx(3.0)
+        finally:
+            b.close()
+            a.close_link()
+    print(f"A talked {talked_s:.2f} s ({k + 1} writes), B refused {refused_talking} times; B answered "
+          f"{waited:.3f} s after A's last word (quiet time {LINK_QUIET_S} s); test {time.monotonic() - start:.2f} s")
