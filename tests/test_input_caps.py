@@ -124,7 +124,10 @@ def test_simulate_refuses_a_gains_or_correction_file_over_its_cap_without_readin
     code, took, peak = _timed(_simulate(tmp_path, option, str(big)))
     assert code == 2
     err = _one_error_line(capsys)
-    assert err.startswith(f"error: {big}: {what}: ") and f"than the {cap / MIB:g} MiB accepted" in err, err
+    # one byte over: said in bytes ("1.0 MiB is larger than the 1 MiB accepted" said nothing)
+    why = f"{cap + 1} bytes is larger than the {cap} bytes ({cap / MIB:g} MiB) accepted" if size == "cap+1" \
+        else f"{HUGE / MIB:.1f} MiB is larger than the {cap / MIB:g} MiB accepted"
+    assert err == f"error: {big}: {what}: {why}\n", err
     assert spy.read.get(str(big)) == 0, spy.read  # opened by the guarded reader, not one byte read
     assert took < QUICK_S and peak < MIB, (took, peak)
     assert not (tmp_path / "run").exists()
@@ -138,7 +141,7 @@ def test_a_gains_file_and_a_correction_at_their_caps_are_read_whole_and_one_byte
     assert c.controller == "pid" and c.delta.shape == (len(load_trajectory(TRIAL).t), 3)
     for path, read in ((_gains(tmp_path / "g1.toml", MAX_SMALL_FILE_BYTES + 1), load_gains),
                        (_correction(tmp_path / "c1.csv", MAX_CORRECTION_BYTES + 1), read_correction)):
-        with pytest.raises(InputError, match="MiB accepted") as exc:
+        with pytest.raises(InputError, match="bytes is larger than the") as exc:
             read(path)
         assert str(exc.value).startswith(f"{path}: ")
 

@@ -47,6 +47,13 @@ def _kind(mode: int) -> str:
     return "not a regular file"
 
 
+def _too_large(size: int, max_bytes: int) -> str:
+    """Say how much larger ``size`` is than ``max_bytes``: in MiB, or in bytes when MiB to one decimal hides it."""
+    if round(size / MIB, 1) > max_bytes / MIB:
+        return f"{size / MIB:.1f} MiB is larger than the {max_bytes / MIB:g} MiB accepted"
+    return f"{size} bytes is larger than the {max_bytes} bytes ({max_bytes / MIB:g} MiB) accepted"
+
+
 def read_input_file(path: str | os.PathLike[str], what: str, max_bytes: int = MAX_SMALL_FILE_BYTES) -> bytes:
     """Return the bytes of the regular file ``path`` (at most ``max_bytes``).
 
@@ -71,8 +78,7 @@ def read_input_file(path: str | os.PathLike[str], what: str, max_bytes: int = MA
         if not stat.S_ISREG(st.st_mode):
             raise InputError(f"{name}: {what}: is {_kind(st.st_mode)}; only regular files are read")
         if st.st_size > max_bytes:
-            raise InputError(f"{name}: {what}: {st.st_size / MIB:.1f} MiB is larger than the "
-                             f"{max_bytes / MIB:g} MiB accepted")
+            raise InputError(f"{name}: {what}: {_too_large(st.st_size, max_bytes)}")
         chunks = []
         left = max_bytes + 1
         while left > 0:
