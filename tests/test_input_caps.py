@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import time
 import tracemalloc
 from pathlib import Path
 
@@ -28,7 +27,6 @@ from trajectories.files import MAX_RUN_FILE_BYTES, MAX_SMALL_FILE_BYTES, MIB
 pytestmark = pytest.mark.timeout(60)
 TRIAL = "S2-T4"
 HUGE = 8 << 30  # bytes: a sparse 8 GiB file; reading it would take seconds and 8 GiB of memory
-QUICK_S = 0.5  # s: what a refusal may take once the command's modules are imported (measured: ~0.01 s)
 CAPS = {"--gains": (MAX_SMALL_FILE_BYTES, "gains file (GAINS.toml)"),
         "--correction": (MAX_CORRECTION_BYTES, "correction file")}
 
@@ -97,17 +95,18 @@ def _simulate(tmp_path: Path, *opts: str, controller: str = "pid") -> list[str]:
     return ["simulate", TRIAL, "--controller", controller, *opts, "--out", str(tmp_path / "run")]
 
 
-def _timed(argv: list[str]) -> tuple[int, float, int]:
-    """Run ``main(argv)``; return its exit code, wall s and peak of traced allocations (bytes)."""
+def _traced(argv: list[str]) -> tuple[int, int]:
+    """Run ``main(argv)``; return its exit code and the peak of traced allocations (bytes).
+
+    No wall-clock bound: the bytes read (0) and the allocations say the file was not read, on a busy machine too.
+    """
     tracemalloc.start()
     try:
-        start = time.monotonic()
         code = main(argv)
-        took = time.monotonic() - start
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    return code, took, peak
+    return code, peak
 
 
 @pytest.mark.unit
@@ -121,7 +120,7 @@ def test_simulate_refuses_a_gains_or_correction_file_over_its_cap_without_readin
     assert main(_simulate(tmp_path, option, str(tmp_path / "absent"))) == 2  # imports the command's modules
     assert "no such file" in _one_error_line(capsys)
     spy = ReadSpy(monkeypatch)
-    code, took, peak = _timed(_simulate(tmp_path, option, str(big)))
+    code, peak = _traced(_simulate(tmp_path, option, str(big)))
     assert code == 2
     err = _one_error_line(capsys)
     # one byte over: said in bytes ("1.0 MiB is larger than the 1 MiB accepted" said nothing)
@@ -129,7 +128,7 @@ def test_simulate_refuses_a_gains_or_correction_file_over_its_cap_without_readin
         else f"{HUGE / MIB:.1f} MiB is larger than the {cap / MIB:g} MiB accepted"
     assert err == f"error: {big}: {what}: {why}\n", err
     assert spy.read.get(str(big)) == 0, spy.read  # opened by the guarded reader, not one byte read
-    assert took < QUICK_S and peak < MIB, (took, peak)
+    assert peak < MIB, peak
     assert not (tmp_path / "run").exists()
 
 
@@ -177,22 +176,20 @@ def _run_dir(tmp_path: Path, name: str, kind: str) -> tuple[Path, Path]:
     return run, bad
 
 
-def _refused(capsys, monkeypatch, argv: list[str], bad: Path, kind: str, trace: bool) -> float:
-    """Run ``argv``: exit 2, one error line naming ``bad``, none of it read; return the wall s it took."""
+def _refused(capsys, monkeypatch, argv: list[str], bad: Path, kind: str, trace: bool) -> None:
+    """Run ``argv``: exit 2, one error line naming ``bad``, none of it read."""
     spy = ReadSpy(monkeypatch)
     if trace:
-        code, took, peak = _timed(argv)
+        code, peak = _traced(argv)
         assert peak < 9 * MIB, peak  # the reader's 8 MiB read buffer for the small flight.csv, not the file
     else:
-        start = time.monotonic()
-        code, took = main(argv), time.monotonic() - start
+        code = main(argv)
     assert code == 2
     err = _one_error_line(capsys)
     why = f"{HUGE / MIB:.1f} MiB is larger than the {MAX_RUN_FILE_BYTES / MIB:g} MiB accepted" if kind == "sparse" \
         else "is a character device; only regular files are read"
     assert err.startswith(f"error: {bad}: ") and why in err, err
     assert spy.read.get(str(bad)) == 0, spy.read
-    return took
 
 
 @pytest.mark.unit
@@ -203,7 +200,7 @@ def test_report_refuses_a_run_directory_file_like_dev_zero_at_once(tmp_path, cap
     same, _ = _run_dir(tmp_path, name, "missing")
     assert main(["report", str(same)]) == 2  # the same path to the file, which is missing: imports what it needs
     assert "missing (the run did not finish)" in _one_error_line(capsys) or name == "flight.csv"
-    assert _refused(capsys, monkeypatch, ["report", str(run)], bad, kind, trace=True) < QUICK_S
+    _refused(capsys, monkeypatch, ["report", str(run)], bad, kind, trace=True)
     assert not (run / "report.md").exists()
 
 
