@@ -36,7 +36,8 @@ from bench import target
 from firmware_model.crtp.server import CrtpConfig, CrtpServer
 from firmware_model.crtp.supervisor import FLYING, LEVEL_OUT, LOCKED
 from firmware_model.wire.ports import ports
-from hil.fly.children import GATEWAY_READY_PREFIX, Child, gateway_argv, hil_argv
+from firmware_model.wire.ready import GATEWAY_READY
+from hil.fly.children import Child, gateway_argv, hil_argv
 
 TRIAL = "S2-T4"
 STOPS = ("normal", "ctrl-c of fly", "sigterm of fly", "sigterm of gateway", "link stall")
@@ -118,7 +119,7 @@ def _serve(server: CrtpServer, stop: threading.Event) -> threading.Thread:
 
 def _gateway(n: int, tmp: Path, k: int) -> Child:
     argv = gateway_argv(crazyflie=ports(n).crtp_uri, instance=n, extra=["--cache", str(tmp / "cache")])
-    gw = Child("hil gateway", argv, tmp / f"gateway-{k}.log", GATEWAY_READY_PREFIX)
+    gw = Child("hil gateway", argv, tmp / f"gateway-{k}.log", GATEWAY_READY)
     gw.wait_ready(60.0)
     return gw
 

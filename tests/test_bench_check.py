@@ -1,5 +1,6 @@
 """`python -m bench --check` fails when a benchmark figure misses its target."""
 
+import importlib
 import types
 
 import pytest
@@ -38,3 +39,12 @@ def test_nan_never_meets_a_target():
 def test_an_unknown_benchmark_is_a_usage_error(capsys):
     assert main(["nosuchbench", "--check"]) == 2
     assert capsys.readouterr().err.startswith("error: unknown benchmark 'nosuchbench'")
+
+
+def test_every_benchmark_imports_and_has_a_main():
+    # a name renamed elsewhere (bench_soak imported a ready-line constant that had moved) breaks only the
+    # benchmark, which no other test runs
+    from bench.__main__ import discover
+
+    for short, module in discover().items():
+        assert callable(importlib.import_module(module).main), short
