@@ -2,108 +2,38 @@
 
 from __future__ import annotations
 
-import contextlib
 import math
 import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
 
 import pytest
-from crtp_support import crtp_server
-from emulate_harness import RCVBUF_BYTES, command, send_setpoint, set_mode, wait_for
-from pymavlink import mavutil
+from emulate_harness import command, send_setpoint, set_mode
+from gateway_support import FALL_MPS, M, disarmed, gateway, take_off, touchdown_speed, until
 
 from firmware_model.wire.ports import ports
 from firmware_model.wire.px4 import Px4Mode
-from firmware_model.wire.ready import GATEWAY_READY
-from hil.fly.children import gateway_argv
 
 pytestmark = pytest.mark.integration
 
-M = mavutil.mavlink
-NAN = float("nan")
-FALL_MPS = 0.5  # touchdown faster than this is a fall (issue 21: 3.9 m/s when SIGTERM cut the motors at 1 m)
-
-
-@contextlib.contextmanager
-def _gateway(instance: int, cache: str, listen: bool = True):
-    """Yield (CRTP server, gateway process, pymavlink connection or None) for a gateway in front of the emulator."""
-    with crtp_server(instance) as server:
-        gw = subprocess.Popen(gateway_argv(crazyflie=ports(instance).crtp_uri, instance=instance,
-                                           extra=["--cache", cache]),
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        conn = None
-        try:
-            assert gw.stdout.readline().startswith(GATEWAY_READY)
-            if not listen:
-                yield server, gw, None
-                return
-            conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{ports(instance).api_target}", source_system=245,
-                                              source_component=190, dialect="common")
-            conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)  # the test reads it in bursts
-            assert conn.wait_heartbeat(timeout=10) is not None
-            conn.target_system, conn.target_component = 1 + instance, 1
-            yield server, gw, conn
-        finally:
-            if conn is not None:
-                conn.close()
-            if gw.poll() is None:
-                gw.send_signal(signal.SIGINT)
-                gw.send_signal(signal.SIGINT)
-            gw.wait(10)
-
-
-def _until(cond, timeout_s: float, what: str) -> None:
-    end = time.monotonic() + timeout_s
-    while not cond():
-        assert time.monotonic() < end, what
-        time.sleep(0.005)
-
-
-def _take_off(conn, v) -> None:
-    assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
-    assert command(conn, M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7) == M.MAV_RESULT_ACCEPTED
-    _until(lambda: v.sim.state().pos[2] > 0.9, 15.0, "no takeoff to 1 m")
-
-
-def _touchdown_speed(v, timeout_s: float) -> float:
-    """Return the largest downward speed (m/s, truth) within the last 5 cm above the floor before it touches down."""
-    ground = v.sim.params.ground_z
-    end, fastest = time.monotonic() + timeout_s, 0.0
-    while time.monotonic() < end:
-        st = v.sim.state()
-        if st.pos[2] - ground < 0.05:
-            fastest = max(fastest, -st.vel[2])
-        if st.pos[2] - ground < 0.002:
-            return fastest
-        time.sleep(0.002)
-    raise AssertionError(f"not down within {timeout_s:g} s: z = {v.sim.state().pos[2]:.2f} m")
-
-
-def _disarmed(conn, timeout_s: float) -> bool:
-    hb = wait_for(conn, lambda m: m.get_srcComponent() == 1 and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED,
-                  "HEARTBEAT", timeout_s)
-    return hb is not None
-
 
 def test_a_second_session_arms_after_a_landing_without_a_power_cycle(instance, tmp_path):
-    with _gateway(instance, str(tmp_path)) as (server, gw, conn):
+    with gateway(instance, str(tmp_path)) as (server, gw, conn):
         v = server.vehicle
-        _take_off(conn, v)
+        take_off(conn, v)
         assert command(conn, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
-        assert _touchdown_speed(v, 10.0) < FALL_MPS
-        assert _disarmed(conn, 10.0)
+        assert touchdown_speed(v, 10.0) < FALL_MPS
+        assert disarmed(conn, 10.0)
         time.sleep(3.0)  # the stop setpoint of the disarm used to age past the 2 s watchdog here
         assert v.supervisor.state != "Locked", v.supervisor.transitions[-4:]
-        _take_off(conn, v)  # the next session: arms and flies
+        take_off(conn, v)  # the next session: arms and flies
         assert v.supervisor.state == "Flying"
 
 
 def test_a_locked_crazyflie_is_refused_at_arming_with_its_reason(instance, tmp_path):
-    with _gateway(instance, str(tmp_path)) as (server, gw, conn):
+    with gateway(instance, str(tmp_path)) as (server, gw, conn):
         server.vehicle.supervisor.estop_requested = True  # ExceptFreeFall -> Locked, until a power cycle
         time.sleep(0.3)
         conn.mav.command_long_send(conn.target_system, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
@@ -121,7 +51,7 @@ def test_a_locked_crazyflie_is_refused_at_arming_with_its_reason(instance, tmp_p
 
 def test_fly_names_the_locked_supervisor_when_it_cannot_arm(instance, tmp_path):
     # before: "arming confirmed in the heartbeat: not within 10 s", the reason only in the tlog
-    with _gateway(instance, str(tmp_path), listen=False) as (server, gw, _):
+    with gateway(instance, str(tmp_path), listen=False) as (server, gw, _):
         server.vehicle.supervisor.estop_requested = True
         r = subprocess.run([sys.executable, "-m", "hil", "fly", "S2-T4", "--vehicle",
                             f"udpin:127.0.0.1:{ports(instance).api_target}", "--out", str(tmp_path / "run")],
@@ -133,11 +63,11 @@ def test_fly_names_the_locked_supervisor_when_it_cannot_arm(instance, tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_to_the_gateway_in_flight_lands_before_it_stops(instance, tmp_path, sig):
-    with _gateway(instance, str(tmp_path)) as (server, gw, conn):
+    with gateway(instance, str(tmp_path)) as (server, gw, conn):
         v = server.vehicle
-        _take_off(conn, v)
+        take_off(conn, v)
         gw.send_signal(sig)
-        speed = _touchdown_speed(v, 10.0)
+        speed = touchdown_speed(v, 10.0)
         assert gw.wait(15) == 0
         assert speed < FALL_MPS, speed
         assert "landing" in gw.stderr.read()
@@ -148,9 +78,9 @@ def test_a_signal_to_the_gateway_in_flight_lands_before_it_stops(instance, tmp_p
 def test_a_signal_in_the_middle_of_a_trajectory_lands_without_a_drop(instance, tmp_path):
     # the soak's mid-flight stops touched down at 0.55-0.65 m/s: after a moving trajectory the controller trailed
     # the landing plan by 1-2 cm where the finished plan stopped the motors
-    with _gateway(instance, str(tmp_path)) as (server, gw, conn):
+    with gateway(instance, str(tmp_path)) as (server, gw, conn):
         v = server.vehicle
-        _take_off(conn, v)
+        take_off(conn, v)
         done = threading.Event()
 
         def host() -> None:  # a host streaming a moving target at 50 Hz, on through the landing
@@ -167,7 +97,7 @@ def test_a_signal_in_the_middle_of_a_trajectory_lands_without_a_drop(instance, t
             assert set_mode(conn, Px4Mode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
             time.sleep(4.0)
             gw.send_signal(signal.SIGTERM)
-            speed = _touchdown_speed(v, 15.0)
+            speed = touchdown_speed(v, 15.0)
         finally:
             done.set()
             th.join(2)
@@ -176,12 +106,12 @@ def test_a_signal_in_the_middle_of_a_trajectory_lands_without_a_drop(instance, t
 
 
 def test_a_second_signal_stops_the_motors_at_once(instance, tmp_path):
-    with _gateway(instance, str(tmp_path)) as (server, gw, conn):
+    with gateway(instance, str(tmp_path)) as (server, gw, conn):
         v = server.vehicle
-        _take_off(conn, v)
+        take_off(conn, v)
         gw.send_signal(signal.SIGTERM)
         time.sleep(0.3)
         gw.send_signal(signal.SIGTERM)
-        _until(lambda: not v.sim.armed, 3.0, "the motors still run after a second signal")
+        until(lambda: not v.sim.armed, 3.0, "the motors still run after a second signal")
         assert v.sim.state().pos[2] > 0.5  # stopped in the air: asked for twice
         assert gw.wait(5) == 0
