@@ -4,7 +4,8 @@ telemetry, links, unchanged) flying a ``CflibCrazyflie`` instead of the emulated
 What the gateway adds on top, per commander tick: the core's TAKEOFF and LAND hand over to the
 Crazyflie's high-level commander; the stack's notices become PX4 behaviour with a STATUSTEXT reason
 (a refused arm disarms, a lost link or a low battery is a Land failsafe; the Crazyflie's own
-watchdog acts underneath); a locked, crashed or tumbled supervisor refuses ARM with its reason;
+watchdog acts underneath; a lost link is also one line to ``report``); a locked, crashed or
+tumbled supervisor refuses ARM with its reason;
 and a new offboard setpoint is ticked through at once, so it leaves as CRTP within the input cycle
 instead of waiting for the next 5 ms tick.
 
@@ -16,7 +17,7 @@ stack then stops the motors wherever the vehicle is.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from firmware_model.gateway.stack import CflibCrazyflie
 from firmware_model.px4.commander import OffboardSetpoint
@@ -29,8 +30,11 @@ _HL_MODES = (Px4Mode.TAKEOFF, Px4Mode.LAND)
 class GatewayVehicle(Vehicle):
     """A MAVLink vehicle on instance N's PX4 SITL ports whose flight stack is the Crazyflie behind ``stack``."""
 
-    def __init__(self, config: VehicleConfig, stack: CflibCrazyflie) -> None:
+    def __init__(self, config: VehicleConfig, stack: CflibCrazyflie,
+                 report: Callable[[str], None] | None = None) -> None:
+        """``report``: where the link's loss is told, one line (`hil gateway`: stderr)."""
         self.cflib = stack
+        self.report = report
         super().__init__(config, stack)
         self._last_sp: OffboardSetpoint | None = None
         self._was_armed = False
@@ -60,6 +64,8 @@ class GatewayVehicle(Vehicle):
         cmd, stack, now = self.core.commander, self.cflib, self.core.t
         while stack.notices:
             text = stack.notices.pop(0)
+            if text.startswith("Crazyflie link") and self.report is not None:
+                self.report(text)
             if "refused to arm" in text:
                 cmd._say(4, f"Arming denied: {text}")
                 cmd.disarm(True, "(Crazyflie refused)")

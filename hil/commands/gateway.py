@@ -42,6 +42,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _report(text: str) -> None:
+    """Tell the operator what the Crazyflie's link did (lost): one stderr line."""
+    sys.stderr.write(f"gateway: {text}\n")
+
+
 def run(args: argparse.Namespace) -> int:
     """Run `hil gateway`; return the exit code."""
     from firmware_model.crazyflie.params import crazyflie2
@@ -72,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     old = {s: signal.signal(s, lambda signum, frame: stopping.append(signal.Signals(signum).name))
            for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        vehicle = GatewayVehicle(config, stack)
+        vehicle = GatewayVehicle(config, stack, report=_report)
     except BaseException:
         stack.close()
         raise
