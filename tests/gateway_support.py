@@ -1,17 +1,24 @@
-"""`hil gateway` in front of the in-process emulated Crazyflie: start it, fly it, measure the touchdown."""
+"""`hil gateway` in front of the in-process emulated Crazyflie: start it, fly it, measure the touchdown; and a
+radio between the two that a test can take out of range.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import selectors
 import signal
 import socket
 import subprocess
+import threading
 import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 
 from crtp_support import crtp_server
 from emulate_harness import RCVBUF_BYTES, command, wait_for
 from pymavlink import mavutil
 
+from firmware_model.crtp.packet import PORT_SETPOINT_GENERIC, PORT_SETPOINT_HL
 from firmware_model.wire.ports import ports
 from firmware_model.wire.ready import GATEWAY_READY
 from hil.fly.children import gateway_argv
@@ -22,10 +29,12 @@ FALL_MPS = 0.5  # touchdown faster than this is a fall (issue 21: 3.9 m/s when S
 
 
 @contextlib.contextmanager
-def gateway(instance: int, cache: str, listen: bool = True):
-    """Yield (CRTP server, gateway process, pymavlink connection or None) for a gateway in front of the emulator."""
+def gateway(instance: int, cache: str, listen: bool = True, crazyflie: str | None = None):
+    """Yield (CRTP server, gateway process, pymavlink connection or None) for a gateway in front of the emulator.
+
+    ``crazyflie``: the cflib URI the gateway connects to (default the emulator's own port; a ``Radio``'s uri)."""
     with crtp_server(instance) as server:
-        gw = subprocess.Popen(gateway_argv(crazyflie=ports(instance).crtp_uri, instance=instance,
+        gw = subprocess.Popen(gateway_argv(crazyflie=crazyflie or ports(instance).crtp_uri, instance=instance,
                                            extra=["--cache", cache]),
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         conn = None
@@ -80,3 +89,98 @@ def disarmed(conn, timeout_s: float) -> bool:
     hb = wait_for(conn, lambda m: m.get_srcComponent() == 1 and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED,
                   "HEARTBEAT", timeout_s)
     return hb is not None
+
+
+@dataclass
+class Sent:
+    """One CRTP packet the gateway sent through the radio: monotonic s, port, channel, first data byte (-1: none),
+    and whether the radio carried it."""
+
+    t: float
+    port: int
+    channel: int
+    kind: int
+    carried: bool
+
+    @property
+    def low_level(self) -> bool:
+        """A low-level setpoint (generic port 7, channel 0: stop, position, fullState ...)."""
+        return self.port == PORT_SETPOINT_GENERIC and self.channel == 0
+
+    @property
+    def high_level(self) -> bool:
+        return self.port == PORT_SETPOINT_HL and self.channel == 0
+
+
+@dataclass
+class Radio:
+    """The radio between the gateway's cflib (``uri``) and the emulated Crazyflie: a UDP relay, one CRTP packet per
+    datagram both ways, that ``cut()`` takes out of range (nothing passes either way; the Crazyflie flies on, on
+    its own watchdog) and ``restore()`` brings back. ``sent`` records every packet from the gateway."""
+
+    crtp_port: int
+    sent: list[Sent] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self._near = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the gateway's side
+        self._near.bind(("127.0.0.1", 0))
+        self._far = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the Crazyflie's side
+        self._far.connect(("127.0.0.1", self.crtp_port))
+        self._gateway: tuple[str, int] | None = None
+        self._up = threading.Event()
+        self._up.set()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._relay, name="radio", daemon=True)
+        self._thread.start()
+
+    @property
+    def uri(self) -> str:
+        return f"udp://127.0.0.1:{self._near.getsockname()[1]}"
+
+    def cut(self) -> float:
+        """Take the radio out of range now; return the monotonic time."""
+        self._up.clear()
+        return time.monotonic()
+
+    def restore(self) -> float:
+        """Bring the radio back now; return the monotonic time."""
+        self._up.set()
+        return time.monotonic()
+
+    def _relay(self) -> None:
+        sel = selectors.DefaultSelector()
+        sel.register(self._near, selectors.EVENT_READ)
+        sel.register(self._far, selectors.EVENT_READ)
+        while not self._stop.is_set():
+            for key, _ in sel.select(0.05):
+                try:
+                    if key.fileobj is self._near:
+                        data, self._gateway = self._near.recvfrom(64)
+                        up = self._up.is_set()
+                        self.sent.append(Sent(time.monotonic(), data[0] >> 4, data[0] & 3,
+                                              data[1] if len(data) > 1 else -1, up))
+                        if up:
+                            self._far.send(data)
+                    else:
+                        data = self._far.recv(64)
+                        if self._up.is_set() and self._gateway is not None:
+                            self._near.sendto(data, self._gateway)
+                except OSError:  # ICMP port unreachable of an earlier datagram: that side is gone (for now)
+                    continue
+        sel.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
+        self._near.close()
+        self._far.close()
+
+
+@contextlib.contextmanager
+def radio(instance: int) -> Iterator[Radio]:
+    """Yield a ``Radio`` to instance ``instance``'s emulated Crazyflie; closed afterwards."""
+    r = Radio(ports(instance).crtp)
+    try:
+        yield r
+    finally:
+        r.close()

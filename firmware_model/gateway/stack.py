@@ -6,7 +6,10 @@ or nothing starts (FlightAborted, exit 1; nothing was armed). Two log blocks the
 stateEstimate.x/y/z/vx/vy/vz every 10 ms, stateEstimate.roll/pitch/yaw, pm.vbat, stabilizer.thrust and
 supervisor.info every 20 ms. No log data for 0.5 s is a lost link: ``estimate_valid`` goes False
 and the core's own failsafe acts; the Crazyflie's watchdog levels out after 500 ms and stops its
-motors after 2 s underneath.
+motors after 2 s underneath. While lost, the log blocks are reset and created again every 0.2 s:
+the firmware deletes every log block once its radio has been silent for 1 s (logRunBlock resets
+logging when crtpIsConnected() goes false), so without it no log data would ever come back; the first data
+after a loss is a notice that the link is back (with the supervisor's refusal when it locked).
 
 What the core asks becomes CRTP: a setpoint with velocity/acceleration is a fullState setpoint,
 else a position setpoint, sent when it changed (at most every 2 ms) and at least every 100 ms (the
@@ -40,6 +43,7 @@ from trajectories.errors import FlightAborted, InputError
 
 CONNECT_TIMEOUT_S = 10.0
 LINK_LOST_S = 0.5
+LOG_RESTART_S = 0.2  # s between attempts to start the log blocks again while lost (3 packets each)
 KEEPALIVE_S = 0.1
 CLOSE_DRAIN_S = 0.5  # s: what is queued for the radio leaves before the link closes
 MIN_SEND_S = 0.002
@@ -114,6 +118,7 @@ class CflibCrazyflie:
         self._fast = (0.0,) * 6
         self._slow = (0.0, 0.0, 0.0, 4.2, 0.0, 0)
         self._fast_t: float | None = None
+        self._slow_t = 0.0  # monotonic s of the last slow block (supervisor.info)
         self._armed = False
         self._arm_pending = False
         self._external = False
@@ -127,6 +132,9 @@ class CflibCrazyflie:
         self._last_send = -math.inf
         self._low_since: float | None = None
         self._lost = False
+        self._lost_at = 0.0  # monotonic s the link was found lost
+        self._silent_since = 0.0  # monotonic s of the last log data before it was
+        self._log_restarted = 0.0  # monotonic s of the last attempt to start the log blocks again
         self.cf.add_port_callback(9, self._supervisor_reply)  # CRTP_PORT_SUPERVISOR: arming answers
         self.cf.connection_lost.add_callback(lambda _uri, msg: self.notices.append(f"Crazyflie link lost: {msg}"))
         self._start_logs()
@@ -149,6 +157,8 @@ class CflibCrazyflie:
         setattr(self, sink, tuple(data[n] for n in names))
         if sink == "_fast":
             self._fast_t = time.monotonic()
+        else:
+            self._slow_t = time.monotonic()
 
     def _supervisor_reply(self, pk) -> None:
         d = pk.data
@@ -182,10 +192,7 @@ class CflibCrazyflie:
     def advance_to(self, t: float) -> None:
         """Take note of vehicle time (the Crazyflie flies on its own); watch the link and the battery."""
         self._t = t
-        lost = self._fast_t is not None and not self.estimate_valid
-        if lost and not self._lost:
-            self.notices.append("Crazyflie link lost: no log data for 0.5 s")
-        self._lost = lost
+        self._watch_link()
         if self.battery_v < LOW_BATTERY_V and self._armed:
             self._low_since = t if self._low_since is None else self._low_since
             if t - self._low_since >= LOW_BATTERY_S:
@@ -193,6 +200,32 @@ class CflibCrazyflie:
                 self._low_since = math.inf  # once
         elif self._low_since != math.inf:
             self._low_since = None
+
+    def _watch_link(self) -> None:
+        """Note a lost link once; while lost, start the log blocks again; note its return once (the first data)."""
+        lost = self._fast_t is not None and not self.estimate_valid
+        now = time.monotonic()
+        if lost and not self._lost:
+            self.notices.append(f"Crazyflie link lost: no log data for {LINK_LOST_S:g} s")
+            self._lost, self._lost_at, self._silent_since = True, now, self._fast_t or now
+        elif self._lost and not lost and self._slow_t > self._lost_at:  # both blocks fresh: supervisor.info too
+            why = self.arm_problem()
+            self.notices.append(f"Crazyflie link back after {now - self._silent_since:.1f} s without log data"
+                                + (f": {why}" if why else ""))
+            self._lost = False
+        if lost and now - self._log_restarted >= LOG_RESTART_S:
+            self._log_restarted = now
+            self._restart_logs()
+
+    def _restart_logs(self) -> None:
+        """Reset the log blocks on both sides (the firmware has, after 1 s of silence) and create them again."""
+        if self.cf.link is None:
+            return  # cflib closed the link (connection lost): nothing can be sent any more
+        try:
+            self.cf.log.reset()
+            self._start_logs()
+        except AttributeError:  # cflib closed the link meanwhile (its thread): LogConfig.start finds no cf
+            return
 
     def estimate(self) -> VehicleState:
         x, y, z, vx, vy, vz = (float(v) for v in self._fast)

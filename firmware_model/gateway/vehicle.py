@@ -4,8 +4,10 @@ telemetry, links, unchanged) flying a ``CflibCrazyflie`` instead of the emulated
 What the gateway adds on top, per commander tick: the core's TAKEOFF and LAND hand over to the
 Crazyflie's high-level commander; the stack's notices become PX4 behaviour with a STATUSTEXT reason
 (a refused arm disarms, a lost link or a low battery is a Land failsafe; the Crazyflie's own
-watchdog acts underneath; a lost link is also one line to ``report``); a locked, crashed or
-tumbled supervisor refuses ARM with its reason;
+watchdog acts underneath; a lost link and its return are also one line each to ``report``); a link
+that comes back while the vehicle is landing in the air gets the landing again (what was sent
+while it was lost never arrived, and the low-level setpoint left in force would age into the
+watchdog's shutdown); a locked, crashed or tumbled supervisor refuses ARM with its reason;
 and a new offboard setpoint is ticked through at once, so it leaves as CRTP within the input cycle
 instead of waiting for the next 5 ms tick.
 
@@ -32,7 +34,7 @@ class GatewayVehicle(Vehicle):
 
     def __init__(self, config: VehicleConfig, stack: CflibCrazyflie,
                  report: Callable[[str], None] | None = None) -> None:
-        """``report``: where the link's loss is told, one line (`hil gateway`: stderr)."""
+        """``report``: where the link's loss and return are told, one line each (`hil gateway`: stderr)."""
         self.cflib = stack
         self.report = report
         super().__init__(config, stack)
@@ -66,7 +68,11 @@ class GatewayVehicle(Vehicle):
             text = stack.notices.pop(0)
             if text.startswith("Crazyflie link") and self.report is not None:
                 self.report(text)
-            if "refused to arm" in text:
+            if text.startswith("Crazyflie link back"):
+                cmd._say(4, text)
+                if cmd.armed and not cmd.landed and cmd.mode is Px4Mode.LAND:
+                    stack.land()  # the landing asked while the radio was gone never arrived
+            elif "refused to arm" in text:
                 cmd._say(4, f"Arming denied: {text}")
                 cmd.disarm(True, "(Crazyflie refused)")
             elif cmd.armed and not cmd.landed and cmd.mode is not Px4Mode.LAND:

@@ -43,7 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _report(text: str) -> None:
-    """Tell the operator what the Crazyflie's link did (lost): one stderr line."""
+    """Tell the operator what the Crazyflie's link did (lost, back): one stderr line each."""
     sys.stderr.write(f"gateway: {text}\n")
 
 
