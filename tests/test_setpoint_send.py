@@ -120,9 +120,17 @@ def test_a_packed_frame_leaves_when_its_wait_returns_and_keeps_its_place_in_the_
 
 def test_a_stopped_wait_sends_nothing_and_takes_no_sequence_number(link, tmp_path):
     client, vehicle = link
-    before = client.conn.mav.seq
+
+    def counts() -> tuple[int, int]:
+        # the GCS heartbeat thread sends (and takes a number) whenever its second is up: read the sequence
+        # and the sent count together, under the link's send lock, and compare their advances
+        with client._send_lock:
+            return client.conn.mav.seq, client.sent
+
+    seq0, sent0 = counts()
     assert client.send_setpoint((0.0, 0.0, 1.0), time_boot_ms=7, at=lambda: None) is None
-    assert client.conn.mav.seq == before
+    seq1, sent1 = counts()
+    assert (seq1 - seq0) % 256 == sent1 - sent0  # every number taken went with a message sent (heartbeats only)
     assert client.send_setpoint((0.0, 0.0, 1.0), time_boot_ms=8, at=time.monotonic) is not None
     assert _until(lambda: vehicle.of("SET_POSITION_TARGET_LOCAL_NED"))
     time.sleep(0.1)

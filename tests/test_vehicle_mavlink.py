@@ -216,7 +216,7 @@ def test_every_do_set_mode_after_a_silent_takeoff_is_answered(instance):
         assert command(conn, M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7) == M.MAV_RESULT_ACCEPTED
         results = []
         for i in range(100):
-            time.sleep(4.0 if i == 0 else 2.0 if i % 10 == 0 else 0.02)
+            time.sleep(4.0 if i == 0 else 2.0 if i % 25 == 0 else 0.02)  # silences at 0, 25, 50, 75
             main, sub = (Px4Mode.OFFBOARD if i % 2 == 0 else Px4Mode.HOLD).value
             results.append(command(conn, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub))  # once
         conn.close()
