@@ -21,8 +21,9 @@ from hil.stop_signal import StopSignal
 pytestmark = pytest.mark.unit
 
 
-def _land_the_handler_everywhere(wait, handler) -> tuple[bool, int]:
-    """Run ``wait()`` in a thread, calling ``handler`` at every traced event of it; return (finished, calls)."""
+def _land_the_handler_everywhere(wait, handler, join_s: float = 5.0) -> tuple[bool, int]:
+    """Run ``wait()`` in a thread, calling ``handler`` at every traced event of it; return (finished, calls)
+    once it finished or ``join_s`` passed."""
     calls = 0
     result: list[bool] = []
 
@@ -46,7 +47,7 @@ def _land_the_handler_everywhere(wait, handler) -> tuple[bool, int]:
 
     th = threading.Thread(target=run, daemon=True)
     th.start()
-    th.join(5.0)
+    th.join(join_s)
     return not th.is_alive() and result == [True], calls
 
 
@@ -60,7 +61,8 @@ def test_a_signal_at_any_point_of_the_wait_is_seen_and_never_blocks():
 def test_the_event_pattern_it_replaces_blocks_under_the_same_harness():
     # the control: without it the test above could pass on a harness that never lands the handler inside a lock
     done = threading.Event()
-    finished, calls = _land_the_handler_everywhere(lambda: done.wait(0.2) or True, lambda *_: done.set())
+    # (blocked for ever: a second shows it as well as five, and keeps the unit tier quick)
+    finished, calls = _land_the_handler_everywhere(lambda: done.wait(0.2) or True, lambda *_: done.set(), join_s=1.0)
     assert not finished and calls > 0
 
 
