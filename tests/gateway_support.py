@@ -5,6 +5,7 @@ radio between the two that a test can take out of range.
 from __future__ import annotations
 
 import contextlib
+import math
 import selectors
 import signal
 import socket
@@ -15,11 +16,12 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 from crtp_support import crtp_server
-from emulate_harness import RCVBUF_BYTES, command, wait_for
+from emulate_harness import RCVBUF_BYTES, command, send_setpoint, set_mode, wait_for
 from pymavlink import mavutil
 
 from firmware_model.crtp.packet import PORT_SETPOINT_GENERIC, PORT_SETPOINT_HL
 from firmware_model.wire.ports import ports
+from firmware_model.wire.px4 import Px4Mode
 from firmware_model.wire.ready import GATEWAY_READY
 from hil.fly.children import gateway_argv
 
@@ -69,6 +71,30 @@ def take_off(conn, v) -> None:
     assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
     assert command(conn, M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7) == M.MAV_RESULT_ACCEPTED
     until(lambda: v.sim.state().pos[2] > 0.9, 15.0, "no takeoff to 1 m")
+
+
+@contextlib.contextmanager
+def moving_target_host(conn, ax: float, ay: float, az: float) -> Iterator[threading.Event]:
+    """A host thread streaming a moving target at 50 Hz (x ax sin 1.5t, y ay sin t, up 1 m + az sin 2t), put in
+    OFFBOARD once it streams; yields its stop event, and stops it on exit. It goes on through a landing."""
+    done = threading.Event()
+
+    def host() -> None:
+        t0 = time.monotonic()
+        while not done.is_set():
+            t = time.monotonic() - t0
+            send_setpoint(conn, ax * math.sin(1.5 * t), ay * math.sin(t), -(1.0 + az * math.sin(2.0 * t)))
+            time.sleep(0.02)
+
+    th = threading.Thread(target=host, daemon=True)
+    th.start()
+    try:
+        time.sleep(0.5)
+        assert set_mode(conn, Px4Mode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+        yield done
+    finally:
+        done.set()
+        th.join(2)
 
 
 def touchdown_speed(v, timeout_s: float) -> float:

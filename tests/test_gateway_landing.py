@@ -2,19 +2,16 @@
 
 from __future__ import annotations
 
-import math
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import pytest
-from emulate_harness import command, send_setpoint, set_mode
-from gateway_support import FALL_MPS, M, disarmed, gateway, take_off, touchdown_speed, until
+from emulate_harness import command
+from gateway_support import FALL_MPS, M, disarmed, gateway, moving_target_host, take_off, touchdown_speed, until
 
 from firmware_model.wire.ports import ports
-from firmware_model.wire.px4 import Px4Mode
 
 pytestmark = pytest.mark.integration
 
@@ -81,26 +78,10 @@ def test_a_signal_in_the_middle_of_a_trajectory_lands_without_a_drop(instance, t
     with gateway(instance, str(tmp_path)) as (server, gw, conn):
         v = server.vehicle
         take_off(conn, v)
-        done = threading.Event()
-
-        def host() -> None:  # a host streaming a moving target at 50 Hz, on through the landing
-            t0 = time.monotonic()
-            while not done.is_set():
-                t = time.monotonic() - t0
-                send_setpoint(conn, 0.4 * math.sin(1.5 * t), 0.3 * math.sin(t), -(1.0 + 0.3 * math.sin(2.0 * t)))
-                time.sleep(0.02)
-
-        th = threading.Thread(target=host, daemon=True)
-        th.start()
-        try:
-            time.sleep(0.5)
-            assert set_mode(conn, Px4Mode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+        with moving_target_host(conn, 0.4, 0.3, 0.3):
             time.sleep(4.0)
             gw.send_signal(signal.SIGTERM)
             speed = touchdown_speed(v, 15.0)
-        finally:
-            done.set()
-            th.join(2)
         assert speed < FALL_MPS, speed
         assert gw.wait(15) == 0
 

@@ -4,7 +4,6 @@ again, never resuming the old setpoints)."""
 
 from __future__ import annotations
 
-import math
 import signal
 import subprocess
 import sys
@@ -12,8 +11,8 @@ import threading
 import time
 
 import pytest
-from emulate_harness import send_setpoint, set_mode, wait_for
-from gateway_support import FALL_MPS, M, disarmed, gateway, radio, take_off, touchdown_speed, until
+from emulate_harness import wait_for
+from gateway_support import FALL_MPS, disarmed, gateway, moving_target_host, radio, take_off, touchdown_speed, until
 
 from firmware_model.crtp.supervisor import FLYING, FREE_FALL, LEVEL_OUT, LOCKED
 from firmware_model.gateway.stack import LINK_LOST_S
@@ -100,25 +99,9 @@ def flying_behind_a_radio(instance, tmp_path):
     streams a moving target at 50 Hz until told to stop (it does not know the radio's state)."""
     with radio(instance) as r, gateway(instance, str(tmp_path), crazyflie=r.uri) as (server, gw, conn):
         take_off(conn, server.vehicle)
-        done = threading.Event()
-
-        def host() -> None:
-            t0 = time.monotonic()
-            while not done.is_set():
-                t = time.monotonic() - t0
-                send_setpoint(conn, 0.3 * math.sin(1.5 * t), 0.2 * math.sin(t), -(1.0 + 0.2 * math.sin(2.0 * t)))
-                time.sleep(0.02)
-
-        th = threading.Thread(target=host, daemon=True)
-        th.start()
-        try:
-            time.sleep(0.5)
-            assert set_mode(conn, Px4Mode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+        with moving_target_host(conn, 0.3, 0.2, 0.2) as done:
             time.sleep(1.5)
             yield r, server, gw, conn, done
-        finally:
-            done.set()
-            th.join(2)
 
 
 def _link_lines(gw) -> tuple[list[str], list[str]]:
