@@ -9,12 +9,13 @@ import os
 import time
 
 import pytest
-from emulate_harness import ROOT, run_example_sped_up, start_emulator
+from emulate_harness import ROOT, connect, run_example_sped_up, start_emulator, wait_for
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import FlightMode
+from pymavlink import mavutil
 
 pytestmark = pytest.mark.integration
 
@@ -108,8 +109,11 @@ def test_mavsdk_offboard_example_flies_unchanged(tmp_path, instance):
     The script runs as written; its asyncio.sleep waits are divided by the
     emulator's --speed (a wrapper, not an edit), so its 45 s of flight take 11 s.
     It starts offboard right after its first setpoint: PX4 wants that setpoint
-    younger than COM_OF_LOSS_T (1 s of vehicle time), 0.17 s of host time at 6x,
-    which a loaded machine once exceeded (denied); 0.25 s at 4x.
+    younger than COM_OF_LOSS_T, 1 s of vehicle time, which at 4x is 0.25 s of
+    host time; beside two busy loops MAVSDK's setpoint stream once paused longer
+    ("Switching to OFFBOARD denied: no offboard setpoint stream"). The vehicle is
+    set as a lab sets a SITL run faster than real time: COM_OF_LOSS_T times the
+    speed, 1 s of host time as on a vehicle in real time.
     """
     speed = 4.0
     truth = tmp_path / "truth.csv"
@@ -117,6 +121,12 @@ def test_mavsdk_offboard_example_flies_unchanged(tmp_path, instance):
     emu = start_emulator(instance, "--truth-log", str(truth), "--truth-rate", "20", "--profile",
                          os.path.join(ROOT, "examples", "mavsdk_field.toml"), speed=speed)
     try:
+        conn = connect(emu)  # closed before the example binds the same port
+        conn.mav.param_set_send(emu.sysid, 1, b"COM_OF_LOSS_T", speed * 1.0,
+                                mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+        kept = wait_for(conn, lambda m: m.param_id == "COM_OF_LOSS_T", "PARAM_VALUE", 3.0)
+        conn.close()
+        assert kept is not None and kept.param_value == pytest.approx(speed * 1.0)
         r = run_example_sped_up(emu, "mavsdk_offboard_position_ned.py")
     finally:
         assert emu.stop() == 0
