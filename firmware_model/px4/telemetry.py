@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -33,9 +33,6 @@ from firmware_model.px4.commander import (  # noqa: E402
 from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin, global_position  # noqa: E402
 from firmware_model.wire import frames  # noqa: E402
 from firmware_model.wire.px4 import Px4Mode  # noqa: E402
-
-if TYPE_CHECKING:
-    pass
 
 M = mavlink2
 MIN_INTERVAL_S = 0.005  # s, the commander tick: streams are evaluated no more often
