@@ -23,7 +23,17 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 # matplotlib builds its font cache with fc-list (a process) on first use: now, before any tier guard
 import matplotlib.font_manager  # noqa: E402, F401
+from hypothesis import settings  # noqa: E402
 from instances import flight_slot, held_instance  # noqa: E402
+
+# The suite draws the same Hypothesis examples on every run, so a green run stays green on a clean
+# clone and a red one is red again on the next try (a random draw once found a subnormal vehicle mass
+# in CI, 5e-324 kg, fixed in firmware_model/crazyflie/params.py). New ground is searched on purpose:
+# `pytest --hypothesis-profile=explore tests/test_safety_fuzz.py` draws fresh examples, and
+# `python -m bench fuzz` generates 10^5 files.
+settings.register_profile("suite", derandomize=True, database=None)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile("suite")
 
 TIERS = ("unit", "sim", "integration", "e2e")
 IN_PROCESS = ("unit", "sim")

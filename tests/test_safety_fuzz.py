@@ -131,7 +131,26 @@ def test_check_exits_only_0_2_or_3_with_one_error_line(tmp_path, capsys, traj, p
     assert rc in (0, 2, 3), err
     assert "nan" not in out.lower() and "inf " not in out.lower()
     if rc:
-        assert err.count("\n") == 1 and err.startswith("error: ") and "internal error" not in err, err
+        # one error line, last; before it only the warnings docs/CONTRACT.md lets `check` print (a mass
+        # mismatch), which a refusal for hover (mass 2 kg) comes with
+        *warnings, error = err.splitlines()
+        assert error.startswith("error: ") and "internal error" not in error and err.endswith("\n"), err
+        assert all(w.startswith("warning: ") for w in warnings), err
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize("mass", ["5e-324", "1e-300", "0.0005"])
+def test_check_refuses_a_vehicle_mass_below_a_gram_naming_the_field(tmp_path, capsys, mass):
+    # Found by the test above in CI: mass 5e-324 kg passed "> 0", the check printed "t/w inf" and a
+    # warning told the user to set ctrlMel.mass = 1e-300.
+    tp = tmp_path / "t.csv"
+    tp.write_text(f"{MAGIC}\nt,x,z\n" + "".join(f"{k / 30!r},{0.01 * math.sin(k)!r},0.0\n" for k in range(60)))
+    pp = tmp_path / "p.toml"
+    pp.write_text(f"[vehicle]\nmass = {mass}\n")
+    assert main(["check", str(tp), "--profile", str(pp)]) == 2
+    out, err = capsys.readouterr()
+    assert err == f"error: {pp}: [vehicle].mass: must be at least 0.001 kg, got {float(mass)!r}\n"
+    assert "inf" not in out
 
 
 @pytest.mark.unit

@@ -71,6 +71,14 @@ _PHYSICAL_MAX = {
     "iyy": (10.0, "kg m^2"), "izz": (10.0, "kg m^2"), "thrust_to_torque": (1.0, "m"), "k_f": (1e-2, "N/(rad/s)^2"),
     "thrust_max": (200.0, "N"), "motor_tau": (10.0, "s"), "motor_tau_down": (10.0, "s"), "ground_z": (1000.0, "m"),
 }
+# And far below: a positive but subnormal mass (5e-324 kg) passes "> 0" yet makes the weight 0 N
+# and every thrust-to-weight ratio infinite. The smallest vehicle these bounds admit is 30x lighter
+# and 10x smaller than a Crazyflie.
+_PHYSICAL_MIN = {
+    "mass": (1e-3, "kg"), "g": (1.0, "m/s^2"), "arm_length": (5e-3, "m"), "ixx": (1e-9, "kg m^2"),
+    "iyy": (1e-9, "kg m^2"), "izz": (1e-9, "kg m^2"), "k_f": (1e-12, "N/(rad/s)^2"), "thrust_max": (1e-3, "N"),
+    "motor_tau": (1e-4, "s"), "motor_tau_down": (1e-4, "s"),
+}
 
 
 @dataclass(frozen=True)
@@ -126,6 +134,9 @@ class CrazyflieParams:
             if abs(getattr(self, name)) > high:  # beyond these a typo (mass = 1e300) overflows the dynamics
                 raise InputError(f"[vehicle].{name}: must be at most {high:g} {unit} in magnitude, got "
                                  f"{getattr(self, name)!r}")
+        for name, (low, unit) in _PHYSICAL_MIN.items():
+            if getattr(self, name) < low:
+                raise InputError(f"[vehicle].{name}: must be at least {low:g} {unit}, got {getattr(self, name)!r}")
         if self.thrust_min >= self.thrust_max:
             raise InputError("[vehicle].thrust_min: must be below thrust_max")
         if not 2.0 <= self.battery_voltage <= 4.35:
