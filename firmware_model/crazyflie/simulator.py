@@ -303,6 +303,10 @@ class Simulator:
         w = self._x[X_R1:X_R1 + 4]
         return tuple(float(self.params.k_f * wi * wi) for wi in w)  # type: ignore[return-value]
 
+    def motor_ratios(self) -> tuple[float, float, float, float]:
+        """Return the four motor commands M1..M4 as the firmware logs them (motor.m1..m4: 0..65535)."""
+        return tuple(self._pwm[0:4].tolist())
+
     def state(self) -> VehicleState:
         """Return the true state now."""
         x = self._x

@@ -3,12 +3,21 @@
 Parameter groups and names, types and flags are crazyflie-firmware's. The controller gains' rows
 come from each controller's ``FIRMWARE`` declaration (firmware_model.crazyflie.controllers), in the
 registry's order (pid, mellinger, lee); the rest follow stabilizer.c, commander.c,
-crtp_commander_high_level.c, supervisor.c, estimator_kalman.c and version.vtpl. Where the model has
+crtp_commander_high_level.c, supervisor.c, estimator_kalman.c, motors.c, led.c, the deck drivers and
+version.vtpl. Where the model has
 one gain for two firmware axes both names reach that one gain: writing either sets both.
 ``stabilizer.controller`` takes the firmware's ControllerType (controller.h): 0 AutoSelect (the
 pid, as the firmware's default), 1 PID, 2 Mellinger, 3 INDI, 4 Brescianini, 5 Lee; INDI and
 Brescianini are not modelled, so a write of 3 or 4 leaves the controller as it was (the reply
-carries the value in force).
+carries the value in force). ``stabilizer.estimator`` (estimator.h StateEstimatorType) reads 2, Kalman:
+the estimate model stands for the Kalman filter fed by external position, as a mocap lab flies it;
+a write of anything else leaves it and says so on the console. The ``kalman`` log group carries that
+estimate (stateX..Z, statePX..PZ in the body frame) and the filter's variances
+(firmware_model.crtp.kalman_covariance), which ``kalman.resetEstimation`` resets. ``motor.m1..m4``
+are the four motor commands after battery compensation and the cap, as motorsSetRatio stores them.
+No deck is modelled: every ``deck.bc*`` flag reads 0, and ``ring.effect`` (persistent, default 6:
+CONFIG_DECK_LEDRING_DEFAULT_EFFECT) and ``led.bitmask`` hold what is written and drive nothing, as on
+a Crazyflie without an LED ring whose LEDs no one looks at.
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ from firmware_model.crazyflie.gains import FirmwareParam, ParamType
 from firmware_model.crtp import log as L
 from firmware_model.crtp import param as P
 from firmware_model.crtp.high_level import HighLevelCommander
+from firmware_model.crtp.kalman_covariance import KalmanCovariance
 from firmware_model.crtp.param import ParamSpec
 from firmware_model.crtp.supervisor import Supervisor
 
@@ -31,6 +41,9 @@ class CrtpVehicle(Protocol):
     high_level: HighLevelCommander
     en_high_level: int
     log_state: Any  # the latest state the log variables read
+    covariance: KalmanCovariance
+    ring_effect: int
+    led_bitmask: int
 
     def controller_type(self) -> float:
         """Return the firmware's ControllerType in force."""
@@ -44,7 +57,21 @@ class CrtpVehicle(Protocol):
     def set_gain(self, controller: str, gain: str, value: float) -> None:
         """Set the emulated ``gain`` of ``controller``."""
 
+    def estimator_type(self) -> float:
+        """Return the firmware's StateEstimatorType in force."""
+
+    def set_estimator_type(self, value: float) -> None:
+        """Switch the estimator as a write of ``stabilizer.estimator`` does."""
+
+    def reset_estimation(self, value: float) -> None:
+        """Reset the estimator as a write of ``kalman.resetEstimation`` does."""
+
 CONTROLLER_TYPES = {0: "pid", 1: "pid", 2: "mellinger", 5: "lee"}  # ControllerType -> model controller
+ESTIMATOR_KALMAN = 2  # StateEstimatorTypeKalman, the one estimator the emulator has
+LEDRING_DEFAULT_EFFECT = 6  # CONFIG_DECK_LEDRING_DEFAULT_EFFECT (src/deck/drivers/src/Kconfig)
+# deck.bc*: the flags of the usual decks (deck drivers' PARAM_ADD_CORE(PARAM_UINT8 | PARAM_RONLY, bc...))
+DECK_FLAGS = ("bcAI", "bcActiveMarker", "bcBuzzer", "bcFlow", "bcFlow2", "bcLedRing", "bcLighthouse4", "bcLoco",
+              "bcMultiranger", "bcUSD", "bcZRanger", "bcZRanger2")
 CONTROLLER_IDS = {"pid": 1, "mellinger": 2, "lee": 5}
 FIRMWARE_REVISION0 = 0x2A18FC29  # the crazyflie-firmware commit whose sources the emulator follows
 
@@ -73,11 +100,16 @@ def param_specs(v: CrtpVehicle) -> list[ParamSpec]:
                   lambda x: setattr(sup, "preflight_timeout_s", x / 1000.0), persistent=True),
         ParamSpec("supervisor", "landedTimeout", P.UINT16, lambda: sup.landed_timeout_s * 1000.0,
                   lambda x: setattr(sup, "landed_timeout_s", x / 1000.0), persistent=True),
-        # estimator_kalman.c: the estimator clears it once it has reset; the model's estimate has no filter to reset
-        ParamSpec("kalman", "resetEstimation", P.UINT8, lambda: 0, lambda x: None, core=True),
+        ParamSpec("stabilizer", "estimator", P.UINT8, v.estimator_type, v.set_estimator_type, core=True),
+        # estimator_kalman.c: the estimator clears it once it has reset (the next loop), so it reads 0
+        ParamSpec("kalman", "resetEstimation", P.UINT8, lambda: 0, v.reset_estimation, core=True),
+        ParamSpec("ring", "effect", P.UINT8, lambda: v.ring_effect, lambda x: setattr(v, "ring_effect", int(x)),
+                  core=True, persistent=True),
+        ParamSpec("led", "bitmask", P.UINT8, lambda: v.led_bitmask, lambda x: setattr(v, "led_bitmask", int(x))),
         ParamSpec("firmware", "revision0", P.UINT32, lambda: FIRMWARE_REVISION0, None, core=True),
         ParamSpec("firmware", "modified", P.UINT8, lambda: 1, None, core=True),
     ]
+    specs += [ParamSpec("deck", name, P.UINT8, lambda: 0, None, core=True) for name in DECK_FLAGS]
     return specs
 
 
@@ -104,5 +136,12 @@ def log_vars(v: CrtpVehicle) -> list[L.LogVar]:
             L.LogVar("sys", "isTumbled", L.UINT8, lambda: (e.info >> 5) & 1, core=True)]
     out += [L.LogVar("locSrv", n, L.FLOAT, _item(lambda: e.loc, i), core=True)
             for i, n in enumerate(("x", "y", "z", "qx", "qy", "qz", "qw"))]
+    out += [L.LogVar("motor", f"m{i + 1}", L.UINT16, _item(lambda: e.motor, i), core=True) for i in range(4)]
+    out += [L.LogVar("kalman", f"state{n}", L.FLOAT, _item(lambda: e.est, i)) for i, n in enumerate("XYZ")]
+    out += [L.LogVar("kalman", f"stateP{n}", L.FLOAT, _item(lambda: e.body_vel, i)) for i, n in enumerate("XYZ")]
+    cov = v.covariance
+    out += [L.LogVar("kalman", f"var{n}", L.FLOAT, (lambda a: lambda: cov.var_pos(a))(i)) for i, n in enumerate("XYZ")]
+    out += [L.LogVar("kalman", f"varP{n}", L.FLOAT, (lambda a: lambda: cov.var_vel(a))(i))
+            for i, n in enumerate("XYZ")]
     return out
 

@@ -25,9 +25,17 @@ from firmware_model.crtp import platform
 from firmware_model.crtp.battery import Battery
 from firmware_model.crtp.commander import PRIORITY_CRTP, LowLevelCommander, Setpoint
 from firmware_model.crtp.high_level import IDLE, LANDING, Goal, HighLevelCommander
+from firmware_model.crtp.kalman_covariance import KalmanCovariance
 from firmware_model.crtp.localization import Localization
 from firmware_model.crtp.log import LINK_TIMEOUT_S, LogService
-from firmware_model.crtp.names import CONTROLLER_IDS, CONTROLLER_TYPES, log_vars, param_specs
+from firmware_model.crtp.names import (
+    CONTROLLER_IDS,
+    CONTROLLER_TYPES,
+    ESTIMATOR_KALMAN,
+    LEDRING_DEFAULT_EFFECT,
+    log_vars,
+    param_specs,
+)
 from firmware_model.crtp.packet import (
     MAX_DATA,
     PORT_CONSOLE,
@@ -62,6 +70,8 @@ class LogState:
     pm_state: int = 0
     info: int = 0
     loc: list[float] = field(default_factory=lambda: [0.0] * 6 + [1.0])
+    motor: list[float] = field(default_factory=lambda: [0.0] * 4)  # motor.m1..m4, 0..65535
+    body_vel: list[float] = field(default_factory=lambda: [0.0] * 3)  # m/s, the estimate's velocity in the body frame
 
 
 def _yaw(q) -> float:
@@ -92,6 +102,9 @@ class CrtpVehicle:
         self.battery = Battery()
         self.log_state = LogState()
         self.en_high_level = 0  # commander.enHighLevel: a plain flag in today's firmware
+        self.covariance = KalmanCovariance()
+        self.ring_effect = LEDRING_DEFAULT_EFFECT
+        self.led_bitmask = 0
         self._controller_type = CONTROLLER_IDS[controller]
         self.params = ParamService(param_specs(self))
         self.log = LogService(log_vars(self))
@@ -127,6 +140,19 @@ class CrtpVehicle:
         if name != self.sim.controller:
             self.sim.set_controller(name, self._gains[name])
         self._controller_type = CONTROLLER_IDS[name]
+
+    def estimator_type(self) -> float:
+        return float(ESTIMATOR_KALMAN)
+
+    def set_estimator_type(self, value: float) -> None:
+        """stabilizer.estimator: the emulator has the Kalman stand-in only; any other type is refused."""
+        if int(value) != ESTIMATOR_KALMAN:
+            self.say(f"ESTIMATOR: type {int(value)} is not modelled, keeping Kalman ({ESTIMATOR_KALMAN})")
+
+    def reset_estimation(self, value: float) -> None:
+        """kalman.resetEstimation: a non-zero write re-initialises the filter's covariance."""
+        if int(value):
+            self.covariance.reset()
 
     def say(self, text: str) -> None:
         """Queue a console line (port 0), as the firmware's DEBUG_PRINT."""
@@ -168,6 +194,7 @@ class CrtpVehicle:
                 self.supervisor.handle(Packet(PORT_SUPERVISOR, 1, b"\x04"), t, 0)
             if pose is not None and self.mocap == "zenoh":
                 self.sim.set_external_estimate(pose.pos, None, t)
+                self.covariance.update_position()
             return []
         return []
 
@@ -252,6 +279,11 @@ class CrtpVehicle:
     def _refresh_log(self, t: float, est, target) -> None:
         ls, q = self.log_state, est.quat
         ls.est[:] = list(est.pos) + list(est.vel)
+        ls.body_vel[:] = _to_body(q, est.vel)
+        ls.motor[:] = self.sim.motor_ratios()
+        self.covariance.advance(t - self._last_tick_t)
+        if self.mocap != "zenoh":
+            self.covariance.update_position()  # the internal estimate stands for mocap at every tick
         roll = math.atan2(2.0 * (q[2] * q[3] + q[0] * q[1]), q[0] ** 2 - q[1] ** 2 - q[2] ** 2 + q[3] ** 2)
         pitch = math.asin(max(-1.0, min(1.0, -2.0 * (q[1] * q[3] - q[0] * q[2]))))
         ls.att[:] = [math.degrees(roll), -math.degrees(pitch), math.degrees(_yaw(q))]  # kalman_core.c: legacy pitch
@@ -277,6 +309,14 @@ class CrtpVehicle:
     @property
     def landing(self) -> bool:
         return self.high_level.state == LANDING
+
+
+def _to_body(q, v) -> list[float]:
+    """Return lab-frame ``v`` in the body frame of ``q`` (w, x, y, z): R(q)' v."""
+    w, x, y, z = q
+    return [(1 - 2 * (y * y + z * z)) * v[0] + 2 * (x * y + w * z) * v[1] + 2 * (x * z - w * y) * v[2],
+            2 * (x * y - w * z) * v[0] + (1 - 2 * (x * x + z * z)) * v[1] + 2 * (y * z + w * x) * v[2],
+            2 * (x * z + w * y) * v[0] + 2 * (y * z - w * x) * v[1] + (1 - 2 * (x * x + y * y)) * v[2]]
 
 
 def _index(controller: str, name: str) -> int:
