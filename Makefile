@@ -12,6 +12,11 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[test]'
 	touch $(STAMP)
 
+# Bitcraze's cflib examples, unmodified, from the sdist of the installed cflib (tests/test_cflib_examples.py).
+CFLIB_EXAMPLES := $(VENV)/cflib-examples
+$(CFLIB_EXAMPLES)/VERSION: $(STAMP) tools/cflib_examples.py
+	$(BIN)/python tools/cflib_examples.py $(CFLIB_EXAMPLES)
+
 # Flies bundled trial S2-T4 on the emulated Crazyflie over MAVLink (emulator sped up 5x).
 demo: $(STAMP)
 	$(BIN)/python -m hil trajectories list
@@ -24,7 +29,7 @@ demo: $(STAMP)
 # (pytest-xdist; a module's tests stay on one worker, the instance fixture keeps emulators off each other's
 # ports). Any failure, or nothing collected (pytest's exit 5), fails.
 PYTEST_JOBS ?= 2
-test: $(STAMP)
+test: $(STAMP) $(CFLIB_EXAMPLES)/VERSION
 	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup
 
 # The linters, then the unit tier only (no process, no socket, no simulation over a second): under 30 s.

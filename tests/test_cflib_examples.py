@@ -1,0 +1,122 @@
+"""Bitcraze's own cflib examples, unmodified but the URI, against the emulated Crazyflie (issue 24, cflib).
+
+The scripts are the ones in the sdist of the installed cflib (tools/cflib_examples.py puts them in
+.venv/cflib-examples; `make test` runs it first). Each runs as a lab user runs it, `python
+EXAMPLE.py` with ``CFLIB_URI`` pointing at the CRTP face (cflib's uri_helper reads it), in a
+directory of its own (their TOC cache is ./cache), against one emulated Crazyflie in real time with
+the default profile's fence, as `hil emulate --face crtp` runs it. Before the names they use were
+there: persistent_params stopped on ``ring.effect not in param TOC``, sbs_connect_log_param on
+``stabilizer.estimator not in param TOC``, autonomous_sequence on ``Variable kalman.varPX not in
+TOC`` (cflib's reset_estimator waits for the Kalman variances to settle).
+
+Not run, because the emulator lacks what they need (issue 24 items 3 and 4): motion_commander_demo and
+sbs_motion_commander (a Flow deck: deck.bcFlow2 reads 0), autonomous_sequence_high_level (trajectory
+memory), sbs_swarm (four Crazyflies on radio URIs written into the script).
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from crtp_support import crtp_server
+
+from firmware_model.px4.geofence import FenceBox
+from safety.profile import DEFAULT_PROFILE
+
+pytestmark = pytest.mark.integration
+
+EXAMPLES = Path(os.environ.get("KICKFLIGHT_CFLIB_EXAMPLES", Path(sys.prefix) / "cflib-examples"))
+FENCE = FenceBox(DEFAULT_PROFILE.fence.min, DEFAULT_PROFILE.fence.max)
+
+
+@pytest.fixture(scope="module")
+def vehicle(module_instance):
+    """One emulated Crazyflie (CRTP face, real time, pid, the default fence) for the module; yields (server, uri)."""
+    if not (EXAMPLES / "VERSION").is_file():
+        pytest.fail(f"cflib's examples are not in {EXAMPLES}: run `make test` (it calls tools/cflib_examples.py) "
+                    "or set KICKFLIGHT_CFLIB_EXAMPLES")
+    with crtp_server(module_instance, speed=1.0, fence=FENCE) as server:
+        yield server, f"udp://127.0.0.1:{19850 + module_instance}"
+
+
+def run_example(rel: str, uri: str, cwd: Path, timeout_s: float) -> str:
+    """Run examples/``rel`` unmodified with ``CFLIB_URI=uri``; return its output after asserting exit 0."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"} | {"CFLIB_URI": uri}
+    p = subprocess.run([sys.executable, str(EXAMPLES / rel)], cwd=cwd, env=env, capture_output=True, text=True,
+                       timeout=timeout_s)
+    out = p.stdout + p.stderr
+    assert p.returncode == 0, f"{rel} exited {p.returncode}:\n{out[-3000:]}"
+    return out
+
+
+def test_basiclog_logs_the_estimate_attitude_and_battery(vehicle, tmp_path):
+    _, uri = vehicle
+    out = run_example("logging/basiclog.py", uri, tmp_path, 60)
+    lines = [ln for ln in out.splitlines() if "[Stabilizer]: stateEstimate.x:" in ln]
+    assert len(lines) >= 20, out[-2000:]  # 100 ms period for 5 s
+    assert all("pm.vbat: 4." in ln for ln in lines), lines[:3]
+
+
+def test_basiclog_sync_logs_attitude(vehicle, tmp_path):
+    _, uri = vehicle
+    out = run_example("logging/basiclog_sync.py", uri, tmp_path, 60)
+    assert sum("'stabilizer.roll'" in ln for ln in out.splitlines()) >= 5, out[-2000:]
+
+
+def test_basicparam_writes_a_gain_the_vehicle_flies_with(vehicle, tmp_path):
+    server, uri = vehicle
+    params = server.vehicle.params
+    out = run_example("parameters/basicparam.py", uri, tmp_path, 60)
+    assert "Read back: pid_attitude.pitch_kd=0.1234" in out, out[-2000:]
+    (kd,) = struct.unpack("<f", params.value_bytes(params.toc.ids["pid_attitude.pitch_kd"]))
+    assert kd == pytest.approx(0.1234, abs=1e-6)  # the model's gain, not an echo
+
+
+def test_persistent_params_stores_reads_and_clears_ring_effect(vehicle, tmp_path):
+    server, uri = vehicle
+    out = run_example("parameters/persistent_params.py", uri, tmp_path, 60)
+    assert "ring.effect: PersistentParamState(is_stored=True, default_value=6, stored_value=10)" in out, out[-2000:]
+    assert "ring.effect: PersistentParamState(is_stored=False, default_value=6, stored_value=None)" in out
+    assert server.vehicle.ring_effect == 10 and not server.vehicle.params.stored
+
+
+def test_sbs_connect_log_param_sets_the_kalman_estimator(vehicle, tmp_path):
+    _, uri = vehicle
+    out = run_example("step-by-step/sbs_connect_log_param.py", uri, tmp_path, 60)
+    # its main sets the estimator to 2 and prints the value in force after each of three writes
+    assert out.count("The crazyflie has parameter stabilizer.estimator set at number: 2") >= 1, out[-2000:]
+
+
+def test_autonomous_sequence_flies_its_square_and_lands(vehicle, tmp_path):
+    """The example arms, waits for the Kalman variances, takes off, flies a 1 m square at 1.2 m and lands."""
+    server, uri = vehicle
+    v = server.vehicle
+    track: list[tuple[float, float, float]] = []
+    done = threading.Event()
+
+    def sample() -> None:
+        while not done.is_set():
+            track.append(v.sim.state().pos)
+            time.sleep(0.05)
+
+    th = threading.Thread(target=sample, daemon=True)
+    th.start()
+    try:
+        out = run_example("autonomy/autonomous_sequence.py", uri, tmp_path, 180)
+    finally:
+        done.set()
+        th.join(2)
+    assert "Waiting for estimator to find position...success!" in out, out[-2000:]
+    for corner in ((0.5, -0.5), (0.5, 0.5), (-0.5, 0.5), (-0.5, -0.5)):
+        near = min(((p[0] - corner[0]) ** 2 + (p[1] - corner[1]) ** 2) ** 0.5 + abs(p[2] - 1.2) for p in track)
+        assert near < 0.05, (corner, near)
+    lo, hi = FENCE.lo, FENCE.hi
+    assert all(lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1] and p[2] <= hi[2] for p in track)
+    assert track[-1][2] < 0.03 and not v.sim.armed, track[-5:]
