@@ -29,6 +29,8 @@ def _served() -> list[tuple[str, int, tuple[str, str] | None]]:
     writes: list[tuple[str, str]] = []
     v = SimpleNamespace(supervisor=SimpleNamespace(), high_level=SimpleNamespace(), en_high_level=0,
                         controller_type=lambda: 0, set_controller_type=lambda x: None,
+                        estimator_type=lambda: 2, set_estimator_type=lambda x: None, reset_estimation=lambda x: None,
+                        ring_effect=6, led_bitmask=0,
                         gain=lambda c, g: 0.0, set_gain=lambda c, g, x: writes.append((c, g)))
     rows = []
     for spec in param_specs(v):
