@@ -17,7 +17,7 @@ then estimate (estimate.E_*, 13); outputs are control_t in the mixer.CTL_* layou
 - ``ctl_fresh_<c>_in/out``: one call at tick 0 after a fresh init, per row;
 - ``ctl_seq_<c>_in/out``: 1,000 consecutive ticks from one init, inputs recorded while the
   real controller flies our dynamics (tools/firmware_fil.py) through a step, feedforward,
-  a level-out (mode 1) and estimate noise;
+  a level-out (mode 1), a stop (mode 2, the null setpoint) and estimate noise;
 - ``mix_<build>_<legacy|ft>_in`` (control_t rows, 9), ``_vbat`` (battery V per row) and
   ``_out`` (18: uncapped[4], compensated[4], capped PWM[4], 8-bit duty[4], capped flag,
   filtered supply voltage), consecutive calls from the firmware's boot value (4.2 V).
@@ -105,6 +105,7 @@ def controller_sequences(fw: Firmware, rng: np.random.Generator, n: int = 1000) 
         inp[:, 15:18] += rng.normal(0.0, 0.01, (n, 3))
         inp[:, 22:25] += rng.normal(0.0, 0.05, (n, 3))
         inp[700:850, 11] = 1.0  # a level-out: the watchdog's supervisorOverrideSetpoint
+        inp[900:920, 11] = 2.0  # a stop (the null setpoint: motors off) of 20 ms, then position again
         inp = _f32(inp)
         fw.init(which)
         res = [fw.control(which, r[:12], r[12:], i) for i, r in enumerate(inp)]

@@ -124,6 +124,11 @@ def control(tick, sp, est, g, s, ctl):
         return
     mode = sp[SP_MODE]
     if mode == MODE_STOP:
+        # The null setpoint is an "unknown combination of modes" with thrust 0: the firmware still runs
+        # the whole law, so its rate memory follows the gyro (the next update's D term differences from
+        # it), then the zero thrust zeroes the output and controllerMellingerReset the integrators.
+        s[S_PREV_WX] = est[E_WX]
+        s[S_PREV_WY] = est[E_WY]
         ctl[CTL_THRUST] = 0.0
         ctl[CTL_ROLL] = 0.0
         ctl[CTL_PITCH] = 0.0
