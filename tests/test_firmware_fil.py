@@ -41,3 +41,26 @@ def test_saturating_z_step_tracks_the_real_firmware_within_0_1_mm(fil, controlle
     model = mod.fly(None, controller, (0.0, 0.0, 1.0), rows)
     assert real[:, 2].max() > 1.9  # it flew the step
     assert np.abs(real - model).max() < 1e-4
+
+
+def test_lee_wanders_after_a_step_as_the_real_firmware_does(fil):
+    """Issue 23 item 6: emulated lee 'creeps' for ~25 s after a 60 mm x step. The firmware's does the same.
+
+    controller_lee.c has no position integrator: z sags 7.8 mm under the hover, and x wanders
+    55-65 mm around the 60 mm target for the whole 30 s (the 8-bit motor limit cycle), on the
+    firmware as on the model. The two runs agree to 0.01 mm for 10.7 s, then the limit cycle turns a
+    float32 rounding into different paths with the same statistics.
+    """
+    mod, fw = fil
+    rows = np.zeros((30000, 10))
+    rows[:, 2] = 1.0
+    rows[1000:, 0] = 0.06
+    real = mod.fly(fw, "lee", (0.0, 0.0, 1.0), rows)
+    model = mod.fly(None, "lee", (0.0, 0.0, 1.0), rows)
+    assert np.abs(real[:10000] - model[:10000]).max() < 1e-4
+    for a in (real, model):
+        x, z = a[3000:, 0], a[3000:, 2]
+        assert abs(x.mean() - 0.060) < 0.0005 and 0.004 < x.max() - x.min() < 0.012
+        assert abs(z.mean() - 0.99225) < 0.0005  # the sag: no z integrator either
+    assert abs(real[3000:, 0].mean() - model[3000:, 0].mean()) < 1e-4
+    assert abs(real[3000:, 0].std() - model[3000:, 0].std()) < 0.25 * real[3000:, 0].std()
