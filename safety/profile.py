@@ -7,7 +7,8 @@ One file describes one lab set-up (``docs/CONTRACT.md``, "Lab profile")::
     [geo]        origin = [lat deg, lon deg, alt m AMSL] of the lab floor (default: PX4 SITL's home)
     [limits]     max_speed (m/s), max_accel (m/s^2), max_deviation (m)
     [failsafe]   action = "land" | "hold", mocap_timeout_s, link_timeout_s
-    [vehicle]    model = "cf2.0" | "cf2.1" | "cf2.1+" and raw overrides of the emulated vehicle's parameters
+    [vehicle]    model = "cf2.0" | "cf2.1" | "cf2.1+" and raw overrides of the emulated vehicle's parameters;
+                 decks = ["flow2", "zranger2"]: the expansion decks the emulated Crazyflie carries
     [estimate]   the delays a vehicle flies with: mocap rate_hz, latency_s, pos_noise_m, vel_noise_mps,
                  dropout, link_latency_s (firmware_model.crazyflie.estimate.EstimateModel)
 
@@ -17,8 +18,8 @@ physical `BOUNDS` (and coordinates beyond ``LAB_EXTENT_M``) and impossible combi
 are refused with an `InputError` naming ``FILE: [table] key: reason`` (exit 2),
 because a typo in a safety file must never turn into a silently ignored limit.
 The ``[vehicle]`` and ``[estimate]`` tables are kept as raw str -> number mappings (``model`` a
-string): only `firmware_model.crazyflie` (params.py, estimate.py) knows which keys exist there,
-and validates them.
+string, ``decks`` a list of strings): only `firmware_model.crazyflie` (params.py, estimate.py,
+decks.py) knows which keys exist there, and validates them.
 """
 
 from __future__ import annotations
@@ -120,7 +121,7 @@ class LabProfile:
     limits: Limits = Limits()
     failsafe: Failsafe = Failsafe()
     # raw [vehicle], validated by firmware_model
-    vehicle: Mapping[str, float | str] = field(default_factory=dict, hash=False)
+    vehicle: Mapping[str, float | str | list[str]] = field(default_factory=dict, hash=False)
     source: str = "defaults"  # the profile's path, or "defaults"
     # raw [estimate], validated by firmware_model
     estimate: Mapping[str, float] = field(default_factory=dict, hash=False)
@@ -229,9 +230,15 @@ def _convert(source: str, table: str, key: str, kind: str, value: Any) -> Any:
     return FailsafeAction(value)
 
 
-def _vehicle(source: str, body: Mapping[str, Any]) -> dict[str, float | str]:
-    out: dict[str, float | str] = {}
+def _vehicle(source: str, body: Mapping[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
     for key, value in body.items():
+        if key == "decks":  # deck names; firmware_model.crazyflie.decks validates them
+            if not isinstance(value, list) or not all(isinstance(d, str) for d in value):
+                raise InputError(f"{source}: [vehicle] decks: must be a list of deck names such as [\"flow2\"], "
+                                 f"not {_tname(value)}")
+            out[key] = value
+            continue
         if key == "model":  # the variant's name; firmware_model.crazyflie.params.VARIANTS validates it
             if not isinstance(value, str):
                 raise InputError(f"{source}: [vehicle] model: must be a string such as \"cf2.1+\", not {_tname(value)}")

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from firmware_model.crazyflie import jitcache
+from firmware_model.crazyflie.decks import validate_decks
 from trajectories.errors import InputError
 
 # Every compiled module imports this one (directly or via dynamics/mixer), so this runs
@@ -178,7 +179,8 @@ class CrazyflieParams:
         """Return a copy with the fields of ``mapping`` replaced; InputError naming ``where.key`` otherwise.
 
         The key ``model`` (one of ``VARIANTS``) first replaces the base by that variant;
-        the other keys then override it.
+        ``decks`` is checked (`decks.validate_decks`) and left to the CRTP face; the other keys
+        then override it.
         """
         names = {f.name for f in dataclasses.fields(self)}
         base = self
@@ -186,6 +188,9 @@ class CrazyflieParams:
         for key, value in mapping.items():
             if key == "model":
                 base = variant(value, where=f"{where}.model")
+                continue
+            if key == "decks":  # not a parameter of the body: the CRTP face's (firmware_model.crazyflie.decks)
+                validate_decks(value, f"{where}.decks")
                 continue
             if key not in names:
                 raise InputError(f"{where}.{key}: unknown vehicle parameter (have: model, {', '.join(sorted(names))})")

@@ -15,9 +15,11 @@ a write of anything else leaves it and says so on the console. The ``kalman`` lo
 estimate (stateX..Z, statePX..PZ in the body frame) and the filter's variances
 (firmware_model.crtp.kalman_covariance), which ``kalman.resetEstimation`` resets. ``motor.m1..m4``
 are the four motor commands after battery compensation and the cap, as motorsSetRatio stores them.
-No deck is modelled: every ``deck.bc*`` flag reads 0, and ``ring.effect`` (persistent, default 6:
-CONFIG_DECK_LEDRING_DEFAULT_EFFECT) and ``led.bitmask`` hold what is written and drive nothing, as on
-a Crazyflie without an LED ring whose LEDs no one looks at.
+The ``deck.bc*`` flags read 1 for the decks the profile declares (firmware_model.crazyflie.decks: flow2,
+zranger2), 0 for the rest, and ``range.zrange``, ``motion.deltaX``/``deltaY`` carry their measurements
+(0 without them, as the firmware's drivers, compiled in, log 0 with no deck). ``ring.effect``
+(persistent, default 6: CONFIG_DECK_LEDRING_DEFAULT_EFFECT) and ``led.bitmask`` hold what is written
+and drive nothing: no LED ring or LED is modelled.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from __future__ import annotations
 from typing import Any, Callable, Protocol, Sequence
 
 from firmware_model.crazyflie.controllers import CONTROLLERS
+from firmware_model.crazyflie.decks import DeckSensors
 from firmware_model.crazyflie.gains import FirmwareParam, ParamType
 from firmware_model.crtp import log as L
 from firmware_model.crtp import param as P
@@ -42,6 +45,7 @@ class CrtpVehicle(Protocol):
     en_high_level: int
     log_state: Any  # the latest state the log variables read
     covariance: KalmanCovariance
+    decks: DeckSensors
     ring_effect: int
     led_bitmask: int
 
@@ -109,7 +113,8 @@ def param_specs(v: CrtpVehicle) -> list[ParamSpec]:
         ParamSpec("firmware", "revision0", P.UINT32, lambda: FIRMWARE_REVISION0, None, core=True),
         ParamSpec("firmware", "modified", P.UINT8, lambda: 1, None, core=True),
     ]
-    specs += [ParamSpec("deck", name, P.UINT8, lambda: 0, None, core=True) for name in DECK_FLAGS]
+    specs += [ParamSpec("deck", name, P.UINT8, (lambda n: lambda: v.decks.flag(n))(name), None, core=True)
+              for name in DECK_FLAGS]
     return specs
 
 
@@ -139,6 +144,10 @@ def log_vars(v: CrtpVehicle) -> list[L.LogVar]:
     out += [L.LogVar("motor", f"m{i + 1}", L.UINT16, _item(lambda: e.motor, i), core=True) for i in range(4)]
     out += [L.LogVar("kalman", f"state{n}", L.FLOAT, _item(lambda: e.est, i)) for i, n in enumerate("XYZ")]
     out += [L.LogVar("kalman", f"stateP{n}", L.FLOAT, _item(lambda: e.body_vel, i)) for i, n in enumerate("XYZ")]
+    d = v.decks
+    out += [L.LogVar("range", "zrange", L.UINT16, lambda: d.zrange, core=True),
+            L.LogVar("motion", "deltaX", L.INT16, lambda: d.delta_x),
+            L.LogVar("motion", "deltaY", L.INT16, lambda: d.delta_y)]
     cov = v.covariance
     out += [L.LogVar("kalman", f"var{n}", L.FLOAT, (lambda a: lambda: cov.var_pos(a))(i)) for i, n in enumerate("XYZ")]
     out += [L.LogVar("kalman", f"varP{n}", L.FLOAT, (lambda a: lambda: cov.var_vel(a))(i))

@@ -53,6 +53,7 @@ class CrtpConfig:
     duration_s: float | None = None
     seed: int = 0
     fence: FenceBox | None = None  # the lab's fence (the profile's [fence]), the vehicle's own geofence
+    decks: tuple[str, ...] = ()  # the profile's [vehicle] decks (firmware_model.crtp.decks)
 
     def __post_init__(self) -> None:
         if not (0 <= self.instance <= 200):
@@ -86,7 +87,7 @@ class CrtpServer:
 
     def __init__(self, config: CrtpConfig) -> None:
         self.config = c = config
-        self.vehicle = CrtpVehicle(c.params, c.controller, c.mocap, c.start_pos, c.seed, fence=c.fence)
+        self.vehicle = CrtpVehicle(c.params, c.controller, c.mocap, c.start_pos, c.seed, fence=c.fence, decks=c.decks)
         for name in CONTROLLERS:  # compile (or load) every kernel now: stabilizer.controller switches in flight
             Simulator(c.params, name).step(1)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

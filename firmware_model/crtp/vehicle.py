@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass, field
 
 from firmware_model.crazyflie.controllers import CONTROLLERS
+from firmware_model.crazyflie.decks import DeckSensors
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.crazyflie.simulator import Simulator
 from firmware_model.crtp import platform
@@ -83,7 +84,7 @@ class CrtpVehicle:
 
     def __init__(self, params: CrazyflieParams | None = None, controller: str = "pid", mocap: str = "internal",
                  start_pos: tuple[float, float, float] = (0.0, 0.0, 0.0), seed: int = 0,
-                 auto_arming: bool = True, fence: FenceBox | None = None) -> None:
+                 auto_arming: bool = True, fence: FenceBox | None = None, decks: tuple[str, ...] = ()) -> None:
         self.sim = Simulator(params or crazyflie2(), controller, seed=seed)
         self.sim.reset(pos=(start_pos[0], start_pos[1], self.sim.params.ground_z))
         home = (start_pos[0], start_pos[1], self.sim.params.ground_z)
@@ -103,6 +104,7 @@ class CrtpVehicle:
         self.log_state = LogState()
         self.en_high_level = 0  # commander.enHighLevel: a plain flag in today's firmware
         self.covariance = KalmanCovariance()
+        self.decks = DeckSensors(decks, seed)
         self.ring_effect = LEDRING_DEFAULT_EFFECT
         self.led_bitmask = 0
         self._controller_type = CONTROLLER_IDS[controller]
@@ -284,6 +286,9 @@ class CrtpVehicle:
         self.covariance.advance(t - self._last_tick_t)
         if self.mocap != "zenoh":
             self.covariance.update_position()  # the internal estimate stands for mocap at every tick
+        if self.decks.decks:
+            true = self.sim.state()
+            self.decks.step(t, true.pos, true.vel, true.quat, true.omega, self.sim.params.ground_z)
         roll = math.atan2(2.0 * (q[2] * q[3] + q[0] * q[1]), q[0] ** 2 - q[1] ** 2 - q[2] ** 2 + q[3] ** 2)
         pitch = math.asin(max(-1.0, min(1.0, -2.0 * (q[1] * q[3] - q[0] * q[2]))))
         ls.att[:] = [math.degrees(roll), -math.degrees(pitch), math.degrees(_yaw(q))]  # kalman_core.c: legacy pitch

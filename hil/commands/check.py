@@ -60,7 +60,7 @@ def vehicle_envelope(profile: LabProfile) -> VehicleEnvelope:
     from safety.envelope import VehicleEnvelope
 
     params = crazyflie2().with_overrides(profile.vehicle, where=f"{profile.source}: [vehicle]")
-    name = "Crazyflie 2.x" + (" (overridden)" if profile.vehicle else "")
+    name = "Crazyflie 2.x" + (" (overridden)" if any(k != "decks" for k in profile.vehicle) else "")
     return VehicleEnvelope(
         mass=params.mass, max_thrust=params.max_thrust, max_tilt_deg=params.max_tilt_deg, g=params.g, name=name,
         min_thrust=4.0 * params.thrust_min,

@@ -87,7 +87,7 @@ def _geo(profile):
     return PX4_SITL_HOME if profile.geo.origin is None else GeoOrigin(*profile.geo.origin)
 
 
-def _run_crtp(args: argparse.Namespace, params, fence) -> int:
+def _run_crtp(args: argparse.Namespace, params, fence, decks: tuple[str, ...]) -> int:
     from firmware_model.crtp.server import CrtpConfig, CrtpServer
     from trajectories.errors import InputError
 
@@ -98,7 +98,7 @@ def _run_crtp(args: argparse.Namespace, params, fence) -> int:
             raise InputError(f"{flag}: not available with --face crtp (MAVLink face only)")
     config = CrtpConfig(instance=args.instance, speed=args.speed, controller=args.controller, params=params,
                         mocap=args.mocap, zenoh_config=args.zenoh_config, duration_s=args.duration, seed=args.seed,
-                        fence=fence)
+                        fence=fence, decks=decks)
     stopping = []
     old = {s: signal.signal(s, lambda signum, frame: stopping.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
     server = CrtpServer(config)
@@ -145,7 +145,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--duration: must be > 0, got {args.duration:g}")
     fence = FenceBox(profile.fence.min, profile.fence.max)  # the default profile's too: never without a fence
     if args.face == "crtp":
-        return _run_crtp(args, params, fence)
+        from firmware_model.crazyflie.decks import validate_decks
+
+        decks = validate_decks(profile.vehicle.get("decks", []), f"{profile.source}: [vehicle].decks")
+        return _run_crtp(args, params, fence, decks)
     config = VehicleConfig(
         instance=args.instance, speed=args.speed, controller=args.controller, params=params, estimate=estimate,
         mocap=args.mocap,
