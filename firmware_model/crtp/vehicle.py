@@ -53,10 +53,13 @@ from firmware_model.crtp.packet import (
     Packet,
 )
 from firmware_model.crtp.param import ParamService
-from firmware_model.crtp.supervisor import WDT_TIMEOUT_S, WDT_WARNING_S, Supervisor
+from firmware_model.crtp.supervisor import CRASHED, FREE_FALL, LOCKED, WDT_TIMEOUT_S, WDT_WARNING_S, Supervisor
 from firmware_model.px4.geofence import GF_ACTION_DEFAULT, FenceBox, VehicleFence
 
 TICK_S = 0.005  # commander tick, vehicle time
+# supervisor.c's DEBUG_PRINTs on entering a state (module "SUP"; auto-arming builds print no "Ready to fly")
+SUPERVISOR_SAYS = {FREE_FALL: "SUP: free falling!", LOCKED: "SUP: Locked, reboot required",
+                   CRASHED: "SUP: Crashed, recovery required"}
 
 
 @dataclass
@@ -249,7 +252,11 @@ class CrtpVehicle:
         q = sim.state().quat
         up_z = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
         sup = self.supervisor
+        seen = len(sup.transitions)
         sup.update(t, age, sim.armed, up_z)
+        for _, _, new in sup.transitions[seen:]:
+            if new in SUPERVISOR_SAYS:
+                self.say(SUPERVISOR_SAYS[new])
         self.high_level.blocked = sup.locked
         if target is None or not sup.motors_allowed or age > WDT_TIMEOUT_S:
             if sim.armed:
