@@ -3,15 +3,17 @@
 The scripts are the ones in the sdist of the installed cflib (tools/cflib_examples.py puts them in
 .venv/cflib-examples; `make test` runs it first). Each runs as a lab user runs it, `python
 EXAMPLE.py` with ``CFLIB_URI`` pointing at the CRTP face (cflib's uri_helper reads it), in a
-directory of its own (their TOC cache is ./cache), against one emulated Crazyflie in real time with
-the default profile's fence, as `hil emulate --face crtp` runs it. Before the names they use were
+directory of its own (their TOC cache is ./cache), against an emulated Crazyflie in real time with the
+default profile's fence, as `hil emulate --face crtp` runs it: one for the scripts that do not fly, a
+fresh one (a power cycle) for each that flies. Before the names they use were
 there: persistent_params stopped on ``ring.effect not in param TOC``, sbs_connect_log_param on
 ``stabilizer.estimator not in param TOC``, autonomous_sequence on ``Variable kalman.varPX not in
 TOC`` (cflib's reset_estimator waits for the Kalman variances to settle).
 
-Not run, because the emulator lacks what they need (issue 24 items 3 and 4): motion_commander_demo and
-sbs_motion_commander (a Flow deck: deck.bcFlow2 reads 0), autonomous_sequence_high_level (trajectory
-memory), sbs_swarm (four Crazyflies on radio URIs written into the script).
+The vehicle carries a Flow deck v2 (``[vehicle] decks = ["flow2"]``), which sbs_motion_commander waits
+for (``deck.bcFlow2``). Not run, because the emulator lacks what they need (issue 24 item 4):
+autonomous_sequence_high_level (trajectory memory), sbs_swarm (four Crazyflies on radio URIs written
+into the script).
 """
 
 from __future__ import annotations
@@ -38,12 +40,21 @@ FENCE = FenceBox(DEFAULT_PROFILE.fence.min, DEFAULT_PROFILE.fence.max)
 
 @pytest.fixture(scope="module")
 def vehicle(module_instance):
-    """One emulated Crazyflie (CRTP face, real time, pid, the default fence) for the module; yields (server, uri)."""
+    """One emulated Crazyflie (CRTP face, real time, pid, the default fence, a Flow deck v2) for the module."""
     if not (EXAMPLES / "VERSION").is_file():
         pytest.fail(f"cflib's examples are not in {EXAMPLES}: run `make test` (it calls tools/cflib_examples.py) "
                     "or set KICKFLIGHT_CFLIB_EXAMPLES")
-    with crtp_server(module_instance, speed=1.0, fence=FENCE) as server:
+    with crtp_server(module_instance, speed=1.0, fence=FENCE, decks=("flow2",)) as server:
         yield server, f"udp://127.0.0.1:{19850 + module_instance}"
+
+
+@pytest.fixture
+def fresh_vehicle(instance):
+    """A Crazyflie just switched on, for each flying example: the firmware, and so the emulator, locks its
+    supervisor when cflib's close_link ends a low-level flight (test_crtp_supervisor_console.py), so a
+    lab power-cycles between these scripts."""
+    with crtp_server(instance, speed=1.0, fence=FENCE, decks=("flow2",)) as server:
+        yield server, f"udp://127.0.0.1:{19850 + instance}"
 
 
 def run_example(rel: str, uri: str, cwd: Path, timeout_s: float) -> str:
@@ -94,9 +105,8 @@ def test_sbs_connect_log_param_sets_the_kalman_estimator(vehicle, tmp_path):
     assert out.count("The crazyflie has parameter stabilizer.estimator set at number: 2") >= 1, out[-2000:]
 
 
-def test_autonomous_sequence_flies_its_square_and_lands(vehicle, tmp_path):
-    """The example arms, waits for the Kalman variances, takes off, flies a 1 m square at 1.2 m and lands."""
-    server, uri = vehicle
+def fly_example(rel: str, server, uri: str, cwd: Path, timeout_s: float) -> tuple[str, list]:
+    """Run a flying example; return its output and the vehicle's true positions every 50 ms meanwhile."""
     v = server.vehicle
     track: list[tuple[float, float, float]] = []
     done = threading.Event()
@@ -109,14 +119,41 @@ def test_autonomous_sequence_flies_its_square_and_lands(vehicle, tmp_path):
     th = threading.Thread(target=sample, daemon=True)
     th.start()
     try:
-        out = run_example("autonomy/autonomous_sequence.py", uri, tmp_path, 180)
+        out = run_example(rel, uri, cwd, timeout_s)
     finally:
         done.set()
         th.join(2)
+    lo, hi = FENCE.lo, FENCE.hi
+    assert all(lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1] and p[2] <= hi[2] for p in track)
+    assert track[-1][2] < 0.03 and not v.sim.armed, track[-5:]  # landed, motors off
+    return out, track
+
+
+def test_autonomous_sequence_flies_its_square_and_lands(fresh_vehicle, tmp_path):
+    """The example arms, waits for the Kalman variances, takes off, flies a 1 m square at 1.2 m and lands."""
+    server, uri = fresh_vehicle
+    out, track = fly_example("autonomy/autonomous_sequence.py", server, uri, tmp_path, 180)
     assert "Waiting for estimator to find position...success!" in out, out[-2000:]
     for corner in ((0.5, -0.5), (0.5, 0.5), (-0.5, 0.5), (-0.5, -0.5)):
         near = min(((p[0] - corner[0]) ** 2 + (p[1] - corner[1]) ** 2) ** 0.5 + abs(p[2] - 1.2) for p in track)
         assert near < 0.05, (corner, near)
-    lo, hi = FENCE.lo, FENCE.hi
-    assert all(lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1] and p[2] <= hi[2] for p in track)
-    assert track[-1][2] < 0.03 and not v.sim.armed, track[-5:]
+
+
+def test_sbs_motion_commander_finds_the_flow_deck_takes_off_and_lands(fresh_vehicle, tmp_path):
+    server, uri = fresh_vehicle
+    out, track = fly_example("step-by-step/sbs_motion_commander.py", server, uri, tmp_path, 60)
+    assert "Deck is attached!" in out, out[-2000:]
+    z = [p[2] for p in track]
+    # DEFAULT_HEIGHT 0.5 m for 3 s; MotionCommander climbs on a 0.2 m/s ramp of hover setpoints, which pid
+    # overshoots by 4 cm (its z integrator winds up behind the ramp) and takes seconds to give back
+    assert 0.48 < max(z) < 0.56 and sum(abs(zi - 0.5) < 0.05 for zi in z) > 40, z
+
+
+def test_motion_commander_demo_flies_its_moves(fresh_vehicle, tmp_path):
+    server, uri = fresh_vehicle
+    out, track = fly_example("autonomy/motion_commander_demo.py", server, uri, tmp_path, 120)
+    assert out.count("Doing other work") == 5
+    # from 0.3 m (MotionCommander's default height): forward 0.8 m, up 0.5 m, and a half circle of 0.5 m
+    # radius to the right that ends on the fence's y = -1 m face (fly_example checks it never left the box)
+    assert max(p[0] for p in track) > 0.75 and 0.75 < max(p[2] for p in track) < 0.9
+    assert min(p[1] for p in track) < -0.9
