@@ -11,14 +11,15 @@ there: persistent_params stopped on ``ring.effect not in param TOC``, sbs_connec
 TOC`` (cflib's reset_estimator waits for the Kalman variances to settle).
 
 The vehicle carries a Flow deck v2 (``[vehicle] decks = ["flow2"]``), which sbs_motion_commander waits
-for (``deck.bcFlow2``). Not run, because the emulator lacks what they need (issue 24 item 4):
-autonomous_sequence_high_level (trajectory memory), sbs_swarm (four Crazyflies on radio URIs written
-into the script).
+for (``deck.bcFlow2``); autonomous_sequence_high_level uploads its figure-8 into the trajectory memory
+(before: IndexError, the emulator had no memories). Not run: sbs_swarm (four Crazyflies on radio URIs
+written into the script).
 """
 
 from __future__ import annotations
 
 import os
+import re
 import struct
 import subprocess
 import sys
@@ -157,3 +158,26 @@ def test_motion_commander_demo_flies_its_moves(fresh_vehicle, tmp_path):
     # radius to the right that ends on the fence's y = -1 m face (fly_example checks it never left the box)
     assert max(p[0] for p in track) > 0.75 and 0.75 < max(p[2] for p in track) < 0.9
     assert min(p[1] for p in track) < -0.9
+
+
+def test_autonomous_sequence_high_level_uploads_and_flies_the_figure8(fresh_vehicle, tmp_path):
+    """Trajectory memory and the planner's Poly4D pieces: upload 10 pieces, define, start relative, land."""
+    server, uri = fresh_vehicle
+    out, track = fly_example("autonomy/autonomous_sequence_high_level.py", server, uri, tmp_path, 120)
+    assert "The sequence is 7.3 seconds long" in out, out[-2000:]
+    mem = server.vehicle.high_level.memory  # 10 pieces of struct poly4d (132 bytes), duration last
+    durations = [struct.unpack_from("<f", mem, 132 * i + 128)[0] for i in range(10)]
+    assert sum(durations) == pytest.approx(7.283185, abs=1e-5) and not any(mem[1320:])
+    assert server.vehicle.supervisor.transitions[0][2] == "PreFlChecksPassed"
+    # the figure-8 as the script's own coefficients draw it, from where the takeoff left the vehicle (0, 0, 1)
+    ref = []
+    for row in re.findall(r"^\s*\[([-0-9., ]+)\],", (EXAMPLES / "autonomy/autonomous_sequence_high_level.py")
+                          .read_text(), re.M):
+        c = [float(v) for v in row.split(",")]
+        ref += [(sum(a * t ** k for k, a in enumerate(c[1:9])), sum(a * t ** k for k, a in enumerate(c[9:17])))
+                for t in [c[0] * i / 50 for i in range(51)]]
+    xs, ys = [p[0] for p in track], [p[1] for p in track]
+    for got, want in ((min(xs), min(r[0] for r in ref)), (max(xs), max(r[0] for r in ref)),
+                      (min(ys), min(r[1] for r in ref)), (max(ys), max(r[1] for r in ref))):
+        assert abs(got - want) < 0.03, (got, want)  # mellinger flies the 2 m x 1 m figure within 3 cm of its extremes
+    assert max(p[2] for p in track) < 1.1

@@ -1,25 +1,23 @@
-"""The platform (port 13), link (port 15) and memory (port 4) services as cflib's connection set-up meets them.
+"""The platform (port 13) and link (port 15) services as cflib's connection set-up meets them.
 
 Link (crtpservice.c): channel 0 echo (the packet back; cflib's link statistics ping it), 1 source
 (30 bytes, "Bitcraze Crazyflie" then zeros: cflib's test for protocol versioning), 2 sink.
 Platform (platformservice.c): channel 1 version commands: protocol 0 (int32 CRTP_PROTOCOL_VERSION),
 firmware 1 (the version tag string), device type name 2; channel 0 platform commands are echoed
 (arming via this port is deprecated: the firmware answers [1, success, armed]).
-Memory (crtp_mem.c): channel 0 command 1, the number of memories: the emulator has none, so 0, and
-cflib's memory refresh (part of every connect) ends there.
+The memory subsystem (port 4) is firmware_model.crtp.memory.
 """
 
 from __future__ import annotations
 
 import struct
 
-from firmware_model.crtp.packet import MAX_DATA, PORT_LINK, PORT_MEM, PORT_PLATFORM, PROTOCOL_VERSION, Packet
+from firmware_model.crtp.packet import MAX_DATA, PORT_LINK, PORT_PLATFORM, PROTOCOL_VERSION, Packet
 
 ECHO_CH, SOURCE_CH, SINK_CH = 0, 1, 2
 PLATFORM_CH, VERSION_CH = 0, 1
 GET_PROTOCOL, GET_FIRMWARE, GET_DEVICE_TYPE = 0, 1, 2
 ARM_SYSTEM = 1
-MEM_INFO_CH, MEM_CMD_INFO_NBR = 0, 1
 # the crazyflie-firmware release whose behaviour is modelled, tagged as emulated
 FIRMWARE_VERSION = "2026.08+kickflight"
 DEVICE_TYPE_NAME = "Crazyflie 2.1"  # platform_cf2.c, deviceType CF21
@@ -51,11 +49,4 @@ def platform(pk: Packet, arm) -> list[Packet]:
             ok, armed = arm(bool(d[1])) if len(d) >= 2 else (False, arm(None)[1])
             return [Packet(PORT_PLATFORM, PLATFORM_CH, bytes((ARM_SYSTEM, int(ok), int(armed))))]
         return [pk]
-    return []
-
-
-def memory(pk: Packet) -> list[Packet]:
-    """Answer a port-4 packet: no memories."""
-    if pk.channel == MEM_INFO_CH and pk.data and pk.data[0] == MEM_CMD_INFO_NBR:
-        return [Packet(PORT_MEM, MEM_INFO_CH, bytes((MEM_CMD_INFO_NBR, 0)))]
     return []

@@ -29,6 +29,7 @@ from firmware_model.crtp.high_level import IDLE, LANDING, Goal, HighLevelCommand
 from firmware_model.crtp.kalman_covariance import KalmanCovariance
 from firmware_model.crtp.localization import Localization
 from firmware_model.crtp.log import LINK_TIMEOUT_S, LogService
+from firmware_model.crtp.memory import MEM_TYPE_TRAJ, MemoryService
 from firmware_model.crtp.names import (
     CONTROLLER_IDS,
     CONTROLLER_TYPES,
@@ -101,6 +102,7 @@ class CrtpVehicle:
         self._gains = {name: spec.default_gains().tolist() for name, spec in CONTROLLERS.items()}
         self.supervisor = Supervisor(auto_arming)
         self.high_level = HighLevelCommander()
+        self.memory = MemoryService([(MEM_TYPE_TRAJ, self.high_level.memory)])
         self.low = LowLevelCommander()
         self.localization = Localization()
         self.battery = Battery()
@@ -175,7 +177,7 @@ class CrtpVehicle:
         if port == PORT_PLATFORM:
             return platform.platform(pk, self._arm)
         if port == PORT_MEM:
-            return platform.memory(pk)
+            return self.memory.handle(pk)
         if port == PORT_PARAM:
             return self.params.handle(pk)
         if port == PORT_LOG:
