@@ -12,12 +12,14 @@ TOC`` (cflib's reset_estimator waits for the Kalman variances to settle).
 
 The vehicle carries a Flow deck v2 (``[vehicle] decks = ["flow2"]``), which sbs_motion_commander waits
 for (``deck.bcFlow2``); autonomous_sequence_high_level uploads its figure-8 into the trajectory memory
-(before: IndexError, the emulator had no memories). Not run: sbs_swarm (four Crazyflies on radio URIs
-written into the script).
+(before: IndexError, the emulator had no memories); sbs_swarm flies four emulated Crazyflies, its
+four radio URIs replaced in a copy (the only change) since the script writes them in.
 """
 
 from __future__ import annotations
 
+import contextlib
+import math
 import os
 import re
 import struct
@@ -181,3 +183,45 @@ def test_autonomous_sequence_high_level_uploads_and_flies_the_figure8(fresh_vehi
                       (min(ys), min(r[1] for r in ref)), (max(ys), max(r[1] for r in ref))):
         assert abs(got - want) < 0.03, (got, want)  # mellinger flies the 2 m x 1 m figure within 3 cm of its extremes
     assert max(p[2] for p in track) < 1.1
+
+
+def test_sbs_swarm_flies_four_crazyflies_in_parallel(tmp_path):
+    """The swarm example with its four radio URIs replaced by four emulated Crazyflies (nothing else changed)."""
+    from instances import held_instance
+
+    src = (EXAMPLES / "step-by-step/sbs_swarm.py").read_text()
+    radio = re.findall(r"'(radio://0/20/2M/E7E7E7E70[1-4])'", src)
+    assert len(radio) == 4, radio
+    with contextlib.ExitStack() as stack:
+        ids = [stack.enter_context(held_instance()) for _ in range(4)]
+        servers = [stack.enter_context(crtp_server(n, speed=1.0, fence=FENCE)) for n in ids]
+        for old, n in zip(radio, ids):
+            src = src.replace(f"'{old}'", f"'udp://127.0.0.1:{19850 + n}'")
+        script = tmp_path / "sbs_swarm.py"
+        script.write_text(src)
+        tracks: list[list] = [[] for _ in servers]
+        done = threading.Event()
+
+        def sample() -> None:
+            while not done.is_set():
+                for tr, sv in zip(tracks, servers):
+                    tr.append(sv.vehicle.sim.state().pos)
+                time.sleep(0.05)
+
+        th = threading.Thread(target=sample, daemon=True)
+        th.start()
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        p = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,
+                           timeout=180)
+        done.set()
+        th.join(2)
+    out = p.stdout + p.stderr
+    assert p.returncode == 0, out[-3000:]
+    assert "Connected to  Crazyflies" in out and "Light check done" in out
+    # each from (0, 0) up to 1 m, then its sequence of relative go_tos: the first corner, and where it lands
+    for tr, sv, first, last in zip(tracks, servers, ((-0.5, 0.5), (0.5, 0.5), (0.5, -0.5), (-0.5, -0.5)),
+                                   ((0.5, 0.0), (0.0, -0.5), (-0.5, 0.0), (0.0, 0.5))):
+        near = min(math.dist(q, (*first, 1.0)) for q in tr)
+        assert near < 0.05, (first, near)
+        assert math.dist(tr[-1][:2], last) < 0.05 and tr[-1][2] < 0.03 and not sv.vehicle.sim.armed, tr[-1]
+        assert sv.vehicle.params.writes >= 2 and sv.vehicle.led_bitmask == 0  # the light check: 255, then 0
