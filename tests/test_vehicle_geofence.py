@@ -98,6 +98,41 @@ def test_the_position_leaving_the_cylinder_triggers_gf_action():
     assert core.commander.mode is Px4Mode.HOLD and "beyond GF_MAX_VER_DIST" in core.commander.failsafe
 
 
+class _SysStatus:
+    """Catches what telemetry.send gives ``sys_status_send`` (present, enabled, health, ...)."""
+
+    def sys_status_send(self, *args):
+        self.present, self.enabled, self.health = args[:3]
+
+
+def _sys_status(core: VehicleCore) -> _SysStatus:
+    from firmware_model.px4 import telemetry
+
+    out = _SysStatus()
+    telemetry.send(out, M.MAVLINK_MSG_ID_SYS_STATUS, core.snapshot())  # type: ignore[arg-type]
+    return out
+
+
+@pytest.mark.unit
+def test_sys_status_reports_the_geofence_healthy_inside_and_breached_outside():
+    # MAVProxy's fence module said "fence breach" at connect: it reads a clear GEOFENCE health bit as one
+    geofence = M.MAV_SYS_STATUS_GEOFENCE
+    core = VehicleCore(CoreConfig())
+    core.params.set("GF_MAX_VER_DIST", 1.5)
+    st = _sys_status(core)
+    assert st.present & st.enabled & st.health & geofence  # on the ground: inside
+    _offboard_at(core)
+    _run(core, 0.3, (0.0, 0.0, 1.4))
+    assert _sys_status(core).health & geofence
+    core.params.set("GF_MAX_VER_DIST", 1.2)  # the vehicle is now outside
+    _run(core, 0.05, (0.0, 0.0, 1.4))
+    st = _sys_status(core)
+    assert st.present & st.enabled & geofence and not st.health & geofence
+    core.params.set("GF_ACTION", 0)  # no geofence: present, not enabled, not healthy (nothing to be healthy)
+    st = _sys_status(core)
+    assert st.present & geofence and not st.enabled & geofence
+
+
 @pytest.mark.integration
 def test_hil_emulate_profile_gives_the_lab_fence_over_mavlink(tmp_path, instance):
     prof = tmp_path / "lab.toml"

@@ -149,6 +149,7 @@ class VehicleCore:
         cmd = self.commander
         snap = telemetry.Snapshot(self.t, self.stack.estimate(), self.est_valid, cmd.armed, cmd.mode,
                                   self.landed_state(), self.home, load, self.config.geo)
+        snap.fence_enabled, snap.fence_ok = self.fence.enabled, self._outside is None
         volts = getattr(self.stack, "battery_v", None)  # not part of FlightStack: only a stack with a battery has it
         if volts is not None:
             snap.battery_mv = int(round(volts * 1000.0))

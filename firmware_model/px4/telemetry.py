@@ -66,6 +66,10 @@ VISION = M.MAV_SYS_STATUS_SENSOR_VISION_POSITION  # 128
 GPS = M.MAV_SYS_STATUS_SENSOR_GPS  # 32
 GPS_SATELLITES = 10  # what PX4 SITL's simulated GPS reports
 PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
+# The vehicle's own geofence (the lab's box, GF_ACTION): present always, enabled unless GF_ACTION is 0, healthy
+# while inside. Ground stations read a geofence that is not healthy as a breach (MAVProxy's fence module says
+# "fence breach" when the health bit is clear, present or not), so the bit has to be there.
+GEOFENCE = M.MAV_SYS_STATUS_GEOFENCE
 
 # PX4 v1.15.0 release (major<<24 | minor<<16 | patch<<8 | FIRMWARE_VERSION_TYPE_OFFICIAL): the PX4 behaviour emulated
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255
@@ -140,7 +144,7 @@ class Snapshot:
     """The state a batch of messages is filled from, in MAVLink's frames (built once per tick when needed)."""
 
     __slots__ = ("t", "ms", "pos", "vel", "q", "rpy", "rates", "valid", "armed", "mode", "landed_state", "home", "load",
-                 "battery_mv", "geo")
+                 "battery_mv", "geo", "fence_enabled", "fence_ok")
 
     def __init__(self, t: float, est: Any, valid: bool, armed: bool, mode: Px4Mode, landed_state: int,
                  home: tuple[float, float, float], load: float, geo: GeoOrigin = PX4_SITL_HOME) -> None:
@@ -159,6 +163,8 @@ class Snapshot:
         self.load = load
         self.geo = geo  # where the lab's origin is on Earth
         self.battery_mv = 3900  # SYS_STATUS.voltage_battery; a stack that measures its battery sets it (the gateway)
+        self.fence_enabled = False  # the vehicle's geofence acts (GF_ACTION not 0)
+        self.fence_ok = True  # the vehicle is inside it
 
 
 def send(mav: mavlink2.MAVLink, msgid: int, s: Snapshot) -> None:
@@ -176,9 +182,11 @@ def send(mav: mavlink2.MAVLink, msgid: int, s: Snapshot) -> None:
         mav.attitude_quaternion_send(s.ms, *s.q, *s.rates, (0.0, 0.0, 0.0, 0.0))
     elif msgid == M.MAVLINK_MSG_ID_SYS_STATUS:
         ok = VISION | PREARM | GPS if s.valid else 0
-        present = _SENSORS | VISION | PREARM | GPS
-        mav.sys_status_send(present, present, _SENSORS | ok, int(min(1000.0, s.load * 1000.0)), s.battery_mv, -1, -1,
-                            0, 0, 0, 0, 0, 0)
+        present = _SENSORS | VISION | PREARM | GPS | GEOFENCE
+        enabled = present if s.fence_enabled else present & ~GEOFENCE
+        fence = GEOFENCE if s.fence_enabled and s.fence_ok else 0
+        mav.sys_status_send(present, enabled, _SENSORS | ok | fence, int(min(1000.0, s.load * 1000.0)), s.battery_mv,
+                            -1, -1, 0, 0, 0, 0, 0, 0)
     elif msgid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
         mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
     elif msgid in _GLOBAL:
