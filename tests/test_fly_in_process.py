@@ -67,6 +67,10 @@ def test_a_plain_session_completes_over_the_in_memory_link(monkeypatch, tmp_path
     assert code == 0, stderr
     m = assert_valid_run_dir(tmp_path / "run")
     assert m["fly"]["result"] == "completed" and m["samples"] == 280 and m["fly"]["landed"] is True
+    # position mode: the reference asked for is the guard's shaping of the placed path (kind guard), as simulate's
+    f = m["feasible"]
+    assert f["kind"] == "guard" and 0.0 <= f["max_deviation_m"] < 0.02 and set(f["mse"]) == {"x", "z"}
+    assert f["mse"]["z"] <= m["mse"]["z"] * 1.5  # the shaping is small: scored either way, the flight is close
 
 
 def test_second_ctrl_c_force_disarms_at_once(monkeypatch, tmp_path):

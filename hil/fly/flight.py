@@ -317,7 +317,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
             scratch.cleanup()
     metrics = _finish_run(out, outputs, writer, outcome, write_failed,
                           lambda: {**outputs.extra(_extra_metrics(opts, session, outcome, client), profile),
-                                   **tracking_metrics(plan, writer, lag_monitor)})
+                                   **tracking_metrics(plan, writer, lag_monitor, outcome.asked)})
     return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary_table(metrics, outcome, out))
 
 

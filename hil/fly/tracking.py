@@ -76,13 +76,23 @@ def watched(writer: RunWriter, monitor: LagMonitor | None, client: MavlinkClient
     return writer if monitor is None else cast("RunWriter", _Watched(writer, monitor, client, log))
 
 
-def tracking_metrics(plan: Plan, writer: RunWriter, lag_monitor: LagMonitor | None) -> dict[str, Any]:
-    """Return metrics.json ``feasible``, ``feedforward`` (the identified delay) and ``lag_switch`` of a flown plan."""
+def tracking_metrics(plan: Plan, writer: RunWriter, lag_monitor: LagMonitor | None,
+                     asked: Sequence[Sequence[float]] = ()) -> dict[str, Any]:
+    """Return metrics.json ``feasible``, ``feedforward`` (the identified delay) and ``lag_switch`` of a flown plan.
+
+    In position mode ``feasible`` is the guard's (``kind`` ``guard``): scored against ``asked``, the positions
+    the guard sent for the plan's setpoints (Outcome.asked), as `hil simulate` scores its guarded path.
+    """
     out: dict[str, Any] = {} if lag_monitor is None else {"lag_switch": lag_monitor.as_metrics()}
     flight = writer.flight()
-    if flight.n < 2 or plan.feasible is None or plan.model is None:  # position mode has neither
+    if flight.n < 2:
         return out
     k = np.clip(np.searchsorted(plan.t, flight.t - 1e-9), 0, plan.n - 1)  # flight.csv rows -> setpoints
+    if plan.feasible is None or plan.model is None:  # position mode: the guard's shaping is the reference asked for
+        if len(asked) >= plan.n:
+            sent = np.asarray(asked, dtype=float)[k]
+            out["feasible"] = dict(feasible_scores(flight.t, sent, flight.ref, flight.meas), kind="guard")
+        return out
     out["feasible"] = dict(feasible_scores(flight.t, plan.feasible.pos[k], flight.ref, flight.meas), kind="feasible")
     out["feedforward"] = plan.model.as_dict()
     write_feasible_csv(writer.directory / FEASIBLE_CSV, flight.t, plan.feasible.pos[k])

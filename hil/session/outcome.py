@@ -43,6 +43,7 @@ class Outcome:
     sent: int = 0  # trajectory setpoints sent
     send_times: list[float] = field(default_factory=list)  # session s of each trajectory setpoint send
     replay_boot_ms: list[int] = field(default_factory=list)  # time_boot_ms sent with each trajectory setpoint
+    asked: list[tuple[float, float, float]] = field(default_factory=list)  # m, each one's position as the guard sent it
     jitter: JitterStats | None = None
     landed: bool = False
     disarmed: bool = False

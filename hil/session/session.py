@@ -435,6 +435,7 @@ class Session:
             out.sent += 1
             out.send_times.append(now)
             out.replay_boot_ms.append(int(round(tk * 1000.0)))
+            out.asked.append(sp.pos)
             m = self._measured(now)
             if m is not None:
                 ref = plan.ref[k]
