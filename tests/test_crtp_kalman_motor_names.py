@@ -102,3 +102,24 @@ def test_estimator_write_of_another_type_keeps_kalman_and_says_so():
     v.covariance.advance(1.0)
     v.params.handle(Packet(PORT_PARAM, 2, struct.pack("<HB", ident, 1)))
     assert v.covariance.var_pos(0) == 100.0  # reset to the initial variances
+
+
+@pytest.mark.sim
+def test_controller_group_is_pids_own_and_keeps_its_last_values_under_another_controller():
+    v = CrtpVehicle()
+    sp = struct.pack("<Bffff", 7, 0.0, 0.0, 0.4, 0.0)
+    for _ in range(int(4.0 / TICK_S)):
+        v.handle(Packet(PORT_SETPOINT_GENERIC, 0, sp))
+        v.sim.step(int(TICK_S * 1000))
+        v.tick()
+    names = ("cmd_thrust", "cmd_roll", "actuatorThrust", "accelz", "roll", "pitchRate", "r_yaw")
+    got = {n: _var(v, f"controller.{n}") for n in names}
+    assert got["cmd_thrust"] == v.sim.control_output()[0] == got["actuatorThrust"] > 30000  # hovering
+    assert abs(got["accelz"] - 1.0) < 0.05  # the rotors hold the weight: 1 g along the body axis
+    assert abs(got["roll"]) < 1.0 and abs(got["pitchRate"]) < 5.0  # deg, deg/s: level
+    v.set_controller_type(2)  # mellinger: controller_pid's statics stay as they were
+    for _ in range(int(1.0 / TICK_S)):
+        v.handle(Packet(PORT_SETPOINT_GENERIC, 0, sp))
+        v.sim.step(int(TICK_S * 1000))
+        v.tick()
+    assert {n: _var(v, f"controller.{n}") for n in names} == got

@@ -52,7 +52,7 @@ from firmware_model.crazyflie.estimate import (
     seed_noise,
 )
 from firmware_model.crazyflie.kernel import ST_HI, ST_LO, ST_MIN_COS_TILT, ST_SAT_TICKS, ST_SIZE
-from firmware_model.crazyflie.mixer import CTL_SIZE, PWM_SIZE
+from firmware_model.crazyflie.mixer import CTL_PITCH, CTL_ROLL, CTL_SIZE, CTL_THRUST, CTL_YAW, PWM_SIZE
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from trajectories.errors import FlightAborted, InputError
 
@@ -302,6 +302,15 @@ class Simulator:
     def _motor_thrust(self) -> tuple[float, float, float, float]:
         w = self._x[X_R1:X_R1 + 4]
         return tuple(float(self.params.k_f * wi * wi) for wi in w)  # type: ignore[return-value]
+
+    def control_output(self) -> tuple[float, float, float, float]:
+        """Return the controller's last control_t in legacy mode: thrust, roll, pitch, yaw (firmware units)."""
+        c = self._ctl
+        return float(c[CTL_THRUST]), float(c[CTL_ROLL]), float(c[CTL_PITCH]), float(c[CTL_YAW])
+
+    def controller_memory(self) -> np.ndarray:
+        """Return (a copy of) the controller's state array, laid out by its module (e.g. controllers.pid S_*)."""
+        return self._s.copy()
 
     def motor_ratios(self) -> tuple[float, float, float, float]:
         """Return the four motor commands M1..M4 as the firmware logs them (motor.m1..m4: 0..65535)."""

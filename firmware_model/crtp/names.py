@@ -15,6 +15,8 @@ a write of anything else leaves it and says so on the console. The ``kalman`` lo
 estimate (stateX..Z, statePX..PZ in the body frame) and the filter's variances
 (firmware_model.crtp.kalman_covariance), which ``kalman.resetEstimation`` resets. ``motor.m1..m4``
 are the four motor commands after battery compensation and the cap, as motorsSetRatio stores them.
+``controller.*`` is controller_pid.c's group (control_t, gyro, accelz, actuatorThrust, attitude and rate
+desired), refreshed while pid flies; like the firmware's statics it keeps its last values otherwise.
 The ``deck.bc*`` flags read 1 for the decks the profile declares (firmware_model.crazyflie.decks: flow2,
 zranger2), 0 for the rest, and ``range.zrange``, ``motion.deltaX``/``deltaY`` carry their measurements
 (0 without them, as the firmware's drivers, compiled in, log 0 with no deck). ``ring.effect``
@@ -71,6 +73,9 @@ class CrtpVehicle(Protocol):
         """Reset the estimator as a write of ``kalman.resetEstimation`` does."""
 
 CONTROLLER_TYPES = {0: "pid", 1: "pid", 2: "mellinger", 5: "lee"}  # ControllerType -> model controller
+# controller_pid.c LOG_GROUP_START(controller), in order
+PID_LOG = ("cmd_thrust", "cmd_roll", "cmd_pitch", "cmd_yaw", "r_roll", "r_pitch", "r_yaw", "accelz", "actuatorThrust",
+           "roll", "pitch", "yaw", "rollRate", "pitchRate", "yawRate")
 ESTIMATOR_KALMAN = 2  # StateEstimatorTypeKalman, the one estimator the emulator has
 LEDRING_DEFAULT_EFFECT = 6  # CONFIG_DECK_LEDRING_DEFAULT_EFFECT (src/deck/drivers/src/Kconfig)
 # deck.bc*: the flags of the usual decks (deck drivers' PARAM_ADD_CORE(PARAM_UINT8 | PARAM_RONLY, bc...))
@@ -144,6 +149,7 @@ def log_vars(v: CrtpVehicle) -> list[L.LogVar]:
     out += [L.LogVar("motor", f"m{i + 1}", L.UINT16, _item(lambda: e.motor, i), core=True) for i in range(4)]
     out += [L.LogVar("kalman", f"state{n}", L.FLOAT, _item(lambda: e.est, i)) for i, n in enumerate("XYZ")]
     out += [L.LogVar("kalman", f"stateP{n}", L.FLOAT, _item(lambda: e.body_vel, i)) for i, n in enumerate("XYZ")]
+    out += [L.LogVar("controller", n, L.FLOAT, _item(lambda: e.pid, i)) for i, n in enumerate(PID_LOG)]
     d = v.decks
     out += [L.LogVar("range", "zrange", L.UINT16, lambda: d.zrange, core=True),
             L.LogVar("motion", "deltaX", L.INT16, lambda: d.delta_x),

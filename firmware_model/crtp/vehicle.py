@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from firmware_model.crazyflie.controllers import CONTROLLERS
+from firmware_model.crazyflie.controllers import CONTROLLERS, pid
 from firmware_model.crazyflie.decks import DeckSensors
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
 from firmware_model.crazyflie.simulator import Simulator
@@ -77,6 +77,9 @@ class LogState:
     loc: list[float] = field(default_factory=lambda: [0.0] * 6 + [1.0])
     motor: list[float] = field(default_factory=lambda: [0.0] * 4)  # motor.m1..m4, 0..65535
     body_vel: list[float] = field(default_factory=lambda: [0.0] * 3)  # m/s, the estimate's velocity in the body frame
+    # controller_pid.c's log group "controller", in its order (names.PID_LOG); statics: they keep their last
+    # values while another controller flies
+    pid: list[float] = field(default_factory=lambda: [0.0] * 15)
 
 
 def _yaw(q) -> float:
@@ -292,6 +295,8 @@ class CrtpVehicle:
         ls.est[:] = list(est.pos) + list(est.vel)
         ls.body_vel[:] = _to_body(q, est.vel)
         ls.motor[:] = self.sim.motor_ratios()
+        if self.sim.controller == "pid":
+            self._refresh_pid_log(est)
         self.covariance.advance(t - self._last_tick_t)
         if self.mocap != "zenoh":
             self.covariance.update_position()  # the internal estimate stands for mocap at every tick
@@ -311,6 +316,19 @@ class CrtpVehicle:
         loc = self.localization.last
         if loc is not None:
             ls.loc[:] = list(loc.pos) + (list(loc.quat) if loc.quat else ls.loc[3:])
+
+    def _refresh_pid_log(self, est) -> None:
+        """controller_pid.c's "controller" group: control_t, the gyro as it reads it, the specific force along
+        the body z axis in g (from the rotor thrust; 1 g on the floor), actuatorThrust, attitude and rate
+        desired (deg, deg/s)."""
+        thrust, roll, pitch, yaw = self.sim.control_output()
+        s = self.sim.controller_memory()
+        w = est.omega
+        p = self.sim.params
+        accz = 1.0 if est.landed else sum(est.motor_thrust) / (p.mass * p.g)
+        self.log_state.pid[:] = [thrust, roll, pitch, yaw, w[0], -w[1], w[2], accz, float(s[pid.S_THRUST]),
+                                 float(s[pid.S_ATT_R]), float(s[pid.S_ATT_P]), float(s[pid.S_ATT_Y]),
+                                 float(s[pid.S_RATE_R]), float(s[pid.S_RATE_P]), float(s[pid.S_RATE_Y])]
 
     def _console_packets(self) -> list[Packet]:
         out = []
