@@ -108,6 +108,16 @@ def test_sbs_connect_log_param_sets_the_kalman_estimator(vehicle, tmp_path):
     assert out.count("The crazyflie has parameter stabilizer.estimator set at number: 2") >= 1, out[-2000:]
 
 
+def let_physics_finish(vehicles, seconds: float = 1.0) -> None:
+    """Wait ``seconds`` of vehicle time after a script exits: the scripts stop the motors a few cm up
+    (MotionCommander's land ends in a stop setpoint while pid still lags its descent), and the fall
+    that follows takes about 0.15 s; a script that exits at once leaves the vehicle in the air."""
+    ends = [v.t + seconds for v in vehicles]
+    deadline = time.monotonic() + 10.0 * seconds
+    while any(v.t < end for v, end in zip(vehicles, ends)) and time.monotonic() < deadline:
+        time.sleep(0.02)
+
+
 def fly_example(rel: str, server, uri: str, cwd: Path, timeout_s: float) -> tuple[str, list]:
     """Run a flying example; return its output and the vehicle's true positions every 50 ms meanwhile."""
     v = server.vehicle
@@ -123,6 +133,7 @@ def fly_example(rel: str, server, uri: str, cwd: Path, timeout_s: float) -> tupl
     th.start()
     try:
         out = run_example(rel, uri, cwd, timeout_s)
+        let_physics_finish([v])
     finally:
         done.set()
         th.join(2)
@@ -213,6 +224,7 @@ def test_sbs_swarm_flies_four_crazyflies_in_parallel(tmp_path):
         env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
         p = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,
                            timeout=180)
+        let_physics_finish([sv.vehicle for sv in servers])
         done.set()
         th.join(2)
     out = p.stdout + p.stderr
