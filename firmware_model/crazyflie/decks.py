@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 import random
 
+from firmware_model.crazyflie.rotation import lab_to_body
 from trajectories.errors import InputError
 
 DECKS: dict[str, tuple[str, ...]] = {"flow2": ("bcFlow2", "bcZRanger2"), "zranger2": ("bcZRanger2",)}
@@ -80,8 +81,8 @@ class DeckSensors:
         """Take the readings due at vehicle time ``t`` from the true state (lab frame, z up; body rates rad/s)."""
         if not (self.has_range or self.has_flow):
             return
-        w, x, y, z = quat
-        r22 = 1.0 - 2.0 * (x * x + y * y)
+        x, y = quat[1], quat[2]
+        r22 = 1.0 - 2.0 * (x * x + y * y)  # cos of the tilt: the body z axis against the lab's
         height = pos[2] - ground_z
         if self.has_range and t >= self._next_range:
             self._next_range = t + RANGE_PERIOD_S
@@ -93,9 +94,7 @@ class DeckSensors:
                 self.zrange = min(max(round((d + self._rng.gauss(0.0, std)) * 1000.0), 0), OUT_OF_RANGE_MM)
         if self.has_flow and t >= self._next_flow:
             self._next_flow = t + FLOW_PERIOD_S
-            # body-frame velocity: R(q)' v
-            vbx = (1 - 2 * (y * y + z * z)) * vel[0] + 2 * (x * y + w * z) * vel[1] + 2 * (x * z - w * y) * vel[2]
-            vby = 2 * (x * y - w * z) * vel[0] + (1 - 2 * (x * x + z * z)) * vel[1] + 2 * (y * z + w * x) * vel[2]
+            vbx, vby, _ = lab_to_body(quat, vel)
             h = max(height, MIN_HEIGHT_M)
             scale = FLOW_PERIOD_S * NPIX / THETAPIX / FLOW_RESOLUTION
             acc = (scale * (vbx * r22 / h - omega[1]), scale * (vby * r22 / h + omega[0]))

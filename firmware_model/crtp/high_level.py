@@ -250,11 +250,11 @@ class HighLevelCommander:
         if not (math.isfinite(timescale) and timescale > 0.0) or n == 0 or offset + n * POLY4D.size > len(self.memory):
             return errno.EINVAL
         pieces = []
+        stretch = np.array([timescale ** -k for k in range(8)])  # poly4d_stretchtime
         for i in range(n):
             v = POLY4D.unpack_from(self.memory, offset + i * POLY4D.size)
             if not all(math.isfinite(c) for c in v) or v[32] <= 0.0:
                 return errno.EINVAL
-            stretch = np.array([timescale ** -k for k in range(8)])  # poly4d_stretchtime
             pieces.append((v[32] * timescale, [np.array(v[8 * j:8 * j + 8]) * stretch for j in range(4)]))
         traj = Piecewise(pieces, t, rev)
         here = cur if self.state == IDLE or self.last_goal is None else self.last_goal

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from firmware_model.crazyflie.controllers import CONTROLLERS, pid
 from firmware_model.crazyflie.decks import DeckSensors
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
+from firmware_model.crazyflie.rotation import lab_to_body
 from firmware_model.crazyflie.simulator import Simulator
 from firmware_model.crtp import platform
 from firmware_model.crtp.battery import Battery
@@ -293,7 +294,7 @@ class CrtpVehicle:
     def _refresh_log(self, t: float, est, target) -> None:
         ls, q = self.log_state, est.quat
         ls.est[:] = list(est.pos) + list(est.vel)
-        ls.body_vel[:] = _to_body(q, est.vel)
+        ls.body_vel[:] = lab_to_body(q, est.vel)
         ls.motor[:] = self.sim.motor_ratios()
         if self.sim.controller == "pid":
             self._refresh_pid_log(est)
@@ -341,14 +342,6 @@ class CrtpVehicle:
     @property
     def landing(self) -> bool:
         return self.high_level.state == LANDING
-
-
-def _to_body(q, v) -> list[float]:
-    """Return lab-frame ``v`` in the body frame of ``q`` (w, x, y, z): R(q)' v."""
-    w, x, y, z = q
-    return [(1 - 2 * (y * y + z * z)) * v[0] + 2 * (x * y + w * z) * v[1] + 2 * (x * z - w * y) * v[2],
-            2 * (x * y - w * z) * v[0] + (1 - 2 * (x * x + z * z)) * v[1] + 2 * (y * z + w * x) * v[2],
-            2 * (x * z + w * y) * v[0] + 2 * (y * z - w * x) * v[1] + (1 - 2 * (x * x + y * y)) * v[2]]
 
 
 def _index(controller: str, name: str) -> int:
