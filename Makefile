@@ -28,7 +28,7 @@ demo: $(STAMP)
 # The whole suite, every tier (unit, sim, integration, e2e: tests/conftest.py), in one pytest run on 2 workers
 # (pytest-xdist; a module's tests stay on one worker, the instance fixture keeps emulators off each other's
 # ports). Any failure, or nothing collected (pytest's exit 5), fails.
-PYTEST_JOBS ?= 2
+PYTEST_JOBS ?= 4
 test: $(STAMP) $(CFLIB_EXAMPLES)/VERSION
 	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup
 

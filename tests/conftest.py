@@ -36,6 +36,18 @@ settings.register_profile("explore", derandomize=False)
 settings.load_profile("suite")
 
 TIERS = ("unit", "sim", "integration", "e2e")
+
+
+def pytest_configure(config):
+    """Before the workers start: fill numba's cache once (firmware_model/crazyflie/warm.py), so the processes
+    the tests start load the kernels instead of each compiling them (a clean clone has no cache: 25 s of CPU
+    once here, against 15-25 s in each of the first processes). Only for a run of every tier: `make test-fast`
+    starts no process that flies."""
+    if hasattr(config, "workerinput") or config.option.markexpr:
+        return
+    from firmware_model.crazyflie.warm import warm  # lazy: numba compiles here, only for a whole-suite run
+
+    warm()
 IN_PROCESS = ("unit", "sim")
 
 
@@ -132,22 +144,33 @@ def _module_scoped(item) -> bool:
     return defs is not None and any(d.scope == "module" for fd in defs.name2fixturedefs.values() for d in fd)
 
 
-def pytest_collection_modifyitems(config, items):
-    """Refuse a test with no tier or two; group tests for the workers (``--dist loadgroup``).
+# The order work is handed to the workers (xdist hands out groups in collection order): the longest first, so
+# none starts last and runs alone. The bridge flights go first of all: they hold every other flight off
+# (``_flight_slot``), and so do the solo ones: the other workers spend that time on the long tests that are
+# not flights.
+_COST_ORDER = (("bridge",), ("solo",), ("slow", "integration"), ("slow",), ("e2e",), ("integration",), ("sim",), ("unit",))
 
-    A module's tests stay together (its module fixtures are built once), except the ``e2e`` tests that use
-    none: each of those goes to whichever worker is free, so the long ones do not queue behind each other.
-    The flights on the mocap bridge share one group (and the ``bridge`` flight lock, fixture ``_flight_slot``).
+
+def _cost_rank(item) -> int:
+    """The place of ``item`` in _COST_ORDER: the first entry all of whose markers it has."""
+    names = {m.name for m in item.iter_markers()}
+    return next(i for i, entry in enumerate(_COST_ORDER) if names.issuperset(entry))
+
+
+def pytest_collection_modifyitems(config, items):
+    """Refuse a test with no tier or two; group and order tests for the workers (``--dist loadgroup``).
+
+    Tests that share a module-scoped fixture stay together on one worker (the fixture is built once); the
+    flights on the mocap bridge share one group (and the ``bridge`` flight lock, fixture ``_flight_slot``);
+    every other test goes to whichever worker is free. The longest go first (_COST_ORDER).
     """
     wrong = [f"{item.nodeid}: {', '.join(tier_of(item)) or 'no tier'}" for item in items if len(tier_of(item)) != 1]
     if wrong:
         raise pytest.UsageError("every test needs exactly one of the tiers " + ", ".join(TIERS)
                                 + " (tests/conftest.py):\n  " + "\n  ".join(wrong))
     for item in items:
-        module = item.module.__name__
-        if item.get_closest_marker("e2e") is None:
-            item.add_marker(pytest.mark.xdist_group(module))
-        elif item.get_closest_marker("bridge") is not None:
+        if item.get_closest_marker("bridge") is not None:
             item.add_marker(pytest.mark.xdist_group("bridge"))
         elif _module_scoped(item):
-            item.add_marker(pytest.mark.xdist_group(module))
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+    items.sort(key=_cost_rank)  # stable: a module's tests keep their order

@@ -27,12 +27,23 @@ def held_instance() -> contextlib.AbstractContextManager[int]:
 def flight_slot(alone: bool) -> Iterator[None]:
     """Hold the flights' lock: shared (flights may overlap each other), or exclusive (``alone``: no other flight).
 
-    The few `hil fly` tests whose assertions measure the flight itself against a reference (tracking within a
-    factor of the simulation) take it exclusively. The lock lives beside the instance locks.
+    Taken exclusively by the flights on the mocap bridge (a process in the vehicle's loop that lockstep does not
+    wait for) and by the real-time flights on the default estimate timeout (tests/conftest.py). The lock lives
+    beside the instance locks. flock alone would starve an exclusive taker while shared ones keep coming (three
+    workers flying in turn never leave the lock free: seen, a 3 s flight waited 180 s), so every taker passes a
+    turnstile first, and the exclusive one holds it while it waits: no new flight starts until it has flown.
     """
-    with open(lock_dir() / "flights.lock", "w") as f:
-        fcntl.flock(f, fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
+    directory = lock_dir()
+    with open(directory / "flights.turnstile", "w") as turn, open(directory / "flights.lock", "w") as f:
+        fcntl.flock(turn, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
+        finally:
+            if not alone:
+                fcntl.flock(turn, fcntl.LOCK_UN)  # through the turnstile: the next taker may come
         try:
             yield
         finally:
             fcntl.flock(f, fcntl.LOCK_UN)
+            if alone:
+                fcntl.flock(turn, fcntl.LOCK_UN)

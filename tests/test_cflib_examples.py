@@ -35,7 +35,7 @@ from crtp_support import crtp_server
 from firmware_model.px4.geofence import FenceBox
 from safety.profile import DEFAULT_PROFILE
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 EXAMPLES = Path(os.environ.get("KICKFLIGHT_CFLIB_EXAMPLES", Path(sys.prefix) / "cflib-examples"))
 FENCE = FenceBox(DEFAULT_PROFILE.fence.min, DEFAULT_PROFILE.fence.max)

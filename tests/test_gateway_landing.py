@@ -13,7 +13,7 @@ from gateway_support import FALL_MPS, M, disarmed, gateway, moving_target_host, 
 
 from firmware_model.wire.ports import ports
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 
 def test_a_second_session_arms_after_a_landing_without_a_power_cycle(instance, tmp_path):

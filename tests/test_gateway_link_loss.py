@@ -19,7 +19,7 @@ from firmware_model.gateway.stack import LINK_LOST_S
 from firmware_model.wire.ports import ports
 from firmware_model.wire.px4 import Px4Mode
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 COM_OF_LOSS_T = 1.0  # s, the vehicle's default (docs/CONTRACT.md, Offboard loss)
 TICK_S = 0.005  # s, the emulated Crazyflie's commander tick: its watchdog acts on a tick

@@ -17,7 +17,7 @@ from fly_support import Running, flight_rows, hil, metrics
 
 from hil.live.record import LATENCY_COLUMNS
 
-pytestmark = [pytest.mark.e2e]
+pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 KEY = "pose/infant1/ankle_left"
 
 

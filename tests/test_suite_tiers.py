@@ -47,7 +47,8 @@ def test_a_unit_or_sim_test_that_starts_a_process_or_opens_a_socket_fails(suite,
                             "@pytest.mark.integration\ndef test_i():\n    pass\n")  # (this test is unit: no real one)
     result = suite.runpytest_inprocess("-p", "no:cacheprovider")
     result.assert_outcomes(passed=1, failed=2)
-    result.stdout.fnmatch_lines([f"*TierViolation: a `unit` test {what}*", f"*TierViolation: a `sim` test {what}*"])
+    for tier in ("unit", "sim"):  # in either order: the suite runs its dearer tiers first (conftest.py _COST_ORDER)
+        result.stdout.fnmatch_lines([f"*TierViolation: a `{tier}` test {what}*"])
 
 
 def test_a_mavsdk_instance_left_to_the_garbage_collector_fails_its_own_test(suite):
