@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import os
 import threading
-import time
 from collections import deque
 from collections.abc import Iterator
 from pathlib import Path
@@ -22,16 +21,14 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 import hil.vehicle.client  # noqa: E402
+from firmware_model.px4.lockstep import SetpointLockstep  # noqa: E402
 from firmware_model.px4.vehicle import Vehicle, VehicleConfig  # noqa: E402
 from firmware_model.wire import mavlink  # noqa: E402
-from firmware_model.wire.px4 import Px4Mode  # noqa: E402
 from hil.fly.flight import FlyOptions, FlyResult, fly  # noqa: E402
 
 HOST = ("127.0.0.1", 14540)  # the address the vehicle sees the host at (the API port of instance 0)
 URL = "udpout:127.0.0.1:14580"  # what `hil fly --vehicle` is given (udpout: no udpin port probe)
 LOCKSTEP_BACKLOG = 8  # datagrams the host may leave unread before vehicle time stops (a few ticks' telemetry)
-LOCKSTEP_LEAD_S = 0.1  # s of vehicle time the vehicle may run past the host's last setpoint (3 frames at 30 Hz)
-LOCKSTEP_WAIT_S = 2.0  # s of wall time the vehicle waits for a stream that fell behind
 
 
 class _Queue:
@@ -114,31 +111,16 @@ class HostConnection(mavutil.mavfile):
 
 
 class Lockstep:
-    """The lockstep rule: vehicle time stands still while the host has not read what the vehicle sent, or, in
-    OFFBOARD, while the host's setpoint stream is more than LOCKSTEP_LEAD_S of vehicle time behind (a starved
-    host slows the vehicle, as PX4 SITL's lockstep waits for its simulator, instead of missing deadlines).
-
-    A stream the host has stopped on purpose (a failsafe, the end of the flight) is not waited for longer than
-    LOCKSTEP_WAIT_S of wall time: then the vehicle runs on and its own offboard-loss failsafe is its to take.
-    """
+    """The lockstep rule of the in-process vehicle: vehicle time stands still while the host has not read what the
+    vehicle sent, and, as `hil emulate --lockstep`, while its OFFBOARD setpoint stream is behind
+    (``firmware_model.px4.lockstep``: a starved host slows the vehicle instead of missing deadlines)."""
 
     def __init__(self, vehicle: Vehicle, to_host: _Queue) -> None:
-        self.vehicle, self.to_host = vehicle, to_host
-        self._waiting_since: float | None = None  # wall time the stream fell behind
+        self.to_host = to_host
+        self.stream = SetpointLockstep(vehicle.core.commander, vehicle)
 
     def __call__(self) -> bool:
-        if self.to_host.backlog() > LOCKSTEP_BACKLOG:
-            return True
-        cmd = self.vehicle.core.commander
-        last = cmd.setpoint_t
-        behind = cmd.mode is Px4Mode.OFFBOARD and last is not None and self.vehicle.t - last > LOCKSTEP_LEAD_S
-        if not behind:
-            self._waiting_since = None
-            return False
-        now = time.monotonic()
-        if self._waiting_since is None:
-            self._waiting_since = now
-        return now - self._waiting_since < LOCKSTEP_WAIT_S
+        return self.to_host.backlog() > LOCKSTEP_BACKLOG or self.stream()
 
 
 @contextlib.contextmanager

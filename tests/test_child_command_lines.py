@@ -24,7 +24,8 @@ def test_fly_starts_the_px4_like_emulator_with_its_options():
                      signing_key="k.key", mocap="zenoh")
     assert (child.name, child.log_name, child.ready) == ("the emulated vehicle", "emulator.log", EMULATE_READY)
     assert child.argv == HIL + ["emulate", "--instance", "3", "--controller", "lee", "--speed", "4", "--mocap", "zenoh",
-                          "--profile", "lab.toml", "--signing-key", "k.key", "--zenoh-config", "emu.json5"]
+                          "--profile", "lab.toml", "--signing-key", "k.key", "--zenoh-config", "emu.json5",
+                          "--lockstep"]
 
 
 @pytest.mark.unit

@@ -41,6 +41,7 @@ from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin
 from firmware_model.px4.geofence import FenceBox
 from firmware_model.px4.handlers import MessageHandler
 from firmware_model.px4.link import LinkCounters, LinkFaults, MavlinkLink, Received
+from firmware_model.px4.lockstep import SetpointLockstep
 from firmware_model.px4.signing import SigningStreams
 from firmware_model.px4.stack import TICK_HZ, FlightStack
 from firmware_model.wire.ports import MAX_INSTANCE, ports
@@ -78,6 +79,7 @@ class VehicleConfig:
     seed: int = 0
     geo: GeoOrigin = PX4_SITL_HOME  # the lab's geo-origin (profile [geo] origin)
     fence: FenceBox | None = None  # the lab fence of `--profile` (firmware_model.px4.geofence)
+    lockstep: bool = False  # vehicle time waits for a host stream that fell behind (firmware_model.px4.lockstep)
 
     def __post_init__(self) -> None:
         if not (0 <= self.instance <= MAX_INSTANCE):
@@ -122,13 +124,16 @@ class Vehicle:
         """``sockets``: the API and GCS links' datagram endpoints instead of UDP ports (in-process tests);
         ``hold``: vehicle time stands still while it is true (lockstep, ``firmware_model.loop.WallSchedule``)."""
         self.config = config
-        self.hold = hold
+        self.lockstep: SetpointLockstep | None = None
         c = config
         # stack None: the emulated Crazyflie; else a real flight stack (the gateway's), which no virtual mocap sees
         self.core = VehicleCore(CoreConfig(
             sysid=c.sysid, controller=c.controller, params=c.params, estimate=c.estimate,
             external_estimate=c.mocap is MocapMode.ZENOH,
             estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed, fence=c.fence, geo=c.geo), stack)
+        if c.lockstep and hold is None:
+            hold = self.lockstep = SetpointLockstep(self.core.commander, self)
+        self.hold = hold
         self.links: list[MavlinkLink] = []
         self.counters: dict[str, LinkCounters] = {}  # link name -> its counters, filled by close()
         pt = ports(c.instance)

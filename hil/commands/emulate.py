@@ -40,6 +40,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="lab profile: its [vehicle] table overrides the Crazyflie parameters, its [fence] (the default "
                         "profile's without one) is the vehicle's own geofence (GF_ACTION)")
     p.add_argument("--speed", type=float, default=1.0, metavar="S", help="vehicle seconds per wall second (default 1)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="in OFFBOARD, vehicle time waits (up to 2 s of wall time) for a host whose setpoints fall "
+                        "more than 0.1 s of vehicle time behind, so a busy machine slows the flight instead of "
+                        "changing it (`hil fly --vehicle emulated` asks for it)")
     p.add_argument("--instance", type=int, default=0, metavar="N",
                    help="PX4 SITL instance: ports +N, system id 1+N (default 0)")
     p.add_argument("--mocap", choices=values(MocapMode), default=MocapMode.INTERNAL.value,
@@ -156,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
         estimate_dropout=_dropout(args.estimate_dropout), truth_log=args.truth_log, truth_rate_hz=args.truth_rate,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
         duration_s=args.duration, seed=args.seed, geo=_geo(profile),
-        fence=fence,
+        fence=fence, lockstep=args.lockstep,
     )
     stopping = []
 
@@ -184,4 +188,7 @@ def run(args: argparse.Namespace) -> int:
         f"(x{timing.vehicle_s / max(timing.wall_s, 1e-9):.2f}); loop late p50 {timing.late_p50_ms:.3f} ms "
         f"p99 {timing.late_p99_ms:.3f} ms max {timing.late_max_ms:.3f} ms; behind max {timing.behind_max_ms:.3f} ms; "
         f"slips {timing.slips}; busy {100.0 * timing.busy:.1f}%; {'; '.join(cnt)}\n")
+    if vehicle.lockstep is not None:
+        sys.stderr.write(f"emulate: lockstep waited {vehicle.lockstep.waits} times for the host's setpoints, "
+                         f"{vehicle.lockstep.stood_s:.2f} s of wall time in all\n")
     return 0

@@ -157,12 +157,12 @@ def _flags(pairs: Sequence[tuple[str, object]]) -> list[str]:
 def emulator_argv(*, instance: int = 0, face: str | None = None, controller: str | None = None,
                   speed: float | None = None, mocap: str | None = None, profile: str | None = None,
                   signing_key: str | None = None, zenoh_config: str | None = None, gains: str | None = None,
-                  extra: Sequence[str] = ()) -> list[str]:
+                  lockstep: bool = False, extra: Sequence[str] = ()) -> list[str]:
     """Return the argv that runs ``hil emulate`` with these options (``extra``: more of its flags)."""
     return hil_argv("emulate", *_flags((("--face", face), ("--instance", instance), ("--controller", controller),
                                         ("--speed", speed), ("--mocap", mocap), ("--profile", profile),
                                         ("--signing-key", signing_key), ("--zenoh-config", zenoh_config),
-                                        ("--gains", gains))), *extra)
+                                        ("--gains", gains))), *(["--lockstep"] if lockstep else []), *extra)
 
 
 def gateway_argv(*, crazyflie: str, instance: int = 0, mocap: str | None = None, profile: str | None = None,
@@ -252,9 +252,11 @@ def fly_children(opts: Any, emulator_zenoh_config: str | None) -> list[ChildComm
     """
     target = opts.target
     if target.kind not in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
+        # in lockstep: a host the machine starves slows its own emulated vehicle instead of flying it late
+        # (firmware_model.px4.lockstep); the waits are counted in emulator.log
         argv = emulator_argv(instance=opts.instance, controller=opts.controller, speed=float(opts.speed),
                              mocap=opts.mocap, profile=opts.profile, signing_key=opts.signing_key,
-                             zenoh_config=emulator_zenoh_config)
+                             zenoh_config=emulator_zenoh_config, lockstep=True)
         return [ChildCommand("the emulated vehicle", argv, "emulator.log", EMULATE_READY)]
     out = []
     uri = target.url
