@@ -7,26 +7,34 @@ import subprocess
 import sys
 
 import pytest
-from fly_support import roomy_profile
+from fly_support import Running, roomy_profile
+from instances import held_instance
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 TRIAL = "S2-T4"
 
 
+def _argv(out, *args: str) -> list[str]:
+    return [sys.executable, "-m", "hil", "fly", TRIAL, "--out", str(out), *args]
+
+
 def _fly(out, *args: str) -> dict:
-    r = subprocess.run([sys.executable, "-m", "hil", "fly", TRIAL, "--out", str(out), *args],
-                       capture_output=True, text=True, timeout=240)
+    r = subprocess.run(_argv(out, *args), capture_output=True, text=True, timeout=240)
     assert r.returncode == 0, r.stderr[-2000:]
     return json.loads((out / "metrics.json").read_text())
 
 
-@pytest.mark.solo  # two flights' tracking compared within 10 %: no other flight beside them
-def test_crazyflie_emulated_tracks_within_10_percent_of_emulated(instance, tmp_path):
-    # the MAVLink emulator sped up 4x is the same session sooner (the host follows the vehicle's clock);
-    # the Crazyflie path runs in real time (cflib's link has no notion of a sped-up vehicle)
-    base = _fly(tmp_path / "emulated", "--vehicle", "emulated", "--instance", str(instance), "--speed", "4")
-    cf = _fly(tmp_path / "crazyflie", "--vehicle", "crazyflie:emulated", "--instance", str(instance))
+def test_crazyflie_emulated_tracks_within_10_percent_of_emulated(tmp_path):
+    # the two flights fly side by side, each on an instance of its own, both in real time (cflib's link has no
+    # notion of a sped-up vehicle): both see the same machine, so neither needs it to itself
+    with held_instance() as n_emulated, held_instance() as n_cf:
+        with Running(_argv(tmp_path / "emulated", "--vehicle", "emulated", "--instance", str(n_emulated))) as a, \
+                Running(_argv(tmp_path / "crazyflie", "--vehicle", "crazyflie:emulated", "--instance", str(n_cf))) as b:
+            flights = [run.finish(240) for run in (a, b)]
+    for code, _, stderr in flights:
+        assert code == 0, stderr[-2000:]
+    base, cf = (json.loads((tmp_path / name / "metrics.json").read_text()) for name in ("emulated", "crazyflie"))
     assert cf["vehicle"] == "crazyflie:emulated"
     for axis in ("x", "z"):
         assert cf["mse"][axis] == pytest.approx(base["mse"][axis], rel=0.10), (axis, cf["mse"], base["mse"])

@@ -34,6 +34,7 @@ def realtime(tmp_path_factory, module_instance):
 
 
 @pytest.mark.e2e
+@pytest.mark.solo  # the module's real-time flight (fixture ``realtime``)
 def test_full_session_completes_and_writes_the_run_directory(realtime):
     out, code, stdout, stderr = realtime
     assert code == 0, stderr
@@ -51,6 +52,7 @@ def test_full_session_completes_and_writes_the_run_directory(realtime):
 
 
 @pytest.mark.e2e
+@pytest.mark.solo  # the module's real-time flight (fixture ``realtime``)
 def test_tracking_matches_the_in_process_simulation(realtime, tmp_path):
     out, code, _, stderr = realtime
     assert code == 0, stderr
@@ -86,7 +88,6 @@ def test_tlog_holds_every_setpoint_at_video_rate(realtime):
 
 
 @pytest.mark.e2e
-@pytest.mark.solo  # its tracking is compared with the simulation's: a starved host at 5x tracks worse
 def test_signed_session_at_speed_5_keeps_its_shape(tmp_path, instance):
     key = tmp_path / "signing.key"
     key.write_text(os.urandom(32).hex() + "\n")
