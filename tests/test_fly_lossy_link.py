@@ -7,6 +7,8 @@ command gives up 4.7 % of the time, so sessions aborted at arming. The vehicle i
 
 from __future__ import annotations
 
+import json
+import re
 import subprocess
 
 import pytest
@@ -14,6 +16,7 @@ from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, hil
 
 from firmware_model.wire.ready import EMULATE_READY
 from hil.fly.children import emulator_argv
+from hil.rundir.params import LIST_TIMEOUT_S
 from hil.session.outcome import Timeouts
 from hil.vehicle.client import ACK_TIMEOUT_S, ACK_TRIES
 
@@ -22,12 +25,14 @@ from hil.vehicle.client import ACK_TIMEOUT_S, ACK_TRIES
 def test_commands_and_arming_wait_long_enough_for_a_lossy_link():
     exchange_fails = 1 - 0.8 * 0.8  # 20 % loss each way
     assert exchange_fails ** ACK_TRIES < 0.003 and ACK_TRIES * ACK_TIMEOUT_S >= 3.0
-    assert Timeouts().arm_s > 3.0 and 0.2 ** Timeouts().arm_s < 1e-6  # 1 Hz heartbeats at 20 % loss
+    for bound in (Timeouts().arm_s, Timeouts().offboard_confirm_s):  # 1 Hz heartbeats at 20 % loss
+        assert bound > 3.0 and 0.2 ** bound < 1e-6
 
 
 @pytest.mark.e2e
 def test_a_session_over_20_percent_loss_and_50_ms_latency_completes(tmp_path, instance):
-    emu = subprocess.Popen(emulator_argv(instance=instance, speed=4.0, extra=("--loss", "0.2", "--latency-ms", "50")),
+    emu = subprocess.Popen(emulator_argv(instance=instance, speed=4.0, lockstep=True,
+                                         extra=("--loss", "0.2", "--latency-ms", "50")),
                            cwd=ROOT, env=env(), stdin=subprocess.DEVNULL,
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
@@ -40,6 +45,12 @@ def test_a_session_over_20_percent_loss_and_50_ms_latency_completes(tmp_path, in
         emu.wait(10)
     assert code == 0, stderr
     assert assert_valid_run_dir(out)["fly"]["result"] == "completed"
+    # the parameter list is read whole before arming, its lost answers asked for again: before, the gaps were
+    # asked for once, the list stayed incomplete and arming waited the whole 10 s timeout, every session
+    params = json.loads((out / "params.json").read_text())
+    assert params["complete"] and len(params["params"]) == params["count"], {k: params[k] for k in ("complete", "count")}
+    arm, pre = (float(re.search(rf"fly: {p} \(host \+([\d.]+) s", stderr).group(1)) for p in ("arm", "preflight"))
+    assert arm - pre < LIST_TIMEOUT_S, stderr
 
 
 @pytest.mark.integration

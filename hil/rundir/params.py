@@ -146,15 +146,20 @@ class ParamReadback:
         target = c.target_system or 1
         c.send(mav.param_request_list_encode(target, 1))
         end = time.monotonic() + timeout_s
-        asked = False
+        asked = 0.0  # wall time the missing indices were last asked for
         while time.monotonic() < end:
             time.sleep(0.02)
             if self.count is not None and not self._missing():
                 break
-            if self.count is not None and time.monotonic() - self._last_wall > QUIET_S and not asked:
+            now = time.monotonic()
+            # the parameter protocol's gap filling, as QGroundControl does it: after each QUIET_S without an
+            # answer, ask again for what is still missing (on a lossy link a request or its answer is lost:
+            # at 20 % each way, 36 % of them; asked once, the list stayed incomplete and waited the whole
+            # timeout, 10 s before every arming)
+            if self.count is not None and now - max(self._last_wall, asked) > QUIET_S:
                 for i in self._missing():
                     c.send(mav.param_request_read_encode(target, 1, b"", i))
-                asked = True
+                asked = now
         params = {name: value for _, (name, value) in sorted(self.values.items())}
         return {"params": params, "complete": self.count is not None and not self._missing(),
                 "count": self.count}

@@ -24,7 +24,7 @@ class Timeouts:
     takeoff_s: float = 20.0  # reach the start altitude
     takeoff_tol_m: float = 0.1  # m: altitude reached within this
     prestream_s: float | None = None  # stream setpoints this long before OFFBOARD; None: the dialect's
-    offboard_confirm_s: float = 3.0  # heartbeat shows OFFBOARD
+    offboard_confirm_s: float = 10.0  # heartbeat shows OFFBOARD: 1 Hz, so at 20 % loss 3 s missed it (as arm_s)
     settle_min_s: float = 2.0  # hover at the start point at least this long (as simulate_track settle_s)
     settle_max_s: float = 40.0  # and at most this long (mellinger's z integrator closes the last 2 mm in ~35 s)
     settle_tol_m: float = 0.002  # m: start point reached within this (a replay without bias)
