@@ -46,8 +46,10 @@ def pytest_configure(config):
     if hasattr(config, "workerinput") or config.option.markexpr:
         return
     from firmware_model.crazyflie.warm import warm  # lazy: numba compiles here, only for a whole-suite run
+    from hil.scoring.dtw import warm_up as warm_dtw  # every `hil fly` scores with it
 
     warm()
+    warm_dtw()
 IN_PROCESS = ("unit", "sim")
 
 

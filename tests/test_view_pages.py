@@ -16,6 +16,10 @@ from instances import flight_slot, held_instance
 
 CLIENTS = 20
 TRIAL = "S3-T3"
+# Both flights at 2x: the hammering lasts half as long (it cost 49 s of CPU over a real-time flight). The
+# emulators run in lockstep with their hosts (firmware_model/px4/lockstep.py), so a host the hammering starves
+# slows its flight instead of changing it, at any speed; what is measured is the view's effect on the session.
+SPEED = "2"
 
 
 def _get(url: str) -> str:
@@ -65,7 +69,8 @@ def _hammer(url: str, stop: threading.Event, served: list) -> None:
 
 
 def _flight(out, n: int, *extra: str) -> Running:
-    return Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", str(n), "--out", str(out), *extra))
+    return Running(hil("fly", TRIAL, "--vehicle", "emulated", "--instance", str(n), "--speed", SPEED,
+                       "--out", str(out), *extra))
 
 
 @pytest.mark.integration
