@@ -12,7 +12,7 @@ import re
 import subprocess
 
 import pytest
-from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, hil
+from fly_support import ROOT, TRIAL, Running, assert_valid_run_dir, env, hil, roomy_profile
 
 from firmware_model.wire.ready import EMULATE_READY
 from hil.fly.children import emulator_argv
@@ -38,7 +38,10 @@ def test_a_session_over_20_percent_loss_and_50_ms_latency_completes(tmp_path, in
     try:
         assert emu.stdout.readline().startswith(EMULATE_READY)
         out = tmp_path / "run"
-        with Running(hil("fly", TRIAL, "--vehicle", f"udpin:0.0.0.0:{14540 + instance}", "--out", str(out))) as run:
+        # the subject is the link, not the estimate failsafe: beside two busy loops the host's own monitor once
+        # judged the estimate 0.2 s old (the default mocap_timeout_s) while the host was starved of CPU
+        with Running(hil("fly", TRIAL, "--vehicle", f"udpin:0.0.0.0:{14540 + instance}", "--out", str(out),
+                         "--profile", roomy_profile(tmp_path))) as run:
             code, _, stderr = run.finish(150)
     finally:
         emu.terminate()
