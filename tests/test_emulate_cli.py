@@ -35,6 +35,7 @@ def _hil(*args: str) -> subprocess.CompletedProcess:
     (["--controller", "bangbang"], "--controller"),
     (["--signing-key", "/nonexistent/key"], "/nonexistent/key"),
     (["--truth-rate", "5000"], "--truth-rate"),
+    (["--lockstep", "--latency-ms", "50"], "--lockstep"),
 ])
 def test_bad_options_exit_2_with_one_error_line_naming_the_option(args, field, instance):
     r = _hil("--instance", str(instance), *args)

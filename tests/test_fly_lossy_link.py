@@ -31,8 +31,10 @@ def test_commands_and_arming_wait_long_enough_for_a_lossy_link():
 
 @pytest.mark.e2e
 def test_a_session_over_20_percent_loss_and_50_ms_latency_completes(tmp_path, instance):
-    emu = subprocess.Popen(emulator_argv(instance=instance, speed=4.0, lockstep=True,
-                                         extra=("--loss", "0.2", "--latency-ms", "50")),
+    # not in lockstep: the injected latency is counted in vehicle time, so a vehicle held for its host would hold
+    # its delayed datagrams too, and a 50 ms link is behind by 0.1 s of round trip on every frame (seen: the
+    # host's estimate failsafe fired); firmware_model/px4/lockstep.py
+    emu = subprocess.Popen(emulator_argv(instance=instance, speed=4.0, extra=("--loss", "0.2", "--latency-ms", "50")),
                            cwd=ROOT, env=env(), stdin=subprocess.DEVNULL,
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:

@@ -12,6 +12,10 @@ A stream the host stopped on purpose (a failsafe, the end of the replay, a host 
 longer than ``WAIT_S`` of wall time: then the vehicle runs on, and its own offboard-loss failsafe
 (COM_OF_LOSS_T) is its to take, as on a real vehicle. Outside OFFBOARD nothing is waited for.
 
+Not for a link with an injected latency (`hil emulate --latency-ms`): that latency is counted in vehicle time,
+so a held vehicle holds its delayed datagrams too and the host hears nothing while it waits; and a stream on
+time is already two latencies behind (50 ms: held on most frames). `hil fly` injects none.
+
 Used by `hil emulate --lockstep` (and so by `hil fly --vehicle emulated`) and by the in-process vehicle of the
 tests (tests/memory_link.py), which adds a rule of its own for datagrams the host has not read.
 """

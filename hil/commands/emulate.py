@@ -147,6 +147,9 @@ def run(args: argparse.Namespace) -> int:
     estimate = EstimateModel.from_mapping(profile.estimate, where=f"{profile.source}: [estimate]")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise InputError(f"--duration: must be > 0, got {args.duration:g}")
+    if args.lockstep and args.latency_ms:
+        raise InputError("--lockstep: not with --latency-ms (the latency is counted in vehicle time: a vehicle "
+                         "that waits for its host would hold the delayed datagrams too)")
     fence = FenceBox(profile.fence.min, profile.fence.max)  # the default profile's too: never without a fence
     if args.face == "crtp":
         from firmware_model.crazyflie.decks import validate_decks
