@@ -25,9 +25,10 @@ demo: $(STAMP)
 	$(BIN)/python -m hil fly S2-T4 --vehicle emulated --speed 5 --out demo-out/S2-T4-fly
 	@echo "demo: report at demo-out/S2-T4-fly/report.md, plots in demo-out/S2-T4-fly/plots/"
 
-# The whole suite, every tier (unit, sim, integration, e2e: tests/conftest.py), in one pytest run on 2 workers
-# (pytest-xdist; a module's tests stay on one worker, the instance fixture keeps emulators off each other's
-# ports). Any failure, or nothing collected (pytest's exit 5), fails.
+# The whole suite, every tier (unit, sim, integration, e2e: tests/conftest.py), in one pytest run on 4 workers
+# (pytest-xdist: 2 cores, but most of a flight is waiting; tests sharing a module fixture stay on one worker,
+# the longest go first, the instance fixture keeps emulators off each other's ports). Any failure, or nothing
+# collected (pytest's exit 5), fails.
 PYTEST_JOBS ?= 4
 test: $(STAMP) $(CFLIB_EXAMPLES)/VERSION
 	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup
