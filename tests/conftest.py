@@ -50,6 +50,8 @@ def pytest_configure(config):
 
     warm()
     warm_dtw()
+
+
 IN_PROCESS = ("unit", "sim")
 
 
