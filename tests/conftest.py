@@ -152,7 +152,8 @@ def _module_scoped(item) -> bool:
 # none starts last and runs alone. The bridge flights go first of all: they hold every other flight off
 # (``_flight_slot``), and so do the solo ones: the other workers spend that time on the long tests that are
 # not flights.
-_COST_ORDER = (("bridge",), ("solo",), ("slow", "integration"), ("slow",), ("e2e",), ("integration",), ("sim",), ("unit",))
+_COST_ORDER = (("bridge",), ("solo",), ("slow", "integration"), ("slow",), ("e2e",), ("integration",), ("sim",),
+               ("unit",))
 
 
 def _cost_rank(item) -> int:
