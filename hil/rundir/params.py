@@ -145,7 +145,8 @@ class ParamReadback:
         mav = c.conn.mav
         target = c.target_system or 1
         c.send(mav.param_request_list_encode(target, 1))
-        end = time.monotonic() + timeout_s
+        start = time.monotonic()
+        end = start + timeout_s
         asked = 0.0  # wall time the missing indices were last asked for
         while time.monotonic() < end:
             time.sleep(0.02)
@@ -155,8 +156,10 @@ class ParamReadback:
             # the parameter protocol's gap filling, as QGroundControl does it: after each QUIET_S without an
             # answer, ask again for what is still missing (on a lossy link a request or its answer is lost:
             # at 20 % each way, 36 % of them; asked once, the list stayed incomplete and waited the whole
-            # timeout, 10 s before every arming)
-            if self.count is not None and now - max(self._last_wall, asked) > QUIET_S:
+            # timeout, 10 s before every arming); a list request that got no answer at all is sent again
+            if now - max(self._last_wall, asked, start) > QUIET_S:
+                if self.count is None:  # no answer at all: the request itself was lost
+                    c.send(mav.param_request_list_encode(target, 1))
                 for i in self._missing():
                     c.send(mav.param_request_read_encode(target, 1, b"", i))
                 asked = now
