@@ -59,15 +59,14 @@ class SetpointLockstep:
         return cmd.mode is Px4Mode.OFFBOARD and last is not None and self.clock.t - last > LEAD_S
 
     def __call__(self) -> bool:
-        if not self.behind():
-            self._end(time.monotonic())
-            return False
         now = time.monotonic()
+        if not self.behind():
+            self._end(now)
+            return False
         if self._since is None:
             self._since, self.waits = now, self.waits + 1
-        if now - self._since < WAIT_S:
-            return True
-        return False  # waited long enough: a stream stopped on purpose; run on (until it is caught up again)
+        # past WAIT_S: a stream stopped on purpose; run on (until it is caught up again)
+        return now - self._since < WAIT_S
 
     def _end(self, now: float) -> None:
         if self._since is not None:
