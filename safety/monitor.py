@@ -16,7 +16,12 @@ its own loop rate; the monitor decides, the session acts:
   exits 1, the vehicle's own offboard-loss failsafe takes over).
 
 All times are seconds on one clock of the caller's choosing (vehicle time
-or host monotonic), the same for every call. The first trigger latches:
+or host monotonic), the same for every call. Ages count only time the host
+was running to hear: what the caller's ``stalled`` clock says the host
+spent waiting for a CPU between two polls (read on the polling thread; a
+busy machine deschedules the receive threads with it) is not counted against the estimate or the
+link until they are heard again. A stream that really died fires once the
+host has run for the timeout. The first trigger latches:
 `poll` keeps returning it, so a flight that went wrong stays wrong until the
 session ends. Later distinct causes are still recorded (`triggers`) for the
 run directory.
@@ -26,7 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 from safety.geofence import Geofence
 from safety.profile import LabProfile
@@ -60,9 +65,13 @@ class RuntimeMonitor:
         until the first update. None: the first `poll` time.
     watch_estimate
         False when the flight has no mocap/external estimate stream to watch.
+    stalled
+        The seconds the host has spent runnable but not running, a cumulative clock read at each `poll`
+        (`hil.session.scheduler.RunQueueWait`); None: every second counts.
     """
 
-    def __init__(self, profile: LabProfile, t0: float | None = None, watch_estimate: bool = True) -> None:
+    def __init__(self, profile: LabProfile, t0: float | None = None, watch_estimate: bool = True,
+                 stalled: Callable[[], float] | None = None) -> None:
         self.profile = profile
         self.fence = Geofence.outer(profile)
         self.action = profile.failsafe.action
@@ -76,6 +85,9 @@ class RuntimeMonitor:
         self._latched: Trigger | None = None
         self._triggers: list[Trigger] = []
         self._kinds: set[str] = set()
+        self._stalled = stalled
+        self._last_poll: tuple[float, float] | None = None  # (caller's s, stalled s) at the previous poll
+        self._unheard = {"estimate": 0.0, "link": 0.0}  # s of host stall since each was last heard
 
     # -- observations --------------------------------------------------------------------------
 
@@ -101,10 +113,12 @@ class RuntimeMonitor:
     def update_estimate(self, t: float) -> None:
         """Record that a mocap sample / position estimate arrived at ``t`` (s)."""
         self._last_estimate = float(t)
+        self._unheard["estimate"] = 0.0
 
     def update_link(self, t: float) -> None:
         """Record that vehicle telemetry arrived at ``t`` (s)."""
         self._last_link = float(t)
+        self._unheard["link"] = 0.0
 
     # -- decisions -----------------------------------------------------------------------------
 
@@ -113,14 +127,15 @@ class RuntimeMonitor:
         now = float(now)
         if self._t0 is None:
             self._t0 = now
+        self._count_stall(now)
         if "link" not in self._kinds:
-            age, since = self._age(self._last_link, now)
+            age, since = self._age(self._last_link, now, "link")
             if age > self.link_timeout_s:
                 self._fire(now, "link",
                            f"no vehicle telemetry for {age:.3f} s{since} (link_timeout_s {self.link_timeout_s:g} s)",
                             ABORT)
         if self.watch_estimate and "estimate" not in self._kinds:
-            age, since = self._age(self._last_estimate, now)
+            age, since = self._age(self._last_estimate, now, "estimate")
             if age > self.mocap_timeout_s:
                 self._fire(
                     now, "estimate",
@@ -143,11 +158,25 @@ class RuntimeMonitor:
 
     # -- internals -----------------------------------------------------------------------------
 
-    def _age(self, last: float | None, now: float) -> tuple[float, str]:
+    def _count_stall(self, now: float) -> None:
+        """Add the host's stall since the previous poll (if any) to what each stream is excused."""
+        if self._stalled is None:
+            return
+        waited = self._stalled()
+        if self._last_poll is not None:
+            stall = min(now - self._last_poll[0], waited - self._last_poll[1])
+            if stall > 0.0:
+                for kind in self._unheard:
+                    self._unheard[kind] += stall
+        self._last_poll = (now, waited)
+
+    def _age(self, last: float | None, now: float, kind: str) -> tuple[float, str]:
+        excused = self._unheard[kind]
+        note = f", {excused:.3f} s of host stall not counted" if excused > 0.0 else ""
         if last is not None:
-            return now - last, ""
+            return now - last - excused, note
         start = self._t0 if self._t0 is not None else now
-        return now - start, " (none received since monitoring started)"
+        return now - start - excused, " (none received since monitoring started)" + note
 
     def _fire(self, t: float, kind: str, cause: str, action: str) -> Trigger | None:
         if kind in self._kinds:

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import hashlib
+import os
+import threading
 import time
 
 import pytest
 
 from firmware_model.wire.vehicle_url import serial_device
-from hil.session.scheduler import Scheduler, SessionClock, jitter_stats
+from hil.session.scheduler import RunQueueWait, Scheduler, SessionClock, jitter_stats
 
 pytestmark = pytest.mark.unit
 
@@ -89,3 +92,33 @@ def test_jitter_stats_are_absolute_milliseconds():
 ])
 def test_serial_urls_become_a_device_and_a_baud_rate(url, device, baud):
     assert serial_device(url) == (device, baud)
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/thread-self/schedstat"), reason="Linux schedstat only")
+def test_run_queue_wait_counts_the_time_a_thread_is_kept_off_the_cpu():
+    # the monitor's excuse for a busy machine (safety.monitor): a thread that shares its one CPU with another
+    # busy thread waits for it a good part of the time, and the kernel's run-queue clock says so
+    cpu = min(os.sched_getaffinity(0))
+    before = os.sched_getaffinity(0)
+    stop = threading.Event()
+    data = bytes(1 << 22)
+
+    def hog() -> None:
+        os.sched_setaffinity(0, {cpu})  # this thread only (Linux: 0 is the calling thread)
+        while not stop.is_set():
+            hashlib.sha256(data).digest()  # releases the GIL: competes for the CPU, not for the interpreter
+
+    waited = RunQueueWait()
+    os.sched_setaffinity(0, {cpu})
+    try:
+        thread = threading.Thread(target=hog, daemon=True)
+        thread.start()
+        w0, end = waited(), time.monotonic() + 0.4
+        while time.monotonic() < end:
+            pass
+        shared = waited() - w0
+    finally:
+        stop.set()
+        thread.join()
+        os.sched_setaffinity(0, before)
+    assert shared > 0.05, f"waited only {shared:.3f} s of 0.4 s on a shared CPU"

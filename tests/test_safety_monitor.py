@@ -84,6 +84,58 @@ def test_lost_link_aborts_after_link_timeout():
     assert trig.action == "abort" and trig.kind == "link" and "1.050 s" in trig.cause
 
 
+class RunQueue:
+    """A host run-queue clock the test moves by hand: the seconds the host waited for a CPU."""
+
+    def __init__(self) -> None:
+        self.s = 0.0
+
+    def __call__(self) -> float:
+        return self.s
+
+
+def test_a_host_stall_is_not_taken_for_a_stale_estimate_or_a_lost_link():
+    # a busy machine keeps the whole host off the CPU for 1.5 s: its receive threads read nothing meanwhile, so
+    # the carried clock says 1.5 s without a sample, while the socket holds fresh ones the host has not read
+    waited = RunQueue()
+    mon = RuntimeMonitor(DEFAULT_PROFILE, t0=0.0, stalled=waited)
+    for k in range(10):
+        healthy(mon, k * 0.01)
+        assert mon.poll(k * 0.01) is None
+    waited.s = 1.5
+    assert mon.poll(1.59) is None  # 1.5 s unheard, all of it waiting for a CPU: no failsafe, no abort
+    healthy(mon, 1.6)  # the receive thread drains the socket
+    assert mon.poll(1.6) is None and mon.triggers() == []
+
+
+def test_an_estimate_that_died_during_a_stall_fires_once_the_host_has_run_for_the_timeout():
+    waited = RunQueue()
+    mon = RuntimeMonitor(DEFAULT_PROFILE, t0=0.0, stalled=waited)
+    healthy(mon, 0.0)
+    assert mon.poll(0.0) is None
+    waited.s = 0.9
+    mon.update_link(1.0)
+    assert mon.poll(1.0) is None  # 0.1 s of running since the estimate, 0.9 s off the CPU
+    fired, t = None, 1.0
+    while fired is None and t < 2.0:
+        t = round(t + 0.01, 2)
+        mon.update_link(t)  # the vehicle is heard, the estimate is not
+        fired = mon.poll(t)
+    assert fired is not None and fired.kind == "estimate" and fired.t == pytest.approx(1.105, abs=0.006)
+    assert "0.900 s of host stall not counted" in fired.cause
+
+
+def test_a_host_that_waits_on_its_own_is_not_stalled():
+    # the session blocked in its own wait (a command's ack) for 0.5 s, on the CPU whenever it wanted: the
+    # run-queue clock did not move, so the silence counts in full
+    mon = RuntimeMonitor(DEFAULT_PROFILE, t0=0.0, stalled=RunQueue())
+    healthy(mon, 0.0)
+    assert mon.poll(0.0) is None
+    mon.update_link(0.5)
+    trig = mon.poll(0.5)
+    assert trig is not None and trig.kind == "estimate" and "0.500 s old (" in trig.cause
+
+
 def test_first_trigger_latches_and_later_causes_are_still_recorded():
     mon = RuntimeMonitor(DEFAULT_PROFILE, t0=0.0)
     healthy(mon, 0.0)

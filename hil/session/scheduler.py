@@ -18,8 +18,10 @@ ages are measured on what was observed of the vehicle (`observed_at`).
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
+import weakref
 from collections import deque
 from dataclasses import dataclass
 from typing import Callable
@@ -145,6 +147,34 @@ class SessionClock:
         """Return the host monotonic time at which session time ``t`` is expected."""
         wall = time.monotonic()
         return wall + (t - self.at(wall)) / self.rate()
+
+
+class RunQueueWait:
+    """The seconds the creating thread has spent runnable but waiting for a CPU, as the kernel counts them.
+
+    Linux's /proc/thread-self/schedstat (fields: time on a CPU, time waiting on a run queue, timeslices; ns):
+    the second field grows only when the machine has no core for this thread. The runtime monitor excuses
+    that time from its estimate and link ages (`safety.monitor`): a host kept off the CPU has read nothing,
+    so silence it did not hear is not the vehicle's. Reading costs one pread (~2 us). Where the file does not
+    exist (not Linux, schedstats off) it reads 0 forever and every second counts, as before.
+    """
+
+    def __init__(self) -> None:
+        try:
+            self._fd: int | None = os.open("/proc/thread-self/schedstat", os.O_RDONLY)
+        except OSError:
+            self._fd = None
+        else:
+            weakref.finalize(self, os.close, self._fd)
+
+    def __call__(self) -> float:
+        """Return the cumulative run-queue wait (s) of the thread that created this reader."""
+        if self._fd is None:
+            return 0.0
+        try:
+            return int(os.pread(self._fd, 96, 0).split()[1]) / 1e9
+        except (OSError, IndexError, ValueError):
+            return 0.0
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,7 @@ from hil.replay.plan import Plan
 from hil.session.landing import Interrupts, Landing
 from hil.session.outcome import Outcome, Stop, Timeouts
 from hil.session.preflight import preflight_problems
-from hil.session.scheduler import Scheduler, SessionClock
+from hil.session.scheduler import RunQueueWait, Scheduler, SessionClock
 from hil.vehicle.interface import Dialect, FlightMode, Measurement, Vehicle, VehicleMeasurement, measured_at
 from safety.geofence import Geofence
 from safety.guard import Guard, GuardedSetpoint
@@ -263,7 +263,8 @@ class Session:
             raise FlightAborted(f"--vehicle {self.client.url}: the vehicle reports MAV_AUTOPILOT {s.autopilot}, "
                                 "for which kickflight has no dialect (it speaks PX4)")
         self.dialect = dialect
-        self.monitor = RuntimeMonitor(self.profile, t0=self.clock.observed(), watch_estimate=False)
+        self.monitor = RuntimeMonitor(self.profile, t0=self.clock.observed(), watch_estimate=False,
+                                      stalled=RunQueueWait())
         self.log(f"fly: vehicle sysid {s.sysid} ({dialect.name}) in {s.mode_name}")
 
     def _preflight(self) -> None:
