@@ -17,6 +17,14 @@ CFLIB_EXAMPLES := $(VENV)/cflib-examples
 $(CFLIB_EXAMPLES)/VERSION: $(STAMP) tools/cflib_examples.py
 	$(BIN)/python tools/cflib_examples.py $(CFLIB_EXAMPLES)
 
+# MAVSDK-Python's gRPC generation (3.x, with its bundled mavsdk_server) in a venv of its own: the project's venv
+# has the native 4.x binding under the same import name (tests/test_mavsdk_grpc.py).
+MAVSDK3 := $(VENV)/mavsdk3
+$(MAVSDK3)/.installed:
+	$(PY) -m venv $(MAVSDK3)
+	$(MAVSDK3)/bin/pip install -q 'mavsdk==3.17.4'
+	touch $@
+
 # Flies bundled trial S2-T4 on the emulated Crazyflie over MAVLink (emulator sped up 5x).
 demo: $(STAMP)
 	$(BIN)/python -m hil trajectories list
@@ -30,7 +38,7 @@ demo: $(STAMP)
 # the longest go first, the instance fixture keeps emulators off each other's ports). Any failure, or nothing
 # collected (pytest's exit 5), fails.
 PYTEST_JOBS ?= 4
-test: $(STAMP) $(CFLIB_EXAMPLES)/VERSION
+test: $(STAMP) $(CFLIB_EXAMPLES)/VERSION $(MAVSDK3)/.installed
 	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup
 
 # The linters, then the unit tier only (no process, no socket, no simulation over a second): under 30 s.
