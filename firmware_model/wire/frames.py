@@ -99,6 +99,11 @@ def yaw_of_quat(w: float, x: float, y: float, z: float) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
+def quat_of_yaw(yaw: float) -> Quat:
+    """Return the attitude quaternion (w, x, y, z) of a level heading ``yaw`` (rad, about z; z-up frame)."""
+    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
+
+
 def quat_matrix(w: float, x: float, y: float, z: float) -> tuple[tuple[float, float, float], ...]:
     """Return the rotation matrix (rows) of a unit quaternion: body -> world, in whatever frame pair it carries."""
     return (

@@ -2,7 +2,10 @@
 
 One channel per topic of ``SCHEMAS`` (message encoding ``json``,
 schema encoding ``jsonschema``), so Foxglove shows every field by name and
-PlotJuggler's MCAP loader plots them without a plugin. Log time is the host
+PlotJuggler's MCAP loader plots them without a plugin; beside them the
+channels of ``hil.rundir.foxglove.CHANNELS``, the same samples in Foxglove's
+own schemas (poses, the world -> vehicle transform, the fence, log lines),
+which Foxglove's 3D, plot and Log panels draw as they are. Log time is the host
 clock (ns since the Unix epoch); the vehicle's own clock is each record's
 ``t`` field.
 
@@ -28,6 +31,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO, Mapping, Sequence
 
+from hil.rundir import foxglove
+from hil.rundir.foxglove import CHANNELS as FOXGLOVE_CHANNELS
+from hil.rundir.foxglove import FoxgloveChannels
 from trajectories.errors import InputError
 from trajectories.files import abandon_after_write_error
 
@@ -111,30 +117,56 @@ class McapLog:
         if metadata:
             self._writer.add_metadata("kickflight", {k: str(v) for k, v in metadata.items()})
         self._channels: dict[str, int] = {}
+        self._schema_ids: dict[str, int] = {}
         for topic, schema in SCHEMAS.items():
-            sid = self._writer.register_schema(name=schema["title"], encoding="jsonschema",
-                                               data=json.dumps(schema).encode())
-            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json",
-                                                                  schema_id=sid)
+            self._channel(topic, schema["title"], json.dumps(schema).encode())
+        for topic, name in FOXGLOVE_CHANNELS.items():  # beside ours: what Foxglove's panels draw
+            self._channel(topic, name, foxglove.schema_data(name))
+        self._foxglove = FoxgloveChannels()
         self._writer.flush()
         self._lock = threading.Lock()
         self._flushed = time.monotonic()
         self._seq = 0
         self.counts: dict[str, int] = {}
+        self.skipped: dict[str, int] = {}  # Foxglove messages not written (a NaN, a short record), per topic
         self.error: str | None = None  # the write error that stopped the file (a full disk); what was closed stays
 
+    def _channel(self, topic: str, schema_name: str, schema: bytes) -> None:
+        sid = self._schema_ids.get(schema_name)
+        if sid is None:  # one schema record per name: three channels are foxglove.PoseInFrame
+            sid = self._schema_ids[schema_name] = self._writer.register_schema(name=schema_name, encoding="jsonschema",
+                                                                               data=schema)
+        self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+
+    def _foxglove_messages(self, topic: str, wall_ns: int, doc: dict[str, Any]) -> list[tuple[str, bytes]]:
+        """Return the encoded Foxglove messages of one record; one that cannot be made is counted, never raised
+        (the record itself is written whatever happens here)."""
+        try:
+            made = self._foxglove.messages(topic, wall_ns, doc)
+        except (KeyError, TypeError, ValueError, IndexError):  # a record short of what its schema promises
+            self.skipped[topic] = self.skipped.get(topic, 0) + 1
+            return []
+        out = []
+        for fg_topic, fg_doc in made:
+            try:
+                out.append((fg_topic, foxglove.encode(fg_doc)))
+            except ValueError:  # a NaN: Foxglove cannot parse it; our record keeps the sample
+                self.skipped[fg_topic] = self.skipped.get(fg_topic, 0) + 1
+        return out
+
     def record(self, topic: str, wall_ns: int, doc: dict[str, Any]) -> None:
-        """Append one message on ``topic``'s channel."""
-        channel = self._channels[topic]
-        data = json.dumps(doc, separators=(",", ":")).encode()
+        """Append one message on ``topic``'s channel, then the Foxglove messages it makes (same log time)."""
+        messages = [(topic, json.dumps(doc, separators=(",", ":")).encode())]
         with self._lock:
             if self._fh is None:
                 return
-            self._seq += 1
+            messages += self._foxglove_messages(topic, wall_ns, doc)
             try:
-                self._writer.add_message(channel_id=channel, log_time=wall_ns, data=data, publish_time=wall_ns,
-                                         sequence=self._seq)
-                self.counts[topic] = self.counts.get(topic, 0) + 1
+                for name, data in messages:
+                    self._seq += 1
+                    self._writer.add_message(channel_id=self._channels[name], log_time=wall_ns, data=data,
+                                             publish_time=wall_ns, sequence=self._seq)
+                    self.counts[name] = self.counts.get(name, 0) + 1
                 now = time.monotonic()
                 if now - self._flushed >= FLUSH_S:
                     self._writer.flush()  # closes the chunk and writes it out

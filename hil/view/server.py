@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from hil.rundir.directory import FLIGHT_CSV, read_flight_csv, read_metrics_json
-from hil.rundir.mcap_log import read_records
+from hil.rundir.mcap_log import SCHEMAS, read_records
 from hil.view.model import ViewModel
 from hil.view.page import Page
 from safety.profile import load_profile
@@ -160,7 +160,8 @@ def load_run(directory: str | Path) -> ViewModel:
     mcap = directory / "session.mcap"
     if mcap.exists():
         for topic, wall, doc in read_records(mcap):
-            model.record(topic, wall, doc)
+            if topic in SCHEMAS:  # the view reads our records; the Foxglove channels restate them for Foxglove
+                model.record(topic, wall, doc)
         if model.count("/session"):
             return model
     if not (directory / FLIGHT_CSV).exists():
