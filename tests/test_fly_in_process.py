@@ -16,10 +16,12 @@ from collections.abc import Callable
 
 import pytest
 from fly_support import TRIAL, assert_valid_run_dir
+from foxglove_check import check_poses, read_session
 from memory_link import URL, in_process_vehicle
 
 from firmware_model.px4.vehicle import VehicleConfig
 from hil.cli import main
+from hil.rundir.foxglove import ERROR, INFO, WARNING
 
 pytestmark = pytest.mark.sim
 
@@ -71,6 +73,23 @@ def test_a_plain_session_completes_over_the_in_memory_link(monkeypatch, tmp_path
     f = m["feasible"]
     assert f["kind"] == "guard" and 0.0 <= f["max_deviation_m"] < 0.02 and set(f["mse"]) == {"x", "z"}
     assert f["mse"]["z"] <= m["mse"]["z"] * 1.5  # the shaping is small: scored either way, the flight is close
+    _assert_foxglove_draws_the_session(tmp_path / "run" / "session.mcap")
+
+
+def _assert_foxglove_draws_the_session(path) -> list:
+    """Assert session.mcap's Foxglove channels restate its records (schemas, frames, numbers); return its messages."""
+    messages = read_session(path)  # every Foxglove message validated against Foxglove's schema
+    counts = check_poses(messages)  # each pose: its record's numbers, frame world
+    ours: dict[str, int] = {}
+    for topic, _, _, _ in messages:
+        ours[topic] = ours.get(topic, 0) + 1
+    first_q = next(k for k, m in enumerate(messages) if m[0] == "/vehicle/attitude")
+    paired = sum(1 for m in messages[first_q:] if m[0] == "/vehicle/local_position")  # a pose needs an attitude
+    assert counts["/fence"] == counts["/reference"] == 1
+    assert counts["/setpoint/pose"] == ours["/setpoint"] > 280  # the replay's 280 and the hover points around it
+    assert counts["/tf"] == counts["/vehicle/pose"] == paired > 1000
+    assert counts["/log"] == ours["/events"] + ours.get("/vehicle/statustext", 0)
+    return messages
 
 
 def test_second_ctrl_c_force_disarms_at_once(monkeypatch, tmp_path):
@@ -81,6 +100,11 @@ def test_second_ctrl_c_force_disarms_at_once(monkeypatch, tmp_path):
     assert m["fly"]["result"] == "aborted"
     # issue 14: forced at altitude, the vehicle dropped; before, this was recorded as landed: true
     assert m["fly"]["landed"] is False and "the vehicle drops" in stderr
+    logs = [(doc["level"], doc["message"]) for topic, _, doc, _ in
+            _assert_foxglove_draws_the_session(tmp_path / "run" / "session.mcap") if topic == "/log"]
+    assert (INFO, "Armed") in logs  # the vehicle's STATUSTEXT, at its severity
+    assert any(level == WARNING and "force disarm" in text for level, text in logs), logs
+    assert any(level == ERROR and text.startswith("fly: ABORTED") for level, text in logs), logs
 
 
 def test_fly_aborts_when_the_vehicle_refuses_a_gain(monkeypatch, tmp_path):

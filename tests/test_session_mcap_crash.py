@@ -32,6 +32,7 @@ WRITER = textwrap.dedent(
     k = 0
     while True:
         t = time.monotonic() - start
+        log.record("/vehicle/attitude", time.time_ns(), {"t": t, "q": [1.0, 0.0, 0.0, 0.0]})
         log.record("/vehicle/local_position", time.time_ns(), {"t": t, "pos": [0.0, 0.0, 1.0], "vel": [0, 0, 0]})
         k += 1
         time.sleep(0.002)
@@ -71,6 +72,9 @@ def test_a_killed_sessions_mcap_is_read_to_its_last_closed_chunk_and_report_comp
     positions = [doc for topic, _, doc in records if topic == "/vehicle/local_position"]
     assert records[0][0] == "/session" and len(positions) > 200
     assert positions[-1]["t"] >= killed_at - 1.0 - 0.3  # at most the chunk in progress (FLUSH_S = 1 s) is lost
+    # Foxglove's channels are cut at the same chunk: one pose per position, the fence written at the start
+    topics = [topic for topic, _, _ in records]
+    assert topics.count("/vehicle/pose") == topics.count("/tf") == len(positions) and topics.count("/fence") == 1
 
     recipe = _run_recipe(path)
     assert len(recipe) == len(records) and recipe[-1][1] == max(w for _, w, _ in records)
@@ -90,6 +94,9 @@ def test_a_killed_sessions_mcap_is_read_to_its_last_closed_chunk_and_report_comp
         got = [(ch.topic, m.log_time, m.data) for _, ch, m in reader.iter_messages()]
     assert [(t, w) for t, w, _ in got] == [(t, w) for t, w, _ in records]
     assert read_records(path) == records
+    from foxglove_check import check_poses, read_session
+
+    assert check_poses(read_session(path))["/vehicle/pose"] == len(positions)  # completed: Foxglove's schemas hold
     assert main(["report", str(d)]) == 2  # a complete file is left alone
     assert "completed" not in capsys.readouterr().out
 
@@ -115,8 +122,10 @@ def test_a_file_cut_anywhere_in_its_last_chunk_is_read_to_the_chunk_before(tmp_p
     for cut in (ends[1] + 1, ends[1] + 9, ends[1] + 100, (ends[1] + chunk_end) // 2, chunk_end - 1):
         path = tmp_path / f"cut{cut}.mcap"
         path.write_bytes(data[:cut])
-        assert len(read_records(path)) == 400, cut
-        assert len(_run_recipe(path)) == 400, cut
+        topics = [topic for topic, _, _ in read_records(path)]
+        # each setpoint's Foxglove pose is written with it, in its chunk: a cut never parts them
+        assert topics.count("/setpoint") == topics.count("/setpoint/pose") == 400 and len(topics) == 800, cut
+        assert len(_run_recipe(path)) == 800, cut
 
 
 @pytest.mark.integration
