@@ -140,6 +140,17 @@ def test_session_mcap_has_every_channel_with_counts_matching_the_run(viewed):
     assert first["/setpoint"]["vel"] is None and len(first["/setpoint"]["pos"]) == 3  # position mode
 
 
+def test_session_mcap_restates_the_session_in_foxgloves_schemas(viewed):
+    from foxglove_check import check_poses, read_session
+
+    messages = read_session(viewed["out"] / "session.mcap")  # each Foxglove message valid against its schema
+    counts = check_poses(messages)  # each pose: the numbers of its record, frame world
+    ours = {topic: sum(1 for m in messages if m[0] == topic) for topic in ("/setpoint", "/events", "/mocap/state")}
+    assert counts["/fence"] == counts["/reference"] == 1 and counts["/setpoint/pose"] == ours["/setpoint"]
+    assert counts["/tf"] == counts["/vehicle/pose"] > 100 and "/mocap/pose" not in counts  # --mocap internal
+    assert counts["/log"] >= ours["/events"] >= 9
+
+
 def test_params_json_is_read_back_from_the_vehicle_before_arming(viewed):
     params = json.loads((viewed["out"] / "params.json").read_text())
     assert params["complete"] is True and params["count"] == len(params["params"]) > 50
@@ -162,6 +173,10 @@ def test_setpoint_key_carries_every_setpoint_with_feedforward(watched):
 def test_session_mcap_records_the_bridged_mocap(watched):
     counts, _, first = _mcap_counts(watched["out"] / "session.mcap")
     assert counts["/mocap/state"] > 100 * 9.31  # the bridge's 120 Hz state over the trial at least
+    assert counts["/mocap/pose"] == counts["/mocap/state"]  # each restated for Foxglove (numbers: check_poses)
+    from foxglove_check import check_poses, read_session
+
+    assert check_poses(read_session(watched["out"] / "session.mcap"))["/mocap/pose"] == counts["/mocap/state"]
     assert len(first["/setpoint"]["acc"]) == 3
 
 

@@ -112,21 +112,21 @@ def test_the_fence_scene_draws_the_fence_and_the_guards_box_and_only_the_fence_w
         xyz = [[p[a] for p in line["points"]] for a in "xyz"]
         boxes[entity["id"]] = ([min(v) for v in xyz], [max(v) for v in xyz])
         pairs = {tuple(sorted(((a["x"], a["y"], a["z"]), (b["x"], b["y"], b["z"]))))
-                 for a, b in zip(line["points"][::2], line["points"][1::2])}
+                 for a, b in zip(line["points"][::2], line["points"][1::2], strict=True)}
         assert len(pairs) == 12  # twelve different edges
     assert boxes["fence"] == (FENCE["min"], FENCE["max"])
     lo, hi = boxes["guard"]
-    assert all(math.isclose(a, b + 0.1) for a, b in zip(lo, FENCE["min"]))
-    assert all(math.isclose(a, b - 0.1) for a, b in zip(hi, FENCE["max"]))
+    assert all(math.isclose(a, b + 0.1) for a, b in zip(lo, FENCE["min"], strict=True))
+    assert all(math.isclose(a, b - 0.1) for a, b in zip(hi, FENCE["max"], strict=True))
     assert [e["id"] for e in foxglove.fence_scene(T0, {**FENCE, "margin": 0.0})["entities"]] == ["fence"]
 
 
 def test_mav_severities_map_to_foxglove_levels():
     levels = [foxglove.log_level_of_severity(s) for s in range(8)]
-    F, E, W, I, D = foxglove.FATAL, foxglove.ERROR, foxglove.WARNING, foxglove.INFO, foxglove.DEBUG
-    assert levels == [F, F, E, E, W, I, I, D]
-    assert foxglove.log_level_of_event("log", "fly: HOLD refused by the vehicle: DENIED: landing instead") == W
-    assert foxglove.log_level_of_event("failsafe", "fly: failsafe: mocap lost") == E
+    fatal, error, warn, info, debug = foxglove.FATAL, foxglove.ERROR, foxglove.WARNING, foxglove.INFO, foxglove.DEBUG
+    assert levels == [fatal, fatal, error, error, warn, info, info, debug]
+    assert foxglove.log_level_of_event("log", "fly: HOLD refused by the vehicle: DENIED: landing instead") == warn
+    assert foxglove.log_level_of_event("failsafe", "fly: failsafe: mocap lost") == error
 
 
 def test_a_nan_or_a_short_record_loses_its_foxglove_message_never_the_record(tmp_path):

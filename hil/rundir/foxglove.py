@@ -119,7 +119,7 @@ def box_edges(lo: Sequence[float], hi: Sequence[float]) -> list[dict[str, float]
     """Return the 12 edges of the axis-aligned box ``lo``..``hi`` as 24 points (a LINE_LIST)."""
     corners = [(x, y, z) for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
     edges = [(a, b) for i, a in enumerate(corners) for b in corners[i + 1:]
-             if sum(1 for u, v in zip(a, b) if u != v) == 1]  # corners that differ along one axis only
+             if sum(1 for u, v in zip(a, b, strict=True) if u != v) == 1]  # corners that differ along one axis only
     return [vec3(p) for edge in edges for p in edge]
 
 
