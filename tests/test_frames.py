@@ -59,3 +59,11 @@ def test_yaw_rate_sign_follows_the_yaw_map():
     rate_ned = 0.7
     d_zup = frames.yaw_ned_to_zup(yaw_ned + rate_ned * dt) - frames.yaw_ned_to_zup(yaw_ned)
     assert math.isclose(d_zup / dt, frames.yaw_rate_ned_to_zup(rate_ned), rel_tol=1e-6)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.4, -2.0, math.pi])
+def test_a_level_heading_quaternion_points_body_x_along_the_yaw(yaw):
+    q = frames.quat_of_yaw(yaw)
+    x_world = frames.quat_rotate(q, (1.0, 0.0, 0.0))
+    assert np.allclose(x_world, (math.cos(yaw), math.sin(yaw), 0.0), atol=1e-12)
+    assert math.isclose(math.cos(frames.yaw_of_quat(*q) - yaw), 1.0)
