@@ -67,7 +67,7 @@ def test_a_session_file_has_every_foxglove_channel_with_foxgloves_schema_and_the
                     (foxglove.ERROR, "kickflight", "fly: ABORTED: a failsafe")]
 
 
-def test_the_schema_records_are_foxgloves_published_files_byte_for_byte(tmp_path):
+def test_the_schema_records_are_the_schema_files_of_the_tree_byte_for_byte(tmp_path):
     from mcap.reader import make_reader
 
     path = tmp_path / "session.mcap"

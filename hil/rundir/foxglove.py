@@ -60,7 +60,7 @@ _REFERENCE_RGBA = (0.2, 0.6, 1.0, 1.0)
 
 
 def schema_data(name: str) -> bytes:
-    """Return the JSON schema of Foxglove schema ``name`` (e.g. ``foxglove.Log``) as published."""
+    """Return the JSON schema of Foxglove schema ``name`` (e.g. ``foxglove.Log``): its published structure."""
     return resources.files("hil.rundir").joinpath("foxglove_schemas", name.split(".", 1)[1] + ".json").read_bytes()
 
 
