@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Protocol
 
 from firmware_model.px4.geo import PX4_SITL_HOME
 from firmware_model.wire.frames import Vec3
@@ -101,6 +101,19 @@ class Target:
     idle: bool = False
 
 
+class AutoMode(Protocol):
+    """A navigator mode that gives the commander its target (AUTO.MISSION: ``firmware_model.px4.mission_flight``)."""
+
+    def refusal(self, est: Estimate, now: float) -> str | None:
+        """Return why the mode cannot be entered now (said, and the switch TEMPORARILY_REJECTED), or None."""
+
+    def enter(self, est: Estimate, now: float) -> None:
+        """The mode was entered."""
+
+    def target(self, now: float, dt: float, est: Estimate, landed: bool) -> Target:
+        """Return what to track this tick."""
+
+
 class Commander:
     """The mode and arming state machine; ``param`` reads a PX4 parameter by name."""
 
@@ -134,6 +147,17 @@ class Commander:
         # why a point breaks the vehicle's geofence (None: inside, or no fence); the core sets it. A takeoff
         # whose target is outside is denied, as PX4's navigator refuses a takeoff above the geofence's ceiling
         self.fence_breach: Callable[[Vec3], str | None] = lambda p: None
+        self.auto_modes: dict[Px4Mode, AutoMode] = {}  # modes a navigator flies (the core fills it)
+
+    @property
+    def estimate(self) -> Estimate:
+        """Return the estimate of the last commander tick."""
+        return self._est
+
+    @property
+    def now(self) -> float:
+        """Return the vehicle time of the last commander tick (s)."""
+        return self._last_t
 
     # --- inputs ----------------------------------------------------------------------------
     def _say(self, severity: int, text: str) -> None:
@@ -208,6 +232,14 @@ class Commander:
             return MAV_RESULT_TEMPORARILY_REJECTED
         if mode is Px4Mode.TAKEOFF and self._takeoff_denied(None):
             return MAV_RESULT_DENIED
+        auto = self.auto_modes.get(mode)
+        why = None if auto is None else auto.refusal(self._est, now)
+        if why is not None:
+            self._say(4, why)
+            return MAV_RESULT_TEMPORARILY_REJECTED
+        if mode not in self.auto_modes and mode not in (Px4Mode.POSCTL, Px4Mode.OFFBOARD, Px4Mode.TAKEOFF,
+                                                         Px4Mode.HOLD, Px4Mode.LAND):
+            return MAV_RESULT_UNSUPPORTED  # a mode no navigator flies here
         self._enter(mode)
         return MAV_RESULT_ACCEPTED
 
@@ -266,6 +298,8 @@ class Commander:
         elif mode is Px4Mode.OFFBOARD:
             self._yaw_sp = est.yaw
             self._carrot = None
+        elif mode in self.auto_modes:
+            self.auto_modes[mode].enter(est, self._last_t)
 
     def _start_takeoff(self, target_z: float | None) -> None:
         """Climb to lab height ``target_z`` (m, z up), or MIS_TAKEOFF_ALT above home when None."""
@@ -365,6 +399,9 @@ class Commander:
             else:
                 hx, hy = self._descend(est)
             return Target(pos=(hx, hy, self._land_z), vel=(0.0, 0.0, -LAND_SPEED_MPS), yaw=yaw)
+        auto = self.auto_modes.get(mode)
+        if auto is not None:
+            return auto.target(now, dt, est, landed)
         return self._offboard_target(dt, est, landed, ground)
 
     def _descend(self, est: Estimate) -> tuple[float, float]:

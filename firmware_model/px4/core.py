@@ -20,6 +20,8 @@ from firmware_model.px4 import telemetry
 from firmware_model.px4.commander import OBL_ACTIONS, Commander, Estimate, OffboardSetpoint
 from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin
 from firmware_model.px4.geofence import GF_ACTION_DEFAULT, GF_ACTIONS, FenceBox, VehicleFence
+from firmware_model.px4.mission import MissionManager
+from firmware_model.px4.mission_flight import NAV_ACC_RAD_M, NAV_MC_ALT_RAD_M
 from firmware_model.px4.params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Param, ParamTable, one_of
 from firmware_model.px4.stack import EmulatedCrazyflie, FlightStack
 from firmware_model.wire import mavlink
@@ -56,6 +58,8 @@ class VehicleCore:
         self.params = build_params(self)
         self.fence = VehicleFence(c.fence, self._param, self.home)
         self.commander.fence_breach = self.fence.breach  # a takeoff above the ceiling is denied, not flown
+        self.missions = MissionManager(self)  # the mission protocol and AUTO.MISSION (firmware_model.px4.mission)
+        self.commander.auto_modes[Px4Mode.MISSION] = self.missions.flight
         self._outside: str | None = None  # the breach the vehicle's position is in, reacted to once
         self.est_valid = True
         self._frozen = False  # the estimate dead-reckoning through a --estimate-dropout window
@@ -189,6 +193,10 @@ def build_params(core: VehicleCore) -> ParamTable:
               description="Max distance from home (0: off)"),
         Param("GF_MAX_VER_DIST", real, 0.0, min=0.0, max=10000.0, unit="m",
               description="Max height above home (0: off)"),
+        Param("NAV_ACC_RAD", real, NAV_ACC_RAD_M, min=0.05, max=200.0, unit="m",
+              description="Mission waypoint acceptance radius unless the item gives one (PX4 10)"),
+        Param("NAV_MC_ALT_RAD", real, NAV_MC_ALT_RAD_M, min=0.05, max=200.0, unit="m",
+              description="Mission waypoint altitude acceptance radius (PX4 0.8)"),
     ]
     own = {p.name for p in params}
     meta = getattr(stack, "parameter_meta", None)  # (min, max, unit, description) per gain, when the stack knows them

@@ -6,8 +6,8 @@ command (same command and parameters from the same sender within
 RETRY_WINDOW_S of wall time) gets the first answer again and nothing is done
 twice; a refused command sent again with confirmation 0 is judged afresh. Parameters: PX4's PARAM protocol with bytewise
 int encoding
-(``params_px4``). Missions: none, but the protocol is answered (MISSION_COUNT
-0 for every mission type) so ground stations finish connecting.
+(``params_px4``). Missions: PX4's mission protocol, mission types MISSION, FENCE and
+RALLY (``firmware_model.px4.mission``, which the core owns).
 
 SET_POSITION_TARGET_LOCAL_NED, as PX4's mavlink_receiver reads it:
 
@@ -34,7 +34,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from firmware_model.px4 import telemetry  # noqa: E402
+from firmware_model.px4 import mission, telemetry  # noqa: E402
 from firmware_model.px4.commander import OffboardSetpoint  # noqa: E402
 from firmware_model.px4.params import decode, encode  # noqa: E402
 from firmware_model.wire import frames, px4  # noqa: E402
@@ -101,6 +101,7 @@ class MessageHandler:
         self._text_id = 0  # id of the last chunked STATUSTEXT (1..65535, wrapping)
         self._last_vpe: tuple[float, tuple[float, float, float]] | None = None
         self.errors = 0  # exceptions raised by handlers (bugs), reported on stderr once per kind
+        core.missions.say = self.statustext  # the mission protocol's refusals go out before its ACK
         self._reported: set[str] = set()
 
     # --- helpers ----------------------------------------------------------------------------
@@ -130,10 +131,11 @@ class MessageHandler:
                 link.mav.statustext_send(severity, chunk, text_id, seq)
 
     def tick(self, t: float) -> None:
-        """Per commander tick: pace the parameter list, forward the commander's messages."""
+        """Per commander tick: pace the parameter list, the mission protocol's own messages, the commander's."""
         for _ in range(min(PARAMS_PER_TICK, len(self._param_queue))):
             link, index = self._param_queue.pop(0)
             self._send_param(link, index)
+        self.v.missions.tick(self.out.links, t, time.monotonic())
         self._say_commander()
 
     def _say_commander(self) -> None:
@@ -268,19 +270,9 @@ class MessageHandler:
         self._send_param(link, table.index_of(name))  # the value now in force, changed or not (PX4)
 
     # --- missions ---------------------------------------------------------------------------
-    def _mission_request_list(self, link, msg) -> None:
-        if self._for_us(msg.target_system):
-            link.mav.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type)
-
-    def _mission_count(self, link, msg) -> None:
-        if self._for_us(msg.target_system):
-            result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
-            link.mav.mission_ack_send(msg.get_srcSystem(), msg.get_srcComponent(), result, msg.mission_type)
-
-    def _mission_clear_all(self, link, msg) -> None:
-        if self._for_us(msg.target_system):
-            link.mav.mission_ack_send(msg.get_srcSystem(), msg.get_srcComponent(), M.MAV_MISSION_ACCEPTED,
-                                      msg.mission_type)
+    def _mission(self, link, msg) -> None:
+        self.v.missions.handle(link, msg, time.monotonic())
+        self._say_commander()  # a mission accepted in flight may have changed the mode: say why
 
     # --- time -------------------------------------------------------------------------------
     def _timesync(self, link, msg) -> None:
@@ -404,9 +396,7 @@ _DISPATCH = {
     M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: MessageHandler._param_request_list,
     M.MAVLINK_MSG_ID_PARAM_REQUEST_READ: MessageHandler._param_request_read,
     M.MAVLINK_MSG_ID_PARAM_SET: MessageHandler._param_set,
-    M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: MessageHandler._mission_request_list,
-    M.MAVLINK_MSG_ID_MISSION_COUNT: MessageHandler._mission_count,
-    M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: MessageHandler._mission_clear_all,
+    **{msgid: MessageHandler._mission for msgid in mission.MESSAGE_IDS},
     M.MAVLINK_MSG_ID_TIMESYNC: MessageHandler._timesync,
     M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: MessageHandler._setpoint,
     M.MAVLINK_MSG_ID_ODOMETRY: MessageHandler._odometry,

@@ -39,6 +39,7 @@ class Px4Mode(enum.Enum):
     POSCTL = (MainMode.POSCTL, 0)
     OFFBOARD = (MainMode.OFFBOARD, 0)
     TAKEOFF = (MainMode.AUTO, AutoSubMode.TAKEOFF)
+    MISSION = (MainMode.AUTO, AutoSubMode.MISSION)  # flies the uploaded mission (firmware_model.px4.mission)
     HOLD = (MainMode.AUTO, AutoSubMode.LOITER)  # PX4 calls it AUTO.LOITER, QGC "Hold"
     LAND = (MainMode.AUTO, AutoSubMode.LAND)
 

@@ -35,7 +35,7 @@ class Px4Dialect:
 
     def mode_of(self, custom_mode: int) -> FlightMode | None:
         native = px4.Px4Mode.from_custom_mode(custom_mode)
-        return None if native is None else self._MODES[native]
+        return None if native is None else self._MODES.get(native)  # AUTO.MISSION: no host mode of ours
 
     def mode_name(self, custom_mode: int) -> str:
         native = px4.Px4Mode.from_custom_mode(custom_mode)
