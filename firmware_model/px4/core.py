@@ -58,7 +58,8 @@ class VehicleCore:
         self.params = build_params(self)
         self.fence = VehicleFence(c.fence, self._param, self.home)
         self.commander.fence_breach = self.fence.breach  # a takeoff above the ceiling is denied, not flown
-        self.missions = MissionManager(self)  # the mission protocol and AUTO.MISSION (firmware_model.px4.mission)
+        # the mission protocol and AUTO.MISSION (firmware_model.px4.mission)
+        self.missions = MissionManager(c.sysid, self.commander, self.fence, self._param, c.geo)
         self.commander.auto_modes[Px4Mode.MISSION] = self.missions.flight
         self._outside: str | None = None  # the breach the vehicle's position is in, reacted to once
         self.est_valid = True

@@ -65,7 +65,9 @@ from firmware_model.px4.mission_flight import (  # noqa: E402
 from firmware_model.wire import frames  # noqa: E402
 
 if TYPE_CHECKING:
-    from firmware_model.px4.core import VehicleCore
+    from firmware_model.px4.commander import Commander
+    from firmware_model.px4.geo import GeoOrigin
+    from firmware_model.px4.geofence import VehicleFence
 
 M = mavlink2
 MISSION, FENCE, RALLY, ALL = 0, 1, 2, 255  # MAV_MISSION_TYPE
@@ -135,11 +137,15 @@ def _crc(items: list[Item]) -> int:
 class MissionManager:
     """The mission protocol of one vehicle core: its stored lists, the transfer in progress, the progress stream."""
 
-    def __init__(self, core: "VehicleCore") -> None:
-        self.core = core
-        self.flight = MissionFlight(core.commander, core.fence, core.params.get)
+    def __init__(self, sysid: int, commander: "Commander", fence: "VehicleFence", param: Callable[[str], float],
+                 geo: "GeoOrigin") -> None:
+        self.sysid = sysid
+        self.commander = commander
+        self.fence = fence
+        self.geo = geo
+        self.flight = MissionFlight(commander, fence, param)
         self.stored: dict[int, list[Item]] = {MISSION: [], FENCE: [], RALLY: []}
-        self.say: Callable[[int, str], None] = lambda severity, text: core.commander.messages.append((severity, text))
+        self.say: Callable[[int, str], None] = lambda severity, text: commander.messages.append((severity, text))
         self.state = IDLE
         self._type = MISSION
         self._partner: tuple[int, int] = (0, 0)
@@ -160,7 +166,7 @@ class MissionManager:
     def handle(self, link: Any, msg: Any, wall: float) -> None:
         """Answer one mission message from a client (addressed to this vehicle's autopilot or anyone)."""
         # PX4's CHECK_SYSID_COMPID_MISSION: our system, and the autopilot, the mission planner or all components
-        if msg.target_system != self.core.sysid or msg.target_component not in (0, 1, M.MAV_COMP_ID_MISSIONPLANNER):
+        if msg.target_system != self.sysid or msg.target_component not in (0, 1, M.MAV_COMP_ID_MISSIONPLANNER):
             return
         kind = msg.get_msgId()
         fn = _HANDLERS.get(kind)
@@ -250,24 +256,24 @@ class MissionManager:
         """Return why a complete list cannot be taken (outside the fence, a fence that widens), or None."""
         if self._type == MISSION:
             steps = self._steps(items)
-            return path_breach(self.core.fence, self.core.commander.estimate.pos, steps, self.core.commander.home)
+            return path_breach(self.fence, self.commander.estimate.pos, steps, self.commander.home)
         if self._type == FENCE:
             zones, why = self._zones(items)
             if why is not None:
                 return why
             for i, zone in enumerate(zones):
-                wide = self.core.fence.widens(zone)
+                wide = self.fence.widens(zone)
                 if wide is not None:
                     return f"zone {i} would widen the lab's fence: {wide}"
         return None
 
     def _steps(self, items: list[Item]):
-        geo, home = self.core.config.geo, self.core.commander.home
+        geo, home = self.geo, self.commander.home
         return [compile_step(item, geo, home) for item in items]
 
     def _zones(self, items: list[Item]) -> tuple[list[FenceZone], str | None]:
         """Return the fence zones of a FENCE list (lab frame), or why the list is not one."""
-        geo = self.core.config.geo
+        geo = self.geo
         zones: list[FenceZone] = []
         i = 0
         while i < len(items):
@@ -293,7 +299,7 @@ class MissionManager:
             self.flight.load(self._steps(items), self._current_in_upload if items else 0)
             self._sent_current, self._sent_reached = -1, -1
         elif self._type == FENCE:
-            self.core.fence.zones = tuple(self._zones(items)[0])
+            self.fence.zones = tuple(self._zones(items)[0])
             self.flight.revalidate()
         self.state = IDLE
         self._ack(link, partner, M.MAV_MISSION_ACCEPTED)
@@ -370,7 +376,7 @@ class MissionManager:
         if kind == MISSION:
             self.flight.load([])
         elif kind == FENCE:
-            self.core.fence.zones = ()
+            self.fence.zones = ()
             self.flight.revalidate()
 
     def _set_current_msg(self, link: Any, msg: Any, wall: float) -> None:
@@ -378,7 +384,7 @@ class MissionManager:
             self.say(M.MAV_SEVERITY_CRITICAL, "Mission set current refused: a transfer is in progress")
         elif msg.seq < len(self.stored[MISSION]):
             self.flight.set_current(msg.seq)
-            self._send_current(self.core.t, [link])
+            self._send_current(self.commander.now, [link])
         else:
             self.say(M.MAV_SEVERITY_CRITICAL, f"Mission set current refused: item {msg.seq} is not in the mission")
 
