@@ -129,3 +129,14 @@ def test_mission_set_current_is_answered_with_mission_current():
     assert [i.current for i in bench.download()] == [0, 0, 1]
     replies = bench.send("mission_set_current", bench.core.sysid, 1, 7)
     assert "item 7 is not in the mission" in "".join(m.text for m in replies if m.get_type() == "STATUSTEXT")
+
+
+def test_a_client_that_refuses_float_requests_is_asked_again_with_mission_request_int():
+    bench = MissionBench()
+    bench.upload([(M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_CMD_NAV_WAYPOINT, 0.0, 0.2, 0.0, 0.0,
+                   SQUARE[0][6] * 1e-7, SQUARE[0][7] * 1e-7, 1.0)], as_int=False)  # this link now speaks float
+    replies = bench.send("mission_count", bench.core.sysid, 1, 1, mission.MISSION)
+    assert [m.get_type() for m in replies] == ["MISSION_REQUEST"]
+    # MAVSDK answers a float request with MAV_MISSION_UNSUPPORTED: PX4 switches to MISSION_REQUEST_INT
+    replies = bench.send("mission_ack", bench.core.sysid, 1, M.MAV_MISSION_UNSUPPORTED, mission.MISSION)
+    assert [(m.get_type(), m.seq) for m in replies] == [("MISSION_REQUEST_INT", 0)]

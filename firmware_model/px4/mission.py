@@ -150,7 +150,7 @@ class MissionManager:
         self._type = MISSION
         self._partner: tuple[int, int] = (0, 0)
         self._link: Any = None
-        self._int = True  # the client speaks MISSION_ITEM_INT (PX4's _int_mode)
+        self._int_on: dict[int, bool] = {}  # per link: its client speaks MISSION_ITEM_INT (PX4's _int_mode, per link)
         self._seq = 0  # the next item of the transfer
         self._count = 0
         self._rx: list[Item] = []
@@ -208,13 +208,13 @@ class MissionManager:
     def _request(self, wall: float) -> None:
         self._last_sent = wall
         sysid, compid = self._partner
-        if self._int:
+        if self._int_on.get(id(self._link), True):
             self._link.mav.mission_request_int_send(sysid, compid, self._seq, self._type)
         else:
             self._link.mav.mission_request_send(sysid, compid, self._seq, self._type)
 
     def _item_msg(self, link: Any, msg: Any, wall: float) -> None:
-        self._int = msg.get_msgId() == M.MAVLINK_MSG_ID_MISSION_ITEM_INT
+        self._int_on[id(link)] = msg.get_msgId() == M.MAVLINK_MSG_ID_MISSION_ITEM_INT
         if self.state != GETLIST or not self._from_partner(msg):
             if self.state == IDLE and self._from_partner(msg) and msg.seq + 1 == self._seq:
                 self._ack(link, _src(msg), M.MAV_MISSION_ACCEPTED)  # our ACK was lost: the client sent the last again
@@ -324,7 +324,7 @@ class MissionManager:
             self.state = IDLE
 
     def _request_msg(self, link: Any, msg: Any, wall: float) -> None:
-        self._int = msg.get_msgId() == M.MAVLINK_MSG_ID_MISSION_REQUEST_INT
+        self._int_on[id(link)] = msg.get_msgId() == M.MAVLINK_MSG_ID_MISSION_REQUEST_INT
         if self.state != SENDLIST or not self._from_partner(msg) or msg.mission_type != self._type:
             return  # no transfer: ignored, as PX4 (some clients ask out of turn)
         self._last_recv = wall
@@ -340,7 +340,7 @@ class MissionManager:
     def _send_item(self, link: Any, it: Item) -> None:
         sysid, compid = self._partner
         current = int(self._type == MISSION and it.seq == self.flight.current)
-        if self._int:
+        if self._int_on.get(id(link), True):
             frame = {0: 5, 3: 6}.get(it.frame, it.frame)  # PX4 answers in the frame of the message kind
             link.mav.mission_item_int_send(sysid, compid, it.seq, frame, it.command, current, it.autocontinue,
                                            *it.params, int(it.x), int(it.y), it.z, it.mission_type)
@@ -355,6 +355,10 @@ class MissionManager:
             self.state = IDLE  # the download is over (accepted, cancelled or failed: idle either way)
         elif self.state == GETLIST and self._from_partner(msg) and msg.type == M.MAV_MISSION_OPERATION_CANCELLED:
             self.state = IDLE
+        elif self.state == GETLIST and self._from_partner(msg) and msg.type == M.MAV_MISSION_UNSUPPORTED:
+            key = id(self._link)  # the client does not take this kind of request: ask with the other (PX4)
+            self._int_on[key] = not self._int_on.get(key, True)
+            self._request(wall)
 
     # --- clear, set current -----------------------------------------------------------------
     def _clear_msg(self, link: Any, msg: Any, wall: float) -> None:
