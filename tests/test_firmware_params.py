@@ -30,13 +30,14 @@ def _served() -> list[tuple[str, int, tuple[str, str] | None]]:
     v = SimpleNamespace(supervisor=SimpleNamespace(), high_level=SimpleNamespace(), en_high_level=0,
                         controller_type=lambda: 0, set_controller_type=lambda x: None,
                         estimator_type=lambda: 2, set_estimator_type=lambda x: None, reset_estimation=lambda x: None,
-                        ring_effect=6, led_bitmask=0,
+                        ring_effect=6, led_bitmask=0, health=SimpleNamespace(), task_dump=SimpleNamespace(),
+                        set_imu_angle=lambda n, x: None,
                         gain=lambda c, g: 0.0, set_gain=lambda c, g, x: writes.append((c, g)))
     rows = []
     for spec in param_specs(v):
         writes.clear()
         if spec.set is not None and spec.group not in ("stabilizer", "commander", "hlCommander", "supervisor",
-                                                       "kalman"):
+                                                       "kalman", "health", "system"):
             spec.set(1.0)
         rows.append((f"{spec.group}.{spec.name}", spec.type_byte, writes[0] if writes else None))
     return rows

@@ -22,7 +22,9 @@ from firmware_model.crazyflie.commander import (
     K_TICK,
     K_USE_EXT,
     K_VBAT,
+    MODE_STOP,
     SP_AX,
+    SP_MODE,
     SP_SIZE,
     SP_STAMP,
     SP_VX,
@@ -313,7 +315,10 @@ class Simulator:
         return self._s.copy()
 
     def motor_ratios(self) -> tuple[float, float, float, float]:
-        """Return the four motor commands M1..M4 as the firmware logs them (motor.m1..m4: 0..65535)."""
+        """Return the four motor commands M1..M4 as the firmware logs them (motor.m1..m4: 0..65535); 0 while the
+        motors are stopped (motorsStop sets each ratio to 0), where the kernel leaves its last mixer output."""
+        if not self._k[K_ARMED] or self._spe[SP_MODE] == MODE_STOP:
+            return 0.0, 0.0, 0.0, 0.0
         return tuple(self._pwm[0:4].tolist())
 
     def state(self) -> VehicleState:

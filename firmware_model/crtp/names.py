@@ -22,6 +22,17 @@ zranger2), 0 for the rest, and ``range.zrange``, ``motion.deltaX``/``deltaY`` ca
 (0 without them, as the firmware's drivers, compiled in, log 0 with no deck). ``ring.effect``
 (persistent, default 6: CONFIG_DECK_LEDRING_DEFAULT_EFFECT) and ``led.bitmask`` hold what is written
 and drive nothing: no LED ring or LED is modelled.
+``posCtl.*`` is position_controller_pid.c's group as far as cfclient's PID-tuning log configs and the
+firmware's state go: the position and velocity PIDs' desired values (x, y and vx, vy body-yaw-aligned)
+and the estimate in the yaw frame, kept by the pid kernel at 100 Hz (firmware_model.crazyflie.controllers.pid
+S_DES_*, S_BODY_*); the PID terms' outputs (Xp, Xi, ...) are not served. ``gyro.x..z`` (stabilizer.c) is
+the rate the controller reads (deg/s). ``imu_sensors`` is sensors_bmi088_bmp3xx.c's group (the
+Crazyflie 2.1's sensors): BMP3XX reads 0, the model has no barometer; the IMU's mounting angles
+imuPhi/imuTheta/imuPsi read 0 and a write of anything else is refused on the console (the model's
+IMU is the body frame). ``firmware.revision0/revision1`` carry the crazyflie-firmware commit the
+emulator follows (version.vtpl: its first 8 and next 4 hex digits), ``modified`` 1: it is a model.
+``system.taskDump`` (firmware_model.crtp.sysload) and ``health.*`` (firmware_model.crtp.health) run
+what the firmware runs for them, on the emulator.
 """
 
 from __future__ import annotations
@@ -33,10 +44,12 @@ from firmware_model.crazyflie.decks import DeckSensors
 from firmware_model.crazyflie.gains import FirmwareParam, ParamType
 from firmware_model.crtp import log as L
 from firmware_model.crtp import param as P
+from firmware_model.crtp.health import HealthTest
 from firmware_model.crtp.high_level import HighLevelCommander
 from firmware_model.crtp.kalman_covariance import KalmanCovariance
 from firmware_model.crtp.param import ParamSpec
 from firmware_model.crtp.supervisor import Supervisor
+from firmware_model.crtp.sysload import TaskDump
 
 
 class CrtpVehicle(Protocol):
@@ -50,6 +63,11 @@ class CrtpVehicle(Protocol):
     decks: DeckSensors
     ring_effect: int
     led_bitmask: int
+    health: HealthTest
+    task_dump: TaskDump
+
+    def set_imu_angle(self, name: str, value: float) -> None:
+        """Refuse a mounting angle other than 0 (the model's IMU is the body frame)."""
 
     def controller_type(self) -> float:
         """Return the firmware's ControllerType in force."""
@@ -79,10 +97,17 @@ PID_LOG = ("cmd_thrust", "cmd_roll", "cmd_pitch", "cmd_yaw", "r_roll", "r_pitch"
 ESTIMATOR_KALMAN = 2  # StateEstimatorTypeKalman, the one estimator the emulator has
 LEDRING_DEFAULT_EFFECT = 6  # CONFIG_DECK_LEDRING_DEFAULT_EFFECT (src/deck/drivers/src/Kconfig)
 # deck.bc*: the flags of the usual decks (deck drivers' PARAM_ADD_CORE(PARAM_UINT8 | PARAM_RONLY, bc...))
-DECK_FLAGS = ("bcAI", "bcActiveMarker", "bcBuzzer", "bcFlow", "bcFlow2", "bcLedRing", "bcLighthouse4", "bcLoco",
-              "bcMultiranger", "bcUSD", "bcZRanger", "bcZRanger2")
+# (bcDWM1000: locodeck.c's older name of bcLoco, still declared; cfclient's FlightTab reads it)
+DECK_FLAGS = ("bcAI", "bcActiveMarker", "bcBuzzer", "bcDWM1000", "bcFlow", "bcFlow2", "bcLedRing", "bcLighthouse4",
+              "bcLoco", "bcMultiranger", "bcUSD", "bcZRanger", "bcZRanger2")
 CONTROLLER_IDS = {"pid": 1, "mellinger": 2, "lee": 5}
-FIRMWARE_REVISION0 = 0x2A18FC29  # the crazyflie-firmware commit whose sources the emulator follows
+# the crazyflie-firmware commit whose sources the emulator follows, 2a18fc299d7b...: version.vtpl's V_REVISION_0
+# (hex digits 0-7) and V_REVISION_1 (8-11), as tools/make/versionTemplate.py cuts them
+FIRMWARE_REVISION0, FIRMWARE_REVISION1 = 0x2A18FC29, 0x9D7B
+# position_controller_pid.c LOG_GROUP_START(posCtl), the part served (controllers.pid S_DES_X..S_BODY_VY order)
+POS_CTL_LOG = ("targetX", "targetY", "targetZ", "targetVX", "targetVY", "targetVZ", "bodyX", "bodyY", "bodyVX",
+               "bodyVY")
+IMU_ANGLES = ("imuPhi", "imuTheta", "imuPsi")  # sensors_bmi088_bmp3xx.c, deg
 
 _CTYPES = {ParamType.FLOAT: P.FLOAT, ParamType.UINT16: P.UINT16}
 
@@ -116,11 +141,35 @@ def param_specs(v: CrtpVehicle) -> list[ParamSpec]:
                   core=True, persistent=True),
         ParamSpec("led", "bitmask", P.UINT8, lambda: v.led_bitmask, lambda x: setattr(v, "led_bitmask", int(x))),
         ParamSpec("firmware", "revision0", P.UINT32, lambda: FIRMWARE_REVISION0, None, core=True),
+        ParamSpec("firmware", "revision1", P.UINT16, lambda: FIRMWARE_REVISION1, None, core=True),
         ParamSpec("firmware", "modified", P.UINT8, lambda: 1, None, core=True),
     ]
     specs += [ParamSpec("deck", name, P.UINT8, (lambda n: lambda: v.decks.flag(n))(name), None, core=True)
               for name in DECK_FLAGS]
-    return specs
+    specs += [ParamSpec("imu_sensors", "BMP3XX", P.UINT8, lambda: 0, None)]
+    specs += [ParamSpec("imu_sensors", name, P.FLOAT, lambda: 0.0, (lambda n: lambda x: v.set_imu_angle(n, x))(name),
+                        persistent=True) for name in IMU_ANGLES]
+    return specs + _service_specs(v)
+
+
+def _service_specs(v: CrtpVehicle) -> list[ParamSpec]:
+    """Return sysload.c's system.taskDump and health.c's parameters."""
+    h, dump = v.health, v.task_dump
+
+    def bound(name: str, cast: Callable[[float], float]) -> tuple[Callable[[], float], Callable[[float], None]]:
+        return lambda: getattr(h, name), lambda x: setattr(h, name, cast(x))
+
+    return [
+        ParamSpec("system", "taskDump", P.UINT8, lambda: dump.trigger, lambda x: setattr(dump, "trigger", int(x)),
+                  core=True),
+        ParamSpec("health", "startPropTest", P.UINT8, *bound("start_prop", int), core=True),
+        ParamSpec("health", "startBatTest", P.UINT8, *bound("start_bat", int), core=True),
+        ParamSpec("health", "propTestThreshold", P.FLOAT, *bound("threshold", float), core=True, persistent=True),
+        ParamSpec("health", "propTestThresholdL", P.FLOAT, *bound("threshold_low", float), core=True,
+                  persistent=True),
+        ParamSpec("health", "propTestPWMRatio", P.UINT16, *bound("prop_pwm", int), core=True, persistent=True),
+        ParamSpec("health", "batTestPWMRatio", P.UINT16, *bound("bat_pwm", int), core=True, persistent=True),
+    ]
 
 
 def _item(values: Callable[[], Sequence[float]], i: int) -> Callable[[], float]:
@@ -158,5 +207,19 @@ def log_vars(v: CrtpVehicle) -> list[L.LogVar]:
     out += [L.LogVar("kalman", f"var{n}", L.FLOAT, (lambda a: lambda: cov.var_pos(a))(i)) for i, n in enumerate("XYZ")]
     out += [L.LogVar("kalman", f"varP{n}", L.FLOAT, (lambda a: lambda: cov.var_vel(a))(i))
             for i, n in enumerate("XYZ")]
-    return out
+    out += [L.LogVar("posCtl", n, L.FLOAT, _item(lambda: e.pos_ctl, i)) for i, n in enumerate(POS_CTL_LOG)]
+    out += [L.LogVar("gyro", n, L.FLOAT, _item(lambda: e.gyro, i), core=True) for i, n in enumerate("xyz")]
+    return out + _health_log(v.health)
+
+
+def _health_log(h: HealthTest) -> list[L.LogVar]:
+    """Return health.c's log group, in its order."""
+    out = []
+    for m in range(4):
+        out += [L.LogVar("health", f"motorVarXM{m + 1}", L.FLOAT, (lambda k: lambda: h.var_x[k])(m)),
+                L.LogVar("health", f"motorVarYM{m + 1}", L.FLOAT, (lambda k: lambda: h.var_y[k])(m))]
+    return out + [L.LogVar("health", "motorPass", L.UINT8, lambda: h.motor_pass, core=True),
+                  L.LogVar("health", "batterySag", L.FLOAT, lambda: h.battery_sag),
+                  L.LogVar("health", "batteryPass", L.UINT8, lambda: h.battery_pass, core=True),
+                  L.LogVar("health", "motorTestCount", L.UINT16, lambda: h.test_count)]
 

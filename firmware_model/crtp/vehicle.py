@@ -26,6 +26,7 @@ from firmware_model.crazyflie.simulator import Simulator
 from firmware_model.crtp import platform
 from firmware_model.crtp.battery import Battery
 from firmware_model.crtp.commander import PRIORITY_CRTP, LowLevelCommander, Setpoint
+from firmware_model.crtp.health import HealthTest, specific_force
 from firmware_model.crtp.high_level import IDLE, LANDING, Goal, HighLevelCommander
 from firmware_model.crtp.kalman_covariance import KalmanCovariance
 from firmware_model.crtp.localization import Localization
@@ -56,6 +57,7 @@ from firmware_model.crtp.packet import (
 )
 from firmware_model.crtp.param import ParamService
 from firmware_model.crtp.supervisor import CRASHED, FREE_FALL, LOCKED, WDT_TIMEOUT_S, WDT_WARNING_S, Supervisor
+from firmware_model.crtp.sysload import TaskDump
 from firmware_model.px4.geofence import GF_ACTION_DEFAULT, FenceBox, VehicleFence
 
 TICK_S = 0.005  # commander tick, vehicle time
@@ -81,6 +83,8 @@ class LogState:
     # controller_pid.c's log group "controller", in its order (names.PID_LOG); statics: they keep their last
     # values while another controller flies
     pid: list[float] = field(default_factory=lambda: [0.0] * 15)
+    pos_ctl: list[float] = field(default_factory=lambda: [0.0] * 10)  # posCtl (names.POS_CTL_LOG), statics as pid
+    gyro: list[float] = field(default_factory=lambda: [0.0] * 3)  # deg/s, body rates as the controller reads them
 
 
 def _yaw(q) -> float:
@@ -116,6 +120,9 @@ class CrtpVehicle:
         self.decks = DeckSensors(decks, seed)
         self.ring_effect = LEDRING_DEFAULT_EFFECT
         self.led_bitmask = 0
+        self.health = HealthTest()
+        self.task_dump = TaskDump()
+        self._prev_vel = (0.0, 0.0, 0.0)  # m/s, the true velocity at the previous tick (the accelerometer's)
         self._controller_type = CONTROLLER_IDS[controller]
         self.params = ParamService(param_specs(self))
         self.log = LogService(log_vars(self))
@@ -164,6 +171,11 @@ class CrtpVehicle:
         """kalman.resetEstimation: a non-zero write re-initialises the filter's covariance."""
         if int(value):
             self.covariance.reset()
+
+    def set_imu_angle(self, name: str, value: float) -> None:
+        """imu_sensors.imuPhi/Theta/Psi: the model's IMU is the body frame; any other mounting is refused."""
+        if value != 0.0:
+            self.say(f"IMU: emulator: {name} {value:g} deg is not modelled, the IMU stays aligned with the body (0)")
 
     def say(self, text: str) -> None:
         """Queue a console line (port 0), as the firmware's DEBUG_PRINT."""
@@ -254,6 +266,9 @@ class CrtpVehicle:
             target = None if goal is None else (goal.pos, goal.vel, goal.acc, goal.yaw)
             stamp = t
         target = self._fenced(target, est)
+        self._run_services(t)
+        if self.health.running:
+            target = None  # healthRunTests runs instead of the estimator and controller: the test owns the motors
         age = t - stamp
         q = sim.state().quat
         up_z = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
@@ -276,6 +291,24 @@ class CrtpVehicle:
         link_up = self.last_rx_t is not None and t - self.last_rx_t < LINK_TIMEOUT_S
         return self.log.tick(t, link_up) + self._console_packets()
 
+    def _run_services(self, t: float) -> None:
+        """The firmware's side services at one tick: the health tests' start and steps, the task dump."""
+        h, ls = self.health, self.log_state
+        for line in h.poll(t, bool((ls.info >> 4) & 1), ls.vbat) + self.task_dump.poll():
+            self.say(line)
+        if h.running:
+            true = self.sim.state()
+            acc = specific_force(self._prev_vel, true.vel, true.quat, t - self._last_tick_t, self.sim.params.g)
+            for line in h.step(t, acc, ls.vbat):
+                self.say(line)
+        self._prev_vel = self.sim.state().vel
+
+    def _test_load(self, t: float) -> float:
+        """Return the thrust fraction (0..1 of four motors' ceiling) the running health test's motors draw."""
+        p = self.sim.params
+        cmd = self.health.motors(t)
+        return sum(p.motor_thrust_at(p.battery_voltage * c / 65535.0) for c in cmd) / (4.0 * p.max_thrust_per_motor)
+
     def _fenced(self, target, est):
         """Return ``target`` if inside the fence, else the last accepted one (where it stands, if none)."""
         if self.fence is None or target is None:
@@ -295,7 +328,8 @@ class CrtpVehicle:
         ls, q = self.log_state, est.quat
         ls.est[:] = list(est.pos) + list(est.vel)
         ls.body_vel[:] = lab_to_body(q, est.vel)
-        ls.motor[:] = self.sim.motor_ratios()
+        ls.motor[:] = self.health.motors(t) if self.health.running else self.sim.motor_ratios()
+        ls.gyro[:] = [math.degrees(w) for w in est.omega]
         if self.sim.controller == "pid":
             self._refresh_pid_log(est)
         self.covariance.advance(t - self._last_tick_t)
@@ -308,6 +342,8 @@ class CrtpVehicle:
         pitch = math.asin(max(-1.0, min(1.0, -2.0 * (q[1] * q[3] - q[0] * q[2]))))
         ls.att[:] = [math.degrees(roll), -math.degrees(pitch), math.degrees(_yaw(q))]  # kalman_core.c: legacy pitch
         frac = sum(est.motor_thrust) / (4.0 * self.sim.params.max_thrust_per_motor)
+        if self.health.running:
+            frac = self._test_load(t)
         self.battery.step(t - self._last_tick_t, frac)
         ls.thrust, ls.vbat, ls.pm_state = frac * 65535.0, self.battery.voltage(frac), self.battery.state(frac)
         if target is not None:
@@ -330,6 +366,7 @@ class CrtpVehicle:
         self.log_state.pid[:] = [thrust, roll, pitch, yaw, w[0], -w[1], w[2], accz, float(s[pid.S_THRUST]),
                                  float(s[pid.S_ATT_R]), float(s[pid.S_ATT_P]), float(s[pid.S_ATT_Y]),
                                  float(s[pid.S_RATE_R]), float(s[pid.S_RATE_P]), float(s[pid.S_RATE_Y])]
+        self.log_state.pos_ctl[:] = s[pid.S_DES_X:pid.S_BODY_VY + 1].tolist()
 
     def _console_packets(self) -> list[Packet]:
         out = []

@@ -119,7 +119,11 @@ G_RP_LIM, G_VXY_MAX, G_VZ_MAX, G_THR_BASE, G_THR_MIN, G_POS_FC, G_VEL_FC = range
 _AX = 10
 A_X, A_Y, A_Z, A_VX, A_VY, A_VZ, A_R, A_P, A_YW, A_RR, A_PR, A_YR = (i * _AX for i in range(12))
 S_ATT_R, S_ATT_P, S_ATT_Y, S_RATE_R, S_RATE_P, S_RATE_Y, S_THRUST, S_PREV_MODE = range(120, 128)
-STATE_SIZE = 128
+# What position_controller_pid.c's log group posCtl reads, kept as the firmware keeps them (statics, written at
+# 100 Hz, untouched by a reset): the position PIDs' desired values (body-yaw-aligned x, y; z), the velocity PIDs'
+# (body-yaw-aligned vx, vy; vz), and the estimate rotated into the yaw frame (state_body_x/y/vx/vy).
+S_DES_X, S_DES_Y, S_DES_Z, S_DES_VX, S_DES_VY, S_DES_VZ, S_BODY_X, S_BODY_Y, S_BODY_VX, S_BODY_VY = range(128, 138)
+STATE_SIZE = 138
 
 POS_DT = 0.01  # s, POSITION_RATE 100 Hz (stabilizer_types.h)
 ATT_DT = 0.002  # s, ATTITUDE_RATE 500 Hz
@@ -259,11 +263,21 @@ def control(tick, sp, est, g, s, ctl):
                 ey = -est[E_PX] * sy + est[E_PY] * cy
                 vsx = _pid(g, G_XY, s, A_X, bx, ex, POS_DT, g[G_VXY_MAX] * VEL_MAX_OVERHEAD, False)
                 vsy = _pid(g, G_XY, s, A_Y, by, ey, POS_DT, g[G_VXY_MAX] * VEL_MAX_OVERHEAD, False)
+                s[S_DES_X] = bx
+                s[S_DES_Y] = by
+                s[S_BODY_X] = ex
+                s[S_BODY_Y] = ey
             vsz = _pid(g, G_Z, s, A_Z, sp[SP_Z], est[E_PZ], POS_DT, max(g[G_VZ_MAX], 0.5) * VEL_MAX_OVERHEAD, False)
             # velocityController
             lim = g[G_RP_LIM]
             bvx = est[E_VX] * cy + est[E_VY] * sy
             bvy = -est[E_VX] * sy + est[E_VY] * cy
+            s[S_DES_Z] = sp[SP_Z]
+            s[S_DES_VX] = vsx
+            s[S_DES_VY] = vsy
+            s[S_DES_VZ] = vsz
+            s[S_BODY_VX] = bvx
+            s[S_BODY_VY] = bvy
             ptch = -_pid(g, G_VXY, s, A_VX, vsx, bvx, POS_DT, lim * RP_LIMIT_OVERHEAD, False)
             rll = -_pid(g, G_VXY, s, A_VY, vsy, bvy, POS_DT, lim * RP_LIMIT_OVERHEAD, False)
             s[S_ATT_R] = min(max(rll, -lim), lim)
