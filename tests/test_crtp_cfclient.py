@@ -1,8 +1,8 @@
 """What cfclient 2026.8 asks the Crazyflie for, done through unmodified cflib over the emulator's UDP CRTP link.
 
-cfclient is not a dependency of the project: the requests below are its own, read from its sources
-(cfclient/ui/main.py, ui/tabs/FlightTab.py, ConsoleTab.py, ui/dialogs/about.py, configs/log/*.json of
-cfclient 2026.8.1) and replayed with cflib's Crazyflie object, the one cfclient drives. The values
+cfclient is not a dependency of the project: the requests below are its own, read from cfclient 2026.8.1's
+sources (its main window, FlightTab, ConsoleTab, About dialog and bundled log configurations) and replayed
+with cflib's Crazyflie object, the one cfclient drives. The values
 are checked against the emulated vehicle's own state (the server runs in this process).
 The param-selection sequence (default value, stored state, set, store) is tests/test_crtp_param_misc.py's.
 """
@@ -23,7 +23,7 @@ pytestmark = pytest.mark.integration
 
 SPEED = 4.0  # vehicle seconds per wall second
 WAIT_S = 10.0  # wall seconds: bound on any condition below
-# cfclient's bundled log configs (configs/log/PID_tuning*/*.json, stabilizer.json): every variable they name
+# cfclient's bundled log configurations (PID_tuning, PID_tuning_components, stabilizer): every variable named
 PID_TUNING_VARS = ("controller.pitch", "controller.pitchRate", "controller.roll", "controller.rollRate",
                    "controller.yaw", "controller.yawRate", "gyro.x", "gyro.y", "gyro.z", "posCtl.targetVX",
                    "posCtl.targetVY", "posCtl.targetVZ", "posCtl.targetX", "posCtl.targetY", "posCtl.targetZ",
