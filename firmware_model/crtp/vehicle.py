@@ -122,7 +122,7 @@ class CrtpVehicle:
         self.led_bitmask = 0
         self.health = HealthTest()
         self.task_dump = TaskDump()
-        self._prev_vel = (0.0, 0.0, 0.0)  # m/s, the true velocity at the previous tick (the accelerometer's)
+        self._prev_vel: tuple | None = None  # m/s, the true velocity at the previous tick, while a health test runs
         self._controller_type = CONTROLLER_IDS[controller]
         self.params = ParamService(param_specs(self))
         self.log = LogService(log_vars(self))
@@ -296,12 +296,15 @@ class CrtpVehicle:
         h, ls = self.health, self.log_state
         for line in h.poll(t, bool((ls.info >> 4) & 1), ls.vbat) + self.task_dump.poll():
             self.say(line)
-        if h.running:
-            true = self.sim.state()
-            acc = specific_force(self._prev_vel, true.vel, true.quat, t - self._last_tick_t, self.sim.params.g)
-            for line in h.step(t, acc, ls.vbat):
-                self.say(line)
-        self._prev_vel = self.sim.state().vel
+        if not h.running:
+            self._prev_vel = None
+            return
+        true = self.sim.state()
+        prev = true.vel if self._prev_vel is None else self._prev_vel
+        acc = specific_force(prev, true.vel, true.quat, t - self._last_tick_t, self.sim.params.g)
+        self._prev_vel = true.vel
+        for line in h.step(t, acc, ls.vbat):
+            self.say(line)
 
     def _test_load(self, t: float) -> float:
         """Return the thrust fraction (0..1 of four motors' ceiling) the running health test's motors draw."""
