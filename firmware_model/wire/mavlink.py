@@ -70,6 +70,11 @@ FORCE_DISARM_MAGIC = 21196
 # MAV_SYS_STATUS_SENSOR bits (SYS_STATUS.onboard_control_sensors_*)
 SENSOR_VISION_POSITION = 128
 
+# SYS_STATUS battery fields' "not sent" values (MAVLink common.xml, SYS_STATUS): voltage_battery in mV
+# (UINT16_MAX: unknown), battery_remaining in % (-1: unknown)
+BATTERY_VOLTAGE_UNKNOWN = 0xFFFF
+BATTERY_REMAINING_UNKNOWN = -1
+
 # MAV_AUTOPILOT (HEARTBEAT.autopilot): what the vehicle says it runs; picks the host's dialect
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_INVALID = 8  # not a flight controller (a GCS, a mocap companion)

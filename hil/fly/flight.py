@@ -324,7 +324,9 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
 def _finish_run(out: Path, outputs: Any, writer: Any, outcome: Any, write_failed: Any, extra: Any) -> Any:
     """Write params.json, metrics.json, the report and plots; return the Metrics (FlightAborted if the disk fails)."""
     try:
-        return writer.finish(extra())
+        metrics = writer.finish(extra())
+        outputs.show_result(metrics)
+        return metrics
     except OSError as exc:  # the disk filled (or failed) after the flight: what was written stays
         raise _unwritten(out, outcome, write_failed() or f"cannot write the run directory {out} "
                          f"({Path(exc.filename or '').name or 'its files'}: {exc.strerror or exc})") from None

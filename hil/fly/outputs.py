@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import re
 import shutil
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -20,12 +21,14 @@ from hil.rundir.directory import fence_record
 from hil.rundir.mcap_log import SESSION_MCAP, McapLog
 from hil.rundir.params import ParamReadback, emulator_defaults, gain_defaults, write_params
 from hil.view.live import VIEW_LOG, LiveView
+from hil.view.model import RESULT_TOPIC, result_doc
 from trajectories.errors import InputError
 
 if TYPE_CHECKING:
     import zenoh
 
     from hil.replay.plan import Plan
+    from hil.rundir.directory import Metrics
     from hil.session.outcome import Outcome
     from hil.session.scheduler import SessionClock
     from hil.vehicle.client import MavlinkClient
@@ -87,7 +90,8 @@ class FlyOutputs:
 
         kind = "phase" if word in PHASES else ("failsafe" if "failsafe" in body else "log")
         clock = self.clock
-        self.tap.event(kind, line, clock.now() if clock is not None and clock.synced else None)
+        self.tap.event(kind, line, clock.now() if clock is not None and clock.synced else None,
+                       phase=word if kind == "phase" else None)
 
     def read_params(self) -> None:
         """Read the vehicle's parameters back (the session calls this after preflight, before arming)."""
@@ -110,7 +114,14 @@ class FlyOutputs:
         else:
             line = "fly: completed" if outcome.completed else f"fly: ABORTED: {outcome.reason}"
         self.tap.event("end", line)
+        if self.view is not None:  # the view stays fed until the run's result is in (``show_result``)
+            self.tap.remove(self.view)
         self.tap.close()
+
+    def show_result(self, metrics: Metrics) -> None:
+        """Give the view the run's scores, as metrics.json has them (the page's result panel)."""
+        if self.view is not None:
+            self.view.record(RESULT_TOPIC, time.time_ns(), result_doc(metrics))
 
     def extra(self, metrics_extra: dict[str, Any], profile: LabProfile) -> dict[str, Any]:
         """Write params.json; return ``metrics_extra`` with the fence and any observer failure added."""

@@ -68,6 +68,11 @@ class Tap:
         """Add one more sink (records from now on)."""
         self.sinks.append(sink)
 
+    def remove(self, sink: Sink) -> None:
+        """Stop sending records to ``sink`` (it is not closed here)."""
+        with self._lock:
+            self.sinks.remove(sink)
+
     def emit(self, topic: str, doc: dict[str, Any], wall_ns: int | None = None) -> None:
         """Send one record to every sink, in order, under one lock (so all sinks see one order)."""
         wall_ns = time.time_ns() if wall_ns is None else wall_ns
@@ -82,9 +87,9 @@ class Tap:
                 except Exception as exc:  # disk full, a closed zenoh session: keep flying, report it
                     self.errors[name] = f"{type(exc).__name__}: {exc}"
 
-    def event(self, kind: str, text: str, t: float | None = None) -> None:
-        """Record a session event (phase entered, failsafe, the end)."""
-        self.emit("/events", {"t": None if t is None else round(t, 4), "kind": kind, "text": text})
+    def event(self, kind: str, text: str, t: float | None = None, phase: str | None = None) -> None:
+        """Record a session event (phase entered, failsafe, the end); ``phase``: the name of the phase entered."""
+        self.emit("/events", {"t": None if t is None else round(t, 4), "kind": kind, "text": text, "phase": phase})
 
     def session(self, *, trajectory: str, controller: str, mode: str, vehicle: str, profile: LabProfile,
                 plan: Plan) -> None:
@@ -93,7 +98,7 @@ class Tap:
         ref = [[round(float(t), 4), *_v(p)] for t, p in zip(plan.t, plan.ref, strict=True)]
         self.emit("/session", {"trajectory": trajectory, "controller": controller, "mode": mode, "vehicle": vehicle,
                                "fence": {"min": _v(f.min), "max": _v(f.max), "margin": float(f.margin)},
-                               "reference": ref})
+                               "reference": ref, "phases": list(PHASES)})
 
     def close(self) -> None:
         """Close every sink (each once, even if one fails)."""
@@ -138,7 +143,9 @@ class Tap:
         return cast("RunWriter", _WriterTap(writer, self))
 
 
-PHASES = ("connect", "preflight", "arm", "takeoff", "offboard", "settle", "replay", "hold", "land")
+# the session's phases in their order (hil.session: connect..hold; hil.session.landing: land, landed, disarmed)
+PHASES = ("connect", "preflight", "arm", "takeoff", "offboard", "settle", "replay", "hold", "land", "landed",
+          "disarmed")
 
 
 def _heartbeat(msg: MavMessage) -> tuple[str, dict[str, Any] | None]:
@@ -156,6 +163,16 @@ def _statustext(msg: MavMessage) -> tuple[str, dict[str, Any]]:
     return "/vehicle/statustext", {"severity": int(msg.severity), "text": text.rstrip("\x00")}
 
 
+def _sys_status(msg: MavMessage) -> tuple[str, dict[str, Any]]:
+    mv, pct = int(msg.voltage_battery), int(msg.battery_remaining)
+    return "/vehicle/sys_status", {
+        "present": int(msg.onboard_control_sensors_present), "enabled": int(msg.onboard_control_sensors_enabled),
+        "health": int(msg.onboard_control_sensors_health),
+        "vision_ok": bool(msg.onboard_control_sensors_health & mavlink.SENSOR_VISION_POSITION),
+        "battery_v": None if mv == mavlink.BATTERY_VOLTAGE_UNKNOWN else mv / 1000.0,  # V
+        "battery_remaining": None if pct == mavlink.BATTERY_REMAINING_UNKNOWN else pct}  # %
+
+
 _RECEIVED: dict[str, Callable[[Any], tuple[str, dict[str, Any] | None]]] = {
     "LOCAL_POSITION_NED": lambda m: ("/vehicle/local_position", {
         "t": m.time_boot_ms / 1000.0, "pos": _v(frames.ned_to_zup(m.x, m.y, m.z)),
@@ -163,10 +180,7 @@ _RECEIVED: dict[str, Callable[[Any], tuple[str, dict[str, Any] | None]]] = {
     "ATTITUDE_QUATERNION": lambda m: ("/vehicle/attitude", {
         "t": m.time_boot_ms / 1000.0, "q": _v(frames.quat_ned_to_zup(m.q1, m.q2, m.q3, m.q4))}),
     "HEARTBEAT": _heartbeat,
-    "SYS_STATUS": lambda m: ("/vehicle/sys_status", {
-        "present": int(m.onboard_control_sensors_present), "enabled": int(m.onboard_control_sensors_enabled),
-        "health": int(m.onboard_control_sensors_health),
-        "vision_ok": bool(m.onboard_control_sensors_health & mavlink.SENSOR_VISION_POSITION)}),
+    "SYS_STATUS": _sys_status,
     "EXTENDED_SYS_STATE": lambda m: ("/vehicle/landed_state", {"landed_state": int(m.landed_state)}),
     "STATUSTEXT": _statustext,
 }

@@ -58,7 +58,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         ("mode", "armed")),
     "/vehicle/sys_status": _schema("kickflight.SysStatus", {
         "present": {"type": "integer"}, "enabled": {"type": "integer"}, "health": {"type": "integer"},
-        "vision_ok": {"type": "boolean"}}, ("health",)),
+        "vision_ok": {"type": "boolean"},
+        "battery_v": {"anyOf": [{"type": "number"}, {"type": "null"}], "description": "V, SYS_STATUS.voltage_battery"},
+        "battery_remaining": {"anyOf": [{"type": "integer"}, {"type": "null"}],
+                              "description": "%, SYS_STATUS.battery_remaining"}}, ("health",)),
     "/vehicle/landed_state": _schema("kickflight.LandedState", {
         "landed_state": {"type": "integer", "description": "MAV_LANDED_STATE"}}, ("landed_state",)),
     "/vehicle/statustext": _schema("kickflight.StatusText", {
@@ -71,12 +74,15 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "vehicle": {"type": "string"},
         "fence": {"type": "object", "properties": {"min": _VEC3, "max": _VEC3, "margin": {"type": "number"}}},
         "reference": {"type": "array", "description": "[t s from the first setpoint, x, y, z] of the placed path",
-                      "items": {"type": "array", "items": {"type": "number"}}}},
+                      "items": {"type": "array", "items": {"type": "number"}}},
+        "phases": {"type": "array", "items": {"type": "string"}, "description": "the session's phases in order"}},
         ("trajectory", "fence")),
     "/events": _schema("kickflight.Event", {
         "t": {"anyOf": [_T, {"type": "null"}]},
         "kind": {"type": "string", "description": "phase | log | failsafe | end | config"},
-        "text": {"type": "string"}}, ("kind", "text")),
+        "text": {"type": "string"},
+        "phase": {"anyOf": [{"type": "string"}, {"type": "null"}], "description": "the phase entered (kind phase)"}},
+        ("kind", "text")),
 }
 
 

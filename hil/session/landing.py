@@ -75,6 +75,7 @@ class Landing:
             if self.client.status().armed and not self.vehicle_alive():  # armed on the ground: disarm
                 try:
                     self.client.arm(False)
+                    self.log("fly: disarmed (on the ground)")
                 except FlightAborted as exc:
                     self.log(f"fly: disarm: {exc}")
             return
@@ -111,6 +112,8 @@ class Landing:
     def land(self) -> None:
         """Command LAND and wait (bounded) until landed and disarmed; a second interrupt force-disarms."""
         out = self.outcome
+        out.phase = "land"
+        self.log(f"fly: land (vehicle time {self.clock.now():.2f} s)")  # the phase line follows the way down
         result = self.client.land_and_wait()
         if result != MAV_RESULT_ACCEPTED:
             result = self.client.set_mode(FlightMode.LAND)
@@ -125,18 +128,21 @@ class Landing:
             s = self.client.status()
             now = self.clock.now()
             out.landed = s.landed_state == LANDED_ON_GROUND and not dropped
+            if out.landed and landed_since is None:
+                landed_since = now
+                self.log(f"fly: landed (vehicle time {now:.2f} s)")
             if not s.armed and (s.landed_state in (LANDED_ON_GROUND, LANDED_UNDEFINED) or dropped):
                 # a vehicle force-disarmed in the air fell: disarmed, but it did not land
                 out.disarmed = True
                 out.landed = not dropped
+                self.log(f"fly: disarmed (vehicle time {now:.2f} s)")
                 return
             if self.interrupts.count >= 2 and not forced:
                 forced = True
                 dropped = s.landed_state != LANDED_ON_GROUND
                 self.log("fly: second interrupt: force disarm" + (" in the air: the vehicle drops" if dropped else ""))
                 self.client.disarm_start(force=True)
-            if out.landed:
-                landed_since = now if landed_since is None else landed_since
+            if landed_since is not None and out.landed:
                 if not disarm_sent and now - landed_since > b.disarm_after_landed_s:
                     disarm_sent = True
                     self.client.disarm_start()

@@ -26,6 +26,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +39,7 @@ VIEW_LOG = "view.log"
 READY_PREFIX = "view: ready "
 READY_TIMEOUT_S = 60.0  # s: the view process imports Bokeh (about 1 s of CPU, more on a loaded machine)
 STOP_GRACE_S = 5.0
+LAST_DRAW_S = 3.0  # s the view waits, after the feed ended, for its open pages to draw the end (7 updates)
 QUEUE_RECORDS = 200_000  # records the view may fall behind (about 15 min of a session) before some are dropped
 BATCH_RECORDS = 500  # records per pipe write
 
@@ -116,10 +118,15 @@ class LiveView:
             self._queue.put(None)
 
     def stop(self) -> None:
-        """End the feed and the view process (the open pages keep their last picture)."""
+        """End the feed, let the open pages draw its end, then end the view process (pages keep their last picture)."""
         self.close()
         if self._feeder.is_alive():
             self._feeder.join(timeout=STOP_GRACE_S)
+        if self.proc is not None and self.error is None:
+            try:  # the view ends itself once its pages have drawn the end of the feed (at most LAST_DRAW_S)
+                self.proc.wait(timeout=LAST_DRAW_S + STOP_GRACE_S)
+            except subprocess.TimeoutExpired:
+                pass
         self._end_process()
 
     def _end_process(self) -> None:
@@ -155,13 +162,28 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     done = StopSignal((signal.SIGTERM,)).install()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for fly, which lands first and then stops the view
-    threading.Thread(target=_read_records, args=(model, sys.stdin.buffer), name="view-records", daemon=True).start()
+    reader = threading.Thread(target=_read_records, args=(model, sys.stdin.buffer), name="view-records", daemon=True)
+    reader.start()
     print(f"{READY_PREFIX}{server.url}", flush=True)
     while not done.wait(0.5):
         if os.getppid() != parent:  # fly was killed: nobody will stop this process
             break
+        if not reader.is_alive():  # the feed ended (the session and its result are in): let the pages show it
+            _await_last_draw(server, done)
+            break
     server.stop()
     return 0
+
+
+def _await_last_draw(server: ViewServer, done: StopSignal) -> None:
+    """Return once every open page has drawn the whole feed (two updates after its end), or after LAST_DRAW_S."""
+    start = server.drawn()
+    deadline = time.monotonic() + LAST_DRAW_S
+    while time.monotonic() < deadline and not done.wait(0.05):
+        now = server.drawn()
+        # two: the first update after the end reads everything, the second runs once the first's changes left
+        if all(now.get(page, n + 2) >= n + 2 for page, n in start.items()):
+            return
 
 
 if __name__ == "__main__":

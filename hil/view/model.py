@@ -11,16 +11,22 @@ a replay, so a replayed session shows the health it ended with.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from firmware_model.wire.frames import euler_zyx
 from hil.scoring.metrics import lag
 
+if TYPE_CHECKING:
+    from hil.rundir.directory import Metrics
+
 AXES3 = ("x", "y", "z")
+RESULT_TOPIC = "/result"  # the run's scores once metrics.json is written (fly: after landing; a replay: at once)
 RATE_WINDOW_S = 2.0  # s of host time over which message rates are counted
 EVENTS_SHOWN = 14
 
@@ -52,6 +58,28 @@ class Status:
     failsafes: list[str]
     events: list[str] = field(default_factory=list)
     ended: str | None = None  # the end event's text once the session is over
+    phases_seen: tuple[str, ...] = ()  # the phases entered so far, in order
+    phase_name: str = ""  # the phase's name (one of the /session record's "phases"), "" before the first
+    attitude_deg: tuple[float, float, float] | None = None  # deg, roll/pitch/yaw (ZYX) of the newest z-up attitude
+    battery_v: float | None = None  # V, SYS_STATUS.voltage_battery; None: not reported
+    battery_remaining: int | None = None  # %, SYS_STATUS.battery_remaining; None: not reported
+    result: dict[str, Any] | None = None  # the run's scores (``result_doc``) once they exist
+    live: bool = True  # False in a replay: no link to the vehicle, ages are against the last record
+
+
+def attitude_deg(q: list[float]) -> tuple[float, float, float]:
+    """Return (roll, pitch, yaw) in degrees, ZYX, of a z-up/FLU attitude quaternion (w, x, y, z)."""
+    roll, pitch, yaw = euler_zyx(*q)
+    return math.degrees(roll), math.degrees(pitch), math.degrees(yaw)
+
+
+def result_doc(m: Metrics) -> dict[str, Any]:
+    """Return the result record of a run (the view's result panel): its scores as metrics.json has them."""
+    fly = m.extra.get("fly") or {}
+    failsafe = m.safety.get("failsafe")
+    return {"mse": dict(m.mse), "dtw": dict(m.dtw), "lag_s": dict(m.lag_s), "samples": m.samples,
+            "duration_s": m.duration_s, "result": fly.get("result"),
+            "failsafe": None if not failsafe else f"{failsafe.get('cause')} -> {failsafe.get('action')}"}
 
 
 class ViewModel:
@@ -119,7 +147,10 @@ class ViewModel:
         sys = self.last("/vehicle/sys_status")
         landed = self.last("/vehicle/landed_state")
         events = self.since("/events", 0)
-        phase = next((d["text"] for _, d in reversed(events) if d["kind"] == "phase"), "")
+        last_phase = next((d for _, d in reversed(events) if d["kind"] == "phase"), None)
+        phase = last_phase["text"] if last_phase else ""
+        att, result = self.last("/vehicle/attitude"), self.last(RESULT_TOPIC)
+        battery = sys[1] if sys else {}
         ended = next((d["text"] for _, d in reversed(events) if d["kind"] == "end"), None)
         failsafes = [d["text"] for _, d in events if d["kind"] == "failsafe"]
         texts = [f"vehicle: {d['text']}" for _, d in self.since("/vehicle/statustext", 0)]
@@ -134,7 +165,11 @@ class ViewModel:
             mocap_age_s=self._age("/mocap/state", now) if mocap else None,
             mocap_hz=self._rate("/mocap/state", now) if mocap else 0.0,
             rows=self.count("/flight"), axes=self.tracking(), failsafes=failsafes,
-            events=(shown + texts)[-EVENTS_SHOWN:], ended=ended)
+            events=(shown + texts)[-EVENTS_SHOWN:], ended=ended, phase_name=(last_phase or {}).get("phase") or "",
+            phases_seen=tuple(d["phase"] for _, d in events if d["kind"] == "phase" and d.get("phase")),
+            attitude_deg=attitude_deg(att[1]["q"]) if att else None,
+            battery_v=battery.get("battery_v"), battery_remaining=battery.get("battery_remaining"),
+            result=result[1] if result else None, live=self.live)
 
     def tracking(self) -> dict[str, AxisFigures]:
         """Return the error and lag so far per axis, from the /flight rows."""
@@ -151,3 +186,4 @@ class ViewModel:
             lg = lag(t, ref[:, i], meas[:, i]) if len(rows) >= 10 else None
             out[a] = AxisFigures(rms_mm=rms, last_mm=float(err[-1, i]) * 1e3, lag_s=lg)
         return out
+

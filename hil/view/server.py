@@ -20,9 +20,9 @@ import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from hil.rundir.directory import FLIGHT_CSV, read_flight_csv, read_metrics_json
+from hil.rundir.directory import FLIGHT_CSV, METRICS_JSON, read_flight_csv, read_metrics_json
 from hil.rundir.mcap_log import read_records
-from hil.view.model import ViewModel
+from hil.view.model import RESULT_TOPIC, ViewModel, result_doc
 from hil.view.page import Page
 from safety.profile import load_profile
 from trajectories.errors import InputError
@@ -75,6 +75,7 @@ class ViewServer:
         self._loop: Any = None
         self._server: Any = None
         self._thread = threading.Thread(target=self._run, name="view-server", daemon=True)
+        self._open: set[Page] = set()  # the open pages (the server's IO loop thread alone changes it)
 
     def start(self) -> "ViewServer":
         """Start serving; return once the port listens (InputError if it could not)."""
@@ -111,12 +112,18 @@ class ViewServer:
             doc.title = REFUSED_TITLE.format(n=self.pages, max=self.max_pages)
             return
         self.pages += 1
+        page = Page(doc, self.model)
+        self._open.add(page)
 
         def gone(_context: Any) -> None:
             self.pages -= 1
+            self._open.discard(page)
 
         doc.on_session_destroyed(gone)
-        Page(doc, self.model)
+
+    def drawn(self) -> dict[Page, int]:
+        """Return how many updates each open page has drawn so far."""
+        return {page: page.updates for page in list(self._open)}
 
     def _run(self) -> None:
         from bokeh.server.server import Server  # lazy: bokeh (~3 s to import), only when this runs
@@ -162,12 +169,15 @@ def load_run(directory: str | Path) -> ViewModel:
         for topic, wall, doc in read_records(mcap):
             model.record(topic, wall, doc)
         if model.count("/session"):
+            if (directory / METRICS_JSON).exists():  # the result, as fly gave it to its live view
+                model.record(RESULT_TOPIC, model.now_ns(), result_doc(read_metrics_json(directory / METRICS_JSON)))
             return model
     if not (directory / FLIGHT_CSV).exists():
         raise InputError(f"{directory}: neither session.mcap nor flight.csv: not a run directory")
     flight = read_flight_csv(directory / FLIGHT_CSV)
-    m = read_metrics_json(directory / "metrics.json")
+    m = read_metrics_json(directory / METRICS_JSON)
     _replay_flight_csv(model, flight, m)
+    model.record(RESULT_TOPIC, model.now_ns(), result_doc(m))
     return model
 
 
