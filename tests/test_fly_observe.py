@@ -52,8 +52,11 @@ def _watch_page(driver, url: str, seen: dict, stop: threading.Event) -> None:
         for name in names:
             seen[name] = max(seen.get(name, -1), got.get(name, -1))
         status = got.get("status") or ""
-        if "phase: <b>fly: replay" in status:
+        if "padding:0 3px'>replay</b>" in status:  # the phase line marks the phase the session is in
             seen["status_in_replay"] = status
+        if "fly: completed" in status or "ABORTED" in status:  # the end: the page keeps its last picture
+            seen["status_at_end"] = status
+            seen["result"] = (driver.execute_script(PAGE_JS, [], "result") or {}).get("result") or ""
         time.sleep(0.05)  # the page itself updates every 400 ms (hil.view.page.UPDATE_MS)
 
 
@@ -127,6 +130,21 @@ def test_live_view_receives_reference_setpoints_and_vehicle_during_the_flight(vi
     assert "heartbeat" in status and "ARMED" in status and "failsafe: none" in status, page
 
 
+def test_live_view_follows_the_session_to_disarmed_and_shows_the_result_of_metrics_json(viewed):
+    page = viewed["page"]
+    if viewed["code"] != 0:
+        pytest.skip(f"the viewed flight ended early ({viewed['stderr'].strip().splitlines()[-1]})")
+    end = page.get("status_at_end", "")
+    assert "padding:0 3px'>disarmed</b>" in end and "fly: completed" in end, page  # not "hold" after landing
+    assert "battery 3.90 V" in end and "attitude roll" in end  # the emulator's SYS_STATUS voltage, its attitude
+    m = metrics(viewed["out"])
+    result = page.get("result", "")
+    assert f"{m['samples']} samples over {m['duration_s']:.2f} s" in result, result
+    for axis in ("x", "z"):  # the panel's numbers are metrics.json's, as the page formats them
+        assert f"{m['mse'][axis] * 1e3:.3f}</td>" in result and f"{m['dtw'][axis]:.3f}</td>" in result, result
+        assert f"{m['lag_s'][axis]:+.3f}</td>" in result, result
+
+
 def test_session_mcap_has_every_channel_with_counts_matching_the_run(viewed):
     out = viewed["out"]
     m = metrics(out)
@@ -135,7 +153,7 @@ def test_session_mcap_has_every_channel_with_counts_matching_the_run(viewed):
     assert counts["/flight"] == m["samples"]  # one per flight.csv row
     assert counts["/setpoint"] >= m["fly"]["setpoints_sent"]  # the replay's, plus the streamed hover points
     assert counts["/vehicle/local_position"] > counts["/vehicle/heartbeat"] * 20  # 50 Hz against 1 Hz
-    assert counts["/session"] == 1 and counts["/events"] >= 9  # phases connect..hold, the end
+    assert counts["/session"] == 1 and counts["/events"] >= 12  # phases connect..hold, land..disarmed, the end
     assert counts["/mocap/state"] == 0  # --mocap internal
     assert first["/setpoint"]["vel"] is None and len(first["/setpoint"]["pos"]) == 3  # position mode
 

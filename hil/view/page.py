@@ -46,6 +46,7 @@ SERIES = {  # source name -> (topic, time field, position field)
     "mocap": ("/mocap/state", "t", "pos"),
 }
 ANGLES = ("roll", "pitch", "yaw")
+WHOLE_EVERY = 5  # the whole-run figure draws every 5th vehicle sample (10 Hz of 50 Hz): a long run stays cheap
 LANDED_NAMES = {mavlink.LANDED_UNDEFINED: "undefined", mavlink.LANDED_ON_GROUND: "on the ground",
                 mavlink.LANDED_IN_AIR: "in the air", mavlink.LANDED_TAKEOFF: "taking off",
                 mavlink.LANDED_LANDING: "landing"}  # MAV_LANDED_STATE
@@ -100,6 +101,8 @@ def phase_line_html(s: Status, session: dict[str, Any] | None) -> str:
 def _link_html(s: Status) -> str:
     if not s.live:
         return "link: <b>replay</b> of a recorded session (no live link)"
+    if s.ended:  # fly closed its link at the end: an old heartbeat is no fault then
+        return f"link: closed at the end of the session (last heartbeat {_num(s.heartbeat_age_s, '.0f', ' s')} ago)"
     hb_ok = s.heartbeat_age_s is not None and s.heartbeat_age_s < 1.5
     colour = "green" if hb_ok else "red"
     return (f"link: <span style='color:{colour}'>heartbeat {_num(s.heartbeat_age_s, '.1f', ' s')} ago</span>, "
@@ -127,7 +130,7 @@ def _vehicle_html(s: Status) -> str:
     battery = f"battery {_num(s.battery_v, '.2f', ' V')}, remaining {remaining}"
     if s.attitude_deg is None:
         return f"{battery}<br>attitude: n/a"
-    roll, pitch, yaw = s.attitude_deg
+    roll, pitch, yaw = (round(a, 1) + 0.0 for a in s.attitude_deg)  # + 0.0: no "-0.0" for a level vehicle
     return (f"{battery}<br>attitude roll {roll:+.1f}&deg;, pitch {pitch:+.1f}&deg;, yaw {yaw:+.1f}&deg; "
             f"<span style='color:#777'>(lab frame, z up)</span>")
 
@@ -141,7 +144,9 @@ def status_html(s: Status, session: dict[str, Any] | None) -> str:
     fs = ("<span style='color:red'><b>failsafe:</b> " + e(s.failsafes[-1]) + "</span>") if s.failsafes \
         else "failsafe: none"
     colour = "green" if s.ended and s.ended.endswith("completed") else "#b00"
-    ended = f"<br><b style='color:{colour}'>{e(s.ended)}</b>" if s.ended else ""
+    ended = (f"<br><b style='color:{colour}'>{e(s.ended)}</b>" + ("" if not s.live else
+             " <span style='color:#777'>(fly ends its view next: this page keeps its last picture)</span>")) \
+        if s.ended else ""
     return (f"{head}{phase_line_html(s, session)}<br>"
             f"mode {e(s.mode)}, {'<b>ARMED</b>' if s.armed else 'disarmed'}, {e(landed)}<br>"
             f"{_link_html(s)}<br>{_mocap_html(s)}<br>{_vehicle_html(s)}<br>"
@@ -221,6 +226,7 @@ class Page:
                         for name in SERIES}
         self.attitude = ColumnDataSource(data={"t": [], "roll": [], "pitch": [], "yaw": []}, name="attitude")
         self.plan = ColumnDataSource(data={"x": [], "y": [], "z": []}, name="plan")
+        self.whole_vehicle = ColumnDataSource(data={"t": [], "x": [], "y": [], "z": []}, name="whole_vehicle")
         self.now = ColumnDataSource(data={"x": [], "y": [], "z": []}, name="vehicle_now")
         self.read = {name: 0 for name in SERIES}
         self.read_attitude = 0
@@ -235,7 +241,7 @@ class Page:
         self.fence = {k: ColumnDataSource(data=dict(box)) for k in (("x", "y"), ("x", "z"))}
         self.inner = {k: ColumnDataSource(data=dict(box)) for k in (("x", "y"), ("x", "z"))}
         self.spans: list[tuple[Any, Any]] = []  # per axis figure: the fence's low and high face
-        self.axis_figs = [self._axis_figure(a, legend=a == AXES3[0]) for a in AXES3]
+        self.axis_figs = [self._axis_figure(a, legend=a == "z") for a in AXES3]
         self.attitude_fig = self._attitude_figure()
         self.whole = self._whole_run_figure()
         self.top, self.side = self._box_figure("x", "y"), self._box_figure("x", "z")
@@ -261,15 +267,17 @@ class Page:
     def _axis_figure(self, axis: str, legend: bool) -> Any:
         from bokeh.models.annotations import Legend, Span  # lazy: bokeh (~3 s to import), only when this runs
 
-        fig = self._time_figure(axis, 190 if legend else 160, f"{axis} [m]", x_range=self.window_range)
+        # y is constant in a sagittal-plane trajectory: its figure is the smallest
+        fig = self._time_figure(axis, 120 if axis == "y" else 165, f"{axis} [m]", x_range=self.window_range)
         fig.y_range = _range(f"window_{axis}")
         items: list[tuple[str, list[Any]]] = []  # Any: bokeh types GlyphRenderer invariant in its glyph (Line)
         for name in ("reference", "setpoint", "vehicle"):
             dash = "dashed" if name == "setpoint" else "solid"
             r = fig.line("t", axis, source=self.sources[name], color=COLORS[name], line_width=1.6, line_dash=dash)
             items.append((LABELS[name], [r]))
-        if legend:  # one legend, above the first figure: every figure keeps the same width of plot
-            fig.add_layout(Legend(items=items, orientation="horizontal", label_text_font_size="8pt"), "above")
+        if legend:  # one legend, inside the first figure: every figure keeps the same plot width and height
+            fig.add_layout(Legend(items=items, orientation="horizontal", label_text_font_size="8pt",
+                                  location="top_left", background_fill_alpha=0.6))
 
         def new_span() -> Span:
             return Span(location=0.0, dimension="width", line_color="red", line_dash="dashed", line_width=1,
@@ -299,7 +307,7 @@ class Page:
         fig.toolbar_location = None
         for a in AXES3:
             fig.line("t", a, source=self.sources["reference"], color="#999999", line_width=1.0)
-            fig.line("t", a, source=self.sources["vehicle"], color=AXIS_COLORS[a], line_width=1.0, legend_label=a)
+            fig.line("t", a, source=self.whole_vehicle, color=AXIS_COLORS[a], line_width=1.0, legend_label=a)
         fig.legend.orientation, fig.legend.location = "horizontal", "top_left"
         fig.legend.label_text_font_size, fig.legend.background_fill_alpha = "8pt", 0.6
         tool = RangeTool(x_range=self.window_range)
@@ -362,6 +370,8 @@ class Page:
                 self.sources[name].stream(dict(cols), rollover=ROLLOVER)
             if name == "vehicle" and cols["t"]:
                 self.now.data = {a: [cols[a][-1]] for a in AXES3}
+                first = -(self.read[name] - len(new)) % WHOLE_EVERY  # keep every WHOLE_EVERY-th sample overall
+                self.whole_vehicle.stream({k: v[first::WHOLE_EVERY] for k, v in cols.items()}, rollover=ROLLOVER)
         new = self.model.since("/vehicle/attitude", self.read_attitude)
         if new:
             self.read_attitude += len(new)
