@@ -52,8 +52,10 @@ def _watch_page(driver, url: str, seen: dict, stop: threading.Event) -> None:
         for name in names:
             seen[name] = max(seen.get(name, -1), got.get(name, -1))
         status = got.get("status") or ""
-        if "padding:0 3px'>replay</b>" in status:  # the phase line marks the phase the session is in
-            seen["status_in_replay"] = status
+        # the phase line marks the phase the session is in: any of the airborne ones under OFFBOARD (the replay
+        # alone lasts 2 s, which a browser on loaded cores can spend on one redraw)
+        if any(f"padding:0 3px'>{p}</b>" in status for p in ("settle", "replay", "hold")):
+            seen["status_in_flight"] = status
         if "fly: completed" in status or "ABORTED" in status:  # the end: the page keeps its last picture
             seen["status_at_end"] = status
             seen["result"] = (driver.execute_script(PAGE_JS, [], "result") or {}).get("result") or ""
@@ -126,7 +128,7 @@ def test_live_view_receives_reference_setpoints_and_vehicle_during_the_flight(vi
         if page.get("reference", -1) <= 45:
             pytest.skip(f"a loaded machine starved the flight before its replay ({last}); the page had {page}")
     assert page.get("reference", -1) > 45, page  # flight.csv rows (91), streamed during the replay
-    status = page.get("status_in_replay", "")
+    status = page.get("status_in_flight", "")
     assert "heartbeat" in status and "ARMED" in status and "failsafe: none" in status, page
 
 

@@ -28,7 +28,7 @@ if TYPE_CHECKING:
 AXES3 = ("x", "y", "z")
 RESULT_TOPIC = "/result"  # the run's scores once metrics.json is written (fly: after landing; a replay: at once)
 RATE_WINDOW_S = 2.0  # s of host time over which message rates are counted
-EVENTS_SHOWN = 14
+EVENTS_SHOWN = 12  # lines of the events panel (what fits below the lab box at 900 px)
 
 
 @dataclass(frozen=True)
@@ -153,8 +153,9 @@ class ViewModel:
         battery = sys[1] if sys else {}
         ended = next((d["text"] for _, d in reversed(events) if d["kind"] == "end"), None)
         failsafes = [d["text"] for _, d in events if d["kind"] == "failsafe"]
-        texts = [f"vehicle: {d['text']}" for _, d in self.since("/vehicle/statustext", 0)]
-        shown = [d["text"] for _, d in events if d["kind"] != "config"]
+        texts = [(wall, f"vehicle: {d['text']}") for wall, d in self.since("/vehicle/statustext", 0)]
+        shown = [text for _, text in sorted([(wall, d["text"]) for wall, d in events if d["kind"] != "config"] + texts,
+                                            key=lambda e: e[0])]  # the vehicle's texts where they happened
         mocap = self.count("/mocap/state") > 0
         return Status(
             phase=phase, mode=hb[1]["mode"] if hb else "?", armed=bool(hb and hb[1]["armed"]),
@@ -165,7 +166,7 @@ class ViewModel:
             mocap_age_s=self._age("/mocap/state", now) if mocap else None,
             mocap_hz=self._rate("/mocap/state", now) if mocap else 0.0,
             rows=self.count("/flight"), axes=self.tracking(), failsafes=failsafes,
-            events=(shown + texts)[-EVENTS_SHOWN:], ended=ended, phase_name=(last_phase or {}).get("phase") or "",
+            events=shown[-EVENTS_SHOWN:], ended=ended, phase_name=(last_phase or {}).get("phase") or "",
             phases_seen=tuple(d["phase"] for _, d in events if d["kind"] == "phase" and d.get("phase")),
             attitude_deg=attitude_deg(att[1]["q"]) if att else None,
             battery_v=battery.get("battery_v"), battery_remaining=battery.get("battery_remaining"),

@@ -46,7 +46,7 @@ SERIES = {  # source name -> (topic, time field, position field)
     "mocap": ("/mocap/state", "t", "pos"),
 }
 ANGLES = ("roll", "pitch", "yaw")
-WHOLE_EVERY = 5  # the whole-run figure draws every 5th vehicle sample (10 Hz of 50 Hz): a long run stays cheap
+WHOLE_EVERY = 5  # the whole-run and lab-box figures draw every 5th vehicle sample (10 Hz of 50 Hz): cheaper pages
 LANDED_NAMES = {mavlink.LANDED_UNDEFINED: "undefined", mavlink.LANDED_ON_GROUND: "on the ground",
                 mavlink.LANDED_IN_AIR: "in the air", mavlink.LANDED_TAKEOFF: "taking off",
                 mavlink.LANDED_LANDING: "landing"}  # MAV_LANDED_STATE
@@ -102,7 +102,7 @@ def _link_html(s: Status) -> str:
     if not s.live:
         return "link: <b>replay</b> of a recorded session (no live link)"
     if s.ended:  # fly closed its link at the end: an old heartbeat is no fault then
-        return f"link: closed at the end of the session (last heartbeat {_num(s.heartbeat_age_s, '.0f', ' s')} ago)"
+        return "link: closed at the end of the session"
     hb_ok = s.heartbeat_age_s is not None and s.heartbeat_age_s < 1.5
     colour = "green" if hb_ok else "red"
     return (f"link: <span style='color:{colour}'>heartbeat {_num(s.heartbeat_age_s, '.1f', ' s')} ago</span>, "
@@ -241,7 +241,7 @@ class Page:
         self.fence = {k: ColumnDataSource(data=dict(box)) for k in (("x", "y"), ("x", "z"))}
         self.inner = {k: ColumnDataSource(data=dict(box)) for k in (("x", "y"), ("x", "z"))}
         self.spans: list[tuple[Any, Any]] = []  # per axis figure: the fence's low and high face
-        self.axis_figs = [self._axis_figure(a, legend=a == "z") for a in AXES3]
+        self.axis_figs = [self._axis_figure(a, legend=a == "y") for a in AXES3]  # y's line lies still: room above
         self.attitude_fig = self._attitude_figure()
         self.whole = self._whole_run_figure()
         self.top, self.side = self._box_figure("x", "y"), self._box_figure("x", "z")
@@ -329,7 +329,7 @@ class Page:
         if b == "z":
             fig.add_layout(Span(location=0.0, dimension="width", line_color="saddlebrown", line_width=2))
         fig.line(a, b, source=self.plan, color=COLORS["reference"], line_width=1.2, legend_label="reference")
-        fig.line(a, b, source=self.sources["vehicle"], color=COLORS["vehicle"], line_width=1.0, alpha=0.7,
+        fig.line(a, b, source=self.whole_vehicle, color=COLORS["vehicle"], line_width=1.0, alpha=0.7,
                  legend_label="vehicle")
         fig.line(a, b, source=self.sources["mocap"], color=COLORS["mocap"], line_width=1.0, alpha=0.7,
                  legend_label="mocap")
