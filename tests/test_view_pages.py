@@ -301,3 +301,19 @@ def test_the_result_panel_shows_metrics_json_live_and_in_a_replay(tmp_path):
                    f"<td style='padding:0 8px;text-align:right'>{metrics['lag_s'][axis]:+.3f}</td>")
             assert row in text, text
     assert "0.688" in replayed and "1.882" in replayed and "+0.609" in replayed  # the numbers, as a person reads them
+
+
+@pytest.mark.integration
+def test_a_port_whose_last_view_just_stopped_is_free_again():
+    import socket
+
+    from hil.view.server import _free
+
+    server = socket.create_server(("127.0.0.1", 0))  # a view's server socket, as tornado binds it
+    port = server.getsockname()[1]
+    client = socket.create_connection(("127.0.0.1", port))
+    conn, _ = server.accept()
+    conn.close()  # the server closes first: its side of the connection waits in TIME_WAIT
+    server.close()
+    client.close()
+    assert _free(port) == port  # before: "cannot serve the view there (Address already in use)" for a minute

@@ -44,6 +44,9 @@ def _free(port: int) -> int:
     if not 0 <= port <= 65535:
         raise InputError(f"--view-port {port}: must be within 0..65535 (0: any free port)")
     s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    # as tornado binds the server's socket (tornado.netutil.bind_sockets): connections of a view stopped a moment
+    # ago, left in TIME_WAIT, do not keep the port from a new one
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         s.bind((HOST, port))
         return s.getsockname()[1]
