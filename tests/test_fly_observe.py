@@ -138,7 +138,7 @@ def test_live_view_follows_the_session_to_disarmed_and_shows_the_result_of_metri
         pytest.skip(f"the viewed flight ended early ({viewed['stderr'].strip().splitlines()[-1]})")
     end = page.get("status_at_end", "")
     assert "padding:0 3px'>disarmed</b>" in end and "fly: completed" in end, page  # not "hold" after landing
-    assert "battery 3.90 V" in end and "attitude roll" in end  # the emulator's SYS_STATUS voltage, its attitude
+    assert "battery 3.70 V" in end and "attitude roll" in end  # the model's [vehicle] battery_voltage, its attitude
     m = metrics(viewed["out"])
     result = page.get("result", "")
     assert f"{m['samples']} samples over {m['duration_s']:.2f} s" in result, result

@@ -124,6 +124,15 @@ class EmulatedCrazyflie:
         return self.sim.armed
 
     @property
+    def battery_v(self) -> float:
+        """Return the supply voltage (V) the flight model drives its motors with: ``[vehicle] battery_voltage``.
+
+        The model holds it constant (no discharge, no sag under load), so SYS_STATUS says what the motors get,
+        not a charge: its battery_remaining stays "not estimated" (-1).
+        """
+        return self._params.battery_voltage
+
+    @property
     def estimate_valid(self) -> bool:
         """Return False while the external estimate is in use and stale."""
         return self.sim.estimate_valid

@@ -162,7 +162,7 @@ class Snapshot:
         self.home = frames.zup_to_ned(*home)
         self.load = load
         self.geo = geo  # where the lab's origin is on Earth
-        self.battery_mv = 3900  # SYS_STATUS.voltage_battery; a stack that measures its battery sets it (the gateway)
+        self.battery_mv = 0xFFFF  # SYS_STATUS.voltage_battery, UINT16_MAX "not sent"; the core sets the stack's
         self.fence_enabled = False  # the vehicle's geofence acts (GF_ACTION not 0)
         self.fence_ok = True  # the vehicle is inside it
 
