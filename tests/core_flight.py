@@ -13,6 +13,7 @@ import math
 
 from firmware_model.px4.commander import MAV_RESULT_ACCEPTED, OffboardSetpoint
 from firmware_model.px4.core import CoreConfig, VehicleCore
+from firmware_model.px4.geofence import FenceBox
 from firmware_model.wire.px4 import Px4Mode
 from trajectories.errors import FlightAborted
 
@@ -24,8 +25,8 @@ Vec3 = tuple[float, float, float]
 class CoreFlight:
     """One vehicle core, flown by the test."""
 
-    def __init__(self, controller: str = "pid") -> None:
-        self.core = VehicleCore(CoreConfig(controller=controller))
+    def __init__(self, controller: str = "pid", fence: FenceBox | None = None) -> None:
+        self.core = VehicleCore(CoreConfig(controller=controller, fence=fence))
         self.run(0.05)  # a first estimate: the commander arms only on a valid one
 
     @property

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Protocol
 
 from firmware_model.px4.geo import PX4_SITL_HOME
 from firmware_model.wire.frames import Vec3
@@ -101,6 +101,12 @@ class Target:
     idle: bool = False
 
 
+class FlightTask(Protocol):
+    """What flies HOLD, POSCTL or ORBIT when set (a reposition, an orbit, the sticks): one setpoint per tick."""
+
+    def target(self, dt: float, est: Estimate) -> Target: ...
+
+
 class Commander:
     """The mode and arming state machine; ``param`` reads a PX4 parameter by name."""
 
@@ -134,6 +140,9 @@ class Commander:
         # why a point breaks the vehicle's geofence (None: inside, or no fence); the core sets it. A takeoff
         # whose target is outside is denied, as PX4's navigator refuses a takeoff above the geofence's ceiling
         self.fence_breach: Callable[[Vec3], str | None] = lambda p: None
+        self.task: FlightTask | None = None  # what flies the mode now (None: hold ``_hold``)
+        # tasks a mode starts with when entered (POSCTL: the sticks), built from the estimate; the core fills it
+        self.tasks: dict[Px4Mode, Callable[[Estimate], FlightTask]] = {}
 
     # --- inputs ----------------------------------------------------------------------------
     def _say(self, severity: int, text: str) -> None:
@@ -234,6 +243,7 @@ class Commander:
         if self._takeoff_denied(target_z):
             return MAV_RESULT_DENIED
         self.mode = Px4Mode.TAKEOFF
+        self.task = None
         self._start_takeoff(target_z)
         return MAV_RESULT_ACCEPTED
 
@@ -251,11 +261,24 @@ class Commander:
             self._enter(Px4Mode.LAND)
         return MAV_RESULT_ACCEPTED
 
+    @property
+    def estimate(self) -> Estimate:
+        """Return the estimate of the last update."""
+        return self._est
+
+    def fly(self, mode: Px4Mode, task: FlightTask) -> None:
+        """Enter ``mode`` (HOLD, POSCTL or ORBIT) flown by ``task`` (a reposition, an orbit)."""
+        if mode is not self.mode:
+            self._enter(mode)
+        self.task = task
+
     # --- the state machine -----------------------------------------------------------------
     def _enter(self, mode: Px4Mode) -> None:
         self.mode = mode
         est = self._est
-        if mode in (Px4Mode.HOLD, Px4Mode.POSCTL):
+        factory = self.tasks.get(mode)
+        self.task = factory(est) if factory is not None else None
+        if mode in (Px4Mode.HOLD, Px4Mode.POSCTL, Px4Mode.ORBIT):
             self._hold = (est.pos, est.yaw)
         elif mode is Px4Mode.TAKEOFF:
             self._start_takeoff(None)
@@ -346,11 +369,13 @@ class Commander:
             self._climb_z = self._takeoff_z if remaining < 1e-3 else self._climb_z + speed * dt
             (hx, hy, _), yaw = self._hold
             if abs(est.pos[2] - self._takeoff_z) < TAKEOFF_REACHED_M and self._climb_z >= self._takeoff_z:
-                self.mode = Px4Mode.HOLD
+                self.mode, self.task = Px4Mode.HOLD, None
                 self._say(6, "Takeoff reached, holding")
             vz = speed if self._climb_z < self._takeoff_z else 0.0
             return Target(pos=(hx, hy, self._climb_z), vel=(0.0, 0.0, vz), yaw=yaw)
-        if mode in (Px4Mode.HOLD, Px4Mode.POSCTL):
+        if mode in (Px4Mode.HOLD, Px4Mode.POSCTL, Px4Mode.ORBIT):
+            if self.task is not None and not landed:
+                return self.task.target(dt, est)
             if landed and not self._airborne_target(self._hold[0]):
                 return ground
             pos, yaw = self._hold

@@ -10,13 +10,14 @@ the links they answer on, never on the loop.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from functools import partial
 
 from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
-from firmware_model.px4 import telemetry
+from firmware_model.px4 import manual_control, orbit, reposition, telemetry
 from firmware_model.px4.commander import OBL_ACTIONS, Commander, Estimate, OffboardSetpoint
 from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin
 from firmware_model.px4.geofence import GF_ACTION_DEFAULT, GF_ACTIONS, FenceBox, VehicleFence
@@ -56,6 +57,9 @@ class VehicleCore:
         self.params = build_params(self)
         self.fence = VehicleFence(c.fence, self._param, self.home)
         self.commander.fence_breach = self.fence.breach  # a takeoff above the ceiling is denied, not flown
+        self.sticks = manual_control.Sticks()  # the last MANUAL_CONTROL (the handlers fill it)
+        self.commander.tasks[Px4Mode.POSCTL] = lambda est: manual_control.PositionMode(
+            self.sticks, self._param, self.fence.clamp, lambda: self.t, est)
         self._outside: str | None = None  # the breach the vehicle's position is in, reacted to once
         self.est_valid = True
         self._frozen = False  # the estimate dead-reckoning through a --estimate-dropout window
@@ -95,6 +99,7 @@ class VehicleCore:
         valid = stack.estimate_valid and not dropout
         self.est_valid = valid
         cmd = self.commander
+        cmd.rc = self.sticks.live(t, self._param("COM_RC_LOSS_T"))  # MANUAL_CONTROL is PX4's virtual RC
         if cmd.armed:
             self._check_fence(est.pos, est.landed)
         target = cmd.update(t, Estimate(est.pos, est.vel, yaw_of_quat(*est.quat), valid), est.landed)
@@ -150,6 +155,9 @@ class VehicleCore:
         snap = telemetry.Snapshot(self.t, self.stack.estimate(), self.est_valid, cmd.armed, cmd.mode,
                                   self.landed_state(), self.home, load, self.config.geo)
         snap.fence_enabled, snap.fence_ok = self.fence.enabled, self._outside is None
+        snap.magnetometer = self._param("SYS_HAS_MAG") > 0
+        if cmd.mode is Px4Mode.ORBIT and isinstance(cmd.task, orbit.Orbit):
+            snap.orbit = cmd.task.status()
         volts = getattr(self.stack, "battery_v", None)  # not part of FlightStack: only a stack with a battery has it
         if volts is not None:
             snap.battery_mv = int(round(volts * 1000.0))
@@ -189,6 +197,12 @@ def build_params(core: VehicleCore) -> ParamTable:
               description="Max distance from home (0: off)"),
         Param("GF_MAX_VER_DIST", real, 0.0, min=0.0, max=10000.0, unit="m",
               description="Max height above home (0: off)"),
+        # PX4 SITL's simulated compass (PX4 default 1): the emulated Crazyflie's heading is simulated as a
+        # compass-aided PX4's is, so SYS_STATUS reports a magnetometer (MAVSDK's health waits for it); a real
+        # Crazyflie (the gateway) has none: 0, as a PX4 vehicle without one (magnetometerCheck.cpp)
+        Param("SYS_HAS_MAG", i32, 1.0 if isinstance(stack, EmulatedCrazyflie) else 0.0, one_of(0, 1), min=0, max=1,
+              description="Number of magnetometers (0: none; SYS_STATUS then reports none)"),
+        *(copy.copy(p) for p in (*reposition.PARAMS, *orbit.PARAMS, *manual_control.PARAMS)),
     ]
     own = {p.name for p in params}
     meta = getattr(stack, "parameter_meta", None)  # (min, max, unit, description) per gain, when the stack knows them

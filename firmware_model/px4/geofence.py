@@ -95,6 +95,28 @@ class VehicleFence:
             return f"{p[2] - self.home[2]:.2f} m above home, beyond GF_MAX_VER_DIST {ver:g} m"
         return None
 
+    def clamp(self, p: Vec3, margin_m: float = 0.0) -> Vec3:
+        """Return ``p`` (m, lab frame) moved the shortest way to ``margin_m`` inside the fence (``p`` if the fence is
+        off); the floor is not a bound, as in ``breach``."""
+        if not self.enabled:
+            return p
+        x, y, z = p
+        box = self.box
+        if box is not None:
+            x = min(max(x, box.lo[0] + margin_m), box.hi[0] - margin_m)
+            y = min(max(y, box.lo[1] + margin_m), box.hi[1] - margin_m)
+            z = min(z, box.hi[2] - margin_m)
+        hor = self._param("GF_MAX_HOR_DIST")
+        dx, dy = x - self.home[0], y - self.home[1]
+        dist = math.hypot(dx, dy)
+        if hor > 0.0 and dist > hor - margin_m:
+            k = max(0.0, hor - margin_m) / dist
+            x, y = self.home[0] + dx * k, self.home[1] + dy * k
+        ver = self._param("GF_MAX_VER_DIST")
+        if ver > 0.0:
+            z = min(z, self.home[2] + ver - margin_m)
+        return (x, y, z)
+
     def response(self) -> Px4Mode | None:
         """Return the mode GF_ACTION switches to on a breach (None: warning only, or none)."""
         return GF_ACTIONS.get(self.action)

@@ -34,7 +34,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from firmware_model.px4 import telemetry  # noqa: E402
+from firmware_model.px4 import orbit, reposition, telemetry  # noqa: E402
 from firmware_model.px4.commander import OffboardSetpoint  # noqa: E402
 from firmware_model.px4.params import decode, encode  # noqa: E402
 from firmware_model.wire import frames, px4  # noqa: E402
@@ -178,7 +178,7 @@ class MessageHandler:
                 last[2] == MAV_RESULT_ACCEPTED or getattr(msg, "confirmation", 0) > 0):
             result, after = last[2], None
         else:
-            result, after = self._execute(msg.command, params)
+            result, after = self._execute(msg.command, params, msg.frame if is_int else None)
             if len(self._last_cmd) > MEMO_MAX:  # spoofed senders must not grow memory
                 self._last_cmd = {k: e for k, e in self._last_cmd.items() if now - e[1] < RETRY_WINDOW_S}
             self._last_cmd[key] = (sig, now, result)
@@ -187,8 +187,8 @@ class MessageHandler:
         if after is not None:
             after(link)
 
-    def _execute(self, command: int, p: tuple):
-        """Return (MAV_RESULT, follow-up sender or None) for one command."""
+    def _execute(self, command: int, p: tuple, frame: int | None = None):
+        """Return (MAV_RESULT, follow-up sender or None) for one command (``frame``: COMMAND_INT's, else None)."""
         v = self.v
         cmd = v.commander
         t = v.t
@@ -211,6 +211,10 @@ class MessageHandler:
             return cmd.takeoff(p[6]), None
         if command == M.MAV_CMD_NAV_LAND:
             return cmd.land(), None
+        if command == M.MAV_CMD_DO_REPOSITION:
+            return reposition.execute(v, p, frame), None
+        if command == M.MAV_CMD_DO_ORBIT:
+            return orbit.execute(v, p, frame), None
         if command in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
             msgid = _as_int(p[0], -1) if command == M.MAV_CMD_REQUEST_MESSAGE else M.MAVLINK_MSG_ID_AUTOPILOT_VERSION
             if msgid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
@@ -251,6 +255,7 @@ class MessageHandler:
             self._send_param(link, table.index_of(name))
         else:
             self.warn(f"[pm] unknown param: {name}")
+            self._param_error(link, msg, name, M.MAV_PARAM_ERROR_DOES_NOT_EXIST)
 
     def _param_set(self, link, msg) -> None:
         if not self._for_us(msg.target_system):
@@ -260,12 +265,20 @@ class MessageHandler:
         p = table.by_name(name)
         if p is None:
             self.warn(f"[pm] unknown param: {name}")
+            self._param_error(link, msg, name, M.MAV_PARAM_ERROR_DOES_NOT_EXIST)  # PX4 mavlink_parameters.cpp
             return
         value = decode(msg.param_value, p.param_type)
         why = table.set(name, value, param_type=msg.param_type)  # PX4 refuses a write of the wrong type
         if why is not None:
             self.warn(f"{name}: {why}")
+            if msg.param_type == p.param_type:  # a wrong type is answered by the PARAM_VALUE's own type
+                self._param_error(link, msg, name, M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE)
         self._send_param(link, table.index_of(name))  # the value now in force, changed or not (PX4)
+
+    def _param_error(self, link, msg, name: str, error: int) -> None:
+        """Answer a refused PARAM_SET/PARAM_REQUEST_READ with PARAM_ERROR, which MAVSDK (>= 3.11) reports as the
+        error itself (DoesNotExist, ValueOutOfRange) instead of waiting into a timeout."""
+        link.mav.param_error_send(msg.get_srcSystem(), msg.get_srcComponent(), name.encode(), -1, error)
 
     # --- missions ---------------------------------------------------------------------------
     def _mission_request_list(self, link, msg) -> None:
@@ -281,6 +294,10 @@ class MessageHandler:
         if self._for_us(msg.target_system):
             link.mav.mission_ack_send(msg.get_srcSystem(), msg.get_srcComponent(), M.MAV_MISSION_ACCEPTED,
                                       msg.mission_type)
+
+    def _manual_control(self, link, msg) -> None:
+        if msg.target == self.v.sysid:  # PX4 takes sticks only addressed to itself
+            self.v.sticks.update(msg.x, msg.y, msg.z, msg.r, self.v.t)
 
     # --- time -------------------------------------------------------------------------------
     def _timesync(self, link, msg) -> None:
@@ -411,4 +428,5 @@ _DISPATCH = {
     M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: MessageHandler._setpoint,
     M.MAVLINK_MSG_ID_ODOMETRY: MessageHandler._odometry,
     M.MAVLINK_MSG_ID_VISION_POSITION_ESTIMATE: MessageHandler._vision_position,
+    M.MAVLINK_MSG_ID_MANUAL_CONTROL: MessageHandler._manual_control,
 }

@@ -25,6 +25,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
+from firmware_model.px4 import orbit  # noqa: E402
 from firmware_model.px4.commander import (  # noqa: E402
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_DENIED,
@@ -43,9 +44,11 @@ STREAMED = (
     M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_SYSTEM_TIME,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_GPS_RAW_INT,
     M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,  # not streamed by default; on request or SET_MESSAGE_INTERVAL
+    M.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS,  # only while orbiting
 )
 _SLOW = {M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
-         M.MAVLINK_MSG_ID_HOME_POSITION: 2.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0}
+         M.MAVLINK_MSG_ID_HOME_POSITION: 2.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+         M.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS: 0.5}  # 2 Hz as PX4 (mavlink_main.cpp)
 _FAST = (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION)
 # GLOBAL_POSITION_INT at 10 Hz on both links (PX4's onboard mode streams 50 Hz): a lab host flies on the local
 # position; the global one is for MAVSDK's and QGroundControl's maps, and a sped-up emulator multiplies every rate
@@ -70,6 +73,10 @@ PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
 # while inside. Ground stations read a geofence that is not healthy as a breach (MAVProxy's fence module says
 # "fence breach" when the health bit is clear, present or not), so the bit has to be there.
 GEOFENCE = M.MAV_SYS_STATUS_GEOFENCE
+# SYS_HAS_MAG (core.py): PX4 reports a compass present, enabled and healthy; MAVSDK's
+# health.is_magnetometer_calibration_ok stays False while the bit is not present (telemetry_impl.cpp), and
+# MAVSDK's mission example waits for it
+MAG = M.MAV_SYS_STATUS_SENSOR_3D_MAG  # 4
 
 # PX4 v1.15.0 release (major<<24 | minor<<16 | patch<<8 | FIRMWARE_VERSION_TYPE_OFFICIAL): the PX4 behaviour emulated
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255
@@ -144,7 +151,7 @@ class Snapshot:
     """The state a batch of messages is filled from, in MAVLink's frames (built once per tick when needed)."""
 
     __slots__ = ("t", "ms", "pos", "vel", "q", "rpy", "rates", "valid", "armed", "mode", "landed_state", "home", "load",
-                 "battery_mv", "geo", "fence_enabled", "fence_ok")
+                 "battery_mv", "geo", "fence_enabled", "fence_ok", "magnetometer", "orbit")
 
     def __init__(self, t: float, est: Any, valid: bool, armed: bool, mode: Px4Mode, landed_state: int,
                  home: tuple[float, float, float], load: float, geo: GeoOrigin = PX4_SITL_HOME) -> None:
@@ -165,6 +172,8 @@ class Snapshot:
         self.battery_mv = 3900  # SYS_STATUS.voltage_battery; a stack that measures its battery sets it (the gateway)
         self.fence_enabled = False  # the vehicle's geofence acts (GF_ACTION not 0)
         self.fence_ok = True  # the vehicle is inside it
+        self.magnetometer = False  # SYS_HAS_MAG: a compass present, enabled and healthy in SYS_STATUS
+        self.orbit: Any = None  # orbit.OrbitStatus while in ORBIT (ORBIT_EXECUTION_STATUS), else None
 
 
 def send(mav: mavlink2.MAVLink, msgid: int, s: Snapshot) -> None:
@@ -182,11 +191,12 @@ def send(mav: mavlink2.MAVLink, msgid: int, s: Snapshot) -> None:
         mav.attitude_quaternion_send(s.ms, *s.q, *s.rates, (0.0, 0.0, 0.0, 0.0))
     elif msgid == M.MAVLINK_MSG_ID_SYS_STATUS:
         ok = VISION | PREARM | GPS if s.valid else 0
-        present = _SENSORS | VISION | PREARM | GPS | GEOFENCE
+        mag = MAG if s.magnetometer else 0
+        present = _SENSORS | VISION | PREARM | GPS | GEOFENCE | mag
         enabled = present if s.fence_enabled else present & ~GEOFENCE
         fence = GEOFENCE if s.fence_enabled and s.fence_ok else 0
-        mav.sys_status_send(present, enabled, _SENSORS | ok | fence, int(min(1000.0, s.load * 1000.0)), s.battery_mv,
-                            -1, -1, 0, 0, 0, 0, 0, 0)
+        mav.sys_status_send(present, enabled, _SENSORS | ok | fence | mag, int(min(1000.0, s.load * 1000.0)),
+                            s.battery_mv, -1, -1, 0, 0, 0, 0, 0, 0)
     elif msgid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
         mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
     elif msgid in _GLOBAL:
@@ -195,6 +205,9 @@ def send(mav: mavlink2.MAVLink, msgid: int, s: Snapshot) -> None:
         mav.system_time_send(int(time.time() * 1e6), s.ms)
     elif msgid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
         send_autopilot_version(mav)
+    elif msgid == M.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS:
+        if s.orbit is not None:
+            orbit.execution_status(mav, s.t, s.orbit, s.geo)
 
 
 def _global_position_int(mav: mavlink2.MAVLink, s: Snapshot) -> None:

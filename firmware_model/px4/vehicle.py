@@ -354,7 +354,8 @@ class Vehicle:
 
 
 # streamed messages a newer one of the same kind from the same sender makes worthless (never commands)
-_SUPERSEDED = frozenset(("ODOMETRY", "VISION_POSITION_ESTIMATE", "SET_POSITION_TARGET_LOCAL_NED", "HEARTBEAT"))
+_SUPERSEDED = frozenset(("ODOMETRY", "VISION_POSITION_ESTIMATE", "SET_POSITION_TARGET_LOCAL_NED", "HEARTBEAT",
+                         "MANUAL_CONTROL"))
 
 
 def _coalesce(pending: deque) -> None:

@@ -33,6 +33,13 @@ class AutoSubMode(enum.IntEnum):
     LAND = 6
 
 
+class PosctlSubMode(enum.IntEnum):
+    """PX4_CUSTOM_SUB_MODE_POSCTL_* (px4_custom_mode.h)."""
+
+    POSCTL = 0
+    ORBIT = 1
+
+
 class Px4Mode(enum.Enum):
     """The PX4 flight modes kickflight uses, with (main, sub) as their value."""
 
@@ -41,6 +48,7 @@ class Px4Mode(enum.Enum):
     TAKEOFF = (MainMode.AUTO, AutoSubMode.TAKEOFF)
     HOLD = (MainMode.AUTO, AutoSubMode.LOITER)  # PX4 calls it AUTO.LOITER, QGC "Hold"
     LAND = (MainMode.AUTO, AutoSubMode.LAND)
+    ORBIT = (MainMode.POSCTL, PosctlSubMode.ORBIT)  # NAVIGATION_STATE_ORBIT (MAV_CMD_DO_ORBIT)
 
     @property
     def custom_mode(self) -> int:
