@@ -75,6 +75,11 @@ class VehicleCore:
         """Return vehicle time (s since boot)."""
         return self.stack.t
 
+    @property
+    def geo(self) -> GeoOrigin:
+        """Return where the lab's origin is on Earth."""
+        return self.config.geo
+
     def _param(self, name: str) -> float:
         return self.params.get(name)
 

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from firmware_model.px4.commander import (
     LAND_SPEED_MPS,
@@ -43,12 +42,9 @@ from firmware_model.px4.commander import (
 )
 from firmware_model.px4.geo import GeoOrigin, global_position
 from firmware_model.px4.params import MAV_PARAM_TYPE_REAL32, Param
-from firmware_model.px4.reposition import RepositionRequest, StraightLine, lab_target
+from firmware_model.px4.reposition import Navigated, RepositionRequest, StraightLine, lab_target
 from firmware_model.wire.frames import Vec3, zup_to_ned
 from firmware_model.wire.px4 import Px4Mode
-
-if TYPE_CHECKING:
-    from firmware_model.px4.core import VehicleCore
 
 ORBIT_RADIUS_MIN_M = 0.2  # m; PX4 FlightTaskOrbit's _radius_min is 1 m, too wide for a room
 DEFAULT_SPEED_MPS = 1.0  # m/s, PX4 FlightTaskOrbit::activate's _v
@@ -142,7 +138,7 @@ class Orbit:
         return to_centre
 
 
-def execute(core: "VehicleCore", params: tuple, frame: int | None) -> int:
+def execute(core: Navigated, params: tuple, frame: int | None) -> int:
     """Answer DO_ORBIT (params: param1..param7; ``frame`` None for COMMAND_LONG); return the MAV_RESULT."""
     cmd = core.commander
     est = cmd.estimate
@@ -160,7 +156,7 @@ def execute(core: "VehicleCore", params: tuple, frame: int | None) -> int:
     return MAV_RESULT_ACCEPTED
 
 
-def plan(core: "VehicleCore", params: tuple, frame: int | None, est: Estimate) -> Orbit | str:
+def plan(core: Navigated, params: tuple, frame: int | None, est: Estimate) -> Orbit | str:
     """Return the orbit DO_ORBIT's ``params`` ask for, or why it is refused (PX4's limits, then the fence)."""
     param = core.params.get
     radius = params[0] if math.isfinite(params[0]) and params[0] != 0.0 else ORBIT_RADIUS_MIN_M
@@ -176,7 +172,7 @@ def plan(core: "VehicleCore", params: tuple, frame: int | None, est: Estimate) -
     on_circle = not (math.isfinite(x) and math.isfinite(y))
     req = RepositionRequest(None if on_circle else x * scale, None if on_circle else y * scale,
                             z if math.isfinite(z) else None, False, None)
-    centre = lab_target(req, core.config.geo, core.home, est.pos)
+    centre = lab_target(req, core.geo, core.home, est.pos)
     if on_circle:
         centre = (centre[0], centre[1] - abs(radius), centre[2])  # the vehicle on the circle's north point
     orbit = Orbit(centre, radius, speed, yaw, est, param("MPC_XY_CRUISE"))

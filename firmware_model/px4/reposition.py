@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from firmware_model.px4.commander import (
     LAND_SPEED_MPS,
@@ -37,16 +37,15 @@ from firmware_model.px4.commander import (
     MAV_RESULT_TEMPORARILY_REJECTED,
     MAV_RESULT_UNSUPPORTED,
     TAKEOFF_SPEED_MPS,
+    Commander,
     Estimate,
     Target,
 )
 from firmware_model.px4.geo import GeoOrigin, project
-from firmware_model.px4.params import MAV_PARAM_TYPE_REAL32, Param
+from firmware_model.px4.geofence import VehicleFence
+from firmware_model.px4.params import MAV_PARAM_TYPE_REAL32, Param, ParamTable
 from firmware_model.wire.frames import Vec3, ned_to_zup, yaw_ned_to_zup
 from firmware_model.wire.px4 import Px4Mode
-
-if TYPE_CHECKING:
-    from firmware_model.px4.core import VehicleCore
 
 MAV_DO_REPOSITION_FLAGS_CHANGE_MODE = 1  # MAV_DO_REPOSITION_FLAGS (common.xml)
 # MAV_FRAME values whose altitude is above home (common.xml); the others (GLOBAL 0, GLOBAL_INT 5) are AMSL
@@ -62,6 +61,20 @@ PARAMS = [  # read by MAVSDK's action plugin (action_impl.hpp: MIS_TAKEOFF_ALT, 
     Param("RTL_RETURN_ALT", real, 1.0, min=0.0, max=150.0, unit="m",
           description="Return altitude above home (PX4 60); Return lands here, as PX4 without a GPS home"),
 ]
+
+
+class Navigated(Protocol):
+    """What a guided command needs of the vehicle core (``firmware_model.px4.core.VehicleCore``)."""
+
+    commander: Commander
+    params: ParamTable
+    fence: VehicleFence
+    home: Vec3  # m, lab frame
+
+    @property
+    def t(self) -> float: ...  # s, vehicle time
+    @property
+    def geo(self) -> GeoOrigin: ...  # the lab's place on Earth
 
 
 @dataclass(frozen=True)
@@ -156,7 +169,7 @@ class Reposition:
         return Target(pos=pos, vel=vel, yaw=self.yaw)
 
 
-def execute(core: "VehicleCore", params: tuple, frame: int | None) -> int:
+def execute(core: Navigated, params: tuple, frame: int | None) -> int:
     """Answer DO_REPOSITION (params: param1..param7; ``frame`` None for COMMAND_LONG); return the MAV_RESULT."""
     cmd = core.commander
     if not mode_change_supported(params[1]):
@@ -169,7 +182,7 @@ def execute(core: "VehicleCore", params: tuple, frame: int | None) -> int:
     if not cmd.armed or cmd.landed:
         cmd.set_mode(Px4Mode.HOLD, core.t)  # the navigator takes a target only in the air (and armed)
         return MAV_RESULT_ACCEPTED
-    goal = lab_target(req, core.config.geo, core.home, est.pos)
+    goal = lab_target(req, core.geo, core.home, est.pos)
     why = core.fence.breach(goal)
     if why is not None:
         cmd.set_mode(Px4Mode.HOLD, core.t)  # entered now: holds where it is; already in Hold: what it did
