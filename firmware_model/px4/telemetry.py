@@ -6,7 +6,8 @@ LOCAL_POSITION_NED, ATTITUDE and ATTITUDE_QUATERNION at 50 Hz (PX4's onboard
 link streams them at 30-50 Hz), the GCS link at 10 Hz; both get HEARTBEAT,
 SYS_STATUS, EXTENDED_SYS_STATE, SYSTEM_TIME and GPS_RAW_INT at 1 Hz,
 GLOBAL_POSITION_INT at 10 Hz and HOME_POSITION at 0.5 Hz (the global ones
-from the lab geo-origin, ``firmware_model.px4.geo``). MAV_CMD_SET_MESSAGE_INTERVAL changes a link's rate of any of them
+from the lab geo-origin, ``firmware_model.px4.geo``), and ORBIT_EXECUTION_STATUS at 2 Hz while orbiting.
+MAV_CMD_SET_MESSAGE_INTERVAL changes a link's rate of any of them
 (fastest 200 Hz: the commander tick).
 
 While the position estimate is invalid (no mocap, an injected dropout)
