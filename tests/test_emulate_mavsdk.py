@@ -15,21 +15,15 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import FlightMode
+from mavsdk_support import fly_on_emulator
+from mavsdk_support import mode_is as _mode_is
+from mavsdk_support import negate as _not
+from mavsdk_support import until as _until
 from pymavlink import mavutil
 
 pytestmark = pytest.mark.integration
 
 SPEED = 4.0
-
-
-async def _until(predicate, timeout_wall: float, what: str, poll: float = 0.02):
-    deadline = time.monotonic() + timeout_wall
-    while time.monotonic() < deadline:
-        value = await predicate()
-        if value:
-            return value
-        await asyncio.sleep(poll)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 async def _fly(port: int) -> dict:
@@ -72,10 +66,6 @@ async def _fly(port: int) -> dict:
     return out
 
 
-async def _mode_is(telem, mode) -> bool:
-    return await telem.flight_mode() == mode
-
-
 async def _healthy(telem):
     h = await telem.health()
     return h if h.is_local_position_ok and h.is_armable and h.is_home_position_ok else None
@@ -85,16 +75,8 @@ async def _below(telem, down: float) -> bool:
     return (await telem.position_velocity_ned()).position.down_m < down
 
 
-async def _not(fn) -> bool:
-    return not await fn()
-
-
 def test_mavsdk_arms_takes_off_flies_offboard_holds_lands_and_disarms(instance):
-    emu = start_emulator(instance, speed=SPEED)
-    try:
-        out = asyncio.run(asyncio.wait_for(_fly(emu.api_port), 60.0))
-    finally:
-        assert emu.stop() == 0
+    out = fly_on_emulator(instance, _fly, 60.0, speed=SPEED)
     assert out["connected_mode"] == FlightMode.HOLD  # what PX4 SITL shows before a flight
     assert out["global_ok"] is True  # the global position of the lab geo-origin, as PX4 SITL's simulated GPS
     assert out["after_takeoff_down"] == pytest.approx(-1.0, abs=0.06)  # MIS_TAKEOFF_ALT = 1 m

@@ -9,7 +9,6 @@ import math
 import time
 
 import pytest
-from emulate_harness import start_emulator
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.manual_control import ManualControlAsync
@@ -19,6 +18,9 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.action import OrbitYawBehavior
 from mavsdk.plugins.param import ParamError, ParamResult
 from mavsdk.plugins.telemetry import FlightMode
+from mavsdk_support import fly_on_emulator, until
+from mavsdk_support import mode_is as _mode_is
+from mavsdk_support import negate as _not
 
 from firmware_model.px4.geo import PX4_SITL_HOME, reproject
 from firmware_model.px4.manual_control import FENCE_MARGIN_M
@@ -37,14 +39,8 @@ def _global(north: float, east: float) -> tuple[float, float]:
     return reproject(PX4_SITL_HOME, north, east)
 
 
-async def _until(predicate, vehicle_s: float, what: str, poll: float = 0.02):
-    deadline = time.monotonic() + vehicle_s / SPEED + 2.0
-    while time.monotonic() < deadline:
-        value = await predicate()
-        if value:
-            return value
-        await asyncio.sleep(poll)
-    raise AssertionError(f"timed out waiting for {what}")
+async def _until(predicate, vehicle_s: float, what: str):
+    return await until(predicate, vehicle_s / SPEED + 2.0, what)  # + 2 s wall: MAVSDK's own round trips
 
 
 async def _ned(telem) -> tuple[float, float, float]:
@@ -150,22 +146,9 @@ async def _phases(out: dict, action, telem, param, manual) -> None:
     await _until(lambda: _not(telem.armed), 20.0, "disarmed after landing")
 
 
-async def _mode_is(telem, mode) -> bool:
-    return await telem.flight_mode() == mode
-
-
-async def _not(fn) -> bool:
-    return not await fn()
-
-
 @pytest.fixture(scope="module")
 def flight(module_instance):
-    emu = start_emulator(module_instance, speed=SPEED)
-    try:
-        out = asyncio.run(asyncio.wait_for(_fly(emu.api_port), 90.0))
-    finally:
-        assert emu.stop() == 0
-    return out
+    return fly_on_emulator(module_instance, _fly, 90.0, speed=SPEED)
 
 
 def test_mavsdk_health_all_ok_and_action_parameters_readable(flight):
