@@ -81,13 +81,14 @@ def test_param_set_out_of_range_gets_param_error_then_the_value_in_force(core):
     assert got[1].param_value == pytest.approx(before) and core.params.get("MPC_XY_CRUISE") == before
 
 
-def test_param_set_and_read_of_an_unknown_name_get_does_not_exist(core):
+def test_param_set_and_read_of_an_unknown_name_or_index_get_does_not_exist(core):
     handler, link = _handler(core)
     handler.handle(link, _from_client(lambda m: m.param_set_encode(core.sysid, 1, b"NO_SUCH", 1.0, 9)))
     handler.handle(link, _from_client(lambda m: m.param_request_read_encode(core.sysid, 1, b"NO_SUCH_EITHER", -1)))
-    errors = [(m.param_id, m.error) for m in link.messages() if m.get_type() == "PARAM_ERROR"]
+    handler.handle(link, _from_client(lambda m: m.param_request_read_encode(core.sysid, 1, b"", len(core.params))))
+    errors = [(m.param_id, m.param_index, m.error) for m in link.messages() if m.get_type() == "PARAM_ERROR"]
     missing = M.MAV_PARAM_ERROR_DOES_NOT_EXIST
-    assert errors == [("NO_SUCH", missing), ("NO_SUCH_EITHER", missing)]
+    assert errors == [("NO_SUCH", -1, missing), ("NO_SUCH_EITHER", -1, missing), ("", len(core.params), missing)]
 
 
 def test_mavsdk_action_parameters_exist_with_units_and_bounds(core):

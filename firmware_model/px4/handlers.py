@@ -249,6 +249,8 @@ class MessageHandler:
         if msg.param_index >= 0:
             if table.by_index(msg.param_index) is not None:
                 self._send_param(link, msg.param_index)
+            else:
+                self._param_error(link, msg, "", M.MAV_PARAM_ERROR_DOES_NOT_EXIST, msg.param_index)
             return
         name = _name(msg.param_id)
         if name in table:
@@ -275,10 +277,10 @@ class MessageHandler:
                 self._param_error(link, msg, name, M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE)
         self._send_param(link, table.index_of(name))  # the value now in force, changed or not (PX4)
 
-    def _param_error(self, link, msg, name: str, error: int) -> None:
+    def _param_error(self, link, msg, name: str, error: int, index: int = -1) -> None:
         """Answer a refused PARAM_SET/PARAM_REQUEST_READ with PARAM_ERROR, which MAVSDK (>= 3.11) reports as the
         error itself (DoesNotExist, ValueOutOfRange) instead of waiting into a timeout."""
-        link.mav.param_error_send(msg.get_srcSystem(), msg.get_srcComponent(), name.encode(), -1, error)
+        link.mav.param_error_send(msg.get_srcSystem(), msg.get_srcComponent(), name.encode(), index, error)
 
     # --- missions ---------------------------------------------------------------------------
     def _mission_request_list(self, link, msg) -> None:
