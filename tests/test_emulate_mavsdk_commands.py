@@ -73,6 +73,7 @@ async def _goto(action, telem, north: float, east: float, out: dict, key: str) -
     await action.goto_location(lat, lon, PX4_SITL_HOME.alt_m + FLY_ALT, 0.0)
     target = (north, east, -FLY_ALT)
     await _until(lambda: _near(telem, target, 0.1), 15.0, f"goto {key} reached")
+    await asyncio.sleep(2.0 / SPEED)  # arrived; then it holds there
     out[key] = [math.dist(p, target) for p in await _sample(telem, 2.0)]
 
 
@@ -165,7 +166,7 @@ def test_mavsdk_set_param_out_of_range_and_unknown_get_the_errors_px4_gives(flig
 
 def test_mavsdk_goto_location_reaches_the_target_and_holds(flight):
     assert flight["goto_mode"] == FlightMode.HOLD  # AUTO.LOITER, as PX4
-    assert max(flight["goto"]) < 0.1, f"hold error up to {max(flight['goto']):.3f} m"
+    assert max(flight["goto"]) < 0.05, f"hold error up to {max(flight['goto']):.3f} m"
 
 
 def test_mavsdk_goto_outside_the_fence_is_ignored_with_px4s_statustext(flight):

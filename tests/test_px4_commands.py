@@ -177,6 +177,16 @@ def _plan(core, radius, speed, north=0.0, east=0.0):
     return orbit.plan(core, (radius, speed, 0.0, math.nan, lat * 1e7, lon * 1e7, PX4_SITL_HOME.alt_m + 1.0), 5, est)
 
 
+def test_orbit_setpoint_waits_for_a_vehicle_slower_than_the_asked_speed(core):
+    est = Estimate((0.5, 0.0, 1.0), (0.0, 0.0, 0.0), 0.0, True)  # on the circle's east point, not moving
+    task = orbit.Orbit((0.0, 0.0, 1.0), 0.5, 0.4, orbit.YAW_INITIAL, est, 0.5)
+    for _ in range(400):  # 2 s: a free setpoint would go 0.8 m round
+        target = task.target(0.005, est)
+    lead = math.dist(target.pos, est.pos)
+    assert 0.45 < lead <= 0.5  # LEASH_M ahead along the circle, on it
+    assert math.hypot(target.pos[0], target.pos[1]) == pytest.approx(0.5)
+
+
 def test_orbit_refused_when_any_of_the_circle_leaves_the_fence(core):
     assert isinstance(_plan(core, 0.5, 0.5), orbit.Orbit)
     why = _plan(core, 0.5, 0.5, east=0.6)  # centre 0.6 m east: the circle reaches 1.1 m
@@ -184,7 +194,7 @@ def test_orbit_refused_when_any_of_the_circle_leaves_the_fence(core):
 
 
 def test_orbit_speed_limits_and_direction_are_px4s(core):
-    assert "MPC_XY_VEL_MAX" in _plan(core, 0.5, 1.0)  # not below MPC_XY_VEL_MAX (1 m/s here)
+    assert "MPC_XY_VEL_MAX" in _plan(core, 0.5, 12.0)  # not below MPC_XY_VEL_MAX (12 m/s, PX4's)
     assert "MPC_ACC_HOR" in _plan(core, 0.2, 0.9)  # 0.81 / 0.2 = 4 m/s^2 > 3
     ccw = _plan(core, -0.5, 0.5)
     assert isinstance(ccw, orbit.Orbit) and ccw.status().radius_m == -0.5  # negative radius: counter-clockwise

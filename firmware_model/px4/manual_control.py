@@ -32,12 +32,12 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
-from firmware_model.px4.commander import Estimate, Target
+from firmware_model.px4.commander import VEL_CARROT_MAX_M, Estimate, Target
 from firmware_model.px4.params import MAV_PARAM_TYPE_REAL32, Param
 from firmware_model.wire.frames import Vec3
 
 STICK_MAX = 1000  # MANUAL_CONTROL axis full scale
-LEASH_M = 0.5  # m, how far the position setpoint may lead the estimate (as the commander's velocity carrot)
+LEASH_M = VEL_CARROT_MAX_M  # m, how far the position setpoint may lead the estimate (the commander's carrot leash)
 FENCE_MARGIN_M = 0.15  # m inside the fence: the vehicle's braking overshoot at its 1.1 m/s (pid) stays inside
 
 real = MAV_PARAM_TYPE_REAL32

@@ -22,7 +22,9 @@ PX4 (src/modules/flight_mode_manager/tasks/Orbit/FlightTaskOrbit.cpp, Commander.
 Beyond PX4: the whole circle (and the straight way onto it) is checked against
 the vehicle's fence before the orbit starts; an orbit that would leave it is
 DENIED with a STATUSTEXT and the vehicle keeps doing what it did. PX4 only
-finds out at the breach. The minimum radius is ORBIT_RADIUS_MIN_M, not PX4's
+finds out at the breach. The setpoint goes round at most LEASH_M ahead of
+the vehicle (PX4 steers from the vehicle's own position too): a vehicle that
+cannot fly the asked speed circles at its own, on the circle. The minimum radius is ORBIT_RADIUS_MIN_M, not PX4's
 1 m: a lab room is a few metres across.
 """
 
@@ -42,7 +44,7 @@ from firmware_model.px4.commander import (
 )
 from firmware_model.px4.geo import GeoOrigin, global_position
 from firmware_model.px4.params import MAV_PARAM_TYPE_REAL32, Param
-from firmware_model.px4.reposition import Navigated, RepositionRequest, StraightLine, lab_target
+from firmware_model.px4.reposition import LEASH_M, Navigated, RepositionRequest, StraightLine, lab_target
 from firmware_model.wire.frames import Vec3, zup_to_ned
 from firmware_model.wire.px4 import Px4Mode
 
@@ -56,8 +58,8 @@ MAV_FRAME_GLOBAL = 0
 real = MAV_PARAM_TYPE_REAL32
 PARAMS = [  # PX4 names, units and ranges (multicopter position control / flight task parameters)
     Param("MC_ORBIT_RAD_MAX", real, 1000.0, min=1.0, max=10000.0, unit="m", description="Maximum orbit radius"),
-    Param("MPC_XY_VEL_MAX", real, 1.0, min=0.1, max=20.0, unit="m/s",
-          description="Maximum horizontal velocity (PX4 12; the Crazyflie's pid limits 1.1)"),
+    Param("MPC_XY_VEL_MAX", real, 12.0, min=0.0, max=20.0, unit="m/s",
+          description="Maximum horizontal velocity (an orbit's speed limit; the Crazyflie's pid flies <= 1.1)"),
     Param("MPC_ACC_HOR", real, 3.0, min=0.5, max=15.0, unit="m/s^2",
           description="Horizontal acceleration limit (PX4 3.0)"),
 ]
@@ -109,16 +111,23 @@ class Orbit:
     def target(self, dt: float, est: Estimate) -> Target:
         """Return this tick's setpoint (``dt`` s since the last)."""
         if self._approach is not None:
-            pos, vel = self._approach.step(dt)
+            pos, vel = self._approach.step(dt, est.pos)
             if self._approach.remaining > 0.0:
                 return Target(pos=pos, vel=vel, yaw=self._yaw(pos, est))
             self._approach = None
         self._t_on_circle += dt
         v = self.speed * min(1.0, self._t_on_circle / RAMP_S)
         omega = (-v if self.clockwise else v) / self.radius  # rad/s about z up: clockwise from above is negative
-        self._angle += omega * dt
-        c, s = math.cos(self._angle), math.sin(self._angle)
         cx, cy, cz = self.centre
+        self._angle += omega * dt
+        # never more than LEASH_M ahead of the vehicle along the circle: a vehicle slower than the asked speed
+        # goes round at its own, on the circle, instead of cutting across after a runaway setpoint
+        here = math.atan2(est.pos[1] - cy, est.pos[0] - cx)
+        ahead = math.remainder(self._angle - here, 2.0 * math.pi) * math.copysign(1.0, omega)
+        max_ahead = LEASH_M / self.radius
+        if ahead > max_ahead:
+            self._angle = here + math.copysign(max_ahead, omega)
+        c, s = math.cos(self._angle), math.sin(self._angle)
         r = self.radius
         pos = (cx + r * c, cy + r * s, cz)
         vel = (-r * omega * s, r * omega * c, 0.0)

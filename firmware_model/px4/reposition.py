@@ -22,7 +22,8 @@ the lab frame through PX4's projection around the lab's geo-origin
 The way there is a straight line (inside a convex fence when both ends are)
 flown at MPC_XY_CRUISE horizontally and the takeoff/land speeds vertically,
 slowing in the last part of the way as PX4's jerk-limited auto trajectory
-does (FlightTaskAuto), so a setpoint never leaps ahead of a small vehicle.
+does (FlightTaskAuto), and waiting while it leads the vehicle by more than
+LEASH_M, so a setpoint never runs away from a small vehicle.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from firmware_model.px4.commander import (
     MAV_RESULT_TEMPORARILY_REJECTED,
     MAV_RESULT_UNSUPPORTED,
     TAKEOFF_SPEED_MPS,
+    VEL_CARROT_MAX_M,
     Commander,
     Estimate,
     Target,
@@ -53,11 +55,13 @@ RELATIVE_ALT_FRAMES = (3, 6)  # MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_
 EASE_PER_S = 1.5  # 1/s: the last part of the way slows as exp(-1.5 t), as the takeoff climb (commander.py)
 OUTSIDE_FENCE = "Reposition is outside geofence"  # PX4 navigator_main.cpp's text, sent as MAV_SEVERITY_CRITICAL
 MAV_SEVERITY_CRITICAL = 2
+LEASH_M = VEL_CARROT_MAX_M  # m a moving setpoint may lead the vehicle: the commander's velocity-carrot leash
 
 real = MAV_PARAM_TYPE_REAL32
 PARAMS = [  # read by MAVSDK's action plugin (action_impl.hpp: MIS_TAKEOFF_ALT, MPC_XY_CRUISE, RTL_RETURN_ALT)
-    Param("MPC_XY_CRUISE", real, 0.5, min=0.1, max=20.0, unit="m/s",
-          description="Default horizontal velocity in auto modes, goto included (PX4 5; a room is smaller)"),
+    Param("MPC_XY_CRUISE", real, 5.0, min=0.1, max=20.0, unit="m/s",
+          description="Horizontal speed in auto modes, goto and the way onto an orbit (PX4 5; the setpoint waits "
+                      "for a slower vehicle)"),
     Param("RTL_RETURN_ALT", real, 1.0, min=0.0, max=150.0, unit="m",
           description="Return altitude above home (PX4 60); Return lands here, as PX4 without a GPS home"),
 ]
@@ -144,11 +148,14 @@ class StraightLine:
         """Return the distance (m) the setpoint has still to travel."""
         return math.dist(self._pos, self.goal)
 
-    def step(self, dt: float) -> tuple[Vec3, Vec3]:
-        """Advance ``dt`` s; return the setpoint's (position m, velocity m/s)."""
+    def step(self, dt: float, vehicle: Vec3 | None = None) -> tuple[Vec3, Vec3]:
+        """Advance ``dt`` s; return the setpoint's (position m, velocity m/s). With the ``vehicle``'s position the
+        setpoint waits while it leads it by more than LEASH_M (a speed the vehicle cannot fly)."""
         left = self.remaining
         speed = min(self.speed, EASE_PER_S * left)
-        if left < 1e-3 or speed * dt >= left:
+        if vehicle is not None and math.dist(self._pos, vehicle) > LEASH_M:
+            speed = 0.0
+        if left < 1e-3 or (speed > 0.0 and speed * dt >= left):
             self._pos = self.goal
             return self.goal, (0.0, 0.0, 0.0)
         self._pos = tuple(p + u * speed * dt for p, u in zip(self._pos, self._dir, strict=True))  # type: ignore[assignment]
@@ -165,7 +172,7 @@ class Reposition:
 
     def target(self, dt: float, est: Estimate) -> Target:
         """Return this tick's setpoint (``dt`` s since the last)."""
-        pos, vel = self.line.step(dt)
+        pos, vel = self.line.step(dt, est.pos)
         return Target(pos=pos, vel=vel, yaw=self.yaw)
 
 
