@@ -101,17 +101,23 @@ class Target:
     idle: bool = False
 
 
-class AutoMode(Protocol):
-    """A navigator mode that gives the commander its target (AUTO.MISSION: ``firmware_model.px4.mission_flight``)."""
+class FlightTask(Protocol):
+    """What flies a mode once it is entered, as PX4's flight tasks and navigator modes do: a reposition in HOLD,
+    an orbit in ORBIT, the sticks in POSCTL (``reposition``, ``orbit``, ``manual_control``), a mission in
+    AUTO.MISSION (``mission_flight``); one target per tick."""
 
-    def refusal(self, est: Estimate, now: float) -> str | None:
-        """Return why the mode cannot be entered now (said, and the switch TEMPORARILY_REJECTED), or None."""
-
-    def enter(self, est: Estimate, now: float) -> None:
-        """The mode was entered."""
+    # True: it flies from the ground too (a mission climbs first); False: while landed the commander keeps
+    # the vehicle down (a goto or the sticks never lift it off)
+    lifts_off: bool
 
     def target(self, now: float, dt: float, est: Estimate, landed: bool) -> Target:
-        """Return what to track this tick."""
+        """Return what to track this tick (``now`` vehicle s, ``dt`` s since the last tick)."""
+        ...
+
+
+# What a mode asked for by DO_SET_MODE starts: built from the estimate and vehicle time when the switch is
+# asked, the task that flies it, or why the mode cannot be entered now (said; TEMPORARILY_REJECTED)
+TaskFactory = Callable[[Estimate, float], "FlightTask | str"]
 
 
 class Commander:
@@ -147,7 +153,9 @@ class Commander:
         # why a point breaks the vehicle's geofence (None: inside, or no fence); the core sets it. A takeoff
         # whose target is outside is denied, as PX4's navigator refuses a takeoff above the geofence's ceiling
         self.fence_breach: Callable[[Vec3], str | None] = lambda p: None
-        self.auto_modes: dict[Px4Mode, AutoMode] = {}  # modes a navigator flies (the core fills it)
+        self.task: FlightTask | None = None  # what flies the mode now (None: the commander's own target)
+        # the modes a flight task flies when asked for (POSCTL: the sticks, MISSION: the mission); the core fills it
+        self.tasks: dict[Px4Mode, TaskFactory] = {}
 
     @property
     def estimate(self) -> Estimate:
@@ -232,15 +240,14 @@ class Commander:
             return MAV_RESULT_TEMPORARILY_REJECTED
         if mode is Px4Mode.TAKEOFF and self._takeoff_denied(None):
             return MAV_RESULT_DENIED
-        auto = self.auto_modes.get(mode)
-        why = None if auto is None else auto.refusal(self._est, now)
-        if why is not None:
-            self._say(4, why)
+        factory = self.tasks.get(mode)
+        if factory is None and mode not in (Px4Mode.OFFBOARD, Px4Mode.TAKEOFF, Px4Mode.HOLD, Px4Mode.LAND):
+            return MAV_RESULT_UNSUPPORTED  # a mode nothing flies here (ORBIT only by DO_ORBIT)
+        task = None if factory is None else factory(self._est, now)
+        if isinstance(task, str):
+            self._say(4, task)
             return MAV_RESULT_TEMPORARILY_REJECTED
-        if mode not in self.auto_modes and mode not in (Px4Mode.POSCTL, Px4Mode.OFFBOARD, Px4Mode.TAKEOFF,
-                                                         Px4Mode.HOLD, Px4Mode.LAND):
-            return MAV_RESULT_UNSUPPORTED  # a mode no navigator flies here
-        self._enter(mode)
+        self._enter(mode, task)
         return MAV_RESULT_ACCEPTED
 
     @property
@@ -266,6 +273,7 @@ class Commander:
         if self._takeoff_denied(target_z):
             return MAV_RESULT_DENIED
         self.mode = Px4Mode.TAKEOFF
+        self.task = None
         self._start_takeoff(target_z)
         return MAV_RESULT_ACCEPTED
 
@@ -283,11 +291,18 @@ class Commander:
             self._enter(Px4Mode.LAND)
         return MAV_RESULT_ACCEPTED
 
+    def fly(self, mode: Px4Mode, task: FlightTask) -> None:
+        """Enter ``mode`` (HOLD, POSCTL or ORBIT) flown by ``task`` (a reposition, an orbit)."""
+        if mode is not self.mode:
+            self._enter(mode, task)
+        self.task = task
+
     # --- the state machine -----------------------------------------------------------------
-    def _enter(self, mode: Px4Mode) -> None:
+    def _enter(self, mode: Px4Mode, task: FlightTask | None = None) -> None:
         self.mode = mode
+        self.task = task
         est = self._est
-        if mode in (Px4Mode.HOLD, Px4Mode.POSCTL):
+        if mode in (Px4Mode.HOLD, Px4Mode.POSCTL, Px4Mode.ORBIT):
             self._hold = (est.pos, est.yaw)
         elif mode is Px4Mode.TAKEOFF:
             self._start_takeoff(None)
@@ -298,8 +313,6 @@ class Commander:
         elif mode is Px4Mode.OFFBOARD:
             self._yaw_sp = est.yaw
             self._carrot = None
-        elif mode in self.auto_modes:
-            self.auto_modes[mode].enter(est, self._last_t)
 
     def _start_takeoff(self, target_z: float | None) -> None:
         """Climb to lab height ``target_z`` (m, z up), or MIS_TAKEOFF_ALT above home when None."""
@@ -380,11 +393,14 @@ class Commander:
             self._climb_z = self._takeoff_z if remaining < 1e-3 else self._climb_z + speed * dt
             (hx, hy, _), yaw = self._hold
             if abs(est.pos[2] - self._takeoff_z) < TAKEOFF_REACHED_M and self._climb_z >= self._takeoff_z:
-                self.mode = Px4Mode.HOLD
+                self.mode, self.task = Px4Mode.HOLD, None
                 self._say(6, "Takeoff reached, holding")
             vz = speed if self._climb_z < self._takeoff_z else 0.0
             return Target(pos=(hx, hy, self._climb_z), vel=(0.0, 0.0, vz), yaw=yaw)
-        if mode in (Px4Mode.HOLD, Px4Mode.POSCTL):
+        task = self.task
+        if task is not None and (task.lifts_off or not landed):
+            return task.target(now, dt, est, landed)
+        if mode in (Px4Mode.HOLD, Px4Mode.POSCTL, Px4Mode.ORBIT):
             if landed and not self._airborne_target(self._hold[0]):
                 return ground
             pos, yaw = self._hold
@@ -399,9 +415,6 @@ class Commander:
             else:
                 hx, hy = self._descend(est)
             return Target(pos=(hx, hy, self._land_z), vel=(0.0, 0.0, -LAND_SPEED_MPS), yaw=yaw)
-        auto = self.auto_modes.get(mode)
-        if auto is not None:
-            return auto.target(now, dt, est, landed)
         return self._offboard_target(dt, est, landed, ground)
 
     def _descend(self, est: Estimate) -> tuple[float, float]:

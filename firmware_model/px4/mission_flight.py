@@ -5,7 +5,7 @@ this module turns the accepted items into lab-frame steps (``compile_steps``,
 through ``firmware_model.px4.geo``, the one owner of geo conversion, and
 ``firmware_model.wire.frames``) and gives the commander its target every tick
 while the mode is AUTO.MISSION (``MissionFlight``, the commander's
-``AutoMode`` for that mode).
+``FlightTask`` for that mode).
 
 PX4 behaviour reproduced (navigator mission_base.cpp, mission_block.cpp,
 MissionFeasibility/FeasibilityChecker.cpp):
@@ -142,7 +142,7 @@ def path_breach(fence: "VehicleFence", start: Vec3, steps: list[Step], home: Vec
 
 
 class MissionFlight:
-    """The commander's AutoMode for AUTO.MISSION; ``param`` reads NAV_ACC_RAD, NAV_MC_ALT_RAD, MIS_TAKEOFF_ALT."""
+    """The commander's FlightTask for AUTO.MISSION; ``param`` reads NAV_ACC_RAD, NAV_MC_ALT_RAD, MIS_TAKEOFF_ALT."""
 
     def __init__(self, commander: "Commander", fence: "VehicleFence", param: Callable[[str], float]) -> None:
         self.commander = commander
@@ -208,7 +208,17 @@ class MissionFlight:
         mode = self.commander.mode
         return 3 if mode is Px4Mode.MISSION else 4 if mode is Px4Mode.HOLD else 0  # ACTIVE, PAUSED
 
-    # --- the commander's AutoMode -----------------------------------------------------------
+    # --- the commander's FlightTask for AUTO.MISSION --------------------------------------------
+    lifts_off = True  # started on the floor, a mission climbs first (PX4's checkClimbRequired)
+
+    def start(self, est: Estimate, now: float) -> "MissionFlight | str":
+        """Return this flight, entered, for AUTO.MISSION (the commander's task factory), or why it cannot start."""
+        why = self.refusal(est, now)
+        if why is not None:
+            return why
+        self.enter(est, now)
+        return self
+
     def refusal(self, est: Estimate, now: float) -> str | None:
         """Return why AUTO.MISSION cannot start now (no mission, or a leg outside the fence), or None."""
         if not self.steps:
