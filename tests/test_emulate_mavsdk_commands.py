@@ -143,8 +143,10 @@ async def _phases(out: dict, action, telem, param, manual) -> None:
     out["posctl_mode"] = await _until(lambda: _mode_is(telem, FlightMode.POSCTL), 5.0, "position mode")
     out["stick_right"] = await _sticks(manual, telem, 0.0, 0.6, 5.0)  # roll right: east, up to the fence
     out["stick_centred"] = await _sticks(manual, telem, 0.0, 0.0, 2.0)
-    await action.land()
-    await _until(lambda: _not(telem.armed), 20.0, "disarmed after landing")
+    await action.return_to_launch()  # as MAVSDK's do_orbit example ends: home, land, disarm
+    out["rtl_mode"] = await _until(lambda: _mode_is(telem, FlightMode.RETURN_TO_LAUNCH), 5.0, "Return mode")
+    await _until(lambda: _not(telem.armed), 30.0, "disarmed after Return")
+    out["after_rtl"] = await _ned(telem)
 
 
 @pytest.fixture(scope="module")
@@ -197,3 +199,9 @@ def test_mavsdk_position_mode_sticks_move_the_vehicle_and_stop_at_the_fence(flig
     assert max(abs(n) for n, _, _ in right) < 0.1  # roll moves sideways only (heading north)
     still = flight["stick_centred"]
     assert max(math.dist(p, still[0]) for p in still) < 0.05  # sticks centred: holds
+
+
+def test_mavsdk_return_to_launch_flies_home_lands_and_disarms(flight):
+    assert flight["rtl_mode"] is True  # AUTO.RTL, which MAVSDK shows as RETURN_TO_LAUNCH
+    n, e, d = flight["after_rtl"]
+    assert math.hypot(n, e) < 0.1 and d == pytest.approx(0.0, abs=0.03)  # on the floor at home (0, 0)

@@ -307,12 +307,26 @@ class Commander:
         elif mode is Px4Mode.TAKEOFF:
             self._start_takeoff(None)
         elif mode is Px4Mode.LAND:
-            self._land_z = est.pos[2]
-            self._hold = (est.pos, est.yaw)
-            self._descending = False
+            self._begin_landing()
         elif mode is Px4Mode.OFFBOARD:
             self._yaw_sp = est.yaw
             self._carrot = None
+
+    def _begin_landing(self) -> None:
+        est = self._est
+        self._land_z = est.pos[2]
+        self._hold = (est.pos, est.yaw)
+        self._descending = False
+
+    @property
+    def landing(self) -> bool:
+        """Return True while the vehicle is to descend and land where it is (AUTO.LAND, AUTO.RTL over home)."""
+        return self.mode is Px4Mode.LAND or (self.mode is Px4Mode.RTL and self.task is None)
+
+    def descend_here(self) -> None:
+        """Land where the vehicle is, as AUTO.LAND does, without leaving the mode (AUTO.RTL's last phase)."""
+        self.task = None
+        self._begin_landing()
 
     def _start_takeoff(self, target_z: float | None) -> None:
         """Climb to lab height ``target_z`` (m, z up), or MIS_TAKEOFF_ALT above home when None."""
@@ -405,7 +419,7 @@ class Commander:
                 return ground
             pos, yaw = self._hold
             return Target(pos=pos, yaw=yaw)
-        if mode is Px4Mode.LAND:
+        if mode in (Px4Mode.LAND, Px4Mode.RTL):  # RTL without its task: landing over home
             if landed:
                 return ground
             (hx, hy, _), yaw = self._hold

@@ -17,7 +17,7 @@ from functools import partial
 
 from firmware_model.crazyflie.estimate import EstimateModel
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
-from firmware_model.px4 import manual_control, orbit, reposition, telemetry
+from firmware_model.px4 import manual_control, orbit, reposition, rtl, telemetry
 from firmware_model.px4.commander import OBL_ACTIONS, Commander, Estimate, OffboardSetpoint
 from firmware_model.px4.geo import PX4_SITL_HOME, GeoOrigin
 from firmware_model.px4.geofence import GF_ACTION_DEFAULT, GF_ACTIONS, FenceBox, VehicleFence
@@ -65,10 +65,11 @@ class VehicleCore:
         self.sticks = manual_control.Sticks()  # the last MANUAL_CONTROL (the handlers fill it)
         self.commander.tasks[Px4Mode.POSCTL] = lambda est, now: manual_control.PositionMode(
             self.sticks, self._param, self.fence.clamp, lambda: self.t, est)
+        self.commander.tasks[Px4Mode.RTL] = lambda est, now: rtl.start(self, est, now)
         self._outside: str | None = None  # the breach the vehicle's position is in, reacted to once
         self.est_valid = True
         self._frozen = False  # the estimate dead-reckoning through a --estimate-dropout window
-        self._told = self.commander.mode  # the last mode the stack was told of
+        self._told = (self.commander.mode, self.commander.landing)  # the last mode the stack was told of
 
     @property
     def sysid(self) -> int:
@@ -120,9 +121,10 @@ class VehicleCore:
             if not stack.armed:
                 stack.arm()
             stack.set_setpoint(target.pos, target.vel, target.acc, target.yaw)
-        if cmd.mode is not self._told:  # a mode entered by a command or by the commander itself
-            self._told = cmd.mode
-            self._tell_stack(cmd.mode, target)
+        told = (cmd.mode, cmd.landing)
+        if told != self._told:  # a mode entered by a command or by the commander itself, or RTL's landing
+            self._told = told
+            self._tell_stack(cmd.mode, cmd.landing, target)
 
     def offboard_setpoint(self, sp: OffboardSetpoint) -> None:
         """Hand an offboard setpoint to the commander, unless its position is outside the geofence.
@@ -142,10 +144,10 @@ class VehicleCore:
             self.commander.geofence_breach(why, self.fence.response(), self.t)
         self._outside = why
 
-    def _tell_stack(self, mode: Px4Mode, target) -> None:
+    def _tell_stack(self, mode: Px4Mode, landing: bool, target) -> None:
         if mode is Px4Mode.TAKEOFF and target is not None:
             self.stack.takeoff(target.pos[2])
-        elif mode is Px4Mode.LAND:
+        elif landing:  # AUTO.LAND, or AUTO.RTL over home: a Crazyflie behind the gateway lands on its own
             self.stack.land()
 
     def landed_state(self) -> int:
@@ -155,7 +157,7 @@ class VehicleCore:
             return mavlink.LANDED_ON_GROUND
         if cmd.mode is Px4Mode.TAKEOFF:
             return mavlink.LANDED_TAKEOFF
-        if cmd.mode is Px4Mode.LAND:
+        if cmd.landing:
             return mavlink.LANDED_LANDING
         return mavlink.LANDED_IN_AIR
 

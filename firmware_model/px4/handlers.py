@@ -213,6 +213,8 @@ class MessageHandler:
             return cmd.takeoff(p[6]), None
         if command == M.MAV_CMD_NAV_LAND:
             return cmd.land(), None
+        if command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return cmd.set_mode(px4.Px4Mode.RTL, t), None
         if command == M.MAV_CMD_DO_REPOSITION:
             return reposition.execute(v, p, frame), None
         if command == M.MAV_CMD_DO_ORBIT:

@@ -63,7 +63,7 @@ PARAMS = [  # read by MAVSDK's action plugin (action_impl.hpp: MIS_TAKEOFF_ALT, 
           description="Horizontal speed in auto modes, goto and the way onto an orbit (PX4 5; the setpoint waits "
                       "for a slower vehicle)"),
     Param("RTL_RETURN_ALT", real, 1.0, min=0.0, max=150.0, unit="m",
-          description="Return altitude above home (PX4 60); Return lands here, as PX4 without a GPS home"),
+          description="Return altitude above home (PX4 60): AUTO.RTL climbs to it, below the fence's ceiling"),
 ]
 
 

@@ -49,6 +49,7 @@ class Px4Mode(enum.Enum):
     MISSION = (MainMode.AUTO, AutoSubMode.MISSION)  # flies the uploaded mission (firmware_model.px4.mission)
     HOLD = (MainMode.AUTO, AutoSubMode.LOITER)  # PX4 calls it AUTO.LOITER, QGC "Hold"
     LAND = (MainMode.AUTO, AutoSubMode.LAND)
+    RTL = (MainMode.AUTO, AutoSubMode.RTL)  # Return: home at RTL_RETURN_ALT, then land (firmware_model.px4.rtl)
     ORBIT = (MainMode.POSCTL, PosctlSubMode.ORBIT)  # NAVIGATION_STATE_ORBIT (MAV_CMD_DO_ORBIT)
 
     @property
