@@ -172,5 +172,10 @@ def test_console_buttons_dump_the_threads_and_run_the_health_tests(link):
         assert 0.0 < ok["health.batterySag"] < 0.70  # the battery model's sag under four motors at 40000
         assert ok["health.batterySag"] == pytest.approx(vehicle.health.battery_sag, abs=1e-6)
         assert "[OK]" in _console_until(console, "[OK]")
+        _set(cf, "system.assertInfo", "1")  # the console tab's "Assert info" (a KeyError before)
+        assert "No assert information found" in _console_until(console, "No assert information found")
+        _set(cf, "system.storageStats", "1")  # its "Storage stats": the persistent values stored so far
+        stored = len(vehicle.params.stored)
+        assert f"Used storage: {stored} item stored" in _console_until(console, "item stored")
     finally:
         lg.delete()

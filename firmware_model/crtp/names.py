@@ -153,15 +153,26 @@ def param_specs(v: CrtpVehicle) -> list[ParamSpec]:
 
 
 def _service_specs(v: CrtpVehicle) -> list[ParamSpec]:
-    """Return sysload.c's system.taskDump and health.c's parameters."""
+    """Return system.taskDump (sysload.c), system.assertInfo (system.c), system.storageStats (storage.c) and
+    health.c's parameters."""
     h, dump = v.health, v.task_dump
 
     def bound(name: str, cast: Callable[[float], float]) -> tuple[Callable[[], float], Callable[[float], None]]:
         return lambda: getattr(h, name), lambda x: setattr(h, name, cast(x))
 
+    def on_write(say: Callable[[], str]) -> Callable[[float], None]:
+        # the firmware prints once on a non-zero write and clears the flag: the variable reads 0 again
+        return lambda x: v.say(say()) if int(x) else None
+
     return [
         ParamSpec("system", "taskDump", P.UINT8, lambda: dump.trigger, lambda x: setattr(dump, "trigger", int(x)),
                   core=True),
+        # system.c / cfassert.c printAssertSnapshotData: the emulator never asserts, so what a fresh one says
+        ParamSpec("system", "assertInfo", P.UINT8, lambda: 0, on_write(lambda: "No assert information found")),
+        # storage.c storagePrintStats, for the in-memory store of the persistent parameters (no EEPROM sizes)
+        ParamSpec("system", "storageStats", P.UINT8, lambda: 0,
+                  on_write(lambda: f"Used storage: {len(v.params.stored)} item stored "
+                                   "(emulator: kept in memory, no EEPROM)")),
         ParamSpec("health", "startPropTest", P.UINT8, *bound("start_prop", int), core=True),
         ParamSpec("health", "startBatTest", P.UINT8, *bound("start_bat", int), core=True),
         ParamSpec("health", "propTestThreshold", P.FLOAT, *bound("threshold", float), core=True, persistent=True),
