@@ -103,11 +103,11 @@ class Target:
 
 class FlightTask(Protocol):
     """What flies a mode once it is entered, as PX4's flight tasks and navigator modes do: a reposition in HOLD,
-    an orbit in ORBIT, the sticks in POSCTL (``reposition``, ``orbit``, ``manual_control``), a mission in
-    AUTO.MISSION (``mission_flight``); one target per tick."""
+    an orbit in ORBIT, the sticks in POSCTL, a Return in AUTO.RTL (``reposition``, ``orbit``,
+    ``manual_control``, ``rtl``), a mission in AUTO.MISSION (``mission_flight``); one target per tick."""
 
     # True: it flies from the ground too (a mission climbs first); False: while landed the commander keeps
-    # the vehicle down (a goto or the sticks never lift it off)
+    # the vehicle down (a goto, an orbit, the sticks or a Return never lift it off)
     lifts_off: bool
 
     def target(self, now: float, dt: float, est: Estimate, landed: bool) -> Target:
@@ -154,7 +154,7 @@ class Commander:
         # whose target is outside is denied, as PX4's navigator refuses a takeoff above the geofence's ceiling
         self.fence_breach: Callable[[Vec3], str | None] = lambda p: None
         self.task: FlightTask | None = None  # what flies the mode now (None: the commander's own target)
-        # the modes a flight task flies when asked for (POSCTL: the sticks, MISSION: the mission); the core fills it
+        # the modes a flight task flies when asked for (POSCTL, MISSION, RTL); the core fills it
         self.tasks: dict[Px4Mode, TaskFactory] = {}
 
     @property
