@@ -111,7 +111,7 @@ def test_mission_protocol_answers_count_zero_for_every_mission_type(conn):
 
 
 def test_unknown_command_is_unsupported_and_other_systems_commands_are_ignored(conn):
-    assert command(conn, M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == M.MAV_RESULT_UNSUPPORTED
+    assert command(conn, M.MAV_CMD_DO_SET_SERVO) == M.MAV_RESULT_UNSUPPORTED
     assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, target_system=99, timeout=0.6) is None
     assert not wait_for(conn, lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, "HEARTBEAT", 0.6)
 
