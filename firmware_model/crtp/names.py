@@ -65,6 +65,10 @@ class CrtpVehicle(Protocol):
     led_bitmask: int
     health: HealthTest
     task_dump: TaskDump
+    params: P.ParamService  # the served parameters (system.storageStats counts their stored values)
+
+    def say(self, text: str) -> None:
+        """Queue a console line (CRTP port 0), as the firmware's DEBUG_PRINT."""
 
     def set_imu_angle(self, name: str, value: float) -> None:
         """Refuse a mounting angle other than 0 (the model's IMU is the body frame)."""
