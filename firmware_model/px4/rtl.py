@@ -17,25 +17,13 @@ COM_DISARM_LAND disarms. Here:
 from __future__ import annotations
 
 import math
-from typing import Protocol
 
 from firmware_model.px4.commander import LAND_SPEED_MPS, TAKEOFF_SPEED_MPS, Commander, Estimate, Target
-from firmware_model.px4.geofence import VehicleFence
 from firmware_model.px4.manual_control import FENCE_MARGIN_M
-from firmware_model.px4.params import ParamTable
-from firmware_model.px4.reposition import StraightLine
+from firmware_model.px4.reposition import Navigated, StraightLine
 from firmware_model.wire.frames import Vec3
 
 OVER_HOME_M = 0.1  # m: the vehicle this close to above home (horizontally) starts its descent
-
-
-class Returning(Protocol):
-    """What Return needs of the vehicle core: its commander, fence, parameters and home."""
-
-    commander: Commander
-    fence: VehicleFence
-    params: ParamTable
-    home: Vec3
 
 
 class ReturnToLaunch:
@@ -60,7 +48,7 @@ class ReturnToLaunch:
         return Target(pos=pos, vel=vel, yaw=self.yaw)
 
 
-def start(core: Returning, est: Estimate, now: float) -> ReturnToLaunch | str:
+def start(core: Navigated, est: Estimate, now: float) -> ReturnToLaunch | str:
     """Return the Return task from where the vehicle is, or why Return cannot start (the commander's factory)."""
     cmd = core.commander
     if cmd.landed:
