@@ -92,3 +92,35 @@ def test_placement_lands_the_first_sample_on_the_origin():
     p = Placement(origin=(0.0, 0.5, 1.0), scale=2.0, first=(0.1, 0.2))
     assert p.lab((0.1, 0.2)) == (0.0, 0.5, 1.0)
     assert p.lab((0.15, 0.1)) == pytest.approx((0.1, 0.5, 0.8))
+
+
+def test_the_written_out_filter_is_filterpys_own_on_a_faulty_camera():
+    # filterpy's 4-state filter as the pipeline first built it: the reference the closed form must equal
+    from filterpy.kalman import KalmanFilter
+
+    p = FilterParams()
+    plan = plan_frames(load_trajectory("S5-T2"), ReplayOptions(drop=0.1, jitter_s=0.004, seed=3))
+    f, kf, t_last = AnkleFilter(p), None, 0.0
+    for k in range(plan.n):
+        if plan.kind[k] is FrameKind.DROPPED:
+            continue
+        t, m = float(plan.t[k]), (float(plan.x[k]), float(plan.z[k]))
+        e = f.step(t, m, 1.0, (0.0, 0.0))
+        if kf is None:
+            kf = KalmanFilter(dim_x=4, dim_z=2)
+            kf.x = np.array([m[0], 0.0, m[1], 0.0])
+            kf.H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+            kf.R = np.eye(2) * p.meas_sd_m ** 2
+            kf.P = np.diag([p.meas_sd_m ** 2, p.max_speed ** 2] * 2)
+        else:
+            dt, q = t - t_last, p.accel_psd
+            a, b, c = 0.25 * dt ** 4 * q, 0.5 * dt ** 3 * q, dt * dt * q
+            kf.predict(F=np.array([[1, dt, 0, 0], [0, 1, 0, 0], [0, 0, 1, dt], [0, 0, 0, 1.0]]),
+                       Q=np.array([[a, b, 0, 0], [b, c, 0, 0], [0, 0, a, b], [0, 0, b, c]]))
+            kf.update(np.array(m))
+        t_last = t
+        assert e.accepted
+        assert e.filtered == pytest.approx((kf.x[0], kf.x[2]), abs=1e-12)
+        assert e.velocity == pytest.approx((kf.x[1], kf.x[3]), abs=1e-9)
+        assert f.P == pytest.approx((kf.P[0, 0], kf.P[0, 1], kf.P[1, 1]), rel=1e-9, abs=1e-18)
+        assert kf.P[2, 2] == pytest.approx(kf.P[0, 0], rel=1e-12) and kf.P[0, 2] == 0.0

@@ -1,6 +1,6 @@
 """The causal pipeline of `hil live`, one pose sample at a time: gates, Kalman filter, prediction, placement.
 
-    sample -> confidence gate -> jump gate -> Kalman filter (constant velocity, filterpy)
+    sample -> confidence gate -> jump gate -> Kalman filter (constant velocity, filterpy's, per axis)
            -> prediction ahead by the horizon (source latency + the vehicle's identified delay), velocity damped
            -> placement into the lab (the paper's mapping: origin + scale * (p - p_first))
 
@@ -20,14 +20,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-from filterpy.kalman import KalmanFilter
-
 from firmware_model.wire.frames import Vec3
 from trajectories.errors import InputError
 
 Vec2 = tuple[float, float]
-
 
 
 @dataclass(frozen=True)
@@ -72,48 +68,69 @@ class Estimate:
 
 
 class AnkleFilter:
-    """Gates and a constant-velocity Kalman filter (state x, vx, z, vz) on the source's capture times."""
+    """Gates and a constant-velocity Kalman filter (state x, vx, z, vz) on the source's capture times.
+
+    The filter is filterpy's ``KalmanFilter(dim_x=4, dim_z=2)`` with F, Q (``Q_discrete_white_noise``),
+    H and R block-diagonal per axis and a diagonal start: its covariance stays block-diagonal, and both
+    axes share one 2x2 block (same dt, Q, R and start). So it is written out here for that block, in
+    scalar math, with filterpy's own Joseph-form update: filterpy's generic 4x4 matrix path cost
+    0.3 ms per sample, the pipeline's largest stage (tests/test_live_pipeline.py pins the two equal).
+    """
 
     def __init__(self, params: FilterParams = FilterParams()) -> None:
         self.params = params
-        self.kf: KalmanFilter | None = None
+        self.x: tuple[float, float, float, float] | None = None  # m, m/s: x, vx, z, vz
+        self.P: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the shared block: var p, cov pv, var v
         self._t: float | None = None  # s, capture time of the filter's state (source clock)
         self._rejections = 0
 
     def _start(self, t: float, m: Vec2) -> None:
-        kf = KalmanFilter(dim_x=4, dim_z=2)
-        kf.x = np.array([m[0], 0.0, m[1], 0.0])
-        kf.H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
-        kf.R = np.eye(2) * self.params.meas_sd_m ** 2
-        kf.P = np.diag([self.params.meas_sd_m ** 2, self.params.max_speed ** 2] * 2)
-        self.kf, self._t, self._rejections = kf, t, 0
+        self.x = (m[0], 0.0, m[1], 0.0)
+        self.P = (self.params.meas_sd_m ** 2, 0.0, self.params.max_speed ** 2)
+        self._t, self._rejections = t, 0
 
     def _predict_to(self, t: float) -> None:
-        assert self.kf is not None and self._t is not None  # step calls this only after _start set both
+        assert self.x is not None and self._t is not None  # step calls this only after _start set both
         dt = t - self._t
         if dt <= 0.0:  # a repeated or reordered capture time: update in place
             return
-        kf = self.kf
         q = self.params.accel_psd
+        # filterpy's Q_discrete_white_noise(dim=2): q * [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]
         a, b, c = 0.25 * dt ** 4 * q, 0.5 * dt ** 3 * q, dt * dt * q
-        # filterpy's Q_discrete_white_noise(dim=2, block_size=2) written out: it builds through scipy's
-        # block_diag, 0.3 ms a sample, a third of the whole pipeline
-        kf.predict(F=np.array([[1.0, dt, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, dt], [0.0, 0.0, 0.0, 1.0]]),
-                   Q=np.array([[a, b, 0.0, 0.0], [b, c, 0.0, 0.0], [0.0, 0.0, a, b], [0.0, 0.0, b, c]]))
+        p00, p01, p11 = self.P
+        self.P = (p00 + dt * (2.0 * p01 + dt * p11) + a, p01 + dt * p11 + b, p11 + c)
+        x, vx, z, vz = self.x
+        self.x = (x + vx * dt, vx, z + vz * dt, vz)
         self._t = t
+
+    def _update(self, m: Vec2) -> None:
+        """filterpy's KalmanFilter.update for H = [1, 0] per axis, Joseph form as filterpy computes it."""
+        assert self.x is not None
+        r = self.params.meas_sd_m ** 2
+        p00, p01, p11 = self.P
+        s = p00 + r
+        k0, k1 = p00 / s, p01 / s
+        x, vx, z, vz = self.x
+        ex, ez = m[0] - x, m[1] - z
+        self.x = (x + k0 * ex, vx + k1 * ex, z + k0 * ez, vz + k1 * ez)
+        i0 = 1.0 - k0
+        self.P = (i0 * i0 * p00 + k0 * k0 * r,
+                  i0 * (p01 - k1 * p00) + k0 * k1 * r,
+                  k1 * k1 * p00 - 2.0 * k1 * p01 + p11 + k1 * k1 * r)
 
     def step(self, t: float, m: Vec2, confidence: float, horizon: Vec2) -> Estimate:
         """Return the Estimate of a measurement ``m`` (m) captured at ``t`` (s), predicted ``horizon`` (s) ahead."""
         p = self.params
         if confidence < p.min_confidence:
             return self._estimate(False, "confidence", m, horizon)
-        if self.kf is None:
+        if self.x is None:
             self._start(t, m)
             return self._estimate(True, None, m, horizon)
-        assert self._t is not None  # _start sets it with kf
+        assert self._t is not None  # _start sets it with x
         dt = max(t - self._t, 0.0)
         self._predict_to(t)
-        x = self.kf.x
+        x = self.x
+        assert x is not None
         if math.hypot(m[0] - x[0], m[1] - x[2]) > p.jump_m + p.max_speed * dt:
             self._rejections += 1
             if self._rejections < p.reacquire_after:
@@ -121,15 +138,14 @@ class AnkleFilter:
             self._start(t, m)
             return self._estimate(True, None, m, horizon, reacquired=True)
         self._rejections = 0
-        self.kf.update(np.array([m[0], m[1]]))
+        self._update(m)
         return self._estimate(True, None, m, horizon)
 
     def _estimate(self, accepted: bool, reason: str | None, m: Vec2, horizon: Vec2,
                   reacquired: bool = False) -> Estimate:
-        if self.kf is None:
+        if self.x is None:
             return Estimate(accepted, reason, m, None, None, None, reacquired)
-        x = self.kf.x
-        px, vx, pz, vz = float(x[0]), float(x[1]), float(x[2]), float(x[3])
+        px, vx, pz, vz = self.x
         gx, gz = self.gain(horizon[0]), self.gain(horizon[1])
         return Estimate(accepted, reason, m, (px, pz), (vx, vz), (px + vx * gx, pz + vz * gz), reacquired)
 
