@@ -12,10 +12,13 @@ import signal
 import time
 from pathlib import Path
 
+import json
+
 import pytest
 from fly_support import Running, flight_rows, hil, metrics
 
 from hil.live.record import LATENCY_COLUMNS
+from hil.rundir.mcap_log import read_mcap
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 KEY = "pose/infant1/ankle_left"
@@ -98,6 +101,27 @@ def test_live_protocol_rewards_kicks_only_in_acquisition_and_reports_the_rates(t
     report = (out / "report.md").read_text()
     assert "## Live session" in report and "| acquisition | reward |" in report
     assert (out / "plots" / "kick_rate.png").stat().st_size > 1000
+    # session.mcap carries the session as the csv files have it: every sample, kick, reward and phase
+    got = _mcap_topics(out)
+    assert [d["phase"] for d in got["/live/phase"]] == ["baseline", "acquisition", "extinction"]
+    with open(out / "kicks.csv") as fh:
+        kicks = list(csv.DictReader(fh))
+    assert len(got["/kick"]) == len(kicks) and [d["phase"] for d in got["/kick"]] == [k["phase"] for k in kicks]
+    assert [d["outcome"] for d in got["/reward"]] == [r["outcome"] for r in rewards]
+    samples = m["live"]["samples"]
+    assert len(got["/pose"]) == samples["received"]
+    assert sum(not d["accepted"] for d in got["/pose"]) == samples["confidence"] + samples["jump"]
+    assert got["/flight"] and got["/setpoint"] and any(d["kind"] == "end" for d in got["/events"])
+
+
+def _mcap_topics(out: Path) -> dict[str, list[dict]]:
+    contents = read_mcap(out / "session.mcap")
+    assert contents.complete
+    topic = {c.id: c.topic for c in contents.channels}
+    got: dict[str, list[dict]] = {}
+    for msg in contents.messages:
+        got.setdefault(topic[msg.channel_id], []).append(json.loads(msg.data))
+    return got
 
 
 def test_ctrl_c_during_a_live_session_lands_and_writes_the_run_directory(tmp_path, instance):

@@ -317,3 +317,36 @@ def test_a_port_whose_last_view_just_stopped_is_free_again():
     server.close()
     client.close()
     assert _free(port) == port  # before: "cannot serve the view there (Address already in use)" for a minute
+
+
+@pytest.mark.unit
+def test_a_live_session_shows_its_ankle_samples_protocol_kicks_and_rewards():
+    pytest.importorskip("bokeh")
+    from bokeh.document import Document
+
+    from hil.view.model import ViewModel
+    from hil.view.page import Page
+
+    model = ViewModel(live=False)
+    _kicking_session(model, 3.0)
+    # the records hil.live.session.LiveSession emits (their schemas: hil.rundir.mcap_log.SCHEMAS)
+    model.record("/live/phase", 1, {"t": 0.5, "phase": "acquisition", "rule": "reward", "duration_s": 360.0,
+                                    "amplitude_m": 0.03})
+    for k in range(30):
+        accepted = k != 7
+        model.record("/pose", 2 + k, {"t": 100 + k / 30, "t_session": 1.0 + k / 30 if accepted else None, "frame": k,
+                                      "m": [0.1, 0.2], "confidence": 0.9 if accepted else 0.1, "accepted": accepted,
+                                      "reason": None if accepted else "confidence",
+                                      "lab": [0.01 * k, 0.0, 1.0], "target": [0.01 * k, 0.0, 1.0]})
+    for outcome in ("flown", "flown", "lowered"):
+        model.record("/kick", 40, {"t": 1.5, "onset_s": 100.2, "detected_s": 100.3, "amplitude_m": 0.05,
+                                   "speed": 0.4, "phase": "acquisition"})
+        model.record("/reward", 41, {"t": 1.5, "start": 1.5, "height_m": 0.05, "asked_m": 0.05, "outcome": outcome,
+                                     "phase": "acquisition"})
+    page = Page(Document(), model)
+    pose = page.sources["pose"].data
+    assert len(pose["t"]) == 29 and pose["x"][-1] == pytest.approx(0.29)  # the rejected sample is not drawn
+    assert "protocol: <b>acquisition (reward)</b>; kicks 3; rewards 2 flown, 1 lowered" in page.status.text
+    plain = ViewModel(live=False)  # a `hil fly` session has no protocol line
+    _kicking_session(plain, 1.0)
+    assert "protocol:" not in Page(Document(), plain).status.text

@@ -57,10 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run directory (default: runs/<trial>-<controller>[-ff]-fly-<UTC timestamp>)")
     p.add_argument("--signing-key", metavar="FILE", default=None,
                    help="MAVLink 2 signing key file (32 raw bytes or 64 hex digits), shared with the vehicle")
-    p.add_argument("--view", action="store_true",
-                   help="serve a live view of the session in the browser on http://127.0.0.1:P (printed at start)")
-    p.add_argument("--view-port", type=int, default=None, metavar="P",
-                   help="port of the live view (default 5006; 0 picks a free one); implies --view")
+    add_view_options(p)
     p.add_argument("--zenoh-config", metavar="FILE", default=None,
                    help="zenoh JSON5 config of the host's session (--mocap zenoh with a real vehicle; "
                         "mocap_bridge/README.md shows mutual TLS and access control)")
@@ -70,7 +67,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _view_port(args: argparse.Namespace) -> int | None:
+def add_view_options(p: argparse.ArgumentParser) -> None:
+    """Add --view and --view-port (`hil fly`, `hil live`)."""
+    p.add_argument("--view", action="store_true",
+                   help="serve a live view of the session in the browser on http://127.0.0.1:P (printed at start)")
+    p.add_argument("--view-port", type=int, default=None, metavar="P",
+                   help="port of the live view (default 5006; 0 picks a free one); implies --view")
+
+
+def view_port(args: argparse.Namespace) -> int | None:
+    """Return the live view's port of --view/--view-port, or None without a view."""
     from hil.view.server import DEFAULT_PORT
 
     if args.view_port is not None:
@@ -88,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
                       correction=args.correction, lag_switch=args.lag_switch,
                       response_from=args.response_from, speed=args.speed, instance=args.instance, mocap=args.mocap,
                       out=args.out, signing_key=args.signing_key, zenoh_config=args.zenoh_config,
-                      gains=args.gains, view_port=_view_port(args))
+                      gains=args.gains, view_port=view_port(args))
     result = fly(opts)
     print(result.summary)
     sys.stdout.flush()

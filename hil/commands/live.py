@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from firmware_model.options import Controller
+from hil.commands.fly import add_view_options, view_port
 from trajectories.errors import values
 
 ORDER = 75
@@ -24,7 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
             "the last target is held; no accepted sample for --pose-timeout: hover --hover s, then land (exit 1). "
             "Ends when the source sends its end record, after --duration or the last --protocol phase; Ctrl-C "
             "lands (exit 1). Writes "
-            "flight.csv, latency.csv, kicks.csv, rewards.csv, phases.csv, telemetry.csv, session.tlog, metrics.json, "
+            "flight.csv, latency.csv, kicks.csv, rewards.csv, phases.csv, telemetry.csv, session.tlog, session.mcap "
+            "(with the pose, kicks, rewards and phases; `hil view DIR` replays it), params.json, metrics.json, "
             "report.md (the kick rate per phase). Exit 0 done, "
             "1 aborted, 2 bad input, 3 refused by the safety check."))
     p.add_argument("--vehicle", required=True, metavar="emulated|MAVLINK_URL",
@@ -51,6 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="emulated instance N; without --zenoh-config the pose source is on tcp/127.0.0.1:17300+N")
     p.add_argument("--zenoh-config", default=None, metavar="FILE", help="zenoh JSON5 config of the pose session")
     p.add_argument("--out", metavar="DIR", default=None, help="run directory (default runs/live-...)")
+    add_view_options(p)
     p.set_defaults(func=run)
 
 
@@ -63,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
                        controller=args.controller,
                        profile=args.profile, predict=not args.no_predict, vehicle_delay_s=args.vehicle_delay,
                        duration_s=args.duration, pose_timeout_s=args.pose_timeout, hover_s=args.hover,
-                       instance=args.instance, zenoh_config=args.zenoh_config, out=args.out)
+                       instance=args.instance, zenoh_config=args.zenoh_config, out=args.out,
+                       view_port=view_port(args))
     result = live(opts, log=lambda line: print(line, file=sys.stderr, flush=True))
     print(result.summary)
     sys.stdout.flush()

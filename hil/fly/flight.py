@@ -15,57 +15,45 @@ Order matters and is the point of this module:
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import math
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-from hil.batch.simulate import envelope_check
-from hil.fly.children import Child, fly_children
+from firmware_model.options import Controller, MocapMode
+from firmware_model.px4.signing import load_signing_key
+from firmware_model.wire.ports import MAX_INSTANCE, ports
+from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
+from hil.batch.simulate import envelope_check, vehicle_params
+from hil.fly.bringup import InterruptSignals, alive_check, open_link, start_children
+from hil.fly.mocap_feed import MocapFeed, write_configs
+from hil.fly.outputs import FlyOutputs
+from hil.fly.progress import Progress
+from hil.fly.telemetry import TelemetryWriter
+from hil.fly.tracking import tracking_metrics, tracking_plan, tracking_setup, watched
 from hil.inputs.gains import gains_of
 from hil.replay.plan import fence_problem
+from hil.rundir.directory import RunWriter
+from hil.session.landing import Interrupts
+from hil.session.outcome import Outcome
+from hil.session.scheduler import SessionClock
+from hil.session.session import Session
+from safety.profile import load_profile
+from trajectories import load_trajectory
+from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
+from trajectories.files import prepare_output_dir
 
 if TYPE_CHECKING:
-    from types import FrameType
-
     from hil.inputs.correction import Correction
     from hil.replay.plan import Plan
     from hil.rundir.directory import Metrics
     from safety.profile import LabProfile
     from trajectories.trajectory import Trajectory
 
-import math
-import shutil
-import signal
-import tempfile
-import time
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Callable
-
-from firmware_model.options import Controller, MocapMode
-from firmware_model.px4.signing import load_signing_key
-from firmware_model.wire.ports import MAX_INSTANCE, ports
-from firmware_model.wire.ready import BRIDGE_READY
-from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
-from hil.batch.simulate import vehicle_params
-from hil.fly.children import bridge_argv
-from hil.fly.mocap_feed import MocapFeed, write_configs
-from hil.fly.outputs import FlyOutputs
-from hil.fly.progress import Progress
-from hil.fly.telemetry import TelemetryWriter
-from hil.fly.tracking import tracking_metrics, tracking_plan, tracking_setup, watched
-from hil.rundir.directory import RunWriter
-from hil.session.landing import Interrupts
-from hil.session.outcome import Outcome
-from hil.session.scheduler import SessionClock
-from hil.session.session import Session
-from hil.vehicle.client import MavlinkClient
-from safety.profile import load_profile
-from trajectories import load_trajectory
-from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
-from trajectories.files import prepare_output_dir
-
 NOT_STARTED = "not started"  # metrics.json fly.result of a run that never armed: nothing to score
-EMULATOR_READY_TIMEOUT_S = 120.0  # s: a cold numba cache compiles the flight stack first
-BRIDGE_READY_TIMEOUT_S = 30.0
 
 
 @dataclass(frozen=True)
@@ -159,29 +147,6 @@ class FlyResult:
     summary: str
 
 
-class _Signals:
-    """SIGINT/SIGTERM -> Interrupts.request for the duration of a flight, then the old handlers back."""
-
-    def __init__(self, interrupts: Interrupts) -> None:
-        self.interrupts = interrupts
-        self.old: dict[int, Any] = {}
-
-    def __enter__(self) -> "_Signals":
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                self.old[sig] = signal.signal(sig, self._handle)
-            except ValueError:  # not the main thread (tests calling fly() from a thread)
-                pass
-        return self
-
-    def _handle(self, signum: int, frame: FrameType | None) -> None:
-        self.interrupts.request(signal.Signals(signum).name)
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, handler in self.old.items():
-            signal.signal(sig, handler)
-
-
 def _prepare(opts: FlyOptions) -> tuple[Trajectory, LabProfile, bytes | None, Plan, Correction | None]:
     """Validate everything a user can get wrong and run the safety check; return (traj, profile, key, plan,
     correction)."""
@@ -204,62 +169,14 @@ def _prepare(opts: FlyOptions) -> tuple[Trajectory, LabProfile, bytes | None, Pl
     return traj, profile, key, plan, correction
 
 
-def _open_link(opts: FlyOptions, out: Path, created: bool, key: bytes | None) -> MavlinkClient:
-    """Return the host's MAVLink client, recording to out/session.tlog (the run directory removed if it fails)."""
-    try:
-        return MavlinkClient(opts.url, tlog_path=out / "session.tlog", signing_key=key)
-    except (InputError, FlightAborted):  # a bad option, or a tcp: vehicle that is not there: nothing flew
-        if created:
-            shutil.rmtree(out, ignore_errors=True)
-        raise
-
-
-def _start_children(opts: FlyOptions, profile: LabProfile, configs: dict[str, str], out: Path, children: list,
-                    say: Callable[[str], None], interrupted: Callable[[], bool]) -> None:
-    """Start the vehicle-side processes ``opts.vehicle`` needs, appending each to ``children`` as it starts."""
-
-    if not opts.emulated:
-        return
-    for child in fly_children(opts, configs.get("emulator")):
-        ch = Child(child.name, child.argv, out / child.log_name, child.ready)
-        children.append(ch)
-        say(f"fly: started {child.name} (instance {opts.instance}, pid {ch.pid})")
-        ch.wait_ready(EMULATOR_READY_TIMEOUT_S, interrupted)
-    if opts.mocap == "zenoh":
-        argv = bridge_argv(instance=opts.instance, zenoh_config=configs["bridge"], speed=opts.speed,
-                           lost_after_s=profile.failsafe.mocap_timeout_s, signing_key=opts.signing_key)
-        br = Child("the mocap bridge", argv, out / "bridge.log", BRIDGE_READY)
-        children.append(br)
-        say(f"fly: started the mocap bridge (pid {br.pid})")
-        br.wait_ready(BRIDGE_READY_TIMEOUT_S, interrupted)
-
-
-def _alive_check(children: list[Child]) -> Callable[[], str | None]:
-    """Return a function giving why a child died mid-flight (one line), or None while all run.
-
-    The session gets two: the emulator's (gone: the vehicle is lost) and the helpers' (the bridge
-    gone is lost mocap: the vehicle still answers and is landed).
-    """
-    def vehicle_alive() -> str | None:
-        for ch in children:
-            code = ch.exited()
-            if code is not None:
-                how = f"was killed by {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
-                return f"{ch.name} {how} mid-flight (last output: {ch.last_error()})"
-        return None
-
-    return vehicle_alive
-
-
 def fly(opts: FlyOptions, log=print) -> FlyResult:
     """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
-    from hil.inputs.gains import gains_of  # lazy: loads numba, which this module does not need at import
 
     traj, profile, key, plan, correction = _prepare(opts)
     out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
     created = not out.exists()
     prepare_output_dir(out, "--out")  # exists, or made, and writable: else exit 2 before anything flies
-    client = _open_link(opts, out, created, key)
+    client = open_link(opts, out, created, key)
 
     lag_monitor = tracking_setup(opts, plan, correction, out)
     progress = Progress(plan.duration)
@@ -274,7 +191,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     telemetry = mocap_feed = outcome = session = None
     write_failed = outputs.write_check(out, lambda: client.tlog_error, lambda: writer.error,
                                        lambda: telemetry.error if telemetry is not None else None)
-    with _Signals(interrupts):
+    with InterruptSignals(interrupts):
         try:
             telemetry = TelemetryWriter(out / "telemetry.csv", time.monotonic())
             configs: dict[str, str] = {}
@@ -284,12 +201,12 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 mocap_feed = MocapFeed(configs.get("host", opts.zenoh_config), opts.instance,
                                        outputs.tap.tee(telemetry))
                 outputs.publish_setpoints(mocap_feed.session, f"cf{1 + opts.instance}", configs)
-            _start_children(opts, profile, configs, out, children, say, lambda: interrupts.count > 0)
+            start_children(opts, profile, configs, out, children, say, lambda: interrupts.count > 0)
             clock = outputs.clock = SessionClock(opts.speed)  # events in session.mcap carry vehicle time
             session = Session(
                 client, clock, plan, profile, writer=watched(writer, lag_monitor, client, say), interrupts=interrupts,
                 measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
-                progress=progress.update, vehicle_alive=_alive_check(children[:1]),
+                progress=progress.update, vehicle_alive=alive_check(children[:1]),
                 helpers_alive=_helpers_check(children[1:], write_failed), log=say, before_arm=outputs.read_params,
                 gains=gains_of(opts.gains, opts.controller))
             if mocap_feed is not None:
@@ -336,7 +253,7 @@ def _finish_run(out: Path, outputs: Any, writer: Any, outcome: Any, write_failed
 
 def _helpers_check(helpers: list, write_failed: Any) -> Any:
     """Return the session's helpers check: a helper process gone, or the run directory no longer writable."""
-    helper_gone = _alive_check(helpers)
+    helper_gone = alive_check(helpers)
     return lambda: helper_gone() or write_failed()
 
 

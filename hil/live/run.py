@@ -20,16 +20,9 @@ from typing import Any
 import numpy as np
 
 from firmware_model.options import Controller
-from hil.fly.flight import (
-    FlyOptions,
-    FlyResult,
-    _alive_check,
-    _open_link,
-    _Signals,
-    _start_children,
-    summary_table,
-    validate,
-)
+from hil.fly.bringup import InterruptSignals, alive_check, open_link, start_children
+from hil.fly.flight import FlyOptions, FlyResult, summary_table, validate
+from hil.fly.outputs import FlyOutputs
 from hil.fly.telemetry import TelemetryWriter
 from hil.live.feed import PoseFeed
 from hil.live.kicks import KickDetector
@@ -42,7 +35,7 @@ from hil.live.session import LiveSession, LiveTiming
 from hil.live.stream import open_pose_session, parse_key
 from hil.replay.plan import Plan
 from hil.replay.tracking import emulator_model
-from hil.rundir.directory import RunWriter, fence_record
+from hil.rundir.directory import RunWriter
 from hil.session.landing import Interrupts
 from hil.session.outcome import Outcome, Timeouts
 from hil.session.scheduler import SessionClock
@@ -72,6 +65,7 @@ class LiveOptions:
     instance: int = 0
     zenoh_config: str | None = None
     out: str | None = None
+    view_port: int | None = None  # --view: serve the live view on 127.0.0.1:view_port (0: any free port)
 
     def __post_init__(self) -> None:
         if self.rule is not None and self.protocol is not None:
@@ -92,7 +86,7 @@ class LiveOptions:
     def fly_options(self) -> FlyOptions:
         """Return the FlyOptions that start and reach the same vehicle (`hil fly`'s children and link)."""
         return FlyOptions(traj="-", vehicle=self.vehicle, controller=self.controller, profile=self.profile,
-                          instance=self.instance, out=self.out)
+                          instance=self.instance, out=self.out, view_port=self.view_port)
 
 
 def _delay(opts: LiveOptions, profile: Any) -> tuple[float, float]:
@@ -144,32 +138,51 @@ def live(opts: LiveOptions, log=print) -> FlyResult:
     prepare_output_dir(out, "--out")
     zsession = open_pose_session("live", opts.instance, opts.zenoh_config)
     feed = PoseFeed(zsession, subject, keypoint)
-    client = _open_link(fopts, out, created, None)
-    writer = RunWriter(out, trajectory=f"{subject}/{keypoint}", controller=str(opts.controller), mode="position",
-                       vehicle="emulated" if fopts.emulated else opts.vehicle)
+    client = open_link(fopts, out, created, None)
+    vehicle = "emulated" if fopts.emulated else opts.vehicle
+    plan = _plan(origin)
+    try:
+        outputs = FlyOutputs.open(out, client, labels={"trajectory": f"{subject}/{keypoint}",
+                                                       "controller": str(opts.controller), "mode": f"live {label}",
+                                                       "vehicle": vehicle},
+                                  profile=profile, plan=plan, view_port=opts.view_port, say=log,
+                                  emulated_instance=opts.instance if fopts.emulated else None)
+    except InputError:  # the view's port is taken: nothing was started, no run directory is left
+        client.close()
+        feed.close()
+        zsession.close()
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+    writer = outputs.tap.wrap_writer(RunWriter(out, trajectory=f"{subject}/{keypoint}",
+                                               controller=str(opts.controller), mode="position", vehicle=vehicle))
+    say = outputs.log
     latency = LatencyLog(out)
     interrupts = Interrupts()
     children: list = []
     session = telemetry = None
     outcome = Outcome()
-    with _Signals(interrupts):
+    with InterruptSignals(interrupts):
         try:
             telemetry = TelemetryWriter(out / "telemetry.csv", time.monotonic())
-            _start_children(fopts, profile, {}, out, children, log, lambda: interrupts.count > 0)
+            start_children(fopts, profile, {}, out, children, say, lambda: interrupts.count > 0)
+            clock = outputs.clock = SessionClock(1.0)
             session = LiveSession(
-                client, SessionClock(1.0), _plan(origin), profile, writer=writer, interrupts=interrupts,
-                telemetry=telemetry, vehicle_alive=_alive_check(children[:1]), log=log,
-                timeouts=Timeouts(settle_max_s=10.0, settle_tol_m=0.01),
+                client, clock, plan, profile, writer=writer, interrupts=interrupts,
+                telemetry=telemetry, vehicle_alive=alive_check(children[:1]), log=say,
+                before_arm=outputs.read_params, timeouts=Timeouts(settle_max_s=10.0, settle_tol_m=0.01),
                 feed=feed, ankle=AnkleFilter(FilterParams()), detector=KickDetector(), phases=phases,
                 make_rule=lambda ph: make_rule(ph.rule, origin, fence_top),
                 timing=LiveTiming(delay_s=delay, predict=opts.predict, pose_timeout_s=opts.pose_timeout_s,
                                   hover_s=opts.hover_s),
-                rows=FlightRows(writer), latency=latency)
+                rows=FlightRows(writer), latency=latency, tap=outputs.tap)
             outcome = session.run()
         except FlightAborted as exc:
             outcome = Outcome(reason=str(exc))
         except InputError:
             writer.close()
+            outputs.close(None)
+            outputs.stop_view(out)
             if created:
                 shutil.rmtree(out, ignore_errors=True)
             raise
@@ -186,9 +199,14 @@ def live(opts: LiveOptions, log=print) -> FlyResult:
     if session is not None:
         session.close_phase(session.clock.now() if session.clock.synced else 0.0)
         rows = write_live_files(out, session)
-    extra = _extra(opts, session, outcome, feed, latency, delay, profile)
-    extra["live"]["phases"] = rows
-    metrics = writer.finish(extra)
+    outputs.close(outcome)  # the end event and session.mcap's summary, after the last phase's record
+    try:
+        extra = outputs.extra(_extra(opts, session, outcome, feed, latency, delay, profile), profile)
+        extra["live"]["phases"] = rows
+        metrics = writer.finish(extra)
+        outputs.show_result(metrics)
+    finally:
+        outputs.stop_view(out)
     if session is not None:
         append_report(out, session, rows, extra["live"]["latency"])
     return FlyResult(directory=out, metrics=metrics, outcome=outcome, summary=summary_table(metrics, outcome, out))
@@ -203,7 +221,6 @@ def _extra(opts: LiveOptions, session: Any, outcome: Any, feed: PoseFeed, latenc
         "setpoint_rate_hz": outcome.setpoint_rate_hz,
         "safety": {"clamped": int(stats.clamped) if stats else 0, "breaches": int(stats.breaches) if stats else 0,
                    "failsafe": outcome.failsafe},
-        "fence": fence_record(profile),
         "fly": {"result": "completed" if outcome.completed else ("aborted" if outcome.armed else "not started"),
                 "reason": outcome.reason, "phase": outcome.phase, "landed": outcome.landed,
                 "setpoints_sent": outcome.sent, "triggers": outcome.triggers},

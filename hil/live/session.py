@@ -63,9 +63,10 @@ class LiveSession(Session):
 
     def __init__(self, *args: Any, feed: PoseFeed, ankle: AnkleFilter, detector: KickDetector,
                  phases: Sequence[Phase], make_rule: Callable[[Phase], Any], timing: LiveTiming,
-                 rows: FlightRows, latency: LatencyLog, **kwargs: Any) -> None:
+                 rows: FlightRows, latency: LatencyLog, tap: Any = None, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.feed, self.ankle, self.detector, self.timing = feed, ankle, detector, timing
+        self.tap = tap  # hil.fly.tap.Tap: session.mcap and the view get /pose, /kick, /reward, /live/phase
         self.phases, self.make_rule = tuple(phases), make_rule
         self.rows, self.latency = rows, latency
         self.placement: Placement | None = None
@@ -122,6 +123,8 @@ class LiveSession(Session):
         self._phase_open = True
         self.rule = self.make_rule(ph)
         self._phase(f"live: {ph.name} ({ph.rule})")
+        self._emit("/live/phase", {"t": round(now, 4), "phase": ph.name, "rule": str(ph.rule),
+                                   "duration_s": ph.duration_s, "amplitude_m": round(self.detector.amplitude_m, 6)})
         return True
 
     def _phase_over(self, now: float) -> bool:
@@ -144,6 +147,7 @@ class LiveSession(Session):
             assert est.reason is not None  # AnkleFilter names why it rejects
             self.counts[est.reason] += 1
             self.latency.add(s.frame, False, est.reason, lat * 1000.0, (got.wall, t_deq, time.monotonic()))
+            self._emit_pose(got, m, None, est.reason, None)
             return None
         self.counts["accepted"] += 1
         # AnkleFilter accepts only with its filter started
@@ -161,11 +165,40 @@ class LiveSession(Session):
         target = self.rule.target(now, self.placement.lab(est.predicted), self.placement.lab(est.filtered), est)
         t_rule = time.monotonic()
         t_sent = self._send_now(target, now)
+        phase = self.phases[self._phase_i].name
         if reward is not None:
-            self.rewards.append((reward, self.phases[self._phase_i].name, t_sent))
-        self.rows.ankle(now - (t_sent - got.wall) - lat, self.placement.lab(m))
+            self.rewards.append((reward, phase, t_sent))
+        captured = now - (t_sent - got.wall) - lat  # session s of the capture instant
+        self.rows.ankle(captured, self.placement.lab(m))
         self.latency.add(s.frame, True, None, lat * 1000.0, (got.wall, t_deq, t_filter, t_rule, self._t_guard, t_sent))
+        # the records after the setpoint is out: they cost the next sample, never this one
+        self._emit_pose(got, m, captured, None, target)
+        if kick is not None:
+            self._emit("/kick", {"t": round(now, 4), "onset_s": kick.onset_s, "detected_s": kick.detected_s,
+                                 "amplitude_m": round(kick.amplitude_m, 6), "speed": round(kick.speed, 4),
+                                 "phase": phase})
+        if reward is not None:
+            self._emit("/reward", {"t": round(now, 4), "start": round(reward.t_start, 4),
+                                   "height_m": round(reward.height_m, 4), "asked_m": round(reward.asked_m, 4),
+                                   "outcome": reward.outcome, "phase": phase})
         return target
+
+    def _emit(self, topic: str, doc: dict[str, Any]) -> None:
+        if self.tap is not None:
+            self.tap.emit(topic, doc)
+
+    def _emit_pose(self, got: Received, m: tuple[float, float], captured: float | None, reason: str | None,
+                   target: Vec3 | None) -> None:
+        """Record one pose sample: as captured (camera-plane m), placed in the lab, and the target it gave."""
+        if self.tap is None:
+            return
+        s, lab = got.sample, None if self.placement is None else self.placement.lab(m)
+        self.tap.emit("/pose", {
+            "t": round(s.t, 6), "t_session": None if captured is None else round(captured, 6), "frame": s.frame,
+            "m": [round(m[0], 6), round(m[1], 6)], "confidence": round(float(s.confidence), 4),
+            "accepted": reason is None, "reason": reason,
+            "lab": None if lab is None else [round(c, 6) for c in lab],
+            "target": None if target is None else [round(c, 6) for c in target]})
 
     def _send_now(self, target: Vec3, now: float) -> float:
         """Guard ``target`` and send it at once; return the host monotonic time it was sent."""

@@ -89,8 +89,31 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "text": {"type": "string"},
         "phase": {"anyOf": [{"type": "string"}, {"type": "null"}], "description": "the phase entered (kind phase)"}},
         ("kind", "text")),
+    # `hil live` only (hil.live.session): the pose stream, the kicks, the rewards and the protocol's phases
+    "/pose": _schema("kickflight.PoseSample", {
+        "t": {"type": "number", "description": "s, capture time on the source's clock"},
+        "t_session": {"anyOf": [_T, {"type": "null"}], "description": "s, the capture instant on the session "
+                      "clock (null: rejected)"},
+        "frame": {"type": "integer"}, "m": {"type": "array", "items": {"type": "number"},
+                                            "description": "m, camera plane (x, z)"},
+        "confidence": {"type": "number"}, "accepted": {"type": "boolean"},
+        "reason": {"anyOf": [{"type": "string"}, {"type": "null"}], "description": "confidence | jump (rejected)"},
+        "lab": _VEC3_OR_NULL, "target": _VEC3_OR_NULL}, ("t", "frame", "m", "accepted")),
+    "/kick": _schema("kickflight.Kick", {
+        "t": _T, "onset_s": {"type": "number", "description": "s, source clock"},
+        "detected_s": {"type": "number", "description": "s, source clock"},
+        "amplitude_m": {"type": "number"}, "speed": {"type": "number", "description": "m/s at detection"},
+        "phase": {"type": "string"}}, ("t", "onset_s", "amplitude_m")),
+    "/reward": _schema("kickflight.Reward", {
+        "t": _T, "start": _T, "height_m": {"type": "number", "description": "m flown (0: not flown)"},
+        "asked_m": {"type": "number"}, "outcome": {"type": "string", "description": "flown | lowered | no room | "
+                                                   "during reward"},
+        "phase": {"type": "string"}}, ("t", "outcome")),
+    "/live/phase": _schema("kickflight.LivePhase", {
+        "t": _T, "phase": {"type": "string"}, "rule": {"type": "string"},
+        "duration_s": {"anyOf": [{"type": "number"}, {"type": "null"}]},
+        "amplitude_m": {"type": "number", "description": "m, the kick threshold in force"}}, ("t", "phase", "rule")),
 }
-
 
 
 SESSION_MCAP = "session.mcap"

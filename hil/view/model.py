@@ -65,6 +65,9 @@ class Status:
     battery_remaining: int | None = None  # %, SYS_STATUS.battery_remaining; None: not reported
     result: dict[str, Any] | None = None  # the run's scores (``result_doc``) once they exist
     live: bool = True  # False in a replay: no link to the vehicle, ages are against the last record
+    protocol: str | None = None  # `hil live`: the protocol phase and its rule ("acquisition (reward)"), else None
+    kicks: int = 0  # `hil live`: kicks detected so far
+    rewards: dict[str, int] = field(default_factory=dict)  # `hil live`: rewards so far by outcome (flown, lowered..)
 
 
 def attitude_deg(q: list[float]) -> tuple[float, float, float]:
@@ -157,6 +160,10 @@ class ViewModel:
         shown = [text for _, text in sorted([(wall, d["text"]) for wall, d in events if d["kind"] != "config"] + texts,
                                             key=lambda e: e[0])]  # the vehicle's texts where they happened
         mocap = self.count("/mocap/state") > 0
+        live_phase = self.last("/live/phase")
+        rewards: dict[str, int] = {}
+        for _, d in self.since("/reward", 0):
+            rewards[d["outcome"]] = rewards.get(d["outcome"], 0) + 1
         return Status(
             phase=phase, mode=hb[1]["mode"] if hb else "?", armed=bool(hb and hb[1]["armed"]),
             landed_state=landed[1]["landed_state"] if landed else None,
@@ -170,7 +177,9 @@ class ViewModel:
             phases_seen=tuple(d["phase"] for _, d in events if d["kind"] == "phase" and d.get("phase")),
             attitude_deg=attitude_deg(att[1]["q"]) if att else None,
             battery_v=battery.get("battery_v"), battery_remaining=battery.get("battery_remaining"),
-            result=result[1] if result else None, live=self.live)
+            result=result[1] if result else None, live=self.live,
+            protocol=f"{live_phase[1]['phase']} ({live_phase[1]['rule']})" if live_phase else None,
+            kicks=self.count("/kick"), rewards=rewards)
 
     def tracking(self) -> dict[str, AxisFigures]:
         """Return the error and lag so far per axis, from the /flight rows."""

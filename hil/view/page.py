@@ -34,16 +34,18 @@ UPDATE_MS = 400  # ms between pulls from the model (a browser redraws five plots
 ROLLOVER = 50_000  # points kept per source (about 16 min of 50 Hz telemetry)
 WINDOW_S = 10.0  # s of the time window by default (a kick lasts about a second: ten of them fit)
 MIN_PAD = {"m": 0.005, "deg": 0.5}  # half the smallest span a windowed y axis shows (a still vehicle's noise)
-COLORS = {"reference": "#222222", "setpoint": "#ff7f0e", "vehicle": "#1f77b4", "mocap": "#2ca02c"}
+COLORS = {"reference": "#222222", "setpoint": "#ff7f0e", "vehicle": "#1f77b4", "mocap": "#2ca02c", "pose": "#8c564b"}
 AXIS_COLORS = {"x": "#1f77b4", "y": "#9467bd", "z": "#d62728", "roll": "#1f77b4", "pitch": "#d62728",
                "yaw": "#7f7f7f"}
 LABELS = {"reference": "reference (ankle, placed)", "setpoint": "setpoint sent (feasible reference)",
-          "vehicle": "vehicle (its estimate)", "mocap": "mocap (bridge state)"}
+          "vehicle": "vehicle (its estimate)", "mocap": "mocap (bridge state)",
+          "pose": "ankle (pose samples, placed; hil live)"}
 SERIES = {  # source name -> (topic, time field, position field)
     "reference": ("/flight", "t_session", "ref"),
     "setpoint": ("/setpoint", "t", "pos"),
     "vehicle": ("/vehicle/local_position", "t", "pos"),
     "mocap": ("/mocap/state", "t", "pos"),
+    "pose": ("/pose", "t_session", "lab"),  # `hil live`: each accepted sample at its capture instant
 }
 ANGLES = ("roll", "pitch", "yaw")
 WHOLE_EVERY = 5  # the whole-run and lab-box figures draw every 5th vehicle sample (10 Hz of 50 Hz): cheaper pages
@@ -135,6 +137,14 @@ def _vehicle_html(s: Status) -> str:
             f"<span style='color:#777'>(lab frame, z up)</span>")
 
 
+def _live_html(s: Status) -> str:
+    """Return the `hil live` line (protocol phase, kicks, rewards) with its break, or "" for other sessions."""
+    if s.protocol is None:
+        return ""
+    rewards = ", ".join(f"{n} {html.escape(outcome)}" for outcome, n in sorted(s.rewards.items())) or "none"
+    return f"protocol: <b>{html.escape(s.protocol)}</b>; kicks {s.kicks}; rewards {rewards}<br>"
+
+
 def status_html(s: Status, session: dict[str, Any] | None) -> str:
     """Return the status panel's HTML (escaped text only, no script)."""
     e = html.escape
@@ -147,7 +157,7 @@ def status_html(s: Status, session: dict[str, Any] | None) -> str:
     ended = (f"<br><b style='color:{colour}'>{e(s.ended)}</b>" + ("" if not s.live else
              " <span style='color:#777'>(fly ends its view next: this page keeps its last picture)</span>")) \
         if s.ended else ""
-    return (f"{head}{phase_line_html(s, session)}<br>"
+    return (f"{head}{phase_line_html(s, session)}<br>{_live_html(s)}"
             f"mode {e(s.mode)}, {'<b>ARMED</b>' if s.armed else 'disarmed'}, {e(landed)}<br>"
             f"{_link_html(s)}<br>{_mocap_html(s)}<br>{_vehicle_html(s)}<br>"
             f"{fs}; rows scored: {s.rows}{ended}")
@@ -275,6 +285,8 @@ class Page:
             dash = "dashed" if name == "setpoint" else "solid"
             r = fig.line("t", axis, source=self.sources[name], color=COLORS[name], line_width=1.6, line_dash=dash)
             items.append((LABELS[name], [r]))
+        dots = fig.scatter("t", axis, source=self.sources["pose"], color=COLORS["pose"], size=3, alpha=0.6)
+        items.append((LABELS["pose"], [dots]))
         if legend:  # one legend, inside the first figure: every figure keeps the same plot width and height
             fig.add_layout(Legend(items=items, orientation="horizontal", label_text_font_size="8pt",
                                   location="top_left", background_fill_alpha=0.6))
