@@ -112,7 +112,7 @@ def test_a_file_cut_anywhere_in_its_last_chunk_is_read_to_the_chunk_before(tmp_p
         log.record("/setpoint", 1_000_000 + k, {"t": k / 100, "pos": [0.0, 0.0, k / 100], "vel": None, "acc": None,
                                                 "yaw": 0.0})
         if k % 200 == 199:
-            log._writer.flush()  # closes a chunk, as FLUSH_S does in a flight
+            log.flush()  # closes a chunk, as FLUSH_S does in a flight
             ends.append(whole.stat().st_size)
     log.close()
     data = whole.read_bytes()

@@ -87,6 +87,10 @@ def append_report(out: Path, session: Any, rows: list[dict[str, Any]], latency: 
     if lat:
         lines.append(f"Pose received -> setpoint sent: p50 {lat['p50'] / 1000:.2f} ms, p99 {lat['p99'] / 1000:.2f} ms, "
                      f"max {lat['max'] / 1000:.2f} ms over {latency['samples']} samples (latency.csv).")
+        cpu, runq = latency.get("on_cpu_us"), latency.get("run_queue_us")
+        if cpu and runq:
+            lines.append(f"Of that, waiting for a CPU (the kernel's run queue): p99 {runq['p99'] / 1000:.2f} ms; "
+                         f"the rest, on a CPU: p50 {cpu['p50'] / 1000:.2f} ms, p99 {cpu['p99'] / 1000:.2f} ms.")
     if rows:
         _plot(out, rows)
         lines += ["", f"![kick rate](plots/{KICK_RATE_PNG})"]

@@ -7,8 +7,11 @@ instant, interpolated between two vehicle telemetry samples once the later
 one has arrived (so rows are written a telemetry period late, never guessed).
 
 latency.csv: one row per sample received, in microseconds per stage of the
-pipeline (receive -> dequeued by the session -> gates and filter -> rule and placement -> guard -> sent)
-and the source's own capture-to-receive latency.
+pipeline (receive -> dequeued by the session -> gates and filter -> rule and placement -> guard -> sent),
+the source's own capture-to-receive latency, and ``runq_us``: how much of the
+sample's time the kernel kept the session's thread runnable but off a CPU
+(/proc/thread-self/schedstat, from the wait for the sample to its send). On a
+busy machine the tail is that wait, not the pipeline: the summary gives both.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from firmware_model.wire.frames import Vec3
 LATENCY_CSV = "latency.csv"
 HISTORY_S = 2.0  # s of vehicle telemetry kept to pair with ankle rows (source latency is far less)
 LATENCY_COLUMNS = ("frame", "accepted", "reason", "source_ms", "queue_us", "filter_us", "rule_us", "guard_us",
-                   "send_us", "total_us")
+                   "send_us", "total_us", "runq_us")
 
 
 
@@ -81,17 +84,20 @@ class LatencyLog:
     def __init__(self, directory: Path) -> None:
         self._fh = open(directory / LATENCY_CSV, "w", encoding="utf-8")
         self._fh.write(",".join(LATENCY_COLUMNS) + "\n")
-        self.rows: list[tuple[float, float]] = []  # (source ms, total us) of accepted samples
+        self.rows: list[tuple[float, float, float]] = []  # (source ms, total us, run-queue us) of accepted samples
 
     def add(self, frame: int, accepted: bool, reason: str | None, source_ms: float,
-            stages_s: tuple[float, ...]) -> None:
-        """Record one sample: ``stages_s`` the monotonic instants received, dequeued, filtered, ruled, guarded, sent."""
+            stages_s: tuple[float, ...], runq_s: float = 0.0) -> None:
+        """Record one sample: ``stages_s`` the monotonic instants received, dequeued, filtered, ruled, guarded, sent;
+        ``runq_s`` the session thread's run-queue wait over them (s)."""
         us = [(b - a) * 1e6 for a, b in zip(stages_s, stages_s[1:], strict=False)]
         total = (stages_s[-1] - stages_s[0]) * 1e6
+        runq = min(max(runq_s * 1e6, 0.0), total)  # read from its wait's start: never more than the sample took
+        cols = us + [0.0] * (5 - len(us))  # a rejected sample stops after the filter: the later stages took 0
         self._fh.write(f"{frame},{int(accepted)},{reason or ''},{source_ms:.3f},"
-                       + ",".join(f"{v:.1f}" for v in us) + f",{total:.1f}\n")
+                       + ",".join(f"{v:.1f}" for v in cols) + f",{total:.1f},{runq:.1f}\n")
         if accepted:
-            self.rows.append((source_ms, total))
+            self.rows.append((source_ms, total, runq))
 
     def close(self) -> None:
         """Close the file."""
@@ -108,4 +114,5 @@ class LatencyLog:
             return {"p50": round(float(np.percentile(col, 50)), nd), "p99": round(float(np.percentile(col, 99)), nd),
                     "max": round(float(col.max()), nd)}
 
-        return {"samples": int(a.shape[0]), "pose_to_setpoint_us": pct(a[:, 1], 1), "source_ms": pct(a[:, 0], 2)}
+        return {"samples": int(a.shape[0]), "pose_to_setpoint_us": pct(a[:, 1], 1),
+                "on_cpu_us": pct(a[:, 1] - a[:, 2], 1), "run_queue_us": pct(a[:, 2], 1), "source_ms": pct(a[:, 0], 2)}

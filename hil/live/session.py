@@ -29,6 +29,7 @@ from hil.live.protocol import Phase
 from hil.live.record import FlightRows, LatencyLog
 from hil.live.stream import PoseInfo, SourceClock
 from hil.session.outcome import Stop
+from hil.session.scheduler import RunQueueWait
 from hil.session.session import Session
 
 MIN_STEP_S = 1e-3  # s between two guarded setpoints when a sample arrives just after a held one
@@ -81,6 +82,7 @@ class LiveSession(Session):
         self._phase_open = False
         self._t_guard = 0.0
         self.rule: Any = None
+        self._runq = RunQueueWait()  # this (the session's) thread's run-queue wait: latency.csv runq_us
         self.client.add_listener(self._on_vehicle)
 
     def _on_vehicle(self, msg: Any, wall: float) -> None:
@@ -132,8 +134,12 @@ class LiveSession(Session):
         return d is not None and now - self._phase_start >= d
 
     # -- one sample --------------------------------------------------------------------------
-    def _on_sample(self, got: Received) -> Vec3 | None:
-        """Run one sample through the pipeline and send its setpoint at once; return the target (None: rejected)."""
+    def _on_sample(self, got: Received, runq0: float) -> Vec3 | None:
+        """Run one sample through the pipeline and send its setpoint at once; return the target (None: rejected).
+
+        ``runq0``: the thread's run-queue wait (s) read just before it waited for this sample, so latency.csv
+        can tell the time the kernel kept it off a CPU from the time the pipeline took.
+        """
         t_deq = time.monotonic()
         info = self._info()
         s = got.sample
@@ -146,7 +152,8 @@ class LiveSession(Session):
         if not est.accepted:
             assert est.reason is not None  # AnkleFilter names why it rejects
             self.counts[est.reason] += 1
-            self.latency.add(s.frame, False, est.reason, lat * 1000.0, (got.wall, t_deq, time.monotonic()))
+            self.latency.add(s.frame, False, est.reason, lat * 1000.0, (got.wall, t_deq, time.monotonic()),
+                             self._runq() - runq0)
             self._emit_pose(got, m, None, est.reason, None)
             return None
         self.counts["accepted"] += 1
@@ -170,7 +177,8 @@ class LiveSession(Session):
             self.rewards.append((reward, phase, t_sent))
         captured = now - (t_sent - got.wall) - lat  # session s of the capture instant
         self.rows.ankle(captured, self.placement.lab(m))
-        self.latency.add(s.frame, True, None, lat * 1000.0, (got.wall, t_deq, t_filter, t_rule, self._t_guard, t_sent))
+        self.latency.add(s.frame, True, None, lat * 1000.0, (got.wall, t_deq, t_filter, t_rule, self._t_guard, t_sent),
+                         self._runq() - runq0)
         # the records after the setpoint is out: they cost the next sample, never this one
         self._emit_pose(got, m, captured, None, target)
         if kick is not None:
@@ -219,9 +227,10 @@ class LiveSession(Session):
         last_pose = time.monotonic()
         hold = self.plan.start
         while True:
+            runq0 = self._runq()
             got = self.feed.get(min(0.5 * self._period, 0.02))
             if got is not None:
-                target = self._on_sample(got)
+                target = self._on_sample(got, runq0)
                 if target is not None:
                     hold, last_pose = target, time.monotonic()
                     self.last_target = target

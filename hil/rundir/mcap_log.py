@@ -9,9 +9,10 @@ which Foxglove's 3D, plot and Log panels draw as they are. Log time is the host
 clock (ns since the Unix epoch); the vehicle's own clock is each record's
 ``t`` field.
 
-Written incrementally, like session.tlog: a chunk is closed and flushed at
-least every ``FLUSH_S`` seconds (or when it reaches ``CHUNK_BYTES``), so a
-kill -9 loses at most the chunk in progress; the summary section (index,
+Written incrementally, like session.tlog, by a thread of its own (``record``
+only queues: encoding and compression never delay a setpoint): a chunk is
+closed and flushed at least every ``FLUSH_S`` seconds (or when it reaches
+``CHUNK_BYTES``), so a kill -9 loses at most the chunk in progress; the summary section (index,
 statistics) is written by ``close``. A file cut short (a crash, a full
 disk) is a prefix of an MCAP file without its summary: ``read_mcap`` reads
 it front to back up to its last whole record (as the README's recipe does
@@ -27,6 +28,7 @@ import os
 import struct
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO, Mapping, Sequence
@@ -153,12 +155,18 @@ class McapLog:
             self._channel(topic, name, foxglove.schema_data(name))
         self._foxglove = FoxgloveChannels()
         self._writer.flush()
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # the file: the writer thread, and close
         self._flushed = time.monotonic()
+        self._dirty = False  # messages added since the last flush
         self._seq = 0
         self.counts: dict[str, int] = {}
         self.skipped: dict[str, int] = {}  # Foxglove messages not written (a NaN, a short record), per topic
         self.error: str | None = None  # the write error that stopped the file (a full disk); what was closed stays
+        self._pending: deque[tuple[str, int, dict[str, Any]]] = deque()  # records not yet written, in order
+        self._wake = threading.Event()
+        self._closing = False
+        self._thread = threading.Thread(target=self._run, name="session.mcap writer", daemon=True)
+        self._thread.start()
 
     def _channel(self, topic: str, schema_name: str, schema: bytes) -> None:
         sid = self._schema_ids.get(schema_name)
@@ -184,31 +192,70 @@ class McapLog:
         return out
 
     def record(self, topic: str, wall_ns: int, doc: dict[str, Any]) -> None:
+        """Queue one record for the writer thread (``doc`` is not changed after: the tap's records never are).
+
+        Encoding, the Foxglove messages and a chunk's compression cost up to milliseconds (a chunk a
+        second): they run on the writer thread, never on the thread that sent a setpoint or read telemetry.
+        """
+        if self._closing or self._fh is None:  # closed, or stopped by a write error: nothing more is kept
+            return
+        self._pending.append((topic, wall_ns, doc))
+        self._wake.set()
+
+    def _run(self) -> None:
+        while True:
+            self._wake.wait(FLUSH_S)
+            self._wake.clear()
+            with self._lock:
+                while self._pending and self._fh is not None:
+                    self._write(*self._pending.popleft())
+                if self._fh is not None and self._dirty and time.monotonic() - self._flushed >= FLUSH_S:
+                    try:
+                        self._writer.flush()  # closes the chunk and writes it out
+                    except OSError as exc:
+                        self._stop(exc)
+                    self._flushed, self._dirty = time.monotonic(), False
+            if self._fh is None:
+                self._pending.clear()  # a write error stopped the file: what was queued is lost with it
+            if self._closing and not self._pending:
+                return
+
+    def _write(self, topic: str, wall_ns: int, doc: dict[str, Any]) -> None:
         """Append one message on ``topic``'s channel, then the Foxglove messages it makes (same log time)."""
         messages = [(topic, json.dumps(doc, separators=(",", ":")).encode())]
-        with self._lock:
-            if self._fh is None:
-                return
-            messages += self._foxglove_messages(topic, wall_ns, doc)
-            try:
-                for name, data in messages:
-                    self._seq += 1
-                    self._writer.add_message(channel_id=self._channels[name], log_time=wall_ns, data=data,
-                                             publish_time=wall_ns, sequence=self._seq)
-                    self.counts[name] = self.counts.get(name, 0) + 1
-                now = time.monotonic()
-                if now - self._flushed >= FLUSH_S:
-                    self._writer.flush()  # closes the chunk and writes it out
-                    self._flushed = now
-            except OSError as exc:
-                self._stop(exc)
+        messages += self._foxglove_messages(topic, wall_ns, doc)
+        try:
+            for name, data in messages:
+                self._seq += 1
+                self._writer.add_message(channel_id=self._channels[name], log_time=wall_ns, data=data,
+                                         publish_time=wall_ns, sequence=self._seq)
+                self.counts[name] = self.counts.get(name, 0) + 1
+            self._dirty = True
+        except OSError as exc:
+            self._stop(exc)
 
     def _stop(self, exc: OSError) -> None:
         self.error = abandon_after_write_error(self._fh, self.path.name, exc)
         self._fh = None
 
+    def flush(self) -> None:
+        """Write every record given so far and close the chunk in progress now (as ``FLUSH_S`` does)."""
+        with self._lock:  # records are taken off the queue under the lock: the rest are ours, in order
+            while self._pending and self._fh is not None:
+                self._write(*self._pending.popleft())
+            if self._fh is not None:
+                try:
+                    self._writer.flush()
+                except OSError as exc:
+                    self._stop(exc)
+                self._flushed, self._dirty = time.monotonic(), False
+
     def close(self) -> None:
-        """Write the summary section and close the file (idempotent)."""
+        """Write every queued record, then the summary section, and close the file (idempotent)."""
+        self._closing = True
+        self._wake.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join()
         with self._lock:
             if self._fh is None:
                 return
