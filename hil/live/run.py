@@ -141,19 +141,8 @@ def live(opts: LiveOptions, log=print) -> FlyResult:
     client = open_link(fopts, out, created, None)
     vehicle = "emulated" if fopts.emulated else opts.vehicle
     plan = _plan(origin)
-    try:
-        outputs = FlyOutputs.open(out, client, labels={"trajectory": f"{subject}/{keypoint}",
-                                                       "controller": str(opts.controller), "mode": f"live {label}",
-                                                       "vehicle": vehicle},
-                                  profile=profile, plan=plan, view_port=opts.view_port, say=log,
-                                  emulated_instance=opts.instance if fopts.emulated else None)
-    except InputError:  # the view's port is taken: nothing was started, no run directory is left
-        client.close()
-        feed.close()
-        zsession.close()
-        if created:
-            shutil.rmtree(out, ignore_errors=True)
-        raise
+    outputs = _outputs(opts, out, created, client, (feed, zsession), profile, plan, f"{subject}/{keypoint}",
+                       f"live {label}", log)
     writer = outputs.tap.wrap_writer(RunWriter(out, trajectory=f"{subject}/{keypoint}",
                                                controller=str(opts.controller), mode="position", vehicle=vehicle))
     say = outputs.log
@@ -195,6 +184,30 @@ def live(opts: LiveOptions, log=print) -> FlyResult:
                 telemetry.close()
             for ch in reversed(children):
                 ch.stop()
+    return _finish(opts, out, outputs, writer, session, outcome, feed, latency, delay, profile)
+
+
+def _outputs(opts: LiveOptions, out: Path, created: bool, client: Any, pose: tuple[PoseFeed, Any], profile: Any,
+             plan: Plan, trajectory: str, mode: str, log: Any) -> FlyOutputs:
+    """Return the session's observers (session.mcap, params.json, the view); a busy view port cleans up first."""
+    emulated = opts.fly_options().emulated
+    try:
+        return FlyOutputs.open(out, client, labels={"trajectory": trajectory, "controller": str(opts.controller),
+                                                    "mode": mode, "vehicle": "emulated" if emulated else opts.vehicle},
+                               profile=profile, plan=plan, view_port=opts.view_port, say=log,
+                               emulated_instance=opts.instance if emulated else None)
+    except InputError:  # the view's port is taken: nothing was started, no run directory is left
+        client.close()
+        pose[0].close()
+        pose[1].close()
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _finish(opts: LiveOptions, out: Path, outputs: FlyOutputs, writer: Any, session: Any, outcome: Outcome,
+            feed: PoseFeed, latency: LatencyLog, delay: tuple[float, float], profile: Any) -> FlyResult:
+    """Write the live files, session.mcap's end, metrics.json and the report; return the result."""
     rows = []
     if session is not None:
         session.close_phase(session.clock.now() if session.clock.synced else 0.0)
