@@ -10,7 +10,7 @@ import sys
 ORDER = 10
 
 # trajectories.importers.FORMATS, without importing numpy here
-_FORMATS = ("dlc", "kinovea", "tracker", "openpose", "pixels")
+_FORMATS = ("dlc", "kinovea", "tracker", "openpose", "pixels", "c3d")
 
 
 def register(sub) -> None:
@@ -38,13 +38,20 @@ def register(sub) -> None:
     sp.set_defaults(func=run)
 
     ip = tsub.add_parser("import", help="import a digitizing tool's file into a trajectory CSV",
-                         description="Convert DeepLabCut, Kinovea, OSP Tracker, OpenPose or pixel-CSV tracking into a "
-                                     "kickflight trajectory CSV (metres, z up, seconds).")
+                         description="Convert DeepLabCut, Kinovea, OSP Tracker, OpenPose or pixel-CSV tracking, or "
+                                     "one marker of a C3D motion-capture file, into a kickflight trajectory CSV "
+                                     "(metres, z up, seconds).")
     ip.add_argument("src", metavar="SRC", help="the tool's file (an OpenPose JSON folder for --format openpose)")
     ip.add_argument("--format", required=True, choices=_FORMATS, metavar="FMT", help="one of: " + ", ".join(_FORMATS))
     ip.add_argument("--point", metavar="NAME",
                     help='tracked point (default: the only one, else the one named like "ankle")')
-    ip.add_argument("--fps", required=True, type=float, metavar="F", help="video frame rate (frames/s)")
+    ip.add_argument("--leg", choices=("left", "right"), default=None,
+                    help="c3d: the ankle marker of this leg (LANK/RANK, L_Ankle, ...), instead of --point")
+    ip.add_argument("--axes", default=None, metavar="H,V",
+                    help="c3d: the file's lab axes of the plane of motion, horizontal then up (default x,z; -y,z; "
+                         "x,y for a y-up system); the third axis's range is reported")
+    ip.add_argument("--fps", type=float, metavar="F",
+                    help="video frame rate (frames/s); required but for c3d, whose POINT:RATE is used")
     ip.add_argument("--m-per-px", type=float, metavar="K",
                     help="scale: metres per pixel (for tracker: per Tracker unit)")
     ip.add_argument("--calib-px", type=float, metavar="N", help="a known length in the image: N pixels ...")
@@ -183,6 +190,7 @@ def _import(args: argparse.Namespace) -> int:
     traj = import_file(
         args.src, args.format, point=args.point, fps=args.fps, m_per_px=args.m_per_px, calib_px=args.calib_px,
         calib_m=args.calib_m, min_confidence=args.min_confidence, low_confidence=args.low_confidence,
+        leg=args.leg, axes=args.axes,
     )
     write_csv(traj, args.out)
     md = traj.metadata
@@ -191,4 +199,8 @@ def _import(args: argparse.Namespace) -> int:
         f"{traj.fps:g} fps,"
         f" bridged {md.get('bridged_frames')} / trimmed {md.get('trimmed_frames')} low-confidence frames -> {args.out}"
     )
+    if "off_plane_range_m" in md:
+        span_mm = float(md["off_plane_range_m"]) * 1000
+        print(f"  off the plane ({md['off_plane_axis']}): the marker spans {span_mm:.1f} mm, which a trajectory in "
+              f"the plane leaves out")
     return 0

@@ -1,4 +1,4 @@
-"""Importers for how labs digitize video: DeepLabCut, Kinovea, OSP Tracker, OpenPose, plain pixel CSV.
+"""Importers for how labs digitize video (DeepLabCut, Kinovea, OSP Tracker, OpenPose, pixel CSV) and record mocap (C3D).
 
 :func:`import_file` reads ``src`` in format ``fmt`` into a
 :class:`~trajectories.importers.track.PointTrack` (one module per tool) and
@@ -11,9 +11,10 @@ refused).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from trajectories.errors import InputError
-from trajectories.importers import dlc, kinovea, openpose, pixels, tracker
+from trajectories.importers import c3d, dlc, kinovea, openpose, pixels, tracker
 from trajectories.importers.track import (
     DEFAULT_MIN_CONFIDENCE,
     LOW_CONFIDENCE_POLICIES,
@@ -29,7 +30,9 @@ FORMATS = {
     "tracker": "OSP Tracker data export (t, x, y columns)",
     "openpose": "OpenPose folder of per-frame *_keypoints.json (BODY_25)",
     "pixels": "CSV with frame,x,y in image pixels",
+    "c3d": "C3D motion capture (Vicon, OptiTrack, Qualisys): one labelled marker, two lab axes",
 }
+METRIC_FORMATS = ("c3d",)  # formats in lab units with their own frame rate: no --fps, no pixel scale
 
 __all__ = ["FORMATS", "import_file", "MAX_BRIDGE_S", "DEFAULT_MIN_CONFIDENCE", "LOW_CONFIDENCE_POLICIES"]
 
@@ -38,12 +41,14 @@ def import_file(
     src: str,
     fmt: str,
     point: str | None = None,
-    fps: float = 30.0,
+    fps: float | None = 30.0,
     m_per_px: float | None = None,
     calib_px: float | None = None,
     calib_m: float | None = None,
     min_confidence: float = DEFAULT_MIN_CONFIDENCE,
     low_confidence: str = "bridge",
+    leg: str | None = None,
+    axes: str | None = None,
 ) -> Trajectory:
     """Return the trajectory of one tracked point in ``src`` (format ``fmt``), in seconds and metres, z up.
 
@@ -55,6 +60,15 @@ def import_file(
     """
     if fmt not in FORMATS:
         raise InputError(f"--format: {fmt!r} is not one of {', '.join(FORMATS)}")
+    if fmt in METRIC_FORMATS:
+        return _import_metric(str(src), fmt, point, fps, m_per_px, calib_px, calib_m, min_confidence,
+                              low_confidence, leg, axes)
+    for option, given in (("--leg", leg), ("--axes", axes)):
+        if given is not None:
+            raise InputError(f"{option}: only with --format {', '.join(METRIC_FORMATS)} (a video tool's file has "
+                             f"one image plane)")
+    if fps is None:
+        raise InputError(f"--fps: required with --format {fmt} (the video's frame rate)")
     if not (math.isfinite(fps) and fps > 0):
         raise InputError(f"--fps: must be a positive number, got {fps}")
     scale = resolve_scale(m_per_px, calib_px, calib_m)
@@ -65,3 +79,17 @@ def import_file(
         track = {"dlc": dlc, "kinovea": kinovea, "openpose": openpose, "pixels": pixels}[fmt].read(src, point)
     return to_trajectory(track, fps=float(fps), m_per_px=scale, min_confidence=min_confidence,
                          low_confidence=low_confidence)
+
+
+def _import_metric(src: str, fmt: str, point: str | None, fps: float | None, m_per_px: float | None,
+                   calib_px: float | None, calib_m: float | None, min_confidence: float, low_confidence: str,
+                   leg: str | None, axes: str | None) -> Trajectory:
+    """Import a file in lab units with its own frame rate (C3D): no pixel scale, --fps only to check it."""
+    for option, given in (("--m-per-px", m_per_px), ("--calib-px", calib_px), ("--calib-m", calib_m)):
+        if given is not None:
+            raise InputError(f"{option}: not with --format {fmt} (the file's POINT:UNITS give metres)")
+    track, rate, meta = c3d.read(src, point, leg, axes or "x,z")
+    if fps is not None and not math.isclose(fps, rate, rel_tol=1e-6):
+        raise InputError(f"--fps {fps:g}: {src} was recorded at {rate:g} Hz (POINT:RATE); leave --fps out")
+    traj = to_trajectory(track, fps=rate, m_per_px=1.0, min_confidence=min_confidence, low_confidence=low_confidence)
+    return replace(traj, metadata={**traj.metadata, **meta})
