@@ -231,3 +231,36 @@ def test_bad_scale_options_exit_2(tmp_path, capsys, extra, needle):
     rc = main(["trajectories", "import", str(src), "--format", "dlc", "--fps", "30", "-o", str(tmp_path / "o.csv")] + extra)
     err = capsys.readouterr().err
     assert rc == 2 and needle in err and err.count("\n") == 1, err
+
+
+def _dlc3d(tmp_path, traj, depth_mm):
+    """DeepLabCut 3D's triangulated CSV: camera 1's frame (x right, y DOWN, z away), millimetres, no likelihood."""
+    scorer = "DLC_3D"
+    lines = [",".join(["scorer"] + [scorer] * 6), "bodyparts,knee,knee,knee,ankle,ankle,ankle",
+             "coords,x,y,z,x,y,z"]
+    for k in range(traj.n):
+        x, y, z = 20.0 + traj.x[k] * 1000, -35.0 - traj.z[k] * 1000, 640.0 + depth_mm[k]
+        cell = "" if k == 5 else f"{x:.4f}"  # one frame the triangulation lost
+        lines.append(f"{k},{x + 30:.4f},{y - 90:.4f},{z:.4f},{cell},{y:.4f},{z:.4f}")
+    p = tmp_path / "kick_DLC_3D.csv"
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def test_a_deeplabcut_3d_file_gives_its_image_plane_up_and_measures_the_depth(tmp_path):
+    from trajectories import load_trajectory
+
+    traj = load_trajectory("S3-T3")
+    depth = 9.0 * np.sin(np.linspace(0.0, 6.0, traj.n))  # the foot moves toward and away from the camera
+    src = _dlc3d(tmp_path, traj, depth)
+    got = import_file(str(src), "dlc", fps=traj.fps, m_per_px=0.001)  # units: mm
+    assert got.metadata["point"] == "ankle" and int(got.metadata["bridged_frames"]) == 1
+    keep = np.arange(traj.n) != 5
+    np.testing.assert_allclose(got.x[keep], traj.x[keep], atol=1e-6)
+    np.testing.assert_allclose(got.z[keep], traj.z[keep], atol=1e-6)  # camera y down -> up
+    assert got.metadata["off_plane_axis"] == "z"
+    assert float(got.metadata["off_plane_range_m"]) == pytest.approx(np.ptp(depth) / 1000, abs=1e-4)
+    side = import_file(str(src), "dlc", fps=traj.fps, m_per_px=0.001, axes="z,-y")  # a camera beside the plane
+    np.testing.assert_allclose(side.x, (depth - depth[0]) / 1000, atol=1e-6)
+    with pytest.raises(InputError, match="--axes: .*is 2D"):
+        import_file(str(_dlc(tmp_path)), "dlc", fps=30, m_per_px=PX, axes="x,-y")

@@ -48,8 +48,9 @@ def register(sub) -> None:
     ip.add_argument("--leg", choices=("left", "right"), default=None,
                     help="c3d: the ankle marker of this leg (LANK/RANK, L_Ankle, ...), instead of --point")
     ip.add_argument("--axes", default=None, metavar="H,V",
-                    help="c3d: the file's lab axes of the plane of motion, horizontal then up (default x,z; -y,z; "
-                         "x,y for a y-up system); the third axis's range is reported")
+                    help="c3d, DeepLabCut 3D: the file's axes of the plane of motion, horizontal then up (c3d default "
+                         "x,z; -y,z; x,y for a y-up system; DeepLabCut 3D default x,-y); the third axis's range is "
+                         "reported")
     ip.add_argument("--fps", type=float, metavar="F",
                     help="video frame rate (frames/s); required but for c3d, whose POINT:RATE is used")
     ip.add_argument("--m-per-px", type=float, metavar="K",

@@ -25,7 +25,7 @@ from trajectories.importers.track import (
 from trajectories.trajectory import Trajectory
 
 FORMATS = {
-    "dlc": "DeepLabCut CSV (scorer/bodyparts/coords header rows)",
+    "dlc": "DeepLabCut CSV (scorer/bodyparts/coords header rows; 2D, or 3D triangulated x,y,z)",
     "kinovea": "Kinovea CSV trajectory export",
     "tracker": "OSP Tracker data export (t, x, y columns)",
     "openpose": "OpenPose folder of per-frame *_keypoints.json (BODY_25)",
@@ -63,22 +63,29 @@ def import_file(
     if fmt in METRIC_FORMATS:
         return _import_metric(str(src), fmt, point, fps, m_per_px, calib_px, calib_m, min_confidence,
                               low_confidence, leg, axes)
-    for option, given in (("--leg", leg), ("--axes", axes)):
-        if given is not None:
-            raise InputError(f"{option}: only with --format {', '.join(METRIC_FORMATS)} (a video tool's file has "
-                             f"one image plane)")
+    if leg is not None:
+        raise InputError(f"--leg: only with --format {', '.join(METRIC_FORMATS)} (pick a video tool's point with "
+                         f"--point)")
+    if axes is not None and fmt != "dlc":
+        raise InputError(f"--axes: only with --format c3d or a DeepLabCut 3D file (a {fmt} file has one image plane)")
     if fps is None:
         raise InputError(f"--fps: required with --format {fmt} (the video's frame rate)")
     if not (math.isfinite(fps) and fps > 0):
         raise InputError(f"--fps: must be a positive number, got {fps}")
     scale = resolve_scale(m_per_px, calib_px, calib_m)
     src = str(src)
+    meta: dict[str, str] = {}
     if fmt == "tracker":  # Tracker's t column must be checked against the frame rate
         track = tracker.read(src, point, float(fps))
+    elif fmt == "dlc":
+        track, meta = dlc.read(src, point, axes)
+        if "off_plane_range_units" in meta:
+            meta["off_plane_range_m"] = f"{float(meta.pop('off_plane_range_units')) * scale:.4f}"
     else:
-        track = {"dlc": dlc, "kinovea": kinovea, "openpose": openpose, "pixels": pixels}[fmt].read(src, point)
-    return to_trajectory(track, fps=float(fps), m_per_px=scale, min_confidence=min_confidence,
+        track = {"kinovea": kinovea, "openpose": openpose, "pixels": pixels}[fmt].read(src, point)
+    traj = to_trajectory(track, fps=float(fps), m_per_px=scale, min_confidence=min_confidence,
                          low_confidence=low_confidence)
+    return replace(traj, metadata={**traj.metadata, **meta}) if meta else traj
 
 
 def _import_metric(src: str, fmt: str, point: str | None, fps: float | None, m_per_px: float | None,

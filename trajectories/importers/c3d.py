@@ -25,11 +25,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from trajectories.errors import InputError
-from trajectories.importers.track import PointTrack, choose_point
+from trajectories.importers.track import PointTrack, choose_point, parse_axes
 
 UNIT_M = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}  # POINT:UNITS -> metres
 DEFAULT_UNITS = "mm"  # C3D's convention (and every mocap vendor's) when POINT:UNITS is absent
-AXES = ("x", "y", "z")
 LEGS = ("left", "right")
 
 
@@ -61,27 +60,11 @@ def read(path: str, point: str | None, leg: str | None, axes: str) -> tuple[Poin
     out_of_plane = xyz[off][seen]
     meta = {"c3d_axes": axes, "c3d_units": units, "c3d_rate_hz": f"{fps:g}"}
     if out_of_plane.size:
-        meta["off_plane_axis"] = AXES[off]
+        meta["off_plane_axis"] = "xyz"[off]
         meta["off_plane_range_m"] = f"{float(np.ptp(out_of_plane)):.4f}"
     track = PointTrack(path=path, tool="c3d", point=name, frame=frame, u=u, v=vv, confidence=seen.astype(float),
                        where=[f"{path}: frame {f}" for f in frame.tolist()], v_up=True, unit="m")
     return track, fps, meta
-
-
-def parse_axes(text: str) -> tuple[tuple[int, float], tuple[int, float], int]:
-    """Return ((horizontal axis, sign), (up axis, sign), the axis left out) of ``--axes`` like ``x,z`` or ``-y,z``."""
-    parts = [p.strip().lower() for p in text.split(",")]
-    got = []
-    for p in parts:
-        m = re.fullmatch(r"([+-]?)([xyz])", p)
-        if m is None:
-            break
-        got.append((AXES.index(m.group(2)), -1.0 if m.group(1) == "-" else 1.0))
-    if len(parts) != 2 or len(got) != 2 or got[0][0] == got[1][0]:
-        raise InputError(f"--axes {text!r}: two different lab axes of the file, horizontal then up "
-                         f"(x,z; -y,z; x,y for a y-up system)")
-    off = ({0, 1, 2} - {got[0][0], got[1][0]}).pop()
-    return got[0], got[1], off
 
 
 def pick_marker(labels: Sequence[str], point: str | None, leg: str | None, path: str) -> str:

@@ -8,7 +8,11 @@ Layout (pandas MultiIndex columns written by DeepLabCut)::
     0,312.4,208.1,0.998
 
 Multi-animal projects add an ``individuals`` row after ``scorer``; the point
-is then named ``individual/bodypart``. Labelled data has ``x,y`` only (no
+is then named ``individual/bodypart``. DeepLabCut 3D's triangulated CSV has
+``x,y,z`` coords per body part (no likelihood), in camera 1's frame (x right,
+y down, z away from the camera) and the calibration's unit: ``--axes`` picks
+the plane of motion (default ``x,-y``: the image plane, up) and ``--m-per-px``
+gives metres per unit; the third axis's range is kept in the metadata. Labelled data has ``x,y`` only (no
 likelihood: confidence 1) and may have 1-3 index columns (image paths).
 Coordinates are image pixels, y down. Empty cells (unlabelled) are missing.
 """
@@ -21,13 +25,17 @@ import re
 import numpy as np
 
 from trajectories.errors import InputError
-from trajectories.importers.track import PointTrack, choose_point, parse_float, read_text
+from trajectories.importers.track import PointTrack, choose_point, parse_axes, parse_float, read_text
 
 _HEADER_NAMES = ("scorer", "individuals", "bodyparts", "coords")
 
 
-def read(path: str, point: str | None) -> PointTrack:
-    """Return the track of ``point`` (default: the only / the ankle body part) in a DeepLabCut CSV."""
+AXES_3D = "x,-y"  # DeepLabCut 3D: camera 1's frame, y down: the image plane, up
+
+
+def read(path: str, point: str | None, axes: str | None = None) -> tuple[PointTrack, dict[str, str]]:
+    """Return the track of ``point`` (default: the only / the ankle body part) in a DeepLabCut CSV, and the
+    metadata of a 3D file (its plane and what the marker did off it; empty for 2D)."""
     text = read_text(path, "a DeepLabCut CSV")
     rows = list(csv.reader(text.splitlines()))
     head: dict[str, list[str]] = {}
@@ -48,14 +56,14 @@ def read(path: str, point: str | None) -> PointTrack:
         if len(row) != width:
             raise InputError(f"{path}:{list(head).index(name) + 1}: header row {name!r} has {len(row)} columns, coords "
                              f"has {width}")
-    first = next((i for i, c in enumerate(coords) if c in ("x", "y", "likelihood")), None)
+    first = next((i for i, c in enumerate(coords) if c in ("x", "y", "z", "likelihood")), None)
     if first is None:
         raise InputError(f"{path}:{k}: coords row names no x, y or likelihood column")
     columns: dict[str, dict[str, int]] = {}
     for i in range(first, width):
         c = coords[i]
-        if c not in ("x", "y", "likelihood"):
-            raise InputError(f"{path}:{k}: coords column {i + 1}: {c!r} is not x, y or likelihood")
+        if c not in ("x", "y", "z", "likelihood"):
+            raise InputError(f"{path}:{k}: coords column {i + 1}: {c!r} is not x, y, z or likelihood")
         name = parts[i] if not individuals or individuals[i] in ("", "single") else f"{individuals[i]}/{parts[i]}"
         if not name:
             raise InputError(f"{path}:{k - 1}: bodyparts column {i + 1} is empty")
@@ -67,11 +75,16 @@ def read(path: str, point: str | None) -> PointTrack:
     slot = columns[chosen]
     if "x" not in slot or "y" not in slot:
         raise InputError(f"{path}:{k}: body part {chosen!r} lacks an x or y column")
+    three_d = "z" in slot
+    if axes is not None and not three_d:
+        raise InputError(f"--axes: {path} is 2D (coords x, y): its plane is the image's")
+    (h, hs), (vax, vs_), off = parse_axes(axes or AXES_3D) if three_d else ((0, 1.0), (1, 1.0), 2)
+    names = ("x", "y", "z")
 
     data = rows[k:]
     if not data:
         raise InputError(f"{path}:{k}: no data rows after the header")
-    frames, us, vs, cs, where = [], [], [], [], []
+    frames, us, vs, cs, where, offs = [], [], [], [], [], []
     for j, row in enumerate(data):
         line = k + 1 + j
         w = f"{path}:{line}"
@@ -86,8 +99,10 @@ def read(path: str, point: str | None) -> PointTrack:
             raise InputError(f"{w}: frame index {index!r} is not a whole non-negative number")
         else:  # labelled images: the row order is the frame order
             frames.append(j)
-        us.append(parse_float(row[slot["x"]], w, f"{chosen}.x"))
-        vs.append(parse_float(row[slot["y"]], w, f"{chosen}.y"))
+        us.append(hs * parse_float(row[slot[names[h]]], w, f"{chosen}.{names[h]}"))
+        vs.append(vs_ * parse_float(row[slot[names[vax]]], w, f"{chosen}.{names[vax]}"))
+        if three_d:
+            offs.append(parse_float(row[slot[names[off]]], w, f"{chosen}.{names[off]}"))
         if "likelihood" in slot:
             lik = parse_float(row[slot["likelihood"]], w, f"{chosen}.likelihood")
             if np.isfinite(lik) and not 0.0 <= lik <= 1.0:
@@ -95,5 +110,13 @@ def read(path: str, point: str | None) -> PointTrack:
             cs.append(0.0 if np.isnan(lik) else lik)
         where.append(w)
     conf = np.asarray(cs) if "likelihood" in slot else None
-    return PointTrack(path=path, tool="dlc", point=chosen, frame=np.asarray(frames), u=np.asarray(us), v=np.asarray(vs),
-                      confidence=conf, where=where)
+    track = PointTrack(path=path, tool="dlc", point=chosen, frame=np.asarray(frames), u=np.asarray(us),
+                       v=np.asarray(vs), confidence=conf, where=where, v_up=three_d, unit="unit" if three_d else "px")
+    if not three_d:
+        return track, {}
+    o = np.asarray(offs)
+    o = o[np.isfinite(o)]
+    meta = {"dlc_axes": axes or AXES_3D, "off_plane_axis": names[off]}
+    if o.size:
+        meta["off_plane_range_units"] = f"{float(np.ptp(o)):.6g}"
+    return track, meta

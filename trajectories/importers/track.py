@@ -21,6 +21,7 @@ from); :func:`to_trajectory` then does what is common to all of them:
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -71,6 +72,22 @@ def choose_point(names: Sequence[str], point: str | None, path: str) -> str:
         raise InputError(f"{path}: several ankle points, choose one with --point: {', '.join(ankles)}")
     raise InputError(f"{path}: several points and none named like 'ankle', choose one with --point: "
                      f"{', '.join(unique)}")
+
+
+def parse_axes(text: str) -> tuple[tuple[int, float], tuple[int, float], int]:
+    """Return ((horizontal axis, sign), (up axis, sign), the axis left out) of ``--axes`` like ``x,z`` or ``-y,z``."""
+    parts = [p.strip().lower() for p in text.split(",")]
+    got = []
+    for p in parts:
+        m = re.fullmatch(r"([+-]?)([xyz])", p)
+        if m is None:
+            break
+        got.append(("xyz".index(m.group(2)), -1.0 if m.group(1) == "-" else 1.0))
+    if len(parts) != 2 or len(got) != 2 or got[0][0] == got[1][0]:
+        raise InputError(f"--axes {text!r}: two different lab axes of the file, horizontal then up "
+                         f"(x,z; -y,z; x,y for a y-up system)")
+    off = ({0, 1, 2} - {got[0][0], got[1][0]}).pop()
+    return got[0], got[1], off
 
 
 def resolve_scale(m_per_px: float | None, calib_px: float | None, calib_m: float | None) -> float:
