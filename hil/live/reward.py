@@ -1,8 +1,15 @@
 """The reward rule: the robot hovers at the origin and answers each detected kick with a bob.
 
-A bob is one smooth rise and fall of height h over ``duration_s``
-(z = origin + h sin^2(pi u), u from 0 to 1: zero velocity at both ends, so
-the guard passes it unchanged at its limits). Its height follows the kick's
+A bob is a rise to height h, a hold, and the mirrored fall, over
+``duration_s``. Rise and fall are the fastest the guard lets through
+unchanged: ``accel_mps2`` (below the default profile's 8 m/s^2, leaving room
+for the jitter of the setpoint clock), capped at ``speed_mps``, zero velocity
+at both ends and at the top. The first setpoint already carries
+``lead_s`` of the rise, so the kick's own sample moves the robot. A
+smooth sin^2 rise over half of 0.8 s left the vehicle 5 mm higher 0.20-0.27 s
+after the kick's setpoint (mellinger, in-process); this rise 0.16 s, and the
+vehicle reaches 0.044 m of a 0.05 m bob instead of 0.033 m
+(tests/test_live_reward.py). Its height follows the kick's
 vigour (the ankle's speed at detection), as conjugate reinforcement makes
 the mobile's motion follow the infant's kicking (Rovee & Rovee 1969,
 "Conjugate reinforcement of infant exploratory behavior", J. Exp. Child
@@ -29,21 +36,59 @@ class RewardParams:
 
     duration_s: float = 0.8  # s, one rise and fall
     min_height_m: float = 0.05  # m, the bob of the gentlest kick
-    max_height_m: float = 0.2  # m, the bob of the most vigorous (0.8 s: 0.79 m/s, 6.2 m/s^2 at its steepest)
+    max_height_m: float = 0.2  # m, the bob of the most vigorous (rises in 0.37 s at 6 m/s^2, capped at 0.9 m/s)
     m_per_mps: float = 0.3  # m of height per m/s of ankle speed at detection, above the minimum (0.1-0.4 m/s: 8-17 cm)
+    accel_mps2: float = 6.0  # m/s^2 of rise and fall: 3/4 of the default profile's max_accel (the guard's limit)
+    speed_mps: float = 0.9  # m/s, fastest rise: below the default profile's max_speed 1.0
+    lead_s: float = 1.0 / 30.0  # s of the rise the first setpoint already carries (one video frame)
 
     def __post_init__(self) -> None:
         for name, lo, hi in (("duration_s", 0.1, 10.0), ("min_height_m", 0.0, 2.0), ("max_height_m", 0.0, 2.0),
-                             ("m_per_mps", 0.0, 10.0)):
+                             ("m_per_mps", 0.0, 10.0), ("accel_mps2", 0.1, 100.0), ("speed_mps", 0.01, 10.0),
+                             ("lead_s", 0.0, 0.5)):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
                 raise InputError(f"[reward] {name} = {v!r}: must be within {lo:g}..{hi:g}")
         if self.min_height_m > self.max_height_m:
             raise InputError("[reward] min_height_m: must not exceed max_height_m")
+        if 2.0 * self.rise_s(self.max_height_m) > self.duration_s:
+            raise InputError(f"[reward] duration_s = {self.duration_s!r}: too short to rise to max_height_m and back "
+                             f"at accel_mps2 and speed_mps (needs {2.0 * self.rise_s(self.max_height_m):.3f} s)")
 
     def height(self, kick: Kick) -> float:
         """Return the bob height (m) a kick earns."""
         return min(self.min_height_m + self.m_per_mps * kick.speed, self.max_height_m)
+
+    def rise_s(self, h: float) -> float:
+        """Return the seconds the rise to ``h`` m takes (accelerate, cruise at the speed cap, brake)."""
+        if h <= 0.0:
+            return 0.0
+        a = self.accel_mps2
+        ta = min(math.sqrt(h / a), self.speed_mps / a)
+        return 2.0 * ta + (h - a * ta * ta) / (a * ta)
+
+    def rise(self, s: float, h: float) -> float:
+        """Return the height (m) ``s`` s into the accel- and speed-limited rise to ``h`` m (h after the rise)."""
+        if h <= 0.0:
+            return 0.0
+        a = self.accel_mps2
+        ta = min(math.sqrt(h / a), self.speed_mps / a)  # s accelerating (then as long braking)
+        v = a * ta  # m/s, top speed
+        cruise = (h - a * ta * ta) / v  # s at the top speed (0 when the speed cap is not reached)
+        if s <= 0.0:
+            return 0.0
+        if s < ta:
+            return 0.5 * a * s * s
+        if s < ta + cruise:
+            return 0.5 * a * ta * ta + v * (s - ta)
+        left = 2.0 * ta + cruise - s
+        return h if left <= 0.0 else h - 0.5 * a * left * left
+
+    def offset(self, s: float, h: float) -> float:
+        """Return the bob's height (m) above the origin ``s`` s after it started (0 outside it)."""
+        if s < 0.0 or s >= self.duration_s:
+            return 0.0
+        return self.rise(min(s, self.duration_s - s), h)
 
 
 @dataclass(frozen=True)
@@ -80,7 +125,7 @@ class Reward:
             if h <= 0.0:
                 rec = RewardRecord(kick.detected_s, now, 0.0, asked, "no room")
             else:
-                self._bob = (now, h)
+                self._bob = (now - self.params.lead_s, h)
                 rec = RewardRecord(kick.detected_s, now, h, asked, "flown" if h == asked else "lowered")
         self.records.append(rec)
         return rec
@@ -95,9 +140,8 @@ class Reward:
             return self.origin
         assert self._bob is not None  # bobbing() holds only with a bob
         t0, h = self._bob
-        u = (now - t0) / self.params.duration_s
         o = self.origin
-        return (o[0], o[1], o[2] + h * math.sin(math.pi * u) ** 2)
+        return (o[0], o[1], o[2] + self.params.offset(now - t0, h))
 
     def tick(self, now: float) -> None:
         """Forget a finished bob."""
