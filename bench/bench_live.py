@@ -3,11 +3,13 @@
 1. Detection on the 13 annotated trials and on a 10-minute session (S8-T1 four
    times), each with drops, low-confidence frames and outliers injected, beside
    the baseline of counting every movement faster than the onset speed.
-2. Mirror: the causal pipeline's setpoints (camera latency, prediction ahead by
-   the source latency plus the vehicle's identified delay) flown in-process on
-   the emulated flight stack, MSE against the ankle at the same instant, with
-   and without prediction, beside the offline feedforward replay (the whole
-   future known).
+2. Prediction of the ankle alone (no vehicle), and mirror: the causal
+   pipeline's setpoints (camera latency, prediction ahead by the source latency
+   plus the vehicle's delay) flown in-process on the emulated flight stack, MSE
+   and lag per axis against the ankle at the same instant, without prediction,
+   predicted by the delay identified with feedforward (what `hil live` used)
+   and by the delay of positions alone (what a live session sends), beside a
+   perfect prediction (the ceiling) and the offline feedforward replay.
 3. Marker tracker: a video rendered like the tests' (an ArUco marker moved
    along S7-T2, 640x480 MJPG), tracked error against the truth in mm and
    frames per second on one core (detection alone, and decoding included).
@@ -108,8 +110,11 @@ def detection() -> None:
         target(f"live detection onset error p90 [s], {name}", on, 0.1, higher_is_better=False)
 
 
-def _live_setpoints(tid: str, profile, delay: tuple[float, float], predict: bool):
-    """Return (arrival s, setpoints (N, 3), ankle truth placed (N, 3)) of the causal pipeline on a replayed camera."""
+def _live_setpoints(tid: str, profile, delay: tuple[float, float], predict: bool, oracle: bool = False):
+    """Return (arrival s, setpoints (N, 3), ankle truth placed (N, 3)) of the causal pipeline on a replayed camera.
+
+    ``oracle``: the setpoint is the true ankle ``delay`` after arrival (a perfect prediction: the ceiling).
+    """
     plan = plan_frames(load_trajectory(tid), ReplayOptions(latency_s=0.03, jitter_s=0.003, seed=2))
     f = AnkleFilter()
     arrive, sp, ref = [], [], []
@@ -124,42 +129,93 @@ def _live_setpoints(tid: str, profile, delay: tuple[float, float], predict: bool
         ta = max(float(plan.publish[k]), last + 1e-4)
         last = ta
         arrive.append(ta)
-        sp.append(placement.lab(e.predicted))
+        if oracle:
+            sp.append(placement.lab((float(np.interp(ta + delay[0], plan.t, plan.true_x)),
+                                     float(np.interp(ta + delay[1], plan.t, plan.true_z)))))
+        else:
+            sp.append(placement.lab(e.predicted))
         tx, tz = np.interp(ta, plan.t, plan.true_x), np.interp(ta, plan.t, plan.true_z)
         ref.append(placement.lab((float(tx), float(tz))))
     return np.asarray(arrive), np.asarray(sp), np.asarray(ref)
 
 
-def mirror() -> None:
-    """Print and record live mirror MSE with and without prediction, beside offline feedforward."""
+def _axis_scores(t, ref, flown) -> tuple[float, float, float, float]:
+    """Return (MSE x, MSE z, lag x, lag z) of a flight against the ankle (m^2, s)."""
+    from hil.scoring.metrics import lag
+
+    return (mse(ref[:, 0], flown[:, 0]), mse(ref[:, 2], flown[:, 2]), lag(t, ref[:, 0], flown[:, 0]),
+            lag(t, ref[:, 2], flown[:, 2]))
+
+
+def prediction() -> None:
+    """Print how well the pipeline predicts the ankle ahead, without a vehicle, beside the damped velocity."""
+    print("\nankle prediction (13 trials, camera 30 ms): error of no prediction / error of the prediction, x+z")
+    print(f"{'horizon [s]':>12} {'damped velocity':>16} {'pipeline predictor':>19}")
+    for h in (0.16, 0.3, 0.45):
+        hold = vel = pred = 0.0
+        for tid in bundled_ids():
+            plan = plan_frames(load_trajectory(tid), ReplayOptions(latency_s=0.03, jitter_s=0.003, seed=2))
+            f = AnkleFilter()
+            for k in range(plan.n):
+                t = float(plan.t[k])
+                e = f.step(t, (float(plan.x[k]), float(plan.z[k])), float(plan.confidence[k]), (h, h))
+                if t + h > plan.t[-1]:
+                    break
+                tx, tz = np.interp(t + h, plan.t, plan.true_x), np.interp(t + h, plan.t, plan.true_z)
+                g = f.gain(h)
+                fx, fz = e.filtered
+                vx, vz = e.velocity
+                hold += (fx - tx) ** 2 + (fz - tz) ** 2
+                vel += (fx + g * vx - tx) ** 2 + (fz + g * vz - tz) ** 2
+                pred += (e.predicted[0] - tx) ** 2 + (e.predicted[1] - tz) ** 2
+        print(f"{h:>12.2f} {hold / vel:>16.2f} {hold / pred:>19.2f}")
+
+
+def mirror(controllers: tuple[str, ...] = (CONTROLLER, "pid", "lee")) -> None:
+    """Print and record live mirror MSE/lag per axis with and without prediction, beside offline feedforward."""
     from hil.batch.simulate import simulate_plan
+    from hil.live.pipeline import position_only_delay
     from hil.replay.plan import Plan, build_plan
     from hil.replay.tracking import emulator_model
 
     profile = DEFAULT_PROFILE
-    model = emulator_model(profile, CONTROLLER, 29.97)
-    delay = (max(float(model.delay_s["x"]), 0.0), max(float(model.delay_s["z"]), 0.0))
-    print(f"\nmirror on the in-process {CONTROLLER} (delay x {delay[0]:.3f} s, z {delay[1]:.3f} s; camera 30 ms)")
-    print(f"{'trial':<8} {'no prediction':>14} {'prediction':>11} {'ratio':>6} {'offline ff':>11}"
-          "   MSE [1e-3 m^2], x+z")
-    ratios = []
-    for tid in bundled_ids():
-        row = []
-        for predict in (False, True):
-            t, sp, ref = _live_setpoints(tid, profile, delay, predict)
-            flown = simulate_plan(Plan(t=t - t[0], pos=sp, vel=None, acc=None, ref=ref, fps=29.97), profile,
-                                  CONTROLLER)
-            row.append(mse(ref[:, 0], flown.pos[:, 0]) + mse(ref[:, 2], flown.pos[:, 2]))
-        traj = load_trajectory(tid)
-        ff = build_plan(traj, profile, True, CONTROLLER)
-        ffl = simulate_plan(ff, profile, CONTROLLER)
-        off = mse(ff.ref[:, 0], ffl.pos[:, 0]) + mse(ff.ref[:, 2], ffl.pos[:, 2])
-        ratios.append(row[0] / row[1])
-        print(f"{tid:<8} {row[0] * 1e3:>14.3f} {row[1] * 1e3:>11.3f} {ratios[-1]:>6.2f} {off * 1e3:>11.3f}")
-    gm = float(np.exp(np.mean(np.log(ratios))))
-    print(f"geometric mean ratio (no prediction / prediction): {gm:.2f}")
-    target("live mirror MSE ratio without/with prediction (geometric mean, 13 trials)", gm, 2.0,
-           higher_is_better=True)
+    for controller in controllers:
+        model = emulator_model(profile, controller, 29.97)
+        with_ff = (max(float(model.delay_s["x"]), 0.0), max(float(model.delay_s["z"]), 0.0))
+        alone = position_only_delay(profile, controller, 29.97)
+        print(f"\nmirror on the in-process {controller}, 13 trials, camera 30 ms; identified delay with feedforward "
+              f"x {with_ff[0]:.3f} z {with_ff[1]:.3f} s, of positions alone x {alone[0]:.3f} z {alone[1]:.3f} s")
+        print(f"{'setpoints':<44} {'MSE x':>7} {'MSE z':>7} {'lag x':>6} {'lag z':>6} {'clamped':>8} {'ratio':>6}"
+              "   (MSE: mean of the trials, 1e-3 m^2; lag: median, s; ratio: geometric mean of no prediction / this)")
+        variants = (("live, no prediction", (0.0, 0.0), False, False),
+                    ("live, predicted by the delay identified with ff", with_ff, True, False),
+                    ("live, predicted by the position-only delay", alone, True, False),
+                    ("perfect prediction by that delay (ceiling)", alone, True, True))
+        base = None
+        for name, delay, predict, oracle in variants:
+            rows, clamped, n = [], 0, 0
+            for tid in bundled_ids():
+                t, sp, ref = _live_setpoints(tid, profile, delay, predict, oracle)
+                flown = simulate_plan(Plan(t=t - t[0], pos=sp, vel=None, acc=None, ref=ref, fps=29.97), profile,
+                                      controller)
+                rows.append(_axis_scores(t, ref, flown.pos))
+                clamped, n = clamped + flown.guarded.stats.clamped, n + t.size
+            a = np.asarray(rows)
+            total = a[:, 0] + a[:, 1]
+            base = total if base is None else base
+            gm = float(np.exp(np.mean(np.log(base / total))))
+            print(f"{name:<44} {a[:, 0].mean() * 1e3:>7.3f} {a[:, 1].mean() * 1e3:>7.3f} {np.median(a[:, 2]):>6.3f} "
+                  f"{np.median(a[:, 3]):>6.3f} {clamped / n:>7.0%} {gm:>6.2f}")
+            if controller == CONTROLLER and name.startswith("live, predicted by the position-only"):
+                target("live mirror MSE ratio without/with prediction (geometric mean, 13 trials)", gm, 2.0,
+                       higher_is_better=True)
+        rows = []
+        for tid in bundled_ids():
+            ff = build_plan(load_trajectory(tid), profile, True, controller)
+            rows.append(_axis_scores(ff.t, ff.ref, simulate_plan(ff, profile, controller).pos))
+        a = np.asarray(rows)
+        print(f"{'offline feedforward (the whole future known)':<44} {a[:, 0].mean() * 1e3:>7.3f} "
+              f"{a[:, 1].mean() * 1e3:>7.3f} {np.median(a[:, 2]):>6.3f} {np.median(a[:, 3]):>6.3f}")
 
 
 def _pipeline_compute_us() -> float:
@@ -287,6 +343,7 @@ def main(argv: list[str]) -> None:
     """Run the live benchmarks (``--quick``: without the flights)."""
     detection()
     tracker()
+    prediction()
     mirror()
     if "--quick" not in argv:
         latency()

@@ -88,6 +88,37 @@ def test_prediction_lowers_the_error_of_following_the_ankle_late():
     assert math.exp(np.mean(np.log(ratios))) > 1.25
 
 
+def test_predictor_beats_the_damped_velocity_a_position_only_vehicle_delay_ahead():
+    # 0.46 s: mellinger's lag behind positions alone; extrapolating the velocity that far overshoots each reversal
+    h = 0.46
+    hold = vel = pred = 0.0
+    for tid in ("S2-T4", "S6-T1", "S7-T2"):
+        tr = load_trajectory(tid)
+        f = AnkleFilter()
+        for k in range(tr.n):
+            t = float(tr.t[k])
+            e = f.step(t, (float(tr.x[k]), float(tr.z[k])), 1.0, (h, h))
+            if t + h > tr.t[-1]:
+                break
+            truth = (np.interp(t + h, tr.t, tr.x), np.interp(t + h, tr.t, tr.z))
+            g = f.gain(h)
+            hold += sum((e.filtered[i] - truth[i]) ** 2 for i in (0, 1))
+            vel += sum((e.filtered[i] + g * e.velocity[i] - truth[i]) ** 2 for i in (0, 1))
+            pred += sum((e.predicted[i] - truth[i]) ** 2 for i in (0, 1))
+    assert vel > hold > 1.3 * pred
+
+
+def test_predictor_stays_put_on_a_still_ankle_and_off_without_a_horizon():
+    f = AnkleFilter()
+    rng = np.random.default_rng(0)
+    for k in range(30 * 180):  # 3 min still, one pixel of noise: forgetting must not blow the predictor up
+        e = f.step(k / 30, tuple(0.1 + rng.normal(0.0, 0.0015, 2)), 1.0, (0.5, 0.5))
+    assert all(math.isfinite(w) for pr in f.predictors for w in pr.w)
+    assert abs(e.predicted[0] - e.filtered[0]) < 0.003 and abs(e.predicted[1] - e.filtered[1]) < 0.003
+    e = f.step(180.1, (0.1, 0.1), 1.0, (0.0, 0.0))
+    assert e.predicted == e.filtered
+
+
 def test_placement_lands_the_first_sample_on_the_origin():
     p = Placement(origin=(0.0, 0.5, 1.0), scale=2.0, first=(0.1, 0.2))
     assert p.lab((0.1, 0.2)) == (0.0, 0.5, 1.0)

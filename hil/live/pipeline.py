@@ -1,7 +1,8 @@
 """The causal pipeline of `hil live`, one pose sample at a time: gates, Kalman filter, prediction, placement.
 
     sample -> confidence gate -> jump gate -> Kalman filter (constant velocity, filterpy's, per axis)
-           -> prediction ahead by the horizon (source latency + the vehicle's identified delay), velocity damped
+           -> prediction ahead by the horizon (source latency + the vehicle's identified delay): an online
+              least-squares predictor of the filtered ankle (`AxisPredictor`), per axis
            -> placement into the lab (the paper's mapping: origin + scale * (p - p_first))
 
 Everything before the guard; `hil.live.session` passes the result through
@@ -13,12 +14,32 @@ capture time; the allowed distance grows with the time since the last
 accepted sample (``jump_m + max_speed * dt``), and after ``reacquire_after``
 rejections in a row the track re-starts on the measurement (the ankle really
 is there: a gate must not lose the infant for good).
+
+Why a learned predictor and not the Kalman velocity: a kicking ankle
+reverses every 0.2-0.6 s, so extrapolating its velocity overshoots at every
+reversal. Measured on the 13 trials (`python -m bench live`, the camera's
+30 ms included), the error of no prediction over the error of the
+prediction is, 0.16 / 0.3 / 0.45 s ahead, 1.29 / 0.85 / 0.69 with the damped
+velocity (worse than none beyond 0.16 s) and 1.91 / 1.78 / 1.65 with this
+predictor. The horizon a live session needs is long: it sends positions
+alone, and mellinger follows positions alone 0.46 s late in x, 0.26 s in z
+(`position_only_delay`). It regresses the ankle's
+displacement one horizon later on its last ``predict_lags`` displacements and
+its velocity (recursive least squares, forgetting ``forgetting`` per sample),
+learning each infant's stroke as the session runs: nothing from the future,
+nothing from other trials. Until it has learned, it predicts with the damped
+velocity.
 """
 
 from __future__ import annotations
 
 import math
+from bisect import bisect_left
+from collections import deque
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from firmware_model.wire.frames import Vec3
 from trajectories.errors import InputError
@@ -41,17 +62,29 @@ class FilterParams:
     # An ankle stroke lasts 0.2-0.6 s and its onset is unforeseeable: straight constant-velocity
     # extrapolation 0.16 s ahead gains nothing on the 13 trials (error ratio 1.0x), 0.1 s damping 1.44x
     # (`python -m bench live`); at the pid's 0.58 s straight extrapolation is 7x worse, damped it is bounded.
-    velocity_tau_s: float = 0.1
+    velocity_tau_s: float = 0.1  # (the predictor's start: its velocity weight begins as this damped gain)
+    predict_lags: int = 6  # past displacements the predictor regresses on
+    predict_lag_s: float = 1.0 / 30.0  # s between them (one video frame)
+    # per update; about 1/(1 - f) = 200 samples (7 s) of memory: a few strokes, and a change of kicking is
+    # followed within seconds (0.99 and 0.998 flew the 13 trials within 1 % of it)
+    forgetting: float = 0.995
+    # s, first-order smoothing of the predicted offset: unsmoothed, the prediction is twice as rough frame to
+    # frame as the ankle, the guard shaped about 80 % of the setpoints and the mirror gained 1.18x; with 0.1 s,
+    # 25 % and 1.26x (mellinger, 13 trials; 0.15 s: 1.21x)
+    predict_smooth_s: float = 0.1
 
     def __post_init__(self) -> None:
         for name, lo, hi in (("min_confidence", 0.0, 1.0), ("jump_m", 1e-4, 10.0), ("max_speed", 1e-3, 100.0),
                              ("accel_psd", 1e-6, 1e6), ("meas_sd_m", 1e-6, 1.0), ("max_horizon_s", 0.0, 5.0),
-                             ("velocity_tau_s", 1e-3, 10.0)):
+                             ("velocity_tau_s", 1e-3, 10.0), ("predict_lag_s", 1e-3, 1.0), ("forgetting", 0.9, 1.0),
+                             ("predict_smooth_s", 0.0, 1.0)):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
                 raise InputError(f"[filter] {name} = {v!r}: must be within {lo:g}..{hi:g}")
         if not (isinstance(self.reacquire_after, int) and 1 <= self.reacquire_after <= 1000):
             raise InputError(f"[filter] reacquire_after = {self.reacquire_after!r}: an integer within 1..1000")
+        if not (isinstance(self.predict_lags, int) and 0 <= self.predict_lags <= 30):
+            raise InputError(f"[filter] predict_lags = {self.predict_lags!r}: an integer within 0..30")
 
 
 @dataclass(frozen=True)
@@ -63,8 +96,98 @@ class Estimate:
     measured: Vec2  # m, the sample's position
     filtered: Vec2 | None  # m, the filter's position at the capture time (None before the first accepted sample)
     velocity: Vec2 | None  # m/s
-    predicted: Vec2 | None  # m, filtered + velocity * horizon per axis
+    predicted: Vec2 | None  # m, the filtered position predicted ``horizon`` ahead per axis
     reacquired: bool = False  # the track restarted on this measurement
+
+
+P0 = 1e3  # the predictor's starting covariance: its start (the damped velocity) is a guess, quickly replaced
+P_TRACE_MAX = 1e6  # bound on its covariance's trace: forgetting on a still ankle would grow it without end
+
+
+class AxisPredictor:
+    """One axis of the ankle predicted ``h`` s ahead: recursive least squares on its recent displacements.
+
+    Features of a sample at t: the displacements ``f(t) - f(t - i * predict_lag_s)`` for i = 1..n of the
+    filtered position (interpolated in its history) and the filtered velocity; target: ``f(t + h) - f(t)``,
+    learned once the sample at t + h has arrived. The offset is bounded by ``max_speed * h`` (no ankle moves
+    faster) and smoothed with ``predict_smooth_s``.
+    """
+
+    def __init__(self, params: FilterParams) -> None:
+        self.params = params
+        m = params.predict_lags + 1
+        self.w: list[float] | None = None  # weights: lags (dimensionless), then velocity (s)
+        self.P = [[P0 if i == j else 0.0 for j in range(m)] for i in range(m)]
+        self.updates = 0
+        self.restart()
+
+    def restart(self) -> None:
+        """Forget the history (the track restarted elsewhere); keep what was learned."""
+        self._t: list[float] = []  # s, capture times of the history
+        self._f: list[float] = []  # m, filtered positions
+        self._pending: deque[tuple[float, list[float], float]] = deque()  # (t + h, features, f(t))
+        self.offset = 0.0  # m, the smoothed offset of the last prediction
+
+    def _at(self, t: float) -> float:
+        ts, fs = self._t, self._f
+        if t <= ts[0]:
+            return fs[0]
+        k = bisect_left(ts, t)
+        if k >= len(ts):
+            return fs[-1]
+        t0, t1 = ts[k - 1], ts[k]
+        return fs[k - 1] + (fs[k] - fs[k - 1]) * (t - t0) / (t1 - t0)
+
+    def _update(self, x: list[float], y: float) -> None:
+        """One recursive least-squares step towards ``y`` from features ``x``, forgetting as configured."""
+        w, P = self.w, self.P
+        assert w is not None  # step sets it before queuing anything
+        px = [sum(a * b for a, b in zip(row, x, strict=True)) for row in P]
+        inv = 1.0 / (self.params.forgetting + sum(a * b for a, b in zip(x, px, strict=True)))
+        e = y - sum(a * b for a, b in zip(w, x, strict=True))
+        k = [v * inv for v in px]
+        self.w = [a + b * e for a, b in zip(w, k, strict=True)]
+        c = 1.0 / self.params.forgetting
+        for row, ki in zip(P, k, strict=True):
+            row[:] = [(a - ki * b) * c for a, b in zip(row, px, strict=True)]
+        trace = sum(P[i][i] for i in range(len(x)))
+        if trace > P_TRACE_MAX:
+            c = P_TRACE_MAX / trace
+            for row in P:
+                row[:] = [a * c for a in row]
+        self.updates += 1
+
+    def step(self, t: float, f: float, v: float, h: float, start_gain: float) -> float:
+        """Return the position (m) predicted ``h`` s after ``t`` from filtered ``f`` (m) and ``v`` (m/s).
+
+        ``start_gain`` (s): the velocity weight the predictor starts with (the damped velocity's).
+        """
+        p = self.params
+        h = min(h, p.max_horizon_s)
+        if self._t and t <= self._t[-1]:  # a repeated or reordered capture time: nothing new to learn
+            return f + self.offset
+        dt = t - self._t[-1] if self._t else 0.0
+        self._t.append(t)
+        self._f.append(f)
+        while self._pending and self._pending[0][0] <= t:
+            t_target, x_old, f_old = self._pending.popleft()
+            self._update(x_old, self._at(t_target) - f_old)
+        x = [f - self._at(t - i * p.predict_lag_s) for i in range(1, p.predict_lags + 1)]
+        x.append(v)
+        if self.w is None:
+            self.w = [0.0] * p.predict_lags + [start_gain]
+        keep = t - (p.max_horizon_s + p.predict_lags * p.predict_lag_s + 1.0)
+        while len(self._t) > 2 and self._t[1] < keep:
+            del self._t[0], self._f[0]
+        if h <= 0.0:
+            self.offset = 0.0
+            return f
+        self._pending.append((t + h, x, f))
+        bound = p.max_speed * h
+        raw = min(max(sum(wi * xi for wi, xi in zip(self.w, x, strict=True)), -bound), bound)
+        tau = p.predict_smooth_s
+        self.offset += (raw - self.offset) * (1.0 if tau <= 0.0 or dt >= tau else dt / tau)
+        return f + self.offset
 
 
 class AnkleFilter:
@@ -83,11 +206,14 @@ class AnkleFilter:
         self.P: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the shared block: var p, cov pv, var v
         self._t: float | None = None  # s, capture time of the filter's state (source clock)
         self._rejections = 0
+        self.predictors = (AxisPredictor(params), AxisPredictor(params))  # x, z
 
     def _start(self, t: float, m: Vec2) -> None:
         self.x = (m[0], 0.0, m[1], 0.0)
         self.P = (self.params.meas_sd_m ** 2, 0.0, self.params.max_speed ** 2)
         self._t, self._rejections = t, 0
+        for pr in self.predictors:
+            pr.restart()
 
     def _predict_to(self, t: float) -> None:
         assert self.x is not None and self._t is not None  # step calls this only after _start set both
@@ -125,7 +251,7 @@ class AnkleFilter:
             return self._estimate(False, "confidence", m, horizon)
         if self.x is None:
             self._start(t, m)
-            return self._estimate(True, None, m, horizon)
+            return self._estimate(True, None, m, horizon, t)
         assert self._t is not None  # _start sets it with x
         dt = max(t - self._t, 0.0)
         self._predict_to(t)
@@ -136,18 +262,23 @@ class AnkleFilter:
             if self._rejections < p.reacquire_after:
                 return self._estimate(False, "jump", m, horizon)
             self._start(t, m)
-            return self._estimate(True, None, m, horizon, reacquired=True)
+            return self._estimate(True, None, m, horizon, t, reacquired=True)
         self._rejections = 0
         self._update(m)
-        return self._estimate(True, None, m, horizon)
+        return self._estimate(True, None, m, horizon, t)
 
     def _estimate(self, accepted: bool, reason: str | None, m: Vec2, horizon: Vec2,
-                  reacquired: bool = False) -> Estimate:
+                  t: float | None = None, reacquired: bool = False) -> Estimate:
+        """Return the Estimate; ``t`` (s) given for an accepted sample: the predictors learn from it."""
         if self.x is None:
             return Estimate(accepted, reason, m, None, None, None, reacquired)
         px, vx, pz, vz = self.x
-        gx, gz = self.gain(horizon[0]), self.gain(horizon[1])
-        return Estimate(accepted, reason, m, (px, pz), (vx, vz), (px + vx * gx, pz + vz * gz), reacquired)
+        prx, prz = self.predictors
+        if t is None:  # a rejected sample: the last prediction's offset, on the filter's state
+            return Estimate(accepted, reason, m, (px, pz), (vx, vz), (px + prx.offset, pz + prz.offset), reacquired)
+        predicted = (prx.step(t, px, vx, horizon[0], self.gain(horizon[0])),
+                     prz.step(t, pz, vz, horizon[1], self.gain(horizon[1])))
+        return Estimate(accepted, reason, m, (px, pz), (vx, vz), predicted, reacquired)
 
     def gain(self, horizon: float) -> float:
         """Return the seconds of velocity a prediction ``horizon`` s ahead adds (damped, bounded)."""
@@ -169,3 +300,36 @@ class Placement:
         s = self.scale
         o, f = self.origin, self.first
         return (o[0] + s * (p[0] - f[0]), o[1], o[2] + s * (p[1] - f[1]))
+
+
+_DELAYS: dict[tuple, tuple[float, float]] = {}
+
+
+def position_only_delay(profile: Any, controller: str, fps: float) -> tuple[float, float]:
+    """Return the in-process emulator's lag (s, x and z) behind setpoints that carry positions only.
+
+    The horizon the live prediction needs: a live session sends positions without velocity or
+    acceleration, and a controller that uses them (mellinger, lee) answers positions alone far later
+    than the delay `hil.replay.tracking.emulator_model` identifies with them (mellinger: x 0.46 s and
+    z 0.26 s against 0.13 s and 0.02 s, measured with the same chirp). Identified once per process.
+    """
+    # lazy: loads numba and the flight stack, which the pipeline does not need at import
+    from firmware_model.crazyflie.simulator import simulate_track
+    from hil.batch.simulate import estimate_model, vehicle_params
+    from hil.replay.delay import AXIS_INDEX, chirp
+    from hil.scoring.metrics import lag
+
+    params = vehicle_params(profile)
+    key = (params, tuple(sorted(profile.estimate.items())), str(controller), round(float(fps), 6))
+    if key not in _DELAYS:
+        t, u = chirp(fps)
+        out = []
+        for axis in ("x", "z"):
+            k = AXIS_INDEX[axis]
+            pos = np.zeros((t.size, 3))
+            pos[:, 2] = 1.0
+            pos[:, k] += u
+            flown = simulate_track(params, str(controller), t, pos, estimate=estimate_model(profile))
+            out.append(max(lag(t, u, np.asarray(flown.pos)[:, k] - pos[0, k]), 0.0))
+        _DELAYS[key] = (out[0], out[1])
+    return _DELAYS[key]
