@@ -185,7 +185,7 @@ def mirror(controllers: tuple[str, ...] = (CONTROLLER, "pid", "lee")) -> None:
         alone = position_only_delay(profile, controller, 29.97)
         print(f"\nmirror on the in-process {controller}, 13 trials, camera 30 ms; identified delay with feedforward "
               f"x {with_ff[0]:.3f} z {with_ff[1]:.3f} s, of positions alone x {alone[0]:.3f} z {alone[1]:.3f} s")
-        print(f"{'setpoints':<44} {'MSE x':>7} {'MSE z':>7} {'lag x':>6} {'lag z':>6} {'clamped':>8} {'ratio':>6}"
+        print(f"{'setpoints':<48} {'MSE x':>7} {'MSE z':>7} {'lag x':>6} {'lag z':>6} {'clamped':>8} {'ratio':>6}"
               "   (MSE: mean of the trials, 1e-3 m^2; lag: median, s; ratio: geometric mean of no prediction / this)")
         variants = (("live, no prediction", (0.0, 0.0), False, False),
                     ("live, predicted by the delay identified with ff", with_ff, True, False),
@@ -204,7 +204,7 @@ def mirror(controllers: tuple[str, ...] = (CONTROLLER, "pid", "lee")) -> None:
             total = a[:, 0] + a[:, 1]
             base = total if base is None else base
             gm = float(np.exp(np.mean(np.log(base / total))))
-            print(f"{name:<44} {a[:, 0].mean() * 1e3:>7.3f} {a[:, 1].mean() * 1e3:>7.3f} {np.median(a[:, 2]):>6.3f} "
+            print(f"{name:<48} {a[:, 0].mean() * 1e3:>7.3f} {a[:, 1].mean() * 1e3:>7.3f} {np.median(a[:, 2]):>6.3f} "
                   f"{np.median(a[:, 3]):>6.3f} {clamped / n:>7.0%} {gm:>6.2f}")
             if controller == CONTROLLER and name.startswith("live, predicted by the position-only"):
                 target("live mirror MSE ratio without/with prediction (geometric mean, 13 trials)", gm, 2.0,
@@ -214,7 +214,7 @@ def mirror(controllers: tuple[str, ...] = (CONTROLLER, "pid", "lee")) -> None:
             ff = build_plan(load_trajectory(tid), profile, True, controller)
             rows.append(_axis_scores(ff.t, ff.ref, simulate_plan(ff, profile, controller).pos))
         a = np.asarray(rows)
-        print(f"{'offline feedforward (the whole future known)':<44} {a[:, 0].mean() * 1e3:>7.3f} "
+        print(f"{'offline feedforward (the whole future known)':<48} {a[:, 0].mean() * 1e3:>7.3f} "
               f"{a[:, 1].mean() * 1e3:>7.3f} {np.median(a[:, 2]):>6.3f} {np.median(a[:, 3]):>6.3f}")
 
 

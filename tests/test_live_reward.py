@@ -83,5 +83,5 @@ def test_vehicle_is_5mm_up_within_six_frames_of_the_kick_and_nearly_reaches_the_
     z = flown.pos[:, 2]
     k0 = int(np.searchsorted(t, t_kick))
     up = np.flatnonzero(z[k0:] > z[k0] + 0.005)
-    assert up.size and up[0] <= 6  # the smooth sin^2 bob of before took 8-9 frames here
+    assert up.size and up[0] <= 6  # the smooth sin^2 bob of before took 8 frames here
     assert z.max() - z[k0] >= 0.8 * RewardParams().min_height_m

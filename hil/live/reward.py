@@ -5,11 +5,10 @@ A bob is a rise to height h, a hold, and the mirrored fall, over
 unchanged: ``accel_mps2`` (below the default profile's 8 m/s^2, leaving room
 for the jitter of the setpoint clock), capped at ``speed_mps``, zero velocity
 at both ends and at the top. The first setpoint already carries
-``lead_s`` of the rise, so the kick's own sample moves the robot. A
-smooth sin^2 rise over half of 0.8 s left the vehicle 5 mm higher 0.20-0.27 s
-after the kick's setpoint (mellinger, in-process); this rise 0.16 s, and the
-vehicle reaches 0.044 m of a 0.05 m bob instead of 0.033 m
-(tests/test_live_reward.py). Its height follows the kick's
+``lead_s`` of the rise, so the kick's own sample moves the robot. The
+smooth sin^2 bob this replaces left the in-process mellinger 5 mm up 8
+frames after the gentlest kick's setpoint; this one within 6, reaching 80 %
+of the gentlest bob (tests/test_live_reward.py). Its height follows the kick's
 vigour (the ankle's speed at detection), as conjugate reinforcement makes
 the mobile's motion follow the infant's kicking (Rovee & Rovee 1969,
 "Conjugate reinforcement of infant exploratory behavior", J. Exp. Child
