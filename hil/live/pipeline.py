@@ -315,9 +315,9 @@ def position_only_delay(profile: Any, controller: str, fps: float) -> tuple[floa
     """
     # lazy: loads numba and the flight stack, which the pipeline does not need at import
     from firmware_model.crazyflie.simulator import simulate_track
-    from hil.batch.simulate import estimate_model, vehicle_params
-    from hil.replay.delay import AXIS_INDEX, chirp
-    from hil.scoring.metrics import lag
+    from hil.batch.simulate import estimate_model, vehicle_params  # lazy: the flight stack, as above
+    from hil.replay.delay import AXIS_INDEX, chirp  # lazy: only this identification needs the chirp
+    from hil.scoring.metrics import lag  # lazy: scoring, which the per-sample path never needs
 
     params = vehicle_params(profile)
     key = (params, tuple(sorted(profile.estimate.items())), str(controller), round(float(fps), 6))
