@@ -3,8 +3,8 @@
 The order is `hil fly`'s (hil.fly.flight): everything a user can get wrong
 first, the link open before the emulator starts, children always stopped,
 the run directory always written. The live-only parts: the pose feed (zenoh,
-`hil.live.feed`), the vehicle's identified delay for the prediction
-(`hil.replay.tracking.emulator_model`, or ``--vehicle-delay``), and the
+`hil.live.feed`), the vehicle's delay behind position-only setpoints for the
+prediction (`hil.live.pipeline.position_only_delay`, or ``--vehicle-delay``), and the
 live outputs (latency.csv; metrics.json ``live``).
 """
 
@@ -27,14 +27,13 @@ from hil.fly.telemetry import TelemetryWriter
 from hil.live.feed import PoseFeed
 from hil.live.kicks import KickDetector
 from hil.live.outputs import append_report, write_live_files
-from hil.live.pipeline import AnkleFilter, FilterParams
+from hil.live.pipeline import AnkleFilter, FilterParams, position_only_delay
 from hil.live.protocol import Phase, load_protocol
 from hil.live.record import FlightRows, LatencyLog
 from hil.live.rules import RuleName, make_rule
 from hil.live.session import LiveSession, LiveTiming
 from hil.live.stream import open_pose_session, parse_key
 from hil.replay.plan import Plan
-from hil.replay.tracking import emulator_model
 from hil.rundir.directory import RunWriter
 from hil.session.landing import Interrupts
 from hil.session.outcome import Outcome, Timeouts
@@ -96,8 +95,10 @@ def _delay(opts: LiveOptions, profile: Any) -> tuple[float, float]:
     if opts.vehicle_delay_s is not None:
         return (opts.vehicle_delay_s, opts.vehicle_delay_s)
 
-    model = emulator_model(profile, str(opts.controller), LIVE_FPS)
-    return (max(float(model.delay_s["x"]), 0.0), max(float(model.delay_s["z"]), 0.0))
+    # the lag behind position-only setpoints, which is what a live session sends: with velocity and acceleration
+    # (hil.replay.tracking.emulator_model) mellinger answers 0.13 s late in x, with positions alone 0.46 s
+    x, z = position_only_delay(profile, str(opts.controller), LIVE_FPS)
+    return (max(x, 0.0), max(z, 0.0))
 
 
 def _phases(opts: LiveOptions) -> tuple[Phase, ...]:

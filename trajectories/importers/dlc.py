@@ -38,39 +38,7 @@ def read(path: str, point: str | None, axes: str | None = None) -> tuple[PointTr
     metadata of a 3D file (its plane and what the marker did off it; empty for 2D)."""
     text = read_text(path, "a DeepLabCut CSV")
     rows = list(csv.reader(text.splitlines()))
-    head: dict[str, list[str]] = {}
-    k = 0
-    while k < len(rows) and rows[k] and rows[k][0].strip().lower() in _HEADER_NAMES:
-        head[rows[k][0].strip().lower()] = [c.strip() for c in rows[k]]
-        k += 1
-    for name in ("scorer", "bodyparts", "coords"):
-        if name not in head:
-            before = _HEADER_NAMES[: _HEADER_NAMES.index(name)]
-            line = 1 + sum(1 for h in before if h in head)  # where the row should have been
-            raise InputError(f"{path}:{line}: missing the DeepLabCut header row {name!r} (expected scorer, bodyparts, "
-                             "coords rows)")
-    coords, parts = head["coords"], head["bodyparts"]
-    individuals = head.get("individuals")
-    width = len(coords)
-    for name, row in head.items():
-        if len(row) != width:
-            raise InputError(f"{path}:{list(head).index(name) + 1}: header row {name!r} has {len(row)} columns, coords "
-                             f"has {width}")
-    first = next((i for i, c in enumerate(coords) if c in ("x", "y", "z", "likelihood")), None)
-    if first is None:
-        raise InputError(f"{path}:{k}: coords row names no x, y or likelihood column")
-    columns: dict[str, dict[str, int]] = {}
-    for i in range(first, width):
-        c = coords[i]
-        if c not in ("x", "y", "z", "likelihood"):
-            raise InputError(f"{path}:{k}: coords column {i + 1}: {c!r} is not x, y, z or likelihood")
-        name = parts[i] if not individuals or individuals[i] in ("", "single") else f"{individuals[i]}/{parts[i]}"
-        if not name:
-            raise InputError(f"{path}:{k - 1}: bodyparts column {i + 1} is empty")
-        slot = columns.setdefault(name, {})
-        if c in slot:
-            raise InputError(f"{path}:{k}: body part {name!r} has two {c!r} columns")
-        slot[c] = i
+    k, width, first, columns = _header(rows, path)
     chosen = choose_point(list(columns), point, path)
     slot = columns[chosen]
     if "x" not in slot or "y" not in slot:
@@ -120,3 +88,41 @@ def read(path: str, point: str | None, axes: str | None = None) -> tuple[PointTr
     if o.size:
         meta["off_plane_range_units"] = f"{float(np.ptp(o)):.6g}"
     return track, meta
+
+
+def _header(rows: list[list[str]], path: str) -> tuple[int, int, int, dict[str, dict[str, int]]]:
+    """Return (the first data row, the width, the first coordinate column, body part -> coord -> column)."""
+    head: dict[str, list[str]] = {}
+    k = 0
+    while k < len(rows) and rows[k] and rows[k][0].strip().lower() in _HEADER_NAMES:
+        head[rows[k][0].strip().lower()] = [c.strip() for c in rows[k]]
+        k += 1
+    for name in ("scorer", "bodyparts", "coords"):
+        if name not in head:
+            before = _HEADER_NAMES[: _HEADER_NAMES.index(name)]
+            line = 1 + sum(1 for h in before if h in head)  # where the row should have been
+            raise InputError(f"{path}:{line}: missing the DeepLabCut header row {name!r} (expected scorer, bodyparts, "
+                             "coords rows)")
+    coords, parts = head["coords"], head["bodyparts"]
+    individuals = head.get("individuals")
+    width = len(coords)
+    for name, row in head.items():
+        if len(row) != width:
+            raise InputError(f"{path}:{list(head).index(name) + 1}: header row {name!r} has {len(row)} columns, coords "
+                             f"has {width}")
+    first = next((i for i, c in enumerate(coords) if c in ("x", "y", "z", "likelihood")), None)
+    if first is None:
+        raise InputError(f"{path}:{k}: coords row names no x, y or likelihood column")
+    columns: dict[str, dict[str, int]] = {}
+    for i in range(first, width):
+        c = coords[i]
+        if c not in ("x", "y", "z", "likelihood"):
+            raise InputError(f"{path}:{k}: coords column {i + 1}: {c!r} is not x, y, z or likelihood")
+        name = parts[i] if not individuals or individuals[i] in ("", "single") else f"{individuals[i]}/{parts[i]}"
+        if not name:
+            raise InputError(f"{path}:{k - 1}: bodyparts column {i + 1} is empty")
+        slot = columns.setdefault(name, {})
+        if c in slot:
+            raise InputError(f"{path}:{k}: body part {name!r} has two {c!r} columns")
+        slot[c] = i
+    return k, width, first, columns
