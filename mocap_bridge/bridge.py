@@ -82,22 +82,31 @@ _f = float.__repr__  # what json writes for a float (a TypeError for anything el
 
 
 def _fast_state_doc(body: "_Body", est: TrackEstimate, wall: float) -> bytes:
-    """Return the same bytes as ``Bridge._state_doc``, formatted directly (~4 us instead of ~15 per sample).
+    """Return the same bytes as ``Bridge._state_doc``, formatted directly (~5 us instead of ~15 per sample).
 
     Every float goes through ``float.__repr__``, as json's encoder does; any other type, a non-finite value
     (json refuses them: the generic codec raises its ValueError) or an unknown status falls back to the codec.
+    A float's repr costs ~0.4 us (a shortest round-trip conversion); a track's covariances repeat one float object
+    on each diagonal and one zero object off them (``Track._estimate``), so each of those is written once: the
+    check is on identity (the same object has the same repr; equal values are not enough: 0.0 and -0.0).
     """
     try:
         (p0, p1, p2), (v0, v1, v2) = est.pos, est.vel
         (a0, a1, a2), (a3, a4, a5), (a6, a7, a8) = est.pos_cov
         (b0, b1, b2), (b3, b4, b5), (b6, b7, b8) = est.vel_cov
-        nums = (_f(est.t), _f(p0), _f(p1), _f(p2), _f(v0), _f(v1), _f(v2),
-                _f(a0), _f(a1), _f(a2), _f(a3), _f(a4), _f(a5), _f(a6), _f(a7), _f(a8),
-                _f(b0), _f(b1), _f(b2), _f(b3), _f(b4), _f(b5), _f(b6), _f(b7), _f(b8), _f(est.age_s))
-        quality, reset, wall_text = est.quality, est.reset_counter, _f(wall)
-        if "n" in "".join(nums) + wall_text or type(quality) is not int or type(reset) is not int:
+        if a0 is a4 is a8 and b0 is b4 is b8 and a1 is a2 is a3 is a5 is a6 is a7 is b1 is b2 is b3 is b5 is b6 is b7:
+            # a track's own estimate: P (x) I3, one float object on each diagonal and one zero object off them
+            ta, tb, tz = _f(a0), _f(b0), _f(a1)
+            nums = (_f(est.t), _f(p0), _f(p1), _f(p2), _f(v0), _f(v1), _f(v2), ta, tz, tz, tz, ta, tz, tz, tz, ta,
+                    tb, tz, tz, tz, tb, tz, tz, tz, tb, _f(est.age_s), _f(wall))
+        else:
+            nums = (_f(est.t), _f(p0), _f(p1), _f(p2), _f(v0), _f(v1), _f(v2),
+                    _f(a0), _f(a1), _f(a2), _f(a3), _f(a4), _f(a5), _f(a6), _f(a7), _f(a8),
+                    _f(b0), _f(b1), _f(b2), _f(b3), _f(b4), _f(b5), _f(b6), _f(b7), _f(b8), _f(est.age_s), _f(wall))
+        quality, reset = est.quality, est.reset_counter
+        if "n" in "".join(nums) or type(quality) is not int or type(reset) is not int:
             raise TypeError  # nan, inf (json refuses them); a bool or an int subclass (json may write it otherwise)
-        doc = _STATE_FMT % (*nums, _STATUS_JSON[est.status], quality, reset, body.body_json, wall_text)
+        doc = _STATE_FMT % (*nums[:26], _STATUS_JSON[est.status], quality, reset, body.body_json, nums[26])
     except (TypeError, ValueError, KeyError):
         return Bridge._state_doc(body, est, wall)
     return doc.encode()

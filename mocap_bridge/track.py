@@ -94,9 +94,13 @@ class FilterConfig:
 Mat3 = tuple[Vec3, Vec3, Vec3]
 
 
-@dataclass(frozen=True)
+@dataclass
 class TrackEstimate:
-    """The filtered state of one body at one instant.
+    """The filtered state of one body at one instant (read it, do not write it).
+
+    Not frozen: a frozen dataclass sets each of its 11 fields through ``object.__setattr__``, ~2 us per
+    estimate, one estimate per mocap sample (3,600/s at 10 bodies x 360 Hz); nothing writes one after
+    ``Track`` made it.
 
     t : instant of the estimate (s, the samples' clock).
     pos, vel : lab frame, z up (m, m/s).
@@ -226,22 +230,17 @@ class Track:
             quality = 0
         elif status is TrackStatus.ACQUIRING:
             quality = 50
+        elif age == 0.0:  # the update of a sample: the formula below gives 100, without its four calls
+            quality = 100
         else:
             quality = max(1, min(100, int(round(100.0 * (1.0 - age / self.config.lost_after_s)))))
         p, v = P[0][0], P[1][1]
-        return TrackEstimate(
-            t=t,
-            pos=tuple(x[0]),
-            vel=tuple(x[1]),
-            quat=self._quat,
-            pos_cov=((p, 0.0, 0.0), (0.0, p, 0.0), (0.0, 0.0, p)),
-            vel_cov=((v, 0.0, 0.0), (0.0, v, 0.0), (0.0, 0.0, v)),
-            status=status,
-            age_s=age,
-            accepted=accepted,
-            reset_counter=self.reset_counter,
-            quality=quality,
-        )
+        # positional, in the field order (t, pos, vel, quat, pos_cov, vel_cov, status, age_s, accepted,
+        # reset_counter, quality): keywords cost a dict's worth per estimate
+        return TrackEstimate(t, tuple(x[0]), tuple(x[1]), self._quat,
+                             ((p, 0.0, 0.0), (0.0, p, 0.0), (0.0, 0.0, p)),
+                             ((v, 0.0, 0.0), (0.0, v, 0.0), (0.0, 0.0, v)),
+                             status, age, accepted, self.reset_counter, quality)
 
     # -- the public surface ------------------------------------------------
     def update(self, s: PoseSample) -> TrackEstimate | None:

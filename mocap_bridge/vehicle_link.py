@@ -21,13 +21,14 @@ and ground stations see the mocap peer.
 
 from __future__ import annotations
 
-import binascii
 import contextlib
 import math
 import os
 import struct
 import threading
 from typing import Any
+
+from fastcrc.crc16 import mcrf4xx as _mcrf4xx
 
 from firmware_model.wire.frames import euler_zyx, quat_matrix, quat_zup_to_ned, zup_to_ned
 from firmware_model.wire.mavlink import MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
@@ -92,15 +93,14 @@ def _urt21(c00: float, c01: float, c02: float, c11: float, c12: float, c22: floa
     return [c00, c01, c02, n, n, n, c11, c12, n, n, n, c22, n, n, n, n, n, n, n, n, n]
 
 
-_REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))  # bit-reversed bytes
 _HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: magic, len, incompat, compat, seq, sysid, compid, msgid (24 bit)
 
 
 def _x25(buf: bytes) -> int:
-    # CRC-16/MCRF4XX (MAVLink's X.25) is CCITT reflected: binascii's C crc_hqx on bit-reversed bytes,
-    # bit-reversed back. pymavlink's own is a per-byte Python loop (~34 us for ODOMETRY) unless fastcrc is installed
-    r = binascii.crc_hqx(buf.translate(_REV8), 0xFFFF)
-    return (_REV8[r & 0xFF] << 8) | _REV8[r >> 8]
+    # CRC-16/MCRF4XX is MAVLink's X.25 (pymavlink's mavcrc uses the same fastcrc function when it is installed,
+    # and pymavlink requires it): ~0.5 us for ODOMETRY, against ~34 us for pymavlink's per-byte Python loop and
+    # ~2.5 us for binascii's crc_hqx on bit-reversed bytes
+    return _mcrf4xx(buf)
 
 
 class _Frame:

@@ -68,3 +68,21 @@ def test_integer_and_bool_fields_are_written_as_the_json_codec_writes_them():
     for change in ({"pos": (0, 1, 2)}, {"quality": True}, {"age_s": 0}, {"t": False}):
         odd = TrackEstimate(**{**vars(est), **change})
         assert _fast_state_doc(body, odd, 3.5) == Bridge._state_doc(body, odd, 3.5)
+
+
+def test_a_tracks_own_estimates_are_byte_identical_to_the_json_codec():
+    # a track's covariances hold one float object three times on each diagonal, which the formatting writes
+    # once (tracking, coasting and re-acquired estimates, and the -0.0 of a velocity that crossed zero)
+    from firmware_model.wire.pose import PoseSample
+    from mocap_bridge.track import Track
+
+    body, track, rng = _body("cf1"), Track(), random.Random(9)
+    seen = set()
+    for k in range(600):
+        t = k / 360.0 + (0.5 if k >= 400 else 0.0)  # a gap: the track is lost and started again
+        pos = (rng.gauss(0, 5e-4), -0.0 if k % 50 == 0 else rng.gauss(0, 5e-4), 1.0)
+        est = track.update(PoseSample(t, pos, (1.0, 0.0, 0.0, 0.0)))
+        for e in (est, track.predict(t + 0.004)):
+            seen.add(e.status)
+            assert _fast_state_doc(body, e, 1798000000.5 + k) == Bridge._state_doc(body, e, 1798000000.5 + k)
+    assert seen >= {TrackStatus.ACQUIRING, TrackStatus.TRACKING, TrackStatus.COASTING}
