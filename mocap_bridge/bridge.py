@@ -74,6 +74,7 @@ from trajectories.errors import InputError
 DISPATCH = ("callback", "thread")
 _SENT_STATUSES = (TrackStatus.TRACKING, TrackStatus.COASTING)
 _WARN_EVERY_S = 2.0  # at most one warning of each kind per body this often
+_STATUS_TEXT = {s: s.value for s in TrackStatus}
 _STATUS_JSON = {s: json.dumps(s.value) for s in TrackStatus}
 _STATE_FMT = ('{"t":%s,"pos":[%s,%s,%s],"vel":[%s,%s,%s],"pos_cov":[[%s,%s,%s],[%s,%s,%s],[%s,%s,%s]],'
               '"vel_cov":[[%s,%s,%s],[%s,%s,%s],[%s,%s,%s]],"age":%s,"status":%s,"quality":%s,"reset_counter":%s,'
@@ -363,7 +364,7 @@ class Bridge:
             st.sent += 1
             if not est.accepted:
                 st.coasted += 1
-        st.status = est.status.value
+        st.status = _STATUS_TEXT[est.status]  # not .value: an enum's value is a descriptor lookup, ~0.3 us a sample
         body.state_pub.put(_fast_state_doc(body, est, time.time()))  # after the datagram: off its path
 
     @staticmethod

@@ -174,8 +174,19 @@ class VehicleLink:
         # are cold between samples (bench/bench_bridge.py, "stages")
         n, e, d = zup_to_ned(*est.pos)
         q = quat_zup_to_ned(*est.quat)
-        (c00, c01, c02), (_, c11, c12), (_, _, c22) = _cov_to_ned(est.pos_cov)
-        pcov = _urt21(c00, c01, c02, c11, c12, c22)
+        pc, vc = est.pos_cov, est.vel_cov
+        (a0, a1, a2), (a3, a4, a5), (a6, a7, a8) = pc
+        (b0, b1, b2), (b3, b4, b5), (b6, b7, b8) = vc
+        # A track's covariances are isotropic (P (x) I3, mocap_bridge/track.py): s I is the same in every frame
+        # (M s I M^T = s I for the axis permutation and for the body rotation), so the products are skipped;
+        # they would only add rounding (tests/test_bridge_mavlink.py holds the two equal to 1e-12)
+        isotropic = (a0 == a4 == a8 and b0 == b4 == b8
+                     and a1 == a2 == a3 == a5 == a6 == a7 == b1 == b2 == b3 == b5 == b6 == b7 == 0.0)
+        if isotropic:
+            pcov = _urt21(a0, 0.0, 0.0, a0, 0.0, a0)
+        else:
+            (c00, c01, c02), (_, c11, c12), (_, _, c22) = _cov_to_ned(pc)
+            pcov = _urt21(c00, c01, c02, c11, c12, c22)
         usec = max(0, int(round(est.t * 1e6)))
         reset = est.reset_counter & 0xFF
         lib = self._lib
@@ -187,7 +198,7 @@ class VehicleLink:
                 vb0 = r00 * vn + r10 * ve + r20 * vd
                 vb1 = r01 * vn + r11 * ve + r21 * vd
                 vb2 = r02 * vn + r12 * ve + r22 * vd
-                vcov = _urt21(*_rt_c_r_upper(r, _cov_to_ned(est.vel_cov)))
+                vcov = _urt21(b0, 0.0, 0.0, b0, 0.0, b0) if isotropic else _urt21(*_rt_c_r_upper(r, _cov_to_ned(vc)))
                 if self._fast:  # wire order: time, xyz, q, v, rates, covariances, frames, reset, estimator, quality
                     self._write(self._odom.pack(
                         self._mav.seq, usec, n, e, d, *q, vb0, vb1, vb2, _NAN, _NAN, _NAN,
