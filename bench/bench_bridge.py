@@ -363,19 +363,38 @@ def bench_bridge_process(seconds: float, rate: float, dispatch: str) -> Run:
 
 
 def bench_multi(seconds: float, bodies: int, rate: float, dispatch: str = "callback", step: str = "closed-form",
-                fmt: str = "json", processes: int = 1) -> Run:
+                fmt: str = "json", processes: int = 1, state_subscribed: bool = False) -> Run:
     """``processes`` bridge processes sharing ``bodies`` routes (body k in process k % processes), one UDP port each.
 
     ``step`` is the track's KalmanStep, ``fmt`` the publisher's pose format (the bridges take both).
+    ``state_subscribed``: this process subscribes to every ``kickflight/*/state`` (as ``hil fly`` does to its
+    vehicle's), so the bridges format and send each state; without it no state subscriber exists and the bridges
+    publish none.
     """
+    from firmware_model.wire.zenoh_session import open_session
+
     ports = [ZPORT + 5 + i for i in range(processes)]
     children = []
+    states = [0]
+    watcher = None
     try:
         for i, port in enumerate(ports):
             mine = ",".join(str(k) for k in range(bodies) if k % processes == i)
             children.append(_child(_MULTI_CHILD, str(port), str(UDP_BASE), mine, dispatch, step))
-        return _measure([c.pid for c in children], ports, bodies, rate, seconds, _sample_usec_odometry(), 2, fmt)
+        if state_subscribed:
+            import zenoh
+
+            def count(_sample: zenoh.Sample) -> None:
+                states[0] += 1
+            watcher = open_session(connect=[f"tcp/127.0.0.1:{p}" for p in ports], scouting=False)
+            watcher.declare_subscriber("kickflight/*/state", zenoh.handlers.Callback(count, indirect=False))
+        run = _measure([c.pid for c in children], ports, bodies, rate, seconds, _sample_usec_odometry(), 2, fmt)
+        if state_subscribed and states[0] < run[3]:
+            raise RuntimeError(f"state subscriber got {states[0]} states for {run[3]} estimates")
+        return run
     finally:
+        if watcher is not None:
+            watcher.close()
         for c in children:
             _end(c)
 
@@ -405,6 +424,7 @@ MULTI_FILTERPY = "Bridge, 10 bodies, JSON, filterpy step (before)"
 MULTI_JSON = "Bridge, 10 bodies, JSON, closed-form step"
 MULTI = "Bridge, 10 bodies, binary, closed-form step"
 MULTI_2 = "2 Bridge processes x 5 bodies, binary, closed-form"
+MULTI_STATE = "Bridge, 10 bodies, binary, closed-form, state subscribed"
 BASE10_FRAME = "baseline: raw zenoh, 10 bodies in frames (1 sample per frame)"
 MULTI_FRAME = "Bridge, 10 bodies in frames, closed-form step"
 
@@ -419,6 +439,7 @@ def _paths(seconds: float, every: bool) -> list:
         (MULTI_FILTERPY, lambda: bench_multi(seconds, 10, 360.0, step="filterpy")),
         (MULTI_JSON, lambda: bench_multi(seconds, 10, 360.0)),
         (MULTI, lambda: bench_multi(seconds, 10, 360.0, fmt="binary")),
+        (MULTI_STATE, lambda: bench_multi(seconds, 10, 360.0, fmt="binary", state_subscribed=True)),
         (MULTI_2, lambda: bench_multi(seconds, 10, 360.0, fmt="binary", processes=2)),
         (BASE10_FRAME, lambda: bench_baseline(seconds, 10, 360.0, port=ZPORT + 8, fmt="frame")),
         (MULTI_FRAME, lambda: bench_multi(seconds, 10, 360.0, fmt="frame")),
@@ -449,6 +470,11 @@ def _targets(runs: dict) -> None:
                      higher_is_better=False)
         sent, got = sum(r[2] for r in runs[MULTI]), sum(r[3] for r in runs[MULTI])
         bench.target("bridge 10 bodies 360 Hz loss [%]", 100.0 * (sent - got) / sent, 0.0, higher_is_better=False)
+    if pooled(BASE10) and pooled(MULTI_STATE):  # the same with every state formatted and sent to a subscriber
+        bench.target("bridge 10 bodies 360 Hz, state subscribed, p99 / raw zenoh p99",
+                     _pct(pooled(MULTI_STATE), 99) / _pct(pooled(BASE10), 99), 2.0, higher_is_better=False)
+        bench.target("bridge 10 bodies 360 Hz, state subscribed, CPU per sample / raw zenoh's",
+                     cpu(MULTI_STATE) / cpu(BASE10), 2.0, higher_is_better=False)
 
 
 def main(argv: list[str]) -> None:
@@ -482,8 +508,9 @@ def main(argv: list[str]) -> None:
           + (f"; far ends and publisher at nice {NICE})" if NICE else ")"))
     _table(["path", "p50 us", "p99 us", "max us", "p99 per round", "woken p99", "received", "loss",
             "cpu us/sample"], list(rows.values()))
-    versus = [(ONE, BASE1)] + [(n, BASE10) for n in (MULTI_FILTERPY, MULTI_JSON, MULTI, MULTI_2, MULTI_FRAME)]
-    for name, base in versus + [(MULTI_FRAME, BASE10_FRAME)] + [(n, BASE1) for n, _ in paths[10:11]]:
+    versus = [(ONE, BASE1)] + [(n, BASE10) for n in (MULTI_FILTERPY, MULTI_JSON, MULTI, MULTI_STATE, MULTI_2,
+                                                      MULTI_FRAME)]
+    for name, base in versus + [(MULTI_FRAME, BASE10_FRAME)] + [(n, BASE1) for n, _ in paths[11:12]]:
         r, b = rows[name], rows[base]
         if r[2] != "-" and b[2] != "-":
             print(f"  {name}: p50 {float(r[1]) / float(b[1]):.1f}x, p99 {float(r[2]) / float(b[2]):.1f}x, "

@@ -153,6 +153,7 @@ class BodyStats:
     tracks: int = 0  # tracks started (1 + re-acquisitions)
     lost: int = 0  # times the track was declared lost
     errors: int = 0  # unexpected failures while processing (reported, never raised into zenoh)
+    published: int = 0  # state payloads published (only while a subscriber matches the state key)
     status: str = "lost"
 
 
@@ -169,6 +170,8 @@ class _Body:
     dt_ema: float = 1.0 / 120.0  # mean sample interval (s, sample clock)
     warned: dict = field(default_factory=dict)  # kind -> (last warning clock, suppressed count)
     body_json: str = ""  # the body name as a JSON string literal, as the state codec writes it
+    state_wanted: bool = False  # a subscriber matches the state key (zenoh's matching status, kept by a listener)
+    state_listener: "zenoh.MatchingListener[None] | None" = None  # that listener, undeclared by stop()
 
     def __post_init__(self) -> None:
         self.body_json = json.dumps(self.route.body)
@@ -230,6 +233,7 @@ class Bridge:
                 body = _Body(r, Track(self._config), link, self._session.declare_publisher(r.state_key))
                 self._bodies[r.body] = body
             for b in self._bodies.values():
+                self._watch_state_subscribers(b)
                 with contextlib.suppress(ValueError):  # a longer name cannot be in a frame: per-body keys only
                     self._by_frame_name[frame_name(b.route.body)] = b
                 b.link.heartbeat()
@@ -267,10 +271,28 @@ class Bridge:
         self._threads.clear()
         for b in self._bodies.values():
             with b.lock:  # a callback or tick in flight finishes first; later ones see _stop and return
+                if b.state_listener is not None:
+                    b.state_listener.undeclare()
                 b.state_pub.undeclare()
                 b.link.close()
         self._bodies.clear()
         self._by_frame_name.clear()
+
+    @staticmethod
+    def _watch_state_subscribers(body: _Body) -> None:
+        """Keep ``body.state_wanted`` equal to "a subscriber matches the state key" (zenoh's matching status).
+
+        Formatting a state payload costs ~10 us a sample (the shortest repr of ten doubles; 36 ms of CPU a second
+        at 10 x 360 Hz), so nobody's state is formatted for no one. The listener is declared before the status is
+        read, so a subscriber that arrives in between is not missed.
+        """
+        def on_matching(status: zenoh.MatchingStatus) -> None:
+            body.state_wanted = status.matching  # a bool store: atomic under the GIL, no lock (no zenoh object)
+
+        body.state_listener = body.state_pub.declare_matching_listener(
+            zenoh.handlers.Callback(on_matching, indirect=False))  # on zenoh's thread: no Python thread per body
+        status: object = body.state_pub.matching_status  # a MatchingStatus (zenoh 1.10; its stub says a bool)
+        body.state_wanted = bool(getattr(status, "matching", status))
 
     def stats(self) -> dict[str, BodyStats]:
         """Return a copy of every body's counters."""
@@ -365,7 +387,9 @@ class Bridge:
             if not est.accepted:
                 st.coasted += 1
         st.status = _STATUS_TEXT[est.status]  # not .value: an enum's value is a descriptor lookup, ~0.3 us a sample
-        body.state_pub.put(_fast_state_doc(body, est, time.time()))  # after the datagram: off its path
+        if body.state_wanted:  # after the datagram: off its path
+            body.state_pub.put(_fast_state_doc(body, est, time.time()))
+            st.published += 1
 
     @staticmethod
     def _state_doc(body: _Body, est: TrackEstimate, wall: float) -> bytes:

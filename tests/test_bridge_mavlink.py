@@ -252,3 +252,29 @@ def test_a_sped_up_emulator_loses_the_track_after_the_same_simulated_gap(rig):
     assert rig.states[-1]["status"] == "lost"
     assert rig.states[-1]["age"] == pytest.approx(0.2, abs=0.06)  # lost at lost_after_s of sample time
     assert rig.states[-1]["t"] < t + 0.3
+
+
+def test_the_state_is_published_only_while_a_subscriber_wants_it(instance):
+    # formatting the state costs ~10 us a sample: none for no subscriber, every estimate again once one is back
+    r = Rig(instance, ports(instance).fabric_host)
+    try:
+        r.state_sub.undeclare()
+        deadline = time.monotonic() + 5
+        while r.bridge._bodies[r.body].state_wanted and time.monotonic() < deadline:
+            time.sleep(0.01)
+        t = r.stream(0.0, 20, lambda t: (0.0, 0.0, 1.0))
+        unwatched = r.bridge.stats()[r.body]
+        r.state_sub = r.pub_session.declare_subscriber(
+            f"kickflight/{r.body}/state", lambda s: r.states.append(json.loads(s.payload.to_bytes())))
+        while not r.bridge._bodies[r.body].state_wanted and time.monotonic() < deadline:
+            time.sleep(0.01)
+        n_before = len(r.states)
+        r.stream(t, 20, lambda t: (0.0, 0.0, 1.0))
+        time.sleep(0.1)
+        watched = r.bridge.stats()[r.body]
+    finally:
+        r.close()
+    assert unwatched.received >= 20 and unwatched.sent >= 15 and unwatched.published == 0
+    assert watched.published - unwatched.published >= 20  # each sample's estimate (and any coasted one)
+    fresh = r.states[n_before:]
+    assert len(fresh) >= 20 and sum(d["status"] == "tracking" for d in fresh) >= 15
