@@ -26,6 +26,8 @@ Targets: 1 body p99 within 1.5x of raw zenoh; 10 bodies at 360 Hz with no loss, 
 per sample within 2x of raw zenoh's, on the binary, closed-form path. The 10-body rows add one
 lever each (the filterpy step as before, the closed-form step, binary poses, two processes, frames of all
 bodies), and frames have a raw-zenoh baseline of their own (one sample per frame, a datagram per body).
+No row subscribes to the bridges' state except "state subscribed" (this process subscribes to every
+``kickflight/*/state``, as ``hil fly`` does to its vehicle's): a bridge formats a state only for a subscriber.
 Beside the wall figures, the far end's CPU per delivered sample (all threads, from /proc, counted until it
 has caught up), and the cost of each stage of the sample path in-process (wall and thread CPU); filter
 accuracy against the raw samples.
