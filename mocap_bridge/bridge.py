@@ -74,6 +74,7 @@ from trajectories.errors import InputError
 DISPATCH = ("callback", "thread")
 _SENT_STATUSES = (TrackStatus.TRACKING, TrackStatus.COASTING)
 _WARN_EVERY_S = 2.0  # at most one warning of each kind per body this often
+_STATUS_TEXT = {s: s.value for s in TrackStatus}
 _STATUS_JSON = {s: json.dumps(s.value) for s in TrackStatus}
 _STATE_FMT = ('{"t":%s,"pos":[%s,%s,%s],"vel":[%s,%s,%s],"pos_cov":[[%s,%s,%s],[%s,%s,%s],[%s,%s,%s]],'
               '"vel_cov":[[%s,%s,%s],[%s,%s,%s],[%s,%s,%s]],"age":%s,"status":%s,"quality":%s,"reset_counter":%s,'
@@ -82,22 +83,31 @@ _f = float.__repr__  # what json writes for a float (a TypeError for anything el
 
 
 def _fast_state_doc(body: "_Body", est: TrackEstimate, wall: float) -> bytes:
-    """Return the same bytes as ``Bridge._state_doc``, formatted directly (~4 us instead of ~15 per sample).
+    """Return the same bytes as ``Bridge._state_doc``, formatted directly (~5 us instead of ~15 per sample).
 
     Every float goes through ``float.__repr__``, as json's encoder does; any other type, a non-finite value
     (json refuses them: the generic codec raises its ValueError) or an unknown status falls back to the codec.
+    A float's repr costs ~0.4 us (a shortest round-trip conversion); a track's covariances repeat one float object
+    on each diagonal and one zero object off them (``Track._estimate``), so each of those is written once: the
+    check is on identity (the same object has the same repr; equal values are not enough: 0.0 and -0.0).
     """
     try:
         (p0, p1, p2), (v0, v1, v2) = est.pos, est.vel
         (a0, a1, a2), (a3, a4, a5), (a6, a7, a8) = est.pos_cov
         (b0, b1, b2), (b3, b4, b5), (b6, b7, b8) = est.vel_cov
-        nums = (_f(est.t), _f(p0), _f(p1), _f(p2), _f(v0), _f(v1), _f(v2),
-                _f(a0), _f(a1), _f(a2), _f(a3), _f(a4), _f(a5), _f(a6), _f(a7), _f(a8),
-                _f(b0), _f(b1), _f(b2), _f(b3), _f(b4), _f(b5), _f(b6), _f(b7), _f(b8), _f(est.age_s))
-        quality, reset, wall_text = est.quality, est.reset_counter, _f(wall)
-        if "n" in "".join(nums) + wall_text or type(quality) is not int or type(reset) is not int:
+        if a0 is a4 is a8 and b0 is b4 is b8 and a1 is a2 is a3 is a5 is a6 is a7 is b1 is b2 is b3 is b5 is b6 is b7:
+            # a track's own estimate: P (x) I3, one float object on each diagonal and one zero object off them
+            ta, tb, tz = _f(a0), _f(b0), _f(a1)
+            nums = (_f(est.t), _f(p0), _f(p1), _f(p2), _f(v0), _f(v1), _f(v2), ta, tz, tz, tz, ta, tz, tz, tz, ta,
+                    tb, tz, tz, tz, tb, tz, tz, tz, tb, _f(est.age_s), _f(wall))
+        else:
+            nums = (_f(est.t), _f(p0), _f(p1), _f(p2), _f(v0), _f(v1), _f(v2),
+                    _f(a0), _f(a1), _f(a2), _f(a3), _f(a4), _f(a5), _f(a6), _f(a7), _f(a8),
+                    _f(b0), _f(b1), _f(b2), _f(b3), _f(b4), _f(b5), _f(b6), _f(b7), _f(b8), _f(est.age_s), _f(wall))
+        quality, reset = est.quality, est.reset_counter
+        if "n" in "".join(nums) or type(quality) is not int or type(reset) is not int:
             raise TypeError  # nan, inf (json refuses them); a bool or an int subclass (json may write it otherwise)
-        doc = _STATE_FMT % (*nums, _STATUS_JSON[est.status], quality, reset, body.body_json, wall_text)
+        doc = _STATE_FMT % (*nums[:26], _STATUS_JSON[est.status], quality, reset, body.body_json, nums[26])
     except (TypeError, ValueError, KeyError):
         return Bridge._state_doc(body, est, wall)
     return doc.encode()
@@ -143,6 +153,7 @@ class BodyStats:
     tracks: int = 0  # tracks started (1 + re-acquisitions)
     lost: int = 0  # times the track was declared lost
     errors: int = 0  # unexpected failures while processing (reported, never raised into zenoh)
+    published: int = 0  # state payloads published (only while a subscriber matches the state key)
     status: str = "lost"
 
 
@@ -159,6 +170,8 @@ class _Body:
     dt_ema: float = 1.0 / 120.0  # mean sample interval (s, sample clock)
     warned: dict = field(default_factory=dict)  # kind -> (last warning clock, suppressed count)
     body_json: str = ""  # the body name as a JSON string literal, as the state codec writes it
+    state_wanted: bool = False  # a subscriber matches the state key (zenoh's matching status, kept by a listener)
+    state_listener: "zenoh.MatchingListener[None] | None" = None  # that listener, undeclared by stop()
 
     def __post_init__(self) -> None:
         self.body_json = json.dumps(self.route.body)
@@ -220,6 +233,7 @@ class Bridge:
                 body = _Body(r, Track(self._config), link, self._session.declare_publisher(r.state_key))
                 self._bodies[r.body] = body
             for b in self._bodies.values():
+                self._watch_state_subscribers(b)
                 with contextlib.suppress(ValueError):  # a longer name cannot be in a frame: per-body keys only
                     self._by_frame_name[frame_name(b.route.body)] = b
                 b.link.heartbeat()
@@ -257,10 +271,28 @@ class Bridge:
         self._threads.clear()
         for b in self._bodies.values():
             with b.lock:  # a callback or tick in flight finishes first; later ones see _stop and return
+                if b.state_listener is not None:
+                    b.state_listener.undeclare()
                 b.state_pub.undeclare()
                 b.link.close()
         self._bodies.clear()
         self._by_frame_name.clear()
+
+    @staticmethod
+    def _watch_state_subscribers(body: _Body) -> None:
+        """Keep ``body.state_wanted`` equal to "a subscriber matches the state key" (zenoh's matching status).
+
+        Formatting a state payload costs ~10 us a sample (the shortest repr of ten doubles; 36 ms of CPU a second
+        at 10 x 360 Hz), so nobody's state is formatted for no one. The listener is declared before the status is
+        read, so a subscriber that arrives in between is not missed.
+        """
+        def on_matching(status: zenoh.MatchingStatus) -> None:
+            body.state_wanted = status.matching  # a bool store: atomic under the GIL, no lock (no zenoh object)
+
+        body.state_listener = body.state_pub.declare_matching_listener(
+            zenoh.handlers.Callback(on_matching, indirect=False))  # on zenoh's thread: no Python thread per body
+        status: object = body.state_pub.matching_status  # a MatchingStatus (zenoh 1.10; its stub says a bool)
+        body.state_wanted = bool(getattr(status, "matching", status))
 
     def stats(self) -> dict[str, BodyStats]:
         """Return a copy of every body's counters."""
@@ -354,8 +386,10 @@ class Bridge:
             st.sent += 1
             if not est.accepted:
                 st.coasted += 1
-        st.status = est.status.value
-        body.state_pub.put(_fast_state_doc(body, est, time.time()))  # after the datagram: off its path
+        st.status = _STATUS_TEXT[est.status]  # not .value: an enum's value is a descriptor lookup, ~0.3 us a sample
+        if body.state_wanted:  # after the datagram: off its path
+            body.state_pub.put(_fast_state_doc(body, est, time.time()))
+            st.published += 1
 
     @staticmethod
     def _state_doc(body: _Body, est: TrackEstimate, wall: float) -> bytes:
