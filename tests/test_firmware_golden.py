@@ -1,14 +1,16 @@
 """firmware_model/crazyflie against the real crazyflie-firmware: golden vectors from tools/firmware_golden.py.
 
-The vectors (tests/data/firmware_golden.npz, commit in firmware_golden_meta.json) were
-produced by compiling the firmware's own controller, mixer and motor-chain sources; no
-compiler is needed here. Targets (issue 13): controllers within 1e-4 relative (of the
-output's scale: the channel's largest magnitude in the set, so a value crossing zero is
-not divided by ~0), motor PWM within 1 count.
+The vectors (tests/data/firmware_golden_<tag>.npz, one per supported release, commit in
+its _meta.json) were produced by compiling that release's own controller, mixer and
+motor-chain sources; no compiler is needed here. Every test runs for every release
+(firmware_model/crazyflie/release.py), the model set to that release. Targets (issue 13):
+controllers within 1e-4 relative (of the output's scale: the channel's largest magnitude
+in the set, so a value crossing zero is not divided by ~0), motor PWM within 1 count.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -18,20 +20,21 @@ import pytest
 from firmware_model.crazyflie.commander import SP_SIZE
 from firmware_model.crazyflie.controllers import get_controller
 from firmware_model.crazyflie.mixer import CTL_SIZE, cap, compensate, distribute
-from firmware_model.crazyflie.params import BATTERY_FILTER, PWM_BITS, VARIANTS
+from firmware_model.crazyflie.params import PWM_BITS, VARIANTS
+from firmware_model.crazyflie.release import RELEASES
 
 pytestmark = pytest.mark.unit
 
 DATA = Path(__file__).parent / "data"
-GOLD = np.load(DATA / "firmware_golden.npz")
-META = json.loads((DATA / "firmware_golden_meta.json").read_text())
-CONTROLLERS = ("pid", "mellinger", "lee")
+GOLD = {tag: np.load(DATA / f"firmware_golden_{tag}.npz") for tag in RELEASES}
+META = {tag: json.loads((DATA / f"firmware_golden_{tag}_meta.json").read_text()) for tag in RELEASES}
+CASES = [(tag, c) for tag, r in RELEASES.items() for c in r.controllers]
 REL = 1e-4
 
 
-def _run(name: str, rows: np.ndarray, fresh: bool) -> np.ndarray:
+def _run(tag: str, name: str, rows: np.ndarray, fresh: bool) -> np.ndarray:
     spec = get_controller(name)
-    g = spec.default_gains()
+    g = spec.gain_array(RELEASES[tag])
     s = np.zeros(spec.state_size)
     ctl = np.zeros(CTL_SIZE)
     out = np.zeros((rows.shape[0], CTL_SIZE))
@@ -52,33 +55,49 @@ def _assert_close(got: np.ndarray, want: np.ndarray, what: str) -> None:
     assert err.max() <= REL, f"{what}: row {worst[0]} channel {worst[1]}: {got[worst]} vs firmware {want[worst]}"
 
 
-def test_vectors_name_the_firmware_commit():
-    assert len(META["commit"]) == 40 and all(c in "0123456789abcdef" for c in META["commit"])
-    assert set(META["controllers"]) == set(CONTROLLERS)
+@pytest.mark.parametrize("tag", RELEASES)
+def test_vectors_name_the_release_and_its_commit(tag):
+    meta = META[tag]
+    assert meta["tag"] == tag
+    assert len(meta["commit"]) == 40 and all(c in "0123456789abcdef" for c in meta["commit"])
+    assert set(meta["controllers"]) == set(RELEASES[tag].controllers)
 
 
-@pytest.mark.parametrize("name", CONTROLLERS)
-def test_controller_fresh_matches_firmware(name):
-    _assert_close(_run(name, GOLD[f"ctl_fresh_{name}_in"], True), GOLD[f"ctl_fresh_{name}_out"], f"{name} fresh")
+@pytest.mark.parametrize("tag,name", CASES)
+def test_controller_fresh_matches_firmware(tag, name):
+    gold = GOLD[tag]
+    _assert_close(_run(tag, name, gold[f"ctl_fresh_{name}_in"], True), gold[f"ctl_fresh_{name}_out"],
+                  f"{tag} {name} fresh")
 
 
-@pytest.mark.parametrize("name", CONTROLLERS)
-def test_controller_1000_ticks_match_firmware(name):
-    rows = GOLD[f"ctl_seq_{name}_in"]
+@pytest.mark.parametrize("tag,name", CASES)
+def test_controller_1000_ticks_match_firmware(tag, name):
+    gold = GOLD[tag]
+    rows = gold[f"ctl_seq_{name}_in"]
     assert rows.shape[0] == 1000 and (rows[:, SP_SIZE - 1] == 1.0).any()  # a level-out is in the sequence
-    _assert_close(_run(name, rows, False), GOLD[f"ctl_seq_{name}_out"], f"{name} sequence")
+    assert (rows[:, SP_SIZE - 1] == 2.0).any()  # and a stop
+    _assert_close(_run(tag, name, rows, False), gold[f"ctl_seq_{name}_out"], f"{tag} {name} sequence")
 
 
-def _chain(build: str, mode: str) -> tuple[np.ndarray, np.ndarray]:
-    params = VARIANTS["cf2.1+" if build == "cf21plus" else "cf2.1"].to_array()
-    rows, vbat, want = (GOLD[f"mix_{build}_{mode}_{k}"].astype(np.float64) for k in ("in", "vbat", "out"))
+def test_releases_differ_where_the_table_says():
+    """The 2023.02 vectors are not 2026.08's: the pid derivative and the battery law change the numbers."""
+    for key in ("ctl_fresh_pid_out", "mix_cf21plus_legacy_out"):
+        a, b = GOLD["2023.02"][key], GOLD["2026.08"][key]
+        assert np.abs(a - b).max() > 100.0, key
+
+
+def _chain(tag: str, build: str, mode: str) -> tuple[np.ndarray, np.ndarray]:
+    body = VARIANTS["cf2.1+" if build == "cf21plus" else "cf2.1"]
+    params = dataclasses.replace(body, firmware=tag).to_array()
+    gold = GOLD[tag]
+    rows, vbat, want = (gold[f"mix_{build}_{mode}_{k}"].astype(np.float64) for k in ("in", "vbat", "out"))
     got = np.zeros_like(want)
-    supply = 4.2  # stabilizer.c batteryCompensation: static float supplyVoltage = 4.2
+    supply = 4.2  # stabilizer.c batteryCompensation: static float supplyVoltage = 4.2 (2026.08)
     pwm = np.zeros(4)
     for i, (r, v) in enumerate(zip(rows, vbat)):
         distribute(r, params, pwm)
         got[i, 0:4] = pwm
-        supply += BATTERY_FILTER * (v - supply)
+        supply += RELEASES[tag].battery_filter * (v - supply)
         compensate(pwm, supply, params)
         got[i, 4:8] = pwm
         got[i, 16] = cap(pwm)
@@ -88,10 +107,14 @@ def _chain(build: str, mode: str) -> tuple[np.ndarray, np.ndarray]:
     return got, want
 
 
-@pytest.mark.parametrize("build", ["cf21plus", "legacy"])
-@pytest.mark.parametrize("mode", ["legacy", "ft"])
-def test_motor_chain_matches_firmware(build, mode):
-    got, want = _chain(build, mode)
+# The force/torque mixer of 2023.02 (a pwm quadratic) is not modelled: its only user, lee, came later.
+CHAINS = [(tag, b, m) for tag in RELEASES for b in ("cf21plus", "legacy") for m in ("legacy", "ft")
+          if not (tag == "2023.02" and m == "ft")]
+
+
+@pytest.mark.parametrize("tag,build,mode", CHAINS)
+def test_motor_chain_matches_firmware(tag, build, mode):
+    got, want = _chain(tag, build, mode)
     assert np.abs(got[:, 0:4] - want[:, 0:4]).max() <= 1.0, "powerDistribution"
     assert np.abs(got[:, 4:8] - want[:, 4:8]).max() <= 1.0, "battery compensation"
     assert np.abs(got[:, 8:12] - want[:, 8:12]).max() <= 1.0, "capped PWM"
@@ -99,14 +122,25 @@ def test_motor_chain_matches_firmware(build, mode):
     assert np.array_equal(got[:, 16], want[:, 16]), "capped flag"
     np.testing.assert_allclose(got[:, 17], want[:, 17], rtol=1e-6)
     # the vectors cover what they claim: saturation, compensation above 65535, the 2 V cut-off, low battery
-    assert want[:, 16].any() and (want[:, 4:8] > 65535).any() and (want[:, 4:8] == 0).any()
-    assert (want[:, 17] < 3.05).any()
+    assert want[:, 16].any() and (want[:, 4:8] > 65535).any() and (want[:, 17] < 3.05).any()
+    if RELEASES[tag].battery_filter == 1.0:  # 2023.02: unfiltered, and below 2 V the ratios pass uncompensated
+        dead = want[:, 17] < 2.0
+        assert dead.any() and np.array_equal(want[dead, 4:8], want[dead, 0:4])
+    else:  # 2026.08: the filtered supply stays above 2 V; 0 below THRUST_MIN
+        assert (want[:, 4:8] == 0).any()
 
 
 def test_build_constants_are_the_models():
     for build, name in (("cf2.1+", "cf2.1+"), ("legacy", "cf2.1")):
-        c, p = META["builds"][build]["constants"], VARIANTS[name]
+        c, p = META["2026.08"]["builds"][build]["constants"], VARIANTS[name]
         for key, field in (("THRUST_MAX", "thrust_max"), ("THRUST_MIN", "thrust_min"), ("THRUST2TORQUE", "thrust_to_torque"),
                            ("VMOTOR2THRUST0", "vmotor2thrust0"), ("VMOTOR2THRUST3", "vmotor2thrust3"),
                            ("CF_MASS", "mass"), ("ARM_LENGTH", "arm_length")):
             assert getattr(p, field) == pytest.approx(c[key], rel=1e-6), f"{name}.{field} vs {build} {key}"
+
+
+def test_2023_mellinger_mass_default_is_the_releases_cf_mass():
+    c = META["2023.02"]["builds"]["cf2.1+"]["constants"]
+    assert c["THRUST_MAX"] is None  # no platform thrust constants before the 2025 rework
+    mass = get_controller("mellinger").default_gains(RELEASES["2023.02"])[0]
+    assert mass == pytest.approx(c["CF_MASS"], rel=1e-6) and mass != get_controller("mellinger").default_gains()[0]

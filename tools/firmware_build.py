@@ -15,6 +15,13 @@ temporary directory and compiles, from the checkout itself,
   ``batteryCompensation`` is hoisted to file scope (same initialiser) so a harness can
   restart it, and ``pmGetBatteryVoltage`` is the harness's settable battery.
 
+Two source layouts are known (``sources``): 2026.08's (controllers under
+src/modules/src/controller/, pid.c in src/utils) and 2023.02's (all in
+src/modules/src, pid.c there too; no controller_lee.c, no platform thrust
+constants, an unfiltered ``batteryCompensation`` and a ``motorsCompensateBatteryVoltage``
+that asks ``motorMap[id]->drvType == BRUSHED``: cut out as above, with that test
+replaced by true, the CF2's motors being brushed).
+
 The harness (``HARNESS_C``) turns the project's flat arrays (setpoint, estimate: see
 firmware_model/crazyflie/commander.py, estimate.py) into the firmware's structs the way
 the firmware fills them (kalman_core.c attitude from the quaternion, pitch inverted;
@@ -45,6 +52,27 @@ SOURCES = (
     "src/utils/src/num.c",
     "src/modules/src/power_distribution_quadrotor.c",
 )
+# The 2023 layout (tag 2023.02): the same concepts, before the controller/ folder and controller_lee.c.
+SOURCES_2023 = (
+    "src/modules/src/controller_pid.c",
+    "src/modules/src/position_controller_pid.c",
+    "src/modules/src/attitude_pid_controller.c",
+    "src/modules/src/controller_mellinger.c",
+    "src/modules/src/pid.c",
+    "src/utils/src/filter.c",
+    "src/utils/src/num.c",
+    "src/modules/src/power_distribution_quadrotor.c",
+)
+
+
+def sources(fw: Path) -> tuple[str, ...]:
+    """Return the controller and mixer sources of checkout ``fw`` (its layout: 2026.08's or 2023.02's)."""
+    return SOURCES if (fw / SOURCES[0]).exists() else SOURCES_2023
+
+
+def has_lee(fw: Path) -> bool:
+    """Return True if checkout ``fw`` has controller_lee (absent from 2023.02)."""
+    return any(s.endswith("controller_lee.c") for s in sources(fw))
 
 INCLUDES = (
     "src/modules/interface", "src/modules/interface/controller", "src/hal/interface", "src/utils/interface",
@@ -57,12 +85,31 @@ HARNESS_C = r"""
 #include "stabilizer_types.h"
 #include "controller_pid.h"
 #include "controller_mellinger.h"
+#ifdef HAVE_LEE
 #include "controller_lee.h"
+#endif
 #include "power_distribution.h"
 #include "platform_defaults.h"
+#if __has_include("physicalConstants.h")
+#include "physicalConstants.h"
+#endif
+#ifndef THRUST_MAX /* 2023.02: no platform thrust constants; h_const reports them as NaN */
+#define THRUST_MAX NAN
+#define THRUST_MIN NAN
+#define THRUST2TORQUE NAN
+#define VMOTOR2THRUST0 NAN
+#define VMOTOR2THRUST1 NAN
+#define VMOTOR2THRUST2 NAN
+#define VMOTOR2THRUST3 NAN
+#endif
+#ifndef ARM_LENGTH
+#define ARM_LENGTH NAN
+#endif
 
 static controllerMellinger_t mel;
+#ifdef HAVE_LEE
 static controllerLee_t lee;
+#endif
 static control_t ctl;
 float h_battery = 3.7f;
 float pmGetBatteryVoltage(void) { return h_battery; }
@@ -79,12 +126,21 @@ void h_init(int which) {
        change, so controllerPidReinitialize gives the state a freshly booted firmware has. */
     setpoint_t sp; state_t st; sensorData_t se;
     memset(&sp, 0, sizeof(sp)); memset(&st, 0, sizeof(st)); memset(&se, 0, sizeof(se));
+#ifdef LAYOUT_2023
+    /* 2023.02 has no reset on a mode change: a null setpoint at a tick where every loop runs zeroes the
+       held thrust, so the PIDs reset; then pidInit gives the position PIDs fresh filters. */
+    controllerPid(&ctl, &sp, &se, &st, 0);
+    controllerPidInit();
+#else
     controllerPidInit();
     controllerPid(&ctl, &sp, &se, &st, 1);
+#endif
     memset(&ctl, 0, sizeof(ctl));
   }
   if (which == 1) controllerMellingerInit(&mel);
+#ifdef HAVE_LEE
   if (which == 2) controllerLeeInit(&lee);
+#endif
 }
 
 /* in: sp[12] (x y z vx vy vz ax ay az yaw_rad stamp mode) then est[13] (p v q(wxyz) w_rad/s). */
@@ -125,7 +181,9 @@ void h_control(int which, const double* in, unsigned int tick, double* out) {
   fill(in, &sp, &st, &se);
   if (which == 0) controllerPid(&ctl, &sp, &se, &st, tick);
   if (which == 1) controllerMellinger(&mel, &ctl, &sp, &se, &st, tick);
+#ifdef HAVE_LEE
   if (which == 2) controllerLee(&lee, &ctl, &sp, &se, &st, tick);
+#endif
   for (int i = 0; i < 9; i++) out[i] = 0.0;
   out[0] = ctl.controlMode == controlModeForceTorque ? 1.0 : 0.0;
   if (ctl.controlMode == controlModeForceTorque) {
@@ -150,7 +208,13 @@ void h_motors(const double* c, double battery, double* out) {
   h_battery = battery;
   powerDistribution(&k, &unc);
   h_battery_compensation(&unc, &comp);
+#ifdef CAP_RETURNS_VOID /* 2023.02: powerDistributionCap returns nothing; the flag is recomputed */
+  powerDistributionCap(&comp, &pwm);
+  bool capped = false;
+  for (int i = 0; i < 4; i++) capped = capped || comp.list[i] > UINT16_MAX;
+#else
   bool capped = powerDistributionCap(&comp, &pwm);
+#endif
   for (int i = 0; i < 4; i++) {
     out[i] = unc.list[i]; out[4 + i] = comp.list[i]; out[8 + i] = pwm.list[i];
     out[12 + i] = h_conv16_to_bits(pwm.list[i]);
@@ -190,19 +254,25 @@ def chain_source(fw: Path) -> str:
     bits = re.search(r"#define MOTORS_PWM_BITS\s+(\d+)", motors_h).group(1)
     comp = extract_function(stab, "batteryCompensation")
     init = re.search(r"static float supplyVoltage = ([^;]+);", comp)
-    comp = comp.replace(init.group(0), "")
+    if init is not None:
+        comp = comp.replace(init.group(0), "")
+        start, supply = init.group(1), "supplyVoltage"
+    else:  # 2023.02: no filter, the battery as read
+        start, supply = "4.2f", "pmGetBatteryVoltage()"
+    compensate = extract_function(motors, "motorsCompensateBatteryVoltage").replace(
+        "motorMap[id]->drvType == BRUSHED", "1")
     body = "\n\n".join([
         "#include <math.h>\n#include <stdint.h>\n#include <stdbool.h>\n#include \"autoconf.h\"",
         "#include \"stabilizer_types.h\"\n#include \"platform_defaults.h\"",
         "#define ASSERT(e)\n#define STABILIZER_NR_OF_MOTORS 4",
         f"#define MOTORS_PWM_BITS {bits}",
         "float pmGetBatteryVoltage(void);",
-        f"static float supplyVoltage = {init.group(1)};",
-        extract_function(motors, "motorsCompensateBatteryVoltage"),
+        f"static float supplyVoltage = {start};",
+        compensate,
         extract_function(motors, "motorsConv16ToBits"),
         comp,
-        f"void h_chain_reset(void) {{ supplyVoltage = {init.group(1)}; }}",
-        "float h_supply_voltage(void) { return supplyVoltage; }",
+        f"void h_chain_reset(void) {{ supplyVoltage = {start}; }}",
+        f"float h_supply_voltage(void) {{ return {supply}; }}",
         "void h_set_supply(double v) { supplyVoltage = v; }",
         "void h_battery_compensation(const motors_thrust_uncapped_t* a, motors_thrust_uncapped_t* b)"
         " { batteryCompensation(a, b); }",
@@ -223,9 +293,12 @@ def build(fw: Path, variant: str, workdir: Path) -> Path:
     (workdir / "chain.c").write_text(chain_source(fw))
     lib = workdir / f"libcf_{variant.replace('.', '').replace('+', 'plus')}.so"
     incs = [f"-I{gen}"] + [f"-I{fw / d}" for d in INCLUDES]
-    srcs = [str(fw / s) for s in SOURCES] + [str(workdir / "harness.c"), str(workdir / "chain.c")]
+    srcs = [str(fw / s) for s in sources(fw)] + [str(workdir / "harness.c"), str(workdir / "chain.c")]
+    power = (fw / "src/modules/src/power_distribution_quadrotor.c").read_text()
+    defs = (["-DHAVE_LEE"] if has_lee(fw) else ["-DLAYOUT_2023"]) + (
+        ["-DCAP_RETURNS_VOID"] if re.search(r"^void powerDistributionCap\(", power, re.M) else [])
     cmd = ["gcc", "-shared", "-fPIC", "-O2", "-ffp-contract=off", "-fno-strict-aliasing", "-DUNIT_TEST_MODE",
-           "-w", *incs, *srcs, "-lm", "-o", str(lib)]
+           "-w", *defs, *incs, *srcs, "-lm", "-o", str(lib)]
     subprocess.run(cmd, check=True)
     return lib
 

@@ -27,7 +27,7 @@ from firmware_model.crazyflie.commander import K_TICK, SP_MODE, SP_STAMP, SP_VX,
 from firmware_model.crazyflie.dynamics import X_PX, dynamics_step  # noqa: E402
 from firmware_model.crazyflie.estimate import estimate_update  # noqa: E402
 from firmware_model.crazyflie.mixer import pwm_to_thrust  # noqa: E402
-from firmware_model.crazyflie.params import crazyflie2  # noqa: E402
+from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2  # noqa: E402
 from firmware_model.crazyflie.simulator import DT, Simulator  # noqa: E402
 
 CONTROLLERS = ("pid", "mellinger", "lee")
@@ -41,13 +41,20 @@ def _apply(sim: Simulator, row: np.ndarray) -> None:
     sim._sp[SP_STAMP] = sim.t
 
 
-def fly(fw: Firmware | None, controller: str, start, setpoints: np.ndarray, record=None) -> np.ndarray:
+def release_params(tag: str, base: CrazyflieParams | None = None) -> CrazyflieParams:
+    """Return ``base`` (default: the default vehicle) running firmware release ``tag``."""
+    return (base or crazyflie2()).with_overrides({"firmware": tag})
+
+
+def fly(fw: Firmware | None, controller: str, start, setpoints: np.ndarray, record=None,
+        params: CrazyflieParams | None = None) -> np.ndarray:
     """Return the true positions (N, 3) flying ``setpoints`` (N, 10), one row per 1 ms tick, from a hover at ``start``.
 
     ``fw`` None: the project's own compiled loop (firmware_model). ``record(spe, est, ctl, motors)``, if
-    given, is called each tick with the controller's inputs and the firmware's outputs.
+    given, is called each tick with the controller's inputs and the firmware's outputs. ``params``: the
+    vehicle, with the firmware release the model emulates (default: the default vehicle, 2026.08).
     """
-    sim = Simulator(crazyflie2(), controller)
+    sim = Simulator(params or crazyflie2(), controller)
     sim.reset(pos=tuple(start), flying=True)
     n = setpoints.shape[0]
     out = np.zeros((n, 3))

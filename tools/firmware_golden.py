@@ -2,15 +2,18 @@
 
 Usage (development machine, gcc installed; nothing of the firmware enters the repository):
 
-    python tools/firmware_golden.py /path/to/crazyflie-firmware [--out tests/data]
+    python tools/firmware_golden.py /path/to/crazyflie-firmware --tag 2026.08 [--out tests/data]
 
-Compiles the checkout (tools/firmware_build.py) for the default CF2.1+ build and the
-legacy-propeller build, drives it through ctypes and writes numbers only:
+The checkout is the release ``--tag`` (a key of firmware_model/crazyflie/release.py
+RELEASES; e.g. ``git archive 2023.02 | tar -x -C /tmp/cf-2023.02``). Compiles it
+(tools/firmware_build.py) for the default CF2.1+ build and the legacy-propeller build
+(one and the same motor chain before 2025's thrust rework), drives it through ctypes
+and writes numbers only, one pair of files per release:
 
-- ``firmware_golden.npz``: arrays (float32: the firmware computes in float32, so every
+- ``firmware_golden_<tag>.npz``: arrays (float32: the firmware computes in float32, so every
   input is a float32 value and every output one the firmware produced);
-- ``firmware_golden_meta.json``: the firmware commit, the builds and their constants,
-  and what each array holds.
+- ``firmware_golden_<tag>_meta.json``: the tag, the firmware commit, the builds and their
+  constants (null where the release has none), and what each array holds.
 
 Arrays. Controller inputs are rows of 25: the project's setpoint (commander.SP_*, 12)
 then estimate (estimate.E_*, 13); outputs are control_t in the mixer.CTL_* layout (9).
@@ -37,7 +40,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from firmware_build import BUILDS, Firmware  # noqa: E402
-from firmware_fil import CONTROLLERS, fly  # noqa: E402
+from firmware_fil import CONTROLLERS, fly, release_params  # noqa: E402
+
+from firmware_model.crazyflie.release import RELEASES, release  # noqa: E402
+from trajectories.errors import InputError  # noqa: E402
 
 F32 = np.float32
 
@@ -67,10 +73,12 @@ def fresh_inputs(rng: np.random.Generator, n: int) -> np.ndarray:
     return _f32(rows)
 
 
-def controller_fresh(fw: Firmware, rng: np.random.Generator, n: int = 150) -> dict[str, np.ndarray]:
-    """Return the ``ctl_fresh_*`` arrays."""
+def controller_fresh(fw: Firmware, rng: np.random.Generator, tag: str, n: int = 150) -> dict[str, np.ndarray]:
+    """Return the ``ctl_fresh_*`` arrays of the controllers of release ``tag``."""
     out = {}
     for which, c in enumerate(CONTROLLERS):
+        if c not in RELEASES[tag].controllers:
+            continue
         rows = fresh_inputs(rng, n)
         res = []
         for r in rows:
@@ -90,16 +98,18 @@ def _seq_setpoints(n: int) -> np.ndarray:
     return sp
 
 
-def controller_sequences(fw: Firmware, rng: np.random.Generator, n: int = 1000) -> dict[str, np.ndarray]:
+def controller_sequences(fw: Firmware, rng: np.random.Generator, tag: str, n: int = 1000) -> dict[str, np.ndarray]:
     """Return the ``ctl_seq_*`` arrays: inputs recorded in the loop, then replayed from a fresh init."""
     out = {}
     for which, c in enumerate(CONTROLLERS):
+        if c not in RELEASES[tag].controllers:
+            continue
         rows: list[np.ndarray] = []
 
         def record(spe, est, ctl, motors, rows=rows):
             rows.append(np.concatenate([spe, est]))
 
-        fly(fw, c, (0.0, 0.0, 1.0), _seq_setpoints(n), record=record)
+        fly(fw, c, (0.0, 0.0, 1.0), _seq_setpoints(n), record=record, params=release_params(tag))
         inp = np.array(rows)
         inp[:, 12:15] += rng.normal(0.0, 0.001, (n, 3))  # estimate noise
         inp[:, 15:18] += rng.normal(0.0, 0.01, (n, 3))
@@ -151,12 +161,18 @@ def _commit(fw: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Write tests/data/firmware_golden.npz and firmware_golden_meta.json from checkout ``firmware``."""
+    """Write tests/data/firmware_golden_<tag>.npz and its _meta.json from checkout ``firmware`` of release ``tag``."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("firmware", type=Path, help="crazyflie-firmware checkout")
+    ap.add_argument("firmware", type=Path, help="crazyflie-firmware checkout of release --tag")
+    ap.add_argument("--tag", required=True, help=f"its release tag ({', '.join(sorted(RELEASES))})")
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent.parent / "tests" / "data")
     ap.add_argument("--commit", help="firmware commit, when the checkout is not a git work tree")
     args = ap.parse_args(argv)
+    try:
+        tag = release(args.tag, where="--tag").tag
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     rng = np.random.default_rng(13)
     arrays: dict[str, np.ndarray] = {}
     consts = {}
@@ -164,22 +180,24 @@ def main(argv: list[str] | None = None) -> int:
         fw = Firmware(args.firmware, build)
         consts[build] = fw.constants()
         if build == "cf2.1+":
-            arrays.update(controller_fresh(fw, rng))
-            arrays.update(controller_sequences(fw, rng))
+            arrays.update(controller_fresh(fw, rng, tag))
+            arrays.update(controller_sequences(fw, rng, tag))
         arrays.update(mixers(fw, rng))
     args.out.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(args.out / "firmware_golden.npz", **{k: v.astype(F32) for k, v in arrays.items()})
+    np.savez_compressed(args.out / f"firmware_golden_{tag}.npz", **{k: v.astype(F32) for k, v in arrays.items()})
     meta = {
         "firmware": "https://github.com/bitcraze/crazyflie-firmware",
+        "tag": tag,
         "commit": args.commit or _commit(args.firmware),
-        "tool": "python tools/firmware_golden.py <checkout>",
-        "builds": {b: {"kconfig": BUILDS[b], "constants": consts[b]} for b in BUILDS},
-        "controllers": list(CONTROLLERS),
+        "tool": f"python tools/firmware_golden.py <checkout of {tag}> --tag {tag}",
+        "builds": {b: {"kconfig": BUILDS[b], "constants": {k: (None if v != v else v) for k, v in consts[b].items()}}
+                   for b in BUILDS},
+        "controllers": [c for c in CONTROLLERS if c in RELEASES[tag].controllers],
         "arrays": sorted(arrays),
         "layout": __doc__.split("Arrays.", 1)[1].strip(),
     }
-    (args.out / "firmware_golden_meta.json").write_text(json.dumps(meta, indent=1) + "\n")
-    print(f"wrote {len(arrays)} arrays to {args.out / 'firmware_golden.npz'}")
+    (args.out / f"firmware_golden_{tag}_meta.json").write_text(json.dumps(meta, indent=1) + "\n")
+    print(f"wrote {len(arrays)} arrays to {args.out / f'firmware_golden_{tag}.npz'}")
     return 0
 
 

@@ -50,7 +50,7 @@ from firmware_model.crazyflie.compiled import cached_kernel, kernel
 from firmware_model.crazyflie.dynamics import X_PX, X_QX, X_QY, dynamics_step
 from firmware_model.crazyflie.estimate import estimate_update
 from firmware_model.crazyflie.mixer import PWM_MEMO_VALID, motor_chain
-from firmware_model.crazyflie.params import BATTERY_FILTER, P_VBAT, PWM_MAX
+from firmware_model.crazyflie.params import P_BAT_FILTER, P_VBAT, PWM_MAX
 
 # Flight statistics of run_track, over the track (settling excluded), for `hil tune`'s constraints:
 # ticks with a motor at the PWM cap while the motors run; the lowest/highest true position (m);
@@ -72,7 +72,7 @@ def tick(control, dt, arrays):
             fcmd[m] = 0.0  # supervisorAreMotorsAllowedToRun() is false: motors stopped
         pwm[PWM_MEMO_VALID] = 0.0
     else:
-        k[K_VBAT] += BATTERY_FILTER * (p[P_VBAT] - k[K_VBAT])  # batteryCompensation's low pass
+        k[K_VBAT] += p[P_BAT_FILTER] * (p[P_VBAT] - k[K_VBAT])  # batteryCompensation's low pass (1: none)
         motor_chain(ctl, k[K_VBAT], p, pwm, fcmd)
     dynamics_step(x, p, fcmd, dt)
     k[K_TICK] = i + 1

@@ -18,6 +18,10 @@ batteryCompensation -> powerDistributionCap -> motorsSetRatio (motors.c).
   way), then floored at the idle thrust (0). A motor thus gives up to the battery's
   ceiling (0.19 N at 3.7 V with 2.1+ propellers, 0.113 N at 3.0 V), not THRUST_MAX.
 - motorsSetRatio: the timer gets ratio >> 8 (motors.h MOTORS_PWM_BITS 8).
+Release 2023.02 (release.py; ``p[P_BAT_QUADRATIC]``) compensates with the older law: the
+ratio read as grams of a 60 g scale, t = ratio / 65536 * 60, the voltage that gives them
+-0.0006239 t^2 + 0.088 t, as a ratio of the unfiltered supply; no THRUST_MIN cut, and
+below 2 V the ratio passes uncompensated.
 The vehicle's motor then gives VMOTOR2THRUST(v_battery * ratio_8bit * 256 / 65535).
 """
 
@@ -30,6 +34,7 @@ import numpy as np
 from firmware_model.crazyflie.compiled import cached_kernel
 from firmware_model.crazyflie.params import (
     P_ARM,
+    P_BAT_QUADRATIC,
     P_FMIN,
     P_GAMMA,
     P_INV_P,
@@ -129,9 +134,20 @@ def compensate_one(ratio, inv_supply, p):
     return PWM_MAX * volts * inv_supply
 
 
+# motors.c:195-196 of 2023.02: thrust (g) on a 60 g full scale, motor volts = Q2 t^2 + Q1 t.
+_Q_SCALE_G, _Q2, _Q1 = 60.0, -0.0006239, 0.088
+
+
 @cached_kernel
 def compensate(pwm, supply, p):
     """Battery-compensate the four uncapped counts ``pwm`` in place (stabilizer.c batteryCompensation)."""
+    if p[P_BAT_QUADRATIC] != 0.0:
+        if supply < 2.0:  # 2023.02: a damaged battery leaves the ratios uncompensated
+            return
+        for i in range(4):
+            t = pwm[i] / 65536.0 * _Q_SCALE_G
+            pwm[i] = to_int32(PWM_MAX * ((_Q2 * t * t + _Q1 * t) / supply))
+        return
     if supply < 2.0:  # a damaged battery: motorsCompensateBatteryVoltage returns 0
         for i in range(4):
             pwm[i] = 0.0

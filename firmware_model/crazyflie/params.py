@@ -28,11 +28,13 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from firmware_model.crazyflie import jitcache
 from firmware_model.crazyflie.decks import validate_decks
+from firmware_model.crazyflie.release import DEFAULT_RELEASE, BatteryLaw, release
 from trajectories.errors import InputError
 
 # Every compiled module imports this one (directly or via dynamics/mixer), so this runs
@@ -46,7 +48,8 @@ PWM_MAX = 65535.0
 # voltage as v_battery * ratio / 65535, so the quantised ratio is (ratio >> 8) << 8.
 PWM_BITS = 8
 PWM_TOP = float(((1 << PWM_BITS) - 1) << (16 - PWM_BITS))  # 65280: the largest ratio the timer outputs
-# stabilizer.c batteryCompensation: supplyVoltage += 0.01 (pmGetBatteryVoltage() - supplyVoltage) each tick.
+# stabilizer.c batteryCompensation: supplyVoltage += 0.01 (pmGetBatteryVoltage() - supplyVoltage) each tick
+# (2026.08; release.py has the releases without the filter).
 BATTERY_FILTER = 0.01
 
 # Indices into the flat parameter array (to_array); the kernel's only view of this object.
@@ -58,7 +61,10 @@ P_V3, P_TMAX, P_VBAT, P_TAU_DOWN = range(17, 21)
 P_INV_P, P_INV_Q0, P_INV_Q1, P_INV_RP, P_INV_RP3 = range(21, 26)
 # The rotor lag factors 1 - exp(-dt / tau), filled by dynamics_step for the dt it is called with.
 P_ALPHA_DT, P_ALPHA_UP, P_ALPHA_DOWN = range(26, 29)
-P_SIZE = 29
+# The firmware release's battery handling (release.py): the per-tick low-pass gain, and 1.0 for the
+# 2023.02 quadratic 60 g compensation law (0.0: the VMOTOR2THRUST inverse).
+P_BAT_FILTER, P_BAT_QUADRATIC = range(29, 31)
+P_SIZE = 31
 
 # Sources of the per-build constants (crazyflie-firmware, commit in tests/data/firmware_golden_meta.json).
 _PD = "platform_defaults_cf2.h"
@@ -113,9 +119,15 @@ class CrazyflieParams:
     drag_xy: float = 0.0  # N/(m/s), optional linear body drag; 0 = the paper's eqs. (1)-(2), no drag
     drag_z: float = 0.0  # N/(m/s), optional linear body drag along the thrust axis
     ground_z: float = 0.0  # m, floor height in the lab frame (z up)
+    # crazyflie-firmware release flown, by its tag (release.RELEASES): its controllers' laws, gain defaults
+    # and battery compensation; the body above is the vehicle's, whatever it runs.
+    firmware: str = DEFAULT_RELEASE
 
     def __post_init__(self) -> None:
+        release(self.firmware)
         for f in dataclasses.fields(self):
+            if f.name == "firmware":
+                continue
             v = getattr(self, f.name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise InputError(f"[vehicle].{f.name}: must be a finite number, got {v!r}")
@@ -179,15 +191,19 @@ class CrazyflieParams:
         """Return a copy with the fields of ``mapping`` replaced; InputError naming ``where.key`` otherwise.
 
         The key ``model`` (one of ``VARIANTS``) first replaces the base by that variant;
-        ``decks`` is checked (`decks.validate_decks`) and left to the CRTP face; the other keys
-        then override it.
+        ``firmware`` (a tag of release.RELEASES) picks the firmware release; ``decks`` is
+        checked (`decks.validate_decks`) and left to the CRTP face; the other keys then
+        override it.
         """
         names = {f.name for f in dataclasses.fields(self)}
         base = self
-        changes: dict[str, float] = {}
+        changes: dict[str, Any] = {}  # floats, and the firmware tag
         for key, value in mapping.items():
             if key == "model":
                 base = variant(value, where=f"{where}.model")
+                continue
+            if key == "firmware":
+                changes[key] = release(value, where=f"{where}.firmware").tag
                 continue
             if key == "decks":  # not a parameter of the body: the CRTP face's (firmware_model.crazyflie.decks)
                 validate_decks(value, f"{where}.decks")
@@ -222,12 +238,15 @@ class CrazyflieParams:
         p[P_INV_Q1] = 3.0 * v3 / (6.0 * v3 * v3)
         p[P_INV_RP] = v1 / (3.0 * v3) - pp * pp
         p[P_INV_RP3] = p[P_INV_RP] ** 3
+        rel = release(self.firmware)
+        p[P_BAT_FILTER] = rel.battery_filter
+        p[P_BAT_QUADRATIC] = 1.0 if rel.battery_law is BatteryLaw.QUADRATIC_60G else 0.0
         return p
 
 
 # The legacy 45 mm propellers (CONFIG_CRAZYFLIE_LEGACY_PROPELLERS, platform_defaults_cf2.h): the CF2.0 and
 # the CF2.1 shipped with them; the 2.1+ propellers are the firmware's default build.
-_LEGACY = dict(vmotor2thrust0=-0.014830744918356092, vmotor2thrust1=0.04724465241828281,
+_LEGACY: dict[str, Any] = dict(vmotor2thrust0=-0.014830744918356092, vmotor2thrust1=0.04724465241828281,
                vmotor2thrust2=-0.01847364358025878, vmotor2thrust3=0.005960923942142)
 
 VARIANTS: dict[str, CrazyflieParams] = {

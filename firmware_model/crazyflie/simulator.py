@@ -56,6 +56,7 @@ from firmware_model.crazyflie.estimate import (
 from firmware_model.crazyflie.kernel import ST_HI, ST_LO, ST_MIN_COS_TILT, ST_SAT_TICKS, ST_SIZE
 from firmware_model.crazyflie.mixer import CTL_PITCH, CTL_ROLL, CTL_SIZE, CTL_THRUST, CTL_YAW, PWM_SIZE
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
+from firmware_model.crazyflie.release import release
 from trajectories.errors import FlightAborted, InputError
 
 # m: a replay starts this close to its first setpoint (not 2 mm: mellinger's slow z integrator leaves
@@ -137,7 +138,8 @@ class Simulator:
         self.dt = DT
         self._seed = int(seed)
         self._p = self.params.to_array()
-        self._g = self._spec.default_gains()
+        self.release = release(self.params.firmware)
+        self._g = self._spec.gain_array(self.release)
         self._em = self.estimate_model.to_array(DT)
         self._link_ticks = int(round(self.estimate_model.link_latency_s / DT))
         self._pending: deque = deque()  # (tick it takes effect, setpoint row), the link latency's queue
@@ -339,17 +341,19 @@ class Simulator:
         """Switch the controller now, in flight: physics, estimate and setpoint carry on; the new controller
         starts with fresh memory (crazyflie-firmware controllerInit on a ``stabilizer.controller`` change)."""
         spec = get_controller(controller, where="controller")
-        g = spec.default_gains() if gains is None else np.asarray(gains, dtype=np.float64)
+        g = spec.default_gains(self.release) if gains is None else np.asarray(gains, dtype=np.float64)
         if g.shape != (len(spec.gains),):
             raise InputError(f"controller {controller}: expected {len(spec.gains)} gains, got {g.shape}")
-        self.controller, self._spec, self._g, self._s = controller, spec, g.copy(), np.zeros(spec.state_size)
+        g = spec.gain_array(self.release, g)
+        self.controller, self._spec, self._g, self._s = controller, spec, g, np.zeros(spec.state_size)
         self._arrays = self._arrays[:9] + (self._g, self._s) + self._arrays[11:]
         spec.reset(self._g, self._s, self._est)
 
     # --- gains (MAVLink parameters) ---------------------------------------------------------------
     def gains(self) -> dict[str, float]:
         """Return the active controller's gains by name (<= 16 characters, PX4-param style)."""
-        return {gn.name: float(v) for gn, v in zip(self._spec.gains, self._g, strict=True)}
+        n = len(self._spec.gains)  # the release's law flags follow the gains
+        return {gn.name: float(v) for gn, v in zip(self._spec.gains, self._g[:n], strict=True)}
 
     def set_gain(self, name: str, value: float) -> None:
         """Set one gain of the active controller; InputError on an unknown name or a non-finite value."""

@@ -43,7 +43,8 @@ REL_TOL = 1e-6
 
 def model_params(vehicle_params: CrazyflieParams) -> dict[str, float]:
     """Return the Crazyflie model (firmware_model.crazyflie.params.CrazyflieParams) as ``model.<field>``."""
-    return {f"model.{k}": float(v) for k, v in dataclasses.asdict(vehicle_params).items()}
+    # numbers only: the firmware release (a tag) is simulate_record's "firmware"
+    return {f"model.{k}": float(v) for k, v in dataclasses.asdict(vehicle_params).items() if k != "firmware"}
 
 
 def gain_defaults(controller: str | None = None) -> dict[str, float]:
@@ -75,7 +76,7 @@ def simulate_record(vehicle_params: CrazyflieParams, controller: str,
     defaults = {**gain_defaults(controller), **model_params(crazyflie2())}
     params = {**gain_defaults(controller), **dict(gains or {}), **model_params(vehicle_params)}
     return {"source": f"in-process flight stack ({controller})", "complete": True, "params": params,
-            "defaults": defaults}
+            "defaults": defaults, "firmware": vehicle_params.firmware}
 
 
 def differences(record: Mapping[str, Any]) -> list[tuple[str, float, float]]:

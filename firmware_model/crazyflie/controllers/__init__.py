@@ -14,7 +14,8 @@ Every controller module provides the same interface (see ``pid.py``):
 - ``control(tick, sp, est, g, s, ctl)``: numba-compiled, called once per 1 kHz
   physics tick (it runs its own loop rates from ``tick``, as the firmware's
   RATE_DO_EXECUTE); reads the setpoint ``sp`` (commander.SP_*), the estimate
-  ``est`` (estimate.E_*), the gains ``g`` (in GAINS order), updates its memory
+  ``est`` (estimate.E_*), the gains ``g`` (in GAINS order, then the firmware
+  release's law flags, release.L_*: ``ControllerSpec.gain_array``), updates its memory
   ``s`` and writes the firmware's control_t into ``ctl`` (mixer.CTL_*), which
   holds between the controller's updates;
 - ``reset(g, s, est)``: numba-compiled, fresh memory at estimate ``est``;
@@ -36,6 +37,7 @@ import numpy as np
 
 from firmware_model.crazyflie.controllers import lee, mellinger, pid
 from firmware_model.crazyflie.gains import FirmwareParam, Gain
+from firmware_model.crazyflie.release import Release, check_controller
 from firmware_model.options import Controller
 from trajectories.errors import parse_choice
 
@@ -54,9 +56,19 @@ class ControllerSpec:
     run_ticks: Any
     run_track: Any
 
-    def default_gains(self) -> np.ndarray:
-        """Return the default gain array (float64, in ``gains`` order)."""
-        return np.array([g.default for g in self.gains], dtype=np.float64)
+    def default_gains(self, rel: Release | None = None) -> np.ndarray:
+        """Return the default gain array (float64, in ``gains`` order) of release ``rel`` (None: 2026.08)."""
+        over = {} if rel is None else rel.gain_defaults
+        return np.array([over.get(g.name, g.default) for g in self.gains], dtype=np.float64)
+
+    def gain_array(self, rel: Release, gains: np.ndarray | None = None) -> np.ndarray:
+        """Return the array the compiled controller reads: ``gains`` (default: ``rel``'s), then ``rel``'s law flags.
+
+        InputError when this controller is not in release ``rel``.
+        """
+        check_controller(rel, self.name)
+        g = self.default_gains(rel) if gains is None else np.asarray(gains, dtype=np.float64)
+        return np.concatenate([g, np.array(rel.law_flags(), dtype=np.float64)])
 
 
 def _spec(module: ModuleType) -> ControllerSpec:

@@ -13,6 +13,13 @@ it (filter.c lpf2p; enabled 20 Hz for position/velocity, off for attitude),
 integral clamp iLimit, output clamp outputLimit (0 = none). Angles follow the
 firmware's legacy convention: pitch positive nose up (state pitch = -pitch,
 pitch rate = -gyro.y, kalman_core.c / controller_pid.c).
+
+Release 2023.02 (release.py; the law flags after the gains, ``G_LAW``): the
+derivative is the error's (a setpoint step kicks it), the yaw error wrapped but
+its difference not; a reset zeroes the previous error and keeps the derivative
+filters and the roll/pitch setpoints; a setpoint mode change resets nothing. The
+velocity PIDs thus also run through a stop (the null setpoint: velocity 0), since
+their filters carry what they saw into the next flight.
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ import math
 import sys
 
 from firmware_model.crazyflie import kernel
-from firmware_model.crazyflie.commander import MODE_LEVEL, MODE_STOP, SP_MODE, SP_X, SP_Y, SP_YAW, SP_Z
+from firmware_model.crazyflie.commander import MODE_LEVEL, MODE_STOP, SP_MODE, SP_VX, SP_X, SP_Y, SP_YAW, SP_Z
 from firmware_model.crazyflie.compiled import cached_kernel
 from firmware_model.crazyflie.estimate import (
     E_PX,
@@ -48,6 +55,7 @@ from firmware_model.crazyflie.mixer import (
     MODE_LEGACY,
     saturate_int16,
 )
+from firmware_model.crazyflie.release import L_PID_D_ON_ERROR, L_PID_RESET_FILTERS, L_PID_RESET_ON_MODE
 
 NAME = "pid"
 USES_FEEDFORWARD = False
@@ -114,6 +122,7 @@ FIRMWARE: tuple[FirmwareParam, ...] = (
 # Gain array offsets (4 numbers per PID axis: kp, ki, kd, ilim).
 G_XY, G_Z, G_VXY, G_VZ, G_RP, G_YAW, G_RPR, G_YAWR = 0, 4, 8, 12, 16, 20, 24, 28
 G_RP_LIM, G_VXY_MAX, G_VZ_MAX, G_THR_BASE, G_THR_MIN, G_POS_FC, G_VEL_FC = range(32, 39)
+G_LAW = len(GAINS)  # the firmware release's law flags (release.L_*) follow the gains
 
 # State: 12 PID axes x 10 numbers, then the cascade's memory.
 _AX = 10
@@ -152,7 +161,8 @@ def _filter_init(s, o, fs, fc, enable):
 
 @cached_kernel
 def _pid(g, go, s, o, desired, measured, dt, olimit, is_yaw):
-    # pid.c pidUpdate (kff = 0 in every default, so the feedforward term is omitted).
+    # pid.c pidUpdate (kff = 0 in every default, so the feedforward term is omitted). s[o + 1]: the
+    # previous measurement, or (2023.02, derivative on the error) the previous error.
     err = desired - measured
     if is_yaw:
         if err > 180.0:
@@ -160,8 +170,9 @@ def _pid(g, go, s, o, desired, measured, dt, olimit, is_yaw):
         elif err < -180.0:
             err += 360.0
     out = g[go] * err
-    delta = -(measured - s[o + 1])
-    if is_yaw:
+    on_error = g[G_LAW + L_PID_D_ON_ERROR] != 0.0
+    delta = err - s[o + 1] if on_error else -(measured - s[o + 1])
+    if is_yaw and not on_error:
         if delta > 180.0:
             delta -= 360.0
         elif delta < -180.0:
@@ -184,7 +195,7 @@ def _pid(g, go, s, o, desired, measured, dt, olimit, is_yaw):
     out += g[go + 1] * s[o]
     if olimit != 0.0:
         out = min(max(out, -olimit), olimit)
-    s[o + 1] = measured
+    s[o + 1] = err if on_error else measured
     return out
 
 
@@ -227,13 +238,41 @@ def _reinit(g, s, est):
 
 
 @cached_kernel
+def _reset_pids(s):
+    # 2023.02 attitudeControllerResetAllPID + positionControllerResetAllPID: pid.c pidReset zeroes the
+    # integral and the previous error; the derivative filters keep their memory.
+    for i in range(12):
+        s[i * _AX] = 0.0
+        s[i * _AX + 1] = 0.0
+
+
+@cached_kernel
 def reset(g, s, est):
     """Reset the controller state ``s`` to a fresh start at estimate ``est``."""
     for i in range(STATE_SIZE):
         s[i] = 0.0
     _reinit(g, s, est)
+    if g[G_LAW + L_PID_D_ON_ERROR] != 0.0:
+        _reset_pids(s)  # 2023.02 pidInit: the previous error starts at 0
     s[S_ATT_Y] = _euler_deg(est)[2]
     s[S_PREV_MODE] = -1.0
+
+
+@cached_kernel
+def _stop_velocity(tick, est, g, s, yaw):
+    # 2023.02 under the null setpoint: positionController runs the velocity PIDs on a zero velocity setpoint
+    # (mode.x/y/z disabled), which moves their derivative filters; the attitude block then takes the null
+    # setpoint's roll/pitch (0) and the zero thrust resets the PIDs but not the filters.
+    if tick % 10 == 0:
+        cy = math.cos(math.radians(yaw))
+        sy = math.sin(math.radians(yaw))
+        lim = g[G_RP_LIM]
+        _pid(g, G_VXY, s, A_VX, 0.0, est[E_VX] * cy + est[E_VY] * sy, POS_DT, lim * RP_LIMIT_OVERHEAD, False)
+        _pid(g, G_VXY, s, A_VY, 0.0, -est[E_VX] * sy + est[E_VY] * cy, POS_DT, lim * RP_LIMIT_OVERHEAD, False)
+        _pid(g, G_VZ, s, A_VZ, 0.0, est[E_VZ], POS_DT, VZ_OUTPUT_LIMIT, False)
+    if tick % 2 == 0:
+        s[S_ATT_R] = 0.0
+        s[S_ATT_P] = 0.0
 
 
 @cached_kernel
@@ -241,12 +280,14 @@ def control(tick, sp, est, g, s, ctl):
     """Run controller_pid at physics tick ``tick``: read setpoint ``sp`` and estimate ``est``, write ``ctl``."""
     ctl[CTL_MODE] = MODE_LEGACY
     mode = sp[SP_MODE]
-    if mode != s[S_PREV_MODE]:
+    if mode != s[S_PREV_MODE] and g[G_LAW + L_PID_RESET_ON_MODE] != 0.0:
         _reinit(g, s, est)  # setpointModeChanged -> controllerPidReinitialize ("to prevent control bump")
-        s[S_PREV_MODE] = mode
+    s[S_PREV_MODE] = mode
     roll, pitch, yaw = _euler_deg(est)
     if mode == MODE_STOP:
         s[S_THRUST] = 0.0
+        if g[G_LAW + L_PID_RESET_FILTERS] == 0.0:
+            _stop_velocity(tick, est, g, s, yaw)
     else:
         att_tick = tick % 2 == 0
         if att_tick and mode != MODE_LEVEL:
@@ -254,8 +295,9 @@ def control(tick, sp, est, g, s, ctl):
         if tick % 10 == 0:
             cy = math.cos(math.radians(yaw))
             sy = math.sin(math.radians(yaw))
-            vsx = 0.0
-            vsy = 0.0
+            # level-out (mode.x/y disabled, velocity_body false): the setpoint's world velocity, yaw-rotated
+            vsx = sp[SP_VX] * cy + sp[SP_VX + 1] * sy
+            vsy = sp[SP_VX + 1] * cy - sp[SP_VX] * sy
             if mode != MODE_LEVEL:
                 bx = sp[SP_X] * cy + sp[SP_Y] * sy
                 by = -sp[SP_X] * sy + sp[SP_Y] * cy
@@ -305,7 +347,10 @@ def control(tick, sp, est, g, s, ctl):
         ctl[CTL_ROLL] = 0.0
         ctl[CTL_PITCH] = 0.0
         ctl[CTL_YAW] = 0.0
-        _reinit(g, s, est)
+        if g[G_LAW + L_PID_RESET_FILTERS] != 0.0:
+            _reinit(g, s, est)
+        else:
+            _reset_pids(s)
         s[S_ATT_Y] = yaw
 
 

@@ -1,0 +1,112 @@
+"""Firmware releases by their tags: the law variants and defaults that change numbers between them.
+
+``[vehicle] firmware = "<tag>"`` picks one (default ``DEFAULT_RELEASE``, the
+release firmware_model was written from: crazyflie-firmware 2a18fc2 descends
+from 2026.08). Each entry below comes from diffing the tag's controller, pid,
+power-distribution, stabilizer and motor sources against 2026.08; only the
+differences reachable by the emulated setpoints (position, level-out, stop) are
+listed, each with its file:line in the tag. The kernel sees a release as
+numbers: ``law_flags`` (appended to a controller's gain array, see
+controllers/__init__.py) and the battery fields of params.to_array.
+
+What 2023.02 (the paper's generation) does differently, 2026.08 in brackets:
+
+- pid.c:54-145 pidUpdate: derivative of the *error*, ``(e - e_prev) / dt`` [of the
+  measurement, ``-(y - y_prev) / dt``, no derivative kick]; yaw: the error wrapped to
+  +-180 by attitude_pid_controller.c:174-180 (pidSetError), its difference not wrapped.
+- pid.c:147-153 pidReset zeroes the previous error [sets the previous measurement to
+  the current state]; the 2-pole derivative filters are not reset.
+- controller_pid.c: no reset on a setpoint mode change [setpointModeChanged ->
+  controllerPidReinitialize]; at zero thrust (controller_pid.c:155-166) the PIDs are
+  reset but not the filters nor the roll/pitch setpoints [controllerPidReinitialize].
+- stabilizer.c:218-226 batteryCompensation: the raw battery voltage [low-passed, 0.01
+  per tick]; motors.c:175-203 motorsCompensateBatteryVoltage: a quadratic fit of the
+  voltage for a thrust in grams on a 60 g scale, ``v = -0.0006239 t^2 + 0.088 t``,
+  ``t = ratio / 65536 * 60`` [the inverse of the VMOTOR2THRUST cubic, THRUST_MAX
+  scale, 0 below THRUST_MIN]; below 2 V the ratio passes uncompensated [0].
+- controller_mellinger.c:50 ``.mass = CF_MASS`` with physicalConstants.h:52 CF_MASS
+  0.027 kg [platform_defaults_cf2.h 0.029 kg].
+- controller_lee.c does not exist (added by 0640f1c2, 2023-10-24), so lee is refused;
+  powerDistributionForceTorque (its only user) is not modelled for 2023.02.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+from trajectories.errors import InputError
+
+
+class PidDerivative(str, Enum):
+    """What pid.c pidUpdate differentiates."""
+
+    ERROR = "error"  # (e - e_prev) / dt: a setpoint step kicks the D term
+    MEASUREMENT = "measurement"  # -(y - y_prev) / dt
+
+
+class BatteryLaw(str, Enum):
+    """motorsCompensateBatteryVoltage's thrust -> motor voltage law."""
+
+    QUADRATIC_60G = "quadratic_60g"  # volts = -0.0006239 t^2 + 0.088 t, t in g of a 60 g scale
+    VMOTOR_CUBIC = "vmotor_cubic"  # the inverse of the VMOTOR2THRUST cubic, THRUST_MAX scale
+
+
+@dataclass(frozen=True)
+class Release:
+    """One crazyflie-firmware release: the law variants and defaults that differ between releases."""
+
+    tag: str  # git tag of bitcraze/crazyflie-firmware
+    pid_derivative: PidDerivative
+    pid_reset_on_mode_change: bool  # controllerPidReinitialize when setpoint.mode changes
+    pid_reset_filters: bool  # a PID reset also restarts the derivative filters and the roll/pitch setpoints
+    battery_law: BatteryLaw
+    battery_filter: float  # per-tick low-pass gain on the battery voltage (1.0: none)
+    controllers: tuple[str, ...]  # the controllers of the emulated set this release has
+    gain_defaults: dict[str, float] = field(default_factory=dict)  # gain -> default where it differs from 2026.08
+
+    def law_flags(self) -> tuple[float, ...]:
+        """Return the flags the compiled controllers read after their gains (layout ``L_*``)."""
+        return (1.0 if self.pid_derivative is PidDerivative.ERROR else 0.0,
+                1.0 if self.pid_reset_on_mode_change else 0.0,
+                1.0 if self.pid_reset_filters else 0.0)
+
+
+# Law-flag offsets after a controller's gains (controllers/__init__.py ControllerSpec.gain_array).
+L_PID_D_ON_ERROR, L_PID_RESET_ON_MODE, L_PID_RESET_FILTERS = range(3)
+L_SIZE = 3
+
+RELEASES: dict[str, Release] = {
+    "2026.08": Release(
+        tag="2026.08", pid_derivative=PidDerivative.MEASUREMENT,  # src/utils/src/pid.c:79-94
+        pid_reset_on_mode_change=True,  # controller/controller_pid.c:66-71, 82-84
+        pid_reset_filters=True,  # controller/controller_pid.c:43-50 controllerPidReinitialize
+        battery_law=BatteryLaw.VMOTOR_CUBIC,  # src/drivers/src/motors.c motorsCompensateBatteryVoltage
+        battery_filter=0.01,  # src/modules/src/stabilizer.c batteryCompensation: b = 0.01f
+        controllers=("pid", "mellinger", "lee"),
+    ),
+    "2023.02": Release(
+        tag="2023.02", pid_derivative=PidDerivative.ERROR,  # src/modules/src/pid.c:72 (e - prevError) / dt
+        pid_reset_on_mode_change=False,  # src/modules/src/controller_pid.c:56-167 (no mode check)
+        pid_reset_filters=False,  # controller_pid.c:164-165 ResetAllPID only; pid.c:147-153 pidReset
+        battery_law=BatteryLaw.QUADRATIC_60G,  # src/drivers/src/motors.c:195-198
+        battery_filter=1.0,  # src/modules/src/stabilizer.c:220 supplyVoltage = pmGetBatteryVoltage()
+        controllers=("pid", "mellinger"),  # controller_lee.c: added by 0640f1c2 (2023-10-24)
+        gain_defaults={"CF_MEL_MASS": 0.027},  # controller_mellinger.c:50, utils/interface/physicalConstants.h:52
+    ),
+}
+DEFAULT_RELEASE = "2026.08"
+
+
+def release(tag: object, where: str = "[vehicle].firmware") -> Release:
+    """Return the release of tag ``tag`` (a key of ``RELEASES``); InputError naming ``where`` otherwise."""
+    if not isinstance(tag, str) or tag not in RELEASES:
+        raise InputError(f"{where}: unsupported firmware release {tag!r} (supported: {', '.join(sorted(RELEASES))})")
+    return RELEASES[tag]
+
+
+def check_controller(rel: Release, controller: str, where: str = "controller") -> None:
+    """Raise InputError naming ``where`` when ``controller`` is not in release ``rel``."""
+    if controller not in rel.controllers:
+        raise InputError(f"{where}: {controller} is not in crazyflie-firmware {rel.tag} "
+                         f"(its controllers: {', '.join(rel.controllers)})")
