@@ -65,6 +65,16 @@ _SQRT1_2 = 0.7071067811865476
 
 
 @cached_kernel
+def f32(v):
+    """Return ``v`` rounded to the nearest float32, as the firmware stores a float before it truncates it to an int.
+
+    Without it a float64 40525.9988 truncates to 40525 where the firmware's float32 40526.0 gives 40526, and
+    one count at an 8-bit boundary changes the flight (docs/fidelity.md).
+    """
+    return float(np.float32(v))
+
+
+@cached_kernel
 def saturate_int16(v):
     """Return ``v`` as the firmware stores it in an int16_t: truncated toward zero, clamped to +-32767.
 
@@ -109,10 +119,10 @@ def distribute(ctl, p, pwm):
         r = saturate_int16(ctl[CTL_ROLL] / 2.0)
         q = saturate_int16(ctl[CTL_PITCH] / 2.0)
         y = saturate_int16(ctl[CTL_YAW])  # control_t.yaw is an int16_t
-        pwm[0] = to_int32(t - r + q + y)
-        pwm[1] = to_int32(t - r - q - y)
-        pwm[2] = to_int32(t + r - q + y)
-        pwm[3] = to_int32(t + r + q - y)
+        pwm[0] = to_int32(f32(t - r + q + y))  # float32 sums (control_t.thrust is a float)
+        pwm[1] = to_int32(f32(t - r - q - y))
+        pwm[2] = to_int32(f32(t + r - q + y))
+        pwm[3] = to_int32(f32(t + r + q - y))
 
 
 @cached_kernel

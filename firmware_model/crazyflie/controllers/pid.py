@@ -53,6 +53,7 @@ from firmware_model.crazyflie.mixer import (
     CTL_THRUST,
     CTL_YAW,
     MODE_LEGACY,
+    f32,
     saturate_int16,
 )
 from firmware_model.crazyflie.release import L_PID_D_ON_ERROR, L_PID_RESET_FILTERS, L_PID_RESET_ON_MODE
@@ -328,7 +329,7 @@ def control(tick, sp, est, g, s, ctl):
             thr = raw * THRUST_SCALE + g[G_THR_BASE]
             if thr < g[G_THR_MIN]:
                 thr = g[G_THR_MIN]
-            s[S_THRUST] = min(max(thr, 0.0), 65535.0)
+            s[S_THRUST] = f32(min(max(thr, 0.0), 65535.0))  # control_t.thrust: a float32
         if att_tick:
             if mode == MODE_LEVEL:
                 s[S_ATT_R] = 0.0  # supervisorOverrideSetpoint: mode.x/y disabled, attitude 0
@@ -339,9 +340,9 @@ def control(tick, sp, est, g, s, ctl):
             gx = math.degrees(est[E_WX])
             gy = -math.degrees(est[E_WY])
             gz = math.degrees(est[E_WZ])
-            ctl[CTL_ROLL] = saturate_int16(_pid(g, G_RPR, s, A_RR, s[S_RATE_R], gx, ATT_DT, 0.0, False))
-            ctl[CTL_PITCH] = saturate_int16(_pid(g, G_RPR, s, A_PR, s[S_RATE_P], gy, ATT_DT, 0.0, False))
-            ctl[CTL_YAW] = -saturate_int16(_pid(g, G_YAWR, s, A_YR, s[S_RATE_Y], gz, ATT_DT, 0.0, False))
+            ctl[CTL_ROLL] = saturate_int16(f32(_pid(g, G_RPR, s, A_RR, s[S_RATE_R], gx, ATT_DT, 0.0, False)))
+            ctl[CTL_PITCH] = saturate_int16(f32(_pid(g, G_RPR, s, A_PR, s[S_RATE_P], gy, ATT_DT, 0.0, False)))
+            ctl[CTL_YAW] = -saturate_int16(f32(_pid(g, G_YAWR, s, A_YR, s[S_RATE_Y], gz, ATT_DT, 0.0, False)))
     ctl[CTL_THRUST] = s[S_THRUST]
     if s[S_THRUST] == 0.0:
         ctl[CTL_ROLL] = 0.0
