@@ -244,6 +244,12 @@ def _vehicle(source: str, body: Mapping[str, Any]) -> dict[str, Any]:
                 raise InputError(f"{source}: [vehicle] model: must be a string such as \"cf2.1+\", not {_tname(value)}")
             out[key] = value
             continue
+        if key == "firmware":  # a release tag; firmware_model.crazyflie.release validates which
+            if not isinstance(value, str):
+                raise InputError(f"{source}: [vehicle] firmware: must be a release tag in quotes such as "
+                                 f"\"2026.08\", not {_tname(value)}")
+            out[key] = value
+            continue
         if isinstance(value, Mapping):
             raise InputError(f"{source}: [vehicle] {key}: must be a number, not a table")
         out[key] = _number(source, "vehicle", key, value)

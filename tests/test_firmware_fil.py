@@ -2,7 +2,9 @@
 
 Needs a crazyflie-firmware checkout in $CF_FIRMWARE_DIR and gcc (tools/firmware_build.py
 compiles it); skipped otherwise, since CI runs the golden vectors instead
-(test_firmware_golden.py). Target (issue 13): tracks within 0.1 mm.
+(test_firmware_golden.py). $CF_FIRMWARE_TAG names the checkout's release (default 2026.08;
+firmware_model/crazyflie/release.py), which the model then emulates. Target (issue 13):
+tracks within 0.1 mm.
 """
 
 from __future__ import annotations
@@ -15,7 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from firmware_model.crazyflie.release import DEFAULT_RELEASE, RELEASES
+
 FW = os.environ.get("CF_FIRMWARE_DIR")
+TAG = os.environ.get("CF_FIRMWARE_TAG", DEFAULT_RELEASE)
 pytestmark = [
     pytest.mark.integration,
     pytest.mark.skipif(not FW or shutil.which("gcc") is None, reason="needs $CF_FIRMWARE_DIR and gcc"),
@@ -28,18 +33,25 @@ def fil():
     import firmware_build
     import firmware_fil
 
-    return firmware_fil, firmware_build.Firmware(Path(FW))
+    return firmware_fil, firmware_build.Firmware(Path(FW)), firmware_fil.release_params(TAG)
 
 
 @pytest.mark.parametrize("controller", ["pid", "mellinger", "lee"])
 def test_saturating_z_step_tracks_the_real_firmware_within_0_1_mm(fil, controller):
-    mod, fw = fil
+    if controller not in RELEASES[TAG].controllers:
+        pytest.skip(f"{controller} is not in {TAG}")
+    mod, fw, params = fil
     rows = np.zeros((1500, 10))
     rows[:, 2] = 1.0
     rows[100:, 2] = 2.0
-    real = mod.fly(fw, controller, (0.0, 0.0, 1.0), rows)
-    model = mod.fly(None, controller, (0.0, 0.0, 1.0), rows)
-    assert real[:, 2].max() > 1.9  # it flew the step
+    real = mod.fly(fw, controller, (0.0, 0.0, 1.0), rows, params=params)
+    model = mod.fly(None, controller, (0.0, 0.0, 1.0), rows, params=params)
+    if TAG == "2023.02" and controller == "mellinger":
+        # its 1.25 N/m command runs past the 60 g scale of 2023's battery law, which then turns down:
+        # the motors stop and it falls, on the firmware as on the model (docs/fidelity.md)
+        assert real[-1, 2] < 0.5
+    else:
+        assert real[:, 2].max() > 1.9  # it flew the step
     assert np.abs(real - model).max() < 1e-4
 
 
@@ -51,7 +63,9 @@ def test_lee_wanders_after_a_step_as_the_real_firmware_does(fil):
     firmware as on the model. The two runs agree to 0.01 mm for 10.7 s, then the limit cycle turns a
     float32 rounding into different paths with the same statistics.
     """
-    mod, fw = fil
+    mod, fw, params = fil
+    if "lee" not in RELEASES[TAG].controllers:
+        pytest.skip(f"lee is not in {TAG}")
     rows = np.zeros((30000, 10))
     rows[:, 2] = 1.0
     rows[1000:, 0] = 0.06

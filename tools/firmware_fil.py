@@ -6,8 +6,8 @@ controller and the motor chain (powerDistribution -> batteryCompensation -> cap 
 8-bit PWM) replaced by the compiled firmware; the rest is the project's own code, so a
 difference between ``fly`` and ``fly_model`` is a difference of controller + mixer only.
 
-Usage (the comparison table of docs/fidelity.md):
-    python tools/firmware_fil.py /path/to/crazyflie-firmware
+Usage (the comparison table of docs/fidelity.md), the checkout being release ``--tag``:
+    python tools/firmware_fil.py /path/to/crazyflie-firmware [--tag 2023.02] [--model cf2.0]
 """
 
 from __future__ import annotations
@@ -27,8 +27,10 @@ from firmware_model.crazyflie.commander import K_TICK, SP_MODE, SP_STAMP, SP_VX,
 from firmware_model.crazyflie.dynamics import X_PX, dynamics_step  # noqa: E402
 from firmware_model.crazyflie.estimate import estimate_update  # noqa: E402
 from firmware_model.crazyflie.mixer import pwm_to_thrust  # noqa: E402
-from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2  # noqa: E402
+from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2, variant  # noqa: E402
+from firmware_model.crazyflie.release import DEFAULT_RELEASE, RELEASES  # noqa: E402
 from firmware_model.crazyflie.simulator import DT, Simulator  # noqa: E402
+from trajectories.errors import InputError  # noqa: E402
 
 CONTROLLERS = ("pid", "mellinger", "lee")
 
@@ -87,8 +89,26 @@ def fly(fw: Firmware | None, controller: str, start, setpoints: np.ndarray, reco
     return out
 
 
-def cases() -> dict[str, tuple[tuple[float, float, float], np.ndarray]]:
-    """Return the comparison cases: name -> (start, setpoints (N, 10) at 1 kHz)."""
+def _placed(trial_id: str) -> tuple[tuple[float, float, float], np.ndarray]:
+    """Return (start, setpoints at 1 kHz) of bundled trial ``trial_id`` placed as hil simulate places it."""
+    from safety.placement import place  # position mode, the default profile
+    from safety.profile import load_profile
+    from trajectories import load_trajectory
+
+    placed = place(load_trajectory(trial_id), load_profile(None))
+    t = placed.t - placed.t[0]
+    tt = np.arange(0.0, t[-1], DT)
+    rows = np.zeros((tt.shape[0], 10))
+    for c in range(3):
+        rows[:, c] = np.interp(tt, t, placed.pos[:, c])
+    return tuple(rows[0, 0:3]), rows
+
+
+def cases(every_trial: bool = False) -> dict[str, tuple[tuple[float, float, float], np.ndarray]]:
+    """Return the comparison cases: name -> (start, setpoints (N, 10) at 1 kHz).
+
+    The two steps and S2-T4; ``every_trial``: the two steps and all 13 bundled trials.
+    """
     out = {}
     n = 4000
     z = np.zeros((n, 10))
@@ -99,34 +119,41 @@ def cases() -> dict[str, tuple[tuple[float, float, float], np.ndarray]]:
     xs[:, 2] = 1.0
     xs[200:, 0] = 0.2
     out["x step 20 cm"] = ((0.0, 0.0, 1.0), xs)
-    from safety.placement import place  # the bundled S2-T4 trial placed as hil simulate places it (position mode)
-    from safety.profile import load_profile
-    from trajectories import load_trajectory
+    from trajectories.dataset import bundled_ids
 
-    placed = place(load_trajectory("S2-T4"), load_profile(None))
-    t = placed.t - placed.t[0]
-    tt = np.arange(0.0, t[-1], DT)
-    rows = np.zeros((tt.shape[0], 10))
-    for c in range(3):
-        rows[:, c] = np.interp(tt, t, placed.pos[:, c], )
-    out["S2-T4"] = (tuple(rows[0, 0:3]), rows)
+    for trial_id in bundled_ids() if every_trial else ("S2-T4",):
+        out[trial_id] = _placed(trial_id)
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
     """Print the FIL comparison table: max |firmware-in-the-loop - firmware_model| per case and controller (mm)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("firmware", type=Path, help="crazyflie-firmware checkout")
+    ap.add_argument("firmware", type=Path, help="crazyflie-firmware checkout of release --tag")
+    ap.add_argument("--tag", default=DEFAULT_RELEASE, help=f"its release ({', '.join(sorted(RELEASES))})")
+    ap.add_argument("--model", default=None, help="vehicle body (params.VARIANTS; default cf2.1+)")
+    ap.add_argument("--every-trial", action="store_true", help="all 13 bundled trials, not only S2-T4")
     args = ap.parse_args(argv)
+    try:
+        params = release_params(args.tag, None if args.model is None else variant(args.model, where="--model"))
+    except InputError as exc:
+        print(f"error: {str(exc).replace('[vehicle].firmware', '--tag')}", file=sys.stderr)
+        return 2
     fw = Firmware(args.firmware)
+    print(f"firmware {args.tag}, body {args.model or 'cf2.1+'}")
     print("| case | controller | max |FIL - model| (mm) | RMS (mm) | FIL overshoot/peak (m) |")
     print("|---|---|---:|---:|---:|")
-    for name, (start, rows) in cases().items():
-        for c in CONTROLLERS:
-            a = fly(fw, c, start, rows)
-            b = fly(None, c, start, rows)
+    worst = (0.0, "")
+    n = 0
+    for name, (start, rows) in cases(args.every_trial).items():
+        for c in RELEASES[args.tag].controllers:
+            a = fly(fw, c, start, rows, params=params)
+            b = fly(None, c, start, rows, params=params)
             d = np.linalg.norm(a - b, axis=1) * 1e3
-            print(f"| {name} | {c} | {d.max():.4f} | {np.sqrt(np.mean(d * d)):.4f} | {a[:, 2].max():.4f} |")
+            print(f"| {name} | {c} | {d.max():.4f} | {np.sqrt(np.mean(d * d)):.4f} | {a[:, 2].max():.4f} |", flush=True)
+            worst = max(worst, (float(d.max()), f"{name} {c}"))
+            n += 1
+    print(f"{n} cases, max {worst[0]:.4f} mm ({worst[1]})")
     return 0
 
 

@@ -66,7 +66,7 @@ P_ALPHA_DT, P_ALPHA_UP, P_ALPHA_DOWN = range(26, 29)
 P_BAT_FILTER, P_BAT_QUADRATIC = range(29, 31)
 P_SIZE = 31
 
-# Sources of the per-build constants (crazyflie-firmware, commit in tests/data/firmware_golden_meta.json).
+# Sources of the per-build constants (crazyflie-firmware, commit in tests/data/firmware_golden_2026.08_meta.json).
 _PD = "platform_defaults_cf2.h"
 
 

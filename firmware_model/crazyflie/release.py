@@ -108,5 +108,5 @@ def release(tag: object, where: str = "[vehicle].firmware") -> Release:
 def check_controller(rel: Release, controller: str, where: str = "controller") -> None:
     """Raise InputError naming ``where`` when ``controller`` is not in release ``rel``."""
     if controller not in rel.controllers:
-        raise InputError(f"{where}: {controller} is not in crazyflie-firmware {rel.tag} "
-                         f"(its controllers: {', '.join(rel.controllers)})")
+        raise InputError(f"{where} {controller}: not in crazyflie-firmware {rel.tag} ([vehicle] firmware; "
+                         f"its controllers: {', '.join(rel.controllers)})")
