@@ -146,6 +146,7 @@ def compensate_one(ratio, inv_supply, p):
 
 # motors.c:195-196 of 2023.02: thrust (g) on a 60 g full scale, motor volts = Q2 t^2 + Q1 t.
 _Q_SCALE_G, _Q2, _Q1 = 60.0, -0.0006239, 0.088
+_Q2_32, _Q1_32 = float(np.float32(_Q2)), float(np.float32(_Q1))  # the float literals -0.0006239f, 0.088f
 
 
 @cached_kernel
@@ -154,9 +155,11 @@ def compensate(pwm, supply, p):
     if p[P_BAT_QUADRATIC] != 0.0:
         if supply < 2.0:  # 2023.02: a damaged battery leaves the ratios uncompensated
             return
-        for i in range(4):
-            t = pwm[i] / 65536.0 * _Q_SCALE_G
-            pwm[i] = to_int32(PWM_MAX * ((_Q2 * t * t + _Q1 * t) / supply))
+        s32 = f32(supply)
+        for i in range(4):  # each step in float32, as motors.c computes it
+            t = f32(f32(pwm[i] / 65536.0) * _Q_SCALE_G)
+            volts = f32(f32(f32(f32(_Q2_32 * t) * t)) + f32(_Q1_32 * t))
+            pwm[i] = to_int32(f32(PWM_MAX * f32(volts / s32)))
         return
     if supply < 2.0:  # a damaged battery: motorsCompensateBatteryVoltage returns 0
         for i in range(4):

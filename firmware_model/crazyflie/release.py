@@ -11,19 +11,19 @@ controllers/__init__.py) and the battery fields of params.to_array.
 
 What 2023.02 (the paper's generation) does differently, 2026.08 in brackets:
 
-- pid.c:54-145 pidUpdate: derivative of the *error*, ``(e - e_prev) / dt`` [of the
-  measurement, ``-(y - y_prev) / dt``, no derivative kick]; yaw: the error wrapped to
-  +-180 by attitude_pid_controller.c:174-180 (pidSetError), its difference not wrapped.
-- pid.c:147-153 pidReset zeroes the previous error [sets the previous measurement to
-  the current state]; the 2-pole derivative filters are not reset.
-- controller_pid.c: no reset on a setpoint mode change [setpointModeChanged ->
-  controllerPidReinitialize]; at zero thrust (controller_pid.c:155-166) the PIDs are
-  reset but not the filters nor the roll/pitch setpoints [controllerPidReinitialize].
-- stabilizer.c:218-226 batteryCompensation: the raw battery voltage [low-passed, 0.01
-  per tick]; motors.c:175-203 motorsCompensateBatteryVoltage: a quadratic fit of the
+- pid.c:69 pidUpdate: derivative of the *error*, ``(e - e_prev) / dt`` [utils/src/pid.c:82,
+  of the measurement, ``-(y - y_prev) / dt``, no derivative kick]; yaw: the error wrapped to
+  +-180 by attitude_pid_controller.c:169-175 (pidSetError), its difference not wrapped.
+- pid.c:133-139 pidReset zeroes the previous error [utils/src/pid.c:154 sets the previous
+  measurement to the current state]; the 2-pole derivative filters are not reset.
+- controller_pid.c:56-163: no reset on a setpoint mode change [controller/controller_pid.c:81-82
+  setpointModeChanged -> controllerPidReinitialize]; at zero thrust (:157-158) the PIDs are
+  reset but not the filters nor the roll/pitch setpoints [:175 controllerPidReinitialize].
+- stabilizer.c:220 batteryCompensation: the raw battery voltage [stabilizer.c:211, low-passed,
+  0.01 per tick]; motors.c:175-203 motorsCompensateBatteryVoltage: a quadratic fit of the
   voltage for a thrust in grams on a 60 g scale, ``v = -0.0006239 t^2 + 0.088 t``,
   ``t = ratio / 65536 * 60`` [the inverse of the VMOTOR2THRUST cubic, THRUST_MAX
-  scale, 0 below THRUST_MIN]; below 2 V the ratio passes uncompensated [0].
+  scale, 0 below THRUST_MIN, motors.c:180-215]; below 2 V the ratio passes uncompensated [0].
 - controller_mellinger.c:50 ``.mass = CF_MASS`` with physicalConstants.h:52 CF_MASS
   0.027 kg [platform_defaults_cf2.h 0.029 kg].
 - controller_lee.c does not exist (added by 0640f1c2, 2023-10-24), so lee is refused;
@@ -78,18 +78,18 @@ L_SIZE = 3
 
 RELEASES: dict[str, Release] = {
     "2026.08": Release(
-        tag="2026.08", pid_derivative=PidDerivative.MEASUREMENT,  # src/utils/src/pid.c:79-94
-        pid_reset_on_mode_change=True,  # controller/controller_pid.c:66-71, 82-84
-        pid_reset_filters=True,  # controller/controller_pid.c:43-50 controllerPidReinitialize
-        battery_law=BatteryLaw.VMOTOR_CUBIC,  # src/drivers/src/motors.c motorsCompensateBatteryVoltage
-        battery_filter=0.01,  # src/modules/src/stabilizer.c batteryCompensation: b = 0.01f
+        tag="2026.08", pid_derivative=PidDerivative.MEASUREMENT,  # src/utils/src/pid.c:82
+        pid_reset_on_mode_change=True,  # src/modules/src/controller/controller_pid.c:66-71, 81-82
+        pid_reset_filters=True,  # controller/controller_pid.c:43-50 controllerPidReinitialize, :175
+        battery_law=BatteryLaw.VMOTOR_CUBIC,  # src/drivers/src/motors.c:180-215
+        battery_filter=0.01,  # src/modules/src/stabilizer.c:211 b = 0.01f
         controllers=("pid", "mellinger", "lee"),
     ),
     "2023.02": Release(
-        tag="2023.02", pid_derivative=PidDerivative.ERROR,  # src/modules/src/pid.c:72 (e - prevError) / dt
-        pid_reset_on_mode_change=False,  # src/modules/src/controller_pid.c:56-167 (no mode check)
-        pid_reset_filters=False,  # controller_pid.c:164-165 ResetAllPID only; pid.c:147-153 pidReset
-        battery_law=BatteryLaw.QUADRATIC_60G,  # src/drivers/src/motors.c:195-198
+        tag="2023.02", pid_derivative=PidDerivative.ERROR,  # src/modules/src/pid.c:69 (e - prevError) / dt
+        pid_reset_on_mode_change=False,  # src/modules/src/controller_pid.c:56-163 (no mode check)
+        pid_reset_filters=False,  # controller_pid.c:157-158 ResetAllPID only; pid.c:133-139 pidReset
+        battery_law=BatteryLaw.QUADRATIC_60G,  # src/drivers/src/motors.c:190-198
         battery_filter=1.0,  # src/modules/src/stabilizer.c:220 supplyVoltage = pmGetBatteryVoltage()
         controllers=("pid", "mellinger"),  # controller_lee.c: added by 0640f1c2 (2023-10-24)
         gain_defaults={"CF_MEL_MASS": 0.027},  # controller_mellinger.c:50, utils/interface/physicalConstants.h:52

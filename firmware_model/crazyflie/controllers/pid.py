@@ -326,7 +326,7 @@ def control(tick, sp, est, g, s, ctl):
             s[S_ATT_R] = min(max(rll, -lim), lim)
             s[S_ATT_P] = min(max(ptch, -lim), lim)
             raw = _pid(g, G_VZ, s, A_VZ, vsz, est[E_VZ], POS_DT, VZ_OUTPUT_LIMIT, False)
-            thr = raw * THRUST_SCALE + g[G_THR_BASE]
+            thr = f32(f32(f32(raw) * THRUST_SCALE) + g[G_THR_BASE])  # float32 steps, as the firmware's
             if thr < g[G_THR_MIN]:
                 thr = g[G_THR_MIN]
             s[S_THRUST] = f32(min(max(thr, 0.0), 65535.0))  # control_t.thrust: a float32
