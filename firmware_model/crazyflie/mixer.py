@@ -71,7 +71,7 @@ def f32(v):
     Without it a float64 40525.9988 truncates to 40525 where the firmware's float32 40526.0 gives 40526, and
     one count at an 8-bit boundary changes the flight (docs/fidelity.md).
     """
-    return float(np.float32(v))
+    return np.float64(np.float32(v))
 
 
 @cached_kernel

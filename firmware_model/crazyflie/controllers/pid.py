@@ -10,7 +10,11 @@ mode.x/y/z = modeAbs the firmware overwrites the velocity setpoint with the
 position PID's output, so feedforward is ignored, as on the real vehicle.
 Each PID is pid.c: derivative on the measurement, optional 2-pole low-pass on
 it (filter.c lpf2p; enabled 20 Hz for position/velocity, off for attitude),
-integral clamp iLimit, output clamp outputLimit (0 = none). Angles follow the
+integral clamp iLimit, output clamp outputLimit (0 = none). The PIDs, their
+filters and the attitude from the quaternion are computed in float32 steps
+(mixer.f32), in the firmware's order: its integrators accumulate float32
+roundings, and a float64 model drifts from them by an int16 count now and then,
+which the 8-bit motor limit cycle grows to millimetres over a long flight. Angles follow the
 firmware's legacy convention: pitch positive nose up (state pitch = -pitch,
 pitch rate = -gyro.y, kalman_core.c / controller_pid.c).
 
@@ -145,70 +149,81 @@ VZ_OUTPUT_LIMIT = (65535 // 2) / THRUST_SCALE  # UINT16_MAX / 2 / thrustScale (i
 
 @cached_kernel
 def _filter_init(s, o, fs, fc, enable):
-    # filter.c lpf2pSetCutoffFreq: 2-pole Butterworth, bilinear transform.
+    # filter.c lpf2pSetCutoffFreq: 2-pole Butterworth, bilinear transform, in float32 as the firmware.
     s[o + 2] = 0.0
     s[o + 3] = 0.0
     s[o + 9] = 1.0 if (enable and fc > 0.0) else 0.0
     if s[o + 9] == 0.0:
         return
-    ohm = math.tan(math.pi / (fs / fc))
-    c = 1.0 + 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm
-    s[o + 4] = ohm * ohm / c
-    s[o + 5] = 2.0 * s[o + 4]
+    pi = f32(math.pi)
+    ohm = f32(math.tan(f32(pi / f32(f32(fs) / f32(fc)))))
+    cq = f32(math.cos(f32(pi / 4.0)))
+    oo = f32(ohm * ohm)
+    c = f32(f32(1.0 + f32(f32(2.0 * cq) * ohm)) + oo)
+    s[o + 4] = f32(oo / c)
+    s[o + 5] = f32(2.0 * s[o + 4])
     s[o + 6] = s[o + 4]
-    s[o + 7] = 2.0 * (ohm * ohm - 1.0) / c
-    s[o + 8] = (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c
+    s[o + 7] = f32(f32(2.0 * f32(oo - 1.0)) / c)
+    s[o + 8] = f32(f32(f32(1.0 - f32(f32(2.0 * cq) * ohm)) + oo) / c)
 
 
 @cached_kernel
 def _pid(g, go, s, o, desired, measured, dt, olimit, is_yaw):
-    # pid.c pidUpdate (kff = 0 in every default, so the feedforward term is omitted). s[o + 1]: the
-    # previous measurement, or (2023.02, derivative on the error) the previous error.
-    err = desired - measured
+    # pid.c pidUpdate, each operation in float32 as the firmware's (kff = 0 in every default, so the
+    # feedforward term is omitted). s[o + 1]: the previous measurement, or (2023.02, derivative on the
+    # error) the previous error.
+    desired = f32(desired)
+    measured = f32(measured)
+    err = f32(desired - measured)
     if is_yaw:
         if err > 180.0:
-            err -= 360.0
+            err = f32(err - 360.0)
         elif err < -180.0:
-            err += 360.0
-    out = g[go] * err
+            err = f32(err + 360.0)
+    out = f32(f32(g[go]) * err)
     on_error = g[G_LAW + L_PID_D_ON_ERROR] != 0.0
-    delta = err - s[o + 1] if on_error else -(measured - s[o + 1])
+    delta = f32(err - s[o + 1]) if on_error else -f32(measured - s[o + 1])
     if is_yaw and not on_error:
         if delta > 180.0:
-            delta -= 360.0
+            delta = f32(delta - 360.0)
         elif delta < -180.0:
-            delta += 360.0
-    deriv = delta / dt
+            delta = f32(delta + 360.0)
+    dt32 = f32(dt)
+    deriv = f32(delta / dt32)
     if s[o + 9] != 0.0:
-        d0 = deriv - s[o + 2] * s[o + 7] - s[o + 3] * s[o + 8]
+        d0 = f32(f32(deriv - f32(s[o + 2] * s[o + 7])) - f32(s[o + 3] * s[o + 8]))
         if not math.isfinite(d0):
             d0 = deriv
-        deriv = d0 * s[o + 4] + s[o + 2] * s[o + 5] + s[o + 3] * s[o + 6]
+        deriv = f32(f32(f32(d0 * s[o + 4]) + f32(s[o + 2] * s[o + 5])) + f32(s[o + 3] * s[o + 6]))
         s[o + 3] = s[o + 2]
         s[o + 2] = d0
     if math.isnan(deriv):
         deriv = 0.0
-    out += g[go + 2] * deriv
-    s[o] += err * dt
-    ilim = g[go + 3]
+    out = f32(out + f32(f32(g[go + 2]) * deriv))
+    s[o] = f32(s[o] + f32(err * dt32))
+    ilim = f32(g[go + 3])
     if ilim != 0.0:
         s[o] = min(max(s[o], -ilim), ilim)
-    out += g[go + 1] * s[o]
+    out = f32(out + f32(f32(g[go + 1]) * s[o]))
     if olimit != 0.0:
-        out = min(max(out, -olimit), olimit)
+        lim = f32(olimit)
+        out = min(max(out, -lim), lim)
     s[o + 1] = err if on_error else measured
     return out
 
 
 @cached_kernel
 def _euler_deg(est):
-    # math3d.h quat2rpy, then the legacy pitch sign (kalman_core.c).
-    w, x, y, z = est[E_QW], est[E_QX], est[E_QY], est[E_QZ]
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    sp = 2.0 * (w * y - x * z)
-    pitch = math.asin(min(max(sp, -1.0), 1.0))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return math.degrees(roll), -math.degrees(pitch), math.degrees(yaw)
+    # kalman_core.c kalmanCoreExternalizeState, in float32 (the state is float): roll, pitch, yaw (deg),
+    # then the legacy pitch sign.
+    w, x, y, z = f32(est[E_QW]), f32(est[E_QX]), f32(est[E_QY]), f32(est[E_QZ])
+    ww, xx, yy, zz = f32(w * w), f32(x * x), f32(y * y), f32(z * z)
+    yaw = f32(math.atan2(f32(2.0 * f32(f32(x * y) + f32(w * z))), f32(f32(f32(ww + xx) - yy) - zz)))
+    sp = f32(-2.0 * f32(f32(x * z) - f32(w * y)))
+    pitch = f32(math.asin(min(max(sp, -1.0), 1.0)))
+    roll = f32(math.atan2(f32(2.0 * f32(f32(y * z) + f32(w * x))), f32(f32(f32(ww - xx) - yy) + zz)))
+    k = f32(180.0 / f32(math.pi))
+    return f32(roll * k), -f32(pitch * k), f32(yaw * k)
 
 
 @cached_kernel
