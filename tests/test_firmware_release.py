@@ -103,3 +103,10 @@ def test_paper_vehicle_example_is_a_cf2_0_on_2023_02_with_markers():
     assert 0.027 < params.mass <= 0.034  # the bare 27 g plus markers
     text = EXAMPLE.read_text()
     assert text.count("ASSUMPTION") >= 3  # the facts the paper does not give are marked
+
+
+def test_mass_check_compares_with_the_releases_mellinger_mass():
+    from hil.batch.mass import mass_check
+
+    check = mass_check(None, load_profile(str(EXAMPLE)), "mellinger", {}, simulate=False)
+    assert check.controller_kg == pytest.approx(0.027) and check.vehicle_kg == pytest.approx(0.030) and check.differs

@@ -26,6 +26,7 @@ from typing import Any, Mapping
 
 from firmware_model.crazyflie.controllers import CONTROLLERS
 from firmware_model.crazyflie.firmware_params import FIRMWARE_PARAMS
+from firmware_model.crazyflie.release import release
 from hil.batch.simulate import simulate_plan, vehicle_params
 from hil.replay.plan import build_plan
 from hil.scoring.metrics import mse
@@ -105,11 +106,13 @@ def mass_check(traj: Any, profile: LabProfile, controller: str, gains: Mapping[s
     When the masses differ by more than TOLERANCE_KG and ``simulate`` is true,
     the trial is flown both ways on the batch path and scored.
     """
-    vehicle_kg = float(vehicle_params(profile).mass)
+    params = vehicle_params(profile)
+    vehicle_kg = float(params.mass)
     gain = MASS_GAINS.get(controller)
     if gain is None:
         return MassCheck(controller, vehicle_kg, None, None, "")
-    default = next(g.default for g in CONTROLLERS[controller].gains if g.name == gain)
+    spec = CONTROLLERS[controller]  # the default of the profile's firmware release (2023.02's Mellinger: 27 g)
+    default = float(spec.default_gains(release(params.firmware))[[g.name for g in spec.gains].index(gain)])
     configured = f"from {gains_source}" if gain in gains else "default CF_MASS"
     check = MassCheck(controller, vehicle_kg, parameter_name(controller, gain), float(gains.get(gain, default)),
                       configured)
