@@ -110,3 +110,14 @@ def test_mass_check_compares_with_the_releases_mellinger_mass():
 
     check = mass_check(None, load_profile(str(EXAMPLE)), "mellinger", {}, simulate=False)
     assert check.controller_kg == pytest.approx(0.027) and check.vehicle_kg == pytest.approx(0.030) and check.differs
+
+
+def test_the_emulated_vehicles_boot_with_the_releases_gain_defaults():
+    """The MAVLink and CRTP faces keep their own gain tables (parameters): 2023.02's Mellinger mass is 27 g."""
+    from firmware_model.crtp.vehicle import CrtpVehicle
+    from firmware_model.px4.stack import EmulatedCrazyflie
+
+    params = crazyflie2().with_overrides({"firmware": "2023.02"})
+    assert CrtpVehicle(params=params).gain("mellinger", "CF_MEL_MASS") == 0.027
+    assert EmulatedCrazyflie(params, "pid", (0.0, 0.0, 0.0)).get_param("CF_MEL_MASS") == 0.027
+    assert EmulatedCrazyflie(crazyflie2(), "pid", (0.0, 0.0, 0.0)).get_param("CF_MEL_MASS") == 0.029

@@ -107,7 +107,7 @@ class CrtpVehicle:
         self.mocap = mocap
         if mocap == "zenoh":
             self.sim.use_external_estimate(True)
-        self._gains = {name: spec.default_gains().tolist() for name, spec in CONTROLLERS.items()}
+        self._gains = {name: spec.default_gains(self.sim.release).tolist() for name, spec in CONTROLLERS.items()}
         self.supervisor = Supervisor(auto_arming)
         self.high_level = HighLevelCommander()
         self.memory = MemoryService([(MEM_TYPE_TRAJ, self.high_level.memory)])

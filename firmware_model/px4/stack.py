@@ -99,7 +99,7 @@ class EmulatedCrazyflie:
         self.sim.reset(pos=home)
         self.sim.use_external_estimate(external_estimate)
         # every controller's gains are parameters, so switching CF_CONTROLLER never changes the list
-        self._gains = {name: spec.default_gains().tolist() for name, spec in CONTROLLERS.items()}
+        self._gains = {name: spec.default_gains(self.sim.release).tolist() for name, spec in CONTROLLERS.items()}
         # gain name -> (controller, index): names are unique across controllers (the registry checks)
         self._where = {gain.name: (cname, i)
                        for cname, spec in CONTROLLERS.items() for i, gain in enumerate(spec.gains)}
