@@ -18,6 +18,10 @@ batteryCompensation -> powerDistributionCap -> motorsSetRatio (motors.c).
   way), then floored at the idle thrust (0). A motor thus gives up to the battery's
   ceiling (0.19 N at 3.7 V with 2.1+ propellers, 0.113 N at 3.0 V), not THRUST_MAX.
 - motorsSetRatio: the timer gets ratio >> 8 (motors.h MOTORS_PWM_BITS 8).
+Release 2023.02 (release.py; ``p[P_BAT_QUADRATIC]``) compensates with the older law: the
+ratio read as grams of a 60 g scale, t = ratio / 65536 * 60, the voltage that gives them
+-0.0006239 t^2 + 0.088 t, as a ratio of the unfiltered supply; no THRUST_MIN cut, and
+below 2 V the ratio passes uncompensated.
 The vehicle's motor then gives VMOTOR2THRUST(v_battery * ratio_8bit * 256 / 65535).
 """
 
@@ -30,6 +34,7 @@ import numpy as np
 from firmware_model.crazyflie.compiled import cached_kernel
 from firmware_model.crazyflie.params import (
     P_ARM,
+    P_BAT_QUADRATIC,
     P_FMIN,
     P_GAMMA,
     P_INV_P,
@@ -57,6 +62,16 @@ MODE_LEGACY = 0.0  # controlModeLegacy
 MODE_FORCE_TORQUE = 1.0  # controlModeForceTorque
 
 _SQRT1_2 = 0.7071067811865476
+
+
+@cached_kernel
+def f32(v):
+    """Return ``v`` rounded to the nearest float32, as the firmware stores a float before it truncates it to an int.
+
+    Without it a float64 40525.9988 truncates to 40525 where the firmware's float32 40526.0 gives 40526, and
+    one count at an 8-bit boundary changes the flight (docs/fidelity.md).
+    """
+    return np.float64(np.float32(v))
 
 
 @cached_kernel
@@ -104,10 +119,10 @@ def distribute(ctl, p, pwm):
         r = saturate_int16(ctl[CTL_ROLL] / 2.0)
         q = saturate_int16(ctl[CTL_PITCH] / 2.0)
         y = saturate_int16(ctl[CTL_YAW])  # control_t.yaw is an int16_t
-        pwm[0] = to_int32(t - r + q + y)
-        pwm[1] = to_int32(t - r - q - y)
-        pwm[2] = to_int32(t + r - q + y)
-        pwm[3] = to_int32(t + r + q - y)
+        pwm[0] = to_int32(f32(t - r + q + y))  # float32 sums (control_t.thrust is a float)
+        pwm[1] = to_int32(f32(t - r - q - y))
+        pwm[2] = to_int32(f32(t + r - q + y))
+        pwm[3] = to_int32(f32(t + r + q - y))
 
 
 @cached_kernel
@@ -129,9 +144,23 @@ def compensate_one(ratio, inv_supply, p):
     return PWM_MAX * volts * inv_supply
 
 
+# motors.c:195-196 of 2023.02: thrust (g) on a 60 g full scale, motor volts = Q2 t^2 + Q1 t.
+_Q_SCALE_G, _Q2, _Q1 = 60.0, -0.0006239, 0.088
+_Q2_32, _Q1_32 = float(np.float32(_Q2)), float(np.float32(_Q1))  # the float literals -0.0006239f, 0.088f
+
+
 @cached_kernel
 def compensate(pwm, supply, p):
     """Battery-compensate the four uncapped counts ``pwm`` in place (stabilizer.c batteryCompensation)."""
+    if p[P_BAT_QUADRATIC] != 0.0:
+        if supply < 2.0:  # 2023.02: a damaged battery leaves the ratios uncompensated
+            return
+        s32 = f32(supply)
+        for i in range(4):  # each step in float32, as motors.c computes it
+            t = f32(f32(pwm[i] / 65536.0) * _Q_SCALE_G)
+            volts = f32(f32(f32(f32(_Q2_32 * t) * t)) + f32(_Q1_32 * t))
+            pwm[i] = to_int32(f32(PWM_MAX * f32(volts / s32)))
+        return
     if supply < 2.0:  # a damaged battery: motorsCompensateBatteryVoltage returns 0
         for i in range(4):
             pwm[i] = 0.0

@@ -10,9 +10,20 @@ mode.x/y/z = modeAbs the firmware overwrites the velocity setpoint with the
 position PID's output, so feedforward is ignored, as on the real vehicle.
 Each PID is pid.c: derivative on the measurement, optional 2-pole low-pass on
 it (filter.c lpf2p; enabled 20 Hz for position/velocity, off for attitude),
-integral clamp iLimit, output clamp outputLimit (0 = none). Angles follow the
+integral clamp iLimit, output clamp outputLimit (0 = none). The PIDs, their
+filters and the attitude from the quaternion are computed in float32 steps
+(mixer.f32), in the firmware's order: its integrators accumulate float32
+roundings, and a float64 model drifts from them by an int16 count now and then,
+which the 8-bit motor limit cycle grows to millimetres over a long flight. Angles follow the
 firmware's legacy convention: pitch positive nose up (state pitch = -pitch,
 pitch rate = -gyro.y, kalman_core.c / controller_pid.c).
+
+Release 2023.02 (release.py; the law flags after the gains, ``G_LAW``): the
+derivative is the error's (a setpoint step kicks it), the yaw error wrapped but
+its difference not; a reset zeroes the previous error and keeps the derivative
+filters and the roll/pitch setpoints; a setpoint mode change resets nothing. The
+velocity PIDs thus also run through a stop (the null setpoint: velocity 0), since
+their filters carry what they saw into the next flight.
 """
 
 from __future__ import annotations
@@ -21,7 +32,7 @@ import math
 import sys
 
 from firmware_model.crazyflie import kernel
-from firmware_model.crazyflie.commander import MODE_LEVEL, MODE_STOP, SP_MODE, SP_X, SP_Y, SP_YAW, SP_Z
+from firmware_model.crazyflie.commander import MODE_LEVEL, MODE_STOP, SP_MODE, SP_VX, SP_X, SP_Y, SP_YAW, SP_Z
 from firmware_model.crazyflie.compiled import cached_kernel
 from firmware_model.crazyflie.estimate import (
     E_PX,
@@ -46,8 +57,10 @@ from firmware_model.crazyflie.mixer import (
     CTL_THRUST,
     CTL_YAW,
     MODE_LEGACY,
+    f32,
     saturate_int16,
 )
+from firmware_model.crazyflie.release import L_PID_D_ON_ERROR, L_PID_RESET_FILTERS, L_PID_RESET_ON_MODE
 
 NAME = "pid"
 USES_FEEDFORWARD = False
@@ -114,6 +127,7 @@ FIRMWARE: tuple[FirmwareParam, ...] = (
 # Gain array offsets (4 numbers per PID axis: kp, ki, kd, ilim).
 G_XY, G_Z, G_VXY, G_VZ, G_RP, G_YAW, G_RPR, G_YAWR = 0, 4, 8, 12, 16, 20, 24, 28
 G_RP_LIM, G_VXY_MAX, G_VZ_MAX, G_THR_BASE, G_THR_MIN, G_POS_FC, G_VEL_FC = range(32, 39)
+G_LAW = len(GAINS)  # the firmware release's law flags (release.L_*) follow the gains
 
 # State: 12 PID axes x 10 numbers, then the cascade's memory.
 _AX = 10
@@ -135,68 +149,81 @@ VZ_OUTPUT_LIMIT = (65535 // 2) / THRUST_SCALE  # UINT16_MAX / 2 / thrustScale (i
 
 @cached_kernel
 def _filter_init(s, o, fs, fc, enable):
-    # filter.c lpf2pSetCutoffFreq: 2-pole Butterworth, bilinear transform.
+    # filter.c lpf2pSetCutoffFreq: 2-pole Butterworth, bilinear transform, in float32 as the firmware.
     s[o + 2] = 0.0
     s[o + 3] = 0.0
     s[o + 9] = 1.0 if (enable and fc > 0.0) else 0.0
     if s[o + 9] == 0.0:
         return
-    ohm = math.tan(math.pi / (fs / fc))
-    c = 1.0 + 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm
-    s[o + 4] = ohm * ohm / c
-    s[o + 5] = 2.0 * s[o + 4]
+    pi = f32(math.pi)
+    ohm = f32(math.tan(f32(pi / f32(f32(fs) / f32(fc)))))
+    cq = f32(math.cos(f32(pi / 4.0)))
+    oo = f32(ohm * ohm)
+    c = f32(f32(1.0 + f32(f32(2.0 * cq) * ohm)) + oo)
+    s[o + 4] = f32(oo / c)
+    s[o + 5] = f32(2.0 * s[o + 4])
     s[o + 6] = s[o + 4]
-    s[o + 7] = 2.0 * (ohm * ohm - 1.0) / c
-    s[o + 8] = (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c
+    s[o + 7] = f32(f32(2.0 * f32(oo - 1.0)) / c)
+    s[o + 8] = f32(f32(f32(1.0 - f32(f32(2.0 * cq) * ohm)) + oo) / c)
 
 
 @cached_kernel
 def _pid(g, go, s, o, desired, measured, dt, olimit, is_yaw):
-    # pid.c pidUpdate (kff = 0 in every default, so the feedforward term is omitted).
-    err = desired - measured
+    # pid.c pidUpdate, each operation in float32 as the firmware's (kff = 0 in every default, so the
+    # feedforward term is omitted). s[o + 1]: the previous measurement, or (2023.02, derivative on the
+    # error) the previous error.
+    desired = f32(desired)
+    measured = f32(measured)
+    err = f32(desired - measured)
     if is_yaw:
         if err > 180.0:
-            err -= 360.0
+            err = f32(err - 360.0)
         elif err < -180.0:
-            err += 360.0
-    out = g[go] * err
-    delta = -(measured - s[o + 1])
-    if is_yaw:
+            err = f32(err + 360.0)
+    out = f32(f32(g[go]) * err)
+    on_error = g[G_LAW + L_PID_D_ON_ERROR] != 0.0
+    delta = f32(err - s[o + 1]) if on_error else -f32(measured - s[o + 1])
+    if is_yaw and not on_error:
         if delta > 180.0:
-            delta -= 360.0
+            delta = f32(delta - 360.0)
         elif delta < -180.0:
-            delta += 360.0
-    deriv = delta / dt
+            delta = f32(delta + 360.0)
+    dt32 = f32(dt)
+    deriv = f32(delta / dt32)
     if s[o + 9] != 0.0:
-        d0 = deriv - s[o + 2] * s[o + 7] - s[o + 3] * s[o + 8]
+        d0 = f32(f32(deriv - f32(s[o + 2] * s[o + 7])) - f32(s[o + 3] * s[o + 8]))
         if not math.isfinite(d0):
             d0 = deriv
-        deriv = d0 * s[o + 4] + s[o + 2] * s[o + 5] + s[o + 3] * s[o + 6]
+        deriv = f32(f32(f32(d0 * s[o + 4]) + f32(s[o + 2] * s[o + 5])) + f32(s[o + 3] * s[o + 6]))
         s[o + 3] = s[o + 2]
         s[o + 2] = d0
     if math.isnan(deriv):
         deriv = 0.0
-    out += g[go + 2] * deriv
-    s[o] += err * dt
-    ilim = g[go + 3]
+    out = f32(out + f32(f32(g[go + 2]) * deriv))
+    s[o] = f32(s[o] + f32(err * dt32))
+    ilim = f32(g[go + 3])
     if ilim != 0.0:
         s[o] = min(max(s[o], -ilim), ilim)
-    out += g[go + 1] * s[o]
+    out = f32(out + f32(f32(g[go + 1]) * s[o]))
     if olimit != 0.0:
-        out = min(max(out, -olimit), olimit)
-    s[o + 1] = measured
+        lim = f32(olimit)
+        out = min(max(out, -lim), lim)
+    s[o + 1] = err if on_error else measured
     return out
 
 
 @cached_kernel
 def _euler_deg(est):
-    # math3d.h quat2rpy, then the legacy pitch sign (kalman_core.c).
-    w, x, y, z = est[E_QW], est[E_QX], est[E_QY], est[E_QZ]
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    sp = 2.0 * (w * y - x * z)
-    pitch = math.asin(min(max(sp, -1.0), 1.0))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return math.degrees(roll), -math.degrees(pitch), math.degrees(yaw)
+    # kalman_core.c kalmanCoreExternalizeState, in float32 (the state is float): roll, pitch, yaw (deg),
+    # then the legacy pitch sign.
+    w, x, y, z = f32(est[E_QW]), f32(est[E_QX]), f32(est[E_QY]), f32(est[E_QZ])
+    ww, xx, yy, zz = f32(w * w), f32(x * x), f32(y * y), f32(z * z)
+    yaw = f32(math.atan2(f32(2.0 * f32(f32(x * y) + f32(w * z))), f32(f32(f32(ww + xx) - yy) - zz)))
+    sp = f32(-2.0 * f32(f32(x * z) - f32(w * y)))
+    pitch = f32(math.asin(min(max(sp, -1.0), 1.0)))
+    roll = f32(math.atan2(f32(2.0 * f32(f32(y * z) + f32(w * x))), f32(f32(f32(ww - xx) - yy) + zz)))
+    k = f32(180.0 / f32(math.pi))
+    return f32(roll * k), -f32(pitch * k), f32(yaw * k)
 
 
 @cached_kernel
@@ -227,13 +254,41 @@ def _reinit(g, s, est):
 
 
 @cached_kernel
+def _reset_pids(s):
+    # 2023.02 attitudeControllerResetAllPID + positionControllerResetAllPID: pid.c pidReset zeroes the
+    # integral and the previous error; the derivative filters keep their memory.
+    for i in range(12):
+        s[i * _AX] = 0.0
+        s[i * _AX + 1] = 0.0
+
+
+@cached_kernel
 def reset(g, s, est):
     """Reset the controller state ``s`` to a fresh start at estimate ``est``."""
     for i in range(STATE_SIZE):
         s[i] = 0.0
     _reinit(g, s, est)
+    if g[G_LAW + L_PID_D_ON_ERROR] != 0.0:
+        _reset_pids(s)  # 2023.02 pidInit: the previous error starts at 0
     s[S_ATT_Y] = _euler_deg(est)[2]
     s[S_PREV_MODE] = -1.0
+
+
+@cached_kernel
+def _stop_velocity(tick, est, g, s, yaw):
+    # 2023.02 under the null setpoint: positionController runs the velocity PIDs on a zero velocity setpoint
+    # (mode.x/y/z disabled), which moves their derivative filters; the attitude block then takes the null
+    # setpoint's roll/pitch (0) and the zero thrust resets the PIDs but not the filters.
+    if tick % 10 == 0:
+        cy = math.cos(math.radians(yaw))
+        sy = math.sin(math.radians(yaw))
+        lim = g[G_RP_LIM]
+        _pid(g, G_VXY, s, A_VX, 0.0, est[E_VX] * cy + est[E_VY] * sy, POS_DT, lim * RP_LIMIT_OVERHEAD, False)
+        _pid(g, G_VXY, s, A_VY, 0.0, -est[E_VX] * sy + est[E_VY] * cy, POS_DT, lim * RP_LIMIT_OVERHEAD, False)
+        _pid(g, G_VZ, s, A_VZ, 0.0, est[E_VZ], POS_DT, VZ_OUTPUT_LIMIT, False)
+    if tick % 2 == 0:
+        s[S_ATT_R] = 0.0
+        s[S_ATT_P] = 0.0
 
 
 @cached_kernel
@@ -241,12 +296,14 @@ def control(tick, sp, est, g, s, ctl):
     """Run controller_pid at physics tick ``tick``: read setpoint ``sp`` and estimate ``est``, write ``ctl``."""
     ctl[CTL_MODE] = MODE_LEGACY
     mode = sp[SP_MODE]
-    if mode != s[S_PREV_MODE]:
+    if mode != s[S_PREV_MODE] and g[G_LAW + L_PID_RESET_ON_MODE] != 0.0:
         _reinit(g, s, est)  # setpointModeChanged -> controllerPidReinitialize ("to prevent control bump")
-        s[S_PREV_MODE] = mode
+    s[S_PREV_MODE] = mode
     roll, pitch, yaw = _euler_deg(est)
     if mode == MODE_STOP:
         s[S_THRUST] = 0.0
+        if g[G_LAW + L_PID_RESET_FILTERS] == 0.0:
+            _stop_velocity(tick, est, g, s, yaw)
     else:
         att_tick = tick % 2 == 0
         if att_tick and mode != MODE_LEVEL:
@@ -254,8 +311,9 @@ def control(tick, sp, est, g, s, ctl):
         if tick % 10 == 0:
             cy = math.cos(math.radians(yaw))
             sy = math.sin(math.radians(yaw))
-            vsx = 0.0
-            vsy = 0.0
+            # level-out (mode.x/y disabled, velocity_body false): the setpoint's world velocity, yaw-rotated
+            vsx = sp[SP_VX] * cy + sp[SP_VX + 1] * sy
+            vsy = sp[SP_VX + 1] * cy - sp[SP_VX] * sy
             if mode != MODE_LEVEL:
                 bx = sp[SP_X] * cy + sp[SP_Y] * sy
                 by = -sp[SP_X] * sy + sp[SP_Y] * cy
@@ -283,10 +341,10 @@ def control(tick, sp, est, g, s, ctl):
             s[S_ATT_R] = min(max(rll, -lim), lim)
             s[S_ATT_P] = min(max(ptch, -lim), lim)
             raw = _pid(g, G_VZ, s, A_VZ, vsz, est[E_VZ], POS_DT, VZ_OUTPUT_LIMIT, False)
-            thr = raw * THRUST_SCALE + g[G_THR_BASE]
+            thr = f32(f32(f32(raw) * THRUST_SCALE) + g[G_THR_BASE])  # float32 steps, as the firmware's
             if thr < g[G_THR_MIN]:
                 thr = g[G_THR_MIN]
-            s[S_THRUST] = min(max(thr, 0.0), 65535.0)
+            s[S_THRUST] = f32(min(max(thr, 0.0), 65535.0))  # control_t.thrust: a float32
         if att_tick:
             if mode == MODE_LEVEL:
                 s[S_ATT_R] = 0.0  # supervisorOverrideSetpoint: mode.x/y disabled, attitude 0
@@ -297,15 +355,18 @@ def control(tick, sp, est, g, s, ctl):
             gx = math.degrees(est[E_WX])
             gy = -math.degrees(est[E_WY])
             gz = math.degrees(est[E_WZ])
-            ctl[CTL_ROLL] = saturate_int16(_pid(g, G_RPR, s, A_RR, s[S_RATE_R], gx, ATT_DT, 0.0, False))
-            ctl[CTL_PITCH] = saturate_int16(_pid(g, G_RPR, s, A_PR, s[S_RATE_P], gy, ATT_DT, 0.0, False))
-            ctl[CTL_YAW] = -saturate_int16(_pid(g, G_YAWR, s, A_YR, s[S_RATE_Y], gz, ATT_DT, 0.0, False))
+            ctl[CTL_ROLL] = saturate_int16(f32(_pid(g, G_RPR, s, A_RR, s[S_RATE_R], gx, ATT_DT, 0.0, False)))
+            ctl[CTL_PITCH] = saturate_int16(f32(_pid(g, G_RPR, s, A_PR, s[S_RATE_P], gy, ATT_DT, 0.0, False)))
+            ctl[CTL_YAW] = -saturate_int16(f32(_pid(g, G_YAWR, s, A_YR, s[S_RATE_Y], gz, ATT_DT, 0.0, False)))
     ctl[CTL_THRUST] = s[S_THRUST]
     if s[S_THRUST] == 0.0:
         ctl[CTL_ROLL] = 0.0
         ctl[CTL_PITCH] = 0.0
         ctl[CTL_YAW] = 0.0
-        _reinit(g, s, est)
+        if g[G_LAW + L_PID_RESET_FILTERS] != 0.0:
+            _reinit(g, s, est)
+        else:
+            _reset_pids(s)
         s[S_ATT_Y] = yaw
 
 
