@@ -347,6 +347,24 @@ def test_a_live_session_shows_its_ankle_samples_protocol_kicks_and_rewards():
     pose = page.sources["pose"].data
     assert len(pose["t"]) == 29 and pose["x"][-1] == pytest.approx(0.29)  # the rejected sample is not drawn
     assert "protocol: <b>acquisition (reward)</b>; kicks 3; rewards 2 flown, 1 lowered" in page.status.text
+    # the phase line names the protocol's phases in place of the replay (hil.live.run._session_phases)
+    from hil.fly.outputs import FlyOutputs
+    from hil.fly.tap import Tap
+    from hil.live.protocol import Phase
+    from hil.live.rules import RuleName
+    from hil.live.run import _session_phases
+
+    phases = _session_phases((Phase("baseline", 180.0, RuleName.NONE), Phase("acquisition", 360.0, RuleName.REWARD)))
+    assert phases[phases.index("settle") + 1:phases.index("hold")] == ("baseline", "acquisition")
+    live = ViewModel(live=True)
+    live.record("/session", 1, {"trajectory": "infant1/ankle_left", "controller": "mellinger", "mode": "live protocol",
+                                "vehicle": "emulated", "fence": FENCE, "reference": [], "phases": list(phases)})
+    outputs = FlyOutputs(Tap([live]), say=lambda line: None)
+    outputs.phases = phases
+    live_page = Page(Document(), live)
+    outputs.log("fly: live: acquisition (reward) (host +17.05 s, vehicle time 17.05 s)")
+    live_page.update()
+    assert "padding:0 3px'>acquisition</b>" in live_page.status.text
     plain = ViewModel(live=False)  # a `hil fly` session has no protocol line
     _kicking_session(plain, 1.0)
     assert "protocol:" not in Page(Document(), plain).status.text

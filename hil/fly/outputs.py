@@ -47,12 +47,15 @@ class FlyOutputs:
         self.setpoints: SetpointPublisher | None = None
         self.params: ParamsBeforeArm | None = None
         self.clock: SessionClock | None = None  # the session clock once the session exists: events carry vehicle time
+        self.phases: tuple[str, ...] = PHASES  # the session's phases, as its /session record lists them
 
     @classmethod
     def open(cls, out: Path, client: MavlinkClient, *, labels: dict[str, str], profile: LabProfile, plan: Plan,
-             view_port: int | None, say: Callable[[str], None], emulated_instance: int | None) -> "FlyOutputs":
+             view_port: int | None, say: Callable[[str], None], emulated_instance: int | None,
+             phases: tuple[str, ...] = PHASES) -> "FlyOutputs":
         """Start session.mcap (and the view when ``view_port`` is not None) and observe ``client``."""
         self = cls(Tap(), say)
+        self.phases = phases
         self.params = ParamsBeforeArm(client, labels["controller"], emulated_instance, out)
         self.mcap = McapLog(out / SESSION_MCAP, metadata=labels)
         self.tap.add(self.mcap)
@@ -61,7 +64,7 @@ class FlyOutputs:
             self.tap.add(self.view)
             say(f"fly: live view at {self.view.url}")
         self.tap.session(trajectory=labels["trajectory"], controller=labels["controller"], mode=labels["mode"],
-                         vehicle=labels["vehicle"], profile=profile, plan=plan)
+                         vehicle=labels["vehicle"], profile=profile, plan=plan, phases=phases)
         self.tap.attach(client)
         return self
 
@@ -86,9 +89,11 @@ class FlyOutputs:
         """Say ``line`` and record it as an event (phase, failsafe or log)."""
         self.say(line)
         body = line.split(": ", 1)[1] if ": " in line else line
+        if body.startswith("live: "):  # `hil live`'s protocol phases: "fly: live: acquisition (reward) ..."
+            body = body[len("live: "):]
         word = body.split(" ", 1)[0]
 
-        kind = "phase" if word in PHASES else ("failsafe" if "failsafe" in body else "log")
+        kind = "phase" if word in self.phases else ("failsafe" if "failsafe" in body else "log")
         clock = self.clock
         self.tap.event(kind, line, clock.now() if clock is not None and clock.synced else None,
                        phase=word if kind == "phase" else None)

@@ -92,13 +92,14 @@ class Tap:
         self.emit("/events", {"t": None if t is None else round(t, 4), "kind": kind, "text": text, "phase": phase})
 
     def session(self, *, trajectory: str, controller: str, mode: str, vehicle: str, profile: LabProfile,
-                plan: Plan) -> None:
-        """Record what the session flies: its labels, the lab fence and the placed reference path."""
+                plan: Plan, phases: Sequence[str] = ()) -> None:
+        """Record what the session flies: its labels, the lab fence, the placed reference path and its phases
+        (``PHASES`` unless given: `hil live` names its protocol's phases in place of the replay)."""
         f = profile.fence
         ref = [[round(float(t), 4), *_v(p)] for t, p in zip(plan.t, plan.ref, strict=True)]
         self.emit("/session", {"trajectory": trajectory, "controller": controller, "mode": mode, "vehicle": vehicle,
                                "fence": {"min": _v(f.min), "max": _v(f.max), "margin": float(f.margin)},
-                               "reference": ref, "phases": list(PHASES)})
+                               "reference": ref, "phases": list(phases or PHASES)})
 
     def close(self) -> None:
         """Close every sink (each once, even if one fails)."""

@@ -23,6 +23,7 @@ from firmware_model.options import Controller
 from hil.fly.bringup import InterruptSignals, alive_check, open_link, start_children
 from hil.fly.flight import FlyOptions, FlyResult, summary_table, validate
 from hil.fly.outputs import FlyOutputs
+from hil.fly.tap import PHASES
 from hil.fly.telemetry import TelemetryWriter
 from hil.live.feed import PoseFeed
 from hil.live.kicks import KickDetector
@@ -107,6 +108,13 @@ def _phases(opts: LiveOptions) -> tuple[Phase, ...]:
         return load_protocol(opts.protocol)
     assert opts.rule is not None  # __post_init__ makes it mirror when not given
     return (Phase(str(opts.rule), opts.duration_s, opts.rule),)
+
+
+def _session_phases(phases: tuple[Phase, ...]) -> tuple[str, ...]:
+    """Return the session's phases as the view's phase line shows them: the protocol's in place of the replay."""
+    k = PHASES.index("replay")
+    names = tuple(dict.fromkeys(p.name for p in phases if p.name not in PHASES))  # a name once, in order
+    return (*PHASES[:k], *names, *PHASES[k + 1:])
 
 
 def _origin(profile: Any) -> tuple[float, float, float]:
@@ -196,7 +204,8 @@ def _outputs(opts: LiveOptions, out: Path, created: bool, client: Any, pose: tup
         return FlyOutputs.open(out, client, labels={"trajectory": trajectory, "controller": str(opts.controller),
                                                     "mode": mode, "vehicle": "emulated" if emulated else opts.vehicle},
                                profile=profile, plan=plan, view_port=opts.view_port, say=log,
-                               emulated_instance=opts.instance if emulated else None)
+                               emulated_instance=opts.instance if emulated else None,
+                               phases=_session_phases(_phases(opts)))
     except InputError:  # the view's port is taken: nothing was started, no run directory is left
         client.close()
         pose[0].close()
