@@ -160,3 +160,39 @@ def test_learning_from_a_recorded_run_directory_lowers_the_error(tmp_path):
     m1, m2 = _metrics(first), _metrics(second)
     assert m2["mode"] == "learned"
     assert m2["mse"]["x"] + m2["mse"]["z"] < 0.8 * (m1["mse"]["x"] + m1["mse"]["z"])
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("controller", ["pid", "mellinger", "lee"])
+def test_a_held_offset_commanded_through_the_inverse_ends_within_1_mm(controller):
+    # the identified model's DC gain was 1.185 (pid z) and 0.85 (lee z): the inverse then held 51 or 71 mm for 60
+    from firmware_model.crazyflie.simulator import simulate_track
+    from hil.batch.simulate import estimate_model, vehicle_params
+    from hil.replay.tracking import command, emulator_model
+
+    fps = 30.0
+    t = np.arange(0.0, 40.0, 1.0 / fps)
+    model = emulator_model(DEFAULT_PROFILE, controller, fps)
+    for k in (0, 2):
+        ref = np.tile([0.0, 0.0, 1.0], (t.size, 1))
+        ref[:, k] += 0.06 * 0.5 * (1.0 - np.cos(np.pi * np.clip(t - 1.0, 0.0, 1.0)))  # 60 mm in 1 s, then held
+        cmd = command(t, ref, model)
+        assert cmd.pos[-1, k] - ref[0, k] == pytest.approx(0.06, abs=1e-4)  # the model ends where the vehicle does
+        y = simulate_track(vehicle_params(DEFAULT_PROFILE), controller, t, cmd.pos, vel=cmd.vel, acc=cmd.acc,
+                           estimate=estimate_model(DEFAULT_PROFILE)).pos
+        # the last 8 s: a period of pid's few-mm limit cycle; lee z takes ~30 s to shed a slow excursion
+        end = float(np.mean(y[t >= 32.0, k]) - ref[0, k])
+        assert end == pytest.approx(0.06, abs=0.001), ("xyz"[k], end)
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("controller", ["pid", "mellinger", "lee"])
+def test_feedforward_starts_at_rest_on_the_ankle_start(controller):
+    # the unpinned inverse put pid's first setpoint 24 mm (S2-T4) to 42 mm (S7-T2) off the ankle's first point
+    from hil.replay.plan import build_plan
+
+    for trial in ("S2-T4", "S7-T2"):
+        plan = build_plan(load_trajectory(trial), DEFAULT_PROFILE, True, controller)
+        assert np.abs(plan.pos[0] - plan.ref[0]).max() < 1e-9, trial
+        if plan.vel is not None and plan.acc is not None:
+            assert not plan.vel[0].any() and not plan.acc[0].any()

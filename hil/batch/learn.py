@@ -41,7 +41,7 @@ from hil.batch.simulate import estimate_model, vehicle_params
 from hil.inputs.correction import Correction, bound_problem, check_fits, read_correction
 from hil.replay.delay import AXES, AXIS_INDEX, MODEL_S, identify_series
 from hil.replay.plan import Plan, build_plan
-from hil.replay.tracking import MU, command, invert
+from hil.replay.tracking import command, invert, smoothing
 from hil.rundir.directory import CORRECTION_CSV, FLIGHT_CSV, METRICS_JSON, read_flight_csv, read_json_file
 from safety.guard import Guard
 from trajectories.errors import InputError
@@ -85,7 +85,8 @@ def _update(plan: Plan, sent: np.ndarray, meas: np.ndarray) -> np.ndarray:
     m = plan.model.resample(float(np.median(np.diff(plan.t))))
     for a in AXES:
         k = AXIS_INDEX[a]
-        corr[:, k] += GAIN * invert(m.taps[a], plan.feasible.pos[:, k] - meas[:, k], MU[a] * SMOOTH)
+        mu = smoothing(plan.model.controller, a) * SMOOTH
+        corr[:, k] += GAIN * invert(m.taps[a], plan.feasible.pos[:, k] - meas[:, k], mu)
     return corr
 
 

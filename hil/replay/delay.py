@@ -12,12 +12,31 @@ reported (metrics.json ``feedforward.delay_s``) is the model's
 cross-correlation lag on the identification signal, the figure comparable
 with the paper's phase lag.
 
+Why the DC gain is pinned: a least-squares FIR fitted to a chirp alone
+takes its DC gain (the sum of the taps: where a held offset ends) from the
+few low-frequency seconds of the chirp and from an impulse response cut at
+MODEL_S. With MODEL_S 1.5 s that gave pid z 1.185 (its step overshoots 15 %
+and returns over ~4 s, past the window) and lee z 0.85 (lee's z response
+under acceleration feedforward sags in motion): a held 60 mm offset
+commanded through the inverse ended 9 mm short with pid and 10-17 mm beyond
+with lee. The emulated vehicle ends on a held setpoint with every
+controller (pid and mellinger integrate the position error; lee, without a
+position integrator, has the vehicle's mass: a 60 mm step ends at
+59.9 mm), so the emulator's model is fitted with its DC gain pinned to
+``EMULATOR_DC_GAIN`` = 1 (equality-constrained least squares), over MODEL_S
+4 s, on a signal that ends with a held offset (``HOLD_M`` for ``HOLD_S``,
+then back) so the slow tail is fitted too. A plateau measurement is no
+substitute: lee z with feedforward reads 0.79 on it, a slow nonlinear deficit
+that a held command does not show. A recorded run (`identify_series`) keeps
+the unconstrained fit: a real vehicle's DC gain is what it measured.
+
 Two sources:
 
 - `identify_emulator`: a 30 s accel-limited chirp (0.05 -> 3 Hz, <= 3 cm) on
   each axis of the in-process emulator (firmware_model.crazyflie.simulator),
-  with the feedforward the controller would get (velocity and acceleration
-  derived from the setpoints, for controllers that use them);
+  then the held offset, with the feedforward the controller would get
+  (velocity and acceleration derived from the setpoints, for controllers that
+  use them);
 - `identify_series`: a recorded run of any vehicle (flight.csv: reference ->
   measured position, read by `hil.batch.learn.identify_run`), for a real vehicle
   whose response differs.
@@ -42,12 +61,15 @@ if TYPE_CHECKING:
 
 AXES = ("x", "z")
 AXIS_INDEX = {"x": 0, "z": 2}
-MODEL_S = 1.5  # s of impulse response kept: the slowest loop (pid) settles within ~1.2 s
+MODEL_S = 4.0  # s of impulse response kept: pid's step overshoots 15 % and settles within ~4 s
 CHIRP_S = 30.0  # s per axis
 CHIRP_F0, CHIRP_F1 = 0.05, 3.0  # Hz: below, a kick is slower than the loop; above, no infant kicks
 CHIRP_AMP_M = 0.03  # m, peak excursion at low frequency
 CHIRP_ACC = 2.5  # m/s^2, peak acceleration: the amplitude falls as 1/f^2 above ~1.5 Hz
 RAMP_S = 1.0  # s of fade in and out
+EMULATOR_DC_GAIN = 1.0  # where a held offset ends, per unit, on the emulator (see above)
+HOLD_M = 0.05  # m, the held offset after the chirp (a large kick)
+HOLD_S = 16.0  # s per plateau (offset, then back): four times MODEL_S, so the fit sees the tail settle
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,13 +105,21 @@ class ResponseModel:
 
 
 def chirp(fps: float) -> tuple[np.ndarray, np.ndarray]:
-    """Return (t, u): the identification signal at ``fps`` frames/s (s, m), at rest at both ends."""
+    """Return (t, u): the identification signal at ``fps`` frames/s (s, m), at rest at both ends.
+
+    The chirp, then ``HOLD_M`` held for ``HOLD_S`` and the start held for ``HOLD_S``, each reached by a
+    ``RAMP_S`` raised-cosine step (smooth, so the derived feedforward stays bounded).
+    """
     t = np.arange(0.0, CHIRP_S, 1.0 / fps)
     f = CHIRP_F0 * (CHIRP_F1 / CHIRP_F0) ** (t / CHIRP_S)
     phase = 2.0 * math.pi * np.cumsum(f) / fps
     amp = np.minimum(CHIRP_AMP_M, CHIRP_ACC / (2.0 * math.pi * f) ** 2)
     fade = np.minimum(1.0, t / RAMP_S) * np.minimum(1.0, (CHIRP_S - t) / RAMP_S)
-    return t, amp * np.sin(phase) * fade
+    th = np.arange(0.0, 2.0 * HOLD_S, 1.0 / fps)
+    up = HOLD_M * 0.5 * (1.0 - np.cos(math.pi * np.clip(th / RAMP_S, 0.0, 1.0)))
+    down = HOLD_M * 0.5 * (1.0 + np.cos(math.pi * np.clip((th - HOLD_S) / RAMP_S, 0.0, 1.0)))
+    hold = np.where(th < HOLD_S, up, down)
+    return np.concatenate((t, CHIRP_S + th)), np.concatenate((amp * np.sin(phase) * fade, hold))
 
 
 def derivatives(t: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -106,13 +136,20 @@ def derivatives(t: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return vel, acc
 
 
-def fit_fir(u: np.ndarray, y: np.ndarray, n_taps: int) -> np.ndarray:
-    """Return the (n_taps,) least-squares FIR taps h with y[k] ~ sum_i h[i] u[k - i]."""
+def fit_fir(u: np.ndarray, y: np.ndarray, n_taps: int, dc: float | None = None) -> np.ndarray:
+    """Return the (n_taps,) least-squares FIR taps h with y[k] ~ sum_i h[i] u[k - i], sum(h) = ``dc`` if given."""
     n = u.shape[0]
     m = np.zeros((n, n_taps))
     for i in range(n_taps):
         m[i:, i] = u[: n - i]
-    return np.linalg.lstsq(m, y, rcond=None)[0]
+    if dc is None:
+        return np.linalg.lstsq(m, y, rcond=None)[0]
+    # equality-constrained least squares by its KKT system: [M'M 1; 1' 0] [h; l] = [M'y; dc]
+    kkt = np.zeros((n_taps + 1, n_taps + 1))
+    kkt[:n_taps, :n_taps] = m.T @ m
+    kkt[:n_taps, n_taps] = kkt[n_taps, :n_taps] = 1.0
+    rhs = np.concatenate((m.T @ y, [dc]))
+    return np.linalg.solve(kkt, rhs)[:n_taps]
 
 
 def identify_emulator(params: CrazyflieParams, controller: str, fps: float, seed: int = 0,
@@ -139,9 +176,11 @@ def identify_emulator(params: CrazyflieParams, controller: str, fps: float, seed
             vel[:, k], acc[:, k] = derivatives(t, u)
         y = simulate_track(params, controller, t, pos, vel=vel, acc=acc, estimate=estimate,
                            seed=seed).pos[:, k] - pos[0, k]
-        taps[a] = fit_fir(u, y, n_taps)
-        delay[a] = lag(t, u, y)
-    return ResponseModel(controller, ff, 1.0 / fps, taps, delay, f"emulator chirp ({CHIRP_F0:g}-{CHIRP_F1:g} Hz)")
+        taps[a] = fit_fir(u, y, n_taps, dc=EMULATOR_DC_GAIN)
+        chirp_part = t < CHIRP_S
+        delay[a] = lag(t[chirp_part], u[chirp_part], y[chirp_part])
+    return ResponseModel(controller, ff, 1.0 / fps, taps, delay,
+                         f"emulator chirp ({CHIRP_F0:g}-{CHIRP_F1:g} Hz) and a held {HOLD_M * 1e3:g} mm")
 
 
 def identify_series(t: np.ndarray, ref: np.ndarray, meas: np.ndarray, controller: str, feedforward: bool,

@@ -39,10 +39,14 @@ if TYPE_CHECKING:
     from safety.feasible import FeasibleLimits
     from safety.profile import LabProfile
 
-# weight of the smoothness penalty per axis (dimensionless: taps sum to ~1). x kicks are faster than the
-# z ones the vehicle lifts into: less regularisation on x makes the command ask for more than the guard
-# passes on vigorous trials (S7-T2 x MSE 0.49e-3 at 3, 0.32e-3 at 10; S10-T1 z 0.008e-3 at 3, 0.028e-3 at 10)
-MU = {"x": 10.0, "z": 3.0}
+# weight of the smoothness penalty per controller and axis (dimensionless: taps sum to ~1), chosen with
+# `python -m bench tracking` (MSE ratio to position-only over S9-T2, S2-T4, S7-T2, S10-T1 for 0.03..10).
+# pid follows positions only, through a 0.55 s slow loop: its inverse must ask for much more than the
+# reference, so a light penalty (0.5; at 10, S2-T4 x reached 3.8x, at 0.3-1 14-19x); below 0.3 the guard
+# cuts what the inverse asks on vigorous trials (S7-T2 at 0.1: 466 mm of shaping). mellinger's z follows
+# closely (z best at 0.1-0.3: S2-T4 232x at 0.3, 14x at 10), its x kicks ask for more than the guard passes
+# (S7-T2 x 0.9x at 0.3, 2.4x at 3). lee: x as before (10), z 3 (S7-T2 z 2.7x at 1, 8.4x at 3).
+MU = {"pid": {"x": 0.5, "z": 0.5}, "mellinger": {"x": 3.0, "z": 0.3}, "lee": {"x": 10.0, "z": 3.0}}
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,17 +60,36 @@ class Commands:
 
 
 def invert(taps: np.ndarray, r: np.ndarray, mu: float) -> np.ndarray:
-    """Return u minimising |H u - r|^2 + mu |D u|^2, H the lower-triangular Toeplitz matrix of ``taps``."""
+    """Return u minimising |H u - r|^2 + mu |D u|^2 with u[0] = 0, H the lower-triangular Toeplitz matrix of ``taps``.
+
+    ``r`` and u are deviations from the start: u[0] = 0 pins the first setpoint on the reference's first point, so
+    the vehicle starts at rest where the ankle starts (an unpinned inverse moved it 5-40 mm to anticipate the first
+    frames, with pid).
+    """
+    import scipy.linalg as sl  # lazy: scipy (~1.4 s to import), only when this runs
     import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
-    import scipy.sparse.linalg as spl  # lazy: scipy (~1.4 s to import), only when this runs
 
     n = r.shape[0]
+    if n < 2:
+        return np.zeros(n)
     n_taps = min(taps.shape[0], n)
     h = sp.diags([np.full(n - i, taps[i]) for i in range(n_taps)], [-i for i in range(n_taps)], shape=(n, n),
-                 format="csc")
-    d = sp.diags([np.ones(n - 1), -np.ones(n - 1)], [0, 1], shape=(n - 1, n), format="csc")
-    a = (h.T @ h + mu * (d.T @ d)).tocsc()
-    return np.asarray(spl.spsolve(a, h.T @ r), dtype=np.float64)
+                 format="csc")[:, 1:]
+    d = sp.diags([np.ones(n - 1), -np.ones(n - 1)], [0, 1], shape=(n - 1, n), format="csc")[:, 1:]
+    a = (h.T @ h + mu * (d.T @ d)).tocsr()
+    band = max(2, n_taps)  # H'H spans n_taps diagonals, D'D two
+    # upper banded storage for solveh_banded: ab[band - 1 - j, i] = a[i - j, i]
+    ab = np.zeros((band, n - 1))
+    for off in range(min(band, n - 1)):
+        ab[band - 1 - off, off:] = a.diagonal(off)
+    u = np.zeros(n)
+    u[1:] = sl.solveh_banded(ab, h.T @ r)
+    return u
+
+
+def smoothing(controller: str, axis: str) -> float:
+    """Return the smoothness weight MU of ``controller`` on ``axis`` (the default's for an unknown controller)."""
+    return MU.get(str(controller), MU["mellinger"])[axis]
 
 
 def command(t: np.ndarray, reference: np.ndarray, model: ResponseModel, correction: np.ndarray | None = None,
@@ -79,7 +102,8 @@ def command(t: np.ndarray, reference: np.ndarray, model: ResponseModel, correcti
     pos = ref.copy()
     for a in AXES:
         k = AXIS_INDEX[a]
-        pos[:, k] = ref[0, k] + invert(m.taps[a], ref[:, k] - ref[0, k], MU[a] if mu is None else mu)
+        w = smoothing(model.controller, a) if mu is None else mu
+        pos[:, k] = ref[0, k] + invert(m.taps[a], ref[:, k] - ref[0, k], w)
     if correction is not None:
         pos = pos + np.asarray(correction, dtype=np.float64)
     if not model.feedforward:
