@@ -196,3 +196,21 @@ def test_feedforward_starts_at_rest_on_the_ankle_start(controller):
         assert np.abs(plan.pos[0] - plan.ref[0]).max() < 1e-9, trial
         if plan.vel is not None and plan.acc is not None:
             assert not plan.vel[0].any() and not plan.acc[0].any()
+
+
+@pytest.mark.sim
+def test_check_warns_of_kicks_beyond_the_bandwidth_with_the_size_flown(tmp_path, capsys):
+    # 2.3 Hz, 45 mm kicks need 9.4 m/s^2, above limits.max_accel 8: check passed them silently, flown smaller
+    t = np.arange(0.0, 8.0, 1.0 / 30.0)
+    fade = np.clip(t, 0.0, 1.0) * np.clip(8.0 - t, 0.0, 1.0)
+    path = tmp_path / "fast.csv"
+    write_csv(Trajectory(t=t, x=0 * t, z=0.045 * np.sin(2 * np.pi * 2.3 * t) * fade, fps=30.0, id="fast",
+                         source="test"), path)
+    assert main(["check", str(path), "--controller", "pid"]) == 0  # a warning, not a refusal
+    err = [line for line in capsys.readouterr().err.splitlines() if "bandwidth" in line]
+    assert len(err) == 1 and err[0].startswith("warning: fast: z kicks of 2.3 Hz, 44 mm") and "flown at" in err[0]
+    assert main(["check", str(path), "--controller", "pid", "--json"]) == 0
+    (b,) = json.loads(capsys.readouterr().out)["bandwidth"]
+    assert b["axis"] == "z" and b["bandwidth_hz"] < b["freq_hz"] and 0.4 < b["flown_fraction"] < 0.8
+    assert main(["check", "S2-T4", "--controller", "pid", "--json"]) == 0  # 1 Hz kicks: flown whole, no warning
+    assert json.loads(capsys.readouterr().out)["bandwidth"] == []

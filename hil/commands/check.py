@@ -8,6 +8,9 @@ Besides the envelope (safety.envelope), the vehicle's mass is compared with
 each controller's model mass (`hil.batch.mass`): a difference over 1 g is a
 warning line on stderr, priced by flying the trial both ways in-process (not
 when the check refuses it), and the JSON field ``mass``; never an exit code.
+Kicks beyond the vehicle's bandwidth (`hil.replay.bandwidth`: the feasible
+reference flies them smaller) are a warning line each on stderr (not when the
+check refuses the trial) and the JSON field ``bandwidth``; never an exit code.
 """
 
 from __future__ import annotations
@@ -20,8 +23,10 @@ from firmware_model.options import Controller
 from trajectories.errors import values
 
 if TYPE_CHECKING:
+    from hil.replay.bandwidth import Attenuation
     from safety.envelope import VehicleEnvelope
     from safety.profile import LabProfile
+    from trajectories.trajectory import Trajectory
 
 ORDER = 20
 
@@ -67,6 +72,21 @@ def vehicle_envelope(profile: LabProfile) -> VehicleEnvelope:
     )
 
 
+def beyond_bandwidth(traj: Trajectory, profile: LabProfile) -> list[Attenuation]:
+    """Return the stretches of ``traj`` (placed by ``profile``) the feasible reference flies smaller."""
+    from hil.replay.bandwidth import attenuations
+    from hil.replay.tracking import feasible_limits
+    from safety.feasible import feasible_reference
+    from safety.geofence import Geofence
+    from safety.placement import place
+
+    placed = place(traj, profile)
+    target = Geofence.inner(profile).clamp_path(placed.pos)  # as the envelope check (the fence clamp is its own)
+    lim = feasible_limits(profile)
+    fp = feasible_reference(placed.t, target, profile, lim)
+    return attenuations(placed.t, target, fp.pos, lim.max_accel)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the check; print the table (or JSON); return 0, or raise SafetyRefusal (exit 3)."""
     import json
@@ -86,14 +106,19 @@ def run(args: argparse.Namespace) -> int:
     masses = [mass_check(traj, profile, c, gains.model_gains(c) if gains else {},
                          gains_source=gains.source if gains else None, simulate=not report.violations)
               for c in ([args.controller] if args.controller else values(Controller))]
+    slow = beyond_bandwidth(traj, profile)
     if args.json:
-        print(json.dumps(report.as_dict() | {"mass": [m.as_dict() for m in masses]}, indent=2))
+        print(json.dumps(report.as_dict() | {"mass": [m.as_dict() for m in masses],
+                                             "bandwidth": [a.as_dict() for a in slow]}, indent=2))
     else:
         print(report.format())
     sys.stdout.flush()
     for m in masses:
         if m.differs:
             print(m.warning(traj.id), file=sys.stderr)
+    if not report.violations:
+        for a in slow:
+            print(a.message(traj.id), file=sys.stderr)
     if report.violations:
         raise SafetyRefusal(report.refusal_summary())
     return 0
