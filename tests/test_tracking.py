@@ -171,7 +171,7 @@ def test_a_held_offset_commanded_through_the_inverse_ends_within_1_mm(controller
     from hil.replay.tracking import command, emulator_model
 
     fps = 30.0
-    t = np.arange(0.0, 40.0, 1.0 / fps)
+    t = np.arange(0.0, 70.0, 1.0 / fps)
     model = emulator_model(DEFAULT_PROFILE, controller, fps)
     for k in (0, 2):
         ref = np.tile([0.0, 0.0, 1.0], (t.size, 1))
@@ -180,8 +180,9 @@ def test_a_held_offset_commanded_through_the_inverse_ends_within_1_mm(controller
         assert cmd.pos[-1, k] - ref[0, k] == pytest.approx(0.06, abs=1e-4)  # the model ends where the vehicle does
         y = simulate_track(vehicle_params(DEFAULT_PROFILE), controller, t, cmd.pos, vel=cmd.vel, acc=cmd.acc,
                            estimate=estimate_model(DEFAULT_PROFILE)).pos
-        # the last 8 s: a period of pid's few-mm limit cycle; lee z takes ~30 s to shed a slow excursion
-        end = float(np.mean(y[t >= 32.0, k]) - ref[0, k])
+        # the last 8 s: a period of pid's few-mm limit cycle. 70 s: after the command's 2 mm overshoot the
+        # emulated lee z sags ~15 mm for ~40 s (with or without feedforward; a raw step does not), then returns
+        end = float(np.mean(y[t >= 62.0, k]) - ref[0, k])
         assert end == pytest.approx(0.06, abs=0.001), ("xyz"[k], end)
 
 

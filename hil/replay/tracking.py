@@ -39,14 +39,15 @@ if TYPE_CHECKING:
     from safety.feasible import FeasibleLimits
     from safety.profile import LabProfile
 
-# weight of the smoothness penalty per controller and axis (dimensionless: taps sum to ~1), chosen with
-# `python -m bench tracking` (MSE ratio to position-only over S9-T2, S2-T4, S7-T2, S10-T1 for 0.03..10).
+# weight of the smoothness penalty per controller and axis (dimensionless: taps sum to 1), chosen with
+# `python -m bench tracking` (MSE ratio to position-only over S9-T2, S2-T4, S7-T2, S10-T1 for 0.03..30).
 # pid follows positions only, through a 0.55 s slow loop: its inverse must ask for much more than the
 # reference, so a light penalty (0.5; at 10, S2-T4 x reached 3.8x, at 0.3-1 14-19x); below 0.3 the guard
 # cuts what the inverse asks on vigorous trials (S7-T2 at 0.1: 466 mm of shaping). mellinger's z follows
 # closely (z best at 0.1-0.3: S2-T4 232x at 0.3, 14x at 10), its x kicks ask for more than the guard passes
-# (S7-T2 x 0.9x at 0.3, 2.4x at 3). lee: x as before (10), z 3 (S7-T2 z 2.7x at 1, 8.4x at 3).
-MU = {"pid": {"x": 0.5, "z": 0.5}, "mellinger": {"x": 3.0, "z": 0.3}, "lee": {"x": 10.0, "z": 3.0}}
+# (S7-T2 x 0.9x at 0.3, 2.4x at 3). lee x as before (10; S7-T2 x 1.3x at 30, S2-T4 28x at 30, 35x at 10),
+# lee z 1 (S10-T1 z 26x at 1, 16x at 3, 6x at 10; S7-T2 z 24x at 1, 5x at 10).
+MU = {"pid": {"x": 0.5, "z": 0.5}, "mellinger": {"x": 3.0, "z": 0.3}, "lee": {"x": 10.0, "z": 1.0}}
 
 
 @dataclass(frozen=True, eq=False)
