@@ -39,7 +39,7 @@ import numpy as np
 
 from hil.batch.simulate import estimate_model, vehicle_params
 from hil.inputs.correction import Correction, bound_problem, check_fits, read_correction
-from hil.replay.delay import AXES, AXIS_INDEX, MODEL_S, identify_series
+from hil.replay.delay import AXES, AXIS_INDEX, MODEL_S_OTHER, identify_series
 from hil.replay.plan import Plan, build_plan
 from hil.replay.tracking import command, invert, smoothing
 from hil.rundir.directory import CORRECTION_CSV, FLIGHT_CSV, METRICS_JSON, read_flight_csv, read_json_file
@@ -186,7 +186,7 @@ def identify_run(directory: str | Path) -> Any:
     d = Path(directory)
     flight = read_flight_csv(d / FLIGHT_CSV)
     meta = _metadata(d / METRICS_JSON)
-    need = int(4 * MODEL_S * 30)
+    need = int(4 * MODEL_S_OTHER * 30)
     if flight.n < need:
         raise InputError(f"{d / FLIGHT_CSV}: {flight.n} rows, too short to identify a response (need >= {need})")
     if not (np.all(np.isfinite(flight.ref)) and np.all(np.isfinite(flight.meas))):

@@ -15,7 +15,7 @@ with the paper's phase lag.
 Why the DC gain is pinned: a least-squares FIR fitted to a chirp alone
 takes its DC gain (the sum of the taps: where a held offset ends) from the
 few low-frequency seconds of the chirp and from an impulse response cut at
-MODEL_S. With MODEL_S 1.5 s that gave pid z 1.185 (its step overshoots 15 %
+the window. With 1.5 s that gave pid z 1.185 (its step overshoots 15 %
 and returns over ~4 s, past the window) and lee z 0.85 (lee's z response
 under acceleration feedforward sags in motion): a held 60 mm offset
 commanded through the inverse ended 9 mm short with pid and 10-17 mm beyond
@@ -23,8 +23,8 @@ with lee. The emulated vehicle ends on a held setpoint with every
 controller (pid and mellinger integrate the position error; lee, without a
 position integrator, has the vehicle's mass: a 60 mm step ends at
 59.9 mm), so the emulator's model is fitted with its DC gain pinned to
-``EMULATOR_DC_GAIN`` = 1 (equality-constrained least squares), over MODEL_S
-4 s, on a signal that ends with a held offset (``HOLD_M`` for ``HOLD_S``,
+``EMULATOR_DC_GAIN`` = 1 (equality-constrained least squares), over a window
+of MODEL_S (4 s for pid), on a signal that ends with a held offset (``HOLD_M`` for ``HOLD_S``,
 then back) so the slow tail is fitted too. A plateau measurement is no
 substitute: lee z with feedforward reads 0.79 on it, a slow nonlinear deficit
 that a held command does not show. A recorded run (`identify_series`) keeps
@@ -61,7 +61,11 @@ if TYPE_CHECKING:
 
 AXES = ("x", "z")
 AXIS_INDEX = {"x": 0, "z": 2}
-MODEL_S = 4.0  # s of impulse response kept: pid's step overshoots 15 % and settles within ~4 s
+# s of impulse response kept, per controller: pid's step overshoots 15 % and settles within ~4 s; mellinger and
+# lee settle within ~1.2 s, and a longer window only adds taps the chirp pins down poorly (S2-T1 mellinger x
+# feedforward 15.6x with 1.5 s, 6.2x with 4 s; pid S2-T4 x 12x with 1.5 s, 19x with 4 s)
+MODEL_S = {"pid": 4.0, "mellinger": 1.5, "lee": 1.5}
+MODEL_S_OTHER = 4.0  # s, for a vehicle of unknown controller (a recorded run): the slowest loop's
 CHIRP_S = 30.0  # s per axis
 CHIRP_F0, CHIRP_F1 = 0.05, 3.0  # Hz: below, a kick is slower than the loop; above, no infant kicks
 CHIRP_AMP_M = 0.03  # m, peak excursion at low frequency
@@ -69,7 +73,7 @@ CHIRP_ACC = 2.5  # m/s^2, peak acceleration: the amplitude falls as 1/f^2 above 
 RAMP_S = 1.0  # s of fade in and out
 EMULATOR_DC_GAIN = 1.0  # where a held offset ends, per unit, on the emulator (see above)
 HOLD_M = 0.05  # m, the held offset after the chirp (a large kick)
-HOLD_S = 16.0  # s per plateau (offset, then back): four times MODEL_S, so the fit sees the tail settle
+HOLD_S = 16.0  # s per plateau (offset, then back): four times the longest window, so the fit sees the tail settle
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,11 +101,16 @@ class ResponseModel:
         for a in AXES:
             step = np.cumsum(self.taps[a])
             t_old = (np.arange(step.size) + 1) * self.dt
-            n = int(round(MODEL_S / dt))
+            n = int(round(self.taps[a].shape[0] * self.dt / dt))
             t_new = (np.arange(n) + 1) * dt
             s_new = np.interp(t_new, np.concatenate(([0.0], t_old)), np.concatenate(([0.0], step)))
             taps[a] = np.diff(np.concatenate(([0.0], s_new)))
         return ResponseModel(self.controller, self.feedforward, dt, taps, self.delay_s, self.source, self.extra)
+
+
+def model_s(controller: str) -> float:
+    """Return the length (s) of the impulse response kept for ``controller`` (MODEL_S_OTHER when unknown)."""
+    return MODEL_S.get(str(controller), MODEL_S_OTHER)
 
 
 def chirp(fps: float) -> tuple[np.ndarray, np.ndarray]:
@@ -163,7 +172,7 @@ def identify_emulator(params: CrazyflieParams, controller: str, fps: float, seed
 
     ff = get_controller(controller).uses_feedforward
     t, u = chirp(fps)
-    n_taps = int(round(MODEL_S * fps))
+    n_taps = int(round(model_s(controller) * fps))
     taps, delay = {}, {}
     for a in AXES:
         k = AXIS_INDEX[a]
@@ -190,7 +199,7 @@ def identify_series(t: np.ndarray, ref: np.ndarray, meas: np.ndarray, controller
     Best from a position-mode run (its setpoints are the reference, shaped only by the guard).
     """
     dt = float(np.median(np.diff(t)))
-    n_taps = int(round(MODEL_S / dt))
+    n_taps = int(round(model_s(controller) / dt))
     taps, delay = {}, {}
     for a in AXES:
         k = AXIS_INDEX[a]
