@@ -151,7 +151,7 @@ def live(opts: LiveOptions, log=print) -> FlyResult:
     vehicle = "emulated" if fopts.emulated else opts.vehicle
     plan = _plan(origin)
     outputs = _outputs(opts, out, created, client, (feed, zsession), profile, plan, f"{subject}/{keypoint}",
-                       f"live {label}", log)
+                       f"live {label}", _session_phases(phases), log)
     writer = outputs.tap.wrap_writer(RunWriter(out, trajectory=f"{subject}/{keypoint}",
                                                controller=str(opts.controller), mode="position", vehicle=vehicle))
     say = outputs.log
@@ -197,7 +197,7 @@ def live(opts: LiveOptions, log=print) -> FlyResult:
 
 
 def _outputs(opts: LiveOptions, out: Path, created: bool, client: Any, pose: tuple[PoseFeed, Any], profile: Any,
-             plan: Plan, trajectory: str, mode: str, log: Any) -> FlyOutputs:
+             plan: Plan, trajectory: str, mode: str, phases: tuple[str, ...], log: Any) -> FlyOutputs:
     """Return the session's observers (session.mcap, params.json, the view); a busy view port cleans up first."""
     emulated = opts.fly_options().emulated
     try:
@@ -205,7 +205,7 @@ def _outputs(opts: LiveOptions, out: Path, created: bool, client: Any, pose: tup
                                                     "mode": mode, "vehicle": "emulated" if emulated else opts.vehicle},
                                profile=profile, plan=plan, view_port=opts.view_port, say=log,
                                emulated_instance=opts.instance if emulated else None,
-                               phases=_session_phases(_phases(opts)))
+                               phases=phases)
     except InputError:  # the view's port is taken: nothing was started, no run directory is left
         client.close()
         pose[0].close()
