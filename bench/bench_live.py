@@ -24,6 +24,7 @@
 from __future__ import annotations
 
 import csv
+import os
 import subprocess
 import sys
 import tempfile
@@ -286,6 +287,12 @@ def latency(instance: int = 39) -> None:
         print(f"pose received -> setpoint sent: p50 {np.percentile(total, 50) / 1000:.3f}, p99 {p99:.3f}, "
               f"max {total.max() / 1000:.3f} over {total.size} samples; baseline (pipeline compute alone, "
               f"no zenoh, no threads) p99 {compute / 1000:.3f}")
+        runq = _column(mirror_dir / "latency.csv", "runq_us", lambda r: r["accepted"] == "1")
+        cpu = total - runq
+        print(f"  of which waiting for a CPU (the session thread's run queue): "
+              f"p50 {np.percentile(runq, 50) / 1000:.3f}, "
+              f"p99 {np.percentile(runq, 99) / 1000:.3f}; the rest, on a CPU: p50 {np.percentile(cpu, 50) / 1000:.3f}, "
+              f"p99 {np.percentile(cpu, 99) / 1000:.3f} (load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
         target("live pose received -> setpoint sent p99 [ms]", p99, 2.0, higher_is_better=False)
         _session(reward_dir, "S6-T1", instance, ["--rule", "reward", "--vehicle-delay", "0.13"], [])
         t0 = _column(Path(str(reward_dir) + ".truth.csv"), "t")[0]
