@@ -4,12 +4,15 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast lint bench clean dataset
+.PHONY: demo test test-deps test-fast lint bench clean dataset
 
+# --no-compile: pip byte-compiles every module it installs (8,000 files, 31 s of CPU), most of which no test
+# imports; Python compiles what is imported on first use and keeps it. The pip the venv comes with installs
+# this project (editable installs from pyproject.toml need pip 21.3): no upgrade to download first.
+PIP_INSTALL := pip install -q --no-compile
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
-	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[test]'
+	$(BIN)/$(PIP_INSTALL) -e '.[test]'
 	touch $(STAMP)
 
 # Bitcraze's cflib examples, unmodified, from the sdist of the installed cflib (tests/test_cflib_examples.py).
@@ -22,7 +25,7 @@ $(CFLIB_EXAMPLES)/VERSION: $(STAMP) tools/cflib_examples.py
 MAVSDK3 := $(VENV)/mavsdk3
 $(MAVSDK3)/.installed:
 	$(PY) -m venv $(MAVSDK3)
-	$(MAVSDK3)/bin/pip install -q 'mavsdk==3.17.4'
+	$(MAVSDK3)/bin/$(PIP_INSTALL) 'mavsdk==3.17.4'
 	touch $@
 
 # Flies bundled trial S2-T4 on the emulated Crazyflie over MAVLink (emulator sped up 5x).
@@ -37,8 +40,11 @@ demo: $(STAMP)
 # (pytest-xdist: 2 cores, but most of a flight is waiting; tests sharing a module fixture stay on one worker,
 # the longest go first, the instance fixture keeps emulators off each other's ports). Any failure, or nothing
 # collected (pytest's exit 5), fails.
+# The three installs are built side by side (mostly downloads: the second venv does not wait for the first).
 PYTEST_JOBS ?= 4
-test: $(STAMP) $(CFLIB_EXAMPLES)/VERSION $(MAVSDK3)/.installed
+test-deps: $(STAMP) $(CFLIB_EXAMPLES)/VERSION $(MAVSDK3)/.installed
+test:
+	@$(MAKE) --no-print-directory -j3 test-deps
 	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup
 
 # The linters, then the unit tier only (no process, no socket, no simulation over a second): under 30 s.
