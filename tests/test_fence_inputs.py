@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import time
 from pathlib import Path
 
@@ -119,15 +120,23 @@ def test_the_host_monitor_watches_the_climb_through_every_face_but_the_floor():
     assert level.update_position(0.1, (0.0, 0.0, 0.0)) is not None  # once up, the floor face counts again
 
 
-def _run_dir(tmp_path: Path) -> Path:
-    run = tmp_path / "run"
+@pytest.fixture(scope="module")
+def simulated_run(tmp_path_factory) -> Path:
+    """One simulated run directory for the module (a feedforward simulation: seconds of CPU); tests copy it."""
+    run = tmp_path_factory.mktemp("simulated") / "run"
     assert main(["simulate", TRIAL, "--controller", "mellinger", "--feedforward", "--out", str(run)]) == 0
     return run
 
 
+@pytest.fixture
+def run_dir(tmp_path, simulated_run) -> Path:
+    """A copy of the module's simulated run directory in this test's ``tmp_path``, free to be spoiled."""
+    return Path(shutil.copytree(simulated_run, tmp_path / "run"))
+
+
 @pytest.mark.integration
-def test_learn_from_runs_refuses_an_outlier_sample_instead_of_writing_it_into_a_correction(tmp_path, capsys):
-    run = _run_dir(tmp_path)
+def test_learn_from_runs_refuses_an_outlier_sample_instead_of_writing_it_into_a_correction(tmp_path, capsys, run_dir):
+    run = run_dir
     lines = (run / "flight.csv").read_text().splitlines()
     cells = lines[100].split(",")
     cells[6] = "1e300"  # one measured z
@@ -142,8 +151,8 @@ def test_learn_from_runs_refuses_an_outlier_sample_instead_of_writing_it_into_a_
 
 
 @pytest.mark.integration
-def test_learn_from_runs_refuses_a_jump_no_vehicle_flies(tmp_path, capsys):
-    run = _run_dir(tmp_path)
+def test_learn_from_runs_refuses_a_jump_no_vehicle_flies(tmp_path, capsys, run_dir):
+    run = run_dir
     lines = (run / "flight.csv").read_text().splitlines()
     cells = lines[100].split(",")
     cells[4] = f"{float(cells[4]) + 0.9:.6f}"  # x 0.9 m off for one frame (33 ms): inside the fence, 27 m/s
@@ -155,8 +164,8 @@ def test_learn_from_runs_refuses_a_jump_no_vehicle_flies(tmp_path, capsys):
 
 
 @pytest.mark.integration
-def test_learn_from_a_clean_run_still_writes_a_bounded_correction(tmp_path):
-    run = _run_dir(tmp_path)
+def test_learn_from_a_clean_run_still_writes_a_bounded_correction(tmp_path, run_dir):
+    run = run_dir
     out = tmp_path / "CORRECTION.csv"
     assert main(["learn", TRIAL, "--controller", "mellinger", "--runs", str(run), "-o", str(out)]) == 0
     assert float(np.abs(read_correction(out).delta).max()) < MAX_CORRECTION_M
@@ -207,8 +216,8 @@ def test_a_fifo_or_device_as_gains_or_correction_is_refused_at_once(request, tmp
                                           ("report", "params.json"), ("learn", "flight.csv"),
                                           ("learn", "metrics.json")])
 @pytest.mark.integration
-def test_a_fifo_in_a_run_directory_is_refused_by_report_and_learn(tmp_path, capsys, name, command):
-    run = _run_dir(tmp_path)
+def test_a_fifo_in_a_run_directory_is_refused_by_report_and_learn(tmp_path, capsys, name, command, run_dir):
+    run = run_dir
     (run / name).unlink()
     os.mkfifo(run / name)
     capsys.readouterr()
