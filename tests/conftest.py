@@ -133,13 +133,21 @@ def _no_mavsdk_outlives_its_test():
 @pytest.fixture(autouse=True)
 def _flight_slot(request):
     """An ``e2e`` test holds the flights' lock while it runs: exclusively when marked ``solo`` or ``bridge``,
-    else shared. (Module fixtures that fly take it themselves: they are set up before this one.)"""
+    else shared. Module fixtures that fly take it themselves (they are set up before this one), so a test that
+    only reads such a flight (``_reads_a_module_flight``) holds it shared: taken exclusively, it would wait for
+    every other flight to land and hold new ones off while it reads files (seen: 48 s of setup for one)."""
     if request.node.get_closest_marker("e2e") is None:
         yield
         return
-    alone = any(request.node.get_closest_marker(m) is not None for m in ("solo", "bridge"))
+    alone = any(request.node.get_closest_marker(m) is not None for m in ("solo", "bridge")) \
+        and not _reads_a_module_flight(request)
     with flight_slot(alone=alone):
         yield
+
+
+def _reads_a_module_flight(request) -> bool:
+    """True for a test with a module-scoped fixture and no ``instance`` of its own: it flies nothing itself."""
+    return "instance" not in request.fixturenames and _module_scoped(request.node)
 
 
 def _module_scoped(item) -> bool:
