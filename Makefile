@@ -48,8 +48,11 @@ test:
 	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) --dist loadgroup
 
 # The linters, then the unit tier only (no process, no socket, no simulation over a second): under 30 s.
+# On 2 workers, not 4: each worker collects the whole suite (~10 s of CPU) and unit tests never wait, so the two
+# extra workers only add collections (CPU of the unit tier, -n 0/2/4: 32/54/80 s).
+FAST_JOBS ?= 2
 test-fast: lint
-	$(BIN)/python -m pytest -q -n $(PYTEST_JOBS) -m unit
+	$(BIN)/python -m pytest -q -n $(FAST_JOBS) -m unit
 
 # ruff and mypy as pyproject.toml configures them (mypy's files and options included: no arguments here).
 lint: $(STAMP)
