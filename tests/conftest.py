@@ -134,13 +134,13 @@ def _no_mavsdk_outlives_its_test():
 def _flight_slot(request):
     """An ``e2e`` test holds the flights' lock while it runs: exclusively when marked ``solo`` or ``bridge``,
     else shared. Module fixtures that fly take it themselves (they are set up before this one), so a test that
-    only reads such a flight (``_reads_a_module_flight``) holds it shared: taken exclusively, it would wait for
-    every other flight to land and hold new ones off while it reads files (seen: 48 s of setup for one)."""
-    if request.node.get_closest_marker("e2e") is None:
+    only reads such a flight (``_reads_a_module_flight``) takes none: it is no more load than the integration
+    tests that run beside any flight, and taking it, it waited for flights to land (exclusive: every other
+    flight, 48 s of setup seen; shared: each solo or bridge flight, 91-109 s seen under load 12)."""
+    if request.node.get_closest_marker("e2e") is None or _reads_a_module_flight(request):
         yield
         return
-    alone = any(request.node.get_closest_marker(m) is not None for m in ("solo", "bridge")) \
-        and not _reads_a_module_flight(request)
+    alone = any(request.node.get_closest_marker(m) is not None for m in ("solo", "bridge"))
     with flight_slot(alone=alone):
         yield
 
