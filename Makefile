@@ -6,13 +6,16 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test test-deps test-fast lint bench clean dataset
 
-# --no-compile: pip byte-compiles every module it installs (8,000 files, 31 s of CPU), most of which no test
-# imports; Python compiles what is imported on first use and keeps it. The pip the venv comes with installs
-# this project (editable installs from pyproject.toml need pip 21.3): no upgrade to download first.
+# pip byte-compiles the 8,000 modules it installs one after the other (31 s of CPU); compileall does it on every
+# core. They are compiled here, not left to the first import: with PYTHONDONTWRITEBYTECODE set (it is, on some
+# machines) a missing .pyc is compiled again by every process that imports the module. The pip the venv comes
+# with installs this project (editable installs from pyproject.toml need pip 21.3): no upgrade to download first.
 PIP_INSTALL := pip install -q --no-compile
+COMPILE := python -m compileall -q -j0
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/$(PIP_INSTALL) -e '.[test]'
+	$(BIN)/$(COMPILE) $(VENV)/lib
 	touch $(STAMP)
 
 # Bitcraze's cflib examples, unmodified, from the sdist of the installed cflib (tests/test_cflib_examples.py).
@@ -26,6 +29,7 @@ MAVSDK3 := $(VENV)/mavsdk3
 $(MAVSDK3)/.installed:
 	$(PY) -m venv $(MAVSDK3)
 	$(MAVSDK3)/bin/$(PIP_INSTALL) 'mavsdk==3.17.4'
+	$(MAVSDK3)/bin/$(COMPILE) $(MAVSDK3)/lib
 	touch $@
 
 # Flies bundled trial S2-T4 on the emulated Crazyflie over MAVLink (emulator sped up 5x).
