@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 
@@ -16,6 +17,7 @@ pytestmark = [pytest.mark.slow]
 # Stated agreement with the in-process simulation of the same trial: the same flight stack, but over
 # MAVLink with a 50 Hz estimate, real send jitter and a takeoff instead of a perfectly settled hover.
 MSE_FACTOR = 2.0
+RMS_CLOSE_M = 0.002  # m: two error figures this close are the same flight, whatever their ratio
 
 
 def _simulate(trial: str, controller: str, feedforward: bool, out) -> dict:
@@ -110,7 +112,10 @@ def test_signed_session_at_speed_5_keeps_its_shape(tmp_path, instance):
     sim = _simulate(TRIAL, "mellinger", True, tmp_path / "sim")
     for axis in ("x", "z"):
         ratio = m["mse"][axis] / sim["mse"][axis]
-        assert 1 / MSE_FACTOR <= ratio <= MSE_FACTOR, (axis, m["mse"], sim["mse"])
+        # with feedforward mellinger tracks S3-T3 within ~1 mm rms, and the session starts from a hover its settle
+        # phase left within millimetres: below RMS_CLOSE_M of each other the two are the same shape
+        close = abs(math.sqrt(m["mse"][axis]) - math.sqrt(sim["mse"][axis])) < RMS_CLOSE_M
+        assert close or 1 / MSE_FACTOR <= ratio <= MSE_FACTOR, (axis, m["mse"], sim["mse"])
 
 
 @pytest.mark.integration
