@@ -207,14 +207,7 @@ class McapLog:
             self._wake.wait(FLUSH_S)
             self._wake.clear()
             with self._lock:
-                while self._pending and self._fh is not None:
-                    self._write(*self._pending.popleft())
-                if self._fh is not None and self._dirty and time.monotonic() - self._flushed >= FLUSH_S:
-                    try:
-                        self._writer.flush()  # closes the chunk and writes it out
-                    except OSError as exc:
-                        self._stop(exc)
-                    self._flushed, self._dirty = time.monotonic(), False
+                self._drain(chunk=self._dirty and time.monotonic() - self._flushed >= FLUSH_S)
             if self._fh is None:
                 self._pending.clear()  # a write error stopped the file: what was queued is lost with it
             if self._closing and not self._pending:
@@ -241,14 +234,18 @@ class McapLog:
     def flush(self) -> None:
         """Write every record given so far and close the chunk in progress now (as ``FLUSH_S`` does)."""
         with self._lock:  # records are taken off the queue under the lock: the rest are ours, in order
-            while self._pending and self._fh is not None:
-                self._write(*self._pending.popleft())
-            if self._fh is not None:
-                try:
-                    self._writer.flush()
-                except OSError as exc:
-                    self._stop(exc)
-                self._flushed, self._dirty = time.monotonic(), False
+            self._drain(chunk=True)
+
+    def _drain(self, chunk: bool) -> None:
+        """Write the queued records, then (``chunk``) close the chunk and write it out; under ``_lock``."""
+        while self._pending and self._fh is not None:
+            self._write(*self._pending.popleft())
+        if chunk and self._fh is not None:
+            try:
+                self._writer.flush()
+            except OSError as exc:
+                self._stop(exc)
+            self._flushed, self._dirty = time.monotonic(), False
 
     def close(self) -> None:
         """Write every queued record, then the summary section, and close the file (idempotent)."""
