@@ -90,12 +90,13 @@ def test_mavsdk_offboard_example_flies_unchanged(tmp_path, instance):
 
     The script runs as written; its asyncio.sleep waits are divided by the
     emulator's --speed (a wrapper, not an edit), so its 45 s of flight take 11 s.
-    It starts offboard right after its first setpoint: PX4 wants that setpoint
-    younger than COM_OF_LOSS_T, 1 s of vehicle time, which at 4x is 0.25 s of
-    host time; beside two busy loops MAVSDK's setpoint stream once paused longer
-    ("Switching to OFFBOARD denied: no offboard setpoint stream"). The vehicle is
-    set as a lab sets a SITL run faster than real time: COM_OF_LOSS_T times the
-    speed, 1 s of host time as on a vehicle in real time.
+    It starts offboard right after its first setpoint. On a busy machine the
+    emulator read that setpoint, the switch and the stream's next setpoint in
+    one cycle and coalesced the first into the third, so the switch was refused
+    ("no offboard setpoint stream"; CI of b22c04f); the emulator now coalesces
+    only runs of streamed messages (tests/test_vehicle_input_budget.py). The
+    vehicle is set as a lab sets a SITL run faster than real time: COM_OF_LOSS_T
+    times the speed, 1 s of host time as on a vehicle in real time.
     """
     speed = 4.0
     truth = tmp_path / "truth.csv"

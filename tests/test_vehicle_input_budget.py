@@ -7,13 +7,15 @@ cycle ran out: of 320 commands sent in bursts of 16, 147 were never answered.
 from __future__ import annotations
 
 import os
+import signal
 import socket
 import time
 
 import pytest
 
 os.environ["MAVLINK20"] = "1"
-from emulate_harness import start_emulator  # noqa: E402
+from emulate_harness import connect, send_setpoint, start_emulator, wait_ack  # noqa: E402
+from firmware_model.wire.px4 import Px4Mode  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 pytestmark = pytest.mark.integration
@@ -59,3 +61,30 @@ def test_every_command_of_bursts_of_16_is_answered(instance):
     assert sent == 320
     read = int(emu.stderr.split("api in ")[1].split()[0])
     assert read == 320 and acks[0] == 320  # every command the emulator read was answered
+
+
+def test_a_command_between_two_waiting_setpoints_is_handled_after_the_first(instance):
+    """Setpoint, OFFBOARD, setpoint, read in one cycle: the switch sees the first setpoint, as it was sent.
+
+    MAVSDK's offboard example sends its first setpoint and at once asks for OFFBOARD; its 20 Hz stream
+    sends the next 50 ms later. An emulator that read all three together (a busy machine: CI, 2 cores)
+    coalesced the first setpoint into the third, so the switch came before any setpoint and was refused
+    ("no offboard setpoint stream"). Here the three wait in the socket while the emulator is stopped.
+    """
+    emu = start_emulator(instance)
+    conn = connect(emu)
+    try:
+        main, sub = Px4Mode.OFFBOARD.value
+        os.kill(emu.proc.pid, signal.SIGSTOP)
+        try:
+            send_setpoint(conn, 0.0, 0.0, -1.0)
+            conn.mav.command_long_send(emu.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0,
+                                       M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(main), int(sub), 0, 0, 0, 0)
+            send_setpoint(conn, 0.0, 0.0, -1.0)
+        finally:
+            os.kill(emu.proc.pid, signal.SIGCONT)
+        result = wait_ack(conn, M.MAV_CMD_DO_SET_MODE, timeout=5.0)
+    finally:
+        conn.close()
+        assert emu.stop() == 0
+    assert result == M.MAV_RESULT_ACCEPTED

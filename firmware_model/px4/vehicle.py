@@ -359,7 +359,12 @@ _SUPERSEDED = frozenset(("ODOMETRY", "VISION_POSITION_ESTIMATE", "SET_POSITION_T
 
 
 def _coalesce(pending: deque) -> None:
-    """Drop waiting streamed messages that a newer one of their kind and sender supersedes (in place)."""
+    """Drop waiting streamed messages that a newer one of their kind and sender supersedes (in place).
+
+    Only within a run of streamed messages: a command between two setpoints is handled after the first, as
+    it was sent (MAVSDK's ``set_position_ned`` then ``offboard.start()``: dropping the first setpoint for the
+    one behind the command would have OFFBOARD refused for want of a stream).
+    """
     seen: set = set()
     kept = []
     for msg, addr in reversed(pending):
@@ -369,6 +374,8 @@ def _coalesce(pending: deque) -> None:
             if key in seen:
                 continue
             seen.add(key)
+        else:
+            seen.clear()  # what came before this message is what it was sent after: keep it
         kept.append((msg, addr))
     if len(kept) != len(pending):
         pending.clear()
