@@ -228,7 +228,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
             if mocap_feed is not None:
                 mocap_feed.close()
             if telemetry is not None:
-                telemetry.close()
+                telemetry.close(final=client.status())
             for ch in reversed(children):
                 ch.stop()
             scratch.cleanup()

@@ -1,7 +1,9 @@
 """telemetry.csv: the raw telemetry of a flight, one row per sample at its native rate.
 
 Rows come from the vehicle (``source=vehicle``: one per LOCAL_POSITION_NED,
-with the newest attitude, mode, armed flag and landed state) and, with
+with the newest attitude, mode, armed flag and landed state; and a last one at
+close when the vehicle's mode, armed flag or landed state changed after the last
+LOCAL_POSITION_NED, so the file ends on the state the host left the vehicle in) and, with
 ``--mocap zenoh``, from the mocap bridge (``source=mocap``: one per filtered
 state sample). Positions in the lab frame (z up, m, m/s), converted from
 NED by ``firmware_model.wire.frames`` in the MAVLink client. The file is written
@@ -13,6 +15,7 @@ write error (a full disk) stops the file there, never the thread writing it:
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Sequence
 
@@ -35,6 +38,7 @@ class TelemetryWriter:
         self.t0 = t0_monotonic
         self._file = AppendFile(self.path, "w")
         self._file.append(",".join(COLUMNS) + "\n", flush=True)
+        self._state: tuple | None = None  # (mode, armed, landed_state) of the last vehicle row
 
     @property
     def rows(self) -> int:
@@ -55,6 +59,7 @@ class TelemetryWriter:
         vel = status.vel_zup or (None, None, None)
         q = status.quat_zup or (None, None, None, None)
         mode = status.mode_name or str(status.custom_mode)
+        self._state = (mode, status.armed, status.landed_state)
         self._write([f"{wall - self.t0:.6f}", f"{status.position_boot_ms / 1000.0:.3f}", "vehicle",
                      *map(_f, pos), *map(_f, vel), *map(_f, q), mode, str(int(status.armed)),
                      str(status.landed_state)])
@@ -65,6 +70,11 @@ class TelemetryWriter:
         self._write([f"{wall - self.t0:.6f}", f"{t_source:.6f}", "mocap", *map(_f, pos), *map(_f, v),
                      "", "", "", "", "", "", ""])
 
-    def close(self) -> None:
-        """Flush and close the file."""
+    def close(self, final: VehicleStatus | None = None) -> None:
+        """Flush and close the file; ``final``: the vehicle's last status (its link closed), written as a last row
+        when its mode, armed flag or landed state is not the last row's (a disarm heard after the last position)."""
+        if final is not None and self._state is not None:
+            mode = final.mode_name or str(final.custom_mode)
+            if (mode, final.armed, final.landed_state) != self._state:
+                self.vehicle(time.monotonic(), final)
         self._file.close()

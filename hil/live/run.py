@@ -190,7 +190,7 @@ def live(opts: LiveOptions, log=print) -> FlyResult:
             zsession.close()
             latency.close()
             if telemetry is not None:
-                telemetry.close()
+                telemetry.close(final=client.status())
             for ch in reversed(children):
                 ch.stop()
     return _finish(opts, out, outputs, writer, session, outcome, feed, latency, delay, profile)
