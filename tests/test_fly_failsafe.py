@@ -132,7 +132,10 @@ def _fly_through_a_dropout(tmp_path, profile_text: str, instance: int) -> tuple[
         with Running(hil("fly", DROPOUT_TRIAL, "--vehicle", ports(instance).host_url, "--profile", str(profile),
                          "--out", str(out))) as run:
             run.wait_line(r"fly: connect", 60)
-            emulator = _start(emulator_argv(instance=instance, speed=4.0, extra=("--estimate-dropout", DROPOUT)),
+            # in lockstep, as `hil fly --vehicle emulated` runs it: without, a host starved for 0.25 s (load 12)
+            # let the 4x vehicle's offboard loss (COM_OF_LOSS_T, 1 s of vehicle time) fire before the dropout did
+            emulator = _start(emulator_argv(instance=instance, speed=4.0, lockstep=True,
+                                            extra=("--estimate-dropout", DROPOUT)),
                               EMULATE_READY, tmp_path / "emulator.log")
             code, _, stderr = run.finish(90)
     finally:
