@@ -312,6 +312,8 @@ class Session:
                                 f"before arming")
         self.before_arm()
         self._phase("arm")
+        # the climb is set up first, so the takeoff follows the arm in one command
+        self.client.prepare_takeoff(self.plan.start[2] - (here[2] if here is not None else 0.0))
         since = time.monotonic()
         result = self.client.arm(True)
         if result != MAV_RESULT_ACCEPTED:
@@ -328,16 +330,14 @@ class Session:
         self._phase("takeoff")
         target_z = self.plan.start[2]
         status = self.client.status()
-        ground = status.pos_zup
         if status.quat_zup is not None:  # keep the heading the vehicle stands with: no spin on OFFBOARD
             self._yaw = yaw_of_quat(*status.quat_zup)
-        climb = target_z - (ground[2] if ground is not None else 0.0)  # m above where it stands (home)
         since = time.monotonic()
         # the fence is watched from here (all faces but the floor the vehicle rises through), not from OFFBOARD
         assert self.monitor is not None  # set before take-off
         self.monitor.climbing = True
         self.airborne = True
-        result = self.client.takeoff(climb)
+        result = self.client.takeoff()
         if result != MAV_RESULT_ACCEPTED:
             raise self._refusal("takeoff", result, since)
 

@@ -325,9 +325,13 @@ class MavlinkClient:
             time.sleep(0.01)
         return result
 
-    def takeoff(self, climb_m: float) -> int:
-        """Return the MAV_RESULT of a takeoff by the dialect's recipe, climbing ``climb_m`` above where it stands."""
-        return self._need_dialect().takeoff(self, climb_m)
+    def prepare_takeoff(self, climb_m: float) -> None:
+        """Before arming: set up a takeoff by the dialect's recipe, climbing ``climb_m`` above where it stands."""
+        self._need_dialect().prepare_takeoff(self, climb_m)
+
+    def takeoff(self) -> int:
+        """Return the MAV_RESULT of the takeoff ``prepare_takeoff`` set up."""
+        return self._need_dialect().takeoff(self)
 
     def arm(self, on: bool = True, force: bool = False) -> int:
         """Return the MAV_RESULT of arming (or disarming; ``force`` disarms even in the air)."""

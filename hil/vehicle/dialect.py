@@ -45,10 +45,15 @@ class Px4Dialect:
         main, sub = self._PX4[mode].value
         return (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(int(main)), float(int(sub)))
 
-    def takeoff(self, vehicle: Vehicle, climb_m: float) -> int:
-        # As MAVSDK's action.takeoff: MIS_TAKEOFF_ALT (m above home, where the vehicle stands now), then
-        # NAV_TAKEOFF with a NaN altitude (PX4 reads a finite param7 as AMSL, which a lab has no use for).
+    def prepare_takeoff(self, vehicle: Vehicle, climb_m: float) -> None:
+        # As MAVSDK's action.set_takeoff_altitude: MIS_TAKEOFF_ALT, m above home (where the vehicle stands now).
+        # Set before arming: a starved host once took longer from the arm to NAV_TAKEOFF than a 5x vehicle's
+        # COM_DISARM_PRFLT (10 s of vehicle time) with a parameter round trip between them.
         vehicle.set_param("MIS_TAKEOFF_ALT", climb_m)
+
+    def takeoff(self, vehicle: Vehicle) -> int:
+        # As MAVSDK's action.takeoff: NAV_TAKEOFF with a NaN altitude (PX4 reads a finite param7 as AMSL, which a
+        # lab has no use for), to MIS_TAKEOFF_ALT.
         nan = math.nan
         return vehicle.command(mavlink.MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, nan, nan, nan, nan), name="takeoff")
 

@@ -45,8 +45,12 @@ class Dialect(Protocol):
     def set_mode_params(self, mode: FlightMode) -> tuple[float, float, float]:
         """Return MAV_CMD_DO_SET_MODE's param1..3 for ``mode``."""
 
-    def takeoff(self, vehicle: "Vehicle", climb_m: float) -> int:
-        """Start a takeoff climbing ``climb_m`` above where the vehicle stands; return the MAV_RESULT."""
+    def prepare_takeoff(self, vehicle: "Vehicle", climb_m: float) -> None:
+        """Set what a takeoff climbing ``climb_m`` above where the vehicle stands needs, before arming (so the
+        takeoff follows the arm in one command, well inside a preflight auto-disarm such as COM_DISARM_PRFLT)."""
+
+    def takeoff(self, vehicle: "Vehicle") -> int:
+        """Start the takeoff ``prepare_takeoff`` set up; return the MAV_RESULT."""
 
     def failsafe(self, status: "VehicleStatus", flying: FlightMode) -> str | None:
         """Return why the vehicle took control itself (it left ``flying``, e.g. OFFBOARD), or None."""
@@ -118,8 +122,11 @@ class Vehicle(Protocol):
     def disarm_start(self, force: bool = False) -> Pending:
         """Send a disarm now without waiting."""
 
-    def takeoff(self, climb_m: float) -> int:
-        """Take off by the dialect's recipe, climbing ``climb_m`` (m) above where it stands; return the MAV_RESULT."""
+    def prepare_takeoff(self, climb_m: float) -> None:
+        """Before arming: set up a takeoff by the dialect's recipe, climbing ``climb_m`` (m) above where it stands."""
+
+    def takeoff(self) -> int:
+        """Take off as ``prepare_takeoff`` set up; return the MAV_RESULT."""
 
     def set_mode_start(self, mode: FlightMode) -> Pending:
         """Ask for ``mode`` now without waiting (setpoints keep streaming meanwhile)."""
