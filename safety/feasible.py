@@ -6,7 +6,7 @@ planned once, before take-off, instead of being clipped setpoint by setpoint
 
 Method: one convex quadratic programme over the whole path, solved by OSQP
 (sparse ADMM). Variables are the lab positions p_k (x and z; y is constant by
-placement) on the trajectory's own time grid; velocity, acceleration and jerk
+placement of a planar trajectory) on the trajectory's own time grid; velocity, acceleration and jerk
 are first, second and third finite differences of p. The objective is the
 least squared deviation from the (fence-clamped) ankle path, plus a small jerk
 penalty that keeps pixel noise out of the feedforward acceleration::
@@ -32,6 +32,12 @@ few seconds. Polygons are inscribed, so a polygon-feasible path also keeps the
 true norms. Speed and acceleration are the profile's limits exactly (what
 the guard enforces and `hil check` judges); the vehicle's jerk, tilt and
 thrust are taken with ``LIMIT_MARGIN`` for model error.
+
+A 3D trajectory (lab y not constant) gets the same programme on x, y and z, with
+the norms as exact second-order cones instead of polygons (Clarabel's
+``SecondOrderConeT``): |v| and |a| in 3D, the thrust |(a_x, a_y, g + a_z)|, the
+tilt |(a_x, a_y)| <= tan(max_tilt) (g + a_z), jerk per axis, the fence on all
+three axes. A planar trajectory keeps the polygon programme, bit for bit.
 
 `FeasibleLimits` takes the vehicle numbers as plain values (mass, thrust, tilt,
 min thrust): safety does not import firmware_model; the caller builds it.
@@ -123,30 +129,35 @@ class FeasiblePath:
 def feasible_reference(t: np.ndarray, pos: np.ndarray, profile: LabProfile, limits: FeasibleLimits) -> FeasiblePath:
     """Return the feasible reference of the placed path ``pos`` (N, 3) at times ``t`` (N,).
 
-    Raises ValueError when y varies (placement keeps it constant) or the
-    solver fails (it does not on a convex problem with a feasible start at rest).
+    A path whose y varies (a 3D trajectory) is planned on all three axes (`_solve_3d`).
+    Raises SafetyRefusal when the solver fails (it does not on a convex problem with a
+    feasible start at rest).
     """
     t = np.asarray(t, dtype=np.float64)
     pos = np.asarray(pos, dtype=np.float64)
     n = t.shape[0]
     if pos.shape != (n, 3) or n < 2:
         raise ValueError(f"feasible_reference: pos must be (N, 3) with N >= 2, got {pos.shape}")
-    if np.ptp(pos[:, 1]) > 1e-12:
-        raise ValueError("feasible_reference: y must be constant (placement keeps the kick in the x-z plane)")
     lo = np.asarray(profile.fence.inner_min)
     hi = np.asarray(profile.fence.inner_max)
     target = np.clip(pos, lo, hi)
     h = float(np.median(np.diff(t)))
     n_pad = max(3, int(math.ceil(PAD_S / h)))
     grid = np.concatenate((t[0] - h * np.arange(3, 0, -1), t, t[-1] + h * np.arange(1, n_pad + 1)))
-    xz = _solve(grid, target[:, [0, 2]], n_pad, lo[[0, 2]], hi[[0, 2]], limits)
-    out = np.empty((n, 3))
-    out[:, 0], out[:, 1], out[:, 2] = xz[3:3 + n, 0], pos[0, 1], xz[3:3 + n, 1]
-    vel, acc = _derivatives(grid, xz)
     v3 = np.zeros((n, 3))
     a3 = np.zeros((n, 3))
-    v3[:, [0, 2]] = vel[3:3 + n]
-    a3[:, [0, 2]] = acc[3:3 + n]
+    if np.ptp(pos[:, 1]) > 1e-12:  # a 3D trajectory: y is planned too
+        xyz = _solve_3d(grid, target, n_pad, lo, hi, limits)
+        out = xyz[3:3 + n].copy()
+        vel, acc = _derivatives(grid, xyz)
+        v3[:], a3[:] = vel[3:3 + n], acc[3:3 + n]
+    else:
+        xz = _solve(grid, target[:, [0, 2]], n_pad, lo[[0, 2]], hi[[0, 2]], limits)
+        out = np.empty((n, 3))
+        out[:, 0], out[:, 1], out[:, 2] = xz[3:3 + n, 0], pos[0, 1], xz[3:3 + n, 1]
+        vel, acc = _derivatives(grid, xz)
+        v3[:, [0, 2]] = vel[3:3 + n]
+        a3[:, [0, 2]] = acc[3:3 + n]
     dev = np.linalg.norm(out - pos, axis=1)
     fp = FeasiblePath(t=t.copy(), pos=out, vel=v3, acc=a3, deviation=dev, limits=limits)
     for name in ("t", "pos", "vel", "acc", "deviation"):
@@ -259,6 +270,78 @@ def _solve(grid: np.ndarray, target: np.ndarray, n_pad: int, lo: np.ndarray, hi:
     return np.stack([x[:m], x[m:]], axis=1)
 
 
+def _soc_rows(parts: list[Any], head: Any, b_head: float | np.ndarray,
+              b_parts: list[float]) -> tuple[Any, np.ndarray, int]:
+    """Return (A, b, dim) of one second-order cone per row k: ``b_head - head_k x >= |b_parts - parts_k x|``.
+
+    ``head`` and each of ``parts`` are (K, 3m) sparse operators; the rows come interleaved cone by cone,
+    as Clarabel takes them (``s = b - A x`` in K).
+    """
+    import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
+
+    rows = head.shape[0]
+    dim = 1 + len(parts)
+    a = sp.vstack([head] + parts, format="csr")
+    b = np.concatenate([np.broadcast_to(b_head, (rows,))] + [np.full(rows, v) for v in b_parts])
+    order = (np.arange(dim)[None, :] * rows + np.arange(rows)[:, None]).reshape(-1)  # cone k: rows k, rows+k, ...
+    return a[order], b[order], dim
+
+
+def _solve_3d(grid: np.ndarray, target: np.ndarray, n_pad: int, lo: np.ndarray, hi: np.ndarray,
+              lim: FeasibleLimits) -> np.ndarray:
+    """Return the (m, 3) positions (x, y, z) of the 3D programme on ``grid`` (padded) tracking ``target`` (N, 3).
+
+    The planar programme's objective, rests and per-axis bounds, with the speed, acceleration,
+    thrust and tilt norms as second-order cones.
+    """
+    import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
+
+    m = grid.shape[0]
+    n = target.shape[0]
+    ref = np.concatenate([np.repeat(target[:1], 3, axis=0), target, np.repeat(target[-1:], n_pad, axis=0)])
+    w = np.ones(m)
+    w[3 + n:] = 0.0
+    d1, d2, d3 = _diff_ops(grid)
+    h = float(np.median(np.diff(grid)))
+    jw = JERK_WEIGHT * h * h / (JERK_SCALE * JERK_SCALE)
+    p_axis = sp.diags(w) + jw * (d3.T @ d3)
+    p = sp.block_diag([p_axis] * 3, format="csc")
+    q = -np.concatenate([w * ref[:, i] for i in range(3)])
+
+    def on(op: Any, axis: int) -> Any:  # op acting on one axis of the stacked (x, y, z)
+        blocks = [op if i == axis else sp.csr_matrix(op.shape) for i in range(3)]
+        return sp.hstack(blocks, format="csr")
+
+    v = [on(d1, i) for i in range(3)]
+    a = [on(d2, i) for i in range(3)]
+    zero_v, zero_a = sp.csr_matrix(v[0].shape), sp.csr_matrix(a[0].shape)
+    tan = math.tan(math.radians(lim.max_tilt_deg))
+    cones = [
+        _soc_rows(v, zero_v, lim.max_speed, [0.0, 0.0, 0.0]),
+        _soc_rows(a, zero_a, lim.max_accel, [0.0, 0.0, 0.0]),
+        _soc_rows(a, zero_a, lim.max_thrust_accel, [0.0, 0.0, -lim.g]),  # |(a_x, a_y, a_z + g)| <= T/m
+        _soc_rows(a[:2], -tan * a[2], tan * lim.g, [0.0, 0.0]),  # |(a_x, a_y)| <= tan (g + a_z)
+    ]
+    # linear rows: low <= A x <= up (jerk per axis, falling no faster than allowed, fence, rests)
+    eye = sp.identity(3 * m, format="csr")
+    low = np.concatenate([np.full(m, lo[i]) for i in range(3)])
+    high = np.concatenate([np.full(m, hi[i]) for i in range(3)])
+    for axis in range(3):  # rest before the first sample: p_-3 .. p_0 = r_0
+        low[axis * m:axis * m + 4] = high[axis * m:axis * m + 4] = target[0, axis]
+    tail = sp.lil_matrix((6, 3 * m))
+    for axis in range(3):  # rest after the last sample: the last three padded positions are equal
+        for j, k in enumerate((m - 3, m - 2)):
+            tail[2 * axis + j, axis * m + k] = 1.0
+            tail[2 * axis + j, axis * m + k + 1] = -1.0
+    jerk = sp.block_diag([d3] * 3, format="csr")
+    lin = sp.vstack([jerk, a[2], eye, tail.tocsr()], format="csr")
+    lin_low = np.concatenate([np.full(jerk.shape[0], -lim.max_jerk), np.full(m - 2, -lim.max_down_accel), low,
+                              np.zeros(6)])
+    lin_up = np.concatenate([np.full(jerk.shape[0], lim.max_jerk), np.full(m - 2, np.inf), high, np.zeros(6)])
+    x = _interior_point(p, q, lin, lin_low, lin_up, cones)
+    return np.stack([x[:m], x[m:2 * m], x[2 * m:]], axis=1)
+
+
 def _derivatives(grid: np.ndarray, xz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Return (velocity, acceleration) (m, 2) of ``xz`` on ``grid``: central differences, 0 at the ends."""
     vel = np.zeros_like(xz)
@@ -270,8 +353,12 @@ def _derivatives(grid: np.ndarray, xz: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return vel, acc
 
 
-def _interior_point(p: Any, q: np.ndarray, a: Any, low: np.ndarray, up: np.ndarray) -> np.ndarray:
-    """Return the minimiser of 1/2 x'Px + q'x subject to low <= Ax <= up (Clarabel, interior point)."""
+def _interior_point(p: Any, q: np.ndarray, a: Any, low: np.ndarray, up: np.ndarray,
+                    socs: list[tuple[Any, np.ndarray, int]] | None = None) -> np.ndarray:
+    """Return the minimiser of 1/2 x'Px + q'x subject to low <= Ax <= up (Clarabel, interior point).
+
+    ``socs``: (A, b, dim) blocks of second-order cones ``b - A x`` (see `_soc_rows`), after the linear rows.
+    """
     import clarabel  # lazy: clarabel (native solver), only when this runs
     import scipy.sparse as sp  # lazy: scipy (~1.4 s to import), only when this runs
 
@@ -282,6 +369,10 @@ def _interior_point(p: Any, q: np.ndarray, a: Any, low: np.ndarray, up: np.ndarr
     blocks = [a[eq], a[has_up], -a[has_low]]
     b = np.concatenate([up[eq], up[has_up], -low[has_low]])
     cones = [clarabel.ZeroConeT(int(eq.sum())), clarabel.NonnegativeConeT(int(has_up.sum() + has_low.sum()))]
+    for a_soc, b_soc, dim in socs or []:
+        blocks.append(a_soc)
+        b = np.concatenate([b, b_soc])
+        cones += [clarabel.SecondOrderConeT(dim)] * (a_soc.shape[0] // dim)
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = EPS

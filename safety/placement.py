@@ -1,7 +1,8 @@
-"""Placement: a trajectory's image-plane path (x, z) as a lab-frame path (x, y, z).
+"""Placement: a trajectory's path (x, z, or x, y, z in 3D) as a lab-frame path (x, y, z).
 
-The trajectory's x becomes lab x, its z (up) lab z, lab y stays at the
-origin's y (the kick is a sagittal-plane motion). The first sample lands on
+The trajectory's x becomes lab x, its z (up) lab z; a 3D trajectory's y
+(lateral) becomes lab y, and a planar one's lab y stays at the origin's y
+(the kick is a sagittal-plane motion). The first sample lands on
 the profile's origin; the profile's scale multiplies every displacement from
 the first sample, and therefore every velocity and acceleration too.
 """
@@ -35,6 +36,12 @@ class SmoothedLike(Protocol):
     def ax(self) -> np.ndarray: ...  # (N,) m/s^2
     @property
     def az(self) -> np.ndarray: ...  # (N,) m/s^2
+    @property
+    def y(self) -> np.ndarray | None: ...  # (N,) m, lateral; None: planar
+    @property
+    def vy(self) -> np.ndarray | None: ...  # (N,) m/s
+    @property
+    def ay(self) -> np.ndarray | None: ...  # (N,) m/s^2
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,11 +68,14 @@ class PlacedPath:
         return int(self.t.shape[0])
 
 
-def _lab(profile: LabProfile, dx: np.ndarray, dz: np.ndarray, offset: bool) -> np.ndarray:
-    """Return (N, 3): ``scale*(dx, 0, dz)``, plus the origin when ``offset``."""
+def _lab(profile: LabProfile, dx: np.ndarray, dz: np.ndarray, offset: bool,
+         dy: np.ndarray | None = None) -> np.ndarray:
+    """Return (N, 3): ``scale*(dx, dy, dz)`` (dy 0 when None), plus the origin when ``offset``."""
     s = profile.placement.scale
     out = np.zeros((dx.shape[0], 3))
     out[:, 0] = s * dx
+    if dy is not None:
+        out[:, 1] = s * dy
     out[:, 2] = s * dz
     if offset:
         out += np.asarray(profile.placement.origin, dtype=np.float64)
@@ -73,10 +83,11 @@ def _lab(profile: LabProfile, dx: np.ndarray, dz: np.ndarray, offset: bool) -> n
 
 
 def place(traj: Trajectory, profile: LabProfile) -> PlacedPath:
-    """Return the lab-frame path of ``traj``: ``origin + scale*(x - x0, 0, z - z0)`` (m)."""
+    """Return the lab-frame path of ``traj``: ``origin + scale*(x - x0, y - y0, z - z0)`` (m; y - y0 = 0 if planar)."""
     x = np.asarray(traj.x, dtype=np.float64)
     z = np.asarray(traj.z, dtype=np.float64)
-    return PlacedPath(traj.t, _lab(profile, x - x[0], z - z[0], offset=True))
+    y = None if traj.y is None else np.asarray(traj.y, dtype=np.float64)
+    return PlacedPath(traj.t, _lab(profile, x - x[0], z - z[0], offset=True, dy=None if y is None else y - y[0]))
 
 
 def place_smoothed(smoothed: SmoothedLike, profile: LabProfile) -> PlacedPath:
@@ -88,11 +99,13 @@ def place_smoothed(smoothed: SmoothedLike, profile: LabProfile) -> PlacedPath:
     """
     x = np.asarray(smoothed.x, dtype=np.float64)
     z = np.asarray(smoothed.z, dtype=np.float64)
+    y, vy, ay = (None if a is None else np.asarray(a, dtype=np.float64)
+                 for a in (getattr(smoothed, "y", None), getattr(smoothed, "vy", None), getattr(smoothed, "ay", None)))
     return PlacedPath(
         smoothed.t,
-        _lab(profile, x - x[0], z - z[0], offset=True),
+        _lab(profile, x - x[0], z - z[0], offset=True, dy=None if y is None else y - y[0]),
         _lab(profile, np.asarray(smoothed.vx, dtype=np.float64), np.asarray(smoothed.vz, dtype=np.float64),
-             offset=False),
+             offset=False, dy=vy),
         _lab(profile, np.asarray(smoothed.ax, dtype=np.float64), np.asarray(smoothed.az, dtype=np.float64),
-             offset=False),
+             offset=False, dy=ay),
     )

@@ -18,17 +18,21 @@ MIN_DT_S = 1e-4
 MAX_DT_S = 10.0
 _DT_TOL = 1e-9  # relative: 10 kHz samples computed as k / 1e4 may round a hair below MIN_DT_S
 MAX_ABS_T_S = 1e6  # s, |t|: 11 days; a recording's clock, not a video's length
-# m, |x| and |z|: an infant's ankle moves well within a metre; 1 km leaves room for any
+# m, |x|, |y| and |z|: an infant's ankle moves well within a metre; 1 km leaves room for any
 # calibration offset while refusing pixel counts taken for metres by a factor 1e3.
 MAX_ABS_POS_M = 1e3
 
 
-def first_violation(t: np.ndarray, x: np.ndarray, z: np.ndarray) -> tuple[int, str] | None:
+def first_violation(t: np.ndarray, x: np.ndarray, z: np.ndarray,
+                    y: np.ndarray | None = None) -> tuple[int, str] | None:
     """Return (row index, reason) of the first sample outside the bounds, or None.
 
-    ``t``, ``x``, ``z`` are finite float64 arrays of equal length, ``t`` strictly increasing.
+    ``t``, ``x``, ``z`` (and ``y`` of a 3D trajectory) are finite float64 arrays of equal length,
+    ``t`` strictly increasing.
     """
     bad = (np.abs(t) > MAX_ABS_T_S) | (np.abs(x) > MAX_ABS_POS_M) | (np.abs(z) > MAX_ABS_POS_M)
+    if y is not None:
+        bad |= np.abs(y) > MAX_ABS_POS_M
     close = np.zeros(t.shape[0], dtype=bool)
     steps = np.diff(t)
     close[1:] = (steps < MIN_DT_S * (1.0 - _DT_TOL)) | (steps > MAX_DT_S)
@@ -36,16 +40,17 @@ def first_violation(t: np.ndarray, x: np.ndarray, z: np.ndarray) -> tuple[int, s
     if hits.size == 0:
         return None
     k = int(hits[0])
-    reason = sample_reason(float(t[k]), float(x[k]), float(z[k]), float(t[k - 1]) if k else None)
+    reason = sample_reason(float(t[k]), float(x[k]), float(z[k]), float(t[k - 1]) if k else None,
+                           None if y is None else float(y[k]))
     assert reason is not None  # the same bounds as ``bad`` and ``close``: a hit has a reason
     return k, reason
 
 
-def sample_reason(t: float, x: float, z: float, t_prev: float | None) -> str | None:
+def sample_reason(t: float, x: float, z: float, t_prev: float | None, y: float | None = None) -> str | None:
     """Return why one sample is outside the bounds (naming the column), or None when it is inside."""
     if abs(t) > MAX_ABS_T_S:
         return f"column t: {t:g} s is beyond the +-{MAX_ABS_T_S:g} s a recording's clock may reach"
-    for name, v in (("x", x), ("z", z)):
+    for name, v in (("x", x), ("y", 0.0 if y is None else y), ("z", z)):
         if abs(v) > MAX_ABS_POS_M:
             return f"column {name}: {v:g} m is beyond the +-{MAX_ABS_POS_M:g} m an ankle can move (unit mistake?)"
     if t_prev is not None and t - t_prev < MIN_DT_S * (1.0 - _DT_TOL):

@@ -1,4 +1,4 @@
-"""The kickflight trajectory CSV v1 format (``docs/CONTRACT.md``): strict reader, atomic writer.
+"""The kickflight trajectory CSV formats v1 (planar) and v2 (3D) (``docs/CONTRACT.md``): strict reader, atomic writer.
 
 Layout::
 
@@ -14,7 +14,13 @@ The magic line comes first; then ``# key: value`` comment lines (metadata;
 unknown keys are kept, a ``#`` line without ``key:`` is a free comment); then
 the header ``t,x,z``; then at least two rows of finite numbers with ``t``
 strictly increasing, within the physical bounds of `trajectories.bounds`
-(samples 0.1 ms to 10 s apart, |x|, |z| <= 1 km). Blank lines may only trail the file. Anything else is an
+(samples 0.1 ms to 10 s apart, |x|, |z| <= 1 km).
+
+v2 (a 3D trajectory: ``Trajectory.y`` set) is the same with the magic line
+``# kickflight-trajectory v2`` and the header ``t,x,y,z`` (y lateral, m, under
+the same bounds). The writer writes v1 for a planar trajectory (y None), so
+every planar file stays byte-identical, and v2 only when there is a y.
+Blank lines may only trail the file. Anything else is an
 :class:`~trajectories.errors.InputError` whose message is ``FILE:LINE: what``.
 """
 
@@ -37,6 +43,9 @@ from trajectories.trajectory import Trajectory
 
 MAGIC = "# kickflight-trajectory v1"
 HEADER = ("t", "x", "z")
+MAGIC_V2 = "# kickflight-trajectory v2"
+HEADER_V2 = ("t", "x", "y", "z")
+_HEADERS: dict[str, tuple[str, ...]] = {MAGIC: HEADER, MAGIC_V2: HEADER_V2}
 POSITION_DECIMALS = 6  # metres: 1 micrometre, far below any digitization pixel
 TIME_DECIMALS = 6  # seconds; more are used only if 6 would merge two samples
 _MAX_TIME_DECIMALS = 12
@@ -89,7 +98,7 @@ def _head_lines(text: str) -> Iterator[tuple[int, str, int]]:
 
 
 def parse_csv_text(text: str, path: str) -> Trajectory:
-    """Return the Trajectory in CSV v1 ``text``; ``path`` names it in error messages.
+    """Return the Trajectory in CSV v1 or v2 ``text``; ``path`` names it in error messages.
 
     Raises
     ------
@@ -103,10 +112,13 @@ def parse_csv_text(text: str, path: str) -> Trajectory:
     meta: dict[str, str] = {}
     meta_lines: dict[str, int] = {}
     header_line = data_at = 0
+    columns: tuple[str, ...] = HEADER
     for number, line, after in _head_lines(text):
         if number == 1:
-            if line.strip() != MAGIC:
-                raise _fail(path, 1, f"expected '{MAGIC}' as the first line, got {line.strip()[:40]!r}")
+            if line.strip() not in _HEADERS:
+                raise _fail(path, 1, f"expected '{MAGIC}' as the first line (or '{MAGIC_V2}'), got "
+                                     f"{line.strip()[:40]!r}")
+            columns = _HEADERS[line.strip()]
             continue
         if line.lstrip().startswith("#"):
             key, sep, value = line.lstrip()[1:].strip().partition(":")
@@ -117,16 +129,17 @@ def parse_csv_text(text: str, path: str) -> Trajectory:
                 meta[key] = value.strip()
                 meta_lines[key] = number
             continue
-        if tuple(c.strip() for c in line.split(",")) != HEADER:
-            raise _fail(path, number, f"header must be 't,x,z', got {line.strip()[:60]!r}")
+        if tuple(c.strip() for c in line.split(",")) != columns:
+            raise _fail(path, number, f"header must be '{','.join(columns)}', got {line.strip()[:60]!r}")
         header_line, data_at = number, after
         break
     else:
-        raise _fail(path, number, "no header line 't,x,z' after the comment lines")
+        raise _fail(path, number, f"no header line '{','.join(columns)}' after the comment lines")
     data = text[data_at:] if data_at <= len(text) else ""
     if not data:
         raise _fail(path, header_line, "no data rows after the header; need at least 2")
-    t, x, z = _rows(data, path, header_line)
+    cols = _rows(data, path, header_line, columns)
+    t, x, z = cols["t"], cols["x"], cols["z"]
 
     if "fps" in meta:
         try:
@@ -141,7 +154,7 @@ def parse_csv_text(text: str, path: str) -> Trajectory:
     traj_id = meta.get("id") or Path(path).stem
     source = meta.get("source") or "file"
     extra = {k: v for k, v in meta.items() if k not in _RESERVED}
-    return Trajectory(t=t, x=x, z=z, fps=fps, id=traj_id, source=source, metadata=extra)
+    return Trajectory(t=t, x=x, z=z, fps=fps, id=traj_id, source=source, metadata=extra, y=cols.get("y"))
 
 
 _NUMERIC_BYTES = b"0123456789.,+-eE \t\r\n"
@@ -149,8 +162,8 @@ _BLANK_LINE = re.compile(r"\n[ \t\r]*\n")  # inside the rows (the text is stripp
 _BLANK_FIRST = re.compile(r"[ \t\r]*(?:\n|$)")
 
 
-def _rows(data: str, path: str, header_line: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return the t, x, z columns of the data rows (the text after the header line).
+def _rows(data: str, path: str, header_line: int, columns: tuple[str, ...] = HEADER) -> dict[str, np.ndarray]:
+    """Return the columns (t, x, z, and y in v2) of the data rows (the text after the header line), by name.
 
     The fast path hands text made only of digits, signs, points, exponents,
     commas and blanks, without blank lines, to numpy's C parser (a 64 MiB
@@ -163,48 +176,51 @@ def _rows(data: str, path: str, header_line: int) -> tuple[np.ndarray, np.ndarra
             table = np.loadtxt(io.StringIO(data), delimiter=",", ndmin=2, dtype=np.float64, comments=None)
         except ValueError:
             table = None
-        if table is not None and table.shape[1] == 3:
-            t, x, z = (np.ascontiguousarray(table[:, i]) for i in range(3))
+        if table is not None and table.shape[1] == len(columns):
+            c = {name: np.ascontiguousarray(table[:, i]) for i, name in enumerate(columns)}
             ok = np.asarray(np.isfinite(table).all(axis=1))
-            ok[1:] &= np.diff(t) > 0
-            if ok.all() and t.shape[0] >= 2 and first_violation(t, x, z) is None:
-                return t, x, z
-    return _rows_per_line(data.split("\n"), path, header_line)
+            ok[1:] &= np.diff(c["t"]) > 0
+            if ok.all() and c["t"].shape[0] >= 2 and first_violation(c["t"], c["x"], c["z"], c.get("y")) is None:
+                return c
+    return _rows_per_line(data.split("\n"), path, header_line, columns)
 
 
-def _rows_per_line(rows: list[str], path: str, header_line: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return the t, x, z columns read line by line; InputError naming the first bad line."""
+def _rows_per_line(rows: list[str], path: str, header_line: int,
+                   columns: tuple[str, ...] = HEADER) -> dict[str, np.ndarray]:
+    """Return the columns read line by line, by name; InputError naming the first bad line."""
     n = len(rows)
-    t = np.empty(n)
-    x = np.empty(n)
-    z = np.empty(n)
+    cols = {name: np.empty(n) for name in columns}
+    t, x, z = cols["t"], cols["x"], cols["z"]
+    y = cols.get("y")
+    width = len(columns)
+    names = ",".join(columns)
     for k, row in enumerate(rows):
         line = header_line + 1 + k
         row = row[:-1] if row.endswith("\r") else row
         if row.strip() == "":
             raise _fail(path, line, "empty line inside the data rows")
         if row.lstrip().startswith("#"):
-            raise _fail(path, line, "comment line after the header; metadata goes before 't,x,z'")
+            raise _fail(path, line, f"comment line after the header; metadata goes before '{names}'")
         cells = row.split(",")
-        if len(cells) != 3:
-            raise _fail(path, line, f"expected 3 columns (t,x,z), got {len(cells)}")
-        t[k] = _number(cells[0], "t", path, line)
-        x[k] = _number(cells[1], "x", path, line)
-        z[k] = _number(cells[2], "z", path, line)
+        if len(cells) != width:
+            raise _fail(path, line, f"expected {width} columns ({names}), got {len(cells)}")
+        for name, cell in zip(columns, cells, strict=True):
+            cols[name][k] = _number(cell, name, path, line)
         if k and t[k] <= t[k - 1]:
             raise _fail(path, line,
                         f"t={cells[0].strip()} is not after the previous t={rows[k - 1].split(',')[0].strip()}; t must "
                         "strictly increase")
-        reason = sample_reason(float(t[k]), float(x[k]), float(z[k]), float(t[k - 1]) if k else None)
+        reason = sample_reason(float(t[k]), float(x[k]), float(z[k]), float(t[k - 1]) if k else None,
+                               None if y is None else float(y[k]))
         if reason:
             raise _fail(path, line, reason)
     if n < 2:
         raise _fail(path, header_line + 1, "only 1 data row; need at least 2")
-    return t, x, z
+    return cols
 
 
 def read_csv(path: str | os.PathLike[str]) -> Trajectory:
-    """Return the Trajectory stored in the CSV v1 file at ``path``.
+    """Return the Trajectory stored in the CSV v1 or v2 file at ``path``.
 
     Raises
     ------
@@ -242,27 +258,32 @@ def _clean_value(key: str, value: str) -> str:
 
 
 def format_csv(traj: Trajectory) -> str:
-    """Return ``traj`` as CSV v1 text (positions in 6 decimals, t in >= 6)."""
+    """Return ``traj`` as CSV text: v1 for a planar trajectory, v2 with a y (positions in 6 decimals, t in >= 6)."""
     if traj.n < 2:
         raise InputError(f"{traj.id}: a trajectory needs at least 2 samples")
-    if not (np.all(np.isfinite(traj.t)) and np.all(np.isfinite(traj.x)) and np.all(np.isfinite(traj.z))):
+    if not (np.all(np.isfinite(traj.t)) and np.all(np.isfinite(traj.x)) and np.all(np.isfinite(traj.z))
+            and np.all(np.isfinite(traj.lateral))):
         raise InputError(f"{traj.id}: non-finite sample; refusing to write")
     if np.any(np.diff(traj.t) <= 0):
         raise InputError(f"{traj.id}: t must strictly increase")
-    bad = first_violation(traj.t, traj.x, traj.z)
+    bad = first_violation(traj.t, traj.x, traj.z, traj.y)
     if bad is not None:  # the writer refuses what the reader would
         raise InputError(f"{traj.id}: sample {bad[0]}: {bad[1]}; refusing to write")
-    head = [MAGIC, f"# id: {_clean_value('id', traj.id)}", f"# fps: {_format_fps(traj.fps)}",
-            f"# source: {_clean_value('source', traj.source)}"]
+    head = [MAGIC if traj.y is None else MAGIC_V2, f"# id: {_clean_value('id', traj.id)}",
+            f"# fps: {_format_fps(traj.fps)}", f"# source: {_clean_value('source', traj.source)}"]
     for key, value in traj.metadata.items():
         if not _KEY.match(key) or key in _RESERVED:
             raise InputError(f"metadata key {key!r}: must be letters, digits, '_', '.', '-' and not id/fps/source")
         head.append(f"# {key}: {_clean_value(key, value)}")
-    head.append(",".join(HEADER))
+    head.append(",".join(HEADER if traj.y is None else HEADER_V2))
     td = _time_decimals(traj.t)
     tf = f"{{:.{td}f}}".format
-    body = [f"{tf(a)},{_pos(b)},{_pos(c)}"
-            for a, b, c in zip(traj.t.tolist(), traj.x.tolist(), traj.z.tolist(), strict=True)]
+    if traj.y is None:
+        body = [f"{tf(a)},{_pos(b)},{_pos(c)}"
+                for a, b, c in zip(traj.t.tolist(), traj.x.tolist(), traj.z.tolist(), strict=True)]
+    else:
+        body = [f"{tf(a)},{_pos(b)},{_pos(d)},{_pos(c)}"
+                for a, b, d, c in zip(traj.t.tolist(), traj.x.tolist(), traj.y.tolist(), traj.z.tolist(), strict=True)]
     return "\n".join(head + body) + "\n"
 
 
@@ -290,6 +311,6 @@ def write_text_atomic(path: str | os.PathLike[str], text: str | bytes) -> None:
 
 
 def write_csv(traj: Trajectory, path: str | os.PathLike[str]) -> None:
-    """Write ``traj`` to ``path`` as CSV v1, atomically."""
+    """Write ``traj`` to ``path`` as CSV v1 (planar) or v2 (with y), atomically."""
     write_text_atomic(path, format_csv(traj))
 

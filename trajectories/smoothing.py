@@ -24,7 +24,9 @@ Speed: the x and z axes share F, Q, H and R, so their covariances are
 identical. We run ONE filterpy KalmanFilter whose state is complex, x in the
 real part and z in the imaginary part: every filter operation is a real
 matrix times the state, so the parts never mix, and the covariance pass is
-paid once for both axes.
+paid once for both axes. A 3D trajectory's y (lateral) runs through a second
+pass of the same filter (in its real part), so x and z are bit for bit those
+of a planar trajectory.
 """
 
 from __future__ import annotations
@@ -53,15 +55,22 @@ class Smoothed:
     ax: np.ndarray  # (n,) m/s^2
     az: np.ndarray  # (n,) m/s^2
     meas_sd: float  # m, measurement noise the filter assumed
+    y: np.ndarray | None = None  # (n,) m, lateral, of a 3D trajectory; None: planar
+    vy: np.ndarray | None = None  # (n,) m/s
+    ay: np.ndarray | None = None  # (n,) m/s^2
 
     @property
     def speed(self) -> np.ndarray:
-        """Return the speed in the x-z plane (m/s)."""
+        """Return the speed (m/s): in the x-z plane, or in 3D for a trajectory with y."""
+        if self.vy is not None:
+            return np.sqrt(self.vx * self.vx + self.vy * self.vy + self.vz * self.vz)
         return np.hypot(self.vx, self.vz)
 
     @property
     def accel(self) -> np.ndarray:
-        """Return the acceleration magnitude in the x-z plane (m/s^2)."""
+        """Return the acceleration magnitude (m/s^2): in the x-z plane, or in 3D for a trajectory with y."""
+        if self.ay is not None:
+            return np.sqrt(self.ax * self.ax + self.ay * self.ay + self.az * self.az)
         return np.hypot(self.ax, self.az)
 
 
@@ -76,7 +85,7 @@ def pixel_size(traj: Trajectory) -> float:
         if np.isfinite(px) and px > 0:
             return px
         raise InputError(f"{traj.id}: metadata m_per_px: must be a positive number")
-    steps = np.abs(np.concatenate([np.diff(traj.x), np.diff(traj.z)]))
+    steps = np.abs(np.concatenate([np.diff(traj.x), np.diff(traj.z)] + ([] if traj.y is None else [np.diff(traj.y)])))
     steps = steps[steps > 1e-9]
     if steps.size == 0:
         return DEFAULT_M_PER_PX
@@ -106,9 +115,6 @@ def smooth(traj: Trajectory, meas_sd: float | None = None, jerk_psd: float = JER
     jerk_psd : float
         White-jerk intensity ((m/s^3)^2/Hz) of the motion model.
     """
-    # lazy: filterpy (imports scipy: seconds), only when this runs
-    from filterpy.kalman import KalmanFilter, rts_smoother
-
     if traj.n < 2:
         raise InputError(f"{traj.id}: need at least 2 samples to smooth")
     dts = np.diff(traj.t)
@@ -123,8 +129,23 @@ def smooth(traj: Trajectory, meas_sd: float | None = None, jerk_psd: float = JER
     else:  # uneven sampling (a hand-made file): the model follows each interval
         steps = [_model(float(d), meas_sd, jerk_psd) for d in dts]
         Fs, Qs = [F] + [m[0] for m in steps], [Q] + [m[1] for m in steps]
-    zs = traj.x + 1j * traj.z  # real part x, imaginary part z: see module docstring
+    s = _smooth_pass(traj.x + 1j * traj.z, F, Q, Fs, Qs, H, R, meas_sd)  # real part x, imaginary z: see above
+    t = np.array(traj.t)
+    lateral: dict[str, np.ndarray] = {}
+    if traj.y is not None:
+        sy = _smooth_pass(traj.y + 0j, F, Q, Fs, Qs, H, R, meas_sd)
+        lateral = {"y": sy[:, 0].real.copy(), "vy": sy[:, 1].real.copy(), "ay": sy[:, 2].real.copy()}
+    return Smoothed(t=t, x=s[:, 0].real.copy(), z=s[:, 0].imag.copy(), vx=s[:, 1].real.copy(), vz=s[:, 1].imag.copy(),
+                    ax=s[:, 2].real.copy(), az=s[:, 2].imag.copy(), meas_sd=meas_sd, **lateral)
 
+
+def _smooth_pass(zs: np.ndarray, F: np.ndarray, Q: np.ndarray, Fs: list[np.ndarray], Qs: list[np.ndarray],
+                 H: np.ndarray, R: np.ndarray, meas_sd: float) -> np.ndarray:
+    """Return the (n, 3) complex smoothed (position, velocity, acceleration) of the complex samples ``zs``."""
+    # lazy: filterpy (imports scipy: seconds), only when this runs
+    from filterpy.kalman import KalmanFilter, rts_smoother
+
+    n = zs.shape[0]
     kf = KalmanFilter(dim_x=3, dim_z=1)
     kf.F, kf.Q, kf.H, kf.R = F, Q, H, R
     kf.x = np.array([[zs[0]], [0.0], [0.0]], dtype=complex)
@@ -141,7 +162,4 @@ def smooth(traj: Trajectory, meas_sd: float | None = None, jerk_psd: float = JER
         covs[k] = kf.P
     # filterpy's rts_smoother uses Fs[k] for the step k -> k+1; ours are indexed by the step's end
     xs, _, _, _ = rts_smoother(means, covs, Fs[1:] + [F], Qs[1:] + [Q])
-    s = xs[:, :, 0]
-    t = np.array(traj.t)
-    return Smoothed(t=t, x=s[:, 0].real.copy(), z=s[:, 0].imag.copy(), vx=s[:, 1].real.copy(), vz=s[:, 1].imag.copy(),
-                    ax=s[:, 2].real.copy(), az=s[:, 2].imag.copy(), meas_sd=meas_sd)
+    return np.asarray(xs[:, :, 0])

@@ -250,7 +250,7 @@ def summary_table(result: SimulateResult, refusal: str | None = None) -> str:
         f"{m.trajectory} {m.controller} ({m.mode}, {m.vehicle})",
         f"{'axis':<5} {'MSE [1e-3 m^2]':>15} {'DTW [m]':>9} {'lag [s]':>8}",
     ]
-    for a in ("x", "z"):
+    for a in ("x", "y", "z") if "y" in m.mse else ("x", "z"):  # y: a 3D run
         mse, dtw, lag = m.mse[a], m.dtw[a], m.lag_s[a]
         lines.append(f"{a:<5} {_f(mse, 1e3):>15} {_f(dtw):>9} {_f(lag):>8}")
     s = m.safety

@@ -47,10 +47,11 @@ def register(sub) -> None:
                     help='tracked point (default: the only one, else the one named like "ankle")')
     ip.add_argument("--leg", choices=("left", "right"), default=None,
                     help="c3d: the ankle marker of this leg (LANK/RANK, L_Ankle, ...), instead of --point")
-    ip.add_argument("--axes", default=None, metavar="H,V",
+    ip.add_argument("--axes", default=None, metavar="H,V|H,L,V",
                     help="c3d, DeepLabCut 3D: the file's axes of the plane of motion, horizontal then up (c3d default "
-                         "x,z; -y,z; x,y for a y-up system; DeepLabCut 3D default x,-y); the third axis's range is "
-                         "reported")
+                         "x,z; -y,z; x,y for a y-up system; DeepLabCut 3D default x,-y), the third axis's range "
+                         "reported; or three axes, horizontal, lateral, up (x,y,z; x,-z,y for a y-up system), for a "
+                         "3D trajectory (CSV v2)")
     ip.add_argument("--fps", type=float, metavar="F",
                     help="video frame rate (frames/s); required but for c3d, whose POINT:RATE is used")
     ip.add_argument("--m-per-px", type=float, metavar="K",
@@ -112,6 +113,7 @@ def _figures(traj, sm) -> dict:
         "duration_s": round(traj.duration, 6),
         "x_range_m": [round(float(traj.x.min()), 6), round(float(traj.x.max()), 6)],
         "z_range_m": [round(float(traj.z.min()), 6), round(float(traj.z.max()), 6)],
+        **({} if traj.y is None else {"y_range_m": [round(float(traj.y.min()), 6), round(float(traj.y.max()), 6)]}),
         "peak_speed_mps": round(float(np.max(sm.speed)), 4),
         "peak_accel_mps2": round(float(np.max(sm.accel)), 3),
         "smoothing": {"method": "filterpy Kalman (constant acceleration) + RTS smoother",
@@ -145,6 +147,9 @@ def _show(args: argparse.Namespace) -> int:
         ["peak speed", f"{fig['peak_speed_mps']:.3f} m/s (smoothed)"],
         ["peak accel", f"{fig['peak_accel_mps2']:.2f} m/s^2 (smoothed)"],
     ]
+    if "y_range_m" in fig:  # a 3D trajectory
+        yr = fig["y_range_m"]
+        rows.insert(6, ["y range", f"{yr[0]:+.4f} .. {yr[1]:+.4f} m  ({(yr[1] - yr[0]) * 100:.1f} cm)"])
     if args.plot:
         rows.append(["plot", args.plot])
     print(_table(rows, right=set()))
@@ -164,17 +169,20 @@ def _plot(traj, sm, path: str) -> None:
 
     if not path.lower().endswith(".png"):
         raise InputError(f"--plot: {path}: the plot is a PNG; name it *.png")
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
-    for ax, raw, smooth_, name in ((axes[0], traj.x, sm.x, "x"), (axes[1], traj.z, sm.z, "z")):
+    series = [(traj.x, sm.x, "x"), (traj.z, sm.z, "z")]
+    if traj.y is not None and sm.y is not None:  # a 3D trajectory: y between x and z
+        series.insert(1, (traj.y, sm.y, "y"))
+    fig, axes = plt.subplots(len(series) + 1, 1, figsize=(9, 7 if len(series) == 2 else 9), sharex=True)
+    for ax, (raw, smooth_, name) in zip(axes, series, strict=False):
         ax.plot(traj.t, raw * 100, ".", ms=2.5, color="0.55", label="digitized (raw)")
         ax.plot(sm.t, smooth_ * 100, "-", lw=1.2, color="C0", label="Kalman + RTS smoothed")
         ax.set_ylabel(f"{name} [cm]")
         ax.grid(alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
-    axes[2].plot(sm.t, sm.speed, "-", lw=1.0, color="C3")
-    axes[2].set_ylabel("speed [m/s]")
-    axes[2].set_xlabel("t [s]")
-    axes[2].grid(alpha=0.3)
+    axes[-1].plot(sm.t, sm.speed, "-", lw=1.0, color="C3")
+    axes[-1].set_ylabel("speed [m/s]")
+    axes[-1].set_xlabel("t [s]")
+    axes[-1].grid(alpha=0.3)
     label = f" ({traj.source})" if traj.source else ""
     axes[0].set_title(f"{traj.id}{label}: {traj.n} samples at {traj.fps:g} fps, peak {float(sm.speed.max()):.2f} m/s")
     fig.tight_layout()
@@ -199,6 +207,7 @@ def _import(args: argparse.Namespace) -> int:
         f"imported {args.src} ({args.format}, point {md.get('point')}): {traj.n} samples, {traj.duration:.2f} s at "
         f"{traj.fps:g} fps,"
         f" bridged {md.get('bridged_frames')} / trimmed {md.get('trimmed_frames')} low-confidence frames -> {args.out}"
+        + (" (3D, CSV v2)" if traj.y is not None else "")
     )
     if "off_plane_range_m" in md:
         span_mm = float(md["off_plane_range_m"]) * 1000

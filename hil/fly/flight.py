@@ -317,7 +317,7 @@ def summary_table(metrics: Metrics, outcome: Outcome, out: Path) -> str:
         f"{'completed' if outcome.completed else 'ABORTED: ' + str(outcome.reason)}",
         f"{'axis':<5} {'MSE [1e-3 m^2]':>15} {'DTW [m]':>9} {'lag [s]':>8}",
     ]
-    for a in ("x", "z"):
+    for a in ("x", "y", "z") if "y" in m.mse else ("x", "z"):  # y: a 3D run
         lines.append(f"{a:<5} {f(m.mse[a], 1e3):>15} {f(m.dtw[a]):>9} {f(m.lag_s[a]):>8}")
     lines += [
         f"setpoints {m.samples} over {m.duration_s:.2f} s at {f(m.setpoint_rate_hz, fmt='.2f')} Hz; "

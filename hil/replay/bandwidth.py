@@ -94,8 +94,8 @@ def attenuations(t: np.ndarray, ankle: np.ndarray, feasible: np.ndarray, max_acc
     out: list[Attenuation] = []
     if t.shape[0] < 8:
         return out
-    for axis in AXES:
-        k = AXIS_INDEX[axis]
+    for axis in AXES + (("y",) if np.ptp(np.asarray(ankle)[:, 1]) > 0.0 else ()):  # y: a 3D trajectory's
+        k = AXIS_INDEX.get(axis, 1)
         peaks = _window_peaks(t, np.asarray(ankle)[:, k], np.asarray(feasible)[:, k])
         flagged = [p for p in peaks if p[3] >= MIN_AMPLITUDE_M and p[4] < FLOWN_BELOW]
         episodes: list[list[tuple[float, float, float, float, float]]] = []

@@ -18,7 +18,9 @@ and --fresh generated trials; see MU).
 Controllers that take feedforward (mellinger, lee) get velocity and
 acceleration derived from u (`hil.replay.delay.derivatives`), consistent with the
 positions as during identification; pid (which ignores them, like the
-firmware) gets positions only. A learned correction (`hil.batch.learn`) is added to
+firmware) gets positions only. A 3D reference's y (lateral) is inverted through
+the x model: the Crazyflie's x and y loops are the same (one gain set, a
+symmetric frame), so the chirp identifies x only. A learned correction (`hil.batch.learn`) is added to
 u before the derivatives. Everything still passes the guard.
 """
 
@@ -32,7 +34,7 @@ import numpy as np
 from firmware_model.crazyflie.params import crazyflie2
 from hil.replay.delay import AXES, AXIS_INDEX, ResponseModel, derivatives, identify_emulator
 from hil.scoring import dtw
-from hil.scoring.metrics import mse
+from hil.scoring.metrics import mse, scored_axes
 from safety.feasible import limits_for
 
 if TYPE_CHECKING:
@@ -105,6 +107,9 @@ def command(t: np.ndarray, reference: np.ndarray, model: ResponseModel, correcti
         k = AXIS_INDEX[a]
         w = smoothing(model.controller, a) if mu is None else mu
         pos[:, k] = ref[0, k] + invert(m.taps[a], ref[:, k] - ref[0, k], w)
+    if np.ptp(ref[:, 1]) > 0.0:  # a 3D reference: y flies through x's loop (see the module docstring)
+        w = smoothing(model.controller, "x") if mu is None else mu
+        pos[:, 1] = ref[0, 1] + invert(m.taps["x"], ref[:, 1] - ref[0, 1], w)
     if correction is not None:
         pos = pos + np.asarray(correction, dtype=np.float64)
     if not model.feedforward:
@@ -143,7 +148,8 @@ def feasible_scores(t: np.ndarray, asked: np.ndarray, ref: np.ndarray, meas: np.
     """Return metrics.json ``feasible``: the asked-for path's max deviation from ``ref``, MSE/DTW of ``meas`` against
     it."""
     out: dict[str, Any] = {"max_deviation_m": float(np.max(np.linalg.norm(asked - ref, axis=1)))}
-    out["mse"] = {a: mse(asked[:, AXIS_INDEX[a]], meas[:, AXIS_INDEX[a]]) for a in AXES}
-    out["dtw"] = {a: float(dtw.dtw_distance(asked[:, AXIS_INDEX[a]], meas[:, AXIS_INDEX[a]])) for a in AXES}
+    axes = scored_axes(ref)
+    out["mse"] = {a: mse(asked[:, "xyz".index(a)], meas[:, "xyz".index(a)]) for a in axes}
+    out["dtw"] = {a: float(dtw.dtw_distance(asked[:, "xyz".index(a)], meas[:, "xyz".index(a)])) for a in axes}
     return out
 

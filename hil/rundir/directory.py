@@ -32,7 +32,7 @@ from hil.replay.plan import RunMode
 from hil.rundir.params import read_params
 from hil.rundir.plots import FenceBox, PlotLabels, write_plots
 from hil.rundir.report import render_markdown
-from hil.scoring.metrics import AXES, Flight, Scores, score
+from hil.scoring.metrics import Flight, Scores, score, scored_axes
 from trajectories.errors import InputError, values
 from trajectories.files import MAX_RUN_FILE_BYTES, read_input_json, read_input_text
 
@@ -125,7 +125,8 @@ def build_metrics(*, trajectory: str, controller: str, mode: str, vehicle: str, 
     extra = dict(extra or {})
     dur = float(flight.t[-1] - flight.t[0]) if flight.n >= 2 else 0.0
     rate = (flight.n - 1) / dur if dur > 0 else None
-    per = {name: {a: (None if scores is None else _finite_or_none(getattr(scores.axis(a), name))) for a in AXES}
+    axes = scores.axes if scores is not None else scored_axes(flight.ref)  # y only for a 3D run (CONTRACT.md)
+    per = {name: {a: (None if scores is None else _finite_or_none(getattr(scores.axis(a), name))) for a in axes}
            for name in ("mse", "dtw", "lag_s")}
     safety = {"clamped": 0, "breaches": 0, "failsafe": None}
     safety.update(extra.pop("safety", {}) or {})

@@ -25,7 +25,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from hil.scoring import dtw
-from hil.scoring.metrics import AXES, Flight
+from hil.scoring.metrics import AXES, Flight, scored_axes
 
 PLOT_FILES = ("tracking.png", "dtw_alignment.png", "dtw_cost.png")
 _DPI = 100
@@ -171,11 +171,12 @@ def plot_tracking(flight: Flight, labels: PlotLabels, path: Path) -> None:
     plt = _pyplot()
     from matplotlib.lines import Line2D  # lazy: matplotlib (~2.6 s to import), only when this runs
 
-    fig = plt.figure(figsize=(12, 5.6))
-    gs = fig.add_gridspec(len(AXES), 2, width_ratios=(3.0, 1.25), left=0.07, right=0.98, top=0.82, bottom=0.1,
+    axes = scored_axes(flight.ref)  # a y panel for a 3D run
+    fig = plt.figure(figsize=(12, 5.6 if len(axes) == 2 else 7.6))
+    gs = fig.add_gridspec(len(axes), 2, width_ratios=(3.0, 1.25), left=0.07, right=0.98, top=0.82, bottom=0.1,
                           hspace=0.38, wspace=0.18)
-    axs = [fig.add_subplot(gs[i, 0]) for i in range(len(AXES))]
-    for ax, name in zip(axs, AXES, strict=True):
+    axs = [fig.add_subplot(gs[i, 0]) for i in range(len(axes))]
+    for ax, name in zip(axs, axes, strict=True):
         ref, meas = flight.axis(name)
         ax.plot(flight.t, ref, color=_REF_COLOR, lw=1.1)
         fe = labels.feasible
@@ -191,7 +192,8 @@ def plot_tracking(flight: Flight, labels: PlotLabels, path: Path) -> None:
         ax.set_ylabel(f"{name} [m]")
         ax.set_title(f"{name}: {labels.axis_scores(name)}", fontsize=9, loc="left")
         ax.grid(True, lw=0.3, alpha=0.6)
-    axs[0].sharex(axs[1])
+    for other in axs[:-1]:
+        other.sharex(axs[-1])
     axs[-1].set_xlabel("time [s]")
     _lab_side(fig.add_subplot(gs[:, 1]), flight, labels)
     handles = [Line2D([], [], color=_REF_COLOR, label="reference (ankle, placed)"),
@@ -216,12 +218,13 @@ def plot_alignment(flight: Flight, labels: PlotLabels, path: Path) -> None:
     from matplotlib.collections import LineCollection  # lazy: matplotlib (~2.6 s to import), only when this runs
     from matplotlib.lines import Line2D  # lazy: matplotlib (~2.6 s to import), only when this runs
 
-    fig, axs = plt.subplots(len(AXES), 1, figsize=(9, 6.0), sharex=True)
+    axes = scored_axes(flight.ref)
+    fig, axs = plt.subplots(len(axes), 1, figsize=(9, 6.0 if len(axes) == 2 else 8.4), sharex=True)
     fig.subplots_adjust(left=0.07, right=0.98, top=0.84, bottom=0.09, hspace=0.28)
     stride = max(1, int(np.ceil(flight.n / _ALIGN_MAX)))
     idx = np.arange(0, flight.n, stride)
     t = flight.t[idx]
-    for ax, name in zip(axs, AXES, strict=True):
+    for ax, name in zip(axs, axes, strict=True):
         ref_full, meas_full = flight.axis(name)
         ref, meas = ref_full[idx], meas_full[idx]
         # Centre both series and drop the response below the reference so
@@ -261,9 +264,10 @@ def plot_cost(flight: Flight, labels: PlotLabels, path: Path) -> None:
     plt = _pyplot()
     from matplotlib.lines import Line2D  # lazy: matplotlib (~2.6 s to import), only when this runs
 
-    fig, axs = plt.subplots(1, len(AXES), figsize=(11, 5.2))
+    axes = scored_axes(flight.ref)
+    fig, axs = plt.subplots(1, len(axes), figsize=(11 if len(axes) == 2 else 16, 5.2))
     fig.subplots_adjust(left=0.06, right=0.93, top=0.8, bottom=0.1, wspace=0.42)
-    for ax, name in zip(axs, AXES, strict=True):
+    for ax, name in zip(axs, axes, strict=True):
         ref, meas = flight.axis(name)
         cm = dtw.cost_matrix(ref, meas, max_len=_COST_MAX)
         full = labels.dtw.get(name)

@@ -69,9 +69,11 @@ def render_markdown(metrics: Mapping[str, Any], plots: Sequence[Path], extra_fil
     mse, dtw, lag = metrics.get("mse") or {}, metrics.get("dtw") or {}, metrics.get("lag_s") or {}
     safety = metrics.get("safety") or {}
 
+    axes = ("x", "y", "z") if "y" in mse else ("x", "z")  # y: a 3D run (docs/CONTRACT.md)
+
     def row(label: str, values: Mapping[str, Any], scale: float, fmt: str) -> str:
-        cells = [_num(None if values.get(a) is None else values[a] * scale, fmt) for a in ("x", "z")]
-        return f"| {label} | {cells[0]} | {cells[1]} |"
+        cells = [_num(None if values.get(a) is None else values[a] * scale, fmt) for a in axes]
+        return f"| {label} | " + " | ".join(cells) + " |"
 
     fly = metrics.get("fly") or {}
     if fly.get("result") == "not started":
@@ -86,8 +88,8 @@ def render_markdown(metrics: Mapping[str, Any], plots: Sequence[Path], extra_fil
         "Tracking of the placed ankle trajectory, scored as in the paper: mean squared error",
         "(one-to-one) and the Dynamic Time Warping minimum-path distance (local cost |a_i - b_j|).",
         "",
-        "| | x | z |",
-        "|---|---:|---:|",
+        "| | " + " | ".join(axes) + " |",
+        "|---|" + "---:|" * len(axes),
         row("MSE [1e-3 m^2]", mse, 1e3, ".3f"),
         row("DTW [m]", dtw, 1.0, ".3f"),
         row("lag [s] (+ = response late)", lag, 1.0, ".3f"),

@@ -15,7 +15,19 @@ import numpy as np
 
 from hil.scoring import dtw
 
-AXES = ("x", "z")  # the paper's sagittal-plane axes; y is constant by placement
+AXES = ("x", "z")  # the paper's sagittal-plane axes; y is constant by placement of a planar trajectory
+AXES_3D = ("x", "y", "z")  # a 3D trajectory's (CSV v2): its lateral y is scored too
+
+
+def scored_axes(ref: np.ndarray) -> tuple[str, ...]:
+    """Return the axes a run is scored on: x, y, z when the reference ``ref`` (n, 3) moves in y, else x, z.
+
+    A planar trajectory is placed at a constant lab y, so its scores (and metrics.json) keep the
+    paper's two axes; a 3D one's y is scored like x and z. Decided from the reference alone, so
+    ``hil report`` re-scores a run directory from its flight.csv the same way.
+    """
+    r = np.asarray(ref, dtype=np.float64).reshape(-1, 3)
+    return AXES_3D if r.shape[0] and np.ptp(r[:, 1]) > 0.0 else AXES
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,16 +70,25 @@ class AxisScores:
 
 @dataclass(frozen=True)
 class Scores:
-    """Scores of a flight on the paper's two axes."""
+    """Scores of a flight on the paper's two axes, and y for a 3D trajectory."""
 
     x: AxisScores
     z: AxisScores
     samples: int  # rows scored
     duration_s: float  # s, last minus first setpoint time
+    y: AxisScores | None = None  # lateral, when the reference moves in y (`scored_axes`); None: planar
+
+    @property
+    def axes(self) -> tuple[str, ...]:
+        """Return the scored axes: ("x", "z"), or ("x", "y", "z") for a 3D run."""
+        return AXES if self.y is None else AXES_3D
 
     def axis(self, name: str) -> AxisScores:
-        """Return the scores of axis ``name`` ("x" or "z")."""
-        return {"x": self.x, "z": self.z}[name]
+        """Return the scores of axis ``name`` ("x", "z", or "y" of a 3D run)."""
+        found = {"x": self.x, "y": self.y, "z": self.z}[name]
+        if found is None:
+            raise KeyError(f"axis {name!r} is not scored on a planar run")
+        return found
 
 
 def mse(ref: np.ndarray, meas: np.ndarray) -> float:
@@ -118,11 +139,11 @@ def lag(t: np.ndarray, ref: np.ndarray, meas: np.ndarray, max_lag_s: float = 1.0
 
 
 def score(flight: Flight) -> Scores:
-    """Return MSE, DTW and lag of ``flight`` on the x and z axes (needs >= 2 samples)."""
+    """Return MSE, DTW and lag of ``flight`` on the x and z axes, and y of a 3D run (needs >= 2 samples)."""
     if flight.n < 2:
         raise ValueError(f"scoring needs at least 2 samples, got {flight.n}")
     per_axis = {}
-    for name in AXES:
+    for name in scored_axes(flight.ref):
         ref, meas = flight.axis(name)
         per_axis[name] = AxisScores(
             mse=mse(ref, meas),
@@ -134,4 +155,5 @@ def score(flight: Flight) -> Scores:
         z=per_axis["z"],
         samples=flight.n,
         duration_s=float(flight.t[-1] - flight.t[0]),
+        y=per_axis.get("y"),
     )

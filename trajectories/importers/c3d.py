@@ -9,7 +9,10 @@ Plug-in Gait's LANK/RANK, L_Ankle, RightAnkle ...) and two lab axes of the
 file (``--axes x,z``: horizontal, then up; a sign flips one, ``-y,z``;
 OptiTrack's y-up exports take ``x,y``). What the marker does off that plane
 (the third axis) is measured and kept in the metadata, so a lab sees how much
-of the kick a sagittal replay leaves out.
+of the kick a sagittal replay leaves out. ``--axes x,y,z`` (three axes of the
+file: horizontal, lateral, up; ``x,-z,y`` for a y-up export) imports the
+marker in 3D: a CSV v2 trajectory whose y is the lateral axis. The default
+stays the planar ``x,z``.
 
 The frame rate is the file's; units are converted to metres (mm, cm, m). Not
 seen frames are low-confidence frames (bridged or refused as for every
@@ -25,7 +28,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from trajectories.errors import InputError
-from trajectories.importers.track import PointTrack, choose_point, parse_axes
+from trajectories.importers.track import PointTrack, choose_point, parse_axes_any
 
 UNIT_M = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}  # POINT:UNITS -> metres
 DEFAULT_UNITS = "mm"  # C3D's convention (and every mocap vendor's) when POINT:UNITS is absent
@@ -34,7 +37,7 @@ LEGS = ("left", "right")
 
 def read(path: str, point: str | None, leg: str | None, axes: str) -> tuple[PointTrack, float, dict[str, str]]:
     """Return (the marker's track in metres, the file's frame rate, metadata) of a C3D file."""
-    h, v, off = parse_axes(axes)
+    picked = parse_axes_any(axes)
     c = _open(path)
     params = c["parameters"]
     labels = [str(s).strip() for s in _value(params, "POINT", "LABELS") or []]
@@ -55,15 +58,19 @@ def read(path: str, point: str | None, leg: str | None, axes: str) -> tuple[Poin
     n = pts.shape[2]
     frame = np.arange(first, first + n, dtype=np.int64)
     xyz = pts[:3, k, :] * scale
-    u, vv = h[1] * xyz[h[0]], v[1] * xyz[v[0]]
-    seen = np.isfinite(u) & np.isfinite(vv)
-    out_of_plane = xyz[off][seen]
     meta = {"c3d_axes": axes, "c3d_units": units, "c3d_rate_hz": f"{fps:g}"}
-    if out_of_plane.size:
-        meta["off_plane_axis"] = "xyz"[off]
-        meta["off_plane_range_m"] = f"{float(np.ptp(out_of_plane)):.4f}"
+    h, v = picked[0], picked[-1]
+    u, vv = h[1] * xyz[h[0]], v[1] * xyz[v[0]]
+    w = picked[1][1] * xyz[picked[1][0]] if len(picked) == 3 else None  # 3D: the lateral axis
+    seen = np.isfinite(u) & np.isfinite(vv) & (np.isfinite(w) if w is not None else True)
+    if w is None:
+        off = ({0, 1, 2} - {h[0], v[0]}).pop()
+        out_of_plane = xyz[off][seen]
+        if out_of_plane.size:
+            meta["off_plane_axis"] = "xyz"[off]
+            meta["off_plane_range_m"] = f"{float(np.ptp(out_of_plane)):.4f}"
     track = PointTrack(path=path, tool="c3d", point=name, frame=frame, u=u, v=vv, confidence=seen.astype(float),
-                       where=[f"{path}: frame {f}" for f in frame.tolist()], v_up=True, unit="m")
+                       where=[f"{path}: frame {f}" for f in frame.tolist()], v_up=True, unit="m", w=w)
     return track, fps, meta
 
 

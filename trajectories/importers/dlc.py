@@ -12,7 +12,9 @@ is then named ``individual/bodypart``. DeepLabCut 3D's triangulated CSV has
 ``x,y,z`` coords per body part (no likelihood), in camera 1's frame (x right,
 y down, z away from the camera) and the calibration's unit: ``--axes`` picks
 the plane of motion (default ``x,-y``: the image plane, up) and ``--m-per-px``
-gives metres per unit; the third axis's range is kept in the metadata. Labelled data has ``x,y`` only (no
+gives metres per unit; the third axis's range is kept in the metadata. Three axes
+(``--axes x,z,-y``: horizontal, lateral, up) import the body part in 3D (a CSV v2
+trajectory; the default stays the planar ``x,-y``). Labelled data has ``x,y`` only (no
 likelihood: confidence 1) and may have 1-3 index columns (image paths).
 Coordinates are image pixels, y down. Empty cells (unlabelled) are missing.
 """
@@ -25,7 +27,7 @@ import re
 import numpy as np
 
 from trajectories.errors import InputError
-from trajectories.importers.track import PointTrack, choose_point, parse_axes, parse_float, read_text
+from trajectories.importers.track import PointTrack, choose_point, parse_axes_any, parse_float, read_text
 
 _HEADER_NAMES = ("scorer", "individuals", "bodyparts", "coords")
 
@@ -46,7 +48,10 @@ def read(path: str, point: str | None, axes: str | None = None) -> tuple[PointTr
     three_d = "z" in slot
     if axes is not None and not three_d:
         raise InputError(f"--axes: {path} is 2D (coords x, y): its plane is the image's")
-    (h, hs), (vax, vs_), off = parse_axes(axes or AXES_3D) if three_d else ((0, 1.0), (1, 1.0), 2)
+    picked = parse_axes_any(axes or AXES_3D) if three_d else [(0, 1.0), (1, 1.0)]
+    (h, hs), (vax, vs_) = picked[0], picked[-1]
+    lateral = picked[1] if len(picked) == 3 else None  # 3D: (axis, sign) of the lateral y
+    off = lateral[0] if lateral is not None else ({0, 1, 2} - {h, vax}).pop()
     names = ("x", "y", "z")
 
     data = rows[k:]
@@ -69,7 +74,7 @@ def read(path: str, point: str | None, axes: str | None = None) -> tuple[PointTr
             frames.append(j)
         us.append(hs * parse_float(row[slot[names[h]]], w, f"{chosen}.{names[h]}"))
         vs.append(vs_ * parse_float(row[slot[names[vax]]], w, f"{chosen}.{names[vax]}"))
-        if three_d:
+        if three_d:  # the lateral axis of a 3D import, else the one off the plane
             offs.append(parse_float(row[slot[names[off]]], w, f"{chosen}.{names[off]}"))
         if "likelihood" in slot:
             lik = parse_float(row[slot["likelihood"]], w, f"{chosen}.likelihood")
@@ -78,10 +83,14 @@ def read(path: str, point: str | None, axes: str | None = None) -> tuple[PointTr
             cs.append(0.0 if np.isnan(lik) else lik)
         where.append(w)
     conf = np.asarray(cs) if "likelihood" in slot else None
+    lat = None if lateral is None else lateral[1] * np.asarray(offs, dtype=np.float64)
     track = PointTrack(path=path, tool="dlc", point=chosen, frame=np.asarray(frames), u=np.asarray(us),
-                       v=np.asarray(vs), confidence=conf, where=where, v_up=three_d, unit="unit" if three_d else "px")
+                       v=np.asarray(vs), confidence=conf, where=where, v_up=three_d, unit="unit" if three_d else "px",
+                       w=lat)
     if not three_d:
         return track, {}
+    if lateral is not None:
+        return track, {"dlc_axes": str(axes)}
     o = np.asarray(offs)
     o = o[np.isfinite(o)]
     meta = {"dlc_axes": axes or AXES_3D, "off_plane_axis": names[off]}

@@ -11,6 +11,8 @@ from); :func:`to_trajectory` then does what is common to all of them:
 - image y points down, the trajectory's z points up: ``z = -(y - y0) * m_per_px``
   (unless the tool's coordinates already point up, as OSP Tracker's do);
 - the path starts at (0, 0) at t = 0;
+- a 3D track (mocap, triangulated DeepLabCut: ``w`` set) gives a 3D trajectory
+  whose lateral y is ``(w - w0) * m_per_px``, gap-handled with u and v;
 - low-confidence frames (confidence below ``min_confidence``, or missing) are
   either refused (``refuse``: the first one is named) or bridged (``bridge``):
   interior gaps up to ``MAX_BRIDGE_S`` are linearly interpolated, longer ones
@@ -52,6 +54,7 @@ class PointTrack:
     where: Sequence[str]  # (n,) "file:line" or file name naming each frame's origin
     v_up: bool = False  # True when v already points up (OSP Tracker world coordinates)
     unit: str = "px"  # what one u/v unit is, for messages and metadata
+    w: np.ndarray | None = None  # (n,) lateral coordinate of a 3D track (the unit of u), NaN = missing; None: planar
 
 
 def choose_point(names: Sequence[str], point: str | None, path: str) -> str:
@@ -74,8 +77,9 @@ def choose_point(names: Sequence[str], point: str | None, path: str) -> str:
                      f"{', '.join(unique)}")
 
 
-def parse_axes(text: str) -> tuple[tuple[int, float], tuple[int, float], int]:
-    """Return ((horizontal axis, sign), (up axis, sign), the axis left out) of ``--axes`` like ``x,z`` or ``-y,z``."""
+def parse_axes_any(text: str) -> list[tuple[int, float]]:
+    """Return the (file axis, sign) pairs of ``--axes``: two (``x,z``: horizontal, up) or three (``x,y,z``:
+    horizontal, lateral, up, a 3D import), each axis of the file at most once."""
     parts = [p.strip().lower() for p in text.split(",")]
     got = []
     for p in parts:
@@ -83,7 +87,17 @@ def parse_axes(text: str) -> tuple[tuple[int, float], tuple[int, float], int]:
         if m is None:
             break
         got.append(("xyz".index(m.group(2)), -1.0 if m.group(1) == "-" else 1.0))
-    if len(parts) != 2 or len(got) != 2 or got[0][0] == got[1][0]:
+    if len(parts) not in (2, 3) or len(got) != len(parts) or len({a for a, _ in got}) != len(got):
+        raise InputError(f"--axes {text!r}: two different lab axes of the file, horizontal then up "
+                         f"(x,z; -y,z; x,y for a y-up system), or all three for a 3D trajectory: horizontal, "
+                         f"lateral, up (x,y,z; x,-z,y for a y-up system)")
+    return got
+
+
+def parse_axes(text: str) -> tuple[tuple[int, float], tuple[int, float], int]:
+    """Return ((horizontal axis, sign), (up axis, sign), the axis left out) of ``--axes`` like ``x,z`` or ``-y,z``."""
+    got = parse_axes_any(text)
+    if len(got) != 2:
         raise InputError(f"--axes {text!r}: two different lab axes of the file, horizontal then up "
                          f"(x,z; -y,z; x,y for a y-up system)")
     off = ({0, 1, 2} - {got[0][0], got[1][0]}).pop()
@@ -134,16 +148,21 @@ def to_trajectory(
     present = np.zeros(n, dtype=bool)
     where = [""] * n
     u[idx], v[idx], present[idx] = track.u, track.v, True
+    lat = None
+    if track.w is not None:
+        lat = np.full(n, np.nan)
+        lat[idx] = track.w
     conf[idx] = 1.0 if track.confidence is None else track.confidence
     for k, w in zip(idx.tolist(), track.where, strict=True):
         where[k] = w
-    bad = ~present | ~np.isfinite(u) | ~np.isfinite(v) | (conf < min_confidence)
+    seen = np.isfinite(u) & np.isfinite(v) & (np.isfinite(lat) if lat is not None else True)
+    bad = ~present | ~seen | (conf < min_confidence)
 
     def describe(k: int) -> str:
         f = int(frame[0]) + k
         if not present[k]:
             return f"{path}: frame {f}: missing"
-        if not (np.isfinite(u[k]) and np.isfinite(v[k])):
+        if not seen[k]:
             return f"{where[k]}: frame {f}: point {track.point!r} has no position"
         return (f"{where[k]}: frame {f}: point {track.point!r} confidence {conf[k]:.3f} "
                 f"< --min-confidence {min_confidence:g}")
@@ -173,9 +192,14 @@ def to_trajectory(
     sign = 1.0 if track.v_up else -1.0  # image y down -> z up
     x = (u - u[0]) * m_per_px
     z = sign * (v - v[0]) * m_per_px + 0.0  # + 0.0: no negative zeros
+    y = None
+    if lat is not None:
+        lat = np.interp(ks, good, lat[good])
+        y = (lat - lat[0]) * m_per_px + 0.0
     t = (ks - lo) / float(fps)
     meta = _metadata(track, int(frame[0]) + lo, bridged, trimmed, m_per_px, min_confidence, low_confidence)
-    return Trajectory(t=t, x=x, z=z, fps=float(fps), id=traj_id or _stem(path), source=track.tool, metadata=meta)
+    return Trajectory(t=t, x=x, z=z, fps=float(fps), id=traj_id or _stem(path), source=track.tool, metadata=meta,
+                      y=y)
 
 
 def _checked_frames(track: PointTrack, fps: float, min_confidence: float, low_confidence: str) -> np.ndarray:
