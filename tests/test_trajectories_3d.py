@@ -21,6 +21,7 @@ from trajectories import load_trajectory
 from trajectories.csvio import MAGIC, MAGIC_V2, format_csv, parse_csv_text, read_csv, write_csv
 from trajectories.dataset import bundled_ids, data_path
 from trajectories.errors import InputError
+from trajectories.importers import import_file
 from trajectories.smoothing import smooth
 from trajectories.trajectory import Trajectory
 
@@ -166,3 +167,62 @@ def test_feedforward_carries_y_velocity_and_acceleration(tmp_path):
     flat = build_plan(Trajectory(t=kick_3d().t, x=kick_3d().x, z=kick_3d().z, fps=30, id="f", source="s"),
                       LabProfile(), feedforward=True, controller="mellinger")
     assert flat.vel is not None and np.all(flat.vel[:, 1] == 0.0) and np.all(flat.pos[:, 1] == flat.pos[0, 1])
+
+
+def _c3d_3d(path, traj, ezc3d):
+    """Write ``traj``'s 3D path as Vicon would (mm, z up) for marker LANK, beside a knee; frame 7 unseen."""
+    pts = np.zeros((4, 2, traj.n))
+    pts[3] = 1.0
+    pts[:3, 1] = np.vstack([700.0 + traj.x * 1000, -150.0 + traj.y * 1000, 90.0 + traj.z * 1000])
+    pts[:3, 0] = pts[:3, 1] + 80.0
+    pts[:3, 1, 7] = np.nan
+    c = ezc3d.c3d()
+    c["parameters"]["POINT"]["RATE"]["value"] = [traj.fps]
+    c["parameters"]["POINT"]["LABELS"]["value"] = ["LKNE", "LANK"]
+    c.add_parameter("POINT", "UNITS", ["mm"])
+    c["data"]["points"] = pts
+    c.write(str(path))
+    return path
+
+
+@pytest.mark.unit
+def test_a_c3d_marker_imported_with_three_axes_is_a_v2_trajectory(tmp_path, capsys):
+    ezc3d = pytest.importorskip("ezc3d")
+    traj = kick_3d()
+    src = _c3d_3d(tmp_path / "kick.c3d", traj, ezc3d)
+    out = tmp_path / "kick.csv"
+    assert main(["trajectories", "import", str(src), "--format", "c3d", "--leg", "left", "--axes", "x,y,z",
+                 "-o", str(out)]) == 0
+    assert "(3D, CSV v2)" in capsys.readouterr().out
+    assert out.read_text().startswith(MAGIC_V2 + "\n")
+    got = read_csv(out)
+    keep = np.arange(traj.n) != 7  # bridged
+    for axis in ("x", "y", "z"):  # float32 mm in the file, 1 um in the CSV
+        np.testing.assert_allclose(getattr(got, axis)[keep], getattr(traj, axis)[keep], atol=2e-6)
+    assert got.metadata["bridged_frames"] == "1" and "off_plane_axis" not in got.metadata
+    # a y-up export, lateral the file's -z: the same kick
+    planar = import_file(str(src), "c3d", fps=None, leg="left")  # today's default: x,z, planar
+    assert planar.y is None and planar.metadata["off_plane_axis"] == "y"
+    turned = import_file(str(src), "c3d", fps=None, leg="left", axes="y,-x,z")
+    np.testing.assert_allclose(turned.y[keep], -traj.x[keep], atol=2e-6)
+
+
+@pytest.mark.unit
+def test_three_axes_must_be_three_different_ones():
+    with pytest.raises(InputError, match=r"--axes 'x,y,y': two different lab axes .* or all three for a 3D "
+                                         r"trajectory: horizontal, lateral, up"):
+        import_file("nowhere.c3d", "c3d", fps=None, leg="left", axes="x,y,y")
+
+
+@pytest.mark.unit
+def test_a_deeplabcut_3d_file_with_three_axes_keeps_the_depth_as_y(tmp_path):
+    traj = kick_3d()
+    lines = ["scorer,DLC_3D,DLC_3D,DLC_3D", "bodyparts,ankle,ankle,ankle", "coords,x,y,z"]
+    for k in range(traj.n):  # camera 1's frame: x right, y down, z away (the lateral here), mm
+        lines.append(f"{k},{20 + traj.x[k] * 1000:.4f},{-35 - traj.z[k] * 1000:.4f},{640 + traj.y[k] * 1000:.4f}")
+    src = tmp_path / "kick_DLC_3D.csv"
+    src.write_text("\n".join(lines) + "\n")
+    got = import_file(str(src), "dlc", fps=30, m_per_px=0.001, axes="x,z,-y")
+    np.testing.assert_allclose(got.y, traj.y, atol=1e-6)
+    np.testing.assert_allclose(got.z, traj.z, atol=1e-6)
+    assert got.metadata["dlc_axes"] == "x,z,-y"
