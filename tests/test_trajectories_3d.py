@@ -226,3 +226,23 @@ def test_a_deeplabcut_3d_file_with_three_axes_keeps_the_depth_as_y(tmp_path):
     np.testing.assert_allclose(got.y, traj.y, atol=1e-6)
     np.testing.assert_allclose(got.z, traj.z, atol=1e-6)
     assert got.metadata["dlc_axes"] == "x,z,-y"
+
+
+@pytest.mark.unit
+def test_the_guard_limits_a_3d_step_by_its_norm_and_fences_y():
+    from safety.guard import Guard
+
+    profile = LabProfile()
+    t = np.arange(0.0, 2.0, 1.0 / 30)
+    pos = np.zeros((t.size, 3))
+    pos[:, 2] = 1.0
+    pos[:, 0] = np.where(t > 0.5, 0.3, 0.0)  # a 0.3 m jump in x and y together
+    pos[:, 1] = np.where(t > 0.5, 0.3, 0.0)
+    pos[-5:, 1] = 1.5  # and then beyond the fence in y
+    out = Guard(profile).apply_path(t, pos)
+    step = np.linalg.norm(np.diff(out.pos, axis=0), axis=1) / np.diff(t)
+    assert step.max() <= profile.limits.max_speed * (1 + 1e-9)
+    head = out.pos[:-5]
+    assert np.abs(head[:, 0] - head[:, 1]).max() < 1e-12  # the jump is approached along its diagonal
+    assert 0.28 < head[-1, 1] <= 0.3  # nearly there after 1 s (the catch-up time constant)
+    assert out.pos[:, 1].max() <= profile.fence.inner_max[1] and out.stats.breaches == 5  # y beyond: a breach
