@@ -246,3 +246,14 @@ def test_the_guard_limits_a_3d_step_by_its_norm_and_fences_y():
     assert np.abs(head[:, 0] - head[:, 1]).max() < 1e-12  # the jump is approached along its diagonal
     assert 0.28 < head[-1, 1] <= 0.3  # nearly there after 1 s (the catch-up time constant)
     assert out.pos[:, 1].max() <= profile.fence.inner_max[1] and out.stats.breaches == 5  # y beyond: a breach
+
+
+@pytest.mark.sim
+def test_learning_corrects_y_too():
+    from hil.batch.learn import learn_emulator
+
+    result = learn_emulator(kick_3d(), LabProfile(), "mellinger", iterations=2)
+    first, last = result.history[0], result.history[-1]
+    assert first.mse_y is not None and last.mse_y < 0.8 * first.mse_y  # y improves as x does
+    assert last.mse_x < first.mse_x
+    assert np.abs(result.correction.delta[:, 1]).max() > 0.0

@@ -65,6 +65,7 @@ class Iteration:
     mse_x: float  # m^2
     mse_z: float  # m^2
     guard_shift_m: float  # m, farthest the guard moved a setpoint
+    mse_y: float | None = None  # m^2, of a 3D trajectory (its reference moves in y); None: planar
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,6 +88,9 @@ def _update(plan: Plan, sent: np.ndarray, meas: np.ndarray) -> np.ndarray:
         k = AXIS_INDEX[a]
         mu = smoothing(plan.model.controller, a) * SMOOTH
         corr[:, k] += GAIN * invert(m.taps[a], plan.feasible.pos[:, k] - meas[:, k], mu)
+    if np.ptp(plan.ref[:, 1]) > 0.0:  # a 3D trajectory: y learns through the x model, as its feedforward does
+        corr[:, 1] = np.asarray(sent, dtype=np.float64)[:, 1] - base[:, 1] + GAIN * invert(
+            m.taps["x"], plan.feasible.pos[:, 1] - meas[:, 1], smoothing(plan.model.controller, "x") * SMOOTH)
     return corr
 
 
@@ -107,13 +111,15 @@ def learn_emulator(traj: Trajectory, profile: LabProfile, controller: str, itera
         cmd = command(plan.t, plan.feasible.pos, plan.model, correction=corr)
         g = Guard(profile).apply_path(plan.t, cmd.pos, cmd.vel, cmd.acc)  # as guarded_path does for a Plan
         y = simulate_track(params, controller, g.t, g.pos, vel=g.vel, acc=g.acc, estimate=estimate).pos
+        mse_y = float(np.mean((y[:, 1] - plan.ref[:, 1]) ** 2)) if np.ptp(plan.ref[:, 1]) > 0.0 else None
         it = Iteration(j, float(np.mean((y[:, 0] - plan.ref[:, 0]) ** 2)),
-                       float(np.mean((y[:, 2] - plan.ref[:, 2]) ** 2)), float(g.stats.max_shift_m))
+                       float(np.mean((y[:, 2] - plan.ref[:, 2]) ** 2)), float(g.stats.max_shift_m), mse_y)
         history.append(it)
         if progress is not None:
             progress(it)
-        if it.mse_x + it.mse_z < best_score:
-            best_k, best_score, best_corr = j, it.mse_x + it.mse_z, corr
+        score = it.mse_x + it.mse_z + (it.mse_y or 0.0)
+        if score < best_score:
+            best_k, best_score, best_corr = j, score, corr
         corr = _update(plan, g.pos, y)
     c = Correction(traj.id, controller, plan.t.copy(), best_corr.copy())
     return LearnResult(c, tuple(history), best_k)

@@ -45,10 +45,13 @@ def run(args: argparse.Namespace) -> int:
         result = learn_from_runs(spec.trajectory, spec.profile, spec.controller, args.runs)
         print(f"learned from {len(args.runs)} run(s) of {spec.trajectory.id} ({spec.controller})")
     else:
-        print(f"{'iteration':>9} {'MSE x [1e-3 m^2]':>17} {'MSE z [1e-3 m^2]':>17} {'guard shift [mm]':>17}")
+        lateral = spec.trajectory.y is not None and float(spec.trajectory.y.max() - spec.trajectory.y.min()) > 0.0
+        print(f"{'iteration':>9} {'MSE x [1e-3 m^2]':>17}" + (f" {'MSE y [1e-3 m^2]':>17}" if lateral else "")
+              + f" {'MSE z [1e-3 m^2]':>17} {'guard shift [mm]':>17}")
 
         def show(it) -> None:
-            print(f"{it.index:>9} {it.mse_x * 1e3:>17.4f} {it.mse_z * 1e3:>17.4f} {it.guard_shift_m * 1e3:>17.1f}")
+            y = f" {it.mse_y * 1e3:>17.4f}" if it.mse_y is not None else ""
+            print(f"{it.index:>9} {it.mse_x * 1e3:>17.4f}{y} {it.mse_z * 1e3:>17.4f} {it.guard_shift_m * 1e3:>17.1f}")
             sys.stdout.flush()
 
         result = learn_emulator(spec.trajectory, spec.profile, spec.controller, args.iterations, progress=show)
