@@ -146,6 +146,10 @@ def test_simulate_tracks_y_as_well_as_x(tmp_path, capsys):
     rows = np.loadtxt(out / "flight.csv", delimiter=",", skiprows=1)
     assert np.ptp(rows[:, 2]) > 0.07 and np.ptp(rows[:, 5]) > 0.05  # ref_y and the vehicle's y both swing
     assert "| | x | y | z |" in (out / "report.md").read_text()
+    (out / "report.md").unlink()
+    (out / "plots" / "tracking.png").unlink()
+    assert main(["report", str(out)]) == 0  # re-rendered from the run directory: y again
+    assert "| | x | y | z |" in (out / "report.md").read_text() and (out / "plots" / "tracking.png").is_file()
 
 
 @pytest.mark.sim

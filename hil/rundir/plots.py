@@ -166,6 +166,28 @@ def _lab_side(ax, flight: Flight, labels: PlotLabels) -> None:
     ax.grid(True, lw=0.3, alpha=0.6)
 
 
+def _lab_top(ax, flight: Flight, labels: PlotLabels) -> None:
+    """The lab from above (x-y, to scale; a 3D run): fence, margin, the reference and the response."""
+    from matplotlib.patches import Rectangle  # lazy: matplotlib (~2.6 s to import), only when this runs
+
+    f = labels.fence
+    if f is not None:
+        ax.add_patch(Rectangle((f.min[0], f.min[1]), f.max[0] - f.min[0], f.max[1] - f.min[1], fill=False,
+                               ec=_FENCE_COLOR, lw=1.4))
+        m = f.margin
+        ax.add_patch(Rectangle((f.min[0] + m, f.min[1] + m), f.max[0] - f.min[0] - 2 * m,
+                               f.max[1] - f.min[1] - 2 * m, fill=False, ec=_FENCE_COLOR, lw=0.8, ls=":"))
+        ax.set_xlim(f.min[0] - 0.2, f.max[0] + 0.2)
+        ax.set_ylim(f.min[1] - 0.2, f.max[1] + 0.2)
+    ax.plot(flight.ref[:, 0], flight.ref[:, 1], color=_REF_COLOR, lw=0.9)
+    ax.plot(flight.meas[:, 0], flight.meas[:, 1], color=_RESP_COLOR, lw=0.9)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("lab, from above", fontsize=9)
+    ax.grid(True, lw=0.3, alpha=0.6)
+
+
 def plot_tracking(flight: Flight, labels: PlotLabels, path: Path) -> None:
     """Write reference vs response per axis over time (paper Fig. 3) beside the lab's side view to ``path``."""
     plt = _pyplot()
@@ -195,7 +217,11 @@ def plot_tracking(flight: Flight, labels: PlotLabels, path: Path) -> None:
     for other in axs[:-1]:
         other.sharex(axs[-1])
     axs[-1].set_xlabel("time [s]")
-    _lab_side(fig.add_subplot(gs[:, 1]), flight, labels)
+    if len(axes) == 2:
+        _lab_side(fig.add_subplot(gs[:, 1]), flight, labels)
+    else:  # a 3D run: the lab from the side and from above
+        _lab_side(fig.add_subplot(gs[:2, 1]), flight, labels)
+        _lab_top(fig.add_subplot(gs[2, 1]), flight, labels)
     handles = [Line2D([], [], color=_REF_COLOR, label="reference (ankle, placed)"),
                Line2D([], [], color=_RESP_COLOR, label=f"response ({labels.controller})"),
                *([Line2D([], [], color=_FEASIBLE_COLOR, ls="--", label="feasible reference (asked)")]

@@ -24,7 +24,7 @@ def scored_axes(ref: np.ndarray) -> tuple[str, ...]:
 
     A planar trajectory is placed at a constant lab y, so its scores (and metrics.json) keep the
     paper's two axes; a 3D one's y is scored like x and z. Decided from the reference alone, so
-    ``hil report`` re-scores a run directory from its flight.csv the same way.
+    ``hil report`` draws a run directory's plots from its flight.csv the same way.
     """
     r = np.asarray(ref, dtype=np.float64).reshape(-1, 3)
     return AXES_3D if r.shape[0] and np.ptp(r[:, 1]) > 0.0 else AXES
