@@ -21,18 +21,27 @@ def _kick(speed: float) -> Kick:
 
 def _stream(speed: float, seed: int = 3) -> tuple[np.ndarray, np.ndarray, float]:
     """Return (t, pos, kick time): a reward rule's targets at a jittered camera rate around one kick at 3 s."""
+    t, pos, _, _, t_kick = _stream_ff(speed, seed)
+    return t, pos, t_kick
+
+
+def _stream_ff(speed: float, seed: int = 3):
+    """Return (t, pos, vel, acc, kick time): as ``_stream``, with the rule's feedforward."""
     rng = np.random.default_rng(seed)
     t = np.cumsum(np.full(180, 1.0 / FPS) + rng.normal(0.0, 0.003, 180))
     t -= t[0]
     k0 = int(np.searchsorted(t, 3.0))
     r = Reward(ORIGIN, fence_top=1.9)
-    pos = []
+    pos, vel, acc = [], [], []
     for k, now in enumerate(t):
         if k == k0:
             assert r.on_kick(float(now), _kick(speed)).outcome == "flown"
         r.tick(float(now))
         pos.append(r.target(float(now), ORIGIN, ORIGIN, None))
-    return t, np.asarray(pos), float(t[k0])
+        v, a = r.feedforward(float(now))
+        vel.append(v)
+        acc.append(a)
+    return t, np.asarray(pos), np.asarray(vel), np.asarray(acc), float(t[k0])
 
 
 @pytest.mark.unit
@@ -85,3 +94,39 @@ def test_vehicle_is_5mm_up_within_six_frames_of_the_kick_and_nearly_reaches_the_
     up = np.flatnonzero(z[k0:] > z[k0] + 0.005)
     assert up.size and up[0] <= 6  # the smooth sin^2 bob of before took 8 frames here
     assert z.max() - z[k0] >= 0.8 * RewardParams().min_height_m
+
+
+@pytest.mark.unit
+def test_the_bobs_velocity_and_acceleration_are_the_derivatives_of_its_height():
+    p = RewardParams()
+    for h in (p.min_height_m, p.max_height_m):  # below and at the speed cap
+        s = np.linspace(0.0, p.duration_s, 8001)
+        z, vz, az = np.array([p.motion(float(v), h) for v in s]).T
+        ds = s[1] - s[0]
+        assert np.max(np.abs(np.gradient(z, ds) - vz)) < 0.01  # m/s (the kinks of the profile aside)
+        assert np.allclose(np.cumsum(az) * ds, vz, atol=0.02)
+        assert np.max(np.abs(az)) == pytest.approx(p.accel_mps2)
+
+
+@pytest.mark.sim
+def test_with_the_bobs_feedforward_the_vehicle_is_5mm_up_sooner_than_on_its_position_alone():
+    """The reward's setpoints carry the bob's velocity and acceleration (hil.live.session sends them).
+
+    In-process mellinger, the gentlest kick: 5 mm up 6 frames after the kick's setpoint on the position alone
+    (as hil live flew before), 2 with the feedforward; lee 10 and 2. pid's position loop does not use them
+    (crazyflie-firmware position_controller_pid.c): the same 7 frames either way.
+    """
+    from hil.batch.simulate import simulate_plan
+    from hil.replay.plan import Plan
+
+    t, pos, vel, acc, t_kick = _stream_ff(0.0)
+    k0 = int(np.searchsorted(t, t_kick))
+    frames = {}
+    for ff in (False, True):
+        plan = Plan(t=t, pos=pos, vel=vel if ff else None, acc=acc if ff else None, ref=pos, fps=FPS)
+        z = simulate_plan(plan, DEFAULT_PROFILE, "mellinger").pos[:, 2]
+        up = np.flatnonzero(z[k0:] > z[k0] + 0.005)
+        assert up.size
+        frames[ff] = int(up[0])
+        assert z.max() - z[k0] >= 0.8 * RewardParams().min_height_m
+    assert frames[True] <= 3 and frames[True] < frames[False], frames

@@ -68,26 +68,35 @@ class RewardParams:
 
     def rise(self, s: float, h: float) -> float:
         """Return the height (m) ``s`` s into the accel- and speed-limited rise to ``h`` m (h after the rise)."""
-        if h <= 0.0:
-            return 0.0
+        return self.rise_motion(s, h)[0]
+
+    def rise_motion(self, s: float, h: float) -> tuple[float, float, float]:
+        """Return height (m), vertical speed (m/s) and acceleration (m/s^2) ``s`` s into the rise to ``h`` m."""
+        if h <= 0.0 or s <= 0.0:
+            return 0.0, 0.0, 0.0
         a = self.accel_mps2
         ta = min(math.sqrt(h / a), self.speed_mps / a)  # s accelerating (then as long braking)
         v = a * ta  # m/s, top speed
         cruise = (h - a * ta * ta) / v  # s at the top speed (0 when the speed cap is not reached)
-        if s <= 0.0:
-            return 0.0
         if s < ta:
-            return 0.5 * a * s * s
+            return 0.5 * a * s * s, a * s, a
         if s < ta + cruise:
-            return 0.5 * a * ta * ta + v * (s - ta)
+            return 0.5 * a * ta * ta + v * (s - ta), v, 0.0
         left = 2.0 * ta + cruise - s
-        return h if left <= 0.0 else h - 0.5 * a * left * left
+        return (h, 0.0, 0.0) if left <= 0.0 else (h - 0.5 * a * left * left, a * left, -a)
 
     def offset(self, s: float, h: float) -> float:
         """Return the bob's height (m) above the origin ``s`` s after it started (0 outside it)."""
+        return self.motion(s, h)[0]
+
+    def motion(self, s: float, h: float) -> tuple[float, float, float]:
+        """Return the bob's height (m), vertical speed (m/s) and acceleration (m/s^2) ``s`` s after it started
+        (the fall mirrors the rise: its speed is the rise's negated, its acceleration the same)."""
         if s < 0.0 or s >= self.duration_s:
-            return 0.0
-        return self.rise(min(s, self.duration_s - s), h)
+            return 0.0, 0.0, 0.0
+        fall = s > self.duration_s - s
+        z, vz, az = self.rise_motion(self.duration_s - s if fall else s, h)
+        return z, (-vz if fall else vz), az
 
 
 @dataclass(frozen=True)
@@ -141,6 +150,16 @@ class Reward:
         t0, h = self._bob
         o = self.origin
         return (o[0], o[1], o[2] + self.params.offset(now - t0, h))
+
+    def feedforward(self, now: float) -> tuple[Vec3, Vec3] | None:
+        """Return the bob's velocity (m/s) and acceleration (m/s^2) at ``now`` (zero when none runs): sent with
+        its point, the vehicle starts up with the bob instead of one controller lag behind it."""
+        if not self.bobbing(now):
+            return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        assert self._bob is not None  # bobbing() holds only with a bob
+        t0, h = self._bob
+        _, vz, az = self.params.motion(now - t0, h)
+        return (0.0, 0.0, vz), (0.0, 0.0, az)
 
     def tick(self, now: float) -> None:
         """Forget a finished bob."""

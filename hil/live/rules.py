@@ -12,7 +12,9 @@ A rule turns the pipeline's output into the lab point the guard gets:
 sample (``estimate`` None when the session holds between samples);
 ``tick(now)`` is called every turn of the loop; ``on_kick(now, kick)`` for
 each detected kick (returns a `hil.live.reward.RewardRecord` or None);
-``moves_alone`` says the rule moves the robot between samples too (a bob).
+``moves_alone`` says the rule moves the robot between samples too (a bob);
+``feedforward(now)`` gives the velocity and acceleration of the target at
+``now`` when the rule knows them (a bob's profile), else None (position only).
 """
 
 from __future__ import annotations
@@ -47,6 +49,9 @@ class Mirror:
     def on_kick(self, now: float, kick: Any) -> None:
         """A kick changes nothing."""
 
+    def feedforward(self, now: float) -> None:
+        """Position only."""
+
 
 class Hover:
     """Hold the origin whatever the ankle does."""
@@ -65,6 +70,9 @@ class Hover:
 
     def on_kick(self, now: float, kick: Any) -> None:
         """A kick changes nothing."""
+
+    def feedforward(self, now: float) -> None:
+        """Position only."""
 
 
 def make_rule(name: RuleName, origin: Vec3, fence_top: float, reward: Any = None) -> Any:

@@ -171,7 +171,7 @@ class LiveSession(Session):
             reward = self.rule.on_kick(now, kick)
         target = self.rule.target(now, self.placement.lab(est.predicted), self.placement.lab(est.filtered), est)
         t_rule = time.monotonic()
-        t_sent = self._send_now(target, now)
+        t_sent = self._send_now(target, now, self.rule.feedforward(now))
         phase = self.phases[self._phase_i].name
         if reward is not None:
             self.rewards.append((reward, phase, t_sent))
@@ -208,10 +208,12 @@ class LiveSession(Session):
             "lab": None if lab is None else [round(c, 6) for c in lab],
             "target": None if target is None else [round(c, 6) for c in target]})
 
-    def _send_now(self, target: Vec3, now: float) -> float:
-        """Guard ``target`` and send it at once; return the host monotonic time it was sent."""
+    def _send_now(self, target: Vec3, now: float, feedforward: tuple[Vec3, Vec3] | None) -> float:
+        """Guard ``target`` (with the rule's velocity and acceleration, if any) and send it at once; return the host
+        monotonic time it was sent."""
         t = max(now, self._last_guard_t + MIN_STEP_S)
-        sp = self.guard.apply(t, target, None, None, self._yaw)
+        vel, acc = feedforward if feedforward is not None else (None, None)
+        sp = self.guard.apply(t, target, vel, acc, self._yaw)
         self._t_guard = time.monotonic()
         self.client.send_setpoint(sp.pos, sp.vel, sp.acc, sp.yaw, time_boot_ms=int(round(t * 1000.0)))
         sent = time.monotonic()
@@ -237,9 +239,11 @@ class LiveSession(Session):
             now = self.clock.now()
             self.rule.tick(now)
             if got is None and now - self._last_guard_t >= 1.5 * self._period:
+                feedforward = None
                 if self.rule.moves_alone:
                     hold = self.rule.target(now, hold, hold, None)
-                self._stream_point(hold)
+                    feedforward = self.rule.feedforward(now)
+                self._stream_point(hold, feedforward)
                 self.counts["held"] += 1
             self._check()
             if self.feed.ended.is_set() and got is None:

@@ -348,14 +348,20 @@ class Session:
         self._wait(f"takeoff to z = {target_z:.2f} m", self.to.takeoff_s, reached, flying=True)
         self.monitor.climbing = False
 
-    def _stream_point(self, point: Vec3) -> float:
+    def _stream_point(self, point: Vec3, feedforward: tuple[Vec3, Vec3] | None = None) -> float:
         """Send ``point`` through the guard at the next frame deadline; return the session time sent.
 
-        With feedforward, hover points carry zero velocity and acceleration: one type_mask (2048), as MAVSDK's.
+        ``feedforward``: its velocity and acceleration. Else, with a feedforward plan, hover points carry zero
+        velocity and acceleration: one type_mask (2048), as MAVSDK's.
         """
         t = max(self.clock.now(), self._last_guard_t + self._period)
-        zero = (0.0, 0.0, 0.0) if self.plan.feedforward else None
-        sp = self.guard.apply(t, point, zero, zero, self._yaw)
+        vel: Vec3 | None
+        acc: Vec3 | None
+        if feedforward is not None:
+            vel, acc = feedforward
+        else:
+            vel = acc = (0.0, 0.0, 0.0) if self.plan.feedforward else None
+        sp = self.guard.apply(t, point, vel, acc, self._yaw)
         if self._send_at(sp, t) is None:
             self._check()  # raises: only an interrupt stops a wait
         self._last_guard_t = t
