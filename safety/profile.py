@@ -10,7 +10,9 @@ One file describes one lab set-up (``docs/CONTRACT.md``, "Lab profile")::
     [vehicle]    model = "cf2.0" | "cf2.1" | "cf2.1+" and raw overrides of the emulated vehicle's parameters;
                  decks = ["flow2", "zranger2"]: the expansion decks the emulated Crazyflie carries
     [estimate]   the delays a vehicle flies with: mocap rate_hz, latency_s, pos_noise_m, vel_noise_mps,
-                 dropout, link_latency_s (firmware_model.crazyflie.estimate.EstimateModel)
+                 dropout, link_latency_s; model = "direct" | "kalman" (the firmware's Kalman filter, with
+                 mocap = "position" | "pose", ext_*_std, imu_* noise and bias)
+                 (firmware_model.crazyflie.estimate.EstimateModel)
 
 Missing keys take the defaults below (the ones of CONTRACT.md); unknown
 tables or keys, wrong types, non-finite numbers, numbers outside the
@@ -18,8 +20,8 @@ physical `BOUNDS` (and coordinates beyond ``LAB_EXTENT_M``) and impossible combi
 are refused with an `InputError` naming ``FILE: [table] key: reason`` (exit 2),
 because a typo in a safety file must never turn into a silently ignored limit.
 The ``[vehicle]`` and ``[estimate]`` tables are kept as raw str -> number mappings (``model`` a
-string, ``decks`` a list of strings): only `firmware_model.crazyflie` (params.py, estimate.py,
-decks.py) knows which keys exist there, and validates them.
+string, ``decks`` a list of strings, ``[estimate] mocap`` a string and its ``imu_*_bias`` lists of 3):
+only `firmware_model.crazyflie` (params.py, estimate.py, decks.py) knows which keys exist there, and validates them.
 """
 
 from __future__ import annotations
@@ -124,7 +126,7 @@ class LabProfile:
     vehicle: Mapping[str, float | str | list[str]] = field(default_factory=dict, hash=False)
     source: str = "defaults"  # the profile's path, or "defaults"
     # raw [estimate], validated by firmware_model
-    estimate: Mapping[str, float] = field(default_factory=dict, hash=False)
+    estimate: Mapping[str, Any] = field(default_factory=dict, hash=False)
     geo: Geo = Geo()
 
     def __post_init__(self) -> None:
@@ -187,7 +189,7 @@ def profile_from_mapping(doc: Mapping[str, Any], source: str = "<profile>") -> L
         values[table] = {key: _convert(source, table, key, kind, body[key])
                          for key, kind in keys.items() if key in body}
     vehicle = _vehicle(source, doc.get("vehicle", {}))
-    estimate = _raw_numbers(source, "estimate", doc.get("estimate", {}))
+    estimate = _estimate(source, doc.get("estimate", {}))
 
     placement = Placement(**values["placement"])
     fence = Fence(**values["fence"])
@@ -253,6 +255,24 @@ def _vehicle(source: str, body: Mapping[str, Any]) -> dict[str, Any]:
         if isinstance(value, Mapping):
             raise InputError(f"{source}: [vehicle] {key}: must be a number, not a table")
         out[key] = _number(source, "vehicle", key, value)
+    return out
+
+
+def _estimate(source: str, body: Mapping[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in body.items():
+        if key in ("model", "mocap"):  # names; firmware_model.crazyflie.estimate.MODELS / MOCAP_KINDS validate them
+            if not isinstance(value, str):
+                raise InputError(f"{source}: [estimate] {key}: must be a string in quotes such as \"kalman\", "
+                                 f"not {_tname(value)}")
+            out[key] = value
+        elif key in ("imu_acc_bias_mps2", "imu_gyro_bias_radps"):
+            if not isinstance(value, list) or len(value) != 3:
+                raise InputError(f"{source}: [estimate] {key}: must be a list of 3 numbers [x, y, z], "
+                                 f"not {_tname(value)}")
+            out[key] = [_number(source, "estimate", f"{key}[{i}]", v) for i, v in enumerate(value)]
+        else:
+            out.update(_raw_numbers(source, "estimate", {key: value}))
     return out
 
 

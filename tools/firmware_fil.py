@@ -64,7 +64,7 @@ def fly(fw: Firmware | None, controller: str, start, setpoints: np.ndarray, reco
     if fw is not None:
         fw.init(which)
         fw.lib.h_set_supply(sim.params.battery_voltage)
-    x, p, sp, spe, k, em, ebuf, ext, est, g, s, ctl, pwm, fcmd = sim._arrays
+    x, p, sp, spe, k, em, ebuf, ext, est, g, s, ctl, pwm, fcmd, _kf = sim._arrays
     for j in range(n):
         _apply(sim, setpoints[j])
         if fw is None:

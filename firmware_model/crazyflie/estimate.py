@@ -39,7 +39,13 @@ from trajectories.errors import InputError
 
 E_PX, E_PY, E_PZ, E_VX, E_VY, E_VZ, E_QW, E_QX, E_QY, E_QZ, E_WX, E_WY, E_WZ = range(13)
 E_SIZE = 13
-EM_DECIM, EM_LATENCY, EM_POS_NOISE, EM_VEL_NOISE, EM_DROPOUT, EM_SIZE = 0, 1, 2, 3, 4, 5
+EM_DECIM, EM_LATENCY, EM_POS_NOISE, EM_VEL_NOISE, EM_DROPOUT = 0, 1, 2, 3, 4
+# model = "kalman" (kalman.py): which estimator, the IMU's noise and bias, the mocap measurement's std and kind
+EM_MODEL, EM_ACC_NOISE, EM_GYRO_NOISE, EM_ACC_BIAS, EM_GYRO_BIAS = 5, 6, 7, 8, 11
+EM_EXT_POS_STD, EM_EXT_QUAT_STD, EM_POSE, EM_POSE_MEASURED_FIRST, EM_SIZE = 14, 15, 16, 17, 18
+MODELS = ("direct", "kalman")  # [estimate] model; EM_MODEL is the index
+MOCAP_KINDS = ("position", "pose")  # [estimate] mocap: what reaches the Kalman filter (extpos, extpose)
+BUF_COLS = 11  # the sample ring buffer's columns: t, pos 3, vel 3, quat 4
 # the external pose (EXT_PX/VX, received at EXT_T); EXT_NEW: not yet taken by the kernel, which then keeps its
 # error against the true state (EXT_DP, EXT_DV) from tick time EXT_T0 on and dead-reckons with it
 EXT_PX, EXT_VX, EXT_T, EXT_HAVE, EXT_NEW, EXT_DP, EXT_DV, EXT_T0, EXT_SIZE = 0, 3, 6, 7, 8, 9, 12, 15, 16
@@ -57,13 +63,43 @@ class EstimateModel:
     dropout: float = 0.0  # probability that a sample is lost (a mocap frame or radio packet); the estimate holds
     # s, host -> vehicle setpoint latency (radio): a setpoint takes effect this long after it is sent
     link_latency_s: float = 0.0
+    # "direct": the samples above are the estimate (today's model); "kalman": they are the mocap measurements of
+    # the firmware's Kalman filter (kalman.py), which predicts with the IMU below
+    model: str = "direct"
+    mocap: str = "position"  # kalman: the mocap sends its position (CRTP extpos) or its pose (extpose)
+    # kalman: measurement std the firmware gives the filter: crtp_localization_service.c extPosStdDev, extQuatStdDev
+    ext_pos_std_m: float = 0.01  # m
+    ext_quat_std_rad: float = 4.5e-3  # rad
+    # kalman: IMU noise per 1 kHz sample before the firmware's low-pass, white Gaussian std per axis. Default: the
+    # Bosch BMI088 datasheet's noise densities (accelerometer 175 ug/sqrt(Hz), gyro 0.014 deg/s/sqrt(Hz)) over a
+    # 500 Hz bandwidth; propeller vibration in flight is larger (set it from a flight log).
+    imu_acc_noise_mps2: float = 0.038  # m/s^2
+    imu_gyro_noise_radps: float = 0.0055  # rad/s
+    imu_acc_bias_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m/s^2, body frame (after calibration)
+    imu_gyro_bias_radps: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rad/s, body frame (after calibration)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.dropout, (int, float)) and 0.0 <= self.dropout < 1.0):
             raise InputError(f"estimate.dropout: must be in [0, 1), got {self.dropout!r}")
         if not (isinstance(self.link_latency_s, (int, float)) and 0.0 <= self.link_latency_s <= 1.0):
             raise InputError(f"estimate.link_latency_s: must be in [0, 1] s, got {self.link_latency_s!r}")
-        for name in ("rate_hz", "latency_s", "pos_noise_m", "vel_noise_mps"):
+        if self.model not in MODELS:
+            raise InputError(f"estimate.model: must be one of {', '.join(map(repr, MODELS))}, got {self.model!r}")
+        if self.mocap not in MOCAP_KINDS:
+            raise InputError(f"estimate.mocap: must be one of {', '.join(map(repr, MOCAP_KINDS))}, "
+                             f"got {self.mocap!r}")
+        for name in ("imu_acc_bias_mps2", "imu_gyro_bias_radps"):
+            v = getattr(self, name)
+            if (not isinstance(v, tuple) or len(v) != 3
+                    or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
+                               for c in v)):
+                raise InputError(f"estimate.{name}: must be a list of 3 finite numbers [x, y, z], got {v!r}")
+        for name in ("ext_pos_std_m", "ext_quat_std_rad"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0.0:
+                raise InputError(f"estimate.{name}: must be a finite number > 0, got {v!r}")
+        for name in ("rate_hz", "latency_s", "pos_noise_m", "vel_noise_mps", "imu_acc_noise_mps2",
+                     "imu_gyro_noise_radps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0.0:
                 raise InputError(f"estimate.{name}: must be a finite number >= 0, got {v!r}")
@@ -85,13 +121,24 @@ class EstimateModel:
     def from_mapping(cls, mapping: Mapping[str, object], where: str = "[estimate]") -> EstimateModel:
         """Return the model given by a TOML-like table; InputError naming ``where.key`` on a bad key or value."""
         names = {f.name for f in dataclasses.fields(cls)}
+        out: dict[str, object] = {}
         for key, value in mapping.items():
             if key not in names:
                 raise InputError(f"{where}.{key}: unknown estimate parameter (have: {', '.join(sorted(names))})")
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if key in ("model", "mocap"):
+                if not isinstance(value, str):
+                    raise InputError(f"{where}.{key}: must be a string in quotes, got {value!r}")
+                out[key] = value
+            elif key in ("imu_acc_bias_mps2", "imu_gyro_bias_radps"):
+                if not isinstance(value, (list, tuple)):
+                    raise InputError(f"{where}.{key}: must be a list of 3 numbers [x, y, z], got {value!r}")
+                out[key] = tuple(value)
+            elif isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise InputError(f"{where}.{key}: must be a number, got {value!r}")
+            else:
+                out[key] = float(value)
         try:
-            return cls(**{k: float(v) for k, v in mapping.items()})  # type: ignore[arg-type]
+            return cls(**out)  # type: ignore[arg-type]
         except InputError as exc:
             raise InputError(str(exc).replace("estimate", where, 1)) from None
 
@@ -103,13 +150,22 @@ class EstimateModel:
         a[EM_POS_NOISE] = self.pos_noise_m
         a[EM_VEL_NOISE] = self.vel_noise_mps
         a[EM_DROPOUT] = self.dropout
+        a[EM_MODEL] = MODELS.index(self.model)
+        a[EM_ACC_NOISE] = self.imu_acc_noise_mps2
+        a[EM_GYRO_NOISE] = self.imu_gyro_noise_radps
+        a[EM_ACC_BIAS:EM_ACC_BIAS + 3] = self.imu_acc_bias_mps2
+        a[EM_GYRO_BIAS:EM_GYRO_BIAS + 3] = self.imu_gyro_bias_radps
+        a[EM_EXT_POS_STD] = self.ext_pos_std_m
+        a[EM_EXT_QUAT_STD] = self.ext_quat_std_rad
+        a[EM_POSE] = MOCAP_KINDS.index(self.mocap)
+        a[EM_POSE_MEASURED_FIRST] = 1.0  # the Simulator sets it from the firmware release
         return a
 
     def buffer(self, dt: float) -> np.ndarray:
-        """Return an empty sample ring buffer (rows t, pos, vel) deep enough for the latency."""
+        """Return an empty sample ring buffer (rows t, pos, vel, quat) deep enough for the latency."""
         decim = max(1, round(1.0 / (self.rate_hz * dt)))
         depth = int(math.ceil(self.latency_s / (decim * dt))) + 4
-        return np.zeros((depth, 7))
+        return np.zeros((depth, BUF_COLS))
 
 
 @cached_kernel
@@ -127,6 +183,23 @@ def estimate_init(x, est):
         est[E_WX + i] = x[X_WX + i]
     for i in range(4):
         est[E_QW + i] = x[X_QW + i]
+
+
+@cached_kernel
+def mocap_push(tick, t, x, em, ebuf, k):
+    """Queue the mocap sample of tick ``tick`` (time ``t``, s) in ``ebuf`` when one is due and not lost."""
+    nb = ebuf.shape[0]
+    if tick % int(em[EM_DECIM]) == 0 and not (em[EM_DROPOUT] > 0.0 and np.random.random() < em[EM_DROPOUT]):
+        h = int(k[K_EHEAD])
+        ebuf[h, 0] = t
+        sp, sv = em[EM_POS_NOISE], em[EM_VEL_NOISE]
+        for i in range(3):
+            ebuf[h, 1 + i] = x[X_PX + i] + (sp * np.random.standard_normal() if sp > 0.0 else 0.0)
+            ebuf[h, 4 + i] = x[X_VX + i] + (sv * np.random.standard_normal() if sv > 0.0 else 0.0)
+        for i in range(4):
+            ebuf[h, 7 + i] = x[X_QW + i]
+        k[K_EHEAD] = (h + 1) % nb
+        k[K_EUNREAD] += 1.0
 
 
 @cached_kernel
@@ -157,16 +230,8 @@ def estimate_update(tick, t, x, em, ebuf, k, ext, est):
         k[K_EREAD] = k[K_EHEAD]
         k[K_EUNREAD] = 0.0
         return
+    mocap_push(tick, t, x, em, ebuf, k)
     nb = ebuf.shape[0]
-    if tick % int(em[EM_DECIM]) == 0 and not (em[EM_DROPOUT] > 0.0 and np.random.random() < em[EM_DROPOUT]):
-        h = int(k[K_EHEAD])
-        ebuf[h, 0] = t
-        sp, sv = em[EM_POS_NOISE], em[EM_VEL_NOISE]
-        for i in range(3):
-            ebuf[h, 1 + i] = x[X_PX + i] + (sp * np.random.standard_normal() if sp > 0.0 else 0.0)
-            ebuf[h, 4 + i] = x[X_VX + i] + (sv * np.random.standard_normal() if sv > 0.0 else 0.0)
-        k[K_EHEAD] = (h + 1) % nb
-        k[K_EUNREAD] += 1.0
     lat = em[EM_LATENCY]
     r = int(k[K_EREAD])
     while k[K_EUNREAD] > 0.0 and ebuf[r, 0] + lat <= t + 1e-9:

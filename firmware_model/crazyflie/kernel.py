@@ -14,9 +14,10 @@ numba links this loop into them, so a fresh process loads one finished binary
 per controller.
 
 ``arrays`` is the tuple ``(x, p, sp, spe, k, em, ebuf, ext, est, g, s, ctl, pwm,
-fcmd)``: state, parameters, setpoint, effective setpoint, bookkeeping, estimate
+fcmd, kf)``: state, parameters, setpoint, effective setpoint, bookkeeping, estimate
 model, estimate ring buffer, external estimate, estimate, gains, controller
-memory, control output, motor PWM, motor thrust commands (see Simulator).
+memory, control output, motor PWM, motor thrust commands, Kalman filter (kalman.py;
+used with ``[estimate] model = "kalman"``) (see Simulator).
 
 Every compiled function of the loop (here, and in commander, estimate,
 controllers, mixer, dynamics, rotation) is built with ``_nrt=False``: no
@@ -48,7 +49,8 @@ from firmware_model.crazyflie.commander import (
 )
 from firmware_model.crazyflie.compiled import cached_kernel, kernel
 from firmware_model.crazyflie.dynamics import X_PX, X_QX, X_QY, dynamics_step
-from firmware_model.crazyflie.estimate import estimate_update
+from firmware_model.crazyflie.estimate import EM_MODEL, estimate_update
+from firmware_model.crazyflie.kalman import MODEL_KALMAN, kalman_update
 from firmware_model.crazyflie.mixer import PWM_MEMO_VALID, motor_chain
 from firmware_model.crazyflie.params import P_BAT_FILTER, P_VBAT, PWM_MAX
 
@@ -61,11 +63,14 @@ ST_SAT_TICKS, ST_LO, ST_HI, ST_MIN_COS_TILT, ST_SIZE = 0, 1, 4, 7, 8
 @kernel
 def tick(control, dt, arrays):
     """Advance ``arrays`` by one physics tick of ``dt`` s under controller ``control``."""
-    x, p, sp, spe, k, em, ebuf, ext, est, g, s, ctl, pwm, fcmd = arrays
+    x, p, sp, spe, k, em, ebuf, ext, est, g, s, ctl, pwm, fcmd, kf = arrays
     i = int(k[K_TICK])
     t = i * dt
     effective_setpoint(t, sp, k, spe)
-    estimate_update(i, t, x, em, ebuf, k, ext, est)
+    if em[EM_MODEL] == MODEL_KALMAN:
+        kalman_update(i, t, dt, x, p, em, ebuf, k, ext, est, kf, fcmd)
+    else:
+        estimate_update(i, t, x, em, ebuf, k, ext, est)
     control(i, spe, est, g, s, ctl)
     if spe[SP_MODE] == MODE_STOP or k[K_ARMED] == 0.0:
         for m in range(4):

@@ -26,6 +26,9 @@ What 2023.02 (the paper's generation) does differently, 2026.08 in brackets:
   scale, 0 below THRUST_MIN, motors.c:180-215]; below 2 V the ratio passes uncompensated [0].
 - controller_mellinger.c:50 ``.mass = CF_MASS`` with physicalConstants.h:52 CF_MASS
   0.027 kg [platform_defaults_cf2.h 0.029 kg].
+- kalman_core/mm_pose.c:43: the attitude residual ``qinv(q_ekf) * q_measured`` [mm_pose.c:43
+  ``q_measured * qinv(q_ekf)``]; the rest of the Kalman estimator is the same (the 2026.08 drag
+  terms are 0 on the cf2).
 - controller_lee.c does not exist (added by 0640f1c2, 2023-10-24), so lee is refused;
   powerDistributionForceTorque (its only user) is not modelled for 2023.02.
 """
@@ -64,6 +67,8 @@ class Release:
     battery_filter: float  # per-tick low-pass gain on the battery voltage (1.0: none)
     controllers: tuple[str, ...]  # the controllers of the emulated set this release has
     gain_defaults: dict[str, float] = field(default_factory=dict)  # gain -> default where it differs from 2026.08
+    # mm_pose.c's attitude residual: q_measured * q_ekf^-1 (True) or q_ekf^-1 * q_measured (kalman.py update_pose)
+    pose_residual_measured_first: bool = True
 
     def law_flags(self) -> tuple[float, ...]:
         """Return the flags the compiled controllers read after their gains (layout ``L_*``)."""
@@ -93,6 +98,7 @@ RELEASES: dict[str, Release] = {
         battery_filter=1.0,  # src/modules/src/stabilizer.c:220 supplyVoltage = pmGetBatteryVoltage()
         controllers=("pid", "mellinger"),  # controller_lee.c: added by 0640f1c2 (2023-10-24)
         gain_defaults={"CF_MEL_MASS": 0.027},  # controller_mellinger.c:50, utils/interface/physicalConstants.h:52
+        pose_residual_measured_first=False,  # src/modules/src/kalman_core/mm_pose.c:43
     ),
 }
 DEFAULT_RELEASE = "2026.08"

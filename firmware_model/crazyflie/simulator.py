@@ -39,8 +39,12 @@ from firmware_model.crazyflie.estimate import (
     E_SIZE,
     E_VX,
     E_WX,
+    EM_ACC_NOISE,
     EM_DROPOUT,
+    EM_GYRO_NOISE,
+    EM_MODEL,
     EM_POS_NOISE,
+    EM_POSE_MEASURED_FIRST,
     EM_VEL_NOISE,
     EXT_HAVE,
     EXT_NEW,
@@ -53,6 +57,7 @@ from firmware_model.crazyflie.estimate import (
     estimate_init,
     seed_noise,
 )
+from firmware_model.crazyflie.kalman import MODEL_KALMAN, kalman_init, kalman_state
 from firmware_model.crazyflie.kernel import ST_HI, ST_LO, ST_MIN_COS_TILT, ST_SAT_TICKS, ST_SIZE
 from firmware_model.crazyflie.mixer import CTL_PITCH, CTL_ROLL, CTL_SIZE, CTL_THRUST, CTL_YAW, PWM_SIZE
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
@@ -141,6 +146,7 @@ class Simulator:
         self.release = release(self.params.firmware)
         self._g = self._spec.gain_array(self.release)
         self._em = self.estimate_model.to_array(DT)
+        self._em[EM_POSE_MEASURED_FIRST] = 1.0 if self.release.pose_residual_measured_first else 0.0
         self._link_ticks = int(round(self.estimate_model.link_latency_s / DT))
         self._pending: deque = deque()  # (tick it takes effect, setpoint row), the link latency's queue
         self._x = np.zeros(X_SIZE)
@@ -154,9 +160,10 @@ class Simulator:
         self._ctl = np.zeros(CTL_SIZE)
         self._pwm = np.zeros(PWM_SIZE)
         self._fcmd = np.zeros(4)
+        self._kf = kalman_state()
         # The kernel's view (kernel.py): the same arrays, in place, as one tuple.
         self._arrays = (self._x, self._p, self._sp, self._spe, self._k, self._em, self._ebuf, self._ext,
-                        self._est, self._g, self._s, self._ctl, self._pwm, self._fcmd)
+                        self._est, self._g, self._s, self._ctl, self._pwm, self._fcmd, self._kf)
         self.reset()
 
     # --- lifecycle ------------------------------------------------------------------------------
@@ -194,6 +201,8 @@ class Simulator:
         self._pwm[:] = 0.0
         seed_noise(self._seed)
         estimate_init(x, self._est)
+        if self._em[EM_MODEL] == MODEL_KALMAN:
+            kalman_init(self._kf, x, flying, 0.0)
         self._spec.reset(self._g, self._s, self._est)
 
     def take_over(self, old: "Simulator") -> None:
@@ -204,7 +213,8 @@ class Simulator:
         """
         for mine, theirs in ((self._x, old._x), (self._sp, old._sp), (self._spe, old._spe), (self._k, old._k),
                              (self._ebuf, old._ebuf), (self._ext, old._ext), (self._est, old._est),
-                             (self._ctl, old._ctl), (self._pwm, old._pwm), (self._fcmd, old._fcmd)):
+                             (self._ctl, old._ctl), (self._pwm, old._pwm), (self._fcmd, old._fcmd),
+                             (self._kf, old._kf)):
             mine[:] = theirs
         self._spec.reset(self._g, self._s, self._est)
 
@@ -465,6 +475,8 @@ def _key(sim: Simulator, start: tuple[float, float, float], min_ticks: int, tol:
     """
     em = sim._em
     if em[EM_POS_NOISE] != 0.0 or em[EM_VEL_NOISE] != 0.0 or em[EM_DROPOUT] != 0.0:
+        return None
+    if em[EM_MODEL] == MODEL_KALMAN and (em[EM_ACC_NOISE] != 0.0 or em[EM_GYRO_NOISE] != 0.0):
         return None
     return (sim.controller, sim._link_ticks, np.asarray(start, dtype=np.float64).tobytes(), int(min_ticks),
             float(tol).hex(), tuple((a.shape, a.tobytes()) for a in sim._arrays))
