@@ -21,6 +21,9 @@ acceleration): the estimate keeps the error the last pose had, its velocity erro
 growing into position, and does not freeze while the vehicle moves: a pose
 held still would turn a mocap stall of a few hundred ms (a starved bridge)
 into a fly-away.
+``model = "kalman"`` (kalman.py) keeps the sampling above but gives each sample (or external pose) to
+the firmware's Kalman filter as a measurement; the controllers then see the filter's output, its
+attitude and a modelled IMU's filtered gyro. ``"direct"`` (the default) is everything above.
 """
 
 from __future__ import annotations
