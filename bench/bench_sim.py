@@ -46,15 +46,19 @@ def _track() -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(traj.t - traj.t[0]), pos
 
 
-def _ours(controller: str, t: np.ndarray, pos: np.ndarray, repeats: int) -> tuple[float, float, int]:
+def _ours(controller: str, t: np.ndarray, pos: np.ndarray, repeats: int,
+          kalman: bool = False) -> tuple[float, float, int]:
+    from firmware_model.crazyflie.estimate import EstimateModel
     from firmware_model.crazyflie.simulator import _SETTLED, simulate_track
 
-    simulate_track(None, controller, t[:5], pos[:5], settle_s=0.01)  # compile / load from cache
+    # kalman: the firmware's filter on 100 Hz mocap 18 ms late, the default (datasheet) IMU noise
+    em = EstimateModel(model="kalman", rate_hz=100.0, latency_s=0.018, pos_noise_m=0.0005) if kalman else None
+    simulate_track(None, controller, t[:5], pos[:5], settle_s=0.01, estimate=em)  # compile / load from cache
     best = float("inf")
     steps = 0
     for _ in range(repeats):
         _SETTLED.clear()  # steps count the settle's ticks: fly them, not a remembered settle
-        r = simulate_track(None, controller, t, pos)
+        r = simulate_track(None, controller, t, pos, estimate=em)
         best = min(best, r.wall_s)
         steps = r.steps
     return steps / best, steps * 1e-3 / best, steps
@@ -152,6 +156,9 @@ def main(argv: list[str]) -> None:
     for c in ("pid", "mellinger", "lee"):
         sps, rtf, steps = _ours(c, t, pos, 1 if quick else 3)
         rows.append((c, sps, rtf, steps))
+    for c in ("pid", "mellinger"):
+        sps, rtf, steps = _ours(c, t, pos, 1 if quick else 3, kalman=True)
+        rows.append((f"{c}, [estimate] model = kalman", sps, rtf, steps))
     stepped = _stepped("pid", 2.0 if quick else 10.0)
     rp = _rotorpy(t, pos)
     cold = _cold_start()
