@@ -71,6 +71,22 @@ def test_kalman_takes_external_poses_as_extpos():
     assert sim.estimate().pos[0] > 0.01
 
 
+def test_kalman_fuses_an_external_pose_attitude_as_mm_pose_does():
+    sim = Simulator(None, "mellinger", EstimateModel(model="kalman"), seed=1)
+    sim.reset(pos=(0.0, 0.0, 1.0), flying=True)
+    sim.use_external_estimate(True)
+    yaw = 0.1  # rad: the mocap says the vehicle is turned; the filter's attitude follows the extpose
+    for i in range(200):
+        if i % 10 == 0:
+            sim.set_external_estimate((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), quat=(math.cos(yaw / 2), 0.0, 0.0,
+                                                                               math.sin(yaw / 2)))
+        sim.set_setpoint((0.0, 0.0, 1.0))
+        sim.step(1)
+    qw, _, _, qz = sim.estimate().quat
+    true_qw, _, _, true_qz = sim.state().quat
+    assert 2 * math.atan2(qz, qw) - 2 * math.atan2(true_qz, true_qw) > 0.05
+
+
 def test_default_estimate_is_direct_and_kalman_sees_a_filtered_gyro():
     assert EstimateModel().model == "direct"
     sim = Simulator(None, "pid", EstimateModel(model="kalman", imu_gyro_noise_radps=0.05), seed=2)

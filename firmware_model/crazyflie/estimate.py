@@ -51,7 +51,9 @@ MOCAP_KINDS = ("position", "pose")  # [estimate] mocap: what reaches the Kalman 
 BUF_COLS = 11  # the sample ring buffer's columns: t, pos 3, vel 3, quat 4
 # the external pose (EXT_PX/VX, received at EXT_T); EXT_NEW: not yet taken by the kernel, which then keeps its
 # error against the true state (EXT_DP, EXT_DV) from tick time EXT_T0 on and dead-reckons with it
-EXT_PX, EXT_VX, EXT_T, EXT_HAVE, EXT_NEW, EXT_DP, EXT_DV, EXT_T0, EXT_SIZE = 0, 3, 6, 7, 8, 9, 12, 15, 16
+EXT_PX, EXT_VX, EXT_T, EXT_HAVE, EXT_NEW, EXT_DP, EXT_DV, EXT_T0 = 0, 3, 6, 7, 8, 9, 12, 15
+# the pose's attitude (w, x, y, z) when it carried one (CRTP extpose): the Kalman filter's pose measurement
+EXT_Q, EXT_HAVE_Q, EXT_SIZE = 16, 20, 21
 EXTERNAL_TIMEOUT_S = 0.5  # external estimate older than this is invalid (BRIEF: estimate_valid)
 
 
@@ -69,7 +71,8 @@ class EstimateModel:
     # "direct": the samples above are the estimate (today's model); "kalman": they are the mocap measurements of
     # the firmware's Kalman filter (kalman.py), which predicts with the IMU below
     model: str = "direct"
-    mocap: str = "position"  # kalman: the mocap sends its position (CRTP extpos) or its pose (extpose)
+    # kalman: the mocap sends its position (CRTP extpos) or its pose (extpose; its attitude the true one)
+    mocap: str = "position"
     # kalman: measurement std the firmware gives the filter: crtp_localization_service.c extPosStdDev, extQuatStdDev
     ext_pos_std_m: float = 0.01  # m
     ext_quat_std_rad: float = 4.5e-3  # rad

@@ -52,8 +52,10 @@ from firmware_model.crazyflie.estimate import (
     EM_LATENCY,
     EM_POSE,
     EM_POSE_MEASURED_FIRST,
+    EXT_HAVE_Q,
     EXT_NEW,
     EXT_PX,
+    EXT_Q,
     mocap_push,
 )
 from firmware_model.crazyflie.params import P_G
@@ -536,7 +538,8 @@ def kalman_update(tick, t, dt, x, p, em, ebuf, k, ext, est, kf, fcmd):
     """One stabilizer tick of the Kalman estimator: ``est`` gets the task's last output and this tick's gyro.
 
     Mocap reaches the filter as the estimate model samples it (rate, latency, noise, dropout: estimate.py),
-    or, with the external estimate in use, as each external pose arrives (a CRTP extpos).
+    or, with the external estimate in use, as each external pose arrives (an extpose when it carries an
+    attitude, else an extpos).
     """
     for i in range(3):
         est[E_PX + i] = kf[KF_OUT + i]
@@ -555,8 +558,9 @@ def kalman_update(tick, t, dt, x, p, em, ebuf, k, ext, est, kf, fcmd):
     kf[KF_MEAS] = MEAS_NONE
     kind = MEAS_POSE if em[EM_POSE] != 0.0 else MEAS_POSITION
     if k[K_USE_EXT] != 0.0:
-        if ext[EXT_NEW] != 0.0:
-            _measure(kf, em, MEAS_POSITION, ext[EXT_PX], ext[EXT_PX + 1], ext[EXT_PX + 2], 1.0, 0.0, 0.0, 0.0)
+        if ext[EXT_NEW] != 0.0:  # an extpose (it has an attitude) or an extpos
+            _measure(kf, em, MEAS_POSE if ext[EXT_HAVE_Q] != 0.0 else MEAS_POSITION, ext[EXT_PX], ext[EXT_PX + 1],
+                     ext[EXT_PX + 2], ext[EXT_Q], ext[EXT_Q + 1], ext[EXT_Q + 2], ext[EXT_Q + 3])
             ext[EXT_NEW] = 0.0
         k[K_EREAD] = k[K_EHEAD]  # internal samples queued before the switch are stale (estimate_update)
         k[K_EUNREAD] = 0.0

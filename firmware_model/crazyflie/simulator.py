@@ -47,8 +47,10 @@ from firmware_model.crazyflie.estimate import (
     EM_POSE_MEASURED_FIRST,
     EM_VEL_NOISE,
     EXT_HAVE,
+    EXT_HAVE_Q,
     EXT_NEW,
     EXT_PX,
+    EXT_Q,
     EXT_SIZE,
     EXT_T,
     EXT_VX,
@@ -262,8 +264,11 @@ class Simulator:
             self._k[K_HAVE_SP] = 1.0
 
     def set_external_estimate(self, pos: Sequence[float], vel: Sequence[float] | None = None,
-                              t: float | None = None) -> None:
+                              t: float | None = None, quat: Sequence[float] | None = None) -> None:
         """Store an external position/velocity estimate (lab frame, m, m/s) received at ``t`` (s, default now).
+
+        ``quat`` (w, x, y, z), if the pose carried one (CRTP extpose): ``[estimate] model = "kalman"``
+        fuses it as mm_pose.c does; the direct model ignores it.
 
         ``vel=None`` (VISION_POSITION_ESTIMATE carries no velocity): the velocity is the
         finite difference to the previous external position, as a minimal stand-in for
@@ -284,6 +289,13 @@ class Simulator:
         self._ext[EXT_T] = stamp
         self._ext[EXT_HAVE] = 1.0
         self._ext[EXT_NEW] = 1.0
+        self._ext[EXT_HAVE_Q] = 0.0
+        if quat is not None:
+            q4 = _vec(quat, 4, "external estimate quat")
+            n = math.sqrt(sum(c * c for c in q4))
+            if n > 0.0:
+                self._ext[EXT_Q:EXT_Q + 4] = [c / n for c in q4]
+                self._ext[EXT_HAVE_Q] = 1.0
 
     def use_external_estimate(self, on: bool) -> None:
         """Let the controllers see the external estimate (True) or the internal estimate model (False)."""

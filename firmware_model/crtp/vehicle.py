@@ -216,7 +216,8 @@ class CrtpVehicle:
             elif event == "estop_watchdog":
                 self.supervisor.handle(Packet(PORT_SUPERVISOR, 1, b"\x04"), t, 0)
             if pose is not None and self.mocap == "zenoh":
-                self.sim.set_external_estimate(pose.pos, None, t)
+                q = None if pose.quat is None else (pose.quat[3], pose.quat[0], pose.quat[1], pose.quat[2])
+                self.sim.set_external_estimate(pose.pos, None, t, q)  # (x, y, z, w) on the wire
                 self.covariance.update_position()
             return []
         return []
