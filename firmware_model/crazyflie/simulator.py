@@ -39,12 +39,18 @@ from firmware_model.crazyflie.estimate import (
     E_SIZE,
     E_VX,
     E_WX,
+    EM_ACC_NOISE,
     EM_DROPOUT,
+    EM_GYRO_NOISE,
+    EM_MODEL,
     EM_POS_NOISE,
+    EM_POSE_MEASURED_FIRST,
     EM_VEL_NOISE,
     EXT_HAVE,
+    EXT_HAVE_Q,
     EXT_NEW,
     EXT_PX,
+    EXT_Q,
     EXT_SIZE,
     EXT_T,
     EXT_VX,
@@ -53,6 +59,7 @@ from firmware_model.crazyflie.estimate import (
     estimate_init,
     seed_noise,
 )
+from firmware_model.crazyflie.kalman import MODEL_KALMAN, kalman_init, kalman_state
 from firmware_model.crazyflie.kernel import ST_HI, ST_LO, ST_MIN_COS_TILT, ST_SAT_TICKS, ST_SIZE
 from firmware_model.crazyflie.mixer import CTL_PITCH, CTL_ROLL, CTL_SIZE, CTL_THRUST, CTL_YAW, PWM_SIZE
 from firmware_model.crazyflie.params import CrazyflieParams, crazyflie2
@@ -141,6 +148,7 @@ class Simulator:
         self.release = release(self.params.firmware)
         self._g = self._spec.gain_array(self.release)
         self._em = self.estimate_model.to_array(DT)
+        self._em[EM_POSE_MEASURED_FIRST] = 1.0 if self.release.pose_residual_measured_first else 0.0
         self._link_ticks = int(round(self.estimate_model.link_latency_s / DT))
         self._pending: deque = deque()  # (tick it takes effect, setpoint row), the link latency's queue
         self._x = np.zeros(X_SIZE)
@@ -154,9 +162,10 @@ class Simulator:
         self._ctl = np.zeros(CTL_SIZE)
         self._pwm = np.zeros(PWM_SIZE)
         self._fcmd = np.zeros(4)
+        self._kf = kalman_state()
         # The kernel's view (kernel.py): the same arrays, in place, as one tuple.
         self._arrays = (self._x, self._p, self._sp, self._spe, self._k, self._em, self._ebuf, self._ext,
-                        self._est, self._g, self._s, self._ctl, self._pwm, self._fcmd)
+                        self._est, self._g, self._s, self._ctl, self._pwm, self._fcmd, self._kf)
         self.reset()
 
     # --- lifecycle ------------------------------------------------------------------------------
@@ -194,6 +203,8 @@ class Simulator:
         self._pwm[:] = 0.0
         seed_noise(self._seed)
         estimate_init(x, self._est)
+        if self._em[EM_MODEL] == MODEL_KALMAN:
+            kalman_init(self._kf, x, flying, 0.0)
         self._spec.reset(self._g, self._s, self._est)
 
     def take_over(self, old: "Simulator") -> None:
@@ -204,7 +215,8 @@ class Simulator:
         """
         for mine, theirs in ((self._x, old._x), (self._sp, old._sp), (self._spe, old._spe), (self._k, old._k),
                              (self._ebuf, old._ebuf), (self._ext, old._ext), (self._est, old._est),
-                             (self._ctl, old._ctl), (self._pwm, old._pwm), (self._fcmd, old._fcmd)):
+                             (self._ctl, old._ctl), (self._pwm, old._pwm), (self._fcmd, old._fcmd),
+                             (self._kf, old._kf)):
             mine[:] = theirs
         self._spec.reset(self._g, self._s, self._est)
 
@@ -252,8 +264,11 @@ class Simulator:
             self._k[K_HAVE_SP] = 1.0
 
     def set_external_estimate(self, pos: Sequence[float], vel: Sequence[float] | None = None,
-                              t: float | None = None) -> None:
+                              t: float | None = None, quat: Sequence[float] | None = None) -> None:
         """Store an external position/velocity estimate (lab frame, m, m/s) received at ``t`` (s, default now).
+
+        ``quat`` (w, x, y, z), if the pose carried one (CRTP extpose): ``[estimate] model = "kalman"``
+        fuses it as mm_pose.c does; the direct model ignores it.
 
         ``vel=None`` (VISION_POSITION_ESTIMATE carries no velocity): the velocity is the
         finite difference to the previous external position, as a minimal stand-in for
@@ -274,6 +289,13 @@ class Simulator:
         self._ext[EXT_T] = stamp
         self._ext[EXT_HAVE] = 1.0
         self._ext[EXT_NEW] = 1.0
+        self._ext[EXT_HAVE_Q] = 0.0
+        if quat is not None:
+            q4 = _vec(quat, 4, "external estimate quat")
+            n = math.sqrt(sum(c * c for c in q4))
+            if n > 0.0:
+                self._ext[EXT_Q:EXT_Q + 4] = [c / n for c in q4]
+                self._ext[EXT_HAVE_Q] = 1.0
 
     def use_external_estimate(self, on: bool) -> None:
         """Let the controllers see the external estimate (True) or the internal estimate model (False)."""
@@ -465,6 +487,8 @@ def _key(sim: Simulator, start: tuple[float, float, float], min_ticks: int, tol:
     """
     em = sim._em
     if em[EM_POS_NOISE] != 0.0 or em[EM_VEL_NOISE] != 0.0 or em[EM_DROPOUT] != 0.0:
+        return None
+    if em[EM_MODEL] == MODEL_KALMAN and (em[EM_ACC_NOISE] != 0.0 or em[EM_GYRO_NOISE] != 0.0):
         return None
     return (sim.controller, sim._link_ticks, np.asarray(start, dtype=np.float64).tobytes(), int(min_ticks),
             float(tol).hex(), tuple((a.shape, a.tobytes()) for a in sim._arrays))
