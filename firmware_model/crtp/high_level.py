@@ -67,6 +67,16 @@ def _eval(c: np.ndarray, t: float) -> tuple[float, float, float]:
     return p, v, a
 
 
+GRAV = 9.81  # m/s^2, pptraj.c GRAV
+
+
+def _yaw_rate(acc: tuple[float, float, float] | list[float], dyaw: float) -> float:
+    """Return the planner's omega.z (rad/s): the yaw polynomial's rate times z_body.z (pptraj.c poly4d_eval)."""
+    tz = acc[2] + GRAV
+    n = math.sqrt(acc[0] * acc[0] + acc[1] * acc[1] + tz * tz)
+    return tz / n * dyaw if n > 0.0 else 0.0
+
+
 def _wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
@@ -80,6 +90,7 @@ class Piecewise:
     reversed: bool = False
     shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
     shift_yaw: float = 0.0
+    yaw_rate: float = 0.0  # rad/s, omega.z of the last eval
 
     @property
     def duration(self) -> float:
@@ -104,6 +115,7 @@ class Piecewise:
         vel = [sign * ev[i][1] for i in range(3)]
         acc = [ev[i][2] for i in range(3)]
         yaw = ev[3][0]
+        self.yaw_rate = 0.0 if finished else _yaw_rate(acc, sign * ev[3][1])
         if not self.reversed and self.shift_yaw != 0.0:  # traj_eval_transform: turn about z, then shift
             c, s = math.cos(self.shift_yaw), math.sin(self.shift_yaw)
             pos = [c * pos[0] - s * pos[1], s * pos[0] + c * pos[1], pos[2]]
@@ -122,6 +134,7 @@ class Goal:
     vel: tuple[float, float, float]
     acc: tuple[float, float, float]
     yaw: float
+    yaw_rate: float = 0.0  # rad/s: omega.z, which a goTo from a flying plan starts with (planner.c plan_go_to_from)
 
 
 class HighLevelCommander:
@@ -146,8 +159,11 @@ class HighLevelCommander:
         goal_yaw = _wrap(start.yaw) + _wrap(_wrap(end_yaw) - _wrap(start.yaw))
         self._coef = [_poly7(duration, (start.pos[i], start.vel[i], start.acc[i]), (end_pos[i], end_vel[i], 0.0))
                       for i in range(3)]
-        omz = 0.0 if end_vel == (0.0, 0.0, 0.0) else (goal_yaw - _wrap(start.yaw)) / duration
-        self._coef.append(_poly7(duration, (_wrap(start.yaw), omz, 0.0), (goal_yaw, omz, 0.0)))
+        if end_vel == (0.0, 0.0, 0.0):  # from the current goal's yaw rate to rest (0 from takeoff, land, idle)
+            omz0, omz1 = start.yaw_rate, 0.0
+        else:  # linear: a constant yaw rate
+            omz0 = omz1 = (goal_yaw - _wrap(start.yaw)) / duration
+        self._coef.append(_poly7(duration, (_wrap(start.yaw), omz0, 0.0), (goal_yaw, omz1, 0.0)))
         self._t0, self._T = t, duration
         self.finished = False
         self.trajectory = None
@@ -158,7 +174,7 @@ class HighLevelCommander:
             return None
         if self.trajectory is not None:
             pos, vel, acc, yaw, self.finished = self.trajectory.eval(t - self.trajectory.t0)
-            self.last_goal = Goal(pos, vel, acc, yaw)
+            self.last_goal = Goal(pos, vel, acc, yaw, self.trajectory.yaw_rate)
             return self.last_goal
         tau = t - self._t0
         if tau >= self._T:
@@ -170,8 +186,9 @@ class HighLevelCommander:
         ev = [_eval(c, tau) for c in self._coef]
         if tau >= self._T:
             ev = [(e[0], 0.0, 0.0) for e in ev]
-        g = Goal((ev[0][0], ev[1][0], ev[2][0]), (ev[0][1], ev[1][1], ev[2][1]), (ev[0][2], ev[1][2], ev[2][2]),
-                 ev[3][0])
+        acc = (ev[0][2], ev[1][2], ev[2][2])
+        g = Goal((ev[0][0], ev[1][0], ev[2][0]), (ev[0][1], ev[1][1], ev[2][1]), acc, ev[3][0],
+                 _yaw_rate(acc, ev[3][1]))
         self.last_goal = g
         return g
 
