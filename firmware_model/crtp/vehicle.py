@@ -61,6 +61,9 @@ from firmware_model.crtp.sysload import TaskDump
 from firmware_model.px4.geofence import GF_ACTION_DEFAULT, FenceBox, VehicleFence
 
 TICK_S = 0.005  # commander tick, vehicle time
+# crtpCommanderHighLevelGetSetpoint runs at RATE_HL_COMMANDER (stabilizer_types.h: 100 Hz): the planner's setpoint
+# is evaluated once per 10 ms and held between (a one-frame goTo of 33 ms is three or four samples of its polynomial)
+HL_PERIOD_S = 0.01
 # supervisor.c's DEBUG_PRINTs on entering a state (module "SUP"; auto-arming builds print no "Ready to fly")
 SUPERVISOR_SAYS = {FREE_FALL: "SUP: free falling!", LOCKED: "SUP: Locked, reboot required",
                    CRASHED: "SUP: Crashed, recovery required"}
@@ -131,6 +134,8 @@ class CrtpVehicle:
         self._carrot: tuple[list[float], float] | None = None  # velocity modes: moving position target, yaw
         self._carrot_of: Setpoint | None = None
         self._last_tick_t = 0.0
+        self._hl_slot = -1  # the 10 ms slot the high-level setpoint was last evaluated in
+        self._hl_target: tuple | None = None  # the high-level setpoint held until the next slot
         self.received = 0
 
     @property
@@ -262,8 +267,12 @@ class CrtpVehicle:
             target, stamp = self._low_target(low, est, t), low.stamp
         else:
             self._carrot = None
-            goal = self.high_level.goal(t)
-            target = None if goal is None else (goal.pos, goal.vel, goal.acc, goal.yaw)
+            slot = math.floor(t / HL_PERIOD_S + 1e-9)
+            if slot != self._hl_slot:
+                self._hl_slot = slot
+                goal = self.high_level.goal(t)
+                self._hl_target = None if goal is None else (goal.pos, goal.vel, goal.acc, goal.yaw)
+            target = self._hl_target
             stamp = t
         target = self._fenced(target, est)
         self._run_services(t)
