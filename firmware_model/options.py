@@ -18,6 +18,13 @@ class Controller(enum.StrEnum):
     LEE = "lee"  # controller_lee.c: Lee's geometric controller
 
 
+class StreamMode(enum.StrEnum):
+    """How `hil fly` sends the trajectory to the vehicle."""
+
+    SETPOINT = "setpoint"  # a low-level position (or full-state) setpoint per video frame
+    GOTO = "goto"  # a high-level goTo per frame (or every Nth): the Crazyflie's planner flies between them
+
+
 class MocapMode(enum.StrEnum):
     """Where the emulated vehicle's position estimate comes from."""
 

@@ -121,3 +121,63 @@ def test_hil_emulate_face_crtp_profile_fence_refuses_a_takeoff_through_the_ceili
     finally:
         emu.terminate()
         emu.wait(20)
+
+
+def _send_goto(conn, n: float, e: float, d: float, duration_s: float) -> None:
+    """One goTo over MAVLink: SET_POSITION_TARGET_LOCAL_NED, TYPEMASK_GOTO_POSITION, its duration in yaw_rate."""
+    from firmware_model.wire.mavlink import TYPEMASK_GOTO_POSITION
+
+    conn.mav.set_position_target_local_ned_send(0, conn.target_system, 1, 1, TYPEMASK_GOTO_POSITION,
+                                                n, e, d, 0, 0, 0, 0, 0, 0, 0.0, duration_s)
+
+
+def test_gateway_flies_a_goto_as_a_high_level_go_to_and_refuses_one_outside_the_fence(instance, tmp_path):
+    from pymavlink import mavutil
+
+    M = mavutil.mavlink
+    prof = tmp_path / "lab.toml"
+    prof.write_text(LAB)
+    with crtp_server(instance) as server:
+        v = server.vehicle
+        gw = subprocess.Popen(gateway_argv(crazyflie=f"udp://127.0.0.1:{19850 + instance}", instance=instance,
+                                           profile=str(prof), extra=["--cache", str(tmp_path)]),
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert gw.stdout.readline().startswith(GATEWAY_READY)
+            conn = mavutil.mavlink_connection(f"udpin:0.0.0.0:{14540 + instance}")
+            conn.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
+            assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+            assert command(conn, M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == M.MAV_RESULT_ACCEPTED
+            texts: list[str] = []
+
+            def drain() -> None:
+                while (m := conn.recv_match(blocking=False)) is not None:
+                    if m.get_type() == "STATUSTEXT":
+                        texts.append(m.text)
+
+            end = time.monotonic() + 10.0
+            while time.monotonic() < end and v.sim.state().pos[2] < 0.9:
+                time.sleep(0.05)
+                drain()
+            for _ in range(10):
+                send_setpoint(conn, 0.0, 0.0, -1.0)
+                time.sleep(0.02)
+            assert set_mode(conn, Px4Mode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
+            for _ in range(40):  # 1.2 s of goTos to 0.4 m east (lab x), each 0.2 s long
+                _send_goto(conn, 0.0, 0.4, -1.0, 0.2)
+                time.sleep(0.03)
+                drain()
+            assert v.high_level.state == "flying" and v.high_level.last_goal is not None
+            assert v.high_level.last_goal.pos[0] == pytest.approx(0.4, abs=1e-3)  # the planner flies to the goal
+            assert v.sim.state().pos[0] == pytest.approx(0.4, abs=0.05)
+            for _ in range(40):  # goals 5 m north: outside the fence, each refused as a setpoint is
+                _send_goto(conn, 5.0, 0.4, -1.0, 0.2)
+                time.sleep(0.03)
+                drain()
+            assert any("geofence: setpoint refused: y = 5.00 m" in t for t in texts), texts
+            pos = v.sim.state().pos
+            assert abs(pos[1]) < 0.1 and pos[0] == pytest.approx(0.4, abs=0.05), pos  # never went for it
+            conn.close()
+        finally:
+            gw.terminate()
+            gw.wait(20)

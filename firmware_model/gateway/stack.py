@@ -13,7 +13,12 @@ after a loss is a notice that the link is back (with the supervisor's refusal wh
 
 What the core asks becomes CRTP: a setpoint with velocity/acceleration is a fullState setpoint,
 else a position setpoint, sent when it changed (at most every 2 ms) and at least every 100 ms (the
-Crazyflie's watchdog); during the core's TAKEOFF and LAND modes the Crazyflie's high-level
+Crazyflie's watchdog); a goTo (the host's TYPEMASK_GOTO, ``go_to``) is one high-level go_to_2
+(absolute, not linear), sent once per setpoint received; the first after a low-level stream is followed
+by notify-setpoint-stop, which gives the high-level commander its priority back (a low-level setpoint
+stopped its planner: commanderSetSetpoint; the go_to first, or the idle planner's null setpoint would
+cut the motors for a tick); the planner then flies on its own, no keep-alive needed; during the core's
+TAKEOFF and LAND modes the Crazyflie's high-level
 commander flies (takeoff_2 at 0.5 m/s, hlCommander.vtoff; land_2 at 0.25 m/s to 5 cm below the
 floor) and nothing low-level is sent; arm is the supervisor's arming request (a refusal is
 reported in ``notices``; a locked, crashed or tumbled supervisor is named by ``arm_problem``
@@ -130,6 +135,9 @@ class CflibCrazyflie:
         self.last_send_wall: float | None = None
         self._last_sp: tuple | None = None
         self._last_send = -math.inf
+        self._low_active = False  # a low-level setpoint holds the commander's priority (notify-stop not sent since)
+        self._last_goto: float | None = None  # vehicle s the last goTo sent arrived at the core
+        self.gotos = 0  # high-level go_to commands sent
         self._low_since: float | None = None
         self._lost = False
         self._lost_at = 0.0  # monotonic s the link was found lost
@@ -254,7 +262,21 @@ class CflibCrazyflie:
             q = (0.0, 0.0, math.sin(sp[3] / 2), math.cos(sp[3] / 2))  # x, y, z, w: heading only
             c.send_full_state_setpoint(sp[0], sp[1] or (0.0, 0.0, 0.0), sp[2] or (0.0, 0.0, 0.0), q, 0.0, 0.0, 0.0)
         self._last_sp, self._last_send, self.last_send_wall = sp, now, now
+        self._low_active = True
         self.sent += 1
+
+    def go_to(self, pos, yaw: float, duration_s: float, stamp: float) -> None:
+        """Send one high-level go_to to ``pos`` (m) and ``yaw`` (rad) over ``duration_s``, once per ``stamp``."""
+        if self.in_hl_mode or not self._armed or stamp == self._last_goto:
+            return
+        self._last_goto = stamp
+        self.cf.high_level_commander.go_to(float(pos[0]), float(pos[1]), float(pos[2]), float(yaw), float(duration_s))
+        if self._low_active:
+            self.cf.commander.send_notify_setpoint_stop()
+            self._low_active = False
+        self._last_sp = None
+        self.last_send_wall = time.monotonic()
+        self.gotos += 1
 
     def arm(self) -> None:
         self._armed = True

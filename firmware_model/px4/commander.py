@@ -88,6 +88,7 @@ class OffboardSetpoint:
     acc: Vec3 | None  # m/s^2
     yaw: float | None  # rad, z-up
     yaw_rate: float | None  # rad/s, z-up (counter-clockwise seen from above)
+    goto_s: float | None = None  # s: a high-level goTo to ``pos`` over this duration (TYPEMASK_GOTO); None: setpoint
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,7 @@ class Target:
     acc: Vec3 | None = None
     yaw: float = 0.0
     idle: bool = False
+    goto: tuple[float, float] | None = None  # (vehicle s it arrived, duration s): fly to pos by a high-level goTo
 
 
 class FlightTask(Protocol):
@@ -395,7 +397,7 @@ class Commander:
             err = math.atan2(math.sin(target.yaw - self._yaw_out), math.cos(target.yaw - self._yaw_out))
             step = YAW_RATE_MAX * dt
             self._yaw_out = self._yaw_out + max(-step, min(step, err))
-        return Target(target.pos, target.vel, target.acc, self._yaw_out, target.idle)
+        return Target(target.pos, target.vel, target.acc, self._yaw_out, target.idle, target.goto)
 
     def _target(self, now: float, dt: float, est: Estimate, landed: bool) -> Target:
         ground = Target(pos=(est.pos[0], est.pos[1], self.home[2]), yaw=est.yaw, idle=True)
@@ -470,4 +472,5 @@ class Commander:
             pos = c
         if landed and not self._airborne_target(pos) and not (sp.vel is not None and sp.vel[2] > 0.05):
             return ground
-        return Target(pos=pos, vel=sp.vel, acc=sp.acc, yaw=self._yaw_sp)
+        return Target(pos=pos, vel=sp.vel, acc=sp.acc, yaw=self._yaw_sp,
+                      goto=None if sp.goto_s is None else (sp.t, sp.goto_s))

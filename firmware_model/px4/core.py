@@ -120,7 +120,11 @@ class VehicleCore:
         else:
             if not stack.armed:
                 stack.arm()
-            stack.set_setpoint(target.pos, target.vel, target.acc, target.yaw)
+            go_to = getattr(stack, "go_to", None) if target.goto is not None else None
+            if go_to is not None and target.goto is not None:
+                go_to(target.pos, target.yaw, target.goto[1], target.goto[0])  # a high-level goTo, sent once
+            else:
+                stack.set_setpoint(target.pos, target.vel, target.acc, target.yaw)
         told = (cmd.mode, cmd.landing)
         if told != self._told:  # a mode entered by a command or by the commander itself, or RTL's landing
             self._told = told

@@ -19,7 +19,12 @@ SET_POSITION_TARGET_LOCAL_NED, as PX4's mavlink_receiver reads it:
   velocity control), yaw or yaw rate or neither;
 - any other frame, the force bit, a partial vector or a non-finite used
   field: the setpoint is ignored and a STATUSTEXT warning says why (once
-  every WARN_EVERY_S per reason).
+  every WARN_EVERY_S per reason);
+- type_mask bit 12 (TYPEMASK_GOTO, kickflight's): a high-level goTo to the
+  position, over the duration in the yaw_rate field (s, 0 < d <= GOTO_MAX_S);
+  only a stack with a high-level commander (a Crazyflie behind `hil gateway`)
+  flies it, any other ignores it with a warning. The geofence judges its goal
+  as it judges a setpoint.
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ from firmware_model.wire.mavlink import (  # noqa: E402
     MAV_RESULT_UNSUPPORTED,
     TYPEMASK_ACC_BITS,
     TYPEMASK_FORCE_SET,
+    TYPEMASK_GOTO,
     TYPEMASK_POS_BITS,
     TYPEMASK_VEL_BITS,
     TYPEMASK_YAW_IGNORE,
@@ -76,6 +82,7 @@ _VISION_ESTIMATORS = (M.MAV_ESTIMATOR_TYPE_VISION, M.MAV_ESTIMATOR_TYPE_VIO, M.M
 # is a corrupt or hostile message, not a setpoint; the geofence then judges the positions that remain.
 _SETPOINT_MAX = ((1e4,) * 3, (100.0,) * 3, (1000.0,) * 3)  # m, m/s, m/s^2
 _SETPOINT_FIELDS = ("position", "velocity", "acceleration")
+GOTO_MAX_S = 60.0  # s: a goTo's longest duration; beyond, a corrupt field (a video frame's goTo lasts 30-100 ms)
 
 
 def _as_int(value: float, default: int = 0) -> int:
@@ -330,6 +337,9 @@ class MessageHandler:
             else:
                 groups.append(values)
         pos, vel, acc = groups
+        goto_s = self._goto_duration(msg, pos, vel, acc) if mask & TYPEMASK_GOTO else None
+        if mask & TYPEMASK_GOTO and goto_s is None:
+            return
         if pos is None and vel is None:
             self.warn("Offboard: setpoint needs position or velocity, ignored")
             return
@@ -350,7 +360,21 @@ class MessageHandler:
             pos=None if pos is None else frames.ned_to_zup(*pos),
             vel=None if vel is None else frames.ned_to_zup(*vel),
             acc=None if acc is None else frames.ned_to_zup(*acc),
-            yaw=yaw_sp, yaw_rate=yaw_rate))
+            yaw=yaw_sp, yaw_rate=None if goto_s is not None else yaw_rate, goto_s=goto_s))
+
+    def _goto_duration(self, msg, pos, vel, acc) -> float | None:
+        """Return a goTo setpoint's duration (s, its yaw_rate field), or None after warning why it is ignored."""
+        if getattr(self.v.stack, "go_to", None) is None:
+            self.warn("Offboard: goTo needs a Crazyflie, ignored")  # a high-level commander (hil gateway)
+            return None
+        if pos is None or vel is not None or acc is not None:
+            self.warn("Offboard: goTo: position only, ignored")
+            return None
+        d = float(msg.yaw_rate)
+        if not (math.isfinite(d) and 0.0 < d <= GOTO_MAX_S):
+            self.warn(f"Offboard: goTo duration {d:g} s, ignored")  # yaw_rate field: (0, GOTO_MAX_S]
+            return None
+        return d
 
     def _odometry(self, link, msg) -> None:
         if not self.v.config.external_estimate or msg.estimator_type not in _VISION_ESTIMATORS:

@@ -99,6 +99,10 @@ TYPEMASK_AZ_IGNORE = 256
 TYPEMASK_FORCE_SET = 512
 TYPEMASK_YAW_IGNORE = 1024
 TYPEMASK_YAW_RATE_IGNORE = 2048
+# Bit 12, unassigned in common.xml's POSITION_TARGET_TYPEMASK (PX4 once used bits 12-15 for takeoff/land/loiter/idle
+# and dropped them): kickflight's "high-level goTo". The position is the goal, the yaw_rate field carries the goTo's
+# duration in s (a goTo has no yaw rate); `hil gateway` sends it to the Crazyflie as a high-level go_to_2.
+TYPEMASK_GOTO = 4096
 
 MAV_FRAME_LOCAL_NED = 1  # MAV_FRAME: the frame of SET_POSITION_TARGET_LOCAL_NED the host sends
 
@@ -111,4 +115,5 @@ TYPEMASK_POSITION = TYPEMASK_VEL_BITS | TYPEMASK_ACC_BITS | TYPEMASK_YAW_RATE_IG
 TYPEMASK_POSITION_VELOCITY = TYPEMASK_ACC_BITS | TYPEMASK_YAW_RATE_IGNORE  # 2496
 TYPEMASK_POSITION_VELOCITY_ACCEL = TYPEMASK_YAW_RATE_IGNORE  # 2048, as MAVSDK's set_position_velocity_acceleration_ned
 
+TYPEMASK_GOTO_POSITION = TYPEMASK_GOTO | TYPEMASK_POSITION  # 6648: goal position and yaw, duration in yaw_rate
 assert TYPEMASK_POSITION == 2552 and TYPEMASK_POSITION_VELOCITY == 2496 and TYPEMASK_POSITION_VELOCITY_ACCEL == 2048

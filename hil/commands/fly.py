@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from firmware_model.options import Controller, MocapMode
+from firmware_model.options import Controller, MocapMode, StreamMode
 from trajectories.errors import values
 
 ORDER = 70
@@ -58,6 +58,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--signing-key", metavar="FILE", default=None,
                    help="MAVLink 2 signing key file (32 raw bytes or 64 hex digits), shared with the vehicle")
     add_view_options(p)
+    p.add_argument("--stream", choices=values(StreamMode), default=StreamMode.SETPOINT.value,
+                   help="setpoint: a low-level position setpoint per video frame (default); goto: a high-level goTo "
+                        "to the trajectory's next point instead (Crazyswarm's high-level commands; crazyflie:... only)")
+    p.add_argument("--goto-every", type=int, default=1, metavar="N",
+                   help="with --stream goto: a goTo every N frames, to the point N frames ahead, N frame periods long "
+                        "(default 1)")
     p.add_argument("--zenoh-config", metavar="FILE", default=None,
                    help="zenoh JSON5 config of the host's session (--mocap zenoh with a real vehicle; "
                         "mocap_bridge/README.md shows mutual TLS and access control)")
@@ -94,7 +100,8 @@ def run(args: argparse.Namespace) -> int:
                       correction=args.correction, lag_switch=args.lag_switch,
                       response_from=args.response_from, speed=args.speed, instance=args.instance, mocap=args.mocap,
                       out=args.out, signing_key=args.signing_key, zenoh_config=args.zenoh_config,
-                      gains=args.gains, view_port=view_port(args))
+                      gains=args.gains, view_port=view_port(args), stream=args.stream,
+                      goto_every=args.goto_every)
     result = fly(opts)
     print(result.summary)
     sys.stdout.flush()

@@ -100,5 +100,6 @@ def run(args: argparse.Namespace) -> int:
         for s, h in old.items():
             signal.signal(s, h)
     sys.stderr.write(f"gateway: stopped after {timing.wall_s:.1f} s; loop late p50 {timing.late_p50_ms:.3f} ms "
-                     f"p99 {timing.late_p99_ms:.3f} ms; crtp setpoints sent {stack.sent}\n")
+                     f"p99 {timing.late_p99_ms:.3f} ms; crtp setpoints sent {stack.sent}, "
+                     f"high-level goTos {stack.gotos}\n")
     return 0

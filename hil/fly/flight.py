@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from firmware_model.options import Controller, MocapMode
+from firmware_model.options import Controller, MocapMode, StreamMode
 from firmware_model.px4.signing import load_signing_key
 from firmware_model.wire.ports import MAX_INSTANCE, ports
 from firmware_model.wire.vehicle_url import VehicleKind, VehicleTarget, parse_vehicle
@@ -45,6 +45,8 @@ from safety.profile import load_profile
 from trajectories import load_trajectory
 from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
 from trajectories.files import prepare_output_dir
+
+MAX_GOTO_EVERY = 15  # frames: 2 Hz at 30 fps, PX4's slowest offboard stream (COM_OF_LOSS_T 1 s with margin)
 
 if TYPE_CHECKING:
     from hil.inputs.correction import Correction
@@ -76,8 +78,11 @@ class FlyOptions:
     lag_switch: float | None = None  # s: switch controller when the windowed DTW lag exceeds this (None: never)
     response_from: str | None = None  # a run directory of this vehicle: its identified response replaces the emulator's
     view_port: int | None = None  # --view: serve the live view on 127.0.0.1:view_port (0: any free port)
+    stream: StreamMode = StreamMode.SETPOINT  # --stream: low-level setpoints, or high-level goTos (a Crazyflie)
+    goto_every: int = 1  # --goto-every N: with --stream goto, a goTo every N frames, N frame periods long
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "stream", parse_choice(StreamMode, self.stream, "--stream", "stream mode"))
         object.__setattr__(self, "controller", parse_choice(Controller, self.controller, "--controller", "controller"))
         object.__setattr__(self, "mocap", parse_choice(MocapMode, self.mocap, "--mocap", "mocap mode"))
 
@@ -114,12 +119,28 @@ def validate(opts: FlyOptions) -> None:
                          "its children; give a config with a real vehicle (and run the bridge with its own)")
     if not opts.emulated and opts.speed != 1.0:
         raise InputError("--speed: only for --vehicle emulated (a real vehicle flies in real time)")
+    _validate_stream(opts, target.kind)
     if opts.lag_switch is not None:
         if not (math.isfinite(opts.lag_switch) and 0.0 < opts.lag_switch <= 5.0):
             raise InputError(f"--lag-switch {opts.lag_switch:g}: must be > 0 and <= 5 s")
         if not opts.emulated:
             raise InputError(f"--lag-switch: --vehicle {opts.vehicle} cannot switch controllers in flight "
                              f"(no CF_CONTROLLER parameter; only --vehicle emulated can)")
+
+
+def _validate_stream(opts: FlyOptions, kind: VehicleKind) -> None:
+    """Raise InputError for a --stream/--goto-every the vehicle or the other options cannot fly."""
+    if not 1 <= opts.goto_every <= MAX_GOTO_EVERY:
+        raise InputError(f"--goto-every {opts.goto_every}: must be within 1..{MAX_GOTO_EVERY} frames")
+    if opts.stream is StreamMode.SETPOINT:
+        if opts.goto_every != 1:
+            raise InputError("--goto-every: only with --stream goto")
+        return
+    if kind not in (VehicleKind.CRAZYFLIE, VehicleKind.CRAZYFLIE_EMULATED):
+        raise InputError(f"--stream goto: --vehicle {opts.vehicle} has no high-level commander (goTo is the "
+                         f"Crazyflie's: use crazyflie:URI or crazyflie:emulated)")
+    if opts.feedforward:
+        raise InputError("--stream goto: not with --feedforward or --correction (a goTo carries a position only)")
 
 
 def safety_check(traj: Any, profile: Any) -> Any:
@@ -208,7 +229,8 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
                 progress=progress.update, vehicle_alive=alive_check(children[:1]),
                 helpers_alive=_helpers_check(children[1:], write_failed), log=say, before_arm=outputs.read_params,
-                gains=gains_of(opts.gains, opts.controller))
+                gains=gains_of(opts.gains, opts.controller),
+                goto_every=opts.goto_every if opts.stream is StreamMode.GOTO else None)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
                 mocap_feed.listener = session.on_mocap
@@ -284,6 +306,9 @@ def _extra_metrics(opts: FlyOptions, session: Any, outcome: Any, client: Any) ->
             "reason": outcome.reason,
             "phase": outcome.phase,
             "speed": opts.speed,
+            # --stream: the command path (setpoint, or goTo every N frames over N frame periods)
+            "stream": opts.stream.value,
+            "goto_every": opts.goto_every if opts.stream is StreamMode.GOTO else None,
             "measured": "mocap" if opts.mocap == "zenoh" else "vehicle",  # flight.csv x,y,z source
             "clock": ("vehicle" if session.clock.follow else "real time") if session is not None else None,
             "setpoints_sent": outcome.sent,
@@ -312,8 +337,10 @@ def summary_table(metrics: Metrics, outcome: Outcome, out: Path) -> str:
     fs = s.get("failsafe")
     if (m.extra.get("fly") or {}).get("result") == NOT_STARTED:
         return f"{m.trajectory} {m.controller}: NOT STARTED: {outcome.reason}\nrun directory: {out} (logs only)"
+    fly = m.extra.get("fly") or {}
+    path = f"goto every {fly['goto_every']}" if fly.get("stream") == StreamMode.GOTO else m.mode
     lines = [
-        f"{m.trajectory} {m.controller} ({m.mode}, {m.vehicle}): "
+        f"{m.trajectory} {m.controller} ({path}, {m.vehicle}): "
         f"{'completed' if outcome.completed else 'ABORTED: ' + str(outcome.reason)}",
         f"{'axis':<5} {'MSE [1e-3 m^2]':>15} {'DTW [m]':>9} {'lag [s]':>8}",
     ]

@@ -70,8 +70,10 @@ class Session:
                  vehicle_alive: Callable[[], str | None] = lambda: None,
                  helpers_alive: Callable[[], str | None] = lambda: None,
                  log: Callable[[str], None] = lambda line: None, timeouts: Timeouts = Timeouts(),
-                 gains: Mapping[str, float] | None = None, before_arm: Callable[[], None] = lambda: None) -> None:
+                 gains: Mapping[str, float] | None = None, before_arm: Callable[[], None] = lambda: None,
+                 goto_every: int | None = None) -> None:
         self.client = client
+        self.goto_every = goto_every  # --stream goto: every Nth frame a goTo N frames ahead (None: setpoints)
         self.clock = clock
         self.plan = plan
         self.profile = profile
@@ -361,12 +363,13 @@ class Session:
         self._last_guard_t = t
         return t
 
-    def _send_at(self, sp: GuardedSetpoint, t: float) -> float | None:
-        """Send ``sp`` at session time ``t``, packed where the spin starts; return its deadline (None: stopped)."""
+    def _send_at(self, sp: GuardedSetpoint, t: float, goto_s: float | None = None) -> float | None:
+        """Send ``sp`` at session time ``t`` (a goTo over ``goto_s`` s if given), packed where the spin starts;
+        return its deadline (None: stopped)."""
         if self.scheduler.wait_until(t, spin=False) is None:
             return None
         return self.client.send_setpoint(sp.pos, sp.vel, sp.acc, sp.yaw, time_boot_ms=int(round(t * 1000.0)),
-                                         at=lambda: self.scheduler.wait_until(t))
+                                         at=lambda: self.scheduler.wait_until(t), goto_s=goto_s)
 
     def _go_offboard(self) -> None:
         self._phase("offboard")
@@ -422,20 +425,32 @@ class Session:
         out = self.outcome
         t0 = max(self.clock.now(), self._last_guard_t) + self._period
         vel, acc = (plan.vel, plan.acc) if plan.feedforward else (None, None)
+        n_go = self.goto_every
+        sp: GuardedSetpoint | None = None
         for k in range(plan.n):
             tk = t0 + float(plan.t[k] - plan.t[0])
-            sp = self.guard.apply(tk, plan.pos[k], None if vel is None else vel[k], None if acc is None else acc[k],
-                                  self._yaw)
-            deadline = self._send_at(sp, tk)
+            if n_go is None:
+                sp = self.guard.apply(tk, plan.pos[k], None if vel is None else vel[k],
+                                      None if acc is None else acc[k], self._yaw)
+                deadline = self._send_at(sp, tk)
+                self._last_guard_t = tk
+            elif k % n_go == 0:  # a goTo to the point N frames ahead, due there in N frame periods
+                j = min(k + n_go, plan.n - 1)
+                tj = t0 + float(plan.t[j] - plan.t[0])
+                sp = self.guard.apply(max(tj, self._last_guard_t + 1e-6), plan.pos[j], None, None, self._yaw)
+                deadline = self._send_at(sp, tk, goto_s=n_go * self._period)
+                self._last_guard_t = sp.t
+            else:  # between goTos: nothing to send, the frame is still recorded at its time
+                deadline = self.scheduler.wait_until(tk)
             if deadline is None:
                 self._check()  # raises: only an interrupt stops a wait
-            assert deadline is not None
-            self.scheduler.sent(deadline)
+            assert deadline is not None and sp is not None
             now = self.clock.now()
-            self._last_guard_t = tk
-            out.sent += 1
-            out.send_times.append(now)
-            out.replay_boot_ms.append(int(round(tk * 1000.0)))
+            if n_go is None or k % n_go == 0:
+                self.scheduler.sent(deadline)
+                out.sent += 1
+                out.send_times.append(now)
+                out.replay_boot_ms.append(int(round(tk * 1000.0)))
             out.asked.append(sp.pos)
             m = self._measured(now)
             if m is not None:

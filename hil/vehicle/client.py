@@ -380,8 +380,11 @@ class MavlinkClient:
 
     def send_setpoint(self, pos: tuple[float, float, float], vel: tuple[float, float, float] | None = None,
                       acc: tuple[float, float, float] | None = None, yaw: float = 0.0,
-                      time_boot_ms: int = 0, at: Callable[[], float | None] | None = None) -> float | None:
+                      time_boot_ms: int = 0, at: Callable[[], float | None] | None = None,
+                      goto_s: float | None = None) -> float | None:
         """Send SET_POSITION_TARGET_LOCAL_NED from a z-up lab setpoint (m, m/s, m/s^2, rad; hil.vehicle.client).
+
+        ``goto_s``: send it as a high-level goTo to ``pos`` over that many s (TYPEMASK_GOTO, docs/CONTRACT.md).
 
         ``at``: the frame's deadline, a wait that returns it (a monotonic time) or None. The
         message is encoded and packed (sequence number, CRC, signature) and the link held
@@ -389,8 +392,8 @@ class MavlinkClient:
         30 Hz, where caches are cold at every frame (bench fly). Returns what ``at``
         returned; None sends nothing. Without ``at`` it is sent at once and None returned.
         """
-        return self.send(setpoint_message(self.conn.mav, self.target_system or 1, pos, vel, acc, yaw, time_boot_ms),
-                         at=at)
+        return self.send(setpoint_message(self.conn.mav, self.target_system or 1, pos, vel, acc, yaw, time_boot_ms,
+                                          goto_s), at=at)
 
     def result_name(self, result: int) -> str:
         """Return MAV_RESULT_<NAME> of a COMMAND_ACK result."""
@@ -399,10 +402,17 @@ class MavlinkClient:
 
 # -- The host's setpoint on the wire: SET_POSITION_TARGET_LOCAL_NED from a z-up lab setpoint, written at its deadline.
 def setpoint_message(mav: Any, target_system: int, pos: Vec3, vel: Vec3 | None, acc: Vec3 | None, yaw: float,
-                     time_boot_ms: int) -> MavMessage:
-    """Return the pymavlink message for a setpoint (m, m/s, m/s^2, rad; z-up lab frame) encoded by ``mav``."""
+                     time_boot_ms: int, goto_s: float | None = None) -> MavMessage:
+    """Return the pymavlink message for a setpoint (m, m/s, m/s^2, rad; z-up lab frame) encoded by ``mav``.
+
+    A goTo (``goto_s``, s) is position only with TYPEMASK_GOTO, its duration in the yaw_rate field."""
     n, e, d = frames.zup_to_ned(*pos)
-    if vel is not None and acc is not None:
+    yaw_rate = 0.0
+    if goto_s is not None:
+        mask = mavlink.TYPEMASK_GOTO_POSITION
+        vn = ve = vd = an = ae = ad = 0.0
+        yaw_rate = float(goto_s)
+    elif vel is not None and acc is not None:
         mask = mavlink.TYPEMASK_POSITION_VELOCITY_ACCEL
         vn, ve, vd = frames.zup_to_ned(*vel)
         an, ae, ad = frames.zup_to_ned(*acc)
@@ -411,7 +421,7 @@ def setpoint_message(mav: Any, target_system: int, pos: Vec3, vel: Vec3 | None, 
         vn = ve = vd = an = ae = ad = 0.0
     return mav.set_position_target_local_ned_encode(
         int(time_boot_ms) & 0xFFFFFFFF, target_system, mavlink.AUTOPILOT_COMPID, mavlink.MAV_FRAME_LOCAL_NED, mask,
-        n, e, d, vn, ve, vd, an, ae, ad, frames.yaw_zup_to_ned(yaw), 0.0)
+        n, e, d, vn, ve, vd, an, ae, ad, frames.yaw_zup_to_ned(yaw), yaw_rate)
 
 
 class WaitStopped(Exception):

@@ -134,8 +134,11 @@ class Vehicle(Protocol):
         """Command a landing; return the MAV_RESULT."""
 
     def send_setpoint(self, pos: Vec3, vel: Vec3 | None = None, acc: Vec3 | None = None, yaw: float = 0.0,
-                      time_boot_ms: int = 0, at: Callable[[], float | None] | None = None) -> float | None:
+                      time_boot_ms: int = 0, at: Callable[[], float | None] | None = None,
+                      goto_s: float | None = None) -> float | None:
         """Stream one setpoint (m, m/s, m/s^2, rad; z-up lab frame), stamped with the vehicle clock.
+
+        ``goto_s``: a high-level goTo to ``pos`` over that many s instead (a Crazyflie behind the gateway).
 
         ``at``: a wait returning the frame's deadline (None: stopped); the frame is made ready
         before it and leaves when it returns, and the call returns what it returned."""
