@@ -307,6 +307,9 @@ class _ArmRecorder:
     def add_listener(self, fn) -> None:
         pass
 
+    def prepare_takeoff(self, climb_m: float) -> None:
+        pass
+
     def arm(self, on: bool = True, force: bool = False) -> int:
         self.armed_calls += 1
         return 0
