@@ -38,6 +38,16 @@ def emu(module_instance, tmp_path_factory):
     assert e.stop() == 0
 
 
+@pytest.fixture
+def flown(instance, tmp_path):
+    """An emulator of the test's own: the test stops it to read its whole truth log."""
+    truth = tmp_path / "truth.csv"
+    e = start_emulator(instance, "--truth-log", str(truth), "--truth-rate", "50", speed=SPEED)
+    e.truth = truth
+    yield e
+    e.stop()
+
+
 def _item(x: float, y: float, z: float) -> MissionItem:
     lat, lon = reproject(PX4_SITL_HOME, y, x)
     return MissionItem(lat, lon, z, float("nan"), True, float("nan"), float("nan"), MissionItem.CameraAction.NONE,
@@ -109,12 +119,16 @@ async def _not(fn) -> bool:
 
 
 def _truth(emu) -> list[tuple[float, float, float]]:
+    """Return the vehicle's true path, read after the emulator stopped: running, it flushes its truth log once a
+    second of wall time, and on a busy machine the file's last row was still the descent (0.43 m up)."""
+    assert emu.stop() == 0
     with open(emu.truth) as fh:
         rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
     return [(float(r["x"]), float(r["y"]), float(r["z"])) for r in rows]
 
 
-def test_mavsdk_uploads_flies_downloads_and_clears_a_mission_inside_the_room(emu):
+def test_mavsdk_uploads_flies_downloads_and_clears_a_mission_inside_the_room(flown):
+    emu = flown
     out = asyncio.run(asyncio.wait_for(_fly_mission(emu.api_port), 120.0))
     down = out["downloaded"]
     assert len(down) == len(CORNERS) and out["rtl_after"] is True  # MAVSDK reads its RTL item back
