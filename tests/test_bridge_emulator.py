@@ -29,8 +29,8 @@ VISION = mavutil.mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION
 ACCEPTED = mavutil.mavlink.MAV_RESULT_ACCEPTED
 
 
-def start_emulator(cfg, n):
-    cmd = emulator_argv(instance=n, mocap="zenoh", zenoh_config=cfg)
+def start_emulator(cfg, n, lockstep: bool = False):
+    cmd = emulator_argv(instance=n, mocap="zenoh", zenoh_config=cfg, lockstep=lockstep)
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=dict(os.environ, PYTHONUNBUFFERED="1"))
     sel = selectors.DefaultSelector()
@@ -155,3 +155,35 @@ def test_offboard_is_refused_without_the_bridge_and_flies_on_bridged_mocap_with_
         if bridge is not None:
             bridge.stop()
         stop(emu)
+
+
+def test_in_lockstep_a_stopped_bridge_stops_vehicle_time_instead_of_starving_its_estimator(configs, instance):
+    """The bridge is in the vehicle's loop: `hil emulate --lockstep` waits for its estimates as for the host's
+    setpoints (firmware_model.px4.lockstep VISION_LEAD_S), so a bridge stopped for 1 s of wall time (as a
+    starved process is) costs no vehicle time and no estimate."""
+    from firmware_model.px4.lockstep import VISION_LEAD_S
+
+    emu_cfg, bridge_cfg = configs
+    emu = start_emulator(emu_cfg, instance, lockstep=True)
+    bridge = spawn_bridge(instance=instance, zenoh_config=bridge_cfg)
+    try:
+        v = Vehicle(instance)
+        assert v.wait("SYS_STATUS", v.vision_healthy, 10.0) is not None, "vision never healthy with the bridge"
+        before = v.wait("LOCAL_POSITION_NED", lambda m: True, 3.0)
+        os.kill(bridge.pid, signal.SIGSTOP)
+        try:
+            time.sleep(1.0)
+            v.conn.port.setblocking(False)  # drop what the vehicle said while the bridge stood: read it afresh
+            while v.conn.recv_match(blocking=False) is not None:
+                pass
+            held = v.wait("LOCAL_POSITION_NED", lambda m: True, 3.0)
+        finally:
+            os.kill(bridge.pid, signal.SIGCONT)
+        status = v.wait("SYS_STATUS", lambda m: True, 3.0)
+    finally:
+        bridge.stop()
+        stop(emu)
+    assert before is not None and held is not None and status is not None
+    # 1 s of wall time went by; vehicle time moved on at most its lead past the last estimate (and a frame)
+    assert (held.time_boot_ms - before.time_boot_ms) / 1000.0 < VISION_LEAD_S + 0.1
+    assert v.vision_healthy(status)

@@ -81,8 +81,10 @@ def test_fly_by_url_takes_the_hosts_zenoh_config(tmp_path, instance):
         paths[role].write_text(loopback_config_text(**endpoints))
     children = []
     try:
+        # in lockstep, as hil fly runs it: at load 10 the starved bridge let the free-running vehicle lose its
+        # estimate ("no local position"); in lockstep the vehicle waits for the bridge's estimates too
         for argv, ready in ((emulator_argv(instance=instance, mocap="zenoh", zenoh_config=str(paths["emu"]),
-                                           speed=SPEED), EMULATE_READY),
+                                           speed=SPEED, lockstep=True), EMULATE_READY),
                             (bridge_argv(instance=instance, zenoh_config=str(paths["bridge"]), speed=SPEED),
                              BRIDGE_READY)):
             log = open(tmp_path / f"{ready.split(':')[0]}.log", "w")

@@ -63,3 +63,18 @@ def test_a_wait_lasts_at_most_wait_s_of_wall_time_and_is_counted(wall):
     cmd.setpoint_t = clock.t  # caught up after 0.3 s
     assert not rule()
     assert rule.waits == 2 and rule.stood_s == pytest.approx(WAIT_S + 0.3)
+
+
+def test_a_bridge_whose_estimates_fell_behind_holds_in_any_mode(wall):
+    from firmware_model.px4.lockstep import VISION_LEAD_S
+
+    seen = [None]
+    cmd, clock = FakeCommander(mode=Px4Mode.HOLD, setpoint_t=None), FakeClock()
+    rule = SetpointLockstep(cmd, clock, lambda: seen[0])  # type: ignore[arg-type]
+    assert not rule()  # no estimate yet: the bridge is not in the loop
+    seen[0] = clock.t - VISION_LEAD_S + 0.01
+    assert not rule()
+    seen[0] = clock.t - VISION_LEAD_S - 0.01
+    assert rule()  # behind: vehicle time stands, outside OFFBOARD too
+    wall[0] += WAIT_S + 0.01
+    assert not rule()  # a bridge gone for good: the vehicle runs on (its estimate failsafe is its own)

@@ -404,6 +404,11 @@ class MessageHandler:
         self._last_vpe = (self.v.t, pos)
         self.v.stack.set_external_estimate(frames.ned_to_zup(*pos), frames.ned_to_zup(*vel))
 
+    @property
+    def vision_t(self) -> float | None:
+        """Return the vehicle time (s) the newest external estimate (ODOMETRY, VISION_POSITION_ESTIMATE) arrived."""
+        return None if self._last_vpe is None else self._last_vpe[0]
+
     def _differentiate(self, pos: tuple[float, float, float]) -> tuple[float, float, float]:
         last = self._last_vpe
         t = self.v.t

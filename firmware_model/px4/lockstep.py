@@ -8,6 +8,12 @@ stands still while the newest setpoint is more than ``LEAD_S`` of vehicle time o
 behind by more than that (``firmware_model.loop.WallSchedule`` does the standing; the vehicle keeps sending
 its telemetry, at its standing time, so the host hears a vehicle that waits).
 
+With the mocap bridge in the loop (`hil emulate --mocap zenoh`: the vehicle publishes its virtual mocap, the bridge
+filters it and sends ODOMETRY back) the bridge is the vehicle's other party too, as a simulator is PX4 SITL's:
+once its estimates flow, vehicle time also stands still while the newest one is more than ``VISION_LEAD_S`` of
+vehicle time old, in every mode, so a starved bridge slows the vehicle instead of starving its estimator ("no
+local position" at load 10).
+
 A stream the host stopped on purpose (a failsafe, the end of the replay, a host that died) is not waited for
 longer than ``WAIT_S`` of wall time: then the vehicle runs on, and its own offboard-loss failsafe
 (COM_OF_LOSS_T) is its to take, as on a real vehicle. Outside OFFBOARD nothing is waited for.
@@ -24,12 +30,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Callable, Protocol
 
 from firmware_model.px4.commander import Commander
 from firmware_model.wire.px4 import Px4Mode
 
 LEAD_S = 0.1  # s of vehicle time the vehicle may run past the host's newest setpoint (3 frames at 30 Hz)
+VISION_LEAD_S = 0.05  # s of vehicle time it may run past the newest external estimate (5 frames of 100 Hz mocap)
 WAIT_S = 2.0  # s of wall time one wait for a stream that fell behind may last
 
 
@@ -48,15 +55,20 @@ class SetpointLockstep:
 
     commander: Commander
     clock: VehicleClock  # the vehicle (its time)
+    vision_t: Callable[[], float | None] | None = None  # vehicle time of the newest external estimate (None: none)
     waits: int = 0  # times the vehicle stood for the stream
     stood_s: float = 0.0  # s of wall time it stood, in all
     _since: float | None = field(default=None, repr=False)  # wall time the current wait began
 
     def behind(self) -> bool:
-        """True when the vehicle is in OFFBOARD and its newest setpoint is more than LEAD_S of vehicle time old."""
+        """True when the vehicle is in OFFBOARD and its newest setpoint is more than LEAD_S of vehicle time old, or
+        its newest external estimate is more than VISION_LEAD_S old."""
         cmd = self.commander
         last = cmd.setpoint_t
-        return cmd.mode is Px4Mode.OFFBOARD and last is not None and self.clock.t - last > LEAD_S
+        if cmd.mode is Px4Mode.OFFBOARD and last is not None and self.clock.t - last > LEAD_S:
+            return True
+        seen = self.vision_t() if self.vision_t is not None else None
+        return seen is not None and self.clock.t - seen > VISION_LEAD_S
 
     def __call__(self) -> bool:
         now = time.monotonic()

@@ -132,7 +132,7 @@ class Vehicle:
             external_estimate=c.mocap is MocapMode.ZENOH,
             estimate_dropout=c.estimate_dropout, start_pos=c.start_pos, seed=c.seed, fence=c.fence, geo=c.geo), stack)
         if c.lockstep and hold is None:
-            hold = self.lockstep = SetpointLockstep(self.core.commander, self)
+            hold = self.lockstep = SetpointLockstep(self.core.commander, self, lambda: self.handler.vision_t)
         self.hold = hold
         self.links: list[MavlinkLink] = []
         self.counters: dict[str, LinkCounters] = {}  # link name -> its counters, filled by close()
