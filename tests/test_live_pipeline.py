@@ -155,3 +155,22 @@ def test_the_written_out_filter_is_filterpys_own_on_a_faulty_camera():
         assert e.velocity == pytest.approx((kf.x[1], kf.x[3]), abs=1e-9)
         assert f.P == pytest.approx((kf.P[0, 0], kf.P[0, 1], kf.P[1, 1]), rel=1e-9, abs=1e-18)
         assert kf.P[2, 2] == pytest.approx(kf.P[0, 0], rel=1e-12) and kf.P[0, 2] == 0.0
+
+
+def test_predicted_velocity_beats_the_filtered_one_at_the_feedforward_horizon():
+    # 0.05 s: the camera's 30 ms and mellinger's z lag with feedforward, what the mirror's z velocity covers
+    h, d = 0.05, 1.0 / 30.0
+    kf = pred = 0.0
+    for tid in ("S2-T4", "S4-T1", "S7-T2"):
+        tr = load_trajectory(tid)
+        f = AnkleFilter()
+        for k in range(tr.n):
+            t = float(tr.t[k])
+            e = f.step(t, (float(tr.x[k]), float(tr.z[k])), 1.0, (h, h))
+            if t + h + d > tr.t[-1]:
+                break
+            for i, y in ((0, tr.x), (1, tr.z)):
+                truth = (np.interp(t + h + d, tr.t, y) - np.interp(t + h - d, tr.t, y)) / (2 * d)
+                kf += (e.velocity[i] - truth) ** 2
+                pred += (e.predicted_velocity[i] - truth) ** 2
+    assert kf > 1.6 * pred, (kf, pred)  # 2.0x measured: the filter's velocity lags a stroke's turn

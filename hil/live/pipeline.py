@@ -21,14 +21,17 @@ reversal. Measured on the 13 trials (`python -m bench live`, the camera's
 30 ms included), the error of no prediction over the error of the
 prediction is, 0.16 / 0.3 / 0.45 s ahead, 1.29 / 0.85 / 0.69 with the damped
 velocity (worse than none beyond 0.16 s) and 1.91 / 1.78 / 1.65 with this
-predictor. The horizon a live session needs is long: it sends positions
-alone, and mellinger follows positions alone 0.46 s late in x, 0.26 s in z
-(`position_only_delay`). It regresses the ankle's
-displacement one horizon later on its last ``predict_lags`` displacements and
-its velocity (recursive least squares, forgetting ``forgetting`` per sample),
-learning each infant's stroke as the session runs: nothing from the future,
-nothing from other trials. Until it has learned, it predicts with the damped
-velocity.
+predictor. The horizon depends on what the setpoints carry: mellinger follows
+positions alone 0.46 s late in x, 0.26 s in z (`position_only_delay`), and z
+with its velocity 0.02 s late; so the mirror sends x as a position, predicted
+0.46 s ahead, and z with its predicted velocity, predicted 0.02 s ahead
+(`mirror_delay`). It regresses the ankle's displacement one horizon later,
+and its velocity then (the central difference of the filtered positions over
+one lag either side), on its last ``predict_lags`` displacements and its
+filtered velocity (recursive least squares, one covariance for both outputs,
+forgetting ``forgetting`` per sample), learning each infant's stroke as the
+session runs: nothing from the future, nothing from other trials. Until it
+has learned, it predicts with the damped velocity.
 """
 
 from __future__ import annotations
@@ -72,12 +75,16 @@ class FilterParams:
     # frame as the ankle, the guard shaped about 80 % of the setpoints and the mirror gained 1.18x; with 0.1 s,
     # 25 % and 1.26x (mellinger, 13 trials; 0.15 s: 1.21x)
     predict_smooth_s: float = 0.1
+    # s, the same smoothing of the predicted velocity (the mirror's feedforward in z). None is best: on the tuning
+    # half of the trials (bench_live.MIRROR_TUNE, mellinger) the mirror gained 1.56x unsmoothed, 1.43x with
+    # 0.05 s, 1.25x with 0.1 s (a smoothed velocity lags what it was predicted to lead)
+    velocity_smooth_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name, lo, hi in (("min_confidence", 0.0, 1.0), ("jump_m", 1e-4, 10.0), ("max_speed", 1e-3, 100.0),
                              ("accel_psd", 1e-6, 1e6), ("meas_sd_m", 1e-6, 1.0), ("max_horizon_s", 0.0, 5.0),
                              ("velocity_tau_s", 1e-3, 10.0), ("predict_lag_s", 1e-3, 1.0), ("forgetting", 0.9, 1.0),
-                             ("predict_smooth_s", 0.0, 1.0)):
+                             ("predict_smooth_s", 0.0, 1.0), ("velocity_smooth_s", 0.0, 1.0)):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
                 raise InputError(f"[filter] {name} = {v!r}: must be within {lo:g}..{hi:g}")
@@ -98,6 +105,7 @@ class Estimate:
     velocity: Vec2 | None  # m/s
     predicted: Vec2 | None  # m, the filtered position predicted ``horizon`` ahead per axis
     reacquired: bool = False  # the track restarted on this measurement
+    predicted_velocity: Vec2 | None = None  # m/s, the ankle's velocity predicted for the same instant
 
 
 P0 = 1e3  # the predictor's starting covariance: its start (the damped velocity) is a guess, quickly replaced
@@ -108,15 +116,18 @@ class AxisPredictor:
     """One axis of the ankle predicted ``h`` s ahead: recursive least squares on its recent displacements.
 
     Features of a sample at t: the displacements ``f(t) - f(t - i * predict_lag_s)`` for i = 1..n of the
-    filtered position (interpolated in its history) and the filtered velocity; target: ``f(t + h) - f(t)``,
-    learned once the sample at t + h has arrived. The offset is bounded by ``max_speed * h`` (no ankle moves
-    faster) and smoothed with ``predict_smooth_s``.
+    filtered position (interpolated in its history) and the filtered velocity; targets: ``f(t + h) - f(t)``
+    and the velocity at t + h, ``(f(t + h + d) - f(t + h - d)) / 2d`` with d = ``predict_lag_s`` (the filter's
+    own velocity lags a stroke's turn: 2x the error at 0.05 s, tests/test_live_pipeline.py), learned once the
+    sample at t + h + d has arrived. The offset is bounded by ``max_speed * h``, the velocity by ``max_speed``
+    (no ankle moves faster), smoothed with ``predict_smooth_s`` and ``velocity_smooth_s``.
     """
 
     def __init__(self, params: FilterParams) -> None:
         self.params = params
         m = params.predict_lags + 1
-        self.w: list[float] | None = None  # weights: lags (dimensionless), then velocity (s)
+        self.w: list[float] | None = None  # displacement weights: lags (dimensionless), then velocity (s)
+        self.wv: list[float] | None = None  # velocity weights: lags (1/s), then velocity (dimensionless)
         self.P = [[P0 if i == j else 0.0 for j in range(m)] for i in range(m)]
         self.updates = 0
         self.restart()
@@ -125,11 +136,14 @@ class AxisPredictor:
         """Forget the history (the track restarted elsewhere); keep what was learned."""
         self._t: list[float] = []  # s, capture times of the history
         self._f: list[float] = []  # m, filtered positions
+        self._v: list[float] = []  # m/s, filtered velocities
         self._pending: deque[tuple[float, list[float], float]] = deque()  # (t + h, features, f(t))
         self.offset = 0.0  # m, the smoothed offset of the last prediction
+        self.velocity = 0.0  # m/s, the smoothed velocity predicted by the last prediction
 
-    def _at(self, t: float) -> float:
-        ts, fs = self._t, self._f
+    def _at(self, t: float, fs: list[float] | None = None) -> float:
+        ts = self._t
+        fs = self._f if fs is None else fs
         if t <= ts[0]:
             return fs[0]
         k = bisect_left(ts, t)
@@ -138,15 +152,21 @@ class AxisPredictor:
         t0, t1 = ts[k - 1], ts[k]
         return fs[k - 1] + (fs[k] - fs[k - 1]) * (t - t0) / (t1 - t0)
 
-    def _update(self, x: list[float], y: float) -> None:
-        """One recursive least-squares step towards ``y`` from features ``x``, forgetting as configured."""
-        w, P = self.w, self.P
-        assert w is not None  # step sets it before queuing anything
+    def _update(self, x: list[float], y: float, yv: float) -> None:
+        """One recursive least-squares step towards displacement ``y`` and velocity ``yv`` from features ``x``.
+
+        Both outputs regress on the same features, so they share one covariance (its update does not depend on
+        the targets); forgetting as configured.
+        """
+        w, wv, P = self.w, self.wv, self.P
+        assert w is not None and wv is not None  # step sets them before queuing anything
         px = [sum(a * b for a, b in zip(row, x, strict=True)) for row in P]
         inv = 1.0 / (self.params.forgetting + sum(a * b for a, b in zip(x, px, strict=True)))
         e = y - sum(a * b for a, b in zip(w, x, strict=True))
+        ev = yv - sum(a * b for a, b in zip(wv, x, strict=True))
         k = [v * inv for v in px]
         self.w = [a + b * e for a, b in zip(w, k, strict=True)]
+        self.wv = [a + b * ev for a, b in zip(wv, k, strict=True)]
         c = 1.0 / self.params.forgetting
         for row, ki in zip(P, k, strict=True):
             row[:] = [(a - ki * b) * c for a, b in zip(row, px, strict=True)]
@@ -160,7 +180,8 @@ class AxisPredictor:
     def step(self, t: float, f: float, v: float, h: float, start_gain: float) -> float:
         """Return the position (m) predicted ``h`` s after ``t`` from filtered ``f`` (m) and ``v`` (m/s).
 
-        ``start_gain`` (s): the velocity weight the predictor starts with (the damped velocity's).
+        ``start_gain`` (s): the velocity weight the predictor starts with (the damped velocity's). The velocity
+        predicted for the same instant is left in ``self.velocity`` (m/s).
         """
         p = self.params
         h = min(h, p.max_horizon_s)
@@ -169,24 +190,30 @@ class AxisPredictor:
         dt = t - self._t[-1] if self._t else 0.0
         self._t.append(t)
         self._f.append(f)
-        while self._pending and self._pending[0][0] <= t:
+        self._v.append(v)
+        d = p.predict_lag_s  # the velocity target is the central difference over one lag either side
+        while self._pending and self._pending[0][0] + d <= t:
             t_target, x_old, f_old = self._pending.popleft()
-            self._update(x_old, self._at(t_target) - f_old)
+            yv = (self._at(t_target + d) - self._at(t_target - d)) / (2.0 * d)
+            self._update(x_old, self._at(t_target) - f_old, yv)
         x = [f - self._at(t - i * p.predict_lag_s) for i in range(1, p.predict_lags + 1)]
         x.append(v)
-        if self.w is None:
+        if self.w is None or self.wv is None:
             self.w = [0.0] * p.predict_lags + [start_gain]
+            self.wv = [0.0] * p.predict_lags + [math.exp(-h / p.velocity_tau_s)]
         keep = t - (p.max_horizon_s + p.predict_lags * p.predict_lag_s + 1.0)
         while len(self._t) > 2 and self._t[1] < keep:
-            del self._t[0], self._f[0]
+            del self._t[0], self._f[0], self._v[0]
         if h <= 0.0:
-            self.offset = 0.0
+            self.offset, self.velocity = 0.0, v
             return f
         self._pending.append((t + h, x, f))
         bound = p.max_speed * h
         raw = min(max(sum(wi * xi for wi, xi in zip(self.w, x, strict=True)), -bound), bound)
-        tau = p.predict_smooth_s
+        raw_v = min(max(sum(wi * xi for wi, xi in zip(self.wv, x, strict=True)), -p.max_speed), p.max_speed)
+        tau, tau_v = p.predict_smooth_s, p.velocity_smooth_s
         self.offset += (raw - self.offset) * (1.0 if tau <= 0.0 or dt >= tau else dt / tau)
+        self.velocity += (raw_v - self.velocity) * (1.0 if tau_v <= 0.0 or dt >= tau_v else dt / tau_v)
         return f + self.offset
 
 
@@ -275,10 +302,11 @@ class AnkleFilter:
         px, vx, pz, vz = self.x
         prx, prz = self.predictors
         if t is None:  # a rejected sample: the last prediction's offset, on the filter's state
-            return Estimate(accepted, reason, m, (px, pz), (vx, vz), (px + prx.offset, pz + prz.offset), reacquired)
+            return Estimate(accepted, reason, m, (px, pz), (vx, vz), (px + prx.offset, pz + prz.offset), reacquired,
+                            (prx.velocity, prz.velocity))
         predicted = (prx.step(t, px, vx, horizon[0], self.gain(horizon[0])),
                      prz.step(t, pz, vz, horizon[1], self.gain(horizon[1])))
-        return Estimate(accepted, reason, m, (px, pz), (vx, vz), predicted, reacquired)
+        return Estimate(accepted, reason, m, (px, pz), (vx, vz), predicted, reacquired, (prx.velocity, prz.velocity))
 
     def gain(self, horizon: float) -> float:
         """Return the seconds of velocity a prediction ``horizon`` s ahead adds (damped, bounded)."""
@@ -303,6 +331,7 @@ class Placement:
 
 
 _DELAYS: dict[tuple, tuple[float, float]] = {}
+FEEDFORWARD_AXES = (False, True)  # (x, z): the axes whose mirror setpoints carry the predicted velocity
 
 
 def position_only_delay(profile: Any, controller: str, fps: float) -> tuple[float, float]:
@@ -333,3 +362,23 @@ def position_only_delay(profile: Any, controller: str, fps: float) -> tuple[floa
             out.append(max(lag(t, u, np.asarray(flown.pos)[:, k] - pos[0, k]), 0.0))
         _DELAYS[key] = (out[0], out[1])
     return _DELAYS[key]
+
+
+def mirror_delay(profile: Any, controller: str, fps: float) -> tuple[tuple[float, float], tuple[bool, bool]]:
+    """Return the mirror's horizon delay (s, x and z) and which axes' setpoints carry the predicted velocity.
+
+    With a controller that uses feedforward (mellinger, lee) z carries the ankle's predicted velocity, and the
+    vehicle answers it far sooner (mellinger z 0.02 s, identified with feedforward by
+    `hil.replay.tracking.emulator_model`, against 0.26 s behind positions alone): z is predicted only that far
+    ahead. x stays position only, predicted by `position_only_delay`: a velocity in x made the mirror worse
+    even from a perfect prediction (mellinger, `python -m bench live --mirror`). pid ignores feedforward
+    (crazyflie-firmware position_controller_pid.c): both axes position only.
+    """
+    from firmware_model.crazyflie.controllers import get_controller  # lazy: the flight stack, as above
+    from hil.replay.tracking import emulator_model  # lazy: the flight stack, as above
+
+    x, z = position_only_delay(profile, controller, fps)
+    if not get_controller(str(controller)).uses_feedforward:
+        return (max(x, 0.0), max(z, 0.0)), (False, False)
+    z_ff = float(emulator_model(profile, str(controller), fps).delay_s["z"])
+    return (max(x, 0.0), max(z_ff, 0.0)), FEEDFORWARD_AXES
