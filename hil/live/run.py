@@ -3,8 +3,9 @@
 The order is `hil fly`'s (hil.fly.flight): everything a user can get wrong
 first, the link open before the emulator starts, children always stopped,
 the run directory always written. The live-only parts: the pose feed (zenoh,
-`hil.live.feed`), the vehicle's delay behind position-only setpoints for the
-prediction (`hil.live.pipeline.position_only_delay`, or ``--vehicle-delay``), and the
+`hil.live.feed`), the vehicle's delay per axis for the prediction and the axes
+whose setpoints carry the predicted velocity (`hil.live.pipeline.mirror_delay`,
+or ``--vehicle-delay``), and the
 live outputs (latency.csv; metrics.json ``live``).
 """
 
@@ -28,7 +29,7 @@ from hil.fly.telemetry import TelemetryWriter
 from hil.live.feed import PoseFeed
 from hil.live.kicks import KickDetector
 from hil.live.outputs import append_report, write_live_files
-from hil.live.pipeline import AnkleFilter, FilterParams, position_only_delay
+from hil.live.pipeline import AnkleFilter, FilterParams, mirror_delay
 from hil.live.protocol import Phase, load_protocol
 from hil.live.record import FlightRows, LatencyLog
 from hil.live.rules import RuleName, make_rule
@@ -89,17 +90,18 @@ class LiveOptions:
                           instance=self.instance, out=self.out, view_port=self.view_port)
 
 
-def _delay(opts: LiveOptions, profile: Any) -> tuple[float, float]:
-    """Return the vehicle's delay per axis (x, z) the prediction covers."""
-    if not opts.predict:
-        return (0.0, 0.0)
-    if opts.vehicle_delay_s is not None:
-        return (opts.vehicle_delay_s, opts.vehicle_delay_s)
+def _delay(opts: LiveOptions, profile: Any) -> tuple[tuple[float, float], tuple[bool, bool]]:
+    """Return the vehicle's delay per axis (x, z) the prediction covers, and the axes the mirror sends velocity on.
 
-    # the lag behind position-only setpoints, which is what a live session sends: with velocity and acceleration
-    # (hil.replay.tracking.emulator_model) mellinger answers 0.13 s late in x, with positions alone 0.46 s
-    x, z = position_only_delay(profile, str(opts.controller), LIVE_FPS)
-    return (max(x, 0.0), max(z, 0.0))
+    ``--no-predict`` is the baseline: the filtered ankle as captured, positions alone. ``--vehicle-delay`` sets
+    the delay of both axes; the feedforward axes are the controller's either way.
+    """
+    if not opts.predict:
+        return (0.0, 0.0), (False, False)
+    delay, ff = mirror_delay(profile, str(opts.controller), LIVE_FPS)
+    if opts.vehicle_delay_s is not None:
+        return (opts.vehicle_delay_s, opts.vehicle_delay_s), ff
+    return delay, ff
 
 
 def _phases(opts: LiveOptions) -> tuple[Phase, ...]:
@@ -139,7 +141,9 @@ def live(opts: LiveOptions, log=print) -> FlyResult:
     origin = _origin(profile)
     phases = _phases(opts)
     fence_top = Geofence.inner(profile).hi[2]
-    delay = _delay(opts, profile)
+    delay, ff_axes = _delay(opts, profile)
+    scale = profile.placement.scale
+    mirror_ff = (scale if ff_axes[0] else 0.0, scale if ff_axes[1] else 0.0)  # lab m/s per camera-plane m/s
     subject, keypoint = parse_key(opts.pose)
     label = "protocol" if opts.protocol else str(opts.rule)
     out = Path(opts.out or f"runs/live-{subject}-{label}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}")
@@ -170,7 +174,7 @@ def live(opts: LiveOptions, log=print) -> FlyResult:
                 telemetry=telemetry, vehicle_alive=alive_check(children[:1]), log=say,
                 before_arm=outputs.read_params, timeouts=Timeouts(settle_max_s=10.0, settle_tol_m=0.01),
                 feed=feed, ankle=AnkleFilter(FilterParams()), detector=KickDetector(), phases=phases,
-                make_rule=lambda ph: make_rule(ph.rule, origin, fence_top),
+                make_rule=lambda ph: make_rule(ph.rule, origin, fence_top, mirror_ff=mirror_ff),
                 timing=LiveTiming(delay_s=delay, predict=opts.predict, pose_timeout_s=opts.pose_timeout_s,
                                   hover_s=opts.hover_s),
                 rows=FlightRows(writer), latency=latency, tap=outputs.tap)
@@ -193,7 +197,7 @@ def live(opts: LiveOptions, log=print) -> FlyResult:
                 telemetry.close(final=client.status())
             for ch in reversed(children):
                 ch.stop()
-    return _finish(opts, out, outputs, writer, session, outcome, feed, latency, delay, profile)
+    return _finish(opts, out, outputs, writer, session, outcome, feed, latency, (delay, ff_axes), profile)
 
 
 def _outputs(opts: LiveOptions, out: Path, created: bool, client: Any, pose: tuple[PoseFeed, Any], profile: Any,
@@ -216,15 +220,18 @@ def _outputs(opts: LiveOptions, out: Path, created: bool, client: Any, pose: tup
 
 
 def _finish(opts: LiveOptions, out: Path, outputs: FlyOutputs, writer: Any, session: Any, outcome: Outcome,
-            feed: PoseFeed, latency: LatencyLog, delay: tuple[float, float], profile: Any) -> FlyResult:
-    """Write the live files, session.mcap's end, metrics.json and the report; return the result."""
+            feed: PoseFeed, latency: LatencyLog, horizon: tuple[tuple[float, float], tuple[bool, bool]],
+            profile: Any) -> FlyResult:
+    """Write the live files, session.mcap's end, metrics.json and the report; return the result.
+
+    ``horizon``: `_delay`'s (delay per axis, feedforward axes)."""
     rows = []
     if session is not None:
         session.close_phase(session.clock.now() if session.clock.synced else 0.0)
         rows = write_live_files(out, session)
     outputs.close(outcome)  # the end event and session.mcap's summary, after the last phase's record
     try:
-        extra = outputs.extra(_extra(opts, session, outcome, feed, latency, delay, profile), profile)
+        extra = outputs.extra(_extra(opts, session, outcome, feed, latency, horizon, profile), profile)
         extra["live"]["phases"] = rows
         metrics = writer.finish(extra)
         outputs.show_result(metrics)
@@ -236,8 +243,9 @@ def _finish(opts: LiveOptions, out: Path, outputs: FlyOutputs, writer: Any, sess
 
 
 def _extra(opts: LiveOptions, session: Any, outcome: Any, feed: PoseFeed, latency: LatencyLog,
-           delay: tuple[float, float], profile: Any) -> dict[str, Any]:
+           horizon: tuple[tuple[float, float], tuple[bool, bool]], profile: Any) -> dict[str, Any]:
 
+    delay, ff_axes = horizon
     stats = session.guard.stats if session is not None else None
     info = feed.info
     return {
@@ -251,6 +259,7 @@ def _extra(opts: LiveOptions, session: Any, outcome: Any, feed: PoseFeed, latenc
             "pose": opts.pose, "rule": None if opts.protocol else str(opts.rule), "protocol": opts.protocol,
             "predict": opts.predict,
             "vehicle_delay_s": {"x": round(delay[0], 4), "z": round(delay[1], 4)},
+            "feedforward": [a for a, on in zip("xz", ff_axes, strict=True) if on],
             "source": None if info is None else {"fps": info.fps, "source": info.source, "clock": str(info.clock)},
             "samples": dict(session.counts) if session is not None else {},
             "bad_payloads": feed.bad, "first_bad_payload": feed.first_error,
