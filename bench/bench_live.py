@@ -18,7 +18,7 @@
    kick onset (truth) -> reward setpoint sent -> vehicle motion onset (telemetry).
    ``--quick`` skips the flights.
 
-    python -m bench live [--quick]
+    python -m bench live [--quick | --mirror]
 """
 
 from __future__ import annotations
@@ -111,16 +111,21 @@ def detection() -> None:
         target(f"live detection onset error p90 [s], {name}", on, 0.1, higher_is_better=False)
 
 
-def _live_setpoints(tid: str, profile, delay: tuple[float, float], predict: bool, oracle: bool = False):
-    """Return (arrival s, setpoints (N, 3), ankle truth placed (N, 3)) of the causal pipeline on a replayed camera.
+def _live_setpoints(tid: str, profile, delay: tuple[float, float], predict: bool, oracle: bool = False,
+                    ff: tuple[bool, bool] = (False, False)):
+    """Return (arrival s, setpoints (N, 3), velocities (N, 3) or None, ankle truth placed (N, 3)) of the causal
+    pipeline on a replayed camera.
 
-    ``oracle``: the setpoint is the true ankle ``delay`` after arrival (a perfect prediction: the ceiling).
+    ``oracle``: the setpoint is the true ankle ``delay`` after arrival (a perfect prediction: the ceiling), its
+    velocity the truth's there. ``ff`` (x, z): the axes whose setpoints carry the predicted velocity, as
+    `hil.live.rules.Mirror` sends it (None: positions alone).
     """
     plan = plan_frames(load_trajectory(tid), ReplayOptions(latency_s=0.03, jitter_s=0.003, seed=2))
     f = AnkleFilter()
-    arrive, sp, ref = [], [], []
+    arrive, sp, vel, ref = [], [], [], []
     placement = None
     last = -1.0
+    s = profile.placement.scale
     for k in range(plan.n):
         lat = float(plan.publish[k] - plan.t[k])
         h = (lat + delay[0], lat + delay[1]) if predict else (0.0, 0.0)
@@ -131,13 +136,19 @@ def _live_setpoints(tid: str, profile, delay: tuple[float, float], predict: bool
         last = ta
         arrive.append(ta)
         if oracle:
-            sp.append(placement.lab((float(np.interp(ta + delay[0], plan.t, plan.true_x)),
-                                     float(np.interp(ta + delay[1], plan.t, plan.true_z)))))
+            tx, tz = ta + delay[0], ta + delay[1]
+            sp.append(placement.lab((float(np.interp(tx, plan.t, plan.true_x)),
+                                     float(np.interp(tz, plan.t, plan.true_z)))))
+            d = 1.0 / 30.0
+            v = ((np.interp(tx + d, plan.t, plan.true_x) - np.interp(tx - d, plan.t, plan.true_x)) / (2 * d),
+                 (np.interp(tz + d, plan.t, plan.true_z) - np.interp(tz - d, plan.t, plan.true_z)) / (2 * d))
         else:
             sp.append(placement.lab(e.predicted))
+            v = e.predicted_velocity
+        vel.append((s * float(v[0]) if ff[0] else 0.0, 0.0, s * float(v[1]) if ff[1] else 0.0))
         tx, tz = np.interp(ta, plan.t, plan.true_x), np.interp(ta, plan.t, plan.true_z)
         ref.append(placement.lab((float(tx), float(tz))))
-    return np.asarray(arrive), np.asarray(sp), np.asarray(ref)
+    return np.asarray(arrive), np.asarray(sp), np.asarray(vel) if any(ff) else None, np.asarray(ref)
 
 
 def _axis_scores(t, ref, flown) -> tuple[float, float, float, float]:
@@ -172,48 +183,73 @@ def prediction() -> None:
         print(f"{h:>12.2f} {hold / vel:>16.2f} {hold / pred:>19.2f}")
 
 
+# the trials the mirror's choices were tuned on (every other one of the 13); the rest are held out
+MIRROR_TUNE = bundled_ids()[0::2]
+
+
+def _mirror_variants(controller: str, profile):
+    """Return (name, delay, predict, oracle, ff) of the mirror rows of ``controller``, and its delays' legend."""
+    from hil.live.pipeline import mirror_delay, position_only_delay
+    from hil.replay.tracking import emulator_model
+
+    model = emulator_model(profile, controller, 29.97)
+    with_ff = (max(float(model.delay_s["x"]), 0.0), max(float(model.delay_s["z"]), 0.0))
+    alone = position_only_delay(profile, controller, 29.97)
+    now, ff = mirror_delay(profile, controller, 29.97)
+    legend = (f"identified delay with feedforward x {with_ff[0]:.3f} z {with_ff[1]:.3f} s, of positions alone "
+              f"x {alone[0]:.3f} z {alone[1]:.3f} s; hil live: x {now[0]:.3f} z {now[1]:.3f} s, velocity in "
+              f"{''.join(a for a, on in zip('xz', ff, strict=True) if on) or 'none'}")
+    none = (False, False)
+    return (("live, no prediction", (0.0, 0.0), False, False, none),
+            ("live, no prediction, filtered velocity in z", (0.0, 0.0), False, False, (False, True)),
+            ("live, predicted by the delay identified with ff", with_ff, True, False, none),
+            ("live, predicted by the position-only delay", alone, True, False, none),
+            ("hil live: x position-only, z with velocity", now, True, False, ff),
+            ("perfect prediction by the position-only delay", alone, True, True, none),
+            ("perfect prediction as hil live (its ceiling)", now, True, True, ff)), legend
+
+
+def _gm(base: dict, total: dict, tids) -> float:
+    return float(np.exp(np.mean([np.log(base[t] / total[t]) for t in tids])))
+
+
 def mirror(controllers: tuple[str, ...] = (CONTROLLER, "pid", "lee")) -> None:
     """Print and record live mirror MSE/lag per axis with and without prediction, beside offline feedforward."""
     from hil.batch.simulate import simulate_plan
-    from hil.live.pipeline import position_only_delay
     from hil.replay.plan import Plan, build_plan
-    from hil.replay.tracking import emulator_model
 
     profile = DEFAULT_PROFILE
+    held_out = [t for t in bundled_ids() if t not in MIRROR_TUNE]
     for controller in controllers:
-        model = emulator_model(profile, controller, 29.97)
-        with_ff = (max(float(model.delay_s["x"]), 0.0), max(float(model.delay_s["z"]), 0.0))
-        alone = position_only_delay(profile, controller, 29.97)
-        print(f"\nmirror on the in-process {controller}, 13 trials, camera 30 ms; identified delay with feedforward "
-              f"x {with_ff[0]:.3f} z {with_ff[1]:.3f} s, of positions alone x {alone[0]:.3f} z {alone[1]:.3f} s")
-        print(f"{'setpoints':<48} {'MSE x':>7} {'MSE z':>7} {'lag x':>6} {'lag z':>6} {'clamped':>8} {'ratio':>6}"
-              "   (MSE: mean of the trials, 1e-3 m^2; lag: median, s; ratio: geometric mean of no prediction / this)")
-        variants = (("live, no prediction", (0.0, 0.0), False, False),
-                    ("live, predicted by the delay identified with ff", with_ff, True, False),
-                    ("live, predicted by the position-only delay", alone, True, False),
-                    ("perfect prediction by that delay (ceiling)", alone, True, True))
+        variants, legend = _mirror_variants(controller, profile)
+        print(f"\nmirror on the in-process {controller}, 13 trials, camera 30 ms; {legend}")
+        print(f"{'setpoints':<48} {'MSE x':>7} {'MSE z':>7} {'lag x':>6} {'lag z':>6} {'clamped':>8} {'ratio':>6} "
+              f"{'tune':>5} {'held':>5}   (MSE: mean of the trials, 1e-3 m^2; lag: median, s; ratio: geometric "
+              "mean of no prediction / this, over the 13, the tuning half and the held-out half)")
         base = None
-        for name, delay, predict, oracle in variants:
-            rows, clamped, n = [], 0, 0
+        for name, delay, predict, oracle, ff in variants:
+            rows, clamped, n, total = [], 0, 0, {}
             for tid in bundled_ids():
-                t, sp, ref = _live_setpoints(tid, profile, delay, predict, oracle)
-                flown = simulate_plan(Plan(t=t - t[0], pos=sp, vel=None, acc=None, ref=ref, fps=29.97), profile,
+                t, sp, vel, ref = _live_setpoints(tid, profile, delay, predict, oracle, ff)
+                acc = None if vel is None else np.zeros_like(vel)
+                flown = simulate_plan(Plan(t=t - t[0], pos=sp, vel=vel, acc=acc, ref=ref, fps=29.97), profile,
                                       controller)
                 rows.append(_axis_scores(t, ref, flown.pos))
+                total[tid] = rows[-1][0] + rows[-1][1]
                 clamped, n = clamped + flown.guarded.stats.clamped, n + t.size
             a = np.asarray(rows)
-            total = a[:, 0] + a[:, 1]
             base = total if base is None else base
-            gm = float(np.exp(np.mean(np.log(base / total))))
+            gm = _gm(base, total, bundled_ids())
             print(f"{name:<48} {a[:, 0].mean() * 1e3:>7.3f} {a[:, 1].mean() * 1e3:>7.3f} {np.median(a[:, 2]):>6.3f} "
-                  f"{np.median(a[:, 3]):>6.3f} {clamped / n:>7.0%} {gm:>6.2f}")
-            if controller == CONTROLLER and name.startswith("live, predicted by the position-only"):
+                  f"{np.median(a[:, 3]):>6.3f} {clamped / n:>7.0%} {gm:>6.2f} {_gm(base, total, MIRROR_TUNE):>5.2f} "
+                  f"{_gm(base, total, held_out):>5.2f}")
+            if controller == CONTROLLER and name.startswith("hil live"):
                 target("live mirror MSE ratio without/with prediction (geometric mean, 13 trials)", gm, 2.0,
                        higher_is_better=True)
         rows = []
         for tid in bundled_ids():
-            ff = build_plan(load_trajectory(tid), profile, True, controller)
-            rows.append(_axis_scores(ff.t, ff.ref, simulate_plan(ff, profile, controller).pos))
+            ff_plan = build_plan(load_trajectory(tid), profile, True, controller)
+            rows.append(_axis_scores(ff_plan.t, ff_plan.ref, simulate_plan(ff_plan, profile, controller).pos))
         a = np.asarray(rows)
         print(f"{'offline feedforward (the whole future known)':<48} {a[:, 0].mean() * 1e3:>7.3f} "
               f"{a[:, 1].mean() * 1e3:>7.3f} {np.median(a[:, 2]):>6.3f} {np.median(a[:, 3]):>6.3f}")
@@ -347,7 +383,10 @@ def tracker() -> None:
 
 
 def main(argv: list[str]) -> None:
-    """Run the live benchmarks (``--quick``: without the flights)."""
+    """Run the live benchmarks (``--quick``: without the flights; ``--mirror``: the mirror alone)."""
+    if "--mirror" in argv:
+        mirror()
+        return
     detection()
     tracker()
     prediction()
