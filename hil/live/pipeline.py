@@ -20,7 +20,7 @@ reverses every 0.2-0.6 s, so extrapolating its velocity overshoots at every
 reversal. Measured on the 13 trials (`python -m bench live`, the camera's
 30 ms included), the error of no prediction over the error of the
 prediction is, 0.16 / 0.3 / 0.45 s ahead, 1.29 / 0.85 / 0.69 with the damped
-velocity (worse than none beyond 0.16 s) and 1.91 / 1.78 / 1.65 with this
+velocity (worse than none beyond 0.16 s) and 1.92 / 1.79 / 1.60 with this
 predictor. The horizon depends on what the setpoints carry: mellinger follows
 positions alone 0.46 s late in x, 0.26 s in z (`position_only_delay`), and z
 with its velocity 0.02 s late; so the mirror sends x as a position, predicted
