@@ -20,7 +20,7 @@ reverses every 0.2-0.6 s, so extrapolating its velocity overshoots at every
 reversal. Measured on the 13 trials (`python -m bench live`, the camera's
 30 ms included), the error of no prediction over the error of the
 prediction is, 0.16 / 0.3 / 0.45 s ahead, 1.29 / 0.85 / 0.69 with the damped
-velocity (worse than none beyond 0.16 s) and 1.92 / 1.79 / 1.60 with this
+velocity (worse than none beyond 0.16 s) and 1.91 / 1.78 / 1.65 with this
 predictor. The horizon depends on what the setpoints carry: mellinger follows
 positions alone 0.46 s late in x, 0.26 s in z (`position_only_delay`), and z
 with its velocity 0.02 s late; so the mirror sends x as a position, predicted
@@ -28,8 +28,8 @@ with its velocity 0.02 s late; so the mirror sends x as a position, predicted
 (`mirror_delay`). It regresses the ankle's displacement one horizon later,
 and its velocity then (the central difference of the filtered positions over
 one lag either side), on its last ``predict_lags`` displacements and its
-filtered velocity (recursive least squares, one covariance for both outputs,
-forgetting ``forgetting`` per sample), learning each infant's stroke as the
+filtered velocity (a recursive least squares per output, forgetting
+``forgetting`` per sample), learning each infant's stroke as the
 session runs: nothing from the future, nothing from other trials. Until it
 has learned, it predicts with the damped velocity.
 """
@@ -118,8 +118,9 @@ class AxisPredictor:
     Features of a sample at t: the displacements ``f(t) - f(t - i * predict_lag_s)`` for i = 1..n of the
     filtered position (interpolated in its history) and the filtered velocity; targets: ``f(t + h) - f(t)``
     and the velocity at t + h, ``(f(t + h + d) - f(t + h - d)) / 2d`` with d = ``predict_lag_s`` (the filter's
-    own velocity lags a stroke's turn: 2x the error at 0.05 s, tests/test_live_pipeline.py), learned once the
-    sample at t + h + d has arrived. The offset is bounded by ``max_speed * h``, the velocity by ``max_speed``
+    own velocity lags a stroke's turn: 2x the error at 0.05 s, tests/test_live_pipeline.py), each learned once
+    the history covers it (its own covariance: the displacement is learned at t + h, as before the velocity
+    output, not one lag later). The offset is bounded by ``max_speed * h``, the velocity by ``max_speed``
     (no ankle moves faster), smoothed with ``predict_smooth_s`` and ``velocity_smooth_s``.
     """
 
@@ -128,7 +129,8 @@ class AxisPredictor:
         m = params.predict_lags + 1
         self.w: list[float] | None = None  # displacement weights: lags (dimensionless), then velocity (s)
         self.wv: list[float] | None = None  # velocity weights: lags (1/s), then velocity (dimensionless)
-        self.P = [[P0 if i == j else 0.0 for j in range(m)] for i in range(m)]
+        self.P = [[P0 if i == j else 0.0 for j in range(m)] for i in range(m)]  # the displacement's covariance
+        self.Pv = [[P0 if i == j else 0.0 for j in range(m)] for i in range(m)]  # the velocity's
         self.updates = 0
         self.restart()
 
@@ -136,14 +138,13 @@ class AxisPredictor:
         """Forget the history (the track restarted elsewhere); keep what was learned."""
         self._t: list[float] = []  # s, capture times of the history
         self._f: list[float] = []  # m, filtered positions
-        self._v: list[float] = []  # m/s, filtered velocities
         self._pending: deque[tuple[float, list[float], float]] = deque()  # (t + h, features, f(t))
+        self._pending_v: deque[tuple[float, list[float]]] = deque()  # (t + h, features): the velocity's
         self.offset = 0.0  # m, the smoothed offset of the last prediction
         self.velocity = 0.0  # m/s, the smoothed velocity predicted by the last prediction
 
-    def _at(self, t: float, fs: list[float] | None = None) -> float:
-        ts = self._t
-        fs = self._f if fs is None else fs
+    def _at(self, t: float) -> float:
+        ts, fs = self._t, self._f
         if t <= ts[0]:
             return fs[0]
         k = bisect_left(ts, t)
@@ -152,21 +153,15 @@ class AxisPredictor:
         t0, t1 = ts[k - 1], ts[k]
         return fs[k - 1] + (fs[k] - fs[k - 1]) * (t - t0) / (t1 - t0)
 
-    def _update(self, x: list[float], y: float, yv: float) -> None:
-        """One recursive least-squares step towards displacement ``y`` and velocity ``yv`` from features ``x``.
+    def _update(self, w: list[float], P: list[list[float]], x: list[float], y: float) -> list[float]:
+        """Return weights ``w`` one recursive least-squares step towards ``y`` from features ``x``; updates ``P``.
 
-        Both outputs regress on the same features, so they share one covariance (its update does not depend on
-        the targets); forgetting as configured.
+        Forgetting as configured; the covariance's trace is bounded by P_TRACE_MAX.
         """
-        w, wv, P = self.w, self.wv, self.P
-        assert w is not None and wv is not None  # step sets them before queuing anything
         px = [sum(a * b for a, b in zip(row, x, strict=True)) for row in P]
         inv = 1.0 / (self.params.forgetting + sum(a * b for a, b in zip(x, px, strict=True)))
         e = y - sum(a * b for a, b in zip(w, x, strict=True))
-        ev = yv - sum(a * b for a, b in zip(wv, x, strict=True))
         k = [v * inv for v in px]
-        self.w = [a + b * e for a, b in zip(w, k, strict=True)]
-        self.wv = [a + b * ev for a, b in zip(wv, k, strict=True)]
         c = 1.0 / self.params.forgetting
         for row, ki in zip(P, k, strict=True):
             row[:] = [(a - ki * b) * c for a, b in zip(row, px, strict=True)]
@@ -175,7 +170,19 @@ class AxisPredictor:
             c = P_TRACE_MAX / trace
             for row in P:
                 row[:] = [a * c for a in row]
-        self.updates += 1
+        return [a + b * e for a, b in zip(w, k, strict=True)]
+
+    def _learn(self, t: float) -> None:
+        """Learn from every queued prediction whose target instant the history now covers (at ``t``)."""
+        assert self.w is not None and self.wv is not None  # step sets them before queuing anything
+        while self._pending and self._pending[0][0] <= t:
+            t_target, x_old, f_old = self._pending.popleft()
+            self.w = self._update(self.w, self.P, x_old, self._at(t_target) - f_old)
+            self.updates += 1
+        d = self.params.predict_lag_s  # the velocity's target: the central difference over one lag either side
+        while self._pending_v and self._pending_v[0][0] + d <= t:
+            t_target, x_old = self._pending_v.popleft()
+            self.wv = self._update(self.wv, self.Pv, x_old, (self._at(t_target + d) - self._at(t_target - d)) / (2 * d))
 
     def step(self, t: float, f: float, v: float, h: float, start_gain: float) -> float:
         """Return the position (m) predicted ``h`` s after ``t`` from filtered ``f`` (m) and ``v`` (m/s).
@@ -190,24 +197,20 @@ class AxisPredictor:
         dt = t - self._t[-1] if self._t else 0.0
         self._t.append(t)
         self._f.append(f)
-        self._v.append(v)
-        d = p.predict_lag_s  # the velocity target is the central difference over one lag either side
-        while self._pending and self._pending[0][0] + d <= t:
-            t_target, x_old, f_old = self._pending.popleft()
-            yv = (self._at(t_target + d) - self._at(t_target - d)) / (2.0 * d)
-            self._update(x_old, self._at(t_target) - f_old, yv)
-        x = [f - self._at(t - i * p.predict_lag_s) for i in range(1, p.predict_lags + 1)]
-        x.append(v)
         if self.w is None or self.wv is None:
             self.w = [0.0] * p.predict_lags + [start_gain]
             self.wv = [0.0] * p.predict_lags + [math.exp(-h / p.velocity_tau_s)]
-        keep = t - (p.max_horizon_s + p.predict_lags * p.predict_lag_s + 1.0)
+        self._learn(t)
+        x = [f - self._at(t - i * p.predict_lag_s) for i in range(1, p.predict_lags + 1)]
+        x.append(v)
+        keep = t - (p.max_horizon_s + (p.predict_lags + 1) * p.predict_lag_s + 1.0)
         while len(self._t) > 2 and self._t[1] < keep:
-            del self._t[0], self._f[0], self._v[0]
+            del self._t[0], self._f[0]
         if h <= 0.0:
             self.offset, self.velocity = 0.0, v
             return f
         self._pending.append((t + h, x, f))
+        self._pending_v.append((t + h, x))
         bound = p.max_speed * h
         raw = min(max(sum(wi * xi for wi, xi in zip(self.w, x, strict=True)), -bound), bound)
         raw_v = min(max(sum(wi * xi for wi, xi in zip(self.wv, x, strict=True)), -p.max_speed), p.max_speed)
