@@ -112,20 +112,24 @@ def detection() -> None:
 
 
 def _live_setpoints(tid: str, profile, delay: tuple[float, float], predict: bool, oracle: bool = False,
-                    ff: tuple[bool, bool] = (False, False)):
-    """Return (arrival s, setpoints (N, 3), velocities (N, 3) or None, ankle truth placed (N, 3)) of the causal
-    pipeline on a replayed camera.
+                    ff: tuple[bool, bool] = (False, False), accel_limit: float = 0.0):
+    """Return (arrival s, setpoints (N, 3), velocities and accelerations ((N, 3), (N, 3)) or None, ankle truth placed
+    (N, 3)) of the causal pipeline on a replayed camera.
 
-    ``oracle``: the setpoint is the true ankle ``delay`` after arrival (a perfect prediction: the ceiling), its
-    velocity the truth's there. ``ff`` (x, z): the axes whose setpoints carry the predicted velocity, as
-    `hil.live.rules.Mirror` sends it (None: positions alone).
+    ``ff`` (x, z): the axes whose setpoints carry feedforward, as `hil.live.rules.Mirror` sends it (it builds
+    them, its acceleration bounded by ``accel_limit`` m/s^2). ``oracle``: the setpoint is the true ankle ``delay``
+    after arrival (a perfect prediction: the ceiling), its velocity and acceleration the truth's there (bounded
+    alike).
     """
+    from hil.live.rules import Mirror
+
     plan = plan_frames(load_trajectory(tid), ReplayOptions(latency_s=0.03, jitter_s=0.003, seed=2))
     f = AnkleFilter()
-    arrive, sp, vel, ref = [], [], [], []
+    s = profile.placement.scale
+    rule = Mirror((s if ff[0] else 0.0, s if ff[1] else 0.0), accel_limit)
+    arrive, sp, vel, acc, ref = [], [], [], [], []
     placement = None
     last = -1.0
-    s = profile.placement.scale
     for k in range(plan.n):
         lat = float(plan.publish[k] - plan.t[k])
         h = (lat + delay[0], lat + delay[1]) if predict else (0.0, 0.0)
@@ -135,20 +139,23 @@ def _live_setpoints(tid: str, profile, delay: tuple[float, float], predict: bool
         ta = max(float(plan.publish[k]), last + 1e-4)
         last = ta
         arrive.append(ta)
+        sp.append(rule.target(ta, placement.lab(e.predicted), placement.lab(e.filtered), e))
+        v, a = rule.feedforward(ta) or ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         if oracle:
-            tx, tz = ta + delay[0], ta + delay[1]
-            sp.append(placement.lab((float(np.interp(tx, plan.t, plan.true_x)),
-                                     float(np.interp(tz, plan.t, plan.true_z)))))
-            d = 1.0 / 30.0
-            v = ((np.interp(tx + d, plan.t, plan.true_x) - np.interp(tx - d, plan.t, plan.true_x)) / (2 * d),
-                 (np.interp(tz + d, plan.t, plan.true_z) - np.interp(tz - d, plan.t, plan.true_z)) / (2 * d))
-        else:
-            sp.append(placement.lab(e.predicted))
-            v = e.predicted_velocity
-        vel.append((s * float(v[0]) if ff[0] else 0.0, 0.0, s * float(v[1]) if ff[1] else 0.0))
+            d, at = 1.0 / 30.0, (ta + delay[0], ta + delay[1])
+            y = [[float(np.interp(at[i] + o, plan.t, tr)) for o in (-d, 0.0, d)]
+                 for i, tr in enumerate((plan.true_x, plan.true_z))]
+            sp[-1] = placement.lab((y[0][1], y[1][1]))
+            dv = [(b[2] - b[0]) / (2 * d) for b in y]
+            da = [min(max(s * (b[2] - 2 * b[1] + b[0]) / (d * d), -accel_limit), accel_limit) for b in y]
+            v = (s * dv[0] if ff[0] else 0.0, 0.0, s * dv[1] if ff[1] else 0.0)
+            a = (da[0] if ff[0] else 0.0, 0.0, da[1] if ff[1] else 0.0)
+        vel.append(v)
+        acc.append(a)
         tx, tz = np.interp(ta, plan.t, plan.true_x), np.interp(ta, plan.t, plan.true_z)
         ref.append(placement.lab((float(tx), float(tz))))
-    return np.asarray(arrive), np.asarray(sp), np.asarray(vel) if any(ff) else None, np.asarray(ref)
+    sent = (np.asarray(vel), np.asarray(acc)) if any(ff) else None
+    return np.asarray(arrive), np.asarray(sp), sent, np.asarray(ref)
 
 
 def _axis_scores(t, ref, flown) -> tuple[float, float, float, float]:
@@ -197,14 +204,14 @@ def _mirror_variants(controller: str, profile):
     alone = position_only_delay(profile, controller, 29.97)
     now, ff = mirror_delay(profile, controller, 29.97)
     legend = (f"identified delay with feedforward x {with_ff[0]:.3f} z {with_ff[1]:.3f} s, of positions alone "
-              f"x {alone[0]:.3f} z {alone[1]:.3f} s; hil live: x {now[0]:.3f} z {now[1]:.3f} s, velocity in "
-              f"{''.join(a for a, on in zip('xz', ff, strict=True) if on) or 'none'}")
+              f"x {alone[0]:.3f} z {alone[1]:.3f} s; hil live: x {now[0]:.3f} z {now[1]:.3f} s, velocity and "
+              f"acceleration in {''.join(a for a, on in zip('xz', ff, strict=True) if on) or 'none'}")
     none = (False, False)
     return (("live, no prediction", (0.0, 0.0), False, False, none),
             ("live, no prediction, filtered velocity in z", (0.0, 0.0), False, False, (False, True)),
             ("live, predicted by the delay identified with ff", with_ff, True, False, none),
             ("live, predicted by the position-only delay", alone, True, False, none),
-            ("hil live: x position-only, z with velocity", now, True, False, ff),
+            ("hil live: x position-only, z with vel., acc.", now, True, False, ff),
             ("perfect prediction by the position-only delay", alone, True, True, none),
             ("perfect prediction as hil live (its ceiling)", now, True, True, ff)), legend
 
@@ -216,6 +223,7 @@ def _gm(base: dict, total: dict, tids) -> float:
 def mirror(controllers: tuple[str, ...] = (CONTROLLER, "pid", "lee")) -> None:
     """Print and record live mirror MSE/lag per axis with and without prediction, beside offline feedforward."""
     from hil.batch.simulate import simulate_plan
+    from hil.live.rules import MIRROR_ACCEL_MPS2
     from hil.replay.plan import Plan, build_plan
 
     profile = DEFAULT_PROFILE
@@ -230,8 +238,9 @@ def mirror(controllers: tuple[str, ...] = (CONTROLLER, "pid", "lee")) -> None:
         for name, delay, predict, oracle, ff in variants:
             rows, clamped, n, total = [], 0, 0, {}
             for tid in bundled_ids():
-                t, sp, vel, ref = _live_setpoints(tid, profile, delay, predict, oracle, ff)
-                acc = None if vel is None else np.zeros_like(vel)
+                t, sp, sent, ref = _live_setpoints(tid, profile, delay, predict, oracle, ff,
+                                                   MIRROR_ACCEL_MPS2.get(controller, 0.0))
+                vel, acc = sent if sent is not None else (None, None)
                 flown = simulate_plan(Plan(t=t - t[0], pos=sp, vel=vel, acc=acc, ref=ref, fps=29.97), profile,
                                       controller)
                 rows.append(_axis_scores(t, ref, flown.pos))

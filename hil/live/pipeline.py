@@ -23,11 +23,12 @@ prediction is, 0.16 / 0.3 / 0.45 s ahead, 1.29 / 0.85 / 0.69 with the damped
 velocity (worse than none beyond 0.16 s) and 1.91 / 1.78 / 1.65 with this
 predictor. The horizon depends on what the setpoints carry: mellinger follows
 positions alone 0.46 s late in x, 0.26 s in z (`position_only_delay`), and z
-with its velocity 0.02 s late; so the mirror sends x as a position, predicted
-0.46 s ahead, and z with its predicted velocity, predicted 0.02 s ahead
+with its velocity and acceleration 0.02 s late; so the mirror sends x as a
+position, predicted 0.46 s ahead, and z with its predicted velocity and
+acceleration, predicted 0.02 s ahead
 (`mirror_delay`). It regresses the ankle's displacement one horizon later,
-and its velocity then (the central difference of the filtered positions over
-one lag either side), on its last ``predict_lags`` displacements and its
+and its velocity and acceleration then (central differences of the filtered
+positions over one lag either side), on its last ``predict_lags`` displacements and its
 filtered velocity (a recursive least squares per output, forgetting
 ``forgetting`` per sample), learning each infant's stroke as the
 session runs: nothing from the future, nothing from other trials. Until it
@@ -106,10 +107,12 @@ class Estimate:
     predicted: Vec2 | None  # m, the filtered position predicted ``horizon`` ahead per axis
     reacquired: bool = False  # the track restarted on this measurement
     predicted_velocity: Vec2 | None = None  # m/s, the ankle's velocity predicted for the same instant
+    predicted_acceleration: Vec2 | None = None  # m/s^2, its acceleration then
 
 
 P0 = 1e3  # the predictor's starting covariance: its start (the damped velocity) is a guess, quickly replaced
 P_TRACE_MAX = 1e6  # bound on its covariance's trace: forgetting on a still ankle would grow it without end
+MAX_ANKLE_ACCEL_MPS2 = 20.0  # m/s^2, bound on a predicted acceleration (the 13 trials' frame-to-frame peak: 14)
 
 
 class AxisPredictor:
@@ -117,7 +120,8 @@ class AxisPredictor:
 
     Features of a sample at t: the displacements ``f(t) - f(t - i * predict_lag_s)`` for i = 1..n of the
     filtered position (interpolated in its history) and the filtered velocity; targets: ``f(t + h) - f(t)``
-    and the velocity at t + h, ``(f(t + h + d) - f(t + h - d)) / 2d`` with d = ``predict_lag_s`` (the filter's
+    and the velocity at t + h, ``(f(t + h + d) - f(t + h - d)) / 2d`` with d = ``predict_lag_s``, and the
+    acceleration then (the second central difference; unsmoothed, bounded by MAX_ANKLE_ACCEL_MPS2) (the filter's
     own velocity lags a stroke's turn: 2x the error at 0.05 s, tests/test_live_pipeline.py), each learned once
     the history covers it (its own covariance: the displacement is learned at t + h, as before the velocity
     output, not one lag later). The offset is bounded by ``max_speed * h``, the velocity by ``max_speed``
@@ -129,8 +133,11 @@ class AxisPredictor:
         m = params.predict_lags + 1
         self.w: list[float] | None = None  # displacement weights: lags (dimensionless), then velocity (s)
         self.wv: list[float] | None = None  # velocity weights: lags (1/s), then velocity (dimensionless)
+        self.wa: list[float] | None = None  # acceleration weights: lags (1/s^2), then velocity (1/s)
         self.P = [[P0 if i == j else 0.0 for j in range(m)] for i in range(m)]  # the displacement's covariance
-        self.Pv = [[P0 if i == j else 0.0 for j in range(m)] for i in range(m)]  # the velocity's
+        # the velocity's and the acceleration's: the same features learned at the same instants, so one covariance
+        # (its update does not depend on the target)
+        self.Pv = [[P0 if i == j else 0.0 for j in range(m)] for i in range(m)]
         self.updates = 0
         self.restart()
 
@@ -139,9 +146,10 @@ class AxisPredictor:
         self._t: list[float] = []  # s, capture times of the history
         self._f: list[float] = []  # m, filtered positions
         self._pending: deque[tuple[float, list[float], float]] = deque()  # (t + h, features, f(t))
-        self._pending_v: deque[tuple[float, list[float]]] = deque()  # (t + h, features): the velocity's
+        self._pending_v: deque[tuple[float, list[float]]] = deque()  # (t + h, features): velocity's, acceleration's
         self.offset = 0.0  # m, the smoothed offset of the last prediction
         self.velocity = 0.0  # m/s, the smoothed velocity predicted by the last prediction
+        self.acceleration = 0.0  # m/s^2, the acceleration predicted by the last prediction
 
     def _at(self, t: float) -> float:
         ts, fs = self._t, self._f
@@ -153,14 +161,15 @@ class AxisPredictor:
         t0, t1 = ts[k - 1], ts[k]
         return fs[k - 1] + (fs[k] - fs[k - 1]) * (t - t0) / (t1 - t0)
 
-    def _update(self, w: list[float], P: list[list[float]], x: list[float], y: float) -> list[float]:
-        """Return weights ``w`` one recursive least-squares step towards ``y`` from features ``x``; updates ``P``.
+    def _update(self, ws: list[list[float]], P: list[list[float]], x: list[float], ys: list[float]
+                ) -> list[list[float]]:
+        """Return each of weights ``ws`` one recursive least-squares step towards its ``ys`` from features ``x``.
 
-        Forgetting as configured; the covariance's trace is bounded by P_TRACE_MAX.
+        The outputs share ``P`` (updated in place); forgetting as configured; its trace is bounded by P_TRACE_MAX.
         """
         px = [sum(a * b for a, b in zip(row, x, strict=True)) for row in P]
         inv = 1.0 / (self.params.forgetting + sum(a * b for a, b in zip(x, px, strict=True)))
-        e = y - sum(a * b for a, b in zip(w, x, strict=True))
+        es = [y - sum(a * b for a, b in zip(w, x, strict=True)) for w, y in zip(ws, ys, strict=True)]
         k = [v * inv for v in px]
         c = 1.0 / self.params.forgetting
         for row, ki in zip(P, k, strict=True):
@@ -170,19 +179,21 @@ class AxisPredictor:
             c = P_TRACE_MAX / trace
             for row in P:
                 row[:] = [a * c for a in row]
-        return [a + b * e for a, b in zip(w, k, strict=True)]
+        return [[a + b * e for a, b in zip(w, k, strict=True)] for w, e in zip(ws, es, strict=True)]
 
     def _learn(self, t: float) -> None:
         """Learn from every queued prediction whose target instant the history now covers (at ``t``)."""
-        assert self.w is not None and self.wv is not None  # step sets them before queuing anything
+        assert self.w is not None and self.wv is not None and self.wa is not None  # step sets them first
         while self._pending and self._pending[0][0] <= t:
             t_target, x_old, f_old = self._pending.popleft()
-            self.w = self._update(self.w, self.P, x_old, self._at(t_target) - f_old)
+            (self.w,) = self._update([self.w], self.P, x_old, [self._at(t_target) - f_old])
             self.updates += 1
-        d = self.params.predict_lag_s  # the velocity's target: the central difference over one lag either side
+        d = self.params.predict_lag_s  # the targets: the central differences over one lag either side
         while self._pending_v and self._pending_v[0][0] + d <= t:
             t_target, x_old = self._pending_v.popleft()
-            self.wv = self._update(self.wv, self.Pv, x_old, (self._at(t_target + d) - self._at(t_target - d)) / (2 * d))
+            before, at, after = self._at(t_target - d), self._at(t_target), self._at(t_target + d)
+            self.wv, self.wa = self._update([self.wv, self.wa], self.Pv, x_old,
+                                            [(after - before) / (2.0 * d), (after - 2.0 * at + before) / (d * d)])
 
     def step(self, t: float, f: float, v: float, h: float, start_gain: float) -> float:
         """Return the position (m) predicted ``h`` s after ``t`` from filtered ``f`` (m) and ``v`` (m/s).
@@ -197,9 +208,10 @@ class AxisPredictor:
         dt = t - self._t[-1] if self._t else 0.0
         self._t.append(t)
         self._f.append(f)
-        if self.w is None or self.wv is None:
+        if self.w is None or self.wv is None or self.wa is None:
             self.w = [0.0] * p.predict_lags + [start_gain]
             self.wv = [0.0] * p.predict_lags + [math.exp(-h / p.velocity_tau_s)]
+            self.wa = [0.0] * (p.predict_lags + 1)
         self._learn(t)
         x = [f - self._at(t - i * p.predict_lag_s) for i in range(1, p.predict_lags + 1)]
         x.append(v)
@@ -207,13 +219,15 @@ class AxisPredictor:
         while len(self._t) > 2 and self._t[1] < keep:
             del self._t[0], self._f[0]
         if h <= 0.0:
-            self.offset, self.velocity = 0.0, v
+            self.offset, self.velocity, self.acceleration = 0.0, v, 0.0
             return f
         self._pending.append((t + h, x, f))
         self._pending_v.append((t + h, x))
         bound = p.max_speed * h
         raw = min(max(sum(wi * xi for wi, xi in zip(self.w, x, strict=True)), -bound), bound)
         raw_v = min(max(sum(wi * xi for wi, xi in zip(self.wv, x, strict=True)), -p.max_speed), p.max_speed)
+        a_max = MAX_ANKLE_ACCEL_MPS2
+        self.acceleration = min(max(sum(wi * xi for wi, xi in zip(self.wa, x, strict=True)), -a_max), a_max)
         tau, tau_v = p.predict_smooth_s, p.velocity_smooth_s
         self.offset += (raw - self.offset) * (1.0 if tau <= 0.0 or dt >= tau else dt / tau)
         self.velocity += (raw_v - self.velocity) * (1.0 if tau_v <= 0.0 or dt >= tau_v else dt / tau_v)
@@ -306,10 +320,11 @@ class AnkleFilter:
         prx, prz = self.predictors
         if t is None:  # a rejected sample: the last prediction's offset, on the filter's state
             return Estimate(accepted, reason, m, (px, pz), (vx, vz), (px + prx.offset, pz + prz.offset), reacquired,
-                            (prx.velocity, prz.velocity))
+                            (prx.velocity, prz.velocity), (prx.acceleration, prz.acceleration))
         predicted = (prx.step(t, px, vx, horizon[0], self.gain(horizon[0])),
                      prz.step(t, pz, vz, horizon[1], self.gain(horizon[1])))
-        return Estimate(accepted, reason, m, (px, pz), (vx, vz), predicted, reacquired, (prx.velocity, prz.velocity))
+        return Estimate(accepted, reason, m, (px, pz), (vx, vz), predicted, reacquired, (prx.velocity, prz.velocity),
+                        (prx.acceleration, prz.acceleration))
 
     def gain(self, horizon: float) -> float:
         """Return the seconds of velocity a prediction ``horizon`` s ahead adds (damped, bounded)."""
@@ -334,7 +349,7 @@ class Placement:
 
 
 _DELAYS: dict[tuple, tuple[float, float]] = {}
-FEEDFORWARD_AXES = (False, True)  # (x, z): the axes whose mirror setpoints carry the predicted velocity
+FEEDFORWARD_AXES = (False, True)  # (x, z): the axes whose mirror setpoints carry the predicted velocity, acceleration
 
 
 def position_only_delay(profile: Any, controller: str, fps: float) -> tuple[float, float]:
@@ -368,14 +383,14 @@ def position_only_delay(profile: Any, controller: str, fps: float) -> tuple[floa
 
 
 def mirror_delay(profile: Any, controller: str, fps: float) -> tuple[tuple[float, float], tuple[bool, bool]]:
-    """Return the mirror's horizon delay (s, x and z) and which axes' setpoints carry the predicted velocity.
+    """Return the mirror's horizon delay (s, x and z) and which axes' setpoints carry feedforward.
 
-    With a controller that uses feedforward (mellinger, lee) z carries the ankle's predicted velocity, and the
-    vehicle answers it far sooner (mellinger z 0.02 s, identified with feedforward by
-    `hil.replay.tracking.emulator_model`, against 0.26 s behind positions alone): z is predicted only that far
-    ahead. x stays position only, predicted by `position_only_delay`: a velocity in x made the mirror worse
-    even from a perfect prediction (mellinger, `python -m bench live --mirror`). pid ignores feedforward
-    (crazyflie-firmware position_controller_pid.c): both axes position only.
+    With a controller that uses feedforward (mellinger, lee) z carries the ankle's predicted velocity and
+    acceleration (`hil.live.rules.Mirror`), and the vehicle answers it far sooner (mellinger z 0.02 s,
+    identified with feedforward by `hil.replay.tracking.emulator_model`, against 0.26 s behind positions
+    alone): z is predicted only that far ahead. x stays position only, predicted by `position_only_delay`: a
+    velocity in x made the mirror worse even from a perfect prediction (mellinger, `python -m bench live
+    --mirror`). pid ignores feedforward (crazyflie-firmware position_controller_pid.c): both axes position only.
     """
     from firmware_model.crazyflie.controllers import get_controller  # lazy: the flight stack, as above
     from hil.replay.tracking import emulator_model  # lazy: the flight stack, as above

@@ -4,7 +4,7 @@ The order is `hil fly`'s (hil.fly.flight): everything a user can get wrong
 first, the link open before the emulator starts, children always stopped,
 the run directory always written. The live-only parts: the pose feed (zenoh,
 `hil.live.feed`), the vehicle's delay per axis for the prediction and the axes
-whose setpoints carry the predicted velocity (`hil.live.pipeline.mirror_delay`,
+whose setpoints carry the predicted velocity and acceleration (`hil.live.pipeline.mirror_delay`,
 or ``--vehicle-delay``), and the
 live outputs (latency.csv; metrics.json ``live``).
 """
@@ -32,7 +32,7 @@ from hil.live.outputs import append_report, write_live_files
 from hil.live.pipeline import AnkleFilter, FilterParams, mirror_delay
 from hil.live.protocol import Phase, load_protocol
 from hil.live.record import FlightRows, LatencyLog
-from hil.live.rules import RuleName, make_rule
+from hil.live.rules import MIRROR_ACCEL_MPS2, RuleName, make_rule
 from hil.live.session import LiveSession, LiveTiming
 from hil.live.stream import open_pose_session, parse_key
 from hil.replay.plan import Plan
@@ -91,7 +91,7 @@ class LiveOptions:
 
 
 def _delay(opts: LiveOptions, profile: Any) -> tuple[tuple[float, float], tuple[bool, bool]]:
-    """Return the vehicle's delay per axis (x, z) the prediction covers, and the axes the mirror sends velocity on.
+    """Return the vehicle's delay per axis (x, z) the prediction covers, and the mirror's feedforward axes.
 
     ``--no-predict`` is the baseline: the filtered ankle as captured, positions alone. ``--vehicle-delay`` sets
     the delay of both axes; the feedforward axes are the controller's either way.
@@ -174,7 +174,8 @@ def live(opts: LiveOptions, log=print) -> FlyResult:
                 telemetry=telemetry, vehicle_alive=alive_check(children[:1]), log=say,
                 before_arm=outputs.read_params, timeouts=Timeouts(settle_max_s=10.0, settle_tol_m=0.01),
                 feed=feed, ankle=AnkleFilter(FilterParams()), detector=KickDetector(), phases=phases,
-                make_rule=lambda ph: make_rule(ph.rule, origin, fence_top, mirror_ff=mirror_ff),
+                make_rule=lambda ph: make_rule(ph.rule, origin, fence_top, mirror_ff=mirror_ff,
+                                               mirror_accel=MIRROR_ACCEL_MPS2.get(str(opts.controller), 0.0)),
                 timing=LiveTiming(delay_s=delay, predict=opts.predict, pose_timeout_s=opts.pose_timeout_s,
                                   hover_s=opts.hover_s),
                 rows=FlightRows(writer), latency=latency, tap=outputs.tap)
@@ -260,6 +261,7 @@ def _extra(opts: LiveOptions, session: Any, outcome: Any, feed: PoseFeed, latenc
             "predict": opts.predict,
             "vehicle_delay_s": {"x": round(delay[0], 4), "z": round(delay[1], 4)},
             "feedforward": [a for a, on in zip("xz", ff_axes, strict=True) if on],
+            "feedforward_accel_mps2": MIRROR_ACCEL_MPS2.get(str(opts.controller), 0.0) if any(ff_axes) else None,
             "source": None if info is None else {"fps": info.fps, "source": info.source, "clock": str(info.clock)},
             "samples": dict(session.counts) if session is not None else {},
             "bad_payloads": feed.bad, "first_bad_payload": feed.first_error,
