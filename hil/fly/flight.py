@@ -41,6 +41,7 @@ from hil.session.landing import Interrupts
 from hil.session.outcome import Outcome
 from hil.session.scheduler import SessionClock
 from hil.session.session import Session
+from safety.placement import offset_profile
 from safety.profile import load_profile
 from trajectories import load_trajectory
 from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
@@ -76,6 +77,8 @@ class FlyOptions:
     lag_switch: float | None = None  # s: switch controller when the windowed DTW lag exceeds this (None: never)
     response_from: str | None = None  # a run directory of this vehicle: its identified response replaces the emulator's
     view_port: int | None = None  # --view: serve the live view on 127.0.0.1:view_port (0: any free port)
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, lab: added to the placement (`--session`)
+    start_xy: tuple[float, float] | None = None  # m, lab: where an emulated vehicle boots (None: 0, 0)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "controller", parse_choice(Controller, self.controller, "--controller", "controller"))
@@ -152,7 +155,7 @@ def _prepare(opts: FlyOptions) -> tuple[Trajectory, LabProfile, bytes | None, Pl
     correction)."""
     validate(opts)
     traj = load_trajectory(opts.traj)
-    profile = load_profile(opts.profile)
+    profile = offset_profile(load_profile(opts.profile), opts.offset)
     vehicle_params(profile)  # [vehicle] errors (exit 2) before the safety check
     key = None
     if opts.signing_key:
@@ -169,8 +172,11 @@ def _prepare(opts: FlyOptions) -> tuple[Trajectory, LabProfile, bytes | None, Pl
     return traj, profile, key, plan, correction
 
 
-def fly(opts: FlyOptions, log=print) -> FlyResult:
-    """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
+def fly(opts: FlyOptions, log=print, fleet: Any = None) -> FlyResult:
+    """Run one fly session end to end; return its result (FlightAborted only before the run directory exists).
+
+    ``fleet``: a ``hil.fly.multi.Member`` when the vehicle flies in a `--session` (its interrupts, log stream,
+    common start, separation); None alone."""
 
     traj, profile, key, plan, correction = _prepare(opts)
     out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
@@ -179,13 +185,13 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
     client = open_link(opts, out, created, key)
 
     lag_monitor = tracking_setup(opts, plan, correction, out)
-    progress = Progress(plan.duration)
+    progress = Progress(plan.duration, stream=None if fleet is None else fleet.stream)
     outputs = FlyOutputs.for_fly(opts, out, created, client, traj, profile, plan, progress.line)
     writer = outputs.tap.wrap_writer(RunWriter(out, trajectory=traj, controller=opts.controller, mode=plan.mode,
                                                    vehicle="emulated" if opts.target.kind is VehicleKind.EMULATED
                                                     else opts.vehicle))
     say = outputs.log
-    interrupts = Interrupts()
+    interrupts = Interrupts() if fleet is None else fleet.interrupts  # a session's: one Ctrl-C lands all
     scratch = tempfile.TemporaryDirectory(prefix="kickflight-fly-")  # zenoh configs of the children
     children: list = []
     telemetry = mocap_feed = outcome = session = None
@@ -208,7 +214,7 @@ def fly(opts: FlyOptions, log=print) -> FlyResult:
                 measurement=mocap_feed, require_vision=opts.mocap == "zenoh", telemetry=telemetry,
                 progress=progress.update, vehicle_alive=alive_check(children[:1]),
                 helpers_alive=_helpers_check(children[1:], write_failed), log=say, before_arm=outputs.read_params,
-                gains=gains_of(opts.gains, opts.controller))
+                gains=gains_of(opts.gains, opts.controller), fleet=fleet)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
                 mocap_feed.listener = session.on_mocap

@@ -41,6 +41,7 @@ from typing import Callable, Mapping, Protocol
 from firmware_model.wire.frames import Vec3, yaw_of_quat
 from firmware_model.wire.mavlink import LANDED_ON_GROUND, MAV_RESULT_ACCEPTED
 from hil.replay.plan import Plan
+from hil.session.fleet import Fleet
 from hil.session.landing import Interrupts, Landing
 from hil.session.outcome import Outcome, Stop, Timeouts
 from hil.session.preflight import preflight_problems
@@ -70,7 +71,8 @@ class Session:
                  vehicle_alive: Callable[[], str | None] = lambda: None,
                  helpers_alive: Callable[[], str | None] = lambda: None,
                  log: Callable[[str], None] = lambda line: None, timeouts: Timeouts = Timeouts(),
-                 gains: Mapping[str, float] | None = None, before_arm: Callable[[], None] = lambda: None) -> None:
+                 gains: Mapping[str, float] | None = None, before_arm: Callable[[], None] = lambda: None,
+                 fleet: Fleet | None = None) -> None:
         self.client = client
         self.clock = clock
         self.plan = plan
@@ -102,6 +104,10 @@ class Session:
         self._last_guard_t = -math.inf
         self._yaw = 0.0  # rad, z-up heading held throughout (the vehicle's own at takeoff)
         self.dialect: Dialect | None = None  # the vehicle's, known once connected
+        self.fleet = fleet  # the other vehicles of a `hil fly --session` (hil.session.fleet), None alone
+        self._t0: float | None = None  # session s of the common start (a fleet's), None: as soon as settled
+        if fleet is not None:
+            fleet.position(lambda: self._measured(self.clock.now()) if self.clock.synced else None)
         client.add_listener(self._on_message)
 
     # -- receive-thread hook -------------------------------------------------------------------
@@ -145,6 +151,7 @@ class Session:
             self._takeoff()
             self._go_offboard()
             self._settle()
+            self._gather()
             self._replay()
             self._hold_last()
             out.phase = "land"
@@ -154,16 +161,19 @@ class Session:
                 out.reason = f"landing not confirmed within {self.to.landing.land_s:g} s"
         except Stop as stop:
             out.reason = stop.reason
+            self._leave(stop.reason)
             if out.failsafe is None:
                 out.failsafe = stop.trigger.as_dict() if stop.trigger is not None else stop.failsafe
             self.offboard = self.airborne = False
             self.landing.bring_down(stop.action, stop.reason)
         except KickflightError as exc:  # a phase failed (no ACK, refused, timed out): land if we flew
             out.reason = str(exc)
+            self._leave(out.reason)
             self.offboard = self.airborne = False
             self.landing.bring_down("land" if self._maybe_airborne() else "none", str(exc))
         except Exception as exc:  # a bug of ours must not leave a vehicle flying: land, then report it
             out.reason = f"internal error: {type(exc).__name__}: {exc}"
+            self._leave(out.reason)
             self.offboard = self.airborne = False
             self.landing.bring_down("land" if self._maybe_airborne() else "none", out.reason)
             raise
@@ -174,6 +184,11 @@ class Session:
                     out.failsafe = self.monitor.failsafe_record()
             out.jitter = self.scheduler.stats()
         return out
+
+    def _leave(self, reason: str) -> None:
+        """Tell the fleet (if any) this session stopped early, before bringing the vehicle down."""
+        if self.fleet is not None:
+            self.fleet.left(reason)
 
     def _gone(self) -> str | None:
         """Return why the vehicle can no longer be commanded (process gone, link silent), or None."""
@@ -210,6 +225,10 @@ class Session:
         if dead:
             raise Stop(dead, ABORT)
         now = self.clock.observed()
+        other = self.fleet.stop_reason() if self.fleet is not None else None
+        if other:  # one failsafe lands all
+            raise Stop(other, "land" if flying else "none",
+                       failsafe={"t": round(now, 3), "cause": other, "action": "land", "kind": "fleet"})
         helper = self.helpers_alive()
         if helper:  # the vehicle still answers: bring it down, never leave it to be stopped in the air
             raise Stop(helper, "land" if flying else "none",
@@ -355,10 +374,14 @@ class Session:
         """
         t = max(self.clock.now(), self._last_guard_t + self._period)
         zero = (0.0, 0.0, 0.0) if self.plan.feedforward else None
+        if self.fleet is not None:
+            point = self.fleet.separate(point)
         sp = self.guard.apply(t, point, zero, zero, self._yaw)
         if self._send_at(sp, t) is None:
             self._check()  # raises: only an interrupt stops a wait
         self._last_guard_t = t
+        if self.fleet is not None:
+            self.fleet.sent(sp.pos)
         return t
 
     def _send_at(self, sp: GuardedSetpoint, t: float) -> float | None:
@@ -416,21 +439,41 @@ class Session:
                              f"({err * 1000:.1f} mm off): replaying anyway")
                 return
 
+    def _gather(self) -> None:
+        """With a fleet: hover at the start point until every vehicle settled, then up to the common start."""
+        if self.fleet is None:
+            return
+        self.fleet.settled()
+        start = self.plan.start
+        while (wall := self.fleet.start_wall()) is None:
+            self._stream_point(start)
+            self._check()
+        self._t0 = self.clock.at(wall)
+        while self._t0 - self.clock.now() > self._period:
+            self._stream_point(start)
+            self._check()
+
     def _replay(self) -> None:
         self._phase("replay")
         plan = self.plan
         out = self.outcome
         t0 = max(self.clock.now(), self._last_guard_t) + self._period
+        if self._t0 is not None:  # a fleet's common start (the first setpoint on the same tick as the others')
+            t0 = max(self._t0, self._last_guard_t + self._period)
         vel, acc = (plan.vel, plan.acc) if plan.feedforward else (None, None)
         for k in range(plan.n):
             tk = t0 + float(plan.t[k] - plan.t[0])
-            sp = self.guard.apply(tk, plan.pos[k], None if vel is None else vel[k], None if acc is None else acc[k],
-                                  self._yaw)
+            point, v, a = plan.pos[k], None if vel is None else vel[k], None if acc is None else acc[k]
+            if self.fleet is not None and (held := self.fleet.separate(point)) is not point:
+                point, v, a = held, None if v is None else (0.0, 0.0, 0.0), None if a is None else (0.0, 0.0, 0.0)
+            sp = self.guard.apply(tk, point, v, a, self._yaw)
             deadline = self._send_at(sp, tk)
             if deadline is None:
                 self._check()  # raises: only an interrupt stops a wait
             assert deadline is not None
             self.scheduler.sent(deadline)
+            if self.fleet is not None:
+                self.fleet.sent(sp.pos, k)
             now = self.clock.now()
             self._last_guard_t = tk
             out.sent += 1
