@@ -142,15 +142,16 @@ def run_session(args: argparse.Namespace) -> int:
     session = load_session(args.session)
     stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
     out = Path(args.out or f"runs/session-{Path(args.session).stem}-{stamp}")
-    doc, flown = fly_session(session, out, speed=args.speed, instance=args.instance, mocap=args.mocap,
-                             signing_key=args.signing_key)
-    for f in flown:
-        if f.result is not None:
-            print("\n".join(f"[{f.entry.name}] {ln}" for ln in f.result.summary.splitlines()))
+    doc, _ = fly_session(session, out, speed=args.speed, instance=args.instance, mocap=args.mocap,
+                         signing_key=args.signing_key)  # each vehicle's process prints its own summary table
     print((out / "summary.md").read_text(encoding="utf-8").rstrip())
     sys.stdout.flush()
     if doc["result"] != "completed":
         who = doc["stopped_by"] or {"vehicle": "?", "reason": "aborted"}
-        raise FlightAborted(f"session aborted: vehicle {who['vehicle']}: {who['reason']}; every vehicle was landed "
+        armed = {n: v for n, v in doc["vehicles"].items() if v["result"] in ("completed", "aborted")}
+        unlanded = sorted(n for n, v in armed.items() if not v.get("landed"))
+        landed = (f"not confirmed landed: {', '.join(unlanded)}" if unlanded
+                  else "every vehicle that flew landed" if armed else "nothing flew")
+        raise FlightAborted(f"session aborted: vehicle {who['vehicle']}: {who['reason']}; {landed} "
                             f"(session directory: {out})")
     return 0

@@ -19,10 +19,12 @@ run directory OUT/NAME/) run in a thread of its own, with a ``Member`` of one ``
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
+import multiprocessing
 import signal
 import sys
-import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -32,7 +34,7 @@ from firmware_model.wire.frames import Vec3
 from firmware_model.wire.ports import MAX_INSTANCE
 from firmware_model.wire.vehicle_url import parse_vehicle
 from hil.batch.fleet_check import SessionCheck, check_session
-from hil.fly.flight import FlyOptions, FlyResult, fly
+from hil.fly.flight import FlyOptions, fly
 from hil.fly.flight import _prepare as prepare
 from hil.inputs.session_file import SessionFile, VehicleEntry
 from hil.session.landing import Interrupts
@@ -47,9 +49,7 @@ SUMMARY_MD = "summary.md"
 
 
 class Prefixed:
-    """A text stream that writes each line as ``[NAME] line`` on ``target`` (one lock for all vehicles)."""
-
-    lock = threading.Lock()
+    """A text stream that writes each line as ``[NAME] line`` on ``target``, each write one system call."""
 
     def __init__(self, name: str, target: TextIO) -> None:
         self.name = name
@@ -60,17 +60,16 @@ class Prefixed:
         return False
 
     def write(self, text: str) -> int:
-        """Write ``text``, each line prefixed."""
+        """Write ``text``, each line prefixed, and flush (lines of several processes never interleave)."""
         lines = [ln for ln in text.split("\n") if ln]
-        with self.lock:
-            for ln in lines:
-                self.target.write(f"[{self.name}] {ln}\n")
+        if lines:
+            self.target.write("".join(f"[{self.name}] {ln}\n" for ln in lines))
+            self.target.flush()
         return len(text)
 
     def flush(self) -> None:
         """Flush the target."""
-        with self.lock:
-            self.target.flush()
+        self.target.flush()
 
 
 @dataclass
@@ -82,20 +81,74 @@ class Hold:
     holding: bool = False
 
 
-class Member:
-    """One vehicle's view of the fleet (a ``hil.session.fleet.Fleet``); called from that vehicle's thread."""
+REASON_BYTES = 600  # the first stop's reason, UTF-8, in shared memory
 
-    def __init__(self, fleet: "Fleet", name: str, stream: TextIO) -> None:
-        self.fleet = fleet
-        self.name = name
+
+class Board:
+    """What the vehicles' processes share (shared memory, one lock): every vehicle's latest setpoint and
+    measured position (lab m; NaN unknown), when each settled, the common start, and the first stop."""
+
+    def __init__(self, names: list[str], min_m: float, settle_wait_s: float = SETTLE_WAIT_S) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        n = len(names)
+        self.names = list(names)
+        self.min_m = min_m
+        self.settle_wait_s = settle_wait_s
+        self.lock = ctx.Lock()
+        self.points = ctx.Array("d", [math.nan] * (6 * n), lock=False)  # per vehicle: setpoint xyz, position xyz
+        self.settled = ctx.Array("d", [math.nan] * n, lock=False)  # host monotonic s (system-wide on Linux)
+        self.start = ctx.Value("d", math.nan, lock=False)
+        self.stopped_by = ctx.Value("i", -1, lock=False)
+        self.reason = ctx.Array("c", REASON_BYTES, lock=False)
+
+    def stopped(self) -> tuple[str, str] | None:
+        """Return (vehicle, reason) of the first vehicle that stopped early, or None."""
+        with self.lock:
+            i = self.stopped_by.value
+            return None if i < 0 else (self.names[i], self.reason.value.decode("utf-8", "replace"))
+
+    def leave(self, i: int, reason: str) -> None:
+        """Record that vehicle ``i`` stopped early (the first one names the session's stop)."""
+        with self.lock:
+            if self.stopped_by.value < 0:
+                self.stopped_by.value = i
+                self.reason.value = reason.encode("utf-8")[:REASON_BYTES - 1]
+
+    def put(self, i: int, slot: int, p: Vec3 | None) -> None:
+        """Write vehicle ``i``'s setpoint (slot 0) or position (slot 1)."""
+        base = 6 * i + 3 * slot
+        v = (math.nan,) * 3 if p is None else p
+        with self.lock:
+            self.points[base:base + 3] = [float(v[0]), float(v[1]), float(v[2])]
+
+    def others(self, i: int) -> list[Vec3 | None]:
+        """Return every other vehicle's latest setpoint and position (None: unknown)."""
+        with self.lock:
+            flat = list(self.points)
+        out: list[Vec3 | None] = []
+        for j in range(len(self.names)):
+            if j != i:
+                for b in (6 * j, 6 * j + 3):
+                    x, y, z = flat[b:b + 3]
+                    out.append(None if math.isnan(x) else (x, y, z))
+        return out
+
+
+class Member:
+    """One vehicle's view of the fleet (a ``hil.session.fleet.Fleet``), in that vehicle's process."""
+
+    def __init__(self, board: Board, index: int, stream: TextIO) -> None:
+        self.board = board
+        self.index = index
+        self.name = board.names[index]
         self.interrupts = Interrupts()
-        self.stream = Prefixed(name, stream)
+        self.stream = Prefixed(self.name, stream)
         self.where: Callable[[], Vec3 | None] = lambda: None
-        self.setpoint: Vec3 | None = None  # the last one sent, lab m
         self.last_safe: Vec3 | None = None
         self.hold = Hold()
         self.first_replay_wall: float | None = None
         self.last_replay_wall: float | None = None
+        self.closest: tuple[float, str] | None = None  # (m, other): least measured distance to another vehicle
 
     def position(self, where: Callable[[], Vec3 | None]) -> None:
         """Register how to read this vehicle's measured position."""
@@ -103,136 +156,114 @@ class Member:
 
     def stop_reason(self) -> str | None:
         """Return why another vehicle's stop brings this one down, or None."""
-        return self.fleet.stop_reason(self.name)
+        s = self.board.stopped()
+        if s is None or s[0] == self.name:
+            return None
+        return f"vehicle {s[0]} stopped ({s[1]}): every vehicle lands"
 
     def left(self, reason: str) -> None:
         """This vehicle's session stopped early."""
-        self.fleet.leave(self.name, reason)
+        self.board.leave(self.index, reason)
 
     def settled(self) -> None:
-        """This vehicle hovers at its start."""
-        self.fleet.settle(self.name)
+        """This vehicle hovers at its start; the last one to settle fixes the common start."""
+        b = self.board
+        with b.lock:
+            if math.isnan(b.settled[self.index]):
+                b.settled[self.index] = time.monotonic()
+            if not any(math.isnan(v) for v in b.settled) and math.isnan(b.start.value):
+                b.start.value = time.monotonic() + START_LEAD_S
 
     def start_wall(self) -> float | None:
-        """Return the common start (host monotonic s) once every vehicle settled."""
-        return self.fleet.start_wall()
+        """Return the common start (host monotonic s), or None while waiting (past settle_wait_s: a stop)."""
+        b = self.board
+        with b.lock:
+            start = b.start.value
+            known = [v for v in b.settled if not math.isnan(v)]
+            late = [n for n, v in zip(b.names, b.settled, strict=True) if math.isnan(v)]
+        if not math.isnan(start):
+            return start
+        if known and time.monotonic() - min(known) > b.settle_wait_s:
+            b.leave(b.names.index(late[0]), f"not settled {b.settle_wait_s:g} s after the first vehicle")
+        return None
 
     def separate(self, point: Vec3) -> Vec3:
         """Return ``point``, or the last safe point when it would come within min_m of another vehicle."""
         p = (float(point[0]), float(point[1]), float(point[2]))
-        others = self.fleet.others(self.name)
-        held = held_point(p, self.last_safe, others, self.fleet.min_m)
+        others = self.board.others(self.index)
+        min_m = self.board.min_m
+        held = held_point(p, self.last_safe, others, min_m)
         if held is None:
             self.last_safe = p
             if self.hold.holding:
                 self.hold.holding = False
-                self.stream.write(f"fly: separation: {self.name} released after {self.hold.setpoints} held "
-                                  f"setpoints in all\n")
+                self.stream.write(f"fly: separation: {self.name} released ({self.hold.setpoints} setpoints held "
+                                  f"in all)\n")
             return point
         self.hold.setpoints += 1
         if not self.hold.holding:
             self.hold.holding = True
             self.hold.episodes += 1
             self.stream.write(f"fly: separation: {self.name} holds its last safe setpoint: the next one would be "
-                              f"{nearest(p, others):.3f} m from another vehicle (min_m {self.fleet.min_m:g} m)\n")
+                              f"{nearest(p, others):.3f} m from another vehicle (min_m {min_m:g} m)\n")
         return held
 
     def sent(self, pos: Vec3, k: int | None = None) -> None:
-        """Record the setpoint just sent (``k``: its replay index, None outside the replay)."""
-        self.setpoint = (float(pos[0]), float(pos[1]), float(pos[2]))
+        """Record the setpoint just sent (``k``: its replay index, None outside the replay) and where we are."""
         if k is not None:
             now = time.monotonic()
             if k == 0:
                 self.first_replay_wall = now
             self.last_replay_wall = now
-        self.fleet.observe(self.name)
+        here = self.where()
+        self.board.put(self.index, 0, (float(pos[0]), float(pos[1]), float(pos[2])))
+        self.board.put(self.index, 1, here)
+        if here is None:
+            return
+        with self.board.lock:
+            flat = list(self.board.points)
+        for j, name in enumerate(self.board.names):
+            x, y, z = flat[6 * j + 3:6 * j + 6]
+            if j != self.index and not math.isnan(x):
+                d = math.dist(here, (x, y, z))
+                if self.closest is None or d < self.closest[0]:
+                    self.closest = (d, name)
+
+    def report(self) -> dict[str, Any]:
+        """Return what the parent needs of this member after the flight (picklable)."""
+        return {"holds": {"episodes": self.hold.episodes, "setpoints": self.hold.setpoints},
+                "first_replay_wall": self.first_replay_wall, "last_replay_wall": self.last_replay_wall,
+                "closest": self.closest}
 
 
 class Fleet:
-    """The vehicles of one session: the board of their setpoints and positions, the barrier, the one stop."""
+    """The vehicles of one session on one board; ``members`` in this process (the unit tests', and the names)."""
 
     def __init__(self, names: list[str], min_m: float, stream: TextIO = sys.stderr,
                  settle_wait_s: float = SETTLE_WAIT_S) -> None:
-        self.min_m = min_m
-        self.members = {n: Member(self, n, stream) for n in names}
-        self.settle_wait_s = settle_wait_s
-        self._lock = threading.Lock()
-        self._stopped: tuple[str, str] | None = None  # (vehicle, reason) of the first that stopped early
-        self._settled: dict[str, float] = {}  # name -> host s
-        self._start: float | None = None
-        self.closest: tuple[float, str, str] | None = None  # (m, a, b): the least measured separation seen
-
-    def stop_reason(self, name: str) -> str | None:
-        """Return why ``name`` must land because another vehicle stopped, or None."""
-        s = self._stopped
-        if s is None or s[0] == name:
-            return None
-        return f"vehicle {s[0]} stopped ({s[1]}): every vehicle lands"
-
-    def leave(self, name: str, reason: str) -> None:
-        """Record that ``name`` stopped early (the first one names the session's stop)."""
-        with self._lock:
-            if self._stopped is None:
-                self._stopped = (name, reason)
-
-    def settle(self, name: str) -> None:
-        """Record that ``name`` settled; the last one fixes the common start."""
-        with self._lock:
-            self._settled.setdefault(name, time.monotonic())
-            if len(self._settled) == len(self.members) and self._start is None:
-                self._start = time.monotonic() + START_LEAD_S
-
-    def start_wall(self) -> float | None:
-        """Return the common start, or None while waiting (the wait past ``settle_wait_s`` stops the session)."""
-        with self._lock:
-            if self._start is None and self._settled and self._stopped is None:
-                first = min(self._settled.values())
-                if time.monotonic() - first > self.settle_wait_s:
-                    late = sorted(set(self.members) - set(self._settled))
-                    self._stopped = (late[0], f"not settled {self.settle_wait_s:g} s after the first vehicle")
-            return self._start
-
-    def others(self, name: str) -> list[Vec3 | None]:
-        """Return every other vehicle's latest setpoint and measured position (None: unknown)."""
-        out: list[Vec3 | None] = []
-        for n, m in self.members.items():
-            if n != name:
-                out += [m.setpoint, m.where()]
-        return out
-
-    def observe(self, name: str) -> None:
-        """Update the least measured separation between ``name`` and the others."""
-        here = self.members[name].where()
-        if here is None:
-            return
-        for n, m in self.members.items():
-            there = m.where() if n != name else None
-            if there is not None:
-                d = nearest(here, [there])
-                with self._lock:
-                    if self.closest is None or d < self.closest[0]:
-                        self.closest = (d, name, n)
-
-    def interrupt(self, signame: str) -> None:
-        """Pass a Ctrl-C / SIGTERM to every vehicle's session."""
-        for m in self.members.values():
-            m.interrupts.request(signame)
+        self.board = Board(names, min_m, settle_wait_s)
+        self.members = {n: Member(self.board, i, stream) for i, n in enumerate(names)}
 
     @property
     def stopped(self) -> tuple[str, str] | None:
         """Return (vehicle, reason) of the first vehicle that stopped early, or None."""
-        return self._stopped
+        return self.board.stopped()
+
+    @property
+    def closest(self) -> tuple[float, str, str] | None:
+        """Return (m, a, b): the least measured separation any member saw, or None."""
+        seen = [(m.closest[0], m.name, m.closest[1]) for m in self.members.values() if m.closest is not None]
+        return min(seen) if seen else None
 
 
 @dataclass
 class Flown:
-    """What one vehicle's thread produced."""
+    """What one vehicle's process produced."""
 
     entry: VehicleEntry
     opts: FlyOptions
-    result: FlyResult | None = None
-    error: str | None = None  # the error that ended it before a run directory existed
-    extra: dict[str, Any] = field(default_factory=dict)
+    report: dict[str, Any] = field(default_factory=dict)  # Member.report, plus result/error
+    metrics: dict[str, Any] | None = None  # its metrics.json
 
 
 def vehicle_options(session: SessionFile, out: Path, *, speed: float, instance: int, mocap: Any,
@@ -270,29 +301,109 @@ def vehicle_options(session: SessionFile, out: Path, *, speed: float, instance: 
 
 
 def fly_session(session: SessionFile, out: Path, *, speed: float = 1.0, instance: int = 0, mocap: Any = "internal",
-                signing_key: str | None = None, stream: TextIO = sys.stderr) -> tuple[dict[str, Any], list[Flown]]:
-    """Fly every vehicle of ``session``; return (session.json's document, each vehicle's Flown)."""
+                signing_key: str | None = None) -> tuple[dict[str, Any], list[Flown]]:
+    """Fly every vehicle of ``session``, each in a process of its own; return (session.json's document, each
+    vehicle's Flown)."""
     check = check_session(session, simulate=False)  # exit 3 before anything starts
     opts = vehicle_options(session, out, speed=speed, instance=instance, mocap=mocap, signing_key=signing_key)
     flown = [Flown(e, _spawn_under_start(o)) for e, o in zip(session.vehicles, opts, strict=True)]
     prepare_output_dir(out, "--out")
-    fleet = Fleet([e.name for e in session.vehicles], session.min_separation_m, stream)
-    threads = [threading.Thread(target=_fly_one, args=(f, fleet), name=f"fly-{f.entry.name}", daemon=True)
-               for f in flown]
-    old = _forward_signals(fleet)
+    board = Board([e.name for e in session.vehicles], session.min_separation_m)
+    ctx = multiprocessing.get_context("spawn")  # no thread of ours is forked
+    results = ctx.Queue()
+    procs = [ctx.Process(target=_vehicle_process, args=(board, i, f.opts, results), name=f"fly-{f.entry.name}")
+             for i, f in enumerate(flown)]
+    old = _forward_signals(procs)
     try:
-        for t in threads:
-            t.start()
-        for t in threads:
-            while t.is_alive():
-                t.join(0.2)
+        for p in procs:
+            p.start()
+        _wait(procs, board, results, flown)
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
-    doc = session_doc(session, check, fleet, flown, speed)
+    for f in flown:
+        path = Path(f.opts.out or "") / "metrics.json"
+        f.metrics = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+    doc = session_doc(session, check, board, flown, speed)
     (out / SESSION_JSON).write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     (out / SUMMARY_MD).write_text(summary_md(doc), encoding="utf-8")
     return doc, flown
+
+
+def _wait(procs: list[Any], board: Board, results: Any, flown: list[Flown]) -> None:
+    """Collect every vehicle process's report; one that dies without one stops the session."""
+    import queue
+
+    pending = set(range(len(procs)))
+    while pending:
+        try:
+            i, report = results.get(timeout=0.2)
+            flown[i].report = report
+            pending.discard(i)
+            continue
+        except queue.Empty:
+            pass
+        for i in sorted(pending):
+            code = procs[i].exitcode
+            if code is not None and results.empty():
+                why = f"its host process exited with code {code} without a result"
+                flown[i].report = {"result": "error", "error": why}
+                board.leave(i, why)
+                pending.discard(i)
+    for p in procs:
+        p.join()
+
+
+def _vehicle_process(board: Board, i: int, opts: FlyOptions, results: Any) -> None:
+    """One vehicle's `hil fly`, in a process of its own (its own GIL: its setpoints are not late for another's)."""
+    import ctypes
+    import os
+
+    os.setpgid(0, 0)  # a terminal's Ctrl-C reaches the parent only, which passes it on once
+    try:
+        ctypes.CDLL(None).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG: the parent killed, this one lands
+    except (OSError, AttributeError):
+        pass
+    member = Member(board, i, sys.stderr)
+    report: dict[str, Any] = {}
+    try:
+        result = fly(opts, fleet=member)
+        Prefixed(member.name, sys.stdout).write(result.summary + "\n")
+        out = result.outcome
+        report = {"result": "completed" if out.completed else ("aborted" if out.armed else "not started"),
+                  "reason": out.reason, "landed": out.landed}
+        if not out.completed:
+            member.left(out.reason or "aborted")
+    except KickflightError as exc:  # before its run directory existed (a busy port, a child that never started)
+        report = {"result": "error", "error": str(exc)}
+        member.left(str(exc))
+        member.stream.write(f"error: {exc}\n")
+    except BaseException as exc:  # a bug of ours (or an interrupt before the session): the others must land
+        report = {"result": "error", "error": f"internal error: {type(exc).__name__}: {exc}"}
+        member.left(report["error"])
+        raise
+    finally:
+        results.put((i, {**member.report(), **report}))
+
+
+def _forward_signals(procs: list[Any]) -> dict[int, Any]:
+    """SIGINT/SIGTERM of the session -> every vehicle's process (each lands; a second one disarms)."""
+    import os
+
+    old: dict[int, Any] = {}
+
+    def handle(signum: int, frame: Any) -> None:  # noqa: ARG001 (signal handler signature)
+        for p in procs:
+            if p.pid is not None and p.exitcode is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(p.pid, signum)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            old[sig] = signal.signal(sig, handle)
+        except ValueError:  # not the main thread
+            pass
+    return old
 
 
 def _spawn_under_start(o: FlyOptions) -> FlyOptions:
@@ -304,52 +415,17 @@ def _spawn_under_start(o: FlyOptions) -> FlyOptions:
     return replace(o, start_xy=(float(plan.start[0]), float(plan.start[1])))
 
 
-def _fly_one(f: Flown, fleet: Fleet) -> None:
-    member = fleet.members[f.entry.name]
-    try:
-        f.result = fly(f.opts, fleet=member)
-        if not f.result.outcome.completed:
-            fleet.leave(f.entry.name, f.result.outcome.reason or "aborted")
-    except KickflightError as exc:  # before its run directory existed (a busy port, a child that never started)
-        f.error = str(exc)
-        fleet.leave(f.entry.name, f.error)
-    except Exception as exc:  # a bug of ours: the others must still land
-        f.error = f"internal error: {type(exc).__name__}: {exc}"
-        fleet.leave(f.entry.name, f.error)
-        raise
-
-
-def _forward_signals(fleet: Fleet) -> dict[int, Any]:
-    """SIGINT/SIGTERM -> every vehicle's interrupts; return the old handlers."""
-    old: dict[int, Any] = {}
-
-    def handle(signum: int, frame: Any) -> None:  # noqa: ARG001 (signal handler signature)
-        fleet.interrupt(signal.Signals(signum).name)
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            old[sig] = signal.signal(sig, handle)
-        except ValueError:  # not the main thread
-            pass
-    return old
-
-
-def _vehicle_doc(f: Flown, fleet: Fleet) -> dict[str, Any]:
-    m = fleet.members[f.entry.name]
-    d: dict[str, Any] = {"vehicle": f.entry.vehicle, "trajectory": f.entry.trajectory,
-                         "controller": str(f.entry.controller), "offset": list(f.entry.offset),
-                         "instance": f.opts.instance if f.opts.emulated else None,
-                         "mocap_body": f.entry.mocap_body or (f"cf{1 + f.opts.instance}" if f.opts.emulated else None),
-                         "directory": f.opts.out,
-                         "separation_holds": {"episodes": m.hold.episodes, "setpoints": m.hold.setpoints}}
-    if f.result is None:
-        return d | {"result": "error", "reason": f.error}
-    met, out = f.result.metrics, f.result.outcome
-    fly_doc = met.extra.get("fly") or {}
-    return d | {"result": fly_doc.get("result"), "reason": out.reason, "landed": out.landed,
-                "mse": met.mse, "dtw": met.dtw, "lag_s": met.lag_s, "samples": met.samples,
-                "setpoint_rate_hz": met.setpoint_rate_hz, "send_jitter_ms": met.send_jitter_ms,
-                "failsafe": met.safety.get("failsafe")}
+def _vehicle_doc(f: Flown) -> dict[str, Any]:
+    r, m = f.report, f.metrics or {}
+    fly_doc = m.get("fly") or {}
+    return {"vehicle": f.entry.vehicle, "trajectory": f.entry.trajectory, "controller": str(f.entry.controller),
+            "offset": list(f.entry.offset), "instance": f.opts.instance if f.opts.emulated else None,
+            "mocap_body": f.entry.mocap_body or (f"cf{1 + f.opts.instance}" if f.opts.emulated else None),
+            "directory": f.opts.out, "result": r.get("result", "error"), "reason": r.get("reason", r.get("error")),
+            "landed": fly_doc.get("landed"), "separation_holds": r.get("holds"),
+            "mse": m.get("mse"), "dtw": m.get("dtw"), "lag_s": m.get("lag_s"), "samples": m.get("samples"),
+            "setpoint_rate_hz": m.get("setpoint_rate_hz"), "send_jitter_ms": m.get("send_jitter_ms"),
+            "failsafe": (m.get("safety") or {}).get("failsafe")}
 
 
 def _spread_ms(walls: list[float | None]) -> float | None:
@@ -358,23 +434,23 @@ def _spread_ms(walls: list[float | None]) -> float | None:
     return round((max(known) - min(known)) * 1000.0, 3) if known and len(known) == len(walls) else None
 
 
-def session_doc(session: SessionFile, check: SessionCheck, fleet: Fleet, flown: list[Flown],
+def session_doc(session: SessionFile, check: SessionCheck, board: Board, flown: list[Flown],
                 speed: float) -> dict[str, Any]:
     """Return session.json's document."""
-    firsts = [fleet.members[f.entry.name].first_replay_wall for f in flown]
-    lasts = [fleet.members[f.entry.name].last_replay_wall for f in flown]
-    stopped = fleet.stopped
-    closest = fleet.closest
+    stopped = board.stopped()
+    seen = [(f.report["closest"][0], sorted([f.entry.name, f.report["closest"][1]])) for f in flown
+            if f.report.get("closest")]
+    closest = min(seen) if seen else None
     return {
         "session": session.source, "speed": speed,
-        "result": "completed" if all(f.result is not None and f.result.outcome.completed for f in flown)
-        else "aborted",
+        "result": "completed" if all(f.report.get("result") == "completed" for f in flown) else "aborted",
         "stopped_by": None if stopped is None else {"vehicle": stopped[0], "reason": stopped[1]},
-        "start": {"replay_start_spread_ms": _spread_ms(firsts), "replay_end_spread_ms": _spread_ms(lasts)},
+        "start": {"replay_start_spread_ms": _spread_ms([f.report.get("first_replay_wall") for f in flown]),
+                  "replay_end_spread_ms": _spread_ms([f.report.get("last_replay_wall") for f in flown])},
         "separation": {"min_m": session.min_separation_m, "check": check.as_dict(),
                        "min_seen_m": None if closest is None else round(closest[0], 4),
-                       "min_seen_pair": None if closest is None else sorted(closest[1:])},
-        "vehicles": {f.entry.name: _vehicle_doc(f, fleet) for f in flown},
+                       "min_seen_pair": None if closest is None else closest[1]},
+        "vehicles": {f.entry.name: _vehicle_doc(f) for f in flown},
     }
 
 
@@ -394,7 +470,7 @@ def summary_md(doc: dict[str, Any]) -> str:
         j = v.get("send_jitter_ms") or {}
         lines.append(f"| {name} | {v['trajectory']} | {v['result']} | {f(mse.get('x'), 1e3)} | "
                      f"{f(mse.get('z'), 1e3)} | {f(v.get('setpoint_rate_hz'))} | {f(j.get('p99'))} | "
-                     f"{v['separation_holds']['episodes']} |")
+                     f"{(v['separation_holds'] or {}).get('episodes', 'n/a')} |")
     lines += ["", f"Replays started within {f(st['replay_start_spread_ms'])} ms of each other (host clock) and "
               f"ended within {f(st['replay_end_spread_ms'])} ms.",
               f"Separation: min_m {sep['min_m']:g} m; least seen between measured positions "
