@@ -129,3 +129,25 @@ def test_four_vehicles_fly_one_session(tmp_path):
         m = assert_valid_run_dir(out / f"v{k}")
         assert m["fly"]["result"] == "completed" and m["samples"] > 50
     assert doc["separation"]["min_seen_m"] >= 0.2  # rate and lateness per vehicle: python -m bench multi
+
+
+def test_two_crazyflie_emulated_vehicles_fly_one_session_through_their_gateways(tmp_path):
+    # each vehicle is the CRTP emulator behind its own `hil gateway` (real time: the gateway's rule)
+    traj = short_trajectory(tmp_path)
+    out = tmp_path / "run"
+    with instances(2) as ns:
+        text = "[separation]\nmin_m = 0.2\n" + "".join(
+            f'\n[vehicles.cf{k}]\nvehicle = "crazyflie:emulated"\ntrajectory = "{traj}"\n'
+            f"offset = [0.0, {y}, 0.0]\ninstance = {n}\n" for k, (n, y) in enumerate(zip(ns, (0.15, -0.15),
+                                                                                           strict=True)))
+        (tmp_path / "cf.toml").write_text(text)
+        with Running(hil("fly", "--session", str(tmp_path / "cf.toml"), "--out", str(out))) as run:
+            code, stdout, stderr = run.finish(240.0)
+    assert code == 0, stderr[-3000:]
+    doc = json.loads((out / "session.json").read_text())
+    assert doc["result"] == "completed"
+    for k in range(2):
+        m = assert_valid_run_dir(out / f"cf{k}")
+        assert m["fly"]["result"] == "completed" and m["vehicle"] == "crazyflie:emulated"
+        assert (out / f"cf{k}" / "gateway.log").is_file()
+    assert doc["separation"]["min_seen_m"] >= 0.2

@@ -449,7 +449,8 @@ class Session:
             self._stream_point(start)
             self._check()
         self._t0 = self.clock.at(wall)
-        while self._t0 - self.clock.now() > self._period:
+        # the last hover point a frame or more before the start, so the first replay setpoint is due at it
+        while max(self.clock.now(), self._last_guard_t + self._period) <= self._t0 - self._period:
             self._stream_point(start)
             self._check()
 
