@@ -104,6 +104,22 @@ def test_a_failsafe_on_one_vehicle_lands_both(tmp_path):
     assert re.search(r"\[v1\] fly: landed", stderr)
 
 
+def test_ctrl_c_of_the_session_lands_every_vehicle(tmp_path):
+    out = tmp_path / "run"
+    with instances(2) as ns:
+        path = session_file(tmp_path, ns, [0.15, -0.15], traj=short_trajectory(tmp_path, seconds=6.0))
+        with Running(hil("fly", "--session", str(path), "--speed", SPEED, "--out", str(out))) as run:
+            run.wait_line(r"\[v1\] fly: replay ", 120.0)
+            run.proc.send_signal(signal.SIGINT)  # one Ctrl-C: every vehicle lands (not disarmed in the air)
+            code, stdout, stderr = run.finish(120.0)
+    assert code == 1, stderr[-3000:]
+    for name in ("v0", "v1"):
+        m = json.loads((out / name / "metrics.json").read_text())
+        assert m["fly"]["result"] == "aborted" and m["fly"]["landed"] is True, m["fly"]
+        assert m["fly"]["reason"] == "interrupted by SIGINT"
+    assert "every vehicle that flew landed" in stderr.strip().splitlines()[-1]
+
+
 def test_check_refuses_a_pair_that_would_collide_naming_pair_time_and_distance(tmp_path):
     path = session_file(tmp_path, [1, 2], [0.05, -0.05])
     with Running(hil("check", "--session", str(path))) as run:

@@ -1,10 +1,10 @@
 """`hil fly --session FILE`: several vehicles in one session, one start, one stop, and the separation guard.
 
 Each vehicle is today's single-vehicle `hil fly` (``hil.fly.flight.fly``: its own children, link, session,
-run directory OUT/NAME/) run in a thread of its own, with a ``Member`` of one ``Fleet`` as its
-``hil.session.fleet.Fleet``:
+run directory OUT/NAME/) run in a process of its own (spawned: its own GIL, so one vehicle's setpoints never
+wait for another's), with a ``Member`` of one ``Board`` (shared memory) as its ``hil.session.fleet.Fleet``:
 
-1. everything is validated and checked first, in this thread (bad input exit 2, a refused vehicle or a
+1. everything is validated and checked first, in this process (bad input exit 2, a refused vehicle or a
    pair whose references come closer than ``[separation] min_m`` exit 3), before any vehicle starts;
 2. every vehicle connects, arms, takes off and settles; the first that settles waits for the others
    (streaming its start point) for at most ``SETTLE_WAIT_S``; once all settled, every replay starts at one

@@ -1,7 +1,7 @@
 """What a session flying beside others needs of them (``Fleet``): one stop, one start, and the separation.
 
-`hil fly --session` (``hil.fly.multi``) flies one ``hil.session.session.Session`` per vehicle, each in its
-own thread, and gives each a member of its fleet. The session asks its member, at the points below, and
+`hil fly --session` (``hil.fly.multi``) flies one ``hil.session.session.Session`` per vehicle, each in a
+process of its own, and gives each a member of its fleet. The session asks its member, at the points below, and
 does nothing else differently:
 
 - ``stop_reason`` in every check: another vehicle stopped early (failsafe, refusal, Ctrl-C), so this one
