@@ -76,3 +76,10 @@ def test_a_session_needs_its_separation_and_at_least_one_vehicle(tmp_path):
     path.write_text("[separation]\nmin_m = 0.2\n[vehicles]\n")
     with pytest.raises(InputError, match=r"give 1\.\.10 vehicles"):
         load_session(str(path))
+
+
+def test_the_example_pair_reads():
+    from pathlib import Path
+
+    s = load_session(str(Path(__file__).resolve().parents[1] / "examples" / "session_pair.toml"))
+    assert [(v.name, v.offset[1]) for v in s.vehicles] == [("left", 0.15), ("right", -0.15)]
