@@ -78,6 +78,7 @@ def test_two_vehicles_fly_a_mirrored_pair_30_cm_apart_from_one_start(tmp_path):
     assert doc["start"]["replay_start_spread_ms"] < 1000.0 / 30 / 5 * 3
     assert doc["separation"]["min_seen_m"] >= 0.2
     assert "| v0 |" in (out / "summary.md").read_text()
+    assert (out / "session.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert stderr.index("[v0] fly: replay (") > stderr.index("[v1] fly: settle")
     assert stderr.index("[v1] fly: replay (") > stderr.index("[v0] fly: settle")
 

@@ -37,6 +37,7 @@ from hil.batch.fleet_check import SessionCheck, check_session
 from hil.fly.flight import FlyOptions, fly
 from hil.fly.flight import _prepare as prepare
 from hil.inputs.session_file import SessionFile, VehicleEntry
+from hil.rundir.session_plot import write_session_plot
 from hil.session.landing import Interrupts
 from safety.separation import held_point, nearest
 from trajectories.errors import InputError, KickflightError
@@ -327,6 +328,8 @@ def fly_session(session: SessionFile, out: Path, *, speed: float = 1.0, instance
     doc = session_doc(session, check, board, flown, speed)
     (out / SESSION_JSON).write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     (out / SUMMARY_MD).write_text(summary_md(doc), encoding="utf-8")
+    write_session_plot(out, [f.entry.name for f in flown], session.min_separation_m,
+                       f"{session.source}: {len(flown)} vehicles, {doc['result']}")
     return doc, flown
 
 
