@@ -143,18 +143,23 @@ def _fence_lines(ax, labels: PlotLabels, axis: str, values: np.ndarray) -> None:
                 fontsize=7, color=_FENCE_COLOR)
 
 
-def _lab_side(ax, flight: Flight, labels: PlotLabels) -> None:
-    """The lab from the side (x-z, to scale): fence, margin, floor, the reference and the response."""
+def _fence_box(ax, f, a: int, b: int) -> None:
+    """Draw the fence and its margin in the plane of lab axes ``a`` (across) and ``b`` (up the page); x limits."""
     from matplotlib.patches import Rectangle  # lazy: matplotlib (~2.6 s to import), only when this runs
 
+    ax.add_patch(Rectangle((f.min[a], f.min[b]), f.max[a] - f.min[a], f.max[b] - f.min[b], fill=False,
+                           ec=_FENCE_COLOR, lw=1.4))
+    m = f.margin
+    ax.add_patch(Rectangle((f.min[a] + m, f.min[b] + m), f.max[a] - f.min[a] - 2 * m, f.max[b] - f.min[b] - 2 * m,
+                           fill=False, ec=_FENCE_COLOR, lw=0.8, ls=":"))
+    ax.set_xlim(f.min[a] - 0.2, f.max[a] + 0.2)
+
+
+def _lab_side(ax, flight: Flight, labels: PlotLabels) -> None:
+    """The lab from the side (x-z, to scale): fence, margin, floor, the reference and the response."""
     f = labels.fence
     if f is not None:
-        ax.add_patch(Rectangle((f.min[0], f.min[2]), f.max[0] - f.min[0], f.max[2] - f.min[2], fill=False,
-                               ec=_FENCE_COLOR, lw=1.4))
-        m = f.margin
-        ax.add_patch(Rectangle((f.min[0] + m, f.min[2] + m), f.max[0] - f.min[0] - 2 * m,
-                               f.max[2] - f.min[2] - 2 * m, fill=False, ec=_FENCE_COLOR, lw=0.8, ls=":"))
-        ax.set_xlim(f.min[0] - 0.2, f.max[0] + 0.2)
+        _fence_box(ax, f, 0, 2)
         ax.set_ylim(-0.1, f.max[2] + 0.2)
     ax.axhline(0.0, color=_FLOOR_COLOR, lw=2.0)
     ax.plot(flight.ref[:, 0], flight.ref[:, 2], color=_REF_COLOR, lw=0.9)
@@ -168,16 +173,9 @@ def _lab_side(ax, flight: Flight, labels: PlotLabels) -> None:
 
 def _lab_top(ax, flight: Flight, labels: PlotLabels) -> None:
     """The lab from above (x-y, to scale; a 3D run): fence, margin, the reference and the response."""
-    from matplotlib.patches import Rectangle  # lazy: matplotlib (~2.6 s to import), only when this runs
-
     f = labels.fence
     if f is not None:
-        ax.add_patch(Rectangle((f.min[0], f.min[1]), f.max[0] - f.min[0], f.max[1] - f.min[1], fill=False,
-                               ec=_FENCE_COLOR, lw=1.4))
-        m = f.margin
-        ax.add_patch(Rectangle((f.min[0] + m, f.min[1] + m), f.max[0] - f.min[0] - 2 * m,
-                               f.max[1] - f.min[1] - 2 * m, fill=False, ec=_FENCE_COLOR, lw=0.8, ls=":"))
-        ax.set_xlim(f.min[0] - 0.2, f.max[0] + 0.2)
+        _fence_box(ax, f, 0, 1)
         ax.set_ylim(f.min[1] - 0.2, f.max[1] + 0.2)
     ax.plot(flight.ref[:, 0], flight.ref[:, 1], color=_REF_COLOR, lw=0.9)
     ax.plot(flight.meas[:, 0], flight.meas[:, 1], color=_RESP_COLOR, lw=0.9)
