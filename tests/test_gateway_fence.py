@@ -7,6 +7,7 @@ the fence too (a cflib position setpoint at x = 5 m was flown).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import subprocess
@@ -27,7 +28,10 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 LAB = "[fence]\nmin = [-1.0, -1.0, 0.2]\nmax = [1.0, 1.0, 2.0]\n"
 
 
-def test_gateway_profile_fence_refuses_a_setpoint_outside_over_mavlink(instance, tmp_path):
+@contextlib.contextmanager
+def _offboard_behind_the_gateway(instance: int, tmp_path):
+    """An unfenced Crazyflie behind `hil gateway --profile LAB`, armed, taken off to 1 m and in OFFBOARD over
+    MAVLink; yield (the MAVLink connection, the emulated Crazyflie, the STATUSTEXTs so far, a drain())."""
     from pymavlink import mavutil
 
     M = mavutil.mavlink
@@ -59,17 +63,22 @@ def test_gateway_profile_fence_refuses_a_setpoint_outside_over_mavlink(instance,
                 send_setpoint(conn, 0.0, 0.0, -1.0)
                 time.sleep(0.02)
             assert set_mode(conn, Px4Mode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
-            for _ in range(100):  # 2 s of setpoints at x = 5 m north
-                send_setpoint(conn, 5.0, 0.0, -1.0)
-                time.sleep(0.02)
-                drain()
-            assert any("geofence: setpoint refused: y = 5.00 m" in t for t in texts), texts  # north is lab y
-            pos = v.sim.state().pos
-            assert abs(pos[0]) < 0.3 and abs(pos[1]) < 0.3, pos  # the Crazyflie never went for 5 m
+            yield conn, v, texts, drain
             conn.close()
         finally:
             gw.terminate()
             gw.wait(20)
+
+
+def test_gateway_profile_fence_refuses_a_setpoint_outside_over_mavlink(instance, tmp_path):
+    with _offboard_behind_the_gateway(instance, tmp_path) as (conn, v, texts, drain):
+        for _ in range(100):  # 2 s of setpoints at x = 5 m north
+            send_setpoint(conn, 5.0, 0.0, -1.0)
+            time.sleep(0.02)
+            drain()
+        assert any("geofence: setpoint refused: y = 5.00 m" in t for t in texts), texts  # north is lab y
+        pos = v.sim.state().pos
+        assert abs(pos[0]) < 0.3 and abs(pos[1]) < 0.3, pos  # the Crazyflie never went for 5 m
 
 
 def _console(scf) -> list[str]:
@@ -132,52 +141,18 @@ def _send_goto(conn, n: float, e: float, d: float, duration_s: float) -> None:
 
 
 def test_gateway_flies_a_goto_as_a_high_level_go_to_and_refuses_one_outside_the_fence(instance, tmp_path):
-    from pymavlink import mavutil
-
-    M = mavutil.mavlink
-    prof = tmp_path / "lab.toml"
-    prof.write_text(LAB)
-    with crtp_server(instance) as server:
-        v = server.vehicle
-        gw = subprocess.Popen(gateway_argv(crazyflie=f"udp://127.0.0.1:{19850 + instance}", instance=instance,
-                                           profile=str(prof), extra=["--cache", str(tmp_path)]),
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
-            assert gw.stdout.readline().startswith(GATEWAY_READY)
-            conn = mavutil.mavlink_connection(f"udpin:0.0.0.0:{14540 + instance}")
-            conn.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
-            assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
-            assert command(conn, M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == M.MAV_RESULT_ACCEPTED
-            texts: list[str] = []
-
-            def drain() -> None:
-                while (m := conn.recv_match(blocking=False)) is not None:
-                    if m.get_type() == "STATUSTEXT":
-                        texts.append(m.text)
-
-            end = time.monotonic() + 10.0
-            while time.monotonic() < end and v.sim.state().pos[2] < 0.9:
-                time.sleep(0.05)
-                drain()
-            for _ in range(10):
-                send_setpoint(conn, 0.0, 0.0, -1.0)
-                time.sleep(0.02)
-            assert set_mode(conn, Px4Mode.OFFBOARD) == M.MAV_RESULT_ACCEPTED
-            for _ in range(40):  # 1.2 s of goTos to 0.4 m east (lab x), each 0.2 s long
-                _send_goto(conn, 0.0, 0.4, -1.0, 0.2)
-                time.sleep(0.03)
-                drain()
-            assert v.high_level.state == "flying" and v.high_level.last_goal is not None
-            assert v.high_level.last_goal.pos[0] == pytest.approx(0.4, abs=1e-3)  # the planner flies to the goal
-            assert v.sim.state().pos[0] == pytest.approx(0.4, abs=0.05)
-            for _ in range(40):  # goals 5 m north: outside the fence, each refused as a setpoint is
-                _send_goto(conn, 5.0, 0.4, -1.0, 0.2)
-                time.sleep(0.03)
-                drain()
-            assert any("geofence: setpoint refused: y = 5.00 m" in t for t in texts), texts
-            pos = v.sim.state().pos
-            assert abs(pos[1]) < 0.1 and pos[0] == pytest.approx(0.4, abs=0.05), pos  # never went for it
-            conn.close()
-        finally:
-            gw.terminate()
-            gw.wait(20)
+    with _offboard_behind_the_gateway(instance, tmp_path) as (conn, v, texts, drain):
+        for _ in range(40):  # 1.2 s of goTos to 0.4 m east (lab x), each 0.2 s long
+            _send_goto(conn, 0.0, 0.4, -1.0, 0.2)
+            time.sleep(0.03)
+            drain()
+        assert v.high_level.state == "flying" and v.high_level.last_goal is not None
+        assert v.high_level.last_goal.pos[0] == pytest.approx(0.4, abs=1e-3)  # the planner flies to the goal
+        assert v.sim.state().pos[0] == pytest.approx(0.4, abs=0.05)
+        for _ in range(40):  # goals 5 m north: outside the fence, each refused as a setpoint is
+            _send_goto(conn, 5.0, 0.4, -1.0, 0.2)
+            time.sleep(0.03)
+            drain()
+        assert any("geofence: setpoint refused: y = 5.00 m" in t for t in texts), texts
+        pos = v.sim.state().pos
+        assert abs(pos[1]) < 0.1 and pos[0] == pytest.approx(0.4, abs=0.05), pos  # never went for it
