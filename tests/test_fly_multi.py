@@ -17,9 +17,7 @@ import pytest
 from fly_support import Running, assert_valid_run_dir, hil
 from instances import held_instance
 
-# solo: a session of two to four vehicles is two to four emulators at 5x plus their hosts, a whole machine of
-# 2 cores; beside other flights (three workers) a vehicle once went 3 s without answering OFFBOARD
-pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.solo]
+pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 SPEED = "5"
 
