@@ -9,8 +9,8 @@ the first sample, and therefore every velocity and acceleration too.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-from typing import Protocol, Sequence
+from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -109,13 +109,3 @@ def place_smoothed(smoothed: SmoothedLike, profile: LabProfile) -> PlacedPath:
         _lab(profile, np.asarray(smoothed.ax, dtype=np.float64), np.asarray(smoothed.az, dtype=np.float64),
              offset=False, dy=ay),
     )
-
-
-def offset_profile(profile: LabProfile, offset: Sequence[float]) -> LabProfile:
-    """Return ``profile`` with ``offset`` (m, lab x, y, z) added to its placement origin (`hil fly --session`:
-    one profile, a vehicle per leg side by side); the profile itself when the offset is zero."""
-    if not any(offset):
-        return profile
-    o = profile.placement.origin
-    origin = (o[0] + float(offset[0]), o[1] + float(offset[1]), o[2] + float(offset[2]))
-    return replace(profile, placement=replace(profile.placement, origin=origin))

@@ -29,8 +29,7 @@ OTHERS = r"(?<!'s )"  # "cflib's examples/..." is another project's file
 PATH = re.compile(OTHERS + r"(?<![\w./:-])((?:[A-Za-z_][\w-]*/)+[\w.-]*\w)(?![\w*<>{}])")
 PY_FILE = re.compile(OTHERS + r"(?<![\w./:-])((?:[A-Za-z_]\w*/)*[A-Za-z_][\w-]*\.(?:py|md))\b")
 MODULE = re.compile(rf"(?<![\w./])((?:{'|'.join(PACKAGES[:-1])})(?:\.\w+)+)")
-RUN_OUTPUTS = ("report.md", "mse.md", "dtw.md", "summary.md")  # what a run, campaign or session directory holds
-# (docs/CONTRACT.md)
+RUN_OUTPUTS = ("report.md", "mse.md", "dtw.md")  # what a run or campaign directory holds (docs/CONTRACT.md)
 METRICS_SECTIONS = ("safety",)  # metrics.json sections named like a package: ``safety.failsafe`` is a key
 LINK = re.compile(r"\]\(([^)\s#]+)(?:#[^)]*)?\)")
 

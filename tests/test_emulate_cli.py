@@ -36,9 +36,6 @@ def _hil(*args: str) -> subprocess.CompletedProcess:
     (["--signing-key", "/nonexistent/key"], "/nonexistent/key"),
     (["--truth-rate", "5000"], "--truth-rate"),
     (["--lockstep", "--latency-ms", "50"], "--lockstep"),
-    (["--start", "0.1"], "--start '0.1': must be X,Y"),
-    (["--start", "5,0"], "--start '5,0': outside the fence"),
-    (["--face", "crtp", "--start", "0,nan"], "--start '0,nan': must be finite"),
 ])
 def test_bad_options_exit_2_with_one_error_line_naming_the_option(args, field, instance):
     r = _hil("--instance", str(instance), *args)

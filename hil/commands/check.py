@@ -48,12 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
             "simulating the trial with both."
         ),
     )
-    p.add_argument("traj", metavar="TRAJ", nargs="?", default=None,
-                   help="bundled trial id (e.g. S2-T4) or a trajectory CSV file (not with --session)")
-    p.add_argument("--session", metavar="SESSION.toml", default=None,
-                   help="check every vehicle of a `hil fly --session` file, and every pair's separation: the placed "
-                        "references and the positions the in-process emulator predicts, on the common start's clock; "
-                        "exit 3 naming the pair, the time and the distance when closer than [separation] min_m")
+    p.add_argument("traj", metavar="TRAJ", help="bundled trial id (e.g. S2-T4) or a trajectory CSV file")
     p.add_argument("--profile", metavar="LAB.toml", default=None, help="lab profile (default: built-in defaults)")
     p.add_argument("--controller", choices=values(Controller), metavar="CONTROLLER", default=None,
                    help="compare the vehicle's mass with this controller's model mass only (default: every "
@@ -101,12 +96,8 @@ def run(args: argparse.Namespace) -> int:
     from safety.envelope import check
     from safety.profile import load_profile
     from trajectories import load_trajectory
-    from trajectories.errors import InputError, SafetyRefusal
+    from trajectories.errors import SafetyRefusal
 
-    if args.session is not None:
-        return run_session(args)
-    if args.traj is None:
-        raise InputError("check: give TRAJ (or --session SESSION.toml)")
     profile = load_profile(args.profile)
     vehicle = vehicle_envelope(profile)
     gains = load_gains(args.gains)
@@ -130,28 +121,4 @@ def run(args: argparse.Namespace) -> int:
             print(a.message(traj.id), file=sys.stderr)
     if report.violations:
         raise SafetyRefusal(report.refusal_summary())
-    return 0
-
-
-def run_session(args: argparse.Namespace) -> int:
-    """Run `hil check --session FILE`: every vehicle's envelope and every pair's separation (exit 3 if refused)."""
-    import json
-
-    from hil.batch.fleet_check import check_session
-    from hil.inputs.session_file import load_session
-    from trajectories.errors import InputError
-
-    for flag, value in (("TRAJ", args.traj), ("--profile", args.profile), ("--gains", args.gains),
-                        ("--controller", args.controller)):
-        if value is not None:
-            raise InputError(f"--session: not with {flag} (give it per vehicle in {args.session})")
-    session = load_session(args.session)
-    result = check_session(session, simulate=True)
-    if args.json:
-        print(json.dumps({"session": session.source, "vehicles": [v.name for v in session.vehicles],
-                          "separation": result.as_dict()}, indent=2))
-    else:
-        print(f"session {session.source}: {len(session.vehicles)} vehicles "
-              f"({', '.join(v.name for v in session.vehicles)}): each within its envelope")
-        print(result.format())
     return 0

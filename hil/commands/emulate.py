@@ -50,9 +50,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="internal: the simulator's estimate; zenoh: publish the true pose on zenoh (virtual mocap) "
                         "and fly only on ODOMETRY/VISION_POSITION_ESTIMATE received over MAVLink")
     p.add_argument("--zenoh-config", metavar="FILE", default=None, help="zenoh JSON5 config for the virtual mocap")
-    p.add_argument("--start", metavar="X,Y", default=None,
-                   help="lab point (m) where the vehicle stands on the floor at boot (default 0,0); several "
-                        "vehicles of one session (`hil fly --session`) each stand under their own start point")
     p.add_argument("--signing-key", metavar="FILE", default=None,
                    help="MAVLink 2 signing key (32 raw bytes or 64 hex characters): sign everything, "
                         "accept only signed")
@@ -105,7 +102,7 @@ def _run_crtp(args: argparse.Namespace, params, fence, decks: tuple[str, ...]) -
             raise InputError(f"{flag}: not available with --face crtp (MAVLink face only)")
     config = CrtpConfig(instance=args.instance, speed=args.speed, controller=args.controller, params=params,
                         mocap=args.mocap, zenoh_config=args.zenoh_config, duration_s=args.duration, seed=args.seed,
-                        fence=fence, decks=decks, start_pos=_start(args.start, fence))
+                        fence=fence, decks=decks)
     stopping = []
     old = {s: signal.signal(s, lambda signum, frame: stopping.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
     server = CrtpServer(config)
@@ -121,27 +118,6 @@ def _run_crtp(args: argparse.Namespace, params, fence, decks: tuple[str, ...]) -
         f"p50 {timing.late_p50_ms:.3f} ms p99 {timing.late_p99_ms:.3f} ms; slips {timing.slips}; "
         f"crtp in {timing.packets_in} out {timing.packets_out}\n")
     return 0
-
-
-def _start(text: str | None, fence) -> tuple[float, float, float]:
-    """Return the boot position (x, y, 0) m of ``--start X,Y``; InputError naming it when malformed or outside the
-    fence."""
-    import math
-
-    from trajectories.errors import InputError
-
-    if text is None:
-        return (0.0, 0.0, 0.0)
-    try:
-        x, y = (float(v) for v in text.split(","))
-    except ValueError:
-        raise InputError(f"--start {text!r}: must be X,Y in metres (e.g. 0,0.15)") from None
-    if not (math.isfinite(x) and math.isfinite(y)):
-        raise InputError(f"--start {text!r}: must be finite")
-    lo, hi = fence.lo, fence.hi
-    if not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1]):
-        raise InputError(f"--start {text!r}: outside the fence ({lo[0]:g}..{hi[0]:g}, {lo[1]:g}..{hi[1]:g} m)")
-    return (x, y, 0.0)
 
 
 def _set_gains(vehicle: Vehicle, gains: GainsFile) -> None:
@@ -187,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
         estimate_dropout=_dropout(args.estimate_dropout), truth_log=args.truth_log, truth_rate_hz=args.truth_rate,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
         duration_s=args.duration, seed=args.seed, geo=_geo(profile),
-        fence=fence, lockstep=args.lockstep, start_pos=_start(args.start, fence),
+        fence=fence, lockstep=args.lockstep,
     )
     stopping = []
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 
 from firmware_model.options import Controller, MocapMode, StreamMode
 from trajectories.errors import values
@@ -27,13 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
             "3 refused by the safety check."
         ),
     )
-    p.add_argument("traj", metavar="TRAJ", nargs="?", default=None,
-                   help="bundled trial id (e.g. S2-T4) or a trajectory CSV file (not with --session)")
-    p.add_argument("--session", metavar="SESSION.toml", default=None,
-                   help="fly several vehicles in one session (docs/CONTRACT.md: per vehicle its --vehicle, trajectory, "
-                        "profile, offset, controller; [separation] min_m): one common start, one failsafe lands all, "
-                        "a separation guard; run directories OUT/NAME/ and OUT/session.json, OUT/summary.md")
-    p.add_argument("--vehicle", default=None, metavar="emulated|MAVLINK_URL|crazyflie:URI|crazyflie:emulated",
+    p.add_argument("traj", metavar="TRAJ", help="bundled trial id (e.g. S2-T4) or a trajectory CSV file")
+    p.add_argument("--vehicle", required=True, metavar="emulated|MAVLINK_URL|crazyflie:URI|crazyflie:emulated",
                    help="'emulated' (start `hil emulate`), crazyflie:CFLIB_URI (start `hil gateway`), "
                         "crazyflie:emulated (the CRTP emulator + the gateway), or a pymavlink URL: "
                         "udpin:0.0.0.0:14540 (PX4 SITL), udpout:HOST:PORT, tcp:HOST:PORT, serial:/dev/ttyACM0:921600")
@@ -99,12 +93,8 @@ def view_port(args: argparse.Namespace) -> int | None:
 def run(args: argparse.Namespace) -> int:
     """Run `hil fly`; return the exit code."""
     from hil.fly.flight import FlyOptions, fly
-    from trajectories.errors import FlightAborted, InputError
+    from trajectories.errors import FlightAborted
 
-    if args.session is not None:
-        return run_session(args)
-    if args.traj is None or args.vehicle is None:
-        raise InputError("fly: give TRAJ and --vehicle (or --session SESSION.toml)")
     opts = FlyOptions(traj=args.traj, vehicle=args.vehicle, controller=args.controller, profile=args.profile,
                       feedforward=args.feedforward or args.correction is not None,
                       correction=args.correction, lag_switch=args.lag_switch,
@@ -124,41 +114,4 @@ def run(args: argparse.Namespace) -> int:
         else:
             tail = ""
         raise FlightAborted(f"{outcome.reason}{tail} (run directory: {result.directory})")
-    return 0
-
-
-SESSION_ONLY_ALONE = ("traj", "vehicle", "feedforward", "correction", "response_from", "lag_switch", "zenoh_config",
-                      "gains", "view", "view_port", "profile")  # per vehicle in the session file, or not yet there
-
-
-def run_session(args: argparse.Namespace) -> int:
-    """Run `hil fly --session FILE`; return the exit code (FlightAborted naming the vehicle that stopped)."""
-    from pathlib import Path
-
-    from hil.fly.multi import fly_session
-    from hil.inputs.session_file import load_session
-    from trajectories.errors import FlightAborted, InputError
-
-    for name in SESSION_ONLY_ALONE:
-        value = getattr(args, name)
-        if value not in (None, False):
-            flag = name if name == "traj" else "--" + name.replace("_", "-")
-            raise InputError(f"--session: not with {'TRAJ' if name == 'traj' else flag} (give it per vehicle in "
-                             f"{args.session}, or fly that vehicle alone)" if name in ("traj", "vehicle", "profile")
-                             else f"--session: not with {flag} (a single-vehicle option)")
-    session = load_session(args.session)
-    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
-    out = Path(args.out or f"runs/session-{Path(args.session).stem}-{stamp}")
-    doc, _ = fly_session(session, out, speed=args.speed, instance=args.instance, mocap=args.mocap,
-                         signing_key=args.signing_key)  # each vehicle's process prints its own summary table
-    print((out / "summary.md").read_text(encoding="utf-8").rstrip())
-    sys.stdout.flush()
-    if doc["result"] != "completed":
-        who = doc["stopped_by"] or {"vehicle": "?", "reason": "aborted"}
-        armed = {n: v for n, v in doc["vehicles"].items() if v["result"] in ("completed", "aborted")}
-        unlanded = sorted(n for n, v in armed.items() if not v.get("landed"))
-        landed = (f"not confirmed landed: {', '.join(unlanded)}" if unlanded
-                  else "every vehicle that flew landed" if armed else "nothing flew")
-        raise FlightAborted(f"session aborted: vehicle {who['vehicle']}: {who['reason']}; {landed} "
-                            f"(session directory: {out})")
     return 0

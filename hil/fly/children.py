@@ -157,15 +157,12 @@ def _flags(pairs: Sequence[tuple[str, object]]) -> list[str]:
 def emulator_argv(*, instance: int = 0, face: str | None = None, controller: str | None = None,
                   speed: float | None = None, mocap: str | None = None, profile: str | None = None,
                   signing_key: str | None = None, zenoh_config: str | None = None, gains: str | None = None,
-                  lockstep: bool = False, start: tuple[float, float] | None = None,
-                  extra: Sequence[str] = ()) -> list[str]:
+                  lockstep: bool = False, extra: Sequence[str] = ()) -> list[str]:
     """Return the argv that runs ``hil emulate`` with these options (``extra``: more of its flags)."""
-    where = None if start is None else f"{start[0]:.6g},{start[1]:.6g}"  # the lab point it boots on (m)
     return hil_argv("emulate", *_flags((("--face", face), ("--instance", instance), ("--controller", controller),
                                         ("--speed", speed), ("--mocap", mocap), ("--profile", profile),
                                         ("--signing-key", signing_key), ("--zenoh-config", zenoh_config),
-                                        ("--gains", gains), ("--start", where))),
-                    *(["--lockstep"] if lockstep else []), *extra)
+                                        ("--gains", gains))), *(["--lockstep"] if lockstep else []), *extra)
 
 
 def gateway_argv(*, crazyflie: str, instance: int = 0, mocap: str | None = None, profile: str | None = None,
@@ -259,15 +256,13 @@ def fly_children(opts: Any, emulator_zenoh_config: str | None) -> list[ChildComm
         # (firmware_model.px4.lockstep); the waits are counted in emulator.log
         argv = emulator_argv(instance=opts.instance, controller=opts.controller, speed=float(opts.speed),
                              mocap=opts.mocap, profile=opts.profile, signing_key=opts.signing_key,
-                             zenoh_config=emulator_zenoh_config, lockstep=True,
-                             start=getattr(opts, "start_xy", None))
+                             zenoh_config=emulator_zenoh_config, lockstep=True)
         return [ChildCommand("the emulated vehicle", argv, "emulator.log", EMULATE_READY)]
     out = []
     uri = target.url
     if target.kind is VehicleKind.CRAZYFLIE_EMULATED:
         argv = emulator_argv(face="crtp", instance=opts.instance, controller=opts.controller, mocap=opts.mocap,
-                             profile=opts.profile, zenoh_config=emulator_zenoh_config,
-                             start=getattr(opts, "start_xy", None))
+                             profile=opts.profile, zenoh_config=emulator_zenoh_config)
         out.append(ChildCommand("the emulated Crazyflie (CRTP)", argv, "emulator.log", EMULATE_READY))
         uri = ports(opts.instance).crtp_uri
     argv = gateway_argv(crazyflie=uri, instance=opts.instance, mocap=opts.mocap, profile=opts.profile,

@@ -41,7 +41,6 @@ from hil.session.landing import Interrupts
 from hil.session.outcome import Outcome
 from hil.session.scheduler import SessionClock
 from hil.session.session import Session
-from safety.placement import offset_profile
 from safety.profile import load_profile
 from trajectories import load_trajectory
 from trajectories.errors import FlightAborted, InputError, SafetyRefusal, parse_choice
@@ -81,8 +80,6 @@ class FlyOptions:
     view_port: int | None = None  # --view: serve the live view on 127.0.0.1:view_port (0: any free port)
     stream: StreamMode = StreamMode.SETPOINT  # --stream: low-level setpoints, or high-level goTos (a Crazyflie)
     goto_every: int = 1  # --goto-every N: with --stream goto, a goTo every N frames, N frame periods long
-    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, lab: added to the placement (`--session`)
-    start_xy: tuple[float, float] | None = None  # m, lab: where an emulated vehicle boots (None: 0, 0)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "stream", parse_choice(StreamMode, self.stream, "--stream", "stream mode"))
@@ -176,7 +173,7 @@ def _prepare(opts: FlyOptions) -> tuple[Trajectory, LabProfile, bytes | None, Pl
     correction)."""
     validate(opts)
     traj = load_trajectory(opts.traj)
-    profile = offset_profile(load_profile(opts.profile), opts.offset)
+    profile = load_profile(opts.profile)
     vehicle_params(profile)  # [vehicle] errors (exit 2) before the safety check
     key = None
     if opts.signing_key:
@@ -193,11 +190,8 @@ def _prepare(opts: FlyOptions) -> tuple[Trajectory, LabProfile, bytes | None, Pl
     return traj, profile, key, plan, correction
 
 
-def fly(opts: FlyOptions, log=print, fleet: Any = None) -> FlyResult:
-    """Run one fly session end to end; return its result (FlightAborted only before the run directory exists).
-
-    ``fleet``: a ``hil.fly.multi.Member`` when the vehicle flies in a `--session` (its interrupts, log stream,
-    common start, separation); None alone."""
+def fly(opts: FlyOptions, log=print) -> FlyResult:
+    """Run one fly session end to end; return its result (FlightAborted only before the run directory exists)."""
 
     traj, profile, key, plan, correction = _prepare(opts)
     out = Path(opts.out or default_out(traj.id, opts.controller, opts.feedforward))
@@ -206,13 +200,13 @@ def fly(opts: FlyOptions, log=print, fleet: Any = None) -> FlyResult:
     client = open_link(opts, out, created, key)
 
     lag_monitor = tracking_setup(opts, plan, correction, out)
-    progress = Progress(plan.duration, stream=None if fleet is None else fleet.stream)
+    progress = Progress(plan.duration)
     outputs = FlyOutputs.for_fly(opts, out, created, client, traj, profile, plan, progress.line)
     writer = outputs.tap.wrap_writer(RunWriter(out, trajectory=traj, controller=opts.controller, mode=plan.mode,
                                                    vehicle="emulated" if opts.target.kind is VehicleKind.EMULATED
                                                     else opts.vehicle))
     say = outputs.log
-    interrupts = Interrupts() if fleet is None else fleet.interrupts  # a session's: one Ctrl-C lands all
+    interrupts = Interrupts()
     scratch = tempfile.TemporaryDirectory(prefix="kickflight-fly-")  # zenoh configs of the children
     children: list = []
     telemetry = mocap_feed = outcome = session = None
@@ -236,7 +230,7 @@ def fly(opts: FlyOptions, log=print, fleet: Any = None) -> FlyResult:
                 progress=progress.update, vehicle_alive=alive_check(children[:1]),
                 helpers_alive=_helpers_check(children[1:], write_failed), log=say, before_arm=outputs.read_params,
                 gains=gains_of(opts.gains, opts.controller),
-                goto_every=opts.goto_every if opts.stream is StreamMode.GOTO else None, fleet=fleet)
+                goto_every=opts.goto_every if opts.stream is StreamMode.GOTO else None)
             if mocap_feed is not None:
                 mocap_feed.clock = clock
                 mocap_feed.listener = session.on_mocap

@@ -41,7 +41,6 @@ from typing import Callable, Mapping, Protocol
 from firmware_model.wire.frames import Vec3, yaw_of_quat
 from firmware_model.wire.mavlink import LANDED_ON_GROUND, MAV_RESULT_ACCEPTED
 from hil.replay.plan import Plan
-from hil.session.fleet import Fleet
 from hil.session.landing import Interrupts, Landing
 from hil.session.outcome import Outcome, Stop, Timeouts
 from hil.session.preflight import preflight_problems
@@ -72,7 +71,7 @@ class Session:
                  helpers_alive: Callable[[], str | None] = lambda: None,
                  log: Callable[[str], None] = lambda line: None, timeouts: Timeouts = Timeouts(),
                  gains: Mapping[str, float] | None = None, before_arm: Callable[[], None] = lambda: None,
-                 goto_every: int | None = None, fleet: Fleet | None = None) -> None:
+                 goto_every: int | None = None) -> None:
         self.client = client
         self.goto_every = goto_every  # --stream goto: every Nth frame a goTo N frames ahead (None: setpoints)
         self.clock = clock
@@ -105,10 +104,6 @@ class Session:
         self._last_guard_t = -math.inf
         self._yaw = 0.0  # rad, z-up heading held throughout (the vehicle's own at takeoff)
         self.dialect: Dialect | None = None  # the vehicle's, known once connected
-        self.fleet = fleet  # the other vehicles of a `hil fly --session` (hil.session.fleet), None alone
-        self._t0: float | None = None  # session s of the common start (a fleet's), None: as soon as settled
-        if fleet is not None:
-            fleet.position(lambda: self._measured(self.clock.now()) if self.clock.synced else None)
         client.add_listener(self._on_message)
 
     # -- receive-thread hook -------------------------------------------------------------------
@@ -152,7 +147,6 @@ class Session:
             self._takeoff()
             self._go_offboard()
             self._settle()
-            self._gather()
             self._replay()
             self._hold_last()
             out.phase = "land"
@@ -162,19 +156,16 @@ class Session:
                 out.reason = f"landing not confirmed within {self.to.landing.land_s:g} s"
         except Stop as stop:
             out.reason = stop.reason
-            self._leave(stop.reason)
             if out.failsafe is None:
                 out.failsafe = stop.trigger.as_dict() if stop.trigger is not None else stop.failsafe
             self.offboard = self.airborne = False
             self.landing.bring_down(stop.action, stop.reason)
         except KickflightError as exc:  # a phase failed (no ACK, refused, timed out): land if we flew
             out.reason = str(exc)
-            self._leave(out.reason)
             self.offboard = self.airborne = False
             self.landing.bring_down("land" if self._maybe_airborne() else "none", str(exc))
         except Exception as exc:  # a bug of ours must not leave a vehicle flying: land, then report it
             out.reason = f"internal error: {type(exc).__name__}: {exc}"
-            self._leave(out.reason)
             self.offboard = self.airborne = False
             self.landing.bring_down("land" if self._maybe_airborne() else "none", out.reason)
             raise
@@ -185,11 +176,6 @@ class Session:
                     out.failsafe = self.monitor.failsafe_record()
             out.jitter = self.scheduler.stats()
         return out
-
-    def _leave(self, reason: str) -> None:
-        """Tell the fleet (if any) this session stopped early, before bringing the vehicle down."""
-        if self.fleet is not None:
-            self.fleet.left(reason)
 
     def _gone(self) -> str | None:
         """Return why the vehicle can no longer be commanded (process gone, link silent), or None."""
@@ -226,10 +212,6 @@ class Session:
         if dead:
             raise Stop(dead, ABORT)
         now = self.clock.observed()
-        other = self.fleet.stop_reason() if self.fleet is not None else None
-        if other:  # one failsafe lands all
-            raise Stop(other, "land" if flying else "none",
-                       failsafe={"t": round(now, 3), "cause": other, "action": "land", "kind": "fleet"})
         helper = self.helpers_alive()
         if helper:  # the vehicle still answers: bring it down, never leave it to be stopped in the air
             raise Stop(helper, "land" if flying else "none",
@@ -381,16 +363,10 @@ class Session:
             vel, acc = feedforward
         else:
             vel = acc = (0.0, 0.0, 0.0) if self.plan.feedforward else None
-        if self.fleet is not None and (held := self.fleet.separate(point)) is not point:
-            point = held
-            vel = None if vel is None else (0.0, 0.0, 0.0)
-            acc = None if acc is None else (0.0, 0.0, 0.0)
         sp = self.guard.apply(t, point, vel, acc, self._yaw)
         if self._send_at(sp, t) is None:
             self._check()  # raises: only an interrupt stops a wait
         self._last_guard_t = t
-        if self.fleet is not None:
-            self.fleet.sent(sp.pos)
         return t
 
     def _send_at(self, sp: GuardedSetpoint, t: float, goto_s: float | None = None) -> float | None:
@@ -449,45 +425,25 @@ class Session:
                              f"({err * 1000:.1f} mm off): replaying anyway")
                 return
 
-    def _gather(self) -> None:
-        """With a fleet: hover at the start point until every vehicle settled, then up to the common start."""
-        if self.fleet is None:
-            return
-        self.fleet.settled()
-        start = self.plan.start
-        while (wall := self.fleet.start_wall()) is None:
-            self._stream_point(start)
-            self._check()
-        self._t0 = self.clock.at(wall)
-        # the last hover point a frame or more before the start, so the first replay setpoint is due at it
-        while max(self.clock.now(), self._last_guard_t + self._period) <= self._t0 - self._period:
-            self._stream_point(start)
-            self._check()
-
     def _replay(self) -> None:
         self._phase("replay")
         plan = self.plan
         out = self.outcome
         t0 = max(self.clock.now(), self._last_guard_t) + self._period
-        if self._t0 is not None:  # a fleet's common start (the first setpoint on the same tick as the others')
-            t0 = max(self._t0, self._last_guard_t + self._period)
         vel, acc = (plan.vel, plan.acc) if plan.feedforward else (None, None)
         n_go = self.goto_every
         sp: GuardedSetpoint | None = None
         for k in range(plan.n):
             tk = t0 + float(plan.t[k] - plan.t[0])
             if n_go is None:
-                point, v, a = plan.pos[k], None if vel is None else vel[k], None if acc is None else acc[k]
-                if self.fleet is not None and (held := self.fleet.separate(point)) is not point:
-                    point, v, a = held, None if v is None else (0.0, 0.0, 0.0), None if a is None else (0.0, 0.0, 0.0)
-                sp = self.guard.apply(tk, point, v, a, self._yaw)
+                sp = self.guard.apply(tk, plan.pos[k], None if vel is None else vel[k],
+                                      None if acc is None else acc[k], self._yaw)
                 deadline = self._send_at(sp, tk)
                 self._last_guard_t = tk
             elif k % n_go == 0:  # a goTo to the point N frames ahead, due there in N frame periods
                 j = min(k + n_go, plan.n - 1)
                 tj = t0 + float(plan.t[j] - plan.t[0])
-                goal = plan.pos[j] if self.fleet is None else self.fleet.separate(plan.pos[j])
-                sp = self.guard.apply(max(tj, self._last_guard_t + 1e-6), goal, None, None, self._yaw)
+                sp = self.guard.apply(max(tj, self._last_guard_t + 1e-6), plan.pos[j], None, None, self._yaw)
                 deadline = self._send_at(sp, tk, goto_s=n_go * self._period)
                 self._last_guard_t = sp.t
             else:  # between goTos: nothing to send, the frame is still recorded at its time
@@ -495,8 +451,6 @@ class Session:
             if deadline is None:
                 self._check()  # raises: only an interrupt stops a wait
             assert deadline is not None and sp is not None
-            if self.fleet is not None:
-                self.fleet.sent(sp.pos, k)
             now = self.clock.now()
             if n_go is None or k % n_go == 0:
                 self.scheduler.sent(deadline)
