@@ -157,32 +157,28 @@ def _fence_box(ax, f, a: int, b: int) -> None:
 
 def _lab_side(ax, flight: Flight, labels: PlotLabels) -> None:
     """The lab from the side (x-z, to scale): fence, margin, floor, the reference and the response."""
-    f = labels.fence
-    if f is not None:
-        _fence_box(ax, f, 0, 2)
-        ax.set_ylim(-0.1, f.max[2] + 0.2)
-    ax.axhline(0.0, color=_FLOOR_COLOR, lw=2.0)
-    ax.plot(flight.ref[:, 0], flight.ref[:, 2], color=_REF_COLOR, lw=0.9)
-    ax.plot(flight.meas[:, 0], flight.meas[:, 2], color=_RESP_COLOR, lw=0.9)
-    ax.set_aspect("equal", adjustable="box")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("z [m]")
-    ax.set_title("lab, side view", fontsize=9)
-    ax.grid(True, lw=0.3, alpha=0.6)
+    _lab_view(ax, flight, labels, 2, "lab, side view")
 
 
 def _lab_top(ax, flight: Flight, labels: PlotLabels) -> None:
     """The lab from above (x-y, to scale; a 3D run): fence, margin, the reference and the response."""
+    _lab_view(ax, flight, labels, 1, "lab, from above")
+
+
+def _lab_view(ax, flight: Flight, labels: PlotLabels, b: int, title: str) -> None:
+    """The lab in the plane of x and lab axis ``b`` (2: z, with the floor; 1: y), to scale."""
     f = labels.fence
     if f is not None:
-        _fence_box(ax, f, 0, 1)
-        ax.set_ylim(f.min[1] - 0.2, f.max[1] + 0.2)
-    ax.plot(flight.ref[:, 0], flight.ref[:, 1], color=_REF_COLOR, lw=0.9)
-    ax.plot(flight.meas[:, 0], flight.meas[:, 1], color=_RESP_COLOR, lw=0.9)
+        _fence_box(ax, f, 0, b)
+        ax.set_ylim(-0.1 if b == 2 else f.min[b] - 0.2, f.max[b] + 0.2)
+    if b == 2:
+        ax.axhline(0.0, color=_FLOOR_COLOR, lw=2.0)
+    ax.plot(flight.ref[:, 0], flight.ref[:, b], color=_REF_COLOR, lw=0.9)
+    ax.plot(flight.meas[:, 0], flight.meas[:, b], color=_RESP_COLOR, lw=0.9)
     ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title("lab, from above", fontsize=9)
+    ax.set_ylabel(f"{'xyz'[b]} [m]")
+    ax.set_title(title, fontsize=9)
     ax.grid(True, lw=0.3, alpha=0.6)
 
 
